@@ -1,0 +1,325 @@
+r"""ANNIBOCC: adaptive NN control with input backlash and output constraints.
+
+Zhao, He, Yang, Li (2023), "Adaptive neural network control of an uncertain 2-DOF
+helicopter system with input backlash and output constraints", section 3: errors (16),
+barrier Lyapunov function (20)-(22), control law (26), adaptive law (27), proof (28)-(29).
+Defaults are the simulation values of section 4.1.
+
+Control law
+-----------
+With ``x1 = [theta, psi]``, ``x2 = [theta_dot, psi_dot]`` and reference ``y_d``::
+
+    z1 = x1 - y_d                                    (16)
+    alpha = -c1 z1 + yd_dot                          (16)
+    z2 = x2 - alpha                                  (16)
+    alpha_dot = -c1 (x2 - yd_dot) + yd_ddot          (exact: c1 is constant, z1_dot = x2 - yd_dot)
+    zeta = [x1, x2, alpha_dot, u_d(k-1)]             (8 values; u_d of the previous step)
+    v = -(1/kappa) (M M^T + lambda I)^-1 (c2 z2 + F + [z1_i/(k_a_i^2 - z1_i^2)] + W^T S(zeta))
+                                                     (26)
+    u_d = M^T v
+
+``F``, ``M`` and ``kappa`` come from the *nominal* :class:`~controllers.model.HeliModel`
+passed to the constructor (the controller's belief, not the plant). The 2x2 inverse is in
+closed form.
+
+Adaptive law: the sign of (27)
+------------------------------
+The print says ``W_dot = -Gamma (z2^T S + sigma W)``. Put ``W = W~ + W*`` (``W~`` the weight
+error, ``W*`` the ideal weights of (24)). Substituting (26) into (19) gives
+``z2_dot = -c2 z2 - [z1/(k_a^2-z1^2)] - W~^T S + eps``, so ``z2^T z2_dot`` contains
+``-z2^T W~^T S = -tr(W~^T S z2^T)``. The weight part of (28) contributes
+``tr(W~^T Gamma^-1 W~_dot) = tr(W~^T Gamma^-1 W_dot)``. The two cancel only if
+``Gamma^-1 W_dot`` contains ``+S z2^T``::
+
+    W_dot = Gamma (S(zeta) z2^T - sigma W)           ("consistent", the default)
+
+which leaves ``-sigma tr(W~^T W)``, the leakage term used in (29). The printed sign
+(``adaptive_law="as_printed"``: ``W_dot = -Gamma (S z2^T + sigma W)``) instead doubles the
+cross term, ``-2 tr(W~^T S z2^T)``, which has no sign, so (29) does not follow. (29) also
+writes ``log c1i`` where ``c1i`` is meant; that is cosmetic.
+
+Discretisation: forward Euler at the control period,
+``W(k+1) = W(k) + dt * W_dot(S(zeta_k), z2_k, W(k))``; ``u_d(k)`` uses ``W(k)``.
+
+Output constraint ``k_a``
+-------------------------
+The paper does not give ``k_a``. Default ``k_a = [0.1, 0.1]`` rad (5.7 deg): about 30x the
+few-mrad errors of the paper's simulation, so the barrier does not distort the nominal
+tracking (at ``|z1| = 3 mrad`` the barrier term is 0.3 1/rad against ``c2 z2`` terms of
+order 1), yet tight enough to matter on the rig (about half the 20 deg yaw amplitude of the
+paper's reference, well inside the +-40.5 deg pitch stops). ``|z1_i| >= k_a_i`` raises
+:class:`~controllers.errors.ConstraintBreach` before any division; the reference must
+therefore start within ``k_a`` of the measured output (smooth steps accordingly).
+
+RBF input
+---------
+``rbf_input="raw"`` feeds ``zeta`` as printed. On the ``paper`` preset ``u_d`` reaches order
+10^2 V, so with centres +-1 and b = 2 every Gaussian is ~exp(-2500) = 0 and the network is
+inert: tracking then comes from the c1/c2/barrier terms alone. ``rbf_input="normalised"``
+divides ``zeta`` component-wise by ``rbf_scale`` before the Gaussians; the default scale is
+``[0.5, 0.5, 1, 1, 1, 1, u_s, u_s]`` (rad, rad/s, rad/s^2, V) with
+``u_s = |gravity_voltage(0)| / kappa`` of the nominal model (the ``u_d`` that holds the beam
+level, about 85 V on ``paper``, 15 V on ``quanser-heli``).
+
+Diagnostics
+-----------
+``z1, z2, alpha, alpha_dot, v, nn_output`` (``W^T S``), ``z1_over_ka`` (2 each),
+``w_norm`` (Frobenius norm of W), ``V`` = the computable Lyapunov function (22)
+``1/2 sum log(k_a^2/(k_a^2-z1^2)) + 1/2 z2^T z2`` (without any weight term), and
+``V_w`` = ``1/2 tr(W^T Gamma^-1 W)`` (the weight term of (28) with ``W*`` unknown, set to 0).
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import asdict, dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+
+from controllers.base import (
+    ControlOutput,
+    Reference,
+    as_pair,
+    as_state,
+    check_dt,
+    checked_output,
+    json_ready,
+)
+from controllers.blf import check_constraint
+from controllers.model import HeliModel
+from controllers.rbf import (
+    PAPER_INPUT_DIM,
+    PAPER_NODES,
+    PAPER_WIDTH,
+    RBFNetwork,
+    hypercube_centres,
+)
+
+__all__ = ["ANNIBOCC", "ANNIBOCCGains", "DEFAULT_K_A", "default_rbf_scale"]
+
+log = logging.getLogger(__name__)
+
+DEFAULT_K_A = (0.1, 0.1)
+"""Default output-error bound k_a, rad (see module docstring for the choice)."""
+
+AdaptiveLaw = Literal["consistent", "as_printed"]
+RBFInput = Literal["raw", "normalised"]
+
+
+def default_rbf_scale(model: HeliModel) -> np.ndarray:
+    """Default per-component scale of ``zeta`` for ``rbf_input="normalised"``.
+
+    Returns ``[0.5, 0.5, 1, 1, 1, 1, u_s, u_s]`` in (rad, rad, rad/s, rad/s, rad/s^2, rad/s^2,
+    V, V), ``u_s = |m g L / Kpp| / kappa`` from the nominal ``model``.
+    """
+    u_s = abs(model.gravity_voltage(0.0)) / model.kappa
+    return np.array([0.5, 0.5, 1.0, 1.0, 1.0, 1.0, u_s, u_s])
+
+
+@dataclass(frozen=True)
+class ANNIBOCCGains:
+    """Validated gains of eqs. (16), (26), (27); defaults = paper section 4.1.
+
+    Attributes
+    ----------
+    k_a
+        Output-error bound per axis, rad.
+    c1, c2
+        Diagonals of the positive-definite gain matrices c1 (1/s) and c2 (1/s).
+    gamma
+        Adaptation gain Gamma (scalar: Gamma = gamma I), 1.
+    sigma
+        Leakage sigma, 1.
+    lam
+        Regulariser lambda of (M M^T + lambda I), (rad/s^2/V)^2.
+    nodes
+        Number of RBF nodes.
+    width
+        Gaussian width b (in normalised input units).
+    adaptive_law
+        ``"consistent"`` (default, derived in the module docstring) or ``"as_printed"``.
+    rbf_input
+        ``"raw"`` (as printed) or ``"normalised"``.
+    rbf_scale
+        Scale of ``zeta`` (8,) used when ``rbf_input="normalised"``; ``None`` = the model-derived
+        default of :func:`default_rbf_scale`.
+    """
+
+    k_a: Any = DEFAULT_K_A
+    c1: Any = (100.0, 100.0)
+    c2: Any = (150.0, 100.0)
+    gamma: float = 3.0
+    sigma: float = 0.01
+    lam: float = 0.1
+    nodes: int = PAPER_NODES
+    width: float = PAPER_WIDTH
+    adaptive_law: AdaptiveLaw = "consistent"
+    rbf_input: RBFInput = "raw"
+    rbf_scale: Any = field(default=None)
+
+    def __post_init__(self) -> None:
+        for name in ("k_a", "c1", "c2"):
+            arr = as_pair(getattr(self, name), name)
+            if np.any(arr <= 0) or not np.all(np.isfinite(arr)):
+                raise ValueError(f"{name} must be positive and finite, got {arr.tolist()}")
+            object.__setattr__(self, name, arr)
+        for name in ("gamma", "lam"):
+            if not float(getattr(self, name)) > 0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
+        if not float(self.sigma) >= 0:
+            raise ValueError(f"sigma must be >= 0, got {self.sigma!r}")
+        if self.adaptive_law not in ("consistent", "as_printed"):
+            raise ValueError(f"adaptive_law must be 'consistent' or 'as_printed', got "
+                             f"{self.adaptive_law!r}")
+        if self.rbf_input not in ("raw", "normalised"):
+            raise ValueError(f"rbf_input must be 'raw' or 'normalised', got {self.rbf_input!r}")
+        if self.rbf_scale is not None:
+            s = np.asarray(self.rbf_scale, dtype=float)
+            if s.shape != (PAPER_INPUT_DIM,):
+                raise ValueError(f"rbf_scale must have shape (8,), got {s.shape}")
+            object.__setattr__(self, "rbf_scale", s)
+
+    def network(self, model: HeliModel,
+                rng: np.random.Generator | None = None) -> RBFNetwork:
+        """The RBF network these gains define (centres deterministic unless ``rng``)."""
+        centres = hypercube_centres(int(self.nodes), PAPER_INPUT_DIM, rng)
+        if self.rbf_input == "raw":
+            scale: np.ndarray | float = 1.0
+        else:
+            scale = default_rbf_scale(model) if self.rbf_scale is None else self.rbf_scale
+        return RBFNetwork(centres, self.width, scale)
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON-ready mapping."""
+        return json_ready(asdict(self))
+
+
+class ANNIBOCC:
+    """Adaptive NN backstepping controller of Zhao et al. (2023), one rig.
+
+    Parameters
+    ----------
+    model
+        Nominal model (F, M, kappa of eqs. 7, 1): the controller's belief about the plant.
+    dt
+        Control period, s.
+    rng
+        Optional generator for random RBF centres; ``None`` = deterministic centres.
+    initial_weights
+        W(0), shape (nodes, 2); ``None`` = zeros (paper).
+    **gains
+        Fields of :class:`ANNIBOCCGains` (``k_a``, ``c1``, ``c2``, ``gamma``, ``sigma``,
+        ``lam``, ``nodes``, ``width``, ``adaptive_law``, ``rbf_input``, ``rbf_scale``).
+        An unknown keyword raises ``TypeError``.
+    """
+
+    name = "annibocc"
+
+    def __init__(self, model: HeliModel, dt: float, *, rng: np.random.Generator | None = None,
+                 initial_weights: np.ndarray | None = None, **gains: Any) -> None:
+        self.model = model
+        self.dt = check_dt(dt)
+        self.gains = ANNIBOCCGains(**gains)
+        self.network = self.gains.network(model, rng)
+        n = self.network.n
+        if initial_weights is None:
+            self._w0 = np.zeros((n, 2))
+        else:
+            self._w0 = np.array(initial_weights, dtype=float)
+            if self._w0.shape != (n, 2):
+                raise ValueError(f"initial_weights must have shape ({n}, 2), got "
+                                 f"{self._w0.shape}")
+        g = self.gains
+        self._c1, self._c2, self._ka = g.c1, g.c2, g.k_a
+        self._ka2 = g.k_a * g.k_a
+        self._lam = float(g.lam)
+        self._gamma = float(g.gamma)
+        self._sigma = float(g.sigma)
+        self._sign = 1.0 if g.adaptive_law == "consistent" else -1.0
+        self._inv_kappa = 1.0 / model.kappa
+        self._zeta = np.zeros(PAPER_INPUT_DIM)
+        self._wdot = np.empty((n, 2))
+        self.weights = self._w0.copy()
+        self.u_prev = np.zeros(2)
+        self.reset()
+
+    def reset(self) -> None:
+        """W back to W(0); the previous input in zeta back to 0."""
+        self.weights[...] = self._w0
+        self.u_prev[...] = 0.0
+
+    def weight_rate(self, s: np.ndarray, z2: np.ndarray, weights: np.ndarray,
+                    out: np.ndarray | None = None) -> np.ndarray:
+        """Adaptive law: ``W_dot`` of the configured sign, shape (n, 2), 1/s per weight unit.
+
+        ``consistent``: ``Gamma (S z2^T - sigma W)``; ``as_printed``: ``-Gamma (S z2^T + sigma W)``.
+        """
+        if out is None:
+            out = np.empty_like(weights)
+        np.multiply.outer(s, z2, out=out)
+        out *= self._sign
+        out -= self._sigma * weights
+        out *= self._gamma
+        return out
+
+    def compute(self, t: float, measured_state: np.ndarray,
+                reference: Reference) -> ControlOutput:
+        """One step of (16), (26), (27); see the module docstring.
+
+        Raises
+        ------
+        ConstraintBreach
+            If ``|z1_i| >= k_a_i`` (checked before the barrier term divides).
+        NonFiniteOutput
+            If ``u_d`` is not finite; weights and memory are then left unchanged.
+        """
+        x = as_state(measured_state, self.name, t)
+        x1, x2 = x[:2], x[2:]
+        z1 = x1 - reference.y_d
+        check_constraint(z1, self._ka, t)
+        c1 = self._c1
+        alpha = reference.yd_dot - c1 * z1
+        z2 = x2 - alpha
+        alpha_dot = reference.yd_ddot - c1 * (x2 - reference.yd_dot)
+
+        zeta = self._zeta
+        zeta[0:2] = x1
+        zeta[2:4] = x2
+        zeta[4:6] = alpha_dot
+        zeta[6:8] = self.u_prev
+        s = self.network.evaluate(zeta)
+        nn = s @ self.weights                      # W^T S, shape (2,)
+
+        model = self.model
+        f = model.F(x1, x2)
+        m = model.M(x1)
+        barrier = z1 / (self._ka2 - z1 * z1)
+        r = self._c2 * z2 + f + barrier + nn
+        # (M M^T + lambda I)^-1 r, closed form for the symmetric 2x2 [[a, b], [b, d]].
+        a = m[0, 0] * m[0, 0] + m[0, 1] * m[0, 1] + self._lam
+        b = m[0, 0] * m[1, 0] + m[0, 1] * m[1, 1]
+        d = m[1, 0] * m[1, 0] + m[1, 1] * m[1, 1] + self._lam
+        k = -self._inv_kappa / (a * d - b * b)
+        v = np.array([k * (d * r[0] - b * r[1]), k * (a * r[1] - b * r[0])])
+        u_d = checked_output(self.name, t, m.T @ v)
+
+        w_dot = self.weight_rate(s, z2, self.weights, out=self._wdot)
+        self.weights += self.dt * w_dot
+        self.u_prev[...] = u_d
+
+        v_lyap = float(-0.5 * np.sum(np.log1p(-(z1 * z1) / self._ka2)) + 0.5 * (z2 @ z2))
+        w_norm = float(np.sqrt(np.sum(self.weights * self.weights)))
+        return ControlOutput(u_d, {
+            "z1": z1, "z2": z2, "alpha": alpha, "alpha_dot": alpha_dot, "v": v,
+            "nn_output": nn.copy(), "z1_over_ka": z1 / self._ka, "w_norm": w_norm,
+            "V": v_lyap, "V_w": 0.5 * w_norm * w_norm / self._gamma,
+        })
+
+    def describe(self) -> dict[str, Any]:
+        """Gains and settings (JSON-ready)."""
+        return {"name": self.name, "dt": self.dt, **self.gains.as_dict(),
+                "rbf": self.network.describe(),
+                "discretisation": "forward Euler of the adaptive law at dt",
+                "V_diagnostic": "eq. (22) (barrier + 1/2 z2^T z2); V_w = 1/2 tr(W^T W)/Gamma"}
+

@@ -1,0 +1,190 @@
+r"""LQR with integral action (LQR+I), the Quanser 2-DOF Helicopter lab baseline.
+
+Not in Zhao et al. (2023); it linearises their model (6)-(11) (eqs. 4-5) at an operating
+point and adds Quanser's gravity feed-forward ``Vff = (m g L / Kpp) cos(theta_d)``.
+
+Design (on the applied input tau)
+---------------------------------
+Augmented state ``xi = [theta, psi, theta_dot, psi_dot, int(theta - theta_d), int(psi - psi_d)]``.
+At the operating point ``theta0`` (``psi`` is cyclic, rates 0) the equilibrium input is
+``tau0 = -M(theta0)^-1 F(theta0, 0)``; then
+
+    A = [[0, I, 0], [J_x1, J_x2, 0], [I, 0, 0]],   B = [[0], [M(theta0)], [0]]
+
+with ``J_x1, J_x2`` the Jacobians of ``F(x1, x2) + M(x1) tau0`` at the point (central
+differences of the nominal model, step 1e-6; the Coriolis terms vanish at zero rate).
+``K = R^-1 B^T P`` with ``P`` from :func:`scipy.linalg.solve_continuous_are`, which minimises
+``J = int_0^inf (xi^T Q xi + tau~^T R tau~) dt = xi0^T P xi0`` (equivalently
+``1/2 int (...) = 1/2 xi0^T P xi0``). Defaults are Quanser's ``Q = diag(200, 150, 100, 200, 50,
+50)``, ``R = I``.
+
+Control: ``tau = ff(theta_d) - K [x - x_d; int e]`` and ``u_d = tau / kappa`` (the design is on
+``tau``; dividing by the nominal backlash slope is the usual lab choice; the backlash offsets
+are not compensated, the integrator absorbs their mean). ``feedforward="gravity"`` (default,
+Quanser): ``ff = [gravity_voltage(theta_d), 0]``; ``"equilibrium"``: ``ff = -M^-1 F(theta_d,
+0)`` (also cancels the gravity voltage's cross-coupling into yaw); ``"none"``: ``ff = 0``.
+The integrators are forward Euler at ``dt`` and live in the controller (``reset()`` clears
+them). The reference's derivatives set ``x_d = [y_d, yd_dot]``.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+import numpy as np
+import scipy.linalg
+
+from controllers.base import (
+    ControlOutput,
+    Reference,
+    as_state,
+    check_dt,
+    checked_output,
+    json_ready,
+)
+from controllers.model import HeliModel
+
+__all__ = ["LQRController", "lqr_gains", "linearise", "QUANSER_Q", "QUANSER_R"]
+
+QUANSER_Q = (200.0, 150.0, 100.0, 200.0, 50.0, 50.0)
+"""Diagonal of Quanser's LQR+I state weight for [theta psi theta_dot psi_dot int_theta int_psi]."""
+QUANSER_R = (1.0, 1.0)
+"""Diagonal of Quanser's input weight R = I."""
+
+Feedforward = Literal["gravity", "equilibrium", "none"]
+
+
+def equilibrium_input(model: HeliModel, theta: float) -> np.ndarray:
+    """``tau0 = -M^-1 F`` that holds pitch ``theta`` at rest, V."""
+    x1 = np.array([theta, 0.0])
+    return -np.linalg.solve(model.M(x1), model.F(x1, np.zeros(2)))
+
+
+def linearise(model: HeliModel, theta0: float = 0.0,
+              step: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
+    """Augmented ``(A, B)`` of the module docstring at pitch ``theta0`` (rad).
+
+    Returns
+    -------
+    A : numpy.ndarray
+        (6, 6), 1/s.
+    B : numpy.ndarray
+        (6, 2), rad/s^2/V in rows 2-3.
+    """
+    tau0 = equilibrium_input(model, theta0)
+    x0 = np.array([theta0, 0.0, 0.0, 0.0])
+    jac = np.empty((2, 4))
+    for j in range(4):
+        dx = np.zeros(4)
+        dx[j] = step
+        hi, lo = x0 + dx, x0 - dx
+        jac[:, j] = (model.accel(hi[:2], hi[2:], tau0) - model.accel(lo[:2], lo[2:], tau0)) \
+            / (2.0 * step)
+    a = np.zeros((6, 6))
+    a[0:2, 2:4] = np.eye(2)
+    a[2:4, 0:4] = jac
+    a[4:6, 0:2] = np.eye(2)
+    b = np.zeros((6, 2))
+    b[2:4, :] = model.M(x0[:2])
+    return a, b
+
+
+def lqr_gains(model: HeliModel, Q: Any = QUANSER_Q, R: Any = QUANSER_R,
+              theta0: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """LQR+I gains from the continuous algebraic Riccati equation.
+
+    Parameters
+    ----------
+    model
+        Nominal model.
+    Q
+        State weight, (6,) diagonal or (6, 6).
+    R
+        Input weight, (2,) diagonal or (2, 2), 1/V^2.
+    theta0
+        Pitch of the operating point, rad.
+
+    Returns
+    -------
+    K, P, A, B
+        Gain (2, 6) in V per state unit, ARE solution (6, 6), and the linear model.
+    """
+    q = _weight(Q, 6, "Q")
+    r = _weight(R, 2, "R")
+    a, b = linearise(model, theta0)
+    p = scipy.linalg.solve_continuous_are(a, b, q, r)
+    k = np.linalg.solve(r, b.T @ p)
+    return k, p, a, b
+
+
+def _weight(w: Any, n: int, name: str) -> np.ndarray:
+    arr = np.asarray(w, dtype=float)
+    if arr.shape == (n,):
+        arr = np.diag(arr)
+    if arr.shape != (n, n):
+        raise ValueError(f"{name} must have shape ({n},) or ({n}, {n}), got {arr.shape}")
+    return arr
+
+
+class LQRController:
+    """LQR+I tracking controller (see module docstring).
+
+    Parameters
+    ----------
+    model
+        Nominal model.
+    dt
+        Control period, s.
+    Q, R
+        Weights (see :func:`lqr_gains`).
+    theta0
+        Linearisation pitch, rad.
+    feedforward
+        ``"gravity"`` (default), ``"equilibrium"`` or ``"none"``.
+    """
+
+    name = "lqr"
+
+    def __init__(self, model: HeliModel, dt: float, *, Q: Any = QUANSER_Q, R: Any = QUANSER_R,
+                 theta0: float = 0.0, feedforward: Feedforward = "gravity") -> None:
+        if feedforward not in ("gravity", "equilibrium", "none"):
+            raise ValueError(f"feedforward must be 'gravity', 'equilibrium' or 'none', got "
+                             f"{feedforward!r}")
+        self.model = model
+        self.dt = check_dt(dt)
+        self.Q = _weight(Q, 6, "Q")
+        self.R = _weight(R, 2, "R")
+        self.theta0 = float(theta0)
+        self.feedforward = feedforward
+        self.K, self.P, self.A, self.B = lqr_gains(model, self.Q, self.R, self.theta0)
+        self.integral = np.zeros(2)
+
+    def reset(self) -> None:
+        """Clear the integrators."""
+        self.integral[...] = 0.0
+
+    def _ff(self, theta_d: float) -> np.ndarray:
+        if self.feedforward == "gravity":
+            return np.array([self.model.gravity_voltage(theta_d), 0.0])
+        if self.feedforward == "equilibrium":
+            return equilibrium_input(self.model, theta_d)
+        return np.zeros(2)
+
+    def compute(self, t: float, measured_state: np.ndarray,
+                reference: Reference) -> ControlOutput:
+        """One step; diagnostics ``e`` (rad), ``integral`` (rad s), ``tau`` and ``ff`` (V)."""
+        x = as_state(measured_state, self.name, t)
+        e = x[:2] - reference.y_d
+        xi = np.concatenate([e, x[2:] - reference.yd_dot, self.integral])
+        ff = self._ff(float(reference.y_d[0]))
+        tau = ff - self.K @ xi
+        u_d = checked_output(self.name, t, tau / self.model.kappa)
+        self.integral += self.dt * e
+        return ControlOutput(u_d, {"e": e, "integral": self.integral.copy(), "tau": tau,
+                                   "ff": ff})
+
+    def describe(self) -> dict[str, Any]:
+        """Gains and settings (JSON-ready)."""
+        return json_ready({"name": self.name, "dt": self.dt, "Q": self.Q, "R": self.R,
+                           "theta0": self.theta0, "feedforward": self.feedforward,
+                           "K": self.K, "design": "on tau; u_d = tau / kappa"})

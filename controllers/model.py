@@ -1,0 +1,92 @@
+"""Nominal rigid-body model of the 2-DOF helicopter, eqs. (4)-(11) of Zhao et al. (2023).
+
+This is the controller's *belief* about the plant. It is pure numpy so that a lab PC
+without MuJoCo can run every controller. The twin builds one from its parameter set
+(``twin.params.HeliParams.model()``); a controller may be given a different one, which
+is the "uncertain" of the paper's title (eq. 12: F + dF, M + dM).
+
+State convention: x1 = [theta, psi] (rad), x2 = [theta_dot, psi_dot] (rad/s),
+tau = [Vp, Vy] (V, after backlash).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["HeliModel"]
+
+
+@dataclass(frozen=True)
+class HeliModel:
+    """Parameters of eqs. (4)-(5) and of the backlash (1).
+
+    =========  =======================================  =========
+    field      meaning                                   unit
+    =========  =======================================  =========
+    Jp, Jy     moment of inertia, pitch / yaw axis       kg m^2
+    Dp, Dy     viscous friction, pitch / yaw             N m s/rad
+    Kpp, Kpy   thrust gain of Vp / Vy on pitch           N m/V
+    Kyp, Kyy   thrust gain of Vp / Vy on yaw             N m/V
+    L          centre-of-mass distance                   m
+    m          moving mass                               kg
+    g          gravitational acceleration                m/s^2
+    kappa      backlash slope                            1
+    B1, B2     backlash upper / lower offsets            V
+    =========  =======================================  =========
+    """
+
+    Jp: float
+    Jy: float
+    Dp: float
+    Dy: float
+    Kpp: float
+    Kpy: float
+    Kyp: float
+    Kyy: float
+    L: float
+    m: float
+    g: float
+    kappa: float
+    B1: float
+    B2: float
+
+    @property
+    def a1(self) -> float:
+        """Pitch inertia ``Jp + m L^2`` of eq. (8), kg m^2."""
+        return self.Jp + self.m * self.L**2
+
+    @property
+    def K(self) -> np.ndarray:
+        """Thrust-gain matrix [[Kpp, Kpy], [Kyp, Kyy]], N m/V."""
+        return np.array([[self.Kpp, self.Kpy], [self.Kyp, self.Kyy]])
+
+    def b1(self, theta: float) -> float:
+        """Yaw inertia ``Jy + m L^2 cos^2(theta)`` of eq. (10), kg m^2."""
+        return self.Jy + self.m * self.L**2 * np.cos(theta) ** 2
+
+    def F(self, x1: np.ndarray, x2: np.ndarray) -> np.ndarray:
+        """Drift term F(x1, x2) = [a2/a1, b2/b1] of eq. (7), rad/s^2."""
+        theta = x1[0]
+        dth, dps = x2[0], x2[1]
+        s, c = np.sin(theta), np.cos(theta)
+        mL2 = self.m * self.L**2
+        a2 = -self.m * self.g * self.L * c - self.Dp * dth - mL2 * dps**2 * s * c
+        b2 = -self.Dy * dps + 2.0 * mL2 * dps * dth * s * c
+        return np.array([a2 / self.a1, b2 / self.b1(theta)])
+
+    def M(self, x1: np.ndarray) -> np.ndarray:
+        """Input matrix M(x1) of eq. (7), rad/s^2 per V."""
+        b1 = self.b1(x1[0])
+        return np.array(
+            [[self.Kpp / self.a1, self.Kpy / self.a1], [self.Kyp / b1, self.Kyy / b1]]
+        )
+
+    def accel(self, x1: np.ndarray, x2: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """Right-hand side of eq. (6): x2_dot = F + M tau, rad/s^2."""
+        return self.F(x1, x2) + self.M(x1) @ np.asarray(tau, dtype=float)
+
+    def gravity_voltage(self, theta: float) -> float:
+        """Pitch voltage that holds ``theta`` against gravity, ``m g L cos(theta) / Kpp``, V."""
+        return self.m * self.g * self.L * np.cos(theta) / self.Kpp

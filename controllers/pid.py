@@ -1,0 +1,164 @@
+r"""Per-axis PID with gravity feed-forward and anti-windup: the simplest lab baseline.
+
+Not in Zhao et al. (2023); it acts on their model (4)-(7). Per axis i (0 = pitch, 1 = yaw),
+with ``e = y_d - x1`` (rad)::
+
+    P = kp e,   D = -kd x1_dot                    (derivative on measurement: no kick)
+    I = clip(I + ki e dt, -I_max, +I_max)          (forward Euler; I_max = 5 V, Quanser's clamp)
+    w = P + I + D                                  (axis "volts", on tau)
+    tau = Dm w + [gravity_voltage(theta_d), 0]     (Dm = K^-1 diag(K) if decouple, else I)
+    u_d = clip(tau / kappa, -V_max, +V_max)        (output saturation, optional)
+
+``Dm`` removes the cross-coupling of the thrust gains so that axis i sees only
+``K_ii`` (``M Dm = diag(Kpp/a1, Kyy/b1)``); with ``decouple=False`` each voltage drives its
+own axis only (pitch PID -> Vp, yaw PID -> Vy).
+
+Anti-windup: the integral contribution is clamped at ``+-integral_limit`` (5 V, Quanser's)
+and, while an output channel ``j`` saturates, axis ``i`` does not integrate if doing so
+would push channel ``j`` further into saturation (conditional integration:
+``sign(excess_j) Dm[j, i] ki e_i > 0``). ``anti_windup=False`` disables both (for
+comparison).
+
+Default gains (when ``kp, ki, kd`` are ``None``): pole placement of a triple pole at
+``-bandwidth`` on the linearised axis ``x_ddot = -d x_dot + b w`` with ``b = K_ii / J_i``,
+``d = D_i / J_i`` (``J = [Jp + m L^2, Jy + m L^2]`` at theta = 0) of the nominal model:
+``kd = (3 w - d)/b`` (clipped at 0), ``kp = 3 w^2 / b``, ``ki = w^3 / b``. No physical number
+is stored here; all come from the :class:`~controllers.model.HeliModel`.
+"""
+
+from __future__ import annotations
+
+import logging
+from typing import Any
+
+import numpy as np
+
+from controllers.base import (
+    ControlOutput,
+    Reference,
+    as_pair,
+    as_state,
+    check_dt,
+    checked_output,
+    json_ready,
+)
+from controllers.model import HeliModel
+
+__all__ = ["PIDController", "pole_placement_gains"]
+
+log = logging.getLogger(__name__)
+
+QUANSER_INTEGRAL_LIMIT = 5.0
+"""Clamp of the integral contribution, V (Quanser 2-DOF Helicopter lab PID)."""
+
+
+def pole_placement_gains(model: HeliModel, bandwidth: Any = (5.0, 5.0)
+                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(kp, ki, kd)`` per axis for a triple closed-loop pole at ``-bandwidth`` (rad/s).
+
+    Units: kp V/rad, ki V/(rad s), kd V s/rad (on tau).
+    """
+    w = as_pair(bandwidth, "bandwidth")
+    inertia = np.array([model.a1, model.b1(0.0)])
+    b = np.diag(model.K) / inertia
+    d = np.array([model.Dp, model.Dy]) / inertia
+    kd = (3.0 * w - d) / b
+    if np.any(kd < 0):
+        log.warning("bandwidth %s below the open-loop damping %s: kd clipped at 0", w, d)
+        kd = np.maximum(kd, 0.0)
+    return 3.0 * w**2 / b, w**3 / b, kd
+
+
+class PIDController:
+    """Per-axis PID (see module docstring).
+
+    Parameters
+    ----------
+    model
+        Nominal model (gravity feed-forward, decoupling, default gains).
+    dt
+        Control period, s.
+    kp, ki, kd
+        Gains per axis (V/rad, V/(rad s), V s/rad); ``None`` = pole placement.
+    bandwidth
+        Closed-loop pole magnitude for the default gains, rad/s.
+    integral_limit
+        Clamp of the integral contribution, V.
+    voltage_limits
+        ``[Vp_max, Vy_max]`` output saturation of ``u_d``, V; ``None`` or ``inf`` = none.
+    decouple
+        Invert the thrust-gain coupling (see module docstring).
+    gravity_feedforward
+        Add ``gravity_voltage(theta_d)`` on pitch.
+    anti_windup
+        Clamp and conditional integration on (default) or off.
+    """
+
+    name = "pid"
+
+    def __init__(self, model: HeliModel, dt: float, *, kp: Any = None, ki: Any = None,
+                 kd: Any = None, bandwidth: Any = (5.0, 5.0),
+                 integral_limit: float = QUANSER_INTEGRAL_LIMIT,
+                 voltage_limits: Any = None, decouple: bool = True,
+                 gravity_feedforward: bool = True, anti_windup: bool = True) -> None:
+        self.model = model
+        self.dt = check_dt(dt)
+        dkp, dki, dkd = pole_placement_gains(model, bandwidth)
+        self.bandwidth = as_pair(bandwidth, "bandwidth")
+        self.kp = dkp if kp is None else as_pair(kp, "kp")
+        self.ki = dki if ki is None else as_pair(ki, "ki")
+        self.kd = dkd if kd is None else as_pair(kd, "kd")
+        if not float(integral_limit) > 0:
+            raise ValueError(f"integral_limit must be > 0, got {integral_limit!r}")
+        self.integral_limit = float(integral_limit)
+        self.voltage_limits = (np.full(2, np.inf) if voltage_limits is None
+                               else as_pair(voltage_limits, "voltage_limits"))
+        if np.any(self.voltage_limits <= 0):
+            raise ValueError("voltage_limits must be positive")
+        self.decouple = bool(decouple)
+        self.gravity_feedforward = bool(gravity_feedforward)
+        self.anti_windup = bool(anti_windup)
+        k = model.K
+        self._dm = np.linalg.solve(k, np.diag(np.diag(k))) if self.decouple else np.eye(2)
+        self.integral = np.zeros(2)
+
+    def reset(self) -> None:
+        """Clear the integral contributions."""
+        self.integral[...] = 0.0
+
+    def compute(self, t: float, measured_state: np.ndarray,
+                reference: Reference) -> ControlOutput:
+        """One step; diagnostics ``e`` (rad), ``p, i, d`` (V), ``saturated`` (0/1 per channel)."""
+        x = as_state(measured_state, self.name, t)
+        e = reference.y_d - x[:2]
+        p_term = self.kp * e
+        d_term = -self.kd * x[2:]
+        w = p_term + self.integral + d_term
+        tau = self._dm @ w
+        if self.gravity_feedforward:
+            tau[0] += self.model.gravity_voltage(float(reference.y_d[0]))
+        u_raw = tau / self.model.kappa
+        u_d = checked_output(self.name, t, np.clip(u_raw, -self.voltage_limits,
+                                                   self.voltage_limits))
+        excess = u_raw - u_d                       # nonzero where saturated
+        step = self.ki * e * self.dt
+        if self.anti_windup:
+            # Block axis i if integrating pushes a saturated channel j further out.
+            push = (np.sign(excess)[:, None] * self._dm * step[None, :]) > 0
+            step = np.where(push.any(axis=0), 0.0, step)
+            self.integral = np.clip(self.integral + step, -self.integral_limit,
+                                    self.integral_limit)
+        else:
+            self.integral = self.integral + step
+        return ControlOutput(u_d, {"e": e, "p": p_term, "i": self.integral.copy(),
+                                   "d": d_term, "saturated": (excess != 0).astype(float)})
+
+    def describe(self) -> dict[str, Any]:
+        """Gains and settings (JSON-ready)."""
+        return json_ready({
+            "name": self.name, "dt": self.dt, "kp": self.kp, "ki": self.ki, "kd": self.kd,
+            "bandwidth": self.bandwidth, "integral_limit": self.integral_limit,
+            "voltage_limits": [float(v) if np.isfinite(v) else None
+                               for v in self.voltage_limits],
+            "decouple": self.decouple, "gravity_feedforward": self.gravity_feedforward,
+            "anti_windup": self.anti_windup})

@@ -1,0 +1,83 @@
+"""Reference generators: analytic derivatives, vectorisation and registry."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from controllers.base import Reference
+from controllers.references import (
+    REFERENCE_NAMES,
+    PaperSinusoid,
+    Ramp,
+    Sinusoid,
+    SquareWave,
+    Step,
+    make_reference,
+)
+
+SMOOTH = [
+    PaperSinusoid(),
+    Sinusoid(amplitude=(0.2, -0.1), frequency_hz=0.7, phase=(0.3, 1.0), offset=(0.05, 0.0)),
+    Ramp(slope=(0.2, -0.3), t0=1.0, offset=0.1, limit=(0.5, 0.4)),
+]
+
+
+@pytest.mark.parametrize("ref", SMOOTH, ids=lambda r: r.name)
+def test_derivatives_match_finite_differences(ref) -> None:
+    t = np.linspace(0.013, 9.7, 97)
+    h = 1e-6
+    y, yd, ydd = ref.evaluate(t)
+    yp, ydp, _ = ref.evaluate(t + h)
+    ym, ydm, _ = ref.evaluate(t - h)
+    smooth = np.all(np.abs((yp - 2 * y + ym) / h**2 - ydd) < 1e-2, axis=1)  # skip corners
+    assert smooth.mean() > 0.9
+    np.testing.assert_allclose(((yp - ym) / (2 * h))[smooth], yd[smooth], atol=1e-7)
+    np.testing.assert_allclose(((ydp - ydm) / (2 * h))[smooth], ydd[smooth], atol=1e-6)
+
+
+def test_paper_reference_values() -> None:
+    r = PaperSinusoid()(1.2)
+    assert isinstance(r, Reference)
+    np.testing.assert_allclose(r.y_d, [10 * math.pi * math.sin(1.2) / 180,
+                                       20 * math.pi * math.sin(1.2) / 180], rtol=1e-15)
+    np.testing.assert_allclose(r.yd_dot, np.radians([10, 20]) * math.cos(1.2), rtol=1e-14)
+    np.testing.assert_allclose(r.yd_ddot, -r.y_d, rtol=1e-14)
+
+
+def test_vectorised_equals_scalar() -> None:
+    t = np.linspace(0, 5, 11)
+    for ref in [*SMOOTH, Step((0.1, 0.2), t0=2.0), SquareWave((0.1, 0.05), period=2.0)]:
+        y, yd, ydd = ref.evaluate(t)
+        assert y.shape == yd.shape == ydd.shape == (11, 2)
+        for k, tk in enumerate(t):
+            r = ref(tk)
+            np.testing.assert_array_equal(r.y_d, y[k])
+            np.testing.assert_array_equal(r.yd_dot, yd[k])
+            np.testing.assert_array_equal(r.yd_ddot, ydd[k])
+
+
+def test_piecewise_signals() -> None:
+    y, yd, ydd = Step((0.1, -0.2), t0=1.0, offset=0.05).evaluate([0.5, 1.0, 3.0])
+    np.testing.assert_allclose(y, [[0.05, 0.05], [0.15, -0.15], [0.15, -0.15]])
+    assert not yd.any() and not ydd.any()
+    y, yd, _ = SquareWave((0.1, 0.2), period=4.0).evaluate([0.0, 1.9, 2.0, 3.9, 4.0])
+    np.testing.assert_allclose(y[:, 0], [0.1, 0.1, -0.1, -0.1, 0.1])
+    assert not yd.any()
+    y, yd, _ = Ramp((1.0, -1.0), t0=1.0, limit=0.5).evaluate([0.0, 1.25, 3.0])
+    np.testing.assert_allclose(y, [[0, 0], [0.25, -0.25], [0.5, -0.5]])
+    np.testing.assert_allclose(yd, [[0, 0], [1, -1], [0, 0]])
+
+
+def test_registry() -> None:
+    assert REFERENCE_NAMES[0] == "paper"
+    assert set(REFERENCE_NAMES) == {"paper", "sinusoid", "step", "square", "ramp"}
+    assert isinstance(make_reference("step", amplitude=0.1), Step)
+    with pytest.raises(ValueError):
+        make_reference("triangle")
+    with pytest.raises(TypeError):
+        make_reference("sinusoid", amplitud=0.1)
+    with pytest.raises(ValueError):
+        Sinusoid(amplitude=(1, 2, 3))

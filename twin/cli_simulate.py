@@ -1,0 +1,176 @@
+"""``heli2dof simulate``: run a controller on a rig (the twin by default) and summarise.
+
+With no arguments it runs the paper's scenario: ANNIBOCC on the ``paper`` preset,
+backlash on, 1 kHz, 25 s, writing a recording under ``runs/``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from controllers import CONTROLLER_NAMES, REFERENCE_NAMES, make_controller, make_reference
+from twin.hal import open_rig
+from twin.loop import RunResult, run_closed_loop, summarize
+from twin.params import PRESET_NAMES, load_params
+from twin.scenario import PAPER_DURATION_S, run_metadata, scenario_k_a
+
+__all__ = ["add_parser", "run_simulate", "SimulationSetup"]
+
+RBF_INPUTS = ("raw", "normalised")
+
+
+def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    """Register the ``simulate`` command."""
+    p = sub.add_parser("simulate", help="run a controller on the twin or a rig",
+                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--controller", choices=CONTROLLER_NAMES, default="annibocc")
+    p.add_argument("--params", default="paper", metavar="PRESET|FILE.toml",
+                   help=f"plant parameters: {', '.join(PRESET_NAMES)} or a TOML file")
+    p.add_argument("--nominal", default=None, metavar="PRESET|FILE.toml",
+                   help="the controller's model (default: --params)")
+    p.add_argument("--duration", type=float, default=PAPER_DURATION_S, metavar="S")
+    p.add_argument("--reference", choices=REFERENCE_NAMES, default="paper")
+    p.add_argument("--rig", default="sim:", metavar="URI",
+                   help="sim: (default), udpout:HOST:PORT, udpin:..., tcp:..., serial device")
+    p.add_argument("--no-backlash", action="store_true", help="twin without gear slack")
+    p.add_argument("--k-a", type=float, nargs=2, default=None, metavar=("PITCH", "YAW"),
+                   help="ANNIBOCC output-error bound, rad")
+    p.add_argument("--rbf-input", choices=RBF_INPUTS, default=None,
+                   help="ANNIBOCC network input: as printed (raw) or normalised")
+    p.add_argument("--seed", type=int, default=0, help="seed of every random generator")
+    p.add_argument("--rrd", type=Path, default=None, metavar="PATH",
+                   help="recording path (default runs/<controller>-<params>-<time>.rrd)")
+    p.add_argument("--no-rrd", action="store_true", help="do not write a recording")
+    p.add_argument("--spawn", action="store_true", help="open the rerun viewer live")
+    p.add_argument("--connect", default=None, metavar="ADDR",
+                   help="stream live to a running viewer (e.g. rerun+http://127.0.0.1:9876/proxy)")
+    p.add_argument("--summary", type=Path, default=None, metavar="PATH.json")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=run_simulate)
+    return p
+
+
+def _gains(args: argparse.Namespace) -> dict[str, Any]:
+    gains: dict[str, Any] = {}
+    if args.controller == "annibocc":
+        if args.k_a is not None:
+            gains["k_a"] = tuple(args.k_a)
+        if args.rbf_input is not None:
+            gains["rbf_input"] = args.rbf_input
+    elif args.k_a is not None or args.rbf_input is not None:
+        raise SystemExit("--k-a and --rbf-input apply to --controller annibocc only")
+    return gains
+
+
+class _Progress:
+    """A one-line text progress bar on stderr."""
+
+    def __init__(self, enabled: bool) -> None:
+        self.enabled = enabled
+        self.t0 = time.perf_counter()
+
+    def __call__(self, k: int, n: int) -> None:
+        if not self.enabled:
+            return
+        frac = (k + 1) / n
+        bar = "#" * int(30 * frac)
+        sys.stderr.write(f"\r[{bar:<30}] {100 * frac:5.1f}%  {time.perf_counter() - self.t0:6.1f} s")
+        sys.stderr.flush()
+
+    def done(self) -> None:
+        if self.enabled:
+            sys.stderr.write("\n")
+
+
+def default_rrd_path(controller: str, params: str) -> Path:
+    """``runs/<controller>-<params>-<YYYYmmdd-HHMMSS>.rrd`` under the working directory."""
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    return Path("runs") / f"{controller}-{Path(params).stem}-{stamp}.rrd"
+
+
+def run_simulate(args: argparse.Namespace) -> int:
+    """Execute ``heli2dof simulate``; returns the exit status."""
+    plant = load_params(args.params)
+    nominal = plant if args.nominal is None else load_params(args.nominal)
+    rng = np.random.default_rng(args.seed)
+    controller = make_controller(args.controller, nominal.model(), plant.control_period,
+                                 **_gains(args), **({"rng": rng} if args.controller == "annibocc"
+                                                    else {}))
+    reference = make_reference(args.reference)
+    rig = open_rig(args.rig, params=plant, backlash=not args.no_backlash)
+    meta = run_metadata(controller=controller, plant=plant, nominal=nominal,
+                        reference=reference, duration=args.duration, rig_uri=args.rig,
+                        backlash=not args.no_backlash, seed=args.seed)
+    sink = None
+    rrd_path = None
+    if not args.no_rrd or args.spawn or args.connect:
+        from twin.recording import recorder_for_cli
+
+        if not args.no_rrd:
+            rrd_path = args.rrd or default_rrd_path(args.controller, args.params)
+        sink = recorder_for_cli(rrd_path=rrd_path, spawn=args.spawn, connect=args.connect,
+                                 model_params=plant)
+    progress = _Progress(enabled=not args.quiet and sys.stderr.isatty())
+    result = run_closed_loop(controller, rig, reference, args.duration, sink=sink, meta=meta,
+                             progress=progress)
+    progress.done()
+    summary = build_summary(result, controller=args.controller, params=args.params,
+                            nominal=args.nominal or args.params,
+                            k_a=scenario_k_a(controller))
+    print_summary(summary, rrd_path)
+    if args.summary is not None:
+        args.summary.parent.mkdir(parents=True, exist_ok=True)
+        args.summary.write_text(json.dumps(summary, indent=2) + "\n")
+        print(f"summary written to {args.summary}")
+    if result.stop_reason == "interrupted":
+        return 130
+    return 1 if result.stopped_early else 0
+
+
+def build_summary(result: RunResult, *, controller: str, params: str, nominal: str,
+                  k_a: np.ndarray) -> dict[str, Any]:
+    """The ``--summary`` JSON document."""
+    body = summarize(result, k_a)
+    head = {"controller": controller, "params": str(params), "nominal": str(nominal)}
+    extra = {"control_period_s": result.period,
+             "controller_settings": result.meta.get("controller_settings"),
+             "git_commit": result.meta.get("git_commit")}
+    return {**head, **body, **extra}
+
+
+def print_summary(s: dict[str, Any], rrd_path: Path | None) -> None:
+    """Human-readable table of a summary."""
+    deg = 180.0 / np.pi
+    rows = [
+        ("controller", s["controller"], ""),
+        ("plant / nominal", f"{s['params']} / {s['nominal']}", ""),
+        ("duration", f"{s['duration_s']:.3f} s ({s['steps']} steps)", ""),
+        ("stop", "completed" if not s["stopped_early"] else s["stop_reason"], ""),
+    ]
+    print()
+    for name, value, _ in rows:
+        print(f"  {name:<24} {value}")
+    print(f"  {'':<24} {'pitch':>12} {'yaw':>12}")
+    table = [
+        ("k_a [deg]", [v * deg for v in s["k_a"]], "{:12.3f}"),
+        ("RMS error [deg]", [v * deg for v in s["rms_error_rad"]], "{:12.4f}"),
+        ("max |error| [deg]", [v * deg for v in s["max_abs_error_rad"]], "{:12.4f}"),
+        ("max |error| / k_a", s["max_error_over_ka"], "{:12.4f}"),
+        ("input TV sum|dtau| [V]", s["input_total_variation"], "{:12.1f}"),
+        ("max |u_d| [V]", s["max_abs_u_d"], "{:12.2f}"),
+        ("max |tau| [V]", s["max_abs_tau"], "{:12.2f}"),
+    ]
+    for name, values, fmt in table:
+        print(f"  {name:<24} " + " ".join(fmt.format(v) for v in values))
+    print(f"  {'constraint breaches':<24} {s['constraint_breaches']}")
+    print(f"  {'wall time':<24} {s['wall_s']:.2f} s")
+    if rrd_path is not None:
+        print(f"\nrecording: {rrd_path}\n  view it: heli2dof replay {rrd_path}"
+              f"   (or: rerun {rrd_path})")

@@ -1,0 +1,88 @@
+"""The one rig interface every backend implements (sim twin, MAVLink rig).
+
+Lifecycle, after ros2_control and the QUARC HIL API::
+
+    open -> arm -> (read, write) at a fixed period -> disarm -> close
+
+``read`` returns a :class:`StateSample` (timestamp and sequence number included);
+``write`` sends desired voltages. No voltage reaches the motors before ``arm`` or after
+``disarm``/``close``; safety (clamping, envelope, watchdog) lives in
+:mod:`twin.hal.safety`, shared by every backend.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from twin.params import HeliParams
+
+__all__ = ["StateSample", "Rig", "RigError", "LinkLost", "NotArmed"]
+
+
+class RigError(RuntimeError):
+    """Base class of HAL errors."""
+
+
+class LinkLost(RigError):
+    """The link to the rig is gone (missed heartbeats or state messages)."""
+
+
+class NotArmed(RigError):
+    """A command was written while the rig was not armed."""
+
+
+@dataclass(frozen=True)
+class StateSample:
+    """One state sample from a rig.
+
+    Attributes
+    ----------
+    seq
+        Sequence number, incremented by the rig per sample.
+    t
+        Rig timestamp, s.
+    state
+        Measured [theta, psi, theta_dot, psi_dot], rad and rad/s.
+    tau
+        Voltages the rig reports as applied [Vp, Vy], V.
+    true_state
+        The exact state where the rig knows it (the twin), else None.
+    flags
+        Named boolean status bits (e.g. ``watchdog``, ``saturated``, ``armed``).
+    """
+
+    seq: int
+    t: float
+    state: np.ndarray
+    tau: np.ndarray
+    true_state: np.ndarray | None = None
+    flags: dict[str, bool] = field(default_factory=dict)
+
+
+@runtime_checkable
+class Rig(Protocol):
+    """A 2-DOF helicopter, simulated or real."""
+
+    params: HeliParams
+    period: float  #: control period, s
+
+    def open(self) -> None:
+        """Connect; the motors stay unpowered."""
+
+    def arm(self) -> None:
+        """Enable the outputs (explicit, required before any voltage is applied)."""
+
+    def read(self) -> StateSample:
+        """The latest state sample (blocks at most one period on real rigs)."""
+
+    def write(self, u_d: np.ndarray) -> None:
+        """Send desired voltages [Vp, Vy] (V) for the next period."""
+
+    def disarm(self) -> None:
+        """Zero and disable the outputs."""
+
+    def close(self) -> None:
+        """Zero the outputs and release the link."""

@@ -1,0 +1,218 @@
+"""Closed-loop runner: any controller, any rig, any reference, at a fixed period.
+
+A breach of the output constraint, a controller or rig error, or Ctrl-C stops the run
+safely: the rig is disarmed (motors zeroed) and closed, the reason is recorded, and
+everything logged up to the stop is kept.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+
+from controllers.base import Controller, Reference
+from controllers.errors import ConstraintBreach, ControllerError
+from twin.errors import TwinError
+from twin.hal.base import Rig, RigError
+from twin.runlog import RunLog
+
+__all__ = ["RunResult", "StepSink", "run_closed_loop", "summarize"]
+
+log = logging.getLogger(__name__)
+
+
+class StepSink(Protocol):
+    """Receives the run as it goes (e.g. the rerun recorder)."""
+
+    def start(self, meta: dict[str, Any], runlog: RunLog) -> None:
+        """Called once before the first step."""
+
+    def update(self, n: int) -> None:
+        """Rows ``[0, n)`` of the log are final; must be cheap (called every step)."""
+
+    def finish(self, result: RunResult) -> None:
+        """Called once after the rig is safe, on every stop path."""
+
+
+@dataclass
+class RunResult:
+    """Outcome of :func:`run_closed_loop`."""
+
+    log: RunLog
+    steps: int
+    stopped_early: bool
+    stop_reason: str
+    wall_s: float
+    period: float
+    meta: dict[str, Any] = field(default_factory=dict)
+    error: BaseException | None = None
+
+
+def run_closed_loop(
+    controller: Controller,
+    rig: Rig,
+    reference: Callable[[float], Reference],
+    duration: float,
+    *,
+    sink: StepSink | None = None,
+    meta: dict[str, Any] | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> RunResult:
+    """Run ``controller`` on ``rig`` tracking ``reference`` for ``duration`` seconds.
+
+    Parameters
+    ----------
+    controller
+        Any :class:`~controllers.base.Controller`; ``reset()`` is called first.
+    rig
+        Any :class:`~twin.hal.base.Rig`; it is opened, armed, and always disarmed and
+        closed on return.
+    reference
+        Callable ``t -> Reference`` (s -> rad, rad/s, rad/s^2).
+    duration
+        Run length, s; the run has ``round(duration / rig.period)`` steps.
+    sink
+        Optional :class:`StepSink` (recorder) fed every step.
+    meta
+        Static metadata passed to the sink and kept on the result.
+    progress
+        Optional callback ``(k, n_steps)`` called about every 1 % of the run.
+
+    Returns
+    -------
+    RunResult
+        The filled log and how the run ended. KeyboardInterrupt is caught and recorded
+        as ``stop_reason='interrupted'``.
+    """
+    period = float(rig.period)
+    n_steps = max(1, int(round(duration / period)))
+    runlog = RunLog(n_steps + 1)
+    meta = dict(meta or {})
+    controller.reset()
+    stop_reason, stopped_early, error = "completed", False, None
+    every = max(1, n_steps // 100)
+    wall0 = time.perf_counter()
+    k = 0
+    rig.open()
+    try:
+        if sink is not None:
+            sink.start(meta, runlog)
+        rig.arm()
+        t_start: float | None = None
+        last = time.perf_counter()
+        for k in range(n_steps):
+            sample = rig.read()
+            if t_start is None:
+                t_start = sample.t
+            t = sample.t - t_start
+            ref = reference(t)
+            c0 = time.perf_counter()
+            out = controller.compute(t, sample.state, ref)
+            c1 = time.perf_counter()
+            rig.write(out.u_d)
+            _store(runlog, k, t, sample, ref, out.u_d, getattr(rig, "last_sent", out.u_d))
+            runlog.put_diagnostics(k, out.diagnostics)
+            runlog.compute_s[k] = c1 - c0
+            runlog.period_s[k] = c0 - last
+            last = c0
+            if k:
+                runlog.tau[k - 1] = sample.tau
+            runlog.n = k + 1
+            if sink is not None:
+                sink.update(k)
+            if progress is not None and k % every == 0:
+                progress(k, n_steps)
+        k = n_steps
+    except ConstraintBreach as exc:
+        stop_reason, stopped_early, error = f"constraint breach: {exc}", True, exc
+    except (ControllerError, TwinError, RigError, ValueError) as exc:
+        stop_reason, stopped_early, error = f"{type(exc).__name__}: {exc}", True, exc
+    except KeyboardInterrupt as exc:
+        stop_reason, stopped_early, error = "interrupted", True, exc
+    finally:
+        _safe_stop(rig, runlog)
+    if stopped_early:
+        log.warning("run stopped early at step %d: %s", k, stop_reason)
+    result = RunResult(log=runlog, steps=runlog.n, stopped_early=stopped_early,
+                       stop_reason=stop_reason, wall_s=time.perf_counter() - wall0,
+                       period=period, meta=meta, error=error)
+    if sink is not None:
+        sink.finish(result)
+    return result
+
+
+def _store(runlog: RunLog, k: int, t: float, sample: Any, ref: Reference,
+           u_d: np.ndarray, u_sent: np.ndarray) -> None:
+    runlog.t[k] = t
+    runlog.seq[k] = sample.seq
+    runlog.state_measured[k] = sample.state
+    if sample.true_state is not None:
+        runlog.state_true[k] = sample.true_state
+    runlog.y_d[k] = ref.y_d
+    runlog.yd_dot[k] = ref.yd_dot
+    runlog.yd_ddot[k] = ref.yd_ddot
+    runlog.u_d[k] = u_d
+    runlog.u_sent[k] = u_sent
+    for name, value in sample.flags.items():
+        runlog.flag(name)[k] = value
+
+
+def _safe_stop(rig: Rig, runlog: RunLog) -> None:
+    """Disarm and close on every path; fill the last period's applied tau if readable."""
+    try:
+        if runlog.n:
+            final = rig.read()
+            runlog.tau[runlog.n - 1] = final.tau
+    except Exception as exc:  # the link may be the reason we stopped
+        log.info("no final sample after stop: %s", exc)
+    for action in (rig.disarm, rig.close):
+        try:
+            action()
+        except Exception as exc:
+            log.error("%s failed during safe stop: %s", action.__name__, exc)
+
+
+def summarize(result: RunResult, k_a: np.ndarray) -> dict[str, Any]:
+    """Figures of merit of a run (the ``--summary`` JSON body, less the run's names).
+
+    Errors use the true state where the rig knows it (the twin), else the measurement.
+    ``constraint_breaches`` counts steps with ``|theta - theta_d| >= k_a`` on either axis.
+    """
+    lg = result.log
+    n = lg.n
+    k_a = np.asarray(k_a, dtype=float)
+    true = lg.state_true[:n, :2]
+    angles = np.where(np.isfinite(true), true, lg.state_measured[:n, :2])
+    err = angles - lg.y_d[:n]
+    tau = lg.tau[:n]
+    tau = tau[np.all(np.isfinite(tau), axis=1)]
+    breaches = int(np.count_nonzero(np.any(np.abs(err) >= k_a, axis=1)))
+    if isinstance(result.error, ConstraintBreach):
+        breaches = max(breaches, 1)
+
+    def per_axis(x: np.ndarray) -> list[float]:
+        return [float(v) for v in x]
+
+    empty = np.zeros((1, 2))
+    err_ = err if n else empty
+    return {
+        "duration_s": n * result.period,
+        "steps": n,
+        "k_a": per_axis(k_a),
+        "rms_error_rad": per_axis(np.sqrt(np.mean(err_**2, axis=0))),
+        "max_abs_error_rad": per_axis(np.max(np.abs(err_), axis=0)),
+        "max_error_over_ka": per_axis(np.max(np.abs(err_), axis=0) / k_a),
+        "constraint_breaches": breaches,
+        "stopped_early": bool(result.stopped_early),
+        "stop_reason": result.stop_reason,
+        "input_total_variation": per_axis(np.sum(np.abs(np.diff(tau, axis=0)), axis=0)
+                                          if len(tau) > 1 else np.zeros(2)),
+        "max_abs_u_d": per_axis(np.max(np.abs(lg.u_d[:n] if n else empty), axis=0)),
+        "max_abs_tau": per_axis(np.max(np.abs(tau), axis=0) if len(tau) else np.zeros(2)),
+        "wall_s": float(result.wall_s),
+    }

@@ -1,0 +1,159 @@
+"""Build a MuJoCo model of the rig from a :class:`~twin.params.HeliParams` via ``MjSpec``.
+
+``models/heli2dof.xml`` is the single source of the model's structure; its numbers
+default to the ``paper`` preset. This module rewrites only the numbers, through
+``mujoco.MjSpec`` (never string templating), and optionally removes the gear-slack
+chains when backlash is switched off.
+
+Gear-slack constants that follow from the timestep dt (chosen so that the slack
+reproduces eq. (1) to well under 1 % of the tau span, see ``models/README.md``):
+
+* driver servo: ``kv = kp dt`` with a near-massless driver, so the implicit
+  integrator moves the driver to ``kappa u_d`` in exactly one step (deadbeat);
+* clearance wall: a joint limit with direct ``solref = (-1/dt^2, -2/dt)`` (critically
+  damped, closing a penetration within about two steps);
+* follower hold: damping ``5 m_gear / dt`` on the follower's absolute position.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from twin.assets import model_path
+from twin.params import HeliParams
+
+__all__ = ["build_spec", "build_model", "ModelIndex", "GEAR_MASS", "GEAR_SERVO_EPS", "GEAR_HOLD_DAMPING"]
+
+#: Mass and armature of each gear element (driver, follower); kg and kg (slide).
+GEAR_MASS = 1e-6
+#: Driver-servo softness ``eps = m_gear / (kp dt^2 / kappa^2)``: the servo closes a
+#: fraction 1/(1+eps) of its error each step. Smaller is closer to deadbeat, but a jump
+#: of e volts gives an explicit acceleration of about e / (eps dt^2), which MuJoCo
+#: rejects above 1e10; 0.1 admits single-step jumps of several hundred volts.
+GEAR_SERVO_EPS = 0.1
+#: Follower hold damping in units of ``m_gear / dt``.
+GEAR_HOLD_DAMPING = 5.0
+
+_CHANNELS = ("pitch", "yaw")
+
+
+def _set_damping(obj: object, value: float) -> None:
+    damping = np.array(obj.damping, dtype=float)  # MuJoCo 4 stores a 3-vector
+    damping[:] = 0.0
+    damping[0] = value
+    obj.damping = damping
+
+
+def build_spec(params: HeliParams, *, backlash: bool = True) -> mujoco.MjSpec:
+    """An ``MjSpec`` of the rig with ``params`` applied.
+
+    Parameters
+    ----------
+    params
+        Physical parameter set.
+    backlash
+        Keep the gear-slack chains (``True``) or remove them so that the actuators
+        ``pitch_motor`` / ``yaw_motor`` take tau directly as ``ctrl``.
+    """
+    spec = mujoco.MjSpec.from_file(str(model_path()))
+    dt = params.timestep
+    spec.option.timestep = dt
+    spec.option.gravity = [0.0, 0.0, -params.g]
+
+    yaw = spec.joint("yaw")
+    yaw.armature = params.Jy
+    _set_damping(yaw, params.Dy)
+    pitch = spec.joint("pitch")
+    pitch.armature = params.Jp
+    _set_damping(pitch, params.Dp)
+    pitch.range = [params.pitch_min, params.pitch_max]
+    body = spec.body("pitch_body")
+    body.mass = params.m
+    body.ipos = [params.L, 0.0, 0.0]
+
+    # Thrust coupling: tendon coefficients are not settable in place, so rebuild them.
+    coefs = {"pitch_thrust": (params.Kpp, params.Kyp), "yaw_thrust": (params.Kpy, params.Kyy)}
+    for name, (c_pitch, c_yaw) in coefs.items():
+        spec.delete(spec.tendon(name))
+        tendon = spec.add_tendon(name=name)
+        tendon.wrap_joint("pitch", c_pitch)
+        tendon.wrap_joint("yaw", c_yaw)
+
+    for ch, vmax in zip(_CHANNELS, params.voltage_limits):
+        motor = spec.actuator(f"{ch}_motor")
+        if np.isfinite(vmax):
+            motor.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
+            motor.ctrlrange = [-vmax, vmax]
+
+    if backlash:
+        for ch in _CHANNELS:
+            slack = spec.joint(f"{ch}_gear_slack")
+            slack.range = [-params.kappa * params.B1, -params.kappa * params.B2]
+            for jname in (f"{ch}_gear_drive", f"{ch}_gear_slack"):
+                j = spec.joint(jname)
+                j.armature = GEAR_MASS
+                j.solref_limit = [-1.0 / dt**2, -2.0 / dt]
+            for bname in (f"{ch}_gear_driver", f"{ch}_gear_follower"):
+                spec.body(bname).mass = GEAR_MASS
+            _set_damping(spec.tendon(f"{ch}_gear_output"), GEAR_HOLD_DAMPING * GEAR_MASS / dt)
+            servo = spec.actuator(f"{ch}_gear_servo")
+            gear = np.zeros(6)
+            gear[0] = 1.0 / params.kappa
+            servo.gear = gear
+            kp = GEAR_MASS * params.kappa**2 / (GEAR_SERVO_EPS * dt**2)
+            servo.set_to_position(kp=kp, kv=kp * dt)
+    else:
+        for ch in _CHANNELS:
+            spec.delete(spec.sensor(f"{ch}_tau"))
+            spec.delete(spec.actuator(f"{ch}_gear_servo"))
+            spec.delete(spec.tendon(f"{ch}_gear_output"))
+            spec.delete(spec.body(f"{ch}_gear_driver"))
+
+    nq = 2 + (4 if backlash else 0)
+    for key in spec.keys:
+        qpos = np.zeros(nq)
+        qpos[1] = params.rest_pitch if key.name == "rest" else 0.0
+        key.qpos = qpos
+        key.ctrl = np.zeros(4 if backlash else 2)
+    return spec
+
+
+def build_model(params: HeliParams, *, backlash: bool = True) -> mujoco.MjModel:
+    """Compile :func:`build_spec` into an ``MjModel``."""
+    return build_spec(params, backlash=backlash).compile()
+
+
+@dataclass(frozen=True)
+class ModelIndex:
+    """Named addresses into ``MjData`` arrays (resolved once, used every step)."""
+
+    qpos: np.ndarray          #: qpos addresses of [pitch, yaw]
+    dof: np.ndarray           #: dof addresses of [pitch, yaw]
+    motor: np.ndarray         #: actuator ids of [pitch_motor, yaw_motor]
+    servo: np.ndarray | None  #: actuator ids of the gear servos, None without backlash
+    drive: np.ndarray | None  #: qpos addresses of the gear drivers
+    slack: np.ndarray | None  #: qpos addresses of the gear slack joints
+
+    @classmethod
+    def of(cls, model: mujoco.MjModel) -> ModelIndex:
+        """Resolve every address by element name."""
+
+        def jq(name: str) -> int:
+            return int(model.jnt_qposadr[model.joint(name).id])
+
+        def jd(name: str) -> int:
+            return int(model.jnt_dofadr[model.joint(name).id])
+
+        has_gear = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, "pitch_gear_slack") >= 0
+        return cls(
+            qpos=np.array([jq("pitch"), jq("yaw")]),
+            dof=np.array([jd("pitch"), jd("yaw")]),
+            motor=np.array([model.actuator(f"{c}_motor").id for c in _CHANNELS]),
+            servo=np.array([model.actuator(f"{c}_gear_servo").id for c in _CHANNELS])
+            if has_gear else None,
+            drive=np.array([jq(f"{c}_gear_drive") for c in _CHANNELS]) if has_gear else None,
+            slack=np.array([jq(f"{c}_gear_slack") for c in _CHANNELS]) if has_gear else None,
+        )

@@ -1,0 +1,76 @@
+"""The paper's scenario and the metadata every run records.
+
+Zhao et al. (2023) section 4.1: x(0) = 0, y_d = [10 pi sin t / 180, 20 pi sin t / 180],
+ANNIBOCC on the ``paper`` preset with backlash, 1 kHz; the figures span 25 s.
+"""
+
+from __future__ import annotations
+
+import subprocess
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+import twin
+from controllers import DEFAULT_K_A, Controller
+from controllers.base import json_ready
+from twin.params import HeliParams
+
+__all__ = ["PAPER_DURATION_S", "run_metadata", "git_commit", "scenario_k_a"]
+
+#: Length of the paper's simulation figures (Figs. 3-7), s.
+PAPER_DURATION_S = 25.0
+
+
+def git_commit() -> str | None:
+    """The source tree's git commit, or None outside a checkout."""
+    root = Path(__file__).resolve().parent.parent
+    try:
+        out = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"],
+                             capture_output=True, text=True, timeout=5, check=False)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return out.stdout.strip() or None if out.returncode == 0 else None
+
+
+def scenario_k_a(controller: Controller) -> np.ndarray:
+    """The output-error bound [pitch, yaw] (rad) that a run is judged against.
+
+    ANNIBOCC's own k_a; for the other laws, the ANNIBOCC default so that every
+    controller is held to the same bound.
+    """
+    k_a = getattr(controller, "k_a", None)
+    if k_a is None:
+        k_a = getattr(getattr(controller, "gains", None), "k_a", None)
+    return np.asarray(DEFAULT_K_A if k_a is None else k_a, dtype=float)
+
+
+def run_metadata(
+    *,
+    controller: Controller,
+    plant: HeliParams,
+    nominal: HeliParams,
+    reference: Any,
+    duration: float,
+    rig_uri: str,
+    backlash: bool,
+    seed: int | None,
+) -> dict[str, Any]:
+    """Static description of a run (stored in recordings and summaries)."""
+    return json_ready({
+        "package": "heli2dof",
+        "version": twin.__version__,
+        "git_commit": git_commit(),
+        "controller": controller.name,
+        "controller_settings": controller.describe(),
+        "plant": plant.to_dict(),
+        "nominal": nominal.to_dict(),
+        "reference": getattr(reference, "describe", lambda: repr(reference))(),
+        "duration_s": duration,
+        "control_period_s": plant.control_period,
+        "rig": rig_uri,
+        "backlash": backlash,
+        "seed": seed,
+        "k_a": scenario_k_a(controller),
+    })
