@@ -8,6 +8,7 @@ the plant passes through the backlash of eq. (1) to get the applied ``tau``.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol, runtime_checkable
 
@@ -16,7 +17,8 @@ import numpy as np
 from controllers.errors import NonFiniteOutput
 
 __all__ = ["Reference", "ControlOutput", "Controller", "as_state", "checked_output",
-           "as_pair", "json_ready"]
+           "as_pair", "json_ready", "DiagnosticsLayout", "PackedDiagnostics", "state_floats",
+           "pair_floats"]
 
 
 @dataclass(frozen=True)
@@ -58,6 +60,67 @@ class ControlOutput:
 
     u_d: np.ndarray
     diagnostics: dict[str, float | np.ndarray] = field(default_factory=dict)
+
+
+class DiagnosticsLayout:
+    """Names and sizes of diagnostics packed into one flat float vector.
+
+    A controller builds one layout at construction and, each step, one flat vector of
+    ``size`` floats; :class:`PackedDiagnostics` gives it the read-only mapping interface of
+    a plain dict, and a run log can store the whole row with a single copy.
+
+    Parameters
+    ----------
+    fields
+        ``(name, n)`` pairs in packing order: ``n = 0`` is a scalar (read back as a
+        ``float``), ``n >= 1`` a vector of shape ``(n,)``.
+    """
+
+    __slots__ = ("fields", "index", "size")
+
+    def __init__(self, fields: Sequence[tuple[str, int]]) -> None:
+        self.fields = tuple((str(name), int(n)) for name, n in fields)
+        self.index: dict[str, tuple[int, int]] = {}
+        offset = 0
+        for name, n in self.fields:
+            if name in self.index or n < 0:
+                raise ValueError(f"bad or repeated diagnostics field {name!r} ({n})")
+            self.index[name] = (offset, n)
+            offset += max(n, 1)
+        self.size = offset
+
+
+class PackedDiagnostics(Mapping):
+    """A dict-like view of one step's diagnostics stored in one flat array.
+
+    Parameters
+    ----------
+    layout
+        The :class:`DiagnosticsLayout` that names the entries.
+    packed
+        The values, shape ``(layout.size,)``; owned by this object (a fresh array per step).
+    """
+
+    __slots__ = ("layout", "packed")
+
+    def __init__(self, layout: DiagnosticsLayout, packed: np.ndarray) -> None:
+        self.layout = layout
+        self.packed = packed
+
+    def __getitem__(self, key: str) -> float | np.ndarray:
+        offset, n = self.layout.index[key]
+        if n == 0:
+            return float(self.packed[offset])
+        return self.packed[offset:offset + n]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self.layout.index)
+
+    def __len__(self) -> int:
+        return len(self.layout.index)
+
+    def __repr__(self) -> str:
+        return f"PackedDiagnostics({dict(self)!r})"
 
 
 @runtime_checkable
@@ -127,6 +190,32 @@ def as_state(measured_state: Any, name: str = "controller",
     if not np.isfinite(x).all():
         raise NonFiniteOutput(name, "measured_state", t)
     return x
+
+
+def state_floats(measured_state: Any, name: str = "controller",
+                 t: float = float("nan")) -> tuple[float, float, float, float]:
+    """:func:`as_state` as four Python floats (the scalar hot path of the control laws).
+
+    Raises the same errors as :func:`as_state`.
+    """
+    if type(measured_state) is np.ndarray and measured_state.shape == (4,):
+        th, ps, thd, psd = measured_state.tolist()
+    else:
+        th, ps, thd, psd = as_state(measured_state, name, t).tolist()
+    th, ps, thd, psd = float(th), float(ps), float(thd), float(psd)
+    if not (math.isfinite(th) and math.isfinite(ps) and math.isfinite(thd)
+            and math.isfinite(psd)):
+        raise NonFiniteOutput(name, "measured_state", t)
+    return th, ps, thd, psd
+
+
+def pair_floats(value: Any) -> tuple[float, float]:
+    """Two Python floats from a length-2 array or sequence (no validation beyond unpacking)."""
+    if type(value) is np.ndarray:
+        a, b = value.tolist()
+    else:
+        a, b = value
+    return float(a), float(b)
 
 
 def checked_output(name: str, t: float, u_d: np.ndarray) -> np.ndarray:

@@ -134,8 +134,15 @@ def run_closed_loop(
         stop_reason, stopped_early, error = f"{type(exc).__name__}: {exc}", True, exc
     except KeyboardInterrupt as exc:
         stop_reason, stopped_early, error = "interrupted", True, exc
-    finally:
+    except BaseException as exc:  # unexpected: still stop safely and close the recording
         _safe_stop(rig, runlog)
+        if sink is not None:
+            sink.finish(RunResult(log=runlog, steps=runlog.n, stopped_early=True,
+                                  stop_reason=f"{type(exc).__name__}: {exc}",
+                                  wall_s=time.perf_counter() - wall0, period=period,
+                                  meta=meta, error=exc))
+        raise
+    _safe_stop(rig, runlog)
     if stopped_early:
         log.warning("run stopped early at step %d: %s", k, stop_reason)
     result = RunResult(log=runlog, steps=runlog.n, stopped_early=stopped_early,

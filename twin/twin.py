@@ -76,11 +76,26 @@ class Twin:
         self._vmax = self.params.voltage_limits
         self._res = self.params.encoder_resolution
         self._quantised = bool(np.any(self._res > 0))
-        self._tau = np.zeros(2)
-        self._u_d = np.zeros(2)
+        # Hot-path caches: live views into MjData (MuJoCo never reallocates them) and
+        # plain-int addresses, so that a step does scalar work instead of numpy
+        # fancy-indexing (see docs/benchmarks.md).
+        d = self.data
+        self._qpos, self._qvel, self._ctrl = d.qpos, d.qvel, d.ctrl
+        self._warn_number = d.warning.number
+        self._iq = tuple(int(i) for i in self.idx.qpos)
+        self._iv = tuple(int(i) for i in self.idx.dof)
+        self._im = tuple(int(i) for i in self.idx.motor)
+        self._is = None if self.idx.servo is None else tuple(int(i) for i in self.idx.servo)
+        self._idrive = None if self.idx.drive is None else tuple(int(i) for i in self.idx.drive)
+        self._islack = None if self.idx.slack is None else tuple(int(i) for i in self.idx.slack)
+        self._vlim = tuple(float(v) for v in self._vmax)
+        self._resf = tuple(float(r) for r in self._res)
+        self._tau = (0.0, 0.0)
+        self._u_d = (0.0, 0.0)
         self._steps = 0
-        self._prev_meas_angles = np.zeros(2)
-        self._warning_counts = np.zeros(len(self.data.warning), dtype=int)
+        self._prev_meas_angles = (0.0, 0.0)
+        self._meas_rates = (0.0, 0.0)
+        self._warning_counts: list[int] = [0] * len(self._warn_number)
         self.reset()
 
     # ------------------------------------------------------------------ lifecycle
@@ -108,13 +123,17 @@ class Twin:
         if self.idx.drive is not None:
             d.qpos[self.idx.drive] = tau0
             d.qpos[self.idx.slack] = 0.0
-        self._tau = np.clip(tau0, -self._vmax, self._vmax)
-        self._u_d = np.zeros(2)
+        t0, t1 = np.clip(tau0, -self._vmax, self._vmax).tolist()
+        self._tau = (float(t0), float(t1))
+        self._u_d = (0.0, 0.0)
         self._steps = 0
         mujoco.mj_forward(self.model, d)
-        self._warning_counts = np.array([w.number for w in d.warning])
-        self._prev_meas_angles = self._quantise(self.state[:2])
-        self._meas_rates = np.where(self._res > 0, 0.0, self.state[2:])
+        self._warning_counts = self._warn_number.tolist()
+        th, ps = self._qpos[self._iq[0]], self._qpos[self._iq[1]]
+        self._prev_meas_angles = self._quantise_pair(float(th), float(ps))
+        rp, ry = self._resf
+        self._meas_rates = (0.0 if rp > 0 else float(self._qvel[self._iv[0]]),
+                            0.0 if ry > 0 else float(self._qvel[self._iv[1]]))
         return self.state
 
     def step(self, u_d: np.ndarray | tuple[float, float]) -> np.ndarray:
@@ -132,25 +151,39 @@ class Twin:
         SimulationUnstable
             If MuJoCo warns or the state becomes non-finite.
         """
-        u = np.asarray(u_d, dtype=float).reshape(-1)
-        if u.shape != (2,):
-            raise ValueError(f"u_d must have 2 elements [Vp, Vy], got shape {u.shape}")
-        if not np.all(np.isfinite(u)):
-            raise NonFiniteCommand(f"non-finite command u_d={u.tolist()}; state untouched")
-        m, d, idx = self.model, self.data, self.idx
-        self._u_d = u.copy()
-        if idx.servo is not None:
-            d.ctrl[idx.servo] = u
-        tau = self._tau
+        if type(u_d) is np.ndarray and u_d.shape == (2,):
+            u0, u1 = u_d.tolist()
+        else:
+            u = np.asarray(u_d, dtype=float).reshape(-1)
+            if u.shape != (2,):
+                raise ValueError(f"u_d must have 2 elements [Vp, Vy], got shape {u.shape}")
+            u0, u1 = u.tolist()
+        u0, u1 = float(u0), float(u1)
+        if not (math.isfinite(u0) and math.isfinite(u1)):
+            raise NonFiniteCommand(f"non-finite command u_d={[u0, u1]}; state untouched")
+        m, d = self.model, self.data
+        qpos, ctrl = self._qpos, self._ctrl
+        self._u_d = (u0, u1)
+        if self._is is not None:
+            ctrl[self._is[0]] = u0
+            ctrl[self._is[1]] = u1
+        vp, vy = self._vlim
+        mp, my = self._im
+        drive, slack = self._idrive, self._islack
+        t0, t1 = self._tau
         for _ in range(self.n_substeps):
-            if idx.drive is not None:
-                tau = d.qpos[idx.drive] + d.qpos[idx.slack]
+            if drive is not None:
+                # The follower position (drive + slack) is the backlash output tau.
+                t0 = float(qpos[drive[0]] + qpos[slack[0]])
+                t1 = float(qpos[drive[1]] + qpos[slack[1]])
             else:
-                tau = u
-            tau = np.clip(tau, -self._vmax, self._vmax)
-            d.ctrl[idx.motor] = tau
+                t0, t1 = u0, u1
+            t0 = min(max(t0, -vp), vp)
+            t1 = min(max(t1, -vy), vy)
+            ctrl[mp] = t0
+            ctrl[my] = t1
             mujoco.mj_step(m, d)
-        self._tau = np.array(tau, dtype=float)
+        self._tau = (t0, t1)
         self._steps += 1
         self._check()
         self._update_measurement()
@@ -160,25 +193,26 @@ class Twin:
     @property
     def state(self) -> np.ndarray:
         """True state [theta, psi, theta_dot, psi_dot], rad and rad/s."""
-        d = self.data
-        return np.concatenate((d.qpos[self.idx.qpos], d.qvel[self.idx.dof]))
+        qpos, qvel = self._qpos, self._qvel
+        iq, iv = self._iq, self._iv
+        return np.array((qpos[iq[0]], qpos[iq[1]], qvel[iv[0]], qvel[iv[1]]))
 
     @property
     def measured(self) -> np.ndarray:
         """Sensor view of the state, rad and rad/s (quantised where encoders exist)."""
         if not self._quantised:
             return self.state
-        return np.concatenate((self._prev_meas_angles, self._meas_rates))
+        return np.array(self._prev_meas_angles + self._meas_rates)
 
     @property
     def tau(self) -> np.ndarray:
         """Voltages applied during the last period [Vp, Vy], V."""
-        return self._tau.copy()
+        return np.array(self._tau)
 
     @property
     def u_d(self) -> np.ndarray:
         """Last commanded voltages [Vp, Vy], V."""
-        return self._u_d.copy()
+        return np.array(self._u_d)
 
     @property
     def time(self) -> float:
@@ -202,22 +236,34 @@ class Twin:
         res = self._res
         return np.where(res > 0, np.round(angles / np.where(res > 0, res, 1.0)) * res, angles)
 
+    def _quantise_pair(self, theta: float, psi: float) -> tuple[float, float]:
+        """Scalar :meth:`_quantise` (same rounding: half to even, as ``np.round``)."""
+        rp, ry = self._resf
+        return (round(theta / rp) * rp if rp > 0 else theta,
+                round(psi / ry) * ry if ry > 0 else psi)
+
     def _update_measurement(self) -> None:
         if not self._quantised:
             return
-        s = self.state
-        q = self._quantise(s[:2])
-        fd = (q - self._prev_meas_angles) / self.control_period
-        self._meas_rates = np.where(self._res > 0, fd, s[2:])
-        self._prev_meas_angles = q
+        qpos, qvel = self._qpos, self._qvel
+        q0, q1 = self._quantise_pair(float(qpos[self._iq[0]]), float(qpos[self._iq[1]]))
+        p0, p1 = self._prev_meas_angles
+        rp, ry = self._resf
+        dt = self.control_period
+        self._meas_rates = ((q0 - p0) / dt if rp > 0 else float(qvel[self._iv[0]]),
+                            (q1 - p1) / dt if ry > 0 else float(qvel[self._iv[1]]))
+        self._prev_meas_angles = (q0, q1)
 
     def _check(self) -> None:
-        d = self.data
-        counts = np.array([w.number for w in d.warning])
-        new = np.flatnonzero(counts > self._warning_counts)
-        if new.size:
-            names = [mujoco.mjtWarning(i).name for i in new]
+        counts = self._warn_number.tolist()
+        if counts != self._warning_counts:
+            old = self._warning_counts
+            new = [i for i, (c, o) in enumerate(zip(counts, old)) if c > o]
             self._warning_counts = counts
-            raise SimulationUnstable(f"MuJoCo warning(s) {names} at t={d.time:.6f} s")
-        if not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))):
-            raise SimulationUnstable(f"non-finite state at t={d.time:.6f} s")
+            if new:
+                names = [mujoco.mjtWarning(i).name for i in new]
+                raise SimulationUnstable(
+                    f"MuJoCo warning(s) {names} at t={self.data.time:.6f} s")
+        # A NaN/Inf anywhere makes the sum non-finite (MuJoCo also warns on bad qpos/qvel).
+        if not math.isfinite(sum(self._qpos.tolist()) + sum(self._qvel.tolist())):
+            raise SimulationUnstable(f"non-finite state at t={self.data.time:.6f} s")

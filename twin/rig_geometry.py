@@ -1,0 +1,300 @@
+"""The rig's 3D shape for the rerun viewer, read from the compiled MuJoCo model.
+
+Every visible geom (groups 0-2) of the bodies that carry the rig is turned into a rerun
+primitive once, as static data, under ``/rig/<body>/.../<geom>``; each step then only
+the hinge transforms of the jointed bodies (and the thrust arrows) change. Because the
+shapes come from ``MjModel`` (type, size, pos, quat, rgba) they never drift from
+``models/heli2dof.xml``.
+
+Frames: MuJoCo's world is z-up, right-handed, in metres; rerun is told so with
+``ViewCoordinates.RIGHT_HAND_Z_UP``. Quaternions are MuJoCo's (w, x, y, z) internally
+and rerun's (x, y, z, w) on output.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+import rerun as rr
+
+__all__ = ["GeomShape", "RigBody", "ThrustArrow", "RigGeometry", "rig_geometry",
+           "log_rig_static", "rig_columns", "RIG_ROOT"]
+
+log = logging.getLogger(__name__)
+
+#: Entity path of the rig's root frame.
+RIG_ROOT = "/rig"
+#: MuJoCo geom groups shown by default in MuJoCo's own viewer; higher groups are hidden.
+_VISIBLE_GROUPS = (0, 1, 2)
+#: Thrust arrows: which rotor geom shows which input channel (0 = Vp, 1 = Vy).
+_ROTOR_CHANNELS = {"front_rotor": 0, "back_rotor": 1}
+
+
+@dataclass(frozen=True)
+class GeomShape:
+    """One visible geom in its body frame.
+
+    Attributes
+    ----------
+    name
+        Geom name (entity leaf).
+    kind
+        MuJoCo geom type name: ``cylinder``, ``capsule``, ``box``, ``sphere``, ``ellipsoid``.
+    size
+        MuJoCo ``geom_size`` (3,), m.
+    pos
+        Position in the body frame (3,), m.
+    quat
+        Orientation in the body frame, (w, x, y, z).
+    rgba
+        Colour, 0..1 (4,).
+    """
+
+    name: str
+    kind: str
+    size: np.ndarray
+    pos: np.ndarray
+    quat: np.ndarray
+    rgba: np.ndarray
+
+
+@dataclass(frozen=True)
+class RigBody:
+    """A body of the rig and its place in the entity tree.
+
+    Attributes
+    ----------
+    name
+        Body name.
+    path
+        Entity path of the body frame (``/rig/yaw_frame/pitch_body``).
+    pos, quat
+        Body frame in the parent frame at joint angle 0 (m; w, x, y, z).
+    joint
+        Name of the body's hinge joint, or None for a fixed body.
+    qpos_adr
+        ``qpos`` address of that hinge (-1 when fixed).
+    axis
+        Hinge axis in the body frame (3,).
+    geoms
+        Visible geoms attached to the body.
+    """
+
+    name: str
+    path: str
+    pos: np.ndarray
+    quat: np.ndarray
+    joint: str | None
+    qpos_adr: int
+    axis: np.ndarray
+    geoms: tuple[GeomShape, ...]
+
+
+@dataclass(frozen=True)
+class ThrustArrow:
+    """A thrust arrow drawn at a rotor along its axis, length proportional to tau.
+
+    Attributes
+    ----------
+    path
+        Entity path of the arrow (child of the rotor's body).
+    channel
+        Input channel it shows: 0 = Vp (pitch motor), 1 = Vy (yaw motor).
+    origin
+        Rotor centre in the body frame (3,), m.
+    direction
+        Unit rotor axis in the body frame (3,).
+    """
+
+    path: str
+    channel: int
+    origin: np.ndarray
+    direction: np.ndarray
+
+
+@dataclass(frozen=True)
+class RigGeometry:
+    """Static description of the rig for the viewer (see :func:`rig_geometry`)."""
+
+    bodies: tuple[RigBody, ...]
+    arrows: tuple[ThrustArrow, ...]
+    world_geoms: tuple[GeomShape, ...]
+
+
+def _quat_rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    out = np.zeros(3)
+    mujoco.mju_rotVecQuat(out, np.asarray(v, dtype=float), np.asarray(q, dtype=float))
+    return out
+
+
+def _geoms_of(model: mujoco.MjModel, body_id: int) -> tuple[GeomShape, ...]:
+    shapes = []
+    for g in range(model.ngeom):
+        if model.geom_bodyid[g] != body_id or model.geom_group[g] not in _VISIBLE_GROUPS:
+            continue
+        kind = mujoco.mjtGeom(model.geom_type[g]).name.removeprefix("mjGEOM_").lower()
+        name = model.geom(g).name or f"geom{g}"
+        if kind not in ("cylinder", "capsule", "box", "sphere", "ellipsoid"):
+            log.warning("geom %s of type %s is not drawn in the rerun view", name, kind)
+            continue
+        shapes.append(GeomShape(name=name, kind=kind, size=model.geom_size[g].copy(),
+                                pos=model.geom_pos[g].copy(), quat=model.geom_quat[g].copy(),
+                                rgba=model.geom_rgba[g].copy()))
+    return tuple(shapes)
+
+
+def rig_geometry(model: mujoco.MjModel, root: str = RIG_ROOT) -> RigGeometry:
+    """Collect the visible bodies, geoms and rotor axes of a compiled rig model.
+
+    Bodies without visible geoms in their subtree (the gear-slack chains) are left out.
+
+    Parameters
+    ----------
+    model
+        The compiled model (``twin.model_builder.build_model``).
+    root
+        Entity path of the world frame in the recording.
+    """
+    paths: dict[int, str] = {0: root}
+    bodies: list[RigBody] = []
+    arrows: list[ThrustArrow] = []
+    for b in range(1, model.nbody):  # bodies are ordered parents first
+        parent = int(model.body_parentid[b])
+        name = model.body(b).name or f"body{b}"
+        paths[b] = f"{paths[parent]}/{name}"
+        geoms = _geoms_of(model, b)
+        hinges = [j for j in range(model.body_jntadr[b], model.body_jntadr[b] + model.body_jntnum[b])
+                  if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE]
+        joint = model.joint(hinges[0]).name if hinges else None
+        bodies.append(RigBody(
+            name=name, path=paths[b], pos=model.body_pos[b].copy(), quat=model.body_quat[b].copy(),
+            joint=joint, qpos_adr=int(model.jnt_qposadr[hinges[0]]) if hinges else -1,
+            axis=model.jnt_axis[hinges[0]].copy() if hinges else np.zeros(3), geoms=geoms))
+        for shape in geoms:
+            channel = _ROTOR_CHANNELS.get(shape.name)
+            if channel is not None:
+                arrows.append(ThrustArrow(
+                    path=f"{paths[b]}/thrust/{shape.name}", channel=channel, origin=shape.pos,
+                    direction=_quat_rotate(shape.quat, np.array([0.0, 0.0, 1.0]))))
+    # keep only bodies with something visible at or below them
+    visible = {bd.path for bd in bodies if bd.geoms}
+    keep = tuple(bd for bd in bodies if any(p == bd.path or p.startswith(bd.path + "/")
+                                            for p in visible))
+    return RigGeometry(bodies=keep, arrows=tuple(arrows), world_geoms=_geoms_of(model, 0))
+
+
+def _xyzw(q_wxyz: np.ndarray) -> np.ndarray:
+    q = np.asarray(q_wxyz, dtype=float)
+    return np.concatenate((q[..., 1:], q[..., :1]), axis=-1)
+
+
+def _rgba8(rgba: np.ndarray) -> list[int]:
+    return [int(round(255 * float(np.clip(c, 0.0, 1.0)))) for c in rgba]
+
+
+def _log_geom(rec: rr.RecordingStream, parent: str, shape: GeomShape) -> None:
+    path = f"{parent}/{shape.name}"
+    rec.log(path, rr.Transform3D(translation=shape.pos, quaternion=_xyzw(shape.quat)), static=True)
+    s, colour = shape.size, [_rgba8(shape.rgba)]
+    if shape.kind == "cylinder":
+        prim = rr.Cylinders3D(lengths=[2 * s[1]], radii=[s[0]], colors=colour,
+                              fill_mode=rr.components.FillMode.Solid)
+    elif shape.kind == "capsule":  # rerun's capsule runs from z=0 to z=length
+        prim = rr.Capsules3D(lengths=[2 * s[1]], radii=[s[0]], translations=[[0, 0, -s[1]]],
+                             colors=colour, fill_mode=rr.components.FillMode.Solid)
+    elif shape.kind == "box":
+        prim = rr.Boxes3D(half_sizes=[s], colors=colour, fill_mode=rr.components.FillMode.Solid)
+    elif shape.kind == "sphere":
+        prim = rr.Ellipsoids3D(half_sizes=[[s[0]] * 3], colors=colour,
+                               fill_mode=rr.components.FillMode.Solid)
+    else:  # ellipsoid
+        prim = rr.Ellipsoids3D(half_sizes=[s], colors=colour,
+                               fill_mode=rr.components.FillMode.Solid)
+    rec.log(path, prim, static=True)
+
+
+def log_rig_static(rec: rr.RecordingStream, geometry: RigGeometry, root: str = RIG_ROOT) -> None:
+    """Log the rig's shapes once (static), at joint angles zero.
+
+    Parameters
+    ----------
+    rec
+        Destination stream.
+    geometry
+        From :func:`rig_geometry`.
+    root
+        Entity path of the world frame (must match the one given to :func:`rig_geometry`).
+    """
+    rec.log(root, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+    for shape in geometry.world_geoms:
+        _log_geom(rec, root, shape)
+    for body in geometry.bodies:
+        if body.joint is None:
+            rec.log(body.path, rr.Transform3D(translation=body.pos,
+                                              quaternion=_xyzw(body.quat)), static=True)
+        for shape in body.geoms:
+            _log_geom(rec, body.path, shape)
+    for arrow in geometry.arrows:
+        colour = (220, 60, 40) if arrow.channel == 0 else (40, 120, 220)
+        rec.log(arrow.path, rr.Arrows3D.from_fields(colors=[colour], radii=[0.006]),
+                static=True)
+
+
+def _hinge_quats(body: RigBody, angles: np.ndarray) -> np.ndarray:
+    """(N, 4) wxyz quaternions ``body.quat * axis_angle(axis, angle)``."""
+    half = 0.5 * np.asarray(angles, dtype=float)
+    joint_q = np.empty((len(half), 4))
+    joint_q[:, 0] = np.cos(half)
+    joint_q[:, 1:] = np.sin(half)[:, None] * body.axis[None, :]
+    w0, v0 = body.quat[0], body.quat[1:]
+    w1, v1 = joint_q[:, 0], joint_q[:, 1:]
+    out = np.empty_like(joint_q)
+    out[:, 0] = w0 * w1 - v1 @ v0
+    out[:, 1:] = w0 * v1 + w1[:, None] * v0[None, :] + np.cross(v0[None, :], v1)
+    return out
+
+
+def rig_columns(
+    geometry: RigGeometry,
+    angles: dict[str, np.ndarray],
+    tau: np.ndarray,
+    arrow_scale: float,
+) -> list[tuple[str, rr.ComponentColumnList]]:
+    """Per-step columns that move the rig: hinge transforms and thrust arrows.
+
+    Parameters
+    ----------
+    geometry
+        From :func:`rig_geometry`.
+    angles
+        Joint angle series (N,), rad, keyed by hinge joint name (``pitch``, ``yaw``).
+    tau
+        (N, 2) applied voltages [Vp, Vy], V (NaN draws a zero-length arrow).
+    arrow_scale
+        Arrow length per volt, m/V.
+
+    Returns
+    -------
+    list
+        ``(entity_path, columns)`` pairs for ``RecordingStream.send_columns``.
+    """
+    out: list[tuple[str, rr.ComponentColumnList]] = []
+    n = len(tau)
+    for body in geometry.bodies:
+        if body.joint is None:
+            continue
+        series = angles.get(body.joint)
+        if series is None:
+            continue
+        quats = _xyzw(_hinge_quats(body, np.nan_to_num(series)))
+        out.append((body.path, rr.Transform3D.columns(
+            translation=np.repeat(body.pos[None, :], n, axis=0), quaternion=quats)))
+    tau = np.nan_to_num(np.asarray(tau, dtype=float), nan=0.0, posinf=0.0, neginf=0.0)
+    for arrow in geometry.arrows:
+        vectors = (arrow_scale * tau[:, arrow.channel])[:, None] * arrow.direction[None, :]
+        out.append((arrow.path, rr.Arrows3D.columns(
+            vectors=vectors, origins=np.repeat(arrow.origin[None, :], n, axis=0))))
+    return out
