@@ -111,9 +111,12 @@
     <motor name="pitch_motor" tendon="pitch_thrust" gear="1"/>
     <motor name="yaw_motor" tendon="yaw_thrust" gear="1"/>
     <!-- near-deadbeat servos: kv = kp * timestep with kp = m_gear kappa^2 / (0.1 dt^2)
-         closes 91 % of the error to kappa*u_d each step -->
-    <position name="pitch_gear_servo" joint="pitch_gear_drive" gear="1.25" kp="6.4" kv="0.0064"/>
-    <position name="yaw_gear_servo" joint="yaw_gear_drive" gear="1.25" kp="6.4" kv="0.0064"/>
+         closes 91 % of the error to kappa*u_d each step; ctrlrange is a numerical rail
+         (the paper preset has no voltage limit) -->
+    <position name="pitch_gear_servo" joint="pitch_gear_drive" gear="1.25" kp="6.4" kv="0.0064"
+              ctrlrange="-1000 1000"/>
+    <position name="yaw_gear_servo" joint="yaw_gear_drive" gear="1.25" kp="6.4" kv="0.0064"
+              ctrlrange="-1000 1000"/>
   </actuator>
 
   <sensor>

@@ -25,7 +25,8 @@ import numpy as np
 from twin.assets import model_path
 from twin.params import HeliParams
 
-__all__ = ["build_spec", "build_model", "ModelIndex", "GEAR_MASS", "GEAR_SERVO_EPS", "GEAR_HOLD_DAMPING"]
+__all__ = ["build_spec", "build_model", "ModelIndex", "GEAR_MASS", "GEAR_SERVO_EPS",
+           "GEAR_HOLD_DAMPING", "GEAR_INPUT_RAIL"]
 
 #: Mass and armature of each gear element (driver, follower); kg and kg (slide).
 GEAR_MASS = 1e-6
@@ -36,6 +37,10 @@ GEAR_MASS = 1e-6
 GEAR_SERVO_EPS = 0.1
 #: Follower hold damping in units of ``m_gear / dt``.
 GEAR_HOLD_DAMPING = 5.0
+#: Input range of the gear, V, where the preset has no voltage limit: a numerical rail
+#: far above the ~150 V the paper's controllers command, so that a runaway command
+#: (e.g. a barrier term near its bound) is clipped instead of destabilising the gear.
+GEAR_INPUT_RAIL = 1000.0
 
 _CHANNELS = ("pitch", "yaw")
 
@@ -89,6 +94,14 @@ def build_spec(params: HeliParams, *, backlash: bool = True) -> mujoco.MjSpec:
             motor.ctrlrange = [-vmax, vmax]
 
     if backlash:
+        for ch, vmax in zip(_CHANNELS, params.voltage_limits):
+            servo = spec.actuator(f"{ch}_gear_servo")
+            servo.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
+            if np.isfinite(vmax):  # just enough input to reach tau = +-vmax on either line
+                servo.ctrlrange = [-vmax / params.kappa + params.B2,
+                                   vmax / params.kappa + params.B1]
+            else:
+                servo.ctrlrange = [-GEAR_INPUT_RAIL, GEAR_INPUT_RAIL]
         for ch in _CHANNELS:
             slack = spec.joint(f"{ch}_gear_slack")
             slack.range = [-params.kappa * params.B1, -params.kappa * params.B2]
