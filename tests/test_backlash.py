@@ -7,7 +7,6 @@ import pytest
 
 from twin import Twin
 from twin.backlash import PlayOperator, play
-from twin.params import PRESETS
 
 
 def drive(tw: Twin, u: np.ndarray) -> np.ndarray:

@@ -18,7 +18,8 @@ def eq45_qacc(p: HeliParams, th, ps, dth, dps, vp, vy):
     s, c = np.sin(th), np.cos(th)
     ddth = (p.Kpp * vp + p.Kpy * vy - p.m * p.g * p.L * c - p.Dp * dth
             - mL2 * dps**2 * s * c) / (p.Jp + mL2)
-    ddps = (p.Kyp * vp + p.Kyy * vy - p.Dy * dps + 2 * mL2 * dps * dth * s * c) / (p.Jy + mL2 * c**2)
+    ddps = ((p.Kyp * vp + p.Kyy * vy - p.Dy * dps + 2 * mL2 * dps * dth * s * c)
+            / (p.Jy + mL2 * c**2))
     return ddth, ddps
 
 
@@ -30,7 +31,8 @@ def test_model_loads_standalone_with_keyframes_and_sensors():
     for sensor in ("pitch_pos", "yaw_pos", "pitch_vel", "yaw_vel"):
         assert mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, sensor) >= 0
     pitch, yaw = m.joint("pitch"), m.joint("yaw")
-    assert pitch.type[0] == mujoco.mjtJoint.mjJNT_HINGE and yaw.type[0] == mujoco.mjtJoint.mjJNT_HINGE
+    hinge = mujoco.mjtJoint.mjJNT_HINGE
+    assert pitch.type[0] == hinge and yaw.type[0] == hinge
     np.testing.assert_allclose(m.jnt_axis[pitch.id], [0, -1, 0])
     np.testing.assert_allclose(m.jnt_axis[yaw.id], [0, 0, 1])
     assert m.jnt_limited[pitch.id] and not m.jnt_limited[yaw.id]

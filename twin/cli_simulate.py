@@ -21,7 +21,7 @@ from twin.loop import RunResult, run_closed_loop, summarize
 from twin.params import PRESET_NAMES, load_params
 from twin.scenario import PAPER_DURATION_S, run_metadata, scenario_k_a
 
-__all__ = ["add_parser", "run_simulate", "SimulationSetup"]
+__all__ = ["add_parser", "run_simulate", "build_summary", "print_summary"]
 
 RBF_INPUTS = ("raw", "normalised")
 
@@ -81,7 +81,8 @@ class _Progress:
             return
         frac = (k + 1) / n
         bar = "#" * int(30 * frac)
-        sys.stderr.write(f"\r[{bar:<30}] {100 * frac:5.1f}%  {time.perf_counter() - self.t0:6.1f} s")
+        elapsed = time.perf_counter() - self.t0
+        sys.stderr.write(f"\r[{bar:<30}] {100 * frac:5.1f}%  {elapsed:6.1f} s")
         sys.stderr.flush()
 
     def done(self) -> None:

@@ -87,14 +87,14 @@ def build_spec(params: HeliParams, *, backlash: bool = True) -> mujoco.MjSpec:
         tendon.wrap_joint("pitch", c_pitch)
         tendon.wrap_joint("yaw", c_yaw)
 
-    for ch, vmax in zip(_CHANNELS, params.voltage_limits):
+    for ch, vmax in zip(_CHANNELS, params.voltage_limits, strict=True):
         motor = spec.actuator(f"{ch}_motor")
         if np.isfinite(vmax):
             motor.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
             motor.ctrlrange = [-vmax, vmax]
 
     if backlash:
-        for ch, vmax in zip(_CHANNELS, params.voltage_limits):
+        for ch, vmax in zip(_CHANNELS, params.voltage_limits, strict=True):
             servo = spec.actuator(f"{ch}_gear_servo")
             servo.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
             if np.isfinite(vmax):  # just enough input to reach tau = +-vmax on either line

@@ -151,7 +151,7 @@ class HeliParams:
         """
         names = ("Jp", "Jy", "Dp", "Dy", "Kpp", "Kpy", "Kyp", "Kyy", "L", "m")
         factors = rng.uniform(1.0 - fraction, 1.0 + fraction, size=len(names))
-        changes = {n: getattr(self, n) * float(f) for n, f in zip(names, factors)}
+        changes = {n: getattr(self, n) * float(f) for n, f in zip(names, factors, strict=True)}
         return self.replace(name=f"{self.name}~{fraction:g}", **changes)
 
     # ------------------------------------------------------------------ TOML
