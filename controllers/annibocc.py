@@ -72,21 +72,25 @@ Diagnostics
 from __future__ import annotations
 
 import logging
+import math
 from dataclasses import asdict, dataclass, field
 from typing import Any, Literal
 
 import numpy as np
 
+from controllers import _annibocc_kernel
 from controllers.base import (
     ControlOutput,
+    DiagnosticsLayout,
+    PackedDiagnostics,
     Reference,
     as_pair,
-    as_state,
     check_dt,
-    checked_output,
     json_ready,
+    pair_floats,
+    state_floats,
 )
-from controllers.blf import check_constraint
+from controllers.errors import ConstraintBreach, NonFiniteOutput
 from controllers.model import HeliModel
 from controllers.rbf import (
     PAPER_INPUT_DIM,
@@ -103,6 +107,12 @@ log = logging.getLogger(__name__)
 DEFAULT_K_A = (0.1, 0.1)
 """Default output-error bound k_a, rad (see module docstring for the choice)."""
 
+#: Diagnostics of :meth:`ANNIBOCC.compute`, in packing order (0 = scalar).
+DIAGNOSTICS = DiagnosticsLayout([
+    ("z1", 2), ("z2", 2), ("alpha", 2), ("alpha_dot", 2), ("v", 2), ("nn_output", 2),
+    ("z1_over_ka", 2), ("w_norm", 0), ("V", 0), ("V_w", 0)])
+
+Backend = Literal["auto", "numpy", "numba"]
 AdaptiveLaw = Literal["consistent", "as_printed"]
 RBFInput = Literal["raw", "normalised"]
 
@@ -134,7 +144,8 @@ class ANNIBOCCGains:
     lam
         Regulariser lambda of (M M^T + lambda I), (rad/s^2/V)^2.
     nodes
-        Number of RBF nodes.
+        Number of RBF nodes: at most 256 are vertices of {-1, +1}^8 (the paper's centres);
+        more (scaling studies) are drawn uniformly from [-1, 1]^8.
     width
         Gaussian width b (in normalised input units).
     adaptive_law
@@ -183,7 +194,14 @@ class ANNIBOCCGains:
     def network(self, model: HeliModel,
                 rng: np.random.Generator | None = None) -> RBFNetwork:
         """The RBF network these gains define (centres deterministic unless ``rng``)."""
-        centres = hypercube_centres(int(self.nodes), PAPER_INPUT_DIM, rng)
+        n = int(self.nodes)
+        if n > 2**PAPER_INPUT_DIM:
+            # More nodes than hypercube vertices (scaling studies only): centres drawn
+            # uniformly from [-1, 1]^8, from ``rng`` or a fixed seed so runs repeat.
+            gen = rng if rng is not None else np.random.default_rng(0)
+            centres = gen.uniform(-1.0, 1.0, size=(n, PAPER_INPUT_DIM))
+        else:
+            centres = hypercube_centres(n, PAPER_INPUT_DIM, rng)
         if self.rbf_input == "raw":
             scale: np.ndarray | float = 1.0
         else:
@@ -208,6 +226,10 @@ class ANNIBOCC:
         Optional generator for random RBF centres; ``None`` = deterministic centres.
     initial_weights
         W(0), shape (nodes, 2); ``None`` = zeros (paper).
+    backend
+        ``"numpy"`` (the readable reference path), ``"numba"`` (the fused compiled step of
+        :mod:`controllers._annibocc_kernel`, same law to round-off; needs the ``fast``
+        extra) or ``"auto"`` (default: numba where installed, else numpy).
     **gains
         Fields of :class:`ANNIBOCCGains` (``k_a``, ``c1``, ``c2``, ``gamma``, ``sigma``,
         ``lam``, ``nodes``, ``width``, ``adaptive_law``, ``rbf_input``, ``rbf_scale``).
@@ -217,7 +239,14 @@ class ANNIBOCC:
     name = "annibocc"
 
     def __init__(self, model: HeliModel, dt: float, *, rng: np.random.Generator | None = None,
-                 initial_weights: np.ndarray | None = None, **gains: Any) -> None:
+                 initial_weights: np.ndarray | None = None, backend: Backend = "auto",
+                 **gains: Any) -> None:
+        if backend not in ("auto", "numpy", "numba"):
+            raise ValueError(f"backend must be 'auto', 'numpy' or 'numba', got {backend!r}")
+        if backend == "numba" and not _annibocc_kernel.AVAILABLE:
+            raise ImportError("backend='numba' needs numba: pip install heli2dof[fast]")
+        use_kernel = backend == "numba" or (backend == "auto" and _annibocc_kernel.AVAILABLE)
+        self.backend = "numba" if use_kernel else "numpy"
         self.model = model
         self.dt = check_dt(dt)
         self.gains = ANNIBOCCGains(**gains)
@@ -240,6 +269,9 @@ class ANNIBOCC:
         self._inv_kappa = 1.0 / model.kappa
         self._zeta = np.zeros(PAPER_INPUT_DIM)
         self._wdot = np.empty((n, 2))
+        self._s_col = self.network._out.reshape(n, 1)  # column view of the S buffer
+        self._b = np.empty(2)
+        self._scalars_of: tuple[Any, ...] | None = None
         self.weights = self._w0.copy()
         self.u_prev = np.zeros(2)
         self.reset()
@@ -263,9 +295,50 @@ class ANNIBOCC:
         out *= self._gamma
         return out
 
+    def _scalars(self) -> tuple[float, ...]:
+        """Model and gain constants as Python floats (rebuilt if ``model`` is replaced)."""
+        if self._scalars_of is None or self._scalars_of[0] is not self.model \
+                or self._scalars_of[1] is not self.gains:
+            md, g = self.model, self.gains
+            a1 = md.a1
+            mL2 = md.m * md.L**2
+            self._inv_kappa = 1.0 / md.kappa
+            consts = (a1, mL2, md.m * md.g * md.L, md.Dp, md.Dy, md.Jy,
+                      md.Kpp / a1, md.Kpy / a1, md.Kyp, md.Kyy,
+                      *map(float, g.c1), *map(float, g.c2), *map(float, g.k_a),
+                      *map(float, g.k_a * g.k_a), float(g.lam), self._inv_kappa)
+            gdt = self.dt * self._gamma
+            kernel = (*consts, 1.0 - gdt * self._sigma if self._sigma else 1.0,
+                      gdt * self._sign, self._gamma)
+            self._kernel_consts = np.array(kernel, dtype=float)
+            self._scalars_of = (md, g, tuple(float(c) for c in consts))
+        return self._scalars_of[2]
+
+    def _compute_kernel(self, t: float, measured_state: np.ndarray,
+                        reference: Reference) -> ControlOutput:
+        """:meth:`compute` through the fused numba step (same law, same contracts)."""
+        self._scalars()
+        th, ps, thd, psd = state_floats(measured_state, self.name, t)
+        ydp, ydy = pair_floats(reference.y_d)
+        vdp, vdy = pair_floats(reference.yd_dot)
+        adp, ady = pair_floats(reference.yd_ddot)
+        diag = np.empty(DIAGNOSTICS.size)
+        code = _annibocc_kernel.annibocc_step(
+            th, ps, thd, psd, ydp, ydy, vdp, vdy, adp, ady, self._kernel_consts,
+            self.weights, self.network._features, self.network._out, self.u_prev, diag)
+        if code:
+            if code == 3:
+                raise NonFiniteOutput(self.name, "u_d", t)
+            axis = code - 1
+            raise ConstraintBreach(axis, float(diag[axis]), float(self._ka[axis]), t)
+        return ControlOutput(self.u_prev.copy(), PackedDiagnostics(DIAGNOSTICS, diag))
+
     def compute(self, t: float, measured_state: np.ndarray,
                 reference: Reference) -> ControlOutput:
         """One step of (16), (26), (27); see the module docstring.
+
+        The 2x2 algebra is closed-form scalar Python (cheaper than numpy calls on length-2
+        arrays); only the RBF network and the weight update use numpy.
 
         Raises
         ------
@@ -274,47 +347,67 @@ class ANNIBOCC:
         NonFiniteOutput
             If ``u_d`` is not finite; weights and memory are then left unchanged.
         """
-        x = as_state(measured_state, self.name, t)
-        x1, x2 = x[:2], x[2:]
-        z1 = x1 - reference.y_d
-        check_constraint(z1, self._ka, t)
-        c1 = self._c1
-        alpha = reference.yd_dot - c1 * z1
-        z2 = x2 - alpha
-        alpha_dot = reference.yd_ddot - c1 * (x2 - reference.yd_dot)
+        if self.backend == "numba":
+            return self._compute_kernel(t, measured_state, reference)
+        (a1, mL2, mgL, dp, dy, jy, m00, m01, kyp, kyy, c1p, c1y, c2p, c2y, kap, kay,
+         ka2p, ka2y, lam, inv_kappa) = self._scalars()
+        th, ps, thd, psd = state_floats(measured_state, self.name, t)
+        ydp, ydy = pair_floats(reference.y_d)
+        vdp, vdy = pair_floats(reference.yd_dot)
+        adp, ady = pair_floats(reference.yd_ddot)
+        z1p, z1y = th - ydp, ps - ydy
+        if abs(z1p) >= kap:
+            raise ConstraintBreach(0, z1p, kap, t)
+        if abs(z1y) >= kay:
+            raise ConstraintBreach(1, z1y, kay, t)
+        alp, aly = vdp - c1p * z1p, vdy - c1y * z1y
+        z2p, z2y = thd - alp, psd - aly
+        aldp, aldy = adp - c1p * (thd - vdp), ady - c1y * (psd - vdy)
 
-        zeta = self._zeta
-        zeta[0:2] = x1
-        zeta[2:4] = x2
-        zeta[4:6] = alpha_dot
-        zeta[6:8] = self.u_prev
-        s = self.network.evaluate(zeta)
-        nn = s @ self.weights                      # W^T S, shape (2,)
+        u_prev = self.u_prev
+        up0, up1 = u_prev.tolist()
+        s = self.network.evaluate_values((th, ps, thd, psd, aldp, aldy, up0, up1))
+        nnp, nny = (s @ self.weights).tolist()          # W^T S
 
-        model = self.model
-        f = model.F(x1, x2)
-        m = model.M(x1)
-        barrier = z1 / (self._ka2 - z1 * z1)
-        r = self._c2 * z2 + f + barrier + nn
+        # F and M of eq. (7), closed form (see controllers.model.HeliModel).
+        sn, cs = math.sin(th), math.cos(th)
+        fp = (-mgL * cs - dp * thd - mL2 * psd**2 * sn * cs) / a1
+        b1 = jy + mL2 * cs**2
+        fy = (-dy * psd + 2.0 * mL2 * psd * thd * sn * cs) / b1
+        m10, m11 = kyp / b1, kyy / b1
+        rp = c2p * z2p + fp + z1p / (ka2p - z1p * z1p) + nnp
+        ry = c2y * z2y + fy + z1y / (ka2y - z1y * z1y) + nny
         # (M M^T + lambda I)^-1 r, closed form for the symmetric 2x2 [[a, b], [b, d]].
-        a = m[0, 0] * m[0, 0] + m[0, 1] * m[0, 1] + self._lam
-        b = m[0, 0] * m[1, 0] + m[0, 1] * m[1, 1]
-        d = m[1, 0] * m[1, 0] + m[1, 1] * m[1, 1] + self._lam
-        k = -self._inv_kappa / (a * d - b * b)
-        v = np.array([k * (d * r[0] - b * r[1]), k * (a * r[1] - b * r[0])])
-        u_d = checked_output(self.name, t, m.T @ v)
+        a = m00 * m00 + m01 * m01 + lam
+        b = m00 * m10 + m01 * m11
+        d = m10 * m10 + m11 * m11 + lam
+        k = -inv_kappa / (a * d - b * b)
+        vp, vy = k * (d * rp - b * ry), k * (a * ry - b * rp)
+        u0, u1 = m00 * vp + m10 * vy, m01 * vp + m11 * vy   # M^T v
+        if not (math.isfinite(u0) and math.isfinite(u1)):
+            raise NonFiniteOutput(self.name, "u_d", t)
 
-        w_dot = self.weight_rate(s, z2, self.weights, out=self._wdot)
-        self.weights += self.dt * w_dot
-        self.u_prev[...] = u_d
+        # W(k+1) = W + dt Gamma (sign S z2^T - sigma W)  (forward Euler of (27)).
+        w = self.weights
+        gdt = self.dt * self._gamma
+        if self._sigma:
+            w *= 1.0 - gdt * self._sigma
+        bvec = self._b
+        bvec[0] = gdt * self._sign * z2p
+        bvec[1] = gdt * self._sign * z2y
+        np.multiply(self._s_col, bvec, out=self._wdot)
+        w += self._wdot
+        u_prev[0] = u0
+        u_prev[1] = u1
 
-        v_lyap = float(-0.5 * np.sum(np.log1p(-(z1 * z1) / self._ka2)) + 0.5 * (z2 @ z2))
-        w_norm = float(np.sqrt(np.sum(self.weights * self.weights)))
-        return ControlOutput(u_d, {
-            "z1": z1, "z2": z2, "alpha": alpha, "alpha_dot": alpha_dot, "v": v,
-            "nn_output": nn.copy(), "z1_over_ka": z1 / self._ka, "w_norm": w_norm,
-            "V": v_lyap, "V_w": 0.5 * w_norm * w_norm / self._gamma,
-        })
+        wf = w.ravel()
+        w_norm = math.sqrt(float(wf @ wf))
+        v_lyap = (-0.5 * (math.log1p(-(z1p * z1p) / ka2p) + math.log1p(-(z1y * z1y) / ka2y))
+                  + 0.5 * (z2p * z2p + z2y * z2y))
+        diag = np.array((z1p, z1y, z2p, z2y, alp, aly, aldp, aldy, vp, vy, nnp, nny,
+                         z1p / kap, z1y / kay, w_norm, v_lyap,
+                         0.5 * w_norm * w_norm / self._gamma))
+        return ControlOutput(np.array((u0, u1)), PackedDiagnostics(DIAGNOSTICS, diag))
 
     def describe(self) -> dict[str, Any]:
         """Gains and settings (JSON-ready)."""

@@ -11,8 +11,9 @@ of ``v`` is set, else ``-1``), or at random from a passed-in generator.
 Input normalisation (``scale``) is an option the paper does not have: with ``scale = 1`` the
 network is the printed one.
 
-Hot path: :meth:`RBFNetwork.evaluate` uses ``||z - C||^2 = ||z||^2 - 2 C z + ||C||^2`` so a
-step is one mat-vec, one dot and one ``exp`` into preallocated buffers.
+Hot path: ``-||z/s - C_j||^2 / b^2 = P_j . [z, z*z, 1]`` with the fixed feature matrix
+``P = [2 C/(s b^2), -1/(s^2 b^2), -||C||^2/b^2]`` (n, 2d+1), so a step is one mat-vec, one
+``minimum`` and one ``exp`` into preallocated buffers, and a batch is one mat-mat.
 """
 
 from __future__ import annotations
@@ -87,10 +88,14 @@ class RBFNetwork:
         self.width = float(width)
         self.scale = s
         inv_b2 = 1.0 / self.width**2
-        # Fold the scale into the projections: C_j . (z/s) = (C_j/s) . z.
-        self._proj = (2.0 * inv_b2) * (c / s)            # (n, d)
-        self._offset = -inv_b2 * np.sum(c * c, axis=1)   # (n,)
-        self._w2 = inv_b2 / (s * s)                      # (d,): ||z/s||^2 / b^2 = w2 . z^2
+        d = c.shape[1]
+        # Feature matrix: exponent_j = P_j . [z, z*z, 1] (the scale folded in).
+        self._features = np.empty((c.shape[0], 2 * d + 1))
+        self._features[:, :d] = (2.0 * inv_b2) * (c / s)
+        self._features[:, d:2 * d] = -inv_b2 / (s * s)
+        self._features[:, 2 * d] = -inv_b2 * np.sum(c * c, axis=1)
+        self._feat_vec = np.empty(2 * d + 1)
+        self._feat_vec[2 * d] = 1.0
         self._out = np.empty(c.shape[0])
 
     @property
@@ -114,23 +119,44 @@ class RBFNetwork:
             Optional output buffer of shape (n,). If omitted, an internal buffer is
             reused: the returned array is overwritten by the next call (copy it to keep it).
         """
+        d = self.dim
+        f = self._feat_vec
+        f[:d] = zeta
+        np.multiply(f[:d], f[:d], out=f[d:2 * d])
+        return self._from_features(f, out)
+
+    def evaluate_values(self, zeta: tuple[float, ...],
+                        out: np.ndarray | None = None) -> np.ndarray:
+        """:meth:`evaluate` for an input given as a tuple of ``d`` Python floats.
+
+        The scalar hot path of the single-rig controller: the features are built in Python
+        (no small-array numpy calls). Same buffer semantics as :meth:`evaluate`.
+        """
+        self._feat_vec[:-1] = zeta + tuple([z * z for z in zeta])
+        return self._from_features(self._feat_vec, out)
+
+    def _from_features(self, f: np.ndarray, out: np.ndarray | None) -> np.ndarray:
         if out is None:
             out = self._out
-        np.matmul(self._proj, zeta, out=out)
-        out += self._offset - float(self._w2 @ (zeta * zeta))
+        np.matmul(self._features, f, out=out)
         # The expansion can round to a tiny positive exponent at a centre; S <= 1 exactly.
         np.minimum(out, 0.0, out=out)
         np.exp(out, out=out)
         return out
 
-    def evaluate_batch(self, zeta: np.ndarray) -> np.ndarray:
+    def evaluate_batch(self, zeta: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         """``S`` for many inputs at once: shape (N, d) -> (N, n).
 
-        Same arithmetic as :meth:`evaluate` row by row.
+        Same features as :meth:`evaluate`, row by row (one mat-mat instead of N mat-vecs).
+        ``out`` is an optional (N, n) buffer.
         """
         z = np.asarray(zeta, dtype=float)
-        e = z @ self._proj.T
-        e += self._offset[None, :] - ((z * z) @ self._w2)[:, None]
+        d = self.dim
+        f = np.empty((z.shape[0], 2 * d + 1))
+        f[:, :d] = z
+        np.multiply(z, z, out=f[:, d:2 * d])
+        f[:, 2 * d] = 1.0
+        e = np.matmul(f, self._features.T, out=out)
         np.minimum(e, 0.0, out=e)
         np.exp(e, out=e)
         return e

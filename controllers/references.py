@@ -44,6 +44,8 @@ class ReferenceGenerator:
         """Name and parameters (JSON-ready)."""
         out: dict[str, Any] = {"name": self.name}
         for k, v in vars(self).items():
+            if k.startswith("_"):        # private caches are not parameters
+                continue
             out[k] = v.tolist() if isinstance(v, np.ndarray) else v
         return out
 
@@ -83,6 +85,19 @@ class Sinusoid(ReferenceGenerator):
         _pair_field(self, "amplitude", "phase", "offset")
         if not self.frequency_hz >= 0:
             raise ValueError(f"frequency_hz must be >= 0, got {self.frequency_hz!r}")
+        a, p, o = self.amplitude.tolist(), self.phase.tolist(), self.offset.tolist()
+        object.__setattr__(self, "_consts", (2.0 * math.pi * self.frequency_hz,
+                                             a[0], a[1], p[0], p[1], o[0], o[1]))
+
+    def __call__(self, t: float) -> Reference:
+        """The reference sample at time ``t``, s (scalar fast path of :meth:`evaluate`)."""
+        w, a0, a1, p0, p1, o0, o1 = self._consts
+        t = float(t)
+        s0, s1 = math.sin(w * t + p0), math.sin(w * t + p1)
+        c0, c1 = math.cos(w * t + p0), math.cos(w * t + p1)
+        return Reference(np.array((o0 + a0 * s0, o1 + a1 * s1)),
+                         np.array((a0 * w * c0, a1 * w * c1)),
+                         np.array((-a0 * w * w * s0, -a1 * w * w * s1)))
 
     def evaluate(self, times: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """See :meth:`ReferenceGenerator.evaluate`."""

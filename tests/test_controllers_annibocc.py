@@ -201,3 +201,36 @@ def test_deterministic_and_reset() -> None:
     r1 = ANNIBOCC(MODEL, DT, rng=np.random.default_rng(5))
     r2 = ANNIBOCC(MODEL, DT, rng=np.random.default_rng(5))
     np.testing.assert_array_equal(r1.network.centres, r2.network.centres)
+
+
+@pytest.mark.parametrize("rbf_input", ["raw", "normalised"])
+def test_numba_backend_equals_numpy_backend(rbf_input: str) -> None:
+    """The fused numba step (optional 'fast' extra) is the numpy law to round-off."""
+    from controllers import _annibocc_kernel
+
+    if not _annibocc_kernel.AVAILABLE:
+        pytest.skip("numba not installed")
+    rng = np.random.default_rng(5)
+    w0 = rng.normal(size=(150, 2))
+    a = ANNIBOCC(MODEL, DT, backend="numpy", rbf_input=rbf_input, initial_weights=w0)
+    b = ANNIBOCC(MODEL, DT, backend="numba", rbf_input=rbf_input, initial_weights=w0)
+    ref = PaperSinusoid()
+    for k in range(500):
+        r = ref(k * DT)
+        x = np.concatenate([r.y_d + rng.uniform(-0.02, 0.02, 2), r.yd_dot + rng.normal(0, 0.1, 2)])
+        oa, ob = a.compute(k * DT, x, r), b.compute(k * DT, x, r)
+        np.testing.assert_allclose(ob.u_d, oa.u_d, rtol=1e-12, atol=1e-12)
+        for key in oa.diagnostics:
+            np.testing.assert_allclose(ob.diagnostics[key], oa.diagnostics[key], rtol=1e-12,
+                                       atol=1e-12)
+    np.testing.assert_allclose(b.weights, a.weights, rtol=1e-12, atol=1e-12)
+    with pytest.raises(ConstraintBreach):
+        b.compute(0.0, np.array([0.0, 0.2, 0.0, 0.0]), Reference.constant([0.0, 0.0]))
+
+
+def test_packed_diagnostics_reads_like_a_dict() -> None:
+    out = ANNIBOCC(MODEL, DT, backend="numpy").compute(0.0, np.zeros(4), PaperSinusoid()(0.0))
+    d = dict(out.diagnostics)
+    assert set(d) == {"z1", "z2", "alpha", "alpha_dot", "v", "nn_output", "z1_over_ka",
+                      "w_norm", "V", "V_w"}
+    assert d["z1"].shape == (2,) and isinstance(d["w_norm"], float)

@@ -70,6 +70,9 @@ class RunLog:
     flags: dict[str, np.ndarray] = field(init=False, default_factory=dict)
     diagnostics: dict[str, np.ndarray] = field(init=False, default_factory=dict)
     n: int = field(init=False, default=0)
+    #: (N, size) store of packed diagnostics; ``diagnostics`` then holds column views of it.
+    _packed: np.ndarray | None = field(init=False, default=None, repr=False)
+    _packed_layout: object = field(init=False, default=None, repr=False)
 
     def __post_init__(self) -> None:
         c = self.capacity
@@ -90,7 +93,22 @@ class RunLog:
         return arr
 
     def put_diagnostics(self, k: int, diagnostics: dict[str, object]) -> None:
-        """Store step ``k``'s controller diagnostics (arrays created on first use)."""
+        """Store step ``k``'s controller diagnostics (arrays created on first use).
+
+        Diagnostics packed in one flat array (:class:`controllers.base.PackedDiagnostics`)
+        are stored with a single row copy; ``diagnostics[name]`` are then column views.
+        """
+        layout = getattr(diagnostics, "layout", None)
+        if layout is not None:
+            if self._packed is None and not self.diagnostics:
+                self._packed = np.full((self.capacity, layout.size), np.nan)
+                self._packed_layout = layout
+                for key, (offset, n) in layout.index.items():
+                    self.diagnostics[key] = (self._packed[:, offset] if n == 0
+                                             else self._packed[:, offset:offset + n])
+            if layout is self._packed_layout:
+                self._packed[k] = diagnostics.packed
+                return
         store = self.diagnostics
         for key, value in diagnostics.items():
             arr = store.get(key)

@@ -258,7 +258,7 @@ class Twin:
         counts = self._warn_number.tolist()
         if counts != self._warning_counts:
             old = self._warning_counts
-            new = [i for i, (c, o) in enumerate(zip(counts, old)) if c > o]
+            new = [i for i, (c, o) in enumerate(zip(counts, old, strict=False)) if c > o]
             self._warning_counts = counts
             if new:
                 names = [mujoco.mjtWarning(i).name for i in new]

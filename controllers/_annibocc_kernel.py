@@ -1,0 +1,152 @@
+"""Optional compiled core of one ANNIBOCC step (numba); the numpy path is the reference.
+
+Zhao et al. (2023), eqs. (16), (26), (27), exactly as in :meth:`controllers.annibocc.ANNIBOCC.
+compute`: the same closed-form 2x2 algebra, the RBF exponent as the same feature dot
+product ``P_j . [zeta, zeta*zeta, 1]`` (see :mod:`controllers.rbf`), and the same
+forward-Euler weight update ``W <- W * (1 - dt Gamma sigma) + S (dt Gamma sign z2)^T``. It only
+fuses the loops over the nodes, so a step costs one call instead of about fifteen numpy
+calls on tiny arrays. Results agree with the numpy path to round-off (a test holds them to
+1e-12). Install the ``fast`` extra (``pip install heli2dof[fast]``) to use it; without numba,
+:data:`AVAILABLE` is False and the controller uses numpy.
+
+Return codes of :func:`annibocc_step`: 0 done, 1 / 2 constraint breach on pitch / yaw (nothing
+committed), 3 non-finite ``u_d`` (nothing committed).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+__all__ = ["AVAILABLE", "annibocc_step", "N_CONSTS"]
+
+#: Length of the constants vector (see :meth:`ANNIBOCC._kernel_consts`).
+N_CONSTS = 23
+
+try:  # optional dependency: the 'fast' extra
+    import numba
+except ImportError:  # pragma: no cover - exercised where numba is absent
+    numba = None
+
+AVAILABLE = numba is not None
+
+
+def _annibocc_step(th: float, ps: float, thd: float, psd: float, ydp: float, ydy: float,
+                   vdp: float, vdy: float, adp: float, ady: float, consts: np.ndarray,
+                   w: np.ndarray, feat: np.ndarray, s: np.ndarray, u_prev: np.ndarray,
+                   diag: np.ndarray) -> int:  # pragma: no cover - compiled
+    """One step in place: updates ``w``, ``u_prev``, fills ``s`` (S) and ``diag`` (17)."""
+    a1 = consts[0]
+    mL2 = consts[1]
+    mgL = consts[2]
+    dp = consts[3]
+    dy = consts[4]
+    jy = consts[5]
+    m00 = consts[6]
+    m01 = consts[7]
+    kyp = consts[8]
+    kyy = consts[9]
+    c1p = consts[10]
+    c1y = consts[11]
+    c2p = consts[12]
+    c2y = consts[13]
+    kap = consts[14]
+    kay = consts[15]
+    ka2p = consts[16]
+    ka2y = consts[17]
+    lam = consts[18]
+    inv_kappa = consts[19]
+    decay = consts[20]
+    gain = consts[21]
+    gamma = consts[22]
+    z1p = th - ydp
+    z1y = ps - ydy
+    if abs(z1p) >= kap:
+        diag[0] = z1p
+        return 1
+    if abs(z1y) >= kay:
+        diag[1] = z1y
+        return 2
+    alp = vdp - c1p * z1p
+    aly = vdy - c1y * z1y
+    z2p = thd - alp
+    z2y = psd - aly
+    aldp = adp - c1p * (thd - vdp)
+    aldy = ady - c1y * (psd - vdy)
+    q0 = th
+    q1 = ps
+    q2 = thd
+    q3 = psd
+    q4 = aldp
+    q5 = aldy
+    q6 = u_prev[0]
+    q7 = u_prev[1]
+    nnp = 0.0
+    nny = 0.0
+    for j in range(w.shape[0]):
+        f = feat[j]
+        e = (f[0] * q0 + f[1] * q1 + f[2] * q2 + f[3] * q3 + f[4] * q4 + f[5] * q5
+             + f[6] * q6 + f[7] * q7 + f[8] * (q0 * q0) + f[9] * (q1 * q1)
+             + f[10] * (q2 * q2) + f[11] * (q3 * q3) + f[12] * (q4 * q4)
+             + f[13] * (q5 * q5) + f[14] * (q6 * q6) + f[15] * (q7 * q7) + f[16])
+        if e > 0.0:
+            e = 0.0
+        sj = math.exp(e)
+        s[j] = sj
+        nnp += sj * w[j, 0]
+        nny += sj * w[j, 1]
+    sn = math.sin(th)
+    cs = math.cos(th)
+    fp = (-mgL * cs - dp * thd - mL2 * psd**2 * sn * cs) / a1
+    b1 = jy + mL2 * cs**2
+    fy = (-dy * psd + 2.0 * mL2 * psd * thd * sn * cs) / b1
+    m10 = kyp / b1
+    m11 = kyy / b1
+    rp = c2p * z2p + fp + z1p / (ka2p - z1p * z1p) + nnp
+    ry = c2y * z2y + fy + z1y / (ka2y - z1y * z1y) + nny
+    a = m00 * m00 + m01 * m01 + lam
+    b = m00 * m10 + m01 * m11
+    d = m10 * m10 + m11 * m11 + lam
+    k = -inv_kappa / (a * d - b * b)
+    vp = k * (d * rp - b * ry)
+    vy = k * (a * ry - b * rp)
+    u0 = m00 * vp + m10 * vy
+    u1 = m01 * vp + m11 * vy
+    if not (math.isfinite(u0) and math.isfinite(u1)):
+        return 3
+    bp = gain * z2p
+    by = gain * z2y
+    wn2 = 0.0
+    for j in range(w.shape[0]):
+        w0 = w[j, 0] * decay + s[j] * bp
+        w1 = w[j, 1] * decay + s[j] * by
+        w[j, 0] = w0
+        w[j, 1] = w1
+        wn2 += w0 * w0 + w1 * w1
+    u_prev[0] = u0
+    u_prev[1] = u1
+    w_norm = math.sqrt(wn2)
+    diag[0] = z1p
+    diag[1] = z1y
+    diag[2] = z2p
+    diag[3] = z2y
+    diag[4] = alp
+    diag[5] = aly
+    diag[6] = aldp
+    diag[7] = aldy
+    diag[8] = vp
+    diag[9] = vy
+    diag[10] = nnp
+    diag[11] = nny
+    diag[12] = z1p / kap
+    diag[13] = z1y / kay
+    diag[14] = w_norm
+    diag[15] = (-0.5 * (math.log1p(-(z1p * z1p) / ka2p) + math.log1p(-(z1y * z1y) / ka2y))
+                + 0.5 * (z2p * z2p + z2y * z2y))
+    diag[16] = 0.5 * w_norm * w_norm / gamma
+    return 0
+
+
+annibocc_step = (numba.njit(cache=True, nogil=True)(_annibocc_step) if AVAILABLE
+                 else None)

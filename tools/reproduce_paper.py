@@ -1,0 +1,253 @@
+"""Reproduce the simulation figures of Zhao et al. (2023) on the twin, and a results table.
+
+One command writes ``docs/figures/*.png`` and ``docs/results.md``:
+
+- Fig. 3: tracking of theta and psi under ANNIBOCC, with the constraint bounds y_d +- k_a;
+- Fig. 4: u_d and tau under ANNIBOCC;
+- Fig. 5: tracking under SMC;
+- Fig. 6: the tracking errors (ANNIBOCC, SMC, and the lab baselines LQR+I and PID);
+- Fig. 7: tau of every controller;
+
+each on the ``paper`` preset (unsaturated, as in the paper) and on ``quanser-heli``
+(Quanser 2-DOF Helicopter, +-24 V / +-15 V saturation, encoders). The table lists RMS and
+maximum error, constraint breaches, input total variation and peak voltages per controller
+and preset, ANNIBOCC's network as printed (``raw``) and normalised, and +-20 % model
+uncertainty rows (plant ``HeliParams.perturbed(default_rng(seed), 0.2)``, controllers on the
+nominal model). Logic lives in the package (:func:`twin.loop.run_closed_loop`,
+:func:`twin.loop.summarize`); this script wires it.
+
+Usage::
+
+    python tools/reproduce_paper.py                         # 25 s, writes docs/
+    python tools/reproduce_paper.py --duration 2 --out /tmp/repro   # CI smoke run
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from controllers import CONTROLLER_NAMES, make_controller, make_reference
+from twin.hal.sim import SimRig
+from twin.loop import RunResult, run_closed_loop, summarize
+from twin.params import PRESETS, HeliParams
+from twin.scenario import PAPER_DURATION_S, scenario_k_a
+
+ROOT = Path(__file__).resolve().parent.parent
+PRESET_ORDER = ("paper", "quanser-heli")
+DEG = 180.0 / math.pi
+UNCERTAINTY = 0.2
+COLOURS = {"annibocc": "tab:blue", "smc": "tab:red", "lqr": "tab:green", "pid": "tab:purple"}
+LABELS = {"annibocc": "ANNIBOCC", "smc": "SMC", "lqr": "LQR+I", "pid": "PID"}
+
+
+@dataclass
+class Case:
+    """One closed-loop run of the study."""
+
+    preset: str
+    controller: str
+    variant: str            # "nominal" or "+-20 %"
+    gains: dict[str, Any]
+    result: RunResult
+    summary: dict[str, Any]
+
+
+def run_case(preset: str, controller: str, duration: float, *, plant: HeliParams | None = None,
+             seed: int = 0, variant: str = "nominal", **gains: Any) -> Case:
+    """Run ``controller`` (nominal model of ``preset``) on ``plant`` (default: the preset)."""
+    nominal = PRESETS[preset]
+    plant = nominal if plant is None else plant
+    kw = dict(gains)
+    if controller == "annibocc":
+        kw.setdefault("rng", None)
+    ctl = make_controller(controller, nominal.model(), nominal.control_period, **kw)
+    result = run_closed_loop(ctl, SimRig(plant), make_reference("paper"), duration)
+    summary = summarize(result, scenario_k_a(ctl))
+    return Case(preset, controller, variant, gains, result, summary)
+
+
+def _series(case: Case) -> dict[str, np.ndarray]:
+    lg = case.result.log
+    n = lg.n
+    return {"t": lg.t[:n], "x": lg.state_true[:n], "yd": lg.y_d[:n], "u_d": lg.u_d[:n],
+            "tau": lg.tau[:n]}
+
+
+def plot_all(cases: list[Case], out: Path) -> list[Path]:
+    """Figs. 3-7 per preset; returns the written paths."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    written: list[Path] = []
+    axis_names = (r"pitch $\theta$", r"yaw $\psi$")
+
+    def save(fig: Any, name: str) -> None:
+        path = out / name
+        fig.tight_layout()
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        written.append(path)
+
+    for preset in PRESET_ORDER:
+        nominal = {c.controller: c for c in cases
+                   if c.preset == preset and c.variant == "nominal" and not c.gains}
+        if "annibocc" not in nominal:
+            continue
+        tag = preset.replace("-", "_")
+        ann = nominal["annibocc"]
+        k_a = np.asarray(ann.summary["k_a"])
+        for fig_no, ctl in ((3, "annibocc"), (5, "smc")):
+            if ctl not in nominal:
+                continue
+            s = _series(nominal[ctl])
+            fig, axes = plt.subplots(2, 1, figsize=(8, 5.5), sharex=True)
+            for i, ax in enumerate(axes):
+                ax.plot(s["t"], s["yd"][:, i] * DEG, "k--", lw=1, label=r"$y_d$")
+                ax.plot(s["t"], s["x"][:, i] * DEG, color=COLOURS[ctl], lw=1.2,
+                        label=LABELS[ctl])
+                if ctl == "annibocc":
+                    for sign in (1, -1):
+                        ax.plot(s["t"], (s["yd"][:, i] + sign * k_a[i]) * DEG, color="grey",
+                                lw=0.8, ls=":", label=r"$y_d \pm k_a$" if sign > 0 else None)
+                ax.set_ylabel(f"{axis_names[i]} [deg]")
+                ax.legend(loc="upper right", fontsize=8)
+                ax.grid(alpha=0.3)
+            axes[-1].set_xlabel("time [s]")
+            axes[0].set_title(f"Fig. {fig_no}: tracking under {LABELS[ctl]} ({preset})")
+            save(fig, f"fig{fig_no}_tracking_{ctl}_{tag}.png")
+
+        s = _series(ann)
+        fig, axes = plt.subplots(2, 1, figsize=(8, 5.5), sharex=True)
+        for i, (ax, ch) in enumerate(zip(axes, ("V_p", "V_y"), strict=False)):
+            ax.plot(s["t"], s["u_d"][:, i], color="tab:orange", lw=1, label=r"$u_d$ (desired)")
+            ax.plot(s["t"], s["tau"][:, i], color="tab:blue", lw=1, label=r"$\tau$ (applied)")
+            ax.set_ylabel(f"${ch}$ [V]")
+            ax.legend(loc="upper right", fontsize=8)
+            ax.grid(alpha=0.3)
+        axes[-1].set_xlabel("time [s]")
+        axes[0].set_title(f"Fig. 4: ANNIBOCC input before and after backlash ({preset})")
+        save(fig, f"fig4_inputs_annibocc_{tag}.png")
+
+        for fig_no, what in ((6, "errors"), (7, "tau")):
+            fig, axes = plt.subplots(2, 1, figsize=(8, 5.5), sharex=True)
+            for ctl in CONTROLLER_NAMES:
+                if ctl not in nominal:
+                    continue
+                s = _series(nominal[ctl])
+                for i, ax in enumerate(axes):
+                    if what == "errors":
+                        y = (s["x"][:, i] - s["yd"][:, i]) * DEG
+                    else:
+                        y = s["tau"][:, i]
+                    ax.plot(s["t"], y, color=COLOURS[ctl], lw=0.9, label=LABELS[ctl])
+            for i, ax in enumerate(axes):
+                if what == "errors":
+                    ax.axhline(k_a[i] * DEG, color="grey", ls=":", lw=0.8, label=r"$\pm k_a$")
+                    ax.axhline(-k_a[i] * DEG, color="grey", ls=":", lw=0.8)
+                    ax.set_ylabel(f"{axis_names[i]} error [deg]")
+                else:
+                    ax.set_ylabel(f"$\\tau_{{{'py'[i]}}}$ [V]")
+                ax.legend(loc="upper right", fontsize=8, ncol=3)
+                ax.grid(alpha=0.3)
+            axes[-1].set_xlabel("time [s]")
+            title = "tracking errors" if what == "errors" else r"applied input $\tau$"
+            axes[0].set_title(f"Fig. {fig_no}: {title} of every controller ({preset})")
+            save(fig, f"fig{fig_no}_{what}_{tag}.png")
+    return written
+
+
+def _fmt_pair(values: list[float], scale: float = 1.0, fmt: str = "{:.3f}") -> str:
+    return " / ".join(fmt.format(v * scale) for v in values)
+
+
+def results_markdown(cases: list[Case], duration: float, seed: int, wall: float) -> str:
+    """The results table (markdown)."""
+    lines = ["# Paper reproduction on the twin", "",
+             f"Made by `python tools/reproduce_paper.py --duration {duration:g} --seed {seed}` "
+             f"({wall:.0f} s wall). Scenario: Zhao et al. (2023) section 4.1: "
+             "y_d = [10π sin t/180, 20π sin t/180] rad from x(0) = 0, backlash on "
+             f"(gear slack), 1 kHz, {duration:g} s. Pairs are pitch / yaw. Errors use the true "
+             "state; breaches count steps with |θ − θ_d| ≥ k_a on either axis (every controller "
+             "is held to ANNIBOCC's k_a). TV = Σ|Δτ| (input total variation).", "",
+             "`±20 %` rows: the plant is `HeliParams.perturbed(np.random.default_rng("
+             f"{seed}), 0.2)` of the preset (every plant constant scaled by an independent "
+             "factor in [0.8, 1.2]); the controllers keep the nominal model.", "",
+             "| preset | controller | plant | k_a [deg] | RMS err [deg] | max err [deg] | "
+             "breaches | TV [V] | max abs u_d [V] | max abs τ [V] | stop |",
+             "|---|---|---|---|---|---|---:|---|---|---|---|"]
+    for c in cases:
+        s = c.summary
+        name = LABELS[c.controller]
+        if c.gains:
+            name += " (" + ", ".join(f"{k}={v}" for k, v in c.gains.items()) + ")"
+        stop = "completed" if not s["stopped_early"] else s["stop_reason"].split(":")[0]
+        lines.append(
+            f"| {c.preset} | {name} | {c.variant} | {_fmt_pair(s['k_a'], DEG, '{:.2f}')} | "
+            f"{_fmt_pair(s['rms_error_rad'], DEG, '{:.4f}')} | "
+            f"{_fmt_pair(s['max_abs_error_rad'], DEG, '{:.4f}')} | "
+            f"{s['constraint_breaches']} | {_fmt_pair(s['input_total_variation'], 1, '{:.0f}')} | "
+            f"{_fmt_pair(s['max_abs_u_d'], 1, '{:.1f}')} | "
+            f"{_fmt_pair(s['max_abs_tau'], 1, '{:.1f}')} | {stop} |")
+    lines += ["", "Figures: `docs/figures/fig3_*` … `fig7_*`, one set per preset.", ""]
+    return "\n".join(lines)
+
+
+def annibocc_gains(preset: str) -> dict[str, Any]:
+    """ANNIBOCC gains used on ``preset`` (empty = the paper's defaults)."""
+    return {}
+
+
+def study(duration: float, seed: int) -> list[Case]:
+    """Every run of the report."""
+    cases: list[Case] = []
+    for preset in PRESET_ORDER:
+        for ctl in CONTROLLER_NAMES:
+            gains = annibocc_gains(preset) if ctl == "annibocc" else {}
+            cases.append(run_case(preset, ctl, duration, **gains))
+        cases.append(run_case(preset, "annibocc", duration, rbf_input="normalised",
+                              **annibocc_gains(preset)))
+        perturbed = PRESETS[preset].perturbed(np.random.default_rng(seed), UNCERTAINTY)
+        for ctl in CONTROLLER_NAMES:
+            gains = annibocc_gains(preset) if ctl == "annibocc" else {}
+            cases.append(run_case(preset, ctl, duration, plant=perturbed,
+                                  variant="±20 %", **gains))
+        cases.append(run_case(preset, "annibocc", duration, plant=perturbed, variant="±20 %",
+                              rbf_input="normalised", **annibocc_gains(preset)))
+    return cases
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the study; write the figures and the table."""
+    p = argparse.ArgumentParser(description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--duration", type=float, default=PAPER_DURATION_S, metavar="S")
+    p.add_argument("--out", type=Path, default=ROOT / "docs", metavar="DIR",
+                   help="writes DIR/results.md and DIR/figures/*.png (default docs/)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the model perturbation")
+    p.add_argument("--no-figures", action="store_true", help="table only (no matplotlib)")
+    args = p.parse_args(argv)
+    t0 = time.perf_counter()
+    cases = study(args.duration, args.seed)
+    figdir = args.out / "figures"
+    figdir.mkdir(parents=True, exist_ok=True)
+    written = [] if args.no_figures else plot_all(cases, figdir)
+    md = results_markdown(cases, args.duration, args.seed, time.perf_counter() - t0)
+    (args.out / "results.md").write_text(md)
+    print(md)
+    for path in written:
+        print(f"figure: {path}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
