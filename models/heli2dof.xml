@@ -53,7 +53,7 @@
         <inertial pos="0.0071 0 0" mass="1.075" diaginertia="1e-9 1e-9 1e-9"/>
         <geom name="pitch_body" class="visual" type="capsule" fromto="-0.24 0 0 0.24 0 0"
               size="0.015" rgba="0.8 0.8 0.2 1"/>
-        <geom name="front_rotor" class="rotor" pos="0.24 0 0" euler="0 1.5707963267948966 0"/>
+        <geom name="front_rotor" class="rotor" pos="0.24 0 0"/>
         <geom name="back_rotor" class="rotor" pos="-0.24 0 0" euler="1.5707963267948966 0 0"/>
         <site name="front_thrust" pos="0.24 0 0"/>
         <site name="back_thrust" pos="-0.24 0 0"/>

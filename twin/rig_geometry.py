@@ -166,7 +166,8 @@ def rig_geometry(model: mujoco.MjModel, root: str = RIG_ROOT) -> RigGeometry:
         name = model.body(b).name or f"body{b}"
         paths[b] = f"{paths[parent]}/{name}"
         geoms = _geoms_of(model, b)
-        hinges = [j for j in range(model.body_jntadr[b], model.body_jntadr[b] + model.body_jntnum[b])
+        first = int(model.body_jntadr[b])
+        hinges = [j for j in range(first, first + int(model.body_jntnum[b]))
                   if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE]
         joint = model.joint(hinges[0]).name if hinges else None
         bodies.append(RigBody(

@@ -1,0 +1,171 @@
+"""Offline replay: re-simulation, re-control, export, and clear errors on bad input."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pyarrow.csv as pcsv
+import pyarrow.parquet as pq
+import pytest
+import rerun as rr
+
+from controllers import make_controller, make_reference
+from twin.cli import main
+from twin.hal import open_rig
+from twin.loop import RunResult, run_closed_loop
+from twin.params import load_params
+from twin.recording import RecordingError, recorder_for_cli
+from twin.replay import (
+    export_recording,
+    load_recording,
+    recontrol,
+    resimulate,
+    write_resim_recording,
+)
+from twin.scenario import run_metadata
+
+
+def record(path: Path, duration: float, *, params: str = "paper") -> RunResult:
+    """A short run of ANNIBOCC on the twin (backlash on), recorded to ``path``."""
+    plant = load_params(params)
+    controller = make_controller("annibocc", plant.model(), plant.control_period,
+                                 rng=np.random.default_rng(3))
+    reference = make_reference("paper")
+    rig = open_rig("sim:", params=plant, backlash=True)
+    meta = run_metadata(controller=controller, plant=plant, nominal=plant, reference=reference,
+                        duration=duration, rig_uri="sim:", backlash=True, seed=3)
+    sink = recorder_for_cli(rrd_path=path, model_params=plant)
+    return run_closed_loop(controller, rig, reference, duration, sink=sink, meta=meta)
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory) -> tuple[Path, RunResult]:
+    path = tmp_path_factory.mktemp("replay") / "run.rrd"
+    return path, record(path, 1.5)
+
+
+def test_resim_of_a_sim_recording_diverges_at_most_1e_9(run):
+    rec = load_recording(run[0])
+    res = resimulate(rec)
+    assert res.compared_to == "true"
+    assert np.all(res.max_divergence_rad <= 1e-9), res.max_divergence_rad
+    assert res.summary()["max_tau_divergence_v"] == [0.0, 0.0]
+    assert len(res.steps) == 1500
+
+
+def test_resim_on_other_params_shows_the_model_gap(run):
+    rec = load_recording(run[0])
+    other = load_params("paper").replace(name="paper-heavier", m=1.2)
+    res = resimulate(rec, other)
+    assert np.all(res.max_divergence_rad > 1e-6)
+    assert np.all(res.rms_divergence_rad <= res.max_divergence_rad)
+
+
+def test_resim_recording_shares_the_recording_id_and_verifies(run, tmp_path):
+    rec = load_recording(run[0])
+    out = write_resim_recording(rec, resimulate(rec), tmp_path / "run.resim.rrd")
+    import rerun.chunk as rrc
+
+    (store,) = rrc.RrdReader(out).recordings()
+    assert store.recording_id == rec.recording_id
+    paths = {c.entity_path for c in rrc.RrdReader(out).stream().to_chunks()}
+    assert {"/resim/state/pitch", "/resim/divergence/yaw", "/resim/recorded/pitch"} <= paths
+
+
+def test_recontrol_with_the_recorded_law_reproduces_its_commands(run):
+    rec = load_recording(run[0])
+    same = recontrol(rec, "annibocc")
+    assert same.steps_run == rec.n and same.stop_reason == "completed"
+    assert same.summary()["max_command_difference_v"] == [0.0, 0.0]
+    other = recontrol(rec, "pid").summary()
+    assert other["steps_run"] == rec.n and min(other["max_command_difference_v"]) > 0.0
+
+
+@pytest.mark.parametrize("suffix", [".csv", ".parquet"])
+def test_export_columns_match_the_logged_values(run, tmp_path, suffix):
+    path, result = run
+    rec = load_recording(path)
+    out = export_recording(rec, tmp_path / f"signals{suffix}")
+    table = pq.read_table(out) if suffix == ".parquet" else pcsv.read_csv(out)
+    assert table.column_names[:2] == ["step", "time_s"]
+    assert set(table.column_names[2:]) == set(rec.signals)
+    lg = result.log
+    np.testing.assert_array_equal(table.column("step").to_numpy(), np.arange(lg.n))
+    checks = {"/state/true/pitch": lg.state_true[: lg.n, 0],
+              "/state/measured/yaw_rate": lg.state_measured[: lg.n, 3],
+              "/input/yaw/tau": lg.tau[: lg.n, 1], "/input/pitch/u_d": lg.u_d[: lg.n, 0],
+              "/controller/w_norm": lg.diagnostics["w_norm"][: lg.n],
+              "/timing/compute_s": lg.compute_s[: lg.n], "/loop/t": lg.t[: lg.n]}
+    for name, expected in checks.items():
+        np.testing.assert_array_equal(table.column(name).to_numpy(), expected, err_msg=name)
+    for name in rec.signals:
+        np.testing.assert_array_equal(table.column(name).to_numpy(), rec.signals[name])
+
+
+def test_cli_resim_summary_and_controller(run, tmp_path, capsys):
+    summary = tmp_path / "resim.json"
+    code = main(["replay", str(run[0]), "--resim", "--summary", str(summary),
+                 "--resim-out", str(tmp_path / "r.rrd"), "--controller", "smc",
+                 "--export", str(tmp_path / "x.parquet")])
+    assert code == 0
+    body = json.loads(summary.read_text())
+    assert len(body["rms_divergence_rad"]) == len(body["max_divergence_rad"]) == 2
+    assert max(body["max_divergence_rad"]) <= 1e-9
+    assert body["recontrol"]["controller"] == "smc"
+    assert (tmp_path / "x.parquet").exists() and (tmp_path / "r.rrd").exists()
+    assert "max divergence" in capsys.readouterr().out
+
+
+def _foreign(path: Path) -> Path:
+    rec = rr.RecordingStream("some_other_app")
+    rec.save(path)
+    rec.log("points", rr.Points3D([[0, 0, 0]]))
+    rec.flush()
+    rec.disconnect()
+    return path
+
+
+@pytest.mark.parametrize("kind", ["missing", "garbage", "truncated", "header_only", "foreign"])
+def test_bad_input_gets_a_clear_error(run, tmp_path, capsys, kind):
+    bad = tmp_path / f"{kind}.rrd"
+    data = run[0].read_bytes()
+    if kind == "garbage":
+        bad.write_bytes(b"definitely not an rrd file\n" * 10)
+    elif kind == "truncated":
+        bad.write_bytes(data[: len(data) // 2])
+    elif kind == "header_only":
+        bad.write_bytes(data[:64])
+    elif kind == "foreign":
+        _foreign(bad)
+    with pytest.raises(RecordingError) as err:
+        load_recording(bad)
+    assert str(bad) in str(err.value)
+    code = main(["replay", str(bad), "--export", str(tmp_path / "x.csv")])
+    captured = capsys.readouterr()
+    assert code == 2
+    assert "error:" in captured.err and "Traceback" not in captured.err
+    if kind == "foreign":
+        assert "not a heli2dof recording" in str(err.value)
+
+
+def test_export_rejects_unknown_format(run, tmp_path):
+    with pytest.raises(ValueError):
+        export_recording(load_recording(run[0]), tmp_path / "x.xlsx")
+
+
+def test_viewers_bind_to_loopback_only():
+    from twin.cli_replay import viewer_command, web_url
+
+    native = viewer_command([Path("a.rrd")])
+    web = viewer_command([Path("a.rrd"), Path("b.rrd")], web=True, web_port=9999, grpc_port=9998)
+    for cmd in (native, web):
+        assert cmd[cmd.index("--bind") + 1] == "127.0.0.1"
+    assert "--serve-web" in web and web[-2:] == ["a.rrd", "b.rrd"]
+    assert web_url(9999, 9998).startswith("http://127.0.0.1:9999/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A9998")
+
+
+def test_cli_rejects_unknown_export_format(run, tmp_path, capsys):
+    assert main(["replay", str(run[0]), "--export", str(tmp_path / "x.xlsx")]) == 2
+    assert "csv or .parquet" in capsys.readouterr().err

@@ -1,0 +1,83 @@
+"""Logging overhead of the rerun recorder on the paper's closed loop.
+
+Runs the ``heli2dof simulate`` default scenario (ANNIBOCC, ``paper`` preset, backlash,
+1 kHz) alternately without and with a :class:`~twin.recording.Recorder` writing an
+``.rrd`` file, in one process, and reports the median wall-time ratio. Wall time is that
+of :func:`~twin.loop.run_closed_loop` including the recorder's final flush and close.
+
+Usage::
+
+    python tools/bench_logging.py [--duration 25] [--repeats 3] [--json out.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from controllers import make_controller, make_reference
+from twin.hal import open_rig
+from twin.loop import run_closed_loop
+from twin.params import load_params
+from twin.recording import recorder_for_cli
+from twin.scenario import PAPER_DURATION_S, run_metadata
+
+
+def one_run(duration: float, rrd: Path | None, seed: int = 0) -> float:
+    """Wall time (s) of one paper closed loop, recording to ``rrd`` when given."""
+    plant = load_params("paper")
+    controller = make_controller("annibocc", plant.model(), plant.control_period,
+                                 rng=np.random.default_rng(seed))
+    reference = make_reference("paper")
+    rig = open_rig("sim:", params=plant, backlash=True)
+    meta = run_metadata(controller=controller, plant=plant, nominal=plant, reference=reference,
+                        duration=duration, rig_uri="sim:", backlash=True, seed=seed)
+    t0 = time.perf_counter()
+    sink = None if rrd is None else recorder_for_cli(rrd_path=rrd, model_params=plant)
+    result = run_closed_loop(controller, rig, reference, duration, sink=sink, meta=meta)
+    wall = time.perf_counter() - t0
+    if result.stopped_early:
+        raise SystemExit(f"benchmark run stopped early: {result.stop_reason}")
+    return wall
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the benchmark; print (and optionally write) the overhead figures."""
+    p = argparse.ArgumentParser(description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--duration", type=float, default=PAPER_DURATION_S, metavar="S")
+    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--json", type=Path, default=None, metavar="PATH")
+    args = p.parse_args(argv)
+    off, on = [], []
+    with tempfile.TemporaryDirectory() as tmp:
+        one_run(0.2, None)  # warm-up: imports, model compilation caches
+        for i in range(args.repeats):
+            off.append(one_run(args.duration, None))
+            rrd = Path(tmp) / f"bench{i}.rrd"
+            on.append(one_run(args.duration, rrd))
+            size = rrd.stat().st_size
+    ratio = float(np.median(on) / np.median(off))
+    out = {"duration_s": args.duration, "steps": int(round(args.duration * 1000)),
+           "repeats": args.repeats, "wall_off_s": off, "wall_on_s": on,
+           "median_off_s": float(np.median(off)), "median_on_s": float(np.median(on)),
+           "overhead_ratio": ratio, "overhead_percent": 100.0 * (ratio - 1.0),
+           "rrd_bytes": size}
+    print(f"closed loop {args.duration:g} s at 1 kHz, {args.repeats} repeats")
+    print(f"  logging off: median {out['median_off_s']:.3f} s  {[round(v, 3) for v in off]}")
+    print(f"  logging on : median {out['median_on_s']:.3f} s  {[round(v, 3) for v in on]}")
+    print(f"  overhead   : {out['overhead_percent']:+.1f} %  (ratio {ratio:.3f}); "
+          f"rrd {size / 1e6:.1f} MB")
+    if args.json is not None:
+        args.json.write_text(json.dumps(out, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

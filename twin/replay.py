@@ -1,0 +1,507 @@
+"""Offline replay of heli2dof recordings: read back, export, re-simulate, re-control.
+
+Everything is read from the ``.rrd`` itself with rerun's own reader
+(``rerun.chunk.RrdReader``), never from a side file:
+
+* :func:`load_recording` returns a :class:`Recording` (metadata + every scalar series,
+  aligned on the ``step`` timeline), or raises :class:`~twin.recording.RecordingError`
+  for a missing, corrupt, truncated or foreign file;
+* :func:`export_recording` writes one column per signal (named by entity path) plus the
+  ``step`` and ``time_s`` columns to CSV or Parquet;
+* :func:`resimulate` drives a fresh :class:`~twin.twin.Twin` with the recorded commands
+  from the recorded initial state and measures the divergence per axis;
+* :func:`recontrol` runs a controller over the recorded measured states and references
+  and compares its commands with the recorded ones (log-replay testing).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+import rerun as rr
+import rerun.blueprint as rrb
+import rerun.chunk as rrc
+
+from twin.params import HeliParams
+from twin.recording import (
+    APP_ID,
+    AXES,
+    META_OUTCOME,
+    META_RUN,
+    SCHEMA,
+    STATE_NAMES,
+    STEP,
+    TIME,
+    RecordingError,
+    scalar_batch,
+)
+
+__all__ = ["Recording", "load_recording", "export_recording", "export_table", "ResimResult",
+           "resimulate", "write_resim_recording", "RecontrolResult", "recontrol",
+           "RecordingError"]
+
+log = logging.getLogger(__name__)
+
+_SCALARS = "Scalars:scalars"
+
+
+@dataclass
+class Recording:
+    """A heli2dof recording read back from an ``.rrd`` file.
+
+    Attributes
+    ----------
+    path
+        The file.
+    application_id, recording_id
+        rerun store identity.
+    meta
+        The run metadata (``/meta/run``): parameters, controller settings, k_a, ...
+    outcome
+        ``/meta/outcome`` (steps, stop reason, ...), or None if the writer never got there.
+    steps
+        (N,) control-step indices present in the recording (0..N-1 for a whole run).
+    time_s
+        (N,) run time of each step, s (the ``time`` timeline, integer nanoseconds).
+    signals
+        Entity path -> (N,) float64 series aligned with ``steps`` (NaN where absent).
+    """
+
+    path: Path
+    application_id: str
+    recording_id: str
+    meta: dict[str, Any]
+    outcome: dict[str, Any] | None
+    steps: np.ndarray
+    time_s: np.ndarray
+    signals: dict[str, np.ndarray] = field(default_factory=dict)
+
+    @property
+    def n(self) -> int:
+        """Number of recorded steps."""
+        return int(len(self.steps))
+
+    def signal(self, path: str) -> np.ndarray:
+        """The series at ``path``; all-NaN if the recording lacks it."""
+        values = self.signals.get(path)
+        return np.full(self.n, np.nan) if values is None else values
+
+    def pair(self, fmt: str) -> np.ndarray:
+        """(N, 2) [pitch, yaw] series from a path template with ``{ax}``."""
+        return np.column_stack([self.signal(fmt.format(ax=ax)) for ax in AXES])
+
+    def state(self, kind: str) -> np.ndarray:
+        """(N, 4) ``true`` or ``measured`` state [theta, psi, theta_dot, psi_dot]."""
+        return np.column_stack([self.signal(f"/state/{kind}/{n}") for n in STATE_NAMES])
+
+    def plant(self) -> HeliParams:
+        """The plant parameter set the run used."""
+        return self._params("plant")
+
+    def nominal(self) -> HeliParams:
+        """The controller's nominal parameter set."""
+        return self._params("nominal")
+
+    def _params(self, key: str) -> HeliParams:
+        data = self.meta.get(key)
+        if not isinstance(data, dict):
+            raise RecordingError(f"{self.path}: the metadata holds no '{key}' parameter set")
+        return HeliParams.from_dict(data, origin=f"{self.path}:{META_RUN}.{key}")
+
+
+def _static_json(rb: pa.RecordBatch, column: str, path: Path, entity: str) -> dict[str, Any]:
+    try:
+        text = rb.column(column).to_pylist()[-1][0]
+        value = json.loads(text)
+    except (KeyError, IndexError, TypeError, ValueError) as exc:
+        raise RecordingError(f"{path}: {entity} is not valid metadata: {exc}") from None
+    if not isinstance(value, dict):
+        raise RecordingError(f"{path}: {entity} is not a JSON object")
+    return value
+
+
+def load_recording(path: str | Path) -> Recording:
+    """Read a heli2dof ``.rrd`` back with ``rerun.chunk.RrdReader``.
+
+    Raises
+    ------
+    RecordingError
+        The file is missing, not an RRD, truncated (no footer: the writer never closed
+        it), corrupt, holds no recording, was written by another application, or lacks
+        the heli2dof metadata.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise RecordingError(f"{path}: no such file")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            reader = rrc.RrdReader(path)
+            stores = reader.recordings()
+        except (RuntimeError, ValueError, OSError) as exc:
+            raise RecordingError(f"{path}: not a readable rerun recording (corrupt or "
+                                 f"truncated?): {exc}") from None
+    if any("no footer" in str(w.message) for w in caught):
+        raise RecordingError(f"{path}: truncated or unfinished recording (no RRD footer); "
+                             "the writer did not close it")
+    if not stores:
+        raise RecordingError(f"{path}: holds no recording")
+    ours = [s for s in stores if s.application_id == APP_ID]
+    if not ours:
+        ids = ", ".join(sorted({s.application_id for s in stores}))
+        raise RecordingError(f"{path}: not a heli2dof recording (application id: {ids})")
+    store = ours[0]
+    try:
+        chunks = reader.stream(store=store).to_chunks()
+    except (RuntimeError, ValueError, OSError) as exc:
+        raise RecordingError(f"{path}: corrupt recording: {exc}") from None
+
+    meta: dict[str, Any] | None = None
+    outcome: dict[str, Any] | None = None
+    schema: str | None = None
+    parts: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
+    times: dict[int, int] = {}
+    for chunk in chunks:
+        entity = chunk.entity_path
+        rb = chunk.to_record_batch()
+        names = rb.schema.names
+        if chunk.is_static:
+            if entity == META_RUN and "run_json" in names:
+                meta = _static_json(rb, "run_json", path, entity)
+                if "schema" in names:
+                    schema = rb.column("schema").to_pylist()[-1][0]
+            elif entity == META_OUTCOME and "outcome_json" in names:
+                outcome = _static_json(rb, "outcome_json", path, entity)
+            continue
+        if _SCALARS not in names or STEP not in names:
+            continue
+        steps = rb.column(STEP).to_numpy(zero_copy_only=False).astype(np.int64)
+        lists = rb.column(_SCALARS)
+        values = lists.flatten().to_numpy(zero_copy_only=False).astype(np.float64)
+        if len(values) != len(steps):
+            raise RecordingError(f"{path}: {entity} holds multi-valued scalars; not heli2dof")
+        parts.setdefault(entity, []).append((steps, values))
+        if TIME in names and entity == "/loop/t":
+            ns = rb.column(TIME).cast(pa.int64()).to_numpy(zero_copy_only=False)
+            times.update(zip(steps.tolist(), ns.tolist(), strict=True))
+    if meta is None:
+        raise RecordingError(f"{path}: no heli2dof metadata at {META_RUN}")
+    if schema is not None and schema != SCHEMA:
+        log.warning("%s: entity layout %s, this reader knows %s", path, schema, SCHEMA)
+
+    all_steps = np.unique(np.concatenate([s for p in parts.values() for s, _ in p])
+                          if parts else np.zeros(0, dtype=np.int64))
+    signals: dict[str, np.ndarray] = {}
+    for entity, pieces in parts.items():
+        arr = np.full(len(all_steps), np.nan)
+        for steps, values in pieces:
+            arr[np.searchsorted(all_steps, steps)] = values
+        signals[entity] = arr
+    time_s = np.array([times.get(int(k), -1) for k in all_steps], dtype=float) * 1e-9
+    time_s[time_s < 0] = np.nan
+    return Recording(path=path, application_id=store.application_id,
+                     recording_id=store.recording_id, meta=meta, outcome=outcome,
+                     steps=all_steps, time_s=time_s, signals=signals)
+
+
+# ---------------------------------------------------------------------- export
+def export_table(recording: Recording) -> pa.Table:
+    """All scalar signals as an Arrow table: ``step``, ``time_s``, then one column per
+    entity path (sorted)."""
+    cols = {"step": pa.array(recording.steps, type=pa.int64()),
+            "time_s": pa.array(recording.time_s, type=pa.float64())}
+    for entity in sorted(recording.signals):
+        cols[entity] = pa.array(recording.signals[entity], type=pa.float64())
+    return pa.table(cols)
+
+
+def export_recording(recording: Recording, out: str | Path) -> Path:
+    """Write :func:`export_table` to ``out`` (``.csv`` or ``.parquet``).
+
+    Floats are written with enough digits to round-trip float64 exactly.
+
+    Raises
+    ------
+    ValueError
+        Unknown suffix.
+    """
+    out = Path(out)
+    table = export_table(recording)
+    suffix = out.suffix.lower()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    if suffix == ".parquet":
+        import pyarrow.parquet as pq
+
+        pq.write_table(table, out)
+    elif suffix == ".csv":
+        import pyarrow.csv as pcsv
+
+        pcsv.write_csv(table, out)
+    else:
+        raise ValueError(f"export format must be .csv or .parquet, got {out.name!r}")
+    return out
+
+
+# ---------------------------------------------------------------------- resim
+@dataclass
+class ResimResult:
+    """Re-simulation of a recording's commands on the twin.
+
+    Attributes
+    ----------
+    steps
+        (N,) step indices compared.
+    recorded, resimulated
+        (N, 4) states [theta, psi, theta_dot, psi_dot] (true state where the recording has
+        it, else the measurement), rad and rad/s.
+    tau_recorded, tau_resimulated
+        (N, 2) applied voltages, V.
+    rms_divergence_rad, max_divergence_rad
+        Per axis [pitch, yaw] of ``resimulated - recorded`` angles, rad.
+    compared_to
+        ``"true"`` or ``"measured"``: which recorded state was the reference.
+    params
+        Name of the parameter set that was simulated.
+    """
+
+    steps: np.ndarray
+    recorded: np.ndarray
+    resimulated: np.ndarray
+    tau_recorded: np.ndarray
+    tau_resimulated: np.ndarray
+    rms_divergence_rad: np.ndarray
+    max_divergence_rad: np.ndarray
+    compared_to: str
+    params: str
+
+    def summary(self) -> dict[str, Any]:
+        """The ``--summary`` JSON body."""
+        d = self.resimulated[:, :2] - self.recorded[:, :2]
+        rate = self.resimulated[:, 2:] - self.recorded[:, 2:]
+        tau = self.tau_resimulated - self.tau_recorded
+        finite_tau = np.all(np.isfinite(tau), axis=1)
+        return {
+            "steps": int(len(self.steps)),
+            "params": self.params,
+            "compared_to": self.compared_to,
+            "rms_divergence_rad": self.rms_divergence_rad.tolist(),
+            "max_divergence_rad": self.max_divergence_rad.tolist(),
+            "final_divergence_rad": (d[-1] if len(d) else np.zeros(2)).tolist(),
+            "max_rate_divergence_rad_s": (np.max(np.abs(rate), axis=0) if len(rate)
+                                          else np.zeros(2)).tolist(),
+            "max_tau_divergence_v": (np.max(np.abs(tau[finite_tau]), axis=0)
+                                     if finite_tau.any() else np.zeros(2)).tolist(),
+        }
+
+
+def resimulate(recording: Recording, params: HeliParams | str | Path | None = None,
+               *, backlash: bool | None = None) -> ResimResult:
+    """Drive a fresh twin with the recorded commands from the recorded initial state.
+
+    The command applied in step k is the recorded ``u_sent`` (what the HAL sent after its
+    safety layer; ``u_d`` where that is missing). The twin starts from the recorded state
+    of step 0 with the gear at rest (tau = 0), as :class:`~twin.hal.sim.SimRig` does.
+
+    Parameters
+    ----------
+    recording
+        From :func:`load_recording`.
+    params
+        Plant parameters to simulate (default: the recorded plant).
+    backlash
+        Gear slack on/off (default: as recorded).
+
+    Raises
+    ------
+    RecordingError
+        If the recording has no steps or no commands.
+    """
+    from twin.params import resolve_params
+    from twin.twin import Twin
+
+    if recording.n < 1:
+        raise RecordingError(f"{recording.path}: the recording holds no steps")
+    plant = recording.plant() if params is None else resolve_params(params)
+    if backlash is None:
+        backlash = bool(recording.meta.get("backlash", True))
+    true = recording.state("true")
+    use_true = bool(np.all(np.isfinite(true[0])))
+    recorded = true if use_true else recording.state("measured")
+    u = recording.pair("/input/{ax}/u_sent")
+    u_d = recording.pair("/input/{ax}/u_d")
+    u = np.where(np.isfinite(u), u, u_d)
+    if not np.all(np.isfinite(recorded[0])):
+        raise RecordingError(f"{recording.path}: no initial state at step 0")
+    twin = Twin(plant, backlash=backlash, control_period=recording.meta.get("control_period_s"))
+    twin.reset(*recorded[0])
+    n = recording.n
+    sim = np.full((n, 4), np.nan)
+    tau = np.full((n, 2), np.nan)
+    sim[0] = twin.state
+    for k in range(n):
+        if not np.all(np.isfinite(u[k])):
+            log.warning("resim stops at step %d: no recorded command", k)
+            break
+        twin.step(u[k])
+        tau[k] = twin.tau
+        if k + 1 < n:
+            sim[k + 1] = twin.state
+    ok = np.all(np.isfinite(sim[:, :2]) & np.isfinite(recorded[:, :2]), axis=1)
+    d = (sim[:, :2] - recorded[:, :2])[ok]
+    rms = np.sqrt(np.mean(d**2, axis=0)) if len(d) else np.zeros(2)
+    mx = np.max(np.abs(d), axis=0) if len(d) else np.zeros(2)
+    return ResimResult(steps=recording.steps, recorded=recorded, resimulated=sim,
+                       tau_recorded=recording.pair("/input/{ax}/tau"), tau_resimulated=tau,
+                       rms_divergence_rad=rms, max_divergence_rad=mx,
+                       compared_to="true" if use_true else "measured", params=plant.name)
+
+
+def _resim_blueprint() -> rrb.Blueprint:
+    views = []
+    for i, ax in enumerate(AXES):
+        views.append(rrb.TimeSeriesView(name=f"{ax}: recorded vs resim [rad]", origin="/",
+                                        contents=[f"/resim/recorded/{ax}", f"/resim/state/{ax}"]))
+        views.append(rrb.TimeSeriesView(name=f"{ax}: divergence [rad]", origin="/",
+                                        contents=[f"/resim/divergence/{ax}"]))
+        del i
+    return rrb.Blueprint(rrb.Grid(*views, grid_columns=2), rrb.TimePanel(timeline=TIME))
+
+
+def write_resim_recording(recording: Recording, result: ResimResult, out: str | Path) -> Path:
+    """Write the re-simulation as a recording under ``/resim/`` (same recording id).
+
+    Opened together with the original (``rerun RUN.rrd RUN.resim.rrd``) the viewer merges
+    both into one recording, with a ``resim/`` branch next to the recorded signals.
+    """
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    rec = rr.RecordingStream(APP_ID, recording_id=recording.recording_id)
+    rec.save(out, default_blueprint=_resim_blueprint())
+    cols: dict[str, np.ndarray] = {}
+    for i, name in enumerate(STATE_NAMES):
+        cols[f"/resim/state/{name}"] = result.resimulated[:, i]
+        cols[f"/resim/recorded/{name}"] = result.recorded[:, i]
+    for i, ax in enumerate(AXES):
+        cols[f"/resim/divergence/{ax}"] = result.resimulated[:, i] - result.recorded[:, i]
+        cols[f"/resim/tau/{ax}"] = result.tau_resimulated[:, i]
+    for path in cols:
+        rec.log(path, rr.SeriesLines(names=[path.strip("/").replace("/", " ")]), static=True)
+    rec.log("/resim/summary", rr.AnyValues(summary_json=json.dumps(result.summary())),
+            static=True)
+    times = np.nan_to_num(recording.time_s, nan=0.0)
+    rec.send_record_batch(scalar_batch(recording.steps, times, cols), index=[STEP, TIME])
+    rec.flush(timeout_sec=30.0)
+    rec.disconnect()
+    return out
+
+
+# ---------------------------------------------------------------------- recontrol
+@dataclass
+class RecontrolResult:
+    """A controller run over recorded states (open loop: its commands are not applied).
+
+    Attributes
+    ----------
+    controller
+        Name of the controller that was run.
+    u_recorded, u_new
+        (N, 2) recorded and new commands u_d, V (NaN after a stop).
+    steps_run
+        Steps computed before the end or a stop.
+    stop_reason
+        ``completed`` or the error that stopped the controller (e.g. a breach).
+    """
+
+    controller: str
+    u_recorded: np.ndarray
+    u_new: np.ndarray
+    steps_run: int
+    stop_reason: str
+
+    def summary(self) -> dict[str, Any]:
+        """RMS and max command difference per axis [pitch, yaw], V."""
+        d = (self.u_new - self.u_recorded)[: self.steps_run]
+        d = d[np.all(np.isfinite(d), axis=1)]
+        z = np.zeros(2)
+        return {"controller": self.controller, "steps_run": self.steps_run,
+                "stop_reason": self.stop_reason,
+                "rms_command_difference_v": (np.sqrt(np.mean(d**2, axis=0)) if len(d)
+                                             else z).tolist(),
+                "max_command_difference_v": (np.max(np.abs(d), axis=0) if len(d)
+                                             else z).tolist()}
+
+
+def _settings_for(name: str, recording: Recording) -> dict[str, Any]:
+    """Constructor keywords of ``name`` taken from the recorded settings (same law only)."""
+    if recording.meta.get("controller") != name:
+        return {}
+    settings = dict(recording.meta.get("controller_settings") or {})
+    if name == "annibocc":
+        import dataclasses
+
+        from controllers import ANNIBOCCGains
+
+        keys = {f.name for f in dataclasses.fields(ANNIBOCCGains)}
+        gains = {k: v for k, v in settings.items() if k in keys}
+        if gains.get("rbf_scale") is not None:
+            gains["rbf_scale"] = np.asarray(gains["rbf_scale"], dtype=float)
+        return gains
+    return {}
+
+
+def recontrol(recording: Recording, name: str, *, nominal: HeliParams | None = None,
+              seed: int | None = None) -> RecontrolResult:
+    """Run controller ``name`` over the recorded measured states and references.
+
+    The controller sees exactly what the recorded one saw (time, measured state, y_d and
+    its derivatives) step by step; its commands are compared with the recorded ``u_d``.
+    Run on the recorded law with the recorded settings and seed it reproduces the
+    recorded commands.
+
+    Parameters
+    ----------
+    recording
+        From :func:`load_recording`.
+    name
+        A registry name (``controllers.CONTROLLER_NAMES``).
+    nominal
+        The controller's model (default: the recorded nominal parameters).
+    seed
+        Seed of the controller's generator (default: the recorded seed).
+    """
+    from controllers import ControllerError, Reference, make_controller
+
+    nominal = recording.nominal() if nominal is None else nominal
+    seed = recording.meta.get("seed") if seed is None else seed
+    gains = _settings_for(name, recording)
+    if name == "annibocc":
+        gains["rng"] = np.random.default_rng(seed)
+    dt = float(recording.meta.get("control_period_s") or nominal.control_period)
+    controller = make_controller(name, nominal.model(), dt, **gains)
+    controller.reset()
+    x = recording.state("measured")
+    y, yd, ydd = (recording.pair(p) for p in ("/reference/{ax}", "/reference/{ax}_rate",
+                                              "/reference/{ax}_accel"))
+    t = recording.signal("/loop/t")
+    u_rec = recording.pair("/input/{ax}/u_d")
+    u_new = np.full_like(u_rec, np.nan)
+    stop = "completed"
+    k = 0
+    for k in range(recording.n):
+        try:
+            out = controller.compute(float(t[k]), x[k], Reference(y[k], yd[k], ydd[k]))
+        except (ControllerError, ValueError) as exc:
+            stop = f"{type(exc).__name__}: {exc}"
+            break
+        u_new[k] = out.u_d
+    else:
+        k = recording.n
+    return RecontrolResult(controller=name, u_recorded=u_rec, u_new=u_new, steps_run=k,
+                           stop_reason=stop)
