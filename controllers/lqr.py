@@ -20,9 +20,15 @@ differences of the nominal model, step 1e-6; the Coriolis terms vanish at zero r
 
 Control: ``tau = ff(theta_d) - K [x - x_d; int e]`` and ``u_d = tau / kappa`` (the design is on
 ``tau``; dividing by the nominal backlash slope is the usual lab choice; the backlash offsets
-are not compensated, the integrator absorbs their mean). ``feedforward="gravity"`` (default,
-Quanser): ``ff = [gravity_voltage(theta_d), 0]``; ``"equilibrium"``: ``ff = -M^-1 F(theta_d,
-0)`` (also cancels the gravity voltage's cross-coupling into yaw); ``"none"``: ``ff = 0``.
+are not compensated, the integrator absorbs their mean). ``feedforward="gravity"`` (Quanser's
+lab controller exactly): ``ff = [gravity_voltage(theta_d), 0]``; ``"equilibrium"``:
+``ff = -M^-1 F(theta_d, 0)`` (also cancels the gravity voltage's cross-coupling into yaw);
+``"model"``: the inverse dynamics along the reference,
+``ff = M(y_d)^-1 (yd_ddot - F(y_d, yd_dot))`` (the textbook
+tracking feed-forward, the default; it equals ``"equilibrium"`` for a set-point and contains
+Quanser's gravity term); ``"none"``: ``ff = 0``. With the Quanser weights, ``"gravity"`` lags
+the paper's 1 rad/s sinusoid by up to 10 deg in yaw on ``quanser-heli``; ``"model"`` keeps it
+near 1 deg (``python tools/reproduce_paper.py``).
 The integrators are forward Euler at ``dt`` and live in the controller (``reset()`` clears
 them). The reference's derivatives set ``x_d = [y_d, yd_dot]``.
 """
@@ -51,7 +57,7 @@ QUANSER_Q = (200.0, 150.0, 100.0, 200.0, 50.0, 50.0)
 QUANSER_R = (1.0, 1.0)
 """Diagonal of Quanser's input weight R = I."""
 
-Feedforward = Literal["gravity", "equilibrium", "none"]
+Feedforward = Literal["gravity", "equilibrium", "model", "none"]
 
 
 def equilibrium_input(model: HeliModel, theta: float) -> np.ndarray:
@@ -140,16 +146,16 @@ class LQRController:
     theta0
         Linearisation pitch, rad.
     feedforward
-        ``"gravity"`` (default), ``"equilibrium"`` or ``"none"``.
+        ``"model"`` (default), ``"gravity"`` (Quanser's), ``"equilibrium"`` or ``"none"``.
     """
 
     name = "lqr"
 
     def __init__(self, model: HeliModel, dt: float, *, Q: Any = QUANSER_Q, R: Any = QUANSER_R,
-                 theta0: float = 0.0, feedforward: Feedforward = "gravity") -> None:
-        if feedforward not in ("gravity", "equilibrium", "none"):
-            raise ValueError(f"feedforward must be 'gravity', 'equilibrium' or 'none', got "
-                             f"{feedforward!r}")
+                 theta0: float = 0.0, feedforward: Feedforward = "model") -> None:
+        if feedforward not in ("gravity", "equilibrium", "model", "none"):
+            raise ValueError(f"feedforward must be 'gravity', 'equilibrium', 'model' or 'none', "
+                             f"got {feedforward!r}")
         self.model = model
         self.dt = check_dt(dt)
         self.Q = _weight(Q, 6, "Q")
@@ -163,11 +169,16 @@ class LQRController:
         """Clear the integrators."""
         self.integral[...] = 0.0
 
-    def _ff(self, theta_d: float) -> np.ndarray:
+    def _ff(self, reference: Reference) -> np.ndarray:
+        theta_d = float(reference.y_d[0])
         if self.feedforward == "gravity":
             return np.array([self.model.gravity_voltage(theta_d), 0.0])
         if self.feedforward == "equilibrium":
             return equilibrium_input(self.model, theta_d)
+        if self.feedforward == "model":  # inverse dynamics along the reference
+            m = self.model
+            return np.linalg.solve(m.M(reference.y_d),
+                                   reference.yd_ddot - m.F(reference.y_d, reference.yd_dot))
         return np.zeros(2)
 
     def compute(self, t: float, measured_state: np.ndarray,
@@ -176,7 +187,7 @@ class LQRController:
         x = as_state(measured_state, self.name, t)
         e = x[:2] - reference.y_d
         xi = np.concatenate([e, x[2:] - reference.yd_dot, self.integral])
-        ff = self._ff(float(reference.y_d[0]))
+        ff = self._ff(reference)
         tau = ff - self.K @ xi
         u_d = checked_output(self.name, t, tau / self.model.kappa)
         self.integral += self.dt * e

@@ -52,8 +52,9 @@ def test_lab_baselines_track_on_the_quanser_rig(controller):
     assert not s["stopped_early"]
     assert max(s["max_abs_tau"]) <= 24.0
     # the reference swings +-10 deg / +-20 deg; tracking keeps the error well below that
-    assert s["max_abs_error_rad"][0] < np.radians(5.0)
-    assert s["max_abs_error_rad"][1] < np.radians(15.0)
+    assert s["max_abs_error_rad"][0] < np.radians(3.0)
+    assert s["max_abs_error_rad"][1] < np.radians(5.0)
+    assert s["constraint_breaches"] == 0
 
 
 def test_breach_stops_safely_with_motors_zeroed():

@@ -23,7 +23,7 @@ TOML layout (all keys optional except the plant; SI units, angles in rad)::
     [plant]      Jp Jy Dp Dy Kpp Kpy Kyp Kyy L m g
     [backlash]   kappa B1 B2
     [limits]     v_max_pitch v_max_yaw pitch_min pitch_max
-    [sensors]    encoder_counts_pitch encoder_counts_yaw
+    [sensors]    encoder_counts_pitch encoder_counts_yaw rate_filter_rad_s
     [timing]     control_rate_hz physics_substeps
     [pose]       rest_pitch
 """
@@ -68,6 +68,7 @@ class HeliParams:
     v_max_pitch/_yaw       amplifier voltage limit, ``None`` = unlimited    V
     pitch_min, pitch_max   mechanical pitch stops                           rad
     encoder_counts_*       encoder resolution, ``None`` = exact             counts/rev
+    rate_filter_rad_s      cutoff of the encoder-rate filter w s/(s+w)      rad/s
     control_rate_hz        control (and sensor) rate                        Hz
     physics_substeps       MuJoCo steps per control period                  1
     rest_pitch             pitch angle resting on the lower stop            rad
@@ -94,6 +95,7 @@ class HeliParams:
     pitch_max: float = math.radians(40.5)
     encoder_counts_pitch: int | None = None
     encoder_counts_yaw: int | None = None
+    rate_filter_rad_s: float | None = None
     control_rate_hz: float = 1000.0
     physics_substeps: int = 1
     rest_pitch: float = -math.radians(40.5)
@@ -217,7 +219,7 @@ _SECTIONS: dict[str, tuple[str, ...]] = {
     "plant": ("Jp", "Jy", "Dp", "Dy", "Kpp", "Kpy", "Kyp", "Kyy", "L", "m", "g"),
     "backlash": ("kappa", "B1", "B2"),
     "limits": ("v_max_pitch", "v_max_yaw", "pitch_min", "pitch_max"),
-    "sensors": ("encoder_counts_pitch", "encoder_counts_yaw"),
+    "sensors": ("encoder_counts_pitch", "encoder_counts_yaw", "rate_filter_rad_s"),
     "timing": ("control_rate_hz", "physics_substeps"),
     "pose": ("rest_pitch",),
 }
@@ -273,6 +275,8 @@ def _validate(p: HeliParams) -> None:
          "must be > 0"),
         ("encoder_counts_yaw", p.encoder_counts_yaw is None or p.encoder_counts_yaw > 0,
          "must be > 0"),
+        ("rate_filter_rad_s", p.rate_filter_rad_s is None or p.rate_filter_rad_s > 0,
+         "must be > 0"),
         ("control_rate_hz", p.control_rate_hz > 0, "must be > 0"),
         ("physics_substeps", isinstance(p.physics_substeps, int) and p.physics_substeps >= 1,
          "must be an integer >= 1"),
@@ -300,7 +304,7 @@ PRESETS: dict[str, HeliParams] = {
         L=0.186, m=1.3872, g=9.81,
         kappa=0.8, B1=0.2, B2=-0.25,
         v_max_pitch=24.0, v_max_yaw=15.0,
-        encoder_counts_pitch=4096, encoder_counts_yaw=8192,
+        encoder_counts_pitch=4096, encoder_counts_yaw=8192, rate_filter_rad_s=100.0,
         control_rate_hz=1000.0,
         name="quanser-heli",
         source="Quanser 2-DOF Helicopter laboratory manual, Table 2; backlash assumed "

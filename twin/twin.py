@@ -90,6 +90,10 @@ class Twin:
         self._islack = None if self.idx.slack is None else tuple(int(i) for i in self.idx.slack)
         self._vlim = tuple(float(v) for v in self._vmax)
         self._resf = tuple(float(r) for r in self._res)
+        # encoder rates: finite difference through a first-order low-pass (the discrete
+        # form of w s / (s + w)); gain 1 (no filter) where the preset gives no cutoff
+        wf = self.params.rate_filter_rad_s
+        self._rate_gain = 1.0 if wf is None else 1.0 - math.exp(-wf * self.control_period)
         self._tau = (0.0, 0.0)
         self._u_d = (0.0, 0.0)
         self._steps = 0
@@ -250,8 +254,10 @@ class Twin:
         p0, p1 = self._prev_meas_angles
         rp, ry = self._resf
         dt = self.control_period
-        self._meas_rates = ((q0 - p0) / dt if rp > 0 else float(qvel[self._iv[0]]),
-                            (q1 - p1) / dt if ry > 0 else float(qvel[self._iv[1]]))
+        a = self._rate_gain
+        r0, r1 = self._meas_rates
+        self._meas_rates = (r0 + a * ((q0 - p0) / dt - r0) if rp > 0 else float(qvel[self._iv[0]]),
+                            r1 + a * ((q1 - p1) / dt - r1) if ry > 0 else float(qvel[self._iv[1]]))
         self._prev_meas_angles = (q0, q1)
 
     def _check(self) -> None:
