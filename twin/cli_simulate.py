@@ -39,6 +39,8 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--reference", choices=REFERENCE_NAMES, default="paper")
     p.add_argument("--rig", default="sim:", metavar="URI",
                    help="sim: (default), udpout:HOST:PORT, udpin:..., tcp:..., serial device")
+    p.add_argument("--signing-key-file", type=Path, default=None, metavar="FILE",
+                   help="MAVLink 2 signing key file of a MAVLink --rig (never the key itself)")
     p.add_argument("--no-backlash", action="store_true", help="twin without gear slack")
     p.add_argument("--k-a", type=float, nargs=2, default=None, metavar=("PITCH", "YAW"),
                    help="ANNIBOCC output-error bound, rad")
@@ -105,7 +107,8 @@ def run_simulate(args: argparse.Namespace) -> int:
                                  **_gains(args), **({"rng": rng} if args.controller == "annibocc"
                                                     else {}))
     reference = make_reference(args.reference)
-    rig = open_rig(args.rig, params=plant, backlash=not args.no_backlash)
+    rig = open_rig(args.rig, params=plant, backlash=not args.no_backlash,
+                   signing_key_file=args.signing_key_file)
     meta = run_metadata(controller=controller, plant=plant, nominal=nominal,
                         reference=reference, duration=args.duration, rig_uri=args.rig,
                         backlash=not args.no_backlash, seed=args.seed)

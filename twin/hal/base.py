@@ -19,7 +19,8 @@ import numpy as np
 
 from twin.params import HeliParams
 
-__all__ = ["StateSample", "Rig", "RigError", "LinkLost", "NotArmed"]
+__all__ = ["StateSample", "Rig", "RigError", "LinkLost", "NotArmed", "EnvelopeBreach",
+           "RigWatchdogTripped", "SigningError"]
 
 
 class RigError(RuntimeError):
@@ -32,6 +33,18 @@ class LinkLost(RigError):
 
 class NotArmed(RigError):
     """A command was written while the rig was not armed."""
+
+
+class EnvelopeBreach(RigError):
+    """A measured angle or rate left the safety envelope; the rig was disarmed."""
+
+
+class RigWatchdogTripped(RigError):
+    """The rig's own watchdog zeroed and latched its outputs; a re-arm is required."""
+
+
+class SigningError(RigError):
+    """A MAVLink signing key file is missing, unreadable or malformed."""
 
 
 @dataclass(frozen=True)

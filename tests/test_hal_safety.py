@@ -1,0 +1,173 @@
+"""The shared safety layer (twin.hal.safety.SafeRig): arming, clamping, NaN, envelope,
+watchdog, stop paths. In-process only (no sockets)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from controllers import make_controller, make_reference
+from twin.errors import NonFiniteCommand
+from twin.hal import EnvelopeBreach, NotArmed, RigError, SafeRig, StateSample, open_rig
+from twin.hal.safety import Envelope
+from twin.hal.sim import SimRig
+from twin.loop import run_closed_loop
+from twin.params import load_params
+
+
+def _armed(uri: str = "sim:quanser-heli", **kw: object) -> SafeRig:
+    rig = open_rig(uri, **kw)
+    assert isinstance(rig, SafeRig)
+    rig.open()
+    rig.arm()
+    return rig
+
+
+def test_open_rig_wraps_every_backend_in_the_safety_layer() -> None:
+    rig = open_rig("sim:")
+    assert isinstance(rig, SafeRig) and isinstance(rig.rig, SimRig)
+    assert rig.params.name == "paper"
+    assert open_rig("sim:quanser-heli").params.name == "quanser-heli"
+    with pytest.raises(RigError):
+        open_rig("bogus:thing")
+
+
+def test_no_voltage_before_arm_or_after_disarm_and_close() -> None:
+    rig = open_rig("sim:quanser-heli")
+    rig.open()
+    twin = rig.twin
+    with pytest.raises(NotArmed):
+        rig.write(np.array([10.0, 5.0]))
+    assert twin.steps == 0 and np.all(rig.last_sent == 0)
+    rig.arm()
+    rig.read()
+    rig.write(np.array([1.0, 1.0]))
+    assert twin.steps == 1
+    rig.disarm()
+    with pytest.raises(NotArmed):
+        rig.write(np.array([1.0, 1.0]))
+    rig.close()
+    with pytest.raises(NotArmed):
+        rig.write(np.array([1.0, 1.0]))
+    assert twin.steps == 1 and np.all(rig.last_sent == 0)
+
+
+def test_clamps_to_preset_voltage_limits_and_flags_saturation() -> None:
+    rig = _armed()
+    rig.read()
+    rig.write(np.array([100.0, -100.0]))
+    np.testing.assert_array_equal(rig.last_sent, [24.0, -15.0])
+    assert rig.read().flags["saturated"] is True
+    rig.write(np.array([1.0, -1.0]))
+    np.testing.assert_array_equal(rig.last_sent, [1.0, -1.0])
+    flags = rig.read().flags
+    assert flags["saturated"] is False and flags["armed"] is True and flags["watchdog"] is False
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+def test_non_finite_command_is_rejected_and_disarms(bad: float) -> None:
+    rig = _armed()
+    rig.read()
+    state = rig.twin.state
+    with pytest.raises(NonFiniteCommand):
+        rig.write(np.array([bad, 0.0]))
+    np.testing.assert_array_equal(rig.twin.state, state)
+    assert not rig.armed and not rig.rig.armed
+    with pytest.raises(NotArmed):
+        rig.write(np.zeros(2))
+
+
+def test_envelope_breach_disarms_once_with_a_typed_error() -> None:
+    env = Envelope(pitch=(-0.05, 0.05))
+    rig = _armed("sim:quanser-heli", envelope=env)
+    rig.read()
+    with pytest.raises(EnvelopeBreach):
+        for _ in range(2000):
+            rig.write(np.array([24.0, 0.0]))
+            rig.read()
+    assert not rig.armed and "envelope" in rig.stop_reason
+    sample = rig.read()  # no second raise after the stop; the sample is still readable
+    assert sample.flags["armed"] is False
+    with pytest.raises(NotArmed):
+        rig.write(np.array([24.0, 0.0]))
+
+
+class _ClockRig:
+    """A fake backend whose clock the test moves (a free-running rig)."""
+
+    def __init__(self) -> None:
+        self.params = load_params("quanser-heli")
+        self.period = self.params.control_period
+        self.t = 0.0
+        self.sent: list[np.ndarray] = []
+        self.armed = False
+
+    def open(self) -> None: ...
+    def arm(self) -> None: self.armed = True
+    def disarm(self) -> None: self.armed = False
+    def close(self) -> None: self.armed = False
+
+    def read(self) -> StateSample:
+        return StateSample(seq=0, t=self.t, state=np.zeros(4), tau=np.zeros(2))
+
+    def write(self, u: np.ndarray) -> None:
+        self.sent.append(np.array(u))
+
+
+def test_host_watchdog_latches_zero_until_explicit_clear() -> None:
+    back = _ClockRig()
+    rig = SafeRig(back, watchdog_s=0.1)
+    rig.open()
+    rig.arm()
+    rig.read()
+    rig.write(np.array([5.0, 5.0]))
+    back.t = 0.05
+    rig.read()
+    rig.write(np.array([5.0, 5.0]))
+    np.testing.assert_array_equal(back.sent[-1], [5.0, 5.0])
+    back.t = 0.3  # the host loop stalled for 0.25 s of rig time
+    assert rig.read().flags["watchdog"] is True
+    rig.write(np.array([5.0, 5.0]))
+    np.testing.assert_array_equal(back.sent[-1], [0.0, 0.0])
+    back.t = 0.301
+    rig.read()
+    rig.write(np.array([5.0, 5.0]))  # still latched
+    np.testing.assert_array_equal(back.sent[-1], [0.0, 0.0])
+    rig.clear_watchdog()
+    rig.read()
+    rig.write(np.array([5.0, 5.0]))
+    np.testing.assert_array_equal(back.sent[-1], [5.0, 5.0])
+
+
+def test_stop_paths_zero_outputs_even_when_the_controller_raises() -> None:
+    plant = load_params("paper")
+
+    class Boom:
+        name = "boom"
+
+        def reset(self) -> None: ...
+        def describe(self) -> dict[str, object]: return {}
+
+        def compute(self, t: float, x: np.ndarray, ref: object) -> object:
+            if t > 0.01:
+                raise ValueError("controller blew up")
+            return make_controller("pid", plant.model(), plant.control_period).compute(t, x, ref)
+
+    rig = open_rig("sim:", params=plant)
+    result = run_closed_loop(Boom(), rig, make_reference("paper"), 0.1)
+    assert result.stopped_early and "blew up" in result.stop_reason
+    assert not rig.armed and not rig.rig.armed
+    with pytest.raises(NotArmed):
+        rig.write(np.zeros(2))
+
+
+def test_closed_loop_on_sim_logs_the_safety_flags() -> None:
+    plant = load_params("quanser-heli")
+    ctl = make_controller("pid", plant.model(), plant.control_period)
+    result = run_closed_loop(ctl, open_rig("sim:quanser-heli"), make_reference("paper"), 0.2)
+    assert not result.stopped_early
+    for name in ("armed", "saturated", "watchdog"):
+        assert name in result.log.flags
+    assert result.log.view("armed").all() and not result.log.view("watchdog").any()

@@ -1,0 +1,99 @@
+"""Lockstep equivalence: the paper scenario through MavlinkRig against the served twin
+gives the same trajectory as sim: (real packets on loopback UDP)."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+
+from controllers import make_controller, make_reference
+from twin.hal import open_rig
+from twin.hal.loopback import serve_in_thread
+from twin.loop import run_closed_loop
+from twin.params import load_params
+
+pytestmark = pytest.mark.network
+
+DURATION_S = 2.0  # 2000 control steps of the paper scenario (the full 25 s: tools/)
+
+
+def _paper_run(uri: str):
+    plant = load_params("paper")
+    ctl = make_controller("annibocc", plant.model(), plant.control_period,
+                          rng=np.random.default_rng(0))
+    return run_closed_loop(ctl, open_rig(uri, params=plant), make_reference("paper"),
+                           DURATION_S)
+
+
+def _diff(x: np.ndarray, y: np.ndarray) -> float:
+    """Max |x - y|; unlogged (NaN) entries must coincide and are skipped."""
+    assert np.array_equal(np.isnan(x), np.isnan(y))
+    return float(np.nanmax(np.abs(x - y)))
+
+
+def _max_diff(a, b) -> dict[str, float]:
+    n = a.log.n
+    assert b.log.n == n
+    return {
+        "state": _diff(a.log.state_measured[:n], b.log.state_measured[:n]),
+        "true_state": _diff(a.log.state_true[:n], b.log.state_true[:n]),
+        "tau": _diff(a.log.tau[:n - 1], b.log.tau[:n - 1]),
+        "u_sent": _diff(a.log.u_sent[:n], b.log.u_sent[:n]),
+        "t": _diff(a.log.t[:n], b.log.t[:n]),
+    }
+
+
+@pytest.fixture(scope="module")
+def sim_run():
+    return _paper_run("sim:")
+
+
+def test_lockstep_matches_sim_within_1e9_rad(sim_run, record_property) -> None:
+    with serve_in_thread("paper", lockstep=True) as server:
+        mav = _paper_run(f"udpout:127.0.0.1:{server.address[1]}")
+        assert server.stats.steps == DURATION_S * 1000
+    assert not mav.stopped_early, mav.stop_reason
+    d = _max_diff(sim_run, mav)
+    record_property("lockstep_max_diff", json.dumps(d))
+    assert d["state"] <= 1e-9 and d["true_state"] <= 1e-9
+    # the exact supplement makes it bit-for-bit, not just within tolerance
+    assert d == {"state": 0.0, "true_state": 0.0, "tau": 0.0, "u_sent": 0.0, "t": 0.0}
+    assert np.array_equal(mav.log.seq[:mav.log.n], np.arange(mav.log.n))
+
+
+def test_float32_only_profile_is_close_but_not_exact(sim_run, record_property) -> None:
+    """A lab rig without the H2D_X64 supplement: only float32 messages. Honest figure."""
+    with serve_in_thread("paper", lockstep=True, exact=False) as server:
+        mav = _paper_run(f"udpout:127.0.0.1:{server.address[1]}")
+    assert not mav.stopped_early, mav.stop_reason
+    n = mav.log.n
+    diff = float(np.max(np.abs(sim_run.log.state_measured[:n, :2]
+                               - mav.log.state_measured[:n, :2])))
+    record_property("float32_profile_max_angle_diff_rad", diff)
+    assert 0.0 < diff < 1e-4
+
+
+def test_a_ground_station_sees_heartbeat_and_attitude() -> None:
+    """Plain pymavlink mavutil (as MAVProxy uses it), in its own process: its dialect
+    globals stay out of this one."""
+    with serve_in_thread("paper", lockstep=False) as server:
+        code = textwrap.dedent(f"""
+            from pymavlink import mavutil
+            c = mavutil.mavlink_connection("udpout:127.0.0.1:{server.address[1]}",
+                                           source_system=254)
+            c.mav.heartbeat_send(6, 8, 0, 0, 0)
+            hb = c.recv_match(type="HEARTBEAT", blocking=True, timeout=5)
+            att = c.recv_match(type="ATTITUDE", blocking=True, timeout=5)
+            print(hb.type, hb.get_srcSystem(), round(att.pitch, 6))
+        """)
+        out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                             timeout=30, env={**os.environ, "MAVLINK20": "1"})
+    assert out.returncode == 0, out.stderr
+    mav_type, sysid, _pitch = out.stdout.split()
+    assert (int(mav_type), int(sysid)) == (4, 1)  # MAV_TYPE_HELICOPTER, system 1

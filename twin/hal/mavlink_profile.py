@@ -1,0 +1,128 @@
+"""The heli2dof MAVLink profile: constants and the pure (numpy-only) encodings.
+
+Both ends of the link (:mod:`twin.hal.mavlink`, the host; :mod:`twin.hal.server`, the
+served twin) take every number of the profile from here, so a constant has one home.
+``docs/mavlink.md`` is the human-readable form for lab firmware authors.
+
+Angles: MAVLink attitude is NED (yaw positive clockwise seen from above); the twin's yaw
+psi is positive counter-clockwise (z up). So MAVLink ``pitch = theta`` and
+``yaw = -psi``; body rates of a roll-free pitch/yaw gimbal are
+``p = -psi_ned_dot sin(theta)``, ``q = theta_dot``, ``r = psi_ned_dot cos(theta)``.
+
+Exact lockstep: MAVLink floats are float32, so a double ``d`` is split into three float32
+parts ``hi = f32(d)``, ``mid = f32(d - hi)``, ``lo = f32(d - hi - mid)``. For every finite
+double with ``1e-30 < |d| < 3e38`` the sum ``hi + mid + lo`` in double arithmetic is ``d``
+bit for bit (24 + 24 + 24 mantissa bits cover the 53 of a double). The served twin sends its
+state this way (``DEBUG_FLOAT_ARRAY`` named ``H2D_X64``) and the host sends its voltages this
+way (``HIL_ACTUATOR_CONTROLS.controls[2..7]``), so lockstep through MAVLink reproduces the
+in-process twin exactly. Lab rigs may omit both supplements.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+__all__ = [
+    "RIG_SYSTEM_ID", "RIG_COMPONENT_ID", "HOST_SYSTEM_ID", "HOST_COMPONENT_ID",
+    "UNLIMITED_FULL_SCALE_V", "HEARTBEAT_PERIOD_S", "HEARTBEAT_LOSS_S", "STATE_TIMEOUT_S",
+    "RIG_WATCHDOG_S", "CUSTOM_MODE_LOCKSTEP", "CUSTOM_MODE_EXACT", "CUSTOM_MODE_WATCHDOG",
+    "ACTIVE_WATCHDOG", "ACTIVE_ARMED", "FLAG_EXACT_VOLTS", "EXACT_STATE_NAME",
+    "EXACT_STATE_ARRAY_ID", "full_scale", "split3", "join3", "step_to_usec", "usec_to_step",
+    "euler_to_quaternion", "quaternion_to_pitch_yaw", "wrap_to_pi",
+]
+
+#: The rig (served twin or lab firmware): system 1, MAV_COMP_ID_AUTOPILOT1.
+RIG_SYSTEM_ID = 1
+RIG_COMPONENT_ID = 1
+#: The host (controller PC): system 255, MAV_COMP_ID_MISSIONPLANNER, like a ground station.
+HOST_SYSTEM_ID = 255
+HOST_COMPONENT_ID = 190
+
+#: Full scale of ``controls[0..1]`` on a channel with no voltage limit, V. A power of two,
+#: so that ``V / full_scale`` and back are exact; the paper's peak of ~141 V fits.
+UNLIMITED_FULL_SCALE_V = 256.0
+
+#: HEARTBEAT period, both ways, s.
+HEARTBEAT_PERIOD_S = 1.0
+#: The link is lost after this long without a HEARTBEAT (3.5 missed beats), s.
+HEARTBEAT_LOSS_S = 3.5
+#: ... or after this long without the state sample a read waits for, s.
+STATE_TIMEOUT_S = 0.5
+#: The rig zeroes and latches its outputs this long after the last actuator message, s.
+RIG_WATCHDOG_S = 0.05
+
+#: HEARTBEAT.custom_mode bits of the rig.
+CUSTOM_MODE_LOCKSTEP = 1 << 0   #: steps once per actuator message
+CUSTOM_MODE_EXACT = 1 << 1      #: sends the H2D_X64 exact-state supplement
+CUSTOM_MODE_WATCHDOG = 1 << 2   #: outputs latched at zero by the rig watchdog
+
+#: ACTUATOR_OUTPUT_STATUS.active bits beyond the per-channel bits 0 (pitch) and 1 (yaw).
+ACTIVE_WATCHDOG = 1 << 30
+ACTIVE_ARMED = 1 << 31
+
+#: HIL_ACTUATOR_CONTROLS.flags bit (profile extension): controls[2..7] carry the exact volts.
+#: Bit 0 is MAVLink's HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP.
+FLAG_EXACT_VOLTS = 1 << 32
+
+#: DEBUG_FLOAT_ARRAY name and array_id of the exact-state supplement (layout version 1):
+#: 3 x [t, theta, psi, theta_dot, psi_dot, tau_p, tau_y, u_p, u_y, x_true(4)] split hi/mid/lo.
+EXACT_STATE_NAME = "H2D_X64"
+EXACT_STATE_ARRAY_ID = 1
+
+
+def full_scale(voltage_limits: np.ndarray) -> np.ndarray:
+    """Per-channel full scale of ``controls[0..1]``, V: the limit, or 256 V if unlimited."""
+    lim = np.asarray(voltage_limits, dtype=float)
+    return np.where(np.isfinite(lim), lim, UNLIMITED_FULL_SCALE_V)
+
+
+def split3(values: np.ndarray) -> np.ndarray:
+    """Split doubles into (3, n) float32 parts [hi, mid, lo] with hi + mid + lo == values."""
+    d = np.asarray(values, dtype=np.float64).reshape(-1)
+    with np.errstate(over="ignore", invalid="ignore"):
+        hi = d.astype(np.float32)
+        r = np.where(np.isfinite(hi), d - hi.astype(np.float64), 0.0)
+        mid = r.astype(np.float32)
+        lo = (r - mid.astype(np.float64)).astype(np.float32)
+    return np.stack((hi, mid, lo))
+
+
+def join3(parts: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`split3`: (3, n) parts -> n doubles (summed hi + mid + lo)."""
+    p = np.asarray(parts, dtype=np.float64)
+    with np.errstate(invalid="ignore"):
+        return (p[0] + p[1]) + p[2]
+
+
+def step_to_usec(step: int, period: float) -> int:
+    """``time_usec`` of control step ``step`` (the step index travels as this clock), us."""
+    return int(round(step * period * 1e6))
+
+
+def usec_to_step(time_usec: int, period: float) -> int:
+    """The control step index of a ``time_usec`` stamped by :func:`step_to_usec`."""
+    return int(round(time_usec / (period * 1e6)))
+
+
+def wrap_to_pi(a: float) -> float:
+    """Angle wrapped to [-pi, pi), rad."""
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def euler_to_quaternion(pitch: float, yaw: float) -> tuple[float, float, float, float]:
+    """Quaternion [w, x, y, z] of (roll 0, ``pitch``, ``yaw``) in the ZYX convention, rad."""
+    cp, sp = math.cos(0.5 * pitch), math.sin(0.5 * pitch)
+    cy, sy = math.cos(0.5 * yaw), math.sin(0.5 * yaw)
+    return (cp * cy, -sp * sy, sp * cy, cp * sy)
+
+
+def quaternion_to_pitch_yaw(q: np.ndarray) -> tuple[float, float]:
+    """(pitch, yaw) in rad of a quaternion [w, x, y, z] (ZYX convention)."""
+    w, x, y, z = (float(v) for v in q)
+    n = math.sqrt(w * w + x * x + y * y + z * z) or 1.0
+    w, x, y, z = w / n, x / n, y / n, z / n
+    pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
+    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return pitch, yaw

@@ -1,0 +1,244 @@
+"""The safety layer every rig backend is wrapped in (``sim:`` and MAVLink alike).
+
+:class:`SafeRig` sits between the controller and any :class:`~twin.hal.base.Rig` and
+enforces, on the host side:
+
+- **explicit arming**: :meth:`SafeRig.write` before :meth:`SafeRig.arm` (or after
+  ``disarm``, ``close`` or a safety stop) raises :class:`~twin.hal.base.NotArmed` and sends
+  nothing, so no voltage reaches the motors;
+- **NaN/Inf rejection**: a non-finite command raises
+  :class:`~twin.errors.NonFiniteCommand`; the backend is disarmed (outputs zeroed);
+- **clamping** to the preset's voltage limits (``saturated`` flag);
+- an **angle envelope**: a measured state outside it (or non-finite) disarms the rig and
+  raises :class:`~twin.hal.base.EnvelopeBreach` once;
+- a **host watchdog**: if the rig clock advanced more than ``watchdog_s`` since the last
+  command (the host loop stalled), the outputs latch to zero until
+  :meth:`SafeRig.clear_watchdog`. It runs on the rig's clock, so it never fires on a
+  lockstep rig (whose clock only moves when commanded) and the rig's own wall-clock
+  watchdog covers a dead host there;
+- **zero outputs on every stop path**: ``disarm``/``close`` always reach the backend,
+  even when an earlier call failed.
+
+Every :class:`~twin.hal.base.StateSample` returned carries the flags ``armed``,
+``saturated`` (the previous command was clipped) and ``watchdog`` (host watchdog latched),
+so recorders log them next to the backend's own flags.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from twin.errors import NonFiniteCommand
+from twin.hal.base import EnvelopeBreach, NotArmed, Rig, StateSample
+from twin.params import HeliParams
+
+__all__ = ["Envelope", "SafeRig", "DEFAULT_WATCHDOG_S", "ENVELOPE_MARGIN_RAD"]
+
+log = logging.getLogger(__name__)
+
+#: Host watchdog timeout on the rig clock, s (QUARC examples use 0.1 s on a 1 kHz loop).
+DEFAULT_WATCHDOG_S = 0.1
+#: Default envelope margin beyond the mechanical pitch stops, rad (2 deg): the stops
+#: themselves are reachable, anything past them is a sensor fault or a broken model.
+ENVELOPE_MARGIN_RAD = math.radians(2.0)
+
+
+@dataclass(frozen=True)
+class Envelope:
+    """Allowed region of the measured state; outside it the rig is disarmed.
+
+    Attributes
+    ----------
+    pitch
+        (min, max) pitch angle, rad.
+    yaw
+        (min, max) yaw angle, rad (the rig's yaw is unlimited by default).
+    rate
+        Maximum |pitch rate| and |yaw rate|, rad/s.
+    """
+
+    pitch: tuple[float, float]
+    yaw: tuple[float, float] = (-math.inf, math.inf)
+    rate: tuple[float, float] = (math.inf, math.inf)
+
+    @classmethod
+    def for_params(cls, params: HeliParams, margin: float = ENVELOPE_MARGIN_RAD) -> Envelope:
+        """The mechanical pitch stops of ``params`` widened by ``margin`` (rad)."""
+        return cls(pitch=(params.pitch_min - margin, params.pitch_max + margin))
+
+    def violation(self, state: np.ndarray) -> str | None:
+        """Why ``state`` [theta, psi, theta_dot, psi_dot] is outside, or None if inside."""
+        s = np.asarray(state, dtype=float)
+        if not np.all(np.isfinite(s)):
+            return f"non-finite state {s.tolist()}"
+        theta, psi, dtheta, dpsi = s
+        if not self.pitch[0] <= theta <= self.pitch[1]:
+            return f"pitch {theta:.4f} rad outside [{self.pitch[0]:.4f}, {self.pitch[1]:.4f}]"
+        if not self.yaw[0] <= psi <= self.yaw[1]:
+            return f"yaw {psi:.4f} rad outside [{self.yaw[0]:.4f}, {self.yaw[1]:.4f}]"
+        if abs(dtheta) > self.rate[0] or abs(dpsi) > self.rate[1]:
+            return f"rates [{dtheta:.3f}, {dpsi:.3f}] rad/s beyond {list(self.rate)}"
+        return None
+
+
+class SafeRig:
+    """Wrap ``rig`` in the shared safety layer; implements :class:`~twin.hal.base.Rig`.
+
+    Parameters
+    ----------
+    rig
+        Any backend (:class:`~twin.hal.sim.SimRig`, :class:`~twin.hal.mavlink.MavlinkRig`).
+    voltage_limits
+        [Vp_max, Vy_max], V (default: the backend's ``params.voltage_limits``; inf = none).
+    envelope
+        State envelope (default :meth:`Envelope.for_params` of the backend's parameters).
+    watchdog_s
+        Host watchdog timeout on the rig clock, s; ``None`` disables it.
+
+    Attributes
+    ----------
+    last_sent
+        The voltages [Vp, Vy] (V) the last ``write`` passed to the backend (zero when
+        nothing was sent); the closed loop logs it as ``u_sent``.
+    armed, saturated, watchdog_latched
+        Current safety state.
+    stop_reason
+        Why the layer disarmed on its own (envelope, non-finite command), else None.
+    """
+
+    def __init__(
+        self,
+        rig: Rig,
+        *,
+        voltage_limits: np.ndarray | None = None,
+        envelope: Envelope | None = None,
+        watchdog_s: float | None = DEFAULT_WATCHDOG_S,
+    ) -> None:
+        self.rig = rig
+        self.params: HeliParams = rig.params
+        self.period: float = rig.period
+        limits = self.params.voltage_limits if voltage_limits is None else voltage_limits
+        self.voltage_limits = np.asarray(limits, dtype=float).copy()
+        self.envelope = Envelope.for_params(self.params) if envelope is None else envelope
+        self.watchdog_s = watchdog_s
+        self.last_sent = np.zeros(2)
+        self.armed = False
+        self.saturated = False
+        self.watchdog_latched = False
+        self.stop_reason: str | None = None
+        self._t_last_write: float | None = None
+        self._t_last_read: float | None = None
+
+    # ------------------------------------------------------------------ lifecycle
+    def open(self) -> None:
+        """Open the backend; outputs stay unpowered."""
+        self.armed = False
+        self.last_sent = np.zeros(2)
+        self.stop_reason = None
+        self.rig.open()
+
+    def arm(self) -> None:
+        """Arm the backend; clears a latched host watchdog (arming is the explicit clear)."""
+        self.rig.arm()
+        self.armed = True
+        self.watchdog_latched = False
+        self.stop_reason = None
+        self._t_last_write = None
+
+    def read(self) -> StateSample:
+        """Backend sample with envelope and watchdog checks and the safety flags added.
+
+        Raises
+        ------
+        EnvelopeBreach
+            The first time a sample leaves the envelope while armed (the rig is disarmed).
+        """
+        sample = self.rig.read()
+        self._t_last_read = sample.t
+        if self.armed:
+            why = self.envelope.violation(sample.state)
+            if why is not None:
+                self._safety_stop(f"envelope breach: {why}")
+                raise EnvelopeBreach(why)
+            self._check_watchdog(sample.t)
+        flags = dict(sample.flags)
+        flags.update(armed=self.armed, saturated=self.saturated, watchdog=self.watchdog_latched)
+        return replace(sample, flags=flags)
+
+    def write(self, u_d: np.ndarray) -> None:
+        """Clamp and send ``u_d`` = [Vp, Vy] (V); zeros while the watchdog is latched.
+
+        Raises
+        ------
+        NotArmed
+            Before ``arm`` or after a stop; nothing is sent.
+        NonFiniteCommand
+            ``u_d`` holds NaN or Inf; the backend is disarmed (outputs zeroed).
+        ValueError
+            ``u_d`` does not have two elements.
+        """
+        if not self.armed:
+            raise NotArmed("write() while disarmed: no voltage is applied")
+        u = np.asarray(u_d, dtype=float).reshape(-1)
+        if u.shape != (2,):
+            raise ValueError(f"u_d must have 2 elements [Vp, Vy], got shape {u.shape}")
+        if not np.all(np.isfinite(u)):
+            self._safety_stop(f"non-finite command {u.tolist()}")
+            raise NonFiniteCommand(f"non-finite command u_d={u.tolist()}; rig disarmed")
+        if self._t_last_read is not None:
+            self._check_watchdog(self._t_last_read)
+        if self.watchdog_latched:
+            sent = np.zeros(2)
+        else:
+            sent = np.clip(u, -self.voltage_limits, self.voltage_limits)
+            self.saturated = bool(np.any(sent != u))
+        self.rig.write(sent)
+        self.last_sent = sent
+        self._t_last_write = self._t_last_read
+
+    def clear_watchdog(self) -> None:
+        """Explicitly re-enable the outputs after a host-watchdog trip."""
+        if self.watchdog_latched:
+            log.info("host watchdog cleared")
+        self.watchdog_latched = False
+        self._t_last_write = None
+
+    def disarm(self) -> None:
+        """Zero and disable the outputs (always reaches the backend)."""
+        self.armed = False
+        self.last_sent = np.zeros(2)
+        self.rig.disarm()
+
+    def close(self) -> None:
+        """Disarm, then close the backend, even if disarming failed."""
+        try:
+            self.disarm()
+        finally:
+            self.rig.close()
+
+    # ------------------------------------------------------------------ internals
+    def _check_watchdog(self, t_rig: float) -> None:
+        if (self.watchdog_s is None or self.watchdog_latched or self._t_last_write is None):
+            return
+        if t_rig - self._t_last_write > self.watchdog_s:
+            self.watchdog_latched = True
+            log.warning("host watchdog: no command for %.3f s of rig time; outputs latched "
+                        "at zero until clear_watchdog()", t_rig - self._t_last_write)
+
+    def _safety_stop(self, reason: str) -> None:
+        self.stop_reason = reason
+        log.error("safety stop: %s", reason)
+        try:
+            self.disarm()
+        except Exception as exc:  # the stop must complete; the reason is already recorded
+            log.error("disarm during safety stop failed: %s", exc)
+
+    def __getattr__(self, name: str) -> object:
+        # Backend extras (e.g. SimRig.twin, MavlinkRig.link_stats) stay reachable.
+        if name == "rig":
+            raise AttributeError(name)
+        return getattr(self.rig, name)
