@@ -61,6 +61,13 @@ divides ``zeta`` component-wise by ``rbf_scale`` before the Gaussians; the defau
 ``u_s = |gravity_voltage(0)| / kappa`` of the nominal model (the ``u_d`` that holds the beam
 level, about 85 V on ``paper``, 15 V on ``quanser-heli``).
 
+Gains for the Quanser rig
+-------------------------
+The paper's gains assume an unsaturated amplifier. On ``quanser-heli`` (+-24 V / +-15 V) they
+keep the constraint but drive tau bang-bang between the limits. :data:`QUANSER_HELI_GAINS`
+(``make_controller("annibocc", model, dt, **QUANSER_HELI_GAINS)``) is a set tuned on the twin
+for that rig by ``python tools/tune_annibocc.py``; its figures are in the constant's comment.
+
 Diagnostics
 -----------
 ``z1, z2, alpha, alpha_dot, v, nn_output`` (``W^T S``), ``z1_over_ka`` (2 each),
@@ -100,12 +107,25 @@ from controllers.rbf import (
     hypercube_centres,
 )
 
-__all__ = ["ANNIBOCC", "ANNIBOCCGains", "DEFAULT_K_A", "default_rbf_scale"]
+__all__ = ["ANNIBOCC", "ANNIBOCCGains", "DEFAULT_K_A", "QUANSER_HELI_GAINS",
+           "default_rbf_scale"]
 
 log = logging.getLogger(__name__)
 
 DEFAULT_K_A = (0.1, 0.1)
 """Default output-error bound k_a, rad (see module docstring for the choice)."""
+
+# Found by ``python tools/tune_annibocc.py`` (grid + log-space coordinate descent; hard: no
+# breach, no early stop, max |error| <= 1.5 deg on the nominal rig and on +-20 % perturbed
+# plants of seeds 100-102; minimised: input TV + saturation time). On ``quanser-heli``, paper
+# reference, 10 s, k_a = 0.1 rad (pitch / yaw):
+#   max |error| 0.73 / 0.99 deg, RMS 0.21 / 0.62 deg, TV 94 / 262 V, 0 breaches, 0 % saturated
+#   (paper gains: 0.27 / 0.26 deg, TV 14341 / 13803 V, 33 / 5 % saturated;
+#    LQR+I: 0.38 / 1.09 deg, TV 309 / 448 V).
+# 25 s: 0.73 / 0.99 deg, TV 201 / 638 V. +-20 % plants, seeds 0-4 (not seen by the search):
+# 0 breaches, max |error| <= 1.24 deg pitch, <= 1.84 deg yaw (seed 4; others <= 1.19 deg).
+QUANSER_HELI_GAINS: dict[str, Any] = {"c1": (40.0, 7.071), "c2": (10.0, 10.0), "lam": 0.3}
+"""ANNIBOCC gains for ``quanser-heli`` (+-24 V / +-15 V); other gains stay at the paper's."""
 
 #: Diagnostics of :meth:`ANNIBOCC.compute`, in packing order (0 = scalar).
 DIAGNOSTICS = DiagnosticsLayout([
