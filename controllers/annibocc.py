@@ -107,7 +107,7 @@ from controllers.rbf import (
     hypercube_centres,
 )
 
-__all__ = ["ANNIBOCC", "ANNIBOCCGains", "DEFAULT_K_A", "QUANSER_HELI_GAINS",
+__all__ = ["ANNIBOCC", "ANNIBOCCGains", "DEFAULT_K_A", "GAIN_SETS", "QUANSER_HELI_GAINS",
            "default_rbf_scale"]
 
 log = logging.getLogger(__name__)
@@ -126,6 +126,9 @@ DEFAULT_K_A = (0.1, 0.1)
 # 0 breaches, max |error| <= 1.24 deg pitch, <= 1.84 deg yaw (seed 4; others <= 1.19 deg).
 QUANSER_HELI_GAINS: dict[str, Any] = {"c1": (40.0, 7.071), "c2": (10.0, 10.0), "lam": 0.3}
 """ANNIBOCC gains for ``quanser-heli`` (+-24 V / +-15 V); other gains stay at the paper's."""
+
+GAIN_SETS: dict[str, dict[str, Any]] = {"paper": {}, "quanser-heli": QUANSER_HELI_GAINS}
+"""Named ANNIBOCC gain sets (``paper`` = the defaults of section 4.1); CLI choices."""
 
 #: Diagnostics of :meth:`ANNIBOCC.compute`, in packing order (0 = scalar).
 DIAGNOSTICS = DiagnosticsLayout([

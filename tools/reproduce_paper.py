@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 
 from controllers import CONTROLLER_NAMES, make_controller, make_reference
+from controllers.annibocc import GAIN_SETS
 from twin.hal.sim import SimRig
 from twin.loop import RunResult, run_closed_loop, summarize
 from twin.params import PRESETS, HeliParams
@@ -58,20 +59,28 @@ class Case:
     gains: dict[str, Any]
     result: RunResult
     summary: dict[str, Any]
+    in_figures: bool = False
 
 
 def run_case(preset: str, controller: str, duration: float, *, plant: HeliParams | None = None,
-             seed: int = 0, variant: str = "nominal", **gains: Any) -> Case:
-    """Run ``controller`` (nominal model of ``preset``) on ``plant`` (default: the preset)."""
+             seed: int = 0, variant: str = "nominal", gain_set: str | None = None,
+             in_figures: bool = False, **gains: Any) -> Case:
+    """Run ``controller`` (nominal model of ``preset``) on ``plant`` (default: the preset).
+
+    ``gain_set`` names an ANNIBOCC gain set of ``controllers.annibocc.GAIN_SETS``.
+    """
     nominal = PRESETS[preset]
     plant = nominal if plant is None else plant
-    kw = dict(gains)
+    kw = dict(GAIN_SETS[gain_set]) if gain_set else {}
+    kw.update(gains)
+    if gain_set and (gain_set != "paper" or annibocc_gain_set(preset) != "paper"):
+        gains = {"gain set": gain_set, **gains}  # label rows where the preset has its own set
     if controller == "annibocc":
         kw.setdefault("rng", None)
     ctl = make_controller(controller, nominal.model(), nominal.control_period, **kw)
     result = run_closed_loop(ctl, SimRig(plant), make_reference("paper"), duration)
     summary = summarize(result, scenario_k_a(ctl))
-    return Case(preset, controller, variant, gains, result, summary)
+    return Case(preset, controller, variant, gains, result, summary, in_figures)
 
 
 def _series(case: Case) -> dict[str, np.ndarray]:
@@ -99,8 +108,7 @@ def plot_all(cases: list[Case], out: Path) -> list[Path]:
         written.append(path)
 
     for preset in PRESET_ORDER:
-        nominal = {c.controller: c for c in cases
-                   if c.preset == preset and c.variant == "nominal" and not c.gains}
+        nominal = {c.controller: c for c in cases if c.preset == preset and c.in_figures}
         if "annibocc" not in nominal:
             continue
         tag = preset.replace("-", "_")
@@ -202,27 +210,27 @@ def results_markdown(cases: list[Case], duration: float, seed: int, wall: float)
     return "\n".join(lines)
 
 
-def annibocc_gains(preset: str) -> dict[str, Any]:
-    """ANNIBOCC gains used on ``preset`` (empty = the paper's defaults)."""
-    return {}
+def annibocc_gain_set(preset: str) -> str:
+    """The ANNIBOCC gain set used on ``preset``: its own tuned set where one exists."""
+    return preset if preset in GAIN_SETS else "paper"
 
 
 def study(duration: float, seed: int) -> list[Case]:
     """Every run of the report."""
     cases: list[Case] = []
     for preset in PRESET_ORDER:
-        for ctl in CONTROLLER_NAMES:
-            gains = annibocc_gains(preset) if ctl == "annibocc" else {}
-            cases.append(run_case(preset, ctl, duration, **gains))
-        cases.append(run_case(preset, "annibocc", duration, rbf_input="normalised",
-                              **annibocc_gains(preset)))
+        gs = annibocc_gain_set(preset)
         perturbed = PRESETS[preset].perturbed(np.random.default_rng(seed), UNCERTAINTY)
-        for ctl in CONTROLLER_NAMES:
-            gains = annibocc_gains(preset) if ctl == "annibocc" else {}
-            cases.append(run_case(preset, ctl, duration, plant=perturbed,
-                                  variant="±20 %", **gains))
-        cases.append(run_case(preset, "annibocc", duration, plant=perturbed, variant="±20 %",
-                              rbf_input="normalised", **annibocc_gains(preset)))
+        for variant, plant in (("nominal", None), ("±20 %", perturbed)):
+            for ctl in CONTROLLER_NAMES:
+                cases.append(run_case(preset, ctl, duration, plant=plant, variant=variant,
+                                      gain_set=gs if ctl == "annibocc" else None,
+                                      in_figures=plant is None))
+            cases.append(run_case(preset, "annibocc", duration, plant=plant, variant=variant,
+                                  gain_set=gs, rbf_input="normalised"))
+            if gs != "paper":  # show why the rig needed its own gains
+                cases.append(run_case(preset, "annibocc", duration, plant=plant,
+                                      variant=variant, gain_set="paper"))
     return cases
 
 

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from controllers import CONTROLLER_NAMES, REFERENCE_NAMES, make_controller, make_reference
+from controllers.annibocc import GAIN_SETS
 from twin.hal import open_rig
 from twin.loop import RunResult, run_closed_loop, summarize
 from twin.params import PRESET_NAMES, load_params
@@ -46,6 +47,9 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                    help="ANNIBOCC output-error bound, rad")
     p.add_argument("--rbf-input", choices=RBF_INPUTS, default=None,
                    help="ANNIBOCC network input: as printed (raw) or normalised")
+    p.add_argument("--gain-set", choices=tuple(GAIN_SETS), default="paper",
+                   help="ANNIBOCC gains: the paper's, or the set tuned for quanser-heli "
+                        "(tools/tune_annibocc.py)")
     p.add_argument("--seed", type=int, default=0, help="seed of every random generator")
     p.add_argument("--rrd", type=Path, default=None, metavar="PATH",
                    help="recording path (default runs/<controller>-<params>-<time>.rrd)")
@@ -62,12 +66,13 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 def _gains(args: argparse.Namespace) -> dict[str, Any]:
     gains: dict[str, Any] = {}
     if args.controller == "annibocc":
+        gains.update(GAIN_SETS[args.gain_set])
         if args.k_a is not None:
             gains["k_a"] = tuple(args.k_a)
         if args.rbf_input is not None:
             gains["rbf_input"] = args.rbf_input
-    elif args.k_a is not None or args.rbf_input is not None:
-        raise SystemExit("--k-a and --rbf-input apply to --controller annibocc only")
+    elif args.k_a is not None or args.rbf_input is not None or args.gain_set != "paper":
+        raise SystemExit("--k-a, --rbf-input and --gain-set apply to --controller annibocc only")
     return gains
 
 
