@@ -149,6 +149,8 @@ def build_summary(result: RunResult, *, controller: str, params: str, nominal: s
     body = summarize(result, k_a)
     head = {"controller": controller, "params": str(params), "nominal": str(nominal)}
     extra = {"control_period_s": result.period,
+             "backlash": result.meta.get("backlash"),
+             "rig": result.meta.get("rig"),
              "controller_settings": result.meta.get("controller_settings"),
              "git_commit": result.meta.get("git_commit")}
     return {**head, **body, **extra}
@@ -160,6 +162,8 @@ def print_summary(s: dict[str, Any], rrd_path: Path | None) -> None:
     rows = [
         ("controller", s["controller"], ""),
         ("plant / nominal", f"{s['params']} / {s['nominal']}", ""),
+        ("rig", f"{s.get('rig')}  backlash {'on' if s.get('backlash') else 'off'}  "
+                f"{1.0 / s['control_period_s']:.0f} Hz", ""),
         ("duration", f"{s['duration_s']:.3f} s ({s['steps']} steps)", ""),
         ("stop", "completed" if not s["stopped_early"] else s["stop_reason"], ""),
     ]
