@@ -9,6 +9,9 @@ calls on tiny arrays. Results agree with the numpy path to round-off (a test hol
 1e-12). Install the ``fast`` extra (``pip install heli2dof[fast]``) to use it; without numba,
 :data:`AVAILABLE` is False and the controller uses numpy.
 
+:func:`batch_weight_update` is the weight update of :class:`controllers.BatchANNIBOCC`
+fused into one pass over the (N, 2, n) weights (numpy needs four passes and a temporary).
+
 Return codes of :func:`annibocc_step`: 0 done, 1 / 2 constraint breach on pitch / yaw (nothing
 committed), 3 non-finite ``u_d`` (nothing committed).
 """
@@ -19,10 +22,13 @@ import math
 
 import numpy as np
 
-__all__ = ["AVAILABLE", "annibocc_step", "N_CONSTS"]
+__all__ = ["AVAILABLE", "annibocc_step", "batch_weight_update", "N_CONSTS"]
 
 #: Length of the constants vector (see :meth:`ANNIBOCC._kernel_consts`).
 N_CONSTS = 23
+#: ``exp(x)`` rounds to exactly 0.0 in float64 for ``x`` below about -745.13; below this
+#: bound the kernels write 0.0 without calling ``exp`` (same value, no libm underflow path).
+EXP_ZERO_BELOW = -746.0
 
 try:  # optional dependency: the 'fast' extra
     import numba
@@ -92,7 +98,9 @@ def _annibocc_step(th: float, ps: float, thd: float, psd: float, ydp: float, ydy
              + f[13] * (q5 * q5) + f[14] * (q6 * q6) + f[15] * (q7 * q7) + f[16])
         if e > 0.0:
             e = 0.0
-        sj = math.exp(e)
+        # exp(e) is exactly 0.0 below about -745.13; libm's underflow path costs twice a
+        # normal exp, and the raw paper input puts every node there (exp(-2500)).
+        sj = math.exp(e) if e > EXP_ZERO_BELOW else 0.0
         s[j] = sj
         nnp += sj * w[j, 0]
         nny += sj * w[j, 1]
@@ -150,3 +158,26 @@ def _annibocc_step(th: float, ps: float, thd: float, psd: float, ydp: float, ydy
 
 annibocc_step = (numba.njit(cache=True, nogil=True)(_annibocc_step) if AVAILABLE
                  else None)
+
+
+def _batch_weight_update(wt: np.ndarray, s: np.ndarray, b: np.ndarray, decay: float,
+                         w_norm: np.ndarray) -> None:  # pragma: no cover - compiled
+    """``W <- W * decay + S b^T`` in place for every rig; ``w_norm`` gets ||W||_F per rig.
+
+    ``wt`` (N, 2, n) weights (transposed), ``s`` (N, n) S(zeta), ``b`` (N, 2) the gains
+    ``dt Gamma sign z2``. The same two products and one sum per weight as numpy's
+    ``wt * decay + s * b`` (no fused multiply-add), so the weights agree bit for bit.
+    """
+    for r in range(wt.shape[0]):
+        acc = 0.0
+        for j in range(2):
+            bj = b[r, j]
+            for i in range(wt.shape[2]):
+                w = wt[r, j, i] * decay + s[r, i] * bj
+                wt[r, j, i] = w
+                acc += w * w
+        w_norm[r] = math.sqrt(acc)
+
+
+batch_weight_update = (numba.njit(cache=True, nogil=True)(_batch_weight_update) if AVAILABLE
+                       else None)

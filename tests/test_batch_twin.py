@@ -66,3 +66,37 @@ def test_batch_rejects_bad_commands_and_names_breaching_rig() -> None:
         with pytest.raises(ConstraintBreach) as info:
             run_batch_closed_loop(ctl, bt, make_reference("paper"), 0.01)
         assert info.value.rig == 1 and info.value.axis == 1
+
+
+def test_batch_backends_agree_and_match_single_rig() -> None:
+    """The numpy and numba batch paths give the same weights; both match the single rig."""
+    from controllers import _annibocc_kernel
+    from controllers.annibocc import ANNIBOCC
+    from controllers.base import Reference
+
+    model, dt, n = PAPER.model(), PAPER.control_period, 3
+    rng = np.random.default_rng(5)
+    w0 = rng.normal(size=(150, 2))
+    kw = {"rbf_input": "normalised", "k_a": 0.3, "initial_weights": w0}
+    backends = ["numpy"] + (["numba"] if _annibocc_kernel.AVAILABLE else [])
+    batches = {b: BatchANNIBOCC(model, dt, n, backend=b, **kw) for b in backends}
+    singles = [ANNIBOCC(model, dt, backend="numpy", **kw) for _ in range(n)]
+    for k in range(40):
+        ref = Reference(np.array([0.01, -0.02]) * k * dt, np.array([0.01, -0.02]),
+                        np.zeros(2))
+        x = np.concatenate([ref.y_d + rng.uniform(-0.05, 0.05, (n, 2)),
+                            rng.uniform(-0.1, 0.1, (n, 2))], axis=1)
+        outs = {b: c.compute(k * dt, x, ref) for b, c in batches.items()}
+        for i, c in enumerate(singles):
+            u = c.compute(k * dt, x[i], ref).u_d
+            for out in outs.values():
+                np.testing.assert_allclose(out.u_d[i], u, rtol=1e-12, atol=1e-12)
+    for b, c in batches.items():
+        np.testing.assert_array_equal(c.weights, batches["numpy"].weights, err_msg=b)
+        for i, s in enumerate(singles):
+            np.testing.assert_allclose(c.weights[i], s.weights, rtol=1e-12, atol=1e-12)
+        w = c.weights.reshape(n, -1)
+        np.testing.assert_allclose(outs[b].diagnostics["w_norm"],
+                                   np.sqrt((w * w).sum(axis=1)), rtol=1e-12)
+    with pytest.raises(ValueError):
+        BatchANNIBOCC(model, dt, 2, backend="fortran")

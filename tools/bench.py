@@ -10,10 +10,14 @@ holds on any machine:
 (b) ANNIBOCC closed loop with 50, 150, 500 and 1500 RBF nodes;
 (c) batched rig-steps/s for N = 1, 64, 1024 (:mod:`twin.batch` with
     :class:`controllers.BatchANNIBOCC`) against MuJoCo's batched physics (``mujoco.rollout``,
-    open loop, the same model, one call of many steps).
+    open loop, the same model and thread count, one call of many steps): the replay of the
+    closed loop's own controls (the same physics work; the goal's baseline) and a rig held
+    level (the old, easier baseline).
 
-Each timing is the best of ``--repeats`` runs (the machines are shared; the minimum is the
-least disturbed). Usage::
+The machines are shared and noisy: every figure is the **median** of ``--repeats`` (>= 5)
+runs, and the runs of the figures that are compared (bare ``mj_step``, every closed loop
+with logging off and on) are **interleaved** round by round, so that a slow phase of the
+machine hits all of them alike; the spread (min-max) is printed next to each. Usage::
 
     python tools/bench.py                  # prints the table, writes docs/benchmarks.md
     python tools/bench.py --quick --out -  # a fast smoke run, table to stdout only
@@ -42,6 +46,7 @@ from controllers import (
     make_reference,
 )
 from twin.batch import BatchTwin, run_batch_closed_loop
+from twin.hal import open_rig
 from twin.hal.sim import SimRig
 from twin.loop import run_closed_loop
 from twin.model_builder import build_model
@@ -55,8 +60,21 @@ GOAL_BATCH = 0.5      # batched closed loop >= 50 % of MuJoCo's batched physics
 
 
 def best_of(fn: Callable[[], float], repeats: int) -> float:
-    """Minimum over ``repeats`` calls of ``fn`` (each returns seconds per unit)."""
-    return min(fn() for _ in range(repeats))
+    """Median over ``repeats`` calls of ``fn`` (each returns seconds per unit)."""
+    return float(np.median([fn() for _ in range(repeats)]))
+
+
+def interleaved(fns: dict[str, Callable[[], float]], repeats: int) -> dict[str, list[float]]:
+    """Run every ``fn`` once per round, ``repeats`` rounds; all samples per key."""
+    out: dict[str, list[float]] = {k: [] for k in fns}
+    for _ in range(repeats):
+        for key, fn in fns.items():
+            out[key].append(fn())
+    return out
+
+
+def _spread(samples: list[float], scale: float = 1e6, fmt: str = ".1f") -> str:
+    return f"{min(samples) * scale:{fmt}}–{max(samples) * scale:{fmt}}"
 
 
 def bare_mj_step(n: int) -> float:
@@ -81,25 +99,35 @@ def twin_step(n: int) -> float:
 
 
 def closed_loop(controller: str, duration: float, *, rrd: Path | None = None,
-                **gains: object) -> float:
-    """Seconds per step of the paper closed loop (``run_closed_loop`` wall / steps)."""
+                safe: bool = False, **gains: object) -> float:
+    """Seconds per step of the paper closed loop (``run_closed_loop`` wall / steps).
+
+    ``safe``: the rig of ``open_rig("sim:")`` (SimRig behind the SafeRig safety layer)
+    instead of a bare ``SimRig``. With ``rrd`` the wall time includes the recorder's
+    creation, the final flush and the close.
+    """
     plant = PRESETS["paper"]
     ctl = make_controller(controller, plant.model(), plant.control_period, **gains)
+    rig = open_rig("sim:", params=plant) if safe else SimRig(plant)
+    t0 = time.perf_counter()
     sink = None
     if rrd is not None:
         from twin.recording import recorder_for_cli
 
         sink = recorder_for_cli(rrd_path=rrd, model_params=plant)
-    t0 = time.perf_counter()
-    res = run_closed_loop(ctl, SimRig(plant), make_reference("paper"), duration, sink=sink)
+    res = run_closed_loop(ctl, rig, make_reference("paper"), duration, sink=sink)
     wall = time.perf_counter() - t0
     if res.stopped_early:
         raise RuntimeError(f"{controller}: benchmark run stopped early: {res.stop_reason}")
     return wall / res.steps
 
 
-def rollout_physics(n_rigs: int, n_steps: int) -> float:
-    """MuJoCo's batched physics: rig-steps/s of one open-loop ``rollout`` call."""
+def rollout_physics(n_rigs: int, n_steps: int, ctrl: np.ndarray | None = None) -> float:
+    """MuJoCo's batched physics: rig-steps/s of one open-loop ``rollout`` call.
+
+    ``ctrl`` (N, T, nu): the controls to replay (e.g. those a closed loop applied); default
+    a rig held level (80 V pitch, servos at 0). Same thread count as :class:`BatchTwin`.
+    """
     m = build_model(PRESETS["paper"])
     spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
     d = mujoco.MjData(m)
@@ -109,8 +137,11 @@ def rollout_physics(n_rigs: int, n_steps: int) -> float:
     nthread = os.cpu_count() or 1
     datas = [mujoco.MjData(m) for _ in range(nthread)]
     state0 = np.tile(s0, (n_rigs, 1))
-    ctrl = np.zeros((n_rigs, n_steps, m.nu))
-    ctrl[:, :, 0] = 80.0   # hold the beam against gravity; the servos stay at 0
+    if ctrl is None:
+        ctrl = np.zeros((n_rigs, n_steps, m.nu))
+        ctrl[:, :, 0] = 80.0   # hold the beam against gravity; the servos stay at 0
+    ctrl = np.ascontiguousarray(ctrl[:, :n_steps])
+    n_steps = ctrl.shape[1]
     out = np.empty((n_rigs, n_steps, s0.size))
     with rollout.Rollout(nthread=nthread) as pool:
         pool.rollout([m] * n_rigs, datas, state0, ctrl, nstep=n_steps, state=out,
@@ -121,14 +152,25 @@ def rollout_physics(n_rigs: int, n_steps: int) -> float:
         return n_rigs * n_steps / (time.perf_counter() - t0)
 
 
-def batch_closed_loop(n_rigs: int, duration: float) -> float:
-    """Rig-steps/s of :func:`run_batch_closed_loop` with :class:`BatchANNIBOCC`."""
+def batch_closed_loop(n_rigs: int, duration: float,
+                      keep: list[np.ndarray] | None = None) -> float:
+    """Rig-steps/s of :func:`run_batch_closed_loop` with :class:`BatchANNIBOCC`.
+
+    ``keep``: if given, the (N, T, nu) MuJoCo controls the loop applied (servo ``u_d``, motor
+    ``tau``) are appended to it, for the replay baseline.
+    """
     plant = PRESETS["paper"]
     with BatchTwin(plant, n_rigs) as bt:
         ctl = BatchANNIBOCC(plant.model(), plant.control_period, n_rigs)
         run_batch_closed_loop(ctl, bt, make_reference("paper"), 0.02, record=False)
         bt.reset()
-        res = run_batch_closed_loop(ctl, bt, make_reference("paper"), duration, record=False)
+        res = run_batch_closed_loop(ctl, bt, make_reference("paper"), duration,
+                                    record=keep is not None)
+        if keep is not None:
+            ctrl = np.zeros((n_rigs, len(res.t), bt.model.nu))
+            ctrl[:, :, bt.idx.servo] = res.u_d.transpose(1, 0, 2)
+            ctrl[:, :, bt.idx.motor] = res.tau.transpose(1, 0, 2)
+            keep.append(ctrl)
         return n_rigs * round(duration / plant.control_period) / res.wall_s
 
 
@@ -154,88 +196,148 @@ def _ok(flag: bool) -> str:
     return "met" if flag else "**not met**"
 
 
+def _backends() -> str:
+    """Which ANNIBOCC code paths this run used."""
+    if _annibocc_kernel.AVAILABLE:
+        return ("numba (single rig: the fused `_annibocc_kernel.annibocc_step`; batch: numpy "
+                "+ the fused numba weight update)")
+    return "numpy (numba not installed: the `fast` extra is absent)"
+
+
 def run(args: argparse.Namespace) -> str:
     """Measure everything; return the markdown report."""
-    rep = args.repeats
+    rep = max(1, args.repeats)
     n_bare = 5000 if args.quick else 50000
     dur = 0.5 if args.quick else args.duration
-    lines: list[str] = []
-    bare = best_of(lambda: bare_mj_step(n_bare), rep)
-    tw = best_of(lambda: twin_step(n_bare), rep)
-    rows = [("bare `mj_step` (paper model, 6 dof, 4 actuators)", bare, ""),
-            ("`Twin.step` (backlash on, 1 substep)", tw, "")]
-    for name in CONTROLLER_NAMES:
-        closed_loop(name, 0.05)  # warm-up (numba cache load, imports)
-        rows.append((f"closed loop `{name}`, logging off", best_of(
-            lambda name=name: closed_loop(name, dur), rep), name))
-    loop_ann = rows[2][1]
-    if "annibocc" in CONTROLLER_NAMES and _annibocc_kernel.AVAILABLE:
-        rows.append(("closed loop `annibocc`, numpy backend, logging off", best_of(
-            lambda: closed_loop("annibocc", dur, backend="numpy"), rep), ""))
-    logging_note = ""
-    log_on: float | None = None
     try:
         import twin.recording  # noqa: F401
     except ImportError as exc:
-        logging_note = f"logging-on rows skipped: twin.recording unavailable ({exc})"
+        logging_note: str | None = f"twin.recording unavailable ({exc})"
     else:
-        with tempfile.TemporaryDirectory() as tmp:
-            for name in CONTROLLER_NAMES:
-                v = best_of(lambda name=name: closed_loop(
-                    name, dur, rrd=Path(tmp) / f"{name}.rrd"), rep)
-                rows.append((f"closed loop `{name}`, logging on (rerun .rrd)", v, name))
-                if name == "annibocc":
-                    log_on = v
+        logging_note = None
+    for name in CONTROLLER_NAMES:
+        closed_loop(name, 0.05)  # warm-up (numba cache load, imports)
+    with tempfile.TemporaryDirectory() as tmp:
+        fns: dict[str, Callable[[], float]] = {
+            "bare": lambda: bare_mj_step(n_bare), "twin": lambda: twin_step(n_bare)}
+        for name in CONTROLLER_NAMES:
+            fns[f"off:{name}"] = lambda name=name: closed_loop(name, dur)
+            if logging_note is None:
+                fns[f"on:{name}"] = lambda name=name: closed_loop(
+                    name, dur, rrd=Path(tmp) / f"{name}.rrd")
+        fns["safe:annibocc"] = lambda: closed_loop("annibocc", dur, safe=True)
+        if _annibocc_kernel.AVAILABLE:
+            fns["numpy:annibocc"] = lambda: closed_loop("annibocc", dur, backend="numpy")
+        samples = interleaved(fns, rep)
+    med = {k: float(np.median(v)) for k, v in samples.items()}
+    bare = med["bare"]
+    labels = {"bare": "bare `mj_step` (paper model, 6 dof, 4 actuators)",
+              "twin": "`Twin.step` (backlash on, 1 substep)",
+              "safe:annibocc": "closed loop `annibocc`, logging off, `open_rig(\"sim:\")` "
+                               "(SimRig + SafeRig safety layer)",
+              "numpy:annibocc": "closed loop `annibocc`, numpy backend, logging off"}
+    for name in CONTROLLER_NAMES:
+        labels[f"off:{name}"] = f"closed loop `{name}`, logging off"
+        labels[f"on:{name}"] = f"closed loop `{name}`, logging on (rerun .rrd)"
+    order = ["bare", "twin", *[f"off:{n}" for n in CONTROLLER_NAMES],
+             "safe:annibocc", "numpy:annibocc", *[f"on:{n}" for n in CONTROLLER_NAMES]]
 
     m = machine()
-    lines += ["# Benchmarks", "",
-              "Measured by `python tools/bench.py` (issue 6). Every ratio is to the bare "
-              "`mj_step` measured in the same run; each timing is the best of "
-              f"{rep} runs.", "",
-              f"- machine: {m['cpu']}; {m['os']}",
-              f"- versions: Python {m['python']}, MuJoCo {m['mujoco']}, numpy {m['numpy']}, "
-              f"numba {m['numba']}",
-              f"- closed-loop runs: paper preset, backlash on, paper reference, {dur:g} s at "
-              "1 kHz, `run_closed_loop` + `SimRig` (wall time / steps)", "",
-              "## (a) Per-step cost", "",
-              "| what | µs/step | × bare mj_step |", "|---|---:|---:|"]
-    for label, sec, _ in rows:
-        lines.append(f"| {label} | {sec * 1e6:.1f} | {sec / bare:.2f} |")
+    lines = ["# Benchmarks", "",
+             "Measured by `python tools/bench.py` (issue 6). Every ratio is to the bare "
+             "`mj_step` measured in the same run. Each figure is the median of "
+             f"{rep} runs; the runs of section (a) are interleaved round by round (bare, "
+             "Twin.step, every closed loop off and on), and the spread is min–max.", "",
+             f"- machine: {m['cpu']}; {m['os']}",
+             f"- versions: Python {m['python']}, MuJoCo {m['mujoco']}, numpy {m['numpy']}, "
+             f"numba {m['numba']}",
+             f"- ANNIBOCC backend: {_backends()}",
+             f"- closed-loop runs: paper preset, backlash on, paper reference, {dur:g} s at "
+             "1 kHz, `run_closed_loop` + `SimRig` unless stated (wall time / steps; with "
+             "logging, the recorder's creation, final flush and close are included)", "",
+             "## (a) Per-step cost", "",
+             "| what | µs/step (median) | spread µs | × bare mj_step |", "|---|---:|---:|---:|"]
+    for key in order:
+        if key in med:
+            lines.append(f"| {labels[key]} | {med[key] * 1e6:.1f} | {_spread(samples[key])} | "
+                         f"{med[key] / bare:.2f} |")
     lines.append("")
-    ratio = loop_ann / bare
-    lines.append(f"- Goal: ANNIBOCC closed loop, logging off ≤ {GOAL_LOOP:g}× bare mj_step: "
-                 f"{ratio:.2f}× — {_ok(ratio <= GOAL_LOOP)}.")
-    if log_on is not None:
-        over = log_on / loop_ann
-        lines.append(f"- Goal: logging on ≤ {100 * (GOAL_LOGGING - 1):.0f} % more than off: "
-                     f"{100 * (over - 1):+.1f} % — {_ok(over <= GOAL_LOGGING)}.")
+    goals: list[str] = []
+    ratio = med["off:annibocc"] / bare
+    goals.append(f"| ANNIBOCC closed loop, logging off ≤ {GOAL_LOOP:g}× bare `mj_step` | "
+                 f"{ratio:.2f}× | {_ok(ratio <= GOAL_LOOP)} |")
+    if "on:annibocc" in med:
+        over = med["on:annibocc"] / med["off:annibocc"]
+        pairs = [a / b for a, b in zip(samples["on:annibocc"], samples["off:annibocc"],
+                                       strict=True)]
+        lines.append(f"- Logging overhead of `annibocc` per round (on/off of the same round): "
+                     f"{', '.join(f'{100 * (p - 1):+.0f} %' for p in pairs)}.")
+        goals.append(f"| logging on ≤ {100 * (GOAL_LOGGING - 1):.0f} % more than off "
+                     f"(ANNIBOCC) | {100 * (over - 1):+.1f} % | {_ok(over <= GOAL_LOGGING)} |")
     else:
-        lines.append(f"- Logging goal not measured: {logging_note}.")
+        goals.append(f"| logging on ≤ 15 % more than off | not measured: {logging_note} | "
+                     "**not measured** |")
+    safe = med["safe:annibocc"] / med["off:annibocc"]
+    lines.append(f"- The SafeRig safety layer (envelope, clamp, watchdog, flags) costs "
+                 f"{(med['safe:annibocc'] - med['off:annibocc']) * 1e6:+.1f} µs/step "
+                 f"({100 * (safe - 1):+.0f} %) over the bare SimRig.")
 
     lines += ["", "## (b) ANNIBOCC closed loop vs number of RBF nodes", "",
-              "| nodes | µs/step | × bare mj_step |", "|---:|---:|---:|"]
+              "| nodes | µs/step (median) | spread µs | × bare mj_step |", "|---:|---:|---:|---:|"]
     for nodes in (50, 150, 500, 1500):
         closed_loop("annibocc", 0.02, nodes=nodes)
-        v = best_of(lambda nodes=nodes: closed_loop("annibocc", dur, nodes=nodes), rep)
-        lines.append(f"| {nodes} | {v * 1e6:.1f} | {v / bare:.2f} |")
+        v = [closed_loop("annibocc", dur, nodes=nodes) for _ in range(rep)]
+        lines.append(f"| {nodes} | {np.median(v) * 1e6:.1f} | {_spread(v)} | "
+                     f"{np.median(v) / bare:.2f} |")
 
+    nsteps = 100 if args.quick else 500
+    bdur = nsteps * PRESETS["paper"].control_period
     lines += ["", "## (c) Batched closed loop (BatchANNIBOCC on `twin.batch.BatchTwin`)", "",
-              f"MuJoCo's limit: one open-loop `rollout` call of {100 if args.quick else 500} "
-              f"steps per rig on {os.cpu_count()} threads (same model).", "",
-              "| rigs N | closed loop rig-steps/s | MuJoCo rollout rig-steps/s | fraction |",
-              "|---:|---:|---:|---:|"]
-    frac_1024 = None
-    bdur = 0.05 if args.quick else 0.5
+              f"Closed loop: {nsteps} steps, one `mujoco.rollout` call per control step. "
+              f"MuJoCo's limit: one open-loop `rollout` call of {nsteps} steps per rig on "
+              f"{os.cpu_count()} threads (the same thread count), same model: **replay** "
+              "replays the controls the closed loop applied (the same physics work: the "
+              "goal's baseline); **held** holds the rig level (80 V pitch, servos at 0; "
+              "less contact work in the gear slack, the easier baseline of earlier runs).",
+              "",
+              "| rigs N | closed loop rig-steps/s | rollout replay rig-steps/s | fraction | "
+              "rollout held rig-steps/s | fraction |", "|---:|---:|---:|---:|---:|---:|"]
+    frac = frac_held = 0.0
     for n in (1, 64, 1024):
-        phys = best_of(lambda n=n: rollout_physics(n, 100 if args.quick else 500), rep)
-        loop = best_of(lambda n=n: batch_closed_loop(n, bdur), rep)
-        lines.append(f"| {n} | {loop:,.0f} | {phys:,.0f} | {loop / phys:.0%} |")
+        loops, replay, held = [], [], []
+        for _ in range(rep):
+            keep: list[np.ndarray] = []
+            loops.append(batch_closed_loop(n, bdur, keep))
+            replay.append(rollout_physics(n, nsteps, keep[0]))
+            held.append(rollout_physics(n, nsteps))
+        lo, rp, hd = (float(np.median(x)) for x in (loops, replay, held))
+        lines.append(f"| {n} | {lo:,.0f} | {rp:,.0f} | {lo / rp:.0%} | {hd:,.0f} | "
+                     f"{lo / hd:.0%} |")
         if n == 1024:
-            frac_1024 = loop / phys
+            frac, frac_held = lo / rp, lo / hd
     lines.append("")
-    lines.append(f"- Goal: batched closed loop over 1024 rigs ≥ {GOAL_BATCH:.0%} of MuJoCo's "
-                 f"batched physics: {frac_1024:.0%} — {_ok(frac_1024 >= GOAL_BATCH)}.")
-    lines.append("")
+    goals.append(f"| batched closed loop, 1024 rigs ≥ {GOAL_BATCH:.0%} of MuJoCo's batched "
+                 f"physics (replay baseline) | {frac:.0%} (held baseline: {frac_held:.0%}) | "
+                 f"{_ok(frac >= GOAL_BATCH)} |")
+    lines += ["## Goals (issue 6, section 3)", "", "| goal | measured | status |",
+              "|---|---:|---|", *goals, "",
+              "## Notes", "",
+              "- Single rig: a closed-loop step is `Twin.step` (itself about 2× the bare "
+              "`mj_step`: the gear-slack copy, the warning and finiteness checks and the "
+              "returned state), the controller (`ANNIBOCC.compute`: argument checks, the "
+              "kernel, the output objects), the reference sample, and the runner's own work "
+              "(`SimRig.read`, one row assignment into `RunLog.rows`, flags and diagnostics).",
+              "- Logging: the control thread only stores an integer per step; the cost is "
+              "rerun's encoding of the 56 scalar series (about 0.1 µs per value) and the "
+              "recorder's fixed cost (metadata, 3D rig, final flush and close). On the "
+              f"{dur:g} s runs above (a fraction of a second of wall time) the fixed part "
+              "weighs most; `python tools/bench_logging.py` measures the 25 s "
+              "`heli2dof simulate` scenario (SimRig + SafeRig), median of interleaved "
+              "rounds.",
+              "- Batch: the closed loop calls `rollout` once per control step (1 substep), "
+              "so each call also pays MuJoCo's per-call set-up; OpenBLAS is kept on the "
+              "calling thread (row-blocked products) so that its spinning workers do not "
+              "compete with MuJoCo's rollout threads.", ""]
     return "\n".join(lines)
 
 
@@ -243,7 +345,7 @@ def main(argv: list[str] | None = None) -> int:
     """Run the benchmark, print the table and write it (default docs/benchmarks.md)."""
     p = argparse.ArgumentParser(description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--repeats", type=int, default=5)
     p.add_argument("--duration", type=float, default=5.0, metavar="S",
                    help="closed-loop run length per timing, s")
     p.add_argument("--quick", action="store_true", help="short runs (smoke test)")

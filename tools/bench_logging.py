@@ -2,12 +2,14 @@
 
 Runs the ``heli2dof simulate`` default scenario (ANNIBOCC, ``paper`` preset, backlash,
 1 kHz) alternately without and with a :class:`~twin.recording.Recorder` writing an
-``.rrd`` file, in one process, and reports the median wall-time ratio. Wall time is that
-of :func:`~twin.loop.run_closed_loop` including the recorder's final flush and close.
+``.rrd`` file, in one process (interleaved, so that a slow phase of a shared machine hits
+both alike), and reports the median wall-time ratio, the ratio of every round and the
+spread. Wall time is that of :func:`~twin.loop.run_closed_loop` including the recorder's
+creation, final flush and close.
 
 Usage::
 
-    python tools/bench_logging.py [--duration 25] [--repeats 3] [--json out.json]
+    python tools/bench_logging.py [--duration 25] [--repeats 5] [--json out.json]
 """
 
 from __future__ import annotations
@@ -52,7 +54,7 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--duration", type=float, default=PAPER_DURATION_S, metavar="S")
-    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--repeats", type=int, default=5)
     p.add_argument("--json", type=Path, default=None, metavar="PATH")
     args = p.parse_args(argv)
     off, on = [], []
@@ -64,16 +66,23 @@ def main(argv: list[str] | None = None) -> int:
             on.append(one_run(args.duration, rrd))
             size = rrd.stat().st_size
     ratio = float(np.median(on) / np.median(off))
-    out = {"duration_s": args.duration, "steps": int(round(args.duration * 1000)),
+    rounds = [a / b for a, b in zip(on, off, strict=True)]
+    from controllers import _annibocc_kernel
+
+    out = {"annibocc_backend": "numba" if _annibocc_kernel.AVAILABLE else "numpy",
+           "round_ratios": rounds, "duration_s": args.duration,
+           "steps": int(round(args.duration * 1000)),
            "repeats": args.repeats, "wall_off_s": off, "wall_on_s": on,
            "median_off_s": float(np.median(off)), "median_on_s": float(np.median(on)),
            "overhead_ratio": ratio, "overhead_percent": 100.0 * (ratio - 1.0),
            "rrd_bytes": size}
-    print(f"closed loop {args.duration:g} s at 1 kHz, {args.repeats} repeats")
+    print(f"closed loop {args.duration:g} s at 1 kHz, {args.repeats} interleaved repeats, "
+          f"ANNIBOCC backend {out['annibocc_backend']}")
     print(f"  logging off: median {out['median_off_s']:.3f} s  {[round(v, 3) for v in off]}")
     print(f"  logging on : median {out['median_on_s']:.3f} s  {[round(v, 3) for v in on]}")
     print(f"  overhead   : {out['overhead_percent']:+.1f} %  (ratio {ratio:.3f}); "
           f"rrd {size / 1e6:.1f} MB")
+    print(f"  per round  : {', '.join(f'{100 * (r - 1):+.1f} %' for r in rounds)}")
     if args.json is not None:
         args.json.write_text(json.dumps(out, indent=2) + "\n")
     return 0

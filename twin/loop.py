@@ -8,6 +8,7 @@ everything logged up to the stop is kept.
 from __future__ import annotations
 
 import logging
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -104,27 +105,46 @@ def run_closed_loop(
             sink.start(meta, runlog)
         rig.arm()
         t_start: float | None = None
-        last = time.perf_counter()
+        # Hot-path locals: the loop body only does what it must per step (see
+        # docs/benchmarks.md); the log layout is RunLog.ROW_LAYOUT.
+        has_sent = hasattr(rig, "last_sent")
+        read, write, compute = rig.read, rig.write, controller.compute
+        put_step, put_diag = runlog.put_step, runlog.put_diagnostics
+        flags = runlog.flags
+        clock = time.perf_counter
+        update = None if sink is None else sink.update
+        last = clock()
         for k in range(n_steps):
-            sample = rig.read()
+            sample = read()
             if t_start is None:
                 t_start = sample.t
             t = sample.t - t_start
             ref = reference(t)
-            c0 = time.perf_counter()
-            out = controller.compute(t, sample.state, ref)
-            c1 = time.perf_counter()
-            rig.write(out.u_d)
-            _store(runlog, k, t, sample, ref, out.u_d, getattr(rig, "last_sent", out.u_d))
-            runlog.put_diagnostics(k, out.diagnostics)
-            runlog.compute_s[k] = c1 - c0
-            runlog.period_s[k] = c0 - last
+            c0 = clock()
+            out = compute(t, sample.state, ref)
+            c1 = clock()
+            u_d = out.u_d
+            write(u_d)
+            true = sample.true_state
+            sent = rig.last_sent if has_sent else u_d
+            try:  # arrays of the documented shapes: one list, one row assignment
+                put_step(k, sample.seq, [
+                    t, *sample.state.tolist(), *(_NAN4 if true is None else true.tolist()),
+                    *ref.y_d.tolist(), *ref.yd_dot.tolist(), *ref.yd_ddot.tolist(),
+                    *u_d.tolist(), *sent.tolist(), c1 - c0, c0 - last, *sample.tau.tolist()])
+            except (AttributeError, TypeError, ValueError):  # lists, scalars, (1, 2) ...
+                put_step(k, sample.seq, _row(t, sample, ref, u_d, sent, c1 - c0, c0 - last))
+            # (the sample's tau, applied during the previous period, lands in tau[k - 1])
+            for name, value in sample.flags.items():
+                arr = flags.get(name)
+                if arr is None:
+                    arr = runlog.flag(name)
+                arr[k] = value
+            put_diag(k, out.diagnostics)
             last = c0
-            if k:
-                runlog.tau[k - 1] = sample.tau
             runlog.n = k + 1
-            if sink is not None:
-                sink.update(k)
+            if update is not None:
+                update(k)
             if progress is not None and k % every == 0:
                 progress(k, n_steps)
         k = n_steps
@@ -153,20 +173,20 @@ def run_closed_loop(
     return result
 
 
-def _store(runlog: RunLog, k: int, t: float, sample: Any, ref: Reference,
-           u_d: np.ndarray, u_sent: np.ndarray) -> None:
-    runlog.t[k] = t
-    runlog.seq[k] = sample.seq
-    runlog.state_measured[k] = sample.state
-    if sample.true_state is not None:
-        runlog.state_true[k] = sample.true_state
-    runlog.y_d[k] = ref.y_d
-    runlog.yd_dot[k] = ref.yd_dot
-    runlog.yd_ddot[k] = ref.yd_ddot
-    runlog.u_d[k] = u_d
-    runlog.u_sent[k] = u_sent
-    for name, value in sample.flags.items():
-        runlog.flag(name)[k] = value
+_NAN4 = [math.nan] * 4
+
+
+def _row(t: float, sample: Any, ref: Reference, u_d: Any, u_sent: Any, compute_s: float,
+         period_s: float) -> list[float]:
+    """The step row of :meth:`RunLog.put_step` from inputs of any array-like form (the slow
+    path; raises ValueError if a signal does not broadcast to its width)."""
+    def vec(x: Any, n: int) -> list[float]:
+        return np.broadcast_to(np.asarray(x, dtype=float), (n,)).tolist()
+
+    true = sample.true_state
+    return [float(t), *vec(sample.state, 4), *(_NAN4 if true is None else vec(true, 4)),
+            *vec(ref.y_d, 2), *vec(ref.yd_dot, 2), *vec(ref.yd_ddot, 2), *vec(u_d, 2),
+            *vec(u_sent, 2), compute_s, period_s, *vec(sample.tau, 2)]
 
 
 def _safe_stop(rig: Rig, runlog: RunLog) -> None:

@@ -3,6 +3,13 @@
 The control loop writes one row per step into fixed numpy arrays (no allocation on the
 hot path); recorders read finished rows in batches from another thread, and the summary
 is computed from them afterwards.
+
+The float signals share one float64 matrix, :attr:`RunLog.rows`, in the column order of
+:data:`ROW_LAYOUT`; ``t``, ``state_measured``, ``u_d`` ... are named column views of it.
+The loop writes a whole step with a single row assignment (:meth:`RunLog.put_step`). The
+``tau`` column block holds the ``tau`` a sample *reports* (applied during the previous
+period), so the ``tau`` view is the same block shifted by one row: ``tau[k]`` (applied
+during period ``k``) is the value read at step ``k + 1``.
 """
 
 from __future__ import annotations
@@ -25,6 +32,14 @@ VECTOR_SIGNALS: dict[str, str] = {
     "tau": "V",
 }
 
+#: Column blocks of :attr:`RunLog.rows`, in order: (name, width; 0 = an (N,) column).
+#: ``tau`` is stored as reported by the sample of the step (see the module docstring).
+ROW_LAYOUT: tuple[tuple[str, int], ...] = (
+    ("t", 0), ("state_measured", 4), ("state_true", 4), ("y_d", 2), ("yd_dot", 2),
+    ("yd_ddot", 2), ("u_d", 2), ("u_sent", 2), ("compute_s", 0), ("period_s", 0), ("tau", 2))
+#: Floats per row (the length of the list :meth:`RunLog.put_step` takes).
+ROW_WIDTH = 23
+
 
 @dataclass
 class RunLog:
@@ -32,6 +47,10 @@ class RunLog:
 
     Attributes
     ----------
+    rows
+        (N + 1, 23) float64 store of every float signal below (columns: :data:`ROW_LAYOUT`);
+        the named signals are (N,) or (N, k) views of it (not contiguous: copy before
+        handing one to code that needs contiguous memory).
     t
         Step time, s (rig timestamp of the sample the command was computed from).
     state_true, state_measured
@@ -55,6 +74,7 @@ class RunLog:
     """
 
     capacity: int
+    rows: np.ndarray = field(init=False, repr=False)
     t: np.ndarray = field(init=False)
     state_true: np.ndarray = field(init=False)
     state_measured: np.ndarray = field(init=False)
@@ -76,14 +96,26 @@ class RunLog:
 
     def __post_init__(self) -> None:
         c = self.capacity
-        self.t = np.full(c, np.nan)
-        self.state_true = np.full((c, 4), np.nan)
-        self.state_measured = np.full((c, 4), np.nan)
-        for name in ("y_d", "yd_dot", "yd_ddot", "u_d", "u_sent", "tau"):
-            setattr(self, name, np.full((c, 2), np.nan))
+        self.rows = np.full((c + 1, ROW_WIDTH), np.nan)
+        col = 0
+        for name, width in ROW_LAYOUT:
+            first = 1 if name == "tau" else 0   # tau[k] is reported by sample k + 1
+            block = self.rows[first:first + c]
+            setattr(self, name, block[:, col] if width == 0 else block[:, col:col + width])
+            col += max(width, 1)
+        assert col == ROW_WIDTH
         self.seq = np.zeros(c, dtype=np.int64)
-        self.compute_s = np.full(c, np.nan)
-        self.period_s = np.full(c, np.nan)
+
+    def put_step(self, k: int, seq: int, values: list[float]) -> None:
+        """Store step ``k`` with one row assignment.
+
+        ``values`` are the :data:`ROW_WIDTH` floats of the row in :data:`ROW_LAYOUT` order:
+        t, state_measured (4), state_true (4), y_d, yd_dot, yd_ddot, u_d, u_sent (2 each),
+        compute_s, period_s, and the tau (2) the sample of step ``k`` reports (which becomes
+        ``tau[k - 1]``).
+        """
+        self.rows[k] = values
+        self.seq[k] = seq
 
     def flag(self, name: str) -> np.ndarray:
         """The (N,) boolean array of flag ``name`` (created on first use)."""

@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -104,6 +104,9 @@ class SafeRig:
     last_sent
         The voltages [Vp, Vy] (V) the last ``write`` passed to the backend (zero when
         nothing was sent); the closed loop logs it as ``u_sent``.
+    voltage_limits
+        The clamp [Vp_max, Vy_max], V: a read-only array (assign a new one to change it;
+        ``write`` caches it as floats per array object).
     armed, saturated, watchdog_latched
         Current safety state.
     stop_reason
@@ -123,6 +126,7 @@ class SafeRig:
         self.period: float = rig.period
         limits = self.params.voltage_limits if voltage_limits is None else voltage_limits
         self.voltage_limits = np.asarray(limits, dtype=float).copy()
+        self.voltage_limits.setflags(write=False)  # assign a new array to change the limits
         self.envelope = Envelope.for_params(self.params) if envelope is None else envelope
         self.watchdog_s = watchdog_s
         self.last_sent = np.zeros(2)
@@ -132,6 +136,12 @@ class SafeRig:
         self.stop_reason: str | None = None
         self._t_last_write: float | None = None
         self._t_last_read: float | None = None
+        # Hot-path caches (Python floats), rebuilt if ``envelope`` / ``voltage_limits`` are
+        # replaced; the checks they feed are the same as Envelope.violation and np.clip.
+        self._env_of: Envelope | None = None
+        self._bounds = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        self._vlim_of: np.ndarray | None = None
+        self._vlim = (math.inf, math.inf)
 
     # ------------------------------------------------------------------ lifecycle
     def open(self) -> None:
@@ -158,16 +168,19 @@ class SafeRig:
             The first time a sample leaves the envelope while armed (the rig is disarmed).
         """
         sample = self.rig.read()
-        self._t_last_read = sample.t
+        t = sample.t
+        self._t_last_read = t
         if self.armed:
-            why = self.envelope.violation(sample.state)
-            if why is not None:
-                self._safety_stop(f"envelope breach: {why}")
-                raise EnvelopeBreach(why)
-            self._check_watchdog(sample.t)
-        flags = dict(sample.flags)
-        flags.update(armed=self.armed, saturated=self.saturated, watchdog=self.watchdog_latched)
-        return replace(sample, flags=flags)
+            if not self._inside(sample.state):
+                why = self.envelope.violation(sample.state)
+                if why is not None:
+                    self._safety_stop(f"envelope breach: {why}")
+                    raise EnvelopeBreach(why)
+            if self._t_last_write is not None and not self.watchdog_latched:
+                self._check_watchdog(t)
+        flags = {**sample.flags, "armed": self.armed, "saturated": self.saturated,
+                 "watchdog": self.watchdog_latched}
+        return StateSample(sample.seq, t, sample.state, sample.tau, sample.true_state, flags)
 
     def write(self, u_d: np.ndarray) -> None:
         """Clamp and send ``u_d`` = [Vp, Vy] (V); zeros while the watchdog is latched.
@@ -183,19 +196,30 @@ class SafeRig:
         """
         if not self.armed:
             raise NotArmed("write() while disarmed: no voltage is applied")
-        u = np.asarray(u_d, dtype=float).reshape(-1)
-        if u.shape != (2,):
-            raise ValueError(f"u_d must have 2 elements [Vp, Vy], got shape {u.shape}")
-        if not np.all(np.isfinite(u)):
-            self._safety_stop(f"non-finite command {u.tolist()}")
-            raise NonFiniteCommand(f"non-finite command u_d={u.tolist()}; rig disarmed")
-        if self._t_last_read is not None:
+        if type(u_d) is np.ndarray and u_d.shape == (2,):
+            u0, u1 = u_d.tolist()     # the hot path: scalar work, no small-array numpy calls
+        else:
+            u = np.asarray(u_d, dtype=float).reshape(-1)
+            if u.shape != (2,):
+                raise ValueError(f"u_d must have 2 elements [Vp, Vy], got shape {u.shape}")
+            u0, u1 = u.tolist()
+        u0, u1 = float(u0), float(u1)
+        if not (math.isfinite(u0) and math.isfinite(u1)):
+            self._safety_stop(f"non-finite command {[u0, u1]}")
+            raise NonFiniteCommand(f"non-finite command u_d={[u0, u1]}; rig disarmed")
+        if self._t_last_read is not None and self._t_last_write is not None \
+                and not self.watchdog_latched:
             self._check_watchdog(self._t_last_read)
         if self.watchdog_latched:
             sent = np.zeros(2)
         else:
-            sent = np.clip(u, -self.voltage_limits, self.voltage_limits)
-            self.saturated = bool(np.any(sent != u))
+            if self._vlim_of is not self.voltage_limits:
+                self._cache_limits()
+            vp, vy = self._vlim
+            s0 = -vp if u0 < -vp else (vp if u0 > vp else u0)
+            s1 = -vy if u1 < -vy else (vy if u1 > vy else u1)
+            self.saturated = s0 != u0 or s1 != u1
+            sent = np.array((s0, s1))
         self.rig.write(sent)
         self.last_sent = sent
         self._t_last_write = self._t_last_read
@@ -221,6 +245,31 @@ class SafeRig:
             self.rig.close()
 
     # ------------------------------------------------------------------ internals
+    def _inside(self, state: np.ndarray) -> bool:
+        """True if ``state`` is finite and inside the envelope (scalar fast path).
+
+        False sends the caller to :meth:`Envelope.violation`, which has the last word (and
+        the message).
+        """
+        env = self.envelope
+        if env is not self._env_of:
+            self._bounds = (float(env.pitch[0]), float(env.pitch[1]), float(env.yaw[0]),
+                            float(env.yaw[1]), float(env.rate[0]), float(env.rate[1]))
+            self._env_of = env
+        if type(state) is not np.ndarray or state.shape != (4,):
+            return False
+        th, ps, thd, psd = state.tolist()
+        p0, p1, y0, y1, rp, ry = self._bounds
+        # The sum is non-finite if any entry is (a finite-overflow sum just takes the slow
+        # path); NaN also fails every comparison.
+        return (math.isfinite(th + ps + thd + psd) and p0 <= th <= p1 and y0 <= ps <= y1
+                and abs(thd) <= rp and abs(psd) <= ry)
+
+    def _cache_limits(self) -> None:
+        lim = np.asarray(self.voltage_limits, dtype=float).reshape(-1)
+        self._vlim = (float(lim[0]), float(lim[-1]))
+        self._vlim_of = self.voltage_limits
+
     def _check_watchdog(self, t_rig: float) -> None:
         if (self.watchdog_s is None or self.watchdog_latched or self._t_last_write is None):
             return

@@ -42,6 +42,8 @@ class SimRig:
                               else np.asarray(initial_state, dtype=float))
         self.armed = False
         self.is_open = False
+        # Without encoders the measurement is the true state: one read of MjData, copied.
+        self._exact = not bool(np.any(np.asarray(self.twin.params.encoder_resolution) > 0))
 
     def open(self) -> None:
         """Reset the twin to the initial state with the motors off."""
@@ -54,10 +56,15 @@ class SimRig:
         self.armed = True
 
     def read(self) -> StateSample:
-        """The twin's current sample (measured, applied tau and the true state)."""
+        """The twin's current sample (measured, applied tau and the true state).
+
+        Every call returns a new sample with its own arrays (callers may keep them).
+        """
         tw = self.twin
-        return StateSample(seq=tw.steps, t=tw.time, state=tw.measured, tau=tw.tau,
-                           true_state=tw.state, flags={"armed": self.armed})
+        true = tw.state
+        measured = true.copy() if self._exact else tw.measured
+        # positional: the frozen dataclass's keyword path costs about 0.4 us more per step
+        return StateSample(tw.steps, tw.time, measured, tw.tau, true, {"armed": self.armed})
 
     def write(self, u_d: np.ndarray) -> None:
         """Apply ``u_d`` (V) for one period; zero volts while disarmed raise NotArmed."""
