@@ -13,7 +13,8 @@ calls on tiny arrays. Results agree with the numpy path to round-off (a test hol
 fused into one pass over the (N, 2, n) weights (numpy needs four passes and a temporary).
 
 Return codes of :func:`annibocc_step`: 0 done, 1 / 2 constraint breach on pitch / yaw (nothing
-committed), 3 non-finite ``u_d`` (nothing committed).
+committed), 3 non-finite ``u_d`` (nothing committed), 4 non-finite measured state (nothing
+committed, checked first).
 """
 
 from __future__ import annotations
@@ -40,9 +41,17 @@ AVAILABLE = numba is not None
 
 def _annibocc_step(th: float, ps: float, thd: float, psd: float, ydp: float, ydy: float,
                    vdp: float, vdy: float, adp: float, ady: float, consts: np.ndarray,
-                   w: np.ndarray, feat: np.ndarray, s: np.ndarray, u_prev: np.ndarray,
+                   w: np.ndarray, feat_t: np.ndarray, s: np.ndarray, u_prev: np.ndarray,
                    diag: np.ndarray) -> int:  # pragma: no cover - compiled
-    """One step in place: updates ``w``, ``u_prev``, fills ``s`` (S) and ``diag`` (17)."""
+    """One step in place: updates ``w``, ``u_prev``, fills ``s`` (S) and ``diag`` (17).
+
+    ``feat_t`` is the *transposed* feature matrix of :class:`controllers.rbf.RBFNetwork`,
+    shape (17, n), C-contiguous, so that the exponent loop runs over contiguous node
+    columns (LLVM vectorises it across nodes; each node's sum keeps its order).
+    """
+    if not (math.isfinite(th) and math.isfinite(ps) and math.isfinite(thd)
+            and math.isfinite(psd)):
+        return 4
     a1 = consts[0]
     mL2 = consts[1]
     mgL = consts[2]
@@ -88,14 +97,26 @@ def _annibocc_step(th: float, ps: float, thd: float, psd: float, ydp: float, ydy
     q5 = aldy
     q6 = u_prev[0]
     q7 = u_prev[1]
+    r0 = q0 * q0
+    r1 = q1 * q1
+    r2 = q2 * q2
+    r3 = q3 * q3
+    r4 = q4 * q4
+    r5 = q5 * q5
+    r6 = q6 * q6
+    r7 = q7 * q7
+    n = w.shape[0]
+    f = feat_t
+    # Exponents P_j . [zeta, zeta*zeta, 1], summed left to right per node (no reordering).
+    for j in range(n):
+        s[j] = (f[0, j] * q0 + f[1, j] * q1 + f[2, j] * q2 + f[3, j] * q3 + f[4, j] * q4
+                + f[5, j] * q5 + f[6, j] * q6 + f[7, j] * q7 + f[8, j] * r0 + f[9, j] * r1
+                + f[10, j] * r2 + f[11, j] * r3 + f[12, j] * r4 + f[13, j] * r5
+                + f[14, j] * r6 + f[15, j] * r7 + f[16, j])
     nnp = 0.0
     nny = 0.0
-    for j in range(w.shape[0]):
-        f = feat[j]
-        e = (f[0] * q0 + f[1] * q1 + f[2] * q2 + f[3] * q3 + f[4] * q4 + f[5] * q5
-             + f[6] * q6 + f[7] * q7 + f[8] * (q0 * q0) + f[9] * (q1 * q1)
-             + f[10] * (q2 * q2) + f[11] * (q3 * q3) + f[12] * (q4 * q4)
-             + f[13] * (q5 * q5) + f[14] * (q6 * q6) + f[15] * (q7 * q7) + f[16])
+    for j in range(n):
+        e = s[j]
         if e > 0.0:
             e = 0.0
         # exp(e) is exactly 0.0 below about -745.13; libm's underflow path costs twice a

@@ -135,6 +135,8 @@ DIAGNOSTICS = DiagnosticsLayout([
     ("z1", 2), ("z2", 2), ("alpha", 2), ("alpha_dot", 2), ("v", 2), ("nn_output", 2),
     ("z1_over_ka", 2), ("w_norm", 0), ("V", 0), ("V_w", 0)])
 
+_F64 = np.dtype(np.float64)
+
 Backend = Literal["auto", "numpy", "numba"]
 AdaptiveLaw = Literal["consistent", "as_printed"]
 RBFInput = Literal["raw", "normalised"]
@@ -295,6 +297,8 @@ class ANNIBOCC:
         self._s_col = self.network._out.reshape(n, 1)  # column view of the S buffer
         self._b = np.empty(2)
         self._scalars_of: tuple[Any, ...] | None = None
+        #: what the kernel's constants and transposed features were built from
+        self._kernel_of: tuple[Any, ...] | None = None
         self.weights = self._w0.copy()
         self.u_prev = np.zeros(2)
         self.reset()
@@ -340,16 +344,26 @@ class ANNIBOCC:
     def _compute_kernel(self, t: float, measured_state: np.ndarray,
                         reference: Reference) -> ControlOutput:
         """:meth:`compute` through the fused numba step (same law, same contracts)."""
-        self._scalars()
-        th, ps, thd, psd = state_floats(measured_state, self.name, t)
+        net = self.network
+        if self._kernel_of != (self.model, self.gains, net._features):
+            self._scalars()
+            self._features_t = np.ascontiguousarray(net._features.T)
+            self._kernel_of = (self.model, self.gains, net._features)
+        x = measured_state
+        if type(x) is np.ndarray and x.shape == (4,) and x.dtype is _F64:
+            th, ps, thd, psd = x.tolist()   # the kernel checks finiteness (code 4)
+        else:
+            th, ps, thd, psd = state_floats(x, self.name, t)
         ydp, ydy = pair_floats(reference.y_d)
         vdp, vdy = pair_floats(reference.yd_dot)
         adp, ady = pair_floats(reference.yd_ddot)
         diag = np.empty(DIAGNOSTICS.size)
         code = _annibocc_kernel.annibocc_step(
             th, ps, thd, psd, ydp, ydy, vdp, vdy, adp, ady, self._kernel_consts,
-            self.weights, self.network._features, self.network._out, self.u_prev, diag)
+            self.weights, self._features_t, net._out, self.u_prev, diag)
         if code:
+            if code == 4:
+                raise NonFiniteOutput(self.name, "measured_state", t)
             if code == 3:
                 raise NonFiniteOutput(self.name, "u_d", t)
             axis = code - 1

@@ -39,11 +39,22 @@ class Reference:
     yd_dot: np.ndarray
     yd_ddot: np.ndarray
 
+    def __init__(self, y_d: np.ndarray, yd_dot: np.ndarray, yd_ddot: np.ndarray) -> None:
+        # The generated frozen __init__ with the fields stored directly: one sample is built
+        # every control step, and object.__setattr__ per field costs about 0.2 us more.
+        d = self.__dict__
+        d["y_d"] = y_d
+        d["yd_dot"] = yd_dot
+        d["yd_ddot"] = yd_ddot
+
     @classmethod
     def constant(cls, y_d: Any) -> Reference:
         """A set-point: ``y_d`` with zero derivatives."""
         y = as_pair(y_d, "y_d")
         return cls(y, np.zeros(2), np.zeros(2))
+
+
+_NO_DIAGNOSTICS = object()   # ControlOutput's default: a new empty dict
 
 
 @dataclass(frozen=True)
@@ -60,6 +71,14 @@ class ControlOutput:
 
     u_d: np.ndarray
     diagnostics: dict[str, float | np.ndarray] = field(default_factory=dict)
+
+    def __init__(self, u_d: np.ndarray,
+                 diagnostics: Mapping[str, float | np.ndarray] | object = _NO_DIAGNOSTICS
+                 ) -> None:
+        # As Reference.__init__: the generated frozen __init__, fields stored directly.
+        d = self.__dict__
+        d["u_d"] = u_d
+        d["diagnostics"] = {} if diagnostics is _NO_DIAGNOSTICS else diagnostics
 
 
 class DiagnosticsLayout:

@@ -35,6 +35,7 @@ them). The reference's derivatives set ``x_d = [y_d, yd_dot]``.
 
 from __future__ import annotations
 
+import math
 from typing import Any, Literal
 
 import numpy as np
@@ -42,13 +43,16 @@ import scipy.linalg
 
 from controllers.base import (
     ControlOutput,
+    DiagnosticsLayout,
+    PackedDiagnostics,
     Reference,
-    as_state,
     check_dt,
-    checked_output,
     json_ready,
+    pair_floats,
+    state_floats,
 )
-from controllers.model import HeliModel
+from controllers.errors import NonFiniteOutput
+from controllers.model import HeliModel, model_terms, solve2
 
 __all__ = ["LQRController", "lqr_gains", "linearise", "QUANSER_Q", "QUANSER_R"]
 
@@ -56,6 +60,9 @@ QUANSER_Q = (200.0, 150.0, 100.0, 200.0, 50.0, 50.0)
 """Diagonal of Quanser's LQR+I state weight for [theta psi theta_dot psi_dot int_theta int_psi]."""
 QUANSER_R = (1.0, 1.0)
 """Diagonal of Quanser's input weight R = I."""
+
+#: Diagnostics of :meth:`LQRController.compute`, in packing order.
+DIAGNOSTICS = DiagnosticsLayout([("e", 2), ("integral", 2), ("tau", 2), ("ff", 2)])
 
 Feedforward = Literal["gravity", "equilibrium", "model", "none"]
 
@@ -170,29 +177,53 @@ class LQRController:
         self.integral[...] = 0.0
 
     def _ff(self, reference: Reference) -> np.ndarray:
-        theta_d = float(reference.y_d[0])
+        return np.array(self._ff_floats(*pair_floats(reference.y_d),
+                                        *pair_floats(reference.yd_dot),
+                                        *pair_floats(reference.yd_ddot)))
+
+    def _ff_floats(self, ydp: float, ydy: float, vdp: float, vdy: float, adp: float,
+                   ady: float) -> tuple[float, float]:
+        """The feed-forward tau of the module docstring, V (closed-form 2x2 algebra)."""
+        m = self.model
         if self.feedforward == "gravity":
-            return np.array([self.model.gravity_voltage(theta_d), 0.0])
-        if self.feedforward == "equilibrium":
-            return equilibrium_input(self.model, theta_d)
+            return float(m.gravity_voltage(ydp)), 0.0
+        if self.feedforward == "equilibrium":   # -M^-1 F at (theta_d, 0), at rest
+            (f0, f1), mm = model_terms(m, ydp, 0.0, 0.0)
+            t0, t1 = solve2(*mm, f0, f1)
+            return -t0, -t1
         if self.feedforward == "model":  # inverse dynamics along the reference
-            m = self.model
-            return np.linalg.solve(m.M(reference.y_d),
-                                   reference.yd_ddot - m.F(reference.y_d, reference.yd_dot))
-        return np.zeros(2)
+            (f0, f1), mm = model_terms(m, ydp, vdp, vdy)
+            return solve2(*mm, adp - f0, ady - f1)
+        return 0.0, 0.0
 
     def compute(self, t: float, measured_state: np.ndarray,
                 reference: Reference) -> ControlOutput:
-        """One step; diagnostics ``e`` (rad), ``integral`` (rad s), ``tau`` and ``ff`` (V)."""
-        x = as_state(measured_state, self.name, t)
-        e = x[:2] - reference.y_d
-        xi = np.concatenate([e, x[2:] - reference.yd_dot, self.integral])
-        ff = self._ff(reference)
-        tau = ff - self.K @ xi
-        u_d = checked_output(self.name, t, tau / self.model.kappa)
-        self.integral += self.dt * e
-        return ControlOutput(u_d, {"e": e, "integral": self.integral.copy(), "tau": tau,
-                                   "ff": ff})
+        """One step; diagnostics ``e`` (rad), ``integral`` (rad s), ``tau`` and ``ff`` (V).
+
+        Scalar arithmetic: ``K xi`` is summed term by term, the feed-forward's 2x2 solve is
+        in closed form.
+        """
+        th, ps, thd, psd = state_floats(measured_state, self.name, t)
+        ydp, ydy = pair_floats(reference.y_d)
+        vdp, vdy = pair_floats(reference.yd_dot)
+        adp, ady = pair_floats(reference.yd_ddot)
+        e0, e1 = th - ydp, ps - ydy
+        i0, i1 = self.integral.tolist()
+        ed0, ed1 = thd - vdp, psd - vdy
+        (a0, a1, a2, a3, a4, a5), (b0, b1, b2, b3, b4, b5) = self.K.tolist()
+        f0, f1 = self._ff_floats(ydp, ydy, vdp, vdy, adp, ady)
+        # tau = ff - K xi, xi = [e, e_dot, integral]
+        tau0 = f0 - (a0 * e0 + a1 * e1 + a2 * ed0 + a3 * ed1 + a4 * i0 + a5 * i1)
+        tau1 = f1 - (b0 * e0 + b1 * e1 + b2 * ed0 + b3 * ed1 + b4 * i0 + b5 * i1)
+        kappa = self.model.kappa
+        u0, u1 = tau0 / kappa, tau1 / kappa
+        if not (math.isfinite(u0) and math.isfinite(u1)):
+            raise NonFiniteOutput(self.name, "u_d", t)
+        i0, i1 = i0 + self.dt * e0, i1 + self.dt * e1   # forward Euler, kept in place
+        self.integral[0] = i0
+        self.integral[1] = i1
+        return ControlOutput(np.array((u0, u1)), PackedDiagnostics(DIAGNOSTICS, np.array(
+            (e0, e1, i0, i1, tau0, tau1, f0, f1))))
 
     def describe(self) -> dict[str, Any]:
         """Gains and settings (JSON-ready)."""

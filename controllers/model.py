@@ -11,11 +11,12 @@ tau = [Vp, Vy] (V, after backlash).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["HeliModel"]
+__all__ = ["HeliModel", "model_terms", "solve2"]
 
 
 @dataclass(frozen=True)
@@ -90,3 +91,26 @@ class HeliModel:
     def gravity_voltage(self, theta: float) -> float:
         """Pitch voltage that holds ``theta`` against gravity, ``m g L cos(theta) / Kpp``, V."""
         return self.m * self.g * self.L * np.cos(theta) / self.Kpp
+
+
+def model_terms(model: HeliModel, theta: float, theta_dot: float, psi_dot: float
+                ) -> tuple[tuple[float, float], tuple[float, float, float, float]]:
+    """``F`` and ``M`` of eq. (7) as Python floats: ``((F0, F1), (M00, M01, M10, M11))``.
+
+    The scalar hot path of the baselines: the same expressions, in the same order, as
+    :meth:`HeliModel.F` and :meth:`HeliModel.M` (so the same floats), without building arrays.
+    """
+    s, c = math.sin(theta), math.cos(theta)
+    mL2 = model.m * model.L**2
+    a2 = -model.m * model.g * model.L * c - model.Dp * theta_dot - mL2 * psi_dot**2 * s * c
+    b2 = -model.Dy * psi_dot + 2.0 * mL2 * psi_dot * theta_dot * s * c
+    a1 = model.a1
+    b1 = model.Jy + model.m * model.L**2 * c**2
+    return (a2 / a1, b2 / b1), (model.Kpp / a1, model.Kpy / a1, model.Kyp / b1, model.Kyy / b1)
+
+
+def solve2(m00: float, m01: float, m10: float, m11: float, b0: float, b1: float
+           ) -> tuple[float, float]:
+    """``[[m00, m01], [m10, m11]]^-1 [b0, b1]`` in closed form (Cramer's rule)."""
+    det = m00 * m11 - m01 * m10
+    return (m11 * b0 - m01 * b1) / det, (m00 * b1 - m10 * b0) / det

@@ -29,24 +29,36 @@ is stored here; all come from the :class:`~controllers.model.HeliModel`.
 from __future__ import annotations
 
 import logging
+import math
 from typing import Any
 
 import numpy as np
 
 from controllers.base import (
     ControlOutput,
+    DiagnosticsLayout,
+    PackedDiagnostics,
     Reference,
     as_pair,
-    as_state,
     check_dt,
-    checked_output,
     json_ready,
+    pair_floats,
+    state_floats,
 )
+from controllers.errors import NonFiniteOutput
 from controllers.model import HeliModel
 
 __all__ = ["PIDController", "pole_placement_gains"]
 
 log = logging.getLogger(__name__)
+
+def _sign(x: float) -> float:
+    """``np.sign`` of one float (NaN stays NaN)."""
+    return 1.0 if x > 0.0 else (-1.0 if x < 0.0 else x * 0.0)
+
+
+#: Diagnostics of :meth:`PIDController.compute`, in packing order.
+DIAGNOSTICS = DiagnosticsLayout([("e", 2), ("p", 2), ("i", 2), ("d", 2), ("saturated", 2)])
 
 QUANSER_INTEGRAL_LIMIT = 5.0
 """Clamp of the integral contribution, V (Quanser 2-DOF Helicopter lab PID)."""
@@ -128,30 +140,46 @@ class PIDController:
 
     def compute(self, t: float, measured_state: np.ndarray,
                 reference: Reference) -> ControlOutput:
-        """One step; diagnostics ``e`` (rad), ``p, i, d`` (V), ``saturated`` (0/1 per channel)."""
-        x = as_state(measured_state, self.name, t)
-        e = reference.y_d - x[:2]
-        p_term = self.kp * e
-        d_term = -self.kd * x[2:]
-        w = p_term + self.integral + d_term
-        tau = self._dm @ w
+        """One step; diagnostics ``e`` (rad), ``p, i, d`` (V), ``saturated`` (0/1 per channel).
+
+        Scalar per-axis arithmetic (the 2x2 decoupling product written out).
+        """
+        th, ps, thd, psd = state_floats(measured_state, self.name, t)
+        ydp, ydy = pair_floats(reference.y_d)
+        kp0, kp1 = self.kp.tolist()
+        ki0, ki1 = self.ki.tolist()
+        kd0, kd1 = self.kd.tolist()
+        i0, i1 = self.integral.tolist()
+        (d00, d01), (d10, d11) = self._dm.tolist()
+        e0, e1 = ydp - th, ydy - ps
+        p0, p1 = kp0 * e0, kp1 * e1
+        dd0, dd1 = -kd0 * thd, -kd1 * psd
+        w0, w1 = p0 + i0 + dd0, p1 + i1 + dd1
+        tau0, tau1 = d00 * w0 + d01 * w1, d10 * w0 + d11 * w1
         if self.gravity_feedforward:
-            tau[0] += self.model.gravity_voltage(float(reference.y_d[0]))
-        u_raw = tau / self.model.kappa
-        u_d = checked_output(self.name, t, np.clip(u_raw, -self.voltage_limits,
-                                                   self.voltage_limits))
-        excess = u_raw - u_d                       # nonzero where saturated
-        step = self.ki * e * self.dt
+            tau0 += float(self.model.gravity_voltage(ydp))
+        kappa = self.model.kappa
+        r0, r1 = tau0 / kappa, tau1 / kappa
+        vp, vy = self.voltage_limits.tolist()
+        u0, u1 = min(max(r0, -vp), vp), min(max(r1, -vy), vy)
+        if not (math.isfinite(u0) and math.isfinite(u1)):
+            raise NonFiniteOutput(self.name, "u_d", t)
+        x0, x1 = r0 - u0, r1 - u1                 # excess: nonzero where saturated
+        st0, st1 = ki0 * e0 * self.dt, ki1 * e1 * self.dt
         if self.anti_windup:
             # Block axis i if integrating pushes a saturated channel j further out.
-            push = (np.sign(excess)[:, None] * self._dm * step[None, :]) > 0
-            step = np.where(push.any(axis=0), 0.0, step)
-            self.integral = np.clip(self.integral + step, -self.integral_limit,
-                                    self.integral_limit)
+            g0, g1 = _sign(x0), _sign(x1)
+            if g0 * d00 * st0 > 0 or g1 * d10 * st0 > 0:
+                st0 = 0.0
+            if g0 * d01 * st1 > 0 or g1 * d11 * st1 > 0:
+                st1 = 0.0
+            lim = self.integral_limit
+            i0, i1 = min(max(i0 + st0, -lim), lim), min(max(i1 + st1, -lim), lim)
         else:
-            self.integral = self.integral + step
-        return ControlOutput(u_d, {"e": e, "p": p_term, "i": self.integral.copy(),
-                                   "d": d_term, "saturated": (excess != 0).astype(float)})
+            i0, i1 = i0 + st0, i1 + st1
+        self.integral = np.array((i0, i1))
+        return ControlOutput(np.array((u0, u1)), PackedDiagnostics(DIAGNOSTICS, np.array(
+            (e0, e1, p0, p1, i0, i1, dd0, dd1, float(x0 != 0), float(x1 != 0)))))
 
     def describe(self) -> dict[str, Any]:
         """Gains and settings (JSON-ready)."""

@@ -32,22 +32,34 @@ and the peak error stays ~0.01 rad; ``K`` is ~10x the worst matched backlash dis
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
 
 from controllers.base import (
     ControlOutput,
+    DiagnosticsLayout,
+    PackedDiagnostics,
     Reference,
     as_pair,
-    as_state,
     check_dt,
-    checked_output,
     json_ready,
+    pair_floats,
+    state_floats,
 )
-from controllers.model import HeliModel
+from controllers.errors import NonFiniteOutput
+from controllers.model import HeliModel, model_terms, solve2
 
 __all__ = ["SlidingModeController"]
+
+#: Diagnostics of :meth:`SlidingModeController.compute`, in packing order.
+DIAGNOSTICS = DiagnosticsLayout([("e", 2), ("e_dot", 2), ("s", 2), ("tau_cmd", 2)])
+
+
+def _sign(x: float) -> float:
+    """``np.sign`` of one float (NaN stays NaN)."""
+    return 1.0 if x > 0.0 else (-1.0 if x < 0.0 else x * 0.0)
 
 
 class SlidingModeController:
@@ -84,39 +96,53 @@ class SlidingModeController:
             raise ValueError(f"boundary_layer must be >= 0, got {boundary_layer!r}")
         self.boundary_layer = float(boundary_layer)
         self.backlash_inverse = bool(backlash_inverse)
-        self._tau_prev = np.zeros(2)
-        self._offset = np.zeros(2)
+        self._tau_prev = (0.0, 0.0)   # tau_cmd of the previous step, V
+        self._offset = (0.0, 0.0)     # backlash-inverse offset in use, V
 
     def reset(self) -> None:
         """Forget the previous command (backlash-inverse direction memory)."""
-        self._tau_prev[...] = 0.0
-        self._offset[...] = 0.0
+        self._tau_prev = (0.0, 0.0)
+        self._offset = (0.0, 0.0)
 
     def compute(self, t: float, measured_state: np.ndarray,
                 reference: Reference) -> ControlOutput:
-        """One step; diagnostics ``e, e_dot, s`` (2 each, rad, rad/s, rad/s), ``tau_cmd`` (V)."""
-        x = as_state(measured_state, self.name, t)
-        x1, x2 = x[:2], x[2:]
-        e = x1 - reference.y_d
-        e_dot = x2 - reference.yd_dot
-        lam = self.surface_gain
-        s = e_dot + lam * e
-        if self.boundary_layer > 0.0:
-            switch = np.clip(s / self.boundary_layer, -1.0, 1.0)
+        """One step; diagnostics ``e, e_dot, s`` (2 each, rad, rad/s, rad/s), ``tau_cmd`` (V).
+
+        Scalar per-axis arithmetic with the 2x2 solve in closed form (Cramer's rule): the
+        same law as ``np.linalg.solve(M, accel)`` without the small-array numpy calls.
+        """
+        th, ps, thd, psd = state_floats(measured_state, self.name, t)
+        ydp, ydy = pair_floats(reference.y_d)
+        vdp, vdy = pair_floats(reference.yd_dot)
+        adp, ady = pair_floats(reference.yd_ddot)
+        lp, ly = self.surface_gain.tolist()
+        kp, ky = self.switching_gain.tolist()
+        e0, e1 = th - ydp, ps - ydy
+        ed0, ed1 = thd - vdp, psd - vdy
+        s0, s1 = ed0 + lp * e0, ed1 + ly * e1
+        phi = self.boundary_layer
+        if phi > 0.0:
+            sw0, sw1 = min(max(s0 / phi, -1.0), 1.0), min(max(s1 / phi, -1.0), 1.0)
         else:
-            switch = np.sign(s)
+            sw0, sw1 = _sign(s0), _sign(s1)
         m = self.model
-        accel = reference.yd_ddot - lam * e_dot - m.F(x1, x2) - self.switching_gain * switch
-        tau_cmd = np.linalg.solve(m.M(x1), accel)
-        u_d = tau_cmd / m.kappa
+        (f0, f1), (m00, m01, m10, m11) = model_terms(m, th, thd, psd)
+        a0 = adp - lp * ed0 - f0 - kp * sw0
+        a1 = ady - ly * ed1 - f1 - ky * sw1
+        tc0, tc1 = solve2(m00, m01, m10, m11, a0, a1)
+        u0, u1 = tc0 / m.kappa, tc1 / m.kappa
         if self.backlash_inverse:
-            rising = tau_cmd > self._tau_prev
-            falling = tau_cmd < self._tau_prev
-            self._offset = np.where(rising, m.B1, np.where(falling, m.B2, self._offset))
-            u_d = u_d + self._offset
-        checked_output(self.name, t, u_d)
-        self._tau_prev[...] = tau_cmd
-        return ControlOutput(u_d, {"e": e, "e_dot": e_dot, "s": s, "tau_cmd": tau_cmd})
+            p0, p1 = self._tau_prev
+            o0, o1 = self._offset
+            o0 = m.B1 if tc0 > p0 else (m.B2 if tc0 < p0 else o0)
+            o1 = m.B1 if tc1 > p1 else (m.B2 if tc1 < p1 else o1)
+            self._offset = (o0, o1)
+            u0, u1 = u0 + o0, u1 + o1
+        if not (math.isfinite(u0) and math.isfinite(u1)):
+            raise NonFiniteOutput(self.name, "u_d", t)
+        self._tau_prev = (tc0, tc1)
+        return ControlOutput(np.array((u0, u1)), PackedDiagnostics(DIAGNOSTICS, np.array(
+            (e0, e1, ed0, ed1, s0, s1, tc0, tc1))))
 
     def describe(self) -> dict[str, Any]:
         """Gains and settings (JSON-ready)."""

@@ -322,11 +322,17 @@ def run(args: argparse.Namespace) -> str:
     lines += ["## Goals (issue 6, section 3)", "", "| goal | measured | status |",
               "|---|---:|---|", *goals, "",
               "## Notes", "",
-              "- Single rig: a closed-loop step is `Twin.step` (itself about 2× the bare "
-              "`mj_step`: the gear-slack copy, the warning and finiteness checks and the "
-              "returned state), the controller (`ANNIBOCC.compute`: argument checks, the "
-              "kernel, the output objects), the reference sample, and the runner's own work "
-              "(`SimRig.read`, one row assignment into `RunLog.rows`, flags and diagnostics).",
+              "- Single rig: a closed-loop step is the physics (`Twin.advance`: `mj_step` "
+              "plus the gear-slack copy and the warning and finiteness checks; `SimRig.write` "
+              "does not build the state `Twin.step` returns), the controller "
+              "(`ANNIBOCC.compute`: argument checks, one call of the fused kernel, the output "
+              "objects), the reference sample, `SimRig.read` (the sample and its arrays) and "
+              "the runner (one row assignment into `RunLog.rows`, flags, one packed "
+              "diagnostics row). Inside the closed loop `mj_step` itself costs more than the "
+              "bare step (the gear slack is in contact more), so part of the ratio is "
+              "physics. The baselines (SMC, LQR+I, PID) use closed-form scalar 2×2 algebra "
+              "and packed diagnostics; their previous `np.linalg.solve` / `@` (OpenBLAS, "
+              "fused multiply-adds) agreed with it to round-off only.",
               "- Logging: the control thread only stores an integer per step; the cost is "
               "rerun's encoding of the 56 scalar series (about 0.1 µs per value) and the "
               "recorder's fixed cost (metadata, 3D rig, final flush and close). On the "

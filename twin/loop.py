@@ -16,7 +16,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from controllers.base import Controller, Reference
+from controllers.base import Controller, PackedDiagnostics, Reference
 from controllers.errors import ConstraintBreach, ControllerError
 from twin.errors import TwinError
 from twin.hal.base import Rig, RigError
@@ -110,7 +110,7 @@ def run_closed_loop(
         has_sent = hasattr(rig, "last_sent")
         read, write, compute = rig.read, rig.write, controller.compute
         put_step, put_diag = runlog.put_step, runlog.put_diagnostics
-        flags = runlog.flags
+        rows, seqs, flags = runlog.rows, runlog.seq, runlog.flags
         clock = time.perf_counter
         update = None if sink is None else sink.update
         last = clock()
@@ -127,11 +127,12 @@ def run_closed_loop(
             write(u_d)
             true = sample.true_state
             sent = rig.last_sent if has_sent else u_d
-            try:  # arrays of the documented shapes: one list, one row assignment
-                put_step(k, sample.seq, [
+            try:  # arrays of the documented shapes: one list, one row assignment (put_step)
+                rows[k] = [
                     t, *sample.state.tolist(), *(_NAN4 if true is None else true.tolist()),
                     *ref.y_d.tolist(), *ref.yd_dot.tolist(), *ref.yd_ddot.tolist(),
-                    *u_d.tolist(), *sent.tolist(), c1 - c0, c0 - last, *sample.tau.tolist()])
+                    *u_d.tolist(), *sent.tolist(), c1 - c0, c0 - last, *sample.tau.tolist()]
+                seqs[k] = sample.seq
             except (AttributeError, TypeError, ValueError):  # lists, scalars, (1, 2) ...
                 put_step(k, sample.seq, _row(t, sample, ref, u_d, sent, c1 - c0, c0 - last))
             # (the sample's tau, applied during the previous period, lands in tau[k - 1])
@@ -140,7 +141,11 @@ def run_closed_loop(
                 if arr is None:
                     arr = runlog.flag(name)
                 arr[k] = value
-            put_diag(k, out.diagnostics)
+            diag = out.diagnostics
+            if type(diag) is PackedDiagnostics and diag.layout is runlog._packed_layout:
+                runlog._packed[k] = diag.packed   # put_diagnostics' one-row-copy path, inline
+            else:
+                put_diag(k, diag)
             last = c0
             runlog.n = k + 1
             if update is not None:

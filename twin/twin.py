@@ -155,6 +155,14 @@ class Twin:
         SimulationUnstable
             If MuJoCo warns or the state becomes non-finite.
         """
+        self.advance(u_d)
+        return self.state
+
+    def advance(self, u_d: np.ndarray | tuple[float, float]) -> None:
+        """:meth:`step` without building the returned state (the rig's hot path).
+
+        Same checks, same errors, same physics as :meth:`step`.
+        """
         if type(u_d) is np.ndarray and u_d.shape == (2,):
             u0, u1 = u_d.tolist()
         else:
@@ -175,23 +183,26 @@ class Twin:
         mp, my = self._im
         drive, slack = self._idrive, self._islack
         t0, t1 = self._tau
+        step = mujoco.mj_step
         for _ in range(self.n_substeps):
             if drive is not None:
-                # The follower position (drive + slack) is the backlash output tau.
-                t0 = float(qpos[drive[0]] + qpos[slack[0]])
-                t1 = float(qpos[drive[1]] + qpos[slack[1]])
+                # The follower position (drive + slack) is the backlash output tau
+                # (one list of qpos: cheaper than four numpy scalar reads, same floats).
+                q = qpos.tolist()
+                t0 = q[drive[0]] + q[slack[0]]
+                t1 = q[drive[1]] + q[slack[1]]
             else:
                 t0, t1 = u0, u1
             t0 = min(max(t0, -vp), vp)
             t1 = min(max(t1, -vy), vy)
             ctrl[mp] = t0
             ctrl[my] = t1
-            mujoco.mj_step(m, d)
+            step(m, d)
         self._tau = (t0, t1)
         self._steps += 1
         self._check()
-        self._update_measurement()
-        return self.state
+        if self._quantised:
+            self._update_measurement()
 
     # ------------------------------------------------------------------ accessors
     @property

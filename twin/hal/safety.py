@@ -176,10 +176,15 @@ class SafeRig:
                 if why is not None:
                     self._safety_stop(f"envelope breach: {why}")
                     raise EnvelopeBreach(why)
-            if self._t_last_write is not None and not self.watchdog_latched:
+            t_write, limit = self._t_last_write, self.watchdog_s
+            # _check_watchdog inline (the common case: no trip, one comparison)
+            if (t_write is not None and limit is not None and not self.watchdog_latched
+                    and t - t_write > limit):
                 self._check_watchdog(t)
-        flags = {**sample.flags, "armed": self.armed, "saturated": self.saturated,
-                 "watchdog": self.watchdog_latched}
+        flags = dict(sample.flags)   # the backend's flags, then the safety flags
+        flags["armed"] = self.armed
+        flags["saturated"] = self.saturated
+        flags["watchdog"] = self.watchdog_latched
         return StateSample(sample.seq, t, sample.state, sample.tau, sample.true_state, flags)
 
     def write(self, u_d: np.ndarray) -> None:
@@ -207,9 +212,10 @@ class SafeRig:
         if not (math.isfinite(u0) and math.isfinite(u1)):
             self._safety_stop(f"non-finite command {[u0, u1]}")
             raise NonFiniteCommand(f"non-finite command u_d={[u0, u1]}; rig disarmed")
-        if self._t_last_read is not None and self._t_last_write is not None \
-                and not self.watchdog_latched:
-            self._check_watchdog(self._t_last_read)
+        t_read, t_write, limit = self._t_last_read, self._t_last_write, self.watchdog_s
+        if (t_read is not None and t_write is not None and limit is not None
+                and not self.watchdog_latched and t_read - t_write > limit):
+            self._check_watchdog(t_read)
         if self.watchdog_latched:
             sent = np.zeros(2)
         else:
