@@ -21,14 +21,19 @@ from twin.loop import RunResult, run_closed_loop
 from twin.model_builder import build_model
 from twin.params import HeliParams, load_params
 from twin.recording import (
+    RIG_EVERY,
+    SCHEMA,
     TIME,
+    Recorder,
     RecordingError,
     default_blueprint,
+    entity_layout,
     recorder_for_cli,
     signal_columns,
 )
 from twin.replay import load_recording
-from twin.rig_geometry import rig_geometry
+from twin.rig_geometry import _hinge_quats, _xyzw, rig_geometry
+from twin.runlog import ROW_WIDTH, RunLog
 from twin.scenario import run_metadata
 
 RERUN = shutil.which("rerun") or str(Path(sys.executable).with_name("rerun"))
@@ -66,22 +71,54 @@ def test_every_signal_round_trips_exactly(run):
     lg = result.log
     assert rec.n == lg.n == 1000
     np.testing.assert_array_equal(rec.steps, np.arange(lg.n))
+    assert rec.layout == entity_layout(lg)
     expected = signal_columns(lg, 0, lg.n, np.asarray(result.meta["k_a"]))
-    assert set(expected) == set(rec.signals)
+    assert list(expected) == list(rec.signals)  # same names, same (layout) order
     for name, values in expected.items():
         np.testing.assert_array_equal(rec.signals[name], values, err_msg=name)
     # the raw buffers too: the four-vectors, every diagnostic and flag
     np.testing.assert_array_equal(rec.state("true"), lg.state_true[: lg.n])
     np.testing.assert_array_equal(rec.state("measured"), lg.state_measured[: lg.n])
-    np.testing.assert_array_equal(rec.pair("/input/{ax}/tau"), lg.tau[: lg.n])
+    np.testing.assert_array_equal(rec.pair("/tracking/{ax}:y_d"), lg.y_d[: lg.n])
+    np.testing.assert_array_equal(rec.pair("/rate/{ax}:y_d"), lg.yd_dot[: lg.n])
+    np.testing.assert_array_equal(rec.entity("/reference/accel"), lg.yd_ddot[: lg.n])
+    for key in ("u_d", "u_sent", "tau"):
+        np.testing.assert_array_equal(rec.pair(f"/input/{{ax}}:{key}"),
+                                      getattr(lg, key)[: lg.n], err_msg=key)
+    np.testing.assert_array_equal(rec.pair("/error/{ax}:z1"),
+                                  lg.state_measured[: lg.n, :2] - lg.y_d[: lg.n])
     for name, arr in lg.diagnostics.items():
-        got = (rec.signal(f"/controller/{name}") if arr.ndim == 1
-               else rec.pair(f"/controller/{name}/{{ax}}"))
+        got = (rec.signal(f"/controller:{name}") if arr.ndim == 1
+               else rec.pair(f"/controller/{{ax}}:{name}"))
         np.testing.assert_array_equal(got, arr[: lg.n], err_msg=name)
     for name, arr in lg.flags.items():
-        np.testing.assert_array_equal(rec.signal(f"/flags/{name}"), arr[: lg.n])
+        np.testing.assert_array_equal(rec.signal(f"/flags:{name}"), arr[: lg.n])
+    np.testing.assert_array_equal(rec.signal("/timing:compute_s"), lg.compute_s[: lg.n])
+    np.testing.assert_array_equal(rec.signal("/timing:period_s"), lg.period_s[: lg.n])
+    np.testing.assert_array_equal(rec.signal("/loop:t"), lg.t[: lg.n])
+    np.testing.assert_array_equal(rec.signal("/loop:seq"), lg.seq[: lg.n])
     np.testing.assert_array_equal(rec.time_s, np.round(lg.t[: lg.n] * 1e9) * 1e-9)
-    assert np.all(np.isfinite(rec.pair("/input/{ax}/tau")))  # last period's tau filled too
+    assert np.all(np.isfinite(rec.pair("/input/{ax}:tau")))  # last period's tau filled too
+
+
+def test_few_multi_series_entities_with_stable_paths(run):
+    rec = load_recording(run[0])
+    assert rec.layout["/tracking/pitch"] == ("true", "measured", "y_d", "upper", "lower")
+    assert rec.layout["/rate/yaw"] == ("true", "measured", "y_d")
+    assert rec.layout["/error/yaw"] == ("z1", "upper", "lower")
+    assert rec.layout["/input/pitch"] == ("u_d", "u_sent", "tau")
+    assert rec.layout["/reference/accel"] == ("pitch", "yaw")
+    assert rec.layout["/controller"] == ("w_norm", "V", "V_w")
+    assert rec.layout["/controller/pitch"] == rec.layout["/controller/yaw"] == (
+        "z1", "z2", "alpha", "alpha_dot", "v", "nn_output", "z1_over_ka")
+    assert {"armed", "saturated", "watchdog"} <= set(rec.layout["/flags"])
+    assert rec.layout["/timing"] == ("compute_s", "period_s")
+    assert rec.layout["/loop"] == ("t", "seq")
+    assert len(rec.layout) == 15
+    scalar_entities = {c.entity_path for c in rrc.RrdReader(run[0]).stream().to_chunks()
+                       if not c.is_static
+                       and "Scalars:scalars" in c.to_record_batch().schema.names}
+    assert scalar_entities == set(rec.layout)
 
 
 def test_metadata_rebuilds_the_plant(run):
@@ -115,7 +152,16 @@ def test_default_blueprint_is_stored_and_names_every_panel(run):
         assert names[f"{ax} tracking [rad]"] == "TimeSeries"
         assert names[f"{ax} error z1 with ±k_a [rad]"] == "TimeSeries"
         assert names[f"{ax} u_d vs tau [V]"] == "TimeSeries"
-    assert {"controller internals", "|z1|/k_a", "timing [s]"} <= set(names)
+    assert {"pitch controller internals", "yaw controller internals", "controller scalars",
+            "all controller internals", "timing [s]"} <= set(names)
+    queries = set()
+    for chunk in reader.stream(store=bp).to_chunks():
+        rb = chunk.to_record_batch()
+        if "ViewContents:query" in rb.schema.names:
+            queries.update(q for row in rb.column("ViewContents:query").to_pylist() for q in row)
+    for entity in ("/tracking/pitch", "/tracking/yaw", "/error/pitch", "/error/yaw",
+                   "/input/pitch", "/input/yaw", "/timing", "/controller/**"):
+        assert any(entity in q for q in queries), (entity, queries)
     default_blueprint().save("heli2dof", run[0].with_suffix(".rbl"))  # also a standalone .rbl
     assert run[0].with_suffix(".rbl").stat().st_size > 0
 
@@ -124,26 +170,55 @@ def test_bounds_are_k_a_around_the_reference(run):
     path, result = run
     rec = load_recording(path)
     k_a = np.asarray(result.meta["k_a"])
-    np.testing.assert_allclose(rec.pair("/bounds/{ax}/upper") - rec.pair("/reference/{ax}"),
-                               np.broadcast_to(k_a, (rec.n, 2)), rtol=0, atol=1e-15)
-    np.testing.assert_array_equal(rec.pair("/error/{ax}/lower"), np.broadcast_to(-k_a, (rec.n, 2)))
+    y_d = rec.pair("/tracking/{ax}:y_d")
+    np.testing.assert_array_equal(rec.pair("/tracking/{ax}:upper"), y_d + k_a)
+    np.testing.assert_array_equal(rec.pair("/tracking/{ax}:lower"), y_d - k_a)
+    np.testing.assert_array_equal(rec.pair("/error/{ax}:upper"), np.broadcast_to(k_a, (rec.n, 2)))
+    np.testing.assert_array_equal(rec.pair("/error/{ax}:lower"), np.broadcast_to(-k_a, (rec.n, 2)))
 
 
-def test_3d_rig_comes_from_the_mjcf_and_moves_every_step(run):
+def test_series_are_named_for_the_legend(run):
+    names = {}
+    for chunk in rrc.RrdReader(run[0]).stream().to_chunks():
+        rb = chunk.to_record_batch()
+        if chunk.is_static and "SeriesLines:names" in rb.schema.names:
+            names[chunk.entity_path] = rb.column("SeriesLines:names").to_pylist()[-1]
+    assert names["/tracking/yaw"] == ["true", "measured", "y_d", "y_d + k_a", "y_d - k_a"]
+    assert names["/error/pitch"] == ["z1", "+k_a", "-k_a"]
+    assert names["/controller/yaw"][2] == "alpha yaw"
+    assert set(names) == set(load_recording(run[0]).layout)
+
+
+def test_3d_rig_comes_from_the_mjcf_and_follows_the_joint_angles(run):
+    path, result = run
     geom = rig_geometry(build_model(load_params("paper")))
     names = {g.name for b in geom.bodies for g in b.geoms} | {g.name for g in geom.world_geoms}
     assert {"base", "yaw_shaft", "pitch_body", "front_rotor", "back_rotor"} <= names
-    rows: dict[str, int] = {}
+    steps: dict[str, list[np.ndarray]] = {}
+    quats: dict[str, list[np.ndarray]] = {}
     static: set[str] = set()
-    for chunk in rrc.RrdReader(run[0]).stream().to_chunks():
+    for chunk in rrc.RrdReader(path).stream().to_chunks():
         if chunk.entity_path.startswith("/rig"):
             if chunk.is_static:
                 static.add(chunk.entity_path)
             elif TIME in chunk.timeline_names:
-                rows[chunk.entity_path] = rows.get(chunk.entity_path, 0) + chunk.num_rows
-    assert rows["/rig/yaw_frame"] == rows["/rig/yaw_frame/pitch_body"] == 1000
-    assert rows["/rig/yaw_frame/pitch_body/thrust/front_rotor"] == 1000
+                rb = chunk.to_record_batch()
+                steps.setdefault(chunk.entity_path, []).append(rb.column("step").to_numpy())
+                if "Transform3D:quaternion" in rb.schema.names:
+                    q = rb.column("Transform3D:quaternion").to_pylist()
+                    quats.setdefault(chunk.entity_path, []).append(np.array([r[0] for r in q]))
+    # every RIG_EVERY-th step and the last one
+    expected = np.append(np.arange(0, 1000, RIG_EVERY), 999)
+    for entity in ("/rig/yaw_frame", "/rig/yaw_frame/pitch_body",
+                   "/rig/yaw_frame/pitch_body/thrust/front_rotor"):
+        np.testing.assert_array_equal(np.sort(np.concatenate(steps[entity])), expected)
     assert {"/rig/base", "/rig/yaw_shaft", "/rig/yaw_frame/pitch_body/front_rotor"} <= static
+    # the hinge rotations are the recorded joint angles (float32)
+    body = next(b for b in geom.bodies if b.path == "/rig/yaw_frame/pitch_body")
+    order = np.argsort(np.concatenate(steps[body.path]))
+    q = np.concatenate(quats[body.path])[order]
+    ref = _xyzw(_hinge_quats(body, result.log.state_true[expected, 0]))
+    np.testing.assert_allclose(q, ref, atol=1e-6)
 
 
 class _FailsAt:
@@ -219,3 +294,77 @@ def test_ctrl_c_mid_run_leaves_a_valid_truncated_recording(tmp_path):
 def test_recorder_needs_a_destination():
     with pytest.raises(RecordingError):
         recorder_for_cli(rrd_path=None)
+
+
+def _fill(lg: RunLog, lo: int, hi: int, rng: np.random.Generator) -> None:
+    for k in range(lo, hi):
+        row = rng.normal(size=ROW_WIDTH)
+        row[0] = 1e-3 * k
+        lg.put_step(k, 7 * k, row.tolist())
+        lg.flag("armed")[k] = True
+        lg.put_diagnostics(k, {"w": float(rng.normal()), "e": rng.normal(size=2)})
+    lg.n = hi
+
+
+def test_a_flag_or_diagnostic_that_appears_mid_run_is_appended(tmp_path):
+    """The layout only grows: a later signal becomes a new series/entity from its chunk on."""
+    import rerun as rr
+
+    path = tmp_path / "grow.rrd"
+    stream = rr.RecordingStream("heli2dof")
+    stream.save(path)
+    recorder = Recorder(stream)
+    lg = RunLog(400)
+    rng = np.random.default_rng(1)
+    recorder.start({"k_a": [0.1, 0.2]}, lg)
+    _fill(lg, 0, 200, rng)
+    recorder.update(200)
+    recorder.send_pending()
+    first = recorder.layout
+    assert first["/flags"] == ("armed",) and "/controller/late" not in first
+    _fill(lg, 200, 400, rng)
+    lg.flag("late")[300:400] = True
+    for k in range(200, 400):
+        lg.put_diagnostics(k, {"w": 0.5, "e": np.ones(2), "late": np.arange(3.0) + k})
+    recorder.finish(RunResult(log=lg, steps=400, stopped_early=False, stop_reason="completed",
+                              wall_s=0.0, period=1e-3))
+    assert verify(path).returncode == 0
+    rec = load_recording(path)
+    assert rec.layout["/flags"] == ("armed", "late")
+    assert rec.layout["/controller/late"] == ("0", "1", "2")
+    late = rec.signal("/flags:late")
+    assert np.all(np.isnan(late[:200]))          # sent before the flag existed
+    np.testing.assert_array_equal(late[200:], lg.flags["late"][200:400])
+    np.testing.assert_array_equal(rec.entity("/controller/late")[200:],
+                                  lg.diagnostics["late"][200:400])
+    assert np.all(np.isnan(rec.entity("/controller/late")[:200]))
+    np.testing.assert_array_equal(rec.signal("/controller:w"), lg.diagnostics["w"][:400])
+    np.testing.assert_array_equal(rec.pair("/controller/{ax}:e"), lg.diagnostics["e"][:400])
+    np.testing.assert_array_equal(rec.signal("/loop:seq"), 7.0 * np.arange(400))
+    assert rec.meta["k_a"] == [0.1, 0.2]
+
+
+def test_the_layout_tag_is_the_current_schema(run):
+    rec = load_recording(run[0])
+    assert SCHEMA == "heli2dof.recording/2"
+    assert rec.meta is not None and rec.layout
+
+
+def test_a_real_rig_without_true_state_records_no_true_series(tmp_path):
+    import rerun as rr
+
+    path = tmp_path / "rig.rrd"
+    stream = rr.RecordingStream("heli2dof")
+    stream.save(path)
+    recorder = Recorder(stream)
+    lg = RunLog(100)
+    recorder.start({"k_a": [0.1, 0.2]}, lg)
+    _fill(lg, 0, 100, np.random.default_rng(2))
+    lg.state_true[:] = np.nan
+    recorder.finish(RunResult(log=lg, steps=100, stopped_early=False, stop_reason="completed",
+                              wall_s=0.0, period=1e-3))
+    rec = load_recording(path)
+    assert rec.layout["/tracking/pitch"] == ("measured", "y_d", "upper", "lower")
+    assert rec.layout["/rate/yaw"] == ("measured", "y_d")
+    assert np.all(np.isnan(rec.state("true")))
+    np.testing.assert_array_equal(rec.state("measured"), lg.state_measured[:100])

@@ -16,7 +16,7 @@ from twin.cli import main
 from twin.hal import open_rig
 from twin.loop import RunResult, run_closed_loop
 from twin.params import load_params
-from twin.recording import RecordingError, recorder_for_cli
+from twin.recording import SCHEMA, RecordingError, recorder_for_cli
 from twin.replay import (
     export_recording,
     load_recording,
@@ -71,7 +71,7 @@ def test_resim_recording_shares_the_recording_id_and_verifies(run, tmp_path):
     (store,) = rrc.RrdReader(out).recordings()
     assert store.recording_id == rec.recording_id
     paths = {c.entity_path for c in rrc.RrdReader(out).stream().to_chunks()}
-    assert {"/resim/state/pitch", "/resim/divergence/yaw", "/resim/recorded/pitch"} <= paths
+    assert {"/resim/tracking/pitch", "/resim/rate/yaw", "/resim/divergence", "/resim/tau"} <= paths
 
 
 def test_recontrol_with_the_recorded_law_reproduces_its_commands(run):
@@ -90,14 +90,21 @@ def test_export_columns_match_the_logged_values(run, tmp_path, suffix):
     out = export_recording(rec, tmp_path / f"signals{suffix}")
     table = pq.read_table(out) if suffix == ".parquet" else pcsv.read_csv(out)
     assert table.column_names[:2] == ["step", "time_s"]
-    assert set(table.column_names[2:]) == set(rec.signals)
+    assert table.column_names[2:] == list(rec.signals)  # <entity path>:<series key>
+    assert len(table.column_names) == 2 + sum(len(k) for k in rec.layout.values())
     lg = result.log
     np.testing.assert_array_equal(table.column("step").to_numpy(), np.arange(lg.n))
-    checks = {"/state/true/pitch": lg.state_true[: lg.n, 0],
-              "/state/measured/yaw_rate": lg.state_measured[: lg.n, 3],
-              "/input/yaw/tau": lg.tau[: lg.n, 1], "/input/pitch/u_d": lg.u_d[: lg.n, 0],
-              "/controller/w_norm": lg.diagnostics["w_norm"][: lg.n],
-              "/timing/compute_s": lg.compute_s[: lg.n], "/loop/t": lg.t[: lg.n]}
+    checks = {"/tracking/pitch:true": lg.state_true[: lg.n, 0],
+              "/tracking/yaw:measured": lg.state_measured[: lg.n, 1],
+              "/rate/yaw:measured": lg.state_measured[: lg.n, 3],
+              "/tracking/pitch:y_d": lg.y_d[: lg.n, 0],
+              "/reference/accel:yaw": lg.yd_ddot[: lg.n, 1],
+              "/input/yaw:tau": lg.tau[: lg.n, 1], "/input/pitch:u_d": lg.u_d[: lg.n, 0],
+              "/input/pitch:u_sent": lg.u_sent[: lg.n, 0],
+              "/controller:w_norm": lg.diagnostics["w_norm"][: lg.n],
+              "/controller/yaw:alpha": lg.diagnostics["alpha"][: lg.n, 1],
+              "/flags:saturated": lg.flags["saturated"][: lg.n].astype(float),
+              "/timing:compute_s": lg.compute_s[: lg.n], "/loop:t": lg.t[: lg.n]}
     for name, expected in checks.items():
         np.testing.assert_array_equal(table.column(name).to_numpy(), expected, err_msg=name)
     for name in rec.signals:
@@ -127,7 +134,21 @@ def _foreign(path: Path) -> Path:
     return path
 
 
-@pytest.mark.parametrize("kind", ["missing", "garbage", "truncated", "header_only", "foreign"])
+def _old_layout(path: Path) -> Path:
+    """A heli2dof recording in the first, one-scalar-per-entity layout."""
+    rec = rr.RecordingStream("heli2dof")
+    rec.save(path)
+    rec.log("/meta/run", rr.AnyValues(run_json=json.dumps({"controller": "pid"}),
+                                      schema="heli2dof.recording/1"), static=True)
+    rec.set_time("step", sequence=0)
+    rec.log("/state/true/pitch", rr.Scalars(0.0))
+    rec.flush()
+    rec.disconnect()
+    return path
+
+
+@pytest.mark.parametrize("kind", ["missing", "garbage", "truncated", "header_only", "foreign",
+                                  "old_layout"])
 def test_bad_input_gets_a_clear_error(run, tmp_path, capsys, kind):
     bad = tmp_path / f"{kind}.rrd"
     data = run[0].read_bytes()
@@ -139,6 +160,8 @@ def test_bad_input_gets_a_clear_error(run, tmp_path, capsys, kind):
         bad.write_bytes(data[:64])
     elif kind == "foreign":
         _foreign(bad)
+    elif kind == "old_layout":
+        _old_layout(bad)
     with pytest.raises(RecordingError) as err:
         load_recording(bad)
     assert str(bad) in str(err.value)
@@ -148,6 +171,8 @@ def test_bad_input_gets_a_clear_error(run, tmp_path, capsys, kind):
     assert "error:" in captured.err and "Traceback" not in captured.err
     if kind == "foreign":
         assert "not a heli2dof recording" in str(err.value)
+    if kind == "old_layout":
+        assert "heli2dof.recording/1" in str(err.value) and SCHEMA in str(err.value)
 
 
 def test_export_rejects_unknown_format(run, tmp_path):

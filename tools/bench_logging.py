@@ -5,7 +5,10 @@ Runs the ``heli2dof simulate`` default scenario (ANNIBOCC, ``paper`` preset, bac
 ``.rrd`` file, in one process (interleaved, so that a slow phase of a shared machine hits
 both alike), and reports the median wall-time ratio, the ratio of every round and the
 spread. Wall time is that of :func:`~twin.loop.run_closed_loop` including the recorder's
-creation, final flush and close.
+creation, final flush and close. It also reports the process CPU time per run (the
+recorder's Python work and rerun's encoder threads) and the load average before and after,
+since on a shared 2-core machine another process on the second core turns the recorder's
+off-thread work into wall time.
 
 Usage::
 
@@ -16,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import tempfile
 import time
@@ -31,8 +35,9 @@ from twin.recording import recorder_for_cli
 from twin.scenario import PAPER_DURATION_S, run_metadata
 
 
-def one_run(duration: float, rrd: Path | None, seed: int = 0) -> float:
-    """Wall time (s) of one paper closed loop, recording to ``rrd`` when given."""
+def one_run(duration: float, rrd: Path | None, seed: int = 0) -> tuple[float, float]:
+    """Wall and process CPU time (s) of one paper closed loop, recording to ``rrd`` when
+    given."""
     plant = load_params("paper")
     controller = make_controller("annibocc", plant.model(), plant.control_period,
                                  rng=np.random.default_rng(seed))
@@ -40,13 +45,15 @@ def one_run(duration: float, rrd: Path | None, seed: int = 0) -> float:
     rig = open_rig("sim:", params=plant, backlash=True)
     meta = run_metadata(controller=controller, plant=plant, nominal=plant, reference=reference,
                         duration=duration, rig_uri="sim:", backlash=True, seed=seed)
+    c0 = time.process_time()
     t0 = time.perf_counter()
     sink = None if rrd is None else recorder_for_cli(rrd_path=rrd, model_params=plant)
     result = run_closed_loop(controller, rig, reference, duration, sink=sink, meta=meta)
     wall = time.perf_counter() - t0
+    cpu = time.process_time() - c0
     if result.stopped_early:
         raise SystemExit(f"benchmark run stopped early: {result.stop_reason}")
-    return wall
+    return wall, cpu
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -57,14 +64,21 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--repeats", type=int, default=5)
     p.add_argument("--json", type=Path, default=None, metavar="PATH")
     args = p.parse_args(argv)
-    off, on = [], []
+    off, on, cpu_off, cpu_on = [], [], [], []
+    load_before = os.getloadavg()
     with tempfile.TemporaryDirectory() as tmp:
         one_run(0.2, None)  # warm-up: imports, model compilation caches
+        one_run(0.2, Path(tmp) / "warmup.rrd")
         for i in range(args.repeats):
-            off.append(one_run(args.duration, None))
+            wall, cpu = one_run(args.duration, None)
+            off.append(wall)
+            cpu_off.append(cpu)
             rrd = Path(tmp) / f"bench{i}.rrd"
-            on.append(one_run(args.duration, rrd))
+            wall, cpu = one_run(args.duration, rrd)
+            on.append(wall)
+            cpu_on.append(cpu)
             size = rrd.stat().st_size
+    load_after = os.getloadavg()
     ratio = float(np.median(on) / np.median(off))
     rounds = [a / b for a, b in zip(on, off, strict=True)]
     from controllers import _annibocc_kernel
@@ -75,7 +89,11 @@ def main(argv: list[str] | None = None) -> int:
            "repeats": args.repeats, "wall_off_s": off, "wall_on_s": on,
            "median_off_s": float(np.median(off)), "median_on_s": float(np.median(on)),
            "overhead_ratio": ratio, "overhead_percent": 100.0 * (ratio - 1.0),
-           "rrd_bytes": size}
+           "cpu_off_s": cpu_off, "cpu_on_s": cpu_on,
+           "median_cpu_off_s": float(np.median(cpu_off)),
+           "median_cpu_on_s": float(np.median(cpu_on)),
+           "loadavg_before": list(load_before), "loadavg_after": list(load_after),
+           "cpu_count": os.cpu_count(), "rrd_bytes": size}
     print(f"closed loop {args.duration:g} s at 1 kHz, {args.repeats} interleaved repeats, "
           f"ANNIBOCC backend {out['annibocc_backend']}")
     print(f"  logging off: median {out['median_off_s']:.3f} s  {[round(v, 3) for v in off]}")
@@ -83,6 +101,11 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  overhead   : {out['overhead_percent']:+.1f} %  (ratio {ratio:.3f}); "
           f"rrd {size / 1e6:.1f} MB")
     print(f"  per round  : {', '.join(f'{100 * (r - 1):+.1f} %' for r in rounds)}")
+    extra = out["median_cpu_on_s"] - out["median_cpu_off_s"]
+    print(f"  process CPU: off {out['median_cpu_off_s']:.3f} s, on {out['median_cpu_on_s']:.3f} s "
+          f"(medians; recorder + rerun threads {extra:+.3f} s)")
+    print(f"  load avg   : {' '.join(f'{v:.2f}' for v in load_before)} before, "
+          f"{' '.join(f'{v:.2f}' for v in load_after)} after ({os.cpu_count()} CPUs)")
     if args.json is not None:
         args.json.write_text(json.dumps(out, indent=2) + "\n")
     return 0

@@ -57,7 +57,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--grpc-port", type=int, default=9877, metavar="PORT",
                    help="gRPC port behind the web viewer (default 9877)")
     p.add_argument("--export", type=Path, default=None, metavar="OUT.csv|OUT.parquet",
-                   help="write every signal as a column named by its entity path")
+                   help="write every signal as a column named <entity path>:<series key>")
     p.add_argument("--resim", action="store_true",
                    help="re-simulate the recorded commands on the twin and report divergence")
     p.add_argument("--params", default=None, metavar="PRESET|FILE.toml",

@@ -2,15 +2,20 @@
 
 :class:`Recorder` is a :class:`~twin.loop.StepSink`. The control loop only tells it how
 many rows of the preallocated :class:`~twin.runlog.RunLog` are final (an integer store
-per step); a background thread turns finished rows into columns and sends them with
-``RecordingStream.send_columns`` in chunks, so that no per-step ``rr.log`` runs on the
-control thread (design.md section 8: ``rr.log`` costs about 32 us a call).
+per step); a background thread turns finished rows into Arrow columns (numpy slices, no
+Python work per row) and sends them with one ``RecordingStream.send_record_batch`` per
+flush, so that no per-step ``rr.log`` runs on the control thread (design.md section 8:
+``rr.log`` costs about 32 us a call).
 
-Every signal is one float64 scalar series on two timelines, ``time`` (run time, a
-duration) and ``step`` (control-step index); the entity paths are listed in
-:data:`SIGNAL_PATHS_DOC` and in ``docs/recording.md``. Static metadata (plant and nominal
-parameters, controller and gains, reference, seed, version, git commit, k_a, backlash,
-rig URI) is stored as JSON under ``/meta/run`` so that replay can rebuild the plant.
+Layout ``heli2dof.recording/2``: the signals are grouped into few **multi-series
+entities** (one ``rr.Scalars`` row of S float64 values per step, S series), one entity
+per viewer plot, e.g. ``/tracking/pitch`` = [true, measured, y_d, upper, lower]. Every
+entity is on two timelines, ``time`` (run time, a duration) and ``step`` (control-step
+index). The series keys of every entity are stored as JSON under ``/meta/layout``; a
+signal is named ``<entity path>:<series key>`` (``/input/pitch:tau``), which is also its
+export column. The table is :data:`LAYOUT_DOC` and ``docs/recording.md``. Static metadata
+(plant and nominal parameters, controller and gains, reference, seed, version, git
+commit, k_a, backlash, rig URI) is stored as JSON under ``/meta/run``.
 
 Nothing is lost on a stop: :meth:`Recorder.finish` runs on every stop path of
 :func:`~twin.loop.run_closed_loop` (breach, exception, Ctrl-C); it sends the remaining rows,
@@ -21,6 +26,7 @@ from __future__ import annotations
 
 import json
 import logging
+import sys
 import threading
 import uuid
 from pathlib import Path
@@ -31,7 +37,15 @@ import pyarrow as pa
 import rerun as rr
 import rerun.blueprint as rrb
 
-from twin.rig_geometry import RIG_ROOT, RigGeometry, log_rig_static, rig_columns, rig_geometry
+from twin.rig_geometry import (
+    RIG_ROOT,
+    RigComponent,
+    RigGeometry,
+    log_rig_static,
+    rig_blocks,
+    rig_geometry,
+    rig_width,
+)
 
 if TYPE_CHECKING:
     from twin.loop import RunResult
@@ -40,14 +54,16 @@ if TYPE_CHECKING:
 
 __all__ = ["APP_ID", "SCHEMA", "TIME", "STEP", "AXES", "STATE_NAMES", "Recorder",
            "RecordingError", "recorder_for_cli", "default_blueprint", "signal_columns",
-           "META_RUN", "META_OUTCOME", "scalar_batch"]
+           "entity_layout", "entity_blocks", "column_name", "META_RUN", "META_OUTCOME",
+           "META_LAYOUT", "scalar_batch", "style_batch", "layout_width", "Layout"]
 
 log = logging.getLogger(__name__)
 
 #: rerun application id of every heli2dof recording.
 APP_ID = "heli2dof"
-#: Version tag of the entity layout, stored next to the metadata.
-SCHEMA = "heli2dof.recording/1"
+#: Version tag of the entity layout, stored in ``/meta/run`` and ``/meta/layout``. The
+#: reader accepts only this one.
+SCHEMA = "heli2dof.recording/2"
 #: Timeline names: run time (duration, s) and control-step index (sequence).
 TIME, STEP = "time", "step"
 #: Axis names in state/summary order [pitch, yaw].
@@ -56,82 +72,255 @@ AXES = ("pitch", "yaw")
 STATE_NAMES = ("pitch", "yaw", "pitch_rate", "yaw_rate")
 #: Entity paths of the static metadata (JSON strings).
 META_RUN, META_OUTCOME, META_TEXT = "/meta/run", "/meta/outcome", "/meta/description"
-#: Largest chunk, rows (10 s at 1 kHz), and the background flush period, s. The sender
-#: wakes every period and sends whatever is final: a real-time 1 kHz run gives chunks of
-#: about 250 rows (live view lags by about that much), a faster-than-real-time sim larger
-#: ones; each chunk has a fixed cost of a few ms, so fewer, larger chunks are cheaper.
-CHUNK_ROWS = 10_000
+#: Static ``layout_json``: entity path -> series keys, and ``schema``.
+META_LAYOUT = "/meta/layout"
+#: Largest chunk, rows, and the background flush period, s. The sender wakes every period
+#: and sends whatever is final in one batch: a real-time 1 kHz run gives chunks of about
+#: 250 rows (live view lags by about that much), a faster-than-real-time sim larger ones;
+#: each send has a fixed cost of about a millisecond, so fewer, larger chunks are cheaper.
+CHUNK_ROWS = 30_000
 FLUSH_INTERVAL_S = 0.25
+#: The 3D rig is logged every this many steps (100 Hz at 1 kHz: far above what the
+#: viewer shows, a tenth of the cost; the pose at the time cursor lags by < 10 ms).
+RIG_EVERY = 10
 #: Thrust-arrow length at the voltage limit (or at 100 V where there is none), m.
 ARROW_LENGTH_M = 0.25
 _UNLIMITED_ARROW_V = 100.0
+#: Reused send buffers kept per dtype (two chunks in flight are the most seen).
+_POOL_BUFFERS = 3
+
+#: Entity path -> series keys, in the order of the values of each row.
+Layout = dict[str, tuple[str, ...]]
+
+#: Series of the fixed per-axis entities (``true`` is left out for a real rig).
+TRACKING_SERIES = ("true", "measured", "y_d", "upper", "lower")
+RATE_SERIES = ("true", "measured", "y_d")
+ERROR_SERIES = ("z1", "upper", "lower")
+INPUT_SERIES = ("u_d", "u_sent", "tau")
+TIMING_SERIES = ("compute_s", "period_s")
+LOOP_SERIES = ("t", "seq")
+#: Entity of the scalar (one value per step) controller diagnostics.
+CONTROLLER = "/controller"
+
+#: One line per entity (the table of docs/recording.md, in short).
+LAYOUT_DOC = {
+    "/tracking/<ax>": "[true, measured, y_d, upper, lower]: angle, reference, y_d +- k_a (rad)",
+    "/rate/<ax>": "[true, measured, y_d]: angular rate and reference rate (rad/s)",
+    "/reference/accel": "[pitch, yaw]: reference acceleration (rad/s^2)",
+    "/error/<ax>": "[z1, upper, lower]: z1 = measured - y_d and +-k_a (rad)",
+    "/input/<ax>": "[u_d, u_sent, tau]: commanded, sent after the safety layer, applied (V)",
+    "/controller": "[<name>, ...]: the scalar diagnostics (ANNIBOCC: w_norm, V, V_w)",
+    "/controller/<ax>": "[<name>, ...]: the [pitch, yaw] diagnostics, this axis (z1, alpha...)",
+    "/controller/<name>": "[0, 1, ...]: a diagnostic of another length",
+    "/flags": "[armed, saturated, watchdog, ...]: HAL status bits as 0/1",
+    "/timing": "[compute_s, period_s]: controller compute time and loop period (s)",
+    "/loop": "[t, seq]: exact float64 run time (s) and rig sequence number",
+}
 
 
 class RecordingError(RuntimeError):
     """A recording cannot be written or read (missing, corrupt, truncated, foreign)."""
 
 
-def signal_columns(runlog: RunLog, lo: int, hi: int, k_a: np.ndarray) -> dict[str, np.ndarray]:
-    """The scalar series of rows ``[lo, hi)`` keyed by entity path.
+def column_name(entity: str, key: str) -> str:
+    """Name of one signal (and export column): ``<entity path>:<series key>``."""
+    return f"{entity}:{key}"
+
+
+def _width(arr: np.ndarray) -> int:
+    return int(np.prod(arr.shape[1:], dtype=int)) if arr.ndim > 1 else 1
+
+
+def entity_layout(runlog: RunLog, *, with_true: bool = True) -> Layout:
+    """The entities and their series keys for the signals ``runlog`` holds now.
 
     Parameters
     ----------
     runlog
-        The run's buffers.
-    lo, hi
-        Row range (0-based, ``hi`` exclusive).
-    k_a
-        Output-error bound [pitch, yaw], rad (drawn as bounds around the reference and
-        around zero error).
-
-    Returns
-    -------
-    dict
-        Entity path -> float64 array of length ``hi - lo`` (see ``docs/recording.md``).
+        The run's buffers (diagnostics and flags appear on first use; the layout only
+        grows, by appending, as they do).
+    with_true
+        Include the true state (``true`` series of ``/tracking`` and ``/rate``); a real
+        rig never knows it.
     """
-    s = slice(lo, hi)
-    n = hi - lo
-    out: dict[str, np.ndarray] = {}
-    def rows(arr: np.ndarray) -> np.ndarray:  # (n, k) block -> k contiguous (n,) rows
-        return np.ascontiguousarray(arr[s].reshape(n, -1).T)
+    keep = (lambda keys: keys) if with_true else (lambda keys: tuple(k for k in keys
+                                                                    if k != "true"))
+    out: Layout = {}
+    for ax in AXES:
+        out[f"/tracking/{ax}"] = keep(TRACKING_SERIES)
+    for ax in AXES:
+        out[f"/rate/{ax}"] = keep(RATE_SERIES)
+    out["/reference/accel"] = AXES
+    for ax in AXES:
+        out[f"/error/{ax}"] = ERROR_SERIES
+    for ax in AXES:
+        out[f"/input/{ax}"] = INPUT_SERIES
+    diagnostics = dict(runlog.diagnostics)
+    scalars = tuple(name for name, arr in diagnostics.items() if arr.ndim == 1)
+    if scalars:
+        out[CONTROLLER] = scalars
+    pairs = tuple(name for name, arr in diagnostics.items() if arr.ndim > 1 and _width(arr) == 2)
+    if pairs:  # [pitch, yaw] diagnostics: one entity per axis, a series per diagnostic
+        for ax in AXES:
+            out[f"{CONTROLLER}/{ax}"] = pairs
+    for name, arr in diagnostics.items():
+        if arr.ndim > 1 and _width(arr) != 2:
+            out[_vector_entity(name)] = tuple(str(j) for j in range(_width(arr)))
+    flags = tuple(runlog.flags)
+    if flags:
+        out["/flags"] = flags
+    out["/timing"] = TIMING_SERIES
+    out["/loop"] = LOOP_SERIES
+    return out
 
-    for kind, arr in (("true", runlog.state_true), ("measured", runlog.state_measured)):
-        for name, values in zip(STATE_NAMES, rows(arr), strict=True):
-            out[f"/state/{kind}/{name}"] = values
-    measured = rows(runlog.state_measured)
-    y_d, yd_dot, yd_ddot = rows(runlog.y_d), rows(runlog.yd_dot), rows(runlog.yd_ddot)
-    u_d, u_sent, tau = rows(runlog.u_d), rows(runlog.u_sent), rows(runlog.tau)
-    z2 = runlog.diagnostics.get("z2")
-    z2 = rows(z2) if z2 is not None and z2.ndim == 2 and z2.shape[1] == 2 else None
-    for i, ax in enumerate(AXES):
-        out[f"/reference/{ax}"] = y_d[i]
-        out[f"/reference/{ax}_rate"] = yd_dot[i]
-        out[f"/reference/{ax}_accel"] = yd_ddot[i]
-        out[f"/bounds/{ax}/upper"] = y_d[i] + k_a[i]
-        out[f"/bounds/{ax}/lower"] = y_d[i] - k_a[i]
-        out[f"/error/{ax}/z1"] = measured[i] - y_d[i]
-        if z2 is not None:
-            out[f"/error/{ax}/z2"] = z2[i]
-        out[f"/error/{ax}/upper"] = np.full(n, k_a[i])
-        out[f"/error/{ax}/lower"] = np.full(n, -k_a[i])
-        out[f"/input/{ax}/u_d"] = u_d[i]
-        out[f"/input/{ax}/u_sent"] = u_sent[i]
-        out[f"/input/{ax}/tau"] = tau[i]
-    for name, arr in runlog.diagnostics.copy().items():
-        part = rows(arr).T
-        if part.shape[1] == 1:
-            out[f"/controller/{name}"] = part[:, 0]
+
+def layout_width(layout: Layout) -> int:
+    """Values per row of all entities of ``layout`` together."""
+    return sum(len(keys) for keys in layout.values())
+
+
+def _vector_entity(name: str) -> str:
+    """Entity of a diagnostic with a length other than 1 or 2 (never an axis entity)."""
+    return f"{CONTROLLER}/{name}" + ("_" if name in AXES else "")
+
+
+def entity_blocks(runlog: RunLog, lo: int, hi: int, k_a: np.ndarray, layout: Layout,
+                  buffer: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    """Rows ``[lo, hi)`` of every entity of ``layout`` as (N, S) float64 C arrays.
+
+    Column j of an entity's block is its series ``layout[entity][j]``; the values are the
+    run log's float64 values unchanged (bounds: ``y_d + k_a``, ``y_d - k_a``; ``z1``:
+    measured angle - ``y_d``; flags and ``seq`` as 0/1 and integer-valued floats).
+
+    Parameters
+    ----------
+    buffer
+        Flat float64 storage of at least ``N * layout_width(layout)`` values to carve the
+        blocks from (one after the other); default: a new one. The recorder passes reused
+        storage: fresh memory costs a page fault per 4 KiB, which on a VM is most of the
+        work.
+
+    Notes
+    -----
+    Adjacent series that are columns of one run-log matrix are gathered with one
+    ``np.take`` per entity rather than one copy per series: every numpy call releases and
+    retakes the GIL, and each such hand-over also stalls the control thread.
+    """
+    n = hi - lo
+    total = n * layout_width(layout)
+    if buffer is None:
+        buffer = np.empty(total)
+    if buffer.dtype != np.float64 or buffer.ndim != 1 or buffer.size < total:
+        raise ValueError(f"buffer must be flat float64 of >= {total} values")
+    s = slice(lo, hi)
+    true, measured, y_d = runlog.state_true, runlog.state_measured, runlog.y_d
+    sources = {"/tracking": lambda i: {"true": true[:, i], "measured": measured[:, i],
+                                       "y_d": y_d[:, i], "upper": y_d[:, i],
+                                       "lower": y_d[:, i]},
+               "/rate": lambda i: {"true": true[:, 2 + i], "measured": measured[:, 2 + i],
+                                   "y_d": runlog.yd_dot[:, i]},
+               "/error": lambda i: {"z1": measured[:, i], "upper": None, "lower": None},
+               "/input": lambda i: {"u_d": runlog.u_d[:, i], "u_sent": runlog.u_sent[:, i],
+                                    "tau": runlog.tau[:, i]}}
+    diagnostics, flags = runlog.diagnostics, runlog.flags
+    vectors = {_vector_entity(name): name for name in diagnostics}
+    fixed = {"/timing": {"compute_s": runlog.compute_s, "period_s": runlog.period_s},
+             "/loop": {"t": runlog.t, "seq": runlog.seq},
+             "/reference/accel": {ax: runlog.yd_ddot[:, i] for i, ax in enumerate(AXES)}}
+    out: dict[str, np.ndarray] = {}
+    offset = 0
+    for entity, keys in layout.items():
+        width = len(keys)
+        block = buffer[offset:offset + n * width].reshape(n, width)
+        offset += n * width
+        out[entity] = block
+        family, _, leaf = entity.rpartition("/")
+        i = AXES.index(leaf) if leaf in AXES else -1
+        if family in sources:
+            by_key = sources[family](i)
+            _gather(block, [by_key[k] for k in keys], lo, hi)
+            for j, key in enumerate(keys):  # the derived series, in place
+                if family == "/tracking" and key in ("upper", "lower"):
+                    block[:, j] += k_a[i] if key == "upper" else -k_a[i]
+                elif family == "/error":
+                    if key == "z1":
+                        block[:, j] -= y_d[s, i]
+                    else:
+                        block[:, j] = k_a[i] if key == "upper" else -k_a[i]
+        elif entity in fixed:
+            _gather(block, [fixed[entity][k] for k in keys], lo, hi)
+        elif entity == CONTROLLER:
+            _gather(block, [diagnostics[k] for k in keys], lo, hi)
+        elif family == CONTROLLER and i >= 0:
+            _gather(block, [diagnostics[k][:, i] for k in keys], lo, hi)
+        elif entity == "/flags":
+            _gather(block, [flags[k] for k in keys], lo, hi)
+        elif entity in vectors:
+            arr = diagnostics[vectors[entity]][s]
+            block.reshape(arr.shape)[...] = arr
         else:
-            labels = AXES if part.shape[1] == 2 else [str(j) for j in range(part.shape[1])]
-            for j, label in enumerate(labels):
-                out[f"/controller/{name}/{label}"] = part[:, j]
-    for name, arr in runlog.flags.copy().items():
-        out[f"/flags/{name}"] = arr[s].astype(np.float64)
-    out["/timing/compute_s"] = runlog.compute_s[s]
-    out["/timing/period_s"] = runlog.period_s[s]
-    out["/loop/t"] = runlog.t[s]
-    out["/loop/seq"] = runlog.seq[s].astype(np.float64)
-    return {k: np.ascontiguousarray(v, dtype=np.float64) for k, v in out.items()}
+            raise ValueError(f"unknown entity {entity!r} in the layout")
+    return out
+
+
+def _owner(arr: np.ndarray) -> np.ndarray:
+    while isinstance(arr.base, np.ndarray):
+        arr = arr.base
+    return arr
+
+
+def _column_of(col: np.ndarray) -> tuple[np.ndarray, int, int] | None:
+    """``(matrix, first_row, column)`` where the (N,) view ``col`` is
+    ``matrix[first_row:, column]`` of a C-contiguous float64 matrix; None otherwise."""
+    if col.ndim != 1 or col.dtype != np.float64:
+        return None
+    owner = _owner(col)
+    if (owner is col or owner.ndim != 2 or owner.dtype != np.float64
+            or not owner.flags.c_contiguous or col.strides[0] != owner.strides[0]):
+        return None
+    start = col.__array_interface__["data"][0] - owner.__array_interface__["data"][0]
+    first, column = divmod(start // owner.itemsize, owner.shape[1])
+    return owner, first, column
+
+
+def _gather(block: np.ndarray, columns: list[np.ndarray | None], lo: int, hi: int) -> None:
+    """``block[:, j] = columns[j][lo:hi]`` (None: left alone), one ``np.take`` for every run
+    of adjacent columns that come from the same rows of one matrix."""
+    j, m = 0, len(columns)
+    while j < m:
+        col = columns[j]
+        where = None if col is None else _column_of(col)
+        if where is None:
+            if col is not None:
+                block[:, j] = col[lo:hi]
+            j += 1
+            continue
+        owner, first, c0 = where
+        picked, k = [c0], j + 1
+        while k < m and columns[k] is not None:
+            nxt = _column_of(columns[k])
+            if nxt is None or nxt[0] is not owner or nxt[1] != first:
+                break
+            picked.append(nxt[2])
+            k += 1
+        if k - j == 1:
+            block[:, j] = col[lo:hi]
+        else:
+            np.take(owner[first + lo:first + hi], picked, axis=1, out=block[:, j:k], mode="clip")
+        j = k
+
+
+def signal_columns(runlog: RunLog, lo: int, hi: int, k_a: np.ndarray,
+                   layout: Layout | None = None) -> dict[str, np.ndarray]:
+    """Every signal of rows ``[lo, hi)`` as its own (N,) series, keyed ``entity:key``.
+
+    The flat view of :func:`entity_blocks` (what replay's export writes); ``layout``
+    defaults to :func:`entity_layout` of ``runlog``.
+    """
+    layout = entity_layout(runlog) if layout is None else layout
+    blocks = entity_blocks(runlog, lo, hi, np.asarray(k_a, dtype=float), layout)
+    return {column_name(entity, key): np.ascontiguousarray(blocks[entity][:, j])
+            for entity, keys in layout.items() for j, key in enumerate(keys)}
 
 
 _SCALAR_FIELD_META = {b"rerun:kind": b"data", b"rerun:component": b"Scalars:scalars",
@@ -139,13 +328,15 @@ _SCALAR_FIELD_META = {b"rerun:kind": b"data", b"rerun:component": b"Scalars:scal
                       b"rerun:component_type": b"rerun.components.Scalar"}
 
 
-def scalar_batch(steps: np.ndarray, times_s: np.ndarray,
-                 columns: dict[str, np.ndarray]) -> pa.RecordBatch:
-    """One Arrow batch holding many scalar series, each tagged as ``Scalars`` of its entity.
+def scalar_batch(steps: np.ndarray, times_s: np.ndarray, blocks: dict[str, np.ndarray],
+                 components: list[RigComponent] = ()) -> pa.RecordBatch:
+    """One Arrow batch holding many multi-series scalar entities (and other components).
 
-    ``RecordingStream.send_record_batch`` splits it into one chunk per entity, exactly
-    what ``send_columns(path, ..., rr.Scalars.columns(...))`` would give, at a fraction of
-    the per-call cost (one call for all signals instead of one per signal).
+    Each entity's column is a ``list<float64>`` (row k: the S values of step k) tagged as
+    ``Scalars:scalars`` of that entity; ``RecordingStream.send_record_batch`` splits the
+    batch into one chunk per entity, exactly what ``send_columns(path, ...,
+    rr.Scalars.columns(scalars=block))`` would give, in one call for all entities. The
+    arrays are built from the numpy blocks without Python work per row.
 
     Parameters
     ----------
@@ -153,58 +344,122 @@ def scalar_batch(steps: np.ndarray, times_s: np.ndarray,
         (N,) control-step indices (the ``step`` timeline).
     times_s
         (N,) run times, s (the ``time`` timeline, stored as integer nanoseconds).
-    columns
-        Entity path -> (N,) float64 values.
+    blocks
+        Entity path -> (N, S) (or (N,)) float64 values.
+    components
+        Further per-step components, one k-vector per row (the 3D rig's transforms and
+        arrows, :func:`~twin.rig_geometry.rig_blocks`).
     """
+    n = len(steps)
     ns = np.round(np.asarray(times_s, dtype=float) * 1e9).astype(np.int64)
     fields = [pa.field(STEP, pa.int64()), pa.field(TIME, pa.duration("ns"))]
-    arrays = [pa.array(steps, type=pa.int64()), pa.array(ns, type=pa.duration("ns"))]
-    for path, values in columns.items():
+    arrays = [pa.array(np.asarray(steps, dtype=np.int64)), pa.array(ns, type=pa.duration("ns"))]
+    offsets: dict[int, pa.Array] = {}
+
+    def offsets_of(width: int) -> pa.Array:
+        if width not in offsets:
+            offsets[width] = pa.array(np.arange(0, n * width + 1, width, dtype=np.int32))
+        return offsets[width]
+
+    for path, block in blocks.items():
+        block = np.ascontiguousarray(block, dtype=np.float64)
+        values = pa.ListArray.from_arrays(offsets_of(_width(block)),
+                                          pa.array(block.reshape(-1)))
         meta = {**_SCALAR_FIELD_META, b"rerun:entity_path": path.encode()}
-        fields.append(pa.field(path, pa.float64(), metadata=meta))
-        arrays.append(pa.array(values, type=pa.float64()))
+        fields.append(pa.field(path, values.type, metadata=meta))
+        arrays.append(values)
+    for path, archetype, component, component_type, block in components:
+        block = np.ascontiguousarray(block, dtype=np.float32)
+        k = block.shape[1]
+        inner = pa.FixedSizeListArray.from_arrays(
+            pa.array(block.reshape(-1)), type=pa.list_(pa.field("item", pa.float32(),
+                                                                nullable=False), k))
+        values = pa.ListArray.from_arrays(offsets_of(1), inner)
+        meta = {b"rerun:kind": b"data", b"rerun:component": component.encode(),
+                b"rerun:archetype": archetype.encode(),
+                b"rerun:component_type": component_type.encode(),
+                b"rerun:entity_path": path.encode()}
+        fields.append(pa.field(f"{path}:{component}", values.type, metadata=meta))
+        arrays.append(values)
     return pa.RecordBatch.from_arrays(arrays, schema=pa.schema(fields))
 
 
-# colours of the series families (RGB)
-_COLOURS: dict[str, tuple[int, int, int]] = {
-    "/state/true": (31, 119, 180), "/state/measured": (255, 127, 14),
-    "/reference": (60, 60, 60), "/bounds": (214, 39, 40), "/error/pitch/upper": (214, 39, 40),
-    "/error/pitch/lower": (214, 39, 40), "/error/yaw/upper": (214, 39, 40),
-    "/error/yaw/lower": (214, 39, 40), "/error": (31, 119, 180),
-    "/input/pitch/u_d": (255, 127, 14), "/input/yaw/u_d": (255, 127, 14),
-    "/input/pitch/u_sent": (148, 103, 189), "/input/yaw/u_sent": (148, 103, 189),
-    "/input/pitch/tau": (44, 160, 44), "/input/yaw/tau": (44, 160, 44),
+# viewer styles: legend label and colour (RGB) of the series keys of the fixed entities
+_RED, _BLUE, _ORANGE, _GREY = (214, 39, 40), (31, 119, 180), (255, 127, 14), (60, 60, 60)
+_STYLES: dict[str, dict[str, tuple[str, tuple[int, int, int]]]] = {
+    "/tracking": {"true": ("true", _BLUE), "measured": ("measured", _ORANGE),
+                  "y_d": ("y_d", _GREY), "upper": ("y_d + k_a", _RED),
+                  "lower": ("y_d - k_a", _RED)},
+    "/rate": {"true": ("true", _BLUE), "measured": ("measured", _ORANGE),
+              "y_d": ("y_d rate", _GREY)},
+    "/error": {"z1": ("z1", _BLUE), "upper": ("+k_a", _RED), "lower": ("-k_a", _RED)},
+    "/input": {"u_d": ("u_d", _ORANGE), "u_sent": ("u_sent", (148, 103, 189)),
+               "tau": ("tau", (44, 160, 44))},
 }
 
 
-def _style(path: str) -> rr.SeriesLines:
-    colour = next((c for prefix, c in sorted(_COLOURS.items(), key=lambda kv: -len(kv[0]))
-                   if path == prefix or path.startswith(prefix + "/")), None)
-    name = path.strip("/").replace("/", " ")
-    if colour is None:
-        return rr.SeriesLines(names=[name])
-    return rr.SeriesLines(names=[name], colors=[colour])
+def series_style(entity: str, keys: tuple[str, ...]) -> tuple[list[str], list[tuple] | None]:
+    """Legend names and colours (RGB, or None: the viewer's) of an entity's series."""
+    family = entity.rsplit("/", 1)[0] if entity.count("/") > 1 else entity
+    style = _STYLES.get(family)
+    if style is not None and all(k in style for k in keys):
+        return [style[k][0] for k in keys], [style[k][1] for k in keys]
+    if entity in (f"{CONTROLLER}/{ax}" for ax in AXES):
+        return [f"{k} {entity.rsplit('/', 1)[1]}" for k in keys], None
+    if entity.startswith(CONTROLLER + "/"):
+        name = entity[len(CONTROLLER) + 1:]
+        return [f"{name}[{k}]" for k in keys], None
+    if entity == "/reference/accel":
+        return [f"y_d accel {k}" for k in keys], None
+    return list(keys), None
+
+
+def _static_field(path: str, archetype: str, component: str, component_type: str,
+                  arrow_type: pa.DataType) -> pa.Field:
+    meta = {b"rerun:kind": b"data", b"rerun:archetype": archetype.encode(),
+            b"rerun:component": component.encode(),
+            b"rerun:component_type": component_type.encode(),
+            b"rerun:entity_path": path.encode()}
+    return pa.field(f"{path}:{component}", arrow_type, metadata=meta)
+
+
+def style_batch(layout: Layout) -> pa.RecordBatch:
+    """One static row of ``SeriesLines`` names (and colours) for every entity of ``layout``
+    (what ``rec.log(path, rr.SeriesLines(...), static=True)`` per entity gives; send it
+    with ``index=None``)."""
+    fields, arrays = [], []
+    archetype = "rerun.archetypes.SeriesLines"
+    for entity, keys in layout.items():
+        names, colours = series_style(entity, keys)
+        fields.append(_static_field(entity, archetype, "SeriesLines:names",
+                                    "rerun.components.Name", pa.list_(pa.string())))
+        arrays.append(pa.array([names], type=pa.list_(pa.string())))
+        if colours is not None:
+            packed = [(r << 24) | (g << 16) | (b << 8) | 0xFF for r, g, b in colours]
+            fields.append(_static_field(entity, archetype, "SeriesLines:colors",
+                                        "rerun.components.Color", pa.list_(pa.uint32())))
+            arrays.append(pa.array([packed], type=pa.list_(pa.uint32())))
+    return pa.RecordBatch.from_arrays(arrays, schema=pa.schema(fields))
 
 
 def default_blueprint() -> rrb.Blueprint:
     """Viewer layout: 3D rig, tracking with bounds, errors with +-k_a, u_d vs tau,
-    controller internals and timing."""
+    controller internals and timing (one entity per plot, see :func:`entity_layout`)."""
 
     def series(name: str, *contents: str) -> rrb.TimeSeriesView:
         return rrb.TimeSeriesView(name=name, origin="/", contents=list(contents))
 
-    tracking = [series(f"{ax} tracking [rad]", f"/state/true/{ax}", f"/state/measured/{ax}",
-                       f"/reference/{ax}", f"/bounds/{ax}/**") for ax in AXES]
-    errors = [series(f"{ax} error z1 with ±k_a [rad]", f"/error/{ax}/z1", f"/error/{ax}/upper",
-                     f"/error/{ax}/lower") for ax in AXES]
-    inputs = [series(f"{ax} u_d vs tau [V]", f"/input/{ax}/**") for ax in AXES]
+    tracking = [series(f"{ax} tracking [rad]", f"/tracking/{ax}") for ax in AXES]
+    errors = [series(f"{ax} error z1 with ±k_a [rad]", f"/error/{ax}") for ax in AXES]
+    inputs = [series(f"{ax} u_d vs tau [V]", f"/input/{ax}") for ax in AXES]
     internals = rrb.Tabs(
-        series("|z1|/k_a", "/controller/z1_over_ka/**"),
-        series("controller internals", "/controller/**", "/error/*/z2"),
-        series("flags", "/flags/**"),
+        *[series(f"{ax} controller internals", f"{CONTROLLER}/{ax}") for ax in AXES],
+        series("controller scalars", CONTROLLER),
+        series("all controller internals", f"{CONTROLLER}/**"),
+        series("flags", "/flags"),
+        series("rates [rad/s]", "/rate/**"),
         name="controller")
-    timing = series("timing [s]", "/timing/**")
+    timing = series("timing [s]", "/timing")
     left = rrb.Vertical(
         rrb.Spatial3DView(name="rig", origin=RIG_ROOT),
         rrb.Tabs(timing, rrb.TextDocumentView(name="run", origin=META_TEXT)),
@@ -244,16 +499,21 @@ class Recorder:
     chunk_rows
         Largest number of rows per chunk sent.
     flush_interval_s
-        The background thread sends whatever is final this often, s.
+        The background thread sends whatever is final this often, s (on the paper run
+        0.1 s and 0.5 s measured no cheaper: each send has a fixed cost, and what is left
+        at the stop is sent and encoded while the caller waits).
     close_on_finish
         Flush and disconnect ``rec`` in :meth:`finish` (the file is then complete).
+    rig_every
+        The 3D rig (hinge transforms, thrust arrows) is logged every this many steps and
+        at the last step; the scalar signals are logged every step.
 
     Notes
     -----
     :meth:`update` is the only call on the control thread per step: it stores an
-    integer. The sender thread holds the GIL while it builds a chunk (a few ms per
-    chunk), which a real-time loop sees as jitter of that size every
-    ``flush_interval_s``.
+    integer. The sender thread holds the GIL while it slices the run log into blocks
+    and builds the Arrow batch (about 1 ms per 5000 rows, numpy only); rerun encodes and
+    writes the chunks on its own threads, without the GIL.
     """
 
     def __init__(
@@ -265,6 +525,7 @@ class Recorder:
         chunk_rows: int = CHUNK_ROWS,
         flush_interval_s: float = FLUSH_INTERVAL_S,
         close_on_finish: bool = True,
+        rig_every: int = RIG_EVERY,
     ) -> None:
         if chunk_rows < 1:
             raise ValueError(f"chunk_rows must be >= 1, got {chunk_rows}")
@@ -274,18 +535,27 @@ class Recorder:
         self.chunk_rows = int(chunk_rows)
         self.flush_interval_s = float(flush_interval_s)
         self.close_on_finish = close_on_finish
+        self.rig_every = max(1, int(rig_every))
+        self._final = False
         self._runlog: RunLog | None = None
         self._k_a = np.full(2, np.inf)
         self._geometry: RigGeometry | None = None
         self._arrow_scale = ARROW_LENGTH_M / _UNLIMITED_ARROW_V
         self._ready = 0          # rows [0, _ready) are final (written by the control thread)
         self._sent = 0           # rows [0, _sent) have been sent
-        self._styled: set[str] = set()
+        self._with_true: bool | None = None   # decided on the first chunk
+        self._layout: Layout = {}
+        self._pools: dict[type, list[np.ndarray]] = {np.float64: [], np.float32: []}
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._finished = False
         self.error: BaseException | None = None
+
+    @property
+    def layout(self) -> Layout:
+        """Entity path -> series keys of what has been sent so far."""
+        return dict(self._layout)
 
     # ------------------------------------------------------------------ StepSink
     def start(self, meta: dict[str, Any], runlog: RunLog) -> None:
@@ -297,6 +567,8 @@ class Recorder:
         rec.log(META_RUN, rr.AnyValues(run_json=json.dumps(meta), schema=SCHEMA), static=True)
         rec.log(META_TEXT, rr.TextDocument(_description(meta), media_type=rr.MediaType.MARKDOWN),
                 static=True)
+        # on this thread, before the loop: done by the sender thread the same Python work
+        # would cost more (measured), fighting the control loop for the GIL
         try:
             self._start_rig(meta)
         except Exception as exc:  # the 3D view is a nicety; never stop a run for it
@@ -308,6 +580,11 @@ class Recorder:
     def update(self, n: int) -> None:
         """Step ``n`` (0-based) is stored; rows ``[0, n)`` are final (tau of row n is not)."""
         self._ready = n
+
+    def send_pending(self) -> None:
+        """Send every final row now (the background sender does so every
+        ``flush_interval_s``; safe from any thread)."""
+        self._send_ready()
 
     def finish(self, result: RunResult) -> None:
         """Send every remaining row and the outcome, then close the stream."""
@@ -321,6 +598,7 @@ class Recorder:
         try:
             if runlog is not None:
                 self._ready = runlog.n
+                self._final = True
                 self._send_ready()
             outcome = {"steps": int(result.steps), "stopped_early": bool(result.stopped_early),
                        "stop_reason": str(result.stop_reason), "wall_s": float(result.wall_s),
@@ -376,30 +654,69 @@ class Recorder:
                 self._send_rows(self._sent, hi)
                 self._sent = hi
 
+    def _update_layout(self, runlog: RunLog, lo: int, hi: int) -> Layout:
+        """The layout for rows ``[lo, hi)``; logs the names and ``/meta/layout`` on change."""
+        if self._with_true is None:  # a real rig never reports the true state
+            self._with_true = bool(np.isfinite(runlog.state_true[lo:hi]).any())
+        layout = entity_layout(runlog, with_true=self._with_true)
+        if layout != self._layout:  # the first chunk, or a diagnostic/flag appeared
+            changed = {e: k for e, k in layout.items() if self._layout.get(e) != k}
+            self.rec.send_record_batch(style_batch(changed), index=None)
+            self.rec.log(META_LAYOUT, rr.AnyValues(layout_json=json.dumps(layout),
+                                                   schema=SCHEMA), static=True)
+            self._layout = layout
+        return layout
+
+    def _buffer(self, size: int, dtype: type) -> np.ndarray:
+        """Flat storage of ``size`` values that nothing else references any more.
+
+        The blocks handed to rerun are zero-copy views of such a buffer; rerun holds them
+        until it has encoded the chunks. A buffer whose only references are the pool's is
+        free again (reference count), so it is reused: fresh memory would cost a page
+        fault per 4 KiB, most of the sender's work on a VM.
+        """
+        pool = self._pools[dtype]
+        for i in range(len(pool)):
+            # references: the pool list and getrefcount's argument
+            if sys.getrefcount(pool[i]) <= 2:
+                if pool[i].size >= size:
+                    return pool[i][:size]
+                pool.pop(i)
+                break
+        buf = np.empty(size + size // 4, dtype=dtype)  # headroom: chunks vary in size
+        if len(pool) < _POOL_BUFFERS:
+            pool.append(buf)
+        return buf[:size]
+
     def _send_rows(self, lo: int, hi: int) -> None:
         runlog = self._runlog
         assert runlog is not None
-        rec = self.rec
-        columns = {}
-        for path, values in signal_columns(runlog, lo, hi, self._k_a).items():
-            if path not in self._styled:
-                if not np.any(np.isfinite(values)):
-                    continue  # e.g. the true state of a real rig: never known
-                rec.log(path, _style(path), static=True)
-                self._styled.add(path)
-            columns[path] = values
+        layout = self._update_layout(runlog, lo, hi)
+        n = hi - lo
         steps = np.arange(lo, hi, dtype=np.int64)
-        rec.send_record_batch(scalar_batch(steps, runlog.t[lo:hi], columns), index=[STEP, TIME])
-        if self._geometry is not None:
-            indexes = [rr.TimeColumn(STEP, sequence=steps),
-                       rr.TimeColumn(TIME, duration=runlog.t[lo:hi].copy())]
-            true = runlog.state_true[lo:hi]
-            angles = np.where(np.isfinite(true[:, :2]), true[:, :2],
-                              runlog.state_measured[lo:hi, :2])
-            for path, cols in rig_columns(self._geometry, {"pitch": angles[:, 0],
-                                                           "yaw": angles[:, 1]},
-                                          runlog.tau[lo:hi], self._arrow_scale):
-                rec.send_columns(path, indexes=indexes, columns=cols)
+        blocks = entity_blocks(runlog, lo, hi, self._k_a, layout,
+                               self._buffer(n * layout_width(layout), np.float64))
+        batch = scalar_batch(steps, runlog.t[lo:hi], blocks)
+        del blocks
+        self.rec.send_record_batch(batch, index=[STEP, TIME])
+        if self._geometry is None:
+            return
+        # the 3D rig every rig_every-th step, and the last step of the run
+        every = self.rig_every
+        rows = np.arange(-(-lo // every) * every, hi, every, dtype=np.int64)
+        if self._final and hi == runlog.n and (len(rows) == 0 or rows[-1] != hi - 1):
+            rows = np.append(rows, hi - 1)
+        if len(rows) == 0:
+            return
+        true = runlog.state_true[rows, :2]
+        measured = runlog.state_measured[rows, :2]
+        angles = np.where(np.isfinite(true), true, measured) if self._with_true else measured
+        rig = rig_blocks(self._geometry, {"pitch": angles[:, 0], "yaw": angles[:, 1]},
+                         runlog.tau[rows], self._arrow_scale,
+                         self._buffer(len(rows) * rig_width(self._geometry), np.float32))
+        batch = scalar_batch(rows, runlog.t[rows], {}, rig)
+        del rig
+        self.rec.send_record_batch(batch, index=[STEP, TIME])
 
 
 def recorder_for_cli(
@@ -411,6 +728,7 @@ def recorder_for_cli(
     recording_id: str | None = None,
     chunk_rows: int = CHUNK_ROWS,
     flush_interval_s: float = FLUSH_INTERVAL_S,
+    rig_every: int = RIG_EVERY,
 ) -> Recorder:
     """A :class:`Recorder` on a fresh stream writing to a file and/or a viewer.
 
@@ -455,4 +773,4 @@ def recorder_for_cli(
     except Exception as exc:
         raise RecordingError(f"cannot open the recording sinks: {exc}") from None
     return Recorder(rec, model_params=model_params, chunk_rows=chunk_rows,
-                    flush_interval_s=flush_interval_s)
+                    flush_interval_s=flush_interval_s, rig_every=rig_every)

@@ -3,11 +3,13 @@
 Everything is read from the ``.rrd`` itself with rerun's own reader
 (``rerun.chunk.RrdReader``), never from a side file:
 
-* :func:`load_recording` returns a :class:`Recording` (metadata + every scalar series,
-  aligned on the ``step`` timeline), or raises :class:`~twin.recording.RecordingError`
-  for a missing, corrupt, truncated or foreign file;
-* :func:`export_recording` writes one column per signal (named by entity path) plus the
-  ``step`` and ``time_s`` columns to CSV or Parquet;
+* :func:`load_recording` returns a :class:`Recording` (metadata, the entity layout and
+  every signal, aligned on the ``step`` timeline), or raises
+  :class:`~twin.recording.RecordingError` for a missing, corrupt, truncated or foreign
+  file, or one with another layout than ``heli2dof.recording/2``;
+* :func:`export_recording` writes one column per signal, named
+  ``<entity path>:<series key>`` (``/input/pitch:tau``), plus the ``step`` and ``time_s``
+  columns to CSV or Parquet;
 * :func:`resimulate` drives a fresh :class:`~twin.twin.Twin` with the recorded commands
   from the recorded initial state and measures the divergence per axis;
 * :func:`recontrol` runs a controller over the recorded measured states and references
@@ -33,13 +35,14 @@ from twin.params import HeliParams
 from twin.recording import (
     APP_ID,
     AXES,
+    META_LAYOUT,
     META_OUTCOME,
     META_RUN,
     SCHEMA,
-    STATE_NAMES,
     STEP,
     TIME,
     RecordingError,
+    column_name,
     scalar_batch,
 )
 
@@ -50,6 +53,8 @@ __all__ = ["Recording", "load_recording", "export_recording", "export_table", "R
 log = logging.getLogger(__name__)
 
 _SCALARS = "Scalars:scalars"
+#: Entity whose ``time`` timeline gives :attr:`Recording.time_s`.
+_TIME_ENTITY = "/loop"
 
 
 @dataclass
@@ -66,12 +71,15 @@ class Recording:
         The run metadata (``/meta/run``): parameters, controller settings, k_a, ...
     outcome
         ``/meta/outcome`` (steps, stop reason, ...), or None if the writer never got there.
+    layout
+        Entity path -> series keys (``/meta/layout``).
     steps
         (N,) control-step indices present in the recording (0..N-1 for a whole run).
     time_s
         (N,) run time of each step, s (the ``time`` timeline, integer nanoseconds).
     signals
-        Entity path -> (N,) float64 series aligned with ``steps`` (NaN where absent).
+        Signal name ``<entity>:<key>`` (e.g. ``/input/pitch:tau``) -> (N,) float64 series
+        aligned with ``steps`` (NaN where absent), in layout order.
     """
 
     path: Path
@@ -81,6 +89,7 @@ class Recording:
     outcome: dict[str, Any] | None
     steps: np.ndarray
     time_s: np.ndarray
+    layout: dict[str, tuple[str, ...]] = field(default_factory=dict)
     signals: dict[str, np.ndarray] = field(default_factory=dict)
 
     @property
@@ -88,18 +97,26 @@ class Recording:
         """Number of recorded steps."""
         return int(len(self.steps))
 
-    def signal(self, path: str) -> np.ndarray:
-        """The series at ``path``; all-NaN if the recording lacks it."""
-        values = self.signals.get(path)
+    def signal(self, name: str) -> np.ndarray:
+        """The series ``<entity>:<key>``; all-NaN if the recording lacks it."""
+        values = self.signals.get(name)
         return np.full(self.n, np.nan) if values is None else values
 
     def pair(self, fmt: str) -> np.ndarray:
-        """(N, 2) [pitch, yaw] series from a path template with ``{ax}``."""
+        """(N, 2) [pitch, yaw] series from a name template with ``{ax}``
+        (``"/input/{ax}:tau"``)."""
         return np.column_stack([self.signal(fmt.format(ax=ax)) for ax in AXES])
+
+    def entity(self, path: str) -> np.ndarray:
+        """(N, S) block of an entity, columns in the order of ``layout[path]``."""
+        keys = self.layout.get(path, ())
+        return np.column_stack([self.signal(column_name(path, k)) for k in keys]) \
+            if keys else np.zeros((self.n, 0))
 
     def state(self, kind: str) -> np.ndarray:
         """(N, 4) ``true`` or ``measured`` state [theta, psi, theta_dot, psi_dot]."""
-        return np.column_stack([self.signal(f"/state/{kind}/{n}") for n in STATE_NAMES])
+        return np.column_stack([self.pair(f"/tracking/{{ax}}:{kind}"),
+                                self.pair(f"/rate/{{ax}}:{kind}")])
 
     def plant(self) -> HeliParams:
         """The plant parameter set the run used."""
@@ -127,6 +144,46 @@ def _static_json(rb: pa.RecordBatch, column: str, path: Path, entity: str) -> di
     return value
 
 
+def _static_text(rb: pa.RecordBatch, column: str) -> str | None:
+    if column not in rb.schema.names:
+        return None
+    try:
+        return str(rb.column(column).to_pylist()[-1][0])
+    except (IndexError, TypeError):
+        return None
+
+
+def _check_schema(path: Path, schema: str | None, where: str) -> None:
+    if schema == SCHEMA:
+        return
+    found = "no layout tag" if schema is None else f"layout {schema!r}"
+    raise RecordingError(f"{path}: unsupported heli2dof recording ({found} at {where}); this "
+                         f"version reads {SCHEMA!r} only. Re-record the run with this version.")
+
+
+def _scalar_rows(rb: pa.RecordBatch, path: Path, entity: str) -> np.ndarray:
+    """(n, w) float64 values of a chunk's ``Scalars:scalars`` list column (NaN-padded
+    where rows have fewer values)."""
+    col = rb.column(_SCALARS)
+    if isinstance(col, pa.ChunkedArray):
+        col = col.combine_chunks()
+    if not pa.types.is_list(col.type) and not pa.types.is_large_list(col.type):
+        raise RecordingError(f"{path}: {entity} holds scalars of type {col.type}; not heli2dof")
+    n = len(col)
+    offsets = col.offsets.to_numpy(zero_copy_only=False).astype(np.int64)
+    values = col.values.to_numpy(zero_copy_only=False).astype(np.float64)
+    lengths = np.diff(offsets)
+    if n == 0:
+        return np.zeros((0, 0))
+    w = int(lengths.max())
+    if np.all(lengths == w):  # the writer's case: one width per chunk
+        return values[offsets[0]:offsets[0] + n * w].reshape(n, w)
+    out = np.full((n, w), np.nan)
+    for i in range(n):  # rows of another width: only a foreign or hand-made chunk
+        out[i, : lengths[i]] = values[offsets[i]:offsets[i + 1]]
+    return out
+
+
 def load_recording(path: str | Path) -> Recording:
     """Read a heli2dof ``.rrd`` back with ``rerun.chunk.RrdReader``.
 
@@ -134,8 +191,8 @@ def load_recording(path: str | Path) -> Recording:
     ------
     RecordingError
         The file is missing, not an RRD, truncated (no footer: the writer never closed
-        it), corrupt, holds no recording, was written by another application, or lacks
-        the heli2dof metadata.
+        it), corrupt, holds no recording, was written by another application, lacks the
+        heli2dof metadata, or has another entity layout than :data:`SCHEMA`.
     """
     path = Path(path)
     if not path.is_file():
@@ -165,9 +222,10 @@ def load_recording(path: str | Path) -> Recording:
 
     meta: dict[str, Any] | None = None
     outcome: dict[str, Any] | None = None
+    layout_raw: dict[str, Any] | None = None
     schema: str | None = None
     parts: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
-    times: dict[int, int] = {}
+    times: list[tuple[np.ndarray, np.ndarray]] = []
     for chunk in chunks:
         entity = chunk.entity_path
         rb = chunk.to_record_batch()
@@ -175,50 +233,62 @@ def load_recording(path: str | Path) -> Recording:
         if chunk.is_static:
             if entity == META_RUN and "run_json" in names:
                 meta = _static_json(rb, "run_json", path, entity)
-                if "schema" in names:
-                    schema = rb.column("schema").to_pylist()[-1][0]
+                schema = _static_text(rb, "schema")
+            elif entity == META_LAYOUT and "layout_json" in names:
+                layout_raw = _static_json(rb, "layout_json", path, entity)
+                _check_schema(path, _static_text(rb, "schema"), META_LAYOUT)
             elif entity == META_OUTCOME and "outcome_json" in names:
                 outcome = _static_json(rb, "outcome_json", path, entity)
             continue
         if _SCALARS not in names or STEP not in names:
             continue
         steps = rb.column(STEP).to_numpy(zero_copy_only=False).astype(np.int64)
-        lists = rb.column(_SCALARS)
-        values = lists.flatten().to_numpy(zero_copy_only=False).astype(np.float64)
-        if len(values) != len(steps):
-            raise RecordingError(f"{path}: {entity} holds multi-valued scalars; not heli2dof")
-        parts.setdefault(entity, []).append((steps, values))
-        if TIME in names and entity == "/loop/t":
+        parts.setdefault(entity, []).append((steps, _scalar_rows(rb, path, entity)))
+        if TIME in names and entity == _TIME_ENTITY:
             ns = rb.column(TIME).cast(pa.int64()).to_numpy(zero_copy_only=False)
-            times.update(zip(steps.tolist(), ns.tolist(), strict=True))
+            times.append((steps, ns))
     if meta is None:
         raise RecordingError(f"{path}: no heli2dof metadata at {META_RUN}")
-    if schema is not None and schema != SCHEMA:
-        log.warning("%s: entity layout %s, this reader knows %s", path, schema, SCHEMA)
+    _check_schema(path, schema, META_RUN)
+    layout: dict[str, tuple[str, ...]] = {}
+    if layout_raw is None and parts:
+        raise RecordingError(f"{path}: signals but no entity layout at {META_LAYOUT}")
+    for entity, keys in (layout_raw or {}).items():
+        if not isinstance(keys, list) or not all(isinstance(k, str) for k in keys):
+            raise RecordingError(f"{path}: {META_LAYOUT} entry {entity!r} is not a key list")
+        layout[entity] = tuple(keys)
 
     all_steps = np.unique(np.concatenate([s for p in parts.values() for s, _ in p])
                           if parts else np.zeros(0, dtype=np.int64))
     signals: dict[str, np.ndarray] = {}
-    for entity, pieces in parts.items():
-        arr = np.full(len(all_steps), np.nan)
-        for steps, values in pieces:
-            arr[np.searchsorted(all_steps, steps)] = values
-        signals[entity] = arr
-    time_s = np.array([times.get(int(k), -1) for k in all_steps], dtype=float) * 1e-9
-    time_s[time_s < 0] = np.nan
+    for entity, keys in layout.items():
+        block = np.full((len(all_steps), len(keys)), np.nan)
+        for steps, rows in parts.get(entity, ()):
+            if rows.shape[1] > len(keys):
+                raise RecordingError(f"{path}: {entity} has {rows.shape[1]} series, its "
+                                     f"layout names {len(keys)}")
+            block[np.searchsorted(all_steps, steps), : rows.shape[1]] = rows
+        for j, key in enumerate(keys):
+            signals[column_name(entity, key)] = np.ascontiguousarray(block[:, j])
+    time_ns = np.full(len(all_steps), -1, dtype=np.int64)
+    for steps, ns in times:
+        time_ns[np.searchsorted(all_steps, steps)] = ns
+    time_s = time_ns.astype(float) * 1e-9
+    time_s[time_ns < 0] = np.nan
     return Recording(path=path, application_id=store.application_id,
                      recording_id=store.recording_id, meta=meta, outcome=outcome,
-                     steps=all_steps, time_s=time_s, signals=signals)
+                     steps=all_steps, time_s=time_s, layout=layout, signals=signals)
 
 
 # ---------------------------------------------------------------------- export
 def export_table(recording: Recording) -> pa.Table:
-    """All scalar signals as an Arrow table: ``step``, ``time_s``, then one column per
-    entity path (sorted)."""
+    """All scalar signals as an Arrow table: ``step``, ``time_s``, then one float64 column
+    per signal, named ``<entity path>:<series key>`` (``/input/pitch:tau``), in layout order
+    (the order of ``docs/recording.md``)."""
     cols = {"step": pa.array(recording.steps, type=pa.int64()),
             "time_s": pa.array(recording.time_s, type=pa.float64())}
-    for entity in sorted(recording.signals):
-        cols[entity] = pa.array(recording.signals[entity], type=pa.float64())
+    for name, values in recording.signals.items():
+        cols[name] = pa.array(values, type=pa.float64())
     return pa.table(cols)
 
 
@@ -334,8 +404,8 @@ def resimulate(recording: Recording, params: HeliParams | str | Path | None = No
     true = recording.state("true")
     use_true = bool(np.all(np.isfinite(true[0])))
     recorded = true if use_true else recording.state("measured")
-    u = recording.pair("/input/{ax}/u_sent")
-    u_d = recording.pair("/input/{ax}/u_d")
+    u = recording.pair("/input/{ax}:u_sent")
+    u_d = recording.pair("/input/{ax}:u_d")
     u = np.where(np.isfinite(u), u, u_d)
     if not np.all(np.isfinite(recorded[0])):
         raise RecordingError(f"{recording.path}: no initial state at step 0")
@@ -358,45 +428,57 @@ def resimulate(recording: Recording, params: HeliParams | str | Path | None = No
     rms = np.sqrt(np.mean(d**2, axis=0)) if len(d) else np.zeros(2)
     mx = np.max(np.abs(d), axis=0) if len(d) else np.zeros(2)
     return ResimResult(steps=recording.steps, recorded=recorded, resimulated=sim,
-                       tau_recorded=recording.pair("/input/{ax}/tau"), tau_resimulated=tau,
+                       tau_recorded=recording.pair("/input/{ax}:tau"), tau_resimulated=tau,
                        rms_divergence_rad=rms, max_divergence_rad=mx,
                        compared_to="true" if use_true else "measured", params=plant.name)
 
 
+#: Entities of a re-simulation recording (series keys): angle and rate per axis, recorded
+#: against re-simulated, and the angle divergence and re-simulated tau of both axes.
+RESIM_LAYOUT: dict[str, tuple[str, ...]] = {
+    **{f"/resim/tracking/{ax}": ("recorded", "resim") for ax in AXES},
+    **{f"/resim/rate/{ax}": ("recorded", "resim") for ax in AXES},
+    "/resim/divergence": AXES,
+    "/resim/tau": AXES,
+}
+
+
 def _resim_blueprint() -> rrb.Blueprint:
-    views = []
-    for i, ax in enumerate(AXES):
-        views.append(rrb.TimeSeriesView(name=f"{ax}: recorded vs resim [rad]", origin="/",
-                                        contents=[f"/resim/recorded/{ax}", f"/resim/state/{ax}"]))
-        views.append(rrb.TimeSeriesView(name=f"{ax}: divergence [rad]", origin="/",
-                                        contents=[f"/resim/divergence/{ax}"]))
-        del i
+    def view(name: str, path: str) -> rrb.TimeSeriesView:
+        return rrb.TimeSeriesView(name=name, origin="/", contents=[path])
+
+    views = [view(f"{ax}: recorded vs resim [rad]", f"/resim/tracking/{ax}") for ax in AXES]
+    views += [view("divergence resim - recorded [rad]", "/resim/divergence"),
+              view("resim tau [V]", "/resim/tau")]
     return rrb.Blueprint(rrb.Grid(*views, grid_columns=2), rrb.TimePanel(timeline=TIME))
 
 
 def write_resim_recording(recording: Recording, result: ResimResult, out: str | Path) -> Path:
     """Write the re-simulation as a recording under ``/resim/`` (same recording id).
 
-    Opened together with the original (``rerun RUN.rrd RUN.resim.rrd``) the viewer merges
-    both into one recording, with a ``resim/`` branch next to the recorded signals.
+    Entities: :data:`RESIM_LAYOUT` (also stored as ``/resim/layout``). Opened together
+    with the original (``rerun RUN.rrd RUN.resim.rrd``) the viewer merges both into one
+    recording, with a ``resim/`` branch next to the recorded signals.
     """
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     rec = rr.RecordingStream(APP_ID, recording_id=recording.recording_id)
     rec.save(out, default_blueprint=_resim_blueprint())
-    cols: dict[str, np.ndarray] = {}
-    for i, name in enumerate(STATE_NAMES):
-        cols[f"/resim/state/{name}"] = result.resimulated[:, i]
-        cols[f"/resim/recorded/{name}"] = result.recorded[:, i]
+    rs, rd = result.resimulated, result.recorded
+    blocks: dict[str, np.ndarray] = {}
     for i, ax in enumerate(AXES):
-        cols[f"/resim/divergence/{ax}"] = result.resimulated[:, i] - result.recorded[:, i]
-        cols[f"/resim/tau/{ax}"] = result.tau_resimulated[:, i]
-    for path in cols:
-        rec.log(path, rr.SeriesLines(names=[path.strip("/").replace("/", " ")]), static=True)
+        blocks[f"/resim/tracking/{ax}"] = np.column_stack([rd[:, i], rs[:, i]])
+        blocks[f"/resim/rate/{ax}"] = np.column_stack([rd[:, 2 + i], rs[:, 2 + i]])
+    blocks["/resim/divergence"] = rs[:, :2] - rd[:, :2]
+    blocks["/resim/tau"] = result.tau_resimulated
+    for path, keys in RESIM_LAYOUT.items():
+        rec.log(path, rr.SeriesLines(names=[f"{path.rsplit('/', 1)[-1]} {k}" for k in keys]),
+                static=True)
+    rec.log("/resim/layout", rr.AnyValues(layout_json=json.dumps(RESIM_LAYOUT)), static=True)
     rec.log("/resim/summary", rr.AnyValues(summary_json=json.dumps(result.summary())),
             static=True)
     times = np.nan_to_num(recording.time_s, nan=0.0)
-    rec.send_record_batch(scalar_batch(recording.steps, times, cols), index=[STEP, TIME])
+    rec.send_record_batch(scalar_batch(recording.steps, times, blocks), index=[STEP, TIME])
     rec.flush(timeout_sec=30.0)
     rec.disconnect()
     return out
@@ -487,10 +569,10 @@ def recontrol(recording: Recording, name: str, *, nominal: HeliParams | None = N
     controller = make_controller(name, nominal.model(), dt, **gains)
     controller.reset()
     x = recording.state("measured")
-    y, yd, ydd = (recording.pair(p) for p in ("/reference/{ax}", "/reference/{ax}_rate",
-                                              "/reference/{ax}_accel"))
-    t = recording.signal("/loop/t")
-    u_rec = recording.pair("/input/{ax}/u_d")
+    y, yd = recording.pair("/tracking/{ax}:y_d"), recording.pair("/rate/{ax}:y_d")
+    ydd = recording.pair("/reference/accel:{ax}")
+    t = recording.signal("/loop:t")
+    u_rec = recording.pair("/input/{ax}:u_d")
     u_new = np.full_like(u_rec, np.nan)
     stop = "completed"
     k = 0

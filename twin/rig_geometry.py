@@ -21,7 +21,7 @@ import numpy as np
 import rerun as rr
 
 __all__ = ["GeomShape", "RigBody", "ThrustArrow", "RigGeometry", "rig_geometry",
-           "log_rig_static", "rig_columns", "RIG_ROOT"]
+           "log_rig_static", "rig_columns", "rig_blocks", "rig_width", "RigComponent", "RIG_ROOT"]
 
 log = logging.getLogger(__name__)
 
@@ -256,6 +256,90 @@ def _hinge_quats(body: RigBody, angles: np.ndarray) -> np.ndarray:
     out[:, 0] = w0 * w1 - v1 @ v0
     out[:, 1:] = w0 * v1 + w1[:, None] * v0[None, :] + np.cross(v0[None, :], v1)
     return out
+
+
+#: A per-step rig component for a raw Arrow batch: (entity path, archetype, component,
+#: component type, (N, k) float32 values with one k-vector per step).
+RigComponent = tuple[str, str, str, str, np.ndarray]
+
+_TRANSFORM, _ARROWS = "rerun.archetypes.Transform3D", "rerun.archetypes.Arrows3D"
+
+
+def rig_width(geometry: RigGeometry) -> int:
+    """float32 values per step of :func:`rig_blocks` (7 per jointed body, 6 per arrow)."""
+    return 7 * sum(1 for b in geometry.bodies if b.joint is not None) + 6 * len(geometry.arrows)
+
+
+def rig_blocks(
+    geometry: RigGeometry,
+    angles: dict[str, np.ndarray],
+    tau: np.ndarray,
+    arrow_scale: float,
+    buffer: np.ndarray | None = None,
+) -> list[RigComponent]:
+    """The same per-step data as :func:`rig_columns`, as plain float32 blocks.
+
+    For a recorder that puts them into one Arrow batch with the scalar signals (numpy
+    only, no rerun wrapper objects): per jointed body ``Transform3D:translation`` (N, 3)
+    and ``Transform3D:quaternion`` (N, 4, x y z w); per thrust arrow ``Arrows3D:vectors``
+    and ``Arrows3D:origins`` (N, 3). ``buffer`` (flat float32, at least
+    ``N * rig_width(geometry)`` values) is carved into the blocks; default: a new one.
+    """
+    n = len(tau)
+    total = n * rig_width(geometry)
+    if buffer is None:
+        buffer = np.empty(total, dtype=np.float32)
+    if buffer.dtype != np.float32 or buffer.ndim != 1 or buffer.size < total:
+        raise ValueError(f"buffer must be flat float32 of >= {total} values")
+    offset = 0
+
+    def block(width: int) -> np.ndarray:
+        nonlocal offset
+        view = buffer[offset:offset + n * width].reshape(n, width)
+        offset += n * width
+        return view
+
+    out: list[RigComponent] = []
+    for body in geometry.bodies:
+        if body.joint is None:
+            continue
+        series = angles.get(body.joint)
+        if series is None:
+            series = np.zeros(n)
+        pos, quats = block(3), block(4)
+        pos[:] = body.pos
+        # body.quat * axis_angle(axis, a) = cos(a/2) q0 + sin(a/2) q1 (constant q0, q1),
+        # written column by column: only (N,) temporaries
+        q0, q1 = _xyzw(_hinge_basis(body))
+        half = 0.5 * np.nan_to_num(np.asarray(series, dtype=float))
+        c, s = np.cos(half), np.sin(half)
+        for j in range(4):
+            quats[:, j] = c * q0[j] + s * q1[j]
+        out.append((body.path, _TRANSFORM, "Transform3D:translation",
+                    "rerun.components.Translation3D", pos))
+        out.append((body.path, _TRANSFORM, "Transform3D:quaternion",
+                    "rerun.components.RotationQuat", quats))
+    tau = np.asarray(tau, dtype=float)
+    for arrow in geometry.arrows:
+        vectors, origins = block(3), block(3)
+        length = arrow_scale * np.nan_to_num(tau[:, arrow.channel], nan=0.0, posinf=0.0,
+                                             neginf=0.0)
+        np.multiply(length[:, None], arrow.direction[None, :], out=vectors, casting="same_kind")
+        origins[:] = arrow.origin
+        out.append((arrow.path, _ARROWS, "Arrows3D:vectors", "rerun.components.Vector3D",
+                    vectors))
+        out.append((arrow.path, _ARROWS, "Arrows3D:origins", "rerun.components.Position3D",
+                    origins))
+    return out
+
+
+def _hinge_basis(body: RigBody) -> np.ndarray:
+    """(2, 4) wxyz quaternions q0, q1 with ``body.quat * axis_angle(axis, a) = cos(a/2) q0 +
+    sin(a/2) q1``."""
+    w0, v0 = float(body.quat[0]), np.asarray(body.quat[1:], dtype=float)
+    axis = np.asarray(body.axis, dtype=float)
+    q1 = np.concatenate(([-float(v0 @ axis)], w0 * axis + np.cross(v0, axis)))
+    return np.stack([np.asarray(body.quat, dtype=float), q1])
 
 
 def rig_columns(
