@@ -51,6 +51,7 @@ from twin.hal.sim import SimRig
 from twin.loop import run_closed_loop
 from twin.model_builder import build_model
 from twin.params import PRESETS
+from twin.scenario import PAPER_DURATION_S
 from twin.twin import Twin
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -174,6 +175,25 @@ def batch_closed_loop(n_rigs: int, duration: float,
         return n_rigs * round(duration / plant.control_period) / res.wall_s
 
 
+def logging_overhead(duration: float, repeats: int) -> float:
+    """Median wall-time ratio logging on / off of the paper scenario (``bench_logging``)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(
+        "bench_logging", Path(__file__).resolve().parent / "bench_logging.py")
+    bench_logging = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench_logging)
+    one_run = bench_logging.one_run
+
+    off, on = [], []
+    with tempfile.TemporaryDirectory() as tmp:
+        one_run(0.2, Path(tmp) / "warmup.rrd")
+        for i in range(repeats):
+            off.append(one_run(duration, None)[0])
+            on.append(one_run(duration, Path(tmp) / f"r{i}.rrd")[0])
+    return float(np.median(on) / np.median(off))
+
+
 def machine() -> dict[str, str]:
     """Machine and versions for the table header."""
     cpu = platform.processor() or "unknown CPU"
@@ -270,10 +290,19 @@ def run(args: argparse.Namespace) -> str:
         over = med["on:annibocc"] / med["off:annibocc"]
         pairs = [a / b for a, b in zip(samples["on:annibocc"], samples["off:annibocc"],
                                        strict=True)]
-        lines.append(f"- Logging overhead of `annibocc` per round (on/off of the same round): "
+        lines.append(f"- Logging overhead of `annibocc` per round (on/off of the same round) on "
+                     f"these {dur:g} s runs, where the recorder's fixed cost (blueprint, static "
+                     f"rig, final flush: about 20 ms) weighs most: "
                      f"{', '.join(f'{100 * (p - 1):+.0f} %' for p in pairs)}.")
-        goals.append(f"| logging on ≤ {100 * (GOAL_LOGGING - 1):.0f} % more than off "
-                     f"(ANNIBOCC) | {100 * (over - 1):+.1f} % | {_ok(over <= GOAL_LOGGING)} |")
+        goals.append(f"| logging on ≤ {100 * (GOAL_LOGGING - 1):.0f} % more than off, "
+                     f"{dur:g} s runs (ANNIBOCC) | {100 * (over - 1):+.1f} % | "
+                     f"{_ok(over <= GOAL_LOGGING)} |")
+        long_dur = 2.0 if args.quick else PAPER_DURATION_S
+        paper = logging_overhead(long_dur, args.repeats)
+        goals.append(f"| logging on ≤ {100 * (GOAL_LOGGING - 1):.0f} % more than off, the "
+                     f"{long_dur:g} s paper scenario through `open_rig('sim:')` (median of "
+                     f"{args.repeats} interleaved rounds, as `tools/bench_logging.py`) | "
+                     f"{100 * (paper - 1):+.1f} % | {_ok(paper <= GOAL_LOGGING)} |")
     else:
         goals.append(f"| logging on ≤ 15 % more than off | not measured: {logging_note} | "
                      "**not measured** |")
