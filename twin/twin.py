@@ -23,6 +23,7 @@ import numpy as np
 from twin.errors import NonFiniteCommand, SimulationUnstable, TimingError
 from twin.model_builder import ModelIndex, build_model
 from twin.params import HeliParams, resolve_params
+from twin.voltages import voltage_pair
 
 __all__ = ["Twin"]
 
@@ -163,14 +164,7 @@ class Twin:
 
         Same checks, same errors, same physics as :meth:`step`.
         """
-        if type(u_d) is np.ndarray and u_d.shape == (2,):
-            u0, u1 = u_d.tolist()
-        else:
-            u = np.asarray(u_d, dtype=float).reshape(-1)
-            if u.shape != (2,):
-                raise ValueError(f"u_d must have 2 elements [Vp, Vy], got shape {u.shape}")
-            u0, u1 = u.tolist()
-        u0, u1 = float(u0), float(u1)
+        u0, u1 = voltage_pair(u_d)
         if not (math.isfinite(u0) and math.isfinite(u1)):
             raise NonFiniteCommand(f"non-finite command u_d={[u0, u1]}; state untouched")
         m, d = self.model, self.data

@@ -35,6 +35,7 @@ import numpy as np
 from twin.errors import NonFiniteCommand
 from twin.hal.base import EnvelopeBreach, NotArmed, Rig, StateSample
 from twin.params import HeliParams
+from twin.voltages import voltage_pair
 
 __all__ = ["Envelope", "SafeRig", "DEFAULT_WATCHDOG_S", "ENVELOPE_MARGIN_RAD"]
 
@@ -201,14 +202,7 @@ class SafeRig:
         """
         if not self.armed:
             raise NotArmed("write() while disarmed: no voltage is applied")
-        if type(u_d) is np.ndarray and u_d.shape == (2,):
-            u0, u1 = u_d.tolist()     # the hot path: scalar work, no small-array numpy calls
-        else:
-            u = np.asarray(u_d, dtype=float).reshape(-1)
-            if u.shape != (2,):
-                raise ValueError(f"u_d must have 2 elements [Vp, Vy], got shape {u.shape}")
-            u0, u1 = u.tolist()
-        u0, u1 = float(u0), float(u1)
+        u0, u1 = voltage_pair(u_d)  # scalar work on the hot path
         if not (math.isfinite(u0) and math.isfinite(u1)):
             self._safety_stop(f"non-finite command {[u0, u1]}")
             raise NonFiniteCommand(f"non-finite command u_d={[u0, u1]}; rig disarmed")
