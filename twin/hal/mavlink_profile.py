@@ -52,6 +52,9 @@ HEARTBEAT_LOSS_S = 3.5
 STATE_TIMEOUT_S = 0.5
 #: The rig zeroes and latches its outputs this long after the last actuator message, s.
 RIG_WATCHDOG_S = 0.05
+#: The served twin trips its watchdog this much before ``RIG_WATCHDOG_S`` (lockstep), so that
+#: scheduling delay of the rig process still zeroes the motors within the limit, s.
+WATCHDOG_MARGIN_S = 0.005
 
 #: HEARTBEAT.custom_mode bits of the rig.
 CUSTOM_MODE_LOCKSTEP = 1 << 0   #: steps once per actuator message

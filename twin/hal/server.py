@@ -50,6 +50,7 @@ from twin.hal.mavlink_profile import (
     RIG_COMPONENT_ID,
     RIG_SYSTEM_ID,
     RIG_WATCHDOG_S,
+    WATCHDOG_MARGIN_S,
     euler_to_quaternion,
     full_scale,
     join3,
@@ -266,7 +267,8 @@ class RigServer:
         while not stop.is_set() and time.perf_counter() < t_end:
             timeout = 0.005
             if self.armed and not self.watchdog_latched and self.last_command_wall is not None:
-                due = self.last_command_wall + self.watchdog_s - time.perf_counter()
+                due = (self.last_command_wall + self.watchdog_s - WATCHDOG_MARGIN_S
+                       - time.perf_counter())
                 timeout = min(timeout, max(due, 0.0))
             msgs = self.conn.poll(timeout)
             now = time.perf_counter()
@@ -456,8 +458,9 @@ class RigServer:
     def _housekeeping(self, now: float) -> None:
         if self.armed and not self.watchdog_latched and self.last_command_wall is not None:
             age = now - self.last_command_wall
-            # free-running: the coming period must not run on a command older than the limit
-            horizon = 0.0 if self.lockstep else self.period
+            # free-running: the coming period must not run on a command older than the limit;
+            # lockstep: trip a scheduling margin early so that the zeroing lands within it
+            horizon = WATCHDOG_MARGIN_S if self.lockstep else self.period
             if age + horizon > self.watchdog_s:
                 self.watchdog_latched = True
                 self.command = np.zeros(2)
