@@ -19,7 +19,7 @@ nominal model). Logic lives in the package (:func:`twin.loop.run_closed_loop`,
 Usage::
 
     python tools/reproduce_paper.py                         # 25 s, writes docs/
-    python tools/reproduce_paper.py --duration 2 --out /tmp/repro   # CI smoke run
+    python tools/reproduce_paper.py --duration 2 --out OUT_DIR   # CI smoke run
 """
 
 from __future__ import annotations
