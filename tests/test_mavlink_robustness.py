@@ -8,6 +8,7 @@ import time
 
 import numpy as np
 import pytest
+from _support import wait_until
 
 from controllers import make_controller, make_reference
 from controllers.base import ControlOutput
@@ -27,15 +28,6 @@ LOCKSTEP = mavlink2.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP
 
 def _client(port: int, sysid: int = 255) -> MavConnection:
     return MavConnection(f"udpout:127.0.0.1:{port}", system_id=sysid, component_id=190)
-
-
-def _wait(pred, timeout: float = 2.0) -> bool:
-    t_end = time.monotonic() + timeout
-    while time.monotonic() < t_end:
-        if pred():
-            return True
-        time.sleep(0.005)
-    return False
 
 
 def _arm(c: MavConnection, value: float = 1.0) -> int:
@@ -86,7 +78,7 @@ def test_commands_before_arm_move_nothing() -> None:
         x0 = server.twin.state
         for k in range(20):
             _controls(c, [1.0, -1.0], step=k)
-        assert _wait(lambda: server.stats.ignored.get("actuators while disarmed", 0) == 20)
+        assert wait_until(lambda: server.stats.ignored.get("actuators while disarmed", 0) == 20)
         assert server.twin.steps == 0 and np.array_equal(server.twin.state, x0)
         assert np.all(server.applied == 0)
         c.close()
@@ -95,7 +87,7 @@ def test_commands_before_arm_move_nothing() -> None:
         for _ in range(20):
             _controls(c, [1.0, -1.0], flags=0)
             time.sleep(0.002)
-        assert _wait(lambda: server.stats.ignored.get("actuators while disarmed", 0) == 20)
+        assert wait_until(lambda: server.stats.ignored.get("actuators while disarmed", 0) == 20)
         assert np.all(server.applied == 0) and np.all(server.twin.tau == 0)
         assert not server.armed
         c.close()
@@ -117,36 +109,36 @@ def test_garbage_is_ignored_or_clamped_and_the_rig_keeps_serving() -> None:
                 raw.sendto(frame[:cut], ("127.0.0.1", port))
         # a bit flipped in the payload: CRC failure
         raw.sendto(arm[:12] + bytes([arm[12] ^ 0xFF]) + arm[13:], ("127.0.0.1", port))
-        assert _wait(lambda: server.conn.stats.bad_data > 0)
+        assert wait_until(lambda: server.conn.stats.bad_data > 0)
         assert not server.armed
         # wrong system ids: an arm aimed at system 7, and a stranger's actuators
         stranger = _client(port, sysid=42)
         stranger.send(stranger.mav.command_long_encode(7, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0))
-        assert _wait(lambda: server.stats.ignored.get("command for another system") == 1)
+        assert wait_until(lambda: server.stats.ignored.get("command for another system") == 1)
         assert not server.armed
         assert _arm(good) == mavlink2.MAV_RESULT_ACCEPTED
         assert _arm(stranger) == mavlink2.MAV_RESULT_DENIED
         _controls(stranger, [1.0, 1.0], step=0)
-        assert _wait(lambda: server.stats.ignored.get("actuators from a non-owner") == 1)
+        assert wait_until(lambda: server.stats.ignored.get("actuators from a non-owner") == 1)
         assert server.twin.steps == 0
         # out-of-range and non-finite controls from the owner
         _controls(good, [float("nan"), 0.0], step=0)
-        assert _wait(lambda: server.stats.ignored.get("non-finite controls") == 1)
+        assert wait_until(lambda: server.stats.ignored.get("non-finite controls") == 1)
         assert server.twin.steps == 0
         _controls(good, [50.0, -50.0], step=0)  # clamped to full scale (+-256 V unlimited)
-        assert _wait(lambda: server.twin.steps == 1)
+        assert wait_until(lambda: server.twin.steps == 1)
         np.testing.assert_array_equal(server.applied, [256.0, -256.0])
         assert server.stats.clamped == 1
         # exact-volts supplement that disagrees with controls[0..1]: ignored, not obeyed
         _controls(good, [0.0, 0.0], step=1, flags=LOCKSTEP | FLAG_EXACT_VOLTS,
                   extra=[(2, 100.0), (3, 100.0)])
-        assert _wait(lambda: server.twin.steps == 2)
+        assert wait_until(lambda: server.twin.steps == 2)
         np.testing.assert_array_equal(server.applied, [0.0, 0.0])
         assert server.stats.ignored.get("inconsistent exact volts") == 1
         # a stale step index does not step; unknown messages are counted
         _controls(good, [0.1, 0.1], step=99)
         good.send(good.mav.param_request_list_encode(1, 1))
-        assert _wait(lambda: server.stats.ignored.get("stale step index") == 1
+        assert wait_until(lambda: server.stats.ignored.get("stale step index") == 1
                      and server.stats.ignored.get("unhandled PARAM_REQUEST_LIST") == 1)
         assert server.twin.steps == 2
         assert _arm(good, 0.0) == mavlink2.MAV_RESULT_ACCEPTED
@@ -175,7 +167,7 @@ def test_link_cut_mid_run_zeroes_within_50ms_and_the_host_stops_safely(
         assert elapsed < 2.0  # loss reported ~state_timeout after the cut, not at the end
         assert 10 < result.steps < 700  # the host may run well below 1 kHz on a busy box
         assert not rig.armed and np.all(rig.last_sent == 0)
-        assert _wait(lambda: len(server.stats.watchdog_trips) == 1, 1.0)
+        assert wait_until(lambda: len(server.stats.watchdog_trips) == 1, 1.0)
         age = server.stats.watchdog_trips[0]["command_age_s"]
         record_property("rig_watchdog_command_age_s", age)
         assert age <= 0.050 + 0.002  # zeroed before the 50 ms limit (+ scheduling slop)

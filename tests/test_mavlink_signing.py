@@ -8,6 +8,7 @@ import time
 
 import numpy as np
 import pytest
+from _support import wait_until
 
 from controllers import make_controller, make_reference
 from twin.hal import LinkLost, open_rig
@@ -28,15 +29,6 @@ def key_file(tmp_path):
     f.write_text(KEY.hex() + "\n")
     f.chmod(0o600)
     return f
-
-
-def _wait(pred, timeout: float = 2.0) -> bool:
-    t_end = time.monotonic() + timeout
-    while time.monotonic() < t_end:
-        if pred():
-            return True
-        time.sleep(0.005)
-    return False
 
 
 def _arm_frame(c: MavConnection, value: float = 1.0) -> bytes:
@@ -66,16 +58,16 @@ def test_signed_lockstep_run_and_rejections(key_file) -> None:
                                 signing_key=KEY, link_id=2)
         raw.sendto(_arm_frame(unsigned), dest)
         raw.sendto(_arm_frame(wrong), dest)
-        assert _wait(lambda: server.conn.stats.rejected_signature == 2)
+        assert wait_until(lambda: server.conn.stats.rejected_signature == 2)
         assert not server.armed
         # a genuine, signed arm is accepted; the same bytes replayed later are not
         frame = _arm_frame(genuine)
         raw.sendto(frame, dest)
-        assert _wait(lambda: server.armed)
+        assert wait_until(lambda: server.armed)
         raw.sendto(_arm_frame(genuine, 0.0), dest)
-        assert _wait(lambda: not server.armed)
+        assert wait_until(lambda: not server.armed)
         raw.sendto(frame, dest)  # replay of the arm
-        assert _wait(lambda: server.conn.stats.rejected_signature == 3)
+        assert wait_until(lambda: server.conn.stats.rejected_signature == 3)
         assert not server.armed
         # forged packet, same stream (link 2, system 255/190), timestamp a year ahead
         forger = MavConnection(f"udpout:127.0.0.1:{port}", system_id=255, component_id=190,
@@ -83,7 +75,7 @@ def test_signed_lockstep_run_and_rejections(key_file) -> None:
         forger.mav.signing.timestamp = signing_timestamp_now() + 365 * 86400 * 100_000
         raw.sendto(bytes(forger.mav.command_long_encode(
             1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0).pack(forger.mav)), dest)
-        assert _wait(lambda: server.conn.stats.rejected_signature == 4)
+        assert wait_until(lambda: server.conn.stats.rejected_signature == 4)
         # the genuine host (same stream) still gets through and runs signed
         result = _run(f"udpout:127.0.0.1:{port}?signing_key_file={key_file}")
         assert not result.stopped_early, result.stop_reason
@@ -114,14 +106,14 @@ def test_host_rejects_replayed_rig_packets(key_file) -> None:
                          signing_key=KEY, link_id=2)
     host.send(host.mav.heartbeat_encode(6, 8, 0, 0, 4, 3))
     got = []
-    assert _wait(lambda: bool(got.extend(rig_side.poll(0.01)) or got))
+    assert wait_until(lambda: bool(got.extend(rig_side.poll(0.01)) or got))
     addr = got[0][1]
     frame = bytes(rig_side.mav.heartbeat_encode(4, 0, 0, 0, 3, 3).pack(rig_side.mav))
     raw = rig_side.transport.sock
     raw.sendto(frame, addr)
     raw.sendto(frame, addr)
     msgs: list = []
-    assert _wait(lambda: bool(msgs.extend(host.poll(0.01))) or host.stats.rejected_signature)
+    assert wait_until(lambda: bool(msgs.extend(host.poll(0.01))) or host.stats.rejected_signature)
     time.sleep(0.05)
     msgs.extend(host.poll(0.0))
     assert [m.get_type() for m, _ in msgs] == ["HEARTBEAT"]

@@ -2,27 +2,18 @@
 
 from __future__ import annotations
 
-import importlib.util
-import sys
 from pathlib import Path
 
 import pytest
+from _support import load_tool
 
 ROOT = Path(__file__).resolve().parent.parent
-
-
-def _load(name: str):
-    spec = importlib.util.spec_from_file_location(f"tools_{name}", ROOT / "tools" / f"{name}.py")
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules[f"tools_{name}"] = mod      # dataclasses look their module up here
-    spec.loader.exec_module(mod)
-    return mod
 
 
 @pytest.mark.figures
 def test_reproduce_paper_short_run_writes_figures_and_table(tmp_path: Path) -> None:
     pytest.importorskip("matplotlib")
-    mod = _load("reproduce_paper")
+    mod = load_tool("reproduce_paper")
     assert mod.main(["--duration", "0.5", "--out", str(tmp_path)]) == 0
     md = (tmp_path / "results.md").read_text()
     for label in ("ANNIBOCC", "SMC", "LQR+I", "PID", "quanser-heli", "±20 %", "normalised"):
@@ -35,14 +26,14 @@ def test_reproduce_paper_short_run_writes_figures_and_table(tmp_path: Path) -> N
 
 
 def test_reproduce_paper_table_only(tmp_path: Path) -> None:
-    mod = _load("reproduce_paper")
+    mod = load_tool("reproduce_paper")
     assert mod.main(["--duration", "0.2", "--out", str(tmp_path), "--no-figures"]) == 0
     assert "| paper | ANNIBOCC | nominal |" in (tmp_path / "results.md").read_text()
 
 
 @pytest.mark.slow
 def test_bench_quick_run(tmp_path: Path) -> None:
-    mod = _load("bench")
+    mod = load_tool("bench")
     out = tmp_path / "bench.md"
     assert mod.main(["--quick", "--repeats", "1", "--out", str(out)]) == 0
     text = out.read_text()

@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-import importlib.util
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from _support import load_tool
 
 from controllers.annibocc import QUANSER_HELI_GAINS, ANNIBOCCGains
 from twin.params import PRESETS
@@ -15,17 +14,9 @@ from twin.params import PRESETS
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def _load(name: str):
-    spec = importlib.util.spec_from_file_location(f"tools_{name}", ROOT / "tools" / f"{name}.py")
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules[f"tools_{name}"] = mod      # dataclasses look their module up here
-    spec.loader.exec_module(mod)
-    return mod
-
-
 @pytest.fixture(scope="module")
 def tune():
-    return _load("tune_annibocc")
+    return load_tool("tune_annibocc")
 
 
 @pytest.fixture(scope="module")

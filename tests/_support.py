@@ -1,0 +1,31 @@
+"""Helpers shared by several test modules (not a test module itself)."""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+from types import ModuleType
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def wait_until(pred: Callable[[], bool], timeout: float = 2.0) -> bool:
+    """Poll ``pred`` every 5 ms until it is true or ``timeout`` (s) passes."""
+    t_end = time.monotonic() + timeout
+    while time.monotonic() < t_end:
+        if pred():
+            return True
+        time.sleep(0.005)
+    return False
+
+
+def load_tool(name: str) -> ModuleType:
+    """Import ``tools/<name>.py`` (a script, not a package module)."""
+    spec = importlib.util.spec_from_file_location(f"tools_{name}", ROOT / "tools" / f"{name}.py")
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[f"tools_{name}"] = mod      # dataclasses look their module up here
+    spec.loader.exec_module(mod)
+    return mod
