@@ -23,7 +23,7 @@ import math
 
 import numpy as np
 
-__all__ = ["AVAILABLE", "annibocc_step", "batch_weight_update", "N_CONSTS"]
+__all__ = ["AVAILABLE", "annibocc_step", "batch_weight_update", "N_CONSTS", "resolve_backend"]
 
 #: Length of the constants vector (see :meth:`ANNIBOCC._kernel_consts`).
 N_CONSTS = 23
@@ -37,6 +37,23 @@ except ImportError:  # pragma: no cover - exercised where numba is absent
     numba = None
 
 AVAILABLE = numba is not None
+
+
+def resolve_backend(backend: str) -> str:
+    """``"numba"`` or ``"numpy"`` for a requested ``"auto" | "numpy" | "numba"``.
+
+    Raises
+    ------
+    ValueError
+        Unknown backend name.
+    ImportError
+        ``"numba"`` requested without numba installed.
+    """
+    if backend not in ("auto", "numpy", "numba"):
+        raise ValueError(f"backend must be 'auto', 'numpy' or 'numba', got {backend!r}")
+    if backend == "numba" and not AVAILABLE:
+        raise ImportError("backend='numba' needs numba: pip install heli2dof[fast]")
+    return "numba" if backend == "numba" or (backend == "auto" and AVAILABLE) else "numpy"
 
 
 def _annibocc_step(th: float, ps: float, thd: float, psd: float, ydp: float, ydy: float,

@@ -266,12 +266,7 @@ class ANNIBOCC:
     def __init__(self, model: HeliModel, dt: float, *, rng: np.random.Generator | None = None,
                  initial_weights: np.ndarray | None = None, backend: Backend = "auto",
                  **gains: Any) -> None:
-        if backend not in ("auto", "numpy", "numba"):
-            raise ValueError(f"backend must be 'auto', 'numpy' or 'numba', got {backend!r}")
-        if backend == "numba" and not _annibocc_kernel.AVAILABLE:
-            raise ImportError("backend='numba' needs numba: pip install heli2dof[fast]")
-        use_kernel = backend == "numba" or (backend == "auto" and _annibocc_kernel.AVAILABLE)
-        self.backend = "numba" if use_kernel else "numpy"
+        self.backend = _annibocc_kernel.resolve_backend(backend)
         self.model = model
         self.dt = check_dt(dt)
         self.gains = ANNIBOCCGains(**gains)

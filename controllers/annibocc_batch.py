@@ -73,12 +73,7 @@ class BatchANNIBOCC:
                  rng: np.random.Generator | None = None,
                  initial_weights: np.ndarray | None = None, backend: str = "auto",
                  **gains: Any) -> None:
-        if backend not in ("auto", "numpy", "numba"):
-            raise ValueError(f"backend must be 'auto', 'numpy' or 'numba', got {backend!r}")
-        if backend == "numba" and not _annibocc_kernel.AVAILABLE:
-            raise ImportError("backend='numba' needs numba: pip install heli2dof[fast]")
-        use_kernel = backend == "numba" or (backend == "auto" and _annibocc_kernel.AVAILABLE)
-        self.backend = "numba" if use_kernel else "numpy"
+        self.backend = _annibocc_kernel.resolve_backend(backend)
         if int(n_rigs) < 1:
             raise ValueError(f"n_rigs must be >= 1, got {n_rigs}")
         self.model = model
