@@ -2,7 +2,7 @@
 
 This is the controller's *belief* about the plant. It is pure numpy so that a lab PC
 without MuJoCo can run every controller. The twin builds one from its parameter set
-(``twin.params.HeliParams.model()``); a controller may be given a different one, which
+(``twin.plant.params.HeliParams.model()``); a controller may be given a different one, which
 is the "uncertain" of the paper's title (eq. 12: F + dF, M + dM).
 
 State convention: x1 = [theta, psi] (rad), x2 = [theta_dot, psi_dot] (rad/s),

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from twin.params import PRESET_NAMES, PRESETS
+from twin.plant.params import PRESET_NAMES, PRESETS
 
 
 @pytest.fixture(params=PRESET_NAMES)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from twin import Twin
-from twin.backlash import PlayOperator, play
+from twin.plant.backlash import PlayOperator, play
 
 
 def drive(tw: Twin, u: np.ndarray) -> np.ndarray:

@@ -1,4 +1,4 @@
-"""Batched plant (twin.batch) against single Twin runs, and the batch controller contract."""
+"""Batched plant (twin.plant.batch) against single Twin runs, and the batch controller contract."""
 
 from __future__ import annotations
 
@@ -7,9 +7,9 @@ import pytest
 
 from controllers import BatchANNIBOCC, make_controller, make_reference
 from controllers.errors import ConstraintBreach
-from twin.batch import BatchTwin, run_batch_closed_loop
-from twin.params import PRESETS
-from twin.twin import Twin
+from twin.plant.batch import BatchTwin, run_batch_closed_loop
+from twin.plant.params import PRESETS
+from twin.plant.twin import Twin
 
 PAPER = PRESETS["paper"]
 X0 = np.array([[0.0, 0.0, 0.0, 0.0], [0.01, -0.02, 0.0, 0.0], [0.0, 0.03, 0.1, -0.05]])

@@ -9,11 +9,11 @@ import pytest
 
 from controllers import make_controller, make_reference
 from controllers.base import ControlOutput
-from twin.cli import main
+from twin.cli.main import main
 from twin.hal.sim import SimRig
-from twin.loop import run_closed_loop, summarize
-from twin.params import PRESETS
-from twin.scenario import PAPER_DURATION_S, scenario_k_a
+from twin.plant.params import PRESETS
+from twin.run.loop import run_closed_loop, summarize
+from twin.run.scenario import PAPER_DURATION_S, scenario_k_a
 
 
 def run(controller: str, params: str = "paper", duration: float = PAPER_DURATION_S,
@@ -127,9 +127,9 @@ def test_runlog_packs_rows_and_tau_is_the_next_samples_report() -> None:
     """RunLog signals are views of one row matrix; tau[k] is what sample k+1 reported."""
     from controllers import make_controller, make_reference
     from twin.hal.sim import SimRig
-    from twin.loop import run_closed_loop
-    from twin.params import PRESETS
-    from twin.runlog import ROW_LAYOUT, ROW_WIDTH, RunLog
+    from twin.plant.params import PRESETS
+    from twin.run.loop import run_closed_loop
+    from twin.run.runlog import ROW_LAYOUT, ROW_WIDTH, RunLog
 
     plant = PRESETS["paper"]
     rig = SimRig(plant)

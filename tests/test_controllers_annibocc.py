@@ -12,7 +12,7 @@ from controllers.annibocc_batch import BatchANNIBOCC
 from controllers.base import Reference
 from controllers.errors import ConstraintBreach, NonFiniteOutput
 from controllers.references import PaperSinusoid
-from twin.params import PRESETS
+from twin.plant.params import PRESETS
 
 MODEL = PRESETS["paper"].model()
 DT = PRESETS["paper"].control_period

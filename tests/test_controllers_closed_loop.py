@@ -24,7 +24,7 @@ from controllers import (
     make_controller,
 )
 from controllers.model import HeliModel
-from twin.params import PRESETS
+from twin.plant.params import PRESETS
 
 PAPER = PRESETS["paper"]
 

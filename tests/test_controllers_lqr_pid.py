@@ -9,7 +9,7 @@ import scipy.integrate
 from controllers.base import Reference
 from controllers.lqr import LQRController, lqr_gains
 from controllers.pid import PIDController, pole_placement_gains
-from twin.params import PRESETS
+from twin.plant.params import PRESETS
 
 Q = np.diag([200.0, 150.0, 100.0, 200.0, 50.0, 50.0])
 R = np.eye(2)

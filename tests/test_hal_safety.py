@@ -13,8 +13,8 @@ from twin.errors import NonFiniteCommand
 from twin.hal import EnvelopeBreach, NotArmed, RigError, SafeRig, StateSample, open_rig
 from twin.hal.safety import Envelope
 from twin.hal.sim import SimRig
-from twin.loop import run_closed_loop
-from twin.params import load_params
+from twin.plant.params import load_params
+from twin.run.loop import run_closed_loop
 
 
 def _armed(uri: str = "sim:quanser-heli", **kw: object) -> SafeRig:

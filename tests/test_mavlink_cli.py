@@ -14,18 +14,18 @@ import numpy as np
 import pytest
 
 from controllers import make_controller, make_reference
-from twin.cli import main as heli2dof
+from twin.cli.main import main as heli2dof
 from twin.hal import open_rig
 from twin.hal.loopback import free_udp_port
-from twin.loop import run_closed_loop
-from twin.params import load_params
+from twin.plant.params import load_params
+from twin.run.loop import run_closed_loop
 
 pytestmark = pytest.mark.network
 log = logging.getLogger(__name__)
 
 
 def _rig_process(*args: str) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "twin.cli", "rig", *args],
+    return subprocess.Popen([sys.executable, "-m", "twin.cli.main", "rig", *args],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 

@@ -15,8 +15,8 @@ import pytest
 from controllers import make_controller, make_reference
 from twin.hal import open_rig
 from twin.hal.loopback import serve_in_thread
-from twin.loop import run_closed_loop
-from twin.params import load_params
+from twin.plant.params import load_params
+from twin.run.loop import run_closed_loop
 
 pytestmark = pytest.mark.network
 

@@ -17,8 +17,8 @@ from twin.hal.loopback import UdpRelay, serve_in_thread
 from twin.hal.mavlink import MavlinkRig
 from twin.hal.mavlink_link import MavConnection, mavlink2
 from twin.hal.mavlink_profile import FLAG_EXACT_VOLTS, step_to_usec
-from twin.loop import run_closed_loop
-from twin.params import load_params
+from twin.plant.params import load_params
+from twin.run.loop import run_closed_loop
 
 pytestmark = pytest.mark.network
 

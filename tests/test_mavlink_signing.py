@@ -14,8 +14,8 @@ from controllers import make_controller, make_reference
 from twin.hal import LinkLost, open_rig
 from twin.hal.loopback import serve_in_thread
 from twin.hal.mavlink_link import MavConnection, signing_timestamp_now
-from twin.loop import run_closed_loop
-from twin.params import load_params
+from twin.plant.params import load_params
+from twin.run.loop import run_closed_loop
 
 pytestmark = pytest.mark.network
 

@@ -7,9 +7,9 @@ import mujoco
 import numpy as np
 import pytest
 
-from twin.assets import model_path
-from twin.model_builder import build_model, build_spec
-from twin.params import PRESETS, HeliParams
+from twin.plant.assets import model_path
+from twin.plant.model_builder import build_model, build_spec
+from twin.plant.params import PRESETS, HeliParams
 
 
 def eq45_qacc(p: HeliParams, th, ps, dth, dps, vp, vy):

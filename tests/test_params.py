@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from twin.params import PRESETS, HeliParams, ParameterError, load_params
+from twin.plant.params import PRESETS, HeliParams, ParameterError, load_params
 
 
 def test_presets_hold_their_sources():

@@ -17,10 +17,9 @@ import rerun.chunk as rrc
 from controllers import ConstraintBreach, Reference, make_controller, make_reference
 from controllers.references import Step
 from twin.hal import open_rig
-from twin.loop import RunResult, run_closed_loop
-from twin.model_builder import build_model
-from twin.params import HeliParams, load_params
-from twin.recording import (
+from twin.plant.model_builder import build_model
+from twin.plant.params import HeliParams, load_params
+from twin.recording.recorder import (
     RIG_EVERY,
     SCHEMA,
     TIME,
@@ -31,10 +30,11 @@ from twin.recording import (
     recorder_for_cli,
     signal_columns,
 )
-from twin.replay import load_recording
-from twin.rig_geometry import _hinge_quats, _xyzw, rig_geometry
-from twin.runlog import ROW_WIDTH, RunLog
-from twin.scenario import run_metadata
+from twin.recording.replay import load_recording
+from twin.recording.rig_geometry import _hinge_quats, _xyzw, rig_geometry
+from twin.run.loop import RunResult, run_closed_loop
+from twin.run.runlog import ROW_WIDTH, RunLog
+from twin.run.scenario import run_metadata
 
 RERUN = shutil.which("rerun") or str(Path(sys.executable).with_name("rerun"))
 
@@ -269,7 +269,7 @@ def test_breach_leaves_a_valid_recording_up_to_the_stop(tmp_path):
 
 def test_ctrl_c_mid_run_leaves_a_valid_truncated_recording(tmp_path):
     path = tmp_path / "sigint.rrd"
-    cmd = [sys.executable, "-m", "twin.cli", "simulate", "--duration", "120", "--rrd",
+    cmd = [sys.executable, "-m", "twin.cli.main", "simulate", "--duration", "120", "--rrd",
            str(path), "--quiet"]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             env={**os.environ, "RERUN_ANALYTICS": "0"})

@@ -12,19 +12,19 @@ import pytest
 import rerun as rr
 
 from controllers import make_controller, make_reference
-from twin.cli import main
+from twin.cli.main import main
 from twin.hal import open_rig
-from twin.loop import RunResult, run_closed_loop
-from twin.params import load_params
-from twin.recording import SCHEMA, RecordingError, recorder_for_cli
-from twin.replay import (
+from twin.plant.params import load_params
+from twin.recording.recorder import SCHEMA, RecordingError, recorder_for_cli
+from twin.recording.replay import (
     export_recording,
     load_recording,
     recontrol,
     resimulate,
     write_resim_recording,
 )
-from twin.scenario import run_metadata
+from twin.run.loop import RunResult, run_closed_loop
+from twin.run.scenario import run_metadata
 
 
 def record(path: Path, duration: float, *, params: str = "paper") -> RunResult:
@@ -181,7 +181,7 @@ def test_export_rejects_unknown_format(run, tmp_path):
 
 
 def test_viewers_bind_to_loopback_only():
-    from twin.cli_replay import viewer_command, web_url
+    from twin.cli.replay import viewer_command, web_url
 
     native = viewer_command([Path("a.rrd")])
     web = viewer_command([Path("a.rrd"), Path("b.rrd")], web=True, web_port=9999, grpc_port=9998)

@@ -18,8 +18,8 @@ from controllers.base import ControlOutput, Reference
 from controllers.errors import NonFiniteOutput
 from controllers.model import model_terms, solve2
 from twin.errors import NonFiniteCommand
-from twin.params import PRESETS
-from twin.twin import Twin
+from twin.plant.params import PRESETS
+from twin.plant.twin import Twin
 
 PRESET_NAMES = ["paper", "quanser-heli"]
 

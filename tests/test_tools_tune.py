@@ -9,7 +9,7 @@ import pytest
 from _support import load_tool
 
 from controllers.annibocc import QUANSER_HELI_GAINS, ANNIBOCCGains
-from twin.params import PRESETS
+from twin.plant.params import PRESETS
 
 ROOT = Path(__file__).resolve().parent.parent
 

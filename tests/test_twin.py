@@ -7,7 +7,7 @@ import pytest
 from scipy.stats import qmc
 
 from twin import NonFiniteCommand, SimulationUnstable, TimingError, Twin
-from twin.params import PRESETS
+from twin.plant.params import PRESETS
 
 
 def test_contract_accessors():

@@ -4,11 +4,11 @@ Every figure is a ratio to a baseline measured in the same process, so that the 
 holds on any machine:
 
 (a) per-step cost: bare ``mj_step`` of ``models/heli2dof.xml`` (via
-    ``twin.model_builder.build_model(PRESETS['paper'])``: 6 dofs, 4 actuators, the gear
-    slack included), ``Twin.step``, and the closed loop (:func:`twin.loop.run_closed_loop`
-    on ``SimRig``) per controller, logging off and on (rerun ``.rrd`` via ``twin.recording``);
+    ``twin.plant.model_builder.build_model(PRESETS['paper'])``: 6 dofs, 4 actuators, the gear
+    slack included), ``Twin.step``, and the closed loop (:func:`twin.run.loop.run_closed_loop`
+    on ``SimRig``) per controller, logging off and on (rerun ``.rrd``, ``twin.recording.recorder``);
 (b) ANNIBOCC closed loop with 50, 150, 500 and 1500 RBF nodes;
-(c) batched rig-steps/s for N = 1, 64, 1024 (:mod:`twin.batch` with
+(c) batched rig-steps/s for N = 1, 64, 1024 (:mod:`twin.plant.batch` with
     :class:`controllers.BatchANNIBOCC`) against MuJoCo's batched physics (``mujoco.rollout``,
     open loop, the same model and thread count, one call of many steps): the replay of the
     closed loop's own controls (the same physics work; the goal's baseline) and a rig held
@@ -45,14 +45,14 @@ from controllers import (
     make_controller,
     make_reference,
 )
-from twin.batch import BatchTwin, run_batch_closed_loop
 from twin.hal import open_rig
 from twin.hal.sim import SimRig
-from twin.loop import run_closed_loop
-from twin.model_builder import build_model
-from twin.params import PRESETS
-from twin.scenario import PAPER_DURATION_S
-from twin.twin import Twin
+from twin.plant.batch import BatchTwin, run_batch_closed_loop
+from twin.plant.model_builder import build_model
+from twin.plant.params import PRESETS
+from twin.plant.twin import Twin
+from twin.run.loop import run_closed_loop
+from twin.run.scenario import PAPER_DURATION_S
 
 ROOT = Path(__file__).resolve().parent.parent
 GOAL_LOOP = 5.0       # closed-loop ANNIBOCC step, logging off, <= 5x bare mj_step
@@ -113,7 +113,7 @@ def closed_loop(controller: str, duration: float, *, rrd: Path | None = None,
     t0 = time.perf_counter()
     sink = None
     if rrd is not None:
-        from twin.recording import recorder_for_cli
+        from twin.recording.recorder import recorder_for_cli
 
         sink = recorder_for_cli(rrd_path=rrd, model_params=plant)
     res = run_closed_loop(ctl, rig, make_reference("paper"), duration, sink=sink)
@@ -230,9 +230,9 @@ def run(args: argparse.Namespace) -> str:
     n_bare = 5000 if args.quick else 50000
     dur = 0.5 if args.quick else args.duration
     try:
-        import twin.recording  # noqa: F401
+        import twin.recording.recorder  # noqa: F401
     except ImportError as exc:
-        logging_note: str | None = f"twin.recording unavailable ({exc})"
+        logging_note: str | None = f"twin.recording.recorder unavailable ({exc})"
     else:
         logging_note = None
     for name in CONTROLLER_NAMES:
@@ -321,7 +321,7 @@ def run(args: argparse.Namespace) -> str:
 
     nsteps = 100 if args.quick else 500
     bdur = nsteps * PRESETS["paper"].control_period
-    lines += ["", "## (c) Batched closed loop (BatchANNIBOCC on `twin.batch.BatchTwin`)", "",
+    lines += ["", "## (c) Batched closed loop (BatchANNIBOCC on `twin.plant.batch.BatchTwin`)", "",
               f"Closed loop: {nsteps} steps, one `mujoco.rollout` call per control step. "
               f"MuJoCo's limit: one open-loop `rollout` call of {nsteps} steps per rig on "
               f"{os.cpu_count()} threads (the same thread count), same model: **replay** "

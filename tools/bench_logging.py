@@ -1,10 +1,10 @@
 """Logging overhead of the rerun recorder on the paper's closed loop.
 
 Runs the ``heli2dof simulate`` default scenario (ANNIBOCC, ``paper`` preset, backlash,
-1 kHz) alternately without and with a :class:`~twin.recording.Recorder` writing an
+1 kHz) alternately without and with a :class:`~twin.recording.recorder.Recorder` writing an
 ``.rrd`` file, in one process (interleaved, so that a slow phase of a shared machine hits
 both alike), and reports the median wall-time ratio, the ratio of every round and the
-spread. Wall time is that of :func:`~twin.loop.run_closed_loop` including the recorder's
+spread. Wall time is that of :func:`~twin.run.loop.run_closed_loop` including the recorder's
 creation, final flush and close. It also reports the process CPU time per run (the
 recorder's Python work and rerun's encoder threads) and the load average before and after,
 since on a shared 2-core machine another process on the second core turns the recorder's
@@ -29,10 +29,10 @@ import numpy as np
 
 from controllers import make_controller, make_reference
 from twin.hal import open_rig
-from twin.loop import run_closed_loop
-from twin.params import load_params
-from twin.recording import recorder_for_cli
-from twin.scenario import PAPER_DURATION_S, run_metadata
+from twin.plant.params import load_params
+from twin.recording.recorder import recorder_for_cli
+from twin.run.loop import run_closed_loop
+from twin.run.scenario import PAPER_DURATION_S, run_metadata
 
 
 def one_run(duration: float, rrd: Path | None, seed: int = 0) -> tuple[float, float]:

@@ -27,8 +27,8 @@ import numpy as np
 from controllers import make_controller, make_reference
 from twin.hal import open_rig
 from twin.hal.loopback import free_udp_port, serve_in_thread
-from twin.loop import run_closed_loop
-from twin.params import load_params
+from twin.plant.params import load_params
+from twin.run.loop import run_closed_loop
 
 
 def _paper(uri: str, duration: float) -> Any:
@@ -66,7 +66,7 @@ def jitter(rate: float, duration: float) -> dict[str, Any]:
         params, stats = Path(tmp) / "params.toml", Path(tmp) / "stats.json"
         plant.save(params)
         port = free_udp_port()
-        proc = subprocess.Popen([sys.executable, "-m", "twin.cli", "rig", "--listen",
+        proc = subprocess.Popen([sys.executable, "-m", "twin.cli.main", "rig", "--listen",
                                  f"udpin:127.0.0.1:{port}", "--params", str(params),
                                  "--duration", str(duration + 3.0), "--stats", str(stats)],
                                 stdout=subprocess.DEVNULL)

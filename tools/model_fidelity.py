@@ -9,8 +9,8 @@ import argparse
 
 import numpy as np
 
-from twin.params import PRESET_NAMES, PRESETS
-from twin.validation import backlash_fidelity, qacc_fidelity
+from twin.plant.params import PRESET_NAMES, PRESETS
+from twin.plant.validation import backlash_fidelity, qacc_fidelity
 
 
 def main() -> None:

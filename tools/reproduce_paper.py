@@ -13,8 +13,8 @@ each on the ``paper`` preset (unsaturated, as in the paper) and on ``quanser-hel
 maximum error, constraint breaches, input total variation and peak voltages per controller
 and preset, ANNIBOCC's network as printed (``raw``) and normalised, and +-20 % model
 uncertainty rows (plant ``HeliParams.perturbed(default_rng(seed), 0.2)``, controllers on the
-nominal model). Logic lives in the package (:func:`twin.loop.run_closed_loop`,
-:func:`twin.loop.summarize`); this script wires it.
+nominal model). Logic lives in the package (:func:`twin.run.loop.run_closed_loop`,
+:func:`twin.run.loop.summarize`); this script wires it.
 
 Usage::
 
@@ -37,9 +37,9 @@ import numpy as np
 from controllers import CONTROLLER_NAMES, make_controller, make_reference
 from controllers.annibocc import GAIN_SETS
 from twin.hal.sim import SimRig
-from twin.loop import RunResult, run_closed_loop, summarize
-from twin.params import PRESETS, HeliParams
-from twin.scenario import PAPER_DURATION_S, scenario_k_a
+from twin.plant.params import PRESETS, HeliParams
+from twin.run.loop import RunResult, run_closed_loop, summarize
+from twin.run.scenario import PAPER_DURATION_S, scenario_k_a
 
 ROOT = Path(__file__).resolve().parent.parent
 PRESET_ORDER = ("paper", "quanser-heli")

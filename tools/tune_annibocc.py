@@ -34,7 +34,7 @@ Minimised: ``sum_i TV_i + 1000 * sum_i sat_i``, where ``TV_i = sum_k |tau_i(k+1)
 much as 100 V of TV).
 
 ``k_a`` is *not* tuned: it is the output-constraint specification the run is judged against
-(:func:`twin.scenario.scenario_k_a`, default 0.1 rad), not a performance knob; tightening it
+(:func:`twin.run.scenario.scenario_k_a`, default 0.1 rad), not a performance knob; tightening it
 would change what "no breach" means. ``gamma`` and ``sigma`` stay at the paper's values: with
 the printed (raw) RBF input, u_d of order 10 V puts zeta far from the +-1 centres and the
 network is nearly inert, so they hardly change the loop.
@@ -67,9 +67,9 @@ if str(ROOT) not in sys.path:  # allow ``python tools/tune_annibocc.py`` from a 
 
 from controllers import make_controller, make_reference  # noqa: E402
 from twin.hal.sim import SimRig  # noqa: E402
-from twin.loop import run_closed_loop, summarize  # noqa: E402
-from twin.params import PRESETS, HeliParams  # noqa: E402
-from twin.scenario import scenario_k_a  # noqa: E402
+from twin.plant.params import PRESETS, HeliParams  # noqa: E402
+from twin.run.loop import run_closed_loop, summarize  # noqa: E402
+from twin.run.scenario import scenario_k_a  # noqa: E402
 
 DEG = 180.0 / math.pi
 #: The paper's section 4.1 gains (the ANNIBOCCGains defaults), for the comparison row.

@@ -17,7 +17,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from twin.params import HeliParams
+from twin.plant.params import HeliParams
 
 __all__ = ["StateSample", "Rig", "RigError", "LinkLost", "NotArmed", "EnvelopeBreach",
            "RigWatchdogTripped", "SigningError"]

@@ -48,7 +48,7 @@ from twin.hal.mavlink_profile import (
     usec_to_step,
     wrap_to_pi,
 )
-from twin.params import HeliParams
+from twin.plant.params import HeliParams
 
 __all__ = ["MavlinkRig"]
 

@@ -34,8 +34,8 @@ import numpy as np
 
 from twin.errors import NonFiniteCommand
 from twin.hal.base import EnvelopeBreach, NotArmed, Rig, StateSample
-from twin.params import HeliParams
-from twin.voltages import voltage_pair
+from twin.plant.params import HeliParams
+from twin.plant.voltages import voltage_pair
 
 __all__ = ["Envelope", "SafeRig", "DEFAULT_WATCHDOG_S", "ENVELOPE_MARGIN_RAD"]
 

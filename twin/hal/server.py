@@ -59,8 +59,8 @@ from twin.hal.mavlink_profile import (
     usec_to_step,
     wrap_to_pi,
 )
-from twin.params import HeliParams, resolve_params
-from twin.twin import Twin
+from twin.plant.params import HeliParams, resolve_params
+from twin.plant.twin import Twin
 
 __all__ = ["RigServer", "ServerStats", "timing_summary"]
 
@@ -136,7 +136,7 @@ class ServerStats:
 
 
 class RigServer:
-    """Serve a :class:`~twin.twin.Twin` over MAVLink 2 following ``docs/mavlink.md``.
+    """Serve a :class:`~twin.plant.twin.Twin` over MAVLink 2 following ``docs/mavlink.md``.
 
     Parameters
     ----------

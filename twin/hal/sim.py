@@ -9,8 +9,8 @@ from __future__ import annotations
 import numpy as np
 
 from twin.hal.base import NotArmed, StateSample
-from twin.params import HeliParams
-from twin.twin import Twin
+from twin.plant.params import HeliParams
+from twin.plant.twin import Twin
 
 __all__ = ["SimRig"]
 

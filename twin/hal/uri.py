@@ -13,7 +13,7 @@ import numpy as np
 from twin.hal.base import Rig, RigError
 from twin.hal.safety import DEFAULT_WATCHDOG_S, Envelope, SafeRig
 from twin.hal.sim import SimRig
-from twin.params import HeliParams, resolve_params
+from twin.plant.params import HeliParams, resolve_params
 
 __all__ = ["open_rig", "SIM_SCHEME", "MAVLINK_SCHEMES"]
 

@@ -1,4 +1,4 @@
-"""Build a MuJoCo model of the rig from a :class:`~twin.params.HeliParams` via ``MjSpec``.
+"""Build a MuJoCo model of the rig from a :class:`~twin.plant.params.HeliParams` via ``MjSpec``.
 
 ``models/heli2dof.xml`` is the single source of the model's structure; its numbers
 default to the ``paper`` preset. This module rewrites only the numbers, through
@@ -22,8 +22,8 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from twin.assets import model_path
-from twin.params import HeliParams
+from twin.plant.assets import model_path
+from twin.plant.params import HeliParams
 
 __all__ = ["build_spec", "build_model", "ModelIndex", "GEAR_MASS", "GEAR_SERVO_EPS",
            "GEAR_HOLD_DAMPING", "GEAR_INPUT_RAIL"]

@@ -12,21 +12,14 @@ __all__ = ["main", "build_parser"]
 
 def build_parser() -> argparse.ArgumentParser:
     """The top-level parser with one sub-parser per command."""
-    from twin import cli_simulate
+    from twin.cli import replay, rig, simulate
 
     parser = argparse.ArgumentParser(
         prog="heli2dof", description="MuJoCo digital twin of the Quanser 2-DOF helicopter")
     parser.add_argument("-v", "--verbose", action="count", default=0,
                         help="more log output (-v info, -vv debug)")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    cli_simulate.add_parser(sub)
-    for name in ("cli_replay", "cli_rig"):
-        try:
-            module = __import__(f"twin.{name}", fromlist=["add_parser"])
-        except ModuleNotFoundError as exc:
-            if exc.name != f"twin.{name}":
-                raise
-            continue
+    for module in (simulate, replay, rig):
         module.add_parser(sub)
     return parser
 

@@ -154,7 +154,7 @@ def rig_geometry(model: mujoco.MjModel, root: str = RIG_ROOT) -> RigGeometry:
     Parameters
     ----------
     model
-        The compiled model (``twin.model_builder.build_model``).
+        The compiled model (``twin.plant.model_builder.build_model``).
     root
         Entity path of the world frame in the recording.
     """

@@ -27,9 +27,9 @@ from typing import Any
 import numpy as np
 
 from controllers import CONTROLLER_NAMES
-from twin.params import ParameterError, load_params
-from twin.recording import RecordingError
-from twin.replay import (
+from twin.plant.params import ParameterError, load_params
+from twin.recording.recorder import RecordingError
+from twin.recording.replay import (
     export_recording,
     load_recording,
     recontrol,

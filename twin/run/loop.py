@@ -20,7 +20,7 @@ from controllers.base import Controller, PackedDiagnostics, Reference
 from controllers.errors import ConstraintBreach, ControllerError
 from twin.errors import TwinError
 from twin.hal.base import Rig, RigError
-from twin.runlog import RunLog
+from twin.run.runlog import RunLog
 
 __all__ = ["RunResult", "StepSink", "run_closed_loop", "summarize"]
 

@@ -21,9 +21,9 @@ import mujoco
 import numpy as np
 
 from twin.errors import NonFiniteCommand, SimulationUnstable, TimingError
-from twin.model_builder import ModelIndex, build_model
-from twin.params import HeliParams, resolve_params
-from twin.voltages import voltage_pair
+from twin.plant.model_builder import ModelIndex, build_model
+from twin.plant.params import HeliParams, resolve_params
+from twin.plant.voltages import voltage_pair
 
 __all__ = ["Twin"]
 
@@ -37,7 +37,7 @@ class Twin:
     ----------
     params
         A preset name (``"paper"``, ``"quanser-heli"``), a TOML path or a
-        :class:`~twin.params.HeliParams`.
+        :class:`~twin.plant.params.HeliParams`.
     backlash
         Model the input backlash of eq. (1) as gear slack (default ``True``).
     control_period

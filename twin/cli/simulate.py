@@ -18,9 +18,9 @@ import numpy as np
 from controllers import CONTROLLER_NAMES, REFERENCE_NAMES, make_controller, make_reference
 from controllers.annibocc import GAIN_SETS
 from twin.hal import open_rig
-from twin.loop import RunResult, run_closed_loop, summarize
-from twin.params import PRESET_NAMES, load_params
-from twin.scenario import PAPER_DURATION_S, run_metadata, scenario_k_a
+from twin.plant.params import PRESET_NAMES, load_params
+from twin.run.loop import RunResult, run_closed_loop, summarize
+from twin.run.scenario import PAPER_DURATION_S, run_metadata, scenario_k_a
 
 __all__ = ["add_parser", "run_simulate", "build_summary", "print_summary"]
 
@@ -120,7 +120,7 @@ def run_simulate(args: argparse.Namespace) -> int:
     sink = None
     rrd_path = None
     if not args.no_rrd or args.spawn or args.connect:
-        from twin.recording import recorder_for_cli
+        from twin.recording.recorder import recorder_for_cli
 
         if not args.no_rrd:
             rrd_path = args.rrd or default_rrd_path(args.controller, args.params)

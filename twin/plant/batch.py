@@ -1,7 +1,7 @@
 """Many rigs at once: the twin's plant stepped in a batch with ``mujoco.rollout``.
 
 :class:`BatchTwin` holds N copies of the rig's MuJoCo state (the same MJCF as
-:class:`~twin.twin.Twin`, gear-slack backlash included) and advances all of them one control
+:class:`~twin.plant.twin.Twin`, gear-slack backlash included) and advances all of them one control
 period per :meth:`BatchTwin.step`. Each physics substep is one ``Rollout.rollout`` call of
 ``nstep=1`` over the batch, with the thrust motors' ``ctrl`` copied from the follower
 position (clamped to the voltage limits) and the gear servos' ``ctrl`` set to ``u_d``,
@@ -9,7 +9,7 @@ exactly as :meth:`Twin.step` does for one rig; MuJoCo's thread pool spreads the 
 the cores. :func:`run_batch_closed_loop` closes the loop with a vectorised controller such as
 :class:`controllers.BatchANNIBOCC`.
 
-Trajectories agree with single :class:`~twin.twin.Twin` runs to round-off (measured about
+Trajectories agree with single :class:`~twin.plant.twin.Twin` runs to round-off (measured about
 1e-13 rad over 2 s of closed loop; ``tests/test_batch_twin.py`` holds them to 1e-9).
 """
 
@@ -30,8 +30,8 @@ from mujoco import rollout
 
 from controllers.base import Reference
 from twin.errors import SimulationUnstable, TimingError
-from twin.model_builder import ModelIndex, build_model
-from twin.params import HeliParams, resolve_params
+from twin.plant.model_builder import ModelIndex, build_model
+from twin.plant.params import HeliParams, resolve_params
 
 __all__ = ["BatchTwin", "BatchResult", "run_batch_closed_loop"]
 
@@ -46,7 +46,7 @@ class BatchTwin:
     Parameters
     ----------
     params
-        Preset name, TOML path or :class:`~twin.params.HeliParams` (shared by all rigs).
+        Preset name, TOML path or :class:`~twin.plant.params.HeliParams` (shared by all rigs).
     n_rigs
         Number of rigs N.
     backlash

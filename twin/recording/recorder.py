@@ -1,7 +1,7 @@
 """rerun recorder of a closed-loop run: every signal, a 3D rig and a default blueprint.
 
-:class:`Recorder` is a :class:`~twin.loop.StepSink`. The control loop only tells it how
-many rows of the preallocated :class:`~twin.runlog.RunLog` are final (an integer store
+:class:`Recorder` is a :class:`~twin.run.loop.StepSink`. The control loop only tells it how
+many rows of the preallocated :class:`~twin.run.runlog.RunLog` are final (an integer store
 per step); a background thread turns finished rows into Arrow columns (numpy slices, no
 Python work per row) and sends them with one ``RecordingStream.send_record_batch`` per
 flush, so that no per-step ``rr.log`` runs on the control thread (design.md section 8:
@@ -18,7 +18,7 @@ export column. The table is :data:`LAYOUT_DOC` and ``docs/recording.md``. Static
 commit, k_a, backlash, rig URI) is stored as JSON under ``/meta/run``.
 
 Nothing is lost on a stop: :meth:`Recorder.finish` runs on every stop path of
-:func:`~twin.loop.run_closed_loop` (breach, exception, Ctrl-C); it sends the remaining rows,
+:func:`~twin.run.loop.run_closed_loop` (breach, exception, Ctrl-C); it sends the remaining rows,
 writes ``/meta/outcome`` and closes the file, which ``rerun rrd verify`` then accepts.
 """
 
@@ -37,7 +37,7 @@ import pyarrow as pa
 import rerun as rr
 import rerun.blueprint as rrb
 
-from twin.rig_geometry import (
+from twin.recording.rig_geometry import (
     RIG_ROOT,
     RigComponent,
     RigGeometry,
@@ -48,9 +48,9 @@ from twin.rig_geometry import (
 )
 
 if TYPE_CHECKING:
-    from twin.loop import RunResult
-    from twin.params import HeliParams
-    from twin.runlog import RunLog
+    from twin.plant.params import HeliParams
+    from twin.run.loop import RunResult
+    from twin.run.runlog import RunLog
 
 __all__ = ["APP_ID", "SCHEMA", "TIME", "STEP", "AXES", "STATE_NAMES", "Recorder",
            "RecordingError", "recorder_for_cli", "default_blueprint", "signal_columns",
@@ -348,7 +348,7 @@ def scalar_batch(steps: np.ndarray, times_s: np.ndarray, blocks: dict[str, np.nd
         Entity path -> (N, S) (or (N,)) float64 values.
     components
         Further per-step components, one k-vector per row (the 3D rig's transforms and
-        arrows, :func:`~twin.rig_geometry.rig_blocks`).
+        arrows, :func:`~twin.recording.rig_geometry.rig_blocks`).
     """
     n = len(steps)
     ns = np.round(np.asarray(times_s, dtype=float) * 1e9).astype(np.int64)
@@ -485,7 +485,7 @@ def _description(meta: dict[str, Any]) -> str:
 
 
 class Recorder:
-    """Streams a :class:`~twin.runlog.RunLog` to a rerun recording while the loop runs.
+    """Streams a :class:`~twin.run.runlog.RunLog` to a rerun recording while the loop runs.
 
     Parameters
     ----------
@@ -621,8 +621,8 @@ class Recorder:
 
     # ------------------------------------------------------------------ internals
     def _start_rig(self, meta: dict[str, Any]) -> None:
-        from twin.model_builder import build_model
-        from twin.params import HeliParams
+        from twin.plant.model_builder import build_model
+        from twin.plant.params import HeliParams
 
         params = self.model_params
         if params is None and isinstance(meta.get("plant"), dict):

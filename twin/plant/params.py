@@ -3,7 +3,7 @@
 Every physical number of the twin has its home here or in ``models/heli2dof.xml``
 (whose defaults equal the ``paper`` preset; a test holds them together). Parameters
 are a frozen dataclass that is passed explicitly; they reach MuJoCo only through
-:func:`twin.model_builder.build_model` (``mujoco.MjSpec``).
+:func:`twin.plant.model_builder.build_model` (``mujoco.MjSpec``).
 
 Presets
 -------

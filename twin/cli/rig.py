@@ -25,7 +25,7 @@ import sys
 import threading
 from pathlib import Path
 
-from twin.params import PRESET_NAMES
+from twin.plant.params import PRESET_NAMES
 
 __all__ = ["add_parser", "run_rig"]
 

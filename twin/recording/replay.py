@@ -5,12 +5,12 @@ Everything is read from the ``.rrd`` itself with rerun's own reader
 
 * :func:`load_recording` returns a :class:`Recording` (metadata, the entity layout and
   every signal, aligned on the ``step`` timeline), or raises
-  :class:`~twin.recording.RecordingError` for a missing, corrupt, truncated or foreign
+  :class:`~twin.recording.recorder.RecordingError` for a missing, corrupt, truncated or foreign
   file, or one with another layout than ``heli2dof.recording/2``;
 * :func:`export_recording` writes one column per signal, named
   ``<entity path>:<series key>`` (``/input/pitch:tau``), plus the ``step`` and ``time_s``
   columns to CSV or Parquet;
-* :func:`resimulate` drives a fresh :class:`~twin.twin.Twin` with the recorded commands
+* :func:`resimulate` drives a fresh :class:`~twin.plant.twin.Twin` with the recorded commands
   from the recorded initial state and measures the divergence per axis;
 * :func:`recontrol` runs a controller over the recorded measured states and references
   and compares its commands with the recorded ones (log-replay testing).
@@ -31,8 +31,8 @@ import rerun as rr
 import rerun.blueprint as rrb
 import rerun.chunk as rrc
 
-from twin.params import HeliParams
-from twin.recording import (
+from twin.plant.params import HeliParams
+from twin.recording.recorder import (
     APP_ID,
     AXES,
     META_LAYOUT,
@@ -393,8 +393,8 @@ def resimulate(recording: Recording, params: HeliParams | str | Path | None = No
     RecordingError
         If the recording has no steps or no commands.
     """
-    from twin.params import resolve_params
-    from twin.twin import Twin
+    from twin.plant.params import resolve_params
+    from twin.plant.twin import Twin
 
     if recording.n < 1:
         raise RecordingError(f"{recording.path}: the recording holds no steps")

@@ -10,10 +10,10 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from twin.backlash import play
-from twin.model_builder import build_model
-from twin.params import HeliParams
-from twin.twin import Twin
+from twin.plant.backlash import play
+from twin.plant.model_builder import build_model
+from twin.plant.params import HeliParams
+from twin.plant.twin import Twin
 
 __all__ = ["qacc_fidelity", "backlash_fidelity"]
 

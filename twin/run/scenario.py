@@ -15,7 +15,7 @@ import numpy as np
 import twin
 from controllers import DEFAULT_K_A, Controller
 from controllers.base import json_ready
-from twin.params import HeliParams
+from twin.plant.params import HeliParams
 
 __all__ = ["PAPER_DURATION_S", "run_metadata", "git_commit", "scenario_k_a"]
 

@@ -1,0 +1,1 @@
+"""rerun recordings: the recorder, the 3D rig geometry, and offline replay."""
