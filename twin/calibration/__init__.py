@@ -1,0 +1,1 @@
+"""Calibration: fitting the twin to a rig's logs (excitation runs, locked axes, output-error fits)."""

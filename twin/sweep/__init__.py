@@ -1,0 +1,1 @@
+"""Monte Carlo robustness sweeps and constrained gain tuning over batches of rigs."""
