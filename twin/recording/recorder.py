@@ -35,16 +35,36 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import pyarrow as pa
 import rerun as rr
-import rerun.blueprint as rrb
 
+from twin.recording.blueprint import default_blueprint, description, style_batch
 from twin.recording.rig_geometry import (
-    RIG_ROOT,
     RigComponent,
     RigGeometry,
     log_rig_static,
     rig_blocks,
     rig_geometry,
     rig_width,
+)
+from twin.recording.schema import (
+    APP_ID,
+    AXES,
+    CONTROLLER,
+    ERROR_SERIES,
+    INPUT_SERIES,
+    LOOP_SERIES,
+    META_LAYOUT,
+    META_OUTCOME,
+    META_RUN,
+    META_TEXT,
+    RATE_SERIES,
+    SCHEMA,
+    STATE_NAMES,
+    STEP,
+    TIME,
+    TIMING_SERIES,
+    TRACKING_SERIES,
+    Layout,
+    column_name,
 )
 
 if TYPE_CHECKING:
@@ -59,21 +79,6 @@ __all__ = ["APP_ID", "SCHEMA", "TIME", "STEP", "AXES", "STATE_NAMES", "Recorder"
 
 log = logging.getLogger(__name__)
 
-#: rerun application id of every heli2dof recording.
-APP_ID = "heli2dof"
-#: Version tag of the entity layout, stored in ``/meta/run`` and ``/meta/layout``. The
-#: reader accepts only this one.
-SCHEMA = "heli2dof.recording/2"
-#: Timeline names: run time (duration, s) and control-step index (sequence).
-TIME, STEP = "time", "step"
-#: Axis names in state/summary order [pitch, yaw].
-AXES = ("pitch", "yaw")
-#: Names of the four state components [theta, psi, theta_dot, psi_dot].
-STATE_NAMES = ("pitch", "yaw", "pitch_rate", "yaw_rate")
-#: Entity paths of the static metadata (JSON strings).
-META_RUN, META_OUTCOME, META_TEXT = "/meta/run", "/meta/outcome", "/meta/description"
-#: Static ``layout_json``: entity path -> series keys, and ``schema``.
-META_LAYOUT = "/meta/layout"
 #: Largest chunk, rows, and the background flush period, s. The sender wakes every period
 #: and sends whatever is final in one batch: a real-time 1 kHz run gives chunks of about
 #: 250 rows (live view lags by about that much), a faster-than-real-time sim larger ones;
@@ -89,42 +94,9 @@ _UNLIMITED_ARROW_V = 100.0
 #: Reused send buffers kept per dtype (two chunks in flight are the most seen).
 _POOL_BUFFERS = 3
 
-#: Entity path -> series keys, in the order of the values of each row.
-Layout = dict[str, tuple[str, ...]]
-
-#: Series of the fixed per-axis entities (``true`` is left out for a real rig).
-TRACKING_SERIES = ("true", "measured", "y_d", "upper", "lower")
-RATE_SERIES = ("true", "measured", "y_d")
-ERROR_SERIES = ("z1", "upper", "lower")
-INPUT_SERIES = ("u_d", "u_sent", "tau")
-TIMING_SERIES = ("compute_s", "period_s")
-LOOP_SERIES = ("t", "seq")
-#: Entity of the scalar (one value per step) controller diagnostics.
-CONTROLLER = "/controller"
-
-#: One line per entity (the table of docs/recording.md, in short).
-LAYOUT_DOC = {
-    "/tracking/<ax>": "[true, measured, y_d, upper, lower]: angle, reference, y_d +- k_a (rad)",
-    "/rate/<ax>": "[true, measured, y_d]: angular rate and reference rate (rad/s)",
-    "/reference/accel": "[pitch, yaw]: reference acceleration (rad/s^2)",
-    "/error/<ax>": "[z1, upper, lower]: z1 = measured - y_d and +-k_a (rad)",
-    "/input/<ax>": "[u_d, u_sent, tau]: commanded, sent after the safety layer, applied (V)",
-    "/controller": "[<name>, ...]: the scalar diagnostics (ANNIBOCC: w_norm, V, V_w)",
-    "/controller/<ax>": "[<name>, ...]: the [pitch, yaw] diagnostics, this axis (z1, alpha...)",
-    "/controller/<name>": "[0, 1, ...]: a diagnostic of another length",
-    "/flags": "[armed, saturated, watchdog, ...]: HAL status bits as 0/1",
-    "/timing": "[compute_s, period_s]: controller compute time and loop period (s)",
-    "/loop": "[t, seq]: exact float64 run time (s) and rig sequence number",
-}
-
 
 class RecordingError(RuntimeError):
     """A recording cannot be written or read (missing, corrupt, truncated, foreign)."""
-
-
-def column_name(entity: str, key: str) -> str:
-    """Name of one signal (and export column): ``<entity path>:<series key>``."""
-    return f"{entity}:{key}"
 
 
 def _width(arr: np.ndarray) -> int:
@@ -384,106 +356,6 @@ def scalar_batch(steps: np.ndarray, times_s: np.ndarray, blocks: dict[str, np.nd
     return pa.RecordBatch.from_arrays(arrays, schema=pa.schema(fields))
 
 
-# viewer styles: legend label and colour (RGB) of the series keys of the fixed entities
-_RED, _BLUE, _ORANGE, _GREY = (214, 39, 40), (31, 119, 180), (255, 127, 14), (60, 60, 60)
-_STYLES: dict[str, dict[str, tuple[str, tuple[int, int, int]]]] = {
-    "/tracking": {"true": ("true", _BLUE), "measured": ("measured", _ORANGE),
-                  "y_d": ("y_d", _GREY), "upper": ("y_d + k_a", _RED),
-                  "lower": ("y_d - k_a", _RED)},
-    "/rate": {"true": ("true", _BLUE), "measured": ("measured", _ORANGE),
-              "y_d": ("y_d rate", _GREY)},
-    "/error": {"z1": ("z1", _BLUE), "upper": ("+k_a", _RED), "lower": ("-k_a", _RED)},
-    "/input": {"u_d": ("u_d", _ORANGE), "u_sent": ("u_sent", (148, 103, 189)),
-               "tau": ("tau", (44, 160, 44))},
-}
-
-
-def series_style(entity: str, keys: tuple[str, ...]) -> tuple[list[str], list[tuple] | None]:
-    """Legend names and colours (RGB, or None: the viewer's) of an entity's series."""
-    family = entity.rsplit("/", 1)[0] if entity.count("/") > 1 else entity
-    style = _STYLES.get(family)
-    if style is not None and all(k in style for k in keys):
-        return [style[k][0] for k in keys], [style[k][1] for k in keys]
-    if entity in (f"{CONTROLLER}/{ax}" for ax in AXES):
-        return [f"{k} {entity.rsplit('/', 1)[1]}" for k in keys], None
-    if entity.startswith(CONTROLLER + "/"):
-        name = entity[len(CONTROLLER) + 1:]
-        return [f"{name}[{k}]" for k in keys], None
-    if entity == "/reference/accel":
-        return [f"y_d accel {k}" for k in keys], None
-    return list(keys), None
-
-
-def _static_field(path: str, archetype: str, component: str, component_type: str,
-                  arrow_type: pa.DataType) -> pa.Field:
-    meta = {b"rerun:kind": b"data", b"rerun:archetype": archetype.encode(),
-            b"rerun:component": component.encode(),
-            b"rerun:component_type": component_type.encode(),
-            b"rerun:entity_path": path.encode()}
-    return pa.field(f"{path}:{component}", arrow_type, metadata=meta)
-
-
-def style_batch(layout: Layout) -> pa.RecordBatch:
-    """One static row of ``SeriesLines`` names (and colours) for every entity of ``layout``
-    (what ``rec.log(path, rr.SeriesLines(...), static=True)`` per entity gives; send it
-    with ``index=None``)."""
-    fields, arrays = [], []
-    archetype = "rerun.archetypes.SeriesLines"
-    for entity, keys in layout.items():
-        names, colours = series_style(entity, keys)
-        fields.append(_static_field(entity, archetype, "SeriesLines:names",
-                                    "rerun.components.Name", pa.list_(pa.string())))
-        arrays.append(pa.array([names], type=pa.list_(pa.string())))
-        if colours is not None:
-            packed = [(r << 24) | (g << 16) | (b << 8) | 0xFF for r, g, b in colours]
-            fields.append(_static_field(entity, archetype, "SeriesLines:colors",
-                                        "rerun.components.Color", pa.list_(pa.uint32())))
-            arrays.append(pa.array([packed], type=pa.list_(pa.uint32())))
-    return pa.RecordBatch.from_arrays(arrays, schema=pa.schema(fields))
-
-
-def default_blueprint() -> rrb.Blueprint:
-    """Viewer layout: 3D rig, tracking with bounds, errors with +-k_a, u_d vs tau,
-    controller internals and timing (one entity per plot, see :func:`entity_layout`)."""
-
-    def series(name: str, *contents: str) -> rrb.TimeSeriesView:
-        return rrb.TimeSeriesView(name=name, origin="/", contents=list(contents))
-
-    tracking = [series(f"{ax} tracking [rad]", f"/tracking/{ax}") for ax in AXES]
-    errors = [series(f"{ax} error z1 with ±k_a [rad]", f"/error/{ax}") for ax in AXES]
-    inputs = [series(f"{ax} u_d vs tau [V]", f"/input/{ax}") for ax in AXES]
-    internals = rrb.Tabs(
-        *[series(f"{ax} controller internals", f"{CONTROLLER}/{ax}") for ax in AXES],
-        series("controller scalars", CONTROLLER),
-        series("all controller internals", f"{CONTROLLER}/**"),
-        series("flags", "/flags"),
-        series("rates [rad/s]", "/rate/**"),
-        name="controller")
-    timing = series("timing [s]", "/timing")
-    left = rrb.Vertical(
-        rrb.Spatial3DView(name="rig", origin=RIG_ROOT),
-        rrb.Tabs(timing, rrb.TextDocumentView(name="run", origin=META_TEXT)),
-        row_shares=[3, 2])
-    right = rrb.Grid(*tracking, *errors, *inputs, internals, grid_columns=2)
-    return rrb.Blueprint(rrb.Horizontal(left, right, column_shares=[2, 3]),
-                         rrb.TimePanel(timeline=TIME), collapse_panels=False)
-
-
-def _description(meta: dict[str, Any]) -> str:
-    """A markdown summary of the metadata for the viewer."""
-    lines = ["# heli2dof run", ""]
-    for key in ("controller", "reference", "duration_s", "control_period_s", "rig", "backlash",
-                "seed", "k_a", "version", "git_commit"):
-        if key in meta:
-            lines.append(f"- **{key}**: `{json.dumps(meta[key])}`")
-    for key in ("plant", "nominal"):
-        if isinstance(meta.get(key), dict):
-            lines.append(f"- **{key}**: `{meta[key].get('name', '?')}`")
-    lines += ["", "Full metadata (JSON) is stored under `/meta/run`; settings:", "", "```json",
-              json.dumps(meta.get("controller_settings"), indent=1), "```"]
-    return "\n".join(lines)
-
-
 class Recorder:
     """Streams a :class:`~twin.run.runlog.RunLog` to a rerun recording while the loop runs.
 
@@ -565,7 +437,7 @@ class Recorder:
         self._k_a = np.full(2, np.inf) if k_a is None else np.asarray(k_a, dtype=float)
         rec = self.rec
         rec.log(META_RUN, rr.AnyValues(run_json=json.dumps(meta), schema=SCHEMA), static=True)
-        rec.log(META_TEXT, rr.TextDocument(_description(meta), media_type=rr.MediaType.MARKDOWN),
+        rec.log(META_TEXT, rr.TextDocument(description(meta), media_type=rr.MediaType.MARKDOWN),
                 static=True)
         # on this thread, before the loop: done by the sender thread the same Python work
         # would cost more (measured), fighting the control loop for the GIL
