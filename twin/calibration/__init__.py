@@ -1,1 +1,2 @@
-"""Calibration: fitting the twin to a rig's logs (excitation runs, locked axes, output-error fits)."""
+"""Calibration: fitting the twin to a rig's logs (excitation runs, locked axes,
+output-error fits)."""
