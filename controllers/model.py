@@ -16,42 +16,61 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from controllers.parameters import ParameterError, Rule, check_fields, field_table, param
+
 __all__ = ["HeliModel", "model_terms", "solve2"]
 
 
-@dataclass(frozen=True)
+_PLANT, _BACKLASH = "plant", "backlash"
+_POS, _NONNEG, _NEG = Rule(">", 0.0), Rule(">=", 0.0), Rule("<", 0.0)
+
+
+@dataclass(frozen=True, kw_only=True)
 class HeliModel:
     """Parameters of eqs. (4)-(5) and of the backlash (1).
 
-    =========  =======================================  =========
-    field      meaning                                   unit
-    =========  =======================================  =========
-    Jp, Jy     moment of inertia, pitch / yaw axis       kg m^2
-    Dp, Dy     viscous friction, pitch / yaw             N m s/rad
-    Kpp, Kpy   thrust gain of Vp / Vy on pitch           N m/V
-    Kyp, Kyy   thrust gain of Vp / Vy on yaw             N m/V
-    L          centre-of-mass distance                   m
-    m          moving mass                               kg
-    g          gravitational acceleration                m/s^2
-    kappa      backlash slope                            1
-    B1, B2     backlash upper / lower offsets            V
-    =========  =======================================  =========
-    """
+    Each field is declared once, with its unit, meaning and rule
+    (:func:`controllers.parameters.param`); ``twin.plant.params.HeliParams`` extends this
+    class with the rig's limits, sensors and timing. Construction validates every field
+    and raises :class:`~controllers.parameters.ParameterError` naming the field and rule.
+    The table of fields:
 
-    Jp: float
-    Jy: float
-    Dp: float
-    Dy: float
-    Kpp: float
-    Kpy: float
-    Kyp: float
-    Kyy: float
-    L: float
-    m: float
-    g: float
-    kappa: float
-    B1: float
-    B2: float
+"""
+
+    Jp: float = param(section=_PLANT, unit="kg m^2", rule=_POS, ref="eq. 4", uncertain=True,
+                      doc="moment of inertia about the pitch axis")
+    Jy: float = param(section=_PLANT, unit="kg m^2", rule=_POS, ref="eq. 5", uncertain=True,
+                      doc="moment of inertia about the yaw axis")
+    Dp: float = param(section=_PLANT, unit="N m s/rad", rule=_NONNEG, ref="eq. 4",
+                      uncertain=True, doc="viscous friction about the pitch axis")
+    Dy: float = param(section=_PLANT, unit="N m s/rad", rule=_NONNEG, ref="eq. 5",
+                      uncertain=True, doc="viscous friction about the yaw axis")
+    Kpp: float = param(section=_PLANT, unit="N m/V", ref="eq. 4", uncertain=True,
+                       doc="torque of Vp on pitch")
+    Kpy: float = param(section=_PLANT, unit="N m/V", ref="eq. 4", uncertain=True,
+                       doc="torque of Vy on pitch")
+    Kyp: float = param(section=_PLANT, unit="N m/V", ref="eq. 5", uncertain=True,
+                       doc="torque of Vp on yaw")
+    Kyy: float = param(section=_PLANT, unit="N m/V", ref="eq. 5", uncertain=True,
+                       doc="torque of Vy on yaw")
+    L: float = param(section=_PLANT, unit="m", rule=_POS, ref="eq. 4", uncertain=True,
+                     doc="centre-of-mass distance from the pivot")
+    m: float = param(section=_PLANT, unit="kg", rule=_POS, ref="eq. 4", uncertain=True,
+                     doc="moving mass")
+    g: float = param(section=_PLANT, unit="m/s^2", rule=_NONNEG, ref="eq. 4", default=9.81,
+                     doc="gravitational acceleration (standard gravity)")
+    kappa: float = param(section=_BACKLASH, unit="1", rule=_POS, ref="eq. 1", default=0.8,
+                         doc="backlash slope")
+    B1: float = param(section=_BACKLASH, unit="V", rule=_POS, ref="eq. 1", default=0.2,
+                      doc="backlash offset of the rising line")
+    B2: float = param(section=_BACKLASH, unit="V", rule=_NEG, ref="eq. 1", default=-0.25,
+                      doc="backlash offset of the falling line")
+
+    def __post_init__(self) -> None:
+        check_fields(self)
+        if abs(self.Kpp * self.Kyy - self.Kpy * self.Kyp) < 1e-15:
+            raise ParameterError(
+                "fields 'Kpp, Kpy, Kyp, Kyy': the thrust-gain matrix is singular")
 
     @property
     def a1(self) -> float:
@@ -91,6 +110,9 @@ class HeliModel:
     def gravity_voltage(self, theta: float) -> float:
         """Pitch voltage that holds ``theta`` against gravity, ``m g L cos(theta) / Kpp``, V."""
         return self.m * self.g * self.L * np.cos(theta) / self.Kpp
+
+
+HeliModel.__doc__ += field_table(HeliModel, indent="    ") + "\n"
 
 
 def model_terms(model: HeliModel, theta: float, theta_dot: float, psi_dot: float

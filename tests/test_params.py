@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
 import pytest
 
+from controllers.model import HeliModel
+from controllers.parameters import Rule, field_table, param, specs
 from twin.plant.params import PRESETS, HeliParams, ParameterError, load_params
 
 
@@ -121,3 +124,42 @@ def test_perturbed_is_seeded_and_bounded():
     assert a == b and a != p
     for name in ("Jp", "Kpp", "m", "L"):
         assert 0.8 * getattr(p, name) <= getattr(a, name) <= 1.2 * getattr(p, name)
+
+
+def test_every_field_is_declared_once_with_metadata():
+    plant = {s.name for s in specs(HeliModel)}
+    rig = {s.name for s in specs(HeliParams)}
+    assert {f.name for f in dataclasses.fields(HeliParams)} == rig   # no undeclared field
+    assert plant < rig and PRESETS["paper"].model() == HeliModel(
+        **{n: getattr(PRESETS["paper"], n) for n in plant})
+    for s in specs(HeliParams):
+        assert s.name in HeliParams.__doc__ and s.doc in HeliParams.__doc__
+        assert (s.section is None) == (s.kind is str)
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class _WithOffset(HeliParams):
+    """A parameter set with one more plant field, declared only here."""
+
+    h: float = param(section="plant", unit="m", rule=Rule(">=", 0.0), ref="test",
+                     uncertain=True, default=0.01, doc="centre-of-mass offset")
+
+
+def test_a_new_field_is_validated_saved_loaded_and_perturbed(tmp_path):
+    p = _WithOffset(**{f.name: getattr(PRESETS["paper"], f.name)
+                       for f in dataclasses.fields(HeliParams)}, h=0.02)
+    path = tmp_path / "rig.toml"
+    p.save(path)
+    assert "h = 0.02" in path.read_text().split("[backlash]")[0]   # in [plant]
+    assert _WithOffset.load(path) == p
+    with pytest.raises(ParameterError, match=r"field 'h' must be >= 0 \(test\), got -1.0"):
+        p.replace(h=-1.0)
+    q = p.perturbed(np.random.default_rng(1), 0.2)
+    assert q.h != p.h and 0.8 * p.h <= q.h <= 1.2 * p.h and q.g == p.g
+    assert "centre-of-mass offset" in field_table(_WithOffset)
+
+
+def test_none_is_refused_where_a_field_is_not_optional():
+    with pytest.raises(ParameterError, match="'Jp' must be given"):
+        PRESETS["paper"].replace(Jp=None)
+    assert PRESETS["paper"].replace(v_max_pitch=None).v_max_pitch is None

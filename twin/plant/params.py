@@ -16,16 +16,16 @@ Presets
     (pitch) and 8192 (yaw) counts/rev, rest pitch -40.5 deg. Its backlash is the
     paper's (an assumption: Quanser publishes none).
 
-TOML layout (all keys optional except the plant; SI units, angles in rad)::
+Every field is declared once, with its section, unit, rule and meaning, as a
+:func:`controllers.parameters.param` field: the plant and backlash fields in
+:class:`controllers.model.HeliModel`, which :class:`HeliParams` extends with the rig's
+limits, sensors, timing and pose. Validation, the TOML layout, the perturbed fields and the
+table in ``help(HeliParams)`` all derive from those declarations.
 
-    name = "my-rig"
-    source = "where the numbers come from"
-    [plant]      Jp Jy Dp Dy Kpp Kpy Kyp Kyy L m g
-    [backlash]   kappa B1 B2
-    [limits]     v_max_pitch v_max_yaw pitch_min pitch_max
-    [sensors]    encoder_counts_pitch encoder_counts_yaw rate_filter_rad_s
-    [timing]     control_rate_hz physics_substeps
-    [pose]       rest_pitch
+TOML layout: ``name`` and ``source`` at the top, then one table per section (``[plant]``,
+``[backlash]``, ``[limits]``, ``[sensors]``, ``[timing]``, ``[pose]``) holding that
+section's fields; SI units, angles in rad; every key optional except the plant's
+required fields.
 """
 
 from __future__ import annotations
@@ -40,70 +40,79 @@ from typing import Any
 import numpy as np
 
 from controllers.model import HeliModel
+from controllers.parameters import (
+    ParameterError,
+    Rule,
+    field_table,
+    param,
+    sections,
+    specs,
+    uncertain_fields,
+)
 
 __all__ = ["HeliParams", "ParameterError", "PRESETS", "PRESET_NAMES", "load_params",
            "resolve_params"]
 
 
-class ParameterError(ValueError):
-    """A parameter set breaks a rule; the message names the field and the rule."""
+_POS = Rule(">", 0.0)
+_PITCH_STOP = math.radians(40.5)   # Quanser 2-DOF Helicopter manual: stops at +-40.5 deg
 
 
-@dataclass(frozen=True)
-class HeliParams:
-    """Complete parameter set of one rig.
+@dataclass(frozen=True, kw_only=True)
+class HeliParams(HeliModel):
+    """Complete parameter set of one rig: the plant model plus its limits, sensors, timing.
 
-    =====================  ==============================================  =========
-    field                  meaning                                          unit
-    =====================  ==============================================  =========
-    Jp, Jy                 moment of inertia about pitch / yaw axis         kg m^2
-    Dp, Dy                 viscous friction about pitch / yaw               N m s/rad
-    Kpp, Kpy               torque of Vp / Vy on pitch                       N m/V
-    Kyp, Kyy               torque of Vp / Vy on yaw                         N m/V
-    L                      centre-of-mass distance from the pivot           m
-    m                      moving mass                                      kg
-    g                      gravitational acceleration                       m/s^2
-    kappa                  backlash slope, eq. (1)                          1
-    B1, B2                 backlash offsets (B1 > 0 > B2), eq. (1)          V
-    v_max_pitch/_yaw       amplifier voltage limit, ``None`` = unlimited    V
-    pitch_min, pitch_max   mechanical pitch stops                           rad
-    encoder_counts_*       encoder resolution, ``None`` = exact             counts/rev
-    rate_filter_rad_s      cutoff of the encoder-rate filter w s/(s+w)      rad/s
-    control_rate_hz        control (and sensor) rate                        Hz
-    physics_substeps       MuJoCo steps per control period                  1
-    rest_pitch             pitch angle resting on the lower stop            rad
-    =====================  ==============================================  =========
-    """
+    The fields of :class:`~controllers.model.HeliModel` (plant, backlash) come first. All
+    fields are keyword-only; construction validates them and raises
+    :class:`ParameterError` naming the first field that breaks its rule. The table of
+    fields:
 
-    Jp: float
-    Jy: float
-    Dp: float
-    Dy: float
-    Kpp: float
-    Kpy: float
-    Kyp: float
-    Kyy: float
-    L: float
-    m: float
-    g: float = 9.81
-    kappa: float = 0.8
-    B1: float = 0.2
-    B2: float = -0.25
-    v_max_pitch: float | None = None
-    v_max_yaw: float | None = None
-    pitch_min: float = -math.radians(40.5)
-    pitch_max: float = math.radians(40.5)
-    encoder_counts_pitch: int | None = None
-    encoder_counts_yaw: int | None = None
-    rate_filter_rad_s: float | None = None
-    control_rate_hz: float = 1000.0
-    physics_substeps: int = 1
-    rest_pitch: float = -math.radians(40.5)
-    name: str = "custom"
-    source: str = ""
+"""
+
+    v_max_pitch: float | None = param(
+        section="limits", unit="V", rule=_POS, default=None,
+        doc="amplifier voltage limit of the pitch motor (none = unlimited)")
+    v_max_yaw: float | None = param(
+        section="limits", unit="V", rule=_POS, default=None,
+        doc="amplifier voltage limit of the yaw motor (none = unlimited)")
+    pitch_min: float = param(
+        section="limits", unit="rad", rule=Rule(">", -math.pi / 2, "-pi/2"),
+        default=-_PITCH_STOP, doc="lower mechanical pitch stop")
+    pitch_max: float = param(
+        section="limits", unit="rad", rule=Rule("<", math.pi / 2, "pi/2"),
+        default=_PITCH_STOP, doc="upper mechanical pitch stop")
+    encoder_counts_pitch: int | None = param(
+        section="sensors", unit="counts/rev", rule=_POS, default=None,
+        doc="pitch encoder resolution (none = exact)")
+    encoder_counts_yaw: int | None = param(
+        section="sensors", unit="counts/rev", rule=_POS, default=None,
+        doc="yaw encoder resolution (none = exact)")
+    rate_filter_rad_s: float | None = param(
+        section="sensors", unit="rad/s", rule=_POS, default=None,
+        doc="cutoff w of the encoder-rate filter w s/(s+w) (none = no filter)")
+    control_rate_hz: float = param(
+        section="timing", unit="Hz", rule=_POS, default=1000.0,
+        doc="control (and sensor) rate")
+    physics_substeps: int = param(
+        section="timing", unit="1", rule=Rule(">=", 1), default=1,
+        doc="MuJoCo steps per control period")
+    rest_pitch: float = param(
+        section="pose", unit="rad", default=-_PITCH_STOP,
+        doc="pitch angle resting on the lower stop, within [pitch_min, pitch_max]")
+    name: str = param(section=None, unit="", default="custom", doc="name of the set")
+    source: str = param(section=None, unit="", default="",
+                        doc="where the numbers come from")
 
     def __post_init__(self) -> None:
-        _validate(self)
+        super().__post_init__()
+        relations = [
+            ("pitch_max", self.pitch_max > self.pitch_min, "must be > pitch_min"),
+            ("rest_pitch", self.pitch_min <= self.rest_pitch <= self.pitch_max,
+             "must lie within [pitch_min, pitch_max]"),
+        ]
+        for name, ok, rule in relations:
+            if not ok:
+                raise ParameterError(f"field '{name}' {rule}, got {getattr(self, name)!r}")
 
     # ------------------------------------------------------------------ derived
     @property
@@ -135,7 +144,7 @@ class HeliParams:
     def model(self) -> HeliModel:
         """The rigid-body model of eqs. (4)-(5) that these parameters define."""
         return HeliModel(**{f.name: getattr(self, f.name)
-                            for f in dataclasses.fields(HeliModel)})
+                            for f in dataclasses.fields(HeliModel)})  # a view of the plant
 
     def replace(self, **changes: Any) -> HeliParams:
         """A copy with ``changes`` applied and validated."""
@@ -151,7 +160,7 @@ class HeliParams:
         fraction
             Half-width of the uniform relative perturbation, 1.
         """
-        names = ("Jp", "Jy", "Dp", "Dy", "Kpp", "Kpy", "Kyp", "Kyy", "L", "m")
+        names = uncertain_fields(type(self))
         factors = rng.uniform(1.0 - fraction, 1.0 + fraction, size=len(names))
         changes = {n: getattr(self, n) * float(f) for n, f in zip(names, factors, strict=True)}
         return self.replace(name=f"{self.name}~{fraction:g}", **changes)
@@ -159,8 +168,9 @@ class HeliParams:
     # ------------------------------------------------------------------ TOML
     def to_dict(self) -> dict[str, Any]:
         """Nested mapping in the TOML layout (``None`` values omitted)."""
-        out: dict[str, Any] = {"name": self.name, "source": self.source}
-        for section, keys in _SECTIONS.items():
+        out: dict[str, Any] = {s.name: getattr(self, s.name) for s in specs(type(self))
+                               if s.section is None}
+        for section, keys in sections(type(self)).items():
             values = {k: getattr(self, k) for k in keys if getattr(self, k) is not None}
             if values:
                 out[section] = values
@@ -176,27 +186,28 @@ class HeliParams:
     def from_dict(cls, data: dict[str, Any], *, origin: str = "<dict>") -> HeliParams:
         """Build from the nested TOML layout; unknown keys and wrong types raise."""
         flat: dict[str, Any] = {}
+        layout = sections(cls)
+        top = [s.name for s in specs(cls) if s.section is None]
         for key, value in data.items():
-            if key in ("name", "source"):
+            if key in top:
                 flat[key] = value
-            elif key in _SECTIONS:
+            elif key in layout:
                 if not isinstance(value, dict):
                     raise ParameterError(f"{origin}: [{key}] must be a table")
                 for sub, v in value.items():
-                    if sub not in _SECTIONS[key]:
+                    if sub not in layout[key]:
                         raise ParameterError(
                             f"{origin}: unknown key '{key}.{sub}' (allowed: "
-                            f"{', '.join(_SECTIONS[key])})")
+                            f"{', '.join(layout[key])})")
                     flat[sub] = v
             else:
                 raise ParameterError(
-                    f"{origin}: unknown key '{key}' (allowed: name, source, "
-                    f"{', '.join(_SECTIONS)})")
+                    f"{origin}: unknown key '{key}' (allowed: "
+                    f"{', '.join([*top, *layout])})")
         missing = [f.name for f in dataclasses.fields(cls)
                    if f.default is dataclasses.MISSING and f.name not in flat]
         if missing:
             raise ParameterError(f"{origin}: missing required field(s): {', '.join(missing)}")
-        _check_types(flat, origin)
         try:
             return cls(**flat)
         except ParameterError as exc:
@@ -215,77 +226,7 @@ class HeliParams:
         return cls.from_dict(data, origin=str(path))
 
 
-_SECTIONS: dict[str, tuple[str, ...]] = {
-    "plant": ("Jp", "Jy", "Dp", "Dy", "Kpp", "Kpy", "Kyp", "Kyy", "L", "m", "g"),
-    "backlash": ("kappa", "B1", "B2"),
-    "limits": ("v_max_pitch", "v_max_yaw", "pitch_min", "pitch_max"),
-    "sensors": ("encoder_counts_pitch", "encoder_counts_yaw", "rate_filter_rad_s"),
-    "timing": ("control_rate_hz", "physics_substeps"),
-    "pose": ("rest_pitch",),
-}
-_INT_FIELDS = {"encoder_counts_pitch", "encoder_counts_yaw", "physics_substeps"}
-_STR_FIELDS = {"name", "source"}
-
-
-def _check_types(flat: dict[str, Any], origin: str) -> None:
-    for key, value in flat.items():
-        if key in _STR_FIELDS:
-            ok = isinstance(value, str)
-            want = "a string"
-        elif key in _INT_FIELDS:
-            ok = isinstance(value, int) and not isinstance(value, bool)
-            want = "an integer"
-        else:
-            ok = isinstance(value, (int, float)) and not isinstance(value, bool)
-            want = "a number"
-        if not ok:
-            raise ParameterError(
-                f"{origin}: field '{key}' must be {want}, got {type(value).__name__} {value!r}")
-
-
-def _validate(p: HeliParams) -> None:
-    """Raise :class:`ParameterError` naming the first field that breaks a rule."""
-    for f in dataclasses.fields(p):
-        v = getattr(p, f.name)
-        if f.name in _STR_FIELDS or v is None:
-            continue
-        if isinstance(v, bool) or not isinstance(v, (int, float)):
-            raise ParameterError(f"field '{f.name}' must be a number, got {v!r}")
-        if not math.isfinite(v):
-            raise ParameterError(f"field '{f.name}' must be finite, got {v!r}")
-    rules: list[tuple[str, bool, str]] = [
-        ("Jp", p.Jp > 0, "must be > 0"),
-        ("Jy", p.Jy > 0, "must be > 0"),
-        ("m", p.m > 0, "must be > 0"),
-        ("L", p.L > 0, "must be > 0"),
-        ("Dp", p.Dp >= 0, "must be >= 0"),
-        ("Dy", p.Dy >= 0, "must be >= 0"),
-        ("g", p.g >= 0, "must be >= 0"),
-        ("kappa", p.kappa > 0, "must be > 0 (eq. 1)"),
-        ("B1", p.B1 > 0, "must be > 0 (eq. 1)"),
-        ("B2", p.B2 < 0, "must be < 0 (eq. 1)"),
-        ("v_max_pitch", p.v_max_pitch is None or p.v_max_pitch > 0, "must be > 0"),
-        ("v_max_yaw", p.v_max_yaw is None or p.v_max_yaw > 0, "must be > 0"),
-        ("pitch_max", p.pitch_max > p.pitch_min, "must be > pitch_min"),
-        ("pitch_min", -math.pi / 2 < p.pitch_min, "must be > -pi/2"),
-        ("pitch_max", p.pitch_max < math.pi / 2, "must be < pi/2"),
-        ("rest_pitch", p.pitch_min <= p.rest_pitch <= p.pitch_max,
-         "must lie within [pitch_min, pitch_max]"),
-        ("encoder_counts_pitch", p.encoder_counts_pitch is None or p.encoder_counts_pitch > 0,
-         "must be > 0"),
-        ("encoder_counts_yaw", p.encoder_counts_yaw is None or p.encoder_counts_yaw > 0,
-         "must be > 0"),
-        ("rate_filter_rad_s", p.rate_filter_rad_s is None or p.rate_filter_rad_s > 0,
-         "must be > 0"),
-        ("control_rate_hz", p.control_rate_hz > 0, "must be > 0"),
-        ("physics_substeps", isinstance(p.physics_substeps, int) and p.physics_substeps >= 1,
-         "must be an integer >= 1"),
-    ]
-    for name, ok, rule in rules:
-        if not ok:
-            raise ParameterError(f"field '{name}' {rule}, got {getattr(p, name)!r}")
-    if abs(p.Kpp * p.Kyy - p.Kpy * p.Kyp) < 1e-15:
-        raise ParameterError("fields 'Kpp, Kpy, Kyp, Kyy': the thrust-gain matrix is singular")
+HeliParams.__doc__ += field_table(HeliParams, indent="    ") + "\n"
 
 
 PRESETS: dict[str, HeliParams] = {
