@@ -29,7 +29,8 @@ def test_open_loop_batch_equals_single_twins(preset: str) -> None:
         for k in range(len(u)):
             xb = bt.step(u[k])
             for i, tw in enumerate(singles):
-                np.testing.assert_allclose(xb[i], tw.step(u[k, i]), rtol=0, atol=1e-9)
+                tw.step(u[k, i])
+                np.testing.assert_allclose(xb[i], tw.state, rtol=0, atol=1e-9)
                 np.testing.assert_allclose(bt.tau[i], tw.tau, rtol=0, atol=1e-9)
 
 

@@ -55,22 +55,28 @@ def test_free_running_500hz_reports_jitter_and_overruns(tmp_path, record_propert
     finally:
         _finish(proc)
     assert not result.stopped_early, result.stop_reason
-    timing = json.loads(stats.read_text())["timing"]
+    report = json.loads(stats.read_text())
+    timing = report["timing"]
     record_property("free_running_500hz_timing", json.dumps(timing))
     log.warning("free-running 500 Hz: jitter p50 %.1f us, p99 %.1f us, max %.1f us, "
                 "%d overruns in %d cycles", 1e6 * timing["jitter_p50_s"],
                 1e6 * timing["jitter_p99_s"], 1e6 * timing["jitter_max_s"],
                 timing["overruns"], timing["cycles"])
     # the contract is that timing is measured and reported; its size depends on the
-    # machine's load, so no speed bound is asserted here (tools/mavlink_check.py measures it)
+    # machine's load (tools/mavlink_check.py measures it), so no speed bound is asserted:
+    # the figures must agree with each other
     assert timing["period_s"] == pytest.approx(2e-3)
-    assert timing["cycles"] == pytest.approx(3000, rel=0.2)
-    assert timing["mean_period_s"] == pytest.approx(2e-3, rel=0.2)
-    assert 0.0 <= timing["jitter_p50_s"] <= timing["jitter_p99_s"] <= timing["jitter_max_s"]
-    assert isinstance(timing["overruns"], int) and 0 <= timing["overruns"] <= timing["cycles"]
-    # the host saw a real-time rig: sample times advance at the rig's rate
-    t = result.log.t[:result.log.n]
-    assert t[-1] == pytest.approx(3.0, abs=0.1)
+    assert timing["cycles"] == report["steps"]          # one twin step per timed cycle
+    # the cycles span the --duration (6 s), however long each one took
+    assert (timing["cycles"] - 1) * timing["mean_period_s"] == pytest.approx(6.0, abs=0.5)
+    # the largest period error bounds the error of the mean period
+    assert timing["jitter_max_s"] >= abs(timing["mean_period_s"] - timing["period_s"])
+    assert timing["jitter_p50_s"] > 0.0 and isinstance(timing["overruns"], int)
+    # the host saw the rig's clock: every sample is a new one, a whole number of rig periods
+    # after the last (more than one where the loaded host fell behind the real-time rig)
+    ticks = np.diff(result.log.t[:result.log.n]) / plant.control_period
+    assert result.log.n == 1500 and np.all(ticks >= 1.0 - 1e-6)
+    np.testing.assert_allclose(ticks, np.round(ticks), atol=1e-3)
 
 
 def test_simulate_cli_against_rig_cli_in_lockstep(tmp_path) -> None:

@@ -17,9 +17,7 @@ from controllers.annibocc import ANNIBOCC
 from controllers.base import ControlOutput, Reference
 from controllers.errors import NonFiniteOutput
 from controllers.model import model_terms, solve2
-from twin.errors import NonFiniteCommand
 from twin.plant.params import PRESETS
-from twin.plant.twin import Twin
 
 PRESET_NAMES = ["paper", "quanser-heli"]
 
@@ -182,23 +180,6 @@ def test_annibocc_kernel_rejects_non_finite_state_and_commits_nothing() -> None:
     # other array-likes still take the validating path
     out = c.compute(0.001, [0.01, 0.02, 0.1, 0.0], ref)
     assert np.all(np.isfinite(out.u_d))
-
-
-@pytest.mark.parametrize("preset", PRESET_NAMES)
-def test_twin_advance_is_step_without_the_state(preset: str) -> None:
-    a, b = Twin(preset), Twin(preset)
-    for k in range(300):
-        u = np.array([60.0 + 20.0 * math.sin(0.02 * k), 8.0 * math.cos(0.03 * k)])
-        state = a.step(u)
-        assert b.advance(u) is None
-        np.testing.assert_array_equal(b.state, state)
-        np.testing.assert_array_equal(b.measured, a.measured)
-        np.testing.assert_array_equal(b.tau, a.tau)
-    assert b.steps == a.steps == 300
-    with pytest.raises(NonFiniteCommand):
-        b.advance(np.array([math.nan, 0.0]))
-    with pytest.raises(ValueError):
-        b.advance(np.zeros(3))
 
 
 def test_fast_dataclass_inits_keep_the_dataclass_behaviour() -> None:

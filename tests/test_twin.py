@@ -101,3 +101,38 @@ def test_gravity_feedforward_holds_level_pitch():
         tw.step([p.model().gravity_voltage(0.0), 0.0])
     # balancing mgL exactly leaves only the yaw coupling through Kyp
     assert abs(tw.state[0]) < 1e-9
+
+
+def _trajectory(tw: Twin, u: np.ndarray) -> np.ndarray:
+    out = []
+    for uk in u:
+        tw.step(uk)
+        out.append(np.concatenate((tw.state, tw.measured, tw.tau, tw.gear_position,
+                                   [tw.time, tw.steps])))
+    return np.array(out)
+
+
+@pytest.mark.parametrize("params", ["paper", "quanser-heli"])
+def test_set_state_of_get_state_repeats_the_trajectory_bit_exactly(params, rng):
+    """The snapshot holds everything a step depends on: gear slack, filters, warm start."""
+    tw = Twin(params)
+    vmax = np.minimum(tw.params.voltage_limits, 120.0)
+    u = rng.uniform(-vmax, vmax, (600, 2))   # the gear slack hits both walls
+    _trajectory(tw, u[:300])
+    snap = tw.get_state()
+    assert tw.gear_position is not None and np.any(tw.gear_position != tw.u_d * tw.params.kappa)
+    first = _trajectory(tw, u[300:])
+    tw.reset(theta=0.2)                      # elsewhere, then back
+    tw.set_state(snap)
+    np.testing.assert_array_equal(_trajectory(tw, u[300:]), first)
+    other = Twin(params)                     # a second twin continues the same way
+    other.set_state(snap)
+    np.testing.assert_array_equal(_trajectory(other, u[300:]), first)
+
+
+def test_set_state_refuses_a_state_of_another_structure():
+    snap = Twin("paper", backlash=True).get_state()
+    with pytest.raises(ValueError, match="backlash=off"):
+        Twin("paper", backlash=False).set_state(snap)
+    with pytest.raises(ValueError):
+        snap.physics[0] = 1.0                # a snapshot cannot be edited in place

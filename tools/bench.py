@@ -1,4 +1,4 @@
-"""Speed of the twin, measured against MuJoCo itself in one run (issue 6).
+"""Speed of the twin, measured against MuJoCo itself in one run.
 
 Every figure is a ratio to a baseline measured in the same process, so that the table
 holds on any machine:
@@ -264,7 +264,7 @@ def run(args: argparse.Namespace) -> str:
 
     m = machine()
     lines = ["# Benchmarks", "",
-             "Measured by `python tools/bench.py` (issue 6). Every ratio is to the bare "
+             "Measured by `python tools/bench.py`. Every ratio is to the bare "
              "`mj_step` measured in the same run. Each figure is the median of "
              f"{rep} runs; the runs of section (a) are interleaved round by round (bare, "
              "Twin.step, every closed loop off and on), and the spread is min–max.", "",
@@ -348,12 +348,11 @@ def run(args: argparse.Namespace) -> str:
     goals.append(f"| batched closed loop, 1024 rigs ≥ {GOAL_BATCH:.0%} of MuJoCo's batched "
                  f"physics (replay baseline) | {frac:.0%} (held baseline: {frac_held:.0%}) | "
                  f"{_ok(frac >= GOAL_BATCH)} |")
-    lines += ["## Goals (issue 6, section 3)", "", "| goal | measured | status |",
+    lines += ["## Goals", "", "| goal | measured | status |",
               "|---|---:|---|", *goals, "",
               "## Notes", "",
-              "- Single rig: a closed-loop step is the physics (`Twin.advance`: `mj_step` "
-              "plus the gear-slack copy and the warning and finiteness checks; `SimRig.write` "
-              "does not build the state `Twin.step` returns), the controller "
+              "- Single rig: a closed-loop step is the physics (`Twin.step`: `mj_step` "
+              "plus the gear-slack copy and the warning and finiteness checks), the controller "
               "(`ANNIBOCC.compute`: argument checks, one call of the fused kernel, the output "
               "objects), the reference sample, `SimRig.read` (the sample and its arrays) and "
               "the runner (one row assignment into `RunLog.rows`, flags, one packed "

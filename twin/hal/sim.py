@@ -70,11 +70,11 @@ class SimRig:
         """Apply ``u_d`` (V) for one period; zero volts while disarmed raise NotArmed."""
         if not self.armed:
             raise NotArmed("write() before arm(): no voltage is applied")
-        self.twin.advance(u_d)   # step() less the returned state, which nobody reads here
+        self.twin.step(u_d)
 
     def idle(self) -> None:
         """Advance one period with the motors at zero (used after a safe stop)."""
-        self.twin.advance(np.zeros(2))
+        self.twin.step(np.zeros(2))
 
     def disarm(self) -> None:
         """Disable the outputs."""

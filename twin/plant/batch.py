@@ -91,8 +91,8 @@ class BatchTwin:
         # Column addresses in the FULLPHYSICS state vector [time, qpos, qvel, act, ...].
         q0, v0 = 1, 1 + m.nq
         self._cols = np.array([q0 + i for i in self.idx.qpos] + [v0 + i for i in self.idx.dof])
-        self._drive = None if self.idx.drive is None else q0 + self.idx.drive
-        self._slack = None if self.idx.slack is None else q0 + self.idx.slack
+        self._drive = None if self.idx.drive is None else q0 + np.array(self.idx.drive)
+        self._slack = None if self.idx.slack is None else q0 + np.array(self.idx.slack)
         self._vmax = self.params.voltage_limits
         self._tau = np.zeros((self.n_rigs, 2))
         self.steps = 0

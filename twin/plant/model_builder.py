@@ -17,6 +17,7 @@ reproduces eq. (1) to well under 1 % of the tau span, see ``models/README.md``):
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import mujoco
@@ -141,32 +142,43 @@ def build_model(params: HeliParams, *, backlash: bool = True) -> mujoco.MjModel:
 
 @dataclass(frozen=True)
 class ModelIndex:
-    """Named addresses into ``MjData`` arrays (resolved once, used every step)."""
+    """Named addresses into ``MjData`` arrays, resolved once by element name.
 
-    qpos: np.ndarray          #: qpos addresses of [pitch, yaw]
-    dof: np.ndarray           #: dof addresses of [pitch, yaw]
-    motor: np.ndarray         #: actuator ids of [pitch_motor, yaw_motor]
-    servo: np.ndarray | None  #: actuator ids of the gear servos, None without backlash
-    drive: np.ndarray | None  #: qpos addresses of the gear drivers
-    slack: np.ndarray | None  #: qpos addresses of the gear slack joints
+    Each field is a ``(pitch, yaw)`` pair of Python ints: cheap to use one by one on the
+    step path, and a valid fancy index inside a numpy index tuple (``ctrl[:, idx.motor]``).
+    On a 1-D array index with a list (``qpos[list(idx.qpos)]``): a bare tuple would be read
+    as one multi-dimensional index.
+    """
+
+    qpos: tuple[int, int]            #: qpos addresses of the pitch and yaw hinges
+    dof: tuple[int, int]             #: dof addresses of the pitch and yaw hinges
+    motor: tuple[int, int]           #: actuator ids of pitch_motor, yaw_motor
+    servo: tuple[int, int] | None    #: actuator ids of the gear servos; None without backlash
+    drive: tuple[int, int] | None    #: qpos addresses of the gear drivers
+    slack: tuple[int, int] | None    #: qpos addresses of the gear slack joints
 
     @classmethod
     def of(cls, model: mujoco.MjModel) -> ModelIndex:
         """Resolve every address by element name."""
 
+        def pair(f: Callable[[str], int], fmt: str) -> tuple[int, int]:
+            return int(f(fmt.format(_CHANNELS[0]))), int(f(fmt.format(_CHANNELS[1])))
+
         def jq(name: str) -> int:
-            return int(model.jnt_qposadr[model.joint(name).id])
+            return model.jnt_qposadr[model.joint(name).id]
 
         def jd(name: str) -> int:
-            return int(model.jnt_dofadr[model.joint(name).id])
+            return model.jnt_dofadr[model.joint(name).id]
+
+        def act(name: str) -> int:
+            return model.actuator(name).id
 
         has_gear = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, "pitch_gear_slack") >= 0
         return cls(
-            qpos=np.array([jq("pitch"), jq("yaw")]),
-            dof=np.array([jd("pitch"), jd("yaw")]),
-            motor=np.array([model.actuator(f"{c}_motor").id for c in _CHANNELS]),
-            servo=np.array([model.actuator(f"{c}_gear_servo").id for c in _CHANNELS])
-            if has_gear else None,
-            drive=np.array([jq(f"{c}_gear_drive") for c in _CHANNELS]) if has_gear else None,
-            slack=np.array([jq(f"{c}_gear_slack") for c in _CHANNELS]) if has_gear else None,
+            qpos=pair(jq, "{}"),
+            dof=pair(jd, "{}"),
+            motor=pair(act, "{}_motor"),
+            servo=pair(act, "{}_gear_servo") if has_gear else None,
+            drive=pair(jq, "{}_gear_drive") if has_gear else None,
+            slack=pair(jq, "{}_gear_slack") if has_gear else None,
         )

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import logging
 import math
+from dataclasses import dataclass
 from pathlib import Path
 
 import mujoco
@@ -25,9 +26,39 @@ from twin.plant.model_builder import ModelIndex, build_model
 from twin.plant.params import HeliParams, resolve_params
 from twin.plant.voltages import voltage_pair
 
-__all__ = ["Twin"]
+__all__ = ["Twin", "TwinState"]
 
 log = logging.getLogger(__name__)
+
+#: What :meth:`Twin.get_state` takes from MuJoCo: the integration state (time, qpos and
+#: qvel of the rig and of the gear slack, ctrl, the solver's warm start, ...), everything
+#: a step depends on, so that restoring it reproduces a trajectory bit for bit.
+_MJ_STATE = mujoco.mjtState.mjSTATE_INTEGRATION
+
+
+@dataclass(frozen=True)
+class TwinState:
+    """A snapshot of a :class:`Twin`: what :meth:`Twin.set_state` needs to continue exactly.
+
+    Attributes
+    ----------
+    physics
+        MuJoCo's integration state vector (``mjSTATE_INTEGRATION``), read-only; its
+        ``qpos`` part holds the gear drivers and slack joints where backlash is on.
+    tau, u_d
+        Applied and commanded voltages of the last period [Vp, Vy], V.
+    steps
+        Control periods since the last reset.
+    measured_angles, measured_rates
+        The encoder view of [theta, psi] (rad) and of its rates (rad/s, filter state).
+    """
+
+    physics: np.ndarray
+    tau: tuple[float, float]
+    u_d: tuple[float, float]
+    steps: int
+    measured_angles: tuple[float, float]
+    measured_rates: tuple[float, float]
 
 
 class Twin:
@@ -74,23 +105,16 @@ class Twin:
         self.n_substeps = n
         self.control_period = n * dt
         self.idx = ModelIndex.of(self.model)
-        self._vmax = self.params.voltage_limits
-        self._res = self.params.encoder_resolution
-        self._quantised = bool(np.any(self._res > 0))
-        # Hot-path caches: live views into MjData (MuJoCo never reallocates them) and
-        # plain-int addresses, so that a step does scalar work instead of numpy
-        # fancy-indexing (see docs/benchmarks.md).
+        vmax = self.params.voltage_limits
+        res = self.params.encoder_resolution
+        self._quantised = bool(np.any(res > 0))
+        # Live views into MjData (MuJoCo never reallocates them); the step does scalar
+        # work on them with the plain-int addresses of ``idx`` (see docs/benchmarks.md).
         d = self.data
         self._qpos, self._qvel, self._ctrl = d.qpos, d.qvel, d.ctrl
         self._warn_number = d.warning.number
-        self._iq = tuple(int(i) for i in self.idx.qpos)
-        self._iv = tuple(int(i) for i in self.idx.dof)
-        self._im = tuple(int(i) for i in self.idx.motor)
-        self._is = None if self.idx.servo is None else tuple(int(i) for i in self.idx.servo)
-        self._idrive = None if self.idx.drive is None else tuple(int(i) for i in self.idx.drive)
-        self._islack = None if self.idx.slack is None else tuple(int(i) for i in self.idx.slack)
-        self._vlim = tuple(float(v) for v in self._vmax)
-        self._resf = tuple(float(r) for r in self._res)
+        self._vlim = (float(vmax[0]), float(vmax[1]))
+        self._resf = (float(res[0]), float(res[1]))
         # encoder rates: finite difference through a first-order low-pass (the discrete
         # form of w s / (s + w)); gain 1 (no filter) where the preset gives no cutoff
         wf = self.params.rate_filter_rad_s
@@ -121,33 +145,31 @@ class Twin:
             Initial backlash output [Vp, Vy], V (default 0): the follower position.
         """
         mujoco.mj_resetData(self.model, self.data)
-        d = self.data
-        d.qpos[self.idx.qpos] = (theta, psi)
-        d.qvel[self.idx.dof] = (theta_dot, psi_dot)
+        d, idx = self.data, self.idx
+        d.qpos[list(idx.qpos)] = (theta, psi)
+        d.qvel[list(idx.dof)] = (theta_dot, psi_dot)
         tau0 = np.zeros(2) if tau is None else np.asarray(tau, dtype=float)
-        if self.idx.drive is not None:
-            d.qpos[self.idx.drive] = tau0
-            d.qpos[self.idx.slack] = 0.0
-        t0, t1 = np.clip(tau0, -self._vmax, self._vmax).tolist()
-        self._tau = (float(t0), float(t1))
+        if idx.drive is not None:
+            d.qpos[list(idx.drive)] = tau0
+            d.qpos[list(idx.slack)] = 0.0
+        vp, vy = self._vlim
+        self._tau = (min(max(float(tau0[0]), -vp), vp), min(max(float(tau0[1]), -vy), vy))
         self._u_d = (0.0, 0.0)
         self._steps = 0
         mujoco.mj_forward(self.model, d)
         self._warning_counts = self._warn_number.tolist()
-        th, ps = self._qpos[self._iq[0]], self._qpos[self._iq[1]]
-        self._prev_meas_angles = self._quantise_pair(float(th), float(ps))
+        (iq0, iq1), (iv0, iv1) = idx.qpos, idx.dof
+        self._prev_meas_angles = self._quantise(float(self._qpos[iq0]), float(self._qpos[iq1]))
         rp, ry = self._resf
-        self._meas_rates = (0.0 if rp > 0 else float(self._qvel[self._iv[0]]),
-                            0.0 if ry > 0 else float(self._qvel[self._iv[1]]))
+        self._meas_rates = (0.0 if rp > 0 else float(self._qvel[iv0]),
+                            0.0 if ry > 0 else float(self._qvel[iv1]))
         return self.state
 
-    def step(self, u_d: np.ndarray | tuple[float, float]) -> np.ndarray:
+    def step(self, u_d: np.ndarray | tuple[float, float]) -> None:
         """Apply the desired voltages ``u_d`` = [Vp, Vy] (V) for one control period.
 
-        Returns
-        -------
-        numpy.ndarray
-            The new true state [theta, psi, theta_dot, psi_dot].
+        The new state is read from :attr:`state`, :attr:`measured` and :attr:`tau` (like
+        dm_control's ``Physics.step``, nothing is built that the caller may not read).
 
         Raises
         ------
@@ -156,26 +178,19 @@ class Twin:
         SimulationUnstable
             If MuJoCo warns or the state becomes non-finite.
         """
-        self.advance(u_d)
-        return self.state
-
-    def advance(self, u_d: np.ndarray | tuple[float, float]) -> None:
-        """:meth:`step` without building the returned state (the rig's hot path).
-
-        Same checks, same errors, same physics as :meth:`step`.
-        """
         u0, u1 = voltage_pair(u_d)
         if not (math.isfinite(u0) and math.isfinite(u1)):
             raise NonFiniteCommand(f"non-finite command u_d={[u0, u1]}; state untouched")
         m, d = self.model, self.data
         qpos, ctrl = self._qpos, self._ctrl
         self._u_d = (u0, u1)
-        if self._is is not None:
-            ctrl[self._is[0]] = u0
-            ctrl[self._is[1]] = u1
+        idx = self.idx
+        if idx.servo is not None:
+            ctrl[idx.servo[0]] = u0
+            ctrl[idx.servo[1]] = u1
         vp, vy = self._vlim
-        mp, my = self._im
-        drive, slack = self._idrive, self._islack
+        mp, my = idx.motor
+        drive, slack = idx.drive, idx.slack
         t0, t1 = self._tau
         step = mujoco.mj_step
         for _ in range(self.n_substeps):
@@ -198,13 +213,44 @@ class Twin:
         if self._quantised:
             self._update_measurement()
 
+    def get_state(self) -> TwinState:
+        """A snapshot of the whole twin (physics, gear slack, sensor filters, counters)."""
+        physics = np.empty(mujoco.mj_stateSize(self.model, _MJ_STATE))
+        mujoco.mj_getState(self.model, self.data, physics, _MJ_STATE)
+        physics.flags.writeable = False
+        return TwinState(physics=physics, tau=self._tau, u_d=self._u_d, steps=self._steps,
+                         measured_angles=self._prev_meas_angles,
+                         measured_rates=self._meas_rates)
+
+    def set_state(self, state: TwinState) -> None:
+        """Restore a snapshot of :meth:`get_state`; stepping then repeats the trajectory
+        that followed it bit for bit.
+
+        Raises
+        ------
+        ValueError
+            If ``state`` comes from a twin of another structure (e.g. backlash on/off).
+        """
+        size = mujoco.mj_stateSize(self.model, _MJ_STATE)
+        if np.shape(state.physics) != (size,):
+            raise ValueError(
+                f"state of {np.size(state.physics)} values does not fit this twin "
+                f"({size} values, backlash={'on' if self.backlash else 'off'})")
+        mujoco.mj_setState(self.model, self.data, np.array(state.physics, dtype=float),
+                           _MJ_STATE)
+        mujoco.mj_forward(self.model, self.data)
+        self._tau, self._u_d, self._steps = state.tau, state.u_d, state.steps
+        self._prev_meas_angles = state.measured_angles
+        self._meas_rates = state.measured_rates
+        self._warning_counts = self._warn_number.tolist()
+
     # ------------------------------------------------------------------ accessors
     @property
     def state(self) -> np.ndarray:
         """True state [theta, psi, theta_dot, psi_dot], rad and rad/s."""
         qpos, qvel = self._qpos, self._qvel
-        iq, iv = self._iq, self._iv
-        return np.array((qpos[iq[0]], qpos[iq[1]], qvel[iv[0]], qvel[iv[1]]))
+        (iq0, iq1), (iv0, iv1) = self.idx.qpos, self.idx.dof
+        return np.array((qpos[iq0], qpos[iq1], qvel[iv0], qvel[iv1]))
 
     @property
     def measured(self) -> np.ndarray:
@@ -238,15 +284,11 @@ class Twin:
         """Gear-slack follower positions (= tau before saturation), V; None without backlash."""
         if self.idx.drive is None:
             return None
-        return self.data.qpos[self.idx.drive] + self.data.qpos[self.idx.slack]
+        return self.data.qpos[list(self.idx.drive)] + self.data.qpos[list(self.idx.slack)]
 
     # ------------------------------------------------------------------ internals
-    def _quantise(self, angles: np.ndarray) -> np.ndarray:
-        res = self._res
-        return np.where(res > 0, np.round(angles / np.where(res > 0, res, 1.0)) * res, angles)
-
-    def _quantise_pair(self, theta: float, psi: float) -> tuple[float, float]:
-        """Scalar :meth:`_quantise` (same rounding: half to even, as ``np.round``)."""
+    def _quantise(self, theta: float, psi: float) -> tuple[float, float]:
+        """Encoder readings of the angles, rad (rounded half to even, to the resolution)."""
         rp, ry = self._resf
         return (round(theta / rp) * rp if rp > 0 else theta,
                 round(psi / ry) * ry if ry > 0 else psi)
@@ -255,14 +297,15 @@ class Twin:
         if not self._quantised:
             return
         qpos, qvel = self._qpos, self._qvel
-        q0, q1 = self._quantise_pair(float(qpos[self._iq[0]]), float(qpos[self._iq[1]]))
+        (iq0, iq1), (iv0, iv1) = self.idx.qpos, self.idx.dof
+        q0, q1 = self._quantise(float(qpos[iq0]), float(qpos[iq1]))
         p0, p1 = self._prev_meas_angles
         rp, ry = self._resf
         dt = self.control_period
         a = self._rate_gain
         r0, r1 = self._meas_rates
-        self._meas_rates = (r0 + a * ((q0 - p0) / dt - r0) if rp > 0 else float(qvel[self._iv[0]]),
-                            r1 + a * ((q1 - p1) / dt - r1) if ry > 0 else float(qvel[self._iv[1]]))
+        self._meas_rates = (r0 + a * ((q0 - p0) / dt - r0) if rp > 0 else float(qvel[iv0]),
+                            r1 + a * ((q1 - p1) / dt - r1) if ry > 0 else float(qvel[iv1]))
         self._prev_meas_angles = (q0, q1)
 
     def _check(self) -> None:
