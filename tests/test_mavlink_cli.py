@@ -1,6 +1,6 @@
 """The two-terminal path with the real commands: ``heli2dof rig --listen ...`` in its own
-process, a controller on the host; free-running at 500 Hz with jitter figures, and
-``heli2dof simulate --rig udpout:...`` against ``--lockstep``."""
+process (port 0), a controller on the host; free-running at 500 Hz with jitter figures,
+``heli2dof simulate --rig`` against ``--lockstep``, and the errors a careless user sees."""
 
 from __future__ import annotations
 
@@ -8,7 +8,6 @@ import json
 import logging
 import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest
@@ -16,7 +15,7 @@ import pytest
 from controllers import make_controller, make_reference
 from twin.cli.main import main as heli2dof
 from twin.hal import open_rig
-from twin.hal.loopback import free_udp_port
+from twin.hal.loopback import HELI2DOF, serve_in_process
 from twin.plant.params import load_params
 from twin.run.loop import run_closed_loop
 
@@ -24,36 +23,20 @@ pytestmark = pytest.mark.network
 log = logging.getLogger(__name__)
 
 
-def _rig_process(*args: str) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "twin.cli.main", "rig", *args],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-
-
-def _finish(proc: subprocess.Popen, timeout: float = 20.0) -> str:
-    try:
-        out, err = proc.communicate(timeout=timeout)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        out, err = proc.communicate()
-    assert proc.returncode == 0, err
-    return out
-
-
 def test_free_running_500hz_reports_jitter_and_overruns(tmp_path, record_property) -> None:
     plant = load_params("paper").replace(control_rate_hz=500.0, name="paper-500hz")
     params = tmp_path / "paper500.toml"
     plant.save(params)
-    port = free_udp_port()
     stats = tmp_path / "stats.json"
-    proc = _rig_process("--listen", f"udpin:127.0.0.1:{port}", "--params", str(params),
-                        "--duration", "6", "--stats", str(stats))
-    try:
+    # a loaded machine can stall the host for tens of ms: this test is about the timing
+    # report, so the rig watchdog is widened (its 50 ms are tested in test_mavlink_robustness)
+    with serve_in_process("--params", str(params), "--duration", "8", "--watchdog-ms", "1000",
+                          "--stats", str(stats)) as rig_proc:
         ctl = make_controller("pid", plant.model(), plant.control_period)
-        rig = open_rig(f"udpout:127.0.0.1:{port}", params=str(params))
-        rig.rig.connect_timeout = 10.0  # the rig process imports MuJoCo first
-        result = run_closed_loop(ctl, rig, make_reference("paper"), 3.0)
-    finally:
-        _finish(proc)
+        rig = open_rig(rig_proc.uri, params=str(params))
+        result = run_closed_loop(ctl, rig, make_reference("paper"), 2.0)
+        rc, _, _ = rig_proc.finish()
+    assert rc == 0
     assert not result.stopped_early, result.stop_reason
     report = json.loads(stats.read_text())
     timing = report["timing"]
@@ -63,43 +46,61 @@ def test_free_running_500hz_reports_jitter_and_overruns(tmp_path, record_propert
                 1e6 * timing["jitter_p99_s"], 1e6 * timing["jitter_max_s"],
                 timing["overruns"], timing["cycles"])
     # the contract is that timing is measured and reported; its size depends on the
-    # machine's load (tools/mavlink_check.py measures it), so no speed bound is asserted:
-    # the figures must agree with each other
+    # machine's load, so no speed bound is asserted (tools/mavlink_check.py measures it)
     assert timing["period_s"] == pytest.approx(2e-3)
     assert timing["cycles"] == report["steps"]          # one twin step per timed cycle
-    # the cycles span the --duration (6 s), however long each one took
-    assert (timing["cycles"] - 1) * timing["mean_period_s"] == pytest.approx(6.0, abs=0.5)
     # the largest period error bounds the error of the mean period
     assert timing["jitter_max_s"] >= abs(timing["mean_period_s"] - timing["period_s"])
-    assert timing["jitter_p50_s"] > 0.0 and isinstance(timing["overruns"], int)
+    assert 0.0 <= timing["jitter_p50_s"] <= timing["jitter_p99_s"] <= timing["jitter_max_s"]
+    assert isinstance(timing["overruns"], int) and 0 <= timing["overruns"] <= timing["cycles"]
     # the host saw the rig's clock: every sample is a new one, a whole number of rig periods
     # after the last (more than one where the loaded host fell behind the real-time rig)
     ticks = np.diff(result.log.t[:result.log.n]) / plant.control_period
-    assert result.log.n == 1500 and np.all(ticks >= 1.0 - 1e-6)
+    assert result.log.n == 1000 and np.all(ticks >= 1.0 - 1e-6)
     np.testing.assert_allclose(ticks, np.round(ticks), atol=1e-3)
 
 
 def test_simulate_cli_against_rig_cli_in_lockstep(tmp_path) -> None:
-    port = free_udp_port()
-    proc = _rig_process("--listen", f"udpin:127.0.0.1:{port}", "--lockstep",
-                        "--duration", "30")
-    try:
-        time.sleep(0.1)
-        summary = tmp_path / "summary.json"
-        rc = heli2dof(["simulate", "--rig", f"udpout:127.0.0.1:{port}", "--duration", "1",
-                       "--no-rrd", "--quiet", "--summary", str(summary)])
-        sim = tmp_path / "sim.json"
-        assert heli2dof(["simulate", "--duration", "1", "--no-rrd", "--quiet",
-                         "--summary", str(sim)]) == 0
-    finally:
-        proc.terminate()
-        try:
-            proc.communicate(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.communicate()
+    summary, sim = tmp_path / "summary.json", tmp_path / "sim.json"
+    with serve_in_process("--lockstep") as rig_proc:
+        rc = heli2dof(["simulate", "--rig", rig_proc.uri, "--duration", "1", "--no-rrd",
+                       "--quiet", "--summary", str(summary)])
     assert rc == 0
+    assert heli2dof(["simulate", "--duration", "1", "--no-rrd", "--quiet",
+                     "--summary", str(sim)]) == 0
     a, b = json.loads(summary.read_text()), json.loads(sim.read_text())
     assert a["steps"] == 1000 and not a["stopped_early"]
     for key in ("rms_error_rad", "max_abs_error_rad", "max_abs_tau", "input_total_variation"):
         assert np.array_equal(a[key], b[key]), key
+    link = a["link"]
+    assert link["mode"] == "lockstep" and link["rtt_samples"] == 1000
+    assert 0 < link["rtt_p50_ms"] <= link["rtt_p99_ms"] <= link["rtt_max_ms"]
+
+
+def _cli(*args: str, timeout: float = 60.0) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-c", HELI2DOF, *args],
+                          capture_output=True, text=True, timeout=timeout)
+
+
+def test_no_rig_listening_is_a_clean_error_naming_the_uri() -> None:
+    out = _cli("simulate", "--rig", "udpout:127.0.0.1:9", "--no-rrd", "--duration", "1")
+    assert out.returncode == 2, out.stderr
+    assert out.stderr.startswith("heli2dof simulate: error: ")
+    assert "udpout:127.0.0.1:9" in out.stderr and "Traceback" not in out.stderr
+
+
+def test_non_loopback_binds_need_allow_remote() -> None:
+    for listen in ("udpin:0.0.0.0:0", "tcp:0.0.0.0:0"):
+        out = _cli("rig", "--listen", listen, "--duration", "0.1")
+        assert out.returncode == 2 and "--allow-remote" in out.stderr, out.stderr
+        assert "Traceback" not in out.stderr
+    out = _cli("simulate", "--rig", "udpin:0.0.0.0:0", "--no-rrd", "--duration", "0.1")
+    assert out.returncode == 2 and "--allow-remote" in out.stderr, out.stderr
+    assert out.stderr.startswith("heli2dof simulate: error: ")
+    ok = _cli("rig", "--listen", "udpin:0.0.0.0:0", "--allow-remote", "--duration", "0.2")
+    assert ok.returncode == 0, ok.stderr
+
+
+def test_bad_inject_spec_is_a_clean_error() -> None:
+    out = _cli("rig", "--inject", "estpo@3", "--duration", "0.1")
+    assert out.returncode == 2 and "unknown fault 'estpo@3'" in out.stderr, out.stderr

@@ -1,5 +1,5 @@
 """The MAVLink profile's pure parts: the exact float64 <-> 3 x float32 split, URIs,
-attitude conversions, signing keys and the forged-timestamp guard (codec level)."""
+attitude conversions, signing keys, the signature verifier and its persisted state."""
 
 from __future__ import annotations
 
@@ -11,7 +11,15 @@ import numpy as np
 import pytest
 
 from twin.hal import RigError, SigningError, open_rig
-from twin.hal.mavlink_link import GuardedMAVLink, load_signing_key, mavlink2, parse_uri
+from twin.hal.mavlink_link import (
+    SIGNING_WINDOW,
+    BoundedTable,
+    SigningState,
+    load_signing_key,
+    mavlink2,
+    parse_uri,
+    signing_timestamp_now,
+)
 from twin.hal.mavlink_profile import (
     euler_to_quaternion,
     join3,
@@ -116,32 +124,60 @@ def _frame(m: mavlink2.MAVLink) -> bytes:
     return m.file.frames[-1]
 
 
-def _accepts(rx: mavlink2.MAVLink, frame: bytes) -> bool:
-    msgs = rx.parse_buffer(frame) or []
-    return any(x.get_type() == "HEARTBEAT" for x in msgs)
-
-
-@pytest.mark.parametrize("guarded", [False, True])
-def test_forged_future_timestamp_locks_out_plain_pymavlink_but_not_the_guard(
-        guarded: bool) -> None:
+def test_forged_future_timestamp_does_not_lock_out_the_genuine_stream() -> None:
+    """pymavlink 2.4.50 stores a stream's timestamp before it checks the signature; our
+    verifier advances a stream only on a verified frame."""
     key, wrong = bytes(32 * [7]), bytes(32 * [9])
-    rx = _codec(GuardedMAVLink if guarded else mavlink2.MAVLink, key, 1)
-    legit = _codec(mavlink2.MAVLink, key, 255, link_id=2)
-    assert _accepts(rx, _frame(legit))
+    rx = SigningState(key, 1)
+    legit = _codec(mavlink2.MAVLink, key, 255, link_id=2, timestamp=signing_timestamp_now())
+    assert rx.verify(_frame(legit))
     # attacker: same link id / system / component, wrong key, timestamp a year ahead
     forger = _codec(mavlink2.MAVLink, wrong, 255, link_id=2,
                     timestamp=legit.signing.timestamp + 365 * 86400 * 100_000)
-    assert not _accepts(rx, _frame(forger))
-    locked_out = not _accepts(rx, _frame(legit))
-    assert locked_out is (not guarded), "pymavlink 2.4.50 pitfall present / guarded"
+    assert not rx.verify(_frame(forger))
+    assert rx.verify(_frame(legit))
 
 
-def test_codec_rejects_unsigned_wrong_key_and_replayed() -> None:
+def test_verifier_rejects_unsigned_wrong_key_replayed_and_stale() -> None:
     key = bytes(32 * [7])
-    rx = _codec(GuardedMAVLink, key, 1)
-    rx.signing.allow_unsigned_callback = lambda mav, msg_id: False
-    assert not _accepts(rx, _frame(_codec(mavlink2.MAVLink, None, 255)))
-    assert not _accepts(rx, _frame(_codec(mavlink2.MAVLink, bytes(32), 255)))
-    good = _frame(_codec(mavlink2.MAVLink, key, 255))
-    assert _accepts(rx, good)
-    assert not _accepts(rx, good)  # replay
+    rx = SigningState(key, 1)
+    now = signing_timestamp_now()
+    assert not rx.verify(_frame(_codec(mavlink2.MAVLink, None, 255)))
+    assert not rx.verify(_frame(_codec(mavlink2.MAVLink, bytes(32), 255, timestamp=now)))
+    good = _frame(_codec(mavlink2.MAVLink, key, 255, timestamp=now))
+    assert rx.verify(good)
+    assert not rx.verify(good)  # replay
+    # a stream never seen before must be fresh (within the one-minute window)
+    old = _codec(mavlink2.MAVLink, key, 254, timestamp=now - 2 * SIGNING_WINDOW)
+    assert not rx.verify(_frame(old))
+
+
+def test_signing_state_persists_and_a_restart_cannot_be_replayed_into(tmp_path) -> None:
+    key = bytes(32 * [7])
+    (tmp_path / "k").write_text(key.hex())
+    (tmp_path / "k").chmod(0o600)
+    first = SigningState.beside(tmp_path / "k", 1)
+    assert first.state_file == tmp_path / "k.link1.json"
+    frame = _frame(_codec(mavlink2.MAVLink, key, 255, link_id=2,
+                          timestamp=signing_timestamp_now()))
+    assert first.verify(frame)
+    first.save(tx_timestamp=123, force=True)
+    assert oct(first.state_file.stat().st_mode & 0o777) == "0o600"
+    restarted = SigningState.beside(tmp_path / "k", 1)
+    assert not restarted.verify(frame)  # captured before the restart: refused
+    assert restarted.tx_floor == 124
+    fresh = SigningState(key, 1)  # without the file the replay would have passed
+    assert fresh.verify(frame)
+    first.state_file.write_text("{not json")
+    with pytest.raises(SigningError, match="unreadable"):
+        SigningState.beside(tmp_path / "k", 1)
+
+
+def test_bounded_table_evicts_the_least_recently_used() -> None:
+    t = BoundedTable(3)
+    for k in range(3):
+        t[k] = k
+    t.touch(0)
+    t[3] = 3
+    assert list(t) == [2, 0, 3]
+    assert 1 not in t and len(t) == 3 and t.evicted == 1

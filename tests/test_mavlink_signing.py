@@ -1,21 +1,20 @@
-"""MAVLink 2 signing end to end: both sides reject unsigned, wrongly signed and replayed
-packets, and a forged future-timestamp packet does not lock out the genuine host."""
+"""MAVLink 2 signing end to end: every message type the rig acts on is refused unsigned,
+wrongly keyed, replayed or from a spoofed owner (the twin does not step), frames are
+dropped before any peer is registered, and a restarted rig cannot be replayed into."""
 
 from __future__ import annotations
 
 import socket
-import time
 
 import numpy as np
 import pytest
+from _mavlink_support import NONCE, arm_frame, client, controls_frame, paper_run
 from _support import wait_until
 
-from controllers import make_controller, make_reference
 from twin.hal import LinkLost, open_rig
 from twin.hal.loopback import serve_in_thread
-from twin.hal.mavlink_link import MavConnection, signing_timestamp_now
+from twin.hal.mavlink_link import mavlink2
 from twin.plant.params import load_params
-from twin.run.loop import run_closed_loop
 
 pytestmark = pytest.mark.network
 
@@ -31,58 +30,95 @@ def key_file(tmp_path):
     return f
 
 
-def _arm_frame(c: MavConnection, value: float = 1.0) -> bytes:
-    """Pack (and, if keyed, sign) an arm command without sending it."""
-    s = c.mav.signing
-    if s.secret_key is not None:
-        s.timestamp = max(s.timestamp, signing_timestamp_now())
-    return bytes(c.mav.command_long_encode(1, 1, 400, 0, value, 0, 0, 0, 0, 0, 0).pack(c.mav))
+def _heartbeat_frame(c, armed_mode: int = 0) -> bytes:
+    return c.pack([c.mav.heartbeat_encode(6, 8, armed_mode, 0, 4, 3)])
 
 
-def _run(uri: str, duration: float = 0.2):
-    plant = load_params("paper")
-    ctl = make_controller("annibocc", plant.model(), plant.control_period,
-                          rng=np.random.default_rng(0))
-    return run_closed_loop(ctl, open_rig(uri, params=plant), make_reference("paper"), duration)
+FRAMES = {
+    "HEARTBEAT": _heartbeat_frame,
+    "COMMAND_LONG": lambda c: arm_frame(c),
+    "HIL_ACTUATOR_CONTROLS": lambda c: controls_frame(c, (0.5, 0.5), step=1),
+}
 
 
-def test_signed_lockstep_run_and_rejections(key_file) -> None:
+@pytest.mark.parametrize("kind", sorted(FRAMES))
+def test_unsigned_wrong_key_replayed_and_spoofed_frames_do_not_step_the_twin(kind) -> None:
     with serve_in_thread("paper", lockstep=True, signing_key=KEY) as server:
         port = server.address[1]
         dest = ("127.0.0.1", port)
-        raw = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        unsigned = MavConnection(f"udpout:127.0.0.1:{port}", system_id=255, component_id=190)
-        wrong = MavConnection(f"udpout:127.0.0.1:{port}", system_id=255, component_id=190,
-                              signing_key=WRONG, link_id=2)
-        genuine = MavConnection(f"udpout:127.0.0.1:{port}", system_id=255, component_id=190,
-                                signing_key=KEY, link_id=2)
-        raw.sendto(_arm_frame(unsigned), dest)
-        raw.sendto(_arm_frame(wrong), dest)
-        assert wait_until(lambda: server.conn.stats.rejected_signature == 2)
-        assert not server.armed
-        # a genuine, signed arm is accepted; the same bytes replayed later are not
-        frame = _arm_frame(genuine)
-        raw.sendto(frame, dest)
+        owner = client(port, key=KEY)
+        owner.send_raw(arm_frame(owner))
         assert wait_until(lambda: server.armed)
-        raw.sendto(_arm_frame(genuine, 0.0), dest)
-        assert wait_until(lambda: not server.armed)
-        raw.sendto(frame, dest)  # replay of the arm
-        assert wait_until(lambda: server.conn.stats.rejected_signature == 3)
-        assert not server.armed
-        # forged packet, same stream (link 2, system 255/190), timestamp a year ahead
-        forger = MavConnection(f"udpout:127.0.0.1:{port}", system_id=255, component_id=190,
-                               signing_key=WRONG, link_id=2)
-        forger.mav.signing.timestamp = signing_timestamp_now() + 365 * 86400 * 100_000
-        raw.sendto(bytes(forger.mav.command_long_encode(
-            1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0).pack(forger.mav)), dest)
-        assert wait_until(lambda: server.conn.stats.rejected_signature == 4)
-        # the genuine host (same stream) still gets through and runs signed
-        result = _run(f"udpout:127.0.0.1:{port}?signing_key_file={key_file}")
-        assert not result.stopped_early, result.stop_reason
-        assert server.stats.steps == 200
-        for c in (unsigned, wrong, genuine, forger):
+        owner.send_raw(controls_frame(owner, (0.1, 0.1), step=0))
+        assert wait_until(lambda: server.twin.steps == 1)
+        x1, heartbeat_seen = server.twin.state, server._owner_heartbeat
+        raw = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        unsigned = client(port)                    # the owner's ids, no key
+        wrong = client(port, key=WRONG)            # the owner's ids and link, wrong key
+        captured = FRAMES[kind](owner)             # genuine, but never sent: ...
+        owner.send_raw(_heartbeat_frame(owner))    # ... a later genuine frame supersedes it
+        before = server.conn.stats.rejected_signature
+        for frame in (FRAMES[kind](unsigned), FRAMES[kind](wrong), captured):
+            raw.sendto(frame, dest)                # from another socket: a spoofed owner
+        owner.send_raw(captured)                   # a replay from the owner's own socket
+        assert wait_until(lambda: server.conn.stats.rejected_signature == before + 4)
+        assert server.twin.steps == 1 and np.array_equal(server.twin.state, x1)
+        assert server.session is not None and server.session.nonce == NONCE
+        assert server.stats.answered_from_cache == 0
+        assert raw.getsockname() not in server._peers
+        if kind == "HEARTBEAT":
+            assert server._owner_heartbeat >= heartbeat_seen
+        for c in (owner, unsigned, wrong):
             c.close()
         raw.close()
+
+
+def test_unknown_message_ids_are_dropped_before_the_sender_is_registered() -> None:
+    """Frames of an id outside the dialect used to bypass the signature check."""
+    with serve_in_thread("paper", lockstep=True, signing_key=KEY) as server:
+        port = server.address[1]
+        raw = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        c = client(port)
+        frame = bytearray(_heartbeat_frame(c))
+        for msgid in (9999, 12345, 60000, 77777):
+            frame[7:10] = msgid.to_bytes(3, "little")
+            raw.sendto(bytes(frame), ("127.0.0.1", port))
+        assert wait_until(lambda: server.conn.stats.rejected_signature == 4)
+        assert server.conn.stats.unknown_id == 0 and len(server._peers) == 0
+        assert len(server.conn.stats.by_type) == 0
+        c.close()
+        raw.close()
+
+
+def test_signed_run_completes_and_a_restarted_rig_refuses_the_captured_arm(
+        key_file, tmp_path) -> None:
+    state = tmp_path / "rig.key.link1.json"
+    with serve_in_thread("paper", lockstep=True, signing_key=KEY,
+                         signing_state_file=state) as server:
+        port = server.address[1]
+        result = paper_run(f"udpout:127.0.0.1:{port}?signing_key_file={key_file}", 0.2)
+        assert not result.stopped_early, result.stop_reason
+        assert server.stats.steps == 200
+        genuine = client(port, key=KEY, sysid=254)
+        captured = arm_frame(genuine)      # sent and captured by an attacker
+        genuine.send_raw(captured)
+        assert wait_until(lambda: server.armed)
+        genuine.send_raw(arm_frame(genuine, 0.0))
+        assert wait_until(lambda: not server.armed)
+        genuine.close()
+    assert state.exists()
+    with serve_in_thread("paper", lockstep=True, signing_key=KEY,
+                         signing_state_file=state) as server:
+        raw = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        raw.sendto(captured, server.address)
+        assert wait_until(lambda: server.conn.stats.rejected_signature >= 1)
+        assert not server.armed and server.twin.steps == 0
+        raw.close()
+        # the genuine host, restarted too, still gets through (its timestamps persisted)
+        result = paper_run(f"udpout:127.0.0.1:{server.address[1]}"
+                           f"?signing_key_file={key_file}", 0.1)
+        assert not result.stopped_early, result.stop_reason
+    assert (tmp_path / "rig.key.link2.json").exists()
 
 
 def test_host_rejects_an_unsigned_or_wrongly_keyed_rig(key_file) -> None:
@@ -91,32 +127,42 @@ def test_host_rejects_an_unsigned_or_wrongly_keyed_rig(key_file) -> None:
         with serve_in_thread("paper", lockstep=True, signing_key=rig_key) as server:
             rig = open_rig(f"udpout:127.0.0.1:{server.address[1]}", params=plant,
                            signing_key_file=key_file)
-            rig.rig.connect_timeout = 1.5
-            with pytest.raises(LinkLost):
+            rig.rig.connect_timeout = 1.0
+            with pytest.raises(LinkLost, match="no HEARTBEAT"):
                 rig.open()  # the rig's HEARTBEATs fail the host's signature check
             assert not server.armed
 
 
-def test_host_rejects_replayed_rig_packets(key_file) -> None:
-    """A signed rig frame replayed to the host's connection is dropped."""
-    rig_side = MavConnection("udpin:127.0.0.1:0", system_id=1, component_id=1,
-                             signing_key=KEY, link_id=1)
-    port = rig_side.transport.sock.getsockname()[1]
-    host = MavConnection(f"udpout:127.0.0.1:{port}", system_id=255, component_id=190,
-                         signing_key=KEY, link_id=2)
-    host.send(host.mav.heartbeat_encode(6, 8, 0, 0, 4, 3))
-    got = []
-    assert wait_until(lambda: bool(got.extend(rig_side.poll(0.01)) or got))
-    addr = got[0][1]
-    frame = bytes(rig_side.mav.heartbeat_encode(4, 0, 0, 0, 3, 3).pack(rig_side.mav))
-    raw = rig_side.transport.sock
-    raw.sendto(frame, addr)
-    raw.sendto(frame, addr)
-    msgs: list = []
-    assert wait_until(lambda: bool(msgs.extend(host.poll(0.01))) or host.stats.rejected_signature)
-    time.sleep(0.05)
-    msgs.extend(host.poll(0.0))
-    assert [m.get_type() for m, _ in msgs] == ["HEARTBEAT"]
-    assert host.stats.rejected_signature == 1
-    host.close()
-    rig_side.close()
+def test_a_flood_of_unsigned_frames_does_not_stop_a_signed_run(key_file) -> None:
+    """Another local socket floods the rig with unsigned arms and controls while a signed
+    host runs: the flood is dropped at the signature check and the run is exact."""
+    import threading
+
+    sim = paper_run("sim:", 0.5)
+    with serve_in_thread("paper", lockstep=True, signing_key=KEY) as server:
+        port = server.address[1]
+        stop = threading.Event()
+        c = client(port)
+        junk = [arm_frame(c), controls_frame(c, (1.0, 1.0), step=0), _heartbeat_frame(c)]
+
+        def flood() -> None:
+            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            k = 0
+            while not stop.is_set():
+                s.sendto(junk[k % 3], ("127.0.0.1", port))
+                k += 1
+            s.close()
+
+        t = threading.Thread(target=flood, daemon=True)
+        t.start()
+        try:
+            result = paper_run(f"udpout:127.0.0.1:{port}?signing_key_file={key_file}", 0.5)
+        finally:
+            stop.set()
+            t.join(2.0)
+        assert not result.stopped_early, result.stop_reason
+        assert server.conn.stats.rejected_signature > 100
+        n = result.log.n
+        assert np.array_equal(result.log.state_true[:n], sim.log.state_true[:n])
+        c.close()
+    assert mavlink2.MAVLINK_IFLAG_SIGNED == 1

@@ -13,7 +13,16 @@ Terminal 2 (the controller PC)::
 Without ``--lockstep`` the twin runs in real time at the preset's control rate and reports
 its period jitter and overruns on exit (Ctrl-C, or after ``--duration``). With
 ``--signing-key-file`` all traffic is MAVLink 2 signed; the host then needs the same file
-(``simulate --signing-key-file``).
+(``simulate --signing-key-file``); the last signing timestamps persist beside the key file
+(``KEY.link1.json``), so a restarted rig cannot be replayed into.
+
+Faults for HIL tests of a host (``--inject``, repeatable; T in run seconds: simulated time
+in lockstep, wall-clock time since the arm in real time)::
+
+    heli2dof rig --inject estop@3            # an operator's e-stop 3 s into the run
+    heli2dof rig --inject drop:0.05 --inject delay:20@1
+    heli2dof rig --inject freeze@2           # the state stream stops (heartbeats go on)
+    heli2dof rig --inject nan@1 --inject glitch@2
 """
 
 from __future__ import annotations
@@ -21,6 +30,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import signal
 import sys
 import threading
 from pathlib import Path
@@ -37,7 +47,9 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p = sub.add_parser("rig", help="serve the twin as a MAVLink rig",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--listen", default="udpin:127.0.0.1:14560", metavar="URI",
-                   help="udpin:HOST:PORT (default udpin:127.0.0.1:14560), udpout:... or tcp:...")
+                   help="udpin:HOST:PORT (default udpin:127.0.0.1:14560; port 0: any free "
+                        "port, printed at start), tcp:HOST:PORT (serve TCP), udpout:... or a "
+                        "serial device")
     p.add_argument("--params", default="paper", metavar="PRESET|FILE.toml",
                    help=f"served plant: {', '.join(PRESET_NAMES)} or a TOML file")
     p.add_argument("--lockstep", action="store_true",
@@ -50,7 +62,11 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--no-exact", action="store_true",
                    help="omit the float64 state supplement (behave like lab firmware)")
     p.add_argument("--allow-remote", action="store_true",
-                   help="permit a non-loopback --listen address")
+                   help="permit a non-loopback --listen address (udp and tcp)")
+    p.add_argument("--inject", action="append", default=[], metavar="FAULT[@T]",
+                   help="inject a fault: estop, drop:P, delay:MS, freeze, nan, glitch; "
+                        "at T s of run time (default 0); repeatable")
+    p.add_argument("--seed", type=int, default=0, help="seed of the injected datagram loss")
     p.add_argument("--duration", type=float, default=None, metavar="S",
                    help="stop after S seconds of wall time (default: until Ctrl-C)")
     p.add_argument("--stats", type=Path, default=None, metavar="PATH.json",
@@ -62,35 +78,50 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 def run_rig(args: argparse.Namespace) -> int:
     """Execute ``heli2dof rig``; returns the exit status."""
     from twin.hal.base import RigError
-    from twin.hal.mavlink_link import load_signing_key
+    from twin.hal.faults import parse_fault
+    from twin.hal.mavlink_link import SigningState, parse_uri
     from twin.hal.server import RigServer
 
     try:
-        key = None if args.signing_key_file is None else load_signing_key(args.signing_key_file)
-        server = RigServer(args.listen, args.params, lockstep=args.lockstep, signing_key=key,
-                           backlash=not args.no_backlash, watchdog_s=args.watchdog_ms * 1e-3,
-                           allow_remote=args.allow_remote, exact=not args.no_exact)
-    except (RigError, OSError) as exc:
-        log.error("cannot serve: %s", exc)
+        faults = [parse_fault(f) for f in args.inject]
+    except ValueError as exc:
+        sys.stderr.write(f"heli2dof rig: error: --inject: {exc}\n")
         return 2
-    sys.stderr.write(f"heli2dof rig: serving the {server.params.name} twin on {args.listen} "
+    try:
+        signing = None if args.signing_key_file is None else SigningState.beside(
+            args.signing_key_file, link_id=1)
+        server = RigServer(args.listen, args.params, lockstep=args.lockstep,
+                           signing_key=None if signing is None else signing.key,
+                           signing_state_file=None if signing is None else signing.state_file,
+                           backlash=not args.no_backlash, watchdog_s=args.watchdog_ms * 1e-3,
+                           allow_remote=args.allow_remote, exact=not args.no_exact,
+                           faults=faults, seed=args.seed)
+    except (RigError, OSError, ValueError) as exc:
+        sys.stderr.write(f"heli2dof rig: error: cannot serve on {args.listen}: {exc}\n")
+        return 2
+    spec = parse_uri(args.listen)
+    where = args.listen
+    if spec.kind in ("udpin", "tcp", "tcpin"):
+        host, port = server.address
+        where = f"{'tcp' if spec.kind != 'udpin' else 'udpin'}:{host}:{port}"
+    sys.stderr.write(f"heli2dof rig: serving the {server.params.name} twin on {where} "
                      f"({'lockstep' if args.lockstep else 'free-running'}"
-                     f"{', signed' if key else ''}); Ctrl-C to stop\n")
+                     f"{', signed' if signing else ''}"
+                     f"{', faults ' + ' '.join(f.spec() for f in faults) if faults else ''})"
+                     "; Ctrl-C to stop\n")
     sys.stderr.flush()
     stop = threading.Event()
+    if threading.current_thread() is threading.main_thread():
+        # SIGTERM ends the serve loop like Ctrl-C: outputs zeroed, stats and signing saved
+        signal.signal(signal.SIGTERM, lambda signum, frame: stop.set())
     try:
         stats = server.serve(stop, duration=args.duration)
     except KeyboardInterrupt:
         stats = server.stats
     finally:
         server.close()
-    report = {"steps": stats.steps, "ignored": stats.ignored, "clamped": stats.clamped,
-              "watchdog_trips": len(stats.watchdog_trips),
-              "rx_packets": server.conn.stats.rx_packets,
-              "bad_data": server.conn.stats.bad_data,
-              "rejected_signature": server.conn.stats.rejected_signature}
-    if not args.lockstep:
-        report["timing"] = stats.timing()
+    del stats
+    report = server.report()
     text = json.dumps(report, indent=2)
     log.info("rig stats: %s", text)
     if args.stats is not None:

@@ -17,7 +17,7 @@ import numpy as np
 
 from controllers import CONTROLLER_NAMES, REFERENCE_NAMES, make_controller, make_reference
 from controllers.annibocc import GAIN_SETS
-from twin.hal import open_rig
+from twin.hal import RigError, open_rig
 from twin.plant.params import PRESET_NAMES, load_params
 from twin.run.loop import RunResult, run_closed_loop, summarize
 from twin.run.scenario import PAPER_DURATION_S, run_metadata, scenario_k_a
@@ -42,6 +42,13 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                    help="sim: (default), udpout:HOST:PORT, udpin:..., tcp:..., serial device")
     p.add_argument("--signing-key-file", type=Path, default=None, metavar="FILE",
                    help="MAVLink 2 signing key file of a MAVLink --rig (never the key itself)")
+    p.add_argument("--link-timeout", type=float, default=None, metavar="S",
+                   help="lockstep MAVLink rig: resend a command for this long before the "
+                        "link counts as lost (default 2)")
+    p.add_argument("--max-latency-ms", type=float, default=None, metavar="MS",
+                   help="real-time MAVLink rig: stop once a round trip exceeds this")
+    p.add_argument("--allow-remote", action="store_true",
+                   help="permit a listening --rig URI (udpin:) on a non-loopback address")
     p.add_argument("--no-backlash", action="store_true", help="twin without gear slack")
     p.add_argument("--k-a", type=float, nargs=2, default=None, metavar=("PITCH", "YAW"),
                    help="ANNIBOCC output-error bound, rad")
@@ -112,8 +119,18 @@ def run_simulate(args: argparse.Namespace) -> int:
                                  **_gains(args), **({"rng": rng} if args.controller == "annibocc"
                                                     else {}))
     reference = make_reference(args.reference)
-    rig = open_rig(args.rig, params=plant, backlash=not args.no_backlash,
-                   signing_key_file=args.signing_key_file)
+    for name in ("link_timeout", "max_latency_ms"):
+        v = getattr(args, name)
+        if v is not None and not (np.isfinite(v) and v > 0):
+            return _rig_error(f"--{name.replace('_', '-')} must be > 0, got {v:g}")
+    try:
+        rig = open_rig(args.rig, params=plant, backlash=not args.no_backlash,
+                       signing_key_file=args.signing_key_file, allow_remote=args.allow_remote,
+                       link_timeout=args.link_timeout,
+                       max_latency=None if args.max_latency_ms is None
+                       else 1e-3 * args.max_latency_ms)
+    except RigError as exc:
+        return _rig_error(str(exc))
     meta = run_metadata(controller=controller, plant=plant, nominal=nominal,
                         reference=reference, duration=args.duration, rig_uri=args.rig,
                         backlash=not args.no_backlash, seed=args.seed)
@@ -127,12 +144,21 @@ def run_simulate(args: argparse.Namespace) -> int:
         sink = recorder_for_cli(rrd_path=rrd_path, spawn=args.spawn, connect=args.connect,
                                  model_params=plant)
     progress = _Progress(enabled=not args.quiet and sys.stderr.isatty())
-    result = run_closed_loop(controller, rig, reference, args.duration, sink=sink, meta=meta,
-                             progress=progress)
+    try:
+        result = run_closed_loop(controller, rig, reference, args.duration, sink=sink,
+                                 meta=meta, progress=progress)
+    except RigError as exc:  # the rig could not be opened: nothing ran
+        progress.done()
+        return _rig_error(str(exc))
     progress.done()
+    if result.steps == 0 and isinstance(result.error, RigError):
+        return _rig_error(str(result.error))  # e.g. refused at arm: in use by another host
     summary = build_summary(result, controller=args.controller, params=args.params,
                             nominal=args.nominal or args.params,
                             k_a=scenario_k_a(controller))
+    link_quality = getattr(rig, "link_quality", None)
+    if callable(link_quality):
+        summary["link"] = link_quality()
     print_summary(summary, rrd_path)
     if args.summary is not None:
         args.summary.parent.mkdir(parents=True, exist_ok=True)
@@ -141,6 +167,12 @@ def run_simulate(args: argparse.Namespace) -> int:
     if result.stop_reason == "interrupted":
         return 130
     return 1 if result.stopped_early else 0
+
+
+def _rig_error(message: str) -> int:
+    """Report a rig failure the CLI way (no traceback) and return the exit status 2."""
+    sys.stderr.write(f"heli2dof simulate: error: {message}\n")
+    return 2
 
 
 def build_summary(result: RunResult, *, controller: str, params: str, nominal: str,
@@ -184,6 +216,12 @@ def print_summary(s: dict[str, Any], rrd_path: Path | None) -> None:
         print(f"  {name:<24} " + " ".join(fmt.format(v) for v in values))
     print(f"  {'constraint breaches':<24} {s['constraint_breaches']}")
     print(f"  {'wall time':<24} {s['wall_s']:.2f} s")
+    link = s.get("link")
+    if link and link.get("rtt_samples"):
+        print(f"  {'link round trip':<24} p50 {link['rtt_p50_ms']:.3f} ms  p99 "
+              f"{link['rtt_p99_ms']:.3f} ms  max {link['rtt_max_ms']:.3f} ms  "
+              f"({link['mode']}, {link['resends']} resends, loss "
+              f"{100 * link['loss_fraction']:.2f} %)")
     if rrd_path is not None:
         print(f"\nrecording: {rrd_path}\n  view it: heli2dof replay {rrd_path}"
               f"   (or: rerun {rrd_path})")

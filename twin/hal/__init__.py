@@ -10,10 +10,14 @@ from __future__ import annotations
 
 from twin.hal.base import (
     EnvelopeBreach,
+    LatencyExceeded,
     LinkLost,
     NotArmed,
+    ProfileMismatch,
     Rig,
+    RigBusy,
     RigError,
+    RigStopped,
     RigWatchdogTripped,
     SigningError,
     StateSample,
@@ -22,4 +26,5 @@ from twin.hal.safety import Envelope, SafeRig
 from twin.hal.uri import open_rig
 
 __all__ = ["Rig", "StateSample", "RigError", "LinkLost", "NotArmed", "EnvelopeBreach",
-           "RigWatchdogTripped", "SigningError", "Envelope", "SafeRig", "open_rig"]
+           "RigWatchdogTripped", "SigningError", "Envelope", "SafeRig", "open_rig", "RigBusy",
+           "RigStopped", "ProfileMismatch", "LatencyExceeded"]

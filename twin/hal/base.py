@@ -20,7 +20,8 @@ import numpy as np
 from twin.plant.params import HeliParams
 
 __all__ = ["StateSample", "Rig", "RigError", "LinkLost", "NotArmed", "EnvelopeBreach",
-           "RigWatchdogTripped", "SigningError"]
+           "RigWatchdogTripped", "SigningError", "RigBusy", "RigStopped", "ProfileMismatch",
+           "LatencyExceeded"]
 
 
 class RigError(RuntimeError):
@@ -39,8 +40,39 @@ class EnvelopeBreach(RigError):
     """A measured angle or rate left the safety envelope; the rig was disarmed."""
 
 
-class RigWatchdogTripped(RigError):
+class RigBusy(RigError):
+    """The rig is armed by (in a session with) another host and refused this one."""
+
+
+class RigStopped(RigError):
+    """The rig reported that it stopped driving the motors while this host had it armed.
+
+    Attributes
+    ----------
+    cause
+        What the rig said: ``disarm``, ``estop``, ``watchdog``, ``envelope``, ``owner-lost``,
+        ``twin-failure`` or ``unknown``.
+    """
+
+    def __init__(self, message: str, cause: str = "unknown") -> None:
+        super().__init__(message)
+        self.cause = cause
+
+
+class RigWatchdogTripped(RigStopped):
     """The rig's own watchdog zeroed and latched its outputs; a re-arm is required."""
+
+    def __init__(self, message: str, cause: str = "watchdog") -> None:
+        super().__init__(message, cause)
+
+
+class ProfileMismatch(RigError):
+    """The rig's stated profile (full scale, period, limits, envelope, messages, link
+    bandwidth) does not match what this host would command."""
+
+
+class LatencyExceeded(RigError):
+    """The measured round trip to a real-time rig exceeded the allowed bound."""
 
 
 class SigningError(RigError):

@@ -1,41 +1,51 @@
 """Loopback helpers for exercising the MAVLink rig path without hardware.
 
-:func:`serve_in_thread` runs a :class:`~twin.hal.server.RigServer` on a free loopback port
-in a background thread; :class:`UdpRelay` forwards datagrams between a host and a rig and
-can be cut, to simulate a pulled cable. Tests and ``tools/`` scripts use them.
+- :func:`serve_in_thread` runs a :class:`~twin.hal.server.RigServer` on a loopback port
+  (bound to port 0: the kernel picks it) in a background thread;
+- :func:`serve_in_process` runs ``heli2dof rig`` in its own process, so that the host's
+  garbage collection or GIL cannot stall the rig (use it wherever timing matters);
+- :class:`UdpRelay` forwards datagrams between a host and a rig and puts faults between
+  them: loss, delay, duplication and reordering each way (seeded), or a cut cable.
+
+Tests and ``tools/`` scripts use them.
 """
 
 from __future__ import annotations
 
+import heapq
+import os
+import re
 import select
 import socket
+import subprocess
+import sys
 import threading
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
+from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
+from twin.hal.base import RigError
 from twin.hal.server import RigServer
 
-__all__ = ["serve_in_thread", "UdpRelay", "free_udp_port"]
-
-
-def free_udp_port() -> int:
-    """A UDP port on 127.0.0.1 that was free a moment ago."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+__all__ = ["serve_in_thread", "serve_in_process", "RigProcess", "UdpRelay", "LinkFaults",
+           "HELI2DOF"]
 
 
 @contextmanager
 def serve_in_thread(params: Any = "paper", **kwargs: Any) -> Iterator[RigServer]:
-    """Serve a twin on ``udpin:127.0.0.1:<free port>`` in a daemon thread.
+    """Serve a twin on ``udpin:127.0.0.1:<kernel-chosen port>`` in a daemon thread.
 
     Parameters
     ----------
     params
         Served plant (preset, TOML path or parameters).
     **kwargs
-        Passed to :class:`~twin.hal.server.RigServer` (``lockstep``, ``signing_key``, ...).
+        Passed to :class:`~twin.hal.server.RigServer` (``lockstep``, ``signing_key``, ...;
+        ``listen`` replaces the default URI).
 
     Yields
     ------
@@ -43,7 +53,8 @@ def serve_in_thread(params: Any = "paper", **kwargs: Any) -> Iterator[RigServer]
         The running server; ``server.address`` is its (host, port). It is stopped and
         closed on exit.
     """
-    server = RigServer("udpin:127.0.0.1:0", params, **kwargs)
+    listen = kwargs.pop("listen", "udpin:127.0.0.1:0")
+    server = RigServer(listen, params, **kwargs)
     stop = threading.Event()
     thread = threading.Thread(target=server.serve, args=(stop,), daemon=True,
                               name="heli2dof-rig")
@@ -57,23 +68,128 @@ def serve_in_thread(params: Any = "paper", **kwargs: Any) -> Iterator[RigServer]
         server.close()
 
 
+@dataclass
+class RigProcess:
+    """A ``heli2dof rig`` process and the URI a host reaches it at."""
+
+    proc: subprocess.Popen
+    uri: str
+    port: int
+
+    def finish(self, timeout: float = 20.0) -> tuple[int, str, str]:
+        """Stop the rig (SIGTERM unless it already ended) and return (rc, stdout, stderr)."""
+        if self.proc.poll() is None:
+            self.proc.terminate()
+        try:
+            out, err = self.proc.communicate(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            out, err = self.proc.communicate()
+        return self.proc.returncode, out, err
+
+
+#: ``python -c HELI2DOF ARGS...`` runs the ``heli2dof`` command (without runpy's warning
+#: about ``-m twin.cli.main``).
+HELI2DOF = "import sys; from twin.cli.main import main; sys.exit(main(sys.argv[1:]))"
+
+_SERVING = re.compile(r"serving the .* twin on (\S+):(\d+)")
+
+
+@contextmanager
+def serve_in_process(*args: str, listen: str = "udpin:127.0.0.1:0",
+                     start_timeout: float = 60.0) -> Iterator[RigProcess]:
+    """Run ``heli2dof rig --listen LISTEN ARGS...`` in its own process.
+
+    The rig binds port 0 and announces its port on stderr; this waits for that line.
+
+    Yields
+    ------
+    RigProcess
+        ``uri`` is the matching host URI (``udpout:``/``tcp:`` to the bound port).
+    """
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    proc = subprocess.Popen([sys.executable, "-c", HELI2DOF, "rig", "--listen", listen,
+                             *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, env=env)
+    t_end = time.monotonic() + start_timeout
+    lines = []
+    port = None
+    while time.monotonic() < t_end and port is None:
+        line = proc.stderr.readline()
+        if not line:
+            break
+        lines.append(line)
+        m = _SERVING.search(line)
+        if m:
+            port = int(m.group(2))
+    if port is None:
+        proc.kill()
+        out, err = proc.communicate()
+        raise RigError("the rig process did not start: " + "".join(lines) + err)
+    scheme = "tcp" if listen.startswith(("tcp:", "tcpin:")) else "udpout"
+    rig = RigProcess(proc, f"{scheme}:127.0.0.1:{port}", port)
+    # keep stderr flowing (a full pipe would block the rig)
+    rest: list[str] = []
+    drain = threading.Thread(target=lambda: rest.extend(proc.stderr), daemon=True)
+    drain.start()
+    try:
+        yield rig
+    finally:
+        rc, out, _ = rig.finish()
+        rig.stderr_tail = "".join(lines + rest)  # type: ignore[attr-defined]
+
+
+@dataclass
+class LinkFaults:
+    """Faults of one direction of a :class:`UdpRelay`.
+
+    Attributes
+    ----------
+    drop
+        Probability that a datagram is lost.
+    delay
+        Extra delay of every datagram, s.
+    duplicate
+        Probability that a datagram is sent twice.
+    reorder
+        Probability that a datagram is held back behind the next one (up to 5 ms).
+    """
+
+    drop: float = 0.0
+    delay: float = 0.0
+    duplicate: float = 0.0
+    reorder: float = 0.0
+
+
 class UdpRelay:
-    """Forward UDP between one client and ``target``; :meth:`cut` drops everything.
+    """Forward UDP between one client and ``target`` with faults; :meth:`cut` drops all.
 
     Parameters
     ----------
     target
         (host, port) of the rig.
+    to_rig, to_host
+        Faults host -> rig and rig -> host.
+    seed
+        Seed of the fault generator.
     """
 
-    def __init__(self, target: tuple[str, int]) -> None:
+    def __init__(self, target: tuple[str, int], *, to_rig: LinkFaults | None = None,
+                 to_host: LinkFaults | None = None, seed: int = 0) -> None:
         self.target = target
+        self.to_rig = to_rig or LinkFaults()
+        self.to_host = to_host or LinkFaults()
+        self.rng = np.random.default_rng(seed)
         self.sock_client = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock_client.bind(("127.0.0.1", 0))
         self.sock_rig = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock_rig.bind(("127.0.0.1", 0))
         self.client: tuple[str, int] | None = None
         self.is_cut = threading.Event()
+        self.counts = {"forwarded": 0, "dropped": 0, "duplicated": 0, "reordered": 0}
+        self._queue: list[tuple[float, int, socket.socket, bytes, Any]] = []
+        self._n = 0
+        self._held: dict[int, tuple[socket.socket, bytes, Any, float]] = {}
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True, name="udp-relay")
         self._thread.start()
@@ -82,6 +198,11 @@ class UdpRelay:
     def port(self) -> int:
         """The port a client connects to (``udpout:127.0.0.1:<port>``)."""
         return int(self.sock_client.getsockname()[1])
+
+    @property
+    def uri(self) -> str:
+        """The host URI through the relay."""
+        return f"udpout:127.0.0.1:{self.port}"
 
     def cut(self) -> None:
         """Drop all traffic from now on, both ways."""
@@ -94,10 +215,61 @@ class UdpRelay:
         self.sock_client.close()
         self.sock_rig.close()
 
+    def __enter__(self) -> UdpRelay:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def _forward(self, out: socket.socket, data: bytes, dest: Any, f: LinkFaults,
+                 now: float) -> None:
+        rng = self.rng
+        if f.drop and rng.random() < f.drop:
+            self.counts["dropped"] += 1
+            return
+        copies = 2 if f.duplicate and rng.random() < f.duplicate else 1
+        if copies == 2:
+            self.counts["duplicated"] += 1
+        key = id(out)
+        for _ in range(copies):
+            held = self._held.pop(key, None)
+            if f.reorder and held is None and rng.random() < f.reorder:
+                self.counts["reordered"] += 1
+                self._held[key] = (out, data, dest, now + 0.005)
+                continue
+            self._schedule(now + f.delay, out, data, dest)
+            if held is not None:  # the held datagram goes out after this one
+                self._schedule(now + f.delay, held[0], held[1], held[2])
+
+    def _schedule(self, when: float, out: socket.socket, data: bytes, dest: Any) -> None:
+        self._n += 1
+        heapq.heappush(self._queue, (when, self._n, out, data, dest))
+
+    def _flush(self, now: float) -> None:
+        for key, held in list(self._held.items()):
+            if held[3] <= now:  # nothing came after it: release it anyway
+                del self._held[key]
+                self._schedule(now, held[0], held[1], held[2])
+        q = self._queue
+        while q and q[0][0] <= now:
+            _, _, out, data, dest = heapq.heappop(q)
+            try:
+                out.sendto(data, dest)
+                self.counts["forwarded"] += 1
+            except OSError:
+                pass
+
     def _run(self) -> None:
         socks = [self.sock_client, self.sock_rig]
         while not self._stop.is_set():
-            ready, _, _ = select.select(socks, [], [], 0.05)
+            now = time.perf_counter()
+            wait = 0.05
+            if self._queue:
+                wait = max(0.0, min(wait, self._queue[0][0] - now))
+            if self._held:
+                wait = min(wait, 0.001)
+            ready, _, _ = select.select(socks, [], [], wait)
+            now = time.perf_counter()
             for s in ready:
                 try:
                     data, addr = s.recvfrom(65535)
@@ -105,11 +277,9 @@ class UdpRelay:
                     continue
                 if self.is_cut.is_set():
                     continue
-                try:
-                    if s is self.sock_client:
-                        self.client = addr
-                        self.sock_rig.sendto(data, self.target)
-                    elif self.client is not None:
-                        self.sock_client.sendto(data, self.client)
-                except OSError:
-                    pass
+                if s is self.sock_client:
+                    self.client = addr
+                    self._forward(self.sock_rig, data, self.target, self.to_rig, now)
+                elif self.client is not None:
+                    self._forward(self.sock_client, data, self.client, self.to_host, now)
+            self._flush(time.perf_counter())

@@ -2,46 +2,83 @@
 
 The profile is in ``docs/mavlink.md`` and :mod:`twin.hal.mavlink_profile`. In short:
 
-- host -> rig: ``HIL_ACTUATOR_CONTROLS`` (``controls[0..1]`` = V / full scale, ``mode``
-  with ``MAV_MODE_FLAG_SAFETY_ARMED``, ``flags`` with ``HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP``;
-  ``time_usec`` carries the step index), ``COMMAND_LONG`` 400 to arm/disarm (answered by
-  ``COMMAND_ACK``), ``HEARTBEAT`` at 1 Hz;
-- rig -> host: ``HIL_STATE_QUATERNION`` (or ``ATTITUDE``), ``ACTUATOR_OUTPUT_STATUS``
-  (applied volts), ``HEARTBEAT`` at 1 Hz, and from the served twin the exact float64
-  state supplement ``DEBUG_FLOAT_ARRAY`` ``H2D_X64``.
+- host -> rig: ``HIL_ACTUATOR_CONTROLS`` (``controls[0..1]`` = V / full scale,
+  ``controls[15]`` the session nonce, ``mode`` with ``MAV_MODE_FLAG_SAFETY_ARMED``,
+  ``time_usec`` the step number), ``COMMAND_LONG`` 400 to arm/disarm (``param2`` the
+  nonce; answered by ``COMMAND_ACK``), ``PARAM_REQUEST_LIST`` at open, ``TIMESYNC`` (real
+  time) and ``HEARTBEAT`` at 1 Hz;
+- rig -> host: one sample per step, ``HIL_STATE_QUATERNION`` and ``ACTUATOR_OUTPUT_STATUS``
+  (applied volts, armed, watchdog and stop-cause bits), plus from the served twin the exact
+  float64 supplement ``DEBUG_FLOAT_ARRAY`` ``H2D_X64``; ``PARAM_VALUE`` (its profile),
+  ``STATUSTEXT`` (why it stopped), ``HEARTBEAT`` at 1 Hz.
 
-Lockstep (announced by the rig's HEARTBEAT ``custom_mode``) is detected at ``open``:
-``write`` then sends the command for the step just read, and ``read`` waits for the next
-step's state, re-sending the command if the state is late. The link is declared lost
-(:class:`~twin.hal.base.LinkLost`) after 3.5 s without a HEARTBEAT or 0.5 s without the
-awaited state sample.
+The host pins its rig: after the first HEARTBEAT it accepts messages only from that
+transport address and system/component id; anything else is counted and ignored. At open it
+compares the rig's stated profile with its own parameters and refuses a mismatch, and it
+refuses a real-time rate its link cannot carry.
+
+Lockstep (announced by the rig's HEARTBEAT ``custom_mode``): ``write`` sends the command
+for the step just read; ``read`` waits for the next step's sample and resends the command
+(with backoff) until it arrives or ``link_timeout`` (2 s) passes. The rig answers a
+repeated step from its cache, so loss each way costs time, never exactness.
+
+Every stop the rig reports (disarm, e-stop, watchdog latch, envelope, lost owner) raises
+:class:`~twin.hal.base.RigStopped` from ``read`` with the cause; "completed" runs have
+every step armed.
 """
 
 from __future__ import annotations
 
 import logging
 import math
+import secrets
 import time
 from typing import Any
 
 import numpy as np
 
-from twin.hal.base import LinkLost, NotArmed, RigError, RigWatchdogTripped, StateSample
-from twin.hal.mavlink_link import MavConnection, mavlink2
+from twin.hal.base import (
+    LatencyExceeded,
+    LinkLost,
+    NotArmed,
+    ProfileMismatch,
+    RigBusy,
+    RigError,
+    RigStopped,
+    RigWatchdogTripped,
+    StateSample,
+)
+from twin.hal.mavlink_link import MavConnection, SigningState, mavlink2
 from twin.hal.mavlink_profile import (
+    ACK_TIMEOUT_S,
     ACTIVE_ARMED,
     ACTIVE_WATCHDOG,
+    ARM_TRIES,
     CUSTOM_MODE_EXACT,
     CUSTOM_MODE_LOCKSTEP,
+    DENY_IN_USE,
+    DENY_REASONS,
     EXACT_STATE_NAME,
     FLAG_EXACT_VOLTS,
     HEARTBEAT_LOSS_S,
     HEARTBEAT_PERIOD_S,
     HOST_COMPONENT_ID,
     HOST_SYSTEM_ID,
+    LINK_TIMEOUT_S,
+    NONCE_CONTROL,
+    OPEN_WAIT_S,
+    PROFILE_PARAMS,
+    PROFILE_VERSION,
+    RESEND_FIRST_S,
+    RESEND_MAX_S,
     STATE_TIMEOUT_S,
+    STOP_CAUSES,
+    STOP_MASK,
+    STOP_SHIFT,
+    TIMESYNC_PERIOD_S,
     full_scale,
     join3,
+    link_capacity_bps,
     quaternion_to_pitch_yaw,
     split3,
     step_to_usec,
@@ -50,14 +87,50 @@ from twin.hal.mavlink_profile import (
 )
 from twin.plant.params import HeliParams
 
-__all__ = ["MavlinkRig"]
+__all__ = ["MavlinkRig", "LinkQuality"]
 
 log = logging.getLogger(__name__)
 
-_RESEND_S = 0.02      # lockstep: re-send the command if the next state is this late
-_ACK_TIMEOUT_S = 0.5
-_ACK_TRIES = 3
 _N_EXACT = 13         # doubles in the H2D_X64 supplement
+_PARAM_RETRY_S = 0.5
+_RTT_CAPACITY = 1 << 20
+_SIGNATURE_LEN = 13
+
+
+class LinkQuality:
+    """Round trips, resends and losses seen by the host (all since the last arm)."""
+
+    def __init__(self) -> None:
+        self.rtt = np.zeros(_RTT_CAPACITY)
+        self.n_rtt = 0
+        self.commands = 0
+        self.resends = 0
+        self.samples = 0
+        self.samples_missed = 0
+        self.foreign = 0
+        self.warned = False
+
+    def add_rtt(self, seconds: float) -> None:
+        """Record one round trip, s."""
+        self.rtt[self.n_rtt % _RTT_CAPACITY] = seconds
+        self.n_rtt += 1
+
+    def summary(self) -> dict[str, Any]:
+        """The ``link`` block of the summary JSON (ms for times)."""
+        r = self.rtt[:min(self.n_rtt, _RTT_CAPACITY)]
+        out: dict[str, Any] = {
+            "rtt_samples": int(self.n_rtt), "commands": self.commands,
+            "resends": self.resends, "samples": self.samples,
+            "samples_missed": self.samples_missed, "foreign_ignored": self.foreign,
+            "loss_fraction": (self.samples_missed / (self.samples + self.samples_missed)
+                              if self.samples + self.samples_missed else 0.0),
+            "resend_fraction": self.resends / self.commands if self.commands else 0.0,
+        }
+        if r.size:
+            out.update(rtt_p50_ms=1e3 * float(np.percentile(r, 50)),
+                       rtt_p99_ms=1e3 * float(np.percentile(r, 99)),
+                       rtt_max_ms=1e3 * float(np.max(r)))
+        return out
 
 
 class MavlinkRig:
@@ -68,16 +141,24 @@ class MavlinkRig:
     uri
         ``udpout:HOST:PORT``, ``udpin:HOST:PORT``, ``tcp:HOST:PORT`` or a serial device.
     params
-        Parameters of the physical rig: its control period and voltage limits (the full
-        scale of the normalised controls) must match the rig's.
-    signing_key
-        32-byte MAVLink 2 signing key (see :func:`~twin.hal.mavlink_link.load_signing_key`).
+        Parameters of the physical rig: its control period, voltage limits (the full
+        scale of the normalised controls) and pitch stops must match what the rig states.
+    signing
+        Signing key and state (:class:`~twin.hal.mavlink_link.SigningState`), or the
+        32-byte key itself.
     connect_timeout
-        How long ``open`` waits for the rig's HEARTBEAT, s.
+        How long ``open`` waits for the rig's HEARTBEAT and profile, s.
     state_timeout
-        How long ``read`` waits for the awaited state before :class:`LinkLost`, s.
+        Real time: how long ``read`` waits for a new sample before :class:`LinkLost`, s.
+    link_timeout
+        Lockstep: how long ``read`` resends a command without an answer, s.
+    max_latency
+        Real time: stop with :class:`LatencyExceeded` once a round trip exceeds this, s
+        (None: only warn past half the control period).
     heartbeat_loss
         Link lost after this long without a rig HEARTBEAT, s.
+    allow_remote
+        Permit a listening host URI (``udpin:``) on a non-loopback address.
     system_id, component_id
         The host's MAVLink identity.
 
@@ -88,7 +169,13 @@ class MavlinkRig:
     exact
         Whether the rig sends the exact float64 state supplement.
     rig_id
-        (system, component) of the rig, learnt from its HEARTBEAT.
+        (system, component) of the rig, learnt from its first HEARTBEAT.
+    rig_addr
+        Transport address of the rig (pinned at the first HEARTBEAT).
+    profile
+        What the rig stated (PARAM_VALUE id -> value).
+    quality
+        Link quality since the last arm (:class:`LinkQuality`).
     """
 
     def __init__(
@@ -96,10 +183,13 @@ class MavlinkRig:
         uri: str,
         params: HeliParams,
         *,
-        signing_key: bytes | None = None,
-        connect_timeout: float = 5.0,
+        signing: SigningState | bytes | None = None,
+        connect_timeout: float = OPEN_WAIT_S,
         state_timeout: float = STATE_TIMEOUT_S,
+        link_timeout: float = LINK_TIMEOUT_S,
+        max_latency: float | None = None,
         heartbeat_loss: float = HEARTBEAT_LOSS_S,
+        allow_remote: bool = False,
         system_id: int = HOST_SYSTEM_ID,
         component_id: int = HOST_COMPONENT_ID,
     ) -> None:
@@ -107,67 +197,105 @@ class MavlinkRig:
         self.params = params
         self.period = params.control_period
         self.scale = full_scale(params.voltage_limits)
-        self.signing_key = signing_key
+        if isinstance(signing, bytes | bytearray):
+            signing = SigningState(bytes(signing), 2)
+        self.signing = signing
         self.connect_timeout = connect_timeout
         self.state_timeout = state_timeout
+        self.link_timeout = link_timeout
+        self.max_latency = max_latency
         self.heartbeat_loss = heartbeat_loss
+        self.allow_remote = allow_remote
         self.system_id, self.component_id = system_id, component_id
         self.conn: MavConnection | None = None
         self.lockstep = False
         self.exact = False
         self.rig_id: tuple[int, int] | None = None
+        self.rig_addr: Any = None
         self.armed = False
+        self.profile: dict[str, float] = {}
+        self.quality = LinkQuality()
+        self.rig_text = ""
+        self._nonce = 0
         self._reset_stream()
 
     def _reset_stream(self) -> None:
         self._last_rig_heartbeat = 0.0
         self._next_heartbeat = 0.0
-        self._partial: dict[str, Any] = {}
+        self._next_timesync = 0.0
+        self._parts: dict[str, Any] = {}
         self._latest: StateSample | None = None
         self._returned_seq: int | None = None
         self._last_command: Any = None
+        self._command_sent_at = 0.0
         self._acks: list[Any] = []
         self._psi_prev = 0.0
-        self._seen_hsq = False
+        self._confirmed = False
 
     # ------------------------------------------------------------------ lifecycle
     def open(self) -> None:
-        """Connect and wait for the rig's HEARTBEAT; the motors stay unpowered.
+        """Connect, wait for the rig's HEARTBEAT and profile; the motors stay unpowered.
 
         Raises
         ------
         LinkLost
             No HEARTBEAT from a rig within ``connect_timeout``.
+        ProfileMismatch
+            The rig's full scale, period, limits or envelope differ from ``params``, it
+            does not state them, or the link cannot carry the real-time stream.
         """
         if self.conn is None:
             self.conn = MavConnection(self.uri, system_id=self.system_id,
                                       component_id=self.component_id,
-                                      signing_key=self.signing_key, link_id=2)
+                                      signing=self.signing, allow_remote=self.allow_remote)
         self._reset_stream()
         self.armed = False
+        self.rig_id = None
+        self.rig_addr = None
+        self.profile = {}
         t_end = time.monotonic() + self.connect_timeout
-        while self.rig_id is None:
-            self._heartbeat_due(force=True)
-            self._pump(0.1)
-            if self.rig_id is None and time.monotonic() > t_end:
-                self._close_conn()
-                raise LinkLost(f"no HEARTBEAT from a rig on {self.uri} within "
-                               f"{self.connect_timeout:g} s")
+        next_request = 0.0
+        try:
+            while self.rig_id is None or len(self.profile) < len(PROFILE_PARAMS):
+                now = time.monotonic()
+                if now > t_end:
+                    if self.rig_id is None:
+                        raise LinkLost(self._no_rig_message())
+                    raise ProfileMismatch(
+                        f"rig {self.uri} does not state its profile: no PARAM_VALUE "
+                        f"{', '.join(p for p in PROFILE_PARAMS if p not in self.profile)} "
+                        f"within {self.connect_timeout:g} s (docs/mavlink.md, Negotiation)")
+                self._heartbeat_due(force=self.rig_id is None)
+                if self.rig_id is not None and now >= next_request:
+                    next_request = now + _PARAM_RETRY_S
+                    self.conn.send(self.conn.mav.param_request_list_encode(*self.rig_id),
+                                   self.rig_addr)
+                self._pump(0.05)
+            self._check_profile()
+        except BaseException:
+            self._close_conn()
+            raise
         log.info("rig %d/%d on %s (%s%s)", *self.rig_id, self.uri,
                  "lockstep" if self.lockstep else "free-running",
                  ", exact state" if self.exact else "")
 
     def arm(self) -> None:
-        """Arm with COMMAND_LONG 400 and wait for the first state sample.
+        """Arm with COMMAND_LONG 400 (a fresh session nonce) and wait for the ACK.
 
         Raises
         ------
+        RigBusy
+            Another host holds the rig.
         RigError
-            The rig denied arming (or never acknowledged it).
+            The rig denied arming; :class:`LinkLost` if it never acknowledged.
         """
         self._require_open()
         self._returned_seq = None
         self._latest = None  # the rig answers the ACK with a fresh sample
+        self._parts.clear()
+        self._confirmed = False
+        self.quality = LinkQuality()
+        self._nonce = 1 + secrets.randbelow((1 << 24) - 1)
         self._command_arm(1.0)
         self.armed = True
 
@@ -177,30 +305,53 @@ class MavlinkRig:
         Raises
         ------
         LinkLost
-            Missed heartbeats, or the awaited sample did not arrive in ``state_timeout``.
-        RigWatchdogTripped
-            While armed, the rig reports its watchdog latched the outputs.
+            Missed heartbeats, or the awaited sample did not arrive (``state_timeout`` in
+            real time, ``link_timeout`` of resending in lockstep).
+        RigStopped
+            While armed, the rig reports it stopped driving the motors (disarm, e-stop,
+            envelope, lost owner); :class:`RigWatchdogTripped` for its watchdog latch.
+        LatencyExceeded
+            Real time: a round trip exceeded ``max_latency``.
         """
         self._require_open()
         want = None if self._returned_seq is None else self._returned_seq + 1
+        lockstep = self.lockstep and want is not None
         t0 = time.monotonic()
-        next_resend = t0 + _RESEND_S
+        limit = self.link_timeout if self.lockstep else self.state_timeout
+        if not self.armed:  # after a stop: a final sample if one comes soon, no more
+            limit = min(limit, 0.2)
+        gap = RESEND_FIRST_S
+        next_resend = t0 + gap
         while True:
             s = self._latest
-            if s is not None and (want is None or s.seq >= want) and (
-                    not self.lockstep or want is None or s.seq == want):
-                break
+            if s is not None:
+                if want is None or (s.seq == want if lockstep else s.seq >= want):
+                    if not self.armed or self._confirmed or s.flags.get("rig_armed"):
+                        break
+                elif self.armed and self._confirmed and not s.flags.get("rig_armed"):
+                    break  # the rig stopped: its report answers whatever step we wait for
             now = time.monotonic()
-            if now - t0 > self.state_timeout:
-                raise LinkLost(f"no state sample from the rig for {self.state_timeout:g} s "
-                               f"(waiting for step {want})")
-            if self.lockstep and self._last_command is not None and now > next_resend:
-                self.conn.send(self._last_command)   # lost packet: the rig de-duplicates
-                next_resend = now + _RESEND_S
-            self._pump(min(0.01, self.state_timeout))
+            if now - t0 > limit:
+                raise LinkLost(self._no_sample_message(want, limit))
+            if self.lockstep and now >= next_resend:
+                if self._last_command is not None:
+                    self.conn.send(self._last_command, self.rig_addr)
+                    self.quality.resends += 1
+                elif self.armed:  # the sample answering the arm was lost: ask again
+                    self._send_arm(1.0, 0)
+                gap = min(2.0 * gap, RESEND_MAX_S)
+                next_resend = now + gap
+            self._pump(max(0.0, min(next_resend - now, 0.01)) if self.lockstep else 0.005)
+        self._latest = None if lockstep else s
+        if self._returned_seq is not None and s.seq > self._returned_seq + 1:
+            self.quality.samples_missed += s.seq - self._returned_seq - 1
         self._returned_seq = s.seq
-        if self.armed and s.flags.get("rig_watchdog"):
-            raise RigWatchdogTripped("the rig's watchdog zeroed and latched its outputs")
+        self.quality.samples += 1
+        if self.armed:
+            if self._last_command is not None and lockstep:
+                self.quality.add_rtt(time.monotonic() - self._command_sent_at)
+            self._check_stopped(s)
+            self._confirmed = True
         return s
 
     def write(self, u_d: np.ndarray) -> None:
@@ -223,7 +374,7 @@ class MavlinkRig:
         if self.conn is None:
             return
         try:
-            if not self.lockstep:  # in lockstep a command would step the twin once more
+            if not self.lockstep and was_armed:  # in lockstep this would step once more
                 self._send_controls(np.zeros(2), armed=False)
             if was_armed:  # one try: on a stop path a dead link must not delay us
                 self._command_arm(0.0, tries=1)
@@ -244,40 +395,67 @@ class MavlinkRig:
         """Counters of the connection (:class:`~twin.hal.mavlink_link.LinkStats`)."""
         return None if self.conn is None else self.conn.stats
 
+    def link_quality(self) -> dict[str, Any]:
+        """Round trip (p50/p99/max, ms), loss, resends and ignored traffic since the arm."""
+        out = self.quality.summary()
+        out["mode"] = "lockstep" if self.lockstep else "real-time"
+        if self._stats_snapshot is not None:
+            out.update(self._stats_snapshot)
+        return out
+
+    _stats_snapshot: dict[str, Any] | None = None
+
     # ------------------------------------------------------------------ sending
     def _send_controls(self, u: np.ndarray, *, armed: bool) -> None:
         seq = self._returned_seq or 0
-        controls = np.zeros(16)
-        controls[:2] = np.clip(u / self.scale, -1.0, 1.0)
+        controls = [0.0] * 16
+        u0, u1 = float(u[0]), float(u[1])
+        s0, s1 = float(self.scale[0]), float(self.scale[-1])
+        controls[0] = max(-1.0, min(1.0, u0 / s0))
+        controls[1] = max(-1.0, min(1.0, u1 / s1))
         flags = mavlink2.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP if self.lockstep else 0
-        if self.exact and np.all(np.abs(u) <= self.scale):
-            controls[2:8] = split3(u).reshape(-1)
+        if self.exact and abs(u0) <= s0 and abs(u1) <= s1:
+            controls[2:8] = split3(np.array((u0, u1))).reshape(-1).tolist()
             flags |= FLAG_EXACT_VOLTS
+        controls[NONCE_CONTROL] = float(self._nonce)
         mode = mavlink2.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0
         msg = self.conn.mav.hil_actuator_controls_encode(
-            step_to_usec(seq, self.period), controls.tolist(), mode, flags)
-        self.conn.send(msg)
+            step_to_usec(seq, self.period), controls, mode, flags)
+        self.conn.send(msg, self.rig_addr)
+        self.quality.commands += 1
+        self._command_sent_at = time.monotonic()
         self._last_command = msg if armed else None
 
-    def _command_arm(self, value: float, tries: int = _ACK_TRIES) -> None:
+    def _send_arm(self, value: float, attempt: int) -> None:
+        self.conn.send(self.conn.mav.command_long_encode(
+            self.rig_id[0], self.rig_id[1], mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, attempt,
+            value, float(self._nonce), 0, 0, 0, 0, 0), self.rig_addr)
+
+    def _command_arm(self, value: float, tries: int = ARM_TRIES) -> None:
         assert self.rig_id is not None
         cmd = mavlink2.MAV_CMD_COMPONENT_ARM_DISARM
+        what = "arm" if value else "disarm"
         for attempt in range(tries):
             self._acks.clear()
-            self.conn.send(self.conn.mav.command_long_encode(
-                self.rig_id[0], self.rig_id[1], cmd, attempt, value, 0, 0, 0, 0, 0, 0))
-            t_end = time.monotonic() + _ACK_TIMEOUT_S
+            self._send_arm(value, attempt)
+            t_end = time.monotonic() + ACK_TIMEOUT_S
             while time.monotonic() < t_end:
-                self._pump(0.02)
+                self._pump(0.01)
                 for ack in self._acks:
                     if ack.command != cmd:
                         continue
                     if ack.result == mavlink2.MAV_RESULT_ACCEPTED:
+                        if ack.result_param2 != self._nonce and value:
+                            continue  # an ACK of another session
                         return
-                    raise RigError(f"rig refused {'arm' if value else 'disarm'}: "
-                                   f"MAV_RESULT {ack.result}")
-        raise RigError(f"no COMMAND_ACK to {'arm' if value else 'disarm'} after "
-                       f"{tries} tries")
+                    if ack.progress == DENY_IN_USE:
+                        raise RigBusy(f"rig {self.uri} is in use by another host "
+                                      f"(it refused to {what}: "
+                                      f"{DENY_REASONS[DENY_IN_USE]})")
+                    raise RigError(f"rig {self.uri} refused to {what}: MAV_RESULT "
+                                   f"{ack.result}{self._text_suffix()}")
+        raise LinkLost(f"rig {self.uri}: no COMMAND_ACK to {what} after {tries} "
+                       f"tr{'y' if tries == 1 else 'ies'} of {ACK_TIMEOUT_S:g} s")
 
     def _heartbeat_due(self, force: bool = False) -> None:
         now = time.monotonic()
@@ -285,55 +463,101 @@ class MavlinkRig:
             self._next_heartbeat = now + HEARTBEAT_PERIOD_S
             self.conn.send(self.conn.mav.heartbeat_encode(
                 mavlink2.MAV_TYPE_GCS, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0,
-                mavlink2.MAV_STATE_ACTIVE, 3))
+                mavlink2.MAV_STATE_ACTIVE, 3), self.rig_addr)
+        if self.armed and not self.lockstep and now >= self._next_timesync:
+            self._next_timesync = now + TIMESYNC_PERIOD_S
+            self.conn.send(self.conn.mav.timesync_encode(0, time.monotonic_ns()),
+                           self.rig_addr)
 
     # ------------------------------------------------------------------ receiving
     def _pump(self, timeout: float) -> None:
-        for msg, _addr in self.conn.poll(timeout):
-            self._handle(msg)
+        conn = self.conn
+        for msg, addr in conn.poll(timeout):
+            self._handle(msg, addr)
         now = time.monotonic()
         if self.rig_id is not None and now - self._last_rig_heartbeat > self.heartbeat_loss:
-            raise LinkLost(f"no HEARTBEAT from the rig for {self.heartbeat_loss:g} s")
-        self._heartbeat_due()
+            raise LinkLost(f"rig {self.uri}: no HEARTBEAT for {self.heartbeat_loss:g} s")
+        if now >= self._next_heartbeat:
+            self._heartbeat_due()
 
-    def _handle(self, msg: Any) -> None:
+    def _handle(self, msg: Any, addr: Any) -> None:
         kind = msg.get_type()
         src = (msg.get_srcSystem(), msg.get_srcComponent())
-        if kind == "HEARTBEAT":
-            if msg.type == mavlink2.MAV_TYPE_GCS:
-                return
-            if self.rig_id is None:
-                self.rig_id = src
-            if src == self.rig_id:
+        if self.rig_id is None:
+            if kind == "HEARTBEAT" and msg.type != mavlink2.MAV_TYPE_GCS:
+                self.rig_id, self.rig_addr = src, addr
                 self._last_rig_heartbeat = time.monotonic()
                 self.lockstep = bool(msg.custom_mode & CUSTOM_MODE_LOCKSTEP)
                 self.exact = bool(msg.custom_mode & CUSTOM_MODE_EXACT)
             return
-        if src != self.rig_id:
+        if src != self.rig_id or addr != self.rig_addr:
+            self.quality.foreign += 1   # the rig is pinned: nobody else may speak for it
             return
-        if kind == "COMMAND_ACK":
-            if msg.target_system in (0, self.system_id):
-                self._acks.append(msg)
-                self._latest = None  # samples before the ACK predate the (dis)arm
-                self._partial.clear()
+        if kind == "HIL_STATE_QUATERNION":
+            self._parts["HIL_STATE_QUATERNION"] = msg
+            self._try_complete(msg.time_usec)
+        elif kind == "ACTUATOR_OUTPUT_STATUS":
+            self._parts["ACTUATOR_OUTPUT_STATUS"] = msg
+            self._try_complete(msg.time_usec)
         elif kind == "DEBUG_FLOAT_ARRAY":
             if msg.name == EXACT_STATE_NAME:
-                self._partial["exact"] = msg
-        elif kind == "ACTUATOR_OUTPUT_STATUS":
-            self._partial["aos"] = msg
-        elif kind == "HIL_STATE_QUATERNION":
-            self._seen_hsq = True
-            self._complete(msg.time_usec, self._hsq_state(msg))
-        elif kind == "ATTITUDE" and not self._seen_hsq and not self.lockstep:
-            # fallback for rigs without HIL_STATE_QUATERNION (no step index: free-running)
-            self._complete(int(msg.time_boot_ms) * 1000, self._attitude_state(msg))
+                self._parts["DEBUG_FLOAT_ARRAY"] = msg
+                self._try_complete(msg.time_usec)
+        elif kind == "HEARTBEAT":
+            self._last_rig_heartbeat = time.monotonic()
+            self.lockstep = bool(msg.custom_mode & CUSTOM_MODE_LOCKSTEP)
+            self.exact = bool(msg.custom_mode & CUSTOM_MODE_EXACT)
+        elif kind == "COMMAND_ACK":
+            if msg.target_system in (0, self.system_id) and len(self._acks) < 16:
+                self._acks.append(msg)
+        elif kind == "TIMESYNC":
+            if msg.tc1 != 0 and self.armed:
+                rtt = (time.monotonic_ns() - msg.ts1) * 1e-9
+                if 0.0 <= rtt < 60.0:
+                    self._on_rtt(rtt)
+        elif kind == "PARAM_VALUE":
+            pid = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode()
+            pid = pid.rstrip("\x00")
+            if pid in PROFILE_PARAMS:
+                self.profile[pid] = float(msg.param_value)
+        elif kind == "STATUSTEXT":
+            text = msg.text if isinstance(msg.text, str) else msg.text.decode(errors="replace")
+            self.rig_text = text.rstrip("\x00")
+            log.warning("rig %s says: %s", self.uri, self.rig_text)
 
-    def _hsq_state(self, msg: Any) -> np.ndarray:
-        pitch, yaw = quaternion_to_pitch_yaw(np.asarray(msg.attitude_quaternion))
-        return self._from_ned(pitch, yaw, msg.pitchspeed, msg.yawspeed)
+    def _try_complete(self, time_usec: int) -> None:
+        parts = self._parts
+        hsq = parts.get("HIL_STATE_QUATERNION")
+        aos = parts.get("ACTUATOR_OUTPUT_STATUS")
+        if hsq is None or aos is None or hsq.time_usec != time_usec \
+                or aos.time_usec != time_usec:
+            return
+        ex = parts.get("DEBUG_FLOAT_ARRAY")
+        if self.exact and (ex is None or ex.time_usec != time_usec):
+            return
+        parts.clear()
+        self._complete(time_usec, hsq, aos, ex if self.exact else None)
 
-    def _attitude_state(self, msg: Any) -> np.ndarray:
-        return self._from_ned(msg.pitch, msg.yaw, msg.pitchspeed, msg.yawspeed)
+    def _complete(self, time_usec: int, hsq: Any, aos: Any, ex: Any) -> None:
+        seq = usec_to_step(time_usec, self.period)
+        active = int(aos.active)
+        flags = {"rig_armed": bool(active & ACTIVE_ARMED),
+                 "rig_watchdog": bool(active & ACTIVE_WATCHDOG)}
+        stop = STOP_CAUSES.get((active >> STOP_SHIFT) & STOP_MASK, "unknown")
+        if stop != "none":
+            flags[f"rig_stop_{stop}"] = True
+        if ex is not None:
+            v = join3(np.asarray(ex.data[:3 * _N_EXACT], dtype=float).reshape(3, _N_EXACT))
+            t, state, tau, true_state = float(v[0]), v[1:5], v[5:7], v[9:13]
+        else:
+            t = time_usec * 1e-6
+            pitch, yaw = quaternion_to_pitch_yaw(np.asarray(hsq.attitude_quaternion))
+            state = self._from_ned(pitch, yaw, hsq.pitchspeed, hsq.yawspeed)
+            tau = np.asarray(aos.actuator[:2], dtype=float)
+            true_state = None
+        if math.isfinite(float(state[1])):
+            self._psi_prev = float(state[1])
+        self._latest = StateSample(seq, t, state, tau, true_state, flags)
 
     def _from_ned(self, pitch: float, yaw: float, q: float, r: float) -> np.ndarray:
         psi = self._psi_prev + wrap_to_pi(-yaw - self._psi_prev)  # unwrap multi-turn yaw
@@ -341,32 +565,105 @@ class MavlinkRig:
         dpsi = -r / c if abs(c) > 1e-6 else 0.0
         return np.array([pitch, psi, q, dpsi])
 
-    def _complete(self, time_usec: int, state: np.ndarray) -> None:
-        seq = usec_to_step(time_usec, self.period)
-        t = time_usec * 1e-6
-        tau = np.full(2, np.nan)
-        true_state = None
-        flags: dict[str, bool] = {}
-        aos = self._partial.pop("aos", None)
-        if aos is not None and aos.time_usec == time_usec:
-            tau = np.asarray(aos.actuator[:2], dtype=float)
-            flags["rig_armed"] = bool(aos.active & ACTIVE_ARMED)
-            flags["rig_watchdog"] = bool(aos.active & ACTIVE_WATCHDOG)
-        ex = self._partial.pop("exact", None)
-        if ex is not None and ex.time_usec == time_usec:
-            v = join3(np.asarray(ex.data[:3 * _N_EXACT], dtype=float).reshape(3, _N_EXACT))
-            t, state, tau, true_state = float(v[0]), v[1:5], v[5:7], v[9:13]
-        self._psi_prev = float(state[1])
-        self._latest = StateSample(seq=seq, t=t, state=state, tau=tau,
-                                   true_state=true_state, flags=flags)
+    # ------------------------------------------------------------------ checks
+    def _check_stopped(self, s: StateSample) -> None:
+        f = s.flags
+        if f.get("rig_armed") and not f.get("rig_watchdog"):
+            return
+        cause = next((k[len("rig_stop_"):] for k in f if k.startswith("rig_stop_")),
+                     "unknown")
+        self.armed = False
+        self._last_command = None
+        if f.get("rig_watchdog") or cause == "watchdog":
+            raise RigWatchdogTripped(f"rig {self.uri}: its watchdog zeroed and latched the "
+                                     f"outputs at step {s.seq}{self._text_suffix()}")
+        what = {"estop": "e-stop (operator)", "disarm": "disarmed by a command",
+                "envelope": "its own envelope was left", "owner-lost":
+                "it lost this host's heartbeat", "twin-failure": "its plant failed"}.get(
+                    cause, "unknown cause")
+        raise RigStopped(f"rig {self.uri} disarmed at step {s.seq}: {what}"
+                         f"{self._text_suffix()}", cause)
 
-    # ------------------------------------------------------------------ helpers
+    def _on_rtt(self, rtt: float) -> None:
+        q = self.quality
+        q.add_rtt(rtt)
+        if rtt > 0.5 * self.period and not q.warned:
+            q.warned = True
+            log.warning("rig %s: round trip %.2f ms exceeds half the control period "
+                        "(%.2f ms): the loop runs on stale state", self.uri, 1e3 * rtt,
+                        0.5e3 * self.period)
+        if self.max_latency is not None and rtt > self.max_latency:
+            raise LatencyExceeded(f"rig {self.uri}: round trip {1e3 * rtt:.2f} ms exceeds "
+                                  f"--max-latency-ms {1e3 * self.max_latency:g}")
+
+    def _check_profile(self) -> None:
+        p = self.params
+        f32 = np.float32
+        mine = dict(zip(PROFILE_PARAMS, (
+            PROFILE_VERSION, self.period, self.scale[0], self.scale[-1],
+            p.voltage_limits[0], p.voltage_limits[-1], p.pitch_min, p.pitch_max),
+            strict=True))
+        what = {"H2D_PROFILE": "profile version", "H2D_PERIOD": "control period, s",
+                "H2D_FS_P": "full scale of controls[0], V", "H2D_FS_Y":
+                "full scale of controls[1], V", "H2D_VLIM_P": "pitch voltage limit, V",
+                "H2D_VLIM_Y": "yaw voltage limit, V", "H2D_PITCH_MIN": "pitch stop, rad",
+                "H2D_PITCH_MAX": "pitch stop, rad"}
+        bad = [f"{k} = {self.profile[k]:g} on the rig, {float(f32(v)):g} here ({what[k]})"
+               for k, v in mine.items() if f32(self.profile[k]) != f32(v)]
+        if bad:
+            raise ProfileMismatch(f"rig {self.uri} does not match --params {p.name}: "
+                                  + "; ".join(bad))
+        if not self.lockstep:
+            need = self.sample_bits() / self.period
+            have = link_capacity_bps(self.conn.spec.kind, self.conn.spec.baud)
+            if need > have:
+                raise ProfileMismatch(
+                    f"rig {self.uri}: the real-time stream needs {need / 1e3:.0f} kbit/s at "
+                    f"{1 / self.period:g} Hz, the link carries {have / 1e3:.0f} kbit/s "
+                    "(raise the baud rate or lower the control rate)")
+
+    def sample_bits(self) -> int:
+        """Bits of one state sample on the wire, rig -> host (MAVLink 2 frames, full
+        payloads, signed or not)."""
+        names = ["HIL_STATE_QUATERNION", "ACTUATOR_OUTPUT_STATUS"]
+        if self.exact:
+            names.append("DEBUG_FLOAT_ARRAY")
+        sig = _SIGNATURE_LEN if self.conn is not None and self.conn.signed else 0
+        by_name = {c.msgname: c for c in mavlink2.mavlink_map.values()}
+        return 8 * sum(12 + by_name[n].unpacker.size + sig for n in names)
+
+    # ------------------------------------------------------------------ messages
+    def _no_rig_message(self) -> str:
+        refused = getattr(self.conn.transport, "refused", 0) if self.conn else 0
+        why = " (the port refused our datagrams: nothing listens there)" if refused else ""
+        return (f"no HEARTBEAT from a rig on {self.uri} within {self.connect_timeout:g} s"
+                f"{why}; is `heli2dof rig` (or the lab rig) running there?")
+
+    def _no_sample_message(self, want: int | None, limit: float) -> str:
+        parts = sorted(self._parts)
+        missing = ""
+        if "HIL_STATE_QUATERNION" in parts:
+            need = {"ACTUATOR_OUTPUT_STATUS"} | ({"DEBUG_FLOAT_ARRAY"} if self.exact else set())
+            lack = sorted(need - set(parts))
+            if lack:
+                missing = (f"; HIL_STATE_QUATERNION arrives without {' and '.join(lack)}"
+                           " (required, docs/mavlink.md)")
+        how = (f"resending for {limit:g} s (--link-timeout)" if self.lockstep
+               else f"{limit:g} s")
+        return (f"rig {self.uri}: no state sample for step {want} after {how}{missing}")
+
+    def _text_suffix(self) -> str:
+        return f" (rig says: {self.rig_text})" if self.rig_text else ""
+
     def _require_open(self) -> None:
         if self.conn is None or self.rig_id is None:
-            raise RigError("rig not open")
+            raise RigError(f"rig {self.uri} is not open")
 
     def _close_conn(self) -> None:
         if self.conn is not None:
+            st = self.conn.stats
+            self._stats_snapshot = {"rejected_signature": st.rejected_signature,
+                                    "bad_data": st.bad_data, "rate_limited": st.rate_limited}
             self.conn.close()
         self.conn = None
         self.rig_id = None

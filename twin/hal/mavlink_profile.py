@@ -30,7 +30,11 @@ __all__ = [
     "RIG_WATCHDOG_S", "CUSTOM_MODE_LOCKSTEP", "CUSTOM_MODE_EXACT", "CUSTOM_MODE_WATCHDOG",
     "ACTIVE_WATCHDOG", "ACTIVE_ARMED", "FLAG_EXACT_VOLTS", "EXACT_STATE_NAME",
     "EXACT_STATE_ARRAY_ID", "full_scale", "split3", "join3", "step_to_usec", "usec_to_step",
-    "euler_to_quaternion", "quaternion_to_pitch_yaw", "wrap_to_pi",
+    "euler_to_quaternion", "quaternion_to_pitch_yaw", "wrap_to_pi", "LINK_TIMEOUT_S",
+    "RESEND_FIRST_S", "RESEND_MAX_S", "OPEN_WAIT_S", "ACK_TIMEOUT_S", "ARM_TRIES",
+    "STOP_SHIFT", "STOP_MASK", "STOP_CAUSES", "stop_code", "DENY_IN_USE", "DENY_REASONS",
+    "NONCE_CONTROL", "PROFILE_PARAMS", "PROFILE_VERSION", "TIMESYNC_PERIOD_S",
+    "SAMPLE_MESSAGES", "link_capacity_bps",
 ]
 
 #: The rig (served twin or lab firmware): system 1, MAV_COMP_ID_AUTOPILOT1.
@@ -56,6 +60,48 @@ RIG_WATCHDOG_S = 0.05
 #: scheduling delay of the rig process still zeroes the motors within the limit, s.
 WATCHDOG_MARGIN_S = 0.005
 
+#: Lockstep: the host resends its command until the answer arrives, for at most this long,
+#: then the link is lost (``--link-timeout``), s. Lockstep has no physical hazard (the twin
+#: does not move between commands), so this bounds a stuck run, not a motor.
+LINK_TIMEOUT_S = 2.0
+#: Lockstep: first resend after this long without the answer, s; each further resend
+#: waits twice as long, up to ``RESEND_MAX_S``.
+RESEND_FIRST_S = 0.004
+RESEND_MAX_S = 0.1
+#: How long ``open`` waits for the rig's HEARTBEAT and profile, s.
+OPEN_WAIT_S = 5.0
+#: Arm/disarm: wait this long for the COMMAND_ACK, s, and try this many times.
+ACK_TIMEOUT_S = 0.5
+ARM_TRIES = 3
+#: Free-running: the host sends TIMESYNC this often to measure the round trip, s.
+TIMESYNC_PERIOD_S = 0.1
+
+#: ACTUATOR_OUTPUT_STATUS.active bits 24..27: why the rig stopped driving the motors
+#: (kept until the next arm; 0 while it is armed and live).
+STOP_SHIFT = 24
+STOP_MASK = 0xF
+STOP_CAUSES = {0: "none", 1: "disarm", 2: "estop", 3: "watchdog", 4: "envelope",
+               5: "owner-lost", 6: "twin-failure"}
+
+#: COMMAND_ACK.progress (MAVLink's "reason" for a DENIED result) when the rig is armed by
+#: another host. The rig also sends a STATUSTEXT saying so.
+DENY_IN_USE = 1
+DENY_REASONS = {DENY_IN_USE: "in use by another host"}
+
+#: The session nonce: the host puts a random integer in [1, 2**24) in the arm COMMAND_LONG
+#: ``param2``; the rig echoes it in COMMAND_ACK ``result_param2`` and accepts actuator
+#: messages only with ``controls[NONCE_CONTROL]`` equal to it (exact in float32).
+NONCE_CONTROL = 15
+
+#: PARAM_VALUE ids the rig states on PARAM_REQUEST_LIST (float32 values); the host
+#: compares them with its own parameters at open and refuses a mismatch.
+PROFILE_PARAMS = ("H2D_PROFILE", "H2D_PERIOD", "H2D_FS_P", "H2D_FS_Y", "H2D_VLIM_P",
+                  "H2D_VLIM_Y", "H2D_PITCH_MIN", "H2D_PITCH_MAX")
+PROFILE_VERSION = 1
+
+#: The messages of one state sample, rig -> host, in the order sent (one datagram).
+SAMPLE_MESSAGES = ("DEBUG_FLOAT_ARRAY", "ACTUATOR_OUTPUT_STATUS", "HIL_STATE_QUATERNION")
+
 #: HEARTBEAT.custom_mode bits of the rig.
 CUSTOM_MODE_LOCKSTEP = 1 << 0   #: steps once per actuator message
 CUSTOM_MODE_EXACT = 1 << 1      #: sends the H2D_X64 exact-state supplement
@@ -73,6 +119,23 @@ FLAG_EXACT_VOLTS = 1 << 32
 #: 3 x [t, theta, psi, theta_dot, psi_dot, tau_p, tau_y, u_p, u_y, x_true(4)] split hi/mid/lo.
 EXACT_STATE_NAME = "H2D_X64"
 EXACT_STATE_ARRAY_ID = 1
+
+
+def stop_code(cause: str) -> int:
+    """The ``STOP_CAUSES`` code of ``cause``."""
+    for code, name in STOP_CAUSES.items():
+        if name == cause:
+            return code
+    raise KeyError(cause)
+
+
+def link_capacity_bps(kind: str, baud: int) -> float:
+    """Usable payload bandwidth of a transport, bit/s: 8N1 serial carries 8 bits in 10
+    and the rest is left for the other direction and retransmissions (80 %); networks are
+    budgeted at 10 Mbit/s (an old lab switch)."""
+    if kind == "serial":
+        return 0.8 * baud * 8 / 10
+    return 10e6
 
 
 def full_scale(voltage_limits: np.ndarray) -> np.ndarray:

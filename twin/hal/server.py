@@ -3,66 +3,89 @@
 Two modes:
 
 - **lockstep** (PX4-SITL style): the twin steps exactly one control period for each
-  ``HIL_ACTUATOR_CONTROLS`` whose step index equals the twin's; a duplicate of the previous
-  step's command only re-sends the state (so a lost state packet can be recovered without
-  stepping twice). Time stands still between commands. Each arm (from disarmed) starts an
-  episode: the twin is reset to its initial state at step 0.
+  ``HIL_ACTUATOR_CONTROLS`` whose step number (``time_usec``) equals the twin's. The answer
+  (one datagram of ``DEBUG_FLOAT_ARRAY`` ``H2D_X64``, ``ACTUATOR_OUTPUT_STATUS`` and
+  ``HIL_STATE_QUATERNION``) is kept, and a repeated command for the step just done is
+  answered from it: each step runs exactly once, however often the host resends. Time
+  stands still between commands, so lockstep needs no wall-clock watchdog; each arm from
+  disarmed starts an episode at step 0 from the initial state.
 - **free-running**: the twin steps at the preset's control rate on the wall clock (coarse
   sleep, then a short spin to the deadline) and applies the latest command; the period
-  jitter and overruns are measured (:meth:`ServerStats.timing`).
+  jitter and overruns are measured (:meth:`ServerStats.timing`). The rig's watchdog zeroes
+  the motor voltages when the owner's last actuator message is older than ``watchdog_s``
+  (50 ms) and latches them at zero until a re-arm.
 
-In both modes the rig's own watchdog zeroes the motor voltages when the owner's last
-actuator message is older than ``watchdog_s`` (50 ms) and latches them at zero until a
-re-arm. Before arming, and from any system other than the one that armed it, actuator
-messages move nothing. Garbage (bad frames, unknown messages, wrong system ids, NaN or
-out-of-range controls) is counted and ignored or clamped; the server keeps serving.
+**Sessions.** An arm opens a session owned by the arming endpoint: its transport address
+(UDP address and port, or TCP connection), its MAVLink system/component ids, its signing
+link id when signed, and the session nonce it sent. While a session is open, anyone else's
+arm, disarm or actuator message is refused (``COMMAND_ACK`` DENIED with reason
+``DENY_IN_USE`` and a ``STATUSTEXT``) and counted, and the owner's run is untouched. The
+session ends on disarm, on the owner's heartbeat loss and on the owner's TCP close. When
+the rig stops driving the motors on its own (e-stop, watchdog, envelope, lost owner, twin
+failure) it says why in ``ACTUATOR_OUTPUT_STATUS.active`` and in a ``STATUSTEXT``.
 
-It binds to loopback unless ``allow_remote`` is set. Any peer that sends it a valid
-message (a ground station's HEARTBEAT, say) gets its HEARTBEAT (1 Hz), ``ATTITUDE``
-(50 Hz) and the state stream.
+**Faults** (:mod:`twin.hal.faults`) can be injected for HIL tests of the host.
+
+It binds to loopback unless ``allow_remote`` is set. Peers that send a valid (and, with a
+key, correctly signed) message get its HEARTBEAT (1 Hz) and ``ATTITUDE`` (50 Hz); only the
+session owner gets the state stream.
 """
 
 from __future__ import annotations
 
+import heapq
 import logging
 import math
 import threading
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from twin.errors import TwinError
-from twin.hal.base import RigError
-from twin.hal.mavlink_link import Address, MavConnection, is_loopback, mavlink2
+from twin.hal.faults import GLITCH_RAD, Fault
+from twin.hal.mavlink_link import (
+    Address,
+    BoundedTable,
+    MavConnection,
+    SigningState,
+    mavlink2,
+)
 from twin.hal.mavlink_profile import (
     ACTIVE_ARMED,
     ACTIVE_WATCHDOG,
     CUSTOM_MODE_EXACT,
     CUSTOM_MODE_LOCKSTEP,
     CUSTOM_MODE_WATCHDOG,
+    DENY_IN_USE,
     EXACT_STATE_ARRAY_ID,
     EXACT_STATE_NAME,
     FLAG_EXACT_VOLTS,
     HEARTBEAT_LOSS_S,
     HEARTBEAT_PERIOD_S,
+    NONCE_CONTROL,
+    PROFILE_PARAMS,
+    PROFILE_VERSION,
     RIG_COMPONENT_ID,
     RIG_SYSTEM_ID,
     RIG_WATCHDOG_S,
-    WATCHDOG_MARGIN_S,
+    STOP_SHIFT,
     euler_to_quaternion,
     full_scale,
     join3,
     split3,
     step_to_usec,
+    stop_code,
     usec_to_step,
     wrap_to_pi,
 )
+from twin.hal.safety import Envelope
 from twin.plant.params import HeliParams, resolve_params
 from twin.plant.twin import Twin
 
-__all__ = ["RigServer", "ServerStats", "timing_summary"]
+__all__ = ["RigServer", "ServerStats", "Session", "timing_summary"]
 
 log = logging.getLogger(__name__)
 
@@ -71,6 +94,9 @@ _MAX_PEERS = 8
 _ATTITUDE_RATE_HZ = 50.0
 _SPIN_S = 0.0008  # sleep until this close to a deadline, then spin (sleep overshoots)
 _TIMING_CAPACITY = 1 << 20
+_REFUSAL_TEXT_PERIOD_S = 1.0  # a refused peer gets at most one STATUSTEXT per second
+_FORMER_OWNER_S = 1.0         # after a stop, the former owner still gets the state this long
+_MAX_REASONS = 64
 
 
 def timing_summary(starts: np.ndarray, period: float, overruns: int) -> dict[str, float]:
@@ -109,12 +135,16 @@ def timing_summary(starts: np.ndarray, period: float, overruns: int) -> dict[str
 
 @dataclass
 class ServerStats:
-    """What the served twin did (counters, watchdog events, loop timing)."""
+    """What the served twin did (counters, refusals, watchdog events, loop timing)."""
 
     steps: int = 0
+    answered_from_cache: int = 0
     ignored: dict[str, int] = field(default_factory=dict)   #: reason -> count
+    refused: dict[str, int] = field(default_factory=dict)   #: refusals of non-owners
     clamped: int = 0
     watchdog_trips: list[dict[str, float]] = field(default_factory=list)
+    stops: list[dict[str, Any]] = field(default_factory=list)  #: cause, run time
+    faults: list[str] = field(default_factory=list)          #: injected faults that fired
     overruns: int = 0
     period: float = 0.0
     _starts: np.ndarray = field(default_factory=lambda: np.zeros(0))
@@ -122,7 +152,12 @@ class ServerStats:
 
     def count(self, reason: str) -> None:
         """Count one ignored message under ``reason``."""
-        self.ignored[reason] = self.ignored.get(reason, 0) + 1
+        if reason in self.ignored or len(self.ignored) < _MAX_REASONS:
+            self.ignored[reason] = self.ignored.get(reason, 0) + 1
+
+    def refuse(self, reason: str) -> None:
+        """Count one refused message of a non-owner under ``reason``."""
+        self.refused[reason] = self.refused.get(reason, 0) + 1
 
     def timing(self) -> dict[str, float]:
         """Free-running loop jitter (:func:`timing_summary`) of the recorded cycles."""
@@ -135,31 +170,54 @@ class ServerStats:
         return timing_summary(starts, self.period, self.overruns)
 
 
+@dataclass(frozen=True)
+class Session:
+    """The host that armed the rig: endpoint, identity, signing link and nonce."""
+
+    addr: Address
+    src: tuple[int, int]
+    link_id: int | None
+    nonce: int
+
+    def owns(self, addr: Address, src: tuple[int, int], link_id: int | None) -> bool:
+        """True if a message from ``addr``/``src``/``link_id`` is the owner's."""
+        return addr == self.addr and src == self.src and link_id == self.link_id
+
+
 class RigServer:
     """Serve a :class:`~twin.plant.twin.Twin` over MAVLink 2 following ``docs/mavlink.md``.
 
     Parameters
     ----------
     listen
-        ``udpin:HOST:PORT`` (bind and answer whoever talks to it), ``udpout:HOST:PORT`` or
-        ``tcp:HOST:PORT``.
+        ``udpin:HOST:PORT`` (bind and answer whoever talks to it), ``tcp:HOST:PORT`` or
+        ``tcpin:HOST:PORT`` (listen for TCP hosts), ``udpout:HOST:PORT`` (talk to a host
+        that listens) or a serial device.
     params
         Preset name, TOML path or parameters of the served plant.
     lockstep
         Step once per actuator message instead of in real time.
     signing_key
         32-byte MAVLink 2 signing key; unsigned, wrongly signed and replayed packets are
-        then rejected.
+        then dropped before anything else.
+    signing_state_file
+        Where the signing timestamps persist across restarts (see
+        :class:`~twin.hal.mavlink_link.SigningState`); None keeps them in memory.
     backlash
         Model the gear slack.
     initial_state
         [theta, psi, theta_dot, psi_dot] at start, rad and rad/s (default level, at rest).
     watchdog_s
-        Rig watchdog: zero and latch the outputs this long after the last command, s.
+        Free-running rig watchdog: zero and latch the outputs this long after the owner's
+        last command, s.
     allow_remote
         Permit binding to a non-loopback address.
     exact
         Send the float64 state supplement (``H2D_X64``) for bit-exact lockstep.
+    faults
+        Faults to inject (:func:`~twin.hal.faults.parse_fault`).
+    seed
+        Seed of the fault generator (datagram loss).
 
     Raises
     ------
@@ -174,11 +232,14 @@ class RigServer:
         *,
         lockstep: bool = False,
         signing_key: bytes | None = None,
+        signing_state_file: str | Path | None = None,
         backlash: bool = True,
         initial_state: np.ndarray | None = None,
         watchdog_s: float = RIG_WATCHDOG_S,
         allow_remote: bool = False,
         exact: bool = True,
+        faults: list[Fault] | None = None,
+        seed: int = 0,
         system_id: int = RIG_SYSTEM_ID,
         component_id: int = RIG_COMPONENT_ID,
     ) -> None:
@@ -193,28 +254,35 @@ class RigServer:
         self.twin.reset(*self.initial_state)
         self.limits = self.params.voltage_limits
         self.scale = full_scale(self.limits)
+        self.envelope = Envelope.for_params(self.params)
         self.system_id, self.component_id = system_id, component_id
+        if listen.startswith("tcp:"):
+            listen = "tcpin:" + listen[len("tcp:"):]  # a rig serves TCP
+        signing = None if signing_key is None else SigningState(
+            signing_key, 1, None if signing_state_file is None else Path(signing_state_file))
         self.conn = MavConnection(listen, system_id=system_id, component_id=component_id,
-                                  signing_key=signing_key, link_id=1)
-        host = self.conn.spec.host
-        if self.conn.spec.kind in ("udpin", "udpout") and not allow_remote \
-                and not is_loopback(host):
-            self.conn.close()
-            raise RigError(f"refusing to serve on non-loopback {host!r} (allow_remote=False)")
-        self.stats = ServerStats(period=self.period,
-                                 _starts=np.zeros(_TIMING_CAPACITY))
+                                  signing=signing, allow_remote=allow_remote)
+        self.stats = ServerStats(period=self.period, _starts=np.zeros(_TIMING_CAPACITY))
+        self.faults = list(faults or [])
+        self._rng = np.random.default_rng(seed)
         self.armed = False
         self.watchdog_latched = False
-        self.owner: tuple[int, int] | None = None
-        self.owner_addr: Address = None
+        self.session: Session | None = None
+        self.stop_cause = "none"
         self.command = np.zeros(2)      #: latest valid command, V (before arming logic)
         self.applied = np.zeros(2)      #: motor voltages applied during the last period, V
         self.last_command_wall: float | None = None
+        self._armed_wall = 0.0
         self._owner_heartbeat = 0.0
-        self._peers: dict[Any, float] = {}
+        self._former: tuple[Address, float] | None = None
+        self._answer: tuple[int, list[Any]] | None = None
+        self._peers: BoundedTable = BoundedTable(_MAX_PEERS)
+        self._refusal_text: BoundedTable = BoundedTable(_MAX_PEERS)
+        self._delayed: list[tuple[float, int, bytes, Address]] = []
+        self._n_delayed = 0
+        self._frozen = False
         self._next_heartbeat = 0.0
         self._next_attitude = 0.0
-        self._lock = threading.Lock()
         self.ready = threading.Event()
 
     # ------------------------------------------------------------------ public
@@ -225,7 +293,7 @@ class RigServer:
         Returns
         -------
         ServerStats
-            Counters, watchdog trips and (free-running) loop timing.
+            Counters, refusals, watchdog trips and (free-running) loop timing.
         """
         stop = stop or threading.Event()
         t_end = math.inf if duration is None else time.perf_counter() + duration
@@ -247,7 +315,7 @@ class RigServer:
         return self.stats
 
     def close(self) -> None:
-        """Zero the outputs and release the socket."""
+        """Zero the outputs, save the signing state and release the socket."""
         self.armed = False
         self.applied = np.zeros(2)
         self.conn.close()
@@ -255,21 +323,37 @@ class RigServer:
     @property
     def address(self) -> tuple[str, int]:
         """The (host, port) the server's socket is bound to."""
-        return self.conn.transport.sock.getsockname()[:2]
+        return self.conn.local_address
 
     @property
     def outputs_live(self) -> bool:
         """True while commands reach the motors (armed and the watchdog not latched)."""
         return self.armed and not self.watchdog_latched
 
+    def run_time(self, now: float) -> float:
+        """Run seconds of the fault schedule: simulated time in lockstep, wall-clock time
+        since the arm in real time."""
+        return self.twin.time if self.lockstep else now - self._armed_wall
+
+    def report(self) -> dict[str, Any]:
+        """Counters for ``rig --stats`` and tests."""
+        st = self.stats
+        out = {"steps": st.steps, "answered_from_cache": st.answered_from_cache,
+               "ignored": dict(st.ignored), "refused": dict(st.refused),
+               "clamped": st.clamped,
+               "watchdog_trips": [{"command_age_s": w["command_age_s"]}
+                                  for w in st.watchdog_trips],
+               "stops": list(st.stops), "faults": list(st.faults), **self.conn.stats.as_dict()}
+        if not self.lockstep:
+            out["timing"] = st.timing()
+        return out
+
     # ------------------------------------------------------------------ loops
     def _serve_lockstep(self, stop: threading.Event, t_end: float) -> None:
         while not stop.is_set() and time.perf_counter() < t_end:
             timeout = 0.005
-            if self.armed and not self.watchdog_latched and self.last_command_wall is not None:
-                due = (self.last_command_wall + self.watchdog_s - WATCHDOG_MARGIN_S
-                       - time.perf_counter())
-                timeout = min(timeout, max(due, 0.0))
+            if self._delayed:
+                timeout = min(timeout, max(self._delayed[0][0] - time.perf_counter(), 0.0))
             msgs = self.conn.poll(timeout)
             now = time.perf_counter()
             for msg, addr in msgs:
@@ -303,83 +387,154 @@ class RigServer:
 
     # ------------------------------------------------------------------ messages
     def _handle(self, msg: Any, addr: Address, now: float) -> None:
+        if self._drop_now(now):
+            return
         kind = msg.get_type()
         src = (msg.get_srcSystem(), msg.get_srcComponent())
+        link_id = getattr(msg, "_link_id", None)
         self._note_peer(addr, now)
-        if kind == "HEARTBEAT":
-            if src == self.owner:
+        s = self.session
+        if kind == "HIL_ACTUATOR_CONTROLS":
+            self._on_actuators(msg, addr, src, link_id, now)
+        elif kind == "HEARTBEAT":
+            if s is not None and s.owns(addr, src, link_id):
                 self._owner_heartbeat = now
         elif kind == "COMMAND_LONG":
-            self._on_command(msg, src, addr, now)
-        elif kind == "HIL_ACTUATOR_CONTROLS":
-            self._on_actuators(msg, src, now)
+            self._on_command(msg, addr, src, link_id, now)
+        elif kind == "TIMESYNC":
+            if msg.tc1 == 0:  # a request: answer at once, so the host measures the trip
+                self._emit(self.conn.pack([self.conn.mav.timesync_encode(
+                    time.monotonic_ns(), msg.ts1)]), addr)
+        elif kind in ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ"):
+            self._send_profile(msg, addr)
         else:
-            self.stats.count(f"unhandled {kind}")
+            self.stats.count("unhandled message")
 
-    def _on_command(self, msg: Any, src: tuple[int, int], addr: Address, now: float) -> None:
+    def _on_command(self, msg: Any, addr: Address, src: tuple[int, int],
+                    link_id: int | None, now: float) -> None:
         if msg.target_system not in (0, self.system_id) or \
                 msg.target_component not in (0, self.component_id):
             self.stats.count("command for another system")
             return
-        if msg.command != mavlink2.MAV_CMD_COMPONENT_ARM_DISARM:
-            self._ack(msg.command, mavlink2.MAV_RESULT_UNSUPPORTED, src, addr)
+        cmd = msg.command
+        if cmd != mavlink2.MAV_CMD_COMPONENT_ARM_DISARM:
+            self._ack(cmd, mavlink2.MAV_RESULT_UNSUPPORTED, src, addr)
             return
-        p1 = msg.param1
-        if p1 == 1.0:
-            if self.armed and self.owner not in (None, src):
-                self.stats.count("arm from a second system")
-                self._ack(msg.command, mavlink2.MAV_RESULT_DENIED, src, addr)
+        s = self.session
+        owner = s is not None and s.owns(addr, src, link_id)
+        if s is not None and not owner:
+            what = "arm" if msg.param1 == 1.0 else "disarm"
+            self._refuse(f"{what} from another host", cmd, src, addr, now)
+            return
+        if msg.param1 == 1.0:
+            nonce = int(msg.param2)
+            if not 1 <= nonce < (1 << 24) or float(nonce) != msg.param2:
+                self._ack(cmd, mavlink2.MAV_RESULT_DENIED, src, addr)
+                self.stats.count("arm without a session nonce")
                 return
-            self.owner, self.owner_addr = src, addr
-            if self.lockstep and not self.armed:
-                # a lockstep session is an episode: it starts from the initial state at
-                # step 0, so consecutive runs against one server reproduce sim:
-                self.twin.reset(*self.initial_state)
-            self.armed, self.watchdog_latched = True, False
-            self.command = np.zeros(2)
-            # outputs are zero until the first command, which starts the watchdog
-            self.last_command_wall = None
-            self._owner_heartbeat = now
-            log.info("armed by system %d/%d", *src)
-            self._ack(msg.command, mavlink2.MAV_RESULT_ACCEPTED, src, addr)
+            if s is not None and s.nonce == nonce:  # a resent arm: same session
+                self.watchdog_latched = False
+                self._ack(cmd, mavlink2.MAV_RESULT_ACCEPTED, src, addr, nonce)
+                self._send_state()
+                return
+            self._open_session(Session(addr, src, link_id, nonce), now)
+            self._ack(cmd, mavlink2.MAV_RESULT_ACCEPTED, src, addr, nonce)
             self._send_state()
-        elif p1 == 0.0:
-            if self.armed and src != self.owner:
-                self.stats.count("disarm from a second system")
-                self._ack(msg.command, mavlink2.MAV_RESULT_DENIED, src, addr)
-                return
-            self._disarm("disarm command")
-            self._ack(msg.command, mavlink2.MAV_RESULT_ACCEPTED, src, addr)
+        elif msg.param1 == 0.0:
+            if s is not None:
+                self._end_session("disarm", now)
+            self._ack(cmd, mavlink2.MAV_RESULT_ACCEPTED, src, addr, int(msg.param2))
         else:
-            self._ack(msg.command, mavlink2.MAV_RESULT_DENIED, src, addr)
+            self._ack(cmd, mavlink2.MAV_RESULT_DENIED, src, addr)
 
-    def _on_actuators(self, msg: Any, src: tuple[int, int], now: float) -> None:
-        if not self.armed:
-            self.stats.count("actuators while disarmed")
+    def _open_session(self, session: Session, now: float) -> None:
+        self.session = session
+        if self.lockstep:
+            # a lockstep session is an episode: it starts from the initial state at step 0,
+            # so consecutive runs against one server reproduce sim:
+            self.twin.reset(*self.initial_state)
+            self._answer = None
+        self.armed, self.watchdog_latched = True, False
+        self.stop_cause = "none"
+        self.command = np.zeros(2)
+        self.last_command_wall = None  # outputs are zero until the first command
+        self._owner_heartbeat = now
+        self._armed_wall = now
+        self._former = None
+        self._frozen = False
+        for f in self.faults:
+            f.fired = False
+        self.conn.save_signing(force=True)  # an arm captured now cannot be replayed later
+        log.info("armed by %s (system %d/%d%s)", session.addr, *session.src,
+                 "" if session.link_id is None else f", signing link {session.link_id}")
+
+    def _end_session(self, cause: str, now: float) -> None:
+        s = self.session
+        if s is None:
             return
-        if src != self.owner:
-            self.stats.count("actuators from a non-owner")
+        self.session = None
+        self.armed = False
+        self.command = np.zeros(2)
+        self.applied = np.zeros(2)
+        self.stop_cause = cause
+        self._former = (s.addr, now)
+        self.stats.stops.append({"cause": cause, "run_time_s": self.run_time(now)})
+        if cause == "disarm":
+            log.info("disarmed by its owner")
+        else:
+            log.warning("disarmed: %s", cause)
+            self._status(mavlink2.MAV_SEVERITY_CRITICAL, f"disarmed: {cause}", s.addr)
+        self._send_state()  # the former owner sees the stop at once
+        self.conn.save_signing(force=True)
+
+    def _refuse(self, reason: str, cmd: int | None, src: tuple[int, int], addr: Address,
+                now: float) -> None:
+        self.stats.refuse(reason)
+        if cmd is not None:
+            self._ack(cmd, mavlink2.MAV_RESULT_DENIED, src, addr, 0, progress=DENY_IN_USE)
+        last = self._refusal_text.get(addr)
+        if cmd is not None or last is None or now - last > _REFUSAL_TEXT_PERIOD_S:
+            self._refusal_text[addr] = now
+            self._status(mavlink2.MAV_SEVERITY_WARNING,
+                         "rig in use by another host: refused", addr)
+
+    def _on_actuators(self, msg: Any, addr: Address, src: tuple[int, int],
+                      link_id: int | None, now: float) -> None:
+        s = self.session
+        if s is None:
+            self.stats.count("actuators while disarmed")
+            f = self._former
+            if f is not None and f[0] == addr:
+                self._send_state()  # the former owner learns of the stop from the reply
+            return
+        if not s.owns(addr, src, link_id):
+            self._refuse("actuators from another host", None, src, addr, now)
+            return
+        if msg.controls[NONCE_CONTROL] != s.nonce:
+            self.stats.count("actuators with another session's nonce")
+            return
+        k = usec_to_step(msg.time_usec, self.period) if self.lockstep else 0
+        if self.lockstep and k != self.twin.steps:
+            a = self._answer
+            if a is not None and k == a[0]:
+                # a resend: the host missed our answer; answer again, never step twice
+                self.stats.answered_from_cache += 1
+                self._emit(self.conn.pack(a[1]), s.addr)
+            else:
+                self.stats.count("stale step number")
             return
         volts = self._decode_volts(msg)
         if volts is None:
             return
         self.last_command_wall = now
-        if not msg.mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED:
+        if not msg.mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED or self.watchdog_latched:
             volts = np.zeros(2)
-        if self.watchdog_latched:
-            volts = np.zeros(2)
-        if not self.lockstep:
-            self.command = volts
-            return
-        k = usec_to_step(msg.time_usec, self.period)
-        if k == self.twin.steps:
-            self.command = volts
+        self.command = volts
+        if self.lockstep:
             self._step(volts)
-            self._send_state()
-        elif k == self.twin.steps - 1:
-            self._send_state()  # duplicate: the host missed our state; do not step twice
-        else:
-            self.stats.count("stale step index")
+            msgs = self._send_state()
+            if msgs is not None:
+                self._answer = (k, msgs)
 
     def _decode_volts(self, msg: Any) -> np.ndarray | None:
         c = np.asarray(msg.controls[:8], dtype=float)
@@ -392,10 +547,14 @@ class RigServer:
         volts = n * self.scale
         if msg.flags & FLAG_EXACT_VOLTS:
             exact = join3(c[2:8].reshape(3, 2))
-            # the supplement must agree with the standard field (else it is garbage)
+            # the supplement must agree with the standard field (else it is garbage), and
+            # it is clamped to the same full scale
             if np.all(np.isfinite(exact)) and np.all(
                     np.abs(exact - volts) <= 1e-6 * self.scale):
-                volts = exact
+                clipped = np.clip(exact, -self.scale, self.scale)
+                if np.any(clipped != exact):
+                    self.stats.clamped += 1
+                volts = clipped
             else:
                 self.stats.count("inconsistent exact volts")
         return np.clip(volts, -self.limits, self.limits)
@@ -407,108 +566,223 @@ class RigServer:
             self.twin.step(self.applied)
         except TwinError as exc:
             log.error("twin failed (%s); resetting it disarmed", exc)
-            self._disarm("twin failure")
+            self._end_session("twin-failure", time.perf_counter())
             self.twin.reset(*self.initial_state)
             return
         self.stats.steps += 1
+        if self.armed and self.envelope.violation(self.twin.measured) is not None:
+            self._end_session("envelope", time.perf_counter())
 
-    def _targets(self) -> list[Address] | None:
-        if self.conn.spec.kind != "udpin":
-            return None  # the transport's own peer
-        return list(self._peers)
+    def _state_target(self) -> Address | None:
+        s = self.session
+        if s is not None:
+            return s.addr
+        f = self._former
+        if f is not None and time.perf_counter() - f[1] < _FORMER_OWNER_S:
+            return f[0]
+        return None
 
-    def _send_state(self) -> None:
-        to = self._targets()
-        if to is not None and not to:
-            return
+    def _send_state(self) -> list[Any] | None:
+        """Send the current sample to the owner; returns its messages (None if unsent)."""
+        to = self._state_target()
+        if to is None:
+            return None
+        now = time.perf_counter()
         tw = self.twin
+        meas = tw.measured
+        if self.faults and self.armed:
+            meas = self._sensor_faults(meas, now)
+            if meas is None:
+                return None
         usec = step_to_usec(tw.steps, self.period)
-        meas, tau, true = tw.measured, tw.tau, tw.state
+        mav = self.conn.mav
+        msgs = []
         if self.exact:
-            values = np.concatenate(([tw.time], meas, tau, self.applied, true))
+            values = np.concatenate(([tw.time], meas, tw.tau, self.applied, tw.state))
             data = split3(values).reshape(-1).tolist()
-            self.conn.send(self.conn.mav.debug_float_array_encode(
+            msgs.append(mav.debug_float_array_encode(
                 usec, EXACT_STATE_NAME.encode(), EXACT_STATE_ARRAY_ID,
-                data + [0.0] * (58 - len(data))), to)
+                data + [0.0] * (58 - len(data))))
         active = ((ACTIVE_ARMED if self.armed else 0)
                   | (ACTIVE_WATCHDOG if self.watchdog_latched else 0)
-                  | (0b11 if self.outputs_live else 0))
+                  | (0b11 if self.outputs_live else 0)
+                  | (stop_code(self.stop_cause) << STOP_SHIFT))
+        tau = tw.tau
         act = [float(tau[0]), float(tau[1]), float(self.applied[0]), float(self.applied[1])]
-        self.conn.send(self.conn.mav.actuator_output_status_encode(
-            usec, active, act + [0.0] * 28), to)
+        msgs.append(mav.actuator_output_status_encode(usec, active, act + [0.0] * 28))
         theta, psi, dtheta, dpsi = (float(v) for v in meas)
         yaw_rate_ned = -dpsi
-        q = euler_to_quaternion(theta, wrap_to_pi(-psi))
-        self.conn.send(self.conn.mav.hil_state_quaternion_encode(
+        q = euler_to_quaternion(theta, wrap_to_pi(-psi)) if math.isfinite(theta + psi) \
+            else (math.nan,) * 4
+        msgs.append(mav.hil_state_quaternion_encode(
             usec, q, -yaw_rate_ned * math.sin(theta), dtheta, yaw_rate_ned * math.cos(theta),
-            0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0), to)
+            0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0))
+        self._emit(self.conn.pack(msgs), to)
+        return msgs
 
-    def _send_attitude(self, to: list[Address] | None) -> None:
+    def _sensor_faults(self, meas: np.ndarray, now: float) -> np.ndarray | None:
+        t = self.run_time(now)
+        for f in self.faults:
+            if t < f.at_s or (f.once and f.fired):
+                continue
+            if f.kind == "freeze":
+                if not f.fired:
+                    self._fired(f)
+                return None
+            if f.kind == "nan":
+                self._fired(f)
+                meas = np.full(4, np.nan)
+            elif f.kind == "glitch":
+                self._fired(f)
+                meas = meas.copy()
+                meas[0] += GLITCH_RAD
+        return meas
+
+    def _fired(self, f: Fault) -> None:
+        f.fired = True
+        self.stats.faults.append(f.spec())
+        log.warning("injected fault: %s", f.spec())
+
+    def _emit(self, data: bytes, to: Address) -> None:
+        """Send one datagram, through the injected loss and delay."""
+        if self.faults:
+            now = time.perf_counter()
+            if self._drop_now(now):
+                return
+            hold = self._delay_now(now)
+            if hold > 0.0:
+                self._n_delayed += 1
+                heapq.heappush(self._delayed, (now + hold, self._n_delayed, data, to))
+                return
+        self.conn.send_raw(data, to)
+
+    def _drop_now(self, now: float) -> bool:
+        if not self.faults or not self.armed:
+            return False
+        t = self.run_time(now)
+        for f in self.faults:
+            if f.kind == "drop" and t >= f.at_s:
+                if not f.fired:
+                    self._fired(f)
+                if self._rng.random() < f.value:
+                    return True
+        return False
+
+    def _delay_now(self, now: float) -> float:
+        if not self.armed:
+            return 0.0
+        t = self.run_time(now)
+        hold = 0.0
+        for f in self.faults:
+            if f.kind == "delay" and t >= f.at_s:
+                if not f.fired:
+                    self._fired(f)
+                hold = max(hold, f.value)
+        return hold
+
+    def _send_attitude(self, to: Address) -> None:
         theta, psi, dtheta, dpsi = (float(v) for v in self.twin.measured)
         self.conn.send(self.conn.mav.attitude_encode(
             int(self.twin.time * 1000) & 0xFFFFFFFF, 0.0, theta, wrap_to_pi(-psi),
             dpsi * math.sin(theta), dtheta, -dpsi * math.cos(theta)), to)
 
-    def _ack(self, command: int, result: int, dest: tuple[int, int], addr: Address) -> None:
-        to = None if self.conn.spec.kind != "udpin" or addr is None else [addr]
-        self.conn.send(self.conn.mav.command_ack_encode(
-            command, result, 0, 0, dest[0], dest[1]), to)
+    def _ack(self, command: int, result: int, dest: tuple[int, int], addr: Address,
+             nonce: int = 0, progress: int = 0) -> None:
+        self._emit(self.conn.pack([self.conn.mav.command_ack_encode(
+            command, result, progress, nonce, dest[0], dest[1])]), addr)
+
+    def _status(self, severity: int, text: str, addr: Address) -> None:
+        self._emit(self.conn.pack([self.conn.mav.statustext_encode(
+            severity, f"heli2dof rig: {text}".encode()[:50])]), addr)
+
+    def _send_profile(self, msg: Any, addr: Address) -> None:
+        values = self._profile_values()
+        names = list(values)
+        if msg.get_type() == "PARAM_REQUEST_READ":
+            pid = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode()
+            pid = pid.rstrip("\x00")
+            idx = msg.param_index
+            names = [pid] if pid in values else ([names[idx]] if 0 <= idx < len(names) else [])
+        out = [self.conn.mav.param_value_encode(
+            n.encode(), float(values[n]), mavlink2.MAV_PARAM_TYPE_REAL32, len(values),
+            list(values).index(n)) for n in names]
+        if out:
+            self._emit(self.conn.pack(out), addr)
+
+    def _profile_values(self) -> dict[str, float]:
+        p = self.params
+        return dict(zip(PROFILE_PARAMS, (
+            PROFILE_VERSION, self.period, self.scale[0], self.scale[-1], self.limits[0],
+            self.limits[-1], p.pitch_min, p.pitch_max), strict=True))
 
     # ------------------------------------------------------------------ housekeeping
     def _housekeeping(self, now: float) -> None:
-        if self.armed and not self.watchdog_latched and self.last_command_wall is not None:
-            age = now - self.last_command_wall
-            # free-running: the coming period must not run on a command older than the limit;
-            # lockstep: trip a scheduling margin early so that the zeroing lands within it
-            horizon = WATCHDOG_MARGIN_S if self.lockstep else self.period
-            if age + horizon > self.watchdog_s:
-                self.watchdog_latched = True
-                self.command = np.zeros(2)
-                self.applied = np.zeros(2)
-                self.stats.watchdog_trips.append({"wall_s": now, "command_age_s": age})
-                log.warning("rig watchdog: no actuator message for %.1f ms; outputs zeroed "
-                            "and latched until re-arm", 1e3 * age)
-                self._send_state()
-        if self.armed and now - self._owner_heartbeat > HEARTBEAT_LOSS_S:
-            self._disarm("owner heartbeat lost")
-        for addr, seen in list(self._peers.items()):
-            if now - seen > _PEER_EXPIRY_S:
-                del self._peers[addr]
+        delayed = self._delayed
+        while delayed and delayed[0][0] <= now:
+            _, _, data, to = heapq.heappop(delayed)
+            self.conn.send_raw(data, to)
+        if self.armed:
+            if self.faults:
+                t = self.run_time(now)
+                for f in self.faults:
+                    if f.kind == "estop" and not f.fired and t >= f.at_s:
+                        self._fired(f)
+                        self._end_session("estop", now)
+            if (not self.lockstep and not self.watchdog_latched
+                    and self.last_command_wall is not None):
+                age = now - self.last_command_wall
+                # the coming period must not run on a command older than the limit
+                if age + self.period > self.watchdog_s:
+                    self.watchdog_latched = True
+                    self.command = np.zeros(2)
+                    self.applied = np.zeros(2)
+                    self.stop_cause = "watchdog"
+                    self.stats.watchdog_trips.append({"wall_s": now, "command_age_s": age})
+                    self.stats.stops.append({"cause": "watchdog",
+                                             "run_time_s": self.run_time(now)})
+                    log.warning("rig watchdog: no actuator message for %.1f ms; outputs "
+                                "zeroed and latched until re-arm", 1e3 * age)
+                    if self.session is not None:
+                        self._status(mavlink2.MAV_SEVERITY_CRITICAL,
+                                     "watchdog: outputs latched at zero", self.session.addr)
+            if self.armed and now - self._owner_heartbeat > HEARTBEAT_LOSS_S:
+                self._end_session("owner-lost", now)
+        peers = self._peers
+        if peers:
+            for addr, seen in list(peers.items()):
+                if now - seen > _PEER_EXPIRY_S:
+                    del peers[addr]
         if now >= self._next_heartbeat:
             self._next_heartbeat = now + HEARTBEAT_PERIOD_S
             self._send_heartbeat()
         if now >= self._next_attitude:
             self._next_attitude = now + 1.0 / _ATTITUDE_RATE_HZ
-            to = self._targets()
-            if to is None or to:
-                self._send_attitude(to)
+            owner = None if self.session is None else self.session.addr
+            for addr in list(peers):
+                if addr != owner:
+                    self._send_attitude(addr)
 
     def _send_heartbeat(self) -> None:
-        to = self._targets()
-        if to is not None and not to:
-            return
         base = (mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavlink2.MAV_MODE_FLAG_HIL_ENABLED
                 | (mavlink2.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0))
         custom = ((CUSTOM_MODE_LOCKSTEP if self.lockstep else 0)
                   | (CUSTOM_MODE_EXACT if self.exact else 0)
                   | (CUSTOM_MODE_WATCHDOG if self.watchdog_latched else 0))
         status = mavlink2.MAV_STATE_ACTIVE if self.armed else mavlink2.MAV_STATE_STANDBY
-        self.conn.send(self.conn.mav.heartbeat_encode(
+        data = self.conn.pack([self.conn.mav.heartbeat_encode(
             mavlink2.MAV_TYPE_HELICOPTER, mavlink2.MAV_AUTOPILOT_GENERIC, base, custom,
-            status, 3), to)
+            status, 3)])
+        targets = list(self._peers)
+        if self.conn.spec.kind in ("udpout", "tcp", "serial"):
+            targets = [self.conn.transport.remote] if hasattr(self.conn.transport, "remote") \
+                else [self.conn.transport.device]
+        for addr in targets:
+            self._emit(data, addr)
 
     def _note_peer(self, addr: Address, now: float) -> None:
         if addr is None:
             return
-        if addr in self._peers:
-            self._peers[addr] = now
-        elif len(self._peers) < _MAX_PEERS:
-            self._peers[addr] = now
+        new = addr not in self._peers
+        self._peers[addr] = now
+        if new:
             self._next_heartbeat = 0.0  # greet a new peer at once
-
-    def _disarm(self, why: str) -> None:
-        if self.armed:
-            log.info("disarmed: %s", why)
-        self.armed = False
-        self.command = np.zeros(2)
-        self.applied = np.zeros(2)

@@ -1,24 +1,131 @@
 """Pick a rig backend from a URI, the way ``pymavlink.mavutil.mavlink_connection`` does.
 
-Every rig returned is wrapped in the shared safety layer (:class:`~twin.hal.safety.SafeRig`).
+Backends register themselves here: :func:`register_backend` maps a URI prefix to a
+factory and the URI options (``?name=value``) that backend understands, so a new backend
+is one module and one call, and :func:`open_rig` never changes. Every rig returned is
+wrapped in the shared safety layer (:class:`~twin.hal.safety.SafeRig`).
 """
 
 from __future__ import annotations
 
+import math
 import os
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
 from urllib.parse import parse_qs
 
 import numpy as np
 
 from twin.hal.base import Rig, RigError
 from twin.hal.safety import DEFAULT_WATCHDOG_S, Envelope, SafeRig
-from twin.hal.sim import SimRig
 from twin.plant.params import HeliParams, resolve_params
 
-__all__ = ["open_rig", "SIM_SCHEME", "MAVLINK_SCHEMES"]
+__all__ = ["open_rig", "register_backend", "Backend", "BACKENDS", "RigOptions"]
 
-SIM_SCHEME = "sim:"
-MAVLINK_SCHEMES = ("udpin:", "udpout:", "udp:", "tcp:", "serial:", "/dev/", "COM")
+
+@dataclass(frozen=True)
+class RigOptions:
+    """What :func:`open_rig` knows beyond the URI; each backend takes what it needs."""
+
+    params: str | HeliParams | None = None
+    backlash: bool = True
+    initial_state: np.ndarray | None = None
+    signing_key_file: str | os.PathLike[str] | None = None
+    allow_remote: bool = False
+    link_timeout: float | None = None
+    max_latency: float | None = None
+
+
+@dataclass(frozen=True)
+class Backend:
+    """One registered backend.
+
+    Attributes
+    ----------
+    prefix
+        URI prefix that selects it (``sim:``, ``udpout:``, ``/dev/`` ...).
+    factory
+        ``factory(uri_without_query, options, uri_options) -> Rig``.
+    options
+        URI option name -> (parser, help).
+    usage
+        How a URI of this backend is spelled (for error messages).
+    """
+
+    prefix: str
+    factory: Callable[[str, RigOptions, dict[str, Any]], Rig]
+    options: dict[str, tuple[Callable[[str], Any], str]] = field(default_factory=dict)
+    usage: str = ""
+
+
+#: prefix -> backend, in registration order (longest prefix wins at lookup).
+BACKENDS: dict[str, Backend] = {}
+
+
+def register_backend(prefix: str, factory: Callable[[str, RigOptions, dict[str, Any]], Rig],
+                     *, options: dict[str, tuple[Callable[[str], Any], str]] | None = None,
+                     usage: str = "") -> None:
+    """Make URIs starting with ``prefix`` open ``factory``'s rig."""
+    BACKENDS[prefix] = Backend(prefix, factory, dict(options or {}), usage or prefix)
+
+
+def _plant(opts: RigOptions, default: str = "paper") -> HeliParams:
+    return resolve_params(opts.params if opts.params is not None else default)
+
+
+def _sim_factory(uri: str, opts: RigOptions, uri_options: dict[str, Any]) -> Rig:
+    from twin.hal.sim import SimRig
+
+    spec = uri[len("sim:"):] or (opts.params if opts.params is not None else "paper")
+    return SimRig(resolve_params(spec), backlash=opts.backlash,
+                  initial_state=opts.initial_state)
+
+
+def _mavlink_factory(uri: str, opts: RigOptions, uri_options: dict[str, Any]) -> Rig:
+    from twin.hal.mavlink import MavlinkRig  # pymavlink stays inside the backend
+    from twin.hal.mavlink_link import SigningState, parse_uri
+
+    parse_uri(uri)  # a malformed URI fails here, before anything is opened
+    key_file = uri_options.get("signing_key_file", opts.signing_key_file)
+    signing = None if key_file is None else SigningState.beside(key_file, link_id=2)
+    kwargs: dict[str, Any] = {}
+    link_timeout = uri_options.get("link_timeout", opts.link_timeout)
+    if link_timeout is not None:
+        kwargs["link_timeout"] = link_timeout
+    return MavlinkRig(uri, _plant(opts), signing=signing,
+                      allow_remote=opts.allow_remote or uri_options.get("allow_remote", False),
+                      max_latency=uri_options.get("max_latency", opts.max_latency), **kwargs)
+
+
+def _positive_seconds(text: str) -> float:
+    v = float(text)
+    if not math.isfinite(v) or v <= 0:
+        raise ValueError("must be a positive number of seconds")
+    return v
+
+
+def _flag(text: str) -> bool:
+    if text.lower() in ("1", "true", "yes"):
+        return True
+    if text.lower() in ("0", "false", "no"):
+        return False
+    raise ValueError("must be true or false")
+
+
+_MAVLINK_OPTIONS = {
+    "signing_key_file": (str, "file holding the MAVLink 2 signing key"),
+    "link_timeout": (_positive_seconds, "lockstep: resend for this long, s"),
+    "max_latency": (_positive_seconds, "real time: stop past this round trip, s"),
+    "allow_remote": (_flag, "permit a non-loopback listening address"),
+}
+
+register_backend("sim:", _sim_factory, usage="sim:[PRESET|FILE.toml]")
+for _prefix, _usage in (("udpout:", "udpout:HOST:PORT"), ("udpin:", "udpin:HOST:PORT"),
+                        ("udp:", "udp:HOST:PORT"), ("tcp:", "tcp:HOST:PORT"),
+                        ("serial:", "serial:/dev/DEVICE[:BAUD]"),
+                        ("/dev/", "/dev/DEVICE[:BAUD]"), ("COM", "COMn[:BAUD]")):
+    register_backend(_prefix, _mavlink_factory, options=_MAVLINK_OPTIONS, usage=_usage)
 
 
 def open_rig(
@@ -30,6 +137,9 @@ def open_rig(
     signing_key_file: str | os.PathLike[str] | None = None,
     envelope: Envelope | None = None,
     watchdog_s: float | None = DEFAULT_WATCHDOG_S,
+    allow_remote: bool = False,
+    link_timeout: float | None = None,
+    max_latency: float | None = None,
 ) -> Rig:
     """Construct (not yet open) the rig named by ``uri``, wrapped in the safety layer.
 
@@ -38,44 +148,57 @@ def open_rig(
     uri
         ``sim:`` (twin with ``params``), ``sim:PRESET_OR_TOML``, or a MAVLink address:
         ``udpout:HOST:PORT``, ``udpin:HOST:PORT``, ``tcp:HOST:PORT``, a serial device
-        (``/dev/ttyUSB0[:BAUD]``). A MAVLink URI may end in ``?signing_key_file=PATH``.
+        (``/dev/ttyUSB0[:BAUD]``). Options may follow as ``?name=value&...`` (MAVLink:
+        ``signing_key_file``, ``link_timeout``, ``max_latency``, ``allow_remote``).
     params
         Plant parameters for ``sim:``; for a MAVLink rig, the parameters of the
-        physical rig (its period and voltage limits feed the link and the safety layer).
+        physical rig (compared with what the rig states at open).
     backlash
         Gear slack on the twin (``sim:`` only).
     initial_state
         Start state of the twin (``sim:`` only), rad and rad/s.
     signing_key_file
         File holding the MAVLink 2 signing key (MAVLink rigs only; never a literal key).
+        The signing timestamps persist beside it.
     envelope
         Safety envelope (default: the pitch stops of the parameters, 2 deg margin).
     watchdog_s
         Host watchdog on the rig clock, s (None: off).
+    allow_remote
+        Permit a listening URI (``udpin:``) on a non-loopback address.
+    link_timeout
+        Lockstep: how long the host resends a command without an answer, s (default 2).
+    max_latency
+        Real time: stop once a round trip exceeds this, s.
 
     Returns
     -------
     SafeRig
         The backend behind the safety layer.
-    """
-    if uri.startswith(SIM_SCHEME):
-        spec = uri[len(SIM_SCHEME):] or (params if params is not None else "paper")
-        backend: Rig = SimRig(resolve_params(spec), backlash=backlash,
-                              initial_state=initial_state)
-    elif uri.startswith(MAVLINK_SCHEMES):
-        from twin.hal.mavlink import MavlinkRig  # pymavlink stays inside the backend
-        from twin.hal.mavlink_link import load_signing_key
 
-        base, _, query = uri.partition("?")
-        options = {k: v[-1] for k, v in parse_qs(query).items()}
-        unknown = set(options) - {"signing_key_file"}
-        if unknown:
-            raise RigError(f"unknown rig URI option(s) {sorted(unknown)} in {uri!r}")
-        key_file = options.get("signing_key_file", signing_key_file)
-        key = None if key_file is None else load_signing_key(key_file)
-        backend = MavlinkRig(base, resolve_params(params if params is not None else "paper"),
-                             signing_key=key)
-    else:
-        raise RigError(f"unsupported rig URI {uri!r}: expected sim:[PRESET], "
-                       "udpout:HOST:PORT, udpin:HOST:PORT, tcp:HOST:PORT or a serial device")
-    return SafeRig(backend, envelope=envelope, watchdog_s=watchdog_s)
+    Raises
+    ------
+    RigError
+        Unknown scheme or option, or a malformed URI; the message names the URI.
+    """
+    base, _, query = uri.partition("?")
+    backend = max((b for p, b in BACKENDS.items() if base.startswith(p)),
+                  key=lambda b: len(b.prefix), default=None)
+    if backend is None:
+        raise RigError(f"unsupported rig URI {uri!r}: expected "
+                       + ", ".join(b.usage for b in BACKENDS.values()))
+    uri_options: dict[str, Any] = {}
+    for name, values in parse_qs(query, keep_blank_values=True).items():
+        if name not in backend.options:
+            known = ", ".join(backend.options) or "none"
+            raise RigError(f"unknown rig URI option {name!r} in {uri!r} (known: {known})")
+        parse = backend.options[name][0]
+        try:
+            uri_options[name] = parse(values[-1])
+        except ValueError as exc:
+            raise RigError(f"rig URI option {name}={values[-1]!r} in {uri!r}: {exc}") from None
+    opts = RigOptions(params=params, backlash=backlash, initial_state=initial_state,
+                      signing_key_file=signing_key_file, allow_remote=allow_remote,
+                      link_timeout=link_timeout, max_latency=max_latency)
+    return SafeRig(backend.factory(base, opts, uri_options), envelope=envelope,
+                   watchdog_s=watchdog_s)
