@@ -11,12 +11,9 @@ import textwrap
 
 import numpy as np
 import pytest
+from _mavlink_support import max_diff, paper_run
 
-from controllers import make_controller, make_reference
-from twin.hal import open_rig
 from twin.hal.loopback import serve_in_thread
-from twin.plant.params import load_params
-from twin.run.loop import run_closed_loop
 
 pytestmark = pytest.mark.network
 
@@ -24,29 +21,7 @@ DURATION_S = 2.0  # 2000 control steps of the paper scenario (the full 25 s: too
 
 
 def _paper_run(uri: str):
-    plant = load_params("paper")
-    ctl = make_controller("annibocc", plant.model(), plant.control_period,
-                          rng=np.random.default_rng(0))
-    return run_closed_loop(ctl, open_rig(uri, params=plant), make_reference("paper"),
-                           DURATION_S)
-
-
-def _diff(x: np.ndarray, y: np.ndarray) -> float:
-    """Max |x - y|; unlogged (NaN) entries must coincide and are skipped."""
-    assert np.array_equal(np.isnan(x), np.isnan(y))
-    return float(np.nanmax(np.abs(x - y)))
-
-
-def _max_diff(a, b) -> dict[str, float]:
-    n = a.log.n
-    assert b.log.n == n
-    return {
-        "state": _diff(a.log.state_measured[:n], b.log.state_measured[:n]),
-        "true_state": _diff(a.log.state_true[:n], b.log.state_true[:n]),
-        "tau": _diff(a.log.tau[:n - 1], b.log.tau[:n - 1]),
-        "u_sent": _diff(a.log.u_sent[:n], b.log.u_sent[:n]),
-        "t": _diff(a.log.t[:n], b.log.t[:n]),
-    }
+    return paper_run(uri, DURATION_S)
 
 
 @pytest.fixture(scope="module")
@@ -59,7 +34,7 @@ def test_lockstep_matches_sim_within_1e9_rad(sim_run, record_property) -> None:
         mav = _paper_run(f"udpout:127.0.0.1:{server.address[1]}")
         assert server.stats.steps == DURATION_S * 1000
     assert not mav.stopped_early, mav.stop_reason
-    d = _max_diff(sim_run, mav)
+    d = max_diff(sim_run, mav)
     record_property("lockstep_max_diff", json.dumps(d))
     assert d["state"] <= 1e-9 and d["true_state"] <= 1e-9
     # the exact supplement makes it bit-for-bit, not just within tolerance
