@@ -121,13 +121,20 @@ def model_terms(model: HeliModel, theta: float, theta_dot: float, psi_dot: float
 
     The scalar hot path of the baselines: the same expressions, in the same order, as
     :meth:`HeliModel.F` and :meth:`HeliModel.M` (so the same floats), without building arrays.
+    Given (N,) arrays of the three states instead of floats, every term is an (N,) array
+    (the batched baselines); ``np.sin`` / ``np.cos`` then give the floats ``math`` gives, and
+    squares are products (a float's ``x**2`` is libm's ``pow``, which an array's is not), so
+    each row is the float the scalar call gives.
     """
-    s, c = math.sin(theta), math.cos(theta)
+    if isinstance(theta, np.ndarray):
+        s, c = np.sin(theta), np.cos(theta)
+    else:
+        s, c = math.sin(theta), math.cos(theta)
     mL2 = model.m * model.L**2
-    a2 = -model.m * model.g * model.L * c - model.Dp * theta_dot - mL2 * psi_dot**2 * s * c
+    a2 = -model.m * model.g * model.L * c - model.Dp * theta_dot - mL2 * (psi_dot * psi_dot) * s * c
     b2 = -model.Dy * psi_dot + 2.0 * mL2 * psi_dot * theta_dot * s * c
     a1 = model.a1
-    b1 = model.Jy + model.m * model.L**2 * c**2
+    b1 = model.Jy + model.m * model.L**2 * (c * c)
     return (a2 / a1, b2 / b1), (model.Kpp / a1, model.Kpy / a1, model.Kyp / b1, model.Kyy / b1)
 
 

@@ -101,3 +101,77 @@ def test_batch_backends_agree_and_match_single_rig() -> None:
                                    np.sqrt((w * w).sum(axis=1)), rtol=1e-12)
     with pytest.raises(ValueError):
         BatchANNIBOCC(model, dt, 2, backend="fortran")
+
+
+def _rigs_with_own_parameters() -> list:
+    """Three quanser-heli rigs: nominal, heavier with a wider gear slack, lighter and stiffer."""
+    q = PRESETS["quanser-heli"]
+    return [q, q.replace(m=q.m * 1.15, Jp=q.Jp * 0.9, kappa=0.7, B1=0.3, B2=-0.35),
+            q.replace(m=q.m * 0.85, Kpp=q.Kpp * 1.2, Dy=q.Dy * 0.8, kappa=0.9, B1=0.1, B2=-0.1)]
+
+
+def test_rigs_with_their_own_parameters_and_gear_slack_equal_single_twins() -> None:
+    """Per-rig plant constants and backlash; quantised encoders; bit for bit, every step."""
+    rigs = _rigs_with_own_parameters()
+    rng = np.random.default_rng(11)
+    u = rng.normal(0.0, 8.0, size=(300, len(rigs), 2))
+    with BatchTwin(rigs, nthread=2) as bt:
+        assert bt.n_rigs == 3
+        bt.reset(X0)
+        singles = [Twin(p) for p in rigs]
+        for tw, x in zip(singles, X0, strict=True):
+            tw.reset(*x)
+        for k in range(len(u)):
+            xb = bt.step(u[k])
+            meas, tau = bt.measured, bt.tau
+            for i, tw in enumerate(singles):
+                tw.step(u[k, i])
+                np.testing.assert_array_equal(xb[i], tw.state)
+                np.testing.assert_array_equal(meas[i], tw.measured)
+                np.testing.assert_array_equal(tau[i], tw.tau)
+    # the rigs really differ: the same commands give different trajectories
+    assert np.ptp(xb[:, 0]) > 1e-3
+
+
+def test_stepping_a_subset_leaves_the_other_rigs_untouched() -> None:
+    rigs = _rigs_with_own_parameters()
+    with BatchTwin(rigs, nthread=0) as bt:
+        bt.reset(X0)
+        tw = Twin(rigs[2])
+        tw.reset(*X0[2])
+        frozen = bt.state[:2]
+        u = np.tile([6.0, -3.0], (3, 1))
+        for _ in range(50):
+            bt.step(u, ids=np.array([2]))
+            tw.step(u[2])
+        np.testing.assert_array_equal(bt.state[:2], frozen)
+        np.testing.assert_array_equal(bt.state[2], tw.state)
+        np.testing.assert_array_equal(bt.times, [0.0, 0.0, tw.time])
+
+
+def test_an_unstable_rig_is_named_and_the_others_step_on() -> None:
+    from twin.plant.batch import BatchUnstable
+
+    with BatchTwin(PAPER, 3, nthread=0) as bt:
+        with pytest.raises(ValueError):
+            bt.reset(np.full(4, np.nan))
+        bt.reset()
+        bt._batch.bind("qvel")[1, 0] = np.nan   # rig 1 blows up between two steps
+        tw = Twin(PAPER)
+        with pytest.raises(BatchUnstable) as info:
+            bt.step(np.full((3, 2), 5.0))
+        assert info.value.rigs.tolist() == [1]
+        tw.step([5.0, 5.0])
+        for i in (0, 2):
+            np.testing.assert_array_equal(bt.state[i], tw.state)
+
+
+def test_batch_rejects_mixed_timing_and_bad_sizes() -> None:
+    from twin.errors import TimingError
+
+    with pytest.raises(TimingError):
+        BatchTwin([PAPER, PAPER.replace(physics_substeps=2)])
+    with pytest.raises(ValueError):
+        BatchTwin([PAPER, PAPER], n_rigs=3)
+    with pytest.raises(ValueError):
+        BatchTwin(PAPER, 0)

@@ -8,11 +8,11 @@ holds on any machine:
     slack included), ``Twin.step``, and the closed loop (:func:`twin.run.loop.run_closed_loop`
     on ``SimRig``) per controller, logging off and on (rerun ``.rrd``, ``twin.recording.recorder``);
 (b) ANNIBOCC closed loop with 50, 150, 500 and 1500 RBF nodes;
-(c) batched rig-steps/s for N = 1, 64, 1024 (:mod:`twin.plant.batch` with
-    :class:`controllers.BatchANNIBOCC`) against MuJoCo's batched physics (``mujoco.rollout``,
-    open loop, the same model and thread count, one call of many steps): the replay of the
-    closed loop's own controls (the same physics work; the goal's baseline) and a rig held
-    level (the old, easier baseline).
+(c) batched rig-steps/s for N = 1, 64, 1024 (:mod:`twin.plant.batch` on ``mujoco.batch``
+    with :class:`controllers.BatchANNIBOCC`, and with a one-line numpy policy) against
+    MuJoCo's batch engine alone (``mujoco.batch.Batch.rollout``, open loop, the same model and
+    thread count, one call of many steps): the replay of the closed loop's own controls (the
+    same physics work; the goal's baseline) and a rig held level; every batched law at 1024.
 
 The machines are shared and noisy: every figure is the **median** of ``--repeats`` (>= 5)
 runs, and the runs of the figures that are compared (bare ``mj_step``, every closed loop
@@ -36,7 +36,7 @@ from pathlib import Path
 
 import mujoco
 import numpy as np
-from mujoco import rollout
+from mujoco import batch as mjbatch
 
 from controllers import (
     CONTROLLER_NAMES,
@@ -45,6 +45,9 @@ from controllers import (
     make_controller,
     make_reference,
 )
+from controllers.lqr_batch import BatchLQR
+from controllers.pid_batch import BatchPID
+from controllers.smc_batch import BatchSMC
 from twin.hal import open_rig
 from twin.hal.sim import SimRig
 from twin.plant.batch import BatchTwin, run_batch_closed_loop
@@ -123,46 +126,43 @@ def closed_loop(controller: str, duration: float, *, rrd: Path | None = None,
     return wall / res.steps
 
 
-def rollout_physics(n_rigs: int, n_steps: int, ctrl: np.ndarray | None = None) -> float:
-    """MuJoCo's batched physics: rig-steps/s of one open-loop ``rollout`` call.
+def batch_physics(n_rigs: int, n_steps: int, ctrl: np.ndarray | None = None) -> float:
+    """MuJoCo's batch engine alone: rig-steps/s of one open-loop ``mujoco.batch`` call.
 
-    ``ctrl`` (N, T, nu): the controls to replay (e.g. those a closed loop applied); default
-    a rig held level (80 V pitch, servos at 0). Same thread count as :class:`BatchTwin`.
+    ``ctrl`` (N, T, nu): the controls to replay (those a closed loop applied: the same physics
+    work); default a rig held level (80 V pitch, servos at 0). One ``Batch.rollout`` call of
+    ``T`` substeps per rig, nothing recorded, on the thread count of :class:`BatchTwin`.
     """
     m = build_model(PRESETS["paper"])
-    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
-    d = mujoco.MjData(m)
-    mujoco.mj_forward(m, d)
-    s0 = np.empty(mujoco.mj_stateSize(m, spec))
-    mujoco.mj_getState(m, d, s0, spec)
-    nthread = os.cpu_count() or 1
-    datas = [mujoco.MjData(m) for _ in range(nthread)]
-    state0 = np.tile(s0, (n_rigs, 1))
+    b = mjbatch.Batch(m, n_rigs, os.cpu_count() or 1)
     if ctrl is None:
         ctrl = np.zeros((n_rigs, n_steps, m.nu))
         ctrl[:, :, 0] = 80.0   # hold the beam against gravity; the servos stay at 0
     ctrl = np.ascontiguousarray(ctrl[:, :n_steps])
-    n_steps = ctrl.shape[1]
-    out = np.empty((n_rigs, n_steps, s0.size))
-    with rollout.Rollout(nthread=nthread) as pool:
-        pool.rollout([m] * n_rigs, datas, state0, ctrl, nstep=n_steps, state=out,
-                     skip_checks=True)                                     # warm-up
-        t0 = time.perf_counter()
-        pool.rollout([m] * n_rigs, datas, state0, ctrl, nstep=n_steps, state=out,
-                     skip_checks=True)
-        return n_rigs * n_steps / (time.perf_counter() - t0)
+    b.reset()
+    b.rollout(ctrl.shape[1], control=ctrl, record=())           # warm-up
+    b.reset()
+    t0 = time.perf_counter()
+    b.rollout(ctrl.shape[1], control=ctrl, record=())
+    return n_rigs * ctrl.shape[1] / (time.perf_counter() - t0)
 
 
-def batch_closed_loop(n_rigs: int, duration: float,
-                      keep: list[np.ndarray] | None = None) -> float:
-    """Rig-steps/s of :func:`run_batch_closed_loop` with :class:`BatchANNIBOCC`.
+def _batch_controller(name: str, n_rigs: int) -> object:
+    plant = PRESETS["paper"]
+    cls = {"annibocc": BatchANNIBOCC, "smc": BatchSMC, "lqr": BatchLQR, "pid": BatchPID}[name]
+    return cls(plant.model(), plant.control_period, n_rigs)
+
+
+def batch_closed_loop(n_rigs: int, duration: float, keep: list[np.ndarray] | None = None,
+                      controller: str = "annibocc") -> float:
+    """Rig-steps/s of :func:`run_batch_closed_loop` with a batched law (default ANNIBOCC).
 
     ``keep``: if given, the (N, T, nu) MuJoCo controls the loop applied (servo ``u_d``, motor
     ``tau``) are appended to it, for the replay baseline.
     """
     plant = PRESETS["paper"]
     with BatchTwin(plant, n_rigs) as bt:
-        ctl = BatchANNIBOCC(plant.model(), plant.control_period, n_rigs)
+        ctl = _batch_controller(controller, n_rigs)
         run_batch_closed_loop(ctl, bt, make_reference("paper"), 0.02, record=False)
         bt.reset()
         res = run_batch_closed_loop(ctl, bt, make_reference("paper"), duration,
@@ -173,6 +173,23 @@ def batch_closed_loop(n_rigs: int, duration: float,
             ctrl[:, :, bt.idx.motor] = res.tau.transpose(1, 0, 2)
             keep.append(ctrl)
         return n_rigs * round(duration / plant.control_period) / res.wall_s
+
+
+def batch_numpy_policy(n_rigs: int, duration: float) -> float:
+    """Rig-steps/s of :class:`BatchTwin` closed by a one-line numpy policy (PD on pitch and
+    yaw plus the gravity voltage): the batch engine's own per-step cost, gear copy included."""
+    plant = PRESETS["paper"]
+    n_steps = round(duration / plant.control_period)
+    ff = plant.model().gravity_voltage(0.0)
+    gain = np.array([[-4000.0, -3000.0, -800.0, -600.0], [0.0, -3000.0, 0.0, -600.0]]).T
+    with BatchTwin(plant, n_rigs) as bt:
+        u = np.zeros((n_rigs, 2))
+        t0 = time.perf_counter()
+        for _ in range(n_steps):
+            np.dot(bt.state, gain, out=u)
+            u[:, 0] += ff
+            bt.step(u)
+        return n_rigs * n_steps / (time.perf_counter() - t0)
 
 
 def logging_overhead(duration: float, repeats: int) -> float:
@@ -321,32 +338,44 @@ def run(args: argparse.Namespace) -> str:
 
     nsteps = 100 if args.quick else 500
     bdur = nsteps * PRESETS["paper"].control_period
-    lines += ["", "## (c) Batched closed loop (BatchANNIBOCC on `twin.plant.batch.BatchTwin`)", "",
-              f"Closed loop: {nsteps} steps, one `mujoco.rollout` call per control step. "
-              f"MuJoCo's limit: one open-loop `rollout` call of {nsteps} steps per rig on "
-              f"{os.cpu_count()} threads (the same thread count), same model: **replay** "
-              "replays the controls the closed loop applied (the same physics work: the "
-              "goal's baseline); **held** holds the rig level (80 V pitch, servos at 0; "
-              "less contact work in the gear slack, the easier baseline of earlier runs).",
+    nthr = os.cpu_count()
+    lines += ["", "## (c) Batched closed loop on MuJoCo's batch engine "
+              "(`twin.plant.batch.BatchTwin` on `mujoco.batch`)", "",
+              f"{nsteps} control steps per rig, paper preset (gear slack on), {nthr} threads "
+              "everywhere. **ANNIBOCC loop**: `run_batch_closed_loop` with "
+              "`controllers.BatchANNIBOCC` (reference, controller, gear copy, `Batch.step` per "
+              "control step). **numpy policy**: the same `BatchTwin` closed by a one-line numpy "
+              "PD policy. **physics only**: `mujoco.batch.Batch.rollout`, one open-loop call of "
+              f"{nsteps} substeps per rig on the same model, replaying the controls the ANNIBOCC "
+              "loop applied (the same physics work: the goal's baseline) and, for reference, "
+              "a rig held level (80 V pitch, servos at 0: less contact in the gear slack).",
               "",
-              "| rigs N | closed loop rig-steps/s | rollout replay rig-steps/s | fraction | "
-              "rollout held rig-steps/s | fraction |", "|---:|---:|---:|---:|---:|---:|"]
+              "| rigs N | ANNIBOCC loop rig-steps/s | numpy policy rig-steps/s | physics only "
+              "(replay) rig-steps/s | ANNIBOCC / physics | physics only (held) rig-steps/s | "
+              "ANNIBOCC / held |", "|---:|---:|---:|---:|---:|---:|---:|"]
     frac = frac_held = 0.0
     for n in (1, 64, 1024):
-        loops, replay, held = [], [], []
-        for _ in range(rep):
+        loops, policy, replay, held = [], [], [], []
+        for _ in range(rep):   # interleaved: a slow phase of the machine hits all alike
             keep: list[np.ndarray] = []
             loops.append(batch_closed_loop(n, bdur, keep))
-            replay.append(rollout_physics(n, nsteps, keep[0]))
-            held.append(rollout_physics(n, nsteps))
-        lo, rp, hd = (float(np.median(x)) for x in (loops, replay, held))
-        lines.append(f"| {n} | {lo:,.0f} | {rp:,.0f} | {lo / rp:.0%} | {hd:,.0f} | "
+            policy.append(batch_numpy_policy(n, bdur))
+            replay.append(batch_physics(n, nsteps, keep[0]))
+            held.append(batch_physics(n, nsteps))
+        lo, po, rp, hd = (float(np.median(x)) for x in (loops, policy, replay, held))
+        lines.append(f"| {n} | {lo:,.0f} | {po:,.0f} | {rp:,.0f} | {lo / rp:.0%} | {hd:,.0f} | "
                      f"{lo / hd:.0%} |")
         if n == 1024:
             frac, frac_held = lo / rp, lo / hd
+    lines += ["", "Every batched law at 1024 rigs (rig-steps/s, median of "
+              f"{rep}; same loop as above):", "", "| law | rig-steps/s |", "|---|---:|"]
+    for name in CONTROLLER_NAMES:
+        v = [batch_closed_loop(1024, bdur, controller=name) for _ in range(rep)]
+        lines.append(f"| `{name}` | {np.median(v):,.0f} |")
     lines.append("")
-    goals.append(f"| batched closed loop, 1024 rigs ≥ {GOAL_BATCH:.0%} of MuJoCo's batched "
-                 f"physics (replay baseline) | {frac:.0%} (held baseline: {frac_held:.0%}) | "
+    goals.append(f"| ANNIBOCC closed loop over 1024 rigs ≥ {GOAL_BATCH:.0%} of `mujoco.batch`'s "
+                 f"physics-only rate (same controls replayed; same model and threads) | "
+                 f"{frac:.0%} (held-level physics: {frac_held:.0%}) | "
                  f"{_ok(frac >= GOAL_BATCH)} |")
     lines += ["## Goals", "", "| goal | measured | status |",
               "|---|---:|---|", *goals, "",
@@ -368,10 +397,10 @@ def run(args: argparse.Namespace) -> str:
               "weighs most; `python tools/bench_logging.py` measures the 25 s "
               "`heli2dof simulate` scenario (SimRig + SafeRig), median of interleaved "
               "rounds.",
-              "- Batch: the closed loop calls `rollout` once per control step (1 substep), "
-              "so each call also pays MuJoCo's per-call set-up; OpenBLAS is kept on the "
-              "calling thread (row-blocked products) so that its spinning workers do not "
-              "compete with MuJoCo's rollout threads.", ""]
+              "- Batch: the closed loop calls `Batch.step` once per control step (1 substep) "
+              "on bound state rows, so each call also pays MuJoCo's per-call set-up; the "
+              "controller's OpenBLAS products stay on the calling thread (row-blocked) so that "
+              "its spinning workers do not compete with MuJoCo's batch threads.", ""]
     return "\n".join(lines)
 
 

@@ -1,16 +1,24 @@
-"""Many rigs at once: the twin's plant stepped in a batch with ``mujoco.rollout``.
+"""Many rigs at once: the twin's plant stepped on MuJoCo's batch engine, ``mujoco.batch``.
 
-:class:`BatchTwin` holds N copies of the rig's MuJoCo state (the same MJCF as
-:class:`~twin.plant.twin.Twin`, gear-slack backlash included) and advances all of them one control
-period per :meth:`BatchTwin.step`. Each physics substep is one ``Rollout.rollout`` call of
-``nstep=1`` over the batch, with the thrust motors' ``ctrl`` copied from the follower
-position (clamped to the voltage limits) and the gear servos' ``ctrl`` set to ``u_d``,
-exactly as :meth:`Twin.step` does for one rig; MuJoCo's thread pool spreads the rigs over
-the cores. :func:`run_batch_closed_loop` closes the loop with a vectorised controller such as
-:class:`controllers.BatchANNIBOCC`.
+:class:`BatchTwin` holds N rigs, each with its own parameter set (its own plant constants and
+its own gear slack: kappa, B1, B2), and advances them one control period per
+:meth:`BatchTwin.step`. The rigs live in one ``mujoco.batch.Batch``: their state rows are
+bound as live (N, ...) arrays (``qpos``, ``qvel``, ``ctrl``), every rig runs on the model
+:func:`~twin.plant.model_builder.build_model` compiles from its own parameters
+(``Batch.set_models``; rigs with equal parameters share one model), and MuJoCo's thread pool
+spreads the rigs over the cores.
 
-Trajectories agree with single :class:`~twin.plant.twin.Twin` runs to round-off (measured about
-1e-13 rad over 2 s of closed loop; ``tests/test_batch_twin.py`` holds them to 1e-9).
+Each physics substep does what :meth:`Twin.advance <twin.plant.twin.Twin.advance>` does for one
+rig, on whole columns: the thrust motors' ``ctrl`` is the follower position (drive + slack,
+clamped to the rig's voltage limits) and the gear servos' ``ctrl`` is ``u_d``; then one
+``Batch.step``. ``mujoco.batch`` is bit-identical to a loop of single ``MjData`` at any
+thread count, so each rig's trajectory equals a single :class:`~twin.plant.twin.Twin` run of
+its parameters (``tests/test_batch_twin.py`` holds them to 1e-9; they agree bit for bit).
+
+A rig whose physics fails (a MuJoCo warning, a non-finite state) is named in a
+:class:`BatchUnstable` error; the other rigs have advanced normally, so a caller can drop the
+failed rigs (``step(..., ids=...)``) and go on. :func:`run_batch_closed_loop` closes the
+loop with a vectorised controller such as :class:`controllers.BatchANNIBOCC`.
 """
 
 from __future__ import annotations
@@ -19,58 +27,108 @@ import logging
 import math
 import os
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import mujoco
 import numpy as np
-from mujoco import rollout
+from mujoco import batch as mjbatch
 
 from controllers.base import Reference
-from twin.errors import SimulationUnstable, TimingError
+from twin.errors import NonFiniteCommand, SimulationUnstable, TimingError
 from twin.plant.model_builder import ModelIndex, build_model
 from twin.plant.params import HeliParams, resolve_params
 
-__all__ = ["BatchTwin", "BatchResult", "run_batch_closed_loop"]
+__all__ = ["BatchTwin", "BatchUnstable", "BatchResult", "run_batch_closed_loop"]
 
 log = logging.getLogger(__name__)
 
-_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
+ParamsSpec = str | Path | HeliParams
+
+
+class BatchUnstable(SimulationUnstable):
+    """Some rigs of a batch raised a MuJoCo warning or went non-finite.
+
+    Attributes
+    ----------
+    rigs
+        Sorted indices of the failed rigs; every other rig stepped normally.
+    reasons
+        One message per failed rig, in the order of ``rigs``.
+    """
+
+    def __init__(self, rigs: np.ndarray, reasons: Sequence[str]) -> None:
+        self.rigs = np.asarray(rigs, dtype=int)
+        self.reasons = tuple(reasons)
+        shown = "; ".join(f"rig {r}: {m}" for r, m in zip(self.rigs[:3], self.reasons[:3],
+                                                           strict=False))
+        more = f" (+{len(self.rigs) - 3} more)" if len(self.rigs) > 3 else ""
+        super().__init__(f"{len(self.rigs)} rig(s) unstable: {shown}{more}")
+
+
+def _rig_params(params: ParamsSpec | Sequence[ParamsSpec], n_rigs: int | None
+                ) -> tuple[HeliParams, ...]:
+    """One :class:`HeliParams` per rig from a shared spec or a per-rig sequence."""
+    if isinstance(params, (str, Path, HeliParams)):
+        n = 1 if n_rigs is None else int(n_rigs)
+        if n < 1:
+            raise ValueError(f"n_rigs must be >= 1, got {n_rigs}")
+        return (resolve_params(params),) * n
+    rigs = tuple(resolve_params(p) for p in params)
+    if not rigs:
+        raise ValueError("need at least one rig's parameters")
+    if n_rigs is not None and int(n_rigs) != len(rigs):
+        raise ValueError(f"n_rigs={n_rigs} but {len(rigs)} parameter sets were given")
+    return rigs
 
 
 class BatchTwin:
-    """N rigs of one parameter set, stepped together.
+    """N rigs, each with its own parameters, stepped together on ``mujoco.batch``.
 
     Parameters
     ----------
     params
-        Preset name, TOML path or :class:`~twin.plant.params.HeliParams` (shared by all rigs).
+        Preset name, TOML path or :class:`~twin.plant.params.HeliParams` shared by all rigs,
+        or a sequence of them, one per rig (plant constants, backlash and limits may differ;
+        the control period and physics timestep must be the same).
     n_rigs
-        Number of rigs N.
+        Number of rigs N (default: the length of a ``params`` sequence, else 1).
     backlash
         Model the gear slack (default ``True``).
     control_period
         Override of the preset's control period, s (whole multiple of the timestep).
     nthread
-        Threads of MuJoCo's rollout pool; ``None`` = the number of CPUs, 0 = calling thread.
+        Threads of MuJoCo's batch pool, the caller's included; ``None`` = the number of
+        CPUs, 0 = the calling thread only.
 
     Notes
     -----
-    ``state`` is (N, 4) [theta, psi, theta_dot, psi_dot] (rad, rad/s), the true state (no
-    encoder quantisation); ``tau`` is (N, 2), the voltages applied during the last period, V.
+    ``state`` is (N, 4) [theta, psi, theta_dot, psi_dot] (rad, rad/s), the true state;
+    ``measured`` is what each rig's encoders report (as :attr:`Twin.measured
+    <twin.plant.twin.Twin.measured>`); ``tau`` is (N, 2), the voltages applied during the
+    last period, V.
     """
 
-    def __init__(self, params: str | Path | HeliParams = "paper", n_rigs: int = 1, *,
-                 backlash: bool = True, control_period: float | None = None,
-                 nthread: int | None = None) -> None:
-        if n_rigs < 1:
-            raise ValueError(f"n_rigs must be >= 1, got {n_rigs}")
-        self.params = resolve_params(params)
-        self.n_rigs = int(n_rigs)
-        self.model = build_model(self.params, backlash=backlash)
+    def __init__(self, params: ParamsSpec | Sequence[ParamsSpec] = "paper",
+                 n_rigs: int | None = None, *, backlash: bool = True,
+                 control_period: float | None = None, nthread: int | None = None) -> None:
+        rigs = _rig_params(params, n_rigs)
+        self.rig_params = rigs
+        self.params = rigs[0]
+        self.n_rigs = len(rigs)
+        self.backlash = bool(backlash)
+        models: dict[HeliParams, mujoco.MjModel] = {}
+        for p in rigs:
+            if p not in models:
+                models[p] = build_model(p, backlash=self.backlash)
+        self.model = models[self.params]
         dt = self.model.opt.timestep
+        for p, m in models.items():
+            if m.opt.timestep != dt:
+                raise TimingError(f"rig parameters {p.name!r} have physics timestep "
+                                  f"{m.opt.timestep!r} s, the batch has {dt!r} s")
         period = self.params.control_period if control_period is None else control_period
         n = round(period / dt)
         if n < 1 or not math.isclose(n * dt, period, rel_tol=1e-9, abs_tol=1e-12):
@@ -79,28 +137,45 @@ class BatchTwin:
         self.n_substeps = n
         self.control_period = n * dt
         self.idx = ModelIndex.of(self.model)
-        m = self.model
-        self.nthread = (os.cpu_count() or 1) if nthread is None else int(nthread)
-        self._pool = rollout.Rollout(nthread=self.nthread)
-        self._datas = [mujoco.MjData(m) for _ in range(max(self.nthread, 1))]
-        self._models = [m] * self.n_rigs
-        self.nstate = mujoco.mj_stateSize(m, _SPEC)
-        self._state = np.zeros((self.n_rigs, self.nstate))
-        self._next = np.zeros((self.n_rigs, 1, self.nstate))
-        self._ctrl = np.zeros((self.n_rigs, 1, m.nu))
-        # Column addresses in the FULLPHYSICS state vector [time, qpos, qvel, act, ...].
-        q0, v0 = 1, 1 + m.nq
-        self._cols = np.array([q0 + i for i in self.idx.qpos] + [v0 + i for i in self.idx.dof])
-        self._drive = None if self.idx.drive is None else q0 + np.array(self.idx.drive)
-        self._slack = None if self.idx.slack is None else q0 + np.array(self.idx.slack)
-        self._vmax = self.params.voltage_limits
+        self.nthread = (os.cpu_count() or 1) if nthread is None else max(1, int(nthread))
+        self._batch = mjbatch.Batch(self.model, self.n_rigs, self.nthread)
+        if len(models) > 1:
+            self._batch.set_models([models[p] for p in rigs])
+        b = self._batch
+        self._qpos, self._qvel, self._ctrl = b.bind("qpos"), b.bind("qvel"), b.bind("ctrl")
+        self._time = b.bind("time")
+        self.nstate = b.nstate
+        idx = self.idx
+        # Column views of the bound rows (live: MuJoCo reads and writes them in place).
+        self._x_cols = (self._qpos[:, idx.qpos[0]], self._qpos[:, idx.qpos[1]],
+                        self._qvel[:, idx.dof[0]], self._qvel[:, idx.dof[1]])
+        self._motor_cols = tuple(self._ctrl[:, int(i)] for i in idx.motor)
+        self._servo_cols = (None if idx.servo is None
+                            else tuple(self._ctrl[:, int(i)] for i in idx.servo))
+        self._follower = (None if idx.drive is None else
+                          tuple((self._qpos[:, int(d)], self._qpos[:, int(s)])
+                                for d, s in zip(idx.drive, idx.slack, strict=True)))
+        vmax = np.array([p.voltage_limits for p in rigs])          # (N, 2)
+        self._vmax = vmax
+        self._vmin = -vmax
+        self._res = np.array([p.encoder_resolution for p in rigs])  # (N, 2), 0 = exact
+        self._quantised = bool(np.any(self._res > 0))
+        gains = []
+        for p in rigs:
+            wf = p.rate_filter_rad_s
+            gains.append(1.0 if wf is None else 1.0 - math.exp(-wf * self.control_period))
+        self._rate_gain = np.array(gains)[:, None]
         self._tau = np.zeros((self.n_rigs, 2))
+        self._scratch = np.empty(self.n_rigs)
+        self._meas_angles = np.zeros((self.n_rigs, 2))
+        self._meas_rates = np.zeros((self.n_rigs, 2))
+        self._warnings = np.zeros_like(b.warning[..., 1])
         self.steps = 0
         self.reset()
 
+    # ------------------------------------------------------------------ lifecycle
     def close(self) -> None:
-        """Stop the rollout thread pool."""
-        self._pool.close()
+        """Release nothing: the batch's threads end with the object (kept for ``with``)."""
 
     def __enter__(self) -> BatchTwin:
         return self
@@ -108,69 +183,204 @@ class BatchTwin:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-    def reset(self, states: np.ndarray | None = None) -> np.ndarray:
-        """Set every rig to ``states`` ((N, 4) or (4,), rad and rad/s; default 0), gear at rest."""
-        m = self.model
-        d = mujoco.MjData(m)
-        mujoco.mj_forward(m, d)
-        base = np.empty(self.nstate)
-        mujoco.mj_getState(m, d, base, _SPEC)
-        self._state[:] = base
+    def reset(self, states: np.ndarray | None = None, *,
+              tau: np.ndarray | None = None) -> np.ndarray:
+        """Set every rig to ``states``, gear at rest; return ``state``.
+
+        Parameters
+        ----------
+        states
+            (N, 4) or (4,) [theta, psi, theta_dot, psi_dot], rad and rad/s; default 0.
+        tau
+            Initial backlash outputs (N, 2) or (2,), V (the followers' positions); default 0.
+
+        Raises ``ValueError`` on a non-finite state (MuJoCo would silently reset that rig).
+        As :meth:`Twin.reset <twin.plant.twin.Twin.reset>` for each rig.
+        """
+        b, idx, n = self._batch, self.idx, self.n_rigs
         if states is not None:
-            self._state[:, self._cols] = np.broadcast_to(np.asarray(states, dtype=float),
-                                                         (self.n_rigs, 4))
-        self._tau[:] = 0.0
+            x = np.broadcast_to(np.asarray(states, dtype=float), (n, 4))
+            if not np.isfinite(x).all():
+                raise ValueError("non-finite initial state")
+        b.reset(stage=mujoco.mjtStage.mjSTAGE_NONE)
+        if states is not None:
+            for col, values in zip(self._x_cols, x.T, strict=True):
+                col[:] = values
+        tau0 = np.zeros((n, 2)) if tau is None else np.broadcast_to(
+            np.asarray(tau, dtype=float), (n, 2))
+        if idx.drive is not None:
+            self._qpos[:, idx.drive] = tau0
+            self._qpos[:, idx.slack] = 0.0
+        b.forward()
+        np.clip(tau0, self._vmin, self._vmax, out=self._tau)
+        self._warnings[...] = b.warning[..., 1]
         self.steps = 0
+        th, ps, thd, psd = self._x_cols
+        self._meas_angles[...] = self._quantise_rows(np.stack([th, ps], axis=1), slice(None))
+        exact_rates = np.stack([thd, psd], axis=1)
+        self._meas_rates[...] = np.where(self._res > 0, 0.0, exact_rates)
         return self.state
 
-    @property
-    def state(self) -> np.ndarray:
-        """True states (N, 4) [theta, psi, theta_dot, psi_dot], rad and rad/s."""
-        return self._state[:, self._cols]
-
-    @property
-    def tau(self) -> np.ndarray:
-        """Voltages applied during the last period (N, 2), V."""
-        return self._tau.copy()
-
-    @property
-    def time(self) -> float:
-        """Simulation time, s."""
-        return float(self._state[0, 0])
-
-    def step(self, u_d: np.ndarray) -> np.ndarray:
+    # ------------------------------------------------------------------ stepping
+    def step(self, u_d: np.ndarray, ids: np.ndarray | None = None) -> np.ndarray:
         """Apply desired voltages ``u_d`` (N, 2), V, for one control period; return ``state``.
+
+        Parameters
+        ----------
+        u_d
+            Commands of every rig, (N, 2), V.
+        ids
+            Sorted indices of the rigs to advance (default all); the others keep their state
+            (their rows of ``u_d`` are ignored).
 
         Raises
         ------
         ValueError
-            Wrong shape, or a non-finite command (the state is then left untouched).
-        SimulationUnstable
-            If a state becomes non-finite.
+            Wrong shape.
+        NonFiniteCommand
+            A non-finite command among the stepped rigs (no rig is stepped).
+        BatchUnstable
+            Rigs whose state went non-finite or that raised a MuJoCo warning; every other
+            rig has advanced normally.
         """
         u = np.asarray(u_d, dtype=float)
         if u.shape != (self.n_rigs, 2):
             raise ValueError(f"u_d must have shape ({self.n_rigs}, 2), got {u.shape}")
-        if not np.isfinite(u).all():
-            raise ValueError("non-finite command u_d; state untouched")
-        idx, ctrl, st = self.idx, self._ctrl[:, 0, :], self._state
-        if idx.servo is not None:
-            ctrl[:, idx.servo] = u
-        tau = self._tau
-        for _ in range(self.n_substeps):
-            if self._drive is not None:
-                np.add(st[:, self._drive], st[:, self._slack], out=tau)
-            else:
-                tau[:] = u
-            np.clip(tau, -self._vmax, self._vmax, out=tau)
-            ctrl[:, idx.motor] = tau
-            self._pool.rollout(self._models, self._datas, st, self._ctrl, nstep=1,
-                               state=self._next, skip_checks=True)
-            st[:] = self._next[:, 0, :]
+        sel = None if ids is None else np.asarray(ids, dtype=np.int32)
+        if not np.isfinite(u if sel is None else u[sel]).all():
+            raise NonFiniteCommand("non-finite command u_d; state untouched")
+        if sel is not None and sel.size == self.n_rigs:
+            sel = None
+        if sel is None:
+            self._advance_all(u)
+        elif sel.size:
+            self._advance_some(u, sel)
         self.steps += 1
-        if not np.isfinite(st).all():
-            raise SimulationUnstable(f"non-finite state in the batch at t={self.time:.6f} s")
+        failed, reasons = self._failures(sel)
+        if self._quantised:
+            self._update_measurement(sel)
+        if failed.size:
+            raise BatchUnstable(failed, reasons)
         return self.state
+
+    def _advance_all(self, u: np.ndarray) -> None:
+        """One control period for every rig, on whole columns (no fancy indexing)."""
+        tau, tmp = self._tau, self._scratch
+        if self._servo_cols is not None:
+            self._servo_cols[0][:] = u[:, 0]
+            self._servo_cols[1][:] = u[:, 1]
+        vmin, vmax = self._vmin, self._vmax
+        for _ in range(self.n_substeps):
+            for ch in (0, 1):
+                if self._follower is not None:
+                    drive, slack = self._follower[ch]
+                    np.add(drive, slack, out=tmp)
+                else:
+                    tmp[:] = u[:, ch]
+                np.clip(tmp, vmin[:, ch], vmax[:, ch], out=tmp)
+                tau[:, ch] = tmp
+                self._motor_cols[ch][:] = tmp
+            self._step_batch(None)
+
+    def _advance_some(self, u: np.ndarray, sel: np.ndarray) -> None:
+        """:meth:`_advance_all` for the rigs ``sel`` only."""
+        idx, qpos, ctrl = self.idx, self._qpos, self._ctrl
+        if idx.servo is not None:
+            ctrl[np.ix_(sel, idx.servo)] = u[sel]
+        vmin, vmax = self._vmin[sel], self._vmax[sel]
+        live = sel
+        for _ in range(self.n_substeps):
+            if idx.drive is not None:
+                t = qpos[np.ix_(live, idx.drive)] + qpos[np.ix_(live, idx.slack)]
+            else:
+                t = u[live]
+            keep = np.isin(sel, live)
+            t = np.clip(t, vmin[keep], vmax[keep])
+            self._tau[live] = t
+            ctrl[np.ix_(live, idx.motor)] = t
+            live = self._step_batch(live)
+
+    def _step_batch(self, ids: np.ndarray | None) -> np.ndarray | None:
+        """One ``Batch.step``; rigs MuJoCo rejects keep their state and leave ``ids``."""
+        try:
+            self._batch.step(ids)
+        except mjbatch.SimulationError as exc:
+            bad = np.asarray(exc.ids)
+            log.warning("MuJoCo rejected %d rig(s): %s", bad.size, exc)
+            base = np.arange(self.n_rigs) if ids is None else ids
+            return base[~np.isin(base, bad)].astype(np.int32)
+        return ids
+
+    def _failures(self, sel: np.ndarray | None) -> tuple[np.ndarray, list[str]]:
+        """Rigs (among ``sel``) with a new MuJoCo warning, a MuJoCo error or a non-finite state."""
+        b = self._batch
+        warn = b.warning[..., 1]           # (N, mjNWARNING) of mjWarningStat.number
+        rows = slice(None) if sel is None else sel
+        new = warn[rows] > self._warnings[rows]
+        finite = np.isfinite(b.state[rows]).all(axis=1)
+        status = b.status[rows] != 0
+        bad_local = np.flatnonzero(new.any(axis=1) | ~finite | status)
+        self._warnings[rows] = warn[rows]
+        if not bad_local.size:
+            return bad_local, []
+        rigs = bad_local if sel is None else sel[bad_local]
+        reasons = []
+        for r, local in zip(rigs, bad_local, strict=True):
+            names = [mujoco.mjtWarning(i).name for i in np.flatnonzero(new[local])]
+            if status[local]:
+                reasons.append(f"MuJoCo error: {b.error(int(r))}")
+            elif names:
+                reasons.append(f"MuJoCo warning(s) {names} at t={self._time[r]:.6f} s")
+            else:
+                reasons.append(f"non-finite state at t={self._time[r]:.6f} s")
+        return np.asarray(rigs, dtype=int), reasons
+
+    # ------------------------------------------------------------------ accessors
+    @property
+    def state(self) -> np.ndarray:
+        """True states (N, 4) [theta, psi, theta_dot, psi_dot], rad and rad/s (a new array)."""
+        return np.stack(self._x_cols, axis=1)
+
+    @property
+    def measured(self) -> np.ndarray:
+        """Sensor view (N, 4), rad and rad/s: quantised angles and filtered encoder rates
+        where a rig has encoders, else the true state (a new array)."""
+        if not self._quantised:
+            return self.state
+        return np.concatenate([self._meas_angles, self._meas_rates], axis=1)
+
+    @property
+    def tau(self) -> np.ndarray:
+        """Voltages applied during the last period (N, 2), V (a new array)."""
+        return self._tau.copy()
+
+    @property
+    def time(self) -> float:
+        """Simulation time of rig 0, s (see :attr:`times` when rigs are stepped apart)."""
+        return float(self._time[0])
+
+    @property
+    def times(self) -> np.ndarray:
+        """Simulation time of every rig (N,), s (a new array)."""
+        return self._time.copy()
+
+    # ------------------------------------------------------------------ sensors
+    def _update_measurement(self, sel: np.ndarray | None) -> None:
+        """Encoder model of :class:`~twin.plant.twin.Twin`, per rig, same float operations."""
+        rows = slice(None) if sel is None else sel
+        th, ps, thd, psd = (c[rows] for c in self._x_cols)
+        q = self._quantise_rows(np.stack([th, ps], axis=1), rows)
+        prev = self._meas_angles[rows]
+        r = self._meas_rates[rows]
+        a = self._rate_gain[rows]
+        res = self._res[rows]
+        filt = r + a * ((q - prev) / self.control_period - r)
+        self._meas_rates[rows] = np.where(res > 0, filt, np.stack([thd, psd], axis=1))
+        self._meas_angles[rows] = q
+
+    def _quantise_rows(self, angles: np.ndarray, rows: Any) -> np.ndarray:
+        res = self._res[rows]
+        return np.where(res > 0, np.round(angles / np.where(res > 0, res, 1.0)) * res, angles)
 
 
 @dataclass
@@ -236,5 +446,5 @@ def run_batch_closed_loop(controller: Any, plant: BatchTwin,
         t_log[r] = t
         x_log[r] = x
         u_log[r] = out.u_d
-        tau_log[r] = plant._tau
+        tau_log[r] = plant.tau
     return BatchResult(t_log, x_log, u_log, tau_log, time.perf_counter() - wall0)

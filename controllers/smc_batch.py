@@ -1,0 +1,88 @@
+"""The sliding-mode baseline of :mod:`controllers.smc` for N rigs at once.
+
+The law, gains and design notes are those of :class:`~controllers.smc.SlidingModeController`
+(which this class builds to validate and describe its gains); each rig is one row of an
+(N, 4) state array, and each rig's ``u_d`` is the float the single-rig law gives.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from controllers.base import ControlOutput, Reference
+from controllers.batch_base import check_rigs, checked_rows, reference_columns, state_columns
+from controllers.model import HeliModel, model_terms, solve2
+from controllers.smc import SlidingModeController
+
+__all__ = ["BatchSMC"]
+
+
+class BatchSMC:
+    """:class:`~controllers.smc.SlidingModeController` over ``n_rigs`` rigs.
+
+    Parameters
+    ----------
+    model
+        Nominal model shared by all rigs.
+    dt
+        Control period, s.
+    n_rigs
+        Number of rigs N.
+    **gains
+        Keywords of :class:`~controllers.smc.SlidingModeController`.
+    """
+
+    name = "smc"
+
+    def __init__(self, model: HeliModel, dt: float, n_rigs: int, **gains: Any) -> None:
+        self.law = SlidingModeController(model, dt, **gains)
+        self.model = model
+        self.dt = self.law.dt
+        self.n_rigs = check_rigs(n_rigs)
+        self._tau_prev = np.zeros((self.n_rigs, 2))
+        self._offset = np.zeros((self.n_rigs, 2))
+
+    def reset(self) -> None:
+        """Forget every rig's previous command."""
+        self._tau_prev[...] = 0.0
+        self._offset[...] = 0.0
+
+    def compute(self, t: float, measured_state: np.ndarray,
+                reference: Reference) -> ControlOutput:
+        """One step for all rigs; diagnostics ``e, e_dot, s, tau_cmd`` of shape (N, 2)."""
+        law = self.law
+        th, ps, thd, psd = state_columns(measured_state, self.n_rigs, self.name, t)
+        ydp, ydy, vdp, vdy, adp, ady = reference_columns(reference)
+        lp, ly = law.surface_gain.tolist()
+        kp, ky = law.switching_gain.tolist()
+        e0, e1 = th - ydp, ps - ydy
+        ed0, ed1 = thd - vdp, psd - vdy
+        s0, s1 = ed0 + lp * e0, ed1 + ly * e1
+        phi = law.boundary_layer
+        if phi > 0.0:
+            sw0, sw1 = np.clip(s0 / phi, -1.0, 1.0), np.clip(s1 / phi, -1.0, 1.0)
+        else:
+            sw0, sw1 = np.sign(s0), np.sign(s1)
+        m = self.model
+        (f0, f1), (m00, m01, m10, m11) = model_terms(m, th, thd, psd)
+        a0 = adp - lp * ed0 - f0 - kp * sw0
+        a1 = ady - ly * ed1 - f1 - ky * sw1
+        tc0, tc1 = solve2(m00, m01, m10, m11, a0, a1)
+        u0, u1 = tc0 / m.kappa, tc1 / m.kappa
+        if law.backlash_inverse:
+            p, o = self._tau_prev, self._offset
+            o0 = np.where(tc0 > p[:, 0], m.B1, np.where(tc0 < p[:, 0], m.B2, o[:, 0]))
+            o1 = np.where(tc1 > p[:, 1], m.B1, np.where(tc1 < p[:, 1], m.B2, o[:, 1]))
+            o[:, 0], o[:, 1] = o0, o1
+            u0, u1 = u0 + o0, u1 + o1
+        u = checked_rows(self.name, t, u0, u1)
+        self._tau_prev[:, 0], self._tau_prev[:, 1] = tc0, tc1
+        return ControlOutput(u, {"e": np.stack([e0, e1], 1), "e_dot": np.stack([ed0, ed1], 1),
+                                 "s": np.stack([s0, s1], 1),
+                                 "tau_cmd": np.stack([tc0, tc1], 1)})
+
+    def describe(self) -> dict[str, Any]:
+        """Gains and settings (JSON-ready): the single-rig law's, and ``n_rigs``."""
+        return {**self.law.describe(), "n_rigs": self.n_rigs}
