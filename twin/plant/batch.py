@@ -4,9 +4,9 @@
 its own gear slack: kappa, B1, B2), and advances them one control period per
 :meth:`BatchTwin.step`. The rigs live in one ``mujoco.batch.Batch``: their state rows are
 bound as live (N, ...) arrays (``qpos``, ``qvel``, ``ctrl``), every rig runs on the model
-:func:`~twin.plant.model_builder.build_model` compiles from its own parameters
-(``Batch.set_models``; rigs with equal parameters share one model), and MuJoCo's thread pool
-spreads the rigs over the cores.
+:func:`~twin.plant.model_builder.build_model` compiles from its own parameters (the fields
+that differ become per-simulation fields of the batch, copied from each rig's compiled model),
+and MuJoCo's thread pool spreads the rigs over the cores.
 
 Each physics substep does what :meth:`Twin.advance <twin.plant.twin.Twin.advance>` does for one
 rig, on whole columns: the thrust motors' ``ctrl`` is the follower position (drive + slack,
@@ -84,6 +84,42 @@ def _rig_params(params: ParamsSpec | Sequence[ParamsSpec], n_rigs: int | None
     return rigs
 
 
+def _model_field(model: mujoco.MjModel, name: str) -> np.ndarray:
+    if name.startswith("opt."):
+        return np.asarray(getattr(model.opt, name[4:]))
+    return getattr(model, name)
+
+
+def _per_rig_models(batch: mjbatch.Batch, models: Sequence[mujoco.MjModel]) -> None:
+    """Run rig ``i`` of ``batch`` on ``models[i]`` (compiled from one spec).
+
+    The model fields that differ between the models (masses, inertias, gear-slack ranges and
+    servo gains, the constants MuJoCo derives from them, ...) are expanded to per-rig values
+    copied from each compiled model, so every rig runs on exactly its model; this keeps one
+    model in the batch's cache, about twice as fast as ``set_models`` with hundreds of
+    distinct models. A difference in a field ``mujoco.batch`` cannot expand falls back to
+    ``set_models``.
+    """
+    base = batch.model
+    distinct = list({id(m): m for m in models}.values())
+    fields = sorted(name for name in mjbatch.MODEL_FIELDS
+                    if any(not np.array_equal(_model_field(base, name), _model_field(m, name))
+                           for m in distinct))
+    others = [name for name in dir(base) if not name.startswith("_")
+              and name not in mjbatch.MODEL_FIELDS
+              and isinstance(getattr(base, name, None), np.ndarray)
+              and any(not np.array_equal(getattr(base, name), getattr(m, name))
+                      for m in distinct)]
+    if others:
+        log.info("per-rig models differ in %s: set_models", others)
+        batch.set_models(list(models))
+        return
+    for name in fields:
+        rows = batch.expand(name)
+        for i, m in enumerate(models):
+            rows[i] = _model_field(m, name)
+
+
 class BatchTwin:
     """N rigs, each with its own parameters, stepped together on ``mujoco.batch``.
 
@@ -140,7 +176,7 @@ class BatchTwin:
         self.nthread = (os.cpu_count() or 1) if nthread is None else max(1, int(nthread))
         self._batch = mjbatch.Batch(self.model, self.n_rigs, self.nthread)
         if len(models) > 1:
-            self._batch.set_models([models[p] for p in rigs])
+            _per_rig_models(self._batch, [models[p] for p in rigs])
         b = self._batch
         self._qpos, self._qvel, self._ctrl = b.bind("qpos"), b.bind("qvel"), b.bind("ctrl")
         self._time = b.bind("time")
