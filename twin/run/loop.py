@@ -20,6 +20,7 @@ from controllers.base import Controller, PackedDiagnostics, Reference
 from controllers.errors import ConstraintBreach, ControllerError
 from twin.errors import TwinError
 from twin.hal.base import Rig, RigError
+from twin.run.metrics import RunMetrics
 from twin.run.runlog import RunLog
 
 __all__ = ["RunResult", "StepSink", "run_closed_loop", "summarize"]
@@ -214,37 +215,18 @@ def summarize(result: RunResult, k_a: np.ndarray) -> dict[str, Any]:
 
     Errors use the true state where the rig knows it (the twin), else the measurement.
     ``constraint_breaches`` counts steps with ``|theta - theta_d| >= k_a`` on either axis.
+    The figures are those of :class:`~twin.run.metrics.RunMetrics` (one source for single
+    runs and sweeps).
     """
     lg = result.log
     n = lg.n
-    k_a = np.asarray(k_a, dtype=float)
     true = lg.state_true[:n, :2]
     angles = np.where(np.isfinite(true), true, lg.state_measured[:n, :2])
     err = angles - lg.y_d[:n]
-    tau = lg.tau[:n]
-    tau = tau[np.all(np.isfinite(tau), axis=1)]
-    breaches = int(np.count_nonzero(np.any(np.abs(err) >= k_a, axis=1)))
-    if isinstance(result.error, ConstraintBreach):
-        breaches = max(breaches, 1)
-
-    def per_axis(x: np.ndarray) -> list[float]:
-        return [float(v) for v in x]
-
-    empty = np.zeros((1, 2))
-    err_ = err if n else empty
-    return {
-        "duration_s": n * result.period,
-        "steps": n,
-        "k_a": per_axis(k_a),
-        "rms_error_rad": per_axis(np.sqrt(np.mean(err_**2, axis=0))),
-        "max_abs_error_rad": per_axis(np.max(np.abs(err_), axis=0)),
-        "max_error_over_ka": per_axis(np.max(np.abs(err_), axis=0) / k_a),
-        "constraint_breaches": breaches,
-        "stopped_early": bool(result.stopped_early),
-        "stop_reason": result.stop_reason,
-        "input_total_variation": per_axis(np.sum(np.abs(np.diff(tau, axis=0)), axis=0)
-                                          if len(tau) > 1 else np.zeros(2)),
-        "max_abs_u_d": per_axis(np.max(np.abs(lg.u_d[:n] if n else empty), axis=0)),
-        "max_abs_tau": per_axis(np.max(np.abs(tau), axis=0) if len(tau) else np.zeros(2)),
-        "wall_s": float(result.wall_s),
-    }
+    metrics = RunMetrics(1, k_a)
+    if n:
+        metrics.add(err[:, None], lg.u_d[:n, None], lg.tau[:n, None])
+    return metrics.summary(0, period=result.period, stopped_early=result.stopped_early,
+                           stop_reason=result.stop_reason,
+                           breached=isinstance(result.error, ConstraintBreach),
+                           wall_s=result.wall_s)

@@ -1,0 +1,132 @@
+"""Figures of merit of closed-loop runs, accumulated step by step over one or many rigs.
+
+One source for every run's metrics: :func:`twin.run.loop.summarize` feeds a whole run log
+to a :class:`RunMetrics` of one rig, and a batched sweep feeds its rigs one control step at
+a time (their logs would not fit in memory). The figures (per axis [pitch, yaw]):
+
+- ``rms_error_rad``, ``max_abs_error_rad``, ``max_error_over_ka``: the output error
+  ``theta - theta_d`` (true state where the rig knows it), rad;
+- ``constraint_breaches``: steps with ``|error| >= k_a`` on either axis (at least 1 when the
+  run was stopped by the controller's constraint breach);
+- ``input_total_variation``: ``sum |tau_k - tau_{k-1}|`` of the applied voltages, V;
+- ``max_abs_u_d``, ``max_abs_tau``: peak commanded and applied voltages, V.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+__all__ = ["RunMetrics"]
+
+
+class RunMetrics:
+    """Running metrics of ``n_rigs`` runs judged against the bound ``k_a`` (rad, per axis).
+
+    Parameters
+    ----------
+    n_rigs
+        Number of runs accumulated side by side.
+    k_a
+        Output-error bound [pitch, yaw], rad.
+    """
+
+    def __init__(self, n_rigs: int, k_a: np.ndarray) -> None:
+        n = int(n_rigs)
+        self.k_a = np.asarray(k_a, dtype=float)
+        self.steps = np.zeros(n, dtype=np.int64)
+        self.breaches = np.zeros(n, dtype=np.int64)
+        self._sumsq = np.zeros((n, 2))
+        self._max_err = np.zeros((n, 2))
+        self._tv = np.zeros((n, 2))
+        self._prev_tau = np.zeros((n, 2))
+        self._has_tau = np.zeros(n, dtype=bool)
+        self._max_u = np.zeros((n, 2))
+        self._max_tau = np.zeros((n, 2))
+
+    def add(self, err: np.ndarray, u_d: np.ndarray, tau: np.ndarray,
+            rigs: np.ndarray | None = None) -> None:
+        """Add control steps.
+
+        Parameters
+        ----------
+        err
+            Output errors, rad: (T, R, 2) for T steps of R rigs, or (R, 2) for one step.
+        u_d
+            Commanded voltages, V, the same shape.
+        tau
+            Voltages applied during each of those periods, V, the same shape; rows that are
+            not finite (unknown) are skipped by the tau figures.
+        rigs
+            The R rig indices (default all ``n_rigs``, in order).
+        """
+        err, u_d, tau = (np.asarray(a, dtype=float) for a in (err, u_d, tau))
+        if err.ndim == 2:
+            err, u_d, tau = err[None], u_d[None], tau[None]
+        r = slice(None) if rigs is None else rigs
+        abs_err = np.abs(err)
+        self.steps[r] += err.shape[0]
+        self.breaches[r] += np.count_nonzero(np.any(abs_err >= self.k_a, axis=2), axis=0)
+        self._sumsq[r] += np.sum(err * err, axis=0)
+        self._max_err[r] = np.maximum(self._max_err[r], np.max(abs_err, axis=0))
+        self._max_u[r] = np.maximum(self._max_u[r], np.max(np.abs(u_d), axis=0))
+        ids = np.arange(self.steps.size)[r]
+        if tau.shape[0] == 1:
+            self._add_tau_step(tau[0], ids)
+        else:
+            for j, rig in enumerate(ids):
+                self._add_tau_run(tau[:, j], int(rig))
+
+    def _add_tau_step(self, row: np.ndarray, ids: np.ndarray) -> None:
+        """One period's applied voltages (R, 2) of the rigs ``ids`` (a sweep's step)."""
+        ok = np.isfinite(row).all(axis=1)
+        if not ok.all():
+            row, ids = row[ok], ids[ok]
+        had = self._has_tau[ids]
+        self._tv[ids] += np.where(had[:, None], np.abs(row - self._prev_tau[ids]), 0.0)
+        self._prev_tau[ids] = row
+        self._has_tau[ids] = True
+        self._max_tau[ids] = np.maximum(self._max_tau[ids], np.abs(row))
+
+    def _add_tau_run(self, col: np.ndarray, rig: int) -> None:
+        """T periods' applied voltages (T, 2) of one rig (a whole run log)."""
+        col = col[np.isfinite(col).all(axis=1)]
+        if not col.size:
+            return
+        seq = np.concatenate([self._prev_tau[rig][None], col]) if self._has_tau[rig] else col
+        self._tv[rig] += np.sum(np.abs(np.diff(seq, axis=0)), axis=0)
+        self._prev_tau[rig] = col[-1]
+        self._has_tau[rig] = True
+        self._max_tau[rig] = np.maximum(self._max_tau[rig], np.max(np.abs(col), axis=0))
+
+    def summary(self, rig: int, *, period: float, stopped_early: bool, stop_reason: str,
+                breached: bool, wall_s: float) -> dict[str, Any]:
+        """The figures of rig ``rig`` in the layout of :func:`twin.run.loop.summarize`.
+
+        ``breached``: the run was stopped by a :class:`~controllers.errors.ConstraintBreach`.
+        """
+        n = int(self.steps[rig])
+
+        def per_axis(x: np.ndarray) -> list[float]:
+            return [float(v) for v in x]
+
+        rms = np.sqrt(self._sumsq[rig] / n) if n else np.zeros(2)
+        breaches = int(self.breaches[rig])
+        if breached:
+            breaches = max(breaches, 1)
+        return {
+            "duration_s": n * period,
+            "steps": n,
+            "k_a": per_axis(self.k_a),
+            "rms_error_rad": per_axis(rms),
+            "max_abs_error_rad": per_axis(self._max_err[rig]),
+            "max_error_over_ka": per_axis(self._max_err[rig] / self.k_a),
+            "constraint_breaches": breaches,
+            "stopped_early": bool(stopped_early),
+            "stop_reason": stop_reason,
+            "input_total_variation": per_axis(self._tv[rig]),
+            "max_abs_u_d": per_axis(self._max_u[rig]),
+            "max_abs_tau": per_axis(self._max_tau[rig]),
+            "wall_s": float(wall_s),
+        }
