@@ -19,7 +19,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("-v", "--verbose", action="count", default=0,
                         help="more log output (-v info, -vv debug)")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for module in (simulate, replay, rig):
+    from twin.cli import sweep
+
+    for module in (simulate, replay, rig, sweep):
         module.add_parser(sub)
     return parser
 

@@ -1,0 +1,145 @@
+"""Monte Carlo sweeps: draws, the batched runs against the single-rig path, failures, resume."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from twin.sweep import engine
+from twin.sweep.engine import rerun, run_batch
+from twin.sweep.runner import run_sweep
+from twin.sweep.sampling import BACKLASH_FIELDS, SweepSpec, sample_run
+from twin.sweep.store import SweepFolderError
+
+pytest.importorskip("pyarrow")
+
+
+def _table_rows(path) -> list[dict]:
+    import pyarrow.parquet as pq
+
+    rows = pq.read_table(path).to_pylist()
+    for r in rows:
+        r.pop("wall_s", None)
+    return rows
+
+
+def test_draws_stay_within_their_bounds_and_depend_on_seed_and_index_only() -> None:
+    spec = SweepSpec(controller="pid", params="quanser-heli", perturb=0.2, backlash_spread=0.1,
+                     initial_spread=0.05, noise=0.002, n=300, seed=4)
+    nominal = spec.nominal()
+    draws = [sample_run(spec, i, nominal) for i in range(spec.n)]
+    plant = [k for k in draws[0].factors if k not in BACKLASH_FIELDS]
+    assert {"Jp", "Jy", "Dp", "Dy", "Kpp", "Kpy", "Kyp", "Kyy", "L", "m"} <= set(plant)
+    for d in draws:
+        for name, f in d.factors.items():
+            half = spec.backlash_spread if name in BACKLASH_FIELDS else spec.perturb
+            assert 1 - half <= f <= 1 + half, name
+            assert getattr(d.params, name) == pytest.approx(getattr(nominal, name) * f, rel=1e-15)
+        assert np.all(np.abs(d.initial_state[:2]) <= spec.initial_spread)
+        assert np.all(d.initial_state[2:] == 0.0)
+        assert d.params.voltage_limits.tolist() == nominal.voltage_limits.tolist()
+    # the spread is used: factors fill the interval, not a point
+    f = np.array([d.factors["Jp"] for d in draws])
+    assert f.min() < 0.83 and f.max() > 1.17
+    # run 7's draw is the same in a sweep of another size and batching
+    other = SweepSpec(**{**spec.to_dict(), "n": 8, "batch_size": 3})
+    again = sample_run(other, 7)
+    assert again.seed == draws[7].seed and again.factors == draws[7].factors
+    assert len({d.seed for d in draws}) == spec.n
+    with pytest.raises(ValueError):
+        SweepSpec(controller="pid", perturb=1.5)
+    with pytest.raises(ValueError):
+        SweepSpec(controller="pid", noise=-1.0)
+
+
+@pytest.mark.parametrize("controller", ["annibocc", "smc", "lqr", "pid"])
+def test_batched_rows_equal_the_single_rig_path(controller: str) -> None:
+    """Per-rig parameters, backlash spread, initial spread and noise: each row is what
+    simulate's path (run_closed_loop on SafeRig(SimRig)) gives for that run."""
+    params = "paper" if controller == "annibocc" else "quanser-heli"
+    spec = SweepSpec(controller=controller, params=params, perturb=0.2, backlash_spread=0.2,
+                     initial_spread=0.04, noise=0.0005, n=3, duration=0.4, seed=1)
+    rows = run_batch(spec, range(3), nthread=2)
+    for row in rows:
+        _, s = rerun(spec, row["index"])
+        assert row["stop_reason"] == s["stop_reason"]
+        assert row["steps"] == s["steps"]
+        assert row["constraint_breaches"] == s["constraint_breaches"]
+        for key in ("max_abs_error_rad", "rms_error_rad", "input_total_variation",
+                    "max_abs_u_d", "max_abs_tau"):
+            for j, ax in enumerate(("pitch", "yaw")):
+                assert row[f"{key}_{ax}"] == pytest.approx(s[key][j], rel=1e-9, abs=1e-12)
+
+
+def test_breaching_rigs_stop_alone_as_in_simulate() -> None:
+    spec = SweepSpec(controller="annibocc", params="paper", perturb=0.0, initial_spread=0.2,
+                     n=6, duration=0.3, seed=2)
+    rows = run_batch(spec, range(6), nthread=1)
+    stops = [r["stop_reason"] for r in rows]
+    assert any(s.startswith("constraint breach") for s in stops)
+    assert "completed" in stops
+    for row in rows:
+        _, s = rerun(spec, row["index"])
+        assert (row["stop_reason"], row["steps"], row["constraint_breaches"]) == \
+            (s["stop_reason"], s["steps"], s["constraint_breaches"])
+
+
+def test_a_run_that_raises_is_a_row_and_the_sweep_goes_on(monkeypatch, tmp_path) -> None:
+    spec = SweepSpec(controller="lqr", params="paper", initial_spread=0.05, n=4,
+                     duration=0.1, seed=3, batch_size=4)   # paper: no encoders, x(0) exact
+    marker = sample_run(spec, 2).initial_state[1]
+    real = engine.BATCH_LAWS["lqr"]
+
+    class Faulty(real):
+        def compute(self, t, x, ref):
+            if t == 0.0 and np.any(x[:, 1] == marker):
+                raise RuntimeError("injected fault")
+            return super().compute(t, x, ref)
+
+    monkeypatch.setitem(engine.BATCH_LAWS, "lqr", Faulty)
+    out = run_sweep(spec, tmp_path / "s", plots=False)
+    rows = _table_rows(out.table)
+    assert [r["index"] for r in rows] == [0, 1, 2, 3]
+    assert rows[2]["error"] == "RuntimeError: injected fault"
+    assert all(r["error"] is None and r["stop_reason"] == "completed"
+               for i, r in enumerate(rows) if i != 2)
+    assert out.aggregate["failed"] == 1
+    assert json.loads((tmp_path / "s" / "summary.json").read_text())["runs"] == 4
+
+
+def test_an_interrupted_sweep_resumes_with_the_same_table(monkeypatch, tmp_path) -> None:
+    spec = SweepSpec(controller="pid", params="quanser-heli", perturb=0.2, n=5, duration=0.1,
+                     seed=5, batch_size=2)
+    full = run_sweep(spec, tmp_path / "full", plots=False)
+
+    def interrupt(done, total, size):
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run_sweep(spec, tmp_path / "cut", plots=False, on_batch=interrupt)
+    assert len(list((tmp_path / "cut" / "parts").glob("*.parquet"))) == 1
+    calls = []
+    real = engine.run_batch
+
+    def counting(spec_, indices, **kw):
+        calls.append(list(indices))
+        return real(spec_, indices, **kw)
+
+    monkeypatch.setattr("twin.sweep.backends.run_batch", counting)
+    resumed = run_sweep(spec, tmp_path / "cut", plots=False)
+    assert calls == [[2, 3], [4]]
+    assert _table_rows(resumed.table) == _table_rows(full.table)
+    with pytest.raises(SweepFolderError, match="seed"):
+        run_sweep(SweepSpec(**{**spec.to_dict(), "seed": 6}), tmp_path / "cut")
+
+
+def test_local_and_ray_give_the_same_table(tmp_path) -> None:
+    pytest.importorskip("ray")
+    spec = SweepSpec(controller="smc", params="quanser-heli", perturb=0.2, backlash_spread=0.1,
+                     initial_spread=0.02, noise=0.001, n=4, duration=0.1, seed=8, batch_size=2)
+    local = run_sweep(spec, tmp_path / "local", plots=False)
+    ray_ = run_sweep(spec, tmp_path / "ray", backend="ray", num_cpus=2, plots=False)
+    assert _table_rows(ray_.table) == _table_rows(local.table)
+    assert ray_.aggregate["this_session"]["backend"] == "ray"

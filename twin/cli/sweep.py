@@ -1,0 +1,181 @@
+"""``heli2dof sweep``: a Monte Carlo robustness sweep of one controller over many drawn rigs.
+
+The controller keeps the nominal model (``--params``); each run's rig draws its plant
+constants within ``±--perturb``, its backlash within ``±--backlash-spread``, its initial
+angles within ``±--initial-spread`` rad, and gets ``--noise`` rad of encoder noise. The runs
+go through MuJoCo's batch engine on this machine (``--backend local``) or on a Ray cluster
+(``--backend ray``); the same seed gives the same table either way. The output folder holds
+``runs.parquet`` (one row per run), ``summary.json`` / ``summary.md``, ``plots/`` and the
+worst runs as ``worst/run-NNNNN.rrd``; an interrupted sweep resumes from it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from controllers import CONTROLLER_NAMES, REFERENCE_NAMES
+from controllers.annibocc import GAIN_SETS
+from twin.plant.params import PRESET_NAMES
+from twin.run.scenario import PAPER_DURATION_S
+
+__all__ = ["add_parser", "run_sweep_command", "spec_from_args", "SweepProgress"]
+
+
+def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    """Register the ``sweep`` command."""
+    p = sub.add_parser("sweep", help="Monte Carlo robustness sweep over drawn rigs",
+                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--controller", choices=CONTROLLER_NAMES, required=True)
+    add_spread_arguments(p)
+    p.add_argument("--out", type=Path, default=None, metavar="DIR",
+                   help="output folder (default sweeps/<controller>-<params>-n<N>-seed<S>)")
+    p.add_argument("--record-worst", type=int, default=3, metavar="K",
+                   help="re-run the K worst runs as .rrd recordings (default 3)")
+    p.add_argument("--no-plots", action="store_true", help="no PNG plots")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=run_sweep_command)
+    return p
+
+
+def add_spread_arguments(p: argparse.ArgumentParser) -> None:
+    """The arguments ``sweep`` and ``tune`` share: the spread, the runs and the backend."""
+    from twin.sweep.backends import BACKEND_NAMES
+
+    p.add_argument("--params", default="paper", metavar="PRESET|FILE.toml",
+                   help=f"nominal parameters: {', '.join(PRESET_NAMES)} or a TOML file")
+    p.add_argument("--perturb", type=float, default=0.2, metavar="F",
+                   help="plant constants drawn within ±F of nominal (default 0.2)")
+    p.add_argument("--backlash-spread", type=float, default=0.0, metavar="F",
+                   help="kappa, B1, B2 drawn within ±F of nominal (default 0)")
+    p.add_argument("--initial-spread", type=float, default=0.0, metavar="RAD",
+                   help="initial pitch and yaw drawn within ±RAD (default 0)")
+    p.add_argument("--noise", type=float, default=0.0, metavar="RAD",
+                   help="encoder-angle noise standard deviation, rad (default 0)")
+    p.add_argument("--n", type=int, default=1000, help="number of runs (default 1000)")
+    p.add_argument("--duration", type=float, default=PAPER_DURATION_S, metavar="S",
+                   help=f"length of each run, s (default {PAPER_DURATION_S:g})")
+    p.add_argument("--reference", choices=REFERENCE_NAMES, default="paper")
+    p.add_argument("--gain-set", choices=tuple(GAIN_SETS), default="paper",
+                   help="ANNIBOCC gains (as simulate)")
+    p.add_argument("--seed", type=int, default=0, help="sweep seed (default 0)")
+    p.add_argument("--batch-size", type=int, default=256, metavar="B",
+                   help="runs per batch of the batch engine (default 256)")
+    p.add_argument("--backend", choices=BACKEND_NAMES, default="local")
+    p.add_argument("--address", default=None, metavar="RAY_ADDRESS",
+                   help="Ray cluster address (--backend ray; default a local Ray)")
+    p.add_argument("--num-cpus", type=int, default=None, metavar="N",
+                   help="CPUs of a local Ray (default all)")
+
+
+def _gains(args: argparse.Namespace) -> dict[str, Any]:
+    if args.controller == "annibocc":
+        from controllers.base import json_ready
+
+        return json_ready(dict(GAIN_SETS[args.gain_set]))
+    if args.gain_set != "paper":
+        raise ValueError("--gain-set applies to --controller annibocc only")
+    return {}
+
+
+def spec_from_args(args: argparse.Namespace, gains: dict[str, Any] | None = None) -> Any:
+    """The :class:`~twin.sweep.sampling.SweepSpec` of the parsed arguments."""
+    from twin.sweep.sampling import SweepSpec
+
+    return SweepSpec(controller=args.controller, params=str(args.params), perturb=args.perturb,
+                     backlash_spread=args.backlash_spread, initial_spread=args.initial_spread,
+                     noise=args.noise, n=args.n, duration=args.duration, seed=args.seed,
+                     reference=args.reference,
+                     gains=_gains(args) if gains is None else gains,
+                     batch_size=args.batch_size)
+
+
+class SweepProgress:
+    """A one-line progress bar on stderr: runs done, and the current batch's steps."""
+
+    def __init__(self, enabled: bool, total: int) -> None:
+        self.enabled = enabled
+        self.total = total
+        self.done = 0
+        self.t0 = time.perf_counter()
+
+    def batch(self, done: int, total: int, _size: int) -> None:
+        self.done = done
+        self._draw(0.0)
+
+    def step(self, k: int, n: int) -> None:
+        self._draw((k + 1) / n)
+
+    def _draw(self, frac_batch: float) -> None:
+        if not self.enabled:
+            return
+        frac = self.done / self.total
+        bar = "#" * int(30 * frac)
+        elapsed = time.perf_counter() - self.t0
+        sys.stderr.write(f"\r[{bar:<30}] {self.done}/{self.total} runs  batch "
+                         f"{100 * frac_batch:5.1f}%  {elapsed:7.1f} s")
+        sys.stderr.flush()
+
+    def close(self) -> None:
+        if self.enabled:
+            sys.stderr.write("\n")
+
+
+def _error(command: str, message: str) -> int:
+    print(f"heli2dof {command}: error: {message}", file=sys.stderr)
+    return 2
+
+
+def default_out(args: argparse.Namespace, command: str = "sweep") -> Path:
+    """``sweeps/<controller>-<params>-n<N>-seed<S>`` (a command's default output folder)."""
+    stem = Path(str(args.params)).stem
+    return Path(f"{command}s") / f"{args.controller}-{stem}-n{args.n}-seed{args.seed}"
+
+
+def run_sweep_command(args: argparse.Namespace) -> int:
+    """Execute ``heli2dof sweep``; returns the exit status."""
+    from twin.plant.params import ParameterError
+    from twin.sweep.backends import BackendError
+    from twin.sweep.runner import run_sweep
+    from twin.sweep.store import SweepFolderError
+
+    out = args.out or default_out(args)
+    try:
+        spec = spec_from_args(args)
+        spec.nominal()
+    except (ValueError, OSError) as exc:
+        return _error("sweep", str(exc))
+    if args.record_worst < 0:
+        return _error("sweep", f"--record-worst must be >= 0, got {args.record_worst}")
+    progress = SweepProgress(not args.quiet and sys.stderr.isatty(), spec.n)
+    try:
+        outcome = run_sweep(spec, out, backend=args.backend, address=args.address,
+                            num_cpus=args.num_cpus, record_worst=args.record_worst,
+                            plots=not args.no_plots, on_batch=progress.batch,
+                            step_progress=progress.step if args.backend == "local" else None)
+    except (SweepFolderError, BackendError, ParameterError) as exc:
+        progress.close()
+        return _error("sweep", str(exc))
+    except KeyboardInterrupt:
+        progress.close()
+        print(f"interrupted: the finished batches are in {out}; run the same command again "
+              "to resume", file=sys.stderr)
+        return 130
+    progress.close()
+    agg = outcome.aggregate
+    from twin.sweep.report import aggregate_markdown
+
+    print(aggregate_markdown(agg))
+    session = agg["this_session"]
+    if session["runs"]:
+        print(f"this session: {session['runs']} runs in {session['wall_s']:.1f} s "
+              f"({session['rig_runs_per_s']:.2f} rig-runs/s, backend {args.backend})")
+    print(f"table: {outcome.table}\nsummary: {outcome.summary_json}, {outcome.summary_md}")
+    if outcome.plots:
+        print(f"plots: {outcome.plots[0].parent}/ ({len(outcome.plots)} PNG)")
+    for path in outcome.recordings:
+        print(f"worst run: {path}   (heli2dof replay {path})")
+    return 0
