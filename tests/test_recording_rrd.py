@@ -14,9 +14,10 @@ import numpy as np
 import pytest
 import rerun.chunk as rrc
 
-from controllers import ConstraintBreach, Reference, make_controller, make_reference
+from controllers import ConstraintBreach, ControlOutput, Reference, make_controller, make_reference
 from controllers.references import Step
 from twin.hal import open_rig
+from twin.hal.base import StateSample
 from twin.plant.model_builder import build_model
 from twin.plant.params import HeliParams, load_params
 from twin.recording.recorder import (
@@ -33,7 +34,7 @@ from twin.recording.recorder import (
 from twin.recording.replay import load_recording
 from twin.recording.rig_geometry import _hinge_quats, _xyzw, rig_geometry
 from twin.run.loop import RunResult, run_closed_loop
-from twin.run.runlog import ROW_WIDTH, RunLog
+from twin.run.runlog import RunLog
 from twin.run.scenario import run_metadata
 
 RERUN = shutil.which("rerun") or str(Path(sys.executable).with_name("rerun"))
@@ -298,12 +299,12 @@ def test_recorder_needs_a_destination():
 
 def _fill(lg: RunLog, lo: int, hi: int, rng: np.random.Generator) -> None:
     for k in range(lo, hi):
-        row = rng.normal(size=ROW_WIDTH)
-        row[0] = 1e-3 * k
-        lg.put_step(k, 7 * k, row.tolist())
-        lg.flag("armed")[k] = True
-        lg.put_diagnostics(k, {"w": float(rng.normal()), "e": rng.normal(size=2)})
-    lg.n = hi
+        x = rng.normal(size=(7, 4))
+        sample = StateSample(seq=7 * k, t=1e-3 * k, state=x[0], tau=x[1, :2],
+                             true_state=x[2], flags={"armed": True})
+        ref = Reference(x[3, :2], x[3, 2:], x[4, :2])
+        out = ControlOutput(x[4, 2:], {"w": float(rng.normal()), "e": rng.normal(size=2)})
+        lg.put_step(k, 1e-3 * k, sample, ref, out, x[5, :2], 1e-5, 1e-3)
 
 
 def test_a_flag_or_diagnostic_that_appears_mid_run_is_appended(tmp_path):

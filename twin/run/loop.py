@@ -8,7 +8,6 @@ everything logged up to the stop is kept.
 from __future__ import annotations
 
 import logging
-import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -16,7 +15,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from controllers.base import Controller, PackedDiagnostics, Reference
+from controllers.base import Controller, Reference
 from controllers.errors import ConstraintBreach, ControllerError
 from twin.errors import TwinError
 from twin.hal.base import Rig, RigError
@@ -107,11 +106,10 @@ def run_closed_loop(
         rig.arm()
         t_start: float | None = None
         # Hot-path locals: the loop body only does what it must per step (see
-        # docs/benchmarks.md); the log layout is RunLog.ROW_LAYOUT.
+        # docs/benchmarks.md); RunLog.put_step stores the step in one call.
         has_sent = hasattr(rig, "last_sent")
         read, write, compute = rig.read, rig.write, controller.compute
-        put_step, put_diag = runlog.put_step, runlog.put_diagnostics
-        rows, seqs, flags = runlog.rows, runlog.seq, runlog.flags
+        put_step = runlog.put_step
         clock = time.perf_counter
         update = None if sink is None else sink.update
         last = clock()
@@ -126,29 +124,9 @@ def run_closed_loop(
             c1 = clock()
             u_d = out.u_d
             write(u_d)
-            true = sample.true_state
-            sent = rig.last_sent if has_sent else u_d
-            try:  # arrays of the documented shapes: one list, one row assignment (put_step)
-                rows[k] = [
-                    t, *sample.state.tolist(), *(_NAN4 if true is None else true.tolist()),
-                    *ref.y_d.tolist(), *ref.yd_dot.tolist(), *ref.yd_ddot.tolist(),
-                    *u_d.tolist(), *sent.tolist(), c1 - c0, c0 - last, *sample.tau.tolist()]
-                seqs[k] = sample.seq
-            except (AttributeError, TypeError, ValueError):  # lists, scalars, (1, 2) ...
-                put_step(k, sample.seq, _row(t, sample, ref, u_d, sent, c1 - c0, c0 - last))
-            # (the sample's tau, applied during the previous period, lands in tau[k - 1])
-            for name, value in sample.flags.items():
-                arr = flags.get(name)
-                if arr is None:
-                    arr = runlog.flag(name)
-                arr[k] = value
-            diag = out.diagnostics
-            if type(diag) is PackedDiagnostics and diag.layout is runlog._packed_layout:
-                runlog._packed[k] = diag.packed   # put_diagnostics' one-row-copy path, inline
-            else:
-                put_diag(k, diag)
+            put_step(k, t, sample, ref, out, rig.last_sent if has_sent else u_d,
+                     c1 - c0, c0 - last)
             last = c0
-            runlog.n = k + 1
             if update is not None:
                 update(k)
             if progress is not None and k % every == 0:
@@ -177,22 +155,6 @@ def run_closed_loop(
     if sink is not None:
         sink.finish(result)
     return result
-
-
-_NAN4 = [math.nan] * 4
-
-
-def _row(t: float, sample: Any, ref: Reference, u_d: Any, u_sent: Any, compute_s: float,
-         period_s: float) -> list[float]:
-    """The step row of :meth:`RunLog.put_step` from inputs of any array-like form (the slow
-    path; raises ValueError if a signal does not broadcast to its width)."""
-    def vec(x: Any, n: int) -> list[float]:
-        return np.broadcast_to(np.asarray(x, dtype=float), (n,)).tolist()
-
-    true = sample.true_state
-    return [float(t), *vec(sample.state, 4), *(_NAN4 if true is None else vec(true, 4)),
-            *vec(ref.y_d, 2), *vec(ref.yd_dot, 2), *vec(ref.yd_ddot, 2), *vec(u_d, 2),
-            *vec(u_sent, 2), compute_s, period_s, *vec(sample.tau, 2)]
 
 
 def _safe_stop(rig: Rig, runlog: RunLog) -> None:

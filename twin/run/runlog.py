@@ -6,17 +6,23 @@ is computed from them afterwards.
 
 The float signals share one float64 matrix, :attr:`RunLog.rows`, in the column order of
 :data:`ROW_LAYOUT`; ``t``, ``state_measured``, ``u_d`` ... are named column views of it.
-The loop writes a whole step with a single row assignment (:meth:`RunLog.put_step`). The
-``tau`` column block holds the ``tau`` a sample *reports* (applied during the previous
-period), so the ``tau`` view is the same block shifted by one row: ``tau[k]`` (applied
-during period ``k``) is the value read at step ``k + 1``.
+The loop stores a whole step with one call, :meth:`RunLog.put_step`: one row assignment,
+the sequence number, the flags and the controller's diagnostics. The ``tau`` column block
+holds the ``tau`` a sample *reports* (applied during the previous period), so the ``tau``
+view is the same block shifted by one row: ``tau[k]`` (applied during period ``k``) is the
+value read at step ``k + 1``.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
+
+from controllers.base import ControlOutput, PackedDiagnostics, Reference
+from twin.hal.base import StateSample
 
 __all__ = ["RunLog"]
 
@@ -37,8 +43,9 @@ VECTOR_SIGNALS: dict[str, str] = {
 ROW_LAYOUT: tuple[tuple[str, int], ...] = (
     ("t", 0), ("state_measured", 4), ("state_true", 4), ("y_d", 2), ("yd_dot", 2),
     ("yd_ddot", 2), ("u_d", 2), ("u_sent", 2), ("compute_s", 0), ("period_s", 0), ("tau", 2))
-#: Floats per row (the length of the list :meth:`RunLog.put_step` takes).
+#: Floats per row of :attr:`RunLog.rows`.
 ROW_WIDTH = 23
+_NAN4 = [math.nan] * 4
 
 
 @dataclass
@@ -106,16 +113,58 @@ class RunLog:
         assert col == ROW_WIDTH
         self.seq = np.zeros(c, dtype=np.int64)
 
-    def put_step(self, k: int, seq: int, values: list[float]) -> None:
-        """Store step ``k`` with one row assignment.
+    def put_step(self, k: int, t: float, sample: StateSample, ref: Reference,
+                 out: ControlOutput, u_sent: np.ndarray, compute_s: float,
+                 period_s: float) -> None:
+        """Store step ``k`` in one call, and mark rows ``[0, k]`` filled (``n = k + 1``).
 
-        ``values`` are the :data:`ROW_WIDTH` floats of the row in :data:`ROW_LAYOUT` order:
-        t, state_measured (4), state_true (4), y_d, yd_dot, yd_ddot, u_d, u_sent (2 each),
-        compute_s, period_s, and the tau (2) the sample of step ``k`` reports (which becomes
-        ``tau[k - 1]``).
+        Parameters
+        ----------
+        k
+            Step index, ``0 <= k < capacity``.
+        t
+            Step time, s (from the run's first sample).
+        sample
+            The rig's sample the command was computed from; its ``tau`` (applied during
+            the previous period) lands in ``tau[k - 1]``, its flags in :attr:`flags`.
+        ref
+            The reference at ``t``.
+        out
+            The controller's output (``u_d`` and diagnostics).
+        u_sent
+            The voltages the HAL sent, V.
+        compute_s, period_s
+            Controller compute time and loop period, s.
+
+        Raises
+        ------
+        ValueError
+            If a signal is not a float array of its documented shape ((4,) states, (2,)
+            pairs), naming the signal; nothing of step ``k`` is stored then.
         """
-        self.rows[k] = values
-        self.seq[k] = seq
+        true = sample.true_state
+        u_d = out.u_d
+        try:   # the documented shapes: one list, one row assignment
+            row = [t, *sample.state.tolist(), *(_NAN4 if true is None else true.tolist()),
+                   *ref.y_d.tolist(), *ref.yd_dot.tolist(), *ref.yd_ddot.tolist(),
+                   *u_d.tolist(), *u_sent.tolist(), compute_s, period_s, *sample.tau.tolist()]
+            self.rows[k] = row
+        except (AttributeError, TypeError, ValueError):
+            self.rows[k] = math.nan    # numpy may have stored a part of the row
+            raise ValueError(_misshapen(sample, ref, u_d, u_sent)) from None
+        self.seq[k] = sample.seq
+        flags = self.flags
+        for name, value in sample.flags.items():
+            arr = flags.get(name)
+            if arr is None:
+                arr = self.flag(name)
+            arr[k] = value
+        diag = out.diagnostics
+        if type(diag) is PackedDiagnostics and diag.layout is self._packed_layout:
+            self._packed[k] = diag.packed      # the one-row-copy path of put_diagnostics
+        else:
+            self.put_diagnostics(k, diag)
+        self.n = k + 1
 
     def flag(self, name: str) -> np.ndarray:
         """The (N,) boolean array of flag ``name`` (created on first use)."""
@@ -156,3 +205,19 @@ class RunLog:
         if name in self.flags:
             return self.flags[name][: self.n]
         return getattr(self, name)[: self.n]
+
+
+def _misshapen(sample: StateSample, ref: Reference, u_d: Any, u_sent: Any) -> str:
+    """Which signal of a step is not a float array of its documented shape."""
+    signals = [("state", sample.state, 4), ("true_state", sample.true_state, 4),
+               ("y_d", ref.y_d, 2), ("yd_dot", ref.yd_dot, 2), ("yd_ddot", ref.yd_ddot, 2),
+               ("u_d", u_d, 2), ("u_sent", u_sent, 2), ("tau", sample.tau, 2)]
+    for name, value, n in signals:
+        if name == "true_state" and value is None:
+            continue
+        if not (isinstance(value, np.ndarray) and value.shape == (n,)
+                and np.issubdtype(value.dtype, np.number)):
+            got = (f"shape {value.shape}" if isinstance(value, np.ndarray)
+                   else f"{type(value).__name__} {value!r}")
+            return f"run log: '{name}' must be a float array of shape ({n},), got {got}"
+    return "run log: the step's time or timings are not numbers"

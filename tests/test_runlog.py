@@ -1,0 +1,69 @@
+"""RunLog: one call stores a step (row, sequence number, flags, diagnostics); a signal of
+the wrong shape is refused by name, never broadcast."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from controllers.base import ControlOutput, DiagnosticsLayout, PackedDiagnostics, Reference
+from twin.hal.base import StateSample
+from twin.run.runlog import RunLog
+
+
+def _step(rng: np.random.Generator, k: int, **bad):
+    x = rng.normal(size=(6, 4))
+    parts = {"state": x[0], "true_state": x[1], "tau": x[2, :2], "y_d": x[2, 2:],
+             "yd_dot": x[3, :2], "yd_ddot": x[3, 2:], "u_d": x[4, :2], "u_sent": x[4, 2:]}
+    parts.update(bad)
+    sample = StateSample(seq=10 + k, t=0.5 + k, state=parts["state"], tau=parts["tau"],
+                         true_state=parts["true_state"], flags={"armed": k % 2 == 0})
+    ref = Reference(parts["y_d"], parts["yd_dot"], parts["yd_ddot"])
+    return parts, sample, ref
+
+
+def test_put_step_stores_every_signal_in_its_view(rng):
+    lg = RunLog(5)
+    layout = DiagnosticsLayout((("z", 2), ("w", 0)))
+    steps = []
+    for k in range(4):
+        parts, sample, ref = _step(rng, k)
+        diag = PackedDiagnostics(layout, rng.normal(size=3))
+        lg.put_step(k, 0.1 * k, sample, ref, ControlOutput(parts["u_d"], diag),
+                    parts["u_sent"], 1e-5 * k, 1e-3 * k)
+        steps.append((parts, diag))
+        assert lg.n == k + 1
+    for k, (p, diag) in enumerate(steps):
+        assert lg.t[k] == 0.1 * k and lg.seq[k] == 10 + k
+        assert lg.compute_s[k] == 1e-5 * k and lg.period_s[k] == 1e-3 * k
+        np.testing.assert_array_equal(lg.state_measured[k], p["state"])
+        np.testing.assert_array_equal(lg.state_true[k], p["true_state"])
+        for name in ("y_d", "yd_dot", "yd_ddot", "u_d", "u_sent"):
+            np.testing.assert_array_equal(getattr(lg, name)[k], p[name], err_msg=name)
+        if k:   # the tau a sample reports was applied during the previous period
+            np.testing.assert_array_equal(lg.tau[k - 1], p["tau"])
+        assert lg.flags["armed"][k] == (k % 2 == 0)
+        np.testing.assert_array_equal(lg.diagnostics["z"][k], diag["z"])
+        assert lg.diagnostics["w"][k] == diag["w"]
+    # dict diagnostics and a rig without true state
+    parts, sample, ref = _step(rng, 4, true_state=None)
+    lg.put_step(4, 0.4, sample, ref, ControlOutput(parts["u_d"], {"k": 3.0}), parts["u_sent"],
+                0.0, 0.0)
+    assert np.all(np.isnan(lg.state_true[4])) and lg.diagnostics["k"][4] == 3.0
+
+
+@pytest.mark.parametrize(("name", "value"), [
+    ("u_d", np.array(5.0)),               # a scalar is not broadcast to both channels
+    ("u_d", np.ones((1, 2))),
+    ("u_sent", [1.0, 2.0]),               # a list is not an array of the documented shape
+    ("state", np.zeros(3)),
+    ("tau", np.zeros(4)),
+    ("y_d", np.array(["a", "b"])),
+])
+def test_a_signal_of_the_wrong_shape_is_refused_by_name(rng, name, value):
+    lg = RunLog(3)
+    parts, sample, ref = _step(rng, 0, **{name: value})
+    with pytest.raises(ValueError, match=f"'{name}' must be a float array of shape"):
+        lg.put_step(0, 0.0, sample, ref, ControlOutput(parts["u_d"]), parts["u_sent"], 0.0,
+                    0.0)
+    assert lg.n == 0 and np.all(np.isnan(lg.rows[0]))
