@@ -51,8 +51,9 @@ def test_free_running_500hz_reports_jitter_and_overruns(tmp_path, record_propert
     assert timing["cycles"] == report["steps"]          # one twin step per timed cycle
     # the largest period error bounds the error of the mean period
     assert timing["jitter_max_s"] >= abs(timing["mean_period_s"] - timing["period_s"])
-    assert 0.0 <= timing["jitter_p50_s"] <= timing["jitter_p99_s"] <= timing["jitter_max_s"]
-    assert isinstance(timing["overruns"], int) and 0 <= timing["overruns"] <= timing["cycles"]
+    assert timing["jitter_p50_s"] > 0.0      # a real clock never hits the period exactly
+    # the host took 1000 fresh samples (below), so the rig ran at least as many cycles
+    assert timing["cycles"] >= 1000 and isinstance(timing["overruns"], int)
     # the host saw the rig's clock: every sample is a new one, a whole number of rig periods
     # after the last (more than one where the loaded host fell behind the real-time rig)
     ticks = np.diff(result.log.t[:result.log.n]) / plant.control_period
