@@ -9,9 +9,10 @@ from controllers.annibocc import ANNIBOCC, DEFAULT_K_A, ANNIBOCCGains
 from controllers.annibocc_batch import BatchANNIBOCC
 from controllers.base import Controller, ControlOutput, Reference
 from controllers.errors import ConstraintBreach, ControllerError, NonFiniteOutput
-from controllers.lqr import LQRController, lqr_gains
+from controllers.gains import GainError, Gains
+from controllers.lqr import LQRController, LQRGains, lqr_gains
 from controllers.model import HeliModel
-from controllers.pid import PIDController
+from controllers.pid import PIDController, PIDGains
 from controllers.rbf import RBFNetwork, hypercube_centres
 from controllers.references import (
     REFERENCE_NAMES,
@@ -23,8 +24,14 @@ from controllers.references import (
     Step,
     make_reference,
 )
-from controllers.registry import CONTROLLER_NAMES, make_controller
-from controllers.smc import SlidingModeController
+from controllers.registry import (
+    CONTROLLER_NAMES,
+    REGISTRY,
+    ControllerEntry,
+    controller_entry,
+    make_controller,
+)
+from controllers.smc import SlidingModeController, SMCGains
 
 __all__ = [
     "ANNIBOCC", "ANNIBOCCGains", "BatchANNIBOCC", "DEFAULT_K_A", "SlidingModeController",
@@ -32,5 +39,6 @@ __all__ = [
     "ControllerError", "ConstraintBreach", "NonFiniteOutput", "HeliModel", "RBFNetwork",
     "hypercube_centres", "ReferenceGenerator", "Sinusoid", "PaperSinusoid", "Step",
     "SquareWave", "Ramp", "REFERENCE_NAMES", "make_reference", "CONTROLLER_NAMES",
-    "make_controller",
+    "make_controller", "REGISTRY", "ControllerEntry", "controller_entry", "Gains", "GainError",
+    "SMCGains", "LQRGains", "PIDGains",
 ]

@@ -1,13 +1,15 @@
 """Optional compiled core of one ANNIBOCC step (numba); the numpy path is the reference.
 
-Zhao et al. (2023), eqs. (16), (26), (27), exactly as in :meth:`controllers.annibocc.ANNIBOCC.
-compute`: the same closed-form 2x2 algebra, the RBF exponent as the same feature dot
-product ``P_j . [zeta, zeta*zeta, 1]`` (see :mod:`controllers.rbf`), and the same
-forward-Euler weight update ``W <- W * (1 - dt Gamma sigma) + S (dt Gamma sign z2)^T``. It only
-fuses the loops over the nodes, so a step costs one call instead of about fifteen numpy
-calls on tiny arrays. Results agree with the numpy path to round-off (a test holds them to
-1e-12). Install the ``fast`` extra (``pip install heli2dof[fast]``) to use it; without numba,
-:data:`AVAILABLE` is False and the controller uses numpy.
+Zhao et al. (2023), eqs. (16), (26), (27): the equations are those of
+:mod:`controllers.annibocc_law` and :func:`controllers.model.eq7`, jitted from that one
+source; the constants arrive as one named record (:class:`~controllers.annibocc_law.
+LawConstants`). What is written here is only the fusion of the loops over the nodes: the
+RBF exponent as the feature dot product ``P_j . [zeta, zeta*zeta, 1]`` (see
+:mod:`controllers.rbf`) and the forward-Euler weight update ``W <- W * decay + S (gain
+z2)^T``, so a step costs one call instead of about thirty numpy calls on tiny arrays.
+Results agree with the numpy path to round-off (a test holds them to 1e-12). Install the
+``fast`` extra (``pip install heli2dof[fast]``) to use it; without numba, :data:`AVAILABLE`
+is False and the controller uses numpy.
 
 :func:`batch_weight_update` is the weight update of :class:`controllers.BatchANNIBOCC`
 fused into one pass over the (N, 2, n) weights (numpy needs four passes and a temporary).
@@ -23,10 +25,11 @@ import math
 
 import numpy as np
 
-__all__ = ["AVAILABLE", "annibocc_step", "batch_weight_update", "N_CONSTS", "resolve_backend"]
+from controllers.annibocc_law import control_input, lyapunov, tracking_errors
+from controllers.model import eq7
 
-#: Length of the constants vector (see :meth:`ANNIBOCC._kernel_consts`).
-N_CONSTS = 23
+__all__ = ["AVAILABLE", "annibocc_step", "batch_weight_update", "resolve_backend"]
+
 #: ``exp(x)`` rounds to exactly 0.0 in float64 for ``x`` below about -745.13; below this
 #: bound the kernels write 0.0 without calling ``exp`` (same value, no libm underflow path).
 EXP_ZERO_BELOW = -746.0
@@ -37,6 +40,14 @@ except ImportError:  # pragma: no cover - exercised where numba is absent
     numba = None
 
 AVAILABLE = numba is not None
+
+if AVAILABLE:
+    # The equations themselves, compiled from their one source.
+    _jit = numba.njit(cache=True, nogil=True)
+    _eq7 = _jit(eq7)
+    _tracking_errors = _jit(tracking_errors)
+    _control_input = _jit(control_input)
+    _lyapunov = _jit(lyapunov)
 
 
 def resolve_backend(backend: str) -> str:
@@ -62,50 +73,24 @@ def _annibocc_step(th: float, ps: float, thd: float, psd: float, ydp: float, ydy
                    diag: np.ndarray) -> int:  # pragma: no cover - compiled
     """One step in place: updates ``w``, ``u_prev``, fills ``s`` (S) and ``diag`` (17).
 
-    ``feat_t`` is the *transposed* feature matrix of :class:`controllers.rbf.RBFNetwork`,
+    ``consts`` is :meth:`LawConstants.record` (one record, read by field name). ``w`` holds
+    the weights *transposed*, shape (2, n), C-contiguous (``ANNIBOCC.weights.T``).
+    ``feat_t`` is the transposed feature matrix of :class:`controllers.rbf.RBFNetwork`,
     shape (17, n), C-contiguous, so that the exponent loop runs over contiguous node
     columns (LLVM vectorises it across nodes; each node's sum keeps its order).
     """
     if not (math.isfinite(th) and math.isfinite(ps) and math.isfinite(thd)
             and math.isfinite(psd)):
         return 4
-    a1 = consts[0]
-    mL2 = consts[1]
-    mgL = consts[2]
-    dp = consts[3]
-    dy = consts[4]
-    jy = consts[5]
-    m00 = consts[6]
-    m01 = consts[7]
-    kyp = consts[8]
-    kyy = consts[9]
-    c1p = consts[10]
-    c1y = consts[11]
-    c2p = consts[12]
-    c2y = consts[13]
-    kap = consts[14]
-    kay = consts[15]
-    ka2p = consts[16]
-    ka2y = consts[17]
-    lam = consts[18]
-    inv_kappa = consts[19]
-    decay = consts[20]
-    gain = consts[21]
-    gamma = consts[22]
-    z1p = th - ydp
-    z1y = ps - ydy
-    if abs(z1p) >= kap:
+    k = consts[0]
+    z1p, alp, z2p, aldp = _tracking_errors(k.c1p, th, thd, ydp, vdp, adp)
+    z1y, aly, z2y, aldy = _tracking_errors(k.c1y, ps, psd, ydy, vdy, ady)
+    if abs(z1p) >= k.kap:
         diag[0] = z1p
         return 1
-    if abs(z1y) >= kay:
+    if abs(z1y) >= k.kay:
         diag[1] = z1y
         return 2
-    alp = vdp - c1p * z1p
-    aly = vdy - c1y * z1y
-    z2p = thd - alp
-    z2y = psd - aly
-    aldp = adp - c1p * (thd - vdp)
-    aldy = ady - c1y * (psd - vdy)
     q0 = th
     q1 = ps
     q2 = thd
@@ -122,7 +107,7 @@ def _annibocc_step(th: float, ps: float, thd: float, psd: float, ydp: float, ydy
     r5 = q5 * q5
     r6 = q6 * q6
     r7 = q7 * q7
-    n = w.shape[0]
+    n = w.shape[1]
     f = feat_t
     # Exponents P_j . [zeta, zeta*zeta, 1], summed left to right per node (no reordering).
     for j in range(n):
@@ -140,35 +125,22 @@ def _annibocc_step(th: float, ps: float, thd: float, psd: float, ydp: float, ydy
         # normal exp, and the raw paper input puts every node there (exp(-2500)).
         sj = math.exp(e) if e > EXP_ZERO_BELOW else 0.0
         s[j] = sj
-        nnp += sj * w[j, 0]
-        nny += sj * w[j, 1]
-    sn = math.sin(th)
-    cs = math.cos(th)
-    fp = (-mgL * cs - dp * thd - mL2 * psd**2 * sn * cs) / a1
-    b1 = jy + mL2 * cs**2
-    fy = (-dy * psd + 2.0 * mL2 * psd * thd * sn * cs) / b1
-    m10 = kyp / b1
-    m11 = kyy / b1
-    rp = c2p * z2p + fp + z1p / (ka2p - z1p * z1p) + nnp
-    ry = c2y * z2y + fy + z1y / (ka2y - z1y * z1y) + nny
-    a = m00 * m00 + m01 * m01 + lam
-    b = m00 * m10 + m01 * m11
-    d = m10 * m10 + m11 * m11 + lam
-    k = -inv_kappa / (a * d - b * b)
-    vp = k * (d * rp - b * ry)
-    vy = k * (a * ry - b * rp)
-    u0 = m00 * vp + m10 * vy
-    u1 = m01 * vp + m11 * vy
+        nnp += sj * w[0, j]
+        nny += sj * w[1, j]
+    f0, f1, m00, m01, m10, m11 = _eq7(k, math.sin(th), math.cos(th), thd, psd)
+    vp, vy, u0, u1 = _control_input(k, z1p, z1y, z2p, z2y, f0, f1, m00, m01, m10, m11,
+                                    nnp, nny)
     if not (math.isfinite(u0) and math.isfinite(u1)):
         return 3
-    bp = gain * z2p
-    by = gain * z2y
+    bp = k.gain * z2p
+    by = k.gain * z2y
+    decay = k.decay
     wn2 = 0.0
-    for j in range(w.shape[0]):
-        w0 = w[j, 0] * decay + s[j] * bp
-        w1 = w[j, 1] * decay + s[j] * by
-        w[j, 0] = w0
-        w[j, 1] = w1
+    for j in range(n):
+        w0 = w[0, j] * decay + s[j] * bp
+        w1 = w[1, j] * decay + s[j] * by
+        w[0, j] = w0
+        w[1, j] = w1
         wn2 += w0 * w0 + w1 * w1
     u_prev[0] = u0
     u_prev[1] = u1
@@ -185,12 +157,11 @@ def _annibocc_step(th: float, ps: float, thd: float, psd: float, ydp: float, ydy
     diag[9] = vy
     diag[10] = nnp
     diag[11] = nny
-    diag[12] = z1p / kap
-    diag[13] = z1y / kay
+    diag[12] = z1p / k.kap
+    diag[13] = z1y / k.kay
     diag[14] = w_norm
-    diag[15] = (-0.5 * (math.log1p(-(z1p * z1p) / ka2p) + math.log1p(-(z1y * z1y) / ka2y))
-                + 0.5 * (z2p * z2p + z2y * z2y))
-    diag[16] = 0.5 * w_norm * w_norm / gamma
+    diag[15] = _lyapunov(k, z1p, z1y, z2p, z2y)
+    diag[16] = 0.5 * w_norm * w_norm / k.gamma
     return 0
 
 

@@ -18,7 +18,7 @@ from controllers.errors import NonFiniteOutput
 
 __all__ = ["Reference", "ControlOutput", "Controller", "as_state", "checked_output",
            "as_pair", "json_ready", "DiagnosticsLayout", "PackedDiagnostics", "state_floats",
-           "pair_floats"]
+           "pair_floats", "sign"]
 
 
 @dataclass(frozen=True)
@@ -107,6 +107,11 @@ class DiagnosticsLayout:
             self.index[name] = (offset, n)
             offset += max(n, 1)
         self.size = offset
+
+    def unpack(self, packed: np.ndarray) -> dict[str, np.ndarray]:
+        """Named views of packed rows: ``(..., size)`` -> ``{name: (...) or (..., n)}``."""
+        return {name: packed[..., offset] if n == 0 else packed[..., offset:offset + n]
+                for name, (offset, n) in self.index.items()}
 
 
 class PackedDiagnostics(Mapping):
@@ -235,6 +240,11 @@ def pair_floats(value: Any) -> tuple[float, float]:
     else:
         a, b = value
     return float(a), float(b)
+
+
+def sign(x: float) -> float:
+    """``np.sign`` of one Python float (NaN stays NaN)."""
+    return 1.0 if x > 0.0 else (-1.0 if x < 0.0 else x * 0.0)
 
 
 def checked_output(name: str, t: float, u_d: np.ndarray) -> np.ndarray:

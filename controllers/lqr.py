@@ -36,6 +36,7 @@ them). The reference's derivatives set ``x_d = [y_d, yd_dot]``.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Any, Literal
 
 import numpy as np
@@ -52,9 +53,10 @@ from controllers.base import (
     state_floats,
 )
 from controllers.errors import NonFiniteOutput
+from controllers.gains import Gains, gain
 from controllers.model import HeliModel, model_terms, solve2
 
-__all__ = ["LQRController", "lqr_gains", "linearise", "QUANSER_Q", "QUANSER_R"]
+__all__ = ["LQRController", "LQRGains", "lqr_gains", "linearise", "QUANSER_Q", "QUANSER_R"]
 
 QUANSER_Q = (200.0, 150.0, 100.0, 200.0, 50.0, 50.0)
 """Diagonal of Quanser's LQR+I state weight for [theta psi theta_dot psi_dot int_theta int_psi]."""
@@ -139,6 +141,31 @@ def _weight(w: Any, n: int, name: str) -> np.ndarray:
     return arr
 
 
+@dataclass(frozen=True, eq=False)
+class LQRGains(Gains):
+    """Design settings of LQR+I (defaults: Quanser's weights, model feed-forward).
+
+    Attributes
+    ----------
+    Q
+        State weight for ``[theta, psi, theta_dot, psi_dot, int_theta, int_psi]``: a
+        diagonal (6,) or a full (6, 6).
+    R
+        Input weight, (2,) diagonal or (2, 2), 1/V^2.
+    theta0
+        Linearisation pitch, rad.
+    feedforward
+        ``"model"`` (default), ``"gravity"`` (Quanser's), ``"equilibrium"`` or ``"none"``.
+    """
+
+    Q: Any = gain(QUANSER_Q, "weight", n=6, doc="state weight (diagonal or 6x6)")
+    R: Any = gain(QUANSER_R, "weight", n=2, unit="1/V^2", doc="input weight (diagonal or 2x2)")
+    theta0: float = gain(0.0, "float", unit="rad", doc="linearisation pitch")
+    feedforward: Feedforward = gain("model", "choice",
+                                    choices=("gravity", "equilibrium", "model", "none"),
+                                    doc="feed-forward of the module docstring")
+
+
 class LQRController:
     """LQR+I tracking controller (see module docstring).
 
@@ -148,27 +175,21 @@ class LQRController:
         Nominal model.
     dt
         Control period, s.
-    Q, R
-        Weights (see :func:`lqr_gains`).
-    theta0
-        Linearisation pitch, rad.
-    feedforward
-        ``"model"`` (default), ``"gravity"`` (Quanser's), ``"equilibrium"`` or ``"none"``.
+    **gains
+        Fields of :class:`LQRGains` (``Q``, ``R``, ``theta0``, ``feedforward``); an unknown
+        keyword raises ``TypeError``.
     """
 
     name = "lqr"
 
-    def __init__(self, model: HeliModel, dt: float, *, Q: Any = QUANSER_Q, R: Any = QUANSER_R,
-                 theta0: float = 0.0, feedforward: Feedforward = "model") -> None:
-        if feedforward not in ("gravity", "equilibrium", "model", "none"):
-            raise ValueError(f"feedforward must be 'gravity', 'equilibrium', 'model' or 'none', "
-                             f"got {feedforward!r}")
+    def __init__(self, model: HeliModel, dt: float, **gains: Any) -> None:
         self.model = model
         self.dt = check_dt(dt)
-        self.Q = _weight(Q, 6, "Q")
-        self.R = _weight(R, 2, "R")
-        self.theta0 = float(theta0)
-        self.feedforward = feedforward
+        self.gains = LQRGains(**gains)
+        self.Q = self.gains.Q
+        self.R = self.gains.R
+        self.theta0 = self.gains.theta0
+        self.feedforward = self.gains.feedforward
         self.K, self.P, self.A, self.B = lqr_gains(model, self.Q, self.R, self.theta0)
         self.integral = np.zeros(2)
 
@@ -227,6 +248,5 @@ class LQRController:
 
     def describe(self) -> dict[str, Any]:
         """Gains and settings (JSON-ready)."""
-        return json_ready({"name": self.name, "dt": self.dt, "Q": self.Q, "R": self.R,
-                           "theta0": self.theta0, "feedforward": self.feedforward,
+        return json_ready({"name": self.name, "dt": self.dt, **self.gains.as_dict(),
                            "K": self.K, "design": "on tau; u_d = tau / kappa"})

@@ -13,12 +13,64 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
+from typing import Any, NamedTuple
 
 import numpy as np
 
 from controllers.parameters import ParameterError, Rule, check_fields, field_table, param
 
-__all__ = ["HeliModel", "model_terms", "solve2"]
+__all__ = ["HeliModel", "ModelConstants", "eq7", "model_terms", "solve2"]
+
+
+class ModelConstants(NamedTuple):
+    """The combinations of :class:`HeliModel` fields that eq. (7) uses (SI units).
+
+    ``a1 = Jp + m L^2`` (kg m^2), ``mL2 = m L^2`` (kg m^2), ``mgL = m g L`` (N m), and the
+    fields ``Dp, Dy`` (N m s/rad), ``Jy`` (kg m^2), ``Kpp, Kpy, Kyp, Kyy`` (N m/V).
+    """
+
+    a1: float
+    mL2: float
+    mgL: float
+    Dp: float
+    Dy: float
+    Jy: float
+    Kpp: float
+    Kpy: float
+    Kyp: float
+    Kyy: float
+
+
+def eq7(k: Any, sin_theta: Any, cos_theta: Any, theta_dot: Any, psi_dot: Any
+        ) -> tuple[Any, Any, Any, Any, Any, Any]:
+    """``F`` and ``M`` of eq. (7): ``(F0, F1, M00, M01, M10, M11)``, rad/s^2 and rad/s^2/V.
+
+    With ``a2 = -m g L cos(theta) - Dp theta_dot - m L^2 psi_dot^2 sin(theta) cos(theta)``,
+    ``b1 = Jy + m L^2 cos^2(theta)``, ``b2 = -Dy psi_dot + 2 m L^2 psi_dot theta_dot
+    sin(theta) cos(theta)``: ``F = [a2 / a1, b2 / b1]`` and
+    ``M = [[Kpp / a1, Kpy / a1], [Kyp / b1, Kyy / b1]]``.
+
+    The one place these expressions are written. Plain arithmetic (squares as products: a
+    Python float's ``x**2`` is libm's ``pow``, an array's is not), so one source serves
+    Python floats (the scalar baselines), numpy arrays of any shape (the batched laws: one
+    entry per rig) and numba (the compiled ANNIBOCC step jits this very function).
+
+    Parameters
+    ----------
+    k
+        Anything with the attributes of :class:`ModelConstants` (that tuple, or a numpy
+        record of the compiled step).
+    sin_theta, cos_theta
+        ``sin`` and ``cos`` of the pitch angle (the caller picks ``math`` or ``numpy``).
+    theta_dot, psi_dot
+        Pitch and yaw rates, rad/s.
+    """
+    s, c = sin_theta, cos_theta
+    f0 = (-k.mgL * c - k.Dp * theta_dot - k.mL2 * (psi_dot * psi_dot) * s * c) / k.a1
+    b1 = k.Jy + k.mL2 * (c * c)
+    f1 = (-k.Dy * psi_dot + 2.0 * k.mL2 * psi_dot * theta_dot * s * c) / b1
+    return f0, f1, k.Kpp / k.a1, k.Kpy / k.a1, k.Kyp / b1, k.Kyy / b1
 
 
 _PLANT, _BACKLASH = "plant", "backlash"
@@ -86,22 +138,25 @@ class HeliModel:
         """Yaw inertia ``Jy + m L^2 cos^2(theta)`` of eq. (10), kg m^2."""
         return self.Jy + self.m * self.L**2 * np.cos(theta) ** 2
 
+    @cached_property
+    def constants(self) -> ModelConstants:
+        """The constants of eq. (7) as Python floats (computed once per model)."""
+        return ModelConstants(a1=self.a1, mL2=self.m * self.L**2,
+                              mgL=self.m * self.g * self.L, Dp=self.Dp, Dy=self.Dy,
+                              Jy=self.Jy, Kpp=self.Kpp, Kpy=self.Kpy, Kyp=self.Kyp,
+                              Kyy=self.Kyy)
+
     def F(self, x1: np.ndarray, x2: np.ndarray) -> np.ndarray:
-        """Drift term F(x1, x2) = [a2/a1, b2/b1] of eq. (7), rad/s^2."""
+        """Drift term F(x1, x2) = [a2/a1, b2/b1] of eq. (7), rad/s^2 (see :func:`eq7`)."""
         theta = x1[0]
-        dth, dps = x2[0], x2[1]
-        s, c = np.sin(theta), np.cos(theta)
-        mL2 = self.m * self.L**2
-        a2 = -self.m * self.g * self.L * c - self.Dp * dth - mL2 * dps**2 * s * c
-        b2 = -self.Dy * dps + 2.0 * mL2 * dps * dth * s * c
-        return np.array([a2 / self.a1, b2 / self.b1(theta)])
+        f0, f1, *_ = eq7(self.constants, np.sin(theta), np.cos(theta), x2[0], x2[1])
+        return np.array([f0, f1])
 
     def M(self, x1: np.ndarray) -> np.ndarray:
-        """Input matrix M(x1) of eq. (7), rad/s^2 per V."""
-        b1 = self.b1(x1[0])
-        return np.array(
-            [[self.Kpp / self.a1, self.Kpy / self.a1], [self.Kyp / b1, self.Kyy / b1]]
-        )
+        """Input matrix M(x1) of eq. (7), rad/s^2 per V (see :func:`eq7`)."""
+        theta = x1[0]
+        _, _, m00, m01, m10, m11 = eq7(self.constants, np.sin(theta), np.cos(theta), 0.0, 0.0)
+        return np.array([[m00, m01], [m10, m11]])
 
     def accel(self, x1: np.ndarray, x2: np.ndarray, tau: np.ndarray) -> np.ndarray:
         """Right-hand side of eq. (6): x2_dot = F + M tau, rad/s^2."""
@@ -119,23 +174,17 @@ def model_terms(model: HeliModel, theta: float, theta_dot: float, psi_dot: float
                 ) -> tuple[tuple[float, float], tuple[float, float, float, float]]:
     """``F`` and ``M`` of eq. (7) as Python floats: ``((F0, F1), (M00, M01, M10, M11))``.
 
-    The scalar hot path of the baselines: the same expressions, in the same order, as
-    :meth:`HeliModel.F` and :meth:`HeliModel.M` (so the same floats), without building arrays.
+    The scalar hot path of the baselines: :func:`eq7` on ``math.sin`` / ``math.cos``, so the
+    same floats as :meth:`HeliModel.F` and :meth:`HeliModel.M`, without building arrays.
     Given (N,) arrays of the three states instead of floats, every term is an (N,) array
-    (the batched baselines); ``np.sin`` / ``np.cos`` then give the floats ``math`` gives, and
-    squares are products (a float's ``x**2`` is libm's ``pow``, which an array's is not), so
-    each row is the float the scalar call gives.
+    (the batched baselines; ``M00, M01`` stay floats, they do not depend on the state);
+    ``np.sin`` / ``np.cos`` then give the floats ``math`` gives, so each row is the float the
+    scalar call gives.
     """
-    if isinstance(theta, np.ndarray):
-        s, c = np.sin(theta), np.cos(theta)
-    else:
-        s, c = math.sin(theta), math.cos(theta)
-    mL2 = model.m * model.L**2
-    a2 = -model.m * model.g * model.L * c - model.Dp * theta_dot - mL2 * (psi_dot * psi_dot) * s * c
-    b2 = -model.Dy * psi_dot + 2.0 * mL2 * psi_dot * theta_dot * s * c
-    a1 = model.a1
-    b1 = model.Jy + model.m * model.L**2 * (c * c)
-    return (a2 / a1, b2 / b1), (model.Kpp / a1, model.Kpy / a1, model.Kyp / b1, model.Kyy / b1)
+    sin, cos = (np.sin, np.cos) if isinstance(theta, np.ndarray) else (math.sin, math.cos)
+    f0, f1, m00, m01, m10, m11 = eq7(model.constants, sin(theta), cos(theta), theta_dot,
+                                     psi_dot)
+    return (f0, f1), (m00, m01, m10, m11)
 
 
 def solve2(m00: float, m01: float, m10: float, m11: float, b0: float, b1: float

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import logging
 import math
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -43,18 +44,16 @@ from controllers.base import (
     check_dt,
     json_ready,
     pair_floats,
+    sign,
     state_floats,
 )
 from controllers.errors import NonFiniteOutput
+from controllers.gains import Gains, gain
 from controllers.model import HeliModel
 
-__all__ = ["PIDController", "pole_placement_gains"]
+__all__ = ["PIDController", "PIDGains", "pole_placement_gains"]
 
 log = logging.getLogger(__name__)
-
-def _sign(x: float) -> float:
-    """``np.sign`` of one float (NaN stays NaN)."""
-    return 1.0 if x > 0.0 else (-1.0 if x < 0.0 else x * 0.0)
 
 
 #: Diagnostics of :meth:`PIDController.compute`, in packing order.
@@ -81,6 +80,53 @@ def pole_placement_gains(model: HeliModel, bandwidth: Any = (5.0, 5.0)
     return 3.0 * w**2 / b, w**3 / b, kd
 
 
+@dataclass(frozen=True, eq=False)
+class PIDGains(Gains):
+    """Gains and options of the per-axis PID (see the module docstring).
+
+    Attributes
+    ----------
+    kp, ki, kd
+        Gains per axis (V/rad, V/(rad s), V s/rad); ``None`` = pole placement.
+    bandwidth
+        Closed-loop pole magnitude for the default gains, rad/s.
+    integral_limit
+        Clamp of the integral contribution, V.
+    voltage_limits
+        ``[Vp_max, Vy_max]`` output saturation of ``u_d``, V; ``None`` or ``inf`` = none
+        (``None`` entries of a recorded pair mean ``inf``).
+    decouple
+        Invert the thrust-gain coupling (see module docstring).
+    gravity_feedforward
+        Add ``gravity_voltage(theta_d)`` on pitch.
+    anti_windup
+        Clamp and conditional integration on (default) or off.
+    """
+
+    kp: Any = gain(None, "pair", unit="V/rad", doc="proportional gain (none = poles)",
+                   optional=True)
+    ki: Any = gain(None, "pair", unit="V/(rad s)", doc="integral gain (none = poles)",
+                   optional=True)
+    kd: Any = gain(None, "pair", unit="V s/rad", doc="derivative gain (none = poles)",
+                   optional=True)
+    bandwidth: Any = gain((5.0, 5.0), "pair", unit="rad/s",
+                          doc="pole magnitude of the default gains", positive=True)
+    integral_limit: float = gain(QUANSER_INTEGRAL_LIMIT, "float", unit="V",
+                                 doc="clamp of the integral contribution", positive=True)
+    voltage_limits: Any = gain(None, "pair", unit="V", doc="output saturation (none = off)",
+                               optional=True, positive=True, allow_inf=True)
+    decouple: bool = gain(True, "bool", doc="invert the thrust-gain coupling")
+    gravity_feedforward: bool = gain(True, "bool", doc="gravity feed-forward on pitch")
+    anti_windup: bool = gain(True, "bool", doc="integral clamp and conditional integration")
+
+    def __post_init__(self) -> None:
+        v = self.voltage_limits
+        if isinstance(v, (list, tuple)) and any(e is None for e in v):
+            object.__setattr__(self, "voltage_limits",
+                               [math.inf if e is None else e for e in v])
+        super().__post_init__()
+
+
 class PIDController:
     """Per-axis PID (see module docstring).
 
@@ -90,46 +136,29 @@ class PIDController:
         Nominal model (gravity feed-forward, decoupling, default gains).
     dt
         Control period, s.
-    kp, ki, kd
-        Gains per axis (V/rad, V/(rad s), V s/rad); ``None`` = pole placement.
-    bandwidth
-        Closed-loop pole magnitude for the default gains, rad/s.
-    integral_limit
-        Clamp of the integral contribution, V.
-    voltage_limits
-        ``[Vp_max, Vy_max]`` output saturation of ``u_d``, V; ``None`` or ``inf`` = none.
-    decouple
-        Invert the thrust-gain coupling (see module docstring).
-    gravity_feedforward
-        Add ``gravity_voltage(theta_d)`` on pitch.
-    anti_windup
-        Clamp and conditional integration on (default) or off.
+    **gains
+        Fields of :class:`PIDGains` (``kp``, ``ki``, ``kd``, ``bandwidth``,
+        ``integral_limit``, ``voltage_limits``, ``decouple``, ``gravity_feedforward``,
+        ``anti_windup``); an unknown keyword raises ``TypeError``.
     """
 
     name = "pid"
 
-    def __init__(self, model: HeliModel, dt: float, *, kp: Any = None, ki: Any = None,
-                 kd: Any = None, bandwidth: Any = (5.0, 5.0),
-                 integral_limit: float = QUANSER_INTEGRAL_LIMIT,
-                 voltage_limits: Any = None, decouple: bool = True,
-                 gravity_feedforward: bool = True, anti_windup: bool = True) -> None:
+    def __init__(self, model: HeliModel, dt: float, **gains: Any) -> None:
         self.model = model
         self.dt = check_dt(dt)
-        dkp, dki, dkd = pole_placement_gains(model, bandwidth)
-        self.bandwidth = as_pair(bandwidth, "bandwidth")
-        self.kp = dkp if kp is None else as_pair(kp, "kp")
-        self.ki = dki if ki is None else as_pair(ki, "ki")
-        self.kd = dkd if kd is None else as_pair(kd, "kd")
-        if not float(integral_limit) > 0:
-            raise ValueError(f"integral_limit must be > 0, got {integral_limit!r}")
-        self.integral_limit = float(integral_limit)
-        self.voltage_limits = (np.full(2, np.inf) if voltage_limits is None
-                               else as_pair(voltage_limits, "voltage_limits"))
-        if np.any(self.voltage_limits <= 0):
-            raise ValueError("voltage_limits must be positive")
-        self.decouple = bool(decouple)
-        self.gravity_feedforward = bool(gravity_feedforward)
-        self.anti_windup = bool(anti_windup)
+        g = self.gains = PIDGains(**gains)
+        dkp, dki, dkd = pole_placement_gains(model, g.bandwidth)
+        self.bandwidth = g.bandwidth
+        self.kp = dkp if g.kp is None else g.kp
+        self.ki = dki if g.ki is None else g.ki
+        self.kd = dkd if g.kd is None else g.kd
+        self.integral_limit = g.integral_limit
+        self.voltage_limits = (np.full(2, np.inf) if g.voltage_limits is None
+                               else g.voltage_limits)
+        self.decouple = g.decouple
+        self.gravity_feedforward = g.gravity_feedforward
+        self.anti_windup = g.anti_windup
         k = model.K
         self._dm = np.linalg.solve(k, np.diag(np.diag(k))) if self.decouple else np.eye(2)
         self.integral = np.zeros(2)
@@ -168,7 +197,7 @@ class PIDController:
         st0, st1 = ki0 * e0 * self.dt, ki1 * e1 * self.dt
         if self.anti_windup:
             # Block axis i if integrating pushes a saturated channel j further out.
-            g0, g1 = _sign(x0), _sign(x1)
+            g0, g1 = sign(x0), sign(x1)
             if g0 * d00 * st0 > 0 or g1 * d10 * st0 > 0:
                 st0 = 0.0
             if g0 * d01 * st1 > 0 or g1 * d11 * st1 > 0:

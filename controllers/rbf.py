@@ -99,6 +99,13 @@ class RBFNetwork:
         self._out = np.empty(c.shape[0])
 
     @property
+    def features(self) -> np.ndarray:
+        """The feature matrix ``P`` (n, 2d+1) of the module docstring (read-only view)."""
+        view = self._features.view()
+        view.flags.writeable = False
+        return view
+
+    @property
     def n(self) -> int:
         """Number of nodes."""
         return self.centres.shape[0]

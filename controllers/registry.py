@@ -1,29 +1,170 @@
-"""Controller registry for the CLI: names and a factory.
+"""The registry of control laws: one entry per law, carrying everything the tools need.
 
 The four laws: ANNIBOCC of Zhao et al. (2023), eqs. (16), (26), (27); the sliding-mode
 baseline the paper compares against (Figs. 5-7); and the Quanser lab baselines LQR+I and PID.
+
+An entry (:class:`ControllerEntry`) holds the class, a label and a colour for tables and
+figures, the gains dataclass that checks every gain (constructor keywords, ``--gain``,
+``--gains FILE.toml``, recorded settings), the named gain sets and which one a parameter
+set gets by default, and how replay restores a recorded run's gains. Everything else
+(:data:`CONTROLLER_NAMES`, the CLI choices, the figure colours) derives from
+:data:`REGISTRY`, so that no code branches on a controller's name. Adding a law takes its
+module, one entry in :data:`REGISTRY` and a test (see ``docs/extending.md``).
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from types import MappingProxyType
 from typing import Any
 
+import numpy as np
+
 from controllers.annibocc import ANNIBOCC
+from controllers.annibocc_law import GAIN_SETS as ANNIBOCC_GAIN_SETS
+from controllers.annibocc_law import ANNIBOCCGains, default_gain_set
 from controllers.base import Controller
-from controllers.lqr import LQRController
+from controllers.gains import GainError, Gains
+from controllers.lqr import LQRController, LQRGains
 from controllers.model import HeliModel
-from controllers.pid import PIDController
-from controllers.smc import SlidingModeController
+from controllers.pid import PIDController, PIDGains
+from controllers.smc import SlidingModeController, SMCGains
 
-__all__ = ["CONTROLLER_NAMES", "make_controller"]
+__all__ = ["ControllerEntry", "REGISTRY", "CONTROLLER_NAMES", "controller_entry",
+           "make_controller", "DEFAULT_GAIN_SET"]
 
-_REGISTRY: dict[str, type] = {"annibocc": ANNIBOCC, "smc": SlidingModeController,
-                              "lqr": LQRController, "pid": PIDController}
-CONTROLLER_NAMES: tuple[str, ...] = ("annibocc", "smc", "lqr", "pid")
+DEFAULT_GAIN_SET = "default"
+"""Name of the only gain set of a law that has no named sets: its defaults."""
+
+
+def restore_from_settings(entry: ControllerEntry, meta: Mapping[str, Any]) -> dict[str, Any]:
+    """Constructor keywords of a recorded run, from its metadata (the default restore).
+
+    Reads the ``gains`` the run recorded (:func:`twin.run.scenario.run_metadata`), or, in
+    recordings made before those were stored, the keys of ``controller_settings`` (the
+    law's ``describe()``) that are gains of ``entry``. Every value is checked by the law's
+    gains dataclass.
+
+    Raises
+    ------
+    GainError
+        A recorded value that the gains dataclass rejects.
+    """
+    recorded = meta.get("gains")
+    if not isinstance(recorded, Mapping):
+        recorded = meta.get("controller_settings") or {}
+    keys = entry.gains.field_names()
+    data = {k: v for k, v in recorded.items() if k in keys}
+    gains = entry.gains.from_mapping(data, source=f"recorded {entry.name} gains")
+    return gains.as_dict()
+
+
+@dataclass(frozen=True)
+class ControllerEntry:
+    """One control law and its metadata.
+
+    Attributes
+    ----------
+    name
+        Registry name (CLI choice, recordings).
+    cls
+        The controller class: ``cls(model, dt, **gains)`` (plus ``rng=`` if ``uses_rng``).
+    label
+        Display name in tables and figure legends.
+    colour
+        Matplotlib colour of the law in figures.
+    gains
+        Its :class:`~controllers.gains.Gains` dataclass; its fields are the constructor's
+        gain keywords.
+    summary
+        One line for help texts.
+    gain_sets
+        Named keyword sets; a law without named sets has one, :data:`DEFAULT_GAIN_SET`
+        (its defaults).
+    default_gain_set
+        ``params name -> gain set`` used when none is asked for (e.g. the set tuned for a
+        rig's preset).
+    uses_rng
+        The constructor takes ``rng`` (a numpy ``Generator``).
+    restore
+        ``(entry, recording metadata) -> constructor keywords``: how replay rebuilds the
+        recorded law; the default is :func:`restore_from_settings`.
+    """
+
+    name: str
+    cls: Callable[..., Controller]
+    label: str
+    colour: str
+    gains: type[Gains]
+    summary: str
+    gain_sets: Mapping[str, Mapping[str, Any]] = field(
+        default_factory=lambda: MappingProxyType({DEFAULT_GAIN_SET: {}}))
+    default_gain_set: Callable[[str], str] = field(default=lambda params_name: DEFAULT_GAIN_SET)
+    uses_rng: bool = False
+    restore: Callable[[ControllerEntry, Mapping[str, Any]], dict[str, Any]] = field(
+        default=restore_from_settings)
+
+    def gain_set(self, name: str | None, params_name: str) -> tuple[str, dict[str, Any]]:
+        """``(name, keywords)`` of gain set ``name`` (``None``: the default for the params).
+
+        Raises
+        ------
+        GainError
+            No such gain set for this law.
+        """
+        chosen = self.default_gain_set(params_name) if name is None else name
+        if chosen not in self.gain_sets:
+            raise GainError(f"--gain-set {chosen}: {self.name} has the gain sets "
+                            f"{', '.join(self.gain_sets)}")
+        return chosen, dict(self.gain_sets[chosen])
+
+    def build(self, model: HeliModel, dt: float, *, rng: np.random.Generator | None = None,
+              **gains: Any) -> Controller:
+        """An instance on the nominal ``model`` at period ``dt`` (s); ``rng`` if it takes one."""
+        extra = {"rng": rng} if self.uses_rng else {}
+        return self.cls(model, dt, **gains, **extra)
+
+
+REGISTRY: Mapping[str, ControllerEntry] = MappingProxyType({e.name: e for e in (
+    ControllerEntry(
+        name="annibocc", cls=ANNIBOCC, label="ANNIBOCC", colour="tab:blue",
+        gains=ANNIBOCCGains, uses_rng=True,
+        summary="adaptive NN control with backlash and output constraints (the paper's)",
+        gain_sets=MappingProxyType(ANNIBOCC_GAIN_SETS), default_gain_set=default_gain_set),
+    ControllerEntry(
+        name="smc", cls=SlidingModeController, label="SMC", colour="tab:red",
+        gains=SMCGains, summary="sliding-mode baseline of the paper"),
+    ControllerEntry(
+        name="lqr", cls=LQRController, label="LQR+I", colour="tab:green",
+        gains=LQRGains, summary="LQR with integral action (Quanser lab baseline)"),
+    ControllerEntry(
+        name="pid", cls=PIDController, label="PID", colour="tab:purple",
+        gains=PIDGains, summary="per-axis PID with gravity feed-forward"),
+)})
+"""Every control law, by registry name."""
+
+CONTROLLER_NAMES: tuple[str, ...] = tuple(REGISTRY)
 """Valid controller names (CLI choices)."""
 
 
-def make_controller(name: str, model: HeliModel, dt: float, **gains: Any) -> Controller:
+def controller_entry(name: str) -> ControllerEntry:
+    """The registry entry of ``name``.
+
+    Raises
+    ------
+    ValueError
+        Unknown controller name.
+    """
+    try:
+        return REGISTRY[name]
+    except KeyError:
+        raise ValueError(f"unknown controller {name!r}; choose one of "
+                         f"{', '.join(CONTROLLER_NAMES)}") from None
+
+
+def make_controller(name: str, model: HeliModel, dt: float, *,
+                    rng: np.random.Generator | None = None, **gains: Any) -> Controller:
     """Build a controller by name.
 
     Parameters
@@ -34,17 +175,15 @@ def make_controller(name: str, model: HeliModel, dt: float, **gains: Any) -> Con
         Nominal model.
     dt
         Control period, s.
+    rng
+        Generator for a law that draws random numbers (ignored by the others).
     **gains
-        Constructor keywords of that controller; an unknown keyword raises ``TypeError``.
+        Gain keywords of that law (the fields of its gains dataclass); an unknown keyword
+        raises ``TypeError``.
 
     Raises
     ------
     ValueError
         Unknown controller name.
     """
-    try:
-        cls = _REGISTRY[name]
-    except KeyError:
-        raise ValueError(f"unknown controller {name!r}; choose one of "
-                         f"{', '.join(CONTROLLER_NAMES)}") from None
-    return cls(model, dt, **gains)
+    return controller_entry(name).build(model, dt, rng=rng, **gains)

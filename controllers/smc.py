@@ -33,6 +33,7 @@ and the peak error stays ~0.01 rad; ``K`` is ~10x the worst matched backlash dis
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -42,24 +43,46 @@ from controllers.base import (
     DiagnosticsLayout,
     PackedDiagnostics,
     Reference,
-    as_pair,
     check_dt,
     json_ready,
     pair_floats,
+    sign,
     state_floats,
 )
 from controllers.errors import NonFiniteOutput
+from controllers.gains import Gains, gain
 from controllers.model import HeliModel, model_terms, solve2
 
-__all__ = ["SlidingModeController"]
+__all__ = ["SlidingModeController", "SMCGains"]
 
 #: Diagnostics of :meth:`SlidingModeController.compute`, in packing order.
 DIAGNOSTICS = DiagnosticsLayout([("e", 2), ("e_dot", 2), ("s", 2), ("tau_cmd", 2)])
 
 
-def _sign(x: float) -> float:
-    """``np.sign`` of one float (NaN stays NaN)."""
-    return 1.0 if x > 0.0 else (-1.0 if x < 0.0 else x * 0.0)
+
+@dataclass(frozen=True, eq=False)
+class SMCGains(Gains):
+    """Gains of the sliding-mode controller (defaults: see the module docstring).
+
+    Attributes
+    ----------
+    surface_gain
+        Lambda, per axis (scalar, pair or diagonal 2x2), 1/s.
+    switching_gain
+        K, per axis, rad/s^2.
+    boundary_layer
+        phi, rad/s; 0 = pure ``sign`` (default).
+    backlash_inverse
+        Add the nominal backlash offsets B1/B2 according to the direction of ``tau_cmd``.
+    """
+
+    surface_gain: Any = gain((10.0, 10.0), "pair", unit="1/s", doc="sliding surface Lambda",
+                             positive=True)
+    switching_gain: Any = gain((5.0, 5.0), "pair", unit="rad/s^2", doc="switching gain K",
+                               positive=True)
+    boundary_layer: float = gain(0.0, "float", unit="rad/s",
+                                 doc="boundary layer phi (0 = pure sign)", nonnegative=True)
+    backlash_inverse: bool = gain(False, "bool", doc="add the nominal backlash offsets")
 
 
 class SlidingModeController:
@@ -71,31 +94,21 @@ class SlidingModeController:
         Nominal model (F, M, kappa, B1, B2).
     dt
         Control period, s.
-    surface_gain
-        Lambda, per axis (scalar, pair or diagonal 2x2), 1/s.
-    switching_gain
-        K, per axis, rad/s^2.
-    boundary_layer
-        phi, rad/s; 0 = pure ``sign`` (default).
-    backlash_inverse
-        Add the nominal backlash offsets B1/B2 according to the direction of ``tau_cmd``.
+    **gains
+        Fields of :class:`SMCGains` (``surface_gain``, ``switching_gain``,
+        ``boundary_layer``, ``backlash_inverse``); an unknown keyword raises ``TypeError``.
     """
 
     name = "smc"
 
-    def __init__(self, model: HeliModel, dt: float, *, surface_gain: Any = (10.0, 10.0),
-                 switching_gain: Any = (5.0, 5.0), boundary_layer: float = 0.0,
-                 backlash_inverse: bool = False) -> None:
+    def __init__(self, model: HeliModel, dt: float, **gains: Any) -> None:
         self.model = model
         self.dt = check_dt(dt)
-        self.surface_gain = as_pair(surface_gain, "surface_gain")
-        self.switching_gain = as_pair(switching_gain, "switching_gain")
-        if np.any(self.surface_gain <= 0) or np.any(self.switching_gain <= 0):
-            raise ValueError("surface_gain and switching_gain must be positive")
-        if not float(boundary_layer) >= 0:
-            raise ValueError(f"boundary_layer must be >= 0, got {boundary_layer!r}")
-        self.boundary_layer = float(boundary_layer)
-        self.backlash_inverse = bool(backlash_inverse)
+        self.gains = SMCGains(**gains)
+        self.surface_gain = self.gains.surface_gain
+        self.switching_gain = self.gains.switching_gain
+        self.boundary_layer = self.gains.boundary_layer
+        self.backlash_inverse = self.gains.backlash_inverse
         self._tau_prev = (0.0, 0.0)   # tau_cmd of the previous step, V
         self._offset = (0.0, 0.0)     # backlash-inverse offset in use, V
 
@@ -124,7 +137,7 @@ class SlidingModeController:
         if phi > 0.0:
             sw0, sw1 = min(max(s0 / phi, -1.0), 1.0), min(max(s1 / phi, -1.0), 1.0)
         else:
-            sw0, sw1 = _sign(s0), _sign(s1)
+            sw0, sw1 = sign(s0), sign(s1)
         m = self.model
         (f0, f1), (m00, m01, m10, m11) = model_terms(m, th, thd, psd)
         a0 = adp - lp * ed0 - f0 - kp * sw0
@@ -147,9 +160,7 @@ class SlidingModeController:
     def describe(self) -> dict[str, Any]:
         """Gains and settings (JSON-ready)."""
         return json_ready({
-            "name": self.name, "dt": self.dt, "surface_gain": self.surface_gain,
-            "switching_gain": self.switching_gain, "boundary_layer": self.boundary_layer,
-            "backlash_inverse": self.backlash_inverse,
+            "name": self.name, "dt": self.dt, **self.gains.as_dict(),
             "law": "u_d = M^-1 (yd_ddot - Lambda e_dot - F - K sgn(s)) / kappa, s = e_dot + "
                    "Lambda e",
         })

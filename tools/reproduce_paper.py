@@ -34,8 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from controllers import CONTROLLER_NAMES, make_controller, make_reference
-from controllers.annibocc import GAIN_SETS
+from controllers import CONTROLLER_NAMES, REGISTRY, controller_entry, make_reference
 from twin.hal.sim import SimRig
 from twin.plant.params import PRESETS, HeliParams
 from twin.run.loop import RunResult, run_closed_loop, summarize
@@ -45,8 +44,8 @@ ROOT = Path(__file__).resolve().parent.parent
 PRESET_ORDER = ("paper", "quanser-heli")
 DEG = 180.0 / math.pi
 UNCERTAINTY = 0.2
-COLOURS = {"annibocc": "tab:blue", "smc": "tab:red", "lqr": "tab:green", "pid": "tab:purple"}
-LABELS = {"annibocc": "ANNIBOCC", "smc": "SMC", "lqr": "LQR+I", "pid": "PID"}
+COLOURS = {name: entry.colour for name, entry in REGISTRY.items()}
+LABELS = {name: entry.label for name, entry in REGISTRY.items()}
 
 
 @dataclass
@@ -67,17 +66,17 @@ def run_case(preset: str, controller: str, duration: float, *, plant: HeliParams
              in_figures: bool = False, **gains: Any) -> Case:
     """Run ``controller`` (nominal model of ``preset``) on ``plant`` (default: the preset).
 
-    ``gain_set`` names an ANNIBOCC gain set of ``controllers.annibocc.GAIN_SETS``.
+    ``gain_set`` names a gain set of the law's registry entry (default: the law's default
+    for ``preset``, as ``heli2dof simulate`` picks it).
     """
     nominal = PRESETS[preset]
     plant = nominal if plant is None else plant
-    kw = dict(GAIN_SETS[gain_set]) if gain_set else {}
+    entry = controller_entry(controller)
+    gain_set, kw = entry.gain_set(gain_set, preset)
     kw.update(gains)
-    if gain_set and (gain_set != "paper" or annibocc_gain_set(preset) != "paper"):
+    if own_gain_set(controller, preset) or gain_set != base_gain_set(controller):
         gains = {"gain set": gain_set, **gains}  # label rows where the preset has its own set
-    if controller == "annibocc":
-        kw.setdefault("rng", None)
-    ctl = make_controller(controller, nominal.model(), nominal.control_period, **kw)
+    ctl = entry.build(nominal.model(), nominal.control_period, **kw)
     result = run_closed_loop(ctl, SimRig(plant), make_reference("paper"), duration)
     summary = summarize(result, scenario_k_a(ctl))
     return Case(preset, controller, variant, gains, result, summary, in_figures)
@@ -123,7 +122,7 @@ def plot_all(cases: list[Case], out: Path) -> list[Path]:
                 ax.plot(s["t"], s["yd"][:, i] * DEG, "k--", lw=1, label=r"$y_d$")
                 ax.plot(s["t"], s["x"][:, i] * DEG, color=COLOURS[ctl], lw=1.2,
                         label=LABELS[ctl])
-                if ctl == "annibocc":
+                if fig_no == 3:   # the paper's Fig. 3 shows the constraint bounds
                     for sign in (1, -1):
                         ax.plot(s["t"], (s["yd"][:, i] + sign * k_a[i]) * DEG, color="grey",
                                 lw=0.8, ls=":", label=r"$y_d \pm k_a$" if sign > 0 else None)
@@ -210,27 +209,32 @@ def results_markdown(cases: list[Case], duration: float, seed: int, wall: float)
     return "\n".join(lines)
 
 
-def annibocc_gain_set(preset: str) -> str:
-    """The ANNIBOCC gain set used on ``preset``: its own tuned set where one exists."""
-    return preset if preset in GAIN_SETS else "paper"
+def base_gain_set(controller: str) -> str:
+    """The first gain set of a law (ANNIBOCC's: the paper's gains)."""
+    return next(iter(controller_entry(controller).gain_sets))
+
+
+def own_gain_set(controller: str, preset: str) -> bool:
+    """Whether the law has a gain set of its own for ``preset`` (tuned for that rig)."""
+    entry = controller_entry(controller)
+    return entry.default_gain_set(preset) != base_gain_set(controller)
 
 
 def study(duration: float, seed: int) -> list[Case]:
     """Every run of the report."""
     cases: list[Case] = []
     for preset in PRESET_ORDER:
-        gs = annibocc_gain_set(preset)
         perturbed = PRESETS[preset].perturbed(np.random.default_rng(seed), UNCERTAINTY)
         for variant, plant in (("nominal", None), ("±20 %", perturbed)):
             for ctl in CONTROLLER_NAMES:
                 cases.append(run_case(preset, ctl, duration, plant=plant, variant=variant,
-                                      gain_set=gs if ctl == "annibocc" else None,
                                       in_figures=plant is None))
             cases.append(run_case(preset, "annibocc", duration, plant=plant, variant=variant,
-                                  gain_set=gs, rbf_input="normalised"))
-            if gs != "paper":  # show why the rig needed its own gains
-                cases.append(run_case(preset, "annibocc", duration, plant=plant,
-                                      variant=variant, gain_set="paper"))
+                                  rbf_input="normalised"))
+            for ctl in CONTROLLER_NAMES:  # show why the rig needed its own gains
+                if own_gain_set(ctl, preset):
+                    cases.append(run_case(preset, ctl, duration, plant=plant, variant=variant,
+                                          gain_set=base_gain_set(ctl)))
     return cases
 
 

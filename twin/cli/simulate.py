@@ -15,8 +15,15 @@ from typing import Any
 
 import numpy as np
 
-from controllers import CONTROLLER_NAMES, REFERENCE_NAMES, make_controller, make_reference
-from controllers.annibocc import GAIN_SETS
+from controllers import (
+    CONTROLLER_NAMES,
+    REFERENCE_NAMES,
+    REGISTRY,
+    GainError,
+    controller_entry,
+    make_reference,
+)
+from controllers.gains import load_gains_file, parse_assignment
 from twin.hal import RigError, open_rig
 from twin.plant.params import PRESET_NAMES, load_params
 from twin.run.loop import RunResult, run_closed_loop, summarize
@@ -31,7 +38,9 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     """Register the ``simulate`` command."""
     p = sub.add_parser("simulate", help="run a controller on the twin or a rig",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--controller", choices=CONTROLLER_NAMES, default="annibocc")
+    p.add_argument("--controller", choices=CONTROLLER_NAMES, default=CONTROLLER_NAMES[0],
+                   help="control law: " + "; ".join(f"{e.name}: {e.summary}"
+                                                     for e in REGISTRY.values()))
     p.add_argument("--params", default="paper", metavar="PRESET|FILE.toml",
                    help=f"plant parameters: {', '.join(PRESET_NAMES)} or a TOML file")
     p.add_argument("--nominal", default=None, metavar="PRESET|FILE.toml",
@@ -51,12 +60,22 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                    help="permit a listening --rig URI (udpin:) on a non-loopback address")
     p.add_argument("--no-backlash", action="store_true", help="twin without gear slack")
     p.add_argument("--k-a", type=float, nargs=2, default=None, metavar=("PITCH", "YAW"),
-                   help="ANNIBOCC output-error bound, rad")
+                   help="output-error bound, rad (the gain k_a of a law that has one)")
     p.add_argument("--rbf-input", choices=RBF_INPUTS, default=None,
-                   help="ANNIBOCC network input: as printed (raw) or normalised")
-    p.add_argument("--gain-set", choices=tuple(GAIN_SETS), default="paper",
-                   help="ANNIBOCC gains: the paper's, or the set tuned for quanser-heli "
-                        "(tools/tune_annibocc.py)")
+                   help="network input: as printed (raw) or normalised (the gain rbf_input "
+                        "of a law that has one)")
+    p.add_argument("--gain-set", default=None, metavar="NAME",
+                   help="named gain set of the law ("
+                        + "; ".join(f"{e.name}: {', '.join(e.gain_sets)}"
+                                    for e in REGISTRY.values() if len(e.gain_sets) > 1)
+                        + "; default: the set tuned for the nominal parameters if the law has "
+                        "one, else its defaults)")
+    p.add_argument("--gains", type=Path, default=None, metavar="FILE.toml",
+                   help="gains from a TOML file of top-level key = value pairs (applied "
+                        "over the gain set)")
+    p.add_argument("--gain", action="append", default=[], metavar="KEY=VALUE",
+                   help="one gain, repeatable, applied last (e.g. --gain c1=[40,7.07] "
+                        "--gain adaptive_law=as_printed); keys: the law's gains dataclass")
     p.add_argument("--seed", type=int, default=0, help="seed of every random generator")
     p.add_argument("--rrd", type=Path, default=None, metavar="PATH",
                    help="recording path (default runs/<controller>-<params>-<time>.rrd)")
@@ -70,17 +89,41 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     return p
 
 
-def _gains(args: argparse.Namespace) -> dict[str, Any]:
-    gains: dict[str, Any] = {}
-    if args.controller == "annibocc":
-        gains.update(GAIN_SETS[args.gain_set])
-        if args.k_a is not None:
-            gains["k_a"] = tuple(args.k_a)
-        if args.rbf_input is not None:
-            gains["rbf_input"] = args.rbf_input
-    elif args.k_a is not None or args.rbf_input is not None or args.gain_set != "paper":
-        raise SystemExit("--k-a, --rbf-input and --gain-set apply to --controller annibocc only")
-    return gains
+def resolve_gains(args: argparse.Namespace, params_name: str
+                  ) -> tuple[str, dict[str, Any], dict[str, Any]]:
+    """``(gain set, constructor keywords, overrides)`` of the chosen law, checked.
+
+    The gain set (``--gain-set``, else the law's default for ``params_name``), then
+    ``--gains FILE.toml``, ``--k-a`` / ``--rbf-input``, and each ``--gain KEY=VALUE`` in
+    order; every value is checked by the law's gains dataclass.
+
+    Raises
+    ------
+    GainError
+        Unknown gain set or key, or a value of the wrong type, shape or range (the message
+        names the key and the file or option).
+    """
+    entry = controller_entry(args.controller)
+    set_name, base = entry.gain_set(args.gain_set, params_name)
+    entry.gains.from_mapping(base, source=f"gain set {set_name}")
+    overrides: dict[str, Any] = {}
+    layers: list[tuple[str, dict[str, Any]]] = []
+    if args.gains is not None:
+        layers.append((str(args.gains), load_gains_file(args.gains)))
+    for option, key, value in (("--k-a", "k_a", args.k_a),
+                               ("--rbf-input", "rbf_input", args.rbf_input)):
+        if value is not None:
+            if key not in entry.gains.field_names():
+                raise GainError(f"{option}: controller {entry.name} has no gain {key}")
+            layers.append((option, {key: value}))
+    for text in args.gain:
+        key, value = parse_assignment(text)
+        layers.append((f"--gain {text}", {key: value}))
+    for source, data in layers:
+        entry.gains.from_mapping(data, source=source, base={**base, **overrides})
+        overrides.update(data)
+    gains = entry.gains.from_mapping(overrides, source="the gains", base=base)
+    return set_name, gains.as_dict(), overrides
 
 
 class _Progress:
@@ -114,10 +157,14 @@ def run_simulate(args: argparse.Namespace) -> int:
     """Execute ``heli2dof simulate``; returns the exit status."""
     plant = load_params(args.params)
     nominal = plant if args.nominal is None else load_params(args.nominal)
+    try:
+        gain_set, gains, overrides = resolve_gains(args, nominal.name)
+    except GainError as exc:
+        print(f"heli2dof simulate: error: {exc}", file=sys.stderr)
+        return 2
     rng = np.random.default_rng(args.seed)
-    controller = make_controller(args.controller, nominal.model(), plant.control_period,
-                                 **_gains(args), **({"rng": rng} if args.controller == "annibocc"
-                                                    else {}))
+    controller = controller_entry(args.controller).build(nominal.model(), plant.control_period,
+                                                         rng=rng, **gains)
     reference = make_reference(args.reference)
     for name in ("link_timeout", "max_latency_ms"):
         v = getattr(args, name)
@@ -133,7 +180,8 @@ def run_simulate(args: argparse.Namespace) -> int:
         return _rig_error(str(exc))
     meta = run_metadata(controller=controller, plant=plant, nominal=nominal,
                         reference=reference, duration=args.duration, rig_uri=args.rig,
-                        backlash=not args.no_backlash, seed=args.seed)
+                        backlash=not args.no_backlash, seed=args.seed, gain_set=gain_set,
+                        gain_overrides=overrides)
     sink = None
     rrd_path = None
     if not args.no_rrd or args.spawn or args.connect:
@@ -179,8 +227,11 @@ def build_summary(result: RunResult, *, controller: str, params: str, nominal: s
                   k_a: np.ndarray) -> dict[str, Any]:
     """The ``--summary`` JSON document."""
     body = summarize(result, k_a)
-    head = {"controller": controller, "params": str(params), "nominal": str(nominal)}
+    head = {"controller": controller, "params": str(params), "nominal": str(nominal),
+            "gain_set": result.meta.get("gain_set"),
+            "gain_overrides": result.meta.get("gain_overrides")}
     extra = {"control_period_s": result.period,
+             "gains": result.meta.get("gains"),
              "backlash": result.meta.get("backlash"),
              "rig": result.meta.get("rig"),
              "controller_settings": result.meta.get("controller_settings"),
@@ -188,11 +239,19 @@ def build_summary(result: RunResult, *, controller: str, params: str, nominal: s
     return {**head, **body, **extra}
 
 
+def _gain_set_text(s: dict[str, Any]) -> str:
+    """``NAME`` of the gain set, with the gains changed over it (``--gains``, ``--gain``)."""
+    over = s.get("gain_overrides") or {}
+    extra = ", ".join(f"{k}={json.dumps(v)}" for k, v in over.items())
+    return f"{s.get('gain_set')}" + (f" + {extra}" if extra else "")
+
+
 def print_summary(s: dict[str, Any], rrd_path: Path | None) -> None:
     """Human-readable table of a summary."""
     deg = 180.0 / np.pi
     rows = [
         ("controller", s["controller"], ""),
+        ("gain set", _gain_set_text(s), ""),
         ("plant / nominal", f"{s['params']} / {s['nominal']}", ""),
         ("rig", f"{s.get('rig')}  backlash {'on' if s.get('backlash') else 'off'}  "
                 f"{1.0 / s['control_period_s']:.0f} Hz", ""),

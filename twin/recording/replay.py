@@ -521,21 +521,25 @@ class RecontrolResult:
 
 
 def _settings_for(name: str, recording: Recording) -> dict[str, Any]:
-    """Constructor keywords of ``name`` taken from the recorded settings (same law only)."""
+    """Gain keywords of law ``name`` for a recording, through the controller registry.
+
+    The recorded law gets its recorded gains (the entry's ``restore``); another law gets
+    its default gain set for the recorded nominal parameters.
+
+    Raises
+    ------
+    RecordingError
+        Recorded gains that the law's gains dataclass rejects.
+    """
+    from controllers import GainError, controller_entry
+
+    entry = controller_entry(name)
     if recording.meta.get("controller") != name:
-        return {}
-    settings = dict(recording.meta.get("controller_settings") or {})
-    if name == "annibocc":
-        import dataclasses
-
-        from controllers import ANNIBOCCGains
-
-        keys = {f.name for f in dataclasses.fields(ANNIBOCCGains)}
-        gains = {k: v for k, v in settings.items() if k in keys}
-        if gains.get("rbf_scale") is not None:
-            gains["rbf_scale"] = np.asarray(gains["rbf_scale"], dtype=float)
-        return gains
-    return {}
+        return entry.gain_set(None, str((recording.meta.get("nominal") or {}).get("name")))[1]
+    try:
+        return entry.restore(entry, recording.meta)
+    except GainError as exc:
+        raise RecordingError(f"{recording.path}: {exc}") from None
 
 
 def recontrol(recording: Recording, name: str, *, nominal: HeliParams | None = None,
@@ -558,15 +562,14 @@ def recontrol(recording: Recording, name: str, *, nominal: HeliParams | None = N
     seed
         Seed of the controller's generator (default: the recorded seed).
     """
-    from controllers import ControllerError, Reference, make_controller
+    from controllers import ControllerError, Reference, controller_entry
 
     nominal = recording.nominal() if nominal is None else nominal
     seed = recording.meta.get("seed") if seed is None else seed
     gains = _settings_for(name, recording)
-    if name == "annibocc":
-        gains["rng"] = np.random.default_rng(seed)
     dt = float(recording.meta.get("control_period_s") or nominal.control_period)
-    controller = make_controller(name, nominal.model(), dt, **gains)
+    controller = controller_entry(name).build(nominal.model(), dt,
+                                              rng=np.random.default_rng(seed), **gains)
     controller.reset()
     x = recording.state("measured")
     y, yd = recording.pair("/tracking/{ax}:y_d"), recording.pair("/rate/{ax}:y_d")

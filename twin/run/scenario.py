@@ -56,14 +56,25 @@ def run_metadata(
     rig_uri: str,
     backlash: bool,
     seed: int | None,
+    gain_set: str | None = None,
+    gain_overrides: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """Static description of a run (stored in recordings and summaries)."""
+    """Static description of a run (stored in recordings and summaries).
+
+    ``gains`` is the law's full gains dataclass (what replay restores, through the
+    controller registry), ``gain_set`` the named set they started from and
+    ``gain_overrides`` the gains given over it (``--gains``, ``--gain``).
+    """
+    gains = getattr(controller, "gains", None)
     return json_ready({
         "package": "heli2dof",
         "version": twin.__version__,
         "git_commit": git_commit(),
         "controller": controller.name,
         "controller_settings": controller.describe(),
+        "gain_set": gain_set,
+        "gain_overrides": dict(gain_overrides or {}),
+        "gains": gains.as_dict() if hasattr(gains, "as_dict") else None,
         "plant": plant.to_dict(),
         "nominal": nominal.to_dict(),
         "reference": getattr(reference, "describe", lambda: repr(reference))(),

@@ -1,0 +1,237 @@
+"""The ANNIBOCC law written once: its gains, its constants and the equations of one step.
+
+Zhao et al. (2023), eqs. (16), (22), (26), (27); the derivation, the corrected sign of (27)
+and the choices the paper leaves open are in :mod:`controllers.annibocc`.
+
+The equations are plain arithmetic on per-axis values, so that one source serves every
+path: numpy arrays with one entry per rig (:class:`controllers.BatchANNIBOCC`, and the
+single-rig :class:`controllers.ANNIBOCC` as a batch of one) and the compiled step of
+:mod:`controllers._annibocc_kernel`, which jits these very functions. ``F`` and ``M`` of
+eq. (7) come from :func:`controllers.model.eq7`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Literal, NamedTuple
+
+import numpy as np
+
+from controllers.base import DiagnosticsLayout
+from controllers.gains import Gains, gain
+from controllers.model import HeliModel
+from controllers.rbf import (
+    PAPER_INPUT_DIM,
+    PAPER_NODES,
+    PAPER_WIDTH,
+    RBFNetwork,
+    hypercube_centres,
+)
+
+__all__ = ["ANNIBOCCGains", "DEFAULT_K_A", "GAIN_SETS", "QUANSER_HELI_GAINS", "DIAGNOSTICS",
+           "LawConstants", "law_constants", "tracking_errors", "control_input", "lyapunov",
+           "default_rbf_scale", "default_gain_set"]
+
+DEFAULT_K_A = (0.1, 0.1)
+"""Default output-error bound k_a, rad (see :mod:`controllers.annibocc` for the choice)."""
+
+# Found by ``python tools/tune_annibocc.py`` (grid + log-space coordinate descent; hard: no
+# breach, no early stop, max |error| <= 1.5 deg on the nominal rig and on +-20 % perturbed
+# plants of seeds 100-102; minimised: input TV + saturation time). On ``quanser-heli``, paper
+# reference, 10 s, k_a = 0.1 rad (pitch / yaw):
+#   max |error| 0.73 / 0.99 deg, RMS 0.21 / 0.62 deg, TV 94 / 262 V, 0 breaches, 0 % saturated
+#   (paper gains: 0.27 / 0.26 deg, TV 14341 / 13803 V, 33 / 5 % saturated;
+#    LQR+I: 0.38 / 1.09 deg, TV 309 / 448 V).
+# 25 s: 0.73 / 0.99 deg, TV 201 / 638 V. +-20 % plants, seeds 0-4 (not seen by the search):
+# 0 breaches, max |error| <= 1.24 deg pitch, <= 1.84 deg yaw (seed 4; others <= 1.19 deg).
+QUANSER_HELI_GAINS: dict[str, Any] = {"c1": (40.0, 7.071), "c2": (10.0, 10.0), "lam": 0.3}
+"""ANNIBOCC gains for ``quanser-heli`` (+-24 V / +-15 V); other gains stay at the paper's."""
+
+GAIN_SETS: dict[str, dict[str, Any]] = {"paper": {}, "quanser-heli": QUANSER_HELI_GAINS}
+"""Named ANNIBOCC gain sets (``paper`` = the defaults of section 4.1); CLI choices."""
+
+
+def default_gain_set(params_name: str) -> str:
+    """The gain set for a parameter set's name: its own tuned set if any, else ``paper``."""
+    return params_name if params_name in GAIN_SETS else "paper"
+
+
+#: Diagnostics of one ANNIBOCC step, in packing order (0 = scalar).
+DIAGNOSTICS = DiagnosticsLayout([
+    ("z1", 2), ("z2", 2), ("alpha", 2), ("alpha_dot", 2), ("v", 2), ("nn_output", 2),
+    ("z1_over_ka", 2), ("w_norm", 0), ("V", 0), ("V_w", 0)])
+
+Backend = Literal["auto", "numpy", "numba"]
+
+
+def default_rbf_scale(model: HeliModel) -> np.ndarray:
+    """Default per-component scale of ``zeta`` for ``rbf_input="normalised"``.
+
+    Returns ``[0.5, 0.5, 1, 1, 1, 1, u_s, u_s]`` in (rad, rad, rad/s, rad/s, rad/s^2, rad/s^2,
+    V, V), ``u_s = |m g L / Kpp| / kappa`` from the nominal ``model``.
+    """
+    u_s = abs(model.gravity_voltage(0.0)) / model.kappa
+    return np.array([0.5, 0.5, 1.0, 1.0, 1.0, 1.0, u_s, u_s])
+
+
+@dataclass(frozen=True, eq=False)
+class ANNIBOCCGains(Gains):
+    """Validated gains of eqs. (16), (26), (27); defaults = paper section 4.1.
+
+    Attributes
+    ----------
+    k_a
+        Output-error bound per axis, rad.
+    c1, c2
+        Diagonals of the positive-definite gain matrices c1 (1/s) and c2 (1/s).
+    gamma
+        Adaptation gain Gamma (scalar: Gamma = gamma I), 1.
+    sigma
+        Leakage sigma, 1.
+    lam
+        Regulariser lambda of (M M^T + lambda I), (rad/s^2/V)^2.
+    nodes
+        Number of RBF nodes: at most 256 are vertices of {-1, +1}^8 (the paper's centres);
+        more (scaling studies) are drawn uniformly from [-1, 1]^8.
+    width
+        Gaussian width b (in normalised input units).
+    adaptive_law
+        ``"consistent"`` (default, derived in :mod:`controllers.annibocc`) or
+        ``"as_printed"``.
+    rbf_input
+        ``"raw"`` (as printed) or ``"normalised"``.
+    rbf_scale
+        Scale of ``zeta`` (8,) used when ``rbf_input="normalised"``; ``None`` = the model-derived
+        default of :func:`default_rbf_scale`.
+    """
+
+    k_a: Any = gain(DEFAULT_K_A, "pair", unit="rad", doc="output-error bound",
+                    positive=True)
+    c1: Any = gain((100.0, 100.0), "pair", unit="1/s", doc="gain c1 of (16)", positive=True)
+    c2: Any = gain((150.0, 100.0), "pair", unit="1/s", doc="gain c2 of (26)", positive=True)
+    gamma: float = gain(3.0, "float", doc="adaptation gain Gamma of (27)", positive=True)
+    sigma: float = gain(0.01, "float", doc="leakage sigma of (27)", nonnegative=True)
+    lam: float = gain(0.1, "float", unit="(rad/s^2/V)^2", doc="regulariser lambda of (26)",
+                      positive=True)
+    nodes: int = gain(PAPER_NODES, "int", doc="number of RBF nodes", positive=True)
+    width: float = gain(PAPER_WIDTH, "float", doc="Gaussian width b", positive=True)
+    adaptive_law: str = gain("consistent", "choice", choices=("consistent", "as_printed"),
+                             doc="sign of (27)")
+    rbf_input: str = gain("raw", "choice", choices=("raw", "normalised"),
+                          doc="network input zeta as printed or normalised")
+    rbf_scale: Any = gain(None, "vector", n=PAPER_INPUT_DIM, optional=True, positive=True,
+                          doc="scale of zeta (8) for normalised input; none = derived")
+
+    def network(self, model: HeliModel,
+                rng: np.random.Generator | None = None) -> RBFNetwork:
+        """The RBF network these gains define (centres deterministic unless ``rng``)."""
+        n = int(self.nodes)
+        if n > 2**PAPER_INPUT_DIM:
+            # More nodes than hypercube vertices (scaling studies only): centres drawn
+            # uniformly from [-1, 1]^8, from ``rng`` or a fixed seed so runs repeat.
+            gen = rng if rng is not None else np.random.default_rng(0)
+            centres = gen.uniform(-1.0, 1.0, size=(n, PAPER_INPUT_DIM))
+        else:
+            centres = hypercube_centres(n, PAPER_INPUT_DIM, rng)
+        if self.rbf_input == "raw":
+            scale: np.ndarray | float = 1.0
+        else:
+            scale = default_rbf_scale(model) if self.rbf_scale is None else self.rbf_scale
+        return RBFNetwork(centres, self.width, scale)
+
+
+class LawConstants(NamedTuple):
+    """Every constant of one ANNIBOCC step, by name (model, gains, discretisation).
+
+    The model part is :class:`controllers.model.ModelConstants` (the same names, read by
+    :func:`controllers.model.eq7`); then, per axis (``p`` pitch, ``y`` yaw), ``c1``, ``c2``
+    (1/s), ``ka`` (rad) and ``ka2 = ka^2``; ``lam`` and ``inv_kappa = 1/kappa`` of (26); and
+    the forward-Euler weight update ``W <- W * decay + S (gain z2)^T`` of (27) with
+    ``decay = 1 - dt Gamma sigma``, ``gain = dt Gamma sign`` (``sign = +1`` for the consistent
+    law, ``-1`` as printed) and ``gamma`` (for ``V_w``). The compiled step receives it as a
+    numpy record of the same field names (:meth:`record`).
+    """
+
+    a1: float
+    mL2: float
+    mgL: float
+    Dp: float
+    Dy: float
+    Jy: float
+    Kpp: float
+    Kpy: float
+    Kyp: float
+    Kyy: float
+    c1p: float
+    c1y: float
+    c2p: float
+    c2y: float
+    kap: float
+    kay: float
+    ka2p: float
+    ka2y: float
+    lam: float
+    inv_kappa: float
+    decay: float
+    gain: float
+    gamma: float
+
+    def record(self) -> np.ndarray:
+        """The constants as a numpy structured array of one record (for numba)."""
+        dtype = np.dtype([(name, np.float64) for name in self._fields])
+        return np.array([tuple(self)], dtype=dtype)
+
+
+def law_constants(model: HeliModel, gains: ANNIBOCCGains, dt: float) -> LawConstants:
+    """The :class:`LawConstants` of ``gains`` on the nominal ``model`` at period ``dt`` (s)."""
+    gdt = dt * float(gains.gamma)
+    sign = 1.0 if gains.adaptive_law == "consistent" else -1.0
+    sigma = float(gains.sigma)
+    (c1p, c1y), (c2p, c2y), (kap, kay) = (map(float, v) for v in (gains.c1, gains.c2,
+                                                                  gains.k_a))
+    return LawConstants(*model.constants, c1p=c1p, c1y=c1y, c2p=c2p, c2y=c2y, kap=kap,
+                        kay=kay, ka2p=kap * kap, ka2y=kay * kay, lam=float(gains.lam),
+                        inv_kappa=1.0 / model.kappa,
+                        decay=1.0 - gdt * sigma if sigma else 1.0, gain=gdt * sign,
+                        gamma=float(gains.gamma))
+
+
+def tracking_errors(c1: Any, x1: Any, x2: Any, y_d: Any, yd_dot: Any, yd_ddot: Any
+                    ) -> tuple[Any, Any, Any, Any]:
+    """Eq. (16) on one axis, or on arrays: ``(z1, alpha, z2, alpha_dot)``.
+
+    ``z1 = x1 - y_d``, ``alpha = -c1 z1 + yd_dot``, ``z2 = x2 - alpha`` and the exact
+    ``alpha_dot = -c1 (x2 - yd_dot) + yd_ddot`` (rad, rad/s, rad/s, rad/s^2).
+    """
+    z1 = x1 - y_d
+    alpha = yd_dot - c1 * z1
+    z2 = x2 - alpha
+    alpha_dot = yd_ddot - c1 * (x2 - yd_dot)
+    return z1, alpha, z2, alpha_dot
+
+
+def control_input(k: Any, z1p: Any, z1y: Any, z2p: Any, z2y: Any, f0: Any, f1: Any,
+                  m00: Any, m01: Any, m10: Any, m11: Any, nnp: Any, nny: Any
+                  ) -> tuple[Any, Any, Any, Any]:
+    """Eq. (26): ``(v_pitch, v_yaw, u_pitch, u_yaw)``, the intermediate ``v`` and ``u_d``.
+
+    ``v = -(1/kappa) (M M^T + lambda I)^-1 r`` with
+    ``r = c2 z2 + F + [z1_i / (k_a_i^2 - z1_i^2)] + W^T S`` and ``u_d = M^T v``; the
+    symmetric 2x2 ``M M^T + lambda I = [[a, b], [b, d]]`` is inverted in closed form.
+    ``k`` is a :class:`LawConstants` (or its record); ``nnp, nny`` are ``W^T S``.
+    """
+    rp = k.c2p * z2p + f0 + z1p / (k.ka2p - z1p * z1p) + nnp
+    ry = k.c2y * z2y + f1 + z1y / (k.ka2y - z1y * z1y) + nny
+    a = m00 * m00 + m01 * m01 + k.lam
+    b = m00 * m10 + m01 * m11
+    d = m10 * m10 + m11 * m11 + k.lam
+    q = -k.inv_kappa / (a * d - b * b)
+    vp = q * (d * rp - b * ry)
+    vy = q * (a * ry - b * rp)
+    return vp, vy, m00 * vp + m10 * vy, m01 * vp + m11 * vy
+
+
+def lyapunov(k: Any, z1p: Any, z1y: Any, z2p: Any, z2y: Any) -> Any:
+    """The computable part of (22): ``1/2 sum log(k_a^2/(k_a^2-z1^2)) + 1/2 z2^T z2``."""
+    return (-0.5 * (np.log1p(-(z1p * z1p) / k.ka2p) + np.log1p(-(z1y * z1y) / k.ka2y))
+            + 0.5 * (z2p * z2p + z2y * z2y))
