@@ -12,14 +12,15 @@ eq. (7) come from :func:`controllers.model.eq7`.
 
 from __future__ import annotations
 
+from collections import namedtuple
 from dataclasses import dataclass
-from typing import Any, Literal, NamedTuple
+from typing import Any, Literal
 
 import numpy as np
 
 from controllers.base import DiagnosticsLayout
 from controllers.gains import Gains, gain
-from controllers.model import HeliModel
+from controllers.model import HeliModel, ModelConstants
 from controllers.rbf import (
     PAPER_INPUT_DIM,
     PAPER_NODES,
@@ -140,10 +141,15 @@ class ANNIBOCCGains(Gains):
         return RBFNetwork(centres, self.width, scale)
 
 
-class LawConstants(NamedTuple):
-    """Every constant of one ANNIBOCC step, by name (model, gains, discretisation).
+#: The gain and discretisation constants of one step, after the model's (see LawConstants).
+_LAW_FIELDS = ("c1p", "c1y", "c2p", "c2y", "kap", "kay", "ka2p", "ka2y", "lam", "inv_kappa",
+               "decay", "gain", "gamma")
 
-    The model part is :class:`controllers.model.ModelConstants` (the same names, read by
+
+class LawConstants(namedtuple("_LawConstants", ModelConstants._fields + _LAW_FIELDS)):
+    """Every constant of one ANNIBOCC step, by name (model, gains, discretisation); floats.
+
+    First the fields of :class:`controllers.model.ModelConstants` (the same names, read by
     :func:`controllers.model.eq7`); then, per axis (``p`` pitch, ``y`` yaw), ``c1``, ``c2``
     (1/s), ``ka`` (rad) and ``ka2 = ka^2``; ``lam`` and ``inv_kappa = 1/kappa`` of (26); and
     the forward-Euler weight update ``W <- W * decay + S (gain z2)^T`` of (27) with
@@ -152,29 +158,7 @@ class LawConstants(NamedTuple):
     numpy record of the same field names (:meth:`record`).
     """
 
-    a1: float
-    mL2: float
-    mgL: float
-    Dp: float
-    Dy: float
-    Jy: float
-    Kpp: float
-    Kpy: float
-    Kyp: float
-    Kyy: float
-    c1p: float
-    c1y: float
-    c2p: float
-    c2y: float
-    kap: float
-    kay: float
-    ka2p: float
-    ka2y: float
-    lam: float
-    inv_kappa: float
-    decay: float
-    gain: float
-    gamma: float
+    __slots__ = ()
 
     def record(self) -> np.ndarray:
         """The constants as a numpy structured array of one record (for numba)."""

@@ -170,7 +170,7 @@ class Gains:
 
     @classmethod
     def from_mapping(cls, data: Mapping[str, Any], source: str,
-                     base: Mapping[str, Any] | None = None) -> Self:
+                     base: Mapping[str, Any] | None = None, law: str | None = None) -> Self:
         """Gains from ``base`` (keywords) updated by ``data``, checked.
 
         Parameters
@@ -181,6 +181,8 @@ class Gains:
             Where ``data`` came from, for messages (a file name, ``--gain``, a recording).
         base
             Keywords applied first (e.g. a named gain set); the defaults fill the rest.
+        law
+            The law's name for messages (default: the class name).
 
         Raises
         ------
@@ -190,7 +192,8 @@ class Gains:
         keys = cls.field_names()
         for key in data:
             if key not in keys:
-                raise GainError(f"{source}: unknown gain '{key}' (known: {', '.join(keys)})")
+                raise GainError(f"{source}: {law or cls.__name__} has no gain '{key}' (its "
+                                f"gains: {', '.join(keys)})")
         merged = {**(base or {}), **data}
         try:
             return cls(**merged)

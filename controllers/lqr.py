@@ -185,12 +185,8 @@ class LQRController:
     def __init__(self, model: HeliModel, dt: float, **gains: Any) -> None:
         self.model = model
         self.dt = check_dt(dt)
-        self.gains = LQRGains(**gains)
-        self.Q = self.gains.Q
-        self.R = self.gains.R
-        self.theta0 = self.gains.theta0
-        self.feedforward = self.gains.feedforward
-        self.K, self.P, self.A, self.B = lqr_gains(model, self.Q, self.R, self.theta0)
+        g = self.gains = LQRGains(**gains)
+        self.K, self.P, self.A, self.B = lqr_gains(model, g.Q, g.R, g.theta0)
         self.integral = np.zeros(2)
 
     def reset(self) -> None:
@@ -206,13 +202,13 @@ class LQRController:
                    ady: float) -> tuple[float, float]:
         """The feed-forward tau of the module docstring, V (closed-form 2x2 algebra)."""
         m = self.model
-        if self.feedforward == "gravity":
+        if self.gains.feedforward == "gravity":
             return float(m.gravity_voltage(ydp)), 0.0
-        if self.feedforward == "equilibrium":   # -M^-1 F at (theta_d, 0), at rest
+        if self.gains.feedforward == "equilibrium":   # -M^-1 F at (theta_d, 0), at rest
             (f0, f1), mm = model_terms(m, ydp, 0.0, 0.0)
             t0, t1 = solve2(*mm, f0, f1)
             return -t0, -t1
-        if self.feedforward == "model":  # inverse dynamics along the reference
+        if self.gains.feedforward == "model":  # inverse dynamics along the reference
             (f0, f1), mm = model_terms(m, ydp, vdp, vdy)
             return solve2(*mm, adp - f0, ady - f1)
         return 0.0, 0.0

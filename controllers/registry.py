@@ -56,7 +56,7 @@ def restore_from_settings(entry: ControllerEntry, meta: Mapping[str, Any]) -> di
         recorded = meta.get("controller_settings") or {}
     keys = entry.gains.field_names()
     data = {k: v for k, v in recorded.items() if k in keys}
-    gains = entry.gains.from_mapping(data, source=f"recorded {entry.name} gains")
+    gains = entry.gains.from_mapping(data, source="recorded gains", law=entry.name)
     return gains.as_dict()
 
 

@@ -105,10 +105,6 @@ class SlidingModeController:
         self.model = model
         self.dt = check_dt(dt)
         self.gains = SMCGains(**gains)
-        self.surface_gain = self.gains.surface_gain
-        self.switching_gain = self.gains.switching_gain
-        self.boundary_layer = self.gains.boundary_layer
-        self.backlash_inverse = self.gains.backlash_inverse
         self._tau_prev = (0.0, 0.0)   # tau_cmd of the previous step, V
         self._offset = (0.0, 0.0)     # backlash-inverse offset in use, V
 
@@ -128,12 +124,13 @@ class SlidingModeController:
         ydp, ydy = pair_floats(reference.y_d)
         vdp, vdy = pair_floats(reference.yd_dot)
         adp, ady = pair_floats(reference.yd_ddot)
-        lp, ly = self.surface_gain.tolist()
-        kp, ky = self.switching_gain.tolist()
+        g = self.gains
+        lp, ly = g.surface_gain.tolist()
+        kp, ky = g.switching_gain.tolist()
         e0, e1 = th - ydp, ps - ydy
         ed0, ed1 = thd - vdp, psd - vdy
         s0, s1 = ed0 + lp * e0, ed1 + ly * e1
-        phi = self.boundary_layer
+        phi = g.boundary_layer
         if phi > 0.0:
             sw0, sw1 = min(max(s0 / phi, -1.0), 1.0), min(max(s1 / phi, -1.0), 1.0)
         else:
@@ -144,7 +141,7 @@ class SlidingModeController:
         a1 = ady - ly * ed1 - f1 - ky * sw1
         tc0, tc1 = solve2(m00, m01, m10, m11, a0, a1)
         u0, u1 = tc0 / m.kappa, tc1 / m.kappa
-        if self.backlash_inverse:
+        if g.backlash_inverse:
             p0, p1 = self._tau_prev
             o0, o1 = self._offset
             o0 = m.B1 if tc0 > p0 else (m.B2 if tc0 < p0 else o0)

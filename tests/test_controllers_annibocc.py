@@ -203,8 +203,15 @@ def test_deterministic_and_reset() -> None:
     np.testing.assert_array_equal(r1.network.centres, r2.network.centres)
 
 
-@pytest.mark.parametrize("rbf_input", ["raw", "normalised"])
-def test_numba_backend_equals_numpy_backend(rbf_input: str) -> None:
+#: Gains that differ per axis and from the defaults, so that a constant read under the
+#: wrong name (pitch for yaw, c1 for c2, ...) by the compiled step changes the result.
+DISTINCT_GAINS = {"c1": (40.0, 7.071), "c2": (12.0, 9.0), "k_a": (0.3, 0.2), "lam": 0.3,
+                  "gamma": 2.5, "sigma": 0.05, "adaptive_law": "as_printed"}
+
+
+@pytest.mark.parametrize("rbf_input, gains", [("raw", {}), ("normalised", {}),
+                                              ("normalised", DISTINCT_GAINS)])
+def test_numba_backend_equals_numpy_backend(rbf_input: str, gains: dict) -> None:
     """The fused numba step (optional 'fast' extra) is the numpy law to round-off."""
     from controllers import _annibocc_kernel
 
@@ -212,8 +219,8 @@ def test_numba_backend_equals_numpy_backend(rbf_input: str) -> None:
         pytest.skip("numba not installed")
     rng = np.random.default_rng(5)
     w0 = rng.normal(size=(150, 2))
-    a = ANNIBOCC(MODEL, DT, backend="numpy", rbf_input=rbf_input, initial_weights=w0)
-    b = ANNIBOCC(MODEL, DT, backend="numba", rbf_input=rbf_input, initial_weights=w0)
+    a = ANNIBOCC(MODEL, DT, backend="numpy", rbf_input=rbf_input, initial_weights=w0, **gains)
+    b = ANNIBOCC(MODEL, DT, backend="numba", rbf_input=rbf_input, initial_weights=w0, **gains)
     ref = PaperSinusoid()
     for k in range(500):
         r = ref(k * DT)
@@ -234,3 +241,35 @@ def test_packed_diagnostics_reads_like_a_dict() -> None:
     assert set(d) == {"z1", "z2", "alpha", "alpha_dot", "v", "nn_output", "z1_over_ka",
                       "w_norm", "V", "V_w"}
     assert d["z1"].shape == (2,) and isinstance(d["w_norm"], float)
+
+
+def test_single_rig_numpy_path_is_the_batch_of_one() -> None:
+    """Without numba the single rig runs the vector form: bit for bit the batch's rows."""
+    rng = np.random.default_rng(8)
+    w0 = rng.normal(size=(150, 2))
+    kw = {"rbf_input": "normalised", "initial_weights": w0, **DISTINCT_GAINS}
+    single = ANNIBOCC(MODEL, DT, backend="numpy", **kw)
+    batch = BatchANNIBOCC(MODEL, DT, 1, backend="numpy", **kw)
+    ref = PaperSinusoid()
+    for k in range(50):
+        r = ref(k * DT)
+        x = np.concatenate([r.y_d + rng.uniform(-0.02, 0.02, 2), rng.normal(0, 0.1, 2)])
+        a, b = single.compute(k * DT, x, r), batch.compute(k * DT, x[None, :], r)
+        np.testing.assert_array_equal(a.u_d, b.u_d[0])
+        for key, value in a.diagnostics.items():
+            np.testing.assert_array_equal(value, b.diagnostics[key][0], err_msg=key)
+    np.testing.assert_array_equal(single.weights, batch.weights[0])
+
+
+def test_kernel_constants_are_a_named_record() -> None:
+    from controllers.annibocc_law import LawConstants, law_constants
+    from controllers.model import ModelConstants
+
+    ctl = ANNIBOCC(MODEL, DT, **DISTINCT_GAINS)
+    k = law_constants(MODEL, ctl.gains, DT)
+    assert LawConstants._fields[:len(ModelConstants._fields)] == ModelConstants._fields
+    rec = k.record()
+    assert rec.dtype.names == LawConstants._fields
+    assert (rec[0]["c1y"], rec[0]["ka2p"], rec[0]["gain"]) == (7.071, 0.3 * 0.3,
+                                                                -DT * 2.5)
+    assert rec[0]["decay"] == 1.0 - DT * 2.5 * 0.05

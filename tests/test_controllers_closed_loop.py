@@ -15,7 +15,6 @@ import numpy as np
 import pytest
 
 from controllers import (
-    ANNIBOCC,
     CONTROLLER_NAMES,
     Controller,
     NonFiniteOutput,
@@ -64,8 +63,7 @@ def total_variation(sig: np.ndarray) -> np.ndarray:
 @cache
 def _run(name: str, **kw: object) -> dict[str, np.ndarray]:
     model, dt = PAPER.model(), PAPER.control_period
-    ctl = ANNIBOCC(model, dt, **kw) if name == "annibocc" else \
-        SlidingModeController(model, dt, **kw)
+    ctl = make_controller(name, model, dt, **kw)
     return simulate(ctl, model, 25.0, dt)
 
 

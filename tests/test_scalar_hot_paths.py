@@ -16,7 +16,7 @@ from controllers import _annibocc_kernel, make_controller
 from controllers.annibocc import ANNIBOCC
 from controllers.base import ControlOutput, Reference
 from controllers.errors import NonFiniteOutput
-from controllers.model import model_terms, solve2
+from controllers.model import eq7, model_terms, solve2
 from twin.plant.params import PRESETS
 
 PRESET_NAMES = ["paper", "quanser-heli"]
@@ -37,13 +37,14 @@ def _smc_numpy(c, x, ref, tau_prev, offset):
     m = c.model
     x1, x2 = x[:2], x[2:]
     e, e_dot = x1 - ref.y_d, x2 - ref.yd_dot
-    s = e_dot + c.surface_gain * e
-    switch = (np.clip(s / c.boundary_layer, -1.0, 1.0) if c.boundary_layer > 0
+    s = e_dot + c.gains.surface_gain * e
+    switch = (np.clip(s / c.gains.boundary_layer, -1.0, 1.0) if c.gains.boundary_layer > 0
               else np.sign(s))
-    accel = ref.yd_ddot - c.surface_gain * e_dot - m.F(x1, x2) - c.switching_gain * switch
+    accel = (ref.yd_ddot - c.gains.surface_gain * e_dot - m.F(x1, x2)
+             - c.gains.switching_gain * switch)
     tau_cmd = np.linalg.solve(m.M(x1), accel)
     u_d = tau_cmd / m.kappa
-    if c.backlash_inverse:
+    if c.gains.backlash_inverse:
         offset = np.where(tau_cmd > tau_prev, m.B1, np.where(tau_cmd < tau_prev, m.B2, offset))
         u_d = u_d + offset
     return u_d, {"e": e, "e_dot": e_dot, "s": s, "tau_cmd": tau_cmd}, tau_cmd, offset
@@ -53,12 +54,12 @@ def _lqr_numpy(c, x, ref, integral):
     m = c.model
     e = x[:2] - ref.y_d
     xi = np.concatenate([e, x[2:] - ref.yd_dot, integral])
-    if c.feedforward == "gravity":
+    if c.gains.feedforward == "gravity":
         ff = np.array([m.gravity_voltage(float(ref.y_d[0])), 0.0])
-    elif c.feedforward == "equilibrium":
+    elif c.gains.feedforward == "equilibrium":
         x1 = np.array([ref.y_d[0], 0.0])
         ff = -np.linalg.solve(m.M(x1), m.F(x1, np.zeros(2)))
-    elif c.feedforward == "model":
+    elif c.gains.feedforward == "model":
         ff = np.linalg.solve(m.M(ref.y_d), ref.yd_ddot - m.F(ref.y_d, ref.yd_dot))
     else:
         ff = np.zeros(2)
@@ -101,6 +102,19 @@ def test_model_terms_are_the_model_floats_exactly(preset: str) -> None:
         (f0, f1), mm = model_terms(m, float(x[0]), float(x[2]), float(x[3]))
         assert [f0, f1] == m.F(x[:2], x[2:]).tolist()
         assert list(mm) == m.M(x[:2]).ravel().tolist()
+
+
+@pytest.mark.parametrize("preset", PRESET_NAMES)
+def test_eq7_on_arrays_is_eq7_on_each_rig(preset: str) -> None:
+    """One source of F and M serves a batch: rig by rig the scalar floats (to round-off)."""
+    m = PRESETS[preset].model()
+    x = np.array([c[0] for c in _cases(5, 64)])
+    terms = [np.broadcast_to(t, len(x))   # M00, M01 do not depend on the state
+             for t in eq7(m.constants, np.sin(x[:, 0]), np.cos(x[:, 0]), x[:, 2], x[:, 3])]
+    for i, row in enumerate(x):
+        (f0, f1), mm = model_terms(m, float(row[0]), float(row[2]), float(row[3]))
+        np.testing.assert_allclose([t[i] for t in terms], [f0, f1, *mm], rtol=1e-14,
+                                   atol=1e-15)
 
 
 def test_solve2_matches_numpy() -> None:

@@ -105,7 +105,7 @@ def resolve_gains(args: argparse.Namespace, params_name: str
     """
     entry = controller_entry(args.controller)
     set_name, base = entry.gain_set(args.gain_set, params_name)
-    entry.gains.from_mapping(base, source=f"gain set {set_name}")
+    entry.gains.from_mapping(base, source=f"gain set {set_name}", law=entry.name)
     overrides: dict[str, Any] = {}
     layers: list[tuple[str, dict[str, Any]]] = []
     if args.gains is not None:
@@ -120,9 +120,10 @@ def resolve_gains(args: argparse.Namespace, params_name: str
         key, value = parse_assignment(text)
         layers.append((f"--gain {text}", {key: value}))
     for source, data in layers:
-        entry.gains.from_mapping(data, source=source, base={**base, **overrides})
+        entry.gains.from_mapping(data, source=source, base={**base, **overrides},
+                                 law=entry.name)
         overrides.update(data)
-    gains = entry.gains.from_mapping(overrides, source="the gains", base=base)
+    gains = entry.gains.from_mapping(overrides, source="the gains", base=base, law=entry.name)
     return set_name, gains.as_dict(), overrides
 
 
