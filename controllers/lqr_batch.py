@@ -73,7 +73,7 @@ class BatchLQR:
     def _feedforward(self, ydp: Any, vdp: Any, vdy: Any, adp: Any, ady: Any
                      ) -> tuple[Any, Any]:
         """The feed-forward tau of :mod:`controllers.lqr` (floats or (N,) columns), V."""
-        m, mode = self.model, self.law.feedforward
+        m, mode = self.model, self.law.gains.feedforward
         if mode == "gravity":
             return m.gravity_voltage(ydp), 0.0
         if mode == "equilibrium":   # -M^-1 F at (theta_d, 0), at rest

@@ -55,12 +55,12 @@ class BatchSMC:
         law = self.law
         th, ps, thd, psd = state_columns(measured_state, self.n_rigs, self.name, t)
         ydp, ydy, vdp, vdy, adp, ady = reference_columns(reference)
-        lp, ly = law.surface_gain.tolist()
-        kp, ky = law.switching_gain.tolist()
+        lp, ly = law.gains.surface_gain.tolist()
+        kp, ky = law.gains.switching_gain.tolist()
         e0, e1 = th - ydp, ps - ydy
         ed0, ed1 = thd - vdp, psd - vdy
         s0, s1 = ed0 + lp * e0, ed1 + ly * e1
-        phi = law.boundary_layer
+        phi = law.gains.boundary_layer
         if phi > 0.0:
             sw0, sw1 = np.clip(s0 / phi, -1.0, 1.0), np.clip(s1 / phi, -1.0, 1.0)
         else:
@@ -71,7 +71,7 @@ class BatchSMC:
         a1 = ady - ly * ed1 - f1 - ky * sw1
         tc0, tc1 = solve2(m00, m01, m10, m11, a0, a1)
         u0, u1 = tc0 / m.kappa, tc1 / m.kappa
-        if law.backlash_inverse:
+        if law.gains.backlash_inverse:
             p, o = self._tau_prev, self._offset
             o0 = np.where(tc0 > p[:, 0], m.B1, np.where(tc0 < p[:, 0], m.B2, o[:, 0]))
             o1 = np.where(tc1 > p[:, 1], m.B1, np.where(tc1 < p[:, 1], m.B2, o[:, 1]))
