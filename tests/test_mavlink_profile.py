@@ -25,6 +25,7 @@ from twin.hal.mavlink_profile import (
     join3,
     quaternion_to_pitch_yaw,
     split3,
+    split3_pair,
     step_to_usec,
     usec_to_step,
 )
@@ -181,3 +182,9 @@ def test_bounded_table_evicts_the_least_recently_used() -> None:
     t[3] = 3
     assert list(t) == [2, 0, 3]
     assert 1 not in t and len(t) == 3 and t.evicted == 1
+
+
+def test_split3_pair_equals_split3() -> None:
+    rng = np.random.default_rng(2)
+    for a, b in rng.standard_normal((500, 2)) * 10.0 ** rng.uniform(-5, 3, (500, 2)):
+        assert split3_pair(a, b) == split3(np.array((a, b))).reshape(-1).tolist()

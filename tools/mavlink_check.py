@@ -1,97 +1,277 @@
-"""Measure the MAVLink rig path: lockstep equivalence and free-running jitter.
+"""Measure the MAVLink rig path: lockstep speed and exactness, loss tolerance, flood,
+free-running jitter and the rig watchdog.
 
 Usage::
 
+    python tools/mavlink_check.py speed [--duration 25]
     python tools/mavlink_check.py lockstep [--duration 25]
+    python tools/mavlink_check.py loss [--duration 5] [--drop 0.05]
+    python tools/mavlink_check.py flood [--duration 5] [--rate 50000]
     python tools/mavlink_check.py jitter [--rate 500] [--duration 5]
+    python tools/mavlink_check.py watchdog [--trials 5]
 
-``lockstep`` runs the paper scenario on ``sim:`` and through ``MavlinkRig`` against a
-lockstep ``RigServer`` on loopback (with and without the float64 supplement) and reports the
-maximum state difference. ``jitter`` starts ``heli2dof rig`` free-running in its own process
-at ``--rate`` Hz, closes a PID loop on it from this process for ``--duration`` s and reports
-the rig's period jitter (p50/p99/max) and overruns. Both write one JSON document to stdout.
+Every figure goes through the commands a user runs: ``heli2dof rig`` in its own process
+(port 0) and ``heli2dof simulate --rig ...`` in another, reading ``--summary`` and
+``rig --stats``.
+
+- ``speed``: lockstep steps/s of ``simulate --rig`` against ``rig --lockstep``, next to a
+  plain pymavlink ping-pong (HIL_ACTUATOR_CONTROLS -> HIL_STATE_QUATERNION between two
+  processes on loopback, the same codec) and to ``simulate`` on ``sim:``, all measured in
+  the same run, with the ratios;
+- ``lockstep``: max |state difference| of lockstep (with and without the float64
+  supplement) against ``sim:``;
+- ``loss``: lockstep through a relay losing ``--drop`` of the datagrams each way;
+- ``flood``: a signed lockstep run while another local socket sends unsigned frames at
+  ``--rate`` per second;
+- ``jitter``: a free-running rig's period jitter under a PID loop;
+- ``watchdog``: the age of the last command when the rig watchdog zeroed the motors after
+  a cut link (the 50 ms figure).
+
+Each writes one JSON document to stdout. On a shared or loaded machine the absolute
+figures move; the ratios to the baselines measured in the same run are what to compare.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
+import socket
 import subprocess
 import sys
 import tempfile
+import textwrap
+import threading
+import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from controllers import make_controller, make_reference
-from twin.hal import open_rig
-from twin.hal.loopback import free_udp_port, serve_in_thread
-from twin.plant.params import load_params
-from twin.run.loop import run_closed_loop
+from twin.hal.loopback import HELI2DOF, LinkFaults, UdpRelay, serve_in_process
+
+_ECHO = textwrap.dedent("""
+    import socket, sys
+    from pymavlink.dialects.v20 import common as m
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    print(s.getsockname()[1], flush=True)
+    mav = m.MAVLink(None, srcSystem=1, srcComponent=1)
+    while True:
+        data, addr = s.recvfrom(65535)
+        if data == b"stop":
+            break
+        for msg in mav.parse_buffer(data) or []:
+            if msg.get_type() == "HIL_ACTUATOR_CONTROLS":
+                reply = mav.hil_state_quaternion_encode(
+                    msg.time_usec, (1.0, 0.0, 0.0, 0.0), 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0,
+                    0, 0, 0)
+                s.sendto(reply.pack(mav), addr)
+""")
 
 
-def _paper(uri: str, duration: float) -> Any:
-    plant = load_params("paper")
-    ctl = make_controller("annibocc", plant.model(), plant.control_period,
-                          rng=np.random.default_rng(0))
-    return run_closed_loop(ctl, open_rig(uri, params=plant), make_reference("paper"), duration)
+def ping_pong(n: int) -> dict[str, float]:
+    """Round trips/s of a bare pymavlink ping-pong between two processes on loopback."""
+    from pymavlink.dialects.v20 import common as m
+
+    proc = subprocess.Popen([sys.executable, "-c", _ECHO], stdout=subprocess.PIPE, text=True)
+    try:
+        port = int(proc.stdout.readline())
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        s.connect(("127.0.0.1", port))
+        mav = m.MAVLink(None, srcSystem=255, srcComponent=190)
+        controls = [0.0] * 16
+        for _ in range(2):  # warm-up, then measured
+            t0 = time.perf_counter()
+            for k in range(n):
+                s.send(mav.hil_actuator_controls_encode(k, controls, 128, 1).pack(mav))
+                while True:
+                    msgs = mav.parse_buffer(s.recv(65535)) or []
+                    if any(x.get_type() == "HIL_STATE_QUATERNION" for x in msgs):
+                        break
+            wall = time.perf_counter() - t0
+        s.send(b"stop")
+        s.close()
+    finally:
+        proc.wait(timeout=10)
+    return {"round_trips": n, "wall_s": wall, "round_trips_per_s": n / wall}
+
+
+def simulate(uri: str, duration: float, *extra: str) -> dict[str, Any]:
+    """``heli2dof simulate --rig URI`` in its own process; returns its summary JSON."""
+    with tempfile.TemporaryDirectory() as tmp:
+        summary = Path(tmp) / "summary.json"
+        out = subprocess.run([sys.executable, "-c", HELI2DOF, "simulate", "--rig", uri,
+                              "--duration", str(duration), "--no-rrd", "--quiet",
+                              "--summary", str(summary), *extra],
+                             capture_output=True, text=True, timeout=600 + 10 * duration)
+        if not summary.exists():
+            raise SystemExit(f"simulate failed ({out.returncode}): {out.stderr}")
+        doc = json.loads(summary.read_text())
+    doc["exit_status"] = out.returncode
+    return doc
+
+
+def _steps_per_s(s: dict[str, Any]) -> float:
+    return s["steps"] / s["wall_s"]
+
+
+def speed(duration: float) -> dict[str, Any]:
+    """Lockstep steps/s against the ping-pong and sim: baselines of the same run."""
+    pp = ping_pong(5000)
+    sim = simulate("sim:", duration)
+    with serve_in_process("--lockstep") as rig:
+        mav = simulate(rig.uri, duration)
+    lock = _steps_per_s(mav)
+    return {
+        "duration_s": duration, "steps": mav["steps"], "completed": not mav["stopped_early"],
+        "lockstep_steps_per_s": lock,
+        "ping_pong_round_trips_per_s": pp["round_trips_per_s"],
+        "sim_steps_per_s": _steps_per_s(sim),
+        "lockstep_over_ping_pong": lock / pp["round_trips_per_s"],
+        "lockstep_over_sim": lock / _steps_per_s(sim),
+        "link": mav.get("link"),
+        "load_average": os.getloadavg(),
+    }
 
 
 def lockstep(duration: float) -> dict[str, Any]:
-    """Max |state difference| MAVLink lockstep vs sim: over the paper scenario, rad."""
-    ref = _paper("sim:", duration)
-    out: dict[str, Any] = {"duration_s": duration, "steps": ref.steps}
+    """Max |difference| of the summaries, lockstep vs sim:, with and without H2D_X64."""
+    ref = simulate("sim:", duration)
+    out: dict[str, Any] = {"duration_s": duration, "steps": ref["steps"]}
+    keys = ("rms_error_rad", "max_abs_error_rad", "max_abs_tau", "input_total_variation")
     for exact in (True, False):
-        with serve_in_thread("paper", lockstep=True, exact=exact) as server:
-            run = _paper(f"udpout:127.0.0.1:{server.address[1]}", duration)
-        n = min(run.log.n, ref.log.n)
-        key = "exact_supplement" if exact else "float32_only"
-        out[key] = {
-            "completed": not run.stopped_early,
-            "max_abs_state_diff": float(np.max(np.abs(run.log.state_measured[:n]
-                                                      - ref.log.state_measured[:n]))),
-            "max_abs_angle_diff_rad": float(np.max(np.abs(run.log.state_measured[:n, :2]
-                                                          - ref.log.state_measured[:n, :2]))),
-            "wall_s": run.wall_s,
+        with serve_in_process("--lockstep", *(() if exact else ("--no-exact",))) as rig:
+            run = simulate(rig.uri, duration)
+        out["exact_supplement" if exact else "float32_only"] = {
+            "completed": not run["stopped_early"],
+            "max_abs_summary_diff": max(float(np.max(np.abs(np.subtract(run[k], ref[k]))))
+                                        for k in keys),
+            "steps_per_s": _steps_per_s(run),
         }
-    out["sim_wall_s"] = ref.wall_s
     return out
 
 
+def loss(duration: float, drop: float) -> dict[str, Any]:
+    """Lockstep through ``drop`` loss each way: exactness, resends and the time it costs."""
+    ref = simulate("sim:", duration)
+    keys = ("rms_error_rad", "max_abs_error_rad", "max_abs_tau", "input_total_variation")
+    with serve_in_process("--lockstep") as rig:
+        f = LinkFaults(drop=drop)
+        with UdpRelay(("127.0.0.1", rig.port), to_rig=f, to_host=f, seed=1) as relay:
+            run = simulate(relay.uri, duration)
+            counts = dict(relay.counts)
+    return {"duration_s": duration, "drop_each_way": drop, "completed": not run["stopped_early"],
+            "stop_reason": run["stop_reason"],
+            "max_abs_summary_diff": max(float(np.max(np.abs(np.subtract(run[k], ref[k]))))
+                                        for k in keys),
+            "steps_per_s": _steps_per_s(run), "relay": counts, "link": run.get("link")}
+
+
+def flood(duration: float, rate: float) -> dict[str, Any]:
+    """A signed lockstep run while another socket floods the rig with unsigned frames."""
+    from pymavlink.dialects.v20 import common as m
+
+    with tempfile.TemporaryDirectory() as tmp:
+        key = Path(tmp) / "rig.key"
+        key.write_text(os.urandom(32).hex())
+        key.chmod(0o600)
+        stats = Path(tmp) / "stats.json"
+        with serve_in_process("--lockstep", "--signing-key-file", str(key),
+                              "--stats", str(stats)) as rig:
+            mav = m.MAVLink(None, srcSystem=255, srcComponent=190)
+            frame = mav.hil_actuator_controls_encode(0, [1.0] * 16, 128, 1).pack(mav)
+            stop = threading.Event()
+            sent = [0]
+
+            def run() -> None:
+                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                t0 = time.perf_counter()
+                while not stop.is_set():
+                    due = int((time.perf_counter() - t0) * rate)
+                    while sent[0] < due:
+                        s.sendto(frame, ("127.0.0.1", rig.port))
+                        sent[0] += 1
+                    time.sleep(0.001)
+                s.close()
+
+            t = threading.Thread(target=run, daemon=True)
+            t.start()
+            t0 = time.perf_counter()
+            result = simulate(rig.uri, duration, "--signing-key-file", str(key))
+            flood_s = time.perf_counter() - t0
+            stop.set()
+            t.join(5.0)
+            rig.finish()
+        report = json.loads(stats.read_text())
+    return {"duration_s": duration, "flood_rate_target": rate,
+            "flood_rate_sent": sent[0] / flood_s, "completed": not result["stopped_early"],
+            "stop_reason": result["stop_reason"], "steps_per_s": _steps_per_s(result),
+            "rig_rejected_signature": report["rejected_signature"],
+            "rig_rate_limited": report["rate_limited"], "link": result.get("link")}
+
+
 def jitter(rate: float, duration: float) -> dict[str, Any]:
-    """Free-running rig timing at ``rate`` Hz under a closed loop of ``duration`` s."""
+    """Free-running rig timing at ``rate`` Hz under a closed PID loop of ``duration`` s."""
+    from twin.plant.params import load_params
+
     plant = load_params("paper").replace(control_rate_hz=rate, name=f"paper-{rate:g}hz")
     with tempfile.TemporaryDirectory() as tmp:
         params, stats = Path(tmp) / "params.toml", Path(tmp) / "stats.json"
         plant.save(params)
-        port = free_udp_port()
-        proc = subprocess.Popen([sys.executable, "-m", "twin.cli.main", "rig", "--listen",
-                                 f"udpin:127.0.0.1:{port}", "--params", str(params),
-                                 "--duration", str(duration + 3.0), "--stats", str(stats)],
-                                stdout=subprocess.DEVNULL)
-        rig = open_rig(f"udpout:127.0.0.1:{port}", params=str(params))
-        rig.rig.connect_timeout = 10.0
-        ctl = make_controller("pid", plant.model(), plant.control_period)
-        result = run_closed_loop(ctl, rig, make_reference("paper"), duration)
-        proc.wait(timeout=duration + 30)
+        with serve_in_process("--params", str(params), "--stats", str(stats)) as rig:
+            run = simulate(rig.uri, duration, "--params", str(params), "--controller", "pid")
+            rig.finish()
         report = json.loads(stats.read_text())
-    return {"rate_hz": rate, "host_steps": result.steps, "host_stop": result.stop_reason,
-            **report["timing"]}
+    return {"rate_hz": rate, "host_steps": run["steps"], "host_stop": run["stop_reason"],
+            "link": run.get("link"), **report["timing"]}
+
+
+def watchdog(trials: int) -> dict[str, Any]:
+    """Age of the last command when the rig watchdog zeroed the motors after a cut."""
+    ages = []
+    for _ in range(trials):
+        with tempfile.TemporaryDirectory() as tmp:
+            stats = Path(tmp) / "stats.json"
+            with serve_in_process("--stats", str(stats)) as rig:
+                relay = UdpRelay(("127.0.0.1", rig.port))
+                timer = threading.Timer(1.5, relay.cut)
+                timer.start()
+                simulate(relay.uri, 4.0, "--controller", "pid")
+                timer.cancel()
+                relay.close()
+                rig.finish()
+            trips = json.loads(stats.read_text())["watchdog_trips"]
+            ages.extend(t["command_age_s"] for t in trips)
+    return {"trials": trials, "trips": len(ages), "limit_s": 0.05,
+            "command_age_max_s": max(ages) if ages else None,
+            "command_age_s": ages}
 
 
 def main() -> int:
     """Entry point."""
     p = argparse.ArgumentParser(description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("what", choices=("lockstep", "jitter"))
+    p.add_argument("what", choices=("speed", "lockstep", "loss", "flood", "jitter",
+                                    "watchdog"))
     p.add_argument("--duration", type=float, default=None, metavar="S")
-    p.add_argument("--rate", type=float, default=500.0, metavar="HZ")
+    p.add_argument("--rate", type=float, default=None, metavar="HZ")
+    p.add_argument("--drop", type=float, default=0.05, metavar="P")
+    p.add_argument("--trials", type=int, default=5)
     a = p.parse_args()
-    if a.what == "lockstep":
-        res = lockstep(25.0 if a.duration is None else a.duration)
+    d = a.duration
+    if a.what == "speed":
+        res = speed(25.0 if d is None else d)
+    elif a.what == "lockstep":
+        res = lockstep(25.0 if d is None else d)
+    elif a.what == "loss":
+        res = loss(5.0 if d is None else d, a.drop)
+    elif a.what == "flood":
+        res = flood(5.0 if d is None else d, 50_000.0 if a.rate is None else a.rate)
+    elif a.what == "jitter":
+        res = jitter(500.0 if a.rate is None else a.rate, 5.0 if d is None else d)
     else:
-        res = jitter(a.rate, 5.0 if a.duration is None else a.duration)
+        res = watchdog(a.trials)
     sys.stdout.write(json.dumps(res, indent=2) + "\n")
     return 0
 

@@ -80,7 +80,7 @@ from twin.hal.mavlink_profile import (
     join3,
     link_capacity_bps,
     quaternion_to_pitch_yaw,
-    split3,
+    split3_pair,
     step_to_usec,
     usec_to_step,
     wrap_to_pi,
@@ -415,7 +415,7 @@ class MavlinkRig:
         controls[1] = max(-1.0, min(1.0, u1 / s1))
         flags = mavlink2.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP if self.lockstep else 0
         if self.exact and abs(u0) <= s0 and abs(u1) <= s1:
-            controls[2:8] = split3(np.array((u0, u1))).reshape(-1).tolist()
+            controls[2:8] = split3_pair(u0, u1)
             flags |= FLAG_EXACT_VOLTS
         controls[NONCE_CONTROL] = float(self._nonce)
         mode = mavlink2.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0
@@ -623,14 +623,19 @@ class MavlinkRig:
                     "(raise the baud rate or lower the control rate)")
 
     def sample_bits(self) -> int:
-        """Bits of one state sample on the wire, rig -> host (MAVLink 2 frames, full
-        payloads, signed or not)."""
-        names = ["HIL_STATE_QUATERNION", "ACTUATOR_OUTPUT_STATUS"]
+        """Bits of one state sample on the wire, rig -> host: the profile's messages with
+        typical (non-zero) content packed as MAVLink 2 frames (zero-trimmed payloads), plus
+        the signature when signed."""
+        mav = mavlink2.MAVLink(None)
+        msgs = [mav.hil_state_quaternion_encode(1, (0.9, 0.1, 0.2, 0.3), 1, 1, 1, 0, 0, 0, 0,
+                                                0, 0, 0, 0, 0, 0, 0),
+                mav.actuator_output_status_encode(1, 3, [1.0] * 4 + [0.0] * 28)]
         if self.exact:
-            names.append("DEBUG_FLOAT_ARRAY")
+            msgs.append(mav.debug_float_array_encode(1, EXACT_STATE_NAME.encode(), 1,
+                                                     [1.0] * (3 * _N_EXACT)
+                                                     + [0.0] * (58 - 3 * _N_EXACT)))
         sig = _SIGNATURE_LEN if self.conn is not None and self.conn.signed else 0
-        by_name = {c.msgname: c for c in mavlink2.mavlink_map.values()}
-        return 8 * sum(12 + by_name[n].unpacker.size + sig for n in names)
+        return 8 * sum(len(m.pack(mav)) + sig for m in msgs)
 
     # ------------------------------------------------------------------ messages
     def _no_rig_message(self) -> str:

@@ -21,8 +21,11 @@ in-process twin exactly. Lab rigs may omit both supplements.
 from __future__ import annotations
 
 import math
+import struct
 
 import numpy as np
+
+_F32 = struct.Struct("<f")
 
 __all__ = [
     "RIG_SYSTEM_ID", "RIG_COMPONENT_ID", "HOST_SYSTEM_ID", "HOST_COMPONENT_ID",
@@ -32,7 +35,7 @@ __all__ = [
     "EXACT_STATE_ARRAY_ID", "full_scale", "split3", "join3", "step_to_usec", "usec_to_step",
     "euler_to_quaternion", "quaternion_to_pitch_yaw", "wrap_to_pi", "LINK_TIMEOUT_S",
     "RESEND_FIRST_S", "RESEND_MAX_S", "OPEN_WAIT_S", "ACK_TIMEOUT_S", "ARM_TRIES",
-    "STOP_SHIFT", "STOP_MASK", "STOP_CAUSES", "stop_code", "DENY_IN_USE", "DENY_REASONS",
+    "split3_pair", "STOP_SHIFT", "STOP_MASK", "STOP_CAUSES", "stop_code", "DENY_IN_USE", "DENY_REASONS",
     "NONCE_CONTROL", "PROFILE_PARAMS", "PROFILE_VERSION", "TIMESYNC_PERIOD_S",
     "SAMPLE_MESSAGES", "link_capacity_bps",
 ]
@@ -66,7 +69,7 @@ WATCHDOG_MARGIN_S = 0.005
 LINK_TIMEOUT_S = 2.0
 #: Lockstep: first resend after this long without the answer, s; each further resend
 #: waits twice as long, up to ``RESEND_MAX_S``.
-RESEND_FIRST_S = 0.004
+RESEND_FIRST_S = 0.01
 RESEND_MAX_S = 0.1
 #: How long ``open`` waits for the rig's HEARTBEAT and profile, s.
 OPEN_WAIT_S = 5.0
@@ -153,6 +156,18 @@ def split3(values: np.ndarray) -> np.ndarray:
         mid = r.astype(np.float32)
         lo = (r - mid.astype(np.float64)).astype(np.float32)
     return np.stack((hi, mid, lo))
+
+
+def split3_pair(a: float, b: float) -> list[float]:
+    """:func:`split3` of two doubles as the 6 floats [hi_a, hi_b, mid_a, mid_b, lo_a,
+    lo_b] (pure Python: the host's per-step path, where numpy's call overhead dominates)."""
+    out = [0.0] * 6
+    for i, d in enumerate((a, b)):
+        hi = _F32.unpack(_F32.pack(d))[0]
+        r = d - hi
+        mid = _F32.unpack(_F32.pack(r))[0]
+        out[i], out[2 + i], out[4 + i] = hi, mid, _F32.unpack(_F32.pack(r - mid))[0]
+    return out
 
 
 def join3(parts: np.ndarray) -> np.ndarray:
