@@ -35,7 +35,8 @@ __all__ = [
     "EXACT_STATE_ARRAY_ID", "full_scale", "split3", "join3", "step_to_usec", "usec_to_step",
     "euler_to_quaternion", "quaternion_to_pitch_yaw", "wrap_to_pi", "LINK_TIMEOUT_S",
     "RESEND_FIRST_S", "RESEND_MAX_S", "OPEN_WAIT_S", "ACK_TIMEOUT_S", "ARM_TRIES",
-    "split3_pair", "STOP_SHIFT", "STOP_MASK", "STOP_CAUSES", "stop_code", "DENY_IN_USE", "DENY_REASONS",
+    "split3_pair", "STOP_SHIFT", "STOP_MASK", "STOP_CAUSES", "stop_code", "DENY_IN_USE",
+    "DENY_REASONS",
     "NONCE_CONTROL", "PROFILE_PARAMS", "PROFILE_VERSION", "TIMESYNC_PERIOD_S",
     "SAMPLE_MESSAGES", "link_capacity_bps",
 ]
