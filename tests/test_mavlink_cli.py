@@ -16,6 +16,7 @@ from controllers import make_controller, make_reference
 from twin.cli.main import main as heli2dof
 from twin.hal import open_rig
 from twin.hal.loopback import HELI2DOF, serve_in_process
+from twin.hal.server import RigServer
 from twin.plant.params import load_params
 from twin.run.loop import run_closed_loop
 
@@ -90,18 +91,19 @@ def test_no_rig_listening_is_a_clean_error_naming_the_uri() -> None:
     assert "udpout:127.0.0.1:9" in out.stderr and "Traceback" not in out.stderr
 
 
-def test_non_loopback_binds_need_allow_remote() -> None:
+def test_non_loopback_binds_need_allow_remote(capsys) -> None:
     for listen in ("udpin:0.0.0.0:0", "tcp:0.0.0.0:0"):
-        out = _cli("rig", "--listen", listen, "--duration", "0.1")
-        assert out.returncode == 2 and "--allow-remote" in out.stderr, out.stderr
-        assert "Traceback" not in out.stderr
-    out = _cli("simulate", "--rig", "udpin:0.0.0.0:0", "--no-rrd", "--duration", "0.1")
-    assert out.returncode == 2 and "--allow-remote" in out.stderr, out.stderr
-    assert out.stderr.startswith("heli2dof simulate: error: ")
-    ok = _cli("rig", "--listen", "udpin:0.0.0.0:0", "--allow-remote", "--duration", "0.2")
-    assert ok.returncode == 0, ok.stderr
+        assert heli2dof(["rig", "--listen", listen, "--duration", "0.1"]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith("heli2dof rig: error: ") and "--allow-remote" in err, err
+    assert heli2dof(["simulate", "--rig", "udpin:0.0.0.0:0", "--no-rrd", "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("heli2dof simulate: error: ") and "--allow-remote" in err, err
+    server = RigServer("udpin:0.0.0.0:0", "paper", allow_remote=True)
+    assert server.address[0] == "0.0.0.0"
+    server.close()
 
 
-def test_bad_inject_spec_is_a_clean_error() -> None:
-    out = _cli("rig", "--inject", "estpo@3", "--duration", "0.1")
-    assert out.returncode == 2 and "unknown fault 'estpo@3'" in out.stderr, out.stderr
+def test_bad_inject_spec_is_a_clean_error(capsys) -> None:
+    assert heli2dof(["rig", "--inject", "estpo@3", "--duration", "0.1"]) == 2
+    assert "unknown fault 'estpo@3'" in capsys.readouterr().err

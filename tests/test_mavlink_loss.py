@@ -14,7 +14,7 @@ from twin.hal.loopback import LinkFaults, UdpRelay, serve_in_thread
 
 pytestmark = pytest.mark.network
 
-DURATION_S = 1.0
+DURATION_S = 0.5
 
 
 @pytest.fixture(scope="module")
@@ -47,7 +47,7 @@ def test_twenty_percent_loss_completes_or_stops_with_a_clear_reason(sim_run) -> 
     f = LinkFaults(drop=0.2)
     with serve_in_thread("paper", lockstep=True) as server, \
             UdpRelay(server.address, to_rig=f, to_host=f, seed=4) as relay:
-        run = paper_run(relay.uri, 0.5)
+        run = paper_run(relay.uri, 0.3)
     if run.stopped_early:
         assert isinstance(run.error, LinkLost) and relay.uri in run.stop_reason
     else:

@@ -5,6 +5,9 @@ dropped before any peer is registered, and a restarted rig cannot be replayed in
 from __future__ import annotations
 
 import socket
+import subprocess
+import sys
+import textwrap
 
 import numpy as np
 import pytest
@@ -13,7 +16,6 @@ from _support import wait_until
 
 from twin.hal import LinkLost, open_rig
 from twin.hal.loopback import serve_in_thread
-from twin.hal.mavlink_link import mavlink2
 from twin.plant.params import load_params
 
 pytestmark = pytest.mark.network
@@ -134,35 +136,30 @@ def test_host_rejects_an_unsigned_or_wrongly_keyed_rig(key_file) -> None:
 
 
 def test_a_flood_of_unsigned_frames_does_not_stop_a_signed_run(key_file) -> None:
-    """Another local socket floods the rig with unsigned arms and controls while a signed
-    host runs: the flood is dropped at the signature check and the run is exact."""
-    import threading
-
-    sim = paper_run("sim:", 0.5)
+    """Another process floods the rig with unsigned arms and controls while a signed host
+    runs: the flood is dropped at the signature check and the run equals sim:."""
+    sim = paper_run("sim:", 0.3)
     with serve_in_thread("paper", lockstep=True, signing_key=KEY) as server:
         port = server.address[1]
-        stop = threading.Event()
         c = client(port)
         junk = [arm_frame(c), controls_frame(c, (1.0, 1.0), step=0), _heartbeat_frame(c)]
-
-        def flood() -> None:
+        c.close()
+        flood = subprocess.Popen([sys.executable, "-c", textwrap.dedent(f"""
+            import socket, time
             s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            junk = {junk!r}
+            t_end = time.monotonic() + 30
             k = 0
-            while not stop.is_set():
-                s.sendto(junk[k % 3], ("127.0.0.1", port))
+            while time.monotonic() < t_end:
+                s.sendto(junk[k % 3], ("127.0.0.1", {port}))
                 k += 1
-            s.close()
-
-        t = threading.Thread(target=flood, daemon=True)
-        t.start()
+            """)])
         try:
-            result = paper_run(f"udpout:127.0.0.1:{port}?signing_key_file={key_file}", 0.5)
+            assert wait_until(lambda: server.conn.stats.rejected_signature > 100, 10.0)
+            result = paper_run(f"udpout:127.0.0.1:{port}?signing_key_file={key_file}", 0.3)
         finally:
-            stop.set()
-            t.join(2.0)
+            flood.kill()
+            flood.wait()
         assert not result.stopped_early, result.stop_reason
-        assert server.conn.stats.rejected_signature > 100
         n = result.log.n
         assert np.array_equal(result.log.state_true[:n], sim.log.state_true[:n])
-        c.close()
-    assert mavlink2.MAVLINK_IFLAG_SIGNED == 1

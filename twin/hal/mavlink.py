@@ -93,6 +93,7 @@ log = logging.getLogger(__name__)
 
 _N_EXACT = 13         # doubles in the H2D_X64 supplement
 _PARAM_RETRY_S = 0.5
+_REFUSED_GIVE_UP_S = 1.0  # open gives up this soon when the port refuses (ICMP)
 _RTT_CAPACITY = 1 << 20
 _SIGNATURE_LEN = 13
 
@@ -258,6 +259,10 @@ class MavlinkRig:
         try:
             while self.rig_id is None or len(self.profile) < len(PROFILE_PARAMS):
                 now = time.monotonic()
+                refused = getattr(self.conn.transport, "refused", 0)
+                if self.rig_id is None and refused >= 3 and now > t_end - (
+                        self.connect_timeout - _REFUSED_GIVE_UP_S):
+                    raise LinkLost(self._no_rig_message())  # nothing listens: say so soon
                 if now > t_end:
                     if self.rig_id is None:
                         raise LinkLost(self._no_rig_message())
@@ -641,8 +646,8 @@ class MavlinkRig:
     def _no_rig_message(self) -> str:
         refused = getattr(self.conn.transport, "refused", 0) if self.conn else 0
         why = " (the port refused our datagrams: nothing listens there)" if refused else ""
-        return (f"no HEARTBEAT from a rig on {self.uri} within {self.connect_timeout:g} s"
-                f"{why}; is `heli2dof rig` (or the lab rig) running there?")
+        return (f"no HEARTBEAT from a rig on {self.uri}{why}; is `heli2dof rig` (or the lab "
+                "rig) running there?")
 
     def _no_sample_message(self, want: int | None, limit: float) -> str:
         parts = sorted(self._parts)

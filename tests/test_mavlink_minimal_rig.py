@@ -1,0 +1,72 @@
+"""The reference rig of docs/examples/minimal_rig.py (pymavlink only, written from the
+profile document) is driven by ``heli2dof simulate --rig``: the profile and its docs cannot
+drift apart from the host."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
+
+import pytest
+from _support import ROOT
+
+from twin.cli.main import main as heli2dof
+
+pytestmark = pytest.mark.network
+
+EXAMPLE = ROOT / "docs" / "examples" / "minimal_rig.py"
+
+
+@contextmanager
+def minimal_rig(*args: str) -> Iterator[str]:
+    proc = subprocess.Popen([sys.executable, str(EXAMPLE), "--listen", "127.0.0.1:0", *args],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        line = proc.stdout.readline()
+        assert line.startswith("minimal rig on "), proc.stderr.read()
+        yield "udpout:" + line.split()[-1]
+    finally:
+        proc.terminate()
+        proc.communicate(timeout=10)
+
+
+def test_the_example_imports_nothing_of_heli2dof() -> None:
+    text = EXAMPLE.read_text()
+    assert "import twin" not in text and "from twin" not in text
+    assert "controllers" not in text.replace("# ", "")
+
+
+@pytest.mark.parametrize("mode", [("--lockstep",), ()], ids=["lockstep", "real-time"])
+def test_simulate_drives_the_minimal_rig(tmp_path, mode) -> None:
+    summary = tmp_path / "s.json"
+    with minimal_rig(*mode) as uri:
+        rc = heli2dof(["simulate", "--rig", uri, "--controller", "pid", "--duration", "1",
+                       "--no-rrd", "--quiet", "--summary", str(summary)])
+    s = json.loads(summary.read_text())
+    assert rc == 0 and s["stop_reason"] == "completed", s["stop_reason"]
+    assert s["steps"] == 1000 and s["link"]["mode"] == ("lockstep" if mode else "real-time")
+
+
+def test_a_minimal_rig_with_the_wrong_full_scale_is_refused(capsys) -> None:
+    with minimal_rig("--lockstep", "--full-scale", "24", "15") as uri:
+        rc = heli2dof(["simulate", "--rig", uri, "--duration", "1", "--no-rrd", "--quiet"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "H2D_FS_P = 24 on the rig, 256 here" in err, err
+
+
+def test_a_second_host_is_refused_by_the_minimal_rig_too(capsys) -> None:
+    from twin.hal import RigBusy, open_rig
+
+    with minimal_rig("--lockstep") as uri:
+        first = open_rig(uri, params="paper")
+        first.open()
+        first.arm()
+        second = open_rig(uri, params="paper")
+        second.open()
+        with pytest.raises(RigBusy, match="in use by another host"):
+            second.arm()
+        second.close()
+        first.close()
