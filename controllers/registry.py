@@ -22,14 +22,18 @@ from typing import Any
 import numpy as np
 
 from controllers.annibocc import ANNIBOCC
+from controllers.annibocc_batch import BatchANNIBOCC
 from controllers.annibocc_law import GAIN_SETS as ANNIBOCC_GAIN_SETS
 from controllers.annibocc_law import ANNIBOCCGains, default_gain_set
 from controllers.base import Controller
 from controllers.gains import GainError, Gains
 from controllers.lqr import LQRController, LQRGains
+from controllers.lqr_batch import BatchLQR
 from controllers.model import HeliModel
 from controllers.pid import PIDController, PIDGains
+from controllers.pid_batch import BatchPID
 from controllers.smc import SlidingModeController, SMCGains
+from controllers.smc_batch import BatchSMC
 
 __all__ = ["ControllerEntry", "REGISTRY", "CONTROLLER_NAMES", "controller_entry",
            "make_controller", "DEFAULT_GAIN_SET"]
@@ -85,8 +89,10 @@ class ControllerEntry:
     default_gain_set
         ``params name -> gain set`` used when none is asked for (e.g. the set tuned for a
         rig's preset).
+    batch
+        The law for N rigs at once, ``batch(model, dt, n_rigs, **gains)``, or ``None``.
     uses_rng
-        The constructor takes ``rng`` (a numpy ``Generator``).
+        The constructors take ``rng`` (a numpy ``Generator``).
     restore
         ``(entry, recording metadata) -> constructor keywords``: how replay rebuilds the
         recorded law; the default is :func:`restore_from_settings`.
@@ -101,6 +107,7 @@ class ControllerEntry:
     gain_sets: Mapping[str, Mapping[str, Any]] = field(
         default_factory=lambda: MappingProxyType({DEFAULT_GAIN_SET: {}}))
     default_gain_set: Callable[[str], str] = field(default=lambda params_name: DEFAULT_GAIN_SET)
+    batch: Callable[..., Any] | None = None
     uses_rng: bool = False
     restore: Callable[[ControllerEntry, Mapping[str, Any]], dict[str, Any]] = field(
         default=restore_from_settings)
@@ -125,22 +132,36 @@ class ControllerEntry:
         extra = {"rng": rng} if self.uses_rng else {}
         return self.cls(model, dt, **gains, **extra)
 
+    def build_batch(self, model: HeliModel, dt: float, n_rigs: int, *,
+                    rng: np.random.Generator | None = None, **gains: Any) -> Any:
+        """The law for ``n_rigs`` rigs (same gains and ``rng`` rule as :meth:`build`).
+
+        Raises
+        ------
+        ValueError
+            The law has no batched form.
+        """
+        if self.batch is None:
+            raise ValueError(f"controller {self.name} has no batched form")
+        extra = {"rng": rng} if self.uses_rng else {}
+        return self.batch(model, dt, n_rigs, **gains, **extra)
+
 
 REGISTRY: Mapping[str, ControllerEntry] = MappingProxyType({e.name: e for e in (
     ControllerEntry(
         name="annibocc", cls=ANNIBOCC, label="ANNIBOCC", colour="tab:blue",
-        gains=ANNIBOCCGains, uses_rng=True,
+        gains=ANNIBOCCGains, batch=BatchANNIBOCC, uses_rng=True,
         summary="adaptive NN control with backlash and output constraints (the paper's)",
         gain_sets=MappingProxyType(ANNIBOCC_GAIN_SETS), default_gain_set=default_gain_set),
     ControllerEntry(
         name="smc", cls=SlidingModeController, label="SMC", colour="tab:red",
-        gains=SMCGains, summary="sliding-mode baseline of the paper"),
+        gains=SMCGains, batch=BatchSMC, summary="sliding-mode baseline of the paper"),
     ControllerEntry(
         name="lqr", cls=LQRController, label="LQR+I", colour="tab:green",
-        gains=LQRGains, summary="LQR with integral action (Quanser lab baseline)"),
+        gains=LQRGains, batch=BatchLQR, summary="LQR with integral action (Quanser lab baseline)"),
     ControllerEntry(
         name="pid", cls=PIDController, label="PID", colour="tab:purple",
-        gains=PIDGains, summary="per-axis PID with gravity feed-forward"),
+        gains=PIDGains, batch=BatchPID, summary="per-axis PID with gravity feed-forward"),
 )})
 """Every control law, by registry name."""
 

@@ -61,8 +61,7 @@ def paper_run(uri: str, duration: float = 2.0, controller: str = "annibocc", **k
     """The paper scenario (ANNIBOCC, seed 0) on ``uri`` for ``duration`` s."""
     plant = load_params(kwargs.pop("params", "paper"))
     ctl = make_controller(controller, plant.model(), plant.control_period,
-                          **({"rng": np.random.default_rng(0)} if controller == "annibocc"
-                             else {}))
+                          rng=np.random.default_rng(0))
     return run_closed_loop(ctl, open_rig(uri, params=plant, **kwargs),
                            make_reference("paper"), duration)
 

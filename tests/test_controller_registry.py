@@ -6,6 +6,7 @@ import dataclasses
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from controllers import CONTROLLER_NAMES, REGISTRY, controller_entry, make_controller
@@ -146,3 +147,26 @@ def test_gains_file_then_gain_options_apply_in_order(tmp_path, capsys):
     assert summary["gain_overrides"] == {"c1": [40.0, 7.071], "lam": 0.25}
     assert "gain set                 paper + c1=[40.0, 7.071], lam=0.25" in \
         capsys.readouterr().out
+
+
+@pytest.mark.parametrize("name", CONTROLLER_NAMES)
+def test_each_batched_form_matches_its_single_rig_law(name):
+    """The registry's batched form of a law gives each rig the single law's command."""
+    from controllers import PaperSinusoid
+
+    plant = PRESETS["quanser-heli"]
+    entry = REGISTRY[name]
+    gains = _parsed(NON_DEFAULT[name])
+    n = 3
+    batch = entry.build_batch(plant.model(), plant.control_period, n, **gains)
+    singles = [entry.build(plant.model(), plant.control_period, **gains) for _ in range(n)]
+    ref = PaperSinusoid()
+    rng = np.random.default_rng(4)
+    for k in range(20):
+        r = ref(k * plant.control_period)
+        x = np.concatenate([r.y_d + rng.uniform(-0.02, 0.02, (n, 2)),
+                            rng.normal(0.0, 0.1, (n, 2))], axis=1)
+        u = batch.compute(k * plant.control_period, x, r).u_d
+        for i, single in enumerate(singles):
+            np.testing.assert_allclose(u[i], single.compute(k * plant.control_period, x[i],
+                                                            r).u_d, rtol=1e-12, atol=1e-12)

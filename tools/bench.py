@@ -40,14 +40,11 @@ from mujoco import batch as mjbatch
 
 from controllers import (
     CONTROLLER_NAMES,
-    BatchANNIBOCC,
     _annibocc_kernel,
+    controller_entry,
     make_controller,
     make_reference,
 )
-from controllers.lqr_batch import BatchLQR
-from controllers.pid_batch import BatchPID
-from controllers.smc_batch import BatchSMC
 from twin.hal import open_rig
 from twin.hal.sim import SimRig
 from twin.plant.batch import BatchTwin, run_batch_closed_loop
@@ -149,8 +146,7 @@ def batch_physics(n_rigs: int, n_steps: int, ctrl: np.ndarray | None = None) -> 
 
 def _batch_controller(name: str, n_rigs: int) -> object:
     plant = PRESETS["paper"]
-    cls = {"annibocc": BatchANNIBOCC, "smc": BatchSMC, "lqr": BatchLQR, "pid": BatchPID}[name]
-    return cls(plant.model(), plant.control_period, n_rigs)
+    return controller_entry(name).build_batch(plant.model(), plant.control_period, n_rigs)
 
 
 def batch_closed_loop(n_rigs: int, duration: float, keep: list[np.ndarray] | None = None,

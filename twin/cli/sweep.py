@@ -18,7 +18,6 @@ from pathlib import Path
 from typing import Any
 
 from controllers import CONTROLLER_NAMES, REFERENCE_NAMES
-from controllers.annibocc import GAIN_SETS
 from twin.plant.params import PRESET_NAMES
 from twin.run.scenario import PAPER_DURATION_S
 
@@ -59,8 +58,9 @@ def add_spread_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--duration", type=float, default=PAPER_DURATION_S, metavar="S",
                    help=f"length of each run, s (default {PAPER_DURATION_S:g})")
     p.add_argument("--reference", choices=REFERENCE_NAMES, default="paper")
-    p.add_argument("--gain-set", choices=tuple(GAIN_SETS), default="paper",
-                   help="ANNIBOCC gains (as simulate)")
+    p.add_argument("--gain-set", default=None, metavar="NAME",
+                   help="named gain set of the law (as simulate; default: the set tuned for "
+                        "--params if the law has one)")
     p.add_argument("--seed", type=int, default=0, help="sweep seed (default 0)")
     p.add_argument("--batch-size", type=int, default=256, metavar="B",
                    help="runs per batch of the batch engine (default 256)")
@@ -72,13 +72,13 @@ def add_spread_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _gains(args: argparse.Namespace) -> dict[str, Any]:
-    if args.controller == "annibocc":
-        from controllers.base import json_ready
+    """The law's gain set (``--gain-set``, else its default for ``--params``), as simulate."""
+    from controllers import controller_entry
+    from controllers.base import json_ready
+    from twin.plant.params import load_params
 
-        return json_ready(dict(GAIN_SETS[args.gain_set]))
-    if args.gain_set != "paper":
-        raise ValueError("--gain-set applies to --controller annibocc only")
-    return {}
+    entry = controller_entry(args.controller)
+    return json_ready(entry.gain_set(args.gain_set, load_params(args.params).name)[1])
 
 
 def spec_from_args(args: argparse.Namespace, gains: dict[str, Any] | None = None) -> Any:

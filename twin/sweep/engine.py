@@ -34,11 +34,8 @@ from typing import Any
 
 import numpy as np
 
-from controllers import BatchANNIBOCC, ControllerError, make_controller, make_reference
+from controllers import REGISTRY, ControllerError, make_controller, make_reference
 from controllers.errors import ConstraintBreach
-from controllers.lqr_batch import BatchLQR
-from controllers.pid_batch import BatchPID
-from controllers.smc_batch import BatchSMC
 from twin.hal.base import EnvelopeBreach, StateSample
 from twin.hal.safety import Envelope, SafeRig
 from twin.hal.sim import SimRig
@@ -54,9 +51,9 @@ __all__ = ["BATCH_LAWS", "run_batch", "run_samples", "rerun", "NoisyRig", "faile
 
 log = logging.getLogger(__name__)
 
-#: The batched form of every law, by registry name.
-BATCH_LAWS: dict[str, type] = {"annibocc": BatchANNIBOCC, "smc": BatchSMC, "lqr": BatchLQR,
-                               "pid": BatchPID}
+#: The batched form of every law, by registry name (from the controller registry).
+BATCH_LAWS: dict[str, type] = {name: e.batch for name, e in REGISTRY.items()
+                               if e.batch is not None}
 
 Progress = Callable[[int, int], None]
 
@@ -64,7 +61,7 @@ Progress = Callable[[int, int], None]
 def _controller_kwargs(spec: SweepSpec) -> dict[str, Any]:
     """The controller keywords of ``simulate``: the gains, and ANNIBOCC's generator."""
     kw = dict(spec.gains)
-    if spec.controller == "annibocc":
+    if REGISTRY[spec.controller].uses_rng:
         kw["rng"] = np.random.default_rng(spec.seed)
     return kw
 
