@@ -1,6 +1,13 @@
-"""Shared fixtures: presets and seeded generators (no global RNG)."""
+"""Shared fixtures: presets and seeded generators (no global RNG); every test runs in its
+own temporary directory, and rerun's usage analytics are off for the whole session."""
 
 from __future__ import annotations
+
+import json
+import os
+import shutil
+import tempfile
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -18,3 +25,35 @@ def preset(request: pytest.FixtureRequest):
 def rng() -> np.random.Generator:
     """A fresh, fixed-seed generator per test."""
     return np.random.default_rng(20230613)
+
+
+_SESSION_HOME: Path | None = None
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """Opt out of rerun's analytics the documented way (the ``analytics.json`` that
+    ``rerun analytics disable`` writes) in a session-private config home, before any test
+    or subprocess starts rerun; the user's own rerun config is neither read nor written."""
+    global _SESSION_HOME
+    _SESSION_HOME = Path(tempfile.mkdtemp(prefix="heli2dof-tests-"))
+    cfg, data = _SESSION_HOME / "config", _SESSION_HOME / "data"
+    (cfg / "rerun").mkdir(parents=True)
+    (cfg / "rerun" / "analytics.json").write_text(json.dumps({
+        "analytics_enabled": False, "analytics_id": "heli2dof-tests", "metadata": {},
+        "config_file_path": str(cfg / "rerun" / "analytics.json"),
+        "data_dir_path": str(data / "rerun" / "analytics")}))
+    os.environ["XDG_CONFIG_HOME"] = str(cfg)
+    os.environ["XDG_DATA_HOME"] = str(data)
+    os.environ.pop("FORCE_RERUN_ANALYTICS", None)   # would override the opt-out
+
+
+def pytest_unconfigure(config: pytest.Config) -> None:
+    if _SESSION_HOME is not None:
+        shutil.rmtree(_SESSION_HOME, ignore_errors=True)
+
+
+@pytest.fixture(autouse=True)
+def _in_tmp_dir(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Run each test in its own directory: MuJoCo's ``MUJOCO_LOG.TXT`` and the CLI's
+    ``runs/`` land there, never in the working tree."""
+    monkeypatch.chdir(tmp_path)

@@ -42,8 +42,8 @@ def test_split3_is_bit_exact_through_float32_wire_packing() -> None:
     wire = np.array(struct.unpack(f"<{parts.size}f", struct.pack(f"<{parts.size}f",
                                                                  *parts.reshape(-1).tolist())))
     back = join3(wire.reshape(parts.shape))
-    assert np.array_equal(back, d)
-    assert np.array_equal(back.view(np.uint64), d.view(np.uint64)) or np.all(back == d)
+    # bit for bit: the signs of zeros and the last mantissa bit survive too
+    np.testing.assert_array_equal(back.view(np.uint64), d.view(np.uint64))
 
 
 def test_split3_passes_non_finite_values_through() -> None:

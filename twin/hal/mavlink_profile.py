@@ -175,7 +175,8 @@ def join3(parts: np.ndarray) -> np.ndarray:
     """Inverse of :func:`split3`: (3, n) parts -> n doubles (summed hi + mid + lo)."""
     p = np.asarray(parts, dtype=np.float64)
     with np.errstate(invalid="ignore"):
-        return (p[0] + p[1]) + p[2]
+        # -0.0 + 0.0 is +0.0: the sign of a zero travels in hi (mid and lo are +0.0 then)
+        return np.copysign((p[0] + p[1]) + p[2], p[0])
 
 
 def step_to_usec(step: int, period: float) -> int:
