@@ -1,0 +1,312 @@
+"""The Gymnasium environment of the twin: the env contract, determinism, equality with the
+Twin, the vector form against single environments, and the same episode over MAVLink."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+
+gym = pytest.importorskip("gymnasium")
+
+from gymnasium.utils.env_checker import check_env  # noqa: E402
+
+from controllers import make_reference  # noqa: E402
+from twin.envs import ENV_ID  # noqa: E402
+from twin.envs.heli_env import Heli2DOFEnv  # noqa: E402
+from twin.envs.policies import ControllerPolicy  # noqa: E402
+from twin.envs.vector_env import Heli2DOFVectorEnv  # noqa: E402
+from twin.errors import NonFiniteCommand  # noqa: E402
+from twin.hal import open_rig  # noqa: E402
+from twin.plant.twin import Twin  # noqa: E402
+from twin.run.loop import run_closed_loop  # noqa: E402
+
+
+def _rollout(env, actions, *, seed):
+    """Observations, rewards and end flags of ``env`` under ``actions`` (no autoreset)."""
+    obs, _ = env.reset(seed=seed)
+    out = [obs]
+    rewards, ends = [], []
+    for a in actions:
+        obs, r, term, trunc, _ = env.step(a)
+        out.append(obs)
+        rewards.append(r)
+        ends.append((term, trunc))
+        if term or trunc:
+            break
+    return np.array(out), np.array(rewards), ends
+
+
+@pytest.mark.parametrize("params", ["paper", "quanser-heli"])
+def test_check_env_passes(params) -> None:
+    env = Heli2DOFEnv(params, reset_noise_scale=0.01, param_noise=0.1)
+    check_env(env, skip_render_check=True)
+    env.close()
+
+
+def test_registered_id_makes_the_env_with_its_keywords() -> None:
+    env = gym.make(ENV_ID, params="quanser-heli", frame_skip=10, episode_s=2.0)
+    u = env.unwrapped
+    assert isinstance(u, Heli2DOFEnv)
+    assert u.params.name == "quanser-heli"
+    assert u.dt == pytest.approx(0.01)
+    assert u.max_episode_steps == 200
+    np.testing.assert_array_equal(u.action_range, [24.0, 15.0])   # the preset's limits
+    env.close()
+
+
+def test_fresh_interpreter_makes_the_env_by_module_prefixed_id() -> None:
+    code = textwrap.dedent("""
+        import gymnasium
+        env = gymnasium.make("twin.envs:heli2dof/Heli2DOF-v0")
+        obs, info = env.reset(seed=0)
+        print(type(env.unwrapped).__name__, obs.shape)
+    """)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=120, check=True)
+    assert out.stdout.split() == ["Heli2DOFEnv", "(12,)"]
+
+
+def test_import_without_gymnasium_names_the_extra() -> None:
+    code = "import sys; sys.modules['gymnasium'] = None; import twin.envs"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=120)
+    assert out.returncode != 0
+    assert "ModuleNotFoundError" in out.stderr
+    assert 'pip install "heli2dof[rl]"' in out.stderr
+
+
+def test_seeded_episodes_are_identical_and_seeds_differ() -> None:
+    kwargs = dict(params="quanser-heli", param_noise=0.2, reset_noise_scale=0.02,
+                  episode_s=0.3)
+    actions = np.random.default_rng(3).uniform(-1, 1, size=(300, 2))
+    a = _rollout(Heli2DOFEnv(**kwargs), actions, seed=11)
+    b = _rollout(Heli2DOFEnv(**kwargs), actions, seed=11)
+    c = _rollout(Heli2DOFEnv(**kwargs), actions, seed=12)
+    np.testing.assert_array_equal(a[0], b[0])
+    np.testing.assert_array_equal(a[1], b[1])
+    assert a[2] == b[2]
+    assert not np.array_equal(a[0][0], c[0][0])   # another initial state
+    # a second reset without a seed continues the generator: a new draw
+    env = Heli2DOFEnv(**kwargs)
+    first, _ = env.reset(seed=11)
+    second, info = env.reset()
+    assert not np.array_equal(first, second)
+    assert info["plant"].startswith("quanser-heli~")
+
+
+@pytest.mark.parametrize("params,frame_skip", [("paper", 1), ("quanser-heli", 3)])
+def test_transition_equals_the_twins_without_randomisation(params, frame_skip) -> None:
+    env = Heli2DOFEnv(params, frame_skip=frame_skip, k_a=1.0, episode_s=1.0)
+    tw = Twin(params)
+    obs, _ = env.reset(seed=0)
+    np.testing.assert_array_equal(obs[0:4], tw.measured)
+    ref = make_reference("paper")
+    rng = np.random.default_rng(5)
+    for k in range(60):
+        a = rng.uniform(-1, 1, size=2)
+        obs, _, term, trunc, info = env.step(a)
+        for _ in range(frame_skip):
+            tw.step(a * env.action_range)
+        assert not (term or trunc)
+        np.testing.assert_array_equal(info["state_true"], tw.state)
+        np.testing.assert_array_equal(obs[0:4], tw.measured)
+        np.testing.assert_array_equal(info["tau"], tw.tau)
+        r = ref((k + 1) * frame_skip * tw.control_period)
+        np.testing.assert_array_equal(obs[4:6], r.y_d)
+        np.testing.assert_array_equal(obs[10:12], tw.measured[0:2] - r.y_d)
+
+
+def test_reward_terms_sum_to_the_reward_and_follow_their_weights() -> None:
+    env = Heli2DOFEnv("paper", tracking_weight=2.0, barrier_weight=0.0,
+                      input_variation_weight=0.5, healthy_reward=3.0)
+    env.reset(seed=0)
+    _, r, _, _, info = env.step(np.array([0.2, -0.4]))
+    terms = [info[k] for k in ("reward_survive", "reward_tracking", "reward_barrier",
+                               "reward_input_variation")]
+    assert r == pytest.approx(sum(terms))
+    assert info["reward_survive"] == pytest.approx(3.0 * env.dt)
+    assert info["reward_barrier"] == 0.0
+    assert info["reward_input_variation"] == pytest.approx(-0.5 * (0.2 + 0.4))
+
+
+def test_constraint_breach_terminates_and_disarms() -> None:
+    env = Heli2DOFEnv("paper", k_a=0.02)
+    env.reset(seed=0)
+    for _ in range(2000):
+        _, _, term, trunc, info = env.step(np.array([-1.0, 1.0]))
+        if term or trunc:
+            break
+    assert term and not trunc
+    assert "output constraint" in info["stop_reason"]
+    assert info["reward_survive"] == 0.0
+    assert not env.rig.armed
+    with pytest.raises(RuntimeError, match="reset"):
+        env.step(np.zeros(2))
+
+
+def test_truncation_at_episode_length() -> None:
+    env = Heli2DOFEnv("quanser-heli", episode_s=0.05, k_a=1.0)
+    _, rewards, ends = _rollout(env, np.zeros((100, 2)), seed=0)
+    assert len(ends) == 50 and ends[-1] == (False, True)
+
+
+def test_bad_input_gives_clear_errors() -> None:
+    env = Heli2DOFEnv("paper")
+    env.reset(seed=0)
+    with pytest.raises(NonFiniteCommand):
+        env.step(np.array([np.nan, 0.0]))
+    assert not env.rig.armed
+    with pytest.raises(ValueError, match="cannot be randomised"):
+        Heli2DOFEnv(rig="udpout:127.0.0.1:9", reset_noise_scale=0.1)
+    with pytest.raises(ValueError, match="exceeds the voltage limits"):
+        Heli2DOFEnv("quanser-heli", action_range=(30.0, 10.0))
+    with pytest.raises(ValueError, match="frame_skip"):
+        Heli2DOFEnv(frame_skip=0)
+    with pytest.raises(ValueError, match="k_a"):
+        Heli2DOFEnv(k_a=-0.1)
+    with pytest.raises(ValueError, match="param_noise"):
+        Heli2DOFVectorEnv(2, param_noise=0.1)
+    with pytest.raises(ValueError, match="sim:"):
+        Heli2DOFVectorEnv(2, rig="udpout:127.0.0.1:9")
+
+
+def test_vector_form_equals_n_single_envs_with_autoreset(record_property) -> None:
+    # The batch engine agrees with single Twins to round-off (twin.plant.batch): 1e-9 here
+    # holds the transitions together; the episode ends must coincide exactly.
+    n = 3
+    kwargs = dict(params="paper", reset_noise_scale=0.01, k_a=(0.05, 0.0125), episode_s=0.05)
+    vec = gym.make_vec(ENV_ID, num_envs=n, vectorization_mode="vector_entry_point",
+                       nthread=2, **kwargs)
+    assert isinstance(vec.unwrapped, Heli2DOFVectorEnv)
+    singles = [Heli2DOFEnv(**kwargs) for _ in range(n)]
+    vobs, _ = vec.reset(seed=100)
+    sobs = np.array([e.reset(seed=100 + i)[0] for i, e in enumerate(singles)])
+    np.testing.assert_array_equal(vobs, sobs)
+    rng = np.random.default_rng(9)
+    done = np.zeros(n, dtype=bool)
+    ended = {"terminated": 0, "truncated": 0}
+    worst = 0.0
+    for _ in range(400):
+        # yaw biased per rig, so that some episodes end by a breach and some by time
+        actions = np.clip(rng.uniform(-1, 1, size=(n, 2)) + [[0, 0.8], [0, 0], [0, -0.8]],
+                          -1, 1)
+        vobs, vrew, vterm, vtrunc, _ = vec.step(actions)
+        for i, e in enumerate(singles):
+            if done[i]:               # NEXT_STEP autoreset: this step only resets
+                o, _ = e.reset()
+                r, te, tr = 0.0, False, False
+            else:
+                o, r, te, tr, _ = e.step(actions[i])
+            np.testing.assert_allclose(vobs[i], o, rtol=0, atol=1e-9)
+            worst = max(worst, float(np.max(np.abs(vobs[i] - o))))
+            assert vrew[i] == pytest.approx(r, abs=1e-9)
+            assert (vterm[i], vtrunc[i]) == (te, tr)
+            done[i] = te or tr
+            ended["terminated"] += te
+            ended["truncated"] += tr
+    assert ended["terminated"] > 0 and ended["truncated"] > 0   # both paths exercised
+    record_property("max_obs_difference", worst)
+    vec.close()
+
+
+def test_controller_policy_equals_the_closed_loop_run() -> None:
+    env = Heli2DOFEnv("quanser-heli", episode_s=0.5)
+    policy = ControllerPolicy.for_env(env, "lqr")
+    obs, _ = env.reset(seed=0)
+    policy.reset()
+    states = [env._sample.true_state]
+    while True:
+        obs, _, term, trunc, info = env.step(policy(obs))
+        states.append(info["state_true"])
+        if term or trunc:
+            break
+    assert trunc and not term
+    plant = env.params
+    ctl = ControllerPolicy.for_env(env, "lqr").controller
+    res = run_closed_loop(ctl, open_rig("sim:", params=plant), make_reference("paper"), 0.5)
+    n = res.log.n
+    np.testing.assert_allclose(np.array(states)[:n], res.log.state_true[:n], atol=1e-12)
+
+
+@pytest.mark.network
+def test_one_episode_over_a_mavlink_lockstep_rig_equals_sim() -> None:
+    from twin.hal.loopback import serve_in_thread
+
+    kwargs = dict(params="paper", episode_s=0.3, k_a=1.0)
+    actions = np.random.default_rng(2).uniform(-0.5, 0.5, size=(300, 2))
+    sim = _rollout(Heli2DOFEnv(**kwargs), actions, seed=0)
+    with serve_in_thread("paper", lockstep=True) as server:
+        env = Heli2DOFEnv(rig=f"udpout:127.0.0.1:{server.address[1]}", **kwargs)
+        try:
+            mav = _rollout(env, actions, seed=0)
+            again = _rollout(env, actions, seed=0)   # a second episode on the same link
+        finally:
+            env.close()
+    assert len(mav[2]) == len(sim[2]) == 300 and mav[2][-1] == (False, True)
+    np.testing.assert_array_equal(mav[0], sim[0])
+    np.testing.assert_array_equal(mav[1], sim[1])
+    np.testing.assert_array_equal(again[0], sim[0])
+
+
+_RENDER = textwrap.dedent("""
+    import numpy as np
+    from twin.envs.heli_env import Heli2DOFEnv
+    from twin.envs.render import RenderUnavailable
+    env = Heli2DOFEnv("quanser-heli", render_mode="rgb_array", width=64, height=48)
+    env.reset(seed=0)
+    try:
+        img = env.render()
+    except RenderUnavailable as exc:
+        print("UNAVAILABLE", exc)
+    else:
+        print("IMAGE", img.shape, img.dtype, int(img.max()))
+""")
+
+
+def _render_in(gl: str) -> str:
+    envvars = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    envvars["MUJOCO_GL"] = gl
+    out = subprocess.run([sys.executable, "-c", _RENDER], capture_output=True, text=True,
+                         timeout=120, env=envvars, check=True)
+    return out.stdout.strip()
+
+
+def test_rgb_array_renders_the_rig_where_egl_exists() -> None:
+    out = _render_in("egl")
+    if out.startswith("UNAVAILABLE"):
+        pytest.skip(f"no EGL context on this machine: {out}")
+    assert out.startswith("IMAGE (48, 64, 3) uint8")
+    assert int(out.split()[-1]) > 0          # not a black frame
+
+
+def test_render_without_a_gl_context_raises_a_clear_error() -> None:
+    out = _render_in("glfw")                 # glfw needs a display; none is given
+    assert out.startswith("UNAVAILABLE")
+    assert "MUJOCO_GL=egl" in out
+
+
+def test_record_episodes_writes_a_recording_replay_reads(tmp_path) -> None:
+    from twin.envs.recording import RecordEpisodes
+    from twin.recording.replay import load_recording
+
+    env = RecordEpisodes(Heli2DOFEnv("paper", episode_s=0.2), tmp_path, policy_name="lqr")
+    policy = ControllerPolicy.for_env(env, "lqr")
+    for seed in (0, 1):
+        obs, _ = env.reset(seed=seed)
+        policy.reset()
+        while True:
+            obs, _, term, trunc, _ = env.step(policy(obs))
+            if term or trunc:
+                break
+    env.close()
+    assert [p.name for p in env.paths] == ["episode-0000.rrd", "episode-0001.rrd"]
+    rec = load_recording(env.paths[0])
+    assert rec is not None
+    verify = subprocess.run([sys.executable, "-m", "rerun", "rrd", "verify", str(env.paths[0])],
+                            capture_output=True, text=True, timeout=120)
+    assert verify.returncode == 0, verify.stderr

@@ -1,0 +1,368 @@
+"""``heli2dof/Heli2DOF-v0``: the 2-DOF helicopter as a Gymnasium environment.
+
+The environment drives any rig of the HAL (:func:`twin.hal.open_rig`): the in-process twin
+(``rig="sim:"``) or a MAVLink rig (``rig="udpout:HOST:PORT"``, a served twin or lab
+hardware), always behind the safety layer :class:`~twin.hal.safety.SafeRig` (voltage clamp,
+envelope, watchdog, explicit arming). The observation, action and reward are the functions
+of :mod:`twin.envs.terms`; their layout and units are documented there and below.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from controllers import DEFAULT_K_A, ReferenceGenerator, make_reference
+from twin.envs import terms
+from twin.envs.render import RigRenderer
+from twin.hal import Envelope, EnvelopeBreach, Rig, open_rig
+from twin.hal.uri import SIM_SCHEME
+from twin.plant.params import HeliParams, resolve_params
+from twin.run.scenario import PAPER_DURATION_S
+
+__all__ = ["Heli2DOFEnv", "resolve_reference"]
+
+log = logging.getLogger(__name__)
+
+
+def resolve_reference(reference: str | ReferenceGenerator) -> ReferenceGenerator:
+    """A reference generator from a name of :data:`controllers.REFERENCE_NAMES` or itself."""
+    return make_reference(reference) if isinstance(reference, str) else reference
+
+
+def as_k_a(k_a: Any) -> np.ndarray:
+    """The constraint bound [pitch, yaw] (rad) from a scalar or a pair; must be > 0."""
+    out = np.broadcast_to(np.asarray(k_a, dtype=float), (2,)).copy()
+    if not np.all(np.isfinite(out)) or np.any(out <= 0):
+        raise ValueError(f"k_a must be positive and finite (rad), got {k_a!r}")
+    return out
+
+
+def episode_steps(episode_s: float, period: float, frame_skip: int) -> int:
+    """Environment steps in an episode of ``episode_s`` seconds (at least one)."""
+    if not (math.isfinite(episode_s) and episode_s > 0):
+        raise ValueError(f"episode_s must be a positive number of seconds, got {episode_s!r}")
+    return max(1, int(round(episode_s / (period * frame_skip))))
+
+
+def check_frame_skip(frame_skip: Any) -> int:
+    """``frame_skip`` as an int >= 1 (rig periods per environment step)."""
+    if isinstance(frame_skip, bool) or not isinstance(frame_skip, int | np.integer) \
+            or frame_skip < 1:
+        raise ValueError(f"frame_skip must be an integer >= 1, got {frame_skip!r}")
+    return int(frame_skip)
+
+
+class Heli2DOFEnv(gym.Env):
+    """Track a reference with the two rotor voltages of the Quanser 2-DOF helicopter.
+
+    ## Description
+    The plant of Zhao et al. (2023), eqs. (4)-(5), with the input backlash of eq. (1) as gear
+    slack, in MuJoCo (:class:`twin.plant.twin.Twin`), or a real rig through the HAL. The
+    task is the paper's: keep the pitch and yaw errors ``z1 = y - y_d`` inside the output
+    constraint ``|z1| < k_a`` while tracking the reference (default: the paper's
+    ``y_d = [10 pi sin t / 180, 20 pi sin t / 180]`` rad from ``x(0) = 0``).
+
+    ## Action Space
+    ``Box(-1, 1, (2,), float32)``: the desired voltages [Vp, Vy] divided by ``action_range``
+    (the preset's voltage limits; 150 V per channel on a preset without limits, such as
+    ``paper``). Actions outside [-1, 1] are clipped; NaN raises
+    :class:`~twin.errors.NonFiniteCommand` and disarms the rig. The safety layer clamps to
+    the preset's limits in any case.
+
+    ## Observation Space
+    ``Box(float64, (12,))``: measured [theta, psi, theta_dot, psi_dot] (rad, rad/s), the
+    reference sample y_d (rad), yd_dot (rad/s), yd_ddot (rad/s^2) and the error z1 (rad);
+    bounds and layout in :mod:`twin.envs.terms`. The measurement is what the rig reports
+    (encoder-quantised on ``quanser-heli``).
+
+    ## Rewards
+    ``r = dt (healthy_reward - tracking_weight mean (z1/k_a)^2 - barrier_weight mean
+    log(1/(1 - (z1/k_a)^2))) - input_variation_weight sum |a - a_prev|``; each term is in
+    ``info`` (``reward_survive``, ``reward_tracking``, ``reward_barrier``,
+    ``reward_input_variation``). See :mod:`twin.envs.terms`.
+
+    ## Starting State
+    ``x(0) = 0`` (level, at rest, gear at rest) plus, per reset, a uniform draw of
+    ``+-reset_noise_scale`` (rad, rad/s) on each state; the plant constants are scaled by
+    factors in ``[1 - param_noise, 1 + param_noise]`` per reset
+    (:meth:`~twin.plant.params.HeliParams.perturbed`). Both come from the environment's
+    seeded generator (``reset(seed=...)``), on ``sim:`` only.
+
+    ## Episode End
+    - **terminated**: the output constraint is breached (``|z1| >= k_a`` on either axis), or
+      the measured state leaves the mechanical pitch stops (or the safety layer's envelope,
+      which disarms the rig); the rig is disarmed at once;
+    - **truncated**: after ``episode_s`` seconds of rig time.
+
+    ## Arguments
+    params
+        Plant: a preset name, TOML path or :class:`~twin.plant.params.HeliParams`
+        (default ``"paper"``). On a MAVLink rig, the physical rig's parameters.
+    nominal
+        The nominal parameters a model-based policy may use (``env.unwrapped.nominal``);
+        default: ``params``.
+    backlash
+        Gear slack on the twin (``sim:`` only).
+    reference
+        A name of :data:`controllers.REFERENCE_NAMES` or a
+        :class:`~controllers.references.ReferenceGenerator` (default ``"paper"``).
+    k_a
+        Output constraint, rad (scalar or [pitch, yaw]; default 0.1 rad, the project's).
+    episode_s
+        Episode length, s of rig time (default 25 s, the paper's figures).
+    frame_skip
+        Rig control periods per environment step; the action is held over them (default 1:
+        one step per period, 1 ms on both presets).
+    action_range
+        Volts [Vp, Vy] of an action of +-1 (default: see Action Space).
+    param_noise
+        Half-width of the relative per-reset perturbation of the plant constants (default 0).
+    reset_noise_scale
+        Half-width of the uniform per-reset initial-state noise, rad and rad/s (default 0).
+    rig
+        ``"sim:"`` (the twin of ``params``), ``"sim:PRESET"``, or any HAL URI, e.g.
+        ``"udpout:127.0.0.1:14560"`` (a served twin: ``heli2dof rig --listen ... --lockstep``).
+    signing_key_file
+        MAVLink 2 signing key file for a MAVLink rig.
+    healthy_reward, tracking_weight, barrier_weight, input_variation_weight
+        Reward weights (:class:`~twin.envs.terms.RewardWeights`).
+    render_mode
+        ``None`` or ``"rgb_array"`` (needs an OpenGL context: ``MUJOCO_GL=egl`` or
+        ``osmesa`` on a machine without a display).
+    width, height
+        Rendered image size, pixels.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 50}
+
+    def __init__(
+        self,
+        params: str | Path | HeliParams = "paper",
+        *,
+        nominal: str | Path | HeliParams | None = None,
+        backlash: bool = True,
+        reference: str | ReferenceGenerator = "paper",
+        k_a: Any = DEFAULT_K_A,
+        episode_s: float = PAPER_DURATION_S,
+        frame_skip: int = 1,
+        action_range: tuple[float, float] | None = None,
+        param_noise: float = 0.0,
+        reset_noise_scale: float = 0.0,
+        rig: str = SIM_SCHEME,
+        signing_key_file: str | Path | None = None,
+        healthy_reward: float = terms.RewardWeights.healthy_reward,
+        tracking_weight: float = terms.RewardWeights.tracking_weight,
+        barrier_weight: float = terms.RewardWeights.barrier_weight,
+        input_variation_weight: float = terms.RewardWeights.input_variation_weight,
+        render_mode: str | None = None,
+        width: int = 480,
+        height: int = 480,
+    ) -> None:
+        if not isinstance(rig, str):
+            raise TypeError(f"rig must be a HAL URI string, got {rig!r}")
+        self.is_sim = rig.startswith(SIM_SCHEME)
+        spec = rig[len(SIM_SCHEME):] if self.is_sim else ""
+        self.params = resolve_params(spec or params)
+        self.nominal = self.params if nominal is None else resolve_params(nominal)
+        self.rig_uri = rig
+        self.backlash = bool(backlash)
+        self.reference = resolve_reference(reference)
+        self.k_a = as_k_a(k_a)
+        self.frame_skip = check_frame_skip(frame_skip)
+        self.period = self.params.control_period
+        self.dt = self.period * self.frame_skip
+        self.episode_s = float(episode_s)
+        self.max_episode_steps = episode_steps(self.episode_s, self.period, self.frame_skip)
+        self.action_range = terms.action_range_for(self.params, action_range)
+        self.param_noise = _non_negative("param_noise", param_noise)
+        self.reset_noise_scale = _non_negative("reset_noise_scale", reset_noise_scale)
+        if not self.is_sim and (self.param_noise > 0 or self.reset_noise_scale > 0):
+            raise ValueError(f"param_noise and reset_noise_scale randomise the twin; rig "
+                             f"{rig!r} is not 'sim:' and cannot be randomised")
+        self.signing_key_file = signing_key_file
+        self.weights = terms.RewardWeights(healthy_reward, tracking_weight, barrier_weight,
+                                           input_variation_weight)
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be None or one of "
+                             f"{self.metadata['render_modes']}, got {render_mode!r}")
+        self.render_mode = render_mode
+        self.metadata = {**self.metadata, "render_fps": int(round(1.0 / self.dt))}
+        self.width, self.height = int(width), int(height)
+        #: Episode-end test of the environment: the mechanical pitch stops (no margin), so
+        #: it ends an episode before the safety layer's wider envelope disarms the rig.
+        self.envelope = Envelope.for_params(self.params, margin=0.0)
+
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+        low, high = terms.observation_bounds()
+        self.observation_space = spaces.Box(low, high, dtype=np.float64)
+
+        self.rig: Rig | None = None
+        self.plant = self.params
+        self._renderer: RigRenderer | None = None
+        self._k = 0
+        self._prev_action = np.zeros(2)
+        self._sample = None
+        self._obs = np.zeros(terms.OBS_SIZE)
+        self._done = True
+
+    # ------------------------------------------------------------------ gymnasium API
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
+              ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Start an episode: (re)build or re-arm the rig, read the first sample."""
+        super().reset(seed=seed)
+        rng = self.np_random
+        x0 = np.zeros(4)
+        if self.is_sim:
+            plant = (self.params.perturbed(rng, self.param_noise) if self.param_noise > 0
+                     else self.params)
+            if self.reset_noise_scale > 0:
+                s = self.reset_noise_scale
+                x0 = rng.uniform(-s, s, size=4)
+            self._close_rig()
+            self.plant = plant
+            self.rig = open_rig(SIM_SCHEME, params=plant, backlash=self.backlash,
+                                initial_state=x0)
+            self.rig.open()
+        elif self.rig is None:
+            self.rig = open_rig(self.rig_uri, params=self.params,
+                                signing_key_file=self.signing_key_file)
+            self.rig.open()
+        else:
+            self.rig.disarm()   # a lockstep rig starts a new episode at the next arm
+        self.rig.arm()
+        self._k = 0
+        self._prev_action = np.zeros(2)
+        self._done = False
+        self._sample = self.rig.read()
+        self._obs = self._observe(self._sample.state, 0.0)
+        return self._obs.copy(), self._info(stop_reason=None, x0=x0)
+
+    def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        """Hold ``action`` for ``frame_skip`` rig periods; return the usual five values.
+
+        Raises
+        ------
+        RuntimeError
+            ``step`` before ``reset`` or after the episode ended.
+        NonFiniteCommand
+            The action holds NaN or Inf (the rig is disarmed).
+        """
+        if self._done or self.rig is None:
+            raise RuntimeError("step() before reset() or after the episode ended; "
+                               "call reset()")
+        a = np.clip(np.asarray(action, dtype=float).reshape(2), -1.0, 1.0)
+        u = a * self.action_range
+        rig = self.rig
+        stop_reason = None
+        breach = False
+        try:
+            for _ in range(self.frame_skip):
+                rig.write(u)
+                self._sample = rig.read()
+                self._k += 1
+        except EnvelopeBreach as exc:   # the safety layer disarmed the rig
+            breach, stop_reason = True, f"safety envelope: {exc}"
+            self._k += 1
+        except BaseException:
+            self._done = True
+            self._safe_stop()
+            raise
+        t = self._k * self.period
+        obs = self._observe(self._sample.state, t) if not breach else self._obs
+        z1 = obs[10:12]
+        rewards = terms.reward_terms(z1, self.k_a, a, self._prev_action, self.dt, self.weights)
+        if not breach:
+            if terms.envelope_left(obs[0:4], self.envelope):
+                breach, stop_reason = True, f"left the pitch stops: {obs[0]:.4f} rad"
+            elif terms.constraint_breached(z1, self.k_a):
+                breach, stop_reason = True, (f"output constraint |z1| >= k_a: z1 = "
+                                             f"{z1.tolist()} rad, k_a = {self.k_a.tolist()}")
+        if breach:
+            rewards["reward_survive"] = np.zeros(())
+        truncated = not breach and self._k >= self.max_episode_steps * self.frame_skip
+        self._prev_action = a
+        self._obs = obs
+        if breach or truncated:
+            self._done = True
+            self._safe_stop()
+        reward = float(sum(float(v) for v in rewards.values()))
+        info = self._info(stop_reason=stop_reason)
+        info.update({k: float(v) for k, v in rewards.items()})
+        info["u_d"] = u
+        return obs.copy(), reward, bool(breach), bool(truncated), info
+
+    def render(self) -> np.ndarray | None:
+        """An RGB image (height, width, 3) of the rig at the last sample, or None."""
+        if self.render_mode is None:
+            gym.logger.warn("render() without a render_mode; pass render_mode='rgb_array'")
+            return None
+        if self._renderer is None:
+            self._renderer = RigRenderer(self.plant, width=self.width, height=self.height)
+        state = self._obs[0:4] if self._sample is None else (
+            self._sample.true_state if self._sample.true_state is not None
+            else self._sample.state)
+        return self._renderer.render(state)
+
+    def close(self) -> None:
+        """Disarm and close the rig; release the renderer."""
+        self._close_rig()
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    # ------------------------------------------------------------------ internals
+    @property
+    def time(self) -> float:
+        """Episode time, s: the number of rig periods taken times the period."""
+        return self._k * self.period
+
+    def _observe(self, measured: np.ndarray, t: float) -> np.ndarray:
+        ref = self.reference(t)
+        return terms.observe(measured, ref.y_d, ref.yd_dot, ref.yd_ddot)
+
+    def _info(self, *, stop_reason: str | None, x0: np.ndarray | None = None
+              ) -> dict[str, Any]:
+        s = self._sample
+        info: dict[str, Any] = {
+            "t": self.time,
+            "rig_time": float(s.t),
+            "seq": int(s.seq),
+            "state_true": None if s.true_state is None else np.array(s.true_state),
+            "tau": np.array(s.tau),
+            "u_sent": np.array(getattr(self.rig, "last_sent", np.full(2, np.nan))),
+            "flags": dict(s.flags),
+            "stop_reason": stop_reason,
+        }
+        if x0 is not None:
+            info["initial_state"] = x0
+            info["plant"] = self.plant.name
+        return info
+
+    def _safe_stop(self) -> None:
+        try:
+            if self.rig is not None:
+                self.rig.disarm()
+        except Exception as exc:  # the link may be why the episode ended
+            log.error("disarm at the end of an episode failed: %s", exc)
+
+    def _close_rig(self) -> None:
+        if self.rig is not None:
+            try:
+                self.rig.close()
+            except Exception as exc:
+                log.error("closing the rig failed: %s", exc)
+            self.rig = None
+
+
+def _non_negative(name: str, value: Any) -> float:
+    v = float(value)
+    if not (math.isfinite(v) and v >= 0):
+        raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+    return v

@@ -1,0 +1,76 @@
+"""RGB images of the rig through MuJoCo's offscreen renderer (``mujoco.Renderer``).
+
+The image is drawn from a display copy of the MJCF with the pitch and yaw hinges set from a
+state sample, so it works the same for the twin and for a MAVLink rig. Offscreen rendering
+needs an OpenGL context: on a machine without a display set ``MUJOCO_GL=egl`` (GPU or Mesa's
+EGL) or ``MUJOCO_GL=osmesa`` (software) before ``mujoco`` is imported. Without one,
+:class:`RenderUnavailable` says so.
+"""
+
+from __future__ import annotations
+
+import os
+
+import mujoco
+import numpy as np
+
+from twin.plant.model_builder import ModelIndex, build_model
+from twin.plant.params import HeliParams
+
+__all__ = ["RigRenderer", "RenderUnavailable", "CAMERA"]
+
+#: Free camera of the image: looking at the pivot from the front-left, slightly above.
+CAMERA = {"distance": 1.1, "azimuth": 135.0, "elevation": -20.0, "lookat": (0.0, 0.0, 0.25)}
+
+
+class RenderUnavailable(RuntimeError):
+    """No OpenGL context for offscreen rendering (the message says how to get one)."""
+
+
+class RigRenderer:
+    """Offscreen images of a rig of ``params``.
+
+    Parameters
+    ----------
+    params
+        Plant parameters (the geometry follows the MJCF built from them).
+    width, height
+        Image size, pixels.
+
+    Raises
+    ------
+    RenderUnavailable
+        MuJoCo could not create an OpenGL context.
+    """
+
+    def __init__(self, params: HeliParams, *, width: int = 480, height: int = 480) -> None:
+        self.model = build_model(params, backlash=False)
+        self.data = mujoco.MjData(self.model)
+        self.idx = ModelIndex.of(self.model)
+        try:
+            self._renderer = mujoco.Renderer(self.model, height=height, width=width)
+        except Exception as exc:
+            backend = os.environ.get("MUJOCO_GL", "(unset: glfw, needs a display)")
+            raise RenderUnavailable(
+                f"render_mode='rgb_array' needs an OpenGL context and MuJoCo could not create "
+                f"one with MUJOCO_GL={backend}: {exc}. On a machine without a display, set "
+                f"MUJOCO_GL=egl or MUJOCO_GL=osmesa before importing mujoco.") from None
+        cam = mujoco.MjvCamera()
+        mujoco.mjv_defaultFreeCamera(self.model, cam)
+        cam.distance = CAMERA["distance"]
+        cam.azimuth = CAMERA["azimuth"]
+        cam.elevation = CAMERA["elevation"]
+        cam.lookat[:] = CAMERA["lookat"]
+        self.camera = cam
+
+    def render(self, state: np.ndarray) -> np.ndarray:
+        """The image (height, width, 3) uint8 of the rig at [theta, psi, ...] (rad)."""
+        s = np.asarray(state, dtype=float)
+        self.data.qpos[self.idx.qpos] = s[0:2]
+        mujoco.mj_forward(self.model, self.data)
+        self._renderer.update_scene(self.data, camera=self.camera)
+        return self._renderer.render()
+
+    def close(self) -> None:
+        """Release the OpenGL context."""
+        self._renderer.close()

@@ -1,0 +1,212 @@
+"""The vector form of ``heli2dof/Heli2DOF-v0``: N twins stepped by the batch engine.
+
+``gymnasium.make_vec("heli2dof/Heli2DOF-v0", num_envs=N,
+vectorization_mode="vector_entry_point")`` builds :class:`Heli2DOFVectorEnv`: one
+:class:`~twin.plant.batch.BatchTwin` of N rigs, stepped together in MuJoCo's thread pool,
+not N processes. Observation, action, reward and episode end are the functions of
+:mod:`twin.envs.terms`, the same as the single environment's, so with the same seeds and
+actions the vector form gives the same transitions as N single environments (tested) with
+these differences, all from :class:`~twin.plant.batch.BatchTwin`:
+
+- it simulates the twin only (``rig="sim:"``), with one parameter set for all rigs, so
+  ``param_noise`` must be 0 (initial-state noise is per rig);
+- it observes the true state: on a preset with encoders (``quanser-heli``) the single
+  environment observes the quantised measurement instead;
+- there is no :class:`~twin.hal.safety.SafeRig` in the loop (no rig to protect); the
+  action is within the voltage limits by construction, and the episode ends at the pitch
+  stops as in the single environment.
+
+Autoreset is Gymnasium's default, ``NEXT_STEP``: the step after an episode ended resets
+that rig (reward 0, not terminated) and returns its first observation.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from gymnasium.utils import seeding
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from controllers import DEFAULT_K_A, ReferenceGenerator
+from twin.envs import terms
+from twin.envs.heli_env import as_k_a, check_frame_skip, episode_steps, resolve_reference
+from twin.hal import Envelope
+from twin.hal.uri import SIM_SCHEME
+from twin.plant.batch import BatchTwin
+from twin.plant.params import HeliParams, resolve_params
+from twin.run.scenario import PAPER_DURATION_S
+
+__all__ = ["Heli2DOFVectorEnv"]
+
+
+class Heli2DOFVectorEnv(VectorEnv):
+    """N twins of :class:`~twin.envs.heli_env.Heli2DOFEnv` in one batch.
+
+    Parameters
+    ----------
+    num_envs
+        Number of rigs N.
+    nthread
+        Threads of the batch engine (default: the number of CPUs).
+    params, nominal, backlash, reference, k_a, episode_s, frame_skip, action_range,
+    param_noise, reset_noise_scale, rig, healthy_reward, tracking_weight, barrier_weight,
+    input_variation_weight
+        As for :class:`~twin.envs.heli_env.Heli2DOFEnv` (``rig`` must be ``sim:`` and
+        ``param_noise`` 0).
+    render_mode
+        Must be None (render one rig with the single environment).
+    """
+
+    metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
+
+    def __init__(
+        self,
+        num_envs: int = 1,
+        params: str | Path | HeliParams = "paper",
+        *,
+        nominal: str | Path | HeliParams | None = None,
+        backlash: bool = True,
+        reference: str | ReferenceGenerator = "paper",
+        k_a: Any = DEFAULT_K_A,
+        episode_s: float = PAPER_DURATION_S,
+        frame_skip: int = 1,
+        action_range: tuple[float, float] | None = None,
+        param_noise: float = 0.0,
+        reset_noise_scale: float = 0.0,
+        rig: str = SIM_SCHEME,
+        healthy_reward: float = terms.RewardWeights.healthy_reward,
+        tracking_weight: float = terms.RewardWeights.tracking_weight,
+        barrier_weight: float = terms.RewardWeights.barrier_weight,
+        input_variation_weight: float = terms.RewardWeights.input_variation_weight,
+        nthread: int | None = None,
+        render_mode: str | None = None,
+    ) -> None:
+        if not (isinstance(rig, str) and rig.startswith(SIM_SCHEME)):
+            raise ValueError(f"the vector form simulates the twin only (rig='sim:'), got "
+                             f"rig={rig!r}; use the single environment for a MAVLink rig")
+        if float(param_noise) != 0.0:
+            raise ValueError("the vector form shares one parameter set across its rigs "
+                             f"(BatchTwin), so param_noise must be 0, got {param_noise!r}")
+        if render_mode is not None:
+            raise ValueError(f"the vector form does not render (render_mode={render_mode!r});"
+                             " render one rig with the single environment")
+        if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer) \
+                or num_envs < 1:
+            raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
+        spec = rig[len(SIM_SCHEME):]
+        self.params = resolve_params(spec or params)
+        self.nominal = self.params if nominal is None else resolve_params(nominal)
+        self.num_envs = int(num_envs)
+        self.render_mode = None
+        self.reference = resolve_reference(reference)
+        self.k_a = as_k_a(k_a)
+        self.frame_skip = check_frame_skip(frame_skip)
+        self.batch = BatchTwin(self.params, self.num_envs, backlash=backlash, nthread=nthread)
+        self.period = self.batch.control_period
+        self.dt = self.period * self.frame_skip
+        self.episode_s = float(episode_s)
+        self.max_episode_steps = episode_steps(self.episode_s, self.period, self.frame_skip)
+        self.action_range = terms.action_range_for(self.params, action_range)
+        self.reset_noise_scale = float(reset_noise_scale)
+        if not (np.isfinite(self.reset_noise_scale) and self.reset_noise_scale >= 0):
+            raise ValueError(f"reset_noise_scale must be a finite number >= 0, "
+                             f"got {reset_noise_scale!r}")
+        self.weights = terms.RewardWeights(healthy_reward, tracking_weight, barrier_weight,
+                                           input_variation_weight)
+        self.envelope = Envelope.for_params(self.params, margin=0.0)
+        self.metadata = {**self.metadata, "render_fps": int(round(1.0 / self.dt))}
+
+        self.single_action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        low, high = terms.observation_bounds()
+        self.single_observation_space = spaces.Box(low, high, dtype=np.float64)
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+
+        n = self.num_envs
+        self._rngs = [seeding.np_random()[0] for _ in range(n)]
+        self._k = np.zeros(n, dtype=np.int64)
+        self._prev_action = np.zeros((n, 2))
+        self._prev_done = np.zeros(n, dtype=bool)
+        self._obs = np.zeros((n, terms.OBS_SIZE))
+
+    # ------------------------------------------------------------------ gymnasium API
+    def reset(self, *, seed: int | list[int | None] | None = None,
+              options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+        """Reset every rig (rig ``i`` seeded with ``seed + i``, as ``SyncVectorEnv`` does).
+
+        ``options={"reset_mask": mask}`` resets only the rigs where ``mask`` is true.
+        """
+        n = self.num_envs
+        if seed is not None:
+            seeds = ([seed + i for i in range(n)] if isinstance(seed, int | np.integer)
+                     else list(seed))
+            if len(seeds) != n:
+                raise ValueError(f"expected {n} seeds, got {len(seeds)}")
+            for i, s in enumerate(seeds):
+                if s is not None:
+                    self._rngs[i] = seeding.np_random(int(s))[0]
+        mask = np.ones(n, dtype=bool)
+        if options is not None and "reset_mask" in options:
+            mask = np.asarray(options["reset_mask"], dtype=bool).reshape(n)
+        self._reset_rigs(np.flatnonzero(mask), full=bool(mask.all()))
+        self._prev_done[mask] = False
+        return self._obs.copy(), {"t": self._k * self.period}
+
+    def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                                          dict[str, Any]]:
+        """Hold ``actions`` (N, 2) for ``frame_skip`` periods on every rig; autoreset the
+        rigs whose episode ended at the previous step."""
+        a = np.clip(np.asarray(actions, dtype=float).reshape(self.num_envs, 2), -1.0, 1.0)
+        if not np.all(np.isfinite(a)):
+            raise ValueError("non-finite action; nothing was stepped")
+        resetting = self._prev_done.copy()
+        a[resetting] = 0.0
+        u = a * self.action_range
+        for _ in range(self.frame_skip):
+            self.batch.step(u)
+        self._k[~resetting] += self.frame_skip
+        t = self._k * self.period
+        y_d, yd_dot, yd_ddot = self.reference.evaluate(t)
+        obs = terms.observe(self.batch.state, y_d, yd_dot, yd_ddot)
+        z1 = obs[:, 10:12]
+        rewards = terms.reward_terms(z1, self.k_a, a, self._prev_action, self.dt,
+                                     self.weights)
+        terminated = terms.envelope_left(obs[:, 0:4], self.envelope) \
+            | terms.constraint_breached(z1, self.k_a)
+        rewards["reward_survive"][terminated] = 0.0
+        truncated = ~terminated & (self._k >= self.max_episode_steps * self.frame_skip)
+        reward = sum(rewards.values())
+        self._obs = obs
+        self._prev_action = a
+        if resetting.any():
+            self._reset_rigs(np.flatnonzero(resetting), full=False)
+            reward[resetting] = 0.0
+            terminated[resetting] = False
+            truncated[resetting] = False
+            for v in rewards.values():
+                v[resetting] = 0.0
+        self._prev_done = terminated | truncated
+        info: dict[str, Any] = {"t": self._k * self.period, **rewards}
+        return self._obs.copy(), reward, terminated, truncated, info
+
+    def close_extras(self, **kwargs: Any) -> None:
+        """Stop the batch engine's thread pool."""
+        self.batch.close()
+
+    # ------------------------------------------------------------------ internals
+    def _reset_rigs(self, ids: np.ndarray, *, full: bool) -> None:
+        """Initial states of rigs ``ids`` from their own generators, as the single env does."""
+        x0 = np.zeros((len(ids), 4))
+        s = self.reset_noise_scale
+        if s > 0:
+            for j, i in enumerate(ids):
+                x0[j] = self._rngs[i].uniform(-s, s, size=4)
+        self.batch.reset(x0, ids=None if full else ids)
+        self._k[ids] = 0
+        self._prev_action[ids] = 0.0
+        y_d, yd_dot, yd_ddot = self.reference.evaluate(np.zeros(len(ids)))
+        self._obs[ids] = terms.observe(self.batch.state[ids], y_d, yd_dot, yd_ddot)
