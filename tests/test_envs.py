@@ -15,15 +15,17 @@ gym = pytest.importorskip("gymnasium")
 
 from gymnasium.utils.env_checker import check_env  # noqa: E402
 
-from controllers import make_reference  # noqa: E402
+from controllers import make_controller, make_reference  # noqa: E402
 from twin.envs import ENV_ID  # noqa: E402
+from twin.envs.episode_log import EpisodeLog  # noqa: E402
 from twin.envs.heli_env import Heli2DOFEnv  # noqa: E402
 from twin.envs.policies import ControllerPolicy  # noqa: E402
 from twin.envs.vector_env import Heli2DOFVectorEnv  # noqa: E402
 from twin.errors import NonFiniteCommand  # noqa: E402
 from twin.hal import open_rig  # noqa: E402
 from twin.plant.twin import Twin  # noqa: E402
-from twin.run.loop import run_closed_loop  # noqa: E402
+from twin.run.loop import run_closed_loop, summarize  # noqa: E402
+from twin.run.scenario import scenario_k_a  # noqa: E402
 
 
 def _rollout(env, actions, *, seed):
@@ -233,6 +235,38 @@ def test_controller_policy_equals_the_closed_loop_run() -> None:
     np.testing.assert_allclose(np.array(states)[:n], res.log.state_true[:n], atol=1e-12)
 
 
+def test_episode_log_gives_the_simulate_figures_of_the_closed_loop() -> None:
+    env = EpisodeLog(Heli2DOFEnv("paper", episode_s=0.5), policy_name="annibocc")
+    policy = ControllerPolicy.for_env(env, "annibocc", rng=np.random.default_rng(0))
+    obs, _ = env.reset(seed=0)
+    policy.reset()
+    while True:
+        obs, _, term, trunc, _ = env.step(policy(obs))
+        if term or trunc:
+            break
+    ours = env.summary()
+    plant = env.unwrapped.params
+    ctl = make_controller("annibocc", plant.model(), plant.control_period,
+                          rng=np.random.default_rng(0))
+    theirs = summarize(run_closed_loop(ctl, open_rig("sim:", params=plant),
+                                       make_reference("paper"), 0.5), scenario_k_a(ctl))
+    assert ours["steps"] == theirs["steps"] == 500
+    assert ours["constraint_breaches"] == theirs["constraint_breaches"] == 0
+    for key in ("rms_error_rad", "max_abs_error_rad", "input_total_variation",
+                "max_abs_u_d", "max_abs_tau"):
+        np.testing.assert_allclose(ours[key], theirs[key], rtol=1e-9, err_msg=key)
+
+
+def test_episode_log_counts_the_breach_an_episode_ended_on() -> None:
+    env = EpisodeLog(Heli2DOFEnv("paper"))
+    env.reset(seed=0)
+    while not any(env.step(np.zeros(2))[2:4]):
+        pass
+    s = env.summary()
+    assert s["stopped_early"] and s["constraint_breaches"] == 1
+    assert "output constraint" in s["stop_reason"]
+
+
 @pytest.mark.network
 def test_one_episode_over_a_mavlink_lockstep_rig_equals_sim() -> None:
     from twin.hal.loopback import serve_in_thread
@@ -240,7 +274,9 @@ def test_one_episode_over_a_mavlink_lockstep_rig_equals_sim() -> None:
     kwargs = dict(params="paper", episode_s=0.3, k_a=1.0)
     actions = np.random.default_rng(2).uniform(-0.5, 0.5, size=(300, 2))
     sim = _rollout(Heli2DOFEnv(**kwargs), actions, seed=0)
-    with serve_in_thread("paper", lockstep=True) as server:
+    # the rig's wall-clock watchdog (50 ms) is not under test here: on a loaded machine the
+    # host can stall longer between two lockstep commands
+    with serve_in_thread("paper", lockstep=True, watchdog_s=10.0) as server:
         env = Heli2DOFEnv(rig=f"udpout:127.0.0.1:{server.address[1]}", **kwargs)
         try:
             mav = _rollout(env, actions, seed=0)
@@ -306,7 +342,10 @@ def test_record_episodes_writes_a_recording_replay_reads(tmp_path) -> None:
     env.close()
     assert [p.name for p in env.paths] == ["episode-0000.rrd", "episode-0001.rrd"]
     rec = load_recording(env.paths[0])
-    assert rec is not None
+    assert rec.meta["controller"] == "lqr" and rec.meta["episode"] == 0
+    assert rec.outcome["steps"] == 200 and rec.outcome["stop_reason"] == "completed"
+    np.testing.assert_array_equal(rec.steps, np.arange(200))
+    assert np.isfinite(rec.signals["/input/pitch:tau"]).all()
     verify = subprocess.run([sys.executable, "-m", "rerun", "rrd", "verify", str(env.paths[0])],
                             capture_output=True, text=True, timeout=120)
     assert verify.returncode == 0, verify.stderr

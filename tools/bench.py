@@ -12,7 +12,9 @@ holds on any machine:
     with :class:`controllers.BatchANNIBOCC`, and with a one-line numpy policy) against
     MuJoCo's batch engine alone (``mujoco.batch.Batch.rollout``, open loop, the same model and
     thread count, one call of many steps): the replay of the closed loop's own controls (the
-    same physics work; the goal's baseline) and a rig held level; every batched law at 1024.
+    same physics work; the goal's baseline) and a rig held level; every batched law at 1024;
+(d) env-steps/s of the Gymnasium vector form on 64 and 1024 rigs beside its batch engine
+    (``BatchTwin.step`` alone) in the same round (needs the ``rl`` extra).
 
 The machines are shared and noisy: every figure is the **median** of ``--repeats`` (>= 5)
 runs, and the runs of the figures that are compared (bare ``mj_step``, every closed loop
@@ -373,6 +375,7 @@ def run(args: argparse.Namespace) -> str:
                  f"physics-only rate (same controls replayed; same model and threads) | "
                  f"{frac:.0%} (held-level physics: {frac_held:.0%}) | "
                  f"{_ok(frac >= GOAL_BATCH)} |")
+    lines += vector_env_section(rep, nsteps)
     lines += ["## Goals", "", "| goal | measured | status |",
               "|---|---:|---|", *goals, "",
               "## Notes", "",
@@ -398,6 +401,53 @@ def run(args: argparse.Namespace) -> str:
               "controller's OpenBLAS products stay on the calling thread (row-blocked) so that "
               "its spinning workers do not compete with MuJoCo's batch threads.", ""]
     return "\n".join(lines)
+
+
+def vector_env_rates(n_rigs: int, n_steps: int) -> tuple[float, float]:
+    """Env-steps/s of the Gymnasium vector form and rig-steps/s of its batch engine alone.
+
+    Both step ``n_rigs`` rigs of the paper preset ``n_steps`` times with the same actions
+    (a hover command, k_a = 1 rad so that no episode ends); the engine is
+    :meth:`BatchTwin.step` in a loop, the vector form adds the reference, observation,
+    reward and episode-end terms of :mod:`twin.envs.terms`.
+    """
+    from twin.envs.vector_env import Heli2DOFVectorEnv
+
+    env = Heli2DOFVectorEnv(n_rigs, "paper", k_a=1.0)
+    actions = np.tile([0.45, 0.0], (n_rigs, 1))
+    env.reset(seed=0)
+    t0 = time.perf_counter()
+    for _ in range(n_steps):
+        env.step(actions)
+    vec = n_rigs * n_steps / (time.perf_counter() - t0)
+    env.close()
+    with BatchTwin("paper", n_rigs) as bt:
+        u = actions * 150.0
+        t0 = time.perf_counter()
+        for _ in range(n_steps):
+            bt.step(u)
+        engine = n_rigs * n_steps / (time.perf_counter() - t0)
+    return vec, engine
+
+
+def vector_env_section(repeats: int, n_steps: int) -> list[str]:
+    """Section (d): the vector form of heli2dof/Heli2DOF-v0 beside the batch engine."""
+    head = ["", "## (d) Gymnasium vector form (`gymnasium.make_vec(\"heli2dof/Heli2DOF-v0\", "
+            "vectorization_mode=\"vector_entry_point\")`)", ""]
+    try:
+        import gymnasium  # noqa: F401
+    except ImportError as exc:
+        return [*head, f"Not measured: gymnasium is not installed ({exc}).", ""]
+    lines = [*head, f"{n_steps} steps of N rigs (paper preset, frame_skip 1: an env step is "
+             "one 1 ms control period), the same hover actions on both; the engine is "
+             "`BatchTwin.step` alone, measured in the same round.", "",
+             "| rigs N | vector env env-steps/s | batch engine rig-steps/s | fraction |",
+             "|---:|---:|---:|---:|"]
+    for n in (64, 1024):
+        pairs = [vector_env_rates(n, n_steps) for _ in range(repeats)]
+        vec, eng = (float(np.median([p[i] for p in pairs])) for i in (0, 1))
+        lines.append(f"| {n} | {vec:,.0f} | {eng:,.0f} | {vec / eng:.0%} |")
+    return [*lines, ""]
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -66,7 +66,7 @@ class RigRenderer:
     def render(self, state: np.ndarray) -> np.ndarray:
         """The image (height, width, 3) uint8 of the rig at [theta, psi, ...] (rad)."""
         s = np.asarray(state, dtype=float)
-        self.data.qpos[self.idx.qpos] = s[0:2]
+        self.data.qpos[list(self.idx.qpos)] = s[0:2]
         mujoco.mj_forward(self.model, self.data)
         self._renderer.update_scene(self.data, camera=self.camera)
         return self._renderer.render()

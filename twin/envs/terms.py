@@ -37,12 +37,18 @@ Reward of one environment step of duration ``dt`` (s), with ``x_i = z1_i / k_a_i
 
 - the first three are rates (per second of rig time), so the return of an episode is a time
   integral and does not depend on ``frame_skip`` to first order;
-- the barrier term is the log barrier of the paper's BLF (eq. 16): it grows without bound
+- the barrier term is the summand of the paper's barrier Lyapunov function V1, eq. (20),
+  ``log(k_a^2 / (k_a^2 - z1^2))``: it grows without bound
   as ``|z1| -> k_a``; it is evaluated at ``|x| <= 1 - 1e-6`` so that the reward stays finite;
 - the input variation is in normalised units (``sum |Delta a|`` over an episode is the input
   total variation ``sum |Delta u_d| / action_range``); ``a_prev`` is zero at reset;
-- ``healthy_reward`` pays for every second inside the constraint, so that ending an episode
-  early by a breach is never a way to stop paying the costs.
+- ``healthy_reward`` pays for every second inside the constraint. With the default weights
+  the cost rate stays below it up to ``|z1| = 0.99 k_a`` (0.8 * 0.98 + 0.02 * 3.9 = 0.86),
+  so ending an episode early by a breach is not a way to stop paying the costs;
+- the input variation grows with the step rate for a noisy policy, so its default weight
+  is small: an exploring policy (|Delta a| of about 1.6 per step at 100 Hz, 1.3 at 1 kHz)
+  still earns more by staying inside the constraint than by ending the episode. Raise
+  ``input_variation_weight`` to punish chattering harder.
 """
 
 from __future__ import annotations
@@ -91,9 +97,9 @@ class RewardWeights:
     """
 
     healthy_reward: float = 1.0
-    tracking_weight: float = 0.5
-    barrier_weight: float = 0.05
-    input_variation_weight: float = 0.05
+    tracking_weight: float = 0.8
+    barrier_weight: float = 0.02
+    input_variation_weight: float = 1e-4
 
     def __post_init__(self) -> None:
         for name in ("healthy_reward", "tracking_weight", "barrier_weight",
