@@ -22,11 +22,13 @@ from controllers import DEFAULT_K_A, ReferenceGenerator, make_reference
 from twin.envs import terms
 from twin.envs.render import RigRenderer
 from twin.hal import Envelope, EnvelopeBreach, Rig, open_rig
-from twin.hal.uri import SIM_SCHEME
 from twin.plant.params import HeliParams, resolve_params
 from twin.run.scenario import PAPER_DURATION_S
 
-__all__ = ["Heli2DOFEnv", "resolve_reference"]
+__all__ = ["Heli2DOFEnv", "resolve_reference", "SIM_URI"]
+
+#: The HAL URI of the in-process twin (``sim:``, optionally followed by a preset or TOML path).
+SIM_URI = "sim:"
 
 log = logging.getLogger(__name__)
 
@@ -155,7 +157,7 @@ class Heli2DOFEnv(gym.Env):
         action_range: tuple[float, float] | None = None,
         param_noise: float = 0.0,
         reset_noise_scale: float = 0.0,
-        rig: str = SIM_SCHEME,
+        rig: str = SIM_URI,
         signing_key_file: str | Path | None = None,
         healthy_reward: float = terms.RewardWeights.healthy_reward,
         tracking_weight: float = terms.RewardWeights.tracking_weight,
@@ -167,8 +169,8 @@ class Heli2DOFEnv(gym.Env):
     ) -> None:
         if not isinstance(rig, str):
             raise TypeError(f"rig must be a HAL URI string, got {rig!r}")
-        self.is_sim = rig.startswith(SIM_SCHEME)
-        spec = rig[len(SIM_SCHEME):] if self.is_sim else ""
+        self.is_sim = rig.startswith(SIM_URI)
+        spec = rig[len(SIM_URI):] if self.is_sim else ""
         self.params = resolve_params(spec or params)
         self.nominal = self.params if nominal is None else resolve_params(nominal)
         self.rig_uri = rig
@@ -227,7 +229,7 @@ class Heli2DOFEnv(gym.Env):
                 x0 = rng.uniform(-s, s, size=4)
             self._close_rig()
             self.plant = plant
-            self.rig = open_rig(SIM_SCHEME, params=plant, backlash=self.backlash,
+            self.rig = open_rig(SIM_URI, params=plant, backlash=self.backlash,
                                 initial_state=x0)
             self.rig.open()
         elif self.rig is None:

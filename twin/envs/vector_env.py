@@ -33,9 +33,8 @@ from gymnasium.vector.utils import batch_space
 
 from controllers import DEFAULT_K_A, ReferenceGenerator
 from twin.envs import terms
-from twin.envs.heli_env import as_k_a, check_frame_skip, episode_steps, resolve_reference
+from twin.envs.heli_env import SIM_URI, as_k_a, check_frame_skip, episode_steps, resolve_reference
 from twin.hal import Envelope
-from twin.hal.uri import SIM_SCHEME
 from twin.plant.batch import BatchTwin
 from twin.plant.params import HeliParams, resolve_params
 from twin.run.scenario import PAPER_DURATION_S
@@ -77,7 +76,7 @@ class Heli2DOFVectorEnv(VectorEnv):
         action_range: tuple[float, float] | None = None,
         param_noise: float = 0.0,
         reset_noise_scale: float = 0.0,
-        rig: str = SIM_SCHEME,
+        rig: str = SIM_URI,
         healthy_reward: float = terms.RewardWeights.healthy_reward,
         tracking_weight: float = terms.RewardWeights.tracking_weight,
         barrier_weight: float = terms.RewardWeights.barrier_weight,
@@ -85,7 +84,7 @@ class Heli2DOFVectorEnv(VectorEnv):
         nthread: int | None = None,
         render_mode: str | None = None,
     ) -> None:
-        if not (isinstance(rig, str) and rig.startswith(SIM_SCHEME)):
+        if not (isinstance(rig, str) and rig.startswith(SIM_URI)):
             raise ValueError(f"the vector form simulates the twin only (rig='sim:'), got "
                              f"rig={rig!r}; use the single environment for a MAVLink rig")
         if float(param_noise) != 0.0:
@@ -97,7 +96,7 @@ class Heli2DOFVectorEnv(VectorEnv):
         if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer) \
                 or num_envs < 1:
             raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
-        spec = rig[len(SIM_SCHEME):]
+        spec = rig[len(SIM_URI):]
         self.params = resolve_params(spec or params)
         self.nominal = self.params if nominal is None else resolve_params(nominal)
         self.num_envs = int(num_envs)
