@@ -177,11 +177,10 @@ def test_bad_input_gives_clear_errors() -> None:
         Heli2DOFVectorEnv(2, rig="udpout:127.0.0.1:9")
 
 
-def test_vector_form_equals_n_single_envs_with_autoreset(record_property) -> None:
-    # The batch engine agrees with single Twins to round-off (twin.plant.batch): 1e-9 here
-    # holds the transitions together; the episode ends must coincide exactly.
+@pytest.mark.parametrize("params", ["paper", "quanser-heli"])
+def test_vector_form_equals_n_single_envs_with_autoreset(params) -> None:
     n = 3
-    kwargs = dict(params="paper", reset_noise_scale=0.01, k_a=(0.05, 0.0125), episode_s=0.05)
+    kwargs = dict(params=params, reset_noise_scale=0.01, k_a=(0.05, 0.0125), episode_s=0.05)
     vec = gym.make_vec(ENV_ID, num_envs=n, vectorization_mode="vector_entry_point",
                        nthread=2, **kwargs)
     assert isinstance(vec.unwrapped, Heli2DOFVectorEnv)
@@ -192,7 +191,6 @@ def test_vector_form_equals_n_single_envs_with_autoreset(record_property) -> Non
     rng = np.random.default_rng(9)
     done = np.zeros(n, dtype=bool)
     ended = {"terminated": 0, "truncated": 0}
-    worst = 0.0
     for _ in range(400):
         # yaw biased per rig, so that some episodes end by a breach and some by time
         actions = np.clip(rng.uniform(-1, 1, size=(n, 2)) + [[0, 0.8], [0, 0], [0, -0.8]],
@@ -204,15 +202,13 @@ def test_vector_form_equals_n_single_envs_with_autoreset(record_property) -> Non
                 r, te, tr = 0.0, False, False
             else:
                 o, r, te, tr, _ = e.step(actions[i])
-            np.testing.assert_allclose(vobs[i], o, rtol=0, atol=1e-9)
-            worst = max(worst, float(np.max(np.abs(vobs[i] - o))))
-            assert vrew[i] == pytest.approx(r, abs=1e-9)
+            np.testing.assert_array_equal(vobs[i], o)
+            assert vrew[i] == r
             assert (vterm[i], vtrunc[i]) == (te, tr)
             done[i] = te or tr
             ended["terminated"] += te
             ended["truncated"] += tr
     assert ended["terminated"] > 0 and ended["truncated"] > 0   # both paths exercised
-    record_property("max_obs_difference", worst)
     vec.close()
 
 
@@ -349,3 +345,21 @@ def test_record_episodes_writes_a_recording_replay_reads(tmp_path) -> None:
     verify = subprocess.run([sys.executable, "-m", "rerun", "rrd", "verify", str(env.paths[0])],
                             capture_output=True, text=True, timeout=120)
     assert verify.returncode == 0, verify.stderr
+
+
+def test_batch_partial_reset_leaves_the_other_rigs_untouched() -> None:
+    from twin.plant.batch import BatchTwin
+
+    bt = BatchTwin("quanser-heli", 3, nthread=1)
+    for _ in range(20):
+        bt.step(np.tile([10.0, 5.0], (3, 1)))
+    before = (bt.state, bt.measured, bt.tau)
+    bt.reset(np.array([[0.1, 0.2, 0.0, 0.0]]), ids=[1])
+    after = (bt.state, bt.measured, bt.tau)
+    for b, a in zip(before, after, strict=True):
+        np.testing.assert_array_equal(a[[0, 2]], b[[0, 2]])
+    np.testing.assert_array_equal(after[0][1], [0.1, 0.2, 0.0, 0.0])
+    np.testing.assert_array_equal(after[2][1], [0.0, 0.0])
+    single = Twin("quanser-heli")
+    single.reset(0.1, 0.2)
+    np.testing.assert_array_equal(after[1][1], single.measured)

@@ -5,16 +5,14 @@ vectorization_mode="vector_entry_point")`` builds :class:`Heli2DOFVectorEnv`: on
 :class:`~twin.plant.batch.BatchTwin` of N rigs, stepped together in MuJoCo's thread pool,
 not N processes. Observation, action, reward and episode end are the functions of
 :mod:`twin.envs.terms`, the same as the single environment's, so with the same seeds and
-actions the vector form gives the same transitions as N single environments (tested) with
-these differences, all from :class:`~twin.plant.batch.BatchTwin`:
+actions the vector form gives the same transitions as N single environments (tested, bit
+for bit: ``mujoco.batch`` equals a loop of single ``MjData``), with these differences:
 
-- it simulates the twin only (``rig="sim:"``), with one parameter set for all rigs, so
-  ``param_noise`` must be 0 (initial-state noise is per rig);
-- it observes the true state: on a preset with encoders (``quanser-heli``) the single
-  environment observes the quantised measurement instead;
-- there is no :class:`~twin.hal.safety.SafeRig` in the loop (no rig to protect); the
+- it simulates the twin only (``rig="sim:"``), and its rigs keep the parameters they were
+  built with, so ``param_noise`` must be 0 (initial-state noise is drawn per rig and reset);
+- there is no :class:`~twin.hal.safety.SafeRig` in the loop (no rig to protect): the
   action is within the voltage limits by construction, and the episode ends at the pitch
-  stops as in the single environment.
+  stops as in the single environment (whose safety layer, 2 deg wider, never acts first).
 
 Autoreset is Gymnasium's default, ``NEXT_STEP``: the step after an episode ended resets
 that rig (reward 0, not terminated) and returns its first observation.
@@ -88,7 +86,7 @@ class Heli2DOFVectorEnv(VectorEnv):
             raise ValueError(f"the vector form simulates the twin only (rig='sim:'), got "
                              f"rig={rig!r}; use the single environment for a MAVLink rig")
         if float(param_noise) != 0.0:
-            raise ValueError("the vector form shares one parameter set across its rigs "
+            raise ValueError("the vector form's rigs keep the parameters they are built with "
                              f"(BatchTwin), so param_noise must be 0, got {param_noise!r}")
         if render_mode is not None:
             raise ValueError(f"the vector form does not render (render_mode={render_mode!r});"
@@ -170,7 +168,7 @@ class Heli2DOFVectorEnv(VectorEnv):
         self._k[~resetting] += self.frame_skip
         t = self._k * self.period
         y_d, yd_dot, yd_ddot = self.reference.evaluate(t)
-        obs = terms.observe(self.batch.state, y_d, yd_dot, yd_ddot)
+        obs = terms.observe(self.batch.measured, y_d, yd_dot, yd_ddot)
         z1 = obs[:, 10:12]
         rewards = terms.reward_terms(z1, self.k_a, a, self._prev_action, self.dt,
                                      self.weights)
@@ -208,4 +206,4 @@ class Heli2DOFVectorEnv(VectorEnv):
         self._k[ids] = 0
         self._prev_action[ids] = 0.0
         y_d, yd_dot, yd_ddot = self.reference.evaluate(np.zeros(len(ids)))
-        self._obs[ids] = terms.observe(self.batch.state[ids], y_d, yd_dot, yd_ddot)
+        self._obs[ids] = terms.observe(self.batch.measured[ids], y_d, yd_dot, yd_ddot)

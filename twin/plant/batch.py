@@ -220,41 +220,48 @@ class BatchTwin:
         self.close()
 
     def reset(self, states: np.ndarray | None = None, *,
-              tau: np.ndarray | None = None) -> np.ndarray:
-        """Set every rig to ``states``, gear at rest; return ``state``.
+              tau: np.ndarray | None = None, ids: np.ndarray | None = None) -> np.ndarray:
+        """Set every rig (or the rigs ``ids``) to ``states``, gear at rest; return ``state``.
 
         Parameters
         ----------
         states
-            (N, 4) or (4,) [theta, psi, theta_dot, psi_dot], rad and rad/s; default 0.
+            (n, 4) or (4,) [theta, psi, theta_dot, psi_dot], rad and rad/s; default 0.
         tau
-            Initial backlash outputs (N, 2) or (2,), V (the followers' positions); default 0.
+            Initial backlash outputs (n, 2) or (2,), V (the followers' positions); default 0.
+        ids
+            Indices of the n rigs to reset (default all N); the others keep their state, and
+            ``steps`` counts on.
 
         Raises ``ValueError`` on a non-finite state (MuJoCo would silently reset that rig).
         As :meth:`Twin.reset <twin.plant.twin.Twin.reset>` for each rig.
         """
-        b, idx, n = self._batch, self.idx, self.n_rigs
+        b, idx = self._batch, self.idx
+        sel = (np.arange(self.n_rigs, dtype=np.int32) if ids is None
+               else np.asarray(ids, dtype=np.int32).reshape(-1))
+        n = sel.size
         if states is not None:
             x = np.broadcast_to(np.asarray(states, dtype=float), (n, 4))
             if not np.isfinite(x).all():
                 raise ValueError("non-finite initial state")
-        b.reset(stage=mujoco.mjtStage.mjSTAGE_NONE)
+        b.reset(ids=None if ids is None else sel, stage=mujoco.mjtStage.mjSTAGE_NONE)
         if states is not None:
             for col, values in zip(self._x_cols, x.T, strict=True):
-                col[:] = values
+                col[sel] = values
         tau0 = np.zeros((n, 2)) if tau is None else np.broadcast_to(
             np.asarray(tau, dtype=float), (n, 2))
         if idx.drive is not None:
-            self._qpos[:, idx.drive] = tau0
-            self._qpos[:, idx.slack] = 0.0
-        b.forward()
-        np.clip(tau0, self._vmin, self._vmax, out=self._tau)
-        self._warnings[...] = b.warning[..., 1]
-        self.steps = 0
-        th, ps, thd, psd = self._x_cols
-        self._meas_angles[...] = self._quantise_rows(np.stack([th, ps], axis=1), slice(None))
+            self._qpos[np.ix_(sel, idx.drive)] = tau0
+            self._qpos[np.ix_(sel, idx.slack)] = 0.0
+        b.forward(ids=None if ids is None else sel)
+        self._tau[sel] = np.clip(tau0, self._vmin[sel], self._vmax[sel])
+        self._warnings[sel] = b.warning[..., 1][sel]
+        if ids is None:
+            self.steps = 0
+        th, ps, thd, psd = (c[sel] for c in self._x_cols)
+        self._meas_angles[sel] = self._quantise_rows(np.stack([th, ps], axis=1), sel)
         exact_rates = np.stack([thd, psd], axis=1)
-        self._meas_rates[...] = np.where(self._res > 0, 0.0, exact_rates)
+        self._meas_rates[sel] = np.where(self._res[sel] > 0, 0.0, exact_rates)
         return self.state
 
     # ------------------------------------------------------------------ stepping
