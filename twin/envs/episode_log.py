@@ -10,6 +10,7 @@ episode the figures of ``heli2dof simulate``, and the project's recorder can str
 
 from __future__ import annotations
 
+import math
 import time
 from typing import Any
 
@@ -17,14 +18,13 @@ import gymnasium as gym
 import numpy as np
 
 import twin
-from controllers.base import json_ready
+from controllers.base import ControlOutput, Reference, json_ready
 from controllers.errors import ConstraintBreach
+from twin.hal import StateSample
 from twin.run.loop import RunResult, summarize
-from twin.run.runlog import ROW_WIDTH, RunLog
+from twin.run.runlog import RunLog
 
 __all__ = ["EpisodeLog"]
-
-_NAN4 = [float("nan")] * 4
 
 
 class EpisodeLog(gym.Wrapper):
@@ -54,7 +54,7 @@ class EpisodeLog(gym.Wrapper):
         self.result: RunResult | None = None
         self.meta: dict[str, Any] = {}
         self.episode = -1
-        self._pending: tuple[np.ndarray, dict[str, Any]] | None = None
+        self._pending: tuple[np.ndarray, dict[str, Any], StateSample] | None = None
         self._wall0 = 0.0
         self._open = False
 
@@ -74,7 +74,7 @@ class EpisodeLog(gym.Wrapper):
             "control_period_s": env.dt, "rig": env.rig_uri, "backlash": env.backlash,
             "seed": kwargs.get("seed"), "k_a": env.k_a, "episode": self.episode,
         })
-        self._pending = (obs, info)
+        self._pending = (obs, info, env.last_sample)
         self._wall0 = time.perf_counter()
         self._open = True
         self.on_start()
@@ -85,7 +85,7 @@ class EpisodeLog(gym.Wrapper):
         obs, reward, terminated, truncated, info = self.env.step(action)
         if self._open and self._pending is not None:
             self._put_row(self._pending, info)
-            self._pending = (obs, info)
+            self._pending = (obs, info, self.env.unwrapped.last_sample)
             if terminated or truncated:
                 self._end(stopped_early=bool(terminated),
                           reason=info.get("stop_reason") or "completed")
@@ -114,22 +114,16 @@ class EpisodeLog(gym.Wrapper):
         """Called once per episode with its result."""
 
     # ------------------------------------------------------------------ internals
-    def _put_row(self, pending: tuple[np.ndarray, dict[str, Any]], after: dict[str, Any]
-                 ) -> None:
-        obs, info = pending
+    def _put_row(self, pending: tuple[np.ndarray, dict[str, Any], StateSample],
+                 after: dict[str, Any]) -> None:
+        obs, info, sample = pending
         lg = self.runlog
         k = lg.n
         if k >= lg.capacity:
             return
-        true = info.get("state_true")
-        row = [info["t"], *obs[0:4].tolist(), *(_NAN4 if true is None else true.tolist()),
-               *obs[4:10].tolist(), *after["u_d"].tolist(), *after["u_sent"].tolist(),
-               float("nan"), float("nan"), *info["tau"].tolist()]
-        assert len(row) == ROW_WIDTH
-        lg.put_step(k, int(info["seq"]), row)
-        for name, value in info.get("flags", {}).items():
-            lg.flag(name)[k] = bool(value)
-        lg.n = k + 1
+        ref = Reference(obs[4:6].copy(), obs[6:8].copy(), obs[8:10].copy())
+        lg.put_step(k, info["t"], sample, ref, ControlOutput(after["u_d"]),
+                    after["u_sent"], math.nan, math.nan)
         self.on_row(k)
 
     def _end(self, *, stopped_early: bool, reason: str) -> None:
@@ -140,7 +134,7 @@ class EpisodeLog(gym.Wrapper):
         env = self.env.unwrapped
         error = None
         if stopped_early and self._pending is not None:
-            obs, info = self._pending
+            obs, info, _ = self._pending
             z1 = obs[10:12]
             over = np.abs(z1) >= env.k_a
             if over.any():   # the breach the episode ended on (summarize counts it)

@@ -21,7 +21,7 @@ from gymnasium import spaces
 from controllers import DEFAULT_K_A, ReferenceGenerator, make_reference
 from twin.envs import terms
 from twin.envs.render import RigRenderer
-from twin.hal import Envelope, EnvelopeBreach, Rig, open_rig
+from twin.hal import Envelope, EnvelopeBreach, Rig, StateSample, open_rig
 from twin.plant.params import HeliParams, resolve_params
 from twin.run.scenario import PAPER_DURATION_S
 
@@ -320,6 +320,11 @@ class Heli2DOFEnv(gym.Env):
             self._renderer = None
 
     # ------------------------------------------------------------------ internals
+    @property
+    def last_sample(self) -> StateSample | None:
+        """The rig's sample behind the current observation (None before the first reset)."""
+        return self._sample
+
     @property
     def time(self) -> float:
         """Episode time, s: the number of rig periods taken times the period."""
