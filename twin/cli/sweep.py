@@ -21,7 +21,8 @@ from controllers import CONTROLLER_NAMES, REFERENCE_NAMES
 from twin.plant.params import PRESET_NAMES
 from twin.run.scenario import PAPER_DURATION_S
 
-__all__ = ["add_parser", "run_sweep_command", "spec_from_args", "SweepProgress"]
+__all__ = ["add_parser", "run_sweep_command", "run_tune_command", "spec_from_args",
+           "SweepProgress"]
 
 
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -37,6 +38,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--no-plots", action="store_true", help="no PNG plots")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run_sweep_command)
+    add_tune_parser(sub)
     return p
 
 
@@ -179,3 +181,163 @@ def run_sweep_command(args: argparse.Namespace) -> int:
     for path in outcome.recordings:
         print(f"worst run: {path}   (heli2dof replay {path})")
     return 0
+
+
+# ---------------------------------------------------------------------------------- tune
+TUNE_DOC = """``heli2dof tune``: search a controller's gains for the lowest p95 error over a spread.
+
+Every trial runs the same Monte Carlo sweep (the arguments of ``heli2dof sweep``) with the
+trial's gains; the goal is the lowest p95 over runs of the peak tracking error, subject to
+zero constraint breaches (and no early stop) in every run and commands within the voltage
+limits. Optuna's TPE sampler proposes the gains; every trial is stored in ``OUT/study.db``
+(an interrupted study resumes), and the best feasible set is written to
+``OUT/best_gains.toml`` for ``heli2dof simulate --gains``.
+"""
+
+
+def add_tune_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    """Register the ``tune`` command."""
+    p = sub.add_parser("tune", help="constrained gain tuning over a parameter spread (Optuna)",
+                       description=TUNE_DOC, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--controller", choices=CONTROLLER_NAMES, required=True)
+    add_spread_arguments(p)
+    p.set_defaults(n=32, duration=10.0)
+    p.add_argument("--trials", type=int, default=40, help="trials to add (default 40)")
+    p.add_argument("--study", default="tune", metavar="NAME", help="study name in the storage")
+    p.add_argument("--out", type=Path, default=None, metavar="DIR",
+                   help="output folder (default tunes/<controller>-<params>-n<N>-seed<S>)")
+    p.add_argument("--quiet", action="store_true", help="no line per trial")
+    p.set_defaults(func=run_tune_command)
+    return p
+
+
+def _current_gains(spec: Any, space: Any) -> dict[str, Any]:
+    """The gains the controller runs with today (its defaults under the spec's gains)."""
+    from controllers import make_controller
+
+    nominal = spec.nominal()
+    ctl = make_controller(spec.controller, nominal.model(), nominal.control_period,
+                          **spec.gains)
+    out: dict[str, Any] = {}
+    for d in space:
+        holder = ctl.gains if hasattr(getattr(ctl, "gains", None), d.gain) else ctl
+        value = getattr(holder, d.gain, None)
+        if value is not None:
+            out[d.gain] = value
+    return out
+
+
+def run_tune_command(args: argparse.Namespace) -> int:
+    """Execute ``heli2dof tune``; returns the exit status."""
+    from twin.sweep.backends import BackendError
+    from twin.sweep.tune import (
+        SEARCH_SPACES,
+        TUNE_OBJECTIVE,
+        best_feasible,
+        evaluate_gains,
+        tune,
+        write_gains_file,
+    )
+
+    out = args.out or default_out(args, "tune")
+    try:
+        spec = spec_from_args(args)
+        spec.nominal()
+        if args.trials < 1:
+            raise ValueError(f"--trials must be >= 1, got {args.trials}")
+    except (ValueError, OSError) as exc:
+        return _error("tune", str(exc))
+    try:
+        import optuna  # noqa: F401
+    except ImportError:
+        return _error("tune", "tune needs Optuna: pip install 'heli2dof[tune]'")
+    space = SEARCH_SPACES[args.controller]
+    baseline = _current_gains(spec, space)
+    out.mkdir(parents=True, exist_ok=True)
+    storage = f"sqlite:///{(out / 'study.db').resolve()}"
+
+    def report(number: int, gains: dict[str, Any], fig: Any) -> None:
+        if not args.quiet:
+            state = "feasible" if fig.feasible else (
+                f"infeasible ({fig.bad_runs} bad runs, u_d/v_max-1 = {fig.u_excess:+.2f})")
+            print(f"trial {number:3d}: {fig.objective:8.4f} deg  {state}  {_fmt(gains)}",
+                  flush=True)
+
+    def evaluate(gains: dict[str, Any]) -> Any:
+        return evaluate_gains(spec, gains, backend=args.backend, address=args.address,
+                              num_cpus=args.num_cpus)
+
+    ray_started = False
+    try:
+        if args.backend == "ray":
+            ray_started = _start_ray(args)
+        study = tune(space, evaluate, n_trials=args.trials, storage=storage,
+                     study_name=args.study, seed=args.seed, baseline=baseline, on_trial=report)
+    except BackendError as exc:
+        return _error("tune", str(exc))
+    except KeyboardInterrupt:
+        print(f"interrupted: the finished trials are in {out / 'study.db'}; run the same "
+              "command again to resume", file=sys.stderr)
+        return 130
+    finally:
+        if ray_started:
+            import ray
+
+            ray.shutdown()
+    best = best_feasible(study)
+    print(f"\nstudy {args.study!r} in {out / 'study.db'}: {len(study.trials)} trials; "
+          f"objective {TUNE_OBJECTIVE}")
+    base = [t for t in study.trials if t.user_attrs.get("baseline")]
+    if base and base[0].value is not None:
+        feasible = all(c <= 0 for c in base[0].user_attrs.get("constraints", (1,)))
+        print(f"  current gains: {base[0].value:.4f} deg "
+              f"({'feasible' if feasible else 'infeasible'})  {_fmt(base[0].user_attrs['gains'])}")
+    if best is None:
+        print("  no feasible trial: no gains file written")
+        return 1
+    path = write_gains_file(out / "best_gains.toml", args.controller, best.user_attrs["gains"],
+                            header=[f"study {args.study!r}, trial {best.number}: "
+                                    f"{TUNE_OBJECTIVE} = {best.value:.4f}",
+                                    f"sweep: {json_line(spec.to_dict())}"])
+    print(f"  best feasible: trial {best.number}, {best.value:.4f} deg  "
+          f"{_fmt(best.user_attrs['gains'])}\n  gains file: {path}")
+    return 0
+
+
+def _start_ray(args: argparse.Namespace) -> bool:
+    """Start Ray once for every trial (the backend then reuses it)."""
+    import os
+
+    from twin.sweep.backends import BackendError
+
+    try:
+        import ray
+    except ImportError as exc:
+        raise BackendError("the ray backend needs Ray: pip install 'heli2dof[cluster]'") \
+            from exc
+    kwargs: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False}
+    try:
+        if args.address:
+            ray.init(address=args.address, **kwargs)
+        else:
+            ray.init(num_cpus=args.num_cpus or os.cpu_count() or 1, **kwargs)
+    except Exception as exc:
+        raise BackendError(f"cannot start Ray at {args.address or 'a local Ray'}: {exc}") \
+            from exc
+    return True
+
+
+def _fmt(gains: dict[str, Any]) -> str:
+    def num(v: Any) -> str:
+        if isinstance(v, (list, tuple)):
+            return "[" + ", ".join(f"{x:.4g}" for x in v) + "]"
+        return f"{v:.4g}"
+
+    return " ".join(f"{k}={num(v)}" for k, v in gains.items())
+
+
+def json_line(data: dict[str, Any]) -> str:
+    """``data`` as one line of JSON."""
+    import json
+
+    return json.dumps(data, separators=(",", ":"))

@@ -1,0 +1,82 @@
+"""Gain tuning with Optuna: a known optimum under a constraint, resume, and the real path."""
+
+from __future__ import annotations
+
+import math
+import tomllib
+
+import numpy as np
+import pytest
+
+from twin.sweep.sampling import SweepSpec
+from twin.sweep.tune import Dim, TrialFigures, best_feasible, evaluate_gains, gains_of, tune
+
+optuna = pytest.importorskip("optuna")
+pytest.importorskip("pyarrow")
+
+SPACE = (Dim("a", 0, 0.1, 10.0), Dim("a", 1, 0.1, 10.0))
+
+
+def _synthetic(gains) -> TrialFigures:
+    """Unconstrained optimum at a = (5, 0.5); a[0] <= 2 is the constraint, so the constrained
+    optimum is a = (2, 0.5)."""
+    a0, a1 = gains["a"]
+    cost = (math.log(a0 / 5.0)) ** 2 + (math.log(a1 / 0.5)) ** 2
+    return TrialFigures(objective=cost, bad_runs=int(a0 > 2.0), u_excess=-1.0)
+
+
+def test_tune_finds_the_constrained_optimum() -> None:
+    study = tune(SPACE, _synthetic, n_trials=150, storage=None, study_name="s", seed=1)
+    best = best_feasible(study)
+    a0, a1 = best.user_attrs["gains"]["a"]
+    assert a0 <= 2.0 and a0 == pytest.approx(2.0, rel=0.1) and a1 == pytest.approx(0.5, rel=0.15)
+    # the unconstrained optimum was seen and rejected: the constraint decides
+    assert min(t.value for t in study.trials) < best.value
+
+
+def test_a_study_resumes_from_its_storage(tmp_path) -> None:
+    storage = f"sqlite:///{tmp_path / 'study.db'}"
+    study = tune(SPACE, _synthetic, n_trials=4, storage=storage, study_name="s", seed=1,
+                 baseline={"a": [1.0, 1.0]})
+    assert study.trials[0].params == {"a[0]": 1.0, "a[1]": 1.0}   # the baseline goes first
+    study = tune(SPACE, _synthetic, n_trials=3, storage=storage, study_name="s", seed=2,
+                 baseline={"a": [1.0, 1.0]})
+    assert len(study.trials) == 7                                   # resumed, not restarted
+    assert sum(1 for t in study.trials if t.user_attrs.get("baseline")) == 1
+
+
+def test_gains_of_builds_per_axis_and_scalar_gains() -> None:
+    space = (Dim("c1", 0, 1, 10), Dim("c1", 1, 1, 10), Dim("lam", None, 0.01, 1))
+    assert gains_of({"c1[0]": 2.0, "c1[1]": 3.0, "lam": 0.5}, space) == \
+        {"c1": [2.0, 3.0], "lam": 0.5}
+
+
+def test_tune_command_writes_a_gains_file_the_law_accepts(tmp_path, capsys) -> None:
+    from controllers import make_controller
+    from twin.cli.main import main
+    from twin.plant.params import PRESETS
+
+    out = tmp_path / "t"
+    code = main(["tune", "--controller", "pid", "--params", "quanser-heli", "--n", "2",
+                 "--duration", "0.3", "--trials", "2", "--out", str(out), "--quiet"])
+    text = capsys.readouterr().out
+    assert code == 0, text
+    assert "current gains" in text and (out / "study.db").exists()
+    gains = tomllib.loads((out / "best_gains.toml").read_text())
+    p = PRESETS["quanser-heli"]
+    ctl = make_controller("pid", p.model(), p.control_period, **gains)
+    assert np.all(ctl.bandwidth > 0)
+    assert main(["tune", "--controller", "pid", "--trials", "0", "--out", str(out)]) == 2
+    assert "heli2dof tune: error: --trials" in capsys.readouterr().err
+
+
+def test_quanser_heli_gains_keep_every_constraint_on_the_nominal_rig() -> None:
+    """The tuned ANNIBOCC set: no breach and commands within +-24 / +-15 V (the tune goal)."""
+    from controllers.annibocc import QUANSER_HELI_GAINS
+    from controllers.base import json_ready
+
+    spec = SweepSpec(controller="annibocc", params="quanser-heli", perturb=0.0, n=1,
+                     duration=5.0, gains=json_ready(dict(QUANSER_HELI_GAINS)))
+    fig = evaluate_gains(spec, {})
+    assert fig.bad_runs == 0 and fig.u_excess <= 0.0, fig
+    assert fig.objective < 2.0
