@@ -22,7 +22,7 @@ def _synthetic(gains) -> TrialFigures:
     optimum is a = (2, 0.5)."""
     a0, a1 = gains["a"]
     cost = (math.log(a0 / 5.0)) ** 2 + (math.log(a1 / 0.5)) ** 2
-    return TrialFigures(objective=cost, bad_runs=int(a0 > 2.0), u_excess=-1.0)
+    return TrialFigures(objective=cost, bad_runs=int(a0 > 2.0), sat_excess=-1.0)
 
 
 def test_tune_finds_the_constrained_optimum() -> None:
@@ -78,5 +78,5 @@ def test_quanser_heli_gains_keep_every_constraint_on_the_nominal_rig() -> None:
     spec = SweepSpec(controller="annibocc", params="quanser-heli", perturb=0.0, n=1,
                      duration=5.0, gains=json_ready(dict(QUANSER_HELI_GAINS)))
     fig = evaluate_gains(spec, {})
-    assert fig.bad_runs == 0 and fig.u_excess <= 0.0, fig
+    assert fig.bad_runs == 0 and fig.sat_excess <= 0.0, fig
     assert fig.objective < 2.0

@@ -61,8 +61,13 @@ def add_spread_arguments(p: argparse.ArgumentParser) -> None:
                    help=f"length of each run, s (default {PAPER_DURATION_S:g})")
     p.add_argument("--reference", choices=REFERENCE_NAMES, default="paper")
     p.add_argument("--gain-set", default=None, metavar="NAME",
-                   help="named gain set of the law (as simulate; default: the set tuned for "
-                        "--params if the law has one)")
+                   help="named gain set of the law (default, as simulate: the set tuned for "
+                        "the nominal parameters if the law has one)")
+    p.add_argument("--gains", type=Path, default=None, metavar="FILE.toml",
+                   help="gains from a TOML file of key = value pairs (e.g. heli2dof tune's)")
+    p.add_argument("--gain", action="append", default=[], metavar="KEY=VALUE",
+                   help="one gain, repeatable, applied last")
+    p.set_defaults(k_a=None, rbf_input=None)
     p.add_argument("--seed", type=int, default=0, help="sweep seed (default 0)")
     p.add_argument("--batch-size", type=int, default=256, metavar="B",
                    help="runs per batch of the batch engine (default 256)")
@@ -74,13 +79,13 @@ def add_spread_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _gains(args: argparse.Namespace) -> dict[str, Any]:
-    """The law's gain set (``--gain-set``, else its default for ``--params``), as simulate."""
-    from controllers import controller_entry
+    """The law's gains as ``simulate`` resolves them (gain set, ``--gains``, ``--gain``)."""
     from controllers.base import json_ready
+    from twin.cli.simulate import resolve_gains
     from twin.plant.params import load_params
 
-    entry = controller_entry(args.controller)
-    return json_ready(entry.gain_set(args.gain_set, load_params(args.params).name)[1])
+    _, gains, _ = resolve_gains(args, load_params(args.params).name)
+    return json_ready(gains)
 
 
 def spec_from_args(args: argparse.Namespace, gains: dict[str, Any] | None = None) -> Any:
@@ -188,10 +193,10 @@ TUNE_DOC = """``heli2dof tune``: search a controller's gains for the lowest p95 
 
 Every trial runs the same Monte Carlo sweep (the arguments of ``heli2dof sweep``) with the
 trial's gains; the goal is the lowest p95 over runs of the peak tracking error, subject to
-zero constraint breaches (and no early stop) in every run and commands within the voltage
-limits. Optuna's TPE sampler proposes the gains; every trial is stored in ``OUT/study.db``
-(an interrupted study resumes), and the best feasible set is written to
-``OUT/best_gains.toml`` for ``heli2dof simulate --gains``.
+zero constraint breaches (and no early stop) in every run, and commands within the voltage
+limits (clamped on at most 1 % of the steps of any run). Optuna's TPE sampler proposes the
+gains; every trial is stored in ``OUT/study.db`` (an interrupted study resumes), and the best
+feasible set is written to ``OUT/best_gains.toml`` for ``heli2dof simulate --gains``.
 """
 
 
@@ -209,22 +214,6 @@ def add_tune_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no line per trial")
     p.set_defaults(func=run_tune_command)
     return p
-
-
-def _current_gains(spec: Any, space: Any) -> dict[str, Any]:
-    """The gains the controller runs with today (its defaults under the spec's gains)."""
-    from controllers import make_controller
-
-    nominal = spec.nominal()
-    ctl = make_controller(spec.controller, nominal.model(), nominal.control_period,
-                          **spec.gains)
-    out: dict[str, Any] = {}
-    for d in space:
-        holder = ctl.gains if hasattr(getattr(ctl, "gains", None), d.gain) else ctl
-        value = getattr(holder, d.gain, None)
-        if value is not None:
-            out[d.gain] = value
-    return out
 
 
 def run_tune_command(args: argparse.Namespace) -> int:
@@ -252,14 +241,15 @@ def run_tune_command(args: argparse.Namespace) -> int:
     except ImportError:
         return _error("tune", "tune needs Optuna: pip install 'heli2dof[tune]'")
     space = SEARCH_SPACES[args.controller]
-    baseline = _current_gains(spec, space)
+    baseline = spec.gains   # the gains the law runs with today: the first trial
     out.mkdir(parents=True, exist_ok=True)
     storage = f"sqlite:///{(out / 'study.db').resolve()}"
 
     def report(number: int, gains: dict[str, Any], fig: Any) -> None:
         if not args.quiet:
             state = "feasible" if fig.feasible else (
-                f"infeasible ({fig.bad_runs} bad runs, u_d/v_max-1 = {fig.u_excess:+.2f})")
+                f"infeasible ({fig.bad_runs} bad runs, saturated {fig.sat_excess:+.3f} over "
+                f"the limit)")
             print(f"trial {number:3d}: {fig.objective:8.4f} deg  {state}  {_fmt(gains)}",
                   flush=True)
 

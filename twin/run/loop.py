@@ -187,7 +187,8 @@ def summarize(result: RunResult, k_a: np.ndarray) -> dict[str, Any]:
     err = angles - lg.y_d[:n]
     metrics = RunMetrics(1, k_a)
     if n:
-        metrics.add(err[:, None], lg.u_d[:n, None], lg.tau[:n, None])
+        metrics.add(err[:, None], lg.u_d[:n, None], lg.tau[:n, None],
+                    u_sent=lg.u_sent[:n, None])
     return metrics.summary(0, period=result.period, stopped_early=result.stopped_early,
                            stop_reason=result.stop_reason,
                            breached=isinstance(result.error, ConstraintBreach),

@@ -9,7 +9,9 @@ a time (their logs would not fit in memory). The figures (per axis [pitch, yaw])
 - ``constraint_breaches``: steps with ``|error| >= k_a`` on either axis (at least 1 when the
   run was stopped by the controller's constraint breach);
 - ``input_total_variation``: ``sum |tau_k - tau_{k-1}|`` of the applied voltages, V;
-- ``max_abs_u_d``, ``max_abs_tau``: peak commanded and applied voltages, V.
+- ``max_abs_u_d``, ``max_abs_tau``: peak commanded and applied voltages, V;
+- ``saturated_fraction``: the fraction of steps whose command was clamped on its way to the
+  rig (``u_sent != u_d``: beyond the voltage limits of the safety layer), 1.
 """
 
 from __future__ import annotations
@@ -44,9 +46,10 @@ class RunMetrics:
         self._has_tau = np.zeros(n, dtype=bool)
         self._max_u = np.zeros((n, 2))
         self._max_tau = np.zeros((n, 2))
+        self._saturated = np.zeros((n, 2), dtype=np.int64)
 
     def add(self, err: np.ndarray, u_d: np.ndarray, tau: np.ndarray,
-            rigs: np.ndarray | None = None) -> None:
+            rigs: np.ndarray | None = None, u_sent: np.ndarray | None = None) -> None:
         """Add control steps.
 
         Parameters
@@ -60,10 +63,14 @@ class RunMetrics:
             not finite (unknown) are skipped by the tau figures.
         rigs
             The R rig indices (default all ``n_rigs``, in order).
+        u_sent
+            The commands the rig was sent (after the safety layer's clamp), V, the same shape;
+            default ``u_d`` (nothing clamped).
         """
         err, u_d, tau = (np.asarray(a, dtype=float) for a in (err, u_d, tau))
+        sent = u_d if u_sent is None else np.asarray(u_sent, dtype=float)
         if err.ndim == 2:
-            err, u_d, tau = err[None], u_d[None], tau[None]
+            err, u_d, tau, sent = err[None], u_d[None], tau[None], sent[None]
         r = slice(None) if rigs is None else rigs
         abs_err = np.abs(err)
         self.steps[r] += err.shape[0]
@@ -71,6 +78,7 @@ class RunMetrics:
         self._sumsq[r] += np.sum(err * err, axis=0)
         self._max_err[r] = np.maximum(self._max_err[r], np.max(abs_err, axis=0))
         self._max_u[r] = np.maximum(self._max_u[r], np.max(np.abs(u_d), axis=0))
+        self._saturated[r] += np.count_nonzero(sent != u_d, axis=0)
         ids = np.arange(self.steps.size)[r]
         if tau.shape[0] == 1:
             self._add_tau_step(tau[0], ids)
@@ -128,5 +136,6 @@ class RunMetrics:
             "input_total_variation": per_axis(self._tv[rig]),
             "max_abs_u_d": per_axis(self._max_u[rig]),
             "max_abs_tau": per_axis(self._max_tau[rig]),
+            "saturated_fraction": per_axis(self._saturated[rig] / n if n else np.zeros(2)),
             "wall_s": float(wall_s),
         }

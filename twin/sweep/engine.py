@@ -59,7 +59,8 @@ Progress = Callable[[int, int], None]
 
 
 def _controller_kwargs(spec: SweepSpec) -> dict[str, Any]:
-    """The controller keywords of ``simulate``: the gains, and ANNIBOCC's generator."""
+    """The controller keywords of ``simulate``: the gains, and the generator of a law that
+    draws random numbers (``default_rng(seed)``)."""
     kw = dict(spec.gains)
     if REGISTRY[spec.controller].uses_rng:
         kw["rng"] = np.random.default_rng(spec.seed)
@@ -168,7 +169,7 @@ def run_samples(spec: SweepSpec, samples: Sequence[RunSample], nominal: HeliPara
                     active[r] = False
                 ok = ids[active[ids]]
             err = x_true[ok, :2] - np.broadcast_to(ref.y_d, (n, 2))[ok]
-            metrics.add(err, u_d[ok], plant.tau[ok], rigs=ok)
+            metrics.add(err, u_d[ok], plant.tau[ok], rigs=ok, u_sent=sent[ok])
             if progress is not None and k % every == 0:
                 progress(k, n_steps)
     wall = (time.perf_counter() - wall0) / n

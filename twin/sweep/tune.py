@@ -5,14 +5,17 @@
 axes, deg) over a Monte Carlo sweep (:mod:`twin.sweep.sampling`), subject to
 
 - **zero breaches**: no run has a step with ``|error| >= k_a``, none stops early, none fails;
-- **the voltage limits**: no run commands more than its amplifier's limit
-  (``max |u_d| <= v_max`` per axis; no constraint where the preset has no limit).
+- **the voltage limits**: in no run is the command clamped by the safety layer's voltage
+  limits on more than :data:`SATURATION_LIMIT` of the steps (per axis; the summary's
+  ``saturated_fraction``). A short clamp during the start-up transient is allowed; a loop that
+  lives on its limits is not.
 
 Every trial runs the same sweep (the same seed: common random numbers, so trials differ only by
 their gains) through the same backends as ``heli2dof sweep``. Optuna's TPE sampler proposes the
 gains, in log space within the bounds of :data:`SEARCH_SPACES`; the constraints go to it as
-trial constraints (``Trial.set_constraint``; values <= 0 are feasible). Every trial is stored in Optuna's own storage
-(an SQLite file in the output folder), so an interrupted study resumes where it stopped.
+trial constraints (``Trial.set_constraint``; values <= 0 are feasible). Every trial is
+stored in Optuna's own storage (an SQLite file in the output folder), so an interrupted
+study resumes where it stopped.
 The first trial of a new study is the controller's current gains, the baseline the search must
 beat. The best feasible trial is written as a gains file (top-level ``key = value`` TOML) that
 ``heli2dof simulate --gains FILE`` and ``heli2dof sweep --gains FILE`` read.
@@ -35,12 +38,14 @@ from twin.sweep.report import aggregate
 from twin.sweep.sampling import SweepSpec
 
 __all__ = ["Dim", "SEARCH_SPACES", "TrialFigures", "evaluate_gains", "tune", "gains_of",
-           "write_gains_file", "TUNE_OBJECTIVE"]
+           "write_gains_file", "TUNE_OBJECTIVE", "SATURATION_LIMIT"]
 
 log = logging.getLogger(__name__)
 
 DEG = 180.0 / math.pi
 TUNE_OBJECTIVE = "p95 peak |error| [deg] (larger axis)"
+#: Largest fraction of steps a run may spend with its command clamped at the voltage limits.
+SATURATION_LIMIT = 0.01
 
 
 @dataclass(frozen=True)
@@ -116,22 +121,22 @@ class TrialFigures:
         p95 over runs of the peak |error|, larger axis, deg.
     bad_runs
         Runs with a breach, an early stop or an error (must be 0).
-    u_excess
-        ``max over runs and axes of max|u_d| / v_max - 1`` (must be <= 0); -1 without limits.
+    sat_excess
+        ``max over runs and axes of saturated_fraction - SATURATION_LIMIT`` (must be <= 0).
     """
 
     objective: float
     bad_runs: int
-    u_excess: float
+    sat_excess: float
 
     @property
     def feasible(self) -> bool:
         """Zero bad runs and the command within the voltage limits."""
-        return self.bad_runs == 0 and self.u_excess <= 0.0
+        return self.bad_runs == 0 and self.sat_excess <= 0.0
 
     def constraints(self) -> tuple[float, float]:
         """Optuna constraint values (<= 0 feasible)."""
-        return float(self.bad_runs), float(self.u_excess)
+        return float(self.bad_runs), float(self.sat_excess)
 
 
 def evaluate_gains(spec: SweepSpec, gains: dict[str, Any], *, backend: str = "local",
@@ -150,13 +155,8 @@ def evaluate_gains(spec: SweepSpec, gains: dict[str, Any], *, backend: str = "lo
     objective = math.inf if None in peak else max(peak) * DEG
     bad = sum(1 for r in rows if r.get("error") is not None or r.get("stopped_early")
               or (r.get("constraint_breaches") or 0) > 0)
-    vmax = trial.nominal().voltage_limits
-    excess = -1.0
-    for j, ax in enumerate(("pitch", "yaw")):
-        if np.isfinite(vmax[j]):
-            u = [r.get(f"max_abs_u_d_{ax}") for r in rows]
-            u = [math.inf if v is None else v for v in u]
-            excess = max(excess, max(u) / vmax[j] - 1.0)
+    sat = [r.get(f"saturated_fraction_{ax}") for r in rows for ax in ("pitch", "yaw")]
+    excess = max(math.inf if v is None else v for v in sat) - SATURATION_LIMIT
     return TrialFigures(objective, bad, excess)
 
 
@@ -200,11 +200,11 @@ def tune(space: Sequence[Dim], evaluate: Callable[[dict[str, Any]], TrialFigures
         values = {d.name: trial.suggest_float(d.name, d.low, d.high, log=d.log) for d in space}
         gains = gains_of(values, space)
         figures = evaluate(gains)
-        for key, value in zip(("bad_runs", "u_excess"), figures.constraints(), strict=True):
+        for key, value in zip(("bad_runs", "sat_excess"), figures.constraints(), strict=True):
             trial.set_constraint(key, value)    # the sampler's constraints (<= 0 feasible)
         trial.set_user_attr("constraints", figures.constraints())
         trial.set_user_attr("bad_runs", figures.bad_runs)
-        trial.set_user_attr("u_excess", figures.u_excess)
+        trial.set_user_attr("sat_excess", figures.sat_excess)
         trial.set_user_attr("gains", gains)
         if on_trial is not None:
             on_trial(trial.number, gains, figures)
