@@ -42,6 +42,7 @@ from mujoco import batch as mjbatch
 
 from controllers import (
     CONTROLLER_NAMES,
+    REGISTRY,
     _annibocc_kernel,
     controller_entry,
     make_controller,
@@ -367,7 +368,7 @@ def run(args: argparse.Namespace) -> str:
             frac, frac_held = lo / rp, lo / hd
     lines += ["", "Every batched law at 1024 rigs (rig-steps/s, median of "
               f"{rep}; same loop as above):", "", "| law | rig-steps/s |", "|---|---:|"]
-    for name in CONTROLLER_NAMES:
+    for name in (n for n, e in REGISTRY.items() if e.batch is not None):
         v = [batch_closed_loop(1024, bdur, controller=name) for _ in range(rep)]
         lines.append(f"| `{name}` | {np.median(v):,.0f} |")
     lines.append("")
