@@ -14,18 +14,39 @@ from twin.cli.main import main
 from twin.plant.params import PRESETS
 from twin.recording.replay import load_recording, recontrol
 
-#: Non-default gains per law, as ``--gain`` options (every law must have a row).
-NON_DEFAULT = {
-    "annibocc": ["c1=[60, 30]", "lam=0.2", "rbf_input=normalised", "k_a=[0.12, 0.15]"],
-    "smc": ["surface_gain=[7, 8]", "boundary_layer=0.05"],
-    "lqr": ["R=[2, 3]", "feedforward=gravity"],
-    "pid": ["kp=[30, 20]", "voltage_limits=[24, inf]", "anti_windup=false"],
-}
+
+def non_default(gains_cls: type) -> dict:
+    """Every gain of a law moved off its default (a field whose default is derived stays).
+
+    Numbers grow by a quarter (a zero becomes 0.05), flags flip, choices take the next one:
+    a law added to the registry is covered without a table here.
+    """
+    out = {}
+    for f in dataclasses.fields(gains_cls):
+        kind, default = f.metadata["kind"], f.default
+        if default is None:
+            continue
+        if kind == "bool":
+            out[f.name] = not default
+        elif kind == "choice":
+            choices = f.metadata["choices"]
+            out[f.name] = choices[(choices.index(default) + 1) % len(choices)]
+        elif kind == "int":
+            out[f.name] = default + 1
+        else:
+            value = np.asarray(default, dtype=float)
+            out[f.name] = np.where(value == 0.0, 0.05, 1.25 * value).tolist()
+    return out
+
+
+def _options(gains: dict) -> list[str]:
+    """``--gain`` options for ``gains`` (TOML values)."""
+    return [arg for k, v in gains.items()
+            for arg in ("--gain", f"{k}={json.dumps(v) if not isinstance(v, str) else v}")]
 
 
 def test_names_labels_and_colours_come_from_one_entry_per_law():
     assert CONTROLLER_NAMES == tuple(REGISTRY)
-    assert set(NON_DEFAULT) == set(REGISTRY)
     assert len({e.label for e in REGISTRY.values()}) == len(REGISTRY)
     assert len({e.colour for e in REGISTRY.values()}) == len(REGISTRY)
     plant = PRESETS["paper"]
@@ -45,17 +66,11 @@ def test_restore_reads_old_recordings_from_the_described_settings(name):
     """Recordings without a ``gains`` entry: the law's keys of ``controller_settings``."""
     plant = PRESETS["quanser-heli"]
     entry = REGISTRY[name]
-    ctl = entry.build(plant.model(), plant.control_period, **_parsed(NON_DEFAULT[name]))
+    ctl = entry.build(plant.model(), plant.control_period, **non_default(entry.gains))
     kwargs = entry.restore(entry, {"controller_settings": json.loads(json.dumps(
         ctl.describe()))})
     again = entry.build(plant.model(), plant.control_period, **kwargs)
     assert again.describe() == ctl.describe()
-
-
-def _parsed(assignments: list[str]) -> dict:
-    from controllers.gains import parse_assignment
-
-    return dict(parse_assignment(a) for a in assignments)
 
 
 def _simulate(tmp_path: Path, name: str, *extra: str, params: str = "paper"
@@ -69,10 +84,9 @@ def _simulate(tmp_path: Path, name: str, *extra: str, params: str = "paper"
 
 @pytest.mark.parametrize("name", CONTROLLER_NAMES)
 def test_non_default_gains_survive_record_then_replay_controller(name, tmp_path, capsys):
-    options = [arg for a in NON_DEFAULT[name] for arg in ("--gain", a)]
-    code, summary, rrd = _simulate(tmp_path, name, *options)
+    changed = non_default(REGISTRY[name].gains)
+    code, summary, rrd = _simulate(tmp_path, name, *_options(changed))
     assert code == 0, summary["stop_reason"]
-    changed = _parsed(NON_DEFAULT[name])
     asked = REGISTRY[name].gains.from_mapping(changed, source="test").as_dict()
     for key in changed:   # the run used the gains asked for
         assert summary["gains"][key] == asked[key] != REGISTRY[name].gains().as_dict()[key]
@@ -156,7 +170,9 @@ def test_each_batched_form_matches_its_single_rig_law(name):
 
     plant = PRESETS["quanser-heli"]
     entry = REGISTRY[name]
-    gains = _parsed(NON_DEFAULT[name])
+    if entry.batch is None:
+        pytest.skip(f"{name} has no batched form")
+    gains = non_default(entry.gains)
     n = 3
     batch = entry.build_batch(plant.model(), plant.control_period, n, **gains)
     singles = [entry.build(plant.model(), plant.control_period, **gains) for _ in range(n)]
