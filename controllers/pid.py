@@ -51,7 +51,7 @@ from controllers.errors import NonFiniteOutput
 from controllers.gains import Gains, gain
 from controllers.model import HeliModel
 
-__all__ = ["PIDController", "PIDGains", "pole_placement_gains"]
+__all__ = ["PIDController", "PIDGains", "pid_request", "pole_placement_gains"]
 
 log = logging.getLogger(__name__)
 
@@ -127,6 +127,29 @@ class PIDGains(Gains):
         super().__post_init__()
 
 
+def pid_request(law: PIDController, th: Any, ps: Any, thd: Any, psd: Any, ydp: Any,
+                ydy: Any, i0: Any, i1: Any) -> tuple[Any, ...]:
+    """The PID terms and the requested ``u_d`` before saturation, per axis.
+
+    ``(e0, e1, p0, p1, d0, d1, r0, r1)``: errors (rad), P and D contributions (V) and
+    ``r = (Dm (P + I + D) + [gravity_voltage(theta_d), 0]) / kappa`` (V), from the states,
+    the reference angles and the integral contributions ``i0, i1`` (V) as floats or as (N,)
+    arrays (the batched form), with ``law``'s gains.
+    """
+    kp0, kp1 = law.kp.tolist()
+    kd0, kd1 = law.kd.tolist()
+    (d00, d01), (d10, d11) = law.decoupling.tolist()
+    e0, e1 = ydp - th, ydy - ps
+    p0, p1 = kp0 * e0, kp1 * e1
+    dd0, dd1 = -kd0 * thd, -kd1 * psd
+    w0, w1 = p0 + i0 + dd0, p1 + i1 + dd1
+    tau0, tau1 = d00 * w0 + d01 * w1, d10 * w0 + d11 * w1
+    if law.gravity_feedforward:
+        tau0 = tau0 + law.model.gravity_voltage(ydp)
+    kappa = law.model.kappa
+    return e0, e1, p0, p1, dd0, dd1, tau0 / kappa, tau1 / kappa
+
+
 class PIDController:
     """Per-axis PID (see module docstring).
 
@@ -160,7 +183,9 @@ class PIDController:
         self.gravity_feedforward = g.gravity_feedforward
         self.anti_windup = g.anti_windup
         k = model.K
-        self._dm = np.linalg.solve(k, np.diag(np.diag(k))) if self.decouple else np.eye(2)
+        #: Dm of the module docstring (K^-1 diag(K), or I without decoupling), 1
+        self.decoupling = (np.linalg.solve(k, np.diag(np.diag(k))) if self.decouple
+                           else np.eye(2))
         self.integral = np.zeros(2)
 
     def reset(self) -> None:
@@ -175,20 +200,12 @@ class PIDController:
         """
         th, ps, thd, psd = state_floats(measured_state, self.name, t)
         ydp, ydy = pair_floats(reference.y_d)
-        kp0, kp1 = self.kp.tolist()
         ki0, ki1 = self.ki.tolist()
-        kd0, kd1 = self.kd.tolist()
         i0, i1 = self.integral.tolist()
-        (d00, d01), (d10, d11) = self._dm.tolist()
-        e0, e1 = ydp - th, ydy - ps
-        p0, p1 = kp0 * e0, kp1 * e1
-        dd0, dd1 = -kd0 * thd, -kd1 * psd
-        w0, w1 = p0 + i0 + dd0, p1 + i1 + dd1
-        tau0, tau1 = d00 * w0 + d01 * w1, d10 * w0 + d11 * w1
-        if self.gravity_feedforward:
-            tau0 += float(self.model.gravity_voltage(ydp))
-        kappa = self.model.kappa
-        r0, r1 = tau0 / kappa, tau1 / kappa
+        (d00, d01), (d10, d11) = self.decoupling.tolist()
+        e0, e1, p0, p1, dd0, dd1, r0, r1 = pid_request(self, th, ps, thd, psd, ydp, ydy,
+                                                       i0, i1)
+        r0, r1 = float(r0), float(r1)
         vp, vy = self.voltage_limits.tolist()
         u0, u1 = min(max(r0, -vp), vp), min(max(r1, -vy), vy)
         if not (math.isfinite(u0) and math.isfinite(u1)):

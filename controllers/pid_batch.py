@@ -14,7 +14,7 @@ import numpy as np
 from controllers.base import ControlOutput, Reference
 from controllers.batch_base import check_rigs, checked_rows, reference_columns, state_columns
 from controllers.model import HeliModel
-from controllers.pid import PIDController
+from controllers.pid import PIDController, pid_request
 
 __all__ = ["BatchPID"]
 
@@ -42,8 +42,6 @@ class BatchPID:
         self.dt = self.law.dt
         self.n_rigs = check_rigs(n_rigs)
         self.integral = np.zeros((self.n_rigs, 2))
-        k = model.K   # the decoupling matrix of controllers.pid, built the same way
-        self._dm = np.linalg.solve(k, np.diag(np.diag(k))) if self.law.decouple else np.eye(2)
 
     def reset(self) -> None:
         """Clear every rig's integral contributions."""
@@ -55,20 +53,10 @@ class BatchPID:
         law = self.law
         th, ps, thd, psd = state_columns(measured_state, self.n_rigs, self.name, t)
         ydp, ydy = reference_columns(reference)[:2]
-        kp0, kp1 = law.kp.tolist()
         ki0, ki1 = law.ki.tolist()
-        kd0, kd1 = law.kd.tolist()
         i0, i1 = self.integral[:, 0].copy(), self.integral[:, 1].copy()
-        (d00, d01), (d10, d11) = self._dm.tolist()
-        e0, e1 = ydp - th, ydy - ps
-        p0, p1 = kp0 * e0, kp1 * e1
-        dd0, dd1 = -kd0 * thd, -kd1 * psd
-        w0, w1 = p0 + i0 + dd0, p1 + i1 + dd1
-        tau0, tau1 = d00 * w0 + d01 * w1, d10 * w0 + d11 * w1
-        if law.gravity_feedforward:
-            tau0 = tau0 + self.model.gravity_voltage(ydp)
-        kappa = self.model.kappa
-        r0, r1 = tau0 / kappa, tau1 / kappa
+        (d00, d01), (d10, d11) = law.decoupling.tolist()
+        e0, e1, p0, p1, dd0, dd1, r0, r1 = pid_request(law, th, ps, thd, psd, ydp, ydy, i0, i1)
         vp, vy = law.voltage_limits.tolist()
         u0, u1 = np.clip(r0, -vp, vp), np.clip(r1, -vy, vy)
         u = checked_rows(self.name, t, u0, u1)

@@ -33,6 +33,7 @@ and the peak error stays ~0.01 rad; ``K`` is ~10x the worst matched backlash dis
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -53,7 +54,7 @@ from controllers.errors import NonFiniteOutput
 from controllers.gains import Gains, gain
 from controllers.model import HeliModel, model_terms, solve2
 
-__all__ = ["SlidingModeController", "SMCGains"]
+__all__ = ["SlidingModeController", "SMCGains", "sliding_mode"]
 
 #: Diagnostics of :meth:`SlidingModeController.compute`, in packing order.
 DIAGNOSTICS = DiagnosticsLayout([("e", 2), ("e_dot", 2), ("s", 2), ("tau_cmd", 2)])
@@ -83,6 +84,38 @@ class SMCGains(Gains):
     boundary_layer: float = gain(0.0, "float", unit="rad/s",
                                  doc="boundary layer phi (0 = pure sign)", nonnegative=True)
     backlash_inverse: bool = gain(False, "bool", doc="add the nominal backlash offsets")
+
+
+def _saturate(x: float) -> float:
+    """``x`` clipped to [-1, 1] (one Python float)."""
+    return min(max(x, -1.0), 1.0)
+
+
+def sliding_mode(g: SMCGains, model: HeliModel, th: Any, ps: Any, thd: Any, psd: Any,
+                 ydp: Any, ydy: Any, vdp: Any, vdy: Any, adp: Any, ady: Any, *,
+                 saturate: Callable[[Any], Any], signum: Callable[[Any], Any]
+                 ) -> tuple[Any, ...]:
+    """The law of the module docstring per axis: ``(e0, e1, e_dot0, e_dot1, s0, s1, tau0,
+    tau1)`` (rad, rad/s, rad/s, V: ``tau_cmd`` before ``/ kappa`` and any backlash inverse).
+
+    The states and reference values are floats, or (N,) arrays for the batched form;
+    ``saturate`` (clip to [-1, 1]) and ``signum`` are the matching float or numpy functions.
+    """
+    lp, ly = g.surface_gain.tolist()
+    kp, ky = g.switching_gain.tolist()
+    e0, e1 = th - ydp, ps - ydy
+    ed0, ed1 = thd - vdp, psd - vdy
+    s0, s1 = ed0 + lp * e0, ed1 + ly * e1
+    phi = g.boundary_layer
+    if phi > 0.0:
+        sw0, sw1 = saturate(s0 / phi), saturate(s1 / phi)
+    else:
+        sw0, sw1 = signum(s0), signum(s1)
+    (f0, f1), (m00, m01, m10, m11) = model_terms(model, th, thd, psd)
+    a0 = adp - lp * ed0 - f0 - kp * sw0
+    a1 = ady - ly * ed1 - f1 - ky * sw1
+    tc0, tc1 = solve2(m00, m01, m10, m11, a0, a1)
+    return e0, e1, ed0, ed1, s0, s1, tc0, tc1
 
 
 class SlidingModeController:
@@ -121,25 +154,12 @@ class SlidingModeController:
         same law as ``np.linalg.solve(M, accel)`` without the small-array numpy calls.
         """
         th, ps, thd, psd = state_floats(measured_state, self.name, t)
-        ydp, ydy = pair_floats(reference.y_d)
-        vdp, vdy = pair_floats(reference.yd_dot)
-        adp, ady = pair_floats(reference.yd_ddot)
         g = self.gains
-        lp, ly = g.surface_gain.tolist()
-        kp, ky = g.switching_gain.tolist()
-        e0, e1 = th - ydp, ps - ydy
-        ed0, ed1 = thd - vdp, psd - vdy
-        s0, s1 = ed0 + lp * e0, ed1 + ly * e1
-        phi = g.boundary_layer
-        if phi > 0.0:
-            sw0, sw1 = min(max(s0 / phi, -1.0), 1.0), min(max(s1 / phi, -1.0), 1.0)
-        else:
-            sw0, sw1 = sign(s0), sign(s1)
+        e0, e1, ed0, ed1, s0, s1, tc0, tc1 = sliding_mode(
+            g, self.model, th, ps, thd, psd, *pair_floats(reference.y_d),
+            *pair_floats(reference.yd_dot), *pair_floats(reference.yd_ddot),
+            saturate=_saturate, signum=sign)
         m = self.model
-        (f0, f1), (m00, m01, m10, m11) = model_terms(m, th, thd, psd)
-        a0 = adp - lp * ed0 - f0 - kp * sw0
-        a1 = ady - ly * ed1 - f1 - ky * sw1
-        tc0, tc1 = solve2(m00, m01, m10, m11, a0, a1)
         u0, u1 = tc0 / m.kappa, tc1 / m.kappa
         if g.backlash_inverse:
             p0, p1 = self._tau_prev

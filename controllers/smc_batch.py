@@ -13,10 +13,15 @@ import numpy as np
 
 from controllers.base import ControlOutput, Reference
 from controllers.batch_base import check_rigs, checked_rows, reference_columns, state_columns
-from controllers.model import HeliModel, model_terms, solve2
-from controllers.smc import SlidingModeController
+from controllers.model import HeliModel
+from controllers.smc import SlidingModeController, sliding_mode
 
 __all__ = ["BatchSMC"]
+
+
+def _saturate(x: np.ndarray) -> np.ndarray:
+    """``x`` clipped to [-1, 1] per entry."""
+    return np.clip(x, -1.0, 1.0)
 
 
 class BatchSMC:
@@ -54,22 +59,10 @@ class BatchSMC:
         """One step for all rigs; diagnostics ``e, e_dot, s, tau_cmd`` of shape (N, 2)."""
         law = self.law
         th, ps, thd, psd = state_columns(measured_state, self.n_rigs, self.name, t)
-        ydp, ydy, vdp, vdy, adp, ady = reference_columns(reference)
-        lp, ly = law.gains.surface_gain.tolist()
-        kp, ky = law.gains.switching_gain.tolist()
-        e0, e1 = th - ydp, ps - ydy
-        ed0, ed1 = thd - vdp, psd - vdy
-        s0, s1 = ed0 + lp * e0, ed1 + ly * e1
-        phi = law.gains.boundary_layer
-        if phi > 0.0:
-            sw0, sw1 = np.clip(s0 / phi, -1.0, 1.0), np.clip(s1 / phi, -1.0, 1.0)
-        else:
-            sw0, sw1 = np.sign(s0), np.sign(s1)
+        e0, e1, ed0, ed1, s0, s1, tc0, tc1 = sliding_mode(
+            law.gains, self.model, th, ps, thd, psd, *reference_columns(reference),
+            saturate=_saturate, signum=np.sign)
         m = self.model
-        (f0, f1), (m00, m01, m10, m11) = model_terms(m, th, thd, psd)
-        a0 = adp - lp * ed0 - f0 - kp * sw0
-        a1 = ady - ly * ed1 - f1 - ky * sw1
-        tc0, tc1 = solve2(m00, m01, m10, m11, a0, a1)
         u0, u1 = tc0 / m.kappa, tc1 / m.kappa
         if law.gains.backlash_inverse:
             p, o = self._tau_prev, self._offset

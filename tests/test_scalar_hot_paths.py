@@ -71,7 +71,7 @@ def _lqr_numpy(c, x, ref, integral):
 def _pid_numpy(c, x, ref, integral):
     e = ref.y_d - x[:2]
     p_term, d_term = c.kp * e, -c.kd * x[2:]
-    tau = c._dm @ (p_term + integral + d_term)
+    tau = c.decoupling @ (p_term + integral + d_term)
     if c.gravity_feedforward:
         tau[0] += c.model.gravity_voltage(float(ref.y_d[0]))
     u_raw = tau / c.model.kappa
@@ -79,7 +79,7 @@ def _pid_numpy(c, x, ref, integral):
     excess = u_raw - u_d
     step = c.ki * e * c.dt
     if c.anti_windup:
-        push = (np.sign(excess)[:, None] * c._dm * step[None, :]) > 0
+        push = (np.sign(excess)[:, None] * c.decoupling * step[None, :]) > 0
         step = np.where(push.any(axis=0), 0.0, step)
         integral = np.clip(integral + step, -c.integral_limit, c.integral_limit)
     else:
