@@ -9,10 +9,14 @@ environment's own return, and by the figures of ``heli2dof simulate``
 - ``random``: uniform actions from the seeded action space, averaged over ``--episodes``;
 - ``lqr``, ``annibocc``: the controllers, through their public ``compute``
   (:class:`twin.envs.policies.ControllerPolicy`), at the environment's step;
-- ``--policy FILE.zip``: a stable-baselines3 policy from ``tools/train_policy.py``, on the
-  environment it was trained for (``--policy-frame-skip``, default 10).
+- ``--policy FILE.zip``: a stable-baselines3 policy from ``tools/train_policy.py``, asked
+  every ``--policy-frame-skip`` periods (the rate it was trained at, default 10: 100 Hz) and
+  held in between, so every policy is logged and scored at the 1 kHz control period.
+
+``--param-noise 0.2`` draws a +-20 % plant per episode (the same plants for every policy).
 
     python tools/env_baselines.py --policy runs/ppo-heli2dof.zip
+    python tools/env_baselines.py --policy runs/ppo-heli2dof.zip --param-noise 0.2
 """
 
 from __future__ import annotations
@@ -79,23 +83,54 @@ class SB3Policy:
         return action
 
 
-def evaluate(name: str, env: EpisodeLog, policy: Any, seeds: list[int]) -> dict[str, Any]:
-    """The table row of ``policy``: mean return, survival and the first episode's figures."""
+class HeldPolicy:
+    """Call ``policy`` every ``every`` steps and hold its action in between.
+
+    A policy trained at ``frame_skip = every`` then runs on the 1 kHz environment with the
+    same dynamics (the environment holds the action just so), and its episode is logged,
+    and scored, at every control period like the controllers'.
+    """
+
+    def __init__(self, policy: Any, every: int) -> None:
+        self.policy = policy
+        self.every = int(every)
+        self._k = 0
+        self._action = None
+
+    def reset(self) -> None:
+        if hasattr(self.policy, "reset"):
+            self.policy.reset()
+        self._k = 0
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        if self._k % self.every == 0:
+            self._action = self.policy(obs)
+        self._k += 1
+        return self._action
+
+
+def evaluate(name: str, env: EpisodeLog, policy: Any, seeds: list[int],
+             rate_hz: float | None = None) -> dict[str, Any]:
+    """The table row of ``policy`` over episodes seeded ``seeds``.
+
+    Returns mean and spread of the return, mean survival time, mean RMS error, the largest
+    error, the number of episodes that ended in a breach and the mean input variation.
+    """
     runs = [run_episode(env, policy, seed=s) for s in seeds]
     returns = np.array([r for r, _ in runs])
-    s = runs[0][1]
+    sums = [s for _, s in runs]
     u = env.unwrapped
     return {
         "policy": name,
-        "rate_hz": 1.0 / u.dt,
+        "rate_hz": 1.0 / u.dt if rate_hz is None else rate_hz,
         "return": float(returns.mean()),
         "return_sd": float(returns.std()),
-        "survived_s": float(np.mean([rs["duration_s"] for _, rs in runs])),
+        "survived_s": float(np.mean([s["duration_s"] for s in sums])),
         "episode_s": u.episode_s,
-        "rms_deg": [v * DEG for v in s["rms_error_rad"]],
-        "max_deg": [v * DEG for v in s["max_abs_error_rad"]],
-        "breaches": s["constraint_breaches"],
-        "tv": s["input_total_variation"],
+        "rms_deg": np.mean([s["rms_error_rad"] for s in sums], axis=0) * DEG,
+        "max_deg": np.max([s["max_abs_error_rad"] for s in sums], axis=0) * DEG,
+        "breaches": sum(s["constraint_breaches"] > 0 for s in sums),
+        "tv": np.mean([s["input_total_variation"] for s in sums], axis=0),
         "episodes": len(seeds),
     }
 
@@ -103,7 +138,7 @@ def evaluate(name: str, env: EpisodeLog, policy: Any, seeds: list[int]) -> dict[
 def markdown(rows: list[dict[str, Any]]) -> str:
     """The rows as a Markdown table."""
     head = ("| policy | agent rate | return | survived [s] | RMS err [deg] | max err [deg] "
-            "| breaches | TV [V] |\n|---|---:|---:|---:|---|---|---:|---|")
+            "| episodes breached | TV [V] |\n|---|---:|---:|---:|---|---|---:|---|")
     lines = [head]
     for r in rows:
         ret = f"{r['return']:.3f}" + (f" ± {r['return_sd']:.3f}" if r["episodes"] > 1 else "")
@@ -111,8 +146,8 @@ def markdown(rows: list[dict[str, Any]]) -> str:
             f"| {r['policy']} | {r['rate_hz']:.0f} Hz | {ret} | "
             f"{r['survived_s']:.2f} / {r['episode_s']:.0f} | "
             f"{r['rms_deg'][0]:.4f} / {r['rms_deg'][1]:.4f} | "
-            f"{r['max_deg'][0]:.4f} / {r['max_deg'][1]:.4f} | {r['breaches']} | "
-            f"{r['tv'][0]:.0f} / {r['tv'][1]:.0f} |")
+            f"{r['max_deg'][0]:.4f} / {r['max_deg'][1]:.4f} | "
+            f"{r['breaches']} / {r['episodes']} | {r['tv'][0]:.0f} / {r['tv'][1]:.0f} |")
     return "\n".join(lines)
 
 
@@ -120,28 +155,29 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--params", default="paper")
     p.add_argument("--episode-s", type=float, default=25.0)
-    p.add_argument("--episodes", type=int, default=5, help="random-policy episodes")
+    p.add_argument("--episodes", type=int, default=5,
+                   help="episodes per policy (seeds --seed, --seed + 1, ...); the nominal "
+                        "scenario is deterministic, so only the random policy varies")
+    p.add_argument("--param-noise", type=float, default=0.0,
+                   help="per-episode relative perturbation of the plant (e.g. 0.2 = +-20 %%)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--policy", type=Path, default=None, help="stable-baselines3 .zip")
-    p.add_argument("--policy-frame-skip", type=int, default=10)
+    p.add_argument("--policy-frame-skip", type=int, default=10,
+                   help="the frame_skip the policy was trained at (it is held that long)")
     args = p.parse_args(argv)
 
-    def make(frame_skip: int, name: str) -> EpisodeLog:
-        return EpisodeLog(Heli2DOFEnv(args.params, episode_s=args.episode_s,
-                                      frame_skip=frame_skip), policy_name=name)
-
-    rows = []
-    env = make(1, "zero")
-    rows.append(evaluate("zero", env, lambda obs: np.zeros(2), [args.seed]))
-    rows.append(evaluate("random", env, RandomPolicy(env, args.seed),
-                         list(range(args.seed, args.seed + args.episodes))))
+    env = EpisodeLog(Heli2DOFEnv(args.params, episode_s=args.episode_s,
+                                 param_noise=args.param_noise))
+    seeds = list(range(args.seed, args.seed + args.episodes))
+    one = seeds if args.param_noise > 0 else seeds[:1]   # deterministic policies, same plant
+    rows = [evaluate("zero", env, lambda obs: np.zeros(2), one),
+            evaluate("random", env, RandomPolicy(env, args.seed), seeds)]
     for name, label in (("lqr", "LQR+I"), ("annibocc", "ANNIBOCC")):
-        policy = ControllerPolicy.for_env(env, name)
-        rows.append(evaluate(label, env, policy, [args.seed]))
+        rows.append(evaluate(label, env, ControllerPolicy.for_env(env, name), one))
     if args.policy is not None:
-        env10 = make(args.policy_frame_skip, "sb3")
-        rows.append(evaluate(f"PPO ({args.policy.name})", env10, SB3Policy(args.policy),
-                             [args.seed]))
+        held = HeldPolicy(SB3Policy(args.policy), args.policy_frame_skip)
+        rows.append(evaluate(f"PPO ({args.policy.name})", env, held, one,
+                             rate_hz=1.0 / (env.unwrapped.dt * args.policy_frame_skip)))
     print(markdown(rows))
     return 0
 
