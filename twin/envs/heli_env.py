@@ -10,58 +10,26 @@ of :mod:`twin.envs.terms`; their layout and units are documented there and below
 from __future__ import annotations
 
 import logging
-import math
 from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
-from gymnasium import spaces
 
-from controllers import DEFAULT_K_A, ReferenceGenerator, make_reference
+from controllers import DEFAULT_K_A, ReferenceGenerator
 from twin.envs import terms
 from twin.envs.render import RigRenderer
-from twin.hal import Envelope, EnvelopeBreach, Rig, StateSample, open_rig
-from twin.plant.params import HeliParams, resolve_params
+from twin.envs.task import SIM_URI, Task, TaskView
+from twin.hal import EnvelopeBreach, Rig, StateSample, open_rig
+from twin.plant.params import HeliParams
 from twin.run.scenario import PAPER_DURATION_S
 
-__all__ = ["Heli2DOFEnv", "resolve_reference", "SIM_URI"]
-
-#: The HAL URI of the in-process twin (``sim:``, optionally followed by a preset or TOML path).
-SIM_URI = "sim:"
+__all__ = ["Heli2DOFEnv"]
 
 log = logging.getLogger(__name__)
 
 
-def resolve_reference(reference: str | ReferenceGenerator) -> ReferenceGenerator:
-    """A reference generator from a name of :data:`controllers.REFERENCE_NAMES` or itself."""
-    return make_reference(reference) if isinstance(reference, str) else reference
-
-
-def as_k_a(k_a: Any) -> np.ndarray:
-    """The constraint bound [pitch, yaw] (rad) from a scalar or a pair; must be > 0."""
-    out = np.broadcast_to(np.asarray(k_a, dtype=float), (2,)).copy()
-    if not np.all(np.isfinite(out)) or np.any(out <= 0):
-        raise ValueError(f"k_a must be positive and finite (rad), got {k_a!r}")
-    return out
-
-
-def episode_steps(episode_s: float, period: float, frame_skip: int) -> int:
-    """Environment steps in an episode of ``episode_s`` seconds (at least one)."""
-    if not (math.isfinite(episode_s) and episode_s > 0):
-        raise ValueError(f"episode_s must be a positive number of seconds, got {episode_s!r}")
-    return max(1, int(round(episode_s / (period * frame_skip))))
-
-
-def check_frame_skip(frame_skip: Any) -> int:
-    """``frame_skip`` as an int >= 1 (rig periods per environment step)."""
-    if isinstance(frame_skip, bool) or not isinstance(frame_skip, int | np.integer) \
-            or frame_skip < 1:
-        raise ValueError(f"frame_skip must be an integer >= 1, got {frame_skip!r}")
-    return int(frame_skip)
-
-
-class Heli2DOFEnv(gym.Env):
+class Heli2DOFEnv(TaskView, gym.Env):
     """Track a reference with the two rotor voltages of the Quanser 2-DOF helicopter.
 
     ## Description
@@ -89,6 +57,14 @@ class Heli2DOFEnv(gym.Env):
     log(1/(1 - (z1/k_a)^2))) - input_variation_weight sum |a - a_prev|``; each term is in
     ``info`` (``reward_survive``, ``reward_tracking``, ``reward_barrier``,
     ``reward_input_variation``). See :mod:`twin.envs.terms`.
+
+    ## Info
+    ``t`` (episode time, s: periods taken times the period), ``rig_time`` and ``seq`` (the
+    rig's timestamp and sequence number), ``state_true`` (exact state on the twin, else
+    None), ``tau`` (applied voltages, V), ``u_d`` and ``u_sent`` (commanded and sent after
+    the safety layer, V), ``flags`` (armed, saturated, watchdog, ...), ``stop_reason`` and
+    the four reward terms; at reset ``initial_state`` and ``plant``. The HAL sample itself
+    is ``env.unwrapped.last_sample``.
 
     ## Starting State
     ``x(0) = 0`` (level, at rest, gear at rest) plus, per reset, a uniform draw of
@@ -167,43 +143,26 @@ class Heli2DOFEnv(gym.Env):
         width: int = 480,
         height: int = 480,
     ) -> None:
-        if not isinstance(rig, str):
-            raise TypeError(f"rig must be a HAL URI string, got {rig!r}")
-        self.is_sim = rig.startswith(SIM_URI)
-        spec = rig[len(SIM_URI):] if self.is_sim else ""
-        self.params = resolve_params(spec or params)
-        self.nominal = self.params if nominal is None else resolve_params(nominal)
+        self.task = Task.build(
+            rig=rig, params=params, nominal=nominal, backlash=backlash, reference=reference,
+            k_a=k_a, episode_s=episode_s, frame_skip=frame_skip, action_range=action_range,
+            param_noise=param_noise, reset_noise_scale=reset_noise_scale,
+            healthy_reward=healthy_reward, tracking_weight=tracking_weight,
+            barrier_weight=barrier_weight, input_variation_weight=input_variation_weight)
         self.rig_uri = rig
-        self.backlash = bool(backlash)
-        self.reference = resolve_reference(reference)
-        self.k_a = as_k_a(k_a)
-        self.frame_skip = check_frame_skip(frame_skip)
-        self.period = self.params.control_period
-        self.dt = self.period * self.frame_skip
-        self.episode_s = float(episode_s)
-        self.max_episode_steps = episode_steps(self.episode_s, self.period, self.frame_skip)
-        self.action_range = terms.action_range_for(self.params, action_range)
-        self.param_noise = _non_negative("param_noise", param_noise)
-        self.reset_noise_scale = _non_negative("reset_noise_scale", reset_noise_scale)
-        if not self.is_sim and (self.param_noise > 0 or self.reset_noise_scale > 0):
+        self.is_sim = rig.startswith(SIM_URI)
+        if not self.is_sim and (self.task.param_noise > 0 or self.task.reset_noise_scale > 0):
             raise ValueError(f"param_noise and reset_noise_scale randomise the twin; rig "
                              f"{rig!r} is not 'sim:' and cannot be randomised")
         self.signing_key_file = signing_key_file
-        self.weights = terms.RewardWeights(healthy_reward, tracking_weight, barrier_weight,
-                                           input_variation_weight)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or one of "
                              f"{self.metadata['render_modes']}, got {render_mode!r}")
         self.render_mode = render_mode
         self.metadata = {**self.metadata, "render_fps": int(round(1.0 / self.dt))}
         self.width, self.height = int(width), int(height)
-        #: Episode-end test of the environment: the mechanical pitch stops (no margin), so
-        #: it ends an episode before the safety layer's wider envelope disarms the rig.
-        self.envelope = Envelope.for_params(self.params, margin=0.0)
-
-        self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
-        low, high = terms.observation_bounds()
-        self.observation_space = spaces.Box(low, high, dtype=np.float64)
+        self.action_space = self.task.action_space()
+        self.observation_space = self.task.observation_space()
 
         self.rig: Rig | None = None
         self.plant = self.params
@@ -219,13 +178,13 @@ class Heli2DOFEnv(gym.Env):
               ) -> tuple[np.ndarray, dict[str, Any]]:
         """Start an episode: (re)build or re-arm the rig, read the first sample."""
         super().reset(seed=seed)
-        rng = self.np_random
+        rng, task = self.np_random, self.task
         x0 = np.zeros(4)
         if self.is_sim:
-            plant = (self.params.perturbed(rng, self.param_noise) if self.param_noise > 0
+            plant = (self.params.perturbed(rng, task.param_noise) if task.param_noise > 0
                      else self.params)
-            if self.reset_noise_scale > 0:
-                s = self.reset_noise_scale
+            if task.reset_noise_scale > 0:
+                s = task.reset_noise_scale
                 x0 = rng.uniform(-s, s, size=4)
             self._close_rig()
             self.plant = plant
@@ -282,7 +241,7 @@ class Heli2DOFEnv(gym.Env):
         rewards = terms.reward_terms(z1, self.k_a, a, self._prev_action, self.dt, self.weights)
         if not breach:
             if terms.envelope_left(obs[0:4], self.envelope):
-                breach, stop_reason = True, f"left the pitch stops: {obs[0]:.4f} rad"
+                breach, stop_reason = True, f"reached a pitch stop: {obs[0]:.4f} rad"
             elif terms.constraint_breached(z1, self.k_a):
                 breach, stop_reason = True, (f"output constraint |z1| >= k_a: z1 = "
                                              f"{z1.tolist()} rad, k_a = {self.k_a.tolist()}")
@@ -367,9 +326,3 @@ class Heli2DOFEnv(gym.Env):
                 log.error("closing the rig failed: %s", exc)
             self.rig = None
 
-
-def _non_negative(name: str, value: Any) -> float:
-    v = float(value)
-    if not (math.isfinite(v) and v >= 0):
-        raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
-    return v

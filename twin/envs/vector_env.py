@@ -24,23 +24,21 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from gymnasium import spaces
 from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from controllers import DEFAULT_K_A, ReferenceGenerator
 from twin.envs import terms
-from twin.envs.heli_env import SIM_URI, as_k_a, check_frame_skip, episode_steps, resolve_reference
-from twin.hal import Envelope
+from twin.envs.task import SIM_URI, Task, TaskView
 from twin.plant.batch import BatchTwin
-from twin.plant.params import HeliParams, resolve_params
+from twin.plant.params import HeliParams
 from twin.run.scenario import PAPER_DURATION_S
 
 __all__ = ["Heli2DOFVectorEnv"]
 
 
-class Heli2DOFVectorEnv(VectorEnv):
+class Heli2DOFVectorEnv(TaskView, VectorEnv):
     """N twins of :class:`~twin.envs.heli_env.Heli2DOFEnv` in one batch.
 
     Parameters
@@ -94,33 +92,21 @@ class Heli2DOFVectorEnv(VectorEnv):
         if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer) \
                 or num_envs < 1:
             raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
-        spec = rig[len(SIM_URI):]
-        self.params = resolve_params(spec or params)
-        self.nominal = self.params if nominal is None else resolve_params(nominal)
+        self.task = Task.build(
+            rig=rig, params=params, nominal=nominal, backlash=backlash, reference=reference,
+            k_a=k_a, episode_s=episode_s, frame_skip=frame_skip, action_range=action_range,
+            param_noise=param_noise, reset_noise_scale=reset_noise_scale,
+            healthy_reward=healthy_reward, tracking_weight=tracking_weight,
+            barrier_weight=barrier_weight, input_variation_weight=input_variation_weight)
         self.num_envs = int(num_envs)
         self.render_mode = None
-        self.reference = resolve_reference(reference)
-        self.k_a = as_k_a(k_a)
-        self.frame_skip = check_frame_skip(frame_skip)
-        self.batch = BatchTwin(self.params, self.num_envs, backlash=backlash, nthread=nthread)
-        self.period = self.batch.control_period
-        self.dt = self.period * self.frame_skip
-        self.episode_s = float(episode_s)
-        self.max_episode_steps = episode_steps(self.episode_s, self.period, self.frame_skip)
-        self.action_range = terms.action_range_for(self.params, action_range)
-        self.reset_noise_scale = float(reset_noise_scale)
-        if not (np.isfinite(self.reset_noise_scale) and self.reset_noise_scale >= 0):
-            raise ValueError(f"reset_noise_scale must be a finite number >= 0, "
-                             f"got {reset_noise_scale!r}")
-        self.weights = terms.RewardWeights(healthy_reward, tracking_weight, barrier_weight,
-                                           input_variation_weight)
-        self.envelope = Envelope.for_params(self.params, margin=0.0)
+        self.batch = BatchTwin(self.params, self.num_envs, backlash=self.backlash,
+                               nthread=nthread)
+        self.reset_noise_scale = self.task.reset_noise_scale
         self.metadata = {**self.metadata, "render_fps": int(round(1.0 / self.dt))}
-
-        self.single_action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+        self.single_action_space = self.task.action_space()
         self.action_space = batch_space(self.single_action_space, self.num_envs)
-        low, high = terms.observation_bounds()
-        self.single_observation_space = spaces.Box(low, high, dtype=np.float64)
+        self.single_observation_space = self.task.observation_space()
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
 
         n = self.num_envs
