@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -20,6 +21,8 @@ from twin.recording.replay import (
     export_recording,
     load_recording,
     recontrol,
+    rerun_executable,
+    resim_recording_id,
     resimulate,
     write_resim_recording,
 )
@@ -63,15 +66,27 @@ def test_resim_on_other_params_shows_the_model_gap(run):
     assert np.all(res.rms_divergence_rad <= res.max_divergence_rad)
 
 
-def test_resim_recording_shares_the_recording_id_and_verifies(run, tmp_path):
-    rec = load_recording(run[0])
-    out = write_resim_recording(rec, resimulate(rec), tmp_path / "run.resim.rrd")
+def test_resim_recording_is_a_recording_replay_export_and_resim_read(run, tmp_path):
     import rerun.chunk as rrc
 
+    rec = load_recording(run[0])
+    res = resimulate(rec)
+    out = write_resim_recording(rec, res, tmp_path / "run.resim.rrd")
     (store,) = rrc.RrdReader(out).recordings()
-    assert store.recording_id == rec.recording_id
+    assert store.recording_id == resim_recording_id(rec.recording_id) != rec.recording_id
     paths = {c.entity_path for c in rrc.RrdReader(out).stream().to_chunks()}
-    assert {"/resim/tracking/pitch", "/resim/rate/yaw", "/resim/divergence", "/resim/tau"} <= paths
+    assert {"/resim/tracking/pitch", "/resim/rate/yaw", "/resim/divergence"} <= paths
+    again = load_recording(out)
+    assert again.n == rec.n and not again.unfinished
+    assert again.meta["resim_of"]["recording_id"] == rec.recording_id
+    np.testing.assert_array_equal(again.state("true"), res.resimulated)
+    np.testing.assert_array_equal(again.pair("/input/{ax}:tau"), res.tau_resimulated)
+    np.testing.assert_array_equal(again.pair("/input/{ax}:u_sent"),
+                                  rec.pair("/input/{ax}:u_sent"))
+    assert export_recording(again, tmp_path / "resim.csv").stat().st_size > 0
+    assert np.all(resimulate(again).max_divergence_rad == 0.0)  # the twin is deterministic
+    assert main(["replay", str(out), "--resim", "--resim-out",
+                 str(tmp_path / "twice.rrd")]) == 0
 
 
 def test_recontrol_with_the_recorded_law_reproduces_its_commands(run):
@@ -147,15 +162,12 @@ def _old_layout(path: Path) -> Path:
     return path
 
 
-@pytest.mark.parametrize("kind", ["missing", "garbage", "truncated", "header_only", "foreign",
-                                  "old_layout"])
+@pytest.mark.parametrize("kind", ["missing", "garbage", "header_only", "foreign", "old_layout"])
 def test_bad_input_gets_a_clear_error(run, tmp_path, capsys, kind):
     bad = tmp_path / f"{kind}.rrd"
     data = run[0].read_bytes()
     if kind == "garbage":
         bad.write_bytes(b"definitely not an rrd file\n" * 10)
-    elif kind == "truncated":
-        bad.write_bytes(data[: len(data) // 2])
     elif kind == "header_only":
         bad.write_bytes(data[:64])
     elif kind == "foreign":
@@ -194,3 +206,32 @@ def test_viewers_bind_to_loopback_only():
 def test_cli_rejects_unknown_export_format(run, tmp_path, capsys):
     assert main(["replay", str(run[0]), "--export", str(tmp_path / "x.xlsx")]) == 2
     assert "csv or .parquet" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("fraction", [0.3, 0.6, 0.999])
+def test_an_unfinished_recording_is_read_with_a_warning_and_repaired(run, tmp_path, caplog,
+                                                                     fraction):
+    """A file cut anywhere (a killed writer; no footer, maybe half a message) yields every
+    complete chunk, and --repair writes a copy that rerun verifies and replay reads."""
+    data = run[0].read_bytes()
+    cut = tmp_path / "cut.rrd"
+    cut.write_bytes(data[: int(len(data) * fraction)])
+    full = load_recording(run[0])
+    with caplog.at_level("WARNING"):
+        rec = load_recording(cut)
+    assert rec.unfinished and "unfinished recording" in caplog.text
+    assert 0 < rec.n <= full.n
+    np.testing.assert_array_equal(rec.steps, np.arange(rec.n))
+    recovered = 0   # entities may be recovered up to different steps: NaN beyond
+    for name, got in rec.signals.items():
+        kept = np.isfinite(got)
+        recovered += int(kept.sum())
+        np.testing.assert_array_equal(got[kept], full.signals[name][: rec.n][kept])
+    assert recovered > 0
+    out = tmp_path / "fixed.rrd"
+    assert main(["replay", str(cut), "--repair", str(out), "--export",
+                 str(tmp_path / "x.csv")]) == 0
+    assert subprocess.run([rerun_executable(), "rrd", "verify", str(out)], capture_output=True,
+                          timeout=60, check=False).returncode == 0
+    fixed = load_recording(out)
+    assert not fixed.unfinished and fixed.n == rec.n

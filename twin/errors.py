@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-__all__ = ["TwinError", "NonFiniteCommand", "SimulationUnstable", "TimingError"]
+__all__ = ["TwinError", "NonFiniteCommand", "SimulationUnstable", "TimingError", "RecordingError"]
 
 
 class TwinError(RuntimeError):
@@ -19,3 +19,7 @@ class SimulationUnstable(TwinError):
 
 class TimingError(TwinError, ValueError):
     """The control period is not a whole multiple of the physics timestep."""
+
+
+class RecordingError(RuntimeError):
+    """A recording cannot be written or read (missing, corrupt, truncated, foreign)."""

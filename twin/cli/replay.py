@@ -1,25 +1,29 @@
-"""``heli2dof replay RUN.rrd``: view, export, re-simulate or re-control a recording.
+"""heli2dof replay RUN.rrd: view, export, re-simulate, re-control or repair a recording.
 
-With no action it opens the recording in the rerun viewer; ``--web`` serves the web
-viewer on 127.0.0.1 instead and prints its URL. ``--export``, ``--resim`` and
-``--controller`` work offline (add ``--spawn`` to open the viewer afterwards).
+With no action it opens the recording in the rerun viewer; --web serves the web viewer
+on 127.0.0.1 instead and prints its URL once it answers. --export, --resim and
+--controller work offline (add --spawn to open the viewer afterwards). A recording whose
+writer was killed (no RRD footer) is read with a warning, every complete chunk
+recovered; --repair writes a finished copy of it.
 
-Examples::
+Examples:
 
     heli2dof replay runs/annibocc-paper-20260101-120000.rrd
     heli2dof replay RUN.rrd --export signals.parquet
     heli2dof replay RUN.rrd --resim --summary resim.json
     heli2dof replay RUN.rrd --controller smc
+    heli2dof replay RUN.rrd --repair            # writes RUN.repaired.rrd
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import shutil
+import os
+import socket
 import subprocess
-import sys
 import tempfile
+import time
 import urllib.parse
 from pathlib import Path
 from typing import Any
@@ -27,12 +31,15 @@ from typing import Any
 import numpy as np
 
 from controllers import CONTROLLER_NAMES
+from twin.cli.parsing import CommandError, check_writable, plain
 from twin.plant.params import ParameterError, load_params
 from twin.recording.recorder import RecordingError
 from twin.recording.replay import (
     export_recording,
     load_recording,
     recontrol,
+    repair_recording,
+    rerun_executable,
     resimulate,
     write_resim_recording,
 )
@@ -43,42 +50,67 @@ __all__ = ["add_parser", "run_replay", "viewer_command"]
 WEB_BIND = "127.0.0.1"
 #: How long a just-started native viewer is watched for an immediate failure, s.
 VIEWER_STARTUP_S = 2.0
+#: How long the web viewer's server may take to answer before replay gives up, s.
+WEB_STARTUP_S = 30.0
+#: How long a stopped web viewer's server gets to exit after SIGTERM, s.
+WEB_STOP_S = 5.0
 
 
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     """Register the ``replay`` command."""
     p = sub.add_parser("replay", help="view, export, re-simulate or re-control a recording",
-                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("rrd", type=Path, metavar="RUN.rrd")
+                       description=plain(__doc__))
+    p.add_argument("rrd", type=Path, metavar="RUN.rrd", help="the recording")
+    p.add_argument("--repair", nargs="?", type=Path, const=REPAIR_BESIDE, default=None,
+                   metavar="OUT.rrd",
+                   help="write a finished copy of an unfinished recording (default OUT: "
+                        "RUN.repaired.rrd) with rerun's own reader and writer")
     p.add_argument("--web", action="store_true",
                    help=f"serve the web viewer on {WEB_BIND} and print its URL")
-    p.add_argument("--web-port", type=int, default=9090, metavar="PORT",
-                   help="HTTP port of the web viewer (default 9090)")
-    p.add_argument("--grpc-port", type=int, default=9877, metavar="PORT",
-                   help="gRPC port behind the web viewer (default 9877)")
+    p.add_argument("--web-port", type=port_number, default=9090, metavar="PORT",
+                   help="HTTP port of the web viewer")
+    p.add_argument("--grpc-port", type=port_number, default=9877, metavar="PORT",
+                   help="gRPC port behind the web viewer")
     p.add_argument("--export", type=Path, default=None, metavar="OUT.csv|OUT.parquet",
-                   help="write every signal as a column named <entity path>:<series key>")
+                   help="write every signal as a column named <entity path>:<series key> "
+                        "(default: no export)")
     p.add_argument("--resim", action="store_true",
                    help="re-simulate the recorded commands on the twin and report divergence")
     p.add_argument("--params", default=None, metavar="PRESET|FILE.toml",
                    help="plant for --resim (default: the recorded plant)")
     p.add_argument("--resim-out", type=Path, default=None, metavar="PATH.rrd",
-                   help="re-simulation recording (default RUN.resim.rrd)")
+                   help="re-simulation recording (default: RUN.resim.rrd)")
     p.add_argument("--controller", choices=CONTROLLER_NAMES, default=None,
-                   help="run this controller over the recorded states; compare commands")
+                   help="run this controller over the recorded states; compare commands "
+                        "(default: none)")
     p.add_argument("--summary", type=Path, default=None, metavar="PATH.json",
-                   help="write the --resim / --controller figures as JSON")
+                   help="write the --resim / --controller figures as JSON (default: none)")
     p.add_argument("--spawn", action="store_true",
                    help="open the viewer after --export/--resim/--controller")
     p.set_defaults(func=run_replay)
     return p
 
 
+#: ``--repair`` without a path: write RUN.repaired.rrd beside RUN.rrd.
+REPAIR_BESIDE = Path("RUN.repaired.rrd")
+
+
+def port_number(text: str) -> int:
+    """An argparse type: a TCP port, 1..65535."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a port number: {text!r}") from None
+    if not 0 < value < 65536:
+        raise argparse.ArgumentTypeError(f"must be in 1..65535, got {text!r}")
+    return value
+
+
 def viewer_command(paths: list[Path], *, web: bool = False, web_port: int = 9090,
                    grpc_port: int = 9877) -> list[str]:
     """The ``rerun`` command line that opens ``paths`` (native or web viewer)."""
-    exe = shutil.which("rerun") or str(Path(sys.executable).with_name("rerun"))
-    cmd = [exe, "--bind", WEB_BIND]  # rerun's servers bind 0.0.0.0 unless told otherwise
+    # rerun's servers bind 0.0.0.0 unless told otherwise
+    cmd = [rerun_executable(), "--bind", WEB_BIND]
     if web:
         cmd += ["--serve-web", "--web-viewer-port", str(web_port), "--port", str(grpc_port)]
     return cmd + [str(p) for p in paths]
@@ -95,34 +127,41 @@ def _fmt(values: Any, scale: float = 1.0, fmt: str = "{:12.3e}") -> str:
 
 
 def run_replay(args: argparse.Namespace) -> int:
-    """Execute ``heli2dof replay``; returns the exit status."""
-    try:
-        return _run(args)
-    except (RecordingError, ParameterError) as exc:
-        print(f"heli2dof replay: error: {exc}", file=sys.stderr)
-        return 2
-
-
-def _run(args: argparse.Namespace) -> int:
+    """Execute ``heli2dof replay``; returns the exit status (errors: RecordingError,
+    ParameterError, CommandError, printed by ``heli2dof``'s one error path)."""
+    for option in ("export", "summary", "resim_out"):
+        if getattr(args, option) is not None:
+            check_writable(getattr(args, option), f"--{option.replace('_', '-')}")
+    if args.web:
+        _check_ports_free(args.web_port, args.grpc_port)
+    if args.repair is not None:
+        out = (args.rrd.with_suffix(".repaired.rrd") if args.repair == REPAIR_BESIDE
+               else check_writable(args.repair, "--repair"))
+        repair_recording(args.rrd, out)
+        print(f"repaired copy written: {out}")
+        args.rrd = out
     recording = load_recording(args.rrd)
     outcome = recording.outcome or {}
+    stop = outcome.get("stop_reason") or "none recorded (the writer was killed)"
     print(f"recording {args.rrd}: {recording.n} steps, controller "
           f"{recording.meta.get('controller')}, plant "
-          f"{(recording.meta.get('plant') or {}).get('name')}, "
-          f"stop: {outcome.get('stop_reason', 'unknown')}")
+          f"{(recording.meta.get('plant') or {}).get('name')}, stop: {stop}")
     summary: dict[str, Any] = {"recording": str(args.rrd)}
     to_view = [args.rrd]
-    acted = False
+    acted = args.repair is not None
     if args.export is not None:
         acted = True
         try:
             out = export_recording(recording, args.export)
         except ValueError as exc:
-            raise RecordingError(str(exc)) from None
+            raise CommandError(f"--export {args.export}: {exc}") from None
         print(f"exported {len(recording.signals)} signals x {recording.n} steps to {out}")
     if args.resim:
         acted = True
-        params = None if args.params is None else load_params(args.params)
+        try:
+            params = None if args.params is None else load_params(args.params)
+        except ParameterError as exc:
+            raise CommandError(f"--params: {exc}") from None
         result = resimulate(recording, params)
         body = result.summary()
         summary.update(body)
@@ -149,19 +188,13 @@ def _run(args: argparse.Namespace) -> int:
         print(f"  {'RMS |u_new - u_rec| [V]':<26} {_fmt(body['rms_command_difference_v'])}")
         print(f"  {'max |u_new - u_rec| [V]':<26} {_fmt(body['max_command_difference_v'])}")
     if args.summary is not None:
-        args.summary.parent.mkdir(parents=True, exist_ok=True)
         args.summary.write_text(json.dumps(summary, indent=2) + "\n")
         print(f"summary written to {args.summary}")
     if acted and not (args.spawn or args.web):
         return 0
     cmd = viewer_command(to_view, web=args.web, web_port=args.web_port, grpc_port=args.grpc_port)
     if args.web:
-        print(f"serving the web viewer at {web_url(args.web_port, args.grpc_port)}  "
-              "(Ctrl-C to stop)", flush=True)
-        try:
-            return subprocess.run(cmd, check=False).returncode
-        except KeyboardInterrupt:
-            return 0
+        return serve_web(cmd, args.web_port, args.grpc_port, verbose=args.verbose > 0)
     # the viewer outlives us: its stderr goes to a file, not a pipe that would break
     with tempfile.TemporaryFile(mode="w+") as err:
         try:
@@ -178,7 +211,68 @@ def _run(args: argparse.Namespace) -> int:
             return 0
         err.seek(0)
         tail = err.read().strip().splitlines()[-3:]
-    print(f"heli2dof replay: error: the rerun viewer exited with status {code}"
-          f"{': ' + ' | '.join(tail) if tail else ''}\n  no display? serve it instead: "
-          f"heli2dof replay {args.rrd} --web", file=sys.stderr)
-    return 1
+    raise CommandError(f"the rerun viewer exited with status {code}"
+                       f"{': ' + ' | '.join(tail) if tail else ''} (no display? serve it "
+                       f"instead: heli2dof replay {args.rrd} --web)")
+
+
+def _check_ports_free(*ports: int) -> None:
+    """Raise CommandError naming the first of ``ports`` that is taken on the loopback."""
+    for port in ports:
+        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+            try:
+                sock.bind((WEB_BIND, port))
+            except OSError as exc:
+                raise CommandError(f"{WEB_BIND}:{port} is in use ({exc.strerror}): choose "
+                                   "another with --web-port / --grpc-port") from None
+
+
+def _answers(port: int) -> bool:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        sock.settimeout(0.2)
+        return sock.connect_ex((WEB_BIND, port)) == 0
+
+
+def serve_web(cmd: list[str], web_port: int, grpc_port: int, *, verbose: bool = False) -> int:
+    """Run the web viewer's server until it exits or we are stopped; returns the status.
+
+    The URL is printed only once the server answers on ``web_port``; a server that exits
+    first is an error. Ctrl-C, SIGTERM and SIGHUP (the CLI's stop signals) terminate the
+    server and wait for it, so that its ports are free again when this returns. rerun's
+    INFO logs are quieted (``RUST_LOG=warn``) unless ``verbose``.
+    """
+    env = dict(os.environ)
+    if not verbose:
+        env["RUST_LOG"] = "warn"
+    try:
+        proc = subprocess.Popen(cmd, env=env, start_new_session=True)
+    except OSError as exc:
+        raise CommandError(f"cannot start the rerun web viewer ({cmd[0]}): {exc}") from None
+    try:
+        deadline = time.monotonic() + WEB_STARTUP_S
+        while not _answers(web_port):
+            code = proc.poll()
+            if code is not None:
+                raise CommandError(f"the rerun web viewer exited with status {code} before "
+                                   f"serving {WEB_BIND}:{web_port}")
+            if time.monotonic() > deadline:
+                raise CommandError(f"the rerun web viewer did not answer on "
+                                   f"{WEB_BIND}:{web_port} within {WEB_STARTUP_S:g} s")
+            time.sleep(0.05)
+        print(f"serving the web viewer at {web_url(web_port, grpc_port)}  (Ctrl-C to stop)",
+              flush=True)
+        return proc.wait()
+    finally:
+        _stop(proc)
+
+
+def _stop(proc: subprocess.Popen) -> None:
+    """Terminate ``proc`` (then kill it if it lingers) and reap it."""
+    if proc.poll() is not None:
+        return
+    proc.terminate()
+    try:
+        proc.wait(timeout=WEB_STOP_S)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()

@@ -35,6 +35,7 @@ import sys
 import threading
 from pathlib import Path
 
+from twin.cli.parsing import plain
 from twin.plant.params import PRESET_NAMES
 
 __all__ = ["add_parser", "run_rig"]
@@ -44,8 +45,7 @@ log = logging.getLogger(__name__)
 
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     """Register the ``rig`` command."""
-    p = sub.add_parser("rig", help="serve the twin as a MAVLink rig",
-                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = sub.add_parser("rig", help="serve the twin as a MAVLink rig", description=plain(__doc__))
     p.add_argument("--listen", default="udpin:127.0.0.1:14560", metavar="URI",
                    help="udpin:HOST:PORT (default udpin:127.0.0.1:14560; port 0: any free "
                         "port, printed at start), tcp:HOST:PORT (serve TCP), udpout:... or a "

@@ -1,13 +1,23 @@
-"""``heli2dof simulate``: run a controller on a rig (the twin by default) and summarise.
+"""heli2dof simulate: run a controller on a rig (the twin by default) and summarise.
 
-With no arguments it runs the paper's scenario: ANNIBOCC on the ``paper`` preset,
-backlash on, 1 kHz, 25 s, writing a recording under ``runs/``.
+With no arguments it runs the paper's scenario: ANNIBOCC on the paper preset, backlash
+on, 1 kHz, 25 s, writing a recording under runs/. Every argument is checked before the
+run starts. Ctrl-C, SIGTERM and SIGHUP stop the run safely: the rig is disarmed, the
+summary printed (and written with --summary), the recording closed; the exit status is
+then 128 + the signal's number (130, 143, 129).
+
+Examples:
+
+    heli2dof simulate --params quanser-heli --controller lqr
+    heli2dof simulate --realtime --spawn          # watch the twin live, at wall-clock pace
+    heli2dof simulate --rig udpout:127.0.0.1:14560 --summary run.json
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import time
 from pathlib import Path
@@ -23,47 +33,80 @@ from controllers import (
     controller_entry,
     make_reference,
 )
+from controllers.annibocc import DEFAULT_K_A
 from controllers.gains import load_gains_file, parse_assignment
-from twin.hal import RigError, open_rig
-from twin.plant.params import PRESET_NAMES, load_params
+from twin.cli.parsing import CommandError, check_writable, finite_float, plain, positive_number
+from twin.cli.stop_signals import exit_status, signal_name
+from twin.hal import open_rig
+from twin.plant.params import PRESET_NAMES, HeliParams, ParameterError, load_params
+from twin.recording.recorder import FLUSH_INTERVAL_S
 from twin.run.loop import RunResult, run_closed_loop, summarize
+from twin.run.pacing import WallClockPacer
 from twin.run.scenario import PAPER_DURATION_S, run_metadata, scenario_k_a
 
 __all__ = ["add_parser", "run_simulate", "build_summary", "print_summary"]
 
 RBF_INPUTS = ("raw", "normalised")
+#: URI prefix of the in-process twin (twin.hal.uri registers it): no signing, no own clock.
+SIM_SCHEME = "sim:"
+
+
+def k_a_bound(text: str) -> float:
+    """An argparse type: one ANNIBOCC output-error bound, in (0, pi/2) rad."""
+    value = finite_float(text)
+    if not 0.0 < value < math.pi / 2:
+        raise argparse.ArgumentTypeError(f"must be in (0, pi/2) rad, got {text!r}")
+    return value
+
+
+def flush_seconds(text: str) -> float:
+    """An argparse type: the recorder's flush period, in (0, 60] s."""
+    value = positive_number(text)
+    if value > 60.0:
+        raise argparse.ArgumentTypeError(f"must be <= 60 s, got {text!r}")
+    return value
 
 
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     """Register the ``simulate`` command."""
     p = sub.add_parser("simulate", help="run a controller on the twin or a rig",
-                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+                       description=plain(__doc__))
     p.add_argument("--controller", choices=CONTROLLER_NAMES, default=CONTROLLER_NAMES[0],
                    help="control law: " + "; ".join(f"{e.name}: {e.summary}"
                                                      for e in REGISTRY.values()))
     p.add_argument("--params", default="paper", metavar="PRESET|FILE.toml",
-                   help=f"plant parameters: {', '.join(PRESET_NAMES)} or a TOML file")
+                   help=f"plant parameters: {', '.join(PRESET_NAMES)} or a TOML file "
+                        "(heli2dof presets --show NAME prints a template)")
     p.add_argument("--nominal", default=None, metavar="PRESET|FILE.toml",
-                   help="the controller's model (default: --params)")
-    p.add_argument("--duration", type=float, default=PAPER_DURATION_S, metavar="S")
-    p.add_argument("--reference", choices=REFERENCE_NAMES, default="paper")
+                   help="the controller's model (default: the --params plant)")
+    p.add_argument("--duration", type=positive_number, default=PAPER_DURATION_S, metavar="S",
+                   help="run length in s, finite and > 0")
+    p.add_argument("--reference", choices=REFERENCE_NAMES, default="paper",
+                   help="reference trajectory y_d")
     p.add_argument("--rig", default="sim:", metavar="URI",
-                   help="sim: (default), udpout:HOST:PORT, udpin:..., tcp:..., serial device")
+                   help="sim: (the in-process twin), udpout:HOST:PORT, udpin:HOST:PORT, "
+                        "tcp:HOST:PORT or a serial device")
     p.add_argument("--signing-key-file", type=Path, default=None, metavar="FILE",
-                   help="MAVLink 2 signing key file of a MAVLink --rig (never the key itself)")
-    p.add_argument("--link-timeout", type=float, default=None, metavar="S",
+                   help="MAVLink 2 signing key file of a MAVLink --rig, never the key itself "
+                        "(default: unsigned)")
+    p.add_argument("--link-timeout", type=positive_number, default=None, metavar="S",
                    help="lockstep MAVLink rig: resend a command for this long before the "
                         "link counts as lost (default 2)")
-    p.add_argument("--max-latency-ms", type=float, default=None, metavar="MS",
-                   help="real-time MAVLink rig: stop once a round trip exceeds this")
+    p.add_argument("--max-latency-ms", type=positive_number, default=None, metavar="MS",
+                   help="real-time MAVLink rig: stop once a round trip exceeds this "
+                        "(default: no bound)")
     p.add_argument("--allow-remote", action="store_true",
                    help="permit a listening --rig URI (udpin:) on a non-loopback address")
+    p.add_argument("--realtime", action="store_true",
+                   help="pace sim: at wall-clock time (a 25 s run takes 25 s), for watching "
+                        "live with --spawn")
     p.add_argument("--no-backlash", action="store_true", help="twin without gear slack")
-    p.add_argument("--k-a", type=float, nargs=2, default=None, metavar=("PITCH", "YAW"),
-                   help="output-error bound, rad (the gain k_a of a law that has one)")
+    p.add_argument("--k-a", type=k_a_bound, nargs=2, default=None, metavar=("PITCH", "YAW"),
+                   help="output-error bound per axis, rad, each in (0, pi/2) (the gain k_a "
+                        f"of a law that has one; default: {' '.join(map(str, DEFAULT_K_A))})")
     p.add_argument("--rbf-input", choices=RBF_INPUTS, default=None,
                    help="network input: as printed (raw) or normalised (the gain rbf_input "
-                        "of a law that has one)")
+                        "of a law that has one; default: the gain set's)")
     p.add_argument("--gain-set", default=None, metavar="NAME",
                    help="named gain set of the law ("
                         + "; ".join(f"{e.name}: {', '.join(e.gain_sets)}"
@@ -72,18 +115,25 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                         "one, else its defaults)")
     p.add_argument("--gains", type=Path, default=None, metavar="FILE.toml",
                    help="gains from a TOML file of top-level key = value pairs (applied "
-                        "over the gain set)")
+                        "over the gain set; default: none)")
     p.add_argument("--gain", action="append", default=[], metavar="KEY=VALUE",
                    help="one gain, repeatable, applied last (e.g. --gain c1=[40,7.07] "
-                        "--gain adaptive_law=as_printed); keys: the law's gains dataclass")
+                        "--gain adaptive_law=as_printed); keys: the law's gains dataclass "
+                        "(default: none)")
     p.add_argument("--seed", type=int, default=0, help="seed of every random generator")
     p.add_argument("--rrd", type=Path, default=None, metavar="PATH",
-                   help="recording path (default runs/<controller>-<params>-<time>.rrd)")
+                   help="recording path (default: runs/<controller>-<params>-<time>.rrd)")
     p.add_argument("--no-rrd", action="store_true", help="do not write a recording")
+    p.add_argument("--flush-interval", type=flush_seconds, default=FLUSH_INTERVAL_S,
+                   metavar="S",
+                   help="write the recording to disk this often, s: a killed run loses at "
+                        "most about this much")
     p.add_argument("--spawn", action="store_true", help="open the rerun viewer live")
     p.add_argument("--connect", default=None, metavar="ADDR",
-                   help="stream live to a running viewer (e.g. rerun+http://127.0.0.1:9876/proxy)")
-    p.add_argument("--summary", type=Path, default=None, metavar="PATH.json")
+                   help="stream live to a running viewer, e.g. "
+                        "rerun+http://127.0.0.1:9876/proxy (default: none)")
+    p.add_argument("--summary", type=Path, default=None, metavar="PATH.json",
+                   help="also write the summary as JSON here (default: print only)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run_simulate)
     return p
@@ -154,54 +204,87 @@ def default_rrd_path(controller: str, params: str) -> Path:
     return Path("runs") / f"{controller}-{Path(params).stem}-{stamp}.rrd"
 
 
+def _load(option: str, spec: str) -> HeliParams:
+    try:
+        return load_params(spec)
+    except ParameterError as exc:
+        raise CommandError(f"{option}: {exc}") from None
+
+
+def _check_arguments(args: argparse.Namespace) -> None:
+    """The checks that need more than one option; raise CommandError before any run."""
+    is_sim = args.rig.startswith(SIM_SCHEME)
+    if is_sim and args.signing_key_file is not None:
+        raise CommandError(f"--signing-key-file: the rig {args.rig!r} takes no signing key "
+                           "(only MAVLink rigs sign their traffic)")
+    if args.realtime and not is_sim:
+        raise CommandError(f"--realtime paces sim: only; the rig {args.rig!r} keeps its own "
+                           "clock")
+    if args.no_rrd and args.rrd is not None:
+        raise CommandError("--rrd and --no-rrd contradict each other")
+
+
 def run_simulate(args: argparse.Namespace) -> int:
-    """Execute ``heli2dof simulate``; returns the exit status."""
-    plant = load_params(args.params)
-    nominal = plant if args.nominal is None else load_params(args.nominal)
+    """Execute ``heli2dof simulate``; returns the exit status.
+
+    Everything a user can get wrong (options, parameter files, gains, the rig URI, output
+    paths) is checked before the rig is opened; the errors are :class:`CommandError`,
+    ParameterError or RigError, which ``heli2dof`` prints as one line with status 2.
+    """
+    _check_arguments(args)
+    plant = _load("--params", args.params)
+    nominal = plant if args.nominal is None else _load("--nominal", args.nominal)
     try:
         gain_set, gains, overrides = resolve_gains(args, nominal.name)
     except GainError as exc:
-        print(f"heli2dof simulate: error: {exc}", file=sys.stderr)
-        return 2
+        raise CommandError(str(exc)) from None
     rng = np.random.default_rng(args.seed)
-    controller = controller_entry(args.controller).build(nominal.model(), plant.control_period,
-                                                         rng=rng, **gains)
-    reference = make_reference(args.reference)
-    for name in ("link_timeout", "max_latency_ms"):
-        v = getattr(args, name)
-        if v is not None and not (np.isfinite(v) and v > 0):
-            return _rig_error(f"--{name.replace('_', '-')} must be > 0, got {v:g}")
     try:
-        rig = open_rig(args.rig, params=plant, backlash=not args.no_backlash,
-                       signing_key_file=args.signing_key_file, allow_remote=args.allow_remote,
-                       link_timeout=args.link_timeout,
-                       max_latency=None if args.max_latency_ms is None
-                       else 1e-3 * args.max_latency_ms)
-    except RigError as exc:
-        return _rig_error(str(exc))
+        controller = controller_entry(args.controller).build(
+            nominal.model(), plant.control_period, rng=rng, **gains)
+    except (TypeError, ValueError) as exc:
+        raise CommandError(f"--controller {args.controller}: {exc}") from None
+    reference = make_reference(args.reference)
+    rig = open_rig(args.rig, params=plant, backlash=not args.no_backlash,
+                   signing_key_file=args.signing_key_file, allow_remote=args.allow_remote,
+                   link_timeout=args.link_timeout,
+                   max_latency=None if args.max_latency_ms is None
+                   else 1e-3 * args.max_latency_ms)
+    if args.realtime:
+        rig = WallClockPacer(rig)
+    rrd_path = None
+    if not args.no_rrd:
+        rrd_path = check_writable(args.rrd or default_rrd_path(args.controller, args.params),
+                                  "--rrd")
+    if args.summary is not None:
+        check_writable(args.summary, "--summary")
     meta = run_metadata(controller=controller, plant=plant, nominal=nominal,
                         reference=reference, duration=args.duration, rig_uri=args.rig,
                         backlash=not args.no_backlash, seed=args.seed, gain_set=gain_set,
                         gain_overrides=overrides)
     sink = None
-    rrd_path = None
-    if not args.no_rrd or args.spawn or args.connect:
+    if rrd_path is not None or args.spawn or args.connect:
         from twin.recording.recorder import recorder_for_cli
 
-        if not args.no_rrd:
-            rrd_path = args.rrd or default_rrd_path(args.controller, args.params)
         sink = recorder_for_cli(rrd_path=rrd_path, spawn=args.spawn, connect=args.connect,
-                                 model_params=plant)
+                                model_params=plant, flush_interval_s=args.flush_interval)
     progress = _Progress(enabled=not args.quiet and sys.stderr.isatty())
     try:
         result = run_closed_loop(controller, rig, reference, args.duration, sink=sink,
                                  meta=meta, progress=progress)
-    except RigError as exc:  # the rig could not be opened: nothing ran
+    except BaseException as exc:
+        if sink is not None:  # failed before the first step: a valid file, with the reason
+            sink.abandon(meta, exc)
+        raise
+    finally:
         progress.done()
-        return _rig_error(str(exc))
-    progress.done()
-    if result.steps == 0 and isinstance(result.error, RigError):
-        return _rig_error(str(result.error))  # e.g. refused at arm: in use by another host
+    guard = getattr(args, "stop_guard", None)
+    if guard is not None:
+        guard.hold()  # a signal from here on must not cut the summary short
+    if result.steps == 0 and result.error is not None and exit_status(result.error) is None:
+        raise CommandError(f"{result.error} (the run did not start"
+                           + (f"; recording with the stop record: {rrd_path})"
+                              if rrd_path is not None else ")"))
     summary = build_summary(result, controller=args.controller, params=args.params,
                             nominal=args.nominal or args.params,
                             k_a=scenario_k_a(controller))
@@ -210,18 +293,14 @@ def run_simulate(args: argparse.Namespace) -> int:
         summary["link"] = link_quality()
     print_summary(summary, rrd_path)
     if args.summary is not None:
-        args.summary.parent.mkdir(parents=True, exist_ok=True)
         args.summary.write_text(json.dumps(summary, indent=2) + "\n")
         print(f"summary written to {args.summary}")
-    if result.stop_reason == "interrupted":
-        return 130
+    status = exit_status(result.error) if result.stop_reason == "interrupted" else None
+    if status is not None:
+        return status
+    if guard is not None and guard.received is not None:
+        return guard.status(0)
     return 1 if result.stopped_early else 0
-
-
-def _rig_error(message: str) -> int:
-    """Report a rig failure the CLI way (no traceback) and return the exit status 2."""
-    sys.stderr.write(f"heli2dof simulate: error: {message}\n")
-    return 2
 
 
 def build_summary(result: RunResult, *, controller: str, params: str, nominal: str,
@@ -231,7 +310,8 @@ def build_summary(result: RunResult, *, controller: str, params: str, nominal: s
     head = {"controller": controller, "params": str(params), "nominal": str(nominal),
             "gain_set": result.meta.get("gain_set"),
             "gain_overrides": result.meta.get("gain_overrides")}
-    extra = {"control_period_s": result.period,
+    extra = {"stop_signal": signal_name(result.error),
+             "control_period_s": result.period,
              "gains": result.meta.get("gains"),
              "backlash": result.meta.get("backlash"),
              "rig": result.meta.get("rig"),
@@ -257,7 +337,8 @@ def print_summary(s: dict[str, Any], rrd_path: Path | None) -> None:
         ("rig", f"{s.get('rig')}  backlash {'on' if s.get('backlash') else 'off'}  "
                 f"{1.0 / s['control_period_s']:.0f} Hz", ""),
         ("duration", f"{s['duration_s']:.3f} s ({s['steps']} steps)", ""),
-        ("stop", "completed" if not s["stopped_early"] else s["stop_reason"], ""),
+        ("stop", "completed" if not s["stopped_early"] else s["stop_reason"]
+         + (f" ({s['stop_signal']})" if s.get("stop_signal") else ""), ""),
     ]
     print()
     for name, value, _ in rows:

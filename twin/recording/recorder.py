@@ -18,8 +18,14 @@ export column. The table is :data:`LAYOUT_DOC` and ``docs/recording.md``. Static
 commit, k_a, backlash, rig URI) is stored as JSON under ``/meta/run``.
 
 Nothing is lost on a stop: :meth:`Recorder.finish` runs on every stop path of
-:func:`~twin.run.loop.run_closed_loop` (breach, exception, Ctrl-C); it sends the remaining rows,
-writes ``/meta/outcome`` and closes the file, which ``rerun rrd verify`` then accepts.
+:func:`~twin.run.loop.run_closed_loop` (breach, exception, Ctrl-C, and SIGTERM/SIGHUP, which
+the CLI turns into Ctrl-C); it sends the remaining rows, writes ``/meta/outcome`` and closes
+the file, which ``rerun rrd verify`` then accepts. Little is lost on a kill: every
+``flush_interval_s`` the sender pushes what it sent down to the file, so a SIGKILL, an OOM
+kill or a power cut loses about the last interval (the file then has no footer; replay
+reads it with a warning and ``heli2dof replay RUN.rrd --repair`` finishes it). A run that
+fails before its first step (the rig never answered) is closed by :meth:`Recorder.abandon`
+with its metadata and stop record.
 """
 
 from __future__ import annotations
@@ -36,6 +42,7 @@ import numpy as np
 import pyarrow as pa
 import rerun as rr
 
+from twin.errors import RecordingError
 from twin.recording.blueprint import default_blueprint, description, style_batch
 from twin.recording.rig_geometry import (
     RigComponent,
@@ -79,12 +86,16 @@ __all__ = ["APP_ID", "SCHEMA", "TIME", "STEP", "AXES", "STATE_NAMES", "Recorder"
 
 log = logging.getLogger(__name__)
 
-#: Largest chunk, rows, and the background flush period, s. The sender wakes every period
-#: and sends whatever is final in one batch: a real-time 1 kHz run gives chunks of about
-#: 250 rows (live view lags by about that much), a faster-than-real-time sim larger ones;
-#: each send has a fixed cost of about a millisecond, so fewer, larger chunks are cheaper.
+#: Largest chunk, rows, and the background flush period, s. The sender wakes every period,
+#: sends whatever is final in one batch and flushes the stream to its file: a real-time
+#: 1 kHz run gives chunks of about 250 rows (live view lags by about that much, a killed
+#: run loses about that much), a faster-than-real-time sim larger ones; each send has a
+#: fixed cost of about a millisecond, so fewer, larger chunks are cheaper.
 CHUNK_ROWS = 30_000
 FLUSH_INTERVAL_S = 0.25
+#: Longest wait for one periodic flush to reach the file, s (a stalled disk must not
+#: stall the sender for ever; the final flush in :meth:`Recorder.close` waits longer).
+FLUSH_TIMEOUT_S = 5.0
 #: The 3D rig is logged every this many steps (100 Hz at 1 kHz: far above what the
 #: viewer shows, a tenth of the cost; the pose at the time cursor lags by < 10 ms).
 RIG_EVERY = 10
@@ -93,10 +104,6 @@ ARROW_LENGTH_M = 0.25
 _UNLIMITED_ARROW_V = 100.0
 #: Reused send buffers kept per dtype (two chunks in flight are the most seen).
 _POOL_BUFFERS = 3
-
-
-class RecordingError(RuntimeError):
-    """A recording cannot be written or read (missing, corrupt, truncated, foreign)."""
 
 
 def _width(arr: np.ndarray) -> int:
@@ -371,9 +378,10 @@ class Recorder:
     chunk_rows
         Largest number of rows per chunk sent.
     flush_interval_s
-        The background thread sends whatever is final this often, s (on the paper run
-        0.1 s and 0.5 s measured no cheaper: each send has a fixed cost, and what is left
-        at the stop is sent and encoded while the caller waits).
+        The background thread sends whatever is final this often, s, and flushes it to
+        the file, so a killed run loses about this much (on the paper run 0.1 s and 0.5 s
+        measured no cheaper: each send has a fixed cost, and what is left at the stop is
+        sent and encoded while the caller waits).
     close_on_finish
         Flush and disconnect ``rec`` in :meth:`finish` (the file is then complete).
     rig_every
@@ -401,6 +409,8 @@ class Recorder:
     ) -> None:
         if chunk_rows < 1:
             raise ValueError(f"chunk_rows must be >= 1, got {chunk_rows}")
+        if not 0.0 < flush_interval_s < float("inf"):
+            raise ValueError(f"flush_interval_s must be finite and > 0, got {flush_interval_s}")
         self.rec = rec
         self.model_params = model_params
         self.backlash = backlash
@@ -446,6 +456,7 @@ class Recorder:
         except Exception as exc:  # the 3D view is a nicety; never stop a run for it
             log.warning("3D rig not recorded: %s", exc)
             self._geometry = None
+        self.rec.flush(timeout_sec=FLUSH_TIMEOUT_S)  # the metadata is on disk before step 0
         self._thread = threading.Thread(target=self._run, name="heli2dof-recorder", daemon=True)
         self._thread.start()
 
@@ -483,6 +494,25 @@ class Recorder:
             if self.close_on_finish:
                 self.close()
 
+    def abandon(self, meta: dict[str, Any], error: BaseException) -> None:
+        """Close a recording whose run failed before :meth:`start` (the rig never opened):
+        the file keeps the run's metadata and a stop record of no steps, so that replay
+        reads it and says why. Does nothing once the recorder has started."""
+        if self._finished or self._thread is not None:
+            return
+        self._finished = True
+        try:
+            self.rec.log(META_RUN, rr.AnyValues(run_json=json.dumps(meta), schema=SCHEMA),
+                         static=True)
+            outcome = {"steps": 0, "stopped_early": True,
+                       "stop_reason": f"did not start: {type(error).__name__}: {error}",
+                       "wall_s": 0.0, "period_s": meta.get("control_period_s"),
+                       "error": repr(error), "recorder_error": None}
+            self.rec.log(META_OUTCOME, rr.AnyValues(outcome_json=json.dumps(outcome)),
+                         static=True)
+        finally:
+            self.close()
+
     def close(self) -> None:
         """Flush and disconnect the stream (idempotent)."""
         try:
@@ -517,6 +547,10 @@ class Recorder:
                 log.error("recorder failed to send rows: %s", exc)
                 self.error = exc
                 return
+            try:  # down to the file: what a SIGKILL finds there is what it keeps
+                self.rec.flush(timeout_sec=FLUSH_TIMEOUT_S)
+            except Exception as exc:  # a slow disk: keep sending, the next flush retries
+                log.warning("recording not yet flushed to its file: %s", exc)
 
     def _send_ready(self) -> None:
         with self._lock:
@@ -536,6 +570,9 @@ class Recorder:
             self.rec.send_record_batch(style_batch(changed), index=None)
             self.rec.log(META_LAYOUT, rr.AnyValues(layout_json=json.dumps(layout),
                                                    schema=SCHEMA), static=True)
+            # rr.log is batched, send_record_batch is not: the layout must reach the file
+            # before the rows it names, or a killed run leaves rows nobody can name
+            self.rec.flush(timeout_sec=FLUSH_TIMEOUT_S)
             self._layout = layout
         return layout
 

@@ -5,8 +5,12 @@ Everything is read from the ``.rrd`` itself with rerun's own reader
 
 * :func:`load_recording` returns a :class:`Recording` (metadata, the entity layout and
   every signal, aligned on the ``step`` timeline), or raises
-  :class:`~twin.recording.recorder.RecordingError` for a missing, corrupt, truncated or foreign
-  file, or one with another layout than ``heli2dof.recording/2``;
+  :class:`~twin.recording.recorder.RecordingError` for a missing, corrupt or foreign
+  file, or one with another layout than ``heli2dof.recording/2``. An unfinished file (no
+  RRD footer: its writer was killed) is read with a warning, every complete chunk
+  recovered;
+* :func:`repair_recording` writes a finished copy of an unfinished file with rerun's own
+  reader and writer (``rerun rrd merge``);
 * :func:`export_recording` writes one column per signal, named
   ``<entity path>:<series key>`` (``/input/pitch:tau``), plus the ``step`` and ``time_s``
   columns to CSV or Parquet;
@@ -20,6 +24,12 @@ from __future__ import annotations
 
 import json
 import logging
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import uuid
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -46,9 +56,9 @@ from twin.recording.recorder import (
     scalar_batch,
 )
 
-__all__ = ["Recording", "load_recording", "export_recording", "export_table", "ResimResult",
-           "resimulate", "write_resim_recording", "RecontrolResult", "recontrol",
-           "RecordingError"]
+__all__ = ["Recording", "load_recording", "repair_recording", "rerun_executable",
+           "export_recording", "export_table", "ResimResult", "resimulate",
+           "write_resim_recording", "RecontrolResult", "recontrol", "RecordingError"]
 
 log = logging.getLogger(__name__)
 
@@ -73,6 +83,8 @@ class Recording:
         ``/meta/outcome`` (steps, stop reason, ...), or None if the writer never got there.
     layout
         Entity path -> series keys (``/meta/layout``).
+    unfinished
+        The file had no RRD footer (its writer was killed); what it holds was recovered.
     steps
         (N,) control-step indices present in the recording (0..N-1 for a whole run).
     time_s
@@ -91,6 +103,7 @@ class Recording:
     time_s: np.ndarray
     layout: dict[str, tuple[str, ...]] = field(default_factory=dict)
     signals: dict[str, np.ndarray] = field(default_factory=dict)
+    unfinished: bool = False
 
     @property
     def n(self) -> int:
@@ -184,42 +197,130 @@ def _scalar_rows(rb: pa.RecordBatch, path: Path, entity: str) -> np.ndarray:
     return out
 
 
-def load_recording(path: str | Path) -> Recording:
-    """Read a heli2dof ``.rrd`` back with ``rerun.chunk.RrdReader``.
+def rerun_executable() -> str:
+    """The ``rerun`` command of the installed rerun-sdk wheel (viewer and ``rerun rrd``)."""
+    return shutil.which("rerun") or str(Path(sys.executable).with_name("rerun"))
 
-    Raises
-    ------
-    RecordingError
-        The file is missing, not an RRD, truncated (no footer: the writer never closed
-        it), corrupt, holds no recording, was written by another application, lacks the
-        heli2dof metadata, or has another entity layout than :data:`SCHEMA`.
-    """
-    path = Path(path)
-    if not path.is_file():
-        raise RecordingError(f"{path}: no such file")
+
+#: What rerun's reader says about a file without a footer, and about one cut inside a message.
+_NO_FOOTER = "no footer"
+_CUT_MESSAGE = "exceeds file size"
+
+
+def _read_chunks(path: Path, name: Path | None = None) -> tuple[Any, list[Any], bool]:
+    """(store entry, chunks, unfinished) of the first heli2dof recording in ``path``
+    (``name``: the path that messages name, default ``path``)."""
+    read_from, path = path, name or path
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
-            reader = rrc.RrdReader(path)
+            reader = rrc.RrdReader(read_from)
             stores = reader.recordings()
         except (RuntimeError, ValueError, OSError) as exc:
-            raise RecordingError(f"{path}: not a readable rerun recording (corrupt or "
-                                 f"truncated?): {exc}") from None
-    if any("no footer" in str(w.message) for w in caught):
-        raise RecordingError(f"{path}: truncated or unfinished recording (no RRD footer); "
-                             "the writer did not close it")
+            if _CUT_MESSAGE in str(exc):
+                raise _CutInsideMessage(str(exc)) from None
+            raise RecordingError(f"{path}: not a readable rerun recording (corrupt?): "
+                                 f"{exc}") from None
+    unfinished = any(_NO_FOOTER in str(w.message) for w in caught)
     if not stores:
         raise RecordingError(f"{path}: holds no recording")
     ours = [s for s in stores if s.application_id == APP_ID]
     if not ours:
         ids = ", ".join(sorted({s.application_id for s in stores}))
         raise RecordingError(f"{path}: not a heli2dof recording (application id: {ids})")
-    store = ours[0]
     try:
-        chunks = reader.stream(store=store).to_chunks()
+        chunks = reader.stream(store=ours[0]).to_chunks()
     except (RuntimeError, ValueError, OSError) as exc:
+        if _CUT_MESSAGE in str(exc):
+            raise _CutInsideMessage(str(exc)) from None
         raise RecordingError(f"{path}: corrupt recording: {exc}") from None
+    return ours[0], chunks, unfinished
 
+
+class _CutInsideMessage(RuntimeError):
+    """The file ends inside a message (a kill mid-write): rerun's reader refuses it."""
+
+
+def load_recording(path: str | Path) -> Recording:
+    """Read a heli2dof ``.rrd`` back with ``rerun.chunk.RrdReader``.
+
+    An unfinished file (no RRD footer: the writer was killed) is read with a warning:
+    every complete chunk is recovered (:attr:`Recording.unfinished`). If it ends inside a
+    message, which rerun's reader refuses, a finished copy is made in a temporary folder
+    with :func:`repair_recording` and read instead.
+
+    Raises
+    ------
+    RecordingError
+        The file is missing, not an RRD, corrupt, holds no recording, was written by
+        another application, lacks the heli2dof metadata, or has another entity layout
+        than :data:`SCHEMA`.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise RecordingError(f"{path}: no such file")
+    try:
+        store, chunks, unfinished = _read_chunks(path)
+        recording = _decode(path, store, chunks)
+    except _CutInsideMessage:
+        with tempfile.TemporaryDirectory(prefix="heli2dof-repair-") as tmp:
+            copy = repair_recording(path, Path(tmp) / path.name, check=False)
+            store, chunks, _ = _read_chunks(copy, name=path)
+            recording = _decode(path, store, chunks)
+        unfinished = True
+    if unfinished:
+        log.warning("%s: unfinished recording (no RRD footer: its writer was killed); read "
+                    "%d steps, every complete chunk. `heli2dof replay %s --repair` writes a "
+                    "finished copy", path, recording.n, path)
+    recording.unfinished = unfinished
+    return recording
+
+
+def repair_recording(path: str | Path, out: str | Path | None = None, *,
+                     check: bool = True) -> Path:
+    """Write a finished copy of ``path`` (with an RRD footer) using rerun's own reader and
+    writer, ``rerun rrd merge --continue-on-error``: every complete message is kept, the
+    recording and its blueprint, a message cut short by the kill is dropped.
+
+    Parameters
+    ----------
+    path
+        A recording, usually one whose writer was killed.
+    out
+        Where to write the copy (default ``RUN.repaired.rrd`` beside ``RUN.rrd``); never
+        ``path`` itself.
+    check
+        Read the copy back with :func:`load_recording` (it must be a heli2dof recording).
+
+    Raises
+    ------
+    RecordingError
+        If ``path`` is missing, ``out`` is ``path``, or rerun cannot read or write it.
+    """
+    path = Path(path)
+    out = path.with_suffix(".repaired.rrd") if out is None else Path(out)
+    if not path.is_file():
+        raise RecordingError(f"{path}: no such file")
+    if out.resolve() == path.resolve():
+        raise RecordingError(f"{out}: the repaired copy must not overwrite the original")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    cmd = [rerun_executable(), "rrd", "merge", "--continue-on-error", str(path), "-o", str(out)]
+    try:
+        done = subprocess.run(cmd, capture_output=True, text=True, check=False, timeout=600,
+                              env={**os.environ, "RUST_LOG": "warn"})
+    except (OSError, subprocess.TimeoutExpired) as exc:
+        raise RecordingError(f"{path}: cannot run {cmd[0]} rrd merge: {exc}") from None
+    if done.returncode != 0 or not out.is_file():
+        tail = " | ".join(done.stderr.strip().splitlines()[-2:])
+        raise RecordingError(f"{path}: rerun rrd merge failed (status {done.returncode})"
+                             f"{': ' + tail if tail else ''}")
+    if check:
+        load_recording(out)
+    return out
+
+
+def _decode(path: Path, store: Any, chunks: list[Any]) -> Recording:
+    """The :class:`Recording` held by ``chunks`` of ``store``."""
     meta: dict[str, Any] | None = None
     outcome: dict[str, Any] | None = None
     layout_raw: dict[str, Any] | None = None
@@ -331,6 +432,10 @@ class ResimResult:
     recorded, resimulated
         (N, 4) states [theta, psi, theta_dot, psi_dot] (true state where the recording has
         it, else the measurement), rad and rad/s.
+    resimulated_measured
+        (N, 4) what the twin's sensors read during the re-simulation (its encoders).
+    u_applied
+        (N, 2) the recorded commands that drove the twin, V.
     tau_recorded, tau_resimulated
         (N, 2) applied voltages, V.
     rms_divergence_rad, max_divergence_rad
@@ -350,6 +455,10 @@ class ResimResult:
     max_divergence_rad: np.ndarray
     compared_to: str
     params: str
+    resimulated_measured: np.ndarray | None = None
+    u_applied: np.ndarray | None = None
+    plant: HeliParams | None = None
+    backlash: bool = True
 
     def summary(self) -> dict[str, Any]:
         """The ``--summary`` JSON body."""
@@ -413,8 +522,9 @@ def resimulate(recording: Recording, params: HeliParams | str | Path | None = No
     twin.reset(*recorded[0])
     n = recording.n
     sim = np.full((n, 4), np.nan)
+    meas = np.full((n, 4), np.nan)
     tau = np.full((n, 2), np.nan)
-    sim[0] = twin.state
+    sim[0], meas[0] = twin.state, twin.measured
     for k in range(n):
         if not np.all(np.isfinite(u[k])):
             log.warning("resim stops at step %d: no recorded command", k)
@@ -422,7 +532,7 @@ def resimulate(recording: Recording, params: HeliParams | str | Path | None = No
         twin.step(u[k])
         tau[k] = twin.tau
         if k + 1 < n:
-            sim[k + 1] = twin.state
+            sim[k + 1], meas[k + 1] = twin.state, twin.measured
     ok = np.all(np.isfinite(sim[:, :2]) & np.isfinite(recorded[:, :2]), axis=1)
     d = (sim[:, :2] - recorded[:, :2])[ok]
     rms = np.sqrt(np.mean(d**2, axis=0)) if len(d) else np.zeros(2)
@@ -430,16 +540,19 @@ def resimulate(recording: Recording, params: HeliParams | str | Path | None = No
     return ResimResult(steps=recording.steps, recorded=recorded, resimulated=sim,
                        tau_recorded=recording.pair("/input/{ax}:tau"), tau_resimulated=tau,
                        rms_divergence_rad=rms, max_divergence_rad=mx,
-                       compared_to="true" if use_true else "measured", params=plant.name)
+                       compared_to="true" if use_true else "measured", params=plant.name,
+                       resimulated_measured=meas, u_applied=u, plant=plant,
+                       backlash=backlash)
 
 
-#: Entities of a re-simulation recording (series keys): angle and rate per axis, recorded
-#: against re-simulated, and the angle divergence and re-simulated tau of both axes.
+#: Comparison entities of a re-simulation recording (series keys): angle and rate per
+#: axis, recorded against re-simulated, and the angle divergence of both axes. They sit
+#: beside the standard entities (:func:`~twin.recording.recorder.entity_layout`) that
+#: make the file a heli2dof recording of its own.
 RESIM_LAYOUT: dict[str, tuple[str, ...]] = {
     **{f"/resim/tracking/{ax}": ("recorded", "resim") for ax in AXES},
     **{f"/resim/rate/{ax}": ("recorded", "resim") for ax in AXES},
     "/resim/divergence": AXES,
-    "/resim/tau": AXES,
 }
 
 
@@ -449,28 +562,78 @@ def _resim_blueprint() -> rrb.Blueprint:
 
     views = [view(f"{ax}: recorded vs resim [rad]", f"/resim/tracking/{ax}") for ax in AXES]
     views += [view("divergence resim - recorded [rad]", "/resim/divergence"),
-              view("resim tau [V]", "/resim/tau")]
+              view("resim tau [V]", "/input/**")]
     return rrb.Blueprint(rrb.Grid(*views, grid_columns=2), rrb.TimePanel(timeline=TIME))
 
 
-def write_resim_recording(recording: Recording, result: ResimResult, out: str | Path) -> Path:
-    """Write the re-simulation as a recording under ``/resim/`` (same recording id).
+def resim_recording_id(recording_id: str) -> str:
+    """The recording id of the re-simulation of ``recording_id`` (a fixed derivation, so
+    re-running ``--resim`` replaces rather than adds)."""
+    return str(uuid.uuid5(uuid.NAMESPACE_URL, f"heli2dof:resim:{recording_id}"))
 
-    Entities: :data:`RESIM_LAYOUT` (also stored as ``/resim/layout``). Opened together
-    with the original (``rerun RUN.rrd RUN.resim.rrd``) the viewer merges both into one
-    recording, with a ``resim/`` branch next to the recorded signals.
+
+def _resim_runlog(recording: Recording, result: ResimResult) -> Any:
+    """The re-simulated run as a :class:`~twin.run.runlog.RunLog`: the twin's states and
+    tau, the recorded time, references and commands."""
+    from twin.run.runlog import RunLog
+
+    n = recording.n
+    lg = RunLog(n + 1)
+    lg.t[:n] = recording.signal("/loop:t")
+    lg.seq[:n] = np.arange(n)
+    lg.state_true[:n] = result.resimulated
+    lg.state_measured[:n] = (result.resimulated if result.resimulated_measured is None
+                             else result.resimulated_measured)
+    lg.y_d[:n] = recording.pair("/tracking/{ax}:y_d")
+    lg.yd_dot[:n] = recording.pair("/rate/{ax}:y_d")
+    lg.yd_ddot[:n] = recording.pair("/reference/accel:{ax}")
+    lg.u_d[:n] = recording.pair("/input/{ax}:u_d")
+    lg.u_sent[:n] = (recording.pair("/input/{ax}:u_sent") if result.u_applied is None
+                     else result.u_applied)
+    lg.tau[:n] = result.tau_resimulated
+    lg.n = n
+    return lg
+
+
+def write_resim_recording(recording: Recording, result: ResimResult, out: str | Path) -> Path:
+    """Write the re-simulation as a heli2dof recording that replay, export and resim read.
+
+    The file holds the re-simulated run in the standard layout (the twin's state and tau,
+    the recorded references and commands; metadata with the plant that was simulated and
+    ``resim_of`` naming the source), written by the same
+    :class:`~twin.recording.recorder.Recorder` as a live run, plus the comparison
+    entities :data:`RESIM_LAYOUT` and ``/resim/summary``. Its recording id is
+    :func:`resim_recording_id` of the source's: the viewer shows the two side by side
+    (``rerun RUN.rrd RUN.resim.rrd``), and its default blueprint overlays recorded and
+    re-simulated angles.
     """
+    from twin.recording.recorder import Recorder
+    from twin.run.loop import RunResult
+
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    rec = rr.RecordingStream(APP_ID, recording_id=recording.recording_id)
-    rec.save(out, default_blueprint=_resim_blueprint())
+    rec = rr.RecordingStream(APP_ID, recording_id=resim_recording_id(recording.recording_id))
+    try:
+        rec.save(out, default_blueprint=_resim_blueprint())
+    except Exception as exc:
+        raise RecordingError(f"{out}: cannot write the re-simulation recording: {exc}") from None
+    runlog = _resim_runlog(recording, result)
+    period = float(recording.meta.get("control_period_s") or np.nan)
+    meta = {**recording.meta, "resim_of": {"path": str(recording.path),
+                                           "recording_id": recording.recording_id},
+            "rig": f"resim of {recording.path.name}", "backlash": result.backlash}
+    if result.plant is not None:
+        meta["plant"] = result.plant.to_dict()
+    applied = int(np.count_nonzero(np.all(np.isfinite(result.tau_resimulated), axis=1)))
+    sink = Recorder(rec, model_params=result.plant, backlash=result.backlash)
+    sink.start(meta, runlog)
+    sink.update(runlog.n)
     rs, rd = result.resimulated, result.recorded
     blocks: dict[str, np.ndarray] = {}
     for i, ax in enumerate(AXES):
         blocks[f"/resim/tracking/{ax}"] = np.column_stack([rd[:, i], rs[:, i]])
         blocks[f"/resim/rate/{ax}"] = np.column_stack([rd[:, 2 + i], rs[:, 2 + i]])
     blocks["/resim/divergence"] = rs[:, :2] - rd[:, :2]
-    blocks["/resim/tau"] = result.tau_resimulated
     for path, keys in RESIM_LAYOUT.items():
         rec.log(path, rr.SeriesLines(names=[f"{path.rsplit('/', 1)[-1]} {k}" for k in keys]),
                 static=True)
@@ -479,8 +642,11 @@ def write_resim_recording(recording: Recording, result: ResimResult, out: str | 
             static=True)
     times = np.nan_to_num(recording.time_s, nan=0.0)
     rec.send_record_batch(scalar_batch(recording.steps, times, blocks), index=[STEP, TIME])
-    rec.flush(timeout_sec=30.0)
-    rec.disconnect()
+    complete = applied == recording.n
+    sink.finish(RunResult(log=runlog, steps=runlog.n, stopped_early=not complete,
+                          stop_reason="completed" if complete else
+                          f"no recorded command after step {applied}",
+                          wall_s=0.0, period=period, meta=meta))
     return out
 
 

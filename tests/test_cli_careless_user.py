@@ -1,0 +1,332 @@
+"""The CLI as a careless user and a process manager meet it: one-line errors, safe stops.
+
+Every case runs the installed ``heli2dof`` entry point in its own process, as a user
+would. The cases of the table run in parallel (each process spends most of its time
+importing MuJoCo and rerun).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from twin.cli.main import build_parser
+from twin.cli.presets import preset_toml
+from twin.plant.params import PRESETS, load_params
+from twin.recording.replay import load_recording, rerun_executable
+from twin.run.pacing import WallClockPacer
+
+HELI2DOF = shutil.which("heli2dof") or str(Path(sys.executable).with_name("heli2dof"))
+ENV = {**os.environ, "RERUN_ANALYTICS": "0"}
+
+
+def _cli(*args: str, **kw) -> subprocess.Popen:
+    return subprocess.Popen([HELI2DOF, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, env=ENV, **kw)
+
+
+def _toml(tmp: Path, name: str, edit) -> str:
+    path = tmp / f"{name}.toml"
+    path.write_text(edit(preset_toml(PRESETS["paper"])))
+    return str(path)
+
+
+def _replace_line(key: str, line: str):
+    return lambda text: "\n".join(line if ln.startswith(f"{key} =") else ln
+                                  for ln in text.splitlines()) + "\n"
+
+
+def _silent_udp_port() -> tuple[socket.socket, int]:
+    """A bound UDP socket that never answers (a rig that is off)."""
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 0))
+    return sock, sock.getsockname()[1]
+
+
+def _careless_cases(t: Path) -> dict[str, tuple[list[str], str]]:
+    """Case name -> (arguments, what the error line must name). Sockets it opens are
+    closed by the caller (``_careless_cases.sockets``)."""
+    afile = t / "a_file"
+    afile.write_text("not a folder\n")
+    garbage = t / "garbage.rrd"
+    garbage.write_bytes(b"not an rrd\n" * 20)
+    key = t / "key.txt"
+    key.write_text("0" * 64 + "\n")
+    silent, silent_port = _silent_udp_port()
+    taken = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    taken.bind(("127.0.0.1", 0))
+    taken.listen(1)
+    taken_port = str(taken.getsockname()[1])
+    _careless_cases.sockets = [silent, taken]
+    quiet = ["--no-rrd", "--quiet"]
+    return {
+        "preset typo": (["simulate", "--params", "papr", *quiet], "papr"),
+        "nominal typo": (["simulate", "--nominal", "papr", *quiet], "--nominal"),
+        "TOML syntax": (["simulate", "--params", _toml(t, "syntax", lambda s: s + "[plant\n"),
+                         *quiet], "not valid TOML"),
+        "TOML bad value": (["simulate", "--params",
+                            _toml(t, "kappa", _replace_line("kappa", "kappa = -1.0")), *quiet],
+                           "kappa"),
+        "TOML wrong type": (["simulate", "--params",
+                             _toml(t, "type", _replace_line("Jp", 'Jp = "heavy"')), *quiet],
+                            "Jp"),
+        "TOML unknown key": (["simulate", "--params",
+                              _toml(t, "unknown", _replace_line("Jp", "Jq = 0.02")), *quiet],
+                             "Jq"),
+        "TOML missing field": (["simulate", "--params",
+                                _toml(t, "missing", _replace_line("Jp", "")), *quiet], "Jp"),
+        "TOML nan": (["simulate", "--params", _toml(t, "nan", _replace_line("Jp", "Jp = nan")),
+                      *quiet], "finite"),
+        "TOML file missing": (["simulate", "--params", str(t / "none.toml"), *quiet],
+                              "none.toml"),
+        "k_a zero": (["simulate", "--k-a", "0", "0", *quiet], "--k-a"),
+        "k_a beyond pi/2": (["simulate", "--k-a", "1.6", "0.1", *quiet], "--k-a"),
+        "k_a on smc": (["simulate", "--controller", "smc", "--k-a", "0.1", "0.1", *quiet],
+                       "annibocc only"),
+        "duration nan": (["simulate", "--duration", "nan", *quiet], "--duration"),
+        "duration inf": (["simulate", "--duration", "inf", *quiet], "--duration"),
+        "duration -1": (["simulate", "--duration", "-1", *quiet], "--duration"),
+        "duration 0": (["simulate", "--duration", "0", *quiet], "--duration"),
+        "option typo": (["simulate", "--durration", "1", *quiet], "--durration"),
+        "rig URI": (["simulate", "--rig", "foo:bar", *quiet], "foo:bar"),
+        "rig URI option": (["simulate", "--rig", "udpout:127.0.0.1:9?speed=1", *quiet],
+                           "speed"),
+        "no rig answering": (["simulate", "--rig", f"udpout:127.0.0.1:{silent_port}",
+                              "--rrd", str(t / "norig.rrd"), "--quiet"], str(silent_port)),
+        "summary unwritable": (["simulate", "--summary", str(afile / "s.json"), *quiet],
+                               "--summary"),
+        "rrd unwritable": (["simulate", "--rrd", str(afile / "r.rrd"), "--quiet"], "--rrd"),
+        "rrd is a folder": (["simulate", "--rrd", str(t), "--quiet"], "--rrd"),
+        "rrd and no-rrd": (["simulate", "--rrd", str(t / "x.rrd"), *quiet], "--no-rrd"),
+        "key with sim:": (["simulate", "--signing-key-file", str(key), *quiet],
+                          "--signing-key-file"),
+        "realtime on a MAVLink rig": (["simulate", "--realtime", "--rig",
+                                       "udpout:127.0.0.1:9", *quiet], "--realtime"),
+        "flush interval": (["simulate", "--flush-interval", "0", *quiet], "--flush-interval"),
+        "rig preset typo": (["rig", "--params", "papr", "--duration", "1"], "papr"),
+        "replay missing": (["replay", str(t / "none.rrd")], "none.rrd"),
+        "replay garbage": (["replay", str(garbage), "--export", str(t / "g.csv")],
+                           "garbage.rrd"),
+        "replay export unwritable": (["replay", str(garbage), "--export",
+                                      str(afile / "x.csv")], "--export"),
+        "web port taken": (["replay", str(garbage), "--web", "--web-port", taken_port],
+                           taken_port),
+        "web port out of range": (["replay", str(garbage), "--web", "--grpc-port", "70000"],
+                                  "--grpc-port"),
+        "presets typo": (["presets", "--show", "papr"], "papr"),
+    }
+#: The careless inputs a user met first, run through the installed entry point in their
+#: own processes; the others of :func:`_careless_cases` run in-process through ``main``.
+IN_SUBPROCESS = ("preset typo", "TOML syntax", "TOML bad value", "TOML wrong type",
+                 "TOML unknown key", "k_a zero", "duration nan", "duration inf", "duration -1",
+                 "duration 0", "rig URI", "no rig answering", "summary unwritable",
+                 "rrd unwritable", "rig preset typo", "key with sim:", "replay missing")
+
+
+def _check(cases, outputs) -> list[str]:
+    """Each case: exit status 2, no traceback, stderr ends in exactly one
+    ``heli2dof <command>: error: ...`` line that names the culprit, and nothing ran."""
+    failures = []
+    for name, (code, out, err) in outputs.items():
+        args, culprit = cases[name]
+        lines = [ln for ln in err.splitlines() if ln.strip()]
+        prefix = f"heli2dof {args[0]}: error: "
+        ok = (code == 2 and "Traceback" not in err and lines and lines[-1].startswith(prefix)
+              and culprit in lines[-1] and sum("error:" in ln for ln in lines) == 1
+              and "RMS error" not in out)  # nothing ran: no summary
+        if not ok:
+            failures.append(f"{name}: status {code}\n  stdout: {out[-300:]}\n  stderr: {err}")
+    return failures
+
+
+def test_careless_inputs_through_the_entry_point_get_one_error_line_and_status_2(tmp_path):
+    cases = _careless_cases(tmp_path)
+    try:
+        procs = {name: _cli(*cases[name][0], cwd=tmp_path) for name in IN_SUBPROCESS}
+        outputs = {name: (proc.wait(timeout=300), *proc.communicate(timeout=300))
+                   for name, proc in procs.items()}
+    finally:
+        for sock in _careless_cases.sockets:
+            sock.close()
+    failures = _check(cases, outputs)
+    assert not failures, "\n".join(failures)
+    # what the argument checks left behind: nothing at the unwritable paths, and the run
+    # whose rig never answered left a recording with its stop record
+    assert (tmp_path / "a_file").read_text() == "not a folder\n"
+    left = load_recording(tmp_path / "norig.rrd")
+    assert left.n == 0 and "did not start" in left.outcome["stop_reason"]
+    port = cases["no rig answering"][1]
+    assert port in left.outcome["stop_reason"]
+
+
+def test_more_careless_inputs_get_one_error_line_and_status_2(tmp_path, capsys, monkeypatch):
+    from twin.cli.main import main
+
+    monkeypatch.chdir(tmp_path)
+    cases = _careless_cases(tmp_path)
+    outputs = {}
+    try:
+        for name, (args, _) in cases.items():
+            if name in IN_SUBPROCESS:
+                continue
+            try:
+                code = main(args)
+            except SystemExit as exc:   # argparse's own exit
+                code = exc.code
+            outputs[name] = (code, *capsys.readouterr())
+    finally:
+        for sock in _careless_cases.sockets:
+            sock.close()
+    failures = _check(cases, outputs)
+    assert not failures, "\n".join(failures)
+    assert not (tmp_path / "x.rrd").exists()
+
+
+def _wait_for_size(path: Path, size: int, proc: subprocess.Popen, timeout: float = 60) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline and proc.poll() is None:
+        if path.exists() and path.stat().st_size > size:
+            return
+        time.sleep(0.02)
+    raise AssertionError(f"{path} never grew past {size} bytes: {proc.communicate()}")
+
+
+def test_sigterm_and_sighup_stop_like_ctrl_c(tmp_path):
+    """A process manager's SIGTERM (and a closed terminal's SIGHUP): the summary is printed
+    and written, the recording passes ``rerun rrd verify`` and holds every step up to the
+    stop, and the status is 128 + the signal's number."""
+    procs = {}
+    for sig in (signal.SIGTERM, signal.SIGHUP):
+        rrd, summary = tmp_path / f"{sig.name}.rrd", tmp_path / f"{sig.name}.json"
+        procs[sig] = (_cli("simulate", "--duration", "300", "--rrd", str(rrd), "--summary",
+                           str(summary), "--quiet"), rrd, summary)
+    for sig, (proc, rrd, _) in procs.items():
+        _wait_for_size(rrd, 300_000, proc)   # a few chunks are in
+        proc.send_signal(sig)
+    for sig, (proc, rrd, summary) in procs.items():
+        out, err = proc.communicate(timeout=60)
+        assert proc.returncode == 128 + sig, out + err
+        assert "Traceback" not in err
+        assert f"interrupted ({sig.name})" in out
+        verify = subprocess.run([rerun_executable(), "rrd", "verify", str(rrd)],
+                                capture_output=True, text=True, timeout=60, check=False)
+        assert verify.returncode == 0, verify.stdout + verify.stderr
+        rec = load_recording(rrd)
+        import json
+
+        written = json.loads(summary.read_text())
+        assert written["stop_signal"] == sig.name and written["stop_reason"] == "interrupted"
+        assert 0 < rec.n == written["steps"] == rec.outcome["steps"] < 300_000
+        np.testing.assert_array_equal(rec.steps, np.arange(rec.n))
+
+
+def test_sigkill_at_realtime_loses_at_most_about_a_second(tmp_path):
+    """SIGKILL (an OOM kill, a power cut) of a --realtime run: the unfinished file still
+    yields, through ``heli2dof replay``, at least (elapsed - 1 s) of steps."""
+    rrd = tmp_path / "killed.rrd"
+    proc = _cli("simulate", "--realtime", "--duration", "60", "--rrd", str(rrd), "--quiet")
+    _wait_for_size(rrd, 0, proc)
+    t0 = time.monotonic()   # the file appears before the first step: a conservative start
+    time.sleep(2.5)
+    proc.kill()
+    elapsed = time.monotonic() - t0
+    proc.communicate(timeout=30)
+    csv = tmp_path / "killed.csv"
+    replay = subprocess.run([HELI2DOF, "replay", str(rrd), "--export", str(csv)],
+                            capture_output=True, text=True, env=ENV, timeout=120, check=False)
+    assert replay.returncode == 0, replay.stdout + replay.stderr
+    assert "unfinished recording" in replay.stderr and "Traceback" not in replay.stderr
+    rows = csv.read_text().count("\n") - 1
+    period = load_params("paper").control_period
+    assert rows * period >= elapsed - 1.0, (rows, elapsed)
+    assert rows * period <= elapsed + 0.05   # and it really ran at wall-clock pace
+
+
+def test_pacer_holds_each_sample_until_its_rig_time_and_does_not_burst():
+    class FakeRig:
+        period = 0.001
+
+        def __init__(self):
+            self.t, self.opened = 0.0, False
+
+        def open(self):
+            self.opened = True
+
+        def read(self):
+            sample = argparse.Namespace(t=self.t)
+            self.t += self.period
+            return sample
+
+    now = [100.0]
+    sleeps = []
+
+    def sleep(s):
+        sleeps.append(s)
+        now[0] += s
+
+    pacer = WallClockPacer(FakeRig(), clock=lambda: now[0], sleep=sleep)
+    pacer.open()
+    assert pacer.opened and pacer.period == 0.001   # the rest is the wrapped rig's
+    for _ in range(5):
+        pacer.read()
+    assert now[0] == pytest.approx(100.004) and len(sleeps) == 4
+    now[0] += 1.0   # the machine stalled for a second: re-anchor, no burst of catch-up
+    pacer.read()
+    assert pacer.late == 1
+    pacer.read()
+    assert sleeps[-1] == pytest.approx(0.001)
+
+
+def test_every_option_has_help_and_shows_its_default():
+    parser = build_parser()
+    subs = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    missing = []
+    for name, sub in [("heli2dof", parser), *subs.choices.items()]:
+        text = sub.format_help()
+        assert "``" not in text and "::" not in text, name   # plain text, not rST
+        for action in sub._actions:
+            if not action.option_strings or action.help == argparse.SUPPRESS:
+                continue
+            flag = action.option_strings[-1]
+            if not action.help:
+                missing.append(f"{name} {flag}: no help")
+            elif (action.default not in (None, False, argparse.SUPPRESS)
+                  and "default" not in sub._get_formatter()._get_help_string(action)):
+                missing.append(f"{name} {flag}: default {action.default!r} not shown")
+    assert not missing, missing
+
+
+def test_presets_show_prints_a_template_that_params_reads_back(tmp_path, capsys):
+    from twin.cli.main import main
+
+    for name, params in PRESETS.items():
+        assert main(["presets", "--show", name]) == 0
+        path = tmp_path / f"{name}.toml"
+        path.write_text(capsys.readouterr().out)
+        assert load_params(path) == params
+    assert main(["presets"]) == 0
+    listing = capsys.readouterr().out
+    for name, params in PRESETS.items():
+        assert name in listing and params.source in listing
+
+
+def test_version_and_the_debug_traceback(tmp_path, capsys):
+    from twin.cli.main import main
+
+    with pytest.raises(SystemExit) as done:
+        main(["--version"])
+    assert done.value.code == 0 and "heli2dof" in capsys.readouterr().out
+    assert main(["--debug", "simulate", "--params", "papr", "--no-rrd"]) == 2
+    err = capsys.readouterr().err
+    assert "Traceback" in err and err.strip().splitlines()[-1].startswith(
+        "heli2dof simulate: error:")

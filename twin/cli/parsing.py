@@ -1,0 +1,134 @@
+"""How every ``heli2dof`` command parses and checks its arguments, and reports bad ones.
+
+One convention for the whole CLI:
+
+* a bad argument ends in one line, ``heli2dof <command>: error: <what>``, and exit
+  status 2 (:class:`Parser`; :class:`CommandError` for checks made after parsing);
+* ``--help`` shows every option's default (:class:`HelpFormatter`) and plain text, not
+  reStructuredText (:func:`plain`);
+* values are checked before anything runs: :func:`finite_float`,
+  :func:`positive_number`, :func:`check_writable` (an output file can be written).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import re
+import sys
+from pathlib import Path
+from typing import NoReturn
+
+__all__ = ["USAGE_ERROR", "CommandError", "Parser", "HelpFormatter", "plain",
+           "positive_number", "finite_float", "check_writable"]
+
+#: Exit status of every expected failure: a bad argument, file, URI or value.
+USAGE_ERROR = 2
+
+
+class CommandError(Exception):
+    """An expected failure of a command: printed as one ``error:`` line, exit status 2.
+
+    The message names what was wrong: the option, file, field, URI or value.
+    """
+
+
+class HelpFormatter(argparse.RawDescriptionHelpFormatter):
+    """Keeps the description's line breaks and appends ``(default: X)`` to every option
+    that has a default worth showing (not None, not False, not already in the help)."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        default = action.default
+        if ("default" in text or default is None or default is False
+                or default is argparse.SUPPRESS or not action.option_strings):
+            return text
+        return f"{text} (default: %(default)s)"
+
+
+class Parser(argparse.ArgumentParser):
+    """An :class:`argparse.ArgumentParser` whose errors are one line on stderr.
+
+    argparse prints the whole usage block before ``prog: error: ...``; with two dozen
+    options that buries the one line that matters. Here the line stands alone and points
+    at ``--help``.
+    """
+
+    def __init__(self, *args, **kwargs) -> None:
+        kwargs.setdefault("formatter_class", HelpFormatter)
+        super().__init__(*args, **kwargs)
+
+    def error(self, message: str) -> NoReturn:
+        sys.stderr.write(f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+        sys.exit(USAGE_ERROR)
+
+
+_RST_ROLE = re.compile(r":(?:class|func|meth|mod|attr|data|obj):`~?([^`]+)`")
+
+
+def plain(doc: str | None) -> str:
+    """A module docstring as plain help text: no ``literal`` quotes, roles, ``::`` or
+    section underlines."""
+    text = _RST_ROLE.sub(lambda m: m.group(1).rsplit(".", 1)[-1], doc or "")
+    text = text.replace("``", "")
+    lines = []
+    for line in text.splitlines():
+        if line.strip() and set(line.strip()) <= set("-=~") and lines:
+            if not lines[-1].rstrip().endswith(":"):  # a section underline: a heading
+                lines[-1] = lines[-1].rstrip() + ":"
+            continue
+        if line.rstrip().endswith("::"):
+            line = line.rstrip()[:-1]
+        lines.append(line)
+    return "\n".join(lines).strip() + "\n"
+
+
+def finite_float(text: str) -> float:
+    """An argparse type: a finite float."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"must be finite, got {text!r}")
+    return value
+
+
+def positive_number(text: str) -> float:
+    """An argparse type: a finite number > 0 (a duration, a period, a timeout)."""
+    value = finite_float(text)
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"must be > 0, got {text!r}")
+    return value
+
+
+def check_writable(path: Path, what: str) -> Path:
+    """Check, before a run, that ``path`` can be written (its folder is created).
+
+    The check writes: an existing file is opened for appending, a new one is created and
+    removed again (permission bits alone say nothing for root or on read-only mounts).
+
+    Raises
+    ------
+    CommandError
+        Naming ``what`` (the option) and the path, if the folder cannot be created, the
+        path is a folder, or the file cannot be written.
+    """
+    path = Path(path)
+    if path.is_dir():
+        raise CommandError(f"{what} {path}: is a folder, expected a file path")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        if path.exists():
+            with open(path, "ab"):
+                pass
+        else:
+            os.close(os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644))
+            os.unlink(path)
+    except OSError as exc:
+        blocker = next((a for a in path.parents if a.exists() and not a.is_dir()), None)
+        why = (f"{blocker} is a file, not a folder" if blocker is not None
+               else exc.strerror or str(exc))
+        raise CommandError(f"{what} {path}: cannot write there: {why}") from None
+    return path
