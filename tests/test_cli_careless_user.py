@@ -92,7 +92,7 @@ def _careless_cases(t: Path) -> dict[str, tuple[list[str], str]]:
         "k_a zero": (["simulate", "--k-a", "0", "0", *quiet], "--k-a"),
         "k_a beyond pi/2": (["simulate", "--k-a", "1.6", "0.1", *quiet], "--k-a"),
         "k_a on smc": (["simulate", "--controller", "smc", "--k-a", "0.1", "0.1", *quiet],
-                       "annibocc only"),
+                       "no gain k_a"),
         "duration nan": (["simulate", "--duration", "nan", *quiet], "--duration"),
         "duration inf": (["simulate", "--duration", "inf", *quiet], "--duration"),
         "duration -1": (["simulate", "--duration", "-1", *quiet], "--duration"),
@@ -232,11 +232,14 @@ def test_sigterm_and_sighup_stop_like_ctrl_c(tmp_path):
 
 def test_sigkill_at_realtime_loses_at_most_about_a_second(tmp_path):
     """SIGKILL (an OOM kill, a power cut) of a --realtime run: the unfinished file still
-    yields, through ``heli2dof replay``, at least (elapsed - 1 s) of steps."""
+    yields, through ``heli2dof replay``, at least (elapsed - 1 s) of steps, elapsed counted
+    from the first rows on disk."""
     rrd = tmp_path / "killed.rrd"
     proc = _cli("simulate", "--realtime", "--duration", "60", "--rrd", str(rrd), "--quiet")
-    _wait_for_size(rrd, 0, proc)
-    t0 = time.monotonic()   # the file appears before the first step: a conservative start
+    # the file holds the blueprint and the static rig (under 100 kB) before the first step;
+    # start the clock once rows arrive (they cover at least the first flush interval)
+    _wait_for_size(rrd, 150_000, proc)
+    t0 = time.monotonic()
     time.sleep(2.5)
     proc.kill()
     elapsed = time.monotonic() - t0
@@ -249,7 +252,7 @@ def test_sigkill_at_realtime_loses_at_most_about_a_second(tmp_path):
     rows = csv.read_text().count("\n") - 1
     period = load_params("paper").control_period
     assert rows * period >= elapsed - 1.0, (rows, elapsed)
-    assert rows * period <= elapsed + 0.05   # and it really ran at wall-clock pace
+    assert rows * period <= elapsed + 0.6   # wall-clock pace (rows before t0: < 0.6 s)
 
 
 def test_pacer_holds_each_sample_until_its_rig_time_and_does_not_burst():

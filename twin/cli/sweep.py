@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from controllers import CONTROLLER_NAMES, REFERENCE_NAMES
+from twin.cli.parsing import plain
 from twin.plant.params import PRESET_NAMES
 from twin.run.scenario import PAPER_DURATION_S
 
@@ -28,8 +29,8 @@ __all__ = ["add_parser", "run_sweep_command", "run_tune_command", "spec_from_arg
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     """Register the ``sweep`` command."""
     p = sub.add_parser("sweep", help="Monte Carlo robustness sweep over drawn rigs",
-                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--controller", choices=CONTROLLER_NAMES, required=True)
+                       description=plain(__doc__))
+    p.add_argument("--controller", choices=CONTROLLER_NAMES, required=True, help="control law")
     add_spread_arguments(p)
     p.add_argument("--out", type=Path, default=None, metavar="DIR",
                    help="output folder (default sweeps/<controller>-<params>-n<N>-seed<S>)")
@@ -59,7 +60,8 @@ def add_spread_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--n", type=int, default=1000, help="number of runs (default 1000)")
     p.add_argument("--duration", type=float, default=PAPER_DURATION_S, metavar="S",
                    help=f"length of each run, s (default {PAPER_DURATION_S:g})")
-    p.add_argument("--reference", choices=REFERENCE_NAMES, default="paper")
+    p.add_argument("--reference", choices=REFERENCE_NAMES, default="paper",
+                   help="reference trajectory y_d")
     p.add_argument("--gain-set", default=None, metavar="NAME",
                    help="named gain set of the law (default, as simulate: the set tuned for "
                         "the nominal parameters if the law has one)")
@@ -71,7 +73,8 @@ def add_spread_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0, help="sweep seed (default 0)")
     p.add_argument("--batch-size", type=int, default=256, metavar="B",
                    help="runs per batch of the batch engine (default 256)")
-    p.add_argument("--backend", choices=BACKEND_NAMES, default="local")
+    p.add_argument("--backend", choices=BACKEND_NAMES, default="local",
+                   help="where the rigs run")
     p.add_argument("--address", default=None, metavar="RAY_ADDRESS",
                    help="Ray cluster address (--backend ray; default a local Ray)")
     p.add_argument("--num-cpus", type=int, default=None, metavar="N",
