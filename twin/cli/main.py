@@ -20,7 +20,7 @@ import traceback
 from collections.abc import Sequence
 
 import twin
-from twin.cli.parsing import USAGE_ERROR, CommandError, Parser, plain
+from twin.cli.parsing import USAGE_ERROR, CommandError, HelpFormatter, Parser, plain
 from twin.cli.stop_signals import exit_status, stop_on_signals
 
 __all__ = ["main", "build_parser", "EXPECTED_ERRORS", "INTERNAL_ERROR"]
@@ -60,6 +60,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     for module in (simulate, replay, rig, sweep, presets):
         module.add_parser(sub)
+    for command in sub.choices.values():  # one look for every command's help:
+        command.description = plain(command.description)   # plain text,
+        command.formatter_class = HelpFormatter             # defaults shown
     return parser
 
 

@@ -18,7 +18,6 @@ from pathlib import Path
 from typing import Any
 
 from controllers import CONTROLLER_NAMES, REFERENCE_NAMES
-from twin.cli.parsing import plain
 from twin.plant.params import PRESET_NAMES
 from twin.run.scenario import PAPER_DURATION_S
 
@@ -29,7 +28,7 @@ __all__ = ["add_parser", "run_sweep_command", "run_tune_command", "spec_from_arg
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     """Register the ``sweep`` command."""
     p = sub.add_parser("sweep", help="Monte Carlo robustness sweep over drawn rigs",
-                       description=plain(__doc__))
+                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--controller", choices=CONTROLLER_NAMES, required=True, help="control law")
     add_spread_arguments(p)
     p.add_argument("--out", type=Path, default=None, metavar="DIR",
@@ -207,7 +206,7 @@ def add_tune_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     """Register the ``tune`` command."""
     p = sub.add_parser("tune", help="constrained gain tuning over a parameter spread (Optuna)",
                        description=TUNE_DOC, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--controller", choices=CONTROLLER_NAMES, required=True)
+    p.add_argument("--controller", choices=CONTROLLER_NAMES, required=True, help="control law")
     add_spread_arguments(p)
     p.set_defaults(n=32, duration=10.0)
     p.add_argument("--trials", type=int, default=40, help="trials to add (default 40)")
