@@ -97,3 +97,29 @@ def test_backlash_off_applies_command_directly():
     np.testing.assert_array_equal(tw.tau, [1.5, -2.0])
     np.testing.assert_array_equal(tw.data.ctrl[:2], [1.5, -2.0])
     assert tw.gear_position is None and tw.model.nu == 2
+
+
+@pytest.mark.parametrize("params", ["paper", "quanser-heli"])
+def test_each_line_has_its_own_offset(params):
+    """On the rising line tau = kappa (u - B1), on the falling line kappa (u - B2).
+
+    A clearance mirrored between the sides (B1 and B2 swapped) keeps the slope and the
+    loop width B1 - B2 that the tests above check, and shifts both lines by
+    kappa |B1 + B2| (0.04 V for the paper's values): the offsets are held to a tenth of it.
+    """
+    tw = Twin(params)
+    p = tw.params
+    assert abs(p.B1 + p.B2) > 0.01                       # the presets are asymmetric
+    t = np.arange(0, 8.0, tw.control_period)
+    u = slow_triangle(t, 5.0, 8.0)                       # 0 -> 5 -> -5 -> 0 V
+    got = drive(tw, np.stack([u, -u], axis=1))
+    du = np.gradient(u)
+    # settled on a line: well past the turn-arounds at t = 2 s and 6 s
+    rising = (du > 0) & (t > 6.5)
+    falling = (du < 0) & (t > 2.5) & (t < 5.5)
+    tol = 0.1 * p.kappa * abs(p.B1 + p.B2)
+    for ch, sign in ((0, 1.0), (1, -1.0)):
+        offset = got[:, ch] - p.kappa * sign * u
+        up, down = (rising, falling) if sign > 0 else (falling, rising)
+        np.testing.assert_allclose(offset[up], -p.kappa * p.B1, atol=tol)
+        np.testing.assert_allclose(offset[down], -p.kappa * p.B2, atol=tol)

@@ -69,9 +69,8 @@ def test_batch_rejects_bad_commands_and_names_breaching_rig() -> None:
         assert info.value.rig == 1 and info.value.axis == 1
 
 
-def test_batch_backends_agree_and_match_single_rig() -> None:
-    """The numpy and numba batch paths give the same weights; both match the single rig."""
-    from controllers import _annibocc_kernel
+def _run_batch_and_singles(backend: str, steps: int = 40):
+    """A batch of 3 rigs on ``backend`` and 3 numpy single rigs, fed the same states."""
     from controllers.annibocc import ANNIBOCC
     from controllers.base import Reference
 
@@ -79,28 +78,40 @@ def test_batch_backends_agree_and_match_single_rig() -> None:
     rng = np.random.default_rng(5)
     w0 = rng.normal(size=(150, 2))
     kw = {"rbf_input": "normalised", "k_a": 0.3, "initial_weights": w0}
-    backends = ["numpy"] + (["numba"] if _annibocc_kernel.AVAILABLE else [])
-    batches = {b: BatchANNIBOCC(model, dt, n, backend=b, **kw) for b in backends}
+    batch = BatchANNIBOCC(model, dt, n, backend=backend, **kw)
     singles = [ANNIBOCC(model, dt, backend="numpy", **kw) for _ in range(n)]
-    for k in range(40):
+    u_batch, u_single = [], []
+    for k in range(steps):
         ref = Reference(np.array([0.01, -0.02]) * k * dt, np.array([0.01, -0.02]),
                         np.zeros(2))
         x = np.concatenate([ref.y_d + rng.uniform(-0.05, 0.05, (n, 2)),
                             rng.uniform(-0.1, 0.1, (n, 2))], axis=1)
-        outs = {b: c.compute(k * dt, x, ref) for b, c in batches.items()}
-        for i, c in enumerate(singles):
-            u = c.compute(k * dt, x[i], ref).u_d
-            for out in outs.values():
-                np.testing.assert_allclose(out.u_d[i], u, rtol=1e-12, atol=1e-12)
-    for b, c in batches.items():
-        np.testing.assert_array_equal(c.weights, batches["numpy"].weights, err_msg=b)
-        for i, s in enumerate(singles):
-            np.testing.assert_allclose(c.weights[i], s.weights, rtol=1e-12, atol=1e-12)
-        w = c.weights.reshape(n, -1)
-        np.testing.assert_allclose(outs[b].diagnostics["w_norm"],
-                                   np.sqrt((w * w).sum(axis=1)), rtol=1e-12)
+        out = batch.compute(k * dt, x, ref)
+        u_batch.append(out.u_d.copy())
+        u_single.append([c.compute(k * dt, x[i], ref).u_d for i, c in enumerate(singles)])
+    return batch, singles, out, np.array(u_batch), np.array(u_single)
+
+
+def test_numpy_batch_matches_single_rigs() -> None:
+    batch, singles, out, u_batch, u_single = _run_batch_and_singles("numpy")
+    np.testing.assert_allclose(u_batch, u_single, rtol=1e-12, atol=1e-12)
+    for i, s in enumerate(singles):
+        np.testing.assert_allclose(batch.weights[i], s.weights, rtol=1e-12, atol=1e-12)
+    assert np.abs(batch.weights - singles[0].weights).max() > 0   # the rigs adapted apart
+    w = batch.weights.reshape(len(singles), -1)
+    np.testing.assert_allclose(out.diagnostics["w_norm"], np.sqrt((w * w).sum(axis=1)),
+                               rtol=1e-12)
     with pytest.raises(ValueError):
-        BatchANNIBOCC(model, dt, 2, backend="fortran")
+        BatchANNIBOCC(PAPER.model(), PAPER.control_period, 2, backend="fortran")
+
+
+def test_numba_batch_equals_numpy_batch() -> None:
+    """The compiled batch path (the ``fast`` extra) against the numpy batch, step by step."""
+    pytest.importorskip("numba")
+    fast = _run_batch_and_singles("numba")
+    slow = _run_batch_and_singles("numpy")
+    np.testing.assert_allclose(fast[3], slow[3], rtol=1e-12, atol=1e-12)
+    np.testing.assert_array_equal(fast[0].weights, slow[0].weights)
 
 
 def _rigs_with_own_parameters() -> list:

@@ -63,6 +63,25 @@ def test_lqr_holds_setpoint_on_nonlinear_model_and_reset() -> None:
         LQRController(model, dt, q=Q)
 
 
+@pytest.mark.parametrize("r", [None, np.eye(2), 2.0 * np.eye(2), [1.0, 3.0],
+                               [[2.0, 0.5], [0.5, 1.0]]])
+def test_lqr_controller_uses_its_configured_weights(r) -> None:
+    """The controller's K solves the ARE with the R it was given (Quanser's R = I by
+    default), and a different R gives a different K."""
+    model, dt = PRESETS["quanser-heli"].model(), 1e-3
+    ctl = LQRController(model, dt) if r is None else LQRController(model, dt, R=r)
+    want = R if r is None else (np.diag(r) if np.ndim(r) == 1 else np.asarray(r))
+    a, b = ctl.A, ctl.B
+    res = a.T @ ctl.P + ctl.P @ a - ctl.P @ b @ np.linalg.solve(want, b.T) @ ctl.P + Q
+    assert np.abs(res).max() < 1e-8 * np.abs(ctl.P).max()
+    np.testing.assert_allclose(ctl.K, np.linalg.solve(want, b.T @ ctl.P), rtol=1e-12)
+    if not np.array_equal(want, R):
+        assert not np.allclose(ctl.K, LQRController(model, dt).K, rtol=1e-3)
+    q = np.diag([1.0, 2.0, 3.0, 4.0, 5.0, 6.0])
+    np.testing.assert_allclose(LQRController(model, dt, Q=q).K,
+                               lqr_gains(model, q, R)[0], rtol=1e-12)
+
+
 def test_lqr_gains_follow_model_not_constants() -> None:
     k1 = lqr_gains(PRESETS["paper"].model())[0]
     k2 = lqr_gains(PRESETS["quanser-heli"].model())[0]

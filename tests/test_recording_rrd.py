@@ -33,6 +33,7 @@ from twin.recording.recorder import (
 )
 from twin.recording.replay import load_recording
 from twin.recording.rig_geometry import _hinge_quats, _xyzw, rig_geometry
+from twin.recording.schema import META_LAYOUT, META_RUN
 from twin.run.loop import RunResult, run_closed_loop
 from twin.run.runlog import RunLog
 from twin.run.scenario import run_metadata
@@ -346,9 +347,15 @@ def test_a_flag_or_diagnostic_that_appears_mid_run_is_appended(tmp_path):
 
 
 def test_the_layout_tag_is_the_current_schema(run):
-    rec = load_recording(run[0])
-    assert SCHEMA == "heli2dof.recording/2"
-    assert rec.meta is not None and rec.layout
+    """The writer tags its metadata and its entity layout with SCHEMA (read back here with
+    rerun's own reader; test_replay_offline shows that another tag is refused)."""
+    reader = rrc.RrdReader(run[0])
+    tags = {}
+    for chunk in reader.stream(store=reader.recordings()[0]).to_chunks():
+        rb = chunk.to_record_batch()
+        if chunk.is_static and "schema" in rb.schema.names:
+            tags[chunk.entity_path] = rb.column("schema").to_pylist()[-1][0]
+    assert tags == {META_RUN: SCHEMA, META_LAYOUT: SCHEMA}
 
 
 def test_a_real_rig_without_true_state_records_no_true_series(tmp_path):
