@@ -67,8 +67,8 @@ The paper's gains assume an unsaturated amplifier. On ``quanser-heli`` (+-24 V /
 keep the constraint but drive tau bang-bang between the limits. :data:`QUANSER_HELI_GAINS`
 (``make_controller("annibocc", model, dt, **QUANSER_HELI_GAINS)``, the gain set
 ``quanser-heli``, which ``heli2dof simulate --params quanser-heli`` uses by default) is a set
-tuned on the twin for that rig by ``python tools/tune_annibocc.py``; its figures are in the
-constant's comment in :mod:`controllers.annibocc_law`.
+tuned on the twin for that rig; how, and its figures, are in the constant's comment in
+:mod:`controllers.annibocc_law` (``heli2dof tune`` searches such sets).
 
 Diagnostics
 -----------
@@ -81,14 +81,15 @@ Code
 ----
 The equations are written once, in :mod:`controllers.annibocc_law` (with ``F`` and ``M``
 of :func:`controllers.model.eq7`). :class:`controllers.BatchANNIBOCC` applies them to arrays
-with one entry per rig; :class:`ANNIBOCC` is that batch with one rig, or, where numba is
-installed, the compiled step of :mod:`controllers._annibocc_kernel`, which jits the same
-functions.
+with one entry per rig; :class:`ANNIBOCC` applies the same functions to Python floats (its
+state is one rig of that batch), or, where numba is installed, runs the compiled step of
+:mod:`controllers._annibocc_kernel`, which jits those functions.
 """
 
 from __future__ import annotations
 
 import logging
+import math
 from typing import Any
 
 import numpy as np
@@ -102,19 +103,21 @@ from controllers.annibocc_law import (
     QUANSER_HELI_GAINS,
     ANNIBOCCGains,
     Backend,
+    control_input,
     default_gain_set,
     default_rbf_scale,
+    lyapunov,
+    tracking_errors,
 )
 from controllers.base import (
     ControlOutput,
     PackedDiagnostics,
     Reference,
-    as_state,
     pair_floats,
     state_floats,
 )
 from controllers.errors import ConstraintBreach, NonFiniteOutput
-from controllers.model import HeliModel
+from controllers.model import HeliModel, eq7
 
 __all__ = ["ANNIBOCC", "ANNIBOCCGains", "DEFAULT_K_A", "GAIN_SETS", "QUANSER_HELI_GAINS",
            "default_gain_set", "default_rbf_scale"]
@@ -139,10 +142,10 @@ class ANNIBOCC:
     initial_weights
         W(0), shape (nodes, 2); ``None`` = zeros (paper).
     backend
-        ``"numpy"`` (the readable vector form: :class:`BatchANNIBOCC` with one rig),
-        ``"numba"`` (the compiled step of :mod:`controllers._annibocc_kernel`, same law to
-        round-off; needs the ``fast`` extra) or ``"auto"`` (default: numba where installed,
-        else numpy).
+        ``"numpy"`` (the equations of :mod:`controllers.annibocc_law` on Python floats, numpy
+        for the network and the weights), ``"numba"`` (the compiled step of
+        :mod:`controllers._annibocc_kernel`, same law to round-off; needs the ``fast``
+        extra) or ``"auto"`` (default: numba where installed, else numpy).
     **gains
         Fields of :class:`ANNIBOCCGains` (``k_a``, ``c1``, ``c2``, ``gamma``, ``sigma``,
         ``lam``, ``nodes``, ``width``, ``adaptive_law``, ``rbf_input``, ``rbf_scale``).
@@ -160,7 +163,7 @@ class ANNIBOCC:
             if initial_weights.ndim != 2:
                 raise ValueError(f"initial_weights must have shape (nodes, 2), got "
                                  f"{initial_weights.shape}")
-        # One rig of the vector form: it holds the gains, the network and the state.
+        # One rig of the vector form holds the gains, the network and the state (W, u_prev).
         self._law = BatchANNIBOCC(model, dt, 1, rng=rng, initial_weights=initial_weights,
                                   backend="numpy", **gains)
         self.model = model
@@ -171,6 +174,8 @@ class ANNIBOCC:
         self.weights = self._law.weights[0]
         #: u_d of the previous step, V, shape (2,) (a view of the state)
         self.u_prev = self._law.u_prev[0]
+        self._b = np.empty(2)
+        self._wdot = np.empty((self.network.n, 2))
         if self.backend == "numba":
             self._record = self._law.constants.record()
             self._features_t = np.ascontiguousarray(self.network.features.T)
@@ -194,9 +199,41 @@ class ANNIBOCC:
         """
         if self.backend == "numba":
             return self._compute_kernel(t, measured_state, reference)
-        x = as_state(measured_state, self.name, t)
-        u_d, diag = self._law.step(t, x[None, :], reference, name_rig=False)
-        return ControlOutput(u_d[0], PackedDiagnostics(DIAGNOSTICS, diag[0]))
+        k = self._law.constants
+        th, ps, thd, psd = state_floats(measured_state, self.name, t)
+        ydp, ydy = pair_floats(reference.y_d)
+        vdp, vdy = pair_floats(reference.yd_dot)
+        adp, ady = pair_floats(reference.yd_ddot)
+        z1p, alp, z2p, aldp = tracking_errors(k.c1p, th, thd, ydp, vdp, adp)
+        z1y, aly, z2y, aldy = tracking_errors(k.c1y, ps, psd, ydy, vdy, ady)
+        if abs(z1p) >= k.kap:
+            raise ConstraintBreach(0, z1p, k.kap, t)
+        if abs(z1y) >= k.kay:
+            raise ConstraintBreach(1, z1y, k.kay, t)
+        up0, up1 = self.u_prev.tolist()
+        s = self.network.evaluate_values((th, ps, thd, psd, aldp, aldy, up0, up1))
+        nnp, nny = (s @ self.weights).tolist()          # W^T S
+        f0, f1, m00, m01, m10, m11 = eq7(k, math.sin(th), math.cos(th), thd, psd)
+        vp, vy, u0, u1 = control_input(k, z1p, z1y, z2p, z2y, f0, f1, m00, m01, m10, m11,
+                                       nnp, nny)
+        if not (math.isfinite(u0) and math.isfinite(u1)):
+            raise NonFiniteOutput(self.name, "u_d", t)
+        # W(k+1) = W * decay + S (gain z2)^T  (forward Euler of (27)), in place.
+        w = self.weights
+        if k.decay != 1.0:
+            w *= k.decay
+        self._b[0] = k.gain * z2p
+        self._b[1] = k.gain * z2y
+        np.multiply(s[:, None], self._b, out=self._wdot)
+        w += self._wdot
+        self.u_prev[0] = u0
+        self.u_prev[1] = u1
+        wf = w.ravel()
+        w_norm = math.sqrt(float(wf @ wf))
+        diag = np.array((z1p, z1y, z2p, z2y, alp, aly, aldp, aldy, vp, vy, nnp, nny,
+                         z1p / k.kap, z1y / k.kay, w_norm, lyapunov(k, z1p, z1y, z2p, z2y),
+                         0.5 * w_norm * w_norm / k.gamma))
+        return ControlOutput(np.array((u0, u1)), PackedDiagnostics(DIAGNOSTICS, diag))
 
     def _compute_kernel(self, t: float, measured_state: np.ndarray,
                         reference: Reference) -> ControlOutput:

@@ -4,8 +4,9 @@ Zhao et al. (2023), eqs. (16), (26), (27) (derivation in :mod:`controllers.annib
 the equations of :mod:`controllers.annibocc_law` and :func:`controllers.model.eq7` applied
 to arrays that hold one entry per rig: states (N, 4) -> u_d (N, 2), weights (N, n, 2). All
 rigs share one nominal model (the controller's belief); their plants may differ. The
-single-rig :class:`controllers.ANNIBOCC` without numba is this class with N = 1; its compiled
-step agrees with it to round-off (a test holds them to 1e-12).
+single-rig :class:`controllers.ANNIBOCC` keeps its state in one rig of this class and runs
+the same functions on floats (or compiled); it agrees with this class to round-off (a test
+holds them to 1e-12).
 """
 
 from __future__ import annotations

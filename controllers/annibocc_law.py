@@ -36,7 +36,7 @@ __all__ = ["ANNIBOCCGains", "DEFAULT_K_A", "GAIN_SETS", "QUANSER_HELI_GAINS", "D
 DEFAULT_K_A = (0.1, 0.1)
 """Default output-error bound k_a, rad (see :mod:`controllers.annibocc` for the choice)."""
 
-# Found by ``python tools/tune_annibocc.py`` (grid + log-space coordinate descent; hard: no
+# Found on the twin by a grid + log-space coordinate-descent search (hard: no
 # breach, no early stop, max |error| <= 1.5 deg on the nominal rig and on +-20 % perturbed
 # plants of seeds 100-102; minimised: input TV + saturation time). On ``quanser-heli``, paper
 # reference, 10 s, k_a = 0.1 rad (pitch / yaw):
@@ -45,6 +45,8 @@ DEFAULT_K_A = (0.1, 0.1)
 #    LQR+I: 0.38 / 1.09 deg, TV 309 / 448 V).
 # 25 s: 0.73 / 0.99 deg, TV 201 / 638 V. +-20 % plants, seeds 0-4 (not seen by the search):
 # 0 breaches, max |error| <= 1.24 deg pitch, <= 1.84 deg yaw (seed 4; others <= 1.19 deg).
+# ``heli2dof tune --controller annibocc --params quanser-heli`` searches such sets (Optuna)
+# and writes the best as a file for ``heli2dof simulate --gains``.
 QUANSER_HELI_GAINS: dict[str, Any] = {"c1": (40.0, 7.071), "c2": (10.0, 10.0), "lam": 0.3}
 """ANNIBOCC gains for ``quanser-heli`` (+-24 V / +-15 V); other gains stay at the paper's."""
 

@@ -243,8 +243,8 @@ def test_packed_diagnostics_reads_like_a_dict() -> None:
     assert d["z1"].shape == (2,) and isinstance(d["w_norm"], float)
 
 
-def test_single_rig_numpy_path_is_the_batch_of_one() -> None:
-    """Without numba the single rig runs the vector form: bit for bit the batch's rows."""
+def test_single_rig_numpy_path_equals_the_batch_of_one() -> None:
+    """The single rig's float path and the vector form: the same law, every diagnostic."""
     rng = np.random.default_rng(8)
     w0 = rng.normal(size=(150, 2))
     kw = {"rbf_input": "normalised", "initial_weights": w0, **DISTINCT_GAINS}
@@ -255,10 +255,13 @@ def test_single_rig_numpy_path_is_the_batch_of_one() -> None:
         r = ref(k * DT)
         x = np.concatenate([r.y_d + rng.uniform(-0.02, 0.02, 2), rng.normal(0, 0.1, 2)])
         a, b = single.compute(k * DT, x, r), batch.compute(k * DT, x[None, :], r)
-        np.testing.assert_array_equal(a.u_d, b.u_d[0])
+        np.testing.assert_allclose(a.u_d, b.u_d[0], rtol=1e-12, atol=1e-12)
+        assert set(a.diagnostics) == set(b.diagnostics)
         for key, value in a.diagnostics.items():
-            np.testing.assert_array_equal(value, b.diagnostics[key][0], err_msg=key)
-    np.testing.assert_array_equal(single.weights, batch.weights[0])
+            np.testing.assert_allclose(value, b.diagnostics[key][0], rtol=1e-12, atol=1e-12,
+                                       err_msg=key)
+    np.testing.assert_allclose(single.weights, batch.weights[0], rtol=1e-12, atol=1e-12)
+    assert np.abs(single.weights - w0).max() > 1e-6           # the weights adapted
 
 
 def test_kernel_constants_are_a_named_record() -> None:
