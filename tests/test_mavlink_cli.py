@@ -65,9 +65,14 @@ def test_free_running_500hz_reports_jitter_and_overruns(tmp_path, record_propert
 def test_simulate_cli_against_rig_cli_in_lockstep(tmp_path) -> None:
     summary, sim = tmp_path / "summary.json", tmp_path / "sim.json"
     with serve_in_process("--lockstep") as rig_proc:
-        rc = heli2dof(["simulate", "--rig", rig_proc.uri, "--duration", "1", "--no-rrd",
-                       "--quiet", "--summary", str(summary)])
+        rc = heli2dof(["simulate", "--rig", rig_proc.uri, "--duration", "1", "--rrd",
+                       str(tmp_path / "run.rrd"), "--quiet", "--summary", str(summary)])
     assert rc == 0
+    # the link quality is in the recording too, read back by rerun's own tool
+    printed = subprocess.run([sys.executable, "-m", "rerun", "rrd", "print",
+                              str(tmp_path / "run.rrd")], capture_output=True, text=True,
+                             timeout=60)
+    assert "/meta/link" in printed.stdout, printed.stderr
     assert heli2dof(["simulate", "--duration", "1", "--no-rrd", "--quiet",
                      "--summary", str(sim)]) == 0
     a, b = json.loads(summary.read_text()), json.loads(sim.read_text())

@@ -268,6 +268,8 @@ def run_simulate(args: argparse.Namespace) -> int:
 
         sink = recorder_for_cli(rrd_path=rrd_path, spawn=args.spawn, connect=args.connect,
                                 model_params=plant, flush_interval_s=args.flush_interval)
+        if callable(getattr(rig, "link_quality", None)):
+            sink = _LinkQualitySink(sink, rig)
     progress = _Progress(enabled=not args.quiet and sys.stderr.isatty())
     try:
         result = run_closed_loop(controller, rig, reference, args.duration, sink=sink,
@@ -301,6 +303,32 @@ def run_simulate(args: argparse.Namespace) -> int:
     if guard is not None and guard.received is not None:
         return guard.status(0)
     return 1 if result.stopped_early else 0
+
+
+class _LinkQualitySink:
+    """Passes everything to the recorder, and logs the MAVLink link quality (round trips,
+    loss, resends) into the recording as ``meta/link`` when the run ends."""
+
+    def __init__(self, sink: Any, rig: Any) -> None:
+        self.sink, self.rig = sink, rig
+
+    def start(self, meta: dict[str, Any], runlog: Any) -> None:
+        self.sink.start(meta, runlog)
+
+    def update(self, n: int) -> None:
+        self.sink.update(n)
+
+    def __getattr__(self, name: str) -> Any:  # abandon(), rec, ... of the recorder
+        return getattr(self.sink, name)
+
+    def finish(self, result: Any) -> None:
+        rec = getattr(self.sink, "rec", None)
+        if rec is not None:
+            import rerun as rr
+
+            rec.log("meta/link", rr.AnyValues(link_json=json.dumps(self.rig.link_quality())),
+                    static=True)
+        self.sink.finish(result)
 
 
 def build_summary(result: RunResult, *, controller: str, params: str, nominal: str,

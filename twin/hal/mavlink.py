@@ -348,6 +348,8 @@ class MavlinkRig:
                 next_resend = now + gap
             self._pump(max(0.0, min(next_resend - now, 0.01)) if self.lockstep else 0.005)
         self._latest = None if lockstep else s
+        if gap > RESEND_FIRST_S:  # this step's command had to be resent: log it per step
+            s.flags["resent"] = True
         if self._returned_seq is not None and s.seq > self._returned_seq + 1:
             self.quality.samples_missed += s.seq - self._returned_seq - 1
         self._returned_seq = s.seq

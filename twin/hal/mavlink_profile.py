@@ -58,11 +58,9 @@ HEARTBEAT_PERIOD_S = 1.0
 HEARTBEAT_LOSS_S = 3.5
 #: ... or after this long without the state sample a read waits for, s.
 STATE_TIMEOUT_S = 0.5
-#: The rig zeroes and latches its outputs this long after the last actuator message, s.
+#: A real-time rig zeroes and latches its outputs this long after the owner's last actuator
+#: message, s (lockstep has no wall-clock watchdog: nothing moves between commands).
 RIG_WATCHDOG_S = 0.05
-#: The served twin trips its watchdog this much before ``RIG_WATCHDOG_S`` (lockstep), so that
-#: scheduling delay of the rig process still zeroes the motors within the limit, s.
-WATCHDOG_MARGIN_S = 0.005
 
 #: Lockstep: the host resends its command until the answer arrives, for at most this long,
 #: then the link is lost (``--link-timeout``), s. Lockstep has no physical hazard (the twin
