@@ -74,7 +74,6 @@ from twin.hal.mavlink_profile import (
     STOP_SHIFT,
     euler_to_quaternion,
     full_scale,
-    join3,
     split3,
     step_to_usec,
     stop_code,
@@ -254,6 +253,8 @@ class RigServer:
         self.twin.reset(*self.initial_state)
         self.limits = self.params.voltage_limits
         self.scale = full_scale(self.limits)
+        self._scale = (float(self.scale[0]), float(self.scale[-1]))
+        self._limits = (float(self.limits[0]), float(self.limits[-1]))
         self.envelope = Envelope.for_params(self.params)
         self.system_id, self.component_id = system_id, component_id
         if listen.startswith("tcp:"):
@@ -537,27 +538,32 @@ class RigServer:
                 self._answer = (k, msgs)
 
     def _decode_volts(self, msg: Any) -> np.ndarray | None:
-        c = np.asarray(msg.controls[:8], dtype=float)
-        if not np.all(np.isfinite(c[:2])):
+        # scalar Python: this runs once per step, where numpy's per-call cost dominates
+        c = msg.controls
+        c0, c1 = float(c[0]), float(c[1])
+        if not (math.isfinite(c0) and math.isfinite(c1)):
             self.stats.count("non-finite controls")
             return None
-        n = np.clip(c[:2], -1.0, 1.0)
-        if np.any(n != c[:2]):
+        n0, n1 = min(1.0, max(-1.0, c0)), min(1.0, max(-1.0, c1))
+        if n0 != c0 or n1 != c1:
             self.stats.clamped += 1
-        volts = n * self.scale
+        s0, s1 = self._scale
+        v0, v1 = n0 * s0, n1 * s1
         if msg.flags & FLAG_EXACT_VOLTS:
-            exact = join3(c[2:8].reshape(3, 2))
+            e0 = (float(c[2]) + float(c[4])) + float(c[6])   # join3 of the pair
+            e1 = (float(c[3]) + float(c[5])) + float(c[7])
             # the supplement must agree with the standard field (else it is garbage), and
             # it is clamped to the same full scale
-            if np.all(np.isfinite(exact)) and np.all(
-                    np.abs(exact - volts) <= 1e-6 * self.scale):
-                clipped = np.clip(exact, -self.scale, self.scale)
-                if np.any(clipped != exact):
+            if math.isfinite(e0) and math.isfinite(e1) and abs(e0 - v0) <= 1e-6 * s0 \
+                    and abs(e1 - v1) <= 1e-6 * s1:
+                x0, x1 = min(s0, max(-s0, e0)), min(s1, max(-s1, e1))
+                if x0 != e0 or x1 != e1:
                     self.stats.clamped += 1
-                volts = clipped
+                v0, v1 = x0, x1
             else:
                 self.stats.count("inconsistent exact volts")
-        return np.clip(volts, -self.limits, self.limits)
+        l0, l1 = self._limits
+        return np.array((min(l0, max(-l0, v0)), min(l1, max(-l1, v1))))
 
     # ------------------------------------------------------------------ state out
     def _step(self, volts: np.ndarray) -> None:
