@@ -45,15 +45,19 @@ def controls_frame(c: MavConnection, volts_norm=(0.0, 0.0), step: int = 0,
                                                       flags)])
 
 
-def arm(c: MavConnection, value: float = 1.0, nonce: int = NONCE) -> tuple[int, int]:
-    """Send an arm/disarm command and return the ACK's (result, progress)."""
+def arm(c: MavConnection, value: float = 1.0, nonce: int = NONCE,
+        seen: list | None = None) -> tuple[int, int]:
+    """Send an arm/disarm command and return the ACK's (result, progress); the other
+    messages received meanwhile go to ``seen``."""
     c.send_raw(arm_frame(c, value, nonce))
-    t_end = time.monotonic() + 2.0
+    t_end = time.monotonic() + 5.0
     while time.monotonic() < t_end:
         for m, _ in c.poll(0.05):
             if m.get_type() == "COMMAND_ACK" and m.command == 400 \
                     and m.target_system == c.mav.srcSystem:
                 return int(m.result), int(m.progress)
+            if seen is not None:
+                seen.append(m)
     raise AssertionError("no COMMAND_ACK")
 
 

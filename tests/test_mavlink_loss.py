@@ -47,9 +47,10 @@ def test_twenty_percent_loss_completes_or_stops_with_a_clear_reason(sim_run) -> 
     f = LinkFaults(drop=0.2)
     with serve_in_thread("paper", lockstep=True) as server, \
             UdpRelay(server.address, to_rig=f, to_host=f, seed=4) as relay:
-        run = paper_run(relay.uri, 0.3)
+        uri = relay.uri
+        run = paper_run(uri, 0.3)
     if run.stopped_early:
-        assert isinstance(run.error, LinkLost) and relay.uri in run.stop_reason
+        assert isinstance(run.error, LinkLost) and uri in run.stop_reason, run.stop_reason
     else:
         n = run.log.n
         assert np.array_equal(run.log.state_true[:n], sim_run.log.state_true[:n])

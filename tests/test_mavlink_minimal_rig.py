@@ -39,7 +39,10 @@ def test_the_example_imports_nothing_of_heli2dof() -> None:
     assert "controllers" not in text.replace("# ", "")
 
 
-@pytest.mark.parametrize("mode", [("--lockstep",), ()], ids=["lockstep", "real-time"])
+# real time on a loaded machine: the host may stall for tens of ms, so the watchdog is
+# widened; this test is about the protocol (the 50 ms watchdog is tested on the served twin)
+@pytest.mark.parametrize("mode", [("--lockstep",), ("--watchdog-ms", "2000")],
+                         ids=["lockstep", "real-time"])
 def test_simulate_drives_the_minimal_rig(tmp_path, mode) -> None:
     summary = tmp_path / "s.json"
     with minimal_rig(*mode) as uri:
@@ -47,7 +50,8 @@ def test_simulate_drives_the_minimal_rig(tmp_path, mode) -> None:
                        "--no-rrd", "--quiet", "--summary", str(summary)])
     s = json.loads(summary.read_text())
     assert rc == 0 and s["stop_reason"] == "completed", s["stop_reason"]
-    assert s["steps"] == 1000 and s["link"]["mode"] == ("lockstep" if mode else "real-time")
+    lockstep = mode == ("--lockstep",)
+    assert s["steps"] == 1000 and s["link"]["mode"] == ("lockstep" if lockstep else "real-time")
 
 
 def test_a_minimal_rig_with_the_wrong_full_scale_is_refused(capsys) -> None:

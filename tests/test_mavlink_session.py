@@ -13,7 +13,7 @@ from _mavlink_support import NONCE, arm, client, controls_frame, max_diff, paper
 from _support import wait_until
 
 from twin.cli.main import main as heli2dof
-from twin.hal import RigBusy, RigStopped, open_rig
+from twin.hal import Envelope, RigBusy, RigStopped, open_rig
 from twin.hal.loopback import serve_in_thread
 from twin.hal.mavlink import MavlinkRig
 from twin.hal.mavlink_link import MavConnection, mavlink2
@@ -57,15 +57,18 @@ def test_another_hosts_commands_are_refused_while_armed() -> None:
         owner, stranger = client(port), client(port)
         assert arm(owner)[0] == mavlink2.MAV_RESULT_ACCEPTED
         owner.send_raw(controls_frame(owner, (0.0, 0.0), flags=0))
-        res, progress = arm(stranger)
+        seen: list = []
+        res, progress = arm(stranger, seen=seen)
         assert res == mavlink2.MAV_RESULT_DENIED and progress == 1  # DENY_IN_USE
-        assert arm(stranger, 0.0)[0] == mavlink2.MAV_RESULT_DENIED
+        assert arm(stranger, 0.0, seen=seen)[0] == mavlink2.MAV_RESULT_DENIED
         for _ in range(20):
             stranger.send_raw(controls_frame(stranger, (1.0, 1.0), flags=0, nonce=NONCE))
         assert wait_until(lambda: server.stats.refused.get("actuators from another host") == 20)
         assert server.armed and np.all(server.command == 0)
-        texts = [m.text for m, _ in stranger.poll(0.1) if m.get_type() == "STATUSTEXT"]
-        assert any("in use by another host" in t for t in texts)
+        wait_until(lambda: seen.extend(m for m, _ in stranger.poll(0.01)) or any(
+            m.get_type() == "STATUSTEXT" for m in seen), 5.0)
+        texts = [m.text for m in seen if m.get_type() == "STATUSTEXT"]
+        assert any("in use by another host" in t for t in texts), texts
         for c in (owner, stranger):
             c.close()
 
@@ -129,23 +132,22 @@ def test_the_host_pins_its_rig_and_ignores_forged_state(sim_run) -> None:
     assert d["state"] == 0.0 and d["true_state"] == 0.0
 
 
-def test_a_rig_disarm_stops_the_host_with_the_cause() -> None:
-    """The rig disarms on its own mid-run (its owner-heartbeat timer, forced): the host
-    stops with RigStopped naming the cause; "completed" is never reported."""
+def test_a_rig_side_stop_stops_the_host_with_the_cause() -> None:
+    """The rig disarms on its own mid-run (its envelope, narrowed under it): the host stops
+    with RigStopped naming the cause; "completed" is never reported."""
     with serve_in_thread("paper", lockstep=True) as server:
         uri = f"udpout:127.0.0.1:{server.address[1]}"
-        timer = threading.Timer(0.0, lambda: None)
 
-        def kill_session() -> None:
+        def narrow() -> None:
             wait_until(lambda: server.twin.steps > 100, 10.0)
-            server._owner_heartbeat = -1e9  # as if the owner's heartbeats stopped
+            server.envelope = Envelope(pitch=(-1e-9, 1e-9))
 
-        timer = threading.Thread(target=kill_session, daemon=True)
-        timer.start()
+        t = threading.Thread(target=narrow, daemon=True)
+        t.start()
         run = paper_run(uri, 2.0)
-        timer.join(5.0)
+        t.join(5.0)
     assert run.stopped_early and isinstance(run.error, RigStopped)
-    assert run.error.cause == "owner-lost"
+    assert run.error.cause == "envelope"
     assert "disarmed" in run.stop_reason and uri in run.stop_reason
     assert 100 < run.steps < 2000
 

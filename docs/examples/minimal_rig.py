@@ -46,7 +46,6 @@ STOP_SHIFT = 24
 STOP_DISARM, STOP_WATCHDOG, STOP_OWNER_LOST = 1, 3, 5
 DENY_IN_USE = 1
 NONCE_CONTROL = 15
-WATCHDOG_S = 0.05
 HEARTBEAT_LOSS_S = 3.5
 
 
@@ -59,7 +58,7 @@ class StandInPlant:
         self.steps = 0
 
     def step(self, vp: float, vy: float) -> None:
-        b, d, T = 0.5, 1.0, self.T
+        b, d, T = 0.02, 2.0, self.T   # slow on purpose: a stalled host cannot throw it
         th, ps, dth, dps = self.x
         dth += T * (b * vp - d * dth)
         dps += T * (b * vy - d * dps)
@@ -211,7 +210,7 @@ class MinimalRig:
             if not self.args.lockstep and now >= deadline:
                 deadline += self.period
                 if s is not None and self.last_command is not None and \
-                        now - self.last_command + self.period > WATCHDOG_S:
+                        now - self.last_command + self.period > self.args.watchdog_ms * 1e-3:
                     self.latched, self.stop_code = True, STOP_WATCHDOG
                     self.applied = [0.0, 0.0]
                 self.plant.step(*(self.applied if s is not None else (0.0, 0.0)))
@@ -229,6 +228,8 @@ def main() -> int:
                    metavar=("SP", "SY"), help="V at controls = 1 (paper preset: 256 256)")
     p.add_argument("--limit", type=float, nargs=2, default=(math.inf, math.inf),
                    metavar=("VP", "VY"), help="voltage limits, V (paper preset: none)")
+    p.add_argument("--watchdog-ms", type=float, default=50.0,
+                   help="real time: zero and latch the outputs this long after the last command")
     p.add_argument("--pitch-stops", type=float, nargs=2,
                    default=(-math.radians(40.5), math.radians(40.5)), metavar=("MIN", "MAX"))
     args = p.parse_args()

@@ -99,6 +99,11 @@ def run_rig(args: argparse.Namespace) -> int:
     except (RigError, OSError, ValueError) as exc:
         sys.stderr.write(f"heli2dof rig: error: cannot serve on {args.listen}: {exc}\n")
         return 2
+    stop = threading.Event()
+    if threading.current_thread() is threading.main_thread():
+        # SIGTERM ends the serve loop like Ctrl-C: outputs zeroed, stats and signing saved
+        # (installed before the start line, which tells others they may signal us)
+        signal.signal(signal.SIGTERM, lambda signum, frame: stop.set())
     spec = parse_uri(args.listen)
     where = args.listen
     if spec.kind in ("udpin", "tcp", "tcpin"):
@@ -110,10 +115,6 @@ def run_rig(args: argparse.Namespace) -> int:
                      f"{', faults ' + ' '.join(f.spec() for f in faults) if faults else ''})"
                      "; Ctrl-C to stop\n")
     sys.stderr.flush()
-    stop = threading.Event()
-    if threading.current_thread() is threading.main_thread():
-        # SIGTERM ends the serve loop like Ctrl-C: outputs zeroed, stats and signing saved
-        signal.signal(signal.SIGTERM, lambda signum, frame: stop.set())
     try:
         stats = server.serve(stop, duration=args.duration)
     except KeyboardInterrupt:

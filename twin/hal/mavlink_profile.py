@@ -38,7 +38,7 @@ __all__ = [
     "split3_pair", "STOP_SHIFT", "STOP_MASK", "STOP_CAUSES", "stop_code", "DENY_IN_USE",
     "DENY_REASONS",
     "NONCE_CONTROL", "PROFILE_PARAMS", "PROFILE_VERSION", "TIMESYNC_PERIOD_S",
-    "SAMPLE_MESSAGES", "link_capacity_bps",
+    "SAMPLE_MESSAGES", "link_capacity_bps", "LOCKSTEP_OWNER_LOSS_S",
 ]
 
 #: The rig (served twin or lab firmware): system 1, MAV_COMP_ID_AUTOPILOT1.
@@ -56,6 +56,9 @@ UNLIMITED_FULL_SCALE_V = 256.0
 HEARTBEAT_PERIOD_S = 1.0
 #: The link is lost after this long without a HEARTBEAT (3.5 missed beats), s.
 HEARTBEAT_LOSS_S = 3.5
+#: A lockstep rig ends the session after this long without a message from its owner, s:
+#: nothing moves between commands, so it waits out a stalled (not dead) host longer.
+LOCKSTEP_OWNER_LOSS_S = 10.0
 #: ... or after this long without the state sample a read waits for, s.
 STATE_TIMEOUT_S = 0.5
 #: A real-time rig zeroes and latches its outputs this long after the owner's last actuator
@@ -74,7 +77,7 @@ RESEND_MAX_S = 0.1
 OPEN_WAIT_S = 5.0
 #: Arm/disarm: wait this long for the COMMAND_ACK, s, and try this many times.
 ACK_TIMEOUT_S = 0.5
-ARM_TRIES = 3
+ARM_TRIES = 5
 #: Free-running: the host sends TIMESYNC this often to measure the round trip, s.
 TIMESYNC_PERIOD_S = 0.1
 

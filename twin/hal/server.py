@@ -65,6 +65,7 @@ from twin.hal.mavlink_profile import (
     FLAG_EXACT_VOLTS,
     HEARTBEAT_LOSS_S,
     HEARTBEAT_PERIOD_S,
+    LOCKSTEP_OWNER_LOSS_S,
     NONCE_CONTROL,
     PROFILE_PARAMS,
     PROFILE_VERSION,
@@ -434,6 +435,7 @@ class RigServer:
                 self.stats.count("arm without a session nonce")
                 return
             if s is not None and s.nonce == nonce:  # a resent arm: same session
+                self._owner_heartbeat = now
                 self.watchdog_latched = False
                 self._ack(cmd, mavlink2.MAV_RESULT_ACCEPTED, src, addr, nonce)
                 self._send_state()
@@ -491,13 +493,13 @@ class RigServer:
     def _refuse(self, reason: str, cmd: int | None, src: tuple[int, int], addr: Address,
                 now: float) -> None:
         self.stats.refuse(reason)
-        if cmd is not None:
-            self._ack(cmd, mavlink2.MAV_RESULT_DENIED, src, addr, 0, progress=DENY_IN_USE)
         last = self._refusal_text.get(addr)
         if cmd is not None or last is None or now - last > _REFUSAL_TEXT_PERIOD_S:
-            self._refusal_text[addr] = now
+            self._refusal_text[addr] = now  # the reason first, so it is there at the ACK
             self._status(mavlink2.MAV_SEVERITY_WARNING,
                          "rig in use by another host: refused", addr)
+        if cmd is not None:
+            self._ack(cmd, mavlink2.MAV_RESULT_DENIED, src, addr, 0, progress=DENY_IN_USE)
 
     def _on_actuators(self, msg: Any, addr: Address, src: tuple[int, int],
                       link_id: int | None, now: float) -> None:
@@ -514,6 +516,7 @@ class RigServer:
         if msg.controls[NONCE_CONTROL] != s.nonce:
             self.stats.count("actuators with another session's nonce")
             return
+        self._owner_heartbeat = now  # any message of the owner shows it is alive
         k = usec_to_step(msg.time_usec, self.period) if self.lockstep else 0
         if self.lockstep and k != self.twin.steps:
             a = self._answer
@@ -751,7 +754,9 @@ class RigServer:
                     if self.session is not None:
                         self._status(mavlink2.MAV_SEVERITY_CRITICAL,
                                      "watchdog: outputs latched at zero", self.session.addr)
-            if self.armed and now - self._owner_heartbeat > HEARTBEAT_LOSS_S:
+            loss = LOCKSTEP_OWNER_LOSS_S if self.lockstep else HEARTBEAT_LOSS_S
+            if self.armed and now - self._owner_heartbeat > loss:
+                log.warning("no message from the owner for %.2f s", now - self._owner_heartbeat)
                 self._end_session("owner-lost", now)
         peers = self._peers
         if peers:
