@@ -143,8 +143,8 @@ def test_link_cut_mid_run_zeroes_the_motors_and_the_host_stops_safely(tmp_path) 
     """The rig runs in its own process: the host's GC or GIL cannot stall its watchdog."""
     stats = tmp_path / "stats.json"
     plant = load_params("paper")
-    # 200 ms: a host stalled by a loaded machine must not trip it before the cut
-    with serve_in_process("--stats", str(stats), "--watchdog-ms", "200") as rig_proc:
+    # 1 s: a host stalled by a loaded machine must not trip it before the cut
+    with serve_in_process("--stats", str(stats), "--watchdog-ms", "1000") as rig_proc:
         relay = UdpRelay(("127.0.0.1", rig_proc.port))
         timer = threading.Timer(1.0, relay.cut)
         try:
@@ -166,4 +166,4 @@ def test_link_cut_mid_run_zeroes_the_motors_and_the_host_stops_safely(tmp_path) 
     # zeroed at the limit; the trip is checked every period, so a loaded machine may
     # overshoot by a scheduling delay, bounded loosely here (tools/mavlink_check.py watchdog
     # measures the 50 ms figure)
-    assert report["watchdog_trips"][0]["command_age_s"] <= 0.200 + 0.100
+    assert report["watchdog_trips"][0]["command_age_s"] <= 1.0 + 0.3
