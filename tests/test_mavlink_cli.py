@@ -31,7 +31,8 @@ def test_free_running_500hz_reports_jitter_and_overruns(tmp_path, record_propert
     stats = tmp_path / "stats.json"
     # a loaded machine can stall the host for tens of ms: this test is about the timing
     # report, so the rig watchdog is widened (its 50 ms are tested in test_mavlink_robustness)
-    with serve_in_process("--params", str(params), "--duration", "8", "--watchdog-ms", "1000",
+    # (no --duration: the rig serves until SIGTERM, so it cannot be signalled mid-exit)
+    with serve_in_process("--params", str(params), "--watchdog-ms", "1000",
                           "--stats", str(stats)) as rig_proc:
         ctl = make_controller("pid", plant.model(), plant.control_period)
         rig = open_rig(rig_proc.uri, params=str(params))

@@ -145,8 +145,8 @@ def lockstep(duration: float) -> dict[str, Any]:
             run = simulate(rig.uri, duration)
         out["exact_supplement" if exact else "float32_only"] = {
             "completed": not run["stopped_early"],
-            "max_abs_summary_diff": max(float(np.max(np.abs(np.subtract(run[k], ref[k]))))
-                                        for k in keys),
+            "max_abs_diff": {k: float(np.max(np.abs(np.subtract(run[k], ref[k]))))
+                             for k in keys},
             "steps_per_s": _steps_per_s(run),
         }
     return out
