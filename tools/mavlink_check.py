@@ -6,7 +6,7 @@ Usage::
     python tools/mavlink_check.py speed [--duration 25]
     python tools/mavlink_check.py lockstep [--duration 25]
     python tools/mavlink_check.py loss [--duration 5] [--drop 0.05]
-    python tools/mavlink_check.py flood [--duration 5] [--rate 50000]
+    python tools/mavlink_check.py flood [--duration 5] [--rate 50000] [--realtime]
     python tools/mavlink_check.py jitter [--rate 500] [--duration 5]
     python tools/mavlink_check.py watchdog [--trials 5]
 
@@ -168,8 +168,9 @@ def loss(duration: float, drop: float) -> dict[str, Any]:
             "steps_per_s": _steps_per_s(run), "relay": counts, "link": run.get("link")}
 
 
-def flood(duration: float, rate: float) -> dict[str, Any]:
-    """A signed lockstep run while another socket floods the rig with unsigned frames."""
+def flood(duration: float, rate: float, realtime: bool = False) -> dict[str, Any]:
+    """A signed run (lockstep, or real time with a PID host) while another socket floods
+    the rig with unsigned frames."""
     from pymavlink.dialects.v20 import common as m
 
     with tempfile.TemporaryDirectory() as tmp:
@@ -177,7 +178,8 @@ def flood(duration: float, rate: float) -> dict[str, Any]:
         key.write_text(os.urandom(32).hex())
         key.chmod(0o600)
         stats = Path(tmp) / "stats.json"
-        with serve_in_process("--lockstep", "--signing-key-file", str(key),
+        mode = () if realtime else ("--lockstep",)
+        with serve_in_process(*mode, "--signing-key-file", str(key),
                               "--stats", str(stats)) as rig:
             mav = m.MAVLink(None, srcSystem=255, srcComponent=190)
             frame = mav.hil_actuator_controls_encode(0, [1.0] * 16, 128, 1).pack(mav)
@@ -198,13 +200,15 @@ def flood(duration: float, rate: float) -> dict[str, Any]:
             t = threading.Thread(target=run, daemon=True)
             t.start()
             t0 = time.perf_counter()
-            result = simulate(rig.uri, duration, "--signing-key-file", str(key))
+            result = simulate(rig.uri, duration, "--signing-key-file", str(key),
+                              *(("--controller", "pid") if realtime else ()))
             flood_s = time.perf_counter() - t0
             stop.set()
             t.join(5.0)
             rig.finish()
         report = json.loads(stats.read_text())
-    return {"duration_s": duration, "flood_rate_target": rate,
+    return {"mode": "real-time" if realtime else "lockstep", "duration_s": duration,
+            "flood_rate_target": rate,
             "flood_rate_sent": sent[0] / flood_s, "completed": not result["stopped_early"],
             "stop_reason": result["stop_reason"], "steps_per_s": _steps_per_s(result),
             "rig_rejected_signature": report["rejected_signature"],
@@ -258,6 +262,7 @@ def main() -> int:
     p.add_argument("--rate", type=float, default=None, metavar="HZ")
     p.add_argument("--drop", type=float, default=0.05, metavar="P")
     p.add_argument("--trials", type=int, default=5)
+    p.add_argument("--realtime", action="store_true", help="flood: a real-time rig")
     a = p.parse_args()
     d = a.duration
     if a.what == "speed":
@@ -267,7 +272,8 @@ def main() -> int:
     elif a.what == "loss":
         res = loss(5.0 if d is None else d, a.drop)
     elif a.what == "flood":
-        res = flood(5.0 if d is None else d, 50_000.0 if a.rate is None else a.rate)
+        res = flood(5.0 if d is None else d, 50_000.0 if a.rate is None else a.rate,
+                    a.realtime)
     elif a.what == "jitter":
         res = jitter(500.0 if a.rate is None else a.rate, 5.0 if d is None else d)
     else:
