@@ -26,6 +26,7 @@ from controllers.annibocc_batch import BatchANNIBOCC
 from controllers.annibocc_law import GAIN_SETS as ANNIBOCC_GAIN_SETS
 from controllers.annibocc_law import ANNIBOCCGains, default_gain_set
 from controllers.base import Controller
+from controllers.excitation import ExcitationController, ExcitationGains
 from controllers.gains import GainError, Gains
 from controllers.lqr import LQRController, LQRGains
 from controllers.lqr_batch import BatchLQR
@@ -162,6 +163,10 @@ REGISTRY: Mapping[str, ControllerEntry] = MappingProxyType({e.name: e for e in (
     ControllerEntry(
         name="pid", cls=PIDController, label="PID", colour="tab:purple",
         gains=PIDGains, batch=BatchPID, summary="per-axis PID with gravity feed-forward"),
+    ControllerEntry(
+        name="excitation", cls=ExcitationController, label="excitation", colour="tab:gray",
+        gains=ExcitationGains, summary="open-loop voltage profile for identification "
+                                       "(steps, chirp, prbs; not a feedback law)"),
 )})
 """Every control law, by registry name."""
 

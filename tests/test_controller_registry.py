@@ -163,7 +163,7 @@ def test_gains_file_then_gain_options_apply_in_order(tmp_path, capsys):
         capsys.readouterr().out
 
 
-@pytest.mark.parametrize("name", CONTROLLER_NAMES)
+@pytest.mark.parametrize("name", [n for n, e in REGISTRY.items() if e.batch is not None])
 def test_each_batched_form_matches_its_single_rig_law(name):
     """The registry's batched form of a law gives each rig the single law's command."""
     from controllers import PaperSinusoid

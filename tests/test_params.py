@@ -141,21 +141,22 @@ def test_every_field_is_declared_once_with_metadata():
 class _WithOffset(HeliParams):
     """A parameter set with one more plant field, declared only here."""
 
-    h: float = param(section="plant", unit="m", rule=Rule(">=", 0.0), ref="test",
+    z_offset: float = param(section="plant", unit="m", rule=Rule(">=", 0.0), ref="test",
                      uncertain=True, default=0.01, doc="centre-of-mass offset")
 
 
 def test_a_new_field_is_validated_saved_loaded_and_perturbed(tmp_path):
     p = _WithOffset(**{f.name: getattr(PRESETS["paper"], f.name)
-                       for f in dataclasses.fields(HeliParams)}, h=0.02)
+                       for f in dataclasses.fields(HeliParams)}, z_offset=0.02)
     path = tmp_path / "rig.toml"
     p.save(path)
-    assert "h = 0.02" in path.read_text().split("[backlash]")[0]   # in [plant]
+    assert "z_offset = 0.02" in path.read_text().split("[backlash]")[0]   # in [plant]
     assert _WithOffset.load(path) == p
-    with pytest.raises(ParameterError, match=r"field 'h' must be >= 0 \(test\), got -1.0"):
-        p.replace(h=-1.0)
+    with pytest.raises(ParameterError, match=r"field 'z_offset' must be >= 0 \(test\), got -1.0"):
+        p.replace(z_offset=-1.0)
     q = p.perturbed(np.random.default_rng(1), 0.2)
-    assert q.h != p.h and 0.8 * p.h <= q.h <= 1.2 * p.h and q.g == p.g
+    assert q.z_offset != p.z_offset and q.g == p.g
+    assert 0.8 * p.z_offset <= q.z_offset <= 1.2 * p.z_offset
     assert "centre-of-mass offset" in field_table(_WithOffset)
 
 

@@ -61,6 +61,7 @@ ROOT = Path(__file__).resolve().parent.parent
 GOAL_LOOP = 5.0       # closed-loop ANNIBOCC step, logging off, <= 5x bare mj_step
 GOAL_LOGGING = 1.15   # logging on <= 15 % more than off
 GOAL_BATCH = 0.5      # batched closed loop >= 50 % of MuJoCo's batched physics
+GOAL_CALIBRATE_S = 60.0  # heli2dof calibrate of a 30 s, 1 kHz log <= 60 s wall time
 
 
 def best_of(fn: Callable[[], float], repeats: int) -> float:
@@ -208,6 +209,28 @@ def logging_overhead(duration: float, repeats: int) -> float:
             off.append(one_run(duration, None)[0])
             on.append(one_run(duration, Path(tmp) / f"r{i}.rrd")[0])
     return float(np.median(on) / np.median(off))
+
+
+def calibrate_fit(seconds: float, tmp: Path) -> tuple[float, float, float]:
+    """Wall time of ``heli2dof calibrate`` on an AERO-style pitch step of ``seconds`` at
+    1 kHz (``tools/aero_step_csv.py``), the same time in bare ``mj_step`` units, and the
+    fit percent it reached."""
+    import json
+    import subprocess
+
+    from twin.cli.main import main as heli2dof
+
+    csv = tmp / "aero.csv"
+    subprocess.run([sys.executable, str(ROOT / "tools" / "aero_step_csv.py"), str(csv),
+                    "--duration", str(seconds)], check=True, capture_output=True)
+    summary = tmp / "calibrate.json"
+    t0 = time.perf_counter()
+    heli2dof(["calibrate", str(csv), "--params", "paper", "--lock", "yaw", "--columns",
+              "time=time,Vp=pitch_voltage,theta=pitch_angle", "--out", str(tmp / "fit.toml"),
+              "--summary", str(summary), "--quiet"])
+    wall = time.perf_counter() - t0
+    fit = json.loads(summary.read_text())["fit_percent"]["pitch"]
+    return wall, wall / bare_mj_step(20000), fit
 
 
 def machine() -> dict[str, str]:
@@ -377,6 +400,16 @@ def run(args: argparse.Namespace) -> str:
                  f"{frac:.0%} (held-level physics: {frac_held:.0%}) | "
                  f"{_ok(frac >= GOAL_BATCH)} |")
     lines += vector_env_section(rep, nsteps)
+    with tempfile.TemporaryDirectory() as tmp:
+        cal_s = 5.0 if args.quick else 30.0
+        wall, steps, fit = calibrate_fit(cal_s, Path(tmp))
+    lines += ["## (d) Calibration", "",
+              f"`heli2dof calibrate` of an AERO-style pitch step ({cal_s:g} s at 1 kHz, "
+              "`tools/aero_step_csv.py`, yaw locked, base `paper`): "
+              f"{wall:.1f} s wall time, {steps:,.0f} bare `mj_step` times; fit {fit:.1f} %.",
+              ""]
+    goals.append(f"| `calibrate` of a {cal_s:g} s log at 1 kHz ≤ {GOAL_CALIBRATE_S:g} s | "
+                 f"{wall:.1f} s | {_ok(wall <= GOAL_CALIBRATE_S)} |")
     lines += ["## Goals", "", "| goal | measured | status |",
               "|---|---:|---|", *goals, "",
               "## Notes", "",

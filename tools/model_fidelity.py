@@ -12,6 +12,9 @@ import numpy as np
 from twin.plant.params import PRESET_NAMES, PRESETS
 from twin.plant.validation import backlash_fidelity, qacc_fidelity
 
+#: Real-rig terms of the extended check: a pendulum and bearing friction.
+REAL = {"h": 0.012, "coulomb_pitch": 0.003, "coulomb_yaw": 0.004}
+
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
@@ -24,6 +27,11 @@ def main() -> None:
         for backlash in (False, True):
             err = qacc_fidelity(PRESETS[name], rng, args.samples, backlash=backlash)
             print(f"  {name:<13} backlash={'on ' if backlash else 'off'} {err[0]:.2e} {err[1]:.2e}")
+    print(f"qacc vs the extended equations ({', '.join(f'{k}={v:g}' for k, v in REAL.items())};"
+          " |velocities| >= 0.2 rad/s), max relative error [pitch, yaw]")
+    for name in PRESET_NAMES:
+        err = qacc_fidelity(PRESETS[name].replace(**REAL), rng, args.samples)
+        print(f"  {name:<13} {err[0]:.2e} {err[1]:.2e}")
     t = np.arange(0.0, 16.0, 1e-3)
     tri = (2 / np.pi) * np.arcsin(np.sin(2 * np.pi * t / 8.0))
     signals = {

@@ -46,6 +46,8 @@ DEG = 180.0 / math.pi
 UNCERTAINTY = 0.2
 COLOURS = {name: entry.colour for name, entry in REGISTRY.items()}
 LABELS = {name: entry.label for name, entry in REGISTRY.items()}
+#: The laws that track the paper's reference (the excitation profile is open loop).
+TRACKING = tuple(n for n in CONTROLLER_NAMES if n != "excitation")
 
 
 @dataclass
@@ -147,7 +149,7 @@ def plot_all(cases: list[Case], out: Path) -> list[Path]:
 
         for fig_no, what in ((6, "errors"), (7, "tau")):
             fig, axes = plt.subplots(2, 1, figsize=(8, 5.5), sharex=True)
-            for ctl in CONTROLLER_NAMES:
+            for ctl in TRACKING:
                 if ctl not in nominal:
                     continue
                 s = _series(nominal[ctl])
@@ -226,12 +228,12 @@ def study(duration: float, seed: int) -> list[Case]:
     for preset in PRESET_ORDER:
         perturbed = PRESETS[preset].perturbed(np.random.default_rng(seed), UNCERTAINTY)
         for variant, plant in (("nominal", None), ("±20 %", perturbed)):
-            for ctl in CONTROLLER_NAMES:
+            for ctl in TRACKING:
                 cases.append(run_case(preset, ctl, duration, plant=plant, variant=variant,
                                       in_figures=plant is None))
             cases.append(run_case(preset, "annibocc", duration, plant=plant, variant=variant,
                                   rbf_input="normalised"))
-            for ctl in CONTROLLER_NAMES:  # show why the rig needed its own gains
+            for ctl in TRACKING:  # show why the rig needed its own gains
                 if own_gain_set(ctl, preset):
                     cases.append(run_case(preset, ctl, duration, plant=plant, variant=variant,
                                           gain_set=base_gain_set(ctl)))

@@ -45,7 +45,7 @@ EXPECTED_ERRORS = _expected_errors()
 
 def build_parser() -> argparse.ArgumentParser:
     """The top-level parser with one sub-parser per command."""
-    from twin.cli import presets, replay, rig, simulate
+    from twin.cli import calibrate, presets, replay, rig, simulate
 
     parser = Parser(prog="heli2dof", description=plain(__doc__))
     parser.add_argument("--version", action="version",
@@ -58,7 +58,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     from twin.cli import sweep
 
-    for module in (simulate, replay, rig, sweep, presets):
+    for module in (simulate, replay, rig, sweep, presets, calibrate):
         module.add_parser(sub)
     for command in sub.choices.values():  # one look for every command's help:
         command.description = plain(command.description)   # plain text,

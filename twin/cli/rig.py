@@ -57,6 +57,8 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--signing-key-file", type=Path, default=None, metavar="FILE",
                    help="MAVLink 2 signing key file (64 hex digits, 32 bytes or a passphrase)")
     p.add_argument("--no-backlash", action="store_true", help="twin without gear slack")
+    p.add_argument("--lock", choices=("yaw", "pitch"), default=None,
+                   help="serve the twin with this axis clamped (identification experiments)")
     p.add_argument("--watchdog-ms", type=float, default=50.0, metavar="MS",
                    help="zero and latch the motors this long after the last command (50)")
     p.add_argument("--no-exact", action="store_true",
@@ -95,7 +97,7 @@ def run_rig(args: argparse.Namespace) -> int:
                            signing_state_file=None if signing is None else signing.state_file,
                            backlash=not args.no_backlash, watchdog_s=args.watchdog_ms * 1e-3,
                            allow_remote=args.allow_remote, exact=not args.no_exact,
-                           faults=faults, seed=args.seed)
+                           faults=faults, seed=args.seed, lock=args.lock)
     except (RigError, OSError, ValueError) as exc:
         sys.stderr.write(f"heli2dof rig: error: cannot serve on {args.listen}: {exc}\n")
         return 2

@@ -34,10 +34,12 @@ from controllers import (
     make_reference,
 )
 from controllers.annibocc import DEFAULT_K_A
+from controllers.excitation import EXCITATIONS
 from controllers.gains import load_gains_file, parse_assignment
 from twin.cli.parsing import CommandError, check_writable, finite_float, plain, positive_number
 from twin.cli.stop_signals import exit_status, signal_name
 from twin.hal import open_rig
+from twin.plant.model_builder import LOCKS
 from twin.plant.params import PRESET_NAMES, HeliParams, ParameterError, load_params
 from twin.recording.recorder import FLUSH_INTERVAL_S
 from twin.run.loop import RunResult, run_closed_loop, summarize
@@ -121,6 +123,16 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                         "--gain adaptive_law=as_printed); keys: the law's gains dataclass "
                         "(default: none)")
     p.add_argument("--seed", type=int, default=0, help="seed of every random generator")
+    p.add_argument("--excitation", choices=EXCITATIONS, default=None,
+                   help="profile of --controller excitation (its gain excitation; default: "
+                        "steps)")
+    p.add_argument("--amplitude", type=float, nargs=2, default=None, metavar=("VP", "VY"),
+                   help="excitation amplitude per channel, V (the gain amplitude)")
+    p.add_argument("--offset", type=float, nargs=2, default=None, metavar=("VP", "VY"),
+                   help="excitation offset per channel, V (the gain offset)")
+    p.add_argument("--lock", choices=LOCKS, default=None,
+                   help="axis clamped during the run (the twin clamps it; clamp a lab rig "
+                        "by hand); stored in the recording (default: none)")
     p.add_argument("--rrd", type=Path, default=None, metavar="PATH",
                    help="recording path (default: runs/<controller>-<params>-<time>.rrd)")
     p.add_argument("--no-rrd", action="store_true", help="do not write a recording")
@@ -155,13 +167,18 @@ def resolve_gains(args: argparse.Namespace, params_name: str
     """
     entry = controller_entry(args.controller)
     set_name, base = entry.gain_set(args.gain_set, params_name)
+    if "seed" in entry.gains.field_names():   # a law's own seed gain follows --seed
+        base = {**base, "seed": args.seed}
     entry.gains.from_mapping(base, source=f"gain set {set_name}", law=entry.name)
     overrides: dict[str, Any] = {}
     layers: list[tuple[str, dict[str, Any]]] = []
     if args.gains is not None:
         layers.append((str(args.gains), load_gains_file(args.gains)))
     for option, key, value in (("--k-a", "k_a", args.k_a),
-                               ("--rbf-input", "rbf_input", args.rbf_input)):
+                               ("--rbf-input", "rbf_input", args.rbf_input),
+                               ("--excitation", "excitation", args.excitation),
+                               ("--amplitude", "amplitude", args.amplitude),
+                               ("--offset", "offset", args.offset)):
         if value is not None:
             if key not in entry.gains.field_names():
                 raise GainError(f"{option}: controller {entry.name} has no gain {key}")
@@ -249,7 +266,7 @@ def run_simulate(args: argparse.Namespace) -> int:
                    signing_key_file=args.signing_key_file, allow_remote=args.allow_remote,
                    link_timeout=args.link_timeout,
                    max_latency=None if args.max_latency_ms is None
-                   else 1e-3 * args.max_latency_ms)
+                   else 1e-3 * args.max_latency_ms, lock=args.lock)
     if args.realtime:
         rig = WallClockPacer(rig)
     rrd_path = None
@@ -262,6 +279,7 @@ def run_simulate(args: argparse.Namespace) -> int:
                         reference=reference, duration=args.duration, rig_uri=args.rig,
                         backlash=not args.no_backlash, seed=args.seed, gain_set=gain_set,
                         gain_overrides=overrides)
+    meta["lock"] = args.lock
     sink = None
     if rrd_path is not None or args.spawn or args.connect:
         from twin.recording.recorder import recorder_for_cli

@@ -218,6 +218,8 @@ class RigServer:
         Faults to inject (:func:`~twin.hal.faults.parse_fault`).
     seed
         Seed of the fault generator (datagram loss).
+    lock
+        ``"yaw"`` or ``"pitch"``: serve the twin with that axis clamped (``Twin(lock=)``).
 
     Raises
     ------
@@ -242,9 +244,10 @@ class RigServer:
         seed: int = 0,
         system_id: int = RIG_SYSTEM_ID,
         component_id: int = RIG_COMPONENT_ID,
+        lock: str | None = None,
     ) -> None:
         self.params = resolve_params(params)
-        self.twin = Twin(self.params, backlash=backlash)
+        self.twin = Twin(self.params, backlash=backlash, lock=lock)
         self.period = self.twin.control_period
         self.lockstep = bool(lockstep)
         self.exact = bool(exact)

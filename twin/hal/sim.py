@@ -26,6 +26,8 @@ class SimRig:
         Model the gear slack (default ``True``).
     initial_state
         [theta, psi, theta_dot, psi_dot] at open, rad and rad/s (default level, at rest).
+    lock
+        ``"yaw"`` or ``"pitch"``: that axis clamped (``Twin(lock=)``); None: both free.
     """
 
     def __init__(
@@ -34,8 +36,9 @@ class SimRig:
         *,
         backlash: bool = True,
         initial_state: np.ndarray | None = None,
+        lock: str | None = None,
     ) -> None:
-        self.twin = Twin(params, backlash=backlash)
+        self.twin = Twin(params, backlash=backlash, lock=lock)
         self.params = self.twin.params
         self.period = self.twin.control_period
         self.initial_state = (np.zeros(4) if initial_state is None

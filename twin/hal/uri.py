@@ -35,6 +35,7 @@ class RigOptions:
     allow_remote: bool = False
     link_timeout: float | None = None
     max_latency: float | None = None
+    lock: str | None = None
 
 
 @dataclass(frozen=True)
@@ -79,7 +80,7 @@ def _sim_factory(uri: str, opts: RigOptions, uri_options: dict[str, Any]) -> Rig
 
     spec = uri[len("sim:"):] or (opts.params if opts.params is not None else "paper")
     return SimRig(resolve_params(spec), backlash=opts.backlash,
-                  initial_state=opts.initial_state)
+                  initial_state=opts.initial_state, lock=opts.lock)
 
 
 def _mavlink_factory(uri: str, opts: RigOptions, uri_options: dict[str, Any]) -> Rig:
@@ -140,6 +141,7 @@ def open_rig(
     allow_remote: bool = False,
     link_timeout: float | None = None,
     max_latency: float | None = None,
+    lock: str | None = None,
 ) -> Rig:
     """Construct (not yet open) the rig named by ``uri``, wrapped in the safety layer.
 
@@ -170,6 +172,8 @@ def open_rig(
         Lockstep: how long the host resends a command without an answer, s (default 2).
     max_latency
         Real time: stop once a round trip exceeds this, s.
+    lock
+        Axis clamped on the twin (``sim:`` only; a lab rig is clamped by hand).
 
     Returns
     -------
@@ -199,6 +203,6 @@ def open_rig(
             raise RigError(f"rig URI option {name}={values[-1]!r} in {uri!r}: {exc}") from None
     opts = RigOptions(params=params, backlash=backlash, initial_state=initial_state,
                       signing_key_file=signing_key_file, allow_remote=allow_remote,
-                      link_timeout=link_timeout, max_latency=max_latency)
+                      link_timeout=link_timeout, max_latency=max_latency, lock=lock)
     return SafeRig(backend.factory(base, opts, uri_options), envelope=envelope,
                    watchdog_s=watchdog_s)

@@ -27,7 +27,7 @@ from twin.plant.assets import model_path
 from twin.plant.params import HeliParams
 
 __all__ = ["build_spec", "build_model", "ModelIndex", "GEAR_MASS", "GEAR_SERVO_EPS",
-           "GEAR_HOLD_DAMPING", "GEAR_INPUT_RAIL"]
+           "GEAR_HOLD_DAMPING", "GEAR_INPUT_RAIL", "LOCKS", "LOCK_SOLIMP", "set_lock_angle"]
 
 #: Mass and armature of each gear element (driver, follower); kg and kg (slide).
 GEAR_MASS = 1e-6
@@ -45,6 +45,13 @@ GEAR_INPUT_RAIL = 1000.0
 
 _CHANNELS = ("pitch", "yaw")
 
+#: Axes that an experiment may clamp (Quanser's identification procedure locks one).
+LOCKS = ("yaw", "pitch")
+#: Impedance of the lock: a joint equality with time constant 2 dt (the shortest MuJoCo
+#: integrates stably) and impedance 0.9999; with the quanser-heli gains at full voltage the
+#: locked joint creeps by about 1e-8 rad.
+LOCK_SOLIMP = (0.9999, 0.9999, 0.001, 0.5, 2.0)
+
 
 def _set_damping(obj: object, value: float) -> None:
     damping = np.array(obj.damping, dtype=float)  # MuJoCo 4 stores a 3-vector
@@ -53,7 +60,8 @@ def _set_damping(obj: object, value: float) -> None:
     obj.damping = damping
 
 
-def build_spec(params: HeliParams, *, backlash: bool = True) -> mujoco.MjSpec:
+def build_spec(params: HeliParams, *, backlash: bool = True,
+               lock: str | None = None) -> mujoco.MjSpec:
     """An ``MjSpec`` of the rig with ``params`` applied.
 
     Parameters
@@ -63,7 +71,12 @@ def build_spec(params: HeliParams, *, backlash: bool = True) -> mujoco.MjSpec:
     backlash
         Keep the gear-slack chains (``True``) or remove them so that the actuators
         ``pitch_motor`` / ``yaw_motor`` take tau directly as ``ctrl``.
+    lock
+        ``"yaw"`` or ``"pitch"``: clamp that joint with a joint equality named
+        ``<axis>_lock`` (held at 0 rad; :func:`set_lock_angle` moves it); ``None``: both free.
     """
+    if lock is not None and lock not in LOCKS:
+        raise ValueError(f"lock must be one of {', '.join(LOCKS)} or None, got {lock!r}")
     spec = mujoco.MjSpec.from_file(str(model_path()))
     dt = params.timestep
     spec.option.timestep = dt
@@ -76,9 +89,26 @@ def build_spec(params: HeliParams, *, backlash: bool = True) -> mujoco.MjSpec:
     pitch.armature = params.Jp
     _set_damping(pitch, params.Dp)
     pitch.range = [params.pitch_min, params.pitch_max]
+    # Coulomb (bearing) friction: MuJoCo's frictionloss, a dry-friction constraint of
+    # magnitude F per joint (0 in both presets: eqs. (4)-(5) have none).
+    yaw.frictionloss = params.coulomb_yaw
+    pitch.frictionloss = params.coulomb_pitch
+    for joint in (yaw, pitch):
+        # MuJoCo regularises dry friction: it opposes the velocity v once b |v| exceeds
+        # the acceleration it resists, with b = 2 / timeconst. The shortest stable time
+        # constant (2 dt) makes that band |v| < |qacc| dt (below 0.05 rad/s at 1 kHz).
+        joint.solref_friction = [2.0 * dt, 1.0]
     body = spec.body("pitch_body")
     body.mass = params.m
-    body.ipos = [params.L, 0.0, 0.0]
+    # The centre of mass sits L along the arm and h below the pitch axis (h = 0: the
+    # paper's point mass; h > 0: the pendulum of the Quanser AERO).
+    body.ipos = [params.L, 0.0, -params.h]
+    if lock is not None:
+        eq = spec.add_equality(name=f"{lock}_lock")
+        eq.type = mujoco.mjtEq.mjEQ_JOINT
+        eq.name1 = lock
+        eq.solref = [2.0 * dt, 1.0]
+        eq.solimp = list(LOCK_SOLIMP)
 
     # Thrust coupling: tendon coefficients are not settable in place, so rebuild them.
     coefs = {"pitch_thrust": (params.Kpp, params.Kyp), "yaw_thrust": (params.Kpy, params.Kyy)}
@@ -135,9 +165,16 @@ def build_spec(params: HeliParams, *, backlash: bool = True) -> mujoco.MjSpec:
     return spec
 
 
-def build_model(params: HeliParams, *, backlash: bool = True) -> mujoco.MjModel:
+def build_model(params: HeliParams, *, backlash: bool = True,
+                lock: str | None = None) -> mujoco.MjModel:
     """Compile :func:`build_spec` into an ``MjModel``."""
-    return build_spec(params, backlash=backlash).compile()
+    return build_spec(params, backlash=backlash, lock=lock).compile()
+
+
+def set_lock_angle(model: mujoco.MjModel, lock: str | None, angle: float) -> None:
+    """Hold the locked joint of ``model`` (built with ``lock``) at ``angle``, rad."""
+    if lock is not None:
+        model.eq_data[model.equality(f"{lock}_lock").id, 0] = angle
 
 
 @dataclass(frozen=True)

@@ -69,6 +69,18 @@ class HeliParams(HeliModel):
 
 """
 
+    # Terms of real rigs beyond eqs. (4)-(5), each zero by default so that the paper's
+    # plant stays exact. The controllers' nominal model (HeliModel) omits them.
+    h: float = param(
+        section="plant", unit="m", default=0.0,
+        doc="centre-of-mass offset below the pitch axis, |h| < 1 m (pendulum torque "
+            "m g h sin(theta), the Quanser AERO's K_sp)")
+    coulomb_pitch: float = param(
+        section="plant", unit="N m", rule=Rule(">=", 0.0), default=0.0,
+        doc="Coulomb (dry bearing) friction torque about the pitch axis")
+    coulomb_yaw: float = param(
+        section="plant", unit="N m", rule=Rule(">=", 0.0), default=0.0,
+        doc="Coulomb (dry bearing) friction torque about the yaw axis")
     v_max_pitch: float | None = param(
         section="limits", unit="V", rule=_POS, default=None,
         doc="amplifier voltage limit of the pitch motor (none = unlimited)")
@@ -109,6 +121,7 @@ class HeliParams(HeliModel):
             ("pitch_max", self.pitch_max > self.pitch_min, "must be > pitch_min"),
             ("rest_pitch", self.pitch_min <= self.rest_pitch <= self.pitch_max,
              "must lie within [pitch_min, pitch_max]"),
+            ("h", abs(self.h) < 1.0, "must lie within (-1, 1) m"),
         ]
         for name, ok, rule in relations:
             if not ok:

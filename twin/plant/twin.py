@@ -22,7 +22,7 @@ import mujoco
 import numpy as np
 
 from twin.errors import NonFiniteCommand, SimulationUnstable, TimingError
-from twin.plant.model_builder import ModelIndex, build_model
+from twin.plant.model_builder import ModelIndex, build_model, set_lock_angle
 from twin.plant.params import HeliParams, resolve_params
 from twin.plant.voltages import voltage_pair
 
@@ -74,6 +74,10 @@ class Twin:
     control_period
         Override of the preset's control period, s. It must be a whole multiple of the
         physics timestep, otherwise :class:`~twin.errors.TimingError` is raised.
+    lock
+        ``"yaw"`` or ``"pitch"`` clamps that axis (a joint equality) at the angle given to
+        :meth:`reset`, as Quanser's identification procedure does; ``None`` (default):
+        both axes free.
 
     Notes
     -----
@@ -90,10 +94,12 @@ class Twin:
         *,
         backlash: bool = True,
         control_period: float | None = None,
+        lock: str | None = None,
     ) -> None:
         self.params = resolve_params(params)
         self.backlash = bool(backlash)
-        self.model = build_model(self.params, backlash=self.backlash)
+        self.lock = lock
+        self.model = build_model(self.params, backlash=self.backlash, lock=lock)
         self.data = mujoco.MjData(self.model)
         dt = self.model.opt.timestep
         period = self.params.control_period if control_period is None else control_period
@@ -144,6 +150,11 @@ class Twin:
         tau
             Initial backlash output [Vp, Vy], V (default 0): the follower position.
         """
+        if self.lock == "yaw":
+            psi_dot = 0.0
+        elif self.lock == "pitch":
+            theta_dot = 0.0
+        set_lock_angle(self.model, self.lock, theta if self.lock == "pitch" else psi)
         mujoco.mj_resetData(self.model, self.data)
         d, idx = self.data, self.idx
         d.qpos[list(idx.qpos)] = (theta, psi)

@@ -1,0 +1,583 @@
+"""Fit the twin's parameters to logs by output error, with an identifiability analysis.
+
+The fit simulates every log on the twin's own model (:class:`~.simulate.LogSimulator`)
+and minimises the normalised angle error with ``scipy.optimize.least_squares`` (trust
+region reflective, box bounds). The Jacobian is a forward difference whose perturbed
+parameter sets run in one batched ``mujoco.rollout`` call per log.
+
+Residual
+    For each log and measured axis, ``(y_sim - y) / ||y - mean(y)||``: the objective is
+    then the sum over axes of ``(1 - fit/100)^2``. The encoder's quantisation is treated as
+    what it is, a uniform error of variance q^2/12 on every sample (q the log's quantum):
+    unbiased for a signal that crosses many counts, and a floor under the noise variance
+    that the confidence intervals use. (A dead zone of +-q/2 instead would make the
+    objective flat wherever the simulation stays within a count, and the fit arbitrary
+    there.)
+
+Identifiability (what the log can determine)
+    1. Structural: parameters of a locked or unmeasured axis, of a channel whose voltage
+       stays zero, and the falling-line backlash offset of a channel that never falls are
+       not fitted. The moving mass ``m`` and ``g`` are never fitted, and the inertias
+       ``Jp``, ``Jy`` only with ``--fit``: angles driven by voltages determine each axis'
+       equation only up to a torque scale, which these references (a scale, CAD, a
+       pendulum test) fix.
+    2. Numerical: at the fitted point, the columns of the Jacobian scaled to unit norm
+       (the normalised sensitivities of Brun et al. 2001, *Water Resour. Res.* 37(4)) are
+       tested for collinearity. While the collinearity index ``1 / sigma_min`` exceeds
+       :data:`COLLINEARITY_MAX`, the null direction's members are tied: the one a lab can
+       measure most easily (:data:`HOLD_ORDER`) is held at its base value and the fit is
+       repeated. If the held one is a reference (an inertia: the axis' torque scale,
+       :data:`REFERENCES`), the others count as identified relative to it; otherwise they
+       stay fitted but are *not* reported as identified (their values hold only together
+       with the held one).
+    3. Bias: a held base value may itself be wrong. A fitted parameter that a 25 % error
+       in a held value would move by more than 2 % (the least-squares compensation
+       through the Jacobian) is not reported as identified either.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from twin.calibration.initial import equation_error_start
+from twin.calibration.logs import ExperimentLog
+from twin.calibration.simulate import LogSimulator
+from twin.plant.params import HeliParams
+
+__all__ = ["FITTABLE", "HOLD_ORDER", "COLLINEARITY_MAX", "FitResult", "Tie",
+           "candidate_parameters", "fit_logs", "fit_percent", "bounds_for"]
+
+log = logging.getLogger(__name__)
+
+#: Parameters calibrate may fit (the plant and backlash fields of HeliParams).
+FITTABLE: tuple[str, ...] = ("Jp", "Dp", "Kpp", "Kpy", "L", "h", "coulomb_pitch",
+                             "Jy", "Dy", "Kyp", "Kyy", "coulomb_yaw",
+                             "kappa", "B1", "B2", "m")
+#: Which member of an unidentifiable combination is held at its base value, first first:
+#: the ones a lab measures independently (mass on a scale, inertias from CAD, the gear's
+#: slope, the arm length with a ruler) before the ones only a log shows.
+HOLD_ORDER: tuple[str, ...] = ("m", "Jp", "Jy", "kappa", "L", "B1", "B2", "Kpy", "Kyp",
+                               "h", "Kpp", "Kyy", "Dp", "Dy", "coulomb_pitch",
+                               "coulomb_yaw")
+#: Reference parameters: a lab measures them (the mass on a scale, the inertias from CAD or
+#: a pendulum test). Angles driven by voltages fix each axis' equation only up to a torque
+#: scale; holding the axis' inertia at its base value sets that scale, and the parameters
+#: tied to a reference alone count as identified *relative to it*.
+REFERENCES = frozenset({"m", "Jp", "Jy"})
+#: Largest collinearity index accepted among fitted parameters (Brun et al. 2001 call a
+#: set poorly identifiable from 10-15).
+COLLINEARITY_MAX = 10.0
+#: Members of a null direction: |component| at least this fraction of the largest.
+TIE_SHARE = 0.2
+#: Relative uncertainty assumed for a held base value, and the largest relative shift of a
+#: fitted parameter it may cause for that parameter to count as identified.
+HELD_UNCERTAINTY = 0.25
+BIAS_MAX = 0.02
+#: A hold whose refit costs this much more than before it is undone.
+SPOIL_FACTOR = 2.0
+#: Candidates to hold: |component| at least this fraction of the largest.
+HOLD_SHARE = 0.7
+#: A sensitivity column this much smaller than the largest is "not excited".
+UNEXCITED = 1e-6
+#: Relative forward-difference step in the scaled parameters.
+FD_STEP = 1e-3
+
+_PITCH = {"Jp", "Dp", "Kpp", "Kpy", "L", "h", "coulomb_pitch"}
+_YAW = {"Jy", "Dy", "Kyp", "Kyy", "coulomb_yaw"}
+
+
+@dataclass(frozen=True)
+class Tie:
+    """An unidentifiable combination: ``held`` is kept at base; ``with_`` absorb it."""
+
+    held: str
+    with_: tuple[str, ...]
+    reason: str
+    kept: bool = False     #: holding spoilt the fit: all members stay fitted, unidentified
+
+    @property
+    def reference(self) -> bool:
+        """The held parameter is a measured reference (:data:`REFERENCES`)."""
+        return self.held in REFERENCES
+
+    def describe(self) -> str:
+        """One line for the report."""
+        if self.kept:
+            return (f"{', '.join((self.held, *self.with_))} correlated ({self.reason}); "
+                    f"holding {self.held} at base spoils the fit, so all are fitted and none "
+                    "is identified on its own")
+        if not self.with_:
+            return f"{self.held} held at base: {self.reason}"
+        if self.reference:
+            return (f"{self.held} held at base as the reference scale; {', '.join(self.with_)} "
+                    f"are identified relative to it ({self.reason})")
+        return (f"{self.held} held at base; {', '.join(self.with_)} fitted relative to it, "
+                f"not identified on their own ({self.reason})")
+
+
+@dataclass
+class FitResult:
+    """Outcome of :func:`fit_logs`."""
+
+    params: HeliParams
+    base: HeliParams
+    names: tuple[str, ...]             #: candidate parameters (fitted or held)
+    fitted: tuple[str, ...]            #: parameters the optimiser moved
+    identified: tuple[str, ...]        #: fitted and determined by the logs on their own
+    ties: list[Tie]
+    structural: dict[str, str]         #: parameters left out by structure, with the reason
+    ci95: dict[str, tuple[float, float]]
+    correlation: np.ndarray            #: among ``fitted``
+    collinearity_index: float
+    cost: float
+    starts: int
+    nfev: int
+    wall_s: float
+    log_notes: list[str] = field(default_factory=list)
+
+
+def bounds_for(name: str, base: HeliParams) -> tuple[float, float]:
+    """Search box of parameter ``name`` around the base value (SI units)."""
+    b = float(getattr(base, name))
+    vref = float(np.min(np.where(np.isfinite(base.voltage_limits), base.voltage_limits, 24.0)))
+    if name == "h":
+        hmax = max(4 * abs(b), base.L, 0.02)
+        return -hmax, hmax
+    if name in ("coulomb_pitch", "coulomb_yaw"):
+        gain = abs(base.Kpp) if name == "coulomb_pitch" else abs(base.Kyy)
+        return 0.0, max(4 * b, 0.5 * gain * vref)
+    if name in ("Kpy", "Kyp"):
+        return -4 * abs(b), 4 * abs(b)
+    if name == "L":
+        return b / 100, 4 * b
+    if name in ("B1", "B2"):
+        lo, hi = sorted((b / 10, b * 10))
+        return lo, hi
+    lo, hi = sorted((b / 4, b * 4))
+    return lo, hi
+
+
+def _varies(u: np.ndarray) -> bool:
+    return bool(np.ptp(u) > 1e-9 or np.any(u != 0.0))
+
+
+def candidate_parameters(logs: Sequence[ExperimentLog], base: HeliParams, *,
+                         backlash: bool) -> tuple[list[str], dict[str, str]]:
+    """Parameters the logs can excite by structure, and the others with a reason."""
+    pitch_seen = any(0 in lg.measured_axes and lg.lock != "pitch" for lg in logs)
+    yaw_seen = any(1 in lg.measured_axes and lg.lock != "yaw" for lg in logs)
+    vp = any(_varies(lg.u[:, 0]) for lg in logs)
+    vy = any(_varies(lg.u[:, 1]) for lg in logs)
+    falls = any(np.any(np.diff(lg.u[:, c]) < 0) for lg in logs for c in range(2))
+    out: dict[str, str] = {
+        "m": "torque scale: angles driven by voltages fix the equations only up to a common "
+             "factor; the weighed mass sets it",
+        "Jp": "reference of the pitch torque scale: the logs fix the pitch constants "
+              "relative to it (take it from CAD or a pendulum test; --fit Jp to fit it)",
+        "Jy": "reference of the yaw torque scale: the logs fix the yaw constants relative "
+              "to it (take it from CAD or a pendulum test; --fit Jy to fit it)"}
+    for name in FITTABLE:
+        if name in out:
+            continue
+        if name in _PITCH and not pitch_seen:
+            out[name] = "no log moves and measures pitch"
+        elif name in _YAW and not yaw_seen:
+            out[name] = "no log moves and measures yaw"
+        elif name in ("Kpp", "Kyp") and not vp:
+            out[name] = "Vp is zero in every log"
+        elif name in ("Kpy", "Kyy") and not vy:
+            out[name] = "Vy is zero in every log"
+        elif name in ("kappa", "B1", "B2") and not backlash:
+            out[name] = "backlash is off"
+        elif name == "B2" and not falls:
+            out[name] = "no voltage ever falls: the lower backlash line is never used"
+    return [n for n in FITTABLE if n not in out], out
+
+
+def fit_percent(y: np.ndarray, y_hat: np.ndarray) -> float:
+    """``100 (1 - ||y - y_hat|| / ||y - mean(y)||)``, NaN for a constant or empty ``y``."""
+    if len(y) < 2:
+        return math.nan
+    den = float(np.linalg.norm(y - np.mean(y)))
+    return math.nan if den == 0.0 else 100.0 * (1.0 - float(np.linalg.norm(y - y_hat)) / den)
+
+
+class _Problem:
+    """Residuals and batched Jacobians of a set of logs over a chosen parameter vector."""
+
+    def __init__(self, logs: Sequence[ExperimentLog], base: HeliParams, backlash: bool,
+                 names: Sequence[str], fixed: HeliParams) -> None:
+        self.logs = list(logs)
+        self.sims = [LogSimulator(lg, backlash=backlash) for lg in self.logs]
+        self.names = list(names)
+        self.fixed = fixed
+        self.scale = np.array([max(abs(float(getattr(base, n))), bounds_for(n, base)[1])
+                               for n in self.names])
+        lo_hi = np.array([bounds_for(n, base) for n in self.names]).reshape(-1, 2)
+        self.lo, self.hi = lo_hi[:, 0] / self.scale, lo_hi[:, 1] / self.scale
+        self.nfev = 0
+        self._cache: tuple[bytes, np.ndarray] | None = None
+        self.weights = []
+        for lg in self.logs:
+            w = {}
+            for ax in lg.measured_axes:
+                y = lg.y[:, ax]
+                w[ax] = 1.0 / max(float(np.linalg.norm(y - y.mean())), 1e-12)
+            self.weights.append(w)
+
+    def x_of(self, params: HeliParams) -> np.ndarray:
+        """The scaled parameter vector of ``params``."""
+        return np.array([float(getattr(params, n)) for n in self.names]) / self.scale
+
+    def params_at(self, x: np.ndarray) -> HeliParams:
+        values = {n: float(v) for n, v in zip(self.names, x * self.scale, strict=True)}
+        return self.fixed.replace(**values)
+
+    def _residual_of(self, i: int, sim: np.ndarray) -> np.ndarray:
+        lg = self.logs[i]
+        parts = []
+        for ax, w in self.weights[i].items():
+            parts.append(w * (sim[:, ax] - lg.y[:, ax]))
+        return np.concatenate(parts)
+
+    def residual_batch(self, xs: Sequence[np.ndarray]) -> np.ndarray:
+        """(K, R) residuals of K scaled parameter vectors (one rollout call per log)."""
+        params = []
+        for x in xs:
+            try:
+                params.append(self.params_at(x))
+            except ValueError:          # a perturbation across a rule (e.g. B1 > 0)
+                params.append(None)
+        ok = [p for p in params if p is not None]
+        rows = []
+        for i, sim in enumerate(self.sims):
+            out = sim.run(ok)
+            rows.append([self._residual_of(i, o) for o in out])
+        self.nfev += len(ok)
+        res = [np.concatenate([r[j] for r in rows]) for j in range(len(ok))]
+        it = iter(res)
+        return np.stack([next(it) if p is not None else np.full(len(res[0]), np.nan)
+                         for p in params])
+
+    def fun(self, x: np.ndarray) -> np.ndarray:
+        key = x.tobytes()
+        if self._cache is not None and self._cache[0] == key:
+            return self._cache[1]
+        r = self.residual_batch([x])[0]
+        self._cache = (key, r)
+        return r
+
+    def jac(self, x: np.ndarray) -> np.ndarray:
+        r0 = self.fun(x)
+        steps = FD_STEP * np.maximum(np.abs(x), 0.1)
+        xs = []
+        for j, h in enumerate(steps):
+            xj = x.copy()
+            # step inward at the upper bound so the perturbed point stays feasible
+            xj[j] = x[j] + h if x[j] + h <= self.hi[j] else x[j] - h
+            xs.append(xj)
+        rs = self.residual_batch(xs)
+        jac = np.empty((len(r0), len(x)))
+        for j, xj in enumerate(xs):
+            d = xj[j] - x[j]
+            jac[:, j] = (rs[j] - r0) / d if np.isfinite(rs[j]).all() else 0.0
+        return jac
+
+    def solve(self, x0: np.ndarray, max_nfev: int) -> least_squares:
+        x0 = np.clip(x0, self.lo, self.hi)
+        return least_squares(self.fun, x0, jac=self.jac, bounds=(self.lo, self.hi),
+                             method="trf", x_scale="jac", max_nfev=max_nfev,
+                             ftol=1e-9, xtol=1e-9, gtol=1e-9)
+
+
+def _starts(problem: _Problem, x_base: np.ndarray, n: int,
+            rng: np.random.Generator) -> list[np.ndarray]:
+    """The base point and ``n - 1`` seeded draws in the box (log-uniform where positive)."""
+    out = [x_base.copy()]
+    for _ in range(n - 1):
+        x = np.empty_like(x_base)
+        for j, (lo, hi) in enumerate(zip(problem.lo, problem.hi, strict=True)):
+            if lo > 0:
+                x[j] = math.exp(rng.uniform(math.log(lo), math.log(hi)))
+            elif hi < 0:
+                x[j] = -math.exp(rng.uniform(math.log(-hi), math.log(-lo)))
+            else:
+                x[j] = rng.uniform(lo, hi)
+        out.append(x)
+    return out
+
+
+def _collinearity(jac: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Column norms, singular values and right singular vectors of the normalised Jacobian."""
+    norms = np.linalg.norm(jac, axis=0)
+    s = jac / np.where(norms > 0, norms, 1.0)
+    _, sv, vt = np.linalg.svd(s, full_matrices=False)
+    return norms, sv, vt
+
+
+def fit_logs(
+    logs: Sequence[ExperimentLog],
+    base: HeliParams,
+    *,
+    backlash: bool = True,
+    fit: Sequence[str] | None = None,
+    starts: int = 4,
+    seed: int = 0,
+    start_window_s: float = 10.0,
+    max_nfev: int = 40,
+    progress: Callable[[str], None] | None = None,
+) -> FitResult:
+    """Fit ``base`` to ``logs`` jointly.
+
+    Parameters
+    ----------
+    logs
+        The experiments (the part to fit: a holdout tail is cut off by the caller).
+    base
+        Starting and reference parameter set; held parameters keep its values.
+    backlash
+        Simulate the gear slack.
+    fit
+        Parameters to fit, overriding the identifiability analysis (each is fitted and
+        reported identified only if the numerical test agrees).
+    starts
+        Number of starting points: the base, the equation-error estimate
+        (:mod:`~.initial`) and seeded draws in the box.
+    seed
+        Seed of the starting points.
+    start_window_s
+        The starts are compared on the first ``start_window_s`` of each log; the best one
+        is then refined on the whole logs.
+    max_nfev
+        Evaluation budget of the final least-squares solve (each start gets an eighth,
+        each refit after a tie a quarter).
+    progress
+        Optional callback receiving one-line status messages.
+
+    Raises
+    ------
+    ValueError
+        If ``fit`` names a parameter that cannot be fitted.
+    """
+    wall0 = time.perf_counter()
+    say = progress or (lambda msg: log.info("%s", msg))
+    candidates, structural = candidate_parameters(logs, base, backlash=backlash)
+    if fit is not None:
+        unknown = [n for n in fit if n not in FITTABLE]
+        if unknown:
+            raise ValueError(f"--fit: cannot fit {', '.join(unknown)} (fittable: "
+                             f"{', '.join(FITTABLE)})")
+        structural = {n: "not in --fit" for n in FITTABLE if n not in fit}
+        candidates = [n for n in FITTABLE if n in fit]
+    if not candidates:
+        raise ValueError("nothing to fit: " + "; ".join(f"{k}: {v}"
+                                                      for k, v in structural.items()))
+    rng = np.random.default_rng(seed)
+    names = list(candidates)
+    ties: list[Tie] = []
+    # 1. several starts on a window of every log, the best refined on the whole logs
+    short = [lg.head(min(lg.n, max(3, int(round(start_window_s / lg.period)) + 1)))
+             for lg in logs]
+    coarse = _Problem(short, base, backlash, names, base)
+    x_base = np.array([float(getattr(base, n)) for n in names]) / coarse.scale
+    guess = equation_error_start(logs, base, names, {n: bounds_for(n, base) for n in names})
+    x_guess = coarse.x_of(base.replace(**guess)) if guess else None
+    points = _starts(coarse, x_base, max(1, starts), rng)
+    if x_guess is not None:   # the equation-error start replaces the last random draw
+        points = [points[0], x_guess, *points[1:]][:max(2, starts)]
+    best = None
+    for k, x0 in enumerate(points):
+        try:
+            sol = coarse.solve(x0, max_nfev=max(3, max_nfev // 8))
+        except ValueError as exc:          # a start where the twin cannot run
+            say(f"start {k + 1}: skipped ({exc})")
+            continue
+        say(f"start {k + 1}/{len(points)}: cost {sol.cost:.4g}")
+        if best is None or sol.cost < best.cost:
+            best = sol
+    if best is None:
+        raise ValueError("no starting point could be simulated")
+    nfev = coarse.nfev
+    current = coarse.params_at(best.x)
+    sol = best
+
+    def tie_round(sol: least_squares, all_names: list[str]) -> set[str]:
+        """Test the fitted set at ``sol``; record and return what to hold (empty: done).
+
+        The members of a correlated group whose hold was undone stay out of the test, so
+        that it looks for the next combination among the others."""
+        frozen = {m for t in ties if t.kept for m in (t.held, *t.with_)}
+        cols = [i for i, n in enumerate(all_names) if n not in frozen]
+        names = [all_names[i] for i in cols]
+        if not names:
+            return set()
+        jac = sol.jac[:, cols]
+        if frozen:
+            # what the correlated groups can stand in for is no information of its own:
+            # project their span out, and tie a column that lies (nearly) in it
+            group = sol.jac[:, [i for i, n in enumerate(all_names) if n in frozen]]
+            group = group / np.maximum(np.linalg.norm(group, axis=0), 1e-300)
+            u, gs, _ = np.linalg.svd(group, full_matrices=False)
+            basis = u[:, gs > 1e-8 * gs.max()]
+            unit = jac / np.maximum(np.linalg.norm(jac, axis=0), 1e-300)
+            jac = unit - basis @ (basis.T @ unit)
+            inside = [n for n, c in zip(names, np.linalg.norm(jac, axis=0), strict=True)
+                      if c * COLLINEARITY_MAX < 1.0]
+            if inside:
+                kept = next(t for t in reversed(ties) if t.kept)
+                ties.append(Tie(inside[0], tuple(inside[1:]) + (kept.held, *kept.with_),
+                                f"in the span of the correlated {', '.join(sorted(frozen))}",
+                                kept=True))
+                return tie_round(sol, all_names)       # test the others against it too
+        norms, sv, vt = _collinearity(jac)
+        say(f"{len(names)} parameters: cost {sol.cost:.4g}, collinearity index "
+            f"{1 / max(sv[-1], 1e-300):.3g}")
+        dead = [n for n, c in zip(names, norms, strict=True) if c <= UNEXCITED * norms.max()]
+        if dead:
+            ties.extend(Tie(n, (), "the logs do not excite it (zero sensitivity)")
+                        for n in dead)
+            return set(dead)
+        if len(names) > 1 and sv[-1] * COLLINEARITY_MAX < 1.0:
+            v = np.abs(vt[-1])
+            members = [n for n, c in zip(names, v, strict=True) if c >= TIE_SHARE * v.max()]
+            # hold one the others can best stand in for (a large share of the null
+            # direction), and among those the one a lab measures most easily
+            top = [n for n, c in zip(names, v, strict=True) if c >= HOLD_SHARE * v.max()]
+            # a reference among the members is the gauge: holding it cannot spoil the fit
+            refs = [n for n in members if n in REFERENCES]
+            held = min(refs or top, key=HOLD_ORDER.index)
+            ties.append(Tie(held, tuple(m for m in members if m != held),
+                            f"collinear in the logs, index {1 / sv[-1]:.3g}"))
+            return {held}
+        return set()
+
+    def refit(data: Sequence[ExperimentLog], names: list[str], start: HeliParams,
+              budget: int) -> tuple[least_squares, HeliParams, _Problem]:
+        nonlocal nfev
+        problem = _Problem(data, base, backlash, names, start)
+        sol = problem.solve(problem.x_of(start), max_nfev=budget)
+        nfev += problem.nfev
+        return sol, problem.params_at(sol.x), problem
+
+    # 2. on the windows, then on the whole logs: test collinearity, tie, refit, until the
+    # fitted set is identifiable. A hold that spoils the fit (the base value of the held
+    # parameter is too far off for the others to make up) is undone: the combination is
+    # then reported as correlated, its members fitted and none of them identified.
+    problem = coarse
+    for data, budget in ((short, max(3, max_nfev // 4)), (logs, max_nfev)):
+        if data is logs and names:
+            sol, current, problem = refit(logs, names, current, budget)
+        while names:
+            hold = tie_round(sol, names)
+            if not hold:
+                break
+            kept = [n for n in names if n not in hold]
+            start = current.replace(**{n: float(getattr(base, n)) for n in hold},
+                                    **_rescaled(current, base, hold, kept))
+            if not kept:
+                names, current = kept, start
+                break
+            new_sol, new_current, new_problem = refit(data, kept, start, budget)
+            if (new_sol.cost > SPOIL_FACTOR * sol.cost + 1e-12 and ties[-1].with_
+                    and not ties[-1].reference):
+                last = ties.pop()
+                ties.append(Tie(last.held, last.with_, last.reason, kept=True))
+                continue
+            names, sol, current, problem = kept, new_sol, new_current, new_problem
+    ties.extend(_bias_ties(logs, base, backlash, names, current, ties))
+    tied = {m for t in ties if not t.reference or t.kept for m in (*t.with_, t.held)}
+    identified = tuple(n for n in names if n not in tied)
+    if names:
+        ci, corr, gamma = _uncertainty(sol, problem, names)
+    else:
+        ci, corr, gamma = {}, np.zeros((0, 0)), 1.0
+    return FitResult(params=current, base=base, names=tuple(candidates), fitted=tuple(names),
+                     identified=identified, ties=ties, structural=structural, ci95=ci,
+                     correlation=corr, collinearity_index=gamma, cost=float(sol.cost),
+                     starts=starts, nfev=nfev, wall_s=time.perf_counter() - wall0)
+
+
+def _bias_ties(logs: Sequence[ExperimentLog], base: HeliParams, backlash: bool,
+               names: Sequence[str], current: HeliParams, ties: Sequence[Tie]) -> list[Tie]:
+    """Fitted parameters that a wrong held value would move: not identified on their own.
+
+    A held base value is itself uncertain. At the fit, the least-squares compensation of
+    a change dh in a held parameter is ``dp = -pinv(J_fit) J_held dh``; a parameter that
+    a :data:`HELD_UNCERTAINTY` error in any held value moves by more than
+    :data:`BIAS_MAX` of its value is tied to that held parameter.
+    """
+    held = [t.held for t in ties if t.with_ and not t.kept and not t.reference]
+    if not held or not names:
+        return []
+    full = _Problem(logs, base, backlash, [*names, *held], current)
+    x = full.x_of(current)
+    jac = full.jac(x)
+    nf = len(names)
+    comp, *_ = np.linalg.lstsq(jac[:, :nf], jac[:, nf:], rcond=None)
+    shift = np.abs(comp) * (HELD_UNCERTAINTY * np.abs(x[nf:]))[None, :]
+    rel = shift / np.maximum(np.abs(x[:nf]), 1e-12)[:, None]
+    out = []
+    for j, h in enumerate(held):
+        members = tuple(n for i, n in enumerate(names) if rel[i, j] > BIAS_MAX)
+        if members:
+            out.append(Tie(h, members, f"a {100 * HELD_UNCERTAINTY:.0f} % error in the held "
+                                       f"{h} would move them by over {100 * BIAS_MAX:.0f} %"))
+    return out
+
+
+#: What scales with an axis' inertia when its torque scale is moved (the gravity torques
+#: through L and h; exact for L, h small against the radius of gyration).
+_TORQUE_SCALED = {"Jp": ("Kpp", "Kpy", "Dp", "coulomb_pitch", "L", "h"),
+                  "Jy": ("Kyp", "Kyy", "Dy", "coulomb_yaw")}
+
+
+def _rescaled(current: HeliParams, base: HeliParams, hold: set[str],
+              free: Sequence[str]) -> dict[str, float]:
+    """When an inertia goes back to its base value, move the fitted constants of its axis
+    by the same factor, so that the refit starts where the torque/inertia ratios (what the
+    log determined) are unchanged."""
+    out: dict[str, float] = {}
+    for ref, scaled in _TORQUE_SCALED.items():
+        if ref not in hold:
+            continue
+        factor = float(getattr(base, ref)) / float(getattr(current, ref))
+        for n in scaled:
+            if n in free:
+                lo, hi = bounds_for(n, base)
+                out[n] = float(np.clip(getattr(current, n) * factor, lo, hi))
+    return out
+
+
+def _uncertainty(sol: least_squares, problem: _Problem, names: Sequence[str]
+                 ) -> tuple[dict[str, tuple[float, float]], np.ndarray, float]:
+    """95 % intervals from the Gauss-Newton covariance, the correlation matrix, gamma.
+
+    The output-error residuals are correlated in time, so these intervals are optimistic:
+    read them as a lower bound on the uncertainty.
+    """
+    jac = sol.jac * (1.0 / problem.scale)          # d r / d p in physical units
+    r = sol.fun
+    dof = max(1, len(r) - len(names))
+    floor = np.concatenate([np.full(lg.n, (w * lg.quantum[ax]) ** 2 / 12.0)
+                            for lg, ws in zip(problem.logs, problem.weights, strict=True)
+                            for ax, w in ws.items()])
+    sigma2 = max(float(r @ r) / dof, float(np.mean(floor)))
+    try:
+        cov = sigma2 * np.linalg.pinv(jac.T @ jac)
+    except np.linalg.LinAlgError:
+        cov = np.full((len(names), len(names)), np.nan)
+    sd = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    values = sol.x * problem.scale
+    ci = {n: (float(v - 1.96 * s), float(v + 1.96 * s))
+          for n, v, s in zip(names, values, sd, strict=True)}
+    with np.errstate(invalid="ignore", divide="ignore"):
+        corr = cov / np.outer(sd, sd)
+    _, sv, _ = _collinearity(sol.jac)
+    return ci, corr, float(1.0 / max(sv[-1], 1e-300))

@@ -1,0 +1,359 @@
+"""Experiment logs for calibration: read a rig's log and check that it can be fitted.
+
+Three formats, one result (:class:`ExperimentLog`):
+
+* this project's ``.rrd`` (from the twin or from a MAVLink rig): the measured angles, the
+  voltages the HAL sent (``u_sent``, after the safety layer), the recorded lock;
+* CSV with a header row; ``columns`` maps the roles ``time, Vp, Vy, theta, psi`` to column
+  names, in SI units (s, V, rad);
+* MATLAB/QUARC ``.mat``: a "To File" array whose row 0 is time; ``columns`` names rows by
+  index (``theta=2``), or ``VAR:ROW`` when the file holds several arrays.
+
+The columns of a locked axis and a voltage that was zero throughout may be left out. Every
+problem raises :class:`LogError` with a message that names the file and the column.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from twin.errors import TwinError
+from twin.plant.model_builder import LOCKS
+from twin.plant.params import HeliParams
+
+__all__ = ["ExperimentLog", "LogError", "ROLES", "parse_columns", "read_log",
+           "MIN_DURATION_S", "DEGREES_PITCH_RAD", "DEGREES_YAW_RAD"]
+
+#: Signal roles of a log, in SI units: time s, voltages V, angles rad.
+ROLES = ("time", "Vp", "Vy", "theta", "psi")
+#: Shortest log that calibrate accepts, s (also at least the base's pitch time constant).
+MIN_DURATION_S = 2.0
+#: A pitch angle beyond this (rad) cannot be in radians: the rig's stops lie inside +-pi/2.
+DEGREES_PITCH_RAD = math.pi / 2
+#: A yaw angle beyond this (rad, five turns) is taken for degrees.
+DEGREES_YAW_RAD = 10 * math.pi
+#: Relative spread of the sample interval beyond which time is "not evenly spaced".
+SPACING_TOLERANCE = 0.5
+
+
+class LogError(TwinError, ValueError):
+    """A log cannot be calibrated from; the message names the file and the column."""
+
+
+@dataclass
+class ExperimentLog:
+    """One experiment, resampled to nothing: the rig's own samples.
+
+    Attributes
+    ----------
+    path
+        The file it came from.
+    t
+        (N,) time, s, starting at 0.
+    u
+        (N, 2) voltages [Vp, Vy] applied in each period (held until the next sample), V.
+    y
+        (N, 2) measured angles [theta, psi], rad; a column of NaN where the axis is locked or
+        not measured.
+    lock
+        ``"yaw"``, ``"pitch"`` or None.
+    rate0
+        Initial rates [theta_dot, psi_dot], rad/s (from the log where it has them, else 0:
+        a log should start at rest).
+    quantum
+        Encoder quantum [pitch, yaw] seen in the log, rad (0 where none is seen).
+    """
+
+    path: Path
+    t: np.ndarray
+    u: np.ndarray
+    y: np.ndarray
+    lock: str | None = None
+    rate0: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    quantum: np.ndarray = field(default_factory=lambda: np.zeros(2))
+
+    @property
+    def n(self) -> int:
+        """Number of samples."""
+        return len(self.t)
+
+    @property
+    def period(self) -> float:
+        """Sample period, s."""
+        return float((self.t[-1] - self.t[0]) / (self.n - 1))
+
+    @property
+    def measured_axes(self) -> tuple[int, ...]:
+        """Indices (0 pitch, 1 yaw) of the axes with a measured angle."""
+        return tuple(i for i in range(2) if np.isfinite(self.y[:, i]).all())
+
+    @property
+    def initial_state(self) -> np.ndarray:
+        """[theta, psi, theta_dot, psi_dot] at the first sample (0 for an absent angle)."""
+        return np.concatenate([np.nan_to_num(self.y[0], nan=0.0), self.rate0])
+
+    def head(self, n: int) -> ExperimentLog:
+        """The first ``n`` samples as a log of its own."""
+        return ExperimentLog(self.path, self.t[:n], self.u[:n], self.y[:n], self.lock,
+                             self.rate0, self.quantum)
+
+
+def parse_columns(spec: str | None) -> dict[str, str]:
+    """``"time=t,Vp=pitch_voltage"`` -> ``{"time": "t", "Vp": "pitch_voltage"}``.
+
+    Raises
+    ------
+    LogError
+        On an unknown role or a malformed entry.
+    """
+    if not spec:
+        return {}
+    out: dict[str, str] = {}
+    for item in spec.split(","):
+        role, sep, name = item.partition("=")
+        role, name = role.strip(), name.strip()
+        if not sep or not role or not name:
+            raise LogError(f"--columns: entry {item!r} is not ROLE=COLUMN")
+        if role not in ROLES:
+            raise LogError(f"--columns: unknown role {role!r} (roles: {', '.join(ROLES)})")
+        if role in out:
+            raise LogError(f"--columns: role {role!r} given twice")
+        out[role] = name
+    return out
+
+
+def _quantum(angle: np.ndarray) -> float:
+    """Smallest step of an encoder-quantised angle (0 if the signal is not quantised)."""
+    steps = np.abs(np.diff(angle))
+    steps = steps[steps > 1e-12]
+    if len(steps) < 3:
+        return 0.0
+    q = float(np.min(steps))
+    # quantised: every value an integer multiple of the quantum (to float precision)
+    k = angle / q
+    return q if np.max(np.abs(k - np.round(k))) < 1e-3 else 0.0
+
+
+def _check(path: Path, names: dict[str, str], t: np.ndarray, u: np.ndarray, y: np.ndarray,
+           base: HeliParams) -> None:
+    """The bad-log checks shared by every format."""
+    arrays = {"time": t, "Vp": u[:, 0], "Vy": u[:, 1], "theta": y[:, 0], "psi": y[:, 1]}
+    for role, arr in arrays.items():
+        if role not in names:
+            continue
+        bad = np.flatnonzero(~np.isfinite(arr))
+        if len(bad):
+            raise LogError(f"{path}: column '{names[role]}' ({role}) holds NaN or Inf at "
+                           f"sample {bad[0]} (of {len(arr)})")
+    col = names["time"]
+    if len(t) < 3:
+        raise LogError(f"{path}: column '{col}' has {len(t)} samples; too short to fit")
+    dt = np.diff(t)
+    if np.any(dt <= 0):
+        k = int(np.flatnonzero(dt <= 0)[0])
+        raise LogError(f"{path}: column '{col}' (time) is not increasing at sample {k + 1} "
+                       f"({t[k]!r} -> {t[k + 1]!r} s)")
+    med = float(np.median(dt))
+    off = np.flatnonzero(np.abs(dt - med) > SPACING_TOLERANCE * med)
+    if len(off):
+        k = int(off[0])
+        raise LogError(f"{path}: column '{col}' (time) is not evenly spaced: interval "
+                       f"{dt[k]:.6g} s at sample {k + 1} against a median of {med:.6g} s "
+                       "(resample the log to a fixed rate)")
+    duration = float(t[-1] - t[0])
+    j_pitch = base.Jp + base.m * (base.L**2 + base.h**2)
+    t_mech = j_pitch / base.Dp if base.Dp > 0 else 0.0
+    need = max(MIN_DURATION_S, min(t_mech, 10.0))
+    if duration < need:
+        raise LogError(f"{path}: column '{col}' spans {duration:.3g} s; too short for the "
+                       f"dynamics (at least {need:.3g} s: the base's pitch time constant "
+                       f"(Jp + m L^2) / Dp = {t_mech:.3g} s, and never under "
+                       f"{MIN_DURATION_S:g} s)")
+    for role, limit in (("theta", DEGREES_PITCH_RAD), ("psi", DEGREES_YAW_RAD)):
+        arr = arrays[role]
+        if role in names and np.max(np.abs(arr)) > limit:
+            raise LogError(f"{path}: column '{names[role]}' ({role}) reaches "
+                           f"{np.max(np.abs(arr)):.4g}, beyond {limit:.4g} rad: it looks like "
+                           "degrees; the log must be in radians")
+    for i, role in enumerate(("Vp", "Vy")):
+        vmax = float(base.voltage_limits[i])
+        peak = float(np.max(np.abs(u[:, i])))
+        if role in names and math.isfinite(vmax) and peak > vmax * (1 + 1e-9):
+            raise LogError(f"{path}: column '{names[role]}' ({role}) reaches {peak:.4g} V, "
+                           f"beyond the base's limit of {vmax:g} V (wrong --params, or the "
+                           "voltage is scaled)")
+
+
+def _assemble(path: Path, cols: dict[str, np.ndarray], names: dict[str, str],
+              lock: str | None, base: HeliParams, rate0: np.ndarray | None = None,
+              quantum: np.ndarray | None = None) -> ExperimentLog:
+    n = len(cols["time"])
+    t = np.asarray(cols["time"], dtype=float)
+    u = np.column_stack([np.asarray(cols.get(r, np.zeros(n)), dtype=float) for r in ("Vp", "Vy")])
+    y = np.column_stack([np.asarray(cols.get(r, np.full(n, np.nan)), dtype=float)
+                         for r in ("theta", "psi")])
+    _check(path, names, t, u, y, base)
+    if lock is not None:   # the locked axis carries no information (and may be absent)
+        y[:, 1 if lock == "yaw" else 0] = np.nan
+    axes = [i for i in range(2) if np.isfinite(y[:, i]).all()]
+    if not axes:
+        need = "theta" if lock != "pitch" else "psi"
+        raise LogError(f"{path}: no measured angle: column for role '{need}' is missing "
+                       f"(map it with --columns {need}=COLUMN)")
+    if not np.any(u != 0.0):
+        raise LogError(f"{path}: no voltage: columns for roles 'Vp' and 'Vy' are missing or "
+                       "zero throughout (map them with --columns Vp=COLUMN,Vy=COLUMN)")
+    if quantum is None:
+        quantum = np.array([_quantum(y[:, i]) if i in axes else 0.0 for i in range(2)])
+    return ExperimentLog(path, t - t[0], u, y, lock,
+                         np.zeros(2) if rate0 is None else rate0, quantum)
+
+
+def _read_csv(path: Path, names: dict[str, str]) -> dict[str, np.ndarray]:
+    try:
+        with path.open(newline="") as fh:
+            reader = csv.reader(fh)
+            header = [h.strip() for h in next(reader, [])]
+            rows = [r for r in reader if r and any(c.strip() for c in r)]
+    except (OSError, UnicodeDecodeError) as exc:
+        raise LogError(f"{path}: cannot read: {exc}") from None
+    if not header:
+        raise LogError(f"{path}: empty file (a CSV log needs a header row)")
+    out: dict[str, np.ndarray] = {}
+    for role, name in names.items():
+        if name not in header:
+            raise LogError(f"{path}: column '{name}' (for {role}) not found; the header has: "
+                           f"{', '.join(header)}")
+        j = header.index(name)
+        values = np.empty(len(rows))
+        for i, row in enumerate(rows):
+            try:
+                values[i] = float(row[j])
+            except (ValueError, IndexError):
+                cell = row[j] if j < len(row) else "<missing>"
+                raise LogError(f"{path}: column '{name}' row {i + 2}: {cell!r} is not a "
+                               "number") from None
+        out[role] = values
+    return out
+
+
+def _read_mat(path: Path, names: dict[str, str]) -> dict[str, np.ndarray]:
+    import scipy.io
+
+    try:
+        data = scipy.io.loadmat(str(path))
+    except (OSError, ValueError, NotImplementedError) as exc:
+        raise LogError(f"{path}: not a readable MATLAB file: {exc}") from None
+    arrays = {k: v for k, v in data.items() if not k.startswith("__")
+              and isinstance(v, np.ndarray) and v.ndim == 2 and v.dtype.kind in "fiu"}
+    if not arrays:
+        raise LogError(f"{path}: no numeric 2-D array (a QUARC 'To File' block saves one)")
+    out: dict[str, np.ndarray] = {}
+    for role, ref in names.items():
+        var, _, row = ref.rpartition(":")
+        if not var:
+            if len(arrays) > 1:
+                raise LogError(f"{path}: column '{ref}' (for {role}) must name the array as "
+                               f"VAR:ROW; the file holds {', '.join(arrays)}")
+            var = next(iter(arrays))
+        if var not in arrays:
+            raise LogError(f"{path}: column '{ref}' (for {role}): no array '{var}' (arrays: "
+                           f"{', '.join(arrays)})")
+        try:
+            k = int(row)
+        except ValueError:
+            raise LogError(f"{path}: column '{ref}' (for {role}) must be a row index of "
+                           f"'{var}'") from None
+        arr = arrays[var]
+        if not 0 <= k < arr.shape[0]:
+            raise LogError(f"{path}: column '{ref}' (for {role}): '{var}' has rows "
+                           f"0..{arr.shape[0] - 1}")
+        out[role] = arr[k].astype(float)
+    return out
+
+
+def _read_rrd(path: Path, lock: str | None, base: HeliParams) -> ExperimentLog:
+    from twin.recording.replay import RecordingError, load_recording
+
+    try:
+        rec = load_recording(path)
+    except RecordingError as exc:
+        raise LogError(str(exc)) from None
+    recorded_lock = rec.meta.get("lock")
+    if lock is not None and recorded_lock is not None and lock != recorded_lock:
+        raise LogError(f"{path}: recorded with --lock {recorded_lock}, but --lock {lock} "
+                       "was given")
+    lock = lock or recorded_lock
+    u = rec.pair("/input/{ax}:u_sent")
+    u = np.where(np.isfinite(u), u, rec.pair("/input/{ax}:u_d"))
+    measured = rec.state("measured")
+    n = rec.n
+    # the last row of a stopped run may lack a command: keep the complete rows
+    ok = np.all(np.isfinite(u), axis=1) & np.all(np.isfinite(measured[:, :2]), axis=1)
+    n = int(np.argmin(ok)) if not ok.all() else n
+    names = {"time": "/loop:time_s", "Vp": "/input/pitch:u_sent", "Vy": "/input/yaw:u_sent",
+             "theta": "/tracking/pitch:measured", "psi": "/tracking/yaw:measured"}
+    period = float(rec.meta.get("control_period_s") or base.control_period)
+    time = rec.time_s[:n]
+    if not np.isfinite(time).all():
+        time = np.arange(n) * period
+    cols = {"time": time, "Vp": u[:n, 0], "Vy": u[:n, 1], "theta": measured[:n, 0],
+            "psi": measured[:n, 1]}
+    res = rec.plant().encoder_resolution
+    quantum = np.array([float(r) for r in res]) if np.any(res > 0) else None
+    rate0 = measured[0, 2:].copy() if n else np.zeros(2)
+    if lock == "yaw":
+        rate0[1] = 0.0
+    elif lock == "pitch":
+        rate0[0] = 0.0
+    return _assemble(path, cols, names, lock, base, rate0=np.nan_to_num(rate0),
+                     quantum=quantum)
+
+
+def read_log(path: str | Path, base: HeliParams, *, columns: dict[str, str] | None = None,
+             lock: str | None = None) -> ExperimentLog:
+    """Read and check one log.
+
+    Parameters
+    ----------
+    path
+        ``.rrd``, ``.csv`` or ``.mat`` file.
+    base
+        The base parameter set (its voltage limits and time constants judge the log).
+    columns
+        Role -> column map (CSV: header names; MAT: row indices or ``VAR:ROW``). Required
+        for CSV and MAT, where ``time`` and at least one angle must be mapped.
+    lock
+        The axis that was locked during the experiment (``.rrd`` logs record it).
+
+    Raises
+    ------
+    LogError
+        Naming the file and the column for every problem found.
+    """
+    path = Path(path)
+    if lock is not None and lock not in LOCKS:
+        raise LogError(f"lock must be one of {', '.join(LOCKS)}, got {lock!r}")
+    if not path.is_file():
+        raise LogError(f"{path}: no such file")
+    suffix = path.suffix.lower()
+    if suffix == ".rrd":
+        if columns:
+            raise LogError(f"{path}: --columns applies to CSV and MAT logs, not .rrd")
+        return _read_rrd(path, lock, base)
+    if suffix not in (".csv", ".mat"):
+        raise LogError(f"{path}: unknown log format '{suffix}' (expected .rrd, .csv or .mat)")
+    names = dict(columns or {})
+    if "time" not in names:
+        raise LogError(f"{path}: --columns must map 'time' (e.g. --columns time=t,"
+                       "Vp=pitch_voltage,theta=pitch_angle)")
+    cols = _read_csv(path, names) if suffix == ".csv" else _read_mat(path, names)
+    lens = {len(v) for v in cols.values()}
+    if len(lens) != 1:
+        raise LogError(f"{path}: columns of unequal length {sorted(lens)}")
+    return _assemble(path, cols, names, lock, base)

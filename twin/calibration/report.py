@@ -1,0 +1,157 @@
+"""The report folder of a calibration: figures, ``report.md`` and re-simulation recordings.
+
+* ``<log>.angles.png``: measured, base and fitted angle per measured axis, with the fitted
+  residual (measured minus simulated) underneath; the holdout tail is shaded;
+* ``report.md``: the figures of merit, the parameter table (base, fitted, 95 % interval,
+  identified) and what the identifiability analysis held or tied, and why;
+* ``<log>.fit.rrd``: the fitted re-simulation on the entity paths of ``replay --resim``
+  (``/resim/tracking/<axis>`` with series ``recorded`` and ``resim``); for a ``.rrd`` log it
+  carries the log's recording id, so ``rerun LOG.rrd <log>.fit.rrd`` overlays the two.
+"""
+
+from __future__ import annotations
+
+import uuid
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from twin.calibration.calibrate import AXES, Calibration
+from twin.recording.replay import ResimResult, load_recording, write_resim_recording
+
+__all__ = ["write_report"]
+
+
+@dataclass
+class _Timeline:
+    """What :func:`write_resim_recording` reads of a recording: its id and timelines."""
+
+    recording_id: str
+    steps: np.ndarray
+    time_s: np.ndarray
+
+
+def _figure(cal: Calibration, i: int, out: Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    lg, n_fit = cal.logs[i], cal.n_fit[i]
+    axes = lg.measured_axes
+    fig, grid = plt.subplots(2, len(axes), figsize=(7.5 * len(axes), 6.5), squeeze=False,
+                             sharex=True, gridspec_kw={"height_ratios": [2.2, 1]})
+    deg = 180.0 / np.pi
+    for col, ax in enumerate(axes):
+        top, bottom = grid[0, col], grid[1, col]
+        y, yb, yf = lg.y[:, ax], cal.base_sim[i][:, ax], cal.fitted_sim[i][:, ax]
+        top.plot(lg.t, y * deg, color="black", lw=1.4, label="measured")
+        top.plot(lg.t, yb * deg, color="tab:red", lw=1.0, ls="--", label="base")
+        top.plot(lg.t, yf * deg, color="tab:blue", lw=1.0, label="fitted")
+        # the fitted residual alone: the base's is usually far larger and would hide it
+        bottom.plot(lg.t, (y - yf) * deg, color="tab:blue", lw=0.8, label="fitted")
+        rms_b = float(np.sqrt(np.mean((y - yb) ** 2))) * deg
+        rms_f = float(np.sqrt(np.mean((y - yf) ** 2))) * deg
+        bottom.set_title(f"residual of the fit: RMS {rms_f:.3g} deg (base: {rms_b:.3g} deg)",
+                         fontsize=9)
+        for a in (top, bottom):
+            if n_fit < lg.n:
+                a.axvspan(lg.t[n_fit], lg.t[-1], color="0.9", zorder=0, label="holdout")
+            a.grid(alpha=0.3)
+        top.set_title(f"{AXES[ax]}: {Path(lg.path).name}"
+                      + (f" ({lg.lock} locked)" if lg.lock else ""))
+        top.set_ylabel(f"{AXES[ax]} [deg]")
+        bottom.set_ylabel("measured - fitted [deg]")
+        bottom.set_xlabel("time [s]")
+        top.legend(loc="best", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
+
+
+def _rrd(cal: Calibration, i: int, out: Path) -> Path:
+    lg = cal.logs[i]
+    if Path(lg.path).suffix.lower() == ".rrd":
+        rec = load_recording(lg.path)
+        timeline = _Timeline(rec.recording_id, rec.steps[:lg.n], rec.time_s[:lg.n])
+    else:
+        timeline = _Timeline(str(uuid.uuid4()), np.arange(lg.n), lg.t)
+    sim = cal.fitted_sim[i]
+    dt = lg.period
+    recorded = np.column_stack([lg.y, np.gradient(lg.y, dt, axis=0)])
+    resim = np.column_stack([sim, np.gradient(sim, dt, axis=0)])
+    diff = np.where(np.isfinite(recorded[:, :2]), resim[:, :2] - recorded[:, :2], np.nan)
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)   # an axis without a measurement
+        rms = np.sqrt(np.nanmean(diff**2, axis=0))
+        mx = np.nanmax(np.abs(diff), axis=0)
+    result = ResimResult(steps=timeline.steps, recorded=recorded, resimulated=resim,
+                         tau_recorded=np.full((lg.n, 2), np.nan),
+                         tau_resimulated=np.full((lg.n, 2), np.nan),
+                         rms_divergence_rad=np.nan_to_num(rms),
+                         max_divergence_rad=np.nan_to_num(mx),
+                         compared_to="measured", params=cal.fitted.name)
+    return write_resim_recording(timeline, result, out)
+
+
+def _table(cal: Calibration) -> list[str]:
+    s = cal.summary()
+    rows = ["| parameter | base | fitted | 95 % interval | identified |",
+            "|---|---|---|---|---|"]
+    for name, p in s["parameters"].items():
+        ci = "—" if p["ci95"] is None else f"[{p['ci95'][0]:.5g}, {p['ci95'][1]:.5g}]"
+        status = "yes" if p["identified"] else (
+            "fitted, tied" if name in cal.fit.fitted else "held at base")
+        rows.append(f"| {name} | {p['base']:.5g} | {p['value']:.5g} | {ci} | {status} |")
+    return rows
+
+
+def write_report(cal: Calibration, folder: str | Path, *, fitted_file: Path | None = None
+                 ) -> list[Path]:
+    """Write the report folder; return the files written."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    written: list[Path] = []
+    figures = []
+    for i, lg in enumerate(cal.logs):
+        stem = Path(lg.path).stem
+        figures.append(_figure(cal, i, folder / f"{stem}.angles.png"))
+        written.append(figures[-1])
+        written.append(_rrd(cal, i, folder / f"{stem}.fit.rrd"))
+    s = cal.summary()
+
+    def pct(d: dict[str, float | None]) -> str:
+        return ", ".join(f"{k} {v:.1f} %" if v is not None else f"{k} —" for k, v in d.items())
+
+    fit = cal.fit
+    md = [f"# Calibration of `{cal.fitted.name}`", "",
+          f"Base: `{fit.base.name}`. Logs: " + ", ".join(f"`{p}`" for p in s["logs"])
+          + f". Lock: {s['lock']}." + (f" Fitted file: `{fitted_file}`." if fitted_file else ""),
+          "", "| figure | value |", "|---|---|",
+          f"| fit, fitted parameters | {pct(s['fit_percent'])} |",
+          f"| fit, base parameters | {pct(s['base_fit_percent'])} |",
+          "| RMS error, fitted | " + ", ".join(f"{k} {v:.3g} rad"
+                                              for k, v in s["rms_error_rad"].items()) + " |"]
+    if s["holdout"] is not None:
+        md.append(f"| holdout fit, fitted | {pct(s['holdout']['fit_percent'])} |")
+    md += [f"| collinearity index of the fitted set | {fit.collinearity_index:.3g} |",
+           f"| starts, simulations, wall time | {fit.starts}, {fit.nfev}, "
+           f"{s['wall_s']:.1f} s |", "",
+           "fit = 100 (1 - ||y - y_sim|| / ||y - mean(y)||) on the measured angle, over the "
+           "fitted part of every log.", "", "## Parameters", "", *_table(cal), "",
+           "The 95 % intervals come from the Gauss-Newton covariance of the output error; "
+           "its residuals are correlated in time, so read them as optimistic.", "",
+           "## What the logs cannot identify", ""]
+    md += [f"- {name}: {why}" for name, why in fit.structural.items()]
+    md += [f"- {t.describe()}" for t in fit.ties] or []
+    md += ["", "## Figures", ""]
+    md += [f"![{p.stem}]({p.name})" for p in figures]
+    md += ["", "Overlay a fitted re-simulation on its log in the viewer: "
+           "`rerun LOG.rrd <log>.fit.rrd`."]
+    report = folder / "report.md"
+    report.write_text("\n".join(md) + "\n")
+    written.append(report)
+    return written

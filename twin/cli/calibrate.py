@@ -1,0 +1,140 @@
+"""``heli2dof calibrate``: fit the twin's parameters to a rig's logs (output error).
+
+Examples
+--------
+A pitch experiment with yaw locked and a yaw experiment with pitch locked, recorded with
+``heli2dof simulate --controller excitation --rig URI --lock ...``, fitted jointly::
+
+    heli2dof calibrate pitch.rrd yaw.rrd --params quanser-heli --out my-rig.toml \\
+        --report calib/ --summary calib/summary.json
+
+A Quanser AERO pitch step logged to CSV (SI units)::
+
+    heli2dof calibrate step.csv --params paper --lock yaw \\
+        --columns time=time,Vp=pitch_voltage,theta=pitch_angle --out aero.toml
+
+By default the fit takes the parameters the logs identify (given lock and excitation) and
+holds the others at the base values; ``--fit`` names the set instead. See
+docs/calibration.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from twin.plant.model_builder import LOCKS
+from twin.plant.params import PRESET_NAMES
+
+__all__ = ["add_parser", "run_calibrate"]
+
+PROG = "heli2dof calibrate"
+
+
+def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    """Register the ``calibrate`` command."""
+    p = sub.add_parser("calibrate", help="fit the twin's parameters to a rig's logs",
+                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("logs", nargs="+", type=Path, metavar="LOG",
+                   help="experiment logs: .rrd (this project), .csv or .mat (with --columns)")
+    p.add_argument("--params", required=True, metavar="PRESET|FILE.toml",
+                   help=f"base parameters: {', '.join(PRESET_NAMES)} or a TOML file")
+    p.add_argument("--lock", choices=LOCKS, default=None,
+                   help="axis locked in the experiments (.rrd logs record it)")
+    p.add_argument("--fit", default=None, metavar="NAME,...",
+                   help="parameters to fit, overriding the identifiability analysis")
+    p.add_argument("--columns", default=None, metavar="MAP",
+                   help="CSV/MAT columns: time=COL,Vp=COL,Vy=COL,theta=COL,psi=COL (s, V, rad;"
+                        " MAT: row indices)")
+    p.add_argument("--holdout", type=float, default=0.0, metavar="FRACTION",
+                   help="tail of each log kept out of the fit and scored separately")
+    p.add_argument("--out", required=True, type=Path, metavar="FITTED.toml",
+                   help="fitted parameter file (loads in Twin, simulate and rig)")
+    p.add_argument("--report", type=Path, default=None, metavar="DIR",
+                   help="write figures, report.md and re-simulation .rrd files here")
+    p.add_argument("--summary", type=Path, default=None, metavar="PATH.json")
+    p.add_argument("--starts", type=int, default=4, help="starting points of the fit (4)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the starting points")
+    p.add_argument("--no-backlash", action="store_true", help="fit a twin without gear slack")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.set_defaults(func=run_calibrate)
+    return p
+
+
+def _error(message: str) -> int:
+    sys.stderr.write(f"{PROG}: error: {message}\n")
+    return 2
+
+
+def run_calibrate(args: argparse.Namespace) -> int:
+    """Execute ``heli2dof calibrate``; returns the exit status."""
+    from twin.calibration.calibrate import calibrate
+    from twin.calibration.logs import LogError, parse_columns, read_log
+    from twin.plant.params import ParameterError, load_params
+
+    try:
+        base = load_params(args.params)
+        columns = parse_columns(args.columns)
+        fit = None if args.fit is None else [n.strip() for n in args.fit.split(",") if n.strip()]
+        if args.starts < 1:
+            raise ValueError(f"--starts must be >= 1, got {args.starts}")
+        if args.out.suffix != ".toml":
+            raise ValueError(f"--out {args.out}: the fitted file must end in .toml")
+        logs = [read_log(path, base, columns=columns, lock=args.lock) for path in args.logs]
+    except (LogError, ParameterError, ValueError) as exc:
+        return _error(str(exc))
+
+    def progress(msg: str) -> None:
+        if not args.quiet:
+            sys.stderr.write(f"{PROG}: {msg}\n")
+
+    try:
+        cal = calibrate(logs, base, backlash=not args.no_backlash, fit=fit,
+                        holdout=args.holdout, starts=args.starts, seed=args.seed,
+                        name=args.out.stem, progress=progress)
+    except (ValueError, ParameterError) as exc:
+        return _error(str(exc))
+    try:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        cal.fitted.save(args.out)
+        summary = cal.summary()
+        if args.summary is not None:
+            args.summary.parent.mkdir(parents=True, exist_ok=True)
+            args.summary.write_text(json.dumps(summary, indent=2) + "\n")
+        written = []
+        if args.report is not None:
+            from twin.calibration.report import write_report
+
+            written = write_report(cal, args.report, fitted_file=args.out)
+    except OSError as exc:
+        return _error(f"cannot write output: {exc}")
+    _print(summary, cal, args, written)
+    return 0
+
+
+def _print(summary: dict, cal, args: argparse.Namespace, written: list[Path]) -> None:
+    def pct(d: dict) -> str:
+        return "  ".join(f"{k} {v:6.1f} %" if v is not None else f"{k}    — " for k, v in d.items())
+
+    print()
+    print(f"  {'logs':<22} {', '.join(summary['logs'])}")
+    print(f"  {'lock':<22} {summary['lock']}")
+    print(f"  {'fit (base)':<22} {pct(summary['base_fit_percent'])}")
+    print(f"  {'fit (fitted)':<22} {pct(summary['fit_percent'])}")
+    if summary["holdout"] is not None:
+        print(f"  {'holdout fit (fitted)':<22} {pct(summary['holdout']['fit_percent'])}")
+    print(f"  {'wall time':<22} {summary['wall_s']:.1f} s")
+    print(f"\n  {'parameter':<14} {'base':>11} {'fitted':>11}  status")
+    for name, p in summary["parameters"].items():
+        status = "identified" if p["identified"] else (
+            "fitted, tied" if name in cal.fit.fitted else "held")
+        print(f"  {name:<14} {p['base']:11.5g} {p['value']:11.5g}  {status}")
+    for tie in cal.fit.ties:
+        print(f"  - {tie.describe()}")
+    print(f"\nfitted parameters: {args.out}")
+    if args.summary is not None:
+        print(f"summary: {args.summary}")
+    if written:
+        print(f"report: {args.report / 'report.md'} ({len(written)} files)")
