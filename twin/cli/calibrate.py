@@ -54,7 +54,8 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                    help="fitted parameter file (loads in Twin, simulate and rig)")
     p.add_argument("--report", type=Path, default=None, metavar="DIR",
                    help="write figures, report.md and re-simulation .rrd files here")
-    p.add_argument("--summary", type=Path, default=None, metavar="PATH.json")
+    p.add_argument("--summary", type=Path, default=None, metavar="PATH.json",
+                   help="write the summary JSON here (default: none)")
     p.add_argument("--starts", type=int, default=4, help="starting points of the fit (4)")
     p.add_argument("--seed", type=int, default=0, help="seed of the starting points")
     p.add_argument("--no-backlash", action="store_true", help="fit a twin without gear slack")
