@@ -24,6 +24,7 @@ from twin.calibration.simulate import LogSimulator
 from twin.cli.main import main as heli2dof
 from twin.plant.params import PRESETS, HeliParams, load_params
 from twin.plant.twin import Twin
+from twin.recording.replay import load_recording
 
 SUMMARY_KEYS = {"logs", "lock", "parameters", "fit_percent", "base_fit_percent",
                 "rms_error_rad", "holdout", "wall_s"}
@@ -155,7 +156,6 @@ def test_aero_step_csv_end_to_end(tmp_path) -> None:
     Twin(out, lock="yaw")                                      # loads where the twin does
     assert (report / "report.md").read_text().count("| h |") == 1
     assert (report / "aero.angles.png").stat().st_size > 10_000
-    from twin.recording.replay import load_recording  # noqa: F401 (the .fit.rrd is rerun's)
     assert (report / "aero.fit.rrd").stat().st_size > 1000
 
 
@@ -174,7 +174,10 @@ def test_rrd_from_a_mavlink_lockstep_rig_is_calibrated(tmp_path) -> None:
     summary = tmp_path / "s.json"
     assert heli2dof(["calibrate", str(rrd), "--params", "quanser-heli", "--fit", "Dp,h",
                      "--out", str(tmp_path / "f.toml"), "--summary", str(summary),
-                     "--starts", "1", "--quiet"]) == 0
+                     "--report", str(tmp_path / "rep"), "--starts", "1", "--quiet"]) == 0
+    fit = load_recording(tmp_path / "rep" / "rig.fit.rrd")   # a heli2dof recording
+    assert fit.meta["resim_of"]["path"] == str(rrd) and fit.meta["lock"] == "yaw"
+    assert np.nanmax(np.abs(fit.signal("/tracking/yaw:true"))) < 1e-6   # still clamped
     s = json.loads(summary.read_text())
     # the served twin is the base itself: the fit stays at the base and fits exactly
     assert s["fit_percent"]["pitch"] > 99.0

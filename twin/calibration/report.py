@@ -6,31 +6,28 @@
   identified) and what the identifiability analysis held or tied, and why;
 * ``<log>.fit.rrd``: the fitted re-simulation on the entity paths of ``replay --resim``
   (``/resim/tracking/<axis>`` with series ``recorded`` and ``resim``); for a ``.rrd`` log it
-  carries the log's recording id, so ``rerun LOG.rrd <log>.fit.rrd`` overlays the two.
+  is ``replay --resim``'s own recording of the fitted twin, so ``rerun LOG.rrd
+  <log>.fit.rrd`` shows the two together.
 """
 
 from __future__ import annotations
 
 import uuid
-import warnings
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import rerun as rr
 
 from twin.calibration.calibrate import AXES, Calibration
-from twin.recording.replay import ResimResult, load_recording, write_resim_recording
+from twin.recording.recorder import APP_ID, STEP, TIME, scalar_batch
+from twin.recording.replay import (
+    RESIM_LAYOUT,
+    load_recording,
+    resimulate,
+    write_resim_recording,
+)
 
 __all__ = ["write_report"]
-
-
-@dataclass
-class _Timeline:
-    """What :func:`write_resim_recording` reads of a recording: its id and timelines."""
-
-    recording_id: str
-    steps: np.ndarray
-    time_s: np.ndarray
 
 
 def _figure(cal: Calibration, i: int, out: Path) -> Path:
@@ -73,28 +70,32 @@ def _figure(cal: Calibration, i: int, out: Path) -> Path:
 
 
 def _rrd(cal: Calibration, i: int, out: Path) -> Path:
+    """The fitted re-simulation of log ``i`` as a recording.
+
+    A ``.rrd`` log is re-simulated by ``replay --resim``'s own path
+    (:func:`~twin.recording.replay.resimulate` with the fitted parameters) and written by
+    :func:`~twin.recording.replay.write_resim_recording`. A CSV or MAT log has no recording
+    of its own: its measured and fitted angles go to the same comparison entities
+    (``/resim/tracking/<axis>``, series ``recorded`` and ``resim``).
+    """
     lg = cal.logs[i]
     if Path(lg.path).suffix.lower() == ".rrd":
         rec = load_recording(lg.path)
-        timeline = _Timeline(rec.recording_id, rec.steps[:lg.n], rec.time_s[:lg.n])
-    else:
-        timeline = _Timeline(str(uuid.uuid4()), np.arange(lg.n), lg.t)
+        return write_resim_recording(rec, resimulate(rec, cal.fitted), out)
     sim = cal.fitted_sim[i]
-    dt = lg.period
-    recorded = np.column_stack([lg.y, np.gradient(lg.y, dt, axis=0)])
-    resim = np.column_stack([sim, np.gradient(sim, dt, axis=0)])
-    diff = np.where(np.isfinite(recorded[:, :2]), resim[:, :2] - recorded[:, :2], np.nan)
-    with np.errstate(invalid="ignore"), warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)   # an axis without a measurement
-        rms = np.sqrt(np.nanmean(diff**2, axis=0))
-        mx = np.nanmax(np.abs(diff), axis=0)
-    result = ResimResult(steps=timeline.steps, recorded=recorded, resimulated=resim,
-                         tau_recorded=np.full((lg.n, 2), np.nan),
-                         tau_resimulated=np.full((lg.n, 2), np.nan),
-                         rms_divergence_rad=np.nan_to_num(rms),
-                         max_divergence_rad=np.nan_to_num(mx),
-                         compared_to="measured", params=cal.fitted.name)
-    return write_resim_recording(timeline, result, out)
+    rec = rr.RecordingStream(APP_ID, recording_id=str(uuid.uuid4()))
+    rec.save(out)
+    blocks = {f"/resim/tracking/{ax}": np.column_stack([lg.y[:, k], sim[:, k]])
+              for k, ax in enumerate(AXES) if k in lg.measured_axes}
+    blocks["/resim/divergence"] = sim - lg.y
+    for path in blocks:
+        keys = RESIM_LAYOUT.get(path, AXES)
+        rec.log(path, rr.SeriesLines(names=[f"{path.rsplit('/', 1)[-1]} {k}" for k in keys]),
+                static=True)
+    rec.send_record_batch(scalar_batch(np.arange(lg.n), lg.t, blocks), index=[STEP, TIME])
+    rec.flush(timeout_sec=30.0)
+    rec.disconnect()
+    return out
 
 
 def _table(cal: Calibration) -> list[str]:

@@ -518,7 +518,8 @@ def resimulate(recording: Recording, params: HeliParams | str | Path | None = No
     u = np.where(np.isfinite(u), u, u_d)
     if not np.all(np.isfinite(recorded[0])):
         raise RecordingError(f"{recording.path}: no initial state at step 0")
-    twin = Twin(plant, backlash=backlash, control_period=recording.meta.get("control_period_s"))
+    twin = Twin(plant, backlash=backlash, control_period=recording.meta.get("control_period_s"),
+                lock=recording.meta.get("lock"))   # an identification run's clamped axis
     twin.reset(*recorded[0])
     n = recording.n
     sim = np.full((n, 4), np.nan)
