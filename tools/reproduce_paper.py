@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 
 from controllers import CONTROLLER_NAMES, REGISTRY, controller_entry, make_reference
-from twin.hal.sim import SimRig
+from twin.hal import open_rig
 from twin.plant.params import PRESETS, HeliParams
 from twin.run.loop import RunResult, run_closed_loop, summarize
 from twin.run.scenario import PAPER_DURATION_S, scenario_k_a
@@ -78,8 +78,12 @@ def run_case(preset: str, controller: str, duration: float, *, plant: HeliParams
     kw.update(gains)
     if own_gain_set(controller, preset) or gain_set != base_gain_set(controller):
         gains = {"gain set": gain_set, **gains}  # label rows where the preset has its own set
-    ctl = entry.build(nominal.model(), nominal.control_period, **kw)
-    result = run_closed_loop(ctl, SimRig(plant), make_reference("paper"), duration)
+    # the rig path of `heli2dof simulate`: open_rig and its safety layer (which clamps u_d
+    # to the voltage limits before the gear), the generator seeded as --seed seeds it
+    ctl = entry.build(nominal.model(), nominal.control_period, rng=np.random.default_rng(seed),
+                      **kw)
+    rig = open_rig("sim:", params=plant, backlash=True)
+    result = run_closed_loop(ctl, rig, make_reference("paper"), duration)
     summary = summarize(result, scenario_k_a(ctl))
     return Case(preset, controller, variant, gains, result, summary, in_figures)
 
