@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import signal
 import socket
 import subprocess
 import tempfile
@@ -267,12 +268,23 @@ def serve_web(cmd: list[str], web_port: int, grpc_port: int, *, verbose: bool = 
 
 
 def _stop(proc: subprocess.Popen) -> None:
-    """Terminate ``proc`` (then kill it if it lingers) and reap it."""
-    if proc.poll() is not None:
-        return
-    proc.terminate()
-    try:
-        proc.wait(timeout=WEB_STOP_S)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.wait()
+    """Terminate ``proc`` and everything it started (the ``rerun`` script runs the viewer
+    binary as a child: both share ``proc``'s session), kill them if they linger, and reap
+    ``proc``."""
+    for sig in (signal.SIGTERM, signal.SIGKILL):
+        try:
+            os.killpg(proc.pid, sig)
+        except ProcessLookupError:
+            break  # the whole group is gone
+        try:
+            proc.wait(timeout=WEB_STOP_S)
+        except subprocess.TimeoutExpired:
+            continue
+        try:  # the script is gone; give its children the same time
+            deadline = time.monotonic() + WEB_STOP_S
+            while time.monotonic() < deadline:
+                os.killpg(proc.pid, 0)
+                time.sleep(0.05)
+        except ProcessLookupError:
+            break
+    proc.poll()
