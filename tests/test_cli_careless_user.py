@@ -333,3 +333,39 @@ def test_version_and_the_debug_traceback(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "Traceback" in err and err.strip().splitlines()[-1].startswith(
         "heli2dof simulate: error:")
+
+
+def _free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+@pytest.mark.network
+def test_replay_web_prints_its_url_once_served_and_sigterm_frees_its_ports(tmp_path):
+    rrd = tmp_path / "run.rrd"
+    done = subprocess.run([HELI2DOF, "simulate", "--duration", "0.2", "--rrd", str(rrd),
+                           "--quiet"], capture_output=True, text=True, env=ENV, timeout=120,
+                          check=False)
+    assert done.returncode == 0, done.stderr
+    web, grpc = _free_port(), _free_port()
+    proc = _cli("replay", str(rrd), "--web", "--web-port", str(web), "--grpc-port", str(grpc))
+    try:
+        line = ""
+        deadline = time.monotonic() + 90
+        while "serving the web viewer" not in line and time.monotonic() < deadline:
+            line = proc.stdout.readline()
+            assert line or proc.poll() is None, proc.communicate()
+        assert f"http://127.0.0.1:{web}/" in line
+        with socket.create_connection(("127.0.0.1", web), timeout=5):
+            pass   # it answers: the URL was printed after the server was up
+        proc.send_signal(signal.SIGTERM)
+        out, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 128 + signal.SIGTERM and "Traceback" not in err
+    assert " INFO " not in err   # rerun's INFO logs are quiet without -v
+    for port in (web, grpc):   # the viewer's server is gone with its ports
+        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+            sock.bind(("127.0.0.1", port))
