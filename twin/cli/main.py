@@ -85,7 +85,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     with stop_on_signals() as guard:
         args.stop_guard = guard
         try:
-            return int(args.func(args) or 0)
+            status = int(args.func(args) or 0)
+            # a command that stopped cleanly on a stop signal still says so in its status
+            return guard.status(status) if status == 0 else status
         except KeyboardInterrupt as exc:  # a stop signal outside a run's own Ctrl-C path
             guard.hold()
             print(f"{prog}: stopped ({exc or 'SIGINT'})", file=sys.stderr)
