@@ -120,7 +120,13 @@ def test_few_multi_series_entities_with_stable_paths(run):
     scalar_entities = {c.entity_path for c in rrc.RrdReader(run[0]).stream().to_chunks()
                        if not c.is_static
                        and "Scalars:scalars" in c.to_record_batch().schema.names}
-    assert scalar_entities == set(rec.layout)
+    # the SI layout, and the viewer's display-unit copies beside it
+    assert {e for e in scalar_entities if not e.startswith("/display/")} == set(rec.layout)
+    assert {e for e in scalar_entities if e.startswith("/display/")} == {
+        "/display/tracking/pitch", "/display/tracking/yaw", "/display/rate/pitch",
+        "/display/rate/yaw", "/display/error/pitch", "/display/error/yaw", "/display/error_ka",
+        *(f"/display/internals/{f}" for f in ("errors", "barrier", "adaptive", "network",
+                                               "terms"))}
 
 
 def test_metadata_rebuilds_the_plant(run):
@@ -140,32 +146,118 @@ def test_rerun_rrd_verify_accepts_the_file(run):
     assert out.returncode == 0, out.stdout + out.stderr
 
 
-def test_default_blueprint_is_stored_and_names_every_panel(run):
-    reader = rrc.RrdReader(run[0])
-    (bp,) = reader.blueprints()
-    names = {}
+def _blueprint_rows(path: Path) -> tuple[dict[str, str], set[str]]:
+    """(view display name -> class, every view query) of the file's one blueprint."""
+    reader = rrc.RrdReader(path)
+    (bp,) = reader.blueprints()  # one: written at the finish, legends placed on the run
+    names, queries = {}, set()
     for chunk in reader.stream(store=bp).to_chunks():
         rb = chunk.to_record_batch()
         if "ViewBlueprint:display_name" in rb.schema.names:
             names[rb.column("ViewBlueprint:display_name").to_pylist()[-1][0]] = \
                 rb.column("ViewBlueprint:class_identifier").to_pylist()[-1][0]
-    assert names["rig"] == "3D"
-    for ax in ("pitch", "yaw"):
-        assert names[f"{ax} tracking [rad]"] == "TimeSeries"
-        assert names[f"{ax} error z1 with ±k_a [rad]"] == "TimeSeries"
-        assert names[f"{ax} u_d vs tau [V]"] == "TimeSeries"
-    assert {"pitch controller internals", "yaw controller internals", "controller scalars",
-            "all controller internals", "timing [s]"} <= set(names)
-    queries = set()
-    for chunk in reader.stream(store=bp).to_chunks():
-        rb = chunk.to_record_batch()
         if "ViewContents:query" in rb.schema.names:
             queries.update(q for row in rb.column("ViewContents:query").to_pylist() for q in row)
-    for entity in ("/tracking/pitch", "/tracking/yaw", "/error/pitch", "/error/yaw",
-                   "/input/pitch", "/input/yaw", "/timing", "/controller/**"):
+    return names, queries
+
+
+def test_default_blueprint_is_stored_and_names_every_panel(run):
+    names, queries = _blueprint_rows(run[0])
+    assert names["rig (thrust arrows: red Vp, blue Vy)"] == "3D"
+    assert names["results"] == "TextDocument"
+    for ax in ("pitch", "yaw"):  # angles in the display unit, the unit in every title
+        assert names[f"{ax} tracking [deg]"] == "TimeSeries"
+        assert names[f"{ax} error z1 = measured − y_d [deg]"] == "TimeSeries"
+        assert names[f"{ax} input: u_d, u_sent, tau [V]"] == "TimeSeries"
+    assert names["z1 / k_a, both axes [1]: ±1 is the constraint"] == "TimeSeries"
+    # ANNIBOCC's internals by family, one tab each; rates, flags and timing as tabs
+    assert {"errors, α [rad/s, α̇ rad/s²]", "barrier [1]", "adaptive [1]", "network [1/s²]",
+            "law terms [V]", "rates [deg/s]", "flags [0/1]", "timing [s]"} <= set(names)
+    for entity in ("/display/tracking/pitch", "/display/tracking/yaw", "/display/error/pitch",
+                   "/display/error/yaw", "/display/error_ka", "/input/pitch", "/input/yaw",
+                   "/timing", "/display/internals/errors", "/display/internals/terms"):
         assert any(entity in q for q in queries), (entity, queries)
     default_blueprint().save("heli2dof", run[0].with_suffix(".rbl"))  # also a standalone .rbl
     assert run[0].with_suffix(".rbl").stat().st_size > 0
+
+
+def _static_styles(path: Path) -> dict[str, dict[str, list]]:
+    out: dict[str, dict[str, list]] = {}
+    for chunk in rrc.RrdReader(path).stream().to_chunks():
+        rb = chunk.to_record_batch()
+        if chunk.is_static and "SeriesLines:names" in rb.schema.names:
+            out[chunk.entity_path] = {c.split(":", 1)[1]: rb.column(c).to_pylist()[-1]
+                                      for c in rb.schema.names if c.startswith("SeriesLines:")}
+    return out
+
+
+def _display_block(path: Path, entity: str) -> np.ndarray:
+    """(N, S) values of a display entity, in step order."""
+    parts = []
+    for chunk in rrc.RrdReader(path).stream().to_chunks():
+        if chunk.entity_path == entity and not chunk.is_static:
+            rb = chunk.to_record_batch()
+            steps = rb.column("step").to_numpy()
+            rows = np.array(rb.column("Scalars:scalars").to_pylist(), dtype=float)
+            parts.append((steps, rows))
+    steps = np.concatenate([s for s, _ in parts])
+    return np.concatenate([r for _, r in parts])[np.argsort(steps)]
+
+
+def test_series_are_named_for_the_legend(run):
+    styles = _static_styles(run[0])
+    names = {e: st["names"] for e, st in styles.items()}
+    assert names["/tracking/yaw"] == ["true", "measured", "y_d", "y_d ± k_a", "y_d ± k_a"]
+    assert names["/display/tracking/yaw"] == ["measured", "y_d", "y_d ± k_a", "y_d ± k_a"]
+    assert names["/error/pitch"] == ["z1", "±k_a", "±k_a"]
+    assert names["/controller/yaw"][2] == "alpha yaw"
+    assert names["/display/internals/errors"][:2] == ["z2 pitch", "z2 yaw"]
+    assert set(load_recording(run[0]).layout) <= set(names)
+
+
+def test_inputs_and_internals_aggregate_by_min_max(run):
+    """Chattering and peaks survive any zoom: samples sharing a pixel keep min and max."""
+    styles = _static_styles(run[0])
+    minmax = 5  # rerun.components.AggregationPolicy.MinMax
+    for entity in ("/input/pitch", "/input/yaw", "/controller/pitch", "/controller",
+                   "/display/internals/errors", "/display/internals/terms",
+                   "/display/error/pitch", "/display/error_ka", "/timing"):
+        assert styles[entity]["aggregation_policy"] == [minmax], entity
+    assert "aggregation_policy" not in styles["/display/tracking/pitch"]
+    # u_d drawn wide under a thin u_sent: on the twin they are equal, and both show
+    assert styles["/input/pitch"]["widths"][0] > 2 * styles["/input/pitch"]["widths"][1]
+
+
+def test_display_entities_are_the_si_signals_in_degrees_and_stay_out_of_the_export(run):
+    path, result = run
+    rec = load_recording(path)
+    deg = 180.0 / np.pi
+    k_a = np.asarray(result.meta["k_a"])
+    tracking = _display_block(path, "/display/tracking/pitch")
+    np.testing.assert_array_equal(tracking[:, 0], rec.signal("/tracking/pitch:measured") * deg)
+    np.testing.assert_array_equal(tracking[:, 1], rec.signal("/tracking/pitch:y_d") * deg)
+    error = _display_block(path, "/display/error/yaw")
+    np.testing.assert_array_equal(error[:, 0], rec.signal("/error/yaw:z1") * deg)
+    norm = _display_block(path, "/display/error_ka")
+    np.testing.assert_array_equal(norm[:, :2], rec.pair("/error/{ax}:z1") * (1.0 / k_a))
+    np.testing.assert_array_equal(norm[:, 2:], np.broadcast_to([1.0, -1.0], (rec.n, 2)))
+    assert not any(name.startswith("/display") for name in rec.signals)  # export is SI only
+
+
+def test_results_panel_holds_the_summary_table_stop_and_parameters(run):
+    path, result = run
+    text = None
+    for chunk in rrc.RrdReader(path).stream().to_chunks():
+        if chunk.entity_path == "/meta/description":
+            text = chunk.to_record_batch().column("TextDocument:text").to_pylist()[-1][0]
+    rec = load_recording(path)
+    summary = rec.outcome["summary"]
+    from twin.recording.display import summary_rows
+
+    for label, pitch, yaw in summary_rows(summary):
+        assert f"| {label.replace('|', chr(92) + '|')} | {pitch} | {yaw} |" in text
+    assert "**stop:** completed" in text and "constraint breaches:** 0" in text
+    assert "c1" in text and "paper / paper" in text and "amplitude 10 / 20 deg" in text
 
 
 def test_bounds_are_k_a_around_the_reference(run):
@@ -177,18 +269,6 @@ def test_bounds_are_k_a_around_the_reference(run):
     np.testing.assert_array_equal(rec.pair("/tracking/{ax}:lower"), y_d - k_a)
     np.testing.assert_array_equal(rec.pair("/error/{ax}:upper"), np.broadcast_to(k_a, (rec.n, 2)))
     np.testing.assert_array_equal(rec.pair("/error/{ax}:lower"), np.broadcast_to(-k_a, (rec.n, 2)))
-
-
-def test_series_are_named_for_the_legend(run):
-    names = {}
-    for chunk in rrc.RrdReader(run[0]).stream().to_chunks():
-        rb = chunk.to_record_batch()
-        if chunk.is_static and "SeriesLines:names" in rb.schema.names:
-            names[chunk.entity_path] = rb.column("SeriesLines:names").to_pylist()[-1]
-    assert names["/tracking/yaw"] == ["true", "measured", "y_d", "y_d + k_a", "y_d - k_a"]
-    assert names["/error/pitch"] == ["z1", "+k_a", "-k_a"]
-    assert names["/controller/yaw"][2] == "alpha yaw"
-    assert set(names) == set(load_recording(run[0]).layout)
 
 
 def test_3d_rig_comes_from_the_mjcf_and_follows_the_joint_angles(run):

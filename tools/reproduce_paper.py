@@ -20,6 +20,8 @@ Usage::
 
     python tools/reproduce_paper.py                         # 25 s, writes docs/
     python tools/reproduce_paper.py --duration 2 --out OUT_DIR   # CI smoke run
+    python tools/reproduce_paper.py --rrd-dir runs/paper   # also the figures' recordings
+    heli2dof replay runs/paper/annibocc-paper.rrd runs/paper/smc-paper.rrd --compare
 """
 
 from __future__ import annotations
@@ -28,7 +30,7 @@ import argparse
 import math
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -38,7 +40,7 @@ from controllers import CONTROLLER_NAMES, REGISTRY, controller_entry, make_refer
 from twin.hal import open_rig
 from twin.plant.params import PRESETS, HeliParams
 from twin.run.loop import RunResult, run_closed_loop, summarize
-from twin.run.scenario import PAPER_DURATION_S, scenario_k_a
+from twin.run.scenario import PAPER_DURATION_S, run_metadata, scenario_k_a
 
 ROOT = Path(__file__).resolve().parent.parent
 PRESET_ORDER = ("paper", "quanser-heli")
@@ -61,6 +63,7 @@ class Case:
     result: RunResult
     summary: dict[str, Any]
     in_figures: bool = False
+    meta: dict[str, Any] = field(default_factory=dict)   # what a recording stores
 
 
 def run_case(preset: str, controller: str, duration: float, *, plant: HeliParams | None = None,
@@ -85,7 +88,28 @@ def run_case(preset: str, controller: str, duration: float, *, plant: HeliParams
     rig = open_rig("sim:", params=plant, backlash=True)
     result = run_closed_loop(ctl, rig, make_reference("paper"), duration)
     summary = summarize(result, scenario_k_a(ctl))
-    return Case(preset, controller, variant, gains, result, summary, in_figures)
+    meta = run_metadata(controller=ctl, plant=plant, nominal=nominal,
+                        reference=make_reference("paper"), duration=duration, rig_uri="sim:",
+                        backlash=True, seed=seed)
+    return Case(preset, controller, variant, gains, result, summary, in_figures, meta)
+
+
+def write_recordings(cases: list[Case], rrd_dir: Path) -> list[Path]:
+    """The recordings behind the figures, ``<controller>-<preset>.rrd``, written by the
+    same recorder as ``heli2dof simulate`` (fed the finished run)."""
+    from twin.recording.recorder import recorder_for_cli
+
+    written = []
+    for case in cases:
+        if not case.in_figures:
+            continue
+        path = rrd_dir / f"{case.controller}-{case.preset}.rrd"
+        sink = recorder_for_cli(path, model_params=PRESETS[case.preset])
+        sink.start(case.meta, case.result.log)
+        sink.update(case.result.log.n)
+        sink.finish(case.result)
+        written.append(path)
+    return written
 
 
 def _series(case: Case) -> dict[str, np.ndarray]:
@@ -253,6 +277,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="writes DIR/results.md and DIR/figures/*.png (default docs/)")
     p.add_argument("--seed", type=int, default=0, help="seed of the model perturbation")
     p.add_argument("--no-figures", action="store_true", help="table only (no matplotlib)")
+    p.add_argument("--rrd-dir", type=Path, default=None, metavar="DIR",
+                   help="also write the figures' runs as DIR/<controller>-<preset>.rrd")
     args = p.parse_args(argv)
     t0 = time.perf_counter()
     cases = study(args.duration, args.seed)
@@ -264,6 +290,8 @@ def main(argv: list[str] | None = None) -> int:
     print(md)
     for path in written:
         print(f"figure: {path}", file=sys.stderr)
+    for path in [] if args.rrd_dir is None else write_recordings(cases, args.rrd_dir):
+        print(f"recording: {path}", file=sys.stderr)
     return 0
 
 

@@ -13,6 +13,7 @@ Examples:
     heli2dof replay RUN.rrd --resim --summary resim.json
     heli2dof replay RUN.rrd --controller smc
     heli2dof replay RUN.rrd --repair            # writes RUN.repaired.rrd
+    heli2dof replay annibocc.rrd smc.rrd --compare      # the runs overlaid, results side by side
 """
 
 from __future__ import annotations
@@ -61,7 +62,14 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     """Register the ``replay`` command."""
     p = sub.add_parser("replay", help="view, export, re-simulate or re-control a recording",
                        description=plain(__doc__))
-    p.add_argument("rrd", type=Path, metavar="RUN.rrd", help="the recording")
+    p.add_argument("rrd", type=Path, metavar="RUN.rrd", nargs="+",
+                   help="the recording (two or more with --compare)")
+    p.add_argument("--compare", action="store_true",
+                   help="open one comparison of the runs: tracking, error and input overlaid, "
+                        "results side by side")
+    p.add_argument("--compare-out", type=Path, default=None, metavar="PATH.rrd",
+                   help="where --compare writes the comparison recording "
+                        "(default: a file in the system's temporary folder)")
     p.add_argument("--repair", nargs="?", type=Path, const=REPAIR_BESIDE, default=None,
                    metavar="OUT.rrd",
                    help="write a finished copy of an unfinished recording (default OUT: "
@@ -130,6 +138,11 @@ def _fmt(values: Any, scale: float = 1.0, fmt: str = "{:12.3e}") -> str:
 def run_replay(args: argparse.Namespace) -> int:
     """Execute ``heli2dof replay``; returns the exit status (errors: RecordingError,
     ParameterError, CommandError, printed by ``heli2dof``'s one error path)."""
+    if args.compare:
+        return _compare(args)
+    if len(args.rrd) > 1:
+        raise CommandError(f"{len(args.rrd)} recordings given: add --compare to compare them")
+    args.rrd = args.rrd[0]
     for option in ("export", "summary", "resim_out"):
         if getattr(args, option) is not None:
             check_writable(getattr(args, option), f"--{option.replace('_', '-')}")
@@ -193,6 +206,32 @@ def run_replay(args: argparse.Namespace) -> int:
         print(f"summary written to {args.summary}")
     if acted and not (args.spawn or args.web):
         return 0
+    return _open_viewer(args, to_view)
+
+
+def _compare(args: argparse.Namespace) -> int:
+    """``--compare``: write the comparison recording of the runs and open it."""
+    from twin.recording.compare import write_comparison
+
+    if len(args.rrd) < 2:
+        raise CommandError(f"--compare needs two or more recordings, got {len(args.rrd)}")
+    if args.export or args.resim or args.controller or args.repair is not None:
+        raise CommandError("--compare only opens the viewer: use --export, --resim, "
+                           "--controller or --repair on one recording at a time")
+    if args.web:
+        _check_ports_free(args.web_port, args.grpc_port)
+    out = args.compare_out
+    if out is None:
+        out = Path(tempfile.mkdtemp(prefix="heli2dof-compare-")) / "compare.rrd"
+    else:
+        check_writable(out, "--compare-out")
+    write_comparison(args.rrd, out)
+    print(f"comparison of {len(args.rrd)} runs written to {out}")
+    return _open_viewer(args, [out])
+
+
+def _open_viewer(args: argparse.Namespace, to_view: list[Path]) -> int:
+    """Open ``to_view`` in the native viewer, or serve it with ``--web``."""
     cmd = viewer_command(to_view, web=args.web, web_port=args.web_port, grpc_port=args.grpc_port)
     if args.web:
         return serve_web(cmd, args.web_port, args.grpc_port, verbose=args.verbose > 0)
@@ -214,7 +253,7 @@ def run_replay(args: argparse.Namespace) -> int:
         tail = err.read().strip().splitlines()[-3:]
     raise CommandError(f"the rerun viewer exited with status {code}"
                        f"{': ' + ' | '.join(tail) if tail else ''} (no display? serve it "
-                       f"instead: heli2dof replay {args.rrd} --web)")
+                       f"instead: heli2dof replay {' '.join(str(p) for p in to_view)} --web)")
 
 
 def _check_ports_free(*ports: int) -> None:

@@ -41,6 +41,7 @@ from twin.cli.stop_signals import exit_status, signal_name
 from twin.hal import open_rig
 from twin.plant.model_builder import LOCKS
 from twin.plant.params import PRESET_NAMES, HeliParams, ParameterError, load_params
+from twin.recording.display import summary_rows
 from twin.recording.recorder import FLUSH_INTERVAL_S
 from twin.run.loop import RunResult, run_closed_loop, summarize
 from twin.run.pacing import WallClockPacer
@@ -375,7 +376,6 @@ def _gain_set_text(s: dict[str, Any]) -> str:
 
 def print_summary(s: dict[str, Any], rrd_path: Path | None) -> None:
     """Human-readable table of a summary."""
-    deg = 180.0 / np.pi
     rows = [
         ("controller", s["controller"], ""),
         ("gain set", _gain_set_text(s), ""),
@@ -390,17 +390,8 @@ def print_summary(s: dict[str, Any], rrd_path: Path | None) -> None:
     for name, value, _ in rows:
         print(f"  {name:<24} {value}")
     print(f"  {'':<24} {'pitch':>12} {'yaw':>12}")
-    table = [
-        ("k_a [deg]", [v * deg for v in s["k_a"]], "{:12.3f}"),
-        ("RMS error [deg]", [v * deg for v in s["rms_error_rad"]], "{:12.4f}"),
-        ("max |error| [deg]", [v * deg for v in s["max_abs_error_rad"]], "{:12.4f}"),
-        ("max |error| / k_a", s["max_error_over_ka"], "{:12.4f}"),
-        ("input TV sum|dtau| [V]", s["input_total_variation"], "{:12.1f}"),
-        ("max |u_d| [V]", s["max_abs_u_d"], "{:12.2f}"),
-        ("max |tau| [V]", s["max_abs_tau"], "{:12.2f}"),
-    ]
-    for name, values, fmt in table:
-        print(f"  {name:<24} " + " ".join(fmt.format(v) for v in values))
+    for name, pitch, yaw in summary_rows(s):  # the results panel's table too
+        print(f"  {name:<24} {pitch:>12} {yaw:>12}")
     print(f"  {'constraint breaches':<24} {s['constraint_breaches']}")
     print(f"  {'wall time':<24} {s['wall_s']:.2f} s")
     link = s.get("link")

@@ -1,53 +1,113 @@
-"""Viewer presentation of a heli2dof recording: the default blueprint, the series styles
-(legend names and colours) and the markdown run description."""
+"""Viewer presentation of a heli2dof recording: the default blueprint and the series styles.
+
+The blueprint is laid out for a 1600 x 1000 browser window (checked in headless Chromium by
+``tests/test_viewer_browser.py``): on the left the 3D rig seen at an angle and, below it, tabs
+opening on the **results** (the summary table, the stop, the parameters), then rates, flags
+and timing; on the right a 2 x 4 grid, pitch on the left and yaw on the right: tracking
+with y_d +- k_a, the tracking error in the display unit, z1/k_a of both axes on +-1 beside
+the controller internals by family (tabs), and u_d, u_sent and tau. Every plot reads the
+display entities of :mod:`twin.recording.display` (angles in degrees); inputs and internals
+aggregate samples per pixel by min/max, so that chattering and peaks survive any zoom.
+"""
 
 from __future__ import annotations
 
-import json
-from typing import Any
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 
+import numpy as np
 import pyarrow as pa
+import rerun as rr
 import rerun.blueprint as rrb
 
-from twin.recording.rig_geometry import RIG_ROOT
+from twin.recording.display import ANGLE_UNIT, DISPLAY, FAMILIES, Family
+from twin.recording.rig_geometry import RIG_ROOT, RigCamera
 from twin.recording.schema import AXES, CONTROLLER, META_TEXT, TIME, Layout
 
-__all__ = ["default_blueprint", "series_style", "style_batch", "description"]
+__all__ = ["default_blueprint", "series_style", "style_batch", "SeriesStyle", "Panel",
+           "panels", "MIN_MAX", "legend_placement", "Placement", "COLUMN_SHARES",
+           "LEFT_ROW_SHARES", "GRID_COLUMNS", "GRID_ROWS"]
+
+RGB = tuple[int, int, int]
+_RED, _BLUE, _ORANGE, _GREY = (214, 39, 40), (31, 119, 180), (255, 127, 14), (90, 90, 90)
+_PURPLE, _GREEN, _LIGHT_ORANGE = (118, 42, 131), (44, 160, 44), (253, 174, 97)
+_DARK = (30, 30, 30)
+#: Aggregation of samples that share a pixel: min and max, so peaks and chattering show.
+MIN_MAX = "minmax"
+#: The layout's shares: left column (rig over the run tabs) : right grid, and the rig : tabs
+#: rows of the left column; the right grid has GRID_COLUMNS columns of GRID_ROWS rows.
+COLUMN_SHARES = (2.0, 3.0)
+LEFT_ROW_SHARES = (1.0, 1.0)
+GRID_COLUMNS, GRID_ROWS = 2, 4
 
 
-# viewer styles: legend label and colour (RGB) of the series keys of the fixed entities
-_RED, _BLUE, _ORANGE, _GREY = (214, 39, 40), (31, 119, 180), (255, 127, 14), (60, 60, 60)
-_STYLES: dict[str, dict[str, tuple[str, tuple[int, int, int]]]] = {
-    "/tracking": {"true": ("true", _BLUE), "measured": ("measured", _ORANGE),
-                  "y_d": ("y_d", _GREY), "upper": ("y_d + k_a", _RED),
-                  "lower": ("y_d - k_a", _RED)},
-    "/rate": {"true": ("true", _BLUE), "measured": ("measured", _ORANGE),
-              "y_d": ("y_d rate", _GREY)},
-    "/error": {"z1": ("z1", _BLUE), "upper": ("+k_a", _RED), "lower": ("-k_a", _RED)},
-    "/input": {"u_d": ("u_d", _ORANGE), "u_sent": ("u_sent", (148, 103, 189)),
-               "tau": ("tau", (44, 160, 44))},
+@dataclass(frozen=True)
+class SeriesStyle:
+    """Legend name, colour (None: the viewer's), line width (px) of one series."""
+
+    name: str
+    colour: RGB | None = None
+    width: float | None = None
+
+
+# per-family styles of the fixed entities, by series key
+# measured wide under a thin y_d: both show although they differ by a fraction of a degree
+_TRACKING = {"true": SeriesStyle("true", _BLUE, 1.5),
+             "measured": SeriesStyle("measured", _ORANGE, 3.0),
+             "y_d": SeriesStyle("y_d", _DARK, 1.0),
+             "upper": SeriesStyle("y_d ± k_a", _RED), "lower": SeriesStyle("y_d ± k_a", _RED)}
+_STYLES: dict[str, dict[str, SeriesStyle]] = {
+    "/tracking": _TRACKING,
+    "/rate": {"true": SeriesStyle("true", _BLUE, 1.5),
+              "measured": SeriesStyle("measured", _ORANGE, 3.0),
+              "y_d": SeriesStyle("y_d rate", _DARK, 1.0)},
+    "/error": {"z1": SeriesStyle("z1", _BLUE), "upper": SeriesStyle("±k_a", _RED),
+               "lower": SeriesStyle("±k_a", _RED)},
+    # u_d wide and light under a thin u_sent: both show where they coincide (the twin)
+    "/input": {"u_d": SeriesStyle("u_d", _LIGHT_ORANGE, 4.0),
+               "u_sent": SeriesStyle("u_sent", _PURPLE, 1.0),
+               "tau": SeriesStyle("tau", _GREEN, 1.5)},
 }
+_STYLES[f"{DISPLAY}/tracking"] = _TRACKING
+_STYLES[f"{DISPLAY}/rate"] = _STYLES["/rate"]
+_STYLES[f"{DISPLAY}/error"] = {"z1": SeriesStyle("z1", _BLUE)}
+_STYLES[f"{DISPLAY}/error_ka"] = {"pitch": SeriesStyle("pitch z1/k_a", _BLUE),
+                                  "yaw": SeriesStyle("yaw z1/k_a", _ORANGE),
+                                  "upper": SeriesStyle("±1 = k_a", _RED),
+                                  "lower": SeriesStyle("±1 = k_a", _RED)}
+#: Entity families whose samples are aggregated by min/max (inputs and internals).
+_MIN_MAX_FAMILIES = ("/input", CONTROLLER, f"{DISPLAY}/internals", f"{DISPLAY}/error",
+                     f"{DISPLAY}/error_ka", "/error", "/flags", "/timing")
 
 
-def series_style(entity: str, keys: tuple[str, ...]) -> tuple[list[str], list[tuple] | None]:
-    """Legend names and colours (RGB, or None: the viewer's) of an entity's series."""
-    family = entity.rsplit("/", 1)[0] if entity.count("/") > 1 else entity
-    style = _STYLES.get(family)
+def _family(entity: str) -> str:
+    return entity.rsplit("/", 1)[0] if entity.count("/") > 1 else entity
+
+
+def series_style(entity: str, keys: Sequence[str]) -> tuple[list[SeriesStyle], str | None]:
+    """Styles of an entity's series and its aggregation policy (None: the viewer's)."""
+    family = _family(entity)
+    policy = MIN_MAX if any(entity == f or entity.startswith(f + "/")
+                            for f in _MIN_MAX_FAMILIES) else None
+    style = _STYLES.get(family) if family != f"{DISPLAY}/error_ka" else None
+    style = _STYLES.get(entity, style)
     if style is not None and all(k in style for k in keys):
-        return [style[k][0] for k in keys], [style[k][1] for k in keys]
+        return [style[k] for k in keys], policy
     if entity in (f"{CONTROLLER}/{ax}" for ax in AXES):
-        return [f"{k} {entity.rsplit('/', 1)[1]}" for k in keys], None
+        return [SeriesStyle(f"{k} {entity.rsplit('/', 1)[1]}") for k in keys], policy
     if entity.startswith(CONTROLLER + "/"):
         name = entity[len(CONTROLLER) + 1:]
-        return [f"{name}[{k}]" for k in keys], None
+        return [SeriesStyle(f"{name}[{k}]") for k in keys], policy
+    if entity.startswith(f"{DISPLAY}/internals/"):  # "<name>.<ax>": solid pitch, light yaw
+        return [SeriesStyle(k.replace(".", " ")) for k in keys], policy
     if entity == "/reference/accel":
-        return [f"y_d accel {k}" for k in keys], None
-    return list(keys), None
+        return [SeriesStyle(f"y_d accel {k}") for k in keys], policy
+    return [SeriesStyle(k) for k in keys], policy
 
 
-def _static_field(path: str, archetype: str, component: str, component_type: str,
+def _static_field(path: str, component: str, component_type: str,
                   arrow_type: pa.DataType) -> pa.Field:
-    meta = {b"rerun:kind": b"data", b"rerun:archetype": archetype.encode(),
+    meta = {b"rerun:kind": b"data", b"rerun:archetype": b"rerun.archetypes.SeriesLines",
             b"rerun:component": component.encode(),
             b"rerun:component_type": component_type.encode(),
             b"rerun:entity_path": path.encode()}
@@ -55,63 +115,219 @@ def _static_field(path: str, archetype: str, component: str, component_type: str
 
 
 def style_batch(layout: Layout) -> pa.RecordBatch:
-    """One static row of ``SeriesLines`` names (and colours) for every entity of ``layout``
-    (what ``rec.log(path, rr.SeriesLines(...), static=True)`` per entity gives; send it
-    with ``index=None``)."""
+    """One static row of ``SeriesLines`` names, colours, widths and aggregation policy for
+    every entity of ``layout`` (what ``rec.log(path, rr.SeriesLines(...), static=True)``
+    per entity gives, in one batch; send it with ``index=None``)."""
     fields, arrays = [], []
-    archetype = "rerun.archetypes.SeriesLines"
     for entity, keys in layout.items():
-        names, colours = series_style(entity, keys)
-        fields.append(_static_field(entity, archetype, "SeriesLines:names",
-                                    "rerun.components.Name", pa.list_(pa.string())))
-        arrays.append(pa.array([names], type=pa.list_(pa.string())))
-        if colours is not None:
-            packed = [(r << 24) | (g << 16) | (b << 8) | 0xFF for r, g, b in colours]
-            fields.append(_static_field(entity, archetype, "SeriesLines:colors",
-                                        "rerun.components.Color", pa.list_(pa.uint32())))
-            arrays.append(pa.array([packed], type=pa.list_(pa.uint32())))
+        styles, policy = series_style(entity, keys)
+        colours = [s.colour for s in styles]
+        widths = [s.width for s in styles]
+        lines = rr.SeriesLines(
+            names=[s.name for s in styles],
+            colors=None if any(c is None for c in colours) else colours,
+            widths=None if all(w is None for w in widths) else [w or 1.0 for w in widths],
+            aggregation_policy=policy)
+        for batch in lines.as_component_batches():
+            descr = batch.component_descriptor()
+            values = batch.as_arrow_array()
+            fields.append(_static_field(entity, descr.component, descr.component_type,
+                                        pa.list_(values.type)))
+            arrays.append(pa.ListArray.from_arrays(pa.array([0, len(values)], pa.int32()),
+                                                   values))
     return pa.RecordBatch.from_arrays(arrays, schema=pa.schema(fields))
 
 
-def default_blueprint() -> rrb.Blueprint:
-    """Viewer layout: 3D rig, tracking with bounds, errors with +-k_a, u_d vs tau,
-    controller internals and timing (one entity per plot, see :func:`entity_layout`)."""
+@dataclass(frozen=True)
+class Panel:
+    """A time-series panel of the default blueprint: title and contents (entity paths)."""
 
-    def series(name: str, *contents: str) -> rrb.TimeSeriesView:
-        return rrb.TimeSeriesView(name=name, origin="/", contents=list(contents))
-
-    tracking = [series(f"{ax} tracking [rad]", f"/tracking/{ax}") for ax in AXES]
-    errors = [series(f"{ax} error z1 with ±k_a [rad]", f"/error/{ax}") for ax in AXES]
-    inputs = [series(f"{ax} u_d vs tau [V]", f"/input/{ax}") for ax in AXES]
-    internals = rrb.Tabs(
-        *[series(f"{ax} controller internals", f"{CONTROLLER}/{ax}") for ax in AXES],
-        series("controller scalars", CONTROLLER),
-        series("all controller internals", f"{CONTROLLER}/**"),
-        series("flags", "/flags"),
-        series("rates [rad/s]", "/rate/**"),
-        name="controller")
-    timing = series("timing [s]", "/timing")
-    left = rrb.Vertical(
-        rrb.Spatial3DView(name="rig", origin=RIG_ROOT),
-        rrb.Tabs(timing, rrb.TextDocumentView(name="run", origin=META_TEXT)),
-        row_shares=[3, 2])
-    right = rrb.Grid(*tracking, *errors, *inputs, internals, grid_columns=2)
-    return rrb.Blueprint(rrb.Horizontal(left, right, column_shares=[2, 3]),
-                         rrb.TimePanel(timeline=TIME), collapse_panels=False)
+    name: str
+    contents: tuple[str, ...]
 
 
-def description(meta: dict[str, Any]) -> str:
-    """A markdown summary of the metadata for the viewer."""
-    lines = ["# heli2dof run", ""]
-    for key in ("controller", "reference", "duration_s", "control_period_s", "rig", "backlash",
-                "seed", "k_a", "version", "git_commit"):
-        if key in meta:
-            lines.append(f"- **{key}**: `{json.dumps(meta[key])}`")
-    for key in ("plant", "nominal"):
-        if isinstance(meta.get(key), dict):
-            lines.append(f"- **{key}**: `{meta[key].get('name', '?')}`")
-    lines += ["", "Full metadata (JSON) is stored under `/meta/run`; settings:", "", "```json",
-              json.dumps(meta.get("controller_settings"), indent=1), "```"]
-    return "\n".join(lines)
+def _internal_families(layout: Layout | None) -> list[Family | None]:
+    if layout is None:
+        return [None]
+    present = [f for f in FAMILIES if f"{DISPLAY}/internals/{f.key}" in layout]
+    if f"{DISPLAY}/internals/other" in layout:
+        present.append(Family("other", "other diagnostics [SI]", ()))
+    return present
 
 
+def panels(layout: Layout | None = None) -> dict[str, list[Panel]]:
+    """The time-series panels of :func:`default_blueprint`, by place (``grid``,
+    ``internals``, ``lower_left``), for the entities of ``layout`` (None: the full set)."""
+    u = ANGLE_UNIT
+    grid = [Panel(f"{ax} tracking [{u}]", (f"{DISPLAY}/tracking/{ax}",)) for ax in AXES]
+    grid += [Panel(f"{ax} error z1 = measured − y_d [{u}]", (f"{DISPLAY}/error/{ax}",))
+             for ax in AXES]
+    grid.append(Panel("z1 / k_a, both axes [1]: ±1 is the constraint",
+                      (f"{DISPLAY}/error_ka",)))
+    inputs = [Panel(f"{ax} input: u_d, u_sent, tau [V]", (f"/input/{ax}",)) for ax in AXES]
+    internals = []
+    for family in _internal_families(layout):
+        if family is None:
+            internals.append(Panel("internals", (f"{DISPLAY}/internals/**",)))
+        else:
+            internals.append(Panel(family.key, (f"{DISPLAY}/internals/{family.key}",)))
+    lower = [Panel(f"rates [{u}/s]", (f"{DISPLAY}/rate/**",)), Panel("flags [0/1]", ("/flags",)),
+             Panel("timing [s]", ("/timing",))]
+    return {"grid": grid, "inputs": inputs, "internals": internals, "lower_left": lower}
+
+
+def _family_title(key: str) -> str:
+    for family in FAMILIES:
+        if family.key == key:
+            return family.title
+    return "controller internals [SI]"
+
+
+#: Size of a legend, as fractions of a grid cell's plot area (about 400 x 180 px at
+#: 1600 x 1000): its width, and its height per entry plus the frame.
+LEGEND_WIDTH = 0.3
+LEGEND_ENTRY, LEGEND_FRAME = 0.105, 0.07
+#: Most of a plot's height given up to make room for a legend above the data.
+MAX_HEADROOM = 0.45
+_CORNERS = (rrb.Corner2D.RightTop, rrb.Corner2D.LeftTop, rrb.Corner2D.RightBottom,
+            rrb.Corner2D.LeftBottom)
+
+
+@dataclass(frozen=True)
+class Placement:
+    """Where a panel's legend goes, and the y range that makes room for it (None: auto)."""
+
+    corner: rrb.Corner2D
+    y_range: tuple[float, float] | None = None
+
+
+def legend_placement(values: np.ndarray, entries: int,
+                     fixed_range: tuple[float, float] | None = None) -> Placement:
+    """A legend corner that covers no data of ``values``, or a y range that makes one.
+
+    Parameters
+    ----------
+    values
+        (N, S) samples of the panel's series over its time axis (NaN ignored).
+    entries
+        Legend entries (series with equal names share one).
+    fixed_range
+        The panel's y range when it is fixed; default: the viewer's auto range (data
+        range plus 5 %).
+
+    The legend box is :data:`LEGEND_WIDTH` of the time axis wide and
+    ``entries * LEGEND_ENTRY + LEGEND_FRAME`` of the height tall. The first corner of
+    right-top, left-top, right-bottom, left-bottom with no sample inside the box is
+    chosen; if none is free, the top of the y range is raised until the right-top box
+    clears the data (at most :data:`MAX_HEADROOM` of the height), else the corner with
+    the fewest samples under it is taken.
+    """
+    y = np.asarray(values, dtype=float).reshape(len(values), -1)
+    finite = y[np.isfinite(y)]
+    if finite.size == 0:
+        return Placement(rrb.Corner2D.RightTop)
+    if fixed_range is None:
+        lo, hi = float(finite.min()), float(finite.max())
+        pad = 0.05 * (hi - lo) if hi > lo else max(abs(hi), 1.0) * 0.05
+        lo, hi = lo - pad, hi + pad
+    else:
+        lo, hi = fixed_range
+    h = min(0.95, entries * LEGEND_ENTRY + LEGEND_FRAME)
+    n = len(y)
+    k = max(1, int(np.ceil(LEGEND_WIDTH * n)))
+    windows = {"Left": y[:k], "Right": y[n - k:]}
+
+    def covered(corner: rrb.Corner2D, top: float) -> int:
+        side = "Left" if corner.name.startswith("Left") else "Right"
+        w = windows[side]
+        band = ((top - h * (top - lo), top) if corner.name.endswith("Top")
+                else (lo, lo + h * (top - lo)))
+        return int(np.count_nonzero((w >= band[0]) & (w <= band[1])))
+
+    for corner in _CORNERS:
+        if covered(corner, hi) == 0:
+            return Placement(corner, None if fixed_range is None else (lo, hi))
+    peak = float(np.nanmax(windows["Right"]))
+    if np.isfinite(peak) and h < MAX_HEADROOM + 0.5:
+        top = (peak - h * lo) / (1.0 - h) + 0.02 * (hi - lo)
+        if (top - hi) / (top - lo) <= MAX_HEADROOM:
+            return Placement(rrb.Corner2D.RightTop, (lo, max(top, hi)))
+    best = min(_CORNERS, key=lambda c: covered(c, hi))
+    return Placement(best, None if fixed_range is None else (lo, hi))
+
+
+def _legend_entries(layout: Layout | None, contents: Sequence[str]) -> int:
+    names: set[str] = set()
+    for entity in contents:
+        for found, keys in (layout or {}).items():
+            if found == entity or (entity.endswith("/**") and found.startswith(entity[:-3])):
+                names.update(st.name for st in series_style(found, keys)[0])
+    return max(1, len(names))
+
+
+def _panel_values(data: Mapping[str, np.ndarray], contents: Sequence[str]) -> np.ndarray | None:
+    cols = []
+    for entity in contents:
+        for found, block in data.items():
+            if found == entity or (entity.endswith("/**") and found.startswith(entity[:-3])):
+                cols.append(np.asarray(block, dtype=float).reshape(len(block), -1))
+    return np.concatenate(cols, axis=1) if cols else None
+
+
+def _view(panel: Panel, *, layout: Layout | None = None,
+          data: Mapping[str, np.ndarray] | None = None, legend: bool = True,
+          fixed_range: tuple[float, float] | None = None,
+          default_corner: rrb.Corner2D = rrb.Corner2D.RightTop) -> rrb.TimeSeriesView:
+    corner, y_range = default_corner, fixed_range
+    values = None if data is None else _panel_values(data, panel.contents)
+    if legend and values is not None and len(values):
+        placement = legend_placement(values, _legend_entries(layout, panel.contents),
+                                     fixed_range)
+        corner, y_range = placement.corner, placement.y_range
+    return rrb.TimeSeriesView(
+        name=panel.name, origin="/", contents=list(panel.contents),
+        plot_legend=rrb.PlotLegend(corner) if legend else rrb.PlotLegend(visible=False),
+        axis_y=None if y_range is None else rrb.ScalarAxis(range=y_range))
+
+
+def default_blueprint(layout: Layout | None = None, camera: RigCamera | None = None,
+                      data: Mapping[str, np.ndarray] | None = None) -> rrb.Blueprint:
+    """The viewer layout of one run (see the module docstring).
+
+    Parameters
+    ----------
+    layout
+        SI and display entities of the recording (picks the internals' families; None:
+        one panel for all internals).
+    camera
+        Default 3D eye (:func:`~twin.recording.rig_geometry.rig_camera`); None: the viewer's.
+    data
+        Entity -> (N, S) values of the whole run: legends are then placed where they
+        cover no data (:func:`legend_placement`); None: top right.
+    """
+    p = panels(layout)
+    grid = p["grid"]
+    kw = {"layout": layout, "data": data}
+    views: list[rrb.View | rrb.Container] = [_view(v, **kw) for v in grid[:2]]
+    views += [_view(v, legend=False) for v in grid[2:4]]  # one series: the title says it
+    views.append(_view(grid[4], fixed_range=(-1.15, 1.15), **kw))
+    internals = [_view(Panel(_family_title(v.name), v.contents), **kw)
+                 for v in p["internals"]]
+    views.append(rrb.Tabs(*internals, name="controller internals") if len(internals) > 1
+                 else internals[0])
+    views += [_view(v, **kw) for v in p["inputs"]]
+    eye = None if camera is None else rrb.EyeControls3D(
+        kind=rrb.Eye3DKind.Orbital, position=camera.eye, look_target=camera.target,
+        eye_up=camera.up)
+    rig = rrb.Spatial3DView(name="rig (thrust arrows: red Vp, blue Vy)", origin=RIG_ROOT,
+                            eye_controls=eye)
+    results = rrb.TextDocumentView(name="results", origin=META_TEXT)
+    lower = rrb.Tabs(results, *[_view(v, **kw) for v in p["lower_left"]], active_tab=0,
+                     name="run")
+    assert len(views) == GRID_COLUMNS * GRID_ROWS  # no empty cell
+    left = rrb.Vertical(rig, lower, row_shares=list(LEFT_ROW_SHARES))
+    right = rrb.Grid(*views, grid_columns=GRID_COLUMNS)
+    return rrb.Blueprint(rrb.Horizontal(left, right, column_shares=list(COLUMN_SHARES)),
+                         rrb.BlueprintPanel(state="collapsed"),
+                         rrb.SelectionPanel(state="collapsed"),
+                         rrb.TimePanel(state="collapsed", timeline=TIME))

@@ -43,12 +43,21 @@ import pyarrow as pa
 import rerun as rr
 
 from twin.errors import RecordingError
-from twin.recording.blueprint import default_blueprint, description, style_batch
+from twin.recording.blueprint import default_blueprint, style_batch
+from twin.recording.display import (
+    Recipe,
+    display_blocks,
+    display_layout,
+    display_recipe,
+    recipe_width,
+    summary_markdown,
+)
 from twin.recording.rig_geometry import (
     RigComponent,
     RigGeometry,
     log_rig_static,
     rig_blocks,
+    rig_camera,
     rig_geometry,
     rig_width,
 )
@@ -73,6 +82,7 @@ from twin.recording.schema import (
     Layout,
     column_name,
 )
+from twin.run.loop import summarize
 
 if TYPE_CHECKING:
     from twin.plant.params import HeliParams
@@ -99,9 +109,6 @@ FLUSH_TIMEOUT_S = 5.0
 #: The 3D rig is logged every this many steps (100 Hz at 1 kHz: far above what the
 #: viewer shows, a tenth of the cost; the pose at the time cursor lags by < 10 ms).
 RIG_EVERY = 10
-#: Thrust-arrow length at the voltage limit (or at 100 V where there is none), m.
-ARROW_LENGTH_M = 0.25
-_UNLIMITED_ARROW_V = 100.0
 #: Reused send buffers kept per dtype (two chunks in flight are the most seen).
 _POOL_BUFFERS = 3
 
@@ -387,6 +394,10 @@ class Recorder:
     rig_every
         The 3D rig (hinge transforms, thrust arrows) is logged every this many steps and
         at the last step; the scalar signals are logged every step.
+    live
+        A viewer watches the stream: it gets a first blueprint with the first rows. The
+        blueprint with legends placed on the whole run is sent at :meth:`finish` either
+        way (the only one of a file written without a live viewer).
 
     Notes
     -----
@@ -406,6 +417,7 @@ class Recorder:
         flush_interval_s: float = FLUSH_INTERVAL_S,
         close_on_finish: bool = True,
         rig_every: int = RIG_EVERY,
+        live: bool = False,
     ) -> None:
         if chunk_rows < 1:
             raise ValueError(f"chunk_rows must be >= 1, got {chunk_rows}")
@@ -422,7 +434,10 @@ class Recorder:
         self._runlog: RunLog | None = None
         self._k_a = np.full(2, np.inf)
         self._geometry: RigGeometry | None = None
-        self._arrow_scale = ARROW_LENGTH_M / _UNLIMITED_ARROW_V
+        self._meta: dict[str, Any] = {}
+        self._recipe: Recipe = {}
+        self._blueprint_sent = False
+        self.live = live
         self._ready = 0          # rows [0, _ready) are final (written by the control thread)
         self._sent = 0           # rows [0, _sent) have been sent
         self._with_true: bool | None = None   # decided on the first chunk
@@ -447,8 +462,9 @@ class Recorder:
         self._k_a = np.full(2, np.inf) if k_a is None else np.asarray(k_a, dtype=float)
         rec = self.rec
         rec.log(META_RUN, rr.AnyValues(run_json=json.dumps(meta), schema=SCHEMA), static=True)
-        rec.log(META_TEXT, rr.TextDocument(description(meta), media_type=rr.MediaType.MARKDOWN),
-                static=True)
+        self._meta = meta
+        rec.log(META_TEXT, rr.TextDocument(summary_markdown(meta),
+                                           media_type=rr.MediaType.MARKDOWN), static=True)
         # on this thread, before the loop: done by the sender thread the same Python work
         # would cost more (measured), fighting the control loop for the GIL
         try:
@@ -488,8 +504,16 @@ class Recorder:
                        "period_s": float(result.period),
                        "error": None if result.error is None else repr(result.error),
                        "recorder_error": None if self.error is None else repr(self.error)}
+            summary = None
+            if runlog is not None:
+                summary = summarize(result, self._k_a)
+                outcome["summary"] = summary
             self.rec.log(META_OUTCOME, rr.AnyValues(outcome_json=json.dumps(outcome)),
                          static=True)
+            self.rec.log(META_TEXT, rr.TextDocument(
+                summary_markdown(self._meta, summary, outcome),
+                media_type=rr.MediaType.MARKDOWN), static=True)
+            self._send_final_blueprint()
         finally:
             if self.close_on_finish:
                 self.close()
@@ -533,10 +557,6 @@ class Recorder:
             return
         model = build_model(params, backlash=bool(meta.get("backlash", self.backlash)))
         self._geometry = rig_geometry(model)
-        vmax = np.asarray(params.voltage_limits, dtype=float)
-        vmax = vmax[np.isfinite(vmax) & (vmax > 0)]
-        self._arrow_scale = ARROW_LENGTH_M / (float(vmax.max()) if vmax.size
-                                              else _UNLIMITED_ARROW_V)
         log_rig_static(self.rec, self._geometry)
 
     def _run(self) -> None:
@@ -566,7 +586,10 @@ class Recorder:
             self._with_true = bool(np.isfinite(runlog.state_true[lo:hi]).any())
         layout = entity_layout(runlog, with_true=self._with_true)
         if layout != self._layout:  # the first chunk, or a diagnostic/flag appeared
-            changed = {e: k for e, k in layout.items() if self._layout.get(e) != k}
+            old = {**self._layout, **display_layout(self._layout, self._recipe)}
+            self._recipe = display_recipe(layout, self._k_a)
+            both = {**layout, **display_layout(layout, self._recipe)}
+            changed = {e: k for e, k in both.items() if old.get(e) != k}
             self.rec.send_record_batch(style_batch(changed), index=None)
             self.rec.log(META_LAYOUT, rr.AnyValues(layout_json=json.dumps(layout),
                                                    schema=SCHEMA), static=True)
@@ -574,7 +597,31 @@ class Recorder:
             # before the rows it names, or a killed run leaves rows nobody can name
             self.rec.flush(timeout_sec=FLUSH_TIMEOUT_S)
             self._layout = layout
+            if self.live and not self._blueprint_sent:
+                self._send_blueprint(layout)
         return layout
+
+    def _send_blueprint(self, layout: Layout,
+                        data: dict[str, np.ndarray] | None = None) -> None:
+        """The default blueprint for the entities of ``layout`` (a live viewer gets it with
+        the first rows; the final one, with legends placed on the whole run's ``data``,
+        follows at the finish and is the file's last, the one the viewer opens)."""
+        both = {**layout, **display_layout(layout, self._recipe)} if layout else None
+        camera = None if self._geometry is None else rig_camera(self._geometry)
+        self.rec.send_blueprint(default_blueprint(both, camera, data), make_active=True,
+                                make_default=True)
+        self._blueprint_sent = True
+
+    def _send_final_blueprint(self) -> None:
+        runlog, layout = self._runlog, self._layout
+        data = None
+        if runlog is not None and layout and runlog.n > 0:
+            try:
+                blocks = entity_blocks(runlog, 0, runlog.n, self._k_a, layout)
+                data = {**blocks, **display_blocks(blocks, self._recipe)}
+            except Exception as exc:  # the legends' places are a nicety
+                log.warning("legend placement skipped: %s", exc)
+        self._send_blueprint(layout, data)
 
     def _buffer(self, size: int, dtype: type) -> np.ndarray:
         """Flat storage of ``size`` values that nothing else references any more.
@@ -603,8 +650,11 @@ class Recorder:
         layout = self._update_layout(runlog, lo, hi)
         n = hi - lo
         steps = np.arange(lo, hi, dtype=np.int64)
-        blocks = entity_blocks(runlog, lo, hi, self._k_a, layout,
-                               self._buffer(n * layout_width(layout), np.float64))
+        width = layout_width(layout)
+        buffer = self._buffer(n * (width + recipe_width(self._recipe)), np.float64)
+        blocks = entity_blocks(runlog, lo, hi, self._k_a, layout, buffer[:n * width])
+        # the viewer's display-unit copies (not in /meta/layout: export and replay stay SI)
+        blocks.update(display_blocks(blocks, self._recipe, buffer[n * width:]))
         batch = scalar_batch(steps, runlog.t[lo:hi], blocks)
         del blocks
         self.rec.send_record_batch(batch, index=[STEP, TIME])
@@ -621,7 +671,7 @@ class Recorder:
         measured = runlog.state_measured[rows, :2]
         angles = np.where(np.isfinite(true), true, measured) if self._with_true else measured
         rig = rig_blocks(self._geometry, {"pitch": angles[:, 0], "yaw": angles[:, 1]},
-                         runlog.tau[rows], self._arrow_scale,
+                         runlog.tau[rows],
                          self._buffer(len(rows) * rig_width(self._geometry), np.float32))
         batch = scalar_batch(rows, runlog.t[rows], {}, rig)
         del rig
@@ -678,8 +728,8 @@ def recorder_for_cli(
     if not sinks:
         raise RecordingError("a recorder needs a file (rrd_path), spawn or connect")
     try:
-        rec.set_sinks(*sinks, default_blueprint=default_blueprint())
+        rec.set_sinks(*sinks)  # the blueprint follows with the first rows (Recorder)
     except Exception as exc:
         raise RecordingError(f"cannot open the recording sinks: {exc}") from None
     return Recorder(rec, model_params=model_params, chunk_rows=chunk_rows,
-                    flush_interval_s=flush_interval_s, rig_every=rig_every)
+                    flush_interval_s=flush_interval_s, rig_every=rig_every, live=bool(urls))

@@ -21,7 +21,8 @@ import numpy as np
 import rerun as rr
 
 __all__ = ["GeomShape", "RigBody", "ThrustArrow", "RigGeometry", "rig_geometry",
-           "log_rig_static", "rig_columns", "rig_blocks", "rig_width", "RigComponent", "RIG_ROOT"]
+           "log_rig_static", "rig_columns", "rig_blocks", "rig_width", "RigComponent", "RIG_ROOT",
+           "RigCamera", "rig_camera", "arrow_length", "ARROW_HALF_V", "ARROW_MAX_RADII"]
 
 log = logging.getLogger(__name__)
 
@@ -31,6 +32,14 @@ RIG_ROOT = "/rig"
 _VISIBLE_GROUPS = (0, 1, 2)
 #: Thrust arrows: which rotor geom shows which input channel (0 = Vp, 1 = Vy).
 _ROTOR_CHANNELS = {"front_rotor": 0, "back_rotor": 1}
+#: Thrust-arrow length law (a display choice): ``l(V) = ARROW_MAX_RADII r V / (|V| +
+#: ARROW_HALF_V)`` for a rotor of radius r. Monotonic and odd in V, it saturates so that the
+#: paper's 140 V fit the picture while 10 V, a typical rig input, is twice the rotor radius
+#: on every preset (the arrow never reaches 4 r).
+ARROW_HALF_V = 10.0
+ARROW_MAX_RADII = 4.0
+#: Arrow colours: Vp (front rotor, pitch motor) red, Vy (back rotor, yaw motor) blue.
+ARROW_COLOURS = {0: (220, 40, 30), 1: (30, 100, 230)}
 
 
 @dataclass(frozen=True)
@@ -107,12 +116,15 @@ class ThrustArrow:
         Rotor centre in the body frame (3,), m.
     direction
         Unit rotor axis in the body frame (3,).
+    radius
+        Rotor radius, m (sets the arrow's length scale, :func:`arrow_length`).
     """
 
     path: str
     channel: int
     origin: np.ndarray
     direction: np.ndarray
+    radius: float = 0.1
 
 
 @dataclass(frozen=True)
@@ -179,7 +191,8 @@ def rig_geometry(model: mujoco.MjModel, root: str = RIG_ROOT) -> RigGeometry:
             if channel is not None:
                 arrows.append(ThrustArrow(
                     path=f"{paths[b]}/thrust/{shape.name}", channel=channel, origin=shape.pos,
-                    direction=_quat_rotate(shape.quat, np.array([0.0, 0.0, 1.0]))))
+                    direction=_quat_rotate(shape.quat, np.array([0.0, 0.0, 1.0])),
+                    radius=float(shape.size[0])))
     # keep only bodies with something visible at or below them
     visible = {bd.path for bd in bodies if bd.geoms}
     keep = tuple(bd for bd in bodies if any(p == bd.path or p.startswith(bd.path + "/")
@@ -239,9 +252,9 @@ def log_rig_static(rec: rr.RecordingStream, geometry: RigGeometry, root: str = R
         for shape in body.geoms:
             _log_geom(rec, body.path, shape)
     for arrow in geometry.arrows:
-        colour = (220, 60, 40) if arrow.channel == 0 else (40, 120, 220)
-        rec.log(arrow.path, rr.Arrows3D.from_fields(colors=[colour], radii=[0.006]),
-                static=True)
+        rec.log(arrow.path, rr.Arrows3D.from_fields(
+            colors=[ARROW_COLOURS[arrow.channel]], radii=[0.1 * arrow.radius],
+            labels=["Vp" if arrow.channel == 0 else "Vy"], show_labels=True), static=True)
 
 
 def _hinge_quats(body: RigBody, angles: np.ndarray) -> np.ndarray:
@@ -270,11 +283,66 @@ def rig_width(geometry: RigGeometry) -> int:
     return 7 * sum(1 for b in geometry.bodies if b.joint is not None) + 6 * len(geometry.arrows)
 
 
+def arrow_length(volts: np.ndarray, radius: float) -> np.ndarray:
+    """Signed thrust-arrow length, m, for input voltages ``volts`` on a rotor of ``radius``
+    m: ``ARROW_MAX_RADII * radius * V / (|V| + ARROW_HALF_V)`` (NaN and Inf draw nothing)."""
+    v = np.nan_to_num(np.asarray(volts, dtype=float), nan=0.0, posinf=0.0, neginf=0.0)
+    return ARROW_MAX_RADII * radius * v / (np.abs(v) + ARROW_HALF_V)
+
+
+@dataclass(frozen=True)
+class RigCamera:
+    """A default 3D eye: position, look target and up vector in the world frame, m."""
+
+    eye: tuple[float, float, float]
+    target: tuple[float, float, float]
+    up: tuple[float, float, float]
+
+
+def rig_camera(geometry: RigGeometry) -> RigCamera:
+    """An oblique eye on the rig: in front, to the side and above the pitch axis, far
+    enough to see both rotors and their thrust arrows at full length.
+
+    The target is the pitch body's origin (the hinge); the eye looks along
+    (-1.2, 1.6, -0.8) (normalised) from a distance of 2.4 times the reach of the arm
+    plus its longest arrow, so that neither rotor hides the other at zero angles.
+    """
+    target = np.zeros(3)
+    reach = 0.3
+    for body in geometry.bodies:
+        if body.name == "pitch_body":
+            target = _world_origin(geometry, body)
+    if geometry.arrows:
+        reach = max(float(np.linalg.norm(a.origin)) + ARROW_MAX_RADII * a.radius
+                    for a in geometry.arrows)
+    view = np.array([-1.2, 1.6, -0.8])
+    eye = target - 2.4 * reach * view / np.linalg.norm(view)
+    return RigCamera(eye=tuple(float(x) for x in eye), target=tuple(float(x) for x in target),
+                     up=(0.0, 0.0, 1.0))
+
+
+def _world_origin(geometry: RigGeometry, body: RigBody) -> np.ndarray:
+    """World position of ``body``'s frame at joint angles zero."""
+    by_path = {b.path: b for b in geometry.bodies}
+    pos = np.zeros(3)
+    path = body.path
+    chain = []
+    while path in by_path:
+        chain.append(by_path[path])
+        path = path.rsplit("/", 1)[0]
+    quat = np.array([1.0, 0.0, 0.0, 0.0])
+    for b in reversed(chain):  # root first
+        pos = pos + _quat_rotate(quat, b.pos)
+        nxt = np.zeros(4)
+        mujoco.mju_mulQuat(nxt, quat, np.asarray(b.quat, dtype=float))
+        quat = nxt
+    return pos
+
+
 def rig_blocks(
     geometry: RigGeometry,
     angles: dict[str, np.ndarray],
     tau: np.ndarray,
-    arrow_scale: float,
     buffer: np.ndarray | None = None,
 ) -> list[RigComponent]:
     """The same per-step data as :func:`rig_columns`, as plain float32 blocks.
@@ -322,8 +390,7 @@ def rig_blocks(
     tau = np.asarray(tau, dtype=float)
     for arrow in geometry.arrows:
         vectors, origins = block(3), block(3)
-        length = arrow_scale * np.nan_to_num(tau[:, arrow.channel], nan=0.0, posinf=0.0,
-                                             neginf=0.0)
+        length = arrow_length(tau[:, arrow.channel], arrow.radius)
         np.multiply(length[:, None], arrow.direction[None, :], out=vectors, casting="same_kind")
         origins[:] = arrow.origin
         out.append((arrow.path, _ARROWS, "Arrows3D:vectors", "rerun.components.Vector3D",
@@ -346,7 +413,6 @@ def rig_columns(
     geometry: RigGeometry,
     angles: dict[str, np.ndarray],
     tau: np.ndarray,
-    arrow_scale: float,
 ) -> list[tuple[str, rr.ComponentColumnList]]:
     """Per-step columns that move the rig: hinge transforms and thrust arrows.
 
@@ -357,9 +423,8 @@ def rig_columns(
     angles
         Joint angle series (N,), rad, keyed by hinge joint name (``pitch``, ``yaw``).
     tau
-        (N, 2) applied voltages [Vp, Vy], V (NaN draws a zero-length arrow).
-    arrow_scale
-        Arrow length per volt, m/V.
+        (N, 2) applied voltages [Vp, Vy], V (NaN draws a zero-length arrow; the length
+        law is :func:`arrow_length`).
 
     Returns
     -------
@@ -377,9 +442,10 @@ def rig_columns(
         quats = _xyzw(_hinge_quats(body, np.nan_to_num(series)))
         out.append((body.path, rr.Transform3D.columns(
             translation=np.repeat(body.pos[None, :], n, axis=0), quaternion=quats)))
-    tau = np.nan_to_num(np.asarray(tau, dtype=float), nan=0.0, posinf=0.0, neginf=0.0)
+    tau = np.asarray(tau, dtype=float)
     for arrow in geometry.arrows:
-        vectors = (arrow_scale * tau[:, arrow.channel])[:, None] * arrow.direction[None, :]
+        vectors = arrow_length(tau[:, arrow.channel], arrow.radius)[:, None] \
+            * arrow.direction[None, :]
         out.append((arrow.path, rr.Arrows3D.columns(
             vectors=vectors, origins=np.repeat(arrow.origin[None, :], n, axis=0))))
     return out

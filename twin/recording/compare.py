@@ -1,0 +1,206 @@
+"""Several runs side by side: one comparison recording with one blueprint.
+
+:func:`write_comparison` reads each recording (:func:`~twin.recording.replay.load_recording`)
+and writes a new ``.rrd`` (a fresh recording id, the ``heli2dof`` application) that holds,
+per run ``i``, its tracking, error and input in the display unit under ``/compare/<i>/...``
+and the first run's reference and bounds under ``/compare/reference/<ax>``. Its blueprint
+overlays the runs in each panel, every curve labelled by controller and parameters, beside
+a results panel that lists the runs' summaries side by side. ``heli2dof replay A.rrd B.rrd
+--compare`` writes it and opens it; the source files are left untouched.
+
+=================================  ====================================  ==============
+entity                             series                                unit
+=================================  ====================================  ==============
+``/compare/reference/<ax>``        ``y_d``, ``upper``, ``lower``          deg
+``/compare/<i>/tracking/<ax>``     ``measured``                          deg
+``/compare/<i>/error/<ax>``        ``z1``                                deg
+``/compare/<i>/error_ka/<ax>``     ``z1_over_ka``                        1
+``/compare/<i>/input/<ax>``        ``tau``                               V
+``/compare/results``               markdown: the runs' summaries
+=================================  ====================================  ==============
+"""
+
+from __future__ import annotations
+
+import uuid
+from collections.abc import Sequence
+from pathlib import Path
+from types import SimpleNamespace
+from typing import Any
+
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+
+from twin.recording.display import ANGLE_UNIT, DEG_PER_RAD, summary_rows
+from twin.recording.recorder import RecordingError
+from twin.recording.replay import Recording, load_recording
+from twin.recording.schema import APP_ID, AXES, STEP, TIME
+from twin.run.loop import summarize
+
+__all__ = ["run_label", "run_summary", "write_comparison", "comparison_blueprint",
+           "COMPARE", "RUN_COLOURS"]
+
+#: Root of the comparison entities.
+COMPARE = "/compare"
+_RESULTS = f"{COMPARE}/results"
+#: Colours of runs 1, 2, ... (colour-blind safe: blue, vermilion, bluish green, purple...).
+RUN_COLOURS = ((0, 114, 178), (213, 94, 0), (0, 158, 115), (204, 121, 167), (86, 180, 233),
+               (230, 159, 0))
+_BOUND = (214, 39, 40)
+
+
+def run_label(rec: Recording) -> str:
+    """``CONTROLLER · plant`` plus what sets the run apart (nominal model, network input)."""
+    meta = rec.meta
+    plant = (meta.get("plant") or {}).get("name", "?")
+    nominal = (meta.get("nominal") or {}).get("name", plant)
+    settings = meta.get("controller_settings") or {}
+    parts = [f"{str(meta.get('controller', '?')).upper()} · {plant}"]
+    if nominal != plant:
+        parts.append(f"nominal {nominal}")
+    if settings.get("rbf_input") not in (None, "raw"):
+        parts.append(f"{settings['rbf_input']} NN input")
+    if meta.get("backlash") is False:
+        parts.append("no backlash")
+    return ", ".join(parts)
+
+
+def run_summary(rec: Recording) -> dict[str, Any]:
+    """The run's summary (``twin.run.loop.summarize``): as stored at the finish, else
+    computed by the same function from the recorded signals."""
+    stored = (rec.outcome or {}).get("summary")
+    if isinstance(stored, dict):
+        return stored
+    pairs = rec.pair  # (N, 2) [pitch, yaw]; NaN where the recording lacks the series
+    n = rec.n
+    state_true = np.concatenate([pairs("/tracking/{ax}:true"), pairs("/rate/{ax}:true")], 1)
+    measured = np.concatenate([pairs("/tracking/{ax}:measured"), pairs("/rate/{ax}:measured")],
+                              1)
+    log = SimpleNamespace(n=n, state_true=state_true, state_measured=measured,
+                          y_d=pairs("/tracking/{ax}:y_d"), tau=pairs("/input/{ax}:tau"),
+                          u_d=pairs("/input/{ax}:u_d"))
+    outcome = rec.outcome or {}
+    period = float(rec.meta.get("control_period_s") or outcome.get("period_s") or 0.0)
+    result = SimpleNamespace(log=log, period=period, error=None,
+                             stopped_early=bool(outcome.get("stopped_early", False)),
+                             stop_reason=str(outcome.get("stop_reason", "unknown")),
+                             wall_s=float(outcome.get("wall_s", float("nan"))))
+    k_a = np.asarray(rec.meta.get("k_a") or [np.inf, np.inf], dtype=float)
+    return summarize(result, k_a)  # type: ignore[arg-type]
+
+
+def _results_markdown(labels: Sequence[str], recs: Sequence[Recording],
+                      summaries: Sequence[dict[str, Any]]) -> str:
+    head = "| | " + " | ".join(f"**{i + 1}**: {lab}" for i, lab in enumerate(labels)) + " |"
+    lines = ["## runs side by side (pitch / yaw)", "", head,
+             "|---|" + "---:|" * len(labels)]
+    per_run = [summary_rows(s) for s in summaries]
+    for r, (label, *_rest) in enumerate(per_run[0]):
+        cells = [f"{rows[r][1]} / {rows[r][2]}" for rows in per_run]
+        lines.append(f"| {label.replace('|', chr(92) + '|')} | " + " | ".join(cells) + " |")
+    lines.append("| constraint breaches | "
+                 + " | ".join(str(s["constraint_breaches"]) for s in summaries) + " |")
+    lines.append("| stop | " + " | ".join(
+        "completed" if not s.get("stopped_early") else str(s.get("stop_reason"))
+        for s in summaries) + " |")
+    lines.append("| duration [s] | " + " | ".join(f"{s['duration_s']:.3f}" for s in summaries)
+                 + " |")
+    lines += ["", "### files", ""]
+    lines += [f"{i + 1}. `{rec.path.name}`: {lab}; recording id `{rec.recording_id}`"
+              for i, (rec, lab) in enumerate(zip(recs, labels, strict=True))]
+    lines += ["", f"Angles in {ANGLE_UNIT}; the reference and ±k_a bounds drawn are run 1's."]
+    return "\n".join(lines)
+
+
+def comparison_blueprint(labels: Sequence[str]) -> rrb.Blueprint:
+    """Results on the left; tracking, error, z1/k_a and input overlaid per axis."""
+    u = ANGLE_UNIT
+    runs = [f"{COMPARE}/{i}" for i in range(len(labels))]
+
+    def view(name: str, leaf: str, *, reference: bool = False, legend: bool = True,
+             axis_y: rrb.ScalarAxis | None = None) -> rrb.TimeSeriesView:
+        contents = ([f"{COMPARE}/reference/{leaf.rsplit('/', 1)[1]}"] if reference else [])
+        contents += [f"{run}/{leaf}" for run in runs]
+        return rrb.TimeSeriesView(
+            name=name, origin="/", contents=contents, axis_y=axis_y,
+            plot_legend=rrb.PlotLegend(rrb.Corner2D.RightTop) if legend
+            else rrb.PlotLegend(visible=False))
+
+    grid = [view(f"{ax} tracking [{u}]", f"tracking/{ax}", reference=True) for ax in AXES]
+    grid += [view(f"{ax} error z1 [{u}]", f"error/{ax}") for ax in AXES]
+    grid += [view(f"{ax} z1 / k_a [1]", f"error_ka/{ax}",
+                  axis_y=rrb.ScalarAxis(range=(-1.1, 1.1))) for ax in AXES]
+    grid += [view(f"{ax} input tau [V]", f"input/{ax}") for ax in AXES]
+    results = rrb.TextDocumentView(name="results", origin=_RESULTS)
+    return rrb.Blueprint(
+        rrb.Horizontal(results, rrb.Grid(*grid, grid_columns=2), column_shares=[2, 5]),
+        rrb.BlueprintPanel(state="collapsed"), rrb.SelectionPanel(state="collapsed"),
+        rrb.TimePanel(state="collapsed", timeline=TIME))
+
+
+def _send(rec: rr.RecordingStream, path: str, run: Recording, block: np.ndarray) -> None:
+    rec.send_columns(path, indexes=[rr.TimeColumn(STEP, sequence=run.steps),
+                                    rr.TimeColumn(TIME, duration=np.nan_to_num(run.time_s))],
+                     columns=rr.Scalars.columns(scalars=block))
+
+
+def write_comparison(paths: Sequence[Path], out: Path, *,
+                     recording_id: str | None = None) -> Path:
+    """Write the comparison recording of the runs in ``paths`` to ``out``.
+
+    Raises
+    ------
+    RecordingError
+        If fewer than two files are given, or one cannot be read.
+    """
+    if len(paths) < 2:
+        raise RecordingError(f"a comparison needs two or more recordings, got {len(paths)}")
+    recs = [load_recording(p) for p in paths]
+    labels = [run_label(r) for r in recs]
+    seen: dict[str, int] = {}
+    for i, lab in enumerate(labels):  # two runs of the same law: tell them apart
+        seen[lab] = seen.get(lab, 0) + 1
+        if seen[lab] > 1 or labels.count(lab) > 1:
+            labels[i] = f"{lab} ({Path(paths[i]).stem})"
+    summaries = [run_summary(r) for r in recs]
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    rec = rr.RecordingStream(APP_ID, recording_id=recording_id or str(uuid.uuid4()))
+    rec.save(str(out), default_blueprint=comparison_blueprint(labels))
+    try:
+        first = recs[0]
+        for ax in AXES:
+            ref = first.pair("/tracking/{ax}:y_d")[:, AXES.index(ax)] * DEG_PER_RAD
+            k_a = float(np.asarray(first.meta.get("k_a") or [np.inf] * 2)[AXES.index(ax)])
+            block = np.stack([ref, ref + k_a * DEG_PER_RAD, ref - k_a * DEG_PER_RAD], axis=1)
+            path = f"{COMPARE}/reference/{ax}"
+            rec.log(path, rr.SeriesLines(names=["y_d (run 1)", "±k_a", "±k_a"],
+                                         colors=[(30, 30, 30), _BOUND, _BOUND],
+                                         widths=[1.0, 1.0, 1.0]), static=True)
+            _send(rec, path, first, block)
+        for i, (run, label) in enumerate(zip(recs, labels, strict=True)):
+            colour = RUN_COLOURS[i % len(RUN_COLOURS)]
+            k_a = np.asarray(run.meta.get("k_a") or [np.inf] * 2, dtype=float)
+            width = 2.5 if i == 0 else 1.2  # the first run under the others stays visible
+            for j, ax in enumerate(AXES):
+                z1 = run.pair("/error/{ax}:z1")[:, j]
+                series = {
+                    f"tracking/{ax}": (run.pair("/tracking/{ax}:measured")[:, j] * DEG_PER_RAD,
+                                       None),
+                    f"error/{ax}": (z1 * DEG_PER_RAD, "minmax"),
+                    f"error_ka/{ax}": (z1 / k_a[j], "minmax"),
+                    f"input/{ax}": (run.pair("/input/{ax}:tau")[:, j], "minmax"),
+                }
+                for leaf, (values, policy) in series.items():
+                    path = f"{COMPARE}/{i}/{leaf}"
+                    rec.log(path, rr.SeriesLines(names=[f"{i + 1}: {label}"], colors=[colour],
+                                                 widths=[width], aggregation_policy=policy),
+                            static=True)
+                    _send(rec, path, run, values[:, None])
+        rec.log(_RESULTS, rr.TextDocument(_results_markdown(labels, recs, summaries),
+                                          media_type=rr.MediaType.MARKDOWN), static=True)
+    finally:
+        rec.flush(timeout_sec=30.0)
+        rec.disconnect()
+    return out
