@@ -171,8 +171,8 @@ def test_default_blueprint_is_stored_and_names_every_panel(run):
         assert names[f"{ax} input: u_d, u_sent, tau [V]"] == "TimeSeries"
     assert names["z1 / k_a, both axes [1]: ±1 is the constraint"] == "TimeSeries"
     # ANNIBOCC's internals by family, one tab each; rates, flags and timing as tabs
-    assert {"errors, α [rad/s, α̇ rad/s²]", "barrier [1]", "adaptive [1]", "network [1/s²]",
-            "law terms [V]", "rates [deg/s]", "flags [0/1]", "timing [s]"} <= set(names)
+    assert {"errors, α [rad/s]", "barrier [1]", "adaptive [1]", "NN, α̇ [rad/s²]",
+            "terms [V]", "rates [deg/s]", "flags [0/1]", "timing [s]"} <= set(names)
     for entity in ("/display/tracking/pitch", "/display/tracking/yaw", "/display/error/pitch",
                    "/display/error/yaw", "/display/error_ka", "/input/pitch", "/input/yaw",
                    "/timing", "/display/internals/errors", "/display/internals/terms"):

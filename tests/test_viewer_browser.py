@@ -44,7 +44,7 @@ def _panel_boxes(width: int, height: int) -> dict[str, tuple[int, int, int, int]
     boxes = {"rig": (0, top, split, mid), "results": (0, mid, split, bottom)}
     cell_w, cell_h = (width - split) / GRID_COLUMNS, (bottom - top) / GRID_ROWS
     names = ["pitch tracking", "yaw tracking", "pitch error", "yaw error", "z1/k_a",
-             "internals", "pitch input", "yaw input"]
+             "rates", "pitch input", "yaw input"]
     for k, name in enumerate(names):
         r, c = divmod(k, GRID_COLUMNS)
         boxes[name] = (round(split + c * cell_w), round(top + r * cell_h),

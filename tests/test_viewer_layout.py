@@ -99,7 +99,7 @@ def test_comparison_overlays_the_runs_and_lists_their_results(two_runs, tmp_path
                                   ra.signal("/input/pitch:tau"))
     assert names["/compare/0/error/pitch"] == ["1: ANNIBOCC · paper"]
     assert names["/compare/1/error/pitch"] == ["2: SMC · paper"]
-    for i, rec in enumerate((ra, rb)):  # the stored summaries, side by side
+    for rec in (ra, rb):  # the stored summaries, side by side
         assert rec.outcome["summary"] == run_summary(rec)
         rms = summary_rows(run_summary(rec))[1]
         assert f"{rms[1]} / {rms[2]}" in text.splitlines()[

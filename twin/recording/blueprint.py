@@ -2,10 +2,11 @@
 
 The blueprint is laid out for a 1600 x 1000 browser window (checked in headless Chromium by
 ``tests/test_viewer_browser.py``): on the left the 3D rig seen at an angle and, below it, tabs
-opening on the **results** (the summary table, the stop, the parameters), then rates, flags
-and timing; on the right a 2 x 4 grid, pitch on the left and yaw on the right: tracking
-with y_d +- k_a, the tracking error in the display unit, z1/k_a of both axes on +-1 beside
-the controller internals by family (tabs), and u_d, u_sent and tau. Every plot reads the
+opening on the **results** (the summary table, the stop, the parameters), then the
+controller internals by family (one tab per group of like-scaled signals); on the right a
+2 x 4 grid, pitch on the left and yaw on the right: tracking with y_d +- k_a, the tracking
+error in the display unit, z1/k_a of both axes on +-1 beside tabs of rates, flags and
+timing, and u_d, u_sent and tau. Every plot reads the
 display entities of :mod:`twin.recording.display` (angles in degrees); inputs and internals
 aggregate samples per pixel by min/max, so that chattering and peaks survive any zoom.
 """
@@ -36,7 +37,7 @@ _DARK = (30, 30, 30)
 MIN_MAX = "minmax"
 #: The layout's shares: left column (rig over the run tabs) : right grid, and the rig : tabs
 #: rows of the left column; the right grid has GRID_COLUMNS columns of GRID_ROWS rows.
-COLUMN_SHARES = (2.0, 3.0)
+COLUMN_SHARES = (9.0, 11.0)
 LEFT_ROW_SHARES = (1.0, 1.0)
 GRID_COLUMNS, GRID_ROWS = 2, 4
 
@@ -156,8 +157,9 @@ def _internal_families(layout: Layout | None) -> list[Family | None]:
 
 
 def panels(layout: Layout | None = None) -> dict[str, list[Panel]]:
-    """The time-series panels of :func:`default_blueprint`, by place (``grid``,
-    ``internals``, ``lower_left``), for the entities of ``layout`` (None: the full set)."""
+    """The time-series panels of :func:`default_blueprint`, by place (``grid``, ``inputs``,
+    ``internals``: the lower-left tabs after the results, ``lower_left``: the tabs beside
+    z1/k_a), for the entities of ``layout`` (None: the full set)."""
     u = ANGLE_UNIT
     grid = [Panel(f"{ax} tracking [{u}]", (f"{DISPLAY}/tracking/{ax}",)) for ax in AXES]
     grid += [Panel(f"{ax} error z1 = measured − y_d [{u}]", (f"{DISPLAY}/error/{ax}",))
@@ -313,8 +315,8 @@ def default_blueprint(layout: Layout | None = None, camera: RigCamera | None = N
     views.append(_view(grid[4], fixed_range=(-1.15, 1.15), **kw))
     internals = [_view(Panel(_family_title(v.name), v.contents), **kw)
                  for v in p["internals"]]
-    views.append(rrb.Tabs(*internals, name="controller internals") if len(internals) > 1
-                 else internals[0])
+    views.append(rrb.Tabs(*[_view(v, **kw) for v in p["lower_left"]], active_tab=0,
+                          name="rates, flags, timing"))
     views += [_view(v, **kw) for v in p["inputs"]]
     eye = None if camera is None else rrb.EyeControls3D(
         kind=rrb.Eye3DKind.Orbital, position=camera.eye, look_target=camera.target,
@@ -322,8 +324,7 @@ def default_blueprint(layout: Layout | None = None, camera: RigCamera | None = N
     rig = rrb.Spatial3DView(name="rig (thrust arrows: red Vp, blue Vy)", origin=RIG_ROOT,
                             eye_controls=eye)
     results = rrb.TextDocumentView(name="results", origin=META_TEXT)
-    lower = rrb.Tabs(results, *[_view(v, **kw) for v in p["lower_left"]], active_tab=0,
-                     name="run")
+    lower = rrb.Tabs(results, *internals, active_tab=0, name="results and internals")
     assert len(views) == GRID_COLUMNS * GRID_ROWS  # no empty cell
     left = rrb.Vertical(rig, lower, row_shares=list(LEFT_ROW_SHARES))
     right = rrb.Grid(*views, grid_columns=GRID_COLUMNS)

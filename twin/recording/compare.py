@@ -32,6 +32,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
+from controllers.registry import controller_entry
 from twin.recording.display import ANGLE_UNIT, DEG_PER_RAD, summary_rows
 from twin.recording.recorder import RecordingError
 from twin.recording.replay import Recording, load_recording
@@ -44,9 +45,14 @@ __all__ = ["run_label", "run_summary", "write_comparison", "comparison_blueprint
 #: Root of the comparison entities.
 COMPARE = "/compare"
 _RESULTS = f"{COMPARE}/results"
-#: Colours of runs 1, 2, ... (colour-blind safe: blue, vermilion, bluish green, purple...).
+#: Colours of further runs of a law already shown (colour-blind safe palette).
 RUN_COLOURS = ((0, 114, 178), (213, 94, 0), (0, 158, 115), (204, 121, 167), (86, 180, 233),
                (230, 159, 0))
+#: RGB of the matplotlib "tab:" colours the controller registry names (tab10 palette).
+_TAB10 = {"tab:blue": (31, 119, 180), "tab:orange": (255, 127, 14), "tab:green": (44, 160, 44),
+          "tab:red": (214, 39, 40), "tab:purple": (148, 103, 189), "tab:brown": (140, 86, 75),
+          "tab:pink": (227, 119, 194), "tab:gray": (127, 127, 127),
+          "tab:olive": (188, 189, 34), "tab:cyan": (23, 190, 207)}
 _BOUND = (214, 39, 40)
 
 
@@ -56,7 +62,14 @@ def run_label(rec: Recording) -> str:
     plant = (meta.get("plant") or {}).get("name", "?")
     nominal = (meta.get("nominal") or {}).get("name", plant)
     settings = meta.get("controller_settings") or {}
-    parts = [f"{str(meta.get('controller', '?')).upper()} · {plant}"]
+    name = str(meta.get("controller", "?"))
+    try:
+        label = controller_entry(name).label
+    except (KeyError, ValueError):
+        label = name.upper()
+    parts = [f"{label} · {plant}"]
+    if meta.get("gain_set") not in (None, "paper", "default"):
+        parts.append(f"{meta['gain_set']} gains")
     if nominal != plant:
         parts.append(f"nominal {nominal}")
     if settings.get("rbf_input") not in (None, "raw"):
@@ -139,6 +152,19 @@ def comparison_blueprint(labels: Sequence[str]) -> rrb.Blueprint:
         rrb.TimePanel(state="collapsed", timeline=TIME))
 
 
+def _run_colour(controller: str, i: int, used: set[tuple[int, int, int]]
+                ) -> tuple[int, int, int]:
+    """The law's registry colour for its first run, a palette colour for the others."""
+    try:
+        colour = _TAB10.get(controller_entry(controller).colour)
+    except (KeyError, ValueError):
+        colour = None
+    if colour is None or colour in used:
+        colour = next((c for c in RUN_COLOURS if c not in used), RUN_COLOURS[i % 6])
+    used.add(colour)
+    return colour
+
+
 def _send(rec: rr.RecordingStream, path: str, run: Recording, block: np.ndarray) -> None:
     rec.send_columns(path, indexes=[rr.TimeColumn(STEP, sequence=run.steps),
                                     rr.TimeColumn(TIME, duration=np.nan_to_num(run.time_s))],
@@ -179,8 +205,9 @@ def write_comparison(paths: Sequence[Path], out: Path, *,
                                          colors=[(30, 30, 30), _BOUND, _BOUND],
                                          widths=[1.0, 1.0, 1.0]), static=True)
             _send(rec, path, first, block)
+        used: set[tuple[int, int, int]] = set()
         for i, (run, label) in enumerate(zip(recs, labels, strict=True)):
-            colour = RUN_COLOURS[i % len(RUN_COLOURS)]
+            colour = _run_colour(str(run.meta.get("controller")), i, used)
             k_a = np.asarray(run.meta.get("k_a") or [np.inf] * 2, dtype=float)
             width = 2.5 if i == 0 else 1.2  # the first run under the others stays visible
             for j, ax in enumerate(AXES):

@@ -64,12 +64,11 @@ class Family:
 #: Controller diagnostics by family, in tab order. ``z1`` and ``e`` (the tracking error)
 #: are left out: the error panels show them in the display unit.
 FAMILIES = (
-    Family("errors", "errors, α [rad/s, α̇ rad/s²]",
-           ("z2", "alpha", "alpha_dot", "e_dot", "s", "integral")),
+    Family("errors", "errors, α [rad/s]", ("z2", "alpha", "e_dot", "s")),
     Family("barrier", "barrier [1]", ("z1_over_ka", "V")),
     Family("adaptive", "adaptive [1]", ("w_norm", "V_w")),
-    Family("network", "network [1/s²]", ("nn_output",)),
-    Family("terms", "law terms [V]", ("v", "tau_cmd", "tau", "ff", "p", "i", "d")),
+    Family("network", "NN, α̇ [rad/s²]", ("nn_output", "alpha_dot")),
+    Family("terms", "terms [V]", ("v", "tau_cmd", "tau", "ff", "p", "i", "d")),
 )
 _SKIPPED = ("z1", "e")
 _OTHER = Family("other", "other [SI]", ())
