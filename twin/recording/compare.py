@@ -33,6 +33,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from controllers.registry import controller_entry
+from twin.recording.blueprint import legend_placement
 from twin.recording.display import ANGLE_UNIT, DEG_PER_RAD, summary_rows
 from twin.recording.recorder import RecordingError
 from twin.recording.replay import Recording, load_recording
@@ -126,24 +127,33 @@ def _results_markdown(labels: Sequence[str], recs: Sequence[Recording],
     return "\n".join(lines)
 
 
-def comparison_blueprint(labels: Sequence[str]) -> rrb.Blueprint:
-    """Results on the left; tracking, error, z1/k_a and input overlaid per axis."""
+def comparison_blueprint(labels: Sequence[str],
+                         data: dict[str, np.ndarray] | None = None) -> rrb.Blueprint:
+    """Results on the left; tracking, error, z1/k_a and input overlaid per axis.
+
+    ``data`` (entity -> (N, S) values, all on the first run's steps) places every legend
+    where it covers no data (:func:`~twin.recording.blueprint.legend_placement`)."""
     u = ANGLE_UNIT
     runs = [f"{COMPARE}/{i}" for i in range(len(labels))]
 
-    def view(name: str, leaf: str, *, reference: bool = False, legend: bool = True,
-             axis_y: rrb.ScalarAxis | None = None) -> rrb.TimeSeriesView:
+    def view(name: str, leaf: str, *, reference: bool = False,
+             fixed: tuple[float, float] | None = None) -> rrb.TimeSeriesView:
         contents = ([f"{COMPARE}/reference/{leaf.rsplit('/', 1)[1]}"] if reference else [])
         contents += [f"{run}/{leaf}" for run in runs]
+        corner, y_range = rrb.Corner2D.RightTop, fixed
+        blocks = [data[c] for c in contents if data is not None and c in data]
+        if blocks:
+            n = min(len(b) for b in blocks)
+            placed = legend_placement(np.concatenate([b[:n] for b in blocks], axis=1),
+                                      len(runs) + (2 if reference else 0), fixed)
+            corner, y_range = placed.corner, placed.y_range
         return rrb.TimeSeriesView(
-            name=name, origin="/", contents=contents, axis_y=axis_y,
-            plot_legend=rrb.PlotLegend(rrb.Corner2D.RightTop) if legend
-            else rrb.PlotLegend(visible=False))
+            name=name, origin="/", contents=contents, plot_legend=rrb.PlotLegend(corner),
+            axis_y=None if y_range is None else rrb.ScalarAxis(range=y_range))
 
     grid = [view(f"{ax} tracking [{u}]", f"tracking/{ax}", reference=True) for ax in AXES]
     grid += [view(f"{ax} error z1 [{u}]", f"error/{ax}") for ax in AXES]
-    grid += [view(f"{ax} z1 / k_a [1]", f"error_ka/{ax}",
-                  axis_y=rrb.ScalarAxis(range=(-1.1, 1.1))) for ax in AXES]
+    grid += [view(f"{ax} z1 / k_a [1]", f"error_ka/{ax}", fixed=(-1.1, 1.1)) for ax in AXES]
     grid += [view(f"{ax} input tau [V]", f"input/{ax}") for ax in AXES]
     results = rrb.TextDocumentView(name="results", origin=_RESULTS)
     return rrb.Blueprint(
@@ -192,39 +202,42 @@ def write_comparison(paths: Sequence[Path], out: Path, *,
     summaries = [run_summary(r) for r in recs]
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
+    # entity -> (run, style, (N, S) values)
+    entities: dict[str, tuple[Recording, rr.SeriesLines, np.ndarray]] = {}
+    first = recs[0]
+    for ax in AXES:
+        ref = first.pair("/tracking/{ax}:y_d")[:, AXES.index(ax)] * DEG_PER_RAD
+        k_a = float(np.asarray(first.meta.get("k_a") or [np.inf] * 2)[AXES.index(ax)])
+        entities[f"{COMPARE}/reference/{ax}"] = (
+            first, rr.SeriesLines(names=["y_d (run 1)", "±k_a", "±k_a"],
+                                  colors=[(30, 30, 30), _BOUND, _BOUND], widths=[1.0, 1.0, 1.0]),
+            np.stack([ref, ref + k_a * DEG_PER_RAD, ref - k_a * DEG_PER_RAD], axis=1))
+    used: set[tuple[int, int, int]] = set()
+    for i, (run, label) in enumerate(zip(recs, labels, strict=True)):
+        colour = _run_colour(str(run.meta.get("controller")), i, used)
+        k_a = np.asarray(run.meta.get("k_a") or [np.inf] * 2, dtype=float)
+        width = 2.5 if i == 0 else 1.2  # the first run under the others stays visible
+        for j, ax in enumerate(AXES):
+            z1 = run.pair("/error/{ax}:z1")[:, j]
+            series = {
+                f"tracking/{ax}": (run.pair("/tracking/{ax}:measured")[:, j] * DEG_PER_RAD,
+                                   None),
+                f"error/{ax}": (z1 * DEG_PER_RAD, "minmax"),
+                f"error_ka/{ax}": (z1 / k_a[j], "minmax"),
+                f"input/{ax}": (run.pair("/input/{ax}:tau")[:, j], "minmax"),
+            }
+            for leaf, (values, policy) in series.items():
+                entities[f"{COMPARE}/{i}/{leaf}"] = (
+                    run, rr.SeriesLines(names=[f"{i + 1}: {label}"], colors=[colour],
+                                        widths=[width], aggregation_policy=policy),
+                    values[:, None])
+    blueprint = comparison_blueprint(labels, {e: v for e, (_, _, v) in entities.items()})
     rec = rr.RecordingStream(APP_ID, recording_id=recording_id or str(uuid.uuid4()))
-    rec.save(str(out), default_blueprint=comparison_blueprint(labels))
+    rec.save(str(out), default_blueprint=blueprint)
     try:
-        first = recs[0]
-        for ax in AXES:
-            ref = first.pair("/tracking/{ax}:y_d")[:, AXES.index(ax)] * DEG_PER_RAD
-            k_a = float(np.asarray(first.meta.get("k_a") or [np.inf] * 2)[AXES.index(ax)])
-            block = np.stack([ref, ref + k_a * DEG_PER_RAD, ref - k_a * DEG_PER_RAD], axis=1)
-            path = f"{COMPARE}/reference/{ax}"
-            rec.log(path, rr.SeriesLines(names=["y_d (run 1)", "±k_a", "±k_a"],
-                                         colors=[(30, 30, 30), _BOUND, _BOUND],
-                                         widths=[1.0, 1.0, 1.0]), static=True)
-            _send(rec, path, first, block)
-        used: set[tuple[int, int, int]] = set()
-        for i, (run, label) in enumerate(zip(recs, labels, strict=True)):
-            colour = _run_colour(str(run.meta.get("controller")), i, used)
-            k_a = np.asarray(run.meta.get("k_a") or [np.inf] * 2, dtype=float)
-            width = 2.5 if i == 0 else 1.2  # the first run under the others stays visible
-            for j, ax in enumerate(AXES):
-                z1 = run.pair("/error/{ax}:z1")[:, j]
-                series = {
-                    f"tracking/{ax}": (run.pair("/tracking/{ax}:measured")[:, j] * DEG_PER_RAD,
-                                       None),
-                    f"error/{ax}": (z1 * DEG_PER_RAD, "minmax"),
-                    f"error_ka/{ax}": (z1 / k_a[j], "minmax"),
-                    f"input/{ax}": (run.pair("/input/{ax}:tau")[:, j], "minmax"),
-                }
-                for leaf, (values, policy) in series.items():
-                    path = f"{COMPARE}/{i}/{leaf}"
-                    rec.log(path, rr.SeriesLines(names=[f"{i + 1}: {label}"], colors=[colour],
-                                                 widths=[width], aggregation_policy=policy),
-                            static=True)
-                    _send(rec, path, run, values[:, None])
+        for path, (run, style, values) in entities.items():
+            rec.log(path, style, static=True)
+            _send(rec, path, run, values)
         rec.log(_RESULTS, rr.TextDocument(_results_markdown(labels, recs, summaries),
                                           media_type=rr.MediaType.MARKDOWN), static=True)
     finally:
