@@ -93,7 +93,7 @@ def run_summary(rec: Recording) -> dict[str, Any]:
                               1)
     log = SimpleNamespace(n=n, state_true=state_true, state_measured=measured,
                           y_d=pairs("/tracking/{ax}:y_d"), tau=pairs("/input/{ax}:tau"),
-                          u_d=pairs("/input/{ax}:u_d"))
+                          u_d=pairs("/input/{ax}:u_d"), u_sent=pairs("/input/{ax}:u_sent"))
     outcome = rec.outcome or {}
     period = float(rec.meta.get("control_period_s") or outcome.get("period_s") or 0.0)
     result = SimpleNamespace(log=log, period=period, error=None,
