@@ -149,7 +149,8 @@ def test_rerun_rrd_verify_accepts_the_file(run):
 def _blueprint_rows(path: Path) -> tuple[dict[str, str], set[str]]:
     """(view display name -> class, every view query) of the file's one blueprint."""
     reader = rrc.RrdReader(path)
-    (bp,) = reader.blueprints()  # one: written at the finish, legends placed on the run
+    # two: one with the first rows (a killed run keeps it), the last at the finish
+    first, bp = reader.blueprints()
     names, queries = {}, set()
     for chunk in reader.stream(store=bp).to_chunks():
         rb = chunk.to_record_batch()

@@ -395,9 +395,10 @@ class Recorder:
         The 3D rig (hinge transforms, thrust arrows) is logged every this many steps and
         at the last step; the scalar signals are logged every step.
     live
-        A viewer watches the stream: it gets a first blueprint with the first rows. The
-        blueprint with legends placed on the whole run is sent at :meth:`finish` either
-        way (the only one of a file written without a live viewer).
+        A viewer watches the stream (informational). Every stream gets a first blueprint
+        with the first rows (a live viewer lays the run out at once, a killed writer's file
+        still has one); the blueprint with legends placed on the whole run follows at
+        :meth:`finish` and is the last one, the one the viewer opens.
 
     Notes
     -----
@@ -597,15 +598,15 @@ class Recorder:
             # before the rows it names, or a killed run leaves rows nobody can name
             self.rec.flush(timeout_sec=FLUSH_TIMEOUT_S)
             self._layout = layout
-            if self.live and not self._blueprint_sent:
+            if not self._blueprint_sent:  # a killed run's file has a layout too
                 self._send_blueprint(layout)
         return layout
 
     def _send_blueprint(self, layout: Layout,
                         data: dict[str, np.ndarray] | None = None) -> None:
-        """The default blueprint for the entities of ``layout`` (a live viewer gets it with
-        the first rows; the final one, with legends placed on the whole run's ``data``,
-        follows at the finish and is the file's last, the one the viewer opens)."""
+        """The default blueprint for the entities of ``layout`` (sent with the first rows;
+        the final one, with legends placed on the whole run's ``data``, follows at the
+        finish and is the file's last, the one the viewer opens)."""
         both = {**layout, **display_layout(layout, self._recipe)} if layout else None
         camera = None if self._geometry is None else rig_camera(self._geometry)
         self.rec.send_blueprint(default_blueprint(both, camera, data), make_active=True,
