@@ -22,7 +22,7 @@ from twin.envs.heli_env import Heli2DOFEnv  # noqa: E402
 from twin.envs.policies import ControllerPolicy  # noqa: E402
 from twin.envs.vector_env import Heli2DOFVectorEnv  # noqa: E402
 from twin.errors import NonFiniteCommand  # noqa: E402
-from twin.hal import open_rig  # noqa: E402
+from twin.hal import RigError, open_rig  # noqa: E402
 from twin.plant.twin import Twin  # noqa: E402
 from twin.run.loop import run_closed_loop, summarize  # noqa: E402
 from twin.run.scenario import scenario_k_a  # noqa: E402
@@ -167,6 +167,8 @@ def test_bad_input_gives_clear_errors() -> None:
         Heli2DOFEnv(rig="udpout:127.0.0.1:9", reset_noise_scale=0.1)
     with pytest.raises(ValueError, match="exceeds the voltage limits"):
         Heli2DOFEnv("quanser-heli", action_range=(30.0, 10.0))
+    with pytest.raises(RigError, match="smi:"):
+        Heli2DOFEnv(rig="smi:")            # a typo in the URI fails at make(), not at reset()
     with pytest.raises(ValueError, match="frame_skip"):
         Heli2DOFEnv(frame_skip=0)
     with pytest.raises(ValueError, match="k_a"):

@@ -164,7 +164,9 @@ class Heli2DOFEnv(TaskView, gym.Env):
         self.action_space = self.task.action_space()
         self.observation_space = self.task.observation_space()
 
-        self.rig: Rig | None = None
+        # A HAL rig is built now (a bad URI fails here, at make()), opened at the first reset.
+        self.rig: Rig | None = None if self.is_sim else self._hal_rig()
+        self._rig_opened = False
         self.plant = self.params
         self._renderer: RigRenderer | None = None
         self._k = 0
@@ -192,11 +194,13 @@ class Heli2DOFEnv(TaskView, gym.Env):
                                 initial_state=x0)
             self.rig.open()
         elif self.rig is None:
-            self.rig = open_rig(self.rig_uri, params=self.params,
-                                signing_key_file=self.signing_key_file)
+            self.rig = self._hal_rig()
+            self.rig.open()
+        elif not self._rig_opened:
             self.rig.open()
         else:
             self.rig.disarm()   # a lockstep rig starts a new episode at the next arm
+        self._rig_opened = True
         self.rig.arm()
         self._k = 0
         self._prev_action = np.zeros(2)
@@ -318,6 +322,10 @@ class Heli2DOFEnv(TaskView, gym.Env):
         except Exception as exc:  # the link may be why the episode ended
             log.error("disarm at the end of an episode failed: %s", exc)
 
+    def _hal_rig(self) -> Rig:
+        return open_rig(self.rig_uri, params=self.params,
+                        signing_key_file=self.signing_key_file)
+
     def _close_rig(self) -> None:
         if self.rig is not None:
             try:
@@ -325,4 +333,5 @@ class Heli2DOFEnv(TaskView, gym.Env):
             except Exception as exc:
                 log.error("closing the rig failed: %s", exc)
             self.rig = None
+        self._rig_opened = False
 
