@@ -365,3 +365,16 @@ def test_batch_partial_reset_leaves_the_other_rigs_untouched() -> None:
     single = Twin("quanser-heli")
     single.reset(0.1, 0.2)
     np.testing.assert_array_equal(after[1][1], single.measured)
+
+
+def test_baseline_tool_prints_the_table(capsys) -> None:
+    from _support import load_tool
+
+    tool = load_tool("env_baselines")
+    assert tool.main(["--episode-s", "0.3", "--episodes", "2"]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert lines[0].startswith("| policy |") and len(lines) == 2 + 4
+    rows = {line.split("|")[1].strip(): line for line in lines[2:]}
+    assert set(rows) == {"zero", "random", "LQR+I", "ANNIBOCC"}
+    assert "0.30 / 0.3 |" in rows["ANNIBOCC"] and "| 0 / 1 |" in rows["ANNIBOCC"]
+    assert "| 1 / 1 |" in rows["zero"]          # the zero policy breaches at 0.2 s

@@ -144,7 +144,7 @@ def markdown(rows: list[dict[str, Any]]) -> str:
         ret = f"{r['return']:.3f}" + (f" ± {r['return_sd']:.3f}" if r["episodes"] > 1 else "")
         lines.append(
             f"| {r['policy']} | {r['rate_hz']:.0f} Hz | {ret} | "
-            f"{r['survived_s']:.2f} / {r['episode_s']:.0f} | "
+            f"{r['survived_s']:.2f} / {r['episode_s']:g} | "
             f"{r['rms_deg'][0]:.4f} / {r['rms_deg'][1]:.4f} | "
             f"{r['max_deg'][0]:.4f} / {r['max_deg'][1]:.4f} | "
             f"{r['breaches']} / {r['episodes']} | {r['tv'][0]:.0f} / {r['tv'][1]:.0f} |")
