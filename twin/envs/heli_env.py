@@ -268,6 +268,9 @@ class Heli2DOFEnv(TaskView, gym.Env):
         if self.render_mode is None:
             gym.logger.warn("render() without a render_mode; pass render_mode='rgb_array'")
             return None
+        if self._renderer is not None and self._renderer.params is not self.plant:
+            self._renderer.close()           # a new plant per reset: its own geometry
+            self._renderer = None
         if self._renderer is None:
             self._renderer = RigRenderer(self.plant, width=self.width, height=self.height)
         state = self._obs[0:4] if self._sample is None else (

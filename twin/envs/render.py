@@ -44,6 +44,7 @@ class RigRenderer:
     """
 
     def __init__(self, params: HeliParams, *, width: int = 480, height: int = 480) -> None:
+        self.params = params
         self.model = build_model(params, backlash=False)
         self.data = mujoco.MjData(self.model)
         self.idx = ModelIndex.of(self.model)
