@@ -177,9 +177,11 @@ def resolve_gains(args: argparse.Namespace, params_name: str
         layers.append((str(args.gains), load_gains_file(args.gains)))
     for option, key, value in (("--k-a", "k_a", args.k_a),
                                ("--rbf-input", "rbf_input", args.rbf_input),
-                               ("--excitation", "excitation", args.excitation),
-                               ("--amplitude", "amplitude", args.amplitude),
-                               ("--offset", "offset", args.offset)):
+                               # the excitation law's options; commands that share
+                               # this resolver without them (tune) leave them unset
+                               ("--excitation", "excitation", getattr(args, "excitation", None)),
+                               ("--amplitude", "amplitude", getattr(args, "amplitude", None)),
+                               ("--offset", "offset", getattr(args, "offset", None))):
         if value is not None:
             if key not in entry.gains.field_names():
                 raise GainError(f"{option}: controller {entry.name} has no gain {key}")
