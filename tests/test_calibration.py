@@ -256,3 +256,18 @@ def test_mat_log_rows_by_index(tmp_path) -> None:
     with pytest.raises(LogError, match="rows 0..2"):
         read_log(tmp_path / "run.mat", PRESETS["quanser-heli"],
                  columns={"time": "0", "Vp": "1", "theta": "5"}, lock="yaw")
+
+
+def test_a_log_past_the_base_stops_widens_them() -> None:
+    from twin.cli.calibrate import _stops_for
+
+    t = np.arange(3000) * 1e-3
+    lg = ExperimentLog(Path("swing.csv"), t, np.full((3000, 2), 10.0),
+                       np.column_stack([0.9 * np.sin(t), np.full(3000, np.nan)]), "yaw")
+    notes: list[str] = []
+    base = PRESETS["paper"]
+    wide = _stops_for(base, [lg], notes.append)
+    peak = float(np.max(np.abs(lg.y[:, 0])))
+    assert wide.pitch_max == pytest.approx(peak + np.radians(5)) and wide.pitch_min <= -0.98
+    assert notes and "past the base's pitch stops" in notes[0]
+    assert _stops_for(base, [lg.head(10)], notes.append) is base   # within the stops

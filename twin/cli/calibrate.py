@@ -91,6 +91,8 @@ def run_calibrate(args: argparse.Namespace) -> int:
         if not args.quiet:
             sys.stderr.write(f"{PROG}: {msg}\n")
 
+    base = _stops_for(base, logs, progress)
+
     try:
         cal = calibrate(logs, base, backlash=not args.no_backlash, fit=fit,
                         holdout=args.holdout, starts=args.starts, seed=args.seed,
@@ -113,6 +115,24 @@ def run_calibrate(args: argparse.Namespace) -> int:
         return _error(f"cannot write output: {exc}")
     _print(summary, cal, args, written)
     return 0
+
+
+def _stops_for(base, logs, say):
+    """``base`` with pitch stops wide enough for the logs (a log that swings past the
+    base's stops shows the rig has other ones; the twin must not stop it there)."""
+    import math
+
+    import numpy as np
+
+    peaks = [float(np.max(np.abs(lg.y[:, 0]))) for lg in logs if 0 in lg.measured_axes]
+    need = max(peaks, default=0.0) + math.radians(5.0)
+    if need <= min(base.pitch_max, -base.pitch_min):
+        return base
+    stop = min(need, math.pi / 2 - 1e-3)
+    say(f"the logs swing to {math.degrees(max(peaks)):.1f} deg, past the base's pitch stops; "
+        f"fitting with stops at +-{math.degrees(stop):.1f} deg (kept in the fitted file)")
+    return base.replace(pitch_min=min(base.pitch_min, -stop), pitch_max=max(base.pitch_max, stop),
+                        rest_pitch=max(base.rest_pitch, -stop))
 
 
 def _print(summary: dict, cal, args: argparse.Namespace, written: list[Path]) -> None:
