@@ -79,6 +79,8 @@ TIE_SHARE = 0.2
 #: Relative uncertainty assumed for a held base value, and the largest relative shift of a
 #: fitted parameter it may cause for that parameter to count as identified.
 HELD_UNCERTAINTY = 0.25
+#: A parameter correlated above this with a correlated group's member is not identified.
+CORRELATION_MAX = 0.9
 BIAS_MAX = 0.02
 #: A hold whose refit costs this much more than before it is undone.
 SPOIL_FACTOR = 2.0
@@ -492,12 +494,23 @@ def fit_logs(
                 continue
             names, sol, current, problem = kept, new_sol, new_current, new_problem
     ties.extend(_bias_ties(logs, base, backlash, names, current, ties))
-    tied = {m for t in ties if not t.reference or t.kept for m in (*t.with_, t.held)}
-    identified = tuple(n for n in names if n not in tied)
     if names:
         ci, corr, gamma = _uncertainty(sol, problem, names)
     else:
         ci, corr, gamma = {}, np.zeros((0, 0)), 1.0
+    # a parameter strongly correlated with a member of a correlated group inherits its
+    # uncertainty: the group's values are not pinned down, so neither is it
+    groups = {m for t in ties if t.kept for m in (t.held, *t.with_)}
+    for i, n in enumerate(names):
+        if n in groups:
+            continue
+        linked = [g for j, g in enumerate(names) if g in groups
+                  and abs(np.nan_to_num(corr[i, j])) > CORRELATION_MAX]
+        if linked:
+            ties.append(Tie(n, tuple(linked), f"correlation above {CORRELATION_MAX:g} with "
+                                              "the correlated group", kept=True))
+    tied = {m for t in ties if not t.reference or t.kept for m in (*t.with_, t.held)}
+    identified = tuple(n for n in names if n not in tied)
     return FitResult(params=current, base=base, names=tuple(candidates), fitted=tuple(names),
                      identified=identified, ties=ties, structural=structural, ci95=ci,
                      correlation=corr, collinearity_index=gamma, cost=float(sol.cost),

@@ -31,6 +31,8 @@ from twin.plant.params import PRESET_NAMES
 __all__ = ["add_parser", "run_calibrate"]
 
 PROG = "heli2dof calibrate"
+#: How far past the base's pitch stops a logged angle may go before they are widened, deg.
+STOP_SLACK_DEG = 3.0
 
 
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -125,9 +127,12 @@ def _stops_for(base, logs, say):
     import numpy as np
 
     peaks = [float(np.max(np.abs(lg.y[:, 0]))) for lg in logs if 0 in lg.measured_axes]
-    need = max(peaks, default=0.0) + math.radians(5.0)
-    if need <= min(base.pitch_max, -base.pitch_min):
+    stops = min(base.pitch_max, -base.pitch_min)
+    # a rig resting on its stop presses a little into it (the twin's stop is soft too):
+    # only a swing clearly past the stop says the stops are elsewhere
+    if max(peaks, default=0.0) <= stops + math.radians(STOP_SLACK_DEG):
         return base
+    need = max(peaks) + math.radians(5.0)
     stop = min(need, math.pi / 2 - 1e-3)
     say(f"the logs swing to {math.degrees(max(peaks)):.1f} deg, past the base's pitch stops; "
         f"fitting with stops at +-{math.degrees(stop):.1f} deg (kept in the fitted file)")
