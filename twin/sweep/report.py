@@ -108,7 +108,7 @@ def parameter_columns(table: Any) -> list[str]:
 
 def plot_errors(table: Any, folder: Path) -> list[Path]:
     """One PNG per drawn parameter: peak |error| of each axis against it (breaching runs in
-    red). Needs matplotlib (the ``figures`` extra)."""
+    red, the bound k_a dashed). Needs matplotlib (the ``figures`` extra)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -128,6 +128,9 @@ def plot_errors(table: Any, folder: Path) -> list[Path]:
             if breach.any():
                 ax.scatter(x[breach], y[breach], s=10, alpha=0.8, color="tab:red",
                            label="breach")
+            ka = _column(table, f"k_a_{axis}")
+            if np.isfinite(ka).any():
+                ax.axhline(np.nanmax(ka) * deg, color="0.3", ls="--", lw=1, label="k_a")
             ax.set_xlabel(name)
             ax.set_ylabel(f"peak |{axis} error| [deg]")
             ax.grid(alpha=0.3)
