@@ -261,8 +261,10 @@ def run_tune_command(args: argparse.Namespace) -> int:
 
     ray_started = False
     try:
-        if args.backend == "ray":
-            ray_started = _start_ray(args)
+        if args.backend == "ray":   # one Ray for every trial (the backend then reuses it)
+            from twin.sweep.backends import start_ray
+
+            ray_started = start_ray(args.address, args.num_cpus)
         study = tune(space, evaluate, n_trials=args.trials, storage=storage,
                      study_name=args.study, seed=args.seed, baseline=baseline, on_trial=report)
     except BackendError as exc:
@@ -294,29 +296,6 @@ def run_tune_command(args: argparse.Namespace) -> int:
     print(f"  best feasible: trial {best.number}, {best.value:.4f} deg  "
           f"{_fmt(best.user_attrs['gains'])}\n  gains file: {path}")
     return 0
-
-
-def _start_ray(args: argparse.Namespace) -> bool:
-    """Start Ray once for every trial (the backend then reuses it)."""
-    import os
-
-    from twin.sweep.backends import BackendError
-
-    try:
-        import ray
-    except ImportError as exc:
-        raise BackendError("the ray backend needs Ray: pip install 'heli2dof[cluster]'") \
-            from exc
-    kwargs: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False}
-    try:
-        if args.address:
-            ray.init(address=args.address, **kwargs)
-        else:
-            ray.init(num_cpus=args.num_cpus or os.cpu_count() or 1, **kwargs)
-    except Exception as exc:
-        raise BackendError(f"cannot start Ray at {args.address or 'a local Ray'}: {exc}") \
-            from exc
-    return True
 
 
 def _fmt(gains: dict[str, Any]) -> str:

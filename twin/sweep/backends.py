@@ -19,7 +19,7 @@ from typing import Any
 from twin.sweep.engine import run_batch
 from twin.sweep.sampling import SweepSpec
 
-__all__ = ["BACKEND_NAMES", "BackendError", "run_batches"]
+__all__ = ["BACKEND_NAMES", "BackendError", "run_batches", "start_ray", "check_reachable"]
 
 log = logging.getLogger(__name__)
 
@@ -62,31 +62,68 @@ def run_batches(spec: SweepSpec, batches: Sequence[tuple[int, range]], *,
                            f"{', '.join(BACKEND_NAMES)}")
 
 
+#: Seconds to wait for a Ray head's TCP port before giving up (ray.init itself retries for
+#: minutes on an unreachable address).
+CONNECT_TIMEOUT_S = 5.0
+
+
+def check_reachable(address: str) -> None:
+    """Raise :class:`BackendError` if a ``HOST:PORT`` (or ``ray://HOST:PORT``) address does
+    not accept a TCP connection; other forms (``auto``, ``local``) go to Ray as they are."""
+    import socket
+
+    hostport = address.removeprefix("ray://")
+    host, sep, port = hostport.rpartition(":")
+    if not sep or not port.isdigit():
+        return
+    try:
+        with socket.create_connection((host or "127.0.0.1", int(port)),
+                                      timeout=CONNECT_TIMEOUT_S):
+            pass
+    except OSError as exc:
+        raise BackendError(f"cannot reach Ray at {address}: {exc}") from None
+
+
 def _ray_batch(spec_dict: dict[str, Any], indices: list[int]) -> Rows:
     """One Ray task: a batch on the task's one CPU."""
     return run_batch(SweepSpec.from_dict(spec_dict), indices, nthread=1)
 
 
-def _run_on_ray(spec: SweepSpec, batches: Sequence[tuple[int, range]], *,
-                address: str | None, num_cpus: int | None) -> Iterator[tuple[int, Rows]]:
+def start_ray(address: str | None = None, num_cpus: int | None = None) -> bool:
+    """Connect to the Ray cluster at ``address``, or start a local Ray of ``num_cpus`` CPUs
+    (default all); ``False`` if Ray was already running in this process (nothing started).
+
+    Raises
+    ------
+    BackendError
+        Ray is not installed, the address does not answer, or Ray fails to start.
+    """
     try:
         import ray
     except ImportError as exc:
         raise BackendError("the ray backend needs Ray: pip install 'heli2dof[cluster]'") \
             from exc
-    started = False
-    if not ray.is_initialized():
-        kwargs: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False,
-                                  "logging_level": logging.WARNING}
-        try:
-            if address:
-                ray.init(address=address, **kwargs)
-            else:
-                ray.init(num_cpus=num_cpus or os.cpu_count() or 1, **kwargs)
-        except Exception as exc:   # ConnectionError, RuntimeError, ... : name the address
-            raise BackendError(f"cannot start Ray at {address or 'a local Ray'}: {exc}") \
-                from exc
-        started = True
+    if ray.is_initialized():
+        return False
+    if address:
+        check_reachable(address)
+    kwargs: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False,
+                              "logging_level": logging.WARNING}
+    try:
+        if address:
+            ray.init(address=address, **kwargs)
+        else:
+            ray.init(num_cpus=num_cpus or os.cpu_count() or 1, **kwargs)
+    except Exception as exc:   # ConnectionError, RuntimeError, ... : name the address
+        raise BackendError(f"cannot start Ray at {address or 'a local Ray'}: {exc}") from exc
+    return True
+
+
+def _run_on_ray(spec: SweepSpec, batches: Sequence[tuple[int, range]], *,
+                address: str | None, num_cpus: int | None) -> Iterator[tuple[int, Rows]]:
+    started = start_ray(address, num_cpus)
+    import ray
+
     try:
         task = ray.remote(num_cpus=1)(_ray_batch)
         spec_ref = ray.put(spec.to_dict())
