@@ -17,9 +17,13 @@ import time
 from pathlib import Path
 from typing import Any
 
-from controllers import CONTROLLER_NAMES, REFERENCE_NAMES
+from controllers import REFERENCE_NAMES
+from controllers.registry import REGISTRY
 from twin.plant.params import PRESET_NAMES
 from twin.run.scenario import PAPER_DURATION_S
+
+#: The laws with a batched form (the ones a sweep can run).
+SWEEP_CONTROLLERS = tuple(name for name, e in REGISTRY.items() if e.batch is not None)
 
 __all__ = ["add_parser", "run_sweep_command", "run_tune_command", "spec_from_args",
            "SweepProgress"]
@@ -29,7 +33,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     """Register the ``sweep`` command."""
     p = sub.add_parser("sweep", help="Monte Carlo robustness sweep over drawn rigs",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--controller", choices=CONTROLLER_NAMES, required=True, help="control law")
+    p.add_argument("--controller", choices=SWEEP_CONTROLLERS, required=True, help="control law")
     add_spread_arguments(p)
     p.add_argument("--out", type=Path, default=None, metavar="DIR",
                    help="output folder (default sweeps/<controller>-<params>-n<N>-seed<S>)")
@@ -68,7 +72,6 @@ def add_spread_arguments(p: argparse.ArgumentParser) -> None:
                    help="gains from a TOML file of key = value pairs (e.g. heli2dof tune's)")
     p.add_argument("--gain", action="append", default=[], metavar="KEY=VALUE",
                    help="one gain, repeatable, applied last")
-    p.set_defaults(k_a=None, rbf_input=None)
     p.add_argument("--seed", type=int, default=0, help="sweep seed (default 0)")
     p.add_argument("--batch-size", type=int, default=256, metavar="B",
                    help="runs per batch of the batch engine (default 256)")
@@ -81,12 +84,18 @@ def add_spread_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _gains(args: argparse.Namespace) -> dict[str, Any]:
-    """The law's gains as ``simulate`` resolves them (gain set, ``--gains``, ``--gain``)."""
+    """The law's gains as ``simulate`` resolves them (gain set, ``--gains``, ``--gain``): on
+    ``simulate``'s own defaults for every option this command does not have."""
     from controllers.base import json_ready
-    from twin.cli.simulate import resolve_gains
+    from twin.cli import simulate
     from twin.plant.params import load_params
 
-    _, gains, _ = resolve_gains(args, load_params(args.params).name)
+    parser = argparse.ArgumentParser(add_help=False)
+    sim = simulate.add_parser(parser.add_subparsers())
+    ns = sim.parse_args(["--controller", args.controller])
+    for key in ("gain_set", "gains", "gain", "seed", "params"):
+        setattr(ns, key, getattr(args, key))
+    _, gains, _ = simulate.resolve_gains(ns, load_params(args.params).name)
     return json_ready(gains)
 
 
@@ -206,7 +215,7 @@ def add_tune_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     """Register the ``tune`` command."""
     p = sub.add_parser("tune", help="constrained gain tuning over a parameter spread (Optuna)",
                        description=TUNE_DOC, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--controller", choices=CONTROLLER_NAMES, required=True, help="control law")
+    p.add_argument("--controller", choices=SWEEP_CONTROLLERS, required=True, help="control law")
     add_spread_arguments(p)
     p.set_defaults(n=32, duration=10.0)
     p.add_argument("--trials", type=int, default=40, help="trials to add (default 40)")
