@@ -67,3 +67,34 @@ def test_a_signal_of_the_wrong_shape_is_refused_by_name(rng, name, value):
         lg.put_step(0, 0.0, sample, ref, ControlOutput(parts["u_d"]), parts["u_sent"], 0.0,
                     0.0)
     assert lg.n == 0 and np.all(np.isnan(lg.rows[0]))
+
+
+def test_runlog_packs_rows_and_tau_is_the_next_samples_report() -> None:
+    """RunLog signals are views of one row matrix; tau[k] is what sample k+1 reported."""
+    from controllers import make_controller, make_reference
+    from twin.hal.sim import SimRig
+    from twin.plant.params import PRESETS
+    from twin.run.loop import run_closed_loop
+    from twin.run.runlog import ROW_LAYOUT, ROW_WIDTH, RunLog
+
+    plant = PRESETS["paper"]
+    rig = SimRig(plant)
+    taus = []
+    read = rig.read
+
+    def spy():  # record what every sample reports as tau
+        s = read()
+        taus.append(s.tau.copy())
+        return s
+
+    rig.read = spy
+    ctl = make_controller("annibocc", plant.model(), plant.control_period)
+    res = run_closed_loop(ctl, rig, make_reference("paper"), 0.05)
+    lg = res.log
+    n = lg.n
+    # taus: one per step plus the final read of the safe stop
+    np.testing.assert_array_equal(lg.tau[:n], np.array(taus[1:n + 1]))
+    assert np.all(np.isfinite(lg.rows[:n, :ROW_WIDTH - 2]))
+    assert np.shares_memory(lg.t, lg.rows) and np.shares_memory(lg.tau, lg.rows)
+    assert sum(max(w, 1) for _, w in ROW_LAYOUT) == ROW_WIDTH
+    assert RunLog(3).u_d.shape == (3, 2) and RunLog(3).tau.shape == (3, 2)

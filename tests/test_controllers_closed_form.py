@@ -1,8 +1,8 @@
-"""The scalar hot paths (issue 6 section 3) against the numpy formulations they replace.
+"""The closed-form scalar forms of the laws against their matrix (numpy) formulations.
 
-The baselines' closed-form 2x2 algebra is checked against the array code it replaced
+The baselines' closed-form 2x2 algebra is checked against the matrix form of the same law
 (``np.linalg.solve``, ``@``), which OpenBLAS evaluates with fused multiply-adds: the two
-agree to round-off, not bit for bit. ``Twin.advance`` and the model terms are exact.
+agree to round-off, not bit for bit. The model terms are exact.
 """
 
 from __future__ import annotations
