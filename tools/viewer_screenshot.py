@@ -21,6 +21,7 @@ import io
 import json
 import os
 import shutil
+import signal
 import socket
 import subprocess
 import sys
@@ -112,13 +113,17 @@ class Chromium:
         exe = executable or find_chromium()
         if exe is None:
             raise FileNotFoundError("no chromium executable on PATH")
-        self._profile = tempfile.TemporaryDirectory(prefix="heli2dof-chromium-")
+        # Chromium's helper processes may still write the profile while they exit: the
+        # whole process group is stopped in close(), and a last straggler's file is no error.
+        self._profile = tempfile.TemporaryDirectory(prefix="heli2dof-chromium-",
+                                                    ignore_cleanup_errors=True)
         port = free_port()
         self.proc = subprocess.Popen(
             [exe, *CHROMIUM_FLAGS, f"--window-size={window[0]},{window[1]}",
              f"--remote-debugging-port={port}", f"--user-data-dir={self._profile.name}",
              "about:blank"],
-            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL)
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL,
+            start_new_session=True)
         try:
             _wait_http(f"http://127.0.0.1:{port}/json/version", 30.0)
             with urllib.request.urlopen(f"http://127.0.0.1:{port}/json/list", timeout=5) as r:
@@ -153,12 +158,20 @@ class Chromium:
         ws = getattr(self, "ws", None)
         if ws is not None:
             ws.close()
-        self.proc.terminate()
+        for sig, wait_s in ((signal.SIGTERM, 10.0), (signal.SIGKILL, 5.0)):
+            try:
+                os.killpg(self.proc.pid, sig)   # the browser and every helper it started
+            except ProcessLookupError:
+                break
+            try:
+                self.proc.wait(timeout=wait_s)
+                break
+            except subprocess.TimeoutExpired:
+                continue
         try:
-            self.proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            self.proc.wait()
+            os.killpg(self.proc.pid, signal.SIGKILL)   # helpers that outlived the browser
+        except ProcessLookupError:
+            pass
         self._profile.cleanup()
 
     def __enter__(self) -> Chromium:
