@@ -21,7 +21,6 @@ import io
 import json
 import os
 import shutil
-import signal
 import socket
 import subprocess
 import sys
@@ -77,22 +76,19 @@ def _wait_http(url: str, timeout_s: float) -> None:
 @contextmanager
 def serve_web(paths: Sequence[Path], timeout_s: float = 30.0) -> Iterator[str]:
     """Serve ``paths`` in the web viewer on 127.0.0.1; yields the viewer's URL."""
-    from twin.cli.replay import viewer_command, web_url
+    from twin.cli.replay import stop_process_group, viewer_command, web_url
 
     web_port, grpc_port = free_port(), free_port()
     cmd = viewer_command(list(paths), web=True, web_port=web_port, grpc_port=grpc_port)
     log = tempfile.TemporaryFile()
-    proc = subprocess.Popen(cmd, stdout=log, stderr=log, stdin=subprocess.DEVNULL)
+    # the rerun script starts the viewer binary as its child: both are stopped as one group
+    proc = subprocess.Popen(cmd, stdout=log, stderr=log, stdin=subprocess.DEVNULL,
+                            start_new_session=True)
     try:
         _wait_http(f"http://127.0.0.1:{web_port}/", timeout_s)
         yield web_url(web_port, grpc_port)
     finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+        stop_process_group(proc)
         log.close()
 
 
@@ -158,20 +154,9 @@ class Chromium:
         ws = getattr(self, "ws", None)
         if ws is not None:
             ws.close()
-        for sig, wait_s in ((signal.SIGTERM, 10.0), (signal.SIGKILL, 5.0)):
-            try:
-                os.killpg(self.proc.pid, sig)   # the browser and every helper it started
-            except ProcessLookupError:
-                break
-            try:
-                self.proc.wait(timeout=wait_s)
-                break
-            except subprocess.TimeoutExpired:
-                continue
-        try:
-            os.killpg(self.proc.pid, signal.SIGKILL)   # helpers that outlived the browser
-        except ProcessLookupError:
-            pass
+        from twin.cli.replay import stop_process_group
+
+        stop_process_group(self.proc)   # the browser and every helper it started
         self._profile.cleanup()
 
     def __enter__(self) -> Chromium:

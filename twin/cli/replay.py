@@ -303,10 +303,10 @@ def serve_web(cmd: list[str], web_port: int, grpc_port: int, *, verbose: bool = 
               flush=True)
         return proc.wait()
     finally:
-        _stop(proc)
+        stop_process_group(proc)
 
 
-def _stop(proc: subprocess.Popen) -> None:
+def stop_process_group(proc: subprocess.Popen) -> None:
     """Terminate ``proc`` and everything it started (the ``rerun`` script runs the viewer
     binary as a child: both share ``proc``'s session), kill them if they linger, and reap
     ``proc``."""
