@@ -7,12 +7,43 @@ order, so that each rig's output is the float the single-rig law gives for that 
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from controllers.base import Reference
 from controllers.errors import NonFiniteOutput
 
 __all__ = ["state_columns", "reference_columns", "check_rigs", "checked_rows"]
+
+
+class BatchOfLaw:
+    """A single-rig law run over ``n_rigs`` rigs: the part every batched baseline shares.
+
+    A subclass names its single-rig law in ``single``; the constructor builds that law, which
+    validates and describes the gains, and the subclass adds its per-rig state after
+    ``super().__init__``.
+
+    Parameters
+    ----------
+    model
+        Nominal model shared by all rigs.
+    dt
+        Control period, s.
+    n_rigs
+        Number of rigs N.
+    **gains
+        Keywords of the single-rig law ``single``.
+    """
+
+    single: type
+    name: str
+
+    def __init__(self, model: Any, dt: float, n_rigs: int, **gains: Any) -> None:
+        self.law = self.single(model, dt, **gains)
+        self.model = model
+        self.dt = self.law.dt
+        self.n_rigs = check_rigs(n_rigs)
 
 
 def check_rigs(n_rigs: int) -> int:

@@ -12,14 +12,14 @@ from typing import Any
 import numpy as np
 
 from controllers.base import ControlOutput, Reference
-from controllers.batch_base import check_rigs, checked_rows, reference_columns, state_columns
+from controllers.batch_base import BatchOfLaw, checked_rows, reference_columns, state_columns
 from controllers.lqr import LQRController
 from controllers.model import HeliModel, model_terms, solve2
 
 __all__ = ["BatchLQR"]
 
 
-class BatchLQR:
+class BatchLQR(BatchOfLaw):
     """:class:`~controllers.lqr.LQRController` over ``n_rigs`` rigs.
 
     Parameters
@@ -36,13 +36,11 @@ class BatchLQR:
     """
 
     name = "lqr"
+    single = LQRController
 
     def __init__(self, model: HeliModel, dt: float, n_rigs: int, **gains: Any) -> None:
-        self.law = LQRController(model, dt, **gains)
-        self.model = model
-        self.dt = self.law.dt
+        super().__init__(model, dt, n_rigs, **gains)
         self.K = self.law.K
-        self.n_rigs = check_rigs(n_rigs)
         self.integral = np.zeros((self.n_rigs, 2))
 
     def reset(self) -> None:

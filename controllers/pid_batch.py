@@ -12,14 +12,14 @@ from typing import Any
 import numpy as np
 
 from controllers.base import ControlOutput, Reference
-from controllers.batch_base import check_rigs, checked_rows, reference_columns, state_columns
+from controllers.batch_base import BatchOfLaw, checked_rows, reference_columns, state_columns
 from controllers.model import HeliModel
 from controllers.pid import PIDController, pid_request
 
 __all__ = ["BatchPID"]
 
 
-class BatchPID:
+class BatchPID(BatchOfLaw):
     """:class:`~controllers.pid.PIDController` over ``n_rigs`` rigs.
 
     Parameters
@@ -35,12 +35,10 @@ class BatchPID:
     """
 
     name = "pid"
+    single = PIDController
 
     def __init__(self, model: HeliModel, dt: float, n_rigs: int, **gains: Any) -> None:
-        self.law = PIDController(model, dt, **gains)
-        self.model = model
-        self.dt = self.law.dt
-        self.n_rigs = check_rigs(n_rigs)
+        super().__init__(model, dt, n_rigs, **gains)
         self.integral = np.zeros((self.n_rigs, 2))
 
     def reset(self) -> None:

@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 
 from controllers.base import ControlOutput, Reference
-from controllers.batch_base import check_rigs, checked_rows, reference_columns, state_columns
+from controllers.batch_base import BatchOfLaw, checked_rows, reference_columns, state_columns
 from controllers.model import HeliModel
 from controllers.smc import SlidingModeController, sliding_mode
 
@@ -24,7 +24,7 @@ def _saturate(x: np.ndarray) -> np.ndarray:
     return np.clip(x, -1.0, 1.0)
 
 
-class BatchSMC:
+class BatchSMC(BatchOfLaw):
     """:class:`~controllers.smc.SlidingModeController` over ``n_rigs`` rigs.
 
     Parameters
@@ -40,12 +40,10 @@ class BatchSMC:
     """
 
     name = "smc"
+    single = SlidingModeController
 
     def __init__(self, model: HeliModel, dt: float, n_rigs: int, **gains: Any) -> None:
-        self.law = SlidingModeController(model, dt, **gains)
-        self.model = model
-        self.dt = self.law.dt
-        self.n_rigs = check_rigs(n_rigs)
+        super().__init__(model, dt, n_rigs, **gains)
         self._tau_prev = np.zeros((self.n_rigs, 2))
         self._offset = np.zeros((self.n_rigs, 2))
 
