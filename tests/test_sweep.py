@@ -143,3 +143,40 @@ def test_local_and_ray_give_the_same_table(tmp_path) -> None:
     ray_ = run_sweep(spec, tmp_path / "ray", backend="ray", num_cpus=2, plots=False)
     assert _table_rows(ray_.table) == _table_rows(local.table)
     assert ray_.aggregate["this_session"]["backend"] == "ray"
+
+
+def _sweep_cli(out, *extra: str) -> list[str]:
+    return ["sweep", "--controller", "pid", "--params", "quanser-heli", "--perturb", "0.2",
+            "--n", "3", "--duration", "0.2", "--batch-size", "3", "--seed", "2", "--no-plots",
+            "--quiet", "--record-worst", "2", "--out", str(out), *extra]
+
+
+def test_worst_runs_are_re_run_alone_and_checked_against_their_rows(tmp_path, capsys) -> None:
+    from twin.cli.main import main
+
+    assert main(_sweep_cli(tmp_path / "s")) == 0
+    agg = json.loads((tmp_path / "s" / "summary.json").read_text())
+    checks = agg["worst_rerun_checks"]
+    assert len(checks) == 2 and all(c["reproduced"] and not c["differences"] for c in checks)
+    assert (tmp_path / "s" / checks[0]["recording"]).is_file()
+    assert "2 of 2 reproduce their rows" in (tmp_path / "s" / "summary.md").read_text()
+
+
+def test_a_worst_run_that_does_not_reproduce_its_row_fails_the_sweep(monkeypatch, tmp_path,
+                                                                     capsys) -> None:
+    from twin.cli.main import main
+    from twin.sweep import runner
+
+    real = runner.rerun
+
+    def drifting(spec, index, *, rrd_path=None):
+        rec, summary = real(spec, index, rrd_path=rrd_path)
+        summary["rms_error_rad"] = [v * (1 + 1e-6) for v in summary["rms_error_rad"]]
+        return rec, summary
+
+    monkeypatch.setattr(runner, "rerun", drifting)
+    assert main(_sweep_cli(tmp_path / "s")) == 1
+    err = capsys.readouterr().err
+    assert "heli2dof sweep: error: run" in err and "rms_error_rad_pitch" in err
+    checks = json.loads((tmp_path / "s" / "summary.json").read_text())["worst_rerun_checks"]
+    assert not any(c["reproduced"] for c in checks)

@@ -196,6 +196,12 @@ def run_sweep_command(args: argparse.Namespace) -> int:
         print(f"plots: {outcome.plots[0].parent}/ ({len(outcome.plots)} PNG)")
     for path in outcome.recordings:
         print(f"worst run: {path}   (heli2dof replay {path})")
+    bad = [c for c in outcome.rerun_checks if not c["reproduced"]]
+    if bad:
+        for c in bad:
+            print(f"heli2dof sweep: error: run {c['index']} re-run alone differs from its row: "
+                  + "; ".join(c["differences"]), file=sys.stderr)
+        return 1
     return 0
 
 

@@ -86,6 +86,11 @@ def aggregate_markdown(agg: dict[str, Any]) -> str:
              f"- stopped early: {agg['stopped_early']}; failed: {agg['failed']}"]
     if agg.get("wall_s") is not None:
         lines.append(f"- wall time {agg['wall_s']:.1f} s, {agg['rig_runs_per_s']:.2f} rig-runs/s")
+    checks = agg.get("worst_rerun_checks") or []
+    if checks:
+        ok = sum(bool(c["reproduced"]) for c in checks)
+        lines.append(f"- worst runs re-run alone through `simulate`'s path: {ok} of "
+                     f"{len(checks)} reproduce their rows")
     lines += ["", "| figure | axis | p50 | p95 | max |", "|---|---|---:|---:|---:|"]
     for metric, label, scale, digits in (
             ("max_abs_error_rad", r"peak \|error\| [deg]", deg, 3),

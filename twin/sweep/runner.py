@@ -19,7 +19,7 @@ from twin.sweep.report import aggregate, plot_errors, worst_runs, write_aggregat
 from twin.sweep.sampling import SweepSpec
 from twin.sweep.store import SweepStore
 
-__all__ = ["SweepOutcome", "run_sweep"]
+__all__ = ["SweepOutcome", "rerun_differences", "run_sweep"]
 
 log = logging.getLogger(__name__)
 
@@ -38,6 +38,8 @@ class SweepOutcome:
     summary_md: Path
     plots: list[Path] = field(default_factory=list)
     recordings: list[Path] = field(default_factory=list)
+    #: Per re-run worst run: its index and what differs from its table row (empty: reproduced).
+    rerun_checks: list[dict[str, Any]] = field(default_factory=list)
     runs_run: int = 0
     wall_s: float = 0.0
 
@@ -98,21 +100,44 @@ def run_sweep(spec: SweepSpec, out: str | Path, *, backend: str = "local",
     for index in worst_runs(table, record_worst):
         path = root / "worst" / f"run-{index:05d}.rrd"
         _, summary = rerun(spec, index, rrd_path=path)
-        _check_rerun(rows[index], summary)
+        differences = rerun_differences(rows[index], summary)
+        for line in differences:
+            log.warning("run %d: the single-rig re-run does not reproduce its row: %s",
+                        index, line)
+        outcome.rerun_checks.append({"index": index, "recording": str(path.relative_to(root)),
+                                     "reproduced": not differences,
+                                     "differences": differences})
         outcome.recordings.append(path)
     agg["worst_recordings"] = [str(p.relative_to(root)) for p in outcome.recordings]
+    agg["worst_rerun_checks"] = outcome.rerun_checks
     write_aggregate(agg, root)
     return outcome
 
 
-def _check_rerun(row: dict[str, Any], summary: dict[str, Any]) -> None:
-    """Warn if a single-rig re-run does not reproduce its table row."""
+def rerun_differences(row: dict[str, Any], summary: dict[str, Any]) -> list[str]:
+    """What a single-rig re-run's summary does not reproduce of its table row.
+
+    Parameters
+    ----------
+    row
+        The run's row of the table (the batch engine's figures).
+    summary
+        The ``simulate``-path summary of the same draw, re-run alone.
+
+    Returns
+    -------
+    list of str
+        One line per figure that differs by more than :data:`RERUN_TOLERANCE` (relative,
+        at least absolute 1e-9 in rad or V) and for a different stop reason; empty when the
+        re-run reproduces the row.
+    """
+    out = []
     for key in ("max_abs_error_rad", "rms_error_rad", "input_total_variation"):
         for j, ax in enumerate(("pitch", "yaw")):
             a, b = row.get(f"{key}_{ax}"), summary[key][j]
             if a is None or abs(a - b) > RERUN_TOLERANCE * max(1.0, abs(b)):
-                log.warning("run %d: re-run %s_%s %s differs from the table's %s",
-                            row["index"], key, ax, b, a)
+                out.append(f"{key}_{ax}: re-run {b!r}, table {a!r}")
     if row.get("stop_reason") != summary["stop_reason"]:
-        log.warning("run %d: re-run stopped with %r, the table says %r", row["index"],
-                    summary["stop_reason"], row.get("stop_reason"))
+        out.append(f"stop_reason: re-run {summary['stop_reason']!r}, table "
+                   f"{row.get('stop_reason')!r}")
+    return out
