@@ -180,3 +180,16 @@ def test_a_worst_run_that_does_not_reproduce_its_row_fails_the_sweep(monkeypatch
     assert "heli2dof sweep: error: run" in err and "rms_error_rad_pitch" in err
     checks = json.loads((tmp_path / "s" / "summary.json").read_text())["worst_rerun_checks"]
     assert not any(c["reproduced"] for c in checks)
+
+
+def test_missing_matplotlib_is_refused_before_any_run(monkeypatch, tmp_path, capsys) -> None:
+    import sys
+
+    from twin.cli.main import main
+
+    monkeypatch.setitem(sys.modules, "matplotlib", None)   # import matplotlib -> ImportError
+    args = [a for a in _sweep_cli(tmp_path / "s") if a != "--no-plots"]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert "heli2dof sweep: error: the plots need matplotlib" in err and "--no-plots" in err
+    assert not (tmp_path / "s").exists()

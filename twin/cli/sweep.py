@@ -147,6 +147,15 @@ def _error(command: str, message: str) -> int:
     return 2
 
 
+def _have_matplotlib() -> bool:
+    """Whether matplotlib imports (checked before a sweep, not after its runs)."""
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
 def default_out(args: argparse.Namespace, command: str = "sweep") -> Path:
     """``sweeps/<controller>-<params>-n<N>-seed<S>`` (a command's default output folder)."""
     stem = Path(str(args.params)).stem
@@ -168,6 +177,10 @@ def run_sweep_command(args: argparse.Namespace) -> int:
         return _error("sweep", str(exc))
     if args.record_worst < 0:
         return _error("sweep", f"--record-worst must be >= 0, got {args.record_worst}")
+    if not args.no_plots and not _have_matplotlib():
+        return _error("sweep", "the plots need matplotlib, which is not installed: "
+                      "pip install \"heli2dof[figures]\" (\".[figures]\" in a clone), "
+                      "or pass --no-plots")
     progress = SweepProgress(not args.quiet and sys.stderr.isatty(), spec.n)
     try:
         outcome = run_sweep(spec, out, backend=args.backend, address=args.address,
