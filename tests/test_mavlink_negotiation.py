@@ -8,9 +8,21 @@ from _mavlink_support import paper_run
 
 from twin.hal import LinkLost, ProfileMismatch, open_rig
 from twin.hal.loopback import serve_in_thread
+from twin.hal.mavlink_link import mavlink2
 from twin.plant.params import load_params
 
 pytestmark = pytest.mark.network
+
+
+def without(datagram: bytes, msgid: int) -> bytes:
+    """``datagram`` (unsigned MAVLink 2 frames) without the frames of ``msgid``."""
+    out, i = b"", 0
+    while i < len(datagram):
+        n = 12 + datagram[i + 1]
+        if int.from_bytes(datagram[i + 7:i + 10], "little") != msgid:
+            out += datagram[i:i + n]
+        i += n
+    return out
 
 
 def test_a_rig_with_another_full_scale_is_refused_at_open() -> None:
@@ -46,8 +58,9 @@ def test_a_rig_that_states_no_profile_is_refused() -> None:
 def test_samples_without_a_required_message_stop_the_host(omit: str) -> None:
     """ACTUATOR_OUTPUT_STATUS is required, and H2D_X64 once the rig advertises it."""
     with serve_in_thread("paper", lockstep=True) as server:
-        pack = server.conn.pack
-        server.conn.pack = lambda msgs: pack([m for m in msgs if m.get_type() != omit])
+        frame_answer = server._frame_answer
+        msgid = getattr(mavlink2, f"MAVLINK_MSG_ID_{omit}")
+        server._frame_answer = lambda: without(frame_answer(), msgid)
         run = paper_run(f"udpout:127.0.0.1:{server.address[1]}", 0.1, link_timeout=0.3)
     assert run.stopped_early and isinstance(run.error, LinkLost)
     assert f"HIL_STATE_QUATERNION arrives without {omit}" in run.stop_reason

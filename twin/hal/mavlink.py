@@ -33,6 +33,7 @@ import logging
 import math
 import secrets
 import time
+from math import copysign
 from typing import Any
 
 import numpy as np
@@ -65,6 +66,7 @@ from twin.hal.mavlink_profile import (
     HOST_COMPONENT_ID,
     HOST_SYSTEM_ID,
     LINK_TIMEOUT_S,
+    LOCKSTEP_SPIN_S,
     NONCE_CONTROL,
     OPEN_WAIT_S,
     PROFILE_PARAMS,
@@ -77,7 +79,6 @@ from twin.hal.mavlink_profile import (
     STOP_SHIFT,
     TIMESYNC_PERIOD_S,
     full_scale,
-    join3,
     link_capacity_bps,
     quaternion_to_pitch_yaw,
     split3_pair,
@@ -198,6 +199,7 @@ class MavlinkRig:
         self.params = params
         self.period = params.control_period
         self.scale = full_scale(params.voltage_limits)
+        self._scale_pair = (float(self.scale[0]), float(self.scale[-1]))
         if isinstance(signing, bytes | bytearray):
             signing = SigningState(bytes(signing), 2)
         self.signing = signing
@@ -340,13 +342,15 @@ class MavlinkRig:
                 raise LinkLost(self._no_sample_message(want, limit))
             if self.lockstep and now >= next_resend:
                 if self._last_command is not None:
-                    self.conn.send(self._last_command, self.rig_addr)
-                    self.quality.resends += 1
+                    self._resend_command()
                 elif self.armed:  # the sample answering the arm was lost: ask again
                     self._send_arm(1.0, 0)
                 gap = min(2.0 * gap, RESEND_MAX_S)
                 next_resend = now + gap
-            self._pump(max(0.0, min(next_resend - now, 0.01)) if self.lockstep else 0.005)
+            if self.lockstep:
+                self._pump(max(0.0, min(next_resend - now, 0.01)), LOCKSTEP_SPIN_S)
+            else:
+                self._pump(0.005)
         self._latest = None if lockstep else s
         if gap > RESEND_FIRST_S:  # this step's command had to be resent: log it per step
             s.flags["resent"] = True
@@ -417,7 +421,7 @@ class MavlinkRig:
         seq = self._returned_seq or 0
         controls = [0.0] * 16
         u0, u1 = float(u[0]), float(u[1])
-        s0, s1 = float(self.scale[0]), float(self.scale[-1])
+        s0, s1 = self._scale_pair
         controls[0] = max(-1.0, min(1.0, u0 / s0))
         controls[1] = max(-1.0, min(1.0, u1 / s1))
         flags = mavlink2.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP if self.lockstep else 0
@@ -426,12 +430,19 @@ class MavlinkRig:
             flags |= FLAG_EXACT_VOLTS
         controls[NONCE_CONTROL] = float(self._nonce)
         mode = mavlink2.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0
-        msg = self.conn.mav.hil_actuator_controls_encode(
-            step_to_usec(seq, self.period), controls, mode, flags)
-        self.conn.send(msg, self.rig_addr)
+        command = (step_to_usec(seq, self.period), controls, mode, flags)
+        conn = self.conn
+        conn.send_raw(conn.framer().hil_actuator_controls(*command), self.rig_addr)
         self.quality.commands += 1
         self._command_sent_at = time.monotonic()
-        self._last_command = msg if armed else None
+        self._last_command = command if armed else None
+
+    def _resend_command(self) -> None:
+        # framed again: a fresh sequence number and signing timestamp (a repeated signed
+        # frame would be dropped as a replay)
+        conn = self.conn
+        conn.send_raw(conn.framer().hil_actuator_controls(*self._last_command), self.rig_addr)
+        self.quality.resends += 1
 
     def _send_arm(self, value: float, attempt: int) -> None:
         self.conn.send(self.conn.mav.command_long_encode(
@@ -477,9 +488,9 @@ class MavlinkRig:
                            self.rig_addr)
 
     # ------------------------------------------------------------------ receiving
-    def _pump(self, timeout: float) -> None:
+    def _pump(self, timeout: float, spin: float = 0.0) -> None:
         conn = self.conn
-        for msg, addr in conn.poll(timeout):
+        for msg, addr in conn.poll(timeout, spin):
             self._handle(msg, addr)
         now = time.monotonic()
         if self.rig_id is not None and now - self._last_rig_heartbeat > self.heartbeat_loss:
@@ -554,13 +565,16 @@ class MavlinkRig:
         if stop != "none":
             flags[f"rig_stop_{stop}"] = True
         if ex is not None:
-            v = join3(np.asarray(ex.data[:3 * _N_EXACT], dtype=float).reshape(3, _N_EXACT))
-            t, state, tau, true_state = float(v[0]), v[1:5], v[5:7], v[9:13]
+            d = ex.data  # float32 [hi(13), mid(13), lo(13)]: joined in scalar Python
+            v = [copysign((d[i] + d[_N_EXACT + i]) + d[2 * _N_EXACT + i], d[i])
+                 for i in range(_N_EXACT)]
+            t, state, tau = v[0], np.array(v[1:5]), np.array(v[5:7])
+            true_state = np.array(v[9:13])
         else:
             t = time_usec * 1e-6
             pitch, yaw = quaternion_to_pitch_yaw(np.asarray(hsq.attitude_quaternion))
             state = self._from_ned(pitch, yaw, hsq.pitchspeed, hsq.yawspeed)
-            tau = np.asarray(aos.actuator[:2], dtype=float)
+            tau = np.array(aos.actuator[:2], dtype=float)
             true_state = None
         if math.isfinite(float(state[1])):
             self._psi_prev = float(state[1])

@@ -42,6 +42,7 @@ from typing import Any
 from pymavlink.dialects.v20 import common as mavlink2
 
 from twin.hal.base import LinkLost, RigError, SigningError
+from twin.hal.mavlink_wire import CRC_EXTRA, Framer, decode
 
 __all__ = ["Address", "LinkStats", "MavConnection", "SigningState", "parse_uri",
            "load_signing_key", "signing_timestamp_now", "is_loopback", "mavlink2",
@@ -595,6 +596,7 @@ class MavConnection:
                            f"{self.spec.host!r} without --allow-remote")
         self.transport = _TRANSPORTS[self.spec.kind](uri, self.spec)
         self.mav = mavlink2.MAVLink(self, srcSystem=system_id, srcComponent=component_id)
+        self._framer = Framer(self.mav)
         self._parser = mavlink2.MAVLink(None)  # decodes frames already cut and verified
         self.stats = LinkStats()
         self.signing = signing
@@ -637,6 +639,15 @@ class MavConnection:
         finally:
             self._out = None
 
+    def framer(self) -> Framer:
+        """The hand-written framer of the per-step messages (:mod:`twin.hal.mavlink_wire`),
+        its signing timestamp brought up to the clock as :meth:`pack` does: call it once per
+        datagram."""
+        if self.signed:
+            s = self.mav.signing
+            s.timestamp = self.signing.next_tx(s.timestamp)
+        return self._framer
+
     def send(self, msg: Any, to: Address = None) -> None:
         """Pack ``msg`` and send it to ``to`` (default: the transport's own peer)."""
         self.send_raw(self.pack([msg]), to)
@@ -655,24 +666,41 @@ class MavConnection:
         if self.signing is not None:
             self.signing.save(self.mav.signing.timestamp, force)
 
-    def poll(self, timeout: float = 0.0) -> list[tuple[Any, Address]]:
+    def poll(self, timeout: float = 0.0, spin: float = 0.0) -> list[tuple[Any, Address]]:
         """Messages received within ``timeout`` s (returns early once data arrived).
+
+        With ``spin`` > 0 the transport is first read without blocking for up to that long
+        (s) before ``select`` waits for the rest: an answer expected within microseconds
+        (lockstep) then costs no sleep and wake-up of the process.
 
         Frames over a source's budget, failing the signing checks, or unparseable are
         counted and dropped; messages carry ``_link_id`` when signed.
         """
-        if timeout > 0.0:
-            try:
-                fds = getattr(self.transport, "filenos", None)
-                ready, _, _ = select.select(fds() if fds else [self.transport], [], [],
-                                            timeout)
-            except (OSError, ValueError):
-                return []
-            if not ready:
-                return []
+        recv = self.transport.recv
+        received = None
+        if spin > 0.0 and timeout > 0.0:
+            clock = time.perf_counter
+            t_end = clock() + min(spin, timeout)
+            yld = os.sched_yield
+            while not received and clock() < t_end:
+                received = recv()
+                if not received:
+                    yld()
+            timeout -= spin
+        if not received:
+            if timeout > 0.0:
+                try:
+                    fds = getattr(self.transport, "filenos", None)
+                    ready, _, _ = select.select(fds() if fds else [self.transport], [], [],
+                                                timeout)
+                except (OSError, ValueError):
+                    return []
+                if not ready:
+                    return []
+            received = recv()
         out: list[tuple[Any, Address]] = []
         datagram = self.transport.datagram
-        for data, addr in self.transport.recv():
+        for data, addr in received:
             if datagram:
                 self._frames(bytearray(data), addr, out)
             else:
@@ -722,12 +750,20 @@ class MavConnection:
                 stats.rejected_signature += 1
                 i += length
                 continue
-            try:
-                msg = self._parser.decode(frame)
-            except mavlink2.MAVError:
-                stats.bad_data += 1
-                i += 1  # resynchronise on the next magic byte
-                continue
+            msgid = frame[7] | (frame[8] << 8) | (frame[9] << 16) if magic == _MAGIC_V2 else -1
+            if msgid in CRC_EXTRA:  # a per-step message: the hand-written decoder
+                msg = decode(frame, msgid)
+                if msg is None:
+                    stats.bad_data += 1
+                    i += 1
+                    continue
+            else:
+                try:
+                    msg = self._parser.decode(frame)
+                except mavlink2.MAVError:
+                    stats.bad_data += 1
+                    i += 1  # resynchronise on the next magic byte
+                    continue
             i += length
             if isinstance(msg, mavlink2.MAVLink_unknown):
                 stats.unknown_id += 1

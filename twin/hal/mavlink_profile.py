@@ -22,6 +22,9 @@ from __future__ import annotations
 
 import math
 import struct
+import sys
+from array import array
+from math import isfinite
 
 import numpy as np
 
@@ -34,9 +37,9 @@ __all__ = [
     "ACTIVE_WATCHDOG", "ACTIVE_ARMED", "FLAG_EXACT_VOLTS", "EXACT_STATE_NAME",
     "EXACT_STATE_ARRAY_ID", "full_scale", "split3", "join3", "step_to_usec", "usec_to_step",
     "euler_to_quaternion", "quaternion_to_pitch_yaw", "wrap_to_pi", "LINK_TIMEOUT_S",
-    "RESEND_FIRST_S", "RESEND_MAX_S", "OPEN_WAIT_S", "ACK_TIMEOUT_S", "ARM_TRIES",
-    "split3_pair", "STOP_SHIFT", "STOP_MASK", "STOP_CAUSES", "stop_code", "DENY_IN_USE",
-    "DENY_REASONS",
+    "RESEND_FIRST_S", "RESEND_MAX_S", "LOCKSTEP_SPIN_S", "OPEN_WAIT_S", "ACK_TIMEOUT_S",
+    "ARM_TRIES", "split3_pair", "split3_bytes", "STOP_SHIFT", "STOP_MASK", "STOP_CAUSES",
+    "stop_code", "DENY_IN_USE", "DENY_REASONS",
     "NONCE_CONTROL", "PROFILE_PARAMS", "PROFILE_VERSION", "TIMESYNC_PERIOD_S",
     "SAMPLE_MESSAGES", "link_capacity_bps", "LOCKSTEP_OWNER_LOSS_S",
 ]
@@ -73,6 +76,12 @@ LINK_TIMEOUT_S = 2.0
 #: waits twice as long, up to ``RESEND_MAX_S``.
 RESEND_FIRST_S = 0.01
 RESEND_MAX_S = 0.1
+#: Lockstep: while a run steps, each side reads its socket without sleeping for up to this
+#: long before it sleeps in ``select``, s: the answer comes within tens of microseconds,
+#: and a sleep and wake-up of the process costs as much again (more on an idle machine).
+#: It yields the core between reads, so that a loaded machine's other work (or the peer
+#: on the same core) runs meanwhile.
+LOCKSTEP_SPIN_S = 0.0003
 #: How long ``open`` waits for the rig's HEARTBEAT and profile, s.
 OPEN_WAIT_S = 5.0
 #: Arm/disarm: wait this long for the COMMAND_ACK, s, and try this many times.
@@ -170,6 +179,22 @@ def split3_pair(a: float, b: float) -> list[float]:
         mid = _F32.unpack(_F32.pack(r))[0]
         out[i], out[2 + i], out[4 + i] = hi, mid, _F32.unpack(_F32.pack(r - mid))[0]
     return out
+
+
+def split3_bytes(values: list[float]) -> bytes:
+    """:func:`split3` of Python floats as the little-endian float32 bytes of [hi..., mid...,
+    lo...] (the served twin's per-step path: ``array`` converts in C; non-finite values
+    and values beyond float32 give a non-finite hi and zero mid and lo, as in
+    :func:`split3`)."""
+    hi = array("f", values)
+    r = [d - h if isfinite(h) else 0.0 for d, h in zip(values, hi, strict=True)]
+    mid = array("f", r)
+    lo = array("f", [a - b for a, b in zip(r, mid, strict=True)])
+    hi.extend(mid)
+    hi.extend(lo)
+    if sys.byteorder == "big":
+        hi.byteswap()
+    return hi.tobytes()
 
 
 def join3(parts: np.ndarray) -> np.ndarray:

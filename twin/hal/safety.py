@@ -71,6 +71,13 @@ class Envelope:
         """The mechanical pitch stops of ``params`` widened by ``margin`` (rad)."""
         return cls(pitch=(params.pitch_min - margin, params.pitch_max + margin))
 
+    def contains(self, theta: float, psi: float, dtheta: float, dpsi: float) -> bool:
+        """True if the finite state (rad, rad/s) is inside (scalar: the served twin checks
+        every step); False sends the caller to :meth:`violation` for the last word."""
+        p, y, r = self.pitch, self.yaw, self.rate
+        return (math.isfinite(theta + psi + dtheta + dpsi) and p[0] <= theta <= p[1]
+                and y[0] <= psi <= y[1] and abs(dtheta) <= r[0] and abs(dpsi) <= r[1])
+
     def violation(self, state: np.ndarray) -> str | None:
         """Why ``state`` [theta, psi, theta_dot, psi_dot] is outside, or None if inside."""
         s = np.asarray(state, dtype=float)

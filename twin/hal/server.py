@@ -66,18 +66,19 @@ from twin.hal.mavlink_profile import (
     HEARTBEAT_LOSS_S,
     HEARTBEAT_PERIOD_S,
     LOCKSTEP_OWNER_LOSS_S,
+    LOCKSTEP_SPIN_S,
     NONCE_CONTROL,
     PROFILE_PARAMS,
     PROFILE_VERSION,
     RIG_COMPONENT_ID,
     RIG_SYSTEM_ID,
     RIG_WATCHDOG_S,
+    STOP_CAUSES,
     STOP_SHIFT,
     euler_to_quaternion,
     full_scale,
-    split3,
+    split3_bytes,
     step_to_usec,
-    stop_code,
     usec_to_step,
     wrap_to_pi,
 )
@@ -97,6 +98,8 @@ _TIMING_CAPACITY = 1 << 20
 _REFUSAL_TEXT_PERIOD_S = 1.0  # a refused peer gets at most one STATUSTEXT per second
 _FORMER_OWNER_S = 1.0         # after a stop, the former owner still gets the state this long
 _MAX_REASONS = 64
+_EXACT_NAME = EXACT_STATE_NAME.encode()
+_STOP_CODES = {name: code for code, name in STOP_CAUSES.items()}
 
 
 def timing_summary(starts: np.ndarray, period: float, overruns: int) -> dict[str, float]:
@@ -280,7 +283,9 @@ class RigServer:
         self._armed_wall = 0.0
         self._owner_heartbeat = 0.0
         self._former: tuple[Address, float] | None = None
-        self._answer: tuple[int, list[Any]] | None = None
+        #: the last sample sent: (step, HIL_STATE_QUATERNION, ACTUATOR_OUTPUT_STATUS and
+        #: H2D_X64 fields), answered again to a resent command of the step before
+        self._answer: tuple[int, tuple, tuple, bytes | None] | None = None
         self._peers: BoundedTable = BoundedTable(_MAX_PEERS)
         self._refusal_text: BoundedTable = BoundedTable(_MAX_PEERS)
         self._delayed: list[tuple[float, int, bytes, Address]] = []
@@ -359,7 +364,11 @@ class RigServer:
             timeout = 0.005
             if self._delayed:
                 timeout = min(timeout, max(self._delayed[0][0] - time.perf_counter(), 0.0))
-            msgs = self.conn.poll(timeout)
+            # while a run steps, its next command comes within microseconds: spin for it
+            # rather than sleep (no wake-up latency); between runs, sleep in select
+            last = self.last_command_wall
+            busy = self.armed and last is not None and time.perf_counter() - last < 0.05
+            msgs = self.conn.poll(timeout, LOCKSTEP_SPIN_S if busy else 0.0)
             now = time.perf_counter()
             for msg, addr in msgs:
                 self._handle(msg, addr, now)
@@ -523,10 +532,10 @@ class RigServer:
         k = usec_to_step(msg.time_usec, self.period) if self.lockstep else 0
         if self.lockstep and k != self.twin.steps:
             a = self._answer
-            if a is not None and k == a[0]:
+            if a is not None and k + 1 == a[0]:
                 # a resend: the host missed our answer; answer again, never step twice
                 self.stats.answered_from_cache += 1
-                self._emit(self.conn.pack(a[1]), s.addr)
+                self._emit(self._frame_answer(), s.addr)
             else:
                 self.stats.count("stale step number")
             return
@@ -539,9 +548,7 @@ class RigServer:
         self.command = volts
         if self.lockstep:
             self._step(volts)
-            msgs = self._send_state()
-            if msgs is not None:
-                self._answer = (k, msgs)
+            self._send_state()
 
     def _decode_volts(self, msg: Any) -> np.ndarray | None:
         # scalar Python: this runs once per step, where numpy's per-call cost dominates
@@ -582,8 +589,11 @@ class RigServer:
             self.twin.reset(*self.initial_state)
             return
         self.stats.steps += 1
-        if self.armed and self.envelope.violation(self.twin.measured) is not None:
-            self._end_session("envelope", time.perf_counter())
+        if self.armed:
+            meas = self.twin.measured
+            if not self.envelope.contains(*meas.tolist()) \
+                    and self.envelope.violation(meas) is not None:
+                self._end_session("envelope", time.perf_counter())
 
     def _state_target(self) -> Address | None:
         s = self.session
@@ -594,43 +604,48 @@ class RigServer:
             return f[0]
         return None
 
-    def _send_state(self) -> list[Any] | None:
-        """Send the current sample to the owner; returns its messages (None if unsent)."""
+    def _send_state(self) -> bool:
+        """Send the current sample to the owner; True if it was sent (it is then kept as
+        :attr:`_answer` for a resent command of the same step)."""
         to = self._state_target()
         if to is None:
-            return None
-        now = time.perf_counter()
+            return False
         tw = self.twin
         meas = tw.measured
         if self.faults and self.armed:
-            meas = self._sensor_faults(meas, now)
+            meas = self._sensor_faults(meas, time.perf_counter())
             if meas is None:
-                return None
+                return False
+        theta, psi, dtheta, dpsi = meas.tolist()
+        tau0, tau1 = tw.tau.tolist()
+        a0, a1 = self.applied.tolist()
         usec = step_to_usec(tw.steps, self.period)
-        mav = self.conn.mav
-        msgs = []
-        if self.exact:
-            values = np.concatenate(([tw.time], meas, tw.tau, self.applied, tw.state))
-            data = split3(values).reshape(-1).tolist()
-            msgs.append(mav.debug_float_array_encode(
-                usec, EXACT_STATE_NAME.encode(), EXACT_STATE_ARRAY_ID,
-                data + [0.0] * (58 - len(data))))
         active = ((ACTIVE_ARMED if self.armed else 0)
                   | (ACTIVE_WATCHDOG if self.watchdog_latched else 0)
                   | (0b11 if self.outputs_live else 0)
-                  | (stop_code(self.stop_cause) << STOP_SHIFT))
-        tau = tw.tau
-        act = [float(tau[0]), float(tau[1]), float(self.applied[0]), float(self.applied[1])]
-        msgs.append(mav.actuator_output_status_encode(usec, active, act + [0.0] * 28))
-        theta, psi, dtheta, dpsi = (float(v) for v in meas)
+                  | (_STOP_CODES[self.stop_cause] << STOP_SHIFT))
         yaw_rate_ned = -dpsi
         q = euler_to_quaternion(theta, wrap_to_pi(-psi)) if math.isfinite(theta + psi) \
             else (math.nan,) * 4
-        msgs.append(mav.hil_state_quaternion_encode(
-            usec, q, -yaw_rate_ned * math.sin(theta), dtheta, yaw_rate_ned * math.cos(theta),
-            0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0))
-        self._emit(self.conn.pack(msgs), to)
-        return msgs
+        hsq = (usec, q, -yaw_rate_ned * math.sin(theta), dtheta,
+               yaw_rate_ned * math.cos(theta))
+        aos = (usec, active, [tau0, tau1, a0, a1])
+        exact = None
+        if self.exact:
+            exact = split3_bytes([tw.time, theta, psi, dtheta, dpsi, tau0, tau1, a0, a1,
+                                  *tw.state.tolist()])
+        self._answer = (tw.steps, hsq, aos, exact)
+        self._emit(self._frame_answer(), to)
+        return True
+
+    def _frame_answer(self) -> bytes:
+        """The datagram of :attr:`_answer` (framed again each time: a fresh sequence number
+        and signing timestamp, so that a resent answer is not dropped as a replay)."""
+        _, hsq, aos, exact = self._answer
+        f = self.conn.framer()
+        head = b"" if exact is None else f.debug_float_array(
+            hsq[0], _EXACT_NAME, EXACT_STATE_ARRAY_ID, exact)
+        return head + f.actuator_output_status(*aos) + f.hil_state_quaternion(*hsq)
 
     def _sensor_faults(self, meas: np.ndarray, now: float) -> np.ndarray | None:
         t = self.run_time(now)

@@ -1,0 +1,103 @@
+"""The hand-written codec of the per-step messages packs what pymavlink packs, byte for
+byte, and decodes what pymavlink decodes (signed or not, zero-trimmed or not)."""
+
+from __future__ import annotations
+
+import os
+import struct
+
+import pytest
+
+from twin.hal.mavlink_link import MavConnection, SigningState, mavlink2
+from twin.hal.mavlink_profile import split3, split3_bytes
+from twin.hal.mavlink_wire import CRC_EXTRA, PAYLOAD_LEN, Framer, decode, x25_crc
+
+
+def codec(key: bytes | None) -> mavlink2.MAVLink:
+    mav = mavlink2.MAVLink(None, srcSystem=7, srcComponent=3)
+    mav.seq = 250  # the wrap-around is shared too
+    if key is not None:
+        mav.signing.secret_key = key
+        mav.signing.sign_outgoing = True
+        mav.signing.link_id = 5
+        mav.signing.timestamp = 123456789
+    return mav
+
+
+def messages(mav: mavlink2.MAVLink) -> list[tuple[object, tuple]]:
+    """(pymavlink message, the Framer method and arguments for the same message)."""
+    controls = [0.25, -0.5] + [0.0] * 13 + [12345.0]
+    data = [1.5, -2.25, 3e-8] + [0.0] * 55
+    return [
+        (mav.hil_actuator_controls_encode(7000, controls, 128, (1 << 32) | 1),
+         ("hil_actuator_controls", 7000, controls, 128, (1 << 32) | 1)),
+        (mav.hil_actuator_controls_encode(0, [0.0] * 16, 0, 0),   # all zero: one byte left
+         ("hil_actuator_controls", 0, [0.0] * 16, 0, 0)),
+        (mav.hil_state_quaternion_encode(9000, (0.9, 0.1, -0.2, 0.3), 0.5, -0.25, 2.0,
+                                         0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0),
+         ("hil_state_quaternion", 9000, (0.9, 0.1, -0.2, 0.3), 0.5, -0.25, 2.0)),
+        (mav.actuator_output_status_encode(9000, (1 << 31) | 3, [1.0, -2.0, 3.5, 4.0]
+                                           + [0.0] * 28),
+         ("actuator_output_status", 9000, (1 << 31) | 3, [1.0, -2.0, 3.5, 4.0])),
+        (mav.debug_float_array_encode(9000, b"H2D_X64", 1, data),
+         ("debug_float_array", 9000, b"H2D_X64", 1, struct.pack("<3f", *data[:3]))),
+    ]
+
+
+def plain(value: object) -> object:
+    return value if isinstance(value, int | float | str) else list(value)
+
+
+@pytest.mark.parametrize("key", [None, os.urandom(32)], ids=["unsigned", "signed"])
+def test_frames_are_pymavlinks_byte_for_byte(key: bytes | None) -> None:
+    ref, mine = codec(key), codec(key)
+    framer = Framer(mine)
+    for msg, (method, *args) in messages(ref):
+        expected = msg.pack(ref)
+        ref.seq = (ref.seq + 1) % 256  # what MAVLink.send does after pack
+        assert getattr(framer, method)(*args) == expected, method
+        assert mine.seq == ref.seq and mine.signing.timestamp == ref.signing.timestamp
+
+
+def test_decode_reads_pymavlink_frames_and_rejects_a_bad_crc() -> None:
+    mav = codec(None)
+    parser = mavlink2.MAVLink(None)
+    for msg, _ in messages(mav):
+        frame = bytearray(msg.pack(mav))
+        msgid = msg.get_msgId()
+        ours, theirs = decode(frame, msgid), parser.decode(bytearray(frame))
+        assert ours.get_type() == theirs.get_type()
+        assert (ours.get_srcSystem(), ours.get_srcComponent()) == (7, 3)
+        for name in ours.__slots__:
+            assert plain(getattr(ours, name)) == plain(getattr(theirs, name)), name
+        frame[10] ^= 0x40  # a flipped payload bit
+        assert decode(frame, msgid) is None
+
+
+def test_crc_is_mavlinks_x25() -> None:
+    for n in (0, 1, 17, 255):
+        data = os.urandom(n)
+        ref = mavlink2.x25crc(data)
+        ref.accumulate(bytes((CRC_EXTRA[93],)))
+        assert x25_crc(data, CRC_EXTRA[93]) == ref.crc
+    assert set(PAYLOAD_LEN) == set(CRC_EXTRA)
+    for msgid, extra in CRC_EXTRA.items():  # the values docs/mavlink.md lists
+        assert mavlink2.mavlink_map[msgid].crc_extra == extra
+
+
+def test_split3_bytes_is_split3() -> None:
+    values = [0.1, -0.0, 1e-35, 3.4e38, 1e39, float("nan"), float("inf"), -7.25, 2.0 / 3.0]
+    assert split3_bytes(values) == split3(values).astype("<f4").tobytes()
+
+
+def test_a_signed_connection_frames_with_fresh_timestamps(tmp_path) -> None:
+    """Each datagram's first timestamp is at least the clock's (as ``pack`` does)."""
+    conn = MavConnection("udpin:127.0.0.1:0", system_id=1, component_id=1,
+                         signing=SigningState(os.urandom(32), 1))
+    try:
+        a = conn.framer().hil_state_quaternion(1, (1.0, 0.0, 0.0, 0.0), 0.0, 0.0, 0.0)
+        b = conn.framer().hil_state_quaternion(1, (1.0, 0.0, 0.0, 0.0), 0.0, 0.0, 0.0)
+        ts = [int.from_bytes(f[-12:-6], "little") for f in (a, b)]
+        assert ts[1] > ts[0] and conn.signing.verify(a) and conn.signing.verify(b)
+    finally:
+        conn.close()

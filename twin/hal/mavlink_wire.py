@@ -1,0 +1,217 @@
+"""Hand-written MAVLink 2 framing of the four per-step messages (the lockstep hot path).
+
+pymavlink's generic codec costs 10-20 us per message to pack or decode; a lockstep step
+moves four messages (``HIL_ACTUATOR_CONTROLS`` one way, ``DEBUG_FLOAT_ARRAY``,
+``ACTUATOR_OUTPUT_STATUS`` and ``HIL_STATE_QUATERNION`` the other), so the generic codec
+alone would cap lockstep near 3k steps/s. Here each message is one ``struct`` call, and
+the X.25 CRC (CRC-16/MCRF4XX) runs in C from the standard library: ``binascii.crc_hqx``
+is the same polynomial unreflected, so the CRC of the bit-reversed bytes, bit-reversed,
+is MAVLink's CRC (no ``fastcrc`` wheel needed).
+
+The frames are byte for byte what pymavlink packs (zero-trimmed payloads, the shared
+sequence number, the same signature), and decoding accepts what pymavlink accepts; the
+tests hold both against pymavlink. Every other message goes through pymavlink.
+
+The payload layouts (MAVLink 2 wire order: fields by size, extensions last) and CRC_EXTRA
+values are those of the common dialect; ``docs/mavlink.md`` lists them for C authors.
+"""
+
+from __future__ import annotations
+
+import binascii
+import hashlib
+import struct
+import sys
+from array import array
+from typing import Any
+
+__all__ = ["HIL_ACTUATOR_CONTROLS", "HIL_STATE_QUATERNION", "DEBUG_FLOAT_ARRAY",
+           "ACTUATOR_OUTPUT_STATUS", "CRC_EXTRA", "PAYLOAD_LEN", "x25_crc", "Framer",
+           "decode", "WireMessage", "floats_le"]
+
+#: Message ids of the per-step messages.
+HIL_ACTUATOR_CONTROLS = 93
+HIL_STATE_QUATERNION = 115
+DEBUG_FLOAT_ARRAY = 350
+ACTUATOR_OUTPUT_STATUS = 375
+#: CRC_EXTRA of each (the seed byte MAVLink appends to the CRC of a message's layout).
+CRC_EXTRA = {HIL_ACTUATOR_CONTROLS: 47, HIL_STATE_QUATERNION: 4, DEBUG_FLOAT_ARRAY: 232,
+             ACTUATOR_OUTPUT_STATUS: 251}
+
+_HAC = struct.Struct("<QQ16fB")                  # time_usec, flags, controls[16], mode
+_HSQ = struct.Struct("<Q4ffffiiihhhHHhhh")       # time_usec, q[4], p q r, lat... zacc
+_AOS = struct.Struct("<QI32f")                   # time_usec, active, actuator[32]
+_DFA_HEAD = struct.Struct("<QH10s")              # time_usec, array_id, name; data[58]
+_DFA_FLOATS = 58
+#: Full (untrimmed) payload length of each, bytes.
+PAYLOAD_LEN = {HIL_ACTUATOR_CONTROLS: _HAC.size, HIL_STATE_QUATERNION: _HSQ.size,
+               ACTUATOR_OUTPUT_STATUS: _AOS.size,
+               DEBUG_FLOAT_ARRAY: _DFA_HEAD.size + 4 * _DFA_FLOATS}
+
+_HEADER = struct.Struct("<BBBBBBBHB")
+_MAGIC_V2 = 0xFD
+_IFLAG_SIGNED = 0x01
+_SIGNATURE_LEN = 13
+_SIG_HEAD = struct.Struct("<BQ")
+_REV8 = bytes(int(f"{i:08b}"[::-1], 2) for i in range(256))
+_REV_EXTRA = {k: bytes((_REV8[v],)) for k, v in CRC_EXTRA.items()}
+_BIG_ENDIAN = sys.byteorder == "big"
+
+
+def x25_crc(data: bytes | bytearray, crc_extra: int | None = None) -> int:
+    """MAVLink's X.25 CRC (CRC-16/MCRF4XX) of ``data``, then of ``crc_extra`` if given."""
+    c = binascii.crc_hqx(data.translate(_REV8), 0xFFFF)
+    if crc_extra is not None:
+        c = binascii.crc_hqx(bytes((_REV8[crc_extra],)), c)
+    return (_REV8[c & 0xFF] << 8) | _REV8[c >> 8]
+
+
+def _crc(body: bytes | bytearray, msgid: int) -> int:
+    c = binascii.crc_hqx(_REV_EXTRA[msgid], binascii.crc_hqx(body.translate(_REV8), 0xFFFF))
+    return (_REV8[c & 0xFF] << 8) | _REV8[c >> 8]
+
+
+def floats_le(values: array) -> bytes:
+    """The little-endian bytes of a float32 ``array`` (MAVLink's byte order)."""
+    if _BIG_ENDIAN:
+        values = array("f", values)
+        values.byteswap()
+    return values.tobytes()
+
+
+class Framer:
+    """Frames payloads as pymavlink's ``MAVLink.send`` would, sharing its state.
+
+    The sequence number, system/component ids and signing state (key, link id, outgoing
+    timestamp) are read from and advanced in the pymavlink codec ``mav``, so frames from
+    here and from pymavlink interleave as one stream.
+    """
+
+    __slots__ = ("mav",)
+
+    def __init__(self, mav: Any) -> None:
+        self.mav = mav
+
+    def frame(self, msgid: int, payload: bytes) -> bytes:
+        """One MAVLink 2 frame of ``payload`` (zero-trimmed here), signed if the codec signs."""
+        mav = self.mav
+        p = payload.rstrip(b"\x00") or payload[:1]
+        signing = mav.signing
+        signed = signing.sign_outgoing
+        body = _HEADER.pack(_MAGIC_V2, len(p), _IFLAG_SIGNED if signed else 0, 0, mav.seq,
+                            mav.srcSystem, mav.srcComponent, msgid & 0xFFFF, msgid >> 16) + p
+        out = body + _crc(body[1:], msgid).to_bytes(2, "little")
+        if signed:
+            out += _SIG_HEAD.pack(signing.link_id, signing.timestamp)[:7]
+            out += hashlib.sha256(signing.secret_key + out).digest()[:6]
+            signing.timestamp += 1
+        mav.seq = (mav.seq + 1) & 0xFF
+        return out
+
+    def hil_actuator_controls(self, time_usec: int, controls: list[float], mode: int,
+                              flags: int) -> bytes:
+        """``HIL_ACTUATOR_CONTROLS`` (16 controls) as one frame."""
+        return self.frame(HIL_ACTUATOR_CONTROLS, _HAC.pack(time_usec, flags, *controls, mode))
+
+    def hil_state_quaternion(self, time_usec: int, q: tuple[float, float, float, float],
+                             rollspeed: float, pitchspeed: float, yawspeed: float) -> bytes:
+        """``HIL_STATE_QUATERNION`` with attitude and body rates (position fields zero)."""
+        return self.frame(HIL_STATE_QUATERNION, _HSQ.pack(
+            time_usec, *q, rollspeed, pitchspeed, yawspeed, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0))
+
+    def actuator_output_status(self, time_usec: int, active: int,
+                               actuator: list[float]) -> bytes:
+        """``ACTUATOR_OUTPUT_STATUS``; ``actuator`` holds at most 32 values (rest zero)."""
+        return self.frame(ACTUATOR_OUTPUT_STATUS, _AOS.pack(
+            time_usec, active, *actuator, *((0.0,) * (32 - len(actuator)))))
+
+    def debug_float_array(self, time_usec: int, name: bytes, array_id: int,
+                          data: bytes) -> bytes:
+        """``DEBUG_FLOAT_ARRAY``; ``data`` is the little-endian float32 bytes of at most 58
+        values (the rest are zero, trimmed off the wire)."""
+        return self.frame(DEBUG_FLOAT_ARRAY,
+                          _DFA_HEAD.pack(time_usec, array_id, name) + data)
+
+
+class WireMessage:
+    """A decoded per-step message: the attributes pymavlink's message of that name has,
+    plus ``get_type``, ``get_srcSystem``, ``get_srcComponent`` and ``get_msgId``."""
+
+    __slots__ = ("_src_system", "_src_component", "_link_id")
+    msgname = ""
+    msgid = -1
+
+    def get_type(self) -> str:
+        """The message name, as pymavlink's ``get_type``."""
+        return self.msgname
+
+    def get_msgId(self) -> int:  # noqa: N802 (pymavlink's name)
+        """The message id."""
+        return self.msgid
+
+    def get_srcSystem(self) -> int:  # noqa: N802
+        """The sender's system id."""
+        return self._src_system
+
+    def get_srcComponent(self) -> int:  # noqa: N802
+        """The sender's component id."""
+        return self._src_component
+
+
+class _HilActuatorControls(WireMessage):
+    __slots__ = ("time_usec", "flags", "controls", "mode")
+    msgname, msgid = "HIL_ACTUATOR_CONTROLS", HIL_ACTUATOR_CONTROLS
+
+
+class _HilStateQuaternion(WireMessage):
+    __slots__ = ("time_usec", "attitude_quaternion", "rollspeed", "pitchspeed", "yawspeed")
+    msgname, msgid = "HIL_STATE_QUATERNION", HIL_STATE_QUATERNION
+
+
+class _ActuatorOutputStatus(WireMessage):
+    __slots__ = ("time_usec", "active", "actuator")
+    msgname, msgid = "ACTUATOR_OUTPUT_STATUS", ACTUATOR_OUTPUT_STATUS
+
+
+class _DebugFloatArray(WireMessage):
+    __slots__ = ("time_usec", "array_id", "name", "data")
+    msgname, msgid = "DEBUG_FLOAT_ARRAY", DEBUG_FLOAT_ARRAY
+
+
+_ZEROS = bytes(max(PAYLOAD_LEN.values()))
+
+
+def decode(frame: bytes | bytearray, msgid: int) -> WireMessage | None:
+    """Decode a whole MAVLink 2 frame of one of the four messages (its signature, if any,
+    already checked); None if its CRC is wrong."""
+    plen = frame[1]
+    end = 10 + plen
+    if int.from_bytes(frame[end:end + 2], "little") != _crc(frame[1:end], msgid):
+        return None
+    full = PAYLOAD_LEN[msgid]
+    payload = bytes(frame[10:end]) + _ZEROS[:full - plen] if plen < full \
+        else bytes(frame[10:10 + full])
+    if msgid == HIL_ACTUATOR_CONTROLS:
+        m: Any = _HilActuatorControls()
+        v = _HAC.unpack(payload)
+        m.time_usec, m.flags, m.controls, m.mode = v[0], v[1], v[2:18], v[18]
+    elif msgid == HIL_STATE_QUATERNION:
+        m = _HilStateQuaternion()
+        v = _HSQ.unpack(payload)
+        m.time_usec, m.attitude_quaternion = v[0], v[1:5]
+        m.rollspeed, m.pitchspeed, m.yawspeed = v[5], v[6], v[7]
+    elif msgid == ACTUATOR_OUTPUT_STATUS:
+        m = _ActuatorOutputStatus()
+        v = _AOS.unpack(payload)
+        m.time_usec, m.active, m.actuator = v[0], v[1], v[2:]
+    else:
+        m = _DebugFloatArray()
+        m.time_usec, m.array_id, name = _DFA_HEAD.unpack_from(payload)
+        m.name = name.split(b"\x00", 1)[0].decode("ascii", "replace")
+        data = array("f")
+        data.frombytes(payload[_DFA_HEAD.size:])
+        if _BIG_ENDIAN:
+            data.byteswap()
+        m.data = data
+    m._src_system, m._src_component, m._link_id = frame[5], frame[6], None
+    return m
