@@ -193,3 +193,28 @@ def test_missing_matplotlib_is_refused_before_any_run(monkeypatch, tmp_path, cap
     err = capsys.readouterr().err
     assert "heli2dof sweep: error: the plots need matplotlib" in err and "--no-plots" in err
     assert not (tmp_path / "s").exists()
+
+
+def test_plots_cover_the_varied_parameters_and_rank_what_drives_the_error(tmp_path) -> None:
+    pytest.importorskip("matplotlib")
+    import pyarrow as pa
+
+    from twin.sweep.report import parameter_columns, plot_errors, rank_correlation
+
+    rng = np.random.default_rng(0)
+    f_jp = 1 + rng.uniform(-0.2, 0.2, 50)
+    err = 0.01 * f_jp + 1e-4 * rng.standard_normal(50)        # driven by Jp only
+    table = pa.table({"f_Jp": f_jp, "f_kappa": np.ones(50), "Jp": 0.0384 * f_jp,
+                      "kappa": np.full(50, 0.8), "theta0": np.zeros(50),
+                      "psi0": rng.uniform(-0.05, 0.05, 50),
+                      "max_abs_error_rad_pitch": err,
+                      "max_abs_error_rad_yaw": rng.uniform(0.0, 0.01, 50),
+                      "constraint_breaches": np.zeros(50, dtype=np.int64),
+                      "k_a_pitch": np.full(50, 0.1), "k_a_yaw": np.full(50, 0.1)})
+    assert parameter_columns(table) == ["Jp", "psi0"]       # kappa and theta0 not varied
+    assert rank_correlation(f_jp, err) > 0.9
+    assert abs(rank_correlation(f_jp, rng.uniform(size=50))) < 0.5
+    assert rank_correlation(np.ones(50), err) is None
+    names = [p.name for p in plot_errors(table, tmp_path)]
+    assert names == ["sensitivity.png", "error_vs_Jp.png", "error_vs_psi0.png"]
+    assert all((tmp_path / n).stat().st_size > 10_000 for n in names)

@@ -14,7 +14,8 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["aggregate", "aggregate_markdown", "plot_errors", "worst_runs", "AXES"]
+__all__ = ["aggregate", "aggregate_markdown", "parameter_columns", "plot_errors",
+           "rank_correlation", "worst_runs", "AXES"]
 
 AXES = ("pitch", "yaw")
 
@@ -104,16 +105,65 @@ def aggregate_markdown(agg: dict[str, Any]) -> str:
 
 
 def parameter_columns(table: Any) -> list[str]:
-    """The drawn parameters of a table: the values of every spread field and the initial
-    angles."""
+    """The drawn parameters of a table that the sweep varied: the value of every spread
+    field and the initial angles, leaving out those with one value in every run (a spread
+    of zero)."""
     factors = [c[2:] for c in table.column_names if c.startswith("f_")]
-    return [c for c in factors if c in table.column_names] + [
+    names = [c for c in factors if c in table.column_names] + [
         c for c in ("theta0", "psi0") if c in table.column_names]
+    varied = []
+    for name in names:
+        x = _column(table, name)
+        x = x[np.isfinite(x)]
+        if x.size and np.ptp(x) > 1e-12 * max(1.0, float(np.max(np.abs(x)))):
+            varied.append(name)
+    return varied
+
+
+def rank_correlation(x: np.ndarray, y: np.ndarray) -> float | None:
+    """Spearman's rank correlation of ``y`` with ``x`` over the finite pairs (None if fewer
+    than 3 or either is constant): how monotonically a drawn parameter drives a figure."""
+    from scipy.stats import spearmanr
+
+    ok = np.isfinite(x) & np.isfinite(y)
+    if ok.sum() < 3 or np.ptp(x[ok]) == 0 or np.ptp(y[ok]) == 0:
+        return None
+    return float(spearmanr(x[ok], y[ok]).statistic)
+
+
+def _units() -> dict[str, str]:
+    from dataclasses import fields
+
+    from twin.plant.params import HeliParams
+
+    return {f.name: f.metadata.get("unit", "") for f in fields(HeliParams)}
+
+
+def _abscissa(table: Any, name: str, units: dict[str, str]) -> tuple[np.ndarray, str, str]:
+    """What to draw a parameter as: (x, axis label, title note). A plant constant is drawn
+    as its deviation from nominal in %, an initial angle in degrees."""
+    if name in ("theta0", "psi0"):
+        return _column(table, name) * 180.0 / math.pi, f"{name} [deg]", "initial angle"
+    x = 100.0 * (_column(table, f"f_{name}") - 1.0)
+    value = _column(table, name)
+    factor = _column(table, f"f_{name}")
+    ok = np.isfinite(value) & np.isfinite(factor) & (factor != 0)
+    nominal = float(np.median(value[ok] / factor[ok])) if ok.any() else float("nan")
+    unit = units.get(name, "")
+    unit = "" if unit in ("", "1") else f" {unit}"
+    return x, f"{name}: deviation from nominal [%]", f"nominal {nominal:.4g}{unit}"
 
 
 def plot_errors(table: Any, folder: Path) -> list[Path]:
-    """One PNG per drawn parameter: peak |error| of each axis against it (breaching runs in
-    red, the bound k_a dashed). Needs matplotlib (the ``figures`` extra)."""
+    """PNG plots of the peak error against every varied parameter (needs matplotlib, the
+    ``figures`` extra).
+
+    ``sensitivity.png`` first: per axis, the rank correlation of the peak error with each
+    parameter, which names the parameters that drive the error. Then
+    ``error_vs_<parameter>.png``: peak |error| of each axis against the parameter's
+    deviation from nominal (breaching runs in red; the bound k_a dashed when the errors
+    come within half of it, else named in the panel's title so the points keep their scale).
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -122,25 +172,56 @@ def plot_errors(table: Any, folder: Path) -> list[Path]:
     folder.mkdir(parents=True, exist_ok=True)
     deg = 180.0 / math.pi
     breach = _column(table, "constraint_breaches") > 0
+    units = _units()
+    names = parameter_columns(table)
     paths = []
-    for name in parameter_columns(table):
-        x = _column(table, name)
-        fig, axes = plt.subplots(1, 2, figsize=(9, 3.4), sharex=True, constrained_layout=True)
+    errors = {axis: _column(table, f"max_abs_error_rad_{axis}") * deg for axis in AXES}
+    rho = {axis: [rank_correlation(_abscissa(table, n, units)[0], errors[axis])
+                  for n in names] for axis in AXES}
+    if names:
+        fig, ax = plt.subplots(figsize=(max(5.0, 0.55 * len(names) + 2.0), 3.6),
+                               constrained_layout=True)
+        pos = np.arange(len(names))
+        for k, (axis, colour) in enumerate(zip(AXES, ("tab:blue", "tab:orange"), strict=True)):
+            vals = [0.0 if r is None else r for r in rho[axis]]
+            ax.bar(pos + (k - 0.5) * 0.38, vals, width=0.38, color=colour,
+                   label=f"peak |{axis} error|")
+        ax.axhline(0.0, color="0.3", lw=0.8)
+        ax.set_xticks(pos, names)
+        ax.set_ylim(-1.0, 1.0)
+        ax.set_ylabel("Spearman rank correlation")
+        ax.grid(axis="y", alpha=0.3)
+        ax.legend(loc="best", fontsize=8)
+        ax.set_title(f"what drives the peak error ({table.num_rows} runs)")
+        path = folder / "sensitivity.png"
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        paths.append(path)
+    ka_col = {axis: _column(table, f"k_a_{axis}") for axis in AXES}
+    for j, name in enumerate(names):
+        x, xlabel, note = _abscissa(table, name, units)
+        fig, axes = plt.subplots(1, 2, figsize=(9, 3.6), sharex=True, constrained_layout=True)
         for ax, axis in zip(axes, AXES, strict=True):
-            y = _column(table, f"max_abs_error_rad_{axis}") * deg
+            y = errors[axis]
             ax.scatter(x[~breach], y[~breach], s=8, alpha=0.6, color="tab:blue",
                        label="no breach")
             if breach.any():
                 ax.scatter(x[breach], y[breach], s=10, alpha=0.8, color="tab:red",
                            label="breach")
-            ka = _column(table, f"k_a_{axis}")
+            ka = ka_col[axis]
+            title = [f"ρ = {rho[axis][j]:+.2f}" if rho[axis][j] is not None else "ρ = –"]
             if np.isfinite(ka).any():
-                ax.axhline(np.nanmax(ka) * deg, color="0.3", ls="--", lw=1, label="k_a")
-            ax.set_xlabel(name)
+                bound = float(np.nanmax(ka)) * deg
+                if np.nanmax(y, initial=0.0) >= 0.5 * bound:
+                    ax.axhline(bound, color="0.3", ls="--", lw=1, label="k_a")
+                else:
+                    title.append(f"k_a = {bound:.3g}° (off scale)")
+            ax.set_title(", ".join(title), fontsize=9)
+            ax.set_xlabel(xlabel)
             ax.set_ylabel(f"peak |{axis} error| [deg]")
             ax.grid(alpha=0.3)
         axes[0].legend(loc="best", fontsize=8)
-        fig.suptitle(f"peak tracking error against {name}")
+        fig.suptitle(f"peak tracking error against {name} ({note})")
         path = folder / f"error_vs_{name}.png"
         fig.savefig(path, dpi=110)
         plt.close(fig)
