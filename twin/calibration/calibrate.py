@@ -88,10 +88,15 @@ class Calibration:
         params = {}
         for name in self.fit.names:
             ci = self.fit.ci95.get(name)
+            det = self.fit.determination
+            budget = (float(det.budget[det.names.index(name)])
+                      if det is not None and name in det.names else None)
             params[name] = {"value": float(getattr(self.fitted, name)),
                             "base": float(getattr(self.fit.base, name)),
                             "ci95": None if ci is None else [ci[0], ci[1]],
-                            "identified": name in self.fit.identified}
+                            "identified": name in self.fit.identified,
+                            "budget": None if budget is None or not math.isfinite(budget)
+                            else budget}
         return {
             "logs": [str(lg.path) for lg in self.logs],
             "lock": locks[0] if len(set(locks)) == 1 else locks,

@@ -30,9 +30,13 @@ Identifiability (what the log can determine)
        :data:`REFERENCES`), the others count as identified relative to it; otherwise they
        stay fitted but are *not* reported as identified (their values hold only together
        with the held one).
-    3. Bias: a held base value may itself be wrong. A fitted parameter that a 25 % error
-       in a held value would move by more than 2 % (the least-squares compensation
-       through the Jacobian) is not reported as identified either.
+    3. Determination (:mod:`~.uncertainty`): every fitted parameter gets a budget, the
+       95 % half-width at the logs' effective sample size, plus how far it moves when each
+       held value is moved by 25 % and the fit repeated, plus the distance to the mirror
+       solution of the pitch torque scale (:func:`_mirror`) where that fits as well, plus
+       the remaining step. Only a parameter whose budget is under
+       :data:`~.uncertainty.BUDGET_MAX` and that is in no collinear group is reported
+       identified.
 """
 
 from __future__ import annotations
@@ -49,6 +53,7 @@ from scipy.optimize import least_squares
 from twin.calibration.initial import equation_error_start
 from twin.calibration.logs import ExperimentLog
 from twin.calibration.simulate import LogSimulator
+from twin.calibration.uncertainty import HELD_UNCERTAINTY, Determination, determine
 from twin.plant.params import HeliParams
 
 __all__ = ["FITTABLE", "HOLD_ORDER", "COLLINEARITY_MAX", "FitResult", "Tie",
@@ -76,18 +81,14 @@ REFERENCES = frozenset({"m", "Jp", "Jy"})
 COLLINEARITY_MAX = 10.0
 #: Members of a null direction: |component| at least this fraction of the largest.
 TIE_SHARE = 0.2
-#: Relative uncertainty assumed for a held base value, and the largest relative shift of a
-#: fitted parameter it may cause for that parameter to count as identified.
-HELD_UNCERTAINTY = 0.25
-#: A parameter correlated above this with a correlated group's member is not identified.
-CORRELATION_MAX = 0.9
-BIAS_MAX = 0.02
 #: A hold whose refit costs this much more than before it is undone.
 SPOIL_FACTOR = 2.0
 #: Candidates to hold: |component| at least this fraction of the largest.
 HOLD_SHARE = 0.7
 #: A sensitivity column this much smaller than the largest is "not excited".
 UNEXCITED = 1e-6
+#: Evaluation budget of each refit with a held value moved (the held-value shifts).
+HELD_REFIT_NFEV = 6
 #: Relative forward-difference step in the scaled parameters.
 FD_STEP = 1e-3
 
@@ -143,6 +144,7 @@ class FitResult:
     nfev: int
     wall_s: float
     log_notes: list[str] = field(default_factory=list)
+    determination: Determination | None = None   #: the budgets that decide ``identified``
 
 
 def bounds_for(name: str, base: HeliParams) -> tuple[float, float]:
@@ -371,6 +373,9 @@ def fit_logs(
     wall0 = time.perf_counter()
     say = progress or (lambda msg: log.info("%s", msg))
     candidates, structural = candidate_parameters(logs, base, backlash=backlash)
+    # the held values whose error could bias the fit: by default all that the logs excite;
+    # with --fit, the user vouches for those left out, so only the ones of the list held
+    held_candidates = list(candidates)
     if fit is not None:
         unknown = [n for n in fit if n not in FITTABLE]
         if unknown:
@@ -378,6 +383,7 @@ def fit_logs(
                              f"{', '.join(FITTABLE)})")
         structural = {n: "not in --fit" for n in FITTABLE if n not in fit}
         candidates = [n for n in FITTABLE if n in fit]
+        held_candidates = list(candidates)
     if not candidates:
         raise ValueError("nothing to fit: " + "; ".join(f"{k}: {v}"
                                                       for k, v in structural.items()))
@@ -472,10 +478,9 @@ def fit_logs(
     # fitted set is identifiable. A hold that spoils the fit (the base value of the held
     # parameter is too far off for the others to make up) is undone: the combination is
     # then reported as correlated, its members fitted and none of them identified.
-    problem = coarse
     for data, budget in ((short, max(3, max_nfev // 4)), (logs, max_nfev)):
         if data is logs and names:
-            sol, current, problem = refit(logs, names, current, budget)
+            sol, current, _ = refit(logs, names, current, budget)
         while names:
             hold = tie_round(sol, names)
             if not hold:
@@ -486,63 +491,145 @@ def fit_logs(
             if not kept:
                 names, current = kept, start
                 break
-            new_sol, new_current, new_problem = refit(data, kept, start, budget)
+            new_sol, new_current, _ = refit(data, kept, start, budget)
             if (new_sol.cost > SPOIL_FACTOR * sol.cost + 1e-12 and ties[-1].with_
                     and not ties[-1].reference):
                 last = ties.pop()
                 ties.append(Tie(last.held, last.with_, last.reason, kept=True))
                 continue
-            names, sol, current, problem = kept, new_sol, new_current, new_problem
-    ties.extend(_bias_ties(logs, base, backlash, names, current, ties))
-    if names:
-        ci, corr, gamma = _uncertainty(sol, problem, names)
+            names, sol, current = kept, new_sol, new_current
+    # of two equivalent solutions (the pitch torque scale's mirror), return the one
+    # nearer the base: the lab's prior, not whichever the starts happened to reach
+    mirror = _mirror(logs, base, current, names) if names else None
+    if (mirror is not None and abs(math.log(mirror.L / base.L)) < abs(math.log(current.L / base.L))
+            and _equivalent(logs, base, backlash, names, current, mirror)):
+        say(f"the pitch torque scale has a mirror solution (L {current.L:.4g} -> "
+            f"{mirror.L:.4g} m, every pitch torque and Jp + m (L^2 + h^2) scaled alike); "
+            "taking the one nearer the base")
+        current = mirror
+    det = _determination(logs, base, backlash, names, current, held_candidates) \
+        if names else None
+    if det is not None:
+        ci, corr = det.ci95(), det.correlation
+        _, sv, _ = _collinearity(sol.jac)
+        gamma = float(1.0 / max(sv[-1], 1e-300))
+        for n, b in zip(det.names, det.budget, strict=True):
+            say(f"{n}: {det.describe(n)} -> budget {100 * b:.3g} %")
     else:
         ci, corr, gamma = {}, np.zeros((0, 0)), 1.0
-    # a parameter strongly correlated with a member of a correlated group inherits its
-    # uncertainty: the group's values are not pinned down, so neither is it
-    groups = {m for t in ties if t.kept for m in (t.held, *t.with_)}
-    for i, n in enumerate(names):
-        if n in groups:
-            continue
-        linked = [g for j, g in enumerate(names) if g in groups
-                  and abs(np.nan_to_num(corr[i, j])) > CORRELATION_MAX]
-        if linked:
-            ties.append(Tie(n, tuple(linked), f"correlation above {CORRELATION_MAX:g} with "
-                                              "the correlated group", kept=True))
+    # identified: not a member of a collinear group (whose values the fit picks along a
+    # flat direction), and its budget (95 % half-width at the effective sample size, the
+    # shift a wrong held value causes, the remaining step) under BUDGET_MAX
     tied = {m for t in ties if not t.reference or t.kept for m in (*t.with_, t.held)}
-    identified = tuple(n for n in names if n not in tied)
+    identified = tuple(n for n in (det.identified() if det is not None else ())
+                       if n not in tied)
     return FitResult(params=current, base=base, names=tuple(candidates), fitted=tuple(names),
                      identified=identified, ties=ties, structural=structural, ci95=ci,
                      correlation=corr, collinearity_index=gamma, cost=float(sol.cost),
-                     starts=starts, nfev=nfev, wall_s=time.perf_counter() - wall0)
+                     starts=starts, nfev=nfev, wall_s=time.perf_counter() - wall0,
+                     determination=det)
 
 
-def _bias_ties(logs: Sequence[ExperimentLog], base: HeliParams, backlash: bool,
-               names: Sequence[str], current: HeliParams, ties: Sequence[Tie]) -> list[Tie]:
-    """Fitted parameters that a wrong held value would move: not identified on their own.
+def _determination(logs: Sequence[ExperimentLog], base: HeliParams, backlash: bool,
+                   names: Sequence[str], current: HeliParams,
+                   held_candidates: Sequence[str]) -> Determination:
+    """The :class:`~.uncertainty.Determination` of the fitted ``names`` at ``current``.
 
-    A held base value is itself uncertain. At the fit, the least-squares compensation of
-    a change dh in a held parameter is ``dp = -pinv(J_fit) J_held dh``; a parameter that
-    a :data:`HELD_UNCERTAINTY` error in any held value moves by more than
-    :data:`BIAS_MAX` of its value is tied to that held parameter.
-    """
-    held = [t.held for t in ties if t.with_ and not t.kept and not t.reference]
-    if not held or not names:
-        return []
+    The held parameters that could bias the fit are those the logs excite by structure
+    (``held_candidates``), are not fitted and are no reference, and to which the logs are
+    sensitive. For each, the fit is repeated from ``current`` with that value moved by
+    :data:`~.uncertainty.HELD_UNCERTAINTY` (a value of 0, a term the base lacks, by that
+    share of its search box)."""
+    held = [n for n in held_candidates if n not in names and n not in REFERENCES]
     full = _Problem(logs, base, backlash, [*names, *held], current)
     x = full.x_of(current)
     jac = full.jac(x)
+    r = full.fun(x)
     nf = len(names)
-    comp, *_ = np.linalg.lstsq(jac[:, :nf], jac[:, nf:], rcond=None)
-    shift = np.abs(comp) * (HELD_UNCERTAINTY * np.abs(x[nf:]))[None, :]
-    rel = shift / np.maximum(np.abs(x[:nf]), 1e-12)[:, None]
-    out = []
-    for j, h in enumerate(held):
-        members = tuple(n for i, n in enumerate(names) if rel[i, j] > BIAS_MAX)
-        if members:
-            out.append(Tie(h, members, f"a {100 * HELD_UNCERTAINTY:.0f} % error in the held "
-                                       f"{h} would move them by over {100 * BIAS_MAX:.0f} %"))
-    return out
+    norms = np.linalg.norm(jac, axis=0)
+    live = [full.names[j] for j in range(nf, len(x))
+            if norms[j] > UNEXCITED * max(norms.max(), 1e-300)]
+    values = x[:nf] * full.scale[:nf]
+    shifts = np.zeros((nf, len(live)))
+    for k, h in enumerate(live):
+        v = float(getattr(current, h))
+        dv = HELD_UNCERTAINTY * (abs(v) if v != 0 else max(abs(b) for b in bounds_for(h, base)))
+        lo, hi = bounds_for(h, base)
+        moved = float(np.clip(v + dv, lo, hi)) if v + dv <= hi else float(v - dv)
+        try:
+            problem = _Problem(logs, base, backlash, names, current.replace(**{h: moved}))
+            sol = problem.solve(problem.x_of(current), max_nfev=HELD_REFIT_NFEV)
+            # a refit that stopped short would understate the shift: add what is left of
+            # its Gauss-Newton step
+            left = np.linalg.lstsq(sol.jac, -sol.fun, rcond=None)[0]
+            shifts[:, k] = (np.abs(sol.x * problem.scale - values)
+                            + np.abs(left) * problem.scale)
+        except ValueError:      # the moved value breaks a rule: count it as unknown
+            shifts[:, k] = np.inf
+    mirror = _mirror(logs, base, current, names)
+    if mirror is not None and _equivalent(logs, base, backlash, names, current, mirror):
+        problem = _Problem(logs, base, backlash, names, current)
+        shifts = np.column_stack([shifts, np.abs(problem.x_of(mirror) * problem.scale
+                                                 - values)])
+        live = [*live, "pitch torque scale (mirror solution)"]
+    segments, floor, start = [], [], 0
+    for lg, ws in zip(full.logs, full.weights, strict=True):
+        for ax, w in ws.items():
+            segments.append(slice(start, start + lg.n))
+            floor.append(np.full(lg.n, (w * lg.quantum[ax]) ** 2 / 12.0))
+            start += lg.n
+    return determine(jac[:, :nf], r, segments, np.concatenate(floor), names, values,
+                     full.scale[:nf], shifts, live)
+
+
+def _mirror(logs: Sequence[ExperimentLog], base: HeliParams, current: HeliParams,
+            names: Sequence[str]) -> HeliParams | None:
+    """The other exact solution of the pitch torque scale, if the fitted set can reach it.
+
+    Scaling every pitch torque (thrust, damping, friction, gravity through L and h) by
+    s leaves the pitch motion unchanged if the pitch inertia ``Jp + m (L^2 + h^2)`` scales
+    by s too; with ``L, h -> s L, s h`` that holds for s = 1 and for
+    ``s* = Jp / (m (L^2 + h^2))``. A log therefore cannot tell the two apart, although Jp
+    is held as the reference. The yaw constants follow the yaw inertia ``Jy + m r^2``
+    (r the arm's horizontal radius at the locked pitch). None where the fitted set does
+    not hold L, or the mirror leaves the search box.
+    """
+    if "L" not in names or "Jp" in names:
+        return None
+    lever = current.L**2 + current.h**2
+    if lever <= 0:
+        return None
+    s = current.Jp / (current.m * lever)
+    if abs(s - 1.0) < 1e-9:
+        return None
+    theta0 = next((lg.initial_state[0] for lg in logs if lg.lock == "pitch"), 0.0)
+    r = current.L * math.cos(theta0) + current.h * math.sin(theta0)
+    f_yaw = (current.Jy + current.m * (s * r) ** 2) / (current.Jy + current.m * r**2)
+    changes = {}
+    for n in names:
+        v = float(getattr(current, n))
+        if n in _TORQUE_SCALED["Jp"]:
+            changes[n] = v * s
+        elif n in _TORQUE_SCALED["Jy"]:
+            changes[n] = v * f_yaw
+    for n, v in changes.items():
+        lo, hi = bounds_for(n, base)
+        if not lo <= v <= hi:
+            return None
+    try:
+        return current.replace(**changes)
+    except ValueError:
+        return None
+
+
+def _equivalent(logs: Sequence[ExperimentLog], base: HeliParams, backlash: bool,
+                names: Sequence[str], a: HeliParams, b: HeliParams) -> bool:
+    """``b`` fits the logs about as well as ``a`` (cost within :data:`SPOIL_FACTOR`)."""
+    problem = _Problem(logs, base, backlash, names, a)
+    r = problem.residual_batch([problem.x_of(a), problem.x_of(b)])
+    if not np.isfinite(r).all():
+        return False
+    return 0.5 * float(r[1] @ r[1]) <= SPOIL_FACTOR * 0.5 * float(r[0] @ r[0]) + 1e-12
 
 
 #: What scales with an axis' inertia when its torque scale is moved (the gravity torques
@@ -566,31 +653,3 @@ def _rescaled(current: HeliParams, base: HeliParams, hold: set[str],
                 lo, hi = bounds_for(n, base)
                 out[n] = float(np.clip(getattr(current, n) * factor, lo, hi))
     return out
-
-
-def _uncertainty(sol: least_squares, problem: _Problem, names: Sequence[str]
-                 ) -> tuple[dict[str, tuple[float, float]], np.ndarray, float]:
-    """95 % intervals from the Gauss-Newton covariance, the correlation matrix, gamma.
-
-    The output-error residuals are correlated in time, so these intervals are optimistic:
-    read them as a lower bound on the uncertainty.
-    """
-    jac = sol.jac * (1.0 / problem.scale)          # d r / d p in physical units
-    r = sol.fun
-    dof = max(1, len(r) - len(names))
-    floor = np.concatenate([np.full(lg.n, (w * lg.quantum[ax]) ** 2 / 12.0)
-                            for lg, ws in zip(problem.logs, problem.weights, strict=True)
-                            for ax, w in ws.items()])
-    sigma2 = max(float(r @ r) / dof, float(np.mean(floor)))
-    try:
-        cov = sigma2 * np.linalg.pinv(jac.T @ jac)
-    except np.linalg.LinAlgError:
-        cov = np.full((len(names), len(names)), np.nan)
-    sd = np.sqrt(np.clip(np.diag(cov), 0.0, None))
-    values = sol.x * problem.scale
-    ci = {n: (float(v - 1.96 * s), float(v + 1.96 * s))
-          for n, v, s in zip(names, values, sd, strict=True)}
-    with np.errstate(invalid="ignore", divide="ignore"):
-        corr = cov / np.outer(sd, sd)
-    _, sv, _ = _collinearity(sol.jac)
-    return ci, corr, float(1.0 / max(sv[-1], 1e-300))

@@ -103,13 +103,70 @@ class ExperimentLog:
                              self.rate0, self.quantum)
 
 
+#: Units a column may declare (``ROLE=COLUMN:UNIT``), by role kind, with the factor to SI.
+UNITS: dict[str, dict[str, float]] = {
+    "time": {"s": 1.0, "ms": 1e-3},
+    "angle": {"rad": 1.0, "deg": math.pi / 180.0},
+    "voltage": {"V": 1.0},
+}
+_KIND = {"time": "time", "Vp": "voltage", "Vy": "voltage", "theta": "angle", "psi": "angle"}
+
+
+@dataclass(frozen=True)
+class Column:
+    """Where one role's signal is in a file and how it converts to SI.
+
+    Written ``[-]NAME[:UNIT]`` in ``--columns``: a leading ``-`` flips the sign (a rig
+    whose positive direction is the other way), ``UNIT`` one of :data:`UNITS` for the
+    role (default SI: s, V, rad).
+    """
+
+    name: str             #: header name (CSV) or row reference (MAT)
+    factor: float = 1.0   #: multiplies the file's values into SI, sign included
+    unit: str | None = None
+
+    @classmethod
+    def parse(cls, role: str, text: str) -> Column:
+        """``"-pitch_angle:deg"`` for role ``theta`` -> ``Column("pitch_angle", -pi/180)``.
+
+        Raises
+        ------
+        LogError
+            On a unit that does not fit the role.
+        """
+        sign = 1.0
+        name = text.strip()
+        if name.startswith("-"):
+            sign, name = -1.0, name[1:].strip()
+        units = UNITS[_KIND[role]]
+        head, sep, unit = name.rpartition(":")
+        if sep and unit in units:
+            name = head
+        elif sep and not unit.isdigit() and unit not in units:
+            known = {u for table in UNITS.values() for u in table}
+            if unit in known or unit.isalpha():
+                raise LogError(f"--columns: unit '{unit}' does not apply to {role} (units: "
+                               f"{', '.join(units)})")
+            unit = ""
+        else:
+            unit = ""
+        if not name:
+            raise LogError(f"--columns: entry for {role!r} names no column")
+        return cls(name, sign * units.get(unit, 1.0), unit or None)
+
+    def __str__(self) -> str:
+        return self.name
+
+
 def parse_columns(spec: str | None) -> dict[str, str]:
     """``"time=t,Vp=pitch_voltage"`` -> ``{"time": "t", "Vp": "pitch_voltage"}``.
+
+    Each value may carry a sign and a unit (:class:`Column`): ``theta=-pitch_angle:deg``.
 
     Raises
     ------
     LogError
-        On an unknown role or a malformed entry.
+        On an unknown role, a malformed entry or a unit that does not fit the role.
     """
     if not spec:
         return {}
@@ -123,6 +180,7 @@ def parse_columns(spec: str | None) -> dict[str, str]:
             raise LogError(f"--columns: unknown role {role!r} (roles: {', '.join(ROLES)})")
         if role in out:
             raise LogError(f"--columns: role {role!r} given twice")
+        Column.parse(role, name)                   # check sign and unit now
         out[role] = name
     return out
 
@@ -136,11 +194,12 @@ def _quantum(angle: np.ndarray) -> float:
     q = float(np.min(steps))
     # quantised: every value an integer multiple of the quantum (to float precision)
     k = angle / q
-    return q if np.max(np.abs(k - np.round(k))) < 1e-3 else 0.0
+    # (to a twentieth of a count: a log printed with few decimals rounds each value)
+    return q if np.max(np.abs(k - np.round(k))) < 0.05 else 0.0
 
 
 def _check(path: Path, names: dict[str, str], t: np.ndarray, u: np.ndarray, y: np.ndarray,
-           base: HeliParams) -> None:
+           base: HeliParams, declared: frozenset[str] = frozenset()) -> None:
     """The bad-log checks shared by every format."""
     arrays = {"time": t, "Vp": u[:, 0], "Vy": u[:, 1], "theta": y[:, 0], "psi": y[:, 1]}
     for role, arr in arrays.items():
@@ -176,10 +235,15 @@ def _check(path: Path, names: dict[str, str], t: np.ndarray, u: np.ndarray, y: n
                        f"{MIN_DURATION_S:g} s)")
     for role, limit in (("theta", DEGREES_PITCH_RAD), ("psi", DEGREES_YAW_RAD)):
         arr = arrays[role]
+        if role in names and np.max(np.abs(arr)) > limit and role in declared:
+            raise LogError(f"{path}: column '{names[role]}' ({role}) reaches "
+                           f"{np.max(np.abs(arr)):.4g} rad in the declared unit, beyond "
+                           f"{limit:.4g} rad: check the unit and the column")
         if role in names and np.max(np.abs(arr)) > limit:
             raise LogError(f"{path}: column '{names[role]}' ({role}) reaches "
                            f"{np.max(np.abs(arr)):.4g}, beyond {limit:.4g} rad: it looks like "
-                           "degrees; the log must be in radians")
+                           f"degrees; declare the unit (--columns {role}=COLUMN:deg) or "
+                           "convert the log to radians")
     for i, role in enumerate(("Vp", "Vy")):
         vmax = float(base.voltage_limits[i])
         peak = float(np.max(np.abs(u[:, i])))
@@ -191,13 +255,14 @@ def _check(path: Path, names: dict[str, str], t: np.ndarray, u: np.ndarray, y: n
 
 def _assemble(path: Path, cols: dict[str, np.ndarray], names: dict[str, str],
               lock: str | None, base: HeliParams, rate0: np.ndarray | None = None,
-              quantum: np.ndarray | None = None) -> ExperimentLog:
+              quantum: np.ndarray | None = None,
+              declared: set[str] | frozenset[str] = frozenset()) -> ExperimentLog:
     n = len(cols["time"])
     t = np.asarray(cols["time"], dtype=float)
     u = np.column_stack([np.asarray(cols.get(r, np.zeros(n)), dtype=float) for r in ("Vp", "Vy")])
     y = np.column_stack([np.asarray(cols.get(r, np.full(n, np.nan)), dtype=float)
                          for r in ("theta", "psi")])
-    _check(path, names, t, u, y, base)
+    _check(path, names, t, u, y, base, frozenset(declared))
     if lock is not None:   # the locked axis carries no information (and may be absent)
         y[:, 1 if lock == "yaw" else 0] = np.nan
     axes = [i for i in range(2) if np.isfinite(y[:, i]).all()]
@@ -216,7 +281,7 @@ def _assemble(path: Path, cols: dict[str, np.ndarray], names: dict[str, str],
 
 def _read_csv(path: Path, names: dict[str, str]) -> dict[str, np.ndarray]:
     try:
-        with path.open(newline="") as fh:
+        with path.open(newline="", encoding="utf-8-sig") as fh:
             reader = csv.reader(fh)
             header = [h.strip() for h in next(reader, [])]
             rows = [r for r in reader if r and any(c.strip() for c in r)]
@@ -352,8 +417,12 @@ def read_log(path: str | Path, base: HeliParams, *, columns: dict[str, str] | No
     if "time" not in names:
         raise LogError(f"{path}: --columns must map 'time' (e.g. --columns time=t,"
                        "Vp=pitch_voltage,theta=pitch_angle)")
+    specs = {role: Column.parse(role, text) for role, text in names.items()}
+    names = {role: c.name for role, c in specs.items()}
     cols = _read_csv(path, names) if suffix == ".csv" else _read_mat(path, names)
     lens = {len(v) for v in cols.values()}
     if len(lens) != 1:
         raise LogError(f"{path}: columns of unequal length {sorted(lens)}")
-    return _assemble(path, cols, names, lock, base)
+    cols = {role: v * specs[role].factor for role, v in cols.items()}
+    return _assemble(path, cols, names, lock, base, declared={
+        role for role, c in specs.items() if c.unit is not None})

@@ -19,6 +19,7 @@ import numpy as np
 import rerun as rr
 
 from twin.calibration.calibrate import AXES, Calibration
+from twin.calibration.uncertainty import BUDGET_MAX, HELD_UNCERTAINTY
 from twin.recording.recorder import APP_ID, STEP, TIME, scalar_batch
 from twin.recording.replay import (
     RESIM_LAYOUT,
@@ -100,14 +101,35 @@ def _rrd(cal: Calibration, i: int, out: Path) -> Path:
 
 def _table(cal: Calibration) -> list[str]:
     s = cal.summary()
-    rows = ["| parameter | base | fitted | 95 % interval | identified |",
-            "|---|---|---|---|---|"]
+    det = cal.fit.determination
+    rows = ["| parameter | base | fitted | 95 % interval | budget | identified |",
+            "|---|---|---|---|---|---|"]
     for name, p in s["parameters"].items():
         ci = "—" if p["ci95"] is None else f"[{p['ci95'][0]:.5g}, {p['ci95'][1]:.5g}]"
         status = "yes" if p["identified"] else (
-            "fitted, tied" if name in cal.fit.fitted else "held at base")
-        rows.append(f"| {name} | {p['base']:.5g} | {p['value']:.5g} | {ci} | {status} |")
+            "fitted, not identified" if name in cal.fit.fitted else "held at base")
+        budget = "—"
+        if det is not None and name in det.names:
+            budget = f"{100 * det.budget[det.names.index(name)]:.3g} %"
+        rows.append(f"| {name} | {p['base']:.5g} | {p['value']:.5g} | {ci} | {budget} | "
+                    f"{status} |")
     return rows
+
+
+def _budgets(cal: Calibration) -> list[str]:
+    det = cal.fit.determination
+    if det is None:
+        return []
+    out = ["## How well each fitted parameter is determined", "",
+           f"A parameter counts as identified when its budget stays under "
+           f"{100 * BUDGET_MAX:g} % and it is in no collinear group. The budget is the 95 % "
+           "half-width at the logs' effective sample size (the residuals' correlation time "
+           f"divides the sample count), plus the shift when a held value moves by "
+           f"{100 * HELD_UNCERTAINTY:g} % (each held one refitted in turn: "
+           f"{', '.join(det.held) or 'none'}), plus the remaining Gauss-Newton step.", ""]
+    out += [f"- {n}: {det.describe(n)}; budget {100 * b:.3g} %"
+            for n, b in zip(det.names, det.budget, strict=True)]
+    return [*out, ""]
 
 
 def write_report(cal: Calibration, folder: str | Path, *, fitted_file: Path | None = None
@@ -143,8 +165,9 @@ def write_report(cal: Calibration, folder: str | Path, *, fitted_file: Path | No
            f"{s['wall_s']:.1f} s |", "",
            "fit = 100 (1 - ||y - y_sim|| / ||y - mean(y)||) on the measured angle, over the "
            "fitted part of every log.", "", "## Parameters", "", *_table(cal), "",
-           "The 95 % intervals come from the Gauss-Newton covariance of the output error; "
-           "its residuals are correlated in time, so read them as optimistic.", "",
+           "The 95 % intervals come from the output error's covariance at the logs' "
+           "effective sample size; they leave out the held values' errors, which the budget "
+           "adds.", "", *_budgets(cal),
            "## What the logs cannot identify", ""]
     md += [f"- {name}: {why}" for name, why in fit.structural.items()]
     md += [f"- {t.describe()}" for t in fit.ties] or []

@@ -152,11 +152,14 @@ def _print(summary: dict, cal, args: argparse.Namespace, written: list[Path]) ->
     if summary["holdout"] is not None:
         print(f"  {'holdout fit (fitted)':<22} {pct(summary['holdout']['fit_percent'])}")
     print(f"  {'wall time':<22} {summary['wall_s']:.1f} s")
-    print(f"\n  {'parameter':<14} {'base':>11} {'fitted':>11}  status")
+    det = cal.fit.determination
+    print(f"\n  {'parameter':<14} {'base':>11} {'fitted':>11} {'budget':>9}  status")
     for name, p in summary["parameters"].items():
         status = "identified" if p["identified"] else (
-            "fitted, tied" if name in cal.fit.fitted else "held")
-        print(f"  {name:<14} {p['base']:11.5g} {p['value']:11.5g}  {status}")
+            "fitted, not identified" if name in cal.fit.fitted else "held")
+        budget = (f"{100 * det.budget[det.names.index(name)]:8.3g}%"
+                  if det is not None and name in det.names else f"{'—':>9}")
+        print(f"  {name:<14} {p['base']:11.5g} {p['value']:11.5g} {budget}  {status}")
     for tie in cal.fit.ties:
         print(f"  - {tie.describe()}")
     print(f"\nfitted parameters: {args.out}")

@@ -1,0 +1,76 @@
+"""Reading real rigs' logs: time that starts late and jitters, a zero-voltage pre-roll, an
+angle in degrees or with the other sign, extra columns, a byte-order mark; and the column
+map's units and signs (``ROLE=[-]COLUMN[:UNIT]``)."""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from twin.calibration.logs import Column, LogError, parse_columns, read_log
+from twin.cli.main import main as heli2dof
+from twin.plant.params import PRESETS
+
+TOOL = Path(__file__).resolve().parent.parent / "tools" / "aero_step_csv.py"
+
+
+def _aero(path: Path, *flags: str) -> Path:
+    subprocess.run([sys.executable, str(TOOL), str(path), "--duration", "3", "--pre-roll",
+                    "0.5", *flags], check=True, capture_output=True, timeout=120)
+    return path
+
+
+@pytest.mark.parametrize("text, name, factor", [
+    ("pitch_angle", "pitch_angle", 1.0),
+    ("pitch_angle:deg", "pitch_angle", math.pi / 180),
+    ("-pitch_angle:deg", "pitch_angle", -math.pi / 180),
+    ("-pitch_angle", "pitch_angle", -1.0),
+    ("pitch_angle:rad", "pitch_angle", 1.0),
+    ("data:2:deg", "data:2", math.pi / 180),      # a MAT row keeps its VAR:ROW
+    ("data:2", "data:2", 1.0),
+])
+def test_column_sign_and_unit(text, name, factor) -> None:
+    c = Column.parse("theta", text)
+    assert c.name == name and c.factor == pytest.approx(factor)
+
+
+def test_a_unit_that_does_not_fit_the_role_is_refused() -> None:
+    with pytest.raises(LogError, match="unit 'deg' does not apply to time"):
+        parse_columns("time=t:deg,theta=a")
+    with pytest.raises(LogError, match="unit 'furlong' does not apply to theta"):
+        parse_columns("time=t,theta=a:furlong")
+    assert Column.parse("time", "t:ms").factor == pytest.approx(1e-3)
+
+
+def test_a_real_looking_aero_export_reads_as_its_si_twin(tmp_path) -> None:
+    """Late start, jitter, degrees, flipped sign, extra columns: the same log in SI."""
+    plain = read_log(_aero(tmp_path / "si.csv", "--encoder-zero", "level"), PRESETS["paper"],
+                     columns=parse_columns("time=time,Vp=pitch_voltage,theta=pitch_angle"),
+                     lock="yaw")
+    messy = _aero(tmp_path / "messy.csv", "--encoder-zero", "level", "--t0", "812.25",
+                  "--time-jitter", "3e-6", "--degrees", "--flip", "--extra-columns")
+    raw = messy.read_bytes()
+    messy.write_bytes(b"\xef\xbb\xbf" + raw)                         # Excel's byte-order mark
+    lg = read_log(messy, PRESETS["paper"], lock="yaw", columns=parse_columns(
+        "time=time,Vp=pitch_voltage,theta=-pitch_angle:deg"))
+    assert lg.n == plain.n and lg.t[0] == 0.0
+    assert lg.period == pytest.approx(plain.period, rel=1e-6)
+    assert np.max(np.abs(lg.y[:, 0] - plain.y[:, 0])) < 1e-6
+    assert lg.quantum[0] == pytest.approx(2 * math.pi / 2048, rel=1e-6)   # seen in degrees
+    assert np.all(lg.u[: int(0.5 / lg.period) - 1, 0] == 0.0)            # the pre-roll
+    assert plain.y[0, 0] < -0.05                                          # hanging, not level
+
+
+def test_degrees_without_a_unit_name_the_fix(tmp_path, capsys) -> None:
+    path = _aero(tmp_path / "deg.csv", "--degrees", "--encoder-zero", "level")
+    rc = heli2dof(["calibrate", str(path), "--params", "paper", "--lock", "yaw",
+                   "--columns", "time=time,Vp=pitch_voltage,theta=pitch_angle",
+                   "--out", str(tmp_path / "x.toml")])
+    err = capsys.readouterr().err
+    assert rc == 2 and "deg.csv" in err and "'pitch_angle'" in err
+    assert "theta=COLUMN:deg" in err and "Traceback" not in err
