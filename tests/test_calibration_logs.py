@@ -74,3 +74,17 @@ def test_degrees_without_a_unit_name_the_fix(tmp_path, capsys) -> None:
     err = capsys.readouterr().err
     assert rc == 2 and "deg.csv" in err and "'pitch_angle'" in err
     assert "theta=COLUMN:deg" in err and "Traceback" not in err
+
+
+def test_a_flipped_angle_is_pointed_out(tmp_path) -> None:
+    from twin.calibration.logs import sign_hint
+
+    path = _aero(tmp_path / "flipped.csv", "--flip")
+    base = PRESETS["paper"]
+    flipped = read_log(path, base, lock="yaw", columns=parse_columns(
+        "time=time,Vp=pitch_voltage,theta=pitch_angle"))
+    hint = sign_hint(flipped, base)
+    assert hint is not None and "flipped.csv" in hint and "theta=-COLUMN" in hint
+    fixed = read_log(path, base, lock="yaw", columns=parse_columns(
+        "time=time,Vp=pitch_voltage,theta=-pitch_angle"))
+    assert sign_hint(fixed, base) is None

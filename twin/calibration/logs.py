@@ -26,7 +26,8 @@ from twin.errors import TwinError
 from twin.plant.model_builder import LOCKS
 from twin.plant.params import HeliParams
 
-__all__ = ["ExperimentLog", "LogError", "ROLES", "parse_columns", "read_log",
+__all__ = ["Column", "ExperimentLog", "LogError", "ROLES", "UNITS", "parse_columns",
+           "read_log", "sign_hint",
            "MIN_DURATION_S", "DEGREES_PITCH_RAD", "DEGREES_YAW_RAD"]
 
 #: Signal roles of a log, in SI units: time s, voltages V, angles rad.
@@ -378,6 +379,27 @@ def _read_rrd(path: Path, lock: str | None, base: HeliParams) -> ExperimentLog:
         rate0[0] = 0.0
     return _assemble(path, cols, names, lock, base, rate0=np.nan_to_num(rate0),
                      quantum=quantum)
+
+
+def sign_hint(log: ExperimentLog, base: HeliParams) -> str | None:
+    """A note when the pitch moves against the base's thrust sign (a log whose positive
+    angle is the other way round), else None.
+
+    The pitch's response to its own voltage has the sign of ``Kpp``: a log whose angle
+    falls while Vp rises (correlation below -0.5 between Vp and the angle's change from
+    its start) most likely counts the angle the other way.
+    """
+    if 0 not in log.measured_axes or log.lock == "pitch" or np.ptp(log.u[:, 0]) == 0:
+        return None
+    dy = log.y[:, 0] - log.y[0, 0]
+    du = log.u[:, 0] - log.u[0, 0] if np.ptp(log.u[:, 0]) > 0 else log.u[:, 0]
+    if np.ptp(dy) == 0 or not np.any(du):
+        return None
+    c = float(np.corrcoef(du, dy)[0, 1]) * np.sign(base.Kpp)
+    if not c < -0.5:
+        return None
+    return (f"{log.path}: the pitch angle falls where Vp rises (correlation {c:.2f}); if the "
+            "rig counts pitch the other way, flip it with --columns theta=-COLUMN")
 
 
 def read_log(path: str | Path, base: HeliParams, *, columns: dict[str, str] | None = None,

@@ -74,7 +74,7 @@ def _error(message: str) -> int:
 def run_calibrate(args: argparse.Namespace) -> int:
     """Execute ``heli2dof calibrate``; returns the exit status."""
     from twin.calibration.calibrate import calibrate
-    from twin.calibration.logs import LogError, parse_columns, read_log
+    from twin.calibration.logs import LogError, parse_columns, read_log, sign_hint
     from twin.plant.params import ParameterError, load_params
 
     try:
@@ -94,6 +94,10 @@ def run_calibrate(args: argparse.Namespace) -> int:
             sys.stderr.write(f"{PROG}: {msg}\n")
 
     base = _stops_for(base, logs, progress)
+    for lg in logs:
+        hint = sign_hint(lg, base)
+        if hint is not None:
+            sys.stderr.write(f"{PROG}: warning: {hint}\n")
 
     try:
         cal = calibrate(logs, base, backlash=not args.no_backlash, fit=fit,
