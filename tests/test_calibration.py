@@ -129,10 +129,14 @@ def test_constant_step_cannot_separate_kappa_from_kpp() -> None:
 
 
 def _aero_csv(path: Path, seconds: float) -> None:
-    """An AERO-style pitch step log (at the tests' rate) from the documented tool."""
+    """An AERO-style pitch step log (at the tests' rate) from the documented tool, as a
+    real export looks: a zero-voltage pre-roll, the encoder zeroed where the rig hung,
+    sensor noise, a clock that starts late and jitters, and columns the fit does not use."""
     tool = Path(__file__).resolve().parent.parent / "tools" / "aero_step_csv.py"
     subprocess.run([sys.executable, str(tool), str(path), "--duration", str(seconds),
-                    "--rate-hz", str(RATE)], check=True, capture_output=True, timeout=120)
+                    "--rate-hz", str(RATE), "--pre-roll", "1", "--encoder-zero", "rest",
+                    "--noise-rad", "3e-4", "--t0", "3.217", "--time-jitter", "2e-6",
+                    "--extra-columns"], check=True, capture_output=True, timeout=120)
 
 
 def test_aero_step_csv_end_to_end(tmp_path) -> None:
