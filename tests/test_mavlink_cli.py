@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import logging
+import signal
 import subprocess
 import sys
 
@@ -14,7 +15,7 @@ import pytest
 
 from controllers import make_controller, make_reference
 from twin.cli.main import main as heli2dof
-from twin.hal import open_rig
+from twin.hal import RigStopped, open_rig
 from twin.hal.loopback import HELI2DOF, serve_in_process
 from twin.hal.server import RigServer
 from twin.plant.params import load_params
@@ -38,7 +39,7 @@ def test_free_running_500hz_reports_jitter_and_overruns(tmp_path, record_propert
         rig = open_rig(rig_proc.uri, params=str(params))
         result = run_closed_loop(ctl, rig, make_reference("paper"), 2.0)
         rc, _, _ = rig_proc.finish()
-    assert rc == 0
+    assert rc == 128 + signal.SIGTERM
     assert not result.stopped_early, result.stop_reason
     report = json.loads(stats.read_text())
     timing = report["timing"]
@@ -61,6 +62,33 @@ def test_free_running_500hz_reports_jitter_and_overruns(tmp_path, record_propert
     ticks = np.diff(result.log.t[:result.log.n]) / plant.control_period
     assert result.log.n == 1000 and np.all(ticks >= 1.0 - 1e-6)
     np.testing.assert_allclose(ticks, np.round(ticks), atol=1e-3)
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP], ids=lambda s: s.name)
+def test_rig_stops_cleanly_on_a_stop_signal_mid_run(tmp_path, sig: signal.Signals) -> None:
+    """A supervisor's SIGTERM (or a closed terminal's SIGHUP) while a host is armed: the
+    rig zeroes its outputs, writes its stats and exits 128 + signum, as simulate does; the
+    host is told it disarmed."""
+    stats = tmp_path / "stats.json"
+    with serve_in_process("--lockstep", "--stats", str(stats)) as rig_proc:
+        rig = open_rig(rig_proc.uri, params="paper")
+        rig.open()
+        rig.arm()
+        for _ in range(50):
+            rig.read()
+            rig.write(np.array([1.0, 2.0]))
+        rig_proc.proc.send_signal(sig)
+        rc, out, err = rig_proc.finish()
+        with pytest.raises(RigStopped) as stopped:  # the rig's last word, not a timeout
+            for _ in range(10):
+                rig.read()
+                rig.write(np.array([1.0, 2.0]))
+        rig.close()
+    assert stopped.value.cause == "shutdown" and "the rig was shut down" in str(stopped.value)
+    assert rc == 128 + sig, err
+    assert f"stopped ({sig.name})" in err and "Traceback" not in err
+    report = json.loads(stats.read_text())
+    assert report == json.loads(out) and report["steps"] == 50
 
 
 def test_simulate_cli_against_rig_cli_in_lockstep(tmp_path) -> None:

@@ -11,7 +11,9 @@ Terminal 2 (the controller PC)::
     heli2dof simulate --rig udpout:127.0.0.1:14560
 
 Without ``--lockstep`` the twin runs in real time at the preset's control rate and reports
-its period jitter and overruns on exit (Ctrl-C, or after ``--duration``). With
+its period jitter and overruns on exit (after ``--duration``, or on Ctrl-C, SIGTERM or
+SIGHUP: the outputs are zeroed, the counters printed and ``--stats`` written, and the exit
+status is 128 + the signal number, 143 for SIGTERM). With
 ``--signing-key-file`` all traffic is MAVLink 2 signed; the host then needs the same file
 (``simulate --signing-key-file``); the last signing timestamps persist beside the key file
 (``KEY.link1.json``), so a restarted rig cannot be replayed into.
@@ -21,7 +23,7 @@ in lockstep, wall-clock time since the arm in real time)::
 
     heli2dof rig --inject estop@3            # an operator's e-stop 3 s into the run
     heli2dof rig --inject drop:0.05 --inject delay:20@1
-    heli2dof rig --inject freeze@2           # the state stream stops (heartbeats go on)
+    heli2dof rig --inject freeze@2           # samples keep coming with the state of 2 s
     heli2dof rig --inject nan@1 --inject glitch@2
 """
 
@@ -36,6 +38,7 @@ import threading
 from pathlib import Path
 
 from twin.cli.parsing import plain
+from twin.cli.stop_signals import STOP_SIGNALS
 from twin.plant.params import PRESET_NAMES
 
 __all__ = ["add_parser", "run_rig"]
@@ -102,10 +105,18 @@ def run_rig(args: argparse.Namespace) -> int:
         sys.stderr.write(f"heli2dof rig: error: cannot serve on {args.listen}: {exc}\n")
         return 2
     stop = threading.Event()
+    received: list[int] = []
     if threading.current_thread() is threading.main_thread():
-        # SIGTERM ends the serve loop like Ctrl-C: outputs zeroed, stats and signing saved
-        # (installed before the start line, which tells others they may signal us)
-        signal.signal(signal.SIGTERM, lambda signum, frame: stop.set())
+        # SIGINT, SIGTERM and SIGHUP end the serve loop between messages: outputs zeroed,
+        # stats and signing saved, exit 128 + signum (installed before the start line, which
+        # tells others they may signal us)
+        def on_signal(signum: int, frame: object) -> None:
+            if not received:
+                received.append(signum)
+            stop.set()
+
+        for sig in STOP_SIGNALS:
+            signal.signal(sig, on_signal)
     spec = parse_uri(args.listen)
     where = args.listen
     if spec.kind in ("udpin", "tcp", "tcpin"):
@@ -118,12 +129,11 @@ def run_rig(args: argparse.Namespace) -> int:
                      "; Ctrl-C to stop\n")
     sys.stderr.flush()
     try:
-        stats = server.serve(stop, duration=args.duration)
-    except KeyboardInterrupt:
-        stats = server.stats
+        server.serve(stop, duration=args.duration)
+    except KeyboardInterrupt:  # outside the main thread the handlers are not ours
+        pass
     finally:
         server.close()
-    del stats
     report = server.report()
     text = json.dumps(report, indent=2)
     log.info("rig stats: %s", text)
@@ -131,4 +141,8 @@ def run_rig(args: argparse.Namespace) -> int:
         args.stats.parent.mkdir(parents=True, exist_ok=True)
         args.stats.write_text(text + "\n")
     sys.stdout.write(text + "\n")
+    if received:
+        name = signal.Signals(received[0]).name
+        sys.stderr.write(f"heli2dof rig: stopped ({name}): outputs zeroed, stats saved\n")
+        return 128 + received[0]
     return 0

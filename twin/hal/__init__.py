@@ -20,6 +20,7 @@ from twin.hal.base import (
     RigStopped,
     RigWatchdogTripped,
     SigningError,
+    StaleState,
     StateSample,
 )
 from twin.hal.safety import Envelope, SafeRig
@@ -27,4 +28,4 @@ from twin.hal.uri import open_rig
 
 __all__ = ["Rig", "StateSample", "RigError", "LinkLost", "NotArmed", "EnvelopeBreach",
            "RigWatchdogTripped", "SigningError", "Envelope", "SafeRig", "open_rig", "RigBusy",
-           "RigStopped", "ProfileMismatch", "LatencyExceeded"]
+           "RigStopped", "ProfileMismatch", "LatencyExceeded", "StaleState"]

@@ -21,7 +21,7 @@ from twin.plant.params import HeliParams
 
 __all__ = ["StateSample", "Rig", "RigError", "LinkLost", "NotArmed", "EnvelopeBreach",
            "RigWatchdogTripped", "SigningError", "RigBusy", "RigStopped", "ProfileMismatch",
-           "LatencyExceeded"]
+           "LatencyExceeded", "StaleState"]
 
 
 class RigError(RuntimeError):
@@ -64,6 +64,12 @@ class RigWatchdogTripped(RigStopped):
 
     def __init__(self, message: str, cause: str = "watchdog") -> None:
         super().__init__(message, cause)
+
+
+class StaleState(RigError):
+    """The rig's state stopped updating while its samples kept arriving (a stuck sensor or
+    estimator): their measurement time stood still, or, from a rig that sends no time of
+    its own, the state stayed bit for bit the same while the commands moved."""
 
 
 class ProfileMismatch(RigError):

@@ -4,16 +4,17 @@ Like PX4 SITL's failure injection: a fault starts at a run time ``T`` (simulated
 since the arm in lockstep, wall-clock seconds since the arm in real time) and either
 happens once or lasts to the end of the session.
 
-========== ======================================================= ============
-spec       what the rig does from T on                              kind
-========== ======================================================= ============
-``estop``  disarms, as an operator's e-stop (stop cause ``estop``)  once
-``drop:P`` loses each datagram, both ways, with probability P        lasting
-``delay:MS`` holds every outgoing datagram MS milliseconds           lasting
-``freeze`` stops sending state samples (heartbeats go on)            lasting
-``nan``    sends one sample whose measured state is NaN              once
-``glitch`` sends one sample whose pitch encoder jumped by 1 rad      once
-========== ======================================================= ============
+============ ============================================================ =======
+spec         what the rig does from T on                                  kind
+============ ============================================================ =======
+``estop``    disarms, as an operator's e-stop (stop cause ``estop``)      once
+``drop:P``   loses each datagram, both ways, with probability P           lasting
+``delay:MS`` holds every outgoing datagram MS milliseconds                lasting
+``freeze``   repeats the measured state of T, and its time, in every      lasting
+             sample (a stuck estimator: the samples keep coming)
+``nan``      sends one sample whose measured state is NaN                 once
+``glitch``   sends one sample whose pitch encoder jumped by 1.5 rad       once
+============ ============================================================ =======
 """
 
 from __future__ import annotations

@@ -47,6 +47,7 @@ from twin.hal.base import (
     RigError,
     RigStopped,
     RigWatchdogTripped,
+    StaleState,
     StateSample,
 )
 from twin.hal.mavlink_link import MavConnection, SigningState, mavlink2
@@ -61,6 +62,9 @@ from twin.hal.mavlink_profile import (
     DENY_REASONS,
     EXACT_STATE_NAME,
     FLAG_EXACT_VOLTS,
+    FROZEN_COMMAND_SPAN_V,
+    FROZEN_STATE_S,
+    FROZEN_TIME_S,
     HEARTBEAT_LOSS_S,
     HEARTBEAT_PERIOD_S,
     HOST_COMPONENT_ID,
@@ -234,6 +238,10 @@ class MavlinkRig:
         self._acks: list[Any] = []
         self._psi_prev = 0.0
         self._confirmed = False
+        # freshness: (t, step it was first seen), (state, step first seen), command span
+        self._fresh_t: tuple[float, int] | None = None
+        self._fresh_state: tuple[tuple[float, ...], int] | None = None
+        self._span = [math.inf, -math.inf, math.inf, -math.inf]
 
     # ------------------------------------------------------------------ lifecycle
     def open(self) -> None:
@@ -301,6 +309,7 @@ class MavlinkRig:
         self._latest = None  # the rig answers the ACK with a fresh sample
         self._parts.clear()
         self._confirmed = False
+        self._fresh_t = self._fresh_state = None
         self.quality = LinkQuality()
         self._nonce = 1 + secrets.randbelow((1 << 24) - 1)
         self._command_arm(1.0)
@@ -319,6 +328,9 @@ class MavlinkRig:
             envelope, lost owner); :class:`RigWatchdogTripped` for its watchdog latch.
         LatencyExceeded
             Real time: a round trip exceeded ``max_latency``.
+        StaleState
+            While armed, the samples kept coming but the state in them stopped updating
+            (:data:`~twin.hal.mavlink_profile.FROZEN_TIME_S`, ``FROZEN_STATE_S``).
         """
         self._require_open()
         want = None if self._returned_seq is None else self._returned_seq + 1
@@ -362,6 +374,7 @@ class MavlinkRig:
             if self._last_command is not None and lockstep:
                 self.quality.add_rtt(time.monotonic() - self._command_sent_at)
             self._check_stopped(s)
+            self._check_fresh(s)
             self._confirmed = True
         return s
 
@@ -376,7 +389,12 @@ class MavlinkRig:
         self._require_open()
         if not self.armed:
             raise NotArmed("write() before arm(): nothing is sent")
-        self._send_controls(np.asarray(u_d, dtype=float), armed=True)
+        u = np.asarray(u_d, dtype=float)
+        self._send_controls(u, armed=True)
+        span = self._span
+        u0, u1 = float(u[0]), float(u[1])
+        span[0], span[1] = min(span[0], u0), max(span[1], u0)
+        span[2], span[3] = min(span[2], u1), max(span[3], u1)
         self._heartbeat_due()
 
     def disarm(self) -> None:
@@ -599,11 +617,41 @@ class MavlinkRig:
             raise RigWatchdogTripped(f"rig {self.uri}: its watchdog zeroed and latched the "
                                      f"outputs at step {s.seq}{self._text_suffix()}")
         what = {"estop": "e-stop (operator)", "disarm": "disarmed by a command",
-                "envelope": "its own envelope was left", "owner-lost":
-                "it lost this host's heartbeat", "twin-failure": "its plant failed"}.get(
-                    cause, "unknown cause")
+                "envelope": "its own envelope was left",
+                "owner-lost": "it lost this host's heartbeat",
+                "twin-failure": "its plant failed",
+                "shutdown": "the rig was shut down"}.get(cause, "unknown cause")
         raise RigStopped(f"rig {self.uri} disarmed at step {s.seq}: {what}"
                          f"{self._text_suffix()}", cause)
+
+    def _check_fresh(self, s: StateSample) -> None:
+        """Raise :class:`StaleState` if the samples keep coming but their state does not
+        update: their time stands still while the steps advance, or (for a rig that sends
+        no time of its own) the measured state stays bit for bit the same while the
+        commands move."""
+        ft = self._fresh_t
+        if ft is None or s.t != ft[0]:
+            self._fresh_t = (s.t, s.seq)
+        elif (s.seq - ft[1]) * self.period >= FROZEN_TIME_S:
+            raise StaleState(
+                f"rig {self.uri}: its state stopped updating at step {s.seq}: the sample "
+                f"time stayed at {s.t:.4f} s for {s.seq - ft[1]} steps (a frozen sensor or "
+                "estimator)")
+        key = tuple(s.state.tolist())
+        fs = self._fresh_state
+        span = self._span
+        if fs is None or key != fs[0]:
+            self._fresh_state = (key, s.seq)
+            span[0] = span[2] = math.inf
+            span[1] = span[3] = -math.inf
+        elif (s.seq - fs[1]) * self.period >= FROZEN_STATE_S:
+            moved = max(span[1] - span[0], span[3] - span[2])
+            if moved > FROZEN_COMMAND_SPAN_V:
+                raise StaleState(
+                    f"rig {self.uri}: its state stopped updating at step {s.seq}: the "
+                    f"measured state stayed bit for bit the same for {s.seq - fs[1]} steps "
+                    f"while the commands moved by {moved:.1f} V (a frozen sensor or "
+                    "estimator)")
 
     def _on_rtt(self, rtt: float) -> None:
         q = self.quality

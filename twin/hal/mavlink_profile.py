@@ -41,7 +41,8 @@ __all__ = [
     "ARM_TRIES", "split3_pair", "split3_bytes", "STOP_SHIFT", "STOP_MASK", "STOP_CAUSES",
     "stop_code", "DENY_IN_USE", "DENY_REASONS",
     "NONCE_CONTROL", "PROFILE_PARAMS", "PROFILE_VERSION", "TIMESYNC_PERIOD_S",
-    "SAMPLE_MESSAGES", "link_capacity_bps", "LOCKSTEP_OWNER_LOSS_S",
+    "SAMPLE_MESSAGES", "link_capacity_bps", "LOCKSTEP_OWNER_LOSS_S", "FROZEN_TIME_S",
+    "FROZEN_STATE_S", "FROZEN_COMMAND_SPAN_V",
 ]
 
 #: The rig (served twin or lab firmware): system 1, MAV_COMP_ID_AUTOPILOT1.
@@ -82,6 +83,15 @@ RESEND_MAX_S = 0.1
 #: It yields the core between reads, so that a loaded machine's other work (or the peer
 #: on the same core) runs meanwhile.
 LOCKSTEP_SPIN_S = 0.0003
+#: The host stops with ``StaleState`` once the sample time (the exact supplement's ``t``)
+#: has stood still this long while the step numbers advanced, s of steps.
+FROZEN_TIME_S = 0.1
+#: ... or, from a rig without the supplement (no time of its own), once the measured state
+#: (angles and rates) stayed bit for bit the same this long while the commands sent moved
+#: by more than ``FROZEN_COMMAND_SPAN_V`` (V): a rig driven that hard moves by more than
+#: an encoder count in that time (a rig at rest under a steady command is not flagged).
+FROZEN_STATE_S = 0.25
+FROZEN_COMMAND_SPAN_V = 2.0
 #: How long ``open`` waits for the rig's HEARTBEAT and profile, s.
 OPEN_WAIT_S = 5.0
 #: Arm/disarm: wait this long for the COMMAND_ACK, s, and try this many times.
@@ -95,7 +105,7 @@ TIMESYNC_PERIOD_S = 0.1
 STOP_SHIFT = 24
 STOP_MASK = 0xF
 STOP_CAUSES = {0: "none", 1: "disarm", 2: "estop", 3: "watchdog", 4: "envelope",
-               5: "owner-lost", 6: "twin-failure"}
+               5: "owner-lost", 6: "twin-failure", 7: "shutdown"}
 
 #: COMMAND_ACK.progress (MAVLink's "reason" for a DENIED result) when the rig is armed by
 #: another host. The rig also sends a STATUSTEXT saying so.

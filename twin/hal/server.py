@@ -290,7 +290,7 @@ class RigServer:
         self._refusal_text: BoundedTable = BoundedTable(_MAX_PEERS)
         self._delayed: list[tuple[float, int, bytes, Address]] = []
         self._n_delayed = 0
-        self._frozen = False
+        self._frozen: tuple[float, np.ndarray] | None = None  #: (t, measured) held by freeze
         self._next_heartbeat = 0.0
         self._next_attitude = 0.0
         self.ready = threading.Event()
@@ -318,6 +318,8 @@ class RigServer:
             else:
                 self._serve_free(stop, t_end)
         finally:
+            if self.session is not None:  # the owner hears of it at once, not by timeout
+                self._end_session("shutdown", time.perf_counter())
             self.armed = False
             self.applied = np.zeros(2)
         if not self.lockstep:
@@ -476,7 +478,7 @@ class RigServer:
         self._owner_heartbeat = now
         self._armed_wall = now
         self._former = None
-        self._frozen = False
+        self._frozen = None
         for f in self.faults:
             f.fired = False
         self.conn.save_signing(force=True)  # an arm captured now cannot be replayed later
@@ -611,11 +613,9 @@ class RigServer:
         if to is None:
             return False
         tw = self.twin
-        meas = tw.measured
+        meas, t_meas = tw.measured, tw.time
         if self.faults and self.armed:
-            meas = self._sensor_faults(meas, time.perf_counter())
-            if meas is None:
-                return False
+            t_meas, meas = self._sensor_faults(t_meas, meas, time.perf_counter())
         theta, psi, dtheta, dpsi = meas.tolist()
         tau0, tau1 = tw.tau.tolist()
         a0, a1 = self.applied.tolist()
@@ -632,7 +632,7 @@ class RigServer:
         aos = (usec, active, [tau0, tau1, a0, a1])
         exact = None
         if self.exact:
-            exact = split3_bytes([tw.time, theta, psi, dtheta, dpsi, tau0, tau1, a0, a1,
+            exact = split3_bytes([t_meas, theta, psi, dtheta, dpsi, tau0, tau1, a0, a1,
                                   *tw.state.tolist()])
         self._answer = (tw.steps, hsq, aos, exact)
         self._emit(self._frame_answer(), to)
@@ -647,23 +647,26 @@ class RigServer:
             hsq[0], _EXACT_NAME, EXACT_STATE_ARRAY_ID, exact)
         return head + f.actuator_output_status(*aos) + f.hil_state_quaternion(*hsq)
 
-    def _sensor_faults(self, meas: np.ndarray, now: float) -> np.ndarray | None:
+    def _sensor_faults(self, t_meas: float, meas: np.ndarray, now: float
+                       ) -> tuple[float, np.ndarray]:
+        """The measurement time and state to send, after the sensor faults due at ``now``."""
         t = self.run_time(now)
         for f in self.faults:
             if t < f.at_s or (f.once and f.fired):
                 continue
             if f.kind == "freeze":
-                if not f.fired:
+                if not f.fired:  # a stuck estimator: its last state (and time) from now on
                     self._fired(f)
-                return None
-            if f.kind == "nan":
+                    self._frozen = (t_meas, meas.copy())
+                t_meas, meas = self._frozen
+            elif f.kind == "nan":
                 self._fired(f)
                 meas = np.full(4, np.nan)
             elif f.kind == "glitch":
                 self._fired(f)
                 meas = meas.copy()
                 meas[0] += GLITCH_RAD
-        return meas
+        return t_meas, meas
 
     def _fired(self, f: Fault) -> None:
         f.fired = True
