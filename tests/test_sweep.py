@@ -199,7 +199,8 @@ def test_plots_cover_the_varied_parameters_and_rank_what_drives_the_error(tmp_pa
     pytest.importorskip("matplotlib")
     import pyarrow as pa
 
-    from twin.sweep.report import parameter_columns, plot_errors, rank_correlation
+    from twin.sweep.report import (parameter_columns, plot_errors, rank_correlation,
+                                   variance_share)
 
     rng = np.random.default_rng(0)
     f_jp = 1 + rng.uniform(-0.2, 0.2, 50)
@@ -215,6 +216,11 @@ def test_plots_cover_the_varied_parameters_and_rank_what_drives_the_error(tmp_pa
     assert rank_correlation(f_jp, err) > 0.9
     assert abs(rank_correlation(f_jp, rng.uniform(size=50))) < 0.5
     assert rank_correlation(np.ones(50), err) is None
+    x = rng.uniform(-1.0, 1.0, 2000)
+    two_sided = x**2 + 0.05 * rng.standard_normal(2000)      # no monotone trend
+    assert abs(rank_correlation(x, two_sided)) < 0.1 and variance_share(x, two_sided) > 0.8
+    assert variance_share(x, rng.standard_normal(2000)) < 0.02
+    assert variance_share(np.ones(50), err) is None
     names = [p.name for p in plot_errors(table, tmp_path)]
     assert names == ["sensitivity.png", "error_vs_Jp.png", "error_vs_psi0.png"]
     assert all((tmp_path / n).stat().st_size > 10_000 for n in names)

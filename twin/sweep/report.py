@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 __all__ = ["aggregate", "aggregate_markdown", "parameter_columns", "plot_errors",
-           "rank_correlation", "worst_runs", "AXES"]
+           "rank_correlation", "variance_share", "worst_runs", "AXES"]
 
 AXES = ("pitch", "yaw")
 
@@ -122,13 +122,43 @@ def parameter_columns(table: Any) -> list[str]:
 
 def rank_correlation(x: np.ndarray, y: np.ndarray) -> float | None:
     """Spearman's rank correlation of ``y`` with ``x`` over the finite pairs (None if fewer
-    than 3 or either is constant): how monotonically a drawn parameter drives a figure."""
+    than 3 or either is constant): the sign and strength of a monotone effect."""
     from scipy.stats import spearmanr
 
     ok = np.isfinite(x) & np.isfinite(y)
     if ok.sum() < 3 or np.ptp(x[ok]) == 0 or np.ptp(y[ok]) == 0:
         return None
     return float(spearmanr(x[ok], y[ok]).statistic)
+
+
+#: Equal-count bins of a parameter for :func:`variance_share`.
+SENSITIVITY_BINS = 10
+
+
+def _bin_of(x: np.ndarray, bins: int) -> np.ndarray:
+    edges = np.quantile(x, np.linspace(0.0, 1.0, bins + 1))
+    return np.clip(np.searchsorted(edges, x, side="right") - 1, 0, bins - 1)
+
+
+def variance_share(x: np.ndarray, y: np.ndarray, bins: int = SENSITIVITY_BINS
+                   ) -> float | None:
+    """Share of the variance of ``y`` explained by ``x`` alone: the correlation ratio
+    η² = Var(E[y | x]) / Var(y), with E[y | x] the mean of ``y`` in ``bins`` equal-count
+    bins of ``x`` (the binned estimate of the first-order Sobol index).
+
+    Unlike a correlation it sees two-sided effects (an error that grows with |Δx| either
+    way). With independent draws it is about ``(bins - 1) / (N - 1)`` by chance alone.
+    None if fewer than ``2 * bins`` finite pairs or either is constant.
+    """
+    ok = np.isfinite(x) & np.isfinite(y)
+    x, y = x[ok], y[ok]
+    if x.size < 2 * bins or np.ptp(x) == 0 or np.ptp(y) == 0:
+        return None
+    idx = _bin_of(x, bins)
+    counts = np.bincount(idx, minlength=bins)
+    means = np.bincount(idx, weights=y, minlength=bins) / np.maximum(counts, 1)
+    between = float(np.sum(counts * (means - y.mean()) ** 2))
+    return between / float(np.sum((y - y.mean()) ** 2))
 
 
 def _units() -> dict[str, str]:
@@ -158,11 +188,12 @@ def plot_errors(table: Any, folder: Path) -> list[Path]:
     """PNG plots of the peak error against every varied parameter (needs matplotlib, the
     ``figures`` extra).
 
-    ``sensitivity.png`` first: per axis, the rank correlation of the peak error with each
-    parameter, which names the parameters that drive the error. Then
-    ``error_vs_<parameter>.png``: peak |error| of each axis against the parameter's
-    deviation from nominal (breaching runs in red; the bound k_a dashed when the errors
-    come within half of it, else named in the panel's title so the points keep their scale).
+    ``sensitivity.png`` first: per axis, the share of the peak error's variance that each
+    parameter explains alone (:func:`variance_share`), which names the parameters that
+    drive the error. Then ``error_vs_<parameter>.png``: peak |error| of each axis against
+    the parameter's deviation from nominal, with its bin means, rank correlation ρ and η²
+    (breaching runs in red; the bound k_a dashed when the errors come within half of it,
+    else named in the panel's title so the points keep their scale).
     """
     import matplotlib
 
@@ -176,23 +207,27 @@ def plot_errors(table: Any, folder: Path) -> list[Path]:
     names = parameter_columns(table)
     paths = []
     errors = {axis: _column(table, f"max_abs_error_rad_{axis}") * deg for axis in AXES}
-    rho = {axis: [rank_correlation(_abscissa(table, n, units)[0], errors[axis])
-                  for n in names] for axis in AXES}
+    xs = {n: _abscissa(table, n, units)[0] for n in names}
+    rho = {axis: [rank_correlation(xs[n], errors[axis]) for n in names] for axis in AXES}
+    share = {axis: [variance_share(xs[n], errors[axis]) for n in names] for axis in AXES}
     if names:
-        fig, ax = plt.subplots(figsize=(max(5.0, 0.55 * len(names) + 2.0), 3.6),
+        fig, ax = plt.subplots(figsize=(max(5.0, 0.55 * len(names) + 2.0), 3.8),
                                constrained_layout=True)
         pos = np.arange(len(names))
         for k, (axis, colour) in enumerate(zip(AXES, ("tab:blue", "tab:orange"), strict=True)):
-            vals = [0.0 if r is None else r for r in rho[axis]]
+            vals = [0.0 if v is None else v for v in share[axis]]
             ax.bar(pos + (k - 0.5) * 0.38, vals, width=0.38, color=colour,
-                   label=f"peak |{axis} error|")
-        ax.axhline(0.0, color="0.3", lw=0.8)
+                   label=f"peak |{axis} error| (sum {sum(vals):.2f}; the rest: "
+                   "interactions, noise)")
+        chance = (SENSITIVITY_BINS - 1) / max(table.num_rows - 1, 1)
+        ax.axhline(chance, color="0.3", ls=":", lw=1, label="chance level")
         ax.set_xticks(pos, names)
-        ax.set_ylim(-1.0, 1.0)
-        ax.set_ylabel("Spearman rank correlation")
+        ax.set_ylim(0.0, 1.0)
+        ax.set_ylabel("share of variance, η²")
         ax.grid(axis="y", alpha=0.3)
-        ax.legend(loc="best", fontsize=8)
-        ax.set_title(f"what drives the peak error ({table.num_rows} runs)")
+        ax.legend(loc="upper right", fontsize=8)
+        ax.set_title(f"what drives the peak error: variance explained by each parameter "
+                     f"alone ({table.num_rows} runs, {SENSITIVITY_BINS} bins)", fontsize=10)
         path = folder / "sensitivity.png"
         fig.savefig(path, dpi=110)
         plt.close(fig)
@@ -208,8 +243,17 @@ def plot_errors(table: Any, folder: Path) -> list[Path]:
             if breach.any():
                 ax.scatter(x[breach], y[breach], s=10, alpha=0.8, color="tab:red",
                            label="breach")
+            ok = np.isfinite(x) & np.isfinite(y)
+            if ok.sum() >= 2 * SENSITIVITY_BINS:
+                idx = _bin_of(x[ok], SENSITIVITY_BINS)
+                centres = [np.median(x[ok][idx == b]) for b in range(SENSITIVITY_BINS)]
+                means = [np.mean(y[ok][idx == b]) for b in range(SENSITIVITY_BINS)]
+                ax.plot(centres, means, color="k", lw=1.5, marker="o", ms=3,
+                        label="bin mean")
             ka = ka_col[axis]
-            title = [f"ρ = {rho[axis][j]:+.2f}" if rho[axis][j] is not None else "ρ = –"]
+            r, e = rho[axis][j], share[axis][j]
+            title = ["ρ = –" if r is None else f"ρ = {r:+.2f}",
+                     "η² = –" if e is None else f"η² = {e:.2f}"]
             if np.isfinite(ka).any():
                 bound = float(np.nanmax(ka)) * deg
                 if np.nanmax(y, initial=0.0) >= 0.5 * bound:
