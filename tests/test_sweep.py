@@ -199,8 +199,7 @@ def test_plots_cover_the_varied_parameters_and_rank_what_drives_the_error(tmp_pa
     pytest.importorskip("matplotlib")
     import pyarrow as pa
 
-    from twin.sweep.report import (parameter_columns, plot_errors, rank_correlation,
-                                   variance_share)
+    from twin.sweep.report import parameter_columns, plot_errors, rank_correlation, variance_share
 
     rng = np.random.default_rng(0)
     f_jp = 1 + rng.uniform(-0.2, 0.2, 50)
