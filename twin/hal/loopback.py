@@ -23,7 +23,7 @@ import threading
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -75,17 +75,31 @@ class RigProcess:
     proc: subprocess.Popen
     uri: str
     port: int
+    #: Everything the rig wrote to stderr so far, and the thread that keeps reading it
+    #: (a full pipe would block the rig); set by :func:`serve_in_process`.
+    stderr_lines: list[str] = field(default_factory=list)
+    drain: threading.Thread | None = None
 
     def finish(self, timeout: float = 20.0) -> tuple[int, str, str]:
-        """Stop the rig (SIGTERM unless it already ended) and return (rc, stdout, stderr)."""
+        """Stop the rig (SIGTERM unless it already ended) and return (rc, stdout, stderr),
+        stderr whole: what the drain thread read and the rest up to the rig's exit."""
         if self.proc.poll() is None:
             self.proc.terminate()
+        if self.drain is None:
+            try:
+                out, err = self.proc.communicate(timeout=timeout)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                out, err = self.proc.communicate()
+            return self.proc.returncode, out, "".join(self.stderr_lines) + err
         try:
-            out, err = self.proc.communicate(timeout=timeout)
+            self.proc.wait(timeout=timeout)
         except subprocess.TimeoutExpired:
             self.proc.kill()
-            out, err = self.proc.communicate()
-        return self.proc.returncode, out, err
+            self.proc.wait()
+        out = self.proc.stdout.read() if self.proc.stdout is not None else ""
+        self.drain.join(timeout=5.0)  # ends at the pipe's EOF, once the rig has exited
+        return self.proc.returncode, out, "".join(self.stderr_lines)
 
 
 #: ``python -c HELI2DOF ARGS...`` runs the ``heli2dof`` command (without runpy's warning
@@ -127,16 +141,15 @@ def serve_in_process(*args: str, listen: str = "udpin:127.0.0.1:0",
         out, err = proc.communicate()
         raise RigError("the rig process did not start: " + "".join(lines) + err)
     scheme = "tcp" if listen.startswith(("tcp:", "tcpin:")) else "udpout"
-    rig = RigProcess(proc, f"{scheme}:127.0.0.1:{port}", port)
+    rig = RigProcess(proc, f"{scheme}:127.0.0.1:{port}", port, stderr_lines=lines)
     # keep stderr flowing (a full pipe would block the rig)
-    rest: list[str] = []
-    drain = threading.Thread(target=lambda: rest.extend(proc.stderr), daemon=True)
-    drain.start()
+    rig.drain = threading.Thread(target=lambda: lines.extend(proc.stderr), daemon=True)
+    rig.drain.start()
     try:
         yield rig
     finally:
-        rc, out, _ = rig.finish()
-        rig.stderr_tail = "".join(lines + rest)  # type: ignore[attr-defined]
+        rig.finish()
+        rig.stderr_tail = "".join(lines)  # type: ignore[attr-defined]
 
 
 @dataclass
