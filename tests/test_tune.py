@@ -80,3 +80,14 @@ def test_quanser_heli_gains_keep_every_constraint_on_the_nominal_rig() -> None:
     fig = evaluate_gains(spec, {})
     assert fig.bad_runs == 0 and fig.sat_excess <= 0.0, fig
     assert fig.objective < 2.0
+
+
+def test_an_infeasible_trial_names_only_the_constraints_it_broke() -> None:
+    from twin.cli.sweep import _why
+    from twin.sweep.tune import TrialFigures
+
+    assert _why(TrialFigures(1.0, 16, -0.01)) == "16 of the runs breached or stopped early"
+    assert _why(TrialFigures(1.0, 0, 0.02)) == (
+        "clamped on 3.0 % of a run's steps (at most 1 % allowed)")
+    both = _why(TrialFigures(1.0, 2, 0.5))
+    assert both.startswith("2 of the runs") and "51.0 %" in both

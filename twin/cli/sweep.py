@@ -147,6 +147,20 @@ def _error(command: str, message: str) -> int:
     return 2
 
 
+def _why(fig: Any) -> str:
+    """Why a tune trial is infeasible, naming only the constraints it broke."""
+    why = []
+    if fig.bad_runs:
+        why.append(f"{fig.bad_runs} of the runs breached or stopped early")
+    if fig.sat_excess > 0.0:
+        from twin.sweep.tune import SATURATION_LIMIT
+
+        worst = 100 * (fig.sat_excess + SATURATION_LIMIT)
+        why.append(f"clamped on {worst:.1f} % of a run's steps (at most "
+                   f"{100 * SATURATION_LIMIT:g} % allowed)")
+    return ", ".join(why) or "infeasible"
+
+
 def _have_matplotlib() -> bool:
     """Whether matplotlib imports (checked before a sweep, not after its runs)."""
     try:
@@ -277,9 +291,7 @@ def run_tune_command(args: argparse.Namespace) -> int:
 
     def report(number: int, gains: dict[str, Any], fig: Any) -> None:
         if not args.quiet:
-            state = "feasible" if fig.feasible else (
-                f"infeasible ({fig.bad_runs} bad runs, saturated {fig.sat_excess:+.3f} over "
-                f"the limit)")
+            state = "feasible" if fig.feasible else f"infeasible ({_why(fig)})"
             print(f"trial {number:3d}: {fig.objective:8.4f} deg  {state}  {_fmt(gains)}",
                   flush=True)
 
