@@ -56,12 +56,20 @@ from controllers.errors import NonFiniteOutput
 from controllers.gains import Gains, gain
 from controllers.model import HeliModel, model_terms, solve2
 
-__all__ = ["LQRController", "LQRGains", "lqr_gains", "linearise", "QUANSER_Q", "QUANSER_R"]
+__all__ = ["LQRController", "LQRGains", "lqr_gains", "linearise", "PAPER_TUNED_GAINS", "QUANSER_Q",
+           "QUANSER_R"]
 
 QUANSER_Q = (200.0, 150.0, 100.0, 200.0, 50.0, 50.0)
 """Diagonal of Quanser's LQR+I state weight for [theta psi theta_dot psi_dot int_theta int_psi]."""
 QUANSER_R = (1.0, 1.0)
 """Diagonal of Quanser's input weight R = I."""
+
+#: Gain set ``paper-tuned``: Q and R found by ``heli2dof tune --controller lqr --params paper
+#: --perturb 0.2 --n 16 --duration 25 --trials 30`` (seed 0; trial 29 of 30, p95 peak error
+#: 0.83 deg over the 16 drawn rigs, no breach), rounded to 3 digits. Quanser's Q and R
+#: (:data:`QUANSER_Q`, :data:`QUANSER_R`) stay the default.
+PAPER_TUNED_GAINS: dict[str, tuple[float, ...]] = {
+    "Q": (7590.0, 2.0, 1990.0, 609.0, 379.0, 3460.0), "R": (0.0259, 0.0153)}
 
 #: Diagnostics of :meth:`LQRController.compute`, in packing order.
 DIAGNOSTICS = DiagnosticsLayout([("e", 2), ("integral", 2), ("tau", 2), ("ff", 2)])

@@ -51,7 +51,8 @@ from controllers.errors import NonFiniteOutput
 from controllers.gains import Gains, gain
 from controllers.model import HeliModel
 
-__all__ = ["PIDController", "PIDGains", "pid_request", "pole_placement_gains"]
+__all__ = ["PAPER_TUNED_GAINS", "PIDController", "PIDGains", "pid_request",
+           "pole_placement_gains"]
 
 log = logging.getLogger(__name__)
 
@@ -61,6 +62,12 @@ DIAGNOSTICS = DiagnosticsLayout([("e", 2), ("p", 2), ("i", 2), ("d", 2), ("satur
 
 QUANSER_INTEGRAL_LIMIT = 5.0
 """Clamp of the integral contribution, V (Quanser 2-DOF Helicopter lab PID)."""
+
+#: Gain set ``paper-tuned``: the pole magnitudes found by ``heli2dof tune --controller pid
+#: --params paper --perturb 0.2 --n 16 --duration 25 --trials 30`` (seed 0; trial 27 of 30,
+#: p95 peak error 0.87 deg over the 16 drawn rigs, no breach), rounded to 3 digits. The
+#: default, 5 rad/s on both axes, is too slow for the paper's reference (it breaches yaw).
+PAPER_TUNED_GAINS: dict[str, tuple[float, float]] = {"bandwidth": (17.7, 29.4)}
 
 
 def pole_placement_gains(model: HeliModel, bandwidth: Any = (5.0, 5.0)

@@ -28,9 +28,11 @@ from controllers.annibocc_law import ANNIBOCCGains, default_gain_set
 from controllers.base import Controller
 from controllers.excitation import ExcitationController, ExcitationGains
 from controllers.gains import GainError, Gains
+from controllers.lqr import PAPER_TUNED_GAINS as LQR_PAPER_TUNED
 from controllers.lqr import LQRController, LQRGains
 from controllers.lqr_batch import BatchLQR
 from controllers.model import HeliModel
+from controllers.pid import PAPER_TUNED_GAINS as PID_PAPER_TUNED
 from controllers.pid import PIDController, PIDGains
 from controllers.pid_batch import BatchPID
 from controllers.smc import SlidingModeController, SMCGains
@@ -159,10 +161,12 @@ REGISTRY: Mapping[str, ControllerEntry] = MappingProxyType({e.name: e for e in (
         gains=SMCGains, batch=BatchSMC, summary="sliding-mode baseline of the paper"),
     ControllerEntry(
         name="lqr", cls=LQRController, label="LQR+I", colour="tab:green",
-        gains=LQRGains, batch=BatchLQR, summary="LQR with integral action (Quanser lab baseline)"),
+        gains=LQRGains, batch=BatchLQR, summary="LQR with integral action (Quanser lab baseline)",
+        gain_sets=MappingProxyType({DEFAULT_GAIN_SET: {}, "paper-tuned": LQR_PAPER_TUNED})),
     ControllerEntry(
         name="pid", cls=PIDController, label="PID", colour="tab:purple",
-        gains=PIDGains, batch=BatchPID, summary="per-axis PID with gravity feed-forward"),
+        gains=PIDGains, batch=BatchPID, summary="per-axis PID with gravity feed-forward",
+        gain_sets=MappingProxyType({DEFAULT_GAIN_SET: {}, "paper-tuned": PID_PAPER_TUNED})),
     ControllerEntry(
         name="excitation", cls=ExcitationController, label="excitation", colour="tab:gray",
         gains=ExcitationGains, summary="open-loop voltage profile for identification "

@@ -91,3 +91,21 @@ def test_an_infeasible_trial_names_only_the_constraints_it_broke() -> None:
         "clamped on 3.0 % of a run's steps (at most 1 % allowed)")
     both = _why(TrialFigures(1.0, 2, 0.5))
     assert both.startswith("2 of the runs") and "51.0 %" in both
+
+
+@pytest.mark.parametrize("controller", ["pid", "lqr"])
+def test_paper_tuned_sets_hold_the_constraint_on_drawn_rigs_where_the_defaults_do_not(
+        controller: str) -> None:
+    """The rounded ``paper-tuned`` sets that tune found keep every constraint on a few of the
+    ±20 % rigs it was tuned on (the first 2 draws, 10 s), where the defaults breach."""
+    from controllers.base import json_ready
+    from controllers.registry import controller_entry
+
+    _, tuned = controller_entry(controller).gain_set("paper-tuned", "paper")
+    spec = SweepSpec(controller=controller, params="paper", perturb=0.2, n=2, duration=10.0,
+                     seed=0, gains=json_ready(tuned))
+    fig = evaluate_gains(spec, {})
+    assert fig.bad_runs == 0 and fig.sat_excess <= 0.0, fig
+    assert fig.objective < 1.5
+    default = evaluate_gains(SweepSpec(**{**spec.to_dict(), "gains": {}}), {})
+    assert default.bad_runs > 0
