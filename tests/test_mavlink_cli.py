@@ -77,6 +77,7 @@ def test_rig_stops_cleanly_on_a_stop_signal_mid_run(tmp_path, sig: signal.Signal
         for _ in range(50):
             rig.read()
             rig.write(np.array([1.0, 2.0]))
+        rig.read()  # the answer to the 50th command: the rig has stepped 50 times
         rig_proc.proc.send_signal(sig)
         rc, out, err = rig_proc.finish()
         with pytest.raises(RigStopped) as stopped:  # the rig's last word, not a timeout

@@ -231,6 +231,14 @@ def jitter(rate: float, duration: float) -> dict[str, Any]:
             "link": run.get("link"), **report["timing"]}
 
 
+def _cut_when_running(relay: UdpRelay, datagrams: int, done: threading.Event) -> None:
+    """Cut ``relay`` once it has forwarded ``datagrams`` (about 1 s of a 1 kHz run, however
+    long the host process took to start on a loaded machine)."""
+    while not done.is_set() and relay.counts["forwarded"] < datagrams:
+        time.sleep(0.01)
+    relay.cut()
+
+
 def watchdog(trials: int) -> dict[str, Any]:
     """Age of the last command when the rig watchdog zeroed the motors after a cut."""
     ages = []
@@ -239,10 +247,13 @@ def watchdog(trials: int) -> dict[str, Any]:
             stats = Path(tmp) / "stats.json"
             with serve_in_process("--stats", str(stats)) as rig:
                 relay = UdpRelay(("127.0.0.1", rig.port))
-                timer = threading.Timer(1.5, relay.cut)
-                timer.start()
+                done = threading.Event()
+                cutter = threading.Thread(target=_cut_when_running, args=(relay, 2000, done),
+                                          daemon=True)
+                cutter.start()
                 simulate(relay.uri, 4.0, "--controller", "pid")
-                timer.cancel()
+                done.set()
+                cutter.join(5.0)
                 relay.close()
                 rig.finish()
             trips = json.loads(stats.read_text())["watchdog_trips"]

@@ -70,6 +70,10 @@ MAX_TYPES = 64
 #: Datagrams read per poll at most (the rest waits for the next poll: a flood cannot hold
 #: the caller's loop).
 MAX_DATAGRAMS_PER_POLL = 512
+#: A spinning poll that stopped paying is tried again every this many calls.
+SPIN_PROBE_EVERY = 16
+_SPIN_SCORE_MAX = 8   # spin while score >= 0: +1 a hit, -_SPIN_MISS_COST a miss (>80 % hits)
+_SPIN_MISS_COST = 4
 #: The signing state file is rewritten at most this often, s (and on arm and close).
 SIGNING_SAVE_PERIOD_S = 1.0
 
@@ -604,6 +608,8 @@ class MavConnection:
         self._out: list[bytes] | None = None
         self._streams: dict[Address, bytearray] = {}
         self._budgets: BoundedTable = BoundedTable(MAX_SOURCES)
+        self._spin_score = 0
+        self._spin_calls = 0
         if signing is not None:
             s = self.mav.signing
             s.secret_key = signing.key
@@ -671,7 +677,10 @@ class MavConnection:
 
         With ``spin`` > 0 the transport is first read without blocking for up to that long
         (s) before ``select`` waits for the rest: an answer expected within microseconds
-        (lockstep) then costs no sleep and wake-up of the process.
+        (lockstep) then costs no sleep and wake-up of the process. Spinning is adaptive: it
+        stops while it does not pay (the data keeps arriving after the window, as on a
+        loaded machine where the peer waits for a core) and is probed again every
+        :data:`SPIN_PROBE_EVERY` calls.
 
         Frames over a source's budget, failing the signing checks, or unparseable are
         counted and dropped; messages carry ``_link_id`` when signed.
@@ -679,14 +688,19 @@ class MavConnection:
         recv = self.transport.recv
         received = None
         if spin > 0.0 and timeout > 0.0:
-            clock = time.perf_counter
-            t_end = clock() + min(spin, timeout)
-            yld = os.sched_yield
-            while not received and clock() < t_end:
-                received = recv()
-                if not received:
-                    yld()
-            timeout -= spin
+            self._spin_calls += 1
+            if self._spin_score >= 0 or self._spin_calls % SPIN_PROBE_EVERY == 0:
+                clock = time.perf_counter
+                t0 = clock()
+                t_end = t0 + min(spin, timeout)
+                while not received and clock() < t_end:
+                    received = recv()
+                if received:
+                    self._spin_score = min(self._spin_score + 1, _SPIN_SCORE_MAX)
+                else:
+                    self._spin_score = max(self._spin_score - _SPIN_MISS_COST,
+                                           -_SPIN_SCORE_MAX)
+                timeout -= clock() - t0
         if not received:
             if timeout > 0.0:
                 try:

@@ -80,8 +80,7 @@ RESEND_MAX_S = 0.1
 #: Lockstep: while a run steps, each side reads its socket without sleeping for up to this
 #: long before it sleeps in ``select``, s: the answer comes within tens of microseconds,
 #: and a sleep and wake-up of the process costs as much again (more on an idle machine).
-#: It yields the core between reads, so that a loaded machine's other work (or the peer
-#: on the same core) runs meanwhile.
+#: Adaptive: a side whose spins keep missing (a loaded machine) sleeps instead.
 LOCKSTEP_SPIN_S = 0.0003
 #: The host stops with ``StaleState`` once the sample time (the exact supplement's ``t``)
 #: has stood still this long while the step numbers advanced, s of steps.
