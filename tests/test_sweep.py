@@ -223,3 +223,23 @@ def test_plots_cover_the_varied_parameters_and_rank_what_drives_the_error(tmp_pa
     names = [p.name for p in plot_errors(table, tmp_path)]
     assert names == ["sensitivity.png", "error_vs_Jp.png", "error_vs_psi0.png"]
     assert all((tmp_path / n).stat().st_size > 10_000 for n in names)
+
+
+def test_each_distinct_sweep_gets_its_own_default_folder_and_finds_it_again() -> None:
+    import argparse
+
+    from twin.cli import sweep
+
+    parser = argparse.ArgumentParser()
+    sweep.add_parser(parser.add_subparsers())
+
+    def out(*extra: str):
+        return sweep.default_out(parser.parse_args(["sweep", "--controller", "pid", *extra]))
+
+    assert str(out()) == "sweeps/pid-paper-n1000-seed0"
+    assert out("--perturb", "0.2") == out()                    # a default, spelled out
+    assert str(out("--gain-set", "paper-tuned")) == "sweeps/pid-paper-paper-tuned-n1000-seed0"
+    others = {out("--perturb", "0.1"), out("--gain", "kp=1,1"), out("--duration", "5"),
+              out("--noise", "0.001"), out("--batch-size", "64")}
+    assert len(others) == 5 and out() not in others
+    assert out("--perturb", "0.1") == out("--perturb", "0.1")  # resumes where it left off

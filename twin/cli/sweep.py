@@ -36,7 +36,8 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--controller", choices=SWEEP_CONTROLLERS, required=True, help="control law")
     add_spread_arguments(p)
     p.add_argument("--out", type=Path, default=None, metavar="DIR",
-                   help="output folder (default sweeps/<controller>-<params>-n<N>-seed<S>)")
+                   help="output folder (default sweeps/<controller>-<params>[-<gain set>]-n<N>-"
+                        "seed<S>[-<digest of other non-default settings>])")
     p.add_argument("--record-worst", type=int, default=3, metavar="K",
                    help="re-run the K worst runs as .rrd recordings (default 3)")
     p.add_argument("--no-plots", action="store_true", help="no PNG plots")
@@ -171,9 +172,34 @@ def _have_matplotlib() -> bool:
 
 
 def default_out(args: argparse.Namespace, command: str = "sweep") -> Path:
-    """``sweeps/<controller>-<params>-n<N>-seed<S>`` (a command's default output folder)."""
+    """A command's default output folder:
+    ``<command>s/<controller>-<params>[-<gain set>]-n<N>-seed<S>[-<digest>]``.
+
+    For ``sweep``, the 8-hex digest of its settings is appended when any of them (spreads,
+    noise, duration, reference, gains, batch size) differs from the defaults, so that another
+    sweep gets its own folder and the same command finds its folder again to resume. (A
+    ``tune`` study extends itself in its folder instead.)
+    """
+    import hashlib
+    import json
+
     stem = Path(str(args.params)).stem
-    return Path(f"{command}s") / f"{args.controller}-{stem}-n{args.n}-seed{args.seed}"
+    name = f"{args.controller}-{stem}"
+    if args.gain_set:
+        name += f"-{args.gain_set}"
+    name += f"-n{args.n}-seed{args.seed}"
+    if command != "sweep":
+        return Path(f"{command}s") / name
+    mine = spec_from_args(args).to_dict()
+    defaults = argparse.ArgumentParser(add_help=False)
+    add_spread_arguments(defaults)
+    base = defaults.parse_args([])
+    for key in ("controller", "params", "n", "seed", "gain_set"):
+        setattr(base, key, getattr(args, key))
+    if mine != spec_from_args(base).to_dict():
+        text = json.dumps(mine, sort_keys=True, default=str)
+        name += "-" + hashlib.sha256(text.encode()).hexdigest()[:8]
+    return Path(f"{command}s") / name
 
 
 def run_sweep_command(args: argparse.Namespace) -> int:
