@@ -159,7 +159,9 @@ def test_worst_runs_are_re_run_alone_and_checked_against_their_rows(tmp_path, ca
     checks = agg["worst_rerun_checks"]
     assert len(checks) == 2 and all(c["reproduced"] and not c["differences"] for c in checks)
     assert (tmp_path / "s" / checks[0]["recording"]).is_file()
-    assert "2 of 2 reproduce their rows" in (tmp_path / "s" / "summary.md").read_text()
+    md = (tmp_path / "s" / "summary.md").read_text()
+    assert "2 of 2 reproduce their rows" in md
+    assert "Gains: kp = None; ki = None; kd = None; bandwidth = [5, 5];" in md
 
 
 def test_a_worst_run_that_does_not_reproduce_its_row_fails_the_sweep(monkeypatch, tmp_path,

@@ -68,6 +68,18 @@ def aggregate(table: Any, spec: dict[str, Any], *, wall_s: float | None = None
     return out
 
 
+def _gains_line(gains: dict[str, Any]) -> str:
+    """``key = value`` pairs of the gains a sweep ran with, numbers to 4 digits."""
+    def fmt(v: Any) -> str:
+        if isinstance(v, (list, tuple)):
+            return "[" + ", ".join(fmt(e) for e in v) + "]"
+        if isinstance(v, float):
+            return f"{v:.4g}"
+        return str(v)
+
+    return "; ".join(f"{k} = {fmt(v)}" for k, v in gains.items()) or "the law's defaults"
+
+
 def aggregate_markdown(agg: dict[str, Any]) -> str:
     """The aggregate as a markdown table (errors in degrees, TV in volts)."""
     spec = agg["spec"]
@@ -82,6 +94,7 @@ def aggregate_markdown(agg: dict[str, Any]) -> str:
              f"±{100 * spec['backlash_spread']:g} % backlash, ±{spec['initial_spread']:g} rad "
              f"initial angles, {spec['noise']:g} rad encoder noise, {spec['duration']:g} s "
              f"each, seed {spec['seed']}.", "",
+             f"Gains: {_gains_line(spec.get('gains') or {})}.", "",
              f"- breach rate: {'–' if rate is None else f'{100 * rate:.1f} %'}"
              f" (runs with at least one step of |error| ≥ k_a)",
              f"- stopped early: {agg['stopped_early']}; failed: {agg['failed']}"]
