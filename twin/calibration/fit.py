@@ -35,8 +35,8 @@ Identifiability (what the log can determine)
        held value is moved by 25 % and the fit repeated, plus the distance to the mirror
        solution of the pitch torque scale (:func:`_mirror`) where that fits as well, plus
        the remaining step. Only a parameter whose budget is under
-       :data:`~.uncertainty.BUDGET_MAX` and that is in no collinear group is reported
-       identified.
+       :data:`~.uncertainty.BUDGET_MAX` is reported identified (a collinear group's
+       members share its spread through the covariance).
 """
 
 from __future__ import annotations
@@ -114,15 +114,15 @@ class Tie:
         """One line for the report."""
         if self.kept:
             return (f"{', '.join((self.held, *self.with_))} correlated ({self.reason}); "
-                    f"holding {self.held} at base spoils the fit, so all are fitted and none "
-                    "is identified on its own")
+                    f"holding {self.held} at base spoils the fit, so all stay fitted, and "
+                    "only a member whose budget passes counts as identified")
         if not self.with_:
             return f"{self.held} held at base: {self.reason}"
         if self.reference:
             return (f"{self.held} held at base as the reference scale; {', '.join(self.with_)} "
                     f"are identified relative to it ({self.reason})")
-        return (f"{self.held} held at base; {', '.join(self.with_)} fitted relative to it, "
-                f"not identified on their own ({self.reason})")
+        return (f"{self.held} held at base; {', '.join(self.with_)} fitted relative to it "
+                f"({self.reason}); its possible error enters their budgets")
 
 
 @dataclass
@@ -160,7 +160,9 @@ def bounds_for(name: str, base: HeliParams) -> tuple[float, float]:
     if name in ("Kpy", "Kyp"):
         return -4 * abs(b), 4 * abs(b)
     if name == "L":
-        return b / 100, 4 * b
+        # down to nearly 0: an encoder zeroed where a pendulum rig hung reads its rest as
+        # level, which the twin reproduces with the mass (almost) straight below the axis
+        return b / 1000, 4 * b
     if name in ("B1", "B2"):
         lo, hi = sorted((b / 10, b * 10))
         return lo, hi
@@ -517,12 +519,10 @@ def fit_logs(
             say(f"{n}: {det.describe(n)} -> budget {100 * b:.3g} %")
     else:
         ci, corr, gamma = {}, np.zeros((0, 0)), 1.0
-    # identified: not a member of a collinear group (whose values the fit picks along a
-    # flat direction), and its budget (95 % half-width at the effective sample size, the
-    # shift a wrong held value causes, the remaining step) under BUDGET_MAX
-    tied = {m for t in ties if not t.reference or t.kept for m in (*t.with_, t.held)}
-    identified = tuple(n for n in (det.identified() if det is not None else ())
-                       if n not in tied)
+    # identified: its budget (95 % half-width at the effective sample size, which a
+    # collinear group's members share through the covariance; the shift a wrong held value
+    # causes; the mirror solution; the remaining step) is under BUDGET_MAX
+    identified = det.identified() if det is not None else ()
     return FitResult(params=current, base=base, names=tuple(candidates), fitted=tuple(names),
                      identified=identified, ties=ties, structural=structural, ci95=ci,
                      correlation=corr, collinearity_index=gamma, cost=float(sol.cost),

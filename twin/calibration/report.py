@@ -122,7 +122,7 @@ def _budgets(cal: Calibration) -> list[str]:
         return []
     out = ["## How well each fitted parameter is determined", "",
            f"A parameter counts as identified when its budget stays under "
-           f"{100 * BUDGET_MAX:g} % and it is in no collinear group. The budget is the 95 % "
+           f"{100 * BUDGET_MAX:g} %. The budget is the 95 % "
            "half-width at the logs' effective sample size (the residuals' correlation time "
            f"divides the sample count), plus the shift when a held value moves by "
            f"{100 * HELD_UNCERTAINTY:g} % (each held one refitted in turn: "
