@@ -275,3 +275,28 @@ def test_a_log_past_the_base_stops_widens_them() -> None:
     assert wide.pitch_max == pytest.approx(peak + np.radians(5)) and wide.pitch_min <= -0.98
     assert notes and "past the base's pitch stops" in notes[0]
     assert _stops_for(base, [lg.head(10)], notes.append) is base   # within the stops
+
+
+def test_the_report_without_matplotlib_has_no_figures_but_everything_else(
+        tmp_path, monkeypatch, capsys) -> None:
+    """A plain ``pip install .`` has no matplotlib: the report keeps its text and overlay."""
+    import importlib.util
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec",
+                        lambda name, *a: None if name == "matplotlib" else real(name, *a))
+    rng = np.random.default_rng(5)
+    u = _profile("prbs", (6.0, 0.0), (8.0, 0.0), 3.0, 2)
+    lg = _log(_base().replace(Dp=0.9), "yaw", u, rng)
+    path = _write_csv(tmp_path / "short.csv", ["t", "v", "a"],
+                      np.column_stack([lg.t, lg.u[:, 0], lg.y[:, 0]]))
+    base = tmp_path / "heli-250hz.toml"
+    _base().save(base)
+    rc = heli2dof(["calibrate", str(path), "--params", str(base), "--lock", "yaw",
+                   "--columns", COLS, "--fit", "Dp", "--starts", "1", "--out",
+                   str(tmp_path / "f.toml"), "--report", str(tmp_path / "rep"), "--quiet"])
+    err = capsys.readouterr().err
+    assert rc == 0 and "matplotlib is not installed" in err and "Traceback" not in err
+    assert (tmp_path / "rep" / "report.md").read_text().count("heli2dof[figures]") == 1
+    assert (tmp_path / "rep" / "short.fit.rrd").stat().st_size > 1000
+    assert not list((tmp_path / "rep").glob("*.png"))

@@ -12,6 +12,8 @@
 
 from __future__ import annotations
 
+import importlib.util
+import logging
 import uuid
 from pathlib import Path
 
@@ -29,6 +31,8 @@ from twin.recording.replay import (
 )
 
 __all__ = ["write_report"]
+
+log = logging.getLogger(__name__)
 
 
 def _figure(cal: Calibration, i: int, out: Path) -> Path:
@@ -139,10 +143,15 @@ def write_report(cal: Calibration, folder: str | Path, *, fitted_file: Path | No
     folder.mkdir(parents=True, exist_ok=True)
     written: list[Path] = []
     figures = []
+    plots = importlib.util.find_spec("matplotlib") is not None
+    if not plots:
+        log.warning("matplotlib is not installed: the report has no figures (pip install "
+                    "'heli2dof[figures]' adds them)")
     for i, lg in enumerate(cal.logs):
         stem = Path(lg.path).stem
-        figures.append(_figure(cal, i, folder / f"{stem}.angles.png"))
-        written.append(figures[-1])
+        if plots:
+            figures.append(_figure(cal, i, folder / f"{stem}.angles.png"))
+            written.append(figures[-1])
         written.append(_rrd(cal, i, folder / f"{stem}.fit.rrd"))
     s = cal.summary()
 
@@ -172,7 +181,8 @@ def write_report(cal: Calibration, folder: str | Path, *, fitted_file: Path | No
     md += [f"- {name}: {why}" for name, why in fit.structural.items()]
     md += [f"- {t.describe()}" for t in fit.ties] or []
     md += ["", "## Figures", ""]
-    md += [f"![{p.stem}]({p.name})" for p in figures]
+    md += [f"![{p.stem}]({p.name})" for p in figures] if plots else [
+        "None: matplotlib is not installed (`pip install 'heli2dof[figures]'` adds them)."]
     md += ["", "Overlay a fitted re-simulation on its log in the viewer: "
            "`rerun LOG.rrd <log>.fit.rrd`."]
     report = folder / "report.md"

@@ -114,8 +114,13 @@ def run_calibrate(args: argparse.Namespace) -> int:
             args.summary.write_text(json.dumps(summary, indent=2) + "\n")
         written = []
         if args.report is not None:
+            import importlib.util
+
             from twin.calibration.report import write_report
 
+            if importlib.util.find_spec("matplotlib") is None:
+                sys.stderr.write(f"{PROG}: note: matplotlib is not installed, so the report "
+                                 "has no figures (pip install 'heli2dof[figures]' adds them)\n")
             written = write_report(cal, args.report, fitted_file=args.out)
     except OSError as exc:
         return _error(f"cannot write output: {exc}")
