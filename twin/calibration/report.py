@@ -13,7 +13,6 @@
 from __future__ import annotations
 
 import importlib.util
-import logging
 import uuid
 from pathlib import Path
 
@@ -31,8 +30,6 @@ from twin.recording.replay import (
 )
 
 __all__ = ["write_report"]
-
-log = logging.getLogger(__name__)
 
 
 def _figure(cal: Calibration, i: int, out: Path) -> Path:
@@ -143,10 +140,7 @@ def write_report(cal: Calibration, folder: str | Path, *, fitted_file: Path | No
     folder.mkdir(parents=True, exist_ok=True)
     written: list[Path] = []
     figures = []
-    plots = importlib.util.find_spec("matplotlib") is not None
-    if not plots:
-        log.warning("matplotlib is not installed: the report has no figures (pip install "
-                    "'heli2dof[figures]' adds them)")
+    plots = importlib.util.find_spec("matplotlib") is not None   # the 'figures' extra
     for i, lg in enumerate(cal.logs):
         stem = Path(lg.path).stem
         if plots:
