@@ -378,6 +378,15 @@ def fit_logs(
     # the held values whose error could bias the fit: by default all that the logs excite;
     # with --fit, the user vouches for those left out, so only the ones of the list held
     held_candidates = list(candidates)
+    listed = list(candidates)               # the summary's parameters: fitted or held
+    if "kappa" in candidates:
+        # eq. (1) and the thrust gains enter the plant only as the products K kappa (the
+        # gear chain scales with kappa exactly), so no log can tell kappa from the gains:
+        # it is held, and its error enters the gains' budgets
+        candidates.remove("kappa")
+        structural["kappa"] = ("gear slope: the thrust gains enter only as K kappa, so the "
+                               "logs fix those products; held, and its possible error "
+                               "enters the gains' budgets (--fit kappa fits it anyway)")
     if fit is not None:
         unknown = [n for n in fit if n not in FITTABLE]
         if unknown:
@@ -386,6 +395,7 @@ def fit_logs(
         structural = {n: "not in --fit" for n in FITTABLE if n not in fit}
         candidates = [n for n in FITTABLE if n in fit]
         held_candidates = list(candidates)
+        listed = list(candidates)
     if not candidates:
         raise ValueError("nothing to fit: " + "; ".join(f"{k}: {v}"
                                                       for k, v in structural.items()))
@@ -523,7 +533,7 @@ def fit_logs(
     # collinear group's members share through the covariance; the shift a wrong held value
     # causes; the mirror solution; the remaining step) is under BUDGET_MAX
     identified = det.identified() if det is not None else ()
-    return FitResult(params=current, base=base, names=tuple(candidates), fitted=tuple(names),
+    return FitResult(params=current, base=base, names=tuple(listed), fitted=tuple(names),
                      identified=identified, ties=ties, structural=structural, ci95=ci,
                      correlation=corr, collinearity_index=gamma, cost=float(sol.cost),
                      starts=starts, nfev=nfev, wall_s=time.perf_counter() - wall0,
