@@ -1,7 +1,10 @@
 """MAVLink 2 link layer shared by the host backend and the served twin.
 
 pymavlink is used only for its per-connection :class:`MAVLink` codec (common dialect,
-MAVLink 2): packing, and decoding of frames this module has already cut out and checked.
+MAVLink 2): packing, and decoding of frames this module has already cut out and checked,
+except for the four per-step messages, which :mod:`twin.hal.mavlink_wire` frames and
+decodes (the same bytes, several times faster; it shares the codec's sequence number and
+signing state).
 Its ``mavutil`` connection classes and import-time dialect globals are not used. The
 transports are small socket wrappers chosen by URI, like ``mavutil.mavlink_connection``:
 ``udpin:HOST:PORT`` (bind, answer whoever writes), ``udpout:HOST:PORT`` (a connected
@@ -16,7 +19,8 @@ Receiving, in order, for every frame (:meth:`MavConnection.poll`):
 2. with a signing key, the signature: a frame that is unsigned, wrongly signed, or not
    newer than its stream's last accepted timestamp is dropped *here*, before it is parsed,
    whatever its message id, and before anyone learns its source (:class:`SigningState`);
-3. then pymavlink decodes it (CRC, payload). Unknown message ids are counted in one bucket.
+3. then it is decoded (CRC, payload): a per-step message by :mod:`twin.hal.mavlink_wire`,
+   any other by pymavlink. Unknown message ids are counted in one bucket.
 
 Every table keyed by something a peer controls (sources, signing streams, message names)
 has a fixed cap with least-recently-used eviction.
