@@ -245,3 +245,24 @@ def test_each_distinct_sweep_gets_its_own_default_folder_and_finds_it_again() ->
               out("--noise", "0.001"), out("--batch-size", "64")}
     assert len(others) == 5 and out() not in others
     assert out("--perturb", "0.1") == out("--perturb", "0.1")  # resumes where it left off
+
+
+@pytest.mark.parametrize("bad, said", [
+    (["--seed", "-1"], "--seed must be >= 0"),
+    (["--n", "0"], "--n (runs) must be >= 1"),
+    (["--batch-size", "0"], "--batch-size must be >= 1"),
+    (["--perturb", "1.5"], "perturb must be in [0, 1)"),
+    (["--gain-set", "nope"], "--gain-set nope: pid has the gain sets default, paper-tuned"),
+    (["--gain", "bandwith=3,3"], "pid has no gain 'bandwith'"),
+    (["--backend", "ray", "--num-cpus", "0"], "--num-cpus must be >= 1"),
+])
+def test_careless_sweep_arguments_get_a_clear_error_and_no_folder(tmp_path, capsys, bad,
+                                                                 said) -> None:
+    from twin.cli.main import main
+
+    out = tmp_path / "s"
+    assert main(["sweep", "--controller", "pid", "--n", "2", "--duration", "0.1", "--quiet",
+                 "--no-plots", "--out", str(out), *bad]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("heli2dof sweep: error: ") and said in err, err
+    assert not out.exists()

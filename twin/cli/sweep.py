@@ -209,10 +209,12 @@ def run_sweep_command(args: argparse.Namespace) -> int:
     from twin.sweep.runner import run_sweep
     from twin.sweep.store import SweepFolderError
 
-    out = args.out or default_out(args)
     try:
         spec = spec_from_args(args)
         spec.nominal()
+        if args.num_cpus is not None and args.num_cpus < 1:
+            raise ValueError(f"--num-cpus must be >= 1, got {args.num_cpus}")
+        out = args.out or default_out(args)
     except (ValueError, OSError) as exc:
         return _error("sweep", str(exc))
     if args.record_worst < 0:
@@ -298,12 +300,14 @@ def run_tune_command(args: argparse.Namespace) -> int:
         write_gains_file,
     )
 
-    out = args.out or default_out(args, "tune")
     try:
         spec = spec_from_args(args)
         spec.nominal()
         if args.trials < 1:
             raise ValueError(f"--trials must be >= 1, got {args.trials}")
+        if args.num_cpus is not None and args.num_cpus < 1:
+            raise ValueError(f"--num-cpus must be >= 1, got {args.num_cpus}")
+        out = args.out or default_out(args, "tune")
     except (ValueError, OSError) as exc:
         return _error("tune", str(exc))
     try:

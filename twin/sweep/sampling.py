@@ -92,8 +92,13 @@ class SweepSpec:
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0.0):
                 raise ValueError(f"{name} must be a finite angle >= 0 rad, got {v!r}")
-        if int(self.n) < 1 or int(self.batch_size) < 1:
-            raise ValueError(f"n and batch_size must be >= 1, got {self.n}, {self.batch_size}")
+        if int(self.n) < 1:
+            raise ValueError(f"--n (runs) must be >= 1, got {self.n}")
+        if int(self.batch_size) < 1:
+            raise ValueError(f"--batch-size must be >= 1, got {self.batch_size}")
+        if int(self.seed) < 0:
+            raise ValueError(f"--seed must be >= 0 (a numpy SeedSequence entropy), got "
+                             f"{self.seed}")
         if not (np.isfinite(self.duration) and self.duration > 0):
             raise ValueError(f"duration must be > 0 s, got {self.duration!r}")
 
