@@ -220,7 +220,8 @@ def plot_errors(table: Any, folder: Path) -> list[Path]:
     names = parameter_columns(table)
     paths = []
     errors = {axis: _column(table, f"max_abs_error_rad_{axis}") * deg for axis in AXES}
-    xs = {n: _abscissa(table, n, units)[0] for n in names}
+    drawn = {n: _abscissa(table, n, units) for n in names}
+    xs = {n: d[0] for n, d in drawn.items()}
     rho = {axis: [rank_correlation(xs[n], errors[axis]) for n in names] for axis in AXES}
     share = {axis: [variance_share(xs[n], errors[axis]) for n in names] for axis in AXES}
     if names:
@@ -247,7 +248,7 @@ def plot_errors(table: Any, folder: Path) -> list[Path]:
         paths.append(path)
     ka_col = {axis: _column(table, f"k_a_{axis}") for axis in AXES}
     for j, name in enumerate(names):
-        x, xlabel, note = _abscissa(table, name, units)
+        x, xlabel, note = drawn[name]
         fig, axes = plt.subplots(1, 2, figsize=(9, 3.6), sharex=True, constrained_layout=True)
         for ax, axis in zip(axes, AXES, strict=True):
             y = errors[axis]
