@@ -22,17 +22,10 @@ __all__ = ["BatchLQR"]
 class BatchLQR(BatchOfLaw):
     """:class:`~controllers.lqr.LQRController` over ``n_rigs`` rigs.
 
-    Parameters
-    ----------
-    model
-        Nominal model shared by all rigs.
-    dt
-        Control period, s.
-    n_rigs
-        Number of rigs N.
-    **gains
-        Keywords of :class:`~controllers.lqr.LQRController` (``Q``, ``R``, ``theta0``,
-        ``feedforward``).
+    ``model``, ``dt`` (s), ``n_rigs`` and ``**gains`` as in
+    :class:`~controllers.batch_base.BatchOfLaw`; the gains are the keywords of
+    :class:`~controllers.lqr.LQRController`
+    (``Q``, ``R``, ``theta0``, ``feedforward``).
     """
 
     name = "lqr"

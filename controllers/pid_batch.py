@@ -22,16 +22,9 @@ __all__ = ["BatchPID"]
 class BatchPID(BatchOfLaw):
     """:class:`~controllers.pid.PIDController` over ``n_rigs`` rigs.
 
-    Parameters
-    ----------
-    model
-        Nominal model shared by all rigs.
-    dt
-        Control period, s.
-    n_rigs
-        Number of rigs N.
-    **gains
-        Keywords of :class:`~controllers.pid.PIDController`.
+    ``model``, ``dt`` (s), ``n_rigs`` and ``**gains`` as in
+    :class:`~controllers.batch_base.BatchOfLaw`; the gains are the keywords of
+    :class:`~controllers.pid.PIDController`.
     """
 
     name = "pid"

@@ -27,16 +27,9 @@ def _saturate(x: np.ndarray) -> np.ndarray:
 class BatchSMC(BatchOfLaw):
     """:class:`~controllers.smc.SlidingModeController` over ``n_rigs`` rigs.
 
-    Parameters
-    ----------
-    model
-        Nominal model shared by all rigs.
-    dt
-        Control period, s.
-    n_rigs
-        Number of rigs N.
-    **gains
-        Keywords of :class:`~controllers.smc.SlidingModeController`.
+    ``model``, ``dt`` (s), ``n_rigs`` and ``**gains`` as in
+    :class:`~controllers.batch_base.BatchOfLaw`; the gains are the keywords of
+    :class:`~controllers.smc.SlidingModeController`.
     """
 
     name = "smc"
