@@ -12,22 +12,24 @@ The class implements :class:`controllers.base.Controller` (``compute``, ``reset`
 ``describe``, ``name``, ``dt``) and is built as ``Class(model, dt, **gains)``. Optional
 class attributes fill the rest of its :class:`~controllers.registry.ControllerEntry`:
 
-==============  =================================================================
-``gains_class``  its :class:`~controllers.gains.Gains` dataclass: ``--gain`` / ``--gains``
-                 and recorded gains are checked against it exactly as for a built-in law
-                 (without one, the law takes no gains)
-``label``        display name (default: ``name``)
-``colour``       matplotlib colour (default ``tab:olive``)
-``summary``      one line for help texts (default: the docstring's first line)
-``gain_sets``    named keyword sets, ``{name: {key: value}}`` (default: its defaults)
-``uses_rng``     the constructor takes ``rng=`` (a numpy ``Generator``)
-``tracks``       ``False`` for an open-loop profile (a breach then does not judge the run)
-``batch``        the law for N rigs, ``batch(model, dt, n_rigs, **gains)`` (default:
-                 :class:`EachRig`, one instance per rig; ``sweep`` and ``tune`` use it)
-``tune_space``   ``{gain: (low, high)}`` searched by ``tune`` in log space, every entry of a
-                 per-axis gain (default: each positive float or pair gain within a decade
-                 of its default)
-==============  =================================================================
+====================  ============================================================
+``gains_class``       its :class:`~controllers.gains.Gains` dataclass: ``--gain`` / ``--gains``
+                      and recorded gains are checked against it exactly as for a built-in law
+                      (without one, the law takes no gains)
+``label``             display name (default: ``name``)
+``colour``            matplotlib colour (default ``tab:olive``)
+``summary``           one line for help texts (default: the docstring's first line)
+``gain_sets``         named keyword sets, ``{name: {key: value}}`` (default: its defaults)
+``uses_rng``          the constructor takes ``rng=`` (a numpy ``Generator``)
+``tracks``            ``False`` for an open-loop profile (a breach then does not judge the run)
+``constraint_bound``  the name of the gain that is the law's output-error bound per axis, rad
+                      (the run is judged against it, an env policy gets the env's), e.g. ``"k_a"``
+``batch``             the law for N rigs, ``batch(model, dt, n_rigs, **gains)`` (default:
+                      :class:`EachRig`, one instance per rig; ``sweep`` and ``tune`` use it)
+``tune_space``        ``{gain: (low, high)}`` searched by ``tune`` in log space, every entry of a
+                      per-axis gain (default: each positive float or pair gain within a decade
+                      of its default)
+====================  ============================================================
 
 Every failure to resolve a name raises :class:`PluginError` (a ``ValueError``) in one line
 that names the path and what is missing.
@@ -241,9 +243,19 @@ def load_plugin(spec: str) -> ControllerEntry:
         summary=str(getattr(obj, "summary", "") or (doc[0] if doc else path)),
         gain_sets=_gain_sets(path, obj, gains), batch=batch,
         uses_rng=bool(getattr(obj, "uses_rng", False)),
-        tracks=bool(getattr(obj, "tracks", True)), plugin=plugin_path(obj))
+        tracks=bool(getattr(obj, "tracks", True)), plugin=plugin_path(obj),
+        constraint_bound=_constraint_bound(path, obj, gains))
     _CACHE[spec] = entry
     return entry
+
+
+def _constraint_bound(path: str, cls: Any, gains: type[Gains]) -> str | None:
+    """The declared ``constraint_bound`` of a plugin class; PluginError if it is no gain."""
+    bound = getattr(cls, "constraint_bound", None)
+    if bound is not None and bound not in gains.field_names():
+        raise PluginError(f"{path}: constraint_bound {bound!r} is not one of its gains "
+                          f"({', '.join(gains.field_names()) or 'none'})")
+    return None if bound is None else str(bound)
 
 
 def tune_space(entry: ControllerEntry) -> dict[str, tuple[float, float, int]]:

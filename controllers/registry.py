@@ -25,7 +25,7 @@ from controllers.annibocc import ANNIBOCC
 from controllers.annibocc_batch import BatchANNIBOCC
 from controllers.annibocc_law import GAIN_SETS as ANNIBOCC_GAIN_SETS
 from controllers.annibocc_law import ANNIBOCCGains, default_gain_set
-from controllers.base import Controller
+from controllers.base import Controller, as_pair
 from controllers.excitation import ExcitationController, ExcitationGains
 from controllers.gains import GainError, Gains
 from controllers.lqr import PAPER_TUNED_GAINS as LQR_PAPER_TUNED
@@ -39,7 +39,8 @@ from controllers.smc import SlidingModeController, SMCGains
 from controllers.smc_batch import BatchSMC
 
 __all__ = ["ControllerEntry", "REGISTRY", "CONTROLLER_NAMES", "controller_entry",
-           "make_controller", "DEFAULT_GAIN_SET", "recorded_law", "same_law"]
+           "make_controller", "DEFAULT_GAIN_SET", "recorded_law", "same_law", "law_entry",
+           "constraint_bound"]
 
 DEFAULT_GAIN_SET = "default"
 """Name of the only gain set of a law that has no named sets: its defaults."""
@@ -99,6 +100,11 @@ class ControllerEntry:
     restore
         ``(entry, recording metadata) -> constructor keywords``: how replay rebuilds the
         recorded law; the default is :func:`restore_from_settings`.
+    constraint_bound
+        The name of the gain that is the law's output-error bound, per axis, rad (the
+        barrier: the law raises :class:`~controllers.errors.ConstraintBreach` at it), or
+        ``None`` for a law without one. Tools read the bound through :meth:`bound_of` and
+        :func:`constraint_bound`, never by probing an instance.
     tracks
         The law tracks the reference, so a run is judged by it: a constraint breach makes
         the outcome ``breached`` (False for an open-loop profile, which tracks nothing).
@@ -122,6 +128,23 @@ class ControllerEntry:
         default=restore_from_settings)
     tracks: bool = True
     plugin: str | None = None
+    constraint_bound: str | None = None
+
+    def __post_init__(self) -> None:
+        bound = self.constraint_bound
+        if bound is not None and bound not in self.gains.field_names():
+            raise ValueError(f"controller {self.name}: constraint_bound {bound!r} is not one "
+                             f"of its gains ({', '.join(self.gains.field_names())})")
+
+    def bound_of(self, gains: Gains | Mapping[str, Any] | None) -> np.ndarray | None:
+        """The law's output-error bound [pitch, yaw] (rad) in ``gains`` (a :class:`Gains`
+        instance or a mapping of gain keywords), or ``None``: the law declares no bound,
+        or the mapping does not hold it."""
+        key = self.constraint_bound
+        if key is None or gains is None:
+            return None
+        value = gains.get(key) if isinstance(gains, Mapping) else getattr(gains, key)
+        return None if value is None else as_pair(value, key)
 
     def gain_set(self, name: str | None, params_name: str) -> tuple[str, dict[str, Any]]:
         """``(name, keywords)`` of gain set ``name`` (``None``: the default for the params).
@@ -163,7 +186,8 @@ REGISTRY: Mapping[str, ControllerEntry] = MappingProxyType({e.name: e for e in (
         name="annibocc", cls=ANNIBOCC, label="ANNIBOCC", colour="tab:blue",
         gains=ANNIBOCCGains, batch=BatchANNIBOCC, uses_rng=True,
         summary="adaptive NN control with backlash and output constraints (the paper's)",
-        gain_sets=MappingProxyType(ANNIBOCC_GAIN_SETS), default_gain_set=default_gain_set),
+        gain_sets=MappingProxyType(ANNIBOCC_GAIN_SETS), default_gain_set=default_gain_set,
+        constraint_bound="k_a"),
     ControllerEntry(
         name="smc", cls=SlidingModeController, label="SMC", colour="tab:red",
         gains=SMCGains, batch=BatchSMC, summary="sliding-mode baseline of the paper"),
@@ -203,6 +227,34 @@ def controller_entry(name: str) -> ControllerEntry:
     from controllers.plugins import load_plugin
 
     return load_plugin(str(name))
+
+
+def law_entry(controller: Any) -> ControllerEntry:
+    """The registry entry of a built controller (single-rig or batched): a built-in law by
+    its class, a plugin law by its import path (:func:`controllers.plugins.load_plugin`).
+
+    Raises
+    ------
+    ValueError
+        A plugin law whose class does not resolve by its import path.
+    """
+    from controllers.plugins import law_plugin_path, load_plugin
+
+    path = law_plugin_path(controller)
+    if path is None:
+        kind = type(controller)
+        return next(e for e in REGISTRY.values() if kind in (e.cls, e.batch))
+    return load_plugin(path)
+
+
+def constraint_bound(controller: Any) -> np.ndarray | None:
+    """The output-error bound [pitch, yaw] (rad) a built controller declares through its
+    registry entry (:attr:`ControllerEntry.constraint_bound`), with the value of its gains;
+    ``None`` for a law without one."""
+    entry = law_entry(controller)
+    if entry.constraint_bound is None:
+        return None
+    return entry.bound_of(controller.gains)
 
 
 def recorded_law(meta: Mapping[str, Any]) -> str | None:
