@@ -175,3 +175,36 @@ def test_the_real_aero_log_with_the_example_plugin(tmp_path, monkeypatch):
     for ax in ("pitch", "yaw"):
         assert s["axes"][ax]["angle_fit_pct"] > 50.0
     sys.modules.pop("aero_pd_plugin", None)
+
+
+@pytest.mark.skipif(not AERO_LOG.exists(), reason="../shared/data is absent")
+def test_the_aeros_pid_and_finite_time_plugins_run_through_validate(tmp_path, monkeypatch,
+                                                                    capsys):
+    """The author's other two laws (docs/examples/aero_pid_plugin.py) run through validate
+    on the twin over the log's references; there is no rig log of them to compare with.
+    The PID's integral works off the PD's steady error; a
+    PID gain against its rule (kappa < mu) is refused with exit 2."""
+    monkeypatch.syspath_prepend(str(EXAMPLES))
+    with gzip.open(AERO_LOG, "rt") as fh:
+        rows = list(csv.reader(fh))
+    short = tmp_path / "finn_12s.csv"
+    with short.open("w", newline="") as fh:
+        csv.writer(fh).writerows(rows[:6001])
+    params = str(ROOT / "docs" / "calibration" / "quanser-aero-unitF.toml")
+    final = {}
+    for law in ("aero_pd_plugin:AeroPD", "aero_pid_plugin:AeroPID",
+                "aero_pid_plugin:AeroFiniteTime"):
+        out = tmp_path / f"{law.split(':')[1]}.json"
+        assert main(["validate", str(short), "--params", params, "--controller", law,
+                     "--no-backlash", "--columns", COLUMNS, "--summary", str(out)]) == 0
+        s = json.loads(out.read_text())
+        assert s["controller_plugin"] == law and s["twin"]["stopped_early"] is False
+        final[law] = [st["twin"]["steady_state_error_rad"] for st in s["steps"]]
+    pd, pid = (np.abs(final[k]) for k in ("aero_pd_plugin:AeroPD", "aero_pid_plugin:AeroPID"))
+    assert np.all(pid < pd)   # the integral works off the PD's steady error
+    assert main(["validate", str(short), "--params", params, "--controller",
+                 "aero_pid_plugin:AeroPID", "--gain", "kappa=6,6", "--no-backlash",
+                 "--columns", COLUMNS]) == 2
+    assert "kappa must be < mu" in capsys.readouterr().err
+    for mod in ("aero_pd_plugin", "aero_pid_plugin"):
+        sys.modules.pop(mod, None)

@@ -66,7 +66,7 @@ class AeroPD:
 
     def __init__(self, model: HeliModel, dt: float, **gains: Any) -> None:
         self.model, self.dt = model, check_dt(dt)
-        self.gains = AeroPDGains(**gains)
+        self.gains = self.gains_class(**gains)
         self.reset()
 
     def reset(self) -> None:
@@ -78,8 +78,16 @@ class AeroPD:
                  q_ref: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(u, u_cmd, v)`` from the filtered state: applied (saturated) and commanded
         voltages, and the virtual acceleration."""
-        th, thd, psd = float(q[0]), float(q_dot[0]), float(q_dot[1])
         v = -self.gains.kp * (q - q_ref) - self.gains.kd * q_dot
+        u, u_cmd = self.invert(q, q_dot, v)
+        return u, u_cmd, v
+
+    def invert(self, q: np.ndarray, q_dot: np.ndarray,
+               v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(u, u_cmd)``: the author's model inversion of the virtual acceleration ``v``
+        at the filtered state, saturated and as commanded (the PID and finite-time laws of
+        ``aero_pid_plugin.py`` share it)."""
+        th, thd, psd = float(q[0]), float(q_dot[0]), float(q_dot[1])
         c, s = math.cos(th), math.sin(th)
         m = np.array([I_B_YY * v[0], (I_F_YZZ + I_B_YY * c * c) * v[1]])
         cq = np.array([I_B_YY * c * s * psd**2, -2 * I_B_YY * c * s * thd * psd])
@@ -89,20 +97,24 @@ class AeroPD:
         u_sq = np.linalg.solve(b, m + cq + dq + g)
         u_cmd = np.sign(u_sq) * np.sqrt(np.abs(u_sq))
         lim = self.gains.v_max
-        return np.clip(u_cmd, -lim, lim), u_cmd, v
+        return np.clip(u_cmd, -lim, lim), u_cmd
 
     def compute(self, t: float, measured_state: np.ndarray,
                 reference: Reference) -> ControlOutput:
         th, ps, _, _ = state_floats(measured_state, self.name, t)
         u, u_cmd, v = self.voltages(self.q, self.q_dot, np.asarray(reference.y_d, float))
-        # the filter takes this sample after the command (its output lags one sample)
+        self.filter_sample(th, ps)
+        u = checked_output(self.name, t, u)
+        return ControlOutput(u, {"v": v, "u_cmd": u_cmd})
+
+    def filter_sample(self, theta: float, psi: float) -> None:
+        """QUARC's filter takes this sample after the command (its output lags one
+        sample)."""
         h, wn, zeta = self.dt, self.gains.filter_wn, self.gains.filter_zeta
-        x = np.array((th, ps))
+        x = np.array((theta, psi))
         q_next = self.q + h * self.q_dot
         self.q_dot = self.q_dot + h * (wn * wn * (x - self.q) - 2 * zeta * wn * self.q_dot)
         self.q = q_next
-        u = checked_output(self.name, t, u)
-        return ControlOutput(u, {"v": v, "u_cmd": u_cmd})
 
     def describe(self) -> dict[str, Any]:
         return {"name": self.name, "dt": self.dt, **self.gains.as_dict()}
