@@ -156,7 +156,7 @@ def run_validate(args: argparse.Namespace) -> int:
             sink = recorder_for_cli(rrd_path=twin_rrd, model_params=plant)
         result = run_twin(controller, plant, log, backlash=backlash, sink=sink, meta=meta)
         body = summarize(result, scenario_k_a(controller), tracks=entry.tracks)
-        cmp = compare(log, result)
+        cmp = compare(log, result, plant, backlash=backlash)
         cmp.twin["outcome"] = body.get("outcome")
         summary: dict[str, Any] = {
             "log": str(log.path), "params": str(args.params),
@@ -213,6 +213,22 @@ def _print(summary: dict[str, Any]) -> None:
               + "; compared up to the stop")
     else:
         print("  the twin's run completed")
+    start = summary.get("start") or {}
+    if start.get("twin_rests_with_rig") is False:
+        import math
+
+        rig, twin = start["rig_pose_rad"], start["twin_pose_rad"]
+        worst = [max(0.0 if d is None else d for d in pair) for pair in
+                 zip(start["drift_rad"], start["rest_drift_rad"] or [None, None], strict=True)]
+        print(f"  WARNING: the twin does not rest where the rig rested: it leaves the log's "
+              f"first pose (pitch {math.degrees(rig[0]):.2f}, yaw {math.degrees(rig[1]):.2f} "
+              f"deg) by {math.degrees(worst[0]):.2f} / {math.degrees(worst[1]):.2f} deg at 0 V "
+              f"(--params rests at pitch "
+              f"{math.degrees(start['plant_rest_pitch_rad'] or 0.0):.2f} deg); a log zeroed at "
+              f"the rig's rest pose needs its angles in the twin's frame")
+    elif start.get("at_rest"):
+        print(f"  the rig started at rest (motors off {start['rest_s']:.3f} s); the twin "
+              f"rests there too")
     print()
     for line in tables_text(summary):
         print(f"  {line}" if line else "")

@@ -191,7 +191,16 @@ def report_markdown(summary: dict[str, Any]) -> str:
              f"- twin: structure {summary['structure']}, backlash "
              f"{'on' if summary['backlash'] else 'off'}, {summary['physics_substeps']} "
              f"physics steps per sample; outcome: {stop}",
-             f"- x(0) = {[round(v, 6) for v in summary['initial_state']]}", ""]
+             f"- x(0) = {[round(v, 6) for v in summary['initial_state']]}"]
+    start = summary.get("start") or {}
+    if start.get("twin_rests_with_rig") is False:
+        lines.append("- start: **the twin does not rest where the rig rested** (rest drift "
+                     f"{start.get('rest_drift_rad')} rad, run drift {start.get('drift_rad')} "
+                     f"rad; --params rests at pitch {start.get('plant_rest_pitch_rad')} rad)")
+    elif start.get("at_rest"):
+        lines.append(f"- start: at rest (motors off {start['rest_s']:.3f} s); the twin rests "
+                     "there too")
+    lines.append("")
     lines += tables_text(summary)
     files = summary.get("files") or {}
     if files:

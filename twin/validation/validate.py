@@ -24,8 +24,8 @@ from twin.run.loop import RunResult, run_closed_loop
 from twin.validation.logs import ClosedLoopLog
 
 __all__ = ["ValidationError", "SampledReference", "validation_plant", "run_twin", "compare",
-           "fit_percent", "step_response", "reference_steps", "hold_phases", "SUMMARY_KEYS",
-           "Comparison", "SETTLING_BAND"]
+           "fit_percent", "step_response", "start_figures", "rest_drift", "reference_steps",
+           "hold_phases", "SUMMARY_KEYS", "Comparison", "SETTLING_BAND"]
 
 AXES = ("pitch", "yaw")
 #: Settling band, as a fraction of the step's response (y_final - y_start).
@@ -34,6 +34,17 @@ SETTLING_BAND = 0.02
 FINAL_FRACTION = 0.1
 #: A reference change larger than this (rad) is a step.
 STEP_THRESHOLD = 1e-6
+#: The start is judged over at least this long, s (or the rig's whole rest, if longer).
+START_WINDOW_S = 0.1
+#: Voltages under this (V, both channels) count as the motors off, for the rest at the start.
+REST_VOLTS = 0.05
+#: The twin rests with the rig if it stays within this many encoder counts of the rig's
+#: angles over the start window, and within :data:`START_TOLERANCE_RAD` at least.
+START_COUNTS = 3
+START_TOLERANCE_RAD = math.radians(0.5)
+#: A rig still at the log's first sample rested there: the twin, left at 0 V there this
+#: long, must stay within the tolerance too.
+REST_CHECK_S = 0.2
 
 #: The keys of ``heli2dof validate --summary`` (docs/validation.md repeats them).
 SUMMARY_KEYS: dict[str, str] = {
@@ -59,6 +70,12 @@ SUMMARY_KEYS: dict[str, str] = {
     "holds": "per hold phase (reference constant on both axes): t_start_s, t_end_s, "
              "rig_mean_v, twin_mean_v, difference_v, difference_pct [pitch, yaw] "
              "(difference_pct null where the rig's mean is under 0.1 V)",
+    "start": "the first samples: at_rest (the rig was still at the first sample: rates 0), "
+             "rest_s (how long the motors stayed off), rig_pose_rad and twin_pose_rad (the "
+             "first sample), drift_rad (per axis, max |twin - rig| over the motors-off lead "
+             "or the first 0.1 s), rest_drift_rad (the twin left at 0 V at that pose for "
+             "0.2 s; null if the rig was moving), tolerance_rad (3 counts, at least 0.5 deg), "
+             "twin_rests_with_rig, plant_rest_pitch_rad (where --params rests)",
     "files": "the overlay recording, the twin's recording, PNGs and report written",
 }
 
@@ -210,7 +227,66 @@ class Comparison:
         return len(self.t)
 
 
-def compare(log: ClosedLoopLog, result: RunResult) -> Comparison:
+def rest_drift(plant: HeliParams, pose: np.ndarray, *, backlash: bool,
+               lock: str | None = None, seconds: float = REST_CHECK_S) -> np.ndarray:
+    """The twin left alone (0 V) at ``pose`` with rates 0: its largest |measured - pose| per
+    axis over ``seconds`` (0 where the pose is a rest of the twin: a stop, a hanging
+    pendulum)."""
+    from twin.plant.twin import Twin
+
+    tw = Twin(plant, backlash=backlash, lock=lock)
+    tw.reset(theta=float(pose[0]), psi=float(pose[1]), theta_dot=0.0, psi_dot=0.0)
+    worst = np.zeros(2)
+    for _ in range(max(1, int(round(seconds / plant.control_period)))):
+        tw.step(np.zeros(2))
+        worst = np.maximum(worst, np.abs(np.asarray(tw.measured[:2]) - pose[:2]))
+    return worst
+
+
+def start_figures(log: ClosedLoopLog, rig_angle: np.ndarray, twin_angle: np.ndarray,
+                  rig_voltage: np.ndarray, plant: HeliParams | None = None, *,
+                  backlash: bool = True) -> dict[str, Any]:
+    """How the run starts: does the twin rest where the rig rested?
+
+    The twin starts at the log's first sample. A rig still there (rates 0: on its stop, or a
+    pendulum hanging) was at rest, so that pose must be a rest of the twin too: left at 0 V
+    for :data:`REST_CHECK_S` it must stay within tolerance (``rest_drift_rad``). A twin that
+    does not says that the log's first pose is not where ``--params`` rests (most often a
+    log zeroed at the rig's rest pose, as QUARC zeroes its encoders at start, against a
+    twin that rests on a stop at ``rest_pitch``). ``drift_rad`` is the run's own
+    |twin - rig| over the motors-off lead of the log (or the first 0.1 s)."""
+    n = len(rig_angle)
+    rest_pitch = None if plant is None else float(plant.rest_pitch)
+    if n == 0:
+        return {"at_rest": False, "rest_s": 0.0, "rig_pose_rad": None, "twin_pose_rad": None,
+                "drift_rad": None, "rest_drift_rad": None, "tolerance_rad": None,
+                "twin_rests_with_rig": None, "plant_rest_pitch_rad": rest_pitch}
+    period = log.period
+    off = np.all(np.abs(rig_voltage) < REST_VOLTS, axis=1)
+    moving = np.flatnonzero(~off)
+    lead = int(moving[0]) if len(moving) else n
+    at_rest = bool(np.all(log.log.rate0 == 0.0))
+    k = min(n, max(lead, int(round(START_WINDOW_S / period)), 2))
+    diff = np.abs(twin_angle[:k] - rig_angle[:k])
+    measured = [bool(np.isfinite(rig_angle[:, i]).all()) for i in range(2)]
+    drift = [float(np.max(diff[:, i])) if measured[i] else None for i in range(2)]
+    quantum = np.asarray(log.log.quantum, dtype=float)
+    tol = [max(START_COUNTS * float(q), START_TOLERANCE_RAD) for q in quantum]
+    pose = np.nan_to_num(rig_angle[0])
+    left = None
+    if at_rest and plant is not None:
+        worst = rest_drift(plant, pose, backlash=backlash, lock=log.log.lock)
+        left = [float(worst[i]) if measured[i] else None for i in range(2)]
+    checks = [d for d in (drift, left) if d is not None]
+    rests = all(d is None or d <= t for ds in checks for d, t in zip(ds, tol, strict=True))
+    return {"at_rest": at_rest, "rest_s": float(lead * period),
+            "rig_pose_rad": pose.tolist(), "twin_pose_rad": np.nan_to_num(twin_angle[0]).tolist(),
+            "drift_rad": drift, "rest_drift_rad": left, "tolerance_rad": tol,
+            "twin_rests_with_rig": rests, "plant_rest_pitch_rad": rest_pitch}
+
+
+def compare(log: ClosedLoopLog, result: RunResult, plant: HeliParams | None = None, *,
+            backlash: bool = True) -> Comparison:
     """The figures of :data:`SUMMARY_KEYS` ``axes``, ``steps``, ``holds`` and ``twin``."""
     n = min(log.n, result.steps)
     lg = result.log
@@ -264,6 +340,8 @@ def compare(log: ClosedLoopLog, result: RunResult) -> Comparison:
                       "rig_mean_v": rm.tolist(), "twin_mean_v": tm.tolist(),
                       "difference_v": diff.tolist(), "difference_pct": pct})
     out = Comparison(t, y_d, rig_angle, twin_angle, rig_voltage, twin_voltage, twin)
+    start = start_figures(log, rig_angle, twin_angle, rig_voltage, plant,
+                          backlash=backlash)
     out.figures = {"samples": int(n), "duration_s": float(n * log.period), "twin": twin,
-                   "axes": axes, "steps": steps, "holds": holds}
+                   "start": start, "axes": axes, "steps": steps, "holds": holds}
     return out
