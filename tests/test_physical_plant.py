@@ -38,6 +38,88 @@ def test_qacc_equals_the_lagrangian_with_every_term_switched_on(rng) -> None:
     assert physical_qacc_fidelity(p, rng, 300) < 1e-6
 
 
+#: The terms real AERO logs ask for (issue 19): the beam's air drag, per-direction thrust,
+#: a centre of mass behind the pitch axis.
+AIR_TERMS = dict(beam_drag_pitch=0.004, beam_drag_yaw=0.006, thrust_reverse_pitch=1.6,
+                 thrust_reverse_yaw=0.7)
+
+
+def test_qacc_equals_the_lagrangian_with_air_drag_reverse_thrust_and_negative_L(rng) -> None:
+    p = PRESETS["quanser-aero"].replace(L=-0.02, h=0.012, coulomb_pitch=0.003, **AIR_TERMS)
+    assert physical_qacc_fidelity(p, rng, 300) < 1e-6
+
+
+@pytest.mark.parametrize("field, factor", [("beam_drag_pitch", 2.0), ("beam_drag_yaw", 2.0),
+                                           ("thrust_reverse_pitch", 1.5),
+                                           ("thrust_reverse_yaw", 1.5)])
+def test_the_lagrangian_check_sees_each_new_air_term(field: str, factor: float, rng) -> None:
+    from twin.plant import validation
+
+    p = PRESETS["quanser-aero"].replace(**AIR_TERMS)
+    wrong = p.replace(**{field: factor * getattr(p, field)})
+    real = validation.physical_accel
+    try:
+        validation.physical_accel = lambda q, *a: real(wrong, *a)
+        assert physical_qacc_fidelity(p, rng, 50) > 1e-4
+    finally:
+        validation.physical_accel = real
+
+
+def test_the_air_terms_are_checked_and_a_negative_L_is_physical_only() -> None:
+    aero = PRESETS["quanser-aero"]
+    for field, bad in (("beam_drag_pitch", -1e-3), ("beam_drag_yaw", float("nan")),
+                       ("thrust_reverse_pitch", 0.0), ("thrust_reverse_yaw", -1.0)):
+        with pytest.raises(ParameterError, match=field):
+            aero.replace(**{field: bad})
+    behind = aero.replace(L=-5.5e-4)              # centre of mass behind the axis: valid
+    assert behind.model().L == 1e-7               # the nominal model's floor (eqs. 4-5: L > 0)
+    with pytest.raises(ParameterError, match="'L' must be > 0"):
+        PRESETS["paper"].replace(L=-1e-3)
+    with pytest.raises(ParameterError, match="'L'"):
+        aero.replace(L=-2.0)
+
+
+def test_batched_rigs_with_the_air_terms_equal_single_twins_bit_for_bit(rng) -> None:
+    base = PRESETS["quanser-aero"].replace(L=-5e-4, **AIR_TERMS)
+    rigs = [base.perturbed(rng, 0.2) for _ in range(3)]
+    batch = BatchTwin(rigs, nthread=2)
+    single = [Twin(p) for p in rigs]
+    x0 = np.array([[0.2, 0.0, -1.5, 2.0], [0.1, 0.3, 1.0, -3.0], [-0.3, 0.0, 0.5, 1.0]])
+    batch.reset(x0)
+    for i, tw in enumerate(single):
+        tw.reset(*x0[i])
+    u = rng.uniform(-20.0, 20.0, (300, 3, 2))     # both directions: reverse thrust acts
+    for k in range(300):
+        batch.step(u[k])
+        for i, tw in enumerate(single):
+            tw.step(u[k, i])
+    for i, tw in enumerate(single):
+        assert np.array_equal(batch.state[i], tw.state)
+        assert np.array_equal(batch.rotor_speed[i], tw.rotor_speed)
+    sel = np.array([1, 2], dtype=np.int32)
+    for k in range(50):
+        batch.step(u[k], ids=sel)
+        for i in sel:
+            single[i].step(u[k, i])
+    for i in sel:
+        assert np.array_equal(batch.state[i], single[i].state)
+
+
+def test_beam_air_drag_slows_a_free_swing_quadratically() -> None:
+    """-c theta'|theta'|: the drag's loss over a swing grows with its amplitude."""
+    p = PRESETS["quanser-aero"]
+    lost = []
+    for c in (0.0, 0.01):
+        tw = Twin(p.replace(beam_drag_pitch=c), backlash=False, lock="yaw")
+        tw.reset(0.0, 0.0, 2.0, 0.0)
+        peak = 0.0
+        for _ in range(int(1.0 / tw.control_period)):
+            tw.step([0.0, 0.0])
+            peak = max(peak, tw.state[0])
+        lost.append(peak)
+    assert lost[1] < lost[0]
+
+
 def test_the_lagrangian_check_fails_on_a_wrong_rotor_inertia(rng) -> None:
     """The check can fail: a model built with other rotor inertias is caught."""
     from twin.plant import validation
@@ -162,7 +244,7 @@ def test_bad_structure_and_sensor_names_are_refused() -> None:
 
 
 def test_a_physical_parameter_file_round_trips(tmp_path) -> None:
-    p = PRESETS["quanser-aero2"]
+    p = PRESETS["quanser-aero2"].replace(L=-3e-4, **AIR_TERMS)
     p.save(tmp_path / "aero2.toml")
     text = (tmp_path / "aero2.toml").read_text()
     assert "[rotors]" in text and "[beam]" in text and 'structure = "physical"' in text

@@ -159,6 +159,9 @@ class LogSimulator:
         th, ps = qpos[:, idx.qpos[0]], qpos[:, idx.qpos[1]]
         spins = [qvel[:, i] for i in idx.spin]
         aero = [ctrl[:, i] for i in idx.aero]
+        reverse = [ctrl[:, i] for i in idx.reverse]     # model_builder.set_air_ctrl's ctrls
+        air = [ctrl[:, i] for i in idx.air]
+        rates = [qvel[:, i] for i in idx.dof]
         motors = [ctrl[:, i] for i in idx.motor]
         servos = None if idx.servo is None else [ctrl[:, i] for i in idx.servo]
         follow = (None if idx.drive is None else
@@ -186,6 +189,8 @@ class LogSimulator:
                     np.multiply(w, np.abs(w), out=tmp)
                     aero[2 * ch][:] = tmp
                     aero[2 * ch + 1][:] = tmp
+                    np.minimum(tmp, 0.0, out=reverse[ch])
+                    np.multiply(rates[ch], np.abs(rates[ch]), out=air[ch])
                 try:
                     b.step(ids)
                 except mjbatch.SimulationError as exc:

@@ -38,7 +38,7 @@ from mujoco import batch as mjbatch
 
 from controllers.base import Reference
 from twin.errors import NonFiniteCommand, SimulationUnstable, TimingError
-from twin.plant.model_builder import ModelIndex, build_model
+from twin.plant.model_builder import ModelIndex, build_model, set_air_ctrl
 from twin.plant.params import HeliParams, resolve_params
 
 __all__ = ["BatchTwin", "BatchUnstable", "BatchResult", "run_batch_closed_loop"]
@@ -197,6 +197,11 @@ class BatchTwin:
                            else tuple(self._qvel[:, int(i)] for i in idx.spin))
         self._aero_cols = (None if idx.aero is None
                            else tuple(self._ctrl[:, int(i)] for i in idx.aero))
+        # ... the reverse-thrust corrections' and the beam air drag's ctrl columns
+        self._reverse_cols = (None if idx.reverse is None
+                              else tuple(self._ctrl[:, int(i)] for i in idx.reverse))
+        self._air_cols = (None if idx.air is None
+                          else tuple(self._ctrl[:, int(i)] for i in idx.air))
         self._follower = (None if idx.drive is None else
                           tuple((self._qpos[:, int(d)], self._qpos[:, int(s)])
                                 for d, s in zip(idx.drive, idx.slack, strict=True)))
@@ -262,6 +267,10 @@ class BatchTwin:
         if idx.drive is not None:
             self._qpos[np.ix_(sel, idx.drive)] = tau0
             self._qpos[np.ix_(sel, idx.slack)] = 0.0
+        if idx.spin is not None:          # the air ctrls of the reset state, as Twin.reset
+            ctrl = self._ctrl[sel]
+            set_air_ctrl(idx, self._qvel[sel], ctrl)
+            self._ctrl[sel] = ctrl
         b.forward(ids=None if ids is None else sel)
         self._tau[sel] = np.clip(tau0, self._vmin[sel], self._vmax[sel])
         self._warnings[sel] = b.warning[..., 1][sel]
@@ -338,6 +347,9 @@ class BatchTwin:
                     np.multiply(w, np.abs(w), out=tmp)
                     self._aero_cols[2 * ch][:] = tmp
                     self._aero_cols[2 * ch + 1][:] = tmp
+                    np.minimum(tmp, 0.0, out=self._reverse_cols[ch])
+                    v = self._x_cols[2 + ch]
+                    np.multiply(v, np.abs(v), out=self._air_cols[ch])
             self._step_batch(None)
 
     def _advance_some(self, u: np.ndarray, sel: np.ndarray) -> None:
@@ -361,6 +373,9 @@ class BatchTwin:
                 air = w * np.abs(w)
                 ctrl[np.ix_(live, idx.aero[0::2])] = air
                 ctrl[np.ix_(live, idx.aero[1::2])] = air
+                ctrl[np.ix_(live, idx.reverse)] = np.minimum(air, 0.0)
+                v = self._qvel[np.ix_(live, idx.dof)]
+                ctrl[np.ix_(live, idx.air)] = v * np.abs(v)
             live = self._step_batch(live)
 
     def _step_batch(self, ids: np.ndarray | None) -> np.ndarray | None:

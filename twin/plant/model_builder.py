@@ -167,7 +167,7 @@ def build_spec(params: HeliParams, *, backlash: bool = True,
         _build_rotors(spec, params)
 
     nq = 2 + (2 if params.physical else 0) + (4 if backlash else 0)
-    nu = 2 + (4 if params.physical else 0) + (2 if backlash else 0)
+    nu = 2 + (8 if params.physical else 0) + (2 if backlash else 0)
     for key in spec.keys:
         qpos = np.zeros(nq)
         qpos[1] = params.rest_pitch if key.name == "rest" else 0.0
@@ -193,6 +193,14 @@ def _build_rotors(spec: mujoco.MjSpec, params: HeliParams) -> None:
       drag torque ``-kQ ctrl`` about it. The twin sets both ctrls to ``w|w|`` from the spin
       hinge's velocity before every physics step (MuJoCo's actuator gains are affine in
       ctrl, length and velocity, not quadratic in velocity).
+    * ``<rotor>_thrust_reverse`` adds ``kT (r - 1) ctrl`` on the same site, its ctrl
+      ``min(w|w|, 0)``: for w < 0 the thrust is ``r kT w|w|`` (``thrust_reverse_*`` = r).
+    * ``pitch_air`` and ``yaw_air`` act on the pitch and yaw hinges with gain ``-c``
+      (``beam_drag_*``), their ctrl ``q'|q'|`` of that hinge: the air's quadratic drag on
+      the beam. MuJoCo's fluid model is not used for it: its inertia-based form acts on
+      every body, the rotors' (1e-6 kg, I ~ 5e-5 kg m^2) equivalent boxes would be metres
+      wide, and its ellipsoid form adds added-mass, lift and Magnus terms no AERO log
+      identifies. :func:`set_air_ctrl` is the glue of all these ctrls.
     """
     beam = spec.body("pitch_body")
     beam.mass = params.m
@@ -229,15 +237,41 @@ def _build_rotors(spec: mujoco.MjSpec, params: HeliParams) -> None:
             motor.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
             motor.ctrlrange = [-vmax, vmax]
         hub = rotor.replace("_rotor", "_hub")
+        k_t = getattr(params, f"thrust_{ch}")
         for kind, coef, gear in (
-                ("thrust", getattr(params, f"thrust_{ch}"), [0, 0, thrust_sign, 0, 0, 0]),
-                ("drag", getattr(params, f"drag_{ch}"), [0, 0, 0, 0, 0, -1.0])):
+                ("thrust", k_t, [0, 0, thrust_sign, 0, 0, 0]),
+                ("drag", getattr(params, f"drag_{ch}"), [0, 0, 0, 0, 0, -1.0]),
+                ("thrust_reverse", k_t * (getattr(params, f"thrust_reverse_{ch}") - 1.0),
+                 [0, 0, thrust_sign, 0, 0, 0])):
             act = spec.add_actuator(name=f"{rotor}_{kind}", target=hub,
                                     trntype=mujoco.mjtTrn.mjTRN_SITE)
             act.gainprm[0] = coef
             act.gear = gear
         spec.add_sensor(name=f"{rotor}_speed", type=mujoco.mjtSensor.mjSENS_JOINTVEL,
                         objtype=mujoco.mjtObj.mjOBJ_JOINT, objname=f"{rotor}_spin")
+    for ch in _CHANNELS:
+        air = spec.add_actuator(name=f"{ch}_air", target=ch, trntype=mujoco.mjtTrn.mjTRN_JOINT)
+        air.gainprm[0] = -getattr(params, f"beam_drag_{ch}")
+
+
+def set_air_ctrl(idx: ModelIndex, qvel: np.ndarray, ctrl: np.ndarray) -> None:
+    """Set the ctrls of the physical structure's velocity-squared actuators from ``qvel``.
+
+    The one piece of glue of the physical structure (``_build_rotors``): thrust and drag
+    ``w|w|`` of each rotor's spin speed, the reverse-thrust correction ``min(w|w|, 0)``,
+    and the beam's air drag ``q'|q'|`` of the pitch and yaw hinges. ``qvel`` and ``ctrl``
+    are one rig's 1-D arrays or a batch's 2-D ones (rigs along the first axis); the result
+    is the same floats either way. :meth:`Twin.step <twin.plant.twin.Twin.step>` and the
+    batched steppers inline the same arithmetic on their hot paths.
+    """
+    for k in (0, 1):
+        w = qvel[..., idx.spin[k]]
+        a = w * np.abs(w)
+        ctrl[..., idx.aero[2 * k]] = a
+        ctrl[..., idx.aero[2 * k + 1]] = a
+        ctrl[..., idx.reverse[k]] = np.minimum(a, 0.0)
+        v = qvel[..., idx.dof[k]]
+        ctrl[..., idx.air[k]] = v * np.abs(v)
 
 
 def build_model(params: HeliParams, *, backlash: bool = True,
@@ -272,6 +306,10 @@ class ModelIndex:
     spin: tuple[int, int] | None = None
     #: actuator ids (main thrust, main drag, tail thrust, tail drag); None when ideal
     aero: tuple[int, int, int, int] | None = None
+    #: actuator ids of the reverse-thrust corrections (main, tail); None when ideal
+    reverse: tuple[int, int] | None = None
+    #: actuator ids of the beam's air drag on the (pitch, yaw) hinges; None when ideal
+    air: tuple[int, int] | None = None
 
     @classmethod
     def of(cls, model: mujoco.MjModel) -> ModelIndex:
@@ -295,6 +333,9 @@ class ModelIndex:
             spin=(int(jd("main_rotor_spin")), int(jd("tail_rotor_spin"))) if physical else None,
             aero=tuple(int(act(f"{r}_{k}")) for r in ROTORS for k in ("thrust", "drag"))
             if physical else None,
+            reverse=(int(act("main_rotor_thrust_reverse")), int(act("tail_rotor_thrust_reverse")))
+            if physical else None,
+            air=pair(act, "{}_air") if physical else None,
             qpos=pair(jq, "{}"),
             dof=pair(jd, "{}"),
             motor=pair(act, "{}_motor"),

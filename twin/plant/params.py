@@ -69,6 +69,8 @@ _PHYSICAL_POSITIVE = ("beam_iyy", "beam_izz", "rotor_arm_pitch", "rotor_arm_yaw"
                       "motor_gain_pitch", "motor_gain_yaw", "motor_emf_pitch",
                       "motor_emf_yaw", "rotor_inertia_pitch", "rotor_inertia_yaw",
                       "thrust_pitch", "thrust_yaw")
+#: The nominal model's L for a physical beam with L <= 0 (eqs. (4)-(5) need L > 0), m.
+NOMINAL_L_FLOOR = 1e-7
 _PITCH_STOP = math.radians(40.5)   # Quanser 2-DOF Helicopter manual: stops at +-40.5 deg
 
 
@@ -83,6 +85,12 @@ class HeliParams(HeliModel):
 
 """
 
+    # L is HeliModel's field with the rule moved to __post_init__: eqs. (4)-(5) need L > 0
+    # (the ideal structure), while a physical beam may have its centre of mass behind the
+    # pitch axis (L < 0), as unit F's free swing asks (models/README.md).
+    L: float = param(section="plant", unit="m", ref="eq. 4", uncertain=True,
+                     doc="centre-of-mass distance from the pivot along the arm: > 0 in the "
+                         "ideal structure; any sign in the physical one (< 0: behind the axis)")
     # Terms of real rigs beyond eqs. (4)-(5), each zero by default so that the paper's
     # plant stays exact. The controllers' nominal model (HeliModel) omits them.
     h: float = param(
@@ -112,6 +120,14 @@ class HeliParams(HeliModel):
         section="beam", unit="kg m^2", rule=Rule(">=", 0.0), default=0.0,
         doc="beam inertia about its centre of mass, about the beam's normal (yaw at "
             "level) (physical)")
+    beam_drag_pitch: float = param(
+        section="beam", unit="N m s^2/rad^2", rule=Rule(">=", 0.0), default=0.0,
+        doc="the air's drag on the beam about the pitch hinge: torque -c theta' |theta'| "
+            "(physical)")
+    beam_drag_yaw: float = param(
+        section="beam", unit="N m s^2/rad^2", rule=Rule(">=", 0.0), default=0.0,
+        doc="the air's drag on the beam about the yaw hinge: torque -c psi' |psi'| "
+            "(physical)")
     rotor_arm_pitch: float = param(
         section="rotors", unit="m", rule=Rule(">=", 0.0), default=0.0,
         doc="distance of the main (front, Vp) rotor hub from the pitch axis (physical)")
@@ -143,6 +159,14 @@ class HeliParams(HeliModel):
     thrust_yaw: float = param(
         section="rotors", uncertain=True, unit="N s^2/rad^2", rule=Rule(">=", 0.0), default=0.0,
         doc="tail rotor thrust coefficient kT: thrust kT w|w| along beam -y (physical)")
+    thrust_reverse_pitch: float = param(
+        section="rotors", uncertain=True, unit="1", rule=_POS, default=1.0,
+        doc="main rotor's reverse-thrust ratio: for w < 0 the thrust is "
+            "thrust_reverse_pitch * thrust_pitch * w|w| (a propeller is not symmetric) "
+            "(physical)")
+    thrust_reverse_yaw: float = param(
+        section="rotors", uncertain=True, unit="1", rule=_POS, default=1.0,
+        doc="tail rotor's reverse-thrust ratio (as thrust_reverse_pitch) (physical)")
     drag_pitch: float = param(
         section="rotors", uncertain=True, unit="N m s^2/rad^2", rule=Rule(">=", 0.0), default=0.0,
         doc="main rotor drag-torque coefficient kQ: air torque -kQ w|w| (physical)")
@@ -212,7 +236,11 @@ class HeliParams(HeliModel):
                               "beam_ixx, beam_iyy, beam_izz must satisfy the triangle "
                               "inequality of an inertia tensor (each <= the sum of the "
                               "others)"))
+            relations.append(("L", abs(self.L) < 1.0, "must lie within (-1, 1) m"))
         else:
+            relations.append(("L", self.L > 0.0, "must be > 0 (eq. 4) in the ideal structure "
+                              "(a centre of mass behind the axis needs structure = "
+                              "'physical')"))
             relations.append(("rotor_speed_sensor", self.rotor_speed_sensor == "none",
                               "must be 'none' in the ideal structure (it has no rotors)"))
         for name, ok, rule in relations:
@@ -271,6 +299,9 @@ class HeliParams(HeliModel):
             arms = ROTOR_MASS * (self.rotor_arm_pitch**2 + self.rotor_arm_yaw**2)
             fields["Jp"] = self.Jp + self.beam_iyy + self.m * self.h**2 + 0.5 * ip + iy + arms
             fields["Jy"] = self.Jy + self.beam_izz + ip + 0.5 * iy + arms
+            # eqs. (4)-(5) need L > 0: a beam whose centre of mass is behind the axis gets
+            # the floor (its gravity torque m g L is then the nominal model's error)
+            fields["L"] = max(self.L, NOMINAL_L_FLOOR)
         return HeliModel(**fields)
 
     def with_nominal_gains(self) -> HeliParams:

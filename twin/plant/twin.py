@@ -22,7 +22,7 @@ import mujoco
 import numpy as np
 
 from twin.errors import NonFiniteCommand, SimulationUnstable, TimingError
-from twin.plant.model_builder import ModelIndex, build_model, set_lock_angle
+from twin.plant.model_builder import ModelIndex, build_model, set_air_ctrl, set_lock_angle
 from twin.plant.params import HeliParams, resolve_params
 from twin.plant.voltages import voltage_pair
 
@@ -171,8 +171,7 @@ class Twin:
             if not all(math.isfinite(v) for v in w):
                 raise ValueError(f"non-finite rotor speed {list(w)}")
             d.qvel[list(idx.spin)] = w
-            for k, a in enumerate((w[0] * abs(w[0]), w[1] * abs(w[1]))):
-                d.ctrl[idx.aero[2 * k]] = d.ctrl[idx.aero[2 * k + 1]] = a
+            set_air_ctrl(idx, d.qvel, d.ctrl)
         elif rotor_speed is not None:
             raise ValueError("rotor_speed needs the physical structure (this twin is ideal)")
         vp, vy = self._vlim
@@ -216,12 +215,15 @@ class Twin:
         drive, slack = idx.drive, idx.slack
         t0, t1 = self._tau
         step = mujoco.mj_step
-        spin, aero = idx.spin, idx.aero
+        spin, aero, rev, air = idx.spin, idx.aero, idx.reverse, idx.air
+        dp, dy = idx.dof
         qvel = self._qvel
         for _ in range(self.n_substeps):
             if spin is not None:
                 # Thrust and drag ~ w|w| of each rotor's speed at the start of the physics
-                # step (the actuators' gains hold kT and kQ; see model_builder._build_rotors).
+                # step, the reverse-thrust correction min(w|w|, 0) and the beam's air drag
+                # q'|q'| (the actuators' gains hold the coefficients): the arithmetic of
+                # model_builder.set_air_ctrl, inlined.
                 w0 = float(qvel[spin[0]])
                 w1 = float(qvel[spin[1]])
                 a0 = w0 * abs(w0)
@@ -230,6 +232,12 @@ class Twin:
                 ctrl[aero[1]] = a0
                 ctrl[aero[2]] = a1
                 ctrl[aero[3]] = a1
+                ctrl[rev[0]] = min(a0, 0.0)
+                ctrl[rev[1]] = min(a1, 0.0)
+                v0 = float(qvel[dp])
+                v1 = float(qvel[dy])
+                ctrl[air[0]] = v0 * abs(v0)
+                ctrl[air[1]] = v1 * abs(v1)
             if drive is not None:
                 # The follower position (drive + slack) is the backlash output tau
                 # (one list of qpos: cheaper than four numpy scalar reads, same floats).

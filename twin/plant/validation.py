@@ -14,7 +14,7 @@ import mujoco
 import numpy as np
 
 from twin.plant.backlash import play
-from twin.plant.model_builder import build_model
+from twin.plant.model_builder import ModelIndex, build_model, set_air_ctrl
 from twin.plant.params import HeliParams
 from twin.plant.twin import Twin
 
@@ -167,8 +167,10 @@ def physical_accel(p: HeliParams, theta: float, qvel: np.ndarray, volts: np.ndar
     the rotors are axisymmetric), so the Coriolis and centrifugal terms are
     ``c = M_theta q' theta' - 1/2 (q'^T M_theta q') e_theta``, with ``M_theta = dM/dtheta``
     taken by a complex step (exact to rounding). The generalised forces are gravity,
-    viscous and Coulomb friction on yaw and pitch, the motors ``G (V - Ke phi')`` on the
-    spin coordinates, and the thrust ``kT phi'|phi'|`` and drag torque ``-kQ phi'|phi'|``
+    viscous, Coulomb and quadratic air drag (``-c q'|q'|``, ``beam_drag_*``) on yaw and
+    pitch, the motors ``G (V - Ke phi')`` on the
+    spin coordinates, and the thrust ``kT phi'|phi'|`` (``kT`` times ``thrust_reverse_*``
+    for phi' < 0) and drag torque ``-kQ phi'|phi'|``
     of each rotor mapped through its hub's Jacobians. ``qvel`` = [psi', theta', phi_main',
     phi_tail'] with yaw and pitch rates clear of zero (single-valued dry friction).
     """
@@ -183,8 +185,10 @@ def physical_accel(p: HeliParams, theta: float, qvel: np.ndarray, volts: np.ndar
     for mass, com, *_ in bodies:                     # gravity: -dV/dtheta, V = sum m g z
         q_force[1] -= mass * p.g * com[2].imag / h
     bodies = _physical_bodies(p, theta)
-    q_force[0] -= p.Dy * qd[0] + p.coulomb_yaw * np.sign(qd[0])
-    q_force[1] -= p.Dp * qd[1] + p.coulomb_pitch * np.sign(qd[1])
+    q_force[0] -= (p.Dy * qd[0] + p.coulomb_yaw * np.sign(qd[0])
+                   + p.beam_drag_yaw * qd[0] * abs(qd[0]))
+    q_force[1] -= (p.Dp * qd[1] + p.coulomb_pitch * np.sign(qd[1])
+                   + p.beam_drag_pitch * qd[1] * abs(qd[1]))
     for k, ch in enumerate(("pitch", "yaw")):
         w = qd[2 + k]
         q_force[2 + k] += getattr(p, f"motor_gain_{ch}") * (
@@ -192,7 +196,8 @@ def physical_accel(p: HeliParams, theta: float, qvel: np.ndarray, volts: np.ndar
         _, _, rot, _, jv, jw = bodies[1 + k]
         axis = (rot @ np.array([0.0, 0.0, 1.0])).real
         sign = 1.0 if ch == "pitch" else -1.0      # main thrust along +z, tail along -z
-        thrust = sign * getattr(p, f"thrust_{ch}") * w * abs(w) * axis
+        k_t = getattr(p, f"thrust_{ch}") * (getattr(p, f"thrust_reverse_{ch}") if w < 0 else 1.0)
+        thrust = sign * k_t * w * abs(w) * axis
         drag = -getattr(p, f"drag_{ch}") * w * abs(w) * axis
         q_force += jv.real.T @ thrust + jw.real.T @ drag
     return np.linalg.solve(m_q, q_force - coriolis)
@@ -214,8 +219,7 @@ def physical_qacc_fidelity(params: HeliParams, rng: np.random.Generator, n: int 
     qadr = [int(m.joint(j).qposadr[0]) for j in names]
     vadr = [int(m.joint(j).dofadr[0]) for j in names]
     motors = [m.actuator("pitch_motor").id, m.actuator("yaw_motor").id]
-    aero = [m.actuator(f"{r}_{k}").id for r in ("main_rotor", "tail_rotor")
-            for k in ("thrust", "drag")]
+    idx = ModelIndex.of(m)
     vlim = np.minimum(params.voltage_limits, 100.0)
     worst = 0.0
     for _ in range(n):
@@ -227,8 +231,7 @@ def physical_qacc_fidelity(params: HeliParams, rng: np.random.Generator, n: int 
         d.qpos[qadr] = [rng.uniform(-np.pi, np.pi), theta, *rng.uniform(-np.pi, np.pi, 2)]
         d.qvel[vadr] = qvel
         d.ctrl[motors] = volts
-        w = qvel[2:]
-        d.ctrl[aero] = [w[0] * abs(w[0])] * 2 + [w[1] * abs(w[1])] * 2
+        set_air_ctrl(idx, d.qvel, d.ctrl)        # the twin's glue, as before each step
         mujoco.mj_forward(m, d)
         ref = physical_accel(params, theta, qvel, volts)
         err = np.abs(d.qacc[vadr] - ref) / np.maximum(np.abs(ref), 1e-3)
