@@ -4,16 +4,22 @@ many sockets a flood uses."""
 
 from __future__ import annotations
 
+import json
 import time
 
 import pytest
 
+from controllers import make_controller, make_reference
+from twin.hal.loopback import flood_in_process, serve_in_process
+from twin.hal.mavlink import MavlinkRig
 from twin.hal.mavlink_link import (
     OTHERS_LIMIT_FPS,
     RATE_LIMIT_FPS,
     SOURCE_LIMIT_FPS,
     MavConnection,
 )
+from twin.plant.params import load_params
+from twin.run.loop import run_closed_loop
 
 pytestmark = pytest.mark.network
 
@@ -45,3 +51,42 @@ def test_others_share_one_budget_while_the_owner_keeps_its_own() -> None:
         assert c._admit(("127.0.0.1", 7000))
     finally:
         c.close()
+
+
+def test_an_unsigned_free_running_run_completes_against_50k_frames_from_4_sockets(
+        tmp_path, record_property) -> None:
+    """Four sockets of another process flood an unsigned free-running rig (its own
+    process) with 50k frames/s in all (measured here, not assumed), from the host's own
+    default ids: the run completes, and every command the host sent reached the rig as the
+    owner's.
+
+    The flood comes in datagrams of 5 frames (10k datagrams/s) to keep the generator's and
+    the rig's CPU small on a shared 2-core machine; the budgets count frames. What this
+    test is about is the owner's priority, not whether a loaded machine holds 1 kHz: the
+    rig's watchdog is widened to 2 s, the host waits up to 5 s for a sample and its
+    missed samples are not judged (the 50 ms watchdog is tested in
+    test_mavlink_robustness; ``tools/mavlink_check.py flood --realtime --unsigned
+    --sockets 4`` measures this case at the defaults)."""
+    plant = load_params("quanser-heli")
+    stats = tmp_path / "stats.json"
+    with serve_in_process("--params", "quanser-heli", "--watchdog-ms", "2000",
+                          "--stats", str(stats)) as rig_proc:
+        with flood_in_process(rig_proc.port, 50_000.0, sockets=4,
+                              frames_per_datagram=5) as fl:
+            rig = MavlinkRig(rig_proc.uri, plant, state_timeout=5.0)
+            result = run_closed_loop(make_controller("pid", plant.model(),
+                                                     plant.control_period),
+                                     rig, make_reference("paper"), 3.0)
+        rig_proc.finish()
+    report = json.loads(stats.read_text())
+    record_property("flood", json.dumps(fl.as_dict()))
+    assert fl.sockets >= 4 and len(set(fl.ports)) == fl.sockets
+    assert fl.frames_per_s >= 0.95 * 50_000.0, fl.as_dict()   # the rate, achieved
+    assert not result.stopped_early, result.stop_reason
+    assert not report["watchdog_trips"]
+    # the owner kept priority: every command it sent was received and taken as its own
+    assert rig.quality.commands >= 3000             # one per step (and a zero at the end)
+    assert report["owner_commands"] == rig.quality.commands, report
+    # and the flood did not: nearly all of it was dropped by the budgets, unread
+    assert report["rate_limited"] >= 0.5 * fl.datagrams, (report, fl.as_dict())
+    assert report["refused"].get("actuators from another host", 0) > 0

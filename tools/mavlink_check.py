@@ -8,6 +8,7 @@ Usage::
     python tools/mavlink_check.py loss [--duration 5] [--drop 0.05]
     python tools/mavlink_check.py flood [--duration 5] [--rate 50000] [--realtime]
                                         [--sockets N] [--unsigned]
+                                        [--frames-per-datagram N]
     python tools/mavlink_check.py jitter [--rate 500] [--duration 5]
     python tools/mavlink_check.py watchdog [--trials 5] [--load] [--rt-priority N]
 
@@ -55,7 +56,13 @@ import numpy as np
 if importlib.util.find_spec("twin") is None:  # a clone without `pip install .`: its root
     sys.path.insert(0, os.fspath(Path(__file__).resolve().parent.parent))
 
-from twin.hal.loopback import HELI2DOF, LinkFaults, UdpRelay, serve_in_process
+from twin.hal.loopback import (
+    HELI2DOF,
+    LinkFaults,
+    UdpRelay,
+    flood_in_process,
+    serve_in_process,
+)
 
 _ECHO = textwrap.dedent("""
     import socket, sys
@@ -194,12 +201,11 @@ def loss(duration: float, drop: float) -> dict[str, Any]:
 
 
 def flood(duration: float, rate: float, realtime: bool = False, sockets: int = 1,
-          signed: bool = True) -> dict[str, Any]:
+          signed: bool = True, frames_per_datagram: int = 1) -> dict[str, Any]:
     """A run (lockstep, or real time with a PID host on ``quanser-heli``), signed or not,
-    while ``sockets`` other local sockets flood the rig with frames at ``rate`` per second
-    in all."""
-    from pymavlink.dialects.v20 import common as m
-
+    while ``sockets`` other local sockets of another process flood the rig with frames at
+    ``rate`` per second in all, ``frames_per_datagram`` in each datagram (the rate the
+    flood achieved is measured and reported)."""
     with tempfile.TemporaryDirectory() as tmp:
         key = Path(tmp) / "rig.key"
         key.write_text(os.urandom(32).hex())
@@ -209,49 +215,23 @@ def flood(duration: float, rate: float, realtime: bool = False, sockets: int = 1
         keyed = ("--signing-key-file", str(key)) if signed else ()
         params = ("--params", "quanser-heli") if realtime else ()
         with serve_in_process(*mode, *keyed, *params, "--stats", str(stats)) as rig:
-            mav = m.MAVLink(None, srcSystem=255, srcComponent=190)
-            frame = mav.hil_actuator_controls_encode(0, [1.0] * 16, 128, 1).pack(mav)
-            stop = threading.Event()
-            sent = [0] * sockets
-
-            def run(i: int) -> None:
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                t0 = time.perf_counter()
-                share = rate / sockets
-                while not stop.is_set():
-                    due = int((time.perf_counter() - t0) * share)
-                    while sent[i] < due:
-                        try:
-                            s.sendto(frame, ("127.0.0.1", rig.port))
-                        except OSError:
-                            pass
-                        sent[i] += 1
-                    time.sleep(0.001)
-                s.close()
-
-            threads = [threading.Thread(target=run, args=(i,), daemon=True)
-                       for i in range(sockets)]
-            for t in threads:
-                t.start()
-            t0 = time.perf_counter()
-            result = simulate(rig.uri, duration, *keyed,
-                              *(("--controller", "pid", "--params", "quanser-heli",
-                                 "--max-missed", "1000000") if realtime else ()))
-            flood_s = time.perf_counter() - t0
-            stop.set()
-            for t in threads:
-                t.join(5.0)
+            with flood_in_process(rig.port, rate, sockets=sockets,
+                                  frames_per_datagram=frames_per_datagram) as fl:
+                result = simulate(rig.uri, duration, *keyed,
+                                  *(("--controller", "pid", "--params", "quanser-heli",
+                                     "--max-missed", "1000000") if realtime else ()))
             rig.finish()
         report = json.loads(stats.read_text())
     return {"mode": "real-time" if realtime else "lockstep", "signed": signed,
-            "duration_s": duration, "sockets": sockets, "flood_rate_target": rate,
-            "flood_rate_sent": sum(sent) / flood_s, "outcome": result["outcome"],
+            "duration_s": duration, "flood_rate_target": rate, "flood": fl.as_dict(),
+            "outcome": result["outcome"],
             "stop_reason": result["stop_reason"], "steps_per_s": _steps_per_s(result),
             "samples_missed": result["samples_missed"],
             "watchdog_latched_steps": result["watchdog_latched_steps"],
             "rig_watchdog_trips": len(report["watchdog_trips"]),
             "rig_rejected_signature": report["rejected_signature"],
-            "rig_rate_limited": report["rate_limited"], "link": result.get("link"),
+            "rig_rate_limited": report["rate_limited"],
+            "rig_timing": report.get("timing"), "link": result.get("link"),
             "load_average": os.getloadavg()}
 
 
@@ -342,6 +322,8 @@ def main() -> int:
     p.add_argument("--realtime", action="store_true", help="flood: a real-time rig")
     p.add_argument("--sockets", type=int, default=1, help="flood: flooding sockets")
     p.add_argument("--unsigned", action="store_true", help="flood: no signing key")
+    p.add_argument("--frames-per-datagram", type=int, default=1, metavar="N",
+                   help="flood: frames in each flooding datagram")
     a = p.parse_args()
     d = a.duration
     if a.what == "speed":
@@ -352,7 +334,7 @@ def main() -> int:
         res = loss(5.0 if d is None else d, a.drop)
     elif a.what == "flood":
         res = flood(5.0 if d is None else d, 50_000.0 if a.rate is None else a.rate,
-                    a.realtime, a.sockets, not a.unsigned)
+                    a.realtime, a.sockets, not a.unsigned, a.frames_per_datagram)
     elif a.what == "jitter":
         res = jitter(500.0 if a.rate is None else a.rate, 5.0 if d is None else d)
     else:

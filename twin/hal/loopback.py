@@ -5,7 +5,9 @@
 - :func:`serve_in_process` runs ``heli2dof rig`` in its own process, so that the host's
   garbage collection or GIL cannot stall the rig (use it wherever timing matters);
 - :class:`UdpRelay` forwards datagrams between a host and a rig and puts faults between
-  them: loss, delay, duplication and reordering each way (seeded), or a cut cable.
+  them: loss, delay, duplication and reordering each way (seeded), or a cut cable;
+- :func:`flood_in_process` floods a rig from N sockets of another process at a total frame
+  rate, and measures the rate it achieved.
 
 Tests and ``tools/`` scripts use them.
 """
@@ -13,12 +15,14 @@ Tests and ``tools/`` scripts use them.
 from __future__ import annotations
 
 import heapq
+import json
 import os
 import re
 import select
 import socket
 import subprocess
 import sys
+import textwrap
 import threading
 import time
 from collections.abc import Iterator
@@ -32,7 +36,7 @@ from twin.hal.base import RigError
 from twin.hal.server import RigServer
 
 __all__ = ["serve_in_thread", "serve_in_process", "RigProcess", "UdpRelay", "LinkFaults",
-           "HELI2DOF"]
+           "HELI2DOF", "Flood", "flood_in_process"]
 
 
 @contextmanager
@@ -296,3 +300,106 @@ class UdpRelay:
                 elif self.client is not None:
                     self._forward(self.sock_client, data, self.client, self.to_host, now)
             self._flush(time.perf_counter())
+
+
+# The flood generator: one process, ``sockets`` sockets taking turns, the datagrams due by
+# the clock sent every millisecond (a few percent of a core at 50k frames/s in datagrams of
+# several frames). It stops when its stdin closes and then prints what it sent.
+_FLOOD = textwrap.dedent("""
+    import json, socket, sys, threading, time
+    port, rate, n, per = int(sys.argv[1]), float(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4])
+    frame = bytes.fromhex(sys.argv[5])
+    socks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(n)]
+    for s in socks:
+        s.bind(("127.0.0.1", 0))
+    data, dest = frame * per, ("127.0.0.1", port)
+    done = threading.Event()
+    threading.Thread(target=lambda: (sys.stdin.read(), done.set()), daemon=True).start()
+    print(json.dumps([s.getsockname()[1] for s in socks]), flush=True)
+    t0 = time.perf_counter()
+    sent = 0
+    while not done.is_set():
+        due = int((time.perf_counter() - t0) * rate / per)
+        while sent < due:
+            try:
+                socks[sent % n].sendto(data, dest)
+            except OSError:
+                pass
+            sent += 1
+        time.sleep(0.001)
+    wall = time.perf_counter() - t0
+    print(json.dumps({"datagrams": sent, "frames": sent * per, "wall_s": wall,
+                      "cpu_s": time.process_time()}), flush=True)
+""")
+
+
+@dataclass
+class Flood:
+    """What a :func:`flood_in_process` sent: filled in when its block ends."""
+
+    sockets: int
+    frames_per_datagram: int
+    ports: list[int] = field(default_factory=list)   #: the flooding sockets' local ports
+    frames: int = 0
+    datagrams: int = 0
+    wall_s: float = 0.0
+    cpu_s: float = 0.0                                 #: the generator process's CPU time
+
+    @property
+    def frames_per_s(self) -> float:
+        """Frames per second achieved, all sockets together."""
+        return self.frames / self.wall_s if self.wall_s else 0.0
+
+    @property
+    def datagrams_per_s(self) -> float:
+        """Datagrams per second achieved, all sockets together."""
+        return self.datagrams / self.wall_s if self.wall_s else 0.0
+
+    def as_dict(self) -> dict[str, Any]:
+        """Plain figures for JSON reports."""
+        return {"sockets": self.sockets, "frames_per_datagram": self.frames_per_datagram,
+                "frames_per_s": self.frames_per_s, "datagrams_per_s": self.datagrams_per_s,
+                "frames": self.frames, "wall_s": self.wall_s,
+                "cpu_fraction": self.cpu_s / self.wall_s if self.wall_s else 0.0}
+
+
+@contextmanager
+def flood_in_process(port: int, rate: float, *, sockets: int = 4, frames_per_datagram: int = 1,
+                     frame: bytes | None = None) -> Iterator[Flood]:
+    """Flood ``127.0.0.1:port`` with ``frame`` (default: an unsigned
+    ``HIL_ACTUATOR_CONTROLS`` of the host's default ids, 255/190, at full scale) at
+    ``rate`` frames per second in all, from ``sockets`` sockets of another process (so that
+    neither the rig's nor the caller's GIL carries it), ``frames_per_datagram`` frames in
+    each datagram.
+
+    Yields
+    ------
+    Flood
+        Its ports at once; the frames and datagrams sent, the wall and CPU time once the
+        block ends.
+    """
+    if frame is None:
+        from pymavlink.dialects.v20 import common as m
+
+        mav = m.MAVLink(None, srcSystem=255, srcComponent=190)
+        frame = mav.hil_actuator_controls_encode(0, [1.0] * 16, 128, 1).pack(mav)
+    proc = subprocess.Popen([sys.executable, "-c", _FLOOD, str(port), repr(float(rate)),
+                             str(sockets), str(frames_per_datagram), frame.hex()],
+                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    flood = Flood(sockets, frames_per_datagram)
+    try:
+        flood.ports = json.loads(proc.stdout.readline() or "[]")
+        yield flood
+    finally:
+        try:
+            proc.stdin.close()
+            out = proc.stdout.readline()
+            proc.wait(timeout=10.0)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+            out = ""
+        if out:
+            doc = json.loads(out)
+            flood.frames, flood.datagrams = doc["frames"], doc["datagrams"]
+            flood.wall_s, flood.cpu_s = doc["wall_s"], doc["cpu_s"]

@@ -41,6 +41,7 @@ import os
 import select
 import socket
 import stat
+import sys
 import time
 from collections import OrderedDict
 from dataclasses import dataclass, field
@@ -257,7 +258,9 @@ class LinkStats:
     tx_packets: int = 0
     bad_data: int = 0            #: bytes/frames that failed to parse (CRC, length, prefix)
     rejected_signature: int = 0  #: unsigned, wrongly signed or replayed frames
-    rate_limited: int = 0        #: frames dropped unread by a source's frame budget
+    #: frames dropped unread by a source's frame budget (a datagram of the priority peer's
+    #: others, dropped whole while their shared budget is empty, counts once)
+    rate_limited: int = 0
     unknown_id: int = 0          #: frames with a message id outside the dialect
     by_type: dict[str, int] = field(default_factory=dict)
 
@@ -330,12 +333,24 @@ def _resolve(uri: str, host: str, port: int) -> tuple[str, int]:
         raise LinkLost(f"{uri}: cannot resolve {host!r}: {exc}") from None
 
 
+#: Linux delivers a datagram to the socket bound to its port that is *connected* to its
+#: sender before any unconnected one (SO_REUSEPORT, same user only): the priority peer
+#: then gets a socket and a receive buffer of its own, which no flood reaches.
+_OWNER_SOCKET = sys.platform.startswith("linux") and hasattr(socket, "SO_REUSEPORT")
+
+
 class _UdpIn:
     datagram = True
 
     def __init__(self, uri: str, u: LinkUri) -> None:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+        self.uri = uri
+        #: the priority peer's own connected socket (None: none, or not on this OS)
+        self.owner_sock: socket.socket | None = None
+        self.owner: Address = None
+        if _OWNER_SOCKET:
+            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEPORT, 1)
         try:
             self.sock.bind(_resolve(uri, u.host, u.port))
         except OSError as exc:
@@ -345,6 +360,37 @@ class _UdpIn:
 
     def fileno(self) -> int:
         return self.sock.fileno()
+
+    def filenos(self) -> list[Any]:
+        """The sockets to wait on: the shared one and the priority peer's."""
+        return [self.sock] if self.owner_sock is None else [self.owner_sock, self.sock]
+
+    def prioritise(self, addr: Address) -> None:
+        """Give ``addr`` (None: nobody) a connected socket of its own on the bound port
+        (Linux), so that its datagrams bypass the shared receive buffer that a flood from
+        other sockets fills, and are read first. Its datagrams that arrived before stay in
+        the shared socket and are read from there."""
+        if addr == self.owner:
+            return
+        if self.owner_sock is not None:
+            self.owner_sock.close()
+            self.owner_sock = None
+        self.owner = addr
+        if addr is None or not _OWNER_SOCKET:
+            return
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEPORT, 1)
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+            s.bind(self.sock.getsockname())
+            s.connect(addr)
+        except OSError as exc:  # not fatal: the owner's frames come through the shared one
+            log.warning("%s: no socket of its own for the owner %s: %s", self.uri, addr,
+                        exc.strerror)
+            s.close()
+            return
+        s.setblocking(False)
+        self.owner_sock = s
 
     def local(self) -> tuple[str, int]:
         return self.sock.getsockname()[:2]
@@ -360,6 +406,14 @@ class _UdpIn:
 
     def recv(self) -> list[tuple[bytes, Address]]:
         out: list[tuple[bytes, Address]] = []
+        own = self.owner_sock
+        if own is not None:   # the priority peer first, whatever waits in the shared one
+            owner = self.owner
+            for _ in range(MAX_DATAGRAMS_PER_POLL):
+                try:
+                    out.append((own.recv(_MAX_DATAGRAM), owner))
+                except (BlockingIOError, InterruptedError, ConnectionRefusedError):
+                    break
         for _ in range(MAX_DATAGRAMS_PER_POLL):
             try:
                 data, addr = self.sock.recvfrom(_MAX_DATAGRAM)
@@ -371,6 +425,7 @@ class _UdpIn:
         return out
 
     def close(self) -> None:
+        self.prioritise(None)
         self.sock.close()
 
 
@@ -384,6 +439,11 @@ class _UdpOut(_UdpIn):
         self.sock.connect(self.remote)
         self.sock.setblocking(False)
         self.refused = 0
+        self.owner_sock = None   # connected already: nothing but its peer reaches it
+        self.owner = None
+
+    def prioritise(self, addr: Address) -> None:
+        """Nothing to do: the socket is connected to its one peer."""
 
     def send(self, data: bytes, addr: Address) -> None:
         try:
@@ -586,13 +646,17 @@ class _Budget:
         self.tokens = rate * 0.1
         self.t = now
 
-    def spend(self, now: float, rate: float) -> bool:
+    def has(self, now: float, rate: float) -> bool:
         """Refill at ``rate`` (frames/s) for the time since the last call (a 0.1 s burst at
-        most), then take one frame if there is one."""
+        most); True if a frame is left."""
         self.rate = rate
         self.tokens = min(rate * 0.1, self.tokens + (now - self.t) * rate)
         self.t = now
-        if self.tokens < 1.0:
+        return self.tokens >= 1.0
+
+    def spend(self, now: float, rate: float) -> bool:
+        """Refill as :meth:`has` does, then take one frame if there is one."""
+        if not self.has(now, rate):
             return False
         self.tokens -= 1.0
         return True
@@ -639,9 +703,7 @@ class MavConnection:
         self._out: list[bytes] | None = None
         self._streams: dict[Address, bytearray] = {}
         self._budgets: BoundedTable = BoundedTable(MAX_SOURCES)
-        #: the peer whose frames skip the shared budget of the others (None: no such peer,
-        #: every source has its own budget only)
-        self.priority: Address = None
+        self._priority: Address = None
         self._others = _Budget(time.monotonic(), OTHERS_LIMIT_FPS)
         self._spin_score = 0
         self._spin_calls = 0
@@ -651,6 +713,20 @@ class MavConnection:
             s.sign_outgoing = True
             s.link_id = signing.link_id
             s.timestamp = signing.next_tx(0)
+
+    @property
+    def priority(self) -> Address:
+        """The peer whose frames skip the shared budget of the others (None: no such peer,
+        every source has its own budget only); over UDP on Linux it also gets a socket of
+        its own (:meth:`_UdpIn.prioritise`)."""
+        return self._priority
+
+    @priority.setter
+    def priority(self, addr: Address) -> None:
+        self._priority = addr
+        prioritise = getattr(self.transport, "prioritise", None)
+        if prioritise is not None:
+            prioritise(addr)
 
     # pymavlink writes packed frames through this "file" interface
     def write(self, buf: bytes) -> None:
@@ -759,8 +835,12 @@ class MavConnection:
             received = recv()
         out: list[tuple[Any, Address]] = []
         datagram = self.transport.datagram
+        prio = self.priority
         for data, addr in received:
             if datagram:
+                if prio is not None and addr != prio and not self._others_left():
+                    self.stats.rate_limited += 1   # the whole datagram, unread and uncopied
+                    continue
                 self._frames(bytearray(data), addr, out)
             else:
                 buf = self._streams.setdefault(addr, bytearray())
@@ -856,6 +936,12 @@ class MavConnection:
         if prio is None or mine:
             return True
         return self._others.spend(now, OTHERS_LIMIT_FPS)
+
+    def _others_left(self) -> bool:
+        """True if the others' shared budget holds a frame now (refilled, nothing spent):
+        a datagram of theirs is dropped whole, before its frames are cut, while it is
+        empty."""
+        return self._others.has(time.monotonic(), OTHERS_LIMIT_FPS)
 
     def close(self) -> None:
         """Save the signing state and release the transport."""

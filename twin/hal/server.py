@@ -99,7 +99,9 @@ log = logging.getLogger(__name__)
 _PEER_EXPIRY_S = 5.0
 _MAX_PEERS = 8
 _ATTITUDE_RATE_HZ = 50.0
-_SPIN_S = 0.0008  # sleep until this close to a deadline, then spin (sleep overshoots)
+#: sleep until this close to a deadline, then spin: sleep overshoots by about 80 us (p50)
+#: here; a longer spin buys little and costs a core's share on a loaded machine
+_SPIN_S = 0.0002
 _TIMING_CAPACITY = 1 << 20
 _REFUSAL_TEXT_PERIOD_S = 1.0  # a refused peer gets at most one STATUSTEXT per second
 _FORMER_OWNER_S = 1.0         # after a stop, the former owner still gets the state this long
@@ -163,6 +165,8 @@ class ServerStats:
     stops: list[dict[str, Any]] = field(default_factory=list)  #: cause, run time
     faults: list[str] = field(default_factory=list)          #: injected faults that fired
     overruns: int = 0
+    #: actuator messages of the session owner with its nonce (however many others flood)
+    owner_commands: int = 0
     period: float = 0.0
     _starts: np.ndarray = field(default_factory=lambda: np.zeros(0))
     _n: int = 0
@@ -397,7 +401,7 @@ class RigServer:
         st = self.stats
         out = {"steps": st.steps, "answered_from_cache": st.answered_from_cache,
                "ignored": dict(st.ignored), "refused": dict(st.refused),
-               "clamped": st.clamped,
+               "clamped": st.clamped, "owner_commands": st.owner_commands,
                "watchdog_trips": [{"command_age_s": w["command_age_s"]}
                                   for w in st.watchdog_trips],
                "stops": list(st.stops), "faults": list(st.faults), **self.conn.stats.as_dict()}
@@ -599,6 +603,7 @@ class RigServer:
             self.stats.count("actuators with another session's nonce")
             return
         self._owner_heartbeat = now  # any message of the owner shows it is alive
+        self.stats.owner_commands += 1
         k = usec_to_step(msg.time_usec, self.period) if self.lockstep else 0
         if self.lockstep and k != self.twin.steps:
             a = self._answer
