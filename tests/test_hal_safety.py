@@ -11,6 +11,7 @@ import pytest
 from controllers import make_controller, make_reference
 from twin.errors import NonFiniteCommand
 from twin.hal import EnvelopeBreach, NotArmed, RigError, SafeRig, StateSample, open_rig
+from twin.hal.base import RigBase
 from twin.hal.safety import Envelope
 from twin.hal.sim import SimRig
 from twin.plant.params import load_params
@@ -94,7 +95,7 @@ def test_envelope_breach_disarms_once_with_a_typed_error() -> None:
         rig.write(np.array([24.0, 0.0]))
 
 
-class _ClockRig:
+class _ClockRig(RigBase):
     """A fake backend whose clock the test moves (a free-running rig)."""
 
     def __init__(self) -> None:

@@ -13,7 +13,7 @@ import pytest
 
 from twin.cli.main import main as heli2dof
 from twin.hal import uri as rig_uri
-from twin.hal.base import StateSample
+from twin.hal.base import RigBase, StateSample
 from twin.hal.faults import parse_fault
 from twin.hal.loopback import serve_in_thread
 from twin.hal.mavlink import MavlinkRig
@@ -21,7 +21,7 @@ from twin.hal.sim import SimRig
 from twin.plant.params import load_params
 
 
-class _FreeRunning:
+class _FreeRunning(RigBase):
     """``sim:`` dressed as a free-running rig: its sample time jumps ``jump_s`` forward at
     step ``at`` (a rig clock that jumped, or a host that stalled), and from step ``skip_at``
     every sample skips ``skip`` sequence numbers (samples the host never read)."""

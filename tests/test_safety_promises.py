@@ -23,7 +23,7 @@ from controllers.blf import check_constraint
 from controllers.errors import ConstraintBreach
 from twin.errors import NonFiniteCommand
 from twin.hal import EnvelopeBreach, NotArmed, SafeRig, StateSample
-from twin.hal.base import RigWatchdogTripped
+from twin.hal.base import RigBase, RigWatchdogTripped
 from twin.hal.mavlink import MavlinkRig
 from twin.hal.mavlink_link import mavlink2
 from twin.hal.mavlink_profile import ACTIVE_ARMED, ACTIVE_WATCHDOG, STOP_SHIFT, stop_code
@@ -37,7 +37,7 @@ SIGNS = (1.0, -1.0)
 BAD = (math.nan, math.inf, -math.inf)
 
 
-class _FakeRig:
+class _FakeRig(RigBase):
     """A backend that records what it is sent; its measured (and true) state is set by
     the test. ``true_state=None`` is a real rig, which does not know its true state."""
 
@@ -63,6 +63,7 @@ class _FakeRig:
 
     def write(self, u: np.ndarray) -> None:
         self.sent.append(np.array(u, dtype=float))
+        self.last_sent = self.sent[-1]
 
 
 def _armed(back: _FakeRig, **kw) -> SafeRig:

@@ -309,7 +309,7 @@ class Heli2DOFEnv(TaskView, gym.Env):
             "seq": int(s.seq),
             "state_true": None if s.true_state is None else np.array(s.true_state),
             "tau": np.array(s.tau),
-            "u_sent": np.array(getattr(self.rig, "last_sent", np.full(2, np.nan))),
+            "u_sent": np.array(self.rig.last_sent),
             "flags": dict(s.flags),
             "stop_reason": stop_reason,
         }

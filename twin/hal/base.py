@@ -13,13 +13,13 @@ Lifecycle, after ros2_control and the QUARC HIL API::
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
 from twin.plant.params import HeliParams
 
-__all__ = ["StateSample", "Rig", "RigError", "LinkLost", "NotArmed", "EnvelopeBreach",
+__all__ = ["StateSample", "Rig", "RigBase", "RigError", "LinkLost", "NotArmed", "EnvelopeBreach",
            "RigWatchdogTripped", "SigningError", "RigBusy", "RigStopped", "ProfileMismatch",
            "LatencyExceeded", "StaleState"]
 
@@ -135,10 +135,29 @@ class StateSample:
 
 @runtime_checkable
 class Rig(Protocol):
-    """A 2-DOF helicopter, simulated or real."""
+    """A 2-DOF helicopter, simulated or real.
+
+    Besides the lifecycle, a rig declares what the closed loop, the CLI and the envs need to
+    know about it (no caller probes for an attribute; :class:`RigBase` gives the defaults):
+
+    - :attr:`lockstep`: whether it advances only when commanded;
+    - :attr:`last_sent`: what its last ``write`` passed towards the plant;
+    - :meth:`link_quality`: its link's figures, or None for a rig without a link;
+    - :attr:`fresh_samples`: whether every ``read`` returns a sample of its own.
+    """
 
     params: HeliParams
     period: float  #: control period, s
+    #: True if the rig advances only when commanded (``sim:``, a lockstep MAVLink rig): it
+    #: has no clock of its own that a slow host could fall behind. False for a rig with its
+    #: own clock (a free-running MAVLink rig, a ``quanser:`` board): samples can be missed.
+    lockstep: bool
+    #: Every :meth:`read` returns a new sample with its own arrays and flags dict (the
+    #: safety layer may then add its flags in place).
+    fresh_samples: bool
+    #: The voltages [Vp, Vy] (V) the last :meth:`write` passed towards the plant, after
+    #: whatever this layer clamps (zeros before the first write); logged as ``u_sent``.
+    last_sent: np.ndarray
 
     def open(self) -> None:
         """Connect; the motors stay unpowered."""
@@ -157,3 +176,29 @@ class Rig(Protocol):
 
     def close(self) -> None:
         """Zero the outputs and release the link."""
+
+    def link_quality(self) -> dict[str, Any] | None:
+        """The link's figures (round trips p50/p99/max, resends, loss; JSON-ready), or None
+        for a rig without a link (``sim:``, a board on the host's bus)."""
+
+
+#: ``last_sent`` before any write: zeros, read-only (a backend assigns its own array).
+_NOTHING_SENT = np.zeros(2)
+_NOTHING_SENT.setflags(write=False)
+
+
+class RigBase:
+    """The declared capabilities of :class:`Rig` with their defaults; a backend subclasses
+    it and overrides what differs (and sets ``self.last_sent`` in ``write``).
+
+    The defaults are those of a rig that steps per command, builds no fresh samples and has
+    no link: a test's stand-in rig needs nothing more.
+    """
+
+    lockstep: bool = True
+    fresh_samples: bool = False
+    last_sent: np.ndarray = _NOTHING_SENT
+
+    def link_quality(self) -> dict[str, Any] | None:
+        """None: no link (see :meth:`Rig.link_quality`)."""
+        return None

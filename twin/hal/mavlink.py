@@ -45,6 +45,7 @@ from twin.hal.base import (
     LinkLost,
     NotArmed,
     ProfileMismatch,
+    RigBase,
     RigBusy,
     RigError,
     RigStopped,
@@ -148,7 +149,7 @@ class LinkQuality:
         return out
 
 
-class MavlinkRig:
+class MavlinkRig(RigBase):
     """A MAVLink-speaking 2-DOF helicopter.
 
     Parameters
@@ -422,6 +423,7 @@ class MavlinkRig:
             raise NonFiniteCommand(f"rig {self.uri}: non-finite command u_d={[u0, u1]} not "
                                    "sent")
         self._send_controls(u, armed=True)
+        self.last_sent = u
         span = self._span
         span[0], span[1] = min(span[0], u0), max(span[1], u0)
         span[2], span[3] = min(span[2], u1), max(span[3], u1)

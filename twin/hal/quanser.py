@@ -51,6 +51,7 @@ import numpy as np
 from twin.hal.base import (
     LinkLost,
     NotArmed,
+    RigBase,
     RigError,
     RigStopped,
     RigWatchdogTripped,
@@ -96,7 +97,7 @@ def _message(exc: BaseException) -> str:
         return repr(exc)
 
 
-class QuanserRig:
+class QuanserRig(RigBase):
     """A Quanser rig on its HIL board; implements :class:`~twin.hal.base.Rig`.
 
     Parameters
@@ -120,6 +121,9 @@ class QuanserRig:
         The last tachometer reading [main, tail], rad/s (NaN without tachometers); every
         sample carries it too (``StateSample.rotor_speed``, None without tachometers).
     """
+
+    #: The board's clock paces the samples (a reader task): a slow host misses them.
+    lockstep = False
 
     def __init__(self, uri: str, qmap: QuanserMap, params: HeliParams, *,
                  identifier: str = "0", watchdog_s: float = 0.1) -> None:
@@ -315,7 +319,7 @@ class QuanserRig:
             why = f"writing the motor voltages failed: {_message(exc)}"
             self._fault(why)
             raise RigStopped(f"{self.uri}: {why}", "write-error") from None
-        self._tau = np.array((d0 / k0, d1 / k1))
+        self._tau = self.last_sent = np.array((d0 / k0, d1 / k1))
 
     def disarm(self) -> None:
         """Zero the outputs, disable the motors, stop the watchdog (never raises)."""

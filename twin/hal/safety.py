@@ -29,11 +29,12 @@ from __future__ import annotations
 import logging
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from twin.errors import NonFiniteCommand
-from twin.hal.base import EnvelopeBreach, NotArmed, Rig, StateSample
+from twin.hal.base import EnvelopeBreach, NotArmed, Rig, RigBase, StateSample
 from twin.plant.params import HeliParams
 from twin.plant.voltages import voltage_pair
 
@@ -93,7 +94,7 @@ class Envelope:
         return None
 
 
-class SafeRig:
+class SafeRig(RigBase):
     """Wrap ``rig`` in the shared safety layer; implements :class:`~twin.hal.base.Rig`.
 
     Parameters
@@ -152,7 +153,16 @@ class SafeRig:
         self._vlim = (math.inf, math.inf)
         # A backend whose every read builds a new sample with its own flags dict (SimRig
         # says so) gets its safety flags added in place: no copy, no second sample.
-        self._fresh = bool(getattr(rig, "fresh_samples", False))
+        self._fresh = bool(rig.fresh_samples)
+
+    @property
+    def lockstep(self) -> bool:  # type: ignore[override]
+        """The backend's (a MAVLink rig learns it from the rig at open)."""
+        return self.rig.lockstep
+
+    def link_quality(self) -> dict[str, Any] | None:
+        """The backend's link figures (None: no link)."""
+        return self.rig.link_quality()
 
     # ------------------------------------------------------------------ lifecycle
     def open(self) -> None:

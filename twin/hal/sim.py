@@ -8,14 +8,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from twin.hal.base import NotArmed, StateSample
+from twin.hal.base import NotArmed, RigBase, StateSample
 from twin.plant.params import HeliParams
 from twin.plant.twin import Twin
 
 __all__ = ["SimRig"]
 
 
-class SimRig:
+class SimRig(RigBase):
     """The twin as a rig.
 
     Every :meth:`read` builds a new sample with its own arrays and flags dict
@@ -81,6 +81,7 @@ class SimRig:
         if not self.armed:
             raise NotArmed("write() before arm(): no voltage is applied")
         self.twin.step(u_d)
+        self.last_sent = u_d   # the caller's array (no copy per step); the twin clamps it
 
     def idle(self) -> None:
         """Advance one period with the motors at zero (used after a safe stop)."""

@@ -137,7 +137,6 @@ def run_closed_loop(
         rig.arm()
         # Hot-path locals: the loop body only does what it must per step (see
         # docs/benchmarks.md); RunLog.put_step stores the step in one call.
-        has_sent = hasattr(rig, "last_sent")
         read, write, compute = rig.read, rig.write, controller.compute
         put_step = runlog.put_step
         clock = time.perf_counter
@@ -146,7 +145,7 @@ def run_closed_loop(
         t_start = first.t
         if stop_on_missed:
             # sim: and lockstep rigs step per command (no clock of their own to fall behind)
-            real_time = not getattr(rig, "lockstep", True)
+            real_time = not rig.lockstep
             budget = (default_max_missed(n_steps, real_time) if max_missed is None
                       else int(max_missed))
         expect, missed = first.seq, 0
@@ -177,8 +176,7 @@ def run_closed_loop(
             c1 = clock()
             u_d = out.u_d
             write(u_d)
-            put_step(k, t, sample, ref, out, rig.last_sent if has_sent else u_d,
-                     c1 - c0, c0 - last)
+            put_step(k, t, sample, ref, out, rig.last_sent, c1 - c0, c0 - last)
             last = c0
             if update is not None:
                 update(k)

@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from controllers.base import ControlOutput, Reference
-from twin.hal.base import StateSample
+from twin.hal.base import RigBase, StateSample
 from twin.plant.params import HeliParams
 from twin.validation.logs import ClosedLoopLog
 from twin.validation.validate import AXES, Comparison, SampledReference
@@ -25,7 +25,7 @@ __all__ = ["LogPlayback", "write_rig_recording", "write_overlay", "write_figures
 DEG = 180.0 / np.pi
 
 
-class LogPlayback:
+class LogPlayback(RigBase):
     """The rig's log as a rig and a law: sample ``k`` is read, its voltage "applied".
 
     ``run_closed_loop(playback, playback, reference, duration)`` into a recorder writes the
@@ -55,6 +55,7 @@ class LogPlayback:
                            state.copy(), {})
 
     def write(self, u_d: np.ndarray) -> None:
+        self.last_sent = u_d
         self.k += 1
 
     def disarm(self) -> None:
