@@ -19,6 +19,7 @@ from twin.hal.loopback import serve_in_process, serve_in_thread
 from twin.plant.params import PRESET_NAMES, load_params
 from twin.run.takeoff import (
     POSE_TOLERANCE_RAD,
+    TAKEOFF_ACCEL_RAD_S2,
     TAKEOFF_MIN_S,
     TAKEOFF_RATE_RAD_S,
     TakeOffError,
@@ -26,12 +27,6 @@ from twin.run.takeoff import (
     quintic_coefficients,
 )
 
-#: The physical AERO: in a clean CI run PID breached its bound during the take-off (25 steps,
-#: real time, after the earlier laws left the yaw away from the start); the transition's rate
-#: limit is not tuned for the AERO's rotor lag. Kept as a known failure, not hidden.
-_AERO_TAKEOFF = pytest.mark.xfail(
-    reason="PID lags the take-off quintic on the physical AERO in real time (breach steps)",
-    strict=False)
 RIG_PRESETS = [pytest.param(p, marks=pytest.mark.skipif(p not in PRESET_NAMES,
                                                         reason=f"no preset {p} yet"))
                for p in ("quanser-heli", "quanser-aero")]
@@ -69,6 +64,32 @@ def test_the_transition_starts_at_the_pose_keeps_its_rate_and_joins_the_scenario
     ts = np.linspace(0.0, T, 2001)
     rates = np.array([plan(t).yd_dot for t in ts])
     assert np.max(np.abs(rates)) <= TAKEOFF_RATE_RAD_S * (1 + 1e-6)
+
+
+def test_the_transition_keeps_the_acceleration_bound() -> None:
+    # 0.41 rad of yaw (where an earlier run left the free-running rig): the rate bound alone
+    # gave 1.54 s at 1.0 rad/s^2
+    plan = TakeOffPlanner().plan(make_reference("paper"), np.array([0.0, 0.41, 0.0, 0.0]))
+    assert plan.peak_accel() <= TAKEOFF_ACCEL_RAD_S2 * (1 + 1e-9)
+    assert plan.peak_rate() <= TAKEOFF_RATE_RAD_S * (1 + 1e-9)
+    assert plan.describe()["peak_accel_rad_s2"] == plan.peak_accel()
+
+
+@pytest.mark.parametrize("yaw0", [0.41, -0.6])
+def test_pid_keeps_well_inside_its_bound_through_a_yaw_take_off_on_the_aero(yaw0) -> None:
+    """The cause of the AERO's real-time take-off breaches: PID lagged the transition by
+    0.96 k_a on sim: at 1 rad/s^2 (rotor lag, saturated motors); the link's delay then took
+    it over. With the acceleration bound it stays within 0.8 k_a (measured 0.68-0.71)."""
+    from twin.run.loop import run_closed_loop, summarize
+    from twin.run.scenario import scenario_k_a
+
+    plant = load_params("quanser-aero")
+    ctl = make_controller("pid", plant.model(), plant.control_period)
+    rig = open_rig("sim:", params=plant, initial_state=np.array([plant.rest_pitch, yaw0, 0, 0]))
+    res = run_closed_loop(ctl, rig, make_reference("paper"), 0.5, takeoff=TakeOffPlanner())
+    tk = summarize(res, scenario_k_a(ctl))["takeoff"]
+    assert tk["completed"] and tk["steps"] > 0
+    assert max(tk["max_error_over_ka"]) < 0.8, tk
 
 
 def test_a_rig_still_falling_onto_its_stop_gets_a_transition_within_the_bound() -> None:
@@ -174,10 +195,8 @@ def test_every_law_takes_off_from_rest_on_the_lockstep_served_twin(tmp_path, pre
 
 @pytest.mark.network
 @pytest.mark.parametrize("preset", RIG_PRESETS)
-def test_every_law_takes_off_from_rest_on_the_free_running_served_twin(tmp_path, preset,
-                                                                       request) -> None:
-    if preset == "quanser-aero":
-        request.applymarker(_AERO_TAKEOFF)
+def test_every_law_takes_off_from_rest_on_the_free_running_served_twin(tmp_path, preset
+                                                                       ) -> None:
     # the rig rests on its stop at -40.5 deg: ANNIBOCC exited 2 ("output constraint breached
     # on pitch axis at t=0 s: |z1|=0.707 rad") and PID breached 796 steps
     plant = load_params(preset)

@@ -56,7 +56,13 @@ from twin.run.loop import RunResult, run_closed_loop, summarize
 from twin.run.metrics import COMPLETED, default_max_missed
 from twin.run.pacing import WallClockPacer
 from twin.run.scenario import PAPER_DURATION_S, run_metadata, scenario_k_a
-from twin.run.takeoff import START_FROM, TAKEOFF_MIN_S, TAKEOFF_RATE_RAD_S, TakeOffPlanner
+from twin.run.takeoff import (
+    START_FROM,
+    TAKEOFF_ACCEL_RAD_S2,
+    TAKEOFF_MIN_S,
+    TAKEOFF_RATE_RAD_S,
+    TakeOffPlanner,
+)
 
 __all__ = ["add_parser", "run_simulate", "build_summary", "print_summary"]
 
@@ -121,7 +127,8 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                         "(default: no bound)")
     p.add_argument("--start-from", choices=START_FROM, default="rest",
                    help="rest: take off from the pose the rig reports, along a transition "
-                        f"(a quintic, peak rate {TAKEOFF_RATE_RAD_S:g} rad/s, at least "
+                        f"(a quintic, peak rate {TAKEOFF_RATE_RAD_S:g} rad/s and "
+                        f"acceleration {TAKEOFF_ACCEL_RAD_S2:g} rad/s^2, at least "
                         f"{TAKEOFF_MIN_S:g} s) to the reference's start, then the whole "
                         "scenario; none when the pose is already there (sim:, a lockstep "
                         "rig); zero: the scenario at once, whatever the pose (default: rest)")
@@ -364,8 +371,7 @@ def run_simulate(args: argparse.Namespace) -> int:
 
         sink = recorder_for_cli(rrd_path=rrd_path, spawn=args.spawn, connect=args.connect,
                                 model_params=plant, flush_interval_s=args.flush_interval)
-        if callable(getattr(rig, "link_quality", None)):
-            sink = _LinkQualitySink(sink, rig)
+        sink = _LinkQualitySink(sink, rig)
     progress = _Progress(enabled=not args.quiet and sys.stderr.isatty())
     try:
         result = run_closed_loop(controller, rig, reference, args.duration, sink=sink,
@@ -385,7 +391,7 @@ def run_simulate(args: argparse.Namespace) -> int:
         raise CommandError(f"{result.error} (the run did not start"
                            + (f"; recording with the stop record: {rrd_path})"
                               if rrd_path is not None else ")"))
-    real_time = not getattr(rig, "lockstep", True)   # sim: and lockstep rigs: no clock
+    real_time = not rig.lockstep   # sim: and lockstep rigs: no clock
     max_missed = (result.missed_budget if result.missed_budget is not None
                   else default_max_missed(result.steps, real_time) if args.max_missed is None
                   else args.max_missed)
@@ -393,9 +399,9 @@ def run_simulate(args: argparse.Namespace) -> int:
                             nominal=args.nominal or args.params,
                             k_a=scenario_k_a(controller), max_missed=max_missed,
                             tracks=controller_entry(args.controller).tracks)
-    link_quality = getattr(rig, "link_quality", None)
-    if callable(link_quality):
-        summary["link"] = link_quality()
+    link = rig.link_quality()
+    if link is not None:
+        summary["link"] = link
     print_summary(summary, rrd_path)
     if args.summary is not None:
         args.summary.write_text(json.dumps(summary, indent=2) + "\n")
@@ -409,8 +415,9 @@ def run_simulate(args: argparse.Namespace) -> int:
 
 
 class _LinkQualitySink:
-    """Passes everything to the recorder, and logs the MAVLink link quality (round trips,
-    loss, resends) into the recording as ``meta/link`` when the run ends."""
+    """Passes everything to the recorder (a :class:`~twin.recording.recorder.Recorder`),
+    and logs the rig's link quality (round trips, loss, resends; a rig with a link) into
+    the recording as ``meta/link`` when the run ends."""
 
     def __init__(self, sink: Any, rig: Any) -> None:
         self.sink, self.rig = sink, rig
@@ -425,12 +432,11 @@ class _LinkQualitySink:
         return getattr(self.sink, name)
 
     def finish(self, result: Any) -> None:
-        rec = getattr(self.sink, "rec", None)
-        if rec is not None:
+        link = self.rig.link_quality()
+        if link is not None:
             import rerun as rr
 
-            rec.log("meta/link", rr.AnyValues(link_json=json.dumps(self.rig.link_quality())),
-                    static=True)
+            self.sink.rec.log("meta/link", rr.AnyValues(link_json=json.dumps(link)), static=True)
         self.sink.finish(result)
 
 

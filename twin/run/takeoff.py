@@ -10,9 +10,17 @@ transition in front of the scenario:
   onto its stop; if even that cannot keep the bound, from rest);
 - to the scenario's reference at its own start ``(y_d(0), ẏ_d(0), ÿ_d(0))``;
 - along a quintic per axis (continuous position, rate and acceleration at both ends), over
-  ``T = max(min_s, 15/8 · max|y_d(0) − y0| / max_rate)`` seconds (15/8 is the peak rate of a
-  rest-to-rest quintic over its mean rate), lengthened by 10 % steps until the quintic's
-  peak rate on either axis is at most ``max_rate``.
+  ``T = max(min_s, 15/8 · d / max_rate, sqrt(10/√3 · d / max_accel))`` seconds, with
+  ``d = max|y_d(0) − y0|`` (15/8 and 10/√3 are the peak rate and acceleration of a
+  rest-to-rest quintic over d/T and d/T²), lengthened by 10 % steps until the quintic's
+  peak rate and acceleration on either axis are at most ``max_rate`` (0.5 rad/s) and
+  ``max_accel`` (0.35 rad/s², the paper reference's own peak).
+
+Why the acceleration bound: with the rate bound alone a 0.41 rad yaw gap took 1.5 s at
+1 rad/s² peak. On the physical AERO (rotor lag 0.17 s, ±24 V) PID then fell behind by
+0.96 k_a on ``sim:`` and breached in real time, where the link adds its delay; at
+0.35 rad/s² it stays within 0.68 k_a (the 2-DOF Helicopter's PID: 0.73 → 0.43 k_a). Measured
+from rest with yaw 0, +0.41 and −0.6 rad: ``tests/test_takeoff.py``.
 
 The scenario then runs whole, delayed by T: the followed reference is
 ``y(t) = quintic(t)`` for ``t < T`` and ``y_d(t − T)`` after. The controller (its barrier
@@ -32,14 +40,21 @@ import numpy as np
 from controllers.base import Reference
 
 __all__ = ["TakeOff", "TakeOffPlanner", "TakeOffError", "quintic_coefficients",
-           "START_FROM", "TAKEOFF_RATE_RAD_S", "TAKEOFF_MIN_S", "TAKEOFF_MAX_S",
-           "POSE_TOLERANCE_RAD"]
+           "START_FROM", "TAKEOFF_RATE_RAD_S", "TAKEOFF_ACCEL_RAD_S2", "TAKEOFF_MIN_S",
+           "TAKEOFF_MAX_S", "POSE_TOLERANCE_RAD"]
 
 #: ``--start-from`` choices: the pose the rig reports (a transition first) or the scenario
 #: at once, whatever the pose.
 START_FROM = ("rest", "zero")
 #: Peak rate of the transition on either axis, rad/s (about 29 deg/s).
 TAKEOFF_RATE_RAD_S = 0.5
+#: Peak acceleration of the transition on either axis, rad/s^2: the paper's reference itself
+#: peaks at 0.35 rad/s^2 (yaw). A faster take-off asks the rotors for more torque than the
+#: AERO's saturated, lagging motors give, and its laws fall behind the reference (PID by
+#: 0.96 k_a at 1 rad/s^2, see the module docstring).
+TAKEOFF_ACCEL_RAD_S2 = 0.35
+#: Peak acceleration of a rest-to-rest quintic over a gap d in T s: 10 / sqrt(3) d / T^2.
+_REST_TO_REST_ACCEL = 10.0 / math.sqrt(3.0)
 #: Shortest transition, s.
 TAKEOFF_MIN_S = 1.0
 #: Longest transition, s (the run log is sized for it; a pose farther away is refused).
@@ -80,12 +95,13 @@ class TakeOff:
     name = "takeoff"
 
     def __init__(self, scenario: Any, start: np.ndarray, start_rate: np.ndarray,
-                 duration: float, max_rate: float) -> None:
+                 duration: float, max_rate: float, max_accel: float = math.inf) -> None:
         self.scenario = scenario
         self.start = np.asarray(start, dtype=float).copy()
         self.start_rate = np.asarray(start_rate, dtype=float).copy()
         self.duration = float(duration)
         self.max_rate = float(max_rate)
+        self.max_accel = float(max_accel)
         end = scenario(0.0)
         self.coefficients = (quintic_coefficients(self.start, self.start_rate, np.zeros(2),
                                                   end.y_d, end.yd_dot, end.yd_ddot,
@@ -102,10 +118,18 @@ class TakeOff:
 
     def peak_rate(self) -> float:
         """The transition's largest |rate| on either axis, rad/s (on a fine grid)."""
+        return self._peak(1)
+
+    def peak_accel(self) -> float:
+        """The transition's largest |acceleration| on either axis, rad/s^2 (on a fine
+        grid)."""
+        return self._peak(2)
+
+    def _peak(self, order: int) -> float:
         if self.duration <= 0:
             return 0.0
         t = np.linspace(0.0, self.duration, _RATE_GRID)[:, None]
-        return float(np.max(np.abs(_poly(self.coefficients, t)[1])))
+        return float(np.max(np.abs(_poly(self.coefficients, t)[order])))
 
     def steps(self, period: float) -> int:
         """Control steps of the transition at ``period`` s."""
@@ -117,6 +141,7 @@ class TakeOff:
         return {"name": self.name, "from_pose_rad": self.start.tolist(),
                 "from_rate_rad_s": self.start_rate.tolist(), "duration_s": self.duration,
                 "max_rate_rad_s": self.max_rate, "peak_rate_rad_s": self.peak_rate(),
+                "max_accel_rad_s2": self.max_accel, "peak_accel_rad_s2": self.peak_accel(),
                 "scenario": inner}
 
 
@@ -127,17 +152,22 @@ class TakeOffPlanner:
     ----------
     max_rate
         Peak rate of the transition on either axis, rad/s.
+    max_accel
+        Peak acceleration of the transition on either axis, rad/s^2.
     min_s, max_s
         Shortest and longest transition, s.
     tolerance
         A pose within this of the scenario's start (rad, both axes) gets no transition.
     """
 
-    def __init__(self, *, max_rate: float = TAKEOFF_RATE_RAD_S, min_s: float = TAKEOFF_MIN_S,
+    def __init__(self, *, max_rate: float = TAKEOFF_RATE_RAD_S,
+                 max_accel: float = TAKEOFF_ACCEL_RAD_S2, min_s: float = TAKEOFF_MIN_S,
                  max_s: float = TAKEOFF_MAX_S, tolerance: float = POSE_TOLERANCE_RAD) -> None:
-        if not (max_rate > 0 and 0 < min_s <= max_s):
-            raise ValueError("take-off: need max_rate > 0 and 0 < min_s <= max_s")
+        if not (max_rate > 0 and max_accel > 0 and 0 < min_s <= max_s):
+            raise ValueError("take-off: need max_rate > 0, max_accel > 0 and "
+                             "0 < min_s <= max_s")
         self.max_rate, self.min_s, self.max_s = float(max_rate), float(min_s), float(max_s)
+        self.max_accel = float(max_accel)
         self.tolerance = float(tolerance)
 
     def max_steps(self, period: float) -> int:
@@ -160,7 +190,7 @@ class TakeOffPlanner:
         start = scenario(0.0)
         gap = float(np.max(np.abs(start.y_d - pose)))
         if gap <= self.tolerance:
-            return TakeOff(scenario, pose, rate, 0.0, self.max_rate)
+            return TakeOff(scenario, pose, rate, 0.0, self.max_rate, self.max_accel)
         # a rig still moving (the free-running twin falling onto its stop) starts the
         # transition at its rate, held to half the bound (else no quintic keeps the bound)
         for start_rate in (np.clip(rate, -0.5 * self.max_rate, 0.5 * self.max_rate),
@@ -177,11 +207,13 @@ class TakeOffPlanner:
     def _fit(self, scenario: Any, pose: np.ndarray, rate: np.ndarray, gap: float
              ) -> TakeOff | None:
         """The shortest transition (10 % steps from the rest-to-rest estimate) that keeps
-        the rate bound, or None if none of at most ``max_s`` does."""
-        T = max(self.min_s, 15.0 / 8.0 * gap / self.max_rate)
+        the rate and acceleration bounds, or None if none of at most ``max_s`` does."""
+        T = max(self.min_s, 15.0 / 8.0 * gap / self.max_rate,
+                math.sqrt(_REST_TO_REST_ACCEL * gap / self.max_accel))
         while True:
-            plan = TakeOff(scenario, pose, rate, T, self.max_rate)
-            if plan.peak_rate() <= self.max_rate * (1 + 1e-9):
+            plan = TakeOff(scenario, pose, rate, T, self.max_rate, self.max_accel)
+            if (plan.peak_rate() <= self.max_rate * (1 + 1e-9)
+                    and plan.peak_accel() <= self.max_accel * (1 + 1e-9)):
                 return plan
             if T >= self.max_s:
                 return None
