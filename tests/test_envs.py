@@ -379,3 +379,77 @@ def test_baseline_tool_prints_the_table(capsys) -> None:
     assert set(rows) == {"zero", "random", "LQR+I", "ANNIBOCC"}
     assert "0.30 / 0.3 |" in rows["ANNIBOCC"] and "| 0 / 1 |" in rows["ANNIBOCC"]
     assert "| 1 / 1 |" in rows["zero"]          # the zero policy breaches at 0.2 s
+
+
+def test_both_forms_take_one_configuration_and_refuse_unknown_settings() -> None:
+    from twin.envs.task import EnvConfig
+
+    cfg = EnvConfig(params="quanser-heli", frame_skip=2, episode_s=0.2, k_a=0.3)
+    single = Heli2DOFEnv(config=cfg, episode_s=0.1)           # a keyword over the config
+    vec = Heli2DOFVectorEnv(2, config=cfg, nthread=1)
+    assert single.config == EnvConfig.of(cfg, episode_s=0.1)
+    assert vec.config == cfg and single.params.name == vec.params.name == "quanser-heli"
+    assert single.max_episode_steps == 50 and vec.max_episode_steps == 100
+    np.testing.assert_array_equal(single.k_a, vec.k_a)
+    vec.close()
+    with pytest.raises(TypeError, match="frameskip"):
+        Heli2DOFEnv(frameskip=2)
+    with pytest.raises(TypeError, match="frameskip"):
+        Heli2DOFVectorEnv(2, frameskip=2)
+    with pytest.raises(ValueError, match="start_from"):
+        Heli2DOFEnv(start_from="level")
+    with pytest.raises(ValueError, match="single"):
+        Heli2DOFVectorEnv(2, start_from="rest")
+
+
+def test_an_episode_takes_off_from_the_pose_the_rig_reports() -> None:
+    """start_from='rest' (the default on a HAL rig): the episode follows the take-off of
+    twin.run.takeoff from the reset's pose, then the reference whole; the summary reports
+    the transition apart, as simulate's does."""
+    env = EpisodeLog(Heli2DOFEnv("quanser-heli", start_from="rest", reset_noise_scale=0.2,
+                                 episode_s=0.3, frame_skip=2))
+    policy = ControllerPolicy.for_env(env, "pid")
+    obs, info = env.reset(seed=4)
+    u = env.unwrapped
+    assert info["takeoff_s"] > 1.0 and u.takeoff_steps % 2 == 0
+    np.testing.assert_allclose(obs[4:6], obs[0:2], atol=1e-12)   # the reference starts there
+    policy.reset()
+    steps = 0
+    while True:
+        obs, _, term, trunc, _ = env.step(policy(obs))
+        steps += 1
+        if term or trunc:
+            break
+    assert trunc and not term
+    assert steps == (u.takeoff_steps + 300) // 2   # 0.3 s at 1 kHz, 2 periods a step
+    s = env.summary()
+    assert s["takeoff"]["steps"] == u.takeoff_steps // 2 and s["takeoff"]["completed"]
+    assert s["takeoff"]["constraint_breaches"] == 0 and s["steps"] == 150
+    assert s["takeoff"]["peak_rate_rad_s"] <= 0.5 + 1e-9
+
+
+@pytest.mark.network
+def test_an_episode_on_a_rig_resting_on_its_stop_takes_off_by_default() -> None:
+    from twin.hal.loopback import serve_in_thread
+    from twin.plant.params import load_params
+
+    plant = load_params("quanser-heli")
+    rest = np.array([plant.rest_pitch, 0.0, 0.0, 0.0])
+    with serve_in_thread(plant, lockstep=True, initial_state=rest, watchdog_s=10.0) as server:
+        env = EpisodeLog(Heli2DOFEnv("quanser-heli", rig=f"udpout:127.0.0.1:"
+                                     f"{server.address[1]}", episode_s=0.2))
+        try:
+            policy = ControllerPolicy.for_env(env, "pid")
+            obs, info = env.reset(seed=0)
+            assert abs(obs[0] - plant.rest_pitch) < 1e-2 and info["takeoff_s"] > 2.0
+            policy.reset()
+            while True:
+                obs, _, term, trunc, _ = env.step(policy(obs))
+                if term or trunc:
+                    break
+        finally:
+            env.close()
+    s = env.summary()
+    assert trunc and not term, s["stop_reason"]
+    assert s["takeoff"]["completed"] and s["takeoff"]["constraint_breaches"] == 0
+    assert s["constraint_breaches"] == 0

@@ -57,6 +57,7 @@ class EpisodeLog(gym.Wrapper):
         self._pending: tuple[np.ndarray, dict[str, Any], StateSample] | None = None
         self._wall0 = 0.0
         self._open = False
+        self._takeoff_rows = 0
 
     def reset(self, **kwargs: Any) -> tuple[np.ndarray, dict[str, Any]]:
         """End the current episode's log (as stopped early) and start the next one's."""
@@ -65,7 +66,8 @@ class EpisodeLog(gym.Wrapper):
         obs, info = self.env.reset(**kwargs)
         self.episode += 1
         env = self.env.unwrapped
-        self.runlog = RunLog(env.max_episode_steps + 1)
+        self._takeoff_rows = env.takeoff_steps // env.frame_skip
+        self.runlog = RunLog(env.max_episode_steps + self._takeoff_rows + 1)
         self.meta = json_ready({
             "package": "heli2dof", "version": twin.__version__,
             "controller": self.policy_name, "controller_settings": {},
@@ -98,7 +100,8 @@ class EpisodeLog(gym.Wrapper):
         super().close()
 
     def summary(self) -> dict[str, Any]:
-        """:func:`twin.run.loop.summarize` of the last finished episode."""
+        """:func:`twin.run.loop.summarize` of the last finished episode (after a take-off
+        from rest, the scenario's figures, and the transition's under ``takeoff``)."""
         if self.result is None:
             raise RuntimeError("no finished episode yet")
         return summarize(self.result, self.env.unwrapped.k_a)
@@ -143,6 +146,8 @@ class EpisodeLog(gym.Wrapper):
                                          float(info["t"]))
         self.result = RunResult(log=lg, steps=lg.n, stopped_early=stopped_early,
                                 stop_reason=reason, wall_s=time.perf_counter() - self._wall0,
-                                period=env.dt, meta=self.meta, error=error)
+                                period=env.dt, meta=self.meta, error=error,
+                                takeoff_steps=min(self._takeoff_rows, lg.n),
+                                takeoff=env.takeoff_doc)
         self._pending = None
         self.on_end(self.result)

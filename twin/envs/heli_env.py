@@ -16,13 +16,12 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from controllers import DEFAULT_K_A, ReferenceGenerator
 from twin.envs import terms
 from twin.envs.render import RigRenderer
-from twin.envs.task import SIM_URI, Task, TaskView
-from twin.hal import EnvelopeBreach, Rig, StateSample, open_rig
+from twin.envs.task import SIM_URI, EnvConfig, Task, TaskView
+from twin.hal import Envelope, EnvelopeBreach, Rig, StateSample, open_rig
 from twin.plant.params import HeliParams
-from twin.run.scenario import PAPER_DURATION_S
+from twin.run.takeoff import TakeOffPlanner
 
 __all__ = ["Heli2DOFEnv"]
 
@@ -67,50 +66,42 @@ class Heli2DOFEnv(TaskView, gym.Env):
     is ``env.unwrapped.last_sample``.
 
     ## Starting State
-    ``x(0) = 0`` (level, at rest, gear at rest) plus, per reset, a uniform draw of
-    ``+-reset_noise_scale`` (rad, rad/s) on each state; the plant constants are scaled by
+    On ``sim:``, ``x(0) = 0`` (level, at rest, gear at rest) plus, per reset, a uniform draw
+    of ``+-reset_noise_scale`` (rad, rad/s) on each state; the plant constants are scaled by
     factors in ``[1 - param_noise, 1 + param_noise]`` per reset
     (:meth:`~twin.plant.params.HeliParams.perturbed`). Both come from the environment's
-    seeded generator (``reset(seed=...)``), on ``sim:`` only.
+    seeded generator (``reset(seed=...)``), on ``sim:`` only. A HAL rig starts where it is
+    (a real 2-DOF Helicopter rests on its stop at -40.5 deg).
+
+    **Take-off from rest** (``start_from="rest"``, the default on a HAL rig): the episode
+    follows the transition of :mod:`twin.run.takeoff` from the pose of the reset's sample to
+    the reference's start (a quintic per axis, peak rate 0.5 rad/s and acceleration
+    0.35 rad/s^2, at least 1 s; none if the pose is already within 1 mrad), then the
+    reference whole; the observation's reference, the error z1 and the constraint all
+    follow it, and the episode is longer by the transition (``info["takeoff_s"]`` at
+    reset, ``env.unwrapped.takeoff_steps``). ``start_from="zero"`` (the default on
+    ``sim:``) starts the reference at once.
 
     ## Episode End
     - **terminated**: the output constraint is breached (``|z1| >= k_a`` on either axis), or
-      the measured state leaves the mechanical pitch stops (or the safety layer's envelope,
-      which disarms the rig); the rig is disarmed at once;
-    - **truncated**: after ``episode_s`` seconds of rig time.
+      the measured state leaves the mechanical pitch stops (during a take-off, which may
+      start on a stop: the safety layer's envelope, 2 deg wider), or the safety layer's
+      envelope, which disarms the rig; the rig is disarmed at once;
+    - **truncated**: after ``episode_s`` seconds of rig time (after the take-off).
 
     ## Arguments
     params
-        Plant: a preset name, TOML path or :class:`~twin.plant.params.HeliParams`
-        (default ``"paper"``). On a MAVLink rig, the physical rig's parameters.
-    nominal
-        The nominal parameters a model-based policy may use (``env.unwrapped.nominal``);
-        default: ``params``.
-    backlash
-        Gear slack on the twin (``sim:`` only).
-    reference
-        A name of :data:`controllers.REFERENCE_NAMES` or a
-        :class:`~controllers.references.ReferenceGenerator` (default ``"paper"``).
-    k_a
-        Output constraint, rad (scalar or [pitch, yaw]; default 0.1 rad, the project's).
-    episode_s
-        Episode length, s of rig time (default 25 s, the paper's figures).
-    frame_skip
-        Rig control periods per environment step; the action is held over them (default 1:
-        one step per period, 1 ms on both presets).
-    action_range
-        Volts [Vp, Vy] of an action of +-1 (default: see Action Space).
-    param_noise
-        Half-width of the relative per-reset perturbation of the plant constants (default 0).
-    reset_noise_scale
-        Half-width of the uniform per-reset initial-state noise, rad and rad/s (default 0).
-    rig
-        ``"sim:"`` (the twin of ``params``), ``"sim:PRESET"``, or any HAL URI, e.g.
-        ``"udpout:127.0.0.1:14560"`` (a served twin: ``heli2dof rig --listen ... --lockstep``).
-    signing_key_file
-        MAVLink 2 signing key file for a MAVLink rig.
-    healthy_reward, tracking_weight, barrier_weight, input_variation_weight
-        Reward weights (:class:`~twin.envs.terms.RewardWeights`).
+        Plant (a preset name, TOML path or :class:`~twin.plant.params.HeliParams`), the one
+        positional setting.
+    config
+        An :class:`~twin.envs.task.EnvConfig`: every setting this environment shares with
+        the vector form (``params``, ``nominal``, ``backlash``, ``reference``, ``k_a``,
+        ``episode_s``, ``frame_skip``, ``action_range``, ``param_noise``,
+        ``reset_noise_scale``, ``rig``, ``signing_key_file``, ``start_from`` and the reward
+        weights), documented there.
+    **settings
+        Any of those settings as keywords, over ``config`` (``gym.make(ID,
+        params="quanser-heli", frame_skip=10)``); an unknown one raises ``TypeError``.
     render_mode
         ``None`` or ``"rgb_array"`` (needs an OpenGL context: ``MUJOCO_GL=egl`` or
         ``osmesa`` on a machine without a display).
@@ -122,39 +113,32 @@ class Heli2DOFEnv(TaskView, gym.Env):
 
     def __init__(
         self,
-        params: str | Path | HeliParams = "paper",
+        params: str | Path | HeliParams | None = None,
         *,
-        nominal: str | Path | HeliParams | None = None,
-        backlash: bool = True,
-        reference: str | ReferenceGenerator = "paper",
-        k_a: Any = DEFAULT_K_A,
-        episode_s: float = PAPER_DURATION_S,
-        frame_skip: int = 1,
-        action_range: tuple[float, float] | None = None,
-        param_noise: float = 0.0,
-        reset_noise_scale: float = 0.0,
-        rig: str = SIM_URI,
-        signing_key_file: str | Path | None = None,
-        healthy_reward: float = terms.RewardWeights.healthy_reward,
-        tracking_weight: float = terms.RewardWeights.tracking_weight,
-        barrier_weight: float = terms.RewardWeights.barrier_weight,
-        input_variation_weight: float = terms.RewardWeights.input_variation_weight,
+        config: EnvConfig | None = None,
         render_mode: str | None = None,
         width: int = 480,
         height: int = 480,
+        **settings: Any,
     ) -> None:
-        self.task = Task.build(
-            rig=rig, params=params, nominal=nominal, backlash=backlash, reference=reference,
-            k_a=k_a, episode_s=episode_s, frame_skip=frame_skip, action_range=action_range,
-            param_noise=param_noise, reset_noise_scale=reset_noise_scale,
-            healthy_reward=healthy_reward, tracking_weight=tracking_weight,
-            barrier_weight=barrier_weight, input_variation_weight=input_variation_weight)
-        self.rig_uri = rig
-        self.is_sim = rig.startswith(SIM_URI)
+        if params is not None:
+            settings["params"] = params
+        cfg = EnvConfig.of(config, **settings)
+        self.task = Task.build(cfg)
+        self.rig_uri = rig = cfg.rig
+        self.is_sim = cfg.is_sim
         if not self.is_sim and (self.task.param_noise > 0 or self.task.reset_noise_scale > 0):
             raise ValueError(f"param_noise and reset_noise_scale randomise the twin; rig "
                              f"{rig!r} is not 'sim:' and cannot be randomised")
-        self.signing_key_file = signing_key_file
+        self.signing_key_file = cfg.signing_key_file
+        #: the take-off planner of each episode (``start_from``), else None
+        self.takeoff = TakeOffPlanner() if cfg.takes_off else None
+        self._takeoff_envelope = Envelope.for_params(self.params)
+        #: the reference this episode follows: the take-off, then ``reference`` whole
+        self.episode_reference: Any = self.reference
+        #: this episode's take-off (:meth:`twin.run.takeoff.TakeOff.describe`), else None
+        self.takeoff_doc: dict[str, Any] | None = None
+        self._takeoff_steps = 0
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or one of "
                              f"{self.metadata['render_modes']}, got {render_mode!r}")
@@ -206,8 +190,11 @@ class Heli2DOFEnv(TaskView, gym.Env):
         self._prev_action = np.zeros(2)
         self._done = False
         self._sample = self.rig.read()
+        self._plan_takeoff(self._sample.state)
         self._obs = self._observe(self._sample.state, 0.0)
-        return self._obs.copy(), self._info(stop_reason=None, x0=x0)
+        info = self._info(stop_reason=None, x0=x0)
+        info["takeoff_s"] = self._takeoff_steps * self.period
+        return self._obs.copy(), info
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """Hold ``action`` for ``frame_skip`` rig periods; return the usual five values.
@@ -244,14 +231,19 @@ class Heli2DOFEnv(TaskView, gym.Env):
         z1 = obs[10:12]
         rewards = terms.reward_terms(z1, self.k_a, a, self._prev_action, self.dt, self.weights)
         if not breach:
-            if terms.envelope_left(obs[0:4], self.envelope):
+            # a rig that takes off from its stop starts on it: until the scenario begins,
+            # the episode ends where the safety layer would stop the rig (2 deg wider)
+            envelope = (self._takeoff_envelope if self._k <= self._takeoff_steps
+                        else self.envelope)
+            if terms.envelope_left(obs[0:4], envelope):
                 breach, stop_reason = True, f"reached a pitch stop: {obs[0]:.4f} rad"
             elif terms.constraint_breached(z1, self.k_a):
                 breach, stop_reason = True, (f"output constraint |z1| >= k_a: z1 = "
                                              f"{z1.tolist()} rad, k_a = {self.k_a.tolist()}")
         if breach:
             rewards["reward_survive"] = np.zeros(())
-        truncated = not breach and self._k >= self.max_episode_steps * self.frame_skip
+        truncated = not breach and \
+            self._k >= self.max_episode_steps * self.frame_skip + self._takeoff_steps
         self._prev_action = a
         self._obs = obs
         if breach or truncated:
@@ -296,8 +288,34 @@ class Heli2DOFEnv(TaskView, gym.Env):
         """Episode time, s: the number of rig periods taken times the period."""
         return self._k * self.period
 
+    def _plan_takeoff(self, state: np.ndarray) -> None:
+        """This episode's reference: from the pose of the reset's sample, the take-off
+        (:mod:`twin.run.takeoff`), then the scenario whole; the episode is longer by the
+        transition, in whole environment steps. Raises ``TakeOffError`` (the rig disarmed)
+        if no transition reaches the scenario's start within its bounds."""
+        self.episode_reference, self._takeoff_steps = self.reference, 0
+        self.takeoff_doc = None
+        if self.takeoff is None:
+            return
+        try:
+            plan = self.takeoff.plan(self.reference, state)
+        except ValueError:
+            self._done = True
+            self._safe_stop()
+            raise
+        skip = self.frame_skip
+        self._takeoff_steps = -(-plan.steps(self.period) // skip) * skip
+        self.takeoff_doc = plan.describe()
+        if self._takeoff_steps:
+            self.episode_reference = plan
+
+    @property
+    def takeoff_steps(self) -> int:
+        """Rig periods of this episode's take-off (0: none), a multiple of ``frame_skip``."""
+        return self._takeoff_steps
+
     def _observe(self, measured: np.ndarray, t: float) -> np.ndarray:
-        ref = self.reference(t)
+        ref = self.episode_reference(t)
         return terms.observe(measured, ref.y_d, ref.yd_dot, ref.yd_ddot)
 
     def _info(self, *, stop_reason: str | None, x0: np.ndarray | None = None

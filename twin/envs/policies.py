@@ -54,7 +54,7 @@ class ControllerPolicy:
         It is built on the environment's nominal model at its step ``env.dt``; ``gains`` are
         the law's constructor keywords (``k_a`` defaults to the environment's for ANNIBOCC).
         """
-        env = getattr(env, "unwrapped", env)
+        env = env.unwrapped   # a gymnasium Env (or wrapper): the environment itself
         if name == "annibocc":
             gains.setdefault("k_a", tuple(env.k_a.tolist()))
         controller = make_controller(name, env.nominal.model(), env.dt, **gains)

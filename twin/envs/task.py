@@ -1,14 +1,17 @@
 """The task both forms of the environment share: plant, reference, bound, timing, reward.
 
-:class:`Task` checks and holds the keyword arguments common to
-:class:`~twin.envs.heli_env.Heli2DOFEnv` and :class:`~twin.envs.vector_env.Heli2DOFVectorEnv`
-(their meaning is documented on :class:`~twin.envs.heli_env.Heli2DOFEnv`), so that the two
-forms cannot drift apart; :class:`TaskView` gives an environment the task's fields as its
-own attributes (``env.k_a``, ``env.dt``, ...).
+:class:`EnvConfig` is the one configuration of :class:`~twin.envs.heli_env.Heli2DOFEnv` and
+:class:`~twin.envs.vector_env.Heli2DOFVectorEnv`: every setting they share, with its default
+and meaning, declared once. Both constructors take a ``config`` and/or the same settings as
+keywords (``gym.make(ID, params="quanser-heli", frame_skip=10)``), so a new option is one
+field here. :class:`Task` is a configuration checked and resolved (parameters loaded, the
+reference built, the bound broadcast), and :class:`TaskView` gives an environment the
+task's fields as its own attributes (``env.k_a``, ``env.dt``, ...).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -17,15 +20,114 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
-from controllers import ReferenceGenerator, make_reference
+from controllers import DEFAULT_K_A, ReferenceGenerator, make_reference
 from twin.envs import terms
 from twin.hal import Envelope
 from twin.plant.params import HeliParams, resolve_params
+from twin.run.scenario import PAPER_DURATION_S
+from twin.run.takeoff import START_FROM
 
-__all__ = ["Task", "TaskView", "SIM_URI"]
+__all__ = ["EnvConfig", "Task", "TaskView", "SIM_URI"]
 
 #: The HAL URI of the in-process twin (``sim:``, optionally followed by a preset or TOML path).
 SIM_URI = "sim:"
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """The settings both forms of the environment share (unchecked: :meth:`Task.build`
+    checks them and names the bad one).
+
+    Attributes
+    ----------
+    params
+        Plant: a preset name, TOML path or :class:`~twin.plant.params.HeliParams`
+        (default ``"paper"``). On a MAVLink rig, the physical rig's parameters.
+    nominal
+        The nominal parameters a model-based policy may use (``env.unwrapped.nominal``);
+        default: ``params``.
+    backlash
+        Gear slack on the twin (``sim:`` only).
+    reference
+        A name of :data:`controllers.REFERENCE_NAMES` or a
+        :class:`~controllers.references.ReferenceGenerator` (default ``"paper"``).
+    k_a
+        Output constraint, rad (scalar or [pitch, yaw]; default 0.1 rad, the project's).
+    episode_s
+        Episode length, s of rig time (default 25 s, the paper's figures); a take-off from
+        rest comes before it.
+    frame_skip
+        Rig control periods per environment step; the action is held over them (default 1).
+    action_range
+        Volts [Vp, Vy] of an action of +-1 (default: the preset's voltage limits, 150 V per
+        channel on a preset without limits).
+    param_noise
+        Half-width of the relative per-reset perturbation of the plant constants (default 0;
+        ``sim:`` only).
+    reset_noise_scale
+        Half-width of the uniform per-reset initial-state noise, rad and rad/s (default 0;
+        ``sim:`` only).
+    rig
+        ``"sim:"`` (the twin of ``params``), ``"sim:PRESET"``, or any HAL URI, e.g.
+        ``"udpout:127.0.0.1:14560"`` (the single environment only).
+    signing_key_file
+        MAVLink 2 signing key file for a MAVLink rig.
+    start_from
+        ``"rest"``: each episode takes off from the pose the rig reports at reset, along the
+        transition of :mod:`twin.run.takeoff` (as ``heli2dof simulate --start-from rest``),
+        then the reference whole; ``"zero"``: the reference at once. ``None`` (default):
+        ``"rest"`` on a HAL rig, ``"zero"`` on ``sim:``, whose episode starts where the
+        seeded reset put it (x(0) = 0 plus ``reset_noise_scale``, an initial error on
+        purpose). The vector form simulates only, and starts from zero.
+    healthy_reward, tracking_weight, barrier_weight, input_variation_weight
+        Reward weights (:class:`~twin.envs.terms.RewardWeights`).
+    """
+
+    params: str | Path | HeliParams = "paper"
+    nominal: str | Path | HeliParams | None = None
+    backlash: bool = True
+    reference: str | ReferenceGenerator = "paper"
+    k_a: Any = DEFAULT_K_A
+    episode_s: float = PAPER_DURATION_S
+    frame_skip: int = 1
+    action_range: tuple[float, float] | None = None
+    param_noise: float = 0.0
+    reset_noise_scale: float = 0.0
+    rig: str = SIM_URI
+    signing_key_file: str | Path | None = None
+    start_from: str | None = None
+    healthy_reward: float = terms.RewardWeights.healthy_reward
+    tracking_weight: float = terms.RewardWeights.tracking_weight
+    barrier_weight: float = terms.RewardWeights.barrier_weight
+    input_variation_weight: float = terms.RewardWeights.input_variation_weight
+
+    @classmethod
+    def of(cls, config: EnvConfig | None = None, **settings: Any) -> EnvConfig:
+        """``config`` (default: all defaults) with ``settings`` replaced.
+
+        Raises
+        ------
+        TypeError
+            A setting that is not a field, naming it and the known ones.
+        """
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(settings) - names)
+        if unknown:
+            raise TypeError(f"unknown environment setting(s) {', '.join(unknown)}; known: "
+                            f"{', '.join(sorted(names))}")
+        if config is not None and not isinstance(config, EnvConfig):
+            raise TypeError(f"config must be an EnvConfig, got {config!r}")
+        return dataclasses.replace(config or cls(), **settings)
+
+    @property
+    def is_sim(self) -> bool:
+        """The rig is the in-process twin (``sim:``)."""
+        return self.rig.startswith(SIM_URI)
+
+    @property
+    def takes_off(self) -> bool:
+        """Episodes take off from the pose the rig reports (see ``start_from``)."""
+        return (not self.is_sim) if self.start_from is None else self.start_from == "rest"
 
 
 @dataclass(frozen=True, eq=False)
@@ -50,15 +152,12 @@ class Task:
     #: the safety layer's wider envelope disarms the rig.
     envelope: Envelope
 
+    #: The configuration it was built from.
+    config: EnvConfig
+
     @classmethod
-    def build(cls, *, rig: str, params: str | Path | HeliParams,
-              nominal: str | Path | HeliParams | None, backlash: bool,
-              reference: str | ReferenceGenerator, k_a: Any, episode_s: float,
-              frame_skip: int, action_range: tuple[float, float] | None,
-              param_noise: float, reset_noise_scale: float, healthy_reward: float,
-              tracking_weight: float, barrier_weight: float,
-              input_variation_weight: float) -> Task:
-        """Check every keyword; ``sim:PRESET`` in ``rig`` overrides ``params``.
+    def build(cls, config: EnvConfig) -> Task:
+        """Check every setting of ``config``; ``sim:PRESET`` in ``rig`` overrides ``params``.
 
         Raises
         ------
@@ -67,10 +166,15 @@ class Task:
         ParameterError
             A bad parameter set or file.
         """
+        c = config
+        rig, frame_skip, k_a, episode_s = c.rig, c.frame_skip, c.k_a, c.episode_s
         if not isinstance(rig, str):
             raise TypeError(f"rig must be a HAL URI string, got {rig!r}")
+        if c.start_from is not None and c.start_from not in START_FROM:
+            raise ValueError(f"start_from must be None or one of {START_FROM}, "
+                             f"got {c.start_from!r}")
         spec = rig[len(SIM_URI):] if rig.startswith(SIM_URI) else ""
-        plant = resolve_params(spec or params)
+        plant = resolve_params(spec or c.params)
         if isinstance(frame_skip, bool) or not isinstance(frame_skip, int | np.integer) \
                 or frame_skip < 1:
             raise ValueError(f"frame_skip must be an integer >= 1, got {frame_skip!r}")
@@ -83,20 +187,22 @@ class Task:
                              f"got {episode_s!r}")
         period = plant.control_period
         dt = period * int(frame_skip)
+        reference = c.reference
         return cls(
             params=plant,
-            nominal=plant if nominal is None else resolve_params(nominal),
-            backlash=bool(backlash),
+            nominal=plant if c.nominal is None else resolve_params(c.nominal),
+            backlash=bool(c.backlash),
             reference=make_reference(reference) if isinstance(reference, str) else reference,
             k_a=k, frame_skip=int(frame_skip), period=period, dt=dt,
             episode_s=float(episode_s),
             max_episode_steps=max(1, int(round(episode_s / dt))),
-            action_range=terms.action_range_for(plant, action_range),
-            param_noise=_non_negative("param_noise", param_noise),
-            reset_noise_scale=_non_negative("reset_noise_scale", reset_noise_scale),
-            weights=terms.RewardWeights(healthy_reward, tracking_weight, barrier_weight,
-                                        input_variation_weight),
+            action_range=terms.action_range_for(plant, c.action_range),
+            param_noise=_non_negative("param_noise", c.param_noise),
+            reset_noise_scale=_non_negative("reset_noise_scale", c.reset_noise_scale),
+            weights=terms.RewardWeights(c.healthy_reward, c.tracking_weight,
+                                        c.barrier_weight, c.input_variation_weight),
             envelope=Envelope.for_params(plant, margin=0.0),
+            config=c,
         )
 
     def action_space(self) -> spaces.Box:
@@ -131,6 +237,7 @@ class TaskView:
                             doc="Volts [Vp, Vy] of an action of +-1.")
     weights = property(lambda self: self.task.weights, doc="The reward weights.")
     envelope = property(lambda self: self.task.envelope, doc="The episode-end envelope.")
+    config = property(lambda self: self.task.config, doc="The environment's configuration.")
 
 
 def _non_negative(name: str, value: Any) -> float:

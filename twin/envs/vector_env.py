@@ -28,12 +28,10 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from controllers import DEFAULT_K_A, ReferenceGenerator
 from twin.envs import terms
-from twin.envs.task import SIM_URI, Task, TaskView
+from twin.envs.task import SIM_URI, EnvConfig, Task, TaskView
 from twin.plant.batch import BatchTwin
 from twin.plant.params import HeliParams
-from twin.run.scenario import PAPER_DURATION_S
 
 __all__ = ["Heli2DOFVectorEnv"]
 
@@ -45,13 +43,13 @@ class Heli2DOFVectorEnv(TaskView, VectorEnv):
     ----------
     num_envs
         Number of rigs N.
+    config, **settings
+        The settings shared with :class:`~twin.envs.heli_env.Heli2DOFEnv`: an
+        :class:`~twin.envs.task.EnvConfig` and/or its fields as keywords (``rig`` must be
+        ``sim:``, ``param_noise`` 0, ``start_from`` None or ``"zero"``, and there is no
+        ``signing_key_file``).
     nthread
         Threads of the batch engine (default: the number of CPUs).
-    params, nominal, backlash, reference, k_a, episode_s, frame_skip, action_range,
-    param_noise, reset_noise_scale, rig, healthy_reward, tracking_weight, barrier_weight,
-    input_variation_weight
-        As for :class:`~twin.envs.heli_env.Heli2DOFEnv` (``rig`` must be ``sim:`` and
-        ``param_noise`` 0).
     render_mode
         Must be None (render one rig with the single environment).
     """
@@ -61,43 +59,36 @@ class Heli2DOFVectorEnv(TaskView, VectorEnv):
     def __init__(
         self,
         num_envs: int = 1,
-        params: str | Path | HeliParams = "paper",
+        params: str | Path | HeliParams | None = None,
         *,
-        nominal: str | Path | HeliParams | None = None,
-        backlash: bool = True,
-        reference: str | ReferenceGenerator = "paper",
-        k_a: Any = DEFAULT_K_A,
-        episode_s: float = PAPER_DURATION_S,
-        frame_skip: int = 1,
-        action_range: tuple[float, float] | None = None,
-        param_noise: float = 0.0,
-        reset_noise_scale: float = 0.0,
-        rig: str = SIM_URI,
-        healthy_reward: float = terms.RewardWeights.healthy_reward,
-        tracking_weight: float = terms.RewardWeights.tracking_weight,
-        barrier_weight: float = terms.RewardWeights.barrier_weight,
-        input_variation_weight: float = terms.RewardWeights.input_variation_weight,
+        config: EnvConfig | None = None,
         nthread: int | None = None,
         render_mode: str | None = None,
+        **settings: Any,
     ) -> None:
+        if params is not None:
+            settings["params"] = params
+        cfg = EnvConfig.of(config, **settings)
+        rig, param_noise = cfg.rig, cfg.param_noise
         if not (isinstance(rig, str) and rig.startswith(SIM_URI)):
             raise ValueError(f"the vector form simulates the twin only (rig='sim:'), got "
                              f"rig={rig!r}; use the single environment for a MAVLink rig")
         if float(param_noise) != 0.0:
             raise ValueError("the vector form's rigs keep the parameters they are built with "
                              f"(BatchTwin), so param_noise must be 0, got {param_noise!r}")
+        if cfg.takes_off:
+            raise ValueError("the vector form's rigs start where their reset puts them "
+                             "(start_from='zero'); take off from rest with the single "
+                             "environment")
+        if cfg.signing_key_file is not None:
+            raise ValueError("the vector form simulates the twin: no signing_key_file")
         if render_mode is not None:
             raise ValueError(f"the vector form does not render (render_mode={render_mode!r});"
                              " render one rig with the single environment")
         if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer) \
                 or num_envs < 1:
             raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
-        self.task = Task.build(
-            rig=rig, params=params, nominal=nominal, backlash=backlash, reference=reference,
-            k_a=k_a, episode_s=episode_s, frame_skip=frame_skip, action_range=action_range,
-            param_noise=param_noise, reset_noise_scale=reset_noise_scale,
-            healthy_reward=healthy_reward, tracking_weight=tracking_weight,
-            barrier_weight=barrier_weight, input_variation_weight=input_variation_weight)
+        self.task = Task.build(cfg)
         self.num_envs = int(num_envs)
         self.render_mode = None
         self.batch = BatchTwin(self.params, self.num_envs, backlash=self.backlash,
