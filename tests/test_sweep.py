@@ -7,6 +7,7 @@ import json
 import numpy as np
 import pytest
 
+from twin.errors import SimulationUnstable
 from twin.sweep import engine
 from twin.sweep.engine import rerun, run_batch
 from twin.sweep.runner import run_sweep
@@ -95,18 +96,37 @@ def test_a_run_that_raises_is_a_row_and_the_sweep_goes_on(monkeypatch, tmp_path)
     class Faulty(real):
         def compute(self, t, x, ref):
             if t == 0.0 and np.any(x[:, 1] == marker):
-                raise RuntimeError("injected fault")
+                raise SimulationUnstable("injected fault")
             return super().compute(t, x, ref)
 
     monkeypatch.setitem(engine.BATCH_LAWS, "lqr", Faulty)
     out = run_sweep(spec, tmp_path / "s", plots=False)
     rows = _table_rows(out.table)
     assert [r["index"] for r in rows] == [0, 1, 2, 3]
-    assert rows[2]["error"] == "RuntimeError: injected fault"
+    assert rows[2]["error"] == "SimulationUnstable: injected fault"
     assert all(r["error"] is None and r["stop_reason"] == "completed"
                for i, r in enumerate(rows) if i != 2)
     assert out.aggregate["failed"] == 1
     assert json.loads((tmp_path / "s" / "summary.json").read_text())["runs"] == 4
+
+
+def test_a_bug_in_a_run_propagates_rather_than_becoming_a_row(monkeypatch) -> None:
+    """A TypeError is the project's bug, not a draw's outcome: no failed row, no silent
+    rerun of the batch one run at a time (issue 22 item 5)."""
+    spec = SweepSpec(controller="lqr", params="paper", initial_spread=0.05, n=2,
+                     duration=0.05, seed=3, batch_size=2)
+    real = engine.BATCH_LAWS["lqr"]
+    calls = []
+
+    class Buggy(real):
+        def compute(self, t, x, ref):
+            calls.append(t)
+            raise TypeError("a bug")
+
+    monkeypatch.setitem(engine.BATCH_LAWS, "lqr", Buggy)
+    with pytest.raises(TypeError, match="a bug"):
+        run_batch(spec, [0, 1], nthread=1)
+    assert len(calls) == 1   # not rerun per run
 
 
 def test_an_interrupted_sweep_resumes_with_the_same_table(monkeypatch, tmp_path) -> None:

@@ -19,13 +19,18 @@ import numpy as np
 from twin.envs import terms
 from twin.envs.render import RigRenderer
 from twin.envs.task import SIM_URI, EnvConfig, Task, TaskView
-from twin.hal import Envelope, EnvelopeBreach, Rig, StateSample, open_rig
+from twin.errors import TwinError
+from twin.hal import Envelope, EnvelopeBreach, Rig, RigError, StateSample, open_rig
 from twin.plant.params import HeliParams
 from twin.run.takeoff import TakeOffPlanner
 
 __all__ = ["Heli2DOFEnv"]
 
 log = logging.getLogger(__name__)
+
+#: What a rig's disarm or close may raise at an episode's end (the link may be why it
+#: ended): logged. Anything else is a bug and propagates.
+_STOP_ERRORS = (RigError, TwinError, OSError)
 
 
 class Heli2DOFEnv(TaskView, gym.Env):
@@ -340,7 +345,7 @@ class Heli2DOFEnv(TaskView, gym.Env):
         try:
             if self.rig is not None:
                 self.rig.disarm()
-        except Exception as exc:  # the link may be why the episode ended
+        except _STOP_ERRORS as exc:  # the link may be why the episode ended
             log.error("disarm at the end of an episode failed: %s", exc)
 
     def _hal_rig(self) -> Rig:
@@ -351,8 +356,9 @@ class Heli2DOFEnv(TaskView, gym.Env):
         if self.rig is not None:
             try:
                 self.rig.close()
-            except Exception as exc:
+            except _STOP_ERRORS as exc:
                 log.error("closing the rig failed: %s", exc)
-            self.rig = None
+            finally:
+                self.rig = None
         self._rig_opened = False
 

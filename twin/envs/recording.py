@@ -77,5 +77,6 @@ class RecordEpisodes(EpisodeLog):
             return
         try:
             rec.finish(result)
-        except Exception as exc:  # a failed recording never stops training
-            log.error("finishing the recording of episode %d failed: %s", self.episode, exc)
+        except Exception:  # noqa: BLE001  last resort: a failed recording never stops
+            # training (rerun, the file system or a bug in the recorder: the traceback says)
+            log.exception("finishing the recording of episode %d failed", self.episode)

@@ -31,6 +31,21 @@ class RenderUnavailable(RuntimeError):
     """No OpenGL context for offscreen rendering (the message says how to get one)."""
 
 
+def _gl_errors() -> tuple[type[BaseException], ...]:
+    """What creating a MuJoCo renderer raises without a usable OpenGL context, by backend:
+    ``mujoco.FatalError`` (glfw without a display), PyOpenGL's ``OpenGL.error.Error``
+    (osmesa without its library), ``RuntimeError`` (a bad ``MUJOCO_GL``), ``ImportError``
+    and ``OSError`` (a GL library that does not load)."""
+    errors: list[type[BaseException]] = [mujoco.FatalError, RuntimeError, ImportError, OSError]
+    try:
+        from OpenGL.error import Error as GLError
+    except ImportError:
+        pass
+    else:
+        errors.append(GLError)
+    return tuple(errors)
+
+
 class RigRenderer:
     """Offscreen images of a rig of ``params``.
 
@@ -55,7 +70,7 @@ class RigRenderer:
         chosen = display.CHOSEN_GL is not None and os.environ.get("MUJOCO_GL") == display.CHOSEN_GL
         try:
             self._renderer = mujoco.Renderer(self.model, height=height, width=width)
-        except Exception as exc:
+        except _gl_errors() as exc:
             backend = os.environ.get("MUJOCO_GL", "(unset: glfw, needs a display)")
             how = ("chosen by twin.envs: " + display.NO_DISPLAY) if chosen else "set"
             raise RenderUnavailable(

@@ -241,19 +241,30 @@ def _warm_up(controller: Controller, reference: Callable[[float], Reference]) ->
     controller.reset()
 
 
+#: What a rig's read, disarm or close may raise on a stop path (the link may be why the run
+#: stopped): logged, and the stop goes on. Anything else is a bug and propagates, after
+#: ``close`` has run.
+_STOP_ERRORS = (RigError, TwinError, OSError)
+
+
 def _safe_stop(rig: Rig, runlog: RunLog) -> None:
     """Disarm and close on every path; fill the last period's applied tau if readable."""
     try:
         if runlog.n:
             final = rig.read()
             runlog.tau[runlog.n - 1] = final.tau
-    except Exception as exc:  # the link may be the reason we stopped
+    except _STOP_ERRORS as exc:  # the link may be the reason we stopped
         log.info("no final sample after stop: %s", exc)
-    for action in (rig.disarm, rig.close):
+    try:
         try:
-            action()
-        except Exception as exc:
-            log.error("%s failed during safe stop: %s", action.__name__, exc)
+            rig.disarm()
+        except _STOP_ERRORS as exc:
+            log.error("disarm failed during safe stop: %s", exc)
+    finally:
+        try:
+            rig.close()
+        except _STOP_ERRORS as exc:
+            log.error("close failed during safe stop: %s", exc)
 
 
 def summarize(result: RunResult, k_a: np.ndarray, *, max_missed: int = 0,

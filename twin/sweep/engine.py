@@ -36,11 +36,12 @@ import numpy as np
 
 from controllers import REGISTRY, ControllerError, controller_entry, make_controller, make_reference
 from controllers.errors import ConstraintBreach
+from twin.errors import TwinError
 from twin.hal.base import EnvelopeBreach, StateSample
 from twin.hal.safety import Envelope, SafeRig
 from twin.hal.sim import SimRig
 from twin.plant.batch import BatchTwin, BatchUnstable
-from twin.plant.params import HeliParams
+from twin.plant.params import HeliParams, ParameterError
 from twin.run.loop import RunResult, run_closed_loop, summarize
 from twin.run.metrics import RunMetrics
 from twin.run.scenario import run_metadata, scenario_k_a
@@ -67,6 +68,13 @@ def _controller_kwargs(spec: SweepSpec) -> dict[str, Any]:
     return kw
 
 
+#: What a run of one draw may raise that is the draw's outcome, not a bug: a parameter rule
+#: the draw breaks, the twin going unstable or refusing a command, the law failing
+#: (non-finite output). Anything else (a TypeError, an AttributeError, ...) is a bug in the
+#: project and propagates: it must not become a failed row or a silent rerun.
+RUN_ERRORS: tuple[type[Exception], ...] = (ParameterError, TwinError, ControllerError)
+
+
 def run_batch(spec: SweepSpec, indices: Sequence[int], *, nthread: int | None = None,
               progress: Progress | None = None) -> list[dict[str, Any]]:
     """Run the sweep's runs ``indices`` side by side; one table row per run, in order.
@@ -81,6 +89,9 @@ def run_batch(spec: SweepSpec, indices: Sequence[int], *, nthread: int | None = 
         Threads of the batch engine (``None``: every CPU).
     progress
         Optional ``(k, n_steps)`` callback, about every 1 % of the run.
+
+    A run that raises one of :data:`RUN_ERRORS` gets a failed row (a batch that raises is
+    rerun one run at a time, to find the run); any other exception propagates.
     """
     nominal = spec.nominal()
     samples: list[RunSample] = []
@@ -88,14 +99,14 @@ def run_batch(spec: SweepSpec, indices: Sequence[int], *, nthread: int | None = 
     for i in indices:
         try:
             samples.append(sample_run(spec, i, nominal))
-        except Exception as exc:   # a draw that breaks a parameter rule: its row says so
+        except ParameterError as exc:   # a draw that breaks a parameter rule: its row says so
             rows[i] = failed_row(spec, i, exc)
     if samples:
         try:
             for s, row in zip(samples, run_samples(spec, samples, nominal, nthread=nthread,
                                                    progress=progress), strict=True):
                 rows[s.index] = row
-        except Exception as exc:
+        except RUN_ERRORS as exc:   # a draw's failure (one rig of the batch): find which
             if len(samples) == 1:
                 rows[samples[0].index] = failed_row(spec, samples[0].index, exc,
                                                     samples[0])
