@@ -11,18 +11,19 @@ from typing import Any
 
 import numpy as np
 
-from controllers.base import Reference
+from controllers.base import ControlOutput, Reference
 from controllers.errors import NonFiniteOutput
+from controllers.stepping import ARRAYS
 
-__all__ = ["state_columns", "reference_columns", "check_rigs", "checked_rows"]
+__all__ = ["BatchOfLaw", "state_columns", "reference_columns", "check_rigs", "checked_rows"]
 
 
 class BatchOfLaw:
-    """A single-rig law run over ``n_rigs`` rigs: the part every batched baseline shares.
+    """A single-rig :class:`~controllers.stepping.SteppedLaw` run over ``n_rigs`` rigs.
 
-    A subclass names its single-rig law in ``single``; the constructor builds that law, which
-    validates and describes the gains, and the subclass adds its per-rig state after
-    ``super().__init__``.
+    A subclass names its single-rig law in ``single`` (and its ``name``); the constructor
+    builds that law, which validates and describes the gains, and each step runs that law's
+    ``step`` on (N,) columns. The per-rig memory is ``state``, shape (N, len(state_fields)).
 
     Parameters
     ----------
@@ -44,6 +45,40 @@ class BatchOfLaw:
         self.model = model
         self.dt = self.law.dt
         self.n_rigs = check_rigs(n_rigs)
+        self.state = np.zeros((self.n_rigs, len(self.law.state_fields)))
+
+    def reset(self) -> None:
+        """Every rig's memory back to 0."""
+        self.state[...] = 0.0
+
+    def compute(self, t: float, measured_state: np.ndarray,
+                reference: Reference) -> ControlOutput:
+        """One step for all rigs: ``u_d`` (N, 2) and the single-rig law's diagnostics, one
+        row per rig (each (N, n) or (N,)).
+
+        Raises
+        ------
+        ValueError
+            ``measured_state`` is not (N, 4).
+        NonFiniteOutput
+            A non-finite state or ``u_d`` (the message names the rig; nothing is committed).
+        """
+        n = self.n_rigs
+        th, ps, thd, psd = state_columns(measured_state, n, self.name, t)
+        u0, u1, diag, state = self.law.step(ARRAYS, th, ps, thd, psd,
+                                            *reference_columns(reference),
+                                            tuple(self.state.T))
+        u = checked_rows(self.name, t, u0, u1)
+        for j, column in enumerate(state):
+            self.state[:, j] = column
+        rows = np.empty((n, len(diag)))
+        for j, column in enumerate(diag):
+            rows[:, j] = column
+        return ControlOutput(u, self.law.DIAGNOSTICS.unpack(rows))
+
+    def describe(self) -> dict[str, Any]:
+        """Gains and settings (JSON-ready): the single-rig law's, and ``n_rigs``."""
+        return {**self.law.describe(), "n_rigs": self.n_rigs}
 
 
 def check_rigs(n_rigs: int) -> int:

@@ -35,29 +35,19 @@ them). The reference's derivatives set ``x_d = [y_d, yd_dot]``.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Any, Literal
 
 import numpy as np
 import scipy.linalg
 
-from controllers.base import (
-    ControlOutput,
-    DiagnosticsLayout,
-    PackedDiagnostics,
-    Reference,
-    check_dt,
-    json_ready,
-    pair_floats,
-    state_floats,
-)
-from controllers.errors import NonFiniteOutput
+from controllers.base import DiagnosticsLayout, check_dt, json_ready
 from controllers.gains import Gains, gain
 from controllers.model import HeliModel, model_terms, solve2
+from controllers.stepping import FLOATS, Ops, SteppedLaw
 
-__all__ = ["LQRController", "LQRGains", "lqr_gains", "linearise", "PAPER_TUNED_GAINS", "QUANSER_Q",
-           "QUANSER_R"]
+__all__ = ["LQRController", "LQRGains", "lqr_gains", "linearise", "feedforward",
+           "PAPER_TUNED_GAINS", "QUANSER_Q", "QUANSER_R"]
 
 QUANSER_Q = (200.0, 150.0, 100.0, 200.0, 50.0, 50.0)
 """Diagonal of Quanser's LQR+I state weight for [theta psi theta_dot psi_dot int_theta int_psi]."""
@@ -174,7 +164,23 @@ class LQRGains(Gains):
                                     doc="feed-forward of the module docstring")
 
 
-class LQRController:
+def feedforward(model: HeliModel, mode: str, ydp: Any, vdp: Any, vdy: Any, adp: Any,
+                ady: Any, ops: Ops = FLOATS) -> tuple[Any, Any]:
+    """The feed-forward tau of the module docstring, V (closed-form 2x2 algebra), from the
+    reference on floats or (N,) columns (``ops`` as in :mod:`controllers.stepping`)."""
+    if mode == "gravity":
+        return model.gravity_voltage(ydp, cos=ops.cos), 0.0
+    if mode == "equilibrium":   # -M^-1 F at (theta_d, 0), at rest
+        (f0, f1), mm = model_terms(model, ydp, 0.0, 0.0)
+        t0, t1 = solve2(*mm, f0, f1)
+        return -t0, -t1
+    if mode == "model":  # inverse dynamics along the reference
+        (f0, f1), mm = model_terms(model, ydp, vdp, vdy)
+        return solve2(*mm, adp - f0, ady - f1)
+    return 0.0, 0.0
+
+
+class LQRController(SteppedLaw):
     """LQR+I tracking controller (see module docstring).
 
     Parameters
@@ -189,66 +195,39 @@ class LQRController:
     """
 
     name = "lqr"
+    DIAGNOSTICS = DIAGNOSTICS
+    state_fields = ("int_pitch", "int_yaw")
 
     def __init__(self, model: HeliModel, dt: float, **gains: Any) -> None:
         self.model = model
         self.dt = check_dt(dt)
         g = self.gains = LQRGains(**gains)
         self.K, self.P, self.A, self.B = lqr_gains(model, g.Q, g.R, g.theta0)
-        self.integral = np.zeros(2)
+        self._k = tuple(self.K.tolist())
+        self.reset()
 
-    def reset(self) -> None:
-        """Clear the integrators."""
-        self.integral[...] = 0.0
+    #: The integrators [int theta, int psi], rad s (a copy of the memory)
+    integral = SteppedLaw.memory
 
-    def _ff(self, reference: Reference) -> np.ndarray:
-        return np.array(self._ff_floats(*pair_floats(reference.y_d),
-                                        *pair_floats(reference.yd_dot),
-                                        *pair_floats(reference.yd_ddot)))
-
-    def _ff_floats(self, ydp: float, ydy: float, vdp: float, vdy: float, adp: float,
-                   ady: float) -> tuple[float, float]:
-        """The feed-forward tau of the module docstring, V (closed-form 2x2 algebra)."""
-        m = self.model
-        if self.gains.feedforward == "gravity":
-            return float(m.gravity_voltage(ydp)), 0.0
-        if self.gains.feedforward == "equilibrium":   # -M^-1 F at (theta_d, 0), at rest
-            (f0, f1), mm = model_terms(m, ydp, 0.0, 0.0)
-            t0, t1 = solve2(*mm, f0, f1)
-            return -t0, -t1
-        if self.gains.feedforward == "model":  # inverse dynamics along the reference
-            (f0, f1), mm = model_terms(m, ydp, vdp, vdy)
-            return solve2(*mm, adp - f0, ady - f1)
-        return 0.0, 0.0
-
-    def compute(self, t: float, measured_state: np.ndarray,
-                reference: Reference) -> ControlOutput:
-        """One step; diagnostics ``e`` (rad), ``integral`` (rad s), ``tau`` and ``ff`` (V).
-
-        Scalar arithmetic: ``K xi`` is summed term by term, the feed-forward's 2x2 solve is
-        in closed form.
-        """
-        th, ps, thd, psd = state_floats(measured_state, self.name, t)
-        ydp, ydy = pair_floats(reference.y_d)
-        vdp, vdy = pair_floats(reference.yd_dot)
-        adp, ady = pair_floats(reference.yd_ddot)
+    def step(self, ops: Ops, th: Any, ps: Any, thd: Any, psd: Any, ydp: Any, ydy: Any,
+             vdp: Any, vdy: Any, adp: Any, ady: Any, state: tuple[Any, ...]
+             ) -> tuple[Any, Any, tuple[Any, ...], tuple[Any, ...]]:
+        """``tau = ff - K xi``, ``xi = [e, e_dot, integral]``, ``u_d = tau / kappa`` on floats
+        or (N,) columns (:mod:`controllers.stepping`); ``K xi`` summed term by term.
+        Diagnostics ``e`` (rad), ``integral`` (rad s, after the step), ``tau`` and ``ff``
+        (V); ``state`` is the integrators (forward Euler)."""
+        i0, i1 = state
         e0, e1 = th - ydp, ps - ydy
-        i0, i1 = self.integral.tolist()
         ed0, ed1 = thd - vdp, psd - vdy
-        (a0, a1, a2, a3, a4, a5), (b0, b1, b2, b3, b4, b5) = self.K.tolist()
-        f0, f1 = self._ff_floats(ydp, ydy, vdp, vdy, adp, ady)
-        # tau = ff - K xi, xi = [e, e_dot, integral]
+        (a0, a1, a2, a3, a4, a5), (b0, b1, b2, b3, b4, b5) = self._k
+        f0, f1 = feedforward(self.model, self.gains.feedforward, ydp, vdp, vdy, adp, ady,
+                             ops)
         tau0 = f0 - (a0 * e0 + a1 * e1 + a2 * ed0 + a3 * ed1 + a4 * i0 + a5 * i1)
         tau1 = f1 - (b0 * e0 + b1 * e1 + b2 * ed0 + b3 * ed1 + b4 * i0 + b5 * i1)
         kappa = self.model.kappa
-        u0, u1 = tau0 / kappa, tau1 / kappa
-        if not (math.isfinite(u0) and math.isfinite(u1)):
-            raise NonFiniteOutput(self.name, "u_d", t)
-        i0, i1 = i0 + self.dt * e0, i1 + self.dt * e1   # forward Euler, kept in place
-        self.integral[0] = i0
-        self.integral[1] = i1
-        return ControlOutput(np.array((u0, u1)), PackedDiagnostics(DIAGNOSTICS, np.array(
-            (e0, e1, i0, i1, tau0, tau1, f0, f1))))
+        i0, i1 = i0 + self.dt * e0, i1 + self.dt * e1
+        return (tau0 / kappa, tau1 / kappa, (e0, e1, i0, i1, tau0, tau1, f0, f1),
+                (i0, i1))
 
     def describe(self) -> dict[str, Any]:
         """Gains and settings (JSON-ready)."""

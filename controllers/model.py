@@ -162,9 +162,12 @@ class HeliModel:
         """Right-hand side of eq. (6): x2_dot = F + M tau, rad/s^2."""
         return self.F(x1, x2) + self.M(x1) @ np.asarray(tau, dtype=float)
 
-    def gravity_voltage(self, theta: float) -> float:
-        """Pitch voltage that holds ``theta`` against gravity, ``m g L cos(theta) / Kpp``, V."""
-        return self.m * self.g * self.L * np.cos(theta) / self.Kpp
+    def gravity_voltage(self, theta: Any, cos: Any = np.cos) -> Any:
+        """Pitch voltage that holds ``theta`` against gravity, ``m g L cos(theta) / Kpp``, V.
+
+        ``cos`` is ``np.cos`` (default) or ``math.cos`` (a Python float, the same value).
+        """
+        return self.m * self.g * self.L * cos(theta) / self.Kpp
 
 
 HeliModel.__doc__ += field_table(HeliModel, indent="    ") + "\n"

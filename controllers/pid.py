@@ -35,24 +35,12 @@ from typing import Any
 
 import numpy as np
 
-from controllers.base import (
-    ControlOutput,
-    DiagnosticsLayout,
-    PackedDiagnostics,
-    Reference,
-    as_pair,
-    check_dt,
-    json_ready,
-    pair_floats,
-    sign,
-    state_floats,
-)
-from controllers.errors import NonFiniteOutput
+from controllers.base import DiagnosticsLayout, as_pair, check_dt, json_ready
 from controllers.gains import Gains, gain
 from controllers.model import HeliModel
+from controllers.stepping import Ops, SteppedLaw
 
-__all__ = ["PAPER_TUNED_GAINS", "PIDController", "PIDGains", "pid_request",
-           "pole_placement_gains"]
+__all__ = ["PAPER_TUNED_GAINS", "PIDController", "PIDGains", "pole_placement_gains"]
 
 log = logging.getLogger(__name__)
 
@@ -134,30 +122,7 @@ class PIDGains(Gains):
         super().__post_init__()
 
 
-def pid_request(law: PIDController, th: Any, ps: Any, thd: Any, psd: Any, ydp: Any,
-                ydy: Any, i0: Any, i1: Any) -> tuple[Any, ...]:
-    """The PID terms and the requested ``u_d`` before saturation, per axis.
-
-    ``(e0, e1, p0, p1, d0, d1, r0, r1)``: errors (rad), P and D contributions (V) and
-    ``r = (Dm (P + I + D) + [gravity_voltage(theta_d), 0]) / kappa`` (V), from the states,
-    the reference angles and the integral contributions ``i0, i1`` (V) as floats or as (N,)
-    arrays (the batched form), with ``law``'s gains.
-    """
-    kp0, kp1 = law.kp.tolist()
-    kd0, kd1 = law.kd.tolist()
-    (d00, d01), (d10, d11) = law.decoupling.tolist()
-    e0, e1 = ydp - th, ydy - ps
-    p0, p1 = kp0 * e0, kp1 * e1
-    dd0, dd1 = -kd0 * thd, -kd1 * psd
-    w0, w1 = p0 + i0 + dd0, p1 + i1 + dd1
-    tau0, tau1 = d00 * w0 + d01 * w1, d10 * w0 + d11 * w1
-    if law.gravity_feedforward:
-        tau0 = tau0 + law.model.gravity_voltage(ydp)
-    kappa = law.model.kappa
-    return e0, e1, p0, p1, dd0, dd1, tau0 / kappa, tau1 / kappa
-
-
-class PIDController:
+class PIDController(SteppedLaw):
     """Per-axis PID (see module docstring).
 
     Parameters
@@ -173,6 +138,8 @@ class PIDController:
     """
 
     name = "pid"
+    DIAGNOSTICS = DIAGNOSTICS
+    state_fields = ("i_pitch", "i_yaw")
 
     def __init__(self, model: HeliModel, dt: float, **gains: Any) -> None:
         self.model = model
@@ -193,46 +160,44 @@ class PIDController:
         #: Dm of the module docstring (K^-1 diag(K), or I without decoupling), 1
         self.decoupling = (np.linalg.solve(k, np.diag(np.diag(k))) if self.decouple
                            else np.eye(2))
-        self.integral = np.zeros(2)
+        # The step's constants as Python floats, read once.
+        self._k = (*self.kp.tolist(), *self.ki.tolist(), *self.kd.tolist(),
+                   *self.decoupling.ravel().tolist(), *self.voltage_limits.tolist(),
+                   float(self.integral_limit), self.dt, model.kappa)
+        self.reset()
 
-    def reset(self) -> None:
-        """Clear the integral contributions."""
-        self.integral[...] = 0.0
+    #: The integral contributions [pitch, yaw], V (a copy of the memory)
+    integral = SteppedLaw.memory
 
-    def compute(self, t: float, measured_state: np.ndarray,
-                reference: Reference) -> ControlOutput:
-        """One step; diagnostics ``e`` (rad), ``p, i, d`` (V), ``saturated`` (0/1 per channel).
-
-        Scalar per-axis arithmetic (the 2x2 decoupling product written out).
-        """
-        th, ps, thd, psd = state_floats(measured_state, self.name, t)
-        ydp, ydy = pair_floats(reference.y_d)
-        ki0, ki1 = self.ki.tolist()
-        i0, i1 = self.integral.tolist()
-        (d00, d01), (d10, d11) = self.decoupling.tolist()
-        e0, e1, p0, p1, dd0, dd1, r0, r1 = pid_request(self, th, ps, thd, psd, ydp, ydy,
-                                                       i0, i1)
-        r0, r1 = float(r0), float(r1)
-        vp, vy = self.voltage_limits.tolist()
-        u0, u1 = min(max(r0, -vp), vp), min(max(r1, -vy), vy)
-        if not (math.isfinite(u0) and math.isfinite(u1)):
-            raise NonFiniteOutput(self.name, "u_d", t)
+    def step(self, ops: Ops, th: Any, ps: Any, thd: Any, psd: Any, ydp: Any, ydy: Any,
+             vdp: Any, vdy: Any, adp: Any, ady: Any, state: tuple[Any, ...]
+             ) -> tuple[Any, Any, tuple[Any, ...], tuple[Any, ...]]:
+        """The law of the module docstring on floats or (N,) columns
+        (:mod:`controllers.stepping`); ``state`` is the integral contributions (V)."""
+        (kp0, kp1, ki0, ki1, kd0, kd1, d00, d01, d10, d11, vp, vy, lim, dt,
+         kappa) = self._k
+        i0, i1 = state
+        e0, e1 = ydp - th, ydy - ps
+        p0, p1 = kp0 * e0, kp1 * e1
+        dd0, dd1 = -kd0 * thd, -kd1 * psd
+        w0, w1 = p0 + i0 + dd0, p1 + i1 + dd1
+        tau0, tau1 = d00 * w0 + d01 * w1, d10 * w0 + d11 * w1
+        if self.gravity_feedforward:
+            tau0 = tau0 + self.model.gravity_voltage(ydp, cos=ops.cos)
+        r0, r1 = tau0 / kappa, tau1 / kappa
+        u0, u1 = ops.clip(r0, -vp, vp), ops.clip(r1, -vy, vy)
         x0, x1 = r0 - u0, r1 - u1                 # excess: nonzero where saturated
-        st0, st1 = ki0 * e0 * self.dt, ki1 * e1 * self.dt
+        st0, st1 = ki0 * e0 * dt, ki1 * e1 * dt
         if self.anti_windup:
             # Block axis i if integrating pushes a saturated channel j further out.
-            g0, g1 = sign(x0), sign(x1)
-            if g0 * d00 * st0 > 0 or g1 * d10 * st0 > 0:
-                st0 = 0.0
-            if g0 * d01 * st1 > 0 or g1 * d11 * st1 > 0:
-                st1 = 0.0
-            lim = self.integral_limit
-            i0, i1 = min(max(i0 + st0, -lim), lim), min(max(i1 + st1, -lim), lim)
+            g0, g1 = ops.sign(x0), ops.sign(x1)
+            st0 = ops.where((g0 * d00 * st0 > 0) | (g1 * d10 * st0 > 0), 0.0, st0)
+            st1 = ops.where((g0 * d01 * st1 > 0) | (g1 * d11 * st1 > 0), 0.0, st1)
+            i0, i1 = ops.clip(i0 + st0, -lim, lim), ops.clip(i1 + st1, -lim, lim)
         else:
             i0, i1 = i0 + st0, i1 + st1
-        self.integral = np.array((i0, i1))
-        return ControlOutput(np.array((u0, u1)), PackedDiagnostics(DIAGNOSTICS, np.array(
-            (e0, e1, p0, p1, i0, i1, dd0, dd1, float(x0 != 0), float(x1 != 0)))))
+        diag = (e0, e1, p0, p1, i0, i1, dd0, dd1, x0 != 0, x1 != 0)
+        return u0, u1, diag, (i0, i1)
 
     def describe(self) -> dict[str, Any]:
         """Gains and settings (JSON-ready)."""

@@ -32,27 +32,13 @@ and the peak error stays ~0.01 rad; ``K`` is ~10x the worst matched backlash dis
 
 from __future__ import annotations
 
-import math
-from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-import numpy as np
-
-from controllers.base import (
-    ControlOutput,
-    DiagnosticsLayout,
-    PackedDiagnostics,
-    Reference,
-    check_dt,
-    json_ready,
-    pair_floats,
-    sign,
-    state_floats,
-)
-from controllers.errors import NonFiniteOutput
+from controllers.base import DiagnosticsLayout, check_dt, json_ready
 from controllers.gains import Gains, gain
 from controllers.model import HeliModel, model_terms, solve2
+from controllers.stepping import Ops, SteppedLaw
 
 __all__ = ["SlidingModeController", "SMCGains", "sliding_mode"]
 
@@ -86,20 +72,14 @@ class SMCGains(Gains):
     backlash_inverse: bool = gain(False, "bool", doc="add the nominal backlash offsets")
 
 
-def _saturate(x: float) -> float:
-    """``x`` clipped to [-1, 1] (one Python float)."""
-    return min(max(x, -1.0), 1.0)
-
-
 def sliding_mode(g: SMCGains, model: HeliModel, th: Any, ps: Any, thd: Any, psd: Any,
-                 ydp: Any, ydy: Any, vdp: Any, vdy: Any, adp: Any, ady: Any, *,
-                 saturate: Callable[[Any], Any], signum: Callable[[Any], Any]
+                 ydp: Any, ydy: Any, vdp: Any, vdy: Any, adp: Any, ady: Any, ops: Ops
                  ) -> tuple[Any, ...]:
     """The law of the module docstring per axis: ``(e0, e1, e_dot0, e_dot1, s0, s1, tau0,
     tau1)`` (rad, rad/s, rad/s, V: ``tau_cmd`` before ``/ kappa`` and any backlash inverse).
 
-    The states and reference values are floats, or (N,) arrays for the batched form;
-    ``saturate`` (clip to [-1, 1]) and ``signum`` are the matching float or numpy functions.
+    The states and reference values are floats, or (N,) arrays for the batched form, with
+    the matching ``ops`` of :mod:`controllers.stepping`.
     """
     lp, ly = g.surface_gain.tolist()
     kp, ky = g.switching_gain.tolist()
@@ -108,9 +88,9 @@ def sliding_mode(g: SMCGains, model: HeliModel, th: Any, ps: Any, thd: Any, psd:
     s0, s1 = ed0 + lp * e0, ed1 + ly * e1
     phi = g.boundary_layer
     if phi > 0.0:
-        sw0, sw1 = saturate(s0 / phi), saturate(s1 / phi)
+        sw0, sw1 = ops.clip(s0 / phi, -1.0, 1.0), ops.clip(s1 / phi, -1.0, 1.0)
     else:
-        sw0, sw1 = signum(s0), signum(s1)
+        sw0, sw1 = ops.sign(s0), ops.sign(s1)
     (f0, f1), (m00, m01, m10, m11) = model_terms(model, th, thd, psd)
     a0 = adp - lp * ed0 - f0 - kp * sw0
     a1 = ady - ly * ed1 - f1 - ky * sw1
@@ -118,7 +98,7 @@ def sliding_mode(g: SMCGains, model: HeliModel, th: Any, ps: Any, thd: Any, psd:
     return e0, e1, ed0, ed1, s0, s1, tc0, tc1
 
 
-class SlidingModeController:
+class SlidingModeController(SteppedLaw):
     """Sliding-mode tracking controller (see module docstring).
 
     Parameters
@@ -133,46 +113,33 @@ class SlidingModeController:
     """
 
     name = "smc"
+    DIAGNOSTICS = DIAGNOSTICS
+    #: tau_cmd of the previous step and the backlash-inverse offset in use, V, per axis
+    state_fields = ("tau_prev_pitch", "tau_prev_yaw", "offset_pitch", "offset_yaw")
 
     def __init__(self, model: HeliModel, dt: float, **gains: Any) -> None:
         self.model = model
         self.dt = check_dt(dt)
         self.gains = SMCGains(**gains)
-        self._tau_prev = (0.0, 0.0)   # tau_cmd of the previous step, V
-        self._offset = (0.0, 0.0)     # backlash-inverse offset in use, V
+        self.reset()
 
-    def reset(self) -> None:
-        """Forget the previous command (backlash-inverse direction memory)."""
-        self._tau_prev = (0.0, 0.0)
-        self._offset = (0.0, 0.0)
-
-    def compute(self, t: float, measured_state: np.ndarray,
-                reference: Reference) -> ControlOutput:
-        """One step; diagnostics ``e, e_dot, s`` (2 each, rad, rad/s, rad/s), ``tau_cmd`` (V).
-
-        Scalar per-axis arithmetic with the 2x2 solve in closed form (Cramer's rule): the
-        same law as ``np.linalg.solve(M, accel)`` without the small-array numpy calls.
-        """
-        th, ps, thd, psd = state_floats(measured_state, self.name, t)
-        g = self.gains
+    def step(self, ops: Ops, th: Any, ps: Any, thd: Any, psd: Any, ydp: Any, ydy: Any,
+             vdp: Any, vdy: Any, adp: Any, ady: Any, state: tuple[Any, ...]
+             ) -> tuple[Any, Any, tuple[Any, ...], tuple[Any, ...]]:
+        """:func:`sliding_mode`, ``u_d = tau_cmd / kappa`` and the optional backlash inverse
+        on floats or (N,) columns (:mod:`controllers.stepping`). Diagnostics ``e, e_dot, s``
+        (2 each, rad, rad/s, rad/s), ``tau_cmd`` (V); the 2x2 solve in closed form (Cramer's
+        rule), the same law as ``np.linalg.solve(M, accel)``."""
+        p0, p1, o0, o1 = state
         e0, e1, ed0, ed1, s0, s1, tc0, tc1 = sliding_mode(
-            g, self.model, th, ps, thd, psd, *pair_floats(reference.y_d),
-            *pair_floats(reference.yd_dot), *pair_floats(reference.yd_ddot),
-            saturate=_saturate, signum=sign)
+            self.gains, self.model, th, ps, thd, psd, ydp, ydy, vdp, vdy, adp, ady, ops)
         m = self.model
         u0, u1 = tc0 / m.kappa, tc1 / m.kappa
-        if g.backlash_inverse:
-            p0, p1 = self._tau_prev
-            o0, o1 = self._offset
-            o0 = m.B1 if tc0 > p0 else (m.B2 if tc0 < p0 else o0)
-            o1 = m.B1 if tc1 > p1 else (m.B2 if tc1 < p1 else o1)
-            self._offset = (o0, o1)
+        if self.gains.backlash_inverse:
+            o0 = ops.where(tc0 > p0, m.B1, ops.where(tc0 < p0, m.B2, o0))
+            o1 = ops.where(tc1 > p1, m.B1, ops.where(tc1 < p1, m.B2, o1))
             u0, u1 = u0 + o0, u1 + o1
-        if not (math.isfinite(u0) and math.isfinite(u1)):
-            raise NonFiniteOutput(self.name, "u_d", t)
-        self._tau_prev = (tc0, tc1)
-        return ControlOutput(np.array((u0, u1)), PackedDiagnostics(DIAGNOSTICS, np.array(
-            (e0, e1, ed0, ed1, s0, s1, tc0, tc1))))
+        return u0, u1, (e0, e1, ed0, ed1, s0, s1, tc0, tc1), (tc0, tc1, o0, o1)
 
     def describe(self) -> dict[str, Any]:
         """Gains and settings (JSON-ready)."""
