@@ -41,7 +41,7 @@ def test_qacc_equals_the_lagrangian_with_every_term_switched_on(rng) -> None:
 #: The terms real AERO logs ask for (issue 19): the beam's air drag, per-direction thrust,
 #: a centre of mass behind the pitch axis.
 AIR_TERMS = dict(beam_drag_pitch=0.004, beam_drag_yaw=0.006, thrust_reverse_pitch=1.6,
-                 thrust_reverse_yaw=0.7)
+                 thrust_reverse_yaw=0.7, beam_tilt=0.15, beam_ixx=0.002)
 
 
 def test_qacc_equals_the_lagrangian_with_air_drag_reverse_thrust_and_negative_L(rng) -> None:
@@ -51,7 +51,8 @@ def test_qacc_equals_the_lagrangian_with_air_drag_reverse_thrust_and_negative_L(
 
 @pytest.mark.parametrize("field, factor", [("beam_drag_pitch", 2.0), ("beam_drag_yaw", 2.0),
                                            ("thrust_reverse_pitch", 1.5),
-                                           ("thrust_reverse_yaw", 1.5)])
+                                           ("thrust_reverse_yaw", 1.5),
+                                           ("beam_tilt", 1.5)])
 def test_the_lagrangian_check_sees_each_new_air_term(field: str, factor: float, rng) -> None:
     from twin.plant import validation
 
@@ -68,7 +69,8 @@ def test_the_lagrangian_check_sees_each_new_air_term(field: str, factor: float, 
 def test_the_air_terms_are_checked_and_a_negative_L_is_physical_only() -> None:
     aero = PRESETS["quanser-aero"]
     for field, bad in (("beam_drag_pitch", -1e-3), ("beam_drag_yaw", float("nan")),
-                       ("thrust_reverse_pitch", 0.0), ("thrust_reverse_yaw", -1.0)):
+                       ("thrust_reverse_pitch", 0.0), ("thrust_reverse_yaw", -1.0),
+                       ("beam_tilt", 1.6)):
         with pytest.raises(ParameterError, match=field):
             aero.replace(**{field: bad})
     behind = aero.replace(L=-5.5e-4)              # centre of mass behind the axis: valid
@@ -259,12 +261,17 @@ def test_nominal_gains_follow_the_rotor_constants() -> None:
     assert PRESETS["paper"].with_nominal_gains() is PRESETS["paper"]
 
 
-def test_the_nominal_model_of_a_physical_rig_has_its_inertia_at_level() -> None:
+@pytest.mark.parametrize("tilted", [False, True])
+def test_the_nominal_model_of_a_physical_rig_has_its_inertia_at_level(tilted: bool) -> None:
     """The controllers' HeliModel of a physical rig: its pitch and yaw inertia at level
-    equal MuJoCo's mass matrix there (rotor spins excluded)."""
+    equal MuJoCo's mass matrix there (rotor spins excluded), also with the beam's principal
+    axes tilted (its yaw inertia at level is then ixx sin^2 + izz cos^2 of the tilt)."""
     import mujoco
 
     p = PRESETS["quanser-aero"]
+    if tilted:
+        p = p.replace(beam_ixx=0.003, beam_tilt=0.3)
+        assert p.model().Jy < PRESETS["quanser-aero"].model().Jy
     tw = Twin(p, backlash=False)
     tw.reset()
     full = np.zeros((tw.model.nv, tw.model.nv))

@@ -180,7 +180,8 @@ def _build_rotors(spec: mujoco.MjSpec, params: HeliParams) -> None:
     """Turn the ideal rig of ``spec`` into the physical one (``structure = "physical"``).
 
     * The beam (``pitch_body``) becomes a rigid body: mass m, centre of mass (L, 0, -h),
-      inertia ``beam_ixx, beam_iyy, beam_izz`` about it. MuJoCo's mass matrix and bias
+      principal inertia ``beam_ixx, beam_iyy, beam_izz`` about it, its axes turned by
+      ``beam_tilt`` about the pitch axis (nose-up positive). MuJoCo's mass matrix and bias
       forces then carry the pitch-dependent yaw inertia and every Coriolis term.
     * Each rotor body gets a spin hinge ``<rotor>_spin`` about its z axis and its inertia
       (``I`` about the axis, ``I/2`` across it: a disc), at its arm's distance.
@@ -206,7 +207,9 @@ def _build_rotors(spec: mujoco.MjSpec, params: HeliParams) -> None:
     beam.mass = params.m
     beam.ipos = [params.L, 0.0, -params.h]
     beam.inertia = [params.beam_ixx, params.beam_iyy, params.beam_izz]
-    beam.iquat = [1.0, 0.0, 0.0, 0.0]
+    # principal axes turned by beam_tilt about the pitch axis (0, -1, 0): nose-up positive
+    half = 0.5 * params.beam_tilt
+    beam.iquat = [np.cos(half), 0.0, -np.sin(half), 0.0]
     for name in ("pitch_thrust", "yaw_thrust"):
         spec.delete(spec.tendon(name))
     for ch in _CHANNELS:

@@ -120,6 +120,10 @@ class HeliParams(HeliModel):
         section="beam", unit="kg m^2", rule=Rule(">=", 0.0), default=0.0,
         doc="beam inertia about its centre of mass, about the beam's normal (yaw at "
             "level) (physical)")
+    beam_tilt: float = param(
+        section="beam", unit="rad", default=0.0,
+        doc="tilt of the beam's principal inertia axes about the pitch axis, nose-up "
+            "positive, from the beam frame (x to the main rotor), |tilt| < pi/2 (physical)")
     beam_drag_pitch: float = param(
         section="beam", unit="N m s^2/rad^2", rule=Rule(">=", 0.0), default=0.0,
         doc="the air's drag on the beam about the pitch hinge: torque -c theta' |theta'| "
@@ -237,6 +241,8 @@ class HeliParams(HeliModel):
                               "inequality of an inertia tensor (each <= the sum of the "
                               "others)"))
             relations.append(("L", abs(self.L) < 1.0, "must lie within (-1, 1) m"))
+            relations.append(("beam_tilt", abs(self.beam_tilt) < math.pi / 2,
+                              "must lie within (-pi/2, pi/2)"))
         else:
             relations.append(("L", self.L > 0.0, "must be > 0 (eq. 4) in the ideal structure "
                               "(a centre of mass behind the axis needs structure = "
@@ -298,7 +304,9 @@ class HeliParams(HeliModel):
             ip, iy = self.rotor_inertia_pitch, self.rotor_inertia_yaw
             arms = ROTOR_MASS * (self.rotor_arm_pitch**2 + self.rotor_arm_yaw**2)
             fields["Jp"] = self.Jp + self.beam_iyy + self.m * self.h**2 + 0.5 * ip + iy + arms
-            fields["Jy"] = self.Jy + self.beam_izz + ip + 0.5 * iy + arms
+            s2 = math.sin(self.beam_tilt) ** 2          # the beam's yaw inertia at level
+            beam_yaw = self.beam_izz + (self.beam_ixx - self.beam_izz) * s2
+            fields["Jy"] = self.Jy + beam_yaw + ip + 0.5 * iy + arms
             # eqs. (4)-(5) need L > 0: a beam whose centre of mass is behind the axis gets
             # the floor (its gravity torque m g L is then the nominal model's error)
             fields["L"] = max(self.L, NOMINAL_L_FLOOR)

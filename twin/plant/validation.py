@@ -135,7 +135,9 @@ def _physical_bodies(p: HeliParams, theta: complex) -> list[tuple]:
     bodies = []
     com = r_beam @ np.array([p.L, 0.0, -p.h])
     jw = np.stack([axis_yaw, axis_pitch, zero, zero], 1)
-    bodies.append((p.m, com, r_beam, np.diag([p.beam_ixx, p.beam_iyy, p.beam_izz]), jv(com), jw))
+    tilt = _rot_y(-p.beam_tilt)              # principal axes: beam_tilt nose-up from the beam's
+    inertia = tilt @ np.diag([p.beam_ixx, p.beam_iyy, p.beam_izz]).astype(complex) @ tilt.T
+    bodies.append((p.m, com, r_beam, inertia, jv(com), jw))
     for k, (arm, frame, inertia) in enumerate((
             (p.rotor_arm_pitch, np.eye(3), p.rotor_inertia_pitch),
             (-p.rotor_arm_yaw, _rot_x(-np.pi / 2), p.rotor_inertia_yaw))):
