@@ -208,3 +208,42 @@ def test_the_aeros_pid_and_finite_time_plugins_run_through_validate(tmp_path, mo
     assert "kappa must be < mu" in capsys.readouterr().err
     for mod in ("aero_pd_plugin", "aero_pid_plugin"):
         sys.modules.pop(mod, None)
+
+
+def test_the_unit_f_file_with_the_closed_loop_hold_keeps_the_open_loop_thrust():
+    """docs/validation/quanser-aero-unitF-cl.toml is the open-loop calibration with the main
+    rotor's forward thrust from the closed-loop hold: its reverse thrust (all the open-loop
+    logs saw) is the calibrated file's, and nothing else differs but the nominal gains."""
+    from twin.plant.params import load_params
+
+    ol = load_params(ROOT / "docs" / "calibration" / "quanser-aero-unitF.toml")
+    cl = load_params(ROOT / "docs" / "validation" / "quanser-aero-unitF-cl.toml")
+    assert cl.thrust_pitch * cl.thrust_reverse_pitch == pytest.approx(ol.thrust_pitch, rel=1e-12)
+    assert cl.thrust_pitch / ol.thrust_pitch == pytest.approx(1.290, rel=1e-12)
+    same = {k: v for k, v in cl.replace(thrust_pitch=ol.thrust_pitch, thrust_reverse_pitch=1.0,
+                                        Kpp=ol.Kpp, name=ol.name, source=ol.source)
+            .__dict__.items()}
+    assert same == ol.__dict__
+
+
+@pytest.mark.skipif(not AERO_LOG.exists(), reason="../shared/data is absent")
+@pytest.mark.parametrize("params, pitch_fit, hold_pct", [
+    ("docs/calibration/quanser-aero-unitF.toml", 90.0, 10.0),
+    ("docs/validation/quanser-aero-unitF-cl.toml", 95.0, 5.0)])
+def test_the_unit_f_twins_on_the_whole_closed_loop_log(params, pitch_fit, hold_pct, tmp_path,
+                                                       monkeypatch):
+    """docs/validation.md's calibrated rows: the PD log's whole 30 s, the file's fitted play
+    on (no --no-backlash)."""
+    monkeypatch.syspath_prepend(str(EXAMPLES))
+    table = tmp_path / "finn.csv"
+    with gzip.open(AERO_LOG, "rt") as fh:
+        table.write_text(fh.read())
+    out = tmp_path / "v.json"
+    assert main(["validate", str(table), "--params", str(ROOT / params), "--controller",
+                 "aero_pd_plugin:AeroPD", "--columns", COLUMNS, "--summary", str(out)]) == 0
+    s = json.loads(out.read_text())
+    assert s["axes"]["pitch"]["angle_fit_pct"] > pitch_fit
+    assert s["axes"]["yaw"]["angle_fit_pct"] > 90.0
+    hold = s["holds"][-1]["difference_pct"]
+    assert max(abs(h) for h in hold) < hold_pct
+    sys.modules.pop("aero_pd_plugin", None)
