@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from controllers import Controller, Reference, make_controller
+from controllers import Controller, Reference, controller_entry, make_controller
 
 __all__ = ["ControllerPolicy"]
 
@@ -52,11 +52,13 @@ class ControllerPolicy:
         """The law ``name`` of :data:`controllers.CONTROLLER_NAMES` for ``env``.
 
         It is built on the environment's nominal model at its step ``env.dt``; ``gains`` are
-        the law's constructor keywords (``k_a`` defaults to the environment's for ANNIBOCC).
+        the law's constructor keywords; a law whose registry entry declares a constraint bound
+        (``constraint_bound``: ANNIBOCC's ``k_a``) gets the environment's by default.
         """
         env = env.unwrapped   # a gymnasium Env (or wrapper): the environment itself
-        if name == "annibocc":
-            gains.setdefault("k_a", tuple(env.k_a.tolist()))
+        entry = controller_entry(name)
+        if entry.constraint_bound is not None:   # the law's barrier: the env's bound
+            gains.setdefault(entry.constraint_bound, tuple(env.k_a.tolist()))
         controller = make_controller(name, env.nominal.model(), env.dt, **gains)
         return cls(controller, env.action_range)
 

@@ -13,8 +13,10 @@ from typing import Any
 import numpy as np
 
 import twin
-from controllers import DEFAULT_K_A, Controller
+from controllers import DEFAULT_K_A, Controller, ReferenceGenerator
 from controllers.base import json_ready
+from controllers.plugins import PluginError
+from controllers.registry import constraint_bound
 from twin.plant.params import HeliParams
 
 __all__ = ["PAPER_DURATION_S", "run_metadata", "git_commit", "scenario_k_a"]
@@ -37,12 +39,15 @@ def git_commit() -> str | None:
 def scenario_k_a(controller: Controller) -> np.ndarray:
     """The output-error bound [pitch, yaw] (rad) that a run is judged against.
 
-    ANNIBOCC's own k_a; for the other laws, the ANNIBOCC default so that every
-    controller is held to the same bound.
+    The law's own bound where its registry entry declares one
+    (:attr:`~controllers.registry.ControllerEntry.constraint_bound`: ANNIBOCC's ``k_a``);
+    for every other law, the ANNIBOCC default, so that every controller is held to the same
+    bound.
     """
-    k_a = getattr(controller, "k_a", None)
-    if k_a is None:
-        k_a = getattr(getattr(controller, "gains", None), "k_a", None)
+    try:
+        k_a = constraint_bound(controller)
+    except PluginError:   # no law of the registry (a test's stand-in): it declares no bound
+        k_a = None
     return np.asarray(DEFAULT_K_A if k_a is None else k_a, dtype=float)
 
 
@@ -51,7 +56,7 @@ def run_metadata(
     controller: Controller,
     plant: HeliParams,
     nominal: HeliParams,
-    reference: Any,
+    reference: ReferenceGenerator,
     duration: float,
     rig_uri: str,
     backlash: bool,
@@ -81,7 +86,7 @@ def run_metadata(
         "gains": gains.as_dict() if hasattr(gains, "as_dict") else None,
         "plant": plant.to_dict(),
         "nominal": nominal.to_dict(),
-        "reference": getattr(reference, "describe", lambda: repr(reference))(),
+        "reference": reference.describe(),
         "duration_s": duration,
         "control_period_s": plant.control_period,
         "rig": rig_uri,

@@ -137,7 +137,7 @@ class TakeOff:
 
     def describe(self) -> dict[str, Any]:
         """The transition and the scenario it leads to (JSON-ready)."""
-        inner = getattr(self.scenario, "describe", lambda: repr(self.scenario))()
+        inner = self.scenario.describe()
         return {"name": self.name, "from_pose_rad": self.start.tolist(),
                 "from_rate_rad_s": self.start_rate.tolist(), "duration_s": self.duration,
                 "max_rate_rad_s": self.max_rate, "peak_rate_rad_s": self.peak_rate(),
