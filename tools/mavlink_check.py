@@ -4,6 +4,7 @@ free-running jitter and the rig watchdog.
 Usage::
 
     python tools/mavlink_check.py speed [--duration 25] [--repeats 5] [--controller LAW]
+                                        [--load]
     python tools/mavlink_check.py lockstep [--duration 25]
     python tools/mavlink_check.py loss [--duration 5] [--drop 0.05]
     python tools/mavlink_check.py flood [--duration 5] [--rate 50000] [--realtime]
@@ -135,26 +136,44 @@ def _spread(values: list[float]) -> dict[str, float]:
     return {"median": float(np.median(v)), "min": float(v.min()), "max": float(v.max())}
 
 
-def speed(duration: float, repeats: int = 5, controller: str = "annibocc") -> dict[str, Any]:
+def _busy_loops(n: int) -> list[subprocess.Popen]:
+    """``n`` processes that spin forever (one per core of a 2-core machine: load 2)."""
+    return [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(n)]
+
+
+def _stop(procs: list[subprocess.Popen]) -> None:
+    for b in procs:
+        b.kill()
+        b.wait()
+
+
+def speed(duration: float, repeats: int = 5, controller: str = "annibocc",
+          load: bool = False) -> dict[str, Any]:
     """Lockstep steps/s against the ping-pong measured just before it, ``repeats`` times
     (median, min and max of each and of their ratio), plus ``sim:`` once; the load average
-    before each run and what the build has (numba: the ``fast`` extra)."""
+    before each run and what the build has (numba: the ``fast`` extra). With ``load``, two
+    busy loops run beside every measurement (the ping-pong's too)."""
     from controllers import _annibocc_kernel
 
     runs = []
-    for _ in range(repeats):
-        load = os.getloadavg()[0]
-        pp = ping_pong(5000)["round_trips_per_s"]
-        with serve_in_process("--lockstep") as rig:
-            mav = simulate(rig.uri, duration, "--controller", controller)
-        lock = _steps_per_s(mav)
-        runs.append({"lockstep_steps_per_s": lock, "ping_pong_round_trips_per_s": pp,
-                     "lockstep_over_ping_pong": lock / pp, "load_average_1min": load,
-                     "outcome": mav["outcome"],
-                     "rtt_p50_ms": (mav.get("link") or {}).get("rtt_p50_ms")})
-    sim = simulate("sim:", duration, "--controller", controller)
+    busy = _busy_loops(2 if load else 0)
+    try:
+        for _ in range(repeats):
+            load_avg = os.getloadavg()[0]
+            pp = ping_pong(5000)["round_trips_per_s"]
+            with serve_in_process("--lockstep") as rig:
+                mav = simulate(rig.uri, duration, "--controller", controller)
+            lock = _steps_per_s(mav)
+            runs.append({"lockstep_steps_per_s": lock, "ping_pong_round_trips_per_s": pp,
+                         "lockstep_over_ping_pong": lock / pp, "load_average_1min": load_avg,
+                         "outcome": mav["outcome"],
+                         "rtt_p50_ms": (mav.get("link") or {}).get("rtt_p50_ms")})
+        sim = simulate("sim:", duration, "--controller", controller)
+    finally:
+        _stop(busy)
     return {
         "duration_s": duration, "controller": controller, "repeats": repeats,
+        "busy_loops": len(busy),
         "lockstep_steps_per_s": _spread([r["lockstep_steps_per_s"] for r in runs]),
         "ping_pong_round_trips_per_s": _spread([r["ping_pong_round_trips_per_s"]
                                                 for r in runs]),
@@ -266,8 +285,7 @@ def watchdog(trials: int, load: bool = False, rt_priority: int | None = None
     ``trials`` runs; with ``load``, two busy loops (one per core of a 2-core machine) run
     beside the rig and the host."""
     ages = []
-    busy = [subprocess.Popen([sys.executable, "-c", "while True: pass"])
-            for _ in range(2 if load else 0)]
+    busy = _busy_loops(2 if load else 0)
     rt = ("--rt-priority", str(rt_priority)) if rt_priority is not None else ()
     thread = None
     try:
@@ -289,9 +307,7 @@ def watchdog(trials: int, load: bool = False, rt_priority: int | None = None
                 thread = report.get("watchdog_thread", thread)
                 ages.extend(t["command_age_s"] for t in report["watchdog_trips"])
     finally:
-        for b in busy:
-            b.kill()
-            b.wait()
+        _stop(busy)
     a = np.array(ages)
     out: dict[str, Any] = {"trials": trials, "trips": len(ages), "limit_s": 0.05,
                            "busy_loops": len(busy), "watchdog_thread": thread,
@@ -316,7 +332,7 @@ def main() -> int:
     p.add_argument("--repeats", type=int, default=5, help="speed: runs (median and spread)")
     p.add_argument("--controller", default="annibocc", help="speed: the host's law")
     p.add_argument("--load", action="store_true",
-                   help="watchdog: two busy loops beside the rig and the host")
+                   help="speed, watchdog: two busy loops beside the rig and the host")
     p.add_argument("--rt-priority", type=int, default=None, metavar="N",
                    help="watchdog: rig --rt-priority N")
     p.add_argument("--realtime", action="store_true", help="flood: a real-time rig")
@@ -327,7 +343,7 @@ def main() -> int:
     a = p.parse_args()
     d = a.duration
     if a.what == "speed":
-        res = speed(25.0 if d is None else d, a.repeats, a.controller)
+        res = speed(25.0 if d is None else d, a.repeats, a.controller, a.load)
     elif a.what == "lockstep":
         res = lockstep(25.0 if d is None else d)
     elif a.what == "loss":

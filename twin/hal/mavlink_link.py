@@ -86,8 +86,20 @@ MAX_TYPES = 64
 #: Datagrams read per poll at most (the rest waits for the next poll: a flood cannot hold
 #: the caller's loop).
 MAX_DATAGRAMS_PER_POLL = 512
-#: A spinning poll that stopped paying is tried again every this many calls.
+#: A spinning poll that stopped paying is tried again every this many calls; the thread's
+#: involuntary context switches are read as often.
 SPIN_PROBE_EVERY = 16
+#: Preemptions within those calls that mean the CPU is contended: no spinning for the next
+#: SPIN_CONTENDED_CALLS calls (then probed again).
+SPIN_PREEMPTIONS = 2
+SPIN_CONTENDED_CALLS = 1024
+try:
+    import resource
+except ImportError:  # not a Unix: no preemption count, spinning judged by its hits only
+    _rusage = None
+else:
+    _rusage = resource.getrusage
+    _RUSAGE_WHO = getattr(resource, "RUSAGE_THREAD", resource.RUSAGE_SELF)
 _SPIN_SCORE_MAX = 8   # spin while score >= 0: +1 a hit, -_SPIN_MISS_COST a miss (>80 % hits)
 _SPIN_MISS_COST = 4
 #: The signing state file is rewritten at most this often, s (and on arm and close).
@@ -707,6 +719,8 @@ class MavConnection:
         self._others = _Budget(time.monotonic(), OTHERS_LIMIT_FPS)
         self._spin_score = 0
         self._spin_calls = 0
+        self._spin_off_until = 0   # no spinning before this call (the CPU is contended)
+        self._nivcsw = 0
         if signing is not None:
             s = self.mav.signing
             s.secret_key = signing.key
@@ -809,8 +823,11 @@ class MavConnection:
         recv = self.transport.recv
         received = None
         if spin > 0.0 and timeout > 0.0:
-            self._spin_calls += 1
-            if self._spin_score >= 0 or self._spin_calls % SPIN_PROBE_EVERY == 0:
+            calls = self._spin_calls = self._spin_calls + 1
+            if calls % SPIN_PROBE_EVERY == 0 and _rusage is not None:
+                self._check_contention(calls)
+            if calls >= self._spin_off_until and (
+                    self._spin_score >= 0 or calls % SPIN_PROBE_EVERY == 0):
                 clock = time.perf_counter
                 t0 = clock()
                 t_end = t0 + min(spin, timeout)
@@ -851,6 +868,17 @@ class MavConnection:
                     self._streams.pop(next(iter(self._streams)))
         self.save_signing()
         return out
+
+    def _check_contention(self, calls: int) -> None:
+        """Stop spinning for :data:`SPIN_CONTENDED_CALLS` calls once this thread was
+        preempted (involuntary context switches, :func:`resource.getrusage`) at least
+        :data:`SPIN_PREEMPTIONS` times within the last :data:`SPIN_PROBE_EVERY` calls: the
+        CPU is contended, and a spinning process then holds the core its peer waits for,
+        and loses the scheduler's preference for a waking sleeper."""
+        n = _rusage(_RUSAGE_WHO).ru_nivcsw
+        if n - self._nivcsw >= SPIN_PREEMPTIONS:
+            self._spin_off_until = calls + SPIN_CONTENDED_CALLS
+        self._nivcsw = n
 
     def _frames(self, buf: bytearray, addr: Address, out: list[tuple[Any, Address]]) -> int:
         """Cut ``buf`` into frames, check and decode them into ``out``; returns the index
