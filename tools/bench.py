@@ -25,7 +25,9 @@ smaller run of its own: two runs of the bench agree within about that spread.
     clamp and metrics) and :func:`twin.plant.batch.run_batch_closed_loop`, each against
     ``Batch.rollout`` of the controls that loop applied on the same batch (the same physics
     work, one open-loop call);
-(d) ``heli2dof calibrate`` of a 30 s log at 1 kHz: wall and process CPU time (one sample).
+(d) ``heli2dof calibrate`` of a 30 s log at 1 kHz: wall and process CPU time (one sample);
+(e) start-up: ``heli2dof --version`` and ``--help`` in fresh interpreters (CPU of the child,
+    the minimum of several).
 
 Usage::
 
@@ -62,6 +64,8 @@ GOAL_SAFE = 1.10         # the SafeRig layer <= 10 % over the bare SimRig loop
 GOAL_LOGGING = 1.15      # logging on <= 15 % more than off, the 25 s scenario
 GOAL_BATCH = 0.5         # batched closed loop >= 50 % of MuJoCo's batched physics
 GOAL_CALIBRATE_S = 60.0  # heli2dof calibrate of a 30 s, 1 kHz log <= 60 s
+GOAL_VERSION_S = 0.3     # heli2dof --version <= 0.3 s (a fresh interpreter's CPU)
+GOAL_HELP_S = 0.5        # heli2dof --help <= 0.5 s
 #: The physical preset of issue 19 (its row is left out while it does not exist).
 PHYSICAL = "quanser-aero"
 
@@ -147,6 +151,69 @@ class TwinStep:
                 tw.step(u)
             out[j] = clock() - t0
         return out
+
+
+class Calls:
+    """CPU seconds of every WINDOW calls of ``fn(k)`` (k = 0, 1, ...; ``reset()`` first): one
+    part of a closed-loop step on its own, for the breakdown of (a)."""
+
+    def __init__(self, fn: Callable[[int], object], n: int,
+                 reset: Callable[[], object] | None = None) -> None:
+        self.fn, self.n, self.reset = fn, n, reset
+
+    def __call__(self) -> np.ndarray:
+        fn, clock = self.fn, time.thread_time
+        if self.reset is not None:
+            self.reset()
+        out = np.empty(self.n // WINDOW)
+        for j in range(len(out)):
+            k0 = j * WINDOW
+            t0 = clock()
+            for k in range(k0, k0 + WINDOW):
+                fn(k)
+            out[j] = clock() - t0
+        return out
+
+
+def step_parts(n: int) -> dict[str, Calls]:
+    """The parts of a closed-loop ANNIBOCC step on the paper preset, each alone: the rig's
+    read and write with and without the safety layer, the reference sample, the law, the run
+    log's row. Their sum is close to the closed loop's figure, less the loop's own work."""
+    from twin.run.runlog import RunLog
+
+    plant = PRESETS["paper"]
+    u = np.array([1.0, 0.5])
+    sim, safe = SimRig(plant), open_rig("sim:", params=plant)
+    for r in (sim, safe):
+        r.open()
+        r.arm()
+    ref = make_reference("paper")
+    ctl = make_controller("annibocc", plant.model(), plant.control_period)
+    sample, r0 = safe.read(), ref(0.0)
+    out = ctl.compute(0.0, sample.state, r0)
+    runlog = RunLog(n + 1)
+    period = plant.control_period
+
+    def rw(rig: object) -> Callable[[int], None]:
+        read, write = rig.read, rig.write  # type: ignore[attr-defined]
+
+        def f(_k: int) -> None:
+            read()
+            write(u)
+        return f
+
+    def law(k: int) -> object:
+        return ctl.compute(k * period, sample.state, r0)
+
+    def row(k: int) -> None:
+        runlog.put_step(k, k * period, sample, r0, out, out.u_d, 0.0, 0.0)
+
+    return {"part:sim_read": Calls(lambda _k: sim.read(), n),
+            "part:sim_rw": Calls(rw(sim), n, lambda: (sim.open(), sim.arm())),
+            "part:safe_rw": Calls(rw(safe), n, lambda: (safe.open(), safe.arm())),
+            "part:reference": Calls(lambda k: ref(k * period), n),
+            "part:law": Calls(law, n, ctl.reset),
+            "part:runlog": Calls(row, n)}
 
 
 class _WindowClock:
@@ -255,6 +322,8 @@ def _timed_batch_class() -> type:
 
     class TimedBatch(BatchTwin):
         last: TimedBatch | None = None
+        #: every batch made since the case last cleared it (a sweep runs one per batch)
+        made: list[TimedBatch] = []
         capture = False
 
         def __init__(self, *a: object, **k: object) -> None:
@@ -263,6 +332,7 @@ def _timed_batch_class() -> type:
             self.initial: np.ndarray | None = None
             super().__init__(*a, **k)
             TimedBatch.last = self
+            TimedBatch.made.append(self)
 
         def reset(self, *a: object, **k: object) -> None:
             super().reset(*a, **k)
@@ -296,30 +366,38 @@ def _timed_batch_class() -> type:
     return TimedBatch
 
 
-def sweep_loop_case(n_rigs: int, duration: float) -> Callable[[bool], tuple[float, float, int]]:
-    """One sample of the ``heli2dof sweep`` loop on ``n_rigs`` drawn rigs (ANNIBOCC, ±20 %):
-    (loop CPU s, replay CPU s, rig-steps)."""
+def sweep_loop_case(n_rigs: int, duration: float, batch_size: int | None = None
+                    ) -> Callable[[bool], tuple[float, float, int]]:
+    """One sample of what ``heli2dof sweep -n N`` runs on the local backend: each batch of
+    ``spec.batches()`` through :func:`twin.sweep.engine.run_batch` (ANNIBOCC, ±20 % drawn
+    rigs; ``batch_size`` None: the command's default): (loop CPU s, replay CPU s, rig-steps),
+    summed over the batches. The loop is each batch's stepping loop (the rigs' models are
+    built before it, as every sweep builds them)."""
     from twin.sweep import engine
-    from twin.sweep.sampling import SweepSpec, sample_run
+    from twin.sweep.sampling import SweepSpec
 
-    spec = SweepSpec(controller="annibocc", n=n_rigs, duration=duration, batch_size=n_rigs)
-    nominal = spec.nominal()
-    samples = [sample_run(spec, i, nominal) for i in range(n_rigs)]
+    kw = {} if batch_size is None else {"batch_size": batch_size}
+    spec = SweepSpec(controller="annibocc", n=n_rigs, duration=duration, **kw)
     timed = _timed_batch_class()
 
     def sample(capture: bool) -> tuple[float, float, int]:
         real = engine.BatchTwin
         engine.BatchTwin = timed
         timed.capture = capture
+        timed.made = []
         try:
-            engine.run_samples(spec, samples, nominal)
+            for indices in spec.batches():
+                engine.run_batch(spec, indices)
         finally:
             engine.BatchTwin = real
             timed.capture = False
-        bt = timed.last
-        steps = round(duration / nominal.control_period) * n_rigs
-        return bt.cpu, (bt.replay() if capture else float("nan")), steps
+        made = timed.made
+        steps = round(duration / spec.nominal().control_period) * n_rigs
+        cpu = sum(bt.cpu for bt in made)
+        replay = sum(bt.replay() for bt in made) if capture else float("nan")
+        return cpu, replay, steps
 
+    sample.batch_size = spec.batch_size  # type: ignore[attr-defined]
     return sample
 
 
@@ -382,6 +460,43 @@ def calibrate_fit(seconds: float, tmp: Path) -> tuple[float, float, float]:
     wall, cpu = time.perf_counter() - t0, time.process_time() - p0
     fit = json.loads(summary.read_text())["fit_percent"]["pitch"]
     return wall, cpu, fit
+
+
+# ---------------------------------------------------------------------- start-up
+def start_time(argv: list[str], repeats: int) -> tuple[float, float]:
+    """Minimum CPU (user + system, of the child) and minimum wall time (s) of ``heli2dof
+    ARGV`` in a fresh interpreter, as the console script starts it (``python -X importtime
+    -c ...`` shows where the time goes)."""
+    import resource
+    import subprocess
+
+    code = "import sys; from twin.cli.main import main; sys.exit(main(sys.argv[1:]))"
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(
+        [str(ROOT), *filter(None, [os.environ.get("PYTHONPATH")])])}
+    cpus, walls = [], []
+    for _ in range(repeats):
+        r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+        t0 = time.perf_counter()
+        subprocess.run([sys.executable, "-c", code, *argv], capture_output=True, check=True,
+                       env=env)
+        walls.append(time.perf_counter() - t0)
+        r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+        cpus.append(r1.ru_utime - r0.ru_utime + r1.ru_stime - r0.ru_stime)
+    return min(cpus), min(walls)
+
+
+def _startup_section(args: argparse.Namespace, lines: list[str], goals: list[str]) -> None:
+    """Section (e)."""
+    rep = 3 if args.quick else args.start_repeats
+    (v_cpu, v_wall), (h_cpu, h_wall) = (start_time(a, rep) for a in (["--version"],
+                                                                     ["--help"]))
+    lines += ["## (e) Start-up", "",
+              f"`heli2dof --version` {v_cpu:.3f} s CPU ({v_wall:.3f} s wall), `heli2dof --help` "
+              f"{h_cpu:.3f} s CPU ({h_wall:.3f} s wall): the minimum of {rep} fresh "
+              "interpreters each (`python -c` of the console script's entry point).", ""]
+    goals.append(f"| `heli2dof --version` ≤ {GOAL_VERSION_S:g} s, `--help` ≤ {GOAL_HELP_S:g} s "
+                 f"(CPU of a fresh interpreter) | {v_cpu:.3f} s, {h_cpu:.3f} s | — | "
+                 f"{_ok(v_cpu <= GOAL_VERSION_S and h_cpu <= GOAL_HELP_S)} |")
 
 
 # ---------------------------------------------------------------------- report
@@ -469,6 +584,7 @@ def run(args: argparse.Namespace) -> str:
         cases["twin:physical"] = TwinStep(PHYSICAL, n_bare)
         # LQR+I: ANNIBOCC's paper gains breach k_a on this plant within the first second
         cases["loop:physical"] = Loop("lqr", dur, preset=PHYSICAL)
+    cases.update(step_parts(n_bare))
     for fn in cases.values():  # warm-up: numba cache load, imports, first-touch memory
         fn()
     s = interleaved(cases, rounds)
@@ -505,10 +621,32 @@ def run(args: argparse.Namespace) -> str:
              "", "| what | µs/step | median | × bare mj_step | spread |",
              "|---|---:|---:|---:|---:|"]
     for key, v in s.items():
+        if key.startswith("part:"):
+            continue
         vals, spread = block_spread(v, bare, blocks, U)
         mean = float(np.median([np.sum(r) for r in v])) / (len(v[0]) * WINDOW)
         lines.append(f"| {labels[key]} | {per_unit_min(v) * 1e6:.2f} | {mean * 1e6:.2f} | "
                      f"{ratio_of_unit_mins(v, bare):.2f} | {spread:.1f} % |")
+    lines += ["", "Parts of the closed-loop ANNIBOCC step on the paper preset, each alone in the "
+              f"same rounds ({n_bare} calls a sample; the read and write of a rig at rest, the "
+              "law at a fixed state):", "", "| part | µs/call | × bare mj_step | spread |",
+              "|---|---:|---:|---:|"]
+    part = {k: per_unit_min(v) for k, v in s.items() if k.startswith("part:")}
+    twin_step, b0 = per_unit_min(s["twin"]), per_unit_min(bare)
+    rows = [("`SimRig.read` (the sample: state, measurement, tau, flags)", "part:sim_read"),
+            ("`SimRig` read + write (write = `Twin.step`)", "part:sim_rw"),
+            ("`open_rig(\"sim:\")` read + write (SafeRig over SimRig)", "part:safe_rw"),
+            ("reference sample (`paper` sinusoid)", "part:reference"),
+            ("law: `annibocc` `compute` (numba kernel)", "part:law"),
+            ("run log row (`RunLog.put_step`)", "part:runlog")]
+    for label, key in rows:
+        lines.append(f"| {label} | {part[key] * 1e6:.2f} | {U(s[key], bare):.2f} | "
+                     f"{block_spread(s[key], bare, blocks, U)[1]:.1f} % |")
+    lines.append(f"| the SafeRig layer alone (the two rows above it, subtracted) | "
+                 f"{(part['part:safe_rw'] - part['part:sim_rw']) * 1e6:.2f} | "
+                 f"{(part['part:safe_rw'] - part['part:sim_rw']) / b0:.2f} | |")
+    lines.append(f"| `Twin.step` above bare `mj_step` | {(twin_step - b0) * 1e6:.2f} | "
+                 f"{twin_step / b0 - 1:.2f} | |")
     goals: list[str] = []
     r_loop = ratio_of_unit_mins(s["loop:annibocc"], bare)
     goals.append(f"| ANNIBOCC closed loop (`SimRig`) ≤ {GOAL_LOOP:g}× bare `mj_step` | "
@@ -551,6 +689,8 @@ def run(args: argparse.Namespace) -> str:
         _batch_section(args, lines, goals)
     if "d" in args.sections and not args.no_calibrate:
         _calibrate_section(args, lines, goals)
+    if "e" in args.sections:
+        _startup_section(args, lines, goals)
     lines += ["## Goals", "", "| goal | measured | run-to-run spread (per block) | status |",
               "|---|---:|---|---|", *goals, "",
               f"Load average (1, 5, 15 min): {load0} at the start, {_load()} at the end; the "
@@ -603,21 +743,27 @@ def _batch_section(args: argparse.Namespace, lines: list[str], goals: list[str])
               "| rigs N | loop | loop µs/rig-step (min) | physics (replay) µs/rig-step (min) | "
               "loop / physics rate | spread |", "|---:|---|---:|---:|---:|---:|"]
     frac_sweep = float("nan")
-    for label, factory in (("`heli2dof sweep` (`run_samples`, drawn ±20 % rigs)",
-                            sweep_loop_case),
-                           ("`run_batch_closed_loop` (paper rigs)", batch_loop_case)):
-        case = factory(n_rigs, bdur)
+    sweep = sweep_loop_case(n_rigs, bdur)
+    default_b = sweep.batch_size  # type: ignore[attr-defined]
+    cases = [(f"`heli2dof sweep -n {n_rigs}` (its default `--batch-size {default_b}`: "
+              f"{-(-n_rigs // default_b)} batches of `run_batch`, drawn ±20 % rigs)", sweep)]
+    if default_b != n_rigs:
+        cases.append((f"`heli2dof sweep -n {n_rigs} --batch-size {n_rigs}` (one batch)",
+                      sweep_loop_case(n_rigs, bdur, n_rigs)))
+    cases.append(("`run_batch_closed_loop` (paper rigs, one batch)",
+                  batch_loop_case(n_rigs, bdur)))
+    for i, (label, case) in enumerate(cases):
         case(False)  # warm-up
         br = batch_rounds(case, b_rounds)
         frac = ratio_of_mins(br["physics"], br["loop"])
         fv, fs = block_spread(br["physics"], br["loop"], min(2, b_rounds))
         lines.append(f"| {n_rigs} | {label} | {min(br['loop']) * 1e6:.3f} | "
                      f"{min(br['physics']) * 1e6:.3f} | {frac:.0%} | {fs:.1f} % |")
-        if "sweep" in label:
+        if i == 0:
             frac_sweep, sweep_spread = frac, (fv, fs)
     lines += ["", "`rollout` is one call of MuJoCo's batch engine for the whole run (no Python "
               "per step); the loops call `Batch.step` once per control step.", ""]
-    goals.append(f"| `heli2dof sweep` loop on {n_rigs} rigs ≥ {GOAL_BATCH:.0%} of "
+    goals.append(f"| `heli2dof sweep -n {n_rigs}` loop ≥ {GOAL_BATCH:.0%} of "
                  f"`mujoco.batch` physics (same controls replayed) | {frac_sweep:.0%} | "
                  f"{sweep_spread[1]:.1f} % ({', '.join(f'{v:.0%}' for v in sweep_spread[0])}) "
                  f"| {_ok(frac_sweep >= GOAL_BATCH)} |")
@@ -650,7 +796,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--batch-repeats", type=int, default=4, help="rounds of (c)")
     p.add_argument("--batch-duration", type=float, default=0.2, metavar="S",
                    help="run length of (c), s")
-    p.add_argument("--sections", default="abcd", help="which sections to run, e.g. 'ab'")
+    p.add_argument("--start-repeats", type=int, default=10,
+                   help="fresh interpreters per start-up figure of (e)")
+    p.add_argument("--sections", default="abcde", help="which sections to run, e.g. 'ab'")
     p.add_argument("--no-calibrate", action="store_true", help="leave out (d)")
     p.add_argument("--quick", action="store_true", help="short runs (smoke test)")
     p.add_argument("--out", default=str(ROOT / "docs" / "benchmarks.md"),
