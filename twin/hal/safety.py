@@ -203,11 +203,12 @@ class SafeRig(RigBase):
                     and t - t_write > limit):
                 self._check_watchdog(t)
         # the backend's flags, then the safety flags
-        flags = sample.flags if self._fresh else dict(sample.flags)
+        fresh = self._fresh
+        flags = sample.flags if fresh else dict(sample.flags)
         flags["armed"] = self.armed
         flags["saturated"] = self.saturated
         flags["watchdog"] = self.watchdog_latched
-        if self._fresh:
+        if fresh:
             return sample
         return StateSample(sample.seq, t, sample.state, sample.tau, sample.true_state, flags,
                            sample.rotor_speed)
@@ -230,10 +231,9 @@ class SafeRig(RigBase):
         if not (math.isfinite(u0) and math.isfinite(u1)):
             self._safety_stop(f"non-finite command {[u0, u1]}")
             raise NonFiniteCommand(f"non-finite command u_d={[u0, u1]}; rig disarmed")
-        t_read, t_write, limit = self._t_last_read, self._t_last_write, self.watchdog_s
-        if (t_read is not None and t_write is not None and limit is not None
-                and not self.watchdog_latched and t_read - t_write > limit):
-            self._check_watchdog(t_read)
+        # The host watchdog is judged in ``read``, on the same rig time and last write this
+        # command follows (``write`` moves neither before it sends): a stall has latched it
+        # there already, so ``write`` only obeys the latch.
         if self.watchdog_latched:
             sent = np.zeros(2)
         else:

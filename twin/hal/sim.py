@@ -51,8 +51,6 @@ class SimRig(RigBase):
                               else np.asarray(initial_state, dtype=float))
         self.armed = False
         self.is_open = False
-        # Without encoders the measurement is the true state: one read of MjData, copied.
-        self._exact = not bool(np.any(np.asarray(self.twin.params.encoder_resolution) > 0))
 
     def open(self) -> None:
         """Reset the twin to the initial state with the motors off."""
@@ -69,12 +67,9 @@ class SimRig(RigBase):
 
         Every call returns a new sample with its own arrays (callers may keep them).
         """
-        tw = self.twin
-        true = tw.state
-        measured = true.copy() if self._exact else tw.measured
+        steps, t, true, measured, tau, rotors = self.twin.sample()
         # positional: the frozen dataclass's keyword path costs about 0.4 us more per step
-        return StateSample(tw.steps, tw.time, measured, tw.tau, true, {"armed": self.armed},
-                           tw.measured_rotor_speed)
+        return StateSample(steps, t, measured, tau, true, {"armed": self.armed}, rotors)
 
     def write(self, u_d: np.ndarray) -> None:
         """Apply ``u_d`` (V) for one period; zero volts while disarmed raise NotArmed."""

@@ -34,6 +34,7 @@ log = logging.getLogger(__name__)
 #: qvel of the rig and of the gear slack, ctrl, the solver's warm start, ...), everything
 #: a step depends on, so that restoring it reproduces a trajectory bit for bit.
 _MJ_STATE = mujoco.mjtState.mjSTATE_INTEGRATION
+_F64 = np.dtype(float)
 
 
 @dataclass(frozen=True)
@@ -114,6 +115,9 @@ class Twin:
         vmax = self.params.voltage_limits
         res = self.params.encoder_resolution
         self._quantised = bool(np.any(res > 0))
+        #: qpos, qpos, qvel, qvel addresses of [theta, psi, theta_dot, psi_dot]
+        self._state_at = (*self.idx.qpos, *self.idx.dof)
+        self._tachometers = bool(self.params.tachometers) and self.idx.spin is not None
         # Live views into MjData (MuJoCo never reallocates them); the step does scalar
         # work on them with the plain-int addresses of ``idx`` (see docs/benchmarks.md).
         d = self.data
@@ -200,8 +204,12 @@ class Twin:
         SimulationUnstable
             If MuJoCo warns or the state becomes non-finite.
         """
-        u0, u1 = voltage_pair(u_d)
-        if not (math.isfinite(u0) and math.isfinite(u1)):
+        if type(u_d) is np.ndarray and u_d.shape == (2,) and u_d.dtype is _F64:
+            u0, u1 = u_d.tolist()    # voltage_pair's fast path, without the call
+        else:
+            u0, u1 = voltage_pair(u_d)
+        isfinite = math.isfinite
+        if not (isfinite(u0) and isfinite(u1)):
             raise NonFiniteCommand(f"non-finite command u_d={[u0, u1]}; state untouched")
         m, d = self.model, self.data
         qpos, ctrl = self._qpos, self._ctrl
@@ -246,14 +254,19 @@ class Twin:
                 t1 = q[drive[1]] + q[slack[1]]
             else:
                 t0, t1 = u0, u1
-            t0 = min(max(t0, -vp), vp)
-            t1 = min(max(t1, -vy), vy)
+            # min(max(t, -v), v) as comparisons (the builtins' call costs more than the step's
+            # other Python work): the same float, NaN included
+            t0 = -vp if t0 < -vp else (vp if t0 > vp else t0)
+            t1 = -vy if t1 < -vy else (vy if t1 > vy else t1)
             ctrl[mp] = t0
             ctrl[my] = t1
             step(m, d)
         self._tau = (t0, t1)
         self._steps += 1
-        self._check()
+        # _check inline (the common case: the warning counters unchanged, a finite state)
+        if (self._warn_number.tolist() != self._warning_counts
+                or not isfinite(sum(qpos.tolist()) + sum(qvel.tolist()))):
+            self._check()
         if self._quantised:
             self._update_measurement()
 
@@ -289,12 +302,24 @@ class Twin:
         self._warning_counts = self._warn_number.tolist()
 
     # ------------------------------------------------------------------ accessors
+    def sample(self) -> tuple[int, float, np.ndarray, np.ndarray, np.ndarray,
+                              np.ndarray | None]:
+        """``(steps, time, state, measured, tau, measured_rotor_speed)`` in one call (what a
+        rig's sample holds; the ``sim:`` rig reads it every control step), each array new."""
+        qpos, qvel = self._qpos, self._qvel
+        a, b, c, e = self._state_at
+        true = np.array((qpos[a], qpos[b], qvel[c], qvel[e]))
+        measured = (np.array(self._prev_meas_angles + self._meas_rates) if self._quantised
+                    else true.copy())
+        rotors = self.rotor_speed if self._tachometers else None
+        return self._steps, self.data.time, true, measured, np.array(self._tau), rotors
+
     @property
     def state(self) -> np.ndarray:
         """True state [theta, psi, theta_dot, psi_dot], rad and rad/s."""
         qpos, qvel = self._qpos, self._qvel
-        (iq0, iq1), (iv0, iv1) = self.idx.qpos, self.idx.dof
-        return np.array((qpos[iq0], qpos[iq1], qvel[iv0], qvel[iv1]))
+        a, b, c, e = self._state_at
+        return np.array((qpos[a], qpos[b], qvel[c], qvel[e]))
 
     @property
     def measured(self) -> np.ndarray:
