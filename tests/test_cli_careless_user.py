@@ -118,7 +118,9 @@ def _careless_cases(t: Path, network: bool = False) -> dict[str, tuple[list[str]
         "duration inf": (["simulate", "--duration", "inf", *quiet], "--duration"),
         "duration -1": (["simulate", "--duration", "-1", *quiet], "--duration"),
         "duration 0": (["simulate", "--duration", "0", *quiet], "--duration"),
-        "duration beyond memory": (["simulate", "--duration", "1e9", *quiet], "GiB"),
+        # a tracking run streams its log (bounded memory); an open-loop one keeps its arrays
+        "duration beyond memory": (["simulate", "--controller", "excitation", "--duration",
+                                    "1e9", *quiet], "GiB"),
         "duration beyond disk": (["simulate", "--duration", "1e9", "--quiet", "--rrd",
                                   str(t / "huge.rrd")], "disk: needs"),
         "option typo": (["simulate", "--durration", "1", *quiet], "--durration"),

@@ -42,7 +42,7 @@ RERUN = shutil.which("rerun") or str(Path(sys.executable).with_name("rerun"))
 
 
 def record(path: Path, duration: float, *, controller=None, reference=None,
-           chunk_rows: int = 250) -> RunResult:
+           chunk_rows: int = 250, keep_log: bool = True) -> RunResult:
     """A short paper-preset run on the twin, recorded to ``path``."""
     plant = load_params("paper")
     if controller is None:
@@ -53,7 +53,8 @@ def record(path: Path, duration: float, *, controller=None, reference=None,
     meta = run_metadata(controller=controller, plant=plant, nominal=plant, reference=reference,
                         duration=duration, rig_uri="sim:", backlash=True, seed=0)
     sink = recorder_for_cli(rrd_path=path, model_params=plant, chunk_rows=chunk_rows)
-    return run_closed_loop(controller, rig, reference, duration, sink=sink, meta=meta)
+    return run_closed_loop(controller, rig, reference, duration, sink=sink, meta=meta,
+                           keep_log=keep_log)
 
 
 def verify(path: Path) -> subprocess.CompletedProcess:
@@ -65,6 +66,26 @@ def verify(path: Path) -> subprocess.CompletedProcess:
 def run(tmp_path_factory) -> tuple[Path, RunResult]:
     path = tmp_path_factory.mktemp("rec") / "run.rrd"
     return path, record(path, 1.0)
+
+
+def test_a_streamed_run_records_what_a_kept_one_does(run, tmp_path, monkeypatch):
+    """A run log that keeps no chunks (128 rows each here, the recorder's sends of 250 rows
+    cross them) records the same signals and summary as one that keeps the run."""
+    import twin.run.runlog as runlog_mod
+
+    monkeypatch.setattr(runlog_mod, "CHUNK_ROWS", 128)
+    path, kept = run
+    streamed = record(tmp_path / "streamed.rrd", 1.0, keep_log=False)
+    a, b = load_recording(path), load_recording(tmp_path / "streamed.rrd")
+    assert b.n == a.n == 1000 and b.layout == a.layout
+    for name, values in a.signals.items():
+        if not name.startswith("/timing"):   # compute and loop times differ run to run
+            np.testing.assert_array_equal(b.signals[name], values, err_msg=name)
+    sa, sb = a.outcome["summary"], b.outcome["summary"]
+    for key in ("rms_error_rad", "max_abs_error_rad", "input_total_variation", "max_abs_tau"):
+        np.testing.assert_allclose(sb[key], sa[key], rtol=1e-12, err_msg=key)
+    assert sb["constraint_breaches"] == sa["constraint_breaches"] == 0
+    assert streamed.log.held_chunks == 1 and verify(tmp_path / "streamed.rrd").returncode == 0
 
 
 def test_every_signal_round_trips_exactly(run):

@@ -117,3 +117,101 @@ def test_run_log_bytes_bounds_what_a_run_log_holds():
     held = (lg.rows.nbytes + lg.seq.nbytes + sum(a.nbytes for a in lg.flags.values())
             + sum(a.nbytes for a in lg.diagnostics.values()))
     assert held <= run_log_bytes(10_000) < 2 * held
+
+
+# ---------------------------------------------------------------------- streaming (issue 24)
+def _paper_run(duration, *, keep_log, sink=None, takeoff=None, plant="paper"):
+    from controllers import make_controller, make_reference
+    from twin.hal import open_rig
+    from twin.plant.params import load_params
+    from twin.run.loop import run_closed_loop
+    from twin.run.scenario import run_metadata
+
+    params = load_params(plant)
+    controller = make_controller("annibocc", params.model(), params.control_period,
+                                 rng=np.random.default_rng(0))
+    reference = make_reference("paper")
+    meta = run_metadata(controller=controller, plant=params, nominal=params,
+                        reference=reference, duration=duration, rig_uri="sim:",
+                        backlash=True, seed=0)
+    rig = open_rig("sim:", params=params, backlash=True)
+    return run_closed_loop(controller, rig, reference, duration, sink=sink, meta=meta,
+                           keep_log=keep_log, takeoff=takeoff)
+
+
+class _HeldChunks:
+    """A sink that notes how many chunks the streaming log holds at every step."""
+
+    def __init__(self):
+        self.most = 0
+
+    def start(self, meta, runlog):
+        self.runlog = runlog
+
+    def update(self, n):
+        self.most = max(self.most, self.runlog.held_chunks)
+
+    def finish(self, result):
+        pass
+
+
+def test_a_streamed_run_holds_a_few_chunks_and_sums_the_same_figures(monkeypatch):
+    """keep_log=False: at most the current chunk and the one the sink has not released
+    (none here: no reader), the summary equal to the kept run's (to rounding), the arrays
+    refused by name; keep_log=True: the arrays equal a preallocated log's, across chunk
+    boundaries (tau of a chunk's last row is reported by the next chunk's first sample)."""
+    import twin.run.runlog as runlog_mod
+    from twin.run.loop import summarize
+    from twin.run.runlog import RunLogStreamed
+
+    monkeypatch.setattr(runlog_mod, "CHUNK_ROWS", 256)
+    sink = _HeldChunks()
+    streamed = _paper_run(3.0, keep_log=False, sink=sink)
+    kept = _paper_run(3.0, keep_log=True)
+    assert streamed.steps == kept.steps == 3000 and sink.most <= 2
+    k_a = np.asarray(kept.meta["k_a"])
+    a, b = summarize(streamed, k_a), summarize(kept, k_a)
+    for key, value in b.items():
+        if key == "wall_s":
+            continue
+        if isinstance(value, (float, list)):
+            np.testing.assert_allclose(a[key], value, rtol=1e-12, err_msg=key)
+        else:
+            assert a[key] == value, key
+    with pytest.raises(RunLogStreamed, match="keep_log=True"):
+        _ = streamed.log.state_true
+    # the kept log, chunked, equals one block filled by the same run
+    lg = kept.log
+    n = lg.n
+    whole = runlog_mod.RunLog(n)
+    pieces = [*lg._sealed, (lg._first, lg._cur, n - lg._first)]
+    assert len(pieces) == 12
+    for first, block, rows in pieces:
+        whole.rows[first:first + rows] = block.rows[:rows]
+    whole.rows[n] = lg._cur.rows[n - lg._first]
+    np.testing.assert_array_equal(lg.rows[:n + 1], whole.rows[:n + 1])
+    assert len(lg._sealed) == 1   # assembled: one copy of the run, not two
+    assert np.all(np.isfinite(lg.tau[:n - 1]))
+    assert np.all(np.diff(lg.seq[:n]) == 1) and lg.view("u_d").shape == (n, 2)
+    assert set(lg.diagnostics) and all(len(v) >= n for v in lg.diagnostics.values())
+
+
+def test_a_streamed_log_keeps_a_chunk_until_its_reader_releases_it():
+    from twin.run.runlog import RunLogStreamed, StreamingRunLog
+
+    rng = np.random.default_rng(1)
+    lg = StreamingRunLog(np.array([0.1, 0.1]), chunk_rows=4, keep=False)
+    reader = lg.attach()
+    for k in range(13):
+        parts, sample, ref = _step(rng, k)
+        lg.put_step(k, 0.1 * k, sample, ref, ControlOutput(parts["u_d"]), parts["u_sent"],
+                    0.0, 0.0)
+    assert lg.held_chunks == 4                     # rows 0-11 sealed, 12 current
+    block, first, end = lg.window(5, 13)
+    assert (first, end) == (4, 8) and block.seq[1] == 15
+    lg.release(reader, 8)
+    assert lg.held_chunks == 2
+    with pytest.raises(RunLogStreamed):
+        lg.window(3, 5)
+    lg.detach(reader)
+    assert lg.held_chunks == 1

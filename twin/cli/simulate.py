@@ -301,15 +301,18 @@ def _gib(n: float) -> str:
     return f"{n / 2**30:,.1f} GiB" if n >= 2**30 else f"{n / 2**20:,.0f} MiB"
 
 
-def _check_room(duration: float, period: float, rrd_path: Path | None) -> None:
+def _check_room(duration: float, period: float, rrd_path: Path | None,
+                keep_log: bool = True) -> None:
     """Refuse, before the run, a duration whose run log would not fit in memory or whose
-    recording would not fit on its disk, with what it needs and what there is."""
+    recording would not fit on its disk, with what it needs and what there is. A tracking
+    run streams its log (``keep_log`` False: a few chunks, whatever the duration), so only
+    its recording grows with the duration: on disk."""
     import shutil
 
     from twin.run.runlog import available_memory, run_log_bytes
 
     steps = int(round(duration / period))
-    need = {"memory": run_log_bytes(steps)}
+    need = {"memory": run_log_bytes(steps, keep=keep_log)}
     have = {"memory": available_memory()}
     if rrd_path is not None:
         need["disk"] = steps * RRD_BYTES_PER_STEP
@@ -320,9 +323,10 @@ def _check_room(duration: float, period: float, rrd_path: Path | None) -> None:
                          f"{'available' if k == 'memory' else 'free in ' + str(rrd_path.parent)}"
                          for k in short)
         raise CommandError(f"--duration {duration:g} s ({steps:,} steps at "
-                           f"{1 / period:g} Hz) does not fit: {what} (a run log holds "
-                           f"{run_log_bytes(1)} B and a recording about {RRD_BYTES_PER_STEP} B "
-                           f"a step)")
+                           f"{1 / period:g} Hz) does not fit: {what} ("
+                           + (f"a run log holds {run_log_bytes(1)} B and " if keep_log else
+                              f"the streamed run log holds {_gib(run_log_bytes(1, False))}, ")
+                           + f"a recording about {RRD_BYTES_PER_STEP} B a step)")
 
 
 def run_simulate(args: argparse.Namespace) -> int:
@@ -359,7 +363,10 @@ def run_simulate(args: argparse.Namespace) -> int:
                                   "--rrd")
     if args.summary is not None:
         check_writable(args.summary, "--summary")
-    _check_room(args.duration, plant.control_period, rrd_path)
+    # a tracking run's log streams (bounded memory); an open-loop one keeps its arrays for
+    # the excitation figures (spectra of the whole run)
+    keep_log = not controller_entry(args.controller).tracks
+    _check_room(args.duration, plant.control_period, rrd_path, keep_log)
     meta = run_metadata(controller=controller, plant=plant, nominal=nominal,
                         reference=reference, duration=args.duration, rig_uri=args.rig,
                         backlash=not args.no_backlash, seed=args.seed, gain_set=gain_set,
@@ -377,7 +384,8 @@ def run_simulate(args: argparse.Namespace) -> int:
         result = run_closed_loop(controller, rig, reference, args.duration, sink=sink,
                                  meta=meta, progress=progress,
                                  takeoff=TakeOffPlanner() if args.start_from == "rest"
-                                 else None, max_missed=args.max_missed, stop_on_missed=True)
+                                 else None, max_missed=args.max_missed, stop_on_missed=True,
+                                 keep_log=keep_log)
     except BaseException as exc:
         if sink is not None:  # failed before the first step: a valid file, with the reason
             sink.abandon(meta, exc)

@@ -375,6 +375,72 @@ def scalar_batch(steps: np.ndarray, times_s: np.ndarray, blocks: dict[str, np.nd
     return pa.RecordBatch.from_arrays(arrays, schema=pa.schema(fields))
 
 
+class _Envelope:
+    """Min and max of every series of the blocks sent, over bins of ``stride`` rows: what
+    the final blueprint's legend placement needs of a run the recorder no longer holds
+    (a streaming run log). The stride doubles to keep at most ``max_bins`` bins (about
+    2 MB for the paper run's 50 series)."""
+
+    def __init__(self, max_bins: int = 2048) -> None:
+        self.max_bins = int(max_bins)
+        self.stride = 1
+        self.bins = 0
+        self._parts: dict[str, list[np.ndarray]] = {}   # entity -> [(k, 2, S) min/max]
+        self._start: dict[str, int] = {}                # entity -> first bin
+
+    def add(self, blocks: dict[str, np.ndarray]) -> None:
+        """Add the (N, S) blocks of N consecutive rows (every entity, the same N)."""
+        if not blocks:
+            return
+        n = len(next(iter(blocks.values())))
+        if n == 0:
+            return
+        s = self.stride
+        k = -(-n // s)
+        for entity, block in blocks.items():
+            v = np.asarray(block, dtype=float).reshape(n, -1)
+            if k * s != n:
+                v = np.concatenate([v, np.full((k * s - n, v.shape[1]), np.nan)])
+            v = v.reshape(k, s, -1)
+            self._start.setdefault(entity, self.bins)
+            self._parts.setdefault(entity, []).append(
+                np.stack([np.fmin.reduce(v, axis=1), np.fmax.reduce(v, axis=1)], axis=1))
+        self.bins += k
+        while self.bins > self.max_bins:
+            self._halve()
+
+    def _halve(self) -> None:
+        for entity, parts in self._parts.items():
+            v = _stack_padded(parts)
+            if len(v) % 2:
+                v = np.concatenate([v, np.full((1, *v.shape[1:]), np.nan)])
+            pairs = v.reshape(len(v) // 2, 2, 2, -1)
+            self._parts[entity] = [np.stack([np.fmin.reduce(pairs[:, :, 0], axis=1),
+                                             np.fmax.reduce(pairs[:, :, 1], axis=1)], axis=1)]
+            self._start[entity] //= 2
+        self.stride *= 2
+        self.bins = -(-self.bins // 2)
+
+    def data(self) -> dict[str, np.ndarray]:
+        """Entity -> (2 * bins, S) values: each bin's min and max rows, in time order
+        (bins before an entity's first row are NaN)."""
+        out = {}
+        for entity, parts in self._parts.items():
+            v = _stack_padded(parts)
+            total = max(self.bins, self._start[entity] + len(v))
+            full = np.full((total, *v.shape[1:]), np.nan)
+            full[self._start[entity]:self._start[entity] + len(v)] = v
+            out[entity] = full.reshape(2 * total, -1)
+        return out
+
+
+def _stack_padded(parts: list[np.ndarray]) -> np.ndarray:
+    """Concatenate (k, 2, S) parts whose S grew (series appended): NaN-padded on the right."""
+    width = max(p.shape[2] for p in parts)
+    return np.concatenate([p if p.shape[2] == width else np.concatenate(
+        [p, np.full((*p.shape[:2], width - p.shape[2]), np.nan)], axis=2) for p in parts])
+
+
 class Recorder:
     """Streams a :class:`~twin.run.runlog.RunLog` to a rerun recording while the loop runs.
 
@@ -453,6 +519,8 @@ class Recorder:
         self._with_true: bool | None = None   # decided on the first chunk
         self._layout: Layout = {}
         self._pools: dict[type, list[np.ndarray]] = {np.float64: [], np.float32: []}
+        self._reader: int | None = None      # our reader id of a streaming run log
+        self._envelope = _Envelope()         # what legend placement needs of a streamed run
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -468,6 +536,8 @@ class Recorder:
     def start(self, meta: dict[str, Any], runlog: RunLog) -> None:
         """Log the static metadata and the rig, and start the background sender."""
         self._runlog = runlog
+        attach = getattr(runlog, "attach", None)   # a streaming log keeps what we did not send
+        self._reader = None if attach is None else attach()
         k_a = meta.get("k_a")
         self._k_a = np.full(2, np.inf) if k_a is None else np.asarray(k_a, dtype=float)
         rec = self.rec
@@ -526,6 +596,9 @@ class Recorder:
                 media_type=rr.MediaType.MARKDOWN), static=True)
             self._send_final_blueprint()
         finally:
+            if self._reader is not None and runlog is not None:
+                runlog.detach(self._reader)
+                self._reader = None
             if self.close_on_finish:
                 self.close()
 
@@ -577,6 +650,9 @@ class Recorder:
             except Exception as exc:  # keep the loop alive; finish() reports it
                 log.error("recorder failed to send rows: %s", exc)
                 self.error = exc
+                if self._reader is not None and self._runlog is not None:
+                    self._runlog.detach(self._reader)   # the run log must not wait for us
+                    self._reader = None
                 return
             try:  # down to the file: what a SIGKILL finds there is what it keeps
                 self.rec.flush(timeout_sec=FLUSH_TIMEOUT_S)
@@ -590,6 +666,8 @@ class Recorder:
                 hi = min(ready, self._sent + self.chunk_rows)
                 self._send_rows(self._sent, hi)
                 self._sent = hi
+            if self._reader is not None and self._runlog is not None:
+                self._runlog.release(self._reader, self._sent)
 
     def _update_layout(self, runlog: RunLog, lo: int, hi: int) -> Layout:
         """The layout for rows ``[lo, hi)``; logs the names and ``/meta/layout`` on change."""
@@ -628,8 +706,11 @@ class Recorder:
         data = None
         if runlog is not None and layout and runlog.n > 0:
             try:
-                blocks = entity_blocks(runlog, 0, runlog.n, self._k_a, layout)
-                data = {**blocks, **display_blocks(blocks, self._recipe)}
+                if hasattr(runlog, "attach"):   # streamed: the envelope of what was sent
+                    data = self._envelope.data()
+                else:
+                    blocks = entity_blocks(runlog, 0, runlog.n, self._k_a, layout)
+                    data = {**blocks, **display_blocks(blocks, self._recipe)}
             except Exception as exc:  # the legends' places are a nicety
                 log.warning("legend placement skipped: %s", exc)
         self._send_blueprint(layout, data)
@@ -656,17 +737,29 @@ class Recorder:
         return buf[:size]
 
     def _send_rows(self, lo: int, hi: int) -> None:
+        """Send the run's rows ``[lo, hi)``, one piece per run-log block they lie in."""
         runlog = self._runlog
         assert runlog is not None
-        layout = self._update_layout(runlog, lo, hi)
+        while lo < hi:
+            block, first, end = runlog.window(lo, hi)
+            self._send_block(block, first, lo, end, final=self._final and end == runlog.n)
+            lo = end
+
+    def _send_block(self, runlog: RunLog, first: int, lo: int, hi: int, final: bool) -> None:
+        """Send the run's rows ``[lo, hi)``: rows ``[lo - first, hi - first)`` of the
+        run-log block ``runlog``; ``final``: ``hi - 1`` is the run's last row."""
+        a, b = lo - first, hi - first
+        layout = self._update_layout(runlog, a, b)
         n = hi - lo
         steps = np.arange(lo, hi, dtype=np.int64)
         width = layout_width(layout)
         buffer = self._buffer(n * (width + recipe_width(self._recipe)), np.float64)
-        blocks = entity_blocks(runlog, lo, hi, self._k_a, layout, buffer[:n * width])
+        blocks = entity_blocks(runlog, a, b, self._k_a, layout, buffer[:n * width])
         # the viewer's display-unit copies (not in /meta/layout: export and replay stay SI)
         blocks.update(display_blocks(blocks, self._recipe, buffer[n * width:]))
-        batch = scalar_batch(steps, runlog.t[lo:hi], blocks)
+        if hasattr(self._runlog, "attach"):   # streamed: keep what the legends need
+            self._envelope.add(blocks)
+        batch = scalar_batch(steps, runlog.t[a:b], blocks)
         del blocks
         self.rec.send_record_batch(batch, index=[STEP, TIME])
         if self._geometry is None:
@@ -674,22 +767,23 @@ class Recorder:
         # the 3D rig every rig_every-th step, and the last step of the run
         every = self.rig_every
         rows = np.arange(-(-lo // every) * every, hi, every, dtype=np.int64)
-        if self._final and hi == runlog.n and (len(rows) == 0 or rows[-1] != hi - 1):
+        if final and (len(rows) == 0 or rows[-1] != hi - 1):
             rows = np.append(rows, hi - 1)
-        spin = self._spin_angles(runlog, lo, hi) if runlog.rotor_speed_measured else None
+        spin = self._spin_angles(runlog, a, b) if runlog.rotor_speed_measured else None
         if len(rows) == 0:
             return
-        true = runlog.state_true[rows, :2]
-        measured = runlog.state_measured[rows, :2]
+        local = rows - first
+        true = runlog.state_true[local, :2]
+        measured = runlog.state_measured[local, :2]
         angles = np.where(np.isfinite(true), true, measured) if self._with_true else measured
         joints = {"pitch": angles[:, 0], "yaw": angles[:, 1]}
         if spin is not None:   # the rotors spin on their hinges (the physical structure)
             joints["main_rotor_spin"] = spin[rows - lo, 0]
             joints["tail_rotor_spin"] = spin[rows - lo, 1]
         rig = rig_blocks(self._geometry, joints,
-                         runlog.tau[rows],
+                         runlog.tau[local],
                          self._buffer(len(rows) * rig_width(self._geometry), np.float32))
-        batch = scalar_batch(rows, runlog.t[rows], {}, rig)
+        batch = scalar_batch(rows, runlog.t[local], {}, rig)
         del rig
         self.rec.send_record_batch(batch, index=[STEP, TIME])
 

@@ -20,7 +20,7 @@ from controllers.errors import ConstraintBreach, ControllerError
 from twin.errors import TwinError
 from twin.hal.base import Rig, RigError
 from twin.run.metrics import RunMetrics, default_max_missed, run_outcome
-from twin.run.runlog import RunLog
+from twin.run.runlog import RunLog, StreamingRunLog, run_figures
 from twin.run.takeoff import TakeOffPlanner
 
 __all__ = ["RunResult", "StepSink", "run_closed_loop", "summarize", "RealTimeOverrun"]
@@ -45,7 +45,7 @@ class StepSink(Protocol):
 class RunResult:
     """Outcome of :func:`run_closed_loop`."""
 
-    log: RunLog
+    log: RunLog | StreamingRunLog
     steps: int
     stopped_early: bool
     stop_reason: str
@@ -81,6 +81,7 @@ def run_closed_loop(
     takeoff: TakeOffPlanner | None = None,
     max_missed: int | None = None,
     stop_on_missed: bool = False,
+    keep_log: bool = True,
 ) -> RunResult:
     """Run ``controller`` on ``rig`` tracking ``reference`` for ``duration`` seconds.
 
@@ -111,6 +112,11 @@ def run_closed_loop(
         Take off from the pose of the first sample (:mod:`twin.run.takeoff`): the run
         follows a transition to ``reference``'s start first, then ``reference`` whole for
         ``duration`` s; ``None`` starts ``reference`` at once, whatever the pose.
+    keep_log
+        Keep the whole run's arrays (``result.log.t``, ``state_true``, ...). False: the log
+        streams in fixed chunks to the sink and the summary's running figures (against
+        ``meta["k_a"]``): memory is bounded however long the run
+        (:class:`~twin.run.runlog.StreamingRunLog`); the arrays are then not available.
 
     Returns
     -------
@@ -120,10 +126,12 @@ def run_closed_loop(
     """
     period = float(rig.period)
     n_steps = max(1, int(round(duration / period)))
-    runlog = RunLog(n_steps + 1 + (0 if takeoff is None else takeoff.max_steps(period)))
+    meta = dict(meta or {})
+    runlog = StreamingRunLog(
+        meta.get("k_a"), keep=keep_log,
+        capacity=n_steps + 1 + (0 if takeoff is None else takeoff.max_steps(period)))
     takeoff_steps, takeoff_doc = 0, None
     budget, missed = -1, 0
-    meta = dict(meta or {})
     controller.reset()
     stop_reason, stopped_early, error = "completed", False, None
     every = max(1, n_steps // 100)
@@ -154,6 +162,7 @@ def run_closed_loop(
             reference, takeoff_doc = plan, plan.describe()
             takeoff_steps = plan.steps(period)
             n_steps += takeoff_steps
+            runlog.mark_segment(takeoff_steps)
             every = max(1, n_steps // 100)
             if takeoff_steps:
                 log.info("take-off from %s rad over %.2f s", takeoff_doc["from_pose_rad"],
@@ -247,12 +256,12 @@ def _warm_up(controller: Controller, reference: Callable[[float], Reference]) ->
 _STOP_ERRORS = (RigError, TwinError, OSError)
 
 
-def _safe_stop(rig: Rig, runlog: RunLog) -> None:
+def _safe_stop(rig: Rig, runlog: RunLog | StreamingRunLog) -> None:
     """Disarm and close on every path; fill the last period's applied tau if readable."""
     try:
         if runlog.n:
             final = rig.read()
-            runlog.tau[runlog.n - 1] = final.tau
+            runlog.set_final_tau(final.tau)
     except _STOP_ERRORS as exc:  # the link may be the reason we stopped
         log.info("no final sample after stop: %s", exc)
     try:
@@ -301,39 +310,27 @@ def summarize(result: RunResult, k_a: np.ndarray, *, max_missed: int = 0,
     n = lg.n
     k0 = min(result.takeoff_steps, n)   # steps of the take-off transition, then the scenario
     breached = isinstance(result.error, ConstraintBreach)
+    # the log's figures: running ones of a streamed log, else from its arrays
+    figs = run_figures(lg, k_a, k0)
 
-    def figures(lo: int, hi: int, breach_stop: bool) -> dict[str, Any]:
-        true = lg.state_true[lo:hi, :2]
-        angles = np.where(np.isfinite(true), true, lg.state_measured[lo:hi, :2])
-        err = angles - lg.y_d[lo:hi]
-        metrics = RunMetrics(1, k_a)
-        if hi > lo:
-            metrics.add(err[:, None], lg.u_d[lo:hi, None], lg.tau[lo:hi, None],
-                        u_sent=lg.u_sent[lo:hi, None])
+    def figures(metrics: RunMetrics, breach_stop: bool) -> dict[str, Any]:
         return metrics.summary(0, period=result.period, stopped_early=result.stopped_early,
                                stop_reason=result.stop_reason, breached=breach_stop,
                                wall_s=result.wall_s)
 
-    out = figures(k0, n, breached and (n > k0 or k0 == 0))   # no take-off: it counts here
+    out = figures(figs.after, breached and (n > k0 or k0 == 0))   # no take-off: here
     breaches = out["constraint_breaches"]
     if result.takeoff is not None:
-        tk = figures(0, k0, breached and n <= k0)
+        tk = figures(figs.before, breached and n <= k0)
         out["takeoff"] = {**result.takeoff, "steps": k0, "completed": n > k0, **{
             key: tk[key] for key in ("rms_error_rad", "max_abs_error_rad", "max_error_over_ka",
                                      "constraint_breaches", "max_abs_u_d", "max_abs_tau",
                                      "saturated_fraction")}}
         breaches += tk["constraint_breaches"]
-    missed = int(np.sum(np.maximum(np.diff(lg.seq[:n]) - 1, 0))) if n > 1 else 0
-    missed = max(missed, result.samples_missed or 0)
-    latched = np.zeros(n, dtype=bool)
-    for name in ("watchdog", "rig_watchdog"):
-        if name in lg.flags:
-            latched |= lg.flags[name][:n]
-    faults = int(np.count_nonzero(lg.flags["rig_sensor_fault"][:n])) \
-        if "rig_sensor_fault" in lg.flags else 0
+    missed = max(figs.missed, result.samples_missed or 0)
+    faults = figs.sensor_faults
     out.update(samples_missed=missed, max_missed=int(max_missed),
-               watchdog_latched_steps=int(np.count_nonzero(latched)),
-               sensor_fault_steps=faults)
+               watchdog_latched_steps=figs.latched, sensor_fault_steps=faults)
     if not tracks:   # an open-loop profile: what an identification needs, not tracking
         out["excitation"] = _excitation(result, lg, k0, n)
     out["outcome"] = run_outcome(

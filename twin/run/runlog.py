@@ -1,8 +1,16 @@
-"""Preallocated per-step buffers of a closed-loop run.
+"""Per-step buffers of a closed-loop run: a preallocated block, or a stream of fixed chunks.
 
 The control loop writes one row per step into fixed numpy arrays (no allocation on the
-hot path); recorders read finished rows in batches from another thread, and the summary
-is computed from them afterwards.
+hot path); recorders read finished rows in batches from another thread.
+
+- :class:`RunLog` is one preallocated block of ``capacity`` rows (episode logs, replay's
+  re-simulation, tests); the summary is computed from its arrays.
+- :class:`StreamingRunLog` (what :func:`~twin.run.loop.run_closed_loop` writes) holds its
+  rows in blocks of ``chunk_rows``: memory is fixed however long the run is. A full chunk is
+  *sealed* (its rows are final once the next sample reported the last one's ``tau``): its
+  rows feed the summary's running figures (:class:`RunFigures`) and stay readable by the
+  recorder (:meth:`StreamingRunLog.window`) until it releases them; the whole-run arrays
+  exist only if the log keeps its chunks (assembled on first access).
 
 The float signals share one float64 matrix, :attr:`RunLog.rows`, in the column order of
 :data:`ROW_LAYOUT`; ``t``, ``state_measured``, ``u_d`` ... are named column views of it.
@@ -16,6 +24,7 @@ value read at step ``k + 1``.
 from __future__ import annotations
 
 import math
+import threading
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -23,8 +32,10 @@ import numpy as np
 
 from controllers.base import ControlOutput, PackedDiagnostics, Reference
 from twin.hal.base import StateSample
+from twin.run.metrics import RunMetrics
 
-__all__ = ["RunLog", "run_log_bytes", "available_memory"]
+__all__ = ["RunLog", "StreamingRunLog", "RunFigures", "RunLogStreamed", "run_log_bytes",
+           "available_memory", "CHUNK_ROWS", "run_figures"]
 
 #: Names of the two-element-per-step signals and their units (for recorders).
 VECTOR_SIGNALS: dict[str, str] = {
@@ -51,12 +62,21 @@ _NAN4 = [math.nan] * 4
 _NAN2 = [math.nan] * 2
 #: Room per step for a law's diagnostics (floats; the built-in laws pack 8 to 17) and flags.
 _DIAGNOSTIC_FLOATS, _FLAG_BYTES = 32, 8
+#: Rows per chunk of a :class:`StreamingRunLog` (4 s at 1 kHz; about 1.4 MB a chunk).
+CHUNK_ROWS = 4096
+#: The ``tau`` columns of :attr:`RunLog.rows`.
+_TAU_COLS = slice(ROW_WIDTH - 2, ROW_WIDTH)
+#: Flags that mean a watchdog held the outputs at zero, and the rig's sensor-fault report.
+LATCH_FLAGS, FAULT_FLAG = ("watchdog", "rig_watchdog"), "rig_sensor_fault"
 
 
-def run_log_bytes(steps: int) -> int:
-    """Memory a :class:`RunLog` of ``steps`` steps holds, bytes (an upper estimate): the
-    float rows, the sequence numbers, and room for diagnostics and flags."""
-    return int(steps) * (8 * ROW_WIDTH + 8 + 8 * _DIAGNOSTIC_FLOATS + _FLAG_BYTES)
+def run_log_bytes(steps: int, keep: bool = True) -> int:
+    """Memory a run log of ``steps`` steps holds, bytes (an upper estimate): the float
+    rows, the sequence numbers, and room for diagnostics and flags. ``keep`` False: a
+    :class:`StreamingRunLog` that keeps no chunks (three chunks in flight at most, the
+    current one and two the recorder has not released yet), whatever ``steps``."""
+    per_row = 8 * ROW_WIDTH + 8 + 8 * _DIAGNOSTIC_FLOATS + _FLAG_BYTES
+    return int(steps) * per_row if keep else 3 * CHUNK_ROWS * per_row
 
 
 def available_memory() -> int | None:
@@ -240,6 +260,364 @@ class RunLog:
         if name in self.flags:
             return self.flags[name][: self.n]
         return getattr(self, name)[: self.n]
+
+    # the interface it shares with StreamingRunLog
+    def window(self, lo: int, hi: int) -> tuple[RunLog, int, int]:
+        """``(block, first, end)``: global rows ``[lo, end)`` (``end <= hi``) are rows
+        ``[lo - first, end - first)`` of ``block`` (here: the log itself)."""
+        return self, 0, hi
+
+    def set_final_tau(self, tau: np.ndarray) -> None:
+        """The ``tau`` applied during the last stored period (read after the stop)."""
+        self.rows[self.n, _TAU_COLS] = tau
+
+    def figures(self, k_a: np.ndarray, split: int = 0) -> RunFigures:
+        """:class:`RunFigures` of rows ``[0, split)`` and ``[split, n)``, from the arrays."""
+        figs = RunFigures(k_a, split)
+        figs.add(self, 0, self.n, 0)
+        return figs
+
+    def _adopt_layout(self, other: RunLog) -> None:
+        """Create the flags and diagnostics ``other`` has, in its order (a new chunk of a
+        stream: the recorder's layout only grows)."""
+        self.rotor_speed_measured = other.rotor_speed_measured
+        for name in other.flags:
+            self.flag(name)
+        layout = other._packed_layout
+        if layout is not None:
+            self._packed = np.full((self.capacity, layout.size), np.nan)
+            self._packed_layout = layout
+            for key, (offset, n) in layout.index.items():
+                self.diagnostics[key] = (self._packed[:, offset] if n == 0
+                                         else self._packed[:, offset:offset + n])
+        for key, arr in other.diagnostics.items():
+            if key not in self.diagnostics:
+                self.diagnostics[key] = np.full((self.capacity, *arr.shape[1:]), np.nan)
+
+
+class RunLogStreamed(RuntimeError):
+    """The whole run's arrays were asked of a :class:`StreamingRunLog` that kept none."""
+
+
+class RunFigures:
+    """The summary's figures of a run, accumulated block by block.
+
+    Attributes
+    ----------
+    before, after
+        :class:`~twin.run.metrics.RunMetrics` (one rig) of rows ``[0, split)`` (a take-off
+        transition) and ``[split, n)`` (the scenario).
+    missed
+        Samples never read: gaps in the rig's sequence numbers.
+    latched
+        Steps whose outputs a watchdog held at zero (flags :data:`LATCH_FLAGS`).
+    sensor_faults
+        Steps whose sample carried the rig's sensor-fault report (:data:`FAULT_FLAG`).
+    rows
+        Rows added so far (always ``[0, rows)``, in order).
+    """
+
+    def __init__(self, k_a: np.ndarray, split: int = 0) -> None:
+        self.k_a = np.asarray(k_a, dtype=float)
+        self.split = int(split)
+        self.before = RunMetrics(1, self.k_a)
+        self.after = RunMetrics(1, self.k_a)
+        self.missed = self.latched = self.sensor_faults = self.rows = 0
+        self._last_seq: int | None = None
+
+    def add(self, block: RunLog, lo: int, hi: int, first: int) -> None:
+        """Add rows ``[lo, hi)`` of ``block``, whose row 0 is the run's row ``first``."""
+        if hi <= lo:
+            return
+        if first + lo != self.rows:
+            raise ValueError(f"run figures: rows from {first + lo} added after {self.rows}")
+        cut = lo + min(max(self.split - first - lo, 0), hi - lo)
+        for a, b, metrics in ((lo, cut, self.before), (cut, hi, self.after)):
+            if b > a:
+                true = block.state_true[a:b, :2]
+                angles = np.where(np.isfinite(true), true, block.state_measured[a:b, :2])
+                metrics.add((angles - block.y_d[a:b])[:, None], block.u_d[a:b, None],
+                            block.tau[a:b, None], u_sent=block.u_sent[a:b, None])
+        seq = block.seq[lo:hi]
+        prev = seq[0] if self._last_seq is None else self._last_seq
+        self.missed += int(np.sum(np.maximum(np.diff(seq, prepend=prev) - 1, 0)))
+        self._last_seq = int(seq[-1])
+        latched = np.zeros(hi - lo, dtype=bool)
+        for name in LATCH_FLAGS:
+            if name in block.flags:
+                latched |= block.flags[name][lo:hi]
+        self.latched += int(np.count_nonzero(latched))
+        if FAULT_FLAG in block.flags:
+            self.sensor_faults += int(np.count_nonzero(block.flags[FAULT_FLAG][lo:hi]))
+        self.rows = first + hi
+
+
+def run_figures(log: Any, k_a: np.ndarray, split: int = 0) -> RunFigures:
+    """:class:`RunFigures` of a run log (``log.figures``), or of any object with a run log's
+    arrays and ``n`` (a recording read back)."""
+    figures = getattr(log, "figures", None)
+    if figures is not None:
+        return figures(k_a, split)
+    figs = RunFigures(k_a, split)
+    figs.add(log, 0, log.n, 0)
+    return figs
+
+
+#: The whole-run arrays of a :class:`RunLog` a :class:`StreamingRunLog` assembles on access.
+_WHOLE_RUN = frozenset(name for name, _ in ROW_LAYOUT) | {"rows", "seq", "flags", "diagnostics"}
+
+
+class StreamingRunLog:
+    """A run log in fixed chunks of ``chunk_rows`` rows: bounded memory for runs of any length.
+
+    The write side is :class:`RunLog`'s (``put_step(k, ...)`` with ``k = 0, 1, ...``, ``n``);
+    the loop's hot path only adds a subtraction and a comparison. When a chunk is full, the
+    next row's sample (which reports the last row's ``tau``) seals it: its rows feed the
+    running :class:`RunFigures` (given ``k_a``) on the control thread (a few vectorised
+    numpy calls per chunk), and readers (the recorder, :meth:`attach`) read it through
+    :meth:`window` until they :meth:`release` it.
+
+    Parameters
+    ----------
+    k_a
+        Output-error bound [pitch, yaw], rad, of the running figures (:meth:`figures`);
+        None: none (then only a kept log gives figures, from its arrays).
+    chunk_rows
+        Rows per chunk (default :data:`CHUNK_ROWS`).
+    keep
+        Keep every sealed chunk: the whole-run arrays (``t``, ``state_true``, ...,
+        ``rows``, ``seq``, ``flags``, ``diagnostics``, :meth:`view`) are then assembled into
+        one :class:`RunLog` on first access (the API's default). False: sealed chunks are
+        dropped once the figures and every reader have them (memory: a few chunks however
+        long the run), and the whole-run arrays raise :class:`RunLogStreamed`.
+    capacity
+        The most rows the run may write (informational; nothing is allocated for it).
+    """
+
+    def __init__(self, k_a: np.ndarray | None = None, *, chunk_rows: int | None = None,
+                 keep: bool = True, capacity: int | None = None) -> None:
+        chunk_rows = CHUNK_ROWS if chunk_rows is None else chunk_rows
+        if chunk_rows < 1:
+            raise ValueError(f"chunk_rows must be >= 1, got {chunk_rows}")
+        if not keep and k_a is None:
+            raise ValueError("a run log that keeps no chunks needs k_a for its figures")
+        self.chunk_rows = int(chunk_rows)
+        self.keep = bool(keep)
+        self.capacity = capacity
+        self.n = 0
+        self._figures = None if k_a is None else RunFigures(k_a)
+        self._lock = threading.Lock()
+        self._first = 0                      # the run's row of the current chunk's row 0
+        self._cur = RunLog(self.chunk_rows)
+        #: sealed blocks: (the run's row of their row 0, block, rows held)
+        self._sealed: list[tuple[int, RunLog, int]] = []
+        self._readers: dict[int, int] = {}   # reader -> rows it released
+        self._next_reader = 0
+        self._whole: tuple[int, RunLog] | None = None
+
+    @property
+    def rotor_speed_measured(self) -> bool:
+        """Some sample carried measured rotor speeds (the flag is carried into new chunks)."""
+        return self._cur.rotor_speed_measured
+
+    @property
+    def held_chunks(self) -> int:
+        """Blocks in memory now (sealed ones and the current one)."""
+        return len(self._sealed) + 1
+
+    def put_step(self, k: int, t: float, sample: StateSample, ref: Reference,
+                 out: ControlOutput, u_sent: np.ndarray, compute_s: float,
+                 period_s: float) -> None:
+        """Store step ``k`` (see :meth:`RunLog.put_step`); ``k`` follows the last one."""
+        i = k - self._first
+        if i >= self.chunk_rows:
+            self._roll(k, sample)
+            i = 0
+        self._cur.put_step(i, t, sample, ref, out, u_sent, compute_s, period_s)
+        self.n = k + 1
+
+    def put_diagnostics(self, k: int, diagnostics: dict[str, object]) -> None:
+        """Store step ``k``'s diagnostics (``k`` in the current chunk)."""
+        self._cur.put_diagnostics(k - self._first, diagnostics)
+
+    def flag(self, name: str) -> np.ndarray:
+        """The current chunk's boolean array of flag ``name`` (created on first use)."""
+        return self._cur.flag(name)
+
+    def set_final_tau(self, tau: np.ndarray) -> None:
+        """The ``tau`` applied during the last stored period (read after the stop)."""
+        self._cur.rows[self.n - self._first, _TAU_COLS] = tau
+        self._whole = None
+
+    def _roll(self, k: int, sample: StateSample) -> None:
+        c = self.chunk_rows
+        if k != self._first + c:
+            raise ValueError(f"run log: step {k} after step {self.n - 1} (steps go in order)")
+        old = self._cur
+        old.rows[c, _TAU_COLS] = sample.tau      # the last row's tau, reported now
+        new = RunLog(c)
+        new._adopt_layout(old)
+        if self._figures is not None:
+            self._figures.add(old, 0, c, self._first)
+        with self._lock:
+            self._sealed.append((self._first, old, c))
+            self._cur, self._first = new, k
+            self._drop()
+
+    def _drop(self) -> None:
+        """Forget sealed chunks nobody needs (not kept, released by every reader)."""
+        if self.keep:
+            return
+        done = min(self._readers.values(), default=self._first)
+        while self._sealed and self._sealed[0][0] + self._sealed[0][2] <= done:
+            self._sealed.pop(0)
+
+    # ------------------------------------------------------------------ readers
+    def attach(self) -> int:
+        """Register a reader: sealed chunks are kept until it releases them (:meth:`release`)."""
+        with self._lock:
+            reader = self._next_reader
+            self._next_reader += 1
+            self._readers[reader] = 0
+            return reader
+
+    def release(self, reader: int, rows: int) -> None:
+        """Reader ``reader`` needs no row before ``rows`` any more."""
+        with self._lock:
+            if reader in self._readers:
+                self._readers[reader] = max(self._readers[reader], int(rows))
+                self._drop()
+
+    def detach(self, reader: int) -> None:
+        """Reader ``reader`` reads no more (its chunks may go)."""
+        with self._lock:
+            self._readers.pop(reader, None)
+            self._drop()
+
+    def window(self, lo: int, hi: int) -> tuple[RunLog, int, int]:
+        """``(block, first, end)``: the run's rows ``[lo, end)`` (``end <= hi``, one block)
+        are rows ``[lo - first, end - first)`` of ``block``.
+
+        Raises
+        ------
+        RunLogStreamed
+            If row ``lo`` was dropped (released by every reader, not kept).
+        """
+        with self._lock:
+            if lo >= self._first:
+                return self._cur, self._first, hi
+            for first, block, rows in self._sealed:
+                if first <= lo < first + rows:
+                    return block, first, min(hi, first + rows)
+        raise RunLogStreamed(f"run log: row {lo} was streamed away (released, not kept)")
+
+    # ------------------------------------------------------------------ the whole run
+    def figures(self, k_a: np.ndarray, split: int = 0) -> RunFigures:
+        """:class:`RunFigures` of rows ``[0, split)`` and ``[split, n)``: the running figures
+        (with the current chunk's rows) where they were accumulated against ``k_a`` and
+        ``split``, else from the whole-run arrays (a kept log).
+
+        Raises
+        ------
+        RunLogStreamed
+            The log kept no chunks and its figures are of another ``k_a`` or ``split``.
+        """
+        figs = self._figures
+        k_a = np.asarray(k_a, dtype=float)
+        if (figs is not None and figs.split == int(split) and figs.k_a.shape == k_a.shape
+                and np.array_equal(figs.k_a, k_a)):
+            import copy
+
+            figs = copy.deepcopy(figs)
+            figs.add(self._cur, figs.rows - self._first, self.n - self._first, self._first)
+            return figs
+        if not self.keep:
+            raise RunLogStreamed(
+                f"run log: figures were accumulated against k_a "
+                f"{None if figs is None else figs.k_a} and split "
+                f"{None if figs is None else figs.split}, not {k_a} and {split} "
+                "(the log kept no chunks: pass keep_log=True)")
+        return self.assembled().figures(k_a, split)
+
+    def mark_segment(self, split: int) -> None:
+        """The running figures' split (:class:`RunFigures`): the end of a take-off
+        transition; set it before row ``split`` is sealed."""
+        figs = self._figures
+        if figs is not None:
+            if figs.rows > split:
+                raise ValueError(f"run log: rows up to {figs.rows} are already summed")
+            figs.split = int(split)
+
+    def assembled(self) -> RunLog:
+        """The whole run as one :class:`RunLog` of ``n`` rows (built on first access and
+        after new rows; the sealed chunks are then replaced by it).
+
+        Raises
+        ------
+        RunLogStreamed
+            If the log keeps no chunks.
+        """
+        if not self.keep:
+            raise RunLogStreamed(
+                "run log: the whole run's arrays were not kept (it streamed to the recorder "
+                "and the running figures): pass keep_log=True to run_closed_loop")
+        with self._lock:
+            if self._whole is not None and self._whole[0] == self.n:
+                return self._whole[1]
+            n, first = self.n, self._first
+            pieces = [*self._sealed, (first, self._cur, n - first)]
+            whole = RunLog(n)
+            for start, block, rows in pieces:
+                whole.rows[start:start + rows] = block.rows[:rows]
+                whole.seq[start:start + rows] = block.seq[:rows]
+            whole.rows[n] = self._cur.rows[n - first]     # the last row's tau
+            whole.rotor_speed_measured = self._cur.rotor_speed_measured
+            _assemble_named(whole, pieces, "flags")
+            layouts = {id(b._packed_layout) for _, b, _ in pieces}
+            layout = pieces[-1][1]._packed_layout
+            if layout is not None and len(layouts) == 1:
+                whole._packed = np.full((max(n, 1), layout.size), np.nan)
+                for start, block, rows in pieces:
+                    whole._packed[start:start + rows] = block._packed[:rows]
+                whole._packed_layout = layout
+                for key, (offset, width) in layout.index.items():
+                    whole.diagnostics[key] = (whole._packed[:, offset] if width == 0
+                                              else whole._packed[:, offset:offset + width])
+            _assemble_named(whole, pieces, "diagnostics")
+            whole.n = n
+            # the sealed rows now live in `whole`: one copy of the run, not two
+            self._sealed = [(0, whole, first)] if first else []
+            self._whole = (n, whole)
+            return whole
+
+    def view(self, name: str) -> np.ndarray:
+        """The filled rows of buffer ``name`` of the whole run (see :meth:`assembled`)."""
+        return self.assembled().view(name)
+
+    def __getattr__(self, name: str) -> Any:
+        if name in _WHOLE_RUN:
+            return getattr(self.assembled(), name)
+        raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+
+
+def _assemble_named(whole: RunLog, pieces: list[tuple[int, RunLog, int]], kind: str) -> None:
+    """Fill ``whole.flags`` or ``whole.diagnostics`` from the pieces (missing in a piece:
+    False or NaN), in the order the names first appeared."""
+    store = getattr(whole, kind)
+    for _, block, _ in pieces:
+        for key, arr in getattr(block, kind).items():
+            if key not in store:
+                fill = False if kind == "flags" else np.nan
+                store[key] = np.full((max(whole.capacity, 1), *arr.shape[1:]), fill,
+                                     dtype=arr.dtype)
+    packed = {} if whole._packed_layout is None else whole._packed_layout.index
+    for key, dest in store.items():
+        if kind == "diagnostics" and key in packed:
+            continue
+        for start, block, rows in pieces:
+            src = getattr(block, kind).get(key)
+            if src is not None:
+                dest[start:start + rows] = src[:rows]
 
 
 def _misshapen(sample: StateSample, ref: Reference, u_d: Any, u_sent: Any) -> str:
