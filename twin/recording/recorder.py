@@ -101,8 +101,9 @@ log = logging.getLogger(__name__)
 #: sends whatever is final in one batch and flushes the stream to its file: a real-time
 #: 1 kHz run gives chunks of about 250 rows (live view lags by about that much, a killed
 #: run loses about that much), a faster-than-real-time sim larger ones; each send has a
-#: fixed cost of about a millisecond, so fewer, larger chunks are cheaper.
-CHUNK_ROWS = 30_000
+#: fixed cost of about a millisecond, so fewer, larger chunks are cheaper; the cap bounds
+#: the reused send buffers (a few MB) after a stall however long the run.
+CHUNK_ROWS = 8192
 FLUSH_INTERVAL_S = 0.25
 #: Longest wait for one periodic flush to reach the file, s (a stalled disk must not
 #: stall the sender for ever; the final flush in :meth:`Recorder.close` waits longer).
@@ -378,38 +379,42 @@ def scalar_batch(steps: np.ndarray, times_s: np.ndarray, blocks: dict[str, np.nd
 class _Envelope:
     """Min and max of every series of the blocks sent, over bins of ``stride`` rows: what
     the final blueprint's legend placement needs of a run the recorder no longer holds
-    (a streaming run log). The stride doubles to keep at most ``max_bins`` bins (about
-    2 MB for the paper run's 50 series)."""
+    (a streaming run log). The stride is chosen from the run's planned rows so that it
+    has about ``max_bins`` bins (about 2 MB for the paper run's series); a run that goes
+    on beyond them doubles it."""
 
-    def __init__(self, max_bins: int = 2048) -> None:
+    def __init__(self, planned_rows: int | None = None, max_bins: int = 2048) -> None:
         self.max_bins = int(max_bins)
-        self.stride = 1
-        self.bins = 0
+        self.stride = max(1, -(-int(planned_rows or 0) // self.max_bins))
         self._parts: dict[str, list[np.ndarray]] = {}   # entity -> [(k, 2, S) min/max]
-        self._start: dict[str, int] = {}                # entity -> first bin
+        self._first: dict[str, int] = {}                # entity -> first bin
+        self.bins = 0                                   # bins so far (the last may be open)
+        self._rows = 0                                  # rows added
 
     def add(self, blocks: dict[str, np.ndarray]) -> None:
-        """Add the (N, S) blocks of N consecutive rows (every entity, the same N)."""
+        """Add the (N, S) blocks of the next N rows (every entity, the same N)."""
         if not blocks:
             return
         n = len(next(iter(blocks.values())))
         if n == 0:
             return
-        s = self.stride
-        k = -(-n // s)
+        s, lo = self.stride, self._rows
+        # bins start at rows that are multiples of the stride (a block's first row too)
+        starts = np.unique(np.concatenate([[0], np.arange(-lo % s, n, s)]))
+        first_bin = lo // s
         for entity, block in blocks.items():
-            v = np.asarray(block, dtype=float).reshape(n, -1)
-            if k * s != n:
-                v = np.concatenate([v, np.full((k * s - n, v.shape[1]), np.nan)])
-            v = v.reshape(k, s, -1)
-            self._start.setdefault(entity, self.bins)
-            self._parts.setdefault(entity, []).append(
-                np.stack([np.fmin.reduce(v, axis=1), np.fmax.reduce(v, axis=1)], axis=1))
-        self.bins += k
-        while self.bins > self.max_bins:
-            self._halve()
+            v = block.reshape(n, -1)
+            part = np.stack([np.fmin.reduceat(v, starts, axis=0),
+                             np.fmax.reduceat(v, starts, axis=0)], axis=1)
+            self._first.setdefault(entity, first_bin)
+            self._parts.setdefault(entity, []).append(part)
+        self._rows += n
+        self.bins = -(-self._rows // s)
+        if self.bins > 2 * self.max_bins:
+            self._coarsen()
 
-    def _halve(self) -> None:
+    def _coarsen(self) -> None:
+        """Double the stride (a run longer than planned): merge bins pairwise."""
         for entity, parts in self._parts.items():
             v = _stack_padded(parts)
             if len(v) % 2:
@@ -417,19 +422,20 @@ class _Envelope:
             pairs = v.reshape(len(v) // 2, 2, 2, -1)
             self._parts[entity] = [np.stack([np.fmin.reduce(pairs[:, :, 0], axis=1),
                                              np.fmax.reduce(pairs[:, :, 1], axis=1)], axis=1)]
-            self._start[entity] //= 2
+            self._first[entity] //= 2
         self.stride *= 2
-        self.bins = -(-self.bins // 2)
+        self.bins = -(-self._rows // self.stride)
 
     def data(self) -> dict[str, np.ndarray]:
         """Entity -> (2 * bins, S) values: each bin's min and max rows, in time order
-        (bins before an entity's first row are NaN)."""
+        (before an entity's first row: NaN)."""
         out = {}
+        lengths = {e: len(_stack_padded(p)) for e, p in self._parts.items()}
+        total = max((self._first[e] + lengths[e] for e in self._parts), default=0)
         for entity, parts in self._parts.items():
             v = _stack_padded(parts)
-            total = max(self.bins, self._start[entity] + len(v))
             full = np.full((total, *v.shape[1:]), np.nan)
-            full[self._start[entity]:self._start[entity] + len(v)] = v
+            full[total - len(v):] = v   # every entity runs to the last row
             out[entity] = full.reshape(2 * total, -1)
         return out
 
@@ -538,6 +544,7 @@ class Recorder:
         self._runlog = runlog
         attach = getattr(runlog, "attach", None)   # a streaming log keeps what we did not send
         self._reader = None if attach is None else attach()
+        self._envelope = _Envelope(getattr(runlog, "capacity", None))
         k_a = meta.get("k_a")
         self._k_a = np.full(2, np.inf) if k_a is None else np.asarray(k_a, dtype=float)
         rec = self.rec
