@@ -88,6 +88,34 @@ def test_a_streamed_run_records_what_a_kept_one_does(run, tmp_path, monkeypatch)
     assert streamed.log.held_chunks == 1 and verify(tmp_path / "streamed.rrd").returncode == 0
 
 
+def test_a_long_runs_file_without_footer_reads_as_finished(tmp_path, caplog):
+    """A run planned longer than FOOTER_MAX_S is written without an RRD footer (its chunk
+    manifest would grow with the run): the file is valid and replay reads it as finished
+    (its stop record is there), without the killed-writer warning."""
+    import logging
+
+    from twin.recording.recorder import FOOTER_MAX_S
+
+    assert FOOTER_MAX_S < 3600.0
+    plant = load_params("paper")
+    controller = make_controller("pid", plant.model(), plant.control_period)
+    reference = make_reference("paper")
+    meta = run_metadata(controller=controller, plant=plant, nominal=plant, reference=reference,
+                        duration=0.3, rig_uri="sim:", backlash=True, seed=0)
+    path = tmp_path / "long.rrd"
+    sink = recorder_for_cli(rrd_path=path, model_params=plant, footer=False)
+    run_closed_loop(controller, open_rig("sim:", params=plant, backlash=True), reference, 0.3,
+                    sink=sink, meta=meta, keep_log=False)
+    assert "Missing RRD footer" in verify(path).stderr   # the one thing verify misses
+    with caplog.at_level(logging.INFO, logger="twin.recording.replay"):
+        rec = load_recording(path)
+    assert rec.n == 300 and not rec.unfinished and rec.outcome["steps"] == 300
+    assert "no RRD footer (a long run" in caplog.text and "unfinished" not in caplog.text
+    from twin.recording.replay import repair_recording
+
+    assert verify(repair_recording(path, tmp_path / "with_footer.rrd")).returncode == 0
+
+
 def test_every_signal_round_trips_exactly(run):
     path, result = run
     rec = load_recording(path)

@@ -374,10 +374,11 @@ def run_simulate(args: argparse.Namespace) -> int:
     meta["lock"] = args.lock
     sink = None
     if rrd_path is not None or args.spawn or args.connect:
-        from twin.recording.recorder import recorder_for_cli
+        from twin.recording.recorder import FOOTER_MAX_S, recorder_for_cli
 
         sink = recorder_for_cli(rrd_path=rrd_path, spawn=args.spawn, connect=args.connect,
-                                model_params=plant, flush_interval_s=args.flush_interval)
+                                model_params=plant, flush_interval_s=args.flush_interval,
+                                footer=args.duration <= FOOTER_MAX_S)   # bounded memory
         sink = _LinkQualitySink(sink, rig)
     progress = _Progress(enabled=not args.quiet and sys.stderr.isatty())
     try:

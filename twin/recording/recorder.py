@@ -93,7 +93,7 @@ if TYPE_CHECKING:
 __all__ = ["APP_ID", "SCHEMA", "TIME", "STEP", "AXES", "STATE_NAMES", "Recorder",
            "RecordingError", "recorder_for_cli", "default_blueprint", "signal_columns",
            "entity_layout", "entity_blocks", "column_name", "META_RUN", "META_OUTCOME",
-           "META_LAYOUT", "scalar_batch", "style_batch", "layout_width", "Layout"]
+           "META_LAYOUT", "scalar_batch", "style_batch", "layout_width", "Layout", "FOOTER_MAX_S"]
 
 log = logging.getLogger(__name__)
 
@@ -111,6 +111,12 @@ FLUSH_TIMEOUT_S = 5.0
 #: The 3D rig is logged every this many steps (100 Hz at 1 kHz: far above what the
 #: viewer shows, a tenth of the cost; the pose at the time cursor lags by < 10 ms).
 RIG_EVERY = 10
+#: Longest planned run whose file gets an RRD footer, s of run time. A footer is a manifest
+#: of every chunk (one per entity per send: about 100 a second in real time), which the
+#: writer holds in memory until the file closes (about 0.3 kB a chunk: 100 MB an hour);
+#: a longer run's file is written without one (still a valid RRD: replay reads it, and
+#: ``heli2dof replay RUN.rrd --repair`` or ``rerun rrd optimize`` adds one).
+FOOTER_MAX_S = 600.0
 #: Reused send buffers kept per dtype (two chunks in flight are the most seen).
 _POOL_BUFFERS = 3
 
@@ -410,6 +416,9 @@ class _Envelope:
             self._parts.setdefault(entity, []).append(part)
         self._rows += n
         self.bins = -(-self._rows // s)
+        if max(len(p) for p in self._parts.values()) > 64:   # real time: small sends
+            for key, parts in self._parts.items():
+                self._parts[key] = [_stack_padded(parts)]
         if self.bins > 2 * self.max_bins:
             self._coarsen()
 
@@ -815,6 +824,7 @@ def recorder_for_cli(
     chunk_rows: int = CHUNK_ROWS,
     flush_interval_s: float = FLUSH_INTERVAL_S,
     rig_every: int = RIG_EVERY,
+    footer: bool = True,
 ) -> Recorder:
     """A :class:`Recorder` on a fresh stream writing to a file and/or a viewer.
 
@@ -830,6 +840,9 @@ def recorder_for_cli(
         Plant parameters for the 3D rig.
     recording_id
         rerun recording id (default: a random UUID).
+    footer
+        Close the file with an RRD footer (its chunk manifest is held in memory for the
+        whole run: False for runs longer than :data:`FOOTER_MAX_S`, see there).
 
     Raises
     ------
@@ -844,7 +857,7 @@ def recorder_for_cli(
             path.parent.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
             raise RecordingError(f"cannot create the folder of {path}: {exc}") from None
-        sinks.append(rr.FileSink(str(path)))
+        sinks.append(rr.FileSink(str(path), write_footer=bool(footer)))
     urls: list[str | None] = []
     if spawn:
         rec.spawn(connect=False)
