@@ -517,6 +517,8 @@ class Recorder:
         self.flush_interval_s = float(flush_interval_s)
         self.close_on_finish = close_on_finish
         self.rig_every = max(1, int(rig_every))
+        #: the file sink writes an RRD footer (recorder_for_cli's ``footer``)
+        self.footer = True
         self._final = False
         # rotor spin angles of the 3D view: the measured rotor speeds integrated over the
         # run (rad), and the time of the last row integrated (s)
@@ -600,7 +602,9 @@ class Recorder:
                        "period_s": float(result.period),
                        "takeoff_steps": int(getattr(result, "takeoff_steps", 0)),
                        "error": None if result.error is None else repr(result.error),
-                       "recorder_error": None if self.error is None else repr(self.error)}
+                       "recorder_error": None if self.error is None else repr(self.error),
+                       # False: written without an RRD footer on purpose (FOOTER_MAX_S)
+                       "footer": self.footer}
             summary = None
             if runlog is not None:
                 summary = summarize(result, self._k_a)
@@ -871,5 +875,8 @@ def recorder_for_cli(
         rec.set_sinks(*sinks)  # the blueprint follows with the first rows (Recorder)
     except Exception as exc:
         raise RecordingError(f"cannot open the recording sinks: {exc}") from None
-    return Recorder(rec, model_params=model_params, chunk_rows=chunk_rows,
-                    flush_interval_s=flush_interval_s, rig_every=rig_every, live=bool(urls))
+    recorder = Recorder(rec, model_params=model_params, chunk_rows=chunk_rows,
+                        flush_interval_s=flush_interval_s, rig_every=rig_every,
+                        live=bool(urls))
+    recorder.footer = bool(footer) or rrd_path is None
+    return recorder

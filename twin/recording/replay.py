@@ -255,8 +255,8 @@ def load_recording(path: str | Path) -> Recording:
 
     An unfinished file (no RRD footer: the writer was killed) is read with a warning:
     every complete chunk is recovered (:attr:`Recording.unfinished`). A file without a
-    footer that holds the run's stop record (``/meta/outcome``) is a finished long run,
-    written without one (:data:`~twin.recording.recorder.FOOTER_MAX_S`): no warning. If
+    footer whose stop record (``/meta/outcome``) says it was written without one (a long
+    run: :data:`~twin.recording.recorder.FOOTER_MAX_S`) is finished: no warning. If
     it ends inside a message, which rerun's reader refuses, a finished copy is made in a
     temporary folder with :func:`repair_recording` and read instead.
 
@@ -281,9 +281,9 @@ def load_recording(path: str | Path) -> Recording:
             store, chunks, _ = _read_chunks(copy, name=path)
             recording = _decode(path, store, chunks)
         unfinished = True
-    if unfinished and recording.outcome is not None:
-        # finished (the stop record is there) but written without a footer: a long run's
-        # recording (a footer's chunk manifest grows with the run: recorder.FOOTER_MAX_S)
+    if unfinished and (recording.outcome or {}).get("footer") is False:
+        # finished, written without a footer on purpose (its stop record says so): a long run
+        # (a footer's chunk manifest grows with the run: recorder.FOOTER_MAX_S)
         log.info("%s: no RRD footer (a long run's recording); `heli2dof replay %s --repair` "
                  "writes a copy with one", path, path)
         unfinished = False
