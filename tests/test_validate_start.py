@@ -3,7 +3,8 @@
 - a rig that rested on its pitch stop (quanser-heli, -40.5 deg) and took off along the
   loop's transition (``TakeOffPlanner``): its CSV log (the reference it followed, transition
   included) validated on the same plant and law starts the twin where the rig rested, the
-  twin rests with it, and every figure is against the followed reference (fit 100 %);
+  twin rests with it, and every figure is against the followed reference (fit 100 %); its
+  .rrd recording reports the transition and the scenario apart;
 - the same log with its angles zeroed at the rig's rest pose (as QUARC zeroes its encoders
   at start) leaves the twin level, off its rest: validate says so (``start``,
   twin_rests_with_rig false, a WARNING line) instead of reporting a silent misfit;
@@ -25,7 +26,9 @@ from controllers.registry import controller_entry
 from twin.cli.main import main
 from twin.hal import open_rig
 from twin.plant.params import load_params
+from twin.recording.recorder import recorder_for_cli
 from twin.run.loop import run_closed_loop
+from twin.run.scenario import run_metadata
 from twin.run.takeoff import TakeOffPlanner
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -47,11 +50,16 @@ def rest_log(tmp_path_factory):
     law = controller_entry("pid").build(plant.model(), plant.control_period,
                                         rng=np.random.default_rng(0))
     rig = open_rig("sim:", params=plant, initial_state=np.array([plant.rest_pitch, 0, 0, 0]))
-    result = run_closed_loop(law, rig, make_reference("paper"), 4.0,
-                             takeoff=TakeOffPlanner())
+    folder = tmp_path_factory.mktemp("rest")
+    sink = recorder_for_cli(rrd_path=folder / "heli_rest.rrd", model_params=plant)
+    reference = make_reference("paper")
+    meta = run_metadata(controller=law, plant=plant, nominal=plant, reference=reference,
+                        duration=4.0, rig_uri="sim:", backlash=True, seed=0)
+    result = run_closed_loop(law, rig, reference, 4.0, takeoff=TakeOffPlanner(), sink=sink,
+                             meta=meta)
     assert not result.stopped_early and result.takeoff_steps > 0
     lg, n = result.log, result.steps
-    path = tmp_path_factory.mktemp("rest") / "heli_rest.csv"
+    path = folder / "heli_rest.csv"
     rows = np.column_stack([lg.t[:n], lg.u_sent[:n], lg.state_measured[:n, :2], lg.y_d[:n],
                             lg.yd_dot[:n]])
     with path.open("w", newline="") as fh:
@@ -121,3 +129,21 @@ def test_the_aero_log_rests_hanging_with_the_rig(tmp_path, monkeypatch):
     assert st["at_rest"] is True and st["rest_s"] == pytest.approx(5.0, abs=0.01)
     assert st["twin_rests_with_rig"] is True
     sys.modules.pop("aero_pd_plugin", None)
+
+
+def test_a_recording_that_took_off_reports_the_transition_apart(rest_log, tmp_path, capsys):
+    """The project's own recording of that run (.rrd: its followed reference and how many
+    steps the take-off took): validate reports the transition and the scenario apart."""
+    path, plant, result = rest_log
+    out = tmp_path / "v.json"
+    assert main(["validate", str(path.with_suffix(".rrd")), "--params", "quanser-heli",
+                 "--controller", "pid", "--summary", str(out)]) == 0
+    s = json.loads(out.read_text())
+    tk = s["takeoff"]
+    assert tk["samples"] == result.takeoff_steps
+    assert tk["duration_s"] == pytest.approx(result.takeoff_steps * plant.control_period)
+    assert s["start"]["twin_rests_with_rig"] is True
+    for ax in ("pitch", "yaw"):
+        assert tk["axes"][ax]["angle_fit_pct"] > 99.9
+        assert tk["scenario_axes"][ax]["angle_fit_pct"] > 99.9
+    assert "the rig took off from rest: a transition of" in capsys.readouterr().out

@@ -229,6 +229,15 @@ def _print(summary: dict[str, Any]) -> None:
     elif start.get("at_rest"):
         print(f"  the rig started at rest (motors off {start['rest_s']:.3f} s); the twin "
               f"rests there too")
+    takeoff = summary.get("takeoff")
+    if takeoff:
+        def fits(axes: dict[str, Any]) -> str:
+            vals = [axes[ax]["angle_fit_pct"] for ax in ("pitch", "yaw")]
+            return " / ".join("-" if v is None else f"{v:.1f}" for v in vals)
+
+        print(f"  the rig took off from rest: a transition of {takeoff['samples']} samples "
+              f"({takeoff['duration_s']:.3f} s); angle fit pitch / yaw [%]: transition "
+              f"{fits(takeoff['axes'])}, scenario {fits(takeoff['scenario_axes'])}")
     print()
     for line in tables_text(summary):
         print(f"  {line}" if line else "")

@@ -53,6 +53,10 @@ class ClosedLoopLog:
     y_d: np.ndarray
     yd_dot: np.ndarray
     yd_ddot: np.ndarray
+    #: samples of the rig's take-off transition at the log's start (a recording of a run with
+    #: ``--start-from rest`` says how many; 0 for CSV and MAT logs, whose reference is taken
+    #: as followed whole)
+    takeoff_samples: int = 0
 
     @property
     def path(self) -> Path:
@@ -123,7 +127,11 @@ def read_closed_loop_log(path: str | Path, base: HeliParams, *,
         if refs:
             raise LogError(f"{path}: --columns applies to CSV and MAT logs, not .rrd")
         y_d, yd, ydd = _from_rrd(path, log)
-        return ClosedLoopLog(log, y_d, yd, ydd)
+        from twin.recording.replay import load_recording
+
+        outcome = load_recording(path).outcome or {}
+        takeoff = min(int(outcome.get("takeoff_steps") or 0), n)
+        return ClosedLoopLog(log, y_d, yd, ydd, takeoff_samples=takeoff)
     if "pitch_ref" not in refs and "yaw_ref" not in refs:
         raise LogError(f"{path}: --columns must map the references the controller followed "
                        "(pitch_ref=COLUMN,yaw_ref=COLUMN)")

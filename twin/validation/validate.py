@@ -76,6 +76,10 @@ SUMMARY_KEYS: dict[str, str] = {
              "or the first 0.1 s), rest_drift_rad (the twin left at 0 V at that pose for "
              "0.2 s; null if the rig was moving), tolerance_rad (3 counts, at least 0.5 deg), "
              "twin_rests_with_rig, plant_rest_pitch_rad (where --params rests)",
+    "takeoff": "null, or for a recording of a run that took off from rest (--start-from "
+               "rest): samples and duration_s of its take-off transition, and the axes "
+               "figures of the transition (axes) and of the scenario after it "
+               "(scenario_axes) apart; the top-level axes cover both",
     "files": "the overlay recording, the twin's recording, PNGs and report written",
 }
 
@@ -285,6 +289,24 @@ def start_figures(log: ClosedLoopLog, rig_angle: np.ndarray, twin_angle: np.ndar
             "twin_rests_with_rig": rests, "plant_rest_pitch_rad": rest_pitch}
 
 
+def _axes(rig_angle: np.ndarray, twin_angle: np.ndarray, rig_voltage: np.ndarray,
+          twin_voltage: np.ndarray) -> dict[str, dict[str, float | None]]:
+    """Per axis: the fit and RMS error of the angles and of the voltages."""
+    n = len(rig_angle)
+    axes = {}
+    for i, ax in enumerate(AXES):
+        measured = bool(np.isfinite(rig_angle[:, i]).all()) and n > 0
+        axes[ax] = {
+            "angle_fit_pct": fit_percent(rig_angle[:, i], twin_angle[:, i]) if measured
+            else None,
+            "angle_rms_rad": rms(rig_angle[:, i] - twin_angle[:, i]) if measured else None,
+            "voltage_fit_pct": fit_percent(rig_voltage[:, i], twin_voltage[:, i]) if n
+            else None,
+            "voltage_rms_v": rms(rig_voltage[:, i] - twin_voltage[:, i]),
+        }
+    return axes
+
+
 def compare(log: ClosedLoopLog, result: RunResult, plant: HeliParams | None = None, *,
             backlash: bool = True) -> Comparison:
     """The figures of :data:`SUMMARY_KEYS` ``axes``, ``steps``, ``holds`` and ``twin``."""
@@ -302,16 +324,15 @@ def compare(log: ClosedLoopLog, result: RunResult, plant: HeliParams | None = No
             "stop_reason": result.stop_reason, "breached": breached,
             "stopped_at_s": float(result.steps * log.period) if result.stopped_early
             else None}
-    axes = {}
-    for i, ax in enumerate(AXES):
-        measured = bool(np.isfinite(rig_angle[:, i]).all()) and n > 0
-        axes[ax] = {
-            "angle_fit_pct": fit_percent(rig_angle[:, i], twin_angle[:, i]) if measured
-            else None,
-            "angle_rms_rad": rms(rig_angle[:, i] - twin_angle[:, i]) if measured else None,
-            "voltage_fit_pct": fit_percent(rig_voltage[:, i], twin_voltage[:, i]),
-            "voltage_rms_v": rms(rig_voltage[:, i] - twin_voltage[:, i]),
-        }
+    axes = _axes(rig_angle, twin_angle, rig_voltage, twin_voltage)
+    k0 = min(log.takeoff_samples, n)
+    takeoff = None
+    if k0 > 0:
+        takeoff = {"samples": int(k0), "duration_s": float(k0 * log.period),
+                   "axes": _axes(rig_angle[:k0], twin_angle[:k0], rig_voltage[:k0],
+                                 twin_voltage[:k0]),
+                   "scenario_axes": _axes(rig_angle[k0:], twin_angle[k0:],
+                                          rig_voltage[k0:], twin_voltage[k0:])}
     steps = []
     marks = reference_steps(log.y_d)
     for ax, k in marks:
@@ -343,5 +364,6 @@ def compare(log: ClosedLoopLog, result: RunResult, plant: HeliParams | None = No
     start = start_figures(log, rig_angle, twin_angle, rig_voltage, plant,
                           backlash=backlash)
     out.figures = {"samples": int(n), "duration_s": float(n * log.period), "twin": twin,
-                   "start": start, "axes": axes, "steps": steps, "holds": holds}
+                   "start": start, "takeoff": takeoff, "axes": axes, "steps": steps,
+                   "holds": holds}
     return out
