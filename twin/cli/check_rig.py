@@ -46,7 +46,8 @@ from typing import Any
 import numpy as np
 
 from twin.cli.parsing import CommandError, check_writable, plain, positive_number
-from twin.hal.base import EnvelopeBreach
+from twin.errors import TwinError
+from twin.hal.base import EnvelopeBreach, RigError
 
 __all__ = ["add_parser", "run_check_rig", "bring_up", "BringUp"]
 
@@ -282,11 +283,16 @@ def bring_up(rig: Any, uri: str, *, ask: Callable[[str], bool], say: Callable[[s
             if not ok and implied and turns > 0.5:
                 report.map_changes["counts_per_rev_yaw"] = implied
     finally:
-        for action in (rig.disarm, rig.close):
+        try:
             try:
-                action()
-            except Exception as exc:   # the rig may be why we stopped
-                say(f"{action.__name__} failed: {exc}")
+                rig.disarm()
+            except (RigError, TwinError, OSError) as exc:   # the rig may be why we stopped
+                say(f"disarm failed: {exc}")
+        finally:
+            try:
+                rig.close()
+            except (RigError, TwinError, OSError) as exc:
+                say(f"close failed: {exc}")
     return report
 
 

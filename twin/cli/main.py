@@ -172,8 +172,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                 traceback.print_exc()
             print(f"{prog}: error: {_message(exc)}", file=sys.stderr)
             return guard.status(USAGE_ERROR)
-        except Exception as exc:
-            guard.hold()
+        except Exception as exc:  # noqa: BLE001  the CLI's last resort: any other error is
+            guard.hold()            # a bug, reported in one line with exit 70 (--debug: where)
             if args.debug:
                 traceback.print_exc()
             print(f"{prog}: internal error: {type(exc).__name__}: {exc} (a bug: please "

@@ -630,7 +630,7 @@ class _Serial:
     def send(self, data: bytes, addr: Address) -> None:
         try:
             self.port.write(data)
-        except Exception as exc:  # pyserial raises its own SerialTimeoutException/OSError
+        except OSError as exc:  # pyserial's SerialException (and its timeout) is an OSError
             raise LinkLost(f"{self.uri}: serial write failed: {exc}") from None
 
     def recv(self) -> list[tuple[bytes, Address]]:

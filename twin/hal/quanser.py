@@ -93,8 +93,8 @@ def _message(exc: BaseException) -> str:
     get = getattr(exc, "get_error_message", None)
     try:
         return str(get()) if callable(get) else str(exc)
-    except Exception:  # a broken error object must not hide the original failure
-        return repr(exc)
+    except Exception:  # noqa: BLE001  last resort: a broken SDK error object (its message
+        return repr(exc)  # call may raise anything) must not hide the original failure
 
 
 class QuanserRig(RigBase):

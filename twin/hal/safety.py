@@ -33,8 +33,8 @@ from typing import Any
 
 import numpy as np
 
-from twin.errors import NonFiniteCommand
-from twin.hal.base import EnvelopeBreach, NotArmed, Rig, RigBase, StateSample
+from twin.errors import NonFiniteCommand, TwinError
+from twin.hal.base import EnvelopeBreach, NotArmed, Rig, RigBase, RigError, StateSample
 from twin.plant.params import HeliParams
 from twin.plant.voltages import voltage_pair
 
@@ -307,8 +307,8 @@ class SafeRig(RigBase):
         log.error("safety stop: %s", reason)
         try:
             self.disarm()
-        except Exception as exc:  # the stop must complete; the reason is already recorded
-            log.error("disarm during safety stop failed: %s", exc)
+        except (RigError, TwinError, OSError) as exc:  # the link may be why we stop; the
+            log.error("disarm during safety stop failed: %s", exc)   # reason is recorded
 
     def __getattr__(self, name: str) -> object:
         # Backend extras (e.g. SimRig.twin, MavlinkRig.link_stats) stay reachable.

@@ -635,7 +635,7 @@ def write_resim_recording(recording: Recording, result: ResimResult, out: str | 
     rec = rr.RecordingStream(APP_ID, recording_id=resim_recording_id(recording.recording_id))
     try:
         rec.save(out, default_blueprint=_resim_blueprint())
-    except Exception as exc:
+    except (RuntimeError, OSError) as exc:   # rerun raises RuntimeError for a bad path
         raise RecordingError(f"{out}: cannot write the re-simulation recording: {exc}") from None
     runlog = _resim_runlog(recording, result)
     period = float(recording.meta.get("control_period_s") or np.nan)
