@@ -124,3 +124,25 @@ def test_the_published_unit_f_file_scores_as_documented(tmp_path) -> None:
     rows = json.loads(s.read_text())["logs"]
     assert rows[0]["pitch"] == pytest.approx(91.9, abs=0.1)
     assert rows[1]["yaw"] == pytest.approx(72.3, abs=0.1)
+
+
+def test_the_physical_batch_gives_the_same_floats_on_one_thread_or_two(monkeypatch) -> None:
+    """The thread count of a physical log's batch follows the machine's load
+    (``_physical_threads``); the simulated angles must not."""
+    import twin.calibration.simulate as simulate
+
+    u = np.zeros((300, 2))
+    u[10:200, 0] = 12.0
+    u[100:, 1] = 9.0
+    lg = _twin_log(AERO, None, u)
+    sets = [AERO.replace(Dp=AERO.Dp * (1 + 0.1 * i)) for i in range(simulate.PHYSICAL_THREAD_SETS)]
+    runs = {}
+    for load in (0.0, 50.0):
+        monkeypatch.setattr(simulate.os, "getloadavg", lambda load=load: (load, load, load))
+        monkeypatch.setattr(simulate.os, "cpu_count", lambda: 2)
+        runs[load] = LogSimulator(lg, nthread=2).run(sets)
+    assert simulate._physical_threads(len(sets), 2) == 1      # the last patch: loaded
+    assert np.array_equal(runs[0.0], runs[50.0])
+    monkeypatch.setattr(simulate.os, "getloadavg", lambda: (0.5, 0.5, 0.5))
+    assert simulate._physical_threads(len(sets), 2) == 2
+    assert simulate._physical_threads(3, 2) == 1

@@ -26,6 +26,7 @@ smaller run of its own: two runs of the bench agree within about that spread.
     ``Batch.rollout`` of the controls that loop applied on the same batch (the same physics
     work, one open-loop call);
 (d) ``heli2dof calibrate`` of a 30 s log at 1 kHz: wall and process CPU time (one sample);
+    and of a 35 s, 500 Hz 2-DOF log on the physical ``quanser-aero`` (one sample).
 (e) start-up: ``heli2dof --version`` and ``--help`` in fresh interpreters (CPU of the child,
     the minimum of several).
 
@@ -66,6 +67,7 @@ GOAL_BATCH = 0.5         # batched closed loop >= 50 % of MuJoCo's batched physi
 GOAL_CALIBRATE_S = 60.0  # heli2dof calibrate of a 30 s, 1 kHz log <= 60 s
 GOAL_VERSION_S = 0.3     # heli2dof --version <= 0.3 s (a fresh interpreter's CPU)
 GOAL_HELP_S = 0.5        # heli2dof --help <= 0.5 s
+GOAL_CALIBRATE_PHYSICAL_S = 120.0  # ... of a 35 s, 500 Hz 2-DOF log, physical base <= 120 s
 #: The physical preset of issue 19 (its row is left out while it does not exist).
 PHYSICAL = "quanser-aero"
 
@@ -497,6 +499,25 @@ def _startup_section(args: argparse.Namespace, lines: list[str], goals: list[str
     goals.append(f"| `heli2dof --version` ≤ {GOAL_VERSION_S:g} s, `--help` ≤ {GOAL_HELP_S:g} s "
                  f"(CPU of a fresh interpreter) | {v_cpu:.3f} s, {h_cpu:.3f} s | — | "
                  f"{_ok(v_cpu <= GOAL_VERSION_S and h_cpu <= GOAL_HELP_S)} |")
+def calibrate_physical_fit(seconds: float, tmp: Path) -> tuple[float, float, dict]:
+    """Wall and process CPU time of ``heli2dof calibrate --params quanser-aero`` on a 2-DOF
+    open-loop log of ``seconds`` at 500 Hz, both axes free (``tools/aero_2dof_csv.py``: 10 V
+    main, then 10 V tail, from the published unit-F file), and the fit percent per axis."""
+    import json
+    import subprocess
+
+    from twin.cli.main import main as heli2dof
+
+    csv = tmp / "aero2dof.csv"
+    subprocess.run([sys.executable, str(ROOT / "tools" / "aero_2dof_csv.py"), str(csv),
+                    "--duration", str(seconds)], check=True, capture_output=True)
+    summary = tmp / "calibrate_physical.json"
+    p0, t0 = time.process_time(), time.perf_counter()
+    heli2dof(["calibrate", str(csv), "--params", PHYSICAL, "--columns",
+              "time=time,Vp=pitch_voltage,Vy=yaw_voltage,theta=pitch_angle,psi=yaw_angle",
+              "--out", str(tmp / "fit_physical.toml"), "--summary", str(summary), "--quiet"])
+    wall, cpu = time.perf_counter() - t0, time.process_time() - p0
+    return wall, cpu, json.loads(summary.read_text())["fit_percent"]
 
 
 # ---------------------------------------------------------------------- report
@@ -782,6 +803,16 @@ def _calibrate_section(args: argparse.Namespace, lines: list[str], goals: list[s
     goals.append(f"| `calibrate` of a {cal_s:g} s log ≤ {GOAL_CALIBRATE_S:g} s (process "
                  f"CPU; one sample) | {cpu:.1f} s ({wall:.1f} s wall) | — | "
                  f"{_ok(cpu <= GOAL_CALIBRATE_S)} |")
+    with tempfile.TemporaryDirectory() as tmp:
+        phys_s = 5.0 if args.quick else 35.0
+        wall, cpu, fit = calibrate_physical_fit(phys_s, Path(tmp))
+    lines += [f"`heli2dof calibrate --params {PHYSICAL}` of a 2-DOF open-loop log ({phys_s:g} s "
+              "at 500 Hz, both axes free, 10 V main then 10 V tail, `tools/aero_2dof_csv.py`), "
+              f"one sample: {cpu:.1f} s process CPU, {wall:.1f} s wall; fit "
+              f"{fit['pitch']:.1f} % pitch, {fit['yaw']:.1f} % yaw.", ""]
+    goals.append(f"| physical `calibrate` of a {phys_s:g} s, 500 Hz log ≤ "
+                 f"{GOAL_CALIBRATE_PHYSICAL_S:g} s (process CPU; one sample) | {cpu:.1f} s "
+                 f"({wall:.1f} s wall) | — | {_ok(cpu <= GOAL_CALIBRATE_PHYSICAL_S)} |")
 
 
 def main(argv: list[str] | None = None) -> int:

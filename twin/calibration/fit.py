@@ -324,9 +324,10 @@ class _Problem:
     """Residuals and batched Jacobians of a set of logs over a chosen parameter vector."""
 
     def __init__(self, logs: Sequence[ExperimentLog], base: HeliParams, backlash: bool,
-                 names: Sequence[str], fixed: HeliParams) -> None:
+                 names: Sequence[str], fixed: HeliParams, substeps: int | None = None) -> None:
         self.logs = list(logs)
-        self.sims = [LogSimulator(lg, backlash=backlash) for lg in self.logs]
+        self.sims = [LogSimulator(lg, backlash=backlash, substeps=substeps)
+                     for lg in self.logs]
         self.names = list(names)
         self.fixed = fixed
         self.scale = _scale(self.names, base)
@@ -490,7 +491,7 @@ def fit_logs(
     references: Mapping[str, float] | None = None,
     progress: Callable[[str], None] | None = None,
 ) -> FitResult:
-    """Fit ``base`` to ``logs`` jointly.
+    """Fit ``base`` to ``logs`` jointly (:class:`LogFit` does the work).
 
     Parameters
     ----------
@@ -528,120 +529,199 @@ def fit_logs(
     ValueError
         If ``fit`` names a parameter that cannot be fitted.
     """
-    wall0 = time.perf_counter()
-    say = progress or (lambda msg: log.info("%s", msg))
-    candidates, structural = candidate_parameters(logs, base, backlash=backlash)
-    # the held values whose error could bias the fit: by default all that the logs excite;
-    # with --fit, the user vouches for those left out, so only the ones of the list held
-    held_candidates = list(candidates)
-    listed = list(candidates)               # the summary's parameters: fitted or held
-    if "kappa" in candidates:
-        # eq. (1) and the thrust gains enter the plant only as the products K kappa (the
-        # gear chain scales with kappa exactly), so no log can tell kappa from the gains:
-        # it is held, and its error enters the gains' budgets
-        candidates.remove("kappa")
-        structural["kappa"] = ("gear slope: the thrust gains enter only as K kappa, so the "
-                               "logs fix those products; held, and its possible error "
-                               "enters the gains' budgets (--fit kappa fits it anyway)")
-    references = dict(references or {})
-    ref_reasons = {name: (f"reference: measured {float(getattr(base, name)):.6g} ± {u:.3g} "
-                          "(--reference); that uncertainty enters the budgets")
-                   for name, u in references.items()}
-    for name in references:
-        if name in candidates:
-            candidates.remove(name)
-        if name not in held_candidates:
-            held_candidates.append(name)
-    structural.update(ref_reasons)
-    if fit is not None:
-        clash = [n for n in fit if n in references]
-        if clash:
-            raise ValueError(f"--fit and --reference both name {', '.join(clash)}: a "
-                             "reference is held at its measured value")
-        allowed = fittable(base)
-        unknown = [n for n in fit if n not in allowed]
-        if unknown:
-            raise ValueError(f"--fit: cannot fit {', '.join(unknown)} (fittable: "
-                             f"{', '.join(allowed)})")
-        structural = {n: "not in --fit" for n in allowed if n not in fit}
-        structural.update(ref_reasons)
-        candidates = [n for n in allowed if n in fit]
-        held_candidates = list(candidates) + [n for n in references if n not in candidates]
+    return LogFit(logs, base, backlash=backlash, fit=fit, starts=starts, seed=seed,
+                  start_window_s=start_window_s, max_nfev=max_nfev, references=references,
+                  progress=progress).run()
+
+
+@dataclass
+class _Selection:
+    """What a fit may move, from structure and the user's ``--fit`` / ``--reference``."""
+
+    candidates: list[str]        #: parameters the fit starts with
+    listed: list[str]            #: the summary's parameters: fitted or held
+    held_candidates: list[str]   #: held values whose error could bias the fit
+    structural: dict[str, str]   #: parameters left out, with the reason
+
+
+@dataclass
+class _State:
+    """Where the fit stands: the fitted names, the last solve and its parameter set."""
+
+    names: list[str]
+    sol: object                  #: scipy's OptimizeResult of the last solve
+    current: HeliParams
+
+
+class LogFit:
+    """One joint fit of ``base`` to ``logs``: the steps of :func:`fit_logs` as methods.
+
+    :meth:`run` chooses the parameters (:meth:`select`), picks the best start on a window
+    of every log (:meth:`best_start`), runs the tie rounds on the windows and then on the
+    whole logs (:meth:`tie_rounds`, each a :meth:`tie_round` and a :meth:`refit`), takes
+    the mirror solution nearer the base (:meth:`mirror`) and determines the fitted values
+    (:meth:`determination`). Arguments as :func:`fit_logs`."""
+
+    def __init__(self, logs: Sequence[ExperimentLog], base: HeliParams, *,
+                 backlash: bool = True, fit: Sequence[str] | None = None, starts: int = 4,
+                 seed: int = 0, start_window_s: float = 10.0, max_nfev: int = 40,
+                 references: Mapping[str, float] | None = None,
+                 progress: Callable[[str], None] | None = None) -> None:
+        self.logs = list(logs)
+        self.base = base
+        self.backlash = backlash
+        self.starts = starts
+        self.max_nfev = max_nfev
+        self.references = dict(references or {})
+        self.say = progress or (lambda msg: log.info("%s", msg))
+        self.rng = np.random.default_rng(seed)
+        self.short = [lg.head(min(lg.n, max(3, int(round(start_window_s / lg.period)) + 1)))
+                      for lg in self.logs]
+        self.ties: list[Tie] = []
+        self.nfev = 0
+        self.selection = self.select(fit)
+        #: physics steps per sample on the start windows: half the twin's on a physical
+        #: base (its batch steps from Python, so the window phase is most of a fit's cost;
+        #: the whole-log refit and the budgets run at the twin's own), else the twin's
+        self.coarse = (max(1, base.physics_substeps // 2)
+                       if getattr(base, "physical", False) else None)
+
+    # ------------------------------------------------------------------ the parameters
+    def select(self, fit: Sequence[str] | None) -> _Selection:
+        """The candidates by structure, or ``fit``'s list, less the references."""
+        base, references = self.base, self.references
+        candidates, structural = candidate_parameters(self.logs, base, backlash=self.backlash)
+        held_candidates = list(candidates)
         listed = list(candidates)
-    if not candidates:
-        raise ValueError("nothing to fit: " + "; ".join(f"{k}: {v}"
-                                                      for k, v in structural.items()))
-    rng = np.random.default_rng(seed)
-    names = list(candidates)
-    ties: list[Tie] = []
-    # 1. several starts on a window of every log, the best refined on the whole logs
-    short = [lg.head(min(lg.n, max(3, int(round(start_window_s / lg.period)) + 1)))
-             for lg in logs]
-    coarse = _Problem(short, base, backlash, names, base)
-    x_base = np.array([float(getattr(base, n)) for n in names]) / coarse.scale
-    # (the equation-error start writes eqs. (4)-(5): not the physical structure's rotors)
-    guess = {} if getattr(base, "physical", False) else equation_error_start(
-        logs, base, names, {n: bounds_for(n, base) for n in names})
-    x_guess = coarse.x_of(base.replace(**guess)) if guess else None
-    points = _starts(coarse, x_base, max(1, starts), rng)
-    if x_guess is not None:   # the equation-error start replaces the last random draw
-        points = [points[0], x_guess, *points[1:]][:max(2, starts)]
-    best = None
-    for k, x0 in enumerate(points):
-        try:
-            sol = coarse.solve(x0, max_nfev=max(3, max_nfev // 8))
-        except ValueError as exc:          # a start where the twin cannot run
-            say(f"start {k + 1}: skipped ({exc})")
-            continue
-        say(f"start {k + 1}/{len(points)}: cost {sol.cost:.4g}")
-        if best is None or sol.cost < best.cost:
-            best = sol
-    if best is None:
-        raise ValueError("no starting point could be simulated")
-    nfev = coarse.nfev
-    current = coarse.params_at(best.x)
-    sol = best
+        if "kappa" in candidates:
+            # eq. (1) and the thrust gains enter the plant only as the products K kappa (the
+            # gear chain scales with kappa exactly), so no log can tell kappa from the
+            # gains: it is held, and its error enters the gains' budgets
+            candidates.remove("kappa")
+            structural["kappa"] = ("gear slope: the thrust gains enter only as K kappa, so "
+                                   "the logs fix those products; held, and its possible "
+                                   "error enters the gains' budgets (--fit kappa fits it "
+                                   "anyway)")
+        ref_reasons = {name: (f"reference: measured {float(getattr(base, name)):.6g} ± "
+                              f"{u:.3g} (--reference); that uncertainty enters the budgets")
+                       for name, u in references.items()}
+        for name in references:
+            if name in candidates:
+                candidates.remove(name)
+            if name not in held_candidates:
+                held_candidates.append(name)
+        structural.update(ref_reasons)
+        if fit is not None:
+            clash = [n for n in fit if n in references]
+            if clash:
+                raise ValueError(f"--fit and --reference both name {', '.join(clash)}: a "
+                                 "reference is held at its measured value")
+            allowed = fittable(base)
+            unknown = [n for n in fit if n not in allowed]
+            if unknown:
+                raise ValueError(f"--fit: cannot fit {', '.join(unknown)} (fittable: "
+                                 f"{', '.join(allowed)})")
+            structural = {n: "not in --fit" for n in allowed if n not in fit}
+            structural.update(ref_reasons)
+            candidates = [n for n in allowed if n in fit]
+            held_candidates = list(candidates) + [n for n in references
+                                                  if n not in candidates]
+            listed = list(candidates)
+        if not candidates:
+            raise ValueError("nothing to fit: " + "; ".join(f"{k}: {v}"
+                                                          for k, v in structural.items()))
+        return _Selection(candidates, listed, held_candidates, structural)
 
-    def tie_round(sol: least_squares, all_names: list[str],
-                  data: Sequence[ExperimentLog]) -> set[str]:
-        """Test the fitted set at ``sol``; record and return what to hold (empty: done).
+    # ------------------------------------------------------------------ the steps
+    def best_start(self) -> _State:
+        """Several starts on a window of every log; the one of least cost."""
+        base, names = self.base, list(self.selection.candidates)
+        coarse = _Problem(self.short, base, self.backlash, names, base, self.coarse)
+        x_base = np.array([float(getattr(base, n)) for n in names]) / coarse.scale
+        # (the equation-error start writes eqs. (4)-(5): not the physical structure's rotors)
+        guess = {} if getattr(base, "physical", False) else equation_error_start(
+            self.logs, base, names, {n: bounds_for(n, base) for n in names})
+        x_guess = coarse.x_of(base.replace(**guess)) if guess else None
+        points = _starts(coarse, x_base, max(1, self.starts), self.rng)
+        if x_guess is not None:   # the equation-error start replaces the last random draw
+            points = [points[0], x_guess, *points[1:]][:max(2, self.starts)]
+        best = None
+        for k, x0 in enumerate(points):
+            try:
+                sol = coarse.solve(x0, max_nfev=max(3, self.max_nfev // 8))
+            except ValueError as exc:          # a start where the twin cannot run
+                self.say(f"start {k + 1}: skipped ({exc})")
+                continue
+            self.say(f"start {k + 1}/{len(points)}: cost {sol.cost:.4g}")
+            if best is None or sol.cost < best.cost:
+                best = sol
+        if best is None:
+            raise ValueError("no starting point could be simulated")
+        self.nfev += coarse.nfev
+        return _State(names, best, coarse.params_at(best.x))
 
-        The members of a correlated group whose hold was undone stay out of the test, so
-        that it looks for the next combination among the others."""
-        frozen = {m for t in ties if t.kept for m in (t.held, *t.with_)}
-        cols = [i for i, n in enumerate(all_names) if n not in frozen]
-        names = [all_names[i] for i in cols]
-        if not names:
-            return set()
-        jac = sol.jac[:, cols]
-        if frozen:
-            # what the correlated groups can stand in for is no information of its own:
-            # project their span out, and tie a column that lies (nearly) in it
-            group = sol.jac[:, [i for i, n in enumerate(all_names) if n in frozen]]
+    def refit(self, data: Sequence[ExperimentLog], names: list[str], start: HeliParams,
+              budget: int) -> tuple[object, HeliParams]:
+        """Solve for ``names`` on ``data`` from ``start`` within ``budget`` evaluations."""
+        problem = _Problem(data, self.base, self.backlash, names, start,
+                           self.coarse if data is self.short else None)
+        sol = problem.solve(problem.x_of(start), max_nfev=budget)
+        self.nfev += problem.nfev
+        return sol, problem.params_at(sol.x)
+
+    def _span_ties(self, jac: np.ndarray, all_names: list[str]) -> tuple[list[str],
+                                                                         np.ndarray]:
+        """The names outside the correlated (kept) groups and their Jacobian columns, the
+        groups' span projected out. A column that lies (nearly) in that span carries no
+        information of its own: it joins the last kept group (as a new kept tie), and the
+        others are tested against the widened span in turn."""
+        while True:
+            frozen = {m for t in self.ties if t.kept for m in (t.held, *t.with_)}
+            cols = [i for i, n in enumerate(all_names) if n not in frozen]
+            names = [all_names[i] for i in cols]
+            sub = jac[:, cols]
+            if not frozen or not names:
+                return names, sub
+            group = jac[:, [i for i, n in enumerate(all_names) if n in frozen]]
             group = group / np.maximum(np.linalg.norm(group, axis=0), 1e-300)
             u, gs, _ = np.linalg.svd(group, full_matrices=False)
             basis = u[:, gs > 1e-8 * gs.max()]
-            unit = jac / np.maximum(np.linalg.norm(jac, axis=0), 1e-300)
-            jac = unit - basis @ (basis.T @ unit)
-            inside = [n for n, c in zip(names, np.linalg.norm(jac, axis=0), strict=True)
+            unit = sub / np.maximum(np.linalg.norm(sub, axis=0), 1e-300)
+            sub = unit - basis @ (basis.T @ unit)
+            inside = [n for n, c in zip(names, np.linalg.norm(sub, axis=0), strict=True)
                       if c * COLLINEARITY_MAX < 1.0]
-            if inside:
-                kept = next(t for t in reversed(ties) if t.kept)
-                ties.append(Tie(inside[0], tuple(inside[1:]) + (kept.held, *kept.with_),
-                                f"in the span of the correlated {', '.join(sorted(frozen))}",
-                                kept=True))
-                return tie_round(sol, all_names, data)   # test the others against it too
-        norms, sv, vt = _collinearity(jac)
-        say(f"{len(names)} parameters: cost {sol.cost:.4g}, collinearity index "
-            f"{1 / max(sv[-1], 1e-300):.3g}")
+            if not inside:
+                return names, sub
+            kept = next(t for t in reversed(self.ties) if t.kept)
+            self.ties.append(Tie(inside[0], tuple(inside[1:]) + (kept.held, *kept.with_),
+                                 f"in the span of the correlated {', '.join(sorted(frozen))}",
+                                 kept=True))
+
+    def tie_round(self, sol: object, all_names: list[str],
+                  data: Sequence[ExperimentLog], *, window: bool = False) -> set[str]:
+        """Test the fitted set at ``sol``; record and return what to hold (empty: done).
+
+        The members of a correlated group whose hold was undone stay out of the test, so
+        that it looks for the next combination among the others. On the start ``window``
+        a parameter the window does not excite (a tail rotor that starts later in the log)
+        is left out of the test but not held: the whole logs judge it."""
+        names, jac = self._span_ties(sol.jac, all_names)
         effect = _excitation(sol.jac, _segments(data),
-                             _excitation_steps(all_names, sol.x, base))
+                             _excitation_steps(all_names, sol.x, self.base))
         dead = [n for i, n in enumerate(all_names)
                 if n in names and effect[i] < EXCITATION_MIN_FIT]
+        if window and dead:
+            jac = jac[:, [i for i, n in enumerate(names) if n not in dead]]
+            names, dead = [n for n in names if n not in dead], []
+        if not names:
+            return set()
+        _, sv, vt = _collinearity(jac)
+        self.say(f"{len(names)} parameters: cost {sol.cost:.4g}, collinearity index "
+                 f"{1 / max(sv[-1], 1e-300):.3g}")
         if dead:
-            ties.extend(Tie(n, (), "the logs do not excite it: moving it by "
-                               f"{100 * EXCITATION_STEP:.0f} % changes no log's fit by "
-                               f"{EXCITATION_MIN_FIT:g} %") for n in dead)
+            self.ties.extend(Tie(n, (), "the logs do not excite it: moving it by "
+                                    f"{100 * EXCITATION_STEP:.0f} % changes no log's fit by "
+                                    f"{EXCITATION_MIN_FIT:g} %") for n in dead)
             return set(dead)
         if len(names) > 1 and sv[-1] * COLLINEARITY_MAX < 1.0:
             v = np.abs(vt[-1])
@@ -650,74 +730,96 @@ def fit_logs(
             # direction), and among those the one a lab measures most easily
             top = [n for n, c in zip(names, v, strict=True) if c >= HOLD_SHARE * v.max()]
             # a reference among the members is the gauge: holding it cannot spoil the fit
-            refs = [n for n in members if n in _references(base)]
+            refs = [n for n in members if n in _references(self.base)]
             held = min(refs or top, key=lambda n: HOLD_ORDER.index(n)
                        if n in HOLD_ORDER else len(HOLD_ORDER))
-            ties.append(Tie(held, tuple(m for m in members if m != held),
-                            f"collinear in the logs, index {1 / sv[-1]:.3g}"))
+            self.ties.append(Tie(held, tuple(m for m in members if m != held),
+                                 f"collinear in the logs, index {1 / sv[-1]:.3g}"))
             return {held}
         return set()
 
-    def refit(data: Sequence[ExperimentLog], names: list[str], start: HeliParams,
-              budget: int) -> tuple[least_squares, HeliParams, _Problem]:
-        nonlocal nfev
-        problem = _Problem(data, base, backlash, names, start)
-        sol = problem.solve(problem.x_of(start), max_nfev=budget)
-        nfev += problem.nfev
-        return sol, problem.params_at(sol.x), problem
-
-    # 2. on the windows, then on the whole logs: test collinearity, tie, refit, until the
-    # fitted set is identifiable. A hold that spoils the fit (the base value of the held
-    # parameter is too far off for the others to make up) is undone: the combination is
-    # then reported as correlated, its members fitted and none of them identified.
-    for data, budget in ((short, max(3, max_nfev // 4)), (logs, max_nfev)):
-        if data is logs and names:
-            sol, current, _ = refit(logs, names, current, budget)
+    def tie_rounds(self, state: _State, data: Sequence[ExperimentLog], budget: int) -> _State:
+        """Test collinearity, tie, refit, until the fitted set is identifiable. A hold that
+        spoils the fit (the base value of the held parameter is too far off for the others
+        to make up) is undone: the combination is then reported as correlated, its members
+        fitted and none of them identified."""
+        names, sol, current = state.names, state.sol, state.current
         while names:
-            hold = tie_round(sol, names, data)
+            hold = self.tie_round(sol, names, data, window=data is self.short)
             if not hold:
                 break
             kept = [n for n in names if n not in hold]
-            start = current.replace(**{n: float(getattr(base, n)) for n in hold},
-                                    **_rescaled(current, base, hold, kept))
+            start = current.replace(**{n: float(getattr(self.base, n)) for n in hold},
+                                    **_rescaled(current, self.base, hold, kept))
             if not kept:
                 names, current = kept, start
                 break
-            new_sol, new_current, _ = refit(data, kept, start, budget)
-            if (new_sol.cost > SPOIL_FACTOR * sol.cost + 1e-12 and ties[-1].with_
-                    and not ties[-1].reference):
-                last = ties.pop()
-                ties.append(Tie(last.held, last.with_, last.reason, kept=True))
+            new_sol, new_current = self.refit(data, kept, start, budget)
+            last = self.ties[-1]
+            if (new_sol.cost > SPOIL_FACTOR * sol.cost + 1e-12 and last.with_
+                    and not last.reference):
+                self.ties[-1] = Tie(last.held, last.with_, last.reason, kept=True)
                 continue
             names, sol, current = kept, new_sol, new_current
-    # of two equivalent solutions (the pitch torque scale's mirror), return the one
-    # nearer the base: the lab's prior, not whichever the starts happened to reach
-    mirror = _mirror(logs, base, current, names) if names else None
-    if (mirror is not None and abs(math.log(mirror.L / base.L)) < abs(math.log(current.L / base.L))
-            and _equivalent(logs, base, backlash, names, current, mirror)):
-        say(f"the pitch torque scale has a mirror solution (L {current.L:.4g} -> "
-            f"{mirror.L:.4g} m, every pitch torque and Jp + m (L^2 + h^2) scaled alike); "
-            "taking the one nearer the base")
-        current = mirror
-    det = _determination(logs, base, backlash, names, current, held_candidates,
-                         references) if names else None
-    if det is not None:
-        ci, corr = det.ci95(), det.correlation
-        _, sv, _ = _collinearity(sol.jac)
-        gamma = float(1.0 / max(sv[-1], 1e-300))
+        return _State(names, sol, current)
+
+    def mirror(self, state: _State) -> HeliParams:
+        """Of two equivalent solutions (the pitch torque scale's mirror), the one nearer
+        the base: the lab's prior, not whichever the starts happened to reach."""
+        base, current, names = self.base, state.current, state.names
+        m = _mirror(self.logs, base, current, names) if names else None
+        if (m is not None and abs(math.log(m.L / base.L)) < abs(math.log(current.L / base.L))
+                and _equivalent(self.logs, base, self.backlash, names, current, m)):
+            self.say(f"the pitch torque scale has a mirror solution (L {current.L:.4g} -> "
+                     f"{m.L:.4g} m, every pitch torque and Jp + m (L^2 + h^2) scaled "
+                     "alike); taking the one nearer the base")
+            return m
+        return current
+
+    def determination(self, state: _State) -> Determination | None:
+        """The budgets of the fitted parameters (None when nothing is fitted)."""
+        if not state.names:
+            return None
+        det = _determination(self.logs, self.base, self.backlash, state.names,
+                             state.current, self.selection.held_candidates, self.references)
         for n, b in zip(det.names, det.budget, strict=True):
-            say(f"{n}: {det.describe(n)} -> budget {100 * b:.3g} %")
-    else:
-        ci, corr, gamma = {}, np.zeros((0, 0)), 1.0
-    # identified: its budget (95 % half-width at the effective sample size, which a
-    # collinear group's members share through the covariance; the shift a wrong held value
-    # causes; the mirror solution; the remaining step) is under BUDGET_MAX
-    identified = det.identified() if det is not None else ()
-    return FitResult(params=current, base=base, names=tuple(listed), fitted=tuple(names),
-                     identified=identified, ties=ties, structural=structural, ci95=ci,
-                     correlation=corr, collinearity_index=gamma, cost=float(sol.cost),
-                     starts=starts, nfev=nfev, wall_s=time.perf_counter() - wall0,
-                     determination=det)
+            self.say(f"{n}: {det.describe(n)} -> budget {100 * b:.3g} %")
+        return det
+
+    def run(self) -> FitResult:
+        """The whole fit: start, tie rounds on the windows and on the whole logs, mirror,
+        determination."""
+        wall0 = time.perf_counter()
+        quarter = max(3, self.max_nfev // 4)
+        # the physical twin's whole logs cost a Python-stepped batch per evaluation: there
+        # the windows do the searching, and the whole logs get half the budget for the
+        # refit and a quarter for each refit after a tie
+        physical = getattr(self.base, "physical", False)
+        state = self.best_start()
+        state = self.tie_rounds(state, self.short, quarter)
+        if state.names:
+            budget = max(3, self.max_nfev // 2) if physical else self.max_nfev
+            sol, current = self.refit(self.logs, state.names, state.current, budget)
+            state = _State(state.names, sol, current)
+        state = self.tie_rounds(state, self.logs, quarter if physical else self.max_nfev)
+        state = _State(state.names, state.sol, self.mirror(state))
+        det = self.determination(state)
+        if det is not None:
+            ci, corr = det.ci95(), det.correlation
+            _, sv, _ = _collinearity(state.sol.jac)
+            gamma = float(1.0 / max(sv[-1], 1e-300))
+        else:
+            ci, corr, gamma = {}, np.zeros((0, 0)), 1.0
+        # identified: its budget (95 % half-width at the effective sample size, which a
+        # collinear group's members share through the covariance; the shift a wrong held
+        # value causes; the mirror solution; the remaining step) is under BUDGET_MAX
+        return FitResult(params=state.current, base=self.base,
+                         names=tuple(self.selection.listed), fitted=tuple(state.names),
+                         identified=det.identified() if det is not None else (),
+                         ties=self.ties, structural=self.selection.structural, ci95=ci,
+                         correlation=corr, collinearity_index=gamma,
+                         cost=float(state.sol.cost), starts=self.starts, nfev=self.nfev,
+                         wall_s=time.perf_counter() - wall0, determination=det)
 
 
 def _determination(logs: Sequence[ExperimentLog], base: HeliParams, backlash: bool,
@@ -753,27 +855,50 @@ def _determination(logs: Sequence[ExperimentLog], base: HeliParams, backlash: bo
     effect = _excitation(jac[:, nf:], _segments(logs), moves)
     live = [h for h, e in zip(full.names[nf:], effect, strict=True) if e >= HELD_MIN_FIT]
     values = x[:nf] * full.scale[:nf]
-    shifts = np.zeros((nf, len(live)))
+    moved = {h: uncertainty(h) for h in live}
     if getattr(base, "physical", False):
         # the physical twin steps in Python (its thrust follows the spin speed), so a refit
         # per held value would dominate the run: its shift is the Gauss-Newton
         # compensation of the fitted parameters instead, from the Jacobian already at hand
-        cols = [full.names.index(h) for h in live]
-        jf = jac[:, :nf]
-        for k, (h, j) in enumerate(zip(live, cols, strict=True)):
-            move = uncertainty(h) / full.scale[j]
-            comp = np.linalg.lstsq(jf, -jac[:, j] * move, rcond=None)[0]
-            shifts[:, k] = np.abs(comp) * full.scale[:nf]
-        live_done = True
+        shifts = _compensation_shifts(full, jac, nf, moved)
     else:
-        live_done = False
-    for k, h in enumerate([] if live_done else live):
+        shifts = _refit_shifts(logs, base, backlash, names, current, values, moved)
+    mirror = _mirror(logs, base, current, names)
+    if mirror is not None and _equivalent(logs, base, backlash, names, current, mirror):
+        problem = _Problem(logs, base, backlash, names, current)
+        shifts = np.column_stack([shifts, np.abs(problem.x_of(mirror) * problem.scale
+                                                 - values)])
+        live = [*live, "pitch torque scale (mirror solution)"]
+    segments, floor = _noise_floor(full)
+    return determine(jac[:, :nf], r, segments, floor, names, values,
+                     full.scale[:nf], shifts, live)
+
+
+def _compensation_shifts(full: _Problem, jac: np.ndarray, nf: int,
+                         moved: Mapping[str, float]) -> np.ndarray:
+    """(nf, H) Gauss-Newton compensation of the ``nf`` fitted parameters (physical units)
+    when each held value moves by ``moved[h]``."""
+    shifts = np.zeros((nf, len(moved)))
+    jf = jac[:, :nf]
+    for k, (h, dv) in enumerate(moved.items()):
+        j = full.names.index(h)
+        comp = np.linalg.lstsq(jf, -jac[:, j] * (dv / full.scale[j]), rcond=None)[0]
+        shifts[:, k] = np.abs(comp) * full.scale[:nf]
+    return shifts
+
+
+def _refit_shifts(logs: Sequence[ExperimentLog], base: HeliParams, backlash: bool,
+                  names: Sequence[str], current: HeliParams, values: np.ndarray,
+                  moved: Mapping[str, float]) -> np.ndarray:
+    """(nf, H) shifts of the fitted parameters when each held value moves by
+    ``moved[h]`` and the fit is repeated (:data:`HELD_REFIT_NFEV` evaluations)."""
+    shifts = np.zeros((len(names), len(moved)))
+    for k, (h, dv) in enumerate(moved.items()):
         v = float(getattr(current, h))
-        dv = uncertainty(h)
         lo, hi = bounds_for(h, base)
-        moved = float(np.clip(v + dv, lo, hi)) if v + dv <= hi else float(v - dv)
+        to = float(np.clip(v + dv, lo, hi)) if v + dv <= hi else float(v - dv)
         try:
-            problem = _Problem(logs, base, backlash, names, current.replace(**{h: moved}))
+            problem = _Problem(logs, base, backlash, names, current.replace(**{h: to}))
             sol = problem.solve(problem.x_of(current), max_nfev=HELD_REFIT_NFEV)
             # a refit that stopped short would understate the shift: add what is left of
             # its Gauss-Newton step
@@ -782,12 +907,12 @@ def _determination(logs: Sequence[ExperimentLog], base: HeliParams, backlash: bo
                             + np.abs(left) * problem.scale)
         except ValueError:      # the moved value breaks a rule: count it as unknown
             shifts[:, k] = np.inf
-    mirror = _mirror(logs, base, current, names)
-    if mirror is not None and _equivalent(logs, base, backlash, names, current, mirror):
-        problem = _Problem(logs, base, backlash, names, current)
-        shifts = np.column_stack([shifts, np.abs(problem.x_of(mirror) * problem.scale
-                                                 - values)])
-        live = [*live, "pitch torque scale (mirror solution)"]
+    return shifts
+
+
+def _noise_floor(full: _Problem) -> tuple[list[slice], np.ndarray]:
+    """The residual's segments (one per log axis) and the quantisation noise floor
+    (w q)^2 / 12 of each sample."""
     segments, floor, start = [], [], 0
     for lg, ws in zip(full.logs, full.weights, strict=True):
         for ax, w in ws.items():
@@ -795,8 +920,7 @@ def _determination(logs: Sequence[ExperimentLog], base: HeliParams, backlash: bo
             q = 0.0 if isinstance(ax, tuple) else lg.quantum[ax]
             floor.append(np.full(lg.n, (w * q) ** 2 / 12.0))
             start += lg.n
-    return determine(jac[:, :nf], r, segments, np.concatenate(floor), names, values,
-                     full.scale[:nf], shifts, live)
+    return segments, np.concatenate(floor)
 
 
 def _mirror(logs: Sequence[ExperimentLog], base: HeliParams, current: HeliParams,

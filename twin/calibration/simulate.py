@@ -39,6 +39,9 @@ __all__ = ["LogSimulator"]
 _STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS
 #: Angle (and rotor speed) reported for a parameter set whose physics failed, rad.
 FAILED_ANGLE = 1e3
+#: Fewest parameter sets for which a physical log's ``mujoco.batch`` takes a second thread,
+#: and then only while the machine's load leaves a core idle (:func:`_physical_threads`).
+PHYSICAL_THREAD_SETS = 8
 
 
 class LogSimulator:
@@ -52,12 +55,16 @@ class LogSimulator:
         Simulate the gear slack (as ``Twin(backlash=...)``).
     nthread
         Rollout threads (default: the machine's CPU count).
+    substeps
+        Physics steps per log sample instead of the parameter set's own (a coarser
+        simulation for a fit's first phase; None: the twin's).
     """
 
     def __init__(self, log: ExperimentLog, *, backlash: bool = True,
-                 nthread: int | None = None) -> None:
+                 nthread: int | None = None, substeps: int | None = None) -> None:
         self.log = log
         self.backlash = bool(backlash)
+        self.substeps = substeps
         self.nthread = max(1, nthread or os.cpu_count() or 1)
         self._datas: list[mujoco.MjData] = []
         self._layout: tuple[ModelIndex, int, int] | None = None
@@ -65,8 +72,10 @@ class LogSimulator:
         self.speeds: np.ndarray | None = None
 
     def params_for(self, params: HeliParams) -> HeliParams:
-        """``params`` at the log's sample rate."""
+        """``params`` at the log's sample rate (and :attr:`substeps`, if set)."""
         rate = 1.0 / self.log.period
+        if self.substeps is not None and self.substeps != params.physics_substeps:
+            params = params.replace(physics_substeps=self.substeps)
         if abs(rate - params.control_rate_hz) <= 1e-9 * rate:
             return params
         return params.replace(control_rate_hz=rate)
@@ -136,12 +145,18 @@ class LogSimulator:
         ``mujoco.batch``, stepped as :meth:`Twin.step <twin.plant.twin.Twin.step>` steps
         (gear servo, clamped follower into the motor, thrust and drag ctrl = w|w| of the
         spin speed before each physics step). A set whose physics fails (non-finite state)
-        gets angles of :data:`FAILED_ANGLE` rad: a finite, huge residual."""
+        gets angles of :data:`FAILED_ANGLE` rad: a finite, huge residual.
+
+        The batch runs on one thread unless :func:`_physical_threads` finds a core idle:
+        it steps once per physics step from Python, and on a loaded machine the hand-off
+        to a second thread costs more than it saves (the shared 2-core machine at a load
+        average of 11: 13 sets, 183 us per step on one thread against 583 us on two). The
+        result is the same floats at any thread count."""
         idx = self._layout[0]
         log = self.log
         k_sets = len(models)
         nsub = self.params_for(params[0]).physics_substeps
-        b = mjbatch.Batch(models[0], k_sets, self.nthread)
+        b = mjbatch.Batch(models[0], k_sets, _physical_threads(k_sets, self.nthread))
         if k_sets > 1:
             _per_rig_models(b, models)
         qpos, qvel, ctrl = b.bind("qpos"), b.bind("qvel"), b.bind("ctrl")
@@ -156,50 +171,56 @@ class LogSimulator:
             qpos[:, list(idx.slack)] = 0.0
         b.forward()
         vmax = np.stack([self.params_for(p).voltage_limits for p in params])      # (K, 2)
-        th, ps = qpos[:, idx.qpos[0]], qpos[:, idx.qpos[1]]
-        spins = [qvel[:, i] for i in idx.spin]
-        aero = [ctrl[:, i] for i in idx.aero]
-        reverse = [ctrl[:, i] for i in idx.reverse]     # model_builder.set_air_ctrl's ctrls
-        air = [ctrl[:, i] for i in idx.air]
-        rates = [qvel[:, i] for i in idx.dof]
-        motors = [ctrl[:, i] for i in idx.motor]
-        servos = None if idx.servo is None else [ctrl[:, i] for i in idx.servo]
-        follow = (None if idx.drive is None else
-                  [(qpos[:, d], qpos[:, s]) for d, s in zip(idx.drive, idx.slack, strict=True)])
+        lo = -vmax
+        angles, spin, motor = list(idx.qpos), list(idx.spin), list(idx.motor)
+        thrust, drag = [idx.aero[0], idx.aero[2]], [idx.aero[1], idx.aero[3]]
+        reverse, air, rates = list(idx.reverse), list(idx.air), list(idx.dof)
+        servo = None if idx.servo is None else list(idx.servo)
+        drive = None if idx.drive is None else list(idx.drive)
+        slack = None if idx.slack is None else list(idx.slack)
         out = np.empty((k_sets, log.n, 2))
         speeds = np.empty((k_sets, log.n, 2))
         out[:, 0] = x0[:2]
         speeds[:, 0] = w0
-        tmp = np.empty(k_sets)
+        tau = np.empty((k_sets, 2))
+        w = np.empty((k_sets, 2))
+        v = np.empty((k_sets, 2))
+        aw = np.empty((k_sets, 2))
         u = log.u
         ids: np.ndarray | None = None          # the sets still running (None: all)
         failed = np.zeros(k_sets, dtype=bool)
         for k in range(log.n - 1):
-            if servos is not None:
-                servos[0][:] = u[k, 0]
-                servos[1][:] = u[k, 1]
+            if servo is not None:
+                ctrl[:, servo] = u[k]
+            else:                               # no gear: the command itself, clamped
+                np.maximum(u[k], lo, out=tau)
+                np.minimum(tau, vmax, out=tau)
+                ctrl[:, motor] = tau
             for _ in range(nsub):
-                for ch in (0, 1):
-                    if follow is not None:
-                        np.add(follow[ch][0], follow[ch][1], out=tmp)
-                    else:
-                        tmp[:] = u[k, ch]
-                    np.clip(tmp, -vmax[:, ch], vmax[:, ch], out=motors[ch])
-                    w = spins[ch]
-                    np.multiply(w, np.abs(w), out=tmp)
-                    aero[2 * ch][:] = tmp
-                    aero[2 * ch + 1][:] = tmp
-                    np.minimum(tmp, 0.0, out=reverse[ch])
-                    np.multiply(rates[ch], np.abs(rates[ch]), out=air[ch])
+                if drive is not None:           # the gear follower, clamped
+                    np.add(qpos[:, drive], qpos[:, slack], out=tau)
+                    np.maximum(tau, lo, out=tau)
+                    np.minimum(tau, vmax, out=tau)
+                    ctrl[:, motor] = tau
+                # model_builder.set_air_ctrl's arithmetic on (K, 2) blocks: thrust and drag
+                # w|w|, the reverse-thrust correction min(w|w|, 0), the beam's air q'|q'|
+                np.take(qvel, spin, axis=1, out=w)
+                np.abs(w, out=aw)
+                np.multiply(w, aw, out=w)
+                ctrl[:, thrust] = w
+                ctrl[:, drag] = w
+                ctrl[:, reverse] = np.minimum(w, 0.0, out=aw)
+                np.take(qvel, rates, axis=1, out=v)
+                np.abs(v, out=aw)
+                np.multiply(v, aw, out=v)
+                ctrl[:, air] = v
                 try:
                     b.step(ids)
                 except mjbatch.SimulationError as exc:
                     failed[np.asarray(exc.ids, dtype=int)] = True
                     ids = np.flatnonzero(~failed).astype(np.int32)
-            out[:, k + 1, 0] = th
-            out[:, k + 1, 1] = ps
-            speeds[:, k + 1, 0] = spins[0]
-            speeds[:, k + 1, 1] = spins[1]
+            np.take(qpos, angles, axis=1, out=out[:, k + 1])
+            np.take(qvel, spin, axis=1, out=speeds[:, k + 1])
         bad = failed | ~(np.isfinite(out).all(axis=(1, 2)) & np.isfinite(speeds).all(axis=(1, 2)))
         out[bad] = FAILED_ANGLE
         speeds[bad] = FAILED_ANGLE
@@ -225,3 +246,18 @@ class LogSimulator:
             tau[members, 0] = 0.0                            # the gear starts at rest
             tau[members, 1:] = follower[j, :-1]
         return tau
+
+
+def _physical_threads(k_sets: int, nthread: int) -> int:
+    """Threads for a physical batch of ``k_sets`` sets: 2 or more only for at least
+    :data:`PHYSICAL_THREAD_SETS` sets while the 1-minute load average leaves a core idle."""
+    if nthread < 2 or k_sets < PHYSICAL_THREAD_SETS:
+        return 1
+    try:
+        load = os.getloadavg()[0]
+    except OSError:             # not available on this platform
+        return 1
+    # the fit itself keeps one core busy (a load of 1): each further core with less than
+    # 0.7 of load on it is idle
+    idle = int((os.cpu_count() or 1) - max(load, 1.0) + 0.3)
+    return max(1, min(nthread, 1 + idle))
