@@ -146,3 +146,18 @@ def test_the_physical_batch_gives_the_same_floats_on_one_thread_or_two(monkeypat
     monkeypatch.setattr(simulate.os, "getloadavg", lambda: (0.5, 0.5, 0.5))
     assert simulate._physical_threads(len(sets), 2) == 2
     assert simulate._physical_threads(3, 2) == 1
+
+
+def test_the_log_simulator_is_the_twin_with_beam_drag_and_reverse_thrust() -> None:
+    """The structure terms of the beam's air drag and per-direction thrust run in the log
+    simulator exactly as in ``Twin.step`` (``model_builder.set_air_ctrl``)."""
+    p = AERO.replace(beam_drag_pitch=0.01, beam_drag_yaw=0.02, thrust_reverse_pitch=1.6,
+                     thrust_reverse_yaw=0.7)
+    u = np.zeros((400, 2))
+    u[20:200, 0] = -14.0
+    u[150:350, 1] = -9.0
+    u[250:, 0] = 12.0
+    lg = _twin_log(p, None, u, speeds=True)
+    out = LogSimulator(lg).run([p, AERO])
+    assert np.array_equal(out[0], lg.y)
+    assert not np.array_equal(out[1], out[0])
