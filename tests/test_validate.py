@@ -247,3 +247,18 @@ def test_the_unit_f_twins_on_the_whole_closed_loop_log(params, pitch_fit, hold_p
     hold = s["holds"][-1]["difference_pct"]
     assert max(abs(h) for h in hold) < hold_pct
     sys.modules.pop("aero_pd_plugin", None)
+
+
+@pytest.mark.skipif(not AERO_LOG.exists(), reason="../shared/data is absent")
+def test_the_static_check_balances_the_file_with_the_closed_loop_hold(tmp_path, monkeypatch,
+                                                                      capsys):
+    """docs/examples/aero_static_check.py at the rig's hold: the open-loop file lacks 3 mN m of
+    pitch torque (forward thrust x 1.290 balances it), the file with the hold balances."""
+    monkeypatch.syspath_prepend(str(EXAMPLES))
+    from aero_static_check import main as check
+
+    for params, factor in (("docs/calibration/quanser-aero-unitF.toml", "x 1.290"),
+                           ("docs/validation/quanser-aero-unitF-cl.toml", "x 1.000")):
+        assert check([str(AERO_LOG), str(ROOT / params)]) == 0
+        assert f"balances pitch: {factor}" in capsys.readouterr().out
+    sys.modules.pop("aero_static_check", None)
