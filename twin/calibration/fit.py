@@ -72,7 +72,8 @@ PHYSICAL_FITTABLE: tuple[str, ...] = (
     "beam_ixx", "beam_iyy", "beam_izz",
     "motor_gain_pitch", "motor_emf_pitch", "rotor_inertia_pitch", "thrust_pitch", "drag_pitch",
     "motor_gain_yaw", "motor_emf_yaw", "rotor_inertia_yaw", "thrust_yaw", "drag_yaw",
-    "rotor_arm_pitch", "rotor_arm_yaw", "kappa", "B1", "B2", "m")
+    "rotor_arm_pitch", "rotor_arm_yaw", "kappa", "B1", "B2", "m",
+    "beam_drag_pitch", "beam_drag_yaw", "thrust_reverse_pitch", "thrust_reverse_yaw")
 #: Which member of an unidentifiable combination is held at its base value, first first:
 #: the ones a lab measures independently (mass on a scale, inertias from CAD, the gear's
 #: slope, the arm length with a ruler) before the ones only a log shows.
@@ -81,7 +82,9 @@ HOLD_ORDER: tuple[str, ...] = ("m", "Jp", "Jy", "beam_iyy", "beam_izz", "beam_ix
                                "motor_emf_pitch", "motor_emf_yaw", "motor_gain_pitch",
                                "motor_gain_yaw", "L", "B1", "B2", "Kpy", "Kyp",
                                "rotor_inertia_pitch", "rotor_inertia_yaw", "drag_pitch",
-                               "drag_yaw", "h", "Kpp", "Kyy", "thrust_pitch", "thrust_yaw",
+                               "drag_yaw", "h", "Kpp", "Kyy", "thrust_reverse_pitch",
+                               "thrust_reverse_yaw", "thrust_pitch", "thrust_yaw",
+                               "beam_drag_pitch", "beam_drag_yaw",
                                "Dp", "Dy", "coulomb_pitch", "coulomb_yaw")
 #: Reference parameters: a lab measures them (the mass on a scale, the inertias from CAD or
 #: a pendulum test). Angles driven by voltages fix each axis' equation only up to a torque
@@ -115,12 +118,20 @@ HELD_REFIT_NFEV = 6
 #: Relative forward-difference step in the scaled parameters.
 FD_STEP = 1e-3
 
-_PITCH = {"Jp", "Dp", "Kpp", "Kpy", "L", "h", "coulomb_pitch", "beam_iyy", "thrust_pitch"}
-_YAW = {"Jy", "Dy", "Kyp", "Kyy", "coulomb_yaw", "beam_izz", "thrust_yaw"}
+_PITCH = {"Jp", "Dp", "Kpp", "Kpy", "L", "h", "coulomb_pitch", "beam_iyy", "thrust_pitch",
+          "beam_drag_pitch"}
+_YAW = {"Jy", "Dy", "Kyp", "Kyy", "coulomb_yaw", "beam_izz", "thrust_yaw", "beam_drag_yaw"}
 #: The rotor parameters of each voltage channel (physical structure).
 _ROTOR = {ch: tuple(f"{k}_{ch}" for k in ("motor_gain", "motor_emf", "rotor_inertia",
-                                           "thrust", "drag", "rotor_arm"))
+                                           "thrust", "drag", "rotor_arm", "thrust_reverse"))
           for ch in ("pitch", "yaw")}
+#: Search boxes of the physical structure's terms a base may lack (value 0 or 1): the
+#: beam's quadratic air drag (N m s^2/rad^2) and the reverse/forward thrust ratio.
+_ABSOLUTE_BOX = {"beam_drag_pitch": (0.0, 0.05), "beam_drag_yaw": (0.0, 0.05),
+                 "thrust_reverse_pitch": (0.3, 3.0), "thrust_reverse_yaw": (0.3, 3.0)}
+#: Half-width of the physical structure's box of L, m: the centre of mass may lie behind
+#: the pitch axis (L < 0) there, as on unit F (the rest tilted from the principal axes).
+PHYSICAL_L_BOX = 0.005
 
 
 def _references(base: HeliParams) -> frozenset[str]:
@@ -199,6 +210,12 @@ def bounds_for(name: str, base: HeliParams) -> tuple[float, float]:
         return 0.0, max(4 * b, 0.5 * gain * vref)
     if name in ("Kpy", "Kyp"):
         return -4 * abs(b), 4 * abs(b)
+    if name in _ABSOLUTE_BOX:
+        lo, hi = _ABSOLUTE_BOX[name]
+        return min(lo, b), max(hi, b)
+    if name == "L" and getattr(base, "physical", False):
+        half = max(4 * abs(b), PHYSICAL_L_BOX)
+        return -half, half
     if name == "L":
         # down to nearly 0: an encoder zeroed where a pendulum rig hung reads its rest as
         # level, which the twin reproduces with the mass (almost) straight below the axis
