@@ -187,7 +187,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--summary", type=Path, default=None, metavar="PATH.json",
                    help="also write the summary as JSON here (default: print only)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.set_defaults(func=run_simulate)
+    p.set_defaults(func=run_simulate, stop_guard=None)   # main() sets its signal guard
     return p
 
 
@@ -216,11 +216,11 @@ def resolve_gains(args: argparse.Namespace, params_name: str
         layers.append((str(args.gains), load_gains_file(args.gains)))
     for option, key, value in (("--k-a", "k_a", args.k_a),
                                ("--rbf-input", "rbf_input", args.rbf_input),
-                               # the excitation law's options; commands that share
-                               # this resolver without them (tune) leave them unset
-                               ("--excitation", "excitation", getattr(args, "excitation", None)),
-                               ("--amplitude", "amplitude", getattr(args, "amplitude", None)),
-                               ("--offset", "offset", getattr(args, "offset", None))):
+                               # the excitation law's options (validate and sweep parse
+                               # their namespace with this command's parser: all present)
+                               ("--excitation", "excitation", args.excitation),
+                               ("--amplitude", "amplitude", args.amplitude),
+                               ("--offset", "offset", args.offset)):
         if value is not None:
             if key not in entry.gains.field_names():
                 raise GainError(f"{option}: controller {entry.name} has no gain {key}")
@@ -393,7 +393,7 @@ def run_simulate(args: argparse.Namespace) -> int:
         raise
     finally:
         progress.done()
-    guard = getattr(args, "stop_guard", None)
+    guard = args.stop_guard   # twin.cli.main's signal guard
     if guard is not None:
         guard.hold()  # a signal from here on must not cut the summary short
     if result.steps == 0 and result.error is not None and exit_status(result.error) is None:
