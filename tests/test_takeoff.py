@@ -230,3 +230,30 @@ def _tracks_on_sim(law: str, preset: str) -> bool:
     ctl = make_controller(law, plant.model(), plant.control_period)
     res = run_closed_loop(ctl, open_rig("sim:", params=plant), make_reference("paper"), 2.0)
     return summarize(res, scenario_k_a(ctl))["constraint_breaches"] == 0
+
+
+def test_a_run_that_stops_during_its_take_off_is_summarized_from_a_streamed_log() -> None:
+    """simulate exited 70 (RunLogStreamed) when a real-time run stopped during the take-off:
+    the streamed log's figures were split at the planned transition, summarize asked for the
+    rows it had."""
+    from controllers.errors import ControllerError
+    from twin.run.loop import run_closed_loop, summarize
+    from twin.run.scenario import scenario_k_a
+
+    plant = load_params("quanser-heli")
+    ctl = make_controller("pid", plant.model(), plant.control_period)
+    compute = ctl.compute
+
+    def failing(t, x, ref):
+        if t > 0.05:
+            raise ControllerError("stopped mid take-off")
+        return compute(t, x, ref)
+
+    ctl.compute = failing
+    k_a = scenario_k_a(ctl)
+    rig = open_rig("sim:", params=plant, initial_state=np.array([plant.rest_pitch, 0, 0, 0]))
+    res = run_closed_loop(ctl, rig, make_reference("paper"), 1.0, takeoff=TakeOffPlanner(),
+                          meta={"k_a": k_a}, keep_log=False)
+    s = summarize(res, k_a)
+    assert res.stopped_early and s["takeoff"]["steps"] == res.steps < 100
+    assert not s["takeoff"]["completed"] and s["steps"] == 0

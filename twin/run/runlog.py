@@ -524,8 +524,10 @@ class StreamingRunLog:
         """
         figs = self._figures
         k_a = np.asarray(k_a, dtype=float)
-        if (figs is not None and figs.split == int(split) and figs.k_a.shape == k_a.shape
-                and np.array_equal(figs.k_a, k_a)):
+        # the same partition of the n rows (a run that stopped during its take-off has fewer
+        # rows than the split marked at its start)
+        if (figs is not None and min(figs.split, self.n) == min(int(split), self.n)
+                and figs.k_a.shape == k_a.shape and np.array_equal(figs.k_a, k_a)):
             import copy
 
             figs = copy.deepcopy(figs)
