@@ -8,8 +8,9 @@ import numpy as np
 
 from controllers import make_controller, make_reference
 from twin.hal import open_rig
-from twin.hal.mavlink_link import MavConnection, SigningState, mavlink2
-from twin.hal.mavlink_profile import FLAG_EXACT_VOLTS, NONCE_CONTROL, step_to_usec
+from twin.hal.mavlink.link import MavConnection, mavlink2
+from twin.hal.mavlink.profile import FLAG_EXACT_VOLTS, NONCE_CONTROL, step_to_usec
+from twin.hal.mavlink.signing import SigningState
 from twin.plant.params import load_params
 from twin.run.loop import run_closed_loop
 

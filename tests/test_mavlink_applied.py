@@ -14,8 +14,8 @@ import pytest
 from twin.cli.main import main as heli2dof
 from twin.hal.base import ProfileMismatch
 from twin.hal.loopback import serve_in_thread
-from twin.hal.mavlink import MavlinkRig
-from twin.hal.mavlink_profile import APPLIED_MISMATCH_STEPS
+from twin.hal.mavlink.host import MavlinkRig
+from twin.hal.mavlink.profile import APPLIED_MISMATCH_STEPS
 from twin.plant.params import load_params
 
 pytestmark = pytest.mark.network

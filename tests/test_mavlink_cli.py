@@ -17,7 +17,7 @@ from controllers import make_controller, make_reference
 from twin.cli.main import main as heli2dof
 from twin.hal import RigStopped, open_rig
 from twin.hal.loopback import HELI2DOF, serve_in_process
-from twin.hal.server import RigServer
+from twin.hal.mavlink.server import RigServer
 from twin.plant.params import load_params
 from twin.run.loop import run_closed_loop
 

@@ -11,8 +11,8 @@ from _mavlink_support import max_diff, paper_run
 
 from twin.cli.main import main as heli2dof
 from twin.hal import EnvelopeBreach, RigStopped, StaleState
-from twin.hal.faults import Fault, parse_fault
 from twin.hal.loopback import serve_in_process, serve_in_thread
+from twin.hal.mavlink.faults import Fault, parse_fault
 
 pytestmark = pytest.mark.network
 

@@ -11,13 +11,8 @@ import pytest
 
 from controllers import make_controller, make_reference
 from twin.hal.loopback import flood_in_process, serve_in_process
-from twin.hal.mavlink import MavlinkRig
-from twin.hal.mavlink_link import (
-    OTHERS_LIMIT_FPS,
-    RATE_LIMIT_FPS,
-    SOURCE_LIMIT_FPS,
-    MavConnection,
-)
+from twin.hal.mavlink.host import MavlinkRig
+from twin.hal.mavlink.link import OTHERS_LIMIT_FPS, RATE_LIMIT_FPS, SOURCE_LIMIT_FPS, MavConnection
 from twin.plant.params import load_params
 from twin.run.loop import run_closed_loop
 

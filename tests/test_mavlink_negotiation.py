@@ -8,7 +8,7 @@ from _mavlink_support import paper_run
 
 from twin.hal import LinkLost, ProfileMismatch, open_rig
 from twin.hal.loopback import serve_in_thread
-from twin.hal.mavlink_link import mavlink2
+from twin.hal.mavlink.link import mavlink2
 from twin.plant.params import load_params
 
 pytestmark = pytest.mark.network

@@ -15,9 +15,9 @@ from _mavlink_support import NONCE, arm, client, controls_frame
 from _support import wait_until
 
 from twin.hal.loopback import serve_in_process, serve_in_thread
-from twin.hal.mavlink_link import MavConnection, mavlink2
-from twin.hal.mavlink_profile import ACTIVE_ARMED, STOP_CAUSES, STOP_MASK, STOP_SHIFT
-from twin.hal.server import RigServer
+from twin.hal.mavlink.link import MavConnection, mavlink2
+from twin.hal.mavlink.profile import ACTIVE_ARMED, STOP_CAUSES, STOP_MASK, STOP_SHIFT
+from twin.hal.mavlink.server import RigServer
 from twin.plant.params import load_params
 
 pytestmark = pytest.mark.network
@@ -114,9 +114,9 @@ def test_the_watchdog_rule_zeroes_the_period_that_would_run_on_a_stale_command()
         server.armed, server.last_command_wall = True, 0.0
         server._owner_heartbeat = server._armed_wall = 0.0
         server.command = np.array([3.0, 1.0])
-        server._housekeeping(0.05 - T - 1e-4)
+        server.housekeeping(0.05 - T - 1e-4)
         assert not server.watchdog_latched
-        server._housekeeping(0.05 - T + 1e-4)
+        server.housekeeping(0.05 - T + 1e-4)
         assert server.watchdog_latched
         np.testing.assert_array_equal(server.command, [0.0, 0.0])
         assert server.report()["watchdog_trips"][0]["command_age_s"] < 0.05

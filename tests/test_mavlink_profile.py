@@ -11,16 +11,9 @@ import numpy as np
 import pytest
 
 from twin.hal import RigError, SigningError, open_rig
-from twin.hal.mavlink_link import (
-    SIGNING_WINDOW,
-    BoundedTable,
-    SigningState,
-    load_signing_key,
-    mavlink2,
-    parse_uri,
-    signing_timestamp_now,
-)
-from twin.hal.mavlink_profile import (
+from twin.hal.mavlink.bounded import BoundedTable
+from twin.hal.mavlink.link import mavlink2
+from twin.hal.mavlink.profile import (
     euler_to_quaternion,
     join3,
     quaternion_to_pitch_yaw,
@@ -29,6 +22,13 @@ from twin.hal.mavlink_profile import (
     step_to_usec,
     usec_to_step,
 )
+from twin.hal.mavlink.signing import (
+    SIGNING_WINDOW,
+    SigningState,
+    load_signing_key,
+    signing_timestamp_now,
+)
+from twin.hal.mavlink.transports import parse_uri
 
 
 def test_split3_is_bit_exact_through_float32_wire_packing() -> None:

@@ -16,8 +16,8 @@ from controllers import make_reference
 from controllers.base import ControlOutput
 from twin.hal import LinkLost, SafeRig
 from twin.hal.loopback import UdpRelay, serve_in_process, serve_in_thread
-from twin.hal.mavlink import MavlinkRig
-from twin.hal.mavlink_link import mavlink2
+from twin.hal.mavlink.host import MavlinkRig
+from twin.hal.mavlink.link import mavlink2
 from twin.plant.params import load_params
 from twin.run.loop import run_closed_loop
 

@@ -15,9 +15,9 @@ from _support import wait_until
 from twin.cli.main import main as heli2dof
 from twin.hal import Envelope, RigBusy, RigStopped, open_rig
 from twin.hal.loopback import serve_in_thread
-from twin.hal.mavlink import MavlinkRig
-from twin.hal.mavlink_link import MavConnection, mavlink2
-from twin.hal.server import RigServer
+from twin.hal.mavlink.host import MavlinkRig
+from twin.hal.mavlink.link import MavConnection, mavlink2
+from twin.hal.mavlink.server import RigServer
 from twin.plant.params import load_params
 
 pytestmark = pytest.mark.network

@@ -8,9 +8,10 @@ import struct
 
 import pytest
 
-from twin.hal.mavlink_link import MavConnection, SigningState, mavlink2
-from twin.hal.mavlink_profile import split3, split3_bytes
-from twin.hal.mavlink_wire import CRC_EXTRA, PAYLOAD_LEN, Framer, decode, x25_crc
+from twin.hal.mavlink.codec import CRC_EXTRA, PAYLOAD_LEN, Framer, decode, x25_crc
+from twin.hal.mavlink.link import MavConnection, mavlink2
+from twin.hal.mavlink.profile import split3, split3_bytes
+from twin.hal.mavlink.signing import SigningState
 
 
 def codec(key: bytes | None) -> mavlink2.MAVLink:

@@ -12,7 +12,7 @@ from _mavlink_support import NONCE, arm, client, controls_frame
 from _support import wait_until
 
 from twin.hal.loopback import serve_in_thread
-from twin.hal.mavlink_link import mavlink2
+from twin.hal.mavlink.link import mavlink2
 from twin.hal.watchdog import CommandWatchdog
 
 

@@ -14,9 +14,9 @@ import pytest
 from twin.cli.main import main as heli2dof
 from twin.hal import uri as rig_uri
 from twin.hal.base import RigBase, StateSample
-from twin.hal.faults import parse_fault
 from twin.hal.loopback import serve_in_thread
-from twin.hal.mavlink import MavlinkRig
+from twin.hal.mavlink.faults import parse_fault
+from twin.hal.mavlink.host import MavlinkRig
 from twin.hal.sim import SimRig
 from twin.plant.params import load_params
 

@@ -24,9 +24,9 @@ from controllers.errors import ConstraintBreach
 from twin.errors import NonFiniteCommand
 from twin.hal import EnvelopeBreach, NotArmed, SafeRig, StateSample
 from twin.hal.base import RigBase, RigWatchdogTripped
-from twin.hal.mavlink import MavlinkRig
-from twin.hal.mavlink_link import mavlink2
-from twin.hal.mavlink_profile import ACTIVE_ARMED, ACTIVE_WATCHDOG, STOP_SHIFT, stop_code
+from twin.hal.mavlink.host import MavlinkRig
+from twin.hal.mavlink.link import mavlink2
+from twin.hal.mavlink.profile import ACTIVE_ARMED, ACTIVE_WATCHDOG, STOP_SHIFT, stop_code
 from twin.hal.safety import Envelope
 from twin.plant.params import PRESETS, load_params
 from twin.run.loop import run_closed_loop, summarize

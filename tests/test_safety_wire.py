@@ -25,16 +25,10 @@ from twin.errors import NonFiniteCommand
 from twin.hal import RigStopped, SafeRig
 from twin.hal.base import RigWatchdogTripped
 from twin.hal.loopback import serve_in_thread
-from twin.hal.mavlink import MavlinkRig
-from twin.hal.mavlink_link import mavlink2
-from twin.hal.mavlink_profile import (
-    ACTIVE_ARMED,
-    NONCE_CONTROL,
-    STOP_CAUSES,
-    STOP_MASK,
-    STOP_SHIFT,
-)
-from twin.hal.mavlink_wire import Framer
+from twin.hal.mavlink.codec import Framer
+from twin.hal.mavlink.host import MavlinkRig
+from twin.hal.mavlink.link import mavlink2
+from twin.hal.mavlink.profile import ACTIVE_ARMED, NONCE_CONTROL, STOP_CAUSES, STOP_MASK, STOP_SHIFT
 from twin.plant.params import load_params
 from twin.run.loop import run_closed_loop
 
@@ -288,9 +282,9 @@ def test_the_host_names_the_rigs_refusal_of_a_bad_command() -> None:
                                           (0.0, 0), (0.999, 0), (float(1 << 24), 0),
                                           (2.5, 0), (-3.0, 0), (math.nan, 0), (math.inf, 0)])
 def test_the_session_nonce_is_an_integer_in_its_range_or_none(value, nonce) -> None:
-    from twin.hal.server import _session_nonce
+    from twin.hal.mavlink.session import session_nonce
 
-    assert _session_nonce(value) == nonce
+    assert session_nonce(value) == nonce
 
 
 @pytest.mark.network

@@ -87,24 +87,29 @@ TARGETS: dict[str, Target] = {
                "tests/test_controllers_annibocc.py"),
         why="the barrier's constraint check before it divides"),
     "host-link": Target(
-        "twin/hal/mavlink.py",
+        "twin/hal/mavlink/host.py",
         functions=(f"{_M}MavlinkRig\u01c1_check_stopped", f"{_M}MavlinkRig\u01c1_handle",
                    f"{_M}MavlinkRig\u01c1write"),
         tests=("tests/test_safety_promises.py", "tests/test_safety_wire.py"),
         why="the host stops on every rig stop, pins its rig, never sends a NaN"),
     "wire": Target(
-        "twin/hal/mavlink_wire.py", functions=(f"{_M}Framer\u01c1hil_actuator_controls",),
+        "twin/hal/mavlink/codec.py", functions=(f"{_M}Framer\u01c1hil_actuator_controls",),
         tests=("tests/test_safety_wire.py", "tests/test_mavlink_wire.py"),
         why="the codec refuses non-finite commands"),
     "session": Target(
-        "twin/hal/server.py",
-        functions=("x__session_nonce", f"{_M}Session\u01c1owns", f"{_M}RigServer\u01c1_on_command",
+        "twin/hal/mavlink/server.py",
+        functions=(f"{_M}RigServer\u01c1_on_command",
                    f"{_M}RigServer\u01c1_open_session", f"{_M}RigServer\u01c1_end_session",
                    f"{_M}RigServer\u01c1_on_actuators", f"{_M}RigServer\u01c1_decode_volts",
-                   f"{_M}RigServer\u01c1_housekeeping", f"{_M}RigServer\u01c1_handle"),
+                   f"{_M}RigServer\u01c1housekeeping", f"{_M}RigServer\u01c1_handle"),
         tests=("tests/test_safety_wire.py", "tests/test_mavlink_session.py",
                "tests/test_mavlink_robustness.py", "tests/test_mavlink_owner_loss.py"),
         why="the rig's sessions, owner loss, watchdog and command refusal"),
+    "ownership": Target(
+        "twin/hal/mavlink/session.py",
+        functions=("x_session_nonce", f"{_M}Session\u01c1owns"),
+        tests=("tests/test_safety_wire.py", "tests/test_mavlink_session.py"),
+        why="the session nonce's range and who owns the session"),
 }
 
 #: Real-time runs whose host must keep up with a 1 kHz rig: under the tracing of mutmut's

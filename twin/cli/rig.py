@@ -97,9 +97,10 @@ def run_rig(args: argparse.Namespace) -> int:
     """Execute ``heli2dof rig``; returns the exit status."""
     from twin.errors import TwinError
     from twin.hal.base import RigError
-    from twin.hal.faults import parse_fault
-    from twin.hal.mavlink_link import SigningState, parse_uri
-    from twin.hal.server import RigServer
+    from twin.hal.mavlink.faults import parse_fault
+    from twin.hal.mavlink.server import RigServer
+    from twin.hal.mavlink.signing import SigningState
+    from twin.hal.mavlink.transports import parse_uri
     from twin.plant.params import ParameterError
 
     try:

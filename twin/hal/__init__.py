@@ -3,7 +3,7 @@
 ``sim:`` / ``sim:PRESET`` is the in-process twin; ``udpin:HOST:PORT``, ``udpout:HOST:PORT``,
 ``tcp:HOST:PORT`` and serial devices are MAVLink rigs (:mod:`twin.hal.mavlink`). Every rig
 from :func:`open_rig` sits behind the shared safety layer (:mod:`twin.hal.safety`).
-The served twin is :class:`twin.hal.server.RigServer` (imports pymavlink; not re-exported).
+The served twin is :class:`twin.hal.mavlink.server.RigServer` (imports pymavlink; not re-exported).
 """
 
 from __future__ import annotations

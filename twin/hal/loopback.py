@@ -1,6 +1,6 @@
 """Loopback helpers for exercising the MAVLink rig path without hardware.
 
-- :func:`serve_in_thread` runs a :class:`~twin.hal.server.RigServer` on a loopback port
+- :func:`serve_in_thread` runs a :class:`~twin.hal.mavlink.server.RigServer` on a loopback port
   (bound to port 0: the kernel picks it) in a background thread;
 - :func:`serve_in_process` runs ``heli2dof rig`` in its own process, so that the host's
   garbage collection or GIL cannot stall the rig (use it wherever timing matters);
@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from twin.hal.base import RigError
-from twin.hal.server import RigServer
+from twin.hal.mavlink.server import RigServer
 
 __all__ = ["serve_in_thread", "serve_in_process", "RigProcess", "UdpRelay", "LinkFaults",
            "HELI2DOF", "Flood", "flood_in_process"]
@@ -48,7 +48,7 @@ def serve_in_thread(params: Any = "paper", **kwargs: Any) -> Iterator[RigServer]
     params
         Served plant (preset, TOML path or parameters).
     **kwargs
-        Passed to :class:`~twin.hal.server.RigServer` (``lockstep``, ``signing_key``, ...;
+        Passed to :class:`~twin.hal.mavlink.server.RigServer` (``lockstep``, ``signing_key``, ...;
         ``listen`` replaces the default URI).
 
     Yields

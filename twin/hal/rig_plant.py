@@ -1,6 +1,6 @@
 """Any HAL rig as the plant the MAVLink rig server steps (``heli2dof rig --plant URI``).
 
-:class:`~twin.hal.server.RigServer` steps a :class:`~twin.plant.twin.Twin`: ``reset``,
+:class:`~twin.hal.mavlink.server.RigServer` steps a :class:`~twin.plant.twin.Twin`: ``reset``,
 ``step``, ``state``, ``measured``, ``tau``, ``time``, ``steps``, ``control_period``,
 ``params``. :class:`RigPlant` gives a rig from :func:`~twin.hal.uri.open_rig` (its own
 :class:`~twin.hal.safety.SafeRig` included) that same face, so a host on another machine

@@ -84,8 +84,9 @@ def _sim_factory(uri: str, opts: RigOptions, uri_options: dict[str, Any]) -> Rig
 
 
 def _mavlink_factory(uri: str, opts: RigOptions, uri_options: dict[str, Any]) -> Rig:
-    from twin.hal.mavlink import MavlinkRig  # pymavlink stays inside the backend
-    from twin.hal.mavlink_link import SigningState, parse_uri
+    from twin.hal.mavlink.host import MavlinkRig  # pymavlink stays inside the backend
+    from twin.hal.mavlink.signing import SigningState
+    from twin.hal.mavlink.transports import parse_uri
 
     parse_uri(uri)  # a malformed URI fails here, before anything is opened
     key_file = uri_options.get("signing_key_file", opts.signing_key_file)

@@ -1,6 +1,6 @@
-"""MAVLink rig backend: a lab rig (or the served twin) behind the :class:`Rig` API.
+"""The host-side rig: a lab rig (or the served twin) behind the :class:`Rig` API.
 
-The profile is in ``docs/mavlink.md`` and :mod:`twin.hal.mavlink_profile`. In short:
+The profile is in ``docs/mavlink.md`` and :mod:`twin.hal.mavlink.profile`. In short:
 
 - host -> rig: ``HIL_ACTUATOR_CONTROLS`` (``controls[0..1]`` = V / full scale,
   ``controls[15]`` the session nonce, ``mode`` with ``MAV_MODE_FLAG_SAFETY_ARMED``,
@@ -53,8 +53,9 @@ from twin.hal.base import (
     StaleState,
     StateSample,
 )
-from twin.hal.mavlink_link import MavConnection, SigningState, mavlink2
-from twin.hal.mavlink_profile import (
+from twin.hal.mavlink.codec import DFA_FLOATS, SIGNATURE_LEN
+from twin.hal.mavlink.link import MavConnection, mavlink2
+from twin.hal.mavlink.profile import (
     ACK_TIMEOUT_S,
     ACTIVE_ARMED,
     ACTIVE_ROTOR_SPEED,
@@ -69,6 +70,7 @@ from twin.hal.mavlink_profile import (
     CUSTOM_MODE_LOCKSTEP,
     DENY_IN_USE,
     DENY_REASONS,
+    EXACT_DOUBLES,
     EXACT_STATE_NAME,
     FLAG_EXACT_VOLTS,
     FROZEN_COMMAND_SPAN_V,
@@ -100,17 +102,16 @@ from twin.hal.mavlink_profile import (
     usec_to_step,
     wrap_to_pi,
 )
+from twin.hal.mavlink.signing import SigningState
 from twin.plant.params import HeliParams
 
 __all__ = ["MavlinkRig", "LinkQuality"]
 
 log = logging.getLogger(__name__)
 
-_N_EXACT = 13         # doubles in the H2D_X64 supplement
 _PARAM_RETRY_S = 0.5
 _REFUSED_GIVE_UP_S = 1.0  # open gives up this soon when the port refuses (ICMP)
 _RTT_CAPACITY = 1 << 20
-_SIGNATURE_LEN = 13
 
 
 class LinkQuality:
@@ -160,7 +161,7 @@ class MavlinkRig(RigBase):
         Parameters of the physical rig: its control period, voltage limits (the full
         scale of the normalised controls) and pitch stops must match what the rig states.
     signing
-        Signing key and state (:class:`~twin.hal.mavlink_link.SigningState`), or the
+        Signing key and state (:class:`~twin.hal.mavlink.signing.SigningState`), or the
         32-byte key itself.
     connect_timeout
         How long ``open`` waits for the rig's HEARTBEAT and profile, s.
@@ -352,7 +353,7 @@ class MavlinkRig(RigBase):
             Real time: a round trip exceeded ``max_latency``.
         StaleState
             While armed, the samples kept coming but the state in them stopped updating
-            (:data:`~twin.hal.mavlink_profile.FROZEN_TIME_S`, ``FROZEN_STATE_S``).
+            (:data:`~twin.hal.mavlink.profile.FROZEN_TIME_S`, ``FROZEN_STATE_S``).
         """
         self._require_open()
         want = None if self._returned_seq is None else self._returned_seq + 1
@@ -454,7 +455,7 @@ class MavlinkRig(RigBase):
 
     @property
     def link_stats(self) -> Any:
-        """Counters of the connection (:class:`~twin.hal.mavlink_link.LinkStats`)."""
+        """Counters of the connection (:class:`~twin.hal.mavlink.link.LinkStats`)."""
         return None if self.conn is None else self.conn.stats
 
     def link_quality(self) -> dict[str, Any]:
@@ -622,8 +623,8 @@ class MavlinkRig(RigBase):
                   if active & ACTIVE_ROTOR_SPEED else None)
         if ex is not None:
             d = ex.data  # float32 [hi(13), mid(13), lo(13)]: joined in scalar Python
-            v = [copysign((d[i] + d[_N_EXACT + i]) + d[2 * _N_EXACT + i], d[i])
-                 for i in range(_N_EXACT)]
+            v = [copysign((d[i] + d[EXACT_DOUBLES + i]) + d[2 * EXACT_DOUBLES + i], d[i])
+                 for i in range(EXACT_DOUBLES)]
             t, state, tau = v[0], np.array(v[1:5]), np.array(v[5:7])
             true_state = np.array(v[9:13])
             amp = (v[7], v[8])
@@ -814,9 +815,9 @@ class MavlinkRig(RigBase):
                 mav.actuator_output_status_encode(1, 3, [1.0] * 4 + [0.0] * 28)]
         if self.exact:
             msgs.append(mav.debug_float_array_encode(1, EXACT_STATE_NAME.encode(), 1,
-                                                     [1.0] * (3 * _N_EXACT)
-                                                     + [0.0] * (58 - 3 * _N_EXACT)))
-        sig = _SIGNATURE_LEN if self.conn is not None and self.conn.signed else 0
+                                                     [1.0] * (3 * EXACT_DOUBLES)
+                                                     + [0.0] * (DFA_FLOATS - 3 * EXACT_DOUBLES)))
+        sig = SIGNATURE_LEN if self.conn is not None and self.conn.signed else 0
         return 8 * sum(len(m.pack(mav)) + sig for m in msgs)
 
     # ------------------------------------------------------------------ messages

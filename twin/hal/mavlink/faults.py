@@ -1,5 +1,10 @@
 """Faults the served twin can inject, for HIL tests of the host (``rig --inject``).
 
+The link faults (``drop``, ``delay``) are a transport decorator, :class:`FaultyTransport`:
+the rig's transport wrapped, so that every datagram either way passes them. The operator's
+(``estop``) and the sensor's (``freeze``, ``nan``, ``glitch``) are the rig server's: they act
+on the session and on the state it sends.
+
 Like PX4 SITL's failure injection: a fault starts at a run time ``T`` (simulated seconds
 since the arm in lockstep, wall-clock seconds since the arm in real time) and either
 happens once or lasts to the end of the session.
@@ -19,10 +24,17 @@ spec         what the rig does from T on                                  kind
 
 from __future__ import annotations
 
+import heapq
 import math
+import time
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
-__all__ = ["Fault", "parse_fault", "FAULT_KINDS", "GLITCH_RAD", "SENSOR_FAULTS"]
+import numpy as np
+
+__all__ = ["Fault", "parse_fault", "FAULT_KINDS", "GLITCH_RAD", "SENSOR_FAULTS",
+           "LINK_FAULTS", "FaultyTransport"]
 
 #: Fault names and whether they take an argument.
 FAULT_KINDS = {"estop": False, "drop": True, "delay": True, "freeze": False, "nan": False,
@@ -30,6 +42,8 @@ FAULT_KINDS = {"estop": False, "drop": True, "delay": True, "freeze": False, "na
 #: The faults of the measurement (as opposed to the link or the operator): the rig reports
 #: each in every later sample of the session (``ACTUATOR_OUTPUT_STATUS.active`` bit 29).
 SENSOR_FAULTS = frozenset({"freeze", "nan", "glitch"})
+#: The faults of the link: :class:`FaultyTransport` injects them.
+LINK_FAULTS = frozenset({"drop", "delay"})
 #: Size of the encoder jump of ``glitch``, rad (past the pitch stops from anywhere inside
 #: them, so a host's envelope must catch it).
 GLITCH_RAD = 1.5
@@ -104,3 +118,97 @@ def parse_fault(spec: str) -> Fault:
                 raise ValueError(f"fault {spec!r}: the delay must be in [0, 10000] ms")
             value *= 1e-3
     return Fault(name, t, value)
+
+
+class FaultyTransport:
+    """A transport with the injected link faults: ``drop:P`` loses each datagram, both ways,
+    with probability P; ``delay:MS`` holds every outgoing datagram MS ms (sent by a later
+    :meth:`recv` or :meth:`flush`, in order). Everything else is the wrapped transport's.
+
+    Parameters
+    ----------
+    inner
+        The transport (:mod:`twin.hal.mavlink.transports`).
+    faults
+        The injected faults; only the link's (:data:`LINK_FAULTS`) act here.
+    run_time
+        Run seconds of the fault schedule at a clock time, or None while no fault may act
+        (the rig is not armed).
+    on_fired
+        Called once per fault the first time it acts (for the rig's log and stats).
+    seed
+        Seed of the losses.
+    clock
+        The clock ``run_time`` takes, s.
+    """
+
+    def __init__(self, inner: Any, faults: list[Fault], *,
+                 run_time: Callable[[float], float | None],
+                 on_fired: Callable[[Fault], None], seed: int = 0,
+                 clock: Callable[[], float] = time.perf_counter) -> None:
+        self.inner = inner
+        self.datagram = inner.datagram
+        self.faults = [f for f in faults if f.kind in LINK_FAULTS]
+        self._run_time, self._on_fired, self._clock = run_time, on_fired, clock
+        self._rng = np.random.default_rng(seed)
+        self._held: list[tuple[float, int, bytes, Any]] = []
+        self._n_held = 0
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.inner, name)   # fileno, local, filenos, prioritise, closed, ...
+
+    @property
+    def next_due(self) -> float | None:
+        """Clock time of the next held datagram, or None."""
+        return self._held[0][0] if self._held else None
+
+    def send(self, data: bytes, addr: Any) -> None:
+        """Send ``data`` to ``addr`` through the loss and the delay."""
+        now = self._clock()
+        if self._lost(now):
+            return
+        hold = self._hold(now)
+        if hold > 0.0:
+            self._n_held += 1
+            heapq.heappush(self._held, (now + hold, self._n_held, data, addr))
+            return
+        self.inner.send(data, addr)
+
+    def recv(self) -> list[tuple[bytes, Any]]:
+        """What arrived, less the datagrams lost; sends the held datagrams now due."""
+        now = self._clock()
+        self.flush(now)
+        got = self.inner.recv()
+        if got and self.faults:
+            got = [d for d in got if not self._lost(now)]
+        return got
+
+    def flush(self, now: float) -> None:
+        """Send the held datagrams due by ``now``."""
+        held = self._held
+        while held and held[0][0] <= now:
+            _, _, data, addr = heapq.heappop(held)
+            self.inner.send(data, addr)
+
+    def _due(self, kind: str, now: float) -> list[Fault]:
+        t = self._run_time(now) if self.faults else None
+        if t is None:
+            return []
+        due = [f for f in self.faults if f.kind == kind and t >= f.at_s]
+        for f in due:
+            if not f.fired:
+                f.fired = True
+                self._on_fired(f)
+        return due
+
+    def _lost(self, now: float) -> bool:
+        return any(self._rng.random() < f.value for f in self._due("drop", now))
+
+    def _hold(self, now: float) -> float:
+        return max((f.value for f in self._due("delay", now)), default=0.0)
+
+    def close(self) -> None:
+        """Close the wrapped transport (held datagrams are dropped)."""
+        self._held.clear()
+        self.inner.close()
+

@@ -1,6 +1,6 @@
-"""The twin served as a MAVLink rig (``heli2dof rig --listen ...``).
-
-Two modes:
+"""The twin served as a MAVLink rig (``heli2dof rig --listen ...``): :class:`RigServer`
+acts on each message (sessions, commands, the profile), steps the twin and sends its
+samples. Its two stepping modes are :mod:`twin.hal.mavlink.stepping`'s:
 
 - **lockstep** (PX4-SITL style): the twin steps exactly one control period for each
   ``HIL_ACTUATOR_CONTROLS`` whose step number (``time_usec``) equals the twin's. The answer
@@ -15,16 +15,18 @@ Two modes:
   the motor voltages when the owner's last actuator message is older than ``watchdog_s``
   (50 ms) and latches them at zero until a re-arm.
 
-**Sessions.** An arm opens a session owned by the arming endpoint: its transport address
-(UDP address and port, or TCP connection), its MAVLink system/component ids, its signing
-link id when signed, and the session nonce it sent. While a session is open, anyone else's
-arm, disarm or actuator message is refused (``COMMAND_ACK`` DENIED with reason
-``DENY_IN_USE`` and a ``STATUSTEXT``) and counted, and the owner's run is untouched. The
-session ends on disarm, on the owner's heartbeat loss and on the owner's TCP close. When
-the rig stops driving the motors on its own (e-stop, watchdog, envelope, lost owner, twin
-failure) it says why in ``ACTUATOR_OUTPUT_STATUS.active`` and in a ``STATUSTEXT``.
+**Sessions** (:mod:`twin.hal.mavlink.session`). An arm opens a session owned by the arming
+endpoint: its transport address (UDP address and port, or TCP connection), its MAVLink
+system/component ids, its signing link id when signed, and the session nonce it sent.
+While a session is open, anyone else's arm, disarm or actuator message is refused
+(``COMMAND_ACK`` DENIED with reason ``DENY_IN_USE`` and a ``STATUSTEXT``) and counted, and
+the owner's run is untouched. The session ends on disarm, on the owner's heartbeat loss
+and on the owner's TCP close. When the rig stops driving the motors on its own (e-stop,
+watchdog, envelope, lost owner, twin failure) it says why in
+``ACTUATOR_OUTPUT_STATUS.active`` and in a ``STATUSTEXT``.
 
-**Faults** (:mod:`twin.hal.faults`) can be injected for HIL tests of the host.
+**Faults** (:mod:`twin.hal.mavlink.faults`) can be injected for HIL tests of the host:
+the link's as a decorator of the transport, the operator's and the sensor's here.
 
 It binds to loopback unless ``allow_remote`` is set. Peers that send a valid (and, with a
 key, correctly signed) message get its HEARTBEAT (1 Hz) and ``ATTITUDE`` (50 Hz); only the
@@ -33,7 +35,6 @@ session owner gets the state stream.
 
 from __future__ import annotations
 
-import heapq
 import logging
 import math
 import threading
@@ -45,15 +46,16 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from twin.errors import TwinError
-from twin.hal.faults import GLITCH_RAD, SENSOR_FAULTS, Fault
-from twin.hal.mavlink_link import (
-    Address,
-    BoundedTable,
-    MavConnection,
-    SigningState,
-    mavlink2,
+from twin.hal.mavlink.bounded import BoundedTable
+from twin.hal.mavlink.faults import (
+    GLITCH_RAD,
+    LINK_FAULTS,
+    SENSOR_FAULTS,
+    Fault,
+    FaultyTransport,
 )
-from twin.hal.mavlink_profile import (
+from twin.hal.mavlink.link import MavConnection, mavlink2
+from twin.hal.mavlink.profile import (
     ACTIVE_ARMED,
     ACTIVE_ROTOR_SPEED,
     ACTIVE_SENSOR_FAULT,
@@ -68,7 +70,6 @@ from twin.hal.mavlink_profile import (
     HEARTBEAT_LOSS_S,
     HEARTBEAT_PERIOD_S,
     LOCKSTEP_OWNER_LOSS_S,
-    LOCKSTEP_SPIN_S,
     NONCE_CONTROL,
     PROFILE_PARAMS,
     PROFILE_VERSION,
@@ -84,6 +85,10 @@ from twin.hal.mavlink_profile import (
     usec_to_step,
     wrap_to_pi,
 )
+from twin.hal.mavlink.session import Session, session_nonce
+from twin.hal.mavlink.signing import SigningState
+from twin.hal.mavlink.stepping import CycleTimes, FreeRunning, Lockstep
+from twin.hal.mavlink.transports import Address
 from twin.hal.safety import Envelope
 from twin.hal.watchdog import CommandWatchdog
 from twin.plant.params import HeliParams, resolve_params
@@ -92,64 +97,18 @@ from twin.plant.twin import Twin
 if TYPE_CHECKING:
     from twin.hal.rig_plant import RigPlant
 
-__all__ = ["RigServer", "ServerStats", "Session", "timing_summary"]
+__all__ = ["RigServer", "ServerStats"]
 
 log = logging.getLogger(__name__)
 
 _PEER_EXPIRY_S = 5.0
 _MAX_PEERS = 8
 _ATTITUDE_RATE_HZ = 50.0
-#: sleep until this close to a deadline, then spin: sleep overshoots by about 80 us (p50)
-#: here; a longer spin buys little and costs a core's share on a loaded machine
-_SPIN_S = 0.0002
-_TIMING_CAPACITY = 1 << 20
 _REFUSAL_TEXT_PERIOD_S = 1.0  # a refused peer gets at most one STATUSTEXT per second
 _FORMER_OWNER_S = 1.0         # after a stop, the former owner still gets the state this long
 _MAX_REASONS = 64
 _EXACT_NAME = EXACT_STATE_NAME.encode()
 _STOP_CODES = {name: code for code, name in STOP_CAUSES.items()}
-
-
-def timing_summary(starts: np.ndarray, period: float, overruns: int) -> dict[str, float]:
-    """Period jitter of a free-running loop from its cycle start times.
-
-    Parameters
-    ----------
-    starts
-        Wall-clock start time of each cycle, s.
-    period
-        Nominal period, s.
-    overruns
-        Cycles whose work ended after the next cycle was due.
-
-    Returns
-    -------
-    dict
-        ``cycles``, ``period_s``, ``mean_period_s`` and the absolute period error
-        ``|dt - period|`` percentiles ``jitter_p50_s``, ``jitter_p99_s``, ``jitter_max_s``,
-        plus ``overruns``.
-    """
-    dt = np.diff(np.asarray(starts, dtype=float))
-    if dt.size == 0:
-        return {"cycles": int(len(starts)), "period_s": period, "overruns": int(overruns)}
-    err = np.abs(dt - period)
-    return {
-        "cycles": int(len(starts)),
-        "period_s": period,
-        "mean_period_s": float(np.mean(dt)),
-        "jitter_p50_s": float(np.percentile(err, 50)),
-        "jitter_p99_s": float(np.percentile(err, 99)),
-        "jitter_max_s": float(np.max(err)),
-        "overruns": int(overruns),
-    }
-
-
-def _session_nonce(value: float) -> int:
-    """The session nonce a COMMAND_LONG's ``param2`` carries: an integer in [1, 2^24), else
-    0 (NaN, Inf, a fraction or out of range: never converted, so never an error)."""
-    if math.isfinite(value) and 1.0 <= value < float(1 << 24) and value == int(value):
-        return int(value)
-    return 0
 
 
 @dataclass
@@ -164,12 +123,10 @@ class ServerStats:
     watchdog_trips: list[dict[str, float]] = field(default_factory=list)
     stops: list[dict[str, Any]] = field(default_factory=list)  #: cause, run time
     faults: list[str] = field(default_factory=list)          #: injected faults that fired
-    overruns: int = 0
     #: actuator messages of the session owner with its nonce (however many others flood)
     owner_commands: int = 0
-    period: float = 0.0
-    _starts: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    _n: int = 0
+    #: free-running: each cycle's start, and the overruns
+    cycles: CycleTimes = field(default_factory=lambda: CycleTimes(0.0, 1))
 
     def count(self, reason: str) -> None:
         """Count one ignored message under ``reason``."""
@@ -180,29 +137,15 @@ class ServerStats:
         """Count one refused message of a non-owner under ``reason``."""
         self.refused[reason] = self.refused.get(reason, 0) + 1
 
+    @property
+    def overruns(self) -> int:
+        """Free-running cycles whose work ended after the next one was due."""
+        return self.cycles.overruns
+
     def timing(self) -> dict[str, float]:
-        """Free-running loop jitter (:func:`timing_summary`) of the recorded cycles."""
-        n = min(self._n, len(self._starts))
-        if self._n > len(self._starts):
-            k = self._n % len(self._starts)
-            starts = np.concatenate((self._starts[k:], self._starts[:k]))
-        else:
-            starts = self._starts[:n]
-        return timing_summary(starts, self.period, self.overruns)
-
-
-@dataclass(frozen=True)
-class Session:
-    """The host that armed the rig: endpoint, identity, signing link and nonce."""
-
-    addr: Address
-    src: tuple[int, int]
-    link_id: int | None
-    nonce: int
-
-    def owns(self, addr: Address, src: tuple[int, int], link_id: int | None) -> bool:
-        """True if a message from ``addr``/``src``/``link_id`` is the owner's."""
-        return addr == self.addr and src == self.src and link_id == self.link_id
+        """Free-running loop jitter (:func:`~twin.hal.mavlink.stepping.timing_summary`) of
+        the recorded cycles."""
+        return self.cycles.summary()
 
 
 class RigServer:
@@ -223,7 +166,7 @@ class RigServer:
         then dropped before anything else.
     signing_state_file
         Where the signing timestamps persist across restarts (see
-        :class:`~twin.hal.mavlink_link.SigningState`); None keeps them in memory.
+        :class:`~twin.hal.mavlink.signing.SigningState`); None keeps them in memory.
     backlash
         Model the gear slack.
     initial_state
@@ -236,7 +179,7 @@ class RigServer:
     exact
         Send the float64 state supplement (``H2D_X64``) for bit-exact lockstep.
     faults
-        Faults to inject (:func:`~twin.hal.faults.parse_fault`).
+        Faults to inject (:func:`~twin.hal.mavlink.faults.parse_fault`).
     seed
         Seed of the fault generator (datagram loss).
     lock
@@ -246,7 +189,7 @@ class RigServer:
         allows it (:class:`~twin.hal.watchdog.CommandWatchdog`).
     owner_loss_s
         End the session after this long without a message from its owner, s (default
-        :data:`~twin.hal.mavlink_profile.HEARTBEAT_LOSS_S` in real time,
+        :data:`~twin.hal.mavlink.profile.HEARTBEAT_LOSS_S` in real time,
         ``LOCKSTEP_OWNER_LOSS_S`` in lockstep).
     plant
         A HAL rig to serve instead of the twin (:class:`~twin.hal.rig_plant.RigPlant`);
@@ -307,12 +250,18 @@ class RigServer:
             signing_key, 1, None if signing_state_file is None else Path(signing_state_file))
         self.conn = MavConnection(listen, system_id=system_id, component_id=component_id,
                                   signing=signing, allow_remote=allow_remote)
-        self.stats = ServerStats(period=self.period, _starts=np.zeros(_TIMING_CAPACITY))
+        self.stats = ServerStats(cycles=CycleTimes(self.period))
         #: free-running: the watchdog on its own thread (lockstep needs none)
         self.watchdog = None if self.lockstep else CommandWatchdog(
             self.watchdog_s, self.period, self._watchdog_latch, rt_priority=rt_priority)
         self.faults = list(faults or [])
-        self._rng = np.random.default_rng(seed)
+        #: the link faults (drop, delay) as a decorator of the transport, or None
+        self.link_faults: FaultyTransport | None = None
+        if any(f.kind in LINK_FAULTS for f in self.faults):
+            self.link_faults = FaultyTransport(
+                self.conn.transport, self.faults, seed=seed, on_fired=self._fired,
+                run_time=lambda now: self.run_time(now) if self.armed else None)
+            self.conn.transport = self.link_faults
         self.armed = False
         self.watchdog_latched = False
         self.session: Session | None = None
@@ -328,8 +277,6 @@ class RigServer:
         self._answer: tuple[int, tuple, tuple, bytes | None] | None = None
         self._peers: BoundedTable = BoundedTable(_MAX_PEERS)
         self._refusal_text: BoundedTable = BoundedTable(_MAX_PEERS)
-        self._delayed: list[tuple[float, int, bytes, Address]] = []
-        self._n_delayed = 0
         self._frozen: tuple[float, np.ndarray] | None = None  #: (t, measured) held by freeze
         #: a sensor fault happened in this session: every later sample says so
         #: (ACTIVE_SENSOR_FAULT), so a host that missed the faulty sample still sees it
@@ -358,10 +305,9 @@ class RigServer:
         if self.watchdog is not None:
             self.watchdog.start()
         try:
-            if self.lockstep:
-                self._serve_lockstep(stop, t_end)
-            else:
-                self._serve_free(stop, t_end)
+            mode = (Lockstep(self) if self.lockstep
+                    else FreeRunning(self, self.stats.cycles))
+            mode.run(stop, t_end)
         finally:
             if self.watchdog is not None:
                 self.watchdog.stop()
@@ -410,49 +356,23 @@ class RigServer:
             out["watchdog_thread"] = self.watchdog.rt_status
         return out
 
-    # ------------------------------------------------------------------ loops
-    def _serve_lockstep(self, stop: threading.Event, t_end: float) -> None:
-        while not stop.is_set() and time.perf_counter() < t_end:
-            timeout = 0.005
-            if self._delayed:
-                timeout = min(timeout, max(self._delayed[0][0] - time.perf_counter(), 0.0))
-            # while a run steps, its next command comes within microseconds: spin for it
-            # rather than sleep (no wake-up latency); between runs, sleep in select
-            last = self.last_command_wall
-            busy = self.armed and last is not None and time.perf_counter() - last < 0.05
-            msgs = self.conn.poll(timeout, LOCKSTEP_SPIN_S if busy else 0.0)
-            now = time.perf_counter()
-            self._on_closed(now)   # before the others' messages: a new host's arm may be one
-            for msg, addr in msgs:
-                self._handle(msg, addr, now)
-            self._housekeeping(time.perf_counter())
+    # ------------------------------------------------------------------ serving
+    # what the stepping modes (:mod:`twin.hal.mavlink.stepping`) drive
+    def handle(self, msgs: list[tuple[Any, Address]], now: float) -> None:
+        """Act on the messages of one poll (received at ``now``)."""
+        self._on_closed(now)   # before the others' messages: a new host's arm may be one
+        for msg, addr in msgs:
+            self._handle(msg, addr, now)
 
-    def _serve_free(self, stop: threading.Event, t_end: float) -> None:
-        T = self.period
-        st = self.stats
-        deadline = time.perf_counter()
-        while not stop.is_set() and deadline < t_end:
-            start = time.perf_counter()
-            st._starts[st._n % len(st._starts)] = start
-            st._n += 1
-            msgs = self.conn.poll(0.0)
-            self._on_closed(start)  # before the others' messages: a new host's arm may be one
-            for msg, addr in msgs:
-                self._handle(msg, addr, start)
-            self._housekeeping(start)
-            self._step(self.command if self.outputs_live else np.zeros(2))
-            self._send_state()
-            end = time.perf_counter()
-            deadline += T
-            if end > deadline:
-                st.overruns += 1
-                if end > deadline + T:  # missed whole ticks: re-anchor, do not burst
-                    deadline += T * math.floor((end - deadline) / T)
-            remaining = deadline - time.perf_counter()
-            if remaining > _SPIN_S:
-                time.sleep(remaining - _SPIN_S)
-            while time.perf_counter() < deadline:
-                pass
+    def run_cycle(self) -> None:
+        """Free-running: step one period on the latest command (zero unless the outputs
+        are live) and send the sample."""
+        self._step(self.command if self.outputs_live else np.zeros(2))
+        self._send_state()
+
+    def next_held_datagram(self) -> float | None:
+        """Clock time at which a datagram held by an injected delay is due, or None."""
+        return None if self.link_faults is None else self.link_faults.next_due
 
     # ------------------------------------------------------------------ messages
     def _on_closed(self, now: float) -> None:
@@ -466,11 +386,9 @@ class RigServer:
                 self._end_session("owner-lost", now)
 
     def _handle(self, msg: Any, addr: Address, now: float) -> None:
-        if self._drop_now(now):
-            return
         kind = msg.get_type()
         src = (msg.get_srcSystem(), msg.get_srcComponent())
-        link_id = getattr(msg, "_link_id", None)
+        link_id = getattr(msg, "signing_link_id", None)
         self._note_peer(addr, now)
         s = self.session
         if kind == "HIL_ACTUATOR_CONTROLS":
@@ -505,7 +423,7 @@ class RigServer:
             what = "arm" if msg.param1 == 1.0 else "disarm"
             self._refuse(f"{what} from another host", cmd, src, addr, now)
             return
-        nonce = _session_nonce(msg.param2)  # 0: none (NaN, Inf, out of range, fractional)
+        nonce = session_nonce(msg.param2)  # 0: none (NaN, Inf, out of range, fractional)
         if msg.param1 == 1.0:
             if not nonce:
                 self._ack(cmd, mavlink2.MAV_RESULT_DENIED, src, addr)
@@ -763,41 +681,8 @@ class RigServer:
                              self.session.addr)
 
     def _emit(self, data: bytes, to: Address) -> None:
-        """Send one datagram, through the injected loss and delay."""
-        if self.faults:
-            now = time.perf_counter()
-            if self._drop_now(now):
-                return
-            hold = self._delay_now(now)
-            if hold > 0.0:
-                self._n_delayed += 1
-                heapq.heappush(self._delayed, (now + hold, self._n_delayed, data, to))
-                return
+        """Send one datagram (through the injected link faults, the transport's)."""
         self.conn.send_raw(data, to)
-
-    def _drop_now(self, now: float) -> bool:
-        if not self.faults or not self.armed:
-            return False
-        t = self.run_time(now)
-        for f in self.faults:
-            if f.kind == "drop" and t >= f.at_s:
-                if not f.fired:
-                    self._fired(f)
-                if self._rng.random() < f.value:
-                    return True
-        return False
-
-    def _delay_now(self, now: float) -> float:
-        if not self.armed:
-            return 0.0
-        t = self.run_time(now)
-        hold = 0.0
-        for f in self.faults:
-            if f.kind == "delay" and t >= f.at_s:
-                if not f.fired:
-                    self._fired(f)
-                hold = max(hold, f.value)
-        return hold
 
     def _send_attitude(self, to: Address) -> None:
         theta, psi, dtheta, dpsi = (float(v) for v in self.twin.measured)
@@ -835,11 +720,11 @@ class RigServer:
             self.limits[-1], p.pitch_min, p.pitch_max), strict=True))
 
     # ------------------------------------------------------------------ housekeeping
-    def _housekeeping(self, now: float) -> None:
-        delayed = self._delayed
-        while delayed and delayed[0][0] <= now:
-            _, _, data, to = heapq.heappop(delayed)
-            self.conn.send_raw(data, to)
+    def housekeeping(self, now: float) -> None:
+        """Between polls: held datagrams due, e-stop faults, the watchdog's trip report,
+        the owner's liveness, peer expiry, HEARTBEAT and ATTITUDE."""
+        if self.link_faults is not None:
+            self.link_faults.flush(now)
         if self.armed:
             if self.faults:
                 t = self.run_time(now)

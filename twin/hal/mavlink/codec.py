@@ -1,4 +1,5 @@
-"""Hand-written MAVLink 2 framing of the four per-step messages (the lockstep hot path).
+"""The wire codec: MAVLink 2 framing constants (defined here once), and hand-written framing
+and decoding of the four per-step messages (the lockstep hot path).
 
 pymavlink's generic codec costs 10-20 us per message to pack or decode; a lockstep step
 moves four messages (``HIL_ACTUATOR_CONTROLS`` one way, ``DEBUG_FLOAT_ARRAY``,
@@ -30,7 +31,8 @@ from twin.errors import NonFiniteCommand
 
 __all__ = ["HIL_ACTUATOR_CONTROLS", "HIL_STATE_QUATERNION", "DEBUG_FLOAT_ARRAY",
            "ACTUATOR_OUTPUT_STATUS", "CRC_EXTRA", "PAYLOAD_LEN", "x25_crc", "Framer",
-           "decode", "WireMessage", "floats_le"]
+           "decode", "WireMessage", "floats_le", "MAGIC_V2", "MAGIC_V1", "HEADER_LEN_V2",
+           "HEADER_LEN_V1", "CHECKSUM_LEN", "IFLAG_SIGNED", "SIGNATURE_LEN", "DFA_FLOATS"]
 
 #: Message ids of the per-step messages.
 HIL_ACTUATOR_CONTROLS = 93
@@ -45,16 +47,25 @@ _HAC = struct.Struct("<QQ16fB")                  # time_usec, flags, controls[16
 _HSQ = struct.Struct("<Q4ffffiiihhhHHhhh")       # time_usec, q[4], p q r, lat... zacc
 _AOS = struct.Struct("<QI32f")                   # time_usec, active, actuator[32]
 _DFA_HEAD = struct.Struct("<QH10s")              # time_usec, array_id, name; data[58]
-_DFA_FLOATS = 58
+#: Floats in ``DEBUG_FLOAT_ARRAY.data``.
+DFA_FLOATS = 58
 #: Full (untrimmed) payload length of each, bytes.
 PAYLOAD_LEN = {HIL_ACTUATOR_CONTROLS: _HAC.size, HIL_STATE_QUATERNION: _HSQ.size,
                ACTUATOR_OUTPUT_STATUS: _AOS.size,
-               DEBUG_FLOAT_ARRAY: _DFA_HEAD.size + 4 * _DFA_FLOATS}
+               DEBUG_FLOAT_ARRAY: _DFA_HEAD.size + 4 * DFA_FLOATS}
 
 _HEADER = struct.Struct("<BBBBBBBHB")
-_MAGIC_V2 = 0xFD
-_IFLAG_SIGNED = 0x01
-_SIGNATURE_LEN = 13
+#: The start byte of a MAVLink 2 frame, and of a MAVLink 1 frame (cut out and counted).
+MAGIC_V2 = 0xFD
+MAGIC_V1 = 0xFE
+#: Header bytes before the payload (MAVLink 2, MAVLink 1), and the checksum after it.
+HEADER_LEN_V2 = _HEADER.size
+HEADER_LEN_V1 = 6
+CHECKSUM_LEN = 2
+#: The incompatibility flag of a signed frame, and the signature's length: link id (1),
+#: timestamp (6), the first 6 bytes of the SHA-256.
+IFLAG_SIGNED = 0x01
+SIGNATURE_LEN = 13
 _SIG_HEAD = struct.Struct("<BQ")
 _REV8 = bytes(int(f"{i:08b}"[::-1], 2) for i in range(256))
 _REV_EXTRA = {k: bytes((_REV8[v],)) for k, v in CRC_EXTRA.items()}
@@ -101,7 +112,7 @@ class Framer:
         p = payload.rstrip(b"\x00") or payload[:1]
         signing = mav.signing
         signed = signing.sign_outgoing
-        body = _HEADER.pack(_MAGIC_V2, len(p), _IFLAG_SIGNED if signed else 0, 0, mav.seq,
+        body = _HEADER.pack(MAGIC_V2, len(p), IFLAG_SIGNED if signed else 0, 0, mav.seq,
                             mav.srcSystem, mav.srcComponent, msgid & 0xFFFF, msgid >> 16) + p
         out = body + _crc(body[1:], msgid).to_bytes(2, "little")
         if signed:
@@ -152,9 +163,10 @@ class Framer:
 
 class WireMessage:
     """A decoded per-step message: the attributes pymavlink's message of that name has,
-    plus ``get_type``, ``get_srcSystem``, ``get_srcComponent`` and ``get_msgId``."""
+    plus ``get_type``, ``get_srcSystem``, ``get_srcComponent`` and ``get_msgId``, and
+    ``signing_link_id``: the frame's signing link (None until a signed link sets it)."""
 
-    __slots__ = ("_src_system", "_src_component", "_link_id")
+    __slots__ = ("_src_system", "_src_component", "signing_link_id")
     msgname = ""
     msgid = -1
 
@@ -230,5 +242,5 @@ def decode(frame: bytes | bytearray, msgid: int) -> WireMessage | None:
         if _BIG_ENDIAN:
             data.byteswap()
         m.data = data
-    m._src_system, m._src_component, m._link_id = frame[5], frame[6], None
+    m._src_system, m._src_component, m.signing_link_id = frame[5], frame[6], None
     return m

@@ -1,6 +1,6 @@
 """The heli2dof MAVLink profile: constants and the pure (numpy-only) encodings.
 
-Both ends of the link (:mod:`twin.hal.mavlink`, the host; :mod:`twin.hal.server`, the
+Both ends of the link (:mod:`twin.hal.mavlink`, the host; :mod:`twin.hal.mavlink.server`, the
 served twin) take every number of the profile from here, so a constant has one home.
 ``docs/mavlink.md`` is the human-readable form for lab firmware authors.
 
@@ -37,7 +37,8 @@ __all__ = [
     "ACTIVE_WATCHDOG", "ACTIVE_ARMED", "ACTIVE_SENSOR_FAULT", "FLAG_EXACT_VOLTS",
     "ACTIVE_ROTOR_SPEED", "ROTOR_SPEED_SLOTS",
     "EXACT_STATE_NAME",
-    "EXACT_STATE_ARRAY_ID", "full_scale", "split3", "join3", "step_to_usec", "usec_to_step",
+    "EXACT_STATE_ARRAY_ID", "EXACT_DOUBLES", "full_scale", "split3", "join3", "step_to_usec",
+    "usec_to_step",
     "euler_to_quaternion", "quaternion_to_pitch_yaw", "wrap_to_pi", "LINK_TIMEOUT_S",
     "RESEND_FIRST_S", "RESEND_MAX_S", "LOCKSTEP_SPIN_S", "OPEN_WAIT_S", "ACK_TIMEOUT_S",
     "ARM_TRIES", "split3_pair", "split3_bytes", "STOP_SHIFT", "STOP_MASK", "STOP_CAUSES",
@@ -162,6 +163,9 @@ FLAG_EXACT_VOLTS = 1 << 32
 #: DEBUG_FLOAT_ARRAY name and array_id of the exact-state supplement (layout version 1):
 #: 3 x [t, theta, psi, theta_dot, psi_dot, tau_p, tau_y, u_p, u_y, x_true(4)] split hi/mid/lo.
 EXACT_STATE_NAME = "H2D_X64"
+#: Doubles in the ``H2D_X64`` supplement (each as three float32 parts): t, the measured
+#: state (4), the applied voltages (2), the amplifier command (2), the true state (4).
+EXACT_DOUBLES = 13
 EXACT_STATE_ARRAY_ID = 1
 
 

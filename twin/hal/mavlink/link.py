@@ -1,0 +1,445 @@
+"""MAVLink 2 link layer shared by the host backend and the served twin.
+
+pymavlink is used only for its per-connection :class:`MAVLink` codec (common dialect,
+MAVLink 2): packing, and decoding of frames this module has already cut out and checked,
+except for the four per-step messages, which :mod:`twin.hal.mavlink.codec` frames and
+decodes (the same bytes, several times faster; it shares the codec's sequence number and
+signing state).
+Its ``mavutil`` connection classes and import-time dialect globals are not used. The
+transports are small socket wrappers chosen by URI, like ``mavutil.mavlink_connection``:
+``udpin:HOST:PORT`` (bind, answer whoever writes), ``udpout:HOST:PORT`` (a connected
+socket: the kernel drops datagrams from anyone but the peer), ``tcp:HOST:PORT`` (connect),
+``tcpin:HOST:PORT`` (listen, many clients), and serial devices (``/dev/ttyUSB0[:BAUD]``,
+needs ``pyserial``, the ``serial`` extra).
+
+Receiving, in order, for every frame (:meth:`MavConnection.poll`):
+
+1. the source's frame budget (a token bucket per source address), so that one flooding
+   socket costs little and cannot starve the others: :data:`RATE_LIMIT_FPS` for the
+   *priority* peer (the rig's session owner, the host's pinned rig), :data:`SOURCE_LIMIT_FPS`
+   for any other; and, while a priority peer is set, one budget shared by all the others
+   together (:data:`OTHERS_LIMIT_FPS`), so that the priority peer keeps the link however
+   many sockets a flood uses;
+2. with a signing key, the signature: a frame that is unsigned, wrongly signed, or not
+   newer than its stream's last accepted timestamp is dropped *here*, before it is parsed,
+   whatever its message id, and before anyone learns its source (:class:`SigningState`);
+3. then it is decoded (CRC, payload): a per-step message by :mod:`twin.hal.mavlink.codec`,
+   any other by pymavlink. Unknown message ids are counted in one bucket.
+
+Every table keyed by something a peer controls (sources, signing streams, message names)
+has a fixed cap with least-recently-used eviction.
+"""
+
+from __future__ import annotations
+
+import logging
+import select
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+from pymavlink.dialects.v20 import common as mavlink2
+
+from twin.hal.base import RigError
+from twin.hal.mavlink.bounded import BoundedTable
+from twin.hal.mavlink.codec import (
+    CHECKSUM_LEN,
+    CRC_EXTRA,
+    HEADER_LEN_V1,
+    HEADER_LEN_V2,
+    IFLAG_SIGNED,
+    MAGIC_V1,
+    MAGIC_V2,
+    SIGNATURE_LEN,
+    Framer,
+    decode,
+)
+from twin.hal.mavlink.signing import SigningState
+from twin.hal.mavlink.transports import MAX_SOURCES, Address, is_loopback, open_transport, parse_uri
+
+__all__ = ["LinkStats", "MavConnection", "mavlink2", "RATE_LIMIT_FPS", "SOURCE_LIMIT_FPS",
+           "OTHERS_LIMIT_FPS", "MAX_TYPES"]
+
+log = logging.getLogger(__name__)
+
+#: Frames per second a single source may send before its frames are dropped unread.
+#: Lockstep at its fastest sends about 10k frames/s; the bucket holds a 0.1 s burst.
+RATE_LIMIT_FPS = 30_000.0
+#: Frames per second any other source than the priority peer may send (0.1 s burst): a
+#: ground station sends a few a second, a host before its arm tens.
+SOURCE_LIMIT_FPS = 1_000.0
+#: Frames per second all sources but the priority peer may send together while one is set
+#: (0.1 s burst), however many sockets they use.
+OTHERS_LIMIT_FPS = 2_000.0
+#: Message names counted at most (LRU beyond).
+MAX_TYPES = 64
+#: A spinning poll that stopped paying is tried again every this many calls; the thread's
+#: involuntary context switches are read as often.
+SPIN_PROBE_EVERY = 16
+#: Preemptions within those calls that mean the CPU is contended: no spinning for the next
+#: SPIN_CONTENDED_CALLS calls (then probed again).
+SPIN_PREEMPTIONS = 2
+SPIN_CONTENDED_CALLS = 1024
+try:
+    import resource
+except ImportError:  # not a Unix: no preemption count, spinning judged by its hits only
+    _rusage = None
+else:
+    _rusage = resource.getrusage
+    _RUSAGE_WHO = getattr(resource, "RUSAGE_THREAD", resource.RUSAGE_SELF)
+_SPIN_SCORE_MAX = 8   # spin while score >= 0: +1 a hit, -_SPIN_MISS_COST a miss (>80 % hits)
+_SPIN_MISS_COST = 4
+
+
+@dataclass
+class LinkStats:
+    """Counters of one connection (all since open). Every dict here is bounded."""
+
+    rx_packets: int = 0
+    tx_packets: int = 0
+    bad_data: int = 0            #: bytes/frames that failed to parse (CRC, length, prefix)
+    rejected_signature: int = 0  #: unsigned, wrongly signed or replayed frames
+    #: frames dropped unread by a source's frame budget (a datagram of the priority peer's
+    #: others, dropped whole while their shared budget is empty, counts once)
+    rate_limited: int = 0
+    unknown_id: int = 0          #: frames with a message id outside the dialect
+    by_type: dict[str, int] = field(default_factory=dict)
+
+    def as_dict(self) -> dict[str, Any]:
+        """Plain counters for JSON reports."""
+        return {"rx_packets": self.rx_packets, "tx_packets": self.tx_packets,
+                "bad_data": self.bad_data, "rejected_signature": self.rejected_signature,
+                "rate_limited": self.rate_limited, "unknown_id": self.unknown_id}
+
+
+class _Budget:
+    """Token bucket of one source (frames)."""
+
+    __slots__ = ("tokens", "t", "rate")
+
+    def __init__(self, now: float, rate: float = RATE_LIMIT_FPS) -> None:
+        self.rate = rate
+        self.tokens = rate * 0.1
+        self.t = now
+
+    def has(self, now: float, rate: float) -> bool:
+        """Refill at ``rate`` (frames/s) for the time since the last call (a 0.1 s burst at
+        most); True if a frame is left."""
+        self.rate = rate
+        self.tokens = min(rate * 0.1, self.tokens + (now - self.t) * rate)
+        self.t = now
+        return self.tokens >= 1.0
+
+    def spend(self, now: float, rate: float) -> bool:
+        """Refill as :meth:`has` does, then take one frame if there is one."""
+        if not self.has(now, rate):
+            return False
+        self.tokens -= 1.0
+        return True
+
+
+class MavConnection:
+    """One MAVLink 2 connection: a transport plus its own codec and signing state.
+
+    Parameters
+    ----------
+    uri
+        ``udpin:HOST:PORT``, ``udpout:HOST:PORT``, ``tcp:HOST:PORT``, ``tcpin:HOST:PORT`` or
+        a serial device.
+    system_id, component_id
+        This side's MAVLink identity.
+    signing
+        Signing state (key, link id, persisted timestamps): sign everything sent, accept
+        only correctly signed, fresh frames.
+    allow_remote
+        Permit a listening transport (``udpin``, ``tcpin``) on a non-loopback address.
+
+    Raises
+    ------
+    RigError
+        A non-loopback listening address without ``allow_remote``.
+    LinkLost
+        The transport cannot be opened.
+    """
+
+    def __init__(self, uri: str, *, system_id: int, component_id: int,
+                 signing: SigningState | None = None, allow_remote: bool = False) -> None:
+        self.uri = uri
+        self.spec = parse_uri(uri)
+        if self.spec.listens and not allow_remote and not is_loopback(self.spec.host):
+            raise RigError(f"{uri}: refusing to bind the non-loopback address "
+                           f"{self.spec.host!r} without --allow-remote")
+        self.transport = open_transport(uri, self.spec)
+        self.mav = mavlink2.MAVLink(self, srcSystem=system_id, srcComponent=component_id)
+        self._framer = Framer(self.mav)
+        self._parser = mavlink2.MAVLink(None)  # decodes frames already cut and verified
+        self.stats = LinkStats()
+        self.signing = signing
+        self.signed = signing is not None
+        self._out: list[bytes] | None = None
+        self._streams: dict[Address, bytearray] = {}
+        self._budgets: BoundedTable = BoundedTable(MAX_SOURCES)
+        self._priority: Address = None
+        self._others = _Budget(time.monotonic(), OTHERS_LIMIT_FPS)
+        self._spin_score = 0
+        self._spin_calls = 0
+        self._spin_off_until = 0   # no spinning before this call (the CPU is contended)
+        self._nivcsw = 0
+        if signing is not None:
+            s = self.mav.signing
+            s.secret_key = signing.key
+            s.sign_outgoing = True
+            s.link_id = signing.link_id
+            s.timestamp = signing.next_tx(0)
+
+    @property
+    def priority(self) -> Address:
+        """The peer whose frames skip the shared budget of the others (None: no such peer,
+        every source has its own budget only); over UDP on Linux it also gets a socket of
+        its own (:meth:`_UdpIn.prioritise`)."""
+        return self._priority
+
+    @priority.setter
+    def priority(self, addr: Address) -> None:
+        self._priority = addr
+        prioritise = getattr(self.transport, "prioritise", None)
+        if prioritise is not None:
+            prioritise(addr)
+
+    # pymavlink writes packed frames through this "file" interface
+    def write(self, buf: bytes) -> None:
+        """Collect one packed frame (pymavlink's file API)."""
+        if self._out is not None:
+            self._out.append(bytes(buf))
+
+    def fileno(self) -> int:
+        """The transport's file descriptor (for ``select``)."""
+        return self.transport.fileno()
+
+    @property
+    def local_address(self) -> tuple[Any, Any]:
+        """The transport's local (host, port) or (device, baud)."""
+        return self.transport.local()
+
+    def pack(self, msgs: list[Any]) -> bytes:
+        """Pack (and sign) ``msgs`` into one buffer, advancing the sequence numbers."""
+        if self.signed:
+            s = self.mav.signing
+            s.timestamp = self.signing.next_tx(s.timestamp)
+        self._out = []
+        try:
+            for m in msgs:
+                self.mav.send(m)
+            return b"".join(self._out)
+        finally:
+            self._out = None
+
+    def framer(self) -> Framer:
+        """The hand-written framer of the per-step messages (:mod:`twin.hal.mavlink.codec`),
+        its signing timestamp brought up to the clock as :meth:`pack` does: call it once per
+        datagram."""
+        if self.signed:
+            s = self.mav.signing
+            s.timestamp = self.signing.next_tx(s.timestamp)
+        return self._framer
+
+    def send(self, msg: Any, to: Address = None) -> None:
+        """Pack ``msg`` and send it to ``to`` (default: the transport's own peer)."""
+        self.send_raw(self.pack([msg]), to)
+
+    def send_many(self, msgs: list[Any], to: Address = None) -> None:
+        """Pack ``msgs`` into one datagram (one write on streams) and send it to ``to``."""
+        self.send_raw(self.pack(msgs), to)
+
+    def send_raw(self, data: bytes, to: Address = None) -> None:
+        """Send bytes already packed by :meth:`pack`."""
+        self.transport.send(data, to)
+        self.stats.tx_packets += 1
+
+    def take_closed(self) -> list[Address]:
+        """The peers whose stream connection closed since the last call (a TCP client that
+        hung up or failed; datagram and serial transports have none)."""
+        closed = getattr(self.transport, "closed", None)
+        if not closed:
+            return []
+        out = list(closed)
+        closed.clear()
+        return out
+
+    def save_signing(self, force: bool = False) -> None:
+        """Persist the signing timestamps (rate-limited unless ``force``)."""
+        if self.signing is not None:
+            self.signing.save(self.mav.signing.timestamp, force)
+
+    def poll(self, timeout: float = 0.0, spin: float = 0.0) -> list[tuple[Any, Address]]:
+        """Messages received within ``timeout`` s (returns early once data arrived).
+
+        With ``spin`` > 0 the transport is first read without blocking for up to that long
+        (s) before ``select`` waits for the rest: an answer expected within microseconds
+        (lockstep) then costs no sleep and wake-up of the process. Spinning is adaptive: it
+        stops while it does not pay (the data keeps arriving after the window, as on a
+        loaded machine where the peer waits for a core) and is probed again every
+        :data:`SPIN_PROBE_EVERY` calls.
+
+        Frames over a source's budget, failing the signing checks, or unparseable are
+        counted and dropped; messages carry ``signing_link_id`` (the frame's signing link)
+        when signed.
+        """
+        recv = self.transport.recv
+        received = None
+        if spin > 0.0 and timeout > 0.0:
+            calls = self._spin_calls = self._spin_calls + 1
+            if calls % SPIN_PROBE_EVERY == 0 and _rusage is not None:
+                self._check_contention(calls)
+            if calls >= self._spin_off_until and (
+                    self._spin_score >= 0 or calls % SPIN_PROBE_EVERY == 0):
+                clock = time.perf_counter
+                t0 = clock()
+                t_end = t0 + min(spin, timeout)
+                while not received and clock() < t_end:
+                    received = recv()
+                if received:
+                    self._spin_score = min(self._spin_score + 1, _SPIN_SCORE_MAX)
+                else:
+                    self._spin_score = max(self._spin_score - _SPIN_MISS_COST,
+                                           -_SPIN_SCORE_MAX)
+                timeout -= clock() - t0
+        if not received:
+            if timeout > 0.0:
+                try:
+                    fds = getattr(self.transport, "filenos", None)
+                    ready, _, _ = select.select(fds() if fds else [self.transport], [], [],
+                                                timeout)
+                except (OSError, ValueError):
+                    return []
+                if not ready:
+                    return []
+            received = recv()
+        out: list[tuple[Any, Address]] = []
+        datagram = self.transport.datagram
+        prio = self.priority
+        for data, addr in received:
+            if datagram:
+                if prio is not None and addr != prio and not self._others_left():
+                    self.stats.rate_limited += 1   # the whole datagram, unread and uncopied
+                    continue
+                self._frames(bytearray(data), addr, out)
+            else:
+                buf = self._streams.setdefault(addr, bytearray())
+                buf += data
+                rest = self._frames(buf, addr, out)
+                self._streams[addr] = buf[rest:]
+                if len(self._streams) > MAX_SOURCES:
+                    self._streams.pop(next(iter(self._streams)))
+        self.save_signing()
+        return out
+
+    def _check_contention(self, calls: int) -> None:
+        """Stop spinning for :data:`SPIN_CONTENDED_CALLS` calls once this thread was
+        preempted (involuntary context switches, :func:`resource.getrusage`) at least
+        :data:`SPIN_PREEMPTIONS` times within the last :data:`SPIN_PROBE_EVERY` calls: the
+        CPU is contended, and a spinning process then holds the core its peer waits for,
+        and loses the scheduler's preference for a waking sleeper."""
+        n = _rusage(_RUSAGE_WHO).ru_nivcsw
+        if n - self._nivcsw >= SPIN_PREEMPTIONS:
+            self._spin_off_until = calls + SPIN_CONTENDED_CALLS
+        self._nivcsw = n
+
+    def _frames(self, buf: bytearray, addr: Address, out: list[tuple[Any, Address]]) -> int:
+        """Cut ``buf`` into frames, check and decode them into ``out``; returns the index
+        of the first byte not consumed (an incomplete frame at the end of a stream)."""
+        i, n = 0, len(buf)
+        stats = self.stats
+        signing = self.signing
+        while i < n:
+            magic = buf[i]
+            if magic != MAGIC_V2 and magic != MAGIC_V1:
+                j1, j2 = buf.find(b"\xfd", i), buf.find(b"\xfe", i)
+                j = min(x for x in (j1, j2, n) if x >= 0)
+                stats.bad_data += 1
+                i = j
+                continue
+            if magic == MAGIC_V2:
+                if n - i < HEADER_LEN_V2:
+                    break
+                length = (HEADER_LEN_V2 + buf[i + 1] + CHECKSUM_LEN
+                          + (SIGNATURE_LEN if buf[i + 2] & IFLAG_SIGNED else 0))
+                if buf[i + 2] & ~IFLAG_SIGNED:  # unknown incompatibility flag: not a frame
+                    stats.bad_data += 1
+                    i += 1
+                    continue
+            else:
+                if n - i < HEADER_LEN_V1:
+                    break
+                length = HEADER_LEN_V1 + buf[i + 1] + CHECKSUM_LEN
+            if n - i < length:
+                break
+            if not self._admit(addr):   # before the copy: a flood's frames cost little
+                stats.rate_limited += 1
+                i += length
+                continue
+            frame = buf[i:i + length]
+            if signing is not None and (magic != MAGIC_V2 or not signing.verify(frame)):
+                stats.rejected_signature += 1
+                i += length
+                continue
+            msgid = frame[7] | (frame[8] << 8) | (frame[9] << 16) if magic == MAGIC_V2 else -1
+            if msgid in CRC_EXTRA:  # a per-step message: the hand-written decoder
+                msg = decode(frame, msgid)
+                if msg is None:
+                    stats.bad_data += 1
+                    i += 1
+                    continue
+            else:
+                try:
+                    msg = self._parser.decode(frame)
+                except mavlink2.MAVError:
+                    stats.bad_data += 1
+                    i += 1  # resynchronise on the next magic byte
+                    continue
+            i += length
+            if isinstance(msg, mavlink2.MAVLink_unknown):
+                stats.unknown_id += 1
+                continue
+            if signing is not None:
+                msg.signing_link_id = frame[-SIGNATURE_LEN]
+            name = msg.get_type()
+            stats.rx_packets += 1
+            by = stats.by_type
+            if name in by:
+                by[name] += 1
+            elif len(by) < MAX_TYPES:
+                by[name] = 1
+            out.append((msg, addr))
+        return i
+
+    def _admit(self, addr: Address) -> bool:
+        """Spend one frame of ``addr``'s budget (and, unless ``addr`` is the priority peer
+        while one is set, of the others' shared budget); False if one is exhausted."""
+        now = time.monotonic()
+        prio = self.priority
+        mine = prio is not None and addr == prio
+        rate = RATE_LIMIT_FPS if mine else SOURCE_LIMIT_FPS
+        b = self._budgets.get(addr)
+        if b is None:
+            b = self._budgets[addr] = _Budget(now, rate)
+        else:
+            self._budgets.touch(addr)
+        if not b.spend(now, rate):
+            return False
+        if prio is None or mine:
+            return True
+        return self._others.spend(now, OTHERS_LIMIT_FPS)
+
+    def _others_left(self) -> bool:
+        """True if the others' shared budget holds a frame now (refilled, nothing spent):
+        a datagram of theirs is dropped whole, before its frames are cut, while it is
+        empty."""
+        return self._others.has(time.monotonic(), OTHERS_LIMIT_FPS)
+
+    def close(self) -> None:
+        """Save the signing state and release the transport."""
+        try:
+            self.save_signing(force=True)
+        finally:
+            self.transport.close()
