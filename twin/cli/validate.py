@@ -219,7 +219,8 @@ def _print(summary: dict[str, Any]) -> None:
 
         rig, twin = start["rig_pose_rad"], start["twin_pose_rad"]
         worst = [max(0.0 if d is None else d for d in pair) for pair in
-                 zip(start["drift_rad"], start["rest_drift_rad"] or [None, None], strict=True)]
+                 zip(start["drift_rad"] or [None, None],
+                     start["rest_drift_rad"] or [None, None], strict=True)]
         print(f"  WARNING: the twin does not rest where the rig rested: it leaves the log's "
               f"first pose (pitch {math.degrees(rig[0]):.2f}, yaw {math.degrees(rig[1]):.2f} "
               f"deg) by {math.degrees(worst[0]):.2f} / {math.degrees(worst[1]):.2f} deg at 0 V "

@@ -34,8 +34,6 @@ SETTLING_BAND = 0.02
 FINAL_FRACTION = 0.1
 #: A reference change larger than this (rad) is a step.
 STEP_THRESHOLD = 1e-6
-#: The start is judged over at least this long, s (or the rig's whole rest, if longer).
-START_WINDOW_S = 0.1
 #: Voltages under this (V, both channels) count as the motors off, for the rest at the start.
 REST_VOLTS = 0.05
 #: The twin rests with the rig if it stays within this many encoder counts of the rig's
@@ -72,10 +70,11 @@ SUMMARY_KEYS: dict[str, str] = {
              "(difference_pct null where the rig's mean is under 0.1 V)",
     "start": "the first samples: at_rest (the rig was still at the first sample: rates 0), "
              "rest_s (how long the motors stayed off), rig_pose_rad and twin_pose_rad (the "
-             "first sample), drift_rad (per axis, max |twin - rig| over the motors-off lead "
-             "or the first 0.1 s), rest_drift_rad (the twin left at 0 V at that pose for "
+             "first sample), drift_rad (per axis, max |twin - rig| over the motors-off lead; "
+             "null without one), rest_drift_rad (the twin left at 0 V at that pose for "
              "0.2 s; null if the rig was moving), tolerance_rad (3 counts, at least 0.5 deg), "
-             "twin_rests_with_rig, plant_rest_pitch_rad (where --params rests)",
+             "twin_rests_with_rig (null for a log that starts in motion), plant_rest_pitch_rad "
+             "(where --params rests)",
     "takeoff": "null, or for a recording of a run that took off from rest (--start-from "
                "rest): samples and duration_s of its take-off transition, and the axes "
                "figures of the transition (axes) and of the scenario after it "
@@ -258,7 +257,8 @@ def start_figures(log: ClosedLoopLog, rig_angle: np.ndarray, twin_angle: np.ndar
     does not says that the log's first pose is not where ``--params`` rests (most often a
     log zeroed at the rig's rest pose, as QUARC zeroes its encoders at start, against a
     twin that rests on a stop at ``rest_pitch``). ``drift_rad`` is the run's own
-    |twin - rig| over the motors-off lead of the log (or the first 0.1 s)."""
+    |twin - rig| over the log's motors-off lead (None without one). A log that starts in
+    motion is not judged (``twin_rests_with_rig`` None)."""
     n = len(rig_angle)
     rest_pitch = None if plant is None else float(plant.rest_pitch)
     if n == 0:
@@ -270,10 +270,11 @@ def start_figures(log: ClosedLoopLog, rig_angle: np.ndarray, twin_angle: np.ndar
     moving = np.flatnonzero(~off)
     lead = int(moving[0]) if len(moving) else n
     at_rest = bool(np.all(log.log.rate0 == 0.0))
-    k = min(n, max(lead, int(round(START_WINDOW_S / period)), 2))
-    diff = np.abs(twin_angle[:k] - rig_angle[:k])
     measured = [bool(np.isfinite(rig_angle[:, i]).all()) for i in range(2)]
-    drift = [float(np.max(diff[:, i])) if measured[i] else None for i in range(2)]
+    drift = None
+    if at_rest and lead >= 2:   # the motors off on the rig: the twin must stay with it
+        diff = np.abs(twin_angle[:lead] - rig_angle[:lead])
+        drift = [float(np.max(diff[:, i])) if measured[i] else None for i in range(2)]
     quantum = np.asarray(log.log.quantum, dtype=float)
     tol = [max(START_COUNTS * float(q), START_TOLERANCE_RAD) for q in quantum]
     pose = np.nan_to_num(rig_angle[0])
@@ -282,7 +283,8 @@ def start_figures(log: ClosedLoopLog, rig_angle: np.ndarray, twin_angle: np.ndar
         worst = rest_drift(plant, pose, backlash=backlash, lock=log.log.lock)
         left = [float(worst[i]) if measured[i] else None for i in range(2)]
     checks = [d for d in (drift, left) if d is not None]
-    rests = all(d is None or d <= t for ds in checks for d, t in zip(ds, tol, strict=True))
+    rests = (all(d is None or d <= t for ds in checks for d, t in zip(ds, tol, strict=True))
+             if at_rest and plant is not None else None)
     return {"at_rest": at_rest, "rest_s": float(lead * period),
             "rig_pose_rad": pose.tolist(), "twin_pose_rad": np.nan_to_num(twin_angle[0]).tolist(),
             "drift_rad": drift, "rest_drift_rad": left, "tolerance_rad": tol,
