@@ -79,11 +79,15 @@ Diagnostics
 
 Code
 ----
-The equations are written once, in :mod:`controllers.annibocc_law` (with ``F`` and ``M``
-of :func:`controllers.model.eq7`). :class:`controllers.BatchANNIBOCC` applies them to arrays
-with one entry per rig; :class:`ANNIBOCC` applies the same functions to Python floats (its
-state is one rig of that batch), or, where numba is installed, runs the compiled step of
-:mod:`controllers._annibocc_kernel`, which jits those functions.
+The step is written once, as functions of :mod:`controllers.annibocc_law` (tracking errors,
+breach check, eq. (26), the weight update of eq. (27), the diagnostics in their layout's
+order; ``F`` and ``M`` of :func:`controllers.model.eq7`) and of :mod:`controllers.rbf` (the
+exponents, one vector-matrix product per rig, and the one underflow rule of the
+activations). :class:`ANNIBOCC` runs them on Python floats for one rig (its state is one rig
+of a :class:`controllers.BatchANNIBOCC`), the batched law on (N,) columns, so that every rig
+of a batch is this law bit for bit; where numba is installed both run the compiled step of
+:mod:`controllers._annibocc_kernel`, which jits these very functions (one rig and N rigs,
+bit for bit alike; against numpy to round-off: libm's ``exp`` and an ordered sum).
 """
 
 from __future__ import annotations
@@ -95,7 +99,7 @@ from typing import Any
 import numpy as np
 
 from controllers import _annibocc_kernel
-from controllers.annibocc_batch import BatchANNIBOCC
+from controllers.annibocc_batch import BatchANNIBOCC, kernel_error
 from controllers.annibocc_law import (
     DEFAULT_K_A,
     DIAGNOSTICS,
@@ -103,11 +107,17 @@ from controllers.annibocc_law import (
     QUANSER_HELI_GAINS,
     ANNIBOCCGains,
     Backend,
+    breach_error,
+    breached,
     control_input,
     default_gain_set,
     default_rbf_scale,
+    diagnostics,
     lyapunov,
+    network_output,
     tracking_errors,
+    updated_weights,
+    weight_norm2,
 )
 from controllers.base import (
     ControlOutput,
@@ -116,8 +126,9 @@ from controllers.base import (
     pair_floats,
     state_floats,
 )
-from controllers.errors import ConstraintBreach, NonFiniteOutput
+from controllers.errors import NonFiniteOutput
 from controllers.model import HeliModel, eq7
+from controllers.rbf import activations
 
 __all__ = ["ANNIBOCC", "ANNIBOCCGains", "DEFAULT_K_A", "GAIN_SETS", "QUANSER_HELI_GAINS",
            "default_gain_set", "default_rbf_scale"]
@@ -165,21 +176,21 @@ class ANNIBOCC:
                                  f"{initial_weights.shape}")
         # One rig of the vector form holds the gains, the network and the state (W, u_prev).
         self._law = BatchANNIBOCC(model, dt, 1, rng=rng, initial_weights=initial_weights,
-                                  backend="numpy", **gains)
+                                  backend=self.backend, **gains)
         self.model = model
         self.dt = self._law.dt
         self.gains = self._law.gains
         self.network = self._law.network
-        #: W, shape (nodes, 2): a view of the state (writing to it changes the weights)
-        self.weights = self._law.weights[0]
         #: u_d of the previous step, V, shape (2,) (a view of the state)
         self.u_prev = self._law.u_prev[0]
-        self._b = np.empty(2)
-        self._wdot = np.empty((self.network.n, 2))
-        if self.backend == "numba":
-            self._record = self._law.constants.record()
-            self._features_t = np.ascontiguousarray(self.network.features.T)
-            self._s = np.empty(self.network.n)
+        law = self._law
+        self._kernel_args = (law._record, law._wt[0], law._feat_t, law._s[0],
+                             law.u_prev[0])
+
+    @property
+    def weights(self) -> np.ndarray:
+        """W, shape (nodes, 2): a view of the state (writing to it changes the weights)."""
+        return self._law.weights[0]
 
     def reset(self) -> None:
         """W back to W(0); the previous input in zeta back to 0."""
@@ -199,40 +210,34 @@ class ANNIBOCC:
         """
         if self.backend == "numba":
             return self._compute_kernel(t, measured_state, reference)
-        k = self._law.constants
+        law, k = self._law, self._law.constants
         th, ps, thd, psd = state_floats(measured_state, self.name, t)
         ydp, ydy = pair_floats(reference.y_d)
         vdp, vdy = pair_floats(reference.yd_dot)
         adp, ady = pair_floats(reference.yd_ddot)
         z1p, alp, z2p, aldp = tracking_errors(k.c1p, th, thd, ydp, vdp, adp)
         z1y, aly, z2y, aldy = tracking_errors(k.c1y, ps, psd, ydy, vdy, ady)
-        if abs(z1p) >= k.kap:
-            raise ConstraintBreach(0, z1p, k.kap, t)
-        if abs(z1y) >= k.kay:
-            raise ConstraintBreach(1, z1y, k.kay, t)
+        bp, by = breached(k, z1p, z1y)
+        if bp or by:
+            raise breach_error(k, z1p, z1y, t)
         up0, up1 = self.u_prev.tolist()
-        s = self.network.evaluate_values((th, ps, thd, psd, aldp, aldy, up0, up1))
-        nnp, nny = (s @ self.weights).tolist()          # W^T S
+        zeta = (th, ps, thd, psd, aldp, aldy, up0, up1)
+        law._feat[0, :16] = zeta + tuple([z * z for z in zeta])
+        self.network.exponents(law._feat3, law._s3)
+        s = activations(law._s)
+        nnp, nny = network_output(law._wt, s)[0].tolist()
         f0, f1, m00, m01, m10, m11 = eq7(k, math.sin(th), math.cos(th), thd, psd)
         vp, vy, u0, u1 = control_input(k, z1p, z1y, z2p, z2y, f0, f1, m00, m01, m10, m11,
                                        nnp, nny)
         if not (math.isfinite(u0) and math.isfinite(u1)):
             raise NonFiniteOutput(self.name, "u_d", t)
-        # W(k+1) = W * decay + S (gain z2)^T  (forward Euler of (27)), in place.
-        w = self.weights
-        if k.decay != 1.0:
-            w *= k.decay
-        self._b[0] = k.gain * z2p
-        self._b[1] = k.gain * z2y
-        np.multiply(s[:, None], self._b, out=self._wdot)
-        w += self._wdot
+        b = np.array(((k.gain * z2p,), (k.gain * z2y,)))
+        law._wt = updated_weights(k.decay, law._wt, law._s3, b)   # a new store, as the batch's
+        w_norm = math.sqrt(weight_norm2(law._wt)[0])
         self.u_prev[0] = u0
         self.u_prev[1] = u1
-        wf = w.ravel()
-        w_norm = math.sqrt(float(wf @ wf))
-        diag = np.array((z1p, z1y, z2p, z2y, alp, aly, aldp, aldy, vp, vy, nnp, nny,
-                         z1p / k.kap, z1y / k.kay, w_norm, lyapunov(k, z1p, z1y, z2p, z2y),
-                         0.5 * w_norm * w_norm / k.gamma))
+        diag = np.array(diagnostics(k, z1p, z1y, z2p, z2y, alp, aly, aldp, aldy, vp, vy, nnp,
+                                    nny, w_norm, lyapunov(k, z1p, z1y, z2p, z2y)))
         return ControlOutput(np.array((u0, u1)), PackedDiagnostics(DIAGNOSTICS, diag))
 
     def _compute_kernel(self, t: float, measured_state: np.ndarray,
@@ -247,16 +252,11 @@ class ANNIBOCC:
         vdp, vdy = pair_floats(reference.yd_dot)
         adp, ady = pair_floats(reference.yd_ddot)
         diag = np.empty(DIAGNOSTICS.size)
-        code = _annibocc_kernel.annibocc_step(
-            th, ps, thd, psd, ydp, ydy, vdp, vdy, adp, ady, self._record,
-            self.weights.T, self._features_t, self._s, self.u_prev, diag)
+        code = _annibocc_kernel.annibocc_step(th, ps, thd, psd, ydp, ydy, vdp, vdy, adp, ady,
+                                              *self._kernel_args, diag)
         if code:
-            if code == 4:
-                raise NonFiniteOutput(self.name, "measured_state", t)
-            if code == 3:
-                raise NonFiniteOutput(self.name, "u_d", t)
-            axis = code - 1
-            raise ConstraintBreach(axis, float(diag[axis]), float(self.gains.k_a[axis]), t)
+            raise kernel_error(self.name, self._law.constants, code, t, th - ydp, ps - ydy,
+                               name_rig=False)
         return ControlOutput(self.u_prev.copy(), PackedDiagnostics(DIAGNOSTICS, diag))
 
     def describe(self) -> dict[str, Any]:

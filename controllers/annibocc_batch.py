@@ -5,8 +5,9 @@ the equations of :mod:`controllers.annibocc_law` and :func:`controllers.model.eq
 to arrays that hold one entry per rig: states (N, 4) -> u_d (N, 2), weights (N, n, 2). All
 rigs share one nominal model (the controller's belief); their plants may differ. The
 single-rig :class:`controllers.ANNIBOCC` keeps its state in one rig of this class and runs
-the same functions on floats (or compiled); it agrees with this class to round-off (a test
-holds them to 1e-12).
+the same functions on floats; where numba is installed both run the compiled step of
+:mod:`controllers._annibocc_kernel` instead. On either backend every rig of this class is,
+bit for bit, the single-rig law fed the same states (``tests/test_controllers_one_step.py``).
 """
 
 from __future__ import annotations
@@ -19,29 +20,36 @@ from controllers import _annibocc_kernel
 from controllers.annibocc_law import (
     DIAGNOSTICS,
     ANNIBOCCGains,
+    breach_error,
+    breached,
     control_input,
+    diagnostics,
     law_constants,
     lyapunov,
+    network_output,
     tracking_errors,
+    updated_weights,
+    weight_norm2,
 )
 from controllers.base import ControlOutput, Reference, check_dt, json_ready
-from controllers.errors import ConstraintBreach, NonFiniteOutput
+from controllers.batch_base import reference_columns
+from controllers.errors import NonFiniteOutput
 from controllers.model import HeliModel, eq7
+from controllers.rbf import activations
 
-__all__ = ["BatchANNIBOCC"]
+__all__ = ["BatchANNIBOCC", "kernel_error"]
 
 
-#: Exponents are clamped to [EXP_FLOOR, 0] before ``exp``: below about -708 numpy's SIMD
-#: ``exp`` takes a scalar slow path (subnormal results) that costs 7-40x; ``exp(-700)``
-#: (1e-304) is then subtracted, so a clamped node contributes exactly 0 (the single-rig
-#: path gives at most 1e-304 there; exactly 0 below -745).
-EXP_FLOOR = -700.0
-_EXP_FLOOR_VALUE = float(np.exp(EXP_FLOOR))
-#: Largest m*n*k of one exponent matrix product. OpenBLAS runs smaller GEMMs on the calling
-#: thread (its threshold is 4 * 65536); bigger ones wake its worker threads, which then
-#: busy-wait for milliseconds and steal the cores from MuJoCo's rollout pool (measured: the
-#: physics step of 1024 rigs 1.5x slower on 2 cores). So the product is done in row blocks.
-GEMM_SINGLE_THREAD_WORK = 200_000
+
+def kernel_error(name: str, k: Any, code: int, t: float, z1p: Any, z1y: Any, *,
+                 name_rig: bool) -> Exception:
+    """The error of a compiled step's return code (see :mod:`controllers._annibocc_kernel`),
+    from the rigs' tracking errors ``z1`` (floats or one entry per rig)."""
+    if code == 4:
+        return NonFiniteOutput(name, "measured_state", t)
+    if code == 3:
+        return NonFiniteOutput(name, "u_d", t)
+    return breach_error(k, z1p, z1y, t, name_rig=name_rig)
 
 
 class BatchANNIBOCC:
@@ -60,21 +68,21 @@ class BatchANNIBOCC:
     initial_weights
         W(0), shape (n, 2) (same for every rig) or (N, n, 2); ``None`` = zeros.
     backend
-        ``"numpy"``, ``"numba"`` (the weight update fused into one compiled pass; needs the
-        ``fast`` extra) or ``"auto"`` (default: numba where installed). Both give the same
-        weights bit for bit.
+        ``"numpy"``, ``"numba"`` (the compiled step of :mod:`controllers._annibocc_kernel`,
+        the same law to round-off; needs the ``fast`` extra) or ``"auto"`` (default: numba
+        where installed).
     **gains
         Fields of :class:`~controllers.annibocc_law.ANNIBOCCGains`; unknown keywords raise
         ``TypeError``.
 
     Notes
     -----
-    A step is a fixed sequence of whole-array operations: the RBF exponents of all rigs as
-    one (N, 17) x (17, n) matrix product into a preallocated buffer, one in-place ``exp``,
-    ``W^T S`` as one batched matrix product, the equations of
-    :mod:`controllers.annibocc_law` on (N,) vectors and the weight update in place.
-    ``weights`` is an (N, n, 2) view of an (N, 2, n) store (so that the per-node loops run
-    over contiguous memory).
+    A numpy step is a fixed sequence of whole-array operations on (N,) columns with the
+    functions of :mod:`controllers.annibocc_law`: the RBF exponents of every rig (one
+    vector-matrix product per rig, :meth:`~controllers.rbf.RBFNetwork.exponents`), the
+    activations in place, ``W^T S`` as one dot product per rig and axis, eq. (26) on (N,)
+    vectors and the weight update of eq. (27). ``weights`` is an (N, n, 2) view of an
+    (N, 2, n) store (so that the per-node loops run over contiguous memory).
     """
 
     name = "annibocc"
@@ -103,15 +111,15 @@ class BatchANNIBOCC:
         self._wt = np.empty((nr, 2, n))              # W stored as (N, 2, n)
         self._wt.transpose(0, 2, 1)[...] = self._w0
         self.u_prev = np.zeros((nr, 2))
+        self._w_next = np.empty((nr, 2, n))          # the compiled step's W(k+1), u_d
+        self._u_next = np.zeros((nr, 2))             # before they are committed
         d = self.network.dim
         self._feat = np.empty((nr, 2 * d + 1))       # [zeta, zeta*zeta, 1] per rig
         self._feat[:, 2 * d] = 1.0
-        self._feat_t = np.ascontiguousarray(self.network.features.T)  # (2d+1, n)
         self._s = np.empty((nr, n))                  # S(zeta) per rig
-        rows = max(1, GEMM_SINGLE_THREAD_WORK // (n * (2 * d + 1)))
-        self._blocks = [slice(i, min(i + rows, nr)) for i in range(0, nr, rows)]
-        self._tmp = (np.empty((nr, 2, n)) if self.backend == "numpy"  # S z2^T scratch
-                     else None)
+        self._feat3, self._s3 = self._feat[:, None, :], self._s[:, None, :]
+        self._record = self.constants.record()
+        self._feat_t = self.network.features_t.copy()   # writeable: one numba signature
 
     @property
     def weights(self) -> np.ndarray:
@@ -136,68 +144,60 @@ class BatchANNIBOCC:
         of a :class:`ConstraintBreach` (the single-rig controller). On an error nothing is
         committed.
         """
+        if self.backend == "numba":
+            return self._step_kernel(t, x, reference, name_rig)
         if not np.isfinite(x).all():
             raise NonFiniteOutput(self.name, "measured_state", t)
-        k, g = self.constants, self.gains
-        z1, alpha, z2, alpha_dot = tracking_errors(g.c1, x[:, :2], x[:, 2:], reference.y_d,
-                                                   reference.yd_dot, reference.yd_ddot)
-        bad = np.abs(z1) >= g.k_a
-        if bad.any():
-            rig, axis = np.argwhere(bad)[0]
-            raise ConstraintBreach(int(axis), float(z1[rig, axis]), float(g.k_a[axis]), t,
-                                   rig=int(rig) if name_rig else None)
-
-        # S(zeta) of every rig: exponents P_j . [zeta, zeta^2, 1] as one matrix product.
+        k = self.constants
+        th, ps, thd, psd = x[:, 0], x[:, 1], x[:, 2], x[:, 3]
+        ydp, ydy, vdp, vdy, adp, ady = reference_columns(reference)
+        z1p, alp, z2p, aldp = tracking_errors(k.c1p, th, thd, ydp, vdp, adp)
+        z1y, aly, z2y, aldy = tracking_errors(k.c1y, ps, psd, ydy, vdy, ady)
+        bp, by = breached(k, z1p, z1y)
+        if bp.any() or by.any():
+            raise breach_error(k, z1p, z1y, t, name_rig=name_rig)
         feat, s = self._feat, self._s
         feat[:, 0:4] = x
-        feat[:, 4:6] = alpha_dot
+        feat[:, 4] = aldp
+        feat[:, 5] = aldy
         feat[:, 6:8] = self.u_prev
         np.multiply(feat[:, :8], feat[:, :8], out=feat[:, 8:16])
-        for blk in self._blocks:                  # row blocks: see GEMM_SINGLE_THREAD_WORK
-            np.matmul(feat[blk], self._feat_t, out=s[blk])
-        np.clip(s, EXP_FLOOR, 0.0, out=s)
-        np.exp(s, out=s)
-        np.subtract(s, _EXP_FLOOR_VALUE, out=s)
-        nn = np.vecdot(self._wt, s[:, None, :])                         # W^T S, (N, 2)
-
-        # F, M of eq. (7) and u_d of (26), per rig on (N,) vectors.
-        th = x[:, 0]
-        f0, f1, m00, m01, m10, m11 = eq7(k, np.sin(th), np.cos(th), x[:, 2], x[:, 3])
-        z1p, z1y, z2p, z2y = z1[:, 0], z1[:, 1], z2[:, 0], z2[:, 1]
+        self.network.exponents(self._feat3, self._s3)
+        activations(s)
+        nn = network_output(self._wt, s)
+        f0, f1, m00, m01, m10, m11 = eq7(k, np.sin(th), np.cos(th), thd, psd)
         vp, vy, u0, u1 = control_input(k, z1p, z1y, z2p, z2y, f0, f1, m00, m01, m10, m11,
                                        nn[:, 0], nn[:, 1])
         u_d = np.stack([u0, u1], axis=1)
         if not np.isfinite(u_d).all():
             raise NonFiniteOutput(self.name, "u_d", t)
-
-        # W(k+1) = W * decay + S (gain z2)^T, in place (forward Euler of (27)).
-        wt = self._wt
-        b = k.gain * z2
-        if self.backend == "numba":
-            w_norm = np.empty(self.n_rigs)
-            _annibocc_kernel.batch_weight_update(wt, s, b, k.decay, w_norm)
-        else:
-            tmp = self._tmp
-            if g.sigma:
-                np.multiply(wt, k.decay, out=wt)
-            np.multiply(s[:, None, :], b[:, :, None], out=tmp)
-            np.add(wt, tmp, out=wt)
-            flat = wt.reshape(self.n_rigs, -1)
-            w_norm = np.sqrt(np.vecdot(flat, flat))
+        b = np.stack([k.gain * z2p, k.gain * z2y], axis=1)
+        self._wt = updated_weights(k.decay, self._wt, self._s3, b[:, :, None])  # a new store
+        w_norm = np.sqrt(weight_norm2(self._wt))
         self.u_prev[...] = u_d
         diag = np.empty((self.n_rigs, DIAGNOSTICS.size))
-        diag[:, 0:2] = z1
-        diag[:, 2:4] = z2
-        diag[:, 4:6] = alpha
-        diag[:, 6:8] = alpha_dot
-        diag[:, 8] = vp
-        diag[:, 9] = vy
-        diag[:, 10:12] = nn
-        diag[:, 12:14] = z1 / g.k_a
-        diag[:, 14] = w_norm
-        diag[:, 15] = lyapunov(k, z1p, z1y, z2p, z2y)
-        diag[:, 16] = 0.5 * w_norm * w_norm / k.gamma
+        for j, value in enumerate(diagnostics(k, z1p, z1y, z2p, z2y, alp, aly, aldp, aldy, vp,
+                                              vy, nn[:, 0], nn[:, 1], w_norm,
+                                              lyapunov(k, z1p, z1y, z2p, z2y))):
+            diag[:, j] = value
         return u_d, diag
+
+    def _step_kernel(self, t: float, x: np.ndarray, reference: Reference,
+                     name_rig: bool) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`step` through the compiled batched step (same law, same contracts)."""
+        n = self.n_rigs
+        yd, vd, ad = (np.broadcast_to(np.asarray(a, dtype=float), (n, 2))
+                      for a in (reference.y_d, reference.yd_dot, reference.yd_ddot))
+        diag = np.empty((n, DIAGNOSTICS.size))
+        code, rig = _annibocc_kernel.annibocc_batch_step(
+            x, yd, vd, ad, self._record, self._wt, self._feat_t, self._s,
+            self.u_prev, self._w_next, self._u_next, diag)
+        if code:
+            z1 = x[:, :2] - yd
+            raise kernel_error(self.name, self.constants, code, t, z1[:, 0], z1[:, 1],
+                               name_rig=name_rig)
+        self._wt, self._w_next = self._w_next, self._wt      # W(k+1) in, no copy
+        return self.u_prev.copy(), diag
 
     def compute(self, t: float, measured_state: np.ndarray,
                 reference: Reference) -> ControlOutput:

@@ -3,11 +3,14 @@
 Zhao et al. (2023), eqs. (16), (22), (26), (27); the derivation, the corrected sign of (27)
 and the choices the paper leaves open are in :mod:`controllers.annibocc`.
 
-The equations are plain arithmetic on per-axis values, so that one source serves every
-path: numpy arrays with one entry per rig (:class:`controllers.BatchANNIBOCC`, and the
-single-rig :class:`controllers.ANNIBOCC` as a batch of one) and the compiled step of
-:mod:`controllers._annibocc_kernel`, which jits these very functions. ``F`` and ``M`` of
-eq. (7) come from :func:`controllers.model.eq7`.
+The equations, the breach check, the weight update of eq. (27) and the diagnostics are
+plain arithmetic on per-axis values, so that one source serves every path: Python floats
+(the single-rig :class:`controllers.ANNIBOCC`), numpy arrays with one entry per rig
+(:class:`controllers.BatchANNIBOCC`) and the compiled step of
+:mod:`controllers._annibocc_kernel`, which jits these very functions. They call no other
+function (numba jits each alone). ``F`` and ``M`` of eq. (7) come from
+:func:`controllers.model.eq7`; the RBF exponents and the underflow rule of the activations
+from :mod:`controllers.rbf`.
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ from typing import Any, Literal
 import numpy as np
 
 from controllers.base import DiagnosticsLayout
+from controllers.errors import ConstraintBreach
 from controllers.gains import Gains, gain
 from controllers.model import HeliModel, ModelConstants
 from controllers.rbf import (
@@ -30,8 +34,9 @@ from controllers.rbf import (
 )
 
 __all__ = ["ANNIBOCCGains", "DEFAULT_K_A", "GAIN_SETS", "QUANSER_HELI_GAINS", "DIAGNOSTICS",
-           "LawConstants", "law_constants", "tracking_errors", "control_input", "lyapunov",
-           "default_rbf_scale", "default_gain_set"]
+           "LawConstants", "law_constants", "tracking_errors", "breached", "breach_error",
+           "control_input", "updated_weights", "network_output", "weight_norm2", "lyapunov",
+           "diagnostics", "default_rbf_scale", "default_gain_set"]
 
 DEFAULT_K_A = (0.1, 0.1)
 """Default output-error bound k_a, rad (see :mod:`controllers.annibocc` for the choice)."""
@@ -59,7 +64,8 @@ def default_gain_set(params_name: str) -> str:
     return params_name if params_name in GAIN_SETS else "paper"
 
 
-#: Diagnostics of one ANNIBOCC step, in packing order (0 = scalar).
+#: Diagnostics of one ANNIBOCC step, in packing order (0 = scalar); :func:`diagnostics`
+#: gives their values in this order, for every path.
 DIAGNOSTICS = DiagnosticsLayout([
     ("z1", 2), ("z2", 2), ("alpha", 2), ("alpha_dot", 2), ("v", 2), ("nn_output", 2),
     ("z1_over_ka", 2), ("w_norm", 0), ("V", 0), ("V_w", 0)])
@@ -196,6 +202,24 @@ def tracking_errors(c1: Any, x1: Any, x2: Any, y_d: Any, yd_dot: Any, yd_ddot: A
     return z1, alpha, z2, alpha_dot
 
 
+def breached(k: Any, z1p: Any, z1y: Any) -> tuple[Any, Any]:
+    """The output constraint: ``(|z1_p| >= k_a_p, |z1_y| >= k_a_y)`` (bools, or per rig)."""
+    return abs(z1p) >= k.kap, abs(z1y) >= k.kay
+
+
+def breach_error(k: Any, z1p: Any, z1y: Any, t: float, *, name_rig: bool = False
+                 ) -> ConstraintBreach:
+    """The :class:`ConstraintBreach` of the first breached rig (lowest index), pitch before
+    yaw, from the tracking errors (floats, or one entry per rig); ``name_rig`` puts the rig's
+    index in the error. Every path raises it (the compiled one after its return code)."""
+    bp, by = (np.atleast_1d(v) for v in breached(k, z1p, z1y))
+    rig = int(np.flatnonzero(bp | by)[0])
+    axis = 0 if bp[rig] else 1
+    z1 = float(np.atleast_1d((z1p, z1y)[axis])[rig])
+    return ConstraintBreach(axis, z1, (k.kap, k.kay)[axis], t,
+                            rig=rig if name_rig else None)
+
+
 def control_input(k: Any, z1p: Any, z1y: Any, z2p: Any, z2y: Any, f0: Any, f1: Any,
                   m00: Any, m01: Any, m10: Any, m11: Any, nnp: Any, nny: Any
                   ) -> tuple[Any, Any, Any, Any]:
@@ -215,6 +239,38 @@ def control_input(k: Any, z1p: Any, z1y: Any, z2p: Any, z2y: Any, f0: Any, f1: A
     vp = q * (d * rp - b * ry)
     vy = q * (a * ry - b * rp)
     return vp, vy, m00 * vp + m10 * vy, m01 * vp + m11 * vy
+
+
+def updated_weights(decay: float, w: Any, s: Any, b: Any) -> Any:
+    """Forward Euler of the adaptive law (27): ``W(k+1) = W decay + S b^T`` elementwise, with
+    ``decay = 1 - dt Gamma sigma`` and ``b = gain z2`` per axis (``gain = dt Gamma sign``,
+    both of :class:`LawConstants`); floats, or arrays that broadcast (weights (N, 2, n), S as
+    (N, 1, n), b as (N, 2, 1))."""
+    return w * decay + s * b
+
+
+def network_output(wt: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """``W^T S`` per rig: weights (N, 2, n) and S (N, n) -> (N, 2); one dot product per rig
+    and axis (the same floats whatever N)."""
+    return np.vecdot(wt, s[:, None, :])
+
+
+def weight_norm2(wt: np.ndarray) -> np.ndarray:
+    """The squared Frobenius norm of each rig's weights (N, 2, n) -> (N,) (the caller takes
+    the square root: ``math.sqrt`` and ``np.sqrt`` round alike)."""
+    flat = wt.reshape(wt.shape[0], -1)
+    return np.vecdot(flat, flat)
+
+
+def diagnostics(k: Any, z1p: Any, z1y: Any, z2p: Any, z2y: Any, alp: Any, aly: Any,
+                aldp: Any, aldy: Any, vp: Any, vy: Any, nnp: Any, nny: Any, w_norm: Any,
+                v: Any) -> tuple[Any, ...]:
+    """The values of :data:`DIAGNOSTICS`, in its order (floats, or one entry per rig):
+    the errors and signals of the step, ``z1 / k_a``, ``w_norm`` of the updated weights,
+    ``v`` = ``V`` of :func:`lyapunov` (passed in: these functions call no other, so that
+    numba jits each alone) and ``V_w = 1/2 ||W||^2 / Gamma``."""
+    return (z1p, z1y, z2p, z2y, alp, aly, aldp, aldy, vp, vy, nnp, nny, z1p / k.kap,
+            z1y / k.kay, w_norm, v, 0.5 * w_norm * w_norm / k.gamma)
 
 
 def lyapunov(k: Any, z1p: Any, z1y: Any, z2p: Any, z2y: Any) -> Any:

@@ -12,15 +12,31 @@ Input normalisation (``scale``) is an option the paper does not have: with ``sca
 network is the printed one.
 
 Hot path: ``-||z/s - C_j||^2 / b^2 = P_j . [z, z*z, 1]`` with the fixed feature matrix
-``P = [2 C/(s b^2), -1/(s^2 b^2), -||C||^2/b^2]`` (n, 2d+1), so a step is one mat-vec, one
-``minimum`` and one ``exp`` into preallocated buffers, and a batch is one mat-mat.
+``P = [2 C/(s b^2), -1/(s^2 b^2), -||C||^2/b^2]`` (n, 2d+1): the exponents of a rig are one
+vector-matrix product (:meth:`RBFNetwork.exponents`), computed rig by rig even in a batch, so
+that a rig's S is the same floats whatever the batch around it (a BLAS matrix-matrix product
+rounds a row differently with the number of rows).
+
+Underflow: one rule for every path (:func:`activations` on arrays, :func:`activation` on one
+float for the compiled step), ``S_j = exp(clip(e_j, EXP_CUTOFF, 0)) - exp(EXP_CUTOFF)``:
+
+- ``e_j <= EXP_CUTOFF = -700`` gives exactly 0. Below about -708, ``exp`` returns subnormals
+  and numpy's SIMD ``exp`` takes a scalar slow path that costs 7-40x; below -745 libm's
+  underflow path costs twice a normal ``exp``; the raw paper input puts every node at
+  ``exp(-2500)``. What is dropped is below ``exp(-700) = 1e-304``;
+- above the cut-off ``S_j`` is ``exp(e_j)`` less ``1e-304``, which leaves every
+  ``S_j > 1e-288`` bit for bit unchanged;
+- a rounded positive exponent (at a centre) is clipped to 0, so ``S_j <= 1``.
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
-__all__ = ["RBFNetwork", "hypercube_centres", "PAPER_NODES", "PAPER_WIDTH", "PAPER_INPUT_DIM"]
+__all__ = ["RBFNetwork", "hypercube_centres", "activation", "activations", "PAPER_NODES",
+           "PAPER_WIDTH", "PAPER_INPUT_DIM", "EXP_CUTOFF"]
 
 PAPER_NODES = 150
 """Number of hidden nodes, Zhao et al. (2023) section 4.1."""
@@ -28,6 +44,27 @@ PAPER_WIDTH = 2.0
 """Gaussian width b, section 4.1 (called "variance" in the text)."""
 PAPER_INPUT_DIM = 8
 """Dimension of zeta = [x1, x2, alpha_dot, u_d]."""
+EXP_CUTOFF = -700.0
+"""Exponents at or below this give ``S_j = 0`` exactly (the underflow rule above)."""
+EXP_CUTOFF_VALUE = float(np.exp(EXP_CUTOFF))
+"""``exp(EXP_CUTOFF)`` (1e-304), subtracted from every activation."""
+
+
+def activations(e: np.ndarray) -> np.ndarray:
+    """The activations of exponents ``e`` in place, by the underflow rule above; returns ``e``."""
+    np.maximum(e, EXP_CUTOFF, out=e)     # clip(e, EXP_CUTOFF, 0) as two ufuncs: NaN stays NaN
+    np.minimum(e, 0.0, out=e)
+    np.exp(e, out=e)
+    np.subtract(e, EXP_CUTOFF_VALUE, out=e)
+    return e
+
+
+def activation(e: float) -> float:
+    """The activation of one exponent by the same rule (for the compiled step; its ``exp``
+    is libm's, numpy's SIMD ``exp`` can differ by one unit in the last place)."""
+    if e > EXP_CUTOFF:
+        return math.exp(min(e, 0.0)) - EXP_CUTOFF_VALUE
+    return 0.0
 
 
 def hypercube_centres(n: int = PAPER_NODES, dim: int = PAPER_INPUT_DIM,
@@ -94,14 +131,19 @@ class RBFNetwork:
         self._features[:, :d] = (2.0 * inv_b2) * (c / s)
         self._features[:, d:2 * d] = -inv_b2 / (s * s)
         self._features[:, 2 * d] = -inv_b2 * np.sum(c * c, axis=1)
-        self._feat_vec = np.empty(2 * d + 1)
-        self._feat_vec[2 * d] = 1.0
-        self._out = np.empty(c.shape[0])
+        self._features_t = np.ascontiguousarray(self._features.T)   # (2d+1, n)
 
     @property
     def features(self) -> np.ndarray:
         """The feature matrix ``P`` (n, 2d+1) of the module docstring (read-only view)."""
         view = self._features.view()
+        view.flags.writeable = False
+        return view
+
+    @property
+    def features_t(self) -> np.ndarray:
+        """``P`` transposed, (2d+1, n), C-contiguous (read-only view)."""
+        view = self._features_t.view()
         view.flags.writeable = False
         return view
 
@@ -115,58 +157,34 @@ class RBFNetwork:
         """Input dimension."""
         return self.centres.shape[1]
 
-    def evaluate(self, zeta: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
-        """``S(zeta)``, shape (n,), values in (0, 1].
+    def exponents(self, features: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """The exponents ``P_j . f`` of rows of features ``[zeta, zeta*zeta, 1]``, given as
+        (N, 1, 2d+1) -> ``out`` (N, 1, n): one vector-matrix product per row (see the module
+        docstring). Returns ``out``."""
+        return np.matmul(features, self._features_t, out=out)
 
-        Parameters
-        ----------
-        zeta
-            Input, shape (d,), in its physical units (see ``scale``).
-        out
-            Optional output buffer of shape (n,). If omitted, an internal buffer is
-            reused: the returned array is overwritten by the next call (copy it to keep it).
-        """
-        d = self.dim
-        f = self._feat_vec
-        f[:d] = zeta
-        np.multiply(f[:d], f[:d], out=f[d:2 * d])
-        return self._from_features(f, out)
-
-    def evaluate_values(self, zeta: tuple[float, ...],
-                        out: np.ndarray | None = None) -> np.ndarray:
-        """:meth:`evaluate` for an input given as a tuple of ``d`` Python floats.
-
-        The scalar hot path of the single-rig controller: the features are built in Python
-        (no small-array numpy calls). Same buffer semantics as :meth:`evaluate`.
-        """
-        self._feat_vec[:-1] = zeta + tuple([z * z for z in zeta])
-        return self._from_features(self._feat_vec, out)
-
-    def _from_features(self, f: np.ndarray, out: np.ndarray | None) -> np.ndarray:
-        if out is None:
-            out = self._out
-        np.matmul(self._features, f, out=out)
-        # The expansion can round to a tiny positive exponent at a centre; S <= 1 exactly.
-        np.minimum(out, 0.0, out=out)
-        np.exp(out, out=out)
-        return out
-
-    def evaluate_batch(self, zeta: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
-        """``S`` for many inputs at once: shape (N, d) -> (N, n).
-
-        Same features as :meth:`evaluate`, row by row (one mat-mat instead of N mat-vecs).
-        ``out`` is an optional (N, n) buffer.
-        """
+    def features_of(self, zeta: np.ndarray) -> np.ndarray:
+        """``[zeta, zeta*zeta, 1]`` of inputs (N, d) (physical units): (N, 2d+1)."""
         z = np.asarray(zeta, dtype=float)
         d = self.dim
         f = np.empty((z.shape[0], 2 * d + 1))
         f[:, :d] = z
         np.multiply(z, z, out=f[:, d:2 * d])
         f[:, 2 * d] = 1.0
-        e = np.matmul(f, self._features.T, out=out)
-        np.minimum(e, 0.0, out=e)
-        np.exp(e, out=e)
-        return e
+        return f
+
+    def evaluate(self, zeta: np.ndarray) -> np.ndarray:
+        """``S(zeta)``, shape (n,), values in [0, 1], for one input of shape (d,) in its
+        physical units (see ``scale``)."""
+        return self.evaluate_batch(np.asarray(zeta, dtype=float)[None, :])[0]
+
+    def evaluate_batch(self, zeta: np.ndarray) -> np.ndarray:
+        """``S`` for many inputs at once: shape (N, d) -> (N, n), row by row as
+        :meth:`exponents`, with the underflow rule of :func:`activations`."""
+        f = self.features_of(zeta)
+        out = np.empty((f.shape[0], self.n))
+        self.exponents(f[:, None, :], out[:, None, :])
+        return activations(out)
 
     def describe(self) -> dict[str, object]:
         """Settings for recording metadata (centres summarised by a checksum)."""

@@ -28,14 +28,13 @@ VARIANTS = {
     "pid": [{}, {"voltage_limits": (4.0, 3.0)}, {"anti_windup": False, "decouple": False,
                                                  "gravity_feedforward": False}],
 }
-_NEXT = {"annibocc"}   # its one step lands next
 BACKENDS = ["numpy"] + (["numba"] if _annibocc_kernel.AVAILABLE else [])
 
 
 def _cases() -> list:
     out = []
     for name, entry in REGISTRY.items():
-        if entry.batch is None or name in _NEXT:
+        if entry.batch is None:
             continue
         assert name in VARIANTS, f"law {name} has a batched form but no case here"
         for gains in VARIANTS[name]:
