@@ -310,8 +310,16 @@ class SafeRig(RigBase):
         except (RigError, TwinError, OSError) as exc:  # the link may be why we stop; the
             log.error("disarm during safety stop failed: %s", exc)   # reason is recorded
 
-    def __getattr__(self, name: str) -> object:
-        # Backend extras (e.g. SimRig.twin, MavlinkRig.link_stats) stay reachable.
-        if name == "rig":
-            raise AttributeError(name)
-        return getattr(self.rig, name)
+    # ------------------------------------------------------------------ backend extras
+    # Named one by one, not by a class-level ``__getattr__``: on CPython 3.11 that hook costs
+    # every attribute of this class its specialised lookup (about 6k of the layer's 23k
+    # instructions per control step). Reach any other extra through ``rig``.
+    @property
+    def twin(self) -> object:
+        """The ``sim:`` backend's :class:`~twin.plant.twin.Twin` (AttributeError elsewhere)."""
+        return self.rig.twin  # type: ignore[attr-defined]
+
+    @property
+    def qmap(self) -> object:
+        """The ``quanser:`` backend's channel map (AttributeError elsewhere)."""
+        return self.rig.qmap  # type: ignore[attr-defined]
