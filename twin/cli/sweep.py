@@ -84,8 +84,9 @@ def add_spread_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--gain", action="append", default=[], metavar="KEY=VALUE",
                    help="one gain, repeatable, applied last")
     p.add_argument("--seed", type=int, default=0, help="sweep seed (default 0)")
-    p.add_argument("--batch-size", type=int, default=256, metavar="B",
-                   help="runs per batch of the batch engine (default 256)")
+    p.add_argument("--batch-size", type=int, default=1024, metavar="B",
+                   help="runs per batch of the batch engine (default 1024: the batched "
+                        "loop's per-step work is shared by more rigs)")
     p.add_argument("--backend", choices=BACKEND_NAMES, default="local",
                    help="where the rigs run")
     p.add_argument("--address", default=None, metavar="RAY_ADDRESS",

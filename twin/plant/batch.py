@@ -90,6 +90,17 @@ def _model_field(model: mujoco.MjModel, name: str) -> np.ndarray:
     return getattr(model, name)
 
 
+def _differs(base: object, values: Sequence[object]) -> bool:
+    """True if any of ``values`` is not ``np.array_equal`` to ``base``: one comparison of the
+    stacked values (the models of a batch share their shapes), not one call per model."""
+    b = np.asarray(base)
+    try:
+        stacked = np.stack([np.asarray(v) for v in values])
+    except ValueError:   # shapes differ between the models
+        return any(not np.array_equal(b, v) for v in values)
+    return stacked.shape[1:] != b.shape or not bool((stacked == b).all())
+
+
 def _per_rig_models(batch: mjbatch.Batch, models: Sequence[mujoco.MjModel]) -> None:
     """Run rig ``i`` of ``batch`` on ``models[i]`` (compiled from one spec).
 
@@ -103,13 +114,12 @@ def _per_rig_models(batch: mjbatch.Batch, models: Sequence[mujoco.MjModel]) -> N
     base = batch.model
     distinct = list({id(m): m for m in models}.values())
     fields = sorted(name for name in mjbatch.MODEL_FIELDS
-                    if any(not np.array_equal(_model_field(base, name), _model_field(m, name))
-                           for m in distinct))
+                    if _differs(_model_field(base, name), [_model_field(m, name)
+                                                           for m in distinct]))
     others = [name for name in dir(base) if not name.startswith("_")
               and name not in mjbatch.MODEL_FIELDS
               and isinstance(getattr(base, name, None), np.ndarray)
-              and any(not np.array_equal(getattr(base, name), getattr(m, name))
-                      for m in distinct)]
+              and _differs(getattr(base, name), [getattr(m, name) for m in distinct])]
     if others:
         log.info("per-rig models differ in %s: set_models", others)
         batch.set_models(list(models))

@@ -67,7 +67,9 @@ class SweepSpec:
         Controller keywords (JSON values).
     batch_size
         Runs per batch of the batch engine; fixed per sweep so that every backend runs the
-        same batches.
+        same batches. The default, 1024, shares the batched loop's per-step Python and numpy
+        work among more rigs (docs/benchmarks.md (c): 256 ran at about two thirds of
+        1024's rig-steps per CPU second).
     """
 
     controller: str
@@ -81,7 +83,7 @@ class SweepSpec:
     seed: int = 0
     reference: str = "paper"
     gains: dict[str, Any] = field(default_factory=dict)
-    batch_size: int = 256
+    batch_size: int = 1024
 
     def __post_init__(self) -> None:
         for name in ("perturb", "backlash_spread"):
