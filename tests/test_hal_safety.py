@@ -172,3 +172,35 @@ def test_closed_loop_on_sim_logs_the_safety_flags() -> None:
     for name in ("armed", "saturated", "watchdog"):
         assert name in result.log.flags
     assert result.log.view("armed").all() and not result.log.view("watchdog").any()
+
+
+def test_the_safety_flags_join_the_backends_sample_without_changing_it() -> None:
+    """A backend that keeps its own sample (no ``fresh_samples``) gets a new sample with its
+    flags, its rotor speeds and the safety flags; its own flags dict is left as it was. A
+    backend with fresh samples gets the flags added in place (no copy)."""
+    w = np.array([210.0, -35.0])
+
+    class _KeptSample(_ClockRig):
+        def __init__(self) -> None:
+            super().__init__()
+            self.sample = StateSample(3, 0.0, np.zeros(4), np.zeros(2), None,
+                                      {"rig_watchdog": False}, w)
+
+        def read(self) -> StateSample:
+            return self.sample
+
+    back = _KeptSample()
+    rig = SafeRig(back)
+    rig.open()
+    rig.arm()
+    got = rig.read()
+    assert got is not back.sample and back.sample.flags == {"rig_watchdog": False}
+    assert got.flags == {"rig_watchdog": False, "armed": True, "saturated": False,
+                         "watchdog": False}
+    assert got.seq == 3 and got.rotor_speed is w
+    sim = SimRig("paper")
+    fresh = SafeRig(sim)
+    sample = sim.read()
+    sim.read = lambda: sample   # type: ignore[method-assign]
+    assert fresh.read() is sample and sample.flags["armed"] is False
+    assert set(sample.flags) == {"armed", "saturated", "watchdog"}
