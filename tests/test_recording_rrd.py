@@ -169,12 +169,9 @@ def test_few_multi_series_entities_with_stable_paths(run):
     scalar_entities = {c.entity_path for c in rrc.RrdReader(run[0]).stream().to_chunks()
                        if not c.is_static
                        and "Scalars:scalars" in c.to_record_batch().schema.names}
-    # the SI layout, and the viewer's display-unit copies of the angles beside it: few
-    # entities (each entity row costs a row id and both timelines), no internals copies
-    assert {e for e in scalar_entities if not e.startswith("/display/")} == set(rec.layout)
-    assert {e for e in scalar_entities if e.startswith("/display/")} == {
-        "/display/tracking/pitch", "/display/tracking/yaw", "/display/rate", "/display/error",
-        "/display/error_ka"}
+    # the SI layout and nothing else: the viewer's degrees are series of the SI entities
+    # (each entity row costs a row id and both timelines), no internals copies
+    assert scalar_entities == set(rec.layout)
 
 
 def test_metadata_rebuilds_the_plant(run):
@@ -222,8 +219,8 @@ def test_default_blueprint_is_stored_and_names_every_panel(run):
     # ANNIBOCC's internals by family, one tab each; rates, flags and timing as tabs
     assert {"errors, α [rad/s]", "barrier [1]", "adaptive [1]", "NN, α̇ [rad/s²]",
             "terms [V]", "rates [deg/s]", "flags [0/1]", "timing [s]"} <= set(names)
-    for entity in ("/display/tracking/pitch", "/display/tracking/yaw", "/display/error",
-                   "/display/error_ka", "/display/rate", "/input/pitch", "/input/yaw",
+    for entity in ("/tracking/pitch", "/tracking/yaw", "/error/pitch", "/error/yaw",
+                   "/rate/pitch", "/rate/yaw", "/input/pitch", "/input/yaw",
                    "/timing", "/controller", "/controller/pitch", "/controller/yaw"):
         assert any(entity in q for q in queries), (entity, queries)
     default_blueprint().save("heli2dof", run[0].with_suffix(".rbl"))  # also a standalone .rbl
@@ -241,7 +238,7 @@ def _static_styles(path: Path) -> dict[str, dict[str, list]]:
 
 
 def _display_block(path: Path, entity: str) -> np.ndarray:
-    """(N, S) values of a display entity, in step order."""
+    """(N, S) values of an entity's rows as logged (SI and display series), in step order."""
     parts = []
     for chunk in rrc.RrdReader(path).stream().to_chunks():
         if chunk.entity_path == entity and not chunk.is_static:
@@ -256,12 +253,14 @@ def _display_block(path: Path, entity: str) -> np.ndarray:
 def test_series_are_named_for_the_legend(run):
     styles = _static_styles(run[0])
     names = {e: st["names"] for e, st in styles.items()}
-    assert names["/tracking/yaw"] == ["true", "measured", "y_d", "y_d ± k_a", "y_d ± k_a"]
-    assert names["/display/tracking/yaw"] == ["measured", "y_d", "y_d ± k_a", "y_d ± k_a"]
-    assert names["/error/pitch"] == ["z1", "±k_a", "±k_a"]
+    # the angle plots draw the display series; the SI ones, hidden there, share one legend
+    # entry (the viewer gives a name one visibility: a shared name would hide the copy too)
+    si = "SI values [rad]"
+    assert names["/tracking/yaw"] == [si] * 5 + ["measured", "y_d", "y_d ± k_a", "y_d ± k_a"]
+    assert names["/error/pitch"] == [si] * 3 + ["z1", "pitch z1/k_a", "±1 = k_a", "±1 = k_a"]
+    assert names["/error/yaw"][4] == "yaw z1/k_a"
     assert names["/controller/yaw"][2] == "alpha yaw"
-    assert names["/display/rate"] == ["true", "measured", "y_d rate"] * 2
-    assert names["/display/error"] == ["z1", "z1"]
+    assert names["/rate/yaw"] == ["SI values [rad/s]"] * 3 + ["true", "measured", "y_d rate"]
     assert set(load_recording(run[0]).layout) <= set(names)
 
 
@@ -270,30 +269,34 @@ def test_inputs_and_internals_aggregate_by_min_max(run):
     styles = _static_styles(run[0])
     minmax = 5  # rerun.components.AggregationPolicy.MinMax
     for entity in ("/input/pitch", "/input/yaw", "/controller/pitch", "/controller",
-                   "/display/error", "/display/error_ka", "/timing"):
+                   "/error/pitch", "/error/yaw", "/timing"):
         assert styles[entity]["aggregation_policy"] == [minmax], entity
-    assert "aggregation_policy" not in styles["/display/tracking/pitch"]
+    assert "aggregation_policy" not in styles["/tracking/pitch"]
     # u_d drawn wide under a thin u_sent: on the twin they are equal, and both show
     assert styles["/input/pitch"]["widths"][0] > 2 * styles["/input/pitch"]["widths"][1]
 
 
-def test_display_entities_are_the_si_signals_in_degrees_and_stay_out_of_the_export(run):
+def test_display_series_are_the_si_signals_in_degrees_and_stay_out_of_the_export(run):
+    """The viewer's degrees ride in the SI entities' rows, after the SI series; the file
+    names them (/meta/layout display_json), the reader and the export see only SI."""
     path, result = run
     rec = load_recording(path)
     deg = 180.0 / np.pi
     k_a = np.asarray(result.meta["k_a"])
-    tracking = _display_block(path, "/display/tracking/pitch")
-    np.testing.assert_array_equal(tracking[:, 0], rec.signal("/tracking/pitch:measured") * deg)
-    np.testing.assert_array_equal(tracking[:, 1], rec.signal("/tracking/pitch:y_d") * deg)
-    error = _display_block(path, "/display/error")
-    np.testing.assert_array_equal(error, rec.pair("/error/{ax}:z1") * deg)
-    rate = _display_block(path, "/display/rate")
-    np.testing.assert_array_equal(rate[:, 1], rec.signal("/rate/pitch:measured") * deg)
+    tracking = _display_block(path, "/tracking/pitch")    # true, measured, y_d, upper, lower
+    assert tracking.shape[1] == 5 + 4
+    np.testing.assert_array_equal(tracking[:, 5], rec.signal("/tracking/pitch:measured") * deg)
+    np.testing.assert_array_equal(tracking[:, 6], rec.signal("/tracking/pitch:y_d") * deg)
+    np.testing.assert_array_equal(tracking[:, 7], rec.signal("/tracking/pitch:upper") * deg)
+    for i, ax in enumerate(("pitch", "yaw")):
+        error = _display_block(path, f"/error/{ax}")      # z1, upper, lower
+        np.testing.assert_array_equal(error[:, 3], rec.signal(f"/error/{ax}:z1") * deg)
+        np.testing.assert_array_equal(error[:, 4], rec.signal(f"/error/{ax}:z1") * (1 / k_a[i]))
+        np.testing.assert_array_equal(error[:, 5:], np.broadcast_to([1.0, -1.0], (rec.n, 2)))
+    rate = _display_block(path, "/rate/yaw")
     np.testing.assert_array_equal(rate[:, 5], rec.signal("/rate/yaw:y_d") * deg)
-    norm = _display_block(path, "/display/error_ka")
-    np.testing.assert_array_equal(norm[:, :2], rec.pair("/error/{ax}:z1") * (1.0 / k_a))
-    np.testing.assert_array_equal(norm[:, 2:], np.broadcast_to([1.0, -1.0], (rec.n, 2)))
-    assert not any(name.startswith("/display") for name in rec.signals)  # export is SI only
+    assert rec.layout["/tracking/pitch"] == ("true", "measured", "y_d", "upper", "lower")
+    assert not any("_deg" in name or "z1_ka" in name for name in rec.signals)  # SI only
 
 
 def test_results_panel_holds_the_summary_table_stop_and_parameters(run):

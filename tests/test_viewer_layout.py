@@ -63,8 +63,11 @@ def test_legend_goes_to_a_free_corner_or_gets_room_above_the_data():
 
 def test_normalised_error_is_left_out_without_a_finite_k_a():
     layout = {"/error/pitch": ("z1", "upper", "lower"), "/error/yaw": ("z1", "upper", "lower")}
-    assert "/display/error_ka" in display_recipe(layout, [0.1, 0.1])
-    assert "/display/error_ka" not in display_recipe(layout, [np.inf, np.inf])
+    keys = {name for series in display_recipe(layout, [0.1, 0.1]).values() for *_, name in series}
+    assert {"z1_deg", "z1_ka", "ka_upper", "ka_lower"} <= keys
+    keys = {name for series in display_recipe(layout, [np.inf, np.inf]).values()
+            for *_, name in series}
+    assert keys == {"z1_deg"}
 
 
 @pytest.fixture(scope="module")
@@ -152,5 +155,7 @@ def test_internals_are_the_si_diagnostics_shown_by_family():
                                             ("/controller/yaw", (False, False, False, True)))
     assert internals["adaptive"].contents == ("/controller",)
     errors = [p for p in panels(layout)["grid"] if "error z1" in p.name]
-    assert [p.visible for p in errors] == [(("/display/error", (True, False)),),
-                                           (("/display/error", (False, True)),)]
+    # the layout names no angle entity: their default keys (SI, then the display series)
+    assert [p.visible for p in errors] == [
+        (("/error/pitch", (False, False, False, True, False, False, False)),),
+        (("/error/yaw", (False, False, False, True, False, False, False)),)]

@@ -6,10 +6,11 @@ opening on the **results** (the summary table, the stop, the parameters), then t
 controller internals by family (one tab per group of like-scaled signals); on the right a
 2 x 4 grid, pitch on the left and yaw on the right: tracking with y_d +- k_a, the tracking
 error in the display unit, z1/k_a of both axes on +-1 beside tabs of rates, flags and
-timing, and u_d, u_sent and tau. Every angle plot reads the
-display entities of :mod:`twin.recording.display` (angles in degrees), the inputs, flags,
-timing and the controller internals read the SI entities; a panel that shows some series of
-an entity hides the others with a ``visible_series`` override (:attr:`Panel.visible`).
+timing, and u_d, u_sent and tau. Every angle plot draws the display series of
+:mod:`twin.recording.display` (angles in degrees, carried in the SI entities' rows), the
+inputs, flags, timing and the controller internals the SI series; a panel that shows some
+series of an entity hides the others with a ``visible_series`` override
+(:attr:`Panel.visible`).
 Inputs and internals aggregate samples per pixel by min/max, so that chattering and peaks
 survive any zoom.
 """
@@ -24,7 +25,15 @@ import pyarrow as pa
 import rerun as rr
 import rerun.blueprint as rrb
 
-from twin.recording.display import ANGLE_UNIT, DISPLAY, FAMILIES, OTHER, internal_masks
+from twin.recording.display import (
+    ANGLE_UNIT,
+    DEG_SUFFIX,
+    FAMILIES,
+    OTHER,
+    display_recipe,
+    internal_masks,
+    with_display,
+)
 from twin.recording.rig_geometry import RIG_ROOT, RigCamera
 from twin.recording.schema import AXES, CONTROLLER, META_TEXT, TIME, Layout
 
@@ -72,16 +81,24 @@ _STYLES: dict[str, dict[str, SeriesStyle]] = {
                "u_sent": SeriesStyle("u_sent", _PURPLE, 1.0),
                "tau": SeriesStyle("tau", _GREEN, 1.5)},
 }
-_STYLES[f"{DISPLAY}/tracking"] = _TRACKING
-_STYLES[f"{DISPLAY}/rate"] = _STYLES["/rate"]
-_STYLES[f"{DISPLAY}/error"] = {ax: SeriesStyle("z1", _BLUE) for ax in AXES}
-_STYLES[f"{DISPLAY}/error_ka"] = {"pitch": SeriesStyle("pitch z1/k_a", _BLUE),
-                                  "yaw": SeriesStyle("yaw z1/k_a", _ORANGE),
-                                  "upper": SeriesStyle("±1 = k_a", _RED),
-                                  "lower": SeriesStyle("±1 = k_a", _RED)}
+# The angle plots draw the display series (degrees, display.DEG_SUFFIX), styled as the SI
+# series they scale; the SI series of those entities, hidden there, share one legend name
+# per unit. The viewer groups legend entries by name and a group takes one visibility: an
+# SI series named like its display copy would hide the copy too.
+#: Legend name of the (hidden) SI series of the angle entities, by family.
+SI_NAMES = {"/tracking": "SI values [rad]", "/rate": "SI values [rad/s]",
+            "/error": "SI values [rad]"}
+for _fam, _family_styles in (("/tracking", _TRACKING), ("/rate", _STYLES["/rate"]),
+                             ("/error", _STYLES["/error"])):
+    _family_styles.update({k + DEG_SUFFIX: v for k, v in list(_family_styles.items())})
+    _family_styles.update({k: SeriesStyle(SI_NAMES[_fam], v.colour, v.width)
+                           for k, v in list(_family_styles.items()) if not k.endswith(DEG_SUFFIX)})
+_STYLES["/error"].update({"ka_upper": SeriesStyle("±1 = k_a", _RED),
+                          "ka_lower": SeriesStyle("±1 = k_a", _RED)})
+#: z1 / k_a of each axis (``/error/<ax>:z1_ka``), both axes in one panel.
+_Z1_KA = {"pitch": SeriesStyle("pitch z1/k_a", _BLUE), "yaw": SeriesStyle("yaw z1/k_a", _ORANGE)}
 #: Entity families whose samples are aggregated by min/max (inputs and internals).
-_MIN_MAX_FAMILIES = ("/input", CONTROLLER, f"{DISPLAY}/error", f"{DISPLAY}/error_ka", "/error",
-                     "/flags", "/timing")
+_MIN_MAX_FAMILIES = ("/input", CONTROLLER, "/error", "/flags", "/timing")
 
 
 def _family(entity: str) -> str:
@@ -93,10 +110,9 @@ def series_style(entity: str, keys: Sequence[str]) -> tuple[list[SeriesStyle], s
     family = _family(entity)
     policy = MIN_MAX if any(entity == f or entity.startswith(f + "/")
                             for f in _MIN_MAX_FAMILIES) else None
-    style = _STYLES.get(family) if family != f"{DISPLAY}/error_ka" else None
-    style = _STYLES.get(entity, style)
-    if entity == f"{DISPLAY}/rate":  # "<key>.<ax>": both axes share a style (and legend entry)
-        return [_STYLES["/rate"][k.rsplit(".", 1)[0]] for k in keys], policy
+    style = _STYLES.get(entity, _STYLES.get(family))
+    if family == "/error" and style is not None:
+        style = {**style, "z1_ka": _Z1_KA.get(entity.rsplit("/", 1)[1], SeriesStyle("z1/k_a"))}
     if style is not None and all(k in style for k in keys):
         return [style[k] for k in keys], policy
     if entity in (f"{CONTROLLER}/{ax}" for ax in AXES):
@@ -167,20 +183,45 @@ def panels(layout: Layout | None = None) -> dict[str, list[Panel]]:
     ``internals``: the lower-left tabs after the results, ``lower_left``: the tabs beside
     z1/k_a), for the entities of ``layout`` (None: the full set)."""
     u = ANGLE_UNIT
-    grid = [Panel(f"{ax} tracking [{u}]", (f"{DISPLAY}/tracking/{ax}",)) for ax in AXES]
-    grid += [Panel(f"{ax} error z1 = measured − y_d [{u}]", (f"{DISPLAY}/error",),
-                   ((f"{DISPLAY}/error", tuple(a == ax for a in AXES)),)) for ax in AXES]
+    full = {**_angle_layout(), **(layout or {})}   # angle entities it lacks: the defaults
+
+    def only(entity: str, keep) -> tuple[str, tuple[bool, ...]]:
+        return entity, tuple(bool(keep(k)) for k in full.get(entity, ()))
+
+    def degrees(key: str) -> bool:
+        return key.endswith(DEG_SUFFIX)
+
+    # the angle plots show the display series (degrees) of the SI entities, nothing else
+    grid = [Panel(f"{ax} tracking [{u}]", (f"/tracking/{ax}",),
+                  (only(f"/tracking/{ax}", degrees),)) for ax in AXES]
+    grid += [Panel(f"{ax} error z1 = measured − y_d [{u}]", (f"/error/{ax}",),
+                   (only(f"/error/{ax}", lambda k: k == "z1" + DEG_SUFFIX),)) for ax in AXES]
+    normalised = ("z1_ka", "ka_upper", "ka_lower")
     grid.append(Panel("z1 / k_a, both axes [1]: ±1 is the constraint",
-                      (f"{DISPLAY}/error_ka",)))
+                      tuple(f"/error/{ax}" for ax in AXES),
+                      tuple(only(f"/error/{ax}", lambda k: k in normalised) for ax in AXES)))
     inputs = [Panel(f"{ax} input: u_d, u_sent, tau [V]", (f"/input/{ax}",)) for ax in AXES]
     if layout is None:
         internals = [Panel("internals", (CONTROLLER, f"{CONTROLLER}/**"))]
     else:
         internals = [Panel(key, tuple(masks), tuple(masks.items()))
                      for key, masks in internal_masks(layout).items()]
-    lower = [Panel(f"rates [{u}/s]", (f"{DISPLAY}/rate",)), Panel("flags [0/1]", ("/flags",)),
+    lower = [Panel(f"rates [{u}/s]", tuple(f"/rate/{ax}" for ax in AXES),
+                   tuple(only(f"/rate/{ax}", degrees) for ax in AXES)),
+             Panel("flags [0/1]", ("/flags",)),
              Panel("timing [s]", ("/timing",))]
     return {"grid": grid, "inputs": inputs, "internals": internals, "lower_left": lower}
+
+
+def _angle_layout() -> Layout:
+    """The angle entities' keys, SI and display, of a run on a rig that knows its true
+    state (the panels' masks when no layout is given)."""
+    from twin.recording.schema import ERROR_SERIES, RATE_SERIES, TRACKING_SERIES
+
+    si = {**{f"/tracking/{ax}": TRACKING_SERIES for ax in AXES},
+          **{f"/rate/{ax}": RATE_SERIES for ax in AXES},
+          **{f"/error/{ax}": ERROR_SERIES for ax in AXES}}
+    return with_display(si, display_recipe(si, [0.1, 0.1]))
 
 
 def _family_title(key: str) -> str:

@@ -1,27 +1,28 @@
-"""How a person reads a run: the display unit, the viewer's display entities, the summary table.
+"""How a person reads a run: the display unit, the viewer's display series, the summary table.
 
 The recording and its export stay SI (radians). Angles are *shown* in one display unit,
 :data:`ANGLE_UNIT` (degrees, what the CLI summary prints), everywhere a person reads them:
 the summary table, the results panel and the viewer's plots. rerun 0.41 has no scale on a
-plotted series (a visualizer's component mapping selects fields, it does no arithmetic), so
-for the plots the recorder logs **display entities** under ``/display`` beside the SI ones:
-scaled copies made per chunk from the SI blocks (:func:`display_blocks`), listed in no
-``/meta/layout``, so that export, ``replay --resim`` and ``--controller`` never see them.
-Only the angles get a copy, in as few entities as the plots allow (a recording's cost and
-size go mostly by entity and row, not by value: each entity row carries its own row id and
-both timelines); a view that shows some series of an entity hides the others with a
-``visible_series`` override (:func:`internal_masks`), so the controller internals are
-plotted from the SI entities themselves:
+plotted series (a visualizer's component mapping selects fields with a jq-like selector,
+with no arithmetic; a blueprint's axis has a range, not a unit), so for the plots the
+recorder appends **display series** to the rows of the SI entities they come from: the
+angles in degrees, made per chunk from the SI values (:func:`fill_display`). They are
+listed in no ``/meta/layout`` (its ``display_json`` names them), so that export,
+``replay --resim`` and ``--controller`` see exactly the SI signals. They cost only their
+values: a recording's cost and size go mostly by entity row (each carries its own row id
+and both timelines), and they add no entity. A view shows the series it plots and hides
+the others with a ``visible_series`` override (:func:`internal_masks` for the controller
+internals, plotted from the SI entities themselves):
 
-=========================  ==========================================  =================
-entity                     series                                      unit
-=========================  ==========================================  =================
-``/display/tracking/<ax>`` the ``/tracking/<ax>`` series but ``true``   deg
-``/display/rate``          ``<key>.<ax>``: the ``/rate/<ax>`` series    deg/s
-``/display/error``         ``pitch``, ``yaw``: ``z1`` of each axis      deg
-``/display/error_ka``      ``pitch``, ``yaw`` (z1 / k_a), ``upper``,   1 (+-1 = k_a)
-                           ``lower`` (+1, -1)
-=========================  ==========================================  =================
+====================  =====================================================  ==========
+SI entity             display series (after its SI series)                   unit
+====================  =====================================================  ==========
+``/tracking/<ax>``    ``measured_deg``, ``y_d_deg``, ``upper_deg``,          deg
+                      ``lower_deg``
+``/rate/<ax>``        ``true_deg``, ``measured_deg``, ``y_d_deg``            deg/s
+``/error/<ax>``       ``z1_deg``; ``z1_ka`` (z1 / k_a), ``ka_upper`` (+1),   deg; 1
+                      ``ka_lower`` (-1)
+====================  =====================================================  ==========
 """
 
 from __future__ import annotations
@@ -35,15 +36,13 @@ import numpy as np
 
 from twin.recording.schema import AXES, CONTROLLER, Layout
 
-__all__ = ["ANGLE_UNIT", "DEG_PER_RAD", "DISPLAY", "Family", "FAMILIES", "family_of",
-           "display_layout", "display_recipe", "display_blocks", "recipe_width", "summary_rows",
-           "summary_markdown", "Recipe", "internal_masks", "OTHER"]
+__all__ = ["ANGLE_UNIT", "DEG_PER_RAD", "DEG_SUFFIX", "Family", "FAMILIES", "family_of",
+           "display_recipe", "display_keys", "with_display", "fill_display", "recipe_widths",
+           "summary_rows", "summary_markdown", "Recipe", "internal_masks", "OTHER"]
 
 #: The unit angles are shown in (summary, results panel, plots), and its factor from rad.
 ANGLE_UNIT = "deg"
 DEG_PER_RAD = 180.0 / math.pi
-#: Root of the viewer-only display entities.
-DISPLAY = "/display"
 
 
 @dataclass(frozen=True)
@@ -89,42 +88,61 @@ def family_of(name: str) -> Family | None:
     return OTHER
 
 
-#: Display entity -> per series (source entity or None for a constant, column, factor).
-Recipe = dict[str, tuple[tuple[str | None, int, float], ...]]
+#: SI entity -> its display series, appended after its SI series: per series (the SI column
+#: it scales, or None for a constant; the factor, or the constant), and its key.
+Recipe = dict[str, tuple[tuple[int | None, float, str], ...]]
+#: Suffix of a display series' key: ``measured_deg`` is ``measured`` in degrees.
+DEG_SUFFIX = "_deg"
 
 
 def display_recipe(layout: Layout, k_a: Sequence[float]) -> Recipe:
-    """How every display entity is made from the SI entities of ``layout``.
+    """The display series of the SI entities of ``layout``: the angles in degrees, in the
+    row of the SI entity they come from (no entity of their own: a recording's cost goes by
+    entity row, a series adds only its values).
+
+    ``/tracking/<ax>``: ``<key>_deg`` of each SI series but ``true`` (the measurement is
+    what the plot shows); ``/rate/<ax>``: ``<key>_deg`` of each; ``/error/<ax>``: ``z1_deg``,
+    and where ``k_a`` is finite ``z1_ka`` (z1 / k_a) with the constants ``ka_upper`` (+1)
+    and ``ka_lower`` (-1).
 
     Parameters
     ----------
     layout
         The SI layout (:func:`~twin.recording.recorder.entity_layout`).
     k_a
-        Output-error bound [pitch, yaw], rad; the normalised error is left out when it is
-        not finite.
+        Output-error bound [pitch, yaw], rad.
     """
-    out: dict[str, list[tuple[str | None, int, float]]] = {}
-    for ax in AXES:
-        keys = layout.get(f"/tracking/{ax}")
-        if keys:  # "true" equals "measured" but for the encoders: left to the SI data
-            out[f"{DISPLAY}/tracking/{ax}"] = [(f"/tracking/{ax}", j, DEG_PER_RAD)
-                                               for j, key in enumerate(keys) if key != "true"]
-    rates = [(f"/rate/{ax}", j, DEG_PER_RAD) for ax in AXES
-             for j, _ in enumerate(layout.get(f"/rate/{ax}", ()))]
-    if rates:
-        out[f"{DISPLAY}/rate"] = rates
-    errors = [(f"/error/{ax}", layout[f"/error/{ax}"].index("z1"), DEG_PER_RAD) for ax in AXES
-              if "z1" in layout.get(f"/error/{ax}", ())]
-    if len(errors) == len(AXES):
-        out[f"{DISPLAY}/error"] = errors
     k_a = np.asarray(k_a, dtype=float)
-    if all(f"/error/{ax}" in layout for ax in AXES) and np.all(np.isfinite(k_a) & (k_a > 0)):
-        out[f"{DISPLAY}/error_ka"] = [
-            *[(f"/error/{ax}", layout[f"/error/{ax}"].index("z1"), 1.0 / float(k_a[i]))
-              for i, ax in enumerate(AXES)],
-            (None, 0, 1.0), (None, 0, -1.0)]
-    return {entity: tuple(s) for entity, s in out.items()}
+    out: Recipe = {}
+    for i, ax in enumerate(AXES):
+        keys = layout.get(f"/tracking/{ax}", ())
+        if keys:
+            out[f"/tracking/{ax}"] = tuple((j, DEG_PER_RAD, key + DEG_SUFFIX)
+                                           for j, key in enumerate(keys) if key != "true")
+        keys = layout.get(f"/rate/{ax}", ())
+        if keys:
+            out[f"/rate/{ax}"] = tuple((j, DEG_PER_RAD, key + DEG_SUFFIX)
+                                       for j, key in enumerate(keys))
+        keys = layout.get(f"/error/{ax}", ())
+        if "z1" in keys:
+            z1 = keys.index("z1")
+            series = [(z1, DEG_PER_RAD, "z1" + DEG_SUFFIX)]
+            if np.isfinite(k_a[i]) and k_a[i] > 0:
+                series += [(z1, 1.0 / float(k_a[i]), "z1_ka"), (None, 1.0, "ka_upper"),
+                           (None, -1.0, "ka_lower")]
+            out[f"/error/{ax}"] = tuple(series)
+    return out
+
+
+def display_keys(recipe: Recipe) -> Layout:
+    """The display series' keys per SI entity (they follow its SI keys in every row)."""
+    return {entity: tuple(key for _, _, key in series) for entity, series in recipe.items()}
+
+
+def with_display(layout: Layout, recipe: Recipe) -> Layout:
+    """Every entity's keys as logged: its SI keys, then its display keys."""
+    extra = display_keys(recipe)
+    return {entity: (*keys, *extra.get(entity, ())) for entity, keys in layout.items()}
 
 
 def internal_masks(layout: Layout) -> dict[str, dict[str, tuple[bool, ...]]]:
@@ -144,51 +162,24 @@ def internal_masks(layout: Layout) -> dict[str, dict[str, tuple[bool, ...]]]:
     return out
 
 
-def display_layout(layout: Layout, recipe: Recipe) -> Layout:
-    """Series keys of the display entities (for the legends): the SI keys they copy,
-    ``<key>.<ax>`` in ``/display/rate``, the axis in ``/display/error`` and
-    ``/display/error_ka``, ``upper``/``lower`` for constants."""
-    out: Layout = {}
+def fill_display(blocks: dict[str, np.ndarray], layout: Layout, recipe: Recipe) -> None:
+    """Write the display series into the (N, S_SI + S_display) ``blocks`` of the SI entities
+    (columns after the ``layout`` keys; one multiply per series)."""
     for entity, series in recipe.items():
-        keys = []
-        for source, j, factor in series:
-            if source is None:
-                keys.append("upper" if factor > 0 else "lower")
-            elif entity in (f"{DISPLAY}/error_ka", f"{DISPLAY}/error"):
-                keys.append(source.rsplit("/", 1)[1])
-            elif entity == f"{DISPLAY}/rate":
-                keys.append(f"{layout[source][j]}.{source.rsplit('/', 1)[1]}")
+        block = blocks.get(entity)
+        if block is None:
+            continue
+        base = len(layout[entity])
+        for m, (col, factor, _) in enumerate(series):
+            if col is None:
+                block[:, base + m] = factor
             else:
-                keys.append(layout[source][j])
-        out[entity] = tuple(keys)
-    return out
+                np.multiply(block[:, col], factor, out=block[:, base + m])
 
 
-def display_blocks(blocks: dict[str, np.ndarray], recipe: Recipe,
-                   buffer: np.ndarray | None = None) -> dict[str, np.ndarray]:
-    """The display entities' (N, S) float64 blocks, made from the SI ``blocks`` by
-    ``recipe`` (one multiply per series; ``buffer``: flat storage to carve them from)."""
-    n = len(next(iter(blocks.values()))) if blocks else 0
-    total = n * sum(len(s) for s in recipe.values())
-    if buffer is None:
-        buffer = np.empty(total)
-    out: dict[str, np.ndarray] = {}
-    offset = 0
-    for entity, series in recipe.items():
-        block = buffer[offset:offset + n * len(series)].reshape(n, len(series))
-        offset += n * len(series)
-        for j, (source, col, factor) in enumerate(series):
-            if source is None:
-                block[:, j] = factor
-            else:
-                np.multiply(blocks[source][:, col], factor, out=block[:, j])
-        out[entity] = block
-    return out
-
-
-def recipe_width(recipe: Recipe) -> int:
-    """Values per row of all display entities together."""
-    return sum(len(s) for s in recipe.values())
+def recipe_widths(recipe: Recipe) -> dict[str, int]:
+    """Display series per SI entity."""
+    return {entity: len(series) for entity, series in recipe.items()}
 
 
 # ---------------------------------------------------------------------- the summary table

@@ -46,11 +46,12 @@ from twin.errors import RecordingError
 from twin.recording.blueprint import default_blueprint, style_batch
 from twin.recording.display import (
     Recipe,
-    display_blocks,
-    display_layout,
+    display_keys,
     display_recipe,
-    recipe_width,
+    fill_display,
+    recipe_widths,
     summary_markdown,
+    with_display,
 )
 from twin.recording.rig_geometry import (
     RigComponent,
@@ -182,7 +183,8 @@ def _vector_entity(name: str) -> str:
 
 
 def entity_blocks(runlog: RunLog, lo: int, hi: int, k_a: np.ndarray, layout: Layout,
-                  buffer: np.ndarray | None = None) -> dict[str, np.ndarray]:
+                  buffer: np.ndarray | None = None,
+                  extra: dict[str, int] | None = None) -> dict[str, np.ndarray]:
     """Rows ``[lo, hi)`` of every entity of ``layout`` as (N, S) float64 C arrays.
 
     Column j of an entity's block is its series ``layout[entity][j]``; the values are the
@@ -196,6 +198,10 @@ def entity_blocks(runlog: RunLog, lo: int, hi: int, k_a: np.ndarray, layout: Lay
         blocks from (one after the other); default: a new one. The recorder passes reused
         storage: fresh memory costs a page fault per 4 KiB, which on a VM is most of the
         work.
+    extra
+        Entity -> further columns its block gets after its layout's series (left unset:
+        the display series, :func:`~twin.recording.display.fill_display`); ``buffer`` then
+        needs room for them too.
 
     Notes
     -----
@@ -204,7 +210,8 @@ def entity_blocks(runlog: RunLog, lo: int, hi: int, k_a: np.ndarray, layout: Lay
     retakes the GIL, and each such hand-over also stalls the control thread.
     """
     n = hi - lo
-    total = n * layout_width(layout)
+    extra = extra or {}
+    total = n * (layout_width(layout) + sum(extra.get(e, 0) for e in layout))
     if buffer is None:
         buffer = np.empty(total)
     if buffer.dtype != np.float64 or buffer.ndim != 1 or buffer.size < total:
@@ -228,7 +235,7 @@ def entity_blocks(runlog: RunLog, lo: int, hi: int, k_a: np.ndarray, layout: Lay
     out: dict[str, np.ndarray] = {}
     offset = 0
     for entity, keys in layout.items():
-        width = len(keys)
+        width = len(keys) + extra.get(entity, 0)
         block = buffer[offset:offset + n * width].reshape(n, width)
         offset += n * width
         out[entity] = block
@@ -394,36 +401,57 @@ class _Envelope:
         self.stride = max(1, -(-int(planned_rows or 0) // self.max_bins))
         self._parts: dict[str, list[np.ndarray]] = {}   # entity -> [(k, 2, S) min/max]
         self._first: dict[str, int] = {}                # entity -> first bin
+        self._open: dict[str, np.ndarray] = {}          # entity -> (2, S) of the open bin
         self.bins = 0                                   # bins so far (the last may be open)
         self._rows = 0                                  # rows added
 
     def add(self, blocks: dict[str, np.ndarray]) -> None:
-        """Add the (N, S) blocks of the next N rows (every entity, the same N)."""
+        """Add the (N, S) blocks of the next N rows (every entity, the same N). Bins are
+        rows ``[b * stride, (b + 1) * stride)`` of the run; the last, open one is kept
+        apart until it fills (a real-time run sends a few hundred rows at a time)."""
         if not blocks:
             return
         n = len(next(iter(blocks.values())))
         if n == 0:
             return
         s, lo = self.stride, self._rows
-        # bins start at rows that are multiples of the stride (a block's first row too)
-        starts = np.unique(np.concatenate([[0], np.arange(-lo % s, n, s)]))
-        first_bin = lo // s
+        head = min(n, -lo % s)                 # rows that complete the open bin
+        full = (n - head) // s                 # whole bins after them
+        closes = head > 0 and (lo + head) % s == 0
         for entity, block in blocks.items():
             v = block.reshape(n, -1)
-            part = np.stack([np.fmin.reduceat(v, starts, axis=0),
-                             np.fmax.reduceat(v, starts, axis=0)], axis=1)
-            self._first.setdefault(entity, first_bin)
-            self._parts.setdefault(entity, []).append(part)
+            parts = self._parts.setdefault(entity, [])
+            self._first.setdefault(entity, lo // s)
+            open_bin = self._open.pop(entity, None)
+            if head:
+                open_bin = _merge_bin(open_bin, v[:head])
+                if closes:
+                    parts.append(open_bin[None])
+                    open_bin = None
+            elif open_bin is not None:          # the open bin ended with the last block
+                parts.append(open_bin[None])
+                open_bin = None
+            if full:
+                w = v[head:head + full * s].reshape(full, s, -1)
+                parts.append(np.stack([np.fmin.reduce(w, axis=1), np.fmax.reduce(w, axis=1)],
+                                      axis=1))
+            if head + full * s < n:
+                open_bin = _merge_bin(None, v[head + full * s:])
+            if open_bin is not None:
+                self._open[entity] = open_bin
+            if len(parts) > 64:
+                self._parts[entity] = [_stack_padded(parts)]
         self._rows += n
         self.bins = -(-self._rows // s)
-        if max(len(p) for p in self._parts.values()) > 64:   # real time: small sends
-            for key, parts in self._parts.items():
-                self._parts[key] = [_stack_padded(parts)]
         if self.bins > 2 * self.max_bins:
             self._coarsen()
 
     def _coarsen(self) -> None:
-        """Double the stride (a run longer than planned): merge bins pairwise."""
+        """Double the stride (a run longer than planned): merge bins pairwise (the open
+        bin closes first, a bin of fewer rows)."""
+        for entity, open_bin in self._open.items():
+            self._parts.setdefault(entity, []).append(open_bin[None])
+        self._open = {}
         for entity, parts in self._parts.items():
             v = _stack_padded(parts)
             if len(v) % 2:
@@ -439,14 +467,27 @@ class _Envelope:
         """Entity -> (2 * bins, S) values: each bin's min and max rows, in time order
         (before an entity's first row: NaN)."""
         out = {}
-        lengths = {e: len(_stack_padded(p)) for e, p in self._parts.items()}
-        total = max((self._first[e] + lengths[e] for e in self._parts), default=0)
-        for entity, parts in self._parts.items():
-            v = _stack_padded(parts)
+        parts_of = {e: [*self._parts.get(e, []), *([self._open[e][None]] if e in self._open
+                                                     else [])] for e in self._first}
+        lengths = {e: len(_stack_padded(p)) for e, p in parts_of.items() if p}
+        total = max((self._first[e] + lengths[e] for e in lengths), default=0)
+        for entity in lengths:
+            v = _stack_padded(parts_of[entity])
             full = np.full((total, *v.shape[1:]), np.nan)
             full[total - len(v):] = v   # every entity runs to the last row
             out[entity] = full.reshape(2 * total, -1)
         return out
+
+
+def _merge_bin(open_bin: np.ndarray | None, rows: np.ndarray) -> np.ndarray:
+    """(2, S) min and max of ``rows`` (k, S) and of ``open_bin`` (None: none yet)."""
+    lo, hi = np.fmin.reduce(rows, axis=0), np.fmax.reduce(rows, axis=0)
+    if open_bin is not None:
+        if open_bin.shape[1] < lo.shape[0]:   # series appended since
+            open_bin = np.concatenate(
+                [open_bin, np.full((2, lo.shape[0] - open_bin.shape[1]), np.nan)], axis=1)
+        lo, hi = np.fmin(lo, open_bin[0]), np.fmax(hi, open_bin[1])
+    return np.stack([lo, hi])
 
 
 def _stack_padded(parts: list[np.ndarray]) -> np.ndarray:
@@ -695,13 +736,15 @@ class Recorder:
             self._with_true = bool(np.isfinite(runlog.state_true[lo:hi]).any())
         layout = entity_layout(runlog, with_true=self._with_true)
         if layout != self._layout:  # the first chunk, or a diagnostic/flag appeared
-            old = {**self._layout, **display_layout(self._layout, self._recipe)}
+            old = with_display(self._layout, self._recipe)
             self._recipe = display_recipe(layout, self._k_a)
-            both = {**layout, **display_layout(layout, self._recipe)}
+            both = with_display(layout, self._recipe)
             changed = {e: k for e, k in both.items() if old.get(e) != k}
             self.rec.send_record_batch(style_batch(changed), index=None)
-            self.rec.log(META_LAYOUT, rr.AnyValues(layout_json=json.dumps(layout),
-                                                   schema=SCHEMA), static=True)
+            # display_json: the display series each entity's rows carry after its SI ones
+            self.rec.log(META_LAYOUT, rr.AnyValues(
+                layout_json=json.dumps(layout), schema=SCHEMA,
+                display_json=json.dumps(display_keys(self._recipe))), static=True)
             # rr.log is batched, send_record_batch is not: the layout must reach the file
             # before the rows it names, or a killed run leaves rows nobody can name
             self.rec.flush(timeout_sec=FLUSH_TIMEOUT_S)
@@ -715,7 +758,7 @@ class Recorder:
         """The default blueprint for the entities of ``layout`` (sent with the first rows;
         the final one, with legends placed on the whole run's ``data``, follows at the
         finish and is the file's last, the one the viewer opens)."""
-        both = {**layout, **display_layout(layout, self._recipe)} if layout else None
+        both = with_display(layout, self._recipe) if layout else None
         camera = None if self._geometry is None else rig_camera(self._geometry)
         self.rec.send_blueprint(default_blueprint(both, camera, data), make_active=True,
                                 make_default=True)
@@ -729,8 +772,9 @@ class Recorder:
                 if hasattr(runlog, "attach"):   # streamed: the envelope of what was sent
                     data = self._envelope.data()
                 else:
-                    blocks = entity_blocks(runlog, 0, runlog.n, self._k_a, layout)
-                    data = {**blocks, **display_blocks(blocks, self._recipe)}
+                    data = entity_blocks(runlog, 0, runlog.n, self._k_a, layout,
+                                         extra=recipe_widths(self._recipe))
+                    fill_display(data, layout, self._recipe)
             except Exception as exc:  # the legends' places are a nicety
                 log.warning("legend placement skipped: %s", exc)
         self._send_blueprint(layout, data)
@@ -757,13 +801,15 @@ class Recorder:
         return buf[:size]
 
     def _send_rows(self, lo: int, hi: int) -> None:
-        """Send the run's rows ``[lo, hi)``, one piece per run-log block they lie in."""
+        """Send the run's rows ``[lo, hi)`` in one batch."""
         runlog = self._runlog
         assert runlog is not None
-        while lo < hi:
-            block, first, end = runlog.window(lo, hi)
-            self._send_block(block, first, lo, end, final=self._final and end == runlog.n)
-            lo = end
+        gather = getattr(runlog, "gather", None)
+        if gather is not None:   # a streamed log: one piece, copied where it spans chunks
+            block, first = gather(lo, hi)
+            self._send_block(block, first, lo, hi, final=self._final and hi == runlog.n)
+            return
+        self._send_block(runlog, 0, lo, hi, final=self._final and hi == runlog.n)
 
     def _send_block(self, runlog: RunLog, first: int, lo: int, hi: int, final: bool) -> None:
         """Send the run's rows ``[lo, hi)``: rows ``[lo - first, hi - first)`` of the
@@ -772,11 +818,13 @@ class Recorder:
         layout = self._update_layout(runlog, a, b)
         n = hi - lo
         steps = np.arange(lo, hi, dtype=np.int64)
-        width = layout_width(layout)
-        buffer = self._buffer(n * (width + recipe_width(self._recipe)), np.float64)
-        blocks = entity_blocks(runlog, a, b, self._k_a, layout, buffer[:n * width])
-        # the viewer's display-unit copies (not in /meta/layout: export and replay stay SI)
-        blocks.update(display_blocks(blocks, self._recipe, buffer[n * width:]))
+        extra = recipe_widths(self._recipe)
+        width = layout_width(layout) + sum(extra.values())
+        buffer = self._buffer(n * width, np.float64)
+        blocks = entity_blocks(runlog, a, b, self._k_a, layout, buffer, extra)
+        # the viewer's degrees, after the SI series of their entity (not in /meta/layout's
+        # layout_json: export and replay stay SI)
+        fill_display(blocks, layout, self._recipe)
         if hasattr(self._runlog, "attach"):   # streamed: keep what the legends need
             self._envelope.add(blocks)
         batch = scalar_batch(steps, runlog.t[a:b], blocks)

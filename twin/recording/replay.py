@@ -343,6 +343,7 @@ def _decode(path: Path, store: Any, chunks: list[Any]) -> Recording:
     meta: dict[str, Any] | None = None
     outcome: dict[str, Any] | None = None
     layout_raw: dict[str, Any] | None = None
+    display_raw: dict[str, Any] | None = None
     schema: str | None = None
     parts: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
     times: list[tuple[np.ndarray, np.ndarray]] = []
@@ -356,6 +357,8 @@ def _decode(path: Path, store: Any, chunks: list[Any]) -> Recording:
                 schema = _static_text(rb, "schema")
             elif entity == META_LAYOUT and "layout_json" in names:
                 layout_raw = _static_json(rb, "layout_json", path, entity)
+                if "display_json" in names:   # the viewer's series after the SI ones
+                    display_raw = _static_json(rb, "display_json", path, entity)
                 _check_schema(path, _static_text(rb, "schema"), META_LAYOUT)
             elif entity == META_OUTCOME and "outcome_json" in names:
                 outcome = _static_json(rb, "outcome_json", path, entity)
@@ -383,7 +386,10 @@ def _decode(path: Path, store: Any, chunks: list[Any]) -> Recording:
     signals: dict[str, np.ndarray] = {}
     for entity, keys in layout.items():
         block = np.full((len(all_steps), len(keys)), np.nan)
+        shown = len((display_raw or {}).get(entity) or ())
         for steps, rows in parts.get(entity, ()):
+            if shown and rows.shape[1] == len(keys) + shown:
+                rows = rows[:, :len(keys)]   # the display series are not signals
             if rows.shape[1] > len(keys):
                 raise RecordingError(f"{path}: {entity} has {rows.shape[1]} series, its "
                                      f"layout names {len(keys)}")

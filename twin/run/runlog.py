@@ -511,6 +511,26 @@ class StreamingRunLog:
                     return block, first, min(hi, first + rows)
         raise RunLogStreamed(f"run log: row {lo} was streamed away (released, not kept)")
 
+    def gather(self, lo: int, hi: int) -> tuple[RunLog, int]:
+        """``(block, lo)``: the run's rows ``[lo, hi)`` in one :class:`RunLog` (a copy where
+        they span chunks, so that a reader sends them in one piece).
+
+        Raises
+        ------
+        RunLogStreamed
+            If a row of the range was dropped.
+        """
+        block, first, end = self.window(lo, hi)
+        if end >= hi:
+            return block, first
+        pieces = []
+        at = lo
+        while at < hi:
+            block, first, end = self.window(at, hi)
+            pieces.append((first, block, at - first, end - at))
+            at = end
+        return _merge(pieces, hi - lo), lo
+
     # ------------------------------------------------------------------ the whole run
     def figures(self, k_a: np.ndarray, split: int = 0) -> RunFigures:
         """:class:`RunFigures` of rows ``[0, split)`` and ``[split, n)``: the running figures
@@ -600,6 +620,33 @@ class StreamingRunLog:
         if name in _WHOLE_RUN:
             return getattr(self.assembled(), name)
         raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+
+
+def _merge(pieces: list[tuple[int, RunLog, int, int]], n: int) -> RunLog:
+    """One :class:`RunLog` of ``n`` rows from ``(first, block, start, rows)`` pieces: rows
+    ``[start, start + rows)`` of each block, in order (each block's row after its last
+    holds that row's tau). Flags and diagnostics missing in a piece are False and NaN."""
+    out = RunLog(n)
+    at = 0
+    for _, block, start, rows in pieces:
+        out.rows[at:at + rows + 1] = block.rows[start:start + rows + 1]
+        out.seq[at:at + rows] = block.seq[start:start + rows]
+        at += rows
+    last = pieces[-1][1]
+    out.rotor_speed_measured = last.rotor_speed_measured
+    for kind in ("flags", "diagnostics"):
+        store = getattr(out, kind)
+        for _, block, _, _ in pieces:
+            for key, arr in getattr(block, kind).items():
+                if key not in store:
+                    store[key] = np.full((max(n, 1), *arr.shape[1:]),
+                                         False if kind == "flags" else np.nan, dtype=arr.dtype)
+        at = 0
+        for _, block, start, rows in pieces:
+            for key, arr in getattr(block, kind).items():
+                store[key][at:at + rows] = arr[start:start + rows]
+            at += rows
+    return out
 
 
 def _assemble_named(whole: RunLog, pieces: list[tuple[int, RunLog, int]], kind: str) -> None:
