@@ -42,6 +42,7 @@ class BatchOfLaw:
 
     def __init__(self, model: Any, dt: float, n_rigs: int, **gains: Any) -> None:
         self.law = self.single(model, dt, **gains)
+        self.gains = self.law.gains          # the single-rig law's gains dataclass
         self.model = model
         self.dt = self.law.dt
         self.n_rigs = check_rigs(n_rigs)

@@ -31,7 +31,7 @@ import tomllib
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Self
+from typing import Any, ClassVar, Self
 
 import numpy as np
 
@@ -156,7 +156,12 @@ class Gains:
 
     Subclasses are ``@dataclass(frozen=True)`` with fields made by :func:`gain`. Their own
     ``__post_init__`` (for rules across fields) must call ``super().__post_init__()`` first.
+    A law that declares a gains dataclass holds its gains, an instance of it, as ``gains``.
     """
+
+    #: A law declares this dataclass (False only for the stand-in of a plugin law that
+    #: declares none: :func:`controllers.plugins.load_plugin`).
+    declared: ClassVar[bool] = True
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):

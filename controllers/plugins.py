@@ -41,7 +41,7 @@ import dataclasses
 import importlib
 import importlib.metadata
 import inspect
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from types import MappingProxyType
 from typing import TYPE_CHECKING, Any
 
@@ -134,6 +134,7 @@ def _no_gains(path: str) -> type[Gains]:
             return cls()
 
     NoGains.__qualname__ = NoGains.__name__ = f"NoGains[{path}]"
+    NoGains.declared = False
     return NoGains
 
 
@@ -185,9 +186,13 @@ def _gain_sets(path: str, cls: Any, gains: type[Gains]) -> Mapping[str, Mapping[
     return MappingProxyType({k: MappingProxyType(dict(v)) for k, v in sets.items()})
 
 
-def _build_checked(path: str, cls: Any) -> Any:
+def _build_checked(path: str, cls: Any, gains: type[Gains]) -> Any:
     def build(model: Any, dt: float, **kwargs: Any) -> Controller:
-        return check_instance(path, cls(model, dt, **kwargs))
+        law = check_instance(path, cls(model, dt, **kwargs))
+        if gains.declared and not isinstance(getattr(law, "gains", None), gains):
+            raise PluginError(f"{path}: declares gains_class {gains.__name__}, but its "
+                              f"instance holds no {gains.__name__} as .gains")
+        return law
 
     build.__qualname__ = build.__name__ = cls.__name__
     build.__wrapped_class__ = cls  # type: ignore[attr-defined]
@@ -234,11 +239,12 @@ def load_plugin(spec: str) -> ControllerEntry:
     gains = _check_class(path, obj)
     doc = (inspect.getdoc(obj) or "").strip().splitlines()
     name = str(getattr(obj, "name", "") or obj.__name__)
+    build = _build_checked(path, obj, gains)
     batch = getattr(obj, "batch", None)
     if batch is None:
-        batch = _each_rig(path, obj)
+        batch = _each_rig(build, gains)
     entry = ControllerEntry(
-        name=spec, cls=_build_checked(path, obj), label=str(getattr(obj, "label", name)),
+        name=spec, cls=build, label=str(getattr(obj, "label", name)),
         colour=str(getattr(obj, "colour", DEFAULT_PLUGIN_COLOUR)), gains=gains,
         summary=str(getattr(obj, "summary", "") or (doc[0] if doc else path)),
         gain_sets=_gain_sets(path, obj, gains), batch=batch,
@@ -287,10 +293,10 @@ def tune_space(entry: ControllerEntry) -> dict[str, tuple[float, float, int]]:
 
 
 # ------------------------------------------------------------------ N rigs, one law each
-def _each_rig(path: str, cls: Any) -> Any:
+def _each_rig(build: Callable[..., Controller], gains: type[Gains]) -> Any:
     def batch(model: Any, dt: float, n_rigs: int, **kwargs: Any) -> EachRig:
-        return EachRig([check_instance(path, cls(model, dt, **kwargs))
-                        for _ in range(int(n_rigs))])
+        laws = [build(model, dt, **kwargs) for _ in range(int(n_rigs))]
+        return EachRig(laws, gains=laws[0].gains if laws and gains.declared else None)
 
     return batch
 
@@ -303,15 +309,15 @@ class EachRig:
     index, as the batched laws do.
     """
 
-    def __init__(self, laws: list[Controller]) -> None:
+    def __init__(self, laws: list[Controller], gains: Gains | None = None) -> None:
         if not laws:
             raise ValueError("n_rigs must be >= 1, got 0")
         self.laws = laws
         self.n_rigs = len(laws)
         self.name = laws[0].name
         self.dt = laws[0].dt
-        self.gains = getattr(laws[0], "gains", None)
-        self.k_a = getattr(laws[0], "k_a", None)
+        #: the laws' gains (their gains dataclass), None for a law that declares none
+        self.gains = gains
 
     def reset(self) -> None:
         """Reset every rig's law."""

@@ -136,6 +136,12 @@ class ControllerEntry:
             raise ValueError(f"controller {self.name}: constraint_bound {bound!r} is not one "
                              f"of its gains ({', '.join(self.gains.field_names())})")
 
+    def gains_of(self, controller: Any) -> Gains | None:
+        """The gains a built law of this entry holds (its ``gains``, an instance of
+        :attr:`gains`: every built-in law, and a plugin law that declares a ``gains_class``,
+        which its build checks), or ``None`` for a plugin law that declares none."""
+        return controller.gains if self.gains.declared else None
+
     def bound_of(self, gains: Gains | Mapping[str, Any] | None) -> np.ndarray | None:
         """The law's output-error bound [pitch, yaw] (rad) in ``gains`` (a :class:`Gains`
         instance or a mapping of gain keywords), or ``None``: the law declares no bound,
@@ -252,9 +258,7 @@ def constraint_bound(controller: Any) -> np.ndarray | None:
     registry entry (:attr:`ControllerEntry.constraint_bound`), with the value of its gains;
     ``None`` for a law without one."""
     entry = law_entry(controller)
-    if entry.constraint_bound is None:
-        return None
-    return entry.bound_of(controller.gains)
+    return entry.bound_of(entry.gains_of(controller))
 
 
 def recorded_law(meta: Mapping[str, Any]) -> str | None:

@@ -99,3 +99,38 @@ def test_a_plugin_declares_its_bound_as_a_class_attribute(tmp_path, monkeypatch,
     with pytest.raises(plugins.PluginError, match="constraint_bound 'k_a' is not one of"):
         plugins.load_plugin("bad_bound_law:Bounded")
     plugins._CACHE.clear()
+
+
+def test_gains_of_is_the_declared_gains_or_none(tmp_path, monkeypatch, model):
+    for name, entry in REGISTRY.items():
+        law = entry.build(model, 0.001)
+        assert entry.gains_of(law) is law.gains and isinstance(law.gains, entry.gains), name
+    (tmp_path / "bare_law2.py").write_text(
+        "import numpy as np\n"
+        "from controllers.base import ControlOutput\n"
+        "class Zero:\n"
+        "    name = 'zero'\n"
+        "    def __init__(self, model, dt):\n"
+        "        self.dt = dt\n"
+        "    def reset(self):\n"
+        "        pass\n"
+        "    def compute(self, t, x, ref):\n"
+        "        return ControlOutput(np.zeros(2))\n"
+        "    def describe(self):\n"
+        "        return {'name': self.name}\n")
+    (tmp_path / "no_gains_attr.py").write_text(
+        _PLUGIN.format(bound=None).replace("self.dt, self.gains = dt, BoundGains(**gains)",
+                                           "self.dt = dt"))
+    monkeypatch.syspath_prepend(str(tmp_path))
+    plugins._CACHE.clear()
+    bare = plugins.load_plugin("bare_law2:Zero")
+    assert bare.gains_of(bare.build(model, 0.001)) is None
+    assert bare.build_batch(model, 0.001, 2).gains is None
+    assert constraint_bound(bare.build(model, 0.001)) is None
+    lax = plugins.load_plugin("no_gains_attr:Bounded")
+    with pytest.raises(plugins.PluginError, match="declares gains_class BoundGains, but its "
+                                                  "instance holds no BoundGains as .gains"):
+        lax.build(model, 0.001)
+    with pytest.raises(plugins.PluginError, match="holds no BoundGains"):
+        lax.build_batch(model, 0.001, 2)
+    plugins._CACHE.clear()
