@@ -1,16 +1,13 @@
-"""MAVLink 2 link layer shared by the host backend and the served twin.
+"""One MAVLink 2 connection (:class:`MavConnection`), shared by the host backend and the
+served twin: a transport (:mod:`twin.hal.mavlink.transports`) with its own codec, frame
+budgets and signing state.
 
 pymavlink is used only for its per-connection :class:`MAVLink` codec (common dialect,
 MAVLink 2): packing, and decoding of frames this module has already cut out and checked,
 except for the four per-step messages, which :mod:`twin.hal.mavlink.codec` frames and
 decodes (the same bytes, several times faster; it shares the codec's sequence number and
-signing state).
-Its ``mavutil`` connection classes and import-time dialect globals are not used. The
-transports are small socket wrappers chosen by URI, like ``mavutil.mavlink_connection``:
-``udpin:HOST:PORT`` (bind, answer whoever writes), ``udpout:HOST:PORT`` (a connected
-socket: the kernel drops datagrams from anyone but the peer), ``tcp:HOST:PORT`` (connect),
-``tcpin:HOST:PORT`` (listen, many clients), and serial devices (``/dev/ttyUSB0[:BAUD]``,
-needs ``pyserial``, the ``serial`` extra).
+signing state). Its ``mavutil`` connection classes and import-time dialect globals are not
+used.
 
 Receiving, in order, for every frame (:meth:`MavConnection.poll`):
 
@@ -22,7 +19,8 @@ Receiving, in order, for every frame (:meth:`MavConnection.poll`):
    many sockets a flood uses;
 2. with a signing key, the signature: a frame that is unsigned, wrongly signed, or not
    newer than its stream's last accepted timestamp is dropped *here*, before it is parsed,
-   whatever its message id, and before anyone learns its source (:class:`SigningState`);
+   whatever its message id, and before anyone learns its source
+   (:class:`~twin.hal.mavlink.signing.SigningState`);
 3. then it is decoded (CRC, payload): a per-step message by :mod:`twin.hal.mavlink.codec`,
    any other by pymavlink. Unknown message ids are counted in one bucket.
 
