@@ -204,3 +204,18 @@ def test_the_safety_flags_join_the_backends_sample_without_changing_it() -> None
     sim.read = lambda: sample   # type: ignore[method-assign]
     assert fresh.read() is sample and sample.flags["armed"] is False
     assert set(sample.flags) == {"armed", "saturated", "watchdog"}
+
+
+def test_commands_before_the_first_read_leave_the_watchdog_quiet() -> None:
+    """A host may write before it reads: the watchdog starts at the first read's rig time,
+    and the commands go through."""
+    back = _ClockRig()
+    rig = SafeRig(back, watchdog_s=0.1)
+    rig.open()
+    rig.arm()
+    rig.write(np.array([1.0, 1.0]))
+    rig.write(np.array([2.0, 2.0]))
+    back.t = 0.05
+    assert rig.read().flags["watchdog"] is False
+    rig.write(np.array([3.0, 3.0]))
+    np.testing.assert_array_equal(back.sent[-1], [3.0, 3.0])
