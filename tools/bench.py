@@ -530,12 +530,12 @@ NOTES = [
     "hyperthread). Under load every absolute figure is slower than on an idle machine (cache "
     "and SMT contention inflate CPU time too); the ratios move much less. `median` in (a) is "
     "the plain per-run mean, for comparison.",
-    "- Load. The ratios repeat within a few percent between runs in one load, but read about "
-    "10 % higher on a loaded machine than on a quiet one (the closed loop 6.5x at load 1-2 "
-    "and 5.8x at 2.4 on the same code, two sessions apart): a busy sibling hyperthread slows "
-    "interpreted Python more than MuJoCo's C. To judge a change to a step path, count "
-    "instructions instead (`python tools/step_instructions.py`, callgrind: the same on any "
-    "load), before and after on the same part.",
+    "- Load. The ratios repeat within a few percent between consecutive runs, but can move "
+    "by about 10 % between sessions at other loads (the ANNIBOCC loop on the same code: "
+    "6.49x at load average about 1, 6.00-6.10x at 12-18): contention on the shared cores "
+    "does not slow interpreted Python and MuJoCo's C alike. To judge a change to a step "
+    "path, count instructions instead (`python tools/step_instructions.py`, callgrind: the "
+    "same on any load), before and after on the same part.",
     "- The closed-loop figures include the bench's own window clock (a sink called every step, "
     "about 0.1 µs). A closed-loop step is `Twin.step` (`mj_step`, in contact with the gear "
     "slack more often than the bare step at rest, plus the gear copy and the checks), the "
