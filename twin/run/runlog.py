@@ -64,6 +64,10 @@ _NAN2 = [math.nan] * 2
 _DIAGNOSTIC_FLOATS, _FLAG_BYTES = 32, 8
 #: Rows per chunk of a :class:`StreamingRunLog` (4 s at 1 kHz; about 1.4 MB a chunk).
 CHUNK_ROWS = 4096
+#: Sealed chunks a :class:`StreamingRunLog` that keeps none holds for slow readers before its
+#: writer waits for them (the memory bound: this many chunks plus the current one), and the
+#: longest wait, s (a reader that stopped reading does not stop the run).
+MAX_UNREAD, READER_WAIT_S = 4, 1.0
 #: The ``tau`` columns of :attr:`RunLog.rows`.
 _TAU_COLS = slice(ROW_WIDTH - 2, ROW_WIDTH)
 #: Flags that mean a watchdog held the outputs at zero, and the rig's sensor-fault report.
@@ -73,10 +77,10 @@ LATCH_FLAGS, FAULT_FLAG = ("watchdog", "rig_watchdog"), "rig_sensor_fault"
 def run_log_bytes(steps: int, keep: bool = True) -> int:
     """Memory a run log of ``steps`` steps holds, bytes (an upper estimate): the float
     rows, the sequence numbers, and room for diagnostics and flags. ``keep`` False: a
-    :class:`StreamingRunLog` that keeps no chunks (three chunks in flight at most, the
-    current one and two the recorder has not released yet), whatever ``steps``."""
+    :class:`StreamingRunLog` that keeps no chunks (the current one and at most
+    :data:`MAX_UNREAD` its readers have not released yet), whatever ``steps``."""
     per_row = 8 * ROW_WIDTH + 8 + 8 * _DIAGNOSTIC_FLOATS + _FLAG_BYTES
-    return int(steps) * per_row if keep else 3 * CHUNK_ROWS * per_row
+    return int(steps) * per_row if keep else (MAX_UNREAD + 1) * CHUNK_ROWS * per_row
 
 
 def available_memory() -> int | None:
@@ -407,6 +411,7 @@ class StreamingRunLog:
         self.n = 0
         self._figures = None if k_a is None else RunFigures(k_a)
         self._lock = threading.Lock()
+        self._released = threading.Condition(self._lock)
         self._first = 0                      # the run's row of the current chunk's row 0
         self._cur = RunLog(self.chunk_rows)
         #: sealed blocks: (the run's row of their row 0, block, rows held)
@@ -463,6 +468,11 @@ class StreamingRunLog:
             self._sealed.append((self._first, old, c))
             self._cur, self._first = new, k
             self._drop()
+            # backpressure: a writer faster than its readers (a lockstep twin stepping far
+            # above real time) waits for them rather than hold ever more chunks
+            while (not self.keep and self._readers and len(self._sealed) > MAX_UNREAD
+                   and self._released.wait(READER_WAIT_S)):
+                pass
 
     def _drop(self) -> None:
         """Forget sealed chunks nobody needs (not kept, released by every reader)."""
@@ -487,12 +497,14 @@ class StreamingRunLog:
             if reader in self._readers:
                 self._readers[reader] = max(self._readers[reader], int(rows))
                 self._drop()
+                self._released.notify_all()
 
     def detach(self, reader: int) -> None:
         """Reader ``reader`` reads no more (its chunks may go)."""
         with self._lock:
             self._readers.pop(reader, None)
             self._drop()
+            self._released.notify_all()
 
     def window(self, lo: int, hi: int) -> tuple[RunLog, int, int]:
         """``(block, first, end)``: the run's rows ``[lo, end)`` (``end <= hi``, one block)
