@@ -215,3 +215,34 @@ def test_a_streamed_log_keeps_a_chunk_until_its_reader_releases_it():
         lg.window(3, 5)
     lg.detach(reader)
     assert lg.held_chunks == 1
+
+
+def test_a_writer_faster_than_its_reader_waits_for_it(monkeypatch):
+    """Backpressure: beyond MAX_UNREAD unread chunks the writer waits (bounded memory for a
+    lockstep twin far above real time), at most READER_WAIT_S a chunk (a reader that stopped
+    does not stop the run); a reader that keeps up costs no wait."""
+    import time
+
+    import twin.run.runlog as runlog_mod
+    from twin.run.runlog import MAX_UNREAD, StreamingRunLog
+
+    monkeypatch.setattr(runlog_mod, "READER_WAIT_S", 0.05)
+    rng = np.random.default_rng(2)
+    for keeps_up in (True, False):
+        lg = StreamingRunLog(np.array([0.1, 0.1]), chunk_rows=2, keep=False)
+        reader = lg.attach()
+        waits, wait = [], lg._released.wait
+        lg._released.wait = (lambda timeout, waits=waits, wait=wait:
+                             waits.append(timeout) or wait(timeout))
+        t0 = time.perf_counter()
+        for k in range(2 * (MAX_UNREAD + 4)):
+            parts, sample, ref = _step(rng, k)
+            lg.put_step(k, 0.1 * k, sample, ref, ControlOutput(parts["u_d"]), parts["u_sent"],
+                        0.0, 0.0)
+            if keeps_up:
+                lg.release(reader, lg.n - 1)
+        waited = time.perf_counter() - t0
+        if keeps_up:
+            assert waits == [] and lg.held_chunks <= 2
+        else:   # one timed-out wait per chunk beyond MAX_UNREAD
+            assert len(waits) == 3 and waited >= 3 * 0.05 and lg.held_chunks == MAX_UNREAD + 4
