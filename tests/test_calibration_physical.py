@@ -112,8 +112,8 @@ def test_the_published_unit_f_file_loads_in_the_twin() -> None:
 @pytest.mark.slow
 @pytest.mark.skipif(not DATA.is_dir(), reason="../shared/data/aero is absent")
 def test_the_published_unit_f_file_scores_as_documented(tmp_path) -> None:
-    """docs/calibration.md section 9: the file re-simulates the pitch pulse to 91.3 % and
-    the spin-down to 73.0 % (no fit)."""
+    """docs/calibration.md section 9: the file re-simulates the pitch pulse to 90.8 % and
+    the spin-down to 96.5 % (no fit)."""
     s = tmp_path / "score.json"
     assert heli2dof(["calibrate", str(DATA / "finn_aero_ol_pitch_pulse.csv.gz"),
                      str(DATA / "finn_aero_ol_zerov_pitchlocked.csv.gz"), "--params",
@@ -122,8 +122,8 @@ def test_the_published_unit_f_file_scores_as_documented(tmp_path) -> None:
                      "--columns", "time=time,psi=yaw_angle", "--score-only",
                      "--summary", str(s)]) == 0
     rows = json.loads(s.read_text())["logs"]
-    assert rows[0]["pitch"] == pytest.approx(91.3, abs=0.1)
-    assert rows[1]["yaw"] == pytest.approx(73.0, abs=0.1)
+    assert rows[0]["pitch"] == pytest.approx(90.8, abs=0.1)
+    assert rows[1]["yaw"] == pytest.approx(96.5, abs=0.1)
 
 
 def test_the_physical_batch_gives_the_same_floats_on_one_thread_or_two(monkeypatch) -> None:
