@@ -161,3 +161,17 @@ def test_the_log_simulator_is_the_twin_with_beam_drag_and_reverse_thrust() -> No
     out = LogSimulator(lg).run([p, AERO])
     assert np.array_equal(out[0], lg.y)
     assert not np.array_equal(out[1], out[0])
+
+
+def test_a_physical_base_with_its_mass_on_the_axis_has_a_search_box_for_L() -> None:
+    """The published unit F file has L = 0 (its encoder zero is the hanging rest): L's box
+    spans both signs instead of collapsing to [0, 0]; the new beam terms have boxes too."""
+    from twin.calibration.fit import bounds_for
+    from twin.plant.params import load_params
+
+    p = load_params(UNIT_F)
+    assert p.L == 0.0
+    lo, hi = bounds_for("L", p)
+    assert lo < 0.0 < hi
+    assert bounds_for("beam_tilt", p) == (-0.5, 0.5)
+    assert bounds_for("beam_drag_yaw", p)[1] > 0.0

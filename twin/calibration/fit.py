@@ -220,6 +220,9 @@ def bounds_for(name: str, base: HeliParams) -> tuple[float, float]:
         # down to nearly 0: an encoder zeroed where a pendulum rig hung reads its rest as
         # level, which the twin reproduces with the mass (almost) straight below the axis
         return b / 1000, 4 * b
+    if name == "beam_tilt":
+        # the beam's principal axes from its frame: unit F's free swing wants 0.155 rad
+        return -0.5, 0.5
     if name in ("B1", "B2"):
         lo, hi = sorted((b / 10, b * 10))
         return lo, hi
