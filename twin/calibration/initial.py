@@ -25,6 +25,7 @@ from scipy.signal import savgol_filter
 
 from twin.calibration.logs import ExperimentLog
 from twin.plant.backlash import play
+from twin.plant.equations import pitch_inertia, yaw_inertia
 from twin.plant.params import HeliParams
 
 __all__ = ["equation_error_start", "WINDOW_S"]
@@ -68,7 +69,7 @@ def equation_error_start(logs: Sequence[ExperimentLog], base: HeliParams,
         tau = np.clip(tau, -base.voltage_limits, base.voltage_limits)
         if 0 in lg.measured_axes and lg.lock != "pitch":
             th, dth, ddth = _derivatives(lg.y[:, 0], lg.period)
-            j = base.Jp + base.m * (base.L**2 + base.h**2)
+            j = pitch_inertia(base)
             # unknowns: Kpp, Kpy, mgL, mgh, Dp, Cp
             rows_p.append(np.column_stack([tau[:, 0], tau[:, 1], -np.cos(th), -np.sin(th),
                                            -dth, -np.tanh(dth / 0.01)]))
@@ -76,8 +77,7 @@ def equation_error_start(logs: Sequence[ExperimentLog], base: HeliParams,
         if 1 in lg.measured_axes and lg.lock != "yaw":
             ps, dps, ddps = _derivatives(lg.y[:, 1], lg.period)
             th0 = lg.initial_state[0]
-            r = base.L * np.cos(th0) + base.h * np.sin(th0)
-            j = base.Jy + base.m * r**2
+            j = yaw_inertia(base, th0)
             # unknowns: Kyp, Kyy, Dy, Cy
             rows_y.append(np.column_stack([tau[:, 0], tau[:, 1], -dps, -np.tanh(dps / 0.01)]))
             rhs_y.append(j * ddps)

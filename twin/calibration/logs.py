@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from twin.errors import TwinError
+from twin.plant.equations import pitch_inertia, pitch_inertia_formula
 from twin.plant.model_builder import LOCKS
 from twin.plant.params import HeliParams
 
@@ -265,13 +266,13 @@ def _check(path: Path, names: dict[str, str], t: np.ndarray, u: np.ndarray, y: n
                        f"{dt[k]:.6g} s at sample {k + 1} against a median of {med:.6g} s "
                        "(resample the log to a fixed rate)")
     duration = float(t[-1] - t[0])
-    j_pitch = base.Jp + base.m * (base.L**2 + base.h**2)
+    j_pitch = pitch_inertia(base)
     t_mech = j_pitch / base.Dp if base.Dp > 0 else 0.0
     need = max(MIN_DURATION_S, min(t_mech, 10.0))
     if duration < need:
         raise LogError(f"{path}: column '{col}' spans {duration:.3g} s; too short for the "
                        f"dynamics (at least {need:.3g} s: the base's pitch time constant "
-                       f"(Jp + m L^2) / Dp = {t_mech:.3g} s, and never under "
+                       f"({pitch_inertia_formula(base)}) / Dp = {t_mech:.3g} s, and never under "
                        f"{MIN_DURATION_S:g} s)")
     for role, limit in (("theta", DEGREES_PITCH_RAD), ("psi", DEGREES_YAW_RAD)):
         arr = arrays[role]

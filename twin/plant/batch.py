@@ -38,6 +38,7 @@ from mujoco import batch as mjbatch
 
 from controllers.base import Reference
 from twin.errors import NonFiniteCommand, SimulationUnstable, TimingError
+from twin.plant.equations import rate_filter_gain
 from twin.plant.model_builder import ModelIndex, build_model, set_air_ctrl
 from twin.plant.params import HeliParams, resolve_params
 
@@ -220,11 +221,8 @@ class BatchTwin:
         self._vmin = -vmax
         self._res = np.array([p.encoder_resolution for p in rigs])  # (N, 2), 0 = exact
         self._quantised = bool(np.any(self._res > 0))
-        gains = []
-        for p in rigs:
-            wf = p.rate_filter_rad_s
-            gains.append(1.0 if wf is None else 1.0 - math.exp(-wf * self.control_period))
-        self._rate_gain = np.array(gains)[:, None]
+        self._rate_gain = np.array([rate_filter_gain(p, self.control_period)
+                                    for p in rigs])[:, None]
         self._tau = np.zeros((self.n_rigs, 2))
         self._scratch = np.empty(self.n_rigs)
         self._meas_angles = np.zeros((self.n_rigs, 2))

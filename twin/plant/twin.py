@@ -22,6 +22,7 @@ import mujoco
 import numpy as np
 
 from twin.errors import NonFiniteCommand, SimulationUnstable, TimingError
+from twin.plant.equations import rate_filter_gain
 from twin.plant.model_builder import ModelIndex, build_model, set_air_ctrl, set_lock_angle
 from twin.plant.params import HeliParams, resolve_params
 from twin.plant.voltages import voltage_pair
@@ -127,8 +128,7 @@ class Twin:
         self._resf = (float(res[0]), float(res[1]))
         # encoder rates: finite difference through a first-order low-pass (the discrete
         # form of w s / (s + w)); gain 1 (no filter) where the preset gives no cutoff
-        wf = self.params.rate_filter_rad_s
-        self._rate_gain = 1.0 if wf is None else 1.0 - math.exp(-wf * self.control_period)
+        self._rate_gain = rate_filter_gain(self.params, self.control_period)
         self._tau = (0.0, 0.0)
         self._u_d = (0.0, 0.0)
         self._steps = 0

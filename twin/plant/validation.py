@@ -14,6 +14,7 @@ import mujoco
 import numpy as np
 
 from twin.plant.backlash import play
+from twin.plant.equations import ideal_accel
 from twin.plant.model_builder import ModelIndex, build_model, set_air_ctrl
 from twin.plant.params import HeliParams
 from twin.plant.twin import Twin
@@ -28,28 +29,9 @@ FRICTION_CLEAR_RAD_S = 0.2
 
 
 def plant_accel(p: HeliParams, x1: np.ndarray, x2: np.ndarray, tau: np.ndarray) -> np.ndarray:
-    """[theta_ddot, psi_ddot] of the extended plant (rad/s^2), for ``x2`` clear of zero.
-
-    The point mass m sits at (L, 0, -h) in the pitch frame, so its horizontal radius is
-    r = L cos(theta) + h sin(theta) and r' = dr/dtheta = h cos(theta) - L sin(theta)::
-
-        (Jp + m (L^2 + h^2)) theta'' = Kpp Vp + Kpy Vy - m g (L cos + h sin) - Dp theta'
-                                       - Cp sgn(theta') + m r r' psi'^2
-        (Jy + m r^2) psi'' = Kyp Vp + Kyy Vy - Dy psi' - Cy sgn(psi') - 2 m r r' theta' psi'
-
-    With h = Cp = Cy = 0 these are eqs. (4)-(5).
-    """
-    th = float(x1[0])   # the yaw angle does not enter
-    dth, dps = float(x2[0]), float(x2[1])
-    vp, vy = float(tau[0]), float(tau[1])
-    c, s = np.cos(th), np.sin(th)
-    r = p.L * c + p.h * s
-    dr = p.h * c - p.L * s
-    pitch = (p.Kpp * vp + p.Kpy * vy - p.m * p.g * (p.L * c + p.h * s) - p.Dp * dth
-             - p.coulomb_pitch * np.sign(dth) + p.m * r * dr * dps**2)
-    yaw = (p.Kyp * vp + p.Kyy * vy - p.Dy * dps - p.coulomb_yaw * np.sign(dps)
-           - 2.0 * p.m * r * dr * dth * dps)
-    return np.array([pitch / (p.Jp + p.m * (p.L**2 + p.h**2)), yaw / (p.Jy + p.m * r**2)])
+    """[theta_ddot, psi_ddot] of the ideal structure's extended plant (rad/s^2): the
+    equations of :func:`twin.plant.equations.ideal_accel`, their one home."""
+    return ideal_accel(p, x1, x2, tau)
 
 
 def qacc_fidelity(params: HeliParams, rng: np.random.Generator, n: int = 1000,
