@@ -26,7 +26,6 @@ from pathlib import Path
 import numpy as np
 
 from twin.errors import TwinError
-from twin.plant.equations import pitch_inertia, pitch_inertia_formula
 from twin.plant.model_builder import LOCKS
 from twin.plant.params import HeliParams
 
@@ -266,13 +265,15 @@ def _check(path: Path, names: dict[str, str], t: np.ndarray, u: np.ndarray, y: n
                        f"{dt[k]:.6g} s at sample {k + 1} against a median of {med:.6g} s "
                        "(resample the log to a fixed rate)")
     duration = float(t[-1] - t[0])
-    j_pitch = pitch_inertia(base)
+    # the hinge's Jp and the mass's lever (equations.pitch_inertia without the physical
+    # beam and rotors: a physical base's true 0.02 kg m^2 would ask 6 s of an AERO log)
+    j_pitch = base.Jp + base.m * (base.L**2 + base.h**2)
     t_mech = j_pitch / base.Dp if base.Dp > 0 else 0.0
     need = max(MIN_DURATION_S, min(t_mech, 10.0))
     if duration < need:
         raise LogError(f"{path}: column '{col}' spans {duration:.3g} s; too short for the "
                        f"dynamics (at least {need:.3g} s: the base's pitch time constant "
-                       f"({pitch_inertia_formula(base)}) / Dp = {t_mech:.3g} s, and never under "
+                       f"(Jp + m (L^2 + h^2)) / Dp = {t_mech:.3g} s, and never under "
                        f"{MIN_DURATION_S:g} s)")
     for role, limit in (("theta", DEGREES_PITCH_RAD), ("psi", DEGREES_YAW_RAD)):
         arr = arrays[role]
