@@ -222,7 +222,7 @@ def test_the_unit_f_file_with_the_closed_loop_hold_keeps_the_open_loop_thrust():
     ol = load_params(ROOT / "docs" / "calibration" / "quanser-aero-unitF.toml")
     cl = load_params(ROOT / "docs" / "validation" / "quanser-aero-unitF-cl.toml")
     assert cl.thrust_pitch * cl.thrust_reverse_pitch == pytest.approx(ol.thrust_pitch, rel=1e-12)
-    assert cl.thrust_pitch / ol.thrust_pitch == pytest.approx(1.290, rel=1e-12)
+    assert cl.thrust_pitch / ol.thrust_pitch == pytest.approx(0.969, rel=1e-12)
     same = {k: v for k, v in cl.replace(thrust_pitch=ol.thrust_pitch, thrust_reverse_pitch=1.0,
                                         Kpp=ol.Kpp, name=ol.name, source=ol.source)
             .__dict__.items()}
@@ -232,7 +232,9 @@ def test_the_unit_f_file_with_the_closed_loop_hold_keeps_the_open_loop_thrust():
 @pytest.mark.skipif(not AERO_LOG.exists(), reason="../shared/data is absent")
 @pytest.mark.parametrize("params, pitch_fit, hold_pct", [
     ("docs/calibration/quanser-aero-unitF.toml", 90.0, 10.0),
-    ("docs/validation/quanser-aero-unitF-cl.toml", 95.0, 5.0)])
+    # (the -cl file's 5 % hold was the first open-loop file's; on the second, which balances
+    # the hold within its friction already, x 0.969 leaves 8.4 %)
+    ("docs/validation/quanser-aero-unitF-cl.toml", 95.0, 10.0)])
 def test_the_unit_f_twins_on_the_whole_closed_loop_log(params, pitch_fit, hold_pct, tmp_path,
                                                        monkeypatch):
     """docs/validation.md's calibrated rows: the PD log's whole 30 s, the file's fitted play
@@ -255,12 +257,13 @@ def test_the_unit_f_twins_on_the_whole_closed_loop_log(params, pitch_fit, hold_p
 @pytest.mark.skipif(not AERO_LOG.exists(), reason="../shared/data is absent")
 def test_the_static_check_balances_the_file_with_the_closed_loop_hold(tmp_path, monkeypatch,
                                                                       capsys):
-    """docs/examples/aero_static_check.py at the rig's hold: the open-loop file lacks 3 mN m of
-    pitch torque (forward thrust x 1.290 balances it), the file with the hold balances."""
+    """docs/examples/aero_static_check.py at the rig's hold: the second open-loop file is within
+    its friction of the hold (forward thrust x 0.969 balances it; the first file needed x 1.290),
+    the file with the hold balances."""
     monkeypatch.syspath_prepend(str(EXAMPLES))
     from aero_static_check import main as check
 
-    for params, factor in (("docs/calibration/quanser-aero-unitF.toml", "x 1.290"),
+    for params, factor in (("docs/calibration/quanser-aero-unitF.toml", "x 0.969"),
                            ("docs/validation/quanser-aero-unitF-cl.toml", "x 1.000")):
         assert check([str(AERO_LOG), str(ROOT / params)]) == 0
         assert f"balances pitch: {factor}" in capsys.readouterr().out
