@@ -119,13 +119,7 @@ from controllers.annibocc_law import (
     updated_weights,
     weight_norm2,
 )
-from controllers.base import (
-    ControlOutput,
-    PackedDiagnostics,
-    Reference,
-    pair_floats,
-    state_floats,
-)
+from controllers.base import ControlOutput, PackedDiagnostics, Reference, pair_floats, state_floats
 from controllers.errors import NonFiniteOutput
 from controllers.model import HeliModel, eq7
 from controllers.rbf import activations
