@@ -16,7 +16,7 @@ import twin
 from controllers import DEFAULT_K_A, Controller, ReferenceGenerator
 from controllers.base import json_ready
 from controllers.plugins import PluginError
-from controllers.registry import constraint_bound
+from controllers.registry import ControllerEntry, law_entry
 from twin.plant.params import HeliParams
 
 __all__ = ["PAPER_DURATION_S", "run_metadata", "git_commit", "scenario_k_a"]
@@ -44,11 +44,18 @@ def scenario_k_a(controller: Controller) -> np.ndarray:
     for every other law, the ANNIBOCC default, so that every controller is held to the same
     bound.
     """
-    try:
-        k_a = constraint_bound(controller)
-    except PluginError:   # no law of the registry (a test's stand-in): it declares no bound
-        k_a = None
+    entry = _entry(controller)
+    k_a = None if entry is None else entry.bound_of(entry.gains_of(controller))
     return np.asarray(DEFAULT_K_A if k_a is None else k_a, dtype=float)
+
+
+def _entry(controller: Controller) -> ControllerEntry | None:
+    """The registry entry of a built controller (:func:`controllers.registry.law_entry`), or
+    None for one that is no law of the registry (a test's stand-in): it declares nothing."""
+    try:
+        return law_entry(controller)
+    except PluginError:
+        return None
 
 
 def run_metadata(
@@ -73,7 +80,8 @@ def run_metadata(
     """
     from controllers.plugins import law_plugin_path
 
-    gains = getattr(controller, "gains", None)
+    entry = _entry(controller)
+    gains = None if entry is None else entry.gains_of(controller)
     return json_ready({
         "package": "heli2dof",
         "version": twin.__version__,
@@ -83,7 +91,7 @@ def run_metadata(
         "controller_settings": controller.describe(),
         "gain_set": gain_set,
         "gain_overrides": dict(gain_overrides or {}),
-        "gains": gains.as_dict() if hasattr(gains, "as_dict") else None,
+        "gains": None if gains is None else gains.as_dict(),
         "plant": plant.to_dict(),
         "nominal": nominal.to_dict(),
         "reference": reference.describe(),
