@@ -111,7 +111,9 @@ def test_numba_batch_equals_numpy_batch() -> None:
     fast = _run_batch_and_singles("numba")
     slow = _run_batch_and_singles("numpy")
     np.testing.assert_allclose(fast[3], slow[3], rtol=1e-12, atol=1e-12)
-    np.testing.assert_array_equal(fast[0].weights, slow[0].weights)
+    # The compiled step runs libm's exp and an ordered sum, numpy its SIMD exp and BLAS: the
+    # same law to round-off (bit for bit within each backend: test_controllers_one_step).
+    np.testing.assert_allclose(fast[0].weights, slow[0].weights, rtol=1e-12, atol=1e-12)
 
 
 def _rigs_with_own_parameters() -> list:
