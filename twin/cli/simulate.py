@@ -187,7 +187,8 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--summary", type=Path, default=None, metavar="PATH.json",
                    help="also write the summary as JSON here (default: print only)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.set_defaults(func=run_simulate, stop_guard=None)   # main() sets its signal guard
+    # main() sets its signal guard; validate and sweep parse with this parser too
+    p.set_defaults(func=run_simulate, stop_guard=None, command="simulate")
     return p
 
 
@@ -238,7 +239,7 @@ def resolve_gains(args: argparse.Namespace, params_name: str
                                  law=entry.name)
         overrides.update(data)
     for note in notes:   # once the gains are valid: an error stays the one line
-        print(f"heli2dof {getattr(args, 'command', None) or 'simulate'}: note: {note}",
+        print(f"heli2dof {args.command}: note: {note}",
               file=sys.stderr)
     gains = entry.gains.from_mapping(overrides, source="the gains", base=base, law=entry.name)
     return set_name, gains.as_dict(), overrides
