@@ -338,3 +338,20 @@ def test_the_physical_rig_runs_in_a_sweep_and_the_gymnasium_env() -> None:
     batch = BatchTwin("quanser-aero", 4, nthread=1)
     batch.step(np.full((4, 2), 5.0))
     assert np.all(batch.rotor_speed[:, 0] > 0.0)
+
+
+@pytest.mark.parametrize("name", ["quanser-aero-unitF.toml", "quanser-aero-unitF-table.toml",
+                                  "quanser-aero2-unitD.toml"])
+def test_the_calibrated_unit_files_load_and_step(name: str) -> None:
+    from pathlib import Path
+
+    from twin.plant.params import load_params
+
+    p = load_params(Path(__file__).resolve().parents[1] / "docs" / "calibration" / name)
+    assert p.physical and p.with_nominal_gains() == p
+    tw = Twin(p)
+    tw.reset(p.rest_pitch)
+    for _ in range(100):
+        tw.step([10.0, 5.0])
+    assert np.isfinite(tw.state).all() and tw.rotor_speed[0] > 0
+
