@@ -154,9 +154,12 @@ def bring_up(rig: Any, uri: str, *, ask: Callable[[str], bool], say: Callable[[s
     says the turn is done (None: wait ``turn_s``); ``can_turn`` False skips the turn (the
     twin has no hands). The rig is disarmed and closed on return.
     """
+    from twin.hal.quanser import QuanserRig
+
     p = rig.params
     res = p.encoder_resolution
-    qmap = getattr(rig, "qmap", None)
+    # a quanser: board has a wiring map (its encoder quanta, and what this check corrects)
+    qmap = rig.rig.qmap if isinstance(rig.rig, QuanserRig) else None
     quanta = np.array(qmap.quanta) if qmap is not None else np.where(res > 0, res, 2e-3 / 3)
     moved = MOVED_COUNTS * quanta
     report = BringUp(uri=uri, preset=p.name)
