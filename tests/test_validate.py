@@ -232,6 +232,10 @@ def test_the_unit_f_file_with_the_closed_loop_hold_keeps_the_open_loop_thrust():
 @pytest.mark.skipif(not AERO_LOG.exists(), reason="../shared/data is absent")
 @pytest.mark.parametrize("params, pitch_fit, hold_pct", [
     ("docs/calibration/quanser-aero-unitF.toml", 90.0, 10.0),
+    # docs/validation.md's first-file tables (91.1 / 94.6 %, +3.7 / +8.3 %; with the hold
+    # 96.3 / 95.0 %, -2.7 / +3.7 %)
+    ("docs/validation/quanser-aero-unitF-first.toml", 90.0, 10.0),
+    ("docs/validation/quanser-aero-unitF-first-cl.toml", 95.0, 5.0),
     # (the -cl file's 5 % hold was the first open-loop file's; on the second, which balances
     # the hold within its friction already, x 0.969 leaves 8.4 %)
     ("docs/validation/quanser-aero-unitF-cl.toml", 95.0, 10.0)])
