@@ -73,7 +73,8 @@ PHYSICAL_FITTABLE: tuple[str, ...] = (
     "motor_gain_pitch", "motor_emf_pitch", "rotor_inertia_pitch", "thrust_pitch", "drag_pitch",
     "motor_gain_yaw", "motor_emf_yaw", "rotor_inertia_yaw", "thrust_yaw", "drag_yaw",
     "rotor_arm_pitch", "rotor_arm_yaw", "kappa", "B1", "B2", "m",
-    "beam_drag_pitch", "beam_drag_yaw", "thrust_reverse_pitch", "thrust_reverse_yaw")
+    "beam_drag_pitch", "beam_drag_yaw", "thrust_reverse_pitch", "thrust_reverse_yaw",
+    "beam_tilt")
 #: Which member of an unidentifiable combination is held at its base value, first first:
 #: the ones a lab measures independently (mass on a scale, inertias from CAD, the gear's
 #: slope, the arm length with a ruler) before the ones only a log shows.
@@ -82,7 +83,8 @@ HOLD_ORDER: tuple[str, ...] = ("m", "Jp", "Jy", "beam_iyy", "beam_izz", "beam_ix
                                "motor_emf_pitch", "motor_emf_yaw", "motor_gain_pitch",
                                "motor_gain_yaw", "L", "B1", "B2", "Kpy", "Kyp",
                                "rotor_inertia_pitch", "rotor_inertia_yaw", "drag_pitch",
-                               "drag_yaw", "h", "Kpp", "Kyy", "thrust_reverse_pitch",
+                               "drag_yaw", "beam_tilt", "h", "Kpp", "Kyy",
+                               "thrust_reverse_pitch",
                                "thrust_reverse_yaw", "thrust_pitch", "thrust_yaw",
                                "beam_drag_pitch", "beam_drag_yaw",
                                "Dp", "Dy", "coulomb_pitch", "coulomb_yaw")
@@ -119,7 +121,7 @@ HELD_REFIT_NFEV = 6
 FD_STEP = 1e-3
 
 _PITCH = {"Jp", "Dp", "Kpp", "Kpy", "L", "h", "coulomb_pitch", "beam_iyy", "thrust_pitch",
-          "beam_drag_pitch"}
+          "beam_drag_pitch", "beam_tilt"}
 _YAW = {"Jy", "Dy", "Kyp", "Kyy", "coulomb_yaw", "beam_izz", "thrust_yaw", "beam_drag_yaw"}
 #: The rotor parameters of each voltage channel (physical structure).
 _ROTOR = {ch: tuple(f"{k}_{ch}" for k in ("motor_gain", "motor_emf", "rotor_inertia",
