@@ -550,7 +550,12 @@ NOTES = [
     "- Batch (c): the goal's baseline is MuJoCo's batch engine on the same batch (the same "
     "per-rig models) replaying the controls the loop applied, in one `rollout` call; the loop "
     "adds the law's arithmetic over 1024 rigs, one `Batch.step` call per control step with the "
-    "gear copy, and the sweep's envelope, clamp and metrics.",
+    "gear copy, and the sweep's envelope, clamp and metrics. The loop is what `heli2dof sweep` "
+    "runs per batch (its rigs' models are built before it, and are not in the figure). Of the "
+    "loop, ANNIBOCC's batched kernel (one thread, 150 RBF nodes per rig) costs about as much "
+    "per rig-step as the calling thread's share of the physics (cProfile, 1024 rigs: 0.33 s "
+    "of 200 steps against 0.45 s in `Batch.step`), the rest of the sweep's step about a "
+    "tenth: the law bounds this ratio near 1/2.",
     "",
 ]
 
@@ -772,8 +777,9 @@ def _batch_section(args: argparse.Namespace, lines: list[str], goals: list[str])
     frac_sweep = float("nan")
     sweep = sweep_loop_case(n_rigs, bdur)
     default_b = sweep.batch_size  # type: ignore[attr-defined]
+    nb = -(-n_rigs // default_b)
     cases = [(f"`heli2dof sweep -n {n_rigs}` (its default `--batch-size {default_b}`: "
-              f"{-(-n_rigs // default_b)} batches of `run_batch`, drawn ±20 % rigs)", sweep)]
+              f"{nb} batch{'es' if nb > 1 else ''} of `run_batch`, drawn ±20 % rigs)", sweep)]
     if default_b != n_rigs:
         cases.append((f"`heli2dof sweep -n {n_rigs} --batch-size {n_rigs}` (one batch)",
                       sweep_loop_case(n_rigs, bdur, n_rigs)))
