@@ -727,19 +727,21 @@ class LogFit:
         that it looks for the next combination among the others. On the start ``window``
         a parameter the window does not excite (a tail rotor that starts later in the log)
         is left out of the test but not held: the whole logs judge it."""
-        names, jac = self._span_ties(sol.jac, all_names)
         effect = _excitation(sol.jac, _segments(data),
                              _excitation_steps(all_names, sol.x, self.base))
-        dead = [n for i, n in enumerate(all_names)
-                if n in names and effect[i] < EXCITATION_MIN_FIT]
-        if window and dead:
-            jac = jac[:, [i for i, n in enumerate(names) if n not in dead]]
-            names, dead = [n for n in names if n not in dead], []
-        if not names:
+        dead = [n for i, n in enumerate(all_names) if effect[i] < EXCITATION_MIN_FIT]
+        # a column the logs do not excite is no member of a correlated group (its zero
+        # column would lie "in the span" of any): it is tested apart, first
+        live = [i for i, n in enumerate(all_names) if n not in dead]
+        names, jac = self._span_ties(sol.jac[:, live], [all_names[i] for i in live])
+        if window:
+            dead = []
+        if not names and not dead:
             return set()
-        _, sv, vt = _collinearity(jac)
-        self.say(f"{len(names)} parameters: cost {sol.cost:.4g}, collinearity index "
-                 f"{1 / max(sv[-1], 1e-300):.3g}")
+        if names:
+            _, sv, vt = _collinearity(jac)
+            self.say(f"{len(names)} parameters: cost {sol.cost:.4g}, collinearity index "
+                     f"{1 / max(sv[-1], 1e-300):.3g}")
         if dead:
             self.ties.extend(Tie(n, (), "the logs do not excite it: moving it by "
                                     f"{100 * EXCITATION_STEP:.0f} % changes no log's fit by "
