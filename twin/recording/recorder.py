@@ -113,11 +113,12 @@ FLUSH_TIMEOUT_S = 5.0
 #: viewer shows, a tenth of the cost; the pose at the time cursor lags by < 10 ms).
 RIG_EVERY = 10
 #: Longest planned run whose file gets an RRD footer, s of run time. A footer is a manifest
-#: of every chunk (one per entity per send: about 100 a second in real time), which the
-#: writer holds in memory until the file closes (about 0.3 kB a chunk: 100 MB an hour);
-#: a longer run's file is written without one (still a valid RRD: replay reads it, and
-#: ``heli2dof replay RUN.rrd --repair`` or ``rerun rrd optimize`` adds one).
-FOOTER_MAX_S = 600.0
+#: of every chunk (one per entity per send: about 80 a second in real time), which the
+#: writer holds in memory until the file closes: measured 6.7 MiB a minute in real time
+#: (a 600 s run grew from 268 to 335 MiB), 0.3 kB a chunk in a synthetic test. A longer
+#: run's file is written without one (still a valid RRD: replay reads it, and ``heli2dof
+#: replay RUN.rrd --repair`` or ``rerun rrd optimize`` adds one).
+FOOTER_MAX_S = 120.0
 #: Reused send buffers kept per dtype (two chunks in flight are the most seen).
 _POOL_BUFFERS = 3
 
