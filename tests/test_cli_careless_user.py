@@ -316,7 +316,8 @@ def test_sigterm_and_sighup_stop_like_ctrl_c(tmp_path):
     procs = {}
     for sig in (signal.SIGTERM, signal.SIGHUP):
         rrd, summary = tmp_path / f"{sig.name}.rrd", tmp_path / f"{sig.name}.json"
-        procs[sig] = (_cli("simulate", "--duration", "300", "--rrd", str(rrd), "--summary",
+        # 120 s: a run planned longer is recorded without a footer (recorder.FOOTER_MAX_S)
+        procs[sig] = (_cli("simulate", "--duration", "120", "--rrd", str(rrd), "--summary",
                            str(summary), "--quiet"), rrd, summary)
     for sig, (proc, rrd, _) in procs.items():
         _wait_for_size(rrd, 300_000, proc)   # a few chunks are in
@@ -334,7 +335,7 @@ def test_sigterm_and_sighup_stop_like_ctrl_c(tmp_path):
 
         written = json.loads(summary.read_text())
         assert written["stop_signal"] == sig.name and written["stop_reason"] == "interrupted"
-        assert 0 < rec.n == written["steps"] == rec.outcome["steps"] < 300_000
+        assert 0 < rec.n == written["steps"] == rec.outcome["steps"] < 120_000
         np.testing.assert_array_equal(rec.steps, np.arange(rec.n))
 
 
