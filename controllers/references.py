@@ -50,6 +50,9 @@ class ReferenceGenerator:
         return out
 
 
+_sin, _cos, _empty = math.sin, math.cos, np.empty   # module-level: looked up per sample
+
+
 def _times(times: Any) -> np.ndarray:
     return np.atleast_1d(np.asarray(times, dtype=float))[:, None]
 
@@ -85,19 +88,39 @@ class Sinusoid(ReferenceGenerator):
         _pair_field(self, "amplitude", "phase", "offset")
         if not self.frequency_hz >= 0:
             raise ValueError(f"frequency_hz must be >= 0, got {self.frequency_hz!r}")
-        a, p, o = self.amplitude.tolist(), self.phase.tolist(), self.offset.tolist()
-        object.__setattr__(self, "_consts", (2.0 * math.pi * self.frequency_hz,
-                                             a[0], a[1], p[0], p[1], o[0], o[1]))
+        w = 2.0 * math.pi * self.frequency_hz
+        (a0, a1), (p0, p1), (o0, o1) = (self.amplitude.tolist(), self.phase.tolist(),
+                                        self.offset.tolist())
+        # What __call__ needs, fixed at construction: its products grouped as the formula
+        # groups them ((a w) cos, ((-a) w w) sin: the same floats), and whether both axes
+        # share one phase bit for bit (then one sine and one cosine serve both axes).
+        same = p0 == p1 and math.copysign(1.0, p0) == math.copysign(1.0, p1)
+        object.__setattr__(self, "_consts", (w, p0, p1, o0, o1, a0, a1, a0 * w, a1 * w,
+                                             -a0 * w * w, -a1 * w * w, same))
 
     def __call__(self, t: float) -> Reference:
-        """The reference sample at time ``t``, s (scalar fast path of :meth:`evaluate`)."""
-        w, a0, a1, p0, p1, o0, o1 = self._consts
-        t = float(t)
-        s0, s1 = math.sin(w * t + p0), math.sin(w * t + p1)
-        c0, c1 = math.cos(w * t + p0), math.cos(w * t + p1)
-        return Reference(np.array((o0 + a0 * s0, o1 + a1 * s1)),
-                         np.array((a0 * w * c0, a1 * w * c1)),
-                         np.array((-a0 * w * w * s0, -a1 * w * w * s1)))
+        """The reference sample at time ``t``, s (scalar fast path of :meth:`evaluate`).
+
+        Sampled every control step: float math, one sine and cosine per distinct phase, and
+        each (2,) array filled in place (cheaper than ``np.array`` of a tuple).
+        """
+        w, p0, p1, o0, o1, a0, a1, aw0, aw1, aww0, aww1, same = self._consts
+        wt = w * float(t)
+        s0, c0 = _sin(wt + p0), _cos(wt + p0)
+        if same:
+            s1, c1 = s0, c0
+        else:
+            s1, c1 = _sin(wt + p1), _cos(wt + p1)
+        y = _empty(2)
+        y[0] = o0 + a0 * s0
+        y[1] = o1 + a1 * s1
+        yd = _empty(2)
+        yd[0] = aw0 * c0
+        yd[1] = aw1 * c1
+        ydd = _empty(2)
+        ydd[0] = aww0 * s0
+        ydd[1] = aww1 * s1
+        return Reference(y, yd, ydd)
 
     def evaluate(self, times: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """See :meth:`ReferenceGenerator.evaluate`."""

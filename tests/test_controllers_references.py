@@ -81,3 +81,53 @@ def test_registry() -> None:
         make_reference("sinusoid", amplitud=0.1)
     with pytest.raises(ValueError):
         Sinusoid(amplitude=(1, 2, 3))
+
+
+def _old_sinusoid_sample(ref: Sinusoid, t: float) -> Reference:
+    """``Sinusoid.__call__`` as it was before its per-step constants were precomputed."""
+    w = 2.0 * math.pi * ref.frequency_hz
+    (a0, a1), (p0, p1), (o0, o1) = ref.amplitude.tolist(), ref.phase.tolist(), ref.offset.tolist()
+    t = float(t)
+    s0, s1 = math.sin(w * t + p0), math.sin(w * t + p1)
+    c0, c1 = math.cos(w * t + p0), math.cos(w * t + p1)
+    return Reference(np.array((o0 + a0 * s0, o1 + a1 * s1)),
+                     np.array((a0 * w * c0, a1 * w * c1)),
+                     np.array((-a0 * w * w * s0, -a1 * w * w * s1)))
+
+
+def _scenario_times() -> np.ndarray:
+    """Every control step of the paper scenario (both ways a clock builds ``t``), plus edges."""
+    from twin.plant.params import PRESETS
+    from twin.run.scenario import PAPER_DURATION_S
+
+    period = PRESETS["paper"].control_period
+    n = int(round(PAPER_DURATION_S / period)) + 1
+    summed = np.cumsum(np.full(n, period)) - period
+    edges = [0.0, -0.0, -1e-300, 5e-324, -3.7, 1e6, 123456.789, math.pi, -math.pi / 2]
+    return np.concatenate([np.arange(n) * period, summed, edges])
+
+
+@pytest.mark.parametrize("ref", [
+    PaperSinusoid(),
+    SMOOTH[1],
+    Sinusoid(amplitude=(0.3, -0.2), frequency_hz=0.37, phase=0.4, offset=(0.1, -0.05)),
+    Sinusoid(amplitude=(0.3, 0.2), frequency_hz=0.5, phase=(0.0, -0.0)),   # -0.0 is no 0.0
+    Sinusoid(amplitude=(0.0, 0.1), frequency_hz=0.0, phase=(-0.0, -0.0), offset=0.2),
+], ids=["paper", "two_phases", "one_phase", "signed_zero_phases", "still"])
+def test_sample_bit_equal_to_old_formula(ref) -> None:
+    # The per-step sample (precomputed constants, shared trig, arrays filled in place) gives
+    # the old formula's floats bit for bit over a whole paper scenario, in fresh (2,) arrays.
+    prev = None
+    for t in _scenario_times():
+        got, want = ref(t), _old_sinusoid_sample(ref, t)
+        assert type(got) is Reference
+        for name in ("y_d", "yd_dot", "yd_ddot"):
+            g, w = getattr(got, name), getattr(want, name)
+            assert type(g) is np.ndarray and g.dtype == np.float64 and g.shape == (2,)
+            assert g.flags.writeable and g.flags.c_contiguous
+            assert g.tobytes() == w.tobytes(), (name, float(t), g, w)
+        if prev is not None:
+            assert not np.shares_memory(got.y_d, prev.y_d)
+        prev = got
+    assert ref(np.float64(1.25)).y_d.tobytes() == ref(1.25).y_d.tobytes()
+    assert ref(2).yd_dot.tobytes() == _old_sinusoid_sample(ref, 2).yd_dot.tobytes()
