@@ -542,8 +542,8 @@ NOTES = [
     "law's call, the reference sample, the rig's sample and the run log's row: each a few "
     "Python objects and small arrays.",
     "- Logging (b): the recorder's cost goes mostly by entity row, not by value (every entity "
-    "row carries a row id and both timelines): 15 SI entities and 5 display entities "
-    "(`docs/recording.md`), the 3D rig every 10th step, two blueprints (the first rows' and the "
+    "row carries a row id and both timelines): 15 SI entities whose rows also carry "
+    "the degree copies for the viewer (`docs/recording.md`), the 3D rig every 10th step, two blueprints (the first rows' and the "
     "final one with legends placed on the whole run) and the summary. The process figure "
     "counts every thread (the recorder's sender and rerun's encoders); on an idle 2-core "
     "machine part of it overlaps the control thread, whose own figure is the lower bound.",
