@@ -543,7 +543,8 @@ NOTES = [
     "Python objects and small arrays.",
     "- Logging (b): the recorder's cost goes mostly by entity row, not by value (every entity "
     "row carries a row id and both timelines): 15 SI entities whose rows also carry "
-    "the degree copies for the viewer (`docs/recording.md`), the 3D rig every 10th step, two blueprints (the first rows' and the "
+    "the degree copies for the viewer (`docs/recording.md`), the 3D rig every 10th step, "
+    "two blueprints (the first rows' and the "
     "final one with legends placed on the whole run) and the summary. The process figure "
     "counts every thread (the recorder's sender and rerun's encoders); on an idle 2-core "
     "machine part of it overlaps the control thread, whose own figure is the lower bound.",
