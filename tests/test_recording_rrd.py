@@ -512,3 +512,41 @@ def test_a_real_rig_without_true_state_records_no_true_series(tmp_path):
     assert rec.layout["/rate/yaw"] == ("measured", "y_d")
     assert np.all(np.isnan(rec.state("true")))
     np.testing.assert_array_equal(rec.state("measured"), lg.state_measured[:100])
+
+
+def test_a_rig_the_model_builder_refuses_is_left_out_but_a_bug_in_it_is_not(tmp_path,
+                                                                             monkeypatch, caplog):
+    """The 3D rig is a nicety: a parameter set the builder refuses (ValueError) leaves it
+    out with a warning; a programming error (AttributeError) is not swallowed."""
+
+    def refuse(self, meta):
+        raise ValueError("builder refuses this plant")
+
+    monkeypatch.setattr(Recorder, "_start_rig", refuse)
+    path = tmp_path / "norig.rrd"
+    with caplog.at_level("WARNING", logger="twin.recording.recorder"):
+        result = record(path, 0.1)
+    assert not result.stopped_early
+    assert "3D rig not recorded" in caplog.text
+    assert load_recording(path).n == result.log.n
+
+    def bug(self, meta):
+        raise AttributeError("a typo in the rig code")
+
+    monkeypatch.setattr(Recorder, "_start_rig", bug)
+    with pytest.raises(AttributeError, match="typo"):
+        record(tmp_path / "bug.rrd", 0.1)
+
+
+def test_a_flush_that_times_out_is_logged_not_raised(tmp_path, monkeypatch, caplog):
+    """rerun raises RuntimeError when a flush times out (a slow disk, a viewer gone, seen
+    with a gRPC sink to a closed port): closing the recording logs it and goes on."""
+    sink = recorder_for_cli(rrd_path=tmp_path / "slow.rrd")
+
+    def times_out(*, timeout_sec):
+        raise RuntimeError("Flush timed out - not all log messages were sent")
+
+    monkeypatch.setattr(sink.rec, "flush", times_out)
+    with caplog.at_level("WARNING", logger="twin.recording.recorder"):
+        sink.close()
+    assert "flushing the recording failed" in caplog.text

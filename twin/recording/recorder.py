@@ -38,6 +38,7 @@ import uuid
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+import mujoco
 import numpy as np
 import pyarrow as pa
 import rerun as rr
@@ -121,6 +122,10 @@ RIG_EVERY = 10
 FOOTER_MAX_S = 120.0
 #: Reused send buffers kept per dtype (two chunks in flight are the most seen).
 _POOL_BUFFERS = 3
+#: What building and logging the 3D rig may raise (a parameter set the MJCF builder refuses,
+#: an XML or geometry error from MuJoCo, a rerun logging error); the run goes on without it.
+_RIG_ERRORS = (ValueError, TypeError, KeyError, IndexError, OSError, RuntimeError,
+               mujoco.FatalError)
 
 
 def _width(arr: np.ndarray) -> int:
@@ -245,14 +250,7 @@ def entity_blocks(runlog: RunLog, lo: int, hi: int, k_a: np.ndarray, layout: Lay
         if family in sources:
             by_key = sources[family](i)
             _gather(block, [by_key[k] for k in keys], lo, hi)
-            for j, key in enumerate(keys):  # the derived series, in place
-                if family == "/tracking" and key in ("upper", "lower"):
-                    block[:, j] += k_a[i] if key == "upper" else -k_a[i]
-                elif family == "/error":
-                    if key == "z1":
-                        block[:, j] -= y_d[s, i]
-                    else:
-                        block[:, j] = k_a[i] if key == "upper" else -k_a[i]
+            _derive(block, family, keys, k_a[i], y_d[s, i])
         elif entity in fixed:
             _gather(block, [fixed[entity][k] for k in keys], lo, hi)
         elif entity == CONTROLLER:
@@ -267,6 +265,20 @@ def entity_blocks(runlog: RunLog, lo: int, hi: int, k_a: np.ndarray, layout: Lay
         else:
             raise ValueError(f"unknown entity {entity!r} in the layout")
     return out
+
+
+def _derive(block: np.ndarray, family: str, keys: tuple[str, ...], k_a: float,
+            y_d: np.ndarray) -> None:
+    """The derived series of one axis's ``/tracking`` or ``/error`` block, in place (the
+    block holds ``y_d`` in the bounds' columns and the measured angle in ``z1``'s)."""
+    for j, key in enumerate(keys):
+        if family == "/tracking" and key in ("upper", "lower"):
+            block[:, j] += k_a if key == "upper" else -k_a
+        elif family == "/error":
+            if key == "z1":
+                block[:, j] -= y_d
+            else:
+                block[:, j] = k_a if key == "upper" else -k_a
 
 
 def _owner(arr: np.ndarray) -> np.ndarray:
@@ -609,7 +621,7 @@ class Recorder:
         # would cost more (measured), fighting the control loop for the GIL
         try:
             self._start_rig(meta)
-        except Exception as exc:  # the 3D view is a nicety; never stop a run for it
+        except _RIG_ERRORS as exc:  # the 3D view is a nicety: a bad model never stops a run
             log.warning("3D rig not recorded: %s", exc)
             self._geometry = None
         self.rec.flush(timeout_sec=FLUSH_TIMEOUT_S)  # the metadata is on disk before step 0
@@ -687,7 +699,7 @@ class Recorder:
         """Flush and disconnect the stream (idempotent)."""
         try:
             self.rec.flush(timeout_sec=30.0)
-        except Exception as exc:
+        except RuntimeError as exc:  # rerun's flush timeout or a failed sink
             log.error("flushing the recording failed: %s", exc)
         self.rec.disconnect()
 
@@ -709,7 +721,10 @@ class Recorder:
         while not self._stop.wait(self.flush_interval_s):
             try:
                 self._send_ready()
-            except Exception as exc:  # keep the loop alive; finish() reports it
+            # the sender thread's last resort: whatever went wrong is logged, kept in
+            # self.error and reported by finish() (/meta/outcome's recorder_error); the run
+            # goes on, since a recording must never stop the rig's loop
+            except Exception as exc:  # noqa: BLE001  thread's last resort, reported by finish()
                 log.error("recorder failed to send rows: %s", exc)
                 self.error = exc
                 if self._reader is not None and self._runlog is not None:
@@ -718,7 +733,8 @@ class Recorder:
                 return
             try:  # down to the file: what a SIGKILL finds there is what it keeps
                 self.rec.flush(timeout_sec=FLUSH_TIMEOUT_S)
-            except Exception as exc:  # a slow disk: keep sending, the next flush retries
+            except RuntimeError as exc:  # rerun's flush timeout (a slow disk): the next
+                # flush retries
                 log.warning("recording not yet flushed to its file: %s", exc)
 
     def _send_ready(self) -> None:
@@ -776,7 +792,8 @@ class Recorder:
                     data = entity_blocks(runlog, 0, runlog.n, self._k_a, layout,
                                          extra=recipe_widths(self._recipe))
                     fill_display(data, layout, self._recipe)
-            except Exception as exc:  # the legends' places are a nicety
+            except (ValueError, IndexError, KeyError) as exc:  # the legends' places are a
+                # nicety: a layout that changed shape under the envelope never stops a finish
                 log.warning("legend placement skipped: %s", exc)
         self._send_blueprint(layout, data)
 
@@ -922,7 +939,8 @@ def recorder_for_cli(
         raise RecordingError("a recorder needs a file (rrd_path), spawn or connect")
     try:
         rec.set_sinks(*sinks)  # the blueprint follows with the first rows (Recorder)
-    except Exception as exc:
+    except (RuntimeError, ValueError, OSError) as exc:  # rerun: "Failed to create file", a
+        # URL it cannot parse
         raise RecordingError(f"cannot open the recording sinks: {exc}") from None
     recorder = Recorder(rec, model_params=model_params, chunk_rows=chunk_rows,
                         flush_interval_s=flush_interval_s, rig_every=rig_every,
