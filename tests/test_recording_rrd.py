@@ -550,3 +550,31 @@ def test_a_flush_that_times_out_is_logged_not_raised(tmp_path, monkeypatch, capl
     with caplog.at_level("WARNING", logger="twin.recording.recorder"):
         sink.close()
     assert "flushing the recording failed" in caplog.text
+
+
+def test_the_legend_envelope_is_the_min_and_max_of_every_bin_whatever_the_chunks():
+    """The streamed run's legend data (``_Envelope``): the NaN-ignoring min and max of every
+    ``stride`` rows, the same for any chunking of the rows (real-time sends are ~250 rows)."""
+    from twin.recording.recorder import _binned_minmax, _Envelope
+
+    rng = np.random.default_rng(3)
+    v = rng.normal(size=(5000, 4))
+    v[rng.random(v.shape) < 0.05] = np.nan
+    v[:24, 2] = np.nan   # an all-NaN bin stays NaN
+    w = v[:4992].reshape(-1, 12, 4)
+    np.testing.assert_array_equal(
+        _binned_minmax(w), np.stack([np.fmin.reduce(w, axis=1), np.fmax.reduce(w, axis=1)], 1))
+    whole = _Envelope(planned_rows=5000, max_bins=400)
+    whole.add({"/e": v})
+    cuts = np.sort(rng.choice(np.arange(1, 5000), size=30, replace=False))
+    chunked = _Envelope(planned_rows=5000, max_bins=400)
+    for lo, hi in zip([0, *cuts], [*cuts, 5000], strict=True):
+        chunked.add({"/e": v[lo:hi]})
+    s = whole.stride
+    bins = -(-5000 // s)
+    want = np.empty((bins, 2, 4))
+    for b in range(bins):
+        rows = v[b * s:(b + 1) * s]
+        want[b] = np.fmin.reduce(rows, axis=0), np.fmax.reduce(rows, axis=0)
+    np.testing.assert_array_equal(whole.data()["/e"], want.reshape(2 * bins, 4))
+    np.testing.assert_array_equal(chunked.data()["/e"], want.reshape(2 * bins, 4))

@@ -445,9 +445,7 @@ class _Envelope:
                 parts.append(open_bin[None])
                 open_bin = None
             if full:
-                w = v[head:head + full * s].reshape(full, s, -1)
-                parts.append(np.stack([np.fmin.reduce(w, axis=1), np.fmax.reduce(w, axis=1)],
-                                      axis=1))
+                parts.append(_binned_minmax(v[head:head + full * s].reshape(full, s, -1)))
             if head + full * s < n:
                 open_bin = _merge_bin(None, v[head + full * s:])
             if open_bin is not None:
@@ -490,6 +488,21 @@ class _Envelope:
             full[total - len(v):] = v   # every entity runs to the last row
             out[entity] = full.reshape(2 * total, -1)
         return out
+
+
+def _binned_minmax(w: np.ndarray) -> np.ndarray:
+    """(bins, 2, S) min and max (NaN ignored) of ``w`` (bins, stride, S) over its rows.
+
+    One ``fmin``/``fmax`` per row of a bin over all bins at once: ``np.fmin.reduce(w,
+    axis=1)`` gives the same values but walks the few series of a row in its inner loop,
+    about 3x slower on these blocks (S of 2-9; so is writing into strided halves of one
+    output), and the envelope is the sender's largest numpy item."""
+    lo = w[:, 0].copy()
+    hi = lo.copy()
+    for j in range(1, w.shape[1]):
+        np.fmin(lo, w[:, j], out=lo)
+        np.fmax(hi, w[:, j], out=hi)
+    return np.stack([lo, hi], axis=1)
 
 
 def _merge_bin(open_bin: np.ndarray | None, rows: np.ndarray) -> np.ndarray:
