@@ -188,3 +188,69 @@ def test_batch_rejects_mixed_timing_and_bad_sizes() -> None:
         BatchTwin([PAPER, PAPER], n_rigs=3)
     with pytest.raises(ValueError):
         BatchTwin(PAPER, 0)
+
+
+def _sensor_rigs() -> list:
+    """Rigs whose sensors differ: exact (paper), quanser-heli's encoders with a rate filter,
+    and encoders on pitch only without a filter (one channel exact, one quantised)."""
+    q = PRESETS["quanser-heli"]
+    return [PAPER, q, q.replace(encoder_counts_yaw=None, rate_filter_rad_s=None)]
+
+
+def test_the_sensor_model_is_one_function_for_one_rig_and_for_many() -> None:
+    """twin.plant.sensor on a (4,) state and on (N, 4) rows gives the same floats, and
+    quantises half to even like the encoder counts do."""
+    from twin.plant import sensor
+
+    rng = np.random.default_rng(7)
+    res = np.array([[0.0, 0.0], [0.01, 0.002], [0.005, 0.0]])
+    gain = np.array([[1.0], [0.4], [1.0]])
+    x = rng.normal(0.0, 0.3, size=(20, 3, 4))
+    rows = sensor.first_report(x[0], res)
+    singles = [sensor.first_report(x[0, i], res[i]) for i in range(3)]
+    for k in range(1, len(x)):
+        rows = sensor.next_report(x[k], rows, res, gain, 1e-3)
+        singles = [sensor.next_report(x[k, i], singles[i], res[i], float(gain[i, 0]), 1e-3)
+                   for i in range(3)]
+        np.testing.assert_array_equal(rows, np.array(singles))
+    np.testing.assert_array_equal(rows[0], x[-1, 0])          # no encoder: the true state
+    np.testing.assert_array_equal(rows[2, [1, 3]], x[-1, 2, [1, 3]])
+    assert sensor.quantise(np.array([0.025, -0.015]), np.array([0.01, 0.01])).tolist() == [
+        0.02, -0.02]
+
+
+def test_rigs_with_their_own_sensors_report_as_single_twins_bit_for_bit() -> None:
+    """Measured states, a subset step, snapshot and restore: batch = single Twins."""
+    rigs = _sensor_rigs()
+    rng = np.random.default_rng(13)
+    u = rng.normal(0.0, 6.0, size=(200, len(rigs), 2))
+    with BatchTwin(rigs, nthread=0) as bt:
+        bt.reset(X0)
+        singles = [Twin(p) for p in rigs]
+        for tw, x in zip(singles, X0, strict=True):
+            tw.reset(*x)
+        np.testing.assert_array_equal(bt.measured, [tw.measured for tw in singles])
+        for k in range(len(u)):
+            ids = np.array([0, 2]) if k % 7 == 3 else None
+            bt.step(u[k], ids=ids)
+            for i, tw in enumerate(singles):
+                if ids is None or i in ids:
+                    tw.step(u[k, i])
+            meas = bt.measured
+            single = np.array([tw.measured for tw in singles])
+            # bit for bit, the sign of a zero reading included
+            np.testing.assert_array_equal(meas.view(np.int64), single.view(np.int64))
+            for tw in singles:
+                np.testing.assert_array_equal(tw.sample()[3], tw.measured)
+        snap = singles[1].get_state()
+        before = [singles[1].measured]
+        for k in range(5):
+            singles[1].step(u[k, 1])
+            before.append(singles[1].measured)
+        singles[1].set_state(snap)
+        again = [singles[1].measured]
+        for k in range(5):
+            singles[1].step(u[k, 1])
+            again.append(singles[1].measured)
+        np.testing.assert_array_equal(np.array(again), np.array(before))
+    assert not np.array_equal(meas[1], bt.state[1])           # the encoders do quantise

@@ -41,6 +41,7 @@ from twin.errors import NonFiniteCommand, SimulationUnstable, TimingError
 from twin.plant.equations import rate_filter_gain
 from twin.plant.model_builder import ModelIndex, build_model, set_air_ctrl
 from twin.plant.params import HeliParams, resolve_params
+from twin.plant.sensor import first_report, next_report
 
 __all__ = ["BatchTwin", "BatchUnstable", "BatchResult", "run_batch_closed_loop"]
 
@@ -202,31 +203,26 @@ class BatchTwin:
         self._motor_cols = tuple(self._ctrl[:, int(i)] for i in idx.motor)
         self._servo_cols = (None if idx.servo is None
                             else tuple(self._ctrl[:, int(i)] for i in idx.servo))
-        # Rotor air forces (physical structure): spin-velocity columns and the thrust and
-        # drag ctrl columns they set before every physics step, as Twin.step does.
+        # The rotor speeds (physical structure), whose air forces set_air_ctrl sets before
+        # every physics step, as Twin.step does.
         self._spin_cols = (None if idx.spin is None
                            else tuple(self._qvel[:, int(i)] for i in idx.spin))
-        self._aero_cols = (None if idx.aero is None
-                           else tuple(self._ctrl[:, int(i)] for i in idx.aero))
-        # ... the reverse-thrust corrections' and the beam air drag's ctrl columns
-        self._reverse_cols = (None if idx.reverse is None
-                              else tuple(self._ctrl[:, int(i)] for i in idx.reverse))
-        self._air_cols = (None if idx.air is None
-                          else tuple(self._ctrl[:, int(i)] for i in idx.air))
         self._follower = (None if idx.drive is None else
                           tuple((self._qpos[:, int(d)], self._qpos[:, int(s)])
                                 for d, s in zip(idx.drive, idx.slack, strict=True)))
         vmax = np.array([p.voltage_limits for p in rigs])          # (N, 2)
         self._vmax = vmax
         self._vmin = -vmax
-        self._res = np.array([p.encoder_resolution for p in rigs])  # (N, 2), 0 = exact
+        # the sensor model's constants (twin.plant.sensor): (N, 2) resolution, 0 = exact;
+        # (N, 1) rate filter gain
+        self._res = np.array([p.encoder_resolution for p in rigs])
         self._quantised = bool(np.any(self._res > 0))
         self._rate_gain = np.array([rate_filter_gain(p, self.control_period)
                                     for p in rigs])[:, None]
         self._tau = np.zeros((self.n_rigs, 2))
         self._scratch = np.empty(self.n_rigs)
-        self._meas_angles = np.zeros((self.n_rigs, 2))
-        self._meas_rates = np.zeros((self.n_rigs, 2))
+        #: (N, 4) the encoders' last report [theta, psi, theta_dot, psi_dot]
+        self._measured = np.zeros((self.n_rigs, 4))
         self._warnings = np.zeros_like(b.warning[..., 1])
         self.steps = 0
         self.reset()
@@ -284,11 +280,9 @@ class BatchTwin:
         self._warnings[sel] = b.warning[..., 1][sel]
         if ids is None:
             self.steps = 0
-        th, ps, thd, psd = (c[sel] for c in self._x_cols)
-        self._meas_angles[sel] = self._quantise_rows(np.stack([th, ps], axis=1), sel)
-        exact_rates = np.stack([thd, psd], axis=1)
-        self._meas_rates[sel] = np.where(self._res[sel] > 0, 0.0, exact_rates)
-        return self.state
+        x = self.state
+        self._measured[sel] = first_report(x[sel], self._res[sel])
+        return x
 
     # ------------------------------------------------------------------ stepping
     def step(self, u_d: np.ndarray, ids: np.ndarray | None = None) -> np.ndarray:
@@ -326,11 +320,14 @@ class BatchTwin:
             self._advance_some(u, sel)
         self.steps += 1
         failed, reasons = self._failures(sel)
+        x = self.state
         if self._quantised:
-            self._update_measurement(sel)
+            rows = slice(None) if sel is None else sel
+            self._measured[rows] = next_report(x[rows], self._measured[rows], self._res[rows],
+                                               self._rate_gain[rows], self.control_period)
         if failed.size:
             raise BatchUnstable(failed, reasons)
-        return self.state
+        return x
 
     def _advance_all(self, u: np.ndarray) -> None:
         """One control period for every rig, on whole columns (no fancy indexing)."""
@@ -350,14 +347,7 @@ class BatchTwin:
                 tau[:, ch] = tmp
                 self._motor_cols[ch][:] = tmp
             if self._spin_cols is not None:
-                for ch in (0, 1):
-                    w = self._spin_cols[ch]
-                    np.multiply(w, np.abs(w), out=tmp)
-                    self._aero_cols[2 * ch][:] = tmp
-                    self._aero_cols[2 * ch + 1][:] = tmp
-                    np.minimum(tmp, 0.0, out=self._reverse_cols[ch])
-                    v = self._x_cols[2 + ch]
-                    np.multiply(v, np.abs(v), out=self._air_cols[ch])
+                set_air_ctrl(self.idx, self._qvel, self._ctrl)
             self._step_batch(None)
 
     def _advance_some(self, u: np.ndarray, sel: np.ndarray) -> None:
@@ -377,13 +367,9 @@ class BatchTwin:
             self._tau[live] = t
             ctrl[np.ix_(live, idx.motor)] = t
             if idx.spin is not None:
-                w = self._qvel[np.ix_(live, idx.spin)]
-                air = w * np.abs(w)
-                ctrl[np.ix_(live, idx.aero[0::2])] = air
-                ctrl[np.ix_(live, idx.aero[1::2])] = air
-                ctrl[np.ix_(live, idx.reverse)] = np.minimum(air, 0.0)
-                v = self._qvel[np.ix_(live, idx.dof)]
-                ctrl[np.ix_(live, idx.air)] = v * np.abs(v)
+                rows = ctrl[live]
+                set_air_ctrl(idx, self._qvel[live], rows)
+                ctrl[live] = rows
             live = self._step_batch(live)
 
     def _step_batch(self, ids: np.ndarray | None) -> np.ndarray | None:
@@ -433,7 +419,7 @@ class BatchTwin:
         where a rig has encoders, else the true state (a new array)."""
         if not self._quantised:
             return self.state
-        return np.concatenate([self._meas_angles, self._meas_rates], axis=1)
+        return self._measured.copy()
 
     @property
     def rotor_speed(self) -> np.ndarray | None:
@@ -456,24 +442,6 @@ class BatchTwin:
     def times(self) -> np.ndarray:
         """Simulation time of every rig (N,), s (a new array)."""
         return self._time.copy()
-
-    # ------------------------------------------------------------------ sensors
-    def _update_measurement(self, sel: np.ndarray | None) -> None:
-        """Encoder model of :class:`~twin.plant.twin.Twin`, per rig, same float operations."""
-        rows = slice(None) if sel is None else sel
-        th, ps, thd, psd = (c[rows] for c in self._x_cols)
-        q = self._quantise_rows(np.stack([th, ps], axis=1), rows)
-        prev = self._meas_angles[rows]
-        r = self._meas_rates[rows]
-        a = self._rate_gain[rows]
-        res = self._res[rows]
-        filt = r + a * ((q - prev) / self.control_period - r)
-        self._meas_rates[rows] = np.where(res > 0, filt, np.stack([thd, psd], axis=1))
-        self._meas_angles[rows] = q
-
-    def _quantise_rows(self, angles: np.ndarray, rows: Any) -> np.ndarray:
-        res = self._res[rows]
-        return np.where(res > 0, np.round(angles / np.where(res > 0, res, 1.0)) * res, angles)
 
 
 @dataclass

@@ -257,24 +257,30 @@ def _build_rotors(spec: mujoco.MjSpec, params: HeliParams) -> None:
         air.gainprm[0] = -getattr(params, f"beam_drag_{ch}")
 
 
-def set_air_ctrl(idx: ModelIndex, qvel: np.ndarray, ctrl: np.ndarray) -> None:
+def set_air_ctrl(idx: ModelIndex, qvel: np.ndarray | memoryview,
+                 ctrl: np.ndarray | memoryview) -> None:
     """Set the ctrls of the physical structure's velocity-squared actuators from ``qvel``.
 
     The one piece of glue of the physical structure (``_build_rotors``): thrust and drag
     ``w|w|`` of each rotor's spin speed, the reverse-thrust correction ``min(w|w|, 0)``,
     and the beam's air drag ``q'|q'|`` of the pitch and yaw hinges. ``qvel`` and ``ctrl``
-    are one rig's 1-D arrays or a batch's 2-D ones (rigs along the first axis); the result
-    is the same floats either way. :meth:`Twin.step <twin.plant.twin.Twin.step>` and the
-    batched steppers inline the same arithmetic on their hot paths.
+    are one rig's 1-D arrays, a batch's 2-D ones (rigs along the first axis), or one rig's
+    ``memoryview`` of them (``Twin.step``: its items are Python floats, the cheapest on a
+    single rig's hot path); the result is the same floats in every case.
+
+    ``min(a, 0)`` is written ``(a - |a|) * 0.5``, one expression for floats and arrays; it
+    is exact for ``|a| < 8.9e307`` (MuJoCo rejects ``|qvel| > 1e10`` before that).
     """
+    if qvel.ndim == 2:   # rigs along the first axis: index the columns
+        qvel, ctrl = qvel.T, ctrl.T
     for k in (0, 1):
-        w = qvel[..., idx.spin[k]]
-        a = w * np.abs(w)
-        ctrl[..., idx.aero[2 * k]] = a
-        ctrl[..., idx.aero[2 * k + 1]] = a
-        ctrl[..., idx.reverse[k]] = np.minimum(a, 0.0)
-        v = qvel[..., idx.dof[k]]
-        ctrl[..., idx.air[k]] = v * np.abs(v)
+        w = qvel[idx.spin[k]]
+        a = w * abs(w)
+        ctrl[idx.aero[2 * k]] = a
+        ctrl[idx.aero[2 * k + 1]] = a
+        ctrl[idx.reverse[k]] = (a - abs(a)) * 0.5
+        v = qvel[idx.dof[k]]
+        ctrl[idx.air[k]] = v * abs(v)
 
 
 def build_model(params: HeliParams, *, backlash: bool = True,

@@ -25,6 +25,7 @@ from twin.errors import NonFiniteCommand, SimulationUnstable, TimingError
 from twin.plant.equations import rate_filter_gain
 from twin.plant.model_builder import ModelIndex, build_model, set_air_ctrl, set_lock_angle
 from twin.plant.params import HeliParams, resolve_params
+from twin.plant.sensor import first_report, next_report
 from twin.plant.voltages import voltage_pair
 
 __all__ = ["Twin", "TwinState"]
@@ -112,28 +113,36 @@ class Twin:
                 f"timestep {dt!r} s")
         self.n_substeps = n
         self.control_period = n * dt
-        self.idx = ModelIndex.of(self.model)
+        self.idx = idx = ModelIndex.of(self.model)
         vmax = self.params.voltage_limits
-        res = self.params.encoder_resolution
-        self._quantised = bool(np.any(res > 0))
+        #: the encoders' resolution [pitch, yaw], rad (0: exact); see twin.plant.sensor
+        self._resolution = np.array(self.params.encoder_resolution, dtype=float)
+        self._quantised = bool(np.any(self._resolution > 0))
         #: qpos, qpos, qvel, qvel addresses of [theta, psi, theta_dot, psi_dot]
-        self._state_at = (*self.idx.qpos, *self.idx.dof)
-        self._tachometers = bool(self.params.tachometers) and self.idx.spin is not None
-        # Live views into MjData (MuJoCo never reallocates them); the step does scalar
-        # work on them with the plain-int addresses of ``idx`` (see docs/benchmarks.md).
+        self._state_at = (*idx.qpos, *idx.dof)
+        self._tachometers = bool(self.params.tachometers) and idx.spin is not None
+        # Live views into MjData (MuJoCo never reallocates them). The step works on
+        # memoryviews of them with the plain-int addresses of ``idx``: a memoryview's item is
+        # a Python float, read and written without numpy's scalar machinery.
         d = self.data
         self._qpos, self._qvel, self._ctrl = d.qpos, d.qvel, d.ctrl
+        self._qpos_mv, self._qvel_mv = memoryview(d.qpos), memoryview(d.qvel)
+        self._ctrl_mv = memoryview(d.ctrl)
         self._warn_number = d.warning.number
         self._vlim = (float(vmax[0]), float(vmax[1]))
-        self._resf = (float(res[0]), float(res[1]))
+        #: the follower's qpos addresses (drive, slack) per channel; None without backlash
+        self._follower_at = (None if idx.drive is None
+                             else (idx.drive[0], idx.slack[0], idx.drive[1], idx.slack[1]))
+        #: ModelIndex for set_air_ctrl where the structure has air terms, else None
+        self._air_idx = idx if idx.spin is not None else None
         # encoder rates: finite difference through a first-order low-pass (the discrete
         # form of w s / (s + w)); gain 1 (no filter) where the preset gives no cutoff
         self._rate_gain = rate_filter_gain(self.params, self.control_period)
         self._tau = (0.0, 0.0)
         self._u_d = (0.0, 0.0)
         self._steps = 0
-        self._prev_meas_angles = (0.0, 0.0)
-        self._meas_rates = (0.0, 0.0)
+        #: the encoders' last report [theta, psi, theta_dot, psi_dot] (rad, rad/s)
+        self._measured = np.zeros(4)
         self._warning_counts: list[int] = [0] * len(self._warn_number)
         self.reset()
 
@@ -184,12 +193,9 @@ class Twin:
         self._steps = 0
         mujoco.mj_forward(self.model, d)
         self._warning_counts = self._warn_number.tolist()
-        (iq0, iq1), (iv0, iv1) = idx.qpos, idx.dof
-        self._prev_meas_angles = self._quantise(float(self._qpos[iq0]), float(self._qpos[iq1]))
-        rp, ry = self._resf
-        self._meas_rates = (0.0 if rp > 0 else float(self._qvel[iv0]),
-                            0.0 if ry > 0 else float(self._qvel[iv1]))
-        return self.state
+        x = self.state
+        self._measured = first_report(x, self._resolution)
+        return x
 
     def step(self, u_d: np.ndarray | tuple[float, float]) -> None:
         """Apply the desired voltages ``u_d`` = [Vp, Vy] (V) for one control period.
@@ -212,7 +218,7 @@ class Twin:
         if not (isfinite(u0) and isfinite(u1)):
             raise NonFiniteCommand(f"non-finite command u_d={[u0, u1]}; state untouched")
         m, d = self.model, self.data
-        qpos, ctrl = self._qpos, self._ctrl
+        qpos, ctrl = self._qpos_mv, self._ctrl_mv
         self._u_d = (u0, u1)
         idx = self.idx
         if idx.servo is not None:
@@ -220,38 +226,18 @@ class Twin:
             ctrl[idx.servo[1]] = u1
         vp, vy = self._vlim
         mp, my = idx.motor
-        drive, slack = idx.drive, idx.slack
+        follower, air = self._follower_at, self._air_idx
         t0, t1 = self._tau
         step = mujoco.mj_step
-        spin, aero, rev, air = idx.spin, idx.aero, idx.reverse, idx.air
-        dp, dy = idx.dof
-        qvel = self._qvel
+        qvel = self._qvel_mv
         for _ in range(self.n_substeps):
-            if spin is not None:
-                # Thrust and drag ~ w|w| of each rotor's speed at the start of the physics
-                # step, the reverse-thrust correction min(w|w|, 0) and the beam's air drag
-                # q'|q'| (the actuators' gains hold the coefficients): the arithmetic of
-                # model_builder.set_air_ctrl, inlined.
-                w0 = float(qvel[spin[0]])
-                w1 = float(qvel[spin[1]])
-                a0 = w0 * abs(w0)
-                a1 = w1 * abs(w1)
-                ctrl[aero[0]] = a0
-                ctrl[aero[1]] = a0
-                ctrl[aero[2]] = a1
-                ctrl[aero[3]] = a1
-                ctrl[rev[0]] = min(a0, 0.0)
-                ctrl[rev[1]] = min(a1, 0.0)
-                v0 = float(qvel[dp])
-                v1 = float(qvel[dy])
-                ctrl[air[0]] = v0 * abs(v0)
-                ctrl[air[1]] = v1 * abs(v1)
-            if drive is not None:
-                # The follower position (drive + slack) is the backlash output tau
-                # (one list of qpos: cheaper than four numpy scalar reads, same floats).
-                q = qpos.tolist()
-                t0 = q[drive[0]] + q[slack[0]]
-                t1 = q[drive[1]] + q[slack[1]]
+            if air is not None:
+                # thrust and drag of the rotor speeds at the start of the physics step
+                set_air_ctrl(air, qvel, ctrl)
+            if follower is not None:
+                # The follower position (drive + slack) is the backlash output tau.
+                t0 = qpos[follower[0]] + qpos[follower[1]]
+                t1 = qpos[follower[2]] + qpos[follower[3]]
             else:
                 t0, t1 = u0, u1
             # min(max(t, -v), v) as comparisons (the builtins' call costs more than the step's
@@ -265,19 +251,20 @@ class Twin:
         self._steps += 1
         # _check inline (the common case: the warning counters unchanged, a finite state)
         if (self._warn_number.tolist() != self._warning_counts
-                or not isfinite(sum(qpos.tolist()) + sum(qvel.tolist()))):
+                or not isfinite(sum(qpos) + sum(qvel))):
             self._check()
         if self._quantised:
-            self._update_measurement()
+            self._measured = next_report(self.state, self._measured, self._resolution,
+                                         self._rate_gain, self.control_period)
 
     def get_state(self) -> TwinState:
         """A snapshot of the whole twin (physics, gear slack, sensor filters, counters)."""
         physics = np.empty(mujoco.mj_stateSize(self.model, _MJ_STATE))
         mujoco.mj_getState(self.model, self.data, physics, _MJ_STATE)
         physics.flags.writeable = False
+        theta, psi, theta_dot, psi_dot = self._measured.tolist()
         return TwinState(physics=physics, tau=self._tau, u_d=self._u_d, steps=self._steps,
-                         measured_angles=self._prev_meas_angles,
-                         measured_rates=self._meas_rates)
+                         measured_angles=(theta, psi), measured_rates=(theta_dot, psi_dot))
 
     def set_state(self, state: TwinState) -> None:
         """Restore a snapshot of :meth:`get_state`; stepping then repeats the trajectory
@@ -297,8 +284,7 @@ class Twin:
                            _MJ_STATE)
         mujoco.mj_forward(self.model, self.data)
         self._tau, self._u_d, self._steps = state.tau, state.u_d, state.steps
-        self._prev_meas_angles = state.measured_angles
-        self._meas_rates = state.measured_rates
+        self._measured = np.array(state.measured_angles + state.measured_rates, dtype=float)
         self._warning_counts = self._warn_number.tolist()
 
     # ------------------------------------------------------------------ accessors
@@ -306,18 +292,17 @@ class Twin:
                               np.ndarray | None]:
         """``(steps, time, state, measured, tau, measured_rotor_speed)`` in one call (what a
         rig's sample holds; the ``sim:`` rig reads it every control step), each array new."""
-        qpos, qvel = self._qpos, self._qvel
+        qpos, qvel = self._qpos_mv, self._qvel_mv
         a, b, c, e = self._state_at
         true = np.array((qpos[a], qpos[b], qvel[c], qvel[e]))
-        measured = (np.array(self._prev_meas_angles + self._meas_rates) if self._quantised
-                    else true.copy())
+        measured = self._measured.copy() if self._quantised else true.copy()
         rotors = self.rotor_speed if self._tachometers else None
         return self._steps, self.data.time, true, measured, np.array(self._tau), rotors
 
     @property
     def state(self) -> np.ndarray:
         """True state [theta, psi, theta_dot, psi_dot], rad and rad/s."""
-        qpos, qvel = self._qpos, self._qvel
+        qpos, qvel = self._qpos_mv, self._qvel_mv
         a, b, c, e = self._state_at
         return np.array((qpos[a], qpos[b], qvel[c], qvel[e]))
 
@@ -326,7 +311,7 @@ class Twin:
         """Sensor view of the state, rad and rad/s (quantised where encoders exist)."""
         if not self._quantised:
             return self.state
-        return np.array(self._prev_meas_angles + self._meas_rates)
+        return self._measured.copy()
 
     @property
     def tau(self) -> np.ndarray:
@@ -380,27 +365,6 @@ class Twin:
         return self.data.qpos[list(self.idx.drive)] + self.data.qpos[list(self.idx.slack)]
 
     # ------------------------------------------------------------------ internals
-    def _quantise(self, theta: float, psi: float) -> tuple[float, float]:
-        """Encoder readings of the angles, rad (rounded half to even, to the resolution)."""
-        rp, ry = self._resf
-        return (round(theta / rp) * rp if rp > 0 else theta,
-                round(psi / ry) * ry if ry > 0 else psi)
-
-    def _update_measurement(self) -> None:
-        if not self._quantised:
-            return
-        qpos, qvel = self._qpos, self._qvel
-        (iq0, iq1), (iv0, iv1) = self.idx.qpos, self.idx.dof
-        q0, q1 = self._quantise(float(qpos[iq0]), float(qpos[iq1]))
-        p0, p1 = self._prev_meas_angles
-        rp, ry = self._resf
-        dt = self.control_period
-        a = self._rate_gain
-        r0, r1 = self._meas_rates
-        self._meas_rates = (r0 + a * ((q0 - p0) / dt - r0) if rp > 0 else float(qvel[iv0]),
-                            r1 + a * ((q1 - p1) / dt - r1) if ry > 0 else float(qvel[iv1]))
-        self._prev_meas_angles = (q0, q1)
-
     def _check(self) -> None:
         counts = self._warn_number.tolist()
         if counts != self._warning_counts:
@@ -412,5 +376,5 @@ class Twin:
                 raise SimulationUnstable(
                     f"MuJoCo warning(s) {names} at t={self.data.time:.6f} s")
         # A NaN/Inf anywhere makes the sum non-finite (MuJoCo also warns on bad qpos/qvel).
-        if not math.isfinite(sum(self._qpos.tolist()) + sum(self._qvel.tolist())):
+        if not math.isfinite(sum(self._qpos_mv) + sum(self._qvel_mv)):
             raise SimulationUnstable(f"non-finite state at t={self.data.time:.6f} s")
