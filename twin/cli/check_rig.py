@@ -163,7 +163,6 @@ def bring_up(rig: Any, uri: str, *, ask: Callable[[str], bool], say: Callable[[s
     quanta = np.array(qmap.quanta) if qmap is not None else np.where(res > 0, res, 2e-3 / 3)
     moved = MOVED_COUNTS * quanta
     report = BringUp(uri=uri, preset=p.name)
-    T = rig.period
     vp, vy = volts if volts is not None else _pulse_volts(p)
     if not ask(f"Open {uri}? The rig must rest at its rest pose (pitch "
                f"{math.degrees(p.rest_pitch):.1f} deg for {p.name}), hands clear."):
@@ -171,132 +170,185 @@ def bring_up(rig: Any, uri: str, *, ask: Callable[[str], bool], say: Callable[[s
     rig.open()
     try:
         # 1. encoders at rest
-        rest = _samples(rig, max(2, round(rest_s / T)), None)
-        ang = np.array([s.state[:2] for s, _ in rest])
-        spread = (ang.max(0) - ang.min(0)) / quanta
-        still = bool(np.all(spread <= 2.0))
-        report.rest = {"pitch_rad": float(ang[:, 0].mean()), "yaw_rad": float(ang[:, 1].mean()),
-                       "spread_counts": spread.round(1).tolist(), "still": still}
-        say(f"at rest: pitch {math.degrees(ang[:, 0].mean()):+.2f} deg, yaw "
-            f"{math.degrees(ang[:, 1].mean()):+.2f} deg, spread {spread[0]:.0f} / "
-            f"{spread[1]:.0f} counts -> {'still' if still else 'MOVING'}")
-        report.checks.append(("encoders at rest", still,
-                              f"spread {spread.tolist()} counts over {rest_s} s"))
+        _check_rest(rig, report, quanta, rest_s, say)
         # 2. one pulse per motor
         expected = {"pitch": (_sign(p.Kpp), _sign(p.Kyp)), "yaw": (_sign(p.Kpy), _sign(p.Kyy))}
         rig.arm()
         for axis, (i, v) in (("pitch", (0, vp)), ("yaw", (1, vy))):
-            command = (v, 0.0) if i == 0 else (0.0, v)
-            if not ask(f"Pulse the {axis} motor at {v:+.1f} V for {pulse_s} s?"):
-                continue
-            first = rig.read()
-            start, drift = first.state[:2].copy(), first.state[2:].copy()
-            rig.write(np.zeros(2))
-            during: list[Any] = []
-            after: list[Any] = []
-            breach = None
-            try:
-                # the pulse ends at pulse_s, or as soon as its axis has clearly moved
-                for _ in range(max(1, round(pulse_s / T))):
-                    _samples(rig, 1, command, during)
-                    if abs(during[-1][0].state[i] - start[i]
-                           - drift[i] * T * len(during)) >= 3 * moved[i]:
-                        break
-                _samples(rig, max(1, round(settle_s / T)), (0.0, 0.0), after)
-            except EnvelopeBreach as exc:   # the safety layer disarmed the rig
-                breach = str(exc)
-                say(f"{axis} pulse stopped by the safety layer: {exc}")
-                _samples(rig, max(1, round(settle_s / T)), None)   # let it come to rest
-                rig.arm()
-            if not during:
-                report.checks.append((f"{axis} pulse", False, breach or "no sample"))
-                continue
-            # the displacement the pulse caused: the motion already under way (a swing
-            # left by the pulse before) is extrapolated and taken out
-            t = T * np.arange(1, len(during) + len(after) + 1)[:, None]
-            path = np.array([s.state[:2] for s, _ in during + after]) - start - drift * t
-            peak = path[np.argmax(np.abs(path), axis=0), [0, 1]]
-            speed = during[-1][1]
-            rotor = float(speed[i]) if np.isfinite(speed[i]) else None
-            own = peak[i]
-            exp_own = expected[axis][i]
-            moved_own = abs(own) >= moved[i]
-            rec = {"volts": v, "peak_pitch_rad": float(peak[0]), "peak_yaw_rad": float(peak[1]),
-                   "expected_sign": exp_own, "rotor_speed_rad_s": rotor,
-                   "rotor_rad_s_per_v": None if rotor is None else rotor / v}
-            report.pulses[axis] = rec
-            say(f"{axis} pulse {v:+.1f} V: pitch moved {math.degrees(peak[0]):+.2f} deg, yaw "
-                f"{math.degrees(peak[1]):+.2f} deg (expected {axis} "
-                f"{'+' if exp_own > 0 else '-'})"
-                + ("" if rotor is None else f"; rotor {rotor:+.1f} rad/s "
-                   f"({rotor / v:+.2f} rad/s per V)"))
-            motor_reversed = rotor is not None and _sign(rotor) != _sign(v)
-            if rotor is not None:
-                report.checks.append((f"{axis} tachometer sign", not motor_reversed,
-                                      f"{rotor:+.1f} rad/s for {v:+.1f} V"))
-            if not moved_own:
-                why = ("the rotor spins backwards: motor polarity reversed (it pushed the "
-                       "rig into its stop)" if motor_reversed else
-                       "motor not enabled or not wired, or the pulse is too weak (--volts)")
-                if motor_reversed:
-                    report.map_changes.setdefault("voltage_signs", {})[axis] = -1
-                report.checks.append((f"{axis} motor moves its axis", False,
-                                      f"{axis} moved {own:+.4f} rad: {why}"))
-                continue
-            ok = _sign(own) == exp_own
-            detail = f"{axis} moved {own:+.4f} rad for {v:+.1f} V"
-            if motor_reversed:
-                report.map_changes.setdefault("voltage_signs", {})[axis] = -1
-                detail += "; the rotor spins backwards: motor polarity reversed"
-                ok = False
-                if _sign(own) == exp_own:   # the reversed motor moved it the right way
-                    report.map_changes.setdefault("encoder_signs", {})[axis] = -1
-            elif not ok:
-                report.map_changes.setdefault("encoder_signs", {})[axis] = -1
-                detail += ("; the encoder reads backwards" + (
-                    "" if rotor is not None else " (assumed: no tachometer to tell a "
-                    "reversed motor)"))
-            if breach is not None:
-                detail += f"; the reading left the safety envelope ({breach})"
-            report.checks.append((f"{axis} direction matches {p.name}", ok, detail))
+            if ask(f"Pulse the {axis} motor at {v:+.1f} V for {pulse_s} s?"):
+                pulse = _run_pulse(rig, axis, i, v, moved[i], pulse_s, settle_s, say)
+                _judge_pulse(report, pulse, expected[axis][i], moved[i], rig.period, say)
         rig.disarm()
         # 3. the hand-turned yaw revolution
         if yaw_turn and not can_turn:
             say("yaw turn skipped: this rig cannot be turned by hand (the twin)")
         elif yaw_turn and ask("Motors are off. Turn the yaw frame by hand exactly one "
                             "revolution (either way) and hold it; confirm when done."):
-            psi0 = float(rig.read().state[1])
-            deadline = time.monotonic() + turn_s
-            psi = psi0
-            while time.monotonic() < deadline:
-                psi = float(rig.read().state[1])
-                if wait_done is not None and wait_done():
-                    break
-            turns = abs(psi - psi0) / (2.0 * math.pi)
-            counts_map = qmap.counts_per_rev[1] if qmap is not None else (
-                p.encoder_counts_yaw or 0)
-            implied = round(counts_map * turns) if counts_map else None
-            ok = abs(turns - 1.0) <= TURN_TOLERANCE
-            report.yaw_turn = {"turns_read": turns, "counts_per_rev_mapped": counts_map,
-                               "counts_per_rev_implied": implied}
-            say(f"yaw turn: read {turns:.3f} revolutions -> {implied} counts/rev implied "
-                f"(mapped {counts_map})")
-            report.checks.append(("yaw counts per revolution", ok,
-                                  f"one hand turn read as {turns:.3f} rev"))
-            if not ok and implied and turns > 0.5:
-                report.map_changes["counts_per_rev_yaw"] = implied
+            _check_yaw_turn(rig, report, qmap, turn_s, wait_done, say)
+    finally:
+        _disarm_and_close(rig, say)
+    return report
+
+
+def _check_rest(rig: Any, report: BringUp, quanta: np.ndarray, rest_s: float,
+                say: Callable[[str], None]) -> None:
+    """Step 1: read the encoders at rest; they are still if they spread by <= 2 counts."""
+    rest = _samples(rig, max(2, round(rest_s / rig.period)), None)
+    ang = np.array([s.state[:2] for s, _ in rest])
+    spread = (ang.max(0) - ang.min(0)) / quanta
+    still = bool(np.all(spread <= 2.0))
+    report.rest = {"pitch_rad": float(ang[:, 0].mean()), "yaw_rad": float(ang[:, 1].mean()),
+                   "spread_counts": spread.round(1).tolist(), "still": still}
+    say(f"at rest: pitch {math.degrees(ang[:, 0].mean()):+.2f} deg, yaw "
+        f"{math.degrees(ang[:, 1].mean()):+.2f} deg, spread {spread[0]:.0f} / "
+        f"{spread[1]:.0f} counts -> {'still' if still else 'MOVING'}")
+    report.checks.append(("encoders at rest", still,
+                          f"spread {spread.tolist()} counts over {rest_s} s"))
+
+
+@dataclass
+class _Pulse:
+    """One motor pulse as read: the samples during it and after it at 0 V."""
+
+    axis: str
+    index: int          # 0 pitch, 1 yaw
+    volts: float
+    start: np.ndarray   # angles when it began, rad
+    drift: np.ndarray   # rates when it began, rad/s
+    during: list[Any]
+    after: list[Any]
+    breach: str | None  # the safety layer's message, if it stopped the pulse
+
+
+def _run_pulse(rig: Any, axis: str, i: int, v: float, moved: float, pulse_s: float,
+               settle_s: float, say: Callable[[str], None]) -> _Pulse:
+    """Step 2, on the rig: ``v`` volts on motor ``i`` until its axis has clearly moved
+    (``pulse_s`` at most), then ``settle_s`` at 0 V. A breach of the safety envelope ends
+    the pulse; the rig is let come to rest and armed again."""
+    T = rig.period
+    command = (v, 0.0) if i == 0 else (0.0, v)
+    first = rig.read()
+    pulse = _Pulse(axis, i, v, first.state[:2].copy(), first.state[2:].copy(), [], [], None)
+    rig.write(np.zeros(2))
+    try:
+        # the pulse ends at pulse_s, or as soon as its axis has clearly moved
+        for _ in range(max(1, round(pulse_s / T))):
+            _samples(rig, 1, command, pulse.during)
+            if abs(pulse.during[-1][0].state[i] - pulse.start[i]
+                   - pulse.drift[i] * T * len(pulse.during)) >= 3 * moved:
+                break
+        _samples(rig, max(1, round(settle_s / T)), (0.0, 0.0), pulse.after)
+    except EnvelopeBreach as exc:   # the safety layer disarmed the rig
+        pulse.breach = str(exc)
+        say(f"{axis} pulse stopped by the safety layer: {exc}")
+        _samples(rig, max(1, round(settle_s / T)), None)   # let it come to rest
+        rig.arm()
+    return pulse
+
+
+def _judge_pulse(report: BringUp, pulse: _Pulse, exp_own: int, moved: float, T: float,
+                 say: Callable[[str], None]) -> None:
+    """Step 2, the verdict: which way each axis moved, and the rotor's speed and sign."""
+    axis, i, v, during = pulse.axis, pulse.index, pulse.volts, pulse.during
+    if not during:
+        report.checks.append((f"{axis} pulse", False, pulse.breach or "no sample"))
+        return
+    # the displacement the pulse caused: the motion already under way (a swing
+    # left by the pulse before) is extrapolated and taken out
+    t = T * np.arange(1, len(during) + len(pulse.after) + 1)[:, None]
+    path = (np.array([s.state[:2] for s, _ in during + pulse.after])
+            - pulse.start - pulse.drift * t)
+    peak = path[np.argmax(np.abs(path), axis=0), [0, 1]]
+    speed = during[-1][1]
+    rotor = float(speed[i]) if np.isfinite(speed[i]) else None
+    own = peak[i]
+    report.pulses[axis] = {"volts": v, "peak_pitch_rad": float(peak[0]),
+                           "peak_yaw_rad": float(peak[1]), "expected_sign": exp_own,
+                           "rotor_speed_rad_s": rotor,
+                           "rotor_rad_s_per_v": None if rotor is None else rotor / v}
+    say(f"{axis} pulse {v:+.1f} V: pitch moved {math.degrees(peak[0]):+.2f} deg, yaw "
+        f"{math.degrees(peak[1]):+.2f} deg (expected {axis} "
+        f"{'+' if exp_own > 0 else '-'})"
+        + ("" if rotor is None else f"; rotor {rotor:+.1f} rad/s "
+           f"({rotor / v:+.2f} rad/s per V)"))
+    motor_reversed = rotor is not None and _sign(rotor) != _sign(v)
+    if rotor is not None:
+        report.checks.append((f"{axis} tachometer sign", not motor_reversed,
+                              f"{rotor:+.1f} rad/s for {v:+.1f} V"))
+    if not abs(own) >= moved:   # (a NaN reading did not move either)
+        why = ("the rotor spins backwards: motor polarity reversed (it pushed the "
+               "rig into its stop)" if motor_reversed else
+               "motor not enabled or not wired, or the pulse is too weak (--volts)")
+        if motor_reversed:
+            report.map_changes.setdefault("voltage_signs", {})[axis] = -1
+        report.checks.append((f"{axis} motor moves its axis", False,
+                              f"{axis} moved {own:+.4f} rad: {why}"))
+        return
+    _judge_direction(report, pulse, own, exp_own, rotor, motor_reversed)
+
+
+def _judge_direction(report: BringUp, pulse: _Pulse, own: float, exp_own: int,
+                     rotor: float | None, motor_reversed: bool) -> None:
+    """Step 2, an axis that moved: a reversed motor or a reversed encoder, and the map's
+    correction for it."""
+    axis, v = pulse.axis, pulse.volts
+    ok = _sign(own) == exp_own
+    detail = f"{axis} moved {own:+.4f} rad for {v:+.1f} V"
+    if motor_reversed:
+        report.map_changes.setdefault("voltage_signs", {})[axis] = -1
+        detail += "; the rotor spins backwards: motor polarity reversed"
+        ok = False
+        if _sign(own) == exp_own:   # the reversed motor moved it the right way
+            report.map_changes.setdefault("encoder_signs", {})[axis] = -1
+    elif not ok:
+        report.map_changes.setdefault("encoder_signs", {})[axis] = -1
+        detail += ("; the encoder reads backwards" + (
+            "" if rotor is not None else " (assumed: no tachometer to tell a "
+            "reversed motor)"))
+    if pulse.breach is not None:
+        detail += f"; the reading left the safety envelope ({pulse.breach})"
+    report.checks.append((f"{axis} direction matches {report.preset}", ok, detail))
+
+
+def _check_yaw_turn(rig: Any, report: BringUp, qmap: Any, turn_s: float,
+                    wait_done: Callable[[], bool] | None, say: Callable[[str], None]) -> None:
+    """Step 3: the yaw angle read over one hand-turned revolution, and the encoder counts
+    per revolution it implies."""
+    p = rig.params
+    psi0 = float(rig.read().state[1])
+    deadline = time.monotonic() + turn_s
+    psi = psi0
+    while time.monotonic() < deadline:
+        psi = float(rig.read().state[1])
+        if wait_done is not None and wait_done():
+            break
+    turns = abs(psi - psi0) / (2.0 * math.pi)
+    counts_map = qmap.counts_per_rev[1] if qmap is not None else (
+        p.encoder_counts_yaw or 0)
+    implied = round(counts_map * turns) if counts_map else None
+    ok = abs(turns - 1.0) <= TURN_TOLERANCE
+    report.yaw_turn = {"turns_read": turns, "counts_per_rev_mapped": counts_map,
+                       "counts_per_rev_implied": implied}
+    say(f"yaw turn: read {turns:.3f} revolutions -> {implied} counts/rev implied "
+        f"(mapped {counts_map})")
+    report.checks.append(("yaw counts per revolution", ok,
+                          f"one hand turn read as {turns:.3f} rev"))
+    if not ok and implied and turns > 0.5:
+        report.map_changes["counts_per_rev_yaw"] = implied
+
+
+def _disarm_and_close(rig: Any, say: Callable[[str], None]) -> None:
+    """Disarm and close the rig, whatever stopped the bring-up; report what fails."""
+    try:
+        try:
+            rig.disarm()
+        except (RigError, TwinError, OSError) as exc:   # the rig may be why we stopped
+            say(f"disarm failed: {exc}")
     finally:
         try:
-            try:
-                rig.disarm()
-            except (RigError, TwinError, OSError) as exc:   # the rig may be why we stopped
-                say(f"disarm failed: {exc}")
-        finally:
-            try:
-                rig.close()
-            except (RigError, TwinError, OSError) as exc:
-                say(f"close failed: {exc}")
-    return report
+            rig.close()
+        except (RigError, TwinError, OSError) as exc:
+            say(f"close failed: {exc}")
 
 
 def _corrected_map(qmap: Any, changes: dict[str, Any]) -> Any:
