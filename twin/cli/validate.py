@@ -97,13 +97,40 @@ def _gains(args: argparse.Namespace, params_name: str) -> tuple[str, dict[str, A
 
 def run_validate(args: argparse.Namespace) -> int:
     """Execute ``heli2dof validate``; returns the exit status."""
+    setup = _set_up(args)
+    _check_outputs(args)
+    overlay = args.rrd or (args.report / "overlay.rrd" if args.report is not None else None)
+    with tempfile.TemporaryDirectory(prefix="heli2dof-validate-") as tmp:
+        folder = args.report if args.report is not None else Path(tmp)
+        twin_rrd = folder / "twin.rrd" if overlay is not None else None
+        result, cmp, summary = _run_and_compare(args, setup, twin_rrd, folder)
+        files = _write_overlay(setup["log"], setup["plant"], folder, twin_rrd, overlay,
+                               keep=args.report is not None)
+        if args.report is not None:
+            files.update(_write_report(args, cmp, setup["log"]))
+        summary["files"] = files
+        if args.report is not None:
+            from twin.validation.report import report_markdown
+
+            (args.report / "report.md").write_text(report_markdown(summary))
+    _print(summary)
+    if args.summary is not None:
+        from controllers.base import json_ready
+
+        args.summary.write_text(json.dumps(json_ready(summary), indent=2) + "\n")
+        print(f"summary written to {args.summary}")
+    return 1 if result.stopped_early else 0
+
+
+def _set_up(args: argparse.Namespace) -> dict[str, Any]:
+    """The parameters, the log, the twin's plant and the controller's nominal one, the law
+    built with its gains, and the run's metadata; a usage error names the option."""
     from controllers.registry import controller_entry
     from twin.calibration.logs import LogError
     from twin.plant.params import ParameterError, load_params
-    from twin.run.loop import summarize
-    from twin.run.scenario import run_metadata, scenario_k_a
+    from twin.run.scenario import run_metadata
     from twin.validation.logs import read_closed_loop_log
-    from twin.validation.validate import ValidationError, compare, run_twin, validation_plant
+    from twin.validation.validate import SampledReference, ValidationError, validation_plant
 
     try:
         fitted = load_params(args.params)
@@ -127,6 +154,19 @@ def run_validate(args: argparse.Namespace) -> int:
                                  rng=np.random.default_rng(args.seed), **gains)
     except (TypeError, ValueError) as exc:
         raise CommandError(f"--controller {args.controller}: {exc}") from None
+    reference = SampledReference(log.period, log.y_d, log.yd_dot, log.yd_ddot, str(log.path))
+    meta = run_metadata(controller=controller, plant=plant, nominal=nominal,
+                        reference=reference, duration=log.n * log.period,
+                        rig_uri=f"sim: (validate {log.path.name})",
+                        backlash=not args.no_backlash, seed=args.seed, gain_set=gain_set,
+                        gain_overrides=overrides)
+    meta["lock"] = log.log.lock
+    meta["validate"] = {"log": str(log.path)}
+    return {"log": log, "plant": plant, "entry": entry, "controller": controller, "meta": meta}
+
+
+def _check_outputs(args: argparse.Namespace) -> None:
+    """Every output can be written, before the run."""
     for option in ("summary", "rrd"):
         if getattr(args, option) is not None:
             check_writable(getattr(args, option), f"--{option}")
@@ -134,70 +174,72 @@ def run_validate(args: argparse.Namespace) -> int:
         if args.report.exists() and not args.report.is_dir():
             raise CommandError(f"--report {args.report}: exists and is not a folder")
         check_writable(args.report / "report.md", "--report")
-    overlay = args.rrd or (args.report / "overlay.rrd" if args.report is not None else None)
+
+
+def _run_and_compare(args: argparse.Namespace, setup: dict[str, Any], twin_rrd: Path | None,
+                     folder: Path) -> tuple[Any, Any, dict[str, Any]]:
+    """Run the law on the twin through the log (recorded to ``twin_rrd`` if given) and
+    compare it with the log: the run's result, the comparison and the summary."""
+    from twin.run.loop import summarize
+    from twin.run.scenario import scenario_k_a
+    from twin.validation.validate import compare, run_twin
+
+    log, plant, entry, meta = setup["log"], setup["plant"], setup["entry"], setup["meta"]
+    controller = setup["controller"]
     backlash = not args.no_backlash
-    from twin.validation.validate import SampledReference
+    sink = None
+    if twin_rrd is not None:
+        from twin.recording.recorder import recorder_for_cli
 
-    reference = SampledReference(log.period, log.y_d, log.yd_dot, log.yd_ddot, str(log.path))
-    meta = run_metadata(controller=controller, plant=plant, nominal=nominal,
-                        reference=reference, duration=log.n * log.period,
-                        rig_uri=f"sim: (validate {log.path.name})", backlash=backlash,
-                        seed=args.seed, gain_set=gain_set, gain_overrides=overrides)
-    meta["lock"] = log.log.lock
-    meta["validate"] = {"log": str(log.path)}
-    with tempfile.TemporaryDirectory(prefix="heli2dof-validate-") as tmp:
-        folder = args.report if args.report is not None else Path(tmp)
-        twin_rrd = folder / "twin.rrd" if overlay is not None else None
-        sink = None
-        if twin_rrd is not None:
-            from twin.recording.recorder import recorder_for_cli
+        folder.mkdir(parents=True, exist_ok=True)
+        sink = recorder_for_cli(rrd_path=twin_rrd, model_params=plant)
+    result = run_twin(controller, plant, log, backlash=backlash, sink=sink, meta=meta)
+    body = summarize(result, scenario_k_a(controller), tracks=entry.tracks)
+    cmp = compare(log, result, plant, backlash=backlash)
+    cmp.twin["outcome"] = body.get("outcome")
+    summary: dict[str, Any] = {
+        "log": str(log.path), "params": str(args.params),
+        "structure": getattr(plant, "structure", "ideal"),
+        "controller": args.controller, "controller_plugin": entry.plugin,
+        "gains": meta.get("gains"), "sample_rate_hz": plant.control_rate_hz,
+        "physics_substeps": plant.physics_substeps, "backlash": backlash,
+        "initial_state": log.log.initial_state.tolist(), **cmp.figures}
+    return result, cmp, summary
 
-            folder.mkdir(parents=True, exist_ok=True)
-            sink = recorder_for_cli(rrd_path=twin_rrd, model_params=plant)
-        result = run_twin(controller, plant, log, backlash=backlash, sink=sink, meta=meta)
-        body = summarize(result, scenario_k_a(controller), tracks=entry.tracks)
-        cmp = compare(log, result, plant, backlash=backlash)
-        cmp.twin["outcome"] = body.get("outcome")
-        summary: dict[str, Any] = {
-            "log": str(log.path), "params": str(args.params),
-            "structure": getattr(plant, "structure", "ideal"),
-            "controller": args.controller, "controller_plugin": entry.plugin,
-            "gains": meta.get("gains"), "sample_rate_hz": plant.control_rate_hz,
-            "physics_substeps": plant.physics_substeps, "backlash": backlash,
-            "initial_state": log.log.initial_state.tolist(), **cmp.figures}
-        files: dict[str, str | None] = {}
-        if overlay is not None and twin_rrd is not None:
-            from twin.validation.report import write_overlay, write_rig_recording
 
-            rig_rrd = write_rig_recording(log, plant, folder / "rig_log.rrd")
-            write_overlay(rig_rrd, twin_rrd, overlay)
-            files["overlay"] = str(overlay)
-            if args.report is not None:
-                files["twin_recording"] = str(twin_rrd)
-                files["rig_recording"] = str(rig_rrd)
-        if args.report is not None:
-            from twin.validation.report import report_markdown, write_figures
+def _write_overlay(log: Any, plant: Any, folder: Path, twin_rrd: Path | None,
+                   overlay: Path | None, *, keep: bool) -> dict[str, str | None]:
+    """The rig's log as a recording and the overlay of it with the twin's; the files
+    written (the two recordings named too when ``keep``: they are in the report's
+    folder)."""
+    files: dict[str, str | None] = {}
+    if overlay is not None and twin_rrd is not None:
+        from twin.validation.report import write_overlay, write_rig_recording
 
-            try:
-                for png in write_figures(cmp, args.report, f"{args.controller} on "
-                                         f"{args.params}: {log.path.name}"):
-                    files[png.stem] = str(png)
-            except ImportError:
-                print("no figures: matplotlib is not installed (pip install "
-                      "\"heli2dof[figures]\")")
-            files["report"] = str(args.report / "report.md")
-        summary["files"] = files
-        if args.report is not None:
-            from twin.validation.report import report_markdown
+        rig_rrd = write_rig_recording(log, plant, folder / "rig_log.rrd")
+        write_overlay(rig_rrd, twin_rrd, overlay)
+        files["overlay"] = str(overlay)
+        if keep:
+            files["twin_recording"] = str(twin_rrd)
+            files["rig_recording"] = str(rig_rrd)
+    return files
 
-            (args.report / "report.md").write_text(report_markdown(summary))
-    _print(summary)
-    if args.summary is not None:
-        from controllers.base import json_ready
 
-        args.summary.write_text(json.dumps(json_ready(summary), indent=2) + "\n")
-        print(f"summary written to {args.summary}")
-    return 1 if result.stopped_early else 0
+def _write_report(args: argparse.Namespace, cmp: Any, log: Any) -> dict[str, str | None]:
+    """The report's figures (none without matplotlib); the files, report.md named (it is
+    written once the summary is whole)."""
+    from twin.validation.report import write_figures
+
+    files: dict[str, str | None] = {}
+    try:
+        for png in write_figures(cmp, args.report, f"{args.controller} on "
+                                 f"{args.params}: {log.path.name}"):
+            files[png.stem] = str(png)
+    except ImportError:
+        print("no figures: matplotlib is not installed (pip install "
+              "\"heli2dof[figures]\")")
+    files["report"] = str(args.report / "report.md")
+    return files
 
 
 def _print(summary: dict[str, Any]) -> None:
