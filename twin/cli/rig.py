@@ -41,6 +41,7 @@ import signal
 import sys
 import threading
 from pathlib import Path
+from typing import Any
 
 from twin.cli.parsing import plain
 from twin.cli.stop_signals import STOP_SIGNALS
@@ -93,41 +94,76 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     return p
 
 
+class _Refused(Exception):
+    """A usage or start-up error, already explained on stderr: exit status 2."""
+
+
 def run_rig(args: argparse.Namespace) -> int:
     """Execute ``heli2dof rig``; returns the exit status."""
-    from twin.errors import TwinError
-    from twin.hal.base import RigError
     from twin.hal.mavlink.faults import parse_fault
-    from twin.hal.mavlink.server import RigServer
-    from twin.hal.mavlink.signing import SigningState
-    from twin.hal.mavlink.transports import parse_uri
-    from twin.plant.params import ParameterError
 
     try:
         faults = [parse_fault(f) for f in args.inject]
     except ValueError as exc:
         sys.stderr.write(f"heli2dof rig: error: --inject: {exc}\n")
         return 2
-    plant = None
-    what = None
-    if not args.plant.startswith("sim:"):
-        if args.params is not None or args.lock is not None or args.no_backlash:
-            sys.stderr.write("heli2dof rig: error: --params, --lock and --no-backlash shape the "
-                             f"twin; the plant {args.plant!r} is a rig (clamp it by hand)\n")
-            return 2
-        from twin.hal import open_rig
-        from twin.hal.rig_plant import RigPlant
+    try:
+        plant, what = _open_plant(args)
+        server, signing = _make_server(args, plant, faults)
+    except _Refused:
+        return 2
+    stop = threading.Event()
+    received = _stop_on_signals(stop)
+    _announce(args, server, what, signing, faults)
+    # everything allocated so far (the twin, the codec, numpy) leaves the collector's reach:
+    # a collection then has little to stall the serving loop and the watchdog with
+    gc.freeze()
+    try:
+        server.serve(stop, duration=args.duration)
+    except KeyboardInterrupt:  # outside the main thread the handlers are not ours
+        pass
+    finally:
+        server.close()
+    _write_stats(args, server.report())
+    if received:
+        name = signal.Signals(received[0]).name
+        sys.stderr.write(f"heli2dof rig: stopped ({name}): outputs zeroed, stats saved\n")
+        return 128 + received[0]
+    return 0
 
-        try:
-            plant = RigPlant(open_rig(args.plant))
-            plant.reset()
-        except Exception as exc:
-            if not isinstance(exc, (RigError, OSError, ValueError, TwinError, ParameterError)):
-                raise
-            sys.stderr.write(f"heli2dof rig: error: cannot open the plant {args.plant}: "
-                             f"{exc}\n")
-            return 2
-        what = f"the {args.plant} rig ({plant.params.name}) in place of the"
+
+def _open_plant(args: argparse.Namespace) -> tuple[Any, str | None]:
+    """The rig served in place of the twin (``--plant`` other than ``sim:``), opened and
+    reset, and the start line's words for it; ``(None, None)`` for the twin."""
+    from twin.errors import TwinError
+    from twin.hal.base import RigError
+    from twin.plant.params import ParameterError
+
+    if args.plant.startswith("sim:"):
+        return None, None
+    if args.params is not None or args.lock is not None or args.no_backlash:
+        sys.stderr.write("heli2dof rig: error: --params, --lock and --no-backlash shape the "
+                         f"twin; the plant {args.plant!r} is a rig (clamp it by hand)\n")
+        raise _Refused
+    from twin.hal import open_rig
+    from twin.hal.rig_plant import RigPlant
+
+    try:
+        plant = RigPlant(open_rig(args.plant))
+        plant.reset()
+    except (RigError, OSError, ValueError, TwinError, ParameterError) as exc:
+        sys.stderr.write(f"heli2dof rig: error: cannot open the plant {args.plant}: "
+                         f"{exc}\n")
+        raise _Refused from None
+    return plant, f"the {args.plant} rig ({plant.params.name}) in place of the"
+
+
+def _make_server(args: argparse.Namespace, plant: Any, faults: list[Any]) -> tuple[Any, Any]:
+    """The rig server on ``--listen``, and its signing state (None: unsigned)."""
+    from twin.hal.base import RigError
+    from twin.hal.mavlink.server import RigServer
+    from twin.hal.mavlink.signing import SigningState
+
     params = args.plant[len("sim:"):] or args.params or "paper"
     try:
         signing = None if args.signing_key_file is None else SigningState.beside(
@@ -143,8 +179,13 @@ def run_rig(args: argparse.Namespace) -> int:
         if plant is not None:
             plant.close()
         sys.stderr.write(f"heli2dof rig: error: cannot serve on {args.listen}: {exc}\n")
-        return 2
-    stop = threading.Event()
+        raise _Refused from None
+    return server, signing
+
+
+def _stop_on_signals(stop: threading.Event) -> list[int]:
+    """SIGINT, SIGTERM and SIGHUP set ``stop`` (in the main thread only); the list returned
+    receives the first signal's number."""
     received: list[int] = []
     if threading.current_thread() is threading.main_thread():
         # SIGINT, SIGTERM and SIGHUP end the serve loop between messages: outputs zeroed,
@@ -157,6 +198,14 @@ def run_rig(args: argparse.Namespace) -> int:
 
         for sig in STOP_SIGNALS:
             signal.signal(sig, on_signal)
+    return received
+
+
+def _announce(args: argparse.Namespace, server: Any, what: str | None, signing: Any,
+              faults: list[Any]) -> None:
+    """The start line on stderr: what is served, where (the bound port), in which mode."""
+    from twin.hal.mavlink.transports import parse_uri
+
     spec = parse_uri(args.listen)
     where = args.listen
     if spec.kind in ("udpin", "tcp", "tcpin"):
@@ -169,24 +218,13 @@ def run_rig(args: argparse.Namespace) -> int:
                      f"{', faults ' + ' '.join(f.spec() for f in faults) if faults else ''})"
                      "; Ctrl-C to stop\n")
     sys.stderr.flush()
-    # everything allocated so far (the twin, the codec, numpy) leaves the collector's reach:
-    # a collection then has little to stall the serving loop and the watchdog with
-    gc.freeze()
-    try:
-        server.serve(stop, duration=args.duration)
-    except KeyboardInterrupt:  # outside the main thread the handlers are not ours
-        pass
-    finally:
-        server.close()
-    report = server.report()
+
+
+def _write_stats(args: argparse.Namespace, report: dict[str, Any]) -> None:
+    """The server's counters: logged, on stdout and in ``--stats``."""
     text = json.dumps(report, indent=2)
     log.info("rig stats: %s", text)
     if args.stats is not None:
         args.stats.parent.mkdir(parents=True, exist_ok=True)
         args.stats.write_text(text + "\n")
     sys.stdout.write(text + "\n")
-    if received:
-        name = signal.Signals(received[0]).name
-        sys.stderr.write(f"heli2dof rig: stopped ({name}): outputs zeroed, stats saved\n")
-        return 128 + received[0]
-    return 0
