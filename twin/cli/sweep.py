@@ -313,16 +313,25 @@ def add_tune_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 def run_tune_command(args: argparse.Namespace) -> int:
     """Execute ``heli2dof tune``; returns the exit status."""
-    from twin.sweep.backends import BackendError
-    from twin.sweep.tune import (
-        SEARCH_SPACES,
-        TUNE_OBJECTIVE,
-        best_feasible,
-        evaluate_gains,
-        plugin_search_space,
-        tune,
-        write_gains_file,
-    )
+    setup = _tune_setup(args)
+    if isinstance(setup, int):
+        return setup
+    spec, out, space = setup
+    if not args.quiet:   # the defaults are hours of work on a lab PC: say so up front
+        print(f"tune: {args.trials} trials of {spec.n} rigs x {spec.duration:g} s "
+              f"({args.trials * spec.n * spec.duration / period_of(spec):,.0f} rig-steps); "
+              "the time of the whole study follows the first trial; Ctrl-C keeps every "
+              "finished trial", flush=True)
+    study = _run_study(args, spec, out, space)
+    if isinstance(study, int):
+        return study
+    return _report_study(args, spec, out, study)
+
+
+def _tune_setup(args: argparse.Namespace) -> tuple[Any, Path, Any] | int:
+    """The sweep spec, the output folder (checked writable) and the search space; or the
+    exit status of a usage error, explained."""
+    from twin.sweep.tune import SEARCH_SPACES, plugin_search_space
 
     try:
         spec = spec_from_args(args)
@@ -342,18 +351,16 @@ def run_tune_command(args: argparse.Namespace) -> int:
     if not space:
         return _error("tune", f"--controller {args.controller}: no gain to search (a plugin "
                               "declares tune_space, or positive float/pair gains)")
-    baseline = spec.gains   # the gains the law runs with today: the first trial
     try:  # study.db and best_gains.toml: writable before the first trial
         check_writable_dir(out, "--out")
     except CommandError as exc:
         return _error("tune", str(exc))
-    storage = f"sqlite:///{(out / 'study.db').resolve()}"
+    return spec, out, space
 
-    if not args.quiet:   # the defaults are hours of work on a lab PC: say so up front
-        print(f"tune: {args.trials} trials of {spec.n} rigs x {spec.duration:g} s "
-              f"({args.trials * spec.n * spec.duration / period_of(spec):,.0f} rig-steps); "
-              "the time of the whole study follows the first trial; Ctrl-C keeps every "
-              "finished trial", flush=True)
+
+def _trial_printer(args: argparse.Namespace) -> Any:
+    """``on_trial(number, gains, figures)`` for the study: one line per trial, and after the
+    first one the time the whole study will take (nothing with ``--quiet``)."""
     t_start = time.monotonic()
 
     def report(number: int, gains: dict[str, Any], fig: Any) -> None:
@@ -366,6 +373,18 @@ def run_tune_command(args: argparse.Namespace) -> int:
                 print(f"tune: the first trial took {took:.0f} s: the {args.trials} trials "
                       f"take about {took * args.trials / 60:.0f} min", flush=True)
 
+    return report
+
+
+def _run_study(args: argparse.Namespace, spec: Any, out: Path, space: Any) -> Any:
+    """The Optuna study, run (or resumed) in ``out/study.db``, the law's current gains as
+    its first trial; an int is the exit status of a backend error or Ctrl-C."""
+    from twin.sweep.backends import BackendError
+    from twin.sweep.tune import evaluate_gains, tune
+
+    storage = f"sqlite:///{(out / 'study.db').resolve()}"
+    report = _trial_printer(args)
+
     def evaluate(gains: dict[str, Any]) -> Any:
         return evaluate_gains(spec, gains, backend=args.backend, address=args.address,
                               num_cpus=args.num_cpus)
@@ -376,8 +395,9 @@ def run_tune_command(args: argparse.Namespace) -> int:
             from twin.sweep.backends import start_ray
 
             ray_started = start_ray(args.address, args.num_cpus)
-        study = tune(space, evaluate, n_trials=args.trials, storage=storage,
-                     study_name=args.study, seed=args.seed, baseline=baseline, on_trial=report)
+        return tune(space, evaluate, n_trials=args.trials, storage=storage,
+                    study_name=args.study, seed=args.seed, baseline=spec.gains,
+                    on_trial=report)
     except BackendError as exc:
         return _error("tune", str(exc))
     except KeyboardInterrupt:
@@ -389,6 +409,13 @@ def run_tune_command(args: argparse.Namespace) -> int:
             import ray
 
             ray.shutdown()
+
+
+def _report_study(args: argparse.Namespace, spec: Any, out: Path, study: Any) -> int:
+    """Print the current and the best feasible gains and write ``best_gains.toml``;
+    the exit status (1: no feasible trial)."""
+    from twin.sweep.tune import TUNE_OBJECTIVE, best_feasible, write_gains_file
+
     best = best_feasible(study)
     print(f"\nstudy {args.study!r} in {out / 'study.db'}: {len(study.trials)} trials; "
           f"objective {TUNE_OBJECTIVE}")
