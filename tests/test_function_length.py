@@ -32,12 +32,6 @@ ALLOWED: dict[str, str] = {
     "twin/cli/calibrate.py:run_calibrate": "being split this session (calib)",
     "twin/recording/recorder.py:entity_blocks": "being split this session (lab)",
     "twin/hal/mavlink/server.py:RigServer.__init__": "being split this session (rig)",
-    "twin/cli/check_rig.py:bring_up": "being split this session (house)",
-    "twin/cli/validate.py:run_validate": "being split this session (house)",
-    "twin/cli/rig.py:run_rig": "being split this session (house)",
-    "twin/cli/sweep.py:run_tune_command": "being split this session (house)",
-    "twin/cli/simulate.py:run_simulate": "being split this session (house)",
-    "twin/cli/simulate.py:add_parser": "being split this session (house)",
 }
 
 

@@ -102,6 +102,17 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     """Register the ``simulate`` command."""
     p = sub.add_parser("simulate", help="run a controller on the twin or a rig",
                        description=plain(__doc__))
+    _add_run_arguments(p)
+    _add_rig_arguments(p)
+    _add_law_arguments(p)
+    _add_output_arguments(p)
+    # main() sets its signal guard; validate and sweep parse with this parser too
+    p.set_defaults(func=run_simulate, stop_guard=None, command="simulate")
+    return p
+
+
+def _add_run_arguments(p: argparse.ArgumentParser) -> None:
+    """What runs: the law, the plant, the controller's model, the length, the reference."""
     p.add_argument("--controller", type=controller_spec, default=CONTROLLER_NAMES[0],
                    metavar=CONTROLLER_METAVAR, help=controller_help())
     p.add_argument("--params", default="paper", metavar="PRESET|FILE.toml",
@@ -113,6 +124,10 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                    help="run length in s, finite and > 0")
     p.add_argument("--reference", choices=REFERENCE_NAMES, default="paper",
                    help="reference trajectory y_d")
+
+
+def _add_rig_arguments(p: argparse.ArgumentParser) -> None:
+    """Where it runs: the rig, its link, the take-off, real time, the twin's slack."""
     p.add_argument("--rig", default="sim:", metavar="URI",
                    help="sim: (the in-process twin), udpout:HOST:PORT, udpin:HOST:PORT, "
                         "tcp:HOST:PORT or a serial device")
@@ -143,6 +158,10 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                    help="pace sim: at wall-clock time (a 25 s run takes 25 s), for watching "
                         "live with --spawn")
     p.add_argument("--no-backlash", action="store_true", help="twin without gear slack")
+
+
+def _add_law_arguments(p: argparse.ArgumentParser) -> None:
+    """The law's gains and generator, the excitation's profile, the clamped axis."""
     p.add_argument("--k-a", type=k_a_bound, nargs=2, default=None, metavar=("PITCH", "YAW"),
                    help="output-error bound per axis, rad, each in (0, pi/2) (the gain k_a "
                         f"of a law that has one; default: {' '.join(map(str, DEFAULT_K_A))})")
@@ -173,6 +192,10 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--lock", choices=LOCKS, default=None,
                    help="axis clamped during the run (the twin clamps it; clamp a lab rig "
                         "by hand); stored in the recording (default: none)")
+
+
+def _add_output_arguments(p: argparse.ArgumentParser) -> None:
+    """The recording, the live viewer, the summary and the progress bar."""
     p.add_argument("--rrd", type=Path, default=None, metavar="PATH",
                    help="recording path (default: runs/<controller>-<params>-<time>.rrd)")
     p.add_argument("--no-rrd", action="store_true", help="do not write a recording")
@@ -187,9 +210,6 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--summary", type=Path, default=None, metavar="PATH.json",
                    help="also write the summary as JSON here (default: print only)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    # main() sets its signal guard; validate and sweep parse with this parser too
-    p.set_defaults(func=run_simulate, stop_guard=None, command="simulate")
-    return p
 
 
 def resolve_gains(args: argparse.Namespace, params_name: str
@@ -340,16 +360,7 @@ def run_simulate(args: argparse.Namespace) -> int:
     _check_arguments(args)
     plant = _load("--params", args.params)
     nominal = plant if args.nominal is None else _load("--nominal", args.nominal)
-    try:
-        gain_set, gains, overrides = resolve_gains(args, nominal.name)
-    except GainError as exc:
-        raise CommandError(str(exc)) from None
-    rng = np.random.default_rng(args.seed)
-    try:
-        controller = controller_entry(args.controller).build(
-            nominal.model(), plant.control_period, rng=rng, **gains)
-    except (TypeError, ValueError) as exc:
-        raise CommandError(f"--controller {args.controller}: {exc}") from None
+    controller, gain_set, overrides = _build_controller(args, plant, nominal)
     reference = make_reference(args.reference)
     rig = open_rig(args.rig, params=plant, backlash=not args.no_backlash,
                    signing_key_file=args.signing_key_file, allow_remote=args.allow_remote,
@@ -373,27 +384,8 @@ def run_simulate(args: argparse.Namespace) -> int:
                         backlash=not args.no_backlash, seed=args.seed, gain_set=gain_set,
                         gain_overrides=overrides)
     meta["lock"] = args.lock
-    sink = None
-    if rrd_path is not None or args.spawn or args.connect:
-        from twin.recording.recorder import FOOTER_MAX_S, recorder_for_cli
-
-        sink = recorder_for_cli(rrd_path=rrd_path, spawn=args.spawn, connect=args.connect,
-                                model_params=plant, flush_interval_s=args.flush_interval,
-                                footer=args.duration <= FOOTER_MAX_S)   # bounded memory
-        sink = _LinkQualitySink(sink, rig)
-    progress = _Progress(enabled=not args.quiet and sys.stderr.isatty())
-    try:
-        result = run_closed_loop(controller, rig, reference, args.duration, sink=sink,
-                                 meta=meta, progress=progress,
-                                 takeoff=TakeOffPlanner() if args.start_from == "rest"
-                                 else None, max_missed=args.max_missed, stop_on_missed=True,
-                                 keep_log=keep_log)
-    except BaseException as exc:
-        if sink is not None:  # failed before the first step: a valid file, with the reason
-            sink.abandon(meta, exc)
-        raise
-    finally:
-        progress.done()
+    sink = _sink(args, plant, rig, rrd_path)
+    result = _run(args, controller, rig, reference, sink, meta, keep_log)
     guard = args.stop_guard   # twin.cli.main's signal guard
     if guard is not None:
         guard.hold()  # a signal from here on must not cut the summary short
@@ -401,6 +393,71 @@ def run_simulate(args: argparse.Namespace) -> int:
         raise CommandError(f"{result.error} (the run did not start"
                            + (f"; recording with the stop record: {rrd_path})"
                               if rrd_path is not None else ")"))
+    summary = _summary(args, result, controller, rig)
+    print_summary(summary, rrd_path)
+    if args.summary is not None:
+        args.summary.write_text(json.dumps(summary, indent=2) + "\n")
+        print(f"summary written to {args.summary}")
+    status = exit_status(result.error) if result.stop_reason == "interrupted" else None
+    if status is not None:
+        return status
+    if guard is not None and guard.received is not None:
+        return guard.status(0)
+    return 0 if summary["outcome"] == COMPLETED else 1
+
+
+def _build_controller(args: argparse.Namespace, plant: HeliParams, nominal: HeliParams
+                      ) -> tuple[Any, str, dict[str, Any]]:
+    """The law with its resolved gains, on the nominal model; and the gain set's name and
+    the overrides, for the run's metadata."""
+    try:
+        gain_set, gains, overrides = resolve_gains(args, nominal.name)
+    except GainError as exc:
+        raise CommandError(str(exc)) from None
+    rng = np.random.default_rng(args.seed)
+    try:
+        controller = controller_entry(args.controller).build(
+            nominal.model(), plant.control_period, rng=rng, **gains)
+    except (TypeError, ValueError) as exc:
+        raise CommandError(f"--controller {args.controller}: {exc}") from None
+    return controller, gain_set, overrides
+
+
+def _sink(args: argparse.Namespace, plant: HeliParams, rig: Any,
+          rrd_path: Path | None) -> Any:
+    """The recorder (file, live viewer or both) with the rig's link quality, or None."""
+    if rrd_path is None and not args.spawn and not args.connect:
+        return None
+    from twin.recording.recorder import FOOTER_MAX_S, recorder_for_cli
+
+    sink = recorder_for_cli(rrd_path=rrd_path, spawn=args.spawn, connect=args.connect,
+                            model_params=plant, flush_interval_s=args.flush_interval,
+                            footer=args.duration <= FOOTER_MAX_S)   # bounded memory
+    return _LinkQualitySink(sink, rig)
+
+
+def _run(args: argparse.Namespace, controller: Any, rig: Any, reference: Any, sink: Any,
+         meta: dict[str, Any], keep_log: bool) -> RunResult:
+    """The closed loop, with the progress bar and the take-off the options ask for."""
+    progress = _Progress(enabled=not args.quiet and sys.stderr.isatty())
+    try:
+        return run_closed_loop(controller, rig, reference, args.duration, sink=sink,
+                               meta=meta, progress=progress,
+                               takeoff=TakeOffPlanner() if args.start_from == "rest"
+                               else None, max_missed=args.max_missed, stop_on_missed=True,
+                               keep_log=keep_log)
+    except BaseException as exc:   # Ctrl-C included: the recording says why, then re-raise
+        if sink is not None:  # failed before the first step: a valid file, with the reason
+            sink.abandon(meta, exc)
+        raise
+    finally:
+        progress.done()
+
+
+def _summary(args: argparse.Namespace, result: RunResult, controller: Any,
+             rig: Any) -> dict[str, Any]:
+    """The run's summary, judged against its missed-sample budget, with the link's
+    quality where the rig reports one."""
     real_time = not rig.lockstep   # sim: and lockstep rigs: no clock
     max_missed = (result.missed_budget if result.missed_budget is not None
                   else default_max_missed(result.steps, real_time) if args.max_missed is None
@@ -412,16 +469,7 @@ def run_simulate(args: argparse.Namespace) -> int:
     link = rig.link_quality()
     if link is not None:
         summary["link"] = link
-    print_summary(summary, rrd_path)
-    if args.summary is not None:
-        args.summary.write_text(json.dumps(summary, indent=2) + "\n")
-        print(f"summary written to {args.summary}")
-    status = exit_status(result.error) if result.stop_reason == "interrupted" else None
-    if status is not None:
-        return status
-    if guard is not None and guard.received is not None:
-        return guard.status(0)
-    return 0 if summary["outcome"] == COMPLETED else 1
+    return summary
 
 
 class _LinkQualitySink:
