@@ -30,7 +30,6 @@ ALLOWED: dict[str, str] = {
     "twin/calibration/simulate.py:LogSimulator._run_physical":
         "being split this session (calib)",
     "twin/cli/calibrate.py:run_calibrate": "being split this session (calib)",
-    "twin/recording/recorder.py:entity_blocks": "being split this session (lab)",
     "twin/hal/mavlink/server.py:RigServer.__init__": "being split this session (rig)",
 }
 
