@@ -3,22 +3,25 @@
 Zhao et al. (2023), eqs. (16), (26), (27). Every equation and rule of the step is one
 function of :mod:`controllers.annibocc_law`, :mod:`controllers.rbf` or
 :func:`controllers.model.eq7`, jitted here from that one source: the tracking errors, the
-breach check, the activations' underflow rule, eq. (26), the weight update of eq. (27) and
-the 17 diagnostics in the order of their layout; the constants arrive as one named record
+breach check, the activations' underflow rule and their ``exp`` (:func:`~controllers.rbf.
+exp_split`), eq. (26), the weight update of eq. (27) and the 17 diagnostics in the order of
+their layout; the constants arrive as one named record
 (:class:`~controllers.annibocc_law.LawConstants`). What is written here is only the loops
 over the nodes that fuse them: the exponent as the feature dot product ``P_j . [zeta,
-zeta*zeta, 1]`` summed left to right, its activation with ``W^T S``, and the weight update
-with its norm, so that a rig's step is one call instead of about
-thirty numpy calls on tiny arrays.
+zeta*zeta, 1]`` summed left to right with its activation (one loop with no reduction, which
+LLVM vectorises), ``W^T S``, and the weight update with its norm, so that a rig's step is one
+call instead of about thirty numpy calls on tiny arrays.
 
 One rig's step is three functions (finite state, breach, output);
 :func:`annibocc_step` runs them for one rig (the single-rig law) and
 :func:`annibocc_batch_step` for N rigs (the batched law), each phase over every rig before
 the next, so that an error on any rig commits nothing, and every rig of a batch gets bit for
-bit what the single-rig kernel gives. Against the numpy path (libm's ``exp`` and an ordered
-sum instead of numpy's SIMD ``exp`` and BLAS dot products) they agree to round-off (tests
-hold them to 1e-12). Install the ``fast`` extra (``pip install heli2dof[fast]``) to use it;
-without numba, :data:`AVAILABLE` is False and the laws use numpy.
+bit what the single-rig kernel gives (the vectorised loop does per node the operations of
+the scalar one, in the same order: no fast-math, no fused multiply-add). Against the numpy
+path (rbf's ``exp_split`` and an ordered sum instead of numpy's SIMD ``exp`` and BLAS dot
+products) they agree to round-off (tests hold them to 1e-12). Install the ``fast`` extra
+(``pip install heli2dof[fast]``) to use it; without numba, :data:`AVAILABLE` is False and
+the laws use numpy.
 
 Return codes: 0 done, 1 / 2 constraint breach on pitch / yaw, 3 non-finite ``u_d``, 4
 non-finite measured state (checked first); on any code but 0 nothing is committed. The
@@ -38,12 +41,13 @@ from controllers.annibocc_law import (
     updated_weights,
 )
 from controllers.model import eq7
-from controllers.rbf import activation
+from controllers.rbf import activation, exp_split
 
 __all__ = ["AVAILABLE", "annibocc_step", "annibocc_batch_step", "resolve_backend"]
 
 try:  # optional dependency: the 'fast' extra
     import numba
+    import numba.extending
 except ImportError:  # pragma: no cover - exercised where numba is absent
     numba = None
 
@@ -52,10 +56,14 @@ AVAILABLE = numba is not None
 if AVAILABLE:
     # The equations and rules themselves, compiled from their one source.
     _jit = numba.njit(cache=True, nogil=True)
-    (_eq7, _tracking_errors, _breached, _control_input, _activation, _updated_weights,
-     _lyapunov, _diagnostics) = map(_jit, (eq7, tracking_errors, breached, control_input,
-                                           activation, updated_weights, lyapunov,
-                                           diagnostics))
+    (_eq7, _tracking_errors, _breached, _control_input, _updated_weights, _lyapunov,
+     _diagnostics) = map(_jit, (eq7, tracking_errors, breached, control_input,
+                                updated_weights, lyapunov, diagnostics))
+    # rbf's exp, compiled where activation calls it. Its one division cannot be by zero
+    # (2 - c > 1.6): numpy's error model leaves out Python's zero-division branch, which
+    # would keep LLVM from vectorising the activations' loop across the nodes.
+    numba.extending.register_jitable(error_model="numpy")(exp_split)
+    _activation = numba.njit(cache=True, nogil=True, error_model="numpy")(activation)
 else:  # pragma: no cover - exercised where numba is absent
     _jit = None
 
@@ -91,16 +99,18 @@ def _breach(k, th, ps, thd, psd, ydp, ydy, vdp, vdy, adp, ady):  # pragma: no co
     return 1 if bp else (2 if by else 0)
 
 
-def _exponents(f, q0, q1, q2, q3, q4, q5, q6, q7, s):  # pragma: no cover - compiled
-    """``s_j = P_j . [zeta, zeta*zeta, 1]`` of ``zeta = q0..q7``, summed left to right; its
-    own function, so that LLVM vectorises the loop across the nodes."""
+def _activations(f, q0, q1, q2, q3, q4, q5, q6, q7, s):  # pragma: no cover - compiled
+    """``s_j = activation(P_j . [zeta, zeta*zeta, 1])`` of ``zeta = q0..q7``, the exponent
+    summed left to right; its own function, with no reduction across the nodes, so that
+    LLVM vectorises the loop (the exponents and rbf's ``exp`` alike) across them."""
     r0, r1, r2, r3 = q0 * q0, q1 * q1, q2 * q2, q3 * q3
     r4, r5, r6, r7 = q4 * q4, q5 * q5, q6 * q6, q7 * q7
     for j in range(s.shape[0]):
-        s[j] = (f[0, j] * q0 + f[1, j] * q1 + f[2, j] * q2 + f[3, j] * q3 + f[4, j] * q4
-                + f[5, j] * q5 + f[6, j] * q6 + f[7, j] * q7 + f[8, j] * r0 + f[9, j] * r1
-                + f[10, j] * r2 + f[11, j] * r3 + f[12, j] * r4 + f[13, j] * r5
-                + f[14, j] * r6 + f[15, j] * r7 + f[16, j])
+        s[j] = _activation(
+            f[0, j] * q0 + f[1, j] * q1 + f[2, j] * q2 + f[3, j] * q3 + f[4, j] * q4
+            + f[5, j] * q5 + f[6, j] * q6 + f[7, j] * q7 + f[8, j] * r0 + f[9, j] * r1
+            + f[10, j] * r2 + f[11, j] * r3 + f[12, j] * r4 + f[13, j] * r5
+            + f[14, j] * r6 + f[15, j] * r7 + f[16, j])
 
 
 def _output(k, th, ps, thd, psd, ydp, ydy, vdp, vdy, adp, ady, w, feat_t, s, u_prev,
@@ -117,13 +127,12 @@ def _output(k, th, ps, thd, psd, ydp, ydy, vdp, vdy, adp, ady, w, feat_t, s, u_p
     """
     z1p, alp, z2p, aldp = _tracking_errors(k.c1p, th, thd, ydp, vdp, adp)
     z1y, aly, z2y, aldy = _tracking_errors(k.c1y, ps, psd, ydy, vdy, ady)
-    _exponents(feat_t, th, ps, thd, psd, aldp, aldy, u_prev[0], u_prev[1], s)
+    _activations(feat_t, th, ps, thd, psd, aldp, aldy, u_prev[0], u_prev[1], s)
     n = w.shape[1]
     nnp = 0.0
     nny = 0.0
     for j in range(n):
-        sj = _activation(s[j])
-        s[j] = sj
+        sj = s[j]
         if sj != 0.0:   # a zero term adds nothing (the raw paper input: every term)
             nnp += sj * w[0, j]
             nny += sj * w[1, j]
@@ -196,7 +205,7 @@ def _annibocc_batch_step(x, yd, vd, ad, consts, wt, feat_t, s, u_prev, w_next, u
 
 
 if AVAILABLE:   # the fused loops, compiled (the step functions find each other by name)
-    _finite, _exponents, _breach, _output, annibocc_step, annibocc_batch_step = map(
-        _jit, (_finite, _exponents, _breach, _output, _annibocc_step, _annibocc_batch_step))
+    _finite, _activations, _breach, _output, annibocc_step, annibocc_batch_step = map(
+        _jit, (_finite, _activations, _breach, _output, _annibocc_step, _annibocc_batch_step))
 else:  # pragma: no cover - exercised where numba is absent
     annibocc_step = annibocc_batch_step = None

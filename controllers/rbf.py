@@ -27,16 +27,27 @@ float for the compiled step), ``S_j = exp(clip(e_j, EXP_CUTOFF, 0)) - exp(EXP_CU
 - above the cut-off ``S_j`` is ``exp(e_j)`` less ``1e-304``, which leaves every
   ``S_j > 1e-288`` bit for bit unchanged;
 - a rounded positive exponent (at a centre) is clipped to 0, so ``S_j <= 1``.
+
+The ``exp`` of each path: numpy's (SIMD) ``exp`` for :func:`activations` (the numpy backend,
+single rig and batch alike), and for the compiled step :func:`exp_split`, an ``exp`` written
+here in plain float arithmetic (fdlibm's ``e_exp.c``: ``x = k ln2 + r``, ``|r| <= ln2/2``, a
+rational approximation of ``exp(r)``; ``2**k`` exact from a table), with no call and no
+branch, so that the compiler vectorises it across the nodes and a rig's activations are the
+same floats whether it is stepped alone or in a batch of any size. On ``[EXP_CUTOFF, 0]`` it
+is within 1 ulp of the exact ``exp``: on 1.3e7 points of ``[EXP_CUTOFF, 0]`` (uniform, near 0
+and log-spaced to -1e-20) at most 0.89 ulp off, 91 % correctly rounded (numpy 2.4's SIMD
+``exp``: 0.72 ulp, 95 %; glibc's: 0.51 ulp, 99.9 %), measured against ``numpy.longdouble``
+(x87 extended); ``tests/test_controllers_blf_rbf.py`` holds it to 1 ulp.
 """
 
 from __future__ import annotations
 
-import math
+from typing import Any
 
 import numpy as np
 
-__all__ = ["RBFNetwork", "hypercube_centres", "activation", "activations", "PAPER_NODES",
-           "PAPER_WIDTH", "PAPER_INPUT_DIM", "EXP_CUTOFF"]
+__all__ = ["RBFNetwork", "hypercube_centres", "activation", "activations", "exp_split",
+           "PAPER_NODES", "PAPER_WIDTH", "PAPER_INPUT_DIM", "EXP_CUTOFF"]
 
 PAPER_NODES = 150
 """Number of hidden nodes, Zhao et al. (2023) section 4.1."""
@@ -59,11 +70,43 @@ def activations(e: np.ndarray) -> np.ndarray:
     return e
 
 
+# exp(x) for EXP_CUTOFF <= x <= 0 (fdlibm e_exp.c, Sun Microsystems, 1993: its constants)
+_LN2_HI = 6.93147180369123816490e-01    # ln 2, high 21 bits: k * _LN2_HI exact for |k| < 2^11
+_LN2_LO = 1.90821492927058770002e-10    # ln 2 - _LN2_HI
+_INV_LN2 = 1.44269504088896338700e+00
+_P1 = 1.66666666666666019037e-01        # Remez fit of r (e^r + 1) / (e^r - 1) on |r| <= ln2/2
+_P2 = -2.77777777770155933842e-03
+_P3 = 6.61375632143793436117e-05
+_P4 = -1.65339022054652515390e-06
+_P5 = 4.13813679705723846039e-08
+_ROUND = 6755399441055744.0             # 1.5 * 2^52: (u + _ROUND) - _ROUND rounds u to integer
+POW2_NEG = np.ldexp(1.0, -np.arange(1023))
+"""``2**-i`` for ``i = 0..1022`` (exact, all normal): the scale of :func:`activation`."""
+
+
+def exp_split(x: Any) -> tuple[Any, Any]:
+    """``exp(x) = y * 2**k`` for ``EXP_CUTOFF <= x <= 0`` (floats or arrays, element-wise):
+    ``(y, k)`` with ``k`` an integer-valued float, ``y`` in about [0.7, 1.42].
+
+    Plain float arithmetic, no call and no branch (see the module docstring); ``y * 2**k``
+    is exact (a normal result scaled by a power of two), so ``exp`` is ``y`` rounded once,
+    within 1 ulp."""
+    k = (x * _INV_LN2 + _ROUND) - _ROUND     # nearest integer to x / ln 2
+    hi = x - k * _LN2_HI
+    lo = k * _LN2_LO
+    r = hi - lo
+    t = r * r
+    c = r - t * (_P1 + t * (_P2 + t * (_P3 + t * (_P4 + t * _P5))))
+    return 1.0 - ((lo - (r * c) / (2.0 - c)) - hi), k
+
+
 def activation(e: float) -> float:
-    """The activation of one exponent by the same rule (for the compiled step; its ``exp``
-    is libm's, numpy's SIMD ``exp`` can differ by one unit in the last place)."""
+    """The activation of one exponent by the same rule, with :func:`exp_split`'s ``exp``
+    (the compiled step's: it vectorises; numpy's SIMD ``exp`` of :func:`activations` can
+    differ from it by one unit in the last place)."""
     if e > EXP_CUTOFF:
-        return math.exp(min(e, 0.0)) - EXP_CUTOFF_VALUE
+        y, k = exp_split(min(e, 0.0))
+        return y * POW2_NEG[int(-k)] - EXP_CUTOFF_VALUE
     return 0.0
 
 

@@ -7,7 +7,14 @@ import pytest
 
 from controllers.blf import blf_potential, blf_term, blf_term_derivative, check_constraint
 from controllers.errors import ConstraintBreach
-from controllers.rbf import RBFNetwork, hypercube_centres
+from controllers.rbf import (
+    EXP_CUTOFF,
+    EXP_CUTOFF_VALUE,
+    RBFNetwork,
+    activation,
+    exp_split,
+    hypercube_centres,
+)
 
 KA = np.array([0.1, 0.2])
 
@@ -99,3 +106,36 @@ def test_rbf_raw_paper_inputs_are_inert() -> None:
     net = RBFNetwork(hypercube_centres(), 2.0)
     zeta = np.array([0.1, 0.2, 0.1, 0.3, 0.0, 0.0, 100.0, -80.0])   # u_d of order 10^2 V
     assert net.evaluate(zeta).max() < 1e-100
+
+
+def _exp_points() -> np.ndarray:
+    rng = np.random.default_rng(3)
+    return np.concatenate([rng.uniform(EXP_CUTOFF, 0.0, 200_000), -rng.uniform(0, 1, 20_000),
+                           -np.logspace(-20, 0, 20_000), [0.0, -0.0, EXP_CUTOFF]])
+
+
+def test_exp_split_is_within_one_ulp_of_exp() -> None:
+    """rbf's exp (the compiled step's) against extended precision, on [EXP_CUTOFF, 0]."""
+    if np.finfo(np.longdouble).eps > 1e-18:
+        pytest.skip("numpy.longdouble is not extended precision here")
+    x = _exp_points()
+    y, k = exp_split(x)
+    got = np.ldexp(y, k.astype(np.int64))
+    exact = np.exp(x.astype(np.longdouble))
+    ulps = np.abs((got.astype(np.longdouble) - exact) / np.spacing(exact.astype(float)))
+    assert float(ulps.max()) < 1.0
+    assert np.mean(got == exact.astype(float)) > 0.85   # correctly rounded
+
+
+def test_activation_is_the_underflow_rule_with_exp_split() -> None:
+    """On floats and compiled alike (the compiled loop vectorises: the same floats)."""
+    from controllers import _annibocc_kernel
+
+    x = np.concatenate([_exp_points()[::50], [-700.5, -746.0, -1e4, 0.25, -np.inf]])
+    py = np.array([activation(float(v)) for v in x])
+    y, k = exp_split(np.clip(x, EXP_CUTOFF, 0.0))
+    rule = np.where(x > EXP_CUTOFF, np.ldexp(y, k.astype(np.int64)) - EXP_CUTOFF_VALUE, 0.0)
+    np.testing.assert_array_equal(py, rule)
+    assert py.max() <= 1.0 and py.min() == 0.0
+    if _annibocc_kernel.AVAILABLE:
+        np.testing.assert_array_equal([_annibocc_kernel._activation(v) for v in x], py)
