@@ -341,7 +341,7 @@ def test_the_physical_rig_runs_in_a_sweep_and_the_gymnasium_env() -> None:
 
 
 @pytest.mark.parametrize("name", ["quanser-aero-unitF.toml", "quanser-aero-unitF-table.toml",
-                                  "quanser-aero2-unitD.toml"])
+                                  "quanser-aero2-unitD.toml", "quanser-aero2-unitD-weight.toml"])
 def test_the_calibrated_unit_files_load_and_step(name: str) -> None:
     from pathlib import Path
 
