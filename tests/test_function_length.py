@@ -24,7 +24,6 @@ MAX_LINES = 80
 
 # "path:qualified.name" -> why it is longer than MAX_LINES.
 ALLOWED: dict[str, str] = {
-    "twin/run/loop.py:run_closed_loop": "being split this session (loop)",
     "twin/plant/model_builder.py:build_spec": "being split this session (aero)",
     "twin/sweep/report.py:plot_errors": "being split this session (batch)",
     "twin/calibration/simulate.py:LogSimulator._run_physical":

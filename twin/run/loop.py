@@ -18,7 +18,7 @@ import numpy as np
 from controllers.base import Controller, Reference
 from controllers.errors import ConstraintBreach, ControllerError
 from twin.errors import TwinError
-from twin.hal.base import Rig, RigError
+from twin.hal.base import Rig, RigError, StateSample
 from twin.run.metrics import RunMetrics, default_max_missed, run_outcome
 from twin.run.runlog import RunLog, StreamingRunLog, run_figures
 from twin.run.takeoff import TakeOffPlanner
@@ -124,102 +124,147 @@ def run_closed_loop(
         The filled log and how the run ended. KeyboardInterrupt is caught and recorded
         as ``stop_reason='interrupted'``.
     """
-    period = float(rig.period)
-    n_steps = max(1, int(round(duration / period)))
-    meta = dict(meta or {})
-    runlog = StreamingRunLog(
-        meta.get("k_a"), keep=keep_log,
-        capacity=n_steps + 1 + (0 if takeoff is None else takeoff.max_steps(period)))
-    takeoff_steps, takeoff_doc = 0, None
-    budget, missed = -1, 0
-    controller.reset()
-    stop_reason, stopped_early, error = "completed", False, None
-    every = max(1, n_steps // 100)
-    wall0 = time.perf_counter()
-    k = 0
+    run = _Run(controller, rig, reference, duration, sink, meta, keep_log, takeoff)
     rig.open()
     try:
-        if sink is not None:
-            sink.start(meta, runlog)
-        _warm_up(controller, reference)
-        rig.arm()
-        # Hot-path locals: the loop body only does what it must per step (see
-        # docs/benchmarks.md); RunLog.put_step stores the step in one call.
-        read, write, compute = rig.read, rig.write, controller.compute
-        put_step = runlog.put_step
-        clock = time.perf_counter
-        update = None if sink is None else sink.update
-        first = read()
-        t_start = first.t
+        run.start(takeoff, max_missed, stop_on_missed)
+        run.steps(progress)
+    except ConstraintBreach as exc:
+        run.stopped(f"constraint breach: {exc}", exc)
+    except (ControllerError, TwinError, RigError, ValueError, RealTimeOverrun) as exc:
+        run.stopped(f"{type(exc).__name__}: {exc}", exc)
+    except KeyboardInterrupt as exc:
+        run.stopped("interrupted", exc)
+    except BaseException as exc:  # unexpected: still stop safely and close the recording
+        run.abort(exc)
+        raise
+    return run.finish()
+
+
+class _Run:
+    """One run of :func:`run_closed_loop`: its state from the rig's opening to its result,
+    in the steps the function names (start, the steps, a stop, the result)."""
+
+    def __init__(self, controller: Controller, rig: Rig,
+                 reference: Callable[[float], Reference], duration: float,
+                 sink: StepSink | None, meta: dict[str, Any] | None, keep_log: bool,
+                 takeoff: TakeOffPlanner | None) -> None:
+        self.controller, self.rig, self.reference, self.sink = controller, rig, reference, sink
+        self.period = period = float(rig.period)
+        self.n_steps = n_steps = max(1, int(round(duration / period)))
+        self.meta = dict(meta or {})
+        self.runlog = StreamingRunLog(
+            self.meta.get("k_a"), keep=keep_log,
+            capacity=n_steps + 1 + (0 if takeoff is None else takeoff.max_steps(period)))
+        self.takeoff_steps, self.takeoff_doc = 0, None
+        self.budget, self.missed = -1, 0
+        controller.reset()
+        self.stop_reason, self.stopped_early, self.error = "completed", False, None
+        self.k = 0
+        self.first: StateSample | None = None
+        self.wall0 = time.perf_counter()
+
+    def start(self, takeoff: TakeOffPlanner | None, max_missed: int | None,
+              stop_on_missed: bool) -> None:
+        """Start the sink, warm the law up, arm, read the first sample; plan the take-off
+        and the missed-sample budget from it."""
+        if self.sink is not None:
+            self.sink.start(self.meta, self.runlog)
+        _warm_up(self.controller, self.reference)
+        self.rig.arm()
+        first = self.first = self.rig.read()
         if stop_on_missed:
             # sim: and lockstep rigs step per command (no clock of their own to fall behind)
-            real_time = not rig.lockstep
-            budget = (default_max_missed(n_steps, real_time) if max_missed is None
-                      else int(max_missed))
-        expect, missed = first.seq, 0
+            real_time = not self.rig.lockstep
+            self.budget = (default_max_missed(self.n_steps, real_time) if max_missed is None
+                           else int(max_missed))
         if takeoff is not None:
-            plan = takeoff.plan(reference, first.state)
-            reference, takeoff_doc = plan, plan.describe()
-            takeoff_steps = plan.steps(period)
-            n_steps += takeoff_steps
-            runlog.mark_segment(takeoff_steps)
-            every = max(1, n_steps // 100)
-            if takeoff_steps:
-                log.info("take-off from %s rad over %.2f s", takeoff_doc["from_pose_rad"],
+            plan = takeoff.plan(self.reference, first.state)
+            self.reference, self.takeoff_doc = plan, plan.describe()
+            self.takeoff_steps = plan.steps(self.period)
+            self.n_steps += self.takeoff_steps
+            self.runlog.mark_segment(self.takeoff_steps)
+            if self.takeoff_steps:
+                log.info("take-off from %s rad over %.2f s", self.takeoff_doc["from_pose_rad"],
                          plan.duration)
+
+    def steps(self, progress: Callable[[int, int], None] | None) -> None:
+        """The control steps: read, reference, law, write, log (``self.k``: steps done)."""
+        # Hot-path locals: the loop body only does what it must per step (see
+        # docs/benchmarks.md); the run log stores the step in one call.
+        rig, first, n_steps, budget = self.rig, self.first, self.n_steps, self.budget
+        read, write, compute = rig.read, rig.write, self.controller.compute
+        reference, put_step = self.reference, self.runlog.put_step
+        clock = time.perf_counter
+        update = None if self.sink is None else self.sink.update
+        every = max(1, n_steps // 100)
+        t_start, expect, k = first.t, first.seq, 0
         last = clock()
-        for k in range(n_steps):
-            sample = read() if k else first
-            if sample.seq != expect and budget >= 0:
-                missed += max(0, sample.seq - expect)
-                if missed > budget:
-                    raise RealTimeOverrun(
-                        f"the host missed {missed} samples of the rig by step {k} (budget "
-                        f"--max-missed {budget}): it cannot keep the rig's rate "
-                        f"(it ran at {100 * k / max(sample.seq - first.seq, 1):.0f} % of it)")
-            expect = sample.seq + 1
-            t = sample.t - t_start
-            ref = reference(t)
-            c0 = clock()
-            out = compute(t, sample.state, ref)
-            c1 = clock()
-            u_d = out.u_d
-            write(u_d)
-            put_step(k, t, sample, ref, out, rig.last_sent, c1 - c0, c0 - last)
-            last = c0
-            if update is not None:
-                update(k)
-            if progress is not None and k % every == 0:
-                progress(k, n_steps)
-        k = n_steps
-    except ConstraintBreach as exc:
-        stop_reason, stopped_early, error = f"constraint breach: {exc}", True, exc
-    except (ControllerError, TwinError, RigError, ValueError, RealTimeOverrun) as exc:
-        stop_reason, stopped_early, error = f"{type(exc).__name__}: {exc}", True, exc
-    except KeyboardInterrupt as exc:
-        stop_reason, stopped_early, error = "interrupted", True, exc
-    except BaseException as exc:  # unexpected: still stop safely and close the recording
-        _safe_stop(rig, runlog)
-        if sink is not None:
-            sink.finish(RunResult(log=runlog, steps=runlog.n, stopped_early=True,
-                                  stop_reason=f"{type(exc).__name__}: {exc}",
-                                  wall_s=time.perf_counter() - wall0, period=period,
-                                  meta=meta, error=exc))
-        raise
-    _safe_stop(rig, runlog)
-    if stopped_early:
-        log.warning("run stopped early at step %d: %s", k, stop_reason)
-    result = RunResult(log=runlog, steps=runlog.n, stopped_early=stopped_early,
-                       stop_reason=stop_reason, wall_s=time.perf_counter() - wall0,
-                       period=period, meta=meta, error=error,
-                       takeoff_steps=min(takeoff_steps, runlog.n), takeoff=takeoff_doc,
-                       missed_budget=budget if budget >= 0 else None,
-                       samples_missed=missed if budget >= 0 else None)
-    if sink is not None:
-        sink.finish(result)
-    return result
+        try:
+            for k in range(n_steps):
+                sample = read() if k else first
+                if sample.seq != expect and budget >= 0:
+                    self._count_missed(sample, expect, k)
+                expect = sample.seq + 1
+                t = sample.t - t_start
+                ref = reference(t)
+                c0 = clock()
+                out = compute(t, sample.state, ref)
+                c1 = clock()
+                write(out.u_d)
+                put_step(k, t, sample, ref, out, rig.last_sent, c1 - c0, c0 - last)
+                last = c0
+                if update is not None:
+                    update(k)
+                if progress is not None and k % every == 0:
+                    progress(k, n_steps)
+            k = n_steps
+        finally:
+            self.k = k
 
+    def _count_missed(self, sample: StateSample, expect: int, k: int) -> None:
+        """Count the samples a gap in the sequence numbers skipped (``expect``: the one due);
+        stop the run over its budget."""
+        self.missed += max(0, sample.seq - expect)
+        if self.missed > self.budget:
+            first = self.first
+            raise RealTimeOverrun(
+                f"the host missed {self.missed} samples of the rig by step {k} (budget "
+                f"--max-missed {self.budget}): it cannot keep the rig's rate "
+                f"(it ran at {100 * k / max(sample.seq - first.seq, 1):.0f} % of it)")
 
+    def stopped(self, reason: str, error: BaseException) -> None:
+        """The run stopped before its last step (the rig is made safe by :meth:`finish`)."""
+        self.stop_reason, self.stopped_early, self.error = reason, True, error
+
+    def abort(self, exc: BaseException) -> None:
+        """An unexpected error: make the rig safe and close the recording (it propagates)."""
+        _safe_stop(self.rig, self.runlog)
+        if self.sink is not None:
+            self.sink.finish(RunResult(
+                log=self.runlog, steps=self.runlog.n, stopped_early=True,
+                stop_reason=f"{type(exc).__name__}: {exc}", wall_s=self._wall(),
+                period=self.period, meta=self.meta, error=exc))
+
+    def finish(self) -> RunResult:
+        """Make the rig safe; the run's result (handed to the sink too)."""
+        runlog, budget = self.runlog, self.budget
+        _safe_stop(self.rig, runlog)
+        if self.stopped_early:
+            log.warning("run stopped early at step %d: %s", self.k, self.stop_reason)
+        result = RunResult(log=runlog, steps=runlog.n, stopped_early=self.stopped_early,
+                           stop_reason=self.stop_reason, wall_s=self._wall(),
+                           period=self.period, meta=self.meta, error=self.error,
+                           takeoff_steps=min(self.takeoff_steps, runlog.n),
+                           takeoff=self.takeoff_doc,
+                           missed_budget=budget if budget >= 0 else None,
+                           samples_missed=self.missed if budget >= 0 else None)
+        if self.sink is not None:
+            self.sink.finish(result)
+        return result
+
+    def _wall(self) -> float:
+        return time.perf_counter() - self.wall0
 def _excitation(result: RunResult, lg: RunLog, lo: int, hi: int) -> dict[str, Any]:
     """:func:`twin.run.excitation.excitation_figures` of rows ``[lo, hi)``."""
     from twin.run.excitation import excitation_figures
