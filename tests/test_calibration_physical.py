@@ -175,3 +175,77 @@ def test_a_physical_base_with_its_mass_on_the_axis_has_a_search_box_for_L() -> N
     assert lo < 0.0 < hi
     assert bounds_for("beam_tilt", p) == (-0.5, 0.5)
     assert bounds_for("beam_drag_yaw", p)[1] > 0.0
+
+
+def _one_of_each_written(base):
+    """``base`` with each of ``simulate.WRITTEN`` moved (the beam's inertias keep the
+    triangle inequality), and one set with all of them moved, the beam tilted and its centre
+    of mass behind the axis."""
+    from twin.calibration.simulate import WRITTEN
+
+    rng = np.random.default_rng(7)
+    out = []
+    for name in WRITTEN:
+        v = getattr(base, name)
+        change = {name: v * 1.037 if v else 0.0123}
+        if name in ("beam_iyy", "beam_izz"):        # the flat beam: izz = ixx + iyy
+            change = {"beam_iyy": base.beam_iyy * 1.037, "beam_izz": base.beam_izz * 1.037}
+        out.append(base.replace(**change))
+    moved = {n: getattr(base, n) * rng.uniform(0.9, 1.1) for n in WRITTEN}
+    f = rng.uniform(0.9, 1.1)
+    moved.update({n: getattr(base, n) * f for n in ("beam_ixx", "beam_iyy", "beam_izz")},
+                 beam_tilt=0.2, L=-0.003)
+    out.append(base.replace(**moved))
+    return out
+
+
+@pytest.mark.parametrize(("lock", "backlash"), [(None, True), ("yaw", False)])
+def test_written_model_fields_are_the_compiled_model_bit_for_bit(lock, backlash) -> None:
+    """The physical log simulator compiles one model and writes each parameter set's values
+    into the batch's per-set fields (``write_physical_fields``, then ``mj_setConst``): every
+    array field and option of each set's model equals ``build_model``'s for that set."""
+    from mujoco import batch as mjbatch
+
+    from twin.calibration.simulate import _PhysicalAddresses, write_physical_fields
+    from twin.plant.model_builder import build_model
+
+    base = AERO.replace(control_rate_hz=500.0)
+    sets = [base, *_one_of_each_written(base)]
+    template = build_model(base, backlash=backlash, lock=lock)
+    b = mjbatch.Batch(template, len(sets), 1)
+    write_physical_fields(b, sets, _PhysicalAddresses.of(template))
+    b.set_const()
+    for i, p in enumerate(sets):
+        want, got = build_model(p, backlash=backlash, lock=lock), b.get_model(i)
+        for name in dir(want):
+            a = getattr(want, name)
+            if not name.startswith("_") and isinstance(a, np.ndarray):
+                assert np.array_equal(a, getattr(got, name), equal_nan=True), (i, name)
+        for name in dir(want.opt):
+            a = getattr(want.opt, name)
+            if not name.startswith("_") and not callable(a):
+                assert np.array_equal(np.asarray(a), np.asarray(getattr(got.opt, name))), name
+
+
+def test_each_parameter_set_of_a_run_is_its_own_twin_bit_for_bit() -> None:
+    """Sets of one run that share set 0's compiled model, one with a tilted beam whose
+    centre of mass is off the axis (another template: the compiler's ``body_sameframe``),
+    one with another gear slope (its own), one tilted by less than the compiler's frame
+    tolerance might see (its own): each re-simulates its own twin's log exactly, on a first
+    run and on a second one that re-uses the kept templates."""
+    u = np.zeros((300, 2))
+    u[20:150, 0] = 12.0
+    u[100:250, 1] = -8.0
+    assert AERO.beam_tilt == 0.0 and AERO.h > 1e-3    # centre of mass clear of the axis
+    sets = [AERO, AERO.replace(m=1.3 * AERO.m, Jp=3 * AERO.Jp, drag_yaw=2 * AERO.drag_yaw),
+            AERO.replace(beam_tilt=0.1, L=-0.002, rotor_inertia_yaw=1.5 * AERO.rotor_inertia_yaw),
+            AERO.replace(kappa=1.1 * AERO.kappa, thrust_yaw=1.2 * AERO.thrust_yaw),
+            AERO.replace(beam_tilt=1e-9)]
+    logs = [_twin_log(p, None, u, speeds=True) for p in sets]
+    sim = LogSimulator(logs[0])
+    for _ in range(2):
+        out = sim.run(sets)
+        for i, lg in enumerate(logs):
+            assert np.array_equal(out[i], lg.y), i
+            assert np.array_equal(sim.speeds[i], lg.w), i
+    assert len(sim._templates) == 4

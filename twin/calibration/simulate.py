@@ -8,7 +8,10 @@ steps), and one ``mujoco.rollout`` call runs all of them on the machine's thread
 The ``physical`` structure sets its rotors' thrust and drag from the spin speed before every
 physics step (``Twin.step``), which an open-loop rollout cannot do; its logs run on
 ``mujoco.batch`` instead (:meth:`LogSimulator._run_physical`), one physics step at a time with
-exactly the twin's per-step rules, all parameter sets at once.
+exactly the twin's per-step rules, all parameter sets at once. There only set 0 is compiled:
+the other sets' values are written into the batch's per-set model fields of a compiled
+template and ``mj_setConst`` derives the rest (:meth:`LogSimulator._physical_batch`), which
+gives the compiled models' fields bit for bit at a fraction of a compile.
 
 The twin's gear slack is a chain of its own, coupled to the rig only through the thrust
 motors' ``ctrl`` (the twin copies the follower position tau into it before every physics
@@ -21,8 +24,10 @@ first pass.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import mujoco
 import numpy as np
@@ -31,7 +36,7 @@ from mujoco import rollout
 
 from twin.calibration.logs import ExperimentLog
 from twin.plant.batch import _per_rig_models
-from twin.plant.model_builder import ModelIndex, build_model, set_lock_angle
+from twin.plant.model_builder import ROTORS, ModelIndex, build_model, set_air_ctrl, set_lock_angle
 from twin.plant.params import HeliParams
 
 __all__ = ["LogSimulator"]
@@ -42,6 +47,21 @@ FAILED_ANGLE = 1e3
 #: Fewest parameter sets for which a physical log's ``mujoco.batch`` takes a second thread,
 #: and then only while the machine's load leaves a core idle (:func:`_physical_threads`).
 PHYSICAL_THREAD_SETS = 8
+#: Compiled templates a physical log simulator keeps (:meth:`LogSimulator._template`).
+TEMPLATES_KEPT = 8
+#: The ``HeliParams`` fields a physical log simulator writes into a compiled template's model
+#: fields (:func:`write_physical_fields`) instead of compiling a model per parameter set;
+#: any other field that differs makes another template (:func:`_template_key`).
+WRITTEN: tuple[str, ...] = (
+    "Jp", "Jy", "Dp", "Dy", "coulomb_pitch", "coulomb_yaw", "m", "L", "h",
+    "beam_ixx", "beam_iyy", "beam_izz", "beam_tilt", "beam_drag_pitch", "beam_drag_yaw",
+    "rotor_arm_pitch", "rotor_arm_yaw", "rotor_inertia_pitch", "rotor_inertia_yaw",
+    "motor_gain_pitch", "motor_gain_yaw", "motor_emf_pitch", "motor_emf_yaw",
+    "thrust_pitch", "thrust_yaw", "thrust_reverse_pitch", "thrust_reverse_yaw",
+    "drag_pitch", "drag_yaw")
+#: Below this size (m, rad) a centre-of-mass offset or a tilt may count as none to MuJoCo's
+#: compiler (its ``body_sameframe``); such a set gets a template of its own.
+_FRAME_BAND = 1e-5
 
 
 class LogSimulator:
@@ -70,6 +90,9 @@ class LogSimulator:
         self._layout: tuple[ModelIndex, int, int] | None = None
         #: (K, N, 2) rotor speeds [main, tail] of the last :meth:`run` (physical structure)
         self.speeds: np.ndarray | None = None
+        # physical structure: compiled templates by _template_key, and their addresses
+        self._templates: dict[tuple, mujoco.MjModel] = {}
+        self._addresses: _PhysicalAddresses | None = None
 
     def params_for(self, params: HeliParams) -> HeliParams:
         """``params`` at the log's sample rate (and :attr:`substeps`, if set)."""
@@ -114,9 +137,9 @@ class LogSimulator:
             (K, N, 2) [theta, psi] at the log's sample instants, rad: sample 0 is the
             log's initial state, sample k the state after the k-th command.
         """
-        models = self._models(params)
         if getattr(params[0], "physical", False):
-            return self._run_physical(params, models)
+            return self._run_physical(params)
+        models = self._models(params)
         idx, q0, _ = self._layout
         m0 = models[0]
         nsub = self.params_for(params[0]).physics_substeps
@@ -139,53 +162,40 @@ class LogSimulator:
         out[:, 1:] = q[:, :-1]
         return out
 
-    def _run_physical(self, params: Sequence[HeliParams],
-                      models: list[mujoco.MjModel]) -> np.ndarray:
+    def _run_physical(self, params: Sequence[HeliParams]) -> np.ndarray:
         """:meth:`run` for the physical structure: every parameter set on one
         ``mujoco.batch``, stepped as :meth:`Twin.step <twin.plant.twin.Twin.step>` steps
-        (gear servo, clamped follower into the motor, thrust and drag ctrl = w|w| of the
-        spin speed before each physics step). A set whose physics fails (non-finite state)
-        gets angles of :data:`FAILED_ANGLE` rad: a finite, huge residual.
+        (gear servo, clamped follower into the motor, and
+        :func:`~twin.plant.model_builder.set_air_ctrl` before each physics step). A set whose
+        physics fails (non-finite state) gets angles of :data:`FAILED_ANGLE` rad: a finite,
+        huge residual.
 
         The batch runs on one thread unless :func:`_physical_threads` finds a core idle:
         it steps once per physics step from Python, and on a loaded machine the hand-off
         to a second thread costs more than it saves (the shared 2-core machine at a load
         average of 11: 13 sets, 183 us per step on one thread against 583 us on two). The
         result is the same floats at any thread count."""
+        b = self._physical_batch(params)
         idx = self._layout[0]
         log = self.log
-        k_sets = len(models)
+        k_sets = len(params)
         nsub = self.params_for(params[0]).physics_substeps
-        b = mjbatch.Batch(models[0], k_sets, _physical_threads(k_sets, self.nthread))
-        if k_sets > 1:
-            _per_rig_models(b, models)
         qpos, qvel, ctrl = b.bind("qpos"), b.bind("qvel"), b.bind("ctrl")
-        b.reset(stage=mujoco.mjtStage.mjSTAGE_NONE)
-        x0 = log.initial_state
-        qpos[:, list(idx.qpos)] = x0[:2]
-        qvel[:, list(idx.dof)] = x0[2:]
-        w0 = np.nan_to_num(log.w[0], nan=0.0)
-        qvel[:, list(idx.spin)] = w0
-        if idx.drive is not None:
-            qpos[:, list(idx.drive)] = 0.0
-            qpos[:, list(idx.slack)] = 0.0
-        b.forward()
+        w0 = self._physical_reset(b)
         vmax = np.stack([self.params_for(p).voltage_limits for p in params])      # (K, 2)
         lo = -vmax
         angles, spin, motor = list(idx.qpos), list(idx.spin), list(idx.motor)
-        thrust, drag = [idx.aero[0], idx.aero[2]], [idx.aero[1], idx.aero[3]]
-        reverse, air, rates = list(idx.reverse), list(idx.air), list(idx.dof)
         servo = None if idx.servo is None else list(idx.servo)
-        drive = None if idx.drive is None else list(idx.drive)
-        slack = None if idx.slack is None else list(idx.slack)
+        # the gear follower, clamped, into each motor: (drive, slack, motor ctrl, lo, hi)
+        # column views (live: MuJoCo reads and writes them in place)
+        gear = [] if idx.drive is None else [
+            (qpos[:, d], qpos[:, s], ctrl[:, m], lo[:, c], vmax[:, c])
+            for c, (d, s, m) in enumerate(zip(idx.drive, idx.slack, idx.motor, strict=True))]
         out = np.empty((k_sets, log.n, 2))
         speeds = np.empty((k_sets, log.n, 2))
-        out[:, 0] = x0[:2]
+        out[:, 0] = log.initial_state[:2]
         speeds[:, 0] = w0
         tau = np.empty((k_sets, 2))
-        w = np.empty((k_sets, 2))
-        v = np.empty((k_sets, 2))
-        aw = np.empty((k_sets, 2))
         u = log.u
         ids: np.ndarray | None = None          # the sets still running (None: all)
         failed = np.zeros(k_sets, dtype=bool)
@@ -197,23 +207,11 @@ class LogSimulator:
                 np.minimum(tau, vmax, out=tau)
                 ctrl[:, motor] = tau
             for _ in range(nsub):
-                if drive is not None:           # the gear follower, clamped
-                    np.add(qpos[:, drive], qpos[:, slack], out=tau)
-                    np.maximum(tau, lo, out=tau)
-                    np.minimum(tau, vmax, out=tau)
-                    ctrl[:, motor] = tau
-                # model_builder.set_air_ctrl's arithmetic on (K, 2) blocks: thrust and drag
-                # w|w|, the reverse-thrust correction min(w|w|, 0), the beam's air q'|q'|
-                np.take(qvel, spin, axis=1, out=w)
-                np.abs(w, out=aw)
-                np.multiply(w, aw, out=w)
-                ctrl[:, thrust] = w
-                ctrl[:, drag] = w
-                ctrl[:, reverse] = np.minimum(w, 0.0, out=aw)
-                np.take(qvel, rates, axis=1, out=v)
-                np.abs(v, out=aw)
-                np.multiply(v, aw, out=v)
-                ctrl[:, air] = v
+                for drive, slack, tau_c, lo_c, hi_c in gear:
+                    np.add(drive, slack, out=tau_c)
+                    np.maximum(tau_c, lo_c, out=tau_c)
+                    np.minimum(tau_c, hi_c, out=tau_c)
+                set_air_ctrl(idx, qvel, ctrl)
                 try:
                     b.step(ids)
                 except mjbatch.SimulationError as exc:
@@ -226,6 +224,69 @@ class LogSimulator:
         speeds[bad] = FAILED_ANGLE
         self.speeds = speeds
         return out
+
+    def _physical_reset(self, b: mjbatch.Batch) -> np.ndarray:
+        """Put every set of ``b`` in the log's initial state (the twin's reset: gear at rest,
+        rotors at the log's first speeds, 0 where unknown); return those speeds."""
+        idx = self._layout[0]
+        qpos, qvel = b.bind("qpos"), b.bind("qvel")
+        b.reset(stage=mujoco.mjtStage.mjSTAGE_NONE)
+        x0 = self.log.initial_state
+        qpos[:, list(idx.qpos)] = x0[:2]
+        qvel[:, list(idx.dof)] = x0[2:]
+        w0 = np.nan_to_num(self.log.w[0], nan=0.0)
+        qvel[:, list(idx.spin)] = w0
+        if idx.drive is not None:
+            qpos[:, list(idx.drive)] = 0.0
+            qpos[:, list(idx.slack)] = 0.0
+        b.forward()
+        return w0
+
+    def _physical_batch(self, params: Sequence[HeliParams]) -> mjbatch.Batch:
+        """A ``mujoco.batch`` whose set ``i`` runs on the model ``params[i]`` compiles to,
+        compiling only set 0's: every other set starts from a compiled model of its
+        :func:`_template_key` (set 0's, or one kept from an earlier call), its
+        :data:`WRITTEN` values are written into the model fields
+        (:func:`write_physical_fields`) and ``mj_setConst`` derives the rest. Every array
+        field and option then equals the compiled model's bit for bit; the batch's one
+        ``stat`` (``meaninertia``, the solver's stopping scale) is set 0's, as with a batch of
+        compiled models. Sets whose templates differ in a field the batch cannot hold per
+        set are compiled one by one instead (``set_models``)."""
+        ps = [self.params_for(p) for p in params]
+        first = self._models(params[:1])[0]
+        if self._addresses is None:
+            self._addresses = _PhysicalAddresses.of(first)
+        key = _template_key(ps[0])
+        self._keep(key, first)
+        templates = [first] + [first if _template_key(p) == key else self._template(p)
+                               for p in ps[1:]]
+        k_sets = len(ps)
+        b = mjbatch.Batch(first, k_sets, _physical_threads(k_sets, self.nthread))
+        if any(t is not first for t in templates):
+            _per_rig_models(b, templates)
+        if b.models is None:
+            write_physical_fields(b, ps, self._addresses)
+            b.set_const()
+        else:                                   # set_models: one compiled model per set
+            b.set_models(None)
+            _per_rig_models(b, self._models(params))
+        return b
+
+    def _template(self, params: HeliParams) -> mujoco.MjModel:
+        """A compiled model of ``params``'s :func:`_template_key` (kept, or compiled)."""
+        key = _template_key(params)
+        model = self._templates.get(key)
+        if model is None:
+            model = self._models([params])[0]
+        self._keep(key, model)
+        return model
+
+    def _keep(self, key: tuple, model: mujoco.MjModel) -> None:
+        """Keep ``model`` as the template of ``key``, and the last :data:`TEMPLATES_KEPT`."""
+        self._templates.pop(key, None)
+        self._templates[key] = model            # most recently used last
+        while len(self._templates) > TEMPLATES_KEPT:
+            self._templates.pop(next(iter(self._templates)))
 
     def _gear_tau(self, models: list[mujoco.MjModel], init: np.ndarray,
                   ctrl: np.ndarray) -> np.ndarray:
@@ -246,6 +307,84 @@ class LogSimulator:
             tau[members, 0] = 0.0                            # the gear starts at rest
             tau[members, 1:] = follower[j, :-1]
         return tau
+
+
+def _frame_class(x: float) -> float | str:
+    """0 and values clear of :data:`_FRAME_BAND` by class, others by value."""
+    return 0.0 if x == 0.0 else ("clear" if abs(x) >= _FRAME_BAND else x)
+
+
+def _template_key(params: HeliParams) -> tuple:
+    """What a physical template must share with ``params``: every field but
+    :data:`WRITTEN`, and whether the beam's centre of mass and principal axes are the
+    body's frame (the compiler's ``body_sameframe``, which a field write does not redo)."""
+    rest = tuple((f.name, getattr(params, f.name)) for f in dataclasses.fields(params)
+                 if f.name not in WRITTEN)
+    return rest + (_frame_class(max(abs(params.L), abs(params.h))),
+                   _frame_class(params.beam_tilt))
+
+
+@dataclass(frozen=True)
+class _PhysicalAddresses:
+    """Where :func:`write_physical_fields` writes: ids in a physical model."""
+
+    dof: list[int]           #: pitch, yaw hinge dofs
+    beam: int                #: the beam body
+    rotors: list[int]        #: main, tail rotor bodies
+    motor: list[int]         #: pitch_motor, yaw_motor
+    thrust: list[int]        #: main, tail thrust actuators
+    drag: list[int]          #: main, tail drag actuators
+    reverse: list[int]       #: main, tail reverse-thrust corrections
+    air: list[int]           #: pitch_air, yaw_air
+
+    @classmethod
+    def of(cls, model: mujoco.MjModel) -> _PhysicalAddresses:
+        idx = ModelIndex.of(model)
+        return cls(dof=list(idx.dof), beam=model.body("pitch_body").id,
+                   rotors=[model.body(r).id for r in ROTORS], motor=list(idx.motor),
+                   thrust=[idx.aero[0], idx.aero[2]], drag=[idx.aero[1], idx.aero[3]],
+                   reverse=list(idx.reverse), air=list(idx.air))
+
+
+def write_physical_fields(target: mjbatch.Batch | mujoco.MjModel,
+                          params: Sequence[HeliParams], a: _PhysicalAddresses) -> None:
+    """Write set ``i``'s :data:`WRITTEN` values into the per-set model fields of a batch
+    ``target`` (or ``params[0]``'s into a model ``target``), as
+    :func:`~twin.plant.model_builder.build_spec` compiles them (armature, damping and dry
+    friction of the hinges, the beam's mass, centre of mass, inertia and principal axes, the
+    rotors' hubs and inertias, the motors' gain and back-EMF bias, the thrust, drag, reverse
+    and beam-air gains). The constants MuJoCo derives from them need ``set_const()``
+    (``mj_setConst`` on a model).
+    ``tests/test_calibration_physical.py`` holds the result equal to the compiled model in
+    every field for each of these values."""
+    batch = isinstance(target, mjbatch.Batch)
+    f = {n: target.expand(n) if batch else getattr(target, n)[None]
+         for n in ("dof_armature", "dof_damping", "dof_frictionloss", "body_mass", "body_ipos",
+                   "body_inertia", "body_iquat", "body_pos", "actuator_gainprm",
+                   "actuator_biasprm")}
+    for i, p in enumerate(params):
+        f["dof_armature"][i, a.dof] = (p.Jp, p.Jy)
+        f["dof_damping"][i, a.dof] = (p.Dp, p.Dy)
+        f["dof_frictionloss"][i, a.dof] = (p.coulomb_pitch, p.coulomb_yaw)
+        f["body_mass"][i, a.beam] = p.m
+        f["body_ipos"][i, a.beam] = (p.L, 0.0, -p.h)
+        f["body_inertia"][i, a.beam] = (p.beam_ixx, p.beam_iyy, p.beam_izz)
+        half = 0.5 * p.beam_tilt
+        f["body_iquat"][i, a.beam] = (np.cos(half), 0.0, -np.sin(half), 0.0)
+        f["body_pos"][i, a.rotors] = ((p.rotor_arm_pitch, 0.0, 0.0),
+                                      (-p.rotor_arm_yaw, 0.0, 0.0))
+        for ch, rotor, j in (("pitch", a.rotors[0], 0), ("yaw", a.rotors[1], 1)):
+            inertia = getattr(p, f"rotor_inertia_{ch}")
+            f["body_inertia"][i, rotor] = (0.5 * inertia, 0.5 * inertia, inertia)
+            gain = getattr(p, f"motor_gain_{ch}")
+            f["actuator_gainprm"][i, a.motor[j], 0] = gain
+            f["actuator_biasprm"][i, a.motor[j], 2] = -gain * getattr(p, f"motor_emf_{ch}")
+            k_t = getattr(p, f"thrust_{ch}")
+            f["actuator_gainprm"][i, a.thrust[j], 0] = k_t
+            f["actuator_gainprm"][i, a.drag[j], 0] = getattr(p, f"drag_{ch}")
+            f["actuator_gainprm"][i, a.reverse[j], 0] = (
+                k_t * (getattr(p, f"thrust_reverse_{ch}") - 1.0))
+            f["actuator_gainprm"][i, a.air[j], 0] = -getattr(p, f"beam_drag_{ch}")
 
 
 def _physical_threads(k_sets: int, nthread: int) -> int:
