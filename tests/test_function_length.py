@@ -26,9 +26,6 @@ MAX_LINES = 80
 ALLOWED: dict[str, str] = {
     "twin/plant/model_builder.py:build_spec": "being split this session (aero)",
     "twin/sweep/report.py:plot_errors": "being split this session (batch)",
-    "twin/calibration/simulate.py:LogSimulator._run_physical":
-        "being split this session (calib)",
-    "twin/cli/calibrate.py:run_calibrate": "being split this session (calib)",
     "twin/hal/mavlink/server.py:RigServer.__init__": "being split this session (rig)",
 }
 

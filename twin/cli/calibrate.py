@@ -27,6 +27,7 @@ docs/calibration.md.
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import sys
 from pathlib import Path
@@ -129,51 +130,15 @@ def _error(message: str) -> int:
 def run_calibrate(args: argparse.Namespace) -> int:
     """Execute ``heli2dof calibrate``; returns the exit status."""
     from twin.calibration.calibrate import calibrate
-    from twin.calibration.logs import LogError, parse_columns, read_log, sign_hint
-    from twin.calibration.references import parse_references
-    from twin.plant.params import ParameterError, load_params
+    from twin.calibration.logs import LogError, sign_hint
+    from twin.plant.params import ParameterError
 
     try:
-        base = load_params(args.params)
-        maps = args.columns or [None]
-        if len(maps) not in (1, len(args.logs)):
-            raise ValueError(f"--columns given {len(maps)} times for {len(args.logs)} logs "
-                             "(give it once, or once per log)")
-        columns = [parse_columns(m) for m in maps] * (len(args.logs) if len(maps) == 1 else 1)
-        fit = None if args.fit is None else [n.strip() for n in args.fit.split(",") if n.strip()]
-        if args.starts is None:
-            args.starts = 1 if getattr(base, "physical", False) else 4
-        if args.starts < 1:
-            raise ValueError(f"--starts must be >= 1, got {args.starts}")
-        if args.out is None and not args.score_only:
-            raise ValueError("--out FITTED.toml is required (or --score-only)")
-        if args.out is not None and args.out.suffix != ".toml":
-            raise ValueError(f"--out {args.out}: the fitted file must end in .toml")
-        references = parse_references(args.reference)
-        if references:
-            base = base.replace(**{r.name: r.value for r in references.values()})
-        locks = _per_log(args.lock, len(args.logs), "--lock", _lock)
-        starts = _per_log(args.start, len(args.logs), "--start", _seconds)
-        logs = [read_log(path, base, columns=cols, lock=lock)
-                for path, cols, lock in zip(args.logs, columns, locks, strict=True)]
-        logs = [lg.after(s) if s > 0.0 else lg for lg, s in zip(logs, starts, strict=True)]
-    except (LogError, ParameterError, ValueError) as exc:
+        base, logs, fit, references = _inputs(args)
+        _check_outputs(args)  # every output is writable before the fit (minutes of work)
+    except (LogError, ParameterError, ValueError, CommandError) as exc:
         return _error(str(exc))
-
-    def progress(msg: str) -> None:
-        if not args.quiet:
-            sys.stderr.write(f"{PROG}: {msg}\n")
-
-    try:  # every output is writable before the fit (minutes of work) starts
-        if args.out is not None:
-            check_writable(args.out, "--out")
-        if args.summary is not None:
-            check_writable(args.summary, "--summary")
-        if args.report is not None:
-            check_writable_dir(args.report, "--report")
-    except CommandError as exc:
-        return _error(str(exc))
-
+    progress = functools.partial(_progress, args.quiet)
     base = _stops_for(base, logs, progress)
     if args.score_only:
         return _score_only(base, logs, args)
@@ -181,7 +146,6 @@ def run_calibrate(args: argparse.Namespace) -> int:
         hint = sign_hint(lg, base)
         if hint is not None:
             sys.stderr.write(f"{PROG}: warning: {hint}\n")
-
     try:
         cal = calibrate(logs, base, backlash=not args.no_backlash, fit=fit,
                         holdout=args.holdout, starts=args.starts, seed=args.seed,
@@ -189,26 +153,82 @@ def run_calibrate(args: argparse.Namespace) -> int:
     except (ValueError, ParameterError) as exc:
         return _error(str(exc))
     try:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        cal.fitted.save(args.out)
-        summary = cal.summary()
-        if args.summary is not None:
-            args.summary.parent.mkdir(parents=True, exist_ok=True)
-            args.summary.write_text(json.dumps(summary, indent=2) + "\n")
-        written = []
-        if args.report is not None:
-            import importlib.util
-
-            from twin.calibration.report import write_report
-
-            if importlib.util.find_spec("matplotlib") is None:
-                sys.stderr.write(f"{PROG}: note: matplotlib is not installed, so the report "
-                                 "has no figures (pip install 'heli2dof[figures]' adds them)\n")
-            written = write_report(cal, args.report, fitted_file=args.out)
+        summary, written = _write_outputs(cal, args)
     except OSError as exc:
         return _error(f"cannot write output: {exc}")
     _print(summary, cal, args, written)
     return 0
+
+
+def _inputs(args: argparse.Namespace) -> tuple:
+    """The base (with the references), the logs (each from its start), the names to fit
+    and the references of ``args``; raises ``LogError``, ``ParameterError`` or
+    ``ValueError`` on a bad one. Sets ``args.starts``'s default (1 on a physical base)."""
+    from twin.calibration.logs import parse_columns, read_log
+    from twin.calibration.references import parse_references
+    from twin.plant.params import load_params
+
+    base = load_params(args.params)
+    maps = args.columns or [None]
+    if len(maps) not in (1, len(args.logs)):
+        raise ValueError(f"--columns given {len(maps)} times for {len(args.logs)} logs "
+                         "(give it once, or once per log)")
+    columns = [parse_columns(m) for m in maps] * (len(args.logs) if len(maps) == 1 else 1)
+    fit = None if args.fit is None else [n.strip() for n in args.fit.split(",") if n.strip()]
+    if args.starts is None:
+        args.starts = 1 if getattr(base, "physical", False) else 4
+    if args.starts < 1:
+        raise ValueError(f"--starts must be >= 1, got {args.starts}")
+    if args.out is None and not args.score_only:
+        raise ValueError("--out FITTED.toml is required (or --score-only)")
+    if args.out is not None and args.out.suffix != ".toml":
+        raise ValueError(f"--out {args.out}: the fitted file must end in .toml")
+    references = parse_references(args.reference)
+    if references:
+        base = base.replace(**{r.name: r.value for r in references.values()})
+    locks = _per_log(args.lock, len(args.logs), "--lock", _lock)
+    starts = _per_log(args.start, len(args.logs), "--start", _seconds)
+    logs = [read_log(path, base, columns=cols, lock=lock)
+            for path, cols, lock in zip(args.logs, columns, locks, strict=True)]
+    logs = [lg.after(s) if s > 0.0 else lg for lg, s in zip(logs, starts, strict=True)]
+    return base, logs, fit, references
+
+
+def _check_outputs(args: argparse.Namespace) -> None:
+    """Raise ``CommandError`` unless every output of ``args`` can be written."""
+    if args.out is not None:
+        check_writable(args.out, "--out")
+    if args.summary is not None:
+        check_writable(args.summary, "--summary")
+    if args.report is not None:
+        check_writable_dir(args.report, "--report")
+
+
+def _progress(quiet: bool, msg: str) -> None:
+    if not quiet:
+        sys.stderr.write(f"{PROG}: {msg}\n")
+
+
+def _write_outputs(cal, args: argparse.Namespace) -> tuple[dict, list[Path]]:
+    """Write the fitted file, the summary and the report of ``args``; return the summary
+    and the report's files."""
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    cal.fitted.save(args.out)
+    summary = cal.summary()
+    if args.summary is not None:
+        args.summary.parent.mkdir(parents=True, exist_ok=True)
+        args.summary.write_text(json.dumps(summary, indent=2) + "\n")
+    written = []
+    if args.report is not None:
+        import importlib.util
+
+        from twin.calibration.report import write_report
+
+        if importlib.util.find_spec("matplotlib") is None:
+            sys.stderr.write(f"{PROG}: note: matplotlib is not installed, so the report "
+                             "has no figures (pip install 'heli2dof[figures]' adds them)\n")
+        written = write_report(cal, args.report, fitted_file=args.out)
+    return summary, written
 
 
 def _stops_for(base, logs, say):
