@@ -24,6 +24,7 @@ from twin.recording.replay import (
     rerun_executable,
     resim_recording_id,
     resimulate,
+    stream_recording,
     write_resim_recording,
 )
 from twin.run.loop import RunResult, run_closed_loop
@@ -124,6 +125,96 @@ def test_export_columns_match_the_logged_values(run, tmp_path, suffix):
         np.testing.assert_array_equal(table.column(name).to_numpy(), expected, err_msg=name)
     for name in rec.signals:
         np.testing.assert_array_equal(table.column(name).to_numpy(), rec.signals[name])
+
+
+def rechunked(src: Path, dst: Path, rows: int, *, shuffle: bool) -> Path:
+    """A copy of ``src`` with its data in chunks of ``rows`` rows, in step order or
+    shuffled (a file's chunks need not come in step order)."""
+    import rerun.chunk as rrc
+
+    reader = rrc.RrdReader(src)
+    store = next(s for s in reader.recordings() if s.application_id == "heli2dof")
+    statics, data = [], []
+    for chunk in reader.stream(store=store):
+        if chunk.is_static:
+            statics.append(chunk)
+            continue
+        rb = chunk.to_record_batch()
+        for start in range(0, rb.num_rows, rows):
+            data.extend(rrc.Chunk.from_record_batch(rb.slice(start, rows)))
+    if shuffle:
+        data = [data[i] for i in np.random.default_rng(0).permutation(len(data))]
+    rrc.LazyChunkStream.from_iter(statics + data).write_rrd(
+        dst, application_id=store.application_id, recording_id=store.recording_id)
+    return dst
+
+
+@pytest.fixture(scope="module", params=["in step order", "shuffled"])
+def small_chunks(run, request, tmp_path_factory) -> Path:
+    shuffle = request.param == "shuffled"
+    return rechunked(run[0], tmp_path_factory.mktemp("chunks") / "run.rrd", 100,
+                     shuffle=shuffle)
+
+
+def test_a_streamed_recording_is_the_loaded_one_in_batches(small_chunks):
+    rec = load_recording(small_chunks)
+    with stream_recording(small_chunks) as stream:
+        assert (stream.n, stream.meta, stream.outcome, stream.layout) == (
+            rec.n, rec.meta, rec.outcome, rec.layout)
+        assert stream.signal_names == rec.signal_names
+        batches = list(stream.windows(200))
+    assert len(batches) >= 2
+    np.testing.assert_array_equal(np.concatenate([b[0] for b in batches]), rec.steps)
+    np.testing.assert_array_equal(np.concatenate([b[1] for b in batches]), rec.time_s)
+    for name in rec.signals:
+        np.testing.assert_array_equal(np.concatenate([b[2][name] for b in batches]),
+                                      rec.signals[name], err_msg=name)
+
+
+def test_in_step_order_a_stream_holds_one_batch_at_a_time(run, tmp_path):
+    path = rechunked(run[0], tmp_path / "run.rrd", 100, shuffle=False)
+    with stream_recording(path) as stream:
+        sizes = [len(b[0]) for b in stream.windows(200)]
+    assert len(sizes) >= 5 and max(sizes) <= 300, sizes
+
+
+@pytest.mark.parametrize("suffix", [".csv", ".parquet"])
+def test_a_streamed_export_is_the_same_file_as_the_whole_table(small_chunks, tmp_path,
+                                                               monkeypatch, suffix):
+    """replay --export streams (issue 24): batches of 97+ steps and row groups of 500 rows
+    here, so that the 1.5 s run crosses both; the bytes are those of the whole table
+    written at once (Parquet: with the same row-group length, 1 Mi rows by default)."""
+    from twin.recording import replay
+
+    monkeypatch.setattr(replay, "EXPORT_ROWS", 97)
+    monkeypatch.setattr(replay, "_ROW_GROUP", 500)
+    table = replay.export_table(load_recording(small_chunks))
+    whole = tmp_path / f"whole{suffix}"
+    if suffix == ".parquet":
+        pq.write_table(table, whole, row_group_size=500)
+    else:
+        pcsv.write_csv(table, whole)
+    with stream_recording(small_chunks) as stream:
+        streamed = export_recording(stream, tmp_path / f"streamed{suffix}")
+    assert streamed.read_bytes() == whole.read_bytes()
+    if suffix == ".parquet":
+        assert pq.ParquetFile(streamed).num_row_groups == 3
+
+
+def test_cli_export_streams_the_recording(run, tmp_path, monkeypatch, capsys):
+    """replay --export alone never holds the whole recording (load_recording is not
+    called), and writes what export_recording of the loaded recording writes."""
+    from twin.cli import replay as cli_replay
+
+    expected = export_recording(load_recording(run[0]), tmp_path / "loaded.csv")
+
+    def refuse(path):
+        raise AssertionError("replay --export loaded the whole recording")
+
+    monkeypatch.setattr(cli_replay, "load_recording", refuse)
+    assert main(["replay", str(run[0]), "--export", str(tmp_path / "x.csv")]) == 0
+    assert (tmp_path / "x.csv").read_bytes() == expected.read_bytes()
+    assert "signals x 1500 steps" in capsys.readouterr().out
 
 
 def test_cli_resim_summary_and_controller(run, tmp_path, capsys):

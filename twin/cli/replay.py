@@ -27,6 +27,7 @@ import subprocess
 import tempfile
 import time
 import urllib.parse
+from contextlib import nullcontext
 from pathlib import Path
 from typing import Any
 
@@ -49,6 +50,7 @@ from twin.recording.replay import (
     repair_recording,
     rerun_executable,
     resimulate,
+    stream_recording,
     write_resim_recording,
 )
 
@@ -163,7 +165,16 @@ def run_replay(args: argparse.Namespace) -> int:
         repair_recording(args.rrd, out)
         print(f"repaired copy written: {out}")
         args.rrd = out
-    recording = load_recording(args.rrd)
+    # only re-simulation and re-control need the whole recording in memory; the summary
+    # line, the export and the viewer read it a chunk at a time
+    whole = args.resim or args.controller is not None
+    with (nullcontext(load_recording(args.rrd)) if whole
+          else stream_recording(args.rrd)) as recording:
+        return _act(args, recording)
+
+
+def _act(args: argparse.Namespace, recording: Any) -> int:
+    """What ``replay`` does with one recording (a whole one or a stream of it)."""
     outcome = recording.outcome or {}
     stop = outcome.get("stop_reason") or "none recorded (the writer was killed)"
     print(f"recording {args.rrd}: {recording.n} steps, controller "
@@ -181,7 +192,7 @@ def run_replay(args: argparse.Namespace) -> int:
             out = export_recording(recording, args.export)
         except ValueError as exc:
             raise CommandError(f"--export {args.export}: {exc}") from None
-        print(f"exported {len(recording.signals)} signals x {recording.n} steps to {out}")
+        print(f"exported {len(recording.signal_names)} signals x {recording.n} steps to {out}")
     if args.resim:
         acted = True
         try:

@@ -31,6 +31,8 @@ import sys
 import tempfile
 import uuid
 import warnings
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -56,7 +58,8 @@ from twin.recording.recorder import (
     scalar_batch,
 )
 
-__all__ = ["Recording", "load_recording", "repair_recording", "rerun_executable",
+__all__ = ["Recording", "load_recording", "stream_recording", "repair_recording",
+           "rerun_executable",
            "export_recording", "export_table", "ResimResult", "resimulate",
            "write_resim_recording", "RecontrolResult", "recontrol", "RecordingError"]
 
@@ -109,6 +112,11 @@ class Recording:
     def n(self) -> int:
         """Number of recorded steps."""
         return int(len(self.steps))
+
+    @property
+    def signal_names(self) -> list[str]:
+        """``<entity>:<key>`` of every signal, in layout order."""
+        return list(self.signals)
 
     def signal(self, name: str) -> np.ndarray:
         """The series ``<entity>:<key>``; all-NaN if the recording lacks it."""
@@ -174,14 +182,27 @@ def _check_schema(path: Path, schema: str | None, where: str) -> None:
                          f"version reads {SCHEMA!r} only. Re-record the run with this version.")
 
 
-def _scalar_rows(rb: pa.RecordBatch, path: Path, entity: str) -> np.ndarray:
-    """(n, w) float64 values of a chunk's ``Scalars:scalars`` list column (NaN-padded
-    where rows have fewer values)."""
+def _scalar_column(rb: pa.RecordBatch, path: Path, entity: str) -> pa.Array:
+    """A chunk's ``Scalars:scalars`` list column; RecordingError if it holds no lists."""
     col = rb.column(_SCALARS)
     if isinstance(col, pa.ChunkedArray):
         col = col.combine_chunks()
     if not pa.types.is_list(col.type) and not pa.types.is_large_list(col.type):
         raise RecordingError(f"{path}: {entity} holds scalars of type {col.type}; not heli2dof")
+    return col
+
+
+def _scalar_width(col: pa.Array) -> int:
+    """The widest row of a ``Scalars:scalars`` list column (0 when it has no rows)."""
+    if len(col) == 0:
+        return 0
+    return int(np.diff(col.offsets.to_numpy(zero_copy_only=False).astype(np.int64)).max())
+
+
+def _scalar_rows(rb: pa.RecordBatch, path: Path, entity: str) -> np.ndarray:
+    """(n, w) float64 values of a chunk's ``Scalars:scalars`` list column (NaN-padded
+    where rows have fewer values)."""
+    col = _scalar_column(rb, path, entity)
     n = len(col)
     offsets = col.offsets.to_numpy(zero_copy_only=False).astype(np.int64)
     values = col.values.to_numpy(zero_copy_only=False).astype(np.float64)
@@ -210,7 +231,35 @@ _CUT_MESSAGE = "exceeds file size"
 def _read_chunks(path: Path, name: Path | None = None) -> tuple[Any, list[Any], bool]:
     """(store entry, chunks, unfinished) of the first heli2dof recording in ``path``
     (``name``: the path that messages name, default ``path``)."""
-    read_from, path = path, name or path
+    reader, store, unfinished = _open_store(path, name or path)
+    try:
+        chunks = reader.stream(store=store).to_chunks()
+    except (RuntimeError, ValueError, OSError) as exc:
+        raise _read_error(name or path, exc) from None
+    return store, chunks, unfinished
+
+
+def _read_error(path: Path, exc: Exception) -> Exception:
+    """What a failed read of ``path``'s chunks raises: a cut message or a corrupt file."""
+    if _CUT_MESSAGE in str(exc):
+        return _CutInsideMessage(str(exc))
+    return RecordingError(f"{path}: corrupt recording: {exc}")
+
+
+def _streamed_chunks(reader: Any, store: Any, path: Path) -> Callable[[], Iterator[Any]]:
+    """A fresh pass over the chunks of ``store``, read one at a time, per call."""
+    def chunks() -> Iterator[Any]:
+        try:
+            yield from reader.stream(store=store)
+        except (RuntimeError, ValueError, OSError) as exc:
+            raise _read_error(path, exc) from None
+
+    return chunks
+
+
+def _open_store(read_from: Path, path: Path) -> tuple[Any, Any, bool]:
+    """(reader, store entry, unfinished) of the first heli2dof recording in ``read_from``
+    (``path``: the name messages use)."""
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
@@ -228,13 +277,7 @@ def _read_chunks(path: Path, name: Path | None = None) -> tuple[Any, list[Any], 
     if not ours:
         ids = ", ".join(sorted({s.application_id for s in stores}))
         raise RecordingError(f"{path}: not a heli2dof recording (application id: {ids})")
-    try:
-        chunks = reader.stream(store=ours[0]).to_chunks()
-    except (RuntimeError, ValueError, OSError) as exc:
-        if _CUT_MESSAGE in str(exc):
-            raise _CutInsideMessage(str(exc)) from None
-        raise RecordingError(f"{path}: corrupt recording: {exc}") from None
-    return ours[0], chunks, unfinished
+    return reader, ours[0], unfinished
 
 
 class _CutInsideMessage(RuntimeError):
@@ -267,11 +310,7 @@ def load_recording(path: str | Path) -> Recording:
         another application, lacks the heli2dof metadata, or has another entity layout
         than :data:`SCHEMA`.
     """
-    path = Path(path)
-    if path.is_dir():
-        raise RecordingError(_a_folder(path))
-    if not path.is_file():
-        raise RecordingError(f"{path}: no such file")
+    path = _a_recording(path)
     try:
         store, chunks, unfinished = _read_chunks(path)
         recording = _decode(path, store, chunks)
@@ -281,18 +320,60 @@ def load_recording(path: str | Path) -> Recording:
             store, chunks, _ = _read_chunks(copy, name=path)
             recording = _decode(path, store, chunks)
         unfinished = True
-    if unfinished and (recording.outcome or {}).get("footer") is False:
+    recording.unfinished = _judge_unfinished(path, unfinished, recording.outcome, recording.n)
+    return recording
+
+
+@contextmanager
+def stream_recording(path: str | Path) -> Iterator[_RecordingStream]:
+    """A heli2dof ``.rrd`` read as :func:`load_recording` reads it, without holding it:
+    its metadata, layout and steps after a first pass over the file, and its signals in
+    batches of steps (:meth:`_RecordingStream.windows`), a second pass with one chunk in
+    memory at a time. :func:`export_recording` writes it batch by batch.
+
+    Raises
+    ------
+    RecordingError
+        As :func:`load_recording`, on entering.
+    """
+    path = _a_recording(path)
+    with tempfile.TemporaryDirectory(prefix="heli2dof-repair-") as tmp:
+        try:
+            reader, store, unfinished = _open_store(path, path)
+            stream = _RecordingStream.scan(path, store, _streamed_chunks(reader, store, path))
+        except _CutInsideMessage:
+            copy = repair_recording(path, Path(tmp) / path.name, check=False)
+            reader, store, _ = _open_store(copy, path)
+            stream = _RecordingStream.scan(path, store, _streamed_chunks(reader, store, path))
+            unfinished = True
+        stream.unfinished = _judge_unfinished(path, unfinished, stream.outcome, stream.n)
+        yield stream
+
+
+def _a_recording(path: str | Path) -> Path:
+    """``path``, a file; RecordingError naming a folder's recordings or a missing file."""
+    path = Path(path)
+    if path.is_dir():
+        raise RecordingError(_a_folder(path))
+    if not path.is_file():
+        raise RecordingError(f"{path}: no such file")
+    return path
+
+
+def _judge_unfinished(path: Path, unfinished: bool, outcome: dict[str, Any] | None,
+                      n: int) -> bool:
+    """Whether a recording read without a footer is unfinished, said in the log."""
+    if unfinished and (outcome or {}).get("footer") is False:
         # finished, written without a footer on purpose (its stop record says so): a long run
         # (a footer's chunk manifest grows with the run: recorder.FOOTER_MAX_S)
         log.info("%s: no RRD footer (a long run's recording); `heli2dof replay %s --repair` "
                  "writes a copy with one", path, path)
-        unfinished = False
+        return False
     if unfinished:
         log.warning("%s: unfinished recording (no RRD footer: its writer was killed); read "
                     "%d steps, every complete chunk. `heli2dof replay %s --repair` writes a "
-                    "finished copy", path, recording.n, path)
-    recording.unfinished = unfinished
-    return recording
+                    "finished copy", path, n, path)
+    return unfinished
 
 
 def repair_recording(path: str | Path, out: str | Path | None = None, *,
@@ -339,71 +420,250 @@ def repair_recording(path: str | Path, out: str | Path | None = None, *,
 
 
 def _decode(path: Path, store: Any, chunks: list[Any]) -> Recording:
-    """The :class:`Recording` held by ``chunks`` of ``store``."""
-    meta: dict[str, Any] | None = None
-    outcome: dict[str, Any] | None = None
-    layout_raw: dict[str, Any] | None = None
-    display_raw: dict[str, Any] | None = None
-    schema: str | None = None
-    parts: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
-    times: list[tuple[np.ndarray, np.ndarray]] = []
-    for chunk in chunks:
-        entity = chunk.entity_path
-        rb = chunk.to_record_batch()
-        names = rb.schema.names
-        if chunk.is_static:
-            if entity == META_RUN and "run_json" in names:
-                meta = _static_json(rb, "run_json", path, entity)
-                schema = _static_text(rb, "schema")
-            elif entity == META_LAYOUT and "layout_json" in names:
-                layout_raw = _static_json(rb, "layout_json", path, entity)
-                if "display_json" in names:   # the viewer's series after the SI ones
-                    display_raw = _static_json(rb, "display_json", path, entity)
-                _check_schema(path, _static_text(rb, "schema"), META_LAYOUT)
-            elif entity == META_OUTCOME and "outcome_json" in names:
-                outcome = _static_json(rb, "outcome_json", path, entity)
-            continue
-        if _SCALARS not in names or STEP not in names:
-            continue
-        steps = rb.column(STEP).to_numpy(zero_copy_only=False).astype(np.int64)
-        parts.setdefault(entity, []).append((steps, _scalar_rows(rb, path, entity)))
-        if TIME in names and entity == _TIME_ENTITY:
-            ns = rb.column(TIME).cast(pa.int64()).to_numpy(zero_copy_only=False)
-            times.append((steps, ns))
-    if meta is None:
-        raise RecordingError(f"{path}: no heli2dof metadata at {META_RUN}")
-    _check_schema(path, schema, META_RUN)
-    layout: dict[str, tuple[str, ...]] = {}
-    if layout_raw is None and parts:
-        raise RecordingError(f"{path}: signals but no entity layout at {META_LAYOUT}")
-    for entity, keys in (layout_raw or {}).items():
-        if not isinstance(keys, list) or not all(isinstance(k, str) for k in keys):
-            raise RecordingError(f"{path}: {META_LAYOUT} entry {entity!r} is not a key list")
-        layout[entity] = tuple(keys)
+    """The :class:`Recording` held by ``chunks`` of ``store`` (read in memory)."""
+    return _RecordingStream.scan(path, store, lambda: iter(chunks)).to_recording()
 
-    all_steps = np.unique(np.concatenate([s for p in parts.values() for s, _ in p])
-                          if parts else np.zeros(0, dtype=np.int64))
-    signals: dict[str, np.ndarray] = {}
-    for entity, keys in layout.items():
-        block = np.full((len(all_steps), len(keys)), np.nan)
-        shown = len((display_raw or {}).get(entity) or ())
-        for steps, rows in parts.get(entity, ()):
-            if shown and rows.shape[1] == len(keys) + shown:
-                rows = rows[:, :len(keys)]   # the display series are not signals
-            if rows.shape[1] > len(keys):
-                raise RecordingError(f"{path}: {entity} has {rows.shape[1]} series, its "
-                                     f"layout names {len(keys)}")
-            block[np.searchsorted(all_steps, steps), : rows.shape[1]] = rows
-        for j, key in enumerate(keys):
-            signals[column_name(entity, key)] = np.ascontiguousarray(block[:, j])
-    time_ns = np.full(len(all_steps), -1, dtype=np.int64)
-    for steps, ns in times:
-        time_ns[np.searchsorted(all_steps, steps)] = ns
-    time_s = time_ns.astype(float) * 1e-9
-    time_s[time_ns < 0] = np.nan
-    return Recording(path=path, application_id=store.application_id,
-                     recording_id=store.recording_id, meta=meta, outcome=outcome,
-                     steps=all_steps, time_s=time_s, layout=layout, signals=signals)
+
+#: Rows per batch of a streamed export (:func:`export_recording` of a
+#: :class:`_RecordingStream`): about 30 MiB of float64 per batch at 60 signals.
+EXPORT_ROWS = 1 << 16
+
+
+class _StepUnion:
+    """The sorted union of many step arrays, merged in amortised O(N log N)."""
+
+    def __init__(self) -> None:
+        self._merged = np.zeros(0, dtype=np.int64)
+        self._pending: list[np.ndarray] = []
+        self._pending_n = 0
+
+    def add(self, steps: np.ndarray) -> None:
+        self._pending.append(steps)
+        self._pending_n += len(steps)
+        if self._pending_n > max(len(self._merged), 1 << 16):
+            self._merge()
+
+    def _merge(self) -> None:
+        if self._pending:
+            self._merged = np.unique(np.concatenate([self._merged, *self._pending]))
+            self._pending, self._pending_n = [], 0
+
+    def result(self) -> np.ndarray:
+        self._merge()
+        return self._merged
+
+
+@dataclass
+class _RecordingStream:
+    """A heli2dof recording as two passes over its chunks, one chunk in memory at a time.
+
+    :meth:`scan` (the first pass) reads the metadata, the layout and the set of recorded
+    steps, and checks everything :func:`load_recording` checks; :meth:`windows` (the
+    second) yields the signals in batches of consecutive steps. A batch is given out once
+    no chunk still to come holds one of its steps (the chunks' first steps, in file order,
+    say when), so the rows a pass holds are one batch and the chunks that straddle it,
+    for the writer's chunks, which come in step order; a file whose chunks do not is
+    still read right, holding more.
+    """
+
+    path: Path
+    application_id: str
+    recording_id: str
+    meta: dict[str, Any]
+    outcome: dict[str, Any] | None
+    layout: dict[str, tuple[str, ...]]
+    steps: np.ndarray
+    display: dict[str, Any]
+    chunk_lows: np.ndarray      # per data chunk in file order: its first step
+    chunks: Callable[[], Iterator[Any]]
+    unfinished: bool = False
+
+    @property
+    def n(self) -> int:
+        """Number of recorded steps."""
+        return int(len(self.steps))
+
+    @property
+    def signal_names(self) -> list[str]:
+        """``<entity>:<key>`` of every signal, in layout order."""
+        return list(dict.fromkeys(column_name(e, k) for e, keys in self.layout.items()
+                                  for k in keys))
+
+    @classmethod
+    def scan(cls, path: Path, store: Any, chunks: Callable[[], Iterator[Any]]
+             ) -> _RecordingStream:
+        """The first pass over ``chunks()``: statics, layout, steps; RecordingError for a
+        file that is not a heli2dof recording of :data:`SCHEMA`."""
+        statics: dict[str, Any] = {}
+        union = _StepUnion()
+        lows: list[int] = []
+        widths: list[tuple[str, int]] = []
+        for chunk in chunks():
+            rb = chunk.to_record_batch()
+            if chunk.is_static:
+                _read_static(path, chunk.entity_path, rb, statics)
+                continue
+            names = rb.schema.names
+            if _SCALARS not in names or STEP not in names:
+                continue
+            steps = rb.column(STEP).to_numpy(zero_copy_only=False).astype(np.int64)
+            union.add(np.unique(steps))
+            lows.append(int(steps.min()) if len(steps) else np.iinfo(np.int64).max)
+            widths.append((chunk.entity_path,
+                           _scalar_width(_scalar_column(rb, path, chunk.entity_path))))
+        if statics.get("meta") is None:
+            raise RecordingError(f"{path}: no heli2dof metadata at {META_RUN}")
+        _check_schema(path, statics.get("schema"), META_RUN)
+        layout_raw = statics.get("layout")
+        if layout_raw is None and lows:
+            raise RecordingError(f"{path}: signals but no entity layout at {META_LAYOUT}")
+        layout: dict[str, tuple[str, ...]] = {}
+        for entity, keys in (layout_raw or {}).items():
+            if not isinstance(keys, list) or not all(isinstance(k, str) for k in keys):
+                raise RecordingError(f"{path}: {META_LAYOUT} entry {entity!r} is not a key "
+                                     "list")
+            layout[entity] = tuple(keys)
+        display = statics.get("display") or {}
+        for entity, width in widths:
+            if entity in layout:
+                _signal_width(path, entity, width, layout[entity], display)
+        return cls(path=path, application_id=store.application_id,
+                   recording_id=store.recording_id, meta=statics["meta"],
+                   outcome=statics.get("outcome"), layout=layout, steps=union.result(),
+                   display=display, chunk_lows=np.array(lows, dtype=np.int64),
+                   chunks=chunks)
+
+    def windows(self, rows: int | None = None
+                ) -> Iterator[tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]]:
+        """The second pass: ``(steps, time_s, signals)`` batches of at least ``rows`` steps
+        (the last one shorter; None: one batch of the whole run), in step order. The
+        signals are as :attr:`Recording.signals`; together the batches are exactly what
+        :func:`load_recording` returns."""
+        # the first step of the chunks still to come, after each data chunk
+        still_to_come = np.append(np.minimum.accumulate(self.chunk_lows[::-1])[::-1],
+                                  np.iinfo(np.int64).max)[1:]
+        pending: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
+        done = 0         # steps given out
+        i = 0            # data chunks read
+        for chunk in self.chunks():
+            if chunk.is_static:
+                continue
+            entity = chunk.entity_path
+            rb = chunk.to_record_batch()
+            data = _data_rows(rb, self.path, entity)
+            if data is None:
+                continue
+            steps, rows_ = data
+            if entity in self.layout:
+                rows_ = _signal_rows(self.path, entity, rows_, self.layout[entity],
+                                     self.display)
+                pending.setdefault(entity, []).append((steps, rows_))
+            if TIME in rb.schema.names and entity == _TIME_ENTITY:
+                ns = rb.column(TIME).cast(pa.int64()).to_numpy(zero_copy_only=False)
+                pending.setdefault(_TIME_KEY, []).append((steps, ns[:, None]))
+            ready = int(np.searchsorted(self.steps, still_to_come[i], side="left"))
+            i += 1
+            if rows is not None and ready - done >= rows:
+                yield self._batch(pending, done, ready)
+                done = ready
+        if done < self.n or done == 0:
+            yield self._batch(pending, done, self.n)
+
+    def _batch(self, pending: dict[str, list[tuple[np.ndarray, np.ndarray]]], start: int,
+               stop: int) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]:
+        """Steps ``start:stop`` of the run, taken out of ``pending``."""
+        steps = self.steps[start:stop]
+        bound = self.steps[stop] if stop < self.n else np.iinfo(np.int64).max
+        signals: dict[str, np.ndarray] = {}
+        for entity, keys in self.layout.items():
+            block = _take(pending.get(entity), steps, bound, len(keys), np.nan, np.float64)
+            for j, key in enumerate(keys):
+                signals[column_name(entity, key)] = np.ascontiguousarray(block[:, j])
+        time_ns = _take(pending.get(_TIME_KEY), steps, bound, 1, -1, np.int64)[:, 0]
+        time_s = time_ns.astype(float) * 1e-9
+        time_s[time_ns < 0] = np.nan
+        return steps, time_s, signals
+
+    def to_recording(self) -> Recording:
+        """The whole recording in memory."""
+        parts = list(self.windows())
+        steps, time_s, signals = parts[0] if len(parts) == 1 else (
+            np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts]),
+            {name: np.concatenate([p[2][name] for p in parts]) for name in parts[0][2]})
+        return Recording(path=self.path, application_id=self.application_id,
+                         recording_id=self.recording_id, meta=self.meta,
+                         outcome=self.outcome, steps=steps, time_s=time_s,
+                         layout=self.layout, signals=signals, unfinished=self.unfinished)
+
+
+#: The key of ``/loop``'s time rows among the pending rows of :meth:`_RecordingStream.windows`.
+_TIME_KEY = "\0time"
+
+
+def _read_static(path: Path, entity: str, rb: pa.RecordBatch, statics: dict[str, Any]) -> None:
+    """Keep what a static chunk says about the run: metadata, layout, outcome."""
+    names = rb.schema.names
+    if entity == META_RUN and "run_json" in names:
+        statics["meta"] = _static_json(rb, "run_json", path, entity)
+        statics["schema"] = _static_text(rb, "schema")
+    elif entity == META_LAYOUT and "layout_json" in names:
+        statics["layout"] = _static_json(rb, "layout_json", path, entity)
+        if "display_json" in names:   # the viewer's series after the SI ones
+            statics["display"] = _static_json(rb, "display_json", path, entity)
+        _check_schema(path, _static_text(rb, "schema"), META_LAYOUT)
+    elif entity == META_OUTCOME and "outcome_json" in names:
+        statics["outcome"] = _static_json(rb, "outcome_json", path, entity)
+
+
+def _data_rows(rb: pa.RecordBatch, path: Path, entity: str
+               ) -> tuple[np.ndarray, np.ndarray] | None:
+    """(steps, (n, w) values) of a chunk of scalars on the step timeline, else None."""
+    names = rb.schema.names
+    if _SCALARS not in names or STEP not in names:
+        return None
+    steps = rb.column(STEP).to_numpy(zero_copy_only=False).astype(np.int64)
+    return steps, _scalar_rows(rb, path, entity)
+
+
+def _signal_width(path: Path, entity: str, width: int, keys: tuple[str, ...],
+                  display: dict[str, Any]) -> int:
+    """How many of a chunk's ``width`` series are signals (the viewer's display series,
+    after them, are not); RecordingError if it has more than its layout names."""
+    shown = len(display.get(entity) or ())
+    if shown and width == len(keys) + shown:
+        width = len(keys)
+    if width > len(keys):
+        raise RecordingError(f"{path}: {entity} has {width} series, its layout names "
+                             f"{len(keys)}")
+    return width
+
+
+def _signal_rows(path: Path, entity: str, rows: np.ndarray, keys: tuple[str, ...],
+                 display: dict[str, Any]) -> np.ndarray:
+    """A chunk's rows without the display series."""
+    width = _signal_width(path, entity, rows.shape[1], keys, display)
+    return rows if width == rows.shape[1] else rows[:, :width]
+
+
+def _take(pieces: list[tuple[np.ndarray, np.ndarray]] | None, steps: np.ndarray, bound: Any,
+          width: int, fill: float, dtype: Any) -> np.ndarray:
+    """(len(steps), width) block of the ``pieces`` rows at ``steps`` (every step below
+    ``bound``), in file order (a later row of a step wins), ``fill`` elsewhere; the rows
+    taken leave ``pieces``."""
+    block = np.full((len(steps), width), fill, dtype=dtype)
+    if not pieces:
+        return block
+    kept = []
+    for piece_steps, rows in pieces:
+        now = piece_steps < bound
+        if now.all():
+            block[np.searchsorted(steps, piece_steps), : rows.shape[1]] = rows
+            continue
+        if now.any():
+            block[np.searchsorted(steps, piece_steps[now]), : rows.shape[1]] = rows[now]
+        kept.append((piece_steps[~now], rows[~now]))
+    pieces[:] = kept
+    return block
 
 
 # ---------------------------------------------------------------------- export
@@ -411,17 +671,31 @@ def export_table(recording: Recording) -> pa.Table:
     """All scalar signals as an Arrow table: ``step``, ``time_s``, then one float64 column
     per signal, named ``<entity path>:<series key>`` (``/input/pitch:tau``), in layout order
     (the order of ``docs/recording.md``)."""
-    cols = {"step": pa.array(recording.steps, type=pa.int64()),
-            "time_s": pa.array(recording.time_s, type=pa.float64())}
-    for name, values in recording.signals.items():
+    return pa.table(_export_columns(recording.steps, recording.time_s, recording.signals))
+
+
+def _export_columns(steps: np.ndarray, time_s: np.ndarray, signals: dict[str, np.ndarray]
+                    ) -> dict[str, pa.Array]:
+    cols = {"step": pa.array(steps, type=pa.int64()),
+            "time_s": pa.array(time_s, type=pa.float64())}
+    for name, values in signals.items():
         cols[name] = pa.array(values, type=pa.float64())
-    return pa.table(cols)
+    return cols
 
 
-def export_recording(recording: Recording, out: str | Path) -> Path:
+#: Rows per Parquet row group: pyarrow's ``write_table`` default, so that a streamed
+#: export is the same file as one written from the whole table.
+_ROW_GROUP = 1024 * 1024
+
+
+def export_recording(recording: Recording | _RecordingStream, out: str | Path) -> Path:
     """Write :func:`export_table` to ``out`` (``.csv`` or ``.parquet``).
 
-    Floats are written with enough digits to round-trip float64 exactly.
+    Floats are written with enough digits to round-trip float64 exactly. A recording
+    opened with :func:`stream_recording` is written :data:`EXPORT_ROWS` steps at a time
+    (Parquet: one row group of 1 Mi rows at a time, as ``pyarrow.parquet.write_table``
+    groups them), the same bytes as from the whole table; a file left half-written by an
+    error is removed.
 
     Raises
     ------
@@ -429,20 +703,85 @@ def export_recording(recording: Recording, out: str | Path) -> Path:
         Unknown suffix.
     """
     out = Path(out)
-    table = export_table(recording)
     suffix = out.suffix.lower()
+    if suffix not in (".csv", ".parquet"):
+        raise ValueError(f"export format must be .csv or .parquet, got {out.name!r}")
     out.parent.mkdir(parents=True, exist_ok=True)
-    if suffix == ".parquet":
+    try:
+        if isinstance(recording, Recording):
+            _write_table(export_table(recording), out)
+        elif suffix == ".parquet":
+            _stream_parquet(recording, out)
+        else:
+            _stream_csv(recording, out)
+    except BaseException:   # Ctrl-C included: no half-written export is left behind
+        out.unlink(missing_ok=True)
+        raise
+    return out
+
+
+def _write_table(table: pa.Table, out: Path) -> None:
+    if out.suffix.lower() == ".parquet":
         import pyarrow.parquet as pq
 
         pq.write_table(table, out)
-    elif suffix == ".csv":
+    else:
         import pyarrow.csv as pcsv
 
         pcsv.write_csv(table, out)
-    else:
-        raise ValueError(f"export format must be .csv or .parquet, got {out.name!r}")
-    return out
+
+
+def _stream_csv(stream: _RecordingStream, out: Path) -> None:
+    """The export table's rows, :data:`EXPORT_ROWS` steps at a time."""
+    import pyarrow.csv as pcsv
+
+    writer = None
+    try:
+        for batch in stream.windows(EXPORT_ROWS):
+            table = pa.table(_export_columns(*batch))
+            if writer is None:
+                writer = pcsv.CSVWriter(out, table.schema)
+            writer.write_table(table)
+    finally:
+        if writer is not None:
+            writer.close()
+
+
+def _stream_parquet(stream: _RecordingStream, out: Path) -> None:
+    """The export table in row groups of :data:`_ROW_GROUP` rows, as
+    ``pyarrow.parquet.write_table`` groups them, each filled in place from the batches
+    and written whole (a row group cut into chunks may encode otherwise)."""
+    import pyarrow.parquet as pq
+
+    names = ["step", "time_s", *stream.signal_names]
+    schema = pa.schema([("step", pa.int64())]
+                       + [(name, pa.float64()) for name in names[1:]])
+    size = min(_ROW_GROUP, stream.n)
+    steps = np.empty(size, dtype=np.int64)
+    values = np.empty((len(names) - 1, size))
+    group_start, filled = 0, 0
+
+    def write_group(writer: Any, rows: int) -> None:
+        writer.write_table(pa.table([pa.array(steps[:rows], type=pa.int64())]
+                                    + [pa.array(v[:rows], type=pa.float64()) for v in values],
+                                    schema=schema))
+
+    with pq.ParquetWriter(out, schema) as writer:
+        for batch_steps, time_s, signals in stream.windows(EXPORT_ROWS):
+            columns = [time_s, *(signals[name] for name in names[2:])]
+            taken = 0
+            while taken < len(batch_steps):
+                group = min(_ROW_GROUP, stream.n - group_start)
+                k = min(group - filled, len(batch_steps) - taken)
+                steps[filled:filled + k] = batch_steps[taken:taken + k]
+                for row, column in zip(values, columns, strict=True):
+                    row[filled:filled + k] = column[taken:taken + k]
+                filled, taken = filled + k, taken + k
+                if filled == group:
+                    write_group(writer, group)
+                    group_start, filled = group_start + group, 0
+        if stream.n == 0:
+            write_group(writer, 0)
 
 
 # ---------------------------------------------------------------------- resim
