@@ -44,11 +44,49 @@ def _rollout(env, actions, *, seed):
     return np.array(out), np.array(rewards), ends
 
 
+@pytest.mark.filterwarnings("error:.*observation space (minimum|maximum) value is")
 @pytest.mark.parametrize("params", ["paper", "quanser-heli"])
 def test_check_env_passes(params) -> None:
+    """check_env without a warning on the observation space: every bound is finite."""
     env = Heli2DOFEnv(params, reset_noise_scale=0.01, param_noise=0.1)
     check_env(env, skip_render_check=True)
+    assert np.all(np.isfinite(env.observation_space.low))
+    assert np.all(np.isfinite(env.observation_space.high))
     env.close()
+
+
+@pytest.mark.parametrize("params,start_from", [("paper", "zero"), ("quanser-heli", "zero"),
+                                               ("quanser-heli", "rest")])
+def test_every_observation_of_an_episode_lies_in_the_space(params, start_from) -> None:
+    """Random full-range actions until the episode ends (the breaching step included):
+    each observation is inside the finite bounds without being clipped."""
+    env = Heli2DOFEnv(params, frame_skip=5, episode_s=3.0, start_from=start_from)
+    env.action_space.seed(1)
+    space = env.observation_space
+    for seed in range(3):
+        obs, _ = env.reset(seed=seed)
+        seen = [obs]
+        done = False
+        while not done:
+            obs, _, term, trunc, _ = env.step(env.action_space.sample())
+            seen.append(obs)
+            done = term or trunc
+        seen = np.array(seen)
+        assert all(space.contains(o) for o in seen)
+        state = np.r_[0:4, 10:12]   # well inside; the reference's entries up to their peak
+        assert np.all(np.abs(seen[:, state]) < 0.9 * space.high[state])
+        assert np.all(np.abs(seen[:, 4:10]) * 1.01 <= space.high[4:10] * (1 + 1e-12))
+    env.close()
+
+
+def test_vector_env_shares_the_finite_bounds() -> None:
+    vec = Heli2DOFVectorEnv(2, params="quanser-heli", episode_s=1.0)
+    single = Heli2DOFEnv("quanser-heli", episode_s=1.0)
+    np.testing.assert_array_equal(vec.single_observation_space.high,
+                                  single.observation_space.high)
+    assert np.all(np.isfinite(vec.observation_space.high))
+    vec.close()
+    single.close()
 
 
 def test_registered_id_makes_the_env_with_its_keywords() -> None:

@@ -53,8 +53,10 @@ class Heli2DOFEnv(TaskView, gym.Env):
     ## Observation Space
     ``Box(float64, (12,))``: measured [theta, psi, theta_dot, psi_dot] (rad, rad/s), the
     reference sample y_d (rad), yd_dot (rad/s), yd_ddot (rad/s^2) and the error z1 (rad);
-    bounds and layout in :mod:`twin.envs.terms`. The measurement is what the rig reports
-    (encoder-quantised on ``quanser-heli``).
+    layout and bounds in :mod:`twin.envs.terms`: every bound is finite (from the hinge, the
+    reference's range over an episode, k_a and a rate bound), and an observation is clipped
+    to them. The measurement is what the rig reports (encoder-quantised on
+    ``quanser-heli``).
 
     ## Rewards
     ``r = dt (healthy_reward - tracking_weight mean (z1/k_a)^2 - barrier_weight mean
@@ -321,7 +323,8 @@ class Heli2DOFEnv(TaskView, gym.Env):
 
     def _observe(self, measured: np.ndarray, t: float) -> np.ndarray:
         ref = self.episode_reference(t)
-        return terms.observe(measured, ref.y_d, ref.yd_dot, ref.yd_ddot)
+        return terms.clip_observation(terms.observe(measured, ref.y_d, ref.yd_dot,
+                                                    ref.yd_ddot), *self.task.observation_bounds)
 
     def _info(self, *, stop_reason: str | None, x0: np.ndarray | None = None
               ) -> dict[str, Any]:

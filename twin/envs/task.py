@@ -12,6 +12,7 @@ task's fields as its own attributes (``env.k_a``, ``env.dt``, ...).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -25,7 +26,7 @@ from twin.envs import terms
 from twin.hal import Envelope
 from twin.plant.params import HeliParams, resolve_params
 from twin.run.scenario import PAPER_DURATION_S
-from twin.run.takeoff import START_FROM
+from twin.run.takeoff import START_FROM, TAKEOFF_ACCEL_RAD_S2, TAKEOFF_RATE_RAD_S
 
 __all__ = ["EnvConfig", "Task", "TaskView", "SIM_URI"]
 
@@ -209,9 +210,25 @@ class Task:
         """The action space of one rig: [-1, 1]^2, float32."""
         return spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
 
+    @functools.cached_property
+    def observation_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """Low and high bounds of one rig's observation (:func:`terms.observation_bounds`):
+        the reference sampled at every control period of an episode and, with a take-off,
+        the transition's range (pitch within the hinge, yaw within the yaw bound, its rate
+        and acceleration limits)."""
+        steps = self.max_episode_steps * self.frame_skip
+        peaks = terms.reference_peaks(*self.reference.evaluate(
+            np.arange(steps + 1) * self.period))
+        if self.config.takes_off:   # from the rig's pose: pitch within the hinge, yaw any
+            peaks[0] = np.maximum(peaks[0], (math.pi / 2, peaks[0, 1] + self.k_a[1]
+                                             + terms.YAW_MARGIN_RAD))
+            peaks[1] = np.maximum(peaks[1], TAKEOFF_RATE_RAD_S)
+            peaks[2] = np.maximum(peaks[2], TAKEOFF_ACCEL_RAD_S2)
+        return terms.observation_bounds(peaks, self.k_a)
+
     def observation_space(self) -> spaces.Box:
-        """The observation space of one rig (:mod:`twin.envs.terms`)."""
-        low, high = terms.observation_bounds()
+        """The observation space of one rig (:mod:`twin.envs.terms`): finite bounds."""
+        low, high = self.observation_bounds
         return spaces.Box(low, high, dtype=np.float64)
 
 

@@ -8,18 +8,25 @@ a batch of one), so both forms compute the same floats.
 Observation (12 float64, SI units), :data:`OBSERVATION_FIELDS`:
 
 =====  ================  =========  ==============================================
-index  name              unit       bound
+index  name              unit       bound (:func:`observation_bounds`)
 =====  ================  =========  ==============================================
-0, 1   theta, psi        rad        pitch in [-pi/2, pi/2] (a hinge cannot pass
-                                    vertical); yaw unbounded (the rig turns freely)
-2, 3   theta_dot,        rad/s      unbounded
+0, 1   theta, psi        rad        pitch: pi/2 (a hinge cannot pass vertical); yaw
+                                    (the rig turns freely): the reference's largest
+                                    |y_d yaw| + k_a yaw + :data:`YAW_MARGIN_RAD`
+2, 3   theta_dot,        rad/s      :data:`RATE_BOUND_RAD_S`
        psi_dot
-4, 5   y_d               rad        unbounded (the reference's own range)
-6, 7   yd_dot            rad/s      unbounded
-8, 9   yd_ddot           rad/s^2    unbounded
-10,11  z1 = y - y_d      rad        |z1| < k_a while the episode runs; the step that
-                                    breaches it ends the episode
+4, 5   y_d               rad        the reference's largest |value| over the episode
+6, 7   yd_dot            rad/s      (sampled at every control period; with a take-off,
+8, 9   yd_ddot           rad/s^2    also the transition's: pitch pi/2, yaw as psi, its
+                                    rate and acceleration limits), times 1.01
+10,11  z1 = y - y_d      rad        the bound of y plus that of y_d; |z1| < k_a while
+                                    the episode runs, the step that breaches it ends it
 =====  ================  =========  ==============================================
+
+Every bound is finite (the observation space is a Box of finite bounds) and symmetric;
+an episode of the twin stays well inside them, and an observation is clipped to them
+(:func:`clip_observation`), so that a real rig's reading far outside (a yaw frame turned
+by hand between episodes, an encoder glitch) still lies in the space.
 
 The state is the *measured* one (what the rig's encoders report); ``info["state_true"]``
 carries the exact state where the rig knows it (the twin).
@@ -62,7 +69,8 @@ from twin.hal.safety import Envelope
 from twin.plant.params import HeliParams
 
 __all__ = ["OBSERVATION_FIELDS", "OBS_SIZE", "UNLIMITED_ACTION_RANGE_V", "RewardWeights",
-           "action_range_for", "observation_bounds", "observe", "reward_terms",
+           "RATE_BOUND_RAD_S", "YAW_MARGIN_RAD", "action_range_for", "observation_bounds",
+           "reference_peaks", "observe", "clip_observation", "reward_terms",
            "constraint_breached", "envelope_left"]
 
 #: Names of the observation entries, in order.
@@ -75,6 +83,14 @@ OBS_SIZE = len(OBSERVATION_FIELDS)
 #: the pitch hover voltage m g L / Kpp = 68 V of ``paper``, rounded up; it also covers the
 #: 141 V peak yaw command of ANNIBOCC on the paper scenario (README, first command).
 UNLIMITED_ACTION_RANGE_V = (150.0, 150.0)
+
+#: Bound of the measured pitch and yaw rates, rad/s: ten revolutions a second, an order of
+#: magnitude above what either rig reaches (the breach of k_a ends an episode long before).
+RATE_BOUND_RAD_S = 20.0 * math.pi
+#: How far the yaw bound reaches beyond the reference's range and k_a, rad: a whole turn.
+YAW_MARGIN_RAD = 2.0 * math.pi
+#: Relative margin on the reference's largest magnitudes in :func:`observation_bounds`.
+_REFERENCE_MARGIN = 1.01
 
 #: |z1| / k_a at which the barrier term is evaluated at most (keeps the reward finite).
 _BARRIER_X_MAX = 1.0 - 1e-6
@@ -139,11 +155,37 @@ def action_range_for(params: HeliParams, action_range: tuple[float, float] | Non
     return rng
 
 
-def observation_bounds() -> tuple[np.ndarray, np.ndarray]:
-    """Low and high bounds of the observation (see the module docstring)."""
-    high = np.full(OBS_SIZE, np.inf)
+def reference_peaks(y_d: np.ndarray, yd_dot: np.ndarray, yd_ddot: np.ndarray
+                    ) -> np.ndarray:
+    """(3, 2) largest |y_d|, |yd_dot|, |yd_ddot| per axis of reference samples (N, 2)."""
+    return np.array([np.max(np.abs(v), axis=0) for v in (y_d, yd_dot, yd_ddot)])
+
+
+def observation_bounds(peaks: np.ndarray, k_a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Low and high bounds of the observation (see the module docstring), from the
+    reference's :func:`reference_peaks` over an episode and the constraint ``k_a`` (rad).
+
+    Raises
+    ------
+    ValueError
+        A reference whose samples are not finite.
+    """
+    ref = _REFERENCE_MARGIN * np.asarray(peaks, dtype=float)
+    if ref.shape != (3, 2) or not np.all(np.isfinite(ref)):
+        raise ValueError(f"the reference must be finite over the episode, its largest "
+                         f"|y_d|, |yd_dot|, |yd_ddot| are {np.asarray(peaks).tolist()}")
+    high = np.empty(OBS_SIZE)
     high[0] = math.pi / 2
+    high[1] = ref[0, 1] + float(k_a[1]) + YAW_MARGIN_RAD
+    high[2:4] = RATE_BOUND_RAD_S
+    high[4:10] = ref.reshape(-1)
+    high[10:12] = high[0:2] + high[4:6]
     return -high, high
+
+
+def clip_observation(obs: np.ndarray, low: np.ndarray, high: np.ndarray) -> np.ndarray:
+    """``obs`` (..., 12) clipped in place to the bounds; returns it."""
+    return np.clip(obs, low, high, out=obs)
 
 
 def observe(measured: np.ndarray, y_d: np.ndarray, yd_dot: np.ndarray, yd_ddot: np.ndarray,

@@ -145,7 +145,8 @@ class Heli2DOFVectorEnv(TaskView, VectorEnv):
         self._k[~resetting] += self.frame_skip
         t = self._k * self.period
         y_d, yd_dot, yd_ddot = self.reference.evaluate(t)
-        obs = terms.observe(self.batch.measured, y_d, yd_dot, yd_ddot)
+        obs = terms.clip_observation(terms.observe(self.batch.measured, y_d, yd_dot, yd_ddot),
+                                     *self.task.observation_bounds)
         z1 = obs[:, 10:12]
         rewards = terms.reward_terms(z1, self.k_a, a, self._prev_action, self.dt,
                                      self.weights)
@@ -183,4 +184,6 @@ class Heli2DOFVectorEnv(TaskView, VectorEnv):
         self._k[ids] = 0
         self._prev_action[ids] = 0.0
         y_d, yd_dot, yd_ddot = self.reference.evaluate(np.zeros(len(ids)))
-        self._obs[ids] = terms.observe(self.batch.measured[ids], y_d, yd_dot, yd_ddot)
+        self._obs[ids] = terms.clip_observation(
+            terms.observe(self.batch.measured[ids], y_d, yd_dot, yd_ddot),
+            *self.task.observation_bounds)
