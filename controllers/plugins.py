@@ -107,7 +107,8 @@ def _import(path: str) -> Any:
         raise PluginError(f"{path}: not an import path (write package.module:Class)")
     try:
         module = importlib.import_module(module_name)
-    except Exception as exc:  # anything the module raises on import
+    except Exception as exc:  # noqa: BLE001  a user's module may raise anything on import;
+        # it is reported as a PluginError that names the module and the error
         raise PluginError(f"{path}: module '{module_name}' does not import "
                           f"({type(exc).__name__}: {exc})") from None
     obj: Any = module
@@ -228,7 +229,8 @@ def load_plugin(spec: str) -> ControllerEntry:
         path = ep.value
         try:
             obj = ep.load()
-        except Exception as exc:
+        except Exception as exc:  # noqa: BLE001  an installed plugin may raise anything on
+            # load; it is reported as a PluginError that names the entry point and the error
             raise PluginError(f"{spec}: entry point {ENTRY_POINT_GROUP} -> {path} does not "
                               f"load ({type(exc).__name__}: {exc})") from None
         spec_note = f"{spec} ({path})"

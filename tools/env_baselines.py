@@ -73,8 +73,8 @@ class SB3Policy:
             try:
                 self.model = cls.load(str(path), device="cpu")
                 break
-            except Exception:   # the zip names its class; try the next
-                continue
+            except Exception:  # noqa: BLE001  stable-baselines3 raises many kinds on a zip
+                continue       # saved by the other class: try the next
         else:
             raise SystemExit(f"env_baselines: error: {path} is not a PPO or SAC model")
 

@@ -229,7 +229,7 @@ class Heli2DOFEnv(TaskView, gym.Env):
         except EnvelopeBreach as exc:   # the safety layer disarmed the rig
             breach, stop_reason = True, f"safety envelope: {exc}"
             self._k += 1
-        except BaseException:
+        except BaseException:   # any error, Ctrl-C included: stop the rig safely, re-raise
             self._done = True
             self._safe_stop()
             raise
