@@ -5,6 +5,9 @@ Usage::
 
     python tools/mavlink_check.py speed [--duration 25] [--repeats 5] [--controller LAW]
                                         [--load]
+    python tools/mavlink_check.py cpu [--duration 8] [--repeats 3] [--tree PATH ...]
+                                      [--no-spin]
+    python tools/mavlink_check.py parts [--duration 3] [--repeats 3] [--tree PATH ...]
     python tools/mavlink_check.py lockstep [--duration 25]
     python tools/mavlink_check.py loss [--duration 5] [--drop 0.05]
     python tools/mavlink_check.py flood [--duration 5] [--rate 50000] [--realtime]
@@ -22,6 +25,16 @@ Every figure goes through the commands a user runs: ``heli2dof rig`` in its own 
   HIL_STATE_QUATERNION between two processes on loopback, the same codec), ``--repeats``
   times: the median, min and max of each and of their ratio, the load before each run, and
   ``simulate`` on ``sim:``;
+- ``cpu``: CPU time per lockstep step of each process (user and system, from the
+  children's ``rusage``), which the load moves far less than wall time: runs of ``--duration``
+  and of 1 s are differenced, so start-up (imports, numba's cache) cancels; with several
+  ``--tree``, the trees' runs are interleaved (A/B on one machine state);
+- ``parts``: the lockstep step's work split by side, load-robust: ``simulate --rig``
+  against a rig served in the same process and thread (the rig's turn runs inside the
+  host's send, so nobody waits on a socket or a scheduler), over real loopback sockets;
+  the median and 25th percentile per call of the host's ``read`` and ``write`` (the rig's
+  turn taken out), the rig's turn (poll, handle: step and answer, housekeeping) and the
+  whole step, per tree, interleaved;
 - ``lockstep``: max |state difference| of lockstep (with and without the float64
   supplement) against ``sim:``;
 - ``loss``: lockstep through a relay losing ``--drop`` of the datagrams each way;
@@ -42,6 +55,7 @@ import argparse
 import importlib.util
 import json
 import os
+import re
 import socket
 import subprocess
 import sys
@@ -186,6 +200,236 @@ def speed(duration: float, repeats: int = 5, controller: str = "annibocc",
     }
 
 
+_SERVING_PORT = re.compile(r"serving the .* twin on \S+:(\d+)")
+
+
+#: ``cpu --no-spin``: a ``sitecustomize`` that sets the lockstep spin to 0 before the host
+#: or the rig imports it (this tree's profile module, or the older single-module layout);
+#: under callgrind also no resends and long timeouts (a side runs ~50x slower there)
+_NO_SPIN = textwrap.dedent("""
+    import importlib, os
+    for name in ("twin.hal.mavlink.profile", "twin.hal.mavlink_profile"):
+        try:
+            p = importlib.import_module(name)
+        except ImportError:
+            continue
+        p.LOCKSTEP_SPIN_S = 0.0
+        if os.environ.get("H2D_CHECK_SLOW"):
+            p.RESEND_FIRST_S = p.RESEND_MAX_S = 5.0
+            p.LINK_TIMEOUT_S = p.LOCKSTEP_OWNER_LOSS_S = p.HEARTBEAT_LOSS_S = 120.0
+            p.ACK_TIMEOUT_S = p.OPEN_WAIT_S = 60.0
+        break
+""")
+
+
+def _task_times(pid: int) -> tuple[float, float, int, int]:
+    """(run s, runnable-but-waiting s, voluntary and involuntary context switches) of all
+    threads of ``pid`` (Linux ``/proc``; zeros once it ended)."""
+    run = wait = vol = invol = 0
+    try:
+        for tid in os.listdir(f"/proc/{pid}/task"):
+            with open(f"/proc/{pid}/task/{tid}/schedstat") as f:
+                r, w, _ = f.read().split()
+            run += int(r)
+            wait += int(w)
+            with open(f"/proc/{pid}/task/{tid}/status") as f:
+                for line in f:
+                    if line.startswith("voluntary_ctxt_switches"):
+                        vol += int(line.split()[1])
+                    elif line.startswith("nonvoluntary_ctxt_switches"):
+                        invol += int(line.split()[1])
+    except (FileNotFoundError, ProcessLookupError, ValueError):
+        pass
+    return run * 1e-9, wait * 1e-9, vol, invol
+
+
+def _cpu_once(tree: str | None, duration: float, controller: str,
+              no_spin: str | None = None) -> dict[str, Any]:
+    """One lockstep run of ``duration`` s. Both processes' threads are sampled every 5 ms
+    (``/proc/PID/task/*/schedstat``); the stepping phase is where the rig, idle before the
+    arm and after the run, uses CPU. Returns the steps, the host's wall, and each side's
+    CPU, wait for a CPU and context switches per step within that phase. ``no_spin``: a
+    folder holding :data:`_NO_SPIN` as ``sitecustomize.py``."""
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    path = [os.fspath(Path(tree or ".").resolve())]
+    if no_spin is not None:
+        path.insert(0, no_spin)
+    env["PYTHONPATH"] = os.pathsep.join(path)
+    rig = subprocess.Popen([sys.executable, "-c", HELI2DOF, "rig", "--listen",
+                            "udpin:127.0.0.1:0", "--lockstep"],
+                           stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                           env=env)
+    samples: list[tuple[float, ...]] = []
+    try:
+        port = None
+        while port is None:
+            line = rig.stderr.readline()
+            if not line:
+                raise SystemExit("the rig did not start")
+            m = _SERVING_PORT.search(line)
+            port = int(m.group(1)) if m else None
+        threading.Thread(target=lambda: rig.stderr.read(), daemon=True).start()
+        with tempfile.TemporaryDirectory() as tmp:
+            summary = Path(tmp) / "summary.json"
+            host = subprocess.Popen([sys.executable, "-c", HELI2DOF, "simulate", "--rig",
+                                     f"udpout:127.0.0.1:{port}", "--duration", str(duration),
+                                     "--no-rrd", "--quiet", "--summary", str(summary),
+                                     "--controller", controller],
+                                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                    env=env)
+            while host.poll() is None:
+                samples.append((time.monotonic(), *_task_times(rig.pid),
+                                *_task_times(host.pid)))
+                time.sleep(0.005)
+            doc = json.loads(summary.read_text())
+    finally:
+        rig.terminate()
+        rig.wait(20)
+    a = np.array(samples)
+    # the stepping phase: the rig above a tenth of a core (idle, it wakes every 5 ms)
+    busy = np.flatnonzero(np.diff(a[:, 1]) > 0.1 * np.diff(a[:, 0]))
+    i, j = busy[0], busy[-1] + 1
+    n = doc["steps"]
+    out: dict[str, Any] = {"steps": n, "wall_s": doc["wall_s"], "outcome": doc["outcome"],
+                           "phase_s": a[j, 0] - a[i, 0]}
+    for side, c in (("rig", 1), ("host", 5)):
+        d = a[j, c:c + 4] - a[i, c:c + 4]
+        out[f"{side}_cpu_us"] = 1e6 * d[0] / n
+        out[f"{side}_wait_us"] = 1e6 * d[1] / n
+        out[f"{side}_vcsw"] = d[2] / n
+        out[f"{side}_ivcsw"] = d[3] / n
+    return out
+
+
+def cpu(duration: float, repeats: int = 3, controller: str = "annibocc",
+        trees: list[str] | None = None, no_spin: bool = False) -> dict[str, Any]:
+    """CPU per lockstep step of the host and of the rig process (:func:`_cpu_once`), for
+    each tree in ``trees`` (None: this one), the trees' runs interleaved, ``repeats`` times:
+    the median and spread of each figure, and the load. ``no_spin``: both sides wait in
+    ``select`` (``LOCKSTEP_SPIN_S`` = 0), so the CPU is the step's work and its system
+    calls, not the spinning wait."""
+    with tempfile.TemporaryDirectory() as tmp:
+        site = None
+        if no_spin:
+            site = tmp
+            (Path(tmp) / "sitecustomize.py").write_text(_NO_SPIN)
+        trees = trees or [None]
+        per: dict[str, list[dict[str, Any]]] = {str(t): [] for t in trees}
+        loads = []
+        for _ in range(repeats):
+            for t in trees:
+                loads.append(os.getloadavg()[0])
+                per[str(t)].append(_cpu_once(t, duration, controller, site))
+    out: dict[str, Any] = {"duration_s": duration, "controller": controller,
+                           "repeats": repeats, "spin": not no_spin,
+                           "load_average_1min": _spread(loads),
+                           "python": sys.version.split()[0], "trees": {}}
+    for t, rows in per.items():
+        out["trees"][t] = {k: _spread([r[k] for r in rows]) for k in rows[0]
+                           if k != "outcome"}
+        out["trees"][t]["outcomes"] = sorted({r["outcome"] for r in rows})
+    return out
+
+#: ``parts``: ``simulate --rig`` with the rig served in the same thread, its turn inside
+#: the host's send; this tree's layout or the older single-module one
+_PARTS = textwrap.dedent("""
+    import json, sys, time
+    try:
+        from twin.hal.mavlink.link import MavConnection
+        from twin.hal.mavlink.host import MavlinkRig
+        from twin.hal.mavlink import RigServer
+    except ImportError:
+        from twin.hal.mavlink_link import MavConnection
+        from twin.hal.mavlink import MavlinkRig
+        from twin.hal.server import RigServer
+    from twin.cli.main import main
+    clock = time.perf_counter
+    srv = RigServer("udpin:127.0.0.1:0", "paper", lockstep=True)
+    calls = {"read": [], "write": [], "rig": [], "step": []}
+    last = [None]
+
+    def rig_turn():
+        t0 = clock()
+        msgs = srv.conn.poll(0.0)
+        if hasattr(srv, "handle"):
+            srv.handle(msgs, t0)
+            srv.housekeeping(clock())
+        else:
+            srv._on_closed(t0)
+            for m, a in msgs:
+                srv._handle(m, a, t0)
+            srv._housekeeping(clock())
+        calls["rig"].append(clock() - t0)
+
+    send_raw = MavConnection.send_raw
+
+    def send_then_serve(self, data, to=None):
+        send_raw(self, data, to)
+        if self is not srv.conn:
+            rig_turn()
+
+    MavConnection.send_raw = send_then_serve
+
+    def timed(name):
+        f = getattr(MavlinkRig, name)
+
+        def g(self, *a):
+            t0 = clock()
+            n0 = len(calls["rig"])
+            if name == "read":
+                if last[0] is not None:
+                    calls["step"].append(t0 - last[0])
+                last[0] = t0
+            try:
+                return f(self, *a)
+            finally:
+                calls[name].append(clock() - t0 - sum(calls["rig"][n0:]))
+        setattr(MavlinkRig, name, g)
+
+    timed("read")
+    timed("write")
+    duration, law, summary = sys.argv[1:4]
+    try:
+        main(["simulate", "--rig", f"udpout:127.0.0.1:{srv.address[1]}", "--duration",
+              duration, "--no-rrd", "--quiet", "--controller", law, "--summary", summary])
+    except SystemExit:
+        pass
+    out = {}
+    for k, v in calls.items():
+        v = sorted(v[len(v) // 10:])   # the first tenth is the warm-up
+        out[k] = {"median_us": 1e6 * v[len(v) // 2], "p25_us": 1e6 * v[len(v) // 4]}
+    print(json.dumps(out))
+""")
+
+
+def parts(duration: float, repeats: int = 3, controller: str = "annibocc",
+          trees: list[str] | None = None) -> dict[str, Any]:
+    """Per-call medians and 25th percentiles of the host's ``read``, ``write``, the rig's
+    turn and the whole step (:data:`_PARTS`), per tree, the trees' runs interleaved,
+    ``repeats`` times (the median of each figure over the repeats)."""
+    trees = trees or [None]
+    per: dict[str, list[dict[str, Any]]] = {str(t): [] for t in trees}
+    loads = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for _ in range(repeats):
+            for t in trees:
+                env = {**os.environ, "PYTHONPATH": os.fspath(Path(t or ".").resolve())}
+                loads.append(os.getloadavg()[0])
+                out = subprocess.run([sys.executable, "-c", _PARTS, str(duration), controller,
+                                      str(Path(tmp) / "s.json")], capture_output=True,
+                                     text=True, env=env, timeout=600 + 10 * duration)
+                lines = out.stdout.strip().splitlines()
+                if out.returncode or not lines:
+                    raise SystemExit(f"parts failed ({out.returncode}): {out.stderr[-2000:]}")
+                per[str(t)].append(json.loads(lines[-1]))
+    res: dict[str, Any] = {"duration_s": duration, "controller": controller,
+                           "repeats": repeats, "load_average_1min": _spread(loads),
+                           "python": sys.version.split()[0], "trees": {}}
+    for t, rows in per.items():
+        res["trees"][t] = {f"{part}_{q}": float(np.median([r[part][q] for r in rows]))
+                           for part in rows[0] for q in ("median_us", "p25_us")}
+    return res
+
 def lockstep(duration: float) -> dict[str, Any]:
     """Max |difference| of the summaries, lockstep vs sim:, with and without H2D_X64."""
     ref = simulate("sim:", duration)
@@ -323,18 +567,23 @@ def main() -> int:
     """Entry point."""
     p = argparse.ArgumentParser(description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("what", choices=("speed", "lockstep", "loss", "flood", "jitter",
+    p.add_argument("what", choices=("speed", "cpu", "parts", "lockstep", "loss", "flood", "jitter",
                                     "watchdog"))
     p.add_argument("--duration", type=float, default=None, metavar="S")
     p.add_argument("--rate", type=float, default=None, metavar="HZ")
     p.add_argument("--drop", type=float, default=0.05, metavar="P")
     p.add_argument("--trials", type=int, default=5)
     p.add_argument("--repeats", type=int, default=5, help="speed: runs (median and spread)")
-    p.add_argument("--controller", default="annibocc", help="speed: the host's law")
+    p.add_argument("--controller", default="annibocc", help="speed, cpu, parts: the host's law")
+    p.add_argument("--tree", action="append", default=None, metavar="PATH",
+                   help="cpu, parts: a source tree to measure (its PYTHONPATH; repeatable, "
+                        "interleaved; default this one)")
     p.add_argument("--load", action="store_true",
                    help="speed, watchdog: two busy loops beside the rig and the host")
     p.add_argument("--rt-priority", type=int, default=None, metavar="N",
                    help="watchdog: rig --rt-priority N")
+    p.add_argument("--no-spin", action="store_true",
+                   help="cpu: both sides wait in select, not spinning (the work alone)")
     p.add_argument("--realtime", action="store_true", help="flood: a real-time rig")
     p.add_argument("--sockets", type=int, default=1, help="flood: flooding sockets")
     p.add_argument("--unsigned", action="store_true", help="flood: no signing key")
@@ -344,6 +593,12 @@ def main() -> int:
     d = a.duration
     if a.what == "speed":
         res = speed(25.0 if d is None else d, a.repeats, a.controller, a.load)
+    elif a.what == "cpu":
+        res = cpu(8.0 if d is None else d, 3 if a.repeats == 5 else a.repeats,
+                  a.controller, a.tree, a.no_spin)
+    elif a.what == "parts":
+        res = parts(3.0 if d is None else d, 3 if a.repeats == 5 else a.repeats,
+                    a.controller, a.tree)
     elif a.what == "lockstep":
         res = lockstep(25.0 if d is None else d)
     elif a.what == "loss":

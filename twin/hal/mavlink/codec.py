@@ -47,6 +47,10 @@ _HAC = struct.Struct("<QQ16fB")                  # time_usec, flags, controls[16
 _HSQ = struct.Struct("<Q4ffffiiihhhHHhhh")       # time_usec, q[4], p q r, lat... zacc
 _AOS = struct.Struct("<QI32f")                   # time_usec, active, actuator[32]
 _DFA_HEAD = struct.Struct("<QH10s")              # time_usec, array_id, name; data[58]
+# the leading fields the twin fills: the rest of each payload is zero, and zero-trimming
+# cuts it off the wire, so packing these alone gives the same frame, with less work
+_HSQ_HEAD = struct.Struct("<Q4ffff")             # time_usec, q[4], p q r
+_AOS_HEADS = {n: struct.Struct(f"<QI{n}f") for n in range(33)}
 #: Floats in ``DEBUG_FLOAT_ARRAY.data``.
 DFA_FLOATS = 58
 #: Full (untrimmed) payload length of each, bytes.
@@ -144,14 +148,14 @@ class Framer:
     def hil_state_quaternion(self, time_usec: int, q: tuple[float, float, float, float],
                              rollspeed: float, pitchspeed: float, yawspeed: float) -> bytes:
         """``HIL_STATE_QUATERNION`` with attitude and body rates (position fields zero)."""
-        return self.frame(HIL_STATE_QUATERNION, _HSQ.pack(
-            time_usec, *q, rollspeed, pitchspeed, yawspeed, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0))
+        return self.frame(HIL_STATE_QUATERNION, _HSQ_HEAD.pack(
+            time_usec, *q, rollspeed, pitchspeed, yawspeed))
 
     def actuator_output_status(self, time_usec: int, active: int,
                                actuator: list[float]) -> bytes:
         """``ACTUATOR_OUTPUT_STATUS``; ``actuator`` holds at most 32 values (rest zero)."""
-        return self.frame(ACTUATOR_OUTPUT_STATUS, _AOS.pack(
-            time_usec, active, *actuator, *((0.0,) * (32 - len(actuator)))))
+        return self.frame(ACTUATOR_OUTPUT_STATUS,
+                          _AOS_HEADS[len(actuator)].pack(time_usec, active, *actuator))
 
     def debug_float_array(self, time_usec: int, name: bytes, array_id: int,
                           data: bytes) -> bytes:

@@ -174,11 +174,11 @@ class FaultyTransport:
             return
         self.inner.send(data, addr)
 
-    def recv(self) -> list[tuple[bytes, Any]]:
+    def recv(self, first: bool = False) -> list[tuple[bytes, Any]]:
         """What arrived, less the datagrams lost; sends the held datagrams now due."""
         now = self._clock()
         self.flush(now)
-        got = self.inner.recv()
+        got = self.inner.recv(first)
         if got and self.faults:
             got = [d for d in got if not self._lost(now)]
         return got

@@ -35,6 +35,7 @@ import secrets
 import time
 from collections import deque
 from math import copysign
+from operator import add
 from typing import Any
 
 import numpy as np
@@ -383,7 +384,7 @@ class MavlinkRig(RigBase):
                 gap = min(2.0 * gap, RESEND_MAX_S)
                 next_resend = now + gap
             if self.lockstep:
-                self._pump(max(0.0, min(next_resend - now, 0.01)), LOCKSTEP_SPIN_S)
+                self._pump(max(0.0, min(next_resend - now, 0.01)), LOCKSTEP_SPIN_S, True)
             else:
                 self._pump(0.005)
         amp = self._latest_amp   # set with _latest: the amplifier command of sample s
@@ -540,9 +541,9 @@ class MavlinkRig(RigBase):
                            self.rig_addr)
 
     # ------------------------------------------------------------------ receiving
-    def _pump(self, timeout: float, spin: float = 0.0) -> None:
+    def _pump(self, timeout: float, spin: float = 0.0, first: bool = False) -> None:
         conn = self.conn
-        for msg, addr in conn.poll(timeout, spin):
+        for msg, addr in conn.poll(timeout, spin, first):
             self._handle(msg, addr)
         now = time.monotonic()
         if self.rig_id is not None and now - self._last_rig_heartbeat > self.heartbeat_loss:
@@ -622,9 +623,10 @@ class MavlinkRig(RigBase):
         rotors = (np.array([aos.actuator[i] for i in ROTOR_SPEED_SLOTS], dtype=float)
                   if active & ACTIVE_ROTOR_SPEED else None)
         if ex is not None:
-            d = ex.data  # float32 [hi(13), mid(13), lo(13)]: joined in scalar Python
-            v = [copysign((d[i] + d[EXACT_DOUBLES + i]) + d[2 * EXACT_DOUBLES + i], d[i])
-                 for i in range(EXACT_DOUBLES)]
+            d = ex.data  # float32 [hi(13), mid(13), lo(13)]: joined as (hi + mid) + lo,
+            n = EXACT_DOUBLES   # the sign of a zero from hi, iterated in C (map)
+            hi = d[:n]
+            v = list(map(copysign, map(add, map(add, hi, d[n:2 * n]), d[2 * n:3 * n]), hi))
             t, state, tau = v[0], np.array(v[1:5]), np.array(v[5:7])
             true_state = np.array(v[9:13])
             amp = (v[7], v[8])

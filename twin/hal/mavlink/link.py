@@ -269,7 +269,8 @@ class MavConnection:
         if self.signing is not None:
             self.signing.save(self.mav.signing.timestamp, force)
 
-    def poll(self, timeout: float = 0.0, spin: float = 0.0) -> list[tuple[Any, Address]]:
+    def poll(self, timeout: float = 0.0, spin: float = 0.0, first: bool = False
+             ) -> list[tuple[Any, Address]]:
         """Messages received within ``timeout`` s (returns early once data arrived).
 
         With ``spin`` > 0 the transport is first read without blocking for up to that long
@@ -281,9 +282,12 @@ class MavConnection:
 
         Frames over a source's budget, failing the signing checks, or unparseable are
         counted and dropped; messages carry ``signing_link_id`` (the frame's signing link)
-        when signed.
+        when signed. ``first`` (lockstep, while a run steps): once the priority peer's socket
+        gave a datagram, read no further this call (the transport's ``recv(first=True)``):
+        that datagram answers the step, the rest waits microseconds for the next call.
         """
         recv = self.transport.recv
+
         received = None
         if spin > 0.0 and timeout > 0.0:
             calls = self._spin_calls = self._spin_calls + 1
@@ -295,7 +299,7 @@ class MavConnection:
                 t0 = clock()
                 t_end = t0 + min(spin, timeout)
                 while not received and clock() < t_end:
-                    received = recv()
+                    received = recv(first)
                 if received:
                     self._spin_score = min(self._spin_score + 1, _SPIN_SCORE_MAX)
                 else:
@@ -312,7 +316,7 @@ class MavConnection:
                     return []
                 if not ready:
                     return []
-            received = recv()
+            received = recv(first)
         out: list[tuple[Any, Address]] = []
         datagram = self.transport.datagram
         prio = self.priority
@@ -321,7 +325,7 @@ class MavConnection:
                 if prio is not None and addr != prio and not self._others_left():
                     self.stats.rate_limited += 1   # the whole datagram, unread and uncopied
                     continue
-                self._frames(bytearray(data), addr, out)
+                self._frames(data if type(data) is bytearray else bytearray(data), addr, out)
             else:
                 buf = self._streams.setdefault(addr, bytearray())
                 buf += data

@@ -25,6 +25,7 @@ import struct
 import sys
 from array import array
 from math import isfinite
+from operator import sub
 
 import numpy as np
 
@@ -221,9 +222,11 @@ def split3_bytes(values: list[float]) -> bytes:
     and values beyond float32 give a non-finite hi and zero mid and lo, as in
     :func:`split3`)."""
     hi = array("f", values)
-    r = [d - h if isfinite(h) else 0.0 for d, h in zip(values, hi, strict=True)]
+    r = list(map(sub, values, hi))       # iterated in C (map); each residual is tiny, so
+    if not isfinite(sum(r)):             # their sum is finite unless one is not
+        r = [d - h if isfinite(h) else 0.0 for d, h in zip(values, hi, strict=True)]
     mid = array("f", r)
-    lo = array("f", [a - b for a, b in zip(r, mid, strict=True)])
+    lo = array("f", map(sub, r, mid))
     hi.extend(mid)
     hi.extend(lo)
     if sys.byteorder == "big":

@@ -120,7 +120,7 @@ class Lockstep:
             # rather than sleep (no wake-up latency); between runs, sleep in select
             last = srv.last_command_wall
             busy = srv.armed and last is not None and clock() - last < _BUSY_S
-            msgs = srv.conn.poll(timeout, LOCKSTEP_SPIN_S if busy else 0.0)
+            msgs = srv.conn.poll(timeout, LOCKSTEP_SPIN_S if busy else 0.0, busy)
             srv.handle(msgs, clock())
             srv.housekeeping(clock())
 

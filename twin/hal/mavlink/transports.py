@@ -117,6 +117,7 @@ class UdpIn:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
         self.uri = uri
+        self._buf = bytearray(_MAX_DATAGRAM)   # every read lands here: no per-read buffer
         #: the priority peer's own connected socket (None: none, or not on this OS)
         self.owner_sock: socket.socket | None = None
         self.owner: Address = None
@@ -175,24 +176,33 @@ class UdpIn:
             if exc.errno not in (errno.ECONNREFUSED, errno.EAGAIN, errno.ENOBUFS):
                 raise LinkLost(f"send to {addr} failed: {exc.strerror}") from None
 
-    def recv(self) -> list[tuple[bytes, Address]]:
-        out: list[tuple[bytes, Address]] = []
+    def recv(self, first: bool = False) -> list[tuple[bytearray, Address]]:
+        """The datagrams waiting (at most :data:`MAX_DATAGRAMS_PER_POLL` per socket), the
+        priority peer's first. ``first``: return as soon as the priority peer's socket gave
+        one (lockstep: its one datagram answers a step; the rest is read by the next call,
+        and a read that finds nothing costs a system call and an exception)."""
+        out: list[tuple[bytearray, Address]] = []
+        buf = self._buf
         own = self.owner_sock
         if own is not None:   # the priority peer first, whatever waits in the shared one
             owner = self.owner
             for _ in range(MAX_DATAGRAMS_PER_POLL):
                 try:
-                    out.append((own.recv(_MAX_DATAGRAM), owner))
+                    n = own.recv_into(buf)
                 except (BlockingIOError, InterruptedError, ConnectionRefusedError):
                     break
+                out.append((buf[:n], owner))
+                if first:
+                    return out
+        sock = self.sock
         for _ in range(MAX_DATAGRAMS_PER_POLL):
             try:
-                data, addr = self.sock.recvfrom(_MAX_DATAGRAM)
+                n, addr = sock.recvfrom_into(buf)
             except (BlockingIOError, InterruptedError):
                 break
             except ConnectionRefusedError:
                 continue
-            out.append((data, addr))
+            out.append((buf[:n], addr))
         return out
 
     def close(self) -> None:
@@ -204,6 +214,7 @@ class UdpOut(UdpIn):
     def __init__(self, uri: str, u: LinkUri) -> None:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+        self._buf = bytearray(_MAX_DATAGRAM)
         self.remote = _resolve(uri, u.host, u.port)
         # connected: the kernel picks the local address on the route to the peer, and
         # delivers datagrams from that peer only
@@ -225,17 +236,22 @@ class UdpOut(UdpIn):
             elif exc.errno not in (errno.EAGAIN, errno.ENOBUFS):
                 raise LinkLost(f"send to {self.remote} failed: {exc.strerror}") from None
 
-    def recv(self) -> list[tuple[bytes, Address]]:
-        out: list[tuple[bytes, Address]] = []
+    def recv(self, first: bool = False) -> list[tuple[bytearray, Address]]:
+        """The datagrams waiting (at most :data:`MAX_DATAGRAMS_PER_POLL`); ``first``: only
+        the first (as :meth:`UdpIn.recv`: the socket is connected to its one peer)."""
+        out: list[tuple[bytearray, Address]] = []
+        buf, sock, remote = self._buf, self.sock, self.remote
         for _ in range(MAX_DATAGRAMS_PER_POLL):
             try:
-                data = self.sock.recv(_MAX_DATAGRAM)
+                n = sock.recv_into(buf)
             except (BlockingIOError, InterruptedError):
                 break
             except ConnectionRefusedError:  # nobody listens there (yet)
                 self.refused += 1
                 continue
-            out.append((data, self.remote))
+            out.append((buf[:n], remote))
+            if first:
+                break
         return out
 
 
@@ -268,7 +284,7 @@ class TcpClient:
         finally:
             self.sock.setblocking(False)
 
-    def recv(self) -> list[tuple[bytes, Address]]:
+    def recv(self, first: bool = False) -> list[tuple[bytes, Address]]:
         try:
             data = self.sock.recv(_MAX_DATAGRAM)
         except (BlockingIOError, InterruptedError):
@@ -326,7 +342,7 @@ class TcpServer:
             except OSError:
                 self._drop(a)
 
-    def recv(self) -> list[tuple[bytes, Address]]:
+    def recv(self, first: bool = False) -> list[tuple[bytes, Address]]:
         while len(self.clients) < MAX_SOURCES:
             try:
                 s, addr = self.lsock.accept()
@@ -392,7 +408,7 @@ class SerialPort:
         except OSError as exc:  # pyserial's SerialException (and its timeout) is an OSError
             raise LinkLost(f"{self.uri}: serial write failed: {exc}") from None
 
-    def recv(self) -> list[tuple[bytes, Address]]:
+    def recv(self, first: bool = False) -> list[tuple[bytes, Address]]:
         try:
             n = self.port.in_waiting
             return [(self.port.read(n), self.device)] if n else []
