@@ -6,7 +6,7 @@ Usage::
     python tools/mavlink_check.py speed [--duration 25] [--repeats 5] [--controller LAW]
                                         [--load]
     python tools/mavlink_check.py cpu [--duration 8] [--repeats 3] [--tree PATH ...]
-                                      [--no-spin]
+                                      [--spin adaptive|always|never ...] [--load]
     python tools/mavlink_check.py parts [--duration 3] [--repeats 3] [--tree PATH ...]
     python tools/mavlink_check.py lockstep [--duration 25]
     python tools/mavlink_check.py loss [--duration 5] [--drop 0.05]
@@ -25,10 +25,11 @@ Every figure goes through the commands a user runs: ``heli2dof rig`` in its own 
   HIL_STATE_QUATERNION between two processes on loopback, the same codec), ``--repeats``
   times: the median, min and max of each and of their ratio, the load before each run, and
   ``simulate`` on ``sim:``;
-- ``cpu``: CPU time per lockstep step of each process (user and system, from the
-  children's ``rusage``), which the load moves far less than wall time: runs of ``--duration``
-  and of 1 s are differenced, so start-up (imports, numba's cache) cancels; with several
-  ``--tree``, the trees' runs are interleaved (A/B on one machine state);
+- ``cpu``: per lockstep step, each process's CPU, its wait for a CPU and its context
+  switches (``/proc/PID/task/*/schedstat`` and ``status``, sampled every 5 ms; the stepping
+  phase is where the rig, idle before the arm and after the run, uses CPU), and the steps/s;
+  per ``--tree`` and ``--spin`` policy, interleaved (A/B on one machine state). On a shared
+  VM the CPU per step still moves with the load (up to 4x here): compare variants of one run;
 - ``parts``: the lockstep step's work split by side, load-robust: ``simulate --rig``
   against a rig served in the same process and thread (the rig's turn runs inside the
   host's send, so nobody waits on a socket or a scheduler), over real loopback sockets;
@@ -203,21 +204,28 @@ def speed(duration: float, repeats: int = 5, controller: str = "annibocc",
 _SERVING_PORT = re.compile(r"serving the .* twin on \S+:(\d+)")
 
 
-#: ``cpu --no-spin``: a ``sitecustomize`` that sets the lockstep spin to 0 before the host
-#: or the rig imports it (this tree's profile module, or the older single-module layout);
-#: under callgrind also no resends and long timeouts (a side runs ~50x slower there)
-_NO_SPIN = textwrap.dedent("""
+#: ``cpu``: a ``sitecustomize`` that sets the lockstep wait's policy before the host or the
+#: rig imports it (this tree's modules, or the older single-module layout), from
+#: ``H2D_CHECK_SPIN``: ``never`` (``LOCKSTEP_SPIN_S`` = 0: both wait in ``select``),
+#: ``always`` (the spinning poll's preemption check off); ``adaptive`` changes nothing
+_SPIN_POLICY = textwrap.dedent("""
     import importlib, os
+    mode = os.environ.get("H2D_CHECK_SPIN", "adaptive")
     for name in ("twin.hal.mavlink.profile", "twin.hal.mavlink_profile"):
         try:
             p = importlib.import_module(name)
         except ImportError:
             continue
-        p.LOCKSTEP_SPIN_S = 0.0
-        if os.environ.get("H2D_CHECK_SLOW"):
-            p.RESEND_FIRST_S = p.RESEND_MAX_S = 5.0
-            p.LINK_TIMEOUT_S = p.LOCKSTEP_OWNER_LOSS_S = p.HEARTBEAT_LOSS_S = 120.0
-            p.ACK_TIMEOUT_S = p.OPEN_WAIT_S = 60.0
+        if mode == "never":
+            p.LOCKSTEP_SPIN_S = 0.0
+        break
+    for name in ("twin.hal.mavlink.link", "twin.hal.mavlink_link"):
+        try:
+            link = importlib.import_module(name)
+        except ImportError:
+            continue
+        if mode == "always":
+            link.SPIN_PREEMPTIONS = 1 << 30
         break
 """)
 
@@ -243,18 +251,15 @@ def _task_times(pid: int) -> tuple[float, float, int, int]:
     return run * 1e-9, wait * 1e-9, vol, invol
 
 
-def _cpu_once(tree: str | None, duration: float, controller: str,
-              no_spin: str | None = None) -> dict[str, Any]:
+def _cpu_once(tree: str | None, duration: float, controller: str, site: str,
+              spin: str = "adaptive") -> dict[str, Any]:
     """One lockstep run of ``duration`` s. Both processes' threads are sampled every 5 ms
     (``/proc/PID/task/*/schedstat``); the stepping phase is where the rig, idle before the
     arm and after the run, uses CPU. Returns the steps, the host's wall, and each side's
-    CPU, wait for a CPU and context switches per step within that phase. ``no_spin``: a
-    folder holding :data:`_NO_SPIN` as ``sitecustomize.py``."""
-    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    path = [os.fspath(Path(tree or ".").resolve())]
-    if no_spin is not None:
-        path.insert(0, no_spin)
-    env["PYTHONPATH"] = os.pathsep.join(path)
+    CPU, wait for a CPU and context switches per step within that phase. ``site``: a
+    folder holding :data:`_SPIN_POLICY` as ``sitecustomize.py``, applying ``spin``."""
+    env = {**os.environ, "PYTHONUNBUFFERED": "1", "H2D_CHECK_SPIN": spin,
+           "PYTHONPATH": os.pathsep.join((site, os.fspath(Path(tree or ".").resolve())))}
     rig = subprocess.Popen([sys.executable, "-c", HELI2DOF, "rig", "--listen",
                             "udpin:127.0.0.1:0", "--lockstep"],
                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
@@ -302,32 +307,35 @@ def _cpu_once(tree: str | None, duration: float, controller: str,
 
 
 def cpu(duration: float, repeats: int = 3, controller: str = "annibocc",
-        trees: list[str] | None = None, no_spin: bool = False) -> dict[str, Any]:
+        trees: list[str] | None = None, spins: list[str] | None = None,
+        load: bool = False) -> dict[str, Any]:
     """CPU per lockstep step of the host and of the rig process (:func:`_cpu_once`), for
-    each tree in ``trees`` (None: this one), the trees' runs interleaved, ``repeats`` times:
-    the median and spread of each figure, and the load. ``no_spin``: both sides wait in
-    ``select`` (``LOCKSTEP_SPIN_S`` = 0), so the CPU is the step's work and its system
-    calls, not the spinning wait."""
-    with tempfile.TemporaryDirectory() as tmp:
-        site = None
-        if no_spin:
-            site = tmp
-            (Path(tmp) / "sitecustomize.py").write_text(_NO_SPIN)
-        trees = trees or [None]
-        per: dict[str, list[dict[str, Any]]] = {str(t): [] for t in trees}
-        loads = []
-        for _ in range(repeats):
-            for t in trees:
-                loads.append(os.getloadavg()[0])
-                per[str(t)].append(_cpu_once(t, duration, controller, site))
+    each tree in ``trees`` (None: this one) and each wait policy in ``spins`` (``adaptive``,
+    this tree's; ``always`` spin, the preemption check off; ``never``: both wait in
+    ``select``, so the CPU is the step's work and its system calls), the variants' runs
+    interleaved, ``repeats`` times: the median and spread of each figure, and the load.
+    With ``load``, two busy loops run beside every run."""
+    variants = [(t, sp) for t in (trees or [None]) for sp in (spins or ["adaptive"])]
+    per: dict[str, list[dict[str, Any]]] = {f"{t} {sp}": [] for t, sp in variants}
+    loads = []
+    busy = _busy_loops(2 if load else 0)
+    try:
+        with tempfile.TemporaryDirectory() as site:
+            (Path(site) / "sitecustomize.py").write_text(_SPIN_POLICY)
+            for _ in range(repeats):
+                for t, sp in variants:
+                    loads.append(os.getloadavg()[0])
+                    per[f"{t} {sp}"].append(_cpu_once(t, duration, controller, site, sp))
+    finally:
+        _stop(busy)
     out: dict[str, Any] = {"duration_s": duration, "controller": controller,
-                           "repeats": repeats, "spin": not no_spin,
+                           "repeats": repeats, "busy_loops": len(busy),
                            "load_average_1min": _spread(loads),
-                           "python": sys.version.split()[0], "trees": {}}
-    for t, rows in per.items():
-        out["trees"][t] = {k: _spread([r[k] for r in rows]) for k in rows[0]
-                           if k != "outcome"}
-        out["trees"][t]["outcomes"] = sorted({r["outcome"] for r in rows})
+                           "python": sys.version.split()[0], "variants": {}}
+    for v, rows in per.items():
+        out["variants"][v] = {k: _spread([r[k] for r in rows]) for k in rows[0]
+                              if k != "outcome"}
+        out["variants"][v]["outcomes"] = sorted({r["outcome"] for r in rows})
     return out
 
 #: ``parts``: ``simulate --rig`` with the rig served in the same thread, its turn inside
@@ -350,7 +358,10 @@ _PARTS = textwrap.dedent("""
 
     def rig_turn():
         t0 = clock()
-        msgs = srv.conn.poll(0.0)
+        try:   # as the lockstep loop polls while a run steps (trees that have it)
+            msgs = srv.conn.poll(0.0, 0.0, True)
+        except TypeError:
+            msgs = srv.conn.poll(0.0)
         if hasattr(srv, "handle"):
             srv.handle(msgs, t0)
             srv.housekeeping(clock())
@@ -579,11 +590,13 @@ def main() -> int:
                    help="cpu, parts: a source tree to measure (its PYTHONPATH; repeatable, "
                         "interleaved; default this one)")
     p.add_argument("--load", action="store_true",
-                   help="speed, watchdog: two busy loops beside the rig and the host")
+                   help="speed, cpu, watchdog: two busy loops beside the rig and the host")
     p.add_argument("--rt-priority", type=int, default=None, metavar="N",
                    help="watchdog: rig --rt-priority N")
-    p.add_argument("--no-spin", action="store_true",
-                   help="cpu: both sides wait in select, not spinning (the work alone)")
+    p.add_argument("--spin", action="append", default=None,
+                   choices=("adaptive", "always", "never"),
+                   help="cpu: the lockstep wait (repeatable, interleaved): this tree's "
+                        "adaptive spin, always spin, never (select: the work alone)")
     p.add_argument("--realtime", action="store_true", help="flood: a real-time rig")
     p.add_argument("--sockets", type=int, default=1, help="flood: flooding sockets")
     p.add_argument("--unsigned", action="store_true", help="flood: no signing key")
@@ -595,7 +608,7 @@ def main() -> int:
         res = speed(25.0 if d is None else d, a.repeats, a.controller, a.load)
     elif a.what == "cpu":
         res = cpu(8.0 if d is None else d, 3 if a.repeats == 5 else a.repeats,
-                  a.controller, a.tree, a.no_spin)
+                  a.controller, a.tree, a.spin, a.load)
     elif a.what == "parts":
         res = parts(3.0 if d is None else d, 3 if a.repeats == 5 else a.repeats,
                     a.controller, a.tree)
