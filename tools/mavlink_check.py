@@ -255,8 +255,10 @@ def _cpu_once(tree: str | None, duration: float, controller: str, site: str,
               spin: str = "adaptive") -> dict[str, Any]:
     """One lockstep run of ``duration`` s. Both processes' threads are sampled every 5 ms
     (``/proc/PID/task/*/schedstat``); the stepping phase is where the rig, idle before the
-    arm and after the run, uses CPU. Returns the steps, the host's wall, and each side's
-    CPU, wait for a CPU and context switches per step within that phase. ``site``: a
+    arm and after the run, uses its CPU (from 5 % to 95 % of its CPU beyond its idle rate,
+    measured for 0.5 s before the host starts: 90 % of the steps). Returns the steps, the
+    host's wall, the phase's steps/s, and each side's CPU, wait for a CPU and context
+    switches per step within that phase. ``site``: a
     folder holding :data:`_SPIN_POLICY` as ``sitecustomize.py``, applying ``spin``."""
     env = {**os.environ, "PYTHONUNBUFFERED": "1", "H2D_CHECK_SPIN": spin,
            "PYTHONPATH": os.pathsep.join((site, os.fspath(Path(tree or ".").resolve())))}
@@ -274,6 +276,9 @@ def _cpu_once(tree: str | None, duration: float, controller: str, site: str,
             m = _SERVING_PORT.search(line)
             port = int(m.group(1)) if m else None
         threading.Thread(target=lambda: rig.stderr.read(), daemon=True).start()
+        t0, idle0 = time.monotonic(), _task_times(rig.pid)[0]
+        time.sleep(0.5)   # the rig's idle CPU rate (select wake-ups), taken off below
+        idle_rate = (_task_times(rig.pid)[0] - idle0) / (time.monotonic() - t0)
         with tempfile.TemporaryDirectory() as tmp:
             summary = Path(tmp) / "summary.json"
             host = subprocess.Popen([sys.executable, "-c", HELI2DOF, "simulate", "--rig",
@@ -291,12 +296,17 @@ def _cpu_once(tree: str | None, duration: float, controller: str, site: str,
         rig.terminate()
         rig.wait(20)
     a = np.array(samples)
-    # the stepping phase: the rig above a tenth of a core (idle, it wakes every 5 ms)
-    busy = np.flatnonzero(np.diff(a[:, 1]) > 0.1 * np.diff(a[:, 0]))
-    i, j = busy[0], busy[-1] + 1
-    n = doc["steps"]
-    out: dict[str, Any] = {"steps": n, "wall_s": doc["wall_s"], "outcome": doc["outcome"],
-                           "phase_s": a[j, 0] - a[i, 0]}
+    # the stepping phase: where the rig's CPU beyond its idle rate goes from 5 % to 95 % of
+    # its total (the steps cost alike, so that span holds 90 % of them); on a loaded
+    # machine the stepping rig may get less CPU a second than a threshold would catch
+    excess = a[:, 1] - a[0, 1] - idle_rate * (a[:, 0] - a[0, 0])
+    i = int(np.searchsorted(excess, 0.05 * excess[-1]))
+    j = min(int(np.searchsorted(excess, 0.95 * excess[-1])), len(a) - 1)
+    n = 0.9 * doc["steps"]
+    phase = max(a[j, 0] - a[i, 0], 1e-9)
+    out: dict[str, Any] = {"steps": doc["steps"], "wall_s": doc["wall_s"],
+                           "outcome": doc["outcome"], "phase_s": phase,
+                           "steps_per_s": n / phase}
     for side, c in (("rig", 1), ("host", 5)):
         d = a[j, c:c + 4] - a[i, c:c + 4]
         out[f"{side}_cpu_us"] = 1e6 * d[0] / n
