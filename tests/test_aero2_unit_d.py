@@ -5,16 +5,11 @@ data and not in the project: the scoring tests skip when ``../shared/data/aero``
 from __future__ import annotations
 
 import dataclasses
-import gzip
 import json
 from pathlib import Path
 
-import numpy as np
 import pytest
 
-from twin.calibration.fit import fit_percent
-from twin.calibration.logs import ExperimentLog
-from twin.calibration.simulate import LogSimulator
 from twin.cli.main import main as heli2dof
 from twin.plant.params import HeliParams, load_params
 
@@ -28,8 +23,7 @@ WEIGHT = ROOT / "docs" / "calibration" / "quanser-aero2-unitD-weight.toml"
 STEP_8V = "dondi_aero2_1dof_step8V_noweight.csv.gz"
 STEP_4V = "dondi_aero2_1dof_step4V_weight11g74.csv.gz"
 #: what the weight (11.74 g at an offset no document gives) and the log frames may change
-#: docs/calibration.md, unit D: the 8 V step through `heli2dof calibrate --score-only`, the 4 V
-#: weight log through the same LogSimulator (calibrate cannot shift a log's frame yet)
+#: docs/calibration.md, unit D: both steps through `heli2dof calibrate --score-only`
 PITCH_8V, SPEED_8V, PITCH_4V, SPEED_4V = 58.8, 78.4, 74.2, 72.3
 WEIGHT_FIELDS = {"m", "L", "h", "Jp", "pitch_min", "rest_pitch", "name", "source"}
 
@@ -45,19 +39,6 @@ def test_the_two_unit_d_files_are_one_parameter_set() -> None:
     assert b.m - a.m == pytest.approx(0.01174, abs=1e-9)
 
 
-def _weight_log() -> ExperimentLog:
-    """The 4 V weight log in the weight file's frame: level = 0, its rest 1.094 rad below
-    (the body accelerometer; the log's own frame puts the end at 1.85 rad)."""
-    with gzip.open(DATA / STEP_4V, "rt") as f:
-        d = np.genfromtxt(f, delimiter=",", names=True)
-    rest = load_params(WEIGHT).rest_pitch
-    n = len(d)
-    u = np.c_[d["pitch_voltage"], np.zeros(n)]
-    y = np.c_[d["pitch_angle"] + rest, np.full(n, np.nan)]
-    w = np.c_[d["m0_speed_rad_s"], np.zeros(n)]
-    return ExperimentLog(Path(STEP_4V), d["time"], u, y, "yaw", w=w)
-
-
 @pytest.mark.slow
 @pytest.mark.skipif(not DATA.is_dir(), reason="../shared/data/aero is absent")
 def test_the_unit_d_files_score_both_logs_as_documented(tmp_path) -> None:
@@ -68,8 +49,11 @@ def test_the_unit_d_files_score_both_logs_as_documented(tmp_path) -> None:
     row = json.loads(s.read_text())["logs"][0]
     assert row["pitch"] == pytest.approx(PITCH_8V, abs=0.1)
     assert row["wp"] == pytest.approx(SPEED_8V, abs=0.1)
-    log = _weight_log()
-    sim = LogSimulator(log, backlash=True)
-    out = sim.run([load_params(WEIGHT)])[0]
-    assert fit_percent(log.y[:, 0], out[:, 0]) == pytest.approx(PITCH_4V, abs=0.1)
-    assert fit_percent(log.w[:, 0], sim.speeds[0][:, 0]) == pytest.approx(SPEED_4V, abs=0.1)
+    # the weight log in the weight file's level frame: its rest is 1.094 rad below level
+    assert heli2dof(["calibrate", str(DATA / STEP_4V), "--params", str(WEIGHT), "--lock", "yaw",
+                     "--columns",
+                     "time=time,Vp=pitch_voltage,theta=pitch_angle@-1.094,wp=m0_speed_rad_s",
+                     "--score-only", "--summary", str(s)]) == 0
+    row = json.loads(s.read_text())["logs"][0]
+    assert row["pitch"] == pytest.approx(PITCH_4V, abs=0.1)
+    assert row["wp"] == pytest.approx(SPEED_4V, abs=0.1)

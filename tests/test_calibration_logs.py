@@ -1,6 +1,6 @@
 """Reading real rigs' logs: time that starts late and jitters, a zero-voltage pre-roll, an
 angle in degrees or with the other sign, extra columns, a byte-order mark; and the column
-map's units and signs (``ROLE=[-]COLUMN[:UNIT]``)."""
+map's units, signs and offsets (``ROLE=[-]COLUMN[:UNIT][@OFFSET]``)."""
 
 from __future__ import annotations
 
@@ -37,6 +37,24 @@ def _aero(path: Path, *flags: str) -> Path:
 def test_column_sign_and_unit(text, name, factor) -> None:
     c = Column.parse("theta", text)
     assert c.name == name and c.factor == pytest.approx(factor)
+
+
+def test_a_column_offset_shifts_the_frame_and_keeps_the_quantum(tmp_path) -> None:
+    """``theta=pitch_angle@OFFSET`` (rad, after sign and unit): a log zeroed far from level
+    read in a parameter file's frame; the encoder's grid is still seen."""
+    assert Column.parse("theta", "-pitch_angle:deg@-1.5") == Column(
+        "pitch_angle", -math.pi / 180, "deg", -1.5)
+    assert parse_columns("time=t,theta=a@0.25") == {"time": "t", "theta": "a@0.25"}
+    with pytest.raises(LogError, match="offset 'x' of theta is not a number"):
+        parse_columns("time=t,theta=a@x")
+    path = _aero(tmp_path / "si.csv", "--encoder-zero", "level")
+    cols = "time=time,Vp=pitch_voltage,theta=pitch_angle"
+    plain = read_log(path, PRESETS["paper"], columns=parse_columns(cols), lock="yaw")
+    shifted = read_log(path, PRESETS["paper"], columns=parse_columns(cols + "@-0.125"),
+                       lock="yaw")
+    assert np.array_equal(shifted.y[:, 0], plain.y[:, 0] - 0.125)
+    assert plain.quantum[0] > 0.0
+    assert shifted.quantum[0] == pytest.approx(plain.quantum[0], rel=1e-9)
 
 
 def test_a_unit_that_does_not_fit_the_role_is_refused() -> None:

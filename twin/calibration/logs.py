@@ -155,18 +155,22 @@ _KIND = {"time": "time", "Vp": "voltage", "Vy": "voltage", "theta": "angle", "ps
 class Column:
     """Where one role's signal is in a file and how it converts to SI.
 
-    Written ``[-]NAME[:UNIT]`` in ``--columns``: a leading ``-`` flips the sign (a rig
-    whose positive direction is the other way), ``UNIT`` one of :data:`UNITS` for the
-    role (default SI: s, V, rad).
+    Written ``[-]NAME[:UNIT][@OFFSET]`` in ``--columns``: a leading ``-`` flips the sign (a
+    rig whose positive direction is the other way), ``UNIT`` one of :data:`UNITS` for the
+    role (default SI: s, V, rad), ``OFFSET`` a number in the role's SI unit added after
+    sign and unit (a frame shift: ``theta=pitch_angle@-1.094`` puts a log zeroed at its
+    rest into a parameter file's level frame).
     """
 
     name: str             #: header name (CSV) or row reference (MAT)
     factor: float = 1.0   #: multiplies the file's values into SI, sign included
     unit: str | None = None
+    offset: float = 0.0   #: added to the SI values (after ``factor``)
 
     @classmethod
     def parse(cls, role: str, text: str) -> Column:
-        """``"-pitch_angle:deg"`` for role ``theta`` -> ``Column("pitch_angle", -pi/180)``.
+        """``"-pitch_angle:deg"`` for role ``theta`` -> ``Column("pitch_angle", -pi/180)``;
+        ``"pitch_angle@-1.094"`` -> ``Column("pitch_angle", 1.0, None, -1.094)``.
 
         Raises
         ------
@@ -175,6 +179,17 @@ class Column:
         """
         sign = 1.0
         name = text.strip()
+        offset = 0.0
+        head, at, tail = name.rpartition("@")
+        if at:
+            try:
+                offset = float(tail)
+            except ValueError:
+                raise LogError(f"--columns: offset {tail!r} of {role} is not a number "
+                               "(write NAME@OFFSET, e.g. pitch_angle@-1.094)") from None
+            if not math.isfinite(offset):
+                raise LogError(f"--columns: offset {tail!r} of {role} is not finite")
+            name = head.strip()
         if name.startswith("-"):
             sign, name = -1.0, name[1:].strip()
         units = UNITS[_KIND[role]]
@@ -191,7 +206,7 @@ class Column:
             unit = ""
         if not name:
             raise LogError(f"--columns: entry for {role!r} names no column")
-        return cls(name, sign * units.get(unit, 1.0), unit or None)
+        return cls(name, sign * units.get(unit, 1.0), unit or None, offset)
 
     def __str__(self) -> str:
         return self.name
@@ -232,7 +247,7 @@ def _quantum(angle: np.ndarray) -> float:
         return 0.0
     q = float(np.min(steps))
     # quantised: every value an integer multiple of the quantum (to float precision)
-    k = angle / q
+    k = (angle - angle[0]) / q      # from the first sample: a frame shift keeps the grid
     # (to a twentieth of a count: a log printed with few decimals rounds each value)
     return q if np.max(np.abs(k - np.round(k))) < 0.05 else 0.0
 
@@ -285,7 +300,8 @@ def _check(path: Path, names: dict[str, str], t: np.ndarray, u: np.ndarray, y: n
             raise LogError(f"{path}: column '{names[role]}' ({role}) reaches "
                            f"{np.max(np.abs(arr)):.4g}, beyond {limit:.4g} rad: it looks like "
                            f"degrees; declare the unit (--columns {role}=COLUMN:deg) or "
-                           "convert the log to radians")
+                           "convert the log to radians (radians in a frame zeroed far from "
+                           f"level: shift it, --columns {role}=COLUMN@OFFSET)")
     for i, role in enumerate(("Vp", "Vy")):
         vmax = float(base.voltage_limits[i])
         peak = float(np.max(np.abs(u[:, i])))
@@ -495,6 +511,6 @@ def read_log(path: str | Path, base: HeliParams, *, columns: dict[str, str] | No
     lens = {len(v) for v in cols.values()}
     if len(lens) != 1:
         raise LogError(f"{path}: columns of unequal length {sorted(lens)}")
-    cols = {role: v * specs[role].factor for role, v in cols.items()}
+    cols = {role: v * specs[role].factor + specs[role].offset for role, v in cols.items()}
     return _assemble(path, cols, names, lock, base, declared={
         role for role, c in specs.items() if c.unit is not None})
