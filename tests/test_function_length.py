@@ -24,9 +24,17 @@ MAX_LINES = 80
 
 # "path:qualified.name" -> why it is longer than MAX_LINES.
 ALLOWED: dict[str, str] = {
-    "twin/plant/model_builder.py:build_spec": "being split this session (aero)",
-    "twin/sweep/report.py:plot_errors": "being split this session (batch)",
-    "twin/hal/mavlink/server.py:RigServer.__init__": "being split this session (rig)",
+    "twin/plant/model_builder.py:build_spec":
+        "a flat list of MjSpec edits, one per HeliParams field, in the model's element order "
+        "(joints, beam, lock, thrust tendons, motors, gear chains, rotors, keyframes), "
+        "read top to bottom beside models/heli2dof.xml",
+    "twin/sweep/report.py:plot_errors":
+        "matplotlib declarations of two figures (the sensitivity bars, then one scatter "
+        "panel pair per parameter), one artist call per line, sharing the columns computed "
+        "at its top",
+    "twin/hal/mavlink/server.py:RigServer.__init__":
+        "22 of its lines are the signature, its 18 parameters one per line; the body "
+        "(59 lines) sets the server's state, one field per line",
 }
 
 
@@ -80,3 +88,5 @@ def test_the_allowlist_holds_no_stale_entries():
 
 def test_every_allowance_gives_a_reason():
     assert all(reason.strip() for reason in ALLOWED.values())
+    assert not [name for name, reason in ALLOWED.items() if "being split" in reason], (
+        "a work-in-progress note is not a reason")
