@@ -561,9 +561,11 @@ def test_the_legend_envelope_is_the_min_and_max_of_every_bin_whatever_the_chunks
     v = rng.normal(size=(5000, 4))
     v[rng.random(v.shape) < 0.05] = np.nan
     v[:24, 2] = np.nan   # an all-NaN bin stays NaN
-    w = v[:4992].reshape(-1, 12, 4)
-    np.testing.assert_array_equal(
-        _binned_minmax(w), np.stack([np.fmin.reduce(w, axis=1), np.fmax.reduce(w, axis=1)], 1))
+    for stride in (12, 208):   # the loop over a bin's rows, and the reduce of long bins
+        w = v[:stride * (5000 // stride)].reshape(-1, stride, 4)
+        np.testing.assert_array_equal(
+            _binned_minmax(w),
+            np.stack([np.fmin.reduce(w, axis=1), np.fmax.reduce(w, axis=1)], 1))
     whole = _Envelope(planned_rows=5000, max_bins=400)
     whole.add({"/e": v})
     cuts = np.sort(rng.choice(np.arange(1, 5000), size=30, replace=False))

@@ -406,10 +406,11 @@ class _Envelope:
     """Min and max of every series of the blocks sent, over bins of ``stride`` rows: what
     the final blueprint's legend placement needs of a run the recorder no longer holds
     (a streaming run log). The stride is chosen from the run's planned rows so that it
-    has about ``max_bins`` bins (about 2 MB for the paper run's series); a run that goes
-    on beyond them doubles it."""
+    has about ``max_bins`` bins (1024: about 1.8 MB for the paper run's 110 series at the
+    planned end, growing with the run from nothing: 1024 bins leave about 300 in each of
+    the legend's 30 % windows); a run that goes on beyond them doubles it."""
 
-    def __init__(self, planned_rows: int | None = None, max_bins: int = 2048) -> None:
+    def __init__(self, planned_rows: int | None = None, max_bins: int = 1024) -> None:
         self.max_bins = int(max_bins)
         self.stride = max(1, -(-int(planned_rows or 0) // self.max_bins))
         self._parts: dict[str, list[np.ndarray]] = {}   # entity -> [(k, 2, S) min/max]
@@ -490,13 +491,21 @@ class _Envelope:
         return out
 
 
+#: Longest envelope bin, rows, whose min/max is taken by a loop over its rows.
+_LOOP_STRIDE = 32
+
+
 def _binned_minmax(w: np.ndarray) -> np.ndarray:
     """(bins, 2, S) min and max (NaN ignored) of ``w`` (bins, stride, S) over its rows.
 
-    One ``fmin``/``fmax`` per row of a bin over all bins at once: ``np.fmin.reduce(w,
-    axis=1)`` gives the same values but walks the few series of a row in its inner loop,
-    about 3x slower on these blocks (S of 2-9; so is writing into strided halves of one
-    output), and the envelope is the sender's largest numpy item."""
+    Short bins (a run's first minutes: ``stride`` <= :data:`_LOOP_STRIDE` rows) take one
+    ``fmin``/``fmax`` per row of a bin over all bins at once: ``np.fmin.reduce(w, axis=1)``
+    gives the same values but walks the few series of a row in its inner loop, about 3x
+    slower on these blocks (S of 2-9; so is writing into strided halves of one output).
+    Long bins (an hour's run: thousands of rows) take the reduce, which is then the faster
+    (the loop would be thousands of numpy calls a send)."""
+    if w.shape[1] > _LOOP_STRIDE:
+        return np.stack([np.fmin.reduce(w, axis=1), np.fmax.reduce(w, axis=1)], axis=1)
     lo = w[:, 0].copy()
     hi = lo.copy()
     for j in range(1, w.shape[1]):
