@@ -136,6 +136,9 @@ class RunMetrics:
         """
         err, u_d, tau = (np.asarray(a, dtype=float) for a in (err, u_d, tau))
         sent = u_d if u_sent is None else np.asarray(u_sent, dtype=float)
+        if err.ndim == 2 and rigs is None:
+            self._add_step(err, u_d, tau, sent)
+            return
         if err.ndim == 2:
             err, u_d, tau, sent = err[None], u_d[None], tau[None], sent[None]
         r = slice(None) if rigs is None else rigs
@@ -152,6 +155,19 @@ class RunMetrics:
         else:
             for j, rig in enumerate(ids):
                 self._add_tau_run(tau[:, j], int(rig))
+
+    def _add_step(self, err: np.ndarray, u_d: np.ndarray, tau: np.ndarray,
+                  sent: np.ndarray) -> None:
+        """:meth:`add` of one step of every rig (a sweep's step), the same figures bit for
+        bit on whole (R, 2) arrays, in place (no reduction over a length-1 step axis)."""
+        abs_err = np.abs(err)
+        self.steps += 1
+        self.breaches += np.any(abs_err >= self.k_a, axis=1)
+        self._sumsq += err * err
+        np.maximum(self._max_err, abs_err, out=self._max_err)
+        np.maximum(self._max_u, np.abs(u_d), out=self._max_u)
+        self._saturated += sent != u_d
+        self._add_tau_step(tau, None)
 
     def _add_tau_step(self, row: np.ndarray, ids: np.ndarray | None) -> None:
         """One period's applied voltages (R, 2) of the rigs ``ids`` (a sweep's step; None:

@@ -173,7 +173,7 @@ def run_samples(spec: SweepSpec, samples: Sequence[RunSample], nominal: HeliPara
                 break
             sent = np.clip(u_d, vmin, vmax)
             try:
-                plant.step(sent, ids=ids)
+                plant.step(sent, ids=None if ids.size == n else ids)   # None: no gathers
                 ok = ids
             except BatchUnstable as exc:
                 for r, why in zip(exc.rigs, exc.reasons, strict=True):
