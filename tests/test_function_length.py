@@ -24,10 +24,6 @@ MAX_LINES = 80
 
 # "path:qualified.name" -> why it is longer than MAX_LINES.
 ALLOWED: dict[str, str] = {
-    "twin/plant/model_builder.py:build_spec":
-        "a flat list of MjSpec edits, one per HeliParams field, in the model's element order "
-        "(joints, beam, lock, thrust tendons, motors, gear chains, rotors, keyframes), "
-        "read top to bottom beside models/heli2dof.xml",
     "twin/sweep/report.py:plot_errors":
         "matplotlib declarations of two figures (the sensitivity bars, then one scatter "
         "panel pair per parameter), one artist call per line, sharing the columns computed "

@@ -85,26 +85,9 @@ def build_spec(params: HeliParams, *, backlash: bool = True,
     if lock is not None and lock not in LOCKS:
         raise ValueError(f"lock must be one of {', '.join(LOCKS)} or None, got {lock!r}")
     spec = mujoco.MjSpec.from_file(str(scene_path() if scene else model_path()))
-    dt = params.timestep
-    spec.option.timestep = dt
+    spec.option.timestep = params.timestep
     spec.option.gravity = [0.0, 0.0, -params.g]
-
-    yaw = spec.joint("yaw")
-    yaw.armature = params.Jy
-    _set_damping(yaw, params.Dy)
-    pitch = spec.joint("pitch")
-    pitch.armature = params.Jp
-    _set_damping(pitch, params.Dp)
-    pitch.range = [params.pitch_min, params.pitch_max]
-    # Coulomb (bearing) friction: MuJoCo's frictionloss, a dry-friction constraint of
-    # magnitude F per joint (0 in both presets: eqs. (4)-(5) have none).
-    yaw.frictionloss = params.coulomb_yaw
-    pitch.frictionloss = params.coulomb_pitch
-    for joint in (yaw, pitch):
-        # MuJoCo regularises dry friction: it opposes the velocity v once b |v| exceeds
-        # the acceleration it resists, with b = 2 / timeconst. The shortest stable time
-        # constant (2 dt) makes that band |v| < |qacc| dt (below 0.05 rad/s at 1 kHz).
-        joint.solref_friction = [2.0 * dt, 1.0]
+    _set_hinges(spec, params)
     body = spec.body("pitch_body")
     body.mass = params.m
     # The centre of mass sits L along the arm and h below the pitch axis (h = 0: the
@@ -114,7 +97,7 @@ def build_spec(params: HeliParams, *, backlash: bool = True,
         eq = spec.add_equality(name=f"{lock}_lock")
         eq.type = mujoco.mjtEq.mjEQ_JOINT
         eq.name1 = lock
-        eq.solref = [2.0 * dt, 1.0]
+        eq.solref = [2.0 * params.timestep, 1.0]
         eq.solimp = list(LOCK_SOLIMP)
 
     # Thrust coupling: tendon coefficients are not settable in place, so rebuild them.
@@ -132,30 +115,7 @@ def build_spec(params: HeliParams, *, backlash: bool = True,
             motor.ctrlrange = [-vmax, vmax]
 
     if backlash:
-        for ch, vmax in zip(_CHANNELS, params.voltage_limits, strict=True):
-            servo = spec.actuator(f"{ch}_gear_servo")
-            servo.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
-            if np.isfinite(vmax):  # just enough input to reach tau = +-vmax on either line
-                servo.ctrlrange = [-vmax / params.kappa + params.B2,
-                                   vmax / params.kappa + params.B1]
-            else:
-                servo.ctrlrange = [-GEAR_INPUT_RAIL, GEAR_INPUT_RAIL]
-        for ch in _CHANNELS:
-            slack = spec.joint(f"{ch}_gear_slack")
-            slack.range = [-params.kappa * params.B1, -params.kappa * params.B2]
-            for jname in (f"{ch}_gear_drive", f"{ch}_gear_slack"):
-                j = spec.joint(jname)
-                j.armature = GEAR_MASS
-                j.solref_limit = [-1.0 / dt**2, -2.0 / dt]
-            for bname in (f"{ch}_gear_driver", f"{ch}_gear_follower"):
-                spec.body(bname).mass = GEAR_MASS
-            _set_damping(spec.tendon(f"{ch}_gear_output"), GEAR_HOLD_DAMPING * GEAR_MASS / dt)
-            servo = spec.actuator(f"{ch}_gear_servo")
-            gear = np.zeros(6)
-            gear[0] = 1.0 / params.kappa
-            servo.gear = gear
-            kp = GEAR_MASS * params.kappa**2 / (GEAR_SERVO_EPS * dt**2)
-            servo.set_to_position(kp=kp, kv=kp * dt)
+        _build_backlash(spec, params)
     else:
         for ch in _CHANNELS:
             spec.delete(spec.sensor(f"{ch}_tau"))
@@ -174,6 +134,57 @@ def build_spec(params: HeliParams, *, backlash: bool = True,
         key.qpos = qpos
         key.ctrl = np.zeros(nu)
     return spec
+
+
+def _set_hinges(spec: mujoco.MjSpec, params: HeliParams) -> None:
+    """The yaw and pitch hinges: armature, viscous damping, the pitch stops, Coulomb friction."""
+    dt = params.timestep
+    yaw = spec.joint("yaw")
+    yaw.armature = params.Jy
+    _set_damping(yaw, params.Dy)
+    pitch = spec.joint("pitch")
+    pitch.armature = params.Jp
+    _set_damping(pitch, params.Dp)
+    pitch.range = [params.pitch_min, params.pitch_max]
+    # Coulomb (bearing) friction: MuJoCo's frictionloss, a dry-friction constraint of
+    # magnitude F per joint (0 in both presets: eqs. (4)-(5) have none).
+    yaw.frictionloss = params.coulomb_yaw
+    pitch.frictionloss = params.coulomb_pitch
+    for joint in (yaw, pitch):
+        # MuJoCo regularises dry friction: it opposes the velocity v once b |v| exceeds
+        # the acceleration it resists, with b = 2 / timeconst. The shortest stable time
+        # constant (2 dt) makes that band |v| < |qacc| dt (below 0.05 rad/s at 1 kHz).
+        joint.solref_friction = [2.0 * dt, 1.0]
+
+
+def _build_backlash(spec: mujoco.MjSpec, params: HeliParams) -> None:
+    """The gear-slack chains of eq. (1) (module docstring): servo input range, clearance,
+    near-massless driver and follower, the follower's hold and the deadbeat servo."""
+    dt = params.timestep
+    for ch, vmax in zip(_CHANNELS, params.voltage_limits, strict=True):
+        servo = spec.actuator(f"{ch}_gear_servo")
+        servo.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
+        if np.isfinite(vmax):  # just enough input to reach tau = +-vmax on either line
+            servo.ctrlrange = [-vmax / params.kappa + params.B2,
+                               vmax / params.kappa + params.B1]
+        else:
+            servo.ctrlrange = [-GEAR_INPUT_RAIL, GEAR_INPUT_RAIL]
+    for ch in _CHANNELS:
+        slack = spec.joint(f"{ch}_gear_slack")
+        slack.range = [-params.kappa * params.B1, -params.kappa * params.B2]
+        for jname in (f"{ch}_gear_drive", f"{ch}_gear_slack"):
+            j = spec.joint(jname)
+            j.armature = GEAR_MASS
+            j.solref_limit = [-1.0 / dt**2, -2.0 / dt]
+        for bname in (f"{ch}_gear_driver", f"{ch}_gear_follower"):
+            spec.body(bname).mass = GEAR_MASS
+        _set_damping(spec.tendon(f"{ch}_gear_output"), GEAR_HOLD_DAMPING * GEAR_MASS / dt)
+        servo = spec.actuator(f"{ch}_gear_servo")
+        gear = np.zeros(6)
+        gear[0] = 1.0 / params.kappa
+        servo.gear = gear
+        kp = GEAR_MASS * params.kappa**2 / (GEAR_SERVO_EPS * dt**2)
+        servo.set_to_position(kp=kp, kv=kp * dt)
 
 
 def _build_rotors(spec: mujoco.MjSpec, params: HeliParams) -> None:
