@@ -172,7 +172,7 @@ class BatchANNIBOCC:
         if not np.isfinite(u_d).all():
             raise NonFiniteOutput(self.name, "u_d", t)
         b = np.stack([k.gain * z2p, k.gain * z2y], axis=1)
-        self._wt = updated_weights(k.decay, self._wt, self._s3, b[:, :, None])  # a new store
+        updated_weights(k.decay, self._wt, self._s3, b[:, :, None], out=self._wt)  # in place
         w_norm = np.sqrt(weight_norm2(self._wt))
         self.u_prev[...] = u_d
         diag = np.empty((self.n_rigs, DIAGNOSTICS.size))

@@ -241,12 +241,18 @@ def control_input(k: Any, z1p: Any, z1y: Any, z2p: Any, z2y: Any, f0: Any, f1: A
     return vp, vy, m00 * vp + m10 * vy, m01 * vp + m11 * vy
 
 
-def updated_weights(decay: float, w: Any, s: Any, b: Any) -> Any:
+def updated_weights(decay: float, w: Any, s: Any, b: Any, out: Any = None) -> Any:
     """Forward Euler of the adaptive law (27): ``W(k+1) = W decay + S b^T`` elementwise, with
     ``decay = 1 - dt Gamma sigma`` and ``b = gain z2`` per axis (``gain = dt Gamma sign``,
     both of :class:`LawConstants`); floats, or arrays that broadcast (weights (N, 2, n), S as
-    (N, 1, n), b as (N, 2, 1))."""
-    return w * decay + s * b
+    (N, 1, n), b as (N, 2, 1)). ``out`` (arrays only): W(k+1) written there, the same floats,
+    instead of a new array (it may be ``w``: the batch's weights in place, without three new
+    (N, 2, n) arrays a step)."""
+    if out is None:
+        return w * decay + s * b
+    sb = s * b
+    np.multiply(w, decay, out=out)
+    return np.add(out, sb, out=out)
 
 
 def network_output(wt: np.ndarray, s: np.ndarray) -> np.ndarray:
