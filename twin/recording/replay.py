@@ -9,11 +9,14 @@ Everything is read from the ``.rrd`` itself with rerun's own reader
   file, or one with another layout than ``heli2dof.recording/2``. An unfinished file (no
   RRD footer: its writer was killed) is read with a warning, every complete chunk
   recovered;
+* :func:`stream_recording` opens the same file as a :class:`RecordingStream`: its metadata,
+  layout and steps, and its signals in batches of steps, one chunk in memory at a time
+  (``replay --export``);
 * :func:`repair_recording` writes a finished copy of an unfinished file with rerun's own
   reader and writer (``rerun rrd merge``);
 * :func:`export_recording` writes one column per signal, named
   ``<entity path>:<series key>`` (``/input/pitch:tau``), plus the ``step`` and ``time_s``
-  columns to CSV or Parquet;
+  columns to CSV or Parquet, from a recording or, batch by batch, from a stream;
 * :func:`resimulate` drives a fresh :class:`~twin.plant.twin.Twin` with the recorded commands
   from the recorded initial state and measures the divergence per axis;
 * :func:`recontrol` runs a controller over the recorded measured states and references
@@ -58,7 +61,8 @@ from twin.recording.recorder import (
     scalar_batch,
 )
 
-__all__ = ["Recording", "load_recording", "stream_recording", "repair_recording",
+__all__ = ["Recording", "RecordingStream", "load_recording", "stream_recording",
+           "repair_recording",
            "rerun_executable",
            "export_recording", "export_table", "ResimResult", "resimulate",
            "write_resim_recording", "RecontrolResult", "recontrol", "RecordingError"]
@@ -325,10 +329,10 @@ def load_recording(path: str | Path) -> Recording:
 
 
 @contextmanager
-def stream_recording(path: str | Path) -> Iterator[_RecordingStream]:
+def stream_recording(path: str | Path) -> Iterator[RecordingStream]:
     """A heli2dof ``.rrd`` read as :func:`load_recording` reads it, without holding it:
     its metadata, layout and steps after a first pass over the file, and its signals in
-    batches of steps (:meth:`_RecordingStream.windows`), a second pass with one chunk in
+    batches of steps (:meth:`RecordingStream.windows`), a second pass with one chunk in
     memory at a time. :func:`export_recording` writes it batch by batch.
 
     Raises
@@ -340,11 +344,11 @@ def stream_recording(path: str | Path) -> Iterator[_RecordingStream]:
     with tempfile.TemporaryDirectory(prefix="heli2dof-repair-") as tmp:
         try:
             reader, store, unfinished = _open_store(path, path)
-            stream = _RecordingStream.scan(path, store, _streamed_chunks(reader, store, path))
+            stream = RecordingStream.scan(path, store, _streamed_chunks(reader, store, path))
         except _CutInsideMessage:
             copy = repair_recording(path, Path(tmp) / path.name, check=False)
             reader, store, _ = _open_store(copy, path)
-            stream = _RecordingStream.scan(path, store, _streamed_chunks(reader, store, path))
+            stream = RecordingStream.scan(path, store, _streamed_chunks(reader, store, path))
             unfinished = True
         stream.unfinished = _judge_unfinished(path, unfinished, stream.outcome, stream.n)
         yield stream
@@ -421,11 +425,11 @@ def repair_recording(path: str | Path, out: str | Path | None = None, *,
 
 def _decode(path: Path, store: Any, chunks: list[Any]) -> Recording:
     """The :class:`Recording` held by ``chunks`` of ``store`` (read in memory)."""
-    return _RecordingStream.scan(path, store, lambda: iter(chunks)).to_recording()
+    return RecordingStream.scan(path, store, lambda: iter(chunks)).to_recording()
 
 
 #: Rows per batch of a streamed export (:func:`export_recording` of a
-#: :class:`_RecordingStream`): about 30 MiB of float64 per batch at 60 signals.
+#: :class:`RecordingStream`): about 30 MiB of float64 per batch at 60 signals.
 EXPORT_ROWS = 1 << 16
 
 
@@ -454,7 +458,7 @@ class _StepUnion:
 
 
 @dataclass
-class _RecordingStream:
+class RecordingStream:
     """A heli2dof recording as two passes over its chunks, one chunk in memory at a time.
 
     :meth:`scan` (the first pass) reads the metadata, the layout and the set of recorded
@@ -491,7 +495,7 @@ class _RecordingStream:
 
     @classmethod
     def scan(cls, path: Path, store: Any, chunks: Callable[[], Iterator[Any]]
-             ) -> _RecordingStream:
+             ) -> RecordingStream:
         """The first pass over ``chunks()``: statics, layout, steps; RecordingError for a
         file that is not a heli2dof recording of :data:`SCHEMA`."""
         statics: dict[str, Any] = {}
@@ -596,7 +600,7 @@ class _RecordingStream:
                          layout=self.layout, signals=signals, unfinished=self.unfinished)
 
 
-#: The key of ``/loop``'s time rows among the pending rows of :meth:`_RecordingStream.windows`.
+#: The key of ``/loop``'s time rows among the pending rows of :meth:`RecordingStream.windows`.
 _TIME_KEY = "\0time"
 
 
@@ -688,7 +692,7 @@ def _export_columns(steps: np.ndarray, time_s: np.ndarray, signals: dict[str, np
 _ROW_GROUP = 1024 * 1024
 
 
-def export_recording(recording: Recording | _RecordingStream, out: str | Path) -> Path:
+def export_recording(recording: Recording | RecordingStream, out: str | Path) -> Path:
     """Write :func:`export_table` to ``out`` (``.csv`` or ``.parquet``).
 
     Floats are written with enough digits to round-trip float64 exactly. A recording
@@ -731,7 +735,7 @@ def _write_table(table: pa.Table, out: Path) -> None:
         pcsv.write_csv(table, out)
 
 
-def _stream_csv(stream: _RecordingStream, out: Path) -> None:
+def _stream_csv(stream: RecordingStream, out: Path) -> None:
     """The export table's rows, :data:`EXPORT_ROWS` steps at a time."""
     import pyarrow.csv as pcsv
 
@@ -747,7 +751,7 @@ def _stream_csv(stream: _RecordingStream, out: Path) -> None:
             writer.close()
 
 
-def _stream_parquet(stream: _RecordingStream, out: Path) -> None:
+def _stream_parquet(stream: RecordingStream, out: Path) -> None:
     """The export table in row groups of :data:`_ROW_GROUP` rows, as
     ``pyarrow.parquet.write_table`` groups them, each filled in place from the batches
     and written whole (a row group cut into chunks may encode otherwise)."""
