@@ -119,7 +119,13 @@ from controllers.annibocc_law import (
     updated_weights,
     weight_norm2,
 )
-from controllers.base import ControlOutput, PackedDiagnostics, Reference, pair_floats, state_floats
+from controllers.base import (
+    ControlOutput,
+    PackedDiagnostics,
+    Reference,
+    reference_floats,
+    state_floats,
+)
 from controllers.errors import NonFiniteOutput
 from controllers.model import HeliModel, eq7
 from controllers.rbf import activations
@@ -206,9 +212,7 @@ class ANNIBOCC:
             return self._compute_kernel(t, measured_state, reference)
         law, k = self._law, self._law.constants
         th, ps, thd, psd = state_floats(measured_state, self.name, t)
-        ydp, ydy = pair_floats(reference.y_d)
-        vdp, vdy = pair_floats(reference.yd_dot)
-        adp, ady = pair_floats(reference.yd_ddot)
+        ydp, ydy, vdp, vdy, adp, ady = reference_floats(reference)
         z1p, alp, z2p, aldp = tracking_errors(k.c1p, th, thd, ydp, vdp, adp)
         z1y, aly, z2y, aldy = tracking_errors(k.c1y, ps, psd, ydy, vdy, ady)
         bp, by = breached(k, z1p, z1y)
@@ -242,9 +246,7 @@ class ANNIBOCC:
             th, ps, thd, psd = x.tolist()   # the kernel checks finiteness (code 4)
         else:
             th, ps, thd, psd = state_floats(x, self.name, t)
-        ydp, ydy = pair_floats(reference.y_d)
-        vdp, vdy = pair_floats(reference.yd_dot)
-        adp, ady = pair_floats(reference.yd_ddot)
+        ydp, ydy, vdp, vdy, adp, ady = reference_floats(reference)
         diag = np.empty(DIAGNOSTICS.size)
         code = _annibocc_kernel.annibocc_step(th, ps, thd, psd, ydp, ydy, vdp, vdy, adp, ady,
                                               *self._kernel_args, diag)

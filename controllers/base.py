@@ -16,9 +16,9 @@ import numpy as np
 
 from controllers.errors import NonFiniteOutput
 
-__all__ = ["Reference", "ControlOutput", "Controller", "as_state", "checked_output",
-           "as_pair", "json_ready", "DiagnosticsLayout", "PackedDiagnostics", "state_floats",
-           "pair_floats", "sign"]
+__all__ = ["Reference", "FloatReference", "ControlOutput", "Controller", "as_state",
+           "checked_output", "as_pair", "json_ready", "DiagnosticsLayout", "PackedDiagnostics",
+           "state_floats", "pair_floats", "reference_floats", "sign"]
 
 
 @dataclass(frozen=True)
@@ -52,6 +52,48 @@ class Reference:
         """A set-point: ``y_d`` with zero derivatives."""
         y = as_pair(y_d, "y_d")
         return cls(y, np.zeros(2), np.zeros(2))
+
+
+class FloatReference(Reference):
+    """A :class:`Reference` held as its six floats (a generator's per-step sample).
+
+    :func:`reference_floats` returns them as they are; ``y_d``, ``yd_dot`` and ``yd_ddot``
+    are (2,) float64 arrays made on first access (then kept: the same array on every
+    access), so a step whose readers take the floats builds no array.
+
+    Attributes
+    ----------
+    floats
+        ``(y_d[0], y_d[1], yd_dot[0], yd_dot[1], yd_ddot[0], yd_ddot[1])``, rad, rad/s,
+        rad/s^2.
+    """
+
+    def __init__(self, ydp: float, ydy: float, vdp: float, vdy: float, adp: float,
+                 ady: float) -> None:
+        self.__dict__["floats"] = (ydp, ydy, vdp, vdy, adp, ady)
+
+    def _pair(self, key: str, i: int) -> np.ndarray:
+        d = self.__dict__
+        arr = d.get(key)
+        if arr is None:
+            f = d["floats"]
+            arr = d[key] = np.array(f[i:i + 2])
+        return arr  # type: ignore[no-any-return]
+
+    @property  # type: ignore[override]
+    def y_d(self) -> np.ndarray:
+        """Desired ``[theta, psi]``, rad, shape (2,)."""
+        return self._pair("_y_d", 0)
+
+    @property  # type: ignore[override]
+    def yd_dot(self) -> np.ndarray:
+        """Its time derivative, rad/s, shape (2,)."""
+        return self._pair("_yd_dot", 2)
+
+    @property  # type: ignore[override]
+    def yd_ddot(self) -> np.ndarray:
+        """Its second time derivative, rad/s^2, shape (2,)."""
+        return self._pair("_yd_ddot", 4)
 
 
 _NO_DIAGNOSTICS = object()   # ControlOutput's default: a new empty dict
@@ -240,6 +282,16 @@ def pair_floats(value: Any) -> tuple[float, float]:
     else:
         a, b = value
     return float(a), float(b)
+
+
+def reference_floats(reference: Any) -> tuple[float, float, float, float, float, float]:
+    """``(y_d[0], y_d[1], yd_dot[0], yd_dot[1], yd_ddot[0], yd_ddot[1])`` of a reference
+    sample as Python floats (what a law reads every step): a :class:`FloatReference`'s own,
+    else through :func:`pair_floats` of its arrays."""
+    if type(reference) is FloatReference:
+        return reference.floats  # type: ignore[no-any-return]
+    return (*pair_floats(reference.y_d), *pair_floats(reference.yd_dot),
+            *pair_floats(reference.yd_ddot))
 
 
 def sign(x: float) -> float:

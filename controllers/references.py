@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from controllers.base import Reference, as_pair
+from controllers.base import FloatReference, Reference, as_pair
 
 __all__ = ["ReferenceGenerator", "Sinusoid", "PaperSinusoid", "Step", "SquareWave", "Ramp",
            "REFERENCE_NAMES", "make_reference"]
@@ -50,7 +50,7 @@ class ReferenceGenerator:
         return out
 
 
-_sin, _cos, _empty = math.sin, math.cos, np.empty   # module-level: looked up per sample
+_sin, _cos = math.sin, math.cos   # module-level: looked up per sample
 
 
 def _times(times: Any) -> np.ndarray:
@@ -102,7 +102,8 @@ class Sinusoid(ReferenceGenerator):
         """The reference sample at time ``t``, s (scalar fast path of :meth:`evaluate`).
 
         Sampled every control step: float math, one sine and cosine per distinct phase, and
-        each (2,) array filled in place (cheaper than ``np.array`` of a tuple).
+        the six floats kept as they are (:class:`~controllers.base.FloatReference`: its
+        arrays are made only where something reads them).
         """
         w, p0, p1, o0, o1, a0, a1, aw0, aw1, aww0, aww1, same = self._consts
         wt = w * float(t)
@@ -111,16 +112,8 @@ class Sinusoid(ReferenceGenerator):
             s1, c1 = s0, c0
         else:
             s1, c1 = _sin(wt + p1), _cos(wt + p1)
-        y = _empty(2)
-        y[0] = o0 + a0 * s0
-        y[1] = o1 + a1 * s1
-        yd = _empty(2)
-        yd[0] = aw0 * c0
-        yd[1] = aw1 * c1
-        ydd = _empty(2)
-        ydd[0] = aww0 * s0
-        ydd[1] = aww1 * s1
-        return Reference(y, yd, ydd)
+        return FloatReference(o0 + a0 * s0, o1 + a1 * s1, aw0 * c0, aw1 * c1, aww0 * s0,
+                              aww1 * s1)
 
     def evaluate(self, times: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """See :meth:`ReferenceGenerator.evaluate`."""

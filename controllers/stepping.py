@@ -29,7 +29,7 @@ from controllers.base import (
     DiagnosticsLayout,
     PackedDiagnostics,
     Reference,
-    pair_floats,
+    reference_floats,
     sign,
     state_floats,
 )
@@ -103,9 +103,7 @@ class SteppedLaw:
             A non-finite measured state or ``u_d`` (the memory is then left unchanged).
         """
         th, ps, thd, psd = state_floats(measured_state, self.name, t)
-        ydp, ydy = pair_floats(reference.y_d)
-        vdp, vdy = pair_floats(reference.yd_dot)
-        adp, ady = pair_floats(reference.yd_ddot)
+        ydp, ydy, vdp, vdy, adp, ady = reference_floats(reference)
         u0, u1, diag, state = self.step(FLOATS, th, ps, thd, psd, ydp, ydy, vdp, vdy, adp,
                                         ady, self.state)
         if not (math.isfinite(u0) and math.isfinite(u1)):

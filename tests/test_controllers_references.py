@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import math
+from dataclasses import FrozenInstanceError
 
 import numpy as np
 import pytest
 
-from controllers.base import Reference
+from controllers.base import FloatReference, Reference, reference_floats
 from controllers.references import (
     REFERENCE_NAMES,
     PaperSinusoid,
@@ -120,7 +121,7 @@ def test_sample_bit_equal_to_old_formula(ref) -> None:
     prev = None
     for t in _scenario_times():
         got, want = ref(t), _old_sinusoid_sample(ref, t)
-        assert type(got) is Reference
+        assert isinstance(got, Reference)
         for name in ("y_d", "yd_dot", "yd_ddot"):
             g, w = getattr(got, name), getattr(want, name)
             assert type(g) is np.ndarray and g.dtype == np.float64 and g.shape == (2,)
@@ -131,3 +132,17 @@ def test_sample_bit_equal_to_old_formula(ref) -> None:
         prev = got
     assert ref(np.float64(1.25)).y_d.tobytes() == ref(1.25).y_d.tobytes()
     assert ref(2).yd_dot.tobytes() == _old_sinusoid_sample(ref, 2).yd_dot.tobytes()
+
+
+def test_a_float_sample_reads_as_a_reference_and_gives_its_floats_as_they_are() -> None:
+    # The per-step sample holds six floats; its arrays are made once, where read, and a law
+    # and the run log read the same floats whether a sample holds arrays or floats.
+    got = PaperSinusoid()(0.7)
+    assert isinstance(got, FloatReference) and isinstance(got, Reference)
+    assert "_y_d" not in vars(got)                       # no array until one is read
+    assert got.y_d is got.y_d and got.y_d.shape == (2,)  # made once, then kept
+    arrays = Reference(got.y_d.copy(), got.yd_dot.copy(), got.yd_ddot.copy())
+    assert reference_floats(got) == reference_floats(arrays) == got.floats
+    assert all(type(v) is float for v in got.floats)
+    with pytest.raises(FrozenInstanceError):
+        got.y_d = np.zeros(2)  # type: ignore[misc]

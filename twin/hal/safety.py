@@ -47,6 +47,8 @@ DEFAULT_WATCHDOG_S = 0.1
 #: Default envelope margin beyond the mechanical pitch stops, rad (2 deg): the stops
 #: themselves are reachable, anything past them is a sensor fault or a broken model.
 ENVELOPE_MARGIN_RAD = math.radians(2.0)
+_F64 = np.dtype(np.float64)
+_isfinite = math.isfinite
 
 
 @dataclass(frozen=True)
@@ -191,9 +193,22 @@ class SafeRig(RigBase):
         sample = self.rig.read()
         t = sample.t
         self._t_last_read = t
-        if self.armed:
-            if not self._inside(sample.state):
-                why = self.envelope.violation(sample.state)
+        armed = self.armed
+        if armed:
+            state = sample.state
+            if self.envelope is not self._env_of:
+                self._cache_envelope()
+            # _inside inline (the common case): a finite float64 (4,) state inside the
+            # bounds; anything else goes to Envelope.violation, which has the last word.
+            if type(state) is np.ndarray and state.shape == (4,) and state.dtype is _F64:
+                th, ps, thd, psd = state.tolist()
+                p0, p1, y0, y1, rp, ry = self._bounds
+                inside = (_isfinite(th + ps + thd + psd) and p0 <= th <= p1
+                          and y0 <= ps <= y1 and abs(thd) <= rp and abs(psd) <= ry)
+            else:
+                inside = self._inside(state)
+            if not inside:
+                why = self.envelope.violation(state)
                 if why is not None:
                     self._safety_stop(f"envelope breach: {why}")
                     raise EnvelopeBreach(why)
@@ -202,14 +217,18 @@ class SafeRig(RigBase):
             if (t_write is not None and limit is not None and not self.watchdog_latched
                     and t - t_write > limit):
                 self._check_watchdog(t)
+            armed = self.armed
         # the backend's flags, then the safety flags
-        fresh = self._fresh
-        flags = sample.flags if fresh else dict(sample.flags)
-        flags["armed"] = self.armed
+        if self._fresh:
+            flags = sample.flags
+            flags["armed"] = armed
+            flags["saturated"] = self.saturated
+            flags["watchdog"] = self.watchdog_latched
+            return sample
+        flags = dict(sample.flags)
+        flags["armed"] = armed
         flags["saturated"] = self.saturated
         flags["watchdog"] = self.watchdog_latched
-        if fresh:
-            return sample
         return StateSample(sample.seq, t, sample.state, sample.tau, sample.true_state, flags,
                            sample.rotor_speed)
 
@@ -227,8 +246,11 @@ class SafeRig(RigBase):
         """
         if not self.armed:
             raise NotArmed("write() while disarmed: no voltage is applied")
-        u0, u1 = voltage_pair(u_d)  # scalar work on the hot path
-        if not (math.isfinite(u0) and math.isfinite(u1)):
+        if type(u_d) is np.ndarray and u_d.shape == (2,) and u_d.dtype is _F64:
+            u0, u1 = u_d.tolist()   # voltage_pair's fast path, inline
+        else:
+            u0, u1 = voltage_pair(u_d)
+        if not (_isfinite(u0) and _isfinite(u1)):
             self._safety_stop(f"non-finite command {[u0, u1]}")
             raise NonFiniteCommand(f"non-finite command u_d={[u0, u1]}; rig disarmed")
         # The host watchdog is judged in ``read``, on the same rig time and last write this
@@ -275,11 +297,8 @@ class SafeRig(RigBase):
         False sends the caller to :meth:`Envelope.violation`, which has the last word (and
         the message).
         """
-        env = self.envelope
-        if env is not self._env_of:
-            self._bounds = (float(env.pitch[0]), float(env.pitch[1]), float(env.yaw[0]),
-                            float(env.yaw[1]), float(env.rate[0]), float(env.rate[1]))
-            self._env_of = env
+        if self.envelope is not self._env_of:
+            self._cache_envelope()
         if type(state) is not np.ndarray or state.shape != (4,):
             return False
         th, ps, thd, psd = state.tolist()
@@ -288,6 +307,12 @@ class SafeRig(RigBase):
         # path); NaN also fails every comparison.
         return (math.isfinite(th + ps + thd + psd) and p0 <= th <= p1 and y0 <= ps <= y1
                 and abs(thd) <= rp and abs(psd) <= ry)
+
+    def _cache_envelope(self) -> None:
+        env = self.envelope
+        self._bounds = (float(env.pitch[0]), float(env.pitch[1]), float(env.yaw[0]),
+                        float(env.yaw[1]), float(env.rate[0]), float(env.rate[1]))
+        self._env_of = env
 
     def _cache_limits(self) -> None:
         lim = np.asarray(self.voltage_limits, dtype=float).reshape(-1)

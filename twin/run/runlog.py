@@ -24,13 +24,14 @@ value read at step ``k + 1``.
 from __future__ import annotations
 
 import math
+import struct
 import threading
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from controllers.base import ControlOutput, PackedDiagnostics, Reference
+from controllers.base import ControlOutput, FloatReference, PackedDiagnostics, Reference
 from twin.hal.base import StateSample
 from twin.run.metrics import RunMetrics
 
@@ -68,6 +69,12 @@ CHUNK_ROWS = 4096
 #: writer waits for them (the memory bound: this many chunks plus the current one), and the
 #: longest wait, s (a reader that stopped reading does not stop the run).
 MAX_UNREAD, READER_WAIT_S = 4, 1.0
+#: Bytes of a row of :attr:`RunLog.rows`; its packer (native float64, numpy's layout), and
+#: those of a sequence number and of ``n`` flags (bool bytes).
+_ROW_BYTES = 8 * ROW_WIDTH
+_pack_row = struct.Struct(f"{ROW_WIDTH}d").pack_into
+_pack_seq = struct.Struct("q").pack_into
+_FLAG_PACKS = tuple(struct.Struct(f"{n}?").pack_into for n in range(_FLAG_BYTES + 1))
 #: The ``tau`` columns of :attr:`RunLog.rows`.
 _TAU_COLS = slice(ROW_WIDTH - 2, ROW_WIDTH)
 #: Flags that mean a watchdog held the outputs at zero, and the rig's sensor-fault report.
@@ -154,6 +161,13 @@ class RunLog:
     #: (N, size) store of packed diagnostics; ``diagnostics`` then holds column views of it.
     _packed: np.ndarray | None = field(init=False, default=None, repr=False)
     _packed_layout: object = field(init=False, default=None, repr=False)
+    #: (N, 8) store of the first flags: ``flags[name]`` of those are its column views
+    #: (``_flag_cols``: name -> column); a step whose flag names are ``_flag_keys``, the
+    #: first columns in order, stores them with one ``_flag_pack``.
+    _flag_bits: np.ndarray = field(init=False, repr=False)
+    _flag_cols: dict[str, int] = field(init=False, default_factory=dict, repr=False)
+    _flag_keys: tuple[str, ...] | None = field(init=False, default=None, repr=False)
+    _flag_pack: Any = field(init=False, default=None, repr=False)
 
     def __post_init__(self) -> None:
         c = self.capacity
@@ -166,6 +180,7 @@ class RunLog:
             col += max(width, 1)
         assert col == ROW_WIDTH
         self.seq = np.zeros(c, dtype=np.int64)
+        self._flag_bits = np.zeros((c, _FLAG_BYTES), dtype=bool)
 
     def put_step(self, k: int, t: float, sample: StateSample, ref: Reference,
                  out: ControlOutput, u_sent: np.ndarray, compute_s: float,
@@ -196,28 +211,30 @@ class RunLog:
             If a signal is not a float array of its documented shape ((4,) states, (2,)
             pairs), naming the signal; nothing of step ``k`` is stored then.
         """
+        if not 0 <= k < self.capacity:
+            raise IndexError(f"run log: step {k} outside [0, {self.capacity})")
         true = sample.true_state
         u_d = out.u_d
         rotors = sample.rotor_speed
-        try:   # the documented shapes: one list, one row assignment
-            row = [t, *sample.state.tolist(), *(_NAN4 if true is None else true.tolist()),
-                   *ref.y_d.tolist(), *ref.yd_dot.tolist(), *ref.yd_ddot.tolist(),
-                   *u_d.tolist(), *u_sent.tolist(),
-                   *(_NAN2 if rotors is None else rotors.tolist()), compute_s, period_s,
-                   *sample.tau.tolist()]
-            self.rows[k] = row
-        except (AttributeError, TypeError, ValueError):
-            self.rows[k] = math.nan    # numpy may have stored a part of the row
+        try:   # the documented shapes: the row's 25 floats packed into it in one call
+            _pack_row(self.rows, k * _ROW_BYTES, t, *sample.state.tolist(),
+                      *(_NAN4 if true is None else true.tolist()),
+                      *(ref.floats() if type(ref) is FloatReference else
+                        (*ref.y_d.tolist(), *ref.yd_dot.tolist(), *ref.yd_ddot.tolist())),
+                      *u_d.tolist(), *u_sent.tolist(),
+                      *(_NAN2 if rotors is None else rotors.tolist()), compute_s, period_s,
+                      *sample.tau.tolist())
+        except (AttributeError, TypeError, ValueError, struct.error):
+            self.rows[k] = math.nan    # the packer may have stored a part of the row
             raise ValueError(_misshapen(sample, ref, u_d, u_sent)) from None
-        self.seq[k] = sample.seq
+        _pack_seq(self.seq, 8 * k, sample.seq)
         if rotors is not None:
             self.rotor_speed_measured = True
-        flags = self.flags
-        for name, value in sample.flags.items():
-            arr = flags.get(name)
-            if arr is None:
-                arr = self.flag(name)
-            arr[k] = value
+        flags = sample.flags
+        if tuple(flags) == self._flag_keys:   # the names of the last step, in its order
+            self._flag_pack(self._flag_bits, _FLAG_BYTES * k, *flags.values())
+        else:
+            self._put_flags(k, flags)
         diag = out.diagnostics
         if type(diag) is PackedDiagnostics and diag.layout is self._packed_layout:
             self._packed[k] = diag.packed      # the one-row-copy path of put_diagnostics
@@ -225,11 +242,31 @@ class RunLog:
             self.put_diagnostics(k, diag)
         self.n = k + 1
 
+    def _put_flags(self, k: int, flags: dict[str, bool]) -> None:
+        """Step ``k``'s flags one by one (new names get their arrays); where the names are
+        the first columns of the flag bytes in order, later steps with the same names store
+        them in one call."""
+        store = self.flags
+        for name, value in flags.items():
+            arr = store.get(name)
+            if arr is None:
+                arr = self.flag(name)
+            arr[k] = value
+        keys = tuple(flags)
+        if keys == tuple(self._flag_cols)[:len(keys)]:
+            self._flag_keys, self._flag_pack = keys, _FLAG_PACKS[len(keys)]
+
     def flag(self, name: str) -> np.ndarray:
         """The (N,) boolean array of flag ``name`` (created on first use)."""
         arr = self.flags.get(name)
         if arr is None:
-            arr = self.flags[name] = np.zeros(self.capacity, dtype=bool)
+            cols = self._flag_cols
+            if len(cols) < _FLAG_BYTES:   # a column of the flag bytes (one store per step)
+                arr = self._flag_bits[:, len(cols)]
+                cols[name] = len(cols)
+            else:
+                arr = np.zeros(self.capacity, dtype=bool)
+            self.flags[name] = arr
         return arr
 
     def put_diagnostics(self, k: int, diagnostics: dict[str, object]) -> None:
@@ -287,6 +324,7 @@ class RunLog:
         self.rotor_speed_measured = other.rotor_speed_measured
         for name in other.flags:
             self.flag(name)
+        self._flag_keys, self._flag_pack = other._flag_keys, other._flag_pack  # same columns
         layout = other._packed_layout
         if layout is not None:
             self._packed = np.full((self.capacity, layout.size), np.nan)
