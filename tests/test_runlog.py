@@ -246,3 +246,48 @@ def test_a_writer_faster_than_its_reader_waits_for_it(monkeypatch):
             assert waits == [] and lg.held_chunks <= 2
         else:   # one timed-out wait per chunk beyond MAX_UNREAD
             assert len(waits) == 3 and waited >= 3 * 0.05 and lg.held_chunks == MAX_UNREAD + 4
+
+
+def test_flags_of_any_names_and_order_land_in_their_arrays(rng):
+    # Steps whose flag names are the first columns in order take the one-call store; new
+    # names, another order, a subset and more flags than the packed columns all take the
+    # per-name path: every value lands in its own flag's array either way.
+    names = [f"f{i}" for i in range(10)]
+    plans = [names[:3], names[:3], names[:3][::-1], names[:2], names[:3], names, names,
+             names[:3], [names[5], names[0]]]
+    lg = RunLog(len(plans))
+    want: dict[str, list[bool]] = {n: [False] * len(plans) for n in names}
+    for k, keys in enumerate(plans):
+        parts, sample, ref = _step(rng, k)
+        values = {n: bool(rng.integers(2)) for n in keys}
+        sample.flags.clear()
+        sample.flags.update(values)
+        for n, v in values.items():
+            want[n][k] = v
+        lg.put_step(k, 0.0, sample, ref, ControlOutput(parts["u_d"]), parts["u_sent"], 0.0,
+                    0.0)
+    assert list(lg.flags) == names
+    for n in names:
+        assert lg.flags[n].tolist() == want[n], n
+
+
+def test_a_float_reference_is_logged_as_its_arrays_would_be(rng):
+    from controllers.base import FloatReference
+
+    parts, sample, ref = _step(rng, 0)
+    lg = RunLog(2)
+    out = ControlOutput(parts["u_d"])
+    lg.put_step(0, 0.0, sample, ref, out, parts["u_sent"], 0.0, 0.0)
+    floats = (*ref.y_d.tolist(), *ref.yd_dot.tolist(), *ref.yd_ddot.tolist())
+    lg.put_step(1, 0.0, sample, FloatReference(*floats), out, parts["u_sent"], 0.0, 0.0)
+    assert lg.rows[0].tobytes() == lg.rows[1].tobytes()
+
+
+def test_a_step_outside_the_log_is_refused(rng):
+    parts, sample, ref = _step(rng, 0)
+    lg = RunLog(2)
+    for k in (2, -1):
+        with pytest.raises(IndexError):
+            lg.put_step(k, 0.0, sample, ref, ControlOutput(parts["u_d"]), parts["u_sent"],
+                        0.0, 0.0)
+    assert lg.n == 0 and np.all(np.isnan(lg.rows))

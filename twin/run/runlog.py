@@ -14,8 +14,9 @@ hot path); recorders read finished rows in batches from another thread.
 
 The float signals share one float64 matrix, :attr:`RunLog.rows`, in the column order of
 :data:`ROW_LAYOUT`; ``t``, ``state_measured``, ``u_d`` ... are named column views of it.
-The loop stores a whole step with one call, :meth:`RunLog.put_step`: one row assignment,
-the sequence number, the flags and the controller's diagnostics. The ``tau`` column block
+The loop stores a whole step with one call, :meth:`RunLog.put_step`: the row's floats
+packed into it (``struct``, no numpy call), the sequence number, the flags (one packed
+store while their names repeat) and the controller's diagnostics. The ``tau`` column block
 holds the ``tau`` a sample *reports* (applied during the previous period), so the ``tau``
 view is the same block shifted by one row: ``tau[k]`` (applied during period ``k``) is the
 value read at step ``k + 1``.
@@ -110,7 +111,7 @@ class RunLog:
     Attributes
     ----------
     rows
-        (N + 1, 23) float64 store of every float signal below (columns: :data:`ROW_LAYOUT`);
+        (N + 1, 25) float64 store of every float signal below (columns: :data:`ROW_LAYOUT`);
         the named signals are (N,) or (N, k) views of it (not contiguous: copy before
         handing one to code that needs contiguous memory).
     t
@@ -219,7 +220,7 @@ class RunLog:
         try:   # the documented shapes: the row's 25 floats packed into it in one call
             _pack_row(self.rows, k * _ROW_BYTES, t, *sample.state.tolist(),
                       *(_NAN4 if true is None else true.tolist()),
-                      *(ref.floats() if type(ref) is FloatReference else
+                      *(ref.floats if type(ref) is FloatReference else
                         (*ref.y_d.tolist(), *ref.yd_dot.tolist(), *ref.yd_ddot.tolist())),
                       *u_d.tolist(), *u_sent.tolist(),
                       *(_NAN2 if rotors is None else rotors.tolist()), compute_s, period_s,
