@@ -198,15 +198,17 @@ class SafeRig(RigBase):
             state = sample.state
             if self.envelope is not self._env_of:
                 self._cache_envelope()
-            # _inside inline (the common case): a finite float64 (4,) state inside the
-            # bounds; anything else goes to Envelope.violation, which has the last word.
+            # The common case on scalar floats: a float64 (4,) state inside the bounds (the
+            # sum is non-finite if any entry is: a finite-overflow sum only takes the slow
+            # path; NaN fails every comparison). Anything else goes to Envelope.violation,
+            # which has the last word (and the message).
             if type(state) is np.ndarray and state.shape == (4,) and state.dtype is _F64:
                 th, ps, thd, psd = state.tolist()
                 p0, p1, y0, y1, rp, ry = self._bounds
                 inside = (_isfinite(th + ps + thd + psd) and p0 <= th <= p1
                           and y0 <= ps <= y1 and abs(thd) <= rp and abs(psd) <= ry)
             else:
-                inside = self._inside(state)
+                inside = False   # not a float64 (4,) array: Envelope.violation judges it
             if not inside:
                 why = self.envelope.violation(state)
                 if why is not None:
@@ -291,23 +293,6 @@ class SafeRig(RigBase):
             self.rig.close()
 
     # ------------------------------------------------------------------ internals
-    def _inside(self, state: np.ndarray) -> bool:
-        """True if ``state`` is finite and inside the envelope (scalar fast path).
-
-        False sends the caller to :meth:`Envelope.violation`, which has the last word (and
-        the message).
-        """
-        if self.envelope is not self._env_of:
-            self._cache_envelope()
-        if type(state) is not np.ndarray or state.shape != (4,):
-            return False
-        th, ps, thd, psd = state.tolist()
-        p0, p1, y0, y1, rp, ry = self._bounds
-        # The sum is non-finite if any entry is (a finite-overflow sum just takes the slow
-        # path); NaN also fails every comparison.
-        return (math.isfinite(th + ps + thd + psd) and p0 <= th <= p1 and y0 <= ps <= y1
-                and abs(thd) <= rp and abs(psd) <= ry)
-
     def _cache_envelope(self) -> None:
         env = self.envelope
         self._bounds = (float(env.pitch[0]), float(env.pitch[1]), float(env.yaw[0]),
