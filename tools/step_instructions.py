@@ -14,8 +14,12 @@ few dozen instructions (the ``noop`` part).
 Parts: ``noop``; ``bare`` (``mj_step`` of the paper model at rest); ``bare_ctrl`` (the same
 with the gear servos driven, as the twin drives them); ``twin`` (``Twin.step``); ``sim``
 (``SimRig`` read + write); ``safe`` (``open_rig("sim:")`` read + write: SafeRig over SimRig);
-``reference`` (the paper sinusoid's sample); ``runlog`` (``RunLog.put_step``); ``law``
-(ANNIBOCC's ``compute``: numba compiles under valgrind first, several minutes).
+``reference`` (the paper sinusoid's sample); ``runlog`` (``RunLog.put_step`` of a
+``open_rig("sim:")`` sample); ``law`` (ANNIBOCC's ``compute``: numba compiles under
+valgrind first, several minutes); ``loop`` and ``safe_loop`` (a step of
+:func:`~twin.run.loop.run_closed_loop` on ``SimRig`` and on ``open_rig("sim:")``, the paper
+reference, with a stand-in law that returns one ANNIBOCC output every step: the closed
+loop's step less the law's own work, ``law``; per step of runs of 400 steps).
 
 Usage::
 
@@ -35,7 +39,10 @@ import subprocess
 import sys
 from collections.abc import Callable
 
-PARTS = ("noop", "bare", "bare_ctrl", "twin", "sim", "safe", "reference", "runlog", "law")
+PARTS = ("noop", "bare", "bare_ctrl", "twin", "sim", "safe", "reference", "runlog", "law",
+         "loop", "safe_loop")
+#: Steps of each run of the ``loop`` parts (a count is per step).
+LOOP_STEPS = 400
 DEFAULT = tuple(p for p in PARTS if p != "law")
 
 
@@ -81,23 +88,52 @@ def _part(name: str) -> Callable[[], object]:
     if name == "reference":
         return lambda: ref(0.25)
     r0 = ref(0.0)
-    ctl = make_controller("annibocc", plant.model(), plant.control_period)
+    # the numpy backend's output is the kernel's (same diagnostics), without numba's
+    # compilation under valgrind; the law part counts the kernel itself
+    backend = "auto" if name == "law" else "numpy"
+    ctl = make_controller("annibocc", plant.model(), plant.control_period, backend=backend)
     state = np.zeros(4)
     out = ctl.compute(0.0, state, r0)
     if name == "law":
         return lambda: ctl.compute(0.001, state, r0)
+    if name in ("loop", "safe_loop"):
+        return _loop(plant, ref, out, name == "safe_loop")
     if name == "runlog":
-        from twin.hal.sim import SimRig
+        from twin.hal import open_rig
         from twin.run.runlog import RunLog
 
-        rig = SimRig(plant)
+        rig = open_rig("sim:", params=plant)
         rig.open()
+        rig.arm()
         sample = rig.read()
         runlog = RunLog(1 << 16)
         k = itertools.count()
         return lambda: runlog.put_step(next(k) & 0xFFFF, 0.0, sample, r0, out, out.u_d,
                                        0.0, 0.0)
     raise ValueError(f"unknown part {name!r}; choose from {', '.join(PARTS)}")
+
+
+def _loop(plant: object, ref: object, out: object, safe: bool) -> Callable[[], object]:
+    """A closed-loop run of LOOP_STEPS steps with a stand-in law (the ``loop`` parts)."""
+    from controllers.base import ControlOutput
+    from twin.hal import open_rig
+    from twin.hal.sim import SimRig
+    from twin.run.loop import run_closed_loop
+
+    class StandIn:
+        """ANNIBOCC's output every step, as the law returns it (a new ControlOutput)."""
+
+        name = "stand-in"
+
+        def reset(self) -> None:
+            """Nothing to reset."""
+
+        def compute(self, t: float, x: object, r: object) -> ControlOutput:
+            return ControlOutput(out.u_d, out.diagnostics)  # type: ignore[attr-defined]
+
+    rig = open_rig("sim:", params=plant) if safe else SimRig(plant)  # type: ignore[arg-type]
+    law, duration = StandIn(), LOOP_STEPS * plant.control_period  # type: ignore[attr-defined]
+    return lambda: run_closed_loop(law, rig, ref, duration)  # type: ignore[arg-type]
 
 
 def _child(name: str, n: int) -> None:
@@ -108,7 +144,8 @@ def _child(name: str, n: int) -> None:
 
 
 def count(name: str, n: int) -> float:
-    """Instructions per call of part ``name`` (callgrind, ``n`` calls)."""
+    """Instructions per call of part ``name`` (callgrind, ``n`` calls; per step of the loop
+    parts, ``n`` runs)."""
     cmd = ["valgrind", "--tool=callgrind", "--collect-atstart=no",
            "--toggle-collect=starmap_next", "--callgrind-out-file=/dev/null",
            sys.executable, os.path.abspath(__file__), "--child", name, str(n)]
@@ -116,7 +153,7 @@ def count(name: str, n: int) -> float:
     found = re.search(r"Collected\s*:\s*(\d+)", out.stderr)
     if out.returncode != 0 or found is None:
         raise RuntimeError(f"{name}: callgrind failed ({out.returncode}):\n{out.stderr[-2000:]}")
-    return int(found.group(1)) / n
+    return int(found.group(1)) / n / (LOOP_STEPS if name in ("loop", "safe_loop") else 1)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -137,7 +174,8 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     print(f"| part | instructions per call (n = {args.n}) |\n|---|---:|")
     for name in args.parts:
-        print(f"| {name} | {count(name, args.n):,.0f} |", flush=True)
+        n = max(1, args.n // LOOP_STEPS) if name in ("loop", "safe_loop") else args.n
+        print(f"| {name} | {count(name, n):,.0f} |", flush=True)
     return 0
 
 
