@@ -248,7 +248,8 @@ class SafeRig(RigBase):
         """
         if not self.armed:
             raise NotArmed("write() while disarmed: no voltage is applied")
-        if type(u_d) is np.ndarray and u_d.shape == (2,) and u_d.dtype is _F64:
+        pair = type(u_d) is np.ndarray and u_d.shape == (2,) and u_d.dtype is _F64
+        if pair:
             u0, u1 = u_d.tolist()   # voltage_pair's fast path, inline
         else:
             u0, u1 = voltage_pair(u_d)
@@ -266,8 +267,10 @@ class SafeRig(RigBase):
             vp, vy = self._vlim
             s0 = -vp if u0 < -vp else (vp if u0 > vp else u0)
             s1 = -vy if u1 < -vy else (vy if u1 > vy else u1)
-            self.saturated = s0 != u0 or s1 != u1
-            sent = np.array((s0, s1))
+            saturated = self.saturated = s0 != u0 or s1 != u1
+            # the layer's own array (the backend may keep it): a float64 pair inside the
+            # limits is copied as it is (cheaper than an array of the two floats)
+            sent = u_d.copy() if pair and not saturated else np.array((s0, s1))
         self.rig.write(sent)
         self.last_sent = sent
         self._t_last_write = self._t_last_read
