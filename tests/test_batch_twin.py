@@ -197,26 +197,34 @@ def _sensor_rigs() -> list:
     return [PAPER, q, q.replace(encoder_counts_yaw=None, rate_filter_rad_s=None)]
 
 
-def test_the_sensor_model_is_one_function_for_one_rig_and_for_many() -> None:
-    """twin.plant.sensor on a (4,) state and on (N, 4) rows gives the same floats, and
-    quantises half to even like the encoder counts do."""
+def test_the_sensor_model_is_one_function_for_one_channel_and_for_many() -> None:
+    """twin.plant.sensor on one channel's Python floats (Twin) and on (N, 2) arrays
+    (BatchTwin) gives the same floats, zero signs included, and rounds half to even."""
     from twin.plant import sensor
 
     rng = np.random.default_rng(7)
     res = np.array([[0.0, 0.0], [0.01, 0.002], [0.005, 0.0]])
     gain = np.array([[1.0], [0.4], [1.0]])
     x = rng.normal(0.0, 0.3, size=(20, 3, 4))
-    rows = sensor.first_report(x[0], res)
-    singles = [sensor.first_report(x[0, i], res[i]) for i in range(3)]
+    x[3, 1, 0] = -0.004    # reads -0 counts: +0.0, as an integer count
+    angles, rates = sensor.first_report(x[0, :, :2], x[0, :, 2:], res)
+    single = [[sensor.first_report(float(x[0, i, ch]), float(x[0, i, 2 + ch]),
+                                   float(res[i, ch])) for ch in (0, 1)] for i in range(3)]
     for k in range(1, len(x)):
-        rows = sensor.next_report(x[k], rows, res, gain, 1e-3)
-        singles = [sensor.next_report(x[k, i], singles[i], res[i], float(gain[i, 0]), 1e-3)
-                   for i in range(3)]
-        np.testing.assert_array_equal(rows, np.array(singles))
+        angles, rates = sensor.next_report(x[k, :, :2], x[k, :, 2:], angles, rates, res,
+                                           gain, 1e-3)
+        single = [[sensor.next_report(float(x[k, i, ch]), float(x[k, i, 2 + ch]),
+                                      *single[i][ch], float(res[i, ch]), float(gain[i, 0]),
+                                      1e-3) for ch in (0, 1)] for i in range(3)]
+        rows = np.concatenate((angles, rates), axis=1)
+        one = np.array([[s[0][0], s[1][0], s[0][1], s[1][1]] for s in single])
+        np.testing.assert_array_equal(rows.view(np.int64), one.view(np.int64))
     np.testing.assert_array_equal(rows[0], x[-1, 0])          # no encoder: the true state
     np.testing.assert_array_equal(rows[2, [1, 3]], x[-1, 2, [1, 3]])
-    assert sensor.quantise(np.array([0.025, -0.015]), np.array([0.01, 0.01])).tolist() == [
-        0.02, -0.02]
+    halves = np.array([0.025, -0.015, 0.035, -0.004])
+    assert sensor.quantise(halves, 0.01).tolist() == [0.02, -0.02, 0.04, 0.0]
+    assert [sensor.quantise(float(v), 0.01) for v in halves] == [0.02, -0.02, 0.04, 0.0]
+    assert np.signbit(sensor.quantise(halves, 0.01)).tolist() == [False, True, False, False]
 
 
 def test_rigs_with_their_own_sensors_report_as_single_twins_bit_for_bit() -> None:

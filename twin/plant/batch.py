@@ -29,6 +29,7 @@ import os
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from math import isfinite
 from pathlib import Path
 from typing import Any
 
@@ -48,6 +49,9 @@ __all__ = ["BatchTwin", "BatchUnstable", "BatchResult", "run_batch_closed_loop"]
 log = logging.getLogger(__name__)
 
 ParamsSpec = str | Path | HeliParams
+
+_NO_RIGS = np.zeros(0, dtype=int)
+_NO_RIGS.flags.writeable = False
 
 
 class BatchUnstable(SimulationUnstable):
@@ -213,6 +217,9 @@ class BatchTwin:
         vmax = np.array([p.voltage_limits for p in rigs])          # (N, 2)
         self._vmax = vmax
         self._vmin = -vmax
+        #: per channel, the (lowest, highest) voltage of every rig as contiguous columns
+        self._vlim_cols = tuple((np.ascontiguousarray(self._vmin[:, ch]),
+                                 np.ascontiguousarray(vmax[:, ch])) for ch in (0, 1))
         # the sensor model's constants (twin.plant.sensor): (N, 2) resolution, 0 = exact;
         # (N, 1) rate filter gain
         self._res = np.array([p.encoder_resolution for p in rigs])
@@ -281,7 +288,8 @@ class BatchTwin:
         if ids is None:
             self.steps = 0
         x = self.state
-        self._measured[sel] = first_report(x[sel], self._res[sel])
+        angles, rates = first_report(x[sel, :2], x[sel, 2:], self._res[sel])
+        self._measured[sel] = np.concatenate((angles, rates), axis=1)
         return x
 
     # ------------------------------------------------------------------ stepping
@@ -310,7 +318,10 @@ class BatchTwin:
         if u.shape != (self.n_rigs, 2):
             raise ValueError(f"u_d must have shape ({self.n_rigs}, 2), got {u.shape}")
         sel = None if ids is None else np.asarray(ids, dtype=np.int32)
-        if not np.isfinite(u if sel is None else u[sel]).all():
+        given = u if sel is None else u[sel]
+        # a finite sum is the common case; otherwise the elementwise test decides (a sum of
+        # finite commands may overflow)
+        if not (isfinite(given.sum()) or np.isfinite(given).all()):
             raise NonFiniteCommand("non-finite command u_d; state untouched")
         if sel is not None and sel.size == self.n_rigs:
             sel = None
@@ -323,32 +334,38 @@ class BatchTwin:
         x = self.state
         if self._quantised:
             rows = slice(None) if sel is None else sel
-            self._measured[rows] = next_report(x[rows], self._measured[rows], self._res[rows],
-                                               self._rate_gain[rows], self.control_period)
+            last = self._measured[rows]
+            angles, rates = next_report(x[rows, :2], x[rows, 2:], last[:, :2], last[:, 2:],
+                                        self._res[rows], self._rate_gain[rows],
+                                        self.control_period)
+            self._measured[rows] = np.concatenate((angles, rates), axis=1)
         if failed.size:
             raise BatchUnstable(failed, reasons)
         return x
 
     def _advance_all(self, u: np.ndarray) -> None:
         """One control period for every rig, on whole columns (no fancy indexing)."""
-        tau, tmp = self._tau, self._scratch
+        tmp = self._scratch
         if self._servo_cols is not None:
             self._servo_cols[0][:] = u[:, 0]
             self._servo_cols[1][:] = u[:, 1]
-        vmin, vmax = self._vmin, self._vmax
         for _ in range(self.n_substeps):
             for ch in (0, 1):
+                lo, hi = self._vlim_cols[ch]
                 if self._follower is not None:
                     drive, slack = self._follower[ch]
                     np.add(drive, slack, out=tmp)
+                    np.maximum(tmp, lo, out=tmp)
                 else:
-                    tmp[:] = u[:, ch]
-                np.clip(tmp, vmin[:, ch], vmax[:, ch], out=tmp)
-                tau[:, ch] = tmp
-                self._motor_cols[ch][:] = tmp
+                    np.maximum(u[:, ch], lo, out=tmp)
+                # np.clip's floats (NaN included) as maximum then minimum, straight into the
+                # motor's ctrl column
+                np.minimum(tmp, hi, out=self._motor_cols[ch])
             if self._spin_cols is not None:
                 set_air_ctrl(self.idx, self._qvel, self._ctrl)
             self._step_batch(None)
+        for ch in (0, 1):      # tau: what the motors applied in the last substep
+            self._tau[:, ch] = self._motor_cols[ch]
 
     def _advance_some(self, u: np.ndarray, sel: np.ndarray) -> None:
         """:meth:`_advance_all` for the rigs ``sel`` only."""
@@ -387,6 +404,9 @@ class BatchTwin:
         """Rigs (among ``sel``) with a new MuJoCo warning, a MuJoCo error or a non-finite state."""
         b = self._batch
         warn = b.warning[..., 1]           # (N, mjNWARNING) of mjWarningStat.number
+        if (sel is None and not b.status.any() and (warn == self._warnings).all()
+                and isfinite(b.state.sum())):
+            return _NO_RIGS, []     # the common case, without a per-rig mask
         rows = slice(None) if sel is None else sel
         new = warn[rows] > self._warnings[rows]
         finite = np.isfinite(b.state[rows]).all(axis=1)

@@ -6,19 +6,22 @@ first-order low-pass ``w s / (s + w)`` (gain per sample
 :func:`~twin.plant.equations.rate_filter_gain`; 1 where the preset gives no cutoff). A
 channel whose resolution is 0 has no encoder: it reports the true angle and rate.
 
-The functions work on arrays whose last axis is the channel: a single
-:class:`~twin.plant.twin.Twin` passes one rig's ``(4,)`` state, a
-:class:`~twin.plant.batch.BatchTwin` its ``(N, 4)`` rows, and both get the same floats.
+The functions are plain arithmetic, so the same code runs on one channel's Python floats (a
+single :class:`~twin.plant.twin.Twin`, per channel: numpy's per-call cost on two numbers
+would double its step) and on arrays (a :class:`~twin.plant.batch.BatchTwin`'s ``(N, 2)``
+columns), and gives the same floats on both.
 
-=============  ==========================================================  =====
-name           meaning                                                     unit
-=============  ==========================================================  =====
-``x``          true state [theta, psi, theta_dot, psi_dot]                 rad, rad/s
-``measured``   the last report [theta, psi, theta_dot, psi_dot]            rad, rad/s
-``resolution`` encoder step of each channel [pitch, yaw]; 0 = exact        rad
-``gain``       rate filter gain per sample (scalar, or one per rig)        --
-``period``     sample period                                               s
-=============  ==========================================================  =====
+==============  ====================================================  ==========
+name            meaning                                               unit
+==============  ====================================================  ==========
+``angle``       true angle now (theta or psi)                         rad
+``rate``        true rate now                                         rad/s
+``last_angle``  the last reported angle                               rad
+``last_rate``   the last reported rate                                rad/s
+``resolution``  the channel's encoder step; 0 = no encoder (exact)    rad
+``gain``        rate filter gain per sample                           --
+``period``      sample period                                         s
+==============  ====================================================  ==========
 """
 
 from __future__ import annotations
@@ -27,33 +30,46 @@ import numpy as np
 
 __all__ = ["quantise", "first_report", "next_report"]
 
+#: one channel's Python float, or an array of channels
+Value = float | np.ndarray
 
-def quantise(angles: np.ndarray, resolution: np.ndarray) -> np.ndarray:
-    """Encoder readings of ``angles`` [theta, psi] (rad): the nearest multiple of each
-    channel's ``resolution`` (ties to even), the angle itself where the resolution is 0."""
+#: Adding and subtracting 1.5 * 2**52 rounds a double to a whole number, ties to even, with
+#: two additions that work alike on floats and arrays (as ``round`` and ``np.rint`` do, for
+#: any count below 2**51: an angle of 1e12 rad at the finest encoder).
+_ROUNDER = 1.5 * 2.0 ** 52
+
+
+def _pick(encoded: bool | np.ndarray, reading: Value, exact: Value) -> Value:
+    """``reading`` where the channel has an encoder, else ``exact`` (elementwise on arrays)."""
+    if encoded is True:        # one channel (a float compared: the bool singletons)
+        return reading
+    if encoded is False:
+        return exact
+    return np.where(encoded, reading, exact)
+
+
+def quantise(angle: Value, resolution: Value) -> Value:
+    """The encoder reading of ``angle``: the nearest multiple of ``resolution`` (> 0), ties
+    to even."""
+    return ((angle / resolution + _ROUNDER) - _ROUNDER) * resolution
+
+
+def first_report(angle: Value, rate: Value, resolution: Value) -> tuple[Value, Value]:
+    """``(angle, rate)`` reported at a reset: the reading and a rate of 0 where there is an
+    encoder (no earlier reading to differentiate), else the true values."""
     encoded = resolution > 0
-    # + 0.0: a count of -0 reads as +0, as an encoder's integer count does
-    counts = np.rint(angles / np.where(encoded, resolution, 1.0)) + 0.0
-    return np.where(encoded, counts * resolution, angles)
+    reading = quantise(angle, _pick(encoded, resolution, 1.0))
+    return _pick(encoded, reading, angle), _pick(encoded, 0.0, rate)
 
 
-def first_report(x: np.ndarray, resolution: np.ndarray) -> np.ndarray:
-    """The report at a reset to the true state ``x``: quantised angles and a rate of 0
-    where there is an encoder (no earlier reading to differentiate), else ``x`` itself."""
-    angles = quantise(x[..., :2], resolution)
-    rates = np.where(resolution > 0, 0.0, x[..., 2:])
-    return np.concatenate((angles, rates), axis=-1)
+def next_report(angle: Value, rate: Value, last_angle: Value, last_rate: Value,
+                resolution: Value, gain: Value, period: float) -> tuple[Value, Value]:
+    """``(angle, rate)`` reported one sample after ``(last_angle, last_rate)``.
 
-
-def next_report(x: np.ndarray, measured: np.ndarray, resolution: np.ndarray,
-                gain: float | np.ndarray, period: float) -> np.ndarray:
-    """The report one sample after ``measured``, from the true state ``x`` now.
-
-    The rate of an encoded channel is ``r + gain ((q - q_prev) / period - r)``: the finite
-    difference of the readings ``q_prev`` -> ``q`` low-pass filtered from the last rate ``r``.
+    The rate of an encoded channel is ``r + gain ((q - q_last) / period - r)``: the finite
+    difference of the readings ``q_last`` -> ``q``, low-pass filtered from the last rate r.
     """
-    angles = quantise(x[..., :2], resolution)
-    last = measured[..., 2:]
-    filtered = last + gain * ((angles - measured[..., :2]) / period - last)
-    rates = np.where(resolution > 0, filtered, x[..., 2:])
-    return np.concatenate((angles, rates), axis=-1)
+    encoded = resolution > 0
+    reading = quantise(angle, _pick(encoded, resolution, 1.0))
+    filtered = last_rate + gain * ((reading - last_angle) / period - last_rate)
+    return _pick(encoded, reading, angle), _pick(encoded, filtered, rate)

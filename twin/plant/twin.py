@@ -16,10 +16,12 @@ from __future__ import annotations
 import logging
 import math
 from dataclasses import dataclass
+from math import isfinite
 from pathlib import Path
 
 import mujoco
 import numpy as np
+from mujoco import mj_step
 
 from twin.errors import NonFiniteCommand, SimulationUnstable, TimingError
 from twin.plant.equations import rate_filter_gain
@@ -36,7 +38,6 @@ log = logging.getLogger(__name__)
 #: qvel of the rig and of the gear slack, ctrl, the solver's warm start, ...), everything
 #: a step depends on, so that restoring it reproduces a trajectory bit for bit.
 _MJ_STATE = mujoco.mjtState.mjSTATE_INTEGRATION
-_F64 = np.dtype(float)
 
 
 @dataclass(frozen=True)
@@ -115,9 +116,10 @@ class Twin:
         self.control_period = n * dt
         self.idx = idx = ModelIndex.of(self.model)
         vmax = self.params.voltage_limits
-        #: the encoders' resolution [pitch, yaw], rad (0: exact); see twin.plant.sensor
-        self._resolution = np.array(self.params.encoder_resolution, dtype=float)
-        self._quantised = bool(np.any(self._resolution > 0))
+        #: the encoders' resolution (pitch, yaw), rad (0: exact); see twin.plant.sensor
+        res = self.params.encoder_resolution
+        self._resolution = (float(res[0]), float(res[1]))
+        self._quantised = bool(np.any(res > 0))
         #: qpos, qpos, qvel, qvel addresses of [theta, psi, theta_dot, psi_dot]
         self._state_at = (*idx.qpos, *idx.dof)
         self._tachometers = bool(self.params.tachometers) and idx.spin is not None
@@ -129,6 +131,7 @@ class Twin:
         self._qpos_mv, self._qvel_mv = memoryview(d.qpos), memoryview(d.qvel)
         self._ctrl_mv = memoryview(d.ctrl)
         self._warn_number = d.warning.number
+        self._warn_mv = memoryview(self._warn_number)   # the counters, read as Python ints
         self._vlim = (float(vmax[0]), float(vmax[1]))
         #: the follower's qpos addresses (drive, slack) per channel; None without backlash
         self._follower_at = (None if idx.drive is None
@@ -141,9 +144,12 @@ class Twin:
         self._tau = (0.0, 0.0)
         self._u_d = (0.0, 0.0)
         self._steps = 0
-        #: the encoders' last report [theta, psi, theta_dot, psi_dot] (rad, rad/s)
-        self._measured = np.zeros(4)
+        #: the encoders' last report (theta, psi, theta_dot, psi_dot), rad and rad/s
+        self._measured = (0.0, 0.0, 0.0, 0.0)
         self._warning_counts: list[int] = [0] * len(self._warn_number)
+        #: what every step uses, fixed at construction and unpacked once per step
+        self._plan = (self.model, d, self._qpos_mv, self._qvel_mv, self._ctrl_mv, idx.servo,
+                      idx.motor, self._follower_at, self._air_idx, self._vlim, range(n))
         self.reset()
 
     # ------------------------------------------------------------------ lifecycle
@@ -194,7 +200,11 @@ class Twin:
         mujoco.mj_forward(self.model, d)
         self._warning_counts = self._warn_number.tolist()
         x = self.state
-        self._measured = first_report(x, self._resolution)
+        theta, psi, theta_dot, psi_dot = x.tolist()
+        rp, ry = self._resolution
+        a0, r0 = first_report(theta, theta_dot, rp)
+        a1, r1 = first_report(psi, psi_dot, ry)
+        self._measured = (a0, a1, r0, r1)
         return x
 
     def step(self, u_d: np.ndarray | tuple[float, float]) -> None:
@@ -210,27 +220,25 @@ class Twin:
         SimulationUnstable
             If MuJoCo warns or the state becomes non-finite.
         """
-        if type(u_d) is np.ndarray and u_d.shape == (2,) and u_d.dtype is _F64:
-            u0, u1 = u_d.tolist()    # voltage_pair's fast path, without the call
-        else:
+        # A float array of shape (2,) (what the loop and the laws send) without voltage_pair's
+        # checks: its tolist() gives two Python floats, and anything else goes through it.
+        try:
+            u0, u1 = u_d.tolist()
+        except (AttributeError, TypeError, ValueError):
+            u0 = u1 = None
+        if type(u0) is not float or type(u1) is not float:
             u0, u1 = voltage_pair(u_d)
-        isfinite = math.isfinite
         if not (isfinite(u0) and isfinite(u1)):
             raise NonFiniteCommand(f"non-finite command u_d={[u0, u1]}; state untouched")
-        m, d = self.model, self.data
-        qpos, ctrl = self._qpos_mv, self._ctrl_mv
         self._u_d = (u0, u1)
-        idx = self.idx
-        if idx.servo is not None:
-            ctrl[idx.servo[0]] = u0
-            ctrl[idx.servo[1]] = u1
-        vp, vy = self._vlim
-        mp, my = idx.motor
-        follower, air = self._follower_at, self._air_idx
+        m, d, qpos, qvel, ctrl, servo, motor, follower, air, vlim, substeps = self._plan
+        if servo is not None:
+            ctrl[servo[0]] = u0
+            ctrl[servo[1]] = u1
+        mp, my = motor
+        vp, vy = vlim
         t0, t1 = self._tau
-        step = mujoco.mj_step
-        qvel = self._qvel_mv
-        for _ in range(self.n_substeps):
+        for _ in substeps:
             if air is not None:
                 # thrust and drag of the rotor speeds at the start of the physics step
                 set_air_ctrl(air, qvel, ctrl)
@@ -246,23 +254,35 @@ class Twin:
             t1 = -vy if t1 < -vy else (vy if t1 > vy else t1)
             ctrl[mp] = t0
             ctrl[my] = t1
-            step(m, d)
+            mj_step(m, d)
         self._tau = (t0, t1)
         self._steps += 1
-        # _check inline (the common case: the warning counters unchanged, a finite state)
-        if (self._warn_number.tolist() != self._warning_counts
-                or not isfinite(sum(qpos) + sum(qvel))):
+        # _check inline (the common case: the warning counters unchanged, finite velocities).
+        # The velocities suffice here: the positions were finite before the step (checked
+        # then, or MuJoCo warns at its start), and a finite velocity integrates to finite
+        # positions.
+        if self._warn_mv.tolist() != self._warning_counts or not isfinite(sum(qvel)):
             self._check()
         if self._quantised:
-            self._measured = next_report(self.state, self._measured, self._resolution,
-                                         self._rate_gain, self.control_period)
+            self._update_measurement()
+
+    def _update_measurement(self) -> None:
+        """The encoders' report after a step (twin.plant.sensor, one channel at a time)."""
+        qpos, qvel = self._qpos_mv, self._qvel_mv
+        a, b, c, e = self._state_at
+        rp, ry = self._resolution
+        g, dt = self._rate_gain, self.control_period
+        p0, p1, r0, r1 = self._measured
+        a0, r0 = next_report(qpos[a], qvel[c], p0, r0, rp, g, dt)
+        a1, r1 = next_report(qpos[b], qvel[e], p1, r1, ry, g, dt)
+        self._measured = (a0, a1, r0, r1)
 
     def get_state(self) -> TwinState:
         """A snapshot of the whole twin (physics, gear slack, sensor filters, counters)."""
         physics = np.empty(mujoco.mj_stateSize(self.model, _MJ_STATE))
         mujoco.mj_getState(self.model, self.data, physics, _MJ_STATE)
         physics.flags.writeable = False
-        theta, psi, theta_dot, psi_dot = self._measured.tolist()
+        theta, psi, theta_dot, psi_dot = self._measured
         return TwinState(physics=physics, tau=self._tau, u_d=self._u_d, steps=self._steps,
                          measured_angles=(theta, psi), measured_rates=(theta_dot, psi_dot))
 
@@ -284,7 +304,7 @@ class Twin:
                            _MJ_STATE)
         mujoco.mj_forward(self.model, self.data)
         self._tau, self._u_d, self._steps = state.tau, state.u_d, state.steps
-        self._measured = np.array(state.measured_angles + state.measured_rates, dtype=float)
+        self._measured = tuple(float(v) for v in state.measured_angles + state.measured_rates)
         self._warning_counts = self._warn_number.tolist()
 
     # ------------------------------------------------------------------ accessors
@@ -295,7 +315,7 @@ class Twin:
         qpos, qvel = self._qpos_mv, self._qvel_mv
         a, b, c, e = self._state_at
         true = np.array((qpos[a], qpos[b], qvel[c], qvel[e]))
-        measured = self._measured.copy() if self._quantised else true.copy()
+        measured = np.array(self._measured) if self._quantised else true.copy()
         rotors = self.rotor_speed if self._tachometers else None
         return self._steps, self.data.time, true, measured, np.array(self._tau), rotors
 
@@ -311,7 +331,7 @@ class Twin:
         """Sensor view of the state, rad and rad/s (quantised where encoders exist)."""
         if not self._quantised:
             return self.state
-        return self._measured.copy()
+        return np.array(self._measured)
 
     @property
     def tau(self) -> np.ndarray:
