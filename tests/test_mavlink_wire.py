@@ -6,6 +6,7 @@ from __future__ import annotations
 import os
 import struct
 
+import numpy as np
 import pytest
 
 from twin.hal.mavlink.codec import CRC_EXTRA, PAYLOAD_LEN, Framer, decode, x25_crc
@@ -60,6 +61,30 @@ def test_frames_are_pymavlinks_byte_for_byte(key: bytes | None) -> None:
         assert mine.seq == ref.seq and mine.signing.timestamp == ref.signing.timestamp
 
 
+@pytest.mark.parametrize("key", [None, os.urandom(32)], ids=["unsigned", "signed"])
+@pytest.mark.parametrize("exact", [True, False], ids=["exact", "float32"])
+def test_the_rigs_answer_is_pymavlinks_three_frames(key: bytes | None, exact: bool) -> None:
+    """Framer.sample (the served twin's datagram) is pymavlink's DEBUG_FLOAT_ARRAY,
+    ACTUATOR_OUTPUT_STATUS and HIL_STATE_QUATERNION packed in turn, byte for byte."""
+    ref, mine = codec(key), codec(key)
+    data = [1.5, -2.25, 3e-8] + [0.0] * 55
+    q, rates = (0.9, 0.1, -0.2, 0.3), (0.5, -0.25, 2.0)
+    refs = [m for m in (
+        ref.debug_float_array_encode(9000, b"H2D_X64", 1, data) if exact else None,
+        ref.actuator_output_status_encode(9000, (1 << 31) | 3, [1.0, -2.0, 0.0, 4.0, 7.5]
+                                          + [0.0] * 27),
+        ref.hil_state_quaternion_encode(9000, q, *rates, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0))
+        if m is not None]
+    expected = b""
+    for msg in refs:
+        expected += msg.pack(ref)
+        ref.seq = (ref.seq + 1) % 256
+    ex = (b"H2D_X64", 1, struct.pack("<3f", *data[:3])) if exact else None
+    got = Framer(mine).sample(9000, q, rates, (1 << 31) | 3, [1.0, -2.0, 0.0, 4.0, 7.5], ex)
+    assert got == expected
+    assert mine.seq == ref.seq and mine.signing.timestamp == ref.signing.timestamp
+
+
 def test_decode_reads_pymavlink_frames_and_rejects_a_bad_crc() -> None:
     mav = codec(None)
     parser = mavlink2.MAVLink(None)
@@ -89,6 +114,18 @@ def test_crc_is_mavlinks_x25() -> None:
 def test_split3_bytes_is_split3() -> None:
     values = [0.1, -0.0, 1e-35, 3.4e38, 1e39, float("nan"), float("inf"), -7.25, 2.0 / 3.0]
     assert split3_bytes(values) == split3(values).astype("<f4").tobytes()
+
+
+def test_split3_bytes_fast_path_is_split3() -> None:
+    """Finite values within float32 (the twin's every step) take the struct path; one
+    non-finite or too large value anywhere sends the whole list down the general one."""
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        values = (rng.standard_normal(13) * 10.0 ** rng.integers(-20, 20, 13)).tolist()
+        assert split3_bytes(values) == split3(values).astype("<f4").tobytes()
+    for bad in (float("nan"), float("-inf"), 1e39, -3.5e38):
+        values = [0.25, bad, -1.0 / 3.0]
+        assert split3_bytes(values) == split3(values).astype("<f4").tobytes()
 
 
 @pytest.mark.network   # a UDP connection on loopback

@@ -126,6 +126,42 @@ class Framer:
         mav.seq = (mav.seq + 1) & 0xFF
         return out
 
+    def frames(self, items: tuple[tuple[int, bytes], ...]) -> bytes:
+        """The frames of ``items`` ((message id, payload) pairs) back to back, as
+        :meth:`frame` of each in turn gives them (one datagram's worth: the sequence number
+        and the codec's attributes looked up once)."""
+        mav = self.mav
+        if mav.signing.sign_outgoing:
+            return b"".join([self.frame(msgid, payload) for msgid, payload in items])
+        seq, system, component = mav.seq, mav.srcSystem, mav.srcComponent
+        out = []
+        for msgid, payload in items:
+            p = payload.rstrip(b"\x00") or payload[:1]
+            body = _HEADER.pack(MAGIC_V2, len(p), 0, 0, seq, system, component,
+                                msgid & 0xFFFF, msgid >> 16) + p
+            out.append(body)
+            out.append(_crc(body[1:], msgid).to_bytes(2, "little"))
+            seq = (seq + 1) & 0xFF
+        mav.seq = seq
+        return b"".join(out)
+
+    def sample(self, time_usec: int, q: tuple[float, float, float, float],
+               rates: tuple[float, float, float], active: int, actuator: list[float],
+               exact: tuple[bytes, int, bytes] | None) -> bytes:
+        """The served twin's answer to a step as one datagram: ``DEBUG_FLOAT_ARRAY``
+        (``exact`` = (name, array id, data bytes), or None: left out),
+        ``ACTUATOR_OUTPUT_STATUS`` and ``HIL_STATE_QUATERNION`` (``rates`` the body
+        rates p, q, r), the same bytes as :meth:`debug_float_array`,
+        :meth:`actuator_output_status` and :meth:`hil_state_quaternion` in turn."""
+        aos = (ACTUATOR_OUTPUT_STATUS,
+               _AOS_HEADS[len(actuator)].pack(time_usec, active, *actuator))
+        hsq = (HIL_STATE_QUATERNION, _HSQ_HEAD.pack(time_usec, *q, *rates))
+        if exact is None:
+            return self.frames((aos, hsq))
+        name, array_id, data = exact
+        return self.frames(((DEBUG_FLOAT_ARRAY, _DFA_HEAD.pack(time_usec, array_id, name)
+                             + data), aos, hsq))
+
     def hil_actuator_controls(self, time_usec: int, controls: list[float], mode: int,
                               flags: int) -> bytes:
         """``HIL_ACTUATOR_CONTROLS`` (16 controls) as one frame.

@@ -611,25 +611,26 @@ class MavlinkRig(RigBase):
         self._complete(time_usec, hsq, aos, ex if self.exact else None)
 
     def _complete(self, time_usec: int, hsq: Any, aos: Any, ex: Any) -> None:
-        seq = usec_to_step(time_usec, self.period)
+        # every step: scalar Python, one array for the exact state's parts (views of it)
         active = int(aos.active)
         flags = {"rig_armed": bool(active & ACTIVE_ARMED),
                  "rig_watchdog": bool(active & ACTIVE_WATCHDOG)}
-        stop = STOP_CAUSES.get((active >> STOP_SHIFT) & STOP_MASK, "unknown")
-        if stop != "none":
-            flags[f"rig_stop_{stop}"] = True
+        code = (active >> STOP_SHIFT) & STOP_MASK
+        if code:
+            flags[f"rig_stop_{STOP_CAUSES.get(code, 'unknown')}"] = True
         if active & ACTIVE_SENSOR_FAULT:   # kept by the rig for the rest of the session
             flags["rig_sensor_fault"] = True
         rotors = (np.array([aos.actuator[i] for i in ROTOR_SPEED_SLOTS], dtype=float)
                   if active & ACTIVE_ROTOR_SPEED else None)
         if ex is not None:
-            d = ex.data  # float32 [hi(13), mid(13), lo(13)]: joined as (hi + mid) + lo,
-            n = EXACT_DOUBLES   # the sign of a zero from hi, iterated in C (map)
+            d = ex.data          # float32 [hi(13), mid(13), lo(13)]: joined as
+            n = EXACT_DOUBLES        # (hi + mid) + lo, the sign of a zero from hi, in C
             hi = d[:n]
-            v = list(map(copysign, map(add, map(add, hi, d[n:2 * n]), d[2 * n:3 * n]), hi))
-            t, state, tau = v[0], np.array(v[1:5]), np.array(v[5:7])
-            true_state = np.array(v[9:13])
-            amp = (v[7], v[8])
+            v = np.array(list(map(copysign, map(add, map(add, hi, d[n:2 * n]),
+                                                d[2 * n:3 * n]), hi)))
+            t, state, tau, true_state = float(v[0]), v[1:5], v[5:7], v[9:13]
+            amp = (float(v[7]), float(v[8]))
+            psi = float(v[2])
         else:
             t = time_usec * 1e-6
             pitch, yaw = quaternion_to_pitch_yaw(np.asarray(hsq.attitude_quaternion))
@@ -637,9 +638,11 @@ class MavlinkRig(RigBase):
             tau = np.array(aos.actuator[:2], dtype=float)
             true_state = None
             amp = (float(aos.actuator[2]), float(aos.actuator[3]))
-        if math.isfinite(float(state[1])):
-            self._psi_prev = float(state[1])
-        self._latest = StateSample(seq, t, state, tau, true_state, flags, rotors)
+            psi = float(state[1])
+        if math.isfinite(psi):
+            self._psi_prev = psi
+        self._latest = StateSample(usec_to_step(time_usec, self.period), t, state, tau,
+                                   true_state, flags, rotors)
         self._latest_amp = amp
 
     def _from_ned(self, pitch: float, yaw: float, q: float, r: float) -> np.ndarray:

@@ -30,6 +30,7 @@ from operator import sub
 import numpy as np
 
 _F32 = struct.Struct("<f")
+_F32N: dict[int, struct.Struct] = {}   # "<nf" for each length n split
 
 __all__ = [
     "RIG_SYSTEM_ID", "RIG_COMPONENT_ID", "HOST_SYSTEM_ID", "HOST_COMPONENT_ID",
@@ -218,13 +219,29 @@ def split3_pair(a: float, b: float) -> list[float]:
 
 def split3_bytes(values: list[float]) -> bytes:
     """:func:`split3` of Python floats as the little-endian float32 bytes of [hi..., mid...,
-    lo...] (the served twin's per-step path: ``array`` converts in C; non-finite values
-    and values beyond float32 give a non-finite hi and zero mid and lo, as in
-    :func:`split3`)."""
+    lo...] (the served twin's per-step path: one ``struct`` call packs each part and the
+    residuals are taken with C-level iteration; non-finite values and values beyond float32
+    give a non-finite hi and zero mid and lo, as in :func:`split3`)."""
+    n = len(values)
+    s = _F32N.get(n)
+    if s is None:
+        s = _F32N[n] = struct.Struct(f"<{n}f")
+    try:
+        hb = s.pack(*values)
+    except OverflowError:     # a finite value beyond float32: the general path
+        return _split3_bytes_general(values)
+    r = list(map(sub, values, s.unpack(hb)))
+    if not isfinite(sum(r)):  # each residual is tiny, so their sum is finite unless one is not
+        return _split3_bytes_general(values)
+    mb = s.pack(*r)
+    return hb + mb + s.pack(*map(sub, r, s.unpack(mb)))
+
+
+def _split3_bytes_general(values: list[float]) -> bytes:
+    """:func:`split3_bytes` for any values (``array`` gives Inf for a finite value beyond
+    float32, as numpy does)."""
     hi = array("f", values)
-    r = list(map(sub, values, hi))       # iterated in C (map); each residual is tiny, so
-    if not isfinite(sum(r)):             # their sum is finite unless one is not
-        r = [d - h if isfinite(h) else 0.0 for d, h in zip(values, hi, strict=True)]
+    r = [d - h if isfinite(h) else 0.0 for d, h in zip(values, hi, strict=True)]
     mid = array("f", r)
     lo = array("f", map(sub, r, mid))
     hi.extend(mid)

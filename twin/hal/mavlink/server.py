@@ -272,9 +272,12 @@ class RigServer:
         self._armed_wall = 0.0
         self._owner_heartbeat = 0.0
         self._former: tuple[Address, float] | None = None
-        #: the last sample sent: (step, HIL_STATE_QUATERNION, ACTUATOR_OUTPUT_STATUS and
-        #: H2D_X64 fields), answered again to a resent command of the step before
-        self._answer: tuple[int, tuple, tuple, bytes | None] | None = None
+        #: the last sample sent: (step, time_usec, quaternion, body rates, active bits,
+        #: actuator values, H2D_X64 (name, id, bytes) or None), answered again to a resent
+        #: command of the step before
+        self._answer: tuple[int, int, tuple, tuple, int, list, tuple | None] | None = None
+        #: Twin.sample (a served HAL rig has none: its properties one by one)
+        self._twin_sample = getattr(self.twin, "sample", None)
         self._peers: BoundedTable = BoundedTable(_MAX_PEERS)
         self._refusal_text: BoundedTable = BoundedTable(_MAX_PEERS)
         self._frozen: tuple[float, np.ndarray] | None = None  #: (t, measured) held by freeze
@@ -610,44 +613,46 @@ class RigServer:
         if to is None:
             return False
         tw = self.twin
-        meas, t_meas = tw.measured, tw.time
+        sample = self._twin_sample
+        if sample is not None:   # Twin.sample(): the arrays in one call
+            steps, t_meas, true, meas, tau, rotors = sample()
+        else:
+            steps, t_meas, true, meas, tau = tw.steps, tw.time, tw.state, tw.measured, tw.tau
+            rotors = tw.measured_rotor_speed
         if self.faults and self.armed:
             t_meas, meas = self._sensor_faults(t_meas, meas, time.perf_counter())
         theta, psi, dtheta, dpsi = meas.tolist()
-        tau0, tau1 = tw.tau.tolist()
+        tau0, tau1 = tau.tolist()
         a0, a1 = self.applied.tolist()
-        usec = step_to_usec(tw.steps, self.period)
+        usec = step_to_usec(steps, self.period)
+        live = self.armed and not self.watchdog_latched
         active = ((ACTIVE_ARMED if self.armed else 0)
                   | (ACTIVE_WATCHDOG if self.watchdog_latched else 0)
-                  | (0b11 if self.outputs_live else 0)
+                  | (0b11 if live else 0)
                   | (ACTIVE_SENSOR_FAULT if self.sensor_fault else 0)
                   | (_STOP_CODES[self.stop_cause] << STOP_SHIFT))
         yaw_rate_ned = -dpsi
         q = euler_to_quaternion(theta, wrap_to_pi(-psi)) if math.isfinite(theta + psi) \
             else (math.nan,) * 4
-        hsq = (usec, q, -yaw_rate_ned * math.sin(theta), dtheta,
-               yaw_rate_ned * math.cos(theta))
-        rotors = tw.measured_rotor_speed
+        rates = (-yaw_rate_ned * math.sin(theta), dtheta, yaw_rate_ned * math.cos(theta))
         if rotors is None:
-            aos = (usec, active, [tau0, tau1, a0, a1])
+            actuator = [tau0, tau1, a0, a1]
         else:   # the profile's optional rotor speeds (tachometers)
-            aos = (usec, active | ACTIVE_ROTOR_SPEED, [tau0, tau1, a0, a1, *rotors.tolist()])
+            active |= ACTIVE_ROTOR_SPEED
+            actuator = [tau0, tau1, a0, a1, *rotors.tolist()]
         exact = None
         if self.exact:
-            exact = split3_bytes([t_meas, theta, psi, dtheta, dpsi, tau0, tau1, a0, a1,
-                                  *tw.state.tolist()])
-        self._answer = (tw.steps, hsq, aos, exact)
+            exact = (_EXACT_NAME, EXACT_STATE_ARRAY_ID, split3_bytes(
+                [t_meas, theta, psi, dtheta, dpsi, tau0, tau1, a0, a1, *true.tolist()]))
+        self._answer = (steps, usec, q, rates, active, actuator, exact)
         self._emit(self._frame_answer(), to)
         return True
 
     def _frame_answer(self) -> bytes:
         """The datagram of :attr:`_answer` (framed again each time: a fresh sequence number
         and signing timestamp, so that a resent answer is not dropped as a replay)."""
-        _, hsq, aos, exact = self._answer
-        f = self.conn.framer()
-        head = b"" if exact is None else f.debug_float_array(
-            hsq[0], _EXACT_NAME, EXACT_STATE_ARRAY_ID, exact)
-        return head + f.actuator_output_status(*aos) + f.hil_state_quaternion(*hsq)
+        _, usec, q, rates, active, actuator, exact = self._answer
+        return self.conn.framer().sample(usec, q, rates, active, actuator, exact)
 
     def _sensor_faults(self, t_meas: float, meas: np.ndarray, now: float
                        ) -> tuple[float, np.ndarray]:
