@@ -205,9 +205,11 @@ _SERVING_PORT = re.compile(r"serving the .* twin on \S+:(\d+)")
 
 
 #: ``cpu``: a ``sitecustomize`` that sets the lockstep wait's policy before the host or the
-#: rig imports it (this tree's modules, or the older single-module layout), from
-#: ``H2D_CHECK_SPIN``: ``never`` (``LOCKSTEP_SPIN_S`` = 0: both wait in ``select``),
-#: ``always`` (the spinning poll's preemption check off); ``adaptive`` changes nothing
+#: rig opens a connection, from ``H2D_CHECK_SPIN``: in a tree with
+#: ``profile.LOCKSTEP_SPIN_POLICY`` it sets that (``adaptive``, ``always``, ``never``); in an
+#: older one (this tree's modules before it, or the single-module layout) ``never`` sets
+#: ``LOCKSTEP_SPIN_S`` = 0 (both wait in ``select``) and ``always`` turns the spinning poll's
+#: preemption check off; ``adaptive`` changes nothing there
 _SPIN_POLICY = textwrap.dedent("""
     import importlib, os
     mode = os.environ.get("H2D_CHECK_SPIN", "adaptive")
@@ -216,7 +218,10 @@ _SPIN_POLICY = textwrap.dedent("""
             p = importlib.import_module(name)
         except ImportError:
             continue
-        if mode == "never":
+        if hasattr(p, "LOCKSTEP_SPIN_POLICY"):
+            p.LOCKSTEP_SPIN_POLICY = mode
+            mode = "set"
+        elif mode == "never":
             p.LOCKSTEP_SPIN_S = 0.0
         break
     for name in ("twin.hal.mavlink.link", "twin.hal.mavlink_link"):
@@ -605,8 +610,10 @@ def main() -> int:
                    help="watchdog: rig --rt-priority N")
     p.add_argument("--spin", action="append", default=None,
                    choices=("adaptive", "always", "never"),
-                   help="cpu: the lockstep wait (repeatable, interleaved): this tree's "
-                        "adaptive spin, always spin, never (select: the work alone)")
+                   help="cpu: the lockstep wait (repeatable, interleaved; "
+                        "twin/hal/mavlink/profile.py LOCKSTEP_SPIN_POLICY is the default): "
+                        "adaptive spin, always spin (judged by hits only), never (poll: "
+                        "the work alone)")
     p.add_argument("--realtime", action="store_true", help="flood: a real-time rig")
     p.add_argument("--sockets", type=int, default=1, help="flood: flooding sockets")
     p.add_argument("--unsigned", action="store_true", help="flood: no signing key")

@@ -39,6 +39,7 @@ from typing import Any
 from pymavlink.dialects.v20 import common as mavlink2
 
 from twin.hal.base import RigError
+from twin.hal.mavlink import profile
 from twin.hal.mavlink.bounded import BoundedTable
 from twin.hal.mavlink.codec import (
     CHECKSUM_LEN,
@@ -85,6 +86,7 @@ except ImportError:  # not a Unix: no preemption count, spinning judged by its h
 else:
     _rusage = resource.getrusage
     _RUSAGE_WHO = getattr(resource, "RUSAGE_THREAD", resource.RUSAGE_SELF)
+_HAS_POLL = hasattr(select, "poll")
 _SPIN_SCORE_MAX = 8   # spin while score >= 0: +1 a hit, -_SPIN_MISS_COST a miss (>80 % hits)
 _SPIN_MISS_COST = 4
 
@@ -151,6 +153,11 @@ class MavConnection:
         only correctly signed, fresh frames.
     allow_remote
         Permit a listening transport (``udpin``, ``tcpin``) on a non-loopback address.
+    spin_policy
+        How :meth:`poll` waits when asked to spin (one of
+        :data:`~twin.hal.mavlink.profile.SPIN_POLICIES`; default
+        :data:`~twin.hal.mavlink.profile.LOCKSTEP_SPIN_POLICY`, read when the connection
+        opens).
 
     Raises
     ------
@@ -161,7 +168,15 @@ class MavConnection:
     """
 
     def __init__(self, uri: str, *, system_id: int, component_id: int,
-                 signing: SigningState | None = None, allow_remote: bool = False) -> None:
+                 signing: SigningState | None = None, allow_remote: bool = False,
+                 spin_policy: str | None = None) -> None:
+        policy = profile.LOCKSTEP_SPIN_POLICY if spin_policy is None else spin_policy
+        if policy not in profile.SPIN_POLICIES:
+            raise RigError(f"unknown lockstep spin policy {policy!r}: expected one of "
+                           f"{', '.join(profile.SPIN_POLICIES)}")
+        self.spin_policy = policy
+        self._spins = policy != "never"
+        self._judge_preemption = policy == "adaptive" and _rusage is not None
         self.uri = uri
         self.spec = parse_uri(uri)
         if self.spec.listens and not allow_remote and not is_loopback(self.spec.host):
@@ -183,6 +198,10 @@ class MavConnection:
         self._spin_calls = 0
         self._spin_off_until = 0   # no spinning before this call (the CPU is contended)
         self._nivcsw = 0
+        #: the wait: one ``select.poll`` object kept while the transport's sockets stay
+        #: the same (registered file descriptors; re-registered when they change)
+        self._poller: Any = None
+        self._polled: list[int] = []
         if signing is not None:
             s = self.mav.signing
             s.secret_key = signing.key
@@ -211,7 +230,7 @@ class MavConnection:
             self._out.append(bytes(buf))
 
     def fileno(self) -> int:
-        """The transport's file descriptor (for ``select``)."""
+        """The transport's file descriptor (for ``select`` or ``poll``)."""
         return self.transport.fileno()
 
     @property
@@ -274,11 +293,13 @@ class MavConnection:
         """Messages received within ``timeout`` s (returns early once data arrived).
 
         With ``spin`` > 0 the transport is first read without blocking for up to that long
-        (s) before ``select`` waits for the rest: an answer expected within microseconds
-        (lockstep) then costs no sleep and wake-up of the process. Spinning is adaptive: it
-        stops while it does not pay (the data keeps arriving after the window, as on a
-        loaded machine where the peer waits for a core) and is probed again every
-        :data:`SPIN_PROBE_EVERY` calls.
+        (s) before ``poll`` waits for the rest: an answer expected within microseconds
+        (lockstep) then costs no sleep and wake-up of the process. How, is the connection's
+        ``spin_policy`` (:data:`~twin.hal.mavlink.profile.LOCKSTEP_SPIN_POLICY`): ``never``
+        does not spin; ``always`` and ``adaptive`` stop while it does not pay (the data
+        keeps arriving after the window, as on a loaded machine where the peer waits for a
+        core) and probe again every :data:`SPIN_PROBE_EVERY` calls, and ``adaptive`` also
+        stops for :data:`SPIN_CONTENDED_CALLS` calls once the thread was preempted.
 
         Frames over a source's budget, failing the signing checks, or unparseable are
         counted and dropped; messages carry ``signing_link_id`` (the frame's signing link)
@@ -289,9 +310,9 @@ class MavConnection:
         recv = self.transport.recv
 
         received = None
-        if spin > 0.0 and timeout > 0.0:
+        if spin > 0.0 and timeout > 0.0 and self._spins:
             calls = self._spin_calls = self._spin_calls + 1
-            if calls % SPIN_PROBE_EVERY == 0 and _rusage is not None:
+            if calls % SPIN_PROBE_EVERY == 0 and self._judge_preemption:
                 self._check_contention(calls)
             if calls >= self._spin_off_until and (
                     self._spin_score >= 0 or calls % SPIN_PROBE_EVERY == 0):
@@ -307,15 +328,8 @@ class MavConnection:
                                            -_SPIN_SCORE_MAX)
                 timeout -= clock() - t0
         if not received:
-            if timeout > 0.0:
-                try:
-                    fds = getattr(self.transport, "filenos", None)
-                    ready, _, _ = select.select(fds() if fds else [self.transport], [], [],
-                                                timeout)
-                except (OSError, ValueError):
-                    return []
-                if not ready:
-                    return []
+            if timeout > 0.0 and not self._wait(timeout):
+                return []
             received = recv(first)
         out: list[tuple[Any, Address]] = []
         datagram = self.transport.datagram
@@ -335,6 +349,36 @@ class MavConnection:
                     self._streams.pop(next(iter(self._streams)))
         self.save_signing()
         return out
+
+    def _wait(self, timeout: float) -> bool:
+        """Wait up to ``timeout`` s for the transport's sockets to be readable: False if
+        none became so (or one was closed). One ``select.poll`` object, registered once for
+        the sockets (a fraction of ``select.select``'s cost a call here, which builds its
+        descriptor sets each time); ``poll`` counts milliseconds, rounded up."""
+        fds = getattr(self.transport, "filenos", None)
+        socks = fds() if fds else [self.transport]
+        if not _HAS_POLL:   # not a Unix
+            try:
+                return bool(select.select(socks, [], [], timeout)[0])
+            except (OSError, ValueError):
+                return False
+        keys = [s.fileno() for s in socks]
+        if keys != self._polled:
+            if -1 in keys:   # a socket was closed under us: nothing to wait on
+                return False
+            poller = select.poll()
+            for fd in keys:
+                poller.register(fd, select.POLLIN)
+            self._poller, self._polled = poller, keys
+        try:
+            ready = self._poller.poll(timeout * 1e3)
+        except (OSError, ValueError):
+            return False
+        for _, ev in ready:
+            if ev & select.POLLNVAL:   # a closed descriptor
+                self._polled = []
+                return False
+        return bool(ready)
 
     def _check_contention(self, calls: int) -> None:
         """Stop spinning for :data:`SPIN_CONTENDED_CALLS` calls once this thread was

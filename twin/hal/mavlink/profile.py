@@ -42,7 +42,8 @@ __all__ = [
     "EXACT_STATE_ARRAY_ID", "EXACT_DOUBLES", "full_scale", "split3", "join3", "step_to_usec",
     "usec_to_step",
     "euler_to_quaternion", "quaternion_to_pitch_yaw", "wrap_to_pi", "LINK_TIMEOUT_S",
-    "RESEND_FIRST_S", "RESEND_MAX_S", "LOCKSTEP_SPIN_S", "OPEN_WAIT_S", "ACK_TIMEOUT_S",
+    "RESEND_FIRST_S", "RESEND_MAX_S", "LOCKSTEP_SPIN_S", "LOCKSTEP_SPIN_POLICY",
+    "SPIN_POLICIES", "OPEN_WAIT_S", "ACK_TIMEOUT_S",
     "ARM_TRIES", "split3_pair", "split3_bytes", "STOP_SHIFT", "STOP_MASK", "STOP_CAUSES",
     "stop_code", "DENY_IN_USE", "DENY_REASONS",
     "NONCE_CONTROL", "PROFILE_PARAMS", "PROFILE_VERSION", "TIMESYNC_PERIOD_S",
@@ -88,6 +89,18 @@ RESEND_MAX_S = 0.1
 #: and a sleep and wake-up of the process costs as much again (more on an idle machine).
 #: Adaptive: a side whose spins keep missing (a loaded machine) sleeps instead.
 LOCKSTEP_SPIN_S = 0.0003
+#: The lockstep wait's policy, both sides (the one line to change after measuring it idle:
+#: ``python tools/mavlink_check.py cpu --spin adaptive --spin always --spin never``, then
+#: ``speed``; docs/mavlink.md, Lockstep speed):
+#:
+#: - ``"adaptive"``: spin up to :data:`LOCKSTEP_SPIN_S`, judged by its hits, and not at all
+#:   for a while once the side was preempted (a contended CPU: the peer waits for the core
+#:   the spinner holds);
+#: - ``"always"``: spin judged by its hits only (the preemption check off);
+#: - ``"never"``: wait in ``poll`` only (a sleep and a wake-up every step).
+LOCKSTEP_SPIN_POLICY = "adaptive"
+#: The values :data:`LOCKSTEP_SPIN_POLICY` may take.
+SPIN_POLICIES = ("adaptive", "always", "never")
 #: The host stops with ``StaleState`` once the sample time (the exact supplement's ``t``)
 #: has stood still this long while the step numbers advanced, s of steps.
 FROZEN_TIME_S = 0.1

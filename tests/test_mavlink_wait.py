@@ -1,0 +1,63 @@
+"""The lockstep wait: the spin policy is one named default, and the kept ``poll`` object
+follows the transport's sockets (a new owner's socket, a closed one)."""
+
+from __future__ import annotations
+
+import socket
+import time
+
+import pytest
+
+from twin.hal.base import RigError
+from twin.hal.mavlink import profile
+from twin.hal.mavlink.link import MavConnection
+
+
+def test_the_spin_policy_is_the_profiles_default_and_checked(monkeypatch) -> None:
+    assert profile.LOCKSTEP_SPIN_POLICY in profile.SPIN_POLICIES
+    monkeypatch.setattr(profile, "LOCKSTEP_SPIN_POLICY", "never")
+    conn = MavConnection("udpin:127.0.0.1:0", system_id=1, component_id=1)
+    try:
+        assert conn.spin_policy == "never"
+    finally:
+        conn.close()
+    with pytest.raises(RigError, match="spin policy"):
+        MavConnection("udpin:127.0.0.1:0", system_id=1, component_id=1, spin_policy="fast")
+
+
+@pytest.mark.network
+@pytest.mark.parametrize("policy", ["adaptive", "always", "never"])
+def test_the_wait_wakes_for_the_owner_and_the_others_after_a_new_owner(policy) -> None:
+    conn = MavConnection("udpin:127.0.0.1:0", system_id=1, component_id=1,
+                         spin_policy=policy)
+    peers = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(3)]
+    try:
+        for p in peers:
+            p.bind(("127.0.0.1", 0))
+        hb = conn.pack([conn.mav.heartbeat_encode(2, 0, 0, 0, 0, 3)])
+        port = conn.local_address[1]
+        assert conn.poll(0.02, 0.0003, True) == []          # nothing: the wait times out
+        for owner in peers[:2]:   # the owner changes: the poll follows its new socket
+            conn.priority = owner.getsockname()
+            for who in (owner, peers[2]):
+                who.sendto(hb, ("127.0.0.1", port))
+                t0 = time.perf_counter()
+                got = []
+                while not got and time.perf_counter() - t0 < 2.0:
+                    got = conn.poll(0.5, 0.0003, True)
+                assert [a for _, a in got] == [who.getsockname()]
+                assert time.perf_counter() - t0 < 0.4   # woken by the datagram
+    finally:
+        for p in peers:
+            p.close()
+        conn.close()
+
+
+@pytest.mark.network
+def test_a_closed_transport_is_not_waited_on() -> None:
+    conn = MavConnection("udpin:127.0.0.1:0", system_id=1, component_id=1)
+    assert conn.poll(0.01) == []
+    conn.transport.sock.close()
+    t0 = time.perf_counter()
+    assert conn.poll(0.2) == []
+    assert time.perf_counter() - t0 < 0.15
