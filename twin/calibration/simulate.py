@@ -175,14 +175,15 @@ class LogSimulator:
         to a second thread costs more than it saves (the shared 2-core machine at a load
         average of 11: 13 sets, 183 us per step on one thread against 583 us on two). The
         result is the same floats at any thread count."""
-        b = self._physical_batch(params)
+        ps = [self.params_for(p) for p in params]
+        b = self._physical_batch(params, ps)
         idx = self._layout[0]
         log = self.log
         k_sets = len(params)
-        nsub = self.params_for(params[0]).physics_substeps
+        nsub = ps[0].physics_substeps
         qpos, qvel, ctrl = b.bind("qpos"), b.bind("qvel"), b.bind("ctrl")
         w0 = self._physical_reset(b)
-        vmax = np.stack([self.params_for(p).voltage_limits for p in params])      # (K, 2)
+        vmax = np.stack([p.voltage_limits for p in ps])                            # (K, 2)
         lo = -vmax
         angles, spin, motor = list(idx.qpos), list(idx.spin), list(idx.motor)
         servo = None if idx.servo is None else list(idx.servo)
@@ -217,8 +218,8 @@ class LogSimulator:
                 except mjbatch.SimulationError as exc:
                     failed[np.asarray(exc.ids, dtype=int)] = True
                     ids = np.flatnonzero(~failed).astype(np.int32)
-            np.take(qpos, angles, axis=1, out=out[:, k + 1])
-            np.take(qvel, spin, axis=1, out=speeds[:, k + 1])
+            qpos.take(angles, axis=1, out=out[:, k + 1])
+            qvel.take(spin, axis=1, out=speeds[:, k + 1])
         bad = failed | ~(np.isfinite(out).all(axis=(1, 2)) & np.isfinite(speeds).all(axis=(1, 2)))
         out[bad] = FAILED_ANGLE
         speeds[bad] = FAILED_ANGLE
@@ -242,7 +243,8 @@ class LogSimulator:
         b.forward()
         return w0
 
-    def _physical_batch(self, params: Sequence[HeliParams]) -> mjbatch.Batch:
+    def _physical_batch(self, params: Sequence[HeliParams],
+                        ps: Sequence[HeliParams]) -> mjbatch.Batch:
         """A ``mujoco.batch`` whose set ``i`` runs on the model ``params[i]`` compiles to,
         compiling only set 0's: every other set starts from a compiled model of its
         :func:`_template_key` (set 0's, or one kept from an earlier call), its
@@ -251,8 +253,8 @@ class LogSimulator:
         field and option then equals the compiled model's bit for bit; the batch's one
         ``stat`` (``meaninertia``, the solver's stopping scale) is set 0's, as with a batch of
         compiled models. Sets whose templates differ in a field the batch cannot hold per
-        set are compiled one by one instead (``set_models``)."""
-        ps = [self.params_for(p) for p in params]
+        set are compiled one by one instead (``set_models``). ``ps``: the sets at the log's
+        rate (:meth:`params_for`)."""
         first = self._models(params[:1])[0]
         if self._addresses is None:
             self._addresses = _PhysicalAddresses.of(first)
