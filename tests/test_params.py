@@ -104,6 +104,10 @@ def test_missing_field_and_bad_toml(tmp_path):
         HeliParams.load(_write(tmp_path, GOOD_PLANT.replace("m = 1.075\n", "")))
     with pytest.raises(ParameterError, match="not valid TOML"):
         HeliParams.load(_write(tmp_path, "[plant\nJp = "))
+    binary = tmp_path / "binary.toml"
+    binary.write_bytes(b"garbage [[[ \x00\xff")
+    with pytest.raises(ParameterError, match="binary.toml: not valid TOML"):
+        HeliParams.load(binary)
     with pytest.raises(ParameterError, match="cannot read"):
         HeliParams.load(tmp_path / "absent.toml")
     with pytest.raises(ParameterError, match="unknown parameter set"):

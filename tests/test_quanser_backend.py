@@ -72,6 +72,9 @@ def test_uri_forms_name_their_board_channels_and_options(tmp_path: Path) -> None
     path.write_text(map_to_toml(aero.replace(encoder_signs=(-1, 1)), "check-rig"))
     assert load_map(path, aero).encoder_signs == (-1, 1)
     assert open_rig(f"quanser:aero@0?map={path}").rig.qmap.encoder_signs == (-1, 1)
+    path.write_bytes(b"garbage [[[ \x00\xff")      # not text: named, not an internal error
+    with pytest.raises(RigError, match="rig-map.toml: not valid TOML"):
+        load_map(path, aero)
     for uri, culprit in (("quanser:aeroo@0", "aeroo"), ("quanser:aero@", "identifier"),
                          ("quanser:q8_usb", "malformed"), ("quanser:aero@0?gain=x", "gain"),
                          ("quanser:aero@0?signs=2,1", "signs"),

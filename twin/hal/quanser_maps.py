@@ -272,7 +272,7 @@ def load_map(path: str | Path, base: QuanserMap | None = None) -> QuanserMap:
         data = tomllib.loads(path.read_text())
     except OSError as exc:
         raise RigError(f"quanser map file {path}: cannot read: {exc.strerror}") from None
-    except tomllib.TOMLDecodeError as exc:
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise RigError(f"quanser map file {path}: not valid TOML: {exc}") from None
     table = data.get("quanser")
     if not isinstance(table, dict):

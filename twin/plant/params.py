@@ -404,7 +404,7 @@ class HeliParams(HeliModel):
         path = Path(path)
         try:
             data = tomllib.loads(path.read_text())
-        except tomllib.TOMLDecodeError as exc:
+        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
             raise ParameterError(f"{path}: not valid TOML: {exc}") from None
         except OSError as exc:
             raise ParameterError(f"{path}: cannot read: {exc.strerror}") from None
