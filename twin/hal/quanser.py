@@ -58,7 +58,9 @@ from twin.hal.base import (
     StateSample,
 )
 from twin.hal.quanser_maps import LED_STATES, QuanserMap
+from twin.plant.equations import rate_filter_gain
 from twin.plant.params import HeliParams
+from twin.plant.sensor import filtered_rate
 
 __all__ = ["QuanserRig", "INSTALL_HINT", "MAX_RATE_RAD_S"]
 
@@ -144,8 +146,7 @@ class QuanserRig(RigBase):
         self._task: Any = None
         self._seq = 0
         self._tau = np.zeros(2)
-        wf = params.rate_filter_rad_s
-        self._rate_gain = 1.0 if wf is None else 1.0 - math.exp(-wf * self.period)
+        self._rate_gain = rate_filter_gain(params, self.period)
         self._prev: tuple[float, float] | None = None
         self._rates = (0.0, 0.0)
         q = qmap.quanta
@@ -283,8 +284,8 @@ class QuanserRig(RigBase):
         else:
             a, dt = self._rate_gain, self.period
             r0, r1 = self._rates
-            rates = (r0 + a * ((theta - prev[0]) / dt - r0),
-                     r1 + a * ((psi - prev[1]) / dt - r1))
+            rates = (filtered_rate(r0, theta, prev[0], a, dt),
+                     filtered_rate(r1, psi, prev[1], a, dt))
         self._prev, self._rates = (theta, psi), rates
         if len(self._tach):
             k = 2.0 * math.pi / self.qmap.tach_counts_per_rev

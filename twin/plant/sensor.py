@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["quantise", "first_report", "next_report"]
+__all__ = ["quantise", "filtered_rate", "first_report", "next_report"]
 
 #: one channel's Python float, or an array of channels
 Value = float | np.ndarray
@@ -54,6 +54,14 @@ def quantise(angle: Value, resolution: Value) -> Value:
     return ((angle / resolution + _ROUNDER) - _ROUNDER) * resolution
 
 
+def filtered_rate(last_rate: Value, reading: Value, last_reading: Value, gain: Value,
+                  period: float) -> Value:
+    """The rate estimate ``r + gain ((q - q_last) / period - r)``: the finite difference of
+    the readings ``q_last`` -> ``q``, low-pass filtered from the last rate ``r`` (the twin's
+    encoders here, and the real rig's in :mod:`twin.hal.quanser`)."""
+    return last_rate + gain * ((reading - last_reading) / period - last_rate)
+
+
 def first_report(angle: Value, rate: Value, resolution: Value) -> tuple[Value, Value]:
     """``(angle, rate)`` reported at a reset: the reading and a rate of 0 where there is an
     encoder (no earlier reading to differentiate), else the true values."""
@@ -64,12 +72,9 @@ def first_report(angle: Value, rate: Value, resolution: Value) -> tuple[Value, V
 
 def next_report(angle: Value, rate: Value, last_angle: Value, last_rate: Value,
                 resolution: Value, gain: Value, period: float) -> tuple[Value, Value]:
-    """``(angle, rate)`` reported one sample after ``(last_angle, last_rate)``.
-
-    The rate of an encoded channel is ``r + gain ((q - q_last) / period - r)``: the finite
-    difference of the readings ``q_last`` -> ``q``, low-pass filtered from the last rate r.
-    """
+    """``(angle, rate)`` reported one sample after ``(last_angle, last_rate)``: the reading,
+    and the :func:`filtered_rate` of the readings where the channel has an encoder."""
     encoded = resolution > 0
     reading = quantise(angle, _pick(encoded, resolution, 1.0))
-    filtered = last_rate + gain * ((reading - last_angle) / period - last_rate)
+    filtered = filtered_rate(last_rate, reading, last_angle, gain, period)
     return _pick(encoded, reading, angle), _pick(encoded, filtered, rate)
