@@ -61,3 +61,33 @@ def test_a_closed_transport_is_not_waited_on() -> None:
     t0 = time.perf_counter()
     assert conn.poll(0.2) == []
     assert time.perf_counter() - t0 < 0.15
+
+
+@pytest.mark.network
+def test_the_hosts_kernel_timed_read_waits_reads_and_times_out() -> None:
+    """udpout (the host's link): recv_wait blocks for the datagram and reads it in one
+    call, returns nothing after its timeout, and every other read stays non-blocking."""
+    peer = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    peer.bind(("127.0.0.1", 0))
+    conn = MavConnection(f"udpout:127.0.0.1:{peer.getsockname()[1]}", system_id=1,
+                         component_id=1)
+    try:
+        t = conn.transport
+        if getattr(t, "recv_wait", None) is None:
+            pytest.skip("no kernel-timed read on this OS")
+        t0 = time.perf_counter()
+        assert t.recv_wait(0.02) == [] and conn.poll(0.0) == []   # times out; no block
+        assert 0.015 < time.perf_counter() - t0 < 0.5
+        conn.send_raw(b"ping")
+        data, addr = peer.recvfrom(100)
+        hb = conn.pack([conn.mav.heartbeat_encode(2, 0, 0, 0, 0, 3)])
+        peer.sendto(hb + hb, addr)
+        peer.sendto(hb, addr)
+        got = conn.poll(1.0, 0.0, True)        # the first datagram (two frames) only
+        assert [m.get_type() for m, _ in got] == ["HEARTBEAT", "HEARTBEAT"]
+        assert len(conn.poll(1.0)) == 1          # then the rest
+        t0 = time.perf_counter()
+        assert conn.poll(0.0) == [] and time.perf_counter() - t0 < 0.01
+    finally:
+        conn.close()
+        peer.close()

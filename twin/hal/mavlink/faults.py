@@ -142,6 +142,9 @@ class FaultyTransport:
         The clock ``run_time`` takes, s.
     """
 
+    #: no kernel-timed read past the faults: every read goes through :meth:`recv`
+    recv_wait = None
+
     def __init__(self, inner: Any, faults: list[Fault], *,
                  run_time: Callable[[float], float | None],
                  on_fired: Callable[[Fault], None], seed: int = 0,

@@ -328,9 +328,15 @@ class MavConnection:
                                            -_SPIN_SCORE_MAX)
                 timeout -= clock() - t0
         if not received:
-            if timeout > 0.0 and not self._wait(timeout):
-                return []
-            received = recv(first)
+            wait = getattr(self.transport, "recv_wait", None)
+            if wait is not None and timeout > 0.0:   # one system call: wait and read
+                received = wait(timeout, first)
+                if not received:
+                    return []
+            else:
+                if timeout > 0.0 and not self._wait(timeout):
+                    return []
+                received = recv(first)
         out: list[tuple[Any, Address]] = []
         datagram = self.transport.datagram
         prio = self.priority

@@ -19,7 +19,9 @@ from __future__ import annotations
 import errno
 import ipaddress
 import logging
+import math
 import socket
+import struct
 import sys
 from dataclasses import dataclass
 from typing import Any
@@ -210,6 +212,12 @@ class UdpIn:
         self.sock.close()
 
 
+#: A blocking read bounded by the kernel (SO_RCVTIMEO) on a socket read elsewhere with
+#: MSG_DONTWAIT: one system call to wait for a datagram and read it (Linux).
+_KERNEL_TIMED_READ = (sys.platform.startswith("linux") and hasattr(socket, "MSG_DONTWAIT")
+                      and hasattr(socket, "SO_RCVTIMEO"))
+
+
 class UdpOut(UdpIn):
     def __init__(self, uri: str, u: LinkUri) -> None:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -219,17 +227,54 @@ class UdpOut(UdpIn):
         # connected: the kernel picks the local address on the route to the peer, and
         # delivers datagrams from that peer only
         self.sock.connect(self.remote)
-        self.sock.setblocking(False)
         self.refused = 0
         self.owner_sock = None   # connected already: nothing but its peer reaches it
         self.owner = None
+        self._timeout_ms = -1
+        if _KERNEL_TIMED_READ:
+            # blocking, every other read and send with MSG_DONTWAIT: recv_wait blocks
+            self.sock.setblocking(True)
+            self._dontwait = socket.MSG_DONTWAIT
+        else:
+            self.sock.setblocking(False)
+            self._dontwait = 0
+            self.recv_wait = None
 
     def prioritise(self, addr: Address) -> None:
         """Nothing to do: the socket is connected to its one peer."""
 
+    def recv_wait(self, timeout: float, first: bool = False
+                  ) -> list[tuple[bytearray, Address]]:
+        """Wait up to ``timeout`` s (whole milliseconds, rounded up, as ``poll`` counts
+        them) for a datagram and read it in the same system call (a blocking read that the
+        kernel ends at SO_RCVTIMEO, set again only when the milliseconds change); then as
+        :meth:`recv`. Empty if none came (or the peer's port refused)."""
+        ms = max(1, math.ceil(timeout * 1e3))
+        sock = self.sock
+        if ms != self._timeout_ms:
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVTIMEO,
+                            struct.pack("@ll", ms // 1000, (ms % 1000) * 1000))
+            self._timeout_ms = ms
+        buf = self._buf
+        try:
+            n = sock.recv_into(buf)
+        except (BlockingIOError, InterruptedError):
+            return []
+        except ConnectionRefusedError:  # nobody listens there (yet)
+            self.refused += 1
+            return []
+        except OSError:
+            if sock.fileno() == -1:     # closed under us: nothing to wait on
+                return []
+            raise
+        out = [(buf[:n], self.remote)]
+        if not first:
+            out.extend(self.recv())
+        return out
+
     def send(self, data: bytes, addr: Address) -> None:
         try:
-            self.sock.send(data)
+            self.sock.send(data, self._dontwait)
         except OSError as exc:
             if exc.errno == errno.ECONNREFUSED:
                 self.refused += 1
@@ -240,10 +285,10 @@ class UdpOut(UdpIn):
         """The datagrams waiting (at most :data:`MAX_DATAGRAMS_PER_POLL`); ``first``: only
         the first (as :meth:`UdpIn.recv`: the socket is connected to its one peer)."""
         out: list[tuple[bytearray, Address]] = []
-        buf, sock, remote = self._buf, self.sock, self.remote
+        buf, sock, remote, flags = self._buf, self.sock, self.remote, self._dontwait
         for _ in range(MAX_DATAGRAMS_PER_POLL):
             try:
-                n = sock.recv_into(buf)
+                n = sock.recv_into(buf, 0, flags)
             except (BlockingIOError, InterruptedError):
                 break
             except ConnectionRefusedError:  # nobody listens there (yet)
