@@ -68,6 +68,11 @@ def test_tune_command_writes_a_gains_file_the_law_accepts(tmp_path, capsys) -> N
     assert np.all(ctl.bandwidth > 0)
     assert main(["tune", "--controller", "pid", "--trials", "0", "--out", str(out)]) == 2
     assert "heli2dof tune: error: --trials" in capsys.readouterr().err
+    # a short study's estimate is in seconds, not "about 0 min"
+    assert main(["tune", "--controller", "pid", "--params", "quanser-heli", "--n", "2",
+                 "--duration", "0.3", "--trials", "2", "--out", str(tmp_path / "s")]) == 0
+    text = capsys.readouterr().out
+    assert "the 2 trials take about " in text and " 0 min" not in text, text
 
 
 def test_quanser_heli_gains_keep_every_constraint_on_the_nominal_rig() -> None:
@@ -109,3 +114,17 @@ def test_paper_tuned_sets_hold_the_constraint_on_drawn_rigs_where_the_defaults_d
     assert fig.objective < 1.5
     default = evaluate_gains(SweepSpec(**{**spec.to_dict(), "gains": {}}), {})
     assert default.bad_runs > 0
+
+
+def test_a_new_study_is_quiet_no_optuna_info_line(caplog) -> None:
+    # `heli2dof tune` printed "[I ...] A new study created in memory/RDB with name: ..." among
+    # its own lines: Optuna's INFO logging is quietened before the study is created
+    optuna.logging.set_verbosity(optuna.logging.INFO)
+    optuna.logging.enable_propagation()
+    try:
+        with caplog.at_level("INFO", logger="optuna"):
+            tune(SPACE, _synthetic, n_trials=1, storage=None, study_name="quiet", seed=1)
+    finally:
+        optuna.logging.disable_propagation()
+    assert not [r for r in caplog.records if r.name.startswith("optuna")
+                and r.levelno < 30], [r.getMessage() for r in caplog.records]

@@ -370,8 +370,10 @@ def _trial_printer(args: argparse.Namespace) -> Any:
                   flush=True)
             if number == 0 and args.trials > 1:
                 took = time.monotonic() - t_start
+                total = took * args.trials
+                eta = f"{total:.0f} s" if total < 90 else f"{total / 60:.0f} min"
                 print(f"tune: the first trial took {took:.0f} s: the {args.trials} trials "
-                      f"take about {took * args.trials / 60:.0f} min", flush=True)
+                      f"take about {eta}", flush=True)
 
     return report
 

@@ -200,6 +200,7 @@ def tune(space: Sequence[Dim], evaluate: Callable[[dict[str, Any]], TrialFigures
     """
     import optuna
 
+    optuna.logging.set_verbosity(optuna.logging.WARNING)   # before its "A new study" line
     sampler = optuna.samplers.TPESampler(seed=seed, multivariate=True)
     study = optuna.create_study(storage=storage, study_name=study_name, direction="minimize",
                                 sampler=sampler, load_if_exists=True)
@@ -222,7 +223,6 @@ def tune(space: Sequence[Dim], evaluate: Callable[[dict[str, Any]], TrialFigures
             on_trial(trial.number, gains, figures)
         return figures.objective if math.isfinite(figures.objective) else 1e9
 
-    optuna.logging.set_verbosity(optuna.logging.WARNING)
     study.optimize(objective, n_trials=n_trials)
     return study
 
