@@ -8,12 +8,14 @@ bound as live (N, ...) arrays (``qpos``, ``qvel``, ``ctrl``), every rig runs on 
 that differ become per-simulation fields of the batch, copied from each rig's compiled model),
 and MuJoCo's thread pool spreads the rigs over the cores.
 
-Each physics substep does what :meth:`Twin.advance <twin.plant.twin.Twin.advance>` does for one
+Each physics substep does what :meth:`Twin.step <twin.plant.twin.Twin.step>` does for one
 rig, on whole columns: the thrust motors' ``ctrl`` is the follower position (drive + slack,
-clamped to the rig's voltage limits) and the gear servos' ``ctrl`` is ``u_d``; then one
-``Batch.step``. ``mujoco.batch`` is bit-identical to a loop of single ``MjData`` at any
-thread count, so each rig's trajectory equals a single :class:`~twin.plant.twin.Twin` run of
-its parameters (``tests/test_batch_twin.py`` holds them to 1e-9; they agree bit for bit).
+clamped to the rig's voltage limits), the gear servos' ``ctrl`` is ``u_d`` and, in the
+physical structure, :func:`~twin.plant.model_builder.set_air_ctrl` sets the air terms; then
+one ``Batch.step``. The encoders' reports come from :mod:`twin.plant.sensor`, as the single
+twin's do. ``mujoco.batch`` is bit-identical to a loop of single ``MjData`` at any thread
+count, so each rig's trajectory and reports equal a single :class:`~twin.plant.twin.Twin`
+run of its parameters bit for bit (``tests/test_batch_twin.py``).
 
 A rig whose physics fails (a MuJoCo warning, a non-finite state) is named in a
 :class:`BatchUnstable` error; the other rigs have advanced normally, so a caller can drop the
