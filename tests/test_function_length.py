@@ -30,7 +30,7 @@ ALLOWED: dict[str, str] = {
         "at its top",
     "twin/hal/mavlink/server.py:RigServer.__init__":
         "22 of its lines are the signature, its 18 parameters one per line; the body "
-        "(59 lines) sets the server's state, one field per line",
+        "(about 60 lines, under 80) sets the server's state, one field per line",
 }
 
 
