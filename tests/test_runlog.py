@@ -291,20 +291,3 @@ def test_a_step_outside_the_log_is_refused(rng):
             lg.put_step(k, 0.0, sample, ref, ControlOutput(parts["u_d"]), parts["u_sent"],
                         0.0, 0.0)
     assert lg.n == 0 and np.all(np.isnan(lg.rows))
-
-
-def test_packed_diagnostics_of_the_wrong_size_are_refused_by_numpy(rng):
-    # The packed row store takes `size` floats; anything else goes to numpy's assignment,
-    # which refuses it as before (and a right-sized row after it is stored).
-    layout = DiagnosticsLayout((("z", 2), ("w", 0)))
-    parts, sample, ref = _step(rng, 0)
-    lg = RunLog(2)
-    good = rng.normal(size=3)
-    lg.put_step(0, 0.0, sample, ref, ControlOutput(parts["u_d"], PackedDiagnostics(layout, good)),
-                parts["u_sent"], 0.0, 0.0)
-    with pytest.raises(ValueError):
-        lg.put_step(1, 0.0, sample, ref,
-                    ControlOutput(parts["u_d"], PackedDiagnostics(layout, np.zeros(4))),
-                    parts["u_sent"], 0.0, 0.0)
-    assert lg.diagnostics["z"][0].tolist() == good[:2].tolist()
-    assert lg.diagnostics["w"][0] == good[2]

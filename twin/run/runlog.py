@@ -169,9 +169,6 @@ class RunLog:
     _flag_cols: dict[str, int] = field(init=False, default_factory=dict, repr=False)
     _flag_keys: tuple[str, ...] | None = field(init=False, default=None, repr=False)
     _flag_pack: Any = field(init=False, default=None, repr=False)
-    #: The packer of a row of ``_packed`` and its bytes (set with ``_packed``).
-    _diag_pack: Any = field(init=False, default=None, repr=False)
-    _diag_bytes: int = field(init=False, default=0, repr=False)
 
     def __post_init__(self) -> None:
         c = self.capacity
@@ -241,10 +238,7 @@ class RunLog:
             self._put_flags(k, flags)
         diag = out.diagnostics
         if type(diag) is PackedDiagnostics and diag.layout is self._packed_layout:
-            try:   # the one-row path of put_diagnostics, packed (no numpy row assignment)
-                self._diag_pack(self._packed, self._diag_bytes * k, *diag.packed.tolist())
-            except struct.error:               # not `size` floats: numpy says why
-                self._packed[k] = diag.packed
+            self._packed[k] = diag.packed      # the one-row-copy path of put_diagnostics
         else:
             self.put_diagnostics(k, diag)
         self.n = k + 1
@@ -262,11 +256,6 @@ class RunLog:
         keys = tuple(flags)
         if keys == tuple(self._flag_cols)[:len(keys)]:
             self._flag_keys, self._flag_pack = keys, _FLAG_PACKS[len(keys)]
-
-    def _diag_packer(self, size: int) -> None:
-        """The packer of a row of ``size`` packed diagnostics (float64, as ``_packed``)."""
-        self._diag_pack = struct.Struct(f"{size}d").pack_into
-        self._diag_bytes = 8 * size
 
     def flag(self, name: str) -> np.ndarray:
         """The (N,) boolean array of flag ``name`` (created on first use)."""
@@ -292,7 +281,6 @@ class RunLog:
             if self._packed is None and not self.diagnostics:
                 self._packed = np.full((self.capacity, layout.size), np.nan)
                 self._packed_layout = layout
-                self._diag_packer(layout.size)
                 for key, (offset, n) in layout.index.items():
                     self.diagnostics[key] = (self._packed[:, offset] if n == 0
                                              else self._packed[:, offset:offset + n])
@@ -342,7 +330,6 @@ class RunLog:
         if layout is not None:
             self._packed = np.full((self.capacity, layout.size), np.nan)
             self._packed_layout = layout
-            self._diag_packer(layout.size)
             for key, (offset, n) in layout.index.items():
                 self.diagnostics[key] = (self._packed[:, offset] if n == 0
                                          else self._packed[:, offset:offset + n])
@@ -666,7 +653,6 @@ class StreamingRunLog:
                 for start, block, rows in pieces:
                     whole._packed[start:start + rows] = block._packed[:rows]
                 whole._packed_layout = layout
-                whole._diag_packer(layout.size)
                 for key, (offset, width) in layout.index.items():
                     whole.diagnostics[key] = (whole._packed[:, offset] if width == 0
                                               else whole._packed[:, offset:offset + width])
