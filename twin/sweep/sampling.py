@@ -89,11 +89,12 @@ class SweepSpec:
         for name in ("perturb", "backlash_spread"):
             v = getattr(self, name)
             if not 0.0 <= v < 1.0:
-                raise ValueError(f"{name} must be in [0, 1), got {v!r}")
+                raise ValueError(f"--{name.replace('_', '-')} must be in [0, 1), got {v!r}")
         for name in ("initial_spread", "noise"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0.0):
-                raise ValueError(f"{name} must be a finite angle >= 0 rad, got {v!r}")
+                raise ValueError(f"--{name.replace('_', '-')} must be a finite angle >= 0 rad, "
+                                 f"got {v!r}")
         if int(self.n) < 1:
             raise ValueError(f"--n (runs) must be >= 1, got {self.n}")
         if int(self.batch_size) < 1:
@@ -102,7 +103,7 @@ class SweepSpec:
             raise ValueError(f"--seed must be >= 0 (a numpy SeedSequence entropy), got "
                              f"{self.seed}")
         if not (np.isfinite(self.duration) and self.duration > 0):
-            raise ValueError(f"duration must be > 0 s, got {self.duration!r}")
+            raise ValueError(f"--duration must be > 0 s, got {self.duration!r}")
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready mapping of every field."""
