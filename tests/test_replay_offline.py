@@ -326,3 +326,20 @@ def test_an_unfinished_recording_is_read_with_a_warning_and_repaired(run, tmp_pa
                           timeout=60, check=False).returncode == 0
     fixed = load_recording(out)
     assert not fixed.unfinished and fixed.n == rec.n
+
+
+@pytest.mark.parametrize("option", ["--summary", "--resim-out", "--compare-out"])
+def test_no_output_overwrites_a_recording_being_read(run, tmp_path, capsys, option):
+    # `replay a.rrd --resim --resim-out a.rrd` replaced the recording by its re-simulation
+    # ("view both: rerun a.rrd a.rrd"); --repair already refused this
+    victim = tmp_path / "victim.rrd"
+    victim.write_bytes(run[0].read_bytes())
+    before = victim.read_bytes()
+    args = {"--summary": [str(victim), "--resim", "--summary", str(victim)],
+            "--resim-out": [str(victim), "--resim", "--resim-out", str(victim)],
+            "--compare-out": [str(run[0]), str(victim), "--compare", "--compare-out",
+                              str(victim)]}[option]
+    assert main(["replay", *args]) == 2
+    err = capsys.readouterr().err
+    assert f"heli2dof replay: error: {option} " in err and "would overwrite" in err, err
+    assert victim.read_bytes() == before

@@ -157,6 +157,7 @@ def run_replay(args: argparse.Namespace) -> int:
     for option in ("export", "summary", "resim_out"):
         if getattr(args, option) is not None:
             check_writable(getattr(args, option), f"--{option.replace('_', '-')}")
+            _not_an_input(getattr(args, option), [args.rrd], f"--{option.replace('_', '-')}")
     if args.web:
         _check_ports_free(args.web_port, args.grpc_port)
     if args.repair is not None:
@@ -248,9 +249,16 @@ def _compare(args: argparse.Namespace) -> int:
         out = Path(tempfile.mkdtemp(prefix="heli2dof-compare-")) / "compare.rrd"
     else:
         check_writable(out, "--compare-out")
+        _not_an_input(out, args.rrd, "--compare-out")
     write_comparison(args.rrd, out)
     print(f"comparison of {len(args.rrd)} runs written to {out}")
     return _open_viewer(args, [out])
+
+
+def _not_an_input(out: Path, inputs: list[Path], option: str) -> None:
+    """Refuse an output path that is one of the recordings being read."""
+    if any(Path(out).resolve() == Path(i).resolve() for i in inputs):
+        raise CommandError(f"{option} {out}: is a recording being read: it would overwrite it")
 
 
 def _open_viewer(args: argparse.Namespace, to_view: list[Path]) -> int:
