@@ -92,6 +92,9 @@ def _careless_cases(t: Path, network: bool = False) -> dict[str, tuple[list[str]
         for k in range(3600)))
     return {
         "preset typo": (["simulate", "--params", "papr", *quiet], "papr"),
+        "summary over the recording": (["simulate", "--duration", "0.1", "--quiet", "--rrd",
+                                        str(t / "same.rrd"), "--summary",
+                                        str(t / "same.rrd")], "--summary"),
         "nominal typo": (["simulate", "--nominal", "papr", *quiet], "--nominal"),
         "TOML syntax": (["simulate", "--params", _toml(t, "syntax", lambda s: s + "[plant\n"),
                          *quiet], "not valid TOML"),

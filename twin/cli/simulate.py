@@ -311,6 +311,10 @@ def _check_arguments(args: argparse.Namespace) -> None:
                            "clock")
     if args.no_rrd and args.rrd is not None:
         raise CommandError("--rrd and --no-rrd contradict each other")
+    if (args.rrd is not None and args.summary is not None
+            and args.rrd.resolve() == args.summary.resolve()):
+        raise CommandError(f"--summary {args.summary}: is the --rrd path: the summary would "
+                           "overwrite the recording")
 
 
 #: Disk a recording takes per control step, bytes: 0.85-0.97 kB measured on 5 s runs of
