@@ -92,6 +92,8 @@ def _careless_cases(t: Path, network: bool = False) -> dict[str, tuple[list[str]
         for k in range(3600)))
     return {
         "preset typo": (["simulate", "--params", "papr", *quiet], "papr"),
+        "validate over its log": (["validate", str(cl_log), "--params", "paper",
+                                   "--controller", "pid", "--rrd", str(cl_log)], "--rrd"),
         "summary over the recording": (["simulate", "--duration", "0.1", "--quiet", "--rrd",
                                         str(t / "same.rrd"), "--summary",
                                         str(t / "same.rrd")], "--summary"),

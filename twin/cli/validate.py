@@ -97,8 +97,8 @@ def _gains(args: argparse.Namespace, params_name: str) -> tuple[str, dict[str, A
 
 def run_validate(args: argparse.Namespace) -> int:
     """Execute ``heli2dof validate``; returns the exit status."""
-    setup = _set_up(args)
     _check_outputs(args)
+    setup = _set_up(args)
     overlay = args.rrd or (args.report / "overlay.rrd" if args.report is not None else None)
     with tempfile.TemporaryDirectory(prefix="heli2dof-validate-") as tmp:
         folder = args.report if args.report is not None else Path(tmp)
@@ -170,6 +170,9 @@ def _check_outputs(args: argparse.Namespace) -> None:
     for option in ("summary", "rrd"):
         if getattr(args, option) is not None:
             check_writable(getattr(args, option), f"--{option}")
+            if getattr(args, option).resolve() == args.log.resolve():
+                raise CommandError(f"--{option} {getattr(args, option)}: is the LOG being "
+                                   "validated: it would overwrite it")
     if args.report is not None:
         if args.report.exists() and not args.report.is_dir():
             raise CommandError(f"--report {args.report}: exists and is not a folder")
