@@ -88,3 +88,13 @@ def test_check_rig_without_a_terminal_needs_yes(tmp_path, capsys, monkeypatch) -
     code = main(["check-rig", "sim:quanser-heli"])
     err = capsys.readouterr().err
     assert code == 2 and "--yes" in err.splitlines()[-1]
+
+
+@pytest.mark.parametrize("uri", ["udpout:127.0.0.1:14576", "udpin:0.0.0.0:14550",
+                                 "tcp:127.0.0.1:5760", "/dev/ttyUSB0"])
+def test_check_rig_names_what_it_brings_up_for_a_mavlink_uri(uri, capsys) -> None:
+    # a MAVLink rig streams no state before arming, and the bring-up reads the encoders at
+    # rest first: refused up front with what to run instead, not "no state sample" (exit 2)
+    code = main(["check-rig", uri, "--yes"])
+    err = capsys.readouterr().err.splitlines()[-1]
+    assert code == 2 and "quanser:" in err and "MAVLink" in err and uri in err

@@ -371,6 +371,12 @@ def run_check_rig(args: argparse.Namespace) -> int:
     from twin.hal import open_rig
     from twin.hal.quanser_maps import map_to_toml
 
+    if not (args.uri == "sim" or args.uri.startswith(("sim:", "quanser:"))):
+        raise CommandError(
+            f"check-rig brings up a Quanser board (quanser:...) or the twin (sim:...), not a "
+            f"MAVLink rig ({args.uri}): its bring-up reads the encoders before arming, which a "
+            f"MAVLink rig does not stream; run check-rig on the rig's own PC against its "
+            f"board, before serving it with 'heli2dof rig --plant quanser:...'")
     if not args.yes and not sys.stdin.isatty():
         raise CommandError("check-rig asks before each step: run it at a terminal, or pass "
                            "--yes to answer yes to every step")
