@@ -219,3 +219,33 @@ def test_commands_before_the_first_read_leave_the_watchdog_quiet() -> None:
     assert rig.read().flags["watchdog"] is False
     rig.write(np.array([3.0, 3.0]))
     np.testing.assert_array_equal(back.sent[-1], [3.0, 3.0])
+
+
+@pytest.mark.parametrize("make", [list, tuple, lambda v: np.array(v, dtype=np.float32),
+                                  lambda v: np.array(v, dtype=float).reshape(2, 1)],
+                         ids=["list", "tuple", "float32", "column"])
+def test_a_command_that_is_not_a_float64_pair_gets_the_same_guarantees(make) -> None:
+    # write's fast path takes a float64 (2,) array; every other form of two numbers goes
+    # through voltage_pair and must be clamped, flagged and NaN-checked the same way
+    rig = _armed()
+    rig.read()
+    rig.write(make([100.0, -100.0]))
+    np.testing.assert_array_equal(rig.last_sent, [24.0, -15.0])
+    assert rig.last_sent.dtype == np.float64 and rig.read().flags["saturated"] is True
+    rig.write(make([1.0, -0.5]))
+    np.testing.assert_array_equal(rig.last_sent, [1.0, -0.5])
+    assert rig.last_sent.dtype == np.float64 and rig.last_sent.shape == (2,)
+    assert rig.read().flags["saturated"] is False
+    state = rig.twin.state
+    with pytest.raises(NonFiniteCommand):
+        rig.write(make([0.0, math.nan]))
+    np.testing.assert_array_equal(rig.twin.state, state)
+    assert not rig.armed and not rig.rig.armed
+
+
+def test_a_command_of_the_wrong_size_is_refused_with_a_value_error() -> None:
+    rig = _armed()
+    rig.read()
+    for bad in ([1.0], [1.0, 2.0, 3.0], np.zeros(3), np.zeros((2, 2))):
+        with pytest.raises(ValueError):
+            rig.write(bad)
