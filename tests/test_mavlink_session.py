@@ -107,10 +107,12 @@ def test_the_host_pins_its_rig_and_ignores_forged_state(sim_run) -> None:
     done = threading.Event()
 
     def spam() -> None:
-        for _ in range(100):
+        # a burst first (120 frames queued on the host's socket however fast the run
+        # goes: a lockstep second takes 0.2 s on an idle machine), then more until it ends
+        for _ in range(30):
             forger.send_raw(forged)
-            if done.wait(0.005):
-                return
+        while not done.wait(0.005):
+            forger.send_raw(forged)
 
     try:
         from controllers import make_controller, make_reference
