@@ -47,6 +47,8 @@ def test_a_column_offset_shifts_the_frame_and_keeps_the_quantum(tmp_path) -> Non
     assert parse_columns("time=t,theta=a@0.25") == {"time": "t", "theta": "a@0.25"}
     with pytest.raises(LogError, match="offset 'x' of theta is not a number"):
         parse_columns("time=t,theta=a@x")
+    with pytest.raises(LogError, match="offset 'inf' of theta is not finite"):
+        parse_columns("time=t,theta=a@inf")
     path = _aero(tmp_path / "si.csv", "--encoder-zero", "level")
     cols = "time=time,Vp=pitch_voltage,theta=pitch_angle"
     plain = read_log(path, PRESETS["paper"], columns=parse_columns(cols), lock="yaw")

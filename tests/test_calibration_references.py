@@ -20,6 +20,7 @@ import pytest
 
 from twin.calibration.fit import EXCITATION_MIN_FIT, _excitation
 from twin.calibration.logs import read_log
+from twin.calibration.numbers import finite_number
 from twin.calibration.references import DEFAULT_UNCERTAINTY, parse_reference, parse_references
 from twin.cli.main import main as heli2dof
 from twin.plant.params import PRESETS, load_params
@@ -53,6 +54,8 @@ def test_reference_defaults_by_kind() -> None:
     ("x=1", "not a parameter"),
     ("m=1:1mm", "does not apply to a mass"),
     ("L=abc", "not a number"),
+    ("L=inf:1mm", "value 'inf' is not finite"),
+    ("m=nan", "value 'nan' is not finite"),
     ("L=0.1:-1mm", "not a number|>= 0"),
     ("m", "NAME=VALUE"),
 ])
@@ -135,3 +138,18 @@ def test_synthetic_heli_identifies_four_of_six_with_references_through_the_cli(t
     off = {n: f"{100 * errors[n]:+.1f} %" for n in identified if abs(errors[n]) > 0.05}
     assert not off, f"reported identified but off: {off}"
     assert len(identified & set(SIX)) >= 4, (identified, errors, s["parameters"])
+
+
+@pytest.mark.parametrize("text, value, reason", [
+    ("1.5", 1.5, None), (" -2e-3 ", -2e-3, None), ("abc", None, "is not a number"),
+    ("", None, "is not a number"), ("inf", None, "is not finite"),
+    ("-Infinity", None, "is not finite"), ("nan", None, "is not finite"),
+])
+def test_one_number_and_finite_check_for_columns_and_references(text, value, reason) -> None:
+    """``--columns NAME@OFFSET`` and ``--reference NAME=VALUE`` share
+    :func:`finite_number`; each wraps its reason in its own error (LogError, ValueError)."""
+    if reason is None:
+        assert finite_number(text) == value
+        return
+    with pytest.raises(ValueError, match=f"^{reason}$"):
+        finite_number(text)

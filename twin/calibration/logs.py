@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from twin.calibration.numbers import finite_number
 from twin.errors import TwinError
 from twin.plant.model_builder import LOCKS
 from twin.plant.params import HeliParams
@@ -183,12 +184,10 @@ class Column:
         head, at, tail = name.rpartition("@")
         if at:
             try:
-                offset = float(tail)
-            except ValueError:
-                raise LogError(f"--columns: offset {tail!r} of {role} is not a number "
-                               "(write NAME@OFFSET, e.g. pitch_angle@-1.094)") from None
-            if not math.isfinite(offset):
-                raise LogError(f"--columns: offset {tail!r} of {role} is not finite")
+                offset = finite_number(tail)
+            except ValueError as exc:
+                raise LogError(f"--columns: offset {tail!r} of {role} {exc} (write "
+                               "NAME@OFFSET, e.g. pitch_angle@-1.094)") from None
             name = head.strip()
         if name.startswith("-"):
             sign, name = -1.0, name[1:].strip()

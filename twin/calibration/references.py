@@ -18,6 +18,8 @@ import re
 from collections.abc import Iterable
 from dataclasses import dataclass
 
+from twin.calibration.numbers import finite_number
+
 __all__ = ["DEFAULT_UNCERTAINTY", "KIND", "Reference", "parse_reference", "parse_references"]
 
 #: The kind of each parameter a lab may state as a reference (what sets its default
@@ -113,12 +115,10 @@ def parse_reference(text: str) -> Reference:
                          f"reference (known: {', '.join(KIND)})")
     value_text, _, unc_text = rest.partition(":")
     try:
-        value = float(value_text)
-    except ValueError:
-        raise ValueError(f"--reference {name}: value {value_text!r} is not a number "
-                         "(SI units: kg, m, kg m^2, ...)") from None
-    if not math.isfinite(value):
-        raise ValueError(f"--reference {name}: value must be finite, got {value_text!r}")
+        value = finite_number(value_text)
+    except ValueError as exc:
+        raise ValueError(f"--reference {name}: value {value_text!r} {exc} (SI units: kg, m, "
+                         "kg m^2, ...)") from None
     if unc_text.strip():
         return Reference(name, value, _uncertainty(name, value, unc_text), unc_text.strip())
     amount, unit = DEFAULT_UNCERTAINTY[KIND[name]]
