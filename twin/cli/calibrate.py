@@ -195,13 +195,37 @@ def _inputs(args: argparse.Namespace) -> tuple:
 
 
 def _check_outputs(args: argparse.Namespace) -> None:
-    """Raise ``CommandError`` unless every output of ``args`` can be written."""
-    if args.out is not None:
-        check_writable(args.out, "--out")
-    if args.summary is not None:
-        check_writable(args.summary, "--summary")
+    """Raise ``CommandError`` unless every output of ``args`` can be written and none of
+    them is an input log (or another output) it would overwrite."""
+    outputs = [(path, flag) for path, flag in ((args.out, "--out"),
+                                                (args.summary, "--summary")) if path is not None]
+    if args.report is not None:      # the report's files (twin.calibration.report)
+        names = ["report.md"] + [f"{Path(p).stem}{ext}" for p in args.logs
+                                 for ext in (".fit.rrd", ".angles.png")]
+        outputs += [(args.report / name, "--report") for name in names]
+    for i, (path, flag) in enumerate(outputs):
+        clash = next((f"the LOG {log}" for log in args.logs if _same_file(path, log)), None)
+        clash = clash or next((f"the {other} file" for p, other in outputs[:i]
+                               if other != flag and _same_file(path, p)), None)
+        if clash:
+            what = f"{args.report}: its {path.name}" if flag == "--report" else str(path)
+            raise CommandError(f"{flag} {what} would overwrite {clash}: write it elsewhere")
+    for path, flag in outputs:
+        if flag != "--report":
+            check_writable(path, flag)
     if args.report is not None:
         check_writable_dir(args.report, "--report")
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    """``a`` and ``b`` name one file (the same path, a symlink or a hard link)."""
+    a, b = Path(a), Path(b)
+    if a.resolve() == b.resolve():
+        return True
+    try:
+        return a.samefile(b)
+    except OSError:             # either does not exist (yet)
+        return False
 
 
 def _progress(quiet: bool, msg: str) -> None:

@@ -1,0 +1,81 @@
+"""``heli2dof calibrate`` refuses, before it fits, an output that would overwrite an input.
+
+A careless user who points ``--summary`` (or ``--out``, or a file of ``--report``) at the log
+being fitted, or at another output, loses that log minutes later, when the fit writes. Like
+``validate``, calibrate checks every output path against its inputs first.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from twin.cli.calibrate import _check_outputs
+from twin.cli.main import main as heli2dof
+from twin.cli.parsing import CommandError
+
+COLUMNS = "time=time,Vp=pitch_voltage,theta=pitch_angle"
+
+
+def _step_csv(path: Path) -> Path:
+    """A 5 s pitch step log (CSV, SI units), long enough for the base's time constant."""
+    time_s = np.arange(0.0, 5.0, 0.001)
+    volts = np.where(time_s > 0.5, 5.0, 0.0)
+    theta = -0.7 + 0.1 * (1.0 - np.exp(-np.maximum(time_s - 0.5, 0.0)))
+    np.savetxt(path, np.c_[time_s, volts, theta], delimiter=",", comments="",
+               header="time,pitch_voltage,pitch_angle")
+    return path
+
+
+def _calibrate(log: Path, *extra: str) -> list[str]:
+    return ["calibrate", str(log), "--params", "paper", "--lock", "yaw", "--columns", COLUMNS,
+            "--quiet", *extra]
+
+
+@pytest.mark.parametrize("case", ["summary is the log", "summary links to the log",
+                                  "summary is a hard link", "out is the summary",
+                                  "score-only summary"])
+def test_an_output_that_would_overwrite_an_input_is_refused_before_the_fit(
+        tmp_path, capsys, case) -> None:
+    log = _step_csv(tmp_path / "step.csv")
+    out = str(tmp_path / "fit.toml")
+    link = tmp_path / "link.json"
+    if case == "summary links to the log":
+        link.symlink_to(log)
+    elif case == "summary is a hard link":
+        os.link(log, link)
+    args, blamed = {
+        "summary is the log": (["--out", out, "--summary", str(log)], "the LOG"),
+        "summary links to the log": (["--out", out, "--summary", str(link)], "the LOG"),
+        "summary is a hard link": (["--out", out, "--summary", str(link)], "the LOG"),
+        "out is the summary": (["--out", out, "--summary", out], "the --out file"),
+        "score-only summary": (["--score-only", "--summary", str(log)], "the LOG"),
+    }[case]
+    before, mtime = log.read_bytes(), log.stat().st_mtime_ns
+    code = heli2dof(_calibrate(log, *args))
+    err = capsys.readouterr().err
+    assert code == 2
+    assert "would overwrite" in err and blamed in err and err.count("\n") == 1, err
+    assert log.read_bytes() == before and log.stat().st_mtime_ns == mtime
+    assert not (tmp_path / "fit.toml").exists()      # nothing was fitted or written
+
+
+def test_a_report_folder_that_holds_a_log_of_the_report_s_names_is_refused(tmp_path) -> None:
+    """The report writes ``<log stem>.fit.rrd`` per log: given the last report's
+    ``run.fit.rrd`` beside ``run.rrd`` as logs, ``--report`` of that folder would overwrite
+    the first with the second's re-simulation."""
+    logs = [tmp_path / "run.rrd", tmp_path / "run.fit.rrd"]
+    for p in logs:
+        p.write_bytes(b"recorded")
+    args = argparse.Namespace(logs=logs, out=tmp_path / "fit.toml", summary=None,
+                              report=tmp_path)
+    with pytest.raises(CommandError, match=r"--report .*: its run\.fit\.rrd would overwrite "
+                                           r"the LOG .*run\.fit\.rrd"):
+        _check_outputs(args)
+    _check_outputs(argparse.Namespace(logs=logs, out=tmp_path / "fit.toml", summary=None,
+                                      report=tmp_path / "report"))
+    assert [p.read_bytes() for p in logs] == [b"recorded"] * 2
