@@ -128,7 +128,7 @@ def test_lockstep_and_sim_allow_no_missed_sample() -> None:
     assert default_max_missed(25_000, real_time=False) == 0
     assert default_max_missed(25_000, real_time=True) == 25
     assert run_outcome(stopped_early=False, stop_reason="completed", breached_stop=False,
-                       breaches=0, samples_missed=1) == "degraded (1 samples missed)"
+                       breaches=0, samples_missed=1) == "degraded (1 sample missed)"
 
 
 def test_outcomes_combine_and_name_every_cause() -> None:

@@ -73,6 +73,32 @@ def test_the_twins_own_run_fits_100_percent_from_rrd_and_csv(pid_run, tmp_path, 
     assert s2["axes"]["yaw"]["angle_fit_pct"] > 99.9
 
 
+def test_the_twins_own_recording_says_what_it_compared(pid_run, tmp_path, capsys):
+    """A .rrd of simulate on sim: is the twin's run, not a rig's: validate says so (a
+    reproduction check, or two twins), makes no rest-pose claim about the twin's own frame,
+    and prints no empty table."""
+    out = tmp_path / "v.json"
+    assert main(["validate", str(pid_run), "--params", "quanser-heli", "--controller", "pid",
+                 "--summary", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "LOG is the twin's own run (pid on quanser-heli, rig sim:)" in text
+    assert "a reproduction check" in text
+    assert "WARNING" not in text and "does not rest" not in text
+    assert "where simulate placed the twin" in text
+    assert "| step |" not in text and "| hold phase" not in text
+    assert "no reference step in the log" in text and "no hold phase in the log" in text
+    s = json.loads(out.read_text())
+    assert s["log_source"] == {"kind": "twin", "rig": "sim:", "params": "quanser-heli",
+                               "controller": "pid", "same_params_and_law": True}
+    # another law on the same twin: two twins compared, said as such
+    assert main(["validate", str(pid_run), "--params", "quanser-heli", "--controller", "lqr",
+                 "--report", str(tmp_path / "rep")]) in (0, 1)
+    text = capsys.readouterr().out
+    assert "two twins, not a twin against a rig" in text
+    report = (tmp_path / "rep" / "report.md").read_text()
+    assert "LOG is the twin's own run" in report and "1 physics step per sample" in report
+
+
 def test_a_mat_log_with_references_by_row(pid_run, tmp_path):
     scipy_io = pytest.importorskip("scipy.io")
     rec = load_recording(pid_run)

@@ -53,6 +53,7 @@ from twin.recording.replay import (
     stream_recording,
     write_resim_recording,
 )
+from twin.text import counted
 
 __all__ = ["add_parser", "run_replay", "viewer_command"]
 
@@ -178,7 +179,7 @@ def _act(args: argparse.Namespace, recording: Any) -> int:
     """What ``replay`` does with one recording (a whole one or a stream of it)."""
     outcome = recording.outcome or {}
     stop = outcome.get("stop_reason") or "none recorded (the writer was killed)"
-    print(f"recording {args.rrd}: {recording.n} steps, controller "
+    print(f"recording {args.rrd}: {counted(recording.n, 'step')}, controller "
           f"{recording.meta.get('controller')}, plant "
           f"{(recording.meta.get('plant') or {}).get('name')}, stop: {stop}")
     plugin = recording.meta.get("controller_plugin")
@@ -193,7 +194,8 @@ def _act(args: argparse.Namespace, recording: Any) -> int:
             out = export_recording(recording, args.export)
         except ValueError as exc:
             raise CommandError(f"--export {args.export}: {exc}") from None
-        print(f"exported {len(recording.signal_names)} signals x {recording.n} steps to {out}")
+        print(f"exported {counted(len(recording.signal_names), 'signal')} x "
+              f"{counted(recording.n, 'step')} to {out}")
     if args.resim:
         acted = True
         try:
@@ -204,7 +206,7 @@ def _act(args: argparse.Namespace, recording: Any) -> int:
         body = result.summary()
         summary.update(body)
         print(f"re-simulation on '{body['params']}' against the recorded {body['compared_to']} "
-              f"state, {body['steps']} steps")
+              f"state, {counted(body['steps'], 'step')}")
         print(f"  {'':<26} {'pitch':>12} {'yaw':>12}")
         print(f"  {'RMS divergence [rad]':<26} {_fmt(body['rms_divergence_rad'])}")
         print(f"  {'max divergence [rad]':<26} {_fmt(body['max_divergence_rad'])}")
@@ -220,7 +222,8 @@ def _act(args: argparse.Namespace, recording: Any) -> int:
         rc = recontrol(recording, args.controller)
         body = rc.summary()
         summary["recontrol"] = body
-        print(f"controller '{rc.controller}' over the recorded states: {rc.steps_run} steps, "
+        print(f"controller '{rc.controller}' over the recorded states: "
+              f"{counted(rc.steps_run, 'step')}, "
               f"{rc.stop_reason}")
         print(f"  {'':<26} {'pitch':>12} {'yaw':>12}")
         print(f"  {'RMS |u_new - u_rec| [V]':<26} {_fmt(body['rms_command_difference_v'])}")

@@ -63,6 +63,7 @@ from twin.run.takeoff import (
     TAKEOFF_RATE_RAD_S,
     TakeOffPlanner,
 )
+from twin.text import counted
 
 __all__ = ["add_parser", "run_simulate", "build_summary", "print_summary"]
 
@@ -347,7 +348,7 @@ def _check_room(duration: float, period: float, rrd_path: Path | None,
         what = "; ".join(f"{k}: needs {_gib(need[k])}, {_gib(have[k])} "
                          f"{'available' if k == 'memory' else 'free in ' + str(rrd_path.parent)}"
                          for k in short)
-        raise CommandError(f"--duration {duration:g} s ({steps:,} steps at "
+        raise CommandError(f"--duration {duration:g} s ({counted(steps, 'step', fmt='{:,}')} at "
                            f"{1 / period:g} Hz) does not fit: {what} ("
                            + (f"a run log holds {run_log_bytes(1)} B and " if keep_log else
                               f"the streamed run log holds {_gib(run_log_bytes(1, False))}, ")
@@ -535,7 +536,7 @@ def print_summary(s: dict[str, Any], rrd_path: Path | None) -> None:
         ("plant / nominal", f"{s['params']} / {s['nominal']}", ""),
         ("rig", f"{s.get('rig')}  backlash {'on' if s.get('backlash') else 'off'}  "
                 f"{1.0 / s['control_period_s']:.0f} Hz", ""),
-        ("duration", f"{s['duration_s']:.3f} s ({s['steps']} steps)", ""),
+        ("duration", f"{s['duration_s']:.3f} s ({counted(s['steps'], 'step')})", ""),
         ("stop", "completed" if not s["stopped_early"] else s["stop_reason"]
          + (f" ({s['stop_signal']})" if s.get("stop_signal") else ""), ""),
         ("outcome", s.get("outcome", COMPLETED), ""),
@@ -544,10 +545,10 @@ def print_summary(s: dict[str, Any], rrd_path: Path | None) -> None:
     if tk and tk["steps"]:
         pose = ", ".join(f"{math.degrees(v):.1f}" for v in tk["from_pose_rad"])
         rows.append(("take-off", f"from [{pose}] deg over {tk['duration_s']:.2f} s "
-                                 f"({tk['steps']} steps, peak rate "
+                                 f"({counted(tk['steps'], 'step')}, peak rate "
                                  f"{tk['peak_rate_rad_s']:.2f} rad/s): max |error| "
                                  f"{max(tk['max_abs_error_rad']):.4f} rad, "
-                                 f"{tk['constraint_breaches']} breaches"
+                                 f"{counted(tk['constraint_breaches'], 'breach', 'breaches')}"
                                  + ("" if tk["completed"] else ", not completed"), ""))
     print()
     for name, value, _ in rows:

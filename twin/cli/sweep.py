@@ -27,6 +27,7 @@ from twin.cli.parsing import (
 )
 from twin.plant.params import PRESET_NAMES
 from twin.run.scenario import PAPER_DURATION_S
+from twin.text import counted
 from twin.versions import install_hint
 
 #: The built-in laws with a batched form (a sweep runs these and any plugin law).
@@ -145,7 +146,7 @@ class SweepProgress:
         frac = self.done / self.total
         bar = "#" * int(30 * frac)
         elapsed = time.perf_counter() - self.t0
-        sys.stderr.write(f"\r[{bar:<30}] {self.done}/{self.total} runs  batch "
+        sys.stderr.write(f"\r[{bar:<30}] {self.done}/{counted(self.total, 'run')}  batch "
                          f"{100 * frac_batch:5.1f}%  {elapsed:7.1f} s")
         sys.stderr.flush()
 
@@ -264,7 +265,7 @@ def run_sweep_command(args: argparse.Namespace) -> int:
     print(aggregate_markdown(agg))
     session = agg["this_session"]
     if session["runs"]:
-        print(f"this session: {session['runs']} runs in {session['wall_s']:.1f} s "
+        print(f"this session: {counted(session['runs'], 'run')} in {session['wall_s']:.1f} s "
               f"({session['rig_runs_per_s']:.2f} rig-runs/s, backend {args.backend})")
     print(f"table: {outcome.table}\nsummary: {outcome.summary_json}, {outcome.summary_md}")
     if outcome.plots:
@@ -318,7 +319,8 @@ def run_tune_command(args: argparse.Namespace) -> int:
         return setup
     spec, out, space = setup
     if not args.quiet:   # the defaults are hours of work on a lab PC: say so up front
-        print(f"tune: {args.trials} trials of {spec.n} rigs x {spec.duration:g} s "
+        print(f"tune: {counted(args.trials, 'trial')} of {counted(spec.n, 'rig')} x "
+              f"{spec.duration:g} s "
               f"({args.trials * spec.n * spec.duration / period_of(spec):,.0f} rig-steps); "
               "the time of the whole study follows the first trial; Ctrl-C keeps every "
               "finished trial", flush=True)
@@ -372,7 +374,8 @@ def _trial_printer(args: argparse.Namespace) -> Any:
                 took = time.monotonic() - t_start
                 total = took * args.trials
                 eta = f"{total:.0f} s" if total < 90 else f"{total / 60:.0f} min"
-                print(f"tune: the first trial took {took:.0f} s: the {args.trials} trials "
+                print(f"tune: the first trial took {took:.0f} s: the "
+                      f"{counted(args.trials, 'trial')} "
                       f"take about {eta}", flush=True)
 
     return report
@@ -419,7 +422,8 @@ def _report_study(args: argparse.Namespace, spec: Any, out: Path, study: Any) ->
     from twin.sweep.tune import TUNE_OBJECTIVE, best_feasible, write_gains_file
 
     best = best_feasible(study)
-    print(f"\nstudy {args.study!r} in {out / 'study.db'}: {len(study.trials)} trials; "
+    print(f"\nstudy {args.study!r} in {out / 'study.db'}: "
+          f"{counted(len(study.trials), 'trial')}; "
           f"objective {TUNE_OBJECTIVE}")
     base = [t for t in study.trials if t.user_attrs.get("baseline")]
     if base and base[0].value is not None:

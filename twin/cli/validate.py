@@ -36,6 +36,7 @@ from twin.cli.parsing import (
     controller_spec,
     plain,
 )
+from twin.text import counted
 
 __all__ = ["add_parser", "run_validate"]
 
@@ -207,6 +208,10 @@ def _run_and_compare(args: argparse.Namespace, setup: dict[str, Any], twin_rrd: 
         "gains": meta.get("gains"), "sample_rate_hz": plant.control_rate_hz,
         "physics_substeps": plant.physics_substeps, "backlash": backlash,
         "initial_state": log.log.initial_state.tolist(), **cmp.figures}
+    source = summary["log_source"]
+    if source["kind"] != "file":
+        source["same_params_and_law"] = (source.get("params") == plant.name
+                                         and source.get("controller") == args.controller)
     return result, cmp, summary
 
 
@@ -246,11 +251,11 @@ def _write_report(args: argparse.Namespace, cmp: Any, log: Any) -> dict[str, str
 
 
 def _print(summary: dict[str, Any]) -> None:
-    from twin.validation.report import tables_text
+    from twin.validation.report import source_text, start_text, tables_text
 
     twin = summary["twin"]
     print(f"\nvalidate {summary['log']}: {summary['controller']} on {summary['params']} "
-          f"({summary['structure']}), {summary['samples']} samples at "
+          f"({summary['structure']}), {counted(summary['samples'], 'sample')} at "
           f"{summary['sample_rate_hz']:g} Hz")
     if twin["stopped_early"]:
         print(f"  the twin STOPPED at {twin['stopped_at_s']:.3f} s: {twin['stop_reason']}"
@@ -258,30 +263,17 @@ def _print(summary: dict[str, Any]) -> None:
               + "; compared up to the stop")
     else:
         print("  the twin's run completed")
-    start = summary.get("start") or {}
-    if start.get("twin_rests_with_rig") is False:
-        import math
-
-        rig, twin = start["rig_pose_rad"], start["twin_pose_rad"]
-        worst = [max(0.0 if d is None else d for d in pair) for pair in
-                 zip(start["drift_rad"] or [None, None],
-                     start["rest_drift_rad"] or [None, None], strict=True)]
-        print(f"  WARNING: the twin does not rest where the rig rested: it leaves the log's "
-              f"first pose (pitch {math.degrees(rig[0]):.2f}, yaw {math.degrees(rig[1]):.2f} "
-              f"deg) by {math.degrees(worst[0]):.2f} / {math.degrees(worst[1]):.2f} deg at 0 V "
-              f"(--params rests at pitch "
-              f"{math.degrees(start['plant_rest_pitch_rad'] or 0.0):.2f} deg); a log zeroed at "
-              f"the rig's rest pose needs its angles in the twin's frame")
-    elif start.get("at_rest"):
-        print(f"  the rig started at rest (motors off {start['rest_s']:.3f} s); the twin "
-              f"rests there too")
+    for line in (source_text(summary), start_text(summary)):
+        if line is not None:
+            print(f"  {line}")
     takeoff = summary.get("takeoff")
     if takeoff:
         def fits(axes: dict[str, Any]) -> str:
             vals = [axes[ax]["angle_fit_pct"] for ax in ("pitch", "yaw")]
             return " / ".join("-" if v is None else f"{v:.1f}" for v in vals)
 
-        print(f"  the rig took off from rest: a transition of {takeoff['samples']} samples "
+        print(f"  the rig took off from rest: a transition of "
+              f"{counted(takeoff['samples'], 'sample')} "
               f"({takeoff['duration_s']:.3f} s); angle fit pitch / yaw [%]: transition "
               f"{fits(takeoff['axes'])}, scenario {fits(takeoff['scenario_axes'])}")
     print()

@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 
 from twin.recording.schema import AXES, CONTROLLER, Layout
+from twin.text import counted
 
 __all__ = ["ANGLE_UNIT", "DEG_PER_RAD", "DEG_SUFFIX", "Family", "FAMILIES", "family_of",
            "display_recipe", "display_keys", "with_display", "fill_display", "recipe_widths",
@@ -240,7 +241,7 @@ def summary_markdown(meta: dict[str, Any], summary: dict[str, Any] | None = None
     else:
         stop = summary.get("stop_reason", "?")
         lines += [f"**stop:** {'completed' if not summary.get('stopped_early') else stop}"
-                  f" after {summary['duration_s']:.3f} s ({summary['steps']} steps); "
+                  f" after {summary['duration_s']:.3f} s ({counted(summary['steps'], 'step')}); "
                   f"**constraint breaches:** {summary['constraint_breaches']}", "",
                   "| | pitch | yaw |", "|---|---:|---:|"]
         lines += [f"| {label.replace('|', chr(92) + '|')} | {p} | {y} |"

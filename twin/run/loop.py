@@ -22,6 +22,7 @@ from twin.hal.base import Rig, RigError, StateSample
 from twin.run.metrics import RunMetrics, default_max_missed, run_outcome
 from twin.run.runlog import RunLog, StreamingRunLog, run_figures
 from twin.run.takeoff import TakeOffPlanner
+from twin.text import counted
 
 __all__ = ["RunResult", "StepSink", "run_closed_loop", "summarize", "RealTimeOverrun"]
 
@@ -229,7 +230,7 @@ class _Run:
         if self.missed > self.budget:
             first = self.first
             raise RealTimeOverrun(
-                f"the host missed {self.missed} samples of the rig by step {k} (budget "
+                f"the host missed {counted(self.missed, 'sample')} of the rig by step {k} (budget "
                 f"--max-missed {self.budget}): it cannot keep the rig's rate "
                 f"(it ran at {100 * k / max(sample.seq - first.seq, 1):.0f} % of it)")
 

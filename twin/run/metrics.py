@@ -35,6 +35,8 @@ from typing import Any
 
 import numpy as np
 
+from twin.text import counted
+
 __all__ = ["RunMetrics", "run_outcome", "COMPLETED", "REAL_TIME_MISSED_FRACTION",
            "default_max_missed"]
 
@@ -82,11 +84,11 @@ def run_outcome(*, stopped_early: bool, stop_reason: str, breached_stop: bool,
     if stopped_early and not breached_stop:
         parts.append(f"stopped: {stop_reason}")
     if samples_missed > max_missed:
-        parts.append(f"degraded ({samples_missed} samples missed)")
+        parts.append(f"degraded ({counted(samples_missed, 'sample')} missed)")
     if watchdog_steps:
-        parts.append(f"watchdog latched for {watchdog_steps} steps")
+        parts.append(f"watchdog latched for {counted(watchdog_steps, 'step')}")
     if sensor_fault_steps:
-        parts.append(f"sensor fault ({sensor_fault_steps} steps)")
+        parts.append(f"sensor fault ({counted(sensor_fault_steps, 'step')})")
     return "; ".join(parts) if parts else COMPLETED
 
 

@@ -14,6 +14,8 @@ from typing import Any
 
 import numpy as np
 
+from twin.text import counted
+
 __all__ = ["aggregate", "aggregate_markdown", "parameter_columns", "plot_errors",
            "rank_correlation", "variance_share", "worst_runs", "AXES"]
 
@@ -90,7 +92,7 @@ def aggregate_markdown(agg: dict[str, Any]) -> str:
 
     rate = agg["breach_rate"]
     lines = [f"# Sweep: `{spec['controller']}` on `{spec['params']}`", "",
-             f"{agg['runs']} runs, ±{100 * spec['perturb']:g} % plant constants, "
+             f"{counted(agg['runs'], 'run')}, ±{100 * spec['perturb']:g} % plant constants, "
              f"±{100 * spec['backlash_spread']:g} % backlash, ±{spec['initial_spread']:g} rad "
              f"initial angles, {spec['noise']:g} rad encoder noise, {spec['duration']:g} s "
              f"each, seed {spec['seed']}.", "",
@@ -241,7 +243,8 @@ def plot_errors(table: Any, folder: Path) -> list[Path]:
         ax.grid(axis="y", alpha=0.3)
         ax.legend(loc="upper right", fontsize=8)
         ax.set_title(f"what drives the peak error: variance explained by each parameter "
-                     f"alone ({table.num_rows} runs, {SENSITIVITY_BINS} bins)", fontsize=10)
+                     f"alone ({counted(table.num_rows, 'run')}, {SENSITIVITY_BINS} bins)",
+                     fontsize=10)
         path = folder / "sensitivity.png"
         fig.savefig(path, dpi=110)
         plt.close(fig)

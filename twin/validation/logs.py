@@ -57,6 +57,16 @@ class ClosedLoopLog:
     #: ``--start-from rest`` says how many; 0 for CSV and MAT logs, whose reference is taken
     #: as followed whole)
     takeoff_samples: int = 0
+    #: what recorded the log, for a recording of this project: ``rig`` (the HAL URI its run
+    #: drove, ``sim:`` for the twin itself), ``params`` and ``controller`` (names); None for
+    #: CSV and MAT logs
+    recorded_by: dict[str, str] | None = None
+
+    @property
+    def recorded_by_twin(self) -> bool:
+        """The log is the twin's own run (``heli2dof simulate`` on ``sim:``), not a rig's."""
+        return bool(self.recorded_by) and str(self.recorded_by.get("rig", "")).startswith(
+            "sim:")
 
     @property
     def path(self) -> Path:
@@ -109,6 +119,16 @@ def _from_rrd(path: Path, log: ExperimentLog) -> tuple[np.ndarray, ...]:
     return tuple(out)
 
 
+def _recorded_by(meta: dict) -> dict[str, str]:
+    """The rig, parameters and law named in a recording's run metadata."""
+    plant = meta.get("plant")
+    controller = meta.get("controller")
+    return {"rig": str(meta.get("rig") or ""),
+            "params": str(plant.get("name", "") if isinstance(plant, dict) else plant or ""),
+            "controller": str(controller.get("name", "") if isinstance(controller, dict)
+                              else controller or "")}
+
+
 def read_closed_loop_log(path: str | Path, base: HeliParams, *,
                          columns: str | None = None) -> ClosedLoopLog:
     """Read and check a closed-loop log (``.rrd``, ``.csv`` or ``.mat``).
@@ -129,9 +149,11 @@ def read_closed_loop_log(path: str | Path, base: HeliParams, *,
         y_d, yd, ydd = _from_rrd(path, log)
         from twin.recording.replay import load_recording
 
-        outcome = load_recording(path).outcome or {}
+        rec = load_recording(path)
+        outcome = rec.outcome or {}
         takeoff = min(int(outcome.get("takeoff_steps") or 0), n)
-        return ClosedLoopLog(log, y_d, yd, ydd, takeoff_samples=takeoff)
+        return ClosedLoopLog(log, y_d, yd, ydd, takeoff_samples=takeoff,
+                             recorded_by=_recorded_by(rec.meta))
     if "pitch_ref" not in refs and "yaw_ref" not in refs:
         raise LogError(f"{path}: --columns must map the references the controller followed "
                        "(pitch_ref=COLUMN,yaw_ref=COLUMN)")

@@ -16,11 +16,12 @@ import numpy as np
 from controllers.base import ControlOutput, Reference
 from twin.hal.base import RigBase, StateSample
 from twin.plant.params import HeliParams
+from twin.text import counted
 from twin.validation.logs import ClosedLoopLog
 from twin.validation.validate import AXES, Comparison, SampledReference
 
 __all__ = ["LogPlayback", "write_rig_recording", "write_overlay", "write_figures",
-           "tables_text", "report_markdown"]
+           "tables_text", "report_markdown", "source_text", "start_text"]
 
 DEG = 180.0 / np.pi
 
@@ -154,9 +155,14 @@ def tables_text(summary: dict[str, Any]) -> list[str]:
         lines.append(f"| {ax} | {_num(f['angle_fit_pct'], '{:.1f}')} | {_num(rms_deg, '{:.3f}')}"
                      f" | {_num(f['voltage_fit_pct'], '{:.1f}')} | "
                      f"{_num(f['voltage_rms_v'], '{:.3f}')} |")
-    lines += ["", "| step | axis | to [deg] | overshoot rig / twin [%] | settling (2 %) "
-              "rig / twin [s] | steady-state error rig / twin [deg] |",
-              "|---|---|---:|---:|---:|---:|"]
+    lines.append("")
+    if not summary["steps"]:
+        lines.append("no reference step in the log (its reference never jumps between held "
+                     "values): no step figures")
+    else:
+        lines += ["| step | axis | to [deg] | overshoot rig / twin [%] | settling (2 %) "
+                  "rig / twin [s] | steady-state error rig / twin [deg] |",
+                  "|---|---|---:|---:|---:|---:|"]
     for s in summary["steps"]:
         r, w = s["rig"], s["twin"]
 
@@ -169,8 +175,13 @@ def tables_text(summary: dict[str, Any]) -> list[str]:
                      f"{_num(w['overshoot_pct'], '{:.1f}')} | "
                      f"{_num(r['settling_s'])} / {_num(w['settling_s'])} | "
                      f"{ss(r)} / {ss(w)} |")
-    lines += ["", "| hold phase [s] | reference [deg] | rig mean V (pitch, yaw) | twin mean V "
-              "| difference [%] |", "|---|---|---:|---:|---:|"]
+    lines.append("")
+    if not summary["holds"]:
+        lines.append("no hold phase in the log (its reference is never constant on both axes "
+                     "for 10 samples): no hold-phase voltages")
+    else:
+        lines += ["| hold phase [s] | reference [deg] | rig mean V (pitch, yaw) | twin mean V "
+                  "| difference [%] |", "|---|---|---:|---:|---:|"]
     for h in summary["holds"]:
         ref = ", ".join(f"{v * DEG:.1f}" for v in h["reference_rad"])
         lines.append(f"| {h['t_start_s']:.2f} - {h['t_end_s']:.2f} | {ref} | "
@@ -180,21 +191,70 @@ def tables_text(summary: dict[str, Any]) -> list[str]:
     return lines
 
 
+def source_text(summary: dict[str, Any]) -> str | None:
+    """What was compared, where the log is the twin's own run (None for a rig's log)."""
+    src = summary.get("log_source") or {}
+    if src.get("kind") != "twin":
+        return None
+    what = (f"LOG is the twin's own run ({src.get('controller') or '?'} on "
+            f"{src.get('params') or '?'}, rig {src.get('rig') or 'sim:'}), not a rig's log: ")
+    if src.get("same_params_and_law"):
+        return what + ("validate re-ran the same twin with the same law, a reproduction check "
+                       "(a fit of 100 % is expected), not a validation against a rig")
+    return what + (f"validate compared {summary['controller']} on the twin of "
+                   f"{summary['params']} with that twin's run: two twins, not a twin against a "
+                   "rig")
+
+
+def start_text(summary: dict[str, Any]) -> str | None:
+    """How the log starts, in one line (None where there is nothing to say)."""
+    import math
+
+    start = summary.get("start") or {}
+    if (summary.get("log_source") or {}).get("kind") == "twin":
+        pose = start.get("rig_pose_rad")
+        if not pose:
+            return None
+        return (f"the log starts where simulate placed the twin (pitch "
+                f"{math.degrees(pose[0]):.2f}, yaw {math.degrees(pose[1]):.2f} deg), in the "
+                "twin's own frame: no rest-pose check")
+    if start.get("twin_rests_with_rig") is False:
+        rig = start["rig_pose_rad"]
+        worst = [max(0.0 if d is None else d for d in pair) for pair in
+                 zip(start["drift_rad"] or [None, None],
+                     start["rest_drift_rad"] or [None, None], strict=True)]
+        return (f"WARNING: the twin does not rest where the rig rested: it leaves the log's "
+                f"first pose (pitch {math.degrees(rig[0]):.2f}, yaw {math.degrees(rig[1]):.2f} "
+                f"deg) by {math.degrees(worst[0]):.2f} / {math.degrees(worst[1]):.2f} deg at "
+                f"0 V (--params rests at pitch "
+                f"{math.degrees(start['plant_rest_pitch_rad'] or 0.0):.2f} deg); a log zeroed "
+                f"at the rig's rest pose needs its angles in the twin's frame")
+    if start.get("at_rest"):
+        return (f"the rig started at rest (motors off {start['rest_s']:.3f} s); the twin "
+                f"rests there too")
+    return None
+
+
 def report_markdown(summary: dict[str, Any]) -> str:
     """``report.md``: the run's names, the twin's outcome and the tables."""
     twin = summary["twin"]
     stop = ("completed" if not twin["stopped_early"]
             else f"**stopped at {twin['stopped_at_s']:.3f} s: {twin['stop_reason']}** (the "
                  "rig's log and the twin's run are compared up to the stop)")
+    substeps = counted(summary['physics_substeps'], 'physics step')
     lines = [f"# Validation: `{summary['controller']}` on `{summary['params']}`", "",
-             f"- log: `{summary['log']}` ({summary['samples']} samples compared, "
+             f"- log: `{summary['log']}` ({counted(summary['samples'], 'sample')} compared, "
              f"{summary['duration_s']:.3f} s at {summary['sample_rate_hz']:g} Hz)",
              f"- twin: structure {summary['structure']}, backlash "
-             f"{'on' if summary['backlash'] else 'off'}, {summary['physics_substeps']} "
-             f"physics steps per sample; outcome: {stop}",
+             f"{'on' if summary['backlash'] else 'off'}, {substeps} per sample; "
+             f"outcome: {stop}",
              f"- x(0) = {[round(v, 6) for v in summary['initial_state']]}"]
     start = summary.get("start") or {}
-    if start.get("twin_rests_with_rig") is False:
+    source = source_text(summary)
+    if source is not None:
+        lines.append(f"- **{source}**")
+        lines.append(f"- start: {start_text(summary)}")
+    elif start.get("twin_rests_with_rig") is False:
         lines.append("- start: **the twin does not rest where the rig rested** (rest drift "
                      f"{start.get('rest_drift_rad')} rad, run drift {start.get('drift_rad')} "
                      f"rad; --params rests at pitch {start.get('plant_rest_pitch_rad')} rad)")

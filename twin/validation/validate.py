@@ -25,7 +25,7 @@ from twin.validation.logs import ClosedLoopLog
 
 __all__ = ["ValidationError", "SampledReference", "validation_plant", "run_twin", "compare",
            "fit_percent", "step_response", "start_figures", "rest_drift", "reference_steps",
-           "hold_phases", "SUMMARY_KEYS", "Comparison", "SETTLING_BAND"]
+           "hold_phases", "log_source", "SUMMARY_KEYS", "Comparison", "SETTLING_BAND"]
 
 AXES = ("pitch", "yaw")
 #: Settling band, as a fraction of the step's response (y_final - y_start).
@@ -57,6 +57,11 @@ SUMMARY_KEYS: dict[str, str] = {
     "backlash": "whether the twin modelled gear backlash",
     "samples": "samples compared (the log's, or the twin's up to its stop)",
     "duration_s": "time compared, s",
+    "log_source": "what recorded the log: kind (rig: a recording of a rig's run; twin: the "
+                  "twin's own run, heli2dof simulate on sim:, so the twin is compared with a "
+                  "twin, not with a rig; file: a CSV or MAT log), and for a recording rig, "
+                  "params and controller (the names its metadata gives) and same_params_and_law "
+                  "(whether --params and --controller name the same)",
     "initial_state": "[theta, psi, theta_dot, psi_dot] of the log's first sample (the "
                      "twin's x(0))",
     "twin": "the twin's outcome: steps, stopped_early, stop_reason, breached",
@@ -309,6 +314,13 @@ def _axes(rig_angle: np.ndarray, twin_angle: np.ndarray, rig_voltage: np.ndarray
     return axes
 
 
+def log_source(log: ClosedLoopLog) -> dict[str, str]:
+    """:data:`SUMMARY_KEYS` ``log_source``: what recorded ``log``."""
+    if log.recorded_by is None:
+        return {"kind": "file"}
+    return {"kind": "twin" if log.recorded_by_twin else "rig", **log.recorded_by}
+
+
 def compare(log: ClosedLoopLog, result: RunResult, plant: HeliParams | None = None, *,
             backlash: bool = True) -> Comparison:
     """The figures of :data:`SUMMARY_KEYS` ``axes``, ``steps``, ``holds`` and ``twin``."""
@@ -365,7 +377,7 @@ def compare(log: ClosedLoopLog, result: RunResult, plant: HeliParams | None = No
     out = Comparison(t, y_d, rig_angle, twin_angle, rig_voltage, twin_voltage, twin)
     start = start_figures(log, rig_angle, twin_angle, rig_voltage, plant,
                           backlash=backlash)
-    out.figures = {"samples": int(n), "duration_s": float(n * log.period), "twin": twin,
-                   "start": start, "takeoff": takeoff, "axes": axes, "steps": steps,
-                   "holds": holds}
+    out.figures = {"log_source": log_source(log), "samples": int(n),
+                   "duration_s": float(n * log.period), "twin": twin, "start": start,
+                   "takeoff": takeoff, "axes": axes, "steps": steps, "holds": holds}
     return out
