@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import math
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -90,11 +91,46 @@ def test_check_rig_without_a_terminal_needs_yes(tmp_path, capsys, monkeypatch) -
     assert code == 2 and "--yes" in err.splitlines()[-1]
 
 
-@pytest.mark.parametrize("uri", ["udpout:127.0.0.1:14576", "udpin:0.0.0.0:14550",
-                                 "tcp:127.0.0.1:5760", "/dev/ttyUSB0"])
-def test_check_rig_names_what_it_brings_up_for_a_mavlink_uri(uri, capsys) -> None:
-    # a MAVLink rig streams no state before arming, and the bring-up reads the encoders at
-    # rest first: refused up front with what to run instead, not "no state sample" (exit 2)
-    code = main(["check-rig", uri, "--yes"])
+def _wait_at_rest(uri: str, preset: str, timeout: float = 20.0) -> None:
+    """Read the rig disarmed until it rests on its stop."""
+    rig = open_rig(uri, params=preset)
+    rig.open()
+    try:
+        t_end = time.monotonic() + timeout
+        while time.monotonic() < t_end:
+            s = rig.read()
+            if abs(s.state[0] - resolve_params(preset).rest_pitch) < 1e-3 \
+                    and np.all(np.abs(s.state[2:]) < 1e-3):
+                return
+        raise AssertionError(f"the served twin did not come to rest: {s.state}")
+    finally:
+        rig.close()
+
+
+@pytest.mark.network
+def test_check_rig_over_mavlink_reports_the_served_twin_correct(tmp_path: Path, capsys) -> None:
+    # the bring-up reads the encoders disarmed (the host asks the rig for its state), then
+    # pulses each motor, over real loopback sockets against `heli2dof rig` in real time
+    from twin.hal.loopback import serve_in_process
+
+    with serve_in_process("--params", "quanser-heli") as served:
+        _wait_at_rest(served.uri, "quanser-heli")   # the served twin starts level
+        code = main(["check-rig", served.uri, "--params", "quanser-heli", "--yes",
+                     "--report", str(tmp_path / "r.json")])
+    out = capsys.readouterr().out
+    assert code == 0, out
+    r = _report(tmp_path / "r.json")
+    assert r["passed"] and r["rest"]["still"]
+    assert r["rest"]["pitch_rad"] == pytest.approx(resolve_params("quanser-heli").rest_pitch,
+                                                   abs=5e-3)
+    assert r["pulses"]["pitch"]["peak_pitch_rad"] > 0 and r["pulses"]["yaw"]["peak_yaw_rad"] > 0
+
+
+@pytest.mark.network
+def test_check_rig_over_mavlink_names_a_profile_mismatch(capsys) -> None:
+    from twin.hal.loopback import serve_in_process
+
+    with serve_in_process("--params", "quanser-heli", "--lockstep") as served:
+        code = main(["check-rig", served.uri, "--yes"])   # --params left at paper
     err = capsys.readouterr().err.splitlines()[-1]
-    assert code == 2 and "quanser:" in err and "MAVLink" in err and uri in err
+    assert code == 2 and "does not match --params paper" in err and "H2D_FS_P" in err

@@ -14,6 +14,9 @@ profile document alone:
   clamp to [-1, 1], times the full scale, then the voltage limit;
 - lockstep: step once for the command of the current step number, answer a repeat of the
   last step from the cached answer, ignore every other step number;
+- a disarmed host's COMMAND_LONG 512 (MAV_CMD_REQUEST_MESSAGE, ``param1`` = 115): ACK and
+  one sample of the current state (lockstep: without stepping), to anyone while disarmed,
+  to the owner only while armed (a bring-up reads the encoders at rest before it arms);
 - one state sample per step, in one datagram: ACTUATOR_OUTPUT_STATUS (applied volts, armed
   and stop-cause bits), then HIL_STATE_QUATERNION (attitude quaternion, body rates);
 - free-running: a 50 ms watchdog that zeroes and latches the outputs.
@@ -40,6 +43,8 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 
 ARM_DISARM = mavlink2.MAV_CMD_COMPONENT_ARM_DISARM
+REQUEST_MESSAGE = mavlink2.MAV_CMD_REQUEST_MESSAGE
+HIL_STATE_QUATERNION = 115
 ARMED = mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
 ACTIVE_ARMED, ACTIVE_WATCHDOG = 1 << 31, 1 << 30
 STOP_SHIFT = 24
@@ -169,6 +174,19 @@ class MinimalRig:
             self.send([self.mav.command_ack_encode(ARM_DISARM, result, 0, nonce, *src)], addr)
             if self.session is not None:
                 self.send(self.sample(), addr)   # the first sample of the run
+        elif kind == "COMMAND_LONG" and msg.command == REQUEST_MESSAGE:
+            src = (msg.get_srcSystem(), msg.get_srcComponent())
+            free = self.session is None or self.owner(msg, addr)
+            if msg.param1 != HIL_STATE_QUATERNION:
+                result, progress = mavlink2.MAV_RESULT_UNSUPPORTED, 0
+            elif not free:
+                result, progress = mavlink2.MAV_RESULT_DENIED, DENY_IN_USE
+            else:
+                result, progress = mavlink2.MAV_RESULT_ACCEPTED, 0
+            self.send([self.mav.command_ack_encode(REQUEST_MESSAGE, result, progress, 0,
+                                                   *src)], addr)
+            if result == mavlink2.MAV_RESULT_ACCEPTED:
+                self.send(self.sample(), addr)   # the state now (lockstep: no step)
         elif kind == "HIL_ACTUATOR_CONTROLS":
             if not self.owner(msg, addr) or msg.controls[NONCE_CONTROL] != self.session[3]:
                 return

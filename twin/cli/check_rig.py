@@ -27,6 +27,7 @@ Examples::
     heli2dof check-rig sim:quanser-heli --yes
     heli2dof check-rig quanser:aero@0                  # asks before each step
     heli2dof check-rig quanser:aero@0 --yaw-turn --map-out rig-map.toml
+    heli2dof check-rig udpout:127.0.0.1:14560 --params quanser-heli   # a MAVLink rig
     heli2dof simulate --rig "quanser:aero@0?map=rig-map.toml" --params quanser-aero ...
 """
 
@@ -62,6 +63,9 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p = sub.add_parser("check-rig", help="day-one bring-up of a rig: encoders, motors, signs",
                        description=plain(__doc__))
     p.add_argument("uri", metavar="URI", help="the rig: quanser:aero@0, sim:quanser-heli, ...")
+    p.add_argument("--params", default=None, metavar="PRESET|FILE.toml",
+                   help="a MAVLink rig's parameters, compared with the profile it states at "
+                        "open (default paper; sim: and quanser: URIs name their own)")
     p.add_argument("--yes", action="store_true",
                    help="answer yes to every confirmation (tests, scripted benches)")
     p.add_argument("--volts", type=float, nargs=2, default=None, metavar=("VP", "VY"),
@@ -371,12 +375,6 @@ def run_check_rig(args: argparse.Namespace) -> int:
     from twin.hal import open_rig
     from twin.hal.quanser_maps import map_to_toml
 
-    if not (args.uri == "sim" or args.uri.startswith(("sim:", "quanser:"))):
-        raise CommandError(
-            f"check-rig brings up a Quanser board (quanser:...) or the twin (sim:...), not a "
-            f"MAVLink rig ({args.uri}): its bring-up reads the encoders before arming, which a "
-            f"MAVLink rig does not stream; run check-rig on the rig's own PC against its "
-            f"board, before serving it with 'heli2dof rig --plant quanser:...'")
     if not args.yes and not sys.stdin.isatty():
         raise CommandError("check-rig asks before each step: run it at a terminal, or pass "
                            "--yes to answer yes to every step")
@@ -385,7 +383,7 @@ def run_check_rig(args: argparse.Namespace) -> int:
     is_quanser = args.uri.startswith("quanser:")
     if is_quanser:
         check_writable(args.map_out, "--map-out")
-    rig = open_rig(args.uri)
+    rig = open_rig(args.uri, params=args.params)
     if args.uri.startswith("sim:"):   # a correct rig starts at its rest pose
         rig = open_rig(args.uri, initial_state=np.array([rig.params.rest_pitch, 0, 0, 0]))
 

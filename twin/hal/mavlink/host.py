@@ -54,7 +54,7 @@ from twin.hal.base import (
     StaleState,
     StateSample,
 )
-from twin.hal.mavlink.codec import DFA_FLOATS, SIGNATURE_LEN
+from twin.hal.mavlink.codec import DFA_FLOATS, HIL_STATE_QUATERNION, SIGNATURE_LEN
 from twin.hal.mavlink.link import MavConnection, mavlink2
 from twin.hal.mavlink.profile import (
     ACK_TIMEOUT_S,
@@ -71,6 +71,7 @@ from twin.hal.mavlink.profile import (
     CUSTOM_MODE_LOCKSTEP,
     DENY_IN_USE,
     DENY_REASONS,
+    DISARMED_READ_S,
     EXACT_DOUBLES,
     EXACT_STATE_NAME,
     FLAG_EXACT_VOLTS,
@@ -90,6 +91,7 @@ from twin.hal.mavlink.profile import (
     RESEND_FIRST_S,
     RESEND_MAX_S,
     ROTOR_SPEED_SLOTS,
+    STATE_REQUEST_PERIOD_S,
     STATE_TIMEOUT_S,
     STOP_CAUSES,
     STOP_MASK,
@@ -248,6 +250,7 @@ class MavlinkRig(RigBase):
         self._last_command: Any = None
         self._command_sent_at = 0.0
         self._acks: list[Any] = []
+        self._state_request_due = 0.0   # disarmed reads: when to ask the rig again
         self._psi_prev = 0.0
         self._confirmed = False
         # freshness: (t, step it was first seen), (state, step first seen), command span
@@ -357,12 +360,12 @@ class MavlinkRig(RigBase):
             (:data:`~twin.hal.mavlink.profile.FROZEN_TIME_S`, ``FROZEN_STATE_S``).
         """
         self._require_open()
+        if not self.armed:
+            return self._read_disarmed()
         want = None if self._returned_seq is None else self._returned_seq + 1
         lockstep = self.lockstep and want is not None
         t0 = time.monotonic()
         limit = self.link_timeout if self.lockstep else self.state_timeout
-        if not self.armed:  # after a stop: a final sample if one comes soon, no more
-            limit = min(limit, 0.2)
         gap = RESEND_FIRST_S
         next_resend = t0 + gap
         while True:
@@ -403,6 +406,75 @@ class MavlinkRig(RigBase):
             self._check_applied(s, amp)
             self._confirmed = True
         return s
+
+    def _read_disarmed(self) -> StateSample:
+        """:meth:`read` while disarmed (before the arm, after a stop): the rig streams no
+        state then, so the host asks for it (``MAV_CMD_REQUEST_MESSAGE``,
+        docs/mavlink.md). Lockstep: each read asks once and takes the answer (the rig does
+        not step: the same state until the next arm). Real time: the next sample after the
+        last one read (the rig streams to an asker for a while; the request is renewed
+        every :data:`STATE_REQUEST_PERIOD_S`). A sample already here that is newer than
+        the last one read (a stop's report) is taken first.
+
+        Raises
+        ------
+        LinkLost
+            No sample within :data:`DISARMED_READ_S`.
+        RigBusy, RigError
+            The rig refused the request (another host holds it; or it does not serve
+            one).
+        """
+        want = None if self._returned_seq is None else self._returned_seq + 1
+        s = self._latest
+        t0 = now = time.monotonic()
+        if not self.lockstep and now >= self._state_request_due:
+            self._request_state(now)   # keeps the stream coming
+        if s is None or not (want is None or s.seq >= want):
+            if self.lockstep:
+                s = self._latest = None   # the answer to this read's request, no other
+                self._request_state(now)
+            gap = RESEND_FIRST_S
+            next_resend = now + gap
+            while s is None or not (self.lockstep or want is None or s.seq >= want):
+                if now - t0 > DISARMED_READ_S:
+                    raise LinkLost(self._no_sample_message(want, DISARMED_READ_S)
+                                   + " (disarmed: asked for it with MAV_CMD_REQUEST_MESSAGE)")
+                if now >= next_resend:
+                    self._request_state(now)
+                    gap = min(2.0 * gap, RESEND_MAX_S)
+                    next_resend = now + gap
+                self._pump(max(0.0, min(next_resend - now, 0.005)))
+                self._check_state_acks()
+                s = self._latest
+                now = time.monotonic()
+        self._latest = None if self.lockstep else s
+        self._returned_seq = s.seq
+        return s
+
+    def _request_state(self, now: float) -> None:
+        self._state_request_due = now + STATE_REQUEST_PERIOD_S
+        self.conn.send(self.conn.mav.command_long_encode(
+            self.rig_id[0], self.rig_id[1], mavlink2.MAV_CMD_REQUEST_MESSAGE, 0,
+            float(HIL_STATE_QUATERNION), 0, 0, 0, 0, 0, 0), self.rig_addr)
+
+    def _check_state_acks(self) -> None:
+        """Take the rig's answers to the state requests out of the ACKs; raise if it
+        refused one."""
+        cmd = mavlink2.MAV_CMD_REQUEST_MESSAGE
+        acks = [a for a in self._acks if a.command == cmd]
+        if not acks:
+            return
+        self._acks[:] = [a for a in self._acks if a.command != cmd]
+        for ack in acks:
+            if ack.result == mavlink2.MAV_RESULT_ACCEPTED:
+                continue
+            if ack.progress == DENY_IN_USE:
+                raise RigBusy(f"rig {self.uri} is in use by another host (it refused the "
+                              f"state request: {DENY_REASONS[DENY_IN_USE]})")
+            raise RigError(f"rig {self.uri} does not send its state while disarmed: "
+                           f"MAV_CMD_REQUEST_MESSAGE for HIL_STATE_QUATERNION answered "
+                           f"MAV_RESULT {ack.result} (docs/mavlink.md, disarmed reads)"
+                           f"{self._text_suffix()}")
 
     def write(self, u_d: np.ndarray) -> None:
         """Send ``u_d`` = [Vp, Vy] (V) for the step just read (HIL_ACTUATOR_CONTROLS).

@@ -49,7 +49,8 @@ __all__ = [
     "NONCE_CONTROL", "PROFILE_PARAMS", "PROFILE_VERSION", "TIMESYNC_PERIOD_S",
     "SAMPLE_MESSAGES", "link_capacity_bps", "LOCKSTEP_OWNER_LOSS_S", "FROZEN_TIME_S",
     "FROZEN_STATE_S", "FROZEN_COMMAND_SPAN_V", "APPLIED_TOLERANCE_V", "APPLIED_TOLERANCE_REL",
-    "APPLIED_MISMATCH_STEPS", "APPLIED_HISTORY",
+    "APPLIED_MISMATCH_STEPS", "APPLIED_HISTORY", "STATE_WATCH_S", "STATE_REQUEST_PERIOD_S",
+    "DISARMED_READ_S",
 ]
 
 #: The rig (served twin or lab firmware): system 1, MAV_COMP_ID_AUTOPILOT1.
@@ -127,6 +128,17 @@ ACK_TIMEOUT_S = 0.5
 ARM_TRIES = 5
 #: Free-running: the host sends TIMESYNC this often to measure the round trip, s.
 TIMESYNC_PERIOD_S = 0.1
+#: A disarmed host reads the state by asking for it: ``COMMAND_LONG``
+#: ``MAV_CMD_REQUEST_MESSAGE`` (512) with ``param1`` = 115 (``HIL_STATE_QUATERNION``). The
+#: rig answers ``COMMAND_ACK`` and one whole sample of its current state (lockstep: without
+#: stepping); a real-time rig then also sends that host every period's sample for this
+#: long, s (each request renews it; an arm ends it: while a session is open only its
+#: owner gets the stream, and anyone else's request is refused).
+STATE_WATCH_S = 1.0
+#: A disarmed host reading a real-time rig renews its request this often, s.
+STATE_REQUEST_PERIOD_S = 0.25
+#: A disarmed read gives up (``LinkLost``) after this long without a sample, s.
+DISARMED_READ_S = 0.5
 
 #: ACTUATOR_OUTPUT_STATUS.active bits 24..27: why the rig stopped driving the motors
 #: (kept until the next arm; 0 while it is armed and live).

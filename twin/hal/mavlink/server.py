@@ -30,7 +30,11 @@ the link's as a decorator of the transport, the operator's and the sensor's here
 
 It binds to loopback unless ``allow_remote`` is set. Peers that send a valid (and, with a
 key, correctly signed) message get its HEARTBEAT (1 Hz) and ``ATTITUDE`` (50 Hz); only the
-session owner gets the state stream.
+session owner gets the state stream. While no session is open, a host may ask for the state
+(``MAV_CMD_REQUEST_MESSAGE`` for ``HIL_STATE_QUATERNION``): it gets one sample at once
+(lockstep: the twin does not step), and in real time every period's for
+:data:`~twin.hal.mavlink.profile.STATE_WATCH_S` after each request (a bring-up reads the
+encoders at rest before it arms).
 """
 
 from __future__ import annotations
@@ -47,6 +51,7 @@ import numpy as np
 
 from twin.errors import TwinError
 from twin.hal.mavlink.bounded import BoundedTable
+from twin.hal.mavlink.codec import HIL_STATE_QUATERNION
 from twin.hal.mavlink.faults import (
     GLITCH_RAD,
     LINK_FAULTS,
@@ -76,6 +81,7 @@ from twin.hal.mavlink.profile import (
     RIG_COMPONENT_ID,
     RIG_SYSTEM_ID,
     RIG_WATCHDOG_S,
+    STATE_WATCH_S,
     STOP_CAUSES,
     STOP_SHIFT,
     euler_to_quaternion,
@@ -279,6 +285,8 @@ class RigServer:
         #: Twin.sample (a served HAL rig has none: its properties one by one)
         self._twin_sample = getattr(self.twin, "sample", None)
         self._peers: BoundedTable = BoundedTable(_MAX_PEERS)
+        #: disarmed hosts that asked for the state: address -> until (perf_counter s)
+        self._watchers: BoundedTable = BoundedTable(_MAX_PEERS)
         self._refusal_text: BoundedTable = BoundedTable(_MAX_PEERS)
         self._frozen: tuple[float, np.ndarray] | None = None  #: (t, measured) held by freeze
         #: a sensor fault happened in this session: every later sample says so
@@ -417,6 +425,9 @@ class RigServer:
             self.stats.count("command for another system")
             return
         cmd = msg.command
+        if cmd == mavlink2.MAV_CMD_REQUEST_MESSAGE:
+            self._on_state_request(msg, addr, src, link_id, now)
+            return
         if cmd != mavlink2.MAV_CMD_COMPONENT_ARM_DISARM:
             self._ack(cmd, mavlink2.MAV_RESULT_UNSUPPORTED, src, addr)
             return
@@ -448,8 +459,28 @@ class RigServer:
         else:
             self._ack(cmd, mavlink2.MAV_RESULT_DENIED, src, addr)
 
+    def _on_state_request(self, msg: Any, addr: Address, src: tuple[int, int],
+                          link_id: int | None, now: float) -> None:
+        """``MAV_CMD_REQUEST_MESSAGE`` for the state sample (``param1`` = 115): answered
+        with an ACK and the current sample (lockstep: without stepping); in real time the
+        asker then gets every period's sample for :data:`STATE_WATCH_S`. While a session
+        is open only its owner may ask; any other message id is unsupported."""
+        cmd = msg.command
+        if msg.param1 != float(HIL_STATE_QUATERNION):
+            self._ack(cmd, mavlink2.MAV_RESULT_UNSUPPORTED, src, addr)
+            return
+        s = self.session
+        if s is not None and not s.owns(addr, src, link_id):
+            self._refuse("state request from another host", cmd, src, addr, now)
+            return
+        self._ack(cmd, mavlink2.MAV_RESULT_ACCEPTED, src, addr)
+        if s is None and not self.lockstep:
+            self._watchers[addr] = now + STATE_WATCH_S
+        self._send_state(addr)
+
     def _open_session(self, session: Session, now: float) -> None:
         self.session = session
+        self._watchers.clear()   # while armed, only the owner gets the state
         self.conn.priority = session.addr   # a flood from any number of others cannot starve it
         if self.lockstep:
             # a lockstep session is an episode: it starts from the initial state at step 0,
@@ -606,12 +637,17 @@ class RigServer:
             return f[0]
         return None
 
-    def _send_state(self) -> bool:
-        """Send the current sample to the owner; True if it was sent (it is then kept as
-        :attr:`_answer` for a resent command of the same step)."""
-        to = self._state_target()
+    def _send_state(self, to: Address | None = None) -> bool:
+        """Send the current sample to ``to`` (default: the owner, or the former owner
+        shortly after a stop, and the disarmed hosts that asked for it); True if it was
+        sent (it is then kept as :attr:`_answer` for a resent command of the same step)."""
+        watchers: list[Address] = []
         if to is None:
-            return False
+            to = self._state_target()
+            if self._watchers:
+                watchers = self._live_watchers(to)
+            if to is None and not watchers:
+                return False
         tw = self.twin
         sample = self._twin_sample
         if sample is not None:   # Twin.sample(): the arrays in one call
@@ -645,8 +681,24 @@ class RigServer:
             exact = (_EXACT_NAME, EXACT_STATE_ARRAY_ID, split3_bytes(
                 [t_meas, theta, psi, dtheta, dpsi, tau0, tau1, a0, a1, *true.tolist()]))
         self._answer = (steps, usec, q, rates, active, actuator, exact)
-        self._emit(self._frame_answer(), to)
+        data = self._frame_answer()
+        if to is not None:
+            self._emit(data, to)
+        for addr in watchers:
+            self._emit(data, addr)
         return True
+
+    def _live_watchers(self, owner: Address | None) -> list[Address]:
+        """The disarmed hosts whose state request is still fresh (expired ones dropped;
+        none while a session is open), ``owner`` left out (it gets the sample anyway)."""
+        w = self._watchers
+        if self.session is not None:
+            w.clear()
+            return []
+        now = time.perf_counter()
+        for addr in [a for a, until in w.items() if now >= until]:
+            del w[addr]
+        return [a for a in w if a != owner]
 
     def _frame_answer(self) -> bytes:
         """The datagram of :attr:`_answer` (framed again each time: a fresh sequence number
