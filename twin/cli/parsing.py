@@ -136,6 +136,29 @@ def finite_float(text: str) -> float:
     return value
 
 
+#: The URL schemes of a running rerun viewer (``--connect``), as rerun's gRPC sink takes them.
+VIEWER_SCHEMES = ("rerun", "rerun+http", "rerun+https")
+
+
+def viewer_address(text: str) -> str:
+    """An argparse type: a running viewer's address, ``rerun+http://HOST:PORT/proxy``
+    (port 1-65535), checked here rather than by rerun's sink mid-start."""
+    import urllib.parse
+
+    url = urllib.parse.urlsplit(text)
+    if url.scheme not in VIEWER_SCHEMES or not url.hostname:
+        raise argparse.ArgumentTypeError(
+            f"{text!r} is not a viewer address: expected rerun+http://HOST:PORT/proxy "
+            f"(scheme {', '.join(s + '://' for s in VIEWER_SCHEMES)})")
+    digits = url.netloc.rpartition(":")[2] if ":" in url.netloc else ""
+    if digits and not digits.isdigit():
+        raise argparse.ArgumentTypeError(f"{text!r}: port {digits!r} is not a number")
+    if digits and not 0 < int(digits) < 65536:
+        raise argparse.ArgumentTypeError(f"{text!r}: port {int(digits)} is out of range "
+                                         "(1-65535)")
+    return text
+
+
 def positive_number(text: str) -> float:
     """An argparse type: a finite number > 0 (a duration, a period, a timeout)."""
     value = finite_float(text)

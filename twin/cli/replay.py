@@ -161,6 +161,7 @@ def run_replay(args: argparse.Namespace) -> int:
             _not_an_input(getattr(args, option), [args.rrd], f"--{option.replace('_', '-')}")
     if args.web:
         _check_ports_free(args.web_port, args.grpc_port)
+    args.resim_params = _resim_params(args)
     if args.repair is not None:
         out = (args.rrd.with_suffix(".repaired.rrd") if args.repair == REPAIR_BESIDE
                else check_writable(args.repair, "--repair"))
@@ -173,6 +174,20 @@ def run_replay(args: argparse.Namespace) -> int:
     with (nullcontext(load_recording(args.rrd)) if whole
           else stream_recording(args.rrd)) as recording:
         return _act(args, recording)
+
+
+def _resim_params(args: argparse.Namespace) -> Any:
+    """The plant of ``--resim --params`` (None: the recorded one), read before anything is
+    printed; ``--params`` without ``--resim`` is refused (it would be ignored)."""
+    if args.params is None:
+        return None
+    if not args.resim:
+        raise CommandError(f"--params {args.params}: is the plant of --resim: add --resim "
+                           "(viewing, --export and --controller use the recorded plant)")
+    try:
+        return load_params(args.params)
+    except ParameterError as exc:
+        raise CommandError(f"--params: {exc}") from None
 
 
 def _act(args: argparse.Namespace, recording: Any) -> int:
@@ -198,11 +213,7 @@ def _act(args: argparse.Namespace, recording: Any) -> int:
               f"{counted(recording.n, 'step')} to {out}")
     if args.resim:
         acted = True
-        try:
-            params = None if args.params is None else load_params(args.params)
-        except ParameterError as exc:
-            raise CommandError(f"--params: {exc}") from None
-        result = resimulate(recording, params)
+        result = resimulate(recording, args.resim_params)
         body = result.summary()
         summary.update(body)
         print(f"re-simulation on '{body['params']}' against the recorded {body['compared_to']} "

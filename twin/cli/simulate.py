@@ -45,6 +45,7 @@ from twin.cli.parsing import (
     finite_float,
     plain,
     positive_number,
+    viewer_address,
 )
 from twin.cli.stop_signals import exit_status, signal_name
 from twin.hal import open_rig
@@ -205,7 +206,7 @@ def _add_output_arguments(p: argparse.ArgumentParser) -> None:
                    help="write the recording to disk this often, s: a killed run loses at "
                         "most about this much")
     p.add_argument("--spawn", action="store_true", help="open the rerun viewer live")
-    p.add_argument("--connect", default=None, metavar="ADDR",
+    p.add_argument("--connect", type=viewer_address, default=None, metavar="ADDR",
                    help="stream live to a running viewer, e.g. "
                         "rerun+http://127.0.0.1:9876/proxy (default: none)")
     p.add_argument("--summary", type=Path, default=None, metavar="PATH.json",

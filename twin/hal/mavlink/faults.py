@@ -99,7 +99,9 @@ def parse_fault(spec: str) -> Fault:
         t = float(at) if sep else 0.0
     except ValueError:
         raise ValueError(f"fault {spec!r}: time {at!r} is not a number of seconds") from None
-    if not math.isfinite(t) or t < 0:
+    if not math.isfinite(t):
+        raise ValueError(f"fault {spec!r}: time {at!r} is not a finite number of seconds")
+    if t < 0:
         raise ValueError(f"fault {spec!r}: time must be >= 0 s")
     if FAULT_KINDS[name] != bool(colon):
         raise ValueError(f"fault {spec!r}: {name} " + ("needs an argument (drop:P, delay:MS)"
@@ -111,6 +113,8 @@ def parse_fault(spec: str) -> Fault:
             value = float(arg)
         except ValueError:
             raise ValueError(f"fault {spec!r}: {arg!r} is not a number") from None
+        if not math.isfinite(value):
+            raise ValueError(f"fault {spec!r}: {arg!r} is not a finite number")
         if name == "drop" and not 0.0 <= value <= 1.0:
             raise ValueError(f"fault {spec!r}: the loss probability must be in [0, 1]")
         if name == "delay":

@@ -72,8 +72,11 @@ def parse_uri(uri: str) -> LinkUri:
         if uri.startswith(kind + ":"):
             rest = uri[len(kind) + 1:]
             host, sep, port = rest.rpartition(":")
-            if not sep or not port.isdigit() or not host or int(port) > 65535:
+            if not sep or not port.isdigit() or not host:
                 raise RigError(f"bad MAVLink URI {uri!r}: expected {kind}:HOST:PORT")
+            if int(port) > 65535:
+                raise RigError(f"bad MAVLink URI {uri!r}: port {int(port)} is out of range "
+                               "(1-65535; 0 lets the system choose one to listen on)")
             return LinkUri("udpin" if kind == "udp" else kind, host, int(port))
     dev = uri[len("serial:"):] if uri.startswith("serial:") else uri
     if dev.startswith("/dev/") or dev.upper().startswith("COM"):
