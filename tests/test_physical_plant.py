@@ -39,9 +39,10 @@ def test_qacc_equals_the_lagrangian_with_every_term_switched_on(rng) -> None:
 
 
 #: The terms real AERO logs ask for (issue 19): the beam's air drag, per-direction thrust,
-#: a centre of mass behind the pitch axis.
+#: a centre of mass behind the pitch axis, a one-sided spring above 0.2 rad (unit D).
 AIR_TERMS = dict(beam_drag_pitch=0.004, beam_drag_yaw=0.006, thrust_reverse_pitch=1.6,
-                 thrust_reverse_yaw=0.7, beam_tilt=0.15, beam_ixx=0.002)
+                 thrust_reverse_yaw=0.7, beam_tilt=0.15, beam_ixx=0.002, pitch_spring=0.04,
+                 pitch_spring_from=0.2)
 
 
 def test_qacc_equals_the_lagrangian_with_air_drag_reverse_thrust_and_negative_L(rng) -> None:
@@ -52,7 +53,8 @@ def test_qacc_equals_the_lagrangian_with_air_drag_reverse_thrust_and_negative_L(
 @pytest.mark.parametrize("field, factor", [("beam_drag_pitch", 2.0), ("beam_drag_yaw", 2.0),
                                            ("thrust_reverse_pitch", 1.5),
                                            ("thrust_reverse_yaw", 1.5),
-                                           ("beam_tilt", 1.5)])
+                                           ("beam_tilt", 1.5), ("pitch_spring", 2.0),
+                                           ("pitch_spring_from", -1.0)])
 def test_the_lagrangian_check_sees_each_new_air_term(field: str, factor: float, rng) -> None:
     from twin.plant import validation
 
@@ -73,6 +75,10 @@ def test_the_air_terms_are_checked_and_a_negative_L_is_physical_only() -> None:
                        ("beam_tilt", 1.6)):
         with pytest.raises(ParameterError, match=field):
             aero.replace(**{field: bad})
+    with pytest.raises(ParameterError, match="pitch_spring"):
+        aero.replace(pitch_spring=-0.01)
+    with pytest.raises(ParameterError, match="'pitch_spring' must be 0 in the ideal"):
+        PRESETS["paper"].replace(pitch_spring=0.01)
     behind = aero.replace(L=-5.5e-4)              # centre of mass behind the axis: valid
     assert behind.model().L == 1e-7               # the nominal model's floor (eqs. 4-5: L > 0)
     with pytest.raises(ParameterError, match="'L' must be > 0"):
@@ -105,6 +111,24 @@ def test_batched_rigs_with_the_air_terms_equal_single_twins_bit_for_bit(rng) -> 
             single[i].step(u[k, i])
     for i in sel:
         assert np.array_equal(batch.state[i], single[i].state)
+
+
+def test_the_pitch_spring_acts_above_its_angle_only() -> None:
+    """MuJoCo's deadband tendon: torque -k (theta - from) above from, none below."""
+    import mujoco
+
+    from twin.plant.model_builder import build_model
+
+    p = PRESETS["quanser-aero"].replace(pitch_spring=0.04, pitch_spring_from=0.3)
+    m = build_model(p, backlash=False, lock="yaw")
+    d = mujoco.MjData(m)
+    dof = m.jnt_dofadr[m.joint("pitch").id]
+    for theta, torque in ((-0.5, 0.0), (0.3, 0.0), (0.5, -0.008), (0.9, -0.024)):
+        d.qpos[m.jnt_qposadr[m.joint("pitch").id]] = theta
+        mujoco.mj_forward(m, d)
+        assert d.qfrc_spring[dof] == pytest.approx(torque, abs=1e-15)
+    assert mujoco.mj_name2id(build_model(PRESETS["quanser-aero"], backlash=False),
+                             mujoco.mjtObj.mjOBJ_TENDON, "pitch_spring") < 0   # 0: none
 
 
 def test_beam_air_drag_slows_a_free_swing_quadratically() -> None:

@@ -39,6 +39,8 @@ GEAR_MASS = 1e-6
 GEAR_SERVO_EPS = 0.1
 #: Follower hold damping in units of ``m_gear / dt``.
 GEAR_HOLD_DAMPING = 5.0
+#: Lower end of the one-sided pitch spring's deadband, rad: below any pitch angle.
+SPRING_FREE_BELOW = 10.0
 #: Input range of the gear, V, where the preset has no voltage limit: a numerical rail
 #: far above the ~150 V the paper's controllers command, so that a runaway command
 #: (e.g. a barrier term near its bound) is clipped instead of destabilising the gear.
@@ -213,6 +215,10 @@ def _build_rotors(spec: mujoco.MjSpec, params: HeliParams) -> None:
       every body, the rotors' (1e-6 kg, I ~ 5e-5 kg m^2) equivalent boxes would be metres
       wide, and its ellipsoid form adds added-mass, lift and Magnus terms no AERO log
       identifies. :func:`set_air_ctrl` is the glue of all these ctrls.
+    * ``pitch_spring`` (only with ``pitch_spring`` > 0): a fixed tendon on the pitch hinge
+      with stiffness k and the deadband ``springlength = (-10, pitch_spring_from)``: the
+      one-sided spring ``-k (theta - from)`` above ``from`` (a soft upper stop), computed by
+      MuJoCo's passive forces, no glue.
     """
     beam = spec.body("pitch_body")
     beam.mass = params.m
@@ -266,6 +272,13 @@ def _build_rotors(spec: mujoco.MjSpec, params: HeliParams) -> None:
     for ch in _CHANNELS:
         air = spec.add_actuator(name=f"{ch}_air", target=ch, trntype=mujoco.mjtTrn.mjTRN_JOINT)
         air.gainprm[0] = -getattr(params, f"beam_drag_{ch}")
+    if params.pitch_spring > 0.0:
+        # a deadband tendon spring: no force while theta <= pitch_spring_from, -k (theta -
+        # from) above (MuJoCo's springlength pair; stiffness is its polynomial k1, k2, k3)
+        spring = spec.add_tendon(name="pitch_spring")
+        spring.wrap_joint("pitch", 1.0)
+        spring.stiffness = [params.pitch_spring, 0.0, 0.0]
+        spring.springlength = [-SPRING_FREE_BELOW, params.pitch_spring_from]
 
 
 def set_air_ctrl(idx: ModelIndex, qvel: np.ndarray | memoryview,

@@ -189,6 +189,14 @@ class HeliParams(HeliModel):
     pitch_max: float = param(
         section="limits", unit="rad", rule=Rule("<", math.pi / 2, "pi/2"),
         default=_PITCH_STOP, doc="upper mechanical pitch stop")
+    pitch_spring: float = param(
+        section="limits", unit="N m/rad", rule=Rule(">=", 0.0), default=0.0,
+        doc="stiffness k of a one-sided spring on the pitch hinge: torque "
+            "-k (theta - pitch_spring_from) above pitch_spring_from, none below (a soft "
+            "upper stop, a cable pulled taut; physical; 0 = none)")
+    pitch_spring_from: float = param(
+        section="limits", unit="rad", default=0.0,
+        doc="pitch angle above which the one-sided pitch spring acts (physical)")
     encoder_counts_pitch: int | None = param(
         section="sensors", unit="counts/rev", rule=_POS, default=None,
         doc="pitch encoder resolution (none = exact)")
@@ -249,6 +257,9 @@ class HeliParams(HeliModel):
                               "'physical')"))
             relations.append(("rotor_speed_sensor", self.rotor_speed_sensor == "none",
                               "must be 'none' in the ideal structure (it has no rotors)"))
+            relations.append(("pitch_spring", self.pitch_spring == 0.0,
+                              "must be 0 in the ideal structure (eqs. (4)-(5) have no "
+                              "spring; structure = 'physical' has it)"))
         for name, ok, rule in relations:
             if not ok:
                 raise ParameterError(f"field '{name}' {rule}, got {getattr(self, name)!r}")

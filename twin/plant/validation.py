@@ -152,7 +152,7 @@ def physical_accel(p: HeliParams, theta: float, qvel: np.ndarray, volts: np.ndar
     ``c = M_theta q' theta' - 1/2 (q'^T M_theta q') e_theta``, with ``M_theta = dM/dtheta``
     taken by a complex step (exact to rounding). The generalised forces are gravity,
     viscous, Coulomb and quadratic air drag (``-c q'|q'|``, ``beam_drag_*``) on yaw and
-    pitch, the motors ``G (V - Ke phi')`` on the
+    pitch, the one-sided pitch spring ``-k max(theta - from, 0)`` (``pitch_spring*``), the motors ``G (V - Ke phi')`` on the
     spin coordinates, and the thrust ``kT phi'|phi'|`` (``kT`` times ``thrust_reverse_*``
     for phi' < 0) and drag torque ``-kQ phi'|phi'|``
     of each rotor mapped through its hub's Jacobians. ``qvel`` = [psi', theta', phi_main',
@@ -173,6 +173,7 @@ def physical_accel(p: HeliParams, theta: float, qvel: np.ndarray, volts: np.ndar
                    + p.beam_drag_yaw * qd[0] * abs(qd[0]))
     q_force[1] -= (p.Dp * qd[1] + p.coulomb_pitch * np.sign(qd[1])
                    + p.beam_drag_pitch * qd[1] * abs(qd[1]))
+    q_force[1] -= p.pitch_spring * max(theta - p.pitch_spring_from, 0.0)
     for k, ch in enumerate(("pitch", "yaw")):
         w = qd[2 + k]
         q_force[2 + k] += getattr(p, f"motor_gain_{ch}") * (
