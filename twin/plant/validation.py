@@ -153,8 +153,8 @@ def physical_accel(p: HeliParams, theta: float, qvel: np.ndarray, volts: np.ndar
     taken by a complex step (exact to rounding). The generalised forces are gravity,
     viscous, Coulomb and quadratic air drag (``-c q'|q'|``, ``beam_drag_*``) on yaw and
     pitch, the one-sided pitch spring ``-k max(theta - from, 0)`` (``pitch_spring*``), the
-    motors ``G (V - Ke phi')`` on the spin coordinates, and the thrust ``kT phi'|phi'|`` (``kT`` times ``thrust_reverse_*``
-    for phi' < 0) and drag torque ``-kQ phi'|phi'|``
+    motors ``G (V - Ke phi')`` on the spin coordinates, and the thrust ``kT phi'|phi'|``
+    (``kT`` times ``thrust_reverse_*`` for phi' < 0) and drag torque ``-kQ phi'|phi'|``
     of each rotor mapped through its hub's Jacobians. ``qvel`` = [psi', theta', phi_main',
     phi_tail'] with yaw and pitch rates clear of zero (single-valued dry friction).
     """
