@@ -253,6 +253,51 @@ def test_vector_form_equals_n_single_envs_with_autoreset(params) -> None:
     vec.close()
 
 
+def test_vector_form_takes_off_from_rest_as_n_single_envs() -> None:
+    """start_from='rest' (issue 23: every env starts from the pose the rig reports): each
+    rig of the vector form follows its own take-off from its reset pose, then the scenario,
+    and equals a single environment with the same seed and actions, bit for bit, through
+    the take-off, its end, truncation, a breach and the autoreset."""
+    n, skip = 3, 10
+    kwargs = dict(params="quanser-heli", start_from="rest", reset_noise_scale=0.03,
+                  episode_s=0.3, frame_skip=skip)
+    vec = Heli2DOFVectorEnv(n, nthread=2, **kwargs)
+    singles = [Heli2DOFEnv(**kwargs) for _ in range(n)]
+    policies = [ControllerPolicy.for_env(e, "pid") for e in singles]
+    vobs, vinfo = vec.reset(seed=7)
+    sinfo = []
+    for i, e in enumerate(singles):
+        o, info = e.reset(seed=7 + i)
+        np.testing.assert_array_equal(vobs[i], o)
+        sinfo.append(info["takeoff_s"])
+        policies[i].reset()
+    np.testing.assert_array_equal(vinfo["takeoff_s"], sinfo)
+    assert np.all(vec.takeoff_steps >= 1000) and np.all(vec.takeoff_steps % skip == 0)
+    np.testing.assert_allclose(vobs[:, 4:6], vobs[:, 0:2], atol=1e-12)  # it starts there
+    done = np.zeros(n, dtype=bool)
+    ended = {"terminated": 0, "truncated": 0}
+    for k in range(500):   # a take-off of 4.2 s here (the reference starts moving)
+        actions = np.array([policies[i](vobs[i]) for i in range(n)])
+        if k > 50:   # rig 2 pushed off its reference during its take-off: a breach
+            actions[2] = [1.0, 1.0]
+        vobs, vrew, vterm, vtrunc, _ = vec.step(actions)
+        for i, e in enumerate(singles):
+            if done[i]:               # NEXT_STEP autoreset: this step only resets
+                o, _ = e.reset()
+                policies[i].reset()
+                r, te, tr = 0.0, False, False
+            else:
+                o, r, te, tr, _ = e.step(actions[i])
+            np.testing.assert_array_equal(vobs[i], o)
+            assert vrew[i] == r
+            assert (vterm[i], vtrunc[i]) == (te, tr)
+            done[i] = te or tr
+            ended["terminated"] += te
+            ended["truncated"] += tr
+    assert ended["terminated"] > 0 and ended["truncated"] > 0   # both paths exercised
+    vec.close()
+
+
 def test_controller_policy_equals_the_closed_loop_run() -> None:
     env = Heli2DOFEnv("quanser-heli", episode_s=0.5)
     policy = ControllerPolicy.for_env(env, "lqr")
@@ -436,8 +481,6 @@ def test_both_forms_take_one_configuration_and_refuse_unknown_settings() -> None
         Heli2DOFVectorEnv(2, frameskip=2)
     with pytest.raises(ValueError, match="start_from"):
         Heli2DOFEnv(start_from="level")
-    with pytest.raises(ValueError, match="single"):
-        Heli2DOFVectorEnv(2, start_from="rest")
 
 
 def test_an_episode_takes_off_from_the_pose_the_rig_reports() -> None:

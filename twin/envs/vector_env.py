@@ -12,7 +12,13 @@ for bit: ``mujoco.batch`` equals a loop of single ``MjData``), with these differ
   built with, so ``param_noise`` must be 0 (initial-state noise is drawn per rig and reset);
 - there is no :class:`~twin.hal.safety.SafeRig` in the loop (no rig to protect): the
   action is within the voltage limits by construction, and the episode ends at the pitch
-  stops as in the single environment (whose safety layer, 2 deg wider, never acts first).
+  stops as in the single environment (whose safety layer, 2 deg wider, never acts first
+  after a take-off; during one, the episode ends at the safety layer's envelope, at the
+  end of the step where the single environment's safety layer stops it within the step).
+
+Take-off from rest (``start_from="rest"``) is the single environment's: each rig's episode
+follows its own transition of :mod:`twin.run.takeoff` from the pose it reports at reset
+(``info["takeoff_s"]`` at reset, ``takeoff_steps``), then the reference whole.
 
 Autoreset is Gymnasium's default, ``NEXT_STEP``: the step after an episode ended resets
 that rig (reward 0, not terminated) and returns its first observation.
@@ -30,8 +36,10 @@ from gymnasium.vector.utils import batch_space
 
 from twin.envs import terms
 from twin.envs.task import SIM_URI, EnvConfig, Task, TaskView
+from twin.hal.safety import Envelope
 from twin.plant.batch import BatchTwin
 from twin.plant.params import HeliParams
+from twin.run.takeoff import TakeOffPlanner, quintic_values
 
 __all__ = ["Heli2DOFVectorEnv"]
 
@@ -46,8 +54,7 @@ class Heli2DOFVectorEnv(TaskView, VectorEnv):
     config, **settings
         The settings shared with :class:`~twin.envs.heli_env.Heli2DOFEnv`: an
         :class:`~twin.envs.task.EnvConfig` and/or its fields as keywords (``rig`` must be
-        ``sim:``, ``param_noise`` 0, ``start_from`` None or ``"zero"``, and there is no
-        ``signing_key_file``).
+        ``sim:``, ``param_noise`` 0, and there is no ``signing_key_file``).
     nthread
         Threads of the batch engine (default: the number of CPUs).
     render_mode
@@ -76,10 +83,6 @@ class Heli2DOFVectorEnv(TaskView, VectorEnv):
         if float(param_noise) != 0.0:
             raise ValueError("the vector form's rigs keep the parameters they are built with "
                              f"(BatchTwin), so param_noise must be 0, got {param_noise!r}")
-        if cfg.takes_off:
-            raise ValueError("the vector form's rigs start where their reset puts them "
-                             "(start_from='zero'); take off from rest with the single "
-                             "environment")
         if cfg.signing_key_file is not None:
             raise ValueError("the vector form simulates the twin: no signing_key_file")
         if render_mode is not None:
@@ -106,6 +109,13 @@ class Heli2DOFVectorEnv(TaskView, VectorEnv):
         self._prev_action = np.zeros((n, 2))
         self._prev_done = np.zeros(n, dtype=bool)
         self._obs = np.zeros((n, terms.OBS_SIZE))
+        #: the take-off planner (``start_from``), else None; each rig's transition: its
+        #: duration (s, 0: none), quintic coefficients (6, N, 2) and rig periods
+        self.takeoff = TakeOffPlanner() if cfg.takes_off else None
+        self._takeoff_envelope = Envelope.for_params(self.params)
+        self._takeoff_s = np.zeros(n)
+        self._takeoff_coef = np.zeros((6, n, 2))
+        self._takeoff_steps = np.zeros(n, dtype=np.int64)
 
     # ------------------------------------------------------------------ gymnasium API
     def reset(self, *, seed: int | list[int | None] | None = None,
@@ -128,7 +138,8 @@ class Heli2DOFVectorEnv(TaskView, VectorEnv):
             mask = np.asarray(options["reset_mask"], dtype=bool).reshape(n)
         self._reset_rigs(np.flatnonzero(mask), full=bool(mask.all()))
         self._prev_done[mask] = False
-        return self._obs.copy(), {"t": self._k * self.period}
+        return self._obs.copy(), {"t": self._k * self.period,
+                                  "takeoff_s": self._takeoff_steps * self.period}
 
     def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
                                           dict[str, Any]]:
@@ -144,16 +155,19 @@ class Heli2DOFVectorEnv(TaskView, VectorEnv):
             self.batch.step(u)
         self._k[~resetting] += self.frame_skip
         t = self._k * self.period
-        y_d, yd_dot, yd_ddot = self.reference.evaluate(t)
-        obs = terms.clip_observation(terms.observe(self.batch.measured, y_d, yd_dot, yd_ddot),
-                                     *self.task.observation_bounds)
+        obs = self._observe(np.arange(self.num_envs), t)
         z1 = obs[:, 10:12]
         rewards = terms.reward_terms(z1, self.k_a, a, self._prev_action, self.dt,
                                      self.weights)
-        terminated = terms.envelope_left(obs[:, 0:4], self.envelope) \
-            | terms.constraint_breached(z1, self.k_a)
+        # a rig taking off may start on its stop: until its scenario begins, its episode
+        # ends at the safety layer's envelope (2 deg wider), as the single environment's
+        left = np.where(self._k <= self._takeoff_steps,
+                        terms.envelope_left(obs[:, 0:4], self._takeoff_envelope),
+                        terms.envelope_left(obs[:, 0:4], self.envelope))
+        terminated = left | terms.constraint_breached(z1, self.k_a)
         rewards["reward_survive"][terminated] = 0.0
-        truncated = ~terminated & (self._k >= self.max_episode_steps * self.frame_skip)
+        truncated = ~terminated & (self._k >= self.max_episode_steps * self.frame_skip
+                                   + self._takeoff_steps)
         reward = sum(rewards.values())
         self._obs = obs
         self._prev_action = a
@@ -167,6 +181,12 @@ class Heli2DOFVectorEnv(TaskView, VectorEnv):
         self._prev_done = terminated | truncated
         info: dict[str, Any] = {"t": self._k * self.period, **rewards}
         return self._obs.copy(), reward, terminated, truncated, info
+
+    @property
+    def takeoff_steps(self) -> np.ndarray:
+        """Rig periods of each rig's take-off this episode (0: none), multiples of
+        ``frame_skip``."""
+        return self._takeoff_steps.copy()
 
     def close_extras(self, **kwargs: Any) -> None:
         """Stop the batch engine's thread pool."""
@@ -183,7 +203,36 @@ class Heli2DOFVectorEnv(TaskView, VectorEnv):
         self.batch.reset(x0, ids=None if full else ids)
         self._k[ids] = 0
         self._prev_action[ids] = 0.0
-        y_d, yd_dot, yd_ddot = self.reference.evaluate(np.zeros(len(ids)))
-        self._obs[ids] = terms.clip_observation(
+        self._plan_takeoffs(ids)
+        self._obs[ids] = self._observe(ids, np.zeros(len(ids)))
+
+    def _plan_takeoffs(self, ids: np.ndarray) -> None:
+        """Each rig's transition from the pose it reports (as the single environment's
+        ``_plan_takeoff``); raises ``TakeOffError`` if none keeps its bounds."""
+        self._takeoff_s[ids] = 0.0
+        self._takeoff_steps[ids] = 0
+        if self.takeoff is None:
+            return
+        measured = self.batch.measured
+        skip = self.frame_skip
+        for i in ids:
+            plan = self.takeoff.plan(self.reference, measured[i])
+            self._takeoff_s[i] = plan.duration
+            self._takeoff_coef[:, i] = plan.coefficients
+            self._takeoff_steps[i] = -(-plan.steps(self.period) // skip) * skip
+
+    def _observe(self, ids: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """Observations of rigs ``ids`` at their episode times ``t`` (s): the reference each
+        follows, its take-off (a quintic up to its duration) then the scenario delayed by
+        it."""
+        after = t - self._takeoff_s[ids]
+        y_d, yd_dot, yd_ddot = self.reference.evaluate(np.maximum(after, 0.0))
+        inside = after < 0.0
+        if inside.any():
+            rigs = ids[inside]
+            p, v, acc = quintic_values(self._takeoff_coef[:, rigs], t[inside][:, None])
+            y_d, yd_dot, yd_ddot = (np.array(x, dtype=float) for x in (y_d, yd_dot, yd_ddot))
+            y_d[inside], yd_dot[inside], yd_ddot[inside] = p, v, acc
+        return terms.clip_observation(
             terms.observe(self.batch.measured[ids], y_d, yd_dot, yd_ddot),
             *self.task.observation_bounds)

@@ -40,8 +40,8 @@ import numpy as np
 from controllers.base import Reference
 
 __all__ = ["TakeOff", "TakeOffPlanner", "TakeOffError", "quintic_coefficients",
-           "START_FROM", "TAKEOFF_RATE_RAD_S", "TAKEOFF_ACCEL_RAD_S2", "TAKEOFF_MIN_S",
-           "TAKEOFF_MAX_S", "POSE_TOLERANCE_RAD"]
+           "quintic_values", "START_FROM", "TAKEOFF_RATE_RAD_S", "TAKEOFF_ACCEL_RAD_S2",
+           "TAKEOFF_MIN_S", "TAKEOFF_MAX_S", "POSE_TOLERANCE_RAD"]
 
 #: ``--start-from`` choices: the pose the rig reports (a transition first) or the scenario
 #: at once, whatever the pose.
@@ -80,8 +80,9 @@ def quintic_coefficients(p0: np.ndarray, v0: np.ndarray, a0: np.ndarray, p1: np.
     return np.array([np.asarray(p0, float), v0, a0 / 2, c3, c4, c5])
 
 
-def _poly(c: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Position, rate, acceleration of the quintic ``c`` (6, 2) at times ``t`` (N, 1)."""
+def quintic_values(c: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Position, rate, acceleration of the quintic ``c`` (6, 2) at times ``t`` (N, 1); of N
+    quintics ``c`` (6, N, 2), each at its own time ``t`` (N, 1), alike."""
     p = ((((c[5] * t + c[4]) * t + c[3]) * t + c[2]) * t + c[1]) * t + c[0]
     v = (((5 * c[5] * t + 4 * c[4]) * t + 3 * c[3]) * t + 2 * c[2]) * t + c[1]
     a = ((20 * c[5] * t + 12 * c[4]) * t + 6 * c[3]) * t + 2 * c[2]
@@ -113,7 +114,7 @@ class TakeOff:
         T = self.duration
         if t >= T:
             return self.scenario(t - T)
-        p, v, a = _poly(self.coefficients, np.array([[float(t)]]))
+        p, v, a = quintic_values(self.coefficients, np.array([[float(t)]]))
         return Reference(p[0], v[0], a[0])
 
     def peak_rate(self) -> float:
@@ -129,7 +130,7 @@ class TakeOff:
         if self.duration <= 0:
             return 0.0
         t = np.linspace(0.0, self.duration, _RATE_GRID)[:, None]
-        return float(np.max(np.abs(_poly(self.coefficients, t)[order])))
+        return float(np.max(np.abs(quintic_values(self.coefficients, t)[order])))
 
     def steps(self, period: float) -> int:
         """Control steps of the transition at ``period`` s."""
