@@ -24,10 +24,6 @@ MAX_LINES = 80
 
 # "path:qualified.name" -> why it is longer than MAX_LINES.
 ALLOWED: dict[str, str] = {
-    "twin/sweep/report.py:plot_errors":
-        "matplotlib declarations of two figures (the sensitivity bars, then one scatter "
-        "panel pair per parameter), one artist call per line, sharing the columns computed "
-        "at its top",
     "twin/hal/mavlink/server.py:RigServer.__init__":
         "22 of its lines are the signature, its 18 parameters one per line; the body "
         "(about 60 lines, under 80) sets the server's state, one field per line",

@@ -217,77 +217,88 @@ def plot_errors(table: Any, folder: Path) -> list[Path]:
 
     folder.mkdir(parents=True, exist_ok=True)
     deg = 180.0 / math.pi
-    breach = _column(table, "constraint_breaches") > 0
-    units = _units()
     names = parameter_columns(table)
-    paths = []
     errors = {axis: _column(table, f"max_abs_error_rad_{axis}") * deg for axis in AXES}
-    drawn = {n: _abscissa(table, n, units) for n in names}
+    drawn = {n: _abscissa(table, n, _units()) for n in names}
     xs = {n: d[0] for n, d in drawn.items()}
     rho = {axis: [rank_correlation(xs[n], errors[axis]) for n in names] for axis in AXES}
     share = {axis: [variance_share(xs[n], errors[axis]) for n in names] for axis in AXES}
+    paths = []
     if names:
-        fig, ax = plt.subplots(figsize=(max(5.0, 0.55 * len(names) + 2.0), 3.8),
-                               constrained_layout=True)
-        pos = np.arange(len(names))
-        for k, (axis, colour) in enumerate(zip(AXES, ("tab:blue", "tab:orange"), strict=True)):
-            vals = [0.0 if v is None else v for v in share[axis]]
-            ax.bar(pos + (k - 0.5) * 0.38, vals, width=0.38, color=colour,
-                   label=f"peak |{axis} error| (sum {sum(vals):.2f}; the rest: "
-                   "interactions, noise)")
-        chance = (SENSITIVITY_BINS - 1) / max(table.num_rows - 1, 1)
-        ax.axhline(chance, color="0.3", ls=":", lw=1, label="chance level")
-        ax.set_xticks(pos, names)
-        ax.set_ylim(0.0, 1.0)
-        ax.set_ylabel("share of variance, η²")
-        ax.grid(axis="y", alpha=0.3)
-        ax.legend(loc="upper right", fontsize=8)
-        ax.set_title(f"what drives the peak error: variance explained by each parameter "
-                     f"alone ({counted(table.num_rows, 'run')}, {SENSITIVITY_BINS} bins)",
-                     fontsize=10)
-        path = folder / "sensitivity.png"
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
-        paths.append(path)
-    ka_col = {axis: _column(table, f"k_a_{axis}") for axis in AXES}
+        fig = _sensitivity_figure(plt, names, share, table.num_rows)
+        paths.append(_save(plt, fig, folder / "sensitivity.png"))
+    breach = _column(table, "constraint_breaches") > 0
+    bounds = {axis: _column(table, f"k_a_{axis}") * deg for axis in AXES}
     for j, name in enumerate(names):
         x, xlabel, note = drawn[name]
         fig, axes = plt.subplots(1, 2, figsize=(9, 3.6), sharex=True, constrained_layout=True)
         for ax, axis in zip(axes, AXES, strict=True):
-            y = errors[axis]
-            ax.scatter(x[~breach], y[~breach], s=8, alpha=0.6, color="tab:blue",
-                       label="no breach")
-            if breach.any():
-                ax.scatter(x[breach], y[breach], s=10, alpha=0.8, color="tab:red",
-                           label="breach")
-            ok = np.isfinite(x) & np.isfinite(y)
-            if ok.sum() >= 2 * SENSITIVITY_BINS:
-                idx = _bin_of(x[ok], SENSITIVITY_BINS)
-                centres = [np.median(x[ok][idx == b]) for b in range(SENSITIVITY_BINS)]
-                means = [np.mean(y[ok][idx == b]) for b in range(SENSITIVITY_BINS)]
-                ax.plot(centres, means, color="k", lw=1.5, marker="o", ms=3,
-                        label="bin mean")
-            ka = ka_col[axis]
-            r, e = rho[axis][j], share[axis][j]
-            title = ["ρ = –" if r is None else f"ρ = {r:+.2f}",
-                     "η² = –" if e is None else f"η² = {e:.2f}"]
-            if np.isfinite(ka).any():
-                bound = float(np.nanmax(ka)) * deg
-                if np.nanmax(y, initial=0.0) >= 0.5 * bound:
-                    ax.axhline(bound, color="0.3", ls="--", lw=1, label="k_a")
-                else:
-                    title.append(f"k_a = {bound:.3g}° (off scale)")
-            ax.set_title(", ".join(title), fontsize=9)
+            _error_panel(ax, x, errors[axis], breach, bounds[axis],
+                         (rho[axis][j], share[axis][j]))
             ax.set_xlabel(xlabel)
             ax.set_ylabel(f"peak |{axis} error| [deg]")
-            ax.grid(alpha=0.3)
         axes[0].legend(loc="best", fontsize=8)
         fig.suptitle(f"peak tracking error against {name} ({note})")
-        path = folder / f"error_vs_{name}.png"
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
-        paths.append(path)
+        paths.append(_save(plt, fig, folder / f"error_vs_{name}.png"))
     return paths
+
+
+def _save(plt: Any, fig: Any, path: Path) -> Path:
+    """Write ``fig`` to ``path`` and close it."""
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _sensitivity_figure(plt: Any, names: list[str], share: dict[str, list[float | None]],
+                        runs: int) -> Any:
+    """The bars of each parameter's share of the peak error's variance, per axis, against
+    the chance level of :data:`SENSITIVITY_BINS` bins over ``runs`` runs."""
+    fig, ax = plt.subplots(figsize=(max(5.0, 0.55 * len(names) + 2.0), 3.8),
+                           constrained_layout=True)
+    pos = np.arange(len(names))
+    for k, (axis, colour) in enumerate(zip(AXES, ("tab:blue", "tab:orange"), strict=True)):
+        vals = [0.0 if v is None else v for v in share[axis]]
+        ax.bar(pos + (k - 0.5) * 0.38, vals, width=0.38, color=colour,
+               label=f"peak |{axis} error| (sum {sum(vals):.2f}; the rest: "
+               "interactions, noise)")
+    chance = (SENSITIVITY_BINS - 1) / max(runs - 1, 1)
+    ax.axhline(chance, color="0.3", ls=":", lw=1, label="chance level")
+    ax.set_xticks(pos, names)
+    ax.set_ylim(0.0, 1.0)
+    ax.set_ylabel("share of variance, η²")
+    ax.grid(axis="y", alpha=0.3)
+    ax.legend(loc="upper right", fontsize=8)
+    ax.set_title(f"what drives the peak error: variance explained by each parameter "
+                 f"alone ({counted(runs, 'run')}, {SENSITIVITY_BINS} bins)", fontsize=10)
+    return fig
+
+
+def _error_panel(ax: Any, x: np.ndarray, y: np.ndarray, breach: np.ndarray,
+                 bound_deg: np.ndarray, figures: tuple[float | None, float | None]) -> None:
+    """One axis's panel: peak |error| ``y`` (deg) of every run against ``x`` (breaches in
+    red), the bin means, ρ and η² (``figures``) in the title, and the bound k_a (deg)
+    dashed, or named in the title where the errors stay under half of it."""
+    ax.scatter(x[~breach], y[~breach], s=8, alpha=0.6, color="tab:blue", label="no breach")
+    if breach.any():
+        ax.scatter(x[breach], y[breach], s=10, alpha=0.8, color="tab:red", label="breach")
+    ok = np.isfinite(x) & np.isfinite(y)
+    if ok.sum() >= 2 * SENSITIVITY_BINS:
+        idx = _bin_of(x[ok], SENSITIVITY_BINS)
+        centres = [np.median(x[ok][idx == b]) for b in range(SENSITIVITY_BINS)]
+        means = [np.mean(y[ok][idx == b]) for b in range(SENSITIVITY_BINS)]
+        ax.plot(centres, means, color="k", lw=1.5, marker="o", ms=3, label="bin mean")
+    r, e = figures
+    title = ["ρ = –" if r is None else f"ρ = {r:+.2f}",
+             "η² = –" if e is None else f"η² = {e:.2f}"]
+    if np.isfinite(bound_deg).any():
+        bound = float(np.nanmax(bound_deg))
+        if np.nanmax(y, initial=0.0) >= 0.5 * bound:
+            ax.axhline(bound, color="0.3", ls="--", lw=1, label="k_a")
+        else:
+            title.append(f"k_a = {bound:.3g}° (off scale)")
+    ax.set_title(", ".join(title), fontsize=9)
+    ax.grid(alpha=0.3)
 
 
 def worst_runs(table: Any, k: int) -> list[int]:
