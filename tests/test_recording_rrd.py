@@ -88,7 +88,7 @@ def test_a_streamed_run_records_what_a_kept_one_does(run, tmp_path, monkeypatch)
     assert streamed.log.held_chunks == 1 and verify(tmp_path / "streamed.rrd").returncode == 0
 
 
-def test_a_long_runs_file_without_footer_reads_as_finished(tmp_path, caplog):
+def test_a_long_runs_file_without_footer_reads_as_finished(tmp_path, caplog, capfd):
     """A run planned longer than FOOTER_MAX_S is written without an RRD footer (its chunk
     manifest would grow with the run): the file is valid and replay reads it as finished
     (its stop record is there), without the killed-writer warning."""
@@ -103,7 +103,15 @@ def test_a_long_runs_file_without_footer_reads_as_finished(tmp_path, caplog):
     meta = run_metadata(controller=controller, plant=plant, nominal=plant, reference=reference,
                         duration=0.3, rig_uri="sim:", backlash=True, seed=0)
     path = tmp_path / "long.rrd"
-    sink = recorder_for_cli(rrd_path=path, model_params=plant, footer=False)
+    capfd.readouterr()
+    with caplog.at_level(logging.INFO, logger="twin.recording.recorder"):
+        sink = recorder_for_cli(rrd_path=path, model_params=plant, footer=False)
+    # rerun's own multi-line WARN ("write_footer=false ... LazyStore may not work") is
+    # not what the user sees: our one line says it, in our log
+    err = capfd.readouterr().err
+    assert "write_footer" not in err and "LazyStore" not in err, err
+    said = [r.getMessage() for r in caplog.records if r.name == "twin.recording.recorder"]
+    assert len(said) == 1 and "without an RRD footer" in said[0] and "--repair" in said[0]
     run_closed_loop(controller, open_rig("sim:", params=plant, backlash=True), reference, 0.3,
                     sink=sink, meta=meta, keep_log=False)
     assert "Missing RRD footer" in verify(path).stderr   # the one thing verify misses
@@ -114,6 +122,41 @@ def test_a_long_runs_file_without_footer_reads_as_finished(tmp_path, caplog):
     from twin.recording.replay import repair_recording
 
     assert verify(repair_recording(path, tmp_path / "with_footer.rrd")).returncode == 0
+
+
+def test_a_file_of_the_previous_layout_reads_the_same(run, tmp_path, monkeypatch):
+    """A heli2dof.recording/2 file (every SI series in its entity's rows, no stored_json),
+    written here by the recorder with its /3 economies undone, reads back as the /3 file of
+    the same run: the same signals, bit for bit."""
+    import twin.recording.recorder as recorder_mod
+    from twin.recording.schema import SCHEMA_2
+
+    monkeypatch.setattr(recorder_mod, "SCHEMA", SCHEMA_2)
+    monkeypatch.setattr(recorder_mod, "stored_layout", lambda layout: dict(layout))
+    old = tmp_path / "v2.rrd"
+    record(old, 1.0)
+    monkeypatch.undo()
+    a, b = load_recording(run[0]), load_recording(old)
+    assert b.n == a.n and b.layout == a.layout and list(b.signals) == list(a.signals)
+    for name, values in a.signals.items():
+        if not name.startswith("/timing"):   # compute and loop times differ run to run
+            np.testing.assert_array_equal(b.signals[name], values, err_msg=name)
+    tags = {c.entity_path: c.to_record_batch().column("schema").to_pylist()[-1][0]
+            for c in rrc.RrdReader(old).stream().to_chunks()
+            if c.is_static and "schema" in c.to_record_batch().schema.names}
+    assert set(tags.values()) == {SCHEMA_2}
+    assert _display_block(old, "/tracking/pitch").shape[1] == 5 + 4   # bounds stored
+
+
+def test_a_run_longer_than_its_first_blueprint_time_gets_two(tmp_path, monkeypatch):
+    """The first blueprint goes with the first rows sent FIRST_BLUEPRINT_S after the start
+    (a writer killed later leaves a laid-out file); the final one follows at the stop."""
+    import twin.recording.recorder as recorder_mod
+
+    monkeypatch.setattr(recorder_mod, "FIRST_BLUEPRINT_S", 0.0)
+    path = tmp_path / "two.rrd"
+    record(path, 0.3)
+    assert len(rrc.RrdReader(path).blueprints()) == 2
 
 
 def test_every_signal_round_trips_exactly(run):
@@ -169,9 +212,10 @@ def test_few_multi_series_entities_with_stable_paths(run):
     scalar_entities = {c.entity_path for c in rrc.RrdReader(run[0]).stream().to_chunks()
                        if not c.is_static
                        and "Scalars:scalars" in c.to_record_batch().schema.names}
-    # the SI layout and nothing else: the viewer's degrees are series of the SI entities
-    # (each entity row costs a row id and both timelines), no internals copies
-    assert scalar_entities == set(rec.layout)
+    # the SI layout less /reference/accel, which no panel plots: its series ride in /loop's
+    # rows (each entity row costs a row id and both timelines); the viewer's degrees are
+    # series of the SI entities, no internals copies
+    assert scalar_entities == set(rec.layout) - {"/reference/accel"}
 
 
 def test_metadata_rebuilds_the_plant(run):
@@ -194,8 +238,8 @@ def test_rerun_rrd_verify_accepts_the_file(run):
 def _blueprint_rows(path: Path) -> tuple[dict[str, str], set[str]]:
     """(view display name -> class, every view query) of the file's one blueprint."""
     reader = rrc.RrdReader(path)
-    # two: one with the first rows (a killed run keeps it), the last at the finish
-    first, bp = reader.blueprints()
+    # one: a run that ends within FIRST_BLUEPRINT_S gets only the one at the finish
+    (bp,) = reader.blueprints()
     names, queries = {}, set()
     for chunk in reader.stream(store=bp).to_chunks():
         rb = chunk.to_record_batch()
@@ -256,12 +300,12 @@ def test_series_are_named_for_the_legend(run):
     # the angle plots draw the display series; the SI ones, hidden there, share one legend
     # entry (the viewer gives a name one visibility: a shared name would hide the copy too)
     si = "SI values [rad]"
-    assert names["/tracking/yaw"] == [si] * 5 + ["measured", "y_d", "y_d ± k_a", "y_d ± k_a"]
-    assert names["/error/pitch"] == [si] * 3 + ["z1", "pitch z1/k_a", "±1 = k_a", "±1 = k_a"]
-    assert names["/error/yaw"][4] == "yaw z1/k_a"
+    assert names["/tracking/yaw"] == [si] * 3 + ["measured", "y_d", "y_d ± k_a", "y_d ± k_a"]
+    assert names["/error/pitch"] == ["z1", "pitch z1/k_a", "±1 = k_a", "±1 = k_a"]
+    assert names["/error/yaw"][1] == "yaw z1/k_a"
     assert names["/controller/yaw"][2] == "alpha yaw"
     assert names["/rate/yaw"] == ["SI values [rad/s]"] * 3 + ["true", "measured", "y_d rate"]
-    assert set(load_recording(run[0]).layout) <= set(names)
+    assert set(load_recording(run[0]).layout) - {"/reference/accel"} <= set(names)
 
 
 def test_inputs_and_internals_aggregate_by_min_max(run):
@@ -283,16 +327,18 @@ def test_display_series_are_the_si_signals_in_degrees_and_stay_out_of_the_export
     rec = load_recording(path)
     deg = 180.0 / np.pi
     k_a = np.asarray(result.meta["k_a"])
-    tracking = _display_block(path, "/tracking/pitch")    # true, measured, y_d, upper, lower
-    assert tracking.shape[1] == 5 + 4
-    np.testing.assert_array_equal(tracking[:, 5], rec.signal("/tracking/pitch:measured") * deg)
-    np.testing.assert_array_equal(tracking[:, 6], rec.signal("/tracking/pitch:y_d") * deg)
-    np.testing.assert_array_equal(tracking[:, 7], rec.signal("/tracking/pitch:upper") * deg)
+    # stored: true, measured, y_d (the bounds y_d +- k_a are rebuilt on read)
+    tracking = _display_block(path, "/tracking/pitch")
+    assert tracking.shape[1] == 3 + 4
+    np.testing.assert_array_equal(tracking[:, 3], rec.signal("/tracking/pitch:measured") * deg)
+    np.testing.assert_array_equal(tracking[:, 4], rec.signal("/tracking/pitch:y_d") * deg)
+    np.testing.assert_array_equal(tracking[:, 5], rec.signal("/tracking/pitch:upper") * deg)
     for i, ax in enumerate(("pitch", "yaw")):
-        error = _display_block(path, f"/error/{ax}")      # z1, upper, lower
-        np.testing.assert_array_equal(error[:, 3], rec.signal(f"/error/{ax}:z1") * deg)
-        np.testing.assert_array_equal(error[:, 4], rec.signal(f"/error/{ax}:z1") * (1 / k_a[i]))
-        np.testing.assert_array_equal(error[:, 5:], np.broadcast_to([1.0, -1.0], (rec.n, 2)))
+        error = _display_block(path, f"/error/{ax}")      # display only: z1 is rebuilt
+        assert error.shape[1] == 4
+        np.testing.assert_array_equal(error[:, 0], rec.signal(f"/error/{ax}:z1") * deg)
+        np.testing.assert_array_equal(error[:, 1], rec.signal(f"/error/{ax}:z1") * (1 / k_a[i]))
+        np.testing.assert_array_equal(error[:, 2:], np.broadcast_to([1.0, -1.0], (rec.n, 2)))
     rate = _display_block(path, "/rate/yaw")
     np.testing.assert_array_equal(rate[:, 5], rec.signal("/rate/yaw:y_d") * deg)
     assert rec.layout["/tracking/pitch"] == ("true", "measured", "y_d", "upper", "lower")

@@ -155,7 +155,8 @@ def test_internals_are_the_si_diagnostics_shown_by_family():
                                             ("/controller/yaw", (False, False, False, True)))
     assert internals["adaptive"].contents == ("/controller",)
     errors = [p for p in panels(layout)["grid"] if "error z1" in p.name]
-    # the layout names no angle entity: their default keys (SI, then the display series)
+    # the layout names no angle entity: their default keys as the rows hold them (no SI
+    # series of /error: all three are rebuilt on read; then the display series)
     assert [p.visible for p in errors] == [
-        (("/error/pitch", (False, False, False, True, False, False, False)),),
-        (("/error/yaw", (False, False, False, True, False, False, False)),)]
+        (("/error/pitch", (True, False, False, False)),),
+        (("/error/yaw", (True, False, False, False)),)]

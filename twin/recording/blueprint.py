@@ -35,7 +35,7 @@ from twin.recording.display import (
     with_display,
 )
 from twin.recording.rig_geometry import RIG_ROOT, RigCamera
-from twin.recording.schema import AXES, CONTROLLER, META_TEXT, TIME, Layout
+from twin.recording.schema import AXES, CONTROLLER, META_TEXT, TIME, Layout, stored_layout
 
 __all__ = ["default_blueprint", "series_style", "style_batch", "SeriesStyle", "Panel",
            "panels", "MIN_MAX", "legend_placement", "Placement", "COLUMN_SHARES",
@@ -214,14 +214,15 @@ def panels(layout: Layout | None = None) -> dict[str, list[Panel]]:
 
 
 def _angle_layout() -> Layout:
-    """The angle entities' keys, SI and display, of a run on a rig that knows its true
-    state (the panels' masks when no layout is given)."""
+    """The angle entities' keys as their rows hold them (the stored SI series, then the
+    display series) on a rig that knows its true state (the panels' masks when no layout
+    is given)."""
     from twin.recording.schema import ERROR_SERIES, RATE_SERIES, TRACKING_SERIES
 
     si = {**{f"/tracking/{ax}": TRACKING_SERIES for ax in AXES},
           **{f"/rate/{ax}": RATE_SERIES for ax in AXES},
           **{f"/error/{ax}": ERROR_SERIES for ax in AXES}}
-    return with_display(si, display_recipe(si, [0.1, 0.1]))
+    return with_display(stored_layout(si), display_recipe(si, [0.1, 0.1]))
 
 
 def _family_title(key: str) -> str:

@@ -32,9 +32,14 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 import sys
+import tempfile
 import threading
+import time
 import uuid
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -84,6 +89,7 @@ from twin.recording.schema import (
     TRACKING_SERIES,
     Layout,
     column_name,
+    stored_layout,
 )
 from twin.run.loop import summarize
 
@@ -95,7 +101,8 @@ if TYPE_CHECKING:
 __all__ = ["APP_ID", "SCHEMA", "TIME", "STEP", "AXES", "STATE_NAMES", "Recorder",
            "RecordingError", "recorder_for_cli", "default_blueprint", "signal_columns",
            "entity_layout", "entity_blocks", "column_name", "META_RUN", "META_OUTCOME",
-           "META_LAYOUT", "scalar_batch", "style_batch", "layout_width", "Layout", "FOOTER_MAX_S"]
+           "META_LAYOUT", "scalar_batch", "style_batch", "layout_width", "Layout", "FOOTER_MAX_S",
+           "stored_blocks", "logged_layout"]
 
 log = logging.getLogger(__name__)
 
@@ -120,6 +127,12 @@ RIG_EVERY = 10
 #: run's file is written without one (still a valid RRD: replay reads it, and ``heli2dof
 #: replay RUN.rrd --repair`` or ``rerun rrd optimize`` adds one).
 FOOTER_MAX_S = 120.0
+#: A stream no viewer watches gets its first blueprint with the first rows sent this long
+#: after the start, wall s (a run killed later keeps a laid-out file); a run that ends
+#: sooner (a simulation faster than real time: the 25 s paper run takes about a second)
+#: gets only the final one, at the stop: a blueprint costs about 25 ms of CPU (113 rerun
+#: log calls), a quarter of what recording such a run costs. A live viewer gets it at once.
+FIRST_BLUEPRINT_S = 3.0
 #: Reused send buffers kept per dtype (two chunks in flight are the most seen).
 _POOL_BUFFERS = 3
 #: What building and logging the 3D rig may raise (a parameter set the MJCF builder refuses,
@@ -341,6 +354,60 @@ def signal_columns(runlog: RunLog, lo: int, hi: int, k_a: np.ndarray,
             for entity, keys in layout.items() for j, key in enumerate(keys)}
 
 
+def logged_layout(layout: Layout, recipe: Recipe) -> Layout:
+    """Every file entity's series as its rows hold them: the stored SI series of
+    :func:`~twin.recording.schema.stored_layout`, then the display series."""
+    return with_display(stored_layout(layout), recipe)
+
+
+def stored_blocks(blocks: dict[str, np.ndarray], layout: Layout, recipe: Recipe,
+                  buffer: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    """The rows a file holds: ``blocks`` (:func:`entity_blocks` of ``layout``, display
+    series filled) less the derived series, the hosted entities' columns appended to their
+    host's (:func:`~twin.recording.schema.stored_layout`). An entity that keeps every
+    column is passed on as it is; the others are copied into ``buffer`` (flat float64 of
+    at least :func:`stored_width` values a row; default: new), one after the other."""
+    extra = recipe_widths(recipe)
+    plan: dict[str, list[tuple[np.ndarray, int]]] = {}
+    for entity, keys in stored_layout(layout).items():
+        cols = []
+        for key in keys:
+            source, _, leaf = key.partition(":") if key.startswith("/") else (entity, "", key)
+            cols.append((blocks[source], layout[source].index(leaf)))
+        own = blocks[entity]
+        cols += [(own, len(layout[entity]) + m) for m in range(extra.get(entity, 0))]
+        plan[entity] = cols
+    n = len(next(iter(blocks.values()))) if blocks else 0
+    if buffer is None:
+        buffer = np.empty(n * stored_width(layout, recipe))
+    out: dict[str, np.ndarray] = {}
+    offset = 0
+    for entity, cols in plan.items():
+        own = blocks[entity]
+        if len(cols) == own.shape[1] and all(src is own and j == c
+                                             for c, (src, j) in enumerate(cols)):
+            out[entity] = own          # every column, in order: no copy
+            continue
+        block = buffer[offset:offset + n * len(cols)].reshape(n, len(cols))
+        offset += n * len(cols)
+        if all(src is own for src, _ in cols):
+            np.take(own, [j for _, j in cols], axis=1, out=block, mode="clip")
+        else:
+            for c, (src, j) in enumerate(cols):
+                block[:, c] = src[:, j]
+        out[entity] = block
+    return out
+
+
+def stored_width(layout: Layout, recipe: Recipe) -> int:
+    """Values per row of the entities :func:`stored_blocks` copies (those whose stored
+    series are not all of their series, in order)."""
+    extra = recipe_widths(recipe)
+    return sum(len(keys) + extra.get(entity, 0)
+               for entity, keys in stored_layout(layout).items()
+               if keys != layout.get(entity))
+
+
 _SCALAR_FIELD_META = {b"rerun:kind": b"data", b"rerun:component": b"Scalars:scalars",
                       b"rerun:archetype": b"rerun.archetypes.Scalars",
                       b"rerun:component_type": b"rerun.components.Scalar"}
@@ -557,10 +624,12 @@ class Recorder:
         The 3D rig (hinge transforms, thrust arrows) is logged every this many steps and
         at the last step; the scalar signals are logged every step.
     live
-        A viewer watches the stream (informational). Every stream gets a first blueprint
-        with the first rows (a live viewer lays the run out at once, a killed writer's file
-        still has one); the blueprint with legends placed on the whole run follows at
-        :meth:`finish` and is the last one, the one the viewer opens.
+        A viewer watches the stream: it gets a first blueprint with the first rows (it
+        lays the run out at once). A stream no viewer watches gets it with the first rows
+        sent :data:`FIRST_BLUEPRINT_S` after the start (a writer killed later leaves a
+        laid-out file), a run that ends sooner none. The blueprint with legends placed on
+        the whole run follows at :meth:`finish` and is the last one, the one the viewer
+        opens.
 
     Notes
     -----
@@ -606,6 +675,7 @@ class Recorder:
         self._meta: dict[str, Any] = {}
         self._recipe: Recipe = {}
         self._blueprint_sent = False
+        self._t0 = time.monotonic()     # the start (the first blueprint's clock)
         self.live = live
         self._ready = 0          # rows [0, _ready) are final (written by the control thread)
         self._sent = 0           # rows [0, _sent) have been sent
@@ -629,6 +699,7 @@ class Recorder:
     def start(self, meta: dict[str, Any], runlog: RunLog) -> None:
         """Log the static metadata and the rig, and start the background sender."""
         self._runlog = runlog
+        self._t0 = time.monotonic()
         attach = getattr(runlog, "attach", None)   # a streaming log keeps what we did not send
         self._reader = None if attach is None else attach()
         self._envelope = _Envelope(getattr(runlog, "capacity", None))
@@ -775,21 +846,27 @@ class Recorder:
             self._with_true = bool(np.isfinite(runlog.state_true[lo:hi]).any())
         layout = entity_layout(runlog, with_true=self._with_true)
         if layout != self._layout:  # the first chunk, or a diagnostic/flag appeared
-            old = with_display(self._layout, self._recipe)
+            old = logged_layout(self._layout, self._recipe)
             self._recipe = display_recipe(layout, self._k_a)
-            both = with_display(layout, self._recipe)
+            both = logged_layout(layout, self._recipe)
             changed = {e: k for e, k in both.items() if old.get(e) != k}
             self.rec.send_record_batch(style_batch(changed), index=None)
-            # display_json: the display series each entity's rows carry after its SI ones
+            # layout_json: the SI signals (export, replay); stored_json: the series each
+            # file entity's rows hold, display_json: the display series after them;
+            # derived_json: what the reader rebuilds the derived series from
             self.rec.log(META_LAYOUT, rr.AnyValues(
                 layout_json=json.dumps(layout), schema=SCHEMA,
-                display_json=json.dumps(display_keys(self._recipe))), static=True)
+                stored_json=json.dumps(stored_layout(layout)),
+                display_json=json.dumps(display_keys(self._recipe)),
+                derived_json=json.dumps({"k_a": [float(v) for v in self._k_a]})),
+                static=True)
             # rr.log is batched, send_record_batch is not: the layout must reach the file
             # before the rows it names, or a killed run leaves rows nobody can name
             self.rec.flush(timeout_sec=FLUSH_TIMEOUT_S)
             self._layout = layout
-            if not self._blueprint_sent:  # a killed run's file has a layout too
-                self._send_blueprint(layout)
+        if not self._blueprint_sent and (self.live or time.monotonic() - self._t0
+                                         >= FIRST_BLUEPRINT_S):
+            self._send_blueprint(layout)   # a live viewer's layout; a killed run's file's
         return layout
 
     def _send_blueprint(self, layout: Layout,
@@ -797,7 +874,7 @@ class Recorder:
         """The default blueprint for the entities of ``layout`` (sent with the first rows;
         the final one, with legends placed on the whole run's ``data``, follows at the
         finish and is the file's last, the one the viewer opens)."""
-        both = with_display(layout, self._recipe) if layout else None
+        both = logged_layout(layout, self._recipe) if layout else None
         camera = None if self._geometry is None else rig_camera(self._geometry)
         self.rec.send_blueprint(default_blueprint(both, camera, data), make_active=True,
                                 make_default=True)
@@ -814,6 +891,7 @@ class Recorder:
                     data = entity_blocks(runlog, 0, runlog.n, self._k_a, layout,
                                          extra=recipe_widths(self._recipe))
                     fill_display(data, layout, self._recipe)
+                    data = stored_blocks(data, layout, self._recipe)
             except (ValueError, IndexError, KeyError) as exc:  # the legends' places are a
                 # nicety: a layout that changed shape under the envelope never stops a finish
                 log.warning("legend placement skipped: %s", exc)
@@ -859,12 +937,15 @@ class Recorder:
         n = hi - lo
         steps = np.arange(lo, hi, dtype=np.int64)
         extra = recipe_widths(self._recipe)
-        width = layout_width(layout) + sum(extra.values())
-        buffer = self._buffer(n * width, np.float64)
-        blocks = entity_blocks(runlog, a, b, self._k_a, layout, buffer, extra)
+        width = n * (layout_width(layout) + sum(extra.values()))
+        buffer = self._buffer(width + n * stored_width(layout, self._recipe), np.float64)
+        blocks = entity_blocks(runlog, a, b, self._k_a, layout, buffer[:width], extra)
         # the viewer's degrees, after the SI series of their entity (not in /meta/layout's
         # layout_json: export and replay stay SI)
         fill_display(blocks, layout, self._recipe)
+        # what the file holds: no derived series (the reader rebuilds them), the hosted
+        # entities in their host's rows
+        blocks = stored_blocks(blocks, layout, self._recipe, buffer[width:])
         if hasattr(self._runlog, "attach"):   # streamed: keep what the legends need
             self._envelope.add(blocks)
         batch = scalar_batch(steps, runlog.t[a:b], blocks)
@@ -904,6 +985,38 @@ class Recorder:
         angle = self._spin_angle + np.cumsum(w * dt[:, None], axis=0)
         self._spin_angle, self._spin_t = angle[-1].copy(), float(t[-1])
         return angle
+
+
+#: What rerun's file sink says on stderr when it is told to write no footer (a WARN of a
+#: few lines to the user of a long run: "... LazyStore may not work properly").
+_FOOTER_WARNING = b"write_footer=false"
+
+
+@contextmanager
+def _without_footer_warning() -> Iterator[None]:
+    """Run the body with stderr (file descriptor 2: rerun's Rust log writes there) held in
+    a temporary file, then write back what it got, less rerun's footer warning
+    (:data:`_FOOTER_WARNING`, said once by :func:`recorder_for_cli` in our own log). Only
+    the call that opens the sinks runs inside, on the thread that builds the recorder;
+    another thread's stderr lines of that moment come out after it, none is lost."""
+    try:
+        sys.stderr.flush()
+        saved = os.dup(2)
+    except (OSError, ValueError):   # no stderr to hold (a closed or unusual one)
+        yield
+        return
+    with tempfile.TemporaryFile() as held:
+        os.dup2(held.fileno(), 2)
+        try:
+            yield
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+            held.seek(0)
+            kept = [line for line in held.read().splitlines(keepends=True)
+                    if _FOOTER_WARNING not in line]
+            if kept:
+                os.write(2, b"".join(kept))
 
 
 def recorder_for_cli(
@@ -960,10 +1073,15 @@ def recorder_for_cli(
     if not sinks:
         raise RecordingError("a recorder needs a file (rrd_path), spawn or connect")
     try:
-        rec.set_sinks(*sinks)  # the blueprint follows with the first rows (Recorder)
+        with _without_footer_warning():  # the blueprint follows with the rows (Recorder)
+            rec.set_sinks(*sinks)
     except (RuntimeError, ValueError, OSError) as exc:  # rerun: "Failed to create file", a
         # URL it cannot parse
         raise RecordingError(f"cannot open the recording sinks: {exc}") from None
+    if rrd_path is not None and not footer:
+        log.info("%s: written without an RRD footer (a long run: its chunk manifest would "
+                 "grow the writer's memory all run); `heli2dof replay %s --repair` writes a "
+                 "copy with one", rrd_path, rrd_path)
     recorder = Recorder(rec, model_params=model_params, chunk_rows=chunk_rows,
                         flush_interval_s=flush_interval_s, rig_every=rig_every,
                         live=bool(urls))

@@ -60,6 +60,7 @@ from twin.recording.recorder import (
     column_name,
     scalar_batch,
 )
+from twin.recording.schema import DERIVED, SCHEMA_2, SCHEMAS_READ, signal_of
 
 __all__ = ["Recording", "RecordingStream", "load_recording", "stream_recording",
            "repair_recording",
@@ -179,11 +180,12 @@ def _static_text(rb: pa.RecordBatch, column: str) -> str | None:
 
 
 def _check_schema(path: Path, schema: str | None, where: str) -> None:
-    if schema == SCHEMA:
+    if schema in SCHEMAS_READ:
         return
     found = "no layout tag" if schema is None else f"layout {schema!r}"
     raise RecordingError(f"{path}: unsupported heli2dof recording ({found} at {where}); this "
-                         f"version reads {SCHEMA!r} only. Re-record the run with this version.")
+                         f"version reads {' and '.join(map(repr, SCHEMAS_READ))} only. "
+                         "Re-record the run with this version.")
 
 
 def _scalar_column(rb: pa.RecordBatch, path: Path, entity: str) -> pa.Array:
@@ -481,6 +483,11 @@ class RecordingStream:
     chunk_lows: np.ndarray      # per data chunk in file order: its first step
     chunks: Callable[[], Iterator[Any]]
     unfinished: bool = False
+    #: file entity -> the series its rows hold before the display ones (schema.stored_layout;
+    #: a /2 file: the layout itself)
+    stored: dict[str, tuple[str, ...]] = field(default_factory=dict)
+    #: k_a [pitch, yaw] the derived series are rebuilt with (None: a /2 file stores them)
+    k_a: tuple[float, float] | None = None
 
     @property
     def n(self) -> int:
@@ -528,14 +535,15 @@ class RecordingStream:
                                      "list")
             layout[entity] = tuple(keys)
         display = statics.get("display") or {}
+        stored, k_a = _stored(path, statics, layout)
         for entity, width in widths:
-            if entity in layout:
-                _signal_width(path, entity, width, layout[entity], display)
+            if entity in stored:
+                _signal_width(path, entity, width, stored[entity], display)
         return cls(path=path, application_id=store.application_id,
                    recording_id=store.recording_id, meta=statics["meta"],
                    outcome=statics.get("outcome"), layout=layout, steps=union.result(),
                    display=display, chunk_lows=np.array(lows, dtype=np.int64),
-                   chunks=chunks)
+                   chunks=chunks, stored=stored, k_a=k_a)
 
     def windows(self, rows: int | None = None
                 ) -> Iterator[tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]]:
@@ -558,8 +566,8 @@ class RecordingStream:
             if data is None:
                 continue
             steps, rows_ = data
-            if entity in self.layout:
-                rows_ = _signal_rows(self.path, entity, rows_, self.layout[entity],
+            if entity in self.stored:
+                rows_ = _signal_rows(self.path, entity, rows_, self.stored[entity],
                                      self.display)
                 pending.setdefault(entity, []).append((steps, rows_))
             if TIME in rb.schema.names and entity == _TIME_ENTITY:
@@ -578,11 +586,23 @@ class RecordingStream:
         """Steps ``start:stop`` of the run, taken out of ``pending``."""
         steps = self.steps[start:stop]
         bound = self.steps[stop] if stop < self.n else np.iinfo(np.int64).max
-        signals: dict[str, np.ndarray] = {}
-        for entity, keys in self.layout.items():
+        held: dict[str, np.ndarray] = {}
+        for entity, keys in self.stored.items():
             block = _take(pending.get(entity), steps, bound, len(keys), np.nan, np.float64)
             for j, key in enumerate(keys):
-                signals[column_name(entity, key)] = np.ascontiguousarray(block[:, j])
+                held[signal_of(entity, key)] = np.ascontiguousarray(block[:, j])
+        if self.k_a is not None:
+            held.update(_derived(held, self.layout, self.k_a, len(steps)))
+        nan = None
+        signals: dict[str, np.ndarray] = {}
+        for entity, keys in self.layout.items():   # layout order; NaN where not held
+            for key in keys:
+                name = column_name(entity, key)
+                values = held.get(name)
+                if values is None:
+                    nan = np.full(len(steps), np.nan) if nan is None else nan
+                    values = nan.copy()
+                signals[name] = values
         time_ns = _take(pending.get(_TIME_KEY), steps, bound, 1, -1, np.int64)[:, 0]
         time_s = time_ns.astype(float) * 1e-9
         time_s[time_ns < 0] = np.nan
@@ -604,6 +624,60 @@ class RecordingStream:
 _TIME_KEY = "\0time"
 
 
+def _stored(path: Path, statics: dict[str, Any], layout: dict[str, tuple[str, ...]]
+            ) -> tuple[dict[str, tuple[str, ...]], tuple[float, float] | None]:
+    """(file entity -> its stored series, k_a of the derived series) of a file: a /3 file's
+    ``stored_json`` and ``derived_json``; a /2 file stores every SI series (its layout, no
+    derived series)."""
+    if statics.get("schema") == SCHEMA_2 or "stored" not in statics:
+        if statics.get("schema") != SCHEMA_2 and layout:
+            raise RecordingError(f"{path}: {META_LAYOUT} has no stored_json ({SCHEMA})")
+        return dict(layout), None
+    stored = {}
+    for entity, keys in statics["stored"].items():
+        if not isinstance(keys, list) or not all(isinstance(k, str) for k in keys):
+            raise RecordingError(f"{path}: {META_LAYOUT} stored entry {entity!r} is not a key "
+                                 "list")
+        stored[entity] = tuple(keys)
+    try:
+        k_a = tuple(float(v) for v in statics["derived"]["k_a"])
+        if len(k_a) != len(AXES):
+            raise ValueError(f"{len(k_a)} values")
+    except (KeyError, TypeError, ValueError) as exc:
+        raise RecordingError(f"{path}: {META_LAYOUT} derived_json holds no k_a pair: "
+                             f"{exc}") from None
+    return stored, k_a  # type: ignore[return-value]
+
+
+def _derived(held: dict[str, np.ndarray], layout: dict[str, tuple[str, ...]],
+             k_a: tuple[float, float], n: int) -> dict[str, np.ndarray]:
+    """The :data:`~twin.recording.schema.DERIVED` series of ``layout`` not in ``held``,
+    computed as the writer of a ``/2`` file computed them (the same float64 operations:
+    the same values bit for bit): bounds y_d +- k_a, z1 = measured - y_d, +-k_a."""
+    out: dict[str, np.ndarray] = {}
+    nan = np.full(n, np.nan)
+    for i, ax in enumerate(AXES):
+        y_d = held.get(f"/tracking/{ax}:y_d", nan)
+        measured = held.get(f"/tracking/{ax}:measured", nan)
+        for family, keys in DERIVED.items():
+            entity = f"{family}/{ax}"
+            for key in keys:
+                name = column_name(entity, key)
+                if key in layout.get(entity, ()) and name not in held:
+                    out[name] = _derive_one(family, key, y_d, measured, k_a[i])
+    return out
+
+
+def _derive_one(family: str, key: str, y_d: np.ndarray, measured: np.ndarray,
+                k_a: float) -> np.ndarray:
+    """One derived series of an axis (see :func:`_derived`)."""
+    if family == "/error" and key == "z1":
+        return measured - y_d
+    if family == "/error":
+        return np.full(len(y_d), k_a if key == "upper" else -k_a)
+    return y_d + k_a if key == "upper" else y_d - k_a
+
+
 def _read_static(path: Path, entity: str, rb: pa.RecordBatch, statics: dict[str, Any]) -> None:
     """Keep what a static chunk says about the run: metadata, layout, outcome."""
     names = rb.schema.names
@@ -614,6 +688,10 @@ def _read_static(path: Path, entity: str, rb: pa.RecordBatch, statics: dict[str,
         statics["layout"] = _static_json(rb, "layout_json", path, entity)
         if "display_json" in names:   # the viewer's series after the SI ones
             statics["display"] = _static_json(rb, "display_json", path, entity)
+        if "stored_json" in names:    # /3: the series the rows hold, and the derived ones'
+            statics["stored"] = _static_json(rb, "stored_json", path, entity)
+            statics["derived"] = (_static_json(rb, "derived_json", path, entity)
+                                  if "derived_json" in names else {})
         _check_schema(path, _static_text(rb, "schema"), META_LAYOUT)
     elif entity == META_OUTCOME and "outcome_json" in names:
         statics["outcome"] = _static_json(rb, "outcome_json", path, entity)

@@ -7,13 +7,19 @@ from __future__ import annotations
 __all__ = ["APP_ID", "SCHEMA", "TIME", "STEP", "AXES", "STATE_NAMES", "META_RUN",
            "META_OUTCOME", "META_TEXT", "META_LAYOUT", "Layout", "TRACKING_SERIES",
            "RATE_SERIES", "ERROR_SERIES", "INPUT_SERIES", "TIMING_SERIES", "LOOP_SERIES",
-           "CONTROLLER", "LAYOUT_DOC", "column_name", "ROTOR_SERIES"]
+           "CONTROLLER", "LAYOUT_DOC", "column_name", "ROTOR_SERIES", "SCHEMAS_READ",
+           "SCHEMA_2", "DERIVED", "HOSTED", "stored_layout", "signal_of"]
 
 #: rerun application id of every heli2dof recording.
 APP_ID = "heli2dof"
-#: Version tag of the entity layout, stored in ``/meta/run`` and ``/meta/layout``. The
-#: reader accepts only this one.
-SCHEMA = "heli2dof.recording/2"
+#: Version tag of the entity layout, stored in ``/meta/run`` and ``/meta/layout``.
+#: ``/3``: the rows hold the stored series of :func:`stored_layout` (``/meta/layout``'s
+#: ``stored_json``), the reader rebuilds the :data:`DERIVED` ones; ``/2`` (before
+#: 2026-12-21): every SI series in its own entity's rows.
+SCHEMA = "heli2dof.recording/3"
+SCHEMA_2 = "heli2dof.recording/2"
+#: The layout tags the reader accepts.
+SCHEMAS_READ = (SCHEMA, SCHEMA_2)
 #: Timeline names: run time (duration, s) and control-step index (sequence).
 TIME, STEP = "time", "step"
 #: Axis names in state/summary order [pitch, yaw].
@@ -40,6 +46,38 @@ LOOP_SERIES = ("t", "seq")
 ROTOR_SERIES = ("measured",)
 #: Entity of the scalar (one value per step) controller diagnostics.
 CONTROLLER = "/controller"
+
+#: SI series of an entity family that a ``/3`` file does not store: the reader rebuilds them,
+#: bit for bit, from the stored ones and k_a (``/meta/layout``'s ``derived_json``):
+#: ``/tracking/<ax>``: upper = y_d + k_a, lower = y_d - k_a; ``/error/<ax>``: z1 = measured
+#: - y_d, upper = k_a, lower = -k_a (constants).
+DERIVED = {"/tracking": ("upper", "lower"), "/error": ("z1", "upper", "lower")}
+#: Entities that no viewer panel plots, whose series ride in another entity's rows in a
+#: ``/3`` file (an entity costs a row id and both timelines per row): entity -> host.
+HOSTED = {"/reference/accel": "/loop"}
+
+
+def stored_layout(layout: Layout) -> Layout:
+    """The entities a ``/3`` file's rows hold and their stored series, in row order, for
+    the SI ``layout``: its series less the :data:`DERIVED` ones, the :data:`HOSTED`
+    entities' series appended to their host's as full signal names (``/reference/accel:
+    pitch``). The viewer's display series follow each entity's stored ones."""
+    out: Layout = {}
+    hosted = {e: h for e, h in HOSTED.items() if e in layout and h in layout}
+    for entity, keys in layout.items():
+        if entity in hosted:
+            continue
+        skip = DERIVED.get(entity.rpartition("/")[0], ())
+        out[entity] = tuple(k for k in keys if k not in skip)
+    for entity, host in hosted.items():
+        out[host] += tuple(column_name(entity, k) for k in layout[entity])
+    return out
+
+
+def signal_of(entity: str, key: str) -> str:
+    """The signal a stored series of ``entity`` is: its key, or a hosted one's full name."""
+    return key if key.startswith("/") else column_name(entity, key)
+
 
 #: One line per entity (the table of docs/recording.md, in short).
 LAYOUT_DOC = {
