@@ -24,8 +24,11 @@ STEP_8V = "dondi_aero2_1dof_step8V_noweight.csv.gz"
 STEP_4V = "dondi_aero2_1dof_step4V_weight11g74.csv.gz"
 #: what the weight (11.74 g at an offset no document gives) and the log frames may change
 #: docs/calibration.md, unit D: both steps through `heli2dof calibrate --score-only`
-PITCH_8V, SPEED_8V, PITCH_4V, SPEED_4V = 58.8, 78.4, 74.2, 72.3
-WEIGHT_FIELDS = {"m", "L", "h", "Jp", "pitch_min", "rest_pitch", "name", "source"}
+PITCH_8V, SPEED_8V, PITCH_4V, SPEED_4V = 63.5, 78.4, 83.6, 72.3
+WEIGHT_FIELDS = {"m", "L", "h", "Jp", "pitch_min", "pitch_max", "rest_pitch",
+                 "pitch_spring_from", "name", "source"}
+#: the 8 V log's rest below level, rad: the body accelerometer over its first 0.4 s
+REST_8V = -0.844
 
 
 def test_the_two_unit_d_files_are_one_parameter_set() -> None:
@@ -37,6 +40,9 @@ def test_the_two_unit_d_files_are_one_parameter_set() -> None:
               if getattr(a, f.name) != getattr(b, f.name)}
     assert differ <= WEIGHT_FIELDS, differ - WEIGHT_FIELDS
     assert b.m - a.m == pytest.approx(0.01174, abs=1e-9)
+    # the one-sided spring starts at one angle from level in both frames
+    assert a.pitch_spring == b.pitch_spring > 0.0
+    assert a.pitch_spring_from + REST_8V == pytest.approx(b.pitch_spring_from, abs=1e-3)
 
 
 @pytest.mark.slow
@@ -57,3 +63,41 @@ def test_the_unit_d_files_score_both_logs_as_documented(tmp_path) -> None:
     row = json.loads(s.read_text())["logs"][0]
     assert row["pitch"] == pytest.approx(PITCH_4V, abs=0.1)
     assert row["wp"] == pytest.approx(SPEED_4V, abs=0.1)
+
+
+def _fit(y, yh):
+    import numpy as np
+
+    return 100.0 * (1.0 - np.linalg.norm(y - yh) / np.linalg.norm(y - y.mean()))
+
+
+@pytest.mark.skipif(not DATA.is_dir(), reason="../shared/data/aero is absent")
+def test_the_8v_step_caps_any_deterministic_model_near_92_percent() -> None:
+    """What the 8 V log rules out (docs/calibration.md, unit D): from 27 s its swing of
+    0.02-0.04 rad stops decaying and grows once (54 s) and again (75-85 s), as a random
+    forcing drives it. A model that is the log itself for the first 27 s and then the best
+    single decaying mode (c + a e^(-s t) cos(w t + p), s >= 0, fitted to the rest) scores
+    92.4 %; the log delayed by 0.1 s scores 90.7 % against itself. The weight log's bound
+    is 99 %: there the structure, not the noise, is what falls short."""
+    import numpy as np
+    from scipy.optimize import least_squares
+
+    def bound(name: str, t0: float) -> float:
+        d = np.genfromtxt(DATA / name, delimiter=",", names=True)
+        t, y = d["time"], d["pitch_angle"]
+        late = t >= t0
+        tt, yy = t[late] - t0, y[late]
+        best = None
+        for w0 in np.linspace(0.9, 1.4, 6):
+            r = least_squares(lambda x: x[0] + x[1] * np.exp(-x[2] * tt)
+                              * np.cos(x[3] * tt + x[4]) - yy, [yy.mean(), 0.02, 0.01, w0, 0.0],
+                              bounds=([-5, 0, 0, 0.5, -10], [5, 1, 5, 2, 10]))
+            best = r if best is None or r.cost < best.cost else best
+        yh = y.copy()
+        yh[late] = yy + best.fun
+        return _fit(y, yh)
+
+    assert bound(STEP_8V, 27.0) == pytest.approx(92.4, abs=0.2)
+    assert bound(STEP_4V, 27.0) > 98.5
+    y = np.genfromtxt(DATA / STEP_8V, delimiter=",", names=True)["pitch_angle"]
+    assert _fit(y, np.r_[np.zeros(50), y[:-50]]) == pytest.approx(90.7, abs=0.1)

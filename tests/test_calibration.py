@@ -279,6 +279,21 @@ def test_a_log_past_the_base_stops_widens_them() -> None:
     assert _stops_for(base, [lg.head(10)], notes.append) is base   # within the stops
 
 
+def test_a_base_resting_on_its_lower_stop_keeps_it_for_a_rising_log() -> None:
+    """Unit D's log frame (pitch_min = rest = 0): a step that rises from the stop is within
+    it; only the exceeded side of an asymmetric base is widened."""
+    from twin.cli.calibrate import _stops_for
+
+    t = np.arange(3000) * 1e-3
+    base = PRESETS["quanser-aero2"].replace(pitch_min=0.0, rest_pitch=0.0, pitch_max=1.55)
+    rise = ExperimentLog(Path("step.csv"), t, np.full((3000, 2), 8.0),
+                         np.column_stack([0.8 * t / 3.0, np.full(3000, np.nan)]), "yaw")
+    assert _stops_for(base, [rise], print) is base
+    low = base.replace(pitch_max=0.5)
+    wide = _stops_for(low, [rise], print)
+    assert wide.pitch_min == 0.0 and wide.pitch_max == pytest.approx(0.8 + np.radians(5), abs=1e-3)
+
+
 def test_the_report_without_matplotlib_has_no_figures_but_everything_else(
         tmp_path, monkeypatch, capsys) -> None:
     """A plain ``pip install .`` has no matplotlib: the report keeps its text and overlay."""

@@ -257,23 +257,36 @@ def _write_outputs(cal, args: argparse.Namespace) -> tuple[dict, list[Path]]:
 
 def _stops_for(base, logs, say):
     """``base`` with pitch stops wide enough for the logs (a log that swings past the
-    base's stops shows the rig has other ones; the twin must not stop it there)."""
+    base's stops shows the rig has other ones; the twin must not stop it there).
+
+    Each stop is judged on its own side: a base whose frame rests on its lower stop at 0
+    (unit D's log frame: ``pitch_min = 0``) keeps it for a log that rises from there. A
+    symmetric base (``pitch_min = -pitch_max``) is widened symmetrically."""
     import math
 
     import numpy as np
 
-    peaks = [float(np.max(np.abs(lg.y[:, 0]))) for lg in logs if 0 in lg.measured_axes]
-    stops = min(base.pitch_max, -base.pitch_min)
+    seen = [lg.y[:, 0] for lg in logs if 0 in lg.measured_axes]
+    hi = max((float(np.nanmax(y)) for y in seen), default=0.0)
+    lo = min((float(np.nanmin(y)) for y in seen), default=0.0)
     # a rig resting on its stop presses a little into it (the twin's stop is soft too):
     # only a swing clearly past the stop says the stops are elsewhere
-    if max(peaks, default=0.0) <= stops + math.radians(STOP_SLACK_DEG):
+    slack = math.radians(STOP_SLACK_DEG)
+    if hi <= base.pitch_max + slack and lo >= base.pitch_min - slack:
         return base
-    need = max(peaks) + math.radians(5.0)
-    stop = min(need, math.pi / 2 - 1e-3)
-    say(f"the logs swing to {math.degrees(max(peaks)):.1f} deg, past the base's pitch stops; "
-        f"fitting with stops at +-{math.degrees(stop):.1f} deg (kept in the fitted file)")
-    return base.replace(pitch_min=min(base.pitch_min, -stop), pitch_max=max(base.pitch_max, stop),
-                        rest_pitch=max(base.rest_pitch, -stop))
+    cap = math.pi / 2 - 1e-3
+    if base.pitch_min == -base.pitch_max:
+        stop = min(max(hi, -lo) + math.radians(5.0), cap)
+        top, bottom = max(base.pitch_max, stop), min(base.pitch_min, -stop)
+    else:
+        top = base.pitch_max if hi <= base.pitch_max + slack else min(hi + math.radians(5.0), cap)
+        bottom = (base.pitch_min if lo >= base.pitch_min - slack
+                  else max(lo - math.radians(5.0), -cap))
+    say(f"the logs swing to {math.degrees(max(hi, -lo)):.1f} deg, past the base's pitch "
+        f"stops; fitting with stops at {math.degrees(bottom):.1f}..{math.degrees(top):.1f} deg "
+        "(kept in the fitted file)")
+    return base.replace(pitch_min=bottom, pitch_max=top,
+                        rest_pitch=min(max(base.rest_pitch, bottom), top))
 
 
 def _score_only(base, logs, args: argparse.Namespace) -> int:
