@@ -131,7 +131,7 @@ def _recorded_by(meta: dict) -> dict[str, str]:
 
 def read_closed_loop_log(path: str | Path, base: HeliParams, *,
                          columns: str | None = None) -> ClosedLoopLog:
-    """Read and check a closed-loop log (``.rrd``, ``.csv`` or ``.mat``).
+    """Read and check a closed-loop log (``.rrd``, ``.csv``, ``.csv.gz`` or ``.mat``).
 
     Raises
     ------
@@ -159,7 +159,8 @@ def read_closed_loop_log(path: str | Path, base: HeliParams, *,
                        "(pitch_ref=COLUMN,yaw_ref=COLUMN)")
     specs = {role: Column.parse("theta", text) for role, text in refs.items()}
     names = {role: c.name for role, c in specs.items()}
-    reader = cal_logs._read_csv if path.suffix.lower() == ".csv" else cal_logs._read_mat
+    csv_log = path.name.lower().endswith((".csv", ".csv.gz"))   # as calibrate reads it
+    reader = cal_logs._read_csv if csv_log else cal_logs._read_mat
     cols = reader(path, names)
     arrays = {}
     for role, values in cols.items():

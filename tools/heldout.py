@@ -1,0 +1,223 @@
+"""Held-out checks of unit F's published file: the project's own commands as an outside judge.
+
+Issue 19 is judged on logs of real units the project does not hold. This tool asks the same
+question of the logs it does hold (``../shared/data/aero``, unit F; docs/calibration.md
+section 9, "Held-out checks"): every fit runs ``heli2dof calibrate`` and every score
+``heli2dof calibrate --score-only`` (open-loop logs) or ``heli2dof validate`` (the closed-loop
+PD log, never fitted), as subprocesses under ``nice -n 10``, one at a time. It prints each
+command, then one markdown table: fit % per log and axis for every variant.
+
+Variants (``--variants``, comma list):
+
+- ``none``: the parameter file as it is (``--params``), scored on every log;
+- ``loo-LOG``: fitted on the other open-loop logs from ``--params`` (the docs' joint
+  command, one log left out), then scored on all; LOG is ``pp`` (pitch pulse), ``yp`` (yaw
+  pulse), ``zf`` (zero-voltage free swing) or ``zl`` (zero-voltage spin-down);
+- ``split-LOG``: LOG alone fitted on its first part, ``--holdout`` (default 0.5) of it kept
+  out (``heli2dof calibrate --holdout``), the kept-out tail scored (a time split).
+
+Fits are cached in ``--work`` (by variant and base file): ``--refit`` runs them again.
+Each physical fit takes 2-10 min on the shared 2-core machine; ``none`` takes under a minute.
+
+Usage::
+
+    python tools/heldout.py [--params docs/calibration/quanser-aero-unitF.toml]
+        [--variants none,loo-zf,loo-pp,split-zf,split-pp] [--holdout 0.5]
+        [--data ../shared/data/aero] [--work /tmp/heldout] [--refit] [--json OUT.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import os
+import shlex
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+PUBLISHED = ROOT / "docs" / "calibration" / "quanser-aero-unitF.toml"
+
+
+@dataclass(frozen=True)
+class OpenLoopLog:
+    """One of unit F's open-loop logs, as docs/calibration.md section 9 fits it."""
+
+    key: str
+    file: str
+    lock: str
+    start: float
+    columns: str
+    what: str
+
+
+LOGS = (
+    OpenLoopLog("pp", "finn_aero_ol_pitch_pulse.csv.gz", "yaw", 0.0,
+                "time=time,Vp=pitch_voltage,theta=pitch_angle", "pitch pulse (-20 V main)"),
+    OpenLoopLog("yp", "finn_aero_ol_yaw_pulse.csv.gz", "none", 0.0,
+                "time=time,Vy=yaw_voltage,psi=yaw_angle", "yaw pulse (+20 V tail)"),
+    OpenLoopLog("zf", "finn_aero_ol_zerov_free.csv.gz", "none", 5.8,
+                "time=time,theta=pitch_angle,psi=yaw_angle", "free swing (0 V, both free)"),
+    OpenLoopLog("zl", "finn_aero_ol_zerov_pitchlocked.csv.gz", "pitch", 5.6,
+                "time=time,psi=yaw_angle", "spin-down (0 V, pitch locked)"),
+)
+BY_KEY = {lg.key: lg for lg in LOGS}
+CL_FILE = "finn_aero_cl_nominal_pd.csv.gz"
+CL_COLUMNS = ("time=time,Vp=pitch_voltage,Vy=yaw_voltage,theta=pitch_angle,psi=yaw_angle,"
+              "pitch_ref=pitch_ref,yaw_ref=yaw_ref")
+
+
+def default_data() -> Path:
+    """``../shared/data/aero`` beside the project, or beside the worktrees' folder."""
+    for p in (ROOT.parent / "shared" / "data" / "aero",
+              ROOT.parent.parent / "shared" / "data" / "aero"):
+        if p.is_dir():
+            return p
+    return ROOT.parent / "shared" / "data" / "aero"
+
+
+def log_args(logs: list[OpenLoopLog], data: Path) -> list[str]:
+    """calibrate's positional logs and their --lock, --start, --columns."""
+    args = [str(data / lg.file) for lg in logs]
+    args += ["--lock", ",".join(lg.lock for lg in logs),
+             "--start", ",".join(f"{lg.start:g}" for lg in logs)]
+    for lg in logs:
+        args += ["--columns", lg.columns]
+    return args
+
+
+def run(cmd: list[str], *, env: dict[str, str] | None = None) -> float:
+    """Run one command under ``nice -n 10``, echo it; return its wall time (s)."""
+    print("$ " + shlex.join(cmd), flush=True)
+    t0 = time.monotonic()
+    res = subprocess.run(["nice", "-n", "10", *cmd], env=env, capture_output=True, text=True)
+    if res.returncode not in (0, 1):
+        sys.stderr.write(res.stdout[-2000:] + res.stderr[-4000:])
+        raise SystemExit(f"failed ({res.returncode}): {shlex.join(cmd)}")
+    return time.monotonic() - t0
+
+
+def score_open_loop(params: Path, data: Path, work: Path) -> dict[tuple[str, str], float]:
+    """``calibrate --score-only`` of ``params`` on the four open-loop logs."""
+    out = work / f"score-{_tag(params)}.json"
+    run(["heli2dof", "calibrate", *log_args(list(LOGS), data), "--params", str(params),
+         "--score-only", "--quiet", "--summary", str(out)])
+    got = {}
+    for lg, entry in zip(LOGS, json.loads(out.read_text())["logs"], strict=True):
+        for axis in ("pitch", "yaw"):
+            if entry.get(axis) is not None:
+                got[(lg.key, axis)] = float(entry[axis])
+    return got
+
+
+def score_closed_loop(params: Path, data: Path, work: Path) -> dict[tuple[str, str], float]:
+    """``heli2dof validate`` of ``params`` on the closed-loop PD log (docs/validation.md)."""
+    out = work / f"cl-{_tag(params)}.json"
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join(
+        p for p in (str(ROOT / "docs" / "examples"), env.get("PYTHONPATH", "")) if p)
+    run(["heli2dof", "validate", str(data / CL_FILE), "--params", str(params), "--controller",
+         "aero_pd_plugin:AeroPD", "--no-backlash", "--columns", CL_COLUMNS,
+         "--summary", str(out)], env=env)
+    axes = json.loads(out.read_text())["axes"]
+    return {("cl", ax): float(axes[ax]["angle_fit_pct"]) for ax in ("pitch", "yaw")}
+
+
+def _tag(path: Path) -> str:
+    return hashlib.sha1(path.read_bytes()).hexdigest()[:10]
+
+
+def fit(variant: str, params: Path, data: Path, work: Path, *, holdout: float,
+        refit: bool) -> tuple[Path, dict | None, float | None]:
+    """Run the variant's calibrate (or reuse its cached result)."""
+    kind, key = variant.split("-", 1)
+    out = work / f"{variant}-{_tag(params)}.toml"
+    summary = out.with_suffix(".json")
+    if kind == "loo":
+        logs, extra = [lg for lg in LOGS if lg.key != key], []
+    else:
+        logs, extra = [BY_KEY[key]], ["--holdout", f"{holdout:g}"]
+    wall = None
+    if refit or not (out.exists() and summary.exists()):
+        wall = run(["heli2dof", "calibrate", *log_args(logs, data), "--params", str(params),
+                    *extra, "--quiet", "--out", str(out), "--summary", str(summary)])
+    else:
+        print(f"# reused {out} ({variant})", flush=True)
+    return out, json.loads(summary.read_text()), wall
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--params", type=Path, default=PUBLISHED,
+                    help="the file to judge, and the start of every fit")
+    ap.add_argument("--variants", default="none,loo-zf,loo-pp,split-zf,split-pp")
+    ap.add_argument("--holdout", type=float, default=0.5, help="split-*: tail kept out")
+    ap.add_argument("--data", type=Path, default=None)
+    ap.add_argument("--work", type=Path, default=Path("/tmp/heldout"))
+    ap.add_argument("--refit", action="store_true")
+    ap.add_argument("--json", type=Path, default=None, help="write the table as JSON")
+    a = ap.parse_args(argv)
+    data = a.data or default_data()
+    if not (data / CL_FILE).exists():
+        print(f"no unit F logs in {data}", file=sys.stderr)
+        return 2
+    a.work.mkdir(parents=True, exist_ok=True)
+    params = a.params.resolve()
+    columns: dict[str, dict[tuple[str, str], float | str]] = {}
+    for variant in a.variants.split(","):
+        if variant == "none":
+            col: dict[tuple[str, str], float | str] = {}
+            col.update(score_open_loop(params, data, a.work))
+            col.update(score_closed_loop(params, data, a.work))
+            columns[variant] = col
+            continue
+        kind, key = variant.split("-", 1)
+        if kind not in ("loo", "split") or key not in BY_KEY:
+            ap.error(f"unknown variant {variant!r}")
+        fitted, summary, wall = fit(variant, params, data, a.work, holdout=a.holdout,
+                                    refit=a.refit)
+        col = {}
+        if kind == "loo":
+            scored = score_open_loop(fitted, data, a.work)
+            col.update({k: (f"*{v:.1f}*" if k[0] == key else v) for k, v in scored.items()})
+            col.update({k: f"*{v:.1f}*" for k, v in
+                        score_closed_loop(fitted, data, a.work).items()})
+        else:
+            for ax, v in (summary.get("fit_percent") or {}).items():
+                col[(key, ax)] = v
+            for ax, v in ((summary.get("holdout") or {}).get("fit_percent") or {}).items():
+                col[(key + "-tail", ax)] = f"*{v:.1f}*" if v is not None else "-"
+        if wall is not None:
+            col[("wall", "s")] = f"{wall:.0f}"
+        columns[variant] = col
+    _print_table(columns)
+    if a.json:
+        a.json.write_text(json.dumps({v: {f"{k[0]}/{k[1]}": x for k, x in c.items()}
+                                      for v, c in columns.items()}, indent=1))
+    return 0
+
+
+def _print_table(columns: dict[str, dict]) -> None:
+    rows: list[tuple[str, str]] = []
+    for c in columns.values():
+        rows += [k for k in c if k not in rows]
+    order = {k: i for i, k in enumerate(["pp", "yp", "zf", "zl", "cl"])}
+    rows.sort(key=lambda k: (k[0] == "wall", order.get(k[0].split("-")[0], 9), k[0], k[1]))
+    print("\n| log | axis | " + " | ".join(columns) + " |")
+    print("|---|---|" + "---:|" * len(columns))
+    for k in rows:
+        cells = []
+        for c in columns.values():
+            v = c.get(k, "")
+            cells.append(f"{v:.1f}" if isinstance(v, float) else str(v))
+        print(f"| {k[0]} | {k[1]} | " + " | ".join(cells) + " |")
+    print("(*italic*: held out of that variant's fit; cl: heli2dof validate, never fitted)")
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
