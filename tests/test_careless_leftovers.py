@@ -76,3 +76,19 @@ def test_a_bad_viewer_address_is_an_error_not_a_crash(addr, says, capsys) -> Non
     """(rerun's sink raised RuntimeError for these mid-start: exit 70, "internal error")."""
     line = _error(["simulate", "--connect", addr, "--duration", "0.01", "--quiet"], capsys)
     assert "--connect" in line and says in line
+
+
+def test_output_into_a_closed_pipe_ends_quietly_with_status_141(tmp_path) -> None:
+    """``heli2dof presets | head -0``: the reader left before the first line; no "error:
+    Broken pipe", no traceback, the status a shell gives a program SIGPIPE ended."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    heli2dof = Path(sys.executable).with_name("heli2dof")
+    proc = subprocess.Popen([str(heli2dof), "presets"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=tmp_path)
+    proc.stdout.close()           # the reader is gone before anything is written
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=60) == 141, err
+    assert err == ""

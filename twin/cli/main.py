@@ -8,7 +8,8 @@ Exit statuses (every command):
        unreadable recording (one line "heli2dof COMMAND: error: ...")
   70   an internal error (a bug; --debug shows the traceback)
   128+N  stopped by signal N: 130 Ctrl-C (SIGINT), 143 SIGTERM, 129 SIGHUP; the rig is
-       disarmed, the summary printed and written, the recording closed
+       disarmed, the summary printed and written, the recording closed; 141: the output's
+       reader left (heli2dof ... | head), quietly
 """
 
 from __future__ import annotations
@@ -31,6 +32,9 @@ __all__ = ["main", "build_parser", "COMMANDS", "expected_errors", "INTERNAL_ERRO
 
 #: Exit status of an unexpected exception (sysexits.h EX_SOFTWARE).
 INTERNAL_ERROR = 70
+#: The status of a command whose output's reader left (``| head``): 128 + SIGPIPE, as a
+#: shell reports a program that SIGPIPE ended.
+READER_LEFT = 128 + 13
 
 
 @dataclass(frozen=True)
@@ -166,6 +170,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             guard.hold()
             print(f"{prog}: stopped ({exc or 'SIGINT'})", file=sys.stderr)
             return exit_status(exc) or 130
+        except BrokenPipeError:
+            guard.hold()
+            if _stdout_closed():   # `heli2dof ... | head`: the reader left, not an error
+                return READER_LEFT
+            raise
         except expected_errors() as exc:  # evaluated only when an error propagates
             guard.hold()
             if args.debug:
@@ -180,6 +189,24 @@ def main(argv: Sequence[str] | None = None) -> int:
                   f"report it with the output of `heli2dof --debug {args.command} ...`)",
                   file=sys.stderr)
             return guard.status(INTERNAL_ERROR)
+
+
+def _stdout_closed() -> bool:
+    """True if standard output's reader has gone (a pipe into ``head`` that ended); stdout
+    then points at the null device, so that Python's exit flush does not fail again."""
+    import os
+    import select
+
+    try:
+        fd = sys.stdout.fileno()
+        poll = select.poll()
+        poll.register(fd, select.POLLOUT)
+        closed = any(events & select.POLLERR for _, events in poll.poll(0))
+    except (AttributeError, OSError, ValueError):   # no poll (Windows), no real stdout
+        return False
+    if closed:
+        os.dup2(os.open(os.devnull, os.O_WRONLY), fd)
+    return closed
 
 
 def _one_line_warnings(prog: str, default: Any) -> Any:
