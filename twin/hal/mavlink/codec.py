@@ -84,9 +84,30 @@ def x25_crc(data: bytes | bytearray, crc_extra: int | None = None) -> int:
     return (_REV8[c & 0xFF] << 8) | _REV8[c >> 8]
 
 
+
+
+def _rev16_table() -> array:
+    """Each 16-bit value ``c`` of ``crc_hqx`` (on bit-reversed bytes) as MAVLink's CRC,
+    ``(rev8(c & 0xFF) << 8) | rev8(c >> 8)``: one look-up a frame instead of four steps
+    (built as little-endian bytes, 256 rows of 512, in about a millisecond)."""
+    raw = bytearray(1 << 17)
+    for hi in range(256):
+        row = memoryview(raw)[hi << 9:(hi + 1) << 9]
+        row[0::2] = bytes((_REV8[hi],)) * 256   # the low byte of each value: rev8(c >> 8)
+        row[1::2] = _REV8                       # the high byte: rev8(c & 0xFF)
+    table = array("H")
+    table.frombytes(raw)
+    if _BIG_ENDIAN:
+        table.byteswap()
+    return table
+
+
+_REV16 = _rev16_table()
+
+
 def _crc(body: bytes | bytearray, msgid: int) -> int:
-    c = binascii.crc_hqx(_REV_EXTRA[msgid], binascii.crc_hqx(body.translate(_REV8), 0xFFFF))
-    return (_REV8[c & 0xFF] << 8) | _REV8[c >> 8]
+    return _REV16[binascii.crc_hqx(_REV_EXTRA[msgid],
+                                   binascii.crc_hqx(body.translate(_REV8), 0xFFFF))]
 
 
 def floats_le(values: array) -> bytes:
@@ -248,6 +269,49 @@ class _DebugFloatArray(WireMessage):
 
 
 _ZEROS = bytes(max(PAYLOAD_LEN.values()))
+_DFA_DATA = _DFA_HEAD.size
+
+
+def _hil_actuator_controls(payload: bytes | bytearray) -> WireMessage:
+    m = _HilActuatorControls()
+    v = _HAC.unpack(payload)
+    m.time_usec, m.flags, m.controls, m.mode = v[0], v[1], v[2:18], v[18]
+    return m
+
+
+def _hil_state_quaternion(payload: bytes | bytearray) -> WireMessage:
+    m = _HilStateQuaternion()
+    v = _HSQ.unpack(payload)
+    m.time_usec, m.attitude_quaternion = v[0], v[1:5]
+    m.rollspeed, m.pitchspeed, m.yawspeed = v[5], v[6], v[7]
+    return m
+
+
+def _actuator_output_status(payload: bytes | bytearray) -> WireMessage:
+    m = _ActuatorOutputStatus()
+    v = _AOS.unpack(payload)
+    m.time_usec, m.active, m.actuator = v[0], v[1], v[2:]
+    return m
+
+
+def _debug_float_array(payload: bytes | bytearray) -> WireMessage:
+    m = _DebugFloatArray()
+    m.time_usec, m.array_id, name = _DFA_HEAD.unpack_from(payload)
+    m.name = name.split(b"\x00", 1)[0].decode("ascii", "replace")
+    data = array("f")
+    data.frombytes(payload[_DFA_DATA:])
+    if _BIG_ENDIAN:
+        data.byteswap()
+    m.data = data
+    return m
+
+
+#: message id -> (full payload length, the decoder of a whole payload)
+_DECODERS = {HIL_ACTUATOR_CONTROLS: (PAYLOAD_LEN[HIL_ACTUATOR_CONTROLS], _hil_actuator_controls),
+             HIL_STATE_QUATERNION: (PAYLOAD_LEN[HIL_STATE_QUATERNION], _hil_state_quaternion),
+             ACTUATOR_OUTPUT_STATUS: (PAYLOAD_LEN[ACTUATOR_OUTPUT_STATUS],
+                                      _actuator_output_status),
+             DEBUG_FLOAT_ARRAY: (PAYLOAD_LEN[DEBUG_FLOAT_ARRAY], _debug_float_array)}
 
 
 def decode(frame: bytes | bytearray, msgid: int) -> WireMessage | None:
@@ -255,32 +319,10 @@ def decode(frame: bytes | bytearray, msgid: int) -> WireMessage | None:
     already checked); None if its CRC is wrong."""
     plen = frame[1]
     end = 10 + plen
-    if int.from_bytes(frame[end:end + 2], "little") != _crc(frame[1:end], msgid):
+    if frame[end] | (frame[end + 1] << 8) != _crc(frame[1:end], msgid):
         return None
-    full = PAYLOAD_LEN[msgid]
-    payload = bytes(frame[10:end]) + _ZEROS[:full - plen] if plen < full \
-        else bytes(frame[10:10 + full])
-    if msgid == HIL_ACTUATOR_CONTROLS:
-        m: Any = _HilActuatorControls()
-        v = _HAC.unpack(payload)
-        m.time_usec, m.flags, m.controls, m.mode = v[0], v[1], v[2:18], v[18]
-    elif msgid == HIL_STATE_QUATERNION:
-        m = _HilStateQuaternion()
-        v = _HSQ.unpack(payload)
-        m.time_usec, m.attitude_quaternion = v[0], v[1:5]
-        m.rollspeed, m.pitchspeed, m.yawspeed = v[5], v[6], v[7]
-    elif msgid == ACTUATOR_OUTPUT_STATUS:
-        m = _ActuatorOutputStatus()
-        v = _AOS.unpack(payload)
-        m.time_usec, m.active, m.actuator = v[0], v[1], v[2:]
-    else:
-        m = _DebugFloatArray()
-        m.time_usec, m.array_id, name = _DFA_HEAD.unpack_from(payload)
-        m.name = name.split(b"\x00", 1)[0].decode("ascii", "replace")
-        data = array("f")
-        data.frombytes(payload[_DFA_HEAD.size:])
-        if _BIG_ENDIAN:
-            data.byteswap()
-        m.data = data
+    full, decoder = _DECODERS[msgid]
+    # zero-trimmed: the cut zeros put back (a longer payload's extra bytes are ignored)
+    m = decoder(frame[10:end] + _ZEROS[:full - plen] if plen < full else frame[10:10 + full])
     m._src_system, m._src_component, m.signing_link_id = frame[5], frame[6], None
     return m

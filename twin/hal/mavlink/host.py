@@ -218,6 +218,9 @@ class MavlinkRig(RigBase):
         self.period = params.control_period
         self.scale = full_scale(params.voltage_limits)
         self._scale_pair = (float(self.scale[0]), float(self.scale[-1]))
+        lim = params.voltage_limits   # the command's clamp: the full scale, then the limits
+        self._applied_limits = (min(self._scale_pair[0], float(lim[0])),
+                                min(self._scale_pair[1], float(lim[-1])))
         if isinstance(signing, bytes | bytearray):
             signing = SigningState(bytes(signing), 2)
         self.signing = signing
@@ -777,8 +780,7 @@ class MavlinkRig(RigBase):
         """What the rig should apply for the command [u0, u1] (V): clamped to the full
         scale (the wire carries V / S in [-1, 1]), then to the voltage limits (the rig's
         own clamp, the same limits: they were negotiated)."""
-        (s0, s1), lim = self._scale_pair, self.params.voltage_limits
-        l0, l1 = min(s0, float(lim[0])), min(s1, float(lim[-1]))
+        l0, l1 = self._applied_limits
         return (max(-l0, min(l0, u0)), max(-l1, min(l1, u1)))
 
     def _check_applied(self, s: StateSample, amp: tuple[float, float]) -> None:
@@ -787,8 +789,14 @@ class MavlinkRig(RigBase):
         any of the last :data:`APPLIED_HISTORY`) for :data:`APPLIED_MISMATCH_STEPS` samples
         in a row: a rig that applies another full scale than it states."""
         a0, a1 = amp
-        cands = self._commanded if not self.lockstep else (self._commanded[-1],)
         tol_v, rel = APPLIED_TOLERANCE_V, APPLIED_TOLERANCE_REL
+        c0, c1 = self._commanded[-1]   # the newest first: what a rig applies, near always
+        if abs(a0 - c0) <= tol_v + rel * abs(c0) and abs(a1 - c1) <= tol_v + rel * abs(c1):
+            if self._mismatch:   # (a NaN or Inf report compares False: a mismatch)
+                self._mismatch = 0
+                self._mismatch_log.clear()
+            return
+        cands = self._commanded if not self.lockstep else (self._commanded[-1],)
         best = math.inf
         if math.isfinite(a0) and math.isfinite(a1):   # a non-finite report is a mismatch
             for c0, c1 in cands:

@@ -132,9 +132,16 @@ class _Budget:
 
     def spend(self, now: float, rate: float) -> bool:
         """Refill as :meth:`has` does, then take one frame if there is one."""
-        if not self.has(now, rate):
+        self.rate = rate
+        tokens = self.tokens + (now - self.t) * rate   # (has, inline: every frame)
+        cap = rate * 0.1
+        if tokens > cap:
+            tokens = cap
+        self.t = now
+        if tokens < 1.0:
+            self.tokens = tokens
             return False
-        self.tokens -= 1.0
+        self.tokens = tokens - 1.0
         return True
 
 
@@ -403,6 +410,7 @@ class MavConnection:
         i, n = 0, len(buf)
         stats = self.stats
         signing = self.signing
+        budget = None   # the source's budgets, looked up at its first whole frame
         while i < n:
             magic = buf[i]
             if magic != MAGIC_V2 and magic != MAGIC_V1:
@@ -426,7 +434,11 @@ class MavConnection:
                 length = HEADER_LEN_V1 + buf[i + 1] + CHECKSUM_LEN
             if n - i < length:
                 break
-            if not self._admit(addr):   # before the copy: a flood's frames cost little
+            if budget is None:
+                budget, rate, shared, now = self._source_budget(addr)
+            # before the copy: a flood's frames cost little (as _admit, per frame)
+            if not budget.spend(now, rate) or (
+                    shared is not None and not shared.spend(now, OTHERS_LIMIT_FPS)):
                 stats.rate_limited += 1
                 i += length
                 continue
@@ -442,6 +454,7 @@ class MavConnection:
                     stats.bad_data += 1
                     i += 1
                     continue
+                i += length
             else:
                 try:
                     msg = self._parser.decode(frame)
@@ -449,10 +462,10 @@ class MavConnection:
                     stats.bad_data += 1
                     i += 1  # resynchronise on the next magic byte
                     continue
-            i += length
-            if isinstance(msg, mavlink2.MAVLink_unknown):
-                stats.unknown_id += 1
-                continue
+                i += length
+                if isinstance(msg, mavlink2.MAVLink_unknown):
+                    stats.unknown_id += 1
+                    continue
             if signing is not None:
                 msg.signing_link_id = frame[-SIGNATURE_LEN]
             name = msg.get_type()
@@ -468,20 +481,26 @@ class MavConnection:
     def _admit(self, addr: Address) -> bool:
         """Spend one frame of ``addr``'s budget (and, unless ``addr`` is the priority peer
         while one is set, of the others' shared budget); False if one is exhausted."""
-        now = time.monotonic()
-        prio = self.priority
-        mine = prio is not None and addr == prio
-        rate = RATE_LIMIT_FPS if mine else SOURCE_LIMIT_FPS
-        b = self._budgets.get(addr)
-        if b is None:
-            b = self._budgets[addr] = _Budget(now, rate)
-        else:
-            self._budgets.touch(addr)
+        b, rate, shared, now = self._source_budget(addr)
         if not b.spend(now, rate):
             return False
-        if prio is None or mine:
-            return True
-        return self._others.spend(now, OTHERS_LIMIT_FPS)
+        return shared is None or shared.spend(now, OTHERS_LIMIT_FPS)
+
+    def _source_budget(self, addr: Address) -> tuple[_Budget, float, _Budget | None, float]:
+        """``addr``'s budget (made at its first frame, marked as used), its rate, the
+        others' shared budget it also spends (None: it is the priority peer, or none is
+        set) and the clock now: what :meth:`_admit` spends, looked up once a datagram."""
+        now = time.monotonic()
+        prio = self._priority
+        mine = prio is not None and addr == prio
+        rate = RATE_LIMIT_FPS if mine else SOURCE_LIMIT_FPS
+        budgets = self._budgets
+        b = budgets.get(addr)
+        if b is None:
+            b = budgets[addr] = _Budget(now, rate)
+        else:
+            budgets.move_to_end(addr)
+        return b, rate, None if prio is None or mine else self._others, now
 
     def _others_left(self) -> bool:
         """True if the others' shared budget holds a frame now (refilled, nothing spent):

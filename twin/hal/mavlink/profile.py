@@ -29,7 +29,7 @@ from operator import sub
 
 import numpy as np
 
-_F32 = struct.Struct("<f")
+_F32_PAIR = struct.Struct("<2f")
 _F32N: dict[int, struct.Struct] = {}   # "<nf" for each length n split
 
 __all__ = [
@@ -232,14 +232,15 @@ def split3(values: np.ndarray) -> np.ndarray:
 
 def split3_pair(a: float, b: float) -> list[float]:
     """:func:`split3` of two doubles as the 6 floats [hi_a, hi_b, mid_a, mid_b, lo_a,
-    lo_b] (pure Python: the host's per-step path, where numpy's call overhead dominates)."""
-    out = [0.0] * 6
-    for i, d in enumerate((a, b)):
-        hi = _F32.unpack(_F32.pack(d))[0]
-        r = d - hi
-        mid = _F32.unpack(_F32.pack(r))[0]
-        out[i], out[2 + i], out[4 + i] = hi, mid, _F32.unpack(_F32.pack(r - mid))[0]
-    return out
+    lo_b] (pure Python: the host's per-step path, where numpy's call overhead dominates;
+    one ``struct`` round trip a part). Both must lie within float32's range (the host
+    sends the exact volts only within the full scale)."""
+    pair = _F32_PAIR
+    ha, hb = pair.unpack(pair.pack(a, b))
+    ra, rb = a - ha, b - hb
+    ma, mb = pair.unpack(pair.pack(ra, rb))
+    la, lb = pair.unpack(pair.pack(ra - ma, rb - mb))
+    return [ha, hb, ma, mb, la, lb]
 
 
 def split3_bytes(values: list[float]) -> bytes:

@@ -108,6 +108,7 @@ __all__ = ["RigServer", "ServerStats"]
 log = logging.getLogger(__name__)
 
 _PEER_EXPIRY_S = 5.0
+_PEER_EXPIRY_CHECK_S = 0.1   # peers are expired this often (their age is whole seconds)
 _MAX_PEERS = 8
 _ATTITUDE_RATE_HZ = 50.0
 _REFUSAL_TEXT_PERIOD_S = 1.0  # a refused peer gets at most one STATUSTEXT per second
@@ -294,6 +295,7 @@ class RigServer:
         self.sensor_fault = False
         self._next_heartbeat = 0.0
         self._next_attitude = 0.0
+        self._next_expiry = 0.0
         self.ready = threading.Event()
 
     # ------------------------------------------------------------------ public
@@ -585,18 +587,19 @@ class RigServer:
     def _decode_volts(self, msg: Any) -> np.ndarray | str:
         """The volts [Vp, Vy] of the owner's command, or why it is refused outright: a
         non-finite value, or ``controls[0..1]`` outside the profile's [-1, 1]."""
-        # scalar Python: this runs once per step, where numpy's per-call cost dominates
+        # scalar Python: this runs once per step, where numpy's per-call cost dominates;
+        # the controls are Python floats (the codec's struct unpacks them)
         c = msg.controls
-        c0, c1 = float(c[0]), float(c[1])
-        if not (math.isfinite(c0) and math.isfinite(c1)):
-            return "non-finite controls"
-        if not (-1.0 <= c0 <= 1.0 and -1.0 <= c1 <= 1.0):
+        c0, c1 = c[0], c[1]
+        if not (-1.0 <= c0 <= 1.0 and -1.0 <= c1 <= 1.0):   # False for a NaN too
+            if not (math.isfinite(c0) and math.isfinite(c1)):
+                return "non-finite controls"
             return "controls beyond full scale"
         s0, s1 = self._scale
         v0, v1 = c0 * s0, c1 * s1
         if msg.flags & FLAG_EXACT_VOLTS:
-            e0 = (float(c[2]) + float(c[4])) + float(c[6])   # join3 of the pair
-            e1 = (float(c[3]) + float(c[5])) + float(c[7])
+            e0 = (c[2] + c[4]) + c[6]   # join3 of the pair
+            e1 = (c[3] + c[5]) + c[7]
             if not (math.isfinite(e0) and math.isfinite(e1)):
                 return "non-finite exact volts"
             # the supplement must agree with the standard field (else it is garbage), and
@@ -804,7 +807,8 @@ class RigServer:
                 log.warning("no message from the owner for %.2f s", now - self._owner_heartbeat)
                 self._end_session("owner-lost", now)
         peers = self._peers
-        if peers:
+        if peers and now >= self._next_expiry:   # a few times a second, not every step
+            self._next_expiry = now + _PEER_EXPIRY_CHECK_S
             for addr, seen in list(peers.items()):
                 if now - seen > _PEER_EXPIRY_S:
                     del peers[addr]
