@@ -66,6 +66,13 @@ def test_replay_checks_params_before_it_prints_the_recording(recording, capsys) 
     assert "add --resim" in line
 
 
+@pytest.mark.parametrize("extra", [["--params", "paper"], ["--summary", "s.json"],
+                                   ["--resim-out", "r.rrd"]])
+def test_compare_refuses_what_it_would_ignore(recording, extra, capsys) -> None:
+    line = _error(["replay", str(recording), str(recording), "--compare", *extra], capsys)
+    assert f"({extra[0]} given)" in line
+
+
 @pytest.mark.parametrize("addr, says", [
     ("127.0.0.1:9876", "not a viewer address: expected rerun+http://HOST:PORT/proxy"),
     ("garbage", "not a viewer address"),

@@ -253,9 +253,13 @@ def _compare(args: argparse.Namespace) -> int:
 
     if len(args.rrd) < 2:
         raise CommandError(f"--compare needs two or more recordings, got {len(args.rrd)}")
-    if args.export or args.resim or args.controller or args.repair is not None:
-        raise CommandError("--compare only opens the viewer: use --export, --resim, "
-                           "--controller or --repair on one recording at a time")
+    given = [f"--{o.replace('_', '-')}" for o in ("export", "resim", "params", "resim_out",
+                                                    "controller", "summary", "repair")
+             if getattr(args, o) not in (None, False)]
+    if given:
+        raise CommandError(f"--compare only opens the viewer ({', '.join(given)} given): use "
+                           "--export, --resim (--params, --resim-out), --controller, "
+                           "--summary or --repair on one recording at a time")
     if args.web:
         _check_ports_free(args.web_port, args.grpc_port)
     out = args.compare_out
