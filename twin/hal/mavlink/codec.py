@@ -32,7 +32,8 @@ from twin.errors import NonFiniteCommand
 __all__ = ["HIL_ACTUATOR_CONTROLS", "HIL_STATE_QUATERNION", "DEBUG_FLOAT_ARRAY",
            "ACTUATOR_OUTPUT_STATUS", "CRC_EXTRA", "PAYLOAD_LEN", "x25_crc", "Framer",
            "decode", "WireMessage", "floats_le", "MAGIC_V2", "MAGIC_V1", "HEADER_LEN_V2",
-           "HEADER_LEN_V1", "CHECKSUM_LEN", "IFLAG_SIGNED", "SIGNATURE_LEN", "DFA_FLOATS"]
+           "HEADER_LEN_V1", "CHECKSUM_LEN", "IFLAG_SIGNED", "SIGNATURE_LEN", "DFA_FLOATS",
+           "WIRE_TYPES"]
 
 #: Message ids of the per-step messages.
 HIL_ACTUATOR_CONTROLS = 93
@@ -224,10 +225,11 @@ class Framer:
 
 class WireMessage:
     """A decoded per-step message: the attributes pymavlink's message of that name has,
-    plus ``get_type``, ``get_srcSystem``, ``get_srcComponent`` and ``get_msgId``, and
+    plus ``get_type``, ``get_srcSystem``, ``get_srcComponent`` and ``get_msgId``,
+    ``src_ids`` (system, component: both at once, for the per-step dispatch) and
     ``signing_link_id``: the frame's signing link (None until a signed link sets it)."""
 
-    __slots__ = ("_src_system", "_src_component", "signing_link_id")
+    __slots__ = ("src_ids", "signing_link_id")
     msgname = ""
     msgid = -1
 
@@ -241,11 +243,11 @@ class WireMessage:
 
     def get_srcSystem(self) -> int:  # noqa: N802
         """The sender's system id."""
-        return self._src_system
+        return self.src_ids[0]
 
     def get_srcComponent(self) -> int:  # noqa: N802
         """The sender's component id."""
-        return self._src_component
+        return self.src_ids[1]
 
 
 class _HilActuatorControls(WireMessage):
@@ -268,6 +270,9 @@ class _DebugFloatArray(WireMessage):
     msgname, msgid = "DEBUG_FLOAT_ARRAY", DEBUG_FLOAT_ARRAY
 
 
+#: The classes :func:`decode` returns (a set: a type test of the per-step dispatch).
+WIRE_TYPES = frozenset((_HilActuatorControls, _HilStateQuaternion, _ActuatorOutputStatus,
+                        _DebugFloatArray))
 _ZEROS = bytes(max(PAYLOAD_LEN.values()))
 _DFA_DATA = _DFA_HEAD.size
 
@@ -324,5 +329,5 @@ def decode(frame: bytes | bytearray, msgid: int) -> WireMessage | None:
     full, decoder = _DECODERS[msgid]
     # zero-trimmed: the cut zeros put back (a longer payload's extra bytes are ignored)
     m = decoder(frame[10:end] + _ZEROS[:full - plen] if plen < full else frame[10:10 + full])
-    m._src_system, m._src_component, m.signing_link_id = frame[5], frame[6], None
+    m.src_ids, m.signing_link_id = (frame[5], frame[6]), None
     return m

@@ -54,7 +54,7 @@ from twin.hal.base import (
     StaleState,
     StateSample,
 )
-from twin.hal.mavlink.codec import DFA_FLOATS, HIL_STATE_QUATERNION, SIGNATURE_LEN
+from twin.hal.mavlink.codec import DFA_FLOATS, HIL_STATE_QUATERNION, SIGNATURE_LEN, WIRE_TYPES
 from twin.hal.mavlink.link import MavConnection, mavlink2
 from twin.hal.mavlink.profile import (
     ACK_TIMEOUT_S,
@@ -371,13 +371,13 @@ class MavlinkRig(RigBase):
         limit = self.link_timeout if self.lockstep else self.state_timeout
         gap = RESEND_FIRST_S
         next_resend = t0 + gap
-        while True:
+        while True:   # (armed throughout: only the checks below disarm)
             s = self._latest
             if s is not None:
                 if want is None or (s.seq == want if lockstep else s.seq >= want):
-                    if not self.armed or self._confirmed or s.flags.get("rig_armed"):
+                    if self._confirmed or s.flags["rig_armed"]:
                         break
-                elif self.armed and self._confirmed and not s.flags.get("rig_armed"):
+                elif self._confirmed and not s.flags["rig_armed"]:
                     break  # the rig stopped: its report answers whatever step we wait for
             now = time.monotonic()
             if now - t0 > limit:
@@ -400,14 +400,16 @@ class MavlinkRig(RigBase):
         if self._returned_seq is not None and s.seq > self._returned_seq + 1:
             self.quality.samples_missed += s.seq - self._returned_seq - 1
         self._returned_seq = s.seq
-        self.quality.samples += 1
-        if self.armed:
-            if self._last_command is not None and lockstep:
-                self.quality.add_rtt(time.monotonic() - self._command_sent_at)
-            self._check_stopped(s)
-            self._check_fresh(s)
-            self._check_applied(s, amp)
-            self._confirmed = True
+        quality = self.quality
+        quality.samples += 1
+        if self._last_command is not None and lockstep:
+            quality.add_rtt(time.monotonic() - self._command_sent_at)
+        f = s.flags
+        if not f["rig_armed"] or f["rig_watchdog"]:
+            self._check_stopped(s)   # raises
+        self._check_fresh(s)
+        self._check_applied(s, amp)
+        self._confirmed = True
         return s
 
     def _read_disarmed(self) -> StateSample:
@@ -628,7 +630,8 @@ class MavlinkRig(RigBase):
 
     def _handle(self, msg: Any, addr: Any) -> None:
         kind = msg.get_type()
-        src = (msg.get_srcSystem(), msg.get_srcComponent())
+        src = msg.src_ids if type(msg) in WIRE_TYPES else (msg.get_srcSystem(),
+                                                           msg.get_srcComponent())
         if self.rig_id is None:
             if kind == "HEARTBEAT" and msg.type != mavlink2.MAV_TYPE_GCS:
                 self.rig_id, self.rig_addr = src, addr

@@ -130,20 +130,6 @@ class _Budget:
         self.t = now
         return self.tokens >= 1.0
 
-    def spend(self, now: float, rate: float) -> bool:
-        """Refill as :meth:`has` does, then take one frame if there is one."""
-        self.rate = rate
-        tokens = self.tokens + (now - self.t) * rate   # (has, inline: every frame)
-        cap = rate * 0.1
-        if tokens > cap:
-            tokens = cap
-        self.t = now
-        if tokens < 1.0:
-            self.tokens = tokens
-            return False
-        self.tokens = tokens - 1.0
-        return True
-
 
 class MavConnection:
     """One MAVLink 2 connection: a transport plus its own codec and signing state.
@@ -434,14 +420,20 @@ class MavConnection:
                 length = HEADER_LEN_V1 + buf[i + 1] + CHECKSUM_LEN
             if n - i < length:
                 break
-            if budget is None:
-                budget, rate, shared, now = self._source_budget(addr)
+            if budget is None:   # refilled once: the clock is the datagram's
+                budget, shared = self._source_budget(addr)
             # before the copy: a flood's frames cost little (as _admit, per frame)
-            if not budget.spend(now, rate) or (
-                    shared is not None and not shared.spend(now, OTHERS_LIMIT_FPS)):
+            if budget.tokens < 1.0:
                 stats.rate_limited += 1
                 i += length
                 continue
+            budget.tokens -= 1.0
+            if shared is not None:
+                if shared.tokens < 1.0:
+                    stats.rate_limited += 1
+                    i += length
+                    continue
+                shared.tokens -= 1.0
             frame = buf[i:i + length]
             if signing is not None and (magic != MAGIC_V2 or not signing.verify(frame)):
                 stats.rejected_signature += 1
@@ -481,15 +473,23 @@ class MavConnection:
     def _admit(self, addr: Address) -> bool:
         """Spend one frame of ``addr``'s budget (and, unless ``addr`` is the priority peer
         while one is set, of the others' shared budget); False if one is exhausted."""
-        b, rate, shared, now = self._source_budget(addr)
-        if not b.spend(now, rate):
+        b, shared = self._source_budget(addr)
+        if b.tokens < 1.0:
             return False
-        return shared is None or shared.spend(now, OTHERS_LIMIT_FPS)
+        b.tokens -= 1.0
+        if shared is None:
+            return True
+        if shared.tokens < 1.0:
+            return False
+        shared.tokens -= 1.0
+        return True
 
-    def _source_budget(self, addr: Address) -> tuple[_Budget, float, _Budget | None, float]:
-        """``addr``'s budget (made at its first frame, marked as used), its rate, the
-        others' shared budget it also spends (None: it is the priority peer, or none is
-        set) and the clock now: what :meth:`_admit` spends, looked up once a datagram."""
+    def _source_budget(self, addr: Address) -> tuple[_Budget, _Budget | None]:
+        """``addr``'s budget (made at its first frame, marked as used) and the others'
+        shared budget it also spends (None: it is the priority peer, or none is set), both
+        refilled to the clock now: what :meth:`_admit` spends a frame of, looked up once a
+        datagram (its frames then spend a token each, as :meth:`_Budget.spend` at the
+        same clock would)."""
         now = time.monotonic()
         prio = self._priority
         mine = prio is not None and addr == prio
@@ -500,7 +500,12 @@ class MavConnection:
             b = budgets[addr] = _Budget(now, rate)
         else:
             budgets.move_to_end(addr)
-        return b, rate, None if prio is None or mine else self._others, now
+            b.has(now, rate)
+        if prio is None or mine:
+            return b, None
+        shared = self._others
+        shared.has(now, OTHERS_LIMIT_FPS)
+        return b, shared
 
     def _others_left(self) -> bool:
         """True if the others' shared budget holds a frame now (refilled, nothing spent):

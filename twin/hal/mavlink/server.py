@@ -51,7 +51,7 @@ import numpy as np
 
 from twin.errors import TwinError
 from twin.hal.mavlink.bounded import BoundedTable
-from twin.hal.mavlink.codec import HIL_STATE_QUATERNION
+from twin.hal.mavlink.codec import HIL_STATE_QUATERNION, WIRE_TYPES
 from twin.hal.mavlink.faults import (
     GLITCH_RAD,
     LINK_FAULTS,
@@ -400,7 +400,8 @@ class RigServer:
 
     def _handle(self, msg: Any, addr: Address, now: float) -> None:
         kind = msg.get_type()
-        src = (msg.get_srcSystem(), msg.get_srcComponent())
+        src = msg.src_ids if type(msg) in WIRE_TYPES else (msg.get_srcSystem(),
+                                                           msg.get_srcComponent())
         link_id = getattr(msg, "signing_link_id", None)
         self._note_peer(addr, now)
         s = self.session
