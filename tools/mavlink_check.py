@@ -8,6 +8,7 @@ Usage::
     python tools/mavlink_check.py cpu [--duration 8] [--repeats 3] [--tree PATH ...]
                                       [--spin adaptive|always|never ...] [--load]
     python tools/mavlink_check.py parts [--duration 3] [--repeats 3] [--tree PATH ...]
+    python tools/mavlink_check.py opcodes [--steps 400] [--repeats 3] [--tree PATH ...]
     python tools/mavlink_check.py lockstep [--duration 25]
     python tools/mavlink_check.py loss [--duration 5] [--drop 0.05]
     python tools/mavlink_check.py flood [--duration 5] [--rate 50000] [--realtime]
@@ -36,6 +37,11 @@ Every figure goes through the commands a user runs: ``heli2dof rig`` in its own 
   the median and 25th percentile per call of the host's ``read`` and ``write`` (the rig's
   turn taken out), the rig's turn (poll, handle: step and answer, housekeeping) and the
   whole step, per tree, interleaved;
+- ``opcodes``: the same in-process run, its Python bytecode instructions per step counted
+  (``sys.settrace`` with ``f_trace_opcodes``) over ``--steps`` steps after 200, by side
+  (host, rig) and by function: deterministic whatever the load (up to the 1 Hz messages
+  and the wall-clock housekeeping), but blind to C work (struct, numpy, MuJoCo, system
+  calls); the minimum over ``--repeats`` per tree, interleaved;
 - ``lockstep``: max |state difference| of lockstep (with and without the float64
   supplement) against ``sim:``;
 - ``loss``: lockstep through a relay losing ``--drop`` of the datagrams each way;
@@ -256,6 +262,14 @@ def _task_times(pid: int) -> tuple[float, float, int, int]:
     return run * 1e-9, wait * 1e-9, vol, invol
 
 
+def _tree_root(tree: str | None) -> str:
+    """The folder a ``--tree`` run imports ``twin`` from: its PYTHONPATH *and* its working
+    directory (``python -c`` puts the working directory first on ``sys.path``: with the
+    PYTHONPATH alone, as until 2026-12-21, a run started from a clone's root measured
+    that clone whatever ``--tree`` said)."""
+    return os.fspath(Path(tree or ".").resolve())
+
+
 def _cpu_once(tree: str | None, duration: float, controller: str, site: str,
               spin: str = "adaptive") -> dict[str, Any]:
     """One lockstep run of ``duration`` s. Both processes' threads are sampled every 5 ms
@@ -265,12 +279,13 @@ def _cpu_once(tree: str | None, duration: float, controller: str, site: str,
     host's wall, the phase's steps/s, and each side's CPU, wait for a CPU and context
     switches per step within that phase. ``site``: a
     folder holding :data:`_SPIN_POLICY` as ``sitecustomize.py``, applying ``spin``."""
+    root = _tree_root(tree)
     env = {**os.environ, "PYTHONUNBUFFERED": "1", "H2D_CHECK_SPIN": spin,
-           "PYTHONPATH": os.pathsep.join((site, os.fspath(Path(tree or ".").resolve())))}
+           "PYTHONPATH": os.pathsep.join((site, root))}
     rig = subprocess.Popen([sys.executable, "-c", HELI2DOF, "rig", "--listen",
                             "udpin:127.0.0.1:0", "--lockstep"],
                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
-                           env=env)
+                           env=env, cwd=root)
     samples: list[tuple[float, ...]] = []
     try:
         port = None
@@ -291,7 +306,7 @@ def _cpu_once(tree: str | None, duration: float, controller: str, site: str,
                                      "--no-rrd", "--quiet", "--summary", str(summary),
                                      "--controller", controller],
                                     stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                                    env=env)
+                                    env=env, cwd=root)
             while host.poll() is None:
                 samples.append((time.monotonic(), *_task_times(rig.pid),
                                 *_task_times(host.pid)))
@@ -428,6 +443,103 @@ _PARTS = textwrap.dedent("""
 """)
 
 
+_OPCODES = textwrap.dedent("""
+    import json, sys, time
+    from collections import Counter
+    import numpy as np
+    from controllers import make_controller, make_reference
+    from twin.hal import open_rig
+    from twin.hal.mavlink import RigServer
+    from twin.hal.mavlink.link import MavConnection
+    from twin.hal.safety import SafeRig
+    from twin.plant.params import load_params
+    from twin.run.loop import run_closed_loop
+    side, counts = ["host"], Counter()
+
+    def local(frame, event, arg):
+        if event == "opcode":
+            c = frame.f_code
+            counts[(side[0], c.co_filename.rsplit("/", 1)[-1], c.co_name)] += 1
+        return local
+
+    def tracer(frame, event, arg):
+        frame.f_trace_opcodes, frame.f_trace_lines = True, False
+        return local
+
+    def trace(on):   # the frames already running too
+        sys.settrace(tracer if on else None)
+        f = sys._getframe(1)
+        while f is not None:
+            f.f_trace, f.f_trace_opcodes = (local, True) if on else (None, False)
+            f = f.f_back
+
+    srv = RigServer("udpin:127.0.0.1:0", "paper", lockstep=True)
+    send_raw = MavConnection.send_raw
+
+    def send_then_serve(self, data, to=None):   # the rig's turn inside the host's send
+        send_raw(self, data, to)
+        if self is not srv.conn:
+            side[0] = "rig"
+            srv.handle(srv.conn.poll(0.0, 0.0, True), time.perf_counter())
+            srv.housekeeping(time.perf_counter())
+            side[0] = "host"
+
+    MavConnection.send_raw = send_then_serve
+    skip, n, law = 200, int(sys.argv[1]), sys.argv[2]
+    k = [0]
+    read = SafeRig.read
+
+    def counted_read(self):
+        if k[0] in (skip, skip + n):
+            trace(k[0] == skip)
+        k[0] += 1
+        return read(self)
+
+    SafeRig.read = counted_read
+    p = load_params("paper")
+    ctl = make_controller(law, p.model(), p.control_period, rng=np.random.default_rng(0))
+    r = run_closed_loop(ctl, open_rig(f"udpout:127.0.0.1:{srv.address[1]}", params=p),
+                        make_reference("paper"), (skip + n + 5) * p.control_period)
+    trace(False)
+    if r.stopped_early:
+        raise SystemExit(r.stop_reason)
+    by = Counter()
+    for (s, _, _), v in counts.items():
+        by[s] += v
+    print(json.dumps({"host": by["host"] / n, "rig": by["rig"] / n,
+                      "top": [[s, f"{f}:{fn}", v / n] for (s, f, fn), v
+                              in counts.most_common(40)]}))
+""")
+
+
+def opcodes(steps: int, repeats: int = 3, controller: str = "annibocc",
+            trees: list[str] | None = None) -> dict[str, Any]:
+    """Python bytecode instructions per lockstep step by side (:data:`_OPCODES`), per tree,
+    the trees' runs interleaved, ``repeats`` times: the minimum and the median of each, and
+    the first run's 40 costliest functions."""
+    trees = trees or [None]
+    per: dict[str, list[dict[str, Any]]] = {str(t): [] for t in trees}
+    for _ in range(repeats):
+        for t in trees:
+            root = _tree_root(t)
+            out = subprocess.run([sys.executable, "-c", _OPCODES, str(steps), controller],
+                                 capture_output=True, text=True, timeout=1800, cwd=root,
+                                 env={**os.environ, "PYTHONPATH": root})
+            lines = out.stdout.strip().splitlines()
+            if out.returncode or not lines:
+                raise SystemExit(f"opcodes failed ({out.returncode}): {out.stderr[-2000:]}")
+            per[str(t)].append(json.loads(lines[-1]))
+    res: dict[str, Any] = {"steps": steps, "after_step": 200, "controller": controller,
+                           "repeats": repeats, "python": sys.version.split()[0], "trees": {}}
+    for t, rows in per.items():
+        tot = [r["host"] + r["rig"] for r in rows]
+        res["trees"][t] = {
+            "total_min": min(tot), "total_median": float(np.median(tot)),
+            "host_min": min(r["host"] for r in rows), "rig_min": min(r["rig"] for r in rows),
+            "top": rows[0]["top"]}
+    return res
+
+
 def parts(duration: float, repeats: int = 3, controller: str = "annibocc",
           trees: list[str] | None = None) -> dict[str, Any]:
     """Per-call medians and 25th percentiles of the host's ``read``, ``write``, the rig's
@@ -439,11 +551,12 @@ def parts(duration: float, repeats: int = 3, controller: str = "annibocc",
     with tempfile.TemporaryDirectory() as tmp:
         for _ in range(repeats):
             for t in trees:
-                env = {**os.environ, "PYTHONPATH": os.fspath(Path(t or ".").resolve())}
+                root = _tree_root(t)
+                env = {**os.environ, "PYTHONPATH": root}
                 loads.append(os.getloadavg()[0])
                 out = subprocess.run([sys.executable, "-c", _PARTS, str(duration), controller,
                                       str(Path(tmp) / "s.json")], capture_output=True,
-                                     text=True, env=env, timeout=600 + 10 * duration)
+                                     text=True, env=env, timeout=600 + 10 * duration, cwd=root)
                 lines = out.stdout.strip().splitlines()
                 if out.returncode or not lines:
                     raise SystemExit(f"parts failed ({out.returncode}): {out.stderr[-2000:]}")
@@ -593,17 +706,18 @@ def main() -> int:
     """Entry point."""
     p = argparse.ArgumentParser(description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("what", choices=("speed", "cpu", "parts", "lockstep", "loss", "flood", "jitter",
-                                    "watchdog"))
+    p.add_argument("what", choices=("speed", "cpu", "parts", "opcodes", "lockstep", "loss",
+                                    "flood", "jitter", "watchdog"))
     p.add_argument("--duration", type=float, default=None, metavar="S")
     p.add_argument("--rate", type=float, default=None, metavar="HZ")
     p.add_argument("--drop", type=float, default=0.05, metavar="P")
     p.add_argument("--trials", type=int, default=5)
+    p.add_argument("--steps", type=int, default=400, help="opcodes: steps counted")
     p.add_argument("--repeats", type=int, default=5, help="speed: runs (median and spread)")
     p.add_argument("--controller", default="annibocc", help="speed, cpu, parts: the host's law")
     p.add_argument("--tree", action="append", default=None, metavar="PATH",
-                   help="cpu, parts: a source tree to measure (its PYTHONPATH; repeatable, "
-                        "interleaved; default this one)")
+                   help="cpu, parts, opcodes: a source tree to measure (its PYTHONPATH; "
+                        "repeatable, interleaved; default this one)")
     p.add_argument("--load", action="store_true",
                    help="speed, cpu, watchdog: two busy loops beside the rig and the host")
     p.add_argument("--rt-priority", type=int, default=None, metavar="N",
@@ -629,6 +743,8 @@ def main() -> int:
     elif a.what == "parts":
         res = parts(3.0 if d is None else d, 3 if a.repeats == 5 else a.repeats,
                     a.controller, a.tree)
+    elif a.what == "opcodes":
+        res = opcodes(a.steps, 3 if a.repeats == 5 else a.repeats, a.controller, a.tree)
     elif a.what == "lockstep":
         res = lockstep(25.0 if d is None else d)
     elif a.what == "loss":
