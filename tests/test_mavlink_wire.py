@@ -85,6 +85,27 @@ def test_the_rigs_answer_is_pymavlinks_three_frames(key: bytes | None, exact: bo
     assert mine.seq == ref.seq and mine.signing.timestamp == ref.signing.timestamp
 
 
+@pytest.mark.parametrize("exact", [True, False], ids=["exact", "float32"])
+def test_the_rigs_answer_wraps_the_sequence_and_keeps_an_all_zero_payload(exact) -> None:
+    """The unrolled unsigned framing: sequence numbers 254, 255, 0 and the first byte of a
+    payload that is all zeros (step 0, nothing armed), as pymavlink packs them."""
+    ref, mine = codec(None), codec(None)
+    ref.seq = mine.seq = 254 if exact else 255
+    zeros32 = [0.0] * 32
+    refs = [m for m in (
+        ref.debug_float_array_encode(0, b"H2D_X64", 1, [0.0] * 58) if exact else None,
+        ref.actuator_output_status_encode(0, 0, zeros32),
+        ref.hil_state_quaternion_encode(0, (0.0,) * 4, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0,
+                                        0)) if m is not None]
+    expected = b""
+    for msg in refs:
+        expected += msg.pack(ref)
+        ref.seq = (ref.seq + 1) % 256
+    ex = (b"H2D_X64", 1, b"") if exact else None
+    got = Framer(mine).sample(0, (0.0,) * 4, (0.0,) * 3, 0, [0.0] * 4, ex)
+    assert got == expected and mine.seq == ref.seq
+
+
 def test_decode_reads_pymavlink_frames_and_rejects_a_bad_crc() -> None:
     mav = codec(None)
     parser = mavlink2.MAVLink(None)

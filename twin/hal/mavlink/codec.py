@@ -175,14 +175,40 @@ class Framer:
         ``ACTUATOR_OUTPUT_STATUS`` and ``HIL_STATE_QUATERNION`` (``rates`` the body
         rates p, q, r), the same bytes as :meth:`debug_float_array`,
         :meth:`actuator_output_status` and :meth:`hil_state_quaternion` in turn."""
-        aos = (ACTUATOR_OUTPUT_STATUS,
-               _AOS_HEADS[len(actuator)].pack(time_usec, active, *actuator))
-        hsq = (HIL_STATE_QUATERNION, _HSQ_HEAD.pack(time_usec, *q, *rates))
-        if exact is None:
-            return self.frames((aos, hsq))
-        name, array_id, data = exact
-        return self.frames(((DEBUG_FLOAT_ARRAY, _DFA_HEAD.pack(time_usec, array_id, name)
-                             + data), aos, hsq))
+        aos = _AOS_HEADS[len(actuator)].pack(time_usec, active, *actuator)
+        hsq = _HSQ_HEAD.pack(time_usec, *q, *rates)
+        mav = self.mav
+        if mav.signing.sign_outgoing:
+            items = ((ACTUATOR_OUTPUT_STATUS, aos), (HIL_STATE_QUATERNION, hsq))
+            if exact is not None:
+                name, array_id, data = exact
+                items = ((DEBUG_FLOAT_ARRAY, _DFA_HEAD.pack(time_usec, array_id, name)
+                          + data), *items)
+            return self.frames(items)
+        # unsigned, every step of a served twin: frames() unrolled
+        seq, system, component = mav.seq, mav.srcSystem, mav.srcComponent
+        head, out = _HEADER.pack, []
+        if exact is not None:
+            name, array_id, data = exact
+            dfa = _DFA_HEAD.pack(time_usec, array_id, name) + data
+            p = dfa.rstrip(b"\x00") or dfa[:1]
+            body = head(MAGIC_V2, len(p), 0, 0, seq, system, component,
+                        DEBUG_FLOAT_ARRAY & 0xFFFF, DEBUG_FLOAT_ARRAY >> 16) + p
+            out.append(body)
+            out.append(_crc(body[1:], DEBUG_FLOAT_ARRAY).to_bytes(2, "little"))
+            seq = (seq + 1) & 0xFF
+        p = aos.rstrip(b"\x00") or aos[:1]
+        body = head(MAGIC_V2, len(p), 0, 0, seq, system, component,
+                    ACTUATOR_OUTPUT_STATUS & 0xFFFF, ACTUATOR_OUTPUT_STATUS >> 16) + p
+        out.append(body)
+        out.append(_crc(body[1:], ACTUATOR_OUTPUT_STATUS).to_bytes(2, "little"))
+        p = hsq.rstrip(b"\x00") or hsq[:1]
+        body = head(MAGIC_V2, len(p), 0, 0, (seq + 1) & 0xFF, system, component,
+                    HIL_STATE_QUATERNION, 0) + p
+        out.append(body)
+        out.append(_crc(body[1:], HIL_STATE_QUATERNION).to_bytes(2, "little"))
+        mav.seq = (seq + 2) & 0xFF
+        return b"".join(out)
 
     def hil_actuator_controls(self, time_usec: int, controls: list[float], mode: int,
                               flags: int) -> bytes:

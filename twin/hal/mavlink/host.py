@@ -91,6 +91,7 @@ from twin.hal.mavlink.profile import (
     RESEND_FIRST_S,
     RESEND_MAX_S,
     ROTOR_SPEED_SLOTS,
+    SAMPLE_MESSAGES,
     STATE_REQUEST_PERIOD_S,
     STATE_TIMEOUT_S,
     STOP_CAUSES,
@@ -113,6 +114,7 @@ __all__ = ["MavlinkRig", "LinkQuality"]
 log = logging.getLogger(__name__)
 
 _PARAM_RETRY_S = 0.5
+_SAMPLE_KINDS = frozenset(SAMPLE_MESSAGES)
 _REFUSED_GIVE_UP_S = 1.0  # open gives up this soon when the port refuses (ICMP)
 _RTT_CAPACITY = 1 << 20
 
@@ -643,15 +645,14 @@ class MavlinkRig(RigBase):
         if src != self.rig_id or addr != self.rig_addr:
             self.quality.foreign += 1   # the rig is pinned: nobody else may speak for it
             return
-        if kind == "HIL_STATE_QUATERNION":
-            self._parts["HIL_STATE_QUATERNION"] = msg
-            self._try_complete(msg.time_usec)
-        elif kind == "ACTUATOR_OUTPUT_STATUS":
-            self._parts["ACTUATOR_OUTPUT_STATUS"] = msg
-            self._try_complete(msg.time_usec)
-        elif kind == "DEBUG_FLOAT_ARRAY":
-            if msg.name == EXACT_STATE_NAME:
-                self._parts["DEBUG_FLOAT_ARRAY"] = msg
+        if kind in _SAMPLE_KINDS:
+            if kind == "DEBUG_FLOAT_ARRAY" and msg.name != EXACT_STATE_NAME:
+                return
+            parts = self._parts
+            parts[kind] = msg
+            # a sample completes once every part is here (its three kinds, or two without
+            # the exact supplement): before, completing cannot succeed
+            if len(parts) >= (3 if self.exact else 2):
                 self._try_complete(msg.time_usec)
         elif kind == "HEARTBEAT":
             self._last_rig_heartbeat = time.monotonic()

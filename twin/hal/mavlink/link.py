@@ -399,25 +399,26 @@ class MavConnection:
         budget = None   # the source's budgets, looked up at its first whole frame
         while i < n:
             magic = buf[i]
-            if magic != MAGIC_V2 and magic != MAGIC_V1:
+            if magic == MAGIC_V2:   # (the common case first)
+                if n - i < HEADER_LEN_V2:
+                    break
+                iflags = buf[i + 2]
+                if iflags & ~IFLAG_SIGNED:  # unknown incompatibility flag: not a frame
+                    stats.bad_data += 1
+                    i += 1
+                    continue
+                length = (HEADER_LEN_V2 + buf[i + 1] + CHECKSUM_LEN
+                          + (SIGNATURE_LEN if iflags else 0))
+            elif magic == MAGIC_V1:
+                if n - i < HEADER_LEN_V1:
+                    break
+                length = HEADER_LEN_V1 + buf[i + 1] + CHECKSUM_LEN
+            else:
                 j1, j2 = buf.find(b"\xfd", i), buf.find(b"\xfe", i)
                 j = min(x for x in (j1, j2, n) if x >= 0)
                 stats.bad_data += 1
                 i = j
                 continue
-            if magic == MAGIC_V2:
-                if n - i < HEADER_LEN_V2:
-                    break
-                length = (HEADER_LEN_V2 + buf[i + 1] + CHECKSUM_LEN
-                          + (SIGNATURE_LEN if buf[i + 2] & IFLAG_SIGNED else 0))
-                if buf[i + 2] & ~IFLAG_SIGNED:  # unknown incompatibility flag: not a frame
-                    stats.bad_data += 1
-                    i += 1
-                    continue
-            else:
-                if n - i < HEADER_LEN_V1:
-                    break
-                length = HEADER_LEN_V1 + buf[i + 1] + CHECKSUM_LEN
             if n - i < length:
                 break
             if budget is None:   # refilled once: the clock is the datagram's
@@ -460,7 +461,7 @@ class MavConnection:
                     continue
             if signing is not None:
                 msg.signing_link_id = frame[-SIGNATURE_LEN]
-            name = msg.get_type()
+            name = msg.msgname   # get_type() of both codecs' messages (unknown ids are out)
             stats.rx_packets += 1
             by = stats.by_type
             if name in by:
