@@ -129,10 +129,13 @@ def test_a_file_of_the_previous_layout_reads_the_same(run, tmp_path, monkeypatch
     written here by the recorder with its /3 economies undone, reads back as the /3 file of
     the same run: the same signals, bit for bit."""
     import twin.recording.recorder as recorder_mod
+    from twin.recording.display import display_keys, with_display
     from twin.recording.schema import SCHEMA_2
 
     monkeypatch.setattr(recorder_mod, "SCHEMA", SCHEMA_2)
     monkeypatch.setattr(recorder_mod, "stored_layout", lambda layout: dict(layout))
+    monkeypatch.setattr(recorder_mod, "logged_layout", with_display)
+    monkeypatch.setattr(recorder_mod, "logged_display", lambda _, recipe: display_keys(recipe))
     old = tmp_path / "v2.rrd"
     record(old, 1.0)
     monkeypatch.undo()
@@ -212,10 +215,11 @@ def test_few_multi_series_entities_with_stable_paths(run):
     scalar_entities = {c.entity_path for c in rrc.RrdReader(run[0]).stream().to_chunks()
                        if not c.is_static
                        and "Scalars:scalars" in c.to_record_batch().schema.names}
-    # the SI layout less /reference/accel, which no panel plots: its series ride in /loop's
-    # rows (each entity row costs a row id and both timelines); the viewer's degrees are
-    # series of the SI entities, no internals copies
-    assert scalar_entities == set(rec.layout) - {"/reference/accel"}
+    # the file holds six entities (each entity row costs a row id and both timelines): every
+    # angle and input series of an axis in /<ax>'s rows, the loop's in /run's, the
+    # controller's as they are; the viewer's degrees are series of those rows
+    assert scalar_entities == {"/pitch", "/yaw", "/run", "/controller", "/controller/pitch",
+                               "/controller/yaw"}
 
 
 def test_metadata_rebuilds_the_plant(run):
@@ -263,9 +267,8 @@ def test_default_blueprint_is_stored_and_names_every_panel(run):
     # ANNIBOCC's internals by family, one tab each; rates, flags and timing as tabs
     assert {"errors, α [rad/s]", "barrier [1]", "adaptive [1]", "NN, α̇ [rad/s²]",
             "terms [V]", "rates [deg/s]", "flags [0/1]", "timing [s]"} <= set(names)
-    for entity in ("/tracking/pitch", "/tracking/yaw", "/error/pitch", "/error/yaw",
-                   "/rate/pitch", "/rate/yaw", "/input/pitch", "/input/yaw",
-                   "/timing", "/controller", "/controller/pitch", "/controller/yaw"):
+    for entity in ("/pitch", "/yaw", "/run", "/controller", "/controller/pitch",
+                   "/controller/yaw"):   # the file's entities (schema.HOSTED)
         assert any(entity in q for q in queries), (entity, queries)
     default_blueprint().save("heli2dof", run[0].with_suffix(".rbl"))  # also a standalone .rbl
     assert run[0].with_suffix(".rbl").stat().st_size > 0
@@ -282,7 +285,15 @@ def _static_styles(path: Path) -> dict[str, dict[str, list]]:
 
 
 def _display_block(path: Path, entity: str) -> np.ndarray:
-    """(N, S) values of an entity's rows as logged (SI and display series), in step order."""
+    """(N, S) values of a file entity's rows as logged (stored and display series), in step
+    order; an SI entity of a /3 file: its columns of its host's rows, in row order."""
+    from twin.recording.schema import HOSTED, split_key
+
+    logged = _logged(path) if entity in HOSTED else {}
+    if entity in HOSTED and HOSTED[entity] in logged:
+        host = HOSTED[entity]
+        cols = [j for j, k in enumerate(logged[host]) if split_key(host, k)[0] == entity]
+        return _display_block(path, host)[:, cols]
     parts = []
     for chunk in rrc.RrdReader(path).stream().to_chunks():
         if chunk.entity_path == entity and not chunk.is_static:
@@ -294,30 +305,61 @@ def _display_block(path: Path, entity: str) -> np.ndarray:
     return np.concatenate([r for _, r in parts])[np.argsort(steps)]
 
 
+def _logged(path: Path) -> dict[str, tuple[str, ...]]:
+    """File entity -> the series its rows hold (stored, then display), from /meta/layout."""
+    import json
+
+    for chunk in rrc.RrdReader(path).stream().to_chunks():
+        rb = chunk.to_record_batch()
+        if chunk.entity_path == META_LAYOUT and "stored_json" in rb.schema.names:
+            stored = json.loads(rb.column("stored_json").to_pylist()[-1][0])
+            shown = json.loads(rb.column("display_json").to_pylist()[-1][0])
+    return {e: (*keys, *shown.get(e, ())) for e, keys in stored.items()}
+
+
 def test_series_are_named_for_the_legend(run):
     styles = _static_styles(run[0])
-    names = {e: st["names"] for e, st in styles.items()}
+    logged = _logged(run[0])
+    names = {e: dict(zip(logged[e], st["names"], strict=True)) for e, st in styles.items()
+             if e in logged}
     # the angle plots draw the display series; the SI ones, hidden there, share one legend
     # entry (the viewer gives a name one visibility: a shared name would hide the copy too)
     si = "SI values [rad]"
-    assert names["/tracking/yaw"] == [si] * 3 + ["measured", "y_d", "y_d ± k_a", "y_d ± k_a"]
-    assert names["/error/pitch"] == ["z1", "pitch z1/k_a", "±1 = k_a", "±1 = k_a"]
-    assert names["/error/yaw"][1] == "yaw z1/k_a"
-    assert names["/controller/yaw"][2] == "alpha yaw"
-    assert names["/rate/yaw"] == ["SI values [rad/s]"] * 3 + ["true", "measured", "y_d rate"]
-    assert set(load_recording(run[0]).layout) - {"/reference/accel"} <= set(names)
+    yaw = names["/yaw"]
+    assert [yaw[f"/tracking/yaw:{k}"] for k in ("true", "measured", "y_d", "measured_deg",
+                                                "y_d_deg", "upper_deg", "lower_deg")] == \
+        [si] * 3 + ["measured", "y_d", "y_d ± k_a", "y_d ± k_a"]
+    assert [names["/pitch"][f"/error/pitch:{k}"] for k in ("z1_deg", "z1_ka", "ka_upper")] == \
+        ["z1", "pitch z1/k_a", "±1 = k_a"]
+    assert yaw["/error/yaw:z1_ka"] == "yaw z1/k_a"
+    assert names["/controller/yaw"]["alpha"] == "alpha yaw"
+    assert [yaw[f"/rate/yaw:{k}"] for k in ("true", "y_d", "true_deg", "y_d_deg")] == \
+        ["SI values [rad/s]"] * 2 + ["true", "y_d rate"]
+    assert names["/run"]["/reference/accel:pitch"] == "y_d accel pitch"
+    assert set(names) == set(logged)
 
 
 def test_inputs_and_internals_aggregate_by_min_max(run):
     """Chattering and peaks survive any zoom: samples sharing a pixel keep min and max."""
+    from twin.recording.blueprint import MIN_MAX, panels
+
     styles = _static_styles(run[0])
     minmax = 5  # rerun.components.AggregationPolicy.MinMax
-    for entity in ("/input/pitch", "/input/yaw", "/controller/pitch", "/controller",
-                   "/error/pitch", "/error/yaw", "/timing"):
+    for entity in ("/controller/pitch", "/controller"):
         assert styles[entity]["aggregation_policy"] == [minmax], entity
-    assert "aggregation_policy" not in styles["/tracking/pitch"]
+    # a host of both kinds (/pitch: angles and inputs) has none; its panels override it
+    assert "aggregation_policy" not in styles["/pitch"]
+    by_name = {p.name: p for place in panels(_logged(run[0])).values() for p in place}
+    for name, p in by_name.items():
+        shows = {e for e, _ in p.visible} | set(p.contents)
+        if any(w in name for w in ("input", "error z1", "z1 / k_a", "flags", "timing")):
+            assert p.policy == MIN_MAX, name
+        elif "tracking" in name or "rates" in name:
+            assert p.policy is None, name
+        assert shows, name
     # u_d drawn wide under a thin u_sent: on the twin they are equal, and both show
-    assert styles["/input/pitch"]["widths"][0] > 2 * styles["/input/pitch"]["widths"][1]
+    widths = dict(zip(_logged(run[0])["/pitch"], styles["/pitch"]["widths"], strict=True))
+    assert widths["/input/pitch:u_d"] > 2 * widths["/input/pitch:u_sent"]
 
 
 def test_display_series_are_the_si_signals_in_degrees_and_stay_out_of_the_export(run):

@@ -32,10 +32,10 @@ from twin.recording.display import (
     OTHER,
     display_recipe,
     internal_masks,
-    with_display,
+    logged_layout,
 )
 from twin.recording.rig_geometry import RIG_ROOT, RigCamera
-from twin.recording.schema import AXES, CONTROLLER, META_TEXT, TIME, Layout, stored_layout
+from twin.recording.schema import AXES, CONTROLLER, HOSTED, META_TEXT, TIME, Layout, split_key
 
 __all__ = ["default_blueprint", "series_style", "style_batch", "SeriesStyle", "Panel",
            "panels", "MIN_MAX", "legend_placement", "Placement", "COLUMN_SHARES",
@@ -106,10 +106,33 @@ def _family(entity: str) -> str:
 
 
 def series_style(entity: str, keys: Sequence[str]) -> tuple[list[SeriesStyle], str | None]:
-    """Styles of an entity's series and its aggregation policy (None: the viewer's)."""
+    """Styles of a file entity's series (a hosted SI entity's as that entity styles them,
+    :data:`~twin.recording.schema.HOSTED`) and its aggregation policy (None: the viewer's;
+    a host of entities of both policies has none: its panels override it)."""
+    parts: dict[str, list[tuple[int, str]]] = {}
+    for j, key in enumerate(keys):
+        source, leaf = split_key(entity, key)
+        parts.setdefault(source, []).append((j, leaf))
+    styles: list[SeriesStyle] = [SeriesStyle("")] * len(keys)
+    policies = set()
+    for source, items in parts.items():
+        own, policy = _own_style(source, [leaf for _, leaf in items])
+        policies.add(policy)
+        for (j, _), style in zip(items, own, strict=True):
+            styles[j] = style
+    return styles, (policies.pop() if len(policies) == 1 else None)
+
+
+def aggregation(entity: str) -> str | None:
+    """Aggregation policy of an SI entity's samples (None: the viewer's)."""
+    return MIN_MAX if any(entity == f or entity.startswith(f + "/")
+                          for f in _MIN_MAX_FAMILIES) else None
+
+
+def _own_style(entity: str, keys: Sequence[str]) -> tuple[list[SeriesStyle], str | None]:
+    """Styles of an SI entity's series and its aggregation policy (None: the viewer's)."""
     family = _family(entity)
-    policy = MIN_MAX if any(entity == f or entity.startswith(f + "/")
-                            for f in _MIN_MAX_FAMILIES) else None
+    policy = aggregation(entity)
     style = _STYLES.get(entity, _STYLES.get(family))
     if family == "/error" and style is not None:
         style = {**style, "z1_ka": _Z1_KA.get(entity.rsplit("/", 1)[1], SeriesStyle("z1/k_a"))}
@@ -170,12 +193,20 @@ class Panel:
         Entity paths.
     visible
         (entity, mask) pairs: of these entities the panel shows only the series whose mask
-        entry is true (a ``visible_series`` override); the others it shows whole.
+        entry is true (a ``visible_series`` override; the others are named
+        :data:`HIDDEN`, one hollow legend entry); the others it shows whole.
+    policy
+        Aggregation policy of its series (None: their entity's).
     """
 
     name: str
     contents: tuple[str, ...]
     visible: tuple[tuple[str, tuple[bool, ...]], ...] = ()
+    policy: str | None = None
+
+
+#: Legend name of the series a panel hides (the viewer lists them, hollow, under one name).
+HIDDEN = "other series"
 
 
 def panels(layout: Layout | None = None) -> dict[str, list[Panel]]:
@@ -183,46 +214,64 @@ def panels(layout: Layout | None = None) -> dict[str, list[Panel]]:
     ``internals``: the lower-left tabs after the results, ``lower_left``: the tabs beside
     z1/k_a), for the entities of ``layout`` (None: the full set)."""
     u = ANGLE_UNIT
-    full = {**_angle_layout(), **(layout or {})}   # angle entities it lacks: the defaults
+    full = {**_default_layout(), **(layout or {})}   # entities it lacks: the defaults
 
-    def only(entity: str, keep) -> tuple[str, tuple[bool, ...]]:
-        return entity, tuple(bool(keep(k)) for k in full.get(entity, ()))
+    def part(entity: str, keep=lambda key: True) -> tuple[str, tuple[bool, ...]]:
+        """(file entity, mask): the series of SI ``entity`` that ``keep`` keeps, in the
+        rows of the entity that holds them (its host, or itself)."""
+        where = entity if entity in full else HOSTED.get(entity, entity)
+        return where, tuple(src == entity and bool(keep(leaf)) for src, leaf in
+                            (split_key(where, k) for k in full.get(where, ())))
+
+    def panel(name: str, *parts: tuple[str, tuple[bool, ...]], of: str) -> Panel:
+        return Panel(name, tuple(dict.fromkeys(e for e, _ in parts)), parts, aggregation(of))
 
     def degrees(key: str) -> bool:
         return key.endswith(DEG_SUFFIX)
 
     # the angle plots show the display series (degrees) of the SI entities, nothing else
-    grid = [Panel(f"{ax} tracking [{u}]", (f"/tracking/{ax}",),
-                  (only(f"/tracking/{ax}", degrees),)) for ax in AXES]
-    grid += [Panel(f"{ax} error z1 = measured − y_d [{u}]", (f"/error/{ax}",),
-                   (only(f"/error/{ax}", lambda k: k == "z1" + DEG_SUFFIX),)) for ax in AXES]
+    grid = [panel(f"{ax} tracking [{u}]", part(f"/tracking/{ax}", degrees),
+                  of="/tracking") for ax in AXES]
+    grid += [panel(f"{ax} error z1 = measured − y_d [{u}]",
+                   part(f"/error/{ax}", lambda k: k == "z1" + DEG_SUFFIX), of="/error")
+             for ax in AXES]
     normalised = ("z1_ka", "ka_upper", "ka_lower")
-    grid.append(Panel("z1 / k_a, both axes [1]: ±1 is the constraint",
-                      tuple(f"/error/{ax}" for ax in AXES),
-                      tuple(only(f"/error/{ax}", lambda k: k in normalised) for ax in AXES)))
-    inputs = [Panel(f"{ax} input: u_d, u_sent, tau [V]", (f"/input/{ax}",)) for ax in AXES]
+    grid.append(panel("z1 / k_a, both axes [1]: ±1 is the constraint",
+                      *(part(f"/error/{ax}", lambda k: k in normalised) for ax in AXES),
+                      of="/error"))
+    inputs = [panel(f"{ax} input: u_d, u_sent, tau [V]", part(f"/input/{ax}"), of="/input")
+              for ax in AXES]
     if layout is None:
         internals = [Panel("internals", (CONTROLLER, f"{CONTROLLER}/**"))]
     else:
         internals = [Panel(key, tuple(masks), tuple(masks.items()))
                      for key, masks in internal_masks(layout).items()]
-    lower = [Panel(f"rates [{u}/s]", tuple(f"/rate/{ax}" for ax in AXES),
-                   tuple(only(f"/rate/{ax}", degrees) for ax in AXES)),
-             Panel("flags [0/1]", ("/flags",)),
-             Panel("timing [s]", ("/timing",))]
+    lower = [panel(f"rates [{u}/s]", *(part(f"/rate/{ax}", degrees) for ax in AXES),
+                   of="/rate"),
+             panel("flags [0/1]", part("/flags"), of="/flags"),
+             panel("timing [s]", part("/timing"), of="/timing")]
     return {"grid": grid, "inputs": inputs, "internals": internals, "lower_left": lower}
 
 
-def _angle_layout() -> Layout:
-    """The angle entities' keys as their rows hold them (the stored SI series, then the
+def _default_layout() -> Layout:
+    """The fixed entities' series as their rows hold them (the stored SI series, then the
     display series) on a rig that knows its true state (the panels' masks when no layout
-    is given)."""
-    from twin.recording.schema import ERROR_SERIES, RATE_SERIES, TRACKING_SERIES
+    is given; the flags are not known before a run)."""
+    from twin.recording.schema import (
+        ERROR_SERIES,
+        INPUT_SERIES,
+        LOOP_SERIES,
+        RATE_SERIES,
+        TIMING_SERIES,
+        TRACKING_SERIES,
+    )
 
     si = {**{f"/tracking/{ax}": TRACKING_SERIES for ax in AXES},
           **{f"/rate/{ax}": RATE_SERIES for ax in AXES},
-          **{f"/error/{ax}": ERROR_SERIES for ax in AXES}}
-    return with_display(stored_layout(si), display_recipe(si, [0.1, 0.1]))
+          **{f"/error/{ax}": ERROR_SERIES for ax in AXES},
+          **{f"/input/{ax}": INPUT_SERIES for ax in AXES},
+          "/reference/accel": AXES, "/timing": TIMING_SERIES, "/loop": LOOP_SERIES}
+    return logged_layout(si, display_recipe(si, [0.1, 0.1]))
 
 
 def _family_title(key: str) -> str:
@@ -310,13 +359,24 @@ def _matches(entity: str, found: str) -> bool:
 
 
 def _legend_entries(layout: Layout | None, panel: Panel) -> int:
-    """Entries of a panel's legend: the viewer lists the hidden series too (hollow)."""
+    """Entries of a panel's legend: the viewer lists the hidden series too (hollow, all
+    under :data:`HIDDEN` where the panel names them)."""
     names: set[str] = set()
+    masks = dict(panel.visible)
     for entity in panel.contents:
         for found, keys in (layout or {}).items():
             if _matches(entity, found):
-                names.update(st.name for st in series_style(found, keys)[0])
+                names.update(_names(found, keys, masks.get(found)))
     return max(1, len(names))
+
+
+def _names(entity: str, keys: Sequence[str], mask: Sequence[bool] | None) -> list[str]:
+    """A panel's legend names of an entity's series: their own, the hidden ones
+    :data:`HIDDEN` (where the panel has a mask of this entity's length)."""
+    own = [st.name for st in series_style(entity, keys)[0]]
+    if mask is None or len(mask) != len(own):
+        return own
+    return [name if shown else HIDDEN for name, shown in zip(own, mask, strict=True)]
 
 
 def _panel_values(data: Mapping[str, np.ndarray], panel: Panel) -> np.ndarray | None:
@@ -341,8 +401,13 @@ def _view(panel: Panel, *, layout: Layout | None = None,
     if legend and values is not None and len(values):
         placement = legend_placement(values, _legend_entries(layout, panel), fixed_range)
         corner, y_range = placement.corner, placement.y_range
-    overrides = {entity: rr.SeriesLines.from_fields(visible_series=list(mask))
-                 for entity, mask in panel.visible}
+    keys_of = layout or _default_layout()
+    overrides = {}
+    for entity, mask in panel.visible:
+        names = _names(entity, keys_of.get(entity, ()), mask)
+        overrides[entity] = rr.SeriesLines.from_fields(
+            visible_series=list(mask), aggregation_policy=panel.policy,
+            names=names if len(names) == len(mask) else None)
     return rrb.TimeSeriesView(
         name=panel.name, origin="/", contents=list(panel.contents),
         overrides=overrides or None,
@@ -369,7 +434,8 @@ def default_blueprint(layout: Layout | None = None, camera: RigCamera | None = N
     grid = p["grid"]
     kw = {"layout": layout, "data": data}
     views: list[rrb.View | rrb.Container] = [_view(v, **kw) for v in grid[:2]]
-    views += [_view(v, legend=False) for v in grid[2:4]]  # one series: the title says it
+    # one series: the title says it
+    views += [_view(v, layout=layout, legend=False) for v in grid[2:4]]
     views.append(_view(grid[4], fixed_range=(-1.15, 1.15), **kw))
     internals = [_view(Panel(_family_title(v.name), v.contents, v.visible), **kw)
                  for v in p["internals"]]

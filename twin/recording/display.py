@@ -34,12 +34,13 @@ from typing import Any
 
 import numpy as np
 
-from twin.recording.schema import AXES, CONTROLLER, Layout
+from twin.recording.schema import AXES, CONTROLLER, HOSTED, Layout, column_name, stored_layout
 from twin.text import counted
 
 __all__ = ["ANGLE_UNIT", "DEG_PER_RAD", "DEG_SUFFIX", "Family", "FAMILIES", "family_of",
            "display_recipe", "display_keys", "with_display", "fill_display", "recipe_widths",
-           "summary_rows", "summary_markdown", "Recipe", "internal_masks", "OTHER"]
+           "summary_rows", "summary_markdown", "Recipe", "internal_masks", "OTHER", "logged_layout",
+           "logged_display"]
 
 #: The unit angles are shown in (summary, results panel, plots), and its factor from rad.
 ANGLE_UNIT = "deg"
@@ -144,6 +145,29 @@ def with_display(layout: Layout, recipe: Recipe) -> Layout:
     """Every entity's keys as logged: its SI keys, then its display keys."""
     extra = display_keys(recipe)
     return {entity: (*keys, *extra.get(entity, ())) for entity, keys in layout.items()}
+
+
+def logged_layout(layout: Layout, recipe: Recipe) -> Layout:
+    """Every file entity's series as its rows hold them, for the SI ``layout``: its stored
+    SI series (:func:`~twin.recording.schema.stored_layout`), then the display series (a
+    hosted entity's as full names, ``/tracking/pitch:measured_deg``)."""
+    out = {entity: list(keys) for entity, keys in stored_layout(layout).items()}
+    for entity, keys in display_keys(recipe).items():
+        host = HOSTED.get(entity)
+        if host is None:
+            out.setdefault(entity, []).extend(keys)
+        else:
+            out.setdefault(host, []).extend(column_name(entity, k) for k in keys)
+    return {entity: tuple(keys) for entity, keys in out.items()}
+
+
+def logged_display(layout: Layout, recipe: Recipe) -> Layout:
+    """The display series each file entity's rows hold after its stored ones (the file's
+    ``display_json``)."""
+    stored = stored_layout(layout)
+    return {entity: keys[len(stored.get(entity, ())):]
+            for entity, keys in logged_layout(layout, recipe).items()
+            if len(keys) > len(stored.get(entity, ()))}
 
 
 def internal_masks(layout: Layout) -> dict[str, dict[str, tuple[bool, ...]]]:

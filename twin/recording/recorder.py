@@ -55,6 +55,8 @@ from twin.recording.display import (
     display_keys,
     display_recipe,
     fill_display,
+    logged_display,
+    logged_layout,
     recipe_widths,
     summary_markdown,
     with_display,
@@ -89,6 +91,7 @@ from twin.recording.schema import (
     TRACKING_SERIES,
     Layout,
     column_name,
+    split_key,
     stored_layout,
 )
 from twin.run.loop import summarize
@@ -354,58 +357,52 @@ def signal_columns(runlog: RunLog, lo: int, hi: int, k_a: np.ndarray,
             for entity, keys in layout.items() for j, key in enumerate(keys)}
 
 
-def logged_layout(layout: Layout, recipe: Recipe) -> Layout:
-    """Every file entity's series as its rows hold them: the stored SI series of
-    :func:`~twin.recording.schema.stored_layout`, then the display series."""
-    return with_display(stored_layout(layout), recipe)
-
-
 def stored_blocks(blocks: dict[str, np.ndarray], layout: Layout, recipe: Recipe,
                   buffer: np.ndarray | None = None) -> dict[str, np.ndarray]:
     """The rows a file holds: ``blocks`` (:func:`entity_blocks` of ``layout``, display
-    series filled) less the derived series, the hosted entities' columns appended to their
-    host's (:func:`~twin.recording.schema.stored_layout`). An entity that keeps every
-    column is passed on as it is; the others are copied into ``buffer`` (flat float64 of
-    at least :func:`stored_width` values a row; default: new), one after the other."""
-    extra = recipe_widths(recipe)
-    plan: dict[str, list[tuple[np.ndarray, int]]] = {}
-    for entity, keys in stored_layout(layout).items():
-        cols = []
-        for key in keys:
-            source, _, leaf = key.partition(":") if key.startswith("/") else (entity, "", key)
-            cols.append((blocks[source], layout[source].index(leaf)))
-        own = blocks[entity]
-        cols += [(own, len(layout[entity]) + m) for m in range(extra.get(entity, 0))]
-        plan[entity] = cols
+    series filled) less the derived series, the hosted entities' columns in their host's
+    rows (:func:`~twin.recording.display.logged_layout`). An entity that keeps every column
+    of its block in order is passed on as it is; the others are gathered into ``buffer``
+    (flat float64 of at least :func:`stored_width` values a row; default: new), one after
+    the other, one ``np.take`` per run of columns from one block."""
+    shown = display_keys(recipe)
     n = len(next(iter(blocks.values()))) if blocks else 0
     if buffer is None:
         buffer = np.empty(n * stored_width(layout, recipe))
     out: dict[str, np.ndarray] = {}
     offset = 0
-    for entity, cols in plan.items():
-        own = blocks[entity]
-        if len(cols) == own.shape[1] and all(src is own and j == c
-                                             for c, (src, j) in enumerate(cols)):
+    for entity, keys in logged_layout(layout, recipe).items():
+        cols = []
+        for key in keys:
+            source, leaf = split_key(entity, key)
+            si = layout[source]
+            cols.append((source, si.index(leaf) if leaf in si
+                         else len(si) + shown[source].index(leaf)))
+        own = blocks.get(entity)
+        if own is not None and len(cols) == own.shape[1] and all(
+                src == entity and j == c for c, (src, j) in enumerate(cols)):
             out[entity] = own          # every column, in order: no copy
             continue
         block = buffer[offset:offset + n * len(cols)].reshape(n, len(cols))
         offset += n * len(cols)
-        if all(src is own for src, _ in cols):
-            np.take(own, [j for _, j in cols], axis=1, out=block, mode="clip")
-        else:
-            for c, (src, j) in enumerate(cols):
-                block[:, c] = src[:, j]
+        c = 0
+        while c < len(cols):           # runs of columns of one source block
+            d = c + 1
+            while d < len(cols) and cols[d][0] == cols[c][0]:
+                d += 1
+            np.take(blocks[cols[c][0]], [j for _, j in cols[c:d]], axis=1, out=block[:, c:d],
+                    mode="clip")
+            c = d
         out[entity] = block
     return out
 
 
 def stored_width(layout: Layout, recipe: Recipe) -> int:
-    """Values per row of the entities :func:`stored_blocks` copies (those whose stored
-    series are not all of their series, in order)."""
-    extra = recipe_widths(recipe)
-    return sum(len(keys) + extra.get(entity, 0)
-               for entity, keys in stored_layout(layout).items()
-               if keys != layout.get(entity))
+    """Values per row of the entities :func:`stored_blocks` gathers (those whose rows are
+    not their own block's columns in order)."""
+    own = with_display(layout, recipe)
+    return sum(len(keys) for entity, keys in logged_layout(layout, recipe).items()
+               if keys != own.get(entity))
 
 
 _SCALAR_FIELD_META = {b"rerun:kind": b"data", b"rerun:component": b"Scalars:scalars",
@@ -857,7 +854,7 @@ class Recorder:
             self.rec.log(META_LAYOUT, rr.AnyValues(
                 layout_json=json.dumps(layout), schema=SCHEMA,
                 stored_json=json.dumps(stored_layout(layout)),
-                display_json=json.dumps(display_keys(self._recipe)),
+                display_json=json.dumps(logged_display(layout, self._recipe)),
                 derived_json=json.dumps({"k_a": [float(v) for v in self._k_a]})),
                 static=True)
             # rr.log is batched, send_record_batch is not: the layout must reach the file

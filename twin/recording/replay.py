@@ -71,7 +71,8 @@ __all__ = ["Recording", "RecordingStream", "load_recording", "stream_recording",
 log = logging.getLogger(__name__)
 
 _SCALARS = "Scalars:scalars"
-#: Entity whose ``time`` timeline gives :attr:`Recording.time_s`.
+#: Entity whose ``time`` timeline gives :attr:`Recording.time_s` (in a ``/3`` file: the
+#: entity whose rows hold its series).
 _TIME_ENTITY = "/loop"
 
 
@@ -545,6 +546,15 @@ class RecordingStream:
                    display=display, chunk_lows=np.array(lows, dtype=np.int64),
                    chunks=chunks, stored=stored, k_a=k_a)
 
+    @property
+    def _time_entity(self) -> str:
+        """The file entity that holds ``/loop`` (its host in a ``/3`` file)."""
+        for entity, keys in self.stored.items():
+            if entity == _TIME_ENTITY or any(signal_of(entity, k).startswith(_TIME_ENTITY + ":")
+                                             for k in keys):
+                return entity
+        return _TIME_ENTITY
+
     def windows(self, rows: int | None = None
                 ) -> Iterator[tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]]:
         """The second pass: ``(steps, time_s, signals)`` batches of at least ``rows`` steps
@@ -555,6 +565,7 @@ class RecordingStream:
         still_to_come = np.append(np.minimum.accumulate(self.chunk_lows[::-1])[::-1],
                                   np.iinfo(np.int64).max)[1:]
         pending: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
+        time_entity = self._time_entity
         done = 0         # steps given out
         i = 0            # data chunks read
         for chunk in self.chunks():
@@ -570,7 +581,7 @@ class RecordingStream:
                 rows_ = _signal_rows(self.path, entity, rows_, self.stored[entity],
                                      self.display)
                 pending.setdefault(entity, []).append((steps, rows_))
-            if TIME in rb.schema.names and entity == _TIME_ENTITY:
+            if TIME in rb.schema.names and entity == time_entity:
                 ns = rb.column(TIME).cast(pa.int64()).to_numpy(zero_copy_only=False)
                 pending.setdefault(_TIME_KEY, []).append((steps, ns[:, None]))
             ready = int(np.searchsorted(self.steps, still_to_come[i], side="left"))

@@ -8,7 +8,7 @@ __all__ = ["APP_ID", "SCHEMA", "TIME", "STEP", "AXES", "STATE_NAMES", "META_RUN"
            "META_OUTCOME", "META_TEXT", "META_LAYOUT", "Layout", "TRACKING_SERIES",
            "RATE_SERIES", "ERROR_SERIES", "INPUT_SERIES", "TIMING_SERIES", "LOOP_SERIES",
            "CONTROLLER", "LAYOUT_DOC", "column_name", "ROTOR_SERIES", "SCHEMAS_READ",
-           "SCHEMA_2", "DERIVED", "HOSTED", "stored_layout", "signal_of"]
+           "SCHEMA_2", "DERIVED", "HOSTED", "stored_layout", "signal_of", "split_key"]
 
 #: rerun application id of every heli2dof recording.
 APP_ID = "heli2dof"
@@ -52,26 +52,48 @@ CONTROLLER = "/controller"
 #: ``/tracking/<ax>``: upper = y_d + k_a, lower = y_d - k_a; ``/error/<ax>``: z1 = measured
 #: - y_d, upper = k_a, lower = -k_a (constants).
 DERIVED = {"/tracking": ("upper", "lower"), "/error": ("z1", "upper", "lower")}
-#: Entities that no viewer panel plots, whose series ride in another entity's rows in a
-#: ``/3`` file (an entity costs a row id and both timelines per row): entity -> host.
-HOSTED = {"/reference/accel": "/loop"}
+#: Entities whose series ride in a host entity's rows in a ``/3`` file (an entity costs a row
+#: id, both timelines and a list offset per row, 36 B, about as much as 4 float64 values):
+#: entity -> host. Every angle and input series of an axis in ``/<ax>``, the loop's own
+#: series in ``/run``; the viewer's panels show their part of a host (a ``visible_series``
+#: override) under their own names (a ``names`` override, the rest one hidden entry). A
+#: host's series are in this order: the one entity that grows during a run (``/flags``: a
+#: flag appears on first use) last, so that the rows sent before it read right.
+HOSTED = {**{f"{family}/{ax}": f"/{ax}" for ax in AXES
+             for family in ("/tracking", "/rate", "/error", "/input")},
+          "/reference/accel": "/run", "/timing": "/run", "/loop": "/run", "/flags": "/run"}
 
 
 def stored_layout(layout: Layout) -> Layout:
     """The entities a ``/3`` file's rows hold and their stored series, in row order, for
-    the SI ``layout``: its series less the :data:`DERIVED` ones, the :data:`HOSTED`
-    entities' series appended to their host's as full signal names (``/reference/accel:
-    pitch``). The viewer's display series follow each entity's stored ones."""
+    the SI ``layout``: its series less the :data:`DERIVED` ones; those of a :data:`HOSTED`
+    entity in its host's rows, as full signal names (``/tracking/pitch:y_d``: a key that
+    starts with ``/``). The viewer's display series follow each entity's stored ones."""
     out: Layout = {}
-    hosted = {e: h for e, h in HOSTED.items() if e in layout and h in layout}
-    for entity, keys in layout.items():
-        if entity in hosted:
-            continue
-        skip = DERIVED.get(entity.rpartition("/")[0], ())
-        out[entity] = tuple(k for k in keys if k not in skip)
-    for entity, host in hosted.items():
-        out[host] += tuple(column_name(entity, k) for k in layout[entity])
+    for entity, keys in layout.items():    # a host where its first member is
+        host = HOSTED.get(entity)
+        if host is None:
+            out[entity] = _kept(entity, keys)
+        elif host not in out:
+            out[host] = tuple(column_name(member, k) for member, h in HOSTED.items()
+                              if h == host and member in layout
+                              for k in _kept(member, layout[member]))
     return out
+
+
+def _kept(entity: str, keys: tuple[str, ...]) -> tuple[str, ...]:
+    """An entity's series less its :data:`DERIVED` ones."""
+    skip = DERIVED.get(entity.rpartition("/")[0], ())
+    return tuple(k for k in keys if k not in skip)
+
+
+def split_key(entity: str, key: str) -> tuple[str, str]:
+    """(SI entity, series key) of a key of a file entity's rows (a hosted one's full name,
+    or an own key)."""
+    if key.startswith("/"):
+        source, _, leaf = key.partition(":")
+        return source, leaf
+    return entity, key
 
 
 def signal_of(entity: str, key: str) -> str:
