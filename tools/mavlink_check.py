@@ -9,6 +9,7 @@ Usage::
                                       [--spin adaptive|always|never ...] [--load]
     python tools/mavlink_check.py parts [--duration 3] [--repeats 3] [--tree PATH ...]
     python tools/mavlink_check.py opcodes [--steps 400] [--repeats 3] [--tree PATH ...]
+    python tools/mavlink_check.py bound [--repeats 7]
     python tools/mavlink_check.py lockstep [--duration 25]
     python tools/mavlink_check.py loss [--duration 5] [--drop 0.05]
     python tools/mavlink_check.py flood [--duration 5] [--rate 50000] [--realtime]
@@ -42,6 +43,11 @@ Every figure goes through the commands a user runs: ``heli2dof rig`` in its own 
   (host, rig) and by function: deterministic whatever the load (up to the 1 Hz messages
   and the wall-clock housekeeping), but blind to C work (struct, numpy, MuJoCo, system
   calls); the minimum over ``--repeats`` per tree, interleaved;
+- ``bound``: what bounds ``speed``'s ratio: the thread CPU of a round trip of its
+  pymavlink ping-pong and of a lockstep step (both ends in one thread, real loopback
+  sockets), of the ``sim:`` closed loop, each the minimum of ``--repeats`` batches, the
+  ping-pong's wall rate in the same minutes, and the best ratio the lockstep step's CPU
+  allows: with no waiting at all, and with the ping-pong's waiting (docs/mavlink.md);
 - ``lockstep``: max |state difference| of lockstep (with and without the float64
   supplement) against ``sim:``;
 - ``loss``: lockstep through a relay losing ``--drop`` of the datagrams each way;
@@ -512,6 +518,97 @@ _OPCODES = textwrap.dedent("""
 """)
 
 
+_BOUND = textwrap.dedent("""
+    import json, socket, sys, time
+    import numpy as np
+    from pymavlink.dialects.v20 import common as m
+    from controllers import make_controller, make_reference
+    from twin.hal import open_rig
+    from twin.hal.mavlink import RigServer
+    from twin.hal.mavlink.link import MavConnection
+    from twin.plant.params import load_params
+    from twin.run.loop import run_closed_loop
+    tt, repeats = time.thread_time, int(sys.argv[1])
+    e = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    e.bind(("127.0.0.1", 0))
+    h = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    h.connect(e.getsockname())
+    emav, hmav = m.MAVLink(None, 1, 1), m.MAVLink(None, 255, 190)
+    controls = [0.0] * 16
+
+    def round_trip(k):   # the ping-pong of `speed`, both ends in turn
+        h.send(hmav.hil_actuator_controls_encode(k, controls, 128, 1).pack(hmav))
+        data, addr = e.recvfrom(65535)
+        for msg in emav.parse_buffer(data) or []:
+            if msg.get_type() == "HIL_ACTUATOR_CONTROLS":
+                e.sendto(emav.hil_state_quaternion_encode(
+                    msg.time_usec, (1.0, 0.0, 0.0, 0.0), 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0,
+                    0, 0, 0).pack(emav), addr)
+        assert any(x.get_type() == "HIL_STATE_QUATERNION"
+                   for x in hmav.parse_buffer(h.recv(65535)) or [])
+
+    pp = []
+    for _ in range(repeats):
+        t0 = tt()
+        for k in range(2000):
+            round_trip(k)
+        pp.append((tt() - t0) / 2000)
+    srv = RigServer("udpin:127.0.0.1:0", "paper", lockstep=True)
+    send_raw = MavConnection.send_raw
+
+    def send_then_serve(self, data, to=None):   # the rig's turn inside the host's send
+        send_raw(self, data, to)
+        if self is not srv.conn:
+            srv.handle(srv.conn.poll(0.0, 0.0, True), time.perf_counter())
+            srv.housekeeping(time.perf_counter())
+
+    MavConnection.send_raw = send_then_serve
+    p = load_params("paper")
+
+    def run(uri, d):
+        ctl = make_controller("annibocc", p.model(), p.control_period,
+                              rng=np.random.default_rng(0))
+        t0 = tt()
+        r = run_closed_loop(ctl, open_rig(uri, params=p), make_reference("paper"), d)
+        if r.stopped_early:
+            raise SystemExit(r.stop_reason)
+        return (tt() - t0) / r.log.n
+
+    uri = f"udpout:127.0.0.1:{srv.address[1]}"
+    run(uri, 0.3), run("sim:", 0.3)
+    ls = [run(uri, 1.0) for _ in range(repeats)]
+    sim = [run("sim:", 1.0) for _ in range(repeats)]
+    print(json.dumps({"ping_pong_cpu_us": 1e6 * min(pp), "lockstep_cpu_us": 1e6 * min(ls),
+                      "sim_cpu_us": 1e6 * min(sim)}))
+""")
+
+
+def bound(repeats: int = 7) -> dict[str, Any]:
+    """What bounds ``speed``'s ratio (:data:`_BOUND`): the CPU a ping-pong round trip and a
+    lockstep step cost, and the best ratio that CPU allows beside the ping-pong's wall rate
+    measured in the same minutes."""
+    load0 = os.getloadavg()[0]
+    wall = ping_pong(5000)
+    out = subprocess.run([sys.executable, "-c", _BOUND, str(repeats)], capture_output=True,
+                         text=True, timeout=1800)
+    lines = out.stdout.strip().splitlines()
+    if out.returncode or not lines:
+        raise SystemExit(f"bound failed ({out.returncode}): {out.stderr[-2000:]}")
+    cpu = json.loads(lines[-1])
+    t_pp = 1e6 / wall["round_trips_per_s"]
+    waiting = max(t_pp - cpu["ping_pong_cpu_us"], 0.0)
+    step = cpu["lockstep_cpu_us"]
+    return {"repeats": repeats, "load_average_1min": [load0, os.getloadavg()[0]],
+            "python": sys.version.split()[0], **cpu,
+            "ping_pong_round_trips_per_s": wall["round_trips_per_s"],
+            "ping_pong_wall_us": t_pp, "ping_pong_waiting_us": waiting,
+            "lockstep_over_ping_pong_cpu": step / cpu["ping_pong_cpu_us"],
+            "best_ratio_no_waiting": t_pp / step,
+            "best_ratio_ping_pong_waiting": t_pp / (step + waiting),
+            "step_cpu_for_0.8_no_waiting_us": t_pp / 0.8,
+            "step_cpu_for_0.8_ping_pong_waiting_us": t_pp / 0.8 - waiting}
+
+
 def opcodes(steps: int, repeats: int = 3, controller: str = "annibocc",
             trees: list[str] | None = None) -> dict[str, Any]:
     """Python bytecode instructions per lockstep step by side (:data:`_OPCODES`), per tree,
@@ -706,8 +803,8 @@ def main() -> int:
     """Entry point."""
     p = argparse.ArgumentParser(description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("what", choices=("speed", "cpu", "parts", "opcodes", "lockstep", "loss",
-                                    "flood", "jitter", "watchdog"))
+    p.add_argument("what", choices=("speed", "cpu", "parts", "opcodes", "bound", "lockstep",
+                                    "loss", "flood", "jitter", "watchdog"))
     p.add_argument("--duration", type=float, default=None, metavar="S")
     p.add_argument("--rate", type=float, default=None, metavar="HZ")
     p.add_argument("--drop", type=float, default=0.05, metavar="P")
@@ -745,6 +842,8 @@ def main() -> int:
                     a.controller, a.tree)
     elif a.what == "opcodes":
         res = opcodes(a.steps, 3 if a.repeats == 5 else a.repeats, a.controller, a.tree)
+    elif a.what == "bound":
+        res = bound(7 if a.repeats == 5 else a.repeats)
     elif a.what == "lockstep":
         res = lockstep(25.0 if d is None else d)
     elif a.what == "loss":
