@@ -113,7 +113,9 @@ def test_check_rig_over_mavlink_reports_the_served_twin_correct(tmp_path: Path, 
     # pulses each motor, over real loopback sockets against `heli2dof rig` in real time
     from twin.hal.loopback import serve_in_process
 
-    with serve_in_process("--params", "quanser-heli") as served:
+    # (the rig's watchdog relaxed: a host starved of CPU on a loaded machine is not what
+    # this tests)
+    with serve_in_process("--params", "quanser-heli", "--watchdog-ms", "2000") as served:
         _wait_at_rest(served.uri, "quanser-heli")   # the served twin starts level
         code = main(["check-rig", served.uri, "--params", "quanser-heli", "--yes",
                      "--report", str(tmp_path / "r.json")])

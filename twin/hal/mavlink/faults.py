@@ -25,6 +25,7 @@ spec         what the rig does from T on                                  kind
 from __future__ import annotations
 
 import heapq
+import logging
 import math
 import time
 from collections.abc import Callable
@@ -33,8 +34,12 @@ from typing import Any
 
 import numpy as np
 
+from twin.hal.mavlink.link import mavlink2
+
 __all__ = ["Fault", "parse_fault", "FAULT_KINDS", "GLITCH_RAD", "SENSOR_FAULTS",
-           "LINK_FAULTS", "FaultyTransport"]
+           "LINK_FAULTS", "FaultyTransport", "SensorFaultInjection"]
+
+log = logging.getLogger("twin.hal.mavlink.server")   # the served rig's log: its faults
 
 #: Fault names and whether they take an argument.
 FAULT_KINDS = {"estop": False, "drop": True, "delay": True, "freeze": False, "nan": False,
@@ -219,3 +224,41 @@ class FaultyTransport:
         self._held.clear()
         self.inner.close()
 
+
+
+class SensorFaultInjection:
+    """The served rig's sensor faults (``freeze``, ``nan``, ``glitch``) applied to the state
+    it sends, and the record of every fault that fired. A mixin of
+    :class:`~twin.hal.mavlink.server.RigServer`, on its state (``faults``, ``stats``,
+    ``sensor_fault``, ``session``)."""
+
+    def _sensor_faults(self, t_meas: float, meas: np.ndarray, now: float
+                       ) -> tuple[float, np.ndarray]:
+        """The measurement time and state to send, after the sensor faults due at ``now``."""
+        t = self.run_time(now)
+        for f in self.faults:
+            if t < f.at_s or (f.once and f.fired):
+                continue
+            if f.kind == "freeze":
+                if not f.fired:  # a stuck estimator: its last state (and time) from now on
+                    self._fired(f)
+                    self._frozen = (t_meas, meas.copy())
+                t_meas, meas = self._frozen
+            elif f.kind == "nan":
+                self._fired(f)
+                meas = np.full(4, np.nan)
+            elif f.kind == "glitch":
+                self._fired(f)
+                meas = meas.copy()
+                meas[0] += GLITCH_RAD
+        return t_meas, meas
+
+    def _fired(self, f: Fault) -> None:
+        f.fired = True
+        self.stats.faults.append(f.spec())
+        log.warning("injected fault: %s", f.spec())
+        if f.kind in SENSOR_FAULTS and not self.sensor_fault:
+            self.sensor_fault = True
+            if self.session is not None:
+                self._status(mavlink2.MAV_SEVERITY_CRITICAL, f"sensor fault: {f.kind}",
+                             self.session.addr)

@@ -25,6 +25,9 @@ repeated step from its cache, so loss each way costs time, never exactness.
 Every stop the rig reports (disarm, e-stop, watchdog latch, envelope, lost owner) raises
 :class:`~twin.hal.base.RigStopped` from ``read`` with the cause; "completed" runs have
 every step armed.
+
+The per-sample checks are :mod:`twin.hal.mavlink.sample_checks`'s, the profile's check at
+open :mod:`twin.hal.mavlink.negotiation`'s (mixins on this class's state).
 """
 
 from __future__ import annotations
@@ -49,13 +52,11 @@ from twin.hal.base import (
     RigBase,
     RigBusy,
     RigError,
-    RigStopped,
-    RigWatchdogTripped,
-    StaleState,
     StateSample,
 )
-from twin.hal.mavlink.codec import DFA_FLOATS, HIL_STATE_QUATERNION, SIGNATURE_LEN, WIRE_TYPES
+from twin.hal.mavlink.codec import HIL_STATE_QUATERNION, WIRE_TYPES
 from twin.hal.mavlink.link import MavConnection, mavlink2
+from twin.hal.mavlink.negotiation import ProfileCheck
 from twin.hal.mavlink.profile import (
     ACK_TIMEOUT_S,
     ACTIVE_ARMED,
@@ -63,9 +64,6 @@ from twin.hal.mavlink.profile import (
     ACTIVE_SENSOR_FAULT,
     ACTIVE_WATCHDOG,
     APPLIED_HISTORY,
-    APPLIED_MISMATCH_STEPS,
-    APPLIED_TOLERANCE_REL,
-    APPLIED_TOLERANCE_V,
     ARM_TRIES,
     CUSTOM_MODE_EXACT,
     CUSTOM_MODE_LOCKSTEP,
@@ -75,9 +73,6 @@ from twin.hal.mavlink.profile import (
     EXACT_DOUBLES,
     EXACT_STATE_NAME,
     FLAG_EXACT_VOLTS,
-    FROZEN_COMMAND_SPAN_V,
-    FROZEN_STATE_S,
-    FROZEN_TIME_S,
     HEARTBEAT_LOSS_S,
     HEARTBEAT_PERIOD_S,
     HOST_COMPONENT_ID,
@@ -87,7 +82,6 @@ from twin.hal.mavlink.profile import (
     NONCE_CONTROL,
     OPEN_WAIT_S,
     PROFILE_PARAMS,
-    PROFILE_VERSION,
     RESEND_FIRST_S,
     RESEND_MAX_S,
     ROTOR_SPEED_SLOTS,
@@ -99,13 +93,13 @@ from twin.hal.mavlink.profile import (
     STOP_SHIFT,
     TIMESYNC_PERIOD_S,
     full_scale,
-    link_capacity_bps,
     quaternion_to_pitch_yaw,
     split3_pair,
     step_to_usec,
     usec_to_step,
     wrap_to_pi,
 )
+from twin.hal.mavlink.sample_checks import SampleChecks
 from twin.hal.mavlink.signing import SigningState
 from twin.plant.params import HeliParams
 
@@ -155,7 +149,7 @@ class LinkQuality:
         return out
 
 
-class MavlinkRig(RigBase):
+class MavlinkRig(SampleChecks, ProfileCheck, RigBase):
     """A MAVLink-speaking 2-DOF helicopter.
 
     Parameters
@@ -730,132 +724,6 @@ class MavlinkRig(RigBase):
         dpsi = -r / c if abs(c) > 1e-6 else 0.0
         return np.array([pitch, psi, q, dpsi])
 
-    # ------------------------------------------------------------------ checks
-    def _check_stopped(self, s: StateSample) -> None:
-        f = s.flags
-        if f.get("rig_armed") and not f.get("rig_watchdog"):
-            return
-        cause = next((k[len("rig_stop_"):] for k in f if k.startswith("rig_stop_")),
-                     "unknown")
-        self.armed = False
-        self._last_command = None
-        if f.get("rig_watchdog") or cause == "watchdog":
-            raise RigWatchdogTripped(f"rig {self.uri}: its watchdog zeroed and latched the "
-                                     f"outputs at step {s.seq}{self._text_suffix()}")
-        what = {"estop": "e-stop (operator)", "disarm": "disarmed by a command",
-                "envelope": "its own envelope was left",
-                "owner-lost": "it lost this host's heartbeat",
-                "twin-failure": "its plant failed",
-                "bad-command": "it refused a non-finite or out-of-range command",
-                "shutdown": "the rig was shut down"}.get(cause, "unknown cause")
-        raise RigStopped(f"rig {self.uri} disarmed at step {s.seq}: {what}"
-                         f"{self._text_suffix()}", cause)
-
-    def _check_fresh(self, s: StateSample) -> None:
-        """Raise :class:`StaleState` if the samples keep coming but their state does not
-        update: their time stands still while the steps advance, or (for a rig that sends
-        no time of its own) the measured state stays bit for bit the same while the
-        commands move."""
-        ft = self._fresh_t
-        if ft is None or s.t != ft[0]:
-            self._fresh_t = (s.t, s.seq)
-        elif (s.seq - ft[1]) * self.period >= FROZEN_TIME_S:
-            raise StaleState(
-                f"rig {self.uri}: its state stopped updating at step {s.seq}: the sample "
-                f"time stayed at {s.t:.4f} s for {s.seq - ft[1]} steps (a frozen sensor or "
-                "estimator)")
-        key = tuple(s.state.tolist())
-        fs = self._fresh_state
-        span = self._span
-        if fs is None or key != fs[0]:
-            self._fresh_state = (key, s.seq)
-            span[0] = span[2] = math.inf
-            span[1] = span[3] = -math.inf
-        elif (s.seq - fs[1]) * self.period >= FROZEN_STATE_S:
-            moved = max(span[1] - span[0], span[3] - span[2])
-            if moved > FROZEN_COMMAND_SPAN_V:
-                raise StaleState(
-                    f"rig {self.uri}: its state stopped updating at step {s.seq}: the "
-                    f"measured state stayed bit for bit the same for {s.seq - fs[1]} steps "
-                    f"while the commands moved by {moved:.1f} V (a frozen sensor or "
-                    "estimator)")
-
-    def _expected_applied(self, u0: float, u1: float) -> tuple[float, float]:
-        """What the rig should apply for the command [u0, u1] (V): clamped to the full
-        scale (the wire carries V / S in [-1, 1]), then to the voltage limits (the rig's
-        own clamp, the same limits: they were negotiated)."""
-        l0, l1 = self._applied_limits
-        return (max(-l0, min(l0, u0)), max(-l1, min(l1, u1)))
-
-    def _check_applied(self, s: StateSample, amp: tuple[float, float]) -> None:
-        """Raise :class:`ProfileMismatch` once the amplifier command the rig reports has
-        disagreed with every command it may be applying (lockstep: the last one; real time:
-        any of the last :data:`APPLIED_HISTORY`) for :data:`APPLIED_MISMATCH_STEPS` samples
-        in a row: a rig that applies another full scale than it states."""
-        a0, a1 = amp
-        tol_v, rel = APPLIED_TOLERANCE_V, APPLIED_TOLERANCE_REL
-        c0, c1 = self._commanded[-1]   # the newest first: what a rig applies, near always
-        if abs(a0 - c0) <= tol_v + rel * abs(c0) and abs(a1 - c1) <= tol_v + rel * abs(c1):
-            if self._mismatch:   # (a NaN or Inf report compares False: a mismatch)
-                self._mismatch = 0
-                self._mismatch_log.clear()
-            return
-        cands = self._commanded if not self.lockstep else (self._commanded[-1],)
-        best = math.inf
-        if math.isfinite(a0) and math.isfinite(a1):   # a non-finite report is a mismatch
-            for c0, c1 in cands:
-                best = min(best, max(abs(a0 - c0) / (tol_v + rel * abs(c0)),
-                                     abs(a1 - c1) / (tol_v + rel * abs(c1))))
-        if best <= 1.0:
-            self._mismatch = 0
-            self._mismatch_log.clear()
-            return
-        self._mismatch += 1
-        self._mismatch_log.append((amp, tuple(cands)))
-        if self._mismatch < APPLIED_MISMATCH_STEPS:
-            return
-        axis_i, lag, ratio = self._likely_scale_ratio()
-        a = amp[axis_i]
-        hist = cands[-1 - lag] if lag < len(cands) else cands[-1]
-        cmd = hist[axis_i]
-        axis, name = ("pitch", "yaw")[axis_i], ("H2D_FS_P", "H2D_FS_Y")[axis_i]
-        scale = self._scale_pair[axis_i]
-        likely = ""
-        if ratio is not None:
-            likely = (f"; the ratio {ratio:.3g} says its full scale is likely "
-                      f"{ratio * scale:.4g} V, not the {scale:g} V it states ({name})")
-        raise ProfileMismatch(
-            f"rig {self.uri}: it reports {a:.3f} V applied on {axis} for {cmd:.3f} V "
-            f"commanded, {self._mismatch} samples in a row (step {s.seq}){likely}; "
-            "docs/mavlink.md, What the rig applied")
-
-    def _likely_scale_ratio(self) -> tuple[int, int, float | None]:
-        """(channel, lag, applied/commanded) that best explain the mismatched samples: for
-        each channel and each lag of the command history (the rig applies a command sent
-        ``lag`` writes before the newest), the least-squares ratio of the reports to those
-        commands; the fit with the smallest relative residual wins (lockstep: lag 0)."""
-        log_ = self._mismatch_log
-        best: tuple[float, int, int, float | None] = (math.inf, 0, 0, None)  # res, i, lag, r
-        depth = min(len(c) for _, c in log_)
-        for i in (0, 1):
-            for lag in range(depth):
-                a = np.array([amp[i] for amp, _ in log_])
-                c = np.array([cs[-1 - lag][i] for _, cs in log_])
-                cc = float(c @ c)
-                if not np.all(np.isfinite(a)) or cc <= (10 * APPLIED_TOLERANCE_V) ** 2:
-                    continue
-                r = float(a @ c) / cc
-                if not r > 0 or abs(r - 1.0) <= APPLIED_TOLERANCE_REL:
-                    continue   # a channel applied as commanded (at this lag) explains nothing
-                res = float(np.sum((a - r * c) ** 2)) / max(float(a @ a), 1e-12)
-                if res < best[0]:
-                    best = (res, i, lag, r)
-        if best[3] is None:   # nothing commanded to speak of: name the worse channel
-            amp, cs = log_[-1]
-            i = int(abs(amp[1] - cs[-1][1]) > abs(amp[0] - cs[-1][0]))
-            return i, 0, None
-        return best[1], best[2], best[3]
-
     def _on_rtt(self, rtt: float) -> None:
         q = self.quality
         q.add_rtt(rtt)
@@ -867,47 +735,6 @@ class MavlinkRig(RigBase):
         if self.max_latency is not None and rtt > self.max_latency:
             raise LatencyExceeded(f"rig {self.uri}: round trip {1e3 * rtt:.2f} ms exceeds "
                                   f"--max-latency-ms {1e3 * self.max_latency:g}")
-
-    def _check_profile(self) -> None:
-        p = self.params
-        f32 = np.float32
-        mine = dict(zip(PROFILE_PARAMS, (
-            PROFILE_VERSION, self.period, self.scale[0], self.scale[-1],
-            p.voltage_limits[0], p.voltage_limits[-1], p.pitch_min, p.pitch_max),
-            strict=True))
-        what = {"H2D_PROFILE": "profile version", "H2D_PERIOD": "control period, s",
-                "H2D_FS_P": "full scale of controls[0], V", "H2D_FS_Y":
-                "full scale of controls[1], V", "H2D_VLIM_P": "pitch voltage limit, V",
-                "H2D_VLIM_Y": "yaw voltage limit, V", "H2D_PITCH_MIN": "pitch stop, rad",
-                "H2D_PITCH_MAX": "pitch stop, rad"}
-        bad = [f"{k} = {self.profile[k]:g} on the rig, {float(f32(v)):g} here ({what[k]})"
-               for k, v in mine.items() if f32(self.profile[k]) != f32(v)]
-        if bad:
-            raise ProfileMismatch(f"rig {self.uri} does not match --params {p.name}: "
-                                  + "; ".join(bad))
-        if not self.lockstep:
-            need = self.sample_bits() / self.period
-            have = link_capacity_bps(self.conn.spec.kind, self.conn.spec.baud)
-            if need > have:
-                raise ProfileMismatch(
-                    f"rig {self.uri}: the real-time stream needs {need / 1e3:.0f} kbit/s at "
-                    f"{1 / self.period:g} Hz, the link carries {have / 1e3:.0f} kbit/s "
-                    "(raise the baud rate or lower the control rate)")
-
-    def sample_bits(self) -> int:
-        """Bits of one state sample on the wire, rig -> host: the profile's messages with
-        typical (non-zero) content packed as MAVLink 2 frames (zero-trimmed payloads), plus
-        the signature when signed."""
-        mav = mavlink2.MAVLink(None)
-        msgs = [mav.hil_state_quaternion_encode(1, (0.9, 0.1, 0.2, 0.3), 1, 1, 1, 0, 0, 0, 0,
-                                                0, 0, 0, 0, 0, 0, 0),
-                mav.actuator_output_status_encode(1, 3, [1.0] * 4 + [0.0] * 28)]
-        if self.exact:
-            msgs.append(mav.debug_float_array_encode(1, EXACT_STATE_NAME.encode(), 1,
-                                                     [1.0] * (3 * EXACT_DOUBLES)
-                                                     + [0.0] * (DFA_FLOATS - 3 * EXACT_DOUBLES)))
-        sig = SIGNATURE_LEN if self.conn is not None and self.conn.signed else 0
-        return 8 * sum(len(m.pack(mav)) + sig for m in msgs)
 
     # ------------------------------------------------------------------ messages
     def _no_rig_message(self) -> str:

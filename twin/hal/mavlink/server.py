@@ -28,6 +28,13 @@ watchdog, envelope, lost owner, twin failure) it says why in
 **Faults** (:mod:`twin.hal.mavlink.faults`) can be injected for HIL tests of the host:
 the link's as a decorator of the transport, the operator's and the sensor's here.
 
+Its ideas live in mixins, one module each: sessions in
+:mod:`twin.hal.mavlink.rig_sessions`, HEARTBEAT, ATTITUDE and the peer table in
+:mod:`twin.hal.mavlink.beacons`, the stated profile in :mod:`twin.hal.mavlink.negotiation`,
+the sensor faults in :mod:`twin.hal.mavlink.faults`; stepping in
+:mod:`twin.hal.mavlink.stepping`. What stays here: the state, the per-step path (command,
+step, sample) and housekeeping.
+
 It binds to loopback unless ``allow_remote`` is set. Peers that send a valid (and, with a
 key, correctly signed) message get its HEARTBEAT (1 Hz) and ``ATTITUDE`` (50 Hz); only the
 session owner gets the state stream. While no session is open, a host may ask for the state
@@ -50,38 +57,31 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from twin.errors import TwinError
+from twin.hal.mavlink.beacons import MAX_PEERS, Beacons
 from twin.hal.mavlink.bounded import BoundedTable
-from twin.hal.mavlink.codec import HIL_STATE_QUATERNION, WIRE_TYPES
+from twin.hal.mavlink.codec import WIRE_TYPES
 from twin.hal.mavlink.faults import (
-    GLITCH_RAD,
     LINK_FAULTS,
-    SENSOR_FAULTS,
     Fault,
     FaultyTransport,
+    SensorFaultInjection,
 )
 from twin.hal.mavlink.link import MavConnection, mavlink2
+from twin.hal.mavlink.negotiation import ProfileStatement
 from twin.hal.mavlink.profile import (
     ACTIVE_ARMED,
     ACTIVE_ROTOR_SPEED,
     ACTIVE_SENSOR_FAULT,
     ACTIVE_WATCHDOG,
-    CUSTOM_MODE_EXACT,
-    CUSTOM_MODE_LOCKSTEP,
-    CUSTOM_MODE_WATCHDOG,
-    DENY_IN_USE,
     EXACT_STATE_ARRAY_ID,
     EXACT_STATE_NAME,
     FLAG_EXACT_VOLTS,
     HEARTBEAT_LOSS_S,
-    HEARTBEAT_PERIOD_S,
     LOCKSTEP_OWNER_LOSS_S,
     NONCE_CONTROL,
-    PROFILE_PARAMS,
-    PROFILE_VERSION,
     RIG_COMPONENT_ID,
     RIG_SYSTEM_ID,
     RIG_WATCHDOG_S,
-    STATE_WATCH_S,
     STOP_CAUSES,
     STOP_SHIFT,
     euler_to_quaternion,
@@ -91,7 +91,8 @@ from twin.hal.mavlink.profile import (
     usec_to_step,
     wrap_to_pi,
 )
-from twin.hal.mavlink.session import Session, session_nonce
+from twin.hal.mavlink.rig_sessions import SessionKeeping
+from twin.hal.mavlink.session import Session
 from twin.hal.mavlink.signing import SigningState
 from twin.hal.mavlink.stepping import CycleTimes, FreeRunning, Lockstep
 from twin.hal.mavlink.transports import Address
@@ -107,12 +108,6 @@ __all__ = ["RigServer", "ServerStats"]
 
 log = logging.getLogger(__name__)
 
-_PEER_EXPIRY_S = 5.0
-_PEER_EXPIRY_CHECK_S = 0.1   # peers are expired this often (their age is whole seconds)
-_MAX_PEERS = 8
-_ATTITUDE_RATE_HZ = 50.0
-_REFUSAL_TEXT_PERIOD_S = 1.0  # a refused peer gets at most one STATUSTEXT per second
-_FORMER_OWNER_S = 1.0         # after a stop, the former owner still gets the state this long
 _MAX_REASONS = 64
 _EXACT_NAME = EXACT_STATE_NAME.encode()
 _STOP_CODES = {name: code for code, name in STOP_CAUSES.items()}
@@ -155,7 +150,7 @@ class ServerStats:
         return self.cycles.summary()
 
 
-class RigServer:
+class RigServer(SessionKeeping, Beacons, SensorFaultInjection, ProfileStatement):
     """Serve a :class:`~twin.plant.twin.Twin` over MAVLink 2 following ``docs/mavlink.md``.
 
     Parameters
@@ -285,10 +280,10 @@ class RigServer:
         self._answer: tuple[int, int, tuple, tuple, int, list, tuple | None] | None = None
         #: Twin.sample (a served HAL rig has none: its properties one by one)
         self._twin_sample = getattr(self.twin, "sample", None)
-        self._peers: BoundedTable = BoundedTable(_MAX_PEERS)
+        self._peers: BoundedTable = BoundedTable(MAX_PEERS)
         #: disarmed hosts that asked for the state: address -> until (perf_counter s)
-        self._watchers: BoundedTable = BoundedTable(_MAX_PEERS)
-        self._refusal_text: BoundedTable = BoundedTable(_MAX_PEERS)
+        self._watchers: BoundedTable = BoundedTable(MAX_PEERS)
+        self._refusal_text: BoundedTable = BoundedTable(MAX_PEERS)
         self._frozen: tuple[float, np.ndarray] | None = None  #: (t, measured) held by freeze
         #: a sensor fault happened in this session: every later sample says so
         #: (ACTIVE_SENSOR_FAULT), so a host that missed the faulty sample still sees it
@@ -387,17 +382,6 @@ class RigServer:
         """Clock time at which a datagram held by an injected delay is due, or None."""
         return None if self.link_faults is None else self.link_faults.next_due
 
-    # ------------------------------------------------------------------ messages
-    def _on_closed(self, now: float) -> None:
-        """End the session at once when its owner's TCP connection closes: the owner is
-        gone, and the next host must not wait out the owner-loss timeout."""
-        for addr in self.conn.take_closed():
-            self._peers.pop(addr, None)
-            s = self.session
-            if s is not None and s.addr == addr:
-                log.warning("the owner's connection %s closed", addr)
-                self._end_session("owner-lost", now)
-
     def _handle(self, msg: Any, addr: Address, now: float) -> None:
         kind = msg.get_type()
         src = msg.src_ids if type(msg) in WIRE_TYPES else (msg.get_srcSystem(),
@@ -420,127 +404,6 @@ class RigServer:
             self._send_profile(msg, addr)
         else:
             self.stats.count("unhandled message")
-
-    def _on_command(self, msg: Any, addr: Address, src: tuple[int, int],
-                    link_id: int | None, now: float) -> None:
-        if msg.target_system not in (0, self.system_id) or \
-                msg.target_component not in (0, self.component_id):
-            self.stats.count("command for another system")
-            return
-        cmd = msg.command
-        if cmd == mavlink2.MAV_CMD_REQUEST_MESSAGE:
-            self._on_state_request(msg, addr, src, link_id, now)
-            return
-        if cmd != mavlink2.MAV_CMD_COMPONENT_ARM_DISARM:
-            self._ack(cmd, mavlink2.MAV_RESULT_UNSUPPORTED, src, addr)
-            return
-        s = self.session
-        owner = s is not None and s.owns(addr, src, link_id)
-        if s is not None and not owner:
-            what = "arm" if msg.param1 == 1.0 else "disarm"
-            self._refuse(f"{what} from another host", cmd, src, addr, now)
-            return
-        nonce = session_nonce(msg.param2)  # 0: none (NaN, Inf, out of range, fractional)
-        if msg.param1 == 1.0:
-            if not nonce:
-                self._ack(cmd, mavlink2.MAV_RESULT_DENIED, src, addr)
-                self.stats.count("arm without a session nonce")
-                return
-            if s is not None and s.nonce == nonce:  # a resent arm: same session
-                self._owner_heartbeat = now
-                self.watchdog_latched = False
-                self._ack(cmd, mavlink2.MAV_RESULT_ACCEPTED, src, addr, nonce)
-                self._send_state()
-                return
-            self._open_session(Session(addr, src, link_id, nonce), now)
-            self._ack(cmd, mavlink2.MAV_RESULT_ACCEPTED, src, addr, nonce)
-            self._send_state()
-        elif msg.param1 == 0.0:
-            if s is not None:
-                self._end_session("disarm", now)
-            self._ack(cmd, mavlink2.MAV_RESULT_ACCEPTED, src, addr, nonce)
-        else:
-            self._ack(cmd, mavlink2.MAV_RESULT_DENIED, src, addr)
-
-    def _on_state_request(self, msg: Any, addr: Address, src: tuple[int, int],
-                          link_id: int | None, now: float) -> None:
-        """``MAV_CMD_REQUEST_MESSAGE`` for the state sample (``param1`` = 115): answered
-        with an ACK and the current sample (lockstep: without stepping); in real time the
-        asker then gets every period's sample for :data:`STATE_WATCH_S`. While a session
-        is open only its owner may ask; any other message id is unsupported."""
-        cmd = msg.command
-        if msg.param1 != float(HIL_STATE_QUATERNION):
-            self._ack(cmd, mavlink2.MAV_RESULT_UNSUPPORTED, src, addr)
-            return
-        s = self.session
-        if s is not None and not s.owns(addr, src, link_id):
-            self._refuse("state request from another host", cmd, src, addr, now)
-            return
-        self._ack(cmd, mavlink2.MAV_RESULT_ACCEPTED, src, addr)
-        if s is None and not self.lockstep:
-            self._watchers[addr] = now + STATE_WATCH_S
-        self._send_state(addr)
-
-    def _open_session(self, session: Session, now: float) -> None:
-        self.session = session
-        self._watchers.clear()   # while armed, only the owner gets the state
-        self.conn.priority = session.addr   # a flood from any number of others cannot starve it
-        if self.lockstep:
-            # a lockstep session is an episode: it starts from the initial state at step 0,
-            # so consecutive runs against one server reproduce sim:
-            self.twin.reset(*self.initial_state)
-            self._answer = None
-        self.armed, self.watchdog_latched = True, False
-        self.stop_cause = "none"
-        self.command = np.zeros(2)
-        self.last_command_wall = None  # outputs are zero until the first command
-        if self.watchdog is not None:
-            self.watchdog.disarm()
-        self._owner_heartbeat = now
-        self._armed_wall = now
-        self._former = None
-        self._frozen = None
-        self.sensor_fault = False
-        for f in self.faults:
-            f.fired = False
-        self.conn.save_signing(force=True)  # an arm captured now cannot be replayed later
-        log.info("armed by %s (system %d/%d%s)", session.addr, *session.src,
-                 "" if session.link_id is None else f", signing link {session.link_id}")
-
-    def _end_session(self, cause: str, now: float) -> None:
-        s = self.session
-        if s is None:
-            return
-        self.session = None
-        self.conn.priority = None
-        if self.watchdog is not None:
-            self.watchdog.disarm()
-        self.armed = False
-        self.command = np.zeros(2)
-        self.applied = np.zeros(2)
-        if self._served_rig:
-            self.twin.disarm()   # a real rig's motors go off now, not at its watchdog
-        self.stop_cause = cause
-        self._former = (s.addr, now)
-        self.stats.stops.append({"cause": cause, "run_time_s": self.run_time(now)})
-        if cause == "disarm":
-            log.info("disarmed by its owner")
-        else:
-            log.warning("disarmed: %s", cause)
-            self._status(mavlink2.MAV_SEVERITY_CRITICAL, f"disarmed: {cause}", s.addr)
-        self._send_state()  # the former owner sees the stop at once
-        self.conn.save_signing(force=True)
-
-    def _refuse(self, reason: str, cmd: int | None, src: tuple[int, int], addr: Address,
-                now: float) -> None:
-        self.stats.refuse(reason)
-        last = self._refusal_text.get(addr)
-        if cmd is not None or last is None or now - last > _REFUSAL_TEXT_PERIOD_S:
-            self._refusal_text[addr] = now  # the reason first, so it is there at the ACK
-            self._status(mavlink2.MAV_SEVERITY_WARNING,
-                         "rig in use by another host: refused", addr)
-        if cmd is not None:
-            self._ack(cmd, mavlink2.MAV_RESULT_DENIED, src, addr, 0, progress=DENY_IN_USE)
 
     def _on_actuators(self, msg: Any, addr: Address, src: tuple[int, int],
                       link_id: int | None, now: float) -> None:
@@ -632,15 +495,6 @@ class RigServer:
                     and self.envelope.violation(meas) is not None:
                 self._end_session("envelope", time.perf_counter())
 
-    def _state_target(self) -> Address | None:
-        s = self.session
-        if s is not None:
-            return s.addr
-        f = self._former
-        if f is not None and time.perf_counter() - f[1] < _FORMER_OWNER_S:
-            return f[0]
-        return None
-
     def _send_state(self, to: Address | None = None) -> bool:
         """Send the current sample to ``to`` (default: the owner, or the former owner
         shortly after a stop, and the disarmed hosts that asked for it); True if it was
@@ -692,64 +546,15 @@ class RigServer:
             self._emit(data, addr)
         return True
 
-    def _live_watchers(self, owner: Address | None) -> list[Address]:
-        """The disarmed hosts whose state request is still fresh (expired ones dropped;
-        none while a session is open), ``owner`` left out (it gets the sample anyway)."""
-        w = self._watchers
-        if self.session is not None:
-            w.clear()
-            return []
-        now = time.perf_counter()
-        for addr in [a for a, until in w.items() if now >= until]:
-            del w[addr]
-        return [a for a in w if a != owner]
-
     def _frame_answer(self) -> bytes:
         """The datagram of :attr:`_answer` (framed again each time: a fresh sequence number
         and signing timestamp, so that a resent answer is not dropped as a replay)."""
         _, usec, q, rates, active, actuator, exact = self._answer
         return self.conn.framer().sample(usec, q, rates, active, actuator, exact)
 
-    def _sensor_faults(self, t_meas: float, meas: np.ndarray, now: float
-                       ) -> tuple[float, np.ndarray]:
-        """The measurement time and state to send, after the sensor faults due at ``now``."""
-        t = self.run_time(now)
-        for f in self.faults:
-            if t < f.at_s or (f.once and f.fired):
-                continue
-            if f.kind == "freeze":
-                if not f.fired:  # a stuck estimator: its last state (and time) from now on
-                    self._fired(f)
-                    self._frozen = (t_meas, meas.copy())
-                t_meas, meas = self._frozen
-            elif f.kind == "nan":
-                self._fired(f)
-                meas = np.full(4, np.nan)
-            elif f.kind == "glitch":
-                self._fired(f)
-                meas = meas.copy()
-                meas[0] += GLITCH_RAD
-        return t_meas, meas
-
-    def _fired(self, f: Fault) -> None:
-        f.fired = True
-        self.stats.faults.append(f.spec())
-        log.warning("injected fault: %s", f.spec())
-        if f.kind in SENSOR_FAULTS and not self.sensor_fault:
-            self.sensor_fault = True
-            if self.session is not None:
-                self._status(mavlink2.MAV_SEVERITY_CRITICAL, f"sensor fault: {f.kind}",
-                             self.session.addr)
-
     def _emit(self, data: bytes, to: Address) -> None:
         """Send one datagram (through the injected link faults, the transport's)."""
         self.conn.send_raw(data, to)
-
-    def _send_attitude(self, to: Address) -> None:
-        theta, psi, dtheta, dpsi = (float(v) for v in self.twin.measured)
-        self.conn.send(self.conn.mav.attitude_encode(
-            int(self.twin.time * 1000) & 0xFFFFFFFF, 0.0, theta, wrap_to_pi(-psi),
-            dpsi * math.sin(theta), dtheta, -dpsi * math.cos(theta)), to)
 
     def _ack(self, command: int, result: int, dest: tuple[int, int], addr: Address,
              nonce: int = 0, progress: int = 0) -> None:
@@ -759,26 +564,6 @@ class RigServer:
     def _status(self, severity: int, text: str, addr: Address) -> None:
         self._emit(self.conn.pack([self.conn.mav.statustext_encode(
             severity, f"heli2dof rig: {text}".encode()[:50])]), addr)
-
-    def _send_profile(self, msg: Any, addr: Address) -> None:
-        values = self._profile_values()
-        names = list(values)
-        if msg.get_type() == "PARAM_REQUEST_READ":
-            pid = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode()
-            pid = pid.rstrip("\x00")
-            idx = msg.param_index
-            names = [pid] if pid in values else ([names[idx]] if 0 <= idx < len(names) else [])
-        out = [self.conn.mav.param_value_encode(
-            n.encode(), float(values[n]), mavlink2.MAV_PARAM_TYPE_REAL32, len(values),
-            list(values).index(n)) for n in names]
-        if out:
-            self._emit(self.conn.pack(out), addr)
-
-    def _profile_values(self) -> dict[str, float]:
-        p = self.params
-        return dict(zip(PROFILE_PARAMS, (
-            PROFILE_VERSION, self.period, self.scale[0], self.scale[-1], self.limits[0],
-            self.limits[-1], p.pitch_min, p.pitch_max), strict=True))
 
     # ------------------------------------------------------------------ housekeeping
     def housekeeping(self, now: float) -> None:
@@ -807,21 +592,7 @@ class RigServer:
             if self.armed and now - self._owner_heartbeat > self.owner_loss_s:
                 log.warning("no message from the owner for %.2f s", now - self._owner_heartbeat)
                 self._end_session("owner-lost", now)
-        peers = self._peers
-        if peers and now >= self._next_expiry:   # a few times a second, not every step
-            self._next_expiry = now + _PEER_EXPIRY_CHECK_S
-            for addr, seen in list(peers.items()):
-                if now - seen > _PEER_EXPIRY_S:
-                    del peers[addr]
-        if now >= self._next_heartbeat:
-            self._next_heartbeat = now + HEARTBEAT_PERIOD_S
-            self._send_heartbeat()
-        if now >= self._next_attitude:
-            self._next_attitude = now + 1.0 / _ATTITUDE_RATE_HZ
-            owner = None if self.session is None else self.session.addr
-            for addr in list(peers):
-                if addr != owner:
-                    self._send_attitude(addr)
+        self._beacons(now)
 
     def _watchdog_latch(self, age: float) -> None:
         """The trip itself (on the watchdog thread): flags and zero outputs only."""
@@ -840,27 +611,3 @@ class RigServer:
             self._status(mavlink2.MAV_SEVERITY_CRITICAL, "watchdog: outputs latched at zero",
                          self.session.addr)
 
-    def _send_heartbeat(self) -> None:
-        base = (mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavlink2.MAV_MODE_FLAG_HIL_ENABLED
-                | (mavlink2.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0))
-        custom = ((CUSTOM_MODE_LOCKSTEP if self.lockstep else 0)
-                  | (CUSTOM_MODE_EXACT if self.exact else 0)
-                  | (CUSTOM_MODE_WATCHDOG if self.watchdog_latched else 0))
-        status = mavlink2.MAV_STATE_ACTIVE if self.armed else mavlink2.MAV_STATE_STANDBY
-        data = self.conn.pack([self.conn.mav.heartbeat_encode(
-            mavlink2.MAV_TYPE_HELICOPTER, mavlink2.MAV_AUTOPILOT_GENERIC, base, custom,
-            status, 3)])
-        targets = list(self._peers)
-        if self.conn.spec.kind in ("udpout", "tcp", "serial"):
-            targets = [self.conn.transport.remote] if hasattr(self.conn.transport, "remote") \
-                else [self.conn.transport.device]
-        for addr in targets:
-            self._emit(data, addr)
-
-    def _note_peer(self, addr: Address, now: float) -> None:
-        if addr is None:
-            return
-        new = addr not in self._peers
-        self._peers[addr] = now
-        if new:
-            self._next_heartbeat = 0.0  # greet a new peer at once
