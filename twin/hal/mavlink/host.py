@@ -699,11 +699,11 @@ class MavlinkRig(SampleChecks, ProfileCheck, RigBase):
             d = ex.data          # float32 [hi(13), mid(13), lo(13)]: joined as
             n = EXACT_DOUBLES        # (hi + mid) + lo, the sign of a zero from hi, in C
             hi = d[:n]
-            v = np.array(list(map(copysign, map(add, map(add, hi, d[n:2 * n]),
-                                                d[2 * n:3 * n]), hi)))
-            t, state, tau, true_state = float(v[0]), v[1:5], v[5:7], v[9:13]
-            amp = (float(v[7]), float(v[8]))
-            psi = float(v[2])
+            j = list(map(copysign, map(add, map(add, hi, d[n:2 * n]), d[2 * n:3 * n]), hi))
+            v = np.array(j)   # the arrays are views of it; the scalars Python's floats
+            t, state, tau, true_state = j[0], v[1:5], v[5:7], v[9:13]
+            amp = (j[7], j[8])
+            psi = j[2]
         else:
             t = time_usec * 1e-6
             pitch, yaw = quaternion_to_pitch_yaw(np.asarray(hsq.attitude_quaternion))
