@@ -364,7 +364,7 @@ def stored_blocks(blocks: dict[str, np.ndarray], layout: Layout, recipe: Recipe,
     rows (:func:`~twin.recording.display.logged_layout`). An entity that keeps every column
     of its block in order is passed on as it is; the others are gathered into ``buffer``
     (flat float64 of at least :func:`stored_width` values a row; default: new), one after
-    the other, one ``np.take`` per run of columns from one block."""
+    the other, one slice copy per run of adjacent columns of one block."""
     shown = display_keys(recipe)
     n = len(next(iter(blocks.values()))) if blocks else 0
     if buffer is None:
@@ -386,12 +386,13 @@ def stored_blocks(blocks: dict[str, np.ndarray], layout: Layout, recipe: Recipe,
         block = buffer[offset:offset + n * len(cols)].reshape(n, len(cols))
         offset += n * len(cols)
         c = 0
-        while c < len(cols):           # runs of columns of one source block
-            d = c + 1
-            while d < len(cols) and cols[d][0] == cols[c][0]:
+        while c < len(cols):           # runs of adjacent columns of one source block
+            (source, j), d = cols[c], c + 1
+            while d < len(cols) and cols[d] == (source, j + d - c):
                 d += 1
-            np.take(blocks[cols[c][0]], [j for _, j in cols[c:d]], axis=1, out=block[:, c:d],
-                    mode="clip")
+            # a strided slice copy: np.take into a slice of the block (not contiguous)
+            # buffers through a temporary, several times the cost
+            block[:, c:d] = blocks[source][:, j:j + d - c]
             c = d
         out[entity] = block
     return out
