@@ -340,7 +340,9 @@ def test_sigterm_and_sighup_stop_like_ctrl_c(tmp_path):
 
         written = json.loads(summary.read_text())
         assert written["stop_signal"] == sig.name and written["stop_reason"] == "interrupted"
-        assert 0 < rec.n == written["steps"] == rec.outcome["steps"] < 120_000
+        counts = (rec.n, written["steps"], (rec.outcome or {}).get("steps"))
+        assert 0 < counts[0] == counts[1] == counts[2] < 120_000, (
+            f"{sig.name}: rows, summary steps, recorded outcome steps {counts}; {err[-2000:]}")
         np.testing.assert_array_equal(rec.steps, np.arange(rec.n))
 
 

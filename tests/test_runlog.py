@@ -184,11 +184,12 @@ def test_a_streamed_run_holds_a_few_chunks_and_sums_the_same_figures(monkeypatch
     lg = kept.log
     n = lg.n
     whole = runlog_mod.RunLog(n)
-    pieces = [*lg._sealed, (lg._first, lg._cur, n - lg._first)]
+    first, cur = lg._at
+    pieces = [*lg._sealed, (first, cur, n - first)]
     assert len(pieces) == 12
     for first, block, rows in pieces:
         whole.rows[first:first + rows] = block.rows[:rows]
-    whole.rows[n] = lg._cur.rows[n - lg._first]
+    whole.rows[n] = cur.rows[n - first]
     np.testing.assert_array_equal(lg.rows[:n + 1], whole.rows[:n + 1])
     assert len(lg._sealed) == 1   # assembled: one copy of the run, not two
     assert np.all(np.isfinite(lg.tau[:n - 1]))
@@ -291,3 +292,99 @@ def test_a_step_outside_the_log_is_refused(rng):
             lg.put_step(k, 0.0, sample, ref, ControlOutput(parts["u_d"]), parts["u_sent"],
                         0.0, 0.0)
     assert lg.n == 0 and np.all(np.isnan(lg.rows))
+
+
+def _interrupt_at_line(j: int, armed: list[bool]):
+    """A trace function that raises KeyboardInterrupt (what a stop signal raises) at the
+    ``j``-th line run in twin/run/ code once ``armed[0]`` is set; ``fired`` says where.
+
+    The line events of ``with`` statements are skipped: a trace function sees the line
+    again when the block exits, before the context manager's exit call, where raising would
+    leak the lock; a signal's handler runs at the interpreter's own checks (calls, loops),
+    which fall inside the block or after that call, never between."""
+    import linecache
+    import sys
+
+    import twin.run.runlog as runlog_mod
+
+    folder = runlog_mod.__file__.rsplit("/", 1)[0]
+    count, fired = [0], []
+
+    def local(frame, event, arg):
+        if (event == "line" and armed[0] and not fired and not linecache.getline(
+                frame.f_code.co_filename, frame.f_lineno).lstrip().startswith("with ")):
+            count[0] += 1
+            if count[0] == j:
+                fired.append((frame.f_code.co_name, frame.f_lineno))
+                raise KeyboardInterrupt
+        return local
+
+    def glob(frame, event, arg):
+        return local if frame.f_code.co_filename.startswith(folder) else None
+
+    return glob, fired, sys.settrace
+
+
+@pytest.mark.parametrize("keep", [False, True])
+def test_a_stop_signal_on_any_line_of_a_chunk_roll_loses_and_double_counts_nothing(keep):
+    """A stop signal raises KeyboardInterrupt between any two bytecodes of the main thread,
+    so also inside the run log's chunk roll. Raised at every line the roll (and what it
+    calls in twin/run/) runs in turn: the log still holds exactly the rows stored before,
+    its figures count each of them once, and the final tau lands after the last one
+    (issue 24: CI's SIGTERM run summed a chunk twice: 'steps' 8192 against 4096 rows)."""
+    from twin.run.runlog import _TAU_COLS, RunFigures, StreamingRunLog
+
+    how = {"period": 1e-3, "stopped_early": True, "stop_reason": "interrupted",
+           "breached": False, "wall_s": 0.0}
+    k_a, c, n = np.array([0.1, 0.1]), 4, 8            # the stop comes in step n's roll
+    rng = np.random.default_rng(3)
+    steps = [_step(rng, k) for k in range(n + 1)]
+    ref_log = RunLog(n)
+    for k, (parts, sample, ref) in enumerate(steps[:n]):
+        ref_log.put_step(k, 0.1 * k, sample, ref, ControlOutput(parts["u_d"]),
+                         parts["u_sent"], 0.0, 0.0)
+    final = steps[n][1].tau       # the stop's last read reports the last period's tau
+    ref_log.set_final_tau(final)
+    expect = RunFigures(k_a)
+    expect.add(ref_log, 0, n, 0)
+    fired_at = set()
+    for j in range(1, 10_000):
+        lg = StreamingRunLog(k_a, chunk_rows=c, keep=keep)
+        reader = lg.attach()
+        armed = [False]
+        tracer, fired, settrace = _interrupt_at_line(j, armed)
+        settrace(tracer)
+        try:
+            for k, (parts, sample, ref) in enumerate(steps):
+                armed[0] = k == n
+                lg.put_step(k, 0.1 * k, sample, ref, ControlOutput(parts["u_d"]),
+                            parts["u_sent"], 0.0, 0.0)
+        except KeyboardInterrupt:
+            pass
+        finally:
+            settrace(None)
+        if not fired:
+            break                                    # every line of the roll was tried
+        where = f"stop at {fired[0]}"
+        fired_at.add(fired[0][0])
+        assert lg.n == n, where
+        lg.set_final_tau(final)
+        figs = lg.figures(k_a)
+        assert figs.rows == n and figs.after.steps[0] == expect.after.steps[0] == n, where
+        got, want = figs.after.summary(0, **how), expect.after.summary(0, **how)
+        assert got.keys() == want.keys(), where
+        for key, value in want.items():   # to rounding: block sums against one sum
+            if isinstance(value, str | bool | None):
+                assert got[key] == value, f"{where}: {key}"
+            else:
+                np.testing.assert_allclose(got[key], value, rtol=1e-12,
+                                           err_msg=f"{where}: {key}")
+        block, first = lg.gather(0, n)
+        np.testing.assert_array_equal(block.rows[first:first + n], ref_log.rows[:n],
+                                      err_msg=where)
+        np.testing.assert_array_equal(block.seq[first:first + n], ref_log.seq[:n])
+        if keep:
+            np.testing.assert_array_equal(lg.rows[:n], ref_log.rows[:n], err_msg=where)
+            np.testing.assert_array_equal(lg.rows[n, _TAU_COLS], final, err_msg=where)
+        lg.detach(reader)
+    assert {"_roll", "add"} <= fired_at, fired_at    # the figures' sum was interrupted too

@@ -24,6 +24,7 @@ value read at step ``k + 1``.
 
 from __future__ import annotations
 
+import copy
 import math
 import struct
 import threading
@@ -451,8 +452,9 @@ class StreamingRunLog:
         self._figures = None if k_a is None else RunFigures(k_a)
         self._lock = threading.Lock()
         self._released = threading.Condition(self._lock)
-        self._first = 0                      # the run's row of the current chunk's row 0
-        self._cur = RunLog(self.chunk_rows)
+        #: (the run's row of the current chunk's row 0, the current chunk): one attribute,
+        #: so that a roll commits in one store (a stop signal may land on any bytecode)
+        self._at: tuple[int, RunLog] = (0, RunLog(self.chunk_rows))
         #: sealed blocks: (the run's row of their row 0, block, rows held)
         self._sealed: list[tuple[int, RunLog, int]] = []
         self._readers: dict[int, int] = {}   # reader -> rows it released
@@ -462,7 +464,7 @@ class StreamingRunLog:
     @property
     def rotor_speed_measured(self) -> bool:
         """Some sample carried measured rotor speeds (the flag is carried into new chunks)."""
-        return self._cur.rotor_speed_measured
+        return self._at[1].rotor_speed_measured
 
     @property
     def held_chunks(self) -> int:
@@ -473,39 +475,53 @@ class StreamingRunLog:
                  out: ControlOutput, u_sent: np.ndarray, compute_s: float,
                  period_s: float) -> None:
         """Store step ``k`` (see :meth:`RunLog.put_step`); ``k`` follows the last one."""
-        i = k - self._first
+        first, cur = self._at
+        i = k - first
         if i >= self.chunk_rows:
             self._roll(k, sample)
+            first, cur = self._at
             i = 0
-        self._cur.put_step(i, t, sample, ref, out, u_sent, compute_s, period_s)
+        cur.put_step(i, t, sample, ref, out, u_sent, compute_s, period_s)
         self.n = k + 1
 
     def put_diagnostics(self, k: int, diagnostics: dict[str, object]) -> None:
         """Store step ``k``'s diagnostics (``k`` in the current chunk)."""
-        self._cur.put_diagnostics(k - self._first, diagnostics)
+        first, cur = self._at
+        cur.put_diagnostics(k - first, diagnostics)
 
     def flag(self, name: str) -> np.ndarray:
         """The current chunk's boolean array of flag ``name`` (created on first use)."""
-        return self._cur.flag(name)
+        return self._at[1].flag(name)
 
     def set_final_tau(self, tau: np.ndarray) -> None:
         """The ``tau`` applied during the last stored period (read after the stop)."""
-        self._cur.rows[self.n - self._first, _TAU_COLS] = tau
+        first, cur = self._at
+        cur.rows[self.n - first, _TAU_COLS] = tau
         self._whole = None
 
     def _roll(self, k: int, sample: StateSample) -> None:
+        """Seal the full current chunk and start a new one at step ``k``.
+
+        A stop signal (:class:`KeyboardInterrupt`) may land on any line of it: the new
+        state is built aside and committed by single stores, the figures first (with the
+        sealed rows) and then the current chunk, so that whichever store the stop
+        precedes, the log's rows, figures and ``n`` still agree (the figures skip the rows
+        they hold, the current-chunk lookups find the sealed chunk).
+        """
         c = self.chunk_rows
-        if k != self._first + c:
+        first, old = self._at
+        if k != first + c:
             raise ValueError(f"run log: step {k} after step {self.n - 1} (steps go in order)")
-        old = self._cur
         old.rows[c, _TAU_COLS] = sample.tau      # the last row's tau, reported now
         new = RunLog(c)
         new._adopt_layout(old)
         if self._figures is not None:
-            self._figures.add(old, 0, c, self._first)
+            figures = copy.deepcopy(self._figures)   # a half-added block is never seen
+            figures.add(old, 0, c, first)
+            self._figures = figures
         with self._lock:
-            self._sealed.append((self._first, old, c))
-            self._cur, self._first = new, k
+            self._sealed.append((first, old, c))
+            self._at = (k, new)
             self._drop()
             # backpressure: a writer faster than its readers (a lockstep twin stepping far
             # above real time) waits for them rather than hold ever more chunks
@@ -517,7 +533,7 @@ class StreamingRunLog:
         """Forget sealed chunks nobody needs (not kept, released by every reader)."""
         if self.keep:
             return
-        done = min(self._readers.values(), default=self._first)
+        done = min(self._readers.values(), default=self._at[0])
         while self._sealed and self._sealed[0][0] + self._sealed[0][2] <= done:
             self._sealed.pop(0)
 
@@ -555,8 +571,9 @@ class StreamingRunLog:
             If row ``lo`` was dropped (released by every reader, not kept).
         """
         with self._lock:
-            if lo >= self._first:
-                return self._cur, self._first, hi
+            first, cur = self._at
+            if lo >= first:
+                return cur, first, hi
             for first, block, rows in self._sealed:
                 if first <= lo < first + rows:
                     return block, first, min(hi, first + rows)
@@ -599,10 +616,9 @@ class StreamingRunLog:
         # rows than the split marked at its start)
         if (figs is not None and min(figs.split, self.n) == min(int(split), self.n)
                 and figs.k_a.shape == k_a.shape and np.array_equal(figs.k_a, k_a)):
-            import copy
-
             figs = copy.deepcopy(figs)
-            figs.add(self._cur, figs.rows - self._first, self.n - self._first, self._first)
+            first, cur = self._at
+            figs.add(cur, figs.rows - first, self.n - first, first)
             return figs
         if not self.keep:
             raise RunLogStreamed(
@@ -637,14 +653,16 @@ class StreamingRunLog:
         with self._lock:
             if self._whole is not None and self._whole[0] == self.n:
                 return self._whole[1]
-            n, first = self.n, self._first
-            pieces = [*self._sealed, (first, self._cur, n - first)]
+            n, (first, cur) = self.n, self._at
+            # a stop between a roll's two stores leaves the sealed chunk current too
+            sealed = [p for p in self._sealed if p[0] < first]
+            pieces = [*sealed, (first, cur, n - first)]
             whole = RunLog(n)
             for start, block, rows in pieces:
                 whole.rows[start:start + rows] = block.rows[:rows]
                 whole.seq[start:start + rows] = block.seq[:rows]
-            whole.rows[n] = self._cur.rows[n - first]     # the last row's tau
-            whole.rotor_speed_measured = self._cur.rotor_speed_measured
+            whole.rows[n] = cur.rows[n - first]     # the last row's tau
+            whole.rotor_speed_measured = cur.rotor_speed_measured
             _assemble_named(whole, pieces, "flags")
             layouts = {id(b._packed_layout) for _, b, _ in pieces}
             layout = pieces[-1][1]._packed_layout
