@@ -3,7 +3,9 @@
 The fit simulates every log on the twin's own model (:class:`~.simulate.LogSimulator`)
 and minimises the normalised angle error with ``scipy.optimize.least_squares`` (trust
 region reflective, box bounds). The Jacobian is a forward difference whose perturbed
-parameter sets run in one batched ``mujoco.rollout`` call per log.
+parameter sets run in one batched ``mujoco.rollout`` call per log (on a physical base, the
+whole logs' first refit runs its columns and their base point at half the twin's physics
+steps, its residual at the twin's own: :class:`_Problem`).
 
 Residual
     For each log and measured axis, ``(y_sim - y) / ||y - mean(y)||``: the objective is
@@ -346,10 +348,15 @@ class _Problem:
     """Residuals and batched Jacobians of a set of logs over a chosen parameter vector."""
 
     def __init__(self, logs: Sequence[ExperimentLog], base: HeliParams, backlash: bool,
-                 names: Sequence[str], fixed: HeliParams, substeps: int | None = None) -> None:
+                 names: Sequence[str], fixed: HeliParams, substeps: int | None = None,
+                 jac_substeps: int | None = None) -> None:
         self.logs = list(logs)
         self.sims = [LogSimulator(lg, backlash=backlash, substeps=substeps)
                      for lg in self.logs]
+        #: the Jacobian's own simulators, ``jac_substeps`` physics steps per sample (its
+        #: columns and their base point at a coarser step; None: those of the residual)
+        self.jac_sims = None if jac_substeps is None or jac_substeps == substeps else [
+            LogSimulator(lg, backlash=backlash, substeps=jac_substeps) for lg in self.logs]
         self.names = list(names)
         self.fixed = fixed
         self.scale = _scale(self.names, base)
@@ -357,6 +364,7 @@ class _Problem:
         self.lo, self.hi = lo_hi[:, 0] / self.scale, lo_hi[:, 1] / self.scale
         self.nfev = 0
         self._cache: tuple[bytes, np.ndarray] | None = None
+        self._jac_cache: tuple[bytes, np.ndarray] | None = None
         self.weights = []
         for lg in self.logs:
             w: dict[int | tuple[str, int], float] = {}
@@ -386,8 +394,10 @@ class _Problem:
                 parts.append(w * (sim[:, ax] - lg.y[:, ax]))
         return np.concatenate(parts)
 
-    def residual_batch(self, xs: Sequence[np.ndarray]) -> np.ndarray:
-        """(K, R) residuals of K scaled parameter vectors (one rollout call per log)."""
+    def residual_batch(self, xs: Sequence[np.ndarray],
+                       sims: Sequence[LogSimulator] | None = None) -> np.ndarray:
+        """(K, R) residuals of K scaled parameter vectors (one rollout call per log, on
+        ``sims``, default :attr:`sims`)."""
         params = []
         for x in xs:
             try:
@@ -396,7 +406,7 @@ class _Problem:
                 params.append(None)
         ok = [p for p in params if p is not None]
         rows = []
-        for i, sim in enumerate(self.sims):
+        for i, sim in enumerate(sims or self.sims):
             out = sim.run(ok)
             sp = sim.speeds
             rows.append([self._residual_of(i, o, None if sp is None else sp[j])
@@ -416,7 +426,13 @@ class _Problem:
         return r
 
     def jac(self, x: np.ndarray) -> np.ndarray:
-        r0 = self.fun(x)
+        """Forward differences, all columns in one batch. With :attr:`jac_sims` the columns
+        and their base point run at the coarser step (half the physics of the columns; the
+        residual itself stays at the twin's step), in one batch too. The last one is kept
+        (:meth:`LogFit.hold_unexcited` hands its problem to the refit)."""
+        key = x.tobytes()
+        if self._jac_cache is not None and self._jac_cache[0] == key:
+            return self._jac_cache[1].copy()
         steps = FD_STEP * np.maximum(np.abs(x), 0.1)
         xs = []
         for j, h in enumerate(steps):
@@ -424,11 +440,20 @@ class _Problem:
             # step inward at the upper bound so the perturbed point stays feasible
             xj[j] = x[j] + h if x[j] + h <= self.hi[j] else x[j] - h
             xs.append(xj)
-        rs = self.residual_batch(xs)
+        rs = None
+        if self.jac_sims is not None:
+            both = self.residual_batch([x, *xs], self.jac_sims)
+            r0, rs = both[0], both[1:]
+            if not np.isfinite(r0).all():       # the coarse step fails where the twin's not
+                rs = None
+        if rs is None:
+            r0 = self.fun(x)
+            rs = self.residual_batch(xs)
         jac = np.empty((len(r0), len(x)))
         for j, xj in enumerate(xs):
             d = xj[j] - x[j]
             jac[:, j] = (rs[j] - r0) / d if np.isfinite(rs[j]).all() else 0.0
+        self._jac_cache = (key, jac.copy())
         return jac
 
     def solve(self, x0: np.ndarray, max_nfev: int) -> least_squares:
@@ -607,6 +632,9 @@ class LogFit:
         #: the whole-log refit and the budgets run at the twin's own), else the twin's
         self.coarse = (max(1, base.physics_substeps // 2)
                        if getattr(base, "physical", False) else None)
+        #: the same for the whole logs' Jacobian columns (and their base point) on a
+        #: physical base: their residual stays at the twin's step (:class:`_Problem`)
+        self.jac_coarse = self.coarse
 
     # ------------------------------------------------------------------ the parameters
     def select(self, fit: Sequence[str] | None) -> _Selection:
@@ -683,10 +711,13 @@ class LogFit:
         return _State(names, best, coarse.params_at(best.x))
 
     def refit(self, data: Sequence[ExperimentLog], names: list[str], start: HeliParams,
-              budget: int) -> tuple[object, HeliParams]:
-        """Solve for ``names`` on ``data`` from ``start`` within ``budget`` evaluations."""
-        problem = _Problem(data, self.base, self.backlash, names, start,
-                           self.coarse if data is self.short else None)
+              budget: int, problem: _Problem | None = None) -> tuple[object, HeliParams]:
+        """Solve for ``names`` on ``data`` from ``start`` within ``budget`` evaluations
+        (on ``problem``, whose cached residual and Jacobian at ``start`` are reused, if
+        given)."""
+        problem = problem or _Problem(data, self.base, self.backlash, names, start,
+                                      self.coarse if data is self.short else None,
+                                      None if data is self.short else self.jac_coarse)
         sol = problem.solve(problem.x_of(start), max_nfev=budget)
         self.nfev += problem.nfev
         return sol, problem.params_at(sol.x)
@@ -762,6 +793,29 @@ class LogFit:
             return {held}
         return set()
 
+    def hold_unexcited(self, state: _State) -> tuple[_State, _Problem | None]:
+        """Before the whole logs' refit: hold what the whole logs do not excite (the test of
+        :meth:`tie_round`, on the Jacobian at the windows' result), so that no column of it
+        is computed in every iteration of that refit, nor a refit repeated after it is held
+        there. Returns the state (those held at base) and, if none is held, the problem
+        whose residual and Jacobian at that state the refit reuses."""
+        names = state.names
+        problem = _Problem(self.logs, self.base, self.backlash, names, state.current,
+                           jac_substeps=self.jac_coarse)
+        x = problem.x_of(state.current)
+        jac = problem.jac(x)
+        effect = _excitation(jac, _segments(self.logs),
+                             _excitation_steps(names, x, self.base))
+        dead = [n for n, e in zip(names, effect, strict=True) if e < EXCITATION_MIN_FIT]
+        if not dead or len(dead) == len(names):
+            return state, problem           # (the refit counts its evaluations)
+        self.nfev += problem.nfev
+        self.ties.extend(Tie(n, (), "the logs do not excite it: moving it by "
+                                f"{100 * EXCITATION_STEP:.0f} % changes no log's fit by "
+                                f"{EXCITATION_MIN_FIT:g} %") for n in dead)
+        start = state.current.replace(**{n: float(getattr(self.base, n)) for n in dead})
+        return _State([n for n in names if n not in dead], state.sol, start), None
+
     def tie_rounds(self, state: _State, data: Sequence[ExperimentLog], budget: int) -> _State:
         """Test collinearity, tie, refit, until the fitted set is identifiable. A hold that
         spoils the fit (the base value of the held parameter is too far off for the others
@@ -816,14 +870,27 @@ class LogFit:
         wall0 = time.perf_counter()
         quarter = max(3, self.max_nfev // 4)
         # the physical twin's whole logs cost a Python-stepped batch per evaluation: there
-        # the windows do the searching, and the whole logs get half the budget for the
-        # refit and a quarter for each refit after a tie
+        # the windows do the searching; on the whole logs, what they do not excite is held
+        # first, a refit of half the budget takes Jacobian columns at the coarse step, a
+        # second of a quarter (a fresh trust region) the twin's step, and each refit after
+        # a tie gets a quarter (docs/calibration.md section 10)
         physical = getattr(self.base, "physical", False)
         state = self.best_start()
         state = self.tie_rounds(state, self.short, quarter)
         if state.names:
             budget = max(3, self.max_nfev // 2) if physical else self.max_nfev
-            sol, current = self.refit(self.logs, state.names, state.current, budget)
+            problem = None
+            if physical:
+                state, problem = self.hold_unexcited(state)
+            sol, current = self.refit(self.logs, state.names, state.current, budget, problem)
+            if physical:
+                # a second refit from there, in a fresh trust region and with the columns at
+                # the twin's step: the refit a tie round made after the first when it held
+                # what the whole logs do not excite (now held before it), whose restart the
+                # fit needs
+                sol, current = self.refit(self.logs, state.names, current, quarter,
+                                          _Problem(self.logs, self.base, self.backlash,
+                                                   state.names, current))
             state = _State(state.names, sol, current)
         state = self.tie_rounds(state, self.logs, quarter if physical else self.max_nfev)
         state = _State(state.names, state.sol, self.mirror(state))

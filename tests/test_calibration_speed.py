@@ -1,0 +1,69 @@
+"""The physical fit's cheaper whole-log phase (docs/calibration.md section 10): its Jacobian
+columns at the coarser step agree with the twin's step to first order while its residual
+stays the twin's, and what the whole logs do not excite is held before their refit (no
+column of it in that refit, no second refit after a tie round holds it)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from twin.calibration.fit import LogFit, _Problem, _State
+from twin.calibration.logs import ExperimentLog
+from twin.plant.params import PRESETS
+from twin.plant.twin import Twin
+
+AERO = PRESETS["quanser-aero"]
+
+
+def _log() -> ExperimentLog:
+    """3 s of both axes free: 10 V main from 0.1 s, 8 V tail from 1.5 s (never reversed)."""
+    u = np.zeros((1500, 2))
+    u[50:, 0] = 10.0
+    u[750:, 1] = 8.0
+    tw = Twin(AERO)
+    tw.reset(0.0, 0.0)
+    y = np.empty((len(u), 2))
+    for k, uk in enumerate(u):
+        y[k] = tw.state[:2]
+        tw.step(uk)
+    return ExperimentLog(Path("free.log"), np.arange(len(u)) * AERO.control_period, u, y,
+                         None)
+
+
+NAMES = ["Dp", "thrust_pitch", "drag_pitch", "thrust_yaw", "Jy"]
+
+
+def test_coarse_jacobian_columns_match_the_twin_s_step_and_the_residual_is_the_twin_s() -> None:
+    lg = _log()
+    start = AERO.replace(Dp=1.3 * AERO.Dp, thrust_yaw=0.8 * AERO.thrust_yaw)
+    fine = _Problem([lg], AERO, True, NAMES, start)
+    coarse = _Problem([lg], AERO, True, NAMES, start, jac_substeps=1)
+    assert AERO.physics_substeps == 2 and coarse.jac_sims is not None
+    x = fine.x_of(start)
+    assert np.array_equal(coarse.fun(x), fine.fun(x))          # the twin's own step
+    jf, jc = fine.jac(x), coarse.jac(x)
+    rel = np.linalg.norm(jc - jf, axis=0) / np.linalg.norm(jf, axis=0)
+    assert rel.max() < 0.05, dict(zip(NAMES, rel, strict=True))
+    before = coarse.nfev
+    assert np.array_equal(coarse.jac(x), jc) and coarse.nfev == before     # kept
+
+
+def test_what_the_whole_logs_do_not_excite_is_held_before_their_refit() -> None:
+    lg = _log()
+    fit = LogFit([lg], AERO, starts=1)
+    names = [*NAMES, "thrust_reverse_pitch", "thrust_reverse_yaw"]
+    moved = AERO.replace(thrust_reverse_pitch=1.2)      # a value the windows left
+    state, problem = fit.hold_unexcited(_State(names, None, moved))
+    assert problem is None and state.names == NAMES
+    assert state.current.thrust_reverse_pitch == AERO.thrust_reverse_pitch   # at base
+    held = {t.held: t for t in fit.ties}
+    assert set(held) == {"thrust_reverse_pitch", "thrust_reverse_yaw"}
+    assert all("do not excite" in t.reason and not t.with_ for t in held.values())
+    # nothing left to hold: the problem (its Jacobian at the state) is reused by the refit
+    again, problem = fit.hold_unexcited(state)
+    assert again.names == NAMES and problem is not None
+    n = problem.nfev
+    problem.jac(problem.x_of(state.current))
+    assert problem.nfev == n
