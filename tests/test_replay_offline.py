@@ -171,6 +171,36 @@ def test_a_streamed_recording_is_the_loaded_one_in_batches(small_chunks):
                                       rec.signals[name], err_msg=name)
 
 
+def test_a_whole_and_a_streamed_recording_share_one_definition_of_their_counts():
+    """``n`` and ``signal_names`` are written once, for both forms (they were two copies)."""
+    from twin.recording.replay import Recording, RecordingStream
+
+    for name in ("n", "signal_names"):
+        assert getattr(Recording, name) is getattr(RecordingStream, name), name
+        assert name not in vars(Recording) and name not in vars(RecordingStream), name
+
+
+def test_the_step_set_is_built_without_numpys_hashing_unique(small_chunks, monkeypatch):
+    """numpy 2.4's np.unique hashes integers, about 100 times slower than a sort here: on a
+    600 s run it was most of an export's time (whole 55 s, streamed 45 s; 33 s and 23 s
+    without it). Reading and streaming a recording, in step order or shuffled, uses none."""
+    from twin.recording import replay
+
+    rec = load_recording(small_chunks)
+    rng = np.random.default_rng(1)
+    for steps in (np.arange(5), np.array([], dtype=np.int64), rng.integers(0, 50, 200),
+                  np.concatenate([np.arange(100)] * 3), np.array([7])):
+        np.testing.assert_array_equal(replay.sorted_unique(steps), np.unique(steps))
+
+    def refused(*args, **kwargs):
+        raise AssertionError("np.unique called")
+
+    monkeypatch.setattr(np, "unique", refused)
+    np.testing.assert_array_equal(load_recording(small_chunks).steps, rec.steps)
+    with stream_recording(small_chunks) as stream:
+        np.testing.assert_array_equal(stream.steps, rec.steps)
+
+
 def test_in_step_order_a_stream_holds_one_batch_at_a_time(run, tmp_path):
     path = rechunked(run[0], tmp_path / "run.rrd", 100, shuffle=False)
     with stream_recording(path) as stream:

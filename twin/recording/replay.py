@@ -76,8 +76,28 @@ _SCALARS = "Scalars:scalars"
 _TIME_ENTITY = "/loop"
 
 
+class _RecordedRun:
+    """What a recording read whole (:class:`Recording`) and one streamed
+    (:class:`RecordingStream`) both say from the same two fields: ``steps`` (the recorded
+    control steps) and ``layout`` (entity path -> series keys)."""
+
+    steps: np.ndarray
+    layout: dict[str, tuple[str, ...]]
+
+    @property
+    def n(self) -> int:
+        """Number of recorded steps."""
+        return int(len(self.steps))
+
+    @property
+    def signal_names(self) -> list[str]:
+        """``<entity>:<key>`` of every signal, in layout order."""
+        return list(dict.fromkeys(column_name(e, k) for e, keys in self.layout.items()
+                                  for k in keys))
+
+
 @dataclass
-class Recording:
+class Recording(_RecordedRun):
     """A heli2dof recording read back from an ``.rrd`` file.
 
     Attributes
@@ -113,16 +133,6 @@ class Recording:
     layout: dict[str, tuple[str, ...]] = field(default_factory=dict)
     signals: dict[str, np.ndarray] = field(default_factory=dict)
     unfinished: bool = False
-
-    @property
-    def n(self) -> int:
-        """Number of recorded steps."""
-        return int(len(self.steps))
-
-    @property
-    def signal_names(self) -> list[str]:
-        """``<entity>:<key>`` of every signal, in layout order."""
-        return list(self.signals)
 
     def signal(self, name: str) -> np.ndarray:
         """The series ``<entity>:<key>``; all-NaN if the recording lacks it."""
@@ -436,6 +446,17 @@ def _decode(path: Path, store: Any, chunks: list[Any]) -> Recording:
 EXPORT_ROWS = 1 << 16
 
 
+def sorted_unique(steps: np.ndarray) -> np.ndarray:
+    """``np.unique(steps)`` of an integer array, by a sort (the writer's chunks come sorted:
+    returned as they are). numpy 2.4's ``np.unique`` hashes integers first, about 100 times
+    slower here (450k steps: 0.98 s against 8.5 ms), and the step sets of a long recording
+    were most of a read's time."""
+    if len(steps) < 2 or bool(np.all(steps[1:] > steps[:-1])):
+        return steps
+    ordered = np.sort(steps)
+    return ordered[np.concatenate(([True], ordered[1:] != ordered[:-1]))]
+
+
 class _StepUnion:
     """The sorted union of many step arrays, merged in amortised O(N log N)."""
 
@@ -452,7 +473,7 @@ class _StepUnion:
 
     def _merge(self) -> None:
         if self._pending:
-            self._merged = np.unique(np.concatenate([self._merged, *self._pending]))
+            self._merged = sorted_unique(np.concatenate([self._merged, *self._pending]))
             self._pending, self._pending_n = [], 0
 
     def result(self) -> np.ndarray:
@@ -461,7 +482,7 @@ class _StepUnion:
 
 
 @dataclass
-class RecordingStream:
+class RecordingStream(_RecordedRun):
     """A heli2dof recording as two passes over its chunks, one chunk in memory at a time.
 
     :meth:`scan` (the first pass) reads the metadata, the layout and the set of recorded
@@ -490,17 +511,6 @@ class RecordingStream:
     #: k_a [pitch, yaw] the derived series are rebuilt with (None: a /2 file stores them)
     k_a: tuple[float, float] | None = None
 
-    @property
-    def n(self) -> int:
-        """Number of recorded steps."""
-        return int(len(self.steps))
-
-    @property
-    def signal_names(self) -> list[str]:
-        """``<entity>:<key>`` of every signal, in layout order."""
-        return list(dict.fromkeys(column_name(e, k) for e, keys in self.layout.items()
-                                  for k in keys))
-
     @classmethod
     def scan(cls, path: Path, store: Any, chunks: Callable[[], Iterator[Any]]
              ) -> RecordingStream:
@@ -519,7 +529,7 @@ class RecordingStream:
             if _SCALARS not in names or STEP not in names:
                 continue
             steps = rb.column(STEP).to_numpy(zero_copy_only=False).astype(np.int64)
-            union.add(np.unique(steps))
+            union.add(sorted_unique(steps))
             lows.append(int(steps.min()) if len(steps) else np.iinfo(np.int64).max)
             widths.append((chunk.entity_path,
                            _scalar_width(_scalar_column(rb, path, chunk.entity_path))))
