@@ -237,38 +237,7 @@ def _build_rotors(spec: mujoco.MjSpec, params: HeliParams) -> None:
         ("tail_rotor", "yaw", [-params.rotor_arm_yaw, 0.0, 0.0], -1.0),
     )
     for rotor, ch, pos, thrust_sign in rotors:
-        inertia = getattr(params, f"rotor_inertia_{ch}")
-        body = spec.body(rotor)
-        body.pos = pos
-        body.mass = ROTOR_MASS
-        body.ipos = [0.0, 0.0, 0.0]
-        body.inertia = [0.5 * inertia, 0.5 * inertia, inertia]
-        body.explicitinertial = True
-        body.add_joint(name=f"{rotor}_spin", type=mujoco.mjtJoint.mjJNT_HINGE,
-                       axis=[0.0, 0.0, 1.0])
-        gain = getattr(params, f"motor_gain_{ch}")
-        motor = spec.add_actuator(name=f"{ch}_motor", target=f"{rotor}_spin",
-                                  trntype=mujoco.mjtTrn.mjTRN_JOINT)
-        motor.gainprm[0] = gain
-        motor.biastype = mujoco.mjtBias.mjBIAS_AFFINE
-        motor.biasprm[2] = -gain * getattr(params, f"motor_emf_{ch}")
-        vmax = params.voltage_limits[_CHANNELS.index(ch)]
-        if np.isfinite(vmax):
-            motor.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
-            motor.ctrlrange = [-vmax, vmax]
-        hub = rotor.replace("_rotor", "_hub")
-        k_t = getattr(params, f"thrust_{ch}")
-        for kind, coef, gear in (
-                ("thrust", k_t, [0, 0, thrust_sign, 0, 0, 0]),
-                ("drag", getattr(params, f"drag_{ch}"), [0, 0, 0, 0, 0, -1.0]),
-                ("thrust_reverse", k_t * (getattr(params, f"thrust_reverse_{ch}") - 1.0),
-                 [0, 0, thrust_sign, 0, 0, 0])):
-            act = spec.add_actuator(name=f"{rotor}_{kind}", target=hub,
-                                    trntype=mujoco.mjtTrn.mjTRN_SITE)
-            act.gainprm[0] = coef
-            act.gear = gear
-        spec.add_sensor(name=f"{rotor}_speed", type=mujoco.mjtSensor.mjSENS_JOINTVEL,
-                        objtype=mujoco.mjtObj.mjOBJ_JOINT, objname=f"{rotor}_spin")
+        _add_rotor(spec, params, rotor, ch, pos, thrust_sign)
     for ch in _CHANNELS:
         air = spec.add_actuator(name=f"{ch}_air", target=ch, trntype=mujoco.mjtTrn.mjTRN_JOINT)
         air.gainprm[0] = -getattr(params, f"beam_drag_{ch}")
@@ -279,6 +248,45 @@ def _build_rotors(spec: mujoco.MjSpec, params: HeliParams) -> None:
         spring.wrap_joint("pitch", 1.0)
         spring.stiffness = [params.pitch_spring, 0.0, 0.0]
         spring.springlength = [-SPRING_FREE_BELOW, params.pitch_spring_from]
+
+
+def _add_rotor(spec: mujoco.MjSpec, params: HeliParams, rotor: str, ch: str,
+               pos: list[float], thrust_sign: float) -> None:
+    """One rotor of :func:`_build_rotors`: its body and spin hinge on the beam, its DC
+    motor, its thrust, drag and reverse-thrust site actuators on the hub, and its speed
+    sensor (channel ``ch``: ``"pitch"`` for the main rotor, ``"yaw"`` for the tail)."""
+    inertia = getattr(params, f"rotor_inertia_{ch}")
+    body = spec.body(rotor)
+    body.pos = pos
+    body.mass = ROTOR_MASS
+    body.ipos = [0.0, 0.0, 0.0]
+    body.inertia = [0.5 * inertia, 0.5 * inertia, inertia]
+    body.explicitinertial = True
+    body.add_joint(name=f"{rotor}_spin", type=mujoco.mjtJoint.mjJNT_HINGE,
+                   axis=[0.0, 0.0, 1.0])
+    gain = getattr(params, f"motor_gain_{ch}")
+    motor = spec.add_actuator(name=f"{ch}_motor", target=f"{rotor}_spin",
+                              trntype=mujoco.mjtTrn.mjTRN_JOINT)
+    motor.gainprm[0] = gain
+    motor.biastype = mujoco.mjtBias.mjBIAS_AFFINE
+    motor.biasprm[2] = -gain * getattr(params, f"motor_emf_{ch}")
+    vmax = params.voltage_limits[_CHANNELS.index(ch)]
+    if np.isfinite(vmax):
+        motor.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
+        motor.ctrlrange = [-vmax, vmax]
+    hub = rotor.replace("_rotor", "_hub")
+    k_t = getattr(params, f"thrust_{ch}")
+    for kind, coef, gear in (
+            ("thrust", k_t, [0, 0, thrust_sign, 0, 0, 0]),
+            ("drag", getattr(params, f"drag_{ch}"), [0, 0, 0, 0, 0, -1.0]),
+            ("thrust_reverse", k_t * (getattr(params, f"thrust_reverse_{ch}") - 1.0),
+             [0, 0, thrust_sign, 0, 0, 0])):
+        act = spec.add_actuator(name=f"{rotor}_{kind}", target=hub,
+                                trntype=mujoco.mjtTrn.mjTRN_SITE)
+        act.gainprm[0] = coef
+        act.gear = gear
+    spec.add_sensor(name=f"{rotor}_speed", type=mujoco.mjtSensor.mjSENS_JOINTVEL,
+                    objtype=mujoco.mjtObj.mjOBJ_JOINT, objname=f"{rotor}_spin")
 
 
 def set_air_ctrl(idx: ModelIndex, qvel: np.ndarray | memoryview,
