@@ -249,3 +249,81 @@ def test_a_command_of_the_wrong_size_is_refused_with_a_value_error() -> None:
     for bad in ([1.0], [1.0, 2.0, 3.0], np.zeros(3), np.zeros((2, 2))):
         with pytest.raises(ValueError):
             rig.write(bad)
+
+
+@pytest.mark.parametrize("i", range(4), ids=["pitch", "yaw", "pitch_rate", "yaw_rate"])
+@pytest.mark.parametrize("bad", [math.inf, -math.inf, math.nan], ids=["inf", "-inf", "nan"])
+def test_a_non_finite_state_is_outside_even_an_unlimited_envelope(i: int, bad: float) -> None:
+    # the fast test's bounds are clipped to the finite floats: an unlimited axis still
+    # refuses an infinite value, and a huge finite one is inside
+    unlimited = Envelope(pitch=(-math.inf, math.inf))
+    state = np.zeros(4)
+    state[i] = 1e300
+    assert unlimited.violation(state) is None and unlimited.contains(*state)
+    state[i] = bad
+    assert unlimited.violation(state) == f"non-finite state {state.tolist()}"
+    assert not unlimited.contains(*state)
+
+
+@pytest.mark.parametrize("make", [list, tuple, lambda v: np.array(v, dtype=np.float32),
+                                  lambda v: np.array(v, dtype=float).reshape(4, 1),
+                                  lambda v: np.array(v, dtype=float).reshape(2, 2),
+                                  lambda v: np.array(v, dtype=object)],
+                         ids=["list", "tuple", "float32", "column", "square", "object"])
+def test_every_form_of_four_numbers_is_judged_like_a_float64_state(make) -> None:
+    env = Envelope(pitch=(-0.5, 0.5), yaw=(-1.0, 1.0), rate=(2.0, 3.0))
+    for values in ([0.5, -1.0, 2.0, -3.0], [0.25, 0.0, 0.0, 0.0], [0.75, 0.0, 0.0, 0.0],
+                   [0.0, 0.0, 0.0, math.nan], [0.0, 0.0, -2.5, 0.0], [0.0, math.inf, 0, 0]):
+        assert env.violation(make(values)) == env.violation(np.array(values)), values
+    for bad in (np.zeros(3), [0.0] * 5, np.zeros((2, 3))):   # not four numbers
+        with pytest.raises(ValueError):
+            env.violation(bad)
+
+
+def test_new_limits_envelope_and_timeout_take_effect_at_once() -> None:
+    back = _ClockRig()
+    rig = SafeRig(back, watchdog_s=None)
+    rig.open()
+    rig.arm()
+    rig.read()
+    limits = np.array([2.0, 1.0])
+    rig.voltage_limits = limits
+    limits[:] = 100.0                            # the layer holds its own read-only copy
+    assert rig.voltage_limits.tolist() == [2.0, 1.0]
+    with pytest.raises(ValueError):
+        rig.voltage_limits[0] = 5.0
+    rig.write(np.array([5.0, -5.0]))
+    np.testing.assert_array_equal(back.sent[-1], [2.0, -1.0])
+    back.t = 10.0                                # no watchdog: a long stall is quiet
+    assert rig.read().flags["watchdog"] is False
+    rig.write(np.array([0.5, 0.5]))
+    rig.watchdog_s = 0.1                         # judged from the last command on
+    back.t = 10.05
+    assert rig.read().flags["watchdog"] is False and rig.watchdog_s == 0.1
+    back.t = 10.2
+    assert rig.read().flags["watchdog"] is True
+    rig.clear_watchdog()
+    rig.envelope = Envelope(pitch=(0.1, 0.2))    # the rig rests at pitch 0: now outside
+    with pytest.raises(EnvelopeBreach, match="pitch 0.0000 rad outside"):
+        rig.read()
+
+
+@pytest.mark.parametrize("bad", [-1.0, math.nan, (24.0, -15.0), (math.nan, 1.0)])
+def test_negative_or_nan_voltage_limits_are_refused(bad: object) -> None:
+    with pytest.raises(ValueError, match="voltage limits must be >= 0"):
+        SafeRig(_ClockRig(), voltage_limits=np.asarray(bad))
+
+
+def test_a_command_at_the_limit_is_sent_as_it_is_and_not_flagged() -> None:
+    back = _ClockRig()
+    rig = SafeRig(back)
+    rig.open()
+    rig.arm()
+    rig.read()
+    for u in ([24.0, -15.0], [-24.0, 15.0], [0.0, -0.0]):
+        rig.write(np.array(u))
+        np.testing.assert_array_equal(back.sent[-1], u)
+        assert rig.read().flags["saturated"] is False
+    rig.write(np.array([np.nextafter(24.0, 25.0), 0.0]))
+    np.testing.assert_array_equal(back.sent[-1], [24.0, 0.0])
+    assert rig.read().flags["saturated"] is True

@@ -28,7 +28,8 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import dataclass
+import sys
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -48,7 +49,11 @@ DEFAULT_WATCHDOG_S = 0.1
 #: themselves are reachable, anything past them is a sensor fault or a broken model.
 ENVELOPE_MARGIN_RAD = math.radians(2.0)
 _F64 = np.dtype(np.float64)
+_ndarray = np.ndarray
 _isfinite = math.isfinite
+_INF = math.inf
+#: The largest finite float: a bound clipped to it also refuses an infinite value.
+_BIG = sys.float_info.max
 
 
 @dataclass(frozen=True)
@@ -68,6 +73,16 @@ class Envelope:
     pitch: tuple[float, float]
     yaw: tuple[float, float] = (-math.inf, math.inf)
     rate: tuple[float, float] = (math.inf, math.inf)
+    #: (min, max) of each of theta, psi, theta_dot, psi_dot as Python floats, clipped to
+    #: the finite floats, for the test every control step (built once: it is frozen).
+    _bounds: tuple[float, ...] = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        p, y = self.pitch, self.yaw
+        rp, ry = min(float(self.rate[0]), _BIG), min(float(self.rate[1]), _BIG)
+        object.__setattr__(self, "_bounds", (
+            max(float(p[0]), -_BIG), min(float(p[1]), _BIG),
+            max(float(y[0]), -_BIG), min(float(y[1]), _BIG), -rp, rp, -ry, ry))
 
     @classmethod
     def for_params(cls, params: HeliParams, margin: float = ENVELOPE_MARGIN_RAD) -> Envelope:
@@ -75,15 +90,30 @@ class Envelope:
         return cls(pitch=(params.pitch_min - margin, params.pitch_max + margin))
 
     def contains(self, theta: float, psi: float, dtheta: float, dpsi: float) -> bool:
-        """True if the finite state (rad, rad/s) is inside (scalar: the served twin checks
-        every step); False sends the caller to :meth:`violation` for the last word."""
-        p, y, r = self.pitch, self.yaw, self.rate
-        return (math.isfinite(theta + psi + dtheta + dpsi) and p[0] <= theta <= p[1]
-                and y[0] <= psi <= y[1] and abs(dtheta) <= r[0] and abs(dpsi) <= r[1])
+        """True if the state (rad, rad/s) is finite and inside (:meth:`violation` is None)."""
+        return self.violation((theta, psi, dtheta, dpsi)) is None
 
     def violation(self, state: np.ndarray) -> str | None:
-        """Why ``state`` [theta, psi, theta_dot, psi_dot] is outside, or None if inside."""
-        s = np.asarray(state, dtype=float)
+        """Why ``state`` [theta, psi, theta_dot, psi_dot] is outside, or None if inside.
+
+        The one envelope test of the safety layer and the served twin, run every control
+        step: an array of four numbers takes a fast path on Python floats (no numpy calls
+        but ``tolist``); anything else, and any state it does not find inside, goes to the
+        general path, which has the last word (and the message).
+        """
+        try:
+            # four comparisons, finiteness included: the bounds are finite (an infinite
+            # value fails them) and NaN fails every comparison
+            th, ps, thd, psd = state.tolist()  # type: ignore[union-attr]
+            p0, p1, y0, y1, r0, r1, s0, s1 = self._bounds
+            if p0 <= th <= p1 and y0 <= ps <= y1 and r0 <= thd <= r1 and s0 <= psd <= s1:
+                return None
+        except (AttributeError, TypeError, ValueError):
+            pass   # not an array of shape (4,) (no tolist, nested rows, another size)
+        return self._why(state)
+
+    def _why(self, state: object) -> str | None:
+        s = np.asarray(state, dtype=float).reshape(-1)   # ValueError: not four numbers
         if not np.all(np.isfinite(s)):
             return f"non-finite state {s.tolist()}"
         theta, psi, dtheta, dpsi = s
@@ -116,8 +146,11 @@ class SafeRig(RigBase):
         The voltages [Vp, Vy] (V) the last ``write`` passed to the backend (zero when
         nothing was sent); the closed loop logs it as ``u_sent``.
     voltage_limits
-        The clamp [Vp_max, Vy_max], V: a read-only array (assign a new one to change it;
-        ``write`` caches it as floats per array object).
+        The clamp [Vp_max, Vy_max], V: a read-only copy (assign a new array to change it).
+    envelope
+        The :class:`Envelope` (frozen: assign a new one to change it).
+    watchdog_s
+        The host watchdog timeout, s, or None (assigning it takes effect at once).
     armed, saturated, watchdog_latched
         Current safety state.
     stop_reason
@@ -135,27 +168,54 @@ class SafeRig(RigBase):
         self.rig = rig
         self.params: HeliParams = rig.params
         self.period: float = rig.period
-        limits = self.params.voltage_limits if voltage_limits is None else voltage_limits
-        self.voltage_limits = np.asarray(limits, dtype=float).copy()
-        self.voltage_limits.setflags(write=False)  # assign a new array to change the limits
+        self.voltage_limits = (self.params.voltage_limits if voltage_limits is None
+                               else voltage_limits)
         self.envelope = Envelope.for_params(self.params) if envelope is None else envelope
-        self.watchdog_s = watchdog_s
         self.last_sent = np.zeros(2)
         self.armed = False
         self.saturated = False
         self.watchdog_latched = False
         self.stop_reason: str | None = None
-        self._t_last_write: float | None = None
-        self._t_last_read: float | None = None
-        # Hot-path caches (Python floats), rebuilt if ``envelope`` / ``voltage_limits`` are
-        # replaced; the checks they feed are the same as Envelope.violation and np.clip.
-        self._env_of: Envelope | None = None
-        self._bounds = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-        self._vlim_of: np.ndarray | None = None
-        self._vlim = (math.inf, math.inf)
+        # The host watchdog on the rig clock: the rig time of the read before the last
+        # command (inf: no command since arming or the last clear), that of the last read
+        # (inf: none yet), and the rig time past which it latches (their sum with the
+        # timeout: inf while it cannot fire), so that a read tests one float.
+        self._t_last_write = _INF
+        self._t_last_read = _INF
+        self._deadline = _INF
+        self.watchdog_s = watchdog_s
         # A backend whose every read builds a new sample with its own flags dict (SimRig
         # says so) gets its safety flags added in place: no copy, no second sample.
         self._fresh = bool(rig.fresh_samples)
+
+    @property
+    def voltage_limits(self) -> np.ndarray:
+        """The clamp [Vp_max, Vy_max], V (read-only; assign a new array to change it)."""
+        return self._voltage_limits
+
+    @voltage_limits.setter
+    def voltage_limits(self, limits: np.ndarray) -> None:
+        lim = np.asarray(limits, dtype=float).copy()
+        if not np.all(lim >= 0.0):
+            raise ValueError(f"voltage limits must be >= 0 V (inf: none), got {lim.tolist()}")
+        lim.setflags(write=False)
+        flat = lim.reshape(-1)
+        # write's clamp bounds as Python floats, clipped to the finite floats: a command
+        # inside them is finite
+        vp, vy = min(float(flat[0]), _BIG), min(float(flat[-1]), _BIG)
+        self._voltage_limits = lim
+        self._vlim = (-vp, vp, -vy, vy)
+
+    @property
+    def watchdog_s(self) -> float | None:
+        """The host watchdog timeout on the rig clock, s (None: disabled)."""
+        return self._watchdog_s
+
+    @watchdog_s.setter
+    def watchdog_s(self, limit: float | None) -> None:
+        self._watchdog_s = limit
+        self._wd = _INF if limit is None else float(limit)
+        self._deadline = self._t_last_write + self._wd
 
     @property
     def lockstep(self) -> bool:  # type: ignore[override]
@@ -180,7 +240,7 @@ class SafeRig(RigBase):
         self.armed = True
         self.watchdog_latched = False
         self.stop_reason = None
-        self._t_last_write = None
+        self._t_last_write = self._deadline = _INF
 
     def read(self) -> StateSample:
         """Backend sample with envelope and watchdog checks and the safety flags added.
@@ -191,46 +251,24 @@ class SafeRig(RigBase):
             The first time a sample leaves the envelope while armed (the rig is disarmed).
         """
         sample = self.rig.read()
-        t = sample.t
-        self._t_last_read = t
+        t = self._t_last_read = sample.t
         armed = self.armed
         if armed:
-            state = sample.state
-            if self.envelope is not self._env_of:
-                self._cache_envelope()
-            # The common case on scalar floats: a float64 (4,) state inside the bounds (the
-            # sum is non-finite if any entry is: a finite-overflow sum only takes the slow
-            # path; NaN fails every comparison). Anything else goes to Envelope.violation,
-            # which has the last word (and the message).
-            if type(state) is np.ndarray and state.shape == (4,) and state.dtype is _F64:
-                th, ps, thd, psd = state.tolist()
-                p0, p1, y0, y1, rp, ry = self._bounds
-                inside = (_isfinite(th + ps + thd + psd) and p0 <= th <= p1
-                          and y0 <= ps <= y1 and abs(thd) <= rp and abs(psd) <= ry)
-            else:
-                inside = False   # not a float64 (4,) array: Envelope.violation judges it
-            if not inside:
-                why = self.envelope.violation(state)
-                if why is not None:
-                    self._safety_stop(f"envelope breach: {why}")
-                    raise EnvelopeBreach(why)
-            t_write, limit = self._t_last_write, self.watchdog_s
-            # _check_watchdog inline (the common case: no trip, one comparison)
-            if (t_write is not None and limit is not None and not self.watchdog_latched
-                    and t - t_write > limit):
-                self._check_watchdog(t)
-            armed = self.armed
-        # the backend's flags, then the safety flags
-        if self._fresh:
-            flags = sample.flags
-            flags["armed"] = armed
-            flags["saturated"] = self.saturated
-            flags["watchdog"] = self.watchdog_latched
-            return sample
-        flags = dict(sample.flags)
+            why = self.envelope.violation(sample.state)
+            if why is not None:
+                self._safety_stop(f"envelope breach: {why}")
+                raise EnvelopeBreach(why)
+            if t > self._deadline:   # no command for more than watchdog_s of rig time
+                self._trip_watchdog(t)
+        # the backend's flags, then the safety flags: in the backend's own dict where every
+        # read builds a new one (no copy, no second sample), else in a copy
+        fresh = self._fresh
+        flags = sample.flags if fresh else dict(sample.flags)
         flags["armed"] = armed
         flags["saturated"] = self.saturated
         flags["watchdog"] = self.watchdog_latched
+        if fresh:
+            return sample
         return StateSample(sample.seq, t, sample.state, sample.tau, sample.true_state, flags,
                            sample.rotor_speed)
 
@@ -248,12 +286,22 @@ class SafeRig(RigBase):
         """
         if not self.armed:
             raise NotArmed("write() while disarmed: no voltage is applied")
-        pair = type(u_d) is np.ndarray and u_d.shape == (2,) and u_d.dtype is _F64
+        # voltage_pair's fast path, inline: a float64 array of shape (2,) is two floats
+        # by ``tolist``; another shape raises there (rows, or not two of them) and goes,
+        # as anything else does, to voltage_pair. Inside the limits (finite: they are
+        # clipped to the finite floats) is the common case and needs no other test.
+        n0, p0, n1, p1 = self._vlim
+        pair = type(u_d) is _ndarray and u_d.dtype is _F64
         if pair:
-            u0, u1 = u_d.tolist()   # voltage_pair's fast path, inline
-        else:
-            u0, u1 = voltage_pair(u_d)
-        if not (_isfinite(u0) and _isfinite(u1)):
+            try:
+                u0, u1 = u_d.tolist()
+                inside = n0 <= u0 <= p0 and n1 <= u1 <= p1   # TypeError: rows, not floats
+            except (TypeError, ValueError):
+                pair = False
+        if not pair:
+            u0, u1 = voltage_pair(u_d)   # ValueError: not two numbers
+            inside = n0 <= u0 <= p0 and n1 <= u1 <= p1
+        if not inside and not (_isfinite(u0) and _isfinite(u1)):
             self._safety_stop(f"non-finite command {[u0, u1]}")
             raise NonFiniteCommand(f"non-finite command u_d={[u0, u1]}; rig disarmed")
         # The host watchdog is judged in ``read``, on the same rig time and last write this
@@ -261,26 +309,26 @@ class SafeRig(RigBase):
         # there already, so ``write`` only obeys the latch.
         if self.watchdog_latched:
             sent = np.zeros(2)
+        elif inside:
+            self.saturated = False
+            # the layer's own array (the backend may keep it): a float64 pair is copied
+            # as it is (cheaper than an array of the two floats)
+            sent = u_d.copy() if pair else np.array((u0, u1))
         else:
-            if self._vlim_of is not self.voltage_limits:
-                self._cache_limits()
-            vp, vy = self._vlim
-            s0 = -vp if u0 < -vp else (vp if u0 > vp else u0)
-            s1 = -vy if u1 < -vy else (vy if u1 > vy else u1)
-            saturated = self.saturated = s0 != u0 or s1 != u1
-            # the layer's own array (the backend may keep it): a float64 pair inside the
-            # limits is copied as it is (cheaper than an array of the two floats)
-            sent = u_d.copy() if pair and not saturated else np.array((s0, s1))
+            self.saturated = True
+            sent = np.array((n0 if u0 < n0 else (p0 if u0 > p0 else u0),
+                             n1 if u1 < n1 else (p1 if u1 > p1 else u1)))
         self.rig.write(sent)
         self.last_sent = sent
-        self._t_last_write = self._t_last_read
+        t = self._t_last_write = self._t_last_read
+        self._deadline = t + self._wd
 
     def clear_watchdog(self) -> None:
         """Explicitly re-enable the outputs after a host-watchdog trip."""
         if self.watchdog_latched:
             log.info("host watchdog cleared")
         self.watchdog_latched = False
-        self._t_last_write = None
+        self._t_last_write = self._deadline = _INF
 
     def disarm(self) -> None:
         """Zero and disable the outputs (always reaches the backend)."""
@@ -296,24 +344,13 @@ class SafeRig(RigBase):
             self.rig.close()
 
     # ------------------------------------------------------------------ internals
-    def _cache_envelope(self) -> None:
-        env = self.envelope
-        self._bounds = (float(env.pitch[0]), float(env.pitch[1]), float(env.yaw[0]),
-                        float(env.yaw[1]), float(env.rate[0]), float(env.rate[1]))
-        self._env_of = env
-
-    def _cache_limits(self) -> None:
-        lim = np.asarray(self.voltage_limits, dtype=float).reshape(-1)
-        self._vlim = (float(lim[0]), float(lim[-1]))
-        self._vlim_of = self.voltage_limits
-
-    def _check_watchdog(self, t_rig: float) -> None:
-        if (self.watchdog_s is None or self.watchdog_latched or self._t_last_write is None):
-            return
-        if t_rig - self._t_last_write > self.watchdog_s:
+    def _trip_watchdog(self, t_rig: float) -> None:
+        """Latch the outputs at zero: the rig clock passed the deadline of the last command."""
+        if not self.watchdog_latched:
             self.watchdog_latched = True
             log.warning("host watchdog: no command for %.3f s of rig time; outputs latched "
                         "at zero until clear_watchdog()", t_rig - self._t_last_write)
+        self._deadline = _INF   # latched until clear_watchdog() or arm()
 
     def _safety_stop(self, reason: str) -> None:
         self.stop_reason = reason

@@ -490,9 +490,7 @@ class RigServer(SessionKeeping, Beacons, SensorFaultInjection, ProfileStatement)
             return
         self.stats.steps += 1
         if self.armed:
-            meas = self.twin.measured
-            if not self.envelope.contains(*meas.tolist()) \
-                    and self.envelope.violation(meas) is not None:
+            if self.envelope.violation(self.twin.measured) is not None:
                 self._end_session("envelope", time.perf_counter())
 
     def _send_state(self, to: Address | None = None) -> bool:
