@@ -286,21 +286,22 @@ class SafeRig(RigBase):
         """
         if not self.armed:
             raise NotArmed("write() while disarmed: no voltage is applied")
-        # voltage_pair's fast path, inline: a float64 array of shape (2,) is two floats
-        # by ``tolist``; another shape raises there (rows, or not two of them) and goes,
-        # as anything else does, to voltage_pair. Inside the limits (finite: they are
-        # clipped to the finite floats) is the common case and needs no other test.
+        if type(u_d) is not _ndarray or u_d.dtype is not _F64:
+            return self.write(np.array(voltage_pair(u_d)))   # any other form of two numbers
+        # voltage_pair's fast path, inline: a float64 array of shape (2,) is two floats by
+        # ``tolist``; another shape raises here and goes the same way. Inside the limits
+        # (so finite: they are clipped to the finite floats) is the common case and needs
+        # no other test; it is a branch, not a value, so that the interpreter's fast float
+        # comparison runs.
         n0, p0, n1, p1 = self._vlim
-        pair = type(u_d) is _ndarray and u_d.dtype is _F64
-        if pair:
-            try:
-                u0, u1 = u_d.tolist()
-                inside = n0 <= u0 <= p0 and n1 <= u1 <= p1   # TypeError: rows, not floats
-            except (TypeError, ValueError):
-                pair = False
-        if not pair:
-            u0, u1 = voltage_pair(u_d)   # ValueError: not two numbers
-            inside = n0 <= u0 <= p0 and n1 <= u1 <= p1
+        try:
+            u0, u1 = u_d.tolist()
+            if n0 <= u0 <= p0 and n1 <= u1 <= p1:   # TypeError: rows, not floats
+                inside = True
+            else:
+                inside = False
+        except (TypeError, ValueError):
+            return self.write(np.array(voltage_pair(u_d)))   # ValueError: not two numbers
         if not inside and not (_isfinite(u0) and _isfinite(u1)):
             self._safety_stop(f"non-finite command {[u0, u1]}")
             raise NonFiniteCommand(f"non-finite command u_d={[u0, u1]}; rig disarmed")
@@ -311,9 +312,9 @@ class SafeRig(RigBase):
             sent = np.zeros(2)
         elif inside:
             self.saturated = False
-            # the layer's own array (the backend may keep it): a float64 pair is copied
-            # as it is (cheaper than an array of the two floats)
-            sent = u_d.copy() if pair else np.array((u0, u1))
+            # the layer's own array (the backend may keep it): a copy (cheaper than an
+            # array of the two floats)
+            sent = u_d.copy()
         else:
             self.saturated = True
             sent = np.array((n0 if u0 < n0 else (p0 if u0 > p0 else u0),
