@@ -327,3 +327,31 @@ def test_a_command_at_the_limit_is_sent_as_it_is_and_not_flagged() -> None:
     rig.write(np.array([np.nextafter(24.0, 25.0), 0.0]))
     np.testing.assert_array_equal(back.sent[-1], [24.0, 0.0])
     assert rig.read().flags["saturated"] is True
+
+
+def test_exactly_watchdog_s_without_a_command_is_not_yet_a_stall() -> None:
+    back = _ClockRig()
+    rig = SafeRig(back, watchdog_s=0.125)       # binary-exact times: no rounding at the edge
+    rig.open()
+    rig.arm()
+    back.t = 0.5
+    rig.read()
+    rig.write(np.array([1.0, 1.0]))
+    back.t = 0.625                               # the last command's read + watchdog_s
+    assert rig.read().flags["watchdog"] is False
+    back.t = np.nextafter(0.625, 1.0)
+    assert rig.read().flags["watchdog"] is True
+
+
+def test_a_tripped_watchdog_stays_latched_over_reads_without_commands() -> None:
+    back = _ClockRig()
+    rig = SafeRig(back, watchdog_s=0.1)
+    rig.open()
+    rig.arm()
+    rig.read()
+    rig.write(np.array([1.0, 1.0]))
+    for t in (0.3, 0.31, 0.5):                   # reads only: the host is still stalled
+        back.t = t
+        assert rig.read().flags["watchdog"] is True
+    rig.write(np.array([1.0, 1.0]))
+    np.testing.assert_array_equal(back.sent[-1], [0.0, 0.0])
