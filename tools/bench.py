@@ -536,6 +536,18 @@ NOTES = [
     "does not slow interpreted Python and MuJoCo's C alike. To judge a change to a step "
     "path, count instructions instead (`python tools/step_instructions.py`, callgrind: the "
     "same on any load), before and after on the same part.",
+    "- SafeRig (a). The layer's own cost per closed-loop step, in instructions (`python "
+    "tools/step_instructions.py loop safe_loop`, callgrind: the same on any load): 14 628 "
+    "on main ae8cd43 (93 044 and 107 672, +15.7 %), 10 785 after the one envelope test "
+    "(+11.6 %; `sim`/`safe`: 14 780 -> 10 715). What it still does per step: two Python "
+    "frames and `Envelope.violation`'s, two `tolist`s, the copy of the command (the layer's "
+    "own array: a backend may keep it), the three flags in the backend's dict, four chained "
+    "float comparisons each for the envelope and the limits (bounds clipped to the finite "
+    "floats, so they refuse NaN and inf too) and one for the watchdog's deadline. The three "
+    "`StateSample` attribute loads of `SafeRig.read` cost about 290 instructions each, not "
+    "about 30: the sample's `__dict__`, filled through `self.__dict__`, is a split dict, on "
+    "which CPython 3.11's specialised attribute load deoptimises every time (every sample "
+    "attribute in the loop and the run log pays it, about 13 a step).",
     "- The closed-loop figures include the bench's own window clock (a sink called every step, "
     "about 0.1 µs). A closed-loop step is `Twin.step` (`mj_step`, in contact with the gear "
     "slack more often than the bare step at rest, plus the gear copy and the checks), the "
