@@ -13,16 +13,21 @@ Variants (``--variants``, comma list):
 - ``loo-LOG``: fitted on the other open-loop logs from ``--params`` (the docs' joint
   command, one log left out), then scored on all; LOG is ``pp`` (pitch pulse), ``yp`` (yaw
   pulse), ``zf`` (zero-voltage free swing) or ``zl`` (zero-voltage spin-down);
+- ``alone-LOG``: LOG alone fitted from ``--params`` (a lab's new log: a preset such as
+  ``quanser-aero`` or the published file as the start), then scored on all;
 - ``split-LOG``: LOG alone fitted on its first part, ``--holdout`` (default 0.5) of it kept
-  out (``heli2dof calibrate --holdout``), the kept-out tail scored (a time split).
+  out (``heli2dof calibrate --holdout``), then scored on all; rows ``LOG-first`` and
+  ``LOG-tail`` are calibrate's own figures for the fitted part and the kept-out tail (the
+  row ``LOG`` is the whole log, re-simulated from its start).
 
 Fits are cached in ``--work`` (by variant and base file): ``--refit`` runs them again.
-Each physical fit takes 2-10 min on the shared 2-core machine; ``none`` takes under a minute.
+A single-log fit takes 2-4 min on the shared 2-core machine, a three-log ``loo-*`` fit about
+16 min (load 7-12); ``none`` takes under a minute. The default set takes about 8 min.
 
 Usage::
 
     python tools/heldout.py [--params docs/calibration/quanser-aero-unitF.toml]
-        [--variants none,loo-zf,loo-pp,split-zf,split-pp] [--holdout 0.5]
+        [--variants none,split-zf,split-pp] [--holdout 0.5]
         [--data ../shared/data/aero] [--work /tmp/heldout] [--refit] [--json OUT.json]
 """
 
@@ -128,6 +133,8 @@ def score_closed_loop(params: Path, data: Path, work: Path) -> dict[tuple[str, s
 
 
 def _tag(path: Path) -> str:
+    if not path.is_file():        # a preset's name
+        return path.name
     return hashlib.sha1(path.read_bytes()).hexdigest()[:10]
 
 
@@ -139,6 +146,8 @@ def fit(variant: str, params: Path, data: Path, work: Path, *, holdout: float,
     summary = out.with_suffix(".json")
     if kind == "loo":
         logs, extra = [lg for lg in LOGS if lg.key != key], []
+    elif kind == "alone":
+        logs, extra = [BY_KEY[key]], []
     else:
         logs, extra = [BY_KEY[key]], ["--holdout", f"{holdout:g}"]
     wall = None
@@ -155,7 +164,7 @@ def main(argv: list[str] | None = None) -> int:
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--params", type=Path, default=PUBLISHED,
                     help="the file to judge, and the start of every fit")
-    ap.add_argument("--variants", default="none,loo-zf,loo-pp,split-zf,split-pp")
+    ap.add_argument("--variants", default="none,split-zf,split-pp")
     ap.add_argument("--holdout", type=float, default=0.5, help="split-*: tail kept out")
     ap.add_argument("--data", type=Path, default=None)
     ap.add_argument("--work", type=Path, default=Path("/tmp/heldout"))
@@ -167,7 +176,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"no unit F logs in {data}", file=sys.stderr)
         return 2
     a.work.mkdir(parents=True, exist_ok=True)
-    params = a.params.resolve()
+    params = a.params.resolve() if a.params.is_file() else a.params
     columns: dict[str, dict[tuple[str, str], float | str]] = {}
     for variant in a.variants.split(","):
         if variant == "none":
@@ -177,19 +186,19 @@ def main(argv: list[str] | None = None) -> int:
             columns[variant] = col
             continue
         kind, key = variant.split("-", 1)
-        if kind not in ("loo", "split") or key not in BY_KEY:
+        if kind not in ("loo", "split", "alone") or key not in BY_KEY:
             ap.error(f"unknown variant {variant!r}")
         fitted, summary, wall = fit(variant, params, data, a.work, holdout=a.holdout,
                                     refit=a.refit)
         col = {}
-        if kind == "loo":
-            scored = score_open_loop(fitted, data, a.work)
-            col.update({k: (f"*{v:.1f}*" if k[0] == key else v) for k, v in scored.items()})
-            col.update({k: f"*{v:.1f}*" for k, v in
-                        score_closed_loop(fitted, data, a.work).items()})
-        else:
+        scored = score_open_loop(fitted, data, a.work)
+        col.update({k: (v if (k[0] != key) == (kind == "loo") else f"*{v:.1f}*")
+                    for k, v in scored.items()})
+        col.update({k: f"*{v:.1f}*" for k, v in
+                    score_closed_loop(fitted, data, a.work).items()})
+        if kind == "split":
             for ax, v in (summary.get("fit_percent") or {}).items():
-                col[(key, ax)] = v
+                col[(key + "-first", ax)] = v
             for ax, v in ((summary.get("holdout") or {}).get("fit_percent") or {}).items():
                 col[(key + "-tail", ax)] = f"*{v:.1f}*" if v is not None else "-"
         if wall is not None:

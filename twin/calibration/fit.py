@@ -242,6 +242,13 @@ def bounds_for(name: str, base: HeliParams) -> tuple[float, float]:
     return lo, hi
 
 
+def _at_floor(name: str, base: HeliParams) -> bool:
+    """``name`` is a term ``base`` lacks at the floor of a one-sided search box (lower
+    bound 0, value under :data:`ABSENT` of the box): holding it there drops the term."""
+    lo, hi = bounds_for(name, base)
+    return lo == 0.0 and abs(float(getattr(base, name))) <= ABSENT * hi
+
+
 def _varies(u: np.ndarray) -> bool:
     return bool(np.ptp(u) > 1e-9 or np.any(u != 0.0))
 
@@ -788,6 +795,16 @@ class LogFit:
             refs = [n for n in members if n in _references(self.base)]
             held = min(refs or top, key=lambda n: HOLD_ORDER.index(n)
                        if n in HOLD_ORDER else len(HOLD_ORDER))
+            # a term the base lacks, at the floor of a one-sided box (a Coulomb friction or
+            # an air drag at 0), is held there before a present one: held, it drops out,
+            # while a present term held at a base value far off (a preset's damping) binds
+            # partners that can only add to it (physical bases; docs/calibration.md, section 9,
+            # "Held-out checks of the published file")
+            floor = [n for n in members if _at_floor(n, self.base)]
+            if floor and not refs and held not in floor and getattr(self.base, "physical",
+                                                                    False):
+                held = min(floor, key=lambda n: HOLD_ORDER.index(n)
+                           if n in HOLD_ORDER else len(HOLD_ORDER))
             self.ties.append(Tie(held, tuple(m for m in members if m != held),
                                  f"collinear in the logs, index {1 / sv[-1]:.3g}"))
             return {held}
