@@ -547,7 +547,9 @@ NOTES = [
     "`StateSample` attribute loads of `SafeRig.read` cost about 290 instructions each, not "
     "about 30: the sample's `__dict__`, filled through `self.__dict__`, is a split dict, on "
     "which CPython 3.11's specialised attribute load deoptimises every time (every sample "
-    "attribute in the loop and the run log pays it, about 13 a step).",
+    "attribute in the loop and the run log pays it, about 13 a step). In `tools/bench.py "
+    "--sections a` (40 rounds), before and after interleaved at load 18-45 (2026-12-21 "
+    "01:12-01:14): +11.6 %, +11.7 % on ae8cd43; +7.1 %, +7.9 % after (spreads 0.6-1.0 %).",
     "- The closed-loop figures include the bench's own window clock (a sink called every step, "
     "about 0.1 µs). A closed-loop step is `Twin.step` (`mj_step`, in contact with the gear "
     "slack more often than the bare step at rest, plus the gear copy and the checks), the "
