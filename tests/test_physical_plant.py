@@ -127,8 +127,13 @@ def test_the_pitch_spring_acts_above_its_angle_only() -> None:
         d.qpos[m.jnt_qposadr[m.joint("pitch").id]] = theta
         mujoco.mj_forward(m, d)
         assert d.qfrc_spring[dof] == pytest.approx(torque, abs=1e-15)
-    assert mujoco.mj_name2id(build_model(PRESETS["quanser-aero"], backlash=False),
-                             mujoco.mjtObj.mjOBJ_TENDON, "pitch_spring") < 0   # 0: none
+    # k = 0: the same tendon (one model structure for calibrate's batch), and no torque
+    m0 = build_model(PRESETS["quanser-aero"], backlash=False, lock="yaw")
+    d0 = mujoco.MjData(m0)
+    assert m0.tendon_stiffness[m0.tendon("pitch_spring").id] == 0.0
+    d0.qpos[m0.jnt_qposadr[m0.joint("pitch").id]] = 0.9
+    mujoco.mj_forward(m0, d0)
+    assert d0.qfrc_spring[m0.jnt_dofadr[m0.joint("pitch").id]] == 0.0
 
 
 def test_beam_air_drag_slows_a_free_swing_quadratically() -> None:

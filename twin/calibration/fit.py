@@ -76,7 +76,7 @@ PHYSICAL_FITTABLE: tuple[str, ...] = (
     "motor_gain_yaw", "motor_emf_yaw", "rotor_inertia_yaw", "thrust_yaw", "drag_yaw",
     "rotor_arm_pitch", "rotor_arm_yaw", "kappa", "B1", "B2", "m",
     "beam_drag_pitch", "beam_drag_yaw", "thrust_reverse_pitch", "thrust_reverse_yaw",
-    "beam_tilt")
+    "beam_tilt", "pitch_spring", "pitch_spring_from")
 #: Which member of an unidentifiable combination is held at its base value, first first:
 #: the ones a lab measures independently (mass on a scale, inertias from CAD, the gear's
 #: slope, the arm length with a ruler) before the ones only a log shows.
@@ -88,8 +88,8 @@ HOLD_ORDER: tuple[str, ...] = ("m", "Jp", "Jy", "beam_iyy", "beam_izz", "beam_ix
                                "drag_yaw", "beam_tilt", "h", "Kpp", "Kyy",
                                "thrust_reverse_pitch",
                                "thrust_reverse_yaw", "thrust_pitch", "thrust_yaw",
-                               "beam_drag_pitch", "beam_drag_yaw",
-                               "Dp", "Dy", "coulomb_pitch", "coulomb_yaw")
+                               "beam_drag_pitch", "beam_drag_yaw", "pitch_spring_from",
+                               "pitch_spring", "Dp", "Dy", "coulomb_pitch", "coulomb_yaw")
 #: Reference parameters: a lab measures them (the mass on a scale, the inertias from CAD or
 #: a pendulum test). Angles driven by voltages fix each axis' equation only up to a torque
 #: scale; holding the axis' inertia at its base value sets that scale, and the parameters
@@ -123,16 +123,18 @@ HELD_REFIT_NFEV = 6
 FD_STEP = 1e-3
 
 _PITCH = {"Jp", "Dp", "Kpp", "Kpy", "L", "h", "coulomb_pitch", "beam_iyy", "thrust_pitch",
-          "beam_drag_pitch", "beam_tilt"}
+          "beam_drag_pitch", "beam_tilt", "pitch_spring", "pitch_spring_from"}
 _YAW = {"Jy", "Dy", "Kyp", "Kyy", "coulomb_yaw", "beam_izz", "thrust_yaw", "beam_drag_yaw"}
 #: The rotor parameters of each voltage channel (physical structure).
 _ROTOR = {ch: tuple(f"{k}_{ch}" for k in ("motor_gain", "motor_emf", "rotor_inertia",
                                            "thrust", "drag", "rotor_arm", "thrust_reverse"))
           for ch in ("pitch", "yaw")}
 #: Search boxes of the physical structure's terms a base may lack (value 0 or 1): the
-#: beam's quadratic air drag (N m s^2/rad^2) and the reverse/forward thrust ratio.
+#: beam's quadratic air drag (N m s^2/rad^2), the reverse/forward thrust ratio and the
+#: one-sided pitch spring's stiffness (N m/rad; unit D's joint fit: 0.040).
 _ABSOLUTE_BOX = {"beam_drag_pitch": (0.0, 0.05), "beam_drag_yaw": (0.0, 0.05),
-                 "thrust_reverse_pitch": (0.3, 3.0), "thrust_reverse_yaw": (0.3, 3.0)}
+                 "thrust_reverse_pitch": (0.3, 3.0), "thrust_reverse_yaw": (0.3, 3.0),
+                 "pitch_spring": (0.0, 0.1)}
 #: Half-width of the physical structure's box of L, m: the centre of mass may lie behind
 #: the pitch axis (L < 0) there, as on unit F (the rest tilted from the principal axes).
 PHYSICAL_L_BOX = 0.005
@@ -224,6 +226,9 @@ def bounds_for(name: str, base: HeliParams) -> tuple[float, float]:
         # down to nearly 0: an encoder zeroed where a pendulum rig hung reads its rest as
         # level, which the twin reproduces with the mass (almost) straight below the axis
         return b / 1000, 4 * b
+    if name == "pitch_spring_from":
+        # where the one-sided spring starts: anywhere in the pitch travel
+        return base.pitch_min, base.pitch_max
     if name == "beam_tilt":
         # the beam's principal axes from its frame: unit F's free swing wants 0.155 rad
         return -0.5, 0.5
@@ -327,6 +332,8 @@ def _physical_candidates(logs: Sequence[ExperimentLog], base: HeliParams, *,
                 out[n] = ("rotor-speed scale: no log measures this rotor's speed (--columns "
                           f"w{'p' if ch == 'pitch' else 'y'}=COL), and angles cannot tell w "
                           "from s w (with I/s, Ke/s, kT/s^2, kQ/s^2)")
+    top = max((float(np.nanmax(lg.y[:, 0])) for lg in logs
+               if 0 in lg.measured_axes and lg.lock != "pitch"), default=-math.inf)
     for name in PHYSICAL_FITTABLE:
         if name in out:
             continue
@@ -334,6 +341,9 @@ def _physical_candidates(logs: Sequence[ExperimentLog], base: HeliParams, *,
             out[name] = "no log moves and measures pitch"
         elif name in _YAW and not yaw_seen:
             out[name] = "no log moves and measures yaw"
+        elif name.startswith("pitch_spring") and top <= base.pitch_spring_from:
+            out[name] = (f"no log's pitch rises above pitch_spring_from = "
+                         f"{base.pitch_spring_from:.3g} rad, where the one-sided spring starts")
         elif name in ("kappa", "B1", "B2") and not backlash:
             out[name] = "backlash is off"
         elif name in ("kappa", "B1", "B2") and not any(_varies(lg.u) for lg in logs):

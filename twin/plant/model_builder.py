@@ -215,10 +215,11 @@ def _build_rotors(spec: mujoco.MjSpec, params: HeliParams) -> None:
       every body, the rotors' (1e-6 kg, I ~ 5e-5 kg m^2) equivalent boxes would be metres
       wide, and its ellipsoid form adds added-mass, lift and Magnus terms no AERO log
       identifies. :func:`set_air_ctrl` is the glue of all these ctrls.
-    * ``pitch_spring`` (only with ``pitch_spring`` > 0): a fixed tendon on the pitch hinge
-      with stiffness k and the deadband ``springlength = (-10, pitch_spring_from)``: the
-      one-sided spring ``-k (theta - from)`` above ``from`` (a soft upper stop), computed by
-      MuJoCo's passive forces, no glue.
+    * ``pitch_spring``: a fixed tendon on the pitch hinge with stiffness k and the deadband
+      ``springlength = (-10, pitch_spring_from)``: the one-sided spring ``-k (theta - from)``
+      above ``from`` (a soft upper stop), computed by MuJoCo's passive forces, no glue; built
+      with k = 0 too (no force), so every physical model has one structure and calibrate
+      fits k and from by per-set tendon fields.
     """
     beam = spec.body("pitch_body")
     beam.mass = params.m
@@ -241,13 +242,14 @@ def _build_rotors(spec: mujoco.MjSpec, params: HeliParams) -> None:
     for ch in _CHANNELS:
         air = spec.add_actuator(name=f"{ch}_air", target=ch, trntype=mujoco.mjtTrn.mjTRN_JOINT)
         air.gainprm[0] = -getattr(params, f"beam_drag_{ch}")
-    if params.pitch_spring > 0.0:
-        # a deadband tendon spring: no force while theta <= pitch_spring_from, -k (theta -
-        # from) above (MuJoCo's springlength pair; stiffness is its polynomial k1, k2, k3)
-        spring = spec.add_tendon(name="pitch_spring")
-        spring.wrap_joint("pitch", 1.0)
-        spring.stiffness = [params.pitch_spring, 0.0, 0.0]
-        spring.springlength = [-SPRING_FREE_BELOW, params.pitch_spring_from]
+    # a deadband tendon spring: no force while theta <= pitch_spring_from, -k (theta - from)
+    # above (MuJoCo's springlength pair; stiffness is its polynomial k1, k2, k3). Built with
+    # k = 0 too, so that every physical model has one structure: calibrate's batch runs sets
+    # with and without the spring side by side (per-set tendon fields, not another model)
+    spring = spec.add_tendon(name="pitch_spring")
+    spring.wrap_joint("pitch", 1.0)
+    spring.stiffness = [params.pitch_spring, 0.0, 0.0]
+    spring.springlength = [-SPRING_FREE_BELOW, params.pitch_spring_from]
 
 
 def _add_rotor(spec: mujoco.MjSpec, params: HeliParams, rotor: str, ch: str,
