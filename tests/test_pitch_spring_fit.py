@@ -1,6 +1,7 @@
 """calibrate and the one-sided pitch spring (``pitch_spring``, ``pitch_spring_from``): sets
 with and without it run side by side in one log simulation, each its own twin bit for bit,
-and the spring is a candidate only where a log's beam rises above where it starts."""
+and the spring is a candidate only on a base that has one and where a log's beam rises above
+where it starts."""
 
 from __future__ import annotations
 
@@ -53,9 +54,13 @@ def test_sets_with_and_without_the_spring_are_each_their_own_twin() -> None:
 def test_the_spring_is_fitted_only_where_a_log_rises_above_its_angle() -> None:
     lg = _twin_log(AERO, _rising_log())
     top = float(np.nanmax(lg.y[:, 0]))
-    names, held = candidate_parameters([lg], AERO.replace(pitch_spring_from=0.5 * top),
-                                       backlash=False)
+    names, held = candidate_parameters(
+        [lg], AERO.replace(pitch_spring=0.04, pitch_spring_from=0.5 * top), backlash=False)
     assert set(SPRING) <= set(names)
+    # a base without the spring keeps none (the presets: no side effect on their fits)
+    names, held = candidate_parameters([lg], AERO, backlash=False)
+    assert not set(SPRING) & set(names)
+    assert "the base has no pitch spring" in held["pitch_spring_from"]
     names, held = candidate_parameters(
         [lg], AERO.replace(pitch_spring=0.04, pitch_spring_from=top + 0.01), backlash=False)
     assert not set(SPRING) & set(names)

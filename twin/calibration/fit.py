@@ -341,6 +341,9 @@ def _physical_candidates(logs: Sequence[ExperimentLog], base: HeliParams, *,
             out[name] = "no log moves and measures pitch"
         elif name in _YAW and not yaw_seen:
             out[name] = "no log moves and measures yaw"
+        elif name.startswith("pitch_spring") and base.pitch_spring == 0.0:
+            out[name] = ("the base has no pitch spring (pitch_spring = 0): a base with one, "
+                         "or --fit pitch_spring,pitch_spring_from, fits it")
         elif name.startswith("pitch_spring") and top <= base.pitch_spring_from:
             out[name] = (f"no log's pitch rises above pitch_spring_from = "
                          f"{base.pitch_spring_from:.3g} rad, where the one-sided spring starts")
