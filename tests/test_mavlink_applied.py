@@ -17,6 +17,7 @@ from twin.hal.loopback import serve_in_thread
 from twin.hal.mavlink.host import MavlinkRig
 from twin.hal.mavlink.profile import APPLIED_MISMATCH_STEPS
 from twin.plant.params import load_params
+from twin.text import counted
 
 pytestmark = pytest.mark.network
 
@@ -60,6 +61,7 @@ def test_the_check_names_the_channel_and_waits_for_a_run_of_mismatches() -> None
             host.close()
     assert k == APPLIED_MISMATCH_STEPS   # the first sample answers no command yet
     assert "10.000 V applied" in str(exc.value) and "likely 30 V" in str(exc.value)
+    assert f"commanded, {counted(APPLIED_MISMATCH_STEPS, 'sample')} in a row" in str(exc.value)
 
 
 def test_a_true_rig_with_link_latency_passes_the_check() -> None:

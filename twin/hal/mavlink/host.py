@@ -102,6 +102,7 @@ from twin.hal.mavlink.profile import (
 from twin.hal.mavlink.sample_checks import SampleChecks
 from twin.hal.mavlink.signing import SigningState
 from twin.plant.params import HeliParams
+from twin.text import counted
 
 __all__ = ["MavlinkRig", "LinkQuality"]
 
@@ -598,8 +599,8 @@ class MavlinkRig(SampleChecks, ProfileCheck, RigBase):
                                       f"{DENY_REASONS[DENY_IN_USE]})")
                     raise RigError(f"rig {self.uri} refused to {what}: MAV_RESULT "
                                    f"{ack.result}{self._text_suffix()}")
-        raise LinkLost(f"rig {self.uri}: no COMMAND_ACK to {what} after {tries} "
-                       f"tr{'y' if tries == 1 else 'ies'} of {ACK_TIMEOUT_S:g} s")
+        raise LinkLost(f"rig {self.uri}: no COMMAND_ACK to {what} after "
+                       f"{counted(tries, 'try', 'tries')} of {ACK_TIMEOUT_S:g} s")
 
     def _heartbeat_due(self, force: bool = False) -> None:
         now = time.monotonic()

@@ -20,6 +20,7 @@ from twin.hal.mavlink.profile import (
     FROZEN_STATE_S,
     FROZEN_TIME_S,
 )
+from twin.text import counted
 
 __all__ = ["SampleChecks"]
 
@@ -62,8 +63,8 @@ class SampleChecks:
         elif (s.seq - ft[1]) * self.period >= FROZEN_TIME_S:
             raise StaleState(
                 f"rig {self.uri}: its state stopped updating at step {s.seq}: the sample "
-                f"time stayed at {s.t:.4f} s for {s.seq - ft[1]} steps (a frozen sensor or "
-                "estimator)")
+                f"time stayed at {s.t:.4f} s for {counted(s.seq - ft[1], 'step')} (a frozen "
+                "sensor or estimator)")
         key = tuple(s.state.tolist())
         fs = self._fresh_state
         span = self._span
@@ -76,7 +77,8 @@ class SampleChecks:
             if moved > FROZEN_COMMAND_SPAN_V:
                 raise StaleState(
                     f"rig {self.uri}: its state stopped updating at step {s.seq}: the "
-                    f"measured state stayed bit for bit the same for {s.seq - fs[1]} steps "
+                    f"measured state stayed bit for bit the same for "
+                    f"{counted(s.seq - fs[1], 'step')} "
                     f"while the commands moved by {moved:.1f} V (a frozen sensor or "
                     "estimator)")
 
@@ -126,7 +128,7 @@ class SampleChecks:
                       f"{ratio * scale:.4g} V, not the {scale:g} V it states ({name})")
         raise ProfileMismatch(
             f"rig {self.uri}: it reports {a:.3f} V applied on {axis} for {cmd:.3f} V "
-            f"commanded, {self._mismatch} samples in a row (step {s.seq}){likely}; "
+            f"commanded, {counted(self._mismatch, 'sample')} in a row (step {s.seq}){likely}; "
             "docs/mavlink.md, What the rig applied")
 
     def _likely_scale_ratio(self) -> tuple[int, int, float | None]:
