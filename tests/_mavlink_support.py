@@ -51,7 +51,7 @@ def arm(c: MavConnection, value: float = 1.0, nonce: int = NONCE,
     """Send an arm/disarm command and return the ACK's (result, progress); the other
     messages received meanwhile go to ``seen``."""
     c.send_raw(arm_frame(c, value, nonce))
-    t_end = time.monotonic() + 5.0
+    t_end = time.monotonic() + 30.0   # generous: the machines are shared and loaded
     while time.monotonic() < t_end:
         for m, _ in c.poll(0.05):
             if m.get_type() == "COMMAND_ACK" and m.command == 400 \

@@ -12,8 +12,9 @@ from types import ModuleType
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def wait_until(pred: Callable[[], bool], timeout: float = 2.0) -> bool:
-    """Poll ``pred`` every 5 ms until it is true or ``timeout`` (s) passes."""
+def wait_until(pred: Callable[[], bool], timeout: float = 30.0) -> bool:
+    """Poll ``pred`` every 5 ms until it is true or ``timeout`` (s) passes: a generous
+    deadline (the machines are shared and loaded); a true condition returns at once."""
     t_end = time.monotonic() + timeout
     while time.monotonic() < t_end:
         if pred():

@@ -91,7 +91,7 @@ def test_check_rig_without_a_terminal_needs_yes(tmp_path, capsys, monkeypatch) -
     assert code == 2 and "--yes" in err.splitlines()[-1]
 
 
-def _wait_at_rest(uri: str, preset: str, timeout: float = 20.0) -> None:
+def _wait_at_rest(uri: str, preset: str, timeout: float = 60.0) -> None:
     """Read the rig disarmed until it rests on its stop."""
     rig = open_rig(uri, params=preset)
     rig.open()
@@ -119,13 +119,20 @@ def test_check_rig_over_mavlink_reports_the_served_twin_correct(tmp_path: Path, 
         _wait_at_rest(served.uri, "quanser-heli")   # the served twin starts level
         code = main(["check-rig", served.uri, "--params", "quanser-heli", "--yes",
                      "--report", str(tmp_path / "r.json")])
-    out = capsys.readouterr().out
-    assert code == 0, out
-    r = _report(tmp_path / "r.json")
-    assert r["passed"] and r["rest"]["still"]
+    cap = capsys.readouterr()
+    # on failure, the cause: what check-rig said, its report, and the rig's own stderr
+    # (a watchdog trip, a refused host, a traceback)
+    report = tmp_path / "r.json"
+    why = (f"check-rig exit {code}\nstdout:\n{cap.out}\nstderr:\n{cap.err}\nreport: "
+           f"{report.read_text() if report.exists() else None}\n"
+           f"rig stderr:\n{served.stderr_tail}")
+    assert code == 0, why
+    r = _report(report)
+    assert r["passed"] and r["rest"]["still"], why
     assert r["rest"]["pitch_rad"] == pytest.approx(resolve_params("quanser-heli").rest_pitch,
                                                    abs=5e-3)
-    assert r["pulses"]["pitch"]["peak_pitch_rad"] > 0 and r["pulses"]["yaw"]["peak_yaw_rad"] > 0
+    assert r["pulses"]["pitch"]["peak_pitch_rad"] > 0, why
+    assert r["pulses"]["yaw"]["peak_yaw_rad"] > 0, why
 
 
 @pytest.mark.network

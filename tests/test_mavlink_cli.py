@@ -97,7 +97,7 @@ def test_simulate_cli_against_rig_cli_in_lockstep(tmp_path) -> None:
     with serve_in_process("--lockstep") as rig_proc:
         rc = heli2dof(["simulate", "--rig", rig_proc.uri, "--duration", "1", "--rrd",
                        str(tmp_path / "run.rrd"), "--quiet", "--summary", str(summary)])
-    assert rc == 0
+    assert rc == 0, (summary.read_text() if summary.exists() else None, rig_proc.stderr_tail)
     # the link quality is in the recording too, read back by rerun's own tool
     printed = subprocess.run([sys.executable, "-m", "rerun", "rrd", "print",
                               str(tmp_path / "run.rrd")], capture_output=True, text=True,

@@ -95,6 +95,6 @@ def test_the_minimal_rig_answers_a_disarmed_read(mode) -> None:
             rig.close()
     finally:
         proc.terminate()
-        proc.communicate(timeout=10)
+        proc.communicate(timeout=60)
     seqs = [s.seq for s in samples]
     assert (seqs == [0] * 5) if mode else bool(np.all(np.diff(seqs) > 0))

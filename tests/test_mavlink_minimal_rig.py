@@ -30,7 +30,7 @@ def minimal_rig(*args: str) -> Iterator[str]:
         yield "udpout:" + line.split()[-1]
     finally:
         proc.terminate()
-        proc.communicate(timeout=10)
+        proc.communicate(timeout=60)
 
 
 def test_the_example_imports_nothing_of_heli2dof() -> None:

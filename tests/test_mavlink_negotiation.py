@@ -49,7 +49,7 @@ def test_a_rig_that_states_no_profile_is_refused() -> None:
     with serve_in_thread("paper", lockstep=True) as server:
         server._send_profile = lambda msg, addr: None  # firmware without PARAM_VALUE
         rig = open_rig(f"udpout:127.0.0.1:{server.address[1]}", params="paper")
-        rig.rig.connect_timeout = 1.0
+        rig.rig.connect_timeout = 3.0   # its HEARTBEAT must come within it, on a loaded machine
         with pytest.raises(ProfileMismatch, match="does not state its profile"):
             rig.open()
 
@@ -61,6 +61,7 @@ def test_samples_without_a_required_message_stop_the_host(omit: str) -> None:
         frame_answer = server._frame_answer
         msgid = getattr(mavlink2, f"MAVLINK_MSG_ID_{omit}")
         server._frame_answer = lambda: without(frame_answer(), msgid)
-        run = paper_run(f"udpout:127.0.0.1:{server.address[1]}", 0.1, link_timeout=0.3)
-    assert run.stopped_early and isinstance(run.error, LinkLost)
+        # the lack is told at the link timeout; the first sample must come within it
+        run = paper_run(f"udpout:127.0.0.1:{server.address[1]}", 0.1, link_timeout=2.0)
+    assert run.stopped_early and isinstance(run.error, LinkLost), run.stop_reason
     assert f"HIL_STATE_QUATERNION arrives without {omit}" in run.stop_reason

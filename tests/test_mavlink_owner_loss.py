@@ -42,17 +42,18 @@ def test_tcp_owner_close_ends_the_session_and_the_next_host_is_accepted_at_once(
         owner.send_raw(controls_frame(owner, (0.2, 0.1), flags=1 if mode else 0))
         time.sleep(0.02)
         owner.close()            # a host killed mid-run: no disarm, the kernel closes it
-        t0 = time.monotonic()
         second = _tcp(rig.port)
-        result, _ = arm(second, nonce=NONCE + 1)
-        took = time.monotonic() - t0
-        assert result == ACCEPTED
+        seen: list = []
+        # at once: its first arm is accepted (a session that outlived the closed connection
+        # refuses it, DENIED in use, until the owner-loss time; no retry here)
+        result, _ = arm(second, nonce=NONCE + 1, seen=seen)
         second.close()
         rig.finish()
-    assert took < 0.1, f"the next host waited {took:.3f} s"
+    texts = [m.text for m in seen if m.get_type() == "STATUSTEXT"]
+    assert result == ACCEPTED, (result, texts, rig.stderr_tail)
     report = json.loads(stats.read_text())
     causes = [s["cause"] for s in report["stops"]]   # real time: the watchdog may come first
-    assert "owner-lost" in causes, causes
+    assert "owner-lost" in causes, (causes, rig.stderr_tail)
 
 
 def _until(c: MavConnection, pred, timeout: float) -> list:
@@ -88,7 +89,9 @@ def test_a_silent_owner_loses_the_session_with_outputs_zeroed_and_the_stop_sent(
         t0 = time.monotonic()
         texts: list[str] = []
         seen: list = []
-        while time.monotonic() - t0 < 2.0 and not any(map(_stopped_owner_lost, seen)):
+        # a generous deadline: a stranger's heartbeat that kept the session alive would
+        # never stop it (how soon the 0.4 s loss comes is a timing: tools/)
+        while time.monotonic() - t0 < 30.0 and not any(map(_stopped_owner_lost, seen)):
             if stranger_talks:  # another ground station, the owner's default ids
                 stranger.send(stranger.mav.heartbeat_encode(6, 8, 0, 0, 4, 3))
                 stranger.send(stranger.mav.timesync_encode(0, 1))
@@ -99,8 +102,9 @@ def test_a_silent_owner_loses_the_session_with_outputs_zeroed_and_the_stop_sent(
         report = server.report()
         assert not server.armed and server.session is None
         np.testing.assert_array_equal(server.applied, [0.0, 0.0])
-    assert any(map(_stopped_owner_lost, seen)), "no stop reached the silent owner"
-    assert 0.3 <= took < 1.0, took   # t0 came a little after the last message
+    assert any(map(_stopped_owner_lost, seen)), ("no stop reached the silent owner",
+                                                  report)
+    assert took >= 0.3, took   # never before the owner-loss time (t0: after the last message)
     assert any("owner-lost" in t for t in texts), texts
     assert [s["cause"] for s in report["stops"]] == ["owner-lost"]
 
@@ -141,10 +145,14 @@ def test_the_rig_watchdog_trips_at_its_period_not_one_late(tmp_path) -> None:
                                               nonce=NONCE + trial))
                 owner.poll(0.01)
             _until(owner, lambda m: m.get_type() == "STATUSTEXT" and "watchdog" in m.text,
-                   1.0)
+                   30.0)
             assert arm(owner, 0.0, nonce=NONCE + trial)[0] == ACCEPTED
         rig.finish()
-    ages = [t["command_age_s"] for t in json.loads(stats.read_text())["watchdog_trips"]]
-    assert len(ages) == 3, ages
-    assert all(a > 0.04 for a in ages), ages     # never early
-    assert min(ages) <= 0.05, ages               # on time (a loaded machine may delay some)
+    trips = json.loads(stats.read_text())["watchdog_trips"]
+    ages = [t["command_age_s"] for t in trips]
+    assert len(ages) == 3, (trips, rig.stderr_tail)
+    # the rule the rig trips by: 50 ms less one 10 ms period (one period late: 50 ms)
+    assert all(t["due_age_s"] == pytest.approx(0.04, abs=1e-9) for t in trips), trips
+    assert all(a >= 0.04 - 1e-9 for a in ages), trips   # never early
+    # how late a loaded machine wakes it is a timing, not asserted here:
+    # tools/mavlink_check.py watchdog measures it

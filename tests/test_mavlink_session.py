@@ -37,7 +37,7 @@ def test_a_second_host_is_refused_and_the_first_equals_sim(capsys) -> None:
         first: dict = {}
         t = threading.Thread(target=lambda: first.update(run=paper_run(uri, 5.0)))
         t.start()
-        assert wait_until(lambda: server.twin.steps > 50, 10.0)
+        assert wait_until(lambda: server.twin.steps > 50)
         # the same default MAVLink ids (255/190), another endpoint: the CLI's second host
         rc = heli2dof(["simulate", "--rig", uri, "--duration", "1", "--no-rrd", "--quiet"])
         err = capsys.readouterr().err
@@ -144,7 +144,7 @@ def test_a_rig_side_stop_stops_the_host_with_the_cause() -> None:
         uri = f"udpout:127.0.0.1:{server.address[1]}"
 
         def narrow() -> None:
-            wait_until(lambda: server.twin.steps > 100, 10.0)
+            wait_until(lambda: server.twin.steps > 100)
             server.envelope = Envelope(pitch=(-1e-9, 1e-9))
 
         t = threading.Thread(target=narrow, daemon=True)

@@ -155,7 +155,7 @@ def test_a_flood_of_unsigned_frames_does_not_stop_a_signed_run(key_file) -> None
                 k += 1
             """)])
         try:
-            assert wait_until(lambda: server.conn.stats.rejected_signature > 100, 10.0)
+            assert wait_until(lambda: server.conn.stats.rejected_signature > 100)
             result = paper_run(f"udpout:127.0.0.1:{port}?signing_key_file={key_file}", 0.3)
         finally:
             flood.kill()

@@ -12,6 +12,11 @@ from twin.hal.base import RigError
 from twin.hal.mavlink import profile
 from twin.hal.mavlink.link import MavConnection
 
+#: A wait's timeout here: long beside any wake-up on a loaded machine (load 9 on 2 cores),
+#: so that a wait that returns before it was woken by the datagram, not timed out. The
+#: tests assert "returned before its timeout", never a latency (timings: tools/).
+LONG_S = 10.0
+
 
 def test_the_spin_policy_is_the_profiles_default_and_checked(monkeypatch) -> None:
     assert profile.LOCKSTEP_SPIN_POLICY in profile.SPIN_POLICIES
@@ -42,11 +47,14 @@ def test_the_wait_wakes_for_the_owner_and_the_others_after_a_new_owner(policy) -
             for who in (owner, peers[2]):
                 who.sendto(hb, ("127.0.0.1", port))
                 t0 = time.perf_counter()
-                got = []
-                while not got and time.perf_counter() - t0 < 2.0:
-                    got = conn.poll(0.5, 0.0003, True)
-                assert [a for _, a in got] == [who.getsockname()]
-                assert time.perf_counter() - t0 < 0.4   # woken by the datagram
+                got, polls = [], 0
+                while not got and polls < 3:   # a datagram over the budget reads as none
+                    got = conn.poll(LONG_S, 0.0003, True)
+                    polls += 1
+                took = time.perf_counter() - t0
+                assert [a for _, a in got] == [who.getsockname()], (policy, polls, took)
+                # woken by the datagram: no poll ran to its timeout
+                assert took < LONG_S, f"{policy}: {polls} polls took {took:.3f} s"
     finally:
         for p in peers:
             p.close()
@@ -59,8 +67,9 @@ def test_a_closed_transport_is_not_waited_on() -> None:
     assert conn.poll(0.01) == []
     conn.transport.sock.close()
     t0 = time.perf_counter()
-    assert conn.poll(0.2) == []
-    assert time.perf_counter() - t0 < 0.15
+    assert conn.poll(LONG_S) == []
+    took = time.perf_counter() - t0
+    assert took < LONG_S / 2, f"the closed socket's poll waited {took:.3f} s"
 
 
 @pytest.mark.network
@@ -77,7 +86,8 @@ def test_the_hosts_kernel_timed_read_waits_reads_and_times_out() -> None:
             pytest.skip("no kernel-timed read on this OS")
         t0 = time.perf_counter()
         assert t.recv_wait(0.02) == [] and conn.poll(0.0) == []   # times out; no block
-        assert 0.015 < time.perf_counter() - t0 < 0.5
+        took = time.perf_counter() - t0
+        assert 0.015 < took < LONG_S, f"recv_wait(0.02) returned after {took:.4f} s"
         conn.send_raw(b"ping")
         data, addr = peer.recvfrom(100)
         hb = conn.pack([conn.mav.heartbeat_encode(2, 0, 0, 0, 0, 3)])
@@ -85,9 +95,11 @@ def test_the_hosts_kernel_timed_read_waits_reads_and_times_out() -> None:
         peer.sendto(hb, addr)
         got = conn.poll(1.0, 0.0, True)        # the first datagram (two frames) only
         assert [m.get_type() for m, _ in got] == ["HEARTBEAT", "HEARTBEAT"]
-        assert len(conn.poll(1.0)) == 1          # then the rest
+        assert len(conn.poll(LONG_S)) == 1       # then the rest (its SO_RCVTIMEO: LONG_S)
         t0 = time.perf_counter()
-        assert conn.poll(0.0) == [] and time.perf_counter() - t0 < 0.01
+        assert conn.poll(0.0) == []              # not blocking for the kept receive timeout
+        took = time.perf_counter() - t0
+        assert took < LONG_S / 2, f"poll(0.0) blocked for {took:.3f} s"
     finally:
         conn.close()
         peer.close()

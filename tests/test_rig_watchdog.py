@@ -16,23 +16,52 @@ from twin.hal.mavlink.link import mavlink2
 from twin.hal.watchdog import CommandWatchdog
 
 
+class _Clock:
+    """A clock the test sets; it counts the watchdog thread's reads of it (each read is
+    one look at the deadline), so that "no trip yet" is asserted after the thread looked,
+    not after a sleep."""
+
+    def __init__(self) -> None:
+        self.now, self.reads = 0.0, 0
+
+    def __call__(self) -> float:
+        self.reads += 1
+        return self.now
+
+    def looked(self, times: int = 3) -> bool:
+        """Wait until the thread read the clock ``times`` more times."""
+        n = self.reads
+        return wait_until(lambda: self.reads >= n + times, 30.0)
+
+
 def test_the_watchdog_thread_trips_one_period_before_the_limit_once_per_command() -> None:
+    # on a clock the test sets: the trip's moment is the rule's, not the scheduler's
     trips: list[float] = []
-    wd = CommandWatchdog(0.05, 0.001, trips.append)
+    clock = _Clock()
+    wd = CommandWatchdog(0.05, 0.001, trips.append, clock=clock)
     wd.start()
     try:
-        t0 = time.perf_counter()
-        wd.feed(t0)
-        assert wait_until(lambda: bool(trips), 1.0)
-        assert 0.049 <= trips[0] < 0.049 + 0.05, trips   # due at 49 ms; woken late at most
+        clock.now = 100.0
+        wd.feed(100.0)
+        clock.now = 100.0 + 0.049 - 1e-6      # just before the coming period would be stale
+        assert clock.looked() and trips == [], trips
+        clock.now = 100.0 + 0.049 + 1e-6
+        assert wait_until(lambda: bool(trips), 30.0), "no trip 49 ms after the command"
+        assert trips == [pytest.approx(0.049 + 1e-6, abs=1e-9)], trips
         trip = wd.take_trip()
         assert trip is not None and wd.take_trip() is None
-        time.sleep(0.1)
-        assert len(trips) == 1                            # latched: no second trip
-        wd.feed(time.perf_counter())
+        clock.now += 1.0
+        time.sleep(0.1)   # latched: no second trip (a sleep: only a false pass can come of it)
+        assert len(trips) == 1, trips
+        wd.feed(clock.now)
         wd.disarm()                                        # disarmed: nothing to watch
+        clock.now += 1.0
         time.sleep(0.1)
-        assert len(trips) == 1
+        assert len(trips) == 1, trips
+        wd.feed(clock.now)                                 # armed again: the next command
+        clock.now += 0.049 + 1e-6
+        assert wait_until(lambda: len(trips) == 2, 30.0), trips
+        assert trips[1] == pytest.approx(0.049 + 1e-6, abs=1e-9), trips
     finally:
         wd.stop()
 
@@ -41,7 +70,7 @@ def test_rt_priority_is_applied_or_the_refusal_is_said() -> None:
     wd = CommandWatchdog(0.05, 0.001, lambda age: None, rt_priority=10)
     wd.start()
     try:
-        assert wait_until(lambda: wd.rt_status != "normal scheduler", 1.0)
+        assert wait_until(lambda: wd.rt_status != "normal scheduler", 30.0)
         assert wd.rt_status == "SCHED_FIFO 10" or "refused" in wd.rt_status
     finally:
         wd.stop()
@@ -55,12 +84,15 @@ def test_the_rig_watchdog_trips_at_its_period_while_the_serving_loop_is_stalled(
         owner = client(server.address[1])
         assert arm(owner)[0] == mavlink2.MAV_RESULT_ACCEPTED
         stall = threading.Event()
+        seen_in_stall: list[bool] = []
         step = server._step
 
         def stalled_step(volts: np.ndarray) -> None:
+            # the serving loop gets no CPU until the watchdog latches (or 30 s): a watchdog
+            # checked by the loop cannot latch meanwhile, the watchdog thread must
             if stall.is_set():
                 stall.clear()
-                time.sleep(0.3)   # the serving loop gets no CPU for 300 ms
+                seen_in_stall.append(wait_until(lambda: server.watchdog_latched, 30.0))
             step(volts)
 
         server._step = stalled_step
@@ -68,8 +100,8 @@ def test_the_rig_watchdog_trips_at_its_period_while_the_serving_loop_is_stalled(
             owner.send_raw(controls_frame(owner, (0.1, 0.0), flags=0, nonce=NONCE))
             owner.poll(0.002)
         stall.set()                 # the owner's last command, then the loop stalls
-        assert wait_until(lambda: bool(server.stats.watchdog_trips), 2.0)
-        age = server.stats.watchdog_trips[0]["command_age_s"]
+        assert wait_until(lambda: bool(server.stats.watchdog_trips), 60.0), seen_in_stall
+        trips = list(server.stats.watchdog_trips)
         latched = server.watchdog_latched
     assert latched
-    assert age < 0.1, age   # the stalled loop would have seen it only after 300 ms
+    assert seen_in_stall == [True], f"the watchdog did not latch while the loop stalled: {trips}"

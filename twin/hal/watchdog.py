@@ -57,6 +57,9 @@ class CommandWatchdog:
                  rt_priority: int | None = None,
                  clock: Callable[[], float] = time.perf_counter) -> None:
         self.limit_s, self.period = float(limit_s), float(period)
+        #: the command age at which it trips: ``limit_s - period`` (the coming period would
+        #: end on a command older than the limit); stated in each trip's report
+        self.lead = self.limit_s - self.period
         self.on_trip = on_trip
         self.rt_priority = rt_priority
         self.rt_status = "normal scheduler"
@@ -111,7 +114,7 @@ class CommandWatchdog:
     def _run(self) -> None:
         self._set_priority()
         clock, stop, sleep = self._clock, self._stop, time.sleep
-        lead = self.limit_s - self.period
+        lead = self.lead
         while not stop.is_set():
             last = self._last
             if last is None:

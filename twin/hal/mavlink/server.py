@@ -356,8 +356,8 @@ class RigServer(SessionKeeping, Beacons, SensorFaultInjection, ProfileStatement)
         out = {"steps": st.steps, "answered_from_cache": st.answered_from_cache,
                "ignored": dict(st.ignored), "refused": dict(st.refused),
                "clamped": st.clamped, "owner_commands": st.owner_commands,
-               "watchdog_trips": [{"command_age_s": w["command_age_s"]}
-                                  for w in st.watchdog_trips],
+               "watchdog_trips": [{"command_age_s": w["command_age_s"],
+                                   "due_age_s": w["due_age_s"]} for w in st.watchdog_trips],
                "stops": list(st.stops), "faults": list(st.faults), **self.conn.stats.as_dict()}
         if not self.lockstep:
             out["timing"] = st.timing()
@@ -601,7 +601,10 @@ class RigServer(SessionKeeping, Beacons, SensorFaultInjection, ProfileStatement)
 
     def _report_watchdog_trip(self, when: float, age: float) -> None:
         """Log, count and tell the owner of a trip (on the serving loop)."""
-        self.stats.watchdog_trips.append({"wall_s": when, "command_age_s": age})
+        # the age the rule trips at (what a test checks; how late it came is a timing)
+        due = self.watchdog.lead if self.watchdog is not None else self.watchdog_s - self.period
+        self.stats.watchdog_trips.append({"wall_s": when, "command_age_s": age,
+                                          "due_age_s": due})
         self.stats.stops.append({"cause": "watchdog", "run_time_s": self.run_time(when)})
         log.warning("rig watchdog: no actuator message for %.1f ms; outputs zeroed and "
                     "latched until re-arm", 1e3 * age)
