@@ -44,9 +44,11 @@ def test_check_rig_on_sim_reports_what_a_correct_rig_reports(tmp_path: Path, cap
 
 
 def test_check_rig_finds_a_reversed_encoder_and_its_map_fixes_the_rig(board, tmp_path) -> None:
+    # the hand turn from 4 to 6 s of board time, inside the 5 s wait (counted in the rig's
+    # samples from about 2.7 s: not in how fast a loaded machine reads the fake board)
     board.configure(encoder_signs=[-1, 1], faults=["yaw-turn:2@4"])
     out = tmp_path / "rig-map.toml"
-    code = main(["check-rig", "quanser:heli@q8_usb:0", "--yes", "--yaw-turn", "--turn-s", "3",
+    code = main(["check-rig", "quanser:heli@q8_usb:0", "--yes", "--yaw-turn", "--turn-s", "5",
                  "--map-out", str(out), "--report", str(tmp_path / "r.json")])
     assert code == 1
     r = _report(tmp_path / "r.json")

@@ -320,9 +320,11 @@ def _check_yaw_turn(rig: Any, report: BringUp, qmap: Any, turn_s: float,
     per revolution it implies."""
     p = rig.params
     psi0 = float(rig.read().state[1])
-    deadline = time.monotonic() + turn_s
     psi = psi0
-    while time.monotonic() < deadline:
+    # the wait counted in the rig's samples, like every step here: on a rig that paces its
+    # reads it is turn_s of the operator's time; a fake or sim board is not timed by how
+    # fast a loaded machine reads it (a wall-clock wait there read part of the turn only)
+    for _ in range(max(1, round(turn_s / rig.period))):
         psi = float(rig.read().state[1])
         if wait_done is not None and wait_done():
             break
