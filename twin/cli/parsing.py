@@ -21,7 +21,7 @@ import tempfile
 from pathlib import Path
 from typing import NoReturn
 
-__all__ = ["USAGE_ERROR", "CommandError", "Parser", "HelpFormatter", "plain",
+__all__ = ["USAGE_ERROR", "CommandError", "Parser", "HelpFormatter", "plain", "non_negative_int",
            "positive_number", "finite_float", "check_writable", "controller_spec",
            "batched_controller_spec", "CONTROLLER_METAVAR", "controller_help"]
 
@@ -157,6 +157,17 @@ def viewer_address(text: str) -> str:
         raise argparse.ArgumentTypeError(f"{text!r}: port {int(digits)} is out of range "
                                          "(1-65535)")
     return text
+
+
+def non_negative_int(text: str) -> int:
+    """An argparse type: an integer >= 0 (a count, a seed)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text!r}")
+    return value
 
 
 def positive_number(text: str) -> float:

@@ -43,7 +43,7 @@ import threading
 from pathlib import Path
 from typing import Any
 
-from twin.cli.parsing import plain
+from twin.cli.parsing import non_negative_int, plain, positive_number
 from twin.cli.stop_signals import STOP_SIGNALS
 from twin.plant.params import PRESET_NAMES
 
@@ -72,7 +72,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--no-backlash", action="store_true", help="twin without gear slack")
     p.add_argument("--lock", choices=("yaw", "pitch"), default=None,
                    help="serve the twin with this axis clamped (identification experiments)")
-    p.add_argument("--watchdog-ms", type=float, default=50.0, metavar="MS",
+    p.add_argument("--watchdog-ms", type=positive_number, default=50.0, metavar="MS",
                    help="zero and latch the motors this long after the last command (50)")
     p.add_argument("--no-exact", action="store_true",
                    help="omit the float64 state supplement (behave like lab firmware)")
@@ -81,8 +81,9 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--inject", action="append", default=[], metavar="FAULT[@T]",
                    help="inject a fault: estop, drop:P, delay:MS, freeze, nan, glitch; "
                         "at T s of run time (default 0); repeatable")
-    p.add_argument("--seed", type=int, default=0, help="seed of the injected datagram loss")
-    p.add_argument("--duration", type=float, default=None, metavar="S",
+    p.add_argument("--seed", type=non_negative_int, default=0,
+                   help="seed of the injected datagram loss")
+    p.add_argument("--duration", type=positive_number, default=None, metavar="S",
                    help="stop after S seconds of wall time (default: until Ctrl-C)")
     p.add_argument("--rt-priority", type=int, default=None, metavar="N",
                    help="free-running: run the rig watchdog's thread at SCHED_FIFO priority N "

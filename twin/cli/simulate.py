@@ -43,6 +43,7 @@ from twin.cli.parsing import (
     controller_help,
     controller_spec,
     finite_float,
+    non_negative_int,
     plain,
     positive_number,
     viewer_address,
@@ -78,17 +79,6 @@ def k_a_bound(text: str) -> float:
     value = finite_float(text)
     if not 0.0 < value < math.pi / 2:
         raise argparse.ArgumentTypeError(f"must be in (0, pi/2) rad, got {text!r}")
-    return value
-
-
-def non_negative_int(text: str) -> int:
-    """An argparse type: an integer >= 0."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text!r}")
     return value
 
 
@@ -183,7 +173,8 @@ def _add_law_arguments(p: argparse.ArgumentParser) -> None:
                    help="one gain, repeatable, applied last (e.g. --gain c1=[40,7.07] "
                         "--gain adaptive_law=as_printed); keys: the law's gains dataclass "
                         "(default: none)")
-    p.add_argument("--seed", type=int, default=0, help="seed of every random generator")
+    p.add_argument("--seed", type=non_negative_int, default=0,
+                   help="seed of every random generator")
     p.add_argument("--excitation", choices=EXCITATIONS, default=None,
                    help="profile of --controller excitation (its gain excitation; default: "
                         "steps)")
@@ -308,6 +299,12 @@ def _check_arguments(args: argparse.Namespace) -> None:
     if is_sim and args.signing_key_file is not None:
         raise CommandError(f"--signing-key-file: the rig {args.rig!r} takes no signing key "
                            "(only MAVLink rigs sign their traffic)")
+    for option, value in (("--link-timeout", args.link_timeout),
+                          ("--max-latency-ms", args.max_latency_ms),
+                          ("--allow-remote", args.allow_remote or None)):
+        if is_sim and value is not None:
+            raise CommandError(f"{option}: the rig {args.rig!r} has no MAVLink link (the "
+                               "option is a MAVLink rig's)")
     if args.realtime and not is_sim:
         raise CommandError(f"--realtime paces sim: only; the rig {args.rig!r} keeps its own "
                            "clock")

@@ -34,6 +34,7 @@ from twin.cli.parsing import (
     check_writable,
     controller_help,
     controller_spec,
+    non_negative_int,
     plain,
 )
 from twin.text import counted
@@ -66,7 +67,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                         "COL:deg declares degrees")
     p.add_argument("--no-backlash", action="store_true",
                    help="twin without gear slack (a direct-drive rig such as the AERO)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the law's generator")
+    p.add_argument("--seed", type=non_negative_int, default=0, help="seed of the law's generator")
     p.add_argument("--report", type=Path, default=None, metavar="DIR",
                    help="write report.md, angles.png, voltages.png, the overlay and the "
                         "twin's recordings here (default: none)")
