@@ -151,6 +151,31 @@ def test_a_file_of_the_previous_layout_reads_the_same(run, tmp_path, monkeypatch
     assert _display_block(old, "/tracking/pitch").shape[1] == 5 + 4   # bounds stored
 
 
+def test_a_file_of_layout_3_reads_the_same(run, tmp_path, monkeypatch):
+    """A heli2dof.recording/3 file (the display series after the stored ones in the hosts'
+    rows, every step), written here by the recorder with no display entities, reads back
+    as the /4 file of the same run: the same signals, bit for bit."""
+    import twin.recording.display as display_mod
+    import twin.recording.recorder as recorder_mod
+    from twin.recording.schema import SCHEMA_3
+
+    monkeypatch.setattr(recorder_mod, "SCHEMA", SCHEMA_3)
+    monkeypatch.setattr(display_mod, "DISPLAY_HOSTS", {})
+    old = tmp_path / "v3.rrd"
+    record(old, 1.0)
+    monkeypatch.undo()
+    a, b = load_recording(run[0]), load_recording(old)
+    assert b.n == a.n and b.layout == a.layout and list(b.signals) == list(a.signals)
+    for name, values in a.signals.items():
+        if not name.startswith("/timing"):   # compute and loop times differ run to run
+            np.testing.assert_array_equal(b.signals[name], values, err_msg=name)
+    assert "/display/pitch" not in _logged(old)
+    tracking = _display_block(old, "/tracking/pitch")   # true, measured, y_d; 4 in degrees
+    assert tracking.shape == (b.n, 3 + 4)
+    np.testing.assert_array_equal(tracking[:, 3], b.signal("/tracking/pitch:measured")
+                                  * (180.0 / np.pi))
+
+
 def test_a_run_longer_than_its_first_blueprint_time_gets_two(tmp_path, monkeypatch):
     """The first blueprint goes with the first rows sent FIRST_BLUEPRINT_S after the start
     (a writer killed later leaves a laid-out file); the final one follows at the stop."""
@@ -217,9 +242,9 @@ def test_few_multi_series_entities_with_stable_paths(run):
                        and "Scalars:scalars" in c.to_record_batch().schema.names}
     # the file holds six entities (each entity row costs a row id and both timelines): every
     # angle and input series of an axis in /<ax>'s rows, the loop's in /run's, the
-    # controller's as they are; the viewer's degrees are series of those rows
+    # controller's as they are; the viewer's degrees in /display/<ax>, every 10th step (/4)
     assert scalar_entities == {"/pitch", "/yaw", "/run", "/controller", "/controller/pitch",
-                               "/controller/yaw"}
+                               "/controller/yaw", "/display/pitch", "/display/yaw"}
 
 
 def test_metadata_rebuilds_the_plant(run):
@@ -294,6 +319,11 @@ def _display_block(path: Path, entity: str) -> np.ndarray:
         host = HOSTED[entity]
         cols = [j for j, k in enumerate(logged[host]) if split_key(host, k)[0] == entity]
         return _display_block(path, host)[:, cols]
+    return _rows(path, entity)[1]
+
+
+def _rows(path: Path, entity: str) -> tuple[np.ndarray, np.ndarray]:
+    """(steps, (N, S) values) of a file entity's rows, in step order."""
     parts = []
     for chunk in rrc.RrdReader(path).stream().to_chunks():
         if chunk.entity_path == entity and not chunk.is_static:
@@ -302,7 +332,8 @@ def _display_block(path: Path, entity: str) -> np.ndarray:
             rows = np.array(rb.column("Scalars:scalars").to_pylist(), dtype=float)
             parts.append((steps, rows))
     steps = np.concatenate([s for s, _ in parts])
-    return np.concatenate([r for _, r in parts])[np.argsort(steps)]
+    order = np.argsort(steps)
+    return steps[order], np.concatenate([r for _, r in parts])[order]
 
 
 def _logged(path: Path) -> dict[str, tuple[str, ...]]:
@@ -314,7 +345,7 @@ def _logged(path: Path) -> dict[str, tuple[str, ...]]:
         if chunk.entity_path == META_LAYOUT and "stored_json" in rb.schema.names:
             stored = json.loads(rb.column("stored_json").to_pylist()[-1][0])
             shown = json.loads(rb.column("display_json").to_pylist()[-1][0])
-    return {e: (*keys, *shown.get(e, ())) for e, keys in stored.items()}
+    return {e: (*stored.get(e, ()), *shown.get(e, ())) for e in {**stored, **shown}}
 
 
 def test_series_are_named_for_the_legend(run):
@@ -325,11 +356,12 @@ def test_series_are_named_for_the_legend(run):
     # the angle plots draw the display series; the SI ones, hidden there, share one legend
     # entry (the viewer gives a name one visibility: a shared name would hide the copy too)
     si = "SI values [rad]"
-    yaw = names["/yaw"]
+    yaw = {**names["/yaw"], **names["/display/yaw"]}   # /4: the degrees in their own rows
+    pitch = {**names["/pitch"], **names["/display/pitch"]}
     assert [yaw[f"/tracking/yaw:{k}"] for k in ("true", "measured", "y_d", "measured_deg",
                                                 "y_d_deg", "upper_deg", "lower_deg")] == \
         [si] * 3 + ["measured", "y_d", "y_d ± k_a", "y_d ± k_a"]
-    assert [names["/pitch"][f"/error/pitch:{k}"] for k in ("z1_deg", "z1_ka", "ka_upper")] == \
+    assert [pitch[f"/error/pitch:{k}"] for k in ("z1_deg", "z1_ka", "ka_upper")] == \
         ["z1", "pitch z1/k_a", "±1 = k_a"]
     assert yaw["/error/yaw:z1_ka"] == "yaw z1/k_a"
     assert names["/controller/yaw"]["alpha"] == "alpha yaw"
@@ -363,28 +395,45 @@ def test_inputs_and_internals_aggregate_by_min_max(run):
 
 
 def test_display_series_are_the_si_signals_in_degrees_and_stay_out_of_the_export(run):
-    """The viewer's degrees ride in the SI entities' rows, after the SI series; the file
-    names them (/meta/layout display_json), the reader and the export see only SI."""
+    """The viewer's degrees ride in /display/<ax> (layout /4), every DISPLAY_EVERY-th step
+    and the last one; the file names them (/meta/layout display_json), the reader and the
+    export see only SI."""
+    from twin.recording.recorder import DISPLAY_EVERY
+
     path, result = run
     rec = load_recording(path)
     deg = 180.0 / np.pi
     k_a = np.asarray(result.meta["k_a"])
-    # stored: true, measured, y_d (the bounds y_d +- k_a are rebuilt on read)
-    tracking = _display_block(path, "/tracking/pitch")
-    assert tracking.shape[1] == 3 + 4
-    np.testing.assert_array_equal(tracking[:, 3], rec.signal("/tracking/pitch:measured") * deg)
-    np.testing.assert_array_equal(tracking[:, 4], rec.signal("/tracking/pitch:y_d") * deg)
-    np.testing.assert_array_equal(tracking[:, 5], rec.signal("/tracking/pitch:upper") * deg)
+    logged = _logged(path)
+    # the hosts hold the stored SI series only: true, measured, y_d (bounds rebuilt on read)
+    assert [k for k in logged["/pitch"] if k.startswith("/tracking/")] == [
+        "/tracking/pitch:true", "/tracking/pitch:measured", "/tracking/pitch:y_d"]
+    assert _display_block(path, "/tracking/pitch").shape[1] == 3
     for i, ax in enumerate(("pitch", "yaw")):
-        error = _display_block(path, f"/error/{ax}")      # display only: z1 is rebuilt
-        assert error.shape[1] == 4
-        np.testing.assert_array_equal(error[:, 0], rec.signal(f"/error/{ax}:z1") * deg)
-        np.testing.assert_array_equal(error[:, 1], rec.signal(f"/error/{ax}:z1") * (1 / k_a[i]))
-        np.testing.assert_array_equal(error[:, 2:], np.broadcast_to([1.0, -1.0], (rec.n, 2)))
-    rate = _display_block(path, "/rate/yaw")
-    np.testing.assert_array_equal(rate[:, 5], rec.signal("/rate/yaw:y_d") * deg)
+        steps, rows = _rows(path, f"/display/{ax}")
+        np.testing.assert_array_equal(
+            steps, np.append(np.arange(0, rec.n, DISPLAY_EVERY), rec.n - 1))
+        keys = logged[f"/display/{ax}"]
+        assert len(keys) == rows.shape[1] == 4 + 3 + 4
+        col = {k: rows[:, j] for j, k in enumerate(keys)}
+
+        def si(name: str) -> np.ndarray:
+            return rec.signal(name)[steps]   # noqa: B023 (steps of this axis)
+
+        for key in ("measured", "y_d", "upper", "lower"):
+            np.testing.assert_array_equal(col[f"/tracking/{ax}:{key}_deg"],
+                                          si(f"/tracking/{ax}:{key}") * deg)
+        for key in ("true", "measured", "y_d"):
+            np.testing.assert_array_equal(col[f"/rate/{ax}:{key}_deg"],
+                                          si(f"/rate/{ax}:{key}") * deg)
+        np.testing.assert_array_equal(col[f"/error/{ax}:z1_deg"], si(f"/error/{ax}:z1") * deg)
+        np.testing.assert_array_equal(col[f"/error/{ax}:z1_ka"],
+                                      si(f"/error/{ax}:z1") * (1 / k_a[i]))
+        assert set(col[f"/error/{ax}:ka_upper"]) == {1.0}
+        assert set(col[f"/error/{ax}:ka_lower"]) == {-1.0}
     assert rec.layout["/tracking/pitch"] == ("true", "measured", "y_d", "upper", "lower")
     assert not any("_deg" in name or "z1_ka" in name for name in rec.signals)  # SI only
+    assert not any(name.startswith("/display") for name in rec.signals)
 
 
 def test_results_panel_holds_the_summary_table_stop_and_parameters(run):

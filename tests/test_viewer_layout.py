@@ -156,12 +156,12 @@ def test_internals_are_the_si_diagnostics_shown_by_family():
     assert internals["adaptive"].contents == ("/controller",)
     errors = [p for p in panels(layout)["grid"] if "error z1" in p.name]
     # the layout names no angle entity: their default keys as the rows hold them, in the
-    # axis's host entity (schema.HOSTED); the panel shows z1 in degrees and nothing else
+    # axis's display entity (schema.DISPLAY_HOSTS); the panel shows z1 in degrees and nothing else
     from twin.recording.blueprint import _default_layout
 
     keys = _default_layout()
     for p, ax in zip(errors, ("pitch", "yaw"), strict=True):
         ((entity, mask),) = p.visible
-        assert entity == f"/{ax}" and p.contents == (entity,)
+        assert entity == f"/display/{ax}" and p.contents == (entity,)
         assert [k for k, shown in zip(keys[entity], mask, strict=True) if shown] == \
             [f"/error/{ax}:z1_deg"]

@@ -35,7 +35,16 @@ from twin.recording.display import (
     logged_layout,
 )
 from twin.recording.rig_geometry import RIG_ROOT, RigCamera
-from twin.recording.schema import AXES, CONTROLLER, HOSTED, META_TEXT, TIME, Layout, split_key
+from twin.recording.schema import (
+    AXES,
+    CONTROLLER,
+    DISPLAY_HOSTS,
+    HOSTED,
+    META_TEXT,
+    TIME,
+    Layout,
+    split_key,
+)
 
 __all__ = ["default_blueprint", "series_style", "style_batch", "SeriesStyle", "Panel",
            "panels", "MIN_MAX", "legend_placement", "Placement", "COLUMN_SHARES",
@@ -219,9 +228,17 @@ def panels(layout: Layout | None = None) -> dict[str, list[Panel]]:
     def part(entity: str, keep=lambda key: True) -> tuple[str, tuple[bool, ...]]:
         """(file entity, mask): the series of SI ``entity`` that ``keep`` keeps, in the
         rows of the entity that holds them (its host, or itself)."""
-        where = entity if entity in full else HOSTED.get(entity, entity)
-        return where, tuple(src == entity and bool(keep(leaf)) for src, leaf in
-                            (split_key(where, k) for k in full.get(where, ())))
+        host = entity if entity in full else HOSTED.get(entity, entity)
+        found = None
+        for where in (host, DISPLAY_HOSTS.get(host)):   # /4: the display series apart
+            if where is None:
+                continue
+            mask = tuple(src == entity and bool(keep(leaf)) for src, leaf in
+                         (split_key(where, k) for k in full.get(where, ())))
+            if any(mask):
+                return where, mask
+            found = found or (where, mask)
+        return found
 
     def panel(name: str, *parts: tuple[str, tuple[bool, ...]], of: str) -> Panel:
         return Panel(name, tuple(dict.fromkeys(e for e, _ in parts)), parts, aggregation(of))

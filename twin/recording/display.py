@@ -34,7 +34,15 @@ from typing import Any
 
 import numpy as np
 
-from twin.recording.schema import AXES, CONTROLLER, HOSTED, Layout, column_name, stored_layout
+from twin.recording.schema import (
+    AXES,
+    CONTROLLER,
+    DISPLAY_HOSTS,
+    HOSTED,
+    Layout,
+    column_name,
+    stored_layout,
+)
 from twin.text import counted
 
 __all__ = ["ANGLE_UNIT", "DEG_PER_RAD", "DEG_SUFFIX", "Family", "FAMILIES", "family_of",
@@ -150,14 +158,17 @@ def with_display(layout: Layout, recipe: Recipe) -> Layout:
 def logged_layout(layout: Layout, recipe: Recipe) -> Layout:
     """Every file entity's series as its rows hold them, for the SI ``layout``: its stored
     SI series (:func:`~twin.recording.schema.stored_layout`), then the display series (a
-    hosted entity's as full names, ``/tracking/pitch:measured_deg``)."""
+    hosted entity's as full names, ``/tracking/pitch:measured_deg``); a host's display
+    series in the entity of :data:`~twin.recording.schema.DISPLAY_HOSTS` (``/4``: rows of
+    their own, at a lower rate), after the file's stored entities."""
     out = {entity: list(keys) for entity, keys in stored_layout(layout).items()}
     for entity, keys in display_keys(recipe).items():
         host = HOSTED.get(entity)
         if host is None:
             out.setdefault(entity, []).extend(keys)
         else:
-            out.setdefault(host, []).extend(column_name(entity, k) for k in keys)
+            out.setdefault(DISPLAY_HOSTS.get(host, host), []).extend(
+                column_name(entity, k) for k in keys)
     return {entity: tuple(keys) for entity, keys in out.items()}
 
 

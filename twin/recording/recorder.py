@@ -123,6 +123,12 @@ FLUSH_TIMEOUT_S = 5.0
 #: The 3D rig is logged every this many steps (100 Hz at 1 kHz: far above what the
 #: viewer shows, a tenth of the cost; the pose at the time cursor lags by < 10 ms).
 RIG_EVERY = 10
+#: The viewer's display series (the degree copies, :mod:`twin.recording.display`; not
+#: signals: export and replay read none) are logged every this many steps, and at the last
+#: step, in entities of their own (``/display/<ax>``, layout ``/4``): 100 Hz at 1 kHz, as
+#: the 3D rig. They were a third of the values of every step, and the recorder's cost goes
+#: by the bytes rerun compresses.
+DISPLAY_EVERY = RIG_EVERY
 #: Longest planned run whose file gets an RRD footer, s of run time. A footer is a manifest
 #: of every chunk (one per entity per send: about 80 a second in real time), which the
 #: writer holds in memory until the file closes: measured 6.7 MiB a minute in real time
@@ -679,6 +685,8 @@ class Recorder:
         self._sent = 0           # rows [0, _sent) have been sent
         self._with_true: bool | None = None   # decided on the first chunk
         self._layout: Layout = {}
+        #: file entities that hold only display series (sent every DISPLAY_EVERY-th step)
+        self._display_only: tuple[str, ...] = ()
         self._pools: dict[type, list[np.ndarray]] = {np.float64: [], np.float32: []}
         self._reader: int | None = None      # our reader id of a streaming run log
         self._envelope = _Envelope()         # what legend placement needs of a streamed run
@@ -862,6 +870,8 @@ class Recorder:
             # before the rows it names, or a killed run leaves rows nobody can name
             self.rec.flush(timeout_sec=FLUSH_TIMEOUT_S)
             self._layout = layout
+            stored = stored_layout(layout)
+            self._display_only = tuple(e for e in both if e not in stored)
         if not self._blueprint_sent and (self.live or time.monotonic() - self._t0
                                          >= FIRST_BLUEPRINT_S):
             self._send_blueprint(layout)   # a live viewer's layout; a killed run's file's
@@ -946,16 +956,22 @@ class Recorder:
         blocks = stored_blocks(blocks, layout, self._recipe, buffer[width:])
         if hasattr(self._runlog, "attach"):   # streamed: keep what the legends need
             self._envelope.add(blocks)
+        # the display series every DISPLAY_EVERY-th step and the last one (/4)
+        shown_rows = _sparse_rows(lo, hi, DISPLAY_EVERY, final)
+        shown = {e: blocks.pop(e)[shown_rows - lo] for e in self._display_only if e in blocks}
         batch = scalar_batch(steps, runlog.t[a:b], blocks)
         del blocks
         self.rec.send_record_batch(batch, index=[STEP, TIME])
+        # the 3D rig every rig_every-th step, and the last step of the run (with the
+        # display series in its batch where they share the rows)
+        rows = _sparse_rows(lo, hi, self.rig_every, final)
+        if self._geometry is None or not np.array_equal(rows, shown_rows):
+            if shown and len(shown_rows):
+                self.rec.send_record_batch(scalar_batch(shown_rows, runlog.t[shown_rows - first],
+                                                        shown), index=[STEP, TIME])
+            shown = {}
         if self._geometry is None:
             return
-        # the 3D rig every rig_every-th step, and the last step of the run
-        every = self.rig_every
-        rows = np.arange(-(-lo // every) * every, hi, every, dtype=np.int64)
-        if final and (len(rows) == 0 or rows[-1] != hi - 1):
-            rows = np.append(rows, hi - 1)
         spin = self._spin_angles(runlog, a, b) if runlog.rotor_speed_measured else None
         if len(rows) == 0:
             return
@@ -970,7 +986,7 @@ class Recorder:
         rig = rig_blocks(self._geometry, joints,
                          runlog.tau[local],
                          self._buffer(len(rows) * rig_width(self._geometry), np.float32))
-        batch = scalar_batch(rows, runlog.t[local], {}, rig)
+        batch = scalar_batch(rows, runlog.t[local], shown, rig)
         del rig
         self.rec.send_record_batch(batch, index=[STEP, TIME])
 
@@ -983,6 +999,15 @@ class Recorder:
         angle = self._spin_angle + np.cumsum(w * dt[:, None], axis=0)
         self._spin_angle, self._spin_t = angle[-1].copy(), float(t[-1])
         return angle
+
+
+def _sparse_rows(lo: int, hi: int, every: int, final: bool) -> np.ndarray:
+    """The rows of ``[lo, hi)`` that are multiples of ``every``, and ``hi - 1`` where
+    ``final`` (the run's last row)."""
+    rows = np.arange(-(-lo // every) * every, hi, every, dtype=np.int64)
+    if final and (len(rows) == 0 or rows[-1] != hi - 1):
+        rows = np.append(rows, hi - 1)
+    return rows
 
 
 #: What rerun's file sink says on stderr when it is told to write no footer (a WARN of a

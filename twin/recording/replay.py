@@ -518,8 +518,11 @@ class RecordingStream(_RecordedRun):
         file that is not a heli2dof recording of :data:`SCHEMA`."""
         statics: dict[str, Any] = {}
         union = _StepUnion()
-        lows: list[int] = []
+        lows: list[tuple[str, int]] = []
         widths: list[tuple[str, int]] = []
+        # steps of chunks of entities not (yet) known to hold signals: the viewer's display
+        # entities of a /4 file (every tenth step) are no signals, and make no step
+        deferred: list[tuple[str, np.ndarray]] = []
         for chunk in chunks():
             rb = chunk.to_record_batch()
             if chunk.is_static:
@@ -529,8 +532,13 @@ class RecordingStream(_RecordedRun):
             if _SCALARS not in names or STEP not in names:
                 continue
             steps = rb.column(STEP).to_numpy(zero_copy_only=False).astype(np.int64)
-            union.add(sorted_unique(steps))
-            lows.append(int(steps.min()) if len(steps) else np.iinfo(np.int64).max)
+            known = statics.get("stored") or statics.get("layout") or {}
+            if chunk.entity_path in known:
+                union.add(sorted_unique(steps))
+            else:
+                deferred.append((chunk.entity_path, sorted_unique(steps)))
+            lows.append((chunk.entity_path,
+                         int(steps.min()) if len(steps) else np.iinfo(np.int64).max))
             widths.append((chunk.entity_path,
                            _scalar_width(_scalar_column(rb, path, chunk.entity_path))))
         if statics.get("meta") is None:
@@ -547,13 +555,17 @@ class RecordingStream(_RecordedRun):
             layout[entity] = tuple(keys)
         display = statics.get("display") or {}
         stored, k_a = _stored(path, statics, layout)
+        for entity, steps in deferred:
+            if entity in stored:
+                union.add(steps)
         for entity, width in widths:
             if entity in stored:
                 _signal_width(path, entity, width, stored[entity], display)
         return cls(path=path, application_id=store.application_id,
                    recording_id=store.recording_id, meta=statics["meta"],
                    outcome=statics.get("outcome"), layout=layout, steps=union.result(),
-                   display=display, chunk_lows=np.array(lows, dtype=np.int64),
+                   display=display,
+                   chunk_lows=np.array([low for e, low in lows if e in stored], dtype=np.int64),
                    chunks=chunks, stored=stored, k_a=k_a)
 
     @property
@@ -586,11 +598,11 @@ class RecordingStream(_RecordedRun):
             data = _data_rows(rb, self.path, entity)
             if data is None:
                 continue
+            if entity not in self.stored:   # no signals: the viewer's display entities
+                continue
             steps, rows_ = data
-            if entity in self.stored:
-                rows_ = _signal_rows(self.path, entity, rows_, self.stored[entity],
-                                     self.display)
-                pending.setdefault(entity, []).append((steps, rows_))
+            rows_ = _signal_rows(self.path, entity, rows_, self.stored[entity], self.display)
+            pending.setdefault(entity, []).append((steps, rows_))
             if TIME in rb.schema.names and entity == time_entity:
                 ns = rb.column(TIME).cast(pa.int64()).to_numpy(zero_copy_only=False)
                 pending.setdefault(_TIME_KEY, []).append((steps, ns[:, None]))

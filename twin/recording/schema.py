@@ -8,18 +8,22 @@ __all__ = ["APP_ID", "SCHEMA", "TIME", "STEP", "AXES", "STATE_NAMES", "META_RUN"
            "META_OUTCOME", "META_TEXT", "META_LAYOUT", "Layout", "TRACKING_SERIES",
            "RATE_SERIES", "ERROR_SERIES", "INPUT_SERIES", "TIMING_SERIES", "LOOP_SERIES",
            "CONTROLLER", "LAYOUT_DOC", "column_name", "ROTOR_SERIES", "SCHEMAS_READ",
+           "DISPLAY_HOSTS", "SCHEMA_3",
            "SCHEMA_2", "DERIVED", "HOSTED", "stored_layout", "signal_of", "split_key"]
 
 #: rerun application id of every heli2dof recording.
 APP_ID = "heli2dof"
 #: Version tag of the entity layout, stored in ``/meta/run`` and ``/meta/layout``.
+#: ``/4``: as ``/3``, but the viewer's display series ride in entities of their own
+#: (:data:`DISPLAY_HOSTS`), written every ``DISPLAY_EVERY``-th step and at the last one;
 #: ``/3``: the rows hold the stored series of :func:`stored_layout` (``/meta/layout``'s
-#: ``stored_json``), the reader rebuilds the :data:`DERIVED` ones; ``/2`` (before
-#: 2026-12-21): every SI series in its own entity's rows.
-SCHEMA = "heli2dof.recording/3"
+#: ``stored_json``), the display series after them, the reader rebuilds the :data:`DERIVED`
+#: ones; ``/2`` (before 2026-12-21): every SI series in its own entity's rows.
+SCHEMA = "heli2dof.recording/4"
+SCHEMA_3 = "heli2dof.recording/3"
 SCHEMA_2 = "heli2dof.recording/2"
 #: The layout tags the reader accepts.
-SCHEMAS_READ = (SCHEMA, SCHEMA_2)
+SCHEMAS_READ = (SCHEMA, SCHEMA_3, SCHEMA_2)
 #: Timeline names: run time (duration, s) and control-step index (sequence).
 TIME, STEP = "time", "step"
 #: Axis names in state/summary order [pitch, yaw].
@@ -62,6 +66,13 @@ DERIVED = {"/tracking": ("upper", "lower"), "/error": ("z1", "upper", "lower")}
 HOSTED = {**{f"{family}/{ax}": f"/{ax}" for ax in AXES
              for family in ("/tracking", "/rate", "/error", "/input")},
           "/reference/accel": "/run", "/timing": "/run", "/loop": "/run", "/flags": "/run"}
+
+
+#: Host entity -> the entity that holds its display series (``/4``): the viewer's degree
+#: copies are not signals, so they go at a lower rate in rows of their own (the reader
+#: ignores these entities: it reads only ``stored_json``'s). A host not listed carries its
+#: display series after its stored ones in its own rows (``/3``).
+DISPLAY_HOSTS = {f"/{ax}": f"/display/{ax}" for ax in AXES}
 
 
 def stored_layout(layout: Layout) -> Layout:
