@@ -555,13 +555,18 @@ NOTES = [
     "slack more often than the bare step at rest, plus the gear copy and the checks), the "
     "law's call, the reference sample, the rig's sample and the run log's row: each a few "
     "Python objects and small arrays.",
-    "- Logging (b): the recorder's cost goes mostly by entity row, not by value (every entity "
-    "row carries a row id and both timelines): 15 SI entities whose rows also carry "
-    "the degree copies for the viewer (`docs/recording.md`), the 3D rig every 10th step, "
+    "- Logging (b): the recorder writes six entities of stored SI series every step (44 "
+    "values), the viewer's degree copies in `/display/<ax>` every 10th step (layout `/4`, "
+    "`docs/recording.md`), the 3D rig every 10th step, "
     "two blueprints (the first rows' and the "
     "final one with legends placed on the whole run) and the summary. The process figure "
     "counts every thread (the recorder's sender and rerun's encoders); on an idle 2-core "
-    "machine part of it overlaps the control thread, whose own figure is the lower bound.",
+    "machine part of it overlaps the control thread, whose own figure is the lower bound. "
+    "The recorder's own work, counted (callgrind, a warm recording of the 25 s run log, "
+    "rerun's threads included; `docs/recording.md`): 994.7 M instructions at layout `/3`, "
+    "893.0 M at `/4` (LZ4 388.5 M -> 293.8 M). Timed against main interleaved (this "
+    "scenario, three processes each, load 8.6-9.5): +26.5 to +35.1 % on `/3`, +33.3 to "
+    "+46.8 % on `/4`: the load's spread hides the change.",
     "- Batch (c): the goal's baseline is MuJoCo's batch engine on the same batch (the same "
     "per-rig models) replaying the controls the loop applied, in one `rollout` call; the loop "
     "adds the law's arithmetic over 1024 rigs, one `Batch.step` call per control step with the "

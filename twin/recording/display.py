@@ -5,17 +5,18 @@ The recording and its export stay SI (radians). Angles are *shown* in one displa
 the summary table, the results panel and the viewer's plots. rerun 0.41 has no scale on a
 plotted series (a visualizer's component mapping selects fields with a jq-like selector,
 with no arithmetic; a blueprint's axis has a range, not a unit), so for the plots the
-recorder appends **display series** to the rows of the SI entities they come from: the
-angles in degrees, made per chunk from the SI values (:func:`fill_display`). They are
-listed in no ``/meta/layout`` (its ``display_json`` names them), so that export,
-``replay --resim`` and ``--controller`` see exactly the SI signals. They cost only their
-values: a recording's cost and size go mostly by entity row (each carries its own row id
-and both timelines), and they add no entity. A view shows the series it plots and hides
+recorder writes **display series**: the angles in degrees, made per chunk from the SI
+values (:func:`fill_display`), in the entities of
+:data:`~twin.recording.schema.DISPLAY_HOSTS` (``/display/<ax>``, every tenth step and the
+last one: layout ``/4``; a host not listed there carries them after its SI series, every
+step, as in ``/3``). They are signals of no ``/meta/layout`` (its ``display_json`` names
+them), so that export, ``replay --resim`` and ``--controller`` see exactly the SI signals.
+A view shows the series it plots and hides
 the others with a ``visible_series`` override (:func:`internal_masks` for the controller
 internals, plotted from the SI entities themselves):
 
 ====================  =====================================================  ==========
-SI entity             display series (after its SI series)                   unit
+SI entity             display series (in ``/display/<ax>``)                  unit
 ====================  =====================================================  ==========
 ``/tracking/<ax>``    ``measured_deg``, ``y_d_deg``, ``upper_deg``,          deg
                       ``lower_deg``
