@@ -48,3 +48,32 @@ def test_rig_refuses_a_watchdog_or_duration_that_is_not_a_positive_number(capsys
     code, err = _run(capsys, "rig", "--listen", "udpin:127.0.0.1:0", *option)
     assert code == 2, err
     assert option[0] in err and "internal error" not in err, err
+
+
+def test_replay_does_not_import_the_plugin_module_a_recording_names(tmp_path, capsys,
+                                                                   monkeypatch):
+    """A recording from elsewhere names its plugin law's import path; viewing or exporting
+    it must not run that module (only replay --controller PATH, which the user types)."""
+    import sys
+
+    from twin.cli import replay as replay_cli
+
+    site = tmp_path / "site"
+    site.mkdir()
+    marker = tmp_path / "ran"
+    (site / "sidefx.py").write_text(f"open({str(marker)!r}, 'w').close()\n")
+    monkeypatch.syspath_prepend(str(site))
+    rrd = tmp_path / "a.rrd"
+    assert main(["simulate", "--duration", "0.05", "--rrd", str(rrd), "--quiet"]) == 0
+    real = replay_cli._act
+
+    def forged(args, recording):   # the file's metadata as a forger wrote it
+        recording.meta["controller_plugin"] = "sidefx:Law"
+        return real(args, recording)
+
+    monkeypatch.setattr(replay_cli, "_act", forged)
+    capsys.readouterr()
+    code = main(["replay", str(rrd), "--export", str(tmp_path / "x.csv")])
+    out = capsys.readouterr().out
+    assert code == 0 and "plugin law sidefx:Law" in out, out
+    assert not marker.exists() and "sidefx" not in sys.modules

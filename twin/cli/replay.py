@@ -310,18 +310,23 @@ def _open_viewer(args: argparse.Namespace, to_view: list[Path]) -> int:
 
 
 def _plugin_note(path: str) -> str:
-    """Whether a recording's plugin law imports here (so that replay --controller can
-    restore it with its recorded gains)."""
-    from controllers.registry import controller_entry
+    """Whether a recording's plugin law can be found here (so that replay --controller can
+    restore it with its recorded gains). Only its top-level package is looked up, never
+    imported: the path comes from the file, and a recording only viewed or exported must not
+    run a module it names (``antigravity:X`` opens a browser)."""
+    import importlib.util
 
+    top = path.partition(":")[0].partition(".")[0]
     try:
-        controller_entry(path)
-    except ValueError as exc:
+        found = bool(top) and importlib.util.find_spec(top) is not None
+    except (ImportError, ValueError):
+        found = False
+    if not found:
         return (f"plugin law {path}: not importable here, so --controller cannot restore it "
-                f"({exc}); install its package (or put it on PYTHONPATH) and run "
-                f"heli2dof replay RUN.rrd --controller {path}")
-    return (f"plugin law {path}: importable; heli2dof replay RUN.rrd --controller {path} "
-            "restores it with its recorded gains")
+                f"(No module named {top!r}); install its package (or put it on PYTHONPATH) "
+                f"and run heli2dof replay RUN.rrd --controller {path}")
+    return (f"plugin law {path}: importable (its package is found; not imported); heli2dof "
+            f"replay RUN.rrd --controller {path} restores it with its recorded gains")
 
 
 def _check_ports_free(*ports: int) -> None:
