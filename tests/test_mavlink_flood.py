@@ -69,6 +69,9 @@ def test_an_unsigned_free_running_run_completes_against_50k_frames_from_4_socket
         with flood_in_process(rig_proc.port, 50_000.0, sockets=4,
                               frames_per_datagram=5) as fl:
             rig = MavlinkRig(rig_proc.uri, plant, state_timeout=5.0)
+            # before the arm there is no owner to protect: the flood may delay the
+            # negotiation (docs/mavlink.md); a starved machine took over the 5 s default
+            rig.connect_timeout = 60.0
             result = run_closed_loop(make_controller("pid", plant.model(),
                                                      plant.control_period),
                                      rig, make_reference("paper"), 3.0)

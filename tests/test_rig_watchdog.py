@@ -3,7 +3,6 @@ period even while the serving loop is stalled."""
 
 from __future__ import annotations
 
-import threading
 import time
 
 import numpy as np
@@ -83,23 +82,21 @@ def test_the_rig_watchdog_trips_at_its_period_while_the_serving_loop_is_stalled(
     with serve_in_thread("paper", lockstep=False) as server:
         owner = client(server.address[1])
         assert arm(owner)[0] == mavlink2.MAV_RESULT_ACCEPTED
-        stall = threading.Event()
         seen_in_stall: list[bool] = []
         step = server._step
 
         def stalled_step(volts: np.ndarray) -> None:
-            # the serving loop gets no CPU until the watchdog latches (or 30 s): a watchdog
-            # checked by the loop cannot latch meanwhile, the watchdog thread must
-            if stall.is_set():
-                stall.clear()
+            # the first period after the owner's command: the serving loop gets no CPU
+            # until the watchdog latches (or 30 s): a watchdog checked by the loop cannot
+            # latch meanwhile, the watchdog thread must
+            if server.last_command_wall is not None and not seen_in_stall:
                 seen_in_stall.append(wait_until(lambda: server.watchdog_latched, 30.0))
             step(volts)
 
         server._step = stalled_step
-        for _ in range(20):
-            owner.send_raw(controls_frame(owner, (0.1, 0.0), flags=0, nonce=NONCE))
-            owner.poll(0.002)
-        stall.set()                 # the owner's last command, then the loop stalls
+        # one command (a test thread starved between several would trip it before the stall)
+        owner.send_raw(controls_frame(owner, (0.1, 0.0), flags=0, nonce=NONCE))
+        assert wait_until(lambda: bool(seen_in_stall), 60.0), "no period ran after the command"
         assert wait_until(lambda: bool(server.stats.watchdog_trips), 60.0), seen_in_stall
         trips = list(server.stats.watchdog_trips)
         latched = server.watchdog_latched
