@@ -20,7 +20,8 @@ Variants (``--variants``, comma list):
   ``LOG-tail`` are calibrate's own figures for the fitted part and the kept-out tail (the
   row ``LOG`` is the whole log, re-simulated from its start).
 
-Fits are cached in ``--work`` (by variant and base file): ``--refit`` runs them again.
+Fits are cached in ``--work`` (by variant and base file; default ``heldout`` in the
+system's temporary folder): ``--refit`` runs them again.
 A single-log fit takes 2-4 min on the shared 2-core machine, a three-log ``loo-*`` fit about
 16 min (load 7-12); ``none`` takes under a minute. The default set takes about 8 min.
 
@@ -28,7 +29,7 @@ Usage::
 
     python tools/heldout.py [--params docs/calibration/quanser-aero-unitF.toml]
         [--variants none,split-zf,split-pp] [--holdout 0.5]
-        [--data ../shared/data/aero] [--work /tmp/heldout] [--refit] [--json OUT.json]
+        [--data ../shared/data/aero] [--work DIR] [--refit] [--json OUT.json]
 """
 
 from __future__ import annotations
@@ -40,6 +41,7 @@ import os
 import shlex
 import subprocess
 import sys
+import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -167,7 +169,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--variants", default="none,split-zf,split-pp")
     ap.add_argument("--holdout", type=float, default=0.5, help="split-*: tail kept out")
     ap.add_argument("--data", type=Path, default=None)
-    ap.add_argument("--work", type=Path, default=Path("/tmp/heldout"))
+    ap.add_argument("--work", type=Path, default=Path(tempfile.gettempdir()) / "heldout")
     ap.add_argument("--refit", action="store_true")
     ap.add_argument("--json", type=Path, default=None, help="write the table as JSON")
     a = ap.parse_args(argv)
