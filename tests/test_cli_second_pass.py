@@ -4,6 +4,8 @@ turned into an internal error."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
 from twin.cli.main import main
@@ -77,3 +79,33 @@ def test_replay_does_not_import_the_plugin_module_a_recording_names(tmp_path, ca
     out = capsys.readouterr().out
     assert code == 0 and "plugin law sidefx:Law" in out, out
     assert not marker.exists() and "sidefx" not in sys.modules
+
+
+def test_compare_does_not_import_the_plugin_module_a_recording_names(tmp_path, monkeypatch):
+    """replay --compare labels and colours runs; a plugin law named by a recording from
+    elsewhere is shown by its path and never imported (its module would run)."""
+    import sys
+
+    from twin.recording import compare, replay
+
+    site = tmp_path / "site"
+    site.mkdir()
+    marker = tmp_path / "ran"
+    (site / "sidefx2.py").write_text(f"open({str(marker)!r}, 'w').close()\n")
+    monkeypatch.syspath_prepend(str(site))
+    a, b = tmp_path / "a.rrd", tmp_path / "b.rrd"
+    for rrd in (a, b):
+        assert main(["simulate", "--duration", "0.05", "--rrd", str(rrd), "--quiet"]) == 0
+    real = replay.load_recording
+
+    def forged(path):   # the file's metadata as a forger wrote it
+        rec = real(path)
+        if Path(path) == b:
+            rec.meta["controller_plugin"] = "sidefx2:Law"
+        return rec
+
+    monkeypatch.setattr(compare, "load_recording", forged)
+    out = compare.write_comparison([a, b], tmp_path / "c.rrd")
+    assert out.is_file()
+    assert compare.run_label(forged(b)).startswith("sidefx2:Law · ")
+    assert not marker.exists() and "sidefx2" not in sys.modules

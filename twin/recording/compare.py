@@ -32,7 +32,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from controllers.registry import controller_entry, recorded_law
+from controllers.registry import REGISTRY, ControllerEntry, recorded_law
 from twin.recording.blueprint import legend_placement
 from twin.recording.display import ANGLE_UNIT, DEG_PER_RAD, summary_rows
 from twin.recording.recorder import RecordingError
@@ -57,17 +57,23 @@ _TAB10 = {"tab:blue": (31, 119, 180), "tab:orange": (255, 127, 14), "tab:green":
 _BOUND = (214, 39, 40)
 
 
+def _builtin_entry(meta: dict[str, Any]) -> ControllerEntry | None:
+    """The built-in registry entry of a recorded run's law, or ``None`` for a plugin law or
+    an unknown name. A plugin law is never imported here: its path comes from the file, and
+    comparing recordings from elsewhere must not run a module they name."""
+    if meta.get("controller_plugin"):
+        return None
+    return REGISTRY.get(str(meta.get("controller")))
+
+
 def run_label(rec: Recording) -> str:
     """``CONTROLLER · plant`` plus what sets the run apart (nominal model, network input)."""
     meta = rec.meta
     plant = (meta.get("plant") or {}).get("name", "?")
     nominal = (meta.get("nominal") or {}).get("name", plant)
     settings = meta.get("controller_settings") or {}
-    name = str(meta.get("controller", "?"))
-    try:
-        label = controller_entry(recorded_law(meta) or name).label
-    except (KeyError, ValueError):
-        label = name.upper()
+    entry = _builtin_entry(meta)
+    label = entry.label if entry is not None else str(recorded_law(meta) or "?")
     parts = [f"{label} · {plant}"]
     if meta.get("gain_set") not in (None, "paper", "default"):
         parts.append(f"{meta['gain_set']} gains")
@@ -170,13 +176,12 @@ def comparison_blueprint(labels: Sequence[str],
         rrb.TimePanel(state="collapsed", timeline=TIME))
 
 
-def _run_colour(controller: str, i: int, used: set[tuple[int, int, int]]
+def _run_colour(meta: dict[str, Any], i: int, used: set[tuple[int, int, int]]
                 ) -> tuple[int, int, int]:
-    """The law's registry colour for its first run, a palette colour for the others."""
-    try:
-        colour = _TAB10.get(controller_entry(controller).colour)
-    except (KeyError, ValueError):
-        colour = None
+    """The law's registry colour for its first run, a palette colour for the others (and
+    for plugin laws)."""
+    entry = _builtin_entry(meta)
+    colour = None if entry is None else _TAB10.get(entry.colour)
     if colour is None or colour in used:
         colour = next((c for c in RUN_COLOURS if c not in used), RUN_COLOURS[i % 6])
     used.add(colour)
@@ -222,7 +227,7 @@ def write_comparison(paths: Sequence[Path], out: Path, *,
             np.stack([ref, ref + k_a * DEG_PER_RAD, ref - k_a * DEG_PER_RAD], axis=1))
     used: set[tuple[int, int, int]] = set()
     for i, (run, label) in enumerate(zip(recs, labels, strict=True)):
-        colour = _run_colour(str(recorded_law(run.meta)), i, used)
+        colour = _run_colour(run.meta, i, used)
         k_a = np.asarray(run.meta.get("k_a") or [np.inf] * 2, dtype=float)
         width = 2.5 if i == 0 else 1.2  # the first run under the others stays visible
         for j, ax in enumerate(AXES):
