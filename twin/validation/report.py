@@ -146,6 +146,11 @@ def _num(v: Any, fmt: str = "{:.2f}") -> str:
     return fmt.format(v)
 
 
+def _table_head(items: list[Any], empty: str, *header: str) -> list[str]:
+    """A table's header lines, or the one line saying why it is empty."""
+    return list(header) if items else [empty]
+
+
 def tables_text(summary: dict[str, Any]) -> list[str]:
     """The summary's tables as Markdown lines (the report's and the terminal's)."""
     lines = ["| axis | angle fit [%] | angle RMS [deg] | voltage fit [%] | voltage RMS [V] |",
@@ -156,13 +161,11 @@ def tables_text(summary: dict[str, Any]) -> list[str]:
                      f" | {_num(f['voltage_fit_pct'], '{:.1f}')} | "
                      f"{_num(f['voltage_rms_v'], '{:.3f}')} |")
     lines.append("")
-    if not summary["steps"]:
-        lines.append("no reference step in the log (its reference never jumps between held "
-                     "values): no step figures")
-    else:
-        lines += ["| step | axis | to [deg] | overshoot rig / twin [%] | settling (2 %) "
-                  "rig / twin [s] | steady-state error rig / twin [deg] |",
-                  "|---|---|---:|---:|---:|---:|"]
+    lines += _table_head(summary["steps"], "no reference step in the log (its reference never "
+                         "jumps between held values): no step figures",
+                         "| step | axis | to [deg] | overshoot rig / twin [%] | settling (2 %) "
+                         "rig / twin [s] | steady-state error rig / twin [deg] |",
+                         "|---|---|---:|---:|---:|---:|")
     for s in summary["steps"]:
         r, w = s["rig"], s["twin"]
 
@@ -176,12 +179,10 @@ def tables_text(summary: dict[str, Any]) -> list[str]:
                      f"{_num(r['settling_s'])} / {_num(w['settling_s'])} | "
                      f"{ss(r)} / {ss(w)} |")
     lines.append("")
-    if not summary["holds"]:
-        lines.append("no hold phase in the log (its reference is never constant on both axes "
-                     "for 10 samples): no hold-phase voltages")
-    else:
-        lines += ["| hold phase [s] | reference [deg] | rig mean V (pitch, yaw) | twin mean V "
-                  "| difference [%] |", "|---|---|---:|---:|---:|"]
+    lines += _table_head(summary["holds"], "no hold phase in the log (its reference is never "
+                         "constant on both axes for 10 samples): no hold-phase voltages",
+                         "| hold phase [s] | reference [deg] | rig mean V (pitch, yaw) | "
+                         "twin mean V | difference [%] |", "|---|---|---:|---:|---:|")
     for h in summary["holds"]:
         ref = ", ".join(f"{v * DEG:.1f}" for v in h["reference_rad"])
         lines.append(f"| {h['t_start_s']:.2f} - {h['t_end_s']:.2f} | {ref} | "
