@@ -251,6 +251,7 @@ class HeliParams(HeliModel):
             relations.append(("L", abs(self.L) < 1.0, "must lie within (-1, 1) m"))
             relations.append(("beam_tilt", abs(self.beam_tilt) < math.pi / 2,
                               "must lie within (-pi/2, pi/2)"))
+            relations += self._pitch_spring_relations()
         else:
             relations.append(("L", self.L > 0.0, "must be > 0 (eq. 4) in the ideal structure "
                               "(a centre of mass behind the axis needs structure = "
@@ -263,6 +264,31 @@ class HeliParams(HeliModel):
         for name, ok, rule in relations:
             if not ok:
                 raise ParameterError(f"field '{name}' {rule}, got {getattr(self, name)!r}")
+
+    def _pitch_spring_relations(self) -> list[tuple[str, bool, str]]:
+        """The one-sided pitch spring's rules (physical structure): ``(field, ok, rule)``.
+
+        * ``pitch_spring_from <= pitch_max``: a spring that starts above the upper stop never
+          acts, which is a frame or sign mistake, not a model;
+        * ``pitch_spring <= J / (4 dt^2)`` (J the pitch inertia about the hinge, kg m^2; dt
+          the physics timestep, s): MuJoCo applies a tendon's stiffness explicitly, and a
+          spring whose angular frequency sqrt(k / J) exceeds 2 / dt diverges in a few steps
+          (``mjWARN_BADQACC``; with unit D's explicit air drag already at 1.2 / dt). The
+          bound keeps sqrt(k / J) dt <= 0.5, a spring period of at least 4 pi steps.
+        """
+        from twin.plant.equations import pitch_inertia, pitch_inertia_formula
+
+        inertia = pitch_inertia(self)
+        limit = inertia / (4.0 * self.timestep**2)
+        return [
+            ("pitch_spring_from", self.pitch_spring_from <= self.pitch_max,
+             f"must be <= pitch_max = {self.pitch_max!r} rad (a one-sided spring above the "
+             "upper stop never acts: is it in the log's frame?)"),
+            ("pitch_spring", self.pitch_spring <= limit,
+             f"must be <= J / (4 dt^2) = {limit:.4g} N m/rad (J = {inertia:.4g} kg m^2, "
+             f"{pitch_inertia_formula(self)}; dt = {self.timestep:.4g} s, the physics "
+             "timestep): a stiffer spring makes MuJoCo's explicit spring force diverge"),
+        ]
 
     # ------------------------------------------------------------------ derived
     @property
