@@ -59,6 +59,30 @@ def test_a_column_offset_shifts_the_frame_and_keeps_the_quantum(tmp_path) -> Non
     assert shifted.quantum[0] == pytest.approx(plain.quantum[0], rel=1e-9)
 
 
+def test_an_offset_written_in_degrees_is_blamed_not_the_unit(tmp_path) -> None:
+    """``theta=pitch_angle:deg@-62.7``: the column and its unit are right, the offset is in
+    degrees where it must be in rad. The error names the offset and its value in rad
+    (before, it said "reaches 62.7 rad in the declared unit: check the unit")."""
+    path = tmp_path / "deg.csv"
+    time_s = np.arange(0.0, 5.0, 0.002)
+    theta_deg = 62.7 + 5.0 * np.sin(time_s)          # zeroed at the rest, -62.7 deg
+    np.savetxt(path, np.c_[time_s, np.zeros_like(time_s), theta_deg], delimiter=",",
+               comments="", header="time,pitch_voltage,pitch_angle")
+    cols = "time=time,Vp=pitch_voltage,theta=pitch_angle:deg"
+    with pytest.raises(LogError) as exc:
+        read_log(path, PRESETS["paper"], columns=parse_columns(cols + "@-62.7"), lock="yaw")
+    msg = str(exc.value)
+    assert "the offset @-62.7 of theta" in msg and "OFFSET is in SI (rad)" in msg, msg
+    assert "write @-1.09432" in msg and "check the unit" not in msg, msg
+    ok = read_log(path, PRESETS["paper"], columns=parse_columns(cols + "@-1.09432"),
+                  lock="yaw")
+    assert abs(float(np.max(np.abs(ok.y[:, 0])))) < 0.1
+    # an offset that is not the mistake (the column itself out of range) keeps the unit's
+    with pytest.raises(LogError, match="check the unit and the column"):
+        read_log(path, PRESETS["paper"], columns=parse_columns(
+            "time=time,Vp=pitch_voltage,theta=pitch_angle:rad@0.5"), lock="yaw")
+
+
 def test_a_unit_that_does_not_fit_the_role_is_refused() -> None:
     with pytest.raises(LogError, match="unit 'deg' does not apply to time"):
         parse_columns("time=t:deg,theta=a")

@@ -79,3 +79,29 @@ def test_a_report_folder_that_holds_a_log_of_the_report_s_names_is_refused(tmp_p
     _check_outputs(argparse.Namespace(logs=logs, out=tmp_path / "fit.toml", summary=None,
                                       report=tmp_path / "report"))
     assert [p.read_bytes() for p in logs] == [b"recorded"] * 2
+
+
+@pytest.mark.parametrize("seed", ["-1", "1.5", "abc", str(2**63), "1" + "0" * 40])
+def test_a_seed_that_is_no_integer_in_range_is_refused_at_parse(tmp_path, capsys,
+                                                                seed) -> None:
+    """``--seed`` must be an integer in 0..2**63 - 1 (numpy's own "expected non-negative
+    integer" reached the user before, after the logs were read; a huge one passed)."""
+    log = _step_csv(tmp_path / "step.csv")
+    with pytest.raises(SystemExit) as exc:
+        heli2dof(_calibrate(log, "--out", str(tmp_path / "fit.toml"), f"--seed={seed}"))
+    err = capsys.readouterr().err
+    assert exc.value.code == 2
+    assert "argument --seed: must be an integer in 0..2**63 - 1" in err and seed[:20] in err
+    assert not (tmp_path / "fit.toml").exists()
+
+
+def test_the_library_checks_the_seed_by_type_and_range() -> None:
+    from twin.calibration.fit import SEED_MAX, check_seed
+
+    assert check_seed(0) == 0 and check_seed(np.int64(7)) == 7 and check_seed(SEED_MAX)
+    for bad in (1.0, "3", True, None):
+        with pytest.raises(TypeError, match="seed must be an integer"):
+            check_seed(bad)
+    for bad in (-1, SEED_MAX + 1):
+        with pytest.raises(ValueError, match="seed must be an integer in 0.."):
+            check_seed(bad)

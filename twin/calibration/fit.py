@@ -58,8 +58,8 @@ from twin.calibration.simulate import LogSimulator
 from twin.calibration.uncertainty import HELD_UNCERTAINTY, Determination, determine
 from twin.plant.params import HeliParams
 
-__all__ = ["FITTABLE", "HOLD_ORDER", "COLLINEARITY_MAX", "FitResult", "Tie",
-           "candidate_parameters", "fit_logs", "fit_percent", "bounds_for"]
+__all__ = ["FITTABLE", "HOLD_ORDER", "COLLINEARITY_MAX", "SEED_MAX", "FitResult", "Tie",
+           "candidate_parameters", "check_seed", "fit_logs", "fit_percent", "bounds_for"]
 
 log = logging.getLogger(__name__)
 
@@ -121,6 +121,10 @@ HELD_MIN_FIT = 1e-3
 HELD_REFIT_NFEV = 6
 #: Relative forward-difference step in the scaled parameters.
 FD_STEP = 1e-3
+#: Largest seed of the starting points: numpy takes any integer >= 0, but a seed is a value
+#: a lab writes down and passes on, so it must fit the signed 64-bit integer of TOML and of
+#: most JSON readers.
+SEED_MAX = 2**63 - 1
 
 _PITCH = {"Jp", "Dp", "Kpp", "Kpy", "L", "h", "coulomb_pitch", "beam_iyy", "thrust_pitch",
           "beam_drag_pitch", "beam_tilt", "pitch_spring", "pitch_spring_from"}
@@ -483,6 +487,23 @@ class _Problem:
                              ftol=1e-9, xtol=1e-9, gtol=1e-9)
 
 
+def check_seed(seed: object) -> int:
+    """``seed`` as the seed of the starting points: an integer in ``[0, SEED_MAX]``.
+
+    Raises
+    ------
+    TypeError
+        If ``seed`` is not an integer (a float, a string or a bool).
+    ValueError
+        If it is negative or above :data:`SEED_MAX`.
+    """
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
+        raise TypeError(f"seed must be an integer, got {seed!r} ({type(seed).__name__})")
+    if not 0 <= int(seed) <= SEED_MAX:
+        raise ValueError(f"seed must be an integer in 0..{SEED_MAX} (2**63 - 1), got {seed}")
+    return int(seed)
+
+
 def _starts(problem: _Problem, x_base: np.ndarray, n: int,
             rng: np.random.Generator) -> list[np.ndarray]:
     """The base point and ``n - 1`` seeded draws in the box (log-uniform where positive)."""
@@ -594,7 +615,9 @@ def fit_logs(
     Raises
     ------
     ValueError
-        If ``fit`` names a parameter that cannot be fitted.
+        If ``fit`` names a parameter that cannot be fitted, or ``seed`` is out of range.
+    TypeError
+        If ``seed`` is not an integer.
     """
     return LogFit(logs, base, backlash=backlash, fit=fit, starts=starts, seed=seed,
                   start_window_s=start_window_s, max_nfev=max_nfev, references=references,
@@ -641,7 +664,7 @@ class LogFit:
         self.max_nfev = max_nfev
         self.references = dict(references or {})
         self.say = progress or (lambda msg: log.info("%s", msg))
-        self.rng = np.random.default_rng(seed)
+        self.rng = np.random.default_rng(check_seed(seed))
         self.short = [lg.head(min(lg.n, max(3, int(round(start_window_s / lg.period)) + 1)))
                       for lg in self.logs]
         self.ties: list[Tie] = []

@@ -310,6 +310,36 @@ def _check(path: Path, names: dict[str, str], t: np.ndarray, u: np.ndarray, y: n
                            "voltage is scaled)")
 
 
+def _check_offsets(path: Path, cols: dict[str, np.ndarray], specs: dict[str, Column]) -> None:
+    """Refuse an angle offset (``ROLE=COLUMN@OFFSET``) that carries the column past the
+    angle range, naming the offset, not the unit: ``OFFSET`` is in SI (rad) even for a
+    ``:deg`` column, and a user who wrote it in degrees has the column and unit right.
+    ``cols``: the columns in SI before their offsets.
+
+    Raises
+    ------
+    LogError
+        If the offset carries an angle column beyond :data:`DEGREES_PITCH_RAD` (pitch) or
+        :data:`DEGREES_YAW_RAD` (yaw).
+    """
+    for role, limit in (("theta", DEGREES_PITCH_RAD), ("psi", DEGREES_YAW_RAD)):
+        spec = specs.get(role)
+        if spec is None or spec.offset == 0.0 or role not in cols:
+            continue
+        raw = float(np.nanmax(np.abs(cols[role]))) if len(cols[role]) else 0.0
+        peak = float(np.nanmax(np.abs(cols[role] + spec.offset))) if len(cols[role]) else 0.0
+        if not peak > limit or raw > limit:
+            continue                        # in range, or out of range without it too
+        hint = ""
+        if abs(math.radians(spec.offset)) <= limit:
+            hint = (f"; if {spec.offset:g} is in degrees, write "
+                    f"@{math.radians(spec.offset):.6g}")
+        raise LogError(f"{path}: the offset @{spec.offset:g} of {role} (column "
+                       f"'{spec.name}') carries it to {peak:.4g} rad, beyond {limit:.4g} rad; "
+                       f"the column itself peaks at {raw:.4g} rad. OFFSET is in SI (rad), "
+                       f"added after the sign and unit, even for a :deg column{hint}")
+
+
 def _assemble(path: Path, cols: dict[str, np.ndarray], names: dict[str, str],
               lock: str | None, base: HeliParams, rate0: np.ndarray | None = None,
               quantum: np.ndarray | None = None,
@@ -510,6 +540,8 @@ def read_log(path: str | Path, base: HeliParams, *, columns: dict[str, str] | No
     lens = {len(v) for v in cols.values()}
     if len(lens) != 1:
         raise LogError(f"{path}: columns of unequal length {sorted(lens)}")
-    cols = {role: v * specs[role].factor + specs[role].offset for role, v in cols.items()}
+    cols = {role: v * specs[role].factor for role, v in cols.items()}
+    _check_offsets(path, cols, specs)
+    cols = {role: v + specs[role].offset for role, v in cols.items()}
     return _assemble(path, cols, names, lock, base, declared={
         role for role, c in specs.items() if c.unit is not None})

@@ -59,7 +59,9 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--columns", default=None, metavar="MAP", action="append",
                    help="CSV/MAT columns: time=COL,Vp=COL,Vy=COL,theta=COL,psi=COL and the "
                         "rotor speeds wp=COL,wy=COL of a physical rig (s, V, rad, rad/s; "
-                        "MAT: row indices); give it once for every log, or once per log")
+                        "MAT: row indices); each COL may be [-]NAME[:UNIT][@OFFSET], the "
+                        "OFFSET in SI (rad) even for a :deg column; give it once for every "
+                        "log, or once per log")
     p.add_argument("--reference", action="append", default=None,
                    metavar="NAME=VALUE[:UNCERTAINTY]",
                    help="a value the lab measured (SI), held, its uncertainty in every budget: "
@@ -81,7 +83,8 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--starts", type=int, default=None,
                    help="starting points of the fit (4; 1 on a physical base, whose twin "
                         "steps in Python)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the starting points")
+    p.add_argument("--seed", type=_seed, default=0,
+                   help="seed of the starting points (an integer in 0..2**63 - 1)")
     p.add_argument("--no-backlash", action="store_true", help="fit a twin without gear slack")
     p.add_argument("--score-only", action="store_true",
                    help="fit nothing: re-simulate each log on --params and print its fit per "
@@ -98,6 +101,21 @@ def _lock(text: str) -> str | None:
     if text not in LOCKS:
         raise ValueError(f"--lock: {text!r} is not one of {', '.join(LOCKS)} or none")
     return text
+
+
+def _seed(text: str) -> int:
+    """An argparse type: the seed of the starting points (:func:`~twin.calibration.fit.
+    check_seed`'s range, checked before the logs are read)."""
+    from twin.calibration.fit import SEED_MAX
+
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer in 0..2**63 - 1, got "
+                                         f"{text!r}") from None
+    if not 0 <= value <= SEED_MAX:
+        raise argparse.ArgumentTypeError(f"must be an integer in 0..2**63 - 1, got {text!r}")
+    return value
 
 
 def _seconds(text: str) -> float:
