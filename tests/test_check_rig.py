@@ -145,3 +145,55 @@ def test_check_rig_over_mavlink_names_a_profile_mismatch(capsys) -> None:
         code = main(["check-rig", served.uri, "--yes"])   # --params left at paper
     err = capsys.readouterr().err.splitlines()[-1]
     assert code == 2 and "does not match --params paper" in err and "H2D_FS_P" in err
+
+
+def _served_rig_thread(preset: str):
+    """A free-running RigServer on a loopback port, served on a thread: (server, stop, t)."""
+    import threading
+
+    from twin.hal.mavlink.server import RigServer
+
+    server = RigServer("udpin:127.0.0.1:0", preset)
+    stop = threading.Event()
+    t = threading.Thread(target=server.serve, args=(stop,), daemon=True)
+    t.start()
+    assert server.ready.wait(30.0)
+    return server, stop, t
+
+
+@pytest.mark.network
+@pytest.mark.parametrize("volts, why", [(["nan", "1"], "must be finite"),
+                                        (["500", "1"], "beyond the pitch motor's limit"),
+                                        (["1", "-15.5"], "beyond the yaw motor's limit")])
+def test_check_rig_refuses_a_pulse_it_cannot_apply_before_sending_anything(
+        capsys, volts: list[str], why: str) -> None:
+    # a NaN pulse was refused only after the rig had been opened and armed; a 500 V pulse
+    # on a +-24 / +-15 V rig was applied clamped and reported as "+500.0 V": both are
+    # refused now before a single datagram reaches the rig (real loopback sockets)
+    server, stop, t = _served_rig_thread("quanser-heli")
+    try:
+        port = server.address[1]
+        try:
+            code = main(["check-rig", f"udpout:127.0.0.1:{port}", "--params", "quanser-heli",
+                         "--volts", *volts, "--yes", "--rest-s", "0.05"])
+        except SystemExit as exc:   # a usage error at parse (argparse exits)
+            code = exc.code
+        time.sleep(0.2)   # anything sent would have arrived by now
+        received = server.conn.stats.rx_packets
+    finally:
+        stop.set()
+        t.join(10.0)
+        server.close()
+    cap = capsys.readouterr()
+    assert code == 2, cap
+    assert why in cap.err, cap.err
+    assert received == 0 and server.stats.owner_commands == 0 and not server.stats.stops
+    assert "Open " not in cap.out   # refused before the first question
+
+
+def test_check_rig_accepts_a_pulse_within_the_limits_and_reports_it(tmp_path: Path) -> None:
+    code = main(["check-rig", "sim:quanser-heli", "--yes", "--volts", "12", "3",
+                 "--report", str(tmp_path / "r.json")])
+    r = _report(tmp_path / "r.json")
+    assert code == 0
+    assert r["pulses"]["pitch"]["volts"] == 12.0 and r["pulses"]["yaw"]["volts"] == 3.0

@@ -7,6 +7,7 @@ outputs at its period, not one control period late."""
 from __future__ import annotations
 
 import json
+import math
 import time
 
 import numpy as np
@@ -156,3 +157,16 @@ def test_the_rig_watchdog_trips_at_its_period_not_one_late(tmp_path) -> None:
     assert all(a >= 0.04 - 1e-9 for a in ages), trips   # never early
     # how late a loaded machine wakes it is a timing, not asserted here:
     # tools/mavlink_check.py watchdog measures it
+
+
+@pytest.mark.parametrize("kw", [{"watchdog_s": math.nan}, {"watchdog_s": 0.0},
+                                {"watchdog_s": -0.05}, {"watchdog_s": math.inf},
+                                {"owner_loss_s": math.nan}, {"owner_loss_s": 0.0}])
+def test_the_server_refuses_a_watchdog_or_owner_loss_that_is_not_a_positive_time(kw) -> None:
+    # the CLI refuses --watchdog-ms nan; the library took it, and a NaN watchdog never
+    # trips (every comparison with NaN is False): refused at construction, no socket bound
+    from twin.hal.base import RigError
+
+    name = next(iter(kw))
+    with pytest.raises(RigError, match=f"{name} must be a finite number of seconds > 0"):
+        RigServer("udpin:127.0.0.1:0", "paper", **kw)

@@ -46,11 +46,17 @@ from typing import Any
 
 import numpy as np
 
-from twin.cli.parsing import CommandError, check_writable, plain, positive_number
+from twin.cli.parsing import (
+    CommandError,
+    check_writable,
+    finite_float,
+    plain,
+    positive_number,
+)
 from twin.errors import TwinError
 from twin.hal.base import EnvelopeBreach, RigError
 
-__all__ = ["add_parser", "run_check_rig", "bring_up", "BringUp"]
+__all__ = ["add_parser", "run_check_rig", "bring_up", "BringUp", "checked_volts"]
 
 #: An axis that moved less than this many encoder counts (or 2 mrad) did not move.
 MOVED_COUNTS = 3
@@ -68,10 +74,12 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                         "open (default paper; sim: and quanser: URIs name their own)")
     p.add_argument("--yes", action="store_true",
                    help="answer yes to every confirmation (tests, scripted benches)")
-    p.add_argument("--volts", type=float, nargs=2, default=None, metavar=("VP", "VY"),
-                   help="pulse voltages, V (default: a quarter of each motor's limit, at least "
-                        "2 V; the pitch pulse raised to 1.25x the voltage that holds the beam "
-                        "at rest where gravity needs it)")
+    p.add_argument("--volts", type=finite_float, nargs=2, default=None, metavar=("VP", "VY"),
+                   help="pulse voltages, V, each within the motor's voltage limit (a larger "
+                        "one is refused before the rig is opened: the rig would clamp it; "
+                        "default: a quarter of each motor's limit, at least 2 V; the pitch "
+                        "pulse raised to 1.25x the voltage that holds the beam at rest where "
+                        "gravity needs it)")
     p.add_argument("--pulse-s", type=positive_number, default=1.0, metavar="S",
                    help="longest pulse, s (a pulse ends once its axis has moved 9 counts)")
     p.add_argument("--settle-s", type=positive_number, default=1.0, metavar="S",
@@ -132,6 +140,30 @@ def _pulse_volts(params: Any) -> tuple[float, float]:
     return vp, vy
 
 
+def checked_volts(params: Any, volts: tuple[float, float]) -> tuple[float, float]:
+    """``volts`` (V) if each is finite and within its motor's voltage limit (an unlimited
+    preset: the MAVLink full scale, 256 V), so that a pulse is applied as reported.
+
+    Raises
+    ------
+    CommandError
+        A voltage is not finite, or beyond its limit: the rig (or the safety layer) would
+        clamp it, and the report would name a pulse the motor never got.
+    """
+    from twin.hal.mavlink.profile import full_scale
+
+    cap = np.minimum(full_scale(params.voltage_limits), params.voltage_limits)
+    for axis, v, c in zip(("pitch", "yaw"), volts, cap, strict=True):
+        if not math.isfinite(v):
+            raise CommandError(f"--volts: the {axis} pulse must be finite, got {v!r}")
+        if abs(v) > c:
+            raise CommandError(
+                f"--volts: the {axis} pulse {v:+g} V is beyond the {axis} motor's limit "
+                f"+-{c:g} V of {params.name}: the rig would clamp it (a bring-up pulse is "
+                "a small voltage; the default is a quarter of the limit)")
+    return float(volts[0]), float(volts[1])
+
+
 def _samples(rig: Any, n: int, volts: tuple[float, float] | None,
              out: list[Any] | None = None) -> list[Any]:
     """``n`` (sample, rotor speed) pairs, writing ``volts`` after each read (None: no
@@ -157,6 +189,12 @@ def bring_up(rig: Any, uri: str, *, ask: Callable[[str], bool], say: Callable[[s
     prints; ``wait_done()`` is polled during the yaw turn and returns True once the operator
     says the turn is done (None: wait ``turn_s``); ``can_turn`` False skips the turn (the
     twin has no hands). The rig is disarmed and closed on return.
+
+    Raises
+    ------
+    CommandError
+        ``volts`` holds a non-finite voltage or one beyond its motor's limit
+        (:func:`checked_volts`), before anything is asked or sent.
     """
     from twin.hal.quanser import QuanserRig
 
@@ -167,7 +205,7 @@ def bring_up(rig: Any, uri: str, *, ask: Callable[[str], bool], say: Callable[[s
     quanta = np.array(qmap.quanta) if qmap is not None else np.where(res > 0, res, 2e-3 / 3)
     moved = MOVED_COUNTS * quanta
     report = BringUp(uri=uri, preset=p.name)
-    vp, vy = volts if volts is not None else _pulse_volts(p)
+    vp, vy = checked_volts(p, volts) if volts is not None else _pulse_volts(p)
     if not ask(f"Open {uri}? The rig must rest at its rest pose (pitch "
                f"{math.degrees(p.rest_pitch):.1f} deg for {p.name}), hands clear."):
         return report

@@ -57,6 +57,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from twin.errors import TwinError
+from twin.hal.base import RigError
 from twin.hal.mavlink.beacons import MAX_PEERS, Beacons
 from twin.hal.mavlink.bounded import BoundedTable
 from twin.hal.mavlink.codec import WIRE_TYPES
@@ -111,6 +112,23 @@ log = logging.getLogger(__name__)
 _MAX_REASONS = 64
 _EXACT_NAME = EXACT_STATE_NAME.encode()
 _STOP_CODES = {name: code for code, name in STOP_CAUSES.items()}
+
+
+def _check_period(name: str, value: float) -> None:
+    """Refuse a timing argument of :class:`RigServer` that is not a finite number > 0, s.
+
+    Raises
+    ------
+    RigError
+        ``value`` is NaN, infinite, zero, negative or not a number.
+    """
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise RigError(f"RigServer {name} must be a number of seconds, got {value!r}") from None
+    if not (math.isfinite(v) and v > 0.0):
+        raise RigError(f"RigServer {name} must be a finite number of seconds > 0, got {v!r}"
+                       + (" (a NaN watchdog never trips)" if math.isnan(v) else ""))
 
 
 @dataclass
@@ -200,7 +218,9 @@ class RigServer(SessionKeeping, Beacons, SensorFaultInjection, ProfileStatement)
     Raises
     ------
     RigError
-        On a non-loopback bind without ``allow_remote``.
+        On a non-loopback bind without ``allow_remote``, or a ``watchdog_s`` or
+        ``owner_loss_s`` that is not a finite number > 0 (a NaN watchdog would never trip:
+        every comparison with NaN is False), before any socket is opened.
     """
 
     def __init__(
@@ -225,6 +245,9 @@ class RigServer(SessionKeeping, Beacons, SensorFaultInjection, ProfileStatement)
         plant: RigPlant | None = None,
         rt_priority: int | None = None,
     ) -> None:
+        _check_period("watchdog_s", watchdog_s)
+        if owner_loss_s is not None:
+            _check_period("owner_loss_s", owner_loss_s)
         # plant: a HAL rig served in place of the twin (``rig --plant URI``); its own
         # parameters then describe the served plant
         self.params = resolve_params(params) if plant is None else plant.params
