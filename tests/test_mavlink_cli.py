@@ -79,6 +79,10 @@ def test_rig_stops_cleanly_on_a_stop_signal_mid_run(tmp_path, sig: signal.Signal
             rig.write(np.array([1.0, 2.0]))
         rig.read()  # the answer to the 50th command: the rig has stepped 50 times
         rig_proc.proc.send_signal(sig)
+        # let it exit on that signal alone: finish() sends SIGTERM to a rig still running,
+        # and one arriving while the interpreter finalises (its handlers restored to the
+        # default) killed it with -15 under load
+        rig_proc.proc.wait(timeout=60)
         rc, out, err = rig_proc.finish()
         with pytest.raises(RigStopped) as stopped:  # the rig's last word, not a timeout
             for _ in range(10):
