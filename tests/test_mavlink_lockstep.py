@@ -72,3 +72,50 @@ def test_a_ground_station_sees_heartbeat_and_attitude() -> None:
     assert out.returncode == 0, out.stderr
     mav_type, sysid, _pitch = out.stdout.split()
     assert (int(mav_type), int(sysid)) == (4, 1)  # MAV_TYPE_HELICOPTER, system 1
+
+
+def _samples_through(server_slim: bool, host_slim: bool, preset: str, steps: int = 200):
+    """``steps`` lockstep samples of a fixed command sequence, and the host's received
+    message counts by type (the served twin: real loopback sockets)."""
+    from twin.hal.mavlink.host import MavlinkRig
+    from twin.plant.params import resolve_params
+
+    p = resolve_params(preset)
+    with serve_in_thread(p, lockstep=True, slim=server_slim) as server:
+        rig = MavlinkRig(f"udpout:127.0.0.1:{server.address[1]}", p, slim=host_slim)
+        rig.open()
+        try:
+            rig.arm()
+            out = []
+            for k in range(steps):
+                s = rig.read()
+                out.append(s)
+                rig.write(np.array([3.0 * np.sin(0.05 * k), 2.0 * np.cos(0.03 * k)]))
+            slim_session = server.session.slim
+            by_type = dict(rig.conn.stats.by_type)
+        finally:
+            rig.close()
+    return out, by_type, slim_session
+
+
+@pytest.mark.parametrize("preset", ["paper", "quanser-aero"])
+def test_the_one_frame_sample_carries_what_the_three_messages_do(preset: str) -> None:
+    # a host that asks (arm param3 = 1) gets H2D_S64 alone from a rig that offers it; a
+    # host that does not ask, or a rig that does not offer it, the three messages: every
+    # pairing reads the same samples, bit for bit (flags and rotor speeds included)
+    runs = {(srv, host): _samples_through(srv, host, preset)
+            for srv in (True, False) for host in (True, False)}
+    slim, by_type, session = runs[(True, True)]
+    assert session and by_type.get("HIL_STATE_QUATERNION", 0) == 0
+    assert by_type.get("ACTUATOR_OUTPUT_STATUS", 0) == 0
+    assert by_type["DEBUG_FLOAT_ARRAY"] >= len(slim)
+    for key, (samples, types, session) in runs.items():
+        if key != (True, True):   # the old message set, both ways round
+            assert not session and types["HIL_STATE_QUATERNION"] >= len(samples), key
+        for a, b in zip(samples, slim, strict=True):
+            assert (a.seq, a.t, a.flags) == (b.seq, b.t, b.flags), key
+            for x, y in ((a.state, b.state), (a.tau, b.tau), (a.true_state, b.true_state),
+                         (a.rotor_speed, b.rotor_speed)):
+                assert (x is None and y is None) or np.array_equal(x, y), key
+    assert (slim[-1].rotor_speed is not None) == (preset == "quanser-aero")
+    assert slim[-1].flags["rig_armed"] and abs(slim[-1].state[0]) > 0.0

@@ -56,8 +56,9 @@ def test_a_rig_that_states_no_profile_is_refused() -> None:
 
 @pytest.mark.parametrize("omit", ["ACTUATOR_OUTPUT_STATUS", "DEBUG_FLOAT_ARRAY"])
 def test_samples_without_a_required_message_stop_the_host(omit: str) -> None:
-    """ACTUATOR_OUTPUT_STATUS is required, and H2D_X64 once the rig advertises it."""
-    with serve_in_thread("paper", lockstep=True) as server:
+    """ACTUATOR_OUTPUT_STATUS is required, and H2D_X64 once the rig advertises it (the
+    three-message form: a rig that does not offer the one-frame sample)."""
+    with serve_in_thread("paper", lockstep=True, slim=False) as server:
         frame_answer = server._frame_answer
         msgid = getattr(mavlink2, f"MAVLINK_MSG_ID_{omit}")
         server._frame_answer = lambda: without(frame_answer(), msgid)

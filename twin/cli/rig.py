@@ -76,6 +76,9 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                    help="zero and latch the motors this long after the last command (50)")
     p.add_argument("--no-exact", action="store_true",
                    help="omit the float64 state supplement (behave like lab firmware)")
+    p.add_argument("--no-slim", action="store_true",
+                   help="lockstep: never offer the one-frame sample H2D_S64 (every host gets "
+                        "the three messages; docs/mavlink.md)")
     p.add_argument("--allow-remote", action="store_true",
                    help="permit a non-loopback --listen address (udp and tcp)")
     p.add_argument("--inject", action="append", default=[], metavar="FAULT[@T]",
@@ -175,7 +178,7 @@ def _make_server(args: argparse.Namespace, plant: Any, faults: list[Any]) -> tup
                            backlash=not args.no_backlash, watchdog_s=args.watchdog_ms * 1e-3,
                            allow_remote=args.allow_remote, exact=not args.no_exact,
                            faults=faults, seed=args.seed, lock=args.lock,
-                           rt_priority=args.rt_priority)
+                           rt_priority=args.rt_priority, slim=not args.no_slim)
     except (RigError, OSError, ValueError) as exc:
         if plant is not None:
             plant.close()

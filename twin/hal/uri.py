@@ -95,6 +95,8 @@ def _mavlink_factory(uri: str, opts: RigOptions, uri_options: dict[str, Any]) ->
     link_timeout = uri_options.get("link_timeout", opts.link_timeout)
     if link_timeout is not None:
         kwargs["link_timeout"] = link_timeout
+    if "slim" in uri_options:   # lockstep: ask for the one-frame sample (default yes)
+        kwargs["slim"] = uri_options["slim"]
     return MavlinkRig(uri, _plant(opts), signing=signing,
                       allow_remote=opts.allow_remote or uri_options.get("allow_remote", False),
                       max_latency=uri_options.get("max_latency", opts.max_latency), **kwargs)
@@ -136,6 +138,7 @@ _MAVLINK_OPTIONS = {
     "link_timeout": (_positive_seconds, "lockstep: resend for this long, s"),
     "max_latency": (_positive_seconds, "real time: stop past this round trip, s"),
     "allow_remote": (_flag, "permit a non-loopback listening address"),
+    "slim": (_flag, "lockstep: ask for the one-frame sample H2D_S64 (default 1)"),
 }
 
 register_backend("sim:", _sim_factory, usage="sim:[PRESET|FILE.toml]")

@@ -12,6 +12,7 @@ from twin.hal.mavlink.link import mavlink2
 from twin.hal.mavlink.profile import (
     CUSTOM_MODE_EXACT,
     CUSTOM_MODE_LOCKSTEP,
+    CUSTOM_MODE_SLIM,
     CUSTOM_MODE_WATCHDOG,
     HEARTBEAT_PERIOD_S,
     wrap_to_pi,
@@ -63,7 +64,8 @@ class Beacons:
                 | (mavlink2.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0))
         custom = ((CUSTOM_MODE_LOCKSTEP if self.lockstep else 0)
                   | (CUSTOM_MODE_EXACT if self.exact else 0)
-                  | (CUSTOM_MODE_WATCHDOG if self.watchdog_latched else 0))
+                  | (CUSTOM_MODE_WATCHDOG if self.watchdog_latched else 0)
+                  | (CUSTOM_MODE_SLIM if self.slim_capable else 0))
         status = mavlink2.MAV_STATE_ACTIVE if self.armed else mavlink2.MAV_STATE_STANDBY
         data = self.conn.pack([self.conn.mav.heartbeat_encode(
             mavlink2.MAV_TYPE_HELICOPTER, mavlink2.MAV_AUTOPILOT_GENERIC, base, custom,

@@ -210,6 +210,12 @@ class Framer:
         mav.seq = (seq + 2) & 0xFF
         return b"".join(out)
 
+    def slim_sample(self, time_usec: int, name: bytes, data: bytes) -> bytes:
+        """The one-frame sample (``DEBUG_FLOAT_ARRAY`` ``name``, array id 1, ``data`` the
+        little-endian float32 bytes): the served twin's answer to a host that asked for
+        it, in place of :meth:`sample`'s three frames."""
+        return self.frame(DEBUG_FLOAT_ARRAY, _DFA_HEAD.pack(time_usec, 1, name) + data)
+
     def hil_actuator_controls(self, time_usec: int, controls: list[float], mode: int,
                               flags: int) -> bytes:
         """``HIL_ACTUATOR_CONTROLS`` (16 controls) as one frame.

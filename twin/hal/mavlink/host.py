@@ -67,6 +67,7 @@ from twin.hal.mavlink.profile import (
     ARM_TRIES,
     CUSTOM_MODE_EXACT,
     CUSTOM_MODE_LOCKSTEP,
+    CUSTOM_MODE_SLIM,
     DENY_IN_USE,
     DENY_REASONS,
     DISARMED_READ_S,
@@ -86,6 +87,9 @@ from twin.hal.mavlink.profile import (
     RESEND_MAX_S,
     ROTOR_SPEED_SLOTS,
     SAMPLE_MESSAGES,
+    SLIM_ACTIVE_SLOTS,
+    SLIM_ROTOR_SLOTS,
+    SLIM_STATE_NAME,
     STATE_REQUEST_PERIOD_S,
     STATE_TIMEOUT_S,
     STOP_CAUSES,
@@ -178,6 +182,10 @@ class MavlinkRig(SampleChecks, ProfileCheck, RigBase):
         Permit a listening host URI (``udpin:``) on a non-loopback address.
     system_id, component_id
         The host's MAVLink identity.
+    slim
+        Lockstep, against a rig that offers it (``CUSTOM_MODE_SLIM``): ask at each arm for
+        the one-frame sample ``H2D_S64`` instead of the three messages (False: never ask;
+        the host reads either form whatever it asked).
 
     Attributes
     ----------
@@ -209,8 +217,12 @@ class MavlinkRig(SampleChecks, ProfileCheck, RigBase):
         allow_remote: bool = False,
         system_id: int = HOST_SYSTEM_ID,
         component_id: int = HOST_COMPONENT_ID,
+        slim: bool = True,
     ) -> None:
         self.uri = uri
+        self.slim = bool(slim)
+        #: the rig offers the one-frame sample (its HEARTBEAT's CUSTOM_MODE_SLIM)
+        self.slim_capable = False
         self.params = params
         self.period = params.control_period
         self.scale = full_scale(params.voltage_limits)
@@ -572,9 +584,11 @@ class MavlinkRig(SampleChecks, ProfileCheck, RigBase):
         self.quality.resends += 1
 
     def _send_arm(self, value: float, attempt: int) -> None:
+        # param3 = 1: ask for the one-frame sample (a rig that does not offer it ignores it)
+        slim = 1.0 if value and self.slim and self.slim_capable and self.lockstep else 0.0
         self.conn.send(self.conn.mav.command_long_encode(
             self.rig_id[0], self.rig_id[1], mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, attempt,
-            value, float(self._nonce), 0, 0, 0, 0, 0), self.rig_addr)
+            value, float(self._nonce), slim, 0, 0, 0, 0), self.rig_addr)
 
     def _command_arm(self, value: float, tries: int = ARM_TRIES) -> None:
         assert self.rig_id is not None
@@ -636,12 +650,15 @@ class MavlinkRig(SampleChecks, ProfileCheck, RigBase):
                 self._last_rig_heartbeat = time.monotonic()
                 self.lockstep = bool(msg.custom_mode & CUSTOM_MODE_LOCKSTEP)
                 self.exact = bool(msg.custom_mode & CUSTOM_MODE_EXACT)
+                self.slim_capable = bool(msg.custom_mode & CUSTOM_MODE_SLIM)
             return
         if src != self.rig_id or addr != self.rig_addr:
             self.quality.foreign += 1   # the rig is pinned: nobody else may speak for it
             return
         if kind in _SAMPLE_KINDS:
             if kind == "DEBUG_FLOAT_ARRAY" and msg.name != EXACT_STATE_NAME:
+                if msg.name == SLIM_STATE_NAME:   # the one-frame sample: the whole of it
+                    self._complete_slim(msg)
                 return
             parts = self._parts
             parts[kind] = msg
@@ -653,6 +670,7 @@ class MavlinkRig(SampleChecks, ProfileCheck, RigBase):
             self._last_rig_heartbeat = time.monotonic()
             self.lockstep = bool(msg.custom_mode & CUSTOM_MODE_LOCKSTEP)
             self.exact = bool(msg.custom_mode & CUSTOM_MODE_EXACT)
+            self.slim_capable = bool(msg.custom_mode & CUSTOM_MODE_SLIM)
         elif kind == "COMMAND_ACK":
             if msg.target_system in (0, self.system_id) and len(self._acks) < 16:
                 self._acks.append(msg)
@@ -684,9 +702,9 @@ class MavlinkRig(SampleChecks, ProfileCheck, RigBase):
         parts.clear()
         self._complete(time_usec, hsq, aos, ex if self.exact else None)
 
-    def _complete(self, time_usec: int, hsq: Any, aos: Any, ex: Any) -> None:
-        # every step: scalar Python, one array for the exact state's parts (views of it)
-        active = int(aos.active)
+    @staticmethod
+    def _flags(active: int) -> dict[str, bool]:
+        """The sample's flags from the rig's ``active`` word."""
         flags = {"rig_armed": bool(active & ACTIVE_ARMED),
                  "rig_watchdog": bool(active & ACTIVE_WATCHDOG)}
         code = (active >> STOP_SHIFT) & STOP_MASK
@@ -694,30 +712,57 @@ class MavlinkRig(SampleChecks, ProfileCheck, RigBase):
             flags[f"rig_stop_{STOP_CAUSES.get(code, 'unknown')}"] = True
         if active & ACTIVE_SENSOR_FAULT:   # kept by the rig for the rest of the session
             flags["rig_sensor_fault"] = True
+        return flags
+
+    def _complete(self, time_usec: int, hsq: Any, aos: Any, ex: Any) -> None:
+        # every step: scalar Python, one array for the exact state's parts (views of it)
+        active = int(aos.active)
         rotors = (np.array([aos.actuator[i] for i in ROTOR_SPEED_SLOTS], dtype=float)
                   if active & ACTIVE_ROTOR_SPEED else None)
         if ex is not None:
-            d = ex.data          # float32 [hi(13), mid(13), lo(13)]: joined as
-            n = EXACT_DOUBLES        # (hi + mid) + lo, the sign of a zero from hi, in C
-            hi = d[:n]
-            j = list(map(copysign, map(add, map(add, hi, d[n:2 * n]), d[2 * n:3 * n]), hi))
-            v = np.array(j)   # the arrays are views of it; the scalars Python's floats
-            t, state, tau, true_state = j[0], v[1:5], v[5:7], v[9:13]
-            amp = (j[7], j[8])
-            psi = j[2]
-        else:
-            t = time_usec * 1e-6
-            pitch, yaw = quaternion_to_pitch_yaw(np.asarray(hsq.attitude_quaternion))
-            state = self._from_ned(pitch, yaw, hsq.pitchspeed, hsq.yawspeed)
-            tau = np.array(aos.actuator[:2], dtype=float)
-            true_state = None
-            amp = (float(aos.actuator[2]), float(aos.actuator[3]))
-            psi = float(state[1])
+            self._complete_exact(time_usec, ex.data, active, rotors)
+            return
+        t = time_usec * 1e-6
+        pitch, yaw = quaternion_to_pitch_yaw(np.asarray(hsq.attitude_quaternion))
+        state = self._from_ned(pitch, yaw, hsq.pitchspeed, hsq.yawspeed)
+        tau = np.array(aos.actuator[:2], dtype=float)
+        psi = float(state[1])
         if math.isfinite(psi):
             self._psi_prev = psi
         self._latest = StateSample(usec_to_step(time_usec, self.period), t, state, tau,
-                                   true_state, flags, rotors)
-        self._latest_amp = amp
+                                   None, self._flags(active), rotors)
+        self._latest_amp = (float(aos.actuator[2]), float(aos.actuator[3]))
+
+    def _complete_exact(self, time_usec: int, d: Any, active: int,
+                        rotors: np.ndarray | None) -> None:
+        """The sample from the exact supplement's floats ``d`` (``H2D_X64``, or the
+        one-frame ``H2D_S64``'s first 39): [hi(13), mid(13), lo(13)] joined as
+        (hi + mid) + lo, the sign of a zero from hi, in C."""
+        n = EXACT_DOUBLES
+        hi = d[:n]
+        j = list(map(copysign, map(add, map(add, hi, d[n:2 * n]), d[2 * n:3 * n]), hi))
+        v = np.array(j)   # the arrays are views of it; the scalars Python's floats
+        psi = j[2]
+        if math.isfinite(psi):
+            self._psi_prev = psi
+        self._latest = StateSample(usec_to_step(time_usec, self.period), j[0], v[1:5],
+                                   v[5:7], v[9:13], self._flags(active), rotors)
+        self._latest_amp = (j[7], j[8])
+
+    def _complete_slim(self, msg: Any) -> None:
+        """The one-frame sample ``H2D_S64`` (docs/mavlink.md): the exact state, the
+        ``active`` word from its two 16-bit halves, the rotor speeds. A malformed word
+        (not two integers below 2^16) is counted as bad data and the frame ignored."""
+        d = msg.data
+        lo, hi = d[SLIM_ACTIVE_SLOTS[0]], d[SLIM_ACTIVE_SLOTS[1]]
+        if not (0.0 <= lo < 65536.0 and 0.0 <= hi < 65536.0 and lo == int(lo)
+                and hi == int(hi)):
+            self.conn.stats.bad_data += 1
+            return
+        active = int(lo) | (int(hi) << 16)
+        rotors = (np.array([d[i] for i in SLIM_ROTOR_SLOTS], dtype=float)
+                  if active & ACTIVE_ROTOR_SPEED else None)
+        self._complete_exact(msg.time_usec, d, active, rotors)
 
     def _from_ned(self, pitch: float, yaw: float, q: float, r: float) -> np.ndarray:
         psi = self._psi_prev + wrap_to_pi(-yaw - self._psi_prev)  # unwrap multi-turn yaw

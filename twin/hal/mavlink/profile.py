@@ -50,7 +50,8 @@ __all__ = [
     "SAMPLE_MESSAGES", "link_capacity_bps", "LOCKSTEP_OWNER_LOSS_S", "FROZEN_TIME_S",
     "FROZEN_STATE_S", "FROZEN_COMMAND_SPAN_V", "APPLIED_TOLERANCE_V", "APPLIED_TOLERANCE_REL",
     "APPLIED_MISMATCH_STEPS", "APPLIED_HISTORY", "STATE_WATCH_S", "STATE_REQUEST_PERIOD_S",
-    "DISARMED_READ_S",
+    "DISARMED_READ_S", "CUSTOM_MODE_SLIM", "SLIM_STATE_NAME", "SLIM_ACTIVE_SLOTS",
+    "SLIM_ROTOR_SLOTS", "SLIM_FLOATS",
 ]
 
 #: The rig (served twin or lab firmware): system 1, MAV_COMP_ID_AUTOPILOT1.
@@ -170,6 +171,9 @@ SAMPLE_MESSAGES = ("DEBUG_FLOAT_ARRAY", "ACTUATOR_OUTPUT_STATUS", "HIL_STATE_QUA
 CUSTOM_MODE_LOCKSTEP = 1 << 0   #: steps once per actuator message
 CUSTOM_MODE_EXACT = 1 << 1      #: sends the H2D_X64 exact-state supplement
 CUSTOM_MODE_WATCHDOG = 1 << 2   #: outputs latched at zero by the rig watchdog
+#: answers a lockstep host that asks for it (arm ``param3`` = 1) with the one-frame sample
+#: ``H2D_S64`` instead of the three messages (optional; needs the exact supplement)
+CUSTOM_MODE_SLIM = 1 << 3
 
 #: ACTUATOR_OUTPUT_STATUS.active bits beyond the per-channel bits 0 (pitch) and 1 (yaw).
 #: A sensor fault (injected or detected) happened during this session; kept until the next
@@ -194,6 +198,17 @@ EXACT_STATE_NAME = "H2D_X64"
 #: state (4), the applied voltages (2), the amplifier command (2), the true state (4).
 EXACT_DOUBLES = 13
 EXACT_STATE_ARRAY_ID = 1
+#: DEBUG_FLOAT_ARRAY name of the one-frame sample (optional, lockstep, asked for by the
+#: host's arm ``param3`` = 1 where the rig's HEARTBEAT has :data:`CUSTOM_MODE_SLIM`):
+#: ``data[0..38]`` the ``H2D_X64`` layout, ``data[39..40]`` the ``ACTUATOR_OUTPUT_STATUS``
+#: ``active`` word as its low and high 16 bits (integers, exact in float32),
+#: ``data[41..42]`` the rotor speeds [main, tail] (rad/s) when ``active`` bit 28 is set.
+#: It carries everything the host reads from the three messages, in one frame.
+SLIM_STATE_NAME = "H2D_S64"
+SLIM_ACTIVE_SLOTS = (39, 40)
+SLIM_ROTOR_SLOTS = (41, 42)
+#: floats of the one-frame sample's data (rotor speeds included)
+SLIM_FLOATS = 43
 
 
 def stop_code(cause: str) -> int:

@@ -75,7 +75,10 @@ class SessionKeeping:
                 self._ack(cmd, mavlink2.MAV_RESULT_ACCEPTED, src, addr, nonce)
                 self._send_state()
                 return
-            self._open_session(Session(addr, src, link_id, nonce), now)
+            # param3 = 1: the host asks for the one-frame sample (H2D_S64), which a rig
+            # that advertises it (CUSTOM_MODE_SLIM) sends for the session
+            slim = self.slim_capable and msg.param3 == 1.0
+            self._open_session(Session(addr, src, link_id, nonce, slim), now)
             self._ack(cmd, mavlink2.MAV_RESULT_ACCEPTED, src, addr, nonce)
             self._send_state()
         elif msg.param1 == 0.0:

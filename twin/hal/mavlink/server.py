@@ -48,6 +48,7 @@ from __future__ import annotations
 
 import logging
 import math
+import struct
 import threading
 import time
 from dataclasses import dataclass, field
@@ -83,6 +84,7 @@ from twin.hal.mavlink.profile import (
     RIG_COMPONENT_ID,
     RIG_SYSTEM_ID,
     RIG_WATCHDOG_S,
+    SLIM_STATE_NAME,
     STOP_CAUSES,
     STOP_SHIFT,
     euler_to_quaternion,
@@ -111,6 +113,10 @@ log = logging.getLogger(__name__)
 
 _MAX_REASONS = 64
 _EXACT_NAME = EXACT_STATE_NAME.encode()
+_SLIM_NAME = SLIM_STATE_NAME.encode()
+#: the one-frame sample's tail after the 39 exact floats: active's halves (and rotors)
+_SLIM_ACTIVE = struct.Struct("<2f")
+_SLIM_ACTIVE_ROTORS = struct.Struct("<4f")
 _STOP_CODES = {name: code for code, name in STOP_CAUSES.items()}
 
 
@@ -211,6 +217,10 @@ class RigServer(SessionKeeping, Beacons, SensorFaultInjection, ProfileStatement)
         End the session after this long without a message from its owner, s (default
         :data:`~twin.hal.mavlink.profile.HEARTBEAT_LOSS_S` in real time,
         ``LOCKSTEP_OWNER_LOSS_S`` in lockstep).
+    slim
+        Lockstep with ``exact``: advertise the one-frame sample (``H2D_S64``,
+        ``CUSTOM_MODE_SLIM``) and send it to an owner that asked for it at its arm (False:
+        the three messages to every host).
     plant
         A HAL rig to serve instead of the twin (:class:`~twin.hal.rig_plant.RigPlant`);
         ``params``, ``backlash`` and ``lock`` then do not apply.
@@ -244,6 +254,7 @@ class RigServer(SessionKeeping, Beacons, SensorFaultInjection, ProfileStatement)
         owner_loss_s: float | None = None,
         plant: RigPlant | None = None,
         rt_priority: int | None = None,
+        slim: bool = True,
     ) -> None:
         _check_period("watchdog_s", watchdog_s)
         if owner_loss_s is not None:
@@ -256,6 +267,8 @@ class RigServer(SessionKeeping, Beacons, SensorFaultInjection, ProfileStatement)
         self.period = self.twin.control_period
         self.lockstep = bool(lockstep)
         self.exact = bool(exact)
+        #: the one-frame sample is offered (lockstep, exact)
+        self.slim_capable = self.lockstep and self.exact and bool(slim)
         self.watchdog_s = float(watchdog_s)
         self.owner_loss_s = float(
             (LOCKSTEP_OWNER_LOSS_S if self.lockstep else HEARTBEAT_LOSS_S)
@@ -519,7 +532,9 @@ class RigServer(SessionKeeping, Beacons, SensorFaultInjection, ProfileStatement)
     def _send_state(self, to: Address | None = None) -> bool:
         """Send the current sample to ``to`` (default: the owner, or the former owner
         shortly after a stop, and the disarmed hosts that asked for it); True if it was
-        sent (it is then kept as :attr:`_answer` for a resent command of the same step)."""
+        sent (it is then kept as :attr:`_answer` for a resent command of the same step).
+        An owner that asked for the one-frame sample gets ``H2D_S64``, anyone else the
+        three messages."""
         watchers: list[Address] = []
         if to is None:
             to = self._state_target()
@@ -527,39 +542,11 @@ class RigServer(SessionKeeping, Beacons, SensorFaultInjection, ProfileStatement)
                 watchers = self._live_watchers(to)
             if to is None and not watchers:
                 return False
-        tw = self.twin
-        sample = self._twin_sample
-        if sample is not None:   # Twin.sample(): the arrays in one call
-            steps, t_meas, true, meas, tau, rotors = sample()
+        s = self.session
+        if s is not None and s.slim and to == s.addr and not watchers:
+            self._slim_answer()
         else:
-            steps, t_meas, true, meas, tau = tw.steps, tw.time, tw.state, tw.measured, tw.tau
-            rotors = tw.measured_rotor_speed
-        if self.faults and self.armed:
-            t_meas, meas = self._sensor_faults(t_meas, meas, time.perf_counter())
-        theta, psi, dtheta, dpsi = meas.tolist()
-        tau0, tau1 = tau.tolist()
-        a0, a1 = self.applied.tolist()
-        usec = step_to_usec(steps, self.period)
-        live = self.armed and not self.watchdog_latched
-        active = ((ACTIVE_ARMED if self.armed else 0)
-                  | (ACTIVE_WATCHDOG if self.watchdog_latched else 0)
-                  | (0b11 if live else 0)
-                  | (ACTIVE_SENSOR_FAULT if self.sensor_fault else 0)
-                  | (_STOP_CODES[self.stop_cause] << STOP_SHIFT))
-        yaw_rate_ned = -dpsi
-        q = euler_to_quaternion(theta, wrap_to_pi(-psi)) if math.isfinite(theta + psi) \
-            else (math.nan,) * 4
-        rates = (-yaw_rate_ned * math.sin(theta), dtheta, yaw_rate_ned * math.cos(theta))
-        if rotors is None:
-            actuator = [tau0, tau1, a0, a1]
-        else:   # the profile's optional rotor speeds (tachometers)
-            active |= ACTIVE_ROTOR_SPEED
-            actuator = [tau0, tau1, a0, a1, *rotors.tolist()]
-        exact = None
-        if self.exact:
-            exact = (_EXACT_NAME, EXACT_STATE_ARRAY_ID, split3_bytes(
-                [t_meas, theta, psi, dtheta, dpsi, tau0, tau1, a0, a1, *true.tolist()]))
-        self._answer = (steps, usec, q, rates, active, actuator, exact)
+            self._full_answer()
         data = self._frame_answer()
         if to is not None:
             self._emit(data, to)
@@ -567,10 +554,70 @@ class RigServer(SessionKeeping, Beacons, SensorFaultInjection, ProfileStatement)
             self._emit(data, addr)
         return True
 
+    def _sample_values(self) -> tuple[int, float, np.ndarray, np.ndarray, np.ndarray,
+                                      np.ndarray | None, int]:
+        """(steps, t, true state, measured state (sensor faults applied), tau, rotor
+        speeds or None, the ``active`` word) of the sample to send now."""
+        sample = self._twin_sample
+        if sample is not None:   # Twin.sample(): the arrays in one call
+            steps, t_meas, true, meas, tau, rotors = sample()
+        else:
+            tw = self.twin
+            steps, t_meas, true, meas, tau = tw.steps, tw.time, tw.state, tw.measured, tw.tau
+            rotors = tw.measured_rotor_speed
+        if self.faults and self.armed:
+            t_meas, meas = self._sensor_faults(t_meas, meas, time.perf_counter())
+        armed, latched = self.armed, self.watchdog_latched
+        active = ((ACTIVE_ARMED if armed else 0)
+                  | (ACTIVE_WATCHDOG if latched else 0)
+                  | (0b11 if armed and not latched else 0)
+                  | (ACTIVE_SENSOR_FAULT if self.sensor_fault else 0)
+                  | (_STOP_CODES[self.stop_cause] << STOP_SHIFT)
+                  | (0 if rotors is None else ACTIVE_ROTOR_SPEED))
+        return steps, t_meas, true, meas, tau, rotors, active
+
+    def _slim_answer(self) -> None:
+        """:attr:`_answer` as the one-frame sample ``H2D_S64`` (docs/mavlink.md): the
+        exact state's 39 floats, the ``active`` word in two 16-bit halves, the rotor
+        speeds."""
+        steps, t_meas, true, meas, tau, rotors, active = self._sample_values()
+        data = split3_bytes([t_meas, *meas.tolist(), *tau.tolist(), *self.applied.tolist(),
+                             *true.tolist()])
+        if rotors is None:
+            data += _SLIM_ACTIVE.pack(active & 0xFFFF, active >> 16)
+        else:
+            data += _SLIM_ACTIVE_ROTORS.pack(active & 0xFFFF, active >> 16, *rotors.tolist())
+        self._answer = (steps, step_to_usec(steps, self.period), None, None, active, None,
+                        data)
+
+    def _full_answer(self) -> None:
+        """:attr:`_answer` as the three messages (``H2D_X64`` if exact,
+        ``ACTUATOR_OUTPUT_STATUS``, ``HIL_STATE_QUATERNION``)."""
+        steps, t_meas, true, meas, tau, rotors, active = self._sample_values()
+        theta, psi, dtheta, dpsi = meas.tolist()
+        tau0, tau1 = tau.tolist()
+        a0, a1 = self.applied.tolist()
+        yaw_rate_ned = -dpsi
+        q = euler_to_quaternion(theta, wrap_to_pi(-psi)) if math.isfinite(theta + psi) \
+            else (math.nan,) * 4
+        rates = (-yaw_rate_ned * math.sin(theta), dtheta, yaw_rate_ned * math.cos(theta))
+        if rotors is None:
+            actuator = [tau0, tau1, a0, a1]
+        else:   # the profile's optional rotor speeds (tachometers)
+            actuator = [tau0, tau1, a0, a1, *rotors.tolist()]
+        exact = None
+        if self.exact:
+            exact = (_EXACT_NAME, EXACT_STATE_ARRAY_ID, split3_bytes(
+                [t_meas, theta, psi, dtheta, dpsi, tau0, tau1, a0, a1, *true.tolist()]))
+        self._answer = (steps, step_to_usec(steps, self.period), q, rates, active, actuator,
+                        exact)
+
     def _frame_answer(self) -> bytes:
         """The datagram of :attr:`_answer` (framed again each time: a fresh sequence number
         and signing timestamp, so that a resent answer is not dropped as a replay)."""
         _, usec, q, rates, active, actuator, exact = self._answer
+        if q is None:   # the one-frame sample
+            return self.conn.framer().slim_sample(usec, _SLIM_NAME, exact)
         return self.conn.framer().sample(usec, q, rates, active, actuator, exact)
 
     def _emit(self, data: bytes, to: Address) -> None:

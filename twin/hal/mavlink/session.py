@@ -36,6 +36,8 @@ class Session:
     src: tuple[int, int]
     link_id: int | None
     nonce: int
+    #: the owner asked for the one-frame sample (``H2D_S64``) and the rig sends it
+    slim: bool = False
 
     def owns(self, addr: Address, src: tuple[int, int], link_id: int | None) -> bool:
         """True if a message from ``addr``/``src``/``link_id`` is the owner's."""
