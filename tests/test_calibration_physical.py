@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from twin.calibration._glue import AVAILABLE as GLUE_COMPILED
 from twin.calibration.fit import candidate_parameters
 from twin.calibration.logs import ExperimentLog, LogError, read_log
 from twin.calibration.simulate import LogSimulator
@@ -25,8 +26,8 @@ DATA = next((p for p in (ROOT.parent / "shared" / "data" / "aero",
 AERO = PRESETS["quanser-aero"]
 
 
-def _twin_log(params, lock, u, speeds=False) -> ExperimentLog:
-    tw = Twin(params, lock=lock)
+def _twin_log(params, lock, u, speeds=False, backlash=True) -> ExperimentLog:
+    tw = Twin(params, lock=lock, backlash=backlash)
     tw.reset(0.0, 0.0)
     y = np.empty((len(u), 2))
     w = np.empty((len(u), 2))
@@ -40,13 +41,21 @@ def _twin_log(params, lock, u, speeds=False) -> ExperimentLog:
                          y, lock, w=w if speeds else None)
 
 
+#: the physical glue's two paths: numpy, and numba's compiled loop where it is installed
+GLUES = [False, pytest.param(True, marks=pytest.mark.skipif(
+    not GLUE_COMPILED, reason="numba is not installed (the fast extra)"))]
+
+
+@pytest.mark.parametrize("compiled", GLUES)
 @pytest.mark.parametrize("lock", [None, "yaw", "pitch"])
-def test_the_log_simulator_is_the_twin_bit_for_bit(lock) -> None:
+def test_the_log_simulator_is_the_twin_bit_for_bit(lock, compiled) -> None:
+    """On either path of the glue before each physics step (numpy, or numba's loop)."""
     u = np.zeros((400, 2))
     u[20:200, 0] = 12.0
     u[150:350, 1] = -8.0
     lg = _twin_log(AERO, lock, u, speeds=True)
     sim = LogSimulator(lg)
+    sim.compiled_glue = compiled
     out = sim.run([AERO, AERO.replace(Dp=2 * AERO.Dp)])
     ax = [i for i in range(2) if np.isfinite(lg.y[:, i]).all()]
     assert np.array_equal(out[0][:, ax], lg.y[:, ax])
@@ -126,9 +135,10 @@ def test_the_published_unit_f_file_scores_as_documented(tmp_path) -> None:
     assert rows[1]["yaw"] == pytest.approx(96.5, abs=0.1)
 
 
-def test_the_physical_batch_gives_the_same_floats_on_one_thread_or_two(monkeypatch) -> None:
-    """The thread count of a physical log's batch follows the machine's load
-    (``_physical_threads``); the simulated angles must not."""
+def test_the_physical_batch_gives_the_same_floats_on_one_thread_or_two() -> None:
+    """A physical log's batch runs on one thread by default, whatever the machine's load
+    (a second one spins at every step: process CPU); given two, the angles must not
+    change."""
     import twin.calibration.simulate as simulate
 
     u = np.zeros((300, 2))
@@ -136,19 +146,30 @@ def test_the_physical_batch_gives_the_same_floats_on_one_thread_or_two(monkeypat
     u[100:, 1] = 9.0
     lg = _twin_log(AERO, None, u)
     sets = [AERO.replace(Dp=AERO.Dp * (1 + 0.1 * i)) for i in range(simulate.PHYSICAL_THREAD_SETS)]
-    runs = {}
-    for load in (0.0, 50.0):
-        monkeypatch.setattr(simulate.os, "getloadavg", lambda load=load: (load, load, load))
-        monkeypatch.setattr(simulate.os, "cpu_count", lambda: 2)
-        runs[load] = LogSimulator(lg, nthread=2).run(sets)
-    assert simulate._physical_threads(len(sets), 2) == 1      # the last patch: loaded
-    assert np.array_equal(runs[0.0], runs[50.0])
-    monkeypatch.setattr(simulate.os, "getloadavg", lambda: (0.5, 0.5, 0.5))
+    runs = {n: LogSimulator(lg, nthread=2, physical_threads=n).run(sets) for n in (1, 2)}
+    assert np.array_equal(runs[1], runs[2])
+    assert LogSimulator(lg).physical_threads == 1
+    assert simulate._physical_threads(len(sets), 1) == 1
     assert simulate._physical_threads(len(sets), 2) == 2
     assert simulate._physical_threads(3, 2) == 1
 
 
-def test_the_log_simulator_is_the_twin_with_beam_drag_and_reverse_thrust() -> None:
+@pytest.mark.parametrize("compiled", GLUES)
+def test_without_backlash_the_log_simulator_is_the_twin_bit_for_bit(compiled) -> None:
+    """No gear chain: the glue has no follower to clamp, the command goes to the motors."""
+    u = np.zeros((300, 2))
+    u[20:200, 0] = 30.0                     # beyond the limit: clamped
+    u[150:, 1] = -8.0
+    lg = _twin_log(AERO, None, u, speeds=True, backlash=False)
+    sim = LogSimulator(lg, backlash=False)
+    sim.compiled_glue = compiled
+    out = sim.run([AERO, AERO.replace(Dy=2 * AERO.Dy)])
+    assert np.array_equal(out[0], lg.y) and np.array_equal(sim.speeds[0], lg.w)
+    assert not np.array_equal(out[1], out[0])
+
+
+@pytest.mark.parametrize("compiled", GLUES)
+def test_the_log_simulator_is_the_twin_with_beam_drag_and_reverse_thrust(compiled) -> None:
     """The structure terms of the beam's air drag and per-direction thrust run in the log
     simulator exactly as in ``Twin.step`` (``model_builder.set_air_ctrl``)."""
     p = AERO.replace(beam_drag_pitch=0.01, beam_drag_yaw=0.02, thrust_reverse_pitch=1.6,
@@ -158,8 +179,11 @@ def test_the_log_simulator_is_the_twin_with_beam_drag_and_reverse_thrust() -> No
     u[150:350, 1] = -9.0
     u[250:, 0] = 12.0
     lg = _twin_log(p, None, u, speeds=True)
-    out = LogSimulator(lg).run([p, AERO])
+    sim = LogSimulator(lg)
+    sim.compiled_glue = compiled
+    out = sim.run([p, AERO])
     assert np.array_equal(out[0], lg.y)
+    assert np.array_equal(sim.speeds[0], lg.w)
     assert not np.array_equal(out[1], out[0])
 
 

@@ -34,9 +34,10 @@ import numpy as np
 from mujoco import batch as mjbatch
 from mujoco import rollout
 
+from twin.calibration._glue import PhysicalGlue
 from twin.calibration.logs import ExperimentLog
 from twin.plant.batch import _per_rig_models
-from twin.plant.model_builder import ROTORS, ModelIndex, build_model, set_air_ctrl, set_lock_angle
+from twin.plant.model_builder import ROTORS, ModelIndex, build_model, set_lock_angle
 from twin.plant.params import HeliParams
 
 __all__ = ["LogSimulator"]
@@ -44,8 +45,8 @@ __all__ = ["LogSimulator"]
 _STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS
 #: Angle (and rotor speed) reported for a parameter set whose physics failed, rad.
 FAILED_ANGLE = 1e3
-#: Fewest parameter sets for which a physical log's ``mujoco.batch`` takes a second thread,
-#: and then only while the machine's load leaves a core idle (:func:`_physical_threads`).
+#: Fewest parameter sets for which a physical log's ``mujoco.batch`` takes the threads it is
+#: given (``LogSimulator(physical_threads=...)``, default one: :func:`_physical_threads`).
 PHYSICAL_THREAD_SETS = 8
 #: Compiled templates a physical log simulator keeps (:meth:`LogSimulator._template`).
 TEMPLATES_KEPT = 8
@@ -78,14 +79,23 @@ class LogSimulator:
     substeps
         Physics steps per log sample instead of the parameter set's own (a coarser
         simulation for a fit's first phase; None: the twin's).
+    physical_threads
+        Threads of a physical log's ``mujoco.batch`` (of at least
+        :data:`PHYSICAL_THREAD_SETS` sets; the same floats at any count). One by default:
+        that batch steps once per physics step from Python, and a second thread's wait
+        for each step spins (a 2 501-sample log, 15 sets, load 9: 0.40 s of process CPU on
+        one thread, 0.85 s on two), so that it costs process CPU even where a core is idle
+        and it saves wall time (docs/calibration.md section 10).
     """
 
     def __init__(self, log: ExperimentLog, *, backlash: bool = True,
-                 nthread: int | None = None, substeps: int | None = None) -> None:
+                 nthread: int | None = None, substeps: int | None = None,
+                 physical_threads: int = 1) -> None:
         self.log = log
         self.backlash = bool(backlash)
         self.substeps = substeps
         self.nthread = max(1, nthread or os.cpu_count() or 1)
+        self.physical_threads = max(1, int(physical_threads))
         self._datas: list[mujoco.MjData] = []
         self._layout: tuple[ModelIndex, int, int] | None = None
         #: (K, N, 2) rotor speeds [main, tail] of the last :meth:`run` (physical structure)
@@ -93,6 +103,9 @@ class LogSimulator:
         # physical structure: compiled templates by _template_key, and their addresses
         self._templates: dict[tuple, mujoco.MjModel] = {}
         self._addresses: _PhysicalAddresses | None = None
+        #: the physical glue's compiled loop (None: where numba is installed; False: the
+        #: numpy path, the same floats)
+        self.compiled_glue: bool | None = None
 
     def params_for(self, params: HeliParams) -> HeliParams:
         """``params`` at the log's sample rate (and :attr:`substeps`, if set)."""
@@ -170,11 +183,12 @@ class LogSimulator:
         physics fails (non-finite state) gets angles of :data:`FAILED_ANGLE` rad: a finite,
         huge residual.
 
-        The batch runs on one thread unless :func:`_physical_threads` finds a core idle:
-        it steps once per physics step from Python, and on a loaded machine the hand-off
-        to a second thread costs more than it saves (the shared 2-core machine at a load
-        average of 11: 13 sets, 183 us per step on one thread against 583 us on two). The
-        result is the same floats at any thread count."""
+        The batch runs on :attr:`physical_threads` threads (:func:`_physical_threads`; one
+        by default): it steps once per physics step from Python, so that a second thread
+        hands off and spins at every step (the shared 2-core machine at a load average of
+        11: 13 sets, 183 us per step on one thread against 583 us on two). The result is
+        the same floats at any thread count. The glue before each physics step is one call
+        (:class:`~._glue.PhysicalGlue`)."""
         ps = [self.params_for(p) for p in params]
         b = self._physical_batch(params, ps)
         idx = self._layout[0]
@@ -187,11 +201,8 @@ class LogSimulator:
         lo = -vmax
         angles, spin, motor = list(idx.qpos), list(idx.spin), list(idx.motor)
         servo = None if idx.servo is None else list(idx.servo)
-        # the gear follower, clamped, into each motor: (drive, slack, motor ctrl, lo, hi)
-        # column views (live: MuJoCo reads and writes them in place)
-        gear = [] if idx.drive is None else [
-            (qpos[:, d], qpos[:, s], ctrl[:, m], lo[:, c], vmax[:, c])
-            for c, (d, s, m) in enumerate(zip(idx.drive, idx.slack, idx.motor, strict=True))]
+        # the gear follower, clamped, into each motor, and the air ctrls: one call a step
+        glue = PhysicalGlue(idx, lo, vmax, compiled=self.compiled_glue)
         out = np.empty((k_sets, log.n, 2))
         speeds = np.empty((k_sets, log.n, 2))
         out[:, 0] = log.initial_state[:2]
@@ -208,11 +219,7 @@ class LogSimulator:
                 np.minimum(tau, vmax, out=tau)
                 ctrl[:, motor] = tau
             for _ in range(nsub):
-                for drive, slack, tau_c, lo_c, hi_c in gear:
-                    np.add(drive, slack, out=tau_c)
-                    np.maximum(tau_c, lo_c, out=tau_c)
-                    np.minimum(tau_c, hi_c, out=tau_c)
-                set_air_ctrl(idx, qvel, ctrl)
+                glue(qpos, qvel, ctrl)
                 try:
                     b.step(ids)
                 except mjbatch.SimulationError as exc:
@@ -263,7 +270,7 @@ class LogSimulator:
         templates = [first] + [first if _template_key(p) == key else self._template(p)
                                for p in ps[1:]]
         k_sets = len(ps)
-        b = mjbatch.Batch(first, k_sets, _physical_threads(k_sets, self.nthread))
+        b = mjbatch.Batch(first, k_sets, _physical_threads(k_sets, self.physical_threads))
         if any(t is not first for t in templates):
             _per_rig_models(b, templates)
         if b.models is None:
@@ -390,15 +397,8 @@ def write_physical_fields(target: mjbatch.Batch | mujoco.MjModel,
 
 
 def _physical_threads(k_sets: int, nthread: int) -> int:
-    """Threads for a physical batch of ``k_sets`` sets: 2 or more only for at least
-    :data:`PHYSICAL_THREAD_SETS` sets while the 1-minute load average leaves a core idle."""
-    if nthread < 2 or k_sets < PHYSICAL_THREAD_SETS:
-        return 1
-    try:
-        load = os.getloadavg()[0]
-    except OSError:             # not available on this platform
-        return 1
-    # the fit itself keeps one core busy (a load of 1): each further core with less than
-    # 0.7 of load on it is idle
-    idle = int((os.cpu_count() or 1) - max(load, 1.0) + 0.3)
-    return max(1, min(nthread, 1 + idle))
+    """Threads for a physical batch of ``k_sets`` sets given ``nthread``: those only for at
+    least :data:`PHYSICAL_THREAD_SETS` sets, else one. (Before, a second thread whenever the
+    1-minute load average left a core idle: on the idle machine the 2-DOF fit's process CPU
+    ran about a seventh over its wall time, the second thread spinning.)"""
+    return max(1, nthread) if k_sets >= PHYSICAL_THREAD_SETS else 1
