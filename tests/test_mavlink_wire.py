@@ -43,6 +43,17 @@ def messages(mav: mavlink2.MAVLink) -> list[tuple[object, tuple]]:
          ("actuator_output_status", 9000, (1 << 31) | 3, [1.0, -2.0, 3.5, 4.0])),
         (mav.debug_float_array_encode(9000, b"H2D_X64", 1, data),
          ("debug_float_array", 9000, b"H2D_X64", 1, struct.pack("<3f", *data[:3]))),
+        # the host's command: 2 or 8 controls, the nonce in controls[15], the rest zero
+        (mav.hil_actuator_controls_encode(7000, controls, 128, 1),
+         ("command", 7000, 1, (0.25, -0.5), 12345.0, 128)),
+        (mav.hil_actuator_controls_encode(
+            3000, [0.5, -0.75, 12.0, -3.0, 1e-7, -2e-7, 1e-15, 0.0] + [0.0] * 7 + [77.0], 0,
+            (1 << 32) | 1),
+         ("command", 3000, (1 << 32) | 1, (0.5, -0.75, 12.0, -3.0, 1e-7, -2e-7, 1e-15, 0.0),
+          77.0, 0)),
+        # the one-frame sample (H2D_S64): a DEBUG_FLOAT_ARRAY
+        (mav.debug_float_array_encode(9000, b"H2D_S64", 1, data),
+         ("slim_sample", 9000, b"H2D_S64", struct.pack("<3f", *data[:3]))),
     ]
 
 
@@ -104,6 +115,15 @@ def test_the_rigs_answer_wraps_the_sequence_and_keeps_an_all_zero_payload(exact)
     ex = (b"H2D_X64", 1, b"") if exact else None
     got = Framer(mine).sample(0, (0.0,) * 4, (0.0,) * 3, 0, [0.0] * 4, ex)
     assert got == expected and mine.seq == ref.seq
+
+
+def test_the_command_is_never_framed_from_a_non_finite_control() -> None:
+    from twin.errors import NonFiniteCommand
+
+    framer = Framer(codec(None))
+    for bad in ((float("nan"), 0.0), (0.0, 0.1, float("inf"), 0, 0, 0, 0, 0)):
+        with pytest.raises(NonFiniteCommand, match="not framed"):
+            framer.command(1000, 1, bad, 5.0, 128)
 
 
 def test_decode_reads_pymavlink_frames_and_rejects_a_bad_crc() -> None:

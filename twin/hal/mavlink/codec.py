@@ -33,7 +33,7 @@ __all__ = ["HIL_ACTUATOR_CONTROLS", "HIL_STATE_QUATERNION", "DEBUG_FLOAT_ARRAY",
            "ACTUATOR_OUTPUT_STATUS", "CRC_EXTRA", "PAYLOAD_LEN", "x25_crc", "Framer",
            "decode", "WireMessage", "floats_le", "MAGIC_V2", "MAGIC_V1", "HEADER_LEN_V2",
            "HEADER_LEN_V1", "CHECKSUM_LEN", "IFLAG_SIGNED", "SIGNATURE_LEN", "DFA_FLOATS",
-           "WIRE_TYPES"]
+           "WIRE_TYPES", "WIRE_CLASS"]
 
 #: Message ids of the per-step messages.
 HIL_ACTUATOR_CONTROLS = 93
@@ -51,6 +51,9 @@ _DFA_HEAD = struct.Struct("<QH10s")              # time_usec, array_id, name; da
 # the leading fields the twin fills: the rest of each payload is zero, and zero-trimming
 # cuts it off the wire, so packing these alone gives the same frame, with less work
 _HSQ_HEAD = struct.Struct("<Q4ffff")             # time_usec, q[4], p q r
+# the host's command: time_usec, flags, controls[0..1] or [0..7], controls[8..14] zero (pad
+# bytes), controls[15] the nonce, mode (the same bytes as _HAC with those zeros)
+_HAC_BY_N = {2: struct.Struct("<QQ2f52xfB"), 8: struct.Struct("<QQ8f28xfB")}
 _AOS_HEADS = {n: struct.Struct(f"<QI{n}f") for n in range(33)}
 #: Floats in ``DEBUG_FLOAT_ARRAY.data``.
 DFA_FLOATS = 58
@@ -216,6 +219,26 @@ class Framer:
         it, in place of :meth:`sample`'s three frames."""
         return self.frame(DEBUG_FLOAT_ARRAY, _DFA_HEAD.pack(time_usec, 1, name) + data)
 
+    def command(self, time_usec: int, flags: int, controls: tuple[float, ...], nonce: float,
+                mode: int) -> bytes:
+        """``HIL_ACTUATOR_CONTROLS`` of the host's command as one frame: ``controls`` the
+        first 2 (or 8, with the exact volts) controls, ``controls[8..14]`` zero,
+        ``controls[15]`` = ``nonce``; the same bytes as :meth:`hil_actuator_controls` of
+        those 16 controls (one ``struct`` call, the zeros as pad bytes).
+
+        Raises
+        ------
+        NonFiniteCommand
+            A control is NaN or Inf (never framed).
+        """
+        if not math.isfinite(sum(controls)):
+            bad = [i for i, c in enumerate(controls) if not math.isfinite(c)]
+            if bad:
+                raise NonFiniteCommand(f"HIL_ACTUATOR_CONTROLS not framed: controls{bad} are "
+                                       f"{[controls[i] for i in bad]}")
+        return self.frame(HIL_ACTUATOR_CONTROLS, _HAC_BY_N[len(controls)].pack(
+            time_usec, flags, *controls, nonce, mode))
+
     def hil_actuator_controls(self, time_usec: int, controls: list[float], mode: int,
                               flags: int) -> bytes:
         """``HIL_ACTUATOR_CONTROLS`` (16 controls) as one frame.
@@ -305,6 +328,11 @@ class _DebugFloatArray(WireMessage):
 #: The classes :func:`decode` returns (a set: a type test of the per-step dispatch).
 WIRE_TYPES = frozenset((_HilActuatorControls, _HilStateQuaternion, _ActuatorOutputStatus,
                         _DebugFloatArray))
+#: message id -> the class :func:`decode` returns for it (``type(msg) is`` tests)
+WIRE_CLASS = {HIL_ACTUATOR_CONTROLS: _HilActuatorControls,
+              HIL_STATE_QUATERNION: _HilStateQuaternion,
+              ACTUATOR_OUTPUT_STATUS: _ActuatorOutputStatus,
+              DEBUG_FLOAT_ARRAY: _DebugFloatArray}
 _ZEROS = bytes(max(PAYLOAD_LEN.values()))
 _DFA_DATA = _DFA_HEAD.size
 

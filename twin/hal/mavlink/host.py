@@ -54,7 +54,12 @@ from twin.hal.base import (
     RigError,
     StateSample,
 )
-from twin.hal.mavlink.codec import HIL_STATE_QUATERNION, WIRE_TYPES
+from twin.hal.mavlink.codec import (
+    DEBUG_FLOAT_ARRAY,
+    HIL_STATE_QUATERNION,
+    WIRE_CLASS,
+    WIRE_TYPES,
+)
 from twin.hal.mavlink.link import MavConnection, mavlink2
 from twin.hal.mavlink.negotiation import ProfileCheck
 from twin.hal.mavlink.profile import (
@@ -80,7 +85,6 @@ from twin.hal.mavlink.profile import (
     HOST_SYSTEM_ID,
     LINK_TIMEOUT_S,
     LOCKSTEP_SPIN_S,
-    NONCE_CONTROL,
     OPEN_WAIT_S,
     PROFILE_PARAMS,
     RESEND_FIRST_S,
@@ -116,6 +120,7 @@ _PARAM_RETRY_S = 0.5
 _SAMPLE_KINDS = frozenset(SAMPLE_MESSAGES)
 _REFUSED_GIVE_UP_S = 1.0  # open gives up this soon when the port refuses (ICMP)
 _RTT_CAPACITY = 1 << 20
+_DFA = WIRE_CLASS[DEBUG_FLOAT_ARRAY]
 
 
 class LinkQuality:
@@ -510,7 +515,7 @@ class MavlinkRig(SampleChecks, ProfileCheck, RigBase):
         if not (math.isfinite(u0) and math.isfinite(u1)):
             raise NonFiniteCommand(f"rig {self.uri}: non-finite command u_d={[u0, u1]} not "
                                    "sent")
-        self._send_controls(u, armed=True)
+        self._send_controls(u0, u1, armed=True)
         self.last_sent = u
         span = self._span
         span[0], span[1] = min(span[0], u0), max(span[1], u0)
@@ -525,7 +530,7 @@ class MavlinkRig(SampleChecks, ProfileCheck, RigBase):
             return
         try:
             if not self.lockstep and was_armed:  # in lockstep this would step once more
-                self._send_controls(np.zeros(2), armed=False)
+                self._send_controls(0.0, 0.0, armed=False)
             if was_armed:  # one try: on a stop path a dead link must not delay us
                 self._command_arm(0.0, tries=1)
         except RigError as exc:
@@ -556,22 +561,25 @@ class MavlinkRig(SampleChecks, ProfileCheck, RigBase):
     _stats_snapshot: dict[str, Any] | None = None
 
     # ------------------------------------------------------------------ sending
-    def _send_controls(self, u: np.ndarray, *, armed: bool) -> None:
+    def _send_controls(self, u0: float, u1: float, *, armed: bool) -> None:
+        """Frame and send the command [u0, u1] (V, finite) for the step just read: the
+        normalised controls (clamped to [-1, 1]), the exact volts within the full scale,
+        the nonce (one ``struct`` call, :meth:`~twin.hal.mavlink.codec.Framer.command`)."""
         seq = self._returned_seq or 0
-        controls = [0.0] * 16
-        u0, u1 = float(u[0]), float(u[1])
         s0, s1 = self._scale_pair
-        controls[0] = max(-1.0, min(1.0, u0 / s0))
-        controls[1] = max(-1.0, min(1.0, u1 / s1))
+        c0, c1 = u0 / s0, u1 / s1
+        if not (-1.0 <= c0 <= 1.0 and -1.0 <= c1 <= 1.0):
+            c0, c1 = max(-1.0, min(1.0, c0)), max(-1.0, min(1.0, c1))
         flags = mavlink2.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP if self.lockstep else 0
-        if self.exact and abs(u0) <= s0 and abs(u1) <= s1:
-            controls[2:8] = split3_pair(u0, u1)
+        if self.exact and -s0 <= u0 <= s0 and -s1 <= u1 <= s1:
+            controls: tuple[float, ...] = (c0, c1, *split3_pair(u0, u1))
             flags |= FLAG_EXACT_VOLTS
-        controls[NONCE_CONTROL] = float(self._nonce)
-        mode = mavlink2.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0
-        command = (step_to_usec(seq, self.period), controls, mode, flags)
+        else:
+            controls = (c0, c1)
+        command = (step_to_usec(seq, self.period), flags, controls, float(self._nonce),
+                   mavlink2.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0)
         conn = self.conn
-        conn.send_raw(conn.framer().hil_actuator_controls(*command), self.rig_addr)
+        conn.send_raw(conn.framer().command(*command), self.rig_addr)
         self.quality.commands += 1
         self._command_sent_at = time.monotonic()
         self._last_command = command if armed else None
@@ -580,7 +588,7 @@ class MavlinkRig(SampleChecks, ProfileCheck, RigBase):
         # framed again: a fresh sequence number and signing timestamp (a repeated signed
         # frame would be dropped as a replay)
         conn = self.conn
-        conn.send_raw(conn.framer().hil_actuator_controls(*self._last_command), self.rig_addr)
+        conn.send_raw(conn.framer().command(*self._last_command), self.rig_addr)
         self.quality.resends += 1
 
     def _send_arm(self, value: float, attempt: int) -> None:
@@ -640,6 +648,10 @@ class MavlinkRig(SampleChecks, ProfileCheck, RigBase):
             self._heartbeat_due()
 
     def _handle(self, msg: Any, addr: Any) -> None:
+        if type(msg) is _DFA and msg.name == SLIM_STATE_NAME and msg.src_ids == self.rig_id \
+                and addr == self.rig_addr:   # the one-frame sample of the pinned rig
+            self._complete_slim(msg)
+            return
         kind = msg.get_type()
         src = msg.src_ids if type(msg) in WIRE_TYPES else (msg.get_srcSystem(),
                                                            msg.get_srcComponent())

@@ -61,7 +61,7 @@ from twin.errors import TwinError
 from twin.hal.base import RigError
 from twin.hal.mavlink.beacons import MAX_PEERS, Beacons
 from twin.hal.mavlink.bounded import BoundedTable
-from twin.hal.mavlink.codec import WIRE_TYPES
+from twin.hal.mavlink.codec import HIL_ACTUATOR_CONTROLS, WIRE_CLASS, WIRE_TYPES
 from twin.hal.mavlink.faults import (
     LINK_FAULTS,
     Fault,
@@ -118,6 +118,9 @@ _SLIM_NAME = SLIM_STATE_NAME.encode()
 _SLIM_ACTIVE = struct.Struct("<2f")
 _SLIM_ACTIVE_ROTORS = struct.Struct("<4f")
 _STOP_CODES = {name: code for code, name in STOP_CAUSES.items()}
+_HAC = WIRE_CLASS[HIL_ACTUATOR_CONTROLS]
+#: an actuator message's sender is noted in the peer table at most this often, s
+_NOTE_PEER_S = 0.1
 
 
 def _check_period(name: str, value: float) -> None:
@@ -317,6 +320,8 @@ class RigServer(SessionKeeping, Beacons, SensorFaultInjection, ProfileStatement)
         #: Twin.sample (a served HAL rig has none: its properties one by one)
         self._twin_sample = getattr(self.twin, "sample", None)
         self._peers: BoundedTable = BoundedTable(MAX_PEERS)
+        #: the actuator sender last noted in the peer table, and until when that holds
+        self._noted: tuple[Address, float] = (None, 0.0)
         #: disarmed hosts that asked for the state: address -> until (perf_counter s)
         self._watchers: BoundedTable = BoundedTable(MAX_PEERS)
         self._refusal_text: BoundedTable = BoundedTable(MAX_PEERS)
@@ -419,6 +424,14 @@ class RigServer(SessionKeeping, Beacons, SensorFaultInjection, ProfileStatement)
         return None if self.link_faults is None else self.link_faults.next_due
 
     def _handle(self, msg: Any, addr: Address, now: float) -> None:
+        if type(msg) is _HAC:   # the per-step command: no name look-up
+            # its sender is noted in the peer table at most every _NOTE_PEER_S (the peer
+            # expiry is seconds): not a table write a step
+            if addr != self._noted[0] or now >= self._noted[1]:
+                self._note_peer(addr, now)
+                self._noted = (addr, now + _NOTE_PEER_S)
+            self._on_actuators(msg, addr, msg.src_ids, msg.signing_link_id, now)
+            return
         kind = msg.get_type()
         src = msg.src_ids if type(msg) in WIRE_TYPES else (msg.get_srcSystem(),
                                                            msg.get_srcComponent())
@@ -500,18 +513,21 @@ class RigServer(SessionKeeping, Beacons, SensorFaultInjection, ProfileStatement)
         if msg.flags & FLAG_EXACT_VOLTS:
             e0 = (c[2] + c[4]) + c[6]   # join3 of the pair
             e1 = (c[3] + c[5]) + c[7]
-            if not (math.isfinite(e0) and math.isfinite(e1)):
-                return "non-finite exact volts"
-            # the supplement must agree with the standard field (else it is garbage), and
-            # it is clamped to the same full scale
+            # the supplement must agree with the standard field (else it is garbage; a NaN
+            # or Inf never agrees), and it is clamped to the same full scale
             if abs(e0 - v0) <= 1e-6 * s0 and abs(e1 - v1) <= 1e-6 * s1:
-                x0, x1 = min(s0, max(-s0, e0)), min(s1, max(-s1, e1))
-                if x0 != e0 or x1 != e1:
+                if -s0 <= e0 <= s0 and -s1 <= e1 <= s1:
+                    v0, v1 = e0, e1
+                else:
+                    v0, v1 = min(s0, max(-s0, e0)), min(s1, max(-s1, e1))
                     self.stats.clamped += 1
-                v0, v1 = x0, x1
+            elif not (math.isfinite(e0) and math.isfinite(e1)):
+                return "non-finite exact volts"
             else:
                 self.stats.count("inconsistent exact volts")
         l0, l1 = self._limits
+        if -l0 <= v0 <= l0 and -l1 <= v1 <= l1:
+            return np.array((v0, v1))
         return np.array((min(l0, max(-l0, v0)), min(l1, max(-l1, v1))))
 
     # ------------------------------------------------------------------ state out
