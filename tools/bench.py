@@ -1,11 +1,46 @@
 """Speed of the twin as ratios that repeat on a shared machine, and the goals they meet.
 
-Every goal is a **ratio to a baseline measured in the same run, interleaved with it**, from
-**CPU time** (a busy neighbour slows the wall clock, not the CPU work of this thread) and
-the **minimum of many short samples** (as ``timeit``: noise on a shared machine only adds
-time). Each figure's **run-to-run spread** is the spread of the same estimate over disjoint,
-interleaved blocks of the rounds (block ``b`` holds rounds ``b, b + B, ...``), each block a
-smaller run of its own: two runs of the bench agree within about that spread.
+Every goal is a **paired ratio to a baseline measured in the same run**, from **CPU time**
+(a busy neighbour slows the wall clock, not the CPU work of this thread): the case and its
+baseline are measured back to back, the ratio is taken **per pair**, and the estimate is the
+25 %-trimmed geometric mean of the pair ratios (:func:`pair_ratio`). The machine's speed at
+the moment of a pair (a busy neighbour on the other core, the host's other guests, the cache)
+is shared by its two samples and cancels in their ratio; a ratio of two separately taken
+minima (the estimate this bench used before) keeps it, and the minimum of a sum of short
+windows is the luckiest composite of many rounds, not a run. In (a) every case sits between
+two baseline samples (A B1 A B2 A ...: a drift linear over the three cancels); the SafeRig
+goal's two loops are run next to each other and divided directly. Each ratio's **spread** is
+half the width of its 95 % moving-block bootstrap interval over the rounds (blocks of about
+n**(1/3) rounds, so that a slow stretch of the run is resampled whole), and its **halves** the
+estimate over the first and the second half of the rounds: what two shorter runs would say.
+A goal row says **met** when the whole interval is on the goal's side, **not met** when the
+whole of it is on the other side, **not decidable** when it straddles the goal. The ratio of
+the minima is printed beside each paired ratio, for comparison with earlier runs.
+
+What the ratio cannot cancel: contention does not slow interpreted Python and MuJoCo's C
+alike, so the ratio itself moves with the load (the closed loop's pairs in the quietest
+quarter of a run at load 6-10: 5.2-5.75x, all its pairs 6.0-6.1x; (a) prints both). Runs at
+similar loads agree; to judge a change to a step path under load, count instructions
+(``tools/step_instructions.py``). The calibrations (d) are one sample each: their CPU seconds
+scale with the machine's speed during them, so (d) also gives them in bare ``mj_step`` calls
+(CPU over a bare ``mj_step`` probe taken before and after).
+
+Evidence (2026-12-21, 2 cores shared with 7 other engineers' jobs, the bench under
+``nice -n 10``). Raw (a) samples of 2 runs x 120 rounds (bare, ``Twin.step``, the ANNIBOCC
+loop on SimRig and through SafeRig, the PID loop, the run-log row, SimRig read+write; load
+5.9-9.8), cut into blocks of 40 consecutive rounds (6 blocks, as 6 runs of today's old
+length): the largest disagreement between blocks, per row, was 17-30 % for the old estimator
+(the ratio of the per-window minima, one bare sample a round), 1.7-6.3 % for the paired
+trimmed mean (the paired median 1.9-6.2 %, the paired mean 1.5-7.1 %); blocks of 60 rounds:
+old 1.6-27 %, paired 1.3-4.4 %. Two whole runs (120 rounds each), paired: the ANNIBOCC loop
+6.08x and 5.99x, through SafeRig 6.61x and 6.53x. Freezing and disabling the GC during the
+samples, or pinning the process to one CPU (``os.sched_setaffinity``), interleaved by round in
+the same runs, changed neither the levels (within 2 %) nor the blocks' agreement: neither is
+used. Bare samples of 500 instead of 2000 steps did as well for the loops; of 200, the
+``Twin.step`` ratio's blocks disagreed by 6 % instead of 1.7 %: samples stay at 2000 steps.
+Two consecutive ``--sections a`` runs of this bench (60 rounds, load 9.5-16.8): the ANNIBOCC
+loop 5.40x / 5.35x paired (4.85x / 4.87x minima), through SafeRig 5.86x / 6.00x (5.25x /
+5.32x).
 
 (a) single rig, CPU time of the measuring thread (``time.thread_time``) per step: bare
     ``mj_step`` of ``models/heli2dof.xml`` (paper preset, gear slack; a fresh ``MjData`` at
@@ -15,30 +50,34 @@ smaller run of its own: two runs of the bench agree within about that spread.
     shuffled order; with a physical preset (``structure = "physical"``), its twin and closed
     loop beside the ideal one;
 (b) logging: the 25 s ``heli2dof simulate`` scenario (ANNIBOCC, ``open_rig("sim:")``) without
-    and with the rerun recorder, interleaved; CPU time of the whole process (the recorder's
-    sender thread and rerun's encoders included: every cycle logging adds), and the control
-    thread's own CPU time;
+    and with the rerun recorder, back to back in every round (ABBA order); CPU time of the
+    whole process (the recorder's sender thread and rerun's encoders included: every cycle
+    logging adds), and the control thread's own CPU time;
 (c) 1024 rigs on ``mujoco.batch``, CPU time of the calling thread (``Batch`` runs part of the
     work on it and waits, without spinning, for its other threads: on an idle machine that is
     the wall time): the end-to-end loop of ``heli2dof sweep``
     (:func:`twin.sweep.engine.run_samples`: each rig its own drawn parameters, the envelope,
     clamp and metrics) and :func:`twin.plant.batch.run_batch_closed_loop`, each against
     ``Batch.rollout`` of the controls that loop applied on the same batch (the same physics
-    work, one open-loop call);
+    work, one open-loop call), run right after it: each round one pair;
 (d) ``heli2dof calibrate`` of a 30 s log at 1 kHz: wall and process CPU time (one sample);
-    and of a 35 s, 500 Hz 2-DOF log on the physical ``quanser-aero`` (one sample).
+    and of a 35 s, 500 Hz 2-DOF log on the physical ``quanser-aero`` (one sample); a bare
+    ``mj_step`` probe before, between and after them.
 (e) start-up: ``heli2dof --version`` and ``--help`` in fresh interpreters (CPU of the child,
     the minimum of several).
 
 Usage::
 
-    python tools/bench.py                  # a few minutes; prints and writes docs/benchmarks.md
+    python tools/bench.py                  # about 5 min; prints and writes docs/benchmarks.md
+    python tools/bench.py --out docs/x.md  # the same, written elsewhere ('-': stdout only)
+    python tools/bench.py --sections ab    # only (a) and (b)
     python tools/bench.py --quick --out -  # a fast smoke run, table to stdout only
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import platform
 import random
@@ -46,6 +85,7 @@ import sys
 import tempfile
 import time
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import mujoco
@@ -73,29 +113,114 @@ PHYSICAL = "quanser-aero"
 
 
 # ---------------------------------------------------------------------- statistics
+#: Fraction of the sorted pair ratios dropped at each end before the mean (0.25: the mean of
+#: the middle half), taken of their logarithms (a geometric mean: a ratio and its inverse
+#: are estimated alike).
+TRIM = 0.25
+#: Bootstrap resamples for a ratio's interval.
+N_BOOT = 2000
+
+
+@dataclass(frozen=True)
+class Ratio:
+    """A paired ratio estimate: ``value`` the trimmed geometric mean of the per-round pair
+    ratios, ``lo``-``hi`` its 95 % moving-block bootstrap interval over the rounds, ``halves``
+    the same estimate over the first and the second half of the rounds (in time: what two
+    runs of half the length would say), ``n`` the number of pairs."""
+
+    value: float
+    lo: float
+    hi: float
+    halves: tuple[float, float]
+    n: int
+
+    @property
+    def spread(self) -> float:
+        """Half the interval's width, in percent of the value (NaN for a single pair)."""
+        return 100.0 * (self.hi - self.lo) / (2.0 * self.value) if self.n > 1 else math.nan
+
+    def scaled(self, factor: float) -> Ratio:
+        """The same estimate times ``factor`` (a unit or a per-substep conversion)."""
+        return Ratio(self.value * factor, self.lo * factor, self.hi * factor,
+                     (self.halves[0] * factor, self.halves[1] * factor), self.n)
+
+
+def trimmed_log_mean(x: np.ndarray, trim: float = TRIM, axis: int = -1) -> np.ndarray:
+    """exp of the ``trim``-trimmed mean of log(x) along ``axis`` (a robust geometric mean:
+    a few pairs hit by an interrupt or a burst of contention fall outside the kept middle)."""
+    lx = np.sort(np.log(np.asarray(x, dtype=float)), axis=axis)
+    n = lx.shape[axis]
+    c = min(int(n * trim), (n - 1) // 2)
+    kept = np.take(lx, np.arange(c, n - c), axis=axis)
+    return np.exp(kept.mean(axis=axis))
+
+
+def pair_ratio(num: Sequence[float], den: Sequence[float], *, seed: int = 0,
+               block: int | None = None) -> Ratio:
+    """The paired estimate of cost(num) / cost(den) from per-round costs measured back to
+    back (``num[i]`` and ``den[i]`` the same round): the ratio per pair, then
+    :func:`trimmed_log_mean` of the pair ratios. Noise the two share (the machine's speed
+    during the pair: a busy neighbour, the host, the cache) cancels in each ratio; a ratio of
+    separately taken minima keeps it.
+
+    Its interval is a moving-block bootstrap over the rounds (blocks of ``block`` rounds,
+    default about n**(1/3), so that a slow stretch of the run is resampled whole).
+
+    Raises
+    ------
+    ValueError
+        If the sequences differ in length, are empty, or hold a cost that is not a finite
+        positive number.
+    """
+    a, b = np.asarray(num, dtype=float), np.asarray(den, dtype=float)
+    if a.shape != b.shape or a.ndim != 1 or a.size == 0:
+        raise ValueError(f"pair_ratio needs two equal, non-empty 1-D sequences; got {a.shape} "
+                         f"and {b.shape}")
+    if not (np.all(np.isfinite(a) & (a > 0)) and np.all(np.isfinite(b) & (b > 0))):
+        raise ValueError("pair_ratio: every cost must be a finite positive number")
+    r = a / b
+    n = r.size
+    value = float(trimmed_log_mean(r))
+    if n == 1:
+        return Ratio(value, value, value, (value, value), 1)
+    h = n // 2
+    halves = (float(trimmed_log_mean(r[:h])), float(trimmed_log_mean(r[h:])))
+    length = max(1, min(n, block or round(n ** (1 / 3))))
+    k = -(-n // length)
+    rng = np.random.default_rng(seed)
+    starts = rng.integers(0, n - length + 1, size=(N_BOOT, k))
+    idx = (starts[:, :, None] + np.arange(length)).reshape(N_BOOT, -1)[:, :n]
+    boot = trimmed_log_mean(r[idx], axis=1)
+    lo, hi = np.percentile(boot, [2.5, 97.5])
+    return Ratio(value, float(min(lo, value)), float(max(hi, value)), halves, n)
+
+
+def goal_status(r: Ratio, goal: float, *, at_most: bool = True) -> str:
+    """``met`` when the whole interval of ``r`` is on the goal's side (``<= goal`` when
+    ``at_most``, else ``>= goal``), ``**not met**`` when the whole of it is on the other side,
+    ``not decidable`` when it straddles the goal (a single pair: its value decides)."""
+    lo, hi = (r.lo, r.hi) if r.n > 1 else (r.value, r.value)
+    if not at_most:
+        lo, hi, goal = -hi, -lo, -goal
+    if hi <= goal:
+        return "met"
+    if lo > goal:
+        return "**not met**"
+    return "not decidable"
+
+
+def _fmt_ratio(r: Ratio, fmt: Callable[[float], str]) -> str:
+    """``±s % [lo, hi]; halves a, b`` for the goal table."""
+    if r.n == 1:
+        return "— (one pair)"
+    return (f"±{r.spread:.1f} % [{fmt(r.lo)}, {fmt(r.hi)}]; halves {fmt(r.halves[0])}, "
+            f"{fmt(r.halves[1])}")
+
+
 def ratio_of_mins(num: Sequence[float], den: Sequence[float]) -> float:
-    """min(num) / min(den): the timeit estimate of a ratio of two costs."""
+    """min(num) / min(den): the estimate the bench used before the paired one (kept beside
+    it for comparison)."""
     return float(min(num) / min(den))
-
-
-def ratio_of_unit_mins(num: Sequence[np.ndarray], den: Sequence[np.ndarray]) -> float:
-    """:func:`per_unit_min` of ``num`` over that of ``den``."""
-    return per_unit_min(num) / per_unit_min(den)
-
-
-def block_spread(num: Sequence[float], den: Sequence[float], blocks: int,
-                 stat: Callable[[Sequence[float], Sequence[float]], float] = ratio_of_mins
-                 ) -> tuple[list[float], float]:
-    """The estimate of each of ``blocks`` interleaved blocks of rounds, and their spread
-    (max - min) / min in percent: what two smaller runs of the bench would disagree by."""
-    n = len(num)
-    b = max(1, min(blocks, n))
-    vals = [stat(num[i::b], den[i::b]) for i in range(b)]
-    return vals, 100.0 * (max(vals) - min(vals)) / min(vals)
-
-
-def _fmt_spread(vals: list[float], spread: float, fmt: str = ".2f") -> str:
-    return f"{spread:.1f} % ({', '.join(f'{v:{fmt}}' for v in vals)})"
 
 
 # ---------------------------------------------------------------------- single rig
@@ -258,16 +383,90 @@ class Loop:
         return np.diff(clock.ticks)
 
 
-def interleaved(cases: dict[str, Callable[[], float]], rounds: int,
-                seed: int = 0) -> dict[str, list[float]]:
-    """Every case once per round, in an order shuffled per round; all samples per case."""
-    out: dict[str, list[float]] = {k: [] for k in cases}
-    order = list(cases)
+@dataclass
+class Rounds:
+    """Section (a)'s samples: per case, every round's per-window CPU times; per case other
+    than the baseline, the baseline's samples just before and just after it."""
+
+    base: str
+    samples: dict[str, list[np.ndarray]]
+    before: dict[str, list[np.ndarray]]
+    after: dict[str, list[np.ndarray]]
+
+    @staticmethod
+    def per_step(sample: np.ndarray) -> float:
+        """CPU seconds per step of one sample (its windows summed)."""
+        return float(sample.sum() / (sample.size * WINDOW))
+
+    def cost(self, key: str) -> np.ndarray:
+        """Per-step CPU seconds of every round's sample of ``key``."""
+        return np.array([self.per_step(a) for a in self.samples[key]])
+
+    def base_cost(self, key: str) -> np.ndarray:
+        """Per round, the baseline's per-step cost around ``key``'s sample: the mean of the
+        sample before and the sample after (a drift linear over the three cancels)."""
+        return np.array([0.5 * (self.per_step(b) + self.per_step(c))
+                         for b, c in zip(self.before[key], self.after[key], strict=True)])
+
+    def vs_base(self, key: str) -> Ratio:
+        """``key`` over the baseline, paired by round (:func:`pair_ratio`)."""
+        return pair_ratio(self.cost(key), self.base_cost(key))
+
+    def vs(self, key: str, other: str, *, direct: bool = False) -> Ratio:
+        """``key`` over ``other``, paired by round: each over its own baseline pair, one ratio
+        over the other (the machine's speed at each sample's moment cancels in each); with
+        ``direct``, the two costs' own ratio (for two cases run next to each other,
+        ``paired_rounds(adjacent=...)``: the baselines' noise left out)."""
+        if direct:
+            return pair_ratio(self.cost(key), self.cost(other))
+        return pair_ratio(self.cost(key) / self.base_cost(key),
+                          self.cost(other) / self.base_cost(other))
+
+    def vs_base_quiet(self, key: str, quantile: float = 0.25) -> Ratio:
+        """:meth:`vs_base` of the pairs whose baseline was among the fastest ``quantile`` of
+        them (the machine's quietest moments of the run): beside :meth:`vs_base`, how much
+        the ratio itself moves with the contention, which pairing does not cancel."""
+        base = self.base_cost(key)
+        keep = base <= np.quantile(base, quantile)
+        return pair_ratio(self.cost(key)[keep], base[keep])
+
+    def typical(self, key: str) -> float:
+        """The typical per-step cost of ``key`` in this run (s): the trimmed geometric mean
+        of its rounds' costs (the machine's speed during the run included)."""
+        return float(trimmed_log_mean(self.cost(key)))
+
+    def min_ratio(self, key: str, other: str | None = None) -> float:
+        """The estimate this bench used before the paired one: the ratio of
+        :func:`per_unit_min` of the two (``other`` default the baseline)."""
+        return per_unit_min(self.samples[key]) / per_unit_min(self.samples[other or self.base])
+
+
+def paired_rounds(cases: dict[str, Callable[[], np.ndarray]], base: str, rounds: int,
+                  seed: int = 0, adjacent: Sequence[tuple[str, str]] = ()) -> Rounds:
+    """Every round: the baseline ``base``, then every other case in an order shuffled per
+    round, each followed by the baseline again (A B1 A B2 A ...: every case between two
+    baseline samples, each baseline sample shared by its two neighbours). The two cases of
+    each ``adjacent`` pair always follow each other (with one baseline sample between them),
+    in an order alternating per round, for a direct ratio of the two (:meth:`Rounds.vs`)."""
+    paired = {k for pair in adjacent for k in pair}
+    units: list[tuple[str, ...]] = [(k,) for k in cases if k != base and k not in paired]
+    units += [tuple(pair) for pair in adjacent]
+    out = Rounds(base, {k: [] for k in cases}, {k: [] for k in cases if k != base},
+                 {k: [] for k in cases if k != base})
     rng = random.Random(seed)
-    for _ in range(rounds):
-        rng.shuffle(order)
-        for key in order:
-            out[key].append(cases[key]())
+    for i in range(rounds):
+        rng.shuffle(units)
+        prev = cases[base]()
+        out.samples[base].append(prev)
+        for unit in units:
+            for key in (unit if i % 2 == 0 else unit[::-1]):
+                sample = cases[key]()
+                nxt = cases[base]()
+                out.samples[key].append(sample)
+                out.samples[base].append(nxt)
+                out.before[key].append(prev)
+                out.after[key].append(nxt)
+                prev = nxt
     return out
 
 
@@ -524,18 +723,21 @@ def calibrate_physical_fit(seconds: float, tmp: Path) -> tuple[float, float, dic
 NOTES = [
     "## Notes", "",
     "- Method. On a shared 2-core machine (load average 10-20 while 8 engineers work) the wall "
-    "time of a run moves by 2-4x between runs; the CPU time of the measuring thread moves far "
-    "less, and the minimum over the rounds of each identical unit of work (a 50-step window of "
-    "a deterministic run) drops what remains (a window hit by an interrupt or by a busy sibling "
-    "hyperthread). Under load every absolute figure is slower than on an idle machine (cache "
-    "and SMT contention inflate CPU time too); the ratios move much less. `median` in (a) is "
-    "the plain per-run mean, for comparison.",
-    "- Load. The ratios repeat within a few percent between consecutive runs, but can move "
-    "by about 10 % between sessions at other loads (the ANNIBOCC loop on the same code: "
-    "6.49x at load average about 1, 6.00-6.10x at 12-18): contention on the shared cores "
-    "does not slow interpreted Python and MuJoCo's C alike. To judge a change to a step "
-    "path, count instructions instead (`python tools/step_instructions.py`, callgrind: the "
-    "same on any load), before and after on the same part.",
+    "time of a run moves by 2-4x between runs, and even the CPU time of the measuring thread "
+    "by 30 % or more (cache and host contention inflate it). Each ratio is therefore paired: "
+    "the case and its baseline back to back, the ratio per pair, then the trimmed geometric "
+    "mean of the pair ratios, so that the machine's speed of the moment cancels in each pair. "
+    "The ratio of the minima (each case's per-window minima over the rounds, summed: the "
+    "estimate used before 2026-12-21) is printed beside it: on 40-round blocks of the same "
+    "samples it disagreed by 17-30 % between blocks, the paired estimate by 2-6 % (the "
+    "docstring of `tools/bench.py` gives the evidence).",
+    "- Load. The paired ratios repeat between consecutive runs at similar loads, but the ratio "
+    "itself moves with the contention: it does not slow interpreted Python and MuJoCo's C "
+    "alike (the ANNIBOCC loop's pairs in the quietest quarter of one run at load 6-10: "
+    "5.2-5.75x, all its pairs 6.0-6.1x; (a) prints both for every run). Compare runs at "
+    "similar loads; to judge a change to a step path under load, count instructions instead "
+    "(`python tools/step_instructions.py`, callgrind: the same on any load), before and after "
+    "on the same part.",
     "- SafeRig (a). The layer's own cost per closed-loop step, in instructions (`python "
     "tools/step_instructions.py loop safe_loop`, callgrind: the same on any load): 14 628 "
     "on main ae8cd43 (93 044 and 107 672, +15.7 %), 10 785 after the one envelope test "
@@ -611,19 +813,70 @@ def _has_physical() -> bool:
     return p is not None and getattr(p, "structure", "ideal") == "physical"
 
 
+LABELS = {"bare": "bare `mj_step` (paper model, 6 dof, 4 actuators)",
+          "twin": "`Twin.step` (paper, backlash on, 1 substep)",
+          "loop:annibocc": "closed loop `annibocc`, `SimRig`",
+          "safe:annibocc": "closed loop `annibocc`, `open_rig(\"sim:\")` (SimRig + SafeRig)",
+          "loop:smc": "closed loop `smc`, `SimRig`", "loop:lqr": "closed loop `lqr`, `SimRig`",
+          "loop:pid": "closed loop `pid`, `SimRig`",
+          "numpy:annibocc": "closed loop `annibocc`, numpy backend, `SimRig`",
+          "bare:physical": f"bare `mj_step` of the `{PHYSICAL}` model (physical structure)",
+          "twin:physical": f"`Twin.step` (`{PHYSICAL}`, per control step)",
+          "loop:physical": f"closed loop `lqr` on `{PHYSICAL}`, `SimRig` (per control step)",
+          "part:sim_read": "`SimRig.read` (the sample: state, measurement, tau, flags)",
+          "part:sim_rw": "`SimRig` read + write (write = `Twin.step`)",
+          "part:safe_rw": "`open_rig(\"sim:\")` read + write (SafeRig over SimRig)",
+          "part:reference": "reference sample (`paper` sinusoid)",
+          "part:law": "law: `annibocc` `compute` (numba kernel)",
+          "part:runlog": "run log row (`RunLog.put_step`)"}
+
+
 def run(args: argparse.Namespace) -> str:
     """Measure everything; return the markdown report."""
-    quick = args.quick
-    rounds = max(1, args.repeats)
-    blocks = max(1, min(args.blocks, rounds))
     load0 = _load()
     t_start = time.perf_counter()
-    n_bare = 500 if quick else 2000
-    dur = 0.1 if quick else args.duration
-    physical = _has_physical()
+    m = machine()
+    lines = ["# Benchmarks", "",
+             "Measured by `python tools/bench.py`. Every ratio is **paired**: the case and its "
+             "baseline measured back to back in CPU time, the ratio taken per pair, then the "
+             f"{TRIM:.0%}-trimmed geometric mean of the pair ratios; its **spread** is half "
+             "the width of its 95 % moving-block bootstrap interval over the rounds, and "
+             "**halves** the same estimate over the first and the second half of the rounds "
+             "(what two shorter runs say). A goal is met when the whole interval is on its "
+             "side, not met when the whole of it is on the other, and not decidable when it "
+             "straddles the goal. See the docstring of `tools/bench.py`.", "",
+             f"- machine: {m['cpu']}; {m['os']}",
+             f"- versions: Python {m['python']}, MuJoCo {m['mujoco']}, numpy {m['numpy']}, "
+             f"numba {m['numba']}, rerun {m['rerun']}",
+             f"- load average (1, 5, 15 min): {load0} at the start", ""]
+    goals: list[str] = []
+    if "a" in args.sections:
+        _single_rig_section(args, lines, goals)
+    if "b" in args.sections:
+        _logging_section(args, lines, goals)
+    if "c" in args.sections:
+        _batch_section(args, lines, goals)
+    if "d" in args.sections and not args.no_calibrate:
+        _calibrate_section(args, lines, goals)
+    if "e" in args.sections:
+        _startup_section(args, lines, goals)
+    lines += ["## Goals", "",
+              "| goal | measured | spread (95 % interval; halves) | status |",
+              "|---|---:|---|---|", *goals, "",
+              f"Load average (1, 5, 15 min): {load0} at the start, {_load()} at the end; the "
+              f"bench took {time.perf_counter() - t_start:.0f} s.", "", *NOTES]
+    return "\n".join(lines)
 
-    # (a) single rig -----------------------------------------------------------------
-    cases: dict[str, Callable[[], float]] = {
+
+#: The SafeRig goal's two loops, run next to each other in every round of (a).
+SAFE_PAIR = ("safe:annibocc", "loop:annibocc")
+
+
+def single_rig_cases(n_bare: int, dur: float, physical: bool
+                     ) -> dict[str, Callable[[], np.ndarray]]:
+    """Section (a)'s cases (``bare`` the baseline), each run once (the warm-up: numba's cache
+    load, imports, first-touch memory)."""
+    cases: dict[str, Callable[[], np.ndarray]] = {
         "bare": BareStep("paper", n_bare), "twin": TwinStep("paper", n_bare),
         "loop:annibocc": Loop("annibocc", dur), "safe:annibocc": Loop("annibocc", dur, safe=True),
     }
@@ -637,149 +890,152 @@ def run(args: argparse.Namespace) -> str:
         # LQR+I: ANNIBOCC's paper gains breach k_a on this plant within the first second
         cases["loop:physical"] = Loop("lqr", dur, preset=PHYSICAL)
     cases.update(step_parts(n_bare))
-    for fn in cases.values():  # warm-up: numba cache load, imports, first-touch memory
+    for fn in cases.values():
         fn()
-    s = interleaved(cases, rounds)
-    U = ratio_of_unit_mins
-    bare = s["bare"]
-    labels = {"bare": "bare `mj_step` (paper model, 6 dof, 4 actuators)",
-              "twin": "`Twin.step` (paper, backlash on, 1 substep)",
-              "loop:annibocc": "closed loop `annibocc`, `SimRig`",
-              "safe:annibocc": "closed loop `annibocc`, `open_rig(\"sim:\")` (SimRig + SafeRig)",
-              "loop:smc": "closed loop `smc`, `SimRig`", "loop:lqr": "closed loop `lqr`, `SimRig`",
-              "loop:pid": "closed loop `pid`, `SimRig`",
-              "numpy:annibocc": "closed loop `annibocc`, numpy backend, `SimRig`",
-              "bare:physical": f"bare `mj_step` of the `{PHYSICAL}` model (physical structure)",
-              "twin:physical": f"`Twin.step` (`{PHYSICAL}`, per control step)",
-              "loop:physical": f"closed loop `lqr` on `{PHYSICAL}`, `SimRig` (per control "
-                               "step)"}
-    m = machine()
-    lines = ["# Benchmarks", "",
-             "Measured by `python tools/bench.py`. Every ratio is to a baseline measured in the "
-             "same run, interleaved with it, from CPU time, as the ratio of the minima of many "
-             "short samples; its **spread** is that of the same estimate over "
-             f"{blocks} disjoint interleaved blocks of the rounds (what two shorter runs "
-             "disagree by). See the docstring of `tools/bench.py`.", "",
-             f"- machine: {m['cpu']}; {m['os']}",
-             f"- versions: Python {m['python']}, MuJoCo {m['mujoco']}, numpy {m['numpy']}, "
-             f"numba {m['numba']}, rerun {m['rerun']}",
-             f"- load average (1, 5, 15 min): {load0} at the start", "",
-             "## (a) Single rig: CPU time per step (`time.thread_time`)", "",
-             f"{rounds} interleaved rounds (order shuffled per round); bare and `Twin.step` "
-             f"samples of {n_bare} steps, closed loops of {dur:g} s at 1 kHz (paper reference); "
-             f"every {WINDOW} steps timed, each window's cost its minimum over the rounds (the "
-             "same work each round), summed: **µs/step**; **median**: the median round's "
-             "own mean.",
-             "", "| what | µs/step | median | × bare mj_step | spread |",
-             "|---|---:|---:|---:|---:|"]
-    for key, v in s.items():
+    return cases
+
+
+def _single_rig_section(args: argparse.Namespace, lines: list[str], goals: list[str]) -> None:
+    """Section (a)."""
+    rounds = max(1, args.repeats)
+    n_bare = 500 if args.quick else 2000
+    dur = 0.1 if args.quick else args.duration
+    physical = _has_physical()
+    cases = single_rig_cases(n_bare, dur, physical)
+    s = paired_rounds(cases, "bare", rounds, adjacent=[SAFE_PAIR])
+    lines += ["## (a) Single rig: CPU time per step (`time.thread_time`)", "",
+              f"{rounds} rounds; in each, a bare `mj_step` sample, then every case in an order "
+              "shuffled per round, each followed by another bare sample (every case between "
+              "two; the two ANNIBOCC loops, `SimRig` and `open_rig`, always next to each "
+              "other, for the SafeRig goal's direct ratio); bare and `Twin.step` samples of "
+              f"{n_bare} steps, closed loops of {dur:g} s at 1 kHz (paper reference). **× bare "
+              "mj_step**: the paired ratio (each sample "
+              "over the mean of the bare samples around it); **µs/step**: the typical cost in "
+              "this run (trimmed geometric mean over the rounds). **min µs/step** and **× bare "
+              f"(minima)**: the estimate the bench used before (every {WINDOW} steps timed, "
+              "each window's minimum over the rounds, summed), for comparison.", "",
+              "| what | µs/step | × bare mj_step | spread | min µs/step | × bare (minima) |",
+              "|---|---:|---:|---:|---:|---:|"]
+    for key in s.samples:
         if key.startswith("part:"):
             continue
-        vals, spread = block_spread(v, bare, blocks, U)
-        mean = float(np.median([np.sum(r) for r in v])) / (len(v[0]) * WINDOW)
-        lines.append(f"| {labels[key]} | {per_unit_min(v) * 1e6:.2f} | {mean * 1e6:.2f} | "
-                     f"{ratio_of_unit_mins(v, bare):.2f} | {spread:.1f} % |")
-    lines += ["", "Parts of the closed-loop ANNIBOCC step on the paper preset, each alone in the "
-              f"same rounds ({n_bare} calls a sample; the read and write of a rig at rest, the "
-              "law at a fixed state):", "", "| part | µs/call | × bare mj_step | spread |",
-              "|---|---:|---:|---:|"]
-    part = {k: per_unit_min(v) for k, v in s.items() if k.startswith("part:")}
-    twin_step, b0 = per_unit_min(s["twin"]), per_unit_min(bare)
-    rows = [("`SimRig.read` (the sample: state, measurement, tau, flags)", "part:sim_read"),
-            ("`SimRig` read + write (write = `Twin.step`)", "part:sim_rw"),
-            ("`open_rig(\"sim:\")` read + write (SafeRig over SimRig)", "part:safe_rw"),
-            ("reference sample (`paper` sinusoid)", "part:reference"),
-            ("law: `annibocc` `compute` (numba kernel)", "part:law"),
-            ("run log row (`RunLog.put_step`)", "part:runlog")]
-    for label, key in rows:
-        lines.append(f"| {label} | {part[key] * 1e6:.2f} | {U(s[key], bare):.2f} | "
-                     f"{block_spread(s[key], bare, blocks, U)[1]:.1f} % |")
-    lines.append(f"| the SafeRig layer alone (the two rows above it, subtracted) | "
-                 f"{(part['part:safe_rw'] - part['part:sim_rw']) * 1e6:.2f} | "
-                 f"{(part['part:safe_rw'] - part['part:sim_rw']) / b0:.2f} | |")
-    lines.append(f"| `Twin.step` above bare `mj_step` | {(twin_step - b0) * 1e6:.2f} | "
-                 f"{twin_step / b0 - 1:.2f} | |")
-    goals: list[str] = []
-    r_loop = ratio_of_unit_mins(s["loop:annibocc"], bare)
-    goals.append(f"| ANNIBOCC closed loop (`SimRig`) ≤ {GOAL_LOOP:g}× bare `mj_step` | "
-                 f"{r_loop:.2f}× | "
-                 f"{_fmt_spread(*block_spread(s['loop:annibocc'], bare, blocks, U))} | "
-                 f"{_ok(r_loop <= GOAL_LOOP)} |")
-    r_safe_loop = ratio_of_unit_mins(s["safe:annibocc"], bare)
-    goals.append(f"| ANNIBOCC closed loop through `open_rig(\"sim:\")` ≤ {GOAL_LOOP:g}× bare "
-                 f"`mj_step` | {r_safe_loop:.2f}× | "
-                 f"{_fmt_spread(*block_spread(s['safe:annibocc'], bare, blocks, U))} | "
-                 f"{_ok(r_safe_loop <= GOAL_LOOP)} |")
-    r_safe = ratio_of_unit_mins(s["safe:annibocc"], s["loop:annibocc"])
-    sv, ss = block_spread(s["safe:annibocc"], s["loop:annibocc"], blocks, U)
-    goals.append(f"| SafeRig layer ≤ +{100 * (GOAL_SAFE - 1):.0f} % over the bare `SimRig` loop | "
-                 f"{100 * (r_safe - 1):+.1f} % | {ss:.1f} % "
-                 f"({', '.join(f'{100 * (v - 1):+.1f} %' for v in sv)}) | "
-                 f"{_ok(r_safe <= GOAL_SAFE)} |")
+        r = s.vs_base(key) if key != "bare" else None
+        lines.append(f"| {LABELS[key]} | {s.typical(key) * 1e6:.2f} | "
+                     f"{r.value if r else 1.0:.2f} | {_pct(r.spread) if r else '—'} | "
+                     f"{per_unit_min(s.samples[key]) * 1e6:.2f} | {s.min_ratio(key):.2f} |")
+    _quiet_text(s, lines)
+    _parts_table(s, n_bare, lines)
+    _single_rig_goals(s, goals)
     lines.append("")
     if physical:
-        tw = ratio_of_unit_mins(s["twin:physical"], s["twin"])
-        tw_spread = block_spread(s["twin:physical"], s["twin"], blocks, U)[1]
-        sub = cases["twin:physical"].twin.n_substeps
-        lines += [f"Physical structure (`{PHYSICAL}`, {sub} physics substeps per control step "
-                  f"of {PRESETS[PHYSICAL].control_period * 1e3:g} ms; the paper twin: 1 of 1 ms): "
-                  f"`Twin.step` costs {tw:.2f}× the ideal paper twin's per control step "
-                  f"(spread {tw_spread:.1f} %), {tw / sub:.2f}× per physics substep; its bare "
-                  f"`mj_step` {U(s['bare:physical'], bare):.2f}× the paper model's. Closed loop "
-                  f"(LQR+I, `SimRig`): the physical twin "
-                  f"{U(s['loop:physical'], bare):.2f}× the paper bare `mj_step` per control step "
-                  f"({U(s['loop:physical'], s['bare:physical']) / sub:.2f}× the {sub} bare "
-                  f"`mj_step`s of its own model a control step holds), the ideal paper twin "
-                  f"{U(s['loop:lqr'], bare):.2f}×.", ""]
+        _physical_text(s, cases["twin:physical"].twin.n_substeps, lines)
     else:
         lines += [f"(no `{PHYSICAL}` preset with the physical structure in this tree: its rows "
                   "are left out)", ""]
 
-    if "b" in args.sections:
-        _logging_section(args, lines, goals)
-    if "c" in args.sections:
-        _batch_section(args, lines, goals)
-    if "d" in args.sections and not args.no_calibrate:
-        _calibrate_section(args, lines, goals)
-    if "e" in args.sections:
-        _startup_section(args, lines, goals)
-    lines += ["## Goals", "", "| goal | measured | run-to-run spread (per block) | status |",
-              "|---|---:|---|---|", *goals, "",
-              f"Load average (1, 5, 15 min): {load0} at the start, {_load()} at the end; the "
-              f"bench took {time.perf_counter() - t_start:.0f} s.", "", *NOTES]
-    return "\n".join(lines)
+
+def _quiet_text(s: Rounds, lines: list[str]) -> None:
+    """(a)'s sentence on the quietest quarter of the pairs against all of them."""
+    q = {k: (s.vs_base_quiet(k).value, s.vs_base(k).value) for k in SAFE_PAIR}
+    edge = np.quantile(s.base_cost("loop:annibocc"), 0.25) * 1e6
+    lines += ["", "In the quietest quarter of the pairs (their bare samples the fastest of the "
+              f"run: bare `mj_step` up to {edge:.2f} µs): {LABELS['loop:annibocc']} "
+              f"{q['loop:annibocc'][0]:.2f}×, through `open_rig` {q['safe:annibocc'][0]:.2f}× "
+              f"(all pairs: {q['loop:annibocc'][1]:.2f}×, {q['safe:annibocc'][1]:.2f}×): the "
+              "ratio itself moves with the machine's contention (interpreted Python and "
+              "MuJoCo's C do not slow alike), which pairing does not cancel: the gap between "
+              "the two is that effect in this run."]
+
+
+def _pct(spread: float) -> str:
+    return "—" if math.isnan(spread) else f"±{spread:.1f} %"
+
+
+def _parts_table(s: Rounds, n_bare: int, lines: list[str]) -> None:
+    """The parts of (a)'s closed-loop step, each alone."""
+    lines += ["", "Parts of the closed-loop ANNIBOCC step on the paper preset, each alone in the "
+              f"same rounds ({n_bare} calls a sample; the read and write of a rig at rest, the "
+              "law at a fixed state):", "",
+              "| part | µs/call | × bare mj_step | spread | × bare (minima) |",
+              "|---|---:|---:|---:|---:|"]
+    parts = [k for k in s.samples if k.startswith("part:")]
+    for key in parts:
+        r = s.vs_base(key)
+        lines.append(f"| {LABELS[key]} | {s.typical(key) * 1e6:.2f} | {r.value:.2f} | "
+                     f"{_pct(r.spread)} | {s.min_ratio(key):.2f} |")
+    b0 = s.typical("bare")
+    layer = s.vs_base("part:safe_rw").value - s.vs_base("part:sim_rw").value
+    above = s.vs_base("twin").value - 1.0
+    lines.append(f"| the SafeRig layer alone (the two rows above it, subtracted) | "
+                 f"{layer * b0 * 1e6:.2f} | {layer:.2f} | | |")
+    lines.append(f"| `Twin.step` above bare `mj_step` | {above * b0 * 1e6:.2f} | {above:.2f} | "
+                 "| |")
+
+
+def _single_rig_goals(s: Rounds, goals: list[str]) -> None:
+    """(a)'s goal rows."""
+    def times(v: float) -> str:
+        return f"{v:.2f}×"
+
+    def plus(v: float) -> str:
+        return f"{100 * (v - 1):+.1f} %"
+
+    for key, what in (("loop:annibocc", "ANNIBOCC closed loop (`SimRig`)"),
+                      ("safe:annibocc", "ANNIBOCC closed loop through `open_rig(\"sim:\")`")):
+        r = s.vs_base(key)
+        goals.append(f"| {what} ≤ {GOAL_LOOP:g}× bare `mj_step` | {times(r.value)} | "
+                     f"{_fmt_ratio(r, times)} | {goal_status(r, GOAL_LOOP)} |")
+    r = s.vs(*SAFE_PAIR, direct=True)
+    goals.append(f"| SafeRig layer ≤ +{100 * (GOAL_SAFE - 1):.0f} % over the bare `SimRig` loop | "
+                 f"{plus(r.value)} | {_fmt_ratio(r, plus)} | {goal_status(r, GOAL_SAFE)} |")
+
+
+def _physical_text(s: Rounds, sub: int, lines: list[str]) -> None:
+    """(a)'s paragraph on the physical structure."""
+    tw = s.vs("twin:physical", "twin")
+    bare_p = s.vs_base("bare:physical").value
+    loop_p, loop_i = s.vs_base("loop:physical").value, s.vs_base("loop:lqr").value
+    lines += [f"Physical structure (`{PHYSICAL}`, {sub} physics substeps per control step "
+              f"of {PRESETS[PHYSICAL].control_period * 1e3:g} ms; the paper twin: 1 of 1 ms): "
+              f"`Twin.step` costs {tw.value:.2f}× the ideal paper twin's per control step "
+              f"(spread {_pct(tw.spread)}), {tw.value / sub:.2f}× per physics substep; its bare "
+              f"`mj_step` {bare_p:.2f}× the paper model's. Closed loop (LQR+I, `SimRig`): the "
+              f"physical twin {loop_p:.2f}× the paper bare `mj_step` per control step "
+              f"({loop_p / bare_p / sub:.2f}× the {sub} bare `mj_step`s of its own model a "
+              f"control step holds), the ideal paper twin {loop_i:.2f}×.", ""]
 
 
 def _logging_section(args: argparse.Namespace, lines: list[str], goals: list[str]) -> None:
     """Section (b)."""
     from twin.run.scenario import PAPER_DURATION_S
 
-    quick = args.quick
-
-    long_dur = 1.0 if quick else PAPER_DURATION_S
-    log_rounds = 1 if quick else args.log_repeats
+    long_dur = 1.0 if args.quick else PAPER_DURATION_S
+    log_rounds = 1 if args.quick else args.log_repeats
     lg = logging_rounds(long_dur, log_rounds)
-    r_log = ratio_of_mins(lg["on:proc"], lg["off:proc"])
-    lv, ls = block_spread(lg["on:proc"], lg["off:proc"], min(2, log_rounds))
-    r_thr = ratio_of_mins(lg["on:thread"], lg["off:thread"])
-    r_wall = ratio_of_mins(lg["on:wall"], lg["off:wall"])
+
+    def plus(v: float) -> str:
+        return f"{100 * (v - 1):+.1f} %"
+
     lines += ["## (b) Logging: the 25 s `heli2dof simulate` scenario", "",
               f"ANNIBOCC through `open_rig(\"sim:\")`, {long_dur:g} s at 1 kHz, off and on (rerun "
-              f"`.rrd`) interleaved, {log_rounds} rounds; the recorder's creation, final flush "
-              "and close included.", "",
-              "| | off (min) | on (min) | on / off |", "|---|---:|---:|---:|",
-              f"| process CPU, every thread (the goal's figure) | {min(lg['off:proc']):.3f} s | "
-              f"{min(lg['on:proc']):.3f} s | {100 * (r_log - 1):+.1f} % |",
-              f"| control thread CPU | {min(lg['off:thread']):.3f} s | "
-              f"{min(lg['on:thread']):.3f} s | {100 * (r_thr - 1):+.1f} % |",
-              f"| wall time (noise under load) | {min(lg['off:wall']):.3f} s | "
-              f"{min(lg['on:wall']):.3f} s | {100 * (r_wall - 1):+.1f} % |", "",
-              f"The `.rrd` file: {lg['rrd_bytes'][0] / 1e6:.1f} MB.", ""]
+              f"`.rrd`) back to back, {log_rounds} rounds (the order alternating: off on, on "
+              "off, ...); the recorder's creation, final flush and close included. **on / "
+              "off**: the paired ratio (per round, then the trimmed geometric mean); off and on: "
+              "the typical run (trimmed geometric mean); the ratio of the minima beside it.", "",
+              "| | off | on | on / off | spread | minima |", "|---|---:|---:|---:|---:|---:|"]
+    r_log = None
+    for key, what in (("proc", "process CPU, every thread (the goal's figure)"),
+                      ("thread", "control thread CPU"), ("wall", "wall time (noise under load)")):
+        on, off = lg[f"on:{key}"], lg[f"off:{key}"]
+        r = pair_ratio(on, off)
+        r_log = r_log or r
+        lines.append(f"| {what} | {float(trimmed_log_mean(off)):.3f} s | "
+                     f"{float(trimmed_log_mean(on)):.3f} s | {plus(r.value)} | "
+                     f"{_pct(r.spread)} | {plus(ratio_of_mins(on, off))} |")
+    lines += ["", f"The `.rrd` file: {lg['rrd_bytes'][0] / 1e6:.1f} MB.", ""]
     goals.append(f"| logging ≤ +{100 * (GOAL_LOGGING - 1):.0f} % on the {long_dur:g} s scenario "
-                 f"(process CPU) | {100 * (r_log - 1):+.1f} % | {ls:.1f} % "
-                 f"({', '.join(f'{100 * (v - 1):+.1f} %' for v in lv)}) | "
-                 f"{_ok(r_log <= GOAL_LOGGING)} |")
-
+                 f"(process CPU) | {plus(r_log.value)} | {_fmt_ratio(r_log, plus)} | "
+                 f"{goal_status(r_log, GOAL_LOGGING)} |")
 
 
 def _batch_section(args: argparse.Namespace, lines: list[str], goals: list[str]) -> None:
@@ -792,9 +1048,8 @@ def _batch_section(args: argparse.Namespace, lines: list[str], goals: list[str])
               f"{round(bdur * 1000)} control steps per rig, {os.cpu_count()} threads; each "
               f"round one loop and the `Batch.rollout` replay of its controls on the same batch "
               f"(physics only), {b_rounds} rounds.", "",
-              "| rigs N | loop | loop µs/rig-step (min) | physics (replay) µs/rig-step (min) | "
-              "loop / physics rate | spread |", "|---:|---|---:|---:|---:|---:|"]
-    frac_sweep = float("nan")
+              "| rigs N | loop | loop µs/rig-step | physics (replay) µs/rig-step | "
+              "loop / physics rate | spread | minima |", "|---:|---|---:|---:|---:|---:|---:|"]
     sweep = sweep_loop_case(n_rigs, bdur)
     default_b = sweep.batch_size  # type: ignore[attr-defined]
     nb = -(-n_rigs // default_b)
@@ -805,58 +1060,84 @@ def _batch_section(args: argparse.Namespace, lines: list[str], goals: list[str])
                       sweep_loop_case(n_rigs, bdur, n_rigs)))
     cases.append(("`run_batch_closed_loop` (paper rigs, one batch)",
                   batch_loop_case(n_rigs, bdur)))
-    for i, (label, case) in enumerate(cases):
+    first: Ratio | None = None
+    for label, case in cases:
         case(False)  # warm-up
         br = batch_rounds(case, b_rounds)
-        frac = ratio_of_mins(br["physics"], br["loop"])
-        fv, fs = block_spread(br["physics"], br["loop"], min(2, b_rounds))
-        lines.append(f"| {n_rigs} | {label} | {min(br['loop']) * 1e6:.3f} | "
-                     f"{min(br['physics']) * 1e6:.3f} | {frac:.0%} | {fs:.1f} % |")
-        if i == 0:
-            frac_sweep, sweep_spread = frac, (fv, fs)
+        frac = pair_ratio(br["physics"], br["loop"])
+        first = first or frac
+        lines.append(f"| {n_rigs} | {label} | {float(trimmed_log_mean(br['loop'])) * 1e6:.3f} | "
+                     f"{float(trimmed_log_mean(br['physics'])) * 1e6:.3f} | {frac.value:.0%} | "
+                     f"{_pct(frac.spread)} | {ratio_of_mins(br['physics'], br['loop']):.0%} |")
     lines += ["", "`rollout` is one call of MuJoCo's batch engine for the whole run (no Python "
-              "per step); the loops call `Batch.step` once per control step.", ""]
+              "per step); the loops call `Batch.step` once per control step. **loop / physics "
+              "rate**: the paired ratio (each loop over the replay right after it, per round, "
+              "then the trimmed geometric mean); the ratio of the minima beside it.", ""]
     goals.append(f"| `heli2dof sweep -n {n_rigs}` loop ≥ {GOAL_BATCH:.0%} of "
-                 f"`mujoco.batch` physics (same controls replayed) | {frac_sweep:.0%} | "
-                 f"{sweep_spread[1]:.1f} % ({', '.join(f'{v:.0%}' for v in sweep_spread[0])}) "
-                 f"| {_ok(frac_sweep >= GOAL_BATCH)} |")
+                 f"`mujoco.batch` physics (same controls replayed) | {first.value:.0%} | "
+                 f"{_fmt_ratio(first, lambda v: f'{v:.0%}')} | "
+                 f"{goal_status(first, GOAL_BATCH, at_most=False)} |")
 
+
+def speed_probe(samples: int = 20) -> float:
+    """The machine's speed now: the typical per-step CPU cost (s) of ``samples`` bare
+    ``mj_step`` samples of 2000 steps (about 0.2 s), as section (a) takes it."""
+    probe = BareStep("paper", 2000)
+    return float(trimmed_log_mean(np.array([Rounds.per_step(probe()) for _ in range(samples)])))
+
+
+def _calibrate_row(what: str, goal: float, wall: float, cpu: float, probe: tuple[float, float]
+                   ) -> str:
+    """A calibrate goal row: one sample, its CPU seconds and the same counted in bare
+    ``mj_step`` calls (CPU over the probes' per-step cost: a figure that moves less with the
+    load, to the extent that the calibration slows as ``mj_step`` does)."""
+    speed = math.sqrt(probe[0] * probe[1])
+    return (f"| {what} ≤ {goal:g} s (process CPU; one sample) | {cpu:.1f} s ({wall:.1f} s "
+            f"wall; {cpu / speed / 1e6:.1f} M bare `mj_step`s) | — (one sample; bare `mj_step` "
+            f"{probe[0] * 1e6:.2f} µs before, {probe[1] * 1e6:.2f} µs after) | "
+            f"{_ok(cpu <= goal)} |")
 
 
 def _calibrate_section(args: argparse.Namespace, lines: list[str], goals: list[str]) -> None:
     """Section (d)."""
+    probes = [speed_probe()]
     with tempfile.TemporaryDirectory() as tmp:
         cal_s = 5.0 if args.quick else 30.0
         wall, cpu, fit = calibrate_fit(cal_s, Path(tmp))
+    probes.append(speed_probe())
     lines += ["## (d) Calibration", "",
               f"`heli2dof calibrate` of an AERO-style pitch step ({cal_s:g} s at 1 kHz, "
               "`tools/aero_step_csv.py`, yaw locked, base `paper`), one sample: "
               f"{cpu:.1f} s process CPU, {wall:.1f} s wall; fit {fit:.1f} %.", ""]
-    goals.append(f"| `calibrate` of a {cal_s:g} s log ≤ {GOAL_CALIBRATE_S:g} s (process "
-                 f"CPU; one sample) | {cpu:.1f} s ({wall:.1f} s wall) | — | "
-                 f"{_ok(cpu <= GOAL_CALIBRATE_S)} |")
+    goals.append(_calibrate_row(f"`calibrate` of a {cal_s:g} s log", GOAL_CALIBRATE_S, wall,
+                                cpu, (probes[0], probes[1])))
     with tempfile.TemporaryDirectory() as tmp:
         phys_s = 5.0 if args.quick else 35.0
         wall, cpu, fit = calibrate_physical_fit(phys_s, Path(tmp))
+    probes.append(speed_probe())
     lines += [f"`heli2dof calibrate --params {PHYSICAL}` of a 2-DOF open-loop log ({phys_s:g} s "
               "at 500 Hz, both axes free, 10 V main then 10 V tail, `tools/aero_2dof_csv.py`), "
               f"one sample: {cpu:.1f} s process CPU, {wall:.1f} s wall; fit "
-              f"{fit['pitch']:.1f} % pitch, {fit['yaw']:.1f} % yaw.", ""]
-    goals.append(f"| physical `calibrate` of a {phys_s:g} s, 500 Hz log ≤ "
-                 f"{GOAL_CALIBRATE_PHYSICAL_S:g} s (process CPU; one sample) | {cpu:.1f} s "
-                 f"({wall:.1f} s wall) | — | {_ok(cpu <= GOAL_CALIBRATE_PHYSICAL_S)} |")
+              f"{fit['pitch']:.1f} % pitch, {fit['yaw']:.1f} % yaw.", "",
+              "Each calibration is one sample (tens of seconds to minutes): its CPU time scales "
+              "with the machine's speed during it, which no baseline in the same run cancels. "
+              "The bare `mj_step` probe before and after each (20 samples of 2000 steps, as in "
+              "(a)) shows that speed; the figure in bare `mj_step`s (CPU over the probes' "
+              "geometric mean) moves less with the load, to the extent that the calibration "
+              "slows as `mj_step` does.", ""]
+    goals.append(_calibrate_row(f"physical `calibrate` of a {phys_s:g} s, 500 Hz log",
+                                GOAL_CALIBRATE_PHYSICAL_S, wall, cpu, (probes[1], probes[2])))
 
 
 def main(argv: list[str] | None = None) -> int:
     """Run the benchmark, print the report and write it (default docs/benchmarks.md)."""
     p = argparse.ArgumentParser(description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--repeats", type=int, default=40, help="rounds of section (a)")
-    p.add_argument("--blocks", type=int, default=2, help="blocks for the spread of (a)")
+    p.add_argument("--repeats", type=int, default=60, help="rounds of section (a)")
     p.add_argument("--duration", type=float, default=1.0, metavar="S",
                    help="closed-loop sample length of (a), s")
-    p.add_argument("--log-repeats", type=int, default=4, help="off/on rounds of (b)")
-    p.add_argument("--batch-repeats", type=int, default=4, help="rounds of (c)")
+    p.add_argument("--log-repeats", type=int, default=8, help="off/on rounds of (b)")
+    p.add_argument("--batch-repeats", type=int, default=5, help="rounds of (c)")
     p.add_argument("--batch-duration", type=float, default=0.2, metavar="S",
                    help="run length of (c), s")
     p.add_argument("--start-repeats", type=int, default=10,

@@ -1,0 +1,147 @@
+"""tools/bench.py's statistics: the paired ratio, its interval, the goal's status and the
+A B A design of section (a) (fast: synthetic costs, no timing)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from _support import load_tool
+
+bench = load_tool("bench")
+
+
+def machine_speed(n: int, seed: int = 1) -> np.ndarray:
+    """A shared machine's slowdown per round: mostly 1-1.6x, a few rounds much slower."""
+    rng = np.random.default_rng(seed)
+    f = rng.uniform(1.0, 1.6, n)
+    f[rng.choice(n, n // 10, replace=False)] *= 3.0
+    return f
+
+
+def test_shared_noise_cancels_in_the_paired_ratio_not_in_the_ratio_of_minima():
+    # cost 5 against 1, each pair sharing its round's speed: the paired estimate is 5 and
+    # its two halves agree; a ratio of minima taken at different moments is not
+    n = 60
+    rng = np.random.default_rng(2)
+    f = machine_speed(n)
+    den = 1.0 * f * rng.uniform(1.0, 1.02, n)
+    num = 5.0 * f * rng.uniform(1.0, 1.02, n)
+    r = bench.pair_ratio(num, den)
+    assert r.value == pytest.approx(5.0, rel=0.01)
+    assert abs(r.halves[0] - r.halves[1]) / 5.0 < 0.01
+    assert r.lo <= r.value <= r.hi and r.spread < 1.0
+    # the minima are taken at different moments: their ratio is off by the speed's range
+    den_shift = den.copy()
+    den_shift[np.argmin(den)] /= 1.5      # one lucky baseline sample the case never met
+    assert bench.ratio_of_mins(num, den_shift) > 5.0 * 1.4
+    assert bench.pair_ratio(num, den_shift).value == pytest.approx(5.0, rel=0.01)
+
+
+def test_trimmed_log_mean_ignores_a_few_interrupted_pairs_and_is_geometric():
+    x = np.full(20, 2.0)
+    x[[3, 11]] = 40.0                      # two pairs hit by an interrupt
+    assert float(bench.trimmed_log_mean(x)) == pytest.approx(2.0)
+    # a ratio and its inverse are estimated alike
+    y = np.random.default_rng(3).lognormal(0.0, 0.3, 41) * 3.0
+    assert float(bench.trimmed_log_mean(y)) * float(bench.trimmed_log_mean(1 / y)) \
+        == pytest.approx(1.0)
+    # along an axis, as the bootstrap uses it
+    m = np.vstack([np.full(8, 2.0), np.full(8, 4.0)])
+    assert np.allclose(bench.trimmed_log_mean(m, axis=1), [2.0, 4.0])
+
+
+def test_the_interval_widens_with_the_pairs_noise_and_is_reproducible():
+    rng = np.random.default_rng(4)
+    den = np.ones(60)
+    tight = bench.pair_ratio(2.0 * rng.lognormal(0, 0.01, 60), den)
+    loose = bench.pair_ratio(2.0 * rng.lognormal(0, 0.2, 60), den)
+    assert tight.spread < 1.0 < loose.spread < 20.0
+    assert loose.lo < 2.0 < loose.hi
+    again = bench.pair_ratio(2.0 * np.random.default_rng(4).lognormal(0, 0.01, 60), den)
+    assert (again.lo, again.hi) == (tight.lo, tight.hi)
+
+
+def test_one_pair_has_no_spread_and_scaled_keeps_the_interval():
+    r = bench.pair_ratio([3.0], [1.5])
+    assert (r.value, r.lo, r.hi, r.n) == (2.0, 2.0, 2.0, 1) and math.isnan(r.spread)
+    s = bench.Ratio(2.0, 1.5, 2.5, (1.8, 2.2), 10).scaled(0.5)
+    assert (s.value, s.lo, s.hi, s.halves) == (1.0, 0.75, 1.25, (0.9, 1.1))
+    assert s.spread == pytest.approx(25.0)
+
+
+@pytest.mark.parametrize("num, den", [([1.0, 2.0], [1.0]), ([], []), ([1.0, 0.0], [1.0, 1.0]),
+                                      ([1.0, math.nan], [1.0, 1.0]), ([1.0], [-1.0])])
+def test_pair_ratio_refuses_unpaired_or_non_positive_costs(num, den):
+    with pytest.raises(ValueError, match="pair_ratio"):
+        bench.pair_ratio(num, den)
+
+
+@pytest.mark.parametrize("lo, hi, at_most, status", [
+    (4.0, 4.8, True, "met"), (5.1, 6.0, True, "**not met**"), (4.7, 5.3, True, "not decidable"),
+    (0.52, 0.6, False, "met"), (0.40, 0.48, False, "**not met**"),
+    (0.45, 0.55, False, "not decidable")])
+def test_goal_status_is_met_not_met_or_not_decidable(lo, hi, at_most, status):
+    goal = 5.0 if at_most else 0.5
+    r = bench.Ratio(0.5 * (lo + hi), lo, hi, (lo, hi), 40)
+    assert bench.goal_status(r, goal, at_most=at_most) == status
+
+
+def test_goal_status_of_one_pair_is_its_value():
+    assert bench.goal_status(bench.Ratio(4.9, 4.9, 4.9, (4.9, 4.9), 1), 5.0) == "met"
+    assert bench.goal_status(bench.Ratio(0.4, 0.4, 0.4, (0.4, 0.4), 1), 0.5,
+                             at_most=False) == "**not met**"
+
+
+def test_paired_rounds_puts_every_case_between_two_baseline_samples():
+    calls: list[str] = []
+
+    def case(name: str, cost: float):
+        def f() -> np.ndarray:
+            calls.append(name)
+            return np.full(4, cost * bench.WINDOW)
+        return f
+
+    cases = {"bare": case("bare", 1.0), "a": case("a", 3.0), "b": case("b", 6.0)}
+    s = bench.paired_rounds(cases, "bare", rounds=5)
+    assert len(calls) == 5 * 5
+    for r in range(5):
+        seq = calls[5 * r: 5 * r + 5]
+        assert seq[0::2] == ["bare"] * 3 and sorted(seq[1::2]) == ["a", "b"]
+    assert len(s.samples["bare"]) == 15 and len(s.before["a"]) == len(s.after["a"]) == 5
+    assert s.vs_base("a").value == pytest.approx(3.0)
+    assert s.vs("b", "a").value == pytest.approx(2.0)
+    assert s.typical("b") == pytest.approx(6.0) and s.min_ratio("b", "a") == pytest.approx(2.0)
+
+
+def test_the_baseline_of_a_pair_is_the_mean_of_the_samples_around_it():
+    # a machine slowing down linearly: the A B A mean cancels it in every ratio
+    t = iter(range(1, 1000))
+
+    def sample(cost: float):
+        return lambda: np.full(2, cost * (1.0 + 0.1 * next(t)) * bench.WINDOW)
+
+    s = bench.paired_rounds({"bare": sample(1.0), "x": sample(4.0)}, "bare", rounds=10)
+    assert np.allclose(s.cost("x") / s.base_cost("x"), 4.0)
+
+
+def test_adjacent_cases_follow_each_other_in_an_order_alternating_per_round():
+    calls: list[str] = []
+
+    def case(name: str, cost: float):
+        def f() -> np.ndarray:
+            calls.append(name)
+            return np.full(2, cost * bench.WINDOW)
+        return f
+
+    cases = {k: case(k, c) for k, c in (("bare", 1.0), ("x", 2.0), ("safe", 5.5), ("loop", 5.0),
+                                         ("y", 3.0))}
+    s = bench.paired_rounds(cases, "bare", rounds=6, adjacent=[("safe", "loop")])
+    per_round = 1 + 2 * 4
+    for r in range(6):
+        seq = [k for k in calls[per_round * r: per_round * (r + 1)] if k != "bare"]
+        i = seq.index("safe")
+        assert seq[i + 1: i + 2] == ["loop"] if r % 2 == 0 else seq[i - 1] == "loop"
+    assert s.vs("safe", "loop", direct=True).value == pytest.approx(1.1)
+    assert s.vs("safe", "loop").value == pytest.approx(1.1)
