@@ -145,3 +145,9 @@ def test_adjacent_cases_follow_each_other_in_an_order_alternating_per_round():
         assert seq[i + 1: i + 2] == ["loop"] if r % 2 == 0 else seq[i - 1] == "loop"
     assert s.vs("safe", "loop", direct=True).value == pytest.approx(1.1)
     assert s.vs("safe", "loop").value == pytest.approx(1.1)
+
+
+@pytest.mark.parametrize("rounds, chunks, sizes", [(60, 5, [12] * 5), (10, 4, [2, 3, 2, 3]),
+                                                   (2, 5, [1, 1]), (1, 1, [1])])
+def test_chunk_sizes_split_the_rounds_without_empty_parts(rounds, chunks, sizes):
+    assert bench.chunk_sizes(rounds, chunks) == sizes

@@ -516,6 +516,12 @@ def logging_rounds(duration: float, rounds: int) -> dict[str, list[float]]:
 
 
 # ---------------------------------------------------------------------- batch
+def _cpu() -> np.ndarray:
+    """(calling-thread CPU, process CPU) now, s: (c) keeps both (the process's counts the
+    batch engine's other threads too: the work, whichever thread did it)."""
+    return np.array([time.thread_time(), time.process_time()])
+
+
 def _timed_batch_class() -> type:
     """A :class:`~twin.plant.batch.BatchTwin` that clocks its ``with`` block (the stepping
     loop, not the construction of the rigs' models) and can keep the controls it applied."""
@@ -529,7 +535,7 @@ def _timed_batch_class() -> type:
 
         def __init__(self, *a: object, **k: object) -> None:
             self.controls: list[np.ndarray] = []
-            self.cpu = self.wall = 0.0
+            self.cpu, self.wall = np.zeros(2), 0.0
             self.initial: np.ndarray | None = None
             super().__init__(*a, **k)
             TimedBatch.last = self
@@ -541,11 +547,11 @@ def _timed_batch_class() -> type:
             self.controls.clear()
 
         def __enter__(self) -> TimedBatch:
-            self._t = (time.thread_time(), time.perf_counter())
+            self._t = (_cpu(), time.perf_counter())
             return self
 
         def __exit__(self, *exc: object) -> None:
-            self.cpu = time.thread_time() - self._t[0]
+            self.cpu = _cpu() - self._t[0]
             self.wall = time.perf_counter() - self._t[1]
             super().__exit__(*exc)
 
@@ -554,24 +560,25 @@ def _timed_batch_class() -> type:
                 self.controls.append(np.array(self._ctrl))
             return super()._step_batch(ids)
 
-        def replay(self) -> float:
-            """Calling-thread CPU of one ``Batch.rollout`` of the kept controls from the
+        def replay(self) -> np.ndarray:
+            """CPU (:func:`_cpu`) of one ``Batch.rollout`` of the kept controls from the
             run's initial states, on this batch (the same per-rig models)."""
             ctrl = np.ascontiguousarray(np.stack(self.controls, axis=1))
             super().reset(self.initial)
             b = self._batch
-            t0 = time.thread_time()
+            t0 = _cpu()
             b.rollout(ctrl.shape[1], control=ctrl, record=())
-            return time.thread_time() - t0
+            return _cpu() - t0
 
     return TimedBatch
 
 
 def sweep_loop_case(n_rigs: int, duration: float, batch_size: int | None = None
-                    ) -> Callable[[bool], tuple[float, float, int]]:
+                    ) -> Callable[[bool], tuple[np.ndarray, np.ndarray, int]]:
     """One sample of what ``heli2dof sweep -n N`` runs on the local backend: each batch of
     ``spec.batches()`` through :func:`twin.sweep.engine.run_batch` (ANNIBOCC, ±20 % drawn
-    rigs; ``batch_size`` None: the command's default): (loop CPU s, replay CPU s, rig-steps),
+    rigs; ``batch_size`` None: the command's default): (loop CPU s, replay CPU s (each
+    :func:`_cpu`), rig-steps),
     summed over the batches. The loop is each batch's stepping loop (the rigs' models are
     built before it, as every sweep builds them)."""
     from twin.sweep import engine
@@ -581,7 +588,7 @@ def sweep_loop_case(n_rigs: int, duration: float, batch_size: int | None = None
     spec = SweepSpec(controller="annibocc", n=n_rigs, duration=duration, **kw)
     timed = _timed_batch_class()
 
-    def sample(capture: bool) -> tuple[float, float, int]:
+    def sample(capture: bool) -> tuple[np.ndarray, np.ndarray, int]:
         real = engine.BatchTwin
         engine.BatchTwin = timed
         timed.capture = capture
@@ -594,15 +601,16 @@ def sweep_loop_case(n_rigs: int, duration: float, batch_size: int | None = None
             timed.capture = False
         made = timed.made
         steps = round(duration / spec.nominal().control_period) * n_rigs
-        cpu = sum(bt.cpu for bt in made)
-        replay = sum(bt.replay() for bt in made) if capture else float("nan")
+        cpu = sum((bt.cpu for bt in made), np.zeros(2))
+        replay = sum((bt.replay() for bt in made), np.zeros(2)) if capture else np.full(2, np.nan)
         return cpu, replay, steps
 
     sample.batch_size = spec.batch_size  # type: ignore[attr-defined]
     return sample
 
 
-def batch_loop_case(n_rigs: int, duration: float) -> Callable[[bool], tuple[float, float, int]]:
+def batch_loop_case(n_rigs: int, duration: float
+                    ) -> Callable[[bool], tuple[np.ndarray, np.ndarray, int]]:
     """One sample of :func:`run_batch_closed_loop` (BatchANNIBOCC, paper rigs)."""
     from controllers import controller_entry
     from twin.plant.batch import run_batch_closed_loop
@@ -614,31 +622,34 @@ def batch_loop_case(n_rigs: int, duration: float) -> Callable[[bool], tuple[floa
     ref = make_reference("paper")
     run_batch_closed_loop(ctl, bt, ref, 0.02, record=False)
 
-    def sample(capture: bool) -> tuple[float, float, int]:
+    def sample(capture: bool) -> tuple[np.ndarray, np.ndarray, int]:
         timed.capture = capture
         try:
             bt.reset()
-            t0 = time.thread_time()
+            t0 = _cpu()
             run_batch_closed_loop(ctl, bt, ref, duration, record=False)
-            cpu = time.thread_time() - t0
+            cpu = _cpu() - t0
         finally:
             timed.capture = False
         steps = round(duration / plant.control_period) * n_rigs
-        return cpu, (bt.replay() if capture else float("nan")), steps
+        return cpu, (bt.replay() if capture else np.full(2, np.nan)), steps
 
     return sample
 
 
-def batch_rounds(case: Callable[[bool], tuple[float, float, int]], rounds: int
+def batch_rounds(case: Callable[[bool], tuple[np.ndarray, np.ndarray, int]], rounds: int
                  ) -> dict[str, list[float]]:
     """Loop and replay CPU per rig-step, each round one loop (its controls kept) and the
-    replay of them right after."""
-    loop, phys = [], []
+    replay of them right after: calling-thread CPU (``loop``, ``physics``) and process CPU
+    (``loop:proc``, ``physics:proc``)."""
+    out: dict[str, list[float]] = {"loop": [], "physics": [], "loop:proc": [],
+                                   "physics:proc": []}
     for _ in range(rounds):
         cpu, replay, steps = case(True)
-        loop.append(cpu / steps)
-        phys.append(replay / steps)
-    return {"loop": loop, "physics": phys}
+        for suffix, i in (("", 0), (":proc", 1)):
+            out[f"loop{suffix}"].append(float(cpu[i]) / steps)
+            out[f"physics{suffix}"].append(float(replay[i]) / steps)
+    return out
 
 
 # ---------------------------------------------------------------------- calibrate
@@ -840,7 +851,8 @@ def run(args: argparse.Namespace) -> str:
              "Measured by `python tools/bench.py`. Every ratio is **paired**: the case and its "
              "baseline measured back to back in CPU time, the ratio taken per pair, then the "
              f"{TRIM:.0%}-trimmed geometric mean of the pair ratios; its **spread** is half "
-             "the width of its 95 % moving-block bootstrap interval over the rounds, and "
+             "the width of its 95 % moving-block bootstrap interval over the rounds (in "
+             "percent of the ratio), and "
              "**halves** the same estimate over the first and the second half of the rounds "
              "(what two shorter runs say). A goal is met when the whole interval is on its "
              "side, not met when the whole of it is on the other, and not decidable when it "
@@ -849,17 +861,23 @@ def run(args: argparse.Namespace) -> str:
              f"- versions: Python {m['python']}, MuJoCo {m['mujoco']}, numpy {m['numpy']}, "
              f"numba {m['numba']}, rerun {m['rerun']}",
              f"- load average (1, 5, 15 min): {load0} at the start", ""]
+    later = [(k, fn) for k, fn in (("b", _logging_section), ("c", _batch_section),
+                                   ("d", _calibrate_section), ("e", _startup_section))
+             if k in args.sections and not (k == "d" and args.no_calibrate)]
+    out: dict[str, tuple[list[str], list[str]]] = {k: ([], []) for k in "abcde"}
+    single = SingleRig(args, chunks=len(later) + 1) if "a" in args.sections else None
+    for i in range(len(later) + 1):
+        if single is not None:
+            single.collect(i)
+        if i < len(later):
+            key, section = later[i]
+            section(args, *out[key])
+    if single is not None:
+        _single_rig_section(single, *out["a"])
     goals: list[str] = []
-    if "a" in args.sections:
-        _single_rig_section(args, lines, goals)
-    if "b" in args.sections:
-        _logging_section(args, lines, goals)
-    if "c" in args.sections:
-        _batch_section(args, lines, goals)
-    if "d" in args.sections and not args.no_calibrate:
-        _calibrate_section(args, lines, goals)
-    if "e" in args.sections:
-        _startup_section(args, lines, goals)
+    for sec_lines, sec_goals in out.values():
+        lines += sec_lines
+        goals += sec_goals
     lines += ["## Goals", "",
               "| goal | measured | spread (95 % interval; halves) | status |",
               "|---|---:|---|---|", *goals, "",
@@ -895,16 +913,60 @@ def single_rig_cases(n_bare: int, dur: float, physical: bool
     return cases
 
 
-def _single_rig_section(args: argparse.Namespace, lines: list[str], goals: list[str]) -> None:
-    """Section (a)."""
-    rounds = max(1, args.repeats)
-    n_bare = 500 if args.quick else 2000
-    dur = 0.1 if args.quick else args.duration
-    physical = _has_physical()
-    cases = single_rig_cases(n_bare, dur, physical)
-    s = paired_rounds(cases, "bare", rounds, adjacent=[SAFE_PAIR])
+def chunk_sizes(rounds: int, chunks: int) -> list[int]:
+    """``rounds`` split into at most ``chunks`` nearly equal, non-empty parts."""
+    k = max(1, min(chunks, rounds))
+    return [rounds * (i + 1) // k - rounds * i // k for i in range(k)]
+
+
+class SingleRig:
+    """Section (a)'s cases and rounds, the rounds taken in ``chunks`` parts spread over the
+    bench (before, between and after the other sections): a slow stretch of the machine
+    lasting minutes then weighs on a part of the rounds, not on all of them."""
+
+    def __init__(self, args: argparse.Namespace, chunks: int) -> None:
+        self.rounds = max(1, args.repeats)
+        self.n_bare = 500 if args.quick else 2000
+        self.dur = 0.1 if args.quick else args.duration
+        self.physical = _has_physical()
+        self.cases = single_rig_cases(self.n_bare, self.dur, self.physical)
+        self.chunks = max(1, min(chunks, self.rounds))
+        self.parts: list[Rounds] = []
+
+    def collect(self, i: int) -> None:
+        """Take chunk ``i`` of the rounds (none past the last chunk)."""
+        sizes = chunk_sizes(self.rounds, self.chunks)
+        if i < len(sizes):
+            n = sizes[i]
+            if i > 0:  # warm again after the other sections (caches, the allocator)
+                for fn in self.cases.values():
+                    fn()
+            self.parts.append(paired_rounds(self.cases, "bare", n, seed=i,
+                                            adjacent=[SAFE_PAIR]))
+
+    def result(self) -> Rounds:
+        """Every chunk's rounds, in the order taken."""
+        parts = self.parts or [paired_rounds(self.cases, "bare", self.rounds,
+                                             adjacent=[SAFE_PAIR])]
+        first = parts[0]
+        out = Rounds(first.base, {k: [] for k in first.samples},
+                     {k: [] for k in first.before}, {k: [] for k in first.after})
+        for part in parts:
+            for mine, theirs in ((out.samples, part.samples), (out.before, part.before),
+                                 (out.after, part.after)):
+                for k, v in theirs.items():
+                    mine[k].extend(v)
+        return out
+
+
+def _single_rig_section(single: SingleRig, lines: list[str], goals: list[str]) -> None:
+    """Section (a), from the rounds ``single`` took."""
+    s, rounds, n_bare, dur = single.result(), single.rounds, single.n_bare, single.dur
+    cases, physical = single.cases, single.physical
     lines += ["## (a) Single rig: CPU time per step (`time.thread_time`)", "",
-              f"{rounds} rounds; in each, a bare `mj_step` sample, then every case in an order "
+              f"{rounds} rounds, taken in {len(single.parts)} parts spread over the bench "
+              "(before, between and after the other sections); in each round, a bare "
+              "`mj_step` sample, then every case in an order "
               "shuffled per round, each followed by another bare sample (every case between "
               "two; the two ANNIBOCC loops, `SimRig` and `open_rig`, always next to each "
               "other, for the SafeRig goal's direct ratio); bare and `Twin.step` samples of "
@@ -1061,18 +1123,23 @@ def _batch_section(args: argparse.Namespace, lines: list[str], goals: list[str])
     cases.append(("`run_batch_closed_loop` (paper rigs, one batch)",
                   batch_loop_case(n_rigs, bdur)))
     first: Ratio | None = None
+    proc: list[str] = []
     for label, case in cases:
         case(False)  # warm-up
         br = batch_rounds(case, b_rounds)
         frac = pair_ratio(br["physics"], br["loop"])
         first = first or frac
+        pr = pair_ratio(br["physics:proc"], br["loop:proc"])
+        proc.append(f"{pr.value:.0%} ({_pct(pr.spread)})")
         lines.append(f"| {n_rigs} | {label} | {float(trimmed_log_mean(br['loop'])) * 1e6:.3f} | "
                      f"{float(trimmed_log_mean(br['physics'])) * 1e6:.3f} | {frac.value:.0%} | "
                      f"{_pct(frac.spread)} | {ratio_of_mins(br['physics'], br['loop']):.0%} |")
     lines += ["", "`rollout` is one call of MuJoCo's batch engine for the whole run (no Python "
               "per step); the loops call `Batch.step` once per control step. **loop / physics "
               "rate**: the paired ratio (each loop over the replay right after it, per round, "
-              "then the trimmed geometric mean); the ratio of the minima beside it.", ""]
+              "then the trimmed geometric mean); the ratio of the minima beside it. The same "
+              "paired ratio in process CPU (every thread's: the work, whichever thread did it, "
+              f"not the rate): {', '.join(proc)}, in the rows' order.", ""]
     goals.append(f"| `heli2dof sweep -n {n_rigs}` loop ≥ {GOAL_BATCH:.0%} of "
                  f"`mujoco.batch` physics (same controls replayed) | {first.value:.0%} | "
                  f"{_fmt_ratio(first, lambda v: f'{v:.0%}')} | "
