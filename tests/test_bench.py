@@ -151,3 +151,10 @@ def test_adjacent_cases_follow_each_other_in_an_order_alternating_per_round():
                                                    (2, 5, [1, 1]), (1, 1, [1])])
 def test_chunk_sizes_split_the_rounds_without_empty_parts(rounds, chunks, sizes):
     assert bench.chunk_sizes(rounds, chunks) == sizes
+
+
+def test_logging_pairs_put_every_run_with_the_recorder_between_two_without():
+    lg = {"on:proc": [2.2, 2.6], "off:proc": [1.0, 1.2, 1.4]}
+    on, off = bench.logging_pairs(lg, "proc")
+    assert np.allclose(on, [2.2, 2.6]) and np.allclose(off, [1.1, 1.3])
+    assert bench.pair_ratio(on, off).value == pytest.approx(2.0, rel=1e-3)

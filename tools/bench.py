@@ -50,7 +50,7 @@ loop 5.40x / 5.35x paired (4.85x / 4.87x minima), through SafeRig 5.86x / 6.00x 
     shuffled order; with a physical preset (``structure = "physical"``), its twin and closed
     loop beside the ideal one;
 (b) logging: the 25 s ``heli2dof simulate`` scenario (ANNIBOCC, ``open_rig("sim:")``) without
-    and with the rerun recorder, back to back in every round (ABBA order); CPU time of the
+    and with the rerun recorder, every run with it between two without (A B A); CPU time of the
     whole process (the recorder's sender thread and rerun's encoders included: every cycle
     logging adds), and the control thread's own CPU time;
 (c) 1024 rigs on ``mujoco.batch``, CPU time of the calling thread (``Batch`` runs part of the
@@ -496,23 +496,33 @@ def scenario_run(duration: float, rrd: Path | None) -> tuple[float, float, float
 
 
 def logging_rounds(duration: float, rounds: int) -> dict[str, list[float]]:
-    """Interleaved off/on scenario runs (the order alternates per round)."""
+    """Scenario runs off, on, off, on, ..., off: ``rounds`` runs with the recorder, each
+    between two without it (``rounds + 1`` of those; A B A, as in (a)). ``on:*[i]`` pairs
+    with the mean of ``off:*[i]`` and ``off:*[i + 1]`` (:func:`logging_pairs`)."""
     keys = ("proc", "thread", "wall")
-    out = {f"{side}:{k}": [] for side in ("off", "on") for k in keys}
+    out: dict[str, list[float]] = {f"{side}:{k}": [] for side in ("off", "on") for k in keys}
     with tempfile.TemporaryDirectory() as tmp:
         scenario_run(0.2, None)
         scenario_run(0.2, Path(tmp) / "warmup.rrd")
         size = 0
-        for i in range(rounds):
-            for side in (("off", "on") if i % 2 == 0 else ("on", "off")):
-                rrd = Path(tmp) / f"r{i}.rrd" if side == "on" else None
-                for k, v in zip(keys, scenario_run(duration, rrd), strict=True):
-                    out[f"{side}:{k}"].append(v)
-                if rrd is not None:
-                    size = rrd.stat().st_size
-                    rrd.unlink()
+        for i in range(2 * rounds + 1):
+            side = "on" if i % 2 else "off"
+            rrd = Path(tmp) / f"r{i}.rrd" if side == "on" else None
+            for k, v in zip(keys, scenario_run(duration, rrd), strict=True):
+                out[f"{side}:{k}"].append(v)
+            if rrd is not None:
+                size = rrd.stat().st_size
+                rrd.unlink()
     out["rrd_bytes"] = [float(size)]
     return out
+
+
+def logging_pairs(lg: dict[str, list[float]], key: str) -> tuple[np.ndarray, np.ndarray]:
+    """(on, off) per pair for ``key`` (``proc``, ``thread``, ``wall``) of
+    :func:`logging_rounds`: each run with the recorder, and the mean of the two without it
+    around it."""
+    on, off = np.asarray(lg[f"on:{key}"]), np.asarray(lg[f"off:{key}"])
+    return on, 0.5 * (off[:-1] + off[1:])
 
 
 # ---------------------------------------------------------------------- batch
@@ -1045,11 +1055,13 @@ def _single_rig_goals(s: Rounds, goals: list[str]) -> None:
     for key, what in (("loop:annibocc", "ANNIBOCC closed loop (`SimRig`)"),
                       ("safe:annibocc", "ANNIBOCC closed loop through `open_rig(\"sim:\")`")):
         r = s.vs_base(key)
-        goals.append(f"| {what} ≤ {GOAL_LOOP:g}× bare `mj_step` | {times(r.value)} | "
-                     f"{_fmt_ratio(r, times)} | {goal_status(r, GOAL_LOOP)} |")
+        goals.append(f"| {what} ≤ {GOAL_LOOP:g}× bare `mj_step` | {times(r.value)} (minima "
+                     f"{times(s.min_ratio(key))}) | {_fmt_ratio(r, times)} | "
+                     f"{goal_status(r, GOAL_LOOP)} |")
     r = s.vs(*SAFE_PAIR, direct=True)
     goals.append(f"| SafeRig layer ≤ +{100 * (GOAL_SAFE - 1):.0f} % over the bare `SimRig` loop | "
-                 f"{plus(r.value)} | {_fmt_ratio(r, plus)} | {goal_status(r, GOAL_SAFE)} |")
+                 f"{plus(r.value)} (minima {plus(s.min_ratio(*SAFE_PAIR))}) | "
+                 f"{_fmt_ratio(r, plus)} | {goal_status(r, GOAL_SAFE)} |")
 
 
 def _physical_text(s: Rounds, sub: int, lines: list[str]) -> None:
@@ -1080,23 +1092,27 @@ def _logging_section(args: argparse.Namespace, lines: list[str], goals: list[str
 
     lines += ["## (b) Logging: the 25 s `heli2dof simulate` scenario", "",
               f"ANNIBOCC through `open_rig(\"sim:\")`, {long_dur:g} s at 1 kHz, off and on (rerun "
-              f"`.rrd`) back to back, {log_rounds} rounds (the order alternating: off on, on "
-              "off, ...); the recorder's creation, final flush and close included. **on / "
-              "off**: the paired ratio (per round, then the trimmed geometric mean); off and on: "
+              f"`.rrd`): {log_rounds} runs with the recorder, each between two without it (off "
+              "on off on ... off); the recorder's creation, final flush and close included. "
+              "**on / off**: the paired ratio (each run with it over the mean of the two "
+              "around it, then the trimmed geometric mean); off and on: "
               "the typical run (trimmed geometric mean); the ratio of the minima beside it.", "",
               "| | off | on | on / off | spread | minima |", "|---|---:|---:|---:|---:|---:|"]
-    r_log = None
+    r_log, m_log = None, math.nan
     for key, what in (("proc", "process CPU, every thread (the goal's figure)"),
                       ("thread", "control thread CPU"), ("wall", "wall time (noise under load)")):
-        on, off = lg[f"on:{key}"], lg[f"off:{key}"]
+        on, off = logging_pairs(lg, key)
         r = pair_ratio(on, off)
-        r_log = r_log or r
-        lines.append(f"| {what} | {float(trimmed_log_mean(off)):.3f} s | "
+        if r_log is None:
+            r_log, m_log = r, ratio_of_mins(lg[f"on:{key}"], lg[f"off:{key}"])
+        lines.append(f"| {what} | {float(trimmed_log_mean(lg[f'off:{key}'])):.3f} s | "
                      f"{float(trimmed_log_mean(on)):.3f} s | {plus(r.value)} | "
-                     f"{_pct(r.spread)} | {plus(ratio_of_mins(on, off))} |")
+                     f"{_pct(r.spread)} | "
+                     f"{plus(ratio_of_mins(lg[f'on:{key}'], lg[f'off:{key}']))} |")
     lines += ["", f"The `.rrd` file: {lg['rrd_bytes'][0] / 1e6:.1f} MB.", ""]
     goals.append(f"| logging ≤ +{100 * (GOAL_LOGGING - 1):.0f} % on the {long_dur:g} s scenario "
-                 f"(process CPU) | {plus(r_log.value)} | {_fmt_ratio(r_log, plus)} | "
+                 f"(process CPU) | {plus(r_log.value)} (minima {plus(m_log)}) | "
+                 f"{_fmt_ratio(r_log, plus)} | "
                  f"{goal_status(r_log, GOAL_LOGGING)} |")
 
 
@@ -1123,12 +1139,14 @@ def _batch_section(args: argparse.Namespace, lines: list[str], goals: list[str])
     cases.append(("`run_batch_closed_loop` (paper rigs, one batch)",
                   batch_loop_case(n_rigs, bdur)))
     first: Ratio | None = None
+    first_min = math.nan
     proc: list[str] = []
     for label, case in cases:
         case(False)  # warm-up
         br = batch_rounds(case, b_rounds)
         frac = pair_ratio(br["physics"], br["loop"])
-        first = first or frac
+        if first is None:
+            first, first_min = frac, ratio_of_mins(br["physics"], br["loop"])
         pr = pair_ratio(br["physics:proc"], br["loop:proc"])
         proc.append(f"{pr.value:.0%} ({_pct(pr.spread)})")
         lines.append(f"| {n_rigs} | {label} | {float(trimmed_log_mean(br['loop'])) * 1e6:.3f} | "
@@ -1141,7 +1159,8 @@ def _batch_section(args: argparse.Namespace, lines: list[str], goals: list[str])
               "paired ratio in process CPU (every thread's: the work, whichever thread did it, "
               f"not the rate): {', '.join(proc)}, in the rows' order.", ""]
     goals.append(f"| `heli2dof sweep -n {n_rigs}` loop ≥ {GOAL_BATCH:.0%} of "
-                 f"`mujoco.batch` physics (same controls replayed) | {first.value:.0%} | "
+                 f"`mujoco.batch` physics (same controls replayed) | {first.value:.0%} (minima "
+                 f"{first_min:.0%}) | "
                  f"{_fmt_ratio(first, lambda v: f'{v:.0%}')} | "
                  f"{goal_status(first, GOAL_BATCH, at_most=False)} |")
 
@@ -1203,7 +1222,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--repeats", type=int, default=60, help="rounds of section (a)")
     p.add_argument("--duration", type=float, default=1.0, metavar="S",
                    help="closed-loop sample length of (a), s")
-    p.add_argument("--log-repeats", type=int, default=8, help="off/on rounds of (b)")
+    p.add_argument("--log-repeats", type=int, default=10,
+                   help="runs with the recorder in (b), each between two without")
     p.add_argument("--batch-repeats", type=int, default=5, help="rounds of (c)")
     p.add_argument("--batch-duration", type=float, default=0.2, metavar="S",
                    help="run length of (c), s")
