@@ -38,9 +38,23 @@ samples, or pinning the process to one CPU (``os.sched_setaffinity``), interleav
 the same runs, changed neither the levels (within 2 %) nor the blocks' agreement: neither is
 used. Bare samples of 500 instead of 2000 steps did as well for the loops; of 200, the
 ``Twin.step`` ratio's blocks disagreed by 6 % instead of 1.7 %: samples stay at 2000 steps.
-Two consecutive ``--sections a`` runs of this bench (60 rounds, load 9.5-16.8): the ANNIBOCC
-loop 5.40x / 5.35x paired (4.85x / 4.87x minima), through SafeRig 5.86x / 6.00x (5.25x /
-5.32x).
+Runs of this bench, paired (minima), consecutive two by two: ``--sections a`` (60 rounds in
+one part, load 9.5-16.8): the ANNIBOCC loop 5.40x / 5.35x (4.85x / 4.87x), through SafeRig
+5.86x / 6.00x (5.25x / 5.32x); ``--sections abc`` (load 9.5-11.6): the loop 5.89x / 5.82x
+(4.84x / 4.81x), the SafeRig layer +9.5 / +9.3 %, logging +31.4 / +29.5 % (+26.1 / +53.0 %),
+the sweep 44 / 41 % (48 / 39 %); ``--sections abce`` with (a) in parts (load 10.4-13.8):
+the loop 5.82x / 6.02x (4.91x / 4.88x), the SafeRig layer +9.3 / +7.7 %, logging +29.5 /
++29.0 %, the sweep 43 / 48 % (39 / 48 %). Consecutive runs agree within 3.5 % on the loop,
+SafeRig and logging rows; the sweep row within 7-11 % (its loop's calling-thread CPU moved
+by 19 % between runs: (c) now takes 8 rounds); the logging and sweep rows' minima disagreed
+by up to 20 %. Between
+the first and the second pair of runs (10 minutes apart) the paired loop ratio moved from
+5.35x to 5.89x (10 %) while the bare ``mj_step`` typical cost went from 3.2 to 4.2 us: the
+paired ratio follows the machine's state (above). The ratio of the minima of (a), with 60
+rounds and every case between two bare samples (many baseline samples), stayed at
+4.81-4.87x in all four: it is the ratio of the luckiest composite of each (the loop's
+13.2 us/step against 17-18 us for its typical run), stable where every window met a quiet
+moment, and it has no interval.
 
 (a) single rig, CPU time of the measuring thread (``time.thread_time``) per step: bare
     ``mj_step`` of ``models/heli2dof.xml`` (paper preset, gear slack; a fresh ``MjData`` at
@@ -1224,7 +1238,7 @@ def main(argv: list[str] | None = None) -> int:
                    help="closed-loop sample length of (a), s")
     p.add_argument("--log-repeats", type=int, default=10,
                    help="runs with the recorder in (b), each between two without")
-    p.add_argument("--batch-repeats", type=int, default=5, help="rounds of (c)")
+    p.add_argument("--batch-repeats", type=int, default=8, help="rounds of (c)")
     p.add_argument("--batch-duration", type=float, default=0.2, metavar="S",
                    help="run length of (c), s")
     p.add_argument("--start-repeats", type=int, default=10,
