@@ -12,6 +12,10 @@ bit for bit, the single-rig law fed the same states (``tests/test_controllers_on
 
 from __future__ import annotations
 
+import itertools
+import threading
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
 import numpy as np
@@ -37,8 +41,56 @@ from controllers.errors import NonFiniteOutput
 from controllers.model import HeliModel, eq7
 from controllers.rbf import activations
 
-__all__ = ["BatchANNIBOCC", "kernel_error"]
+__all__ = ["BatchANNIBOCC", "kernel_error", "run_chunks"]
 
+#: Fewest rigs per chunk of a threaded compiled step (below, a thread's hand-off costs more
+#: than the rows it takes over).
+MIN_CHUNK_RIGS = 64
+#: Chunks per thread of a threaded compiled step (the threads claim them in turn).
+CHUNKS_PER_THREAD = 4
+#: The precedence of the compiled step's return codes across chunks: its phases' order
+#: (finite state first, then the breach check, then the output).
+_PHASE = {4: 0, 1: 1, 2: 1, 3: 2}
+
+
+def run_chunks(pool: ThreadPoolExecutor | None, helpers: int, work: Callable[[int], Any],
+               n_chunks: int) -> list[Any]:
+    """``[work(0), ..., work(n_chunks - 1)]``, the chunks claimed in turn by the calling
+    thread and ``helpers`` threads of ``pool``.
+
+    The calling thread works too, and waits only for chunks a helper has claimed: a helper
+    that starts late (a loaded machine) finds nothing left and ends without touching
+    anything. An exception of ``work`` is raised here (the lowest chunk's), after every
+    claimed chunk has finished.
+    """
+    results: list[Any] = [None] * n_chunks
+    claim = itertools.count().__next__   # atomic under the GIL
+    done = threading.Condition()
+    left = [n_chunks]
+
+    def drain() -> None:
+        while (i := claim()) < n_chunks:
+            try:
+                r = work(i)
+            except BaseException as exc:  # noqa: BLE001 - re-raised by the calling thread
+                r = exc
+            with done:
+                results[i] = r
+                left[0] -= 1
+                if not left[0]:
+                    done.notify_all()
+
+    if pool is not None:
+        for _ in range(helpers):
+            pool.submit(drain)
+    drain()
+    with done:
+        while left[0]:
+            done.wait()
+    for r in results:
+        if isinstance(r, BaseException):
+            raise r
+    return results
 
 
 def kernel_error(name: str, k: Any, code: int, t: float, z1p: Any, z1y: Any, *,
@@ -71,6 +123,11 @@ class BatchANNIBOCC:
         ``"numpy"``, ``"numba"`` (the compiled step of :mod:`controllers._annibocc_kernel`,
         the same law to round-off; needs the ``fast`` extra) or ``"auto"`` (default: numba
         where installed).
+    nthread
+        Threads of the compiled step, the caller's included (default 1): the rigs are split
+        into chunks of at least :data:`MIN_CHUNK_RIGS` that the threads claim in turn (as
+        ``mujoco.batch`` spreads its simulations), each rig the same floats as on one thread.
+        The numpy backend runs on the calling thread.
     **gains
         Fields of :class:`~controllers.annibocc_law.ANNIBOCCGains`; unknown keywords raise
         ``TypeError``.
@@ -86,14 +143,18 @@ class BatchANNIBOCC:
     """
 
     name = "annibocc"
+    #: The constructor takes ``nthread`` (the sweep passes its batch's thread count).
+    threaded = True
 
     def __init__(self, model: HeliModel, dt: float, n_rigs: int, *,
                  rng: np.random.Generator | None = None,
                  initial_weights: np.ndarray | None = None, backend: str = "auto",
-                 **gains: Any) -> None:
+                 nthread: int = 1, **gains: Any) -> None:
         self.backend = _annibocc_kernel.resolve_backend(backend)
         if int(n_rigs) < 1:
             raise ValueError(f"n_rigs must be >= 1, got {n_rigs}")
+        if int(nthread) < 1:
+            raise ValueError(f"nthread must be >= 1, got {nthread}")
         self.model = model
         self.dt = check_dt(dt)
         self.n_rigs = int(n_rigs)
@@ -120,6 +181,9 @@ class BatchANNIBOCC:
         self._feat3, self._s3 = self._feat[:, None, :], self._s[:, None, :]
         self._record = self.constants.record()
         self._feat_t = self.network.features_t.copy()   # writeable: one numba signature
+        self.nthread = int(nthread) if self.backend == "numba" else 1
+        self._bounds = _chunk_bounds(self.n_rigs, self.nthread)
+        self._pool: ThreadPoolExecutor | None = None     # made at the first threaded step
 
     @property
     def weights(self) -> np.ndarray:
@@ -189,15 +253,52 @@ class BatchANNIBOCC:
         yd, vd, ad = (np.broadcast_to(np.asarray(a, dtype=float), (n, 2))
                       for a in (reference.y_d, reference.yd_dot, reference.yd_ddot))
         diag = np.empty((n, DIAGNOSTICS.size))
-        code, rig = _annibocc_kernel.annibocc_batch_step(
-            x, yd, vd, ad, self._record, self._wt, self._feat_t, self._s,
-            self.u_prev, self._w_next, self._u_next, diag)
+        if len(self._bounds) > 2:
+            code, rig = self._chunked_kernel(x, yd, vd, ad, diag)
+        else:
+            code, rig = _annibocc_kernel.annibocc_batch_step(
+                x, yd, vd, ad, self._record, self._wt, self._feat_t, self._s,
+                self.u_prev, self._w_next, self._u_next, diag)
         if code:
             z1 = x[:, :2] - yd
             raise kernel_error(self.name, self.constants, code, t, z1[:, 0], z1[:, 1],
                                name_rig=name_rig)
         self._wt, self._w_next = self._w_next, self._wt      # W(k+1) in, no copy
         return self.u_prev.copy(), diag
+
+    def _chunked_kernel(self, x: np.ndarray, yd: np.ndarray, vd: np.ndarray, ad: np.ndarray,
+                        diag: np.ndarray) -> tuple[int, int]:
+        """The compiled batched step on the chunks of :attr:`nthread` threads: ``(code,
+        rig)`` as one call over every rig gives (its phases' order, then the lowest rig);
+        on a code nothing is committed (the chunks that finished get their ``u_prev`` back).
+        """
+        bounds = self._bounds
+        if self._pool is None:
+            self._pool = ThreadPoolExecutor(self.nthread - 1, thread_name_prefix="annibocc")
+        u_before = self.u_prev.copy()
+        args = (x, yd, vd, ad, self._wt, self._s, self.u_prev, self._w_next, self._u_next,
+                diag)
+        record, feat_t, step = self._record, self._feat_t, _annibocc_kernel.annibocc_batch_step
+
+        def chunk(i: int) -> tuple[int, int]:
+            rows = slice(bounds[i], bounds[i + 1])
+            xs, yds, vds, ads, wt, s, u_prev, w_next, u_next, dg = (a[rows] for a in args)
+            return step(xs, yds, vds, ads, record, wt, feat_t, s, u_prev, w_next, u_next, dg)
+
+        results = run_chunks(self._pool, self.nthread - 1, chunk, len(bounds) - 1)
+        failed = [(_PHASE[code], bounds[i] + rig, code)
+                  for i, (code, rig) in enumerate(results) if code]
+        if not failed:
+            return 0, -1
+        self.u_prev[...] = u_before
+        _, rig, code = min(failed)
+        return code, rig
+
+    def close(self) -> None:
+        """End the threads of a threaded step (a later step starts them again)."""
+        if self._pool is not None:
+            self._pool.shutdown()
+            self._pool = None
 
     def compute(self, t: float, measured_state: np.ndarray,
                 reference: Reference) -> ControlOutput:
@@ -230,3 +331,12 @@ class BatchANNIBOCC:
         """Gains and settings (JSON-ready)."""
         return json_ready({"name": self.name, "dt": self.dt, "n_rigs": self.n_rigs,
                            **self.gains.as_dict(), "rbf": self.network.describe()})
+
+
+def _chunk_bounds(n_rigs: int, nthread: int) -> tuple[int, ...]:
+    """Row bounds of the chunks of a step on ``nthread`` threads: ``(0, n_rigs)`` for one
+    thread or too few rigs, else up to :data:`CHUNKS_PER_THREAD` chunks per thread of at
+    least :data:`MIN_CHUNK_RIGS` rigs, as equal as whole rigs allow."""
+    chunks = min(nthread * CHUNKS_PER_THREAD, n_rigs // MIN_CHUNK_RIGS) if nthread > 1 else 1
+    chunks = max(1, chunks)
+    return tuple(int(b) for b in np.linspace(0, n_rigs, chunks + 1).round())

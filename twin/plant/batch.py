@@ -46,7 +46,8 @@ from twin.plant.model_builder import ModelIndex, build_model, set_air_ctrl
 from twin.plant.params import HeliParams, resolve_params
 from twin.plant.sensor import first_report, next_report
 
-__all__ = ["BatchTwin", "BatchUnstable", "BatchResult", "run_batch_closed_loop"]
+__all__ = ["BatchTwin", "BatchUnstable", "BatchResult", "batch_threads",
+           "run_batch_closed_loop"]
 
 log = logging.getLogger(__name__)
 
@@ -138,6 +139,12 @@ def _per_rig_models(batch: mjbatch.Batch, models: Sequence[mujoco.MjModel]) -> N
             rows[i] = _model_field(m, name)
 
 
+def batch_threads(nthread: int | None) -> int:
+    """The threads of a batch, the caller's included, for ``nthread`` as
+    :class:`BatchTwin` takes it (``None``: the number of CPUs; 0: the calling thread)."""
+    return (os.cpu_count() or 1) if nthread is None else max(1, int(nthread))
+
+
 class BatchTwin:
     """N rigs, each with its own parameters, stepped together on ``mujoco.batch``.
 
@@ -194,7 +201,7 @@ class BatchTwin:
         self.n_substeps = n
         self.control_period = n * dt
         self.idx = ModelIndex.of(self.model)
-        self.nthread = (os.cpu_count() or 1) if nthread is None else max(1, int(nthread))
+        self.nthread = batch_threads(nthread)
         self._batch = mjbatch.Batch(self.model, self.n_rigs, self.nthread)
         if len(models) > 1:
             _per_rig_models(self._batch, [models[p] for p in rigs])

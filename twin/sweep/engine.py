@@ -40,7 +40,7 @@ from twin.errors import TwinError
 from twin.hal.base import EnvelopeBreach, StateSample
 from twin.hal.safety import Envelope, SafeRig
 from twin.hal.sim import SimRig
-from twin.plant.batch import BatchTwin, BatchUnstable
+from twin.plant.batch import BatchTwin, BatchUnstable, batch_threads
 from twin.plant.params import HeliParams, ParameterError
 from twin.run.loop import RunResult, run_closed_loop, summarize
 from twin.run.metrics import RunMetrics
@@ -126,7 +126,10 @@ def run_samples(spec: SweepSpec, samples: Sequence[RunSample], nominal: HeliPara
     n = len(samples)
     period = nominal.control_period
     batch = BATCH_LAWS.get(spec.controller) or controller_entry(spec.controller).batch
-    controller = batch(nominal.model(), period, n, **_controller_kwargs(spec))
+    kwargs = _controller_kwargs(spec)
+    if getattr(batch, "threaded", False):   # the law's compiled step on the batch's threads
+        kwargs["nthread"] = batch_threads(nthread)
+    controller = batch(nominal.model(), period, n, **kwargs)
     reference = make_reference(spec.reference)
     k_a = scenario_k_a(controller)
     metrics = RunMetrics(n, k_a)
@@ -187,6 +190,7 @@ def run_samples(spec: SweepSpec, samples: Sequence[RunSample], nominal: HeliPara
                 metrics.add(err, u_d[ok], plant.tau[ok], rigs=ok, u_sent=sent[ok])
             if progress is not None and k % every == 0:
                 progress(k, n_steps)
+    _close(controller)
     wall = (time.perf_counter() - wall0) / n
     rows = []
     for i, s in enumerate(samples):
@@ -194,6 +198,13 @@ def run_samples(spec: SweepSpec, samples: Sequence[RunSample], nominal: HeliPara
                                   stop_reason=stop[i], breached=bool(breached[i]), wall_s=wall)
         rows.append(summary_row(spec, s, summary))
     return rows
+
+
+def _close(controller: Any) -> None:
+    """End the threads of a law that has them (:class:`controllers.BatchANNIBOCC`)."""
+    close = getattr(controller, "close", None)
+    if close is not None:
+        close()
 
 
 def _compute(controller: Any, t: float, x_meas: np.ndarray, ref: Any, active: np.ndarray,
