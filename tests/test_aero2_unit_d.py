@@ -101,3 +101,37 @@ def test_the_8v_step_caps_any_deterministic_model_near_92_percent() -> None:
     assert bound(STEP_4V, 27.0) > 98.5
     y = np.genfromtxt(DATA / STEP_8V, delimiter=",", names=True)["pitch_angle"]
     assert _fit(y, np.r_[np.zeros(50), y[:-50]]) == pytest.approx(90.7, abs=0.1)
+
+
+def _swing_peaks(name: str, t0: float):
+    """Times (s) and amplitudes (rad) of the swing's half-cycle peaks after ``t0``: the
+    angle smoothed over 0.5 s, less its 5.5 s running mean."""
+    import numpy as np
+    from scipy.signal import find_peaks, savgol_filter
+
+    d = np.genfromtxt(DATA / name, delimiter=",", names=True)
+    late = d["time"] > t0
+    y = savgol_filter(d["pitch_angle"], 251, 2)[late]
+    x = y - savgol_filter(y, 2751, 1)
+    peaks, _ = find_peaks(np.abs(x), distance=1000)
+    return d["time"][late][peaks], np.abs(x[peaks])
+
+
+@pytest.mark.skipif(not DATA.is_dir(), reason="../shared/data/aero is absent")
+def test_the_swing_decays_in_a_straight_line_and_the_weight_logs_late_swing_is_forced() -> None:
+    """docs/calibration.md, unit D, "What the best single-log fit misses": the 8 V swing
+    loses 0.019 rad per half cycle from 0.20 to 0.05 rad (dry friction: a straight line fits
+    the peaks five times closer than an exponential), and the weight log's late swing holds
+    0.027 rad for three half cycles, so its small-swing decay is not measurable."""
+    import numpy as np
+
+    t, a = _swing_peaks(STEP_8V, 3.0)
+    keep = (t > 5.5) & (t < 31.0)
+    t, a = t[keep], a[keep]
+    assert len(a) == 9 and a[0] == pytest.approx(0.20, abs=0.01)
+    assert -np.diff(a).mean() == pytest.approx(0.019, abs=0.001)
+    line = a - np.polyval(np.polyfit(t, a, 1), t)
+    expo = a - np.exp(np.polyval(np.polyfit(t, np.log(a), 1), t))
+    assert np.sqrt(np.mean(expo**2)) > 5.0 * np.sqrt(np.mean(line**2))
+    t, a = _swing_peaks(STEP_4V, 7.5)
+    assert a[1:4] == pytest.approx([0.0265, 0.0268, 0.0275], abs=0.001)
