@@ -717,3 +717,59 @@ def test_the_legend_envelope_is_the_min_and_max_of_every_bin_whatever_the_chunks
         want[b] = np.fmin.reduce(rows, axis=0), np.fmax.reduce(rows, axis=0)
     np.testing.assert_array_equal(whole.data()["/e"], want.reshape(2 * bins, 4))
     np.testing.assert_array_equal(chunked.data()["/e"], want.reshape(2 * bins, 4))
+
+
+def test_the_display_series_are_made_only_at_the_rows_sent_of_them(tmp_path, monkeypatch):
+    """The sender gathers the stored SI series at every row and makes the display copies
+    (and the derived series they scale) only at the rows it sends of them, every
+    DISPLAY_EVERY-th step and the last one, also when its sends (37 rows here) cross that
+    grid; the display rows are then those of the SI signals, and the legends of the display
+    panels are placed on those rows."""
+    import twin.recording.recorder as recorder_mod
+
+    made = []
+    fill = recorder_mod.fill_display
+
+    def counted(blocks, layout, recipe):
+        made.append(len(next(iter(blocks.values()))))
+        return fill(blocks, layout, recipe)
+
+    monkeypatch.setattr(recorder_mod, "fill_display", counted)
+    envelopes = []
+    finish = Recorder.finish
+
+    def keep(self, result):
+        envelopes.append(self._shown_envelope)
+        return finish(self, result)
+
+    monkeypatch.setattr(Recorder, "finish", keep)
+    path = tmp_path / "r.rrd"
+    record(path, 1.0, chunk_rows=37)
+    rec = load_recording(path)
+    want = np.append(np.arange(0, rec.n, recorder_mod.DISPLAY_EVERY), rec.n - 1)
+    assert sum(made) == len(want) == 101           # not 1000: the rows sent of them
+    assert envelopes[0]._rows == len(want)
+    steps, rows = _rows(path, "/display/yaw")
+    np.testing.assert_array_equal(steps, want)
+    keys = _logged(path)["/display/yaw"]
+    col = {k: rows[:, j] for j, k in enumerate(keys)}
+    np.testing.assert_array_equal(col["/tracking/yaw:upper_deg"],
+                                  rec.signal("/tracking/yaw:upper")[want] * (180.0 / np.pi))
+    np.testing.assert_array_equal(col["/error/yaw:z1_deg"],
+                                  rec.signal("/error/yaw:z1")[want] * (180.0 / np.pi))
+
+
+def test_entity_blocks_of_every_kth_row_are_those_rows(run):
+    """``entity_blocks(..., step=k)`` is every k-th row of the whole blocks, derived series
+    included (the display copies' rows)."""
+    from twin.recording.recorder import entity_blocks
+
+    _, result = run
+    log = result.log
+    k_a = np.asarray(result.meta["k_a"])
+    layout = entity_layout(log)
+    whole = entity_blocks(log, 3, 997, k_a, layout)
+    every = entity_blocks(log, 3, 997, k_a, layout, step=10)
+    assert every.keys() == whole.keys()
+    for entity, block in whole.items():
+        np.testing.assert_array_equal(every[entity], block[::10], err_msg=entity)

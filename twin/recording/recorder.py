@@ -74,6 +74,7 @@ from twin.recording.schema import (
     APP_ID,
     AXES,
     CONTROLLER,
+    DERIVED,
     ERROR_SERIES,
     INPUT_SERIES,
     LOOP_SERIES,
@@ -212,8 +213,9 @@ def _vector_entity(name: str) -> str:
 
 def entity_blocks(runlog: RunLog, lo: int, hi: int, k_a: np.ndarray, layout: Layout,
                   buffer: np.ndarray | None = None,
-                  extra: dict[str, int] | None = None) -> dict[str, np.ndarray]:
-    """Rows ``[lo, hi)`` of every entity of ``layout`` as (N, S) float64 C arrays.
+                  extra: dict[str, int] | None = None, step: int = 1) -> dict[str, np.ndarray]:
+    """Rows ``[lo, hi)`` (every ``step``-th from ``lo``) of every entity of ``layout`` as
+    (N, S) float64 C arrays.
 
     Column j of an entity's block is its series ``layout[entity][j]``; the values are the
     run log's float64 values unchanged (bounds: ``y_d + k_a``, ``y_d - k_a``; ``z1``:
@@ -230,6 +232,8 @@ def entity_blocks(runlog: RunLog, lo: int, hi: int, k_a: np.ndarray, layout: Lay
         Entity -> further columns its block gets after its layout's series (left unset:
         the display series, :func:`~twin.recording.display.fill_display`); ``buffer`` then
         needs room for them too.
+    step
+        Take every this many rows (the viewer's display series: every ``DISPLAY_EVERY``-th).
 
     Notes
     -----
@@ -237,14 +241,14 @@ def entity_blocks(runlog: RunLog, lo: int, hi: int, k_a: np.ndarray, layout: Lay
     ``np.take`` per entity rather than one copy per series: every numpy call releases and
     retakes the GIL, and each such hand-over also stalls the control thread.
     """
-    n = hi - lo
+    n = len(range(lo, hi, step))
     extra = extra or {}
     total = n * (layout_width(layout) + sum(extra.get(e, 0) for e in layout))
     if buffer is None:
         buffer = np.empty(total)
     if buffer.dtype != np.float64 or buffer.ndim != 1 or buffer.size < total:
         raise ValueError(f"buffer must be flat float64 of >= {total} values")
-    s = slice(lo, hi)
+    s = slice(lo, hi, step)
     true, measured, y_d = runlog.state_true, runlog.state_measured, runlog.y_d
     sources = {"/tracking": lambda i: {"true": true[:, i], "measured": measured[:, i],
                                        "y_d": y_d[:, i], "upper": y_d[:, i],
@@ -271,16 +275,16 @@ def entity_blocks(runlog: RunLog, lo: int, hi: int, k_a: np.ndarray, layout: Lay
         i = AXES.index(leaf) if leaf in AXES else -1
         if family in sources:
             by_key = sources[family](i)
-            _gather(block, [by_key[k] for k in keys], lo, hi)
+            _gather(block, [by_key[k] for k in keys], s)
             _derive(block, family, keys, k_a[i], y_d[s, i])
         elif entity in fixed:
-            _gather(block, [fixed[entity][k] for k in keys], lo, hi)
+            _gather(block, [fixed[entity][k] for k in keys], s)
         elif entity == CONTROLLER:
-            _gather(block, [diagnostics[k] for k in keys], lo, hi)
+            _gather(block, [diagnostics[k] for k in keys], s)
         elif family == CONTROLLER and i >= 0:
-            _gather(block, [diagnostics[k][:, i] for k in keys], lo, hi)
+            _gather(block, [diagnostics[k][:, i] for k in keys], s)
         elif entity == "/flags":
-            _gather(block, [flags[k] for k in keys], lo, hi)
+            _gather(block, [flags[k] for k in keys], s)
         elif entity in vectors:
             arr = diagnostics[vectors[entity]][s]
             block.reshape(arr.shape)[...] = arr
@@ -323,8 +327,8 @@ def _column_of(col: np.ndarray) -> tuple[np.ndarray, int, int] | None:
     return owner, first, column
 
 
-def _gather(block: np.ndarray, columns: list[np.ndarray | None], lo: int, hi: int) -> None:
-    """``block[:, j] = columns[j][lo:hi]`` (None: left alone), one ``np.take`` for every run
+def _gather(block: np.ndarray, columns: list[np.ndarray | None], s: slice) -> None:
+    """``block[:, j] = columns[j][s]`` (None: left alone), one ``np.take`` for every run
     of adjacent columns that come from the same rows of one matrix."""
     j, m = 0, len(columns)
     while j < m:
@@ -332,7 +336,7 @@ def _gather(block: np.ndarray, columns: list[np.ndarray | None], lo: int, hi: in
         where = None if col is None else _column_of(col)
         if where is None:
             if col is not None:
-                block[:, j] = col[lo:hi]
+                block[:, j] = col[s]
             j += 1
             continue
         owner, first, c0 = where
@@ -344,9 +348,10 @@ def _gather(block: np.ndarray, columns: list[np.ndarray | None], lo: int, hi: in
             picked.append(nxt[2])
             k += 1
         if k - j == 1:
-            block[:, j] = col[lo:hi]
+            block[:, j] = col[s]
         else:
-            np.take(owner[first + lo:first + hi], picked, axis=1, out=block[:, j:k], mode="clip")
+            rows = owner[first + s.start:first + s.stop:s.step]
+            np.take(rows, picked, axis=1, out=block[:, j:k], mode="clip")
         j = k
 
 
@@ -364,13 +369,15 @@ def signal_columns(runlog: RunLog, lo: int, hi: int, k_a: np.ndarray,
 
 
 def stored_blocks(blocks: dict[str, np.ndarray], layout: Layout, recipe: Recipe,
-                  buffer: np.ndarray | None = None) -> dict[str, np.ndarray]:
+                  buffer: np.ndarray | None = None,
+                  only: tuple[str, ...] | None = None) -> dict[str, np.ndarray]:
     """The rows a file holds: ``blocks`` (:func:`entity_blocks` of ``layout``, display
     series filled) less the derived series, the hosted entities' columns in their host's
     rows (:func:`~twin.recording.display.logged_layout`). An entity that keeps every column
     of its block in order is passed on as it is; the others are gathered into ``buffer``
     (flat float64 of at least :func:`stored_width` values a row; default: new), one after
-    the other, one slice copy per run of adjacent columns of one block."""
+    the other, one slice copy per run of adjacent columns of one block; ``only``: just these
+    file entities."""
     shown = display_keys(recipe)
     n = len(next(iter(blocks.values()))) if blocks else 0
     if buffer is None:
@@ -378,6 +385,8 @@ def stored_blocks(blocks: dict[str, np.ndarray], layout: Layout, recipe: Recipe,
     out: dict[str, np.ndarray] = {}
     offset = 0
     for entity, keys in logged_layout(layout, recipe).items():
+        if only is not None and entity not in only:
+            continue
         cols = []
         for key in keys:
             source, leaf = split_key(entity, key)
@@ -687,9 +696,15 @@ class Recorder:
         self._layout: Layout = {}
         #: file entities that hold only display series (sent every DISPLAY_EVERY-th step)
         self._display_only: tuple[str, ...] = ()
+        #: every display series is in a display-only entity (/4), and the SI entities'
+        #: stored series (layout less the derived ones): what the rows are gathered from
+        self._display_apart = False
+        self._si_stored: Layout = {}
         self._pools: dict[type, list[np.ndarray]] = {np.float64: [], np.float32: []}
         self._reader: int | None = None      # our reader id of a streaming run log
         self._envelope = _Envelope()         # what legend placement needs of a streamed run
+        #: the same of the display-only entities, over the rows sent of them
+        self._shown_envelope = _Envelope()
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -708,7 +723,10 @@ class Recorder:
         self._t0 = time.monotonic()
         attach = getattr(runlog, "attach", None)   # a streaming log keeps what we did not send
         self._reader = None if attach is None else attach()
-        self._envelope = _Envelope(getattr(runlog, "capacity", None))
+        capacity = getattr(runlog, "capacity", None)
+        self._envelope = _Envelope(capacity)
+        self._shown_envelope = _Envelope(None if capacity is None
+                                         else capacity // DISPLAY_EVERY + 1)
         k_a = meta.get("k_a")
         self._k_a = np.full(2, np.inf) if k_a is None else np.asarray(k_a, dtype=float)
         rec = self.rec
@@ -872,6 +890,13 @@ class Recorder:
             self._layout = layout
             stored = stored_layout(layout)
             self._display_only = tuple(e for e in both if e not in stored)
+            # /4: every display series in rows of its own (a test writes /3 files)
+            self._display_apart = not any(
+                e in stored for e in logged_display(layout, self._recipe))
+            self._si_stored = {e: keys for e, keys in
+                               ((e, tuple(k for k in keys if k not in DERIVED.get(
+                                   e.rpartition("/")[0], ()))) for e, keys in layout.items())
+                               if keys}
         if not self._blueprint_sent and (self.live or time.monotonic() - self._t0
                                          >= FIRST_BLUEPRINT_S):
             self._send_blueprint(layout)   # a live viewer's layout; a killed run's file's
@@ -894,7 +919,9 @@ class Recorder:
         if runlog is not None and layout and runlog.n > 0:
             try:
                 if hasattr(runlog, "attach"):   # streamed: the envelope of what was sent
-                    data = self._envelope.data()
+                    # a display entity's legend avoids what the viewer draws of it:
+                    # the rows sent (every DISPLAY_EVERY-th); no panel mixes the two
+                    data = {**self._envelope.data(), **self._shown_envelope.data()}
                 else:
                     data = entity_blocks(runlog, 0, runlog.n, self._k_a, layout,
                                          extra=recipe_widths(self._recipe))
@@ -942,23 +969,16 @@ class Recorder:
         run-log block ``runlog``; ``final``: ``hi - 1`` is the run's last row."""
         a, b = lo - first, hi - first
         layout = self._update_layout(runlog, a, b)
-        n = hi - lo
         steps = np.arange(lo, hi, dtype=np.int64)
-        extra = recipe_widths(self._recipe)
-        width = n * (layout_width(layout) + sum(extra.values()))
-        buffer = self._buffer(width + n * stored_width(layout, self._recipe), np.float64)
-        blocks = entity_blocks(runlog, a, b, self._k_a, layout, buffer[:width], extra)
-        # the viewer's degrees, after the SI series of their entity (not in /meta/layout's
-        # layout_json: export and replay stay SI)
-        fill_display(blocks, layout, self._recipe)
-        # what the file holds: no derived series (the reader rebuilds them), the hosted
-        # entities in their host's rows
-        blocks = stored_blocks(blocks, layout, self._recipe, buffer[width:])
-        if hasattr(self._runlog, "attach"):   # streamed: keep what the legends need
-            self._envelope.add(blocks)
         # the display series every DISPLAY_EVERY-th step and the last one (/4)
         shown_rows = _sparse_rows(lo, hi, DISPLAY_EVERY, final)
-        shown = {e: blocks.pop(e)[shown_rows - lo] for e in self._display_only if e in blocks}
+        if self._display_apart:
+            blocks, shown = self._stored_rows(runlog, a, b, layout, shown_rows - first)
+        else:
+            blocks, shown = self._hosted_display_rows(runlog, a, b, layout, shown_rows - lo)
+        if hasattr(self._runlog, "attach"):   # streamed: keep what the legends need (of the
+            self._envelope.add(blocks)         # display entities: the rows sent, a tenth)
+            self._shown_envelope.add(shown)
         batch = scalar_batch(steps, runlog.t[a:b], blocks)
         del blocks
         self.rec.send_record_batch(batch, index=[STEP, TIME])
@@ -989,6 +1009,54 @@ class Recorder:
         batch = scalar_batch(rows, runlog.t[local], shown, rig)
         del rig
         self.rec.send_record_batch(batch, index=[STEP, TIME])
+
+    def _stored_rows(self, runlog: RunLog, a: int, b: int, layout: Layout, shown: np.ndarray
+                     ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+        """(file entity -> its stored rows ``[a, b)`` of ``runlog``, display entity -> its
+        rows at the local rows ``shown``) where every display series has entities of its own
+        (``/4``): the stored SI series only at every row (no derived series, which the reader
+        rebuilds, no display copies), and the display series, with the derived ones they
+        scale, at the rows sent of them (a tenth: ``shown`` is every ``DISPLAY_EVERY``-th row
+        from its first, and perhaps the run's last)."""
+        n, si = b - a, self._si_stored
+        width = n * layout_width(si)
+        buffer = self._buffer(width + n * stored_width(si, {}), np.float64)
+        # what the file holds: the hosted entities in their host's rows
+        blocks = stored_blocks(entity_blocks(runlog, a, b, self._k_a, si, buffer[:width]),
+                               si, {}, buffer[width:])
+        if not len(shown):
+            return blocks, {}
+        sources = {e: layout[e] for e in self._recipe}
+        extra = recipe_widths(self._recipe)
+        parts = []
+        grid = shown if len(shown) < 2 or shown[-1] - shown[-2] == DISPLAY_EVERY else shown[:-1]
+        spans = [(int(grid[0]), int(grid[-1]) + 1, DISPLAY_EVERY)] if len(grid) else []
+        if len(grid) < len(shown):    # the run's last row, off the grid
+            spans.append((int(shown[-1]), int(shown[-1]) + 1, 1))
+        for lo, hi, step in spans:
+            part = entity_blocks(runlog, lo, hi, self._k_a, sources, extra=extra, step=step)
+            # the viewer's degrees, after the SI series of their entity (not in /meta/layout's
+            # layout_json: export and replay stay SI)
+            fill_display(part, sources, self._recipe)
+            parts.append(stored_blocks(part, sources, self._recipe, only=self._display_only))
+        shown_blocks = parts[0] if len(parts) == 1 else {
+            e: np.concatenate([p[e] for p in parts]) for e in parts[0]}
+        return blocks, shown_blocks
+
+    def _hosted_display_rows(self, runlog: RunLog, a: int, b: int, layout: Layout,
+                             shown: np.ndarray
+                             ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+        """As :meth:`_stored_rows` where some display series ride in the rows of a stored
+        entity (``/3``): every series at every row, the display entities' at ``shown``
+        (rows of the block, 0 = ``a``)."""
+        n = b - a
+        extra = recipe_widths(self._recipe)
+        width = n * (layout_width(layout) + sum(extra.values()))
+        buffer = self._buffer(width + n * stored_width(layout, self._recipe), np.float64)
+        blocks = entity_blocks(runlog, a, b, self._k_a, layout, buffer[:width], extra)
+        fill_display(blocks, layout, self._recipe)
+        blocks = stored_blocks(blocks, layout, self._recipe, buffer[width:])
+        return blocks, {e: blocks.pop(e)[shown] for e in self._display_only if e in blocks}
 
     def _spin_angles(self, runlog: RunLog, lo: int, hi: int) -> np.ndarray:
         """(hi - lo, 2) rotor angles, rad: the measured rotor speeds integrated in time
