@@ -18,17 +18,29 @@ Variants (``--variants``, comma list):
 - ``split-LOG``: LOG alone fitted on its first part, ``--holdout`` (default 0.5) of it kept
   out (``heli2dof calibrate --holdout``), then scored on all; rows ``LOG-first`` and
   ``LOG-tail`` are calibrate's own figures for the fitted part and the kept-out tail (the
-  row ``LOG`` is the whole log, re-simulated from its start).
+  row ``LOG`` is the whole log, re-simulated from its start);
+- ``main-LOG``: only the main rotor's constants (``MAIN_ROTOR``: its forward thrust,
+  reverse/forward ratio and drag) fitted from ``--params`` on the pitch pulse and LOG
+  (``--fit``), everything else held; ``main-cl`` gives the file the main rotor's drag that
+  the closed-loop log's yaw balance asks (no open-loop log observes it).
+
+``alone-cl``, ``split-cl`` and ``main-cl`` fit the closed-loop PD log as an open-loop log
+of the judged kind (both axes free, both rotors driven; the applied voltages as the inputs,
+columns ``time,Vp=pitch_voltage,Vy=yaw_voltage,theta=pitch_angle,psi=yaw_angle``). Every column
+also scores that log replayed open loop (row ``cl-ol``, ``calibrate --score-only``) beside
+``validate``'s closed loop (row ``cl``). Each fitted column ends with the fit's wall and
+process CPU time (s) and the 1-minute load average before and after it.
 
 Fits are cached in ``--work`` (by variant and base file; default ``heldout`` in the
 system's temporary folder): ``--refit`` runs them again.
-A single-log fit takes 2-4 min on the shared 2-core machine, a three-log ``loo-*`` fit about
-16 min (load 7-12); ``none`` takes under a minute. The default set takes about 8 min.
+A single-log fit takes 2-4 min on the shared 2-core machine (the closed-loop log's 30 s
+about 9 min, 170 s CPU), a three-log ``loo-*`` fit about 16 min (load 7-12); ``none``
+takes under a minute. The default set takes about 8 min.
 
 Usage::
 
     python tools/heldout.py [--params docs/calibration/quanser-aero-unitF.toml]
-        [--variants none,split-zf,split-pp] [--holdout 0.5]
+        [--variants none,split-zf,split-pp,alone-cl,split-cl,main-cl] [--holdout 0.5]
         [--data ../shared/data/aero] [--work DIR] [--refit] [--json OUT.json]
 """
 
@@ -38,6 +50,7 @@ import argparse
 import hashlib
 import json
 import os
+import resource
 import shlex
 import subprocess
 import sys
@@ -72,10 +85,17 @@ LOGS = (
     OpenLoopLog("zl", "finn_aero_ol_zerov_pitchlocked.csv.gz", "pitch", 5.6,
                 "time=time,psi=yaw_angle", "spin-down (0 V, pitch locked)"),
 )
-BY_KEY = {lg.key: lg for lg in LOGS}
 CL_FILE = "finn_aero_cl_nominal_pd.csv.gz"
 CL_COLUMNS = ("time=time,Vp=pitch_voltage,Vy=yaw_voltage,theta=pitch_angle,psi=yaw_angle,"
               "pitch_ref=pitch_ref,yaw_ref=yaw_ref")
+#: the closed-loop PD log read as an open-loop one (the applied voltages as the inputs): the
+#: judged kind's columns (both axes free, both rotors driven); row ``cl-ol`` of the table
+CL_OPEN_LOOP = OpenLoopLog("cl", CL_FILE, "none", 0.0,
+                           "time=time,Vp=pitch_voltage,Vy=yaw_voltage,theta=pitch_angle,"
+                           "psi=yaw_angle", "closed-loop PD, replayed open loop")
+BY_KEY = {lg.key: lg for lg in (*LOGS, CL_OPEN_LOOP)}
+#: ``main-LOG``: the main rotor's constants alone, fitted on the pitch pulse and LOG
+MAIN_ROTOR = ("thrust_pitch", "drag_pitch", "thrust_reverse_pitch")
 
 
 def default_data() -> Path:
@@ -97,27 +117,50 @@ def log_args(logs: list[OpenLoopLog], data: Path) -> list[str]:
     return args
 
 
-def run(cmd: list[str], *, env: dict[str, str] | None = None) -> float:
-    """Run one command under ``nice -n 10``, echo it; return its wall time (s)."""
+@dataclass(frozen=True)
+class Cost:
+    """What one command cost: wall and process CPU time (s, the child's user + system) and
+    the machine's 1-minute load average before and after it."""
+
+    wall_s: float
+    cpu_s: float
+    load: tuple[float, float]
+
+    def cells(self) -> dict[tuple[str, str], str]:
+        return {("wall", "s"): f"{self.wall_s:.0f}", ("cpu", "s"): f"{self.cpu_s:.0f}",
+                ("load", "1 min"): f"{self.load[0]:.1f}-{self.load[1]:.1f}"}
+
+
+def run(cmd: list[str], *, env: dict[str, str] | None = None) -> Cost:
+    """Run one command under ``nice -n 10``, echo it; return its :class:`Cost`."""
     print("$ " + shlex.join(cmd), flush=True)
+    load0 = os.getloadavg()[0]
+    r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.monotonic()
     res = subprocess.run(["nice", "-n", "10", *cmd], env=env, capture_output=True, text=True)
+    wall = time.monotonic() - t0
+    r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
     if res.returncode not in (0, 1):
         sys.stderr.write(res.stdout[-2000:] + res.stderr[-4000:])
         raise SystemExit(f"failed ({res.returncode}): {shlex.join(cmd)}")
-    return time.monotonic() - t0
+    cpu = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
+    return Cost(wall, cpu, (load0, os.getloadavg()[0]))
 
 
 def score_open_loop(params: Path, data: Path, work: Path) -> dict[tuple[str, str], float]:
-    """``calibrate --score-only`` of ``params`` on the four open-loop logs."""
+    """``calibrate --score-only`` of ``params`` on the four open-loop logs and on the
+    closed-loop log replayed open loop (row ``cl-ol``: the applied voltages as inputs, the
+    free re-simulation of the whole 30 s; yaw, held by feedback on the rig, drifts there
+    by every steady torque error)."""
     out = work / f"score-{_tag(params)}.json"
-    run(["heli2dof", "calibrate", *log_args(list(LOGS), data), "--params", str(params),
+    scored = (*LOGS, CL_OPEN_LOOP)
+    run(["heli2dof", "calibrate", *log_args(list(scored), data), "--params", str(params),
          "--score-only", "--quiet", "--summary", str(out)])
     got = {}
-    for lg, entry in zip(LOGS, json.loads(out.read_text())["logs"], strict=True):
+    for lg, entry in zip(scored, json.loads(out.read_text())["logs"], strict=True):
         for axis in ("pitch", "yaw"):
             if entry.get(axis) is not None:
-                got[(lg.key, axis)] = float(entry[axis])
+                got[("cl-ol" if lg is CL_OPEN_LOOP else lg.key, axis)] = float(entry[axis])
     return got
 
 
@@ -140,25 +183,66 @@ def _tag(path: Path) -> str:
     return hashlib.sha1(path.read_bytes()).hexdigest()[:10]
 
 
-def fit(variant: str, params: Path, data: Path, work: Path, *, holdout: float,
-        refit: bool) -> tuple[Path, dict | None, float | None]:
-    """Run the variant's calibrate (or reuse its cached result)."""
+def fit_logs(variant: str) -> tuple[list[OpenLoopLog], list[str]]:
+    """The logs a variant fits and its extra calibrate arguments (without --holdout)."""
     kind, key = variant.split("-", 1)
+    if kind == "loo":
+        return [lg for lg in LOGS if lg.key != key], []
+    if kind == "main":
+        return [BY_KEY["pp"], BY_KEY[key]], ["--fit", ",".join(MAIN_ROTOR)]
+    return [BY_KEY[key]], []
+
+
+def fit(variant: str, params: Path, data: Path, work: Path, *, holdout: float,
+        refit: bool) -> tuple[Path, dict, Cost | None]:
+    """Run the variant's calibrate (or reuse its cached result and the cost it recorded)."""
+    kind = variant.split("-", 1)[0]
     out = work / f"{variant}-{_tag(params)}.toml"
     summary = out.with_suffix(".json")
-    if kind == "loo":
-        logs, extra = [lg for lg in LOGS if lg.key != key], []
-    elif kind == "alone":
-        logs, extra = [BY_KEY[key]], []
-    else:
-        logs, extra = [BY_KEY[key]], ["--holdout", f"{holdout:g}"]
-    wall = None
+    costs = out.with_suffix(".cost.json")
+    logs, extra = fit_logs(variant)
+    if kind == "split":
+        extra = [*extra, "--holdout", f"{holdout:g}"]
+    cost = None
     if refit or not (out.exists() and summary.exists()):
-        wall = run(["heli2dof", "calibrate", *log_args(logs, data), "--params", str(params),
+        cost = run(["heli2dof", "calibrate", *log_args(logs, data), "--params", str(params),
                     *extra, "--quiet", "--out", str(out), "--summary", str(summary)])
+        costs.write_text(json.dumps({"wall_s": cost.wall_s, "cpu_s": cost.cpu_s,
+                                     "load": list(cost.load)}))
     else:
         print(f"# reused {out} ({variant})", flush=True)
-    return out, json.loads(summary.read_text()), wall
+        if costs.exists():
+            c = json.loads(costs.read_text())
+            cost = Cost(c["wall_s"], c["cpu_s"], tuple(c["load"]))
+    return out, json.loads(summary.read_text()), cost
+
+
+def variant_column(variant: str, params: Path, data: Path, work: Path, *, holdout: float,
+                   refit: bool) -> dict[tuple[str, str], float | str]:
+    """One fitted variant's column: every log scored, what its fit did not see in italics."""
+    kind, key = variant.split("-", 1)
+    fitted, summary, cost = fit(variant, params, data, work, holdout=holdout, refit=refit)
+    seen = {lg.key for lg in fit_logs(variant)[0]}
+
+    def mark(row: str, v: float) -> float | str:
+        return v if row.split("-")[0] in seen else f"*{v:.1f}*"
+
+    col: dict[tuple[str, str], float | str] = {}
+    col.update({k: mark(k[0], v) for k, v in score_open_loop(fitted, data, work).items()})
+    col.update({k: mark(k[0], v) for k, v in score_closed_loop(fitted, data, work).items()})
+    if kind == "split":
+        for ax, v in (summary.get("fit_percent") or {}).items():
+            col[(key + "-first", ax)] = v
+        tail = summary.get("holdout") or {}
+        for ax, v in (tail.get("fit_percent") or {}).items():
+            col[(key + "-tail", ax)] = f"*{v:.1f}*" if v is not None else "-"
+        # (a tail that holds still, as the closed loop's, has almost no variance: its fit %
+        # says little, its RMS error in mrad what the drift is)
+        for ax, v in (tail.get("rms_error_rad") or {}).items():
+            col[(key + "-tail", ax + " RMS mrad")] = f"*{1e3 * v:.1f}*"
+    if cost is not None:
+        col.update(cost.cells())
+    return col
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -188,24 +272,11 @@ def main(argv: list[str] | None = None) -> int:
             columns[variant] = col
             continue
         kind, key = variant.split("-", 1)
-        if kind not in ("loo", "split", "alone") or key not in BY_KEY:
+        if kind not in ("loo", "split", "alone", "main") or key not in BY_KEY or (
+                kind == "loo" and key == CL_OPEN_LOOP.key) or (kind == "main" and key == "pp"):
             ap.error(f"unknown variant {variant!r}")
-        fitted, summary, wall = fit(variant, params, data, a.work, holdout=a.holdout,
-                                    refit=a.refit)
-        col = {}
-        scored = score_open_loop(fitted, data, a.work)
-        col.update({k: (v if (k[0] != key) == (kind == "loo") else f"*{v:.1f}*")
-                    for k, v in scored.items()})
-        col.update({k: f"*{v:.1f}*" for k, v in
-                    score_closed_loop(fitted, data, a.work).items()})
-        if kind == "split":
-            for ax, v in (summary.get("fit_percent") or {}).items():
-                col[(key + "-first", ax)] = v
-            for ax, v in ((summary.get("holdout") or {}).get("fit_percent") or {}).items():
-                col[(key + "-tail", ax)] = f"*{v:.1f}*" if v is not None else "-"
-        if wall is not None:
-            col[("wall", "s")] = f"{wall:.0f}"
-        columns[variant] = col
+        columns[variant] = variant_column(variant, params, data, a.work,
+                                          holdout=a.holdout, refit=a.refit)
     _print_table(columns)
     if a.json:
         a.json.write_text(json.dumps({v: {f"{k[0]}/{k[1]}": x for k, x in c.items()}
@@ -218,7 +289,8 @@ def _print_table(columns: dict[str, dict]) -> None:
     for c in columns.values():
         rows += [k for k in c if k not in rows]
     order = {k: i for i, k in enumerate(["pp", "yp", "zf", "zl", "cl"])}
-    rows.sort(key=lambda k: (k[0] == "wall", order.get(k[0].split("-")[0], 9), k[0], k[1]))
+    rows.sort(key=lambda k: (k[0] in ("wall", "cpu", "load"),
+                             order.get(k[0].split("-")[0], 9), k[0], k[1]))
     print("\n| log | axis | " + " | ".join(columns) + " |")
     print("|---|---|" + "---:|" * len(columns))
     for k in rows:
@@ -227,7 +299,8 @@ def _print_table(columns: dict[str, dict]) -> None:
             v = c.get(k, "")
             cells.append(f"{v:.1f}" if isinstance(v, float) else str(v))
         print(f"| {k[0]} | {k[1]} | " + " | ".join(cells) + " |")
-    print("(*italic*: held out of that variant's fit; cl: heli2dof validate, never fitted)")
+    print("(*italic*: held out of that variant's fit; cl: heli2dof validate, the lab's PD law "
+          "closing the loop; cl-ol: the same log replayed open loop, calibrate --score-only)")
 
 
 if __name__ == "__main__":
