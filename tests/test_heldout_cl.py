@@ -81,8 +81,8 @@ def test_the_closed_loop_log_fitted_on_its_first_half_holds_its_tail(tmp_path):
     """The closed-loop log as a 2-DOF fit log, its first 15 s (the rest and the step to
     the hold) fitted from the published file (``--holdout 0.5``): 99.4 / 99.6 %, and the
     kept-out 15 s of hold, re-simulated open loop on from there, stay within 4.1 / 8.1 mrad
-    RMS (its fit % is no measure: the tail holds still, -628 / -2182 %). About 7 min at
-    load 11 (130 s CPU)."""
+    RMS (its fit % is no measure: the tail holds still, -628 / -2182 %). 7-11 min at
+    load 11-15 (130 s CPU)."""
     out, summary = tmp_path / "split-cl.toml", tmp_path / "split-cl.json"
     assert heli2dof(["calibrate", str(DATA / CL.file), "--params", str(PUBLISHED),
                      "--columns", CL.columns, "--holdout", "0.5", "--quiet",
