@@ -413,9 +413,12 @@ class BatchTwin:
         """Rigs (among ``sel``) with a new MuJoCo warning, a MuJoCo error or a non-finite state."""
         b = self._batch
         warn = b.warning[..., 1]           # (N, mjNWARNING) of mjWarningStat.number
+        # The common case, without a per-rig mask. The velocities suffice there (as in
+        # Twin.step): the rest of the state was finite before the step (checked then, or
+        # MuJoCo warns at its start), and finite velocities integrate to finite positions.
         if (sel is None and not b.status.any() and (warn == self._warnings).all()
-                and isfinite(b.state.sum())):
-            return _NO_RIGS, []     # the common case, without a per-rig mask
+                and isfinite(self._qvel.sum())):
+            return _NO_RIGS, []
         rows = slice(None) if sel is None else sel
         new = warn[rows] > self._warnings[rows]
         finite = np.isfinite(b.state[rows]).all(axis=1)
@@ -440,7 +443,9 @@ class BatchTwin:
     @property
     def state(self) -> np.ndarray:
         """True states (N, 4) [theta, psi, theta_dot, psi_dot], rad and rad/s (a new array)."""
-        return np.stack(self._x_cols, axis=1)
+        x = np.empty((self.n_rigs, 4))
+        x[:, 0], x[:, 1], x[:, 2], x[:, 3] = self._x_cols   # column copies, not np.stack
+        return x
 
     @property
     def measured(self) -> np.ndarray:

@@ -164,7 +164,9 @@ class RunMetrics:
         bit on whole (R, 2) arrays, in place (no reduction over a length-1 step axis)."""
         abs_err = np.abs(err)
         self.steps += 1
-        self.breaches += np.any(abs_err >= self.k_a, axis=1)
+        over = abs_err >= self.k_a
+        if over.any():   # the per-rig reduction only when some rig breaches
+            self.breaches += np.any(over, axis=1)
         self._sumsq += err * err
         np.maximum(self._max_err, abs_err, out=self._max_err)
         np.maximum(self._max_u, np.abs(u_d), out=self._max_u)
@@ -174,6 +176,13 @@ class RunMetrics:
     def _add_tau_step(self, row: np.ndarray, ids: np.ndarray | None) -> None:
         """One period's applied voltages (R, 2) of the rigs ``ids`` (a sweep's step; None:
         every rig in order, then whole columns are updated, no gather and scatter)."""
+        if ids is None and np.isfinite(row.sum()) and self._has_tau.all():
+            # the common case (every rig, finite, after its first period): in place
+            change = np.abs(row - self._prev_tau)
+            self._tv += change
+            self._prev_tau[...] = row
+            np.maximum(self._max_tau, np.abs(row, out=change), out=self._max_tau)
+            return
         ok = np.isfinite(row).all(axis=1)
         if ids is None:
             if ok.all():

@@ -29,6 +29,7 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Callable, Sequence
+from math import isfinite
 from pathlib import Path
 from typing import Any
 
@@ -131,8 +132,7 @@ def run_samples(spec: SweepSpec, samples: Sequence[RunSample], nominal: HeliPara
         kwargs["nthread"] = batch_threads(nthread)
     controller = batch(nominal.model(), period, n, **kwargs)
     reference = make_reference(spec.reference)
-    k_a = scenario_k_a(controller)
-    metrics = RunMetrics(n, k_a)
+    metrics = RunMetrics(n, scenario_k_a(controller))
     n_steps = max(1, int(round(spec.duration / period)))
     every = max(1, n_steps // 100)
     envelopes = [Envelope.for_params(s.params) for s in samples]
@@ -146,9 +146,11 @@ def run_samples(spec: SweepSpec, samples: Sequence[RunSample], nominal: HeliPara
     active = np.ones(n, dtype=bool)
     stop = ["completed"] * n
     breached = np.zeros(n, dtype=bool)
+    sent = np.empty((n, 2))        # the clamped commands, rewritten every step
     wall0 = time.perf_counter()
     with BatchTwin([s.params for s in samples], nthread=nthread) as plant:
         plant.reset(np.array([s.initial_state for s in samples]))
+        x_true = plant.state
         controller.reset()
         for k in range(n_steps):
             ids = np.flatnonzero(active)
@@ -156,38 +158,26 @@ def run_samples(spec: SweepSpec, samples: Sequence[RunSample], nominal: HeliPara
                 break
             t = float(plant.times[ids[0]])
             ref = reference(t)
-            x_true = plant.state
             x_meas = plant.measured
             if noisy:
                 if k % NOISE_BLOCK == 0:
                     for i, st in enumerate(streams):
                         noise[i] = st.block() if st.std > 0 else 0.0
                 x_meas[:, :2] += noise[:, k % NOISE_BLOCK]
-            # the safety layer's envelope, on what the rig reports
-            inside = (np.isfinite(x_meas).all(axis=1) & (x_meas[:, 0] >= lo)
-                      & (x_meas[:, 0] <= hi))
-            for i in ids[~inside[ids]]:
-                why = envelopes[i].violation(x_meas[i])
-                stop[i] = f"EnvelopeBreach: {EnvelopeBreach(why)}"
-                active[i] = False
+            _stop_outside(x_meas, lo, hi, ids, envelopes, stop, active)
             u_d = _compute(controller, t, x_meas, ref, active, stop, breached)
             ids = np.flatnonzero(active)
             if not ids.size:
                 break
-            sent = np.clip(u_d, vmin, vmax)
-            try:
-                plant.step(sent, ids=None if ids.size == n else ids)   # None: no gathers
-                ok = ids
-            except BatchUnstable as exc:
-                for r, why in zip(exc.rigs, exc.reasons, strict=True):
-                    stop[r] = f"SimulationUnstable: {why}"
-                    active[r] = False
-                ok = ids[active[ids]]
-            if ok.size == n:   # every rig stepped: whole arrays, no gathers
+            # the safety layer's clamp: np.clip's floats, into the step's buffer
+            np.minimum(np.maximum(u_d, vmin, out=sent), vmax, out=sent)
+            ok, x_next = _step_plant(plant, sent, None if ids.size == n else ids, stop, active)
+            if ok is None:   # every rig stepped: whole arrays, no gathers
                 metrics.add(x_true[:, :2] - ref.y_d, u_d, plant.tau, u_sent=sent)
             else:
                 err = x_true[ok, :2] - np.broadcast_to(ref.y_d, (n, 2))[ok]
                 metrics.add(err, u_d[ok], plant.tau[ok], rigs=ok, u_sent=sent[ok])
+            x_true = x_next
             if progress is not None and k % every == 0:
                 progress(k, n_steps)
     _close(controller)
@@ -205,6 +195,35 @@ def _close(controller: Any) -> None:
     close = getattr(controller, "close", None)
     if close is not None:
         close()
+
+
+def _stop_outside(x_meas: np.ndarray, lo: np.ndarray, hi: np.ndarray, ids: np.ndarray,
+                  envelopes: Sequence[Envelope], stop: list[str], active: np.ndarray) -> None:
+    """The safety layer's envelope on what the rigs report: the rigs among ``ids`` outside
+    theirs leave ``active`` with the ``EnvelopeBreach`` of ``SafeRig``."""
+    pitch = x_meas[:, 0]
+    if isfinite(x_meas.sum()) and (pitch >= lo).all() and (pitch <= hi).all():
+        return   # the common case: every rig inside, without a per-rig reduction
+    inside = np.isfinite(x_meas).all(axis=1) & (pitch >= lo) & (pitch <= hi)
+    for i in ids[~inside[ids]]:
+        why = envelopes[i].violation(x_meas[i])
+        stop[i] = f"EnvelopeBreach: {EnvelopeBreach(why)}"
+        active[i] = False
+
+
+def _step_plant(plant: BatchTwin, sent: np.ndarray, ids: np.ndarray | None, stop: list[str],
+                active: np.ndarray) -> tuple[np.ndarray | None, np.ndarray]:
+    """One period of the rigs ``ids`` (None: all): ``(the rigs that stepped, None if all;
+    the true states after it)``. Rigs whose physics failed leave ``active``."""
+    try:
+        x = plant.step(sent, ids=ids)   # ids None: no gathers
+    except BatchUnstable as exc:
+        for r, why in zip(exc.rigs, exc.reasons, strict=True):
+            stop[r] = f"SimulationUnstable: {why}"
+            active[r] = False
+        base = np.arange(plant.n_rigs) if ids is None else ids
+        return base[active[base]], plant.state
+    return ids, x
 
 
 def _compute(controller: Any, t: float, x_meas: np.ndarray, ref: Any, active: np.ndarray,
