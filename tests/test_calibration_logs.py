@@ -132,3 +132,22 @@ def test_a_flipped_angle_is_pointed_out(tmp_path) -> None:
     fixed = read_log(path, base, lock="yaw", columns=parse_columns(
         "time=time,Vp=pitch_voltage,theta=-pitch_angle"))
     assert sign_hint(fixed, base) is None
+
+
+def test_a_declared_yaw_may_turn_more_than_five_times(tmp_path) -> None:
+    """A slip ring's yaw (the AERO's) may turn many times in a 35 s log: declared in rad it
+    is read at any value (before: "in the declared unit, beyond 31.42 rad: check the unit");
+    undeclared, the error offers the declaration. The pitch keeps its stop check."""
+    path = tmp_path / "turns.csv"
+    time_s = np.arange(0.0, 5.0, 0.002)
+    psi = -8.0 * time_s                         # to -40 rad: six turns
+    np.savetxt(path, np.c_[time_s, np.zeros_like(time_s), np.zeros_like(time_s), psi],
+               delimiter=",", comments="", header="time,yaw_voltage,pitch_angle,yaw_angle")
+    cols = "time=time,Vy=yaw_voltage,theta=pitch_angle,psi=yaw_angle"
+    with pytest.raises(LogError, match="declare it, --columns psi=COLUMN:rad"):
+        read_log(path, PRESETS["paper"], columns=parse_columns(cols))
+    lg = read_log(path, PRESETS["paper"], columns=parse_columns(cols + ":rad"))
+    assert lg.y[-1, 1] == pytest.approx(psi[-1])
+    with pytest.raises(LogError, match="in the declared unit"):
+        read_log(path, PRESETS["paper"], columns=parse_columns(
+            "time=time,Vy=yaw_voltage,theta=yaw_angle:rad,psi=pitch_angle:rad"))

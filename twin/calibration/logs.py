@@ -40,7 +40,8 @@ ROLES = ("time", "Vp", "Vy", "theta", "psi", "wp", "wy")
 MIN_DURATION_S = 2.0
 #: A pitch angle beyond this (rad) cannot be in radians: the rig's stops lie inside +-pi/2.
 DEGREES_PITCH_RAD = math.pi / 2
-#: A yaw angle beyond this (rad, five turns) is taken for degrees.
+#: A yaw angle beyond this (rad, five turns) is taken for degrees, unless its unit is declared
+#: (``psi=COLUMN:rad``: the AERO's slip ring lets yaw turn any number of times).
 DEGREES_YAW_RAD = 10 * math.pi
 #: Relative spread of the sample interval beyond which time is "not evenly spaced".
 SPACING_TOLERANCE = 0.5
@@ -291,6 +292,8 @@ def _check(path: Path, names: dict[str, str], t: np.ndarray, u: np.ndarray, y: n
                        f"{MIN_DURATION_S:g} s)")
     for role, limit in (("theta", DEGREES_PITCH_RAD), ("psi", DEGREES_YAW_RAD)):
         arr = arrays[role]
+        if role == "psi" and role in declared:
+            continue        # a slip ring's yaw may turn any number of times in its unit
         if role in names and np.max(np.abs(arr)) > limit and role in declared:
             raise LogError(f"{path}: column '{names[role]}' ({role}) reaches "
                            f"{np.max(np.abs(arr)):.4g} rad in the declared unit, beyond "
@@ -299,8 +302,11 @@ def _check(path: Path, names: dict[str, str], t: np.ndarray, u: np.ndarray, y: n
             raise LogError(f"{path}: column '{names[role]}' ({role}) reaches "
                            f"{np.max(np.abs(arr)):.4g}, beyond {limit:.4g} rad: it looks like "
                            f"degrees; declare the unit (--columns {role}=COLUMN:deg) or "
-                           "convert the log to radians (radians in a frame zeroed far from "
-                           f"level: shift it, --columns {role}=COLUMN@OFFSET)")
+                           "convert the log to radians " + (
+                               "(a yaw in radians that turns more than five times, on a slip "
+                               "ring: declare it, --columns psi=COLUMN:rad)" if role == "psi"
+                               else "(radians in a frame zeroed far from level: shift it, "
+                               f"--columns {role}=COLUMN@OFFSET)"))
     for i, role in enumerate(("Vp", "Vy")):
         vmax = float(base.voltage_limits[i])
         peak = float(np.max(np.abs(u[:, i])))
@@ -470,7 +476,7 @@ def _read_rrd(path: Path, lock: str | None, base: HeliParams) -> ExperimentLog:
     elif lock == "pitch":
         rate0[0] = 0.0
     return _assemble(path, cols, names, lock, base, rate0=np.nan_to_num(rate0),
-                     quantum=quantum)
+                     quantum=quantum, declared=set(cols))        # a recording is SI
 
 
 def sign_hint(log: ExperimentLog, base: HeliParams) -> str | None:
