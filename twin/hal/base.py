@@ -85,9 +85,9 @@ class SigningError(RigError):
     """A MAVLink signing key file is missing, unreadable or malformed."""
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class StateSample:
-    """One state sample from a rig.
+    """One state sample from a rig (read-only by convention: a rig builds a new one per read).
 
     Attributes
     ----------
@@ -106,6 +106,15 @@ class StateSample:
     rotor_speed
         Measured rotor speeds [main, tail], rad/s, where the rig has tachometers (the
         physical structure's ``rotor_speed_sensor``), else None.
+
+    Notes
+    -----
+    Slotted (no attribute but the fields can be set) and not frozen: every control step
+    builds a sample and reads about 13 of its attributes. On CPython 3.11 a frozen
+    dataclass's construction (``object.__setattr__`` per field) costs about 7 000
+    instructions more per sample than plain slot stores, and an instance ``__dict__`` filled
+    through ``self.__dict__`` is a split dict, on which the specialised attribute load
+    deoptimises (about 290 instructions a load instead of about 30).
     """
 
     seq: int
@@ -120,17 +129,14 @@ class StateSample:
                  true_state: np.ndarray | None = None,
                  flags: dict[str, bool] | None = None,
                  rotor_speed: np.ndarray | None = None) -> None:
-        # The generated frozen __init__ with the fields stored directly: a rig builds a
-        # sample every control step (the safety layer a second one), and the generated
-        # one's object.__setattr__ per field costs about 2 us more per sample.
-        d = self.__dict__
-        d["seq"] = seq
-        d["t"] = t
-        d["state"] = state
-        d["tau"] = tau
-        d["true_state"] = true_state
-        d["flags"] = {} if flags is None else flags
-        d["rotor_speed"] = rotor_speed
+        # the generated __init__ less its default_factory call (a new dict unless given)
+        self.seq = seq
+        self.t = t
+        self.state = state
+        self.tau = tau
+        self.true_state = true_state
+        self.flags = {} if flags is None else flags
+        self.rotor_speed = rotor_speed
 
 
 @runtime_checkable
