@@ -136,3 +136,33 @@ def test_set_state_refuses_a_state_of_another_structure():
         Twin("paper", backlash=False).set_state(snap)
     with pytest.raises(ValueError):
         snap.physics[0] = 1.0                # a snapshot cannot be edited in place
+
+
+@pytest.mark.parametrize("params", ["paper", "quanser-aero"])
+def test_sample_time_is_mujoco_time_bit_for_bit(params, rng):
+    """``sample`` keeps MuJoCo's time as a Python float (it adds what mj_step adds); it stays
+    ``data.time`` exactly through steps, a reset, a restored snapshot and a warning (after
+    which MuJoCo has reset the data)."""
+    tw = Twin(params)
+    vmax = np.minimum(tw.params.voltage_limits, 10.0)
+
+    def run(n: int) -> None:
+        for uk in rng.uniform(-vmax, vmax, (n, 2)):
+            tw.step(uk)
+            assert tw.sample()[1] == tw.data.time
+
+    run(700)
+    snap = tw.get_state()
+    run(50)
+    tw.reset(theta=0.1)
+    assert tw.sample()[1] == tw.data.time == 0.0
+    run(20)
+    tw.set_state(snap)
+    assert tw.sample()[1] == tw.data.time == snap.physics[0]
+    run(20)
+    tw.data.qvel[:] = 1e200   # MuJoCo warns and resets the data (its time too)
+    with pytest.raises(SimulationUnstable):
+        tw.step([0.0, 0.0])
+    assert tw.sample()[1] == tw.data.time < snap.physics[0]
+    run(5)
+

@@ -146,10 +146,15 @@ class Twin:
         self._steps = 0
         #: the encoders' last report (theta, psi, theta_dot, psi_dot), rad and rad/s
         self._measured = (0.0, 0.0, 0.0, 0.0)
-        self._warning_counts: list[int] = [0] * len(self._warn_number)
+        self._remember_warnings([0] * len(self._warn_number))
         #: what every step uses, fixed at construction and unpacked once per step
         self._plan = (self.model, d, self._qpos_mv, self._qvel_mv, self._ctrl_mv, idx.servo,
-                      idx.motor, self._follower_at, self._air_idx, self._vlim, range(n))
+                      idx.motor, self._follower_at, self._air_idx, self._vlim, range(n), dt)
+        #: MuJoCo's time, s, kept as a Python float: each mj_step adds the timestep to
+        #: ``data.time`` and ``step`` adds the same float here, so ``sample`` need not read
+        #: it through the binding (about 1 000 instructions); resynchronised wherever MuJoCo
+        #: may set it otherwise (reset, set_state, a warning: MuJoCo resets on bad values)
+        self._time = 0.0
         self.reset()
 
     # ------------------------------------------------------------------ lifecycle
@@ -198,7 +203,8 @@ class Twin:
         self._u_d = (0.0, 0.0)
         self._steps = 0
         mujoco.mj_forward(self.model, d)
-        self._warning_counts = self._warn_number.tolist()
+        self._time = d.time
+        self._remember_warnings(self._warn_number.tolist())
         x = self.state
         theta, psi, theta_dot, psi_dot = x.tolist()
         rp, ry = self._resolution
@@ -231,13 +237,14 @@ class Twin:
         if not (isfinite(u0) and isfinite(u1)):
             raise NonFiniteCommand(f"non-finite command u_d={[u0, u1]}; state untouched")
         self._u_d = (u0, u1)
-        m, d, qpos, qvel, ctrl, servo, motor, follower, air, vlim, substeps = self._plan
+        m, d, qpos, qvel, ctrl, servo, motor, follower, air, vlim, substeps, dt = self._plan
         if servo is not None:
             ctrl[servo[0]] = u0
             ctrl[servo[1]] = u1
         mp, my = motor
         vp, vy = vlim
         t0, t1 = self._tau
+        time = self._time
         for _ in substeps:
             if air is not None:
                 # thrust and drag of the rotor speeds at the start of the physics step
@@ -255,13 +262,15 @@ class Twin:
             ctrl[mp] = t0
             ctrl[my] = t1
             mj_step(m, d)
+            time += dt   # what mj_step added to data.time
+        self._time = time
         self._tau = (t0, t1)
         self._steps += 1
         # _check inline (the common case: the warning counters unchanged, finite velocities).
         # The velocities suffice here: the positions were finite before the step (checked
         # then, or MuJoCo warns at its start), and a finite velocity integrates to finite
         # positions.
-        if self._warn_mv.tolist() != self._warning_counts or not isfinite(sum(qvel)):
+        if self._warn_mv != self._warn_seen or not isfinite(sum(qvel)):
             self._check()
         if self._quantised:
             self._update_measurement()
@@ -303,9 +312,10 @@ class Twin:
         mujoco.mj_setState(self.model, self.data, np.array(state.physics, dtype=float),
                            _MJ_STATE)
         mujoco.mj_forward(self.model, self.data)
+        self._time = self.data.time
         self._tau, self._u_d, self._steps = state.tau, state.u_d, state.steps
         self._measured = tuple(float(v) for v in state.measured_angles + state.measured_rates)
-        self._warning_counts = self._warn_number.tolist()
+        self._remember_warnings(self._warn_number.tolist())
 
     # ------------------------------------------------------------------ accessors
     def sample(self) -> tuple[int, float, np.ndarray, np.ndarray, np.ndarray,
@@ -317,7 +327,7 @@ class Twin:
         true = np.array((qpos[a], qpos[b], qvel[c], qvel[e]))
         measured = np.array(self._measured) if self._quantised else true.copy()
         rotors = self.rotor_speed if self._tachometers else None
-        return self._steps, self.data.time, true, measured, np.array(self._tau), rotors
+        return self._steps, self._time, true, measured, np.array(self._tau), rotors
 
     @property
     def state(self) -> np.ndarray:
@@ -385,12 +395,20 @@ class Twin:
         return self.data.qpos[list(self.idx.drive)] + self.data.qpos[list(self.idx.slack)]
 
     # ------------------------------------------------------------------ internals
+    def _remember_warnings(self, counts: list[int]) -> None:
+        """Take ``counts`` as the warning counters seen: ``step`` compares MuJoCo's live ones
+        with their copy (two memoryviews of int32: about 600 instructions fewer than a
+        ``tolist`` and a list comparison)."""
+        self._warning_counts = counts
+        self._warn_seen = memoryview(np.array(counts, dtype=self._warn_number.dtype))
+
     def _check(self) -> None:
+        self._time = self.data.time   # MuJoCo resets the data on a bad state or acceleration
         counts = self._warn_number.tolist()
         if counts != self._warning_counts:
             old = self._warning_counts
             new = [i for i, (c, o) in enumerate(zip(counts, old, strict=False)) if c > o]
-            self._warning_counts = counts
+            self._remember_warnings(counts)
             if new:
                 names = [mujoco.mjtWarning(i).name for i in new]
                 raise SimulationUnstable(
