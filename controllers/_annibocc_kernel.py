@@ -43,7 +43,8 @@ from controllers.annibocc_law import (
 from controllers.model import eq7
 from controllers.rbf import activation, exp_split
 
-__all__ = ["AVAILABLE", "annibocc_step", "annibocc_batch_step", "resolve_backend"]
+__all__ = ["AVAILABLE", "annibocc_step", "annibocc_batch_step", "resolve_backend",
+           "entry_point"]
 
 try:  # optional dependency: the 'fast' extra
     import numba
@@ -83,6 +84,17 @@ def resolve_backend(backend: str) -> str:
     if backend == "numba" and not AVAILABLE:
         raise ImportError("backend='numba' needs numba: pip install heli2dof[fast]")
     return "numba" if backend == "numba" or (backend == "auto" and AVAILABLE) else "numpy"
+
+
+def entry_point(dispatcher: object, *args: object) -> object:
+    """The compiled overload of the jitted ``dispatcher`` for the types of ``args``
+    (compiled, or loaded from the cache, now): a callable that takes arguments of exactly
+    those types and skips the dispatcher's type resolution of every argument on each call
+    (the single-rig step's 16 arguments: about a fifth of its call). The caller keeps the
+    types: another type is unboxed as the compiled one's, unchecked.
+    """
+    sig = tuple(numba.typeof(a) for a in args)
+    return dispatcher.compile(sig)  # type: ignore[attr-defined]
 
 
 def _finite(th, ps, thd, psd):  # pragma: no cover - compiled

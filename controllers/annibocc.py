@@ -186,6 +186,8 @@ class ANNIBOCC:
         law = self._law
         self._kernel_args = (law._record, law._wt[0], law._feat_t, law._s[0],
                              law.u_prev[0])
+        #: the compiled step for exactly the types of these arguments (bound on first use)
+        self._kernel_step: Any = None
 
     @property
     def weights(self) -> np.ndarray:
@@ -248,12 +250,22 @@ class ANNIBOCC:
             th, ps, thd, psd = state_floats(x, self.name, t)
         ydp, ydy, vdp, vdy, adp, ady = reference_floats(reference)
         diag = np.empty(DIAGNOSTICS.size)
-        code = _annibocc_kernel.annibocc_step(th, ps, thd, psd, ydp, ydy, vdp, vdy, adp, ady,
-                                              *self._kernel_args, diag)
+        step = self._kernel_step or self._bind_kernel()
+        # the compiled overload itself: ten numbers (unboxed as float64, as numba unboxes any
+        # number), the law's own arrays and a new float64 diag: the types it was bound to
+        code = step(th, ps, thd, psd, ydp, ydy, vdp, vdy, adp, ady, *self._kernel_args, diag)
         if code:
             raise kernel_error(self.name, self._law.constants, code, t, th - ydp, ps - ydy,
                                name_rig=False)
         return ControlOutput(self.u_prev.copy(), PackedDiagnostics(DIAGNOSTICS, diag))
+
+    def _bind_kernel(self) -> Any:
+        """The compiled step for the kernel's argument types (ten floats, the law's arrays,
+        a float64 diag), without the dispatcher's per-call type resolution."""
+        self._kernel_step = _annibocc_kernel.entry_point(
+            _annibocc_kernel.annibocc_step, *(0.0,) * 10, *self._kernel_args,
+            np.empty(DIAGNOSTICS.size))
+        return self._kernel_step
 
     def describe(self) -> dict[str, Any]:
         """Gains and settings (JSON-ready)."""

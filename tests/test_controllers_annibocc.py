@@ -235,6 +235,38 @@ def test_numba_backend_equals_numpy_backend(rbf_input: str, gains: dict) -> None
         b.compute(0.0, np.array([0.0, 0.2, 0.0, 0.0]), Reference.constant([0.0, 0.0]))
 
 
+def test_numba_step_calls_its_compiled_overload_bit_for_bit_as_the_dispatcher() -> None:
+    """The single rig binds the compiled step once (no per-call type resolution of its 16
+    arguments) and gets from it what the dispatcher gives, bit for bit, int and list inputs
+    included; its error codes still raise."""
+    from controllers import _annibocc_kernel
+
+    if not _annibocc_kernel.AVAILABLE:
+        pytest.skip("numba not installed")
+    rng = np.random.default_rng(6)
+    w0 = rng.normal(size=(150, 2))
+    a = ANNIBOCC(MODEL, DT, backend="numba", initial_weights=w0, **DISTINCT_GAINS)
+    b = ANNIBOCC(MODEL, DT, backend="numba", initial_weights=w0, **DISTINCT_GAINS)
+    b._kernel_step = _annibocc_kernel.annibocc_step     # the dispatcher, per call
+    ref = PaperSinusoid()
+    for k in range(200):
+        r = ref(k * DT)
+        x = np.concatenate([r.y_d + rng.uniform(-0.02, 0.02, 2), rng.normal(0, 0.1, 2)])
+        if k % 50 == 7:
+            x = [0, 0, 0, 0] if k == 7 else x.tolist()   # ints; a list
+        oa, ob = a.compute(k * DT, x, r), b.compute(k * DT, x, r)
+        np.testing.assert_array_equal(oa.u_d, ob.u_d)
+        np.testing.assert_array_equal(oa.diagnostics.packed, ob.diagnostics.packed)
+        if k == 0:
+            step = a._kernel_step
+    assert a._kernel_step is step and step is not _annibocc_kernel.annibocc_step
+    np.testing.assert_array_equal(a.weights, b.weights)
+    with pytest.raises(ConstraintBreach):
+        a.compute(0.0, np.array([0.0, 0.2, 0.0, 0.0]), Reference.constant([0.0, 0.0]))
+    with pytest.raises(NonFiniteOutput):
+        a.compute(0.0, np.array([np.nan, 0.0, 0.0, 0.0]), ref(0.0))
+
+
 def test_packed_diagnostics_reads_like_a_dict() -> None:
     out = ANNIBOCC(MODEL, DT, backend="numpy").compute(0.0, np.zeros(4), PaperSinusoid()(0.0))
     d = dict(out.diagnostics)
