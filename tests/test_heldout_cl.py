@@ -57,22 +57,51 @@ def test_the_closed_loop_replay_drifts_by_the_main_rotors_assumed_drag(tmp_path)
     assert held["pitch"] > 60.0
 
 
+def test_the_candidate_is_the_published_file_with_its_main_motor_scaled():
+    """docs/calibration/quanser-aero-unitF-maincl.toml: the published file's main-rotor
+    motor equation scaled as a whole by 1.3 (Kt/R, kQ and the rotor inertia: the rotor's
+    speed is unchanged for any voltage, its reaction on the yaw x 1.3), nothing else but
+    the nominal gains that follow."""
+    from twin.plant.params import load_params
+
+    pub, cand = load_params(PUBLISHED), load_params(MAINCL)
+    names = ("motor_gain_pitch", "drag_pitch", "rotor_inertia_pitch")
+    for n in names:
+        assert getattr(cand, n) == pytest.approx(1.3 * getattr(pub, n), rel=1e-12)
+    back = cand.replace(**{n: getattr(pub, n) for n in names}, name=pub.name,
+                        source=pub.source).with_nominal_gains()
+    for key, value in pub.__dict__.items():
+        got = back.__dict__[key]
+        assert got == (pytest.approx(value, rel=1e-12, abs=1e-15)
+                       if isinstance(value, float) else value), key
+    assert cand.with_nominal_gains() == cand
+
+
 @needs_data
-def test_the_main_rotors_constants_from_the_closed_loop_keep_the_open_loop_logs(tmp_path):
-    """docs/calibration/quanser-aero-unitF-maincl.toml: the published file with only the main
-    rotor's constants refitted on the pitch pulse and the closed-loop log (``tools/heldout.py
-    --variants main-cl``). Measured: the four open-loop logs 90.2 / 95.0 / 87.3, 92.2 / 96.5 %
-    (the published file 90.8 / 95.0 / 87.3, 92.2 / 96.5 %), the closed-loop log replayed open
-    loop 84.3 / 77.8 % (the published file 71.5 / -1322 %)."""
+def test_the_candidate_keeps_the_open_loop_logs_and_holds_the_closed_loop_replay(tmp_path,
+                                                                                monkeypatch):
+    """The candidate on every unit F log: the four open-loop logs as the published file
+    (90.8 / 95.0 / 87.3, 92.1 / 96.6 % against 90.8 / 95.0 / 87.3, 92.2 / 96.5 %), the
+    closed-loop log replayed open loop 85.5 / 89.1 % (the published file 71.5 / -1322 %) and
+    through validate 97.9 / 98.3 % (97.9 / 94.7 %). The scale came from that log, so its
+    rows are in-sample (a one-number scan)."""
     out = tmp_path / "score.json"
     scored = [*heldout.LOGS, CL]
     assert heli2dof(["calibrate", *heldout.log_args(scored, DATA), "--params", str(MAINCL),
                      "--score-only", "--quiet", "--summary", str(out)]) == 0
     got = {lg.key: entry for lg, entry in
            zip(scored, json.loads(out.read_text())["logs"], strict=True)}
-    assert got["pp"]["pitch"] > 89.5 and got["yp"]["yaw"] > 94.5
-    assert got["zf"]["pitch"] > 86.5 and got["zf"]["yaw"] > 91.5 and got["zl"]["yaw"] > 96.0
-    assert got["cl"]["pitch"] > 82.0 and got["cl"]["yaw"] > 75.0
+    assert got["pp"]["pitch"] > 90.5 and got["yp"]["yaw"] > 94.5
+    assert got["zf"]["pitch"] > 87.0 and got["zf"]["yaw"] > 91.5 and got["zl"]["yaw"] > 96.0
+    assert got["cl"]["pitch"] > 85.0 and got["cl"]["yaw"] > 87.0
+    monkeypatch.syspath_prepend(str(ROOT / "docs" / "examples"))
+    v = tmp_path / "v.json"
+    assert heli2dof(["validate", str(DATA / heldout.CL_FILE), "--params", str(MAINCL),
+                     "--controller", "aero_pd_plugin:AeroPD", "--no-backlash",
+                     "--columns", heldout.CL_COLUMNS, "--summary", str(v)]) == 0
+    axes = json.loads(v.read_text())["axes"]
+    assert axes["pitch"]["angle_fit_pct"] > 97.0 and axes["yaw"]["angle_fit_pct"] > 97.0
+    sys.modules.pop("aero_pd_plugin", None)
 
 
 @pytest.mark.slow
