@@ -158,3 +158,27 @@ def test_logging_pairs_put_every_run_with_the_recorder_between_two_without():
     on, off = bench.logging_pairs(lg, "proc")
     assert np.allclose(on, [2.2, 2.6]) and np.allclose(off, [1.1, 1.3])
     assert bench.pair_ratio(on, off).value == pytest.approx(2.0, rel=1e-3)
+
+
+def test_minima_ratio_finds_each_window_s_quiet_moment_and_has_an_interval():
+    # 30 rounds of 10 windows: cost 5 against 1 when quiet, 1-3x slower at random moments
+    rng = np.random.default_rng(5)
+    slow_a = 1.0 + 2.0 * (rng.random((30, 10)) < 0.8) * rng.random((30, 10))
+    slow_b = 1.0 + 2.0 * (rng.random((30, 20)) < 0.8) * rng.random((30, 20))
+    r = bench.minima_ratio(5.0 * slow_a, 1.0 * slow_b)
+    assert r.value == pytest.approx(5.0, rel=0.02)
+    assert r.lo <= r.value <= r.hi and r.n == 30
+    assert all(h == pytest.approx(5.0, rel=0.1) for h in r.halves)
+    with pytest.raises(ValueError, match="minima_ratio"):
+        bench.minima_ratio(np.ones((3, 4)), np.ones((2, 4)))
+
+
+def test_round_minima_of_the_baseline_takes_each_round_s_samples_together():
+    def const(c: float):
+        return lambda: np.full(3, c)
+
+    s = bench.paired_rounds({"bare": const(1.0), "x": const(4.0), "y": const(2.0)}, "bare",
+                            rounds=4)
+    assert s.round_minima("bare").shape == (4, 3) and s.round_minima("x").shape == (4, 3)
+    r = s.vs_base_minima("x")
+    assert r.value == pytest.approx(s.min_ratio("x")) == pytest.approx(4.0)
