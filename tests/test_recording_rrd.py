@@ -169,11 +169,37 @@ def test_a_file_of_layout_3_reads_the_same(run, tmp_path, monkeypatch):
     for name, values in a.signals.items():
         if not name.startswith("/timing"):   # compute and loop times differ run to run
             np.testing.assert_array_equal(b.signals[name], values, err_msg=name)
-    assert "/display/pitch" not in _logged(old)
+    assert "/display" not in _logged(old)
     tracking = _display_block(old, "/tracking/pitch")   # true, measured, y_d; 4 in degrees
     assert tracking.shape == (b.n, 3 + 4)
     np.testing.assert_array_equal(tracking[:, 3], b.signal("/tracking/pitch:measured")
                                   * (180.0 / np.pi))
+
+
+def test_a_file_of_the_six_entities_before_reads_the_same(run, tmp_path, monkeypatch):
+    """A /4 file written before the axes' series joined /run (each axis's in /<ax>, its
+    degrees in /display/<ax>) reads back as the file of today's hosts: the reader takes
+    the hosts from stored_json, whatever they are."""
+    import twin.recording.blueprint as blueprint_mod
+    import twin.recording.display as display_mod
+    import twin.recording.schema as schema_mod
+
+    hosted = {**schema_mod.HOSTED, **{f"{family}/{ax}": f"/{ax}" for ax in ("pitch", "yaw")
+                                      for family in ("/tracking", "/rate", "/error", "/input")}}
+    shown = {f"/{ax}": f"/display/{ax}" for ax in ("pitch", "yaw")}
+    for mod in (schema_mod, display_mod, blueprint_mod):
+        monkeypatch.setattr(mod, "HOSTED", hosted)
+        if hasattr(mod, "DISPLAY_HOSTS"):
+            monkeypatch.setattr(mod, "DISPLAY_HOSTS", shown)
+    old = tmp_path / "six.rrd"
+    record(old, 1.0)
+    monkeypatch.undo()
+    assert {"/pitch", "/yaw", "/display/pitch"} <= set(_logged(old))
+    a, b = load_recording(run[0]), load_recording(old)
+    assert b.n == a.n and b.layout == a.layout and list(b.signals) == list(a.signals)
+    for name, values in a.signals.items():
+        if not name.startswith("/timing"):   # compute and loop times differ run to run
+            np.testing.assert_array_equal(b.signals[name], values, err_msg=name)
 
 
 def test_a_run_longer_than_its_first_blueprint_time_gets_two(tmp_path, monkeypatch):
@@ -240,11 +266,11 @@ def test_few_multi_series_entities_with_stable_paths(run):
     scalar_entities = {c.entity_path for c in rrc.RrdReader(run[0]).stream().to_chunks()
                        if not c.is_static
                        and "Scalars:scalars" in c.to_record_batch().schema.names}
-    # the file holds six entities (each entity row costs a row id and both timelines): every
-    # angle and input series of an axis in /<ax>'s rows, the loop's in /run's, the
-    # controller's as they are; the viewer's degrees in /display/<ax>, every 10th step (/4)
-    assert scalar_entities == {"/pitch", "/yaw", "/run", "/controller", "/controller/pitch",
-                               "/controller/yaw", "/display/pitch", "/display/yaw"}
+    # the file holds four entities (each entity row costs a row id and both timelines): every
+    # angle and input series of both axes and the loop's in /run's rows, the controller's as
+    # they are; the viewer's degrees in /display, every 10th step (/4)
+    assert scalar_entities == {"/run", "/controller", "/controller/pitch", "/controller/yaw",
+                               "/display"}
 
 
 def test_metadata_rebuilds_the_plant(run):
@@ -356,8 +382,7 @@ def test_series_are_named_for_the_legend(run):
     # the angle plots draw the display series; the SI ones, hidden there, share one legend
     # entry (the viewer gives a name one visibility: a shared name would hide the copy too)
     si = "SI values [rad]"
-    yaw = {**names["/yaw"], **names["/display/yaw"]}   # /4: the degrees in their own rows
-    pitch = {**names["/pitch"], **names["/display/pitch"]}
+    yaw = pitch = {**names["/run"], **names["/display"]}   # /4: the degrees in their own rows
     assert [yaw[f"/tracking/yaw:{k}"] for k in ("true", "measured", "y_d", "measured_deg",
                                                 "y_d_deg", "upper_deg", "lower_deg")] == \
         [si] * 3 + ["measured", "y_d", "y_d ± k_a", "y_d ± k_a"]
@@ -379,8 +404,8 @@ def test_inputs_and_internals_aggregate_by_min_max(run):
     minmax = 5  # rerun.components.AggregationPolicy.MinMax
     for entity in ("/controller/pitch", "/controller"):
         assert styles[entity]["aggregation_policy"] == [minmax], entity
-    # a host of both kinds (/pitch: angles and inputs) has none; its panels override it
-    assert "aggregation_policy" not in styles["/pitch"]
+    # a host of both kinds (/run: angles and inputs) has none; its panels override it
+    assert "aggregation_policy" not in styles["/run"]
     by_name = {p.name: p for place in panels(_logged(run[0])).values() for p in place}
     for name, p in by_name.items():
         shows = {e for e, _ in p.visible} | set(p.contents)
@@ -390,7 +415,7 @@ def test_inputs_and_internals_aggregate_by_min_max(run):
             assert p.policy is None, name
         assert shows, name
     # u_d drawn wide under a thin u_sent: on the twin they are equal, and both show
-    widths = dict(zip(_logged(run[0])["/pitch"], styles["/pitch"]["widths"], strict=True))
+    widths = dict(zip(_logged(run[0])["/run"], styles["/run"]["widths"], strict=True))
     assert widths["/input/pitch:u_d"] > 2 * widths["/input/pitch:u_sent"]
 
 
@@ -406,15 +431,15 @@ def test_display_series_are_the_si_signals_in_degrees_and_stay_out_of_the_export
     k_a = np.asarray(result.meta["k_a"])
     logged = _logged(path)
     # the hosts hold the stored SI series only: true, measured, y_d (bounds rebuilt on read)
-    assert [k for k in logged["/pitch"] if k.startswith("/tracking/")] == [
+    assert [k for k in logged["/run"] if k.startswith("/tracking/pitch")] == [
         "/tracking/pitch:true", "/tracking/pitch:measured", "/tracking/pitch:y_d"]
     assert _display_block(path, "/tracking/pitch").shape[1] == 3
     for i, ax in enumerate(("pitch", "yaw")):
-        steps, rows = _rows(path, f"/display/{ax}")
+        steps, rows = _rows(path, "/display")
         np.testing.assert_array_equal(
             steps, np.append(np.arange(0, rec.n, DISPLAY_EVERY), rec.n - 1))
-        keys = logged[f"/display/{ax}"]
-        assert len(keys) == rows.shape[1] == 4 + 3 + 4
+        keys = logged["/display"]
+        assert len(keys) == rows.shape[1] == 2 * (4 + 3 + 4)
         col = {k: rows[:, j] for j, k in enumerate(keys)}
 
         def si(name: str) -> np.ndarray:
@@ -749,9 +774,9 @@ def test_the_display_series_are_made_only_at_the_rows_sent_of_them(tmp_path, mon
     want = np.append(np.arange(0, rec.n, recorder_mod.DISPLAY_EVERY), rec.n - 1)
     assert sum(made) == len(want) == 101           # not 1000: the rows sent of them
     assert envelopes[0]._rows == len(want)
-    steps, rows = _rows(path, "/display/yaw")
+    steps, rows = _rows(path, "/display")
     np.testing.assert_array_equal(steps, want)
-    keys = _logged(path)["/display/yaw"]
+    keys = _logged(path)["/display"]
     col = {k: rows[:, j] for j, k in enumerate(keys)}
     np.testing.assert_array_equal(col["/tracking/yaw:upper_deg"],
                                   rec.signal("/tracking/yaw:upper")[want] * (180.0 / np.pi))

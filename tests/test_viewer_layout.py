@@ -162,6 +162,6 @@ def test_internals_are_the_si_diagnostics_shown_by_family():
     keys = _default_layout()
     for p, ax in zip(errors, ("pitch", "yaw"), strict=True):
         ((entity, mask),) = p.visible
-        assert entity == f"/display/{ax}" and p.contents == (entity,)
+        assert entity == "/display" and p.contents == (entity,)
         assert [k for k, shown in zip(keys[entity], mask, strict=True) if shown] == \
             [f"/error/{ax}:z1_deg"]

@@ -241,7 +241,11 @@ def panels(layout: Layout | None = None) -> dict[str, list[Panel]]:
         return found
 
     def panel(name: str, *parts: tuple[str, tuple[bool, ...]], of: str) -> Panel:
-        return Panel(name, tuple(dict.fromkeys(e for e, _ in parts)), parts, aggregation(of))
+        masks: dict[str, tuple[bool, ...]] = {}
+        for entity, mask in parts:   # parts in one host's rows: one override shows them all
+            old = masks.get(entity, (False,) * len(mask))
+            masks[entity] = tuple(a or b for a, b in zip(old, mask, strict=True))
+        return Panel(name, tuple(masks), tuple(masks.items()), aggregation(of))
 
     def degrees(key: str) -> bool:
         return key.endswith(DEG_SUFFIX)

@@ -7,7 +7,7 @@ plotted series (a visualizer's component mapping selects fields with a jq-like s
 with no arithmetic; a blueprint's axis has a range, not a unit), so for the plots the
 recorder writes **display series**: the angles in degrees, made per chunk from the SI
 values (:func:`fill_display`), in the entities of
-:data:`~twin.recording.schema.DISPLAY_HOSTS` (``/display/<ax>``, every tenth step and the
+:data:`~twin.recording.schema.DISPLAY_HOSTS` (``/display``, every tenth step and the
 last one: layout ``/4``; a host not listed there carries them after its SI series, every
 step, as in ``/3``). They are signals of no ``/meta/layout`` (its ``display_json`` names
 them), so that export, ``replay --resim`` and ``--controller`` see exactly the SI signals.
@@ -16,7 +16,7 @@ the others with a ``visible_series`` override (:func:`internal_masks` for the co
 internals, plotted from the SI entities themselves):
 
 ====================  =====================================================  ==========
-SI entity             display series (in ``/display/<ax>``)                  unit
+SI entity             display series (in ``/display``)                       unit
 ====================  =====================================================  ==========
 ``/tracking/<ax>``    ``measured_deg``, ``y_d_deg``, ``upper_deg``,          deg
                       ``lower_deg``

@@ -126,7 +126,7 @@ FLUSH_TIMEOUT_S = 5.0
 RIG_EVERY = 10
 #: The viewer's display series (the degree copies, :mod:`twin.recording.display`; not
 #: signals: export and replay read none) are logged every this many steps, and at the last
-#: step, in entities of their own (``/display/<ax>``, layout ``/4``): 100 Hz at 1 kHz, as
+#: step, in an entity of their own (``/display``, layout ``/4``): 100 Hz at 1 kHz, as
 #: the 3D rig. They were a third of the values of every step, and the recorder's cost goes
 #: by the bytes rerun compresses.
 DISPLAY_EVERY = RIG_EVERY

@@ -58,12 +58,15 @@ CONTROLLER = "/controller"
 DERIVED = {"/tracking": ("upper", "lower"), "/error": ("z1", "upper", "lower")}
 #: Entities whose series ride in a host entity's rows in a ``/3`` file (an entity costs a row
 #: id, both timelines and a list offset per row, 36 B, about as much as 4 float64 values):
-#: entity -> host. Every angle and input series of an axis in ``/<ax>``, the loop's own
-#: series in ``/run``; the viewer's panels show their part of a host (a ``visible_series``
-#: override) under their own names (a ``names`` override, the rest one hidden entry). A
-#: host's series are in this order: the one entity that grows during a run (``/flags``: a
-#: flag appears on first use) last, so that the rows sent before it read right.
-HOSTED = {**{f"{family}/{ax}": f"/{ax}" for ax in AXES
+#: entity -> host. Every angle and input series of both axes and the loop's own series in
+#: ``/run`` (before 2026-12-21 04:30 the axes' in ``/pitch`` and ``/yaw``: every entity row
+#: costs 36 B that rerun compresses and copies, the most of the recorder's work); the
+#: viewer's panels show their part of a host (a ``visible_series`` override) under their own
+#: names (a ``names`` override, the rest one hidden entry). A host's series are in this
+#: order: the one entity that grows during a run (``/flags``: a flag appears on first use)
+#: last, so that the rows sent before it read right (the controller's entities, which may
+#: grow too, keep their own rows).
+HOSTED = {**{f"{family}/{ax}": "/run" for ax in AXES
              for family in ("/tracking", "/rate", "/error", "/input")},
           "/reference/accel": "/run", "/timing": "/run", "/loop": "/run", "/flags": "/run"}
 
@@ -71,8 +74,9 @@ HOSTED = {**{f"{family}/{ax}": f"/{ax}" for ax in AXES
 #: Host entity -> the entity that holds its display series (``/4``): the viewer's degree
 #: copies are not signals, so they go at a lower rate in rows of their own (the reader
 #: ignores these entities: it reads only ``stored_json``'s). A host not listed carries its
-#: display series after its stored ones in its own rows (``/3``).
-DISPLAY_HOSTS = {f"/{ax}": f"/display/{ax}" for ax in AXES}
+#: display series after its stored ones in its own rows (``/3``). (Before 2026-12-21 04:30:
+#: ``/pitch`` -> ``/display/pitch``, ``/yaw`` -> ``/display/yaw``; the reader reads both.)
+DISPLAY_HOSTS = {"/run": "/display"}
 
 
 def stored_layout(layout: Layout) -> Layout:
