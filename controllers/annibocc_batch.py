@@ -8,6 +8,9 @@ single-rig :class:`controllers.ANNIBOCC` keeps its state in one rig of this clas
 the same functions on floats; where numba is installed both run the compiled step of
 :mod:`controllers._annibocc_kernel` instead. On either backend every rig of this class is,
 bit for bit, the single-rig law fed the same states (``tests/test_controllers_one_step.py``).
+With ``nthread > 1`` the compiled step runs on chunks of rigs that the calling thread and
+helper threads claim in turn (:func:`run_chunks`; the kernel releases the GIL), each rig the
+floats of one call (``tests/test_batch_threads.py``).
 """
 
 from __future__ import annotations

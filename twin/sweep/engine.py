@@ -2,7 +2,8 @@
 
 :func:`run_batch` runs a batch of a sweep's runs side by side on one
 :class:`~twin.plant.batch.BatchTwin` (each rig its own drawn parameters) with the batched form
-of the controller, and reproduces per rig what ``heli2dof simulate`` does on ``sim:``
+of the controller (a law that can, ANNIBOCC's compiled step, on the batch's threads too),
+and reproduces per rig what ``heli2dof simulate`` does on ``sim:``
 (:func:`twin.run.loop.run_closed_loop` on the twin behind the :class:`~twin.hal.safety.SafeRig`
 safety layer):
 
