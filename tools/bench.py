@@ -65,7 +65,10 @@ the loop 5.82x / 6.02x (4.91x / 4.88x), the SafeRig layer +9.3 / +7.7 %, logging
 SafeRig and logging rows in the first three pairs, not in the fourth (the loop 15 %, logging
 6 %); the sweep row within 7-11 % (its loop's calling-thread CPU moved
 by 19 % between runs: (c) now takes 8 rounds); the logging and sweep rows' minima disagreed
-by up to 20 %. Between
+by up to 20 %. After this session's changes to the step path (a87deaa, fb681a1, 1e5f3ad), two
+consecutive ``--sections a`` runs with the closed-loop goals as minima (load 7.5-7.7): the
+loop 4.21x / 4.12x (paired 4.64x / 4.68x), through SafeRig 4.59x / 4.48x (5.05x / 5.11x), the
+SafeRig layer +9.1 / +8.8 %. Between
 the first and the second pair of runs (10 minutes apart) the paired loop ratio moved from
 5.35x to 5.89x (10 %) while the bare ``mj_step`` typical cost went from 3.2 to 4.2 us: the
 paired ratio follows the machine's state (above). The ratio of the minima of (a), with 60
