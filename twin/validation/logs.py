@@ -14,6 +14,10 @@ role                                what
 ``yaw_ref_accel``
 ==================================  =======================================================
 
+The references take the angles' units and frame shift (``pitch_ref=COLUMN:deg@OFFSET``,
+``OFFSET`` in rad, as for ``theta``); an undeclared reference angle beyond its axis's range
+in rad (pi/2 in pitch, five turns in yaw) is refused as degrees.
+
 A ``.rrd`` recording of this project holds its references (``/tracking/<axis>:y_d`` and
 their derivatives) and needs no map.
 """
@@ -119,6 +123,38 @@ def _from_rrd(path: Path, log: ExperimentLog) -> tuple[np.ndarray, ...]:
     return tuple(out)
 
 
+#: The reference angles' plausible peaks in rad (as calibrate's angles): beyond, an
+#: undeclared column is in degrees.
+_REF_LIMITS = {"pitch_ref": cal_logs.DEGREES_PITCH_RAD, "yaw_ref": cal_logs.DEGREES_YAW_RAD}
+
+
+def _check_reference_units(path: Path, arrays: dict[str, np.ndarray],
+                           specs: dict[str, Column]) -> None:
+    """Refuse a reference angle beyond its axis's range in rad, as calibrate refuses an
+    angle: a reference in degrees read as radians would run the law towards 30 rad.
+
+    Raises
+    ------
+    LogError
+        Naming the column, its peak and the declaration to pass (``ROLE=COLUMN:deg``).
+    """
+    for role, limit in _REF_LIMITS.items():
+        if role not in arrays or not len(arrays[role]):
+            continue
+        peak = float(np.max(np.abs(arrays[role])))
+        if peak <= limit:
+            continue
+        spec = specs[role]
+        if spec.unit is not None:
+            raise LogError(f"{path}: column '{spec.name}' ({role}) reaches {peak:.4g} rad in "
+                           f"the declared unit, beyond {limit:.4g} rad: check the unit and "
+                           "the column")
+        raise LogError(f"{path}: column '{spec.name}' ({role}) reaches {peak:.4g}, beyond "
+                       f"{limit:.4g} rad: it looks like degrees; declare the unit "
+                       f"(--columns {role}=COLUMN:deg, as for the angles) or convert the log "
+                       "to radians")
+
+
 def _recorded_by(meta: dict) -> dict[str, str]:
     """The rig, parameters and law named in a recording's run metadata."""
     plant = meta.get("plant")
@@ -172,6 +208,9 @@ def read_closed_loop_log(path: str | Path, base: HeliParams, *,
             raise LogError(f"{path}: column '{names[role]}' ({role}) holds NaN or Inf at "
                            f"sample {bad[0]} (of {n})")
         arrays[role] = values * specs[role].factor
+        if role in _REF_LIMITS:
+            arrays[role] = arrays[role] + specs[role].offset   # the angle's frame shift
+    _check_reference_units(path, arrays, specs)
 
     def pair(stem: str) -> np.ndarray:
         return np.column_stack([arrays.get(f"{ax}{stem}", np.zeros(n))
