@@ -119,3 +119,41 @@ def test_the_one_frame_sample_carries_what_the_three_messages_do(preset: str) ->
                 assert (x is None and y is None) or np.array_equal(x, y), key
     assert (slim[-1].rotor_speed is not None) == (preset == "quanser-aero")
     assert slim[-1].flags["rig_armed"] and abs(slim[-1].state[0]) > 0.0
+
+
+def test_a_one_frame_sample_with_a_malformed_active_word_is_never_read() -> None:
+    # the active word travels as two float32 halves; halves that are not integers in
+    # [0, 2^16) (a NaN, a fraction, a negative) are bad data, never a sample
+    import struct
+
+    from twin.hal.base import LinkLost
+    from twin.hal.mavlink.host import MavlinkRig
+    from twin.plant.params import resolve_params
+
+    p = resolve_params("paper")
+    with serve_in_thread(p, lockstep=True) as server:
+        rig = MavlinkRig(f"udpout:127.0.0.1:{server.address[1]}", p, link_timeout=0.5)
+        rig.open()
+        try:
+            rig.arm()
+            for _ in range(2):   # the arm's sample (step 0) and step 1: read, then write
+                rig.read()
+                rig.write(np.zeros(2))
+            rig.read()   # step 2: nothing of the good ones is left in flight
+            frame = server._frame_answer
+
+            def bad_halves() -> bytes:
+                good = frame()   # one DEBUG_FLOAT_ARRAY: data[39] is at 10 + 20 + 4 * 39
+                at = 10 + 20 + 4 * 39
+                return server.conn.framer().slim_sample(
+                    server._answer[1], b"H2D_S64",
+                    good[30:at] + struct.pack("<2f", float("nan"), 0.5))
+
+            server._frame_answer = bad_halves
+            rig.write(np.zeros(2))
+            bad0 = rig.conn.stats.bad_data
+            with pytest.raises(LinkLost):
+                rig.read()
+            assert rig.conn.stats.bad_data > bad0
+        finally:
+            rig.close()
