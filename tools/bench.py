@@ -868,8 +868,9 @@ NOTES = [
     "slack more often than the bare step at rest, plus the gear copy and the checks), the "
     "law's call, the reference sample, the rig's sample and the run log's row: each a few "
     "Python objects and small arrays.",
-    "- Logging (b): the recorder writes six entities of stored SI series every step (44 "
-    "values), the viewer's degree copies in `/display/<ax>` every 10th step (layout `/4`, "
+    "- Logging (b): the recorder writes four entities of stored SI series every step (44 "
+    "values: `/run`, `/controller`, `/controller/<ax>`), the viewer's degree copies in "
+    "`/display` every 10th step (layout `/4`, "
     "`docs/recording.md`), the 3D rig every 10th step, "
     "two blueprints (the first rows' and the "
     "final one with legends placed on the whole run) and the summary. The process figure "
