@@ -153,7 +153,7 @@ def _wait_at_rest(port: int, rest: float, timeout: float = 10.0) -> bool:
 
 
 def _check_takeoff(law: str, preset: str, s: dict, rc: int, *, real_time: bool,
-                   at_rest: bool = True) -> None:
+                   at_rest: bool = True, gain_set: str | None = None) -> None:
     plant = load_params(preset)
     tk = s["takeoff"]
     assert abs(tk["from_pose_rad"][0] - plant.rest_pitch) < 0.06 or not at_rest, (law, tk)
@@ -163,8 +163,10 @@ def _check_takeoff(law: str, preset: str, s: dict, rc: int, *, real_time: bool,
     assert (tk["steps"] > 0) == away, (law, tk)
     assert tk["peak_rate_rad_s"] <= TAKEOFF_RATE_RAD_S * (1 + 1e-9)
     assert rc == (0 if s["outcome"] == "completed" else 1)
-    if not _tracks_on_sim(law, preset):
-        return   # the law breaches this preset from x(0) = 0 too: not the take-off's doing
+    if gain_set is None:
+        return   # no gain set of the law keeps this preset's bound from x(0) = 0 on sim:
+        # either: a breach is not the take-off's doing (docs/results.md: ANNIBOCC on
+        # quanser-aero)
     behind = s["samples_missed"] > 0.01 * (tk["steps"] + s["steps"]) or \
         s["stop_reason"].startswith(("RigWatchdogTripped", "LinkLost"))
     if real_time and behind:
@@ -188,9 +190,12 @@ def test_every_law_takes_off_from_rest_on_the_lockstep_served_twin(tmp_path, pre
         uri = f"udpout:127.0.0.1:{server.address[1]}"
         for law in LAWS:
             path = tmp_path / f"{law}.json"
+            gains = _tracking_gain_set(law, preset)
             rc = heli2dof(["simulate", "--rig", uri, "--params", preset, "--controller", law,
-                           "--duration", "1", "--no-rrd", "--quiet", "--summary", str(path)])
-            _check_takeoff(law, preset, json.loads(path.read_text()), rc, real_time=False)
+                           *_gain_option(gains), "--duration", "1", "--no-rrd", "--quiet",
+                           "--summary", str(path)])
+            _check_takeoff(law, preset, json.loads(path.read_text()), rc, real_time=False,
+                           gain_set=gains)
 
 
 @pytest.mark.network
@@ -207,9 +212,11 @@ def test_every_law_takes_off_from_rest_on_the_free_running_served_twin(tmp_path,
             at_rest = _wait_at_rest(rig.port, plant.rest_pitch)
             assert at_rest or preset != "quanser-heli"   # the heli settles on its stop
             path = tmp_path / f"{law}.json"
+            gains = _tracking_gain_set(law, preset)
             for _ in range(3):
                 rc = heli2dof(["simulate", "--rig", rig.uri, "--params", preset,
-                               "--controller", law, "--duration", "1", "--no-rrd", "--quiet",
+                               "--controller", law, *_gain_option(gains), "--duration", "1",
+                               "--no-rrd", "--quiet",
                                "--max-missed", "1000000", "--summary", str(path)])
                 if path.exists():
                     break
@@ -217,19 +224,41 @@ def test_every_law_takes_off_from_rest_on_the_free_running_served_twin(tmp_path,
                 # machine): its session lasts until the rig's owner-loss time
                 time.sleep(2.0)
             _check_takeoff(law, preset, json.loads(path.read_text()), rc, real_time=True,
-                           at_rest=at_rest)
+                           at_rest=at_rest, gain_set=gains)
 
 
-def _tracks_on_sim(law: str, preset: str) -> bool:
-    """Whether ``law`` keeps ``preset``'s bound on ``sim:`` from the scenario's start (its
-    gains may not be tuned for a new preset yet: then a breach is not the take-off's)."""
+def _tracks_on_sim(law: str, preset: str, gain_set: str | None = None) -> bool:
+    """Whether ``law`` (with ``gain_set``, else its default for ``preset``) keeps
+    ``preset``'s bound on ``sim:`` from the scenario's start."""
+    from controllers.registry import controller_entry
     from twin.run.loop import run_closed_loop, summarize
     from twin.run.scenario import scenario_k_a
 
     plant = load_params(preset)
-    ctl = make_controller(law, plant.model(), plant.control_period)
+    _, gains = controller_entry(law).gain_set(gain_set, preset)
+    ctl = make_controller(law, plant.model(), plant.control_period, **gains)
     res = run_closed_loop(ctl, open_rig("sim:", params=plant), make_reference("paper"), 2.0)
     return summarize(res, scenario_k_a(ctl))["constraint_breaches"] == 0
+
+
+def _tracking_gain_set(law: str, preset: str) -> str | None:
+    """The first of the law's gain sets (its default for ``preset`` first) that keeps
+    ``preset``'s bound on ``sim:``, as a lab would pick its gains for a new rig (LQR+I
+    needs ``paper-tuned`` on quanser-aero); ``None`` if none does (then a breach is not
+    the take-off's doing)."""
+    from controllers.registry import controller_entry
+
+    entry = controller_entry(law)
+    first, _ = entry.gain_set(None, preset)
+    for name in (first, *(n for n in entry.gain_sets if n != first)):
+        if _tracks_on_sim(law, preset, name):
+            return name
+    return None
+
+
+def _gain_option(gain_set: str | None) -> list[str]:
+    """simulate's ``--gain-set`` for ``gain_set`` (none for ``None``)."""
+    return [] if gain_set is None else ["--gain-set", gain_set]
 
 
 def test_a_run_that_stops_during_its_take_off_is_summarized_from_a_streamed_log() -> None:
