@@ -122,7 +122,7 @@ def test_the_published_unit_f_file_loads_in_the_twin() -> None:
 @pytest.mark.skipif(not DATA.is_dir(), reason="../shared/data/aero is absent")
 def test_the_published_unit_f_file_scores_as_documented(tmp_path) -> None:
     """docs/calibration.md section 9: the file re-simulates the pitch pulse to 90.8 % and
-    the spin-down to 96.5 % (no fit)."""
+    the spin-down to 96.6 % (no fit; the earlier -equaldrag file 90.8 / 96.5 %)."""
     s = tmp_path / "score.json"
     assert heli2dof(["calibrate", str(DATA / "finn_aero_ol_pitch_pulse.csv.gz"),
                      str(DATA / "finn_aero_ol_zerov_pitchlocked.csv.gz"), "--params",
@@ -132,7 +132,7 @@ def test_the_published_unit_f_file_scores_as_documented(tmp_path) -> None:
                      "--summary", str(s)]) == 0
     rows = json.loads(s.read_text())["logs"]
     assert rows[0]["pitch"] == pytest.approx(90.8, abs=0.1)
-    assert rows[1]["yaw"] == pytest.approx(96.5, abs=0.1)
+    assert rows[1]["yaw"] == pytest.approx(96.6, abs=0.1)
 
 
 def test_the_physical_batch_gives_the_same_floats_on_one_thread_or_two() -> None:

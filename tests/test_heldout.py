@@ -22,15 +22,19 @@ DATA = heldout.default_data()
 HAVE_DATA = (DATA / heldout.CL_FILE).exists()
 EXAMPLES = ROOT / "docs" / "examples"
 PUBLISHED = ROOT / "docs" / "calibration" / "quanser-aero-unitF.toml"
+# the earlier published file (the main rotor's drag assumed the tail's): the closed-loop log is
+# held out for it only; the published file took its main-rotor scale from that log
+EQUALDRAG = ROOT / "docs" / "calibration" / "quanser-aero-unitF-equaldrag.toml"
 
 
 @pytest.mark.skipif(not HAVE_DATA, reason="../shared/data/aero is absent")
-def test_the_published_file_predicts_the_closed_loop_log_it_never_saw(tmp_path, monkeypatch):
+def test_the_equal_drag_file_predicts_the_closed_loop_log_it_never_saw(tmp_path, monkeypatch):
     """The closed-loop PD log (both axes free, both rotors driven both ways) is in no fit of
-    the published file; validate reads it as it lies (.csv.gz). Measured 97.9 / 94.7 %."""
+    the earlier published file (-equaldrag); validate reads it as it lies (.csv.gz).
+    Measured 97.9 / 94.7 %."""
     monkeypatch.syspath_prepend(str(EXAMPLES))
     out = tmp_path / "v.json"
-    assert heli2dof(["validate", str(DATA / heldout.CL_FILE), "--params", str(PUBLISHED),
+    assert heli2dof(["validate", str(DATA / heldout.CL_FILE), "--params", str(EQUALDRAG),
                      "--controller", "aero_pd_plugin:AeroPD", "--no-backlash",
                      "--columns", heldout.CL_COLUMNS, "--summary", str(out)]) == 0
     axes = json.loads(out.read_text())["axes"]
@@ -65,8 +69,9 @@ def test_a_new_both_free_log_alone_from_the_preset(tmp_path):
 @pytest.mark.skipif(not HAVE_DATA, reason="../shared/data/aero is absent")
 def test_a_time_split_of_the_pitch_pulse_predicts_its_tail(tmp_path):
     """The pitch pulse's first half fitted from the published file (--holdout 0.5): its
-    kept-out tail is re-simulated to 87.8 % (88.0 % with the collinear hold at the floor),
-    the whole log to 97.2 %."""
+    kept-out tail is re-simulated to 88.1 %, the first half 99.3 % (110 s wall at load 8).
+    From the earlier -equaldrag file 88.0 % (87.8 % before the collinear hold at the floor),
+    the whole log 97.2 %: the yaw is locked, so the main motor's x 1.3 is nearly unseen."""
     s, _ = _calibrate(tmp_path, "pp", str(PUBLISHED), "--holdout", "0.5")
     assert s["holdout"]["fit_percent"]["pitch"] > 85.0
 

@@ -22,7 +22,8 @@ sys.path.remove(str(ROOT / "tools"))
 DATA = heldout.default_data()
 HAVE_DATA = (DATA / heldout.CL_FILE).exists()
 PUBLISHED = ROOT / "docs" / "calibration" / "quanser-aero-unitF.toml"
-MAINCL = ROOT / "docs" / "calibration" / "quanser-aero-unitF-maincl.toml"
+# the earlier published file: the main rotor's drag assumed equal to the tail's
+EQUALDRAG = ROOT / "docs" / "calibration" / "quanser-aero-unitF-equaldrag.toml"
 CL = heldout.CL_OPEN_LOOP
 needs_data = pytest.mark.skipif(not HAVE_DATA, reason="../shared/data/aero is absent")
 
@@ -38,17 +39,17 @@ def _replay(tmp_path: Path, params: Path) -> dict:
 
 @needs_data
 def test_the_closed_loop_replay_drifts_by_the_main_rotors_assumed_drag(tmp_path):
-    """Replayed open loop, the published file's yaw runs away from the rig's hold (the
-    PD held it at 0.75 rad; the twin turns on at 0.45 rad/s: -1322 %): at the hold's
+    """Replayed open loop, the earlier published file's (-equaldrag) yaw runs away from the
+    rig's hold (the PD held it at 0.75 rad; the twin turns on at 0.45 rad/s: -1322 %): at the hold's
     voltages (9.6 V main, 11.6 V tail) the tail's thrust outweighs the main rotor's drag
     torque by more than the yaw's Coulomb band. That drag is the file's one assumed constant
     (the tail's value, no open-loop log observes it). At the closed-loop fit's value
     (3.68e-7 N m s^2, 1.8 times) the replay's yaw sticks in the band (65.8 %) and its pitch
     keeps its level (70.2 against 71.5 %): the judged kind of log pins the main rotor's
     drag, which decides the yaw of a main-rotor step."""
-    published = _replay(tmp_path, PUBLISHED)
+    published = _replay(tmp_path, EQUALDRAG)
     assert published["yaw"] < 0.0 and 60.0 < published["pitch"] < 80.0
-    text = PUBLISHED.read_text()
+    text = EQUALDRAG.read_text()
     moved = tmp_path / "drag.toml"
     moved.write_text(re.sub(r"(?m)^drag_pitch = .*$", "drag_pitch = 3.68e-07", text, count=1))
     assert moved.read_text() != text
@@ -57,14 +58,14 @@ def test_the_closed_loop_replay_drifts_by_the_main_rotors_assumed_drag(tmp_path)
     assert held["pitch"] > 60.0
 
 
-def test_the_candidate_is_the_published_file_with_its_main_motor_scaled():
-    """docs/calibration/quanser-aero-unitF-maincl.toml: the published file's main-rotor
+def test_the_published_file_is_the_equal_drag_file_with_its_main_motor_scaled():
+    """docs/calibration/quanser-aero-unitF.toml: the earlier file's (-equaldrag) main-rotor
     motor equation scaled as a whole by 1.3 (Kt/R, kQ and the rotor inertia: the rotor's
     speed is unchanged for any voltage, its reaction on the yaw x 1.3), nothing else but
     the nominal gains that follow."""
     from twin.plant.params import load_params
 
-    pub, cand = load_params(PUBLISHED), load_params(MAINCL)
+    pub, cand = load_params(EQUALDRAG), load_params(PUBLISHED)
     names = ("motor_gain_pitch", "drag_pitch", "rotor_inertia_pitch")
     for n in names:
         assert getattr(cand, n) == pytest.approx(1.3 * getattr(pub, n), rel=1e-12)
@@ -78,16 +79,16 @@ def test_the_candidate_is_the_published_file_with_its_main_motor_scaled():
 
 
 @needs_data
-def test_the_candidate_keeps_the_open_loop_logs_and_holds_the_closed_loop_replay(tmp_path,
-                                                                                monkeypatch):
-    """The candidate on every unit F log: the four open-loop logs as the published file
+def test_the_published_file_keeps_the_open_loop_logs_and_holds_the_closed_loop_replay(
+        tmp_path, monkeypatch):
+    """The published file on every unit F log: the four open-loop logs as the earlier file
     (90.8 / 95.0 / 87.3, 92.1 / 96.6 % against 90.8 / 95.0 / 87.3, 92.2 / 96.5 %), the
-    closed-loop log replayed open loop 85.5 / 89.1 % (the published file 71.5 / -1322 %) and
+    closed-loop log replayed open loop 85.5 / 89.1 % (the earlier file 71.5 / -1322 %) and
     through validate 97.9 / 98.3 % (97.9 / 94.7 %). The scale came from that log, so its
     rows are in-sample (a one-number scan)."""
     out = tmp_path / "score.json"
     scored = [*heldout.LOGS, CL]
-    assert heli2dof(["calibrate", *heldout.log_args(scored, DATA), "--params", str(MAINCL),
+    assert heli2dof(["calibrate", *heldout.log_args(scored, DATA), "--params", str(PUBLISHED),
                      "--score-only", "--quiet", "--summary", str(out)]) == 0
     got = {lg.key: entry for lg, entry in
            zip(scored, json.loads(out.read_text())["logs"], strict=True)}
@@ -96,7 +97,7 @@ def test_the_candidate_keeps_the_open_loop_logs_and_holds_the_closed_loop_replay
     assert got["cl"]["pitch"] > 85.0 and got["cl"]["yaw"] > 87.0
     monkeypatch.syspath_prepend(str(ROOT / "docs" / "examples"))
     v = tmp_path / "v.json"
-    assert heli2dof(["validate", str(DATA / heldout.CL_FILE), "--params", str(MAINCL),
+    assert heli2dof(["validate", str(DATA / heldout.CL_FILE), "--params", str(PUBLISHED),
                      "--controller", "aero_pd_plugin:AeroPD", "--no-backlash",
                      "--columns", heldout.CL_COLUMNS, "--summary", str(v)]) == 0
     axes = json.loads(v.read_text())["axes"]
@@ -108,12 +109,12 @@ def test_the_candidate_keeps_the_open_loop_logs_and_holds_the_closed_loop_replay
 @needs_data
 def test_the_closed_loop_log_fitted_on_its_first_half_holds_its_tail(tmp_path):
     """The closed-loop log as a 2-DOF fit log, its first 15 s (the rest and the step to
-    the hold) fitted from the published file (``--holdout 0.5``): 99.4 / 99.6 %, and the
-    kept-out 15 s of hold, re-simulated open loop on from there, stay within 4.1 / 8.1 mrad
-    RMS (its fit % is no measure: the tail holds still, -628 / -2182 %). 7-11 min at
-    load 11-15 (130 s CPU)."""
+    the hold) fitted from the earlier published file (-equaldrag, ``--holdout 0.5``):
+    99.4 / 99.6 %, and the kept-out 15 s of hold, re-simulated open loop on from there, stay
+    within 4.1 / 8.1 mrad RMS (its fit % is no measure: the tail holds still, -628 / -2182 %).
+    7-11 min at load 11-15 (130 s CPU)."""
     out, summary = tmp_path / "split-cl.toml", tmp_path / "split-cl.json"
-    assert heli2dof(["calibrate", str(DATA / CL.file), "--params", str(PUBLISHED),
+    assert heli2dof(["calibrate", str(DATA / CL.file), "--params", str(EQUALDRAG),
                      "--columns", CL.columns, "--holdout", "0.5", "--quiet",
                      "--out", str(out), "--summary", str(summary)]) == 0
     s = json.loads(summary.read_text())

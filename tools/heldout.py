@@ -31,6 +31,11 @@ also scores that log replayed open loop (row ``cl-ol``, ``calibrate --score-only
 ``validate``'s closed loop (row ``cl``). Each fitted column ends with the fit's wall and
 process CPU time (s) and the 1-minute load average before and after it.
 
+The tables of docs/calibration.md section 9 were fitted from the earlier published file,
+``docs/calibration/quanser-aero-unitF-equaldrag.toml`` (pass it as ``--params`` to reproduce
+them); for the present published file the closed-loop log is not held out (its main-rotor
+scale, x 1.3, came from that log replayed open loop).
+
 Fits are cached in ``--work`` (by variant and base file; default ``heldout`` in the
 system's temporary folder): ``--refit`` runs them again.
 A single-log fit takes 2-4 min on the shared 2-core machine (the closed-loop log's 30 s
