@@ -69,7 +69,7 @@ def test_a_new_both_free_log_alone_from_the_preset(tmp_path):
 @pytest.mark.skipif(not HAVE_DATA, reason="../shared/data/aero is absent")
 def test_a_time_split_of_the_pitch_pulse_predicts_its_tail(tmp_path):
     """The pitch pulse's first half fitted from the published file (--holdout 0.5): its
-    kept-out tail is re-simulated to 88.1 %, the first half 99.3 % (110 s wall at load 8).
+    kept-out tail is re-simulated to 88.1 %, the first half 99.3 % (110-180 s wall at load 8).
     From the earlier -equaldrag file 88.0 % (87.8 % before the collinear hold at the floor),
     the whole log 97.2 %: the yaw is locked, so the main motor's x 1.3 is nearly unseen."""
     s, _ = _calibrate(tmp_path, "pp", str(PUBLISHED), "--holdout", "0.5")
