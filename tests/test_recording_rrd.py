@@ -325,6 +325,55 @@ def test_default_blueprint_is_stored_and_names_every_panel(run):
     assert run[0].with_suffix(".rbl").stat().st_size > 0
 
 
+def _blueprint_chunks(path: Path) -> list[tuple[str, dict[str, list]]]:
+    """(entity path, columns) of each chunk of a blueprint file, the values of the
+    id-valued columns left out."""
+    reader = rrc.RrdReader(path)
+    (bp,) = reader.blueprints()
+    out = []
+    for chunk in reader.stream(store=bp).to_chunks():
+        rb = chunk.to_record_batch()
+        cols = {n: (None if n.startswith(("ActiveVisualizers", "ViewportBlueprint",
+                                          "ContainerBlueprint"))
+                    else rb.column(n).to_pylist())
+                for n in rb.schema.names if ":" in n}
+        out.append((str(chunk.entity_path), cols))
+    return out
+
+
+def _by_path(chunks: list[tuple[str, dict[str, list]]]) -> list[tuple[str, str]]:
+    """Every path's columns (its chunks merged), the path's UUIDs blanked (they are drawn
+    anew for every blueprint), sorted: comparable between two builds of one blueprint."""
+    import re
+
+    merged: dict[str, dict[str, list]] = {}
+    for entity, cols in chunks:
+        merged.setdefault(entity, {}).update(cols)
+    return sorted((re.sub(r"[0-9a-f]{8}-[0-9a-f-]{27}", "ID", e), repr(sorted(c.items())))
+                  for e, c in merged.items())
+
+
+def test_a_blueprint_override_is_one_chunk_with_rerun_s_components(tmp_path, monkeypatch):
+    """An override's instruction and components go in one row (rerun 0.41 logs two, each a
+    chunk): per blueprint path the same columns and values as rerun's own logging."""
+    import rerun.blueprint as rrb
+
+    import twin.recording.blueprint as bp_mod
+
+    ours = tmp_path / "ours.rbl"
+    bp_mod.default_blueprint().save("heli2dof", ours)
+    monkeypatch.setattr(bp_mod._TimeSeriesView, "_log_visualizer_like",
+                        rrb.TimeSeriesView._log_visualizer_like)
+    theirs = tmp_path / "theirs.rbl"
+    bp_mod.default_blueprint().save("heli2dof", theirs)
+    a, b = _blueprint_chunks(ours), _blueprint_chunks(theirs)
+    overrides = [e for e, cols in a if "VisualizerInstruction:visualizer_type" in cols]
+    assert len(overrides) >= 10 and len(set(overrides)) == len(overrides)
+    assert len({e for e, _ in a}) == len(a)    # one chunk a path
+    assert len(b) - len(a) == len(overrides)   # rerun's: two chunks an override
+    assert _by_path(a) == _by_path(b)
+
+
 def _static_styles(path: Path) -> dict[str, dict[str, list]]:
     out: dict[str, dict[str, list]] = {}
     for chunk in rrc.RrdReader(path).stream().to_chunks():

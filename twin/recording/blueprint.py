@@ -24,6 +24,8 @@ import numpy as np
 import pyarrow as pa
 import rerun as rr
 import rerun.blueprint as rrb
+from rerun.blueprint.archetypes import VisualizerInstruction
+from rerun.blueprint.visualizers import VisualizableArchetype, Visualizer
 
 from twin.recording.display import (
     ANGLE_UNIT,
@@ -413,6 +415,31 @@ def _panel_values(data: Mapping[str, np.ndarray], panel: Panel) -> np.ndarray | 
     return np.concatenate(cols, axis=1) if cols else None
 
 
+class _TimeSeriesView(rrb.TimeSeriesView):
+    """A time-series view whose overrides cost one blueprint chunk each, not two.
+
+    rerun 0.41 logs a visualizer's instruction and its component overrides as two rows on
+    the same blueprint path, and every row of a blueprint is a chunk of its own; sending and
+    closing cost about 0.6 M instructions a chunk (callgrind, ``docs/recording.md``). This
+    logs both in one row: the same components on the same path, the viewer reads them the
+    same (``tests/test_recording_rrd.py`` compares every path and component).
+    ``_log_visualizer_like`` is rerun's own (pinned ``<0.42``); any other visualizer kind
+    goes to it unchanged.
+    """
+
+    def _log_visualizer_like(self, stream: rr.RecordingStream, base_visualizer_path: str,
+                             visualizer: object) -> object:
+        if isinstance(visualizer, VisualizableArchetype):
+            visualizer = visualizer.visualizer()
+        if isinstance(visualizer, Visualizer) and visualizer.overrides:
+            stream.log(f"{base_visualizer_path}/{visualizer.id}",
+                       VisualizerInstruction(visualizer.visualizer_type,
+                                             component_map=visualizer.mappings),
+                       visualizer.overrides)
+            return visualizer.id
+        return super()._log_visualizer_like(stream, base_visualizer_path, visualizer)
+
+
 def _view(panel: Panel, *, layout: Layout | None = None,
           data: Mapping[str, np.ndarray] | None = None, legend: bool = True,
           fixed_range: tuple[float, float] | None = None,
@@ -429,7 +456,7 @@ def _view(panel: Panel, *, layout: Layout | None = None,
         overrides[entity] = rr.SeriesLines.from_fields(
             visible_series=list(mask), aggregation_policy=panel.policy,
             names=names if len(names) == len(mask) else None)
-    return rrb.TimeSeriesView(
+    return _TimeSeriesView(
         name=panel.name, origin="/", contents=list(panel.contents),
         overrides=overrides or None,
         plot_legend=rrb.PlotLegend(corner) if legend else rrb.PlotLegend(visible=False),
