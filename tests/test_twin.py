@@ -164,5 +164,28 @@ def test_sample_time_is_mujoco_time_bit_for_bit(params, rng):
     with pytest.raises(SimulationUnstable):
         tw.step([0.0, 0.0])
     assert tw.sample()[1] == tw.data.time < snap.physics[0]
+    tw.set_state(snap)   # a failed twin steps again only from a state set anew
     run(5)
 
+
+
+@pytest.mark.parametrize("preset", ["paper", "quanser-aero"])
+def test_a_blown_up_twin_keeps_raising_until_it_is_reset(preset) -> None:
+    """MuJoCo resets its data on a bad value and counts a repeated warning as 1 again: a
+    second blow-up went unreported, and the twin stepped on from zero as if nothing had
+    happened. The failure is latched until reset() or set_state()."""
+    tw = Twin(preset)
+    tw.reset()
+    for _ in range(3):
+        tw.data.qvel[0] = np.inf
+        with pytest.raises(SimulationUnstable, match="BADQVEL"):
+            tw.step([0.5, 0.5])
+    with pytest.raises(SimulationUnstable, match="not reset since"):
+        tw.step([0.5, 0.5])            # nothing bad this step: still the latched failure
+    tw.reset()
+    before = tw.data.time
+    tw.step([0.5, 0.5])
+    assert tw.data.time > before and np.isfinite(tw.state).all()
+    tw.data.qvel[0] = np.inf           # and a new blow-up after the reset is seen
+    with pytest.raises(SimulationUnstable, match="BADQVEL"):
+        tw.step([0.5, 0.5])

@@ -147,6 +147,9 @@ class Twin:
         #: the encoders' last report (theta, psi, theta_dot, psi_dot), rad and rad/s
         self._measured = (0.0, 0.0, 0.0, 0.0)
         self._remember_warnings([0] * len(self._warn_number))
+        #: the failure a step raised, latched until reset() or set_state() (MuJoCo resets
+        #: its data on a bad value: stepping on would silently restart the rig from zero)
+        self._unstable: str | None = None
         #: what every step uses, fixed at construction and unpacked once per step
         self._plan = (self.model, d, self._qpos_mv, self._qvel_mv, self._ctrl_mv, idx.servo,
                       idx.motor, self._follower_at, self._air_idx, self._vlim, range(n), dt)
@@ -204,6 +207,7 @@ class Twin:
         self._steps = 0
         mujoco.mj_forward(self.model, d)
         self._time = d.time
+        self._unstable = None
         self._remember_warnings(self._warn_number.tolist())
         x = self.state
         theta, psi, theta_dot, psi_dot = x.tolist()
@@ -315,6 +319,7 @@ class Twin:
         self._time = self.data.time
         self._tau, self._u_d, self._steps = state.tau, state.u_d, state.steps
         self._measured = tuple(float(v) for v in state.measured_angles + state.measured_rates)
+        self._unstable = None
         self._remember_warnings(self._warn_number.tolist())
 
     # ------------------------------------------------------------------ accessors
@@ -404,6 +409,9 @@ class Twin:
 
     def _check(self) -> None:
         self._time = self.data.time   # MuJoCo resets the data on a bad state or acceleration
+        if self._unstable is not None:
+            raise SimulationUnstable(f"{self._unstable}, and the twin was not reset since "
+                                     "(reset() or set_state())")
         counts = self._warn_number.tolist()
         if counts != self._warning_counts:
             old = self._warning_counts
@@ -411,8 +419,18 @@ class Twin:
             self._remember_warnings(counts)
             if new:
                 names = [mujoco.mjtWarning(i).name for i in new]
-                raise SimulationUnstable(
-                    f"MuJoCo warning(s) {names} at t={self.data.time:.6f} s")
+                self._fail(f"MuJoCo warning(s) {names} at t={self.data.time:.6f} s")
         # A NaN/Inf anywhere makes the sum non-finite (MuJoCo also warns on bad qpos/qvel).
         if not math.isfinite(sum(self._qpos_mv) + sum(self._qvel_mv)):
-            raise SimulationUnstable(f"non-finite state at t={self.data.time:.6f} s")
+            self._fail(f"non-finite state at t={self.data.time:.6f} s")
+
+    def _fail(self, message: str) -> None:
+        """Latch ``message`` and raise it: every later step raises until reset() or
+        set_state(). MuJoCo has reset its data, and it counts a repeated warning as 1 again
+        after its reset, so the counters alone would miss a second blow-up; a seen copy no
+        counter can equal sends every later step through :meth:`_check` (no cost per step
+        before a failure)."""
+        self._unstable = message
+        self._warn_seen = memoryview(np.full(len(self._warn_number), -1,
+                                             dtype=self._warn_number.dtype))
+        raise SimulationUnstable(message)
