@@ -856,11 +856,10 @@ NOTES = [
     "frames and `Envelope.violation`'s, two `tolist`s, the copy of the command (the layer's "
     "own array: a backend may keep it), the three flags in the backend's dict, four chained "
     "float comparisons each for the envelope and the limits (bounds clipped to the finite "
-    "floats, so they refuse NaN and inf too) and one for the watchdog's deadline. The three "
-    "`StateSample` attribute loads of `SafeRig.read` cost about 290 instructions each, not "
-    "about 30: the sample's `__dict__`, filled through `self.__dict__`, is a split dict, on "
-    "which CPython 3.11's specialised attribute load deoptimises every time (every sample "
-    "attribute in the loop and the run log pays it, about 13 a step). In `tools/bench.py "
+    "floats, so they refuse NaN and inf too) and one for the watchdog's deadline. "
+    "`StateSample` is a slotted dataclass since a87deaa: its attribute loads (about 13 a "
+    "step) cost about 30 instructions each, not the 290 of the split `__dict__` on which "
+    "CPython 3.11's specialised load deoptimised. In `tools/bench.py "
     "--sections a` (40 rounds), before and after interleaved at load 18-45 (2026-12-21 "
     "01:12-01:14): +11.6 %, +11.7 % on ae8cd43; +7.1 %, +7.9 % after (spreads 0.6-1.0 %).",
     "- The closed-loop figures include the bench's own window clock (a sink called every step, "
@@ -886,10 +885,13 @@ NOTES = [
     "adds the law's arithmetic over 1024 rigs, one `Batch.step` call per control step with the "
     "gear copy, and the sweep's envelope, clamp and metrics. The loop is what `heli2dof sweep` "
     "runs per batch (its rigs' models are built before it, and are not in the figure). Of the "
-    "loop, ANNIBOCC's batched kernel (one thread, 150 RBF nodes per rig) costs about as much "
-    "per rig-step as the calling thread's share of the physics (cProfile, 1024 rigs: 0.33 s "
-    "of 200 steps against 0.45 s in `Batch.step`), the rest of the sweep's step about a "
-    "tenth: the law bounds this ratio near 1/2.",
+    "loop, ANNIBOCC's batched kernel (150 RBF nodes per rig) cost about as much per rig-step "
+    "on one thread as the calling thread's share of the physics, which bounded this ratio "
+    "near 1/2; the sweep now runs it on its batch's threads (`BatchANNIBOCC(nthread=)`, "
+    "a2687a1: the calling thread's share of the law 1.8-1.9 -> 1.0-1.1 us per rig-step, the "
+    "process CPU unchanged), so the process-CPU ratio printed beside it is the one that "
+    "counts every thread of both. The `run_batch_closed_loop` row builds its law on one "
+    "thread.",
     "",
 ]
 
