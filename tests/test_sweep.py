@@ -260,6 +260,8 @@ def test_each_distinct_sweep_gets_its_own_default_folder_and_finds_it_again() ->
         return sweep.default_out(parser.parse_args(["sweep", "--controller", "pid", *extra]))
 
     assert str(out()) == "sweeps/pid-paper-n1000-seed0"
+    # -n, as the README's and the bench's rows spell it (it was refused: only --n existed)
+    assert out("-n", "8") == out("--n", "8") and str(out("-n", "8")).endswith("-n8-seed0")
     assert out("--perturb", "0.2") == out()                    # a default, spelled out
     assert str(out("--gain-set", "paper-tuned")) == "sweeps/pid-paper-paper-tuned-n1000-seed0"
     others = {out("--perturb", "0.1"), out("--gain", "kp=1,1"), out("--duration", "5"),

@@ -72,7 +72,7 @@ def add_spread_arguments(p: argparse.ArgumentParser) -> None:
                    help="initial pitch and yaw drawn within ±RAD (default 0)")
     p.add_argument("--noise", type=float, default=0.0, metavar="RAD",
                    help="encoder-angle noise standard deviation, rad (default 0)")
-    p.add_argument("--n", type=int, default=1000, help="number of runs (default 1000)")
+    p.add_argument("-n", "--n", type=int, default=1000, help="number of runs (default 1000)")
     p.add_argument("--duration", type=float, default=PAPER_DURATION_S, metavar="S",
                    help=f"length of each run, s (default {PAPER_DURATION_S:g})")
     p.add_argument("--reference", choices=REFERENCE_NAMES, default="paper",
