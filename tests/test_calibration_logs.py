@@ -151,3 +151,32 @@ def test_a_declared_yaw_may_turn_more_than_five_times(tmp_path) -> None:
     with pytest.raises(LogError, match="in the declared unit"):
         read_log(path, PRESETS["paper"], columns=parse_columns(
             "time=time,Vy=yaw_voltage,theta=yaw_angle:rad,psi=pitch_angle:rad"))
+
+
+def test_a_rotor_speed_in_rpm_is_refused_unless_declared(tmp_path) -> None:
+    """An AERO 2 export's tachometer in rpm was read as rad/s without a word (unit D's 4 V
+    log: motor speed fit -1914.6 %, and in a fit the wrong speed enters the residual)."""
+    path = tmp_path / "rpm.csv"
+    time_s = np.arange(0.0, 5.0, 0.002)
+    rad_s = 108.0 * (1.0 - np.exp(-time_s / 0.17))          # unit D's 8 V step speed
+    np.savetxt(path, np.c_[time_s, np.full_like(time_s, 8.0), 0.1 * rad_s / 108.0,
+                           rad_s * 60.0 / (2.0 * math.pi), rad_s],
+               delimiter=",", comments="", header="time,Vp,pitch,speed_rpm,speed_rad_s")
+    base = PRESETS["quanser-aero2"]
+    cols = "time=time,Vp=Vp,theta=pitch"
+    with pytest.raises(LogError, match=r"looks like rpm; declare the unit \(--columns "
+                                       r"wp=COLUMN:rpm\)"):
+        read_log(path, base, columns=parse_columns(cols + ",wp=speed_rpm"), lock="yaw")
+    lg = read_log(path, base, columns=parse_columns(cols + ",wp=speed_rpm:rpm"), lock="yaw")
+    ok = read_log(path, base, columns=parse_columns(cols + ",wp=speed_rad_s"), lock="yaw")
+    assert lg.w[:, 0] == pytest.approx(ok.w[:, 0])
+
+
+def test_a_row_of_units_under_the_header_is_named(tmp_path) -> None:
+    """Lab exports put units under the header ('s,V,deg'): the error said only that 's' is
+    not a number."""
+    path = tmp_path / "units.csv"
+    rows = "\n".join(f"{k * 0.002:.3f},0,{0.01 * math.sin(k * 0.002):.6f}" for k in range(2500))
+    path.write_text("t,Vp,pitch\ns,V,deg\n" + rows + "\n")
+    with pytest.raises(LogError, match="row 2 looks like a row of units: delete it"):
+        read_log(path, PRESETS["paper"], columns=parse_columns("time=t,Vp=Vp,theta=pitch:deg"))

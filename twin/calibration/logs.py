@@ -43,6 +43,9 @@ DEGREES_PITCH_RAD = math.pi / 2
 #: A yaw angle beyond this (rad, five turns) is taken for degrees, unless its unit is declared
 #: (``psi=COLUMN:rad``: the AERO's slip ring lets yaw turn any number of times).
 DEGREES_YAW_RAD = 10 * math.pi
+#: An undeclared rotor speed beyond this many times the motor's no-load speed at its voltage
+#: limit (V_max / Ke, rad/s) is taken for rpm (2 pi / 60 rad/s): rad/s cannot get there.
+RPM_FACTOR = 1.5
 #: Relative spread of the sample interval beyond which time is "not evenly spaced".
 SPACING_TOLERANCE = 0.5
 #: Window of the local cubic fit that estimates a cut log's initial rates, s.
@@ -314,6 +317,25 @@ def _check(path: Path, names: dict[str, str], t: np.ndarray, u: np.ndarray, y: n
             raise LogError(f"{path}: column '{names[role]}' ({role}) reaches {peak:.4g} V, "
                            f"beyond the base's limit of {vmax:g} V (wrong --params, or the "
                            "voltage is scaled)")
+    _check_speed_unit(path, names, w, base, declared)
+
+
+def _check_speed_unit(path: Path, names: dict[str, str], w: np.ndarray, base: HeliParams,
+                      declared: frozenset[str]) -> None:
+    """Refuse an undeclared rotor speed (rad/s) faster than its motor can turn: rpm."""
+    emfs = (base.motor_emf_pitch, base.motor_emf_yaw)
+    for i, role in enumerate(("wp", "wy")):
+        vmax, ke = float(base.voltage_limits[i]), float(emfs[i])
+        if role not in names or role in declared or not (ke > 0 and math.isfinite(vmax)):
+            continue
+        limit = RPM_FACTOR * vmax / ke
+        peak = float(np.max(np.abs(w[:, i])))
+        if peak > limit:
+            raise LogError(f"{path}: column '{names[role]}' ({role}) reaches {peak:.4g}, "
+                           f"beyond {limit:.4g} rad/s ({RPM_FACTOR:g} x the motor's no-load "
+                           f"speed at {vmax:g} V, V / Ke): it looks like rpm; declare the "
+                           f"unit (--columns {role}=COLUMN:rpm), or {role}=COLUMN:rad/s if "
+                           "it is rad/s")
 
 
 def _check_offsets(path: Path, cols: dict[str, np.ndarray], specs: dict[str, Column]) -> None:
@@ -375,6 +397,15 @@ def _assemble(path: Path, cols: dict[str, np.ndarray], names: dict[str, str],
                          np.zeros(2) if rate0 is None else rate0, quantum, w)
 
 
+def _is_number(cell: str) -> bool:
+    """Whether a CSV cell reads as a float."""
+    try:
+        float(cell)
+    except ValueError:
+        return False
+    return True
+
+
 def _read_csv(path: Path, names: dict[str, str]) -> dict[str, np.ndarray]:
     import gzip
 
@@ -400,8 +431,11 @@ def _read_csv(path: Path, names: dict[str, str]) -> dict[str, np.ndarray]:
                 values[i] = float(row[j])
             except (ValueError, IndexError):
                 cell = row[j] if j < len(row) else "<missing>"
+                hint = ("; row 2 looks like a row of units: delete it, and declare each "
+                        "column's unit in --columns (for example theta=COLUMN:deg)"
+                        if i == 0 and not any(_is_number(c) for c in row) else "")
                 raise LogError(f"{path}: column '{name}' row {i + 2}: {cell!r} is not a "
-                               "number") from None
+                               f"number{hint}") from None
         out[role] = values
     return out
 
