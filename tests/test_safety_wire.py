@@ -260,6 +260,11 @@ def test_the_host_names_the_rigs_refusal_of_a_bad_command() -> None:
             controls = [1.5, *controls[1:]]
             return super().hil_actuator_controls(time_usec, controls, mode, flags)
 
+        def command(self, time_usec, flags, controls, nonce, mode):
+            # the host's hot path frames its command here (5cec279), not through
+            # hil_actuator_controls: forge it in both
+            return super().command(time_usec, flags, (1.5, *controls[1:]), nonce, mode)
+
     plant = load_params("quanser-heli")
     with serve_in_thread(plant, lockstep=True) as server:
         host = MavlinkRig(f"udpout:127.0.0.1:{server.address[1]}", plant)
