@@ -145,6 +145,9 @@ GOAL_HELP_S = 0.5        # heli2dof --help <= 0.5 s
 GOAL_CALIBRATE_PHYSICAL_S = 120.0  # ... of a 35 s, 500 Hz 2-DOF log, physical base <= 120 s
 #: The physical preset of issue 19 (its row is left out while it does not exist).
 PHYSICAL = "quanser-aero"
+#: The hidden rig the physical calibrate row's 2-DOF log is written from (tools/aero_2dof_csv.py):
+#: unit F's file as published until 2026-12-21, kept as the row's fixed workload.
+PHYSICAL_LOG_SOURCE = ROOT / "docs" / "calibration" / "quanser-aero-unitF-equaldrag.toml"
 
 
 # ---------------------------------------------------------------------- statistics
@@ -810,7 +813,9 @@ def _startup_section(args: argparse.Namespace, lines: list[str], goals: list[str
 def calibrate_physical_fit(seconds: float, tmp: Path) -> tuple[float, float, dict]:
     """Wall and process CPU time of ``heli2dof calibrate --params quanser-aero`` on a 2-DOF
     open-loop log of ``seconds`` at 500 Hz, both axes free (``tools/aero_2dof_csv.py``: 10 V
-    main, then 10 V tail, from the published unit-F file), and the fit percent per axis."""
+    main, then 10 V tail), and the fit percent per axis. The log is written from a fixed
+    file, ``PHYSICAL_LOG_SOURCE`` (the unit-F file the goal was first measured on), not
+    from whichever file is published: the row must time the same work in every session."""
     import json
     import subprocess
 
@@ -818,7 +823,8 @@ def calibrate_physical_fit(seconds: float, tmp: Path) -> tuple[float, float, dic
 
     csv = tmp / "aero2dof.csv"
     subprocess.run([sys.executable, str(ROOT / "tools" / "aero_2dof_csv.py"), str(csv),
-                    "--duration", str(seconds)], check=True, capture_output=True)
+                    "--duration", str(seconds), "--params", str(PHYSICAL_LOG_SOURCE)],
+                   check=True, capture_output=True)
     summary = tmp / "calibrate_physical.json"
     p0, t0 = time.process_time(), time.perf_counter()
     heli2dof(["calibrate", str(csv), "--params", PHYSICAL, "--columns",
@@ -1297,7 +1303,8 @@ def _calibrate_section(args: argparse.Namespace, lines: list[str], goals: list[s
         wall, cpu, fit = calibrate_physical_fit(phys_s, Path(tmp))
     probes.append(speed_probe())
     lines += [f"`heli2dof calibrate --params {PHYSICAL}` of a 2-DOF open-loop log ({phys_s:g} s "
-              "at 500 Hz, both axes free, 10 V main then 10 V tail, `tools/aero_2dof_csv.py`), "
+              "at 500 Hz, both axes free, 10 V main then 10 V tail, `tools/aero_2dof_csv.py "
+              f"--params {PHYSICAL_LOG_SOURCE.relative_to(ROOT)}`), "
               f"one sample: {cpu:.1f} s process CPU, {wall:.1f} s wall; fit "
               f"{fit['pitch']:.1f} % pitch, {fit['yaw']:.1f} % yaw.", "",
               "Each calibration is one sample (tens of seconds to minutes): its CPU time scales "
