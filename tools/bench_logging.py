@@ -35,6 +35,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -46,9 +47,8 @@ from twin.run.loop import run_closed_loop
 from twin.run.scenario import PAPER_DURATION_S, run_metadata
 
 
-def one_run(duration: float, rrd: Path | None, seed: int = 0) -> tuple[float, float]:
-    """Wall and process CPU time (s) of one paper closed loop, recording to ``rrd`` when
-    given."""
+def _paper_run(duration: float, seed: int) -> tuple[Any, Any, Any, Any, dict]:
+    """``(plant, controller, reference, rig, meta)`` of the paper scenario on ``sim:``."""
     plant = load_params("paper")
     controller = make_controller("annibocc", plant.model(), plant.control_period,
                                  rng=np.random.default_rng(seed))
@@ -56,6 +56,13 @@ def one_run(duration: float, rrd: Path | None, seed: int = 0) -> tuple[float, fl
     rig = open_rig("sim:", params=plant, backlash=True)
     meta = run_metadata(controller=controller, plant=plant, nominal=plant, reference=reference,
                         duration=duration, rig_uri="sim:", backlash=True, seed=seed)
+    return plant, controller, reference, rig, meta
+
+
+def one_run(duration: float, rrd: Path | None, seed: int = 0) -> tuple[float, float]:
+    """Wall and process CPU time (s) of one paper closed loop, recording to ``rrd`` when
+    given."""
+    plant, controller, reference, rig, meta = _paper_run(duration, seed)
     c0 = time.process_time()
     t0 = time.perf_counter()
     sink = None if rrd is None else recorder_for_cli(rrd_path=rrd, model_params=plant)
@@ -82,13 +89,7 @@ class _Capture:
 
 def _captured(duration: float, seed: int = 0) -> tuple[object, _Capture]:
     """The paper scenario run once, its log kept for :func:`record_phases`."""
-    plant = load_params("paper")
-    controller = make_controller("annibocc", plant.model(), plant.control_period,
-                                 rng=np.random.default_rng(seed))
-    reference = make_reference("paper")
-    rig = open_rig("sim:", params=plant, backlash=True)
-    meta = run_metadata(controller=controller, plant=plant, nominal=plant, reference=reference,
-                        duration=duration, rig_uri="sim:", backlash=True, seed=seed)
+    plant, controller, reference, rig, meta = _paper_run(duration, seed)
     cap = _Capture()
     run_closed_loop(controller, rig, reference, duration, sink=cap, meta=meta)
     return plant, cap
