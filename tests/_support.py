@@ -30,3 +30,19 @@ def load_tool(name: str) -> ModuleType:
     sys.modules[f"tools_{name}"] = mod      # dataclasses look their module up here
     spec.loader.exec_module(mod)
     return mod
+
+
+def step_batch_and_twins(batch, twins, u) -> None:
+    """Step ``batch`` and the single ``twins`` (one per rig) through the commands ``u``
+    (steps, rigs, 2), then hold that every rig's state, encoder report and rotor speeds
+    are the single twin's bit for bit."""
+    import numpy as np
+
+    for k in range(len(u)):
+        batch.step(u[k])
+        for i, tw in enumerate(twins):
+            tw.step(u[k, i])
+    for i, tw in enumerate(twins):
+        assert np.array_equal(batch.state[i], tw.state)
+        assert np.array_equal(batch.measured[i], tw.measured)
+        assert np.array_equal(batch.rotor_speed[i], tw.rotor_speed)

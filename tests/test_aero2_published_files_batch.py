@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from _support import step_batch_and_twins
 
 from twin.plant.batch import BatchTwin
 from twin.plant.params import load_params
@@ -26,12 +27,5 @@ def test_a_published_file_batched_equals_single_twins(name) -> None:
     single = [Twin(q) for q in rigs]
     rng = np.random.default_rng(19)
     u = rng.uniform(-24.0, 24.0, (6, 2, 2)).repeat(50, axis=0)   # held 0.1 s, both ways
-    for k in range(len(u)):
-        batch.step(u[k])
-        for i, tw in enumerate(single):
-            tw.step(u[k, i])
-    for i, tw in enumerate(single):
-        assert np.array_equal(batch.state[i], tw.state)
-        assert np.array_equal(batch.measured[i], tw.measured)
-        assert np.array_equal(batch.rotor_speed[i], tw.rotor_speed)
+    step_batch_and_twins(batch, single, u)
     assert not np.array_equal(batch.state[0], batch.state[1])     # the two rigs differ

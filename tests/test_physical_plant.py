@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from _support import step_batch_and_twins
 
 from twin import Twin
 from twin.plant.batch import BatchTwin
@@ -209,14 +210,7 @@ def test_batched_physical_rigs_equal_single_twins_bit_for_bit(rng) -> None:
     batch = BatchTwin(rigs, nthread=2)
     single = [Twin(p) for p in rigs]
     u = rng.uniform(-20.0, 20.0, (300, 3, 2))
-    for k in range(300):
-        batch.step(u[k])
-        for i, tw in enumerate(single):
-            tw.step(u[k, i])
-    for i, tw in enumerate(single):
-        assert np.array_equal(batch.state[i], tw.state)
-        assert np.array_equal(batch.measured[i], tw.measured)
-        assert np.array_equal(batch.rotor_speed[i], tw.rotor_speed)
+    step_batch_and_twins(batch, single, u)
     sel = np.array([0, 2], dtype=np.int32)       # the stepping of some rigs only
     for k in range(50):
         batch.step(u[k], ids=sel)
