@@ -17,13 +17,14 @@ from _support import wait_until
 
 from twin.hal.loopback import serve_in_process, serve_in_thread
 from twin.hal.mavlink.link import MavConnection, mavlink2
-from twin.hal.mavlink.profile import ACTIVE_ARMED, STOP_CAUSES, STOP_MASK, STOP_SHIFT
+from twin.hal.mavlink.profile import ACTIVE_ARMED, DENY_IN_USE, STOP_CAUSES, STOP_MASK, STOP_SHIFT
 from twin.hal.mavlink.server import RigServer
 from twin.plant.params import load_params
 
 pytestmark = pytest.mark.network
 
 ACCEPTED = mavlink2.MAV_RESULT_ACCEPTED
+DENIED = mavlink2.MAV_RESULT_DENIED
 OWNER_LOST = next(code for code, name in STOP_CAUSES.items() if name == "owner-lost")
 
 
@@ -31,30 +32,51 @@ def _tcp(port: int) -> MavConnection:
     return MavConnection(f"tcp:127.0.0.1:{port}", system_id=255, component_id=190)
 
 
+def _arm_until_accepted(c: MavConnection, nonce: int, seen: list) -> tuple[int, int]:
+    """Arm ``c`` again at once on every refusal (event-driven: each resend follows the
+    rig's answer, no sleep) until accepted; (ACCEPTED, arms sent), or the last result once
+    a generous deadline passed (the machines are shared and loaded)."""
+    t_end = time.monotonic() + 30.0
+    sent = 0
+    result = None
+    while time.monotonic() < t_end:
+        sent += 1
+        result, _ = arm(c, nonce=nonce, seen=seen)
+        if result == ACCEPTED:
+            break
+    return result, sent
+
+
 @pytest.mark.parametrize("mode", [("--lockstep",), ()], ids=["lockstep", "real-time"])
-def test_tcp_owner_close_ends_the_session_and_the_next_host_is_accepted_at_once(
+def test_tcp_owner_close_ends_the_session_and_the_next_host_is_accepted_within_100_ms(
         tmp_path, mode) -> None:
     # the session outlived its owner's TCP connection: a second host was refused for 5 s
-    # (real time) to 11 s (lockstep) and accepted only through "owner lost"
+    # (real time) to 11 s (lockstep) and accepted only through "owner lost". The hand-over
+    # is timed on the rig's own clock (rig --stats: the stop's wall_s, the arm's
+    # armed_wall_s), from the close being seen to the next host's acceptance, so that the
+    # test process's own scheduling before the close cannot count
     stats = tmp_path / "stats.json"
     with serve_in_process(*mode, "--stats", str(stats), listen="tcp:127.0.0.1:0") as rig:
-        owner = _tcp(rig.port)
+        owner, second = _tcp(rig.port), _tcp(rig.port)
         assert arm(owner)[0] == ACCEPTED
         owner.send_raw(controls_frame(owner, (0.2, 0.1), flags=1 if mode else 0))
-        time.sleep(0.02)
-        owner.close()            # a host killed mid-run: no disarm, the kernel closes it
-        second = _tcp(rig.port)
         seen: list = []
-        # at once: its first arm is accepted (a session that outlived the closed connection
-        # refuses it, DENIED in use, until the owner-loss time; no retry here)
-        result, _ = arm(second, nonce=NONCE + 1, seen=seen)
+        # the next host is connected and refused while the owner holds the rig
+        assert arm(second, nonce=NONCE + 1, seen=seen) == (DENIED, DENY_IN_USE)
+        owner.close()            # a host killed mid-run: no disarm, the kernel closes it
+        result, sent = _arm_until_accepted(second, NONCE + 1, seen)
         second.close()
         rig.finish()
     texts = [m.text for m in seen if m.get_type() == "STATUSTEXT"]
-    assert result == ACCEPTED, (result, texts, rig.stderr_tail)
+    assert result == ACCEPTED, (result, sent, texts, rig.stderr_tail)
     report = json.loads(stats.read_text())
-    causes = [s["cause"] for s in report["stops"]]   # real time: the watchdog may come first
-    assert "owner-lost" in causes, (causes, rig.stderr_tail)
+    # the owner's close first (then the second host's close or the rig's shutdown; in
+    # real time a watchdog trip may come before it)
+    lost = [s for s in report["stops"] if s["cause"] == "owner-lost"]
+    assert lost, (report["stops"], rig.stderr_tail)
+    assert len(report["armed_wall_s"]) == 2, report["armed_wall_s"]
+    handover = report["armed_wall_s"][1] - lost[0]["wall_s"]
+    assert 0.0 <= handover < 0.1, (handover, sent, texts)
 
 
 def _until(c: MavConnection, pred, timeout: float) -> list:

@@ -124,6 +124,7 @@ class SessionKeeping:
             self.watchdog.disarm()
         self._owner_heartbeat = now
         self._armed_wall = now
+        self.stats.armed_wall_s.append(now)
         self._former = None
         self._frozen = None
         self.sensor_fault = False
@@ -148,7 +149,8 @@ class SessionKeeping:
             self.twin.disarm()   # a real rig's motors go off now, not at its watchdog
         self.stop_cause = cause
         self._former = (s.addr, now)
-        self.stats.stops.append({"cause": cause, "run_time_s": self.run_time(now)})
+        self.stats.stops.append({"cause": cause, "run_time_s": self.run_time(now),
+                                 "wall_s": now})
         if cause == "disarm":
             log.info("disarmed by its owner")
         else:

@@ -51,6 +51,7 @@ import math
 import struct
 import threading
 import time
+from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -112,6 +113,8 @@ __all__ = ["RigServer", "ServerStats"]
 log = logging.getLogger(__name__)
 
 _MAX_REASONS = 64
+#: sessions whose opening time the stats keep (the newest)
+_MAX_ARMS_KEPT = 1024
 _EXACT_NAME = EXACT_STATE_NAME.encode()
 _SLIM_NAME = SLIM_STATE_NAME.encode()
 #: the one-frame sample's tail after the 39 exact floats: active's halves (and rotors)
@@ -150,7 +153,11 @@ class ServerStats:
     refused: dict[str, int] = field(default_factory=dict)   #: refusals of non-owners
     clamped: int = 0
     watchdog_trips: list[dict[str, float]] = field(default_factory=list)
-    stops: list[dict[str, Any]] = field(default_factory=list)  #: cause, run time
+    #: cause, run time, and the rig's clock at the stop (``wall_s``: ``perf_counter`` s)
+    stops: list[dict[str, Any]] = field(default_factory=list)
+    #: the rig's clock (``perf_counter`` s) at each session opened (an accepted new arm),
+    #: the newest :data:`_MAX_ARMS_KEPT`: with the stops' ``wall_s``, a hand-over's time
+    armed_wall_s: deque[float] = field(default_factory=lambda: deque(maxlen=_MAX_ARMS_KEPT))
     faults: list[str] = field(default_factory=list)          #: injected faults that fired
     #: actuator messages of the session owner with its nonce (however many others flood)
     owner_commands: int = 0
@@ -399,7 +406,8 @@ class RigServer(SessionKeeping, Beacons, SensorFaultInjection, ProfileStatement)
                "clamped": st.clamped, "owner_commands": st.owner_commands,
                "watchdog_trips": [{"command_age_s": w["command_age_s"],
                                    "due_age_s": w["due_age_s"]} for w in st.watchdog_trips],
-               "stops": list(st.stops), "faults": list(st.faults), **self.conn.stats.as_dict()}
+               "stops": list(st.stops), "armed_wall_s": list(st.armed_wall_s),
+               "faults": list(st.faults), **self.conn.stats.as_dict()}
         if not self.lockstep:
             out["timing"] = st.timing()
             out["watchdog_thread"] = self.watchdog.rt_status
@@ -691,7 +699,8 @@ class RigServer(SessionKeeping, Beacons, SensorFaultInjection, ProfileStatement)
         due = self.watchdog.lead if self.watchdog is not None else self.watchdog_s - self.period
         self.stats.watchdog_trips.append({"wall_s": when, "command_age_s": age,
                                           "due_age_s": due})
-        self.stats.stops.append({"cause": "watchdog", "run_time_s": self.run_time(when)})
+        self.stats.stops.append({"cause": "watchdog", "run_time_s": self.run_time(when),
+                                 "wall_s": when})
         log.warning("rig watchdog: no actuator message for %.1f ms; outputs zeroed and "
                     "latched until re-arm", 1e3 * age)
         if self.session is not None:
