@@ -42,6 +42,10 @@ A single-log fit takes 2-4 min on the shared 2-core machine (the closed-loop log
 about 9 min, 170 s CPU), a three-log ``loo-*`` fit about 16 min (load 7-12); ``none``
 takes under a minute. The default set takes about 8 min.
 
+``python tools/heldout.py judged ...`` is the other check: synthetic logs of the judged kind
+(2-DOF open loop, both rotors driven) written from plausible unit F files and fitted from
+the preset with the README's command (``tools/heldout_judged.py``).
+
 Usage::
 
     python tools/heldout.py [--params docs/calibration/quanser-aero-unitF.toml]
@@ -251,6 +255,12 @@ def variant_column(variant: str, params: Path, data: Path, work: Path, *, holdou
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if argv[:1] == ["judged"]:      # the judged kind, synthetic (tools/heldout_judged.py)
+        sys.path.insert(0, str(Path(__file__).resolve().parent))
+        import heldout_judged
+
+        return heldout_judged.main(argv[1:])
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--params", type=Path, default=PUBLISHED,
