@@ -179,6 +179,44 @@ def test_an_unstable_rig_is_named_and_the_others_step_on() -> None:
             np.testing.assert_array_equal(bt.state[i], tw.state)
 
 
+@pytest.mark.parametrize("preset", ["paper", "quanser-aero"])
+def test_a_blown_up_rig_stays_failed_until_that_rig_is_reset(preset: str) -> None:
+    """MuJoCo resets a rig's data on a bad value and counts a repeated warning as 1 again:
+    a second blow-up of the same rig went unreported and the rig stepped on from zero. The
+    failure is latched per rig (as Twin's), the rig is not stepped while it is, and the
+    other rigs step on as single twins until ``reset(ids=...)`` sets it anew."""
+    from twin.plant.batch import BatchUnstable
+
+    u = np.full((3, 2), 0.5)
+    with BatchTwin(preset, 3, nthread=0) as bt:
+        bt.reset()
+        tw = Twin(preset)
+        tw.reset()
+        qvel = bt._batch.bind("qvel")
+        for k in range(4):
+            if k < 2:
+                qvel[1, 0] = np.inf                 # rig 1 blows up, twice in a row
+            with pytest.raises(BatchUnstable, match="BADQVEL") as info:
+                bt.step(u)
+            assert info.value.rigs.tolist() == [1]
+            assert ("not reset since" in info.value.reasons[0]) == (k > 0)
+            if k == 1:
+                left = bt.state[1], bt.times[1]
+            tw.step(u[0])
+            for i in (0, 2):
+                np.testing.assert_array_equal(bt.state[i], tw.state)
+        np.testing.assert_array_equal(bt.state[1], left[0])   # not stepped on
+        assert bt.times[1] == left[1]
+        bt.step(u, ids=np.array([0, 2]))            # the others, without it: no error
+        bt.reset(ids=np.array([1]))
+        bt.step(u)
+        assert np.isfinite(bt.state).all() and bt.times[1] > 0.0
+        qvel[1, 0] = np.inf                         # a new blow-up after the reset is seen
+        with pytest.raises(BatchUnstable, match="BADQVEL") as info:
+            bt.step(u)
+        assert "not reset since" not in info.value.reasons[0]
+
+
 def test_batch_rejects_mixed_timing_and_bad_sizes() -> None:
     from twin.errors import TimingError
 

@@ -17,9 +17,13 @@ twin's do. ``mujoco.batch`` is bit-identical to a loop of single ``MjData`` at a
 count, so each rig's trajectory and reports equal a single :class:`~twin.plant.twin.Twin`
 run of its parameters bit for bit (``tests/test_batch_twin.py``).
 
-A rig whose physics fails (a MuJoCo warning, a non-finite state) is named in a
+A rig whose physics fails (a MuJoCo warning or error, a non-finite state) is named in a
 :class:`BatchUnstable` error; the other rigs have advanced normally, so a caller can drop the
-failed rigs (``step(..., ids=...)``) and go on. :func:`run_batch_closed_loop` closes the
+failed rigs (``step(..., ids=...)``) and go on. The failure is latched, as
+:class:`~twin.plant.twin.Twin` latches one: MuJoCo resets a rig's data on a bad value and counts
+a repeated warning as 1 again, so the counters alone would miss the rig's next blow-up. A
+failed rig is not stepped again, and every step that asks for it names it, until
+``reset(ids=...)`` sets it anew. :func:`run_batch_closed_loop` closes the
 loop with a vectorised controller such as :class:`controllers.BatchANNIBOCC`.
 """
 
@@ -52,9 +56,6 @@ __all__ = ["BatchTwin", "BatchUnstable", "BatchResult", "batch_threads",
 log = logging.getLogger(__name__)
 
 ParamsSpec = str | Path | HeliParams
-
-_NO_RIGS = np.zeros(0, dtype=int)
-_NO_RIGS.flags.writeable = False
 
 
 class BatchUnstable(SimulationUnstable):
@@ -240,6 +241,10 @@ class BatchTwin:
         #: (N, 4) the encoders' last report [theta, psi, theta_dot, psi_dot]
         self._measured = np.zeros((self.n_rigs, 4))
         self._warnings = np.zeros_like(b.warning[..., 1])
+        #: the failure of each failed rig, latched until that rig is reset (rig -> message)
+        self._latched: dict[int, str] = {}
+        #: the latched rigs, sorted (None while no rig has failed: the common case's test)
+        self._held: np.ndarray | None = None
         self.steps = 0
         self.reset()
 
@@ -294,6 +299,11 @@ class BatchTwin:
         b.forward(ids=None if ids is None else sel)
         self._tau[sel] = np.clip(tau0, self._vmin[sel], self._vmax[sel])
         self._warnings[sel] = b.warning[..., 1][sel]
+        if self._held is not None:      # the reset rigs are set anew: their failure is over
+            for r in sel.tolist():
+                self._latched.pop(r, None)
+            self._held = (np.array(sorted(self._latched), dtype=np.int32) if self._latched
+                          else None)
         if ids is None:
             self.steps = 0
         x = self.state
@@ -320,8 +330,10 @@ class BatchTwin:
         NonFiniteCommand
             A non-finite command among the stepped rigs (no rig is stepped).
         BatchUnstable
-            Rigs whose state went non-finite or that raised a MuJoCo warning; every other
-            rig has advanced normally.
+            Rigs whose state went non-finite or that raised a MuJoCo warning or error; every
+            other rig has advanced normally. The failure is latched: a failed rig is not
+            stepped again (its state is what MuJoCo's reset left), and it is named at every
+            step that asks for it until ``reset(ids=...)`` sets it anew.
         """
         u = np.asarray(u_d, dtype=float)
         if u.shape != (self.n_rigs, 2):
@@ -334,12 +346,16 @@ class BatchTwin:
             raise NonFiniteCommand("non-finite command u_d; state untouched")
         if sel is not None and sel.size == self.n_rigs:
             sel = None
+        asked, held = sel, self._held
+        if held is not None:     # latched rigs stay where their failure left them
+            want = np.arange(self.n_rigs, dtype=np.int32) if sel is None else sel
+            sel = want[~np.isin(want, held)]
         if sel is None:
             self._advance_all(u)
         elif sel.size:
             self._advance_some(u, sel)
         self.steps += 1
-        failed, reasons = self._failures(sel)
+        self._failures(sel)
         x = self.state
         if self._quantised:
             rows = slice(None) if sel is None else sel
@@ -348,9 +364,27 @@ class BatchTwin:
                                         self._res[rows], self._rate_gain[rows],
                                         self.control_period)
             self._measured[rows] = np.concatenate((angles, rates), axis=1)
-        if failed.size:
-            raise BatchUnstable(failed, reasons)
+        if self._held is not None:
+            self._raise_latched(asked, held)
         return x
+
+    def _raise_latched(self, want: np.ndarray | None, before: np.ndarray | None) -> None:
+        """Raise :class:`BatchUnstable` for the latched rigs among ``want`` (None: all), if
+        any; those already latched before this step (``before``) say so."""
+        held = self._held if want is None else self._held[np.isin(self._held, want)]
+        if not held.size:
+            return
+        old = set() if before is None else set(before.tolist())
+        reasons = [self._latched[r] if r not in old else
+                   f"{self._latched[r]}, and the rig was not reset since (reset(ids=...))"
+                   for r in held.tolist()]
+        raise BatchUnstable(held, reasons)
+
+    def _latch(self, rigs: Sequence[int], reasons: Sequence[str]) -> None:
+        """Latch the failures of ``rigs`` until each is reset."""
+        for r, why in zip(rigs, reasons, strict=True):
+            self._latched.setdefault(int(r), why)
+        self._held = np.array(sorted(self._latched), dtype=np.int32)
 
     def _advance_all(self, u: np.ndarray) -> None:
         """One control period for every rig, on whole columns (no fancy indexing)."""
@@ -358,7 +392,7 @@ class BatchTwin:
         if self._servo_cols is not None:
             self._servo_cols[0][:] = u[:, 0]
             self._servo_cols[1][:] = u[:, 1]
-        for _ in range(self.n_substeps):
+        for k in range(self.n_substeps):
             for ch in (0, 1):
                 lo, hi = self._vlim_cols[ch]
                 if self._follower is not None:
@@ -372,18 +406,26 @@ class BatchTwin:
                 np.minimum(tmp, hi, out=self._motor_cols[ch])
             if self._spin_cols is not None:
                 set_air_ctrl(self.idx, self._qvel, self._ctrl)
-            self._step_batch(None)
+            live = self._step_batch(None)
+            if live is not None:    # MuJoCo rejected rigs: the rest of the period without them
+                for ch in (0, 1):
+                    self._tau[live, ch] = self._motor_cols[ch][live]
+                if k + 1 < self.n_substeps:
+                    self._advance_some(u, live, self.n_substeps - k - 1)
+                return
         for ch in (0, 1):      # tau: what the motors applied in the last substep
             self._tau[:, ch] = self._motor_cols[ch]
 
-    def _advance_some(self, u: np.ndarray, sel: np.ndarray) -> None:
-        """:meth:`_advance_all` for the rigs ``sel`` only."""
+    def _advance_some(self, u: np.ndarray, sel: np.ndarray, substeps: int | None = None
+                      ) -> None:
+        """:meth:`_advance_all` for the rigs ``sel`` only (``substeps`` physics steps, default
+        the whole period)."""
         idx, qpos, ctrl = self.idx, self._qpos, self._ctrl
         if idx.servo is not None:
             ctrl[np.ix_(sel, idx.servo)] = u[sel]
         vmin, vmax = self._vmin[sel], self._vmax[sel]
         live = sel
-        for _ in range(self.n_substeps):
+        for _ in range(self.n_substeps if substeps is None else substeps):
             if idx.drive is not None:
                 t = qpos[np.ix_(live, idx.drive)] + qpos[np.ix_(live, idx.slack)]
             else:
@@ -399,45 +441,45 @@ class BatchTwin:
             live = self._step_batch(live)
 
     def _step_batch(self, ids: np.ndarray | None) -> np.ndarray | None:
-        """One ``Batch.step``; rigs MuJoCo rejects keep their state and leave ``ids``."""
+        """One ``Batch.step``; rigs MuJoCo rejects keep their state, are latched (with the
+        error, which the next call overwrites) and leave ``ids``."""
         try:
             self._batch.step(ids)
         except mjbatch.SimulationError as exc:
             bad = np.asarray(exc.ids)
             log.warning("MuJoCo rejected %d rig(s): %s", bad.size, exc)
+            self._latch(bad.tolist(), [f"MuJoCo error: {self._batch.error(int(r))}"
+                                       for r in bad])
             base = np.arange(self.n_rigs) if ids is None else ids
             return base[~np.isin(base, bad)].astype(np.int32)
         return ids
 
-    def _failures(self, sel: np.ndarray | None) -> tuple[np.ndarray, list[str]]:
-        """Rigs (among ``sel``) with a new MuJoCo warning, a MuJoCo error or a non-finite state."""
+    def _failures(self, sel: np.ndarray | None) -> None:
+        """Latch the rigs (among ``sel``) with a new MuJoCo warning or a non-finite state
+        (:meth:`_step_batch` latches MuJoCo's errors)."""
         b = self._batch
         warn = b.warning[..., 1]           # (N, mjNWARNING) of mjWarningStat.number
         # The common case, without a per-rig mask. The velocities suffice there (as in
         # Twin.step): the rest of the state was finite before the step (checked then, or
         # MuJoCo warns at its start), and finite velocities integrate to finite positions.
-        if (sel is None and not b.status.any() and (warn == self._warnings).all()
-                and isfinite(self._qvel.sum())):
-            return _NO_RIGS, []
+        if sel is None and (warn == self._warnings).all() and isfinite(self._qvel.sum()):
+            return
         rows = slice(None) if sel is None else sel
         new = warn[rows] > self._warnings[rows]
         finite = np.isfinite(b.state[rows]).all(axis=1)
-        status = b.status[rows] != 0
-        bad_local = np.flatnonzero(new.any(axis=1) | ~finite | status)
+        bad_local = np.flatnonzero(new.any(axis=1) | ~finite)
         self._warnings[rows] = warn[rows]
         if not bad_local.size:
-            return bad_local, []
+            return
         rigs = bad_local if sel is None else sel[bad_local]
         reasons = []
         for r, local in zip(rigs, bad_local, strict=True):
             names = [mujoco.mjtWarning(i).name for i in np.flatnonzero(new[local])]
-            if status[local]:
-                reasons.append(f"MuJoCo error: {b.error(int(r))}")
-            elif names:
+            if names:
                 reasons.append(f"MuJoCo warning(s) {names} at t={self._time[r]:.6f} s")
             else:
                 reasons.append(f"non-finite state at t={self._time[r]:.6f} s")
-        return np.asarray(rigs, dtype=int), reasons
+        self._latch(rigs.tolist(), reasons)
 
     # ------------------------------------------------------------------ accessors
     @property
