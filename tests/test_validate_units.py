@@ -72,3 +72,23 @@ def test_a_reference_takes_the_angles_frame_shift(pid_table, tmp_path):
     s = json.loads(out.read_text())
     assert s["axes"]["pitch"]["angle_fit_pct"] > 99.9, s["axes"]["pitch"]
     assert math.isfinite(s["axes"]["yaw"]["angle_fit_pct"])
+
+
+def test_a_declared_yaw_reference_of_many_turns_is_taken_as_calibrate_takes_the_yaw(
+        pid_table, tmp_path, capsys):
+    """A rig on a slip ring: yaw and its reference seven turns from the twin's zero. calibrate
+    takes a declared yaw at any value; validate refused the declared reference beyond five
+    turns ("check the unit"). Declared, both are taken; undeclared, both are still refused
+    as degrees, the reference with the declaration that takes it."""
+    turned = pid_table.copy()
+    turned[:, [4, 6]] += 7 * 2 * math.pi
+    table = _write(tmp_path / "turned.csv", turned)
+    out = tmp_path / "v.json"
+    base = "time=time,Vp=Vp,Vy=Vy,theta=pitch,pitch_ref=pitch_ref,"
+    assert _validate(table, base + "psi=yaw:rad,yaw_ref=yaw_ref:rad", out) == 0
+    s = json.loads(out.read_text())
+    assert min(s["axes"][ax]["angle_fit_pct"] for ax in ("pitch", "yaw")) > 99.9, s["axes"]
+    capsys.readouterr()
+    assert _validate(table, base + "psi=yaw:rad,yaw_ref=yaw_ref", out) == 2
+    err = capsys.readouterr().err
+    assert "'yaw_ref'" in err and "yaw_ref=COLUMN:rad" in err

@@ -16,7 +16,9 @@ role                                what
 
 The references take the angles' units and frame shift (``pitch_ref=COLUMN:deg@OFFSET``,
 ``OFFSET`` in rad, as for ``theta``); an undeclared reference angle beyond its axis's range
-in rad (pi/2 in pitch, five turns in yaw) is refused as degrees.
+in rad (pi/2 in pitch, five turns in yaw) is refused as degrees. A declared yaw reference may
+turn any number of times (``yaw_ref=COLUMN:rad``: a rig on a slip ring), as calibrate takes a
+declared yaw angle.
 
 A ``.rrd`` recording of this project holds its references (``/tracking/<axis>:y_d`` and
 their derivatives) and needs no map.
@@ -131,7 +133,8 @@ _REF_LIMITS = {"pitch_ref": cal_logs.DEGREES_PITCH_RAD, "yaw_ref": cal_logs.DEGR
 def _check_reference_units(path: Path, arrays: dict[str, np.ndarray],
                            specs: dict[str, Column]) -> None:
     """Refuse a reference angle beyond its axis's range in rad, as calibrate refuses an
-    angle: a reference in degrees read as radians would run the law towards 30 rad.
+    angle: a reference in degrees read as radians would run the law towards 30 rad. As
+    calibrate's ``psi``, a yaw reference whose unit is declared may turn any number of times.
 
     Raises
     ------
@@ -145,6 +148,8 @@ def _check_reference_units(path: Path, arrays: dict[str, np.ndarray],
         if peak <= limit:
             continue
         spec = specs[role]
+        if role == "yaw_ref" and spec.unit is not None:
+            continue        # a slip ring's yaw may turn any number of times in its unit
         if spec.unit is not None:
             raise LogError(f"{path}: column '{spec.name}' ({role}) reaches {peak:.4g} rad in "
                            f"the declared unit, beyond {limit:.4g} rad: check the unit and "
@@ -152,7 +157,9 @@ def _check_reference_units(path: Path, arrays: dict[str, np.ndarray],
         raise LogError(f"{path}: column '{spec.name}' ({role}) reaches {peak:.4g}, beyond "
                        f"{limit:.4g} rad: it looks like degrees; declare the unit "
                        f"(--columns {role}=COLUMN:deg, as for the angles) or convert the log "
-                       "to radians")
+                       "to radians" + (" (a yaw reference in radians that turns more than "
+                                       "five times, on a slip ring: declare it, --columns "
+                                       "yaw_ref=COLUMN:rad)" if role == "yaw_ref" else ""))
 
 
 def _recorded_by(meta: dict) -> dict[str, str]:
