@@ -181,13 +181,31 @@ class ANNIBOCC:
         self.dt = self._law.dt
         self.gains = self._law.gains
         self.network = self._law.network
-        #: u_d of the previous step, V, shape (2,) (a view of the state)
-        self.u_prev = self._law.u_prev[0]
+        self._bind_views()
+
+    def _bind_views(self) -> None:
+        """The views of the law's state this rig reads and the compiled step writes, and no
+        compiled step yet (at construction, and after a copy or an unpickling: a pickled
+        view is a copy of its own, and the compiled overload is not picklable)."""
         law = self._law
+        #: u_d of the previous step, V, shape (2,) (a view of the state)
+        self.u_prev = law.u_prev[0]
         self._kernel_args = (law._record, law._wt[0], law._feat_t, law._s[0],
                              law.u_prev[0])
         #: the compiled step for exactly the types of these arguments (bound on first use)
         self._kernel_step: Any = None
+
+    def __getstate__(self) -> dict[str, Any]:
+        """The law without its views and compiled step (:meth:`_bind_views` makes them
+        again): ``pickle`` and ``copy.deepcopy`` work after a step."""
+        state = self.__dict__.copy()
+        for name in ("u_prev", "_kernel_args", "_kernel_step"):
+            state.pop(name, None)
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self._bind_views()
 
     @property
     def weights(self) -> np.ndarray:

@@ -181,12 +181,31 @@ class BatchANNIBOCC:
         self._feat = np.empty((nr, 2 * d + 1))       # [zeta, zeta*zeta, 1] per rig
         self._feat[:, 2 * d] = 1.0
         self._s = np.empty((nr, n))                  # S(zeta) per rig
-        self._feat3, self._s3 = self._feat[:, None, :], self._s[:, None, :]
         self._record = self.constants.record()
         self._feat_t = self.network.features_t.copy()   # writeable: one numba signature
         self.nthread = int(nthread) if self.backend == "numba" else 1
         self._bounds = _chunk_bounds(self.n_rigs, self.nthread)
-        self._pool: ThreadPoolExecutor | None = None     # made at the first threaded step
+        self._bind_views()
+
+    def _bind_views(self) -> None:
+        """The (N, 1, ...) views of the features and activations that the numpy step writes
+        through, and no thread pool yet (made at the first threaded step): at construction,
+        and after a copy or an unpickling (a pickled view is a copy of its own, a pool is
+        not picklable)."""
+        self._feat3, self._s3 = self._feat[:, None, :], self._s[:, None, :]
+        self._pool: ThreadPoolExecutor | None = None
+
+    def __getstate__(self) -> dict[str, Any]:
+        """The law without its views and threads: ``pickle`` and ``copy.deepcopy`` work
+        after a step, and the copy steps as the original does."""
+        state = self.__dict__.copy()
+        for name in ("_feat3", "_s3", "_pool"):
+            state.pop(name, None)
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self._bind_views()
 
     @property
     def weights(self) -> np.ndarray:
