@@ -143,3 +143,29 @@ def test_the_first_peak_braking_is_no_hinge_law_and_the_swing_law_replays_the_re
     before = rfs.replay(s, angle, law, 2.5)
     assert rfs.fit_percent(angle[early], after[early]) == pytest.approx(93.8, abs=0.2)
     assert rfs.fit_percent(angle[early], before[early]) < 10.0
+
+
+@pytest.mark.skipif(not DATA.is_dir(), reason="../shared/data/aero is absent")
+def test_both_beams_are_held_at_the_start_and_the_weight_is_no_rigid_point_mass() -> None:
+    """The weighted beam leaves its start 1.53 s into a constant thrust with J theta'' =
+    23 mN m while the thrust grew 0.07 mN m over the 0.3 s before: 23 mN m held it and let
+    go, a hundred times the swing's dry friction; the unweighted one leaves at 0.58 s with
+    14 mN m of which the thrust's growth gives 7. The weighted rise less the 8 V surface is
+    no sinusoid of the weight (a cos + b sin leaves 3.7 of its 4.6 mN m RMS)."""
+    p = rfs.load_params(rfs.UNIT_D)
+    kt, inertia = p.thrust_pitch * p.rotor_arm_pitch, rfs.pitch_inertia(p)
+    out = []
+    for log, first, left, jacc, grew in ((rfs.LOGS[0], 0.490, 0.58, 0.0138, 0.0068),
+                                         (rfs.LOGS[1], 1.554, 1.53, 0.0234, 0.0001)):
+        cols = rfs.read_log(DATA / log.file)
+        s = rfs.reduce_log(cols, 0.35, kt, inertia)
+        angle = cols["pitch_angle"] + s.rest
+        t1, t2 = rfs.release_time(s.t, angle)
+        assert (t1, t2) == pytest.approx((first, left), abs=0.006)
+        assert rfs.release_torque(s, angle, t2) == pytest.approx((jacc, grew), abs=0.0005)
+        out.append((log, s))
+    law8 = rfs.swing_fit(out[0][1], *rfs.LOGS[0].swing)["viscous"]
+    wd = rfs.weight_difference(law8, out[1][1])
+    assert wd["D"][0] == pytest.approx(0.0046, abs=0.0002)
+    assert wd["a cos + b sin"][2] > 0.75 * wd["D"][0]
+    assert wd["a cos + b sin + const"][1] / (0.01174 * 9.81) > 0.5  # a radius beyond the beam

@@ -332,6 +332,53 @@ def lift_off(s: Surface, law: dict) -> dict[str, float]:
             "fraction": float(s.thrust[i] / s.thrust[-1]), "G_rest": g_rest}
 
 
+def release_time(t: np.ndarray, angle: np.ndarray, span: float = 0.3) -> tuple[float, float]:
+    """The encoder's first count after the start (s), and when the beam really left: the
+    rate between successive counts (a quantum over their interval) over ``span`` s from
+    the second count, fitted by a line and taken back to zero (s)."""
+    counts = np.round((angle - angle[0]) / QUANTUM).astype(int)
+    moves = np.flatnonzero(np.diff(counts) != 0) + 1
+    first, second = t[moves[0]], t[moves[1]]
+    tm = t[moves[(t[moves] >= second) & (t[moves] <= second + span)]]
+    rate = QUANTUM / np.diff(tm)
+    slope, icpt = np.polyfit(0.5 * (tm[1:] + tm[:-1]), rate, 1)
+    return float(first), float(-icpt / slope)
+
+
+def release_torque(s: Surface, angle: np.ndarray, t_left: float,
+                   span: float = 0.3) -> tuple[float, float]:
+    """J theta'' just after the beam leaves (a parabola fitted to the encoder angle over
+    ``span`` s from ``t_left``, N m), and how much the thrust grew over the ``span`` s
+    before (N m): the net torque a hinge law would have had to hold the moment before."""
+    m = (s.t >= t_left) & (s.t <= t_left + span)
+    acc = 2.0 * np.polyfit(s.t[m] - t_left, angle[m], 2)[0]
+    before = int(np.argmin(np.abs(s.t - (t_left - span))))
+    at = int(np.argmin(np.abs(s.t - t_left)))
+    return float(s.inertia * acc), float(s.thrust[at] - s.thrust[before])
+
+
+def weight_difference(law8: dict, s4: Surface, span: tuple[float, float] = (2.0, 6.5),
+                      band: tuple[float, float] = (-0.84, -0.03)) -> dict[str, tuple]:
+    """The weighted beam's rise against the unweighted surface plus a rigid point weight.
+    Along the 4 V rise in ``band`` (rad from level, where the 8 V surface is measured), R
+    low-passed over 0.85 s (its 2-3 Hz ripple out) less the 8 V swing's viscous term, minus
+    the 8 V line (its knots' straight-line fit, extended): D(theta). A rigid weight gives
+    D = a cos(theta) + b sin(theta), plus a constant if kT is off (thrusts differ). Each
+    entry: (coefficients N m, amplitude N m, residual RMS N m); D's own RMS under 'D'."""
+    h = float(np.median(np.diff(s4.t)))
+    low = savgol_filter(s4.r, int(round(0.85 / h)) | 1, 1)
+    m = ((s4.t > span[0]) & (s4.t < span[1]) & (s4.theta > band[0]) & (s4.theta < band[1]))
+    th = s4.theta[m]
+    line = np.polyfit(law8["knots"], law8["G"], 1)
+    d = low[m] - law8["coef"][0] * s4.rate[m] - np.polyval(line, th)
+    out = {"D": (float(d.std()),)}
+    for name, cols in (("a cos + b sin", [np.cos(th), np.sin(th)]),
+                       ("a cos + b sin + const", [np.cos(th), np.sin(th), np.ones_like(th)])):
+        c, _, rms = lstsq_se(np.column_stack(cols), d)
+        out[name] = (c, float(np.hypot(c[0], c[1])), rms)
+    return out
+
+
 def _mn(x: float) -> str:
     return f"{1e3 * x:8.2f}"
 
@@ -368,7 +415,13 @@ def print_log(log: Log, s: Surface, angle: np.ndarray) -> dict:
         k, e, v = mem[name]
         print(f"  {name:5s} {k:.4f} +- {e:.4f} N m/rad (rate RMS {v:.3f} rad/s)")
     lo = lift_off(s, f)
-    print(f"\nlift-off at {lo['t']:.2f} s: thrust {_mn(lo['thrust']).strip()} mN m"
+    first, left = release_time(s.t, angle)
+    print(f"\nthe encoder's first count at {first:.3f} s; the beam's rate, taken back to zero,"
+          f" leaves at {left:.2f} s (calibrate --start)")
+    jacc, grew = release_torque(s, angle, left)
+    print(f"  J theta'' over the next 0.3 s {_mn(jacc).strip()} mN m; the thrust grew"
+          f" {_mn(grew).strip()} mN m over the 0.3 s before")
+    print(f"lift-off at {lo['t']:.2f} s: thrust {_mn(lo['thrust']).strip()} mN m"
           f" ({100 * lo['fraction']:.0f} % of final); the swing law's G at the start pose"
           f" {_mn(lo['G_rest']).strip()} mN m")
     print("along the rise: R beyond the swing law (mN m)")
@@ -420,12 +473,19 @@ def main(argv: list[str] | None = None) -> None:
     kt_arm, inertia = p.thrust_pitch * p.rotor_arm_pitch, pitch_inertia(p)
     print(f"kT arm {kt_arm:.4e} N m s^2, J {inertia:.4f} kg m^2 ({args.params}),"
           f" window {args.window} s")
-    done = []
+    done, laws = [], []
     for log in LOGS:
         cols = read_log(args.data / log.file)
         s = reduce_log(cols, args.window, kt_arm, inertia)
-        print_log(log, s, cols["pitch_angle"] + s.rest)
+        laws.append(print_log(log, s, cols["pitch_angle"] + s.rest)["fit"]["viscous"])
         done.append((log, s))
+    wd = weight_difference(laws[0], done[1][1])
+    print("\nthe 4 V rise less the 8 V surface, -0.84..-0.03 rad (R low-passed 0.85 s):"
+          f" RMS {_mn(wd['D'][0]).strip()} mN m; a rigid 11.74 g weight gives a sinusoid")
+    for name in ("a cos + b sin", "a cos + b sin + const"):
+        c, amp, rms = wd[name]
+        print(f"  {name:22s} amplitude {_mn(amp).strip()} mN m (radius"
+              f" {amp / (0.01174 * 9.81):.3f} m), residual RMS {_mn(rms).strip()} mN m")
     if args.figure:
         figure(args.figure, done)
 
