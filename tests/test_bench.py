@@ -182,3 +182,97 @@ def test_round_minima_of_the_baseline_takes_each_round_s_samples_together():
     assert s.round_minima("bare").shape == (4, 3) and s.round_minima("x").shape == (4, 3)
     r = s.vs_base_minima("x")
     assert r.value == pytest.approx(s.min_ratio("x")) == pytest.approx(4.0)
+
+
+def test_bare_equivalents_cancel_a_machine_slowing_linearly_through_a_calibration():
+    # a calibration of 4 spans of known work (bare steps) while the machine's per-step cost
+    # moves linearly within each span (3 us, up to 4.5 us and back): each span's CPU is its
+    # work at the mean speed over it
+    work = np.array([2e6, 5e6, 1e6, 4e6])
+    costs = np.array([3.0, 4.5, 4.5, 4.0, 3.0]) * 1e-6
+    spans = work * 0.5 * (costs[:-1] + costs[1:])
+    assert bench.bare_equivalents(costs, spans) == pytest.approx(work.sum())
+    # the same CPU over one probe before and one after (the old figure) misses the slow
+    # stretch: 30 % too much work
+    old = spans.sum() / math.sqrt(costs[0] * costs[-1])
+    assert old / work.sum() > 1.3
+    # at a constant speed: the CPU over the cost; a span of 0 adds nothing
+    assert bench.bare_equivalents([2e-6, 2e-6, 2e-6], [1.0, 0.0]) == pytest.approx(5e5)
+
+
+@pytest.mark.parametrize("costs, spans", [([1.0, 1.0], []), ([1.0], [1.0]),
+                                          ([1.0, 1.0, 1.0], [1.0]), ([1.0, 0.0], [1.0]),
+                                          ([1.0, 1.0], [-1.0]), ([1.0, math.inf], [1.0])])
+def test_bare_equivalents_refuse_unmatched_or_bad_samples(costs, spans):
+    with pytest.raises(ValueError, match="bare_equivalents"):
+        bench.bare_equivalents(costs, spans)
+
+
+def test_the_interleaved_probe_samples_around_every_simulation_call_and_changes_nothing():
+    from pathlib import Path
+
+    from twin.calibration import simulate
+    from twin.calibration.logs import ExperimentLog
+    from twin.plant.params import PRESETS
+
+    p = PRESETS["paper"]
+    n = 200
+    u = np.column_stack([np.full(n, 60.0), np.zeros(n)])
+    lg = ExperimentLog(Path("x"), np.arange(n) * p.control_period, u, np.zeros((n, 2)), "yaw")
+    sets = [p, p.replace(Kpp=0.002)]
+    plain = simulate.LogSimulator(lg).run(sets)
+    real = simulate.LogSimulator.run
+    probe = bench.InterleavedProbe(steps=100)
+    with probe.around():
+        assert simulate.LogSimulator.run is not real
+        sim = simulate.LogSimulator(lg)
+        runs = [sim.run(sets), sim.run(sets[:1])]
+    assert simulate.LogSimulator.run is real
+    assert np.array_equal(runs[0], plain) and np.array_equal(runs[1], plain[:1])
+    # one sample before, one before each call, one after: 4 samples around 3 spans
+    assert len(probe.costs) == 4 and len(probe.spans) == 3
+    assert probe.set_steps == 3 * (n - 1) * p.physics_substeps
+    assert probe.cpu > 0 and probe.work() > 0
+    assert probe.per_step() == pytest.approx(probe.work() / probe.set_steps)
+    # restored when the block raises, too
+    with pytest.raises(RuntimeError, match="boom"), bench.InterleavedProbe(100).around():
+        raise RuntimeError("boom")
+    assert simulate.LogSimulator.run is real
+
+
+def test_apart_is_the_larger_over_the_smaller_for_a_ratio_and_its_inverse():
+    assert bench.apart(1.0, 1.1) == pytest.approx(0.1) == pytest.approx(bench.apart(1.1, 1.0))
+    assert bench.apart(0.5, 0.4) == pytest.approx(bench.apart(2.0, 2.5))
+    for a, b in ((0.0, 1.0), (1.0, math.nan), (-1.0, -1.0)):
+        with pytest.raises(ValueError, match="apart"):
+            bench.apart(a, b)
+
+
+def test_repeat_table_marks_figures_apart_beyond_the_limit_and_one_sided_ones():
+    a = {"loop": 4.06, "logging": 1.36, "calibrate, CPU s": 54.0, "only A": 1.0}
+    b = {"loop": 4.08, "logging": 1.41, "calibrate, CPU s": 44.6, "only B": 2.0}
+    rows = bench.repeat_table(a, b)
+    assert rows[0].startswith("| figure | run A | run B | apart | within 10 % |")
+    by = {r.split(" | ")[0][2:]: r for r in rows[2:]}
+    assert by["loop"].endswith("| 0.5 % | yes |")
+    assert by["logging"].endswith("| 3.7 % | yes |")
+    assert by["calibrate, CPU s"].endswith("| 21.1 % | **no** |")
+    assert by["only A"].endswith("| 1 | — | — | — |") and "| — | 2 |" in by["only B"]
+    assert list(by) == ["loop", "logging", "calibrate, CPU s", "only A", "only B"]
+
+
+def test_goals_keep_rows_and_figures():
+    g = bench.Goals()
+    g.append("| x | 1 | — | met |")
+    g.figure("x", np.float64(1.5))
+    assert g.rows == ["| x | 1 | — | met |"] and g.figures == {"x": 1.5}
+    assert type(g.figures["x"]) is float
+
+
+def test_repeat_check_runs_the_sections_twice_and_reports_how_far_apart(tmp_path):
+    out = tmp_path / "bench.md"
+    assert bench.main(["--quick", "--repeat-check", "--sections", "e", "--out", str(out)]) == 0
+    text = out.read_text()
+    sec = text[text.index("## Run to run (`--repeat-check`)"):]
+    assert "| `heli2dof --version`, CPU s |" in sec and "| `heli2dof --help`, CPU s |" in sec
+    assert "The largest difference: — among the ratios, " in sec

@@ -36,9 +36,16 @@ What the ratio cannot cancel: contention does not slow interpreted Python and Mu
 alike, so the ratio itself moves with the load (the closed loop's pairs in the quietest
 quarter of a run at load 6-10: 5.2-5.75x, all its pairs 6.0-6.1x; (a) prints both). Runs at
 similar loads agree; to judge a change to a step path under load, count instructions
-(``tools/step_instructions.py``). The calibrations (d) are one sample each: their CPU seconds
-scale with the machine's speed during them, so (d) also gives them in bare ``mj_step`` calls
-(CPU over a bare ``mj_step`` probe taken before and after).
+(``tools/step_instructions.py``).
+
+The calibrations (d) are one sample each (tens of seconds to minutes), and their CPU seconds
+follow the machine's speed during them, which moves by 30 % within minutes. Beside the
+seconds (the goal's figure) (d) gives a ratio that does not: short bare ``mj_step`` samples
+taken through the calibration (:class:`InterleavedProbe`: before it, before each of its
+simulation calls, after it; every 0.1-1.5 s of its CPU), its CPU between two samples over
+their mean per-step cost, summed (:func:`bare_equivalents`: its work in bare ``mj_step``s),
+over the physics steps it simulated. ``--repeat-check`` runs the bench twice and prints how
+far apart the two runs' goal figures are (:func:`repeat_table`).
 
 Evidence (2026-12-21, 2 cores shared with 7 other engineers' jobs, the bench under
 ``nice -n 10``). Raw (a) samples of 2 runs x 120 rounds (bare, ``Twin.step``, the ANNIBOCC
@@ -96,8 +103,8 @@ moment, and it has no interval.
     ``Batch.rollout`` of the controls that loop applied on the same batch (the same physics
     work, one open-loop call), run right after it: each round one pair;
 (d) ``heli2dof calibrate`` of a 30 s log at 1 kHz: wall and process CPU time (one sample);
-    and of a 35 s, 500 Hz 2-DOF log on the physical ``quanser-aero`` (one sample); a bare
-    ``mj_step`` probe before, between and after them.
+    and of a 35 s, 500 Hz 2-DOF log on the physical ``quanser-aero`` (one sample); each with
+    its CPU per simulated physics step in bare ``mj_step``s timed through it.
 (e) start-up: ``heli2dof --version`` and ``--help`` in fresh interpreters (CPU of the child,
     the minimum of several).
 
@@ -107,11 +114,13 @@ Usage::
     python tools/bench.py --out docs/x.md  # the same, written elsewhere ('-': stdout only)
     python tools/bench.py --sections ab    # only (a) and (b)
     python tools/bench.py --quick --out -  # a fast smoke run, table to stdout only
+    python tools/bench.py --repeat-check   # two runs (about 10 min); how far apart each goal is
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import os
 import platform
@@ -119,8 +128,8 @@ import random
 import sys
 import tempfile
 import time
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import mujoco
@@ -754,23 +763,129 @@ def batch_rounds(case: Callable[[bool], tuple[np.ndarray, np.ndarray, int]], rou
 
 
 # ---------------------------------------------------------------------- calibrate
-def calibrate_fit(seconds: float, tmp: Path) -> tuple[float, float, float]:
+#: Bare ``mj_step``s in each probe sample of (d) (about 2 ms; a fit's simulation call of a
+#: 30 s log lasts 0.1-1 s of CPU, so the probes cost under 1 % of the calibration's CPU).
+PROBE_STEPS = 500
+
+
+def bare_equivalents(costs: Sequence[float], spans: Sequence[float]) -> float:
+    """Work in bare ``mj_step`` calls: each span's CPU (s) over the mean per-step cost (s)
+    of the two probe samples around it (``costs[i]`` just before ``spans[i]``,
+    ``costs[i + 1]`` just after it), summed. A calibration's CPU so divided by the machine's
+    speed measured through it does not follow that speed, as its CPU seconds do (a drift
+    linear over a span cancels, as in (a)'s A B A).
+
+    Raises
+    ------
+    ValueError
+        If there is not exactly one cost more than spans, no span, a cost that is not a
+        finite positive number, or a span that is not finite and >= 0.
+    """
+    c, w = np.asarray(costs, dtype=float), np.asarray(spans, dtype=float)
+    if c.ndim != 1 or w.ndim != 1 or w.size == 0 or c.size != w.size + 1:
+        raise ValueError(f"bare_equivalents needs n + 1 probe costs around n >= 1 spans; got "
+                         f"{c.size} and {w.size}")
+    if not (np.all(np.isfinite(c) & (c > 0)) and np.all(np.isfinite(w) & (w >= 0))):
+        raise ValueError("bare_equivalents: every cost must be finite and positive, every "
+                         "span finite and >= 0")
+    return float(np.sum(w / (0.5 * (c[:-1] + c[1:]))))
+
+
+class InterleavedProbe:
+    """Bare ``mj_step`` samples of the paper model (:data:`PROBE_STEPS` steps each, CPU of
+    the thread) taken before a calibration, before each of its simulation calls
+    (``LogSimulator.run``: the rollout's threads idle) and after it: the machine's speed
+    through the calibration. ``costs``: each sample's per-step CPU (s); ``spans``: the
+    process CPU between consecutive samples (s, every thread: the calibration's, the samples
+    left out); ``set_steps``: the physics steps the calls simulated (parameter sets times the
+    log's steps, the gear slack's first pass not counted)."""
+
+    def __init__(self, steps: int = PROBE_STEPS) -> None:
+        self.bare = BareStep("paper", steps)
+        self.costs: list[float] = []
+        self.spans: list[float] = []
+        self.set_steps = 0
+        self.sample_wall = 0.0          # wall time of the samples inside the block, s
+        self._end: float | None = None  # process CPU at the end of the last sample
+
+    def take(self, inside: bool = False) -> None:
+        """One sample (``inside``: within the timed block, whose wall time it is in)."""
+        w0, start = time.perf_counter(), time.process_time()
+        if self._end is not None:
+            self.spans.append(start - self._end)
+        self.costs.append(Rounds.per_step(self.bare()))
+        self._end = time.process_time()
+        if inside:
+            self.sample_wall += time.perf_counter() - w0
+
+    @contextlib.contextmanager
+    def around(self) -> Iterator[InterleavedProbe]:
+        """A sample before the block, before every ``LogSimulator.run`` call in it (the
+        method patched for the block only) and after it."""
+        from twin.calibration import simulate
+
+        real = simulate.LogSimulator.run
+        probe = self
+
+        def run(sim: simulate.LogSimulator, params: Sequence[object]) -> np.ndarray:
+            probe.take(inside=True)
+            out = real(sim, params)
+            nsub = sim.params_for(params[0]).physics_substeps
+            probe.set_steps += len(params) * (sim.log.n - 1) * nsub
+            return out
+
+        self.take()
+        simulate.LogSimulator.run = run  # type: ignore[method-assign]
+        try:
+            yield self
+        finally:
+            simulate.LogSimulator.run = real  # type: ignore[method-assign]
+        self.take()
+
+    @property
+    def cpu(self) -> float:
+        """Process CPU of the block, the samples inside it left out (s)."""
+        return float(sum(self.spans))
+
+    def work(self) -> float:
+        """The block's CPU in bare ``mj_step`` calls (:func:`bare_equivalents`)."""
+        return bare_equivalents(self.costs, self.spans)
+
+    def per_step(self) -> float:
+        """The block's CPU per simulated physics step, in bare ``mj_step`` calls."""
+        return self.work() / max(1, self.set_steps)
+
+
+def _timed_calibrate(argv: list[str], probe: InterleavedProbe | None) -> tuple[float, float]:
+    """Wall and process CPU (s) of ``heli2dof ARGV`` in this process; with ``probe``, the
+    probe's samples taken through it (:meth:`InterleavedProbe.around`) and left out."""
+    from twin.cli.main import main as heli2dof
+
+    with probe.around() if probe is not None else contextlib.nullcontext():
+        p0, t0 = time.process_time(), time.perf_counter()
+        heli2dof(argv)
+        wall, cpu = time.perf_counter() - t0, time.process_time() - p0
+    if probe is None:
+        return wall, cpu
+    return wall - probe.sample_wall, probe.cpu
+
+
+def calibrate_fit(seconds: float, tmp: Path, probe: InterleavedProbe | None = None
+                  ) -> tuple[float, float, float]:
     """Wall and process CPU time of ``heli2dof calibrate`` on an AERO-style pitch step of
-    ``seconds`` at 1 kHz (``tools/aero_step_csv.py``), and the fit percent it reached."""
+    ``seconds`` at 1 kHz (``tools/aero_step_csv.py``), and the fit percent it reached
+    (``probe``: :func:`_timed_calibrate`)."""
     import json
     import subprocess
-
-    from twin.cli.main import main as heli2dof
 
     csv = tmp / "aero.csv"
     subprocess.run([sys.executable, str(ROOT / "tools" / "aero_step_csv.py"), str(csv),
                     "--duration", str(seconds)], check=True, capture_output=True)
     summary = tmp / "calibrate.json"
-    p0, t0 = time.process_time(), time.perf_counter()
-    heli2dof(["calibrate", str(csv), "--params", "paper", "--lock", "yaw", "--columns",
-              "time=time,Vp=pitch_voltage,theta=pitch_angle", "--out", str(tmp / "fit.toml"),
-              "--summary", str(summary), "--quiet"])
-    wall, cpu = time.perf_counter() - t0, time.process_time() - p0
+    wall, cpu = _timed_calibrate(
+        ["calibrate", str(csv), "--params", "paper", "--lock", "yaw", "--columns",
+         "time=time,Vp=pitch_voltage,theta=pitch_angle", "--out", str(tmp / "fit.toml"),
+         "--summary", str(summary), "--quiet"], probe)
     fit = json.loads(summary.read_text())["fit_percent"]["pitch"]
     return wall, cpu, fit
 
@@ -798,7 +913,7 @@ def start_time(argv: list[str], repeats: int) -> tuple[float, float]:
     return min(cpus), min(walls)
 
 
-def _startup_section(args: argparse.Namespace, lines: list[str], goals: list[str]) -> None:
+def _startup_section(args: argparse.Namespace, lines: list[str], goals: Goals) -> None:
     """Section (e)."""
     rep = 3 if args.quick else args.start_repeats
     (v_cpu, v_wall), (h_cpu, h_wall) = (start_time(a, rep) for a in (["--version"],
@@ -810,27 +925,30 @@ def _startup_section(args: argparse.Namespace, lines: list[str], goals: list[str
     goals.append(f"| `heli2dof --version` ≤ {GOAL_VERSION_S:g} s, `--help` ≤ {GOAL_HELP_S:g} s "
                  f"(CPU of a fresh interpreter) | {v_cpu:.3f} s, {h_cpu:.3f} s | — | "
                  f"{_ok(v_cpu <= GOAL_VERSION_S and h_cpu <= GOAL_HELP_S)} |")
-def calibrate_physical_fit(seconds: float, tmp: Path) -> tuple[float, float, dict]:
+    goals.figure(f"`heli2dof --version`{SECONDS}", v_cpu)
+    goals.figure(f"`heli2dof --help`{SECONDS}", h_cpu)
+
+
+def calibrate_physical_fit(seconds: float, tmp: Path, probe: InterleavedProbe | None = None
+                           ) -> tuple[float, float, dict]:
     """Wall and process CPU time of ``heli2dof calibrate --params quanser-aero`` on a 2-DOF
     open-loop log of ``seconds`` at 500 Hz, both axes free (``tools/aero_2dof_csv.py``: 10 V
-    main, then 10 V tail), and the fit percent per axis. The log is written from a fixed
-    file, ``PHYSICAL_LOG_SOURCE`` (the unit-F file the goal was first measured on), not
-    from whichever file is published: the row must time the same work in every session."""
+    main, then 10 V tail), and the fit percent per axis (``probe``: :func:`_timed_calibrate`).
+    The log is written from a fixed file, ``PHYSICAL_LOG_SOURCE`` (the unit-F file the goal
+    was first measured on), not from whichever file is published: the row must time the
+    same work in every session."""
     import json
     import subprocess
-
-    from twin.cli.main import main as heli2dof
 
     csv = tmp / "aero2dof.csv"
     subprocess.run([sys.executable, str(ROOT / "tools" / "aero_2dof_csv.py"), str(csv),
                     "--duration", str(seconds), "--params", str(PHYSICAL_LOG_SOURCE)],
                    check=True, capture_output=True)
     summary = tmp / "calibrate_physical.json"
-    p0, t0 = time.process_time(), time.perf_counter()
-    heli2dof(["calibrate", str(csv), "--params", PHYSICAL, "--columns",
-              "time=time,Vp=pitch_voltage,Vy=yaw_voltage,theta=pitch_angle,psi=yaw_angle",
-              "--out", str(tmp / "fit_physical.toml"), "--summary", str(summary), "--quiet"])
-    wall, cpu = time.perf_counter() - t0, time.process_time() - p0
+    wall, cpu = _timed_calibrate(
+        ["calibrate", str(csv), "--params", PHYSICAL, "--columns",
+         "time=time,Vp=pitch_voltage,Vy=yaw_voltage,theta=pitch_angle,psi=yaw_angle",
+         "--out", str(tmp / "fit_physical.toml"), "--summary", str(summary), "--quiet"], probe)
     return wall, cpu, json.loads(summary.read_text())["fit_percent"]
 
 
@@ -898,6 +1016,18 @@ NOTES = [
     "process CPU unchanged), so the process-CPU ratio printed beside it is the one that "
     "counts every thread of both. The `run_batch_closed_loop` row builds its law on one "
     "thread.",
+    "- Calibration (d). The goal is in seconds of process CPU, which follow the machine's speed "
+    "(two idle runs of the previous bench: 54.0 and 44.6 s, 19 % apart, for the same work). "
+    "The ratio beside it, CPU per simulated physics step in bare `mj_step`s timed through the "
+    "calibration (the docstring's `InterleavedProbe`), repeats closer: at load 11-13 under "
+    "`nice -n 10` (2026-12-21 06:20-06:50), three consecutive 30 s paper calibrations took "
+    "41.9, 39.0, 42.1 s CPU (8.0 % apart) and 2.15, 2.06, 2.08x (4.3 %), where the former "
+    "figure (CPU over one probe before and one after) was 9.5, 10.4, 11.1 M bare `mj_step`s "
+    "(16 %); two physical calibrations of a 12 s log: 63.8, 66.4 s (4.1 %), 2.63, 2.54x "
+    "(3.8 %), the former 20.0, 18.3 M (9.2 %): its Python-stepped batch slowed less than the "
+    "bare step (median probe 2.90, then 3.55 µs). Taking the minimum of two calibrations "
+    "instead would double (d), about 2.5 min on an idle machine. `python tools/bench.py "
+    "--repeat-check` runs the bench twice and tabulates how far apart each goal figure is.",
     "",
 ]
 
@@ -951,8 +1081,72 @@ LABELS = {"bare": "bare `mj_step` (paper model, 6 dof, 4 actuators)",
           "part:runlog": "run log row (`RunLog.put_step`)"}
 
 
+@dataclass
+class Goals:
+    """The goal rows of a section (markdown) and, by name, the figures two runs of the
+    bench are compared on (:func:`repeat_table`): each goal's ratio (an overhead of +36 % as
+    1.36), and a calibration's seconds beside its ratio."""
+
+    rows: list[str] = field(default_factory=list)
+    figures: dict[str, float] = field(default_factory=dict)
+
+    def append(self, row: str) -> None:
+        """Add a goal row."""
+        self.rows.append(row)
+
+    def figure(self, name: str, value: float) -> None:
+        """Record the figure ``name`` of this run."""
+        self.figures[name] = float(value)
+
+
+#: Two runs agree on a figure when the larger is at most this fraction above the smaller.
+REPEAT_LIMIT = 0.10
+#: How the name of a goal figure in seconds ends (a calibration's CPU: it follows the
+#: machine's speed; the ratio beside it is the one expected to repeat).
+SECONDS = ", CPU s"
+
+
+def apart(a: float, b: float) -> float:
+    """How far apart two runs' figures are: the larger over the smaller, less 1 (0.05:
+    5 %; the same for a ratio and its inverse).
+
+    Raises
+    ------
+    ValueError
+        If either is not a finite positive number.
+    """
+    if not (math.isfinite(a) and math.isfinite(b) and a > 0 and b > 0):
+        raise ValueError(f"apart needs two finite positive figures; got {a!r} and {b!r}")
+    return max(a, b) / min(a, b) - 1.0
+
+
+def repeat_table(a: dict[str, float], b: dict[str, float], limit: float = REPEAT_LIMIT
+                 ) -> list[str]:
+    """Markdown rows comparing two runs' figures (in ``a``'s order; a figure only one run
+    has is shown with a dash): run A, run B, :func:`apart`, and whether they agree within
+    ``limit``."""
+    rows = [f"| figure | run A | run B | apart | within {100 * limit:g} % |",
+            "|---|---:|---:|---:|---|"]
+    for name in [*a, *(k for k in b if k not in a)]:
+        x, y = a.get(name), b.get(name)
+        if x is None or y is None:
+            rows.append(f"| {name} | {'—' if x is None else f'{x:.4g}'} | "
+                        f"{'—' if y is None else f'{y:.4g}'} | — | — |")
+            continue
+        d = apart(x, y)
+        rows.append(f"| {name} | {x:.4g} | {y:.4g} | {100 * d:.1f} % | "
+                    f"{'yes' if d <= limit else '**no**'} |")
+    return rows
+
+
 def run(args: argparse.Namespace) -> str:
     """Measure everything; return the markdown report."""
+    return measure(args)[0]
+
+
+def measure(args: argparse.Namespace) -> tuple[str, dict[str, float]]:
+    """Measure everything; return the markdown report and the goals' figures
+    (:class:`Goals`)."""
     load0 = _load()
     t_start = time.perf_counter()
     m = machine()
@@ -975,7 +1169,7 @@ def run(args: argparse.Namespace) -> str:
     later = [(k, fn) for k, fn in (("b", _logging_section), ("c", _batch_section),
                                    ("d", _calibrate_section), ("e", _startup_section))
              if k in args.sections and not (k == "d" and args.no_calibrate)]
-    out: dict[str, tuple[list[str], list[str]]] = {k: ([], []) for k in "abcde"}
+    out: dict[str, tuple[list[str], Goals]] = {k: ([], Goals()) for k in "abcde"}
     single = SingleRig(args, chunks=len(later) + 1) if "a" in args.sections else None
     for i in range(len(later) + 1):
         if single is not None:
@@ -985,16 +1179,17 @@ def run(args: argparse.Namespace) -> str:
             section(args, *out[key])
     if single is not None:
         _single_rig_section(single, *out["a"])
-    goals: list[str] = []
+    goals = Goals()
     for sec_lines, sec_goals in out.values():
         lines += sec_lines
-        goals += sec_goals
+        goals.rows += sec_goals.rows
+        goals.figures.update(sec_goals.figures)
     lines += ["## Goals", "",
               "| goal | measured | spread (95 % interval; halves) | status |",
-              "|---|---:|---|---|", *goals, "",
+              "|---|---:|---|---|", *goals.rows, "",
               f"Load average (1, 5, 15 min): {load0} at the start, {_load()} at the end; the "
               f"bench took {time.perf_counter() - t_start:.0f} s.", "", *NOTES]
-    return "\n".join(lines)
+    return "\n".join(lines), goals.figures
 
 
 #: The SafeRig goal's two loops, run next to each other in every round of (a).
@@ -1070,7 +1265,7 @@ class SingleRig:
         return out
 
 
-def _single_rig_section(single: SingleRig, lines: list[str], goals: list[str]) -> None:
+def _single_rig_section(single: SingleRig, lines: list[str], goals: Goals) -> None:
     """Section (a), from the rounds ``single`` took."""
     s, rounds, n_bare, dur = single.result(), single.rounds, single.n_bare, single.dur
     cases, physical = single.cases, single.physical
@@ -1145,7 +1340,7 @@ def _parts_table(s: Rounds, n_bare: int, lines: list[str]) -> None:
                  "| |")
 
 
-def _single_rig_goals(s: Rounds, goals: list[str]) -> None:
+def _single_rig_goals(s: Rounds, goals: Goals) -> None:
     """(a)'s goal rows."""
     def times(v: float) -> str:
         return f"{v:.2f}×"
@@ -1159,10 +1354,12 @@ def _single_rig_goals(s: Rounds, goals: list[str]) -> None:
         goals.append(f"| {what} ≤ {GOAL_LOOP:g}× bare `mj_step` (minima) | {times(r.value)} "
                      f"(paired {times(s.vs_base(key).value)}) | {_fmt_ratio(r, times)} | "
                      f"{goal_status(r, GOAL_LOOP)} |")
+        goals.figure(f"{what} / bare `mj_step` (minima)", r.value)
     r = s.vs(*SAFE_PAIR, direct=True)
     goals.append(f"| SafeRig layer ≤ +{100 * (GOAL_SAFE - 1):.0f} % over the bare `SimRig` loop | "
                  f"{plus(r.value)} (minima {plus(s.min_ratio(*SAFE_PAIR))}) | "
                  f"{_fmt_ratio(r, plus)} | {goal_status(r, GOAL_SAFE)} |")
+    goals.figure("SafeRig loop / bare `SimRig` loop", r.value)
 
 
 def _physical_text(s: Rounds, sub: int, lines: list[str]) -> None:
@@ -1180,7 +1377,7 @@ def _physical_text(s: Rounds, sub: int, lines: list[str]) -> None:
               f"control step holds), the ideal paper twin {loop_i:.2f}×.", ""]
 
 
-def _logging_section(args: argparse.Namespace, lines: list[str], goals: list[str]) -> None:
+def _logging_section(args: argparse.Namespace, lines: list[str], goals: Goals) -> None:
     """Section (b)."""
     from twin.run.scenario import PAPER_DURATION_S
 
@@ -1215,9 +1412,10 @@ def _logging_section(args: argparse.Namespace, lines: list[str], goals: list[str
                  f"(process CPU) | {plus(r_log.value)} (minima {plus(m_log)}) | "
                  f"{_fmt_ratio(r_log, plus)} | "
                  f"{goal_status(r_log, GOAL_LOGGING)} |")
+    goals.figure("logging on / off (process CPU)", r_log.value)
 
 
-def _batch_section(args: argparse.Namespace, lines: list[str], goals: list[str]) -> None:
+def _batch_section(args: argparse.Namespace, lines: list[str], goals: Goals) -> None:
     """Section (c)."""
     quick = args.quick
     n_rigs = 1024
@@ -1264,57 +1462,74 @@ def _batch_section(args: argparse.Namespace, lines: list[str], goals: list[str])
                  f"{first_min:.0%}) | "
                  f"{_fmt_ratio(first, lambda v: f'{v:.0%}')} | "
                  f"{goal_status(first, GOAL_BATCH, at_most=False)} |")
+    goals.figure("sweep loop / physics rate", first.value)
 
 
-def speed_probe(samples: int = 20) -> float:
-    """The machine's speed now: the typical per-step CPU cost (s) of ``samples`` bare
-    ``mj_step`` samples of 2000 steps (about 0.2 s), as section (a) takes it."""
-    probe = BareStep("paper", 2000)
-    return float(trimmed_log_mean(np.array([Rounds.per_step(probe()) for _ in range(samples)])))
+def _calibrate_row(what: str, goal: float, wall: float, probe: InterleavedProbe) -> str:
+    """A calibrate goal row: one sample, its CPU seconds (the goal's figure, which follows
+    the machine's speed) and beside it its CPU per simulated physics step in bare
+    ``mj_step`` calls timed through it (:class:`InterleavedProbe`: the ratio that repeats)."""
+    c = np.asarray(probe.costs) * 1e6
+    return (f"| {what} ≤ {goal:g} s (process CPU; one sample) | {probe.cpu:.1f} s "
+            f"({wall:.1f} s wall); {probe.per_step():.2f}× bare `mj_step` per simulated step "
+            f"({probe.work() / 1e6:.1f} M bare `mj_step`s, {probe.set_steps / 1e6:.2f} M steps) "
+            f"| — (one sample; bare `mj_step` through it {np.median(c):.2f} µs, "
+            f"{c.min():.2f}-{c.max():.2f} µs in {c.size} samples) | {_ok(probe.cpu <= goal)} |")
 
 
-def _calibrate_row(what: str, goal: float, wall: float, cpu: float, probe: tuple[float, float]
-                   ) -> str:
-    """A calibrate goal row: one sample, its CPU seconds and the same counted in bare
-    ``mj_step`` calls (CPU over the probes' per-step cost: a figure that moves less with the
-    load, to the extent that the calibration slows as ``mj_step`` does)."""
-    speed = math.sqrt(probe[0] * probe[1])
-    return (f"| {what} ≤ {goal:g} s (process CPU; one sample) | {cpu:.1f} s ({wall:.1f} s "
-            f"wall; {cpu / speed / 1e6:.1f} M bare `mj_step`s) | — (one sample; bare `mj_step` "
-            f"{probe[0] * 1e6:.2f} µs before, {probe[1] * 1e6:.2f} µs after) | "
-            f"{_ok(cpu <= goal)} |")
-
-
-def _calibrate_section(args: argparse.Namespace, lines: list[str], goals: list[str]) -> None:
+def _calibrate_section(args: argparse.Namespace, lines: list[str], goals: Goals) -> None:
     """Section (d)."""
-    probes = [speed_probe()]
+    cal_s = 5.0 if args.quick else 30.0
+    probe = InterleavedProbe()
     with tempfile.TemporaryDirectory() as tmp:
-        cal_s = 5.0 if args.quick else 30.0
-        wall, cpu, fit = calibrate_fit(cal_s, Path(tmp))
-    probes.append(speed_probe())
+        wall, cpu, fit = calibrate_fit(cal_s, Path(tmp), probe)
     lines += ["## (d) Calibration", "",
               f"`heli2dof calibrate` of an AERO-style pitch step ({cal_s:g} s at 1 kHz, "
               "`tools/aero_step_csv.py`, yaw locked, base `paper`), one sample: "
-              f"{cpu:.1f} s process CPU, {wall:.1f} s wall; fit {fit:.1f} %.", ""]
+              f"{cpu:.1f} s process CPU, {wall:.1f} s wall; fit {fit:.1f} %; "
+              f"{probe.per_step():.2f}× bare `mj_step` per simulated step.", ""]
     goals.append(_calibrate_row(f"`calibrate` of a {cal_s:g} s log", GOAL_CALIBRATE_S, wall,
-                                cpu, (probes[0], probes[1])))
+                                probe))
+    goals.figure(f"calibrate{SECONDS}", cpu)
+    goals.figure("calibrate, × bare `mj_step` per step", probe.per_step())
+    phys_s = 5.0 if args.quick else 35.0
+    probe = InterleavedProbe()
     with tempfile.TemporaryDirectory() as tmp:
-        phys_s = 5.0 if args.quick else 35.0
-        wall, cpu, fit = calibrate_physical_fit(phys_s, Path(tmp))
-    probes.append(speed_probe())
+        wall, cpu, fit = calibrate_physical_fit(phys_s, Path(tmp), probe)
     lines += [f"`heli2dof calibrate --params {PHYSICAL}` of a 2-DOF open-loop log ({phys_s:g} s "
               "at 500 Hz, both axes free, 10 V main then 10 V tail, `tools/aero_2dof_csv.py "
               f"--params {PHYSICAL_LOG_SOURCE.relative_to(ROOT)}`), "
               f"one sample: {cpu:.1f} s process CPU, {wall:.1f} s wall; fit "
-              f"{fit['pitch']:.1f} % pitch, {fit['yaw']:.1f} % yaw.", "",
-              "Each calibration is one sample (tens of seconds to minutes): its CPU time scales "
-              "with the machine's speed during it, which no baseline in the same run cancels. "
-              "The bare `mj_step` probe before and after each (20 samples of 2000 steps, as in "
-              "(a)) shows that speed; the figure in bare `mj_step`s (CPU over the probes' "
-              "geometric mean) moves less with the load, to the extent that the calibration "
-              "slows as `mj_step` does.", ""]
+              f"{fit['pitch']:.1f} % pitch, {fit['yaw']:.1f} % yaw; {probe.per_step():.2f}× "
+              "bare `mj_step` per simulated step.", "",
+              "Each calibration is one sample (tens of seconds to minutes): its CPU seconds "
+              "follow the machine's speed during it. A bare `mj_step` sample of "
+              f"{PROBE_STEPS} steps is taken before it, before each of its simulation calls "
+              "(`LogSimulator.run`, the rollout's threads idle) and after it; the "
+              "calibration's CPU between two samples over their mean per-step cost, summed, "
+              "is its work in bare `mj_step`s (the samples' CPU left out of its figures), "
+              "and that over the physics steps it simulated (parameter sets times the log's "
+              "steps) the ratio beside the seconds: it does not follow the machine's speed.",
+              ""]
     goals.append(_calibrate_row(f"physical `calibrate` of a {phys_s:g} s, 500 Hz log",
-                                GOAL_CALIBRATE_PHYSICAL_S, wall, cpu, (probes[1], probes[2])))
+                                GOAL_CALIBRATE_PHYSICAL_S, wall, probe))
+    goals.figure(f"physical calibrate{SECONDS}", cpu)
+    goals.figure("physical calibrate, × bare `mj_step` per step", probe.per_step())
+
+
+def repeat_section(a: dict[str, float], b: dict[str, float]) -> list[str]:
+    """The report's section of ``--repeat-check``: run A's and run B's goal figures, and
+    the largest difference among the ratios and among the figures in seconds."""
+    def worst(seconds: bool) -> str:
+        d = [apart(a[k], b[k]) for k in a if k in b and k.endswith(SECONDS) == seconds]
+        return f"{100 * max(d):.1f} %" if d else "—"
+
+    return ["## Run to run (`--repeat-check`)", "",
+            "Two consecutive runs of the same sections; this report is run B. **apart**: the "
+            "larger figure over the smaller, less 1 (an overhead compared as its ratio: "
+            "+36 % as 1.36).", "", *repeat_table(a, b), "",
+            f"The largest difference: {worst(False)} among the ratios, {worst(True)} among "
+            "the figures in seconds (CPU: they follow the machine's speed).", ""]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -1334,10 +1549,17 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--sections", default="abcde", help="which sections to run, e.g. 'ab'")
     p.add_argument("--no-calibrate", action="store_true", help="leave out (d)")
     p.add_argument("--quick", action="store_true", help="short runs (smoke test)")
+    p.add_argument("--repeat-check", action="store_true",
+                   help="run the bench twice and add how far apart the two runs' goal figures "
+                        "are (the report written is the second run's)")
     p.add_argument("--out", default=str(ROOT / "docs" / "benchmarks.md"),
                    help="markdown output path, '-' for stdout only")
     args = p.parse_args(argv)
-    report = run(args)
+    report, figures = measure(args)
+    if args.repeat_check:
+        first = figures
+        report, figures = measure(args)
+        report += "\n" + "\n".join(repeat_section(first, figures))
     print(report)
     if args.out != "-":
         out = Path(args.out)
