@@ -103,3 +103,79 @@ def test_the_hosts_kernel_timed_read_waits_reads_and_times_out() -> None:
     finally:
         conn.close()
         peer.close()
+
+
+def test_the_runnable_task_count_is_read_where_the_os_tells() -> None:
+    from twin.hal.mavlink.link import runnable_tasks, usable_cores
+
+    n = runnable_tasks()
+    if n is None:
+        pytest.skip("no /proc/loadavg on this OS")
+    assert n >= 1            # the reader itself is running
+    assert usable_cores() >= 1
+
+
+@pytest.mark.network
+@pytest.mark.parametrize(("policy", "runnable", "spins"), [
+    ("adaptive", lambda cores: cores, True),       # a core left for each: spin
+    ("adaptive", lambda cores: cores + 1, False),  # a task waits for a core: never spin
+    ("adaptive", lambda cores: None, True),        # an OS that does not tell: hits judge
+    ("always", lambda cores: cores + 1, True),     # judged by its hits only
+    ("never", lambda cores: 0, False)])
+def test_the_adaptive_spin_stops_while_more_tasks_are_runnable_than_cores(
+        monkeypatch, policy, runnable, spins) -> None:
+    # a lab PC busy with other work: a lockstep side that spun there held a core that a
+    # runnable task waited for. The count is the machine's (a unit test: it is forged here;
+    # no preemption is counted, so only the load judges)
+    from twin.hal.mavlink import link
+
+    conn = MavConnection("udpin:127.0.0.1:0", system_id=1, component_id=1,
+                         spin_policy=policy)
+    monkeypatch.setattr(link, "runnable_tasks", lambda: runnable(conn._cores))
+    monkeypatch.setattr(link, "_rusage", None)
+    peer = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        hb = conn.pack([conn.mav.heartbeat_encode(2, 0, 0, 0, 0, 3)])
+        to = ("127.0.0.1", conn.local_address[1])
+        # every spin hits (the hits keep it on), within the stranger's burst of frames;
+        # judged from the first spinning poll on, and again after SPIN_LOAD_EVERY of them
+        for k in range(link.SPIN_LOAD_EVERY + 2):
+            peer.sendto(hb, to)
+            assert len(conn.poll(LONG_S, 0.001, True)) == 1
+            if k in (0, link.SPIN_LOAD_EVERY + 1):
+                assert conn.spinning is spins, (policy, k, conn._cores)
+    finally:
+        peer.close()
+        conn.close()
+
+
+@pytest.mark.network
+def test_a_pause_for_load_ends_only_if_a_core_is_free_by_then(monkeypatch) -> None:
+    # the count is taken again as a pause ends: a machine still loaded then gets no
+    # spin until the next count (SPIN_LOAD_EVERY calls later), and a free one spins at once
+    from twin.hal.mavlink import link
+
+    monkeypatch.setattr(link, "_rusage", None)
+    monkeypatch.setattr(link, "SPIN_CONTENDED_CALLS", 32)
+    conn = MavConnection("udpin:127.0.0.1:0", system_id=1, component_id=1,
+                         spin_policy="adaptive")
+    load = [conn._cores + 1]
+    monkeypatch.setattr(link, "runnable_tasks", lambda: load[0])
+    peer = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        hb = conn.pack([conn.mav.heartbeat_encode(2, 0, 0, 0, 0, 3)])
+        to = ("127.0.0.1", conn.local_address[1])
+        states = []
+        for k in range(1 + 2 * 32):
+            if k == 1 + 32:       # the second pause ends on a free machine
+                load[0] = conn._cores
+            peer.sendto(hb, to)
+            assert len(conn.poll(LONG_S, 0.001, True)) == 1
+            states.append(conn.spinning)
+        # paused from the first call; still loaded as the first pause ends (call 33);
+        # free as the second ends (call 65)
+        assert states[:64] == [False] * 64, states
+        assert states[64] is True, states
+    finally:
+        peer.close()
+        conn.close()

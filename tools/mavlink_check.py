@@ -4,9 +4,10 @@ free-running jitter and the rig watchdog.
 Usage::
 
     python tools/mavlink_check.py speed [--duration 25] [--repeats 5] [--controller LAW]
-                                        [--load]
+                                        [--load] [--spin adaptive|always|never ...]
     python tools/mavlink_check.py cpu [--duration 8] [--repeats 3] [--tree PATH ...]
                                       [--spin adaptive|always|never ...] [--load]
+                                      [--pin none|split|same ...]
     python tools/mavlink_check.py parts [--duration 3] [--repeats 3] [--tree PATH ...]
     python tools/mavlink_check.py opcodes [--steps 400] [--repeats 3] [--tree PATH ...]
     python tools/mavlink_check.py bound [--repeats 7]
@@ -26,12 +27,15 @@ Every figure goes through the commands a user runs: ``heli2dof rig`` in its own 
   next to a plain pymavlink ping-pong measured just before it (HIL_ACTUATOR_CONTROLS ->
   HIL_STATE_QUATERNION between two processes on loopback, the same codec), ``--repeats``
   times: the median, min and max of each and of their ratio, the load before each run, and
-  ``simulate`` on ``sim:``;
+  ``simulate`` on ``sim:``; with ``--spin``, each wait policy's run after the same
+  ping-pong, interleaved;
 - ``cpu``: per lockstep step, each process's CPU, its wait for a CPU and its context
   switches (``/proc/PID/task/*/schedstat`` and ``status``, sampled every 5 ms; the stepping
-  phase is where the rig, idle before the arm and after the run, uses CPU), and the steps/s;
-  per ``--tree`` and ``--spin`` policy, interleaved (A/B on one machine state). On a shared
-  VM the CPU per step still moves with the load (up to 4x here): compare variants of one run;
+  phase is where the rig, idle before the arm and after the run, uses CPU), the share of
+  samples with both on one core (``same_core``), and the steps/s; per ``--tree``,
+  ``--spin`` policy and ``--pin`` (each side held to a core, or not), interleaved (A/B on
+  one machine state). On a shared VM the CPU per step still moves with the load (up to 4x
+  here): compare variants of one run;
 - ``parts``: the lockstep step's work split by side, load-robust: ``simulate --rig``
   against a rig served in the same process and thread (the rig's turn runs inside the
   host's send, so nobody waits on a socket or a scheduler), over real loopback sockets;
@@ -174,43 +178,72 @@ def _stop(procs: list[subprocess.Popen]) -> None:
         b.wait()
 
 
+def _lockstep_run(duration: float, controller: str, site: str | None, spin: str | None
+                  ) -> dict[str, Any]:
+    """One ``simulate --rig`` run against ``rig --lockstep``, both under the wait policy
+    ``spin`` (``site``: the folder of :data:`_SPIN_POLICY`; None: the tree's default)."""
+    saved = {k: os.environ.get(k) for k in ("PYTHONPATH", "H2D_CHECK_SPIN")}
+    if spin is not None:
+        os.environ["H2D_CHECK_SPIN"] = spin
+        os.environ["PYTHONPATH"] = os.pathsep.join(
+            x for x in (site, saved["PYTHONPATH"]) if x)
+    try:
+        with serve_in_process("--lockstep") as rig:
+            return simulate(rig.uri, duration, "--controller", controller)
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
+def _speed_figures(runs: list[dict[str, Any]]) -> dict[str, Any]:
+    return {k: _spread([r[k] for r in runs]) for k in (
+        "lockstep_steps_per_s", "ping_pong_round_trips_per_s", "lockstep_over_ping_pong",
+        "load_average_1min")}
+
+
 def speed(duration: float, repeats: int = 5, controller: str = "annibocc",
-          load: bool = False) -> dict[str, Any]:
+          load: bool = False, spins: list[str] | None = None) -> dict[str, Any]:
     """Lockstep steps/s against the ping-pong measured just before it, ``repeats`` times
     (median, min and max of each and of their ratio), plus ``sim:`` once; the load average
     before each run and what the build has (numba: the ``fast`` extra). With ``load``, two
-    busy loops run beside every measurement (the ping-pong's too)."""
+    busy loops run beside every measurement (the ping-pong's too). ``spins``: wait policies
+    (as ``cpu --spin``), each run after the same ping-pong, interleaved; the figures of
+    each under ``variants`` (the top-level ones are the first policy's)."""
     from controllers import _annibocc_kernel
 
-    runs = []
+    names = spins or [None]
+    per: dict[str, list[dict[str, Any]]] = {str(n): [] for n in names}
     busy = _busy_loops(2 if load else 0)
     try:
-        for _ in range(repeats):
-            load_avg = os.getloadavg()[0]
-            pp = ping_pong(5000)["round_trips_per_s"]
-            with serve_in_process("--lockstep") as rig:
-                mav = simulate(rig.uri, duration, "--controller", controller)
-            lock = _steps_per_s(mav)
-            runs.append({"lockstep_steps_per_s": lock, "ping_pong_round_trips_per_s": pp,
-                         "lockstep_over_ping_pong": lock / pp, "load_average_1min": load_avg,
-                         "outcome": mav["outcome"],
-                         "rtt_p50_ms": (mav.get("link") or {}).get("rtt_p50_ms")})
+        with tempfile.TemporaryDirectory() as site:
+            (Path(site) / "sitecustomize.py").write_text(_SPIN_POLICY)
+            for _ in range(repeats):
+                load_avg = os.getloadavg()[0]
+                pp = ping_pong(5000)["round_trips_per_s"]
+                for n in names:
+                    mav = _lockstep_run(duration, controller, site, n)
+                    lock = _steps_per_s(mav)
+                    per[str(n)].append({
+                        "lockstep_steps_per_s": lock, "ping_pong_round_trips_per_s": pp,
+                        "lockstep_over_ping_pong": lock / pp, "load_average_1min": load_avg,
+                        "outcome": mav["outcome"],
+                        "rtt_p50_ms": (mav.get("link") or {}).get("rtt_p50_ms")})
         sim = simulate("sim:", duration, "--controller", controller)
     finally:
         _stop(busy)
-    return {
-        "duration_s": duration, "controller": controller, "repeats": repeats,
-        "busy_loops": len(busy),
-        "lockstep_steps_per_s": _spread([r["lockstep_steps_per_s"] for r in runs]),
-        "ping_pong_round_trips_per_s": _spread([r["ping_pong_round_trips_per_s"]
-                                                for r in runs]),
-        "lockstep_over_ping_pong": _spread([r["lockstep_over_ping_pong"] for r in runs]),
-        "load_average_1min": _spread([r["load_average_1min"] for r in runs]),
-        "sim_steps_per_s": _steps_per_s(sim),
-        "build": {"numba": bool(_annibocc_kernel.AVAILABLE), "python": sys.version.split()[0],
-                  "cpus": os.cpu_count()},
-        "runs": runs,
-    }
+    runs = per[str(names[0])]
+    out = {"duration_s": duration, "controller": controller, "repeats": repeats,
+           "busy_loops": len(busy), **_speed_figures(runs),
+           "sim_steps_per_s": _steps_per_s(sim),
+           "build": {"numba": bool(_annibocc_kernel.AVAILABLE),
+                     "python": sys.version.split()[0], "cpus": os.cpu_count()},
+           "runs": runs}
+    if spins:
+        out["variants"] = {n: {**_speed_figures(r), "runs": r} for n, r in per.items()}
+    return out
 
 
 _SERVING_PORT = re.compile(r"serving the .* twin on \S+:(\d+)")
@@ -268,6 +301,27 @@ def _task_times(pid: int) -> tuple[float, float, int, int]:
     return run * 1e-9, wait * 1e-9, vol, invol
 
 
+def _last_cpu(pid: int) -> int:
+    """The core the main thread of ``pid`` last ran on (``/proc/PID/stat`` field 39;
+    -1 once it ended)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return int(f.read().rsplit(")", 1)[1].split()[36])
+    except (FileNotFoundError, ProcessLookupError, ValueError, IndexError):
+        return -1
+
+
+#: ``cpu --pin``: the cores each side is held to (``os.sched_setaffinity``) from its start
+PINS = {"none": (None, None), "split": ({0}, {1}), "same": ({0}, {0})}
+
+
+def _pinned(cores: set[int] | None):
+    """A ``preexec_fn`` holding the child to ``cores`` (None: no function)."""
+    if cores is None or not hasattr(os, "sched_setaffinity"):
+        return None
+    return lambda: os.sched_setaffinity(0, cores)
+
+
 def _tree_root(tree: str | None) -> str:
     """The folder a ``--tree`` run imports ``twin`` from: its PYTHONPATH *and* its working
     directory (``python -c`` puts the working directory first on ``sys.path``: with the
@@ -277,21 +331,24 @@ def _tree_root(tree: str | None) -> str:
 
 
 def _cpu_once(tree: str | None, duration: float, controller: str, site: str,
-              spin: str = "adaptive") -> dict[str, Any]:
+              spin: str = "adaptive", pin: str = "none") -> dict[str, Any]:
     """One lockstep run of ``duration`` s. Both processes' threads are sampled every 5 ms
     (``/proc/PID/task/*/schedstat``); the stepping phase is where the rig, idle before the
     arm and after the run, uses its CPU (from 5 % to 95 % of its CPU beyond its idle rate,
     measured for 0.5 s before the host starts: 90 % of the steps). Returns the steps, the
     host's wall, the phase's steps/s, and each side's CPU, wait for a CPU and context
-    switches per step within that phase. ``site``: a
-    folder holding :data:`_SPIN_POLICY` as ``sitecustomize.py``, applying ``spin``."""
+    switches per step within that phase, and ``same_core``: the share of the phase's
+    samples in which both main threads last ran on one core. ``site``: a folder holding
+    :data:`_SPIN_POLICY` as ``sitecustomize.py``, applying ``spin``; ``pin``: a key of
+    :data:`PINS` (the rig's and the host's cores)."""
     root = _tree_root(tree)
+    rig_cores, host_cores = PINS[pin]
     env = {**os.environ, "PYTHONUNBUFFERED": "1", "H2D_CHECK_SPIN": spin,
            "PYTHONPATH": os.pathsep.join((site, root))}
     rig = subprocess.Popen([sys.executable, "-c", HELI2DOF, "rig", "--listen",
                             "udpin:127.0.0.1:0", "--lockstep"],
                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
-                           env=env, cwd=root)
+                           env=env, cwd=root, preexec_fn=_pinned(rig_cores))
     samples: list[tuple[float, ...]] = []
     try:
         port = None
@@ -312,10 +369,11 @@ def _cpu_once(tree: str | None, duration: float, controller: str, site: str,
                                      "--no-rrd", "--quiet", "--summary", str(summary),
                                      "--controller", controller],
                                     stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                                    env=env, cwd=root)
+                                    env=env, cwd=root, preexec_fn=_pinned(host_cores))
             while host.poll() is None:
                 samples.append((time.monotonic(), *_task_times(rig.pid),
-                                *_task_times(host.pid)))
+                                *_task_times(host.pid),
+                                float(_last_cpu(rig.pid) == _last_cpu(host.pid))))
                 time.sleep(0.005)
             doc = json.loads(summary.read_text())
     finally:
@@ -339,29 +397,38 @@ def _cpu_once(tree: str | None, duration: float, controller: str, site: str,
         out[f"{side}_wait_us"] = 1e6 * d[1] / n
         out[f"{side}_vcsw"] = d[2] / n
         out[f"{side}_ivcsw"] = d[3] / n
+    out["same_core"] = float(np.mean(a[i:j + 1, 9]))
     return out
+
+
+def _variant(tree: str | None, spin: str, pin: str) -> str:
+    """A ``cpu`` variant's key: ``"<tree> <spin>"``, with ``" pin=<pin>"`` when pinned."""
+    return f"{tree} {spin}" + ("" if pin == "none" else f" pin={pin}")
 
 
 def cpu(duration: float, repeats: int = 3, controller: str = "annibocc",
         trees: list[str] | None = None, spins: list[str] | None = None,
-        load: bool = False) -> dict[str, Any]:
+        load: bool = False, pins: list[str] | None = None) -> dict[str, Any]:
     """CPU per lockstep step of the host and of the rig process (:func:`_cpu_once`), for
     each tree in ``trees`` (None: this one) and each wait policy in ``spins`` (``adaptive``,
     this tree's; ``always`` spin, the preemption check off; ``never``: both wait in
     ``select``, so the CPU is the step's work and its system calls), the variants' runs
     interleaved, ``repeats`` times: the median and spread of each figure, and the load.
-    With ``load``, two busy loops run beside every run."""
-    variants = [(t, sp) for t in (trees or [None]) for sp in (spins or ["adaptive"])]
-    per: dict[str, list[dict[str, Any]]] = {f"{t} {sp}": [] for t, sp in variants}
+    With ``load``, two busy loops run beside every run; ``pins``: keys of :data:`PINS`
+    (each side held to its cores, or not: ``none``)."""
+    variants = [(t, sp, pn) for t in (trees or [None]) for sp in (spins or ["adaptive"])
+                for pn in (pins or ["none"])]
+    per: dict[str, list[dict[str, Any]]] = {_variant(*v): [] for v in variants}
     loads = []
     busy = _busy_loops(2 if load else 0)
     try:
         with tempfile.TemporaryDirectory() as site:
             (Path(site) / "sitecustomize.py").write_text(_SPIN_POLICY)
             for _ in range(repeats):
-                for t, sp in variants:
+                for t, sp, pn in variants:
                     loads.append(os.getloadavg()[0])
-                    per[f"{t} {sp}"].append(_cpu_once(t, duration, controller, site, sp))
+                    per[_variant(t, sp, pn)].append(
+                        _cpu_once(t, duration, controller, site, sp, pn))
     finally:
         _stop(busy)
     out: dict[str, Any] = {"duration_s": duration, "controller": controller,
@@ -821,10 +888,13 @@ def main() -> int:
                    help="watchdog: rig --rt-priority N")
     p.add_argument("--spin", action="append", default=None,
                    choices=("adaptive", "always", "never"),
-                   help="cpu: the lockstep wait (repeatable, interleaved; "
+                   help="cpu, speed: the lockstep wait (repeatable, interleaved; "
                         "twin/hal/mavlink/profile.py LOCKSTEP_SPIN_POLICY is the default): "
                         "adaptive spin, always spin (judged by hits only), never (poll: "
                         "the work alone)")
+    p.add_argument("--pin", action="append", default=None, choices=tuple(PINS),
+                   help="cpu: hold the rig and the host to cores 0 and 1 (split), both to "
+                        "core 0 (same) or neither (none; repeatable, interleaved)")
     p.add_argument("--realtime", action="store_true", help="flood: a real-time rig")
     p.add_argument("--sockets", type=int, default=1, help="flood: flooding sockets")
     p.add_argument("--unsigned", action="store_true", help="flood: no signing key")
@@ -833,10 +903,10 @@ def main() -> int:
     a = p.parse_args()
     d = a.duration
     if a.what == "speed":
-        res = speed(25.0 if d is None else d, a.repeats, a.controller, a.load)
+        res = speed(25.0 if d is None else d, a.repeats, a.controller, a.load, a.spin)
     elif a.what == "cpu":
         res = cpu(8.0 if d is None else d, 3 if a.repeats == 5 else a.repeats,
-                  a.controller, a.tree, a.spin, a.load)
+                  a.controller, a.tree, a.spin, a.load, a.pin)
     elif a.what == "parts":
         res = parts(3.0 if d is None else d, 3 if a.repeats == 5 else a.repeats,
                     a.controller, a.tree)

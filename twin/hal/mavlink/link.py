@@ -31,6 +31,7 @@ has a fixed cap with least-recently-used eviction.
 from __future__ import annotations
 
 import logging
+import os
 import select
 import time
 from dataclasses import dataclass, field
@@ -79,6 +80,12 @@ SPIN_PROBE_EVERY = 16
 #: SPIN_CONTENDED_CALLS calls (then probed again).
 SPIN_PREEMPTIONS = 2
 SPIN_CONTENDED_CALLS = 1024
+#: ... and at the first call, every this many calls and as a pause ends, the machine's
+#: runnable tasks are counted (:func:`runnable_tasks`, about 10-30 us a read here): more
+#: than this process may use cores (:func:`usable_cores`) means the CPU is contended too
+#: (the same pause). A spinner then holds a core that a runnable task waits for: on a lab
+#: PC busy with other work the lockstep does not spin.
+SPIN_LOAD_EVERY = 64
 try:
     import resource
 except ImportError:  # not a Unix: no preemption count, spinning judged by its hits only
@@ -87,6 +94,26 @@ else:
     _rusage = resource.getrusage
     _RUSAGE_WHO = getattr(resource, "RUSAGE_THREAD", resource.RUSAGE_SELF)
 _HAS_POLL = hasattr(select, "poll")
+_LOADAVG = "/proc/loadavg"
+
+
+def runnable_tasks() -> int | None:
+    """The machine's runnable tasks now, the reader included (Linux: the numerator of
+    ``/proc/loadavg``'s fourth field, the kernel's instantaneous count); None where the
+    OS does not tell."""
+    try:
+        with open(_LOADAVG, "rb") as f:
+            return int(f.read().split()[3].split(b"/")[0])
+    except (OSError, ValueError, IndexError):
+        return None
+
+
+def usable_cores() -> int:
+    """The cores this process may run on (its affinity mask where the OS has one)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
 _SPIN_SCORE_MAX = 8   # spin while score >= 0: +1 a hit, -_SPIN_MISS_COST a miss (>80 % hits)
 _SPIN_MISS_COST = 4
 
@@ -169,7 +196,8 @@ class MavConnection:
                            f"{', '.join(profile.SPIN_POLICIES)}")
         self.spin_policy = policy
         self._spins = policy != "never"
-        self._judge_preemption = policy == "adaptive" and _rusage is not None
+        self._judge_contention = policy == "adaptive"
+        self._cores = usable_cores()
         self.uri = uri
         self.spec = parse_uri(uri)
         if self.spec.listens and not allow_remote and not is_loopback(self.spec.host):
@@ -292,7 +320,9 @@ class MavConnection:
         does not spin; ``always`` and ``adaptive`` stop while it does not pay (the data
         keeps arriving after the window, as on a loaded machine where the peer waits for a
         core) and probe again every :data:`SPIN_PROBE_EVERY` calls, and ``adaptive`` also
-        stops for :data:`SPIN_CONTENDED_CALLS` calls once the thread was preempted.
+        stops for :data:`SPIN_CONTENDED_CALLS` calls once the thread was preempted or the
+        machine has more runnable tasks than this process has cores (counted at the first
+        spinning call, every :data:`SPIN_LOAD_EVERY` and as each pause ends).
 
         Frames over a source's budget, failing the signing checks, or unparseable are
         counted and dropped; messages carry ``signing_link_id`` (the frame's signing link)
@@ -305,8 +335,8 @@ class MavConnection:
         received = None
         if spin > 0.0 and timeout > 0.0 and self._spins:
             calls = self._spin_calls = self._spin_calls + 1
-            if calls % SPIN_PROBE_EVERY == 0 and self._judge_preemption:
-                self._check_contention(calls)
+            if calls % SPIN_PROBE_EVERY == 1 and self._judge_contention:
+                self._check_contention(calls)   # from the first call: 1, 17, 33, ...
             if calls >= self._spin_off_until and (
                     self._spin_score >= 0 or calls % SPIN_PROBE_EVERY == 0):
                 clock = time.perf_counter
@@ -379,16 +409,31 @@ class MavConnection:
                 return False
         return bool(ready)
 
+    @property
+    def spinning(self) -> bool:
+        """Whether a poll asked to spin may spin now: False under the ``never`` policy, and
+        under ``adaptive`` for :data:`SPIN_CONTENDED_CALLS` calls once the CPU was judged
+        contended (:meth:`_check_contention`); the spin's hits judge it further."""
+        return self._spins and self._spin_calls >= self._spin_off_until
+
     def _check_contention(self, calls: int) -> None:
-        """Stop spinning for :data:`SPIN_CONTENDED_CALLS` calls once this thread was
-        preempted (involuntary context switches, :func:`resource.getrusage`) at least
-        :data:`SPIN_PREEMPTIONS` times within the last :data:`SPIN_PROBE_EVERY` calls: the
-        CPU is contended, and a spinning process then holds the core its peer waits for,
-        and loses the scheduler's preference for a waking sleeper."""
-        n = _rusage(_RUSAGE_WHO).ru_nivcsw
-        if n - self._nivcsw >= SPIN_PREEMPTIONS:
-            self._spin_off_until = calls + SPIN_CONTENDED_CALLS
-        self._nivcsw = n
+        """Stop spinning for :data:`SPIN_CONTENDED_CALLS` calls once the CPU is contended:
+        this thread was preempted (involuntary context switches, :func:`resource.getrusage`)
+        at least :data:`SPIN_PREEMPTIONS` times within the last :data:`SPIN_PROBE_EVERY`
+        calls, or (every :data:`SPIN_LOAD_EVERY` calls) the machine has more runnable tasks
+        than this process has cores. A spinning process then holds a core that its peer
+        or another task waits for, and loses the scheduler's preference for a waking
+        sleeper."""
+        if _rusage is not None:
+            n = _rusage(_RUSAGE_WHO).ru_nivcsw
+            if calls > 1 and n - self._nivcsw >= SPIN_PREEMPTIONS:  # (1: the first count)
+                self._spin_off_until = calls + SPIN_CONTENDED_CALLS
+            self._nivcsw = n
+        # from the first call, and again as a pause ends: a loaded machine sees no spin
+        if calls % SPIN_LOAD_EVERY == 1 or calls == self._spin_off_until:
+            runnable = runnable_tasks()
+            if runnable is not None and runnable > self._cores:
+                self._spin_off_until = calls + SPIN_CONTENDED_CALLS
 
     def _frames(self, buf: bytearray, addr: Address, out: list[tuple[Any, Address]]) -> int:
         """Cut ``buf`` into frames, check and decode them into ``out``; returns the index
