@@ -10,11 +10,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from twin.calibration._glue import AVAILABLE as GLUE_COMPILED
 from twin.calibration.fit import candidate_parameters
 from twin.calibration.logs import ExperimentLog, LogError, read_log
 from twin.calibration.simulate import LogSimulator
 from twin.cli.main import main as heli2dof
+from twin.plant.glue import AVAILABLE as GLUE_COMPILED
 from twin.plant.params import PRESETS
 from twin.plant.twin import Twin
 
@@ -171,7 +171,7 @@ def test_without_backlash_the_log_simulator_is_the_twin_bit_for_bit(compiled) ->
 @pytest.mark.parametrize("compiled", GLUES)
 def test_the_log_simulator_is_the_twin_with_beam_drag_and_reverse_thrust(compiled) -> None:
     """The structure terms of the beam's air drag and per-direction thrust run in the log
-    simulator exactly as in ``Twin.step`` (``model_builder.set_air_ctrl``)."""
+    simulator exactly as in ``Twin.step`` (``twin.plant.glue``)."""
     p = AERO.replace(beam_drag_pitch=0.01, beam_drag_yaw=0.02, thrust_reverse_pitch=1.6,
                      thrust_reverse_yaw=0.7)
     u = np.zeros((400, 2))

@@ -39,8 +39,8 @@ import subprocess
 import sys
 from collections.abc import Callable
 
-PARTS = ("noop", "bare", "bare_ctrl", "twin", "sim", "safe", "reference", "runlog", "law",
-         "loop", "safe_loop")
+PARTS = ("noop", "bare", "bare_ctrl", "twin", "twin_physical", "sim", "safe", "reference",
+         "runlog", "law", "loop", "safe_loop")
 #: Steps of each run of the ``loop`` parts (a count is per step).
 LOOP_STEPS = 400
 DEFAULT = tuple(p for p in PARTS if p != "law")
@@ -57,6 +57,11 @@ def _part(name: str) -> Callable[[], object]:
     u = np.array([1.0, 0.5])
     if name == "noop":
         return lambda: None
+    if name == "twin_physical":
+        from twin.plant.twin import Twin
+
+        tw = Twin(PRESETS["quanser-aero"])
+        return lambda: tw.step(u)
     if name in ("bare", "bare_ctrl", "twin"):
         from twin.plant.twin import Twin
 

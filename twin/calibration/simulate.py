@@ -34,9 +34,9 @@ import numpy as np
 from mujoco import batch as mjbatch
 from mujoco import rollout
 
-from twin.calibration._glue import PhysicalGlue
 from twin.calibration.logs import ExperimentLog
 from twin.plant.batch import _per_rig_models
+from twin.plant.glue import StepGlue
 from twin.plant.model_builder import ROTORS, ModelIndex, build_model, set_lock_angle
 from twin.plant.params import HeliParams
 
@@ -179,7 +179,7 @@ class LogSimulator:
         """:meth:`run` for the physical structure: every parameter set on one
         ``mujoco.batch``, stepped as :meth:`Twin.step <twin.plant.twin.Twin.step>` steps
         (gear servo, clamped follower into the motor, and
-        :func:`~twin.plant.model_builder.set_air_ctrl` before each physics step). A set whose
+        :mod:`twin.plant.glue` before each physics step). A set whose
         physics fails (non-finite state) gets angles of :data:`FAILED_ANGLE` rad: a finite,
         huge residual.
 
@@ -188,7 +188,7 @@ class LogSimulator:
         hands off and spins at every step (the shared 2-core machine at a load average of
         11: 13 sets, 183 us per step on one thread against 583 us on two). The result is
         the same floats at any thread count. The glue before each physics step is one call
-        (:class:`~._glue.PhysicalGlue`)."""
+        (:class:`~twin.plant.glue.StepGlue`)."""
         ps = [self.params_for(p) for p in params]
         b = self._physical_batch(params, ps)
         idx = self._layout[0]
@@ -202,7 +202,7 @@ class LogSimulator:
         angles, spin, motor = list(idx.qpos), list(idx.spin), list(idx.motor)
         servo = None if idx.servo is None else list(idx.servo)
         # the gear follower, clamped, into each motor, and the air ctrls: one call a step
-        glue = PhysicalGlue(idx, lo, vmax, compiled=self.compiled_glue)
+        glue = StepGlue(idx, vmax, compiled=self.compiled_glue)
         out = np.empty((k_sets, log.n, 2))
         speeds = np.empty((k_sets, log.n, 2))
         out[:, 0] = log.initial_state[:2]

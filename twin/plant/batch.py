@@ -11,7 +11,7 @@ and MuJoCo's thread pool spreads the rigs over the cores.
 Each physics substep does what :meth:`Twin.step <twin.plant.twin.Twin.step>` does for one
 rig, on whole columns: the thrust motors' ``ctrl`` is the follower position (drive + slack,
 clamped to the rig's voltage limits), the gear servos' ``ctrl`` is ``u_d`` and, in the
-physical structure, :func:`~twin.plant.model_builder.set_air_ctrl` sets the air terms; then
+physical structure, :class:`~twin.plant.glue.StepGlue` sets the air terms; then
 one ``Batch.step``. The encoders' reports come from :mod:`twin.plant.sensor`, as the single
 twin's do. ``mujoco.batch`` is bit-identical to a loop of single ``MjData`` at any thread
 count, so each rig's trajectory and reports equal a single :class:`~twin.plant.twin.Twin`
@@ -46,7 +46,8 @@ from mujoco import batch as mjbatch
 from controllers.base import Reference
 from twin.errors import NonFiniteCommand, SimulationUnstable, TimingError
 from twin.plant.equations import rate_filter_gain
-from twin.plant.model_builder import ModelIndex, build_model, set_air_ctrl
+from twin.plant.glue import StepGlue, set_air_ctrl
+from twin.plant.model_builder import ModelIndex, build_model
 from twin.plant.params import HeliParams, resolve_params
 from twin.plant.sensor import first_report, next_report
 
@@ -230,6 +231,9 @@ class BatchTwin:
         #: per channel, the (lowest, highest) voltage of every rig as contiguous columns
         self._vlim_cols = tuple((np.ascontiguousarray(self._vmin[:, ch]),
                                  np.ascontiguousarray(vmax[:, ch])) for ch in (0, 1))
+        #: the physical structure's glue before each physics step (twin.plant.glue, as in
+        #: Twin.step): the follower clamped into the motors, the air ctrls; None when ideal
+        self._glue = None if idx.spin is None else StepGlue(idx, vmax)
         # the sensor model's constants (twin.plant.sensor): (N, 2) resolution, 0 = exact;
         # (N, 1) rate filter gain
         self._res = np.array([p.encoder_resolution for p in rigs])
@@ -392,8 +396,10 @@ class BatchTwin:
         if self._servo_cols is not None:
             self._servo_cols[0][:] = u[:, 0]
             self._servo_cols[1][:] = u[:, 1]
+        glue = self._glue
+        clamp = (0, 1) if glue is None or self._follower is None else ()  # else glue clamps
         for k in range(self.n_substeps):
-            for ch in (0, 1):
+            for ch in clamp:
                 lo, hi = self._vlim_cols[ch]
                 if self._follower is not None:
                     drive, slack = self._follower[ch]
@@ -404,8 +410,8 @@ class BatchTwin:
                 # np.clip's floats (NaN included) as maximum then minimum, straight into the
                 # motor's ctrl column
                 np.minimum(tmp, hi, out=self._motor_cols[ch])
-            if self._spin_cols is not None:
-                set_air_ctrl(self.idx, self._qvel, self._ctrl)
+            if glue is not None:
+                glue(self._qpos, self._qvel, self._ctrl)
             live = self._step_batch(None)
             if live is not None:    # MuJoCo rejected rigs: the rest of the period without them
                 for ch in (0, 1):

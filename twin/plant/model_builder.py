@@ -214,7 +214,7 @@ def _build_rotors(spec: mujoco.MjSpec, params: HeliParams) -> None:
       the beam. MuJoCo's fluid model is not used for it: its inertia-based form acts on
       every body, the rotors' (1e-6 kg, I ~ 5e-5 kg m^2) equivalent boxes would be metres
       wide, and its ellipsoid form adds added-mass, lift and Magnus terms no AERO log
-      identifies. :func:`set_air_ctrl` is the glue of all these ctrls.
+      identifies. :mod:`twin.plant.glue` is the glue of all these ctrls.
     * ``pitch_spring``: a fixed tendon on the pitch hinge with stiffness k and the deadband
       ``springlength = (-10, pitch_spring_from)``: the one-sided spring ``-k (theta - from)``
       above ``from`` (a soft upper stop), computed by MuJoCo's passive forces, no glue; built
@@ -289,32 +289,6 @@ def _add_rotor(spec: mujoco.MjSpec, params: HeliParams, rotor: str, ch: str,
         act.gear = gear
     spec.add_sensor(name=f"{rotor}_speed", type=mujoco.mjtSensor.mjSENS_JOINTVEL,
                     objtype=mujoco.mjtObj.mjOBJ_JOINT, objname=f"{rotor}_spin")
-
-
-def set_air_ctrl(idx: ModelIndex, qvel: np.ndarray | memoryview,
-                 ctrl: np.ndarray | memoryview) -> None:
-    """Set the ctrls of the physical structure's velocity-squared actuators from ``qvel``.
-
-    The one piece of glue of the physical structure (``_build_rotors``): thrust and drag
-    ``w|w|`` of each rotor's spin speed, the reverse-thrust correction ``min(w|w|, 0)``,
-    and the beam's air drag ``q'|q'|`` of the pitch and yaw hinges. ``qvel`` and ``ctrl``
-    are one rig's 1-D arrays, a batch's 2-D ones (rigs along the first axis), or one rig's
-    ``memoryview`` of them (``Twin.step``: its items are Python floats, the cheapest on a
-    single rig's hot path); the result is the same floats in every case.
-
-    ``min(a, 0)`` is written ``(a - |a|) * 0.5``, one expression for floats and arrays; it
-    is exact for ``|a| < 8.9e307`` (MuJoCo rejects ``|qvel| > 1e10`` before that).
-    """
-    if qvel.ndim == 2:   # rigs along the first axis: index the columns
-        qvel, ctrl = qvel.T, ctrl.T
-    for k in (0, 1):
-        w = qvel[idx.spin[k]]
-        a = w * abs(w)
-        ctrl[idx.aero[2 * k]] = a
-        ctrl[idx.aero[2 * k + 1]] = a
-        ctrl[idx.reverse[k]] = (a - abs(a)) * 0.5
-        v = qvel[idx.dof[k]]
-        ctrl[idx.air[k]] = v * abs(v)
 
 
 def build_model(params: HeliParams, *, backlash: bool = True,

@@ -25,7 +25,8 @@ from mujoco import mj_step
 
 from twin.errors import NonFiniteCommand, SimulationUnstable, TimingError
 from twin.plant.equations import rate_filter_gain
-from twin.plant.model_builder import ModelIndex, build_model, set_air_ctrl, set_lock_angle
+from twin.plant.glue import StepGlue, set_air_ctrl
+from twin.plant.model_builder import ModelIndex, build_model, set_lock_angle
 from twin.plant.params import HeliParams, resolve_params
 from twin.plant.sensor import first_report, next_report
 from twin.plant.voltages import voltage_pair
@@ -136,8 +137,10 @@ class Twin:
         #: the follower's qpos addresses (drive, slack) per channel; None without backlash
         self._follower_at = (None if idx.drive is None
                              else (idx.drive[0], idx.slack[0], idx.drive[1], idx.slack[1]))
-        #: ModelIndex for set_air_ctrl where the structure has air terms, else None
-        self._air_idx = idx if idx.spin is not None else None
+        #: the physical structure's glue before each physics step (twin.plant.glue: the
+        #: follower clamped into the motors, the air ctrls), a call without arguments; None
+        #: in the ideal structure, whose follower clamp is inline in step (cheaper than a call)
+        self._glue = None if idx.spin is None else StepGlue(idx, vmax).rig(d)
         # encoder rates: finite difference through a first-order low-pass (the discrete
         # form of w s / (s + w)); gain 1 (no filter) where the preset gives no cutoff
         self._rate_gain = rate_filter_gain(self.params, self.control_period)
@@ -152,7 +155,7 @@ class Twin:
         self._unstable: str | None = None
         #: what every step uses, fixed at construction and unpacked once per step
         self._plan = (self.model, d, self._qpos_mv, self._qvel_mv, self._ctrl_mv, idx.servo,
-                      idx.motor, self._follower_at, self._air_idx, self._vlim, range(n), dt)
+                      idx.motor, self._follower_at, self._glue, self._vlim, range(n), dt)
         #: MuJoCo's time, s, kept as a Python float: each mj_step adds the timestep to
         #: ``data.time`` and ``step`` adds the same float here, so ``sample`` need not read
         #: it through the binding (about 1 000 instructions); resynchronised wherever MuJoCo
@@ -241,32 +244,43 @@ class Twin:
         if not (isfinite(u0) and isfinite(u1)):
             raise NonFiniteCommand(f"non-finite command u_d={[u0, u1]}; state untouched")
         self._u_d = (u0, u1)
-        m, d, qpos, qvel, ctrl, servo, motor, follower, air, vlim, substeps, dt = self._plan
+        m, d, qpos, qvel, ctrl, servo, motor, follower, glue, vlim, substeps, dt = self._plan
         if servo is not None:
             ctrl[servo[0]] = u0
             ctrl[servo[1]] = u1
         mp, my = motor
         vp, vy = vlim
-        t0, t1 = self._tau
         time = self._time
-        for _ in substeps:
-            if air is not None:
-                # thrust and drag of the rotor speeds at the start of the physics step
-                set_air_ctrl(air, qvel, ctrl)
+        if follower is None:
+            # no gear: the command, clamped, for the whole period (mj_step leaves ctrl).
+            # min(max(t, -v), v) as comparisons (the builtins' call costs more than the
+            # step's other Python work): the same float, NaN included
+            t0 = -vp if u0 < -vp else (vp if u0 > vp else u0)
+            t1 = -vy if u1 < -vy else (vy if u1 > vy else u1)
+            ctrl[mp] = t0
+            ctrl[my] = t1
+        if glue is not None:
+            for _ in substeps:
+                glue()   # the follower clamped into the motors, the air of the rotor speeds
+                mj_step(m, d)
+                time += dt   # what mj_step added to data.time
             if follower is not None:
+                t0, t1 = ctrl[mp], ctrl[my]
+        elif follower is not None:
+            for _ in substeps:
                 # The follower position (drive + slack) is the backlash output tau.
                 t0 = qpos[follower[0]] + qpos[follower[1]]
                 t1 = qpos[follower[2]] + qpos[follower[3]]
-            else:
-                t0, t1 = u0, u1
-            # min(max(t, -v), v) as comparisons (the builtins' call costs more than the step's
-            # other Python work): the same float, NaN included
-            t0 = -vp if t0 < -vp else (vp if t0 > vp else t0)
-            t1 = -vy if t1 < -vy else (vy if t1 > vy else t1)
-            ctrl[mp] = t0
-            ctrl[my] = t1
-            mj_step(m, d)
-            time += dt   # what mj_step added to data.time
+                t0 = -vp if t0 < -vp else (vp if t0 > vp else t0)
+                t1 = -vy if t1 < -vy else (vy if t1 > vy else t1)
+                ctrl[mp] = t0
+                ctrl[my] = t1
+                mj_step(m, d)
+                time += dt
+        else:
+            for _ in substeps:
+                mj_step(m, d)
+                time += dt
         self._time = time
         self._tau = (t0, t1)
         self._steps += 1

@@ -15,7 +15,8 @@ import numpy as np
 
 from twin.plant.backlash import play
 from twin.plant.equations import ideal_accel
-from twin.plant.model_builder import ModelIndex, build_model, set_air_ctrl
+from twin.plant.glue import set_air_ctrl
+from twin.plant.model_builder import ModelIndex, build_model
 from twin.plant.params import HeliParams
 from twin.plant.twin import Twin
 

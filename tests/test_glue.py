@@ -1,0 +1,98 @@
+"""The physical structure's glue before each physics step (``twin.plant.glue``): one
+implementation for ``Twin``, ``BatchTwin`` and calibrate's log simulator, whose paths (numba's
+compilation, the interpreted one-rig call on memoryviews, the batch's numpy calls) write the
+same floats."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+
+from twin.plant.glue import AVAILABLE, StepGlue, rows_glue, set_air_ctrl
+from twin.plant.model_builder import ModelIndex, build_model
+from twin.plant.params import PRESETS
+
+AERO = PRESETS["quanser-aero"]
+COMPILED = pytest.mark.skipif(not AVAILABLE, reason="numba is not installed (the fast extra)")
+
+
+def _states(model: mujoco.MjModel, n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """``n`` random (qpos, qvel) rows: followers inside and beyond the clamp, both spin
+    directions, and a NaN follower and speed (kept by every path)."""
+    rng = np.random.default_rng(seed)
+    qpos = rng.uniform(-30.0, 30.0, (n, model.nq))
+    qvel = rng.uniform(-400.0, 400.0, (n, model.nv))
+    qpos[3, :] = np.nan
+    qvel[5, :] = np.nan
+    return qpos, qvel
+
+
+def _reference(idx: ModelIndex, qpos: np.ndarray, qvel: np.ndarray, ctrl: np.ndarray,
+               vmax: np.ndarray) -> None:
+    """The glue as the twin wrote it before the one module: numpy column by column."""
+    for c in range(2):
+        t = qpos[:, idx.drive[c]] + qpos[:, idx.slack[c]]
+        ctrl[:, idx.motor[c]] = np.minimum(np.maximum(t, -vmax[:, c]), vmax[:, c])
+    for k in range(2):
+        w = qvel[:, idx.spin[k]]
+        a = w * np.abs(w)
+        ctrl[:, idx.aero[2 * k]] = a
+        ctrl[:, idx.aero[2 * k + 1]] = a
+        ctrl[:, idx.reverse[k]] = np.minimum(a, 0.0)
+        v = qvel[:, idx.dof[k]]
+        ctrl[:, idx.air[k]] = v * np.abs(v)
+
+
+@pytest.mark.parametrize("compiled", [False, pytest.param(True, marks=COMPILED)])
+def test_every_path_writes_the_reference_floats(compiled) -> None:
+    model = build_model(AERO)
+    idx = ModelIndex.of(model)
+    qpos, qvel = _states(model, 40)
+    vmax = np.tile([12.0, 9.0], (40, 1))
+    vmax[7] = np.inf                            # a rig without limits
+    want = np.zeros((40, model.nu))
+    _reference(idx, qpos, qvel, want, vmax)
+    glue = StepGlue(idx, vmax, compiled=compiled)
+    ctrl = np.zeros_like(want)
+    glue(qpos, qvel, ctrl)                      # the batch's path
+    assert np.array_equal(ctrl, want, equal_nan=True)
+    d = mujoco.MjData(model)
+    for i in range(40):                         # one rig's path, as Twin.step calls it
+        d.qpos[:], d.qvel[:], d.ctrl[:] = qpos[i], qvel[i], 0.0
+        StepGlue(idx, vmax[i], compiled=compiled).rig(d)()
+        assert np.array_equal(d.ctrl, want[i], equal_nan=True)
+
+
+def test_the_air_ctrls_alone_leave_the_motors() -> None:
+    model = build_model(AERO)
+    idx = ModelIndex.of(model)
+    qpos, qvel = _states(model, 6, seed=1)
+    want = np.full((6, model.nu), 7.0)
+    _reference(idx, qpos, qvel, want, np.full((6, 2), np.inf))
+    want[:, list(idx.motor)] = 7.0
+    ctrl = np.full_like(want, 7.0)
+    set_air_ctrl(idx, qvel, ctrl)
+    assert np.array_equal(ctrl, want, equal_nan=True)
+    one = np.full(model.nu, 7.0)
+    set_air_ctrl(idx, qvel[0], one)
+    assert np.array_equal(one, want[0])
+
+
+def test_the_ideal_structure_has_the_follower_clamp_only() -> None:
+    model = build_model(PRESETS["quanser-heli"])
+    idx = ModelIndex.of(model)
+    glue = StepGlue(idx, np.array([24.0, 15.0]), compiled=False)
+    d = mujoco.MjData(model)
+    d.qpos[list(idx.drive)] = (30.0, -1.0)
+    glue.rig(d)()
+    assert d.ctrl[idx.motor[0]] == 24.0 and d.ctrl[idx.motor[1]] == -1.0
+    assert np.count_nonzero(d.ctrl) == 2
+
+
+def test_the_interpreted_glue_is_the_compiled_function() -> None:
+    """Numba compiles :func:`rows_glue` itself: there is no second copy of the arithmetic."""
+    if AVAILABLE:
+        from twin.plant import glue
+
+        assert glue._rows_compiled.py_func is rows_glue

@@ -1,0 +1,204 @@
+"""The physical structure's glue before every physics step: one rig's and a batch's.
+
+MuJoCo's actuators are affine in ctrl, length and velocity; the physical structure
+(:func:`~twin.plant.model_builder.build_model`, ``structure = "physical"``) needs forces in
+``w|w|``, and backlash needs the gear follower's position as the motors' input. So before
+every physics step the caller writes into ``ctrl``, from the state at the start of the step:
+
+* the gear follower ``drive + slack`` of each channel, clamped to the voltage limits
+  (``max`` then ``min``, a NaN kept), into its motor (with backlash);
+* each rotor's thrust and drag ``w|w|`` of its spin speed ``w``, the reverse-thrust
+  correction ``min(w|w|, 0)`` (written ``(a - |a|) * 0.5``: exact for ``|a| < 8.9e307``,
+  and MuJoCo rejects ``|qvel| > 1e10`` long before), and the beam's air drag ``q'|q'|`` of
+  the pitch and yaw hinges (physical structure).
+
+:func:`rows_glue` is that glue, written once, for rigs along the first axis (one rig is a
+batch of one). :class:`StepGlue` runs it for a batch or one ``MjData``: compiled by numba
+from that function where numba is installed (the ``fast`` extra), else interpreted on one
+rig's memoryviews (their items are Python floats) or, for a batch, as the same operations
+on whole columns in 8 numpy calls. Every path gives the same floats: the same
+IEEE operations in the same order, no fast-math (``tests/test_glue.py``,
+``tests/test_calibration_physical.py`` and the batch-against-twin tests hold them bit for bit).
+
+MuJoCo's own mechanisms were weighed first (MuJoCo 4.2): its DC-motor gain and bias
+(``mjGAIN_DCMOTOR``, ``mjBIAS_DCMOTOR``: back-EMF, cogging, LuGre friction) have no
+``w|w|`` term. A user callback (``mjcb_act_bias`` or ``mjcb_control``) installed as a
+Python function costs about 1.8 us a physics step on this machine (the interpreted glue:
+about 0.7 us) and ``mujoco.batch`` refuses it; one installed as a C function (a numba
+``cfunc``) costs nothing measurable per call, but it is process-global (every model and
+every batch thread of the process runs it) and must read ``mjModel`` and ``mjData``
+through raw struct pointers whose field offsets the bindings do not expose.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import mujoco
+import numpy as np
+
+from twin.plant.model_builder import ModelIndex
+
+try:  # optional dependency: the 'fast' extra
+    import numba
+except ImportError:  # pragma: no cover - exercised where numba is absent
+    numba = None
+
+__all__ = ["AVAILABLE", "StepGlue", "plan_of", "rows_glue", "set_air_ctrl"]
+
+#: numba is installed: :class:`StepGlue` runs the compiled :func:`rows_glue` by default.
+AVAILABLE = numba is not None
+
+# The plan of :func:`rows_glue`: a flat int sequence of addresses
+N_GEAR = 0      #: gear channels (0 without backlash, else 2)
+N_AIR = 1       #: rotors with air terms (0 in the ideal structure, else 2)
+GEAR = 2        #: first gear channel: qpos of its driver and slack, ctrl of its motor
+GEAR_SIZE = 3
+AIR = GEAR + 2 * GEAR_SIZE   #: first rotor: qvel of its spin, ctrls of thrust, drag, reverse
+AIR_SIZE = 6                 #: thrust, then the qvel of hinge k and the ctrl of its air drag
+PLAN_SIZE = AIR + 2 * AIR_SIZE
+
+
+def rows_glue(qpos, qvel, ctrl, lim, plan) -> None:  # noqa: ANN001 - arrays or memoryviews
+    """Write the motor and air ctrls of every rig (row) from its state (the module's glue).
+
+    Parameters
+    ----------
+    qpos, qvel, ctrl
+        ``(K, nq)``, ``(K, nv)``, ``(K, nu)``: K rigs' ``MjData`` arrays (one rig's as a
+        row), or 2-D memoryviews of them (items read and written as Python floats).
+    lim
+        ``(K, 4)``: per rig ``(lo_pitch, hi_pitch, lo_yaw, hi_yaw)``, the motors' clamp, V.
+    plan
+        The addresses (``N_GEAR`` ... ``PLAN_SIZE``), from :func:`plan_of`.
+    """
+    for i in range(len(qvel)):
+        for c in range(plan[N_GEAR]):
+            g = GEAR + GEAR_SIZE * c
+            t = qpos[i, plan[g]] + qpos[i, plan[g + 1]]
+            lo = lim[i, 2 * c]
+            hi = lim[i, 2 * c + 1]
+            # max then min as comparisons: np.maximum/np.minimum's floats, NaN kept
+            ctrl[i, plan[g + 2]] = lo if t < lo else (hi if t > hi else t)
+        for k in range(plan[N_AIR]):
+            r = AIR + AIR_SIZE * k
+            w = qvel[i, plan[r]]
+            a = w * abs(w)
+            ctrl[i, plan[r + 1]] = a
+            ctrl[i, plan[r + 2]] = a
+            ctrl[i, plan[r + 3]] = (a - abs(a)) * 0.5
+            v = qvel[i, plan[r + 4]]
+            ctrl[i, plan[r + 5]] = v * abs(v)
+
+
+def plan_of(idx: ModelIndex, *, gear: bool = True) -> tuple[int, ...]:
+    """The addresses :func:`rows_glue` reads and writes in a model of ``idx`` (``gear``:
+    the follower clamp too, where the model has backlash)."""
+    plan = [0] * PLAN_SIZE
+    if gear and idx.drive is not None:
+        plan[N_GEAR] = 2
+        for c in (0, 1):
+            g = GEAR + GEAR_SIZE * c
+            plan[g:g + GEAR_SIZE] = (idx.drive[c], idx.slack[c], idx.motor[c])
+    if idx.spin is not None:
+        plan[N_AIR] = 2
+        for k in (0, 1):
+            r = AIR + AIR_SIZE * k
+            plan[r:r + AIR_SIZE] = (idx.spin[k], idx.aero[2 * k], idx.aero[2 * k + 1],
+                                    idx.reverse[k], idx.dof[k], idx.air[k])
+    return tuple(int(a) for a in plan)
+
+
+_rows_compiled = numba.njit(cache=True, nogil=True)(rows_glue) if AVAILABLE else None
+
+
+class StepGlue:
+    """:func:`rows_glue` for the rigs of one structure: a batch's, or one ``MjData``'s.
+
+    Parameters
+    ----------
+    idx
+        The model's addresses.
+    vmax
+        The motors' voltage limits [pitch, yaw], V: ``(2,)`` for every rig, or ``(K, 2)``
+        per rig of a batch of K; the clamp is ``[-vmax, vmax]``.
+    compiled
+        Run numba's compilation of :func:`rows_glue` (default: where numba is installed).
+    gear
+        Clamp the gear follower into the motors (where the model has backlash); ``False``:
+        the air ctrls only (a reset's).
+    """
+
+    def __init__(self, idx: ModelIndex, vmax: np.ndarray, *, compiled: bool | None = None,
+                 gear: bool = True) -> None:
+        self.compiled = AVAILABLE if compiled is None else bool(compiled)
+        if self.compiled and not AVAILABLE:
+            raise ImportError("the compiled glue needs numba: pip install heli2dof[fast]")
+        self.plan = plan_of(idx, gear=gear)
+        self._plan = np.array(self.plan, dtype=np.int64)
+        hi = np.atleast_2d(np.asarray(vmax, dtype=float))
+        self._lo = np.ascontiguousarray(-hi)
+        self._hi = np.ascontiguousarray(hi)
+        #: (K, 4) the clamp [lo_pitch, hi_pitch, lo_yaw, hi_yaw] of each rig, V
+        self.lim = np.ascontiguousarray(np.stack((-hi[:, 0], hi[:, 0], -hi[:, 1], hi[:, 1]),
+                                                 axis=1))
+        # index arrays, not lists: numpy converts a list at every fancy index
+        columns = tuple(np.array(c, dtype=np.intp) for c in _columns(self.plan))
+        self._drive, self._slack, self._motor = columns[:3]
+        self._air = columns[3:]
+
+    def rig(self, data: mujoco.MjData) -> functools.partial:
+        """The glue of one rig's ``data`` as a call without arguments (a step's hot path:
+        numba's compiled :func:`rows_glue` on its arrays as one row each, or the function
+        itself on memoryviews of them)."""
+        rows = (data.qpos[None], data.qvel[None], data.ctrl[None])    # live (1, n) views
+        if self.compiled:
+            return functools.partial(_rows_compiled, *rows, self.lim, self._plan)
+        return functools.partial(rows_glue, *(memoryview(a) for a in rows),
+                                 memoryview(self.lim), self.plan)
+
+    def __call__(self, qpos: np.ndarray, qvel: np.ndarray, ctrl: np.ndarray) -> None:
+        """Write the ctrls of every rig (row) of the 2-D ``qpos``, ``qvel``, ``ctrl``."""
+        if self.compiled:
+            lim = self.lim if len(self.lim) == len(qvel) else np.broadcast_to(
+                self.lim, (len(qvel), 4))
+            _rows_compiled(qpos, qvel, ctrl, lim, self._plan)
+            return
+        if len(self._drive):
+            tau = qpos[:, self._drive] + qpos[:, self._slack]
+            np.maximum(tau, self._lo, out=tau)
+            np.minimum(tau, self._hi, out=tau)
+            ctrl[:, self._motor] = tau
+        _air_numpy(qvel, ctrl, *self._air)
+
+
+def _columns(plan: tuple[int, ...]) -> tuple[list[int], ...]:
+    """The column lists of the numpy path for ``plan``: follower drives, slacks and
+    motors; the hinge and spin speeds, where each ``w|w|`` goes, and the reverse ctrls."""
+    gears = [GEAR + GEAR_SIZE * c for c in range(plan[N_GEAR])]
+    rotors = [AIR + AIR_SIZE * k for k in range(plan[N_AIR])]
+    return ([plan[g] for g in gears], [plan[g + 1] for g in gears],
+            [plan[g + 2] for g in gears],
+            [plan[r] for r in rotors] + [plan[r + 4] for r in rotors],
+            [plan[r + j] for r in rotors for j in (1, 2)] + [plan[r + 5] for r in rotors],
+            [0, 0, 1, 1, 2, 3][:3 * len(rotors)], [plan[r + 3] for r in rotors])
+
+
+def _air_numpy(qvel: np.ndarray, ctrl: np.ndarray, speeds: np.ndarray, into: np.ndarray,
+               source: np.ndarray, reverse: np.ndarray) -> None:
+    """The air ctrls of :func:`rows_glue` for every row in 4 whole-batch numpy calls."""
+    if len(speeds):
+        a = qvel[:, speeds]
+        a *= np.abs(a)
+        ctrl[:, into] = a[:, source]
+        ctrl[:, reverse] = (a[:, :2] - np.abs(a[:, :2])) * 0.5
+
+
+def set_air_ctrl(idx: ModelIndex, qvel: np.ndarray, ctrl: np.ndarray) -> None:
+    """Write the air ctrls alone (no gear clamp) from ``qvel``: one rig's 1-D arrays or a
+    batch's 2-D ones (rigs along the first axis); what a reset does before ``mj_forward``."""
+    columns = [np.array(c, dtype=np.intp) for c in _columns(plan_of(idx, gear=False))[3:]]
+    if np.ndim(qvel) == 1:
+        _air_numpy(qvel[None], ctrl[None], *columns)
+    else:
+        _air_numpy(qvel, ctrl, *columns)
