@@ -115,37 +115,77 @@ def test_the_runnable_task_count_is_read_where_the_os_tells() -> None:
     assert usable_cores() >= 1
 
 
+def _spin_states(conn: MavConnection, polls: int) -> list[bool]:
+    """``conn.spinning`` after each of ``polls`` spinning polls, each of which hits (a
+    heartbeat from a stranger's socket sent before it, within that source's burst of
+    frames: the hits keep the spin on)."""
+    peer = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        hb = conn.pack([conn.mav.heartbeat_encode(2, 0, 0, 0, 0, 3)])
+        to = ("127.0.0.1", conn.local_address[1])
+        states = []
+        for _ in range(polls):
+            peer.sendto(hb, to)
+            assert len(conn.poll(LONG_S, 0.001, True)) == 1
+            states.append(conn.spinning)
+        return states
+    finally:
+        peer.close()
+
+
+class _Preempted:
+    """A forged ``getrusage``: ``per_call`` more involuntary context switches a call."""
+
+    def __init__(self, per_call: int) -> None:
+        self.n, self.per_call = 0, per_call
+
+    def __call__(self, who):
+        self.n += self.per_call
+        return type("Usage", (), {"ru_nivcsw": self.n})()
+
+
 @pytest.mark.network
 @pytest.mark.parametrize(("policy", "runnable", "spins"), [
     ("adaptive", lambda cores: cores, True),       # a core left for each: spin
     ("adaptive", lambda cores: cores + 1, False),  # a task waits for a core: never spin
-    ("adaptive", lambda cores: None, True),        # an OS that does not tell: hits judge
     ("always", lambda cores: cores + 1, True),     # judged by its hits only
     ("never", lambda cores: 0, False)])
 def test_the_adaptive_spin_stops_while_more_tasks_are_runnable_than_cores(
         monkeypatch, policy, runnable, spins) -> None:
     # a lab PC busy with other work: a lockstep side that spun there held a core that a
-    # runnable task waited for. The count is the machine's (a unit test: it is forged here;
-    # no preemption is counted, so only the load judges)
+    # runnable task waited for. The count is the machine's (a unit test: it is forged here)
     from twin.hal.mavlink import link
 
+    cores = link.usable_cores()
+    monkeypatch.setattr(link, "runnable_tasks", lambda: runnable(cores))
     conn = MavConnection("udpin:127.0.0.1:0", system_id=1, component_id=1,
                          spin_policy=policy)
-    monkeypatch.setattr(link, "runnable_tasks", lambda: runnable(conn._cores))
-    monkeypatch.setattr(link, "_rusage", None)
-    peer = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
-        hb = conn.pack([conn.mav.heartbeat_encode(2, 0, 0, 0, 0, 3)])
-        to = ("127.0.0.1", conn.local_address[1])
-        # every spin hits (the hits keep it on), within the stranger's burst of frames;
-        # judged from the first spinning poll on, and again after SPIN_LOAD_EVERY of them
-        for k in range(link.SPIN_LOAD_EVERY + 2):
-            peer.sendto(hb, to)
-            assert len(conn.poll(LONG_S, 0.001, True)) == 1
-            if k in (0, link.SPIN_LOAD_EVERY + 1):
-                assert conn.spinning is spins, (policy, k, conn._cores)
+        # judged from the first spinning poll on, and again SPIN_LOAD_EVERY polls later
+        states = _spin_states(conn, link.SPIN_LOAD_EVERY + 2)
+        assert states[0] is spins and states[-1] is spins, (policy, cores, states)
     finally:
-        peer.close()
+        conn.close()
+
+
+@pytest.mark.network
+@pytest.mark.parametrize("counted", [True, False], ids=["load counted", "not counted"])
+def test_preemptions_pause_the_spin_only_where_the_os_counts_no_runnable_tasks(
+        monkeypatch, counted) -> None:
+    # the host and the rig preempting each other on one core (the other one free) paused
+    # the spin, and their wake-ups then crossed cores: where the runnable tasks are
+    # counted, preemptions alone no longer pause it; elsewhere they still do
+    from twin.hal.mavlink import link
+
+    cores = link.usable_cores()
+    monkeypatch.setattr(link, "runnable_tasks", lambda: cores if counted else None)
+    monkeypatch.setattr(link, "_rusage", _Preempted(link.SPIN_PREEMPTIONS))
+    conn = MavConnection("udpin:127.0.0.1:0", system_id=1, component_id=1,
+                         spin_policy="adaptive")
+    try:
+        states = _spin_states(conn, 2 * link.SPIN_PROBE_EVERY + 2)
+        assert states[-1] is counted, states
+    finally:
         conn.close()
 
 
@@ -155,27 +195,17 @@ def test_a_pause_for_load_ends_only_if_a_core_is_free_by_then(monkeypatch) -> No
     # spin until the next count (SPIN_LOAD_EVERY calls later), and a free one spins at once
     from twin.hal.mavlink import link
 
-    monkeypatch.setattr(link, "_rusage", None)
     monkeypatch.setattr(link, "SPIN_CONTENDED_CALLS", 32)
+    cores = link.usable_cores()
+    load = [cores + 1]
+    monkeypatch.setattr(link, "runnable_tasks", lambda: load[0])
     conn = MavConnection("udpin:127.0.0.1:0", system_id=1, component_id=1,
                          spin_policy="adaptive")
-    load = [conn._cores + 1]
-    monkeypatch.setattr(link, "runnable_tasks", lambda: load[0])
-    peer = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
-        hb = conn.pack([conn.mav.heartbeat_encode(2, 0, 0, 0, 0, 3)])
-        to = ("127.0.0.1", conn.local_address[1])
-        states = []
-        for k in range(1 + 2 * 32):
-            if k == 1 + 32:       # the second pause ends on a free machine
-                load[0] = conn._cores
-            peer.sendto(hb, to)
-            assert len(conn.poll(LONG_S, 0.001, True)) == 1
-            states.append(conn.spinning)
-        # paused from the first call; still loaded as the first pause ends (call 33);
-        # free as the second ends (call 65)
+        states = _spin_states(conn, 1 + 32)     # the first pause: calls 1-32
+        load[0] = cores                         # still loaded as it ended (call 33)
+        states += _spin_states(conn, 32)        # free as the second ends (call 65)
         assert states[:64] == [False] * 64, states
         assert states[64] is True, states
     finally:
-        peer.close()
         conn.close()

@@ -73,19 +73,22 @@ SOURCE_LIMIT_FPS = 1_000.0
 OTHERS_LIMIT_FPS = 2_000.0
 #: Message names counted at most (LRU beyond).
 MAX_TYPES = 64
-#: A spinning poll that stopped paying is tried again every this many calls; the thread's
-#: involuntary context switches are read as often.
+#: A spinning poll that stopped paying is tried again every this many calls; the
+#: contention is judged as often (:meth:`MavConnection._check_contention`).
 SPIN_PROBE_EVERY = 16
-#: Preemptions within those calls that mean the CPU is contended: no spinning for the next
-#: SPIN_CONTENDED_CALLS calls (then probed again).
-SPIN_PREEMPTIONS = 2
+#: Contended: no spinning for the next SPIN_CONTENDED_CALLS calls (then judged again).
 SPIN_CONTENDED_CALLS = 1024
-#: ... and at the first call, every this many calls and as a pause ends, the machine's
-#: runnable tasks are counted (:func:`runnable_tasks`, about 10-30 us a read here): more
-#: than this process may use cores (:func:`usable_cores`) means the CPU is contended too
-#: (the same pause). A spinner then holds a core that a runnable task waits for: on a lab
-#: PC busy with other work the lockstep does not spin.
+#: The machine's runnable tasks are counted (:func:`runnable_tasks`, about 10-30 us a read
+#: here) at the first spinning call, every this many calls and as a pause ends: more than
+#: this process may use cores (:func:`usable_cores`) means the CPU is contended. A spinner
+#: then holds a core that a runnable task waits for: on a lab PC busy with other work the
+#: lockstep does not spin.
 SPIN_LOAD_EVERY = 64
+#: Where the OS does not count its runnable tasks: contended once the thread was preempted
+#: this many times within SPIN_PROBE_EVERY calls (where the count exists this is not used:
+#: it pauses the spin when the host and the rig preempt each other on one core with the
+#: other core free, and their wake-ups then cross cores: docs/mavlink.md, Lockstep speed).
+SPIN_PREEMPTIONS = 2
 try:
     import resource
 except ImportError:  # not a Unix: no preemption count, spinning judged by its hits only
@@ -198,6 +201,7 @@ class MavConnection:
         self._spins = policy != "never"
         self._judge_contention = policy == "adaptive"
         self._cores = usable_cores()
+        self._counts_runnable = runnable_tasks() is not None
         self.uri = uri
         self.spec = parse_uri(uri)
         if self.spec.listens and not allow_remote and not is_loopback(self.spec.host):
@@ -320,9 +324,9 @@ class MavConnection:
         does not spin; ``always`` and ``adaptive`` stop while it does not pay (the data
         keeps arriving after the window, as on a loaded machine where the peer waits for a
         core) and probe again every :data:`SPIN_PROBE_EVERY` calls, and ``adaptive`` also
-        stops for :data:`SPIN_CONTENDED_CALLS` calls once the thread was preempted or the
-        machine has more runnable tasks than this process has cores (counted at the first
-        spinning call, every :data:`SPIN_LOAD_EVERY` and as each pause ends).
+        stops for :data:`SPIN_CONTENDED_CALLS` calls while the CPU is contended (the
+        machine has more runnable tasks than this process has cores:
+        :meth:`_check_contention`).
 
         Frames over a source's budget, failing the signing checks, or unparseable are
         counted and dropped; messages carry ``signing_link_id`` (the frame's signing link)
@@ -418,22 +422,23 @@ class MavConnection:
 
     def _check_contention(self, calls: int) -> None:
         """Stop spinning for :data:`SPIN_CONTENDED_CALLS` calls once the CPU is contended:
-        this thread was preempted (involuntary context switches, :func:`resource.getrusage`)
-        at least :data:`SPIN_PREEMPTIONS` times within the last :data:`SPIN_PROBE_EVERY`
-        calls, or (every :data:`SPIN_LOAD_EVERY` calls) the machine has more runnable tasks
-        than this process has cores. A spinning process then holds a core that its peer
-        or another task waits for, and loses the scheduler's preference for a waking
-        sleeper."""
-        if _rusage is not None:
+        the machine has more runnable tasks than this process has cores (counted at the
+        first call, every :data:`SPIN_LOAD_EVERY` calls and as a pause ends, so that a
+        loaded machine sees no spin); where the OS does not count them, once this thread
+        was preempted (involuntary context switches, :func:`resource.getrusage`) at least
+        :data:`SPIN_PREEMPTIONS` times within the last :data:`SPIN_PROBE_EVERY` calls. A
+        spinning process then holds a core that another task waits for, and loses the
+        scheduler's preference for a waking sleeper."""
+        if self._counts_runnable:
+            if calls % SPIN_LOAD_EVERY == 1 or calls == self._spin_off_until:
+                runnable = runnable_tasks()
+                if runnable is not None and runnable > self._cores:
+                    self._spin_off_until = calls + SPIN_CONTENDED_CALLS
+        elif _rusage is not None:
             n = _rusage(_RUSAGE_WHO).ru_nivcsw
             if calls > 1 and n - self._nivcsw >= SPIN_PREEMPTIONS:  # (1: the first count)
                 self._spin_off_until = calls + SPIN_CONTENDED_CALLS
             self._nivcsw = n
-        # from the first call, and again as a pause ends: a loaded machine sees no spin
-        if calls % SPIN_LOAD_EVERY == 1 or calls == self._spin_off_until:
-            runnable = runnable_tasks()
-            if runnable is not None and runnable > self._cores:
-                self._spin_off_until = calls + SPIN_CONTENDED_CALLS
 
     def _frames(self, buf: bytearray, addr: Address, out: list[tuple[Any, Address]]) -> int:
         """Cut ``buf`` into frames, check and decode them into ``out``; returns the index

@@ -91,14 +91,15 @@ RESEND_MAX_S = 0.1
 #: and a sleep and wake-up of the process costs as much again (more on an idle machine).
 #: Adaptive: a side whose spins keep missing (a loaded machine) sleeps instead.
 LOCKSTEP_SPIN_S = 0.0003
-#: The lockstep wait's policy, both sides (the one line to change after measuring it idle:
-#: ``python tools/mavlink_check.py cpu --spin adaptive --spin always --spin never``, then
-#: ``speed``; docs/mavlink.md, Lockstep speed):
+#: The lockstep wait's policy, both sides (the one line to change after measuring it idle
+#: and with two busy loops: ``python tools/mavlink_check.py speed --spin adaptive --spin
+#: always --spin never [--load]``; docs/mavlink.md, Lockstep speed):
 #:
 #: - ``"adaptive"``: spin up to :data:`LOCKSTEP_SPIN_S`, judged by its hits, and not at all
-#:   for a while once the side was preempted (a contended CPU: the peer waits for the core
-#:   the spinner holds);
-#: - ``"always"``: spin judged by its hits only (the preemption check off);
+#:   for a while once the machine has more runnable tasks than the side has cores (a
+#:   contended CPU: another task waits for the core the spinner holds; where the OS does
+#:   not count them, once the side was preempted);
+#: - ``"always"``: spin judged by its hits only (on a loaded machine too);
 #: - ``"never"``: wait in ``poll`` only (a sleep and a wake-up every step).
 LOCKSTEP_SPIN_POLICY = "adaptive"
 #: The values :data:`LOCKSTEP_SPIN_POLICY` may take.
