@@ -134,7 +134,8 @@ def test_a_file_of_the_previous_layout_reads_the_same(run, tmp_path, monkeypatch
 
     monkeypatch.setattr(recorder_mod, "SCHEMA", SCHEMA_2)
     monkeypatch.setattr(recorder_mod, "stored_layout", lambda layout: dict(layout))
-    monkeypatch.setattr(recorder_mod, "logged_layout", with_display)
+    monkeypatch.setattr(recorder_mod, "logged_layout",
+                        lambda layout, recipe, stored=None: with_display(layout, recipe))
     monkeypatch.setattr(recorder_mod, "logged_display", lambda _, recipe: display_keys(recipe))
     old = tmp_path / "v2.rrd"
     record(old, 1.0)
@@ -266,11 +267,10 @@ def test_few_multi_series_entities_with_stable_paths(run):
     scalar_entities = {c.entity_path for c in rrc.RrdReader(run[0]).stream().to_chunks()
                        if not c.is_static
                        and "Scalars:scalars" in c.to_record_batch().schema.names}
-    # the file holds four entities (each entity row costs a row id and both timelines): every
-    # angle and input series of both axes and the loop's in /run's rows, the controller's as
-    # they are; the viewer's degrees in /display, every 10th step (/4)
-    assert scalar_entities == {"/run", "/controller", "/controller/pitch", "/controller/yaw",
-                               "/display"}
+    # the file holds one entity of stored series (each entity row costs a row id and both
+    # timelines): every series of the run in /run's rows, the controller's too; the
+    # viewer's degrees in /display, every 10th step (/4)
+    assert scalar_entities == {"/run", "/display"}
 
 
 def test_metadata_rebuilds_the_plant(run):
@@ -318,8 +318,7 @@ def test_default_blueprint_is_stored_and_names_every_panel(run):
     # ANNIBOCC's internals by family, one tab each; rates, flags and timing as tabs
     assert {"errors, α [rad/s]", "barrier [1]", "adaptive [1]", "NN, α̇ [rad/s²]",
             "terms [V]", "rates [deg/s]", "flags [0/1]", "timing [s]"} <= set(names)
-    for entity in ("/pitch", "/yaw", "/run", "/controller", "/controller/pitch",
-                   "/controller/yaw"):   # the file's entities (schema.HOSTED)
+    for entity in ("/run", "/display"):   # the file's entities (schema.HOSTED)
         assert any(entity in q for q in queries), (entity, queries)
     default_blueprint().save("heli2dof", run[0].with_suffix(".rbl"))  # also a standalone .rbl
     assert run[0].with_suffix(".rbl").stat().st_size > 0
@@ -438,7 +437,7 @@ def test_series_are_named_for_the_legend(run):
     assert [pitch[f"/error/pitch:{k}"] for k in ("z1_deg", "z1_ka", "ka_upper")] == \
         ["z1", "pitch z1/k_a", "±1 = k_a"]
     assert yaw["/error/yaw:z1_ka"] == "yaw z1/k_a"
-    assert names["/controller/yaw"]["alpha"] == "alpha yaw"
+    assert names["/run"]["/controller/yaw:alpha"] == "alpha yaw"
     assert [yaw[f"/rate/yaw:{k}"] for k in ("true", "y_d", "true_deg", "y_d_deg")] == \
         ["SI values [rad/s]"] * 2 + ["true", "y_d rate"]
     assert names["/run"]["/reference/accel:pitch"] == "y_d accel pitch"
@@ -451,14 +450,13 @@ def test_inputs_and_internals_aggregate_by_min_max(run):
 
     styles = _static_styles(run[0])
     minmax = 5  # rerun.components.AggregationPolicy.MinMax
-    for entity in ("/controller/pitch", "/controller"):
-        assert styles[entity]["aggregation_policy"] == [minmax], entity
-    # a host of both kinds (/run: angles and inputs) has none; its panels override it
-    assert "aggregation_policy" not in styles["/run"]
+    # a host of both kinds (/run: angles, inputs, internals) has none; its panels override it
+    assert "aggregation_policy" not in styles["/run"] and minmax == 5
     by_name = {p.name: p for place in panels(_logged(run[0])).values() for p in place}
     for name, p in by_name.items():
         shows = {e for e, _ in p.visible} | set(p.contents)
-        if any(w in name for w in ("input", "error z1", "z1 / k_a", "flags", "timing")):
+        if any(w in name for w in ("input", "error z1", "z1 / k_a", "flags", "timing",
+                                   "errors", "barrier", "adaptive", "NN", "terms")):
             assert p.policy == MIN_MAX, name
         elif "tracking" in name or "rates" in name:
             assert p.policy is None, name
@@ -479,9 +477,10 @@ def test_display_series_are_the_si_signals_in_degrees_and_stay_out_of_the_export
     deg = 180.0 / np.pi
     k_a = np.asarray(result.meta["k_a"])
     logged = _logged(path)
-    # the hosts hold the stored SI series only: true, measured, y_d (bounds rebuilt on read)
+    # the hosts hold the stored SI series only: measured, true, y_d (the run log's column
+    # order; bounds rebuilt on read)
     assert [k for k in logged["/run"] if k.startswith("/tracking/pitch")] == [
-        "/tracking/pitch:true", "/tracking/pitch:measured", "/tracking/pitch:y_d"]
+        "/tracking/pitch:measured", "/tracking/pitch:true", "/tracking/pitch:y_d"]
     assert _display_block(path, "/tracking/pitch").shape[1] == 3
     for i, ax in enumerate(("pitch", "yaw")):
         steps, rows = _rows(path, "/display")
@@ -673,8 +672,9 @@ def test_a_flag_or_diagnostic_that_appears_mid_run_is_appended(tmp_path):
     assert first["/flags"] == ("armed",) and "/controller/late" not in first
     _fill(lg, 200, 400, rng)
     lg.flag("late")[300:400] = True
-    for k in range(200, 400):
-        lg.put_diagnostics(k, {"w": 0.5, "e": np.ones(2), "late": np.arange(3.0) + k})
+    for k in range(200, 400):   # a scalar and a vector diagnostic appear, and a flag
+        lg.put_diagnostics(k, {"w": 0.5, "e": np.ones(2), "late": np.arange(3.0) + k,
+                               "w2": float(k)})
     recorder.finish(RunResult(log=lg, steps=400, stopped_early=False, stop_reason="completed",
                               wall_s=0.0, period=1e-3))
     assert verify(path).returncode == 0
@@ -688,6 +688,12 @@ def test_a_flag_or_diagnostic_that_appears_mid_run_is_appended(tmp_path):
                                   lg.diagnostics["late"][200:400])
     assert np.all(np.isnan(rec.entity("/controller/late")[:200]))
     np.testing.assert_array_equal(rec.signal("/controller:w"), lg.diagnostics["w"][:400])
+    w2 = rec.signal("/controller:w2")
+    assert np.all(np.isnan(w2[:200]))
+    np.testing.assert_array_equal(w2[200:], np.arange(200.0, 400.0))
+    # in /run's rows the new series follow every series the first rows held (append-only)
+    run_keys = _logged(path)["/run"]
+    assert set(run_keys[-2:]) == {"/flags:late", "/controller:w2"}, run_keys
     np.testing.assert_array_equal(rec.pair("/controller/{ax}:e"), lg.diagnostics["e"][:400])
     np.testing.assert_array_equal(rec.signal("/loop:seq"), 7.0 * np.arange(400))
     assert rec.meta["k_a"] == [0.1, 0.2]

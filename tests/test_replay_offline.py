@@ -31,8 +31,10 @@ from twin.run.loop import RunResult, run_closed_loop
 from twin.run.scenario import run_metadata
 
 
-def record(path: Path, duration: float, *, params: str = "paper") -> RunResult:
-    """A short run of ANNIBOCC on the twin (backlash on), recorded to ``path``."""
+def record(path: Path, duration: float, *, params: str = "paper",
+           chunk_rows: int | None = None) -> RunResult:
+    """A short run of ANNIBOCC on the twin (backlash on), recorded to ``path`` (in chunks of
+    at most ``chunk_rows`` rows: a real-time run's, about 250; default the recorder's)."""
     plant = load_params(params)
     controller = make_controller("annibocc", plant.model(), plant.control_period,
                                  rng=np.random.default_rng(3))
@@ -40,7 +42,8 @@ def record(path: Path, duration: float, *, params: str = "paper") -> RunResult:
     rig = open_rig("sim:", params=plant, backlash=True)
     meta = run_metadata(controller=controller, plant=plant, nominal=plant, reference=reference,
                         duration=duration, rig_uri="sim:", backlash=True, seed=3)
-    sink = recorder_for_cli(rrd_path=path, model_params=plant)
+    sink = recorder_for_cli(rrd_path=path, model_params=plant,
+                            **({} if chunk_rows is None else {"chunk_rows": chunk_rows}))
     return run_closed_loop(controller, rig, reference, duration, sink=sink, meta=meta)
 
 
@@ -142,8 +145,10 @@ def rechunked(src: Path, dst: Path, rows: int, *, shuffle: bool) -> Path:
         rb = chunk.to_record_batch()
         for start in range(0, rb.num_rows, rows):
             data.extend(rrc.Chunk.from_record_batch(rb.slice(start, rows)))
-    if shuffle:
-        data = [data[i] for i in np.random.default_rng(0).permutation(len(data))]
+    if shuffle:   # each half shuffled: out of order, and still a first half to give out
+        rng, half = np.random.default_rng(0), len(data) // 2
+        data = [*(data[i] for i in rng.permutation(half)),
+                *(data[half + i] for i in rng.permutation(len(data) - half))]
     rrc.LazyChunkStream.from_iter(statics + data).write_rrd(
         dst, application_id=store.application_id, recording_id=store.recording_id)
     return dst
@@ -329,11 +334,20 @@ def test_cli_rejects_unknown_export_format(run, tmp_path, capsys):
     assert "csv or .parquet" in capsys.readouterr().err
 
 
+@pytest.fixture(scope="module")
+def real_time_chunks(tmp_path_factory) -> tuple[Path, RunResult]:
+    """A run recorded in the chunks of a real-time run (about 250 rows: a flush interval at
+    1 kHz); a simulation faster than real time sends its rows in a few large ones."""
+    path = tmp_path_factory.mktemp("replay") / "chunked.rrd"
+    return path, record(path, 1.5, chunk_rows=250)
+
+
 @pytest.mark.parametrize("fraction", [0.3, 0.6, 0.999])
-def test_an_unfinished_recording_is_read_with_a_warning_and_repaired(run, tmp_path, caplog,
-                                                                     fraction):
+def test_an_unfinished_recording_is_read_with_a_warning_and_repaired(real_time_chunks, tmp_path,
+                                                                     caplog, fraction):
     """A file cut anywhere (a killed writer; no footer, maybe half a message) yields every
     complete chunk, and --repair writes a copy that rerun verifies and replay reads."""
+    run = real_time_chunks
     data = run[0].read_bytes()
     cut = tmp_path / "cut.rrd"
     cut.write_bytes(data[: int(len(data) * fraction)])

@@ -17,7 +17,7 @@ survive any zoom.
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -267,13 +267,38 @@ def panels(layout: Layout | None = None) -> dict[str, list[Panel]]:
     if layout is None:
         internals = [Panel("internals", (CONTROLLER, f"{CONTROLLER}/**"))]
     else:
-        internals = [Panel(key, tuple(masks), tuple(masks.items()))
-                     for key, masks in internal_masks(layout).items()]
+        internals = _internals(layout, part)
     lower = [panel(f"rates [{u}/s]", *(part(f"/rate/{ax}", degrees) for ax in AXES),
                    of="/rate"),
              panel("flags [0/1]", part("/flags"), of="/flags"),
              panel("timing [s]", part("/timing"), of="/timing")]
     return {"grid": grid, "inputs": inputs, "internals": internals, "lower_left": lower}
+
+
+def _internals(layout: Layout, part: Callable[..., tuple[str, tuple[bool, ...]]]
+               ) -> list[Panel]:
+    """The controller internals' panels, one per family, for the file entities of
+    ``layout``: each family's series of the SI entities ``/controller`` and
+    ``/controller/<ax>`` (:func:`~twin.recording.display.internal_masks`) in the rows that
+    hold them (``part``: their own, or their host's, aggregated by min/max)."""
+    si: dict[str, list[str]] = {}
+    for where, keys in layout.items():
+        for key in keys:
+            source, leaf = split_key(where, key)
+            if source == CONTROLLER or source.startswith(CONTROLLER + "/"):
+                si.setdefault(source, []).append(leaf)
+    out = []
+    for key, masks in internal_masks({e: tuple(k) for e, k in si.items()}).items():
+        merged: dict[str, tuple[bool, ...]] = {}
+        for entity, mask in masks.items():
+            shown = {leaf for leaf, keep in zip(si[entity], mask, strict=True) if keep}
+            where, host_mask = part(entity, lambda leaf, shown=shown: leaf in shown)
+            old = merged.get(where, (False,) * len(host_mask))
+            merged[where] = tuple(a or b for a, b in zip(old, host_mask, strict=True))
+        hosted = any(where not in si for where in merged)
+        out.append(Panel(key, tuple(merged), tuple(merged.items()),
+                         aggregation(CONTROLLER) if hosted else None))
+    return out
 
 
 def _default_layout() -> Layout:

@@ -156,13 +156,15 @@ def with_display(layout: Layout, recipe: Recipe) -> Layout:
     return {entity: (*keys, *extra.get(entity, ())) for entity, keys in layout.items()}
 
 
-def logged_layout(layout: Layout, recipe: Recipe) -> Layout:
+def logged_layout(layout: Layout, recipe: Recipe, stored: Layout | None = None) -> Layout:
     """Every file entity's series as its rows hold them, for the SI ``layout``: its stored
-    SI series (:func:`~twin.recording.schema.stored_layout`), then the display series (a
-    hosted entity's as full names, ``/tracking/pitch:measured_deg``); a host's display
-    series in the entity of :data:`~twin.recording.schema.DISPLAY_HOSTS` (``/4``: rows of
-    their own, at a lower rate), after the file's stored entities."""
-    out = {entity: list(keys) for entity, keys in stored_layout(layout).items()}
+    SI series (``stored``, default :func:`~twin.recording.schema.stored_layout`; a writer
+    passes its append-only one, :func:`~twin.recording.schema.grown_layout`), then the
+    display series (a hosted entity's as full names, ``/tracking/pitch:measured_deg``); a
+    host's display series in the entity of :data:`~twin.recording.schema.DISPLAY_HOSTS`
+    (``/4``: rows of their own, at a lower rate), after the file's stored entities."""
+    stored = stored_layout(layout) if stored is None else stored
+    out = {entity: list(keys) for entity, keys in stored.items()}
     for entity, keys in display_keys(recipe).items():
         host = HOSTED.get(entity)
         if host is None:

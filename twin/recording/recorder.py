@@ -74,7 +74,6 @@ from twin.recording.schema import (
     APP_ID,
     AXES,
     CONTROLLER,
-    DERIVED,
     ERROR_SERIES,
     INPUT_SERIES,
     LOOP_SERIES,
@@ -92,6 +91,7 @@ from twin.recording.schema import (
     TRACKING_SERIES,
     Layout,
     column_name,
+    grown_layout,
     split_key,
     stored_layout,
 )
@@ -315,11 +315,11 @@ def _owner(arr: np.ndarray) -> np.ndarray:
 
 def _column_of(col: np.ndarray) -> tuple[np.ndarray, int, int] | None:
     """``(matrix, first_row, column)`` where the (N,) view ``col`` is
-    ``matrix[first_row:, column]`` of a C-contiguous float64 matrix; None otherwise."""
-    if col.ndim != 1 or col.dtype != np.float64:
+    ``matrix[first_row:, column]`` of a C-contiguous matrix of its dtype; None otherwise."""
+    if col.ndim != 1:
         return None
     owner = _owner(col)
-    if (owner is col or owner.ndim != 2 or owner.dtype != np.float64
+    if (owner is col or owner.ndim != 2 or owner.dtype != col.dtype
             or not owner.flags.c_contiguous or col.strides[0] != owner.strides[0]):
         return None
     start = col.__array_interface__["data"][0] - owner.__array_interface__["data"][0]
@@ -328,8 +328,9 @@ def _column_of(col: np.ndarray) -> tuple[np.ndarray, int, int] | None:
 
 
 def _gather(block: np.ndarray, columns: list[np.ndarray | None], s: slice) -> None:
-    """``block[:, j] = columns[j][s]`` (None: left alone), one ``np.take`` for every run
-    of adjacent columns that come from the same rows of one matrix."""
+    """``block[:, j] = columns[j][s]`` (None: left alone), one copy for every run of
+    adjacent columns that come from the same rows of one matrix: a block copy where they
+    are its adjacent columns, else one ``np.take`` (float64)."""
     j, m = 0, len(columns)
     while j < m:
         col = columns[j]
@@ -347,11 +348,15 @@ def _gather(block: np.ndarray, columns: list[np.ndarray | None], s: slice) -> No
                 break
             picked.append(nxt[2])
             k += 1
+        rows = owner[first + s.start:first + s.stop:s.step]
         if k - j == 1:
             block[:, j] = col[s]
-        else:
-            rows = owner[first + s.start:first + s.stop:s.step]
+        elif picked[-1] - picked[0] == k - j - 1 and picked == sorted(picked):
+            block[:, j:k] = rows[:, picked[0]:picked[-1] + 1]   # adjacent: a block copy
+        elif owner.dtype == block.dtype:
             np.take(rows, picked, axis=1, out=block[:, j:k], mode="clip")
+        else:
+            block[:, j:k] = rows[:, picked]
         j = k
 
 
@@ -368,23 +373,93 @@ def signal_columns(runlog: RunLog, lo: int, hi: int, k_a: np.ndarray,
             for entity, keys in layout.items() for j, key in enumerate(keys)}
 
 
+def signal_source(runlog: RunLog, entity: str, key: str) -> np.ndarray:
+    """The run log's (N,) array (a view where it is one) of the stored series ``key`` of SI
+    ``entity`` (never a derived one: those are rebuilt on read).
+
+    Raises
+    ------
+    ValueError
+        If the run log holds no such series.
+    """
+    family, _, leaf = entity.rpartition("/")
+    i = AXES.index(leaf) if leaf in AXES else -1
+    found: np.ndarray | None = None
+    if family == "/tracking" and i >= 0:
+        found = {"true": runlog.state_true[:, i], "measured": runlog.state_measured[:, i],
+                 "y_d": runlog.y_d[:, i]}.get(key)
+    elif family == "/rate" and i >= 0:
+        found = {"true": runlog.state_true[:, 2 + i],
+                 "measured": runlog.state_measured[:, 2 + i],
+                 "y_d": runlog.yd_dot[:, i]}.get(key)
+    elif family == "/input" and i >= 0 and key in INPUT_SERIES:
+        found = getattr(runlog, key)[:, i]
+    elif family == "/rotor" and i >= 0 and key in ROTOR_SERIES:
+        found = runlog.rotor_speed[:, i]
+    elif entity == "/reference/accel" and key in AXES:
+        found = runlog.yd_ddot[:, AXES.index(key)]
+    elif (entity, key) in (("/timing", "compute_s"), ("/timing", "period_s"), ("/loop", "t"),
+                           ("/loop", "seq")):
+        found = getattr(runlog, key)
+    elif entity == "/flags":
+        found = runlog.flags.get(key)
+    elif entity == CONTROLLER:
+        found = runlog.diagnostics.get(key)
+    elif family == CONTROLLER and i >= 0 and key in runlog.diagnostics:
+        found = runlog.diagnostics[key][:, i]
+    elif family == CONTROLLER and key.isdigit():
+        name = entity[len(CONTROLLER) + 1:]
+        arr = runlog.diagnostics.get(name[:-1] if name[:-1] in AXES else name)
+        found = None if arr is None else arr.reshape(len(arr), -1)[:, int(key)]
+    if found is None:
+        raise ValueError(f"the run log holds no series {entity}:{key}")
+    return found
+
+
+def host_blocks(runlog: RunLog, lo: int, hi: int, stored: Layout,
+                buffer: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    """Rows ``[lo, hi)`` of every file entity of ``stored`` (entity -> its stored series,
+    a hosted one's as full names) as (N, S) float64 C arrays carved from ``buffer`` (flat,
+    at least ``N * layout_width(stored)`` values; default: new), gathered straight from the
+    run log's arrays: one block copy for every run of adjacent series that are adjacent
+    columns of one run-log matrix (:data:`~twin.recording.schema.HOSTED`'s order follows
+    the run log's), the values unchanged (flags and ``seq`` as 0/1 and integer floats)."""
+    n = hi - lo
+    total = n * layout_width(stored)
+    if buffer is None:
+        buffer = np.empty(total)
+    if buffer.dtype != np.float64 or buffer.ndim != 1 or buffer.size < total:
+        raise ValueError(f"buffer must be flat float64 of >= {total} values")
+    out: dict[str, np.ndarray] = {}
+    offset = 0
+    for entity, keys in stored.items():
+        block = buffer[offset:offset + n * len(keys)].reshape(n, len(keys))
+        offset += n * len(keys)
+        _gather(block, [signal_source(runlog, *split_key(entity, key)) for key in keys],
+                slice(lo, hi))
+        out[entity] = block
+    return out
+
+
 def stored_blocks(blocks: dict[str, np.ndarray], layout: Layout, recipe: Recipe,
                   buffer: np.ndarray | None = None,
-                  only: tuple[str, ...] | None = None) -> dict[str, np.ndarray]:
+                  only: tuple[str, ...] | None = None,
+                  stored: Layout | None = None) -> dict[str, np.ndarray]:
     """The rows a file holds: ``blocks`` (:func:`entity_blocks` of ``layout``, display
     series filled) less the derived series, the hosted entities' columns in their host's
     rows (:func:`~twin.recording.display.logged_layout`). An entity that keeps every column
     of its block in order is passed on as it is; the others are gathered into ``buffer``
     (flat float64 of at least :func:`stored_width` values a row; default: new), one after
     the other, one slice copy per run of adjacent columns of one block; ``only``: just these
-    file entities."""
+    file entities; ``stored``: the writer's stored layout (default
+    :func:`~twin.recording.schema.stored_layout` of ``layout``)."""
     shown = display_keys(recipe)
     n = len(next(iter(blocks.values()))) if blocks else 0
     if buffer is None:
-        buffer = np.empty(n * stored_width(layout, recipe))
+        buffer = np.empty(n * stored_width(layout, recipe, stored))
     out: dict[str, np.ndarray] = {}
     offset = 0
-    for entity, keys in logged_layout(layout, recipe).items():
+    for entity, keys in logged_layout(layout, recipe, stored).items():
         if only is not None and entity not in only:
             continue
         cols = []
@@ -413,11 +488,11 @@ def stored_blocks(blocks: dict[str, np.ndarray], layout: Layout, recipe: Recipe,
     return out
 
 
-def stored_width(layout: Layout, recipe: Recipe) -> int:
+def stored_width(layout: Layout, recipe: Recipe, stored: Layout | None = None) -> int:
     """Values per row of the entities :func:`stored_blocks` gathers (those whose rows are
     not their own block's columns in order)."""
     own = with_display(layout, recipe)
-    return sum(len(keys) for entity, keys in logged_layout(layout, recipe).items()
+    return sum(len(keys) for entity, keys in logged_layout(layout, recipe, stored).items()
                if keys != own.get(entity))
 
 
@@ -696,10 +771,10 @@ class Recorder:
         self._layout: Layout = {}
         #: file entities that hold only display series (sent every DISPLAY_EVERY-th step)
         self._display_only: tuple[str, ...] = ()
-        #: every display series is in a display-only entity (/4), and the SI entities'
-        #: stored series (layout less the derived ones): what the rows are gathered from
+        #: every display series is in a display-only entity (/4)
         self._display_apart = False
-        self._si_stored: Layout = {}
+        #: file entity -> the stored series its rows hold, grown append-only (stored_json)
+        self._stored: Layout = {}
         self._pools: dict[type, list[np.ndarray]] = {np.float64: [], np.float32: []}
         self._reader: int | None = None      # our reader id of a streaming run log
         self._envelope = _Envelope()         # what legend placement needs of a streamed run
@@ -870,9 +945,11 @@ class Recorder:
             self._with_true = bool(np.isfinite(runlog.state_true[lo:hi]).any())
         layout = entity_layout(runlog, with_true=self._with_true)
         if layout != self._layout:  # the first chunk, or a diagnostic/flag appeared
-            old = logged_layout(self._layout, self._recipe)
+            old = logged_layout(self._layout, self._recipe, self._stored)
             self._recipe = display_recipe(layout, self._k_a)
-            both = logged_layout(layout, self._recipe)
+            # append-only: a series that appears mid-run goes after its host's others
+            stored = grown_layout(self._stored, stored_layout(layout))
+            both = logged_layout(layout, self._recipe, stored)
             changed = {e: k for e, k in both.items() if old.get(e) != k}
             self.rec.send_record_batch(style_batch(changed), index=None)
             # layout_json: the SI signals (export, replay); stored_json: the series each
@@ -880,23 +957,18 @@ class Recorder:
             # derived_json: what the reader rebuilds the derived series from
             self.rec.log(META_LAYOUT, rr.AnyValues(
                 layout_json=json.dumps(layout), schema=SCHEMA,
-                stored_json=json.dumps(stored_layout(layout)),
+                stored_json=json.dumps(stored),
                 display_json=json.dumps(logged_display(layout, self._recipe)),
                 derived_json=json.dumps({"k_a": [float(v) for v in self._k_a]})),
                 static=True)
             # rr.log is batched, send_record_batch is not: the layout must reach the file
             # before the rows it names, or a killed run leaves rows nobody can name
             self.rec.flush(timeout_sec=FLUSH_TIMEOUT_S)
-            self._layout = layout
-            stored = stored_layout(layout)
+            self._layout, self._stored = layout, stored
             self._display_only = tuple(e for e in both if e not in stored)
             # /4: every display series in rows of its own (a test writes /3 files)
             self._display_apart = not any(
                 e in stored for e in logged_display(layout, self._recipe))
-            self._si_stored = {e: keys for e, keys in
-                               ((e, tuple(k for k in keys if k not in DERIVED.get(
-                                   e.rpartition("/")[0], ()))) for e, keys in layout.items())
-                               if keys}
         if not self._blueprint_sent and (self.live or time.monotonic() - self._t0
                                          >= FIRST_BLUEPRINT_S):
             self._send_blueprint(layout)   # a live viewer's layout; a killed run's file's
@@ -907,7 +979,7 @@ class Recorder:
         """The default blueprint for the entities of ``layout`` (sent with the first rows;
         the final one, with legends placed on the whole run's ``data``, follows at the
         finish and is the file's last, the one the viewer opens)."""
-        both = logged_layout(layout, self._recipe) if layout else None
+        both = logged_layout(layout, self._recipe, self._stored) if layout else None
         camera = None if self._geometry is None else rig_camera(self._geometry)
         self.rec.send_blueprint(default_blueprint(both, camera, data), make_active=True,
                                 make_default=True)
@@ -926,7 +998,7 @@ class Recorder:
                     data = entity_blocks(runlog, 0, runlog.n, self._k_a, layout,
                                          extra=recipe_widths(self._recipe))
                     fill_display(data, layout, self._recipe)
-                    data = stored_blocks(data, layout, self._recipe)
+                    data = stored_blocks(data, layout, self._recipe, stored=self._stored)
             except (ValueError, IndexError, KeyError) as exc:  # the legends' places are a
                 # nicety: a layout that changed shape under the envelope never stops a finish
                 log.warning("legend placement skipped: %s", exc)
@@ -1018,12 +1090,10 @@ class Recorder:
         rebuilds, no display copies), and the display series, with the derived ones they
         scale, at the rows sent of them (a tenth: ``shown`` is every ``DISPLAY_EVERY``-th row
         from its first, and perhaps the run's last)."""
-        n, si = b - a, self._si_stored
-        width = n * layout_width(si)
-        buffer = self._buffer(width + n * stored_width(si, {}), np.float64)
-        # what the file holds: the hosted entities in their host's rows
-        blocks = stored_blocks(entity_blocks(runlog, a, b, self._k_a, si, buffer[:width]),
-                               si, {}, buffer[width:])
+        # what the file holds: the stored series in their host's rows, straight from the
+        # run log's arrays (a block copy per run of adjacent run-log columns)
+        blocks = host_blocks(runlog, a, b, self._stored,
+                             self._buffer((b - a) * layout_width(self._stored), np.float64))
         if not len(shown):
             return blocks, {}
         sources = {e: layout[e] for e in self._recipe}
@@ -1052,10 +1122,12 @@ class Recorder:
         n = b - a
         extra = recipe_widths(self._recipe)
         width = n * (layout_width(layout) + sum(extra.values()))
-        buffer = self._buffer(width + n * stored_width(layout, self._recipe), np.float64)
+        stored = self._stored
+        buffer = self._buffer(width + n * stored_width(layout, self._recipe, stored),
+                              np.float64)
         blocks = entity_blocks(runlog, a, b, self._k_a, layout, buffer[:width], extra)
         fill_display(blocks, layout, self._recipe)
-        blocks = stored_blocks(blocks, layout, self._recipe, buffer[width:])
+        blocks = stored_blocks(blocks, layout, self._recipe, buffer[width:], stored=stored)
         return blocks, {e: blocks.pop(e)[shown] for e in self._display_only if e in blocks}
 
     def _spin_angles(self, runlog: RunLog, lo: int, hi: int) -> np.ndarray:

@@ -8,7 +8,7 @@ __all__ = ["APP_ID", "SCHEMA", "TIME", "STEP", "AXES", "STATE_NAMES", "META_RUN"
            "META_OUTCOME", "META_TEXT", "META_LAYOUT", "Layout", "TRACKING_SERIES",
            "RATE_SERIES", "ERROR_SERIES", "INPUT_SERIES", "TIMING_SERIES", "LOOP_SERIES",
            "CONTROLLER", "LAYOUT_DOC", "column_name", "ROTOR_SERIES", "SCHEMAS_READ",
-           "DISPLAY_HOSTS", "SCHEMA_3",
+           "DISPLAY_HOSTS", "SCHEMA_3", "grown_layout",
            "SCHEMA_2", "DERIVED", "HOSTED", "stored_layout", "signal_of", "split_key"]
 
 #: rerun application id of every heli2dof recording.
@@ -58,17 +58,32 @@ CONTROLLER = "/controller"
 DERIVED = {"/tracking": ("upper", "lower"), "/error": ("z1", "upper", "lower")}
 #: Entities whose series ride in a host entity's rows in a ``/3`` file (an entity costs a row
 #: id, both timelines and a list offset per row, 36 B, about as much as 4 float64 values):
-#: entity -> host. Every angle and input series of both axes and the loop's own series in
-#: ``/run`` (before 2026-12-21 04:30 the axes' in ``/pitch`` and ``/yaw``: every entity row
-#: costs 36 B that rerun compresses and copies, the most of the recorder's work); the
-#: viewer's panels show their part of a host (a ``visible_series`` override) under their own
-#: names (a ``names`` override, the rest one hidden entry). A host's series are in this
-#: order: the one entity that grows during a run (``/flags``: a flag appears on first use)
-#: last, so that the rows sent before it read right (the controller's entities, which may
-#: grow too, keep their own rows).
+#: entity -> host. Every stored series of the run in ``/run``: the angle and input series of
+#: both axes, the loop's own, the rotor speeds, the flags and the controller's scalar and
+#: [pitch, yaw] diagnostics (before 2026-12-21 04:30 the axes' in ``/pitch`` and ``/yaw``;
+#: before 2026-12-21 07:30 the controller's in ``/controller`` and ``/controller/<ax>``:
+#: every entity row costs 36 B that rerun compresses and copies). The viewer's panels show
+#: their part of a host (a ``visible_series`` override) under their own names (a ``names``
+#: override, the rest one hidden entry). A host's series are in the order of
+#: :func:`stored_layout`; a series that first appears mid-run (a flag, a diagnostic, the
+#: rotor speeds) is appended (:func:`grown_layout`), so that the rows sent before it read
+#: right. A diagnostic of another length keeps its own entity.
 HOSTED = {**{f"{family}/{ax}": "/run" for ax in AXES
-             for family in ("/tracking", "/rate", "/error", "/input")},
-          "/reference/accel": "/run", "/timing": "/run", "/loop": "/run", "/flags": "/run"}
+             for family in ("/tracking", "/rate", "/error", "/input", "/rotor")},
+          "/reference/accel": "/run", "/timing": "/run", "/loop": "/run", "/flags": "/run",
+          CONTROLLER: "/run", **{f"{CONTROLLER}/{ax}": "/run" for ax in AXES}}
+#: The fixed series of ``/run``, in the order of the run log's columns
+#: (:data:`twin.run.runlog.ROW_LAYOUT`: the rows are then gathered by a few block copies),
+#: then its sequence numbers; the flags and the diagnostics follow.
+_RUN_ORDER = (("/loop", "t"),
+              *((f"/{fam}/{ax}", "measured") for fam in ("tracking", "rate") for ax in AXES),
+              *((f"/{fam}/{ax}", "true") for fam in ("tracking", "rate") for ax in AXES),
+              *((f"/{fam}/{ax}", "y_d") for fam in ("tracking", "rate") for ax in AXES),
+              *(("/reference/accel", ax) for ax in AXES),
+              *((f"/input/{ax}", key) for key in ("u_d", "u_sent") for ax in AXES),
+              *((f"/rotor/{ax}", "measured") for ax in AXES),
+              ("/timing", "compute_s"), ("/timing", "period_s"),
+              *((f"/input/{ax}", "tau") for ax in AXES), ("/loop", "seq"))
 
 
 #: Host entity -> the entity that holds its display series (``/4``): the viewer's degree
@@ -83,16 +98,42 @@ def stored_layout(layout: Layout) -> Layout:
     """The entities a ``/3`` file's rows hold and their stored series, in row order, for
     the SI ``layout``: its series less the :data:`DERIVED` ones; those of a :data:`HOSTED`
     entity in its host's rows, as full signal names (``/tracking/pitch:y_d``: a key that
-    starts with ``/``). The viewer's display series follow each entity's stored ones."""
+    starts with ``/``): ``/run``'s fixed series in the run log's column order, then the
+    flags, the [pitch, yaw] diagnostics (name by name, pitch then yaw) and the scalar ones.
+    The viewer's display series follow each entity's stored ones."""
     out: Layout = {}
     for entity, keys in layout.items():    # a host where its first member is
         host = HOSTED.get(entity)
         if host is None:
             out[entity] = _kept(entity, keys)
         elif host not in out:
-            out[host] = tuple(column_name(member, k) for member, h in HOSTED.items()
-                              if h == host and member in layout
-                              for k in _kept(member, layout[member]))
+            out[host] = _host_keys(host, layout)
+    return out
+
+
+def _host_keys(host: str, layout: Layout) -> tuple[str, ...]:
+    """The stored series of ``host``'s members in ``layout``, as full names, in row order."""
+    kept = {member: _kept(member, layout[member]) for member, h in HOSTED.items()
+            if h == host and member in layout}
+    fixed = [(e, k) for e, k in _RUN_ORDER if k in kept.get(e, ())]
+    flags = [("/flags", k) for k in kept.get("/flags", ())]
+    pairs = [(f"{CONTROLLER}/{ax}", k) for k in kept.get(f"{CONTROLLER}/{AXES[0]}", ())
+             for ax in AXES]
+    rest = [(e, k) for e, keys in kept.items() for k in keys]
+    return tuple(dict.fromkeys(column_name(e, k) for e, k in (*fixed, *flags, *pairs, *rest)))
+
+
+def grown_layout(previous: Layout, now: Layout) -> Layout:
+    """``now`` (a :func:`stored_layout`) with every entity's series of ``previous`` first,
+    in their order, and its new ones after them: rows sent before a series appeared keep
+    their columns."""
+    out: Layout = {}
+    for entity, keys in previous.items():
+        old = set(keys)
+        out[entity] = (*keys, *(k for k in now.get(entity, ()) if k not in old))
+    for entity, keys in now.items():
+        if entity not in out:
+            out[entity] = keys
     return out
 
 
