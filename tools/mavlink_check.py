@@ -411,7 +411,7 @@ def cpu(duration: float, repeats: int = 3, controller: str = "annibocc",
         load: bool = False, pins: list[str] | None = None) -> dict[str, Any]:
     """CPU per lockstep step of the host and of the rig process (:func:`_cpu_once`), for
     each tree in ``trees`` (None: this one) and each wait policy in ``spins`` (``adaptive``,
-    this tree's; ``always`` spin, the preemption check off; ``never``: both wait in
+    this tree's; ``always`` spin, the contention check off; ``never``: both wait in
     ``select``, so the CPU is the step's work and its system calls), the variants' runs
     interleaved, ``repeats`` times: the median and spread of each figure, and the load.
     With ``load``, two busy loops run beside every run; ``pins``: keys of :data:`PINS`
