@@ -276,3 +276,11 @@ def test_repeat_check_runs_the_sections_twice_and_reports_how_far_apart(tmp_path
     sec = text[text.index("## Run to run (`--repeat-check`)"):]
     assert "| `heli2dof --version`, CPU s |" in sec and "| `heli2dof --help`, CPU s |" in sec
     assert "The largest difference: — among the ratios, " in sec
+
+
+def test_logging_and_sweep_take_enough_pairs_for_their_interval():
+    # their pair ratios scatter by 8-12 % and in stretches (the docstring's evidence): 10
+    # logging pairs and 8 sweep rounds gave intervals of +-9.9 % and +-4.5 % idle
+    args = bench.parser().parse_args([])
+    assert args.log_repeats >= 30 and args.batch_repeats >= 16
+    assert not args.repeat_check

@@ -47,6 +47,18 @@ their mean per-step cost, summed (:func:`bare_equivalents`: its work in bare ``m
 over the physics steps it simulated. ``--repeat-check`` runs the bench twice and prints how
 far apart the two runs' goal figures are (:func:`repeat_table`).
 
+(b) takes 30 pairs and (c) 16 rounds (10 and 8 before): their pairs' ratios scatter by 8-12 %
+(sd of the log) and in stretches. Raw samples at load 12.6-13.5 under ``nice -n 10``
+(2026-12-21 06:55-07:07): 30 logging pairs, the trimmed ratio of pairs 1-10, 11-20, 21-30
+1.349, 1.196, 1.296 (13 % apart; what three runs of the old length would say), of pairs
+1-15 and 16-30 1.347 and 1.238 (9 %), of all 30 1.311 (spread +-4.9 %, against +-3.2 to
++-10.8 % for ten); 16 sweep rounds, the first and last 8: 0.503 (+-3.8 %) and 0.532
+(+-8.1 %), all 16: 0.518 (+-4.8 %). Where the pairs scatter at random, the interval narrows
+as the square root of their number: the previous session's idle +-9.9 % (logging, 10) and
++-4.5 % (sweep, 8) would become about +-5.7 % and +-3.2 % (expected, not yet measured idle).
+A pair of (b) costs about 1.3 s of process CPU, a round of (c)'s sweep case about 7 s (it
+builds its 1024 rigs' models again; the timed loop and replay are 1.3 s of it).
+
 Evidence (2026-12-21, 2 cores shared with 7 other engineers' jobs, the bench under
 ``nice -n 10``). Raw (a) samples of 2 runs x 120 rounds (bare, ``Twin.step``, the ANNIBOCC
 loop on SimRig and through SafeRig, the PID loop, the run-log row, SimRig read+write; load
@@ -71,7 +83,7 @@ the loop 5.82x / 6.02x (4.91x / 4.88x), the SafeRig layer +9.3 / +7.7 %, logging
 / +30.4 %), the sweep 42 / 46 % (38 / 46 %). Consecutive runs agree within 3.5 % on the loop,
 SafeRig and logging rows in the first three pairs, not in the fourth (the loop 15 %, logging
 6 %); the sweep row within 7-11 % (its loop's calling-thread CPU moved
-by 19 % between runs: (c) now takes 8 rounds); the logging and sweep rows' minima disagreed
+by 19 % between runs: (c) then took 8 rounds); the logging and sweep rows' minima disagreed
 by up to 20 %. After this session's changes to the step path (a87deaa, fb681a1, 1e5f3ad), two
 consecutive ``--sections a`` runs with the closed-loop goals as minima (load 7.5-7.7): the
 loop 4.21x / 4.12x (paired 4.64x / 4.68x), through SafeRig 4.59x / 4.48x (5.05x / 5.11x), the
@@ -110,11 +122,11 @@ moment, and it has no interval.
 
 Usage::
 
-    python tools/bench.py                  # about 5 min; prints and writes docs/benchmarks.md
+    python tools/bench.py                  # about 5.5 min; prints and writes docs/benchmarks.md
     python tools/bench.py --out docs/x.md  # the same, written elsewhere ('-': stdout only)
     python tools/bench.py --sections ab    # only (a) and (b)
     python tools/bench.py --quick --out -  # a fast smoke run, table to stdout only
-    python tools/bench.py --repeat-check   # two runs (about 10 min); how far apart each goal is
+    python tools/bench.py --repeat-check   # two runs (about 11 min); how far apart each goal is
 """
 
 from __future__ import annotations
@@ -1028,6 +1040,11 @@ NOTES = [
     "bare step (median probe 2.90, then 3.55 µs). Taking the minimum of two calibrations "
     "instead would double (d), about 2.5 min on an idle machine. `python tools/bench.py "
     "--repeat-check` runs the bench twice and tabulates how far apart each goal figure is.",
+    "- Pairs of (b) and (c). 30 logging pairs and 16 sweep rounds (10 and 8 until 2026-12-21): "
+    "their pair ratios scatter by 8-12 % and in stretches of several pairs (at load 13, "
+    "blocks of ten logging pairs of one run: 1.35, 1.20, 1.30; all thirty: 1.31, ±4.9 %); the "
+    "docstring gives the figures. They add about 25 s of process CPU to (b) and 70 s to (c) "
+    "(from the rounds' CPU at load 13; the whole bench about 5.5 min on an idle machine).",
     "",
 ]
 
@@ -1532,16 +1549,16 @@ def repeat_section(a: dict[str, float], b: dict[str, float]) -> list[str]:
             "the figures in seconds (CPU: they follow the machine's speed).", ""]
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Run the benchmark, print the report and write it (default docs/benchmarks.md)."""
+def parser() -> argparse.ArgumentParser:
+    """The command line of the bench."""
     p = argparse.ArgumentParser(description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--repeats", type=int, default=60, help="rounds of section (a)")
     p.add_argument("--duration", type=float, default=1.0, metavar="S",
                    help="closed-loop sample length of (a), s")
-    p.add_argument("--log-repeats", type=int, default=10,
+    p.add_argument("--log-repeats", type=int, default=30,
                    help="runs with the recorder in (b), each between two without")
-    p.add_argument("--batch-repeats", type=int, default=8, help="rounds of (c)")
+    p.add_argument("--batch-repeats", type=int, default=16, help="rounds of (c)")
     p.add_argument("--batch-duration", type=float, default=0.2, metavar="S",
                    help="run length of (c), s")
     p.add_argument("--start-repeats", type=int, default=10,
@@ -1554,7 +1571,12 @@ def main(argv: list[str] | None = None) -> int:
                         "are (the report written is the second run's)")
     p.add_argument("--out", default=str(ROOT / "docs" / "benchmarks.md"),
                    help="markdown output path, '-' for stdout only")
-    args = p.parse_args(argv)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the benchmark, print the report and write it (default docs/benchmarks.md)."""
+    args = parser().parse_args(argv)
     report, figures = measure(args)
     if args.repeat_check:
         first = figures
