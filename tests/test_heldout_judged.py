@@ -91,3 +91,30 @@ def test_the_readmes_columns_read_a_yaw_that_turns_more_than_five_times(tmp_path
                      "--summary", str(out)]) in (0, 1)
     entry = json.loads(out.read_text())["logs"][0]
     assert entry["pitch"] > 98.0 and entry["yaw"] > 98.0
+
+
+def test_holding_a_hinge_inertia_leaves_a_physical_bases_torques_alone():
+    """On the ideal structure Jy is the yaw inertia, so holding it at base rescales the yaw
+    torques with it (``_rescaled``). On a physical base Jy is the hinge's remainder beside
+    beam_izz (the gauge): the preset's Jy is 36x below unit F's, and that rescale cut Dy and
+    coulomb_yaw 36x at the hold (the 14 V judged log then fitted to 77.8 % in pitch)."""
+    from twin.calibration.fit import _rescaled
+
+    aero = load_params("quanser-aero")
+    unit = load_params(hj.HIDDEN["published"])
+    assert _rescaled(unit, aero, {"Jy"}, ["Dy", "coulomb_yaw"]) == {}
+    ideal = load_params("quanser-heli")
+    moved = _rescaled(ideal.replace(Jy=2 * ideal.Jy, Dy=2 * ideal.Dy), ideal, {"Jy"}, ["Dy"])
+    assert moved["Dy"] == pytest.approx(ideal.Dy)
+
+
+def test_a_hold_of_jy_that_spoils_a_physical_fit_is_undone():
+    """The spoil test of the tie rounds keeps a hold only of the base structure's gauges:
+    on a physical base m, beam_iyy, beam_izz, not Jy (it was every REFERENCES member, so a
+    Jy hold at the preset's value stayed whatever it cost: 'Jy held at base as the
+    reference scale' in the judged logs' reports)."""
+    from twin.calibration.fit import _gauge
+
+    aero, ideal = load_params("quanser-aero"), load_params("quanser-heli")
+    assert not _gauge("Jy", aero) and _gauge("beam_izz", aero) and _gauge("m", aero)
+    assert _gauge("Jy", ideal) and _gauge("Jp", ideal)

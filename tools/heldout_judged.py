@@ -219,8 +219,9 @@ class Ran:
     load: tuple[float, float]
 
 
-def run(cmd: list[str]) -> Ran:
-    """Run one command under ``nice -n 10`` (echoed), one at a time; return :class:`Ran`."""
+def run(cmd: list[str], *, keep: Path | None = None) -> Ran:
+    """Run one command under ``nice -n 10`` (echoed), one at a time; return :class:`Ran`.
+    ``keep``: a file for the command's whole output (calibrate's report of what it held)."""
     import os
     import resource
     import shlex
@@ -234,6 +235,8 @@ def run(cmd: list[str]) -> Ran:
     wall = time.monotonic() - t0
     r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
     cpu = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
+    if keep is not None:
+        keep.write_text(res.stdout + res.stderr)
     return Ran(res.returncode, res.stderr[-600:], wall, cpu, (load0, os.getloadavg()[0]))
 
 
@@ -251,14 +254,16 @@ def score(log: Path, params: str | Path, columns: str, out: Path) -> dict[str, f
 def fit_from_preset(log: Path, columns: str, out: Path, *, refit: bool,
                     extra: tuple[str, ...] = ()) -> dict:
     """The README's ``heli2dof calibrate LOG --params quanser-aero --columns C --out f.toml``
-    (with ``--summary``, ``--quiet``), cached in ``out``'s folder; return its record."""
+    (with ``--summary``; its report kept beside ``out``), cached in ``out``'s folder; return
+    its record."""
     record = out.with_suffix(".run.json")
     if record.exists() and out.exists() and not refit:
         print(f"# reused {out}", flush=True)
         return json.loads(record.read_text())
     summary = out.with_suffix(".json")
     ran = run(["heli2dof", "calibrate", str(log), "--params", PRESET, "--columns", columns,
-               *extra, "--quiet", "--out", str(out), "--summary", str(summary)])
+               *extra, "--out", str(out), "--summary", str(summary)],
+              keep=out.with_suffix(".out"))
     rec: dict = {"rc": ran.rc, "wall_s": ran.wall_s, "cpu_s": ran.cpu_s, "load": ran.load}
     if ran.rc not in (0, 1):
         rec["refused"] = ran.err.strip().splitlines()[-1][:160]

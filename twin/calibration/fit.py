@@ -152,6 +152,13 @@ def _references(base: HeliParams) -> frozenset[str]:
     return REFERENCES
 
 
+def _gauge(name: str, base: HeliParams) -> bool:
+    """A hold of ``name`` sets a torque scale of ``base``'s structure, so the tie rounds keep
+    it whatever it costs (:func:`_references`; on a physical base Jy is no gauge: a
+    preset's Jy far off spoils the fit, and that hold is undone)."""
+    return name in _references(base)
+
+
 def fittable(base: HeliParams) -> tuple[str, ...]:
     """The parameters calibrate may fit on ``base``'s plant structure."""
     return PHYSICAL_FITTABLE if getattr(base, "physical", False) else FITTABLE
@@ -888,7 +895,7 @@ class LogFit:
             new_sol, new_current = self.refit(data, kept, start, budget)
             last = self.ties[-1]
             if (new_sol.cost > SPOIL_FACTOR * sol.cost + 1e-12 and last.with_
-                    and not last.reference):
+                    and not _gauge(last.held, self.base)):
                 self.ties[-1] = Tie(last.held, last.with_, last.reason, kept=True)
                 continue
             names, sol, current = kept, new_sol, new_current
@@ -1127,8 +1134,13 @@ def _rescaled(current: HeliParams, base: HeliParams, hold: set[str],
               free: Sequence[str]) -> dict[str, float]:
     """When an inertia goes back to its base value, move the fitted constants of its axis
     by the same factor, so that the refit starts where the torque/inertia ratios (what the
-    log determined) are unchanged."""
+    log determined) are unchanged. Not on a physical base: there ``Jp``, ``Jy`` are the
+    hinges' small remainders beside the beam's inertia (the gauges ``beam_iyy``,
+    ``beam_izz``), so their ratio to the base is no torque scale (a preset's Jy, 36x below
+    unit F's, cut Dy and coulomb_yaw by that)."""
     out: dict[str, float] = {}
+    if getattr(base, "physical", False):
+        return out
     for ref, scaled in _TORQUE_SCALED.items():
         if ref not in hold:
             continue
