@@ -127,7 +127,8 @@ def test_the_first_peak_braking_is_no_hinge_law_and_the_swing_law_replays_the_re
     (|excess| < 0.5 mN m, where a viscous or quadratic law taking the first passage's would
     give 6.9 and 2.2 mN m). Replayed with the surface's own laws, no fit, from the log's
     state after that braking (3.0 s) the beam follows the first 27 s to 93.8 %; from the
-    state before it (2.5 s), to less than 10 %."""
+    state before it (2.5 s), to less than 10 %; and from 27 s on they predict the late swing
+    to less than 10 %, which a random forcing drives."""
     log = rfs.LOGS[0]
     p = rfs.load_params(rfs.UNIT_D)
     cols = rfs.read_log(DATA / log.file)
@@ -143,6 +144,9 @@ def test_the_first_peak_braking_is_no_hinge_law_and_the_swing_law_replays_the_re
     before = rfs.replay(s, angle, law, 2.5)
     assert rfs.fit_percent(angle[early], after[early]) == pytest.approx(93.8, abs=0.2)
     assert rfs.fit_percent(angle[early], before[early]) < 10.0
+    # from 27 s the same laws predict the log's own late swing to less than 10 %: forced
+    late = s.t >= 27.0
+    assert rfs.fit_percent(angle[late], rfs.replay(s, angle, law, 27.0)[late]) < 10.0
 
 
 @pytest.mark.skipif(not DATA.is_dir(), reason="../shared/data/aero is absent")

@@ -311,13 +311,15 @@ REPLAYS = (("from t = 0 (the lift-off and the first peak included)", 0.0, None),
 
 
 def print_replays(s: Surface, angle: np.ndarray, law: dict) -> None:
-    print("\nreplay with the surface's laws, no fit (fit %: whole log, first 27 s)")
+    print("\nreplay with the surface's laws, no fit (fit %: whole log, first 27 s, from the"
+          " replay's start on: what calibrate --start scores)")
     early = s.t < 27.0
     for label, t_from, fc in REPLAYS:
         yh = (replay(s, angle, law, t_from) if fc is None else
               replay(s, angle, law, t_from, coulomb=fc, viscous=0.0))
         whole, first = fit_percent(angle, yh), fit_percent(angle[early], yh[early])
-        print(f"  {label:62s} {whole:6.1f} {first:6.1f}")
+        on = s.t >= t_from - 1e-9
+        print(f"  {label:62s} {whole:6.1f} {first:6.1f} {fit_percent(angle[on], yh[on]):6.1f}")
 
 
 def lift_off(s: Surface, law: dict) -> dict[str, float]:
