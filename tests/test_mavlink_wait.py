@@ -161,9 +161,32 @@ def test_the_adaptive_spin_stops_while_more_tasks_are_runnable_than_cores(
     conn = MavConnection("udpin:127.0.0.1:0", system_id=1, component_id=1,
                          spin_policy=policy)
     try:
-        # judged from the first spinning poll on, and again SPIN_LOAD_EVERY polls later
-        states = _spin_states(conn, link.SPIN_LOAD_EVERY + 2)
-        assert states[0] is spins and states[-1] is spins, (policy, cores, states)
+        # counted from the first spinning poll on: paused once a second count agrees,
+        # SPIN_PROBE_EVERY polls later (17), and still after SPIN_LOAD_EVERY more
+        states = _spin_states(conn, link.SPIN_PROBE_EVERY + 1)
+        states += _spin_states(conn, link.SPIN_LOAD_EVERY + 1)
+        k = link.SPIN_PROBE_EVERY
+        assert states[k] is spins and states[-1] is spins, (policy, cores, states)
+    finally:
+        conn.close()
+
+
+@pytest.mark.network
+def test_one_count_over_the_cores_does_not_pause_the_spin(monkeypatch) -> None:
+    # a helper thread of the host or the rig, runnable for microseconds as the count is
+    # read, made a whole pause (1 024 calls) of a run on an otherwise idle machine
+    from twin.hal.mavlink import link
+
+    cores = link.usable_cores()
+    counts = iter([cores] + [cores + 1] + [cores] * 1000)   # (the first: at the open)
+    monkeypatch.setattr(link, "runnable_tasks", lambda: next(counts))
+    conn = MavConnection("udpin:127.0.0.1:0", system_id=1, component_id=1,
+                         spin_policy="adaptive")
+    try:
+        # (two sockets: each within its source's burst of frames)
+        states = _spin_states(conn, link.SPIN_LOAD_EVERY + 1)
+        states += _spin_states(conn, link.SPIN_LOAD_EVERY + 1)
+        assert all(states), states
     finally:
         conn.close()
 
@@ -202,10 +225,13 @@ def test_a_pause_for_load_ends_only_if_a_core_is_free_by_then(monkeypatch) -> No
     conn = MavConnection("udpin:127.0.0.1:0", system_id=1, component_id=1,
                          spin_policy="adaptive")
     try:
-        states = _spin_states(conn, 1 + 32)     # the first pause: calls 1-32
-        load[0] = cores                         # still loaded as it ended (call 33)
-        states += _spin_states(conn, 32)        # free as the second ends (call 65)
-        assert states[:64] == [False] * 64, states
-        assert states[64] is True, states
+        # counts over at calls 1 and 17: paused for calls 17-48; still over as that pause
+        # ends (call 49): paused again at once, for calls 49-80; free as that one ends
+        states = _spin_states(conn, 49)
+        load[0] = cores
+        states += _spin_states(conn, 32)
+        assert states[:16] == [True] * 16, states
+        assert states[16:80] == [False] * 64, states
+        assert states[80] is True, states
     finally:
         conn.close()

@@ -80,9 +80,11 @@ SPIN_PROBE_EVERY = 16
 SPIN_CONTENDED_CALLS = 1024
 #: The machine's runnable tasks are counted (:func:`runnable_tasks`, about 10-30 us a read
 #: here) at the first spinning call, every this many calls and as a pause ends: more than
-#: this process may use cores (:func:`usable_cores`) means the CPU is contended. A spinner
-#: then holds a core that a runnable task waits for: on a lab PC busy with other work the
-#: lockstep does not spin.
+#: this process may use cores (:func:`usable_cores`) in two counts in a row (the second
+#: SPIN_PROBE_EVERY calls later: the host's and the rig's own helper threads are runnable
+#: now and then for microseconds) means the CPU is contended. A spinner then holds a core
+#: that a runnable task waits for: on a lab PC busy with other work the lockstep does not
+#: spin.
 SPIN_LOAD_EVERY = 64
 #: Where the OS does not count its runnable tasks: contended once the thread was preempted
 #: this many times within SPIN_PROBE_EVERY calls (where the count exists this is not used:
@@ -202,6 +204,7 @@ class MavConnection:
         self._judge_contention = policy == "adaptive"
         self._cores = usable_cores()
         self._counts_runnable = runnable_tasks() is not None
+        self._load_suspect = False   # the last count was over the cores: count again
         self.uri = uri
         self.spec = parse_uri(uri)
         if self.spec.listens and not allow_remote and not is_loopback(self.spec.host):
@@ -423,17 +426,24 @@ class MavConnection:
     def _check_contention(self, calls: int) -> None:
         """Stop spinning for :data:`SPIN_CONTENDED_CALLS` calls once the CPU is contended:
         the machine has more runnable tasks than this process has cores (counted at the
-        first call, every :data:`SPIN_LOAD_EVERY` calls and as a pause ends, so that a
-        loaded machine sees no spin); where the OS does not count them, once this thread
+        first call, every :data:`SPIN_LOAD_EVERY` calls and as a pause ends; a pause starts
+        once two counts :data:`SPIN_PROBE_EVERY` calls apart are over, and goes on if the
+        count is still over as it ends); where the OS does not count them, once this thread
         was preempted (involuntary context switches, :func:`resource.getrusage`) at least
         :data:`SPIN_PREEMPTIONS` times within the last :data:`SPIN_PROBE_EVERY` calls. A
         spinning process then holds a core that another task waits for, and loses the
         scheduler's preference for a waking sleeper."""
         if self._counts_runnable:
-            if calls % SPIN_LOAD_EVERY == 1 or calls == self._spin_off_until:
+            ending = calls == self._spin_off_until
+            if self._load_suspect or ending or calls % SPIN_LOAD_EVERY == 1:
                 runnable = runnable_tasks()
-                if runnable is not None and runnable > self._cores:
+                over = runnable is not None and runnable > self._cores
+                # a pause starts on two counts in a row (a thread of either side, runnable
+                # for microseconds, is not a load) and goes on as it ends on one
+                if over and (self._load_suspect or ending):
                     self._spin_off_until = calls + SPIN_CONTENDED_CALLS
+                    over = False
+                self._load_suspect = over
         elif _rusage is not None:
             n = _rusage(_RUSAGE_WHO).ru_nivcsw
             if calls > 1 and n - self._nivcsw >= SPIN_PREEMPTIONS:  # (1: the first count)
