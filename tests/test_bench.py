@@ -284,3 +284,22 @@ def test_logging_and_sweep_take_enough_pairs_for_their_interval():
     args = bench.parser().parse_args([])
     assert args.log_repeats >= 30 and args.batch_repeats >= 16
     assert not args.repeat_check
+
+
+def test_logging_parts_pair_each_run_within_its_own_part():
+    import argparse
+
+    args = argparse.Namespace(quick=False, log_repeats=5)
+    parts = bench.LoggingParts(args, chunks=2)
+    assert parts.chunks == 2 and bench.chunk_sizes(parts.rounds, parts.chunks) == [2, 3]
+    # two parts taken at different speeds of the machine: off on off on off | off on off ...
+    parts.parts = [{"on:proc": [2.2, 2.6], "off:proc": [1.0, 1.2, 1.4]},
+                   {"on:proc": [6.0, 6.0, 6.6], "off:proc": [3.0, 3.0, 3.0, 3.6]}]
+    on, off = parts.pairs("proc")
+    # the last off of a part never pairs with the next part's first on
+    assert np.allclose(on, [2.2, 2.6, 6.0, 6.0, 6.6])
+    assert np.allclose(off, [1.1, 1.3, 3.0, 3.0, 3.3])
+    assert bench.pair_ratio(on, off).value == pytest.approx(2.0, rel=0.01)
+    assert parts.runs("off", "proc").size == 7
+    # quick: one run; never more parts than runs
+    assert bench.LoggingParts(argparse.Namespace(quick=True, log_repeats=30), 4).chunks == 1

@@ -57,7 +57,11 @@ far apart the two runs' goal figures are (:func:`repeat_table`).
 as the square root of their number: the previous session's idle +-9.9 % (logging, 10) and
 +-4.5 % (sweep, 8) would become about +-5.7 % and +-3.2 % (expected, not yet measured idle).
 A pair of (b) costs about 1.3 s of process CPU, a round of (c)'s sweep case about 7 s (it
-builds its 1024 rigs' models again; the timed loop and replay are 1.3 s of it).
+builds its 1024 rigs' models again; the timed loop and replay are 1.3 s of it). Two
+consecutive ``--repeat-check --sections b`` runs of 30 pairs each (load 10.8-11.6,
+07:10-07:16): 1.231 and 1.217 (1.1 % apart; intervals +-4-5 %). Since then (b)'s pairs are
+taken in parts spread over the bench, beside (a)'s, so that a stretch weighs on a part of
+them (by design, as for (a); two whole runs of it not yet measured).
 
 Evidence (2026-12-21, 2 cores shared with 7 other engineers' jobs, the bench under
 ``nice -n 10``). Raw (a) samples of 2 runs x 120 rounds (bare, ``Twin.step``, the ANNIBOCC
@@ -104,9 +108,10 @@ moment, and it has no interval.
     shuffled order; with a physical preset (``structure = "physical"``), its twin and closed
     loop beside the ideal one;
 (b) logging: the 25 s ``heli2dof simulate`` scenario (ANNIBOCC, ``open_rig("sim:")``) without
-    and with the rerun recorder, every run with it between two without (A B A); CPU time of the
-    whole process (the recorder's sender thread and rerun's encoders included: every cycle
-    logging adds), and the control thread's own CPU time;
+    and with the rerun recorder, every run with it between two without (A B A), in parts spread
+    over the bench as (a)'s rounds are (:class:`LoggingParts`); CPU time of the whole process
+    (the recorder's sender thread and rerun's encoders included: every cycle logging adds),
+    and the control thread's own CPU time;
 (c) 1024 rigs on ``mujoco.batch``, CPU time of the calling thread (``Batch`` runs part of the
     work on it and waits, without spinning, for its other threads: on an idle machine that is
     the wall time): the end-to-end loop of ``heli2dof sweep``
@@ -629,6 +634,37 @@ def logging_rounds(duration: float, rounds: int) -> dict[str, list[float]]:
     return out
 
 
+class LoggingParts:
+    """Section (b)'s runs, taken in ``chunks`` parts spread over the bench (before, between
+    and after the other sections, each beside a part of (a)'s rounds), each part off on off
+    ... off (:func:`logging_rounds`): the pair ratios move in stretches of several pairs,
+    which then weigh on a part of them, not on all."""
+
+    def __init__(self, args: argparse.Namespace, chunks: int) -> None:
+        from twin.run.scenario import PAPER_DURATION_S
+
+        self.duration = 1.0 if args.quick else PAPER_DURATION_S
+        self.rounds = 1 if args.quick else max(1, args.log_repeats)
+        self.chunks = max(1, min(chunks, self.rounds))
+        self.parts: list[dict[str, list[float]]] = []
+
+    def collect(self, i: int) -> None:
+        """Take part ``i`` of the runs (none past the last part)."""
+        sizes = chunk_sizes(self.rounds, self.chunks)
+        if i < len(sizes):
+            self.parts.append(logging_rounds(self.duration, sizes[i]))
+
+    def pairs(self, key: str) -> tuple[np.ndarray, np.ndarray]:
+        """(on, off) of every part's pairs (:func:`logging_pairs`: each run with the recorder
+        and the mean of the two without it around it in its part), in the order taken."""
+        ps = [logging_pairs(lg, key) for lg in self.parts]
+        return np.concatenate([on for on, _ in ps]), np.concatenate([off for _, off in ps])
+
+    def runs(self, side: str, key: str) -> np.ndarray:
+        """Every part's runs of ``side`` (``on``, ``off``) for ``key``."""
+        return np.concatenate([lg[f"{side}:{key}"] for lg in self.parts])
+
+
 def logging_pairs(lg: dict[str, list[float]], key: str) -> tuple[np.ndarray, np.ndarray]:
     """(on, off) per pair for ``key`` (``proc``, ``thread``, ``wall``) of
     :func:`logging_rounds`: each run with the recorder, and the mean of the two without it
@@ -1040,11 +1076,13 @@ NOTES = [
     "bare step (median probe 2.90, then 3.55 µs). Taking the minimum of two calibrations "
     "instead would double (d), about 2.5 min on an idle machine. `python tools/bench.py "
     "--repeat-check` runs the bench twice and tabulates how far apart each goal figure is.",
-    "- Pairs of (b) and (c). 30 logging pairs and 16 sweep rounds (10 and 8 until 2026-12-21): "
-    "their pair ratios scatter by 8-12 % and in stretches of several pairs (at load 13, "
-    "blocks of ten logging pairs of one run: 1.35, 1.20, 1.30; all thirty: 1.31, ±4.9 %); the "
-    "docstring gives the figures. They add about 25 s of process CPU to (b) and 70 s to (c) "
-    "(from the rounds' CPU at load 13; the whole bench about 5.5 min on an idle machine).",
+    "- Pairs of (b) and (c). 30 logging pairs and 16 sweep rounds (10 and 8 until "
+    "2026-12-21), the logging pairs in parts spread over the bench beside (a)'s rounds: their"
+    " pair ratios scatter by 8-12 % and in stretches of several pairs (at load 13, blocks of "
+    "ten logging pairs of one run: 1.35, 1.20, 1.30; all thirty: 1.31, ±4.9 %; two "
+    "consecutive runs of thirty at load 11: 1.231, 1.217); the docstring gives the figures. "
+    "They add about 25 s of process CPU to (b) and 70 s to (c) (from the rounds' CPU at load "
+    "13; the whole bench about 5.5 min on an idle machine).",
     "",
 ]
 
@@ -1183,19 +1221,23 @@ def measure(args: argparse.Namespace) -> tuple[str, dict[str, float]]:
              f"- versions: Python {m['python']}, MuJoCo {m['mujoco']}, numpy {m['numpy']}, "
              f"numba {m['numba']}, rerun {m['rerun']}",
              f"- load average (1, 5, 15 min): {load0} at the start", ""]
-    later = [(k, fn) for k, fn in (("b", _logging_section), ("c", _batch_section),
-                                   ("d", _calibrate_section), ("e", _startup_section))
+    later = [(k, fn) for k, fn in (("c", _batch_section), ("d", _calibrate_section),
+                                   ("e", _startup_section))
              if k in args.sections and not (k == "d" and args.no_calibrate)]
     out: dict[str, tuple[list[str], Goals]] = {k: ([], Goals()) for k in "abcde"}
     single = SingleRig(args, chunks=len(later) + 1) if "a" in args.sections else None
+    log_parts = LoggingParts(args, chunks=len(later) + 1) if "b" in args.sections else None
     for i in range(len(later) + 1):
-        if single is not None:
-            single.collect(i)
+        for parts in (single, log_parts):
+            if parts is not None:
+                parts.collect(i)
         if i < len(later):
             key, section = later[i]
             section(args, *out[key])
     if single is not None:
         _single_rig_section(single, *out["a"])
+    if log_parts is not None:
+        _logging_section(log_parts, *out["b"])
     goals = Goals()
     for sec_lines, sec_goals in out.values():
         lines += sec_lines
@@ -1394,13 +1436,9 @@ def _physical_text(s: Rounds, sub: int, lines: list[str]) -> None:
               f"control step holds), the ideal paper twin {loop_i:.2f}×.", ""]
 
 
-def _logging_section(args: argparse.Namespace, lines: list[str], goals: Goals) -> None:
-    """Section (b)."""
-    from twin.run.scenario import PAPER_DURATION_S
-
-    long_dur = 1.0 if args.quick else PAPER_DURATION_S
-    log_rounds = 1 if args.quick else args.log_repeats
-    lg = logging_rounds(long_dur, log_rounds)
+def _logging_section(parts: LoggingParts, lines: list[str], goals: Goals) -> None:
+    """Section (b), from the runs ``parts`` took."""
+    long_dur, log_rounds = parts.duration, parts.rounds
 
     def plus(v: float) -> str:
         return f"{100 * (v - 1):+.1f} %"
@@ -1408,7 +1446,9 @@ def _logging_section(args: argparse.Namespace, lines: list[str], goals: Goals) -
     lines += ["## (b) Logging: the 25 s `heli2dof simulate` scenario", "",
               f"ANNIBOCC through `open_rig(\"sim:\")`, {long_dur:g} s at 1 kHz, off and on (rerun "
               f"`.rrd`): {log_rounds} runs with the recorder, each between two without it (off "
-              "on off on ... off); the recorder's creation, final flush and close included. "
+              f"on off on ... off), in {len(parts.parts)} parts spread over the bench (before, "
+              "between and after the other sections); the recorder's creation, final flush and "
+              "close included. "
               "**on / off**: the paired ratio (each run with it over the mean of the two "
               "around it, then the trimmed geometric mean); off and on: "
               "the typical run (trimmed geometric mean); the ratio of the minima beside it.", "",
@@ -1416,15 +1456,15 @@ def _logging_section(args: argparse.Namespace, lines: list[str], goals: Goals) -
     r_log, m_log = None, math.nan
     for key, what in (("proc", "process CPU, every thread (the goal's figure)"),
                       ("thread", "control thread CPU"), ("wall", "wall time (noise under load)")):
-        on, off = logging_pairs(lg, key)
+        on, off = parts.pairs(key)
         r = pair_ratio(on, off)
+        mins = ratio_of_mins(parts.runs("on", key), parts.runs("off", key))
         if r_log is None:
-            r_log, m_log = r, ratio_of_mins(lg[f"on:{key}"], lg[f"off:{key}"])
-        lines.append(f"| {what} | {float(trimmed_log_mean(lg[f'off:{key}'])):.3f} s | "
+            r_log, m_log = r, mins
+        lines.append(f"| {what} | {float(trimmed_log_mean(parts.runs('off', key))):.3f} s | "
                      f"{float(trimmed_log_mean(on)):.3f} s | {plus(r.value)} | "
-                     f"{_pct(r.spread)} | "
-                     f"{plus(ratio_of_mins(lg[f'on:{key}'], lg[f'off:{key}']))} |")
-    lines += ["", f"The `.rrd` file: {lg['rrd_bytes'][0] / 1e6:.1f} MB.", ""]
+                     f"{_pct(r.spread)} | {plus(mins)} |")
+    lines += ["", f"The `.rrd` file: {parts.parts[-1]['rrd_bytes'][0] / 1e6:.1f} MB.", ""]
     goals.append(f"| logging ≤ +{100 * (GOAL_LOGGING - 1):.0f} % on the {long_dur:g} s scenario "
                  f"(process CPU) | {plus(r_log.value)} (minima {plus(m_log)}) | "
                  f"{_fmt_ratio(r_log, plus)} | "
