@@ -6,7 +6,7 @@ PROVENANCE.md). For a one-DOF hinge, J theta'' = T(t) - R(theta, theta'), so wit
 torque T taken from the *measured* rotor speed (T = kT w|w| arm) and theta'' from the encoder,
 each sample gives one point of the restoring torque
 
-    R = T - J theta''    (N m; the brief's tau_r = J theta'' - T is -R)
+    R = T - J theta''    (N m; tau_r = J theta'' - T is -R)
 
 over the (theta, theta') plane, with no model of the hinge. Whatever the beam's gravity,
 springs and friction are, they are that surface: its theta dependence at theta' ~ 0 is the
@@ -27,8 +27,13 @@ and quadratic variants, with standard errors); the equivalent-linear law per 6 s
 the Coulomb and quadratic-drag constants each window's damping implies (the one that stays
 constant is the law); the memory test (R's slope in one angle band when the beam passes it
 in large swings and in small ones; tests/test_aero2_restoring_force.py measures how far a
-memoryless beam under the logs' random forcing spreads it); and the torque along the rise
-beyond the swing's law. ``--figure PATH`` (the ``figures`` extra) plots the surface.
+memoryless beam under the logs' random forcing spreads it); the start (the encoder's first
+count, the release taken back from the rates, the torque let go); the torque along the rise
+beyond the swing's law, and on the first passage of the 8 V peak against the later ones; a
+replay with the surface's laws and no fit from the log's state at several times; and the
+weighted rise against the unweighted surface plus a rigid point weight. ``--figure PATH``
+(the ``figures`` extra) plots R over theta, coloured by theta'. docs/calibration.md (unit D,
+"The restoring-force surface") has the output and what it settles.
 
 Usage::
 
