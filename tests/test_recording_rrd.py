@@ -654,6 +654,27 @@ def _fill(lg: RunLog, lo: int, hi: int, rng: np.random.Generator) -> None:
         lg.put_step(k, 1e-3 * k, sample, ref, out, x[5, :2], 1e-5, 1e-3)
 
 
+def test_a_flush_period_of_a_fast_simulation_is_one_chunk(tmp_path):
+    """The 25 s paper run on the twin finishes about 12 000 steps a flush period: sent in
+    one /run chunk (each chunk has a fixed cost), not cut at 8192 rows."""
+    import rerun as rr
+
+    path = tmp_path / "fast.rrd"
+    stream = rr.RecordingStream("heli2dof")
+    stream.save(path)
+    recorder = Recorder(stream)
+    lg = RunLog(12_001)
+    recorder.start({"k_a": [0.1, 0.2]}, lg)
+    _fill(lg, 0, 12_001, np.random.default_rng(4))
+    recorder.update(12_000)
+    recorder.send_pending()
+    recorder.finish(RunResult(log=lg, steps=12_001, stopped_early=False,
+                              stop_reason="completed", wall_s=0.0, period=1e-3))
+    rows = [c.num_rows for c in rrc.RrdReader(path).stream().to_chunks()
+            if c.entity_path == "/run" and not c.is_static]
+    assert rows == [12_000, 1], rows   # the period's rows, then the last one at the stop
+
+
 def test_a_flag_or_diagnostic_that_appears_mid_run_is_appended(tmp_path):
     """The layout only grows: a later signal becomes a new series/entity from its chunk on."""
     import rerun as rr

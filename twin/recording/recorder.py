@@ -113,10 +113,12 @@ log = logging.getLogger(__name__)
 #: Largest chunk, rows, and the background flush period, s. The sender wakes every period,
 #: sends whatever is final in one batch and flushes the stream to its file: a real-time
 #: 1 kHz run gives chunks of about 250 rows (live view lags by about that much, a killed
-#: run loses about that much), a faster-than-real-time sim larger ones; each send has a
-#: fixed cost of about a millisecond, so fewer, larger chunks are cheaper; the cap bounds
-#: the reused send buffers (a few MB) after a stall however long the run.
-CHUNK_ROWS = 8192
+#: run loses about that much), a faster-than-real-time sim larger ones (the 25 s paper run
+#: about 12 000 rows a period: one chunk, not two of 8192 rows: 6 % fewer instructions of
+#: the recorder, callgrind); each send has a fixed cost, so fewer, larger chunks are
+#: cheaper; the cap bounds the reused send buffers (about 6 MB each at 16384 rows of 45
+#: values) after a stall however long the run.
+CHUNK_ROWS = 16384
 FLUSH_INTERVAL_S = 0.25
 #: Longest wait for one periodic flush to reach the file, s (a stalled disk must not
 #: stall the sender for ever; the final flush in :meth:`Recorder.close` waits longer).
