@@ -98,6 +98,11 @@ def _samples_through(server_slim: bool, host_slim: bool, preset: str, steps: int
     return out, by_type, slim_session
 
 
+def _sent(flags: dict) -> dict:
+    """A sample's flags as the rig sent them (the host's own ``resent`` note left out)."""
+    return {k: v for k, v in flags.items() if k != "resent"}
+
+
 @pytest.mark.parametrize("preset", ["paper", "quanser-aero"])
 def test_the_one_frame_sample_carries_what_the_three_messages_do(preset: str) -> None:
     # a host that asks (arm param3 = 1) gets H2D_S64 alone from a rig that offers it; a
@@ -113,7 +118,9 @@ def test_the_one_frame_sample_carries_what_the_three_messages_do(preset: str) ->
         if key != (True, True):   # the old message set, both ways round
             assert not session and types["HIL_STATE_QUATERNION"] >= len(samples), key
         for a, b in zip(samples, slim, strict=True):
-            assert (a.seq, a.t, a.flags) == (b.seq, b.t, b.flags), key
+            # "resent" is the host's own note that an answer came late (over 10 ms: a
+            # loaded machine), not part of the sample: left out
+            assert (a.seq, a.t, _sent(a.flags)) == (b.seq, b.t, _sent(b.flags)), key
             for x, y in ((a.state, b.state), (a.tau, b.tau), (a.true_state, b.true_state),
                          (a.rotor_speed, b.rotor_speed)):
                 assert (x is None and y is None) or np.array_equal(x, y), key
