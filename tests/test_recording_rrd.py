@@ -461,6 +461,13 @@ def test_inputs_and_internals_aggregate_by_min_max(run):
         elif "tracking" in name or "rates" in name:
             assert p.policy is None, name
         assert shows, name
+    # in the file: every panel that shows a part of /run (inputs, internals, flags, timing)
+    # overrides its aggregation to min/max (the host itself has none)
+    run_overrides = [cols for entity, cols in _blueprint_chunks(run[0])
+                     if "/overrides/run/" in entity and "SeriesLines:visible_series" in cols]
+    assert len(run_overrides) >= 8, len(run_overrides)
+    for cols in run_overrides:
+        assert cols.get("SeriesLines:aggregation_policy") == [[minmax]], cols
     # u_d drawn wide under a thin u_sent: on the twin they are equal, and both show
     widths = dict(zip(_logged(run[0])["/run"], styles["/run"]["widths"], strict=True))
     assert widths["/input/pitch:u_d"] > 2 * widths["/input/pitch:u_sent"]

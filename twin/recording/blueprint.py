@@ -17,6 +17,7 @@ survive any zoom.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
@@ -120,6 +121,15 @@ def series_style(entity: str, keys: Sequence[str]) -> tuple[list[SeriesStyle], s
     """Styles of a file entity's series (a hosted SI entity's as that entity styles them,
     :data:`~twin.recording.schema.HOSTED`) and its aggregation policy (None: the viewer's;
     a host of entities of both policies has none: its panels override it)."""
+    styles, policy = _series_style(entity, tuple(keys))
+    return list(styles), policy
+
+
+@functools.lru_cache(maxsize=256)
+def _series_style(entity: str, keys: tuple[str, ...]
+                  ) -> tuple[tuple[SeriesStyle, ...], str | None]:
+    """:func:`series_style`, memoised (a pure function of its arguments): a blueprint asks
+    it for the same host's 40-odd series in every panel that shows a part of it."""
     parts: dict[str, list[tuple[int, str]]] = {}
     for j, key in enumerate(keys):
         source, leaf = split_key(entity, key)
@@ -131,7 +141,7 @@ def series_style(entity: str, keys: Sequence[str]) -> tuple[list[SeriesStyle], s
         policies.add(policy)
         for (j, _), style in zip(items, own, strict=True):
             styles[j] = style
-    return styles, (policies.pop() if len(policies) == 1 else None)
+    return tuple(styles), (policies.pop() if len(policies) == 1 else None)
 
 
 def aggregation(entity: str) -> str | None:
@@ -510,7 +520,7 @@ def default_blueprint(layout: Layout | None = None, camera: RigCamera | None = N
     # one series: the title says it
     views += [_view(v, layout=layout, legend=False) for v in grid[2:4]]
     views.append(_view(grid[4], fixed_range=(-1.15, 1.15), **kw))
-    internals = [_view(Panel(_family_title(v.name), v.contents, v.visible), **kw)
+    internals = [_view(Panel(_family_title(v.name), v.contents, v.visible, v.policy), **kw)
                  for v in p["internals"]]
     views.append(rrb.Tabs(*[_view(v, **kw) for v in p["lower_left"]], active_tab=0,
                           name="rates, flags, timing"))
