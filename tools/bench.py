@@ -40,12 +40,12 @@ similar loads agree; to judge a change to a step path under load, count instruct
 
 The calibrations (d) are one sample each (tens of seconds to minutes), and their CPU seconds
 follow the machine's speed during them, which moves by 30 % within minutes. Beside the
-seconds (the goal's figure) (d) gives a ratio that does not: short bare ``mj_step`` samples
-taken through the calibration (:class:`InterleavedProbe`: before it, before each of its
-simulation calls, after it; every 0.1-1.5 s of its CPU), its CPU between two samples over
-their mean per-step cost, summed (:func:`bare_equivalents`: its work in bare ``mj_step``s),
-over the physics steps it simulated. ``--repeat-check`` runs the bench twice and prints how
-far apart the two runs' goal figures are (:func:`repeat_table`).
+seconds (the goal's figure) (d) gives a ratio in which such a change cancels: short bare
+``mj_step`` samples taken through the calibration (:class:`InterleavedProbe`: before it,
+before each of its simulation calls, after it; every 0.1-1.5 s of its CPU), its CPU between
+two samples over their mean per-step cost, summed (:func:`bare_equivalents`: its work in
+bare ``mj_step``s), over the physics steps it simulated. ``--repeat-check`` runs the bench
+twice and prints how far apart the two runs' goal figures are (:func:`repeat_table`).
 
 (b) takes 30 pairs and (c) 16 rounds (10 and 8 before): their pairs' ratios scatter by 8-12 %
 (sd of the log) and in stretches. Raw samples at load 12.6-13.5 under ``nice -n 10``
@@ -1064,18 +1064,23 @@ NOTES = [
     "process CPU unchanged), so the process-CPU ratio printed beside it is the one that "
     "counts every thread of both. The `run_batch_closed_loop` row builds its law on one "
     "thread.",
-    "- Calibration (d). The goal is in seconds of process CPU, which follow the machine's speed "
-    "(two idle runs of the previous bench: 54.0 and 44.6 s, 19 % apart, for the same work). "
-    "The ratio beside it, CPU per simulated physics step in bare `mj_step`s timed through the "
-    "calibration (the docstring's `InterleavedProbe`), repeats closer: at load 11-13 under "
-    "`nice -n 10` (2026-12-21 06:20-06:50), three consecutive 30 s paper calibrations took "
-    "41.9, 39.0, 42.1 s CPU (8.0 % apart) and 2.15, 2.06, 2.08x (4.3 %), where the former "
-    "figure (CPU over one probe before and one after) was 9.5, 10.4, 11.1 M bare `mj_step`s "
-    "(16 %); two physical calibrations of a 12 s log: 63.8, 66.4 s (4.1 %), 2.63, 2.54x "
-    "(3.8 %), the former 20.0, 18.3 M (9.2 %): its Python-stepped batch slowed less than the "
-    "bare step (median probe 2.90, then 3.55 µs). Taking the minimum of two calibrations "
-    "instead would double (d), about 2.5 min on an idle machine. `python tools/bench.py "
-    "--repeat-check` runs the bench twice and tabulates how far apart each goal figure is.",
+    "- Calibration (d). The goal is in seconds of process CPU, which follow the machine's "
+    "speed (two idle runs of the previous bench: 54.0 and 44.6 s, 19 % apart, for the same "
+    "work in bare `mj_step`s, 12.6 and 12.7 M). Beside it, the CPU per simulated physics step"
+    " in bare `mj_step`s timed through the calibration (the docstring's `InterleavedProbe`) "
+    "cancels such a change of speed; where the speed holds, it adds the probes' own noise. At"
+    " load 11-13 under `nice -n 10` (2026-12-21 06:20-07:28): three consecutive 30 s paper "
+    "calibrations took 41.9, 39.0, 42.1 s CPU (8.0 % apart) and 2.15, 2.06, 2.08x (4.3 %), "
+    "where the former figure (CPU over one probe before and one after) was 9.5, 10.4, 11.1 M "
+    "bare `mj_step`s (16 %); two physical calibrations of a 12 s log: 63.8, 66.4 s (4.1 %), "
+    "2.63, 2.54x (3.8 %), the former 20.0, 18.3 M (9.2 %; its Python-stepped batch slowed "
+    "less than the bare step: median probe 2.90, then 3.55 µs); `--repeat-check --quick "
+    "--sections d` (5 s logs): 12.47, 12.81 s (2.7 %) and 2.36, 2.21x (6.8 %); physical "
+    "43.66, 43.46 s (0.5 %) and 3.02, 2.96x (2.3 %). Every one within 10 %, in seconds and as"
+    " the ratio, at a steady load; the ratio is the one to quote where the two runs' loads "
+    "differ. Taking the minimum of two calibrations instead would double (d), about 2.5 min "
+    "on an idle machine. `python tools/bench.py --repeat-check` runs the bench twice and "
+    "tabulates how far apart each goal figure is.",
     "- Pairs of (b) and (c). 30 logging pairs and 16 sweep rounds (10 and 8 until "
     "2026-12-21), the logging pairs in parts spread over the bench beside (a)'s rounds: their"
     " pair ratios scatter by 8-12 % and in stretches of several pairs (at load 13, blocks of "
@@ -1566,7 +1571,8 @@ def _calibrate_section(args: argparse.Namespace, lines: list[str], goals: Goals)
               "calibration's CPU between two samples over their mean per-step cost, summed, "
               "is its work in bare `mj_step`s (the samples' CPU left out of its figures), "
               "and that over the physics steps it simulated (parameter sets times the log's "
-              "steps) the ratio beside the seconds: it does not follow the machine's speed.",
+              "steps) the ratio beside the seconds: a change of the machine's speed cancels "
+              "in it (Notes).",
               ""]
     goals.append(_calibrate_row(f"physical `calibrate` of a {phys_s:g} s, 500 Hz log",
                                 GOAL_CALIBRATE_PHYSICAL_S, wall, probe))
