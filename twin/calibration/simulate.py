@@ -199,8 +199,10 @@ class LogSimulator:
         w0 = self._physical_reset(b)
         vmax = np.stack([p.voltage_limits for p in ps])                            # (K, 2)
         lo = -vmax
-        angles, spin, motor = list(idx.qpos), list(idx.spin), list(idx.motor)
-        servo = None if idx.servo is None else list(idx.servo)
+        # the per-sample reads and writes by basic slices where the addresses allow it (a
+        # view, no index array built per call): the same values as the index lists
+        angles, spin, motor = _index(idx.qpos), _index(idx.spin), _index(idx.motor)
+        servo = None if idx.servo is None else _index(idx.servo)
         # the gear follower, clamped, into each motor, and the air ctrls: one call a step
         glue = StepGlue(idx, vmax, compiled=self.compiled_glue)
         out = np.empty((k_sets, log.n, 2))
@@ -225,8 +227,8 @@ class LogSimulator:
                 except mjbatch.SimulationError as exc:
                     failed[np.asarray(exc.ids, dtype=int)] = True
                     ids = np.flatnonzero(~failed).astype(np.int32)
-            qpos.take(angles, axis=1, out=out[:, k + 1])
-            qvel.take(spin, axis=1, out=speeds[:, k + 1])
+            out[:, k + 1] = qpos[:, angles]
+            speeds[:, k + 1] = qvel[:, spin]
         bad = failed | ~(np.isfinite(out).all(axis=(1, 2)) & np.isfinite(speeds).all(axis=(1, 2)))
         out[bad] = FAILED_ANGLE
         speeds[bad] = FAILED_ANGLE
@@ -316,6 +318,18 @@ class LogSimulator:
             tau[members, 0] = 0.0                            # the gear starts at rest
             tau[members, 1:] = follower[j, :-1]
         return tau
+
+
+def _index(addresses: Sequence[int]) -> slice | list[int]:
+    """``addresses`` as a basic slice if they are evenly spaced (``(1, 0)``: ``1::-1``), else
+    as a list: indexing a column with a slice makes a view instead of building an index
+    array on every call (once per sample and physics step of a physical log)."""
+    a = [int(i) for i in addresses]
+    step = a[1] - a[0] if len(a) > 1 else 1
+    if step == 0 or any(b - c != step for c, b in zip(a[:-1], a[1:], strict=True)):
+        return a
+    stop = a[-1] + step
+    return slice(a[0], None if stop < 0 else stop, step)
 
 
 def _frame_class(x: float) -> float | str:
