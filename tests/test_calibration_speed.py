@@ -67,3 +67,50 @@ def test_what_the_whole_logs_do_not_excite_is_held_before_their_refit() -> None:
     n = problem.nfev
     problem.jac(problem.x_of(state.current))
     assert problem.nfev == n
+
+
+def test_a_solve_leaves_its_last_jacobian_until_it_is_read() -> None:
+    """scipy computes a Jacobian at the last point it accepts and then stops at the budget:
+    that one is computed only when read, the same floats as scipy's own."""
+    from scipy.optimize import least_squares
+
+    lg = _log().head(600)
+    start = AERO.replace(Dp=1.3 * AERO.Dp, thrust_pitch=0.9 * AERO.thrust_pitch)
+    names = ["Dp", "thrust_pitch", "drag_pitch"]
+    eager = _Problem([lg], AERO, True, names, start)
+    x0 = eager.x_of(start)
+    ref = least_squares(eager.fun, x0, jac=eager.jac, bounds=(eager.lo, eager.hi),
+                        method="trf", x_scale="jac", max_nfev=3, ftol=1e-9, xtol=1e-9,
+                        gtol=1e-9)
+    lazy = _Problem([lg], AERO, True, names, start)
+    sol = lazy.solve(x0, max_nfev=3)
+    assert np.array_equal(sol.x, ref.x) and sol.cost == ref.cost
+    assert sol.get("jac") is None                            # not computed yet
+    assert lazy.nfev == eager.nfev - len(names)              # its columns not simulated
+    assert np.array_equal(sol.jac, ref.jac)                  # read: scipy's own floats
+    assert lazy.nfev == eager.nfev
+
+
+def test_a_set_simulated_again_in_the_same_place_comes_from_the_kept_rows() -> None:
+    """The budgets' Jacobian at the fitted point holds the last refit's columns and more:
+    only the new ones (and the batch's set 0, whose model stat every set shares) are
+    simulated, and the result is a fresh simulation's bit for bit."""
+    from twin.calibration.fit import _Residuals
+
+    lg = _log().head(600)
+    start = AERO.replace(Dp=1.3 * AERO.Dp, thrust_yaw=0.8 * AERO.thrust_yaw)
+    kept = _Residuals()
+    first = _Problem([lg], AERO, True, NAMES, start, residuals=kept)
+    first.jac(first.x_of(start))
+    assert first.nfev == len(NAMES) + 1 and kept.simulated == first.nfev
+    wider = [*NAMES, "drag_yaw", "rotor_inertia_yaw"]
+    again = _Problem([lg], AERO, True, wider, start, residuals=kept)
+    fresh = _Problem([lg], AERO, True, wider, start)
+    x = again.x_of(start)
+    assert np.array_equal(again.jac(x), fresh.jac(x))
+    assert again.nfev == 1 + 2 and fresh.nfev == len(wider) + 1
+    # another physics step is another place
+    coarse = _Problem([lg], AERO, True, NAMES, start, substeps=1, residuals=kept)
+    coarse.fun(coarse.x_of(start))
+    assert coarse.nfev == 1
+

@@ -43,14 +43,16 @@ Identifiability (what the log can determine)
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import time
+from collections import OrderedDict
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.optimize import least_squares
+from scipy.optimize import OptimizeResult, least_squares
 
 from twin.calibration.initial import equation_error_start
 from twin.calibration.logs import ExperimentLog
@@ -121,6 +123,10 @@ HELD_MIN_FIT = 1e-3
 HELD_REFIT_NFEV = 6
 #: Relative forward-difference step in the scaled parameters.
 FD_STEP = 1e-3
+#: Residual rows a fit keeps for the parameter sets it simulated (:class:`_Residuals`):
+#: enough for a whole Jacobian's columns on a physical base (the budgets take the last
+#: refit's columns again, and each refit starts where the one before it stopped).
+RESIDUALS_KEPT = 64
 #: Largest seed of the starting points: numpy takes any integer >= 0, but a seed is a value
 #: a lab writes down and passes on, so it must fit the signed 64-bit integer of TOML and of
 #: most JSON readers.
@@ -209,6 +215,8 @@ class FitResult:
     collinearity_index: float
     cost: float
     starts: int
+    #: parameter sets simulated, the budgets' included (a set the fit had simulated in the
+    #: same place already is not simulated again: :class:`_Residuals`)
     nfev: int
     wall_s: float
     log_notes: list[str] = field(default_factory=list)
@@ -380,8 +388,11 @@ class _Problem:
 
     def __init__(self, logs: Sequence[ExperimentLog], base: HeliParams, backlash: bool,
                  names: Sequence[str], fixed: HeliParams, substeps: int | None = None,
-                 jac_substeps: int | None = None) -> None:
+                 jac_substeps: int | None = None, residuals: _Residuals | None = None) -> None:
         self.logs = list(logs)
+        #: the fit's kept residual rows (shared by its problems; None: simulate every set)
+        self.residuals = residuals
+        self._where = (tuple(id(lg) for lg in self.logs), bool(backlash))
         self.sims = [LogSimulator(lg, backlash=backlash, substeps=substeps)
                      for lg in self.logs]
         #: the Jacobian's own simulators, ``jac_substeps`` physics steps per sample (its
@@ -428,7 +439,8 @@ class _Problem:
     def residual_batch(self, xs: Sequence[np.ndarray],
                        sims: Sequence[LogSimulator] | None = None) -> np.ndarray:
         """(K, R) residuals of K scaled parameter vectors (one rollout call per log, on
-        ``sims``, default :attr:`sims`)."""
+        ``sims``, default :attr:`sims`). With :attr:`residuals`, a set this fit already
+        simulated in the same place is not simulated again (:class:`_Residuals`)."""
         params = []
         for x in xs:
             try:
@@ -436,14 +448,28 @@ class _Problem:
             except ValueError:          # a perturbation across a rule (e.g. B1 > 0)
                 params.append(None)
         ok = [p for p in params if p is not None]
-        rows = []
-        for i, sim in enumerate(sims or self.sims):
-            out = sim.run(ok)
-            sp = sim.speeds
-            rows.append([self._residual_of(i, o, None if sp is None else sp[j])
-                         for j, o in enumerate(out)])
-        self.nfev += len(ok)
-        res = [np.concatenate([r[j] for r in rows]) for j in range(len(ok))]
+        sims = sims or self.sims
+        kept = self.residuals
+        where = (*self._where, sims[0].substeps)       # the logs and their physics step
+        keys = [] if kept is None or not ok else kept.keys(where, ok)
+        res = [None if kept is None else kept.get(k) for k in keys] or [None] * len(ok)
+        todo = [j for j, r in enumerate(res) if r is None]
+        if todo and keys:
+            # the batch's set 0 as before: its ``stat`` is every set's (LogSimulator)
+            todo = sorted({0, *todo})
+        if todo:
+            rows = []
+            run = [ok[j] for j in todo]
+            for i, sim in enumerate(sims):
+                out = sim.run(run)
+                sp = sim.speeds
+                rows.append([self._residual_of(i, o, None if sp is None else sp[j])
+                             for j, o in enumerate(out)])
+            self.nfev += len(run)
+            for n, j in enumerate(todo):
+                res[j] = np.concatenate([r[n] for r in rows])
+                if keys:
+                    kept.put(keys[j], res[j])
         it = iter(res)
         return np.stack([next(it) if p is not None else np.full(len(res[0]), np.nan)
                          for p in params])
@@ -487,11 +513,97 @@ class _Problem:
         self._jac_cache = (key, jac.copy())
         return jac
 
-    def solve(self, x0: np.ndarray, max_nfev: int) -> least_squares:
+    def solve(self, x0: np.ndarray, max_nfev: int) -> _Solution:
+        """``least_squares`` from ``x0`` within ``max_nfev`` evaluations.
+
+        scipy computes a Jacobian at every point it accepts, the last one included, and
+        then stops at the budget; that last Jacobian is only read if the caller reads
+        ``sol.jac`` (a tie round does, the first of two refits or a start that loses does
+        not), so it is computed then: the same floats (the same point and problem), and
+        no simulation where it is not read. ``grad`` and ``optimality`` are then NaN."""
         x0 = np.clip(x0, self.lo, self.hi)
-        return least_squares(self.fun, x0, jac=self.jac, bounds=(self.lo, self.hi),
-                             method="trf", x_scale="jac", max_nfev=max_nfev,
-                             ftol=1e-9, xtol=1e-9, gtol=1e-9)
+        calls, m, left = [0], [0], [False]
+
+        def fun(x: np.ndarray) -> np.ndarray:
+            calls[0] += 1
+            r = self.fun(x)
+            m[0] = len(r)
+            return r
+
+        def jac(x: np.ndarray) -> np.ndarray:
+            # scipy's evaluations are at least these calls (it skips a repeated point),
+            # so at the budget it stops after this Jacobian, whatever it holds
+            left[0] = calls[0] >= max_nfev
+            return np.full((m[0], len(x)), np.nan) if left[0] else self.jac(x)
+
+        sol = _Solution(least_squares(fun, x0, jac=jac, bounds=(self.lo, self.hi),
+                                      method="trf", x_scale="jac", max_nfev=max_nfev,
+                                      ftol=1e-9, xtol=1e-9, gtol=1e-9))
+        if left[0]:
+            sol["jac"] = None
+        sol["problem"] = self
+        return sol
+
+
+class _Solution(OptimizeResult):
+    """scipy's result of :meth:`_Problem.solve`; ``jac`` at ``x`` is computed on its
+    problem when first read if the solve left it (its budget ended at that point)."""
+
+    @property
+    def jac(self) -> np.ndarray:
+        j = self.get("jac")
+        if j is None:
+            j = self["jac"] = self["problem"].jac(self["x"])
+        return j
+
+
+#: Kept residual rows: key (where, the batch's set 0, the set) -> residual
+_RowKey = tuple
+
+
+class _Residuals:
+    """Residual rows of the parameter sets a fit simulated, the last
+    :data:`RESIDUALS_KEPT`, shared by its problems: a set simulated again on the same logs
+    at the same physics step (a refit's start where the last one stopped, the budgets'
+    Jacobian columns that the last refit computed) is taken from here, and
+    :attr:`simulated` counts the sets simulated.
+
+    A row is kept with the batch's set 0, whose model ``stat`` (the solver's scale) every
+    set of a physical batch shares (:meth:`~.simulate.LogSimulator._physical_batch`): it is
+    reused only from a batch with the same set 0, so that it is the very row a new
+    simulation would give."""
+
+    def __init__(self, kept: int = RESIDUALS_KEPT) -> None:
+        self.kept = int(kept)
+        self.simulated = 0
+        self.hits = 0
+        self._rows: OrderedDict[_RowKey, np.ndarray] = OrderedDict()
+
+    @staticmethod
+    def params_key(params: HeliParams) -> tuple:
+        """Every field of ``params``, floats by their bits (-0.0 is not 0.0)."""
+        return tuple(v.hex() if isinstance(v, float) else v
+                     for v in (getattr(params, f.name) for f in dataclasses.fields(params)))
+
+    def keys(self, where: tuple, params: Sequence[HeliParams]) -> list[_RowKey]:
+        """The keys of ``params`` simulated in one batch on ``where``'s logs."""
+        own = [self.params_key(p) for p in params]
+        return [(where, own[0], k) for k in own]
+
+    def get(self, key: _RowKey) -> np.ndarray | None:
+        row = self._rows.get(key)
+        if row is not None:
+            self._rows.move_to_end(key)
+            self.hits += 1
+        return row
+
+    def put(self, key: _RowKey, row: np.ndarray) -> None:
+        self.simulated += 1
+        row.flags.writeable = False
+        self._rows[key] = row
+        self._rows.move_to_end(key)
+        while len(self._rows) > self.kept:
+            self._rows.popitem(last=False)
 
 
 def check_seed(seed: object) -> int:
@@ -675,7 +787,8 @@ class LogFit:
         self.short = [lg.head(min(lg.n, max(3, int(round(start_window_s / lg.period)) + 1)))
                       for lg in self.logs]
         self.ties: list[Tie] = []
-        self.nfev = 0
+        #: the residual rows of the sets this fit simulated, shared by its problems
+        self.residuals = _Residuals()
         self.selection = self.select(fit)
         #: physics steps per sample on the start windows: half the twin's on a physical
         #: base (its batch steps from Python, so the window phase is most of a fit's cost;
@@ -736,7 +849,8 @@ class LogFit:
     def best_start(self) -> _State:
         """Several starts on a window of every log; the one of least cost."""
         base, names = self.base, list(self.selection.candidates)
-        coarse = _Problem(self.short, base, self.backlash, names, base, self.coarse)
+        coarse = _Problem(self.short, base, self.backlash, names, base, self.coarse,
+                          residuals=self.residuals)
         x_base = np.array([float(getattr(base, n)) for n in names]) / coarse.scale
         # (the equation-error start writes eqs. (4)-(5): not the physical structure's rotors)
         guess = {} if getattr(base, "physical", False) else equation_error_start(
@@ -757,7 +871,6 @@ class LogFit:
                 best = sol
         if best is None:
             raise ValueError("no starting point could be simulated")
-        self.nfev += coarse.nfev
         return _State(names, best, coarse.params_at(best.x))
 
     def refit(self, data: Sequence[ExperimentLog], names: list[str], start: HeliParams,
@@ -767,9 +880,9 @@ class LogFit:
         given)."""
         problem = problem or _Problem(data, self.base, self.backlash, names, start,
                                       self.coarse if data is self.short else None,
-                                      None if data is self.short else self.jac_coarse)
+                                      None if data is self.short else self.jac_coarse,
+                                      residuals=self.residuals)
         sol = problem.solve(problem.x_of(start), max_nfev=budget)
-        self.nfev += problem.nfev
         return sol, problem.params_at(sol.x)
 
     def _span_ties(self, jac: np.ndarray, all_names: list[str]) -> tuple[list[str],
@@ -861,15 +974,14 @@ class LogFit:
         whose residual and Jacobian at that state the refit reuses."""
         names = state.names
         problem = _Problem(self.logs, self.base, self.backlash, names, state.current,
-                           jac_substeps=self.jac_coarse)
+                           jac_substeps=self.jac_coarse, residuals=self.residuals)
         x = problem.x_of(state.current)
         jac = problem.jac(x)
         effect = _excitation(jac, _segments(self.logs),
                              _excitation_steps(names, x, self.base))
         dead = [n for n, e in zip(names, effect, strict=True) if e < EXCITATION_MIN_FIT]
         if not dead or len(dead) == len(names):
-            return state, problem           # (the refit counts its evaluations)
-        self.nfev += problem.nfev
+            return state, problem
         self.ties.extend(Tie(n, (), "the logs do not excite it: moving it by "
                                 f"{100 * EXCITATION_STEP:.0f} % changes no log's fit by "
                                 f"{EXCITATION_MIN_FIT:g} %") for n in dead)
@@ -919,7 +1031,8 @@ class LogFit:
         if not state.names:
             return None
         det = _determination(self.logs, self.base, self.backlash, state.names,
-                             state.current, self.selection.held_candidates, self.references)
+                             state.current, self.selection.held_candidates, self.references,
+                             self.residuals)
         for n, b in zip(det.names, det.budget, strict=True):
             self.say(f"{n}: {det.describe(n)} -> budget {100 * b:.3g} %")
         return det
@@ -950,7 +1063,8 @@ class LogFit:
                 # fit needs
                 sol, current = self.refit(self.logs, state.names, current, quarter,
                                           _Problem(self.logs, self.base, self.backlash,
-                                                   state.names, current))
+                                                   state.names, current,
+                                                   residuals=self.residuals))
             state = _State(state.names, sol, current)
         state = self.tie_rounds(state, self.logs, quarter if physical else self.max_nfev)
         state = _State(state.names, state.sol, self.mirror(state))
@@ -969,14 +1083,16 @@ class LogFit:
                          identified=det.identified() if det is not None else (),
                          ties=self.ties, structural=self.selection.structural, ci95=ci,
                          correlation=corr, collinearity_index=gamma,
-                         cost=float(state.sol.cost), starts=self.starts, nfev=self.nfev,
+                         cost=float(state.sol.cost), starts=self.starts,
+                         nfev=self.residuals.simulated,
                          wall_s=time.perf_counter() - wall0, determination=det)
 
 
 def _determination(logs: Sequence[ExperimentLog], base: HeliParams, backlash: bool,
                    names: Sequence[str], current: HeliParams,
                    held_candidates: Sequence[str],
-                   references: Mapping[str, float] | None = None) -> Determination:
+                   references: Mapping[str, float] | None = None,
+                   residuals: _Residuals | None = None) -> Determination:
     """The :class:`~.uncertainty.Determination` of the fitted ``names`` at ``current``.
 
     The held parameters that could bias the fit are those the logs excite by structure
@@ -984,11 +1100,12 @@ def _determination(logs: Sequence[ExperimentLog], base: HeliParams, backlash: bo
     sensitive. For each, the fit is repeated from ``current`` with that value moved by its
     stated uncertainty (``references``, from ``--reference``), else by
     :data:`~.uncertainty.HELD_UNCERTAINTY` (a value of 0, a term the base lacks, by that
-    share of its search box). A reference mass or inertia counts only where stated."""
+    share of its search box). A reference mass or inertia counts only where stated.
+    ``residuals``: the fit's kept rows (the last refit's columns are not simulated again)."""
     references = dict(references or {})
     held = [n for n in held_candidates
             if n not in names and (n not in _references(base) or n in references)]
-    full = _Problem(logs, base, backlash, [*names, *held], current)
+    full = _Problem(logs, base, backlash, [*names, *held], current, residuals=residuals)
     x = full.x_of(current)
     jac = full.jac(x)
     r = full.fun(x)
