@@ -8,6 +8,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from twin.calibration.fit import LogFit, _Problem, _State
 from twin.calibration.logs import ExperimentLog
@@ -114,3 +115,28 @@ def test_a_set_simulated_again_in_the_same_place_comes_from_the_kept_rows() -> N
     coarse.fun(coarse.x_of(start))
     assert coarse.nfev == 1
 
+
+@pytest.mark.parametrize(("lock", "backlash"), [(None, True), ("yaw", True), (None, False)])
+def test_one_set_on_its_own_data_is_the_batch_s_set_bit_for_bit(lock, backlash,
+                                                               monkeypatch) -> None:
+    """A fit's residual evaluations simulate one set: stepped on its own ``MjData`` (no
+    batch), the same floats as in a batch, angles and rotor speeds."""
+    from twin.calibration import simulate
+    from twin.calibration.simulate import LogSimulator
+
+    lg = _log().head(700)
+    if lock is not None:
+        lg = ExperimentLog(lg.path, lg.t, lg.u, lg.y, lock)
+    p = AERO.replace(Dp=1.2 * AERO.Dp, thrust_yaw=0.9 * AERO.thrust_yaw)
+    sim = LogSimulator(lg, backlash=backlash)
+    both = sim.run([p, AERO])
+    w_both = sim.speeds.copy()
+
+    def no_batch(*args: object, **kwargs: object) -> None:
+        raise AssertionError("one set built a mujoco.batch")
+
+    monkeypatch.setattr(simulate.mjbatch, "Batch", no_batch)
+    one = sim.run([p])
+    assert one.shape == (1, lg.n, 2)
+    assert np.array_equal(one[0], both[0]) and np.array_equal(sim.speeds[0], w_both[0])
+    assert not np.array_equal(one[0], both[1])

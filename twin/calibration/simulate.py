@@ -190,6 +190,8 @@ class LogSimulator:
         the same floats at any thread count. The glue before each physics step is one call
         (:class:`~twin.plant.glue.StepGlue`)."""
         ps = [self.params_for(p) for p in params]
+        if len(ps) == 1:
+            return self._run_physical_one(params[0], ps[0])
         b = self._physical_batch(params, ps)
         idx = self._layout[0]
         log = self.log
@@ -232,6 +234,55 @@ class LogSimulator:
         bad = failed | ~(np.isfinite(out).all(axis=(1, 2)) & np.isfinite(speeds).all(axis=(1, 2)))
         out[bad] = FAILED_ANGLE
         speeds[bad] = FAILED_ANGLE
+        self.speeds = speeds
+        return out
+
+    def _run_physical_one(self, params: HeliParams, p: HeliParams) -> np.ndarray:
+        """:meth:`_run_physical` of one set (a fit's residual evaluations), stepped on its
+        own ``MjData`` as :meth:`Twin.step <twin.plant.twin.Twin.step>` steps: a batch of
+        one gives these floats (``mujoco.batch`` is bit-identical to a loop over one
+        ``MjData`` per set; its set 0 runs on that very compiled model), but each of its
+        calls loads and saves the state row and checks its arguments (a 2 500-sample log,
+        load 11: 7.0 us a physics step in a batch of one, 4.9 us here). ``p``: ``params``
+        at the log's rate."""
+        model = self._models([params])[0]
+        idx = self._layout[0]
+        d = mujoco.MjData(model)
+        x0 = self.log.initial_state
+        d.qpos[list(idx.qpos)] = x0[:2]
+        d.qvel[list(idx.dof)] = x0[2:]
+        w0 = np.nan_to_num(self.log.w[0], nan=0.0)
+        d.qvel[list(idx.spin)] = w0
+        if idx.drive is not None:                   # the gear at rest
+            d.qpos[list(idx.drive)] = 0.0
+            d.qpos[list(idx.slack)] = 0.0
+        mujoco.mj_forward(model, d)
+        glue = StepGlue(idx, p.voltage_limits, compiled=self.compiled_glue).rig(d)
+        angles, spin, motor = _index(idx.qpos), _index(idx.spin), _index(idx.motor)
+        servo = None if idx.servo is None else _index(idx.servo)
+        vmax = p.voltage_limits
+        n = self.log.n
+        out, speeds = np.empty((1, n, 2)), np.empty((1, n, 2))
+        out[0, 0], speeds[0, 0] = x0[:2], w0
+        qpos, qvel, ctrl, u = d.qpos, d.qvel, d.ctrl, self.log.u
+        step, substeps = mujoco.mj_step, range(p.physics_substeps)
+        try:
+            for k in range(n - 1):
+                if servo is not None:
+                    ctrl[servo] = u[k]
+                else:                           # no gear: the command itself, clamped
+                    ctrl[motor] = np.minimum(np.maximum(u[k], -vmax), vmax)
+                for _ in substeps:
+                    glue()
+                    step(model, d)
+                out[0, k + 1] = qpos[angles]
+                speeds[0, k + 1] = qvel[spin]
+            ok = np.isfinite(out).all() and np.isfinite(speeds).all()
+        except mujoco.FatalError:                   # MuJoCo raised: as a batch's failed set
+            ok = False
+        if not ok:
+            out[:] = FAILED_ANGLE
+            speeds[:] = FAILED_ANGLE
         self.speeds = speeds
         return out
 
