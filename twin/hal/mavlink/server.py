@@ -51,7 +51,6 @@ import math
 import struct
 import threading
 import time
-from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -61,7 +60,7 @@ import numpy as np
 from twin.errors import TwinError
 from twin.hal.base import RigError
 from twin.hal.mavlink.beacons import MAX_PEERS, Beacons
-from twin.hal.mavlink.bounded import BoundedTable
+from twin.hal.mavlink.bounded import BoundedTable, EventLog
 from twin.hal.mavlink.codec import HIL_ACTUATOR_CONTROLS, WIRE_CLASS, WIRE_TYPES
 from twin.hal.mavlink.faults import (
     LINK_FAULTS,
@@ -108,13 +107,15 @@ from twin.plant.twin import Twin
 if TYPE_CHECKING:
     from twin.hal.rig_plant import RigPlant
 
-__all__ = ["RigServer", "ServerStats"]
+__all__ = ["RigServer", "ServerStats", "MAX_EVENTS_KEPT"]
 
 log = logging.getLogger(__name__)
 
 _MAX_REASONS = 64
-#: sessions whose opening time the stats keep (the newest)
-_MAX_ARMS_KEPT = 1024
+#: events of each kind the stats keep (the newest; sessions opened, stops, watchdog trips,
+#: faults fired): anyone may arm an idle unsigned rig and disarm it again, as often as the
+#: frame budgets let them
+MAX_EVENTS_KEPT = 1024
 _EXACT_NAME = EXACT_STATE_NAME.encode()
 _SLIM_NAME = SLIM_STATE_NAME.encode()
 #: the one-frame sample's tail after the 39 exact floats: active's halves (and rotors)
@@ -152,13 +153,16 @@ class ServerStats:
     ignored: dict[str, int] = field(default_factory=dict)   #: reason -> count
     refused: dict[str, int] = field(default_factory=dict)   #: refusals of non-owners
     clamped: int = 0
-    watchdog_trips: list[dict[str, float]] = field(default_factory=list)
+    #: each log below keeps the newest :data:`MAX_EVENTS_KEPT` and counts the rest
+    #: (``dropped``): the rig's own clock at each watchdog trip and the command's age then
+    watchdog_trips: EventLog = field(default_factory=lambda: EventLog(MAX_EVENTS_KEPT))
     #: cause, run time, and the rig's clock at the stop (``wall_s``: ``perf_counter`` s)
-    stops: list[dict[str, Any]] = field(default_factory=list)
-    #: the rig's clock (``perf_counter`` s) at each session opened (an accepted new arm),
-    #: the newest :data:`_MAX_ARMS_KEPT`: with the stops' ``wall_s``, a hand-over's time
-    armed_wall_s: deque[float] = field(default_factory=lambda: deque(maxlen=_MAX_ARMS_KEPT))
-    faults: list[str] = field(default_factory=list)          #: injected faults that fired
+    stops: EventLog = field(default_factory=lambda: EventLog(MAX_EVENTS_KEPT))
+    #: the rig's clock (``perf_counter`` s) at each session opened (an accepted new arm):
+    #: with the stops' ``wall_s``, a hand-over's time
+    armed_wall_s: EventLog = field(default_factory=lambda: EventLog(MAX_EVENTS_KEPT))
+    #: injected faults that fired (each at most once a session)
+    faults: EventLog = field(default_factory=lambda: EventLog(MAX_EVENTS_KEPT))
     #: actuator messages of the session owner with its nonce (however many others flood)
     owner_commands: int = 0
     #: free-running: each cycle's start, and the overruns
@@ -171,7 +175,13 @@ class ServerStats:
 
     def refuse(self, reason: str) -> None:
         """Count one refused message of a non-owner under ``reason``."""
-        self.refused[reason] = self.refused.get(reason, 0) + 1
+        if reason in self.refused or len(self.refused) < _MAX_REASONS:
+            self.refused[reason] = self.refused.get(reason, 0) + 1
+
+    def dropped(self) -> dict[str, int]:
+        """How many of each event log's oldest entries were let go (its cap reached)."""
+        return {"watchdog_trips": self.watchdog_trips.dropped, "stops": self.stops.dropped,
+                "armed_wall_s": self.armed_wall_s.dropped, "faults": self.faults.dropped}
 
     @property
     def overruns(self) -> int:
@@ -407,7 +417,8 @@ class RigServer(SessionKeeping, Beacons, SensorFaultInjection, ProfileStatement)
                "watchdog_trips": [{"command_age_s": w["command_age_s"],
                                    "due_age_s": w["due_age_s"]} for w in st.watchdog_trips],
                "stops": list(st.stops), "armed_wall_s": list(st.armed_wall_s),
-               "faults": list(st.faults), **self.conn.stats.as_dict()}
+               "faults": list(st.faults), "events_dropped": st.dropped(),
+               **self.conn.stats.as_dict()}
         if not self.lockstep:
             out["timing"] = st.timing()
             out["watchdog_thread"] = self.watchdog.rt_status
