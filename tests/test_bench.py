@@ -234,6 +234,16 @@ def test_the_interleaved_probe_samples_around_every_simulation_call_and_changes_
     assert probe.set_steps == 3 * (n - 1) * p.physics_substeps
     assert probe.cpu > 0 and probe.work() > 0
     assert probe.per_step() == pytest.approx(probe.work() / probe.set_steps)
+    # the physical structure's path (its physics substeps a log sample counted)
+    aero = PRESETS[bench.PHYSICAL]
+    if bench._has_physical():
+        m = 100
+        ua = np.column_stack([np.full(m, 8.0), np.full(m, 4.0)])
+        la = ExperimentLog(Path("a"), np.arange(m) * aero.control_period, ua, np.zeros((m, 2)))
+        physical = bench.InterleavedProbe(steps=100)
+        with physical.around():
+            simulate.LogSimulator(la).run([aero])
+        assert len(physical.costs) == 3 and physical.set_steps == (m - 1) * aero.physics_substeps
     # restored when the block raises, too
     with pytest.raises(RuntimeError, match="boom"), bench.InterleavedProbe(100).around():
         raise RuntimeError("boom")
