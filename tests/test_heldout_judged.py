@@ -118,3 +118,19 @@ def test_a_hold_of_jy_that_spoils_a_physical_fit_is_undone():
     aero, ideal = load_params("quanser-aero"), load_params("quanser-heli")
     assert not _gauge("Jy", aero) and _gauge("beam_izz", aero) and _gauge("m", aero)
     assert _gauge("Jy", ideal) and _gauge("Jp", ideal)
+
+
+def test_a_rotor_still_on_the_start_window_is_not_tied_there(tmp_path):
+    """The start window (the first 10 s) of the issue's judged log sees only the main rotor;
+    the tail rotor's constants, barely moved there by its drag on the turning beam, were
+    tied and held at the preset's values before the tail ever ran (14 V judged log: 84.0 /
+    92.1 % -> 90.3 / 97.4 % once they are left to the whole log)."""
+    from twin.calibration.fit import _ROTOR, _still_rotors
+    from twin.calibration.logs import parse_columns, read_log
+
+    log = tmp_path / "j.csv"
+    hj.write_judged_log(hj.HIDDEN["published"], hj.PROTOCOLS["tail-first"], log)
+    whole = read_log(log, load_params("quanser-aero"), columns=parse_columns(_readme_c2()))
+    window = whole.head(5001)
+    assert _still_rotors([window]) == frozenset(_ROTOR["pitch"])
+    assert _still_rotors([whole]) == frozenset()

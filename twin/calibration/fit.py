@@ -277,6 +277,13 @@ def _varies(u: np.ndarray) -> bool:
     return bool(np.ptp(u) > 1e-9 or np.any(u != 0.0))
 
 
+def _still_rotors(logs: Sequence[ExperimentLog]) -> frozenset[str]:
+    """The rotor parameters of each channel whose voltage is zero in every one of ``logs``
+    (on a start window: a rotor switched on after it)."""
+    return frozenset(n for i, ch in enumerate(("pitch", "yaw"))
+                     if not any(_varies(lg.u[:, i]) for lg in logs) for n in _ROTOR[ch])
+
+
 def candidate_parameters(logs: Sequence[ExperimentLog], base: HeliParams, *,
                          backlash: bool) -> tuple[list[str], dict[str, str]]:
     """Parameters the logs can excite by structure, and the others with a reason."""
@@ -923,7 +930,12 @@ class LogFit:
         is left out of the test but not held: the whole logs judge it."""
         effect = _excitation(sol.jac, _segments(data),
                              _excitation_steps(all_names, sol.x, self.base))
-        dead = [n for i, n in enumerate(all_names) if effect[i] < EXCITATION_MIN_FIT]
+        # on a start window, a rotor at 0 V throughout (switched on later in the log) is no
+        # member of a collinear group there either: its few columns (the resting rotor's
+        # drag on a moving beam) would tie it at the base's values
+        still = _still_rotors(data) if window else frozenset()
+        dead = [n for i, n in enumerate(all_names)
+                if effect[i] < EXCITATION_MIN_FIT or n in still]
         # a column the logs do not excite is no member of a correlated group (its zero
         # column would lie "in the span" of any): it is tested apart, first
         live = [i for i, n in enumerate(all_names) if n not in dead]
