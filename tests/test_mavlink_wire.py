@@ -181,3 +181,35 @@ def test_a_signed_connection_frames_with_fresh_timestamps(tmp_path) -> None:
         assert ts[1] > ts[0] and conn.signing.verify(a) and conn.signing.verify(b)
     finally:
         conn.close()
+
+
+def test_the_cutter_skips_an_unknown_flag_byte_by_byte_and_counts_each_frame_once() -> None:
+    """A frame whose incompatibility flags hold an unknown bit is no frame: the cutter
+    counts it as bad data and resynchronises one byte on, so the whole frame behind it is
+    read; a datagram that is one whole frame decodes as one among others; a stream's
+    partial frame is left for the next read; every frame decoded is counted once under
+    ``rx_packets``, also past the :data:`MAX_TYPES` names ``by_type`` keeps."""
+    from twin.hal.mavlink.link import MAX_TYPES
+    tx = MavConnection("udpin:127.0.0.1:0", system_id=1, component_id=1)
+    rx = MavConnection("udpin:127.0.0.1:0", system_id=2, component_id=1)
+    try:
+        addr = ("127.0.0.1", 1)
+        rx._priority = addr   # the priority peer's budget: nothing here is rate limited
+        m = tx.mav
+        hac = tx.pack([m.hil_actuator_controls_encode(1000, [0.25] * 16, 128, 1)])
+        bad = bytearray(hac)
+        bad[2] = 0x02   # an incompatibility flag no one knows
+        out: list = []
+        assert rx._frames(bytearray(bad + hac), addr, out) == 2 * len(hac)
+        assert len(out) == 1 and rx.stats.bad_data >= 1
+        alone: list = []
+        assert rx._frames(bytearray(hac), addr, alone) == len(hac)
+        assert alone[0][0].controls == out[0][0].controls and alone[0][0].time_usec == 1000
+        assert rx._frames(bytearray(hac + hac[:20]), addr, out) == len(hac)   # partial: left
+        assert rx.stats.rx_packets == 3 == rx.stats.by_type["HIL_ACTUATOR_CONTROLS"]
+        rx.stats.by_type.update({f"X{k}": 0 for k in range(MAX_TYPES - 1)})   # the cap
+        rx._frames(bytearray(tx.pack([m.heartbeat_encode(6, 8, 0, 0, 0)])), addr, out)
+        assert "HEARTBEAT" not in rx.stats.by_type and rx.stats.rx_packets == 4
+    finally:
+        tx.close()
+        rx.close()

@@ -98,6 +98,13 @@ except ImportError:  # not a Unix: no preemption count, spinning judged by its h
 else:
     _rusage = resource.getrusage
     _RUSAGE_WHO = getattr(resource, "RUSAGE_THREAD", resource.RUSAGE_SELF)
+#: a MAVLink 2 frame's bytes besides its payload (header, checksum and, if signed, the
+#: signature), by its incompatibility-flags byte; None: an unknown flag (not a frame)
+_V2_OVERHEAD: tuple[int | None, ...] = tuple(
+    None if f & ~IFLAG_SIGNED else
+    HEADER_LEN_V2 + CHECKSUM_LEN + (SIGNATURE_LEN if f & IFLAG_SIGNED else 0)
+    for f in range(256))
+_V1_OVERHEAD = HEADER_LEN_V1 + CHECKSUM_LEN
 _HAS_POLL = hasattr(select, "poll")
 _LOADAVG = "/proc/loadavg"
 
@@ -127,7 +134,6 @@ _SPIN_MISS_COST = 4
 class LinkStats:
     """Counters of one connection (all since open). Every dict here is bounded."""
 
-    rx_packets: int = 0
     tx_packets: int = 0
     bad_data: int = 0            #: bytes/frames that failed to parse (CRC, length, prefix)
     rejected_signature: int = 0  #: unsigned, wrongly signed or replayed frames
@@ -135,7 +141,14 @@ class LinkStats:
     #: others, dropped whole while their shared budget is empty, counts once)
     rate_limited: int = 0
     unknown_id: int = 0          #: frames with a message id outside the dialect
+    #: frames decoded, by message name (the first :data:`MAX_TYPES` names)
     by_type: dict[str, int] = field(default_factory=dict)
+    other_types: int = 0         #: frames decoded of further names
+
+    @property
+    def rx_packets(self) -> int:
+        """Frames decoded (every name): counted once each, under its name."""
+        return sum(self.by_type.values()) + self.other_types
 
     def as_dict(self) -> dict[str, Any]:
         """Plain counters for JSON reports."""
@@ -455,6 +468,7 @@ class MavConnection:
         of the first byte not consumed (an incomplete frame at the end of a stream)."""
         i, n = 0, len(buf)
         stats = self.stats
+        by = stats.by_type
         signing = self.signing
         budget = None   # the source's budgets, looked up at its first whole frame
         while i < n:
@@ -462,17 +476,16 @@ class MavConnection:
             if magic == MAGIC_V2:   # (the common case first)
                 if n - i < HEADER_LEN_V2:
                     break
-                iflags = buf[i + 2]
-                if iflags & ~IFLAG_SIGNED:  # unknown incompatibility flag: not a frame
+                extra = _V2_OVERHEAD[buf[i + 2]]
+                if extra is None:  # unknown incompatibility flag: not a frame
                     stats.bad_data += 1
                     i += 1
                     continue
-                length = (HEADER_LEN_V2 + buf[i + 1] + CHECKSUM_LEN
-                          + (SIGNATURE_LEN if iflags else 0))
+                length = buf[i + 1] + extra
             elif magic == MAGIC_V1:
                 if n - i < HEADER_LEN_V1:
                     break
-                length = HEADER_LEN_V1 + buf[i + 1] + CHECKSUM_LEN
+                length = buf[i + 1] + _V1_OVERHEAD
             else:
                 j1, j2 = buf.find(b"\xfd", i), buf.find(b"\xfe", i)
                 j = min(x for x in (j1, j2, n) if x >= 0)
@@ -495,7 +508,7 @@ class MavConnection:
                     i += length
                     continue
                 shared.tokens -= 1.0
-            frame = buf[i:i + length]
+            frame = buf if length == n else buf[i:i + length]   # a whole datagram: no copy
             if signing is not None and (magic != MAGIC_V2 or not signing.verify(frame)):
                 stats.rejected_signature += 1
                 i += length
@@ -522,12 +535,12 @@ class MavConnection:
             if signing is not None:
                 msg.signing_link_id = frame[-SIGNATURE_LEN]
             name = msg.msgname   # get_type() of both codecs' messages (unknown ids are out)
-            stats.rx_packets += 1
-            by = stats.by_type
-            if name in by:
+            if name in by:   # (each frame counted once: rx_packets is their sum)
                 by[name] += 1
             elif len(by) < MAX_TYPES:
                 by[name] = 1
+            else:
+                stats.other_types += 1
             out.append((msg, addr))
         return i
 
