@@ -185,6 +185,8 @@ class BatchANNIBOCC:
         self._feat_t = self.network.features_t.copy()   # writeable: one numba signature
         self.nthread = int(nthread) if self.backend == "numba" else 1
         self._bounds = _chunk_bounds(self.n_rigs, self.nthread)
+        #: every rig's reference [y_d, yd_dot, yd_ddot] (3, N, 2), rewritten every step
+        self._ref = np.empty((3, nr, 2))
         self._bind_views()
 
     def _bind_views(self) -> None:
@@ -194,12 +196,17 @@ class BatchANNIBOCC:
         not picklable)."""
         self._feat3, self._s3 = self._feat[:, None, :], self._s[:, None, :]
         self._pool: ThreadPoolExecutor | None = None
+        b = self._bounds
+        #: per chunk, its rows of the arrays that stay (the reference, S, u_prev, u_next)
+        self._chunk_rows = [tuple(a[b[i]:b[i + 1]] for a in (*self._ref, self._s,
+                                                             self.u_prev, self._u_next))
+                            for i in range(len(b) - 1)]
 
     def __getstate__(self) -> dict[str, Any]:
         """The law without its views and threads: ``pickle`` and ``copy.deepcopy`` work
         after a step, and the copy steps as the original does."""
         state = self.__dict__.copy()
-        for name in ("_feat3", "_s3", "_pool"):
+        for name in ("_feat3", "_s3", "_pool", "_chunk_rows"):
             state.pop(name, None)
         return state
 
@@ -272,11 +279,12 @@ class BatchANNIBOCC:
                      name_rig: bool) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`step` through the compiled batched step (same law, same contracts)."""
         n = self.n_rigs
-        yd, vd, ad = (np.broadcast_to(np.asarray(a, dtype=float), (n, 2))
-                      for a in (reference.y_d, reference.yd_dot, reference.yd_ddot))
+        ref = self._ref      # the rows of every rig, in the law's own buffer (no broadcast)
+        ref[0], ref[1], ref[2] = reference.y_d, reference.yd_dot, reference.yd_ddot
+        yd, vd, ad = ref
         diag = np.empty((n, DIAGNOSTICS.size))
         if len(self._bounds) > 2:
-            code, rig = self._chunked_kernel(x, yd, vd, ad, diag)
+            code, rig = self._chunked_kernel(x, diag)
         else:
             code, rig = _annibocc_kernel.annibocc_batch_step(
                 x, yd, vd, ad, self._record, self._wt, self._feat_t, self._s,
@@ -288,24 +296,23 @@ class BatchANNIBOCC:
         self._wt, self._w_next = self._w_next, self._wt      # W(k+1) in, no copy
         return self.u_prev.copy(), diag
 
-    def _chunked_kernel(self, x: np.ndarray, yd: np.ndarray, vd: np.ndarray, ad: np.ndarray,
-                        diag: np.ndarray) -> tuple[int, int]:
-        """The compiled batched step on the chunks of :attr:`nthread` threads: ``(code,
-        rig)`` as one call over every rig gives (its phases' order, then the lowest rig);
-        on a code nothing is committed (the chunks that finished get their ``u_prev`` back).
-        """
+    def _chunked_kernel(self, x: np.ndarray, diag: np.ndarray) -> tuple[int, int]:
+        """The compiled batched step on the chunks of :attr:`nthread` threads (the reference
+        in ``_ref``): ``(code, rig)`` as one call over every rig gives (its phases' order,
+        then the lowest rig); on a code nothing is committed (the chunks that finished get
+        their ``u_prev`` back)."""
         bounds = self._bounds
         if self._pool is None:
             self._pool = ThreadPoolExecutor(self.nthread - 1, thread_name_prefix="annibocc")
         u_before = self.u_prev.copy()
-        args = (x, yd, vd, ad, self._wt, self._s, self.u_prev, self._w_next, self._u_next,
-                diag)
+        wt, w_next, kept = self._wt, self._w_next, self._chunk_rows
         record, feat_t, step = self._record, self._feat_t, _annibocc_kernel.annibocc_batch_step
 
         def chunk(i: int) -> tuple[int, int]:
-            rows = slice(bounds[i], bounds[i + 1])
-            xs, yds, vds, ads, wt, s, u_prev, w_next, u_next, dg = (a[rows] for a in args)
-            return step(xs, yds, vds, ads, record, wt, feat_t, s, u_prev, w_next, u_next, dg)
+            a, b = bounds[i], bounds[i + 1]
+            yds, vds, ads, s, u_prev, u_next = kept[i]
+            return step(x[a:b], yds, vds, ads, record, wt[a:b], feat_t, s, u_prev, w_next[a:b],
+                        u_next, diag[a:b])
 
         results = run_chunks(self._pool, self.nthread - 1, chunk, len(bounds) - 1)
         failed = [(_PHASE[code], bounds[i] + rig, code)

@@ -69,3 +69,28 @@ def test_batched_law_rejects_bad_states(cls, name, gains) -> None:
     with pytest.raises(ValueError):
         cls(p.model(), p.control_period, 0)
     assert batch.describe()["n_rigs"] == 2
+
+
+@pytest.mark.parametrize("backend", ["numpy", "auto"])
+def test_each_rig_follows_its_own_reference_row(backend) -> None:
+    """A reference of (N, 2) rows (each rig its own) gives every rig what the single-rig law
+    gives on its row; a shared (2,) reference after it still reaches every rig (the batched
+    law copies either into its own rows)."""
+    from controllers import BatchANNIBOCC
+    from controllers.base import Reference
+
+    p = PRESETS["paper"]
+    model, dt, n = p.model(), p.control_period, 3
+    batch = BatchANNIBOCC(model, dt, n, backend=backend)
+    singles = [make_controller("annibocc", model, dt, backend=backend) for _ in range(n)]
+    shift = np.array([[0.0, 0.0], [0.02, -0.03], [-0.01, 0.05]])
+    ref = make_reference("paper")
+    for k in range(20):
+        r = ref(k * dt)
+        rows = Reference(r.y_d + shift, np.tile(r.yd_dot, (n, 1)), np.tile(r.yd_ddot, (n, 1)))
+        x = np.concatenate([rows.y_d + 0.002 * (k % 5), np.full((n, 2), 0.01)], axis=1)
+        shared = k % 2 == 1
+        out = batch.compute(k * dt, x, r if shared else rows)
+        for i, c in enumerate(singles):
+            own = r if shared else Reference(rows.y_d[i], rows.yd_dot[i], rows.yd_ddot[i])
+            np.testing.assert_array_equal(out.u_d[i], c.compute(k * dt, x[i], own).u_d)

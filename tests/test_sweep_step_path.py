@@ -34,7 +34,7 @@ def test_the_envelope_stops_exactly_the_rigs_a_per_rig_test_stops() -> None:
             x[:, 2] = 1e308        # finite rows whose sum overflows: the per-rig test decides
         expect = active & np.isfinite(x).all(axis=1) & (x[:, 0] >= lo) & (x[:, 0] <= hi)
         stop = ["completed"] * n
-        _stop_outside(x, lo, hi, ids, envelopes, stop, active)
+        _stop_outside(x, lo, hi, envelopes, stop, active)
         np.testing.assert_array_equal(active, expect)
         stopped = [i for i in ids if not expect[i]]
         assert [i for i, s in enumerate(stop) if s != "completed"] == stopped

@@ -504,6 +504,12 @@ class BatchTwin:
         return self._measured.copy()
 
     @property
+    def exact_sensors(self) -> bool:
+        """True if every rig reports its true state (no encoder quantises): :attr:`measured`
+        then equals :attr:`state`."""
+        return not self._quantised
+
+    @property
     def rotor_speed(self) -> np.ndarray | None:
         """(N, 2) true rotor speeds [main, tail], rad/s; None for the ideal structure."""
         if self._spin_cols is None:
@@ -519,6 +525,10 @@ class BatchTwin:
     def time(self) -> float:
         """Simulation time of rig 0, s (see :attr:`times` when rigs are stepped apart)."""
         return float(self._time[0])
+
+    def time_of(self, rig: int) -> float:
+        """Simulation time of rig ``rig``, s (one float: no copy of :attr:`times`)."""
+        return float(self._time[rig])
 
     @property
     def times(self) -> np.ndarray:

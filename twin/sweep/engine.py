@@ -147,34 +147,36 @@ def run_samples(spec: SweepSpec, samples: Sequence[RunSample], nominal: HeliPara
     active = np.ones(n, dtype=bool)
     stop = ["completed"] * n
     breached = np.zeros(n, dtype=bool)
-    sent = np.empty((n, 2))        # the clamped commands, rewritten every step
+    sent, err = np.empty((n, 2)), np.empty((n, 2))   # the clamped commands, the errors
     wall0 = time.perf_counter()
     with BatchTwin([s.params for s in samples], nthread=nthread) as plant:
         plant.reset(np.array([s.initial_state for s in samples]))
         x_true = plant.state
+        exact = plant.exact_sensors and not noisy     # what the rigs report: their state
         controller.reset()
         for k in range(n_steps):
-            ids = np.flatnonzero(active)
-            if not ids.size:
+            ids = _live(active)
+            if ids is not None and not ids.size:
                 break
-            t = float(plant.times[ids[0]])
+            t = plant.time_of(0 if ids is None else int(ids[0]))
             ref = reference(t)
-            x_meas = plant.measured
+            x_meas = x_true if exact else plant.measured   # read, never written, by both
             if noisy:
                 if k % NOISE_BLOCK == 0:
                     for i, st in enumerate(streams):
                         noise[i] = st.block() if st.std > 0 else 0.0
                 x_meas[:, :2] += noise[:, k % NOISE_BLOCK]
-            _stop_outside(x_meas, lo, hi, ids, envelopes, stop, active)
+            _stop_outside(x_meas, lo, hi, envelopes, stop, active)
             u_d = _compute(controller, t, x_meas, ref, active, stop, breached)
-            ids = np.flatnonzero(active)
-            if not ids.size:
+            ids = _live(active)
+            if ids is not None and not ids.size:
                 break
             # the safety layer's clamp: np.clip's floats, into the step's buffer
             np.minimum(np.maximum(u_d, vmin, out=sent), vmax, out=sent)
-            ok, x_next = _step_plant(plant, sent, None if ids.size == n else ids, stop, active)
+            ok, x_next = _step_plant(plant, sent, ids, stop, active)
             if ok is None:   # every rig stepped: whole arrays, no gathers
-                metrics.add(x_true[:, :2] - ref.y_d, u_d, plant.tau, u_sent=sent)
+                np.subtract(x_true[:, :2], ref.y_d, out=err)
+                metrics.add(err, u_d, plant.tau, u_sent=sent)
             else:
                 err = x_true[ok, :2] - np.broadcast_to(ref.y_d, (n, 2))[ok]
                 metrics.add(err, u_d[ok], plant.tau[ok], rigs=ok, u_sent=sent[ok])
@@ -198,15 +200,21 @@ def _close(controller: Any) -> None:
         close()
 
 
-def _stop_outside(x_meas: np.ndarray, lo: np.ndarray, hi: np.ndarray, ids: np.ndarray,
+def _live(active: np.ndarray) -> np.ndarray | None:
+    """The active rigs' indices, or None if every rig is active (the common case: no
+    index array)."""
+    return None if active.all() else np.flatnonzero(active)
+
+
+def _stop_outside(x_meas: np.ndarray, lo: np.ndarray, hi: np.ndarray,
                   envelopes: Sequence[Envelope], stop: list[str], active: np.ndarray) -> None:
-    """The safety layer's envelope on what the rigs report: the rigs among ``ids`` outside
-    theirs leave ``active`` with the ``EnvelopeBreach`` of ``SafeRig``."""
+    """The safety layer's envelope on what the rigs report: the active rigs outside theirs
+    leave ``active`` with the ``EnvelopeBreach`` of ``SafeRig``."""
     pitch = x_meas[:, 0]
     if isfinite(x_meas.sum()) and (pitch >= lo).all() and (pitch <= hi).all():
         return   # the common case: every rig inside, without a per-rig reduction
     inside = np.isfinite(x_meas).all(axis=1) & (pitch >= lo) & (pitch <= hi)
-    for i in ids[~inside[ids]]:
+    for i in np.flatnonzero(active & ~inside):
         why = envelopes[i].violation(x_meas[i])
         stop[i] = f"EnvelopeBreach: {EnvelopeBreach(why)}"
         active[i] = False
