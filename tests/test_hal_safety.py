@@ -4,6 +4,7 @@ watchdog, stop paths. In-process only (no sockets)."""
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -355,3 +356,51 @@ def test_a_tripped_watchdog_stays_latched_over_reads_without_commands() -> None:
         assert rig.read().flags["watchdog"] is True
     rig.write(np.array([1.0, 1.0]))
     np.testing.assert_array_equal(back.sent[-1], [0.0, 0.0])
+
+
+def test_a_command_inside_the_limits_reaches_the_backend_as_given_and_a_clamped_one_new() -> None:
+    """No copy per step: the caller's array is what the backend gets and last_sent is; a
+    clamped command is the layer's own array (the caller's is left as it was)."""
+    rig = _armed()
+    u = np.array([1.0, -0.5])
+    rig.write(u)
+    assert rig.last_sent is u and rig.rig.last_sent is u
+    big = np.array([100.0, -0.5])
+    rig.write(big)
+    assert rig.last_sent is not big and big[0] == 100.0
+    np.testing.assert_array_equal(rig.last_sent, [24.0, -0.5])
+
+
+class _StateRig(_ClockRig):
+    """A fake backend whose state the test sets (any shape: read must not assume one)."""
+
+    state: object = np.zeros(4)
+
+    def read(self) -> StateSample:
+        return StateSample(seq=0, t=self.t, state=self.state, tau=np.zeros(2))
+
+
+@pytest.mark.parametrize("state", [np.array([0.0, 0.0, math.nan, 0.0]),
+                                   np.array([0.0, math.inf, 0.0, 0.0]),
+                                   np.array([2.0, 0.0, 0.0, 0.0]),
+                                   np.array([0.0, 2.0, 0.0, 0.0]), np.zeros(5)])
+def test_the_inline_envelope_test_of_read_defers_to_violation(state: np.ndarray) -> None:
+    """read's per-step test (Envelope.bounds, inline) stops on every state that violation
+    refuses, with violation's reason; a new envelope takes effect at once."""
+    back = _StateRig()
+    rig = SafeRig(back)
+    rig.open()
+    rig.arm()
+    rig.envelope = Envelope(pitch=(-1.0, 1.0), yaw=(-1.0, 1.0), rate=(1.0, 1.0))
+    assert rig.envelope.bounds == (-1.0, 1.0, -1.0, 1.0, -1.0, 1.0, -1.0, 1.0)
+    assert rig.read().flags["armed"] is True                  # at rest: inside
+    back.state = state
+    if state.size == 4:
+        why = rig.envelope.violation(state)
+        assert why is not None
+        with pytest.raises(EnvelopeBreach, match=re.escape(why)):
+            rig.read()
+        assert not rig.armed and rig.stop_reason == f"envelope breach: {why}"
+    else:                                                     # not four numbers
+        with pytest.raises(ValueError):
+            rig.read()

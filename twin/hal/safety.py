@@ -74,13 +74,14 @@ class Envelope:
     yaw: tuple[float, float] = (-math.inf, math.inf)
     rate: tuple[float, float] = (math.inf, math.inf)
     #: (min, max) of each of theta, psi, theta_dot, psi_dot as Python floats, clipped to
-    #: the finite floats, for the test every control step (built once: it is frozen).
-    _bounds: tuple[float, ...] = field(init=False, repr=False, compare=False)
+    #: the finite floats, for the test every control step (built once: it is frozen); a
+    #: state is inside if finite and within each pair.
+    bounds: tuple[float, ...] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         p, y = self.pitch, self.yaw
         rp, ry = min(float(self.rate[0]), _BIG), min(float(self.rate[1]), _BIG)
-        object.__setattr__(self, "_bounds", (
+        object.__setattr__(self, "bounds", (
             max(float(p[0]), -_BIG), min(float(p[1]), _BIG),
             max(float(y[0]), -_BIG), min(float(y[1]), _BIG), -rp, rp, -ry, ry))
 
@@ -105,7 +106,7 @@ class Envelope:
             # four comparisons, finiteness included: the bounds are finite (an infinite
             # value fails them) and NaN fails every comparison
             th, ps, thd, psd = state.tolist()  # type: ignore[union-attr]
-            p0, p1, y0, y1, r0, r1, s0, s1 = self._bounds
+            p0, p1, y0, y1, r0, r1, s0, s1 = self.bounds
             if p0 <= th <= p1 and y0 <= ps <= y1 and r0 <= thd <= r1 and s0 <= psd <= s1:
                 return None
         except (AttributeError, TypeError, ValueError):
@@ -144,7 +145,9 @@ class SafeRig(RigBase):
     ----------
     last_sent
         The voltages [Vp, Vy] (V) the last ``write`` passed to the backend (zero when
-        nothing was sent); the closed loop logs it as ``u_sent``.
+        nothing was sent); the closed loop logs it as ``u_sent``. A command inside the
+        limits is passed as given: ``last_sent`` is then the caller's own array (as a
+        backend's is), so copy it to keep it past the caller's next change of that array.
     voltage_limits
         The clamp [Vp_max, Vy_max], V: a read-only copy (assign a new array to change it).
     envelope
@@ -207,6 +210,16 @@ class SafeRig(RigBase):
         self._vlim = (-vp, vp, -vy, vy)
 
     @property
+    def envelope(self) -> Envelope:
+        """The state :class:`Envelope` (frozen: assign a new one to change it)."""
+        return self._envelope
+
+    @envelope.setter
+    def envelope(self, envelope: Envelope) -> None:
+        self._envelope = envelope
+        self._bounds = envelope.bounds   # read's test, without a call per step
+
+    @property
     def watchdog_s(self) -> float | None:
         """The host watchdog timeout on the rig clock, s (None: disabled)."""
         return self._watchdog_s
@@ -254,7 +267,18 @@ class SafeRig(RigBase):
         t = self._t_last_read = sample.t
         armed = self.armed
         if armed:
-            why = self.envelope.violation(sample.state)
+            # Envelope.violation's fast path inline (a call less per step): four floats of
+            # an array of shape (4,) within the bounds (finite: NaN and inf fail them);
+            # anything else goes to violation, which has the last word
+            try:
+                th, ps, thd, psd = sample.state.tolist()
+                p0, p1, y0, y1, r0, r1, s0, s1 = self._bounds
+                if p0 <= th <= p1 and y0 <= ps <= y1 and r0 <= thd <= r1 and s0 <= psd <= s1:
+                    why = None
+                else:
+                    why = self._envelope.violation(sample.state)
+            except (AttributeError, TypeError, ValueError):
+                why = self._envelope.violation(sample.state)
             if why is not None:
                 self._safety_stop(f"envelope breach: {why}")
                 raise EnvelopeBreach(why)
@@ -312,9 +336,9 @@ class SafeRig(RigBase):
             sent = np.zeros(2)
         elif inside:
             self.saturated = False
-            # the layer's own array (the backend may keep it): a copy (cheaper than an
-            # array of the two floats)
-            sent = u_d.copy()
+            # unchanged: the caller's array itself, as SimRig and the MAVLink host keep it
+            # (a copy per step cost about 1 200 instructions, an eighth of the layer)
+            sent = u_d
         else:
             self.saturated = True
             sent = np.array((n0 if u0 < n0 else (p0 if u0 > p0 else u0),
