@@ -46,6 +46,19 @@ before each of its simulation calls, after it; every 0.1-1.5 s of its CPU), its 
 two samples over their mean per-step cost, summed (:func:`bare_equivalents`: its work in
 bare ``mj_step``s), over the physics steps it simulated. ``--repeat-check`` runs the bench
 twice and prints how far apart the two runs' goal figures are (:func:`repeat_table`).
+The steps it counts are the fit's own and repeat exactly: with the same seed the fit is the
+same floats at any load (the physical batch runs on one thread unless asked, since cf13231,
+and is bit-equal on two, as are the numba and numpy glues, in
+``tests/test_calibration_physical.py``; the fit has no time budget, and string hashing's
+seed does not enter it).
+``heli2dof calibrate --params quanser-aero`` of the bench's 5 s physical log, seed 0, ``nice
+-n 10``, load 8-11 (2026-12-21 07:40-07:50): two processes on main 0cfb8db (hash seeds
+random), then two runs in one process on a2e663f (as ``--repeat-check`` runs them,
+``PYTHONHASHSEED=12345``): the fitted files byte-identical, the summaries identical but ``wall_s``,
+each 228 ``LogSimulator.run`` calls, 1 592 sets, 4 145 000 steps. The count moves with the
+code only: the same log and seed at 54f9707, 231 calls, 1 613 sets, 4 222 500 steps, and the
+same fitted file byte for byte (d4bcd01 since simulates no set twice); the two runs of a
+``--repeat-check --quick --sections d`` at 54f9707 printed the same fit to every digit.
 
 (b) takes 30 pairs and (c) 16 rounds (10 and 8 before): their pairs' ratios scatter by 8-12 %
 (sd of the log) and in stretches. Raw samples at load 12.6-13.5 under ``nice -n 10``
@@ -1080,7 +1093,14 @@ NOTES = [
     " the ratio, at a steady load; the ratio is the one to quote where the two runs' loads "
     "differ. Taking the minimum of two calibrations instead would double (d), about 2.5 min "
     "on an idle machine. `python tools/bench.py --repeat-check` runs the bench twice and "
-    "tabulates how far apart each goal figure is.",
+    "tabulates how far apart each goal figure is. The work itself repeats exactly (same seed,"
+    " same fit, same steps): four physical calibrations of the 5 s log (seed 0, `nice -n 10`,"
+    " load 8-11, main 0cfb8db and a2e663f; two processes, then two runs in one process as "
+    "`--repeat-check` does, another `PYTHONHASHSEED`) wrote byte-identical fitted files and "
+    "summaries (all but `wall_s`) from 228 simulation calls, 1 592 parameter sets, "
+    "4 145 000 steps each; the physical batch runs on one thread whatever the load "
+    "(cf13231). A step count that moves between benches is a change of the code: at 54f9707 "
+    "the same fit took 4 222 500 steps (d4bcd01 since simulates no set twice).",
     "- Pairs of (b) and (c). 30 logging pairs and 16 sweep rounds (10 and 8 until "
     "2026-12-21), the logging pairs in parts spread over the bench beside (a)'s rounds: their"
     " pair ratios scatter by 8-12 % and in stretches of several pairs (at load 13, blocks of "
