@@ -60,14 +60,21 @@ def write_log(out: Path, params: Path = DEFAULT_HIDDEN, *, volts: float = 10.0,
         x += rng.normal(0.0, noise_rad, x.shape)
     q = np.asarray(p.encoder_resolution, dtype=float)
     x = np.where(q > 0, np.round(x / np.where(q > 0, q, 1.0)) * q, x)
+    write_angles_csv(out, t, u, x)
+    return n
+
+
+def write_angles_csv(out: Path, t: np.ndarray, u: np.ndarray, x: np.ndarray) -> None:
+    """Write a 2-DOF log as the real unit F logs are laid out: ``time`` (s), the two
+    voltages (V) and the two angles (rad), one row per sample of ``t`` (``u``, ``x``:
+    (n, 2))."""
     out.parent.mkdir(parents=True, exist_ok=True)
     with out.open("w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["time", "pitch_voltage", "yaw_voltage", "pitch_angle", "yaw_angle"])
-        for k in range(n):
+        for k in range(len(t)):
             w.writerow([f"{t[k]:.6f}", f"{u[k, 0]:.4f}", f"{u[k, 1]:.4f}",
                         f"{x[k, 0] + 0.0:.7f}", f"{x[k, 1] + 0.0:.7f}"])
-    return n
 
 
 def main() -> None:

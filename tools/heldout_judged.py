@@ -42,9 +42,9 @@ Usage::
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import subprocess
+import sys
 import tempfile
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -53,6 +53,9 @@ import numpy as np
 
 from twin.plant.params import load_params
 from twin.plant.twin import Twin
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))   # the tools beside this one
+from aero_2dof_csv import write_angles_csv  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 CALIBRATION = ROOT / "docs" / "calibration"
@@ -183,13 +186,7 @@ def write_judged_log(params: Path, protocol: Protocol, out: Path, *, noise_rad: 
     q = np.asarray(p.encoder_resolution, dtype=float)
     counts = np.round(x / q)
     x = counts * q
-    out.parent.mkdir(parents=True, exist_ok=True)
-    with out.open("w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(["time", "pitch_voltage", "yaw_voltage", "pitch_angle", "yaw_angle"])
-        for k in range(n):
-            w.writerow([f"{t[k]:.6f}", f"{u[k, 0]:.4f}", f"{u[k, 1]:.4f}",
-                        f"{x[k, 0] + 0.0:.7f}", f"{x[k, 1] + 0.0:.7f}"])
+    write_angles_csv(out, t, u, x)
     return {"samples": n, "yaw_reach_rad": float(np.abs(x[:, 1]).max()),
             "pitch_reach_rad": float(np.abs(x[:, 0]).max()),
             "reversals": reversal_fraction(counts)}
