@@ -83,6 +83,23 @@ def test_an_offset_written_in_degrees_is_blamed_not_the_unit(tmp_path) -> None:
             "time=time,Vp=pitch_voltage,theta=pitch_angle:rad@0.5"), lock="yaw")
 
 
+def test_a_declared_yaw_with_an_offset_may_turn_any_number_of_times(tmp_path) -> None:
+    """A slip ring's yaw: ``psi=yaw_angle:rad@OFFSET`` past five turns is read, as a declared
+    yaw column is (validate's yaw reference too, eb05d9c); undeclared, the offset that
+    carries it past five turns is still named (the old code refused the declared one)."""
+    path = tmp_path / "turns.csv"
+    time_s = np.arange(0.0, 5.0, 0.002)
+    psi = 6.0 * time_s                                 # 0 -> 30 rad, inside five turns
+    np.savetxt(path, np.c_[time_s, np.zeros_like(time_s), np.zeros_like(time_s), psi],
+               delimiter=",", comments="", header="time,yaw_voltage,pitch_angle,yaw_angle")
+    cols = "time=time,Vy=yaw_voltage,theta=pitch_angle,psi=yaw_angle"
+    log = read_log(path, PRESETS["paper"], columns=parse_columns(cols + ":rad@3.0"),
+                   lock="pitch")
+    assert np.array_equal(log.y[:, 1], psi + 3.0)
+    with pytest.raises(LogError, match="the offset @3 of psi"):
+        read_log(path, PRESETS["paper"], columns=parse_columns(cols + "@3.0"), lock="pitch")
+
+
 def test_a_unit_that_does_not_fit_the_role_is_refused() -> None:
     with pytest.raises(LogError, match="unit 'deg' does not apply to time"):
         parse_columns("time=t:deg,theta=a")

@@ -348,12 +348,15 @@ def _check_offsets(path: Path, cols: dict[str, np.ndarray], specs: dict[str, Col
     ------
     LogError
         If the offset carries an angle column beyond :data:`DEGREES_PITCH_RAD` (pitch) or
-        :data:`DEGREES_YAW_RAD` (yaw).
+        :data:`DEGREES_YAW_RAD` (yaw; a yaw column with a declared unit, ``psi=COL:rad``,
+        may turn any number of times, as the column itself may).
     """
     for role, limit in (("theta", DEGREES_PITCH_RAD), ("psi", DEGREES_YAW_RAD)):
         spec = specs.get(role)
         if spec is None or spec.offset == 0.0 or role not in cols:
             continue
+        if role == "psi" and spec.unit is not None:
+            continue            # a declared yaw may turn any number of times (a slip ring)
         raw = float(np.nanmax(np.abs(cols[role]))) if len(cols[role]) else 0.0
         peak = float(np.nanmax(np.abs(cols[role] + spec.offset))) if len(cols[role]) else 0.0
         if not peak > limit or raw > limit:
