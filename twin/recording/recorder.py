@@ -74,6 +74,7 @@ from twin.recording.schema import (
     APP_ID,
     AXES,
     CONTROLLER,
+    DERIVED,
     ERROR_SERIES,
     INPUT_SERIES,
     LOOP_SERIES,
@@ -251,21 +252,8 @@ def entity_blocks(runlog: RunLog, lo: int, hi: int, k_a: np.ndarray, layout: Lay
     if buffer.dtype != np.float64 or buffer.ndim != 1 or buffer.size < total:
         raise ValueError(f"buffer must be flat float64 of >= {total} values")
     s = slice(lo, hi, step)
-    true, measured, y_d = runlog.state_true, runlog.state_measured, runlog.y_d
-    sources = {"/tracking": lambda i: {"true": true[:, i], "measured": measured[:, i],
-                                       "y_d": y_d[:, i], "upper": y_d[:, i],
-                                       "lower": y_d[:, i]},
-               "/rate": lambda i: {"true": true[:, 2 + i], "measured": measured[:, 2 + i],
-                                   "y_d": runlog.yd_dot[:, i]},
-               "/error": lambda i: {"z1": measured[:, i], "upper": None, "lower": None},
-               "/input": lambda i: {"u_d": runlog.u_d[:, i], "u_sent": runlog.u_sent[:, i],
-                                    "tau": runlog.tau[:, i]},
-               "/rotor": lambda i: {"measured": runlog.rotor_speed[:, i]}}
-    diagnostics, flags = runlog.diagnostics, runlog.flags
+    diagnostics = runlog.diagnostics
     vectors = {_vector_entity(name): name for name in diagnostics}
-    fixed = {"/timing": {"compute_s": runlog.compute_s, "period_s": runlog.period_s},
-             "/loop": {"t": runlog.t, "seq": runlog.seq},
-             "/reference/accel": {ax: runlog.yd_ddot[:, i] for i, ax in enumerate(AXES)}}
     out: dict[str, np.ndarray] = {}
     offset = 0
     for entity, keys in layout.items():
@@ -273,25 +261,15 @@ def entity_blocks(runlog: RunLog, lo: int, hi: int, k_a: np.ndarray, layout: Lay
         block = buffer[offset:offset + n * width].reshape(n, width)
         offset += n * width
         out[entity] = block
-        family, _, leaf = entity.rpartition("/")
-        i = AXES.index(leaf) if leaf in AXES else -1
-        if family in sources:
-            by_key = sources[family](i)
-            _gather(block, [by_key[k] for k in keys], s)
-            _derive(block, family, keys, k_a[i], y_d[s, i])
-        elif entity in fixed:
-            _gather(block, [fixed[entity][k] for k in keys], s)
-        elif entity == CONTROLLER:
-            _gather(block, [diagnostics[k] for k in keys], s)
-        elif family == CONTROLLER and i >= 0:
-            _gather(block, [diagnostics[k][:, i] for k in keys], s)
-        elif entity == "/flags":
-            _gather(block, [flags[k] for k in keys], s)
-        elif entity in vectors:
+        if entity in vectors:
             arr = diagnostics[vectors[entity]][s]
             block.reshape(arr.shape)[...] = arr
-        else:
-            raise ValueError(f"unknown entity {entity!r} in the layout")
+            continue
+        _gather(block, [_series_source(runlog, entity, k) for k in keys], s)
+        family, _, leaf = entity.rpartition("/")
+        if family in DERIVED:
+            i = AXES.index(leaf)
+            _derive(block, family, keys, k_a[i], runlog.y_d[s, i])
     return out
 
 
@@ -384,16 +362,42 @@ def signal_source(runlog: RunLog, entity: str, key: str) -> np.ndarray:
     ValueError
         If the run log holds no such series.
     """
+    found = (None if key in DERIVED.get(entity.rpartition("/")[0], ())
+             else _series_source(runlog, entity, key))
+    if found is None:
+        raise ValueError(f"the run log holds no series {entity}:{key}")
+    return found
+
+
+#: :func:`_series_source`'s answer for a series the run log does not hold
+_NO_SERIES = object()
+
+
+def _series_source(runlog: RunLog, entity: str, key: str) -> np.ndarray | None:
+    """The run log's (N,) array (a view where it is one) that series ``key`` of SI
+    ``entity`` is gathered from: the series itself, or for a derived one
+    (:data:`~twin.recording.schema.DERIVED`) what it is derived from (the bounds: ``y_d``;
+    ``z1``: the measured angle; the error's bounds, constants: None). The one map of
+    :func:`entity_blocks` and :func:`signal_source`.
+
+    Raises
+    ------
+    ValueError
+        If the run log holds no such series.
+    """
     family, _, leaf = entity.rpartition("/")
     i = AXES.index(leaf) if leaf in AXES else -1
-    found: np.ndarray | None = None
+    true, measured = runlog.state_true, runlog.state_measured
+    found: object = _NO_SERIES
     if family == "/tracking" and i >= 0:
-        found = {"true": runlog.state_true[:, i], "measured": runlog.state_measured[:, i],
-                 "y_d": runlog.y_d[:, i]}.get(key)
+        y_d = runlog.y_d[:, i]
+        found = {"true": true[:, i], "measured": measured[:, i], "y_d": y_d,
+                 "upper": y_d, "lower": y_d}.get(key, _NO_SERIES)
     elif family == "/rate" and i >= 0:
-        found = {"true": runlog.state_true[:, 2 + i],
-                 "measured": runlog.state_measured[:, 2 + i],
-                 "y_d": runlog.yd_dot[:, i]}.get(key)
+        found = {"true": true[:, 2 + i], "measured": measured[:, 2 + i],
+                 "y_d": runlog.yd_dot[:, i]}.get(key, _NO_SERIES)
+    elif family == "/error" and i >= 0:
+        found = {"z1": measured[:, i], "upper": None, "lower": None}.get(key, _NO_SERIES)
     elif family == "/input" and i >= 0 and key in INPUT_SERIES:
         found = getattr(runlog, key)[:, i]
     elif family == "/rotor" and i >= 0 and key in ROTOR_SERIES:
@@ -404,18 +408,19 @@ def signal_source(runlog: RunLog, entity: str, key: str) -> np.ndarray:
                            ("/loop", "seq")):
         found = getattr(runlog, key)
     elif entity == "/flags":
-        found = runlog.flags.get(key)
+        found = runlog.flags.get(key, _NO_SERIES)
     elif entity == CONTROLLER:
-        found = runlog.diagnostics.get(key)
+        found = runlog.diagnostics.get(key, _NO_SERIES)
     elif family == CONTROLLER and i >= 0 and key in runlog.diagnostics:
         found = runlog.diagnostics[key][:, i]
     elif family == CONTROLLER and key.isdigit():
         name = entity[len(CONTROLLER) + 1:]
         arr = runlog.diagnostics.get(name[:-1] if name[:-1] in AXES else name)
-        found = None if arr is None else arr.reshape(len(arr), -1)[:, int(key)]
-    if found is None:
+        if arr is not None:
+            found = arr.reshape(len(arr), -1)[:, int(key)]
+    if found is _NO_SERIES:
         raise ValueError(f"the run log holds no series {entity}:{key}")
-    return found
+    return found  # type: ignore[return-value]
 
 
 def host_blocks(runlog: RunLog, lo: int, hi: int, stored: Layout,
