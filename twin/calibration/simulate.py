@@ -248,14 +248,7 @@ class LogSimulator:
         model = self._models([params])[0]
         idx = self._layout[0]
         d = mujoco.MjData(model)
-        x0 = self.log.initial_state
-        d.qpos[list(idx.qpos)] = x0[:2]
-        d.qvel[list(idx.dof)] = x0[2:]
-        w0 = np.nan_to_num(self.log.w[0], nan=0.0)
-        d.qvel[list(idx.spin)] = w0
-        if idx.drive is not None:                   # the gear at rest
-            d.qpos[list(idx.drive)] = 0.0
-            d.qpos[list(idx.slack)] = 0.0
+        w0 = self._initial_state(d.qpos, d.qvel)
         mujoco.mj_forward(model, d)
         glue = StepGlue(idx, p.voltage_limits, compiled=self.compiled_glue).rig(d)
         angles, spin, motor = _index(idx.qpos), _index(idx.spin), _index(idx.motor)
@@ -263,7 +256,7 @@ class LogSimulator:
         vmax = p.voltage_limits
         n = self.log.n
         out, speeds = np.empty((1, n, 2)), np.empty((1, n, 2))
-        out[0, 0], speeds[0, 0] = x0[:2], w0
+        out[0, 0], speeds[0, 0] = self.log.initial_state[:2], w0
         qpos, qvel, ctrl, u = d.qpos, d.qvel, d.ctrl, self.log.u
         step, substeps = mujoco.mj_step, range(p.physics_substeps)
         try:
@@ -289,18 +282,25 @@ class LogSimulator:
     def _physical_reset(self, b: mjbatch.Batch) -> np.ndarray:
         """Put every set of ``b`` in the log's initial state (the twin's reset: gear at rest,
         rotors at the log's first speeds, 0 where unknown); return those speeds."""
-        idx = self._layout[0]
         qpos, qvel = b.bind("qpos"), b.bind("qvel")
         b.reset(stage=mujoco.mjtStage.mjSTAGE_NONE)
-        x0 = self.log.initial_state
-        qpos[:, list(idx.qpos)] = x0[:2]
-        qvel[:, list(idx.dof)] = x0[2:]
-        w0 = np.nan_to_num(self.log.w[0], nan=0.0)
-        qvel[:, list(idx.spin)] = w0
-        if idx.drive is not None:
-            qpos[:, list(idx.drive)] = 0.0
-            qpos[:, list(idx.slack)] = 0.0
+        w0 = self._initial_state(qpos, qvel)
         b.forward()
+        return w0
+
+    def _initial_state(self, qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
+        """Write the log's initial state into ``qpos``, ``qvel`` (one set's 1-D arrays or a
+        batch's 2-D ones, sets along the first axis): the angles and rates, the rotors at
+        the log's first speeds (0 where unknown), the gear at rest; return those speeds."""
+        idx = self._layout[0]
+        x0 = self.log.initial_state
+        qpos[..., list(idx.qpos)] = x0[:2]
+        qvel[..., list(idx.dof)] = x0[2:]
+        w0 = np.nan_to_num(self.log.w[0], nan=0.0)
+        qvel[..., list(idx.spin)] = w0
+        if idx.drive is not None:
+            qpos[..., list(idx.drive)] = 0.0
+            qpos[..., list(idx.slack)] = 0.0
         return w0
 
     def _physical_batch(self, params: Sequence[HeliParams],
