@@ -98,13 +98,7 @@ def test_batched_rigs_with_the_air_terms_equal_single_twins_bit_for_bit(rng) -> 
     for i, tw in enumerate(single):
         tw.reset(*x0[i])
     u = rng.uniform(-20.0, 20.0, (300, 3, 2))     # both directions: reverse thrust acts
-    for k in range(300):
-        batch.step(u[k])
-        for i, tw in enumerate(single):
-            tw.step(u[k, i])
-    for i, tw in enumerate(single):
-        assert np.array_equal(batch.state[i], tw.state)
-        assert np.array_equal(batch.rotor_speed[i], tw.rotor_speed)
+    step_batch_and_twins(batch, single, u)
     sel = np.array([1, 2], dtype=np.int32)
     for k in range(50):
         batch.step(u[k], ids=sel)
