@@ -70,12 +70,17 @@ def test_a_judged_log_is_on_the_encoder_grid_and_its_own_file_scores_it(tmp_path
         k = a[:, col] / (2 * np.pi / counts)
         assert np.abs(k - np.round(k)).max() < 1e-3 and np.ptp(k) > 50
     assert 0 <= info["reversals"] < 0.2
-    out = tmp_path / "s.json"
+    entry = _score_by_the_published_file(log, tmp_path / "s.json")
+    assert entry["pitch"] > 98.0 and entry["yaw"] > 98.0
+
+
+def _score_by_the_published_file(log, out) -> dict:
+    """The README's judge command on ``log`` (``--score-only`` by the published file, the
+    README's C2): the log's entry of the summary written to ``out``."""
     assert heli2dof(["calibrate", str(log), "--params", str(hj.HIDDEN["published"]),
                      "--columns", _readme_c2(), "--score-only", "--quiet",
                      "--summary", str(out)]) in (0, 1)
-    entry = json.loads(out.read_text())["logs"][0]
-    assert entry["pitch"] > 98.0 and entry["yaw"] > 98.0
+    return json.loads(out.read_text())["logs"][0]
 
 
 def test_the_readmes_columns_read_a_yaw_that_turns_more_than_five_times(tmp_path):
@@ -85,11 +90,7 @@ def test_the_readmes_columns_read_a_yaw_that_turns_more_than_five_times(tmp_path
     proto = hj.Protocol("v14-short", 16.0, (hj.Pulse(0, 14.0, 1.0, 16.0),), "test")
     log = tmp_path / "v14.csv"
     assert hj.write_judged_log(hj.HIDDEN["published"], proto, log)["yaw_reach_rad"] > 31.5
-    out = tmp_path / "s.json"
-    assert heli2dof(["calibrate", str(log), "--params", str(hj.HIDDEN["published"]),
-                     "--columns", _readme_c2(), "--score-only", "--quiet",
-                     "--summary", str(out)]) in (0, 1)
-    entry = json.loads(out.read_text())["logs"][0]
+    entry = _score_by_the_published_file(log, tmp_path / "s.json")
     assert entry["pitch"] > 98.0 and entry["yaw"] > 98.0
 
 
