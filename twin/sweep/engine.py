@@ -178,8 +178,9 @@ def run_samples(spec: SweepSpec, samples: Sequence[RunSample], nominal: HeliPara
                 np.subtract(x_true[:, :2], ref.y_d, out=err)
                 metrics.add(err, u_d, plant.tau, u_sent=sent)
             else:
-                err = x_true[ok, :2] - np.broadcast_to(ref.y_d, (n, 2))[ok]
-                metrics.add(err, u_d[ok], plant.tau[ok], rigs=ok, u_sent=sent[ok])
+                # (a new array: ``err`` stays the whole batch's buffer)
+                err_ok = x_true[ok, :2] - np.broadcast_to(ref.y_d, (n, 2))[ok]
+                metrics.add(err_ok, u_d[ok], plant.tau[ok], rigs=ok, u_sent=sent[ok])
             x_true = x_next
             if progress is not None and k % every == 0:
                 progress(k, n_steps)
