@@ -248,7 +248,7 @@ class LogSimulator:
         model = self._models([params])[0]
         idx = self._layout[0]
         d = mujoco.MjData(model)
-        w0 = self._initial_state(d.qpos, d.qvel)
+        w0 = self._write_initial_state(d.qpos, d.qvel)
         mujoco.mj_forward(model, d)
         glue = StepGlue(idx, p.voltage_limits, compiled=self.compiled_glue).rig(d)
         angles, spin, motor = _index(idx.qpos), _index(idx.spin), _index(idx.motor)
@@ -284,11 +284,11 @@ class LogSimulator:
         rotors at the log's first speeds, 0 where unknown); return those speeds."""
         qpos, qvel = b.bind("qpos"), b.bind("qvel")
         b.reset(stage=mujoco.mjtStage.mjSTAGE_NONE)
-        w0 = self._initial_state(qpos, qvel)
+        w0 = self._write_initial_state(qpos, qvel)
         b.forward()
         return w0
 
-    def _initial_state(self, qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
+    def _write_initial_state(self, qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
         """Write the log's initial state into ``qpos``, ``qvel`` (one set's 1-D arrays or a
         batch's 2-D ones, sets along the first axis): the angles and rates, the rotors at
         the log's first speeds (0 where unknown), the gear at rest; return those speeds."""
