@@ -19,7 +19,7 @@ import numpy as np
 from twin.envs import terms
 from twin.envs.render import RigRenderer
 from twin.envs.task import SIM_URI, EnvConfig, Task, TaskView
-from twin.errors import TwinError
+from twin.errors import SimulationUnstable, TwinError
 from twin.hal import Envelope, EnvelopeBreach, Rig, RigError, StateSample, open_rig
 from twin.plant.params import HeliParams
 from twin.run.takeoff import TakeOffPlanner
@@ -94,7 +94,14 @@ class Heli2DOFEnv(TaskView, gym.Env):
       the measured state leaves the mechanical pitch stops (during a take-off, which may
       start on a stop: the safety layer's envelope, 2 deg wider), or the safety layer's
       envelope, which disarms the rig; the rig is disarmed at once;
-    - **truncated**: after ``episode_s`` seconds of rig time (after the take-off).
+    - **truncated**: after ``episode_s`` seconds of rig time (after the take-off); or, on
+      ``sim:``, when the twin's physics fails (a MuJoCo warning such as ``BADQVEL`` or a
+      non-finite state, :class:`~twin.errors.SimulationUnstable`): a failure outside the
+      task's MDP, so the episode is truncated, not terminated (Gymnasium's ``truncated``: an
+      episode ended before a terminal state is reached). That step returns the last valid
+      observation, reward 0 (every term), ``info["unstable"]`` (the failure's message; the
+      key is present only then) and ``stop_reason`` ``"simulation unstable: ..."``; the rig
+      is disarmed and the next ``reset()`` builds a new twin.
 
     ## Arguments
     params
@@ -212,6 +219,9 @@ class Heli2DOFEnv(TaskView, gym.Env):
             ``step`` before ``reset`` or after the episode ended.
         NonFiniteCommand
             The action holds NaN or Inf (the rig is disarmed).
+
+        A failure of the twin's physics does not raise: the episode is truncated with
+        ``info["unstable"]`` (see Episode End).
         """
         if self._done or self.rig is None:
             raise RuntimeError("step() before reset() or after the episode ended; "
@@ -219,7 +229,7 @@ class Heli2DOFEnv(TaskView, gym.Env):
         a = np.clip(np.asarray(action, dtype=float).reshape(2), -1.0, 1.0)
         u = a * self.action_range
         rig = self.rig
-        stop_reason = None
+        stop_reason = unstable = None
         breach = False
         try:
             for _ in range(self.frame_skip):
@@ -229,15 +239,22 @@ class Heli2DOFEnv(TaskView, gym.Env):
         except EnvelopeBreach as exc:   # the safety layer disarmed the rig
             breach, stop_reason = True, f"safety envelope: {exc}"
             self._k += 1
+        except SimulationUnstable as exc:   # the twin's physics failed: truncated (below)
+            unstable = str(exc)
+            stop_reason = f"simulation unstable: {unstable}"
+            self._k += 1
         except BaseException:   # any error, Ctrl-C included: stop the rig safely, re-raise
             self._done = True
             self._safe_stop()
             raise
         t = self._k * self.period
-        obs = self._observe(self._sample.state, t) if not breach else self._obs
+        ended = breach or unstable is not None
+        obs = self._observe(self._sample.state, t) if not ended else self._obs
         z1 = obs[10:12]
         rewards = terms.reward_terms(z1, self.k_a, a, self._prev_action, self.dt, self.weights)
-        if not breach:
+        if unstable is not None:
+            rewards = {k: np.zeros(()) for k in rewards}
+        if not ended:
             # a rig that takes off from its stop starts on it: until the scenario begins,
             # the episode ends where the safety layer would stop the rig (2 deg wider)
             envelope = (self._takeoff_envelope if self._k <= self._takeoff_steps
@@ -249,8 +266,8 @@ class Heli2DOFEnv(TaskView, gym.Env):
                                              f"{z1.tolist()} rad, k_a = {self.k_a.tolist()}")
         if breach:
             rewards["reward_survive"] = np.zeros(())
-        truncated = not breach and \
-            self._k >= self.max_episode_steps * self.frame_skip + self._takeoff_steps
+        truncated = not breach and (unstable is not None or self._k >= self.max_episode_steps
+                                    * self.frame_skip + self._takeoff_steps)
         self._prev_action = a
         self._obs = obs
         if breach or truncated:
@@ -260,6 +277,9 @@ class Heli2DOFEnv(TaskView, gym.Env):
         info = self._info(stop_reason=stop_reason)
         info.update({k: float(v) for k, v in rewards.items()})
         info["u_d"] = u
+        if unstable is not None:
+            log.warning("episode truncated: %s", stop_reason)
+            info["unstable"] = unstable
         return obs.copy(), reward, bool(breach), bool(truncated), info
 
     def render(self) -> np.ndarray | None:

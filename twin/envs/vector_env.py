@@ -22,10 +22,22 @@ follows its own transition of :mod:`twin.run.takeoff` from the pose it reports a
 
 Autoreset is Gymnasium's default, ``NEXT_STEP``: the step after an episode ended resets
 that rig (reward 0, not terminated) and returns its first observation.
+
+**A rig whose physics fails** (a MuJoCo warning such as ``BADQVEL``, or a non-finite state:
+:class:`~twin.plant.batch.BatchUnstable`) ends its episode **truncated**, as the single
+environment's does: the failure lies outside the task's MDP (Gymnasium's ``truncated``: an
+episode ended before a terminal state is reached). That step reports the rig's last valid
+observation, reward 0 (every term) and ``info["unstable"]``, an object array with the
+failure's message where a rig failed and None elsewhere, with its mask
+``info["_unstable"]`` (the keys are present only at a step where some rig failed, as a
+``SyncVectorEnv`` of single environments gives them). The next step autoresets the rig from
+its own generator, as any ended episode; the other rigs step on undisturbed, bit for bit as
+in a run without the failure (``tests/test_envs_unstable.py``).
 """
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 from typing import Any
 
@@ -37,11 +49,13 @@ from gymnasium.vector.utils import batch_space
 from twin.envs import terms
 from twin.envs.task import SIM_URI, EnvConfig, Task, TaskView
 from twin.hal.safety import Envelope
-from twin.plant.batch import BatchTwin
+from twin.plant.batch import BatchTwin, BatchUnstable
 from twin.plant.params import HeliParams
 from twin.run.takeoff import TakeOffPlanner, quintic_values
 
 __all__ = ["Heli2DOFVectorEnv"]
+
+log = logging.getLogger(__name__)
 
 
 class Heli2DOFVectorEnv(TaskView, VectorEnv):
@@ -108,6 +122,8 @@ class Heli2DOFVectorEnv(TaskView, VectorEnv):
         self._k = np.zeros(n, dtype=np.int64)
         self._prev_action = np.zeros((n, 2))
         self._prev_done = np.zeros(n, dtype=bool)
+        #: rigs whose episode ended on a physics failure, still latched in the batch
+        self._failed = np.zeros(n, dtype=bool)
         self._obs = np.zeros((n, terms.OBS_SIZE))
         #: the take-off planner (``start_from``), else None; each rig's transition: its
         #: duration (s, 0: none), quintic coefficients (6, N, 2) and rig periods
@@ -138,24 +154,38 @@ class Heli2DOFVectorEnv(TaskView, VectorEnv):
             mask = np.asarray(options["reset_mask"], dtype=bool).reshape(n)
         self._reset_rigs(np.flatnonzero(mask), full=bool(mask.all()))
         self._prev_done[mask] = False
+        self._failed[mask] = False
         return self._obs.copy(), {"t": self._k * self.period,
                                   "takeoff_s": self._takeoff_steps * self.period}
 
     def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
                                           dict[str, Any]]:
         """Hold ``actions`` (N, 2) for ``frame_skip`` periods on every rig; autoreset the
-        rigs whose episode ended at the previous step."""
+        rigs whose episode ended at the previous step.
+
+        A rig whose physics fails ends its episode truncated, with ``info["unstable"]`` (see
+        the module's docstring); the other rigs step on."""
         a = np.clip(np.asarray(actions, dtype=float).reshape(self.num_envs, 2), -1.0, 1.0)
         if not np.all(np.isfinite(a)):
             raise ValueError("non-finite action; nothing was stepped")
         resetting = self._prev_done.copy()
         a[resetting] = 0.0
         u = a * self.action_range
-        for _ in range(self.frame_skip):
-            self.batch.step(u)
+        if self._failed.any():   # lift their latch; they are reset from their generators below
+            self.batch.reset(ids=np.flatnonzero(self._failed))
+            self._failed[:] = False
+        failures = self._advance(u)
         self._k[~resetting] += self.frame_skip
         t = self._k * self.period
         obs = self._observe(np.arange(self.num_envs), t)
+        failed = None
+        if failures:   # a rig reset at this step is set anew anyway
+            failed = np.zeros(self.num_envs, dtype=bool)
+            failed[list(failures)] = True
+            failed &= ~resetting
+            obs[failed] = self._obs[failed]     # its last valid observation
+            if not failed.any():
+                failed = None
         z1 = obs[:, 10:12]
         rewards = terms.reward_terms(z1, self.k_a, a, self._prev_action, self.dt,
                                      self.weights)
@@ -168,6 +198,10 @@ class Heli2DOFVectorEnv(TaskView, VectorEnv):
         rewards["reward_survive"][terminated] = 0.0
         truncated = ~terminated & (self._k >= self.max_episode_steps * self.frame_skip
                                    + self._takeoff_steps)
+        if failed is not None:
+            terminated[failed], truncated[failed] = False, True
+            for v in rewards.values():
+                v[failed] = 0.0
         reward = sum(rewards.values())
         self._obs = obs
         self._prev_action = a
@@ -180,6 +214,12 @@ class Heli2DOFVectorEnv(TaskView, VectorEnv):
                 v[resetting] = 0.0
         self._prev_done = terminated | truncated
         info: dict[str, Any] = {"t": self._k * self.period, **rewards}
+        if failed is not None:
+            self._failed = failed
+            why = np.full(self.num_envs, None, dtype=object)
+            for r in np.flatnonzero(failed):
+                why[r] = failures[int(r)]
+            info["unstable"], info["_unstable"] = why, failed.copy()
         return self._obs.copy(), reward, terminated, truncated, info
 
     @property
@@ -193,6 +233,22 @@ class Heli2DOFVectorEnv(TaskView, VectorEnv):
         self.batch.close()
 
     # ------------------------------------------------------------------ internals
+    def _advance(self, u: np.ndarray) -> dict[int, str]:
+        """``frame_skip`` periods of every rig at ``u`` (V); the rigs whose physics failed,
+        each with its first failure's message. A failed rig is latched in the batch and not
+        stepped again until reset; the others advance as without it."""
+        failures: dict[int, str] = {}
+        for _ in range(self.frame_skip):
+            try:
+                self.batch.step(u)
+            except BatchUnstable as exc:
+                for r, why in zip(exc.rigs.tolist(), exc.reasons, strict=True):
+                    if r not in failures:
+                        failures[r] = why
+                        log.warning("rig %d of the vector env unstable (its episode is "
+                                    "truncated): %s", r, why)
+        return failures
+
     def _reset_rigs(self, ids: np.ndarray, *, full: bool) -> None:
         """Initial states of rigs ``ids`` from their own generators, as the single env does."""
         x0 = np.zeros((len(ids), 4))
