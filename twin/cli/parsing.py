@@ -7,7 +7,8 @@ One convention for the whole CLI:
 * ``--help`` shows every option's default (:class:`HelpFormatter`) and plain text, not
   reStructuredText (:func:`plain`);
 * values are checked before anything runs: :func:`finite_float`,
-  :func:`positive_number`, :func:`check_writable` (an output file can be written).
+  :func:`positive_number`, :func:`check_writable` (an output file can be written, and
+  replaces only an earlier output of its kind).
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ import os
 import re
 import sys
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
 from typing import NoReturn
 
@@ -178,21 +180,60 @@ def positive_number(text: str) -> float:
     return value
 
 
-def check_writable(path: Path, what: str) -> Path:
+#: The kinds of file a command writes (``check_writable(kind=...)``): what it is called, and
+#: a test of an existing file's first bytes that it is one, so that an output replaces an
+#: earlier output of its kind and never another file (``--rrd rig.toml`` from tab
+#: completion, ``--export rig_log.csv``, ``--summary run.rrd``).
+OUTPUT_KINDS: dict[str, tuple[str, Callable[[bytes], bool]]] = {
+    "rrd": ("rerun recording", lambda head: head.startswith(b"RRF")),   # rerun's FourCC
+    "json": ("JSON summary", lambda head: head.lstrip().startswith(b"{")),
+    "csv": ("heli2dof export", lambda head: head.startswith(b'"step","time_s"')),
+    "parquet": ("Parquet export", lambda head: head.startswith(b"PAR1")),
+}
+
+
+def _check_kind(path: Path, what: str, kind: str) -> None:
+    """Refuse to overwrite an existing, non-empty file that is not of ``kind``."""
+    name, test = OUTPUT_KINDS[kind]
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(64)
+    except OSError:
+        return                  # the write check below names why it cannot be written
+    if head and not test(head):
+        raise CommandError(f"{what} {path}: exists and is not a {name} ({_what_it_is(head)}):"
+                           " refusing to overwrite it; remove it or write elsewhere")
+
+
+def _what_it_is(head: bytes) -> str:
+    """What a file's first bytes show it is, in a few words."""
+    known = next((name for name, test in OUTPUT_KINDS.values() if test(head)), None)
+    if known is not None:
+        return f"it is a {known}"
+    text = head.decode("utf-8", errors="replace").splitlines()[0][:20] if head.strip() else ""
+    return f"it begins {text!r}" if text.isprintable() and "\ufffd" not in text else \
+        "it holds binary data"
+
+
+def check_writable(path: Path, what: str, *, kind: str | None = None) -> Path:
     """Check, before a run, that ``path`` can be written (its folder is created).
 
     The check writes: an existing file is opened for appending, a new one is created and
     removed again (permission bits alone say nothing for root or on read-only mounts).
+    With ``kind`` (a key of :data:`OUTPUT_KINDS`), an existing non-empty file must be of
+    that kind: an output replaces an earlier output, never another file.
 
     Raises
     ------
     CommandError
         Naming ``what`` (the option) and the path, if the folder cannot be created, the
-        path is a folder, or the file cannot be written.
+        path is a folder, the file cannot be written or is of another kind.
     """
     path = Path(path)
     if path.is_dir():
         raise CommandError(f"{what} {path}: is a folder, expected a file path")
+    if kind is not None and path.is_file():
+        _check_kind(path, what, kind)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         if path.exists():

@@ -155,16 +155,18 @@ def run_replay(args: argparse.Namespace) -> int:
     args.rrd = args.rrd[0]
     if args.export is not None and args.export.suffix.lower() not in (".csv", ".parquet"):
         raise CommandError(f"--export {args.export}: the format must be .csv or .parquet")
-    for option in ("export", "summary", "resim_out"):
+    kinds = {"export": None if args.export is None else args.export.suffix.lower()[1:],
+             "summary": "json", "resim_out": "rrd"}
+    for option, kind in kinds.items():
         if getattr(args, option) is not None:
-            check_writable(getattr(args, option), f"--{option.replace('_', '-')}")
             _not_an_input(getattr(args, option), [args.rrd], f"--{option.replace('_', '-')}")
+            check_writable(getattr(args, option), f"--{option.replace('_', '-')}", kind=kind)
     if args.web:
         _check_ports_free(args.web_port, args.grpc_port)
     args.resim_params = _resim_params(args)
     if args.repair is not None:
         out = (args.rrd.with_suffix(".repaired.rrd") if args.repair == REPAIR_BESIDE
-               else check_writable(args.repair, "--repair"))
+               else check_writable(args.repair, "--repair", kind="rrd"))
         repair_recording(args.rrd, out)
         print(f"repaired copy written: {out}")
         args.rrd = out
@@ -266,8 +268,8 @@ def _compare(args: argparse.Namespace) -> int:
     if out is None:
         out = Path(tempfile.mkdtemp(prefix="heli2dof-compare-")) / "compare.rrd"
     else:
-        check_writable(out, "--compare-out")
         _not_an_input(out, args.rrd, "--compare-out")
+        check_writable(out, "--compare-out", kind="rrd")
     write_comparison(args.rrd, out)
     print(f"comparison of {len(args.rrd)} runs written to {out}")
     return _open_viewer(args, [out])

@@ -375,9 +375,9 @@ def run_simulate(args: argparse.Namespace) -> int:
     rrd_path = None
     if not args.no_rrd:
         rrd_path = check_writable(args.rrd or default_rrd_path(args.controller, args.params),
-                                  "--rrd")
+                                  "--rrd", kind="rrd")
     if args.summary is not None:
-        check_writable(args.summary, "--summary")
+        check_writable(args.summary, "--summary", kind="json")
     # a tracking run's log streams (bounded memory); an open-loop one keeps its arrays for
     # the excitation figures (spectra of the whole run)
     keep_log = not controller_entry(args.controller).tracks

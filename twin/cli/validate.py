@@ -171,10 +171,11 @@ def _check_outputs(args: argparse.Namespace) -> None:
     """Every output can be written, before the run."""
     for option in ("summary", "rrd"):
         if getattr(args, option) is not None:
-            check_writable(getattr(args, option), f"--{option}")
             if getattr(args, option).resolve() == args.log.resolve():
                 raise CommandError(f"--{option} {getattr(args, option)}: is the LOG being "
                                    "validated: it would overwrite it")
+            check_writable(getattr(args, option), f"--{option}",
+                           kind="json" if option == "summary" else "rrd")
     if args.report is not None:
         if args.report.exists() and not args.report.is_dir():
             raise CommandError(f"--report {args.report}: exists and is not a folder")

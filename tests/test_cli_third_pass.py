@@ -1,0 +1,90 @@
+"""A third pass over the CLI as a careless user meets it (issue 24's house pass): what a
+slip of the keyboard or of tab completion must not cost. Each case is one error line,
+exit status 2, no traceback, and every file as it was."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from twin.cli.main import main
+from twin.cli.presets import preset_toml
+from twin.plant.params import PRESETS
+
+RIG_LOG = "time,pitch_voltage,pitch_angle\n0.0,0.0,-0.7\n0.001,5.0,-0.7\n"
+
+
+def _error(args: list[str], capsys) -> str:
+    """The one error line of ``heli2dof ARGS``: status 2, nothing printed before it."""
+    capsys.readouterr()
+    try:
+        code = main(args)
+    except SystemExit as exc:   # argparse's own exit
+        code = exc.code
+    out, err = capsys.readouterr()
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert code == 2, (code, out, err)
+    assert "Traceback" not in err and out == "", (out, err)
+    assert len(lines) == 1 and lines[0].startswith(f"heli2dof {args[0]}: error: "), err
+    return lines[0]
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory) -> dict[str, Path]:
+    """A lab's files a careless output path may name: a parameter file, a rig's CSV log,
+    a recording of a run, and a JSON summary."""
+    t = tmp_path_factory.mktemp("lab files")
+    rrd = t / "run 1.rrd"
+    assert main(["simulate", "--duration", "0.02", "--rrd", str(rrd), "--quiet",
+                 "--summary", str(t / "summary.json")]) == 0
+    (t / "rig.toml").write_text(preset_toml(PRESETS["paper"]))
+    (t / "rig_log.csv").write_text(RIG_LOG)
+    return {"toml": t / "rig.toml", "csv": t / "rig_log.csv", "rrd": rrd,
+            "json": t / "summary.json"}
+
+
+#: (arguments before the output, the output option, the file it names, the kind it writes)
+OVERWRITES = [
+    (["simulate", "--duration", "0.01", "--quiet", "--no-rrd"], "--summary", "toml", "JSON"),
+    (["simulate", "--duration", "0.01", "--quiet", "--no-rrd"], "--summary", "rrd", "JSON"),
+    (["simulate", "--duration", "0.01", "--quiet"], "--rrd", "toml", "recording"),
+    (["simulate", "--duration", "0.01", "--quiet"], "--rrd", "csv", "recording"),
+    (["replay", "{rrd}"], "--export", "csv", "export"),
+    (["replay", "{rrd}", "--resim"], "--resim-out", "toml", "recording"),
+    (["replay", "{rrd}", "--resim"], "--summary", "csv", "JSON"),
+    (["replay", "{rrd}"], "--repair", "toml", "recording"),
+    (["replay", "{rrd}", "{rrd}", "--compare"], "--compare-out", "csv", "recording"),
+    (["validate", "{csv}", "--params", "paper", "--controller", "pid"], "--rrd", "toml",
+     "recording"),
+    (["validate", "{csv}", "--params", "paper", "--controller", "pid"], "--summary", "rrd",
+     "JSON"),
+]
+
+
+@pytest.mark.parametrize("before, option, victim, kind", OVERWRITES,
+                         ids=[f"{c[0][0]} {c[1]} over {c[2]}" for c in OVERWRITES])
+def test_an_output_never_replaces_a_file_of_another_kind(files, capsys, before, option,
+                                                         victim, kind) -> None:
+    """``--rrd rig.toml`` (tab completion's slip) replaced the parameter file with a
+    recording, ``--export rig_log.csv`` a rig's log with an export, ``--summary run.rrd``
+    a recording with JSON. An output may replace an earlier output of its kind (a run
+    repeated), never another file."""
+    args = [a.format(**{k: str(v) for k, v in files.items()}) for a in before]
+    victim_path = files[victim]
+    was = victim_path.read_bytes()
+    line = _error([*args, option, str(victim_path)], capsys)
+    assert option in line and "refusing to overwrite it" in line and kind in line, line
+    assert victim_path.read_bytes() == was
+
+
+def test_an_output_replaces_an_earlier_output_of_its_kind(files, tmp_path) -> None:
+    """A repeated command still writes over its last outputs (and an empty file)."""
+    rrd, summary, export = tmp_path / "again.rrd", tmp_path / "again.json", tmp_path / "x.csv"
+    export.write_text("")
+    for _ in range(2):
+        assert main(["simulate", "--duration", "0.01", "--quiet", "--rrd", str(rrd),
+                     "--summary", str(summary)]) == 0
+        assert main(["replay", str(rrd), "--export", str(export)]) == 0
+    assert rrd.read_bytes()[:4] == b"RRF2" and summary.read_text().startswith("{")
+    assert export.read_text().startswith('"step","time_s"')
