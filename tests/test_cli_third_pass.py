@@ -88,3 +88,29 @@ def test_an_output_replaces_an_earlier_output_of_its_kind(files, tmp_path) -> No
         assert main(["replay", str(rrd), "--export", str(export)]) == 0
     assert rrd.read_bytes()[:4] == b"RRF2" and summary.read_text().startswith("{")
     assert export.read_text().startswith('"step","time_s"')
+
+
+def _foreign_rrd(path: Path) -> Path:
+    """A valid rerun recording of another program (its own application id)."""
+    import rerun as rr
+
+    rec = rr.RecordingStream("someone_else")
+    rec.save(str(path))
+    for i in range(5):
+        rec.set_time("t", duration=0.1 * i)
+        rec.log("value", rr.Scalars(float(i)))
+    rec.flush()
+    rec.disconnect()
+    return path
+
+
+def test_repairing_another_programs_recording_leaves_no_copy(tmp_path, capsys) -> None:
+    """``replay OTHER.rrd --repair`` wrote OTHER.repaired.rrd, then failed naming the copy
+    (not the file given) and left it behind."""
+    other = _foreign_rrd(tmp_path / "other prog.rrd")
+    was = other.read_bytes()
+    line = _error(["replay", str(other), "--repair"], capsys)
+    assert f"{other}: no repaired copy written: not a heli2dof recording" in line, line
+    assert "someone_else" in line
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["other prog.rrd"]
+    assert other.read_bytes() == was

@@ -407,7 +407,8 @@ def repair_recording(path: str | Path, out: str | Path | None = None, *,
         Where to write the copy (default ``RUN.repaired.rrd`` beside ``RUN.rrd``); never
         ``path`` itself.
     check
-        Read the copy back with :func:`load_recording` (it must be a heli2dof recording).
+        Read the copy back with :func:`load_recording` (it must be a heli2dof recording;
+        if it is not, the copy is removed and the error names ``path``).
 
     Raises
     ------
@@ -432,7 +433,12 @@ def repair_recording(path: str | Path, out: str | Path | None = None, *,
         raise RecordingError(f"{path}: rerun rrd merge failed (status {done.returncode})"
                              f"{': ' + tail if tail else ''}")
     if check:
-        load_recording(out)
+        try:
+            load_recording(out)
+        except RecordingError as exc:   # a copy of another program's file helps no one
+            out.unlink(missing_ok=True)
+            why = str(exc).removeprefix(f"{out}: ")
+            raise RecordingError(f"{path}: no repaired copy written: {why}") from None
     return out
 
 
