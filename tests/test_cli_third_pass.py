@@ -114,3 +114,28 @@ def test_repairing_another_programs_recording_leaves_no_copy(tmp_path, capsys) -
     assert "someone_else" in line
     assert sorted(p.name for p in tmp_path.iterdir()) == ["other prog.rrd"]
     assert other.read_bytes() == was
+
+
+@pytest.mark.parametrize("signum", [2, 15])
+def test_a_stop_signal_during_an_import_is_a_stop_not_an_internal_error(signum, capsys,
+                                                                       monkeypatch) -> None:
+    """Ctrl-C while ``validate`` imported MuJoCo printed "internal error: ImportError:
+    initialization failed (a bug: ...)": a signal that lands while a C extension
+    initialises becomes that ImportError, raised from the KeyboardInterrupt."""
+    import signal
+
+    from twin.cli import presets
+
+    def importing(args):   # as ``import mujoco`` fails when the guard's StopSignal lands
+        try:
+            signal.raise_signal(signum)
+        except KeyboardInterrupt as exc:
+            raise ImportError("initialization failed") from exc
+        return 0
+
+    monkeypatch.setattr(presets, "run_presets", importing)
+    code = main(["presets"])
+    err = capsys.readouterr().err
+    name = signal.Signals(signum).name
+    assert code == 128 + signum, err
+    assert err == f"heli2dof presets: stopped ({name})\n"

@@ -185,10 +185,27 @@ def main(argv: Sequence[str] | None = None) -> int:
             guard.hold()            # a bug, reported in one line with exit 70 (--debug: where)
             if args.debug:
                 traceback.print_exc()
+            stop = _stop_behind(exc)
+            if stop is not None:    # a stop signal that an import turned into ImportError
+                print(f"{prog}: stopped ({stop or 'SIGINT'})", file=sys.stderr)
+                return exit_status(stop) or 130
             print(f"{prog}: internal error: {type(exc).__name__}: {exc} (a bug: please "
                   f"report it with the output of `heli2dof --debug {args.command} ...`)",
                   file=sys.stderr)
             return guard.status(INTERNAL_ERROR)
+
+
+def _stop_behind(exc: BaseException) -> KeyboardInterrupt | None:
+    """The stop signal (Ctrl-C, SIGTERM, SIGHUP) that caused ``exc``, if any: a signal that
+    arrives while a C extension initialises (``import mujoco``, ``import scipy``) ends as
+    ``ImportError: initialization failed`` raised from it, which is a stop, not a bug."""
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, KeyboardInterrupt):
+            return exc
+        seen.add(id(exc))
+        exc = exc.__cause__ or exc.__context__
+    return None
 
 
 def _stdout_closed() -> bool:
