@@ -103,7 +103,6 @@ from twin.hal.mavlink.profile import (
     full_scale,
     quaternion_to_pitch_yaw,
     split3_pair,
-    step_to_usec,
     usec_to_step,
     wrap_to_pi,
 )
@@ -121,6 +120,11 @@ _SAMPLE_KINDS = frozenset(SAMPLE_MESSAGES)
 _REFUSED_GIVE_UP_S = 1.0  # open gives up this soon when the port refuses (ICMP)
 _RTT_CAPACITY = 1 << 20
 _DFA = WIRE_CLASS[DEBUG_FLOAT_ARRAY]
+_SLIM_LO, _SLIM_HI = SLIM_ACTIVE_SLOTS
+_LOCKSTEP_FLAG = mavlink2.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP
+_ARMED_MODE = mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
+#: the sample flags by ``active`` word, kept for this many words (each sample gets a copy)
+_FLAG_CACHE_MAX = 32
 
 
 class LinkQuality:
@@ -255,6 +259,8 @@ class MavlinkRig(SampleChecks, ProfileCheck, RigBase):
         self.quality = LinkQuality()
         self.rig_text = ""
         self._nonce = 0
+        self._nonce_f = 0.0
+        self._flag_cache: dict[int, dict[str, bool]] = {}
         self._reset_stream()
 
     def _reset_stream(self) -> None:
@@ -356,6 +362,7 @@ class MavlinkRig(SampleChecks, ProfileCheck, RigBase):
         self._mismatch_log.clear()
         self.quality = LinkQuality()
         self._nonce = 1 + secrets.randbelow((1 << 24) - 1)
+        self._nonce_f = float(self._nonce)
         self._command_arm(1.0)
         self.armed = True
 
@@ -376,12 +383,13 @@ class MavlinkRig(SampleChecks, ProfileCheck, RigBase):
             While armed, the samples kept coming but the state in them stopped updating
             (:data:`~twin.hal.mavlink.profile.FROZEN_TIME_S`, ``FROZEN_STATE_S``).
         """
-        self._require_open()
+        if self.conn is None or self.rig_id is None:
+            self._require_open()   # raises
         if not self.armed:
             return self._read_disarmed()
         want = None if self._returned_seq is None else self._returned_seq + 1
         lockstep = self.lockstep and want is not None
-        t0 = time.monotonic()
+        t0 = now = time.monotonic()
         limit = self.link_timeout if self.lockstep else self.state_timeout
         gap = RESEND_FIRST_S
         next_resend = t0 + gap
@@ -393,7 +401,6 @@ class MavlinkRig(SampleChecks, ProfileCheck, RigBase):
                         break
                 elif self._confirmed and not s.flags["rig_armed"]:
                     break  # the rig stopped: its report answers whatever step we wait for
-            now = time.monotonic()
             if now - t0 > limit:
                 raise LinkLost(self._no_sample_message(want, limit))
             if self.lockstep and now >= next_resend:
@@ -404,9 +411,11 @@ class MavlinkRig(SampleChecks, ProfileCheck, RigBase):
                 gap = min(2.0 * gap, RESEND_MAX_S)
                 next_resend = now + gap
             if self.lockstep:
-                self._pump(max(0.0, min(next_resend - now, 0.01)), LOCKSTEP_SPIN_S, True)
+                wait = next_resend - now
+                now = self._pump(0.01 if wait > 0.01 else wait if wait > 0.0 else 0.0,
+                                 LOCKSTEP_SPIN_S, True)
             else:
-                self._pump(0.005)
+                now = self._pump(0.005)
         amp = self._latest_amp   # set with _latest: the amplifier command of sample s
         self._latest = None if lockstep else s
         if gap > RESEND_FIRST_S:  # this step's command had to be resent: log it per step
@@ -417,7 +426,7 @@ class MavlinkRig(SampleChecks, ProfileCheck, RigBase):
         quality = self.quality
         quality.samples += 1
         if self._last_command is not None and lockstep:
-            quality.add_rtt(time.monotonic() - self._command_sent_at)
+            quality.add_rtt(now - self._command_sent_at)   # now: as the sample came in
         f = s.flags
         if not f["rig_armed"] or f["rig_watchdog"]:
             self._check_stopped(s)   # raises
@@ -507,21 +516,32 @@ class MavlinkRig(SampleChecks, ProfileCheck, RigBase):
             did (the wire's scaling ``max(-1, min(1, nan / S))`` would turn NaN into full
             scale).
         """
-        self._require_open()
+        if self.conn is None or self.rig_id is None:
+            self._require_open()   # raises
         if not self.armed:
             raise NotArmed("write() before arm(): nothing is sent")
         u = np.asarray(u_d, dtype=float)
-        u0, u1 = float(u[0]), float(u[1])
-        if not (math.isfinite(u0) and math.isfinite(u1)):
+        v = u.tolist()   # Python floats in one call (not two numpy scalars)
+        u0, u1 = v[0], v[1]
+        if not 0.0 * u0 + 0.0 * u1 == 0.0:   # NaN for a NaN or an Inf, never an overflow
             raise NonFiniteCommand(f"rig {self.uri}: non-finite command u_d={[u0, u1]} not "
                                    "sent")
         self._send_controls(u0, u1, armed=True)
         self.last_sent = u
-        span = self._span
-        span[0], span[1] = min(span[0], u0), max(span[1], u0)
-        span[2], span[3] = min(span[2], u1), max(span[3], u1)
-        self._commanded.append(self._expected_applied(u0, u1))
-        self._heartbeat_due()
+        span = self._span   # comparisons, not four min/max calls
+        if u0 < span[0]:
+            span[0] = u0
+        if u0 > span[1]:
+            span[1] = u0
+        if u1 < span[2]:
+            span[2] = u1
+        if u1 > span[3]:
+            span[3] = u1
+        l0, l1 = self._applied_limits   # _expected_applied, within the limits a no-op
+        self._commanded.append((u0, u1) if -l0 <= u0 <= l0 and -l1 <= u1 <= l1
+                               else self._expected_applied(u0, u1))
+        if not self.lockstep or self._command_sent_at >= self._next_heartbeat:
+            self._heartbeat_due()   # (real time: and the TIMESYNC probes)
 
     def disarm(self) -> None:
         """Send zero controls with the armed flag cleared, then disarm (COMMAND_LONG 400)."""
@@ -570,14 +590,15 @@ class MavlinkRig(SampleChecks, ProfileCheck, RigBase):
         c0, c1 = u0 / s0, u1 / s1
         if not (-1.0 <= c0 <= 1.0 and -1.0 <= c1 <= 1.0):
             c0, c1 = max(-1.0, min(1.0, c0)), max(-1.0, min(1.0, c1))
-        flags = mavlink2.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP if self.lockstep else 0
+        flags = _LOCKSTEP_FLAG if self.lockstep else 0
         if self.exact and -s0 <= u0 <= s0 and -s1 <= u1 <= s1:
             controls: tuple[float, ...] = (c0, c1, *split3_pair(u0, u1))
             flags |= FLAG_EXACT_VOLTS
         else:
             controls = (c0, c1)
-        command = (step_to_usec(seq, self.period), flags, controls, float(self._nonce),
-                   mavlink2.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0)
+        # time_usec: step_to_usec(seq, period) inlined (the same expression)
+        command = (int(round(seq * self.period * 1e6)), flags, controls, self._nonce_f,
+                   _ARMED_MODE if armed else 0)
         conn = self.conn
         conn.send_raw(conn.framer().command(*command), self.rig_addr)
         self.quality.commands += 1
@@ -637,7 +658,9 @@ class MavlinkRig(SampleChecks, ProfileCheck, RigBase):
                            self.rig_addr)
 
     # ------------------------------------------------------------------ receiving
-    def _pump(self, timeout: float, spin: float = 0.0, first: bool = False) -> None:
+    def _pump(self, timeout: float, spin: float = 0.0, first: bool = False) -> float:
+        """Receive and handle what comes within ``timeout`` s; returns the clock after
+        (``time.monotonic``, s)."""
         conn = self.conn
         for msg, addr in conn.poll(timeout, spin, first):
             self._handle(msg, addr)
@@ -646,6 +669,7 @@ class MavlinkRig(SampleChecks, ProfileCheck, RigBase):
             raise LinkLost(f"rig {self.uri}: no HEARTBEAT for {self.heartbeat_loss:g} s")
         if now >= self._next_heartbeat:
             self._heartbeat_due()
+        return now
 
     def _handle(self, msg: Any, addr: Any) -> None:
         if type(msg) is _DFA and msg.name == SLIM_STATE_NAME and msg.src_ids == self.rig_id \
@@ -714,8 +738,19 @@ class MavlinkRig(SampleChecks, ProfileCheck, RigBase):
         parts.clear()
         self._complete(time_usec, hsq, aos, ex if self.exact else None)
 
+    def _flags(self, active: int) -> dict[str, bool]:
+        """The sample's flags from the rig's ``active`` word: a new dict (the layers above
+        add to it), copied from the one kept for that word (a run sees two or three)."""
+        kept = self._flag_cache.get(active)
+        if kept is not None:
+            return kept.copy()
+        flags = self._flags_of(active)
+        if len(self._flag_cache) < _FLAG_CACHE_MAX:
+            self._flag_cache[active] = flags
+        return flags.copy()
+
     @staticmethod
-    def _flags(active: int) -> dict[str, bool]:
+    def _flags_of(active: int) -> dict[str, bool]:
         """The sample's flags from the rig's ``active`` word."""
         flags = {"rig_armed": bool(active & ACTIVE_ARMED),
                  "rig_watchdog": bool(active & ACTIVE_WATCHDOG)}
@@ -755,10 +790,11 @@ class MavlinkRig(SampleChecks, ProfileCheck, RigBase):
         j = list(map(copysign, map(add, map(add, hi, d[n:2 * n]), d[2 * n:3 * n]), hi))
         v = np.array(j)   # the arrays are views of it; the scalars Python's floats
         psi = j[2]
-        if math.isfinite(psi):
+        if psi - psi == 0.0:   # finite
             self._psi_prev = psi
-        self._latest = StateSample(usec_to_step(time_usec, self.period), j[0], v[1:5],
-                                   v[5:7], v[9:13], self._flags(active), rotors)
+        # the step: usec_to_step(time_usec, period) inlined (the same expression)
+        self._latest = StateSample(int(round(time_usec / (self.period * 1e6))), j[0],
+                                   v[1:5], v[5:7], v[9:13], self._flags(active), rotors)
         self._latest_amp = (j[7], j[8])
 
     def _complete_slim(self, msg: Any) -> None:
@@ -766,12 +802,15 @@ class MavlinkRig(SampleChecks, ProfileCheck, RigBase):
         ``active`` word from its two 16-bit halves, the rotor speeds. A malformed word
         (not two integers below 2^16) is counted as bad data and the frame ignored."""
         d = msg.data
-        lo, hi = d[SLIM_ACTIVE_SLOTS[0]], d[SLIM_ACTIVE_SLOTS[1]]
-        if not (0.0 <= lo < 65536.0 and 0.0 <= hi < 65536.0 and lo == int(lo)
-                and hi == int(hi)):
+        lo, hi = d[_SLIM_LO], d[_SLIM_HI]
+        if not (0.0 <= lo < 65536.0 and 0.0 <= hi < 65536.0):   # False for a NaN too
             self.conn.stats.bad_data += 1
             return
-        active = int(lo) | (int(hi) << 16)
+        a_lo, a_hi = int(lo), int(hi)
+        if a_lo != lo or a_hi != hi:   # not integers
+            self.conn.stats.bad_data += 1
+            return
+        active = a_lo | (a_hi << 16)
         rotors = (np.array([d[i] for i in SLIM_ROTOR_SLOTS], dtype=float)
                   if active & ACTIVE_ROTOR_SPEED else None)
         self._complete_exact(msg.time_usec, d, active, rotors)

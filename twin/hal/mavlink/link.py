@@ -382,7 +382,7 @@ class MavConnection:
                 received = recv(first)
         out: list[tuple[Any, Address]] = []
         datagram = self.transport.datagram
-        prio = self.priority
+        prio = self._priority
         for data, addr in received:
             if datagram:
                 if prio is not None and addr != prio and not self._others_left():
@@ -396,7 +396,8 @@ class MavConnection:
                 self._streams[addr] = buf[rest:]
                 if len(self._streams) > MAX_SOURCES:
                     self._streams.pop(next(iter(self._streams)))
-        self.save_signing()
+        if self.signing is not None:
+            self.save_signing()
         return out
 
     def _wait(self, timeout: float) -> bool:
@@ -574,7 +575,11 @@ class MavConnection:
             b = budgets[addr] = _Budget(now, rate)
         else:
             budgets.move_to_end(addr)
-            b.has(now, rate)
+            # b.has(now, rate) inlined (every datagram of every peer)
+            b.rate = rate
+            tokens, cap = b.tokens + (now - b.t) * rate, rate * 0.1
+            b.tokens = tokens if tokens < cap else cap
+            b.t = now
         if prio is None or mine:
             return b, None
         shared = self._others

@@ -115,6 +115,7 @@ class SessionKeeping:
             # a lockstep session is an episode: it starts from the initial state at step 0,
             # so consecutive runs against one server reproduce sim:
             self.twin.reset(*self.initial_state)
+            self._fresh = None   # the sample _step took is of the state before
             self._answer = None
         self.armed, self.watchdog_latched = True, False
         self.stop_cause = "none"

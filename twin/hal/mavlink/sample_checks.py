@@ -97,7 +97,10 @@ class SampleChecks:
         a0, a1 = amp
         tol_v, rel = APPLIED_TOLERANCE_V, APPLIED_TOLERANCE_REL
         c0, c1 = self._commanded[-1]   # the newest first: what a rig applies, near always
-        if abs(a0 - c0) <= tol_v + rel * abs(c0) and abs(a1 - c1) <= tol_v + rel * abs(c1):
+        # |a - c| <= tol_v + rel |c| on each channel, in comparisons (no abs calls)
+        t0 = tol_v + rel * (c0 if c0 >= 0.0 else -c0)
+        t1 = tol_v + rel * (c1 if c1 >= 0.0 else -c1)
+        if -t0 <= a0 - c0 <= t0 and -t1 <= a1 - c1 <= t1:
             if self._mismatch:   # (a NaN or Inf report compares False: a mismatch)
                 self._mismatch = 0
                 self._mismatch_log.clear()

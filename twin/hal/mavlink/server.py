@@ -91,7 +91,6 @@ from twin.hal.mavlink.profile import (
     full_scale,
     split3_bytes,
     step_to_usec,
-    usec_to_step,
     wrap_to_pi,
 )
 from twin.hal.mavlink.rig_sessions import SessionKeeping
@@ -339,6 +338,8 @@ class RigServer(SessionKeeping, Beacons, SensorFaultInjection, ProfileStatement)
         self._peers: BoundedTable = BoundedTable(MAX_PEERS)
         #: the actuator sender last noted in the peer table, and until when that holds
         self._noted: tuple[Address, float] = (None, 0.0)
+        #: the twin's sample taken by _step just after it stepped (the answer's), or None
+        self._fresh: tuple | None = None
         #: disarmed hosts that asked for the state: address -> until (perf_counter s)
         self._watchers: BoundedTable = BoundedTable(MAX_PEERS)
         self._refusal_text: BoundedTable = BoundedTable(MAX_PEERS)
@@ -428,7 +429,8 @@ class RigServer(SessionKeeping, Beacons, SensorFaultInjection, ProfileStatement)
     # what the stepping modes (:mod:`twin.hal.mavlink.stepping`) drive
     def handle(self, msgs: list[tuple[Any, Address]], now: float) -> None:
         """Act on the messages of one poll (received at ``now``)."""
-        self._on_closed(now)   # before the others' messages: a new host's arm may be one
+        if getattr(self.conn.transport, "closed", None):   # a stream transport's closes
+            self._on_closed(now)   # before the others' messages: a new host's arm may be one
         for msg, addr in msgs:
             self._handle(msg, addr, now)
 
@@ -482,7 +484,7 @@ class RigServer(SessionKeeping, Beacons, SensorFaultInjection, ProfileStatement)
             if f is not None and f[0] == addr:
                 self._send_state()  # the former owner learns of the stop from the reply
             return
-        if not s.owns(addr, src, link_id):
+        if not (addr == s.addr and src == s.src and link_id == s.link_id):   # s.owns()
             self._refuse("actuators from another host", None, src, addr, now)
             return
         if msg.controls[NONCE_CONTROL] != s.nonce:
@@ -490,8 +492,10 @@ class RigServer(SessionKeeping, Beacons, SensorFaultInjection, ProfileStatement)
             return
         self._owner_heartbeat = now  # any message of the owner shows it is alive
         self.stats.owner_commands += 1
-        k = usec_to_step(msg.time_usec, self.period) if self.lockstep else 0
-        if self.lockstep and k != self.twin.steps:
+        lockstep = self.lockstep
+        # the step: usec_to_step(time_usec, period) inlined (the same expression)
+        k = int(round(msg.time_usec / (self.period * 1e6))) if lockstep else 0
+        if lockstep and k != self.twin.steps:
             a = self._answer
             if a is not None and k + 1 == a[0]:
                 # a resend: the host missed our answer; answer again, never step twice
@@ -512,7 +516,7 @@ class RigServer(SessionKeeping, Beacons, SensorFaultInjection, ProfileStatement)
         if not msg.mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED or self.watchdog_latched:
             volts = np.zeros(2)
         self.command = volts
-        if self.lockstep:
+        if lockstep:
             self._step(volts)
             self._send_state()
 
@@ -534,7 +538,8 @@ class RigServer(SessionKeeping, Beacons, SensorFaultInjection, ProfileStatement)
             e1 = (c[3] + c[5]) + c[7]
             # the supplement must agree with the standard field (else it is garbage; a NaN
             # or Inf never agrees), and it is clamped to the same full scale
-            if abs(e0 - v0) <= 1e-6 * s0 and abs(e1 - v1) <= 1e-6 * s1:
+            d0, d1 = 1e-6 * s0, 1e-6 * s1   # |e - v| <= 1e-6 S, in comparisons
+            if -d0 <= e0 - v0 <= d0 and -d1 <= e1 - v1 <= d1:
                 if -s0 <= e0 <= s0 and -s1 <= e1 <= s1:
                     v0, v1 = e0, e1
                 else:
@@ -551,6 +556,7 @@ class RigServer(SessionKeeping, Beacons, SensorFaultInjection, ProfileStatement)
 
     # ------------------------------------------------------------------ state out
     def _step(self, volts: np.ndarray) -> None:
+        self._fresh = None
         self.applied = np.asarray(volts, dtype=float)
         try:
             self.twin.step(self.applied)
@@ -560,8 +566,14 @@ class RigServer(SessionKeeping, Beacons, SensorFaultInjection, ProfileStatement)
             self.twin.reset(*self.initial_state)
             return
         self.stats.steps += 1
+        sample = self._twin_sample
+        if sample is not None:   # one sample a step: the envelope's and the answer's
+            fresh = self._fresh = sample()
+            measured = fresh[3]
+        else:
+            measured = self.twin.measured
         if self.armed:
-            if self.envelope.violation(self.twin.measured) is not None:
+            if self.envelope.violation(measured) is not None:
                 self._end_session("envelope", time.perf_counter())
 
     def _send_state(self, to: Address | None = None) -> bool:
@@ -572,10 +584,12 @@ class RigServer(SessionKeeping, Beacons, SensorFaultInjection, ProfileStatement)
         three messages."""
         watchers: list[Address] = []
         if to is None:
-            to = self._state_target()
+            s = self.session   # (self._state_target(): the owner's, while one is)
+            to = s.addr if s is not None else self._state_target()
             if self._watchers:
                 watchers = self._live_watchers(to)
             if to is None and not watchers:
+                self._fresh = None   # (taken for this answer only)
                 return False
         s = self.session
         if s is not None and s.slim and to == s.addr and not watchers:
@@ -593,8 +607,11 @@ class RigServer(SessionKeeping, Beacons, SensorFaultInjection, ProfileStatement)
                                       np.ndarray | None, int]:
         """(steps, t, true state, measured state (sensor faults applied), tau, rotor
         speeds or None, the ``active`` word) of the sample to send now."""
-        sample = self._twin_sample
-        if sample is not None:   # Twin.sample(): the arrays in one call
+        sample, fresh = self._twin_sample, self._fresh
+        self._fresh = None
+        if fresh is not None:   # the sample _step took just after it stepped
+            steps, t_meas, true, meas, tau, rotors = fresh
+        elif sample is not None:   # Twin.sample(): the arrays in one call
             steps, t_meas, true, meas, tau, rotors = sample()
         else:
             tw = self.twin
@@ -622,8 +639,9 @@ class RigServer(SessionKeeping, Beacons, SensorFaultInjection, ProfileStatement)
             data += _SLIM_ACTIVE.pack(active & 0xFFFF, active >> 16)
         else:
             data += _SLIM_ACTIVE_ROTORS.pack(active & 0xFFFF, active >> 16, *rotors.tolist())
-        self._answer = (steps, step_to_usec(steps, self.period), None, None, active, None,
-                        data)
+        # time_usec: step_to_usec(steps, period) inlined (the same expression)
+        self._answer = (steps, int(round(steps * self.period * 1e6)), None, None, active,
+                        None, data)
 
     def _full_answer(self) -> None:
         """:attr:`_answer` as the three messages (``H2D_X64`` if exact,

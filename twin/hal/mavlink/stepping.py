@@ -113,7 +113,8 @@ class Lockstep:
         clock = time.perf_counter
         while not stop.is_set() and clock() < t_end:
             timeout = _IDLE_WAIT_S
-            due = srv.next_held_datagram()
+            faults = srv.link_faults   # srv.next_held_datagram(), inlined
+            due = None if faults is None else faults.next_due
             if due is not None:
                 timeout = min(timeout, max(due - clock(), 0.0))
             # while a run steps, its next command comes within microseconds: spin for it
