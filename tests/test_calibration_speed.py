@@ -129,6 +129,7 @@ def test_one_set_on_its_own_data_is_the_batch_s_set_bit_for_bit(lock, backlash,
         lg = ExperimentLog(lg.path, lg.t, lg.u, lg.y, lock)
     p = AERO.replace(Dp=1.2 * AERO.Dp, thrust_yaw=0.9 * AERO.thrust_yaw)
     sim = LogSimulator(lg, backlash=backlash)
+    sim.rollout = False                         # the stepped paths (the rollout's: below)
     both = sim.run([p, AERO])
     w_both = sim.speeds.copy()
 
@@ -140,3 +141,64 @@ def test_one_set_on_its_own_data_is_the_batch_s_set_bit_for_bit(lock, backlash,
     assert one.shape == (1, lg.n, 2)
     assert np.array_equal(one[0], both[0]) and np.array_equal(sim.speeds[0], w_both[0])
     assert not np.array_equal(one[0], both[1])
+
+
+@pytest.mark.parametrize(("lock", "backlash"), [(None, True), ("yaw", True), (None, False)])
+def test_a_log_rolled_out_with_the_glue_in_mujoco_s_step_is_the_stepped_log(lock, backlash
+                                                                            ) -> None:
+    """The physical log as ``Batch.rollout`` calls, the glue as MuJoCo's control callback
+    (no Python per physics step): the stepped path's angles and rotor speeds bit for bit,
+    for one set and a batch, across the rollout's chunks; the callback is gone after."""
+    import mujoco
+
+    from twin.calibration import simulate
+    from twin.calibration.simulate import LogSimulator
+    from twin.plant.glue import AVAILABLE
+
+    if not AVAILABLE:
+        pytest.skip("the rollout path needs numba (the fast extra)")
+    lg = _log().head(700)
+    if lock is not None:
+        lg = ExperimentLog(lg.path, lg.t, lg.u, lg.y, lock)
+    sets = [AERO.replace(Dp=1.2 * AERO.Dp, thrust_yaw=0.9 * AERO.thrust_yaw), AERO,
+            AERO.replace(drag_pitch=1.1 * AERO.drag_pitch)]
+    stepped = LogSimulator(lg, backlash=backlash)
+    stepped.rollout = False
+    rolled = LogSimulator(lg, backlash=backlash)
+    assert rolled.rollout and rolled._rolls([AERO])
+    for group in (sets[:1], sets):
+        a, wa = stepped.run(group), stepped.speeds.copy()
+        with pytest.MonkeyPatch.context() as mp:
+            mp.setattr(simulate, "ROLLOUT_SAMPLES", 256)        # three chunks of the log
+            mp.setattr(LogSimulator, "_run_physical_one", None)  # no stepped set
+            b, wb = rolled.run(group), rolled.speeds
+        assert np.array_equal(a, b) and np.array_equal(wa, wb)
+        assert mujoco.get_mjcb_control() is None
+
+
+def test_a_rolled_out_set_whose_physics_warns_runs_again_stepped(monkeypatch) -> None:
+    """A rollout stops a set whose warning counters rise (here MuJoCo's unstable-qacc
+    reset), where a step goes on: that set runs again through the stepped path, so the
+    result is the stepped path's."""
+    from twin.calibration.simulate import LogSimulator
+    from twin.plant.glue import AVAILABLE
+
+    if not AVAILABLE:
+        pytest.skip("the rollout path needs numba (the fast extra)")
+    lg = _log().head(700)
+    wild = AERO.replace(rotor_inertia_pitch=1e-14, motor_gain_pitch=50.0)
+    stepped = LogSimulator(lg)
+    stepped.rollout = False
+    a = stepped.run([AERO, wild])
+    rolled = LogSimulator(lg)
+    again: list[int] = []
+    real = LogSimulator._run_physical_one
+
+    def spy(self: LogSimulator, *args: object) -> np.ndarray:
+        again.append(1)
+        return real(self, *args)
+
+    monkeypatch.setattr(LogSimulator, "_run_physical_one", spy)
+    b = rolled.run([AERO, wild])
+    assert again == [1] and rolled.rollout
+    assert np.array_equal(a, b) and np.array_equal(stepped.speeds, rolled.speeds)

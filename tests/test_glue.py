@@ -96,3 +96,31 @@ def test_the_interpreted_glue_is_the_compiled_function() -> None:
         from twin.plant import glue
 
         assert glue._rows_compiled.py_func is rows_glue
+
+
+@COMPILED
+def test_the_glue_as_mujoco_s_control_callback_writes_the_reference_floats() -> None:
+    """:class:`StepCallback`: the compiled glue inside ``mj_forward`` (after the velocity
+    stage, before the actuators) writes what the glue before the step writes, from the
+    same state; off again on leaving, and it refuses a second callback."""
+    from twin.plant.glue import StepCallback
+
+    model = build_model(AERO)
+    idx = ModelIndex.of(model)
+    qpos, qvel = _states(model, 12, seed=1)
+    qpos[:, list(idx.qpos)] = 0.1               # finite angles: forward must run
+    vmax = np.tile([12.0, 9.0], (12, 1))
+    want = np.zeros((12, model.nu))
+    _reference(idx, qpos, qvel, want, vmax)
+    d = mujoco.MjData(model)
+    with StepCallback(idx, vmax[0], d):
+        with pytest.raises(RuntimeError, match="another mjcb_control"):
+            StepCallback(idx, vmax[0], d).__enter__()
+        for i in (0, 1, 2, 4, 6, 11):               # no NaN row: mj_forward would reset
+            d.qpos[:], d.qvel[:], d.ctrl[:] = qpos[i], qvel[i], 0.0
+            mujoco.mj_forward(model, d)
+            assert np.array_equal(d.ctrl, want[i])
+    assert mujoco.get_mjcb_control() is None
+    d.ctrl[:] = 0.0
+    mujoco.mj_forward(model, d)                     # disarmed: nothing written
+    assert not d.ctrl.any()

@@ -8,7 +8,9 @@ steps), and one ``mujoco.rollout`` call runs all of them on the machine's thread
 The ``physical`` structure sets its rotors' thrust and drag from the spin speed before every
 physics step (``Twin.step``), which an open-loop rollout cannot do; its logs run on
 ``mujoco.batch`` instead (:meth:`LogSimulator._run_physical`), one physics step at a time with
-exactly the twin's per-step rules, all parameter sets at once. There only set 0 is compiled:
+exactly the twin's per-step rules, all parameter sets at once: where numba is installed, as
+``Batch.rollout`` calls with the glue as MuJoCo's control callback (no Python step, the same
+floats; :meth:`LogSimulator._run_rollout`), else stepped from Python. There only set 0 is compiled:
 the other sets' values are written into the batch's per-set model fields of a compiled
 template and ``mj_setConst`` derives the rest (:meth:`LogSimulator._physical_batch`), which
 gives the compiled models' fields bit for bit at a fraction of a compile.
@@ -36,7 +38,8 @@ from mujoco import rollout
 
 from twin.calibration.logs import ExperimentLog
 from twin.plant.batch import _per_rig_models
-from twin.plant.glue import StepGlue
+from twin.plant.glue import AVAILABLE as GLUE_COMPILED
+from twin.plant.glue import StepCallback, StepGlue
 from twin.plant.model_builder import ROTORS, ModelIndex, build_model, set_lock_angle
 from twin.plant.params import HeliParams
 
@@ -48,6 +51,9 @@ FAILED_ANGLE = 1e3
 #: Fewest parameter sets for which a physical log's ``mujoco.batch`` takes the threads it is
 #: given (``LogSimulator(physical_threads=...)``, default one: :func:`_physical_threads`).
 PHYSICAL_THREAD_SETS = 8
+#: Log samples per ``Batch.rollout`` call of a physical log (:meth:`LogSimulator._roll`):
+#: its records (every set's qpos and qvel after each physics step) stay a few megabytes.
+ROLLOUT_SAMPLES = 1024
 #: Compiled templates a physical log simulator keeps (:meth:`LogSimulator._template`).
 TEMPLATES_KEPT = 8
 #: The ``HeliParams`` fields a physical log simulator writes into a compiled template's model
@@ -106,6 +112,9 @@ class LogSimulator:
         #: the physical glue's compiled loop (None: where numba is installed; False: the
         #: numpy path, the same floats)
         self.compiled_glue: bool | None = None
+        #: a physical log runs as ``Batch.rollout`` calls, the glue in MuJoCo's step, where
+        #: it can (:meth:`_rolls`); False: stepped from Python (the same floats)
+        self.rollout = True
 
     def params_for(self, params: HeliParams) -> HeliParams:
         """``params`` at the log's sample rate (and :attr:`substeps`, if set)."""
@@ -190,6 +199,8 @@ class LogSimulator:
         the same floats at any thread count. The glue before each physics step is one call
         (:class:`~twin.plant.glue.StepGlue`)."""
         ps = [self.params_for(p) for p in params]
+        if self._rolls(ps):
+            return self._run_rollout(params, ps)
         if len(ps) == 1:
             return self._run_physical_one(params[0], ps[0])
         b = self._physical_batch(params, ps)
@@ -236,6 +247,85 @@ class LogSimulator:
         speeds[bad] = FAILED_ANGLE
         self.speeds = speeds
         return out
+
+    def _rolls(self, ps: Sequence[HeliParams]) -> bool:
+        """The log runs as ``Batch.rollout`` calls with the glue in MuJoCo's step
+        (:meth:`_run_rollout`): where numba is installed, the compiled glue is not turned
+        off, every set has the same voltage limits and no other ``mjcb_control`` is
+        installed."""
+        if not (GLUE_COMPILED and self.rollout) or self.compiled_glue is False:
+            return False
+        vmax = ps[0].voltage_limits
+        return (all(np.array_equal(p.voltage_limits, vmax) for p in ps)
+                and mujoco.get_mjcb_control() is None)
+
+    def _run_rollout(self, params: Sequence[HeliParams],
+                     ps: Sequence[HeliParams]) -> np.ndarray:
+        """:meth:`_run_physical` without a Python step: the glue is MuJoCo's control
+        callback (:class:`~twin.plant.glue.StepCallback`, the same floats as the glue
+        before each step), and every set runs :data:`ROLLOUT_SAMPLES` log samples per
+        ``Batch.rollout`` call, the commands as its controls. A rollout stops a set whose
+        warning counters rise, where a step goes on (after MuJoCo's own reset, say): such a
+        set runs again through the stepped path, so that every set gets the stepped
+        path's floats."""
+        b = self._physical_batch(params, ps)
+        idx = self._layout[0]
+        log, k_sets, nsub = self.log, len(ps), ps[0].physics_substeps
+        w0 = self._physical_reset(b)
+        out = np.empty((k_sets, log.n, 2))
+        speeds = np.empty((k_sets, log.n, 2))
+        out[:, 0], speeds[:, 0] = log.initial_state[:2], w0
+        warned0 = b.warning[:, :, 1].copy()
+        failed = self._roll(b, idx, ps, nsub, out, speeds)
+        warned = np.flatnonzero((b.warning[:, :, 1] != warned0).any(axis=1) & ~failed)
+        bad = failed | ~(np.isfinite(out).all(axis=(1, 2)) & np.isfinite(speeds).all(axis=(1, 2)))
+        out[bad] = FAILED_ANGLE
+        speeds[bad] = FAILED_ANGLE
+        if len(warned):                      # the stepped path's floats for those sets
+            self.rollout, rollout = False, self.rollout
+            try:
+                again = self._run_physical([params[i] for i in warned])
+            finally:
+                self.rollout = rollout
+            out[warned], speeds[warned] = again, self.speeds
+        self.speeds = speeds
+        return out
+
+    def _roll(self, b: mjbatch.Batch, idx: ModelIndex, ps: Sequence[HeliParams], nsub: int,
+              out: np.ndarray, speeds: np.ndarray) -> np.ndarray:
+        """Roll every set of ``b`` through the log (:meth:`_run_rollout`), writing the
+        angles and rotor speeds after each sample into ``out`` and ``speeds``; returns the
+        sets MuJoCo raised an error in (they stop there)."""
+        u, n = self.log.u, self.log.n - 1
+        angles, spin, motor = _index(idx.qpos), _index(idx.spin), _index(idx.motor)
+        servo = None if idx.servo is None else _index(idx.servo)
+        vmax = ps[0].voltage_limits
+        failed = np.zeros(len(ps), dtype=bool)
+        ids = None
+        spec = mujoco.mjtState.mjSTATE_CTRL
+        with StepCallback(idx, vmax, mujoco.MjData(b.model)):
+            for s0 in range(0, n, ROLLOUT_SAMPLES):
+                s1 = min(n, s0 + ROLLOUT_SAMPLES)
+                rows = np.arange(len(ps)) if ids is None else ids
+                cmd = np.repeat(u[s0:s1], nsub, axis=0)
+                control = np.zeros((len(rows), len(cmd), b.model.nu))
+                if servo is not None:
+                    control[:, :, servo] = cmd
+                else:                           # no gear: the command itself, clamped
+                    control[:, :, motor] = np.minimum(np.maximum(cmd, -vmax), vmax)
+                rec = {k: np.empty((len(rows), len(cmd), w)) for k, w in
+                       (("qpos", b.model.nq), ("qvel", b.model.nv))}
+                try:
+                    b.rollout(len(cmd), control=control, control_spec=spec,
+                              record=("qpos", "qvel"), ids=ids, out=rec)
+                except mjbatch.SimulationError as exc:
+                    failed[np.asarray(exc.ids, dtype=int)] = True
+                    ids = np.flatnonzero(~failed).astype(np.int32)
+                out[rows, s0 + 1:s1 + 1] = rec["qpos"][:, nsub - 1::nsub][:, :, angles]
+                speeds[rows, s0 + 1:s1 + 1] = rec["qvel"][:, nsub - 1::nsub][:, :, spin]
+                if ids is not None and not len(ids):
+                    break
+        return failed
 
     def _run_physical_one(self, params: HeliParams, p: HeliParams) -> np.ndarray:
         """:meth:`_run_physical` of one set (a fit's residual evaluations), stepped on its

@@ -26,8 +26,12 @@ MuJoCo's own mechanisms were weighed first (MuJoCo 4.2): its DC-motor gain and b
 Python function costs about 1.8 us a physics step on this machine (the interpreted glue:
 about 0.7 us) and ``mujoco.batch`` refuses it; one installed as a C function (a numba
 ``cfunc``) costs nothing measurable per call, but it is process-global (every model and
-every batch thread of the process runs it) and must read ``mjModel`` and ``mjData``
-through raw struct pointers whose field offsets the bindings do not expose.
+every batch thread of the process runs it) and must read ``mjData`` through raw struct
+pointers whose field offsets the bindings do not expose. :class:`StepCallback` is that C
+function, for calibrate's log simulator only (it finds the offsets by searching the
+struct for the arrays' addresses, and is installed only while a log rolls out, so that a
+``mujoco.batch`` runs a whole log without a Python step: ``docs/calibration.md`` section
+10); ``Twin`` and ``BatchTwin`` keep the glue before the step.
 """
 
 from __future__ import annotations
@@ -44,7 +48,7 @@ try:  # optional dependency: the 'fast' extra
 except ImportError:  # pragma: no cover - exercised where numba is absent
     numba = None
 
-__all__ = ["AVAILABLE", "StepGlue", "plan_of", "rows_glue", "set_air_ctrl"]
+__all__ = ["AVAILABLE", "StepCallback", "StepGlue", "plan_of", "rows_glue", "set_air_ctrl"]
 
 #: numba is installed: :class:`StepGlue` runs the compiled :func:`rows_glue` by default.
 AVAILABLE = numba is not None
@@ -202,3 +206,106 @@ def set_air_ctrl(idx: ModelIndex, qvel: np.ndarray, ctrl: np.ndarray) -> None:
         _air_numpy(qvel[None], ctrl[None], *columns)
     else:
         _air_numpy(qvel, ctrl, *columns)
+
+
+# ---------------------------------------------------------------------- the C callback
+#: Words of an ``mjData`` struct searched for its array pointers (:func:`_data_offsets`): the
+#: struct's fixed part (its solver statistics make it about 160 kB in MuJoCo 4.2).
+_DATA_WORDS = 1 << 16
+#: The callback's integer configuration (:func:`_callback`): armed flag, sizes, the
+#: pointers' offsets in ``mjData`` (words), then the plan; its floats are the clamp.
+_ARMED, _NQ, _NV, _NU, _OFF, _PLAN = 0, 1, 2, 3, 4, 7
+_CONFIG_SIZE = _PLAN + PLAN_SIZE
+
+
+def _data_offsets(data: mujoco.MjData) -> tuple[int, int, int]:
+    """Word offsets of ``qpos``, ``qvel`` and ``ctrl`` in the ``mjData`` struct behind
+    ``data`` (MuJoCo's headers are not exposed to Python: the struct is searched for the
+    arrays' addresses; a zero-size array beside one may share its address, which reads the
+    same memory). Raises ``RuntimeError`` where one is not found."""
+    import ctypes
+
+    raw = np.frombuffer(ctypes.string_at(data._address, 8 * _DATA_WORDS), dtype=np.int64)
+    out = []
+    for name in ("qpos", "qvel", "ctrl"):
+        hits = np.flatnonzero(raw == getattr(data, name).ctypes.data)
+        if not len(hits):
+            raise RuntimeError(f"mjData.{name} not found in the struct's first "
+                               f"{_DATA_WORDS} words")
+        out.append(int(hits[0]))
+    return out[0], out[1], out[2]
+
+
+@functools.cache
+def _callback() -> tuple[object, np.ndarray, np.ndarray]:
+    """numba's ``cfunc`` of :func:`rows_glue` as MuJoCo's ``mjcb_control`` (one rig: the
+    ``mjData`` it is called with) and the configuration arrays it reads (int64, float64:
+    the clamp). Compiled once per process (about a second): the arrays' addresses are
+    constants of the compiled code."""
+    from numba import carray, types
+    from numba.extending import intrinsic
+
+    config, lim = np.zeros(_CONFIG_SIZE, dtype=np.int64), np.zeros((1, 4))
+    at_config, at_plan = config.ctypes.data, config.ctypes.data + 8 * _PLAN
+    at_lim = lim.ctypes.data
+
+    @intrinsic
+    def _pointer(typingctx, value):  # noqa: ANN001, ANN202 - numba's intrinsic protocol
+        def codegen(context, builder, signature, args):  # noqa: ANN001, ANN202
+            return builder.inttoptr(args[0], context.get_value_type(types.voidptr))
+        return types.voidptr(types.int64), codegen
+
+    glue = _rows_compiled
+
+    def control(model, data):  # noqa: ANN001, ANN202, ARG001 - MuJoCo's callback signature
+        cfg = carray(_pointer(at_config), (_PLAN,), np.int64)
+        if cfg[_ARMED] == 0:
+            return
+        words = carray(data, (_DATA_WORDS,), np.int64)
+        qpos = carray(_pointer(words[cfg[_OFF]]), (1, cfg[_NQ]), np.float64)
+        qvel = carray(_pointer(words[cfg[_OFF + 1]]), (1, cfg[_NV]), np.float64)
+        ctrl = carray(_pointer(words[cfg[_OFF + 2]]), (1, cfg[_NU]), np.float64)
+        glue(qpos, qvel, ctrl, carray(_pointer(at_lim), (1, 4), np.float64),
+             carray(_pointer(at_plan), (PLAN_SIZE,), np.int64))
+
+    compiled = numba.cfunc(types.void(types.voidptr, types.voidptr), nopython=True)(control)
+    return compiled, config, lim
+
+
+class StepCallback:
+    """:func:`rows_glue` inside MuJoCo's physics step, for one structure's rigs: while
+    entered (``with``), numba's compiled glue is ``mjcb_control``, so that every ``mj_step``
+    of the process writes the motor and air ctrls from the state at its start, as the glue
+    before the step does (the callback runs after the velocity stage, before the
+    actuators read ``ctrl``: the same state, the same IEEE operations, the same floats).
+    A ``mujoco.batch`` can then roll a log out in one call, without a Python step.
+
+    The callback is the process's (MuJoCo has one): entering refuses if one is installed,
+    and while entered no other model may be stepped in the process (it would get this
+    glue). ``data``: an ``MjData`` of the model (the struct offsets of its arrays)."""
+
+    def __init__(self, idx: ModelIndex, vmax: np.ndarray, data: mujoco.MjData) -> None:
+        if not AVAILABLE:
+            raise ImportError("the step callback needs numba: pip install heli2dof[fast]")
+        hi = np.asarray(vmax, dtype=float).reshape(2)
+        self.lim = np.array([-hi[0], hi[0], -hi[1], hi[1]])
+        self.plan = plan_of(idx)
+        self.sizes = (data.qpos.size, data.qvel.size, data.ctrl.size)
+        self.offsets = _data_offsets(data)
+
+    def __enter__(self) -> StepCallback:
+        if mujoco.get_mjcb_control() is not None:
+            raise RuntimeError("another mjcb_control is installed")
+        compiled, config, lim = _callback()
+        config[_NQ:_OFF] = self.sizes
+        config[_OFF:_PLAN] = self.offsets
+        config[_PLAN:] = self.plan
+        lim[0] = self.lim
+        config[_ARMED] = 1
+        mujoco.set_mjcb_control(compiled.ctypes)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        _, config, _ = _callback()
+        config[_ARMED] = 0
+        mujoco.set_mjcb_control(None)
