@@ -139,3 +139,27 @@ def test_a_stop_signal_during_an_import_is_a_stop_not_an_internal_error(signum, 
     name = signal.Signals(signum).name
     assert code == 128 + signum, err
     assert err == f"heli2dof presets: stopped ({name})\n"
+
+
+def test_a_short_run_onto_a_nearly_full_disk_is_refused_before_it_starts(tmp_path, capsys,
+                                                                         monkeypatch) -> None:
+    """The room check counted 1100 B a step and nothing for the static rig, blueprint and
+    metadata (about 370 kB): a 0.2 s run onto a disk with 300 KiB free passed it, filled
+    the disk and left an unfinished recording and an empty summary."""
+    import collections
+    import shutil
+
+    usage = collections.namedtuple("usage", "total used free")
+    with monkeypatch.context() as m:
+        m.setattr(shutil, "disk_usage", lambda path: usage(1 << 30, 1 << 30, 300 << 10))
+        rrd = tmp_path / "run.rrd"
+        line = _error(["simulate", "--duration", "0.2", "--rrd", str(rrd), "--quiet"], capsys)
+    assert "does not fit: disk: needs" in line and "300 KiB free" in line, line
+    assert not rrd.exists()
+
+    from twin.cli.simulate import RRD_BYTES_PER_STEP, RRD_FIXED_BYTES
+
+    one = tmp_path / "one step.rrd"     # the constants hold the real size of a recording
+    assert main(["simulate", "--duration", "0.001", "--params", "quanser-aero", "--rrd",
+                 str(one), "--quiet"]) == 0
+    assert one.stat().st_size <= RRD_FIXED_BYTES + RRD_BYTES_PER_STEP

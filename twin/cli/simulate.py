@@ -319,9 +319,16 @@ def _check_arguments(args: argparse.Namespace) -> None:
 #: Disk a recording takes per control step, bytes: 0.85-0.97 kB measured on 5 s runs of
 #: each built-in law (rerun 0.41, the default signals and 3D rig), rounded up.
 RRD_BYTES_PER_STEP = 1100
+#: Disk a recording takes before its first step, bytes: the static rig (meshes), blueprint
+#: and metadata, 371-372 kB measured on one-step runs of paper, quanser-heli and
+#: quanser-aero (rerun 0.41), rounded up. A short run onto a nearly full disk passed the
+#: check without it and filled the disk.
+RRD_FIXED_BYTES = 512 * 1024
 
 
 def _gib(n: float) -> str:
+    if n < 2**20:
+        return f"{n / 2**10:,.0f} KiB"
     return f"{n / 2**30:,.1f} GiB" if n >= 2**30 else f"{n / 2**20:,.0f} MiB"
 
 
@@ -339,7 +346,7 @@ def _check_room(duration: float, period: float, rrd_path: Path | None,
     need = {"memory": run_log_bytes(steps, keep=keep_log)}
     have = {"memory": available_memory()}
     if rrd_path is not None:
-        need["disk"] = steps * RRD_BYTES_PER_STEP
+        need["disk"] = RRD_FIXED_BYTES + steps * RRD_BYTES_PER_STEP
         have["disk"] = shutil.disk_usage(rrd_path.parent).free
     short = [k for k in need if have[k] is not None and need[k] > have[k]]
     if short:
@@ -350,7 +357,8 @@ def _check_room(duration: float, period: float, rrd_path: Path | None,
                            f"{1 / period:g} Hz) does not fit: {what} ("
                            + (f"a run log holds {run_log_bytes(1)} B and " if keep_log else
                               f"the streamed run log holds {_gib(run_log_bytes(1, False))}, ")
-                           + f"a recording about {RRD_BYTES_PER_STEP} B a step)")
+                           + f"a recording {RRD_FIXED_BYTES // 1024} KiB and about "
+                             f"{RRD_BYTES_PER_STEP} B a step)")
 
 
 def run_simulate(args: argparse.Namespace) -> int:
