@@ -5,10 +5,11 @@ A lockstep step's wall time is mostly the CPU of both sides (docs/mavlink.md, Lo
 speed); a call is the unit of that CPU that a change adds or removes. The served twin and
 the host run in one thread over real loopback sockets: the rig's turn (poll, the command,
 the twin's step, the answer) runs inside the host's send, as ``tools/mavlink_check.py
-parts`` does. ``sys.setprofile`` counts each side's ``call`` and ``c_call`` events; the
-median step over 120 steps after 100 (the 1 Hz HEARTBEAT and the peer expiry fall on a
-few steps only). The budgets are this tree's counts: a change that adds a call to the
-per-step path fails here and must say why in docs/mavlink.md.
+parts`` does, the host's wait spinning (``LOCKSTEP_SPIN_POLICY = "always"``: the count
+does not depend on the load). ``sys.setprofile`` counts each side's ``call`` and
+``c_call`` events; the median step over 120 steps after 100 (the 1 Hz HEARTBEAT and the
+peer expiry fall on a few steps only). The budgets are this tree's counts: a change that
+adds a call to the per-step path fails here and must say why in docs/mavlink.md.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ import numpy as np
 import pytest
 
 from twin.hal.mavlink import RigServer
+from twin.hal.mavlink import profile as mav_profile
 from twin.hal.mavlink.host import MavlinkRig
 from twin.hal.mavlink.link import MavConnection
 from twin.plant.params import load_params
@@ -28,16 +30,19 @@ from twin.plant.params import load_params
 #: per step: (Python calls, C calls) of each side, the one-frame sample (the served twin's
 #: default for a lockstep host) and the three-message sample (``slim=False``)
 BUDGET = {
-    "slim": {"host": (27, 47), "rig": (31, 53)},
-    "full": {"host": (39, 64), "rig": (35, 83)},
+    "slim": {"host": (27, 50), "rig": (31, 53)},
+    "full": {"host": (39, 67), "rig": (35, 83)},
 }
-#: the same steps on 2026-12-21's main (3a0644e), for the record: host (36, 65), rig
-#: (42, 57) with the one-frame sample; host (48, 82), rig (45, 87) with the three
+#: the same steps on 2026-12-21's main (3a0644e), for the record: host (36, 68), rig
+#: (42, 57) with the one-frame sample; host (48, 85), rig (45, 87) with the three
 
 
 def _step_counts(monkeypatch: pytest.MonkeyPatch, slim: bool, steps: int = 120,
                  skip: int = 100) -> dict[str, tuple[float, float]]:
     """The median (Python, C) calls of one lockstep step (write, then read) per side."""
+    # the host's wait spins whatever the machine's load (the adaptive policy pauses the
+    # spin while the CPU is contended, and its wait then takes another path)
+    monkeypatch.setattr(mav_profile, "LOCKSTEP_SPIN_POLICY", "always")
     p = load_params("paper")
     srv = RigServer("udpin:127.0.0.1:0", "paper", lockstep=True)
     host = MavlinkRig(f"udpout:127.0.0.1:{srv.address[1]}", p, slim=slim)
