@@ -115,6 +115,35 @@ def test_the_runnable_task_count_is_read_where_the_os_tells() -> None:
     assert usable_cores() >= 1
 
 
+def test_the_adaptive_wait_reads_the_count_from_a_kept_descriptor() -> None:
+    """The contention count of the adaptive wait reads /proc/loadavg again from its start
+    on one kept descriptor (one system call, not open/read/close every 16 or 64 spinning
+    polls); closed with the connection."""
+    import os
+
+    from twin.hal.mavlink.link import runnable_tasks
+
+    if runnable_tasks() is None:
+        pytest.skip("no /proc/loadavg on this OS")
+    conn = MavConnection("udpin:127.0.0.1:0", system_id=1, component_id=1,
+                         spin_policy="adaptive")
+    fd = conn._loadavg_fd
+    try:
+        assert fd is not None
+        assert [runnable_tasks(fd) >= 1 for _ in range(3)] == [True] * 3   # rereads
+    finally:
+        conn.close()
+    assert conn._loadavg_fd is None
+    with pytest.raises(OSError):
+        os.fstat(fd)   # closed
+    never = MavConnection("udpin:127.0.0.1:0", system_id=1, component_id=1,
+                          spin_policy="never")
+    try:
+        assert never._loadavg_fd is None   # no count, no descriptor
+    finally:
+        never.close()
+
+
 def _spin_states(conn: MavConnection, polls: int) -> list[bool]:
     """``conn.spinning`` after each of ``polls`` spinning polls, each of which hits (a
     heartbeat from a stranger's socket sent before it, within that source's burst of
@@ -157,7 +186,7 @@ def test_the_adaptive_spin_stops_while_more_tasks_are_runnable_than_cores(
     from twin.hal.mavlink import link
 
     cores = link.usable_cores()
-    monkeypatch.setattr(link, "runnable_tasks", lambda: runnable(cores))
+    monkeypatch.setattr(link, "runnable_tasks", lambda fd=None: runnable(cores))
     conn = MavConnection("udpin:127.0.0.1:0", system_id=1, component_id=1,
                          spin_policy=policy)
     try:
@@ -179,7 +208,7 @@ def test_one_count_over_the_cores_does_not_pause_the_spin(monkeypatch) -> None:
 
     cores = link.usable_cores()
     counts = iter([cores] + [cores + 1] + [cores] * 1000)   # (the first: at the open)
-    monkeypatch.setattr(link, "runnable_tasks", lambda: next(counts))
+    monkeypatch.setattr(link, "runnable_tasks", lambda fd=None: next(counts))
     conn = MavConnection("udpin:127.0.0.1:0", system_id=1, component_id=1,
                          spin_policy="adaptive")
     try:
@@ -201,7 +230,7 @@ def test_preemptions_pause_the_spin_only_where_the_os_counts_no_runnable_tasks(
     from twin.hal.mavlink import link
 
     cores = link.usable_cores()
-    monkeypatch.setattr(link, "runnable_tasks", lambda: cores if counted else None)
+    monkeypatch.setattr(link, "runnable_tasks", lambda fd=None: cores if counted else None)
     monkeypatch.setattr(link, "_rusage", _Preempted(link.SPIN_PREEMPTIONS))
     conn = MavConnection("udpin:127.0.0.1:0", system_id=1, component_id=1,
                          spin_policy="adaptive")
@@ -221,7 +250,7 @@ def test_a_pause_for_load_ends_only_if_a_core_is_free_by_then(monkeypatch) -> No
     monkeypatch.setattr(link, "SPIN_CONTENDED_CALLS", 32)
     cores = link.usable_cores()
     load = [cores + 1]
-    monkeypatch.setattr(link, "runnable_tasks", lambda: load[0])
+    monkeypatch.setattr(link, "runnable_tasks", lambda fd=None: load[0])
     conn = MavConnection("udpin:127.0.0.1:0", system_id=1, component_id=1,
                          spin_policy="adaptive")
     try:

@@ -109,14 +109,28 @@ _HAS_POLL = hasattr(select, "poll")
 _LOADAVG = "/proc/loadavg"
 
 
-def runnable_tasks() -> int | None:
+def runnable_tasks(fd: int | None = None) -> int | None:
     """The machine's runnable tasks now, the reader included (Linux: the numerator of
     ``/proc/loadavg``'s fourth field, the kernel's instantaneous count); None where the
-    OS does not tell."""
+    OS does not tell. ``fd``: ``/proc/loadavg`` kept open (:func:`open_loadavg`), read
+    again from its start in one system call (2.5 us here, against 15 us to open, read and
+    close it)."""
     try:
-        with open(_LOADAVG, "rb") as f:
-            return int(f.read().split()[3].split(b"/")[0])
+        if fd is None:
+            with open(_LOADAVG, "rb") as f:
+                text = f.read()
+        else:
+            text = os.pread(fd, 128, 0)
+        return int(text.split()[3].split(b"/")[0])
     except (OSError, ValueError, IndexError):
+        return None
+
+
+def open_loadavg() -> int | None:
+    """``/proc/loadavg`` opened for :func:`runnable_tasks` (None where there is none)."""
+    try:
+        return os.open(_LOADAVG, os.O_RDONLY | getattr(os, "O_CLOEXEC", 0))
+    except (OSError, AttributeError):
         return None
 
 
@@ -216,7 +230,9 @@ class MavConnection:
         self._spins = policy != "never"
         self._judge_contention = policy == "adaptive"
         self._cores = usable_cores()
-        self._counts_runnable = runnable_tasks() is not None
+        #: /proc/loadavg kept open for the contention counts (adaptive policy only)
+        self._loadavg_fd = open_loadavg() if self._judge_contention else None
+        self._counts_runnable = runnable_tasks(self._loadavg_fd) is not None
         self._load_suspect = False   # the last count was over the cores: count again
         self.uri = uri
         self.spec = parse_uri(uri)
@@ -450,7 +466,7 @@ class MavConnection:
         if self._counts_runnable:
             ending = calls == self._spin_off_until
             if self._load_suspect or ending or calls % SPIN_LOAD_EVERY == 1:
-                runnable = runnable_tasks()
+                runnable = runnable_tasks(self._loadavg_fd)
                 over = runnable is not None and runnable > self._cores
                 # a pause starts on two counts in a row (a thread of either side, runnable
                 # for microseconds, is not a load) and goes on as it ends on one
@@ -597,4 +613,7 @@ class MavConnection:
         try:
             self.save_signing(force=True)
         finally:
+            fd, self._loadavg_fd = self._loadavg_fd, None
+            if fd is not None:
+                os.close(fd)
             self.transport.close()
