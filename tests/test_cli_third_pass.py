@@ -163,3 +163,53 @@ def test_a_short_run_onto_a_nearly_full_disk_is_refused_before_it_starts(tmp_pat
     assert main(["simulate", "--duration", "0.001", "--params", "quanser-aero", "--rrd",
                  str(one), "--quiet"]) == 0
     assert one.stat().st_size <= RRD_FIXED_BYTES + RRD_BYTES_PER_STEP
+
+
+def _under_a_file_size_limit(args: list[str], limit: int, cwd: Path):
+    """``heli2dof ARGS`` in its own process, whose files may not grow past ``limit`` bytes
+    (RLIMIT_FSIZE: a write beyond it fails as on a full disk; CPython ignores SIGXFSZ)."""
+    import resource
+    import shutil
+    import subprocess
+    import sys
+
+    exe = shutil.which("heli2dof") or str(Path(sys.executable).with_name("heli2dof"))
+    return subprocess.run(
+        [exe, *args], cwd=cwd, capture_output=True, text=True, timeout=300,
+        preexec_fn=lambda: resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit)))
+
+
+@pytest.mark.skipif(not hasattr(__import__("os"), "fork"), reason="POSIX rlimits")
+def test_a_summary_that_cannot_be_written_keeps_the_last_one_and_names_the_option(tmp_path):
+    """A full disk at the end of a run truncated the earlier summary.json (to the bytes
+    that fitted) and printed "error: File too large", naming no file."""
+    summary = tmp_path / "run summary.json"
+    assert main(["simulate", "--duration", "0.01", "--no-rrd", "--quiet", "--summary",
+                 str(summary)]) == 0
+    was = summary.read_bytes()
+    assert len(was) > 1000
+    done = _under_a_file_size_limit(["simulate", "--duration", "0.02", "--no-rrd", "--quiet",
+                                     "--summary", summary.name], 1000, tmp_path)
+    lines = [ln for ln in done.stderr.splitlines() if ln.strip()]
+    assert done.returncode == 2, done.stderr
+    assert len(lines) == 1 and lines[0].startswith(
+        f"heli2dof simulate: error: --summary {summary.name}: cannot write it: "), lines
+    assert "earlier file there is left as it was" in lines[0]
+    assert summary.read_bytes() == was
+    assert sorted(p.name for p in tmp_path.iterdir()) == [summary.name]   # no temporary
+    assert "RMS error" in done.stdout       # the summary was printed all the same
+
+
+def test_a_summary_follows_a_symlink_and_writes_a_device_in_place(tmp_path) -> None:
+    """The rename is for regular files: a symlink's target is replaced (the link stays)
+    and a device such as /dev/null is written, never replaced."""
+    target = tmp_path / "real.json"
+    target.write_text("{}\n")
+    link = tmp_path / "link.json"
+    link.symlink_to(target)
+    assert main(["simulate", "--duration", "0.01", "--no-rrd", "--quiet", "--summary",
+                 str(link)]) == 0
+    assert link.is_symlink() and target.read_text().startswith('{\n  "controller"')
+    assert main(["simulate", "--duration", "0.01", "--no-rrd", "--quiet", "--summary",
+                 "/dev/null"]) == 0
+    assert Path("/dev/null").is_char_device()

@@ -14,6 +14,7 @@ One convention for the whole CLI:
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import os
 import re
@@ -24,7 +25,8 @@ from pathlib import Path
 from typing import NoReturn
 
 __all__ = ["USAGE_ERROR", "CommandError", "Parser", "HelpFormatter", "plain", "non_negative_int",
-           "positive_number", "finite_float", "check_writable", "controller_spec",
+           "positive_number", "finite_float", "check_writable", "write_output",
+           "controller_spec",
            "batched_controller_spec", "CONTROLLER_METAVAR", "controller_help"]
 
 #: What ``--controller`` takes: a built-in name, an installed plugin or an import path.
@@ -247,6 +249,47 @@ def check_writable(path: Path, what: str, *, kind: str | None = None) -> Path:
         why = (f"{blocker} is a file, not a folder" if blocker is not None
                else exc.strerror or str(exc))
         raise CommandError(f"{what} {path}: cannot write there: {why}") from None
+    return path
+
+
+def write_output(path: Path, text: str, what: str) -> Path:
+    """Write ``text`` to the file ``path`` whole or not at all, and return ``path``.
+
+    A regular file (or a new one) is written into a temporary file beside it, then renamed
+    over it: a write that fails (a full disk, a file size limit) leaves the earlier file as
+    it was, not truncated. A symlink is followed; a device or pipe (``/dev/stdout``) is
+    written directly.
+
+    Raises
+    ------
+    CommandError
+        Naming ``what`` (the option), the path and why, if it cannot be written.
+    """
+    path = Path(path)
+    target = path.resolve()
+    try:
+        if target.exists() and not target.is_file():    # /dev/stdout, a named pipe
+            target.write_text(text)
+            return path
+        mode = target.stat().st_mode & 0o7777 if target.exists() else None
+        fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.",
+                                   suffix=".part")
+    except OSError as exc:
+        raise CommandError(f"{what} {path}: cannot write it: {exc.strerror or exc}") from None
+    try:
+        with os.fdopen(fd, "w") as fh:
+            fh.write(text)
+        if mode is None:
+            umask = os.umask(0)
+            os.umask(umask)
+            mode = 0o666 & ~umask
+        os.chmod(tmp, mode)
+        os.replace(tmp, target)
+    except OSError as exc:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise CommandError(f"{what} {path}: cannot write it: {exc.strerror or exc} (an "
+                           "earlier file there is left as it was)") from None
     return path
 
 

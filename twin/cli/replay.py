@@ -39,6 +39,7 @@ from twin.cli.parsing import (
     check_writable,
     controller_spec,
     plain,
+    write_output,
 )
 from twin.display import NO_DISPLAY, has_display
 from twin.plant.params import ParameterError, load_params
@@ -242,7 +243,7 @@ def _act(args: argparse.Namespace, recording: Any) -> int:
         print(f"  {'RMS |u_new - u_rec| [V]':<26} {_fmt(body['rms_command_difference_v'])}")
         print(f"  {'max |u_new - u_rec| [V]':<26} {_fmt(body['max_command_difference_v'])}")
     if args.summary is not None:
-        args.summary.write_text(json.dumps(summary, indent=2) + "\n")
+        write_output(args.summary, json.dumps(summary, indent=2) + "\n", "--summary")
         print(f"summary written to {args.summary}")
     if acted and not (args.spawn or args.web):
         return 0

@@ -47,6 +47,7 @@ from twin.cli.parsing import (
     plain,
     positive_number,
     viewer_address,
+    write_output,
 )
 from twin.cli.stop_signals import exit_status, signal_name
 from twin.hal import open_rig
@@ -407,7 +408,7 @@ def run_simulate(args: argparse.Namespace) -> int:
     summary = _summary(args, result, controller, rig)
     print_summary(summary, rrd_path)
     if args.summary is not None:
-        args.summary.write_text(json.dumps(summary, indent=2) + "\n")
+        write_output(args.summary, json.dumps(summary, indent=2) + "\n", "--summary")
         print(f"summary written to {args.summary}")
     status = exit_status(result.error) if result.stop_reason == "interrupted" else None
     if status is not None:

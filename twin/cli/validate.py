@@ -36,6 +36,7 @@ from twin.cli.parsing import (
     controller_spec,
     non_negative_int,
     plain,
+    write_output,
 )
 from twin.text import counted
 
@@ -119,7 +120,8 @@ def run_validate(args: argparse.Namespace) -> int:
     if args.summary is not None:
         from controllers.base import json_ready
 
-        args.summary.write_text(json.dumps(json_ready(summary), indent=2) + "\n")
+        write_output(args.summary, json.dumps(json_ready(summary), indent=2) + "\n",
+                     "--summary")
         print(f"summary written to {args.summary}")
     return 1 if result.stopped_early else 0
 
