@@ -12,10 +12,13 @@ Each physics substep does what :meth:`Twin.step <twin.plant.twin.Twin.step>` doe
 rig, on whole columns: the thrust motors' ``ctrl`` is the follower position (drive + slack,
 clamped to the rig's voltage limits), the gear servos' ``ctrl`` is ``u_d`` and, in the
 physical structure, :class:`~twin.plant.glue.StepGlue` sets the air terms; then
-one ``Batch.step``. The encoders' reports come from :mod:`twin.plant.sensor`, as the single
-twin's do. ``mujoco.batch`` is bit-identical to a loop of single ``MjData`` at any thread
-count, so each rig's trajectory and reports equal a single :class:`~twin.plant.twin.Twin`
-run of its parameters bit for bit (``tests/test_batch_twin.py``).
+one ``Batch.step``. Where numba is installed, an ideal batch with gear slack does a whole
+period's inputs and its end (``tau``, the state, the failure test) in one compiled pass each
+(:mod:`twin.plant._batch_kernel`, the same floats as the numpy columns). The encoders'
+reports come from :mod:`twin.plant.sensor`, as the single twin's do. ``mujoco.batch`` is
+bit-identical to a loop of single ``MjData`` at any thread count, so each rig's trajectory
+and reports equal a single :class:`~twin.plant.twin.Twin` run of its parameters bit for bit
+(``tests/test_batch_twin.py``).
 
 A rig whose physics fails (a MuJoCo warning or error, a non-finite state) is named in a
 :class:`BatchUnstable` error; the other rigs have advanced normally, so a caller can drop the
@@ -45,8 +48,9 @@ from mujoco import batch as mjbatch
 
 from controllers.base import Reference
 from twin.errors import NonFiniteCommand, SimulationUnstable, TimingError
+from twin.plant import _batch_kernel
 from twin.plant.equations import rate_filter_gain
-from twin.plant.glue import StepGlue, set_air_ctrl
+from twin.plant.glue import StepGlue, plan_of, set_air_ctrl
 from twin.plant.model_builder import ModelIndex, build_model
 from twin.plant.params import HeliParams, resolve_params
 from twin.plant.sensor import first_report, next_report
@@ -234,6 +238,7 @@ class BatchTwin:
         #: the physical structure's glue before each physics step (twin.plant.glue, as in
         #: Twin.step): the follower clamped into the motors, the air ctrls; None when ideal
         self._glue = None if idx.spin is None else StepGlue(idx, vmax)
+        self._ends = _compiled_ends(idx, vmax)
         # the sensor model's constants (twin.plant.sensor): (N, 2) resolution, 0 = exact;
         # (N, 1) rate filter gain
         self._res = np.array([p.encoder_resolution for p in rigs])
@@ -354,13 +359,21 @@ class BatchTwin:
         if held is not None:     # latched rigs stay where their failure left them
             want = np.arange(self.n_rigs, dtype=np.int32) if sel is None else sel
             sel = want[~np.isin(want, held)]
+        whole = False
         if sel is None:
-            self._advance_all(u)
+            whole = self._advance_all(u)
         elif sel.size:
             self._advance_some(u, sel)
         self.steps += 1
-        self._failures(sel)
-        x = self.state
+        if whole:       # the compiled end: tau, the state and the failure test in one pass
+            x = np.empty((self.n_rigs, 4))
+            if not _batch_kernel.period_end(self._qpos, self._qvel, self._ctrl,
+                                            *self._ends[3:], self._batch.warning,
+                                            self._warnings, self._tau, x):
+                self._failures(None)
+        else:
+            self._failures(sel)
+            x = self.state
         if self._quantised:
             rows = slice(None) if sel is None else sel
             last = self._measured[rows]
@@ -390,8 +403,11 @@ class BatchTwin:
             self._latched.setdefault(int(r), why)
         self._held = np.array(sorted(self._latched), dtype=np.int32)
 
-    def _advance_all(self, u: np.ndarray) -> None:
-        """One control period for every rig, on whole columns (no fancy indexing)."""
+    def _advance_all(self, u: np.ndarray) -> bool:
+        """One control period for every rig, on whole columns (no fancy indexing); True if
+        every rig stepped it on the compiled path, ``tau`` left to its end."""
+        if self._ends is not None:
+            return self._advance_all_compiled(u)
         tmp = self._scratch
         if self._servo_cols is not None:
             self._servo_cols[0][:] = u[:, 0]
@@ -421,6 +437,28 @@ class BatchTwin:
                 return
         for ch in (0, 1):      # tau: what the motors applied in the last substep
             self._tau[:, ch] = self._motor_cols[ch]
+        return False
+
+    def _advance_all_compiled(self, u: np.ndarray) -> bool:
+        """:meth:`_advance_all` with each substep's inputs in one compiled pass
+        (:func:`~twin.plant._batch_kernel.period_start`: the servos and every motor's
+        clamped follower, then the followers alone); False if MuJoCo rejected rigs (then
+        ``tau`` is written here)."""
+        servo, lim, plan = self._ends[:3]
+        for k in range(self.n_substeps):
+            if k == 0:
+                _batch_kernel.period_start(u, servo, self._qpos, self._qvel, self._ctrl, lim,
+                                           plan)
+            else:
+                _batch_kernel.follow(self._qpos, self._qvel, self._ctrl, lim, plan)
+            live = self._step_batch(None)
+            if live is not None:    # as in _advance_all
+                for ch in (0, 1):
+                    self._tau[live, ch] = self._motor_cols[ch][live]
+                if k + 1 < self.n_substeps:
+                    self._advance_some(u, live, self.n_substeps - k - 1)
+                return False
+        return True
 
     def _advance_some(self, u: np.ndarray, sel: np.ndarray, substeps: int | None = None
                       ) -> None:
@@ -534,6 +572,22 @@ class BatchTwin:
     def times(self) -> np.ndarray:
         """Simulation time of every rig (N,), s (a new array)."""
         return self._time.copy()
+
+
+def _compiled_ends(idx: ModelIndex, vmax: np.ndarray) -> tuple[np.ndarray, ...] | None:
+    """The arguments of :mod:`twin.plant._batch_kernel`'s ends for a batch of ``idx`` and
+    the rigs' voltage limits ``vmax`` (N, 2), V: (servo columns, the glue's ``lim`` and
+    ``plan``, motor columns, state columns in ``qpos`` and ``qvel``). None where they do
+    not apply (numba absent, no gear slack, the physical structure's glue): the numpy
+    path."""
+    if not _batch_kernel.AVAILABLE or idx.spin is not None or idx.drive is None \
+            or idx.servo is None:
+        return None
+    lim = np.ascontiguousarray(np.stack((-vmax[:, 0], vmax[:, 0], -vmax[:, 1], vmax[:, 1]),
+                                        axis=1))
+    cols = (idx.servo, idx.motor, idx.qpos, idx.dof)
+    servo, motor, xq, xd = (np.array([int(c) for c in c_], dtype=np.int64) for c_ in cols)
+    return servo, lim, np.array(plan_of(idx), dtype=np.int64), motor, xq, xd
 
 
 @dataclass

@@ -35,6 +35,7 @@ from typing import Any
 
 import numpy as np
 
+from twin.run import _metrics_kernel
 from twin.text import counted
 
 __all__ = ["RunMetrics", "run_outcome", "COMPLETED", "REAL_TIME_MISSED_FRACTION",
@@ -162,6 +163,11 @@ class RunMetrics:
                   sent: np.ndarray) -> None:
         """:meth:`add` of one step of every rig (a sweep's step), the same figures bit for
         bit on whole (R, 2) arrays, in place (no reduction over a length-1 step axis)."""
+        if _metrics_kernel.AVAILABLE and _metrics_kernel.add_step(
+                err, u_d, tau, sent, self.k_a, self.steps, self.breaches, self._sumsq,
+                self._max_err, self._max_u, self._saturated, self._tv, self._prev_tau,
+                self._has_tau, self._max_tau):
+            return   # the compiled form of what follows (every rig's tau known and finite)
         abs_err = np.abs(err)
         self.steps += 1
         over = abs_err >= self.k_a
