@@ -213,3 +213,34 @@ def test_a_summary_follows_a_symlink_and_writes_a_device_in_place(tmp_path) -> N
     assert main(["simulate", "--duration", "0.01", "--no-rrd", "--quiet", "--summary",
                  "/dev/null"]) == 0
     assert Path("/dev/null").is_char_device()
+
+
+@pytest.mark.parametrize("suffix", [".csv", ".parquet"])
+def test_ctrl_c_during_an_export_keeps_the_earlier_export(files, tmp_path, monkeypatch,
+                                                          suffix) -> None:
+    """An interrupted ``replay --export`` removed its half-written file, and with it the
+    complete export an earlier command had written there. The export is now written beside
+    and renamed when whole. (The interrupt is a real SIGINT, raised once the streamed
+    windows have been written, before the file is closed.)"""
+    import signal
+
+    from twin.recording import replay as replay_mod
+
+    out = tmp_path / f"the export{suffix}"
+    assert main(["replay", str(files["rrd"]), "--export", str(out)]) == 0
+    was = out.read_bytes()
+    with replay_mod.stream_recording(files["rrd"]) as stream:
+        windows = stream.windows
+
+        def interrupted(rows=None):
+            yield from windows(rows)
+            signal.raise_signal(signal.SIGINT)
+
+        monkeypatch.setattr(stream, "windows", interrupted)
+        with pytest.raises(KeyboardInterrupt):
+            replay_mod.export_recording(stream, out)
+    assert out.read_bytes() == was
+    assert sorted(p.name for p in tmp_path.iterdir()) == [out.name]
+    with replay_mod.stream_recording(files["rrd"]) as stream:     # and it writes whole again
+        replay_mod.export_recording(stream, out)
+    assert out.read_bytes() == was

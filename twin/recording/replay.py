@@ -815,8 +815,9 @@ def export_recording(recording: Recording | RecordingStream, out: str | Path) ->
     Floats are written with enough digits to round-trip float64 exactly. A recording
     opened with :func:`stream_recording` is written :data:`EXPORT_ROWS` steps at a time
     (Parquet: one row group of 1 Mi rows at a time, as ``pyarrow.parquet.write_table``
-    groups them), the same bytes as from the whole table; a file left half-written by an
-    error is removed.
+    groups them), the same bytes as from the whole table. The file is written as a
+    temporary one beside ``out`` (``.STEM.part.SUFFIX``) and renamed to ``out`` when whole: an
+    error or Ctrl-C removes the temporary file and leaves an earlier ``out`` as it was.
 
     Raises
     ------
@@ -828,15 +829,18 @@ def export_recording(recording: Recording | RecordingStream, out: str | Path) ->
     if suffix not in (".csv", ".parquet"):
         raise ValueError(f"export format must be .csv or .parquet, got {out.name!r}")
     out.parent.mkdir(parents=True, exist_ok=True)
+    target = out.resolve()          # a symlink's target is replaced, not the link
+    part = target.with_name(f".{target.stem}.part{target.suffix}")   # its format's suffix
     try:
         if isinstance(recording, Recording):
-            _write_table(export_table(recording), out)
+            _write_table(export_table(recording), part)
         elif suffix == ".parquet":
-            _stream_parquet(recording, out)
+            _stream_parquet(recording, part)
         else:
-            _stream_csv(recording, out)
+            _stream_csv(recording, part)
+        os.replace(part, target)
     except BaseException:   # Ctrl-C included: no half-written export is left behind
-        out.unlink(missing_ok=True)
+        part.unlink(missing_ok=True)
         raise
     return out
 
