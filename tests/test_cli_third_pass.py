@@ -244,3 +244,27 @@ def test_ctrl_c_during_an_export_keeps_the_earlier_export(files, tmp_path, monke
     with replay_mod.stream_recording(files["rrd"]) as stream:     # and it writes whole again
         replay_mod.export_recording(stream, out)
     assert out.read_bytes() == was
+
+
+@pytest.mark.skipif(not hasattr(__import__("os"), "fork"), reason="POSIX rlimits")
+def test_a_recording_cut_short_by_a_full_disk_is_an_error_not_a_success(tmp_path) -> None:
+    """rerun's file sink logs a failed write (a full disk, a file size limit) and raises
+    nothing: the run said "recording: RUN.rrd, view it" and exited 0 over a file without
+    its footer. Now: the summary is printed, the error line names --rrd and the repair."""
+    done = _under_a_file_size_limit(["simulate", "--duration", "0.3", "--rrd", "cut.rrd",
+                                     "--quiet"], 400_000, tmp_path)
+    cut = tmp_path / "cut.rrd"
+    lines = [ln for ln in done.stderr.splitlines() if ln.strip()]
+    assert done.returncode == 2, done.stderr
+    assert lines[-1].startswith("heli2dof simulate: error: --rrd cut.rrd: the recording is "
+                                "unfinished: its writer failed after 391 KiB"), lines
+    assert "heli2dof replay cut.rrd --repair" in lines[-1]
+    assert "Traceback" not in done.stderr and "view it" not in done.stdout
+    assert "RMS error" in done.stdout
+    from twin.recording.replay import has_footer, load_recording
+
+    assert not has_footer(cut) and cut.stat().st_size == 400_000
+    assert load_recording(cut).unfinished    # what was written can still be read
+    whole = tmp_path / "whole.rrd"
+    assert main(["simulate", "--duration", "0.01", "--rrd", str(whole), "--quiet"]) == 0
+    assert has_footer(whole)

@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import shutil
 import sys
 import time
 from pathlib import Path
@@ -339,8 +340,6 @@ def _check_room(duration: float, period: float, rrd_path: Path | None,
     recording would not fit on its disk, with what it needs and what there is. A tracking
     run streams its log (``keep_log`` False: a few chunks, whatever the duration), so only
     its recording grows with the duration: on disk."""
-    import shutil
-
     from twin.run.runlog import available_memory, run_log_bytes
 
     steps = int(round(duration / period))
@@ -406,10 +405,13 @@ def run_simulate(args: argparse.Namespace) -> int:
                            + (f"; recording with the stop record: {rrd_path})"
                               if rrd_path is not None else ")"))
     summary = _summary(args, result, controller, rig)
-    print_summary(summary, rrd_path)
+    cut = _recording_cut_short(args, rrd_path)
+    print_summary(summary, None if cut else rrd_path)
     if args.summary is not None:
         write_output(args.summary, json.dumps(summary, indent=2) + "\n", "--summary")
         print(f"summary written to {args.summary}")
+    if cut:
+        raise CommandError(cut)
     status = exit_status(result.error) if result.stop_reason == "interrupted" else None
     if status is not None:
         return status
@@ -446,6 +448,23 @@ def _sink(args: argparse.Namespace, plant: HeliParams, rig: Any,
                             model_params=plant, flush_interval_s=args.flush_interval,
                             footer=args.duration <= FOOTER_MAX_S)   # bounded memory
     return _LinkQualitySink(sink, rig)
+
+
+def _recording_cut_short(args: argparse.Namespace, rrd_path: Path | None) -> str | None:
+    """Why the recording the run wrote is unfinished, or None: a file planned with a footer
+    (``FOOTER_MAX_S``) whose writer could not end it (rerun logs the failure, a full disk or
+    a file size limit, and raises nothing)."""
+    from twin.recording.recorder import FOOTER_MAX_S
+    from twin.recording.replay import has_footer
+
+    if rrd_path is None or args.duration > FOOTER_MAX_S or has_footer(rrd_path):
+        return None
+    free = shutil.disk_usage(rrd_path.parent).free
+    size = rrd_path.stat().st_size if rrd_path.is_file() else 0
+    return (f"--rrd {rrd_path}: the recording is unfinished: its writer failed after "
+            f"{_gib(size)} ({_gib(free)} free on its disk); "
+            f"`heli2dof replay {rrd_path} --repair` writes a finished copy of every "
+            "complete chunk")
 
 
 def _run(args: argparse.Namespace, controller: Any, rig: Any, reference: Any, sink: Any,

@@ -63,7 +63,7 @@ from twin.recording.recorder import (
 from twin.recording.schema import DERIVED, SCHEMA_2, SCHEMAS_READ, signal_of
 
 __all__ = ["Recording", "RecordingStream", "load_recording", "stream_recording",
-           "repair_recording",
+           "repair_recording", "has_footer",
            "rerun_executable",
            "export_recording", "export_table", "ResimResult", "resimulate",
            "write_resim_recording", "RecontrolResult", "recontrol", "RecordingError"]
@@ -243,6 +243,21 @@ def rerun_executable() -> str:
 #: What rerun's reader says about a file without a footer, and about one cut inside a message.
 _NO_FOOTER = "no footer"
 _CUT_MESSAGE = "exceeds file size"
+#: How a finished RRD file ends: rerun's footer trailer, its FourCC then "FOOT" and a
+#: 4-byte version (rerun 0.41: ``RRF2FOOT`` followed by 1, 0, 0, 0).
+_FOOTER_TRAILER = b"RRF2FOOT"
+
+
+def has_footer(path: str | Path) -> bool:
+    """True if the file ``path`` ends with an RRD footer: its writer finished it (False:
+    killed, written without one on purpose, or cut short by a full disk). Reads 16 bytes."""
+    try:
+        with open(path, "rb") as fh:
+            fh.seek(0, os.SEEK_END)
+            fh.seek(max(0, fh.tell() - 16))
+            return _FOOTER_TRAILER in fh.read()
+    except OSError:
+        return False
 
 
 def _read_chunks(path: Path, name: Path | None = None) -> tuple[Any, list[Any], bool]:
