@@ -30,8 +30,8 @@ from twin.plant.params import load_params
 #: per step: (Python calls, C calls) of each side, the one-frame sample (the served twin's
 #: default for a lockstep host) and the three-message sample (``slim=False``)
 BUDGET = {
-    "slim": {"host": (27, 50), "rig": (31, 53)},
-    "full": {"host": (39, 67), "rig": (35, 83)},
+    "slim": {"host": (27, 52), "rig": (31, 53)},
+    "full": {"host": (39, 69), "rig": (35, 83)},
 }
 #: the same steps on 2026-12-21's main (3a0644e), for the record: host (36, 68), rig
 #: (42, 57) with the one-frame sample; host (48, 85), rig (45, 87) with the three

@@ -36,9 +36,8 @@ import logging
 import math
 import secrets
 import time
+from array import array
 from collections import deque
-from math import copysign
-from operator import add
 from typing import Any
 
 import numpy as np
@@ -120,6 +119,7 @@ _SAMPLE_KINDS = frozenset(SAMPLE_MESSAGES)
 _REFUSED_GIVE_UP_S = 1.0  # open gives up this soon when the port refuses (ICMP)
 _RTT_CAPACITY = 1 << 20
 _DFA = WIRE_CLASS[DEBUG_FLOAT_ARRAY]
+_F32, _F64 = np.float32, np.float64
 _SLIM_LO, _SLIM_HI = SLIM_ACTIVE_SLOTS
 _LOCKSTEP_FLAG = mavlink2.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP
 _ARMED_MODE = mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
@@ -784,11 +784,17 @@ class MavlinkRig(SampleChecks, ProfileCheck, RigBase):
                         rotors: np.ndarray | None) -> None:
         """The sample from the exact supplement's floats ``d`` (``H2D_X64``, or the
         one-frame ``H2D_S64``'s first 39): [hi(13), mid(13), lo(13)] joined as
-        (hi + mid) + lo, the sign of a zero from hi, in C."""
+        (hi + mid) + lo in double arithmetic, the sign of a zero from hi: five numpy calls
+        on the decoded float32 array (half the CPU of joining 13 Python floats and building
+        the array from them)."""
         n = EXACT_DOUBLES
-        hi = d[:n]
-        j = list(map(copysign, map(add, map(add, hi, d[n:2 * n]), d[2 * n:3 * n]), hi))
-        v = np.array(j)   # the arrays are views of it; the scalars Python's floats
+        x = (np.frombuffer(d, _F32, 3 * n) if type(d) is array
+             else np.asarray(d[:3 * n], dtype=_F32)).astype(_F64)
+        hi = x[:n]
+        v = hi + x[n:2 * n]
+        v += x[2 * n:3 * n]
+        np.copysign(v, hi, out=v)
+        j = v.tolist()   # the arrays are views of v; the scalars Python's floats
         psi = j[2]
         if psi - psi == 0.0:   # finite
             self._psi_prev = psi
