@@ -10,6 +10,7 @@ Usage::
                                       [--pin none|split|same ...]
     python tools/mavlink_check.py parts [--duration 3] [--repeats 3] [--tree PATH ...]
     python tools/mavlink_check.py opcodes [--steps 400] [--repeats 3] [--tree PATH ...]
+    python tools/mavlink_check.py instructions [--steps 400] [--tree PATH ...]
     python tools/mavlink_check.py bound [--repeats 7]
     python tools/mavlink_check.py lockstep [--duration 25]
     python tools/mavlink_check.py loss [--duration 5] [--drop 0.05]
@@ -47,6 +48,10 @@ Every figure goes through the commands a user runs: ``heli2dof rig`` in its own 
   (host, rig) and by function: deterministic whatever the load (up to the 1 Hz messages
   and the wall-clock housekeeping), but blind to C work (struct, numpy, MuJoCo, system
   calls); the minimum over ``--repeats`` per tree, interleaved;
+- ``instructions``: the same in-process step with the raw host (no law, no log), its
+  machine instructions per step counted by valgrind's callgrind (``--steps`` after 300),
+  per tree: nothing of the load moves it (the wait's path is fixed), but the kernel's
+  part of the system calls is not in it;
 - ``bound``: what bounds ``speed``'s ratio: the thread CPU of a round trip of its
   pymavlink ping-pong and of a lockstep step (both ends in one thread, real loopback
   sockets), of the ``sim:`` closed loop, each the minimum of ``--repeats`` batches, the
@@ -73,6 +78,7 @@ import importlib.util
 import json
 import os
 import re
+import shutil
 import socket
 import subprocess
 import sys
@@ -676,6 +682,77 @@ def bound(repeats: int = 7) -> dict[str, Any]:
             "step_cpu_for_0.8_ping_pong_waiting_us": t_pp / 0.8 - waiting}
 
 
+#: ``instructions``: the raw host (``MavlinkRig``, no law) and the served twin in one
+#: thread, the rig's turn inside the host's send; the host's wait always spins, with a
+#: window no run under valgrind outlasts (else its path would depend on valgrind's speed
+#: and the machine's load: the adaptive policy counts runnable tasks, an expired spin
+#: takes the kernel-timed read); ``argv[1]`` steps counted inside ``itertools.starmap``
+#: (callgrind's ``--toggle-collect``) after 300
+_INSTRUCTIONS = textwrap.dedent("""
+    import itertools, sys, threading, time
+    import numpy as np
+    from twin.hal.mavlink import RigServer, profile
+    from twin.hal.mavlink import host as host_module
+    from twin.hal.mavlink.host import MavlinkRig
+    from twin.hal.mavlink.link import MavConnection
+    from twin.hal.mavlink.stepping import Lockstep
+    from twin.plant.params import load_params
+    profile.LOCKSTEP_SPIN_POLICY = "always"
+    host_module.LOCKSTEP_SPIN_S = 0.05
+    srv = RigServer("udpin:127.0.0.1:0", "paper", lockstep=True)
+    host = MavlinkRig(f"udpout:127.0.0.1:{srv.address[1]}", load_params("paper"))
+    stop = threading.Event()   # open and arm against the served loop, then in one thread
+    serving = threading.Thread(target=Lockstep(srv).run, args=(stop, time.perf_counter() + 600))
+    serving.start()
+    host.open(); host.arm(); host.read()
+    stop.set(); serving.join()
+    send_raw = MavConnection.send_raw
+
+    def send_then_serve(self, data, to=None):
+        send_raw(self, data, to)
+        if self is not srv.conn:
+            srv.handle(srv.conn.poll(0.0, 0.0, True), time.perf_counter())
+            srv.housekeeping(time.perf_counter())
+
+    MavConnection.send_raw = send_then_serve
+    u = np.array([0.5, -0.3])
+
+    def step():
+        host.write(u)
+        host.read()
+
+    for _ in range(300):
+        step()
+    list(itertools.starmap(step, itertools.repeat((), int(sys.argv[1]))))
+""")
+
+
+def instructions(steps: int = 400, trees: list[str] | None = None) -> dict[str, Any]:
+    """Machine instructions per lockstep step, host and rig together, counted by
+    valgrind's callgrind (:data:`_INSTRUCTIONS`), per tree: load-proof, blind to the
+    kernel's share of the system calls; a few minutes a tree under valgrind."""
+    valgrind = shutil.which("valgrind")
+    if valgrind is None:
+        raise SystemExit("instructions needs valgrind (apt-get install valgrind)")
+    res: dict[str, Any] = {"steps": steps, "after_step": 300,
+                           "python": sys.version.split()[0], "trees": {}}
+    with tempfile.TemporaryDirectory() as tmp:
+        for t in trees or [None]:
+            root = _tree_root(t)
+            out = subprocess.run(
+                [valgrind, "--tool=callgrind", "--collect-atstart=no",
+                 "--toggle-collect=starmap_next", f"--callgrind-out-file={tmp}/cg.out",
+                 sys.executable, "-c", _INSTRUCTIONS, str(steps)],
+                capture_output=True, text=True, timeout=3600, cwd=root,
+                env={**os.environ, "PYTHONPATH": root})
+            m = re.search(r"Collected : ([\d,]+)", out.stderr)
+            if out.returncode or m is None:
+                raise SystemExit(f"instructions failed ({out.returncode}): "
+                                 f"{out.stderr[-2000:]}")
+            res["trees"][str(t)] = int(m.group(1).replace(",", "")) / steps
+    return res
+
+
 def opcodes(steps: int, repeats: int = 3, controller: str = "annibocc",
             trees: list[str] | None = None) -> dict[str, Any]:
     """Python bytecode instructions per lockstep step by side (:data:`_OPCODES`), per tree,
@@ -870,18 +947,19 @@ def main() -> int:
     """Entry point."""
     p = argparse.ArgumentParser(description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("what", choices=("speed", "cpu", "parts", "opcodes", "bound", "lockstep",
+    p.add_argument("what", choices=("speed", "cpu", "parts", "opcodes", "instructions",
+                                    "bound", "lockstep",
                                     "loss", "flood", "jitter", "watchdog"))
     p.add_argument("--duration", type=float, default=None, metavar="S")
     p.add_argument("--rate", type=float, default=None, metavar="HZ")
     p.add_argument("--drop", type=float, default=0.05, metavar="P")
     p.add_argument("--trials", type=int, default=5)
-    p.add_argument("--steps", type=int, default=400, help="opcodes: steps counted")
+    p.add_argument("--steps", type=int, default=400, help="opcodes, instructions: steps counted")
     p.add_argument("--repeats", type=int, default=5, help="speed: runs (median and spread)")
     p.add_argument("--controller", default="annibocc", help="speed, cpu, parts: the host's law")
     p.add_argument("--tree", action="append", default=None, metavar="PATH",
-                   help="cpu, parts, opcodes: a source tree to measure (its PYTHONPATH; "
-                        "repeatable, interleaved; default this one)")
+                   help="cpu, parts, opcodes, instructions: a source tree to measure (its "
+                        "PYTHONPATH; repeatable, interleaved; default this one)")
     p.add_argument("--load", action="store_true",
                    help="speed, cpu, watchdog: two busy loops beside the rig and the host")
     p.add_argument("--rt-priority", type=int, default=None, metavar="N",
@@ -912,6 +990,8 @@ def main() -> int:
                     a.controller, a.tree)
     elif a.what == "opcodes":
         res = opcodes(a.steps, 3 if a.repeats == 5 else a.repeats, a.controller, a.tree)
+    elif a.what == "instructions":
+        res = instructions(a.steps, a.tree)
     elif a.what == "bound":
         res = bound(7 if a.repeats == 5 else a.repeats)
     elif a.what == "lockstep":
