@@ -213,3 +213,28 @@ def test_the_cutter_skips_an_unknown_flag_byte_by_byte_and_counts_each_frame_onc
     finally:
         tx.close()
         rx.close()
+
+
+def test_the_hosts_join_of_the_exact_supplement_is_join3_bit_for_bit() -> None:
+    """The host joins the 39 decoded float32 parts of the exact supplement (numpy on the
+    float32 array) to the doubles :func:`join3` gives, bit for bit: zeros of either sign,
+    subnormal-small and float32-large values, NaN and the infinities included."""
+    from array import array
+
+    from twin.hal.mavlink.host import MavlinkRig
+    from twin.hal.mavlink.profile import ACTIVE_ARMED, EXACT_DOUBLES, join3
+    from twin.plant.params import load_params
+
+    rng = np.random.default_rng(7)
+    specials = [-0.0, 0.0, 1e-30, -3e38, np.nan, np.inf, -np.inf, np.pi]
+    rig = MavlinkRig("udpout:127.0.0.1:9", load_params("paper"))   # never opened
+    for k in range(200):
+        v = rng.standard_normal(EXACT_DOUBLES) * 10.0 ** rng.integers(-8, 8)
+        v[k % EXACT_DOUBLES] = specials[k % len(specials)]
+        d = array("f")
+        d.frombytes(split3_bytes(v.tolist()) + bytes(4 * 19))   # as the decoder gives it
+        rig._complete_exact(1000 * k, d, ACTIVE_ARMED, None)
+        s = rig._latest
+        got = np.concatenate(([s.t], s.state, s.tau, rig._latest_amp, s.true_state))
+        want = join3(np.frombuffer(d, np.float32, 3 * EXACT_DOUBLES).reshape(3, -1))
+        assert got.tobytes() == want.tobytes()
