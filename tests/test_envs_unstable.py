@@ -106,3 +106,15 @@ def test_single_env_truncates_an_unstable_episode_with_the_reason() -> None:
     _, _, term, trunc, info = env.step(np.zeros(2))
     assert not (term or trunc) and "unstable" not in info
     env.close()
+
+
+@pytest.mark.parametrize("noise", [1.0, 5.0])
+def test_a_param_noise_that_would_draw_a_negative_plant_is_refused_at_make(noise) -> None:
+    """param_noise=5 was taken, and the first reset drew a plant with a negative inertia:
+    ParameterError "field 'Jy' must be > 0 (eq. 5), got -0.0286" from inside reset()."""
+    with pytest.raises(ValueError, match=r"param_noise must be in \[0, 1\)"):
+        Heli2DOFEnv("paper", param_noise=noise)
+    env = Heli2DOFEnv("paper", param_noise=0.5)
+    for seed in range(5):
+        env.reset(seed=seed)
+    env.close()

@@ -63,8 +63,9 @@ class EnvConfig:
         Volts [Vp, Vy] of an action of +-1 (default: the preset's voltage limits, 150 V per
         channel on a preset without limits).
     param_noise
-        Half-width of the relative per-reset perturbation of the plant constants (default 0;
-        ``sim:`` only).
+        Half-width of the relative per-reset perturbation of the plant constants, in
+        [0, 1): each is scaled by a factor in ``[1 - param_noise, 1 + param_noise]``, which
+        keeps it positive (default 0; ``sim:`` only).
     reset_noise_scale
         Half-width of the uniform per-reset initial-state noise, rad and rad/s (default 0;
         ``sim:`` only).
@@ -198,7 +199,7 @@ class Task:
             episode_s=float(episode_s),
             max_episode_steps=max(1, int(round(episode_s / dt))),
             action_range=terms.action_range_for(plant, c.action_range),
-            param_noise=_non_negative("param_noise", c.param_noise),
+            param_noise=_below_one("param_noise", c.param_noise),
             reset_noise_scale=_non_negative("reset_noise_scale", c.reset_noise_scale),
             weights=terms.RewardWeights(c.healthy_reward, c.tracking_weight,
                                         c.barrier_weight, c.input_variation_weight),
@@ -255,6 +256,16 @@ class TaskView:
     weights = property(lambda self: self.task.weights, doc="The reward weights.")
     envelope = property(lambda self: self.task.envelope, doc="The episode-end envelope.")
     config = property(lambda self: self.task.config, doc="The environment's configuration.")
+
+
+def _below_one(name: str, value: Any) -> float:
+    """A relative perturbation's half-width: in [0, 1), so that every scaled constant stays
+    positive (at 1 or more a reset drew a negative inertia and failed)."""
+    v = _non_negative(name, value)
+    if v >= 1.0:
+        raise ValueError(f"{name} must be in [0, 1) (constants scaled by U[1 - f, 1 + f] must "
+                         f"stay > 0), got {value!r}")
+    return v
 
 
 def _non_negative(name: str, value: Any) -> float:
