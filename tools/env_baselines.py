@@ -28,6 +28,13 @@ from typing import Any
 
 import numpy as np
 
+from twin.cli.parsing import (
+    Parser,
+    finite_float,
+    non_negative_int,
+    positive_int,
+    positive_number,
+)
 from twin.envs.episode_log import EpisodeLog
 from twin.envs.heli_env import Heli2DOFEnv
 from twin.envs.policies import ControllerPolicy
@@ -67,8 +74,13 @@ class SB3Policy:
     """A saved stable-baselines3 model, deterministic actions."""
 
     def __init__(self, path: Path) -> None:
-        from stable_baselines3 import PPO, SAC
-
+        if not Path(path).is_file():
+            raise ValueError(f"--policy {path}: no such file")
+        try:
+            from stable_baselines3 import PPO, SAC
+        except ImportError:
+            raise ValueError(f"--policy {path}: needs stable-baselines3: pip install "
+                             "'.[train]'") from None
         for cls in (PPO, SAC):
             try:
                 self.model = cls.load(str(path), device="cpu")
@@ -76,7 +88,7 @@ class SB3Policy:
             except Exception:  # noqa: BLE001  stable-baselines3 raises many kinds on a zip
                 continue       # saved by the other class: try the next
         else:
-            raise SystemExit(f"env_baselines: error: {path} is not a PPO or SAC model")
+            raise ValueError(f"--policy {path}: is not a PPO or SAC model")
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         action, _ = self.model.predict(obs, deterministic=True)
@@ -151,31 +163,41 @@ def markdown(rows: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def _parser() -> argparse.ArgumentParser:
+    """The tool's options, checked as ``heli2dof``'s are (one error line, status 2)."""
+    p = Parser(prog="env_baselines", description=__doc__.splitlines()[0])
     p.add_argument("--params", default="paper")
-    p.add_argument("--episode-s", type=float, default=25.0)
-    p.add_argument("--episodes", type=int, default=5,
+    p.add_argument("--episode-s", type=positive_number, default=25.0)
+    p.add_argument("--episodes", type=positive_int, default=5,
                    help="episodes per policy (seeds --seed, --seed + 1, ...); the nominal "
                         "scenario is deterministic, so only the random policy varies")
-    p.add_argument("--param-noise", type=float, default=0.0,
-                   help="per-episode relative perturbation of the plant (e.g. 0.2 = +-20 %%)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--param-noise", type=finite_float, default=0.0,
+                   help="per-episode relative perturbation of the plant, in [0, 1) (e.g. "
+                        "0.2 = +-20 %%)")
+    p.add_argument("--seed", type=non_negative_int, default=0)
     p.add_argument("--policy", type=Path, default=None, help="stable-baselines3 .zip")
-    p.add_argument("--policy-frame-skip", type=int, default=10,
+    p.add_argument("--policy-frame-skip", type=positive_int, default=10,
                    help="the frame_skip the policy was trained at (it is held that long)")
-    args = p.parse_args(argv)
+    return p
 
-    env = EpisodeLog(Heli2DOFEnv(args.params, episode_s=args.episode_s,
-                                 param_noise=args.param_noise))
+
+def main(argv: list[str] | None = None) -> int:
+    p = _parser()
+    args = p.parse_args(argv)
+    try:   # the environment and the policy file first: a bad one fails before any episode
+        env = EpisodeLog(Heli2DOFEnv(args.params, episode_s=args.episode_s,
+                                     param_noise=args.param_noise))
+        held = (None if args.policy is None
+                else HeldPolicy(SB3Policy(args.policy), args.policy_frame_skip))
+    except ValueError as exc:   # a parameter set, a setting, the policy file
+        p.error(str(exc))
     seeds = list(range(args.seed, args.seed + args.episodes))
     one = seeds if args.param_noise > 0 else seeds[:1]   # deterministic policies, same plant
     rows = [evaluate("zero", env, lambda obs: np.zeros(2), one),
             evaluate("random", env, RandomPolicy(env, args.seed), seeds)]
     for name, label in (("lqr", "LQR+I"), ("annibocc", "ANNIBOCC")):
         rows.append(evaluate(label, env, ControllerPolicy.for_env(env, name), one))
-    if args.policy is not None:
-        held = HeldPolicy(SB3Policy(args.policy), args.policy_frame_skip)
+    if held is not None:
         rows.append(evaluate(f"PPO ({args.policy.name})", env, held, one,
                              rate_hz=1.0 / (env.unwrapped.dt * args.policy_frame_skip)))
     print(markdown(rows))

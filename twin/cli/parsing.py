@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import NoReturn
 
 __all__ = ["USAGE_ERROR", "CommandError", "Parser", "HelpFormatter", "plain", "non_negative_int",
+           "positive_int",
            "positive_number", "finite_float", "check_writable", "write_output",
            "controller_spec",
            "batched_controller_spec", "CONTROLLER_METAVAR", "controller_help"]
@@ -171,6 +172,17 @@ def non_negative_int(text: str) -> int:
         raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text!r}") from None
     if value < 0:
         raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text!r}")
+    return value
+
+
+def positive_int(text: str) -> int:
+    """An argparse type: an integer >= 1 (a number of episodes, of periods)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}")
     return value
 
 
