@@ -26,15 +26,38 @@ TRAIN_ENV_KWARGS = {"params": "paper", "frame_skip": 10, "episode_s": 10.0,
 log = logging.getLogger("train_policy")
 
 
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def _arguments(argv: list[str] | None) -> argparse.Namespace:
+    """The options, every one checked before torch is imported and training starts (one
+    error line, status 2): a bad ``--out`` failed only when the trained policy was saved."""
+    from twin.cli.parsing import (
+        CommandError,
+        Parser,
+        check_writable,
+        non_negative_int,
+        positive_int,
+        positive_number,
+    )
+
+    p = Parser(prog="train_policy", description=__doc__.splitlines()[0])
     p.add_argument("--algo", choices=("ppo", "sac"), default="ppo")
-    p.add_argument("--minutes", type=float, default=15.0, help="wall-clock budget")
-    p.add_argument("--max-steps", type=int, default=5_000_000, help="env-step cap")
-    p.add_argument("--n-envs", type=int, default=4, help="parallel envs (PPO)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", type=Path, default=Path("runs/ppo-heli2dof.zip"))
+    p.add_argument("--minutes", type=positive_number, default=15.0, help="wall-clock budget")
+    p.add_argument("--max-steps", type=positive_int, default=5_000_000, help="env-step cap")
+    p.add_argument("--n-envs", type=positive_int, default=4, help="parallel envs (PPO)")
+    p.add_argument("--seed", type=non_negative_int, default=0)
+    p.add_argument("--out", type=Path, default=Path("runs/ppo-heli2dof.zip"),
+                   help="the saved policy, a stable-baselines3 .zip")
     args = p.parse_args(argv)
+    if args.out.suffix != ".zip":
+        p.error(f"--out {args.out}: must end in .zip (stable-baselines3 saves a zip file)")
+    try:
+        check_writable(args.out, "--out", kind="zip")
+    except CommandError as exc:
+        p.error(str(exc))
+    return args
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _arguments(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
 
     import torch

@@ -203,6 +203,7 @@ OUTPUT_KINDS: dict[str, tuple[str, Callable[[bytes], bool]]] = {
     "json": ("JSON summary", lambda head: head.lstrip().startswith(b"{")),
     "csv": ("heli2dof export", lambda head: head.startswith(b'"step","time_s"')),
     "parquet": ("Parquet export", lambda head: head.startswith(b"PAR1")),
+    "zip": ("zip file", lambda head: head.startswith(b"PK")),   # a saved policy
 }
 
 
