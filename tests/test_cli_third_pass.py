@@ -268,3 +268,18 @@ def test_a_recording_cut_short_by_a_full_disk_is_an_error_not_a_success(tmp_path
     whole = tmp_path / "whole.rrd"
     assert main(["simulate", "--duration", "0.01", "--rrd", str(whole), "--quiet"]) == 0
     assert has_footer(whole)
+
+
+def test_a_log_that_is_a_folder_or_runs_backwards_is_named_plainly(tmp_path, capsys) -> None:
+    """``validate .`` said "no such file" of a folder that exists; a log whose time runs
+    backwards was shown in numpy's repr: "(np.float64(0.1) -> np.float64(0.099) s)"."""
+    line = _error(["validate", str(tmp_path), "--params", "paper", "--controller", "pid"],
+                  capsys)
+    assert f"{tmp_path}: is a folder, expected a log file" in line
+    log = tmp_path / "backwards.csv"
+    log.write_text("time,pitch_voltage,pitch_angle\n" + "".join(
+        f"{t},1.0,0.0\n" for t in (0.0, 0.001, 0.003, 0.002, 0.004)))
+    line = _error(["calibrate", str(log), "--params", "paper", "--lock", "yaw", "--columns",
+                   "time=time,Vp=pitch_voltage,theta=pitch_angle", "--quiet", "--out",
+                   str(tmp_path / "fit.toml")], capsys)
+    assert "is not increasing at sample 3 (0.003 -> 0.002 s)" in line, line

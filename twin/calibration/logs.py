@@ -274,7 +274,7 @@ def _check(path: Path, names: dict[str, str], t: np.ndarray, u: np.ndarray, y: n
     if np.any(dt <= 0):
         k = int(np.flatnonzero(dt <= 0)[0])
         raise LogError(f"{path}: column '{col}' (time) is not increasing at sample {k + 1} "
-                       f"({t[k]!r} -> {t[k + 1]!r} s)")
+                       f"({float(t[k])!r} -> {float(t[k + 1])!r} s)")
     med = float(np.median(dt))
     off = np.flatnonzero(np.abs(dt - med) > SPACING_TOLERANCE * med)
     if len(off):
@@ -561,6 +561,8 @@ def read_log(path: str | Path, base: HeliParams, *, columns: dict[str, str] | No
     path = Path(path)
     if lock is not None and lock not in LOCKS:
         raise LogError(f"lock must be one of {', '.join(LOCKS)}, got {lock!r}")
+    if path.is_dir():
+        raise LogError(f"{path}: is a folder, expected a log file (.rrd, .csv, .csv.gz or .mat)")
     if not path.is_file():
         raise LogError(f"{path}: no such file")
     suffix = path.suffix.lower()
