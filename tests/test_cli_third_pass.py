@@ -283,3 +283,25 @@ def test_a_log_that_is_a_folder_or_runs_backwards_is_named_plainly(tmp_path, cap
                    "time=time,Vp=pitch_voltage,theta=pitch_angle", "--quiet", "--out",
                    str(tmp_path / "fit.toml")], capsys)
     assert "is not increasing at sample 3 (0.003 -> 0.002 s)" in line, line
+
+
+def test_runs_started_in_the_same_second_keep_their_own_recordings(tmp_path,
+                                                                   monkeypatch) -> None:
+    """The default recording name has a resolution of one second: a shell loop over seeds
+    (``for s in 1 2 3; do heli2dof simulate --seed $s ...``) wrote every run in the same
+    second to one file, each run overwriting the last. (The clock is held at one second.)"""
+    import time
+
+    from twin.recording.replay import load_recording
+
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(time, "strftime", lambda fmt, *a: "20261221-101500")
+    for seed in (1, 2, 3):
+        assert main(["simulate", "--duration", "0.01", "--seed", str(seed), "--quiet",
+                     "--reference", "step"]) == 0
+    names = sorted(p.name for p in (tmp_path / "runs").iterdir())
+    assert names == ["annibocc-paper-20261221-101500-2.rrd",
+                     "annibocc-paper-20261221-101500-3.rrd",
+                     "annibocc-paper-20261221-101500.rrd"]
+    seeds = [load_recording(tmp_path / "runs" / n).meta["seed"] for n in names]
+    assert seeds == [2, 3, 1]

@@ -16,8 +16,10 @@ Examples:
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import math
+import os
 import shutil
 import sys
 import time
@@ -192,7 +194,8 @@ def _add_law_arguments(p: argparse.ArgumentParser) -> None:
 def _add_output_arguments(p: argparse.ArgumentParser) -> None:
     """The recording, the live viewer, the summary and the progress bar."""
     p.add_argument("--rrd", type=Path, default=None, metavar="PATH",
-                   help="recording path (default: runs/<controller>-<params>-<time>.rrd)")
+                   help="recording path (default: runs/<controller>-<params>-<time>.rrd, "
+                        "-2, -3, ... appended for runs started in the same second)")
     p.add_argument("--no-rrd", action="store_true", help="do not write a recording")
     p.add_argument("--flush-interval", type=flush_seconds, default=FLUSH_INTERVAL_S,
                    metavar="S",
@@ -282,10 +285,26 @@ class _Progress:
 
 
 def default_rrd_path(controller: str, params: str) -> Path:
-    """``runs/<controller>-<params>-<YYYYmmdd-HHMMSS>.rrd`` under the working directory."""
+    """``runs/<controller>-<params>-<YYYYmmdd-HHMMSS>.rrd`` under the working directory (a
+    run takes the first free one of it, ``-2``, ``-3``, ...: :func:`claim_free_path`)."""
     stamp = time.strftime("%Y%m%d-%H%M%S")
     law = controller.rsplit(":", 1)[-1]   # a plugin's import path: its class name
     return Path("runs") / f"{law}-{Path(params).stem}-{stamp}.rrd"
+
+
+def claim_free_path(path: Path) -> Path:
+    """``path``, else ``STEM-2.rrd``, ``STEM-3.rrd``, ...: the first name that does not
+    exist, created empty at once (``O_EXCL``), so that runs started in the same second (a
+    shell loop over seeds, runs in parallel) never write one file: the default name has a
+    resolution of one second, and the second run overwrote the first's recording."""
+    for k in itertools.count(1):
+        candidate = path if k == 1 else path.with_name(f"{path.stem}-{k}{path.suffix}")
+        try:
+            os.close(os.open(candidate, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644))
+        except FileExistsError:
+            continue
+        return candidate
+    raise AssertionError("unreachable")
 
 
 def _load(option: str, spec: str) -> HeliParams:
@@ -395,6 +414,8 @@ def run_simulate(args: argparse.Namespace) -> int:
                         backlash=not args.no_backlash, seed=args.seed, gain_set=gain_set,
                         gain_overrides=overrides)
     meta["lock"] = args.lock
+    if rrd_path is not None and args.rrd is None:   # the default name, claimed at the start
+        rrd_path = claim_free_path(rrd_path)
     sink = _sink(args, plant, rig, rrd_path)
     result = _run(args, controller, rig, reference, sink, meta, keep_log)
     guard = args.stop_guard   # twin.cli.main's signal guard
