@@ -305,3 +305,31 @@ def test_runs_started_in_the_same_second_keep_their_own_recordings(tmp_path,
                      "annibocc-paper-20261221-101500.rrd"]
     seeds = [load_recording(tmp_path / "runs" / n).meta["seed"] for n in names]
     assert seeds == [2, 3, 1]
+
+
+def test_ctrl_c_while_a_resimulation_is_written_keeps_the_earlier_one(files, tmp_path,
+                                                                     monkeypatch) -> None:
+    """``replay --resim`` truncated RUN.resim.rrd when it began to write, so Ctrl-C while
+    it wrote lost the earlier, complete re-simulation. (A real SIGINT, raised as the
+    recorder finishes the file.)"""
+    import signal
+
+    from twin.recording import recorder
+    from twin.recording.replay import has_footer, load_recording
+
+    out = tmp_path / "the resim.rrd"
+    args = ["replay", str(files["rrd"]), "--resim", "--resim-out", str(out)]
+    assert main(args) == 0
+    was = out.read_bytes()
+    finish = recorder.Recorder.finish
+
+    def interrupted(self, result):
+        signal.raise_signal(signal.SIGINT)
+        return finish(self, result)
+
+    monkeypatch.setattr(recorder.Recorder, "finish", interrupted)
+    assert main(args) == 130
+    assert out.read_bytes() == was and has_footer(out)
+    assert sorted(p.name for p in tmp_path.iterdir()) == [out.name]
+    monkeypatch.undo()
+    assert main(args) == 0 and load_recording(out).n == load_recording(files["rrd"]).n

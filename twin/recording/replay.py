@@ -1110,18 +1110,33 @@ def write_resim_recording(recording: Recording, result: ResimResult, out: str | 
     entities :data:`RESIM_LAYOUT` and ``/resim/summary``. Its recording id is
     :func:`resim_recording_id` of the source's: the viewer shows the two side by side
     (``rerun RUN.rrd RUN.resim.rrd``), and its default blueprint overlays recorded and
-    re-simulated angles.
+    re-simulated angles. It is written beside ``out`` (``.STEM.part.rrd``) and renamed to
+    ``out`` when whole: an error or Ctrl-C leaves an earlier ``out`` as it was.
     """
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    target = out.resolve()
+    part = target.with_name(f".{target.stem}.part{target.suffix}")
+    try:
+        _write_resim(recording, result, part, out)
+        os.replace(part, target)   # whole: an earlier file there is replaced only now
+    except BaseException:          # Ctrl-C included: an earlier file is left as it was
+        part.unlink(missing_ok=True)
+        raise
+    return out
+
+
+def _write_resim(recording: Recording, result: ResimResult, out: Path, name: Path) -> None:
+    """:func:`write_resim_recording`'s file ``name``, written to ``out``."""
     from twin.recording.recorder import Recorder
     from twin.run.loop import RunResult
 
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
     rec = rr.RecordingStream(APP_ID, recording_id=resim_recording_id(recording.recording_id))
     try:
         rec.save(out, default_blueprint=_resim_blueprint())
     except (RuntimeError, OSError) as exc:   # rerun raises RuntimeError for a bad path
-        raise RecordingError(f"{out}: cannot write the re-simulation recording: {exc}") from None
+        raise RecordingError(f"{name}: cannot write the re-simulation recording: {exc}"
+                             ) from None
     runlog = _resim_runlog(recording, result)
     period = float(recording.meta.get("control_period_s") or np.nan)
     meta = {**recording.meta, "resim_of": {"path": str(recording.path),
@@ -1152,7 +1167,6 @@ def write_resim_recording(recording: Recording, result: ResimResult, out: str | 
                           stop_reason="completed" if complete else
                           f"no recorded command after step {applied}",
                           wall_s=0.0, period=period, meta=meta))
-    return out
 
 
 # ---------------------------------------------------------------------- recontrol
