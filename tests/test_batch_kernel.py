@@ -116,3 +116,32 @@ def test_compiled_metrics_step_equals_the_numpy_step(monkeypatch: pytest.MonkeyP
     for name, value in vars(slow).items():
         np.testing.assert_array_equal(vars(fast)[name], value, err_msg=name)
     assert np.isnan(fast._max_err).any() and np.isnan(fast._sumsq).any()
+
+
+def test_the_sweep_loops_envelope_test_and_clamp_equal_numpy() -> None:
+    from twin.sweep import _kernel
+
+    rng = np.random.default_rng(2)
+    n = 40
+    lo, hi = np.full(n, -0.5), np.full(n, 0.6)
+    vmax = rng.uniform(5.0, 24.0, (n, 2))
+    seen = set()
+    for case in range(60):
+        x = rng.normal(0.0, 0.15, (n, 4))
+        if case % 5 == 1:
+            x[rng.integers(n), rng.integers(4)] = rng.choice([np.nan, np.inf, -np.inf])
+        if case % 5 == 2:
+            x[rng.integers(n), 0] = rng.choice([hi[0], lo[0], hi[0] + 1e-9])
+        if case % 5 == 3:
+            x[:, 2] = 1e308          # finite rows whose sum overflows: every rig inside
+        expect = bool(np.isfinite(x).all() and (x[:, 0] >= lo).all() and (x[:, 0] <= hi).all())
+        assert _kernel.inside(x, lo, hi) == expect, case
+        seen.add(expect)
+        u = rng.normal(0.0, 20.0, (n, 2))
+        u[rng.integers(n), rng.integers(2)] = rng.choice([np.nan, np.inf, -np.inf, -0.0])
+        out = np.empty((n, 2))
+        _kernel.clamp(u, -vmax, vmax, out)
+        np.testing.assert_array_equal(out, np.minimum(np.maximum(u, -vmax), vmax))
+        assert np.array_equal(np.signbit(out), np.signbit(np.minimum(np.maximum(u, -vmax),
+                                                                     vmax)))
+    assert seen == {True, False}

@@ -47,6 +47,7 @@ from twin.plant.params import HeliParams, ParameterError
 from twin.run.loop import RunResult, run_closed_loop, summarize
 from twin.run.metrics import RunMetrics
 from twin.run.scenario import run_metadata, scenario_k_a
+from twin.sweep import _kernel
 from twin.sweep.sampling import NOISE_BLOCK, NoiseStream, RunSample, SweepSpec, sample_run
 
 __all__ = ["BATCH_LAWS", "run_batch", "run_samples", "rerun", "NoisyRig", "failed_row",
@@ -172,7 +173,10 @@ def run_samples(spec: SweepSpec, samples: Sequence[RunSample], nominal: HeliPara
             if ids is not None and not ids.size:
                 break
             # the safety layer's clamp: np.clip's floats, into the step's buffer
-            np.minimum(np.maximum(u_d, vmin, out=sent), vmax, out=sent)
+            if _kernel.AVAILABLE:
+                _kernel.clamp(u_d, vmin, vmax, sent)
+            else:
+                np.minimum(np.maximum(u_d, vmin, out=sent), vmax, out=sent)
             ok, x_next = _step_plant(plant, sent, ids, stop, active)
             if ok is None:   # every rig stepped: whole arrays, no gathers
                 np.subtract(x_true[:, :2], ref.y_d, out=err)
@@ -212,7 +216,11 @@ def _stop_outside(x_meas: np.ndarray, lo: np.ndarray, hi: np.ndarray,
     """The safety layer's envelope on what the rigs report: the active rigs outside theirs
     leave ``active`` with the ``EnvelopeBreach`` of ``SafeRig``."""
     pitch = x_meas[:, 0]
-    if isfinite(x_meas.sum()) and (pitch >= lo).all() and (pitch <= hi).all():
+    if _kernel.AVAILABLE:   # the common case in one compiled pass
+        every = _kernel.inside(x_meas, lo, hi)
+    else:
+        every = isfinite(x_meas.sum()) and (pitch >= lo).all() and (pitch <= hi).all()
+    if every:
         return   # the common case: every rig inside, without a per-rig reduction
     inside = np.isfinite(x_meas).all(axis=1) & (pitch >= lo) & (pitch <= hi)
     for i in np.flatnonzero(active & ~inside):
