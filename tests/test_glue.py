@@ -124,3 +124,96 @@ def test_the_glue_as_mujoco_s_control_callback_writes_the_reference_floats() -> 
     d.ctrl[:] = 0.0
     mujoco.mj_forward(model, d)                     # disarmed: nothing written
     assert not d.ctrl.any()
+
+
+def _free_steps(model: mujoco.MjModel, n: int) -> tuple[np.ndarray, ...]:
+    """``n`` steps of ``model`` from a tilted start with its ctrls set: the state and the
+    ctrls after them (a model the glue was not built for)."""
+    d = mujoco.MjData(model)
+    d.qpos[:] = 0.2
+    d.qvel[:] = 1.5
+    d.ctrl[:] = np.linspace(0.5, 2.0, model.nu)
+    for _ in range(n):
+        mujoco.mj_step(model, d)
+    return d.qpos.copy(), d.qvel.copy(), d.ctrl.copy()
+
+
+@COMPILED
+def test_another_model_stepped_while_armed_is_left_untouched() -> None:
+    """``mjcb_control`` is the process's: a model of other sizes stepped while the
+    callback is armed, here and in another thread, keeps its ctrls and its floats."""
+    import threading
+
+    from twin.plant.glue import StepCallback
+
+    aero, other = build_model(AERO), build_model(PRESETS["paper"])
+    assert (other.nq, other.nv, other.nu) != (aero.nq, aero.nv, aero.nu)
+    want = _free_steps(other, 200)
+    got: list[tuple[np.ndarray, ...]] = []
+    with StepCallback(ModelIndex.of(aero), np.array([12.0, 9.0]), mujoco.MjData(aero)):
+        got.append(_free_steps(other, 200))
+        thread = threading.Thread(target=lambda: got.append(_free_steps(other, 200)))
+        thread.start()
+        thread.join()
+    assert len(got) == 2
+    for run in got:
+        for a, b in zip(run, want, strict=True):
+            assert np.array_equal(a, b)
+
+
+@COMPILED
+def test_construction_refuses_a_model_of_another_layout(monkeypatch) -> None:
+    """The callback tells models apart by the ``mjModel``'s first words (``nq, nv, nu``
+    in MuJoCo 4.2): where they are not those sizes, it refuses to be built; so does a
+    ``mjData`` whose array pointers are not found, and that search stops at its bound."""
+    from twin.plant import glue
+
+    model = build_model(AERO)
+    idx, vmax, d = ModelIndex.of(model), np.array([12.0, 9.0]), mujoco.MjData(model)
+    read = glue._read_words
+
+    def shifted(address: int, start: int, count: int) -> np.ndarray:
+        words = read(address, start, count)
+        return words[::-1].copy() if address == model._address else words
+
+    monkeypatch.setattr(glue, "_read_words", shifted)
+    with pytest.raises(glue.StructLayoutError, match="not nq, nv, nu"):
+        glue.StepCallback(idx, vmax, d)
+    counts: list[int] = []
+
+    def blank(address: int, start: int, count: int) -> np.ndarray:
+        counts.append(count)
+        return np.zeros(count, dtype=np.int64)
+
+    monkeypatch.setattr(glue, "_check_model", lambda m: (m.nq, m.nv, m.nu))
+    monkeypatch.setattr(glue, "_read_words", blank)
+    with pytest.raises(glue.StructLayoutError, match=r"mjData\.qpos, mjData\.qvel, mjData"):
+        glue.StepCallback(idx, vmax, d)
+    assert sum(counts) == glue._DATA_WORDS and max(counts) <= glue._SCAN_CHUNK
+
+
+@COMPILED
+def test_the_struct_is_read_no_further_than_the_pointers(monkeypatch) -> None:
+    """The ``mjData`` struct is far smaller than the search's bound: it is read in chunks
+    and no further than the one holding the last pointer, and the offsets found hold the
+    arrays' addresses."""
+    from twin.plant import glue
+
+    model = build_model(AERO)
+    d = mujoco.MjData(model)
+    read, spans = glue._read_words, []
+
+    def spy(address: int, start: int, count: int) -> np.ndarray:
+        if address == d._address:
+            spans.append((start, count))
+        return read(address, start, count)
+
+    monkeypatch.setattr(glue, "_read_words", spy)
+    cb = glue.StepCallback(ModelIndex.of(model), np.array([12.0, 9.0]), d)
+    last = max(cb.offsets)
+    assert spans and max(c for _, c in spans) <= glue._SCAN_CHUNK
+    assert 8 * sum(c for _, c in spans) <= 8 * (last + glue._SCAN_CHUNK)
+    assert spans[-1][0] <= last < spans[-1][0] + spans[-1][1]
+    words = read(d._address, 0, last + 1)
+    assert [int(words[o]) for o in cb.offsets] == [
+        d.qpos.ctypes.data, d.qvel.ctypes.data, d.ctrl.ctypes.data]

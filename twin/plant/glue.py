@@ -25,17 +25,29 @@ MuJoCo's own mechanisms were weighed first (MuJoCo 4.2): its DC-motor gain and b
 ``w|w|`` term. A user callback (``mjcb_act_bias`` or ``mjcb_control``) installed as a
 Python function costs about 1.8 us a physics step on this machine (the interpreted glue:
 about 0.7 us) and ``mujoco.batch`` refuses it; one installed as a C function (a numba
-``cfunc``) costs nothing measurable per call, but it is process-global (every model and
-every batch thread of the process runs it) and must read ``mjData`` through raw struct
+``cfunc``) costs nothing measurable per call, but must read ``mjData`` through raw struct
 pointers whose field offsets the bindings do not expose. :class:`StepCallback` is that C
 function, for calibrate's log simulator only (it finds the offsets by searching the
 struct for the arrays' addresses, and is installed only while a log rolls out, so that a
 ``mujoco.batch`` runs a whole log without a Python step: ``docs/calibration.md`` section
 10); ``Twin`` and ``BatchTwin`` keep the glue before the step.
+
+The callback is process-global: MuJoCo has one ``mjcb_control``, and while
+:class:`StepCallback` is entered every ``mj_step`` and ``mj_forward`` of *any* model in
+*any* thread of the process runs it (a ``RigServer`` thread of a test, a user's own model,
+every thread of a ``mujoco.batch``). Guarded: the callback returns at once unless the
+stepped model's first struct words (``nq, nv, nu`` in MuJoCo 4.2, checked when the
+callback is built: :class:`StructLayoutError` where they are not) are the sizes it was
+built for, so a model of other sizes is stepped untouched rather than written out of
+range; and the struct is read only as far as the three array pointers it needs. Not
+guarded: two models of the same ``nq, nv, nu`` are not told apart (a second rig of the
+same structure, or another model that happens to have those sizes, gets this glue while
+it is armed), and another thread's ``mjcb_control`` installed in between is overwritten.
 """
 
 from __future__ import annotations
 
+import ctypes
 import functools
 
 import mujoco
@@ -48,7 +60,8 @@ try:  # optional dependency: the 'fast' extra
 except ImportError:  # pragma: no cover - exercised where numba is absent
     numba = None
 
-__all__ = ["AVAILABLE", "StepCallback", "StepGlue", "plan_of", "rows_glue", "set_air_ctrl"]
+__all__ = ["AVAILABLE", "StepCallback", "StepGlue", "StructLayoutError", "plan_of",
+           "rows_glue", "set_air_ctrl"]
 
 #: numba is installed: :class:`StepGlue` runs the compiled :func:`rows_glue` by default.
 AVAILABLE = numba is not None
@@ -209,31 +222,68 @@ def set_air_ctrl(idx: ModelIndex, qvel: np.ndarray, ctrl: np.ndarray) -> None:
 
 
 # ---------------------------------------------------------------------- the C callback
-#: Words of an ``mjData`` struct searched for its array pointers (:func:`_data_offsets`): the
-#: struct's fixed part (its solver statistics make it about 160 kB in MuJoCo 4.2).
-_DATA_WORDS = 1 << 16
+#: Words of an ``mjData`` struct read at a time while it is searched for its array pointers
+#: (:func:`_data_offsets`): the search stops at the first chunk that holds all three.
+_SCAN_CHUNK = 256
+#: Bound of that search, words: past it the pointers are not this MuJoCo's layout. MuJoCo
+#: 4.2 keeps them at words 20085 to 20093 (behind the solver statistics, about 160 kB),
+#: well inside its struct; the bound is past the struct's end, which only a failing
+#: search reads toward.
+_DATA_WORDS = 1 << 15
 #: The callback's integer configuration (:func:`_callback`): armed flag, sizes, the
-#: pointers' offsets in ``mjData`` (words), then the plan; its floats are the clamp.
-_ARMED, _NQ, _NV, _NU, _OFF, _PLAN = 0, 1, 2, 3, 4, 7
+#: pointers' offsets in ``mjData`` (words), the words of the struct it reads (the largest
+#: offset + 1), then the plan; its floats are the clamp.
+_ARMED, _NQ, _NV, _NU, _OFF, _SPAN, _PLAN = 0, 1, 2, 3, 4, 7, 8
 _CONFIG_SIZE = _PLAN + PLAN_SIZE
+
+
+class StructLayoutError(RuntimeError):
+    """MuJoCo's ``mjModel`` or ``mjData`` struct is not laid out as :class:`StepCallback`
+    reads it (another MuJoCo version): the callback refuses rather than write out of
+    range."""
+
+
+def _read_words(address: int, start: int, count: int) -> np.ndarray:
+    """A copy of the ``count`` int64 words at ``address + 8 * start`` (a struct's)."""
+    return np.frombuffer(ctypes.string_at(address + 8 * start, 8 * count), dtype=np.int64)
 
 
 def _data_offsets(data: mujoco.MjData) -> tuple[int, int, int]:
     """Word offsets of ``qpos``, ``qvel`` and ``ctrl`` in the ``mjData`` struct behind
     ``data`` (MuJoCo's headers are not exposed to Python: the struct is searched for the
-    arrays' addresses; a zero-size array beside one may share its address, which reads the
-    same memory). Raises ``RuntimeError`` where one is not found."""
-    import ctypes
+    arrays' addresses, :data:`_SCAN_CHUNK` words at a time, and no further than the chunk
+    that holds the last of them; a zero-size array beside one may share its address,
+    which reads the same memory). Raises :class:`StructLayoutError` where one is not in
+    the first :data:`_DATA_WORDS` words."""
+    names = ("qpos", "qvel", "ctrl")
+    want = [getattr(data, name).ctypes.data for name in names]
+    found: list[int | None] = [None, None, None]
+    for start in range(0, _DATA_WORDS, _SCAN_CHUNK):
+        raw = _read_words(data._address, start, min(_SCAN_CHUNK, _DATA_WORDS - start))
+        for j, address in enumerate(want):
+            hits = np.flatnonzero(raw == address)
+            if found[j] is None and len(hits):
+                found[j] = start + int(hits[0])
+        if None not in found:
+            return found[0], found[1], found[2]
+    missing = ", ".join(f"mjData.{n}" for n, f in zip(names, found, strict=True) if f is None)
+    raise StructLayoutError(
+        f"{missing} not found in the mjData struct's first {_DATA_WORDS} words: MuJoCo "
+        f"{mujoco.__version__} does not lay mjData out as the step callback reads it")
 
-    raw = np.frombuffer(ctypes.string_at(data._address, 8 * _DATA_WORDS), dtype=np.int64)
-    out = []
-    for name in ("qpos", "qvel", "ctrl"):
-        hits = np.flatnonzero(raw == getattr(data, name).ctypes.data)
-        if not len(hits):
-            raise RuntimeError(f"mjData.{name} not found in the struct's first "
-                               f"{_DATA_WORDS} words")
-        out.append(int(hits[0]))
-    return out[0], out[1], out[2]
+
+def _check_model(model: mujoco.MjModel) -> tuple[int, int, int]:
+    """``(nq, nv, nu)`` of ``model``, checked against the first three int64 words of its
+    ``mjModel`` struct, which the callback reads to tell models apart (MuJoCo 4.2's
+    layout); raises :class:`StructLayoutError` where they differ."""
+    sizes = (int(model.nq), int(model.nv), int(model.nu))
+    words = tuple(int(w) for w in _read_words(model._address, 0, 3))
+    if words != sizes:
+        raise StructLayoutError(
+            f"the mjModel struct's first words are {words}, not nq, nv, nu = {sizes}: "
+            f"MuJoCo {mujoco.__version__} does not lay mjModel out as the step callback "
+            "reads it")
+    return sizes
 
 
 @functools.cache
@@ -257,11 +307,14 @@ def _callback() -> tuple[object, np.ndarray, np.ndarray]:
 
     glue = _rows_compiled
 
-    def control(model, data):  # noqa: ANN001, ANN202, ARG001 - MuJoCo's callback signature
+    def control(model, data):  # noqa: ANN001, ANN202 - MuJoCo's callback signature
         cfg = carray(_pointer(at_config), (_PLAN,), np.int64)
         if cfg[_ARMED] == 0:
             return
-        words = carray(data, (_DATA_WORDS,), np.int64)
+        sizes = carray(model, (3,), np.int64)       # nq, nv, nu (checked: _check_model)
+        if sizes[0] != cfg[_NQ] or sizes[1] != cfg[_NV] or sizes[2] != cfg[_NU]:
+            return                                  # another model: left untouched
+        words = carray(data, (cfg[_SPAN],), np.int64)
         qpos = carray(_pointer(words[cfg[_OFF]]), (1, cfg[_NQ]), np.float64)
         qvel = carray(_pointer(words[cfg[_OFF + 1]]), (1, cfg[_NV]), np.float64)
         ctrl = carray(_pointer(words[cfg[_OFF + 2]]), (1, cfg[_NU]), np.float64)
@@ -280,9 +333,28 @@ class StepCallback:
     actuators read ``ctrl``: the same state, the same IEEE operations, the same floats).
     A ``mujoco.batch`` can then roll a log out in one call, without a Python step.
 
-    The callback is the process's (MuJoCo has one): entering refuses if one is installed,
-    and while entered no other model may be stepped in the process (it would get this
-    glue). ``data``: an ``MjData`` of the model (the struct offsets of its arrays)."""
+    The callback is the process's (MuJoCo has one, for every model and thread): entering
+    refuses if one is installed. While entered, a model stepped anywhere in the process
+    whose ``nq, nv, nu`` differ from ``data``'s model's is left untouched (the callback
+    reads them from the stepped ``mjModel``'s first words and returns); one of the same
+    sizes is not told apart and gets this glue, so no other model of those sizes may be
+    stepped meanwhile. The callback writes only the ``ctrl`` of the ``mjData`` it is
+    called with (a batch's threads each step their own).
+
+    Parameters
+    ----------
+    idx
+        The model's addresses.
+    vmax
+        The motors' voltage limits [pitch, yaw], V.
+    data
+        An ``MjData`` of the model: its struct's array offsets, and its model's sizes.
+
+    Raises
+    ------
+    StructLayoutError
+        The ``mjModel`` or ``mjData`` struct is not laid out as the callback reads it.
+    """
 
     def __init__(self, idx: ModelIndex, vmax: np.ndarray, data: mujoco.MjData) -> None:
         if not AVAILABLE:
@@ -290,7 +362,7 @@ class StepCallback:
         hi = np.asarray(vmax, dtype=float).reshape(2)
         self.lim = np.array([-hi[0], hi[0], -hi[1], hi[1]])
         self.plan = plan_of(idx)
-        self.sizes = (data.qpos.size, data.qvel.size, data.ctrl.size)
+        self.sizes = _check_model(data.model)
         self.offsets = _data_offsets(data)
 
     def __enter__(self) -> StepCallback:
@@ -298,7 +370,8 @@ class StepCallback:
             raise RuntimeError("another mjcb_control is installed")
         compiled, config, lim = _callback()
         config[_NQ:_OFF] = self.sizes
-        config[_OFF:_PLAN] = self.offsets
+        config[_OFF:_SPAN] = self.offsets
+        config[_SPAN] = max(self.offsets) + 1
         config[_PLAN:] = self.plan
         lim[0] = self.lim
         config[_ARMED] = 1
