@@ -333,3 +333,31 @@ def test_ctrl_c_while_a_resimulation_is_written_keeps_the_earlier_one(files, tmp
     assert sorted(p.name for p in tmp_path.iterdir()) == [out.name]
     monkeypatch.undo()
     assert main(args) == 0 and load_recording(out).n == load_recording(files["rrd"]).n
+
+
+def test_ctrl_c_while_a_comparison_is_written_keeps_the_earlier_one(files, tmp_path,
+                                                                   monkeypatch) -> None:
+    """``replay --compare --compare-out`` truncated its file as it began to write. (A real
+    SIGINT, raised as the last run's series is sent.)"""
+    import signal
+
+    from twin.recording import compare
+
+    out = tmp_path / "the comparison.rrd"
+    args = ["replay", str(files["rrd"]), str(files["rrd"]), "--compare", "--compare-out",
+            str(out)]
+    monkeypatch.setattr("twin.cli.replay._open_viewer", lambda args, paths: 0)
+    assert main(args) == 0
+    was = out.read_bytes()
+    send, sent = compare._send, []
+
+    def interrupted(rec, *rest):
+        sent.append(1)
+        if len(sent) == 5:
+            signal.raise_signal(signal.SIGINT)
+        return send(rec, *rest)
+
+    monkeypatch.setattr(compare, "_send", interrupted)
+    assert main(args) == 130
+    assert out.read_bytes() == was
+    assert sorted(p.name for p in tmp_path.iterdir()) == [out.name]

@@ -36,7 +36,7 @@ from controllers.registry import REGISTRY, ControllerEntry, recorded_law
 from twin.recording.blueprint import legend_placement
 from twin.recording.display import ANGLE_UNIT, DEG_PER_RAD, summary_rows
 from twin.recording.recorder import RecordingError
-from twin.recording.replay import Recording, load_recording
+from twin.recording.replay import Recording, load_recording, written_whole
 from twin.recording.schema import APP_ID, AXES, STEP, TIME
 from twin.run.loop import summarize
 
@@ -198,6 +198,10 @@ def write_comparison(paths: Sequence[Path], out: Path, *,
                      recording_id: str | None = None) -> Path:
     """Write the comparison recording of the runs in ``paths`` to ``out``.
 
+    It is written beside ``out`` and renamed to ``out`` when whole
+    (:func:`~twin.recording.replay.written_whole`): an error or Ctrl-C leaves an earlier
+    ``out`` as it was.
+
     Raises
     ------
     RecordingError
@@ -214,7 +218,6 @@ def write_comparison(paths: Sequence[Path], out: Path, *,
             labels[i] = f"{lab} ({Path(paths[i]).stem})"
     summaries = [run_summary(r) for r in recs]
     out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
     # entity -> (run, style, (N, S) values)
     entities: dict[str, tuple[Recording, rr.SeriesLines, np.ndarray]] = {}
     first = recs[0]
@@ -246,14 +249,15 @@ def write_comparison(paths: Sequence[Path], out: Path, *,
                     values[:, None])
     blueprint = comparison_blueprint(labels, {e: v for e, (_, _, v) in entities.items()})
     rec = rr.RecordingStream(APP_ID, recording_id=recording_id or str(uuid.uuid4()))
-    rec.save(str(out), default_blueprint=blueprint)
-    try:
-        for path, (run, style, values) in entities.items():
-            rec.log(path, style, static=True)
-            _send(rec, path, run, values)
-        rec.log(_RESULTS, rr.TextDocument(_results_markdown(labels, recs, summaries),
-                                          media_type=rr.MediaType.MARKDOWN), static=True)
-    finally:
-        rec.flush(timeout_sec=30.0)
-        rec.disconnect()
+    with written_whole(out) as part:   # Ctrl-C or an error keeps an earlier ``out``
+        rec.save(str(part), default_blueprint=blueprint)
+        try:
+            for path, (run, style, values) in entities.items():
+                rec.log(path, style, static=True)
+                _send(rec, path, run, values)
+            rec.log(_RESULTS, rr.TextDocument(_results_markdown(labels, recs, summaries),
+                                              media_type=rr.MediaType.MARKDOWN), static=True)
+        finally:
+            rec.flush(timeout_sec=30.0)
+            rec.disconnect()
     return out

@@ -843,21 +843,34 @@ def export_recording(recording: Recording | RecordingStream, out: str | Path) ->
     suffix = out.suffix.lower()
     if suffix not in (".csv", ".parquet"):
         raise ValueError(f"export format must be .csv or .parquet, got {out.name!r}")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    target = out.resolve()          # a symlink's target is replaced, not the link
-    part = target.with_name(f".{target.stem}.part{target.suffix}")   # its format's suffix
-    try:
+    with written_whole(out) as part:
         if isinstance(recording, Recording):
             _write_table(export_table(recording), part)
         elif suffix == ".parquet":
             _stream_parquet(recording, part)
         else:
             _stream_csv(recording, part)
-        os.replace(part, target)
-    except BaseException:   # Ctrl-C included: no half-written export is left behind
+    return out
+
+
+@contextmanager
+def written_whole(out: str | Path) -> Iterator[Path]:
+    """The temporary path to write ``out`` at, renamed to ``out`` when the block ends.
+
+    The temporary file is ``.STEM.part.SUFFIX`` beside ``out`` (beside a symlink's target:
+    the target is replaced, not the link), so the rename is atomic. An error or Ctrl-C in
+    the block removes only the temporary file: an earlier ``out`` is left as it was.
+    """
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    target = out.resolve()
+    part = target.with_name(f".{target.stem}.part{target.suffix}")   # its format's suffix
+    try:
+        yield part
+        os.replace(part, target)   # whole: an earlier file there is replaced only now
+    except BaseException:          # Ctrl-C included: no half-written file is left behind
         part.unlink(missing_ok=True)
         raise
-    return out
 
 
 def _write_table(table: pa.Table, out: Path) -> None:
@@ -1114,15 +1127,8 @@ def write_resim_recording(recording: Recording, result: ResimResult, out: str | 
     ``out`` when whole: an error or Ctrl-C leaves an earlier ``out`` as it was.
     """
     out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    target = out.resolve()
-    part = target.with_name(f".{target.stem}.part{target.suffix}")
-    try:
+    with written_whole(out) as part:
         _write_resim(recording, result, part, out)
-        os.replace(part, target)   # whole: an earlier file there is replaced only now
-    except BaseException:          # Ctrl-C included: an earlier file is left as it was
-        part.unlink(missing_ok=True)
-        raise
     return out
 
 
