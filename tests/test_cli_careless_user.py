@@ -1,8 +1,8 @@
 """The CLI as a careless user and a process manager meet it: one-line errors, safe stops.
 
 Every case runs the installed ``heli2dof`` entry point in its own process, as a user
-would. The cases of the table run in parallel (each process spends most of its time
-importing MuJoCo and rerun).
+would. The cases of a table run two at a time (each process spends most of its time
+importing MuJoCo and rerun; one per case at once was a load spike on two cores).
 """
 
 from __future__ import annotations
@@ -16,6 +16,7 @@ import socket
 import subprocess
 import sys
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -34,6 +35,27 @@ ENV = {**os.environ, "RERUN_ANALYTICS": "0"}
 def _cli(*args: str, **kw) -> subprocess.Popen:
     return subprocess.Popen([HELI2DOF, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, env=ENV, **kw)
+
+
+#: CLI processes a table of cases runs at once: a process per case at the same time (16)
+#: was a load spike on a 2-core machine that slowed every other test.
+AT_ONCE = 2
+
+
+def _run_cases(argv: dict[str, list[str]], cwd: Path) -> dict[str, tuple[int, str, str]]:
+    """Each case's (exit status, stdout, stderr), :data:`AT_ONCE` processes at a time."""
+    def one(args: list[str]) -> tuple[int, str, str]:
+        proc = _cli(*args, cwd=cwd)
+        try:
+            out, err = proc.communicate(timeout=300)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            out, err = proc.communicate()
+        return proc.returncode, out, err
+
+    with ThreadPoolExecutor(max_workers=AT_ONCE) as pool:
+        running = {name: pool.submit(one, args) for name, args in argv.items()}
+        return {name: future.result() for name, future in running.items()}
 
 
 def _toml(tmp: Path, name: str, edit) -> str:
@@ -250,9 +272,7 @@ def _check(cases, outputs) -> list[str]:
 def test_careless_inputs_through_the_entry_point_get_one_error_line_and_status_2(tmp_path):
     cases = _careless_cases(tmp_path)
     try:
-        procs = {name: _cli(*cases[name][0], cwd=tmp_path) for name in IN_SUBPROCESS}
-        outputs = {name: (proc.wait(timeout=300), *proc.communicate(timeout=300))
-                   for name, proc in procs.items()}
+        outputs = _run_cases({name: cases[name][0] for name in IN_SUBPROCESS}, tmp_path)
     finally:
         for sock in _careless_cases.sockets:
             sock.close()
@@ -266,9 +286,7 @@ def test_careless_inputs_through_the_entry_point_get_one_error_line_and_status_2
 def test_careless_inputs_on_sockets_get_one_error_line_and_status_2(tmp_path):
     cases = _careless_cases(tmp_path, network=True)
     try:
-        procs = {name: _cli(*args, cwd=tmp_path) for name, (args, _) in cases.items()}
-        outputs = {name: (proc.wait(timeout=300), *proc.communicate(timeout=300))
-                   for name, proc in procs.items()}
+        outputs = _run_cases({name: args for name, (args, _) in cases.items()}, tmp_path)
     finally:
         for sock in _careless_cases.sockets:
             sock.close()
