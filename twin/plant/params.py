@@ -72,6 +72,13 @@ _PHYSICAL_POSITIVE = ("beam_iyy", "beam_izz", "rotor_arm_pitch", "rotor_arm_yaw"
 #: The nominal model's L for a physical beam with L <= 0 (eqs. (4)-(5) need L > 0), m.
 NOMINAL_L_FLOOR = 1e-7
 _PITCH_STOP = math.radians(40.5)   # Quanser 2-DOF Helicopter manual: stops at +-40.5 deg
+#: Fastest physics rate a parameter set may ask for (control_rate_hz * physics_substeps), Hz:
+#: a 1 us step. Beyond it the model's gear terms (~ 1 / dt^2) are no longer numbers (a
+#: rate of 1e308 divided by zero) and a run's steps never end (1e9 substeps).
+MAX_PHYSICS_RATE_HZ = 1e6
+#: Largest backlash slope kappa (1: tau per input volt; the presets' are 0.8 and 1): the
+#: gear servo's gain ~ kappa^2 / dt^2 overflows a float far beyond it.
+MAX_KAPPA = 1e3
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -225,7 +232,15 @@ class HeliParams(HeliModel):
 
     def __post_init__(self) -> None:
         super().__post_init__()
+        if self.control_rate_hz * self.physics_substeps > MAX_PHYSICS_RATE_HZ:  # first: the
+            name = "physics_substeps" if self.physics_substeps > 1 else "control_rate_hz"
+            raise ParameterError(                         # rules below use the timestep
+                f"field '{name}' must keep the physics step 1 / (control_rate_hz * "
+                f"physics_substeps) >= {1.0 / MAX_PHYSICS_RATE_HZ:g} s, got "
+                f"{getattr(self, name)!r} (a step of {self.timestep:.3g} s)")
         relations = [
+            ("kappa", self.kappa <= MAX_KAPPA, f"must be <= {MAX_KAPPA:g} (the backlash "
+             "slope, tau per input volt; the presets' are 0.8 and 1)"),
             ("pitch_max", self.pitch_max > self.pitch_min, "must be > pitch_min"),
             ("rest_pitch", self.pitch_min <= self.rest_pitch <= self.pitch_max,
              "must lie within [pitch_min, pitch_max]"),

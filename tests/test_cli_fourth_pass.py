@@ -1,0 +1,65 @@
+"""A fourth pass over the CLI as an attacker and a careless lab user meet it (session 7's
+house pass): bad parameter files, references, rig URIs and counts. Each case is one error
+line that names the option or field and the value, exit status 2, no traceback."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from twin.cli.main import main
+from twin.cli.presets import preset_toml
+from twin.plant.params import PRESETS, ParameterError, load_params
+
+
+def _error(args: list[str], capsys) -> str:
+    """The one error line of ``heli2dof ARGS``: status 2, nothing printed before it."""
+    capsys.readouterr()
+    try:
+        code = main(args)
+    except SystemExit as exc:   # argparse's own exit
+        code = exc.code
+    out, err = capsys.readouterr()
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert code == 2, (code, out, err)
+    assert "Traceback" not in err and out == "", (out, err)
+    assert len(lines) == 1 and lines[0].startswith(f"heli2dof {args[0]}: error: "), err
+    return lines[0]
+
+
+def _toml(tmp: Path, key: str, line: str) -> Path:
+    """The paper preset's file with the line of ``key`` replaced by ``line``."""
+    path = tmp / f"{key}.toml"
+    path.write_text("\n".join(line if ln.startswith(f"{key} =") else ln
+                              for ln in preset_toml(PRESETS["paper"]).splitlines()) + "\n")
+    return path
+
+
+#: (field, its line in the file): numbers the model cannot hold (1 / dt^2, kappa^2 overflow
+#: or divide by zero: exit 70 in every command that builds a twin) or whose steps never end
+BEYOND = [("control_rate_hz", "control_rate_hz = 1e308"), ("kappa", "kappa = 1e308"),
+          ("physics_substeps", "physics_substeps = 1000000000")]
+
+
+@pytest.mark.parametrize("field, line", BEYOND, ids=[b[0] for b in BEYOND])
+def test_a_parameter_file_beyond_what_the_model_can_hold_names_its_field(field, line,
+                                                                        tmp_path) -> None:
+    with pytest.raises(ParameterError, match=f"field '{field}'"):
+        load_params(_toml(tmp_path, field, line))
+
+
+def test_every_command_refuses_a_rate_or_slope_the_model_cannot_hold(tmp_path,
+                                                                     capsys) -> None:
+    rate = _toml(tmp_path, "control_rate_hz", "control_rate_hz = 1e308")
+    kappa = _toml(tmp_path, "kappa", "kappa = 1e308")
+    for args, field in (
+            (["simulate", "--params", str(rate), "--duration", "0.01", "--no-rrd", "--quiet"],
+             "control_rate_hz"),
+            (["rig", "--plant", f"sim:{kappa}", "--duration", "0.1"], "kappa"),
+            (["check-rig", f"sim:{kappa}", "--yes"], "kappa"),
+            (["sweep", "--controller", "pid", "-n", "2", "--params", str(rate), "--out",
+              str(tmp_path / "sweep"), "--quiet", "--no-plots", "--duration", "0.1"],
+             "control_rate_hz")):
+        line = _error(args, capsys)
+        assert f"field '{field}'" in line and "1e+308" in line, line
