@@ -202,3 +202,55 @@ def test_a_rolled_out_set_whose_physics_warns_runs_again_stepped(monkeypatch) ->
     b = rolled.run([AERO, wild])
     assert again == [1] and rolled.rollout
     assert np.array_equal(a, b) and np.array_equal(stepped.speeds, rolled.speeds)
+
+
+def test_a_rolled_out_log_on_two_threads_is_the_one_thread_log(monkeypatch) -> None:
+    """The rollout's batch spreads the sets over its threads, each stepping its own
+    ``MjData`` (the glue in MuJoCo's step writes only the ``ctrl`` of the data it is
+    called with): the one thread's angles and rotor speeds bit for bit, across chunks;
+    one set takes one thread."""
+    from twin.calibration import simulate
+    from twin.calibration.simulate import LogSimulator
+    from twin.plant.glue import AVAILABLE
+
+    if not AVAILABLE:
+        pytest.skip("the rollout path needs numba (the fast extra)")
+    lg = _log().head(700)
+    sets = [AERO.replace(Dp=AERO.Dp * (1 + 0.05 * i), thrust_yaw=AERO.thrust_yaw * (1 - 0.03 * i))
+            for i in range(5)]
+    threads: list[int] = []
+
+    class Spy(simulate.mjbatch.Batch):
+        def __init__(self, model: object, nsim: int, nthread: int = 0, **kw: object) -> None:
+            threads.append(nthread)
+            super().__init__(model, nsim, nthread, **kw)
+
+    monkeypatch.setattr(simulate.mjbatch, "Batch", Spy)
+    monkeypatch.setattr(simulate, "ROLLOUT_SAMPLES", 256)
+    monkeypatch.setattr(LogSimulator, "_run_physical_one", None)     # no stepped set
+    runs = {}
+    for n in (1, 2):
+        sim = LogSimulator(lg, rollout_threads=n)
+        runs[n] = (sim.run(sets), sim.speeds.copy())
+    assert threads == [1, 2]
+    assert np.array_equal(runs[1][0], runs[2][0]) and np.array_equal(runs[1][1], runs[2][1])
+    one = LogSimulator(lg, rollout_threads=2).run(sets[:1])
+    assert threads[-1] == 1 and np.array_equal(one[0], runs[1][0][0])
+
+
+def test_the_rollout_threads_are_the_cores_the_process_may_use(monkeypatch) -> None:
+    """By default as many threads as CPUs the process may run on (its affinity, not the
+    machine's count); the environment variable or the argument set them."""
+    from twin.calibration import simulate
+    from twin.calibration.simulate import THREADS_ENV, LogSimulator
+
+    lg = _log().head(50)
+    monkeypatch.delenv(THREADS_ENV, raising=False)
+    monkeypatch.setattr(simulate.os, "sched_getaffinity", lambda pid: {0, 3, 5}, raising=False)
+    assert LogSimulator(lg).rollout_threads == 3
+    monkeypatch.setenv(THREADS_ENV, " 1 ")
+    assert LogSimulator(lg).rollout_threads == 1
+    assert LogSimulator(lg, rollout_threads=4).rollout_threads == 4
+    monkeypatch.setenv(THREADS_ENV, "two")
+    with pytest.raises(ValueError, match=THREADS_ENV):
+        LogSimulator(lg)

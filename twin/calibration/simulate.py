@@ -43,7 +43,7 @@ from twin.plant.glue import StepCallback, StepGlue
 from twin.plant.model_builder import ROTORS, ModelIndex, build_model, set_lock_angle
 from twin.plant.params import HeliParams
 
-__all__ = ["LogSimulator"]
+__all__ = ["LogSimulator", "rollout_threads_default"]
 
 _STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS
 #: Angle (and rotor speed) reported for a parameter set whose physics failed, rad.
@@ -51,6 +51,9 @@ FAILED_ANGLE = 1e3
 #: Fewest parameter sets for which a physical log's ``mujoco.batch`` takes the threads it is
 #: given (``LogSimulator(physical_threads=...)``, default one: :func:`_physical_threads`).
 PHYSICAL_THREAD_SETS = 8
+#: Environment variable of the threads a physical log's ``Batch.rollout`` calls run on
+#: (:func:`rollout_threads_default`; unset: the CPUs this process may run on).
+THREADS_ENV = "HELI2DOF_FIT_THREADS"
 #: Log samples per ``Batch.rollout`` call of a physical log (:meth:`LogSimulator._roll`):
 #: its records (every set's qpos and qvel after each physics step) stay a few megabytes.
 ROLLOUT_SAMPLES = 1024
@@ -86,22 +89,31 @@ class LogSimulator:
         Physics steps per log sample instead of the parameter set's own (a coarser
         simulation for a fit's first phase; None: the twin's).
     physical_threads
-        Threads of a physical log's ``mujoco.batch`` (of at least
+        Threads of a physical log's ``mujoco.batch`` stepped from Python (the path where
+        numba is missing or a set reruns stepped; of at least
         :data:`PHYSICAL_THREAD_SETS` sets; the same floats at any count). One by default:
         that batch steps once per physics step from Python, and a second thread's wait
         for each step spins (a 2 501-sample log, 15 sets, load 9: 0.40 s of process CPU on
         one thread, 0.85 s on two), so that it costs process CPU even where a core is idle
         and it saves wall time (docs/calibration.md section 10).
+    rollout_threads
+        Threads of a physical log's ``Batch.rollout`` calls (the glue in MuJoCo's step,
+        :meth:`_run_rollout`; at most one per parameter set, the same floats at any count).
+        None: :func:`rollout_threads_default`, the CPUs this process may run on unless
+        :data:`THREADS_ENV` says. Each thread rolls its sets through a whole chunk of the
+        log (:data:`ROLLOUT_SAMPLES` samples) per hand-off, not a physics step.
     """
 
     def __init__(self, log: ExperimentLog, *, backlash: bool = True,
                  nthread: int | None = None, substeps: int | None = None,
-                 physical_threads: int = 1) -> None:
+                 physical_threads: int = 1, rollout_threads: int | None = None) -> None:
         self.log = log
         self.backlash = bool(backlash)
         self.substeps = substeps
         self.nthread = max(1, nthread or os.cpu_count() or 1)
         self.physical_threads = max(1, int(physical_threads))
+        self.rollout_threads = (rollout_threads_default() if rollout_threads is None
+                                else max(1, int(rollout_threads)))
         self._datas: list[mujoco.MjData] = []
         self._layout: tuple[ModelIndex, int, int] | None = None
         #: (K, N, 2) rotor speeds [main, tail] of the last :meth:`run` (physical structure)
@@ -267,8 +279,10 @@ class LogSimulator:
         ``Batch.rollout`` call, the commands as its controls. A rollout stops a set whose
         warning counters rise, where a step goes on (after MuJoCo's own reset, say): such a
         set runs again through the stepped path, so that every set gets the stepped
-        path's floats."""
-        b = self._physical_batch(params, ps)
+        path's floats. The batch runs on :attr:`rollout_threads` threads (at most one per
+        set): ``mujoco.batch`` is bit-identical at any thread count, and the callback
+        writes only the ``ctrl`` of the ``MjData`` each thread steps."""
+        b = self._physical_batch(params, ps, min(self.rollout_threads, len(ps)))
         idx = self._layout[0]
         log, k_sets, nsub = self.log, len(ps), ps[0].physics_substeps
         w0 = self._physical_reset(b)
@@ -393,8 +407,8 @@ class LogSimulator:
             qpos[..., list(idx.slack)] = 0.0
         return w0
 
-    def _physical_batch(self, params: Sequence[HeliParams],
-                        ps: Sequence[HeliParams]) -> mjbatch.Batch:
+    def _physical_batch(self, params: Sequence[HeliParams], ps: Sequence[HeliParams],
+                        threads: int | None = None) -> mjbatch.Batch:
         """A ``mujoco.batch`` whose set ``i`` runs on the model ``params[i]`` compiles to,
         compiling only set 0's: every other set starts from a compiled model of its
         :func:`_template_key` (set 0's, or one kept from an earlier call), its
@@ -404,7 +418,8 @@ class LogSimulator:
         ``stat`` (``meaninertia``, the solver's stopping scale) is set 0's, as with a batch of
         compiled models. Sets whose templates differ in a field the batch cannot hold per
         set are compiled one by one instead (``set_models``). ``ps``: the sets at the log's
-        rate (:meth:`params_for`)."""
+        rate (:meth:`params_for`); ``threads``: the batch's (None: :func:`_physical_threads`
+        of :attr:`physical_threads`, the stepped path's)."""
         first = self._models(params[:1])[0]
         if self._addresses is None:
             self._addresses = _PhysicalAddresses.of(first)
@@ -413,7 +428,9 @@ class LogSimulator:
         templates = [first] + [first if _template_key(p) == key else self._template(p)
                                for p in ps[1:]]
         k_sets = len(ps)
-        b = mjbatch.Batch(first, k_sets, _physical_threads(k_sets, self.physical_threads))
+        if threads is None:
+            threads = _physical_threads(k_sets, self.physical_threads)
+        b = mjbatch.Batch(first, k_sets, threads)
         if any(t is not first for t in templates):
             _per_rig_models(b, templates)
         if b.models is None:
@@ -549,6 +566,22 @@ def write_physical_fields(target: mjbatch.Batch | mujoco.MjModel,
             f["actuator_gainprm"][i, a.reverse[j], 0] = (
                 k_t * (getattr(p, f"thrust_reverse_{ch}") - 1.0))
             f["actuator_gainprm"][i, a.air[j], 0] = -getattr(p, f"beam_drag_{ch}")
+
+
+def rollout_threads_default() -> int:
+    """Threads of a physical log's ``Batch.rollout`` calls: the integer in the environment
+    variable :data:`THREADS_ENV` where it is set, else the CPUs this process may run on
+    (``os.sched_getaffinity``, where the platform has it; else ``os.cpu_count()``)."""
+    given = os.environ.get(THREADS_ENV, "").strip()
+    if given:
+        try:
+            return max(1, int(given))
+        except ValueError:
+            raise ValueError(f"{THREADS_ENV}={given!r}: a thread count (an integer) "
+                             "is needed") from None
+    if hasattr(os, "sched_getaffinity"):
+        return max(1, len(os.sched_getaffinity(0)))
+    return max(1, os.cpu_count() or 1)
 
 
 def _physical_threads(k_sets: int, nthread: int) -> int:
