@@ -63,3 +63,14 @@ def test_every_command_refuses_a_rate_or_slope_the_model_cannot_hold(tmp_path,
              "control_rate_hz")):
         line = _error(args, capsys)
         assert f"field '{field}'" in line and "1e+308" in line, line
+
+
+@pytest.mark.parametrize("option", ["--pulse-s", "--settle-s", "--rest-s", "--turn-s"])
+def test_check_rig_refuses_a_step_time_it_could_not_count_or_would_never_end(option,
+                                                                             capsys) -> None:
+    """``--settle-s 1e308`` was exit 70 (its sample count overflowed), ``1e9`` a bring-up
+    that never ended."""
+    for value in ("1e308", "1e9"):
+        line = _error(["check-rig", "sim:paper", "--yes", "--yaw-turn", option, value],
+                      capsys)
+        assert option in line and value in line and "at most 600 s" in line, line

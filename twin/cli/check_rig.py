@@ -62,6 +62,18 @@ __all__ = ["add_parser", "run_check_rig", "bring_up", "BringUp", "checked_volts"
 MOVED_COUNTS = 3
 #: A yaw turn within this fraction of a revolution confirms the encoder's counts.
 TURN_TOLERANCE = 0.02
+#: Longest time a step of the bring-up may be given (--pulse-s, --settle-s, --rest-s,
+#: --turn-s), s: 1e308 overflowed its sample count (exit 70), 1e9 never ended.
+MAX_STEP_S = 600.0
+
+
+def _step_seconds(text: str) -> float:
+    """An argparse type: a bring-up step's time, > 0 and at most :data:`MAX_STEP_S`."""
+    value = positive_number(text)
+    if value > MAX_STEP_S:
+        raise argparse.ArgumentTypeError(f"must be at most {MAX_STEP_S:g} s (a step of the "
+                                         f"bring-up), got {text!r}")
+    return value
 
 
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -80,15 +92,15 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                         "default: a quarter of each motor's limit, at least 2 V; the pitch "
                         "pulse raised to 1.25x the voltage that holds the beam at rest where "
                         "gravity needs it)")
-    p.add_argument("--pulse-s", type=positive_number, default=1.0, metavar="S",
+    p.add_argument("--pulse-s", type=_step_seconds, default=1.0, metavar="S",
                    help="longest pulse, s (a pulse ends once its axis has moved 9 counts)")
-    p.add_argument("--settle-s", type=positive_number, default=1.0, metavar="S",
+    p.add_argument("--settle-s", type=_step_seconds, default=1.0, metavar="S",
                    help="time at 0 V after each pulse, s")
-    p.add_argument("--rest-s", type=positive_number, default=0.5, metavar="S",
+    p.add_argument("--rest-s", type=_step_seconds, default=0.5, metavar="S",
                    help="how long the encoders are read at rest, s")
     p.add_argument("--yaw-turn", action="store_true",
                    help="also measure counts/rev from a hand-turned yaw revolution")
-    p.add_argument("--turn-s", type=positive_number, default=30.0, metavar="S",
+    p.add_argument("--turn-s", type=_step_seconds, default=30.0, metavar="S",
                    help="longest wait for the hand turn, s")
     p.add_argument("--map-out", type=Path, default=Path("rig-map.toml"), metavar="FILE.toml",
                    help="mapping file written for a quanser: rig")
