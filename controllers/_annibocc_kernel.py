@@ -43,8 +43,8 @@ from controllers.annibocc_law import (
 from controllers.model import eq7
 from controllers.rbf import activation, exp_split
 
-__all__ = ["AVAILABLE", "annibocc_step", "annibocc_batch_step", "resolve_backend",
-           "entry_point"]
+__all__ = ["AVAILABLE", "annibocc_step", "annibocc_batch_step", "reference_rows",
+           "resolve_backend", "entry_point"]
 
 try:  # optional dependency: the 'fast' extra
     import numba
@@ -216,8 +216,23 @@ def _annibocc_batch_step(x, yd, vd, ad, consts, wt, feat_t, s, u_prev, w_next, u
     return 0, -1
 
 
+def reference_rows(rows, y_d, yd_dot, yd_ddot) -> None:  # noqa: ANN001 - arrays
+    """``rows[0], rows[1], rows[2] = y_d, yd_dot, yd_ddot`` for a reference shared by every
+    rig (each (2,)) into the batched step's (3, N, 2) rows: the same floats, copied. numpy's
+    broadcast of a (2,) row over N rows runs N inner loops of two elements (about 10 us a
+    row at N = 1024), this one loop."""
+    for r in range(rows.shape[1]):
+        rows[0, r, 0] = y_d[0]
+        rows[0, r, 1] = y_d[1]
+        rows[1, r, 0] = yd_dot[0]
+        rows[1, r, 1] = yd_dot[1]
+        rows[2, r, 0] = yd_ddot[0]
+        rows[2, r, 1] = yd_ddot[1]
+
+
 if AVAILABLE:   # the fused loops, compiled (the step functions find each other by name)
     _finite, _activations, _breach, _output, annibocc_step, annibocc_batch_step = map(
         _jit, (_finite, _activations, _breach, _output, _annibocc_step, _annibocc_batch_step))
+    reference_rows = _jit(reference_rows)
 else:  # pragma: no cover - exercised where numba is absent
     annibocc_step = annibocc_batch_step = None

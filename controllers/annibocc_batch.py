@@ -280,7 +280,11 @@ class BatchANNIBOCC:
         """:meth:`step` through the compiled batched step (same law, same contracts)."""
         n = self.n_rigs
         ref = self._ref      # the rows of every rig, in the law's own buffer (no broadcast)
-        ref[0], ref[1], ref[2] = reference.y_d, reference.yd_dot, reference.yd_ddot
+        rows = (reference.y_d, reference.yd_dot, reference.yd_ddot)
+        if all(np.shape(a) == (2,) for a in rows):   # shared: one compiled copy
+            _annibocc_kernel.reference_rows(ref, *(np.asarray(a, dtype=float) for a in rows))
+        else:
+            ref[0], ref[1], ref[2] = rows
         yd, vd, ad = ref
         diag = np.empty((n, DIAGNOSTICS.size))
         if len(self._bounds) > 2:

@@ -145,3 +145,17 @@ def test_the_sweep_loops_envelope_test_and_clamp_equal_numpy() -> None:
         assert np.array_equal(np.signbit(out), np.signbit(np.minimum(np.maximum(u, -vmax),
                                                                      vmax)))
     assert seen == {True, False}
+
+
+def test_the_batched_laws_shared_reference_rows_are_numpys_copy() -> None:
+    from controllers import _annibocc_kernel
+
+    rng = np.random.default_rng(4)
+    y_d, yd_dot, yd_ddot = (rng.normal(0.0, 1.0, 2) for _ in range(3))
+    yd_ddot[1] = -0.0
+    rows = np.full((3, 7, 2), np.nan)
+    _annibocc_kernel.reference_rows(rows, y_d, yd_dot, yd_ddot)
+    expect = np.empty((3, 7, 2))
+    expect[0], expect[1], expect[2] = y_d, yd_dot, yd_ddot
+    np.testing.assert_array_equal(rows, expect)
+    assert np.array_equal(np.signbit(rows), np.signbit(expect))
