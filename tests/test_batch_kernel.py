@@ -1,6 +1,7 @@
 """The compiled per-step kernels of the batched sweep against their numpy forms, bit for bit:
-BatchTwin's period ends (:mod:`twin.plant._batch_kernel`) and RunMetrics' step
-(:mod:`twin.run._metrics_kernel`)."""
+BatchTwin's period ends (:mod:`twin.plant._batch_kernel`), RunMetrics' step
+(:mod:`twin.run._metrics_kernel`), the sweep loop's envelope test, clamp and errors
+(:mod:`twin.sweep._kernel`) and the batched law's shared reference rows."""
 
 from __future__ import annotations
 
@@ -159,3 +160,17 @@ def test_the_batched_laws_shared_reference_rows_are_numpys_copy() -> None:
     expect[0], expect[1], expect[2] = y_d, yd_dot, yd_ddot
     np.testing.assert_array_equal(rows, expect)
     assert np.array_equal(np.signbit(rows), np.signbit(expect))
+
+
+def test_the_sweep_loops_errors_equal_numpy() -> None:
+    from twin.sweep import _kernel
+
+    rng = np.random.default_rng(5)
+    x = rng.normal(0.0, 0.3, (30, 4))
+    x[3, 0], x[4, 1], x[5, 0] = np.nan, np.inf, 0.25
+    y_d = np.array([0.25, -0.1])
+    out = np.full((30, 2), np.nan)
+    _kernel.errors(x, y_d, out)
+    expect = x[:, :2] - y_d
+    np.testing.assert_array_equal(out, expect)
+    assert np.array_equal(np.signbit(out), np.signbit(expect))

@@ -1,8 +1,10 @@
-"""The compiled common case of the sweep loop's safety layer (numba, the ``fast`` extra).
+"""The compiled common case of the sweep loop's safety layer and output errors (numba, the
+``fast`` extra).
 
 Every control step of :func:`twin.sweep.engine.run_samples` tests every rig's report
-against its envelope and clamps every command to its rig's voltage limits: five and two
-numpy calls over the batch. :func:`inside` and :func:`clamp` are the same in one pass each,
+against its envelope, clamps every command to its rig's voltage limits and takes every
+rig's output error: five, two and one numpy calls over the batch. :func:`inside`,
+:func:`clamp` and :func:`errors` are the same in one pass each,
 with numpy's floats (``np.maximum`` / ``np.minimum``: NaN kept; no fast-math); where numba
 is absent the numpy calls run (``tests/test_batch_kernel.py`` holds them equal).
 """
@@ -16,7 +18,7 @@ try:  # optional dependency: the 'fast' extra
 except ImportError:  # pragma: no cover - exercised where numba is absent
     numba = None
 
-__all__ = ["AVAILABLE", "clamp", "inside"]
+__all__ = ["AVAILABLE", "clamp", "errors", "inside"]
 
 #: numba is installed: the sweep loop runs :func:`inside` and :func:`clamp` compiled.
 AVAILABLE = numba is not None
@@ -45,6 +47,15 @@ def clamp(u, lo, hi, out) -> None:  # noqa: ANN001 - arrays
             out[i, c] = v if (v <= b or v != v) else b  # np.minimum: NaN kept
 
 
+def errors(x, y_d, out) -> None:  # noqa: ANN001 - arrays
+    """``out = x[:, :2] - y_d`` for the rigs' states ``x`` (N, 4) and a reference ``y_d``
+    (2,) shared by every rig, rad: numpy's subtraction, without its broadcast of a (2,) row
+    over N rows of a strided view (N inner loops of two: about 20 us at N = 1024)."""
+    for i in range(x.shape[0]):
+        out[i, 0] = x[i, 0] - y_d[0]
+        out[i, 1] = x[i, 1] - y_d[1]
+
+
 if AVAILABLE:
     _jit = numba.njit(cache=True, nogil=True)
-    inside, clamp = _jit(inside), _jit(clamp)
+    inside, clamp, errors = _jit(inside), _jit(clamp), _jit(errors)

@@ -179,7 +179,11 @@ def run_samples(spec: SweepSpec, samples: Sequence[RunSample], nominal: HeliPara
                 np.minimum(np.maximum(u_d, vmin, out=sent), vmax, out=sent)
             ok, x_next = _step_plant(plant, sent, ids, stop, active)
             if ok is None:   # every rig stepped: whole arrays, no gathers
-                np.subtract(x_true[:, :2], ref.y_d, out=err)
+                y_d = np.asarray(ref.y_d, dtype=float)
+                if _kernel.AVAILABLE and y_d.shape == (2,):   # a shared reference
+                    _kernel.errors(x_true, y_d, err)
+                else:
+                    np.subtract(x_true[:, :2], ref.y_d, out=err)
                 metrics.add(err, u_d, plant.tau, u_sent=sent)
             else:
                 # (a new array: ``err`` stays the whole batch's buffer)
