@@ -74,3 +74,16 @@ def test_check_rig_refuses_a_step_time_it_could_not_count_or_would_never_end(opt
         line = _error(["check-rig", "sim:paper", "--yes", "--yaw-turn", option, value],
                       capsys)
         assert option in line and value in line and "at most 600 s" in line, line
+
+
+def test_rig_names_the_option_of_a_bad_twin_and_refuses_two_sets(capsys) -> None:
+    """``rig --plant sim:paper --params quanser-heli`` served paper and dropped --params
+    without a word; ``--plant sim:papr`` said 'cannot serve on udpin:...' (the --listen
+    address) rather than name --plant."""
+    line = _error(["rig", "--plant", "sim:paper", "--params", "quanser-heli", "--duration",
+                   "0.1"], capsys)
+    assert "--plant sim:paper" in line and "--params quanser-heli" in line, line
+    line = _error(["rig", "--plant", "sim:papr", "--duration", "0.1"], capsys)
+    assert "--plant sim:papr" in line and "udpin" not in line, line
+    line = _error(["rig", "--params", "papr", "--duration", "0.1"], capsys)
+    assert "--params papr" in line and "udpin" not in line, line

@@ -168,7 +168,7 @@ def _make_server(args: argparse.Namespace, plant: Any, faults: list[Any]) -> tup
     from twin.hal.mavlink.server import RigServer
     from twin.hal.mavlink.signing import SigningState
 
-    params = args.plant[len("sim:"):] or args.params or "paper"
+    params = _served_params(args) if plant is None else "paper"   # a rig states its own
     try:
         signing = None if args.signing_key_file is None else SigningState.beside(
             args.signing_key_file, link_id=1)
@@ -185,6 +185,24 @@ def _make_server(args: argparse.Namespace, plant: Any, faults: list[Any]) -> tup
         sys.stderr.write(f"heli2dof rig: error: cannot serve on {args.listen}: {exc}\n")
         raise _Refused from None
     return server, signing
+
+
+def _served_params(args: argparse.Namespace) -> Any:
+    """The twin's parameters, of ``--plant sim:NAME`` or ``--params`` (one of them, not two
+    sets), loaded here so that a bad one is named with its option."""
+    from twin.plant.params import ParameterError, resolve_params
+
+    named = args.plant[len("sim:"):]
+    if named and args.params is not None and named != args.params:
+        sys.stderr.write(f"heli2dof rig: error: --plant {args.plant} and --params "
+                         f"{args.params} name two parameter sets for the twin: give one\n")
+        raise _Refused
+    option, value = ("--plant", args.plant) if named else ("--params", args.params or "paper")
+    try:
+        return resolve_params(named or args.params or "paper")
+    except (ParameterError, OSError, ValueError) as exc:
+        sys.stderr.write(f"heli2dof rig: error: {option} {value}: {exc}\n")
+        raise _Refused from None
 
 
 def _stop_on_signals(stop: threading.Event) -> list[int]:
