@@ -87,3 +87,30 @@ def test_rig_names_the_option_of_a_bad_twin_and_refuses_two_sets(capsys) -> None
     assert "--plant sim:papr" in line and "udpin" not in line, line
     line = _error(["rig", "--params", "papr", "--duration", "0.1"], capsys)
     assert "--params papr" in line and "udpin" not in line, line
+
+
+def _step_csv(t: Path) -> Path:
+    """A 5 s pitch step log (CSV, SI units)."""
+    lines = ["time,pitch_voltage,pitch_angle"] + [
+        f"{k / 1000},{5.0 if k > 500 else 0.0},-0.7" for k in range(5000)]
+    (t / "step.csv").write_text("\n".join(lines) + "\n")
+    return t / "step.csv"
+
+
+#: (``--reference``, what its error line must say): a colon with nothing after it took the
+#: default silently; an infinite uncertainty was 'must be >= 0'; a value the parameter set
+#: refuses did not name --reference
+REFERENCES = [("m=1.0:", "'m=1.0:': no uncertainty after ':'"),
+              ("L=0.2: ", "'L=0.2: ': no uncertainty after ':'"),
+              ("m=1.0:1e400", "'1e400' is not finite"),
+              ("m=-1", "--reference m=-1: field 'm' must be > 0"),
+              ("B1=-0.3", "--reference B1=-0.3: field 'B1'")]
+
+
+@pytest.mark.parametrize("reference, said", REFERENCES, ids=[r[0] for r in REFERENCES])
+def test_calibrate_names_a_careless_reference(reference, said, tmp_path, capsys) -> None:
+    line = _error(["calibrate", str(_step_csv(tmp_path)), "--params", "paper", "--lock", "yaw",
+                   "--columns", "time=time,Vp=pitch_voltage,theta=pitch_angle", "--quiet",
+                   "--out", str(tmp_path / "fit.toml"), "--reference", reference], capsys)
+    assert said in line, line
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["step.csv"]   # nothing written

@@ -82,7 +82,9 @@ def _uncertainty(name: str, value: float, text: str) -> float:
         raise ValueError(f"--reference {name}: uncertainty {text!r} is not a number with an "
                          "optional unit (e.g. 0.5%, 1mm, 2g)")
     x, unit = float(m.group(1)), m.group(2)
-    if not math.isfinite(x) or x < 0:
+    if not math.isfinite(x):    # 1e400
+        raise ValueError(f"--reference {name}: uncertainty {text!r} is not finite")
+    if x < 0:
         raise ValueError(f"--reference {name}: uncertainty must be >= 0, got {text!r}")
     if unit == "%":
         return abs(value) * x / 100.0
@@ -113,7 +115,12 @@ def parse_reference(text: str) -> Reference:
     if name not in KIND:
         raise ValueError(f"--reference: {name!r} is not a parameter a lab states as a "
                          f"reference (known: {', '.join(KIND)})")
-    value_text, _, unc_text = rest.partition(":")
+    value_text, colon, unc_text = rest.partition(":")
+    if colon and not unc_text.strip():   # m=1.0: a slip, not a choice of the default
+        amount, unit = DEFAULT_UNCERTAINTY[KIND[name]]
+        raise ValueError(f"--reference {text!r}: no uncertainty after ':' (e.g. "
+                         f"{name}={value_text.strip()}:{amount:g}{unit}; leave out ':' for "
+                         f"the default of a {KIND[name]}, {amount:g} {unit})")
     try:
         value = finite_number(value_text)
     except ValueError as exc:

@@ -184,7 +184,7 @@ def _inputs(args: argparse.Namespace) -> tuple:
     ``ValueError`` on a bad one. Sets ``args.starts``'s default (1 on a physical base)."""
     from twin.calibration.logs import parse_columns, read_log
     from twin.calibration.references import parse_references
-    from twin.plant.params import load_params
+    from twin.plant.params import ParameterError, load_params
 
     base = load_params(args.params)
     maps = args.columns or [None]
@@ -202,8 +202,11 @@ def _inputs(args: argparse.Namespace) -> tuple:
     if args.out is not None and args.out.suffix != ".toml":
         raise ValueError(f"--out {args.out}: the fitted file must end in .toml")
     references = parse_references(args.reference)
-    if references:
-        base = base.replace(**{r.name: r.value for r in references.values()})
+    for ref in references.values():   # one at a time: the error names the one refused
+        try:
+            base = base.replace(**{ref.name: ref.value})
+        except ParameterError as exc:
+            raise ValueError(f"--reference {ref.name}={ref.value:g}: {exc}") from None
     locks = _per_log(args.lock, len(args.logs), "--lock", _lock)
     starts = _per_log(args.start, len(args.logs), "--start", _seconds)
     logs = [read_log(path, base, columns=cols, lock=lock)
