@@ -254,3 +254,16 @@ def test_the_rollout_threads_are_the_cores_the_process_may_use(monkeypatch) -> N
     monkeypatch.setenv(THREADS_ENV, "two")
     with pytest.raises(ValueError, match=THREADS_ENV):
         LogSimulator(lg)
+
+
+def test_the_fit_does_not_import_scipy_signal_until_an_equation_error_start() -> None:
+    """scipy.signal (about 1.3 s of CPU to import) serves only the ideal structure's
+    equation-error start: a physical fit's process never imports it."""
+    import subprocess
+    import sys
+
+    code = ("import sys, twin.cli.main, twin.calibration.calibrate, twin.calibration.fit; "
+            "print('scipy.signal' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True)
+    assert out.stdout.strip() == "False"

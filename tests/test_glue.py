@@ -187,6 +187,7 @@ def test_construction_refuses_a_model_of_another_layout(monkeypatch) -> None:
 
     monkeypatch.setattr(glue, "_check_model", lambda m: (m.nq, m.nv, m.nu))
     monkeypatch.setattr(glue, "_read_words", blank)
+    monkeypatch.setattr(glue, "_known_offsets", None)           # the search itself
     with pytest.raises(glue.StructLayoutError, match=r"mjData\.qpos, mjData\.qvel, mjData"):
         glue.StepCallback(idx, vmax, d)
     assert sum(counts) == glue._DATA_WORDS and max(counts) <= glue._SCAN_CHUNK
@@ -196,7 +197,7 @@ def test_construction_refuses_a_model_of_another_layout(monkeypatch) -> None:
 def test_the_struct_is_read_no_further_than_the_pointers(monkeypatch) -> None:
     """The ``mjData`` struct is far smaller than the search's bound: it is read in chunks
     and no further than the one holding the last pointer, and the offsets found hold the
-    arrays' addresses."""
+    arrays' addresses; for the next ``mjData`` the three words at those offsets only."""
     from twin.plant import glue
 
     model = build_model(AERO)
@@ -209,6 +210,7 @@ def test_the_struct_is_read_no_further_than_the_pointers(monkeypatch) -> None:
         return read(address, start, count)
 
     monkeypatch.setattr(glue, "_read_words", spy)
+    monkeypatch.setattr(glue, "_known_offsets", None)
     cb = glue.StepCallback(ModelIndex.of(model), np.array([12.0, 9.0]), d)
     last = max(cb.offsets)
     assert spans and max(c for _, c in spans) <= glue._SCAN_CHUNK
@@ -217,3 +219,7 @@ def test_the_struct_is_read_no_further_than_the_pointers(monkeypatch) -> None:
     words = read(d._address, 0, last + 1)
     assert [int(words[o]) for o in cb.offsets] == [
         d.qpos.ctypes.data, d.qvel.ctypes.data, d.ctrl.ctypes.data]
+    spans.clear()
+    d = mujoco.MjData(build_model(PRESETS["paper"]))            # another model's data
+    again = glue.StepCallback(ModelIndex.of(model), np.array([12.0, 9.0]), d)
+    assert again.offsets == cb.offsets and spans == [(o, 1) for o in cb.offsets]

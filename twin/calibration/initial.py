@@ -21,7 +21,6 @@ from collections.abc import Sequence
 
 import numpy as np
 from scipy.optimize import lsq_linear
-from scipy.signal import savgol_filter
 
 from twin.calibration.logs import ExperimentLog
 from twin.plant.backlash import play
@@ -35,6 +34,10 @@ WINDOW_S = 0.2
 
 
 def _derivatives(y: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    # imported here: scipy.signal costs about 1.3 s of CPU to import, and a fit of the
+    # physical structure never takes the equation-error start
+    from scipy.signal import savgol_filter
+
     n = len(y)
     w = max(5, min(int(round(WINDOW_S / dt)) | 1, n if n % 2 else n - 1))
     return (savgol_filter(y, w, 3), savgol_filter(y, w, 3, deriv=1, delta=dt),

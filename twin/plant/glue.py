@@ -248,15 +248,33 @@ def _read_words(address: int, start: int, count: int) -> np.ndarray:
     return np.frombuffer(ctypes.string_at(address + 8 * start, 8 * count), dtype=np.int64)
 
 
+#: The offsets :func:`_data_offsets` last found (one layout per MuJoCo build): checked
+#: first, three words read, before the struct is searched again.
+_known_offsets: tuple[int, int, int] | None = None
+
+
 def _data_offsets(data: mujoco.MjData) -> tuple[int, int, int]:
     """Word offsets of ``qpos``, ``qvel`` and ``ctrl`` in the ``mjData`` struct behind
     ``data`` (MuJoCo's headers are not exposed to Python: the struct is searched for the
     arrays' addresses, :data:`_SCAN_CHUNK` words at a time, and no further than the chunk
     that holds the last of them; a zero-size array beside one may share its address,
-    which reads the same memory). Raises :class:`StructLayoutError` where one is not in
-    the first :data:`_DATA_WORDS` words."""
+    which reads the same memory). The offsets found last are tried first: where the
+    three words there hold ``data``'s addresses, no search. Raises
+    :class:`StructLayoutError` where one is not in the first :data:`_DATA_WORDS` words."""
+    global _known_offsets
     names = ("qpos", "qvel", "ctrl")
     want = [getattr(data, name).ctypes.data for name in names]
+    if _known_offsets is not None and all(
+            int(_read_words(data._address, o, 1)[0]) == a
+            for o, a in zip(_known_offsets, want, strict=True)):
+        return _known_offsets
+    _known_offsets = _scan_offsets(data, names, want)
+    return _known_offsets
+
+
+def _scan_offsets(data: mujoco.MjData, names: tuple[str, ...],
+                  want: list[int]) -> tuple[int, int, int]:
+    """The search of :func:`_data_offsets`: ``names``' offsets, by their addresses."""
     found: list[int | None] = [None, None, None]
     for start in range(0, _DATA_WORDS, _SCAN_CHUNK):
         raw = _read_words(data._address, start, min(_SCAN_CHUNK, _DATA_WORDS - start))
