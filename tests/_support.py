@@ -46,3 +46,16 @@ def step_batch_and_twins(batch, twins, u) -> None:
         assert np.array_equal(batch.state[i], tw.state)
         assert np.array_equal(batch.measured[i], tw.measured)
         assert np.array_equal(batch.rotor_speed[i], tw.rotor_speed)
+
+
+def under_a_file_size_limit(args: list[str], limit: int, cwd: Path):
+    """``heli2dof ARGS`` in its own process, whose files may not grow past ``limit`` bytes
+    (RLIMIT_FSIZE: a write beyond it fails as on a full disk; CPython ignores SIGXFSZ)."""
+    import resource
+    import shutil
+    import subprocess
+
+    exe = shutil.which("heli2dof") or str(Path(sys.executable).with_name("heli2dof"))
+    return subprocess.run(
+        [exe, *args], cwd=cwd, capture_output=True, text=True, timeout=300,
+        preexec_fn=lambda: resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit)))

@@ -7,6 +7,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+from _support import under_a_file_size_limit
 
 from twin.cli.main import main
 from twin.cli.presets import preset_toml
@@ -114,3 +115,33 @@ def test_calibrate_names_a_careless_reference(reference, said, tmp_path, capsys)
                    "--out", str(tmp_path / "fit.toml"), "--reference", reference], capsys)
     assert said in line, line
     assert sorted(p.name for p in tmp_path.iterdir()) == ["step.csv"]   # nothing written
+
+
+#: (arguments with {out} for the output, the output's option): files a lab keeps that were
+#: truncated by Path.write_text, so a full disk as they were written lost the earlier one
+#: (and came out as exit 70, 'a bug')
+WHOLE = [(["calibrate", "{log}", "--params", "paper", "--lock", "yaw", "--columns",
+           "time=time,Vp=pitch_voltage,theta=pitch_angle", "--score-only", "--quiet",
+           "--summary", "{out}"], "--summary"),
+         (["check-rig", "sim:quanser-heli", "--yes", "--rest-s", "0.05", "--pulse-s", "0.2",
+           "--settle-s", "0.05", "--report", "{out}"], "--report"),
+         (["rig", "--listen", "udpin:127.0.0.1:0", "--duration", "0.2", "--stats", "{out}"],
+          "--stats")]
+
+
+@pytest.mark.skipif(not hasattr(__import__("os"), "fork"), reason="POSIX rlimits")
+@pytest.mark.parametrize("args, option", WHOLE, ids=[f"{w[0][0]} {w[1]}" for w in WHOLE])
+def test_an_output_that_cannot_be_written_keeps_the_earlier_one(args, option,
+                                                                tmp_path) -> None:
+    out = tmp_path / "earlier.json"
+    was = "{" + " " * 4000 + "}\n"   # an earlier output, larger than the limit
+    out.write_text(was)
+    log = _step_csv(tmp_path)
+    done = under_a_file_size_limit([a.format(out=out.name, log=log.name) for a in args], 60,
+                                   tmp_path)
+    lines = [ln for ln in done.stderr.splitlines() if ln.strip()]
+    assert done.returncode == 2 and "Traceback" not in done.stderr, done.stderr
+    assert lines[-1].startswith(f"heli2dof {args[0]}: error: {option} {out.name}: cannot "
+                                "write it: "), lines
+    assert out.read_text() == was
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted([out.name, log.name])

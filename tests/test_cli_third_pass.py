@@ -7,6 +7,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+from _support import under_a_file_size_limit
 
 from twin.cli.main import main
 from twin.cli.presets import preset_toml
@@ -165,20 +166,6 @@ def test_a_short_run_onto_a_nearly_full_disk_is_refused_before_it_starts(tmp_pat
     assert one.stat().st_size <= RRD_FIXED_BYTES + RRD_BYTES_PER_STEP
 
 
-def _under_a_file_size_limit(args: list[str], limit: int, cwd: Path):
-    """``heli2dof ARGS`` in its own process, whose files may not grow past ``limit`` bytes
-    (RLIMIT_FSIZE: a write beyond it fails as on a full disk; CPython ignores SIGXFSZ)."""
-    import resource
-    import shutil
-    import subprocess
-    import sys
-
-    exe = shutil.which("heli2dof") or str(Path(sys.executable).with_name("heli2dof"))
-    return subprocess.run(
-        [exe, *args], cwd=cwd, capture_output=True, text=True, timeout=300,
-        preexec_fn=lambda: resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit)))
-
-
 @pytest.mark.skipif(not hasattr(__import__("os"), "fork"), reason="POSIX rlimits")
 def test_a_summary_that_cannot_be_written_keeps_the_last_one_and_names_the_option(tmp_path):
     """A full disk at the end of a run truncated the earlier summary.json (to the bytes
@@ -188,7 +175,7 @@ def test_a_summary_that_cannot_be_written_keeps_the_last_one_and_names_the_optio
                  str(summary)]) == 0
     was = summary.read_bytes()
     assert len(was) > 1000
-    done = _under_a_file_size_limit(["simulate", "--duration", "0.02", "--no-rrd", "--quiet",
+    done = under_a_file_size_limit(["simulate", "--duration", "0.02", "--no-rrd", "--quiet",
                                      "--summary", summary.name], 1000, tmp_path)
     lines = [ln for ln in done.stderr.splitlines() if ln.strip()]
     assert done.returncode == 2, done.stderr
@@ -251,7 +238,7 @@ def test_a_recording_cut_short_by_a_full_disk_is_an_error_not_a_success(tmp_path
     """rerun's file sink logs a failed write (a full disk, a file size limit) and raises
     nothing: the run said "recording: RUN.rrd, view it" and exited 0 over a file without
     its footer. Now: the summary is printed, the error line names --rrd and the repair."""
-    done = _under_a_file_size_limit(["simulate", "--duration", "0.3", "--rrd", "cut.rrd",
+    done = under_a_file_size_limit(["simulate", "--duration", "0.3", "--rrd", "cut.rrd",
                                      "--quiet"], 400_000, tmp_path)
     cut = tmp_path / "cut.rrd"
     lines = [ln for ln in done.stderr.splitlines() if ln.strip()]

@@ -32,7 +32,7 @@ import json
 import sys
 from pathlib import Path
 
-from twin.cli.parsing import CommandError, check_writable, check_writable_dir
+from twin.cli.parsing import CommandError, check_writable, check_writable_dir, write_output
 from twin.plant.model_builder import LOCKS
 from twin.plant.params import PRESET_NAMES
 
@@ -172,6 +172,8 @@ def run_calibrate(args: argparse.Namespace) -> int:
         return _error(str(exc))
     try:
         summary, written = _write_outputs(cal, args)
+    except CommandError as exc:    # the option, the file and why; an earlier one kept
+        return _error(str(exc))
     except OSError as exc:
         return _error(f"cannot write output: {exc}")
     _print(summary, cal, args, written)
@@ -257,12 +259,14 @@ def _progress(quiet: bool, msg: str) -> None:
 def _write_outputs(cal, args: argparse.Namespace) -> tuple[dict, list[Path]]:
     """Write the fitted file, the summary and the report of ``args``; return the summary
     and the report's files."""
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    cal.fitted.save(args.out)
+    import tomli_w
+
+    args.out.parent.mkdir(parents=True, exist_ok=True)   # each whole or not at all
+    write_output(args.out, tomli_w.dumps(cal.fitted.to_dict()), "--out")   # as save()
     summary = cal.summary()
     if args.summary is not None:
         args.summary.parent.mkdir(parents=True, exist_ok=True)
-        args.summary.write_text(json.dumps(summary, indent=2) + "\n")
+        write_output(args.summary, json.dumps(summary, indent=2) + "\n", "--summary")
     written = []
     if args.report is not None:
         import importlib.util
@@ -330,7 +334,11 @@ def _score_only(base, logs, args: argparse.Namespace) -> int:
         print(f"  {Path(lg.path).name:<40} {str(lg.lock):<6} {fits}")
     if args.summary is not None:
         args.summary.parent.mkdir(parents=True, exist_ok=True)
-        args.summary.write_text(json.dumps({"params": base.name, "logs": rows}, indent=2) + "\n")
+        try:
+            write_output(args.summary, json.dumps({"params": base.name, "logs": rows},
+                                                  indent=2) + "\n", "--summary")
+        except CommandError as exc:
+            return _error(str(exc))
     return 0
 
 

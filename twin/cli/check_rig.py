@@ -52,6 +52,7 @@ from twin.cli.parsing import (
     finite_float,
     plain,
     positive_number,
+    write_output,
 )
 from twin.errors import TwinError
 from twin.hal.base import EnvelopeBreach, RigError
@@ -480,7 +481,7 @@ def run_check_rig(args: argparse.Namespace) -> int:
                   + "\n".join(f"[{'ok' if ok else 'FAIL'}] {c}: {d}"
                               for c, ok, d in report.checks)
                   + f"\nuse it as: quanser:...?map={args.map_out}")
-        args.map_out.write_text(map_to_toml(qmap, header))
+        write_output(args.map_out, map_to_toml(qmap, header), "--map-out")   # whole
         print(f"\nmapping file: {args.map_out}"
               + (f" (changed: {json.dumps(report.map_changes)})" if report.map_changes
                  else " (the map as it was: every check agreed)"))
@@ -489,5 +490,5 @@ def run_check_rig(args: argparse.Namespace) -> int:
     else:
         print("\n(no mapping file: only quanser: rigs take one)")
     if args.report is not None:
-        args.report.write_text(json.dumps(report.as_dict(), indent=2) + "\n")
+        write_output(args.report, json.dumps(report.as_dict(), indent=2) + "\n", "--report")
     return 0 if report.passed and report.checks else 1

@@ -43,7 +43,7 @@ import threading
 from pathlib import Path
 from typing import Any
 
-from twin.cli.parsing import non_negative_int, plain, positive_number
+from twin.cli.parsing import non_negative_int, plain, positive_number, write_output
 from twin.cli.stop_signals import STOP_SIGNALS
 from twin.plant.params import PRESET_NAMES
 
@@ -248,5 +248,5 @@ def _write_stats(args: argparse.Namespace, report: dict[str, Any]) -> None:
     log.info("rig stats: %s", text)
     if args.stats is not None:
         args.stats.parent.mkdir(parents=True, exist_ok=True)
-        args.stats.write_text(text + "\n")
+        write_output(args.stats, text + "\n", "--stats")   # whole, or the earlier kept
     sys.stdout.write(text + "\n")
