@@ -145,3 +145,25 @@ def test_an_output_that_cannot_be_written_keeps_the_earlier_one(args, option,
                                 "write it: "), lines
     assert out.read_text() == was
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted([out.name, log.name])
+
+
+def test_sweep_refuses_more_runs_than_its_table_can_hold_before_it_starts(tmp_path, capsys,
+                                                                          monkeypatch) -> None:
+    """``sweep -n 1e12`` started, listing its 1e9 batches (700 MB after 20 s, growing); no
+    sweep whose run table exceeds the memory can finish. (The sweep itself must not start:
+    here it would raise.)"""
+    import twin.cli.sweep
+    import twin.run.runlog
+    import twin.sweep.runner
+
+    def started(*args, **kw):
+        raise AssertionError("the sweep started")
+
+    monkeypatch.setattr(twin.sweep.runner, "run_sweep", started)
+    monkeypatch.setattr(twin.run.runlog, "available_memory", lambda: 2**30)
+    out = tmp_path / "sweep"
+    for n in (10**12, 2**30 // getattr(twin.cli.sweep, "SWEEP_RUN_BYTES", 5 * 1024) + 1):
+        line = _error(["sweep", "--controller", "pid", "-n", str(n), "--out", str(out),
+                       "--quiet", "--no-plots"], capsys)
+        assert f"--n {n}:" in line and "GiB" in line and "1.0 GiB is available" in line, line
+    assert not out.exists()

@@ -219,6 +219,27 @@ def default_out(args: argparse.Namespace, command: str = "sweep") -> Path:
     return Path(f"{command}s") / name
 
 
+#: Memory a run takes as the sweep ends, bytes: its row of runs.parquet read whole (632 B
+#: in Arrow, 78 columns) and as a Python dict (4.05 kB; tracemalloc of Table.to_pylist on
+#: 10 000 rows of a pid sweep's table), rounded up. -n 1e12 went on to list 1e9 batches
+#: (700 MB after 20 s, growing) and no sweep of more runs than memory holds can finish.
+SWEEP_RUN_BYTES = 5 * 1024
+
+
+def _beyond_memory(n: int) -> str | None:
+    """Why a sweep of ``n`` runs cannot finish on this machine's memory, or None."""
+    from twin.run.runlog import available_memory
+
+    have = available_memory()
+    need = n * SWEEP_RUN_BYTES
+    if have is None or need <= have:
+        return None
+    return (f"--n {n}: the sweep's run table needs {need / 2**30:,.1f} GiB of memory as it "
+            f"ends (about {SWEEP_RUN_BYTES // 1024} KiB a run) and {have / 2**30:,.1f} GiB "
+            f"is available: at most {have // SWEEP_RUN_BYTES:,} runs here (split the sweep "
+            "by --seed)")
+
+
 def run_sweep_command(args: argparse.Namespace) -> int:
     """Execute ``heli2dof sweep``; returns the exit status."""
     from twin.plant.params import ParameterError
@@ -236,6 +257,9 @@ def run_sweep_command(args: argparse.Namespace) -> int:
         return _error("sweep", str(exc))
     if args.record_worst < 0:
         return _error("sweep", f"--record-worst must be >= 0, got {args.record_worst}")
+    too_many = _beyond_memory(spec.n)
+    if too_many:
+        return _error("sweep", too_many)
     if not args.no_plots and not _have_matplotlib():
         return _error("sweep", "the plots need matplotlib, which is not installed: "
                       f"{install_hint('figures')}, "
