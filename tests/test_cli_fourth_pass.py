@@ -167,3 +167,13 @@ def test_sweep_refuses_more_runs_than_its_table_can_hold_before_it_starts(tmp_pa
                        "--quiet", "--no-plots"], capsys)
         assert f"--n {n}:" in line and "GiB" in line and "1.0 GiB is available" in line, line
     assert not out.exists()
+
+
+def test_a_huge_gain_s_summary_stays_a_table(tmp_path, capsys) -> None:
+    """``--gain kp=1e308`` ran (a finite gain) and printed max |u_d| in 308 digits a cell,
+    a line 600 columns wide."""
+    assert main(["simulate", "--controller", "pid", "--gain", "kp=1e308", "--duration",
+                 "0.01", "--no-rrd", "--quiet"]) in (0, 1)
+    out = capsys.readouterr().out
+    row = next(ln for ln in out.splitlines() if "max |u_d|" in ln)
+    assert len(row) < 80 and "e+" in row, row

@@ -222,8 +222,15 @@ def recipe_widths(recipe: Recipe) -> dict[str, int]:
 
 
 # ---------------------------------------------------------------------- the summary table
+#: Beyond this magnitude a summary cell is written in 4 significant digits (1.5e+307, not
+#: the 308 digits of a fixed-point format, which pushed the table 600 columns wide).
+_FIXED_UP_TO = 1e9
+
+
 def _pair(values: Sequence[float], fmt: str, scale: float = 1.0) -> tuple[str, str]:
-    return tuple(fmt.format(float(v) * scale) for v in values)  # type: ignore[return-value]
+    cells = [float(v) * scale for v in values]
+    return tuple((fmt if abs(x) < _FIXED_UP_TO or not math.isfinite(x) else "{:.4g}").format(x)
+                 for x in cells)  # type: ignore[return-value]
 
 
 def summary_rows(s: dict[str, Any]) -> list[tuple[str, str, str]]:
