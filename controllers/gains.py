@@ -261,7 +261,7 @@ def load_gains_file(path: Path) -> dict[str, Any]:
         Unreadable file, bad TOML, or a nested table.
     """
     try:
-        data = tomllib.loads(Path(path).read_text())
+        data = tomllib.loads(Path(path).read_text(encoding="utf-8-sig"))   # a BOM: Notepad
     except OSError as exc:
         raise GainError(f"{path}: cannot read gains file: {exc.strerror or exc}") from None
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:

@@ -177,3 +177,16 @@ def test_a_huge_gain_s_summary_stays_a_table(tmp_path, capsys) -> None:
     out = capsys.readouterr().out
     row = next(ln for ln in out.splitlines() if "max |u_d|" in ln)
     assert len(row) < 80 and "e+" in row, row
+
+
+def test_a_toml_file_saved_with_a_byte_order_mark_reads(tmp_path) -> None:
+    """A parameter or gains file saved by Windows Notepad ('UTF-8 with BOM') was 'not valid
+    TOML: Invalid statement (at line 1, column 1)'."""
+    params = tmp_path / "rig.toml"
+    params.write_text("\ufeff" + preset_toml(PRESETS["quanser-heli"]), encoding="utf-8")
+    gains = tmp_path / "gains.toml"
+    gains.write_text("\ufeffkp = [2.0, 2.0]\n", encoding="utf-8")
+    assert load_params(params) == PRESETS["quanser-heli"].replace(name=load_params(
+        params).name)
+    assert main(["simulate", "--params", str(params), "--controller", "pid", "--gains",
+                 str(gains), "--duration", "0.01", "--no-rrd", "--quiet"]) in (0, 1)

@@ -269,7 +269,7 @@ def load_map(path: str | Path, base: QuanserMap | None = None) -> QuanserMap:
     """
     path = Path(path)
     try:
-        data = tomllib.loads(path.read_text())
+        data = tomllib.loads(path.read_text(encoding="utf-8-sig"))   # a BOM: Notepad
     except OSError as exc:
         raise RigError(f"quanser map file {path}: cannot read: {exc.strerror}") from None
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:

@@ -455,7 +455,7 @@ class HeliParams(HeliModel):
         """Read a TOML parameter file."""
         path = Path(path)
         try:
-            data = tomllib.loads(path.read_text())
+            data = tomllib.loads(path.read_text(encoding="utf-8-sig"))   # a BOM: Notepad
         except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
             raise ParameterError(f"{path}: not valid TOML: {exc}") from None
         except OSError as exc:
