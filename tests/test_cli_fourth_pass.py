@@ -190,3 +190,22 @@ def test_a_toml_file_saved_with_a_byte_order_mark_reads(tmp_path) -> None:
         params).name)
     assert main(["simulate", "--params", str(params), "--controller", "pid", "--gains",
                  str(gains), "--duration", "0.01", "--no-rrd", "--quiet"]) in (0, 1)
+
+
+def test_calibrate_refuses_an_empty_or_repeated_fit_and_a_log_given_twice(tmp_path,
+                                                                           capsys) -> None:
+    """``--fit m,m`` and the same LOG twice were fitted (the log weighed double) without a
+    word; ``--fit ,`` listed thirteen 'not in --fit' reasons for 'nothing to fit'."""
+    log = _step_csv(tmp_path)
+    args = ["calibrate", str(log), "--params", "paper", "--lock", "yaw", "--columns",
+            "time=time,Vp=pitch_voltage,theta=pitch_angle", "--quiet", "--out",
+            str(tmp_path / "fit.toml")]
+    line = _error([*args, "--fit", ","], capsys)
+    assert "--fit ',': names no parameter" in line, line
+    line = _error([*args, "--fit", "Jp,m,m"], capsys)
+    assert "--fit Jp,m,m: m given twice" in line, line
+    (tmp_path / "link.csv").symlink_to(log)   # the same file under another name
+    line = _error([args[0], str(log), str(tmp_path / "link.csv"), *args[2:]], capsys)
+    assert f"LOG {tmp_path / 'link.csv'} given twice" in line, line
+    (tmp_path / "link.csv").unlink()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["step.csv"]

@@ -195,6 +195,15 @@ def _inputs(args: argparse.Namespace) -> tuple:
                          "(give it once, or once per log)")
     columns = [parse_columns(m) for m in maps] * (len(args.logs) if len(maps) == 1 else 1)
     fit = None if args.fit is None else [n.strip() for n in args.fit.split(",") if n.strip()]
+    if fit is not None and not fit:
+        raise ValueError(f"--fit {args.fit!r}: names no parameter (e.g. --fit Jp,Dp,Kpp)")
+    twice = next((n for i, n in enumerate(fit or []) if n in fit[:i]), None)
+    if twice is not None:
+        raise ValueError(f"--fit {args.fit}: {twice} given twice")
+    log_twice = next((str(lg) for i, lg in enumerate(args.logs)
+                      if any(_same_file(lg, other) for other in args.logs[:i])), None)
+    if log_twice is not None:   # tab completion: the fit would weigh that log double
+        raise ValueError(f"LOG {log_twice} given twice (each log once)")
     if args.starts is None:
         args.starts = 1 if getattr(base, "physical", False) else 4
     if args.starts < 1:
