@@ -313,3 +313,16 @@ def test_logging_parts_pair_each_run_within_its_own_part():
     assert parts.runs("off", "proc").size == 7
     # quick: one run; never more parts than runs
     assert bench.LoggingParts(argparse.Namespace(quick=True, log_repeats=30), 4).chunks == 1
+
+
+def test_the_step_only_bound_steps_the_sweeps_own_physics_again():
+    sweep = bench.sweep_loop_case(8, 0.01)
+    bound = bench.step_only_case(sweep)
+    bt = sweep.made[0]
+    end = bt._batch.state.copy()        # the replay's end: the loop's, bit for bit
+    cpu, replay, steps = bound(False)
+    assert steps == 10 * 8 and cpu[0] > 0 and np.isnan(replay).all()
+    np.testing.assert_array_equal(bt._batch.state, end)
+    _, replay, _ = bound(True)
+    assert (replay > 0).all()
+    np.testing.assert_array_equal(bt._batch.state, end)

@@ -771,12 +771,44 @@ def sweep_loop_case(n_rigs: int, duration: float, batch_size: int | None = None
             engine.BatchTwin = real
             timed.capture = False
         made = timed.made
+        sample.made = made  # type: ignore[attr-defined]
         steps = round(duration / spec.nominal().control_period) * n_rigs
         cpu = sum((bt.cpu for bt in made), np.zeros(2))
         replay = sum((bt.replay() for bt in made), np.zeros(2)) if capture else np.full(2, np.nan)
         return cpu, replay, steps
 
     sample.batch_size = spec.batch_size  # type: ignore[attr-defined]
+    return sample
+
+
+def step_only_case(sweep: Callable[[bool], tuple[np.ndarray, np.ndarray, int]]
+                   ) -> Callable[[bool], tuple[np.ndarray, np.ndarray, int]]:
+    """The bound of the sweep row: the controls of one sample of ``sweep`` (a
+    :func:`sweep_loop_case` of one batch) applied again on its batch by ``Batch.step`` alone,
+    one call a control step with only the copy of that step's controls around it (no law,
+    no envelope, no metrics, no Python of :meth:`BatchTwin.step`); (loop CPU, replay CPU,
+    rig-steps) as the other cases. Its loop / physics rate is the most a loop that calls
+    ``Batch.step`` once a control step can reach."""
+    sweep(True)
+    made = sweep.made  # type: ignore[attr-defined]
+    if len(made) != 1:
+        raise ValueError("the step-only bound takes a sweep of one batch")
+    bt = made[0]
+    controls = [np.array(c) for c in bt.controls]
+    initial = bt.initial.copy()
+    steps = len(controls) * bt.n_rigs   # the sweep's own batch: its models, its threads
+
+    def sample(capture: bool) -> tuple[np.ndarray, np.ndarray, int]:
+        bt.reset(initial)
+        b, ctrl = bt._batch, bt._ctrl
+        t0 = _cpu()
+        for c in controls:
+            ctrl[...] = c
+            b.step()
+        cpu = _cpu() - t0
+        bt.controls[:] = controls
+        return cpu, (bt.replay() if capture else np.full(2, np.nan)), steps
+
     return sample
 
 
@@ -1520,6 +1552,10 @@ def _batch_section(args: argparse.Namespace, lines: list[str], goals: Goals) -> 
                       sweep_loop_case(n_rigs, bdur, n_rigs)))
     cases.append(("`run_batch_closed_loop` (paper rigs, one batch)",
                   batch_loop_case(n_rigs, bdur)))
+    if nb == 1:
+        cases.append(("the bound: the sweep row's controls applied again by `Batch.step` "
+                      "alone, one call a control step (no law, no Python around it)",
+                      step_only_case(sweep)))
     first: Ratio | None = None
     first_min = math.nan
     proc: list[str] = []
