@@ -209,3 +209,17 @@ def test_calibrate_refuses_an_empty_or_repeated_fit_and_a_log_given_twice(tmp_pa
     assert f"LOG {tmp_path / 'link.csv'} given twice" in line, line
     (tmp_path / "link.csv").unlink()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["step.csv"]
+
+
+@pytest.mark.parametrize("command", [
+    ["simulate", "--no-rrd", "--quiet"], ["simulate", "--quiet", "--rrd", "{t}/run.rrd"],
+    ["sweep", "--controller", "pid", "-n", "2", "--out", "{t}/sweep", "--quiet", "--no-plots"],
+    ["tune", "--controller", "pid", "--trials", "1", "--out", "{t}/tune"]],
+    ids=["simulate", "simulate --rrd", "sweep", "tune"])
+def test_a_duration_of_more_steps_than_a_run_counts_is_refused(command, tmp_path,
+                                                               capsys) -> None:
+    """``--duration 1e308`` was exit 70: int(round(inf)) steps."""
+    args = [a.format(t=tmp_path) for a in command] + ["--duration", "1e308"]
+    line = _error(args, capsys)
+    assert "--duration 1e+308 s is inf control steps" in line, line
+    assert list(tmp_path.iterdir()) == []

@@ -230,6 +230,21 @@ def _what_it_is(head: bytes) -> str:
         "it holds binary data"
 
 
+#: Most control steps a run may count: float64 counts every integer up to 2**53 exactly
+#: (--duration 1e308 made int(round(inf)) an internal error).
+MAX_RUN_STEPS = 2**53
+
+
+def run_steps(duration: float, period: float) -> int:
+    """The control steps of a ``--duration`` of ``duration`` s at ``period`` s; raises
+    :class:`CommandError` naming the option beyond :data:`MAX_RUN_STEPS`."""
+    steps = duration / period
+    if not steps <= MAX_RUN_STEPS:      # inf (1e308 / 1e-3) included
+        raise CommandError(f"--duration {duration:g} s is {steps:.3g} control steps at "
+                           f"{1 / period:g} Hz: more than a run can count (at most 2**53)")
+    return int(round(steps))
+
+
 def check_writable(path: Path, what: str, *, kind: str | None = None) -> Path:
     """Check, before a run, that ``path`` can be written (its folder is created).
 

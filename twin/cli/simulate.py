@@ -49,6 +49,7 @@ from twin.cli.parsing import (
     non_negative_int,
     plain,
     positive_number,
+    run_steps,
     viewer_address,
     write_output,
 )
@@ -361,7 +362,7 @@ def _check_room(duration: float, period: float, rrd_path: Path | None,
     its recording grows with the duration: on disk."""
     from twin.run.runlog import available_memory, run_log_bytes
 
-    steps = int(round(duration / period))
+    steps = run_steps(duration, period)
     need = {"memory": run_log_bytes(steps, keep=keep_log)}
     have = {"memory": available_memory()}
     if rrd_path is not None:

@@ -24,6 +24,7 @@ from twin.cli.parsing import (
     CommandError,
     batched_controller_spec,
     check_writable_dir,
+    run_steps,
 )
 from twin.plant.params import PRESET_NAMES
 from twin.run.scenario import PAPER_DURATION_S
@@ -249,7 +250,7 @@ def run_sweep_command(args: argparse.Namespace) -> int:
 
     try:
         spec = spec_from_args(args)
-        spec.nominal()
+        run_steps(spec.duration, spec.nominal().control_period)   # --duration 1e308
         if args.num_cpus is not None and args.num_cpus < 1:
             raise ValueError(f"--num-cpus must be >= 1, got {args.num_cpus}")
         out = args.out or default_out(args)
@@ -361,7 +362,7 @@ def _tune_setup(args: argparse.Namespace) -> tuple[Any, Path, Any] | int:
 
     try:
         spec = spec_from_args(args)
-        spec.nominal()
+        run_steps(spec.duration, spec.nominal().control_period)   # --duration 1e308
         if args.trials < 1:
             raise ValueError(f"--trials must be >= 1, got {args.trials}")
         if args.num_cpus is not None and args.num_cpus < 1:
