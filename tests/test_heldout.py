@@ -87,3 +87,36 @@ def test_terms_at_the_floor_of_their_box_are_the_ones_held_first():
     assert all(_at_floor(n, aero) for n in ("coulomb_pitch", "coulomb_yaw", "beam_drag_pitch",
                                             "beam_drag_yaw"))
     assert not any(_at_floor(n, aero) for n in ("beam_tilt", "L", "Dp", "Dy", "Jy"))
+
+
+def test_a_floor_term_the_residual_asks_for_is_held_only_in_place_of_a_damping():
+    """The hold of a collinear group (``_held_of``), on groups the logs' tie rounds met
+    (shares of the null direction and the cost's gradient as calibrate printed them;
+    docs/calibration.md section 9). Unit F's free swing from ``quanser-aero``: Dp leads the
+    group, and the air drag at 0 drops out first (4a960b1: 93 % instead of 77 %); so on the
+    judged kind's log, where the residual asks for a little pitch air drag (gradient < 0).
+    Unit D's 8 V step from ``quanser-aero2``: the motor's scale leads, and the beam's air
+    drag at 0, asked for, stays in the fit: the motor's gain is held (66.2 % instead of
+    53.7 % on its first half). With that gradient's sign turned, the drag is held."""
+    from twin.calibration.fit import _held_of
+    from twin.plant.params import load_params
+
+    aero, aero2 = load_params("quanser-aero"), load_params("quanser-aero2")
+    swing = {"Dp": 0.463, "coulomb_pitch": 0.462, "Dy": 5.64, "beam_drag_pitch": 2.21,
+             "beam_drag_yaw": 25.7}
+    assert _held_of(list(swing), ["Dp"], [], swing, aero) == "beam_drag_pitch"
+    judged = {"Dp": 8.04e-5, "coulomb_pitch": 0.0135, "thrust_pitch": -0.00568,
+              "beam_drag_pitch": -0.00187}
+    assert _held_of(list(judged), ["Dp"], [], judged, aero) == "beam_drag_pitch"
+    step = {"Dp": 0.0138, "L": -0.13, "h": -1.94, "coulomb_pitch": 0.632,
+            "motor_gain_pitch": 0.0674, "rotor_inertia_pitch": -0.0671, "thrust_pitch": 0.348,
+            "drag_pitch": -0.104, "beam_drag_pitch": -0.0438}
+    top = ["motor_gain_pitch", "drag_pitch"]
+    assert _held_of(list(step), top, [], step, aero2) == "motor_gain_pitch"
+    turned = {**step, "beam_drag_pitch": 0.0438}
+    assert _held_of(list(step), top, [], turned, aero2) == "beam_drag_pitch"
+    # a reference among the members is held whatever the floor terms' gradients; an ideal
+    # base keeps the order
+    assert _held_of(["beam_iyy", *step], top, ["beam_iyy"], {"beam_iyy": 0.0, **turned},
+                    aero2) == "beam_iyy"
+    assert _held_of(list(swing), ["Dp"], [], swing, load_params("quanser-heli")) == "Dp"

@@ -273,6 +273,41 @@ def _at_floor(name: str, base: HeliParams) -> bool:
     return lo == 0.0 and abs(float(getattr(base, name))) <= ABSENT * hi
 
 
+#: The dissipative terms: a present one held at a base value far off binds the floor terms
+#: of its group, which can only add to it (:func:`_held_of`).
+_DISSIPATION = frozenset({"Dp", "Dy", "coulomb_pitch", "coulomb_yaw", "beam_drag_pitch",
+                          "beam_drag_yaw"})
+
+
+def _held_of(members: Sequence[str], top: Sequence[str], refs: Sequence[str],
+             grad: Mapping[str, float], base: HeliParams) -> str:
+    """Which member of a collinear group a tie round holds at its base value.
+
+    A reference among ``members`` (the gauge) first, else the first of ``top`` (the members
+    the others can best stand in for) in :data:`HOLD_ORDER`. On a physical base, a term the
+    base lacks at the floor of its one-sided box (a Coulomb friction or an air drag at 0:
+    :func:`_at_floor`) is held there before a present dissipation (:data:`_DISSIPATION`):
+    held, it drops out, while a preset's damping held far off binds partners that can only
+    add to it (docs/calibration.md, section 9, "Held-out checks of the published file"). In
+    place of any other term (a motor's scale), a floor term is held only if the residual does
+    not ask for it (``grad``, the cost's gradient d(0.5 |r|^2)/dx at the tested point, not
+    negative): one it asks for stands for an effect no other member makes, and held at 0 it
+    leaves the fit (unit D's 8 V step: the beam's air drag in place of the motor's gain,
+    53.7 % instead of 66.2 % on its first half; section 9, "The single-log recipe on unit
+    D")."""
+    def first(pool: Sequence[str]) -> str:
+        return min(pool, key=lambda n: HOLD_ORDER.index(n) if n in HOLD_ORDER
+                   else len(HOLD_ORDER))
+
+    held = first(refs or top)
+    floor = [n for n in members if _at_floor(n, base)]
+    if held not in _DISSIPATION:
+        floor = [n for n in floor if grad[n] >= 0.0]
+    if floor and not refs and not _at_floor(held, base) and getattr(base, "physical", False):
+        held = first(floor)
+    return held
+
+
 def _varies(u: np.ndarray) -> bool:
     return bool(np.ptp(u) > 1e-9 or np.any(u != 0.0))
 
@@ -961,18 +996,13 @@ class LogFit:
             top = [n for n, c in zip(names, v, strict=True) if c >= HOLD_SHARE * v.max()]
             # a reference among the members is the gauge: holding it cannot spoil the fit
             refs = [n for n in members if n in _references(self.base)]
-            held = min(refs or top, key=lambda n: HOLD_ORDER.index(n)
-                       if n in HOLD_ORDER else len(HOLD_ORDER))
-            # a term the base lacks, at the floor of a one-sided box (a Coulomb friction or
-            # an air drag at 0), is held there before a present one: held, it drops out,
-            # while a present term held at a base value far off (a preset's damping) binds
-            # partners that can only add to it (physical bases; docs/calibration.md, section 9,
-            # "Held-out checks of the published file")
-            floor = [n for n in members if _at_floor(n, self.base)]
-            if floor and not refs and held not in floor and getattr(self.base, "physical",
-                                                                    False):
-                held = min(floor, key=lambda n: HOLD_ORDER.index(n)
-                           if n in HOLD_ORDER else len(HOLD_ORDER))
+            # the cost's gradient (the Jacobian's own columns): which way the residual asks
+            cols = [all_names.index(n) for n in names]
+            grad = dict(zip(names, sol.jac[:, cols].T @ sol.fun, strict=True))
+            held = _held_of(members, top, refs, grad, self.base)
+            self.say("collinear: " + ", ".join(f"{n} {c / v.max():.2f} (gradient {grad[n]:+.3g})"
+                                               for n, c in zip(names, v, strict=True)
+                                               if n in members) + f"; holds {held}")
             self.ties.append(Tie(held, tuple(m for m in members if m != held),
                                  f"collinear in the logs, index {1 / sv[-1]:.3g}"))
             return {held}
