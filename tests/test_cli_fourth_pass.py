@@ -223,3 +223,13 @@ def test_a_duration_of_more_steps_than_a_run_counts_is_refused(command, tmp_path
     line = _error(args, capsys)
     assert "--duration 1e+308 s is inf control steps" in line, line
     assert list(tmp_path.iterdir()) == []
+
+
+def test_sweep_into_a_file_names_out(tmp_path, capsys) -> None:
+    """``sweep --out FILE`` said 'FILE: File exists', naming no option; the file is kept."""
+    afile = tmp_path / "notes.txt"
+    afile.write_text("a lab's notes\n")
+    line = _error(["sweep", "--controller", "pid", "-n", "2", "--duration", "0.1", "--out",
+                   str(afile), "--quiet", "--no-plots"], capsys)
+    assert f"--out {afile}" in line, line
+    assert afile.read_text() == "a lab's notes\n"

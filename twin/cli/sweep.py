@@ -265,6 +265,7 @@ def run_sweep_command(args: argparse.Namespace) -> int:
         return _error("sweep", "the plots need matplotlib, which is not installed: "
                       f"{install_hint('figures')}, "
                       "or pass --no-plots")
+    check_writable_dir(Path(out), "--out")   # last: it makes the folder
     progress = SweepProgress(not args.quiet and sys.stderr.isatty(), spec.n)
     parts = sorted((Path(out) / "parts").glob("batch-*.parquet"))
     if parts and not args.quiet:   # the same command into the same folder resumes
