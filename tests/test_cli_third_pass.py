@@ -224,8 +224,14 @@ def test_ctrl_c_during_an_export_keeps_the_earlier_export(files, tmp_path, monke
             signal.raise_signal(signal.SIGINT)
 
         monkeypatch.setattr(stream, "windows", interrupted)
-        with pytest.raises(KeyboardInterrupt):
-            replay_mod.export_recording(stream, out)
+        # Python's own SIGINT handler, whatever the test process inherited: under
+        # `nohup ... &` SIGINT starts ignored and raise_signal would raise nothing.
+        previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+        try:
+            with pytest.raises(KeyboardInterrupt):
+                replay_mod.export_recording(stream, out)
+        finally:
+            signal.signal(signal.SIGINT, previous)
     assert out.read_bytes() == was
     assert sorted(p.name for p in tmp_path.iterdir()) == [out.name]
     with replay_mod.stream_recording(files["rrd"]) as stream:     # and it writes whole again
