@@ -326,3 +326,17 @@ def test_the_step_only_bound_steps_the_sweeps_own_physics_again():
     _, replay, _ = bound(True)
     assert (replay > 0).all()
     np.testing.assert_array_equal(bt._batch.state, end)
+
+
+def test_the_physical_calibrate_row_is_judged_on_its_wall_time_the_other_on_cpu():
+    """The physical fit's rollouts run on two threads (14590eb): its process CPU counts both,
+    the user waits the wall time, so that row's goal reads the wall time; the 30 s row keeps
+    process CPU. Each row prints the other figure and the load beside it."""
+    probe = bench.InterleavedProbe(steps=10)
+    probe.costs, probe.spans, probe.set_steps = [1e-6, 1e-6], [150.0], 10_000_000
+    by_wall = bench._calibrate_row("physical", 120.0, 100.0, probe, by_wall=True)
+    by_cpu = bench._calibrate_row("ideal", 120.0, 100.0, probe)
+    assert "≤ 120 s (wall;" in by_wall and "100.0 s (150.0 s process CPU; load" in by_wall
+    assert by_wall.rstrip(" |").endswith(bench._ok(True))
+    assert "≤ 120 s (process CPU;" in by_cpu and "150.0 s (100.0 s wall; load" in by_cpu
+    assert by_cpu.rstrip(" |").endswith(bench._ok(False))

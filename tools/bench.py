@@ -132,9 +132,10 @@ moment, and it has no interval.
     clamp and metrics) and :func:`twin.plant.batch.run_batch_closed_loop`, each against
     ``Batch.rollout`` of the controls that loop applied on the same batch (the same physics
     work, one open-loop call), run right after it: each round one pair;
-(d) ``heli2dof calibrate`` of a 30 s log at 1 kHz: wall and process CPU time (one sample);
-    and of a 35 s, 500 Hz 2-DOF log on the physical ``quanser-aero`` (one sample); each with
-    its CPU per simulated physics step in bare ``mj_step``s timed through it.
+(d) ``heli2dof calibrate`` of a 30 s log at 1 kHz: wall and process CPU time (one sample;
+    the goal on process CPU); and of a 35 s, 500 Hz 2-DOF log on the physical
+    ``quanser-aero`` (one sample; the goal on wall time, its rollouts on two threads); each
+    with its CPU per simulated physics step in bare ``mj_step``s timed through it.
 (e) start-up: ``heli2dof --version`` and ``--help`` in fresh interpreters (CPU of the child,
     the minimum of several).
 
@@ -1131,8 +1132,11 @@ NOTES = [
     " load 8-11, main 0cfb8db and a2e663f; two processes, then two runs in one process as "
     "`--repeat-check` does, another `PYTHONHASHSEED`) wrote byte-identical fitted files and "
     "summaries (all but `wall_s`) from 228 simulation calls, 1 592 parameter sets, "
-    "4 145 000 steps each; the physical batch runs on one thread whatever the load "
-    "(cf13231). A step count that moves between benches is a change of the code: at 54f9707 "
+    "4 145 000 steps each. The physical row's goal is its **wall** time: since 14590eb its "
+    "log's rollouts run on the cores the process may use (`HELI2DOF_FIT_THREADS`), so its "
+    "process CPU counts two threads' work while the user waits the wall time; a wall time is "
+    "a figure only on an otherwise idle machine, so the row prints the load beside it. A "
+    "step count that moves between benches is a change of the code: at 54f9707 "
     "the same fit took 4 222 500 steps (d4bcd01 since simulates no set twice).",
     "- Pairs of (b) and (c). 30 logging pairs and 16 sweep rounds (10 and 8 until "
     "2026-12-21), the logging pairs in parts spread over the bench beside (a)'s rounds: their"
@@ -1584,16 +1588,24 @@ def _batch_section(args: argparse.Namespace, lines: list[str], goals: Goals) -> 
     goals.figure("sweep loop / physics rate", first.value)
 
 
-def _calibrate_row(what: str, goal: float, wall: float, probe: InterleavedProbe) -> str:
+def _calibrate_row(what: str, goal: float, wall: float, probe: InterleavedProbe,
+                   by_wall: bool = False) -> str:
     """A calibrate goal row: one sample, its CPU seconds (the goal's figure, which follows
     the machine's speed) and beside it its CPU per simulated physics step in bare
-    ``mj_step`` calls timed through it (:class:`InterleavedProbe`: the ratio that repeats)."""
+    ``mj_step`` calls timed through it (:class:`InterleavedProbe`: the ratio that repeats).
+    ``by_wall``: the goal is the wall time instead (a fit that spreads its work over the
+    process's cores: its process CPU counts every thread, the user waits the wall time,
+    which only an otherwise idle machine measures)."""
     c = np.asarray(probe.costs) * 1e6
-    return (f"| {what} ≤ {goal:g} s (process CPU; one sample) | {probe.cpu:.1f} s "
-            f"({wall:.1f} s wall); {probe.per_step():.2f}× bare `mj_step` per simulated step "
+    figure, other = (wall, probe.cpu) if by_wall else (probe.cpu, wall)
+    kind, other_kind = ("wall", "process CPU") if by_wall else ("process CPU", "wall")
+    load = os.getloadavg()[0]
+    return (f"| {what} ≤ {goal:g} s ({kind}; one sample) | {figure:.1f} s "
+            f"({other:.1f} s {other_kind}; load {load:.1f} at its end); "
+            f"{probe.per_step():.2f}× bare `mj_step` per simulated step "
             f"({probe.work() / 1e6:.1f} M bare `mj_step`s, {probe.set_steps / 1e6:.2f} M steps) "
             f"| — (one sample; bare `mj_step` through it {np.median(c):.2f} µs, "
-            f"{c.min():.2f}-{c.max():.2f} µs in {c.size} samples) | {_ok(probe.cpu <= goal)} |")
+            f"{c.min():.2f}-{c.max():.2f} µs in {c.size} samples) | {_ok(figure <= goal)} |")
 
 
 def _calibrate_section(args: argparse.Namespace, lines: list[str], goals: Goals) -> None:
@@ -1632,7 +1644,7 @@ def _calibrate_section(args: argparse.Namespace, lines: list[str], goals: Goals)
               "in it (Notes).",
               ""]
     goals.append(_calibrate_row(f"physical `calibrate` of a {phys_s:g} s, 500 Hz log",
-                                GOAL_CALIBRATE_PHYSICAL_S, wall, probe))
+                                GOAL_CALIBRATE_PHYSICAL_S, wall, probe, by_wall=True))
     goals.figure(f"physical calibrate{SECONDS}", cpu)
     goals.figure("physical calibrate, × bare `mj_step` per step", probe.per_step())
 
