@@ -59,3 +59,21 @@ def under_a_file_size_limit(args: list[str], limit: int, cwd: Path):
     return subprocess.run(
         [exe, *args], cwd=cwd, capture_output=True, text=True, timeout=300,
         preexec_fn=lambda: resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit)))
+
+
+def cli_error(args: list[str], capsys) -> str:
+    """The one error line of ``heli2dof ARGS`` run in-process (``capsys``: pytest's fixture):
+    status 2, no traceback, nothing on stdout before it; returns the line."""
+    from twin.cli.main import main
+
+    capsys.readouterr()
+    try:
+        code = main(args)
+    except SystemExit as exc:   # argparse's own exit
+        code = exc.code
+    out, err = capsys.readouterr()
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert code == 2, (code, out, err)
+    assert "Traceback" not in err and out == "", (out, err)
+    assert len(lines) == 1 and lines[0].startswith(f"heli2dof {args[0]}: error: "), err
+    return lines[0]

@@ -4,6 +4,7 @@ one error line that says what is wrong with it, exit status 2, and nothing print
 from __future__ import annotations
 
 import pytest
+from _support import cli_error
 
 from twin.cli.main import main
 
@@ -16,19 +17,7 @@ def recording(tmp_path_factory):
     return rrd
 
 
-def _error(args: list[str], capsys) -> str:
-    """The one error line of ``heli2dof ARGS``: status 2 and nothing on stdout."""
-    capsys.readouterr()
-    try:
-        code = main(args)
-    except SystemExit as exc:   # argparse's own exit
-        code = exc.code
-    out, err = capsys.readouterr()
-    lines = [ln for ln in err.splitlines() if ln.strip()]
-    assert code == 2, (code, out, err)
-    assert out == "", f"printed before the error: {out!r}"
-    assert len(lines) == 1 and lines[0].startswith(f"heli2dof {args[0]}: error: "), err
-    return lines[0]
+_error = cli_error
 
 
 @pytest.mark.parametrize("uri", ["udpin:127.0.0.1:99999", "udpout:127.0.0.1:65536",

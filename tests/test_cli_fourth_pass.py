@@ -7,26 +7,13 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-from _support import under_a_file_size_limit
+from _support import cli_error, under_a_file_size_limit
 
 from twin.cli.main import main
 from twin.cli.presets import preset_toml
 from twin.plant.params import PRESETS, ParameterError, load_params
 
-
-def _error(args: list[str], capsys) -> str:
-    """The one error line of ``heli2dof ARGS``: status 2, nothing printed before it."""
-    capsys.readouterr()
-    try:
-        code = main(args)
-    except SystemExit as exc:   # argparse's own exit
-        code = exc.code
-    out, err = capsys.readouterr()
-    lines = [ln for ln in err.splitlines() if ln.strip()]
-    assert code == 2, (code, out, err)
-    assert "Traceback" not in err and out == "", (out, err)
-    assert len(lines) == 1 and lines[0].startswith(f"heli2dof {args[0]}: error: "), err
-    return lines[0]
+_error = cli_error
 
 
 def _toml(tmp: Path, key: str, line: str) -> Path:
