@@ -164,26 +164,25 @@ def viewer_address(text: str) -> str:
     return text
 
 
-def non_negative_int(text: str) -> int:
-    """An argparse type: an integer >= 0 (a count, a seed)."""
+def _int_at_least(text: str, low: int) -> int:
+    """``text`` as an integer >= ``low``, else argparse's type error naming the bound."""
     try:
         value = int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text!r}")
+        value = low - 1
+    if value < low:
+        raise argparse.ArgumentTypeError(f"must be an integer >= {low}, got {text!r}")
     return value
+
+
+def non_negative_int(text: str) -> int:
+    """An argparse type: an integer >= 0 (a count, a seed)."""
+    return _int_at_least(text, 0)
 
 
 def positive_int(text: str) -> int:
     """An argparse type: an integer >= 1 (a number of episodes, of periods)."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}")
-    return value
+    return _int_at_least(text, 1)
 
 
 def positive_number(text: str) -> float:
