@@ -15,11 +15,11 @@ adds a call to the per-step path fails here and must say why in docs/mavlink.md.
 from __future__ import annotations
 
 import sys
-import time
 from collections import Counter
 
 import numpy as np
 import pytest
+from _support import load_tool
 
 from twin.hal.mavlink import RigServer
 from twin.hal.mavlink import profile as mav_profile
@@ -48,15 +48,9 @@ def _step_counts(monkeypatch: pytest.MonkeyPatch, slim: bool, steps: int = 120,
     host = MavlinkRig(f"udpout:127.0.0.1:{srv.address[1]}", p, slim=slim)
     side = ["host"]
     counts: Counter = Counter()
-    send_raw = MavConnection.send_raw
-
-    def send_then_serve(self, data, to=None):   # the rig's turn inside the host's send
-        send_raw(self, data, to)
-        if self is not srv.conn:
-            side[0] = "rig"
-            srv.handle(srv.conn.poll(0.0, 0.0, True), time.perf_counter())
-            srv.housekeeping(time.perf_counter())
-            side[0] = "host"
+    # monkeypatch restores send_raw whatever happens; the tool's harness replaces it
+    monkeypatch.setattr(MavConnection, "send_raw", MavConnection.send_raw)
+    load_tool("mavlink_check").serve_inside_send(srv, MavConnection, side)
 
     def profile(frame, event, arg):
         if event == "call":
@@ -64,7 +58,6 @@ def _step_counts(monkeypatch: pytest.MonkeyPatch, slim: bool, steps: int = 120,
         elif event == "c_call":
             counts[side[0], 1] += 1
 
-    monkeypatch.setattr(MavConnection, "send_raw", send_then_serve)
     per: dict[str, list[tuple[int, int]]] = {"host": [], "rig": []}
     try:
         host.open()

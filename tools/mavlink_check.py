@@ -75,6 +75,7 @@ from __future__ import annotations
 
 import argparse
 import importlib.util
+import inspect
 import json
 import os
 import re
@@ -447,6 +448,32 @@ def cpu(duration: float, repeats: int = 3, controller: str = "annibocc",
         out["variants"][v]["outcomes"] = sorted({r["outcome"] for r in rows})
     return out
 
+def serve_inside_send(srv: Any, conn_cls: Any, side: list[str] | None = None) -> Any:
+    """Serve ``srv``'s turn inside every host send (one thread: the host's write, then the
+    rig's whole turn, then the host's read): the in-process harness of ``opcodes``, ``bound``,
+    ``instructions`` and tests/test_mavlink_step_budget.py. ``side[0]`` names the side at
+    work ("host" or "rig") for a profiler. Returns the undo (``conn_cls.send_raw`` back)."""
+    send_raw = conn_cls.send_raw
+
+    def send_then_serve(self, data, to=None):   # the rig's turn inside the host's send
+        send_raw(self, data, to)
+        if self is not srv.conn:
+            if side is not None:
+                side[0] = "rig"
+            srv.handle(srv.conn.poll(0.0, 0.0, True), time.perf_counter())
+            srv.housekeeping(time.perf_counter())
+            if side is not None:
+                side[0] = "host"
+
+    conn_cls.send_raw = send_then_serve
+    return lambda: setattr(conn_cls, "send_raw", send_raw)
+
+
+#: :func:`serve_inside_send`'s source, for the scripts below that run in other trees
+_SERVE_INSIDE_SEND = ("import time\nfrom typing import Any\n\n"
+                      + textwrap.dedent(inspect.getsource(serve_inside_send)) + "\n")
+
+
 #: ``parts``: ``simulate --rig`` with the rig served in the same thread, its turn inside
 #: the host's send; this tree's layout or the older single-module one
 _PARTS = textwrap.dedent("""
@@ -533,6 +560,7 @@ _OPCODES = textwrap.dedent("""
     from twin.hal.safety import SafeRig
     from twin.plant.params import load_params
     from twin.run.loop import run_closed_loop
+    #: serve_inside_send
     side, counts = ["host"], Counter()
 
     def local(frame, event, arg):
@@ -553,17 +581,7 @@ _OPCODES = textwrap.dedent("""
             f = f.f_back
 
     srv = RigServer("udpin:127.0.0.1:0", "paper", lockstep=True)
-    send_raw = MavConnection.send_raw
-
-    def send_then_serve(self, data, to=None):   # the rig's turn inside the host's send
-        send_raw(self, data, to)
-        if self is not srv.conn:
-            side[0] = "rig"
-            srv.handle(srv.conn.poll(0.0, 0.0, True), time.perf_counter())
-            srv.housekeeping(time.perf_counter())
-            side[0] = "host"
-
-    MavConnection.send_raw = send_then_serve
+    serve_inside_send(srv, MavConnection, side)
     skip, n, law = 200, int(sys.argv[1]), sys.argv[2]
     k = [0]
     read = SafeRig.read
@@ -588,7 +606,7 @@ _OPCODES = textwrap.dedent("""
     print(json.dumps({"host": by["host"] / n, "rig": by["rig"] / n,
                       "top": [[s, f"{f}:{fn}", v / n] for (s, f, fn), v
                               in counts.most_common(40)]}))
-""")
+""").replace("#: serve_inside_send\n", _SERVE_INSIDE_SEND)
 
 
 _BOUND = textwrap.dedent("""
@@ -601,6 +619,7 @@ _BOUND = textwrap.dedent("""
     from twin.hal.mavlink.link import MavConnection
     from twin.plant.params import load_params
     from twin.run.loop import run_closed_loop
+    #: serve_inside_send
     tt, repeats = time.thread_time, int(sys.argv[1])
     e = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     e.bind(("127.0.0.1", 0))
@@ -627,15 +646,7 @@ _BOUND = textwrap.dedent("""
             round_trip(k)
         pp.append((tt() - t0) / 2000)
     srv = RigServer("udpin:127.0.0.1:0", "paper", lockstep=True)
-    send_raw = MavConnection.send_raw
-
-    def send_then_serve(self, data, to=None):   # the rig's turn inside the host's send
-        send_raw(self, data, to)
-        if self is not srv.conn:
-            srv.handle(srv.conn.poll(0.0, 0.0, True), time.perf_counter())
-            srv.housekeeping(time.perf_counter())
-
-    MavConnection.send_raw = send_then_serve
+    serve_inside_send(srv, MavConnection)
     p = load_params("paper")
 
     def run(uri, d):
@@ -653,7 +664,7 @@ _BOUND = textwrap.dedent("""
     sim = [run("sim:", 1.0) for _ in range(repeats)]
     print(json.dumps({"ping_pong_cpu_us": 1e6 * min(pp), "lockstep_cpu_us": 1e6 * min(ls),
                       "sim_cpu_us": 1e6 * min(sim)}))
-""")
+""").replace("#: serve_inside_send\n", _SERVE_INSIDE_SEND)
 
 
 def bound(repeats: int = 7) -> dict[str, Any]:
@@ -697,6 +708,7 @@ _INSTRUCTIONS = textwrap.dedent("""
     from twin.hal.mavlink.link import MavConnection
     from twin.hal.mavlink.stepping import Lockstep
     from twin.plant.params import load_params
+    #: serve_inside_send
     profile.LOCKSTEP_SPIN_POLICY = "always"
     host_module.LOCKSTEP_SPIN_S = 0.05
     srv = RigServer("udpin:127.0.0.1:0", "paper", lockstep=True)
@@ -706,15 +718,7 @@ _INSTRUCTIONS = textwrap.dedent("""
     serving.start()
     host.open(); host.arm(); host.read()
     stop.set(); serving.join()
-    send_raw = MavConnection.send_raw
-
-    def send_then_serve(self, data, to=None):
-        send_raw(self, data, to)
-        if self is not srv.conn:
-            srv.handle(srv.conn.poll(0.0, 0.0, True), time.perf_counter())
-            srv.housekeeping(time.perf_counter())
-
-    MavConnection.send_raw = send_then_serve
+    serve_inside_send(srv, MavConnection)
     u = np.array([0.5, -0.3])
 
     def step():
@@ -724,7 +728,7 @@ _INSTRUCTIONS = textwrap.dedent("""
     for _ in range(300):
         step()
     list(itertools.starmap(step, itertools.repeat((), int(sys.argv[1]))))
-""")
+""").replace("#: serve_inside_send\n", _SERVE_INSIDE_SEND)
 
 
 def instructions(steps: int = 400, trees: list[str] | None = None) -> dict[str, Any]:
