@@ -529,6 +529,7 @@ def test_results_panel_holds_the_summary_table_stop_and_parameters(run):
     for label, pitch, yaw in summary_rows(summary):
         assert f"| {label.replace('|', chr(92) + '|')} | {pitch} | {yaw} |" in text
     assert "**stop:** completed" in text and "constraint breaches:** 0" in text
+    assert f"**outcome:** {summary['outcome']};" in text
     assert "c1" in text and "paper / paper" in text and "amplitude 10 / 20 deg" in text
 
 
@@ -881,3 +882,19 @@ def test_entity_blocks_of_every_kth_row_are_those_rows(run):
     assert every.keys() == whole.keys()
     for entity, block in whole.items():
         np.testing.assert_array_equal(every[entity], block[::10], err_msg=entity)
+
+
+def test_results_panel_names_an_outcome_that_is_not_completed() -> None:
+    # a run that ran to its end with breaches: "stop: completed" alone would read as success
+    from twin.recording.display import summary_markdown
+
+    summary = {"stop_reason": "completed", "stopped_early": False, "duration_s": 8.0,
+               "steps": 4000, "constraint_breaches": 3487, "outcome": "breached",
+               **{key: [0.1, 0.2] for key in (
+                   "k_a", "rms_error_rad", "max_abs_error_rad", "max_error_over_ka",
+                   "input_total_variation", "max_abs_u_d", "max_abs_tau")}}
+    text = summary_markdown({"controller": "lqr"}, summary)
+    assert "**stop:** completed after 8.000 s" in text
+    assert "**outcome:** breached; **constraint breaches:** 3487" in text
+    del summary["outcome"]   # a recording made before outcomes: no outcome, no error
+    assert "**outcome:**" not in summary_markdown({"controller": "lqr"}, summary)

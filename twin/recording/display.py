@@ -285,9 +285,13 @@ def summary_markdown(meta: dict[str, Any], summary: dict[str, Any] | None = None
         lines += ["*running: the results appear when the run stops*", ""]
     else:
         stop = summary.get("stop_reason", "?")
+        # the named outcome (twin.run.metrics.run_outcome) beside the stop: a run that ran to
+        # its end may still be "breached" or "degraded"; recordings before it have none
+        verdict = summary.get("outcome")
         lines += [f"**stop:** {'completed' if not summary.get('stopped_early') else stop}"
                   f" after {summary['duration_s']:.3f} s ({counted(summary['steps'], 'step')}); "
-                  f"**constraint breaches:** {summary['constraint_breaches']}", "",
+                  + ("" if verdict is None else f"**outcome:** {verdict}; ")
+                  + f"**constraint breaches:** {summary['constraint_breaches']}", "",
                   "| | pitch | yaw |", "|---|---:|---:|"]
         lines += [f"| {label.replace('|', chr(92) + '|')} | {p} | {y} |"
                   for label, p, y in summary_rows(summary)]
