@@ -6,7 +6,8 @@ default to the ``paper`` preset. This module rewrites only the numbers, through
 chains when backlash is switched off.
 
 Gear-slack constants that follow from the timestep dt (chosen so that the slack
-reproduces eq. (1) to well under 1 % of the tau span, see ``models/README.md``):
+reproduces eq. (1) to well under 1 % of the tau span, see ``models/README.md``); at steps
+shorter than :data:`GEAR_STEP_FLOOR` (1 ms) they are those of a 1 ms step:
 
 * driver servo: ``kv = kp dt`` with a near-massless driver, so the implicit
   integrator moves the driver to ``kappa u_d`` in exactly one step (deadbeat);
@@ -27,8 +28,8 @@ from twin.plant.assets import model_path, scene_path
 from twin.plant.params import ROTOR_MASS, HeliParams
 
 __all__ = ["build_spec", "build_model", "ModelIndex", "GEAR_MASS", "GEAR_SERVO_EPS",
-           "GEAR_HOLD_DAMPING", "GEAR_INPUT_RAIL", "LOCKS", "LOCK_SOLIMP", "set_lock_angle",
-           "ROTOR_MASS", "ROTORS"]
+           "GEAR_STEP_FLOOR", "GEAR_HOLD_DAMPING", "GEAR_INPUT_RAIL", "LOCKS", "LOCK_SOLIMP",
+           "set_lock_angle", "ROTOR_MASS", "ROTORS"]
 
 #: Mass and armature of each gear element (driver, follower); kg and kg (slide).
 GEAR_MASS = 1e-6
@@ -37,6 +38,14 @@ GEAR_MASS = 1e-6
 #: of e volts gives an explicit acceleration of about e / (eps dt^2), which MuJoCo
 #: rejects above 1e10; 0.1 admits single-step jumps of several hundred volts.
 GEAR_SERVO_EPS = 0.1
+#: Shortest step the gear-slack constants follow, s. Below it the servo, the clearance wall
+#: and the hold keep the constants of a 1 ms step (the default, where they are validated):
+#: their stiffness goes as 1 / dt^2, and at 0.1 ms a jump of u_d above about 30 V in one step
+#: gave an explicit acceleration above MuJoCo's 1e10 (mjWARN_BADQACC at a controller's first
+#: step). With the 1 ms constants a shorter step integrates the same gear more finely: eq.
+#: (1) within 1 % of the tau span and jumps of hundreds of volts settled onto it
+#: (tests/test_model_builder_short_step.py).
+GEAR_STEP_FLOOR = 1e-3
 #: Follower hold damping in units of ``m_gear / dt``.
 GEAR_HOLD_DAMPING = 5.0
 #: Lower end of the one-sided pitch spring's deadband, rad: below any pitch angle.
@@ -161,8 +170,9 @@ def _set_hinges(spec: mujoco.MjSpec, params: HeliParams) -> None:
 
 def _build_backlash(spec: mujoco.MjSpec, params: HeliParams) -> None:
     """The gear-slack chains of eq. (1) (module docstring): servo input range, clearance,
-    near-massless driver and follower, the follower's hold and the deadbeat servo."""
-    dt = params.timestep
+    near-massless driver and follower, the follower's hold and the deadbeat servo; their
+    constants follow the physics step, or :data:`GEAR_STEP_FLOOR` where it is shorter."""
+    dt = max(params.timestep, GEAR_STEP_FLOOR)   # the default step: params.timestep itself
     for ch, vmax in zip(_CHANNELS, params.voltage_limits, strict=True):
         servo = spec.actuator(f"{ch}_gear_servo")
         servo.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
