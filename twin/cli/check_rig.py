@@ -92,7 +92,9 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                         "one is refused before the rig is opened: the rig would clamp it; "
                         "default: a quarter of each motor's limit, at least 2 V; the pitch "
                         "pulse raised to 1.25x the voltage that holds the beam at rest where "
-                        "gravity needs it)")
+                        "gravity needs it, at most 3/4 of the limit; a preset without a "
+                        "limit, a simulated plant: a quarter of 24 V, the pitch raised up to "
+                        "3/4 of 256 V)")
     p.add_argument("--pulse-s", type=_step_seconds, default=1.0, metavar="S",
                    help="longest pulse, s (a pulse ends once its axis has moved 9 counts)")
     p.add_argument("--settle-s", type=_step_seconds, default=1.0, metavar="S",
@@ -138,17 +140,32 @@ def _sign(x: float) -> int:
     return 1 if x > 0 else (-1 if x < 0 else 0)
 
 
+def _hold_volts(params: Any) -> float:
+    """The pitch voltage that holds the beam at its rest pose against gravity, through the
+    gear backlash (kappa (V - B1), eq. 1), V; 0 where the motor does not lift it."""
+    if params.Kpp <= 0:
+        return 0.0
+    torque = params.m * params.g * params.L * math.cos(params.rest_pitch)
+    return max(torque / params.Kpp / params.kappa + max(params.B1, 0.0), 0.0)
+
+
 def _pulse_volts(params: Any) -> tuple[float, float]:
     """A quarter of each motor's voltage limit (at least 2 V); the pitch pulse raised to 1.25x
-    the voltage that holds the beam at its rest pose against gravity, through the gear
-    backlash (kappa (V - B1), eq. 1); never above three quarters of the limit."""
-    hold = 0.0
-    if params.Kpp > 0:
-        torque = params.m * params.g * params.L * math.cos(params.rest_pitch)
-        hold = torque / params.Kpp / params.kappa + max(params.B1, 0.0)
-    lim = np.minimum(params.voltage_limits, 24.0)   # no preset limit: a bench amplifier's
+    :func:`_hold_volts`, never above three quarters of the limit.
+
+    A preset without a limit: the quarter of a 24 V bench amplifier's, and the pitch raised
+    up to three quarters of the MAVLink full scale (256 V). Such a preset is a simulated
+    plant (a real rig has a limit, which its profile states) and its beam does not leave
+    the stop below the hold voltage: the paper's needs 64.9 V (Kpp = 0.0011 N m/V against
+    m g L cos(-40.5 deg) = 0.057 N m), which a cap of 18 V (3/4 of 24 V) never reached.
+    """
+    from twin.hal.mavlink.profile import full_scale
+
+    limits = np.asarray(params.voltage_limits, dtype=float)
+    lim = np.minimum(limits, 24.0)
     low = np.maximum(2.0, 0.25 * lim)
-    vp = min(max(float(low[0]), 1.25 * hold), 0.75 * float(lim[0]))
+    cap = np.where(np.isfinite(limits), lim, full_scale(limits))   # the pitch raise's
+    vp = min(max(float(low[0]), 1.25 * _hold_volts(params)), 0.75 * float(cap[0]))
     vy = min(float(low[1]), 0.75 * float(lim[1]))
     return vp, vy
 
@@ -232,7 +249,8 @@ def bring_up(rig: Any, uri: str, *, ask: Callable[[str], bool], say: Callable[[s
         for axis, (i, v) in (("pitch", (0, vp)), ("yaw", (1, vy))):
             if ask(f"Pulse the {axis} motor at {v:+.1f} V for {pulse_s} s?"):
                 pulse = _run_pulse(rig, axis, i, v, moved[i], pulse_s, settle_s, say)
-                _judge_pulse(report, pulse, expected[axis][i], moved[i], rig.period, say)
+                _judge_pulse(report, pulse, expected[axis][i], moved[i], rig.period, say,
+                             lift_v=_hold_volts(p) if i == 0 else 0.0)
         rig.disarm()
         # 3. the hand-turned yaw revolution
         if yaw_turn and not can_turn:
@@ -302,8 +320,9 @@ def _run_pulse(rig: Any, axis: str, i: int, v: float, moved: float, pulse_s: flo
 
 
 def _judge_pulse(report: BringUp, pulse: _Pulse, exp_own: int, moved: float, T: float,
-                 say: Callable[[str], None]) -> None:
-    """Step 2, the verdict: which way each axis moved, and the rotor's speed and sign."""
+                 say: Callable[[str], None], lift_v: float = 0.0) -> None:
+    """Step 2, the verdict: which way each axis moved, and the rotor's speed and sign
+    (``lift_v``, V: the voltage below which the pulse cannot move its axis off the stop)."""
     axis, i, v, during = pulse.axis, pulse.index, pulse.volts, pulse.during
     if not during:
         report.checks.append((f"{axis} pulse", False, pulse.breach or "no sample"))
@@ -333,6 +352,9 @@ def _judge_pulse(report: BringUp, pulse: _Pulse, exp_own: int, moved: float, T: 
     if not abs(own) >= moved:   # (a NaN reading did not move either)
         why = ("the rotor spins backwards: motor polarity reversed (it pushed the "
                "rig into its stop)" if motor_reversed else
+               f"the pulse {v:+.1f} V is below the {lift_v:.1f} V that holds the beam at "
+               "rest against gravity: it cannot lift it off the stop (raise it: --volts)"
+               if abs(v) < lift_v else
                "motor not enabled or not wired, or the pulse is too weak (--volts)")
         if motor_reversed:
             report.map_changes.setdefault("voltage_signs", {})[axis] = -1

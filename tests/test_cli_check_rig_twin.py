@@ -1,0 +1,38 @@
+"""``heli2dof check-rig sim:PRESET --yes`` passes on every preset of the twin.
+
+A lab's first command on the twin: before the fix ``sim:paper`` failed its own pitch check.
+Its default pitch pulse was capped at 18 V (3/4 of an assumed 24 V amplifier: the paper
+preset has no voltage limit), and the paper's beam needs 64.9 V to leave its stop (Kpp =
+0.0011 N m/V against m g L cos(-40.5 deg) = 0.057 N m): the pitch moved -0.0001 rad.
+"""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from twin.cli.main import main
+from twin.plant.params import PRESET_NAMES
+
+
+@pytest.mark.parametrize("preset", PRESET_NAMES)
+def test_check_rig_passes_on_each_twin_preset(tmp_path, capsys, preset):
+    report = tmp_path / "report.json"
+    code = main(["check-rig", f"sim:{preset}", "--yes", "--report", str(report)])
+    out = capsys.readouterr().out
+    assert code == 0, out
+    found = json.loads(report.read_text())
+    assert found["passed"] and "FAIL" not in out
+    assert found["pulses"]["pitch"]["peak_pitch_rad"] > 0   # it lifted the beam
+
+
+def test_a_pulse_below_the_hold_voltage_says_so(capsys):
+    """A pulse the beam cannot lift with names the voltage it needs, not a wiring fault."""
+    code = main(["check-rig", "sim:paper", "--yes", "--volts", "18", "6"])
+    out = capsys.readouterr().out
+    assert code == 1
+    line = next(t for t in out.splitlines() if "[FAIL]" in t)
+    assert "pitch motor moves its axis" in line
+    assert "+18.0 V is below the 64.9 V that holds the beam" in line and "--volts" in line
+    assert "not wired" not in line
