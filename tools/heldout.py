@@ -46,18 +46,35 @@ takes under a minute. The default set takes about 8 min.
 (2-DOF open loop, both rotors driven) written from plausible unit F files and fitted from
 the preset with the README's command (``tools/heldout_judged.py``).
 
+``python tools/heldout.py judge KIND LOG`` is the outside judge's one line per log kind
+(docs/calibration.md section 9, "A held-out log of unit F or unit D: the judge's
+commands"): ``unit-f`` (2-DOF open loop, both axes free) or ``unit-d`` (a pitch step, yaw
+locked). It prints and runs the three ``heli2dof calibrate`` commands a judge runs: the
+published file scored as it is (``--score-only``), the log fitted alone from the preset,
+and the fitted file scored on the whole log; then one table of their fit %. For unit D it
+adds ``--lock yaw`` and chooses the frame: the log as recorded (0 = its rest on the stop),
+unless its pitch rises more than :data:`RISE_MAX` above its start (a weighted beam), which
+no file's travel holds in that frame; then the log is shifted into the level frame by its
+rest (``--rest``, else the body accelerometer's ``atan2(x_acc, z_acc)`` over the first
+0.4 s). ``--dry-run`` prints the commands only.
+
 Usage::
 
     python tools/heldout.py [--params docs/calibration/quanser-aero-unitF.toml]
         [--variants none,split-zf,split-pp,alone-cl,split-cl,main-cl] [--holdout 0.5]
         [--data ../shared/data/aero] [--work DIR] [--refit] [--json OUT.json]
+    python tools/heldout.py judge {unit-f,unit-d} LOG [--columns MAP] [--weight]
+        [--rest RAD] [--holdout F] [--work DIR] [--dry-run]
 """
 
 from __future__ import annotations
 
 import argparse
+import csv
+import gzip
 import hashlib
 import json
+import math
 import os
 import resource
 import shlex
@@ -140,13 +157,14 @@ class Cost:
                 ("load", "1 min"): f"{self.load[0]:.1f}-{self.load[1]:.1f}"}
 
 
-def run(cmd: list[str], *, env: dict[str, str] | None = None) -> Cost:
+def run(cmd: list[str], *, env: dict[str, str] | None = None, cwd: Path | None = None) -> Cost:
     """Run one command under ``nice -n 10``, echo it; return its :class:`Cost`."""
     print("$ " + shlex.join(cmd), flush=True)
     load0 = os.getloadavg()[0]
     r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.monotonic()
-    res = subprocess.run(["nice", "-n", "10", *cmd], env=env, capture_output=True, text=True)
+    res = subprocess.run(["nice", "-n", "10", *cmd], env=env, cwd=cwd, capture_output=True,
+                         text=True)
     wall = time.monotonic() - t0
     r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
     if res.returncode not in (0, 1):
@@ -254,8 +272,207 @@ def variant_column(variant: str, params: Path, data: Path, work: Path, *, holdou
     return col
 
 
+#: The judge's column maps, README.md's ``C2`` and ``C1``: a 2-DOF log of unit F (the yaw in
+#: rad: a slip ring's may turn more than five times, which an undeclared column is refused
+#: for as degrees) and a pitch step of unit D with its tachometer.
+UNIT_F_COLUMNS = ("time=time,Vp=pitch_voltage,Vy=yaw_voltage,theta=pitch_angle,"
+                  "psi=yaw_angle:rad")
+UNIT_D_COLUMNS = "time=time,Vp=pitch_voltage,theta=pitch_angle,wp=m0_speed_rad_s"
+CALIBRATION = ROOT / "docs" / "calibration"
+UNIT_D = CALIBRATION / "quanser-aero2-unitD.toml"
+UNIT_D_WEIGHT = CALIBRATION / "quanser-aero2-unitD-weight.toml"
+#: Each kind: the published file it is scored with, the preset it is fitted from, the lock,
+#: its column map and issue 19's bar per axis (%).
+JUDGE_KINDS = {
+    "unit-f": (PUBLISHED, "quanser-aero", "none", UNIT_F_COLUMNS, {"pitch": 85.0, "yaw": 85.0}),
+    "unit-d": (UNIT_D, "quanser-aero2", "yaw", UNIT_D_COLUMNS, {"pitch": 92.0}),
+}
+#: A unit D log whose pitch rises more than this (rad) above its first sample leaves the
+#: preset's travel (+-1.1 rad) in its own frame (0 = its rest on the stop): the 11.74 g log
+#: rises 1.85 rad. It is then read in the level frame, shifted by its rest.
+RISE_MAX = 1.1
+#: The first seconds over which the body accelerometer gives a unit D log's rest from level.
+REST_WINDOW_S = 0.4
+#: Where the 8 V log's beam rests, from level (rad, its accelerometer): the frame and the
+#: gravity of ``quanser-aero2-unitD.toml``. A log resting further than :data:`REST_TOL` from
+#: it is another stop or pose, which that file's gravity does not hold.
+UNIT_D_REST = -0.844
+REST_TOL = 0.05
+
+
+def _csv_columns(path: Path, names: list[str]) -> dict[str, list[float]]:
+    """The named columns of a CSV log (plain or ``.gz``) by header name."""
+    opener = gzip.open if path.name.lower().endswith(".gz") else open
+    with opener(path, "rt", newline="", encoding="utf-8-sig") as fh:
+        rows = csv.reader(fh)
+        header = [h.strip() for h in next(rows)]
+        missing = [n for n in names if n not in header]
+        if missing:
+            raise SystemExit(f"{path}: no column {', '.join(missing)} (header: {header})")
+        idx = [header.index(n) for n in names]
+        out: dict[str, list[float]] = {n: [] for n in names}
+        for row in rows:
+            if row:
+                for n, i in zip(names, idx, strict=True):
+                    out[n].append(float(row[i]))
+    return out
+
+
+def _role(columns: str, role: str) -> str | None:
+    """The spec of ``role`` in a column map (``theta=-pitch_angle:deg`` -> ``-pitch_angle:deg``)."""
+    for item in columns.split(","):
+        key, _, spec = item.partition("=")
+        if key.strip() == role:
+            return spec.strip()
+    return None
+
+
+def rest_from_level(path: Path) -> float:
+    """A unit D log's rest from level (rad): the body accelerometer's ``atan2(x_acc, z_acc)``
+    averaged over its first :data:`REST_WINDOW_S` (PROVENANCE.md; -1.094 on the 11.74 g log,
+    -0.844 on the 8 V one)."""
+    got = _csv_columns(path, ["time", "x_acc", "z_acc"])
+    t0 = got["time"][0]
+    pairs = [(x, z) for t, x, z in zip(got["time"], got["x_acc"], got["z_acc"], strict=True)
+             if t - t0 <= REST_WINDOW_S]
+    return sum(math.atan2(x, z) for x, z in pairs) / len(pairs)
+
+
+def _has_accelerometer(path: Path) -> bool:
+    opener = gzip.open if path.name.lower().endswith(".gz") else open
+    with opener(path, "rt", newline="", encoding="utf-8-sig") as fh:
+        header = {h.strip() for h in next(csv.reader(fh))}
+    return {"x_acc", "z_acc"} <= header
+
+
+def shifted(columns: str, offset: float) -> str:
+    """``columns`` with the pitch read ``offset`` rad further (``theta=COL@OFFSET``)."""
+    spec = _role(columns, "theta")
+    if spec is None or "@" in spec:
+        raise SystemExit(f"--columns {columns!r}: give theta=COLUMN without an @OFFSET here")
+    return columns.replace(f"theta={spec}", f"theta={spec}@{offset:.3f}", 1)
+
+
+def pitch_rise(path: Path, columns: str) -> float:
+    """How far (rad) the log's pitch rises above its first sample, in its own frame."""
+    spec = _role(columns, "theta") or ""
+    name = spec.lstrip("-").split(":")[0].split("@")[0]
+    theta = _csv_columns(path, [name])[name]
+    k = (-1.0 if spec.startswith("-") else 1.0) * (math.pi / 180.0 if ":deg" in spec else 1.0)
+    return max(k * v for v in theta) - k * theta[0]
+
+
+def judge_commands(kind: str, log: Path, work: Path, *, columns: str | None = None,
+                   weight: bool = False, rest: float | None = None,
+                   holdout: float | None = None) -> tuple[list[tuple[str, list[str], Path]],
+                                                          list[str]]:
+    """The judge's commands for one log, (what, argv, summary path) each, and the notes on
+    what was chosen (a frame shift, a score left out)."""
+    published, preset, lock, default_cols, _ = JUDGE_KINDS[kind]
+    cols = columns or default_cols
+    lock_args = [] if lock == "none" else ["--lock", lock]
+    score_cols: str | None = cols
+    fit_cols, notes = cols, []
+    theta = _role(cols, "theta") or ""
+    if kind == "unit-d" and theta and "@" not in theta:
+        rise = pitch_rise(log, cols)
+        leaves = rise > RISE_MAX
+        if weight or leaves:
+            offset = rest if rest is not None else rest_from_level(log)
+            notes.append(f"rest from level {offset:.3f} rad ("
+                         f"{'--rest' if rest is not None else 'accelerometer'}); the pitch "
+                         f"rises {rise:.3f} rad above its start")
+            fit_cols = shifted(cols, offset) if leaves else cols
+            score_cols = shifted(cols, offset) if weight else None
+            published = UNIT_D_WEIGHT if weight else published
+        elif _has_accelerometer(log) and abs(rest_from_level(log) - UNIT_D_REST) > REST_TOL:
+            notes.append(f"the beam rests {rest_from_level(log):.3f} rad from level, not at "
+                         f"the {UNIT_D_REST:g} rad of {_shown(UNIT_D)}'s frame: that file's "
+                         "gravity is not this rest's; the fit from the preset is the figure")
+        if score_cols is None:
+            notes.append(f"not scored with {_shown(UNIT_D)}: the pitch rises {rise:.3f} rad, "
+                         f"beyond {RISE_MAX:g} rad, a beam with a weight; --weight scores it "
+                         f"with {_shown(UNIT_D_WEIGHT)} (the 11.74 g weight's moment)")
+    stem = log.name.split(".")[0]
+    fitted = work / f"{stem}-fit.toml"
+    cmds = [] if score_cols is None else [
+        ("published file, no fit", ["heli2dof", "calibrate", str(log), "--params",
+                                    _shown(published), *lock_args, "--columns", score_cols,
+                                    "--score-only"], work / f"{stem}-score.json")]
+    part = f", its first {1 - holdout:g}" if holdout else ""
+    cmds.append((f"fitted alone from {preset}{part}",
+                 ["heli2dof", "calibrate", str(log), "--params", preset, *lock_args,
+                  "--columns", fit_cols, *(["--holdout", f"{holdout:g}"] if holdout else []),
+                  "--out", str(fitted)], work / f"{stem}-fit.json"))
+    cmds.append(("the fitted file, whole log",
+                 ["heli2dof", "calibrate", str(log), "--params", str(fitted), *lock_args,
+                  "--columns", fit_cols, "--score-only"], work / f"{stem}-refit.json"))
+    return cmds, notes
+
+
+def _shown(path: Path) -> str:
+    """A project file as a judge types it (relative to the project), else as given."""
+    try:
+        return str(path.relative_to(ROOT))
+    except ValueError:
+        return str(path)
+
+
+def _judged_figures(summary: dict) -> dict[str, float]:
+    """Fit % per axis from a calibrate summary: a score-only run's first log, a fit's own."""
+    if summary.get("fit_percent"):
+        return {k: float(v) for k, v in summary["fit_percent"].items() if v is not None}
+    entry = summary["logs"][0]
+    return {k: float(entry[k]) for k in ("pitch", "yaw", "wp", "wy") if entry.get(k) is not None}
+
+
+def judge_main(argv: list[str]) -> int:
+    """``python tools/heldout.py judge {unit-f,unit-d} LOG``: the judge's commands, run."""
+    ap = argparse.ArgumentParser(prog="heldout.py judge", description=judge_main.__doc__)
+    ap.add_argument("kind", choices=sorted(JUDGE_KINDS))
+    ap.add_argument("log", type=Path)
+    ap.add_argument("--columns", default=None, help="the log's column map (default: README's)")
+    ap.add_argument("--weight", action="store_true",
+                    help="unit D with the 11.74 g weight: scored with the -weight file")
+    ap.add_argument("--rest", type=float, default=None,
+                    help="unit D: the log's rest from level (rad), if it has no accelerometer")
+    ap.add_argument("--holdout", type=float, default=None, help="fit the first 1 - F only")
+    ap.add_argument("--work", type=Path, default=Path(tempfile.gettempdir()) / "heldout-judge")
+    ap.add_argument("--dry-run", action="store_true", help="print the commands only")
+    a = ap.parse_args(argv)
+    a.work = a.work.resolve()
+    a.work.mkdir(parents=True, exist_ok=True)
+    # the commands run in the project's folder (the published files' paths as the docs write
+    # them), so the log is named by its absolute path
+    cmds, notes = judge_commands(a.kind, a.log.resolve(), a.work, columns=a.columns,
+                                 weight=a.weight, rest=a.rest, holdout=a.holdout)
+    for note in notes:
+        print("# " + note)
+    if a.dry_run:
+        for _, cmd, _ in cmds:
+            print(shlex.join(cmd))
+        return 0
+    goal = JUDGE_KINDS[a.kind][4]
+    rows = []
+    for what, cmd, summary in cmds:
+        cost = run([*cmd, "--quiet", "--summary", str(summary)], cwd=ROOT)
+        rows.append((what, _judged_figures(json.loads(summary.read_text())), cost))
+    print(f"\n| {a.log.name} | " + " | ".join(goal) + " | other | wall / CPU (s) | load |")
+    print("|---|" + "---:|" * (len(goal) + 2) + "---|")
+    for what, got, cost in rows:
+        cells = [f"{got[ax]:.1f}" if ax in got else "-" for ax in goal]
+        other = ", ".join(f"{k} {v:.1f}" for k, v in got.items() if k not in goal)
+        print(f"| {what} | " + " | ".join(cells) + f" | {other} | {cost.wall_s:.0f} / "
+              f"{cost.cpu_s:.0f} | {cost.load[0]:.1f}-{cost.load[1]:.1f} |")
+    print("(fit % = 100 (1 - |y - y_hat| / |y - mean y|), free re-simulation from the log's "
+          "start; issue 19's bar: " + ", ".join(f"{k} {v:g} %" for k, v in goal.items()) + ")")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
+    if argv[:1] == ["judge"]:       # one held-out log of unit F or unit D, the judge's way
+        return judge_main(argv[1:])
     if argv[:1] == ["judged"]:      # the judged kind, synthetic (tools/heldout_judged.py)
         sys.path.insert(0, str(Path(__file__).resolve().parent))
         import heldout_judged
