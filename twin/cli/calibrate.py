@@ -188,7 +188,10 @@ def _inputs(args: argparse.Namespace) -> tuple:
     from twin.calibration.references import parse_references
     from twin.plant.params import ParameterError, load_params
 
-    base = load_params(args.params)
+    try:
+        base = load_params(args.params)
+    except ParameterError as exc:
+        raise ValueError(f"--params: {exc}") from None
     maps = args.columns or [None]
     if len(maps) not in (1, len(args.logs)):
         raise ValueError(f"--columns given {len(maps)} times for {len(args.logs)} logs "

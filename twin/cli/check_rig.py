@@ -458,7 +458,12 @@ def run_check_rig(args: argparse.Namespace) -> int:
     is_quanser = args.uri.startswith("quanser:")
     if is_quanser:
         check_writable(args.map_out, "--map-out")
-    rig = open_rig(args.uri, params=args.params)
+    from twin.plant.params import ParameterError
+
+    try:
+        rig = open_rig(args.uri, params=args.params)
+    except ParameterError as exc:   # named with the option (or the URI) that gave the set
+        raise CommandError(f"{'--params' if args.params else args.uri}: {exc}") from None
     if args.uri.startswith("sim:"):   # a correct rig starts at its rest pose
         rig = open_rig(args.uri, initial_state=np.array([rig.params.rest_pitch, 0, 0, 0]))
 

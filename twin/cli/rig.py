@@ -201,7 +201,8 @@ def _served_params(args: argparse.Namespace) -> Any:
     try:
         return resolve_params(named or args.params or "paper")
     except (ParameterError, OSError, ValueError) as exc:
-        sys.stderr.write(f"heli2dof rig: error: {option} {value}: {exc}\n")
+        said = str(exc).removeprefix(f"{value}: ")   # a file's error names it: once
+        sys.stderr.write(f"heli2dof rig: error: {option} {value}: {said}\n")
         raise _Refused from None
 
 

@@ -102,14 +102,18 @@ def _gains(args: argparse.Namespace) -> dict[str, Any]:
     ``simulate``'s own defaults for every option this command does not have."""
     from controllers.base import json_ready
     from twin.cli import simulate
-    from twin.plant.params import load_params
+    from twin.plant.params import ParameterError, load_params
 
+    try:
+        name = load_params(args.params).name
+    except ParameterError as exc:
+        raise ValueError(f"--params: {exc}") from None
     parser = argparse.ArgumentParser(add_help=False)
     sim = simulate.add_parser(parser.add_subparsers())
     ns = sim.parse_args(["--controller", args.controller])
     for key in ("gain_set", "gains", "gain", "seed", "params"):
         setattr(ns, key, getattr(args, key))
-    _, gains, _ = simulate.resolve_gains(ns, load_params(args.params).name)
+    _, gains, _ = simulate.resolve_gains(ns, name)
     return json_ready(gains)
 
 

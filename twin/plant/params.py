@@ -580,8 +580,11 @@ def load_params(name_or_path: str | Path) -> HeliParams:
     path = Path(key)
     if path.suffix == ".toml" or path.exists():
         params = HeliParams.load(path)
-        from twin.plant.plausibility import ParameterWarning, implausible
+        from twin.plant.plausibility import ParameterWarning, implausible, unrunnable
 
+        why = unrunnable(params)               # refused: MuJoCo cannot integrate it
+        if why is not None:
+            raise ParameterError(f"{path}: {why}")
         for message in implausible(params):   # warned, never refused: a rig may be odd
             warnings.warn(f"{path}: {message}", ParameterWarning, stacklevel=2)
         return params
