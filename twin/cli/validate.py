@@ -113,9 +113,7 @@ def run_validate(args: argparse.Namespace) -> int:
             files.update(_write_report(args, cmp, setup["log"]))
         summary["files"] = files
         if args.report is not None:
-            from twin.validation.report import report_markdown
-
-            (args.report / "report.md").write_text(report_markdown(summary))
+            _write_report_md(args.report / "report.md", summary)
     _print(summary)
     if args.summary is not None:
         from controllers.base import json_ready
@@ -250,8 +248,33 @@ def _write_report(args: argparse.Namespace, cmp: Any, log: Any) -> dict[str, str
     except ImportError:
         print("no figures: matplotlib is not installed (pip install "
               "\"heli2dof[figures]\")")
+    except OSError as exc:   # written whole: an earlier figure there is kept
+        raise CommandError(f"--report {args.report}: cannot write a figure: "
+                           f"{exc.strerror or exc} (an earlier one is left as it was)") from None
     files["report"] = str(args.report / "report.md")
     return files
+
+
+def _write_report_md(path: Path, summary: dict[str, Any]) -> None:
+    """``report.md``, written beside and renamed when whole
+    (:func:`~twin.recording.replay.written_whole`): a failure or Ctrl-C in the write keeps
+    an earlier report there as it was.
+
+    Raises
+    ------
+    CommandError
+        Naming ``--report`` and the file, if it cannot be written.
+    """
+    from twin.recording.replay import written_whole
+    from twin.validation.report import report_markdown
+
+    text = report_markdown(summary)
+    try:
+        with written_whole(path) as part:
+            part.write_text(text, encoding="utf-8")
+    except OSError as exc:
+        raise CommandError(f"--report {path}: cannot write it: {exc.strerror or exc} (an "
+                           "earlier report there is left as it was)") from None
 
 
 def _print(summary: dict[str, Any]) -> None:

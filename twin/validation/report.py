@@ -102,8 +102,11 @@ def write_overlay(rig_rrd: Path, twin_rrd: Path, out: Path) -> Path:
 
 
 def write_figures(cmp: Comparison, folder: Path, title: str) -> list[Path]:
-    """``angles.png`` and ``voltages.png``: rig, twin (and reference) per axis."""
+    """``angles.png`` and ``voltages.png``: rig, twin (and reference) per axis; each written
+    beside and renamed when whole (an error keeps an earlier figure)."""
     import matplotlib
+
+    from twin.recording.replay import written_whole
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -134,8 +137,11 @@ def write_figures(cmp: Comparison, folder: Path, title: str) -> list[Path]:
         axs[-1].set_xlabel("time [s]")
         fig.tight_layout()
         path = folder / f"{name}.png"
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
+        try:
+            with written_whole(path) as part:   # an earlier figure kept if it fails
+                fig.savefig(part, dpi=110)
+        finally:
+            plt.close(fig)
         out.append(path)
     return out
 
