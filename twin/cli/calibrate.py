@@ -32,7 +32,13 @@ import json
 import sys
 from pathlib import Path
 
-from twin.cli.parsing import CommandError, check_writable, check_writable_dir, write_output
+from twin.cli.parsing import (
+    CommandError,
+    check_writable,
+    check_writable_dir,
+    positive_int,
+    write_output,
+)
 from twin.plant.model_builder import LOCKS
 from twin.plant.params import PRESET_NAMES
 
@@ -41,6 +47,25 @@ __all__ = ["add_parser", "run_calibrate"]
 PROG = "heli2dof calibrate"
 #: How far past the base's pitch stops a logged angle may go before they are widened, deg.
 STOP_SLACK_DEG = 3.0
+#: Most starting points of a fit (``--starts``). Each is a coarse fit of its own (seconds on
+#: an ideal base, about a minute on a physical one), and all are drawn before the first runs:
+#: ``--starts 1000000000`` drew a billion parameter vectors (over 100 GB) and printed nothing.
+MAX_STARTS = 256
+
+
+def _starts(text: str) -> int:
+    """An argparse type: the number of starts, 1 to :data:`MAX_STARTS` (``1e9`` is named as
+    too many, not as not an integer)."""
+    try:
+        number = float(text)
+    except ValueError:
+        number = 0.0
+    value = MAX_STARTS + 1 if number > MAX_STARTS else positive_int(text)
+    if value > MAX_STARTS:
+        raise argparse.ArgumentTypeError(
+            f"must be at most {MAX_STARTS} (each start is a coarse fit of its own, seconds "
+            f"to a minute: {MAX_STARTS} are hours of work), got {text!r}")
+    return value
 
 
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -80,9 +105,9 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                    help="write figures, report.md and re-simulation .rrd files here")
     p.add_argument("--summary", type=Path, default=None, metavar="PATH.json",
                    help="write the summary JSON here (default: none)")
-    p.add_argument("--starts", type=int, default=None,
+    p.add_argument("--starts", type=_starts, default=None,
                    help="starting points of the fit (4; 1 on a physical base, whose twin "
-                        "steps in Python)")
+                        f"steps in Python), at most {MAX_STARTS}")
     p.add_argument("--seed", type=_seed, default=0,
                    help="seed of the starting points (an integer in 0..2**63 - 1)")
     p.add_argument("--no-backlash", action="store_true", help="fit a twin without gear slack")
@@ -209,8 +234,6 @@ def _inputs(args: argparse.Namespace) -> tuple:
         raise ValueError(f"LOG {log_twice} given twice (each log once)")
     if args.starts is None:
         args.starts = 1 if getattr(base, "physical", False) else 4
-    if args.starts < 1:
-        raise ValueError(f"--starts must be >= 1, got {args.starts}")
     if args.out is None and not args.score_only:
         raise ValueError("--out FITTED.toml is required (or --score-only)")
     if args.out is not None and args.out.suffix != ".toml":

@@ -1,0 +1,28 @@
+"""Long but valid-looking runs: refused up front with one line naming the option (or the
+log's column) and the bound, instead of running for days, silently.
+
+- ``calibrate --starts 1000000000`` drew a billion starting points before the first ran;
+- ``sweep --duration 1e9`` (and ``tune``) ran 1e12 control steps per rig, printing nothing;
+- a log whose time column is in ms (a 500 Hz log stepping by 2.0) ran as a 0.5 Hz
+  experiment thousands of seconds long.
+"""
+
+from __future__ import annotations
+
+import pytest
+from _support import cli_error
+
+LOG = "pulse.csv"   # calibrate refuses --starts before it reads a log
+
+
+@pytest.mark.parametrize("starts", ["1000000000", "1e9", "257"])
+def test_calibrate_refuses_more_starts_than_its_bound(capsys, starts):
+    line = cli_error(["calibrate", LOG, "--params", "quanser-aero", "--starts", starts,
+                      "--score-only"], capsys)
+    assert "argument --starts: must be at most 256" in line and repr(starts) in line
+
+
+def test_calibrate_takes_the_bound_itself():
+    from twin.cli.calibrate import MAX_STARTS, _starts
+
+    assert _starts(str(MAX_STARTS)) == MAX_STARTS == 256 and _starts("1") == 1
