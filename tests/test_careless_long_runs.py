@@ -26,3 +26,31 @@ def test_calibrate_takes_the_bound_itself():
     from twin.cli.calibrate import MAX_STARTS, _starts
 
     assert _starts(str(MAX_STARTS)) == MAX_STARTS == 256 and _starts("1") == 1
+
+
+@pytest.mark.parametrize("command", [
+    ["sweep", "--controller", "pid", "-n", "2", "--out", "{t}/sweep", "--quiet", "--no-plots"],
+    ["tune", "--controller", "pid", "--trials", "1", "--out", "{t}/tune"]],
+    ids=["sweep", "tune"])
+@pytest.mark.parametrize("duration", ["1e9", "3600.5"])
+def test_a_sweep_refuses_runs_longer_than_its_bound(command, duration, tmp_path, capsys):
+    args = [a.format(t=tmp_path) for a in command] + ["--duration", duration]
+    line = cli_error(args, capsys)
+    assert f"--duration {float(duration):g} s is longer than a sweep's run may be (3600 s)" \
+        in line and "heli2dof simulate" in line
+    assert list(tmp_path.iterdir()) == []           # nothing written
+
+
+def test_a_sweep_of_the_bound_itself_is_taken():
+    from types import SimpleNamespace
+
+    from twin.cli.sweep import MAX_SWEEP_RUN_S, check_run_length
+
+    spec = SimpleNamespace(duration=MAX_SWEEP_RUN_S, n=2, nominal=lambda: _paper())
+    assert check_run_length(spec) == 3_600_000
+
+
+def _paper():
+    from twin.plant.params import PRESETS
+
+    return PRESETS["paper"]

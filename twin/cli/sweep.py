@@ -75,7 +75,8 @@ def add_spread_arguments(p: argparse.ArgumentParser) -> None:
                    help="encoder-angle noise standard deviation, rad (default 0)")
     p.add_argument("-n", "--n", type=int, default=1000, help="number of runs (default 1000)")
     p.add_argument("--duration", type=float, default=PAPER_DURATION_S, metavar="S",
-                   help=f"length of each run, s (default {PAPER_DURATION_S:g})")
+                   help=f"length of each run, s, at most {MAX_SWEEP_RUN_S:g} (default "
+                        f"{PAPER_DURATION_S:g})")
     p.add_argument("--reference", choices=REFERENCE_NAMES, default="paper",
                    help="reference trajectory y_d")
     p.add_argument("--gain-set", default=None, metavar="NAME",
@@ -224,6 +225,26 @@ def default_out(args: argparse.Namespace, command: str = "sweep") -> Path:
     return Path(f"{command}s") / name
 
 
+#: Longest run of a sweep or a tuning trial, s (``--duration``): an hour of rig time per
+#: run. ``sweep --duration 1e9`` ran 1e12 control steps per rig, printing nothing; a long
+#: run of one rig is ``heli2dof simulate``'s.
+MAX_SWEEP_RUN_S = 3600.0
+
+
+def check_run_length(spec: Any) -> int:
+    """The control steps of one of ``spec``'s runs; raises ``CommandError`` (via
+    :func:`run_steps`: more than a run counts) or ``ValueError`` naming ``--duration`` beyond
+    :data:`MAX_SWEEP_RUN_S`."""
+    steps = run_steps(spec.duration, period_of(spec))
+    if spec.duration > MAX_SWEEP_RUN_S:
+        raise ValueError(
+            f"--duration {spec.duration:g} s is longer than a sweep's run may be "
+            f"({MAX_SWEEP_RUN_S:g} s): {steps:.3g} control steps per rig, "
+            f"{steps * spec.n:.3g} rig-steps for {counted(spec.n, 'run')} (a long run of "
+            "one rig: heli2dof simulate --duration)")
+    return steps
+
+
 #: Memory a run takes as the sweep ends, bytes: its row of runs.parquet read whole (632 B
 #: in Arrow, 78 columns) and as a Python dict (4.05 kB; tracemalloc of Table.to_pylist on
 #: 10 000 rows of a pid sweep's table), rounded up. -n 1e12 went on to list 1e9 batches
@@ -254,7 +275,7 @@ def run_sweep_command(args: argparse.Namespace) -> int:
 
     try:
         spec = spec_from_args(args)
-        run_steps(spec.duration, spec.nominal().control_period)   # --duration 1e308
+        check_run_length(spec)   # --duration 1e308, 1e9
         if args.num_cpus is not None and args.num_cpus < 1:
             raise ValueError(f"--num-cpus must be >= 1, got {args.num_cpus}")
         out = args.out or default_out(args)
@@ -367,7 +388,7 @@ def _tune_setup(args: argparse.Namespace) -> tuple[Any, Path, Any] | int:
 
     try:
         spec = spec_from_args(args)
-        run_steps(spec.duration, spec.nominal().control_period)   # --duration 1e308
+        check_run_length(spec)   # --duration 1e308, 1e9
         if args.trials < 1:
             raise ValueError(f"--trials must be >= 1, got {args.trials}")
         if args.num_cpus is not None and args.num_cpus < 1:
