@@ -82,6 +82,12 @@ def test_a_beam_that_rises_past_the_travel_is_fitted_in_the_level_frame(tmp_path
         heldout.judge_commands("unit-d", high, tmp_path, columns="time=time,theta=angle")
 
 
+def test_a_missing_log_is_one_line(tmp_path, capsys):
+    with pytest.raises(SystemExit) as exc:
+        heldout.main(["judge", "unit-d", str(tmp_path / "nope.csv"), "--dry-run"])
+    assert exc.value.code == 2 and "nope.csv: no such log" in capsys.readouterr().err
+
+
 def test_a_unit_f_log_takes_the_published_file_and_the_preset(tmp_path):
     log = tmp_path / "f.csv"
     cmds, notes = heldout.judge_commands("unit-f", log, tmp_path)   # no read: no file needed

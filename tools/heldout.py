@@ -440,6 +440,8 @@ def judge_main(argv: list[str]) -> int:
     ap.add_argument("--work", type=Path, default=Path(tempfile.gettempdir()) / "heldout-judge")
     ap.add_argument("--dry-run", action="store_true", help="print the commands only")
     a = ap.parse_args(argv)
+    if not a.log.is_file():
+        ap.error(f"{a.log}: no such log")
     a.work = a.work.resolve()
     a.work.mkdir(parents=True, exist_ok=True)
     # the commands run in the project's folder (the published files' paths as the docs write
