@@ -8,9 +8,12 @@ exp_split`), eq. (26), the weight update of eq. (27) and the 17 diagnostics in t
 their layout; the constants arrive as one named record
 (:class:`~controllers.annibocc_law.LawConstants`). What is written here is only the loops
 over the nodes that fuse them: the exponent as the feature dot product ``P_j . [zeta,
-zeta*zeta, 1]`` summed left to right with its activation (one loop with no reduction, which
-LLVM vectorises), ``W^T S``, and the weight update with its norm, so that a rig's step is one
-call instead of about thirty numpy calls on tiny arrays.
+zeta*zeta, 1]`` summed left to right with its activation (one loop with no reduction and no
+jump, which LLVM vectorises: rbf's ``2**k`` compiled from the float's bits, not its table,
+and the cut-off a select; 2.6 -> 1.4 us a rig on AMD EPYC, AVX2), ``W^T S``, the weight
+update (vectorised) and its norm, so that a rig's step is one call instead of about thirty
+numpy calls on tiny arrays. The batched step can leave out the diagnostics and the norm
+(``full=False``: the sweep, which reads only ``u_d``); the rest is the same floats.
 
 One rig's step is three functions (finite state, breach, output);
 :func:`annibocc_step` runs them for one rig (the single-rig law) and
@@ -41,7 +44,7 @@ from controllers.annibocc_law import (
     updated_weights,
 )
 from controllers.model import eq7
-from controllers.rbf import activation, exp_split
+from controllers.rbf import activation, exp_split, pow2
 
 __all__ = ["AVAILABLE", "annibocc_step", "annibocc_batch_step", "reference_rows",
            "resolve_backend", "entry_point"]
@@ -53,6 +56,8 @@ except ImportError:  # pragma: no cover - exercised where numba is absent
     numba = None
 
 AVAILABLE = numba is not None
+#: ``2**52 + 1023``: added to an integer-valued ``k``, its float's low bits are ``k + 1023``.
+_POW2_BIAS = 4503599627371519.0
 
 if AVAILABLE:
     # The equations and rules themselves, compiled from their one source.
@@ -64,6 +69,32 @@ if AVAILABLE:
     # (2 - c > 1.6): numpy's error model leaves out Python's zero-division branch, which
     # would keep LLVM from vectorising the activations' loop across the nodes.
     numba.extending.register_jitable(error_model="numpy")(exp_split)
+
+    @numba.extending.intrinsic
+    def _float_bits(typingctx, x):  # noqa: ANN001, ANN202 - numba's intrinsic protocol
+        """The bits of a float64 as an int64 (LLVM's bitcast: no instruction)."""
+        def codegen(context, builder, signature, args):  # noqa: ANN001, ANN202
+            return builder.bitcast(args[0], context.get_value_type(numba.types.int64))
+        return numba.types.int64(numba.types.float64), codegen
+
+    @numba.extending.intrinsic
+    def _bits_float(typingctx, x):  # noqa: ANN001, ANN202 - numba's intrinsic protocol
+        """The float64 of an int64's bits (LLVM's bitcast: no instruction)."""
+        def codegen(context, builder, signature, args):  # noqa: ANN001, ANN202
+            return builder.bitcast(args[0], context.get_value_type(numba.types.float64))
+        return numba.types.float64(numba.types.int64), codegen
+
+    @numba.extending.overload(pow2, jit_options={"error_model": "numpy"})
+    def _pow2(k):  # noqa: ANN001, ANN202 - numba's overload protocol
+        """rbf's ``2**k`` compiled without its table: ``k + 2**52 + 1023`` holds ``k +
+        1023`` in its low mantissa bits (exact for ``-1022 <= k <= 0``), shifted into the
+        exponent field. The same float as the table's entry (``tests/test_batch_kernel.py``),
+        and a table load (an indexed gather a node) no longer keeps the activations' loop
+        from vectorising."""
+        def impl(k):  # noqa: ANN001, ANN202
+            return _bits_float(_float_bits(k + _POW2_BIAS) << 52)
+        return impl
+
     _activation = numba.njit(cache=True, nogil=True, error_model="numpy")(activation)
 else:  # pragma: no cover - exercised where numba is absent
     _jit = None
@@ -126,11 +157,12 @@ def _activations(f, q0, q1, q2, q3, q4, q5, q6, q7, s):  # pragma: no cover - co
 
 
 def _output(k, th, ps, thd, psd, ydp, ydy, vdp, vdy, adp, ady, w, feat_t, s, u_prev,
-            w_next, u_next, diag):  # pragma: no cover - compiled
+            w_next, u_next, diag, full):  # pragma: no cover - compiled
     """One rig up to its commit: S into ``s``, W(k+1) into ``w_next``, ``u_d`` into
-    ``u_next``, the diagnostics into ``diag``; False if ``u_d`` is not finite (then only
-    ``s`` is written). ``w_next`` may be ``w`` and ``u_next`` ``u_prev`` (in place): each is
-    written after its old value is read.
+    ``u_next``, the diagnostics into ``diag`` (``full``; else neither they nor the weights'
+    norm are computed, and ``diag`` is not touched); False if ``u_d`` is not finite (then
+    only ``s`` is written). ``w_next`` may be ``w`` and ``u_next`` ``u_prev`` (in place):
+    each is written after its old value is read.
 
     ``w`` holds the weights transposed (2, n); ``feat_t`` is the network's transposed
     feature matrix (2d+1, n), so that the exponent loop runs over contiguous node columns
@@ -156,18 +188,19 @@ def _output(k, th, ps, thd, psd, ydp, ydy, vdp, vdy, adp, ady, w, feat_t, s, u_p
     bp = k.gain * z2p
     by = k.gain * z2y
     decay = k.decay
-    wn2 = 0.0
-    for j in range(n):
-        w0 = _updated_weights(decay, w[0, j], s[j], bp)
-        w1 = _updated_weights(decay, w[1, j], s[j], by)
-        w_next[0, j] = w0
-        w_next[1, j] = w1
-        wn2 += w0 * w0 + w1 * w1
-    w_norm = math.sqrt(wn2)
-    values = _diagnostics(k, z1p, z1y, z2p, z2y, alp, aly, aldp, aldy, vp, vy, nnp, nny,
-                          w_norm, _lyapunov(k, z1p, z1y, z2p, z2y))
-    for i in range(len(values)):
-        diag[i] = values[i]
+    for j in range(n):   # no reduction in it: vectorised
+        w_next[0, j] = _updated_weights(decay, w[0, j], s[j], bp)
+        w_next[1, j] = _updated_weights(decay, w[1, j], s[j], by)
+    if full:
+        wn2 = 0.0
+        for j in range(n):   # the norm of W(k+1), summed in node order
+            w0 = w_next[0, j]
+            w1 = w_next[1, j]
+            wn2 += w0 * w0 + w1 * w1
+        values = _diagnostics(k, z1p, z1y, z2p, z2y, alp, aly, aldp, aldy, vp, vy, nnp,
+                              nny, math.sqrt(wn2), _lyapunov(k, z1p, z1y, z2p, z2y))
+        for i in range(len(values)):
+            diag[i] = values[i]
     u_next[0] = u0
     u_next[1] = u1
     return True
@@ -186,17 +219,18 @@ def _annibocc_step(th, ps, thd, psd, ydp, ydy, vdp, vdy, adp, ady, consts, w, fe
     if code:
         return code
     if not _output(k, th, ps, thd, psd, ydp, ydy, vdp, vdy, adp, ady, w, feat_t, s, u_prev,
-                   w, u_prev, diag):
+                   w, u_prev, diag, True):
         return 3
     return 0
 
 
 def _annibocc_batch_step(x, yd, vd, ad, consts, wt, feat_t, s, u_prev, w_next, u_next,
-                         diag):  # pragma: no cover - compiled
+                         diag, full):  # pragma: no cover - compiled
     """N rigs' steps: states ``x`` (N, 4), reference rows ``yd, vd, ad`` (N, 2), weights
     ``wt`` and scratch ``w_next`` (N, 2, n), S (N, n), ``u_prev``, ``u_next`` (N, 2),
-    ``diag`` (N, 17); W(k+1) is left in ``w_next`` for the caller to swap in. Each phase
-    (finite state, breach, output) runs over every rig before the next. ``(code, rig)``."""
+    ``diag`` (N, 17: written if ``full``, else untouched and may be (N, 0)); W(k+1) is left
+    in ``w_next`` for the caller to swap in. Each phase (finite state, breach, output) runs
+    over every rig before the next. ``(code, rig)``."""
     k = consts[0]
     n = x.shape[0]
     for r in range(n):
@@ -210,7 +244,7 @@ def _annibocc_batch_step(x, yd, vd, ad, consts, wt, feat_t, s, u_prev, w_next, u
     for r in range(n):
         if not _output(k, x[r, 0], x[r, 1], x[r, 2], x[r, 3], yd[r, 0], yd[r, 1], vd[r, 0],
                        vd[r, 1], ad[r, 0], ad[r, 1], wt[r], feat_t, s[r], u_prev[r],
-                       w_next[r], u_next[r], diag[r]):
+                       w_next[r], u_next[r], diag[r], full):
             return 3, r
     u_prev[:, :] = u_next   # the caller swaps wt and w_next (no copy of the weights)
     return 0, -1

@@ -292,7 +292,7 @@ class BatchANNIBOCC:
         else:
             code, rig = _annibocc_kernel.annibocc_batch_step(
                 x, yd, vd, ad, self._record, self._wt, self._feat_t, self._s,
-                self.u_prev, self._w_next, self._u_next, diag)
+                self.u_prev, self._w_next, self._u_next, diag, True)
         if code:
             z1 = x[:, :2] - yd
             raise kernel_error(self.name, self.constants, code, t, z1[:, 0], z1[:, 1],
@@ -316,7 +316,7 @@ class BatchANNIBOCC:
             a, b = bounds[i], bounds[i + 1]
             yds, vds, ads, s, u_prev, u_next = kept[i]
             return step(x[a:b], yds, vds, ads, record, wt[a:b], feat_t, s, u_prev, w_next[a:b],
-                        u_next, diag[a:b])
+                        u_next, diag[a:b], True)
 
         results = run_chunks(self._pool, self.nthread - 1, chunk, len(bounds) - 1)
         failed = [(_PHASE[code], bounds[i] + rig, code)

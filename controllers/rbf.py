@@ -31,7 +31,7 @@ float for the compiled step), ``S_j = exp(clip(e_j, EXP_CUTOFF, 0)) - exp(EXP_CU
 The ``exp`` of each path: numpy's (SIMD) ``exp`` for :func:`activations` (the numpy backend,
 single rig and batch alike), and for the compiled step :func:`exp_split`, an ``exp`` written
 here in plain float arithmetic (fdlibm's ``e_exp.c``: ``x = k ln2 + r``, ``|r| <= ln2/2``, a
-rational approximation of ``exp(r)``; ``2**k`` exact from a table), with no call and no
+rational approximation of ``exp(r)``; ``2**k`` exact, :func:`pow2`), with no call and no
 branch, so that the compiler vectorises it across the nodes and a rig's activations are the
 same floats whether it is stepped alone or in a batch of any size. On ``[EXP_CUTOFF, 0]`` it
 is within 1 ulp of the exact ``exp``: on 1.3e7 points of ``[EXP_CUTOFF, 0]`` (uniform, near 0
@@ -46,7 +46,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["RBFNetwork", "hypercube_centres", "activation", "activations", "exp_split",
+__all__ = ["RBFNetwork", "hypercube_centres", "activation", "activations", "exp_split", "pow2",
            "PAPER_NODES", "PAPER_WIDTH", "PAPER_INPUT_DIM", "EXP_CUTOFF"]
 
 PAPER_NODES = 150
@@ -100,14 +100,24 @@ def exp_split(x: Any) -> tuple[Any, Any]:
     return 1.0 - ((lo - (r * c) / (2.0 - c)) - hi), k
 
 
+def pow2(k: float) -> float:
+    """``2**k`` for an integer-valued float ``k`` in [-1022, 0] (exact: a normal power of
+    two), from :data:`POW2_NEG`. The compiled step has its own form of it, the same floats
+    without a table (:mod:`controllers._annibocc_kernel`), so that its loop vectorises."""
+    return POW2_NEG[int(-k)]
+
+
 def activation(e: float) -> float:
     """The activation of one exponent by the same rule, with :func:`exp_split`'s ``exp``
     (the compiled step's: it vectorises; numpy's SIMD ``exp`` of :func:`activations` can
-    differ from it by one unit in the last place)."""
-    if e > EXP_CUTOFF:
-        y, k = exp_split(min(e, 0.0))
-        return y * POW2_NEG[int(-k)] - EXP_CUTOFF_VALUE
-    return 0.0
+    differ from it by one unit in the last place). The ``exp`` of the exponent clipped to
+    ``[EXP_CUTOFF, 0]`` (NaN to the cut-off) is taken for every ``e`` and dropped at or
+    below the cut-off (NaN included): no branch, so that the compiled loop over the nodes is
+    a select a node, not a jump (a jump that each node takes its own way costs the compiled
+    step more than the ``exp`` itself, and keeps the loop from vectorising)."""
+    y, k = exp_split(min(e if e > EXP_CUTOFF else EXP_CUTOFF, 0.0))
+    s = y * pow2(k) - EXP_CUTOFF_VALUE
+    return s if e > EXP_CUTOFF else 0.0
 
 
 def hypercube_centres(n: int = PAPER_NODES, dim: int = PAPER_INPUT_DIM,

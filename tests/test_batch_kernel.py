@@ -1,7 +1,8 @@
 """The compiled per-step kernels of the batched sweep against their numpy forms, bit for bit:
 BatchTwin's period ends (:mod:`twin.plant._batch_kernel`), RunMetrics' step
 (:mod:`twin.run._metrics_kernel`), the sweep loop's envelope test, clamp and errors
-(:mod:`twin.sweep._kernel`) and the batched law's shared reference rows."""
+(:mod:`twin.sweep._kernel`), the batched law's shared reference rows and the ANNIBOCC
+step's ``2**k``."""
 
 from __future__ import annotations
 
@@ -174,3 +175,17 @@ def test_the_sweep_loops_errors_equal_numpy() -> None:
     expect = x[:, :2] - y_d
     np.testing.assert_array_equal(out, expect)
     assert np.array_equal(np.signbit(out), np.signbit(expect))
+
+
+def test_the_compiled_pow2_is_the_tables_float_for_every_k() -> None:
+    """The ANNIBOCC step's ``2**k`` from the float's bits (its activations' loop vectorises)
+    is the table's entry of :func:`controllers.rbf.pow2` for every exponent it can take."""
+    import numba
+
+    from controllers.rbf import POW2_NEG, pow2
+
+    compiled = numba.njit(lambda k: pow2(k))
+    ks = -np.arange(1023.0)
+    got = np.array([compiled(k) for k in ks])
+    assert got.tobytes() == POW2_NEG.tobytes()
+    assert got.tobytes() == np.array([pow2(k) for k in ks]).tobytes()
