@@ -131,6 +131,13 @@ class BatchANNIBOCC:
         into chunks of at least :data:`MIN_CHUNK_RIGS` that the threads claim in turn (as
         ``mujoco.batch`` spreads its simulations), each rig the same floats as on one thread.
         The numpy backend runs on the calling thread.
+    diagnostics
+        ``True`` (default): every step also gives the 17 diagnostics of each rig
+        (:data:`~controllers.annibocc_law.DIAGNOSTICS`). ``False``, for a caller that reads
+        only ``u_d`` (``heli2dof sweep``): the compiled step computes neither them nor the
+        weights' norm, and :meth:`compute` returns no diagnostics; ``u_d``, the weights and
+        every error are the same floats (``tests/test_sweep_lean.py``). The numpy backend
+        computes them either way.
     **gains
         Fields of :class:`~controllers.annibocc_law.ANNIBOCCGains`; unknown keywords raise
         ``TypeError``.
@@ -148,11 +155,13 @@ class BatchANNIBOCC:
     name = "annibocc"
     #: The constructor takes ``nthread`` (the sweep passes its batch's thread count).
     threaded = True
+    #: The constructor takes ``diagnostics=False`` (the sweep, which reads only ``u_d``).
+    lean = True
 
     def __init__(self, model: HeliModel, dt: float, n_rigs: int, *,
                  rng: np.random.Generator | None = None,
                  initial_weights: np.ndarray | None = None, backend: str = "auto",
-                 nthread: int = 1, **gains: Any) -> None:
+                 nthread: int = 1, diagnostics: bool = True, **gains: Any) -> None:
         self.backend = _annibocc_kernel.resolve_backend(backend)
         if int(n_rigs) < 1:
             raise ValueError(f"n_rigs must be >= 1, got {n_rigs}")
@@ -184,6 +193,9 @@ class BatchANNIBOCC:
         self._record = self.constants.record()
         self._feat_t = self.network.features_t.copy()   # writeable: one numba signature
         self.nthread = int(nthread) if self.backend == "numba" else 1
+        self.diagnostics = bool(diagnostics)
+        #: the compiled step's diagnostics rows: (N, 17), or (N, 0) without them
+        self._diag_size = DIAGNOSTICS.size if self.diagnostics else 0
         self._bounds = _chunk_bounds(self.n_rigs, self.nthread)
         #: every rig's reference [y_d, yd_dot, yd_ddot] (3, N, 2), rewritten every step
         self._ref = np.empty((3, nr, 2))
@@ -211,6 +223,8 @@ class BatchANNIBOCC:
         return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
+        state.setdefault("diagnostics", True)            # a law pickled before the flag
+        state.setdefault("_diag_size", DIAGNOSTICS.size)
         self.__dict__.update(state)
         self._bind_views()
 
@@ -233,8 +247,9 @@ class BatchANNIBOCC:
         """One step for all rigs: ``(u_d (N, 2), diagnostics (N, 17))``, both new arrays.
 
         ``x`` is a float (N, 4) array, checked finite; the diagnostics are packed as
-        :data:`~controllers.annibocc_law.DIAGNOSTICS`. ``name_rig=False`` leaves the rig out
-        of a :class:`ConstraintBreach` (the single-rig controller). On an error nothing is
+        :data:`~controllers.annibocc_law.DIAGNOSTICS` (without :attr:`diagnostics`, the
+        compiled step gives an (N, 0) array). ``name_rig=False`` leaves the rig out of a
+        :class:`ConstraintBreach` (the single-rig controller). On an error nothing is
         committed.
         """
         if self.backend == "numba":
@@ -286,13 +301,13 @@ class BatchANNIBOCC:
         else:
             ref[0], ref[1], ref[2] = rows
         yd, vd, ad = ref
-        diag = np.empty((n, DIAGNOSTICS.size))
+        diag = np.empty((n, self._diag_size))
         if len(self._bounds) > 2:
             code, rig = self._chunked_kernel(x, diag)
         else:
             code, rig = _annibocc_kernel.annibocc_batch_step(
                 x, yd, vd, ad, self._record, self._wt, self._feat_t, self._s,
-                self.u_prev, self._w_next, self._u_next, diag, True)
+                self.u_prev, self._w_next, self._u_next, diag, self.diagnostics)
         if code:
             z1 = x[:, :2] - yd
             raise kernel_error(self.name, self.constants, code, t, z1[:, 0], z1[:, 1],
@@ -311,12 +326,13 @@ class BatchANNIBOCC:
         u_before = self.u_prev.copy()
         wt, w_next, kept = self._wt, self._w_next, self._chunk_rows
         record, feat_t, step = self._record, self._feat_t, _annibocc_kernel.annibocc_batch_step
+        full = self.diagnostics
 
         def chunk(i: int) -> tuple[int, int]:
             a, b = bounds[i], bounds[i + 1]
             yds, vds, ads, s, u_prev, u_next = kept[i]
             return step(x[a:b], yds, vds, ads, record, wt[a:b], feat_t, s, u_prev, w_next[a:b],
-                        u_next, diag[a:b], True)
+                        u_next, diag[a:b], full)
 
         results = run_chunks(self._pool, self.nthread - 1, chunk, len(bounds) - 1)
         failed = [(_PHASE[code], bounds[i] + rig, code)
@@ -351,13 +367,16 @@ class BatchANNIBOCC:
         ControlOutput
             ``u_d`` of shape (N, 2); the diagnostics of
             :data:`~controllers.annibocc_law.DIAGNOSTICS`, one row per rig (``z1, z2, alpha,
-            alpha_dot, v, nn_output, z1_over_ka`` (N, 2), ``w_norm, V, V_w`` (N,)). All are
-            new arrays (the controller keeps no reference to them).
+            alpha_dot, v, nn_output, z1_over_ka`` (N, 2), ``w_norm, V, V_w`` (N,)), or none
+            (an empty dict) without :attr:`diagnostics`. All are new arrays (the controller
+            keeps no reference to them).
         """
         x = np.asarray(measured_state, dtype=float)
         if x.shape != (self.n_rigs, 4):
             raise ValueError(f"measured_state must have shape ({self.n_rigs}, 4), got {x.shape}")
         u_d, diag = self.step(t, x, reference)
+        if not self.diagnostics:
+            return ControlOutput(u_d)
         return ControlOutput(u_d, DIAGNOSTICS.unpack(diag))
 
     def describe(self) -> dict[str, Any]:

@@ -132,6 +132,8 @@ def run_samples(spec: SweepSpec, samples: Sequence[RunSample], nominal: HeliPara
     kwargs = _controller_kwargs(spec)
     if getattr(batch, "threaded", False):   # the law's compiled step on the batch's threads
         kwargs["nthread"] = batch_threads(nthread)
+    if getattr(batch, "lean", False):       # the loop reads only u_d: no diagnostics
+        kwargs["diagnostics"] = False
     controller = batch(nominal.model(), period, n, **kwargs)
     reference = make_reference(spec.reference)
     metrics = RunMetrics(n, scenario_k_a(controller))
