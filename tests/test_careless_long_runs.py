@@ -54,3 +54,44 @@ def _paper():
     from twin.plant.params import PRESETS
 
     return PRESETS["paper"]
+
+
+def _log_in_ms(tmp_path, rate_hz=500.0, seconds=3.0):
+    """A closed-loop log at ``rate_hz`` whose time column is in milliseconds."""
+    lines = ["time,pitch_voltage,yaw_voltage,pitch_angle,yaw_angle,pitch_ref,yaw_ref"]
+    for k in range(int(seconds * rate_hz)):
+        lines.append(f"{1e3 * k / rate_hz!r},0,0,0,0,0,0")
+    path = tmp_path / "cl_ms.csv"
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+COLS = ("Vp=pitch_voltage,Vy=yaw_voltage,theta=pitch_angle,psi=yaw_angle,"
+        "pitch_ref=pitch_ref,yaw_ref=yaw_ref")
+OPEN_LOOP_COLS = COLS.split(",pitch_ref")[0]
+
+
+@pytest.mark.parametrize("command", [
+    ["validate", "--controller", "pid", "--params", "quanser-aero"],
+    ["calibrate", "--params", "quanser-aero", "--score-only"]], ids=["validate", "calibrate"])
+def test_a_time_column_in_ms_is_named_with_its_unit(tmp_path, capsys, command):
+    log = _log_in_ms(tmp_path)
+    cols = COLS if command[0] == "validate" else OPEN_LOOP_COLS   # calibrate: no references
+    line = cli_error([command[0], str(log), *command[1:], "--columns", f"time=time,{cols}"],
+                     capsys)
+    assert "column 'time' (time) steps by 2 (median)" in line
+    assert "a 0.5 Hz log" in line and "a 500 Hz one" in line
+    assert "--columns time=time:ms" in line
+
+
+def test_the_same_log_declared_in_ms_or_s_is_read(tmp_path):
+    from twin.calibration.logs import parse_columns, read_log
+    from twin.plant.params import PRESETS
+
+    log = _log_in_ms(tmp_path)
+    got = read_log(log, PRESETS["quanser-aero"],
+                   columns=parse_columns(f"time=time:ms,{OPEN_LOOP_COLS}"))
+    assert got.period == pytest.approx(0.002) and got.n == 1500
+    slow = read_log(log, PRESETS["quanser-aero"],      # declared: taken as said
+                    columns=parse_columns(f"time=time:s,{OPEN_LOOP_COLS}"))
+    assert slow.period == pytest.approx(2.0)

@@ -48,6 +48,10 @@ DEGREES_YAW_RAD = 10 * math.pi
 RPM_FACTOR = 1.5
 #: Relative spread of the sample interval beyond which time is "not evenly spaced".
 SPACING_TOLERANCE = 0.5
+#: An undeclared time column stepping by more than this (s: a rate under 10 Hz) is taken for
+#: milliseconds: a log of the rig's dynamics (time constants of a tenth of a second) is
+#: sampled faster, and a 500 Hz log in ms (steps of 2.0) ran as a 0.5 Hz one of 5000 s.
+MS_SAMPLE_PERIOD_S = 0.1
 #: Window of the local cubic fit that estimates a cut log's initial rates, s.
 RATE_WINDOW_S = 0.1
 
@@ -282,6 +286,12 @@ def _check(path: Path, names: dict[str, str], t: np.ndarray, u: np.ndarray, y: n
         raise LogError(f"{path}: column '{col}' (time) is not evenly spaced: interval "
                        f"{dt[k]:.6g} s at sample {k + 1} against a median of {med:.6g} s "
                        "(resample the log to a fixed rate)")
+    if "time" not in declared and med > MS_SAMPLE_PERIOD_S:
+        raise LogError(f"{path}: column '{col}' (time) steps by {med:.6g} (median): in "
+                       f"seconds a {1 / med:.3g} Hz log, too slow for the rig's dynamics, in "
+                       f"milliseconds a {1e3 / med:.4g} Hz one; declare the unit (--columns "
+                       f"time={col}:ms) or convert the column to seconds (a log that slow "
+                       f"in seconds: declare it, --columns time={col}:s)")
     duration = float(t[-1] - t[0])
     # the hinge's Jp and the mass's lever (equations.pitch_inertia without the physical
     # beam and rotors: a physical base's true 0.02 kg m^2 would ask 6 s of an AERO log)
