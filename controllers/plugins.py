@@ -32,7 +32,12 @@ class attributes fill the rest of its :class:`~controllers.registry.ControllerEn
 ====================  ============================================================
 
 Every failure to resolve a name raises :class:`PluginError` (a ``ValueError``) in one line
-that names the path and what is missing.
+that names the path and what is missing. A built law's ``compute``, ``reset`` and
+``describe`` raise :class:`PluginLawError` (a :class:`~controllers.errors.ControllerError`)
+for an exception of the law's own, naming the law, the method and the exception (its
+traceback chained), and ``compute`` for a return that is not a ``ControlOutput``: a front
+end stops the run safely on it as on any law's error, instead of calling it a bug of its
+own. The law's own :class:`~controllers.errors.ControllerError` passes unchanged.
 """
 
 from __future__ import annotations
@@ -48,13 +53,13 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from controllers.base import Controller, ControlOutput, Reference
-from controllers.errors import ConstraintBreach
+from controllers.errors import ConstraintBreach, ControllerError
 from controllers.gains import GainError, Gains
 
 if TYPE_CHECKING:
     from controllers.registry import ControllerEntry
 
-__all__ = ["ENTRY_POINT_GROUP", "PluginError", "load_plugin", "plugin_path",
+__all__ = ["ENTRY_POINT_GROUP", "PluginError", "PluginLawError", "load_plugin", "plugin_path",
            "entry_point_names", "EachRig", "law_plugin_path", "tune_space", "check_instance",
            "DEFAULT_PLUGIN_COLOUR"]
 
@@ -163,6 +168,48 @@ def _check_class(path: str, cls: Any) -> type[Gains]:
     return gains
 
 
+class PluginLawError(ControllerError):
+    """A plugin law's method raised an exception of its own (chained as ``__cause__``), or
+    its ``compute`` returned something that is not a ``ControlOutput``."""
+
+
+class _Guarded:
+    """A plugin law's method, as an attribute of the instance: the law's own exceptions
+    become :class:`PluginLawError` naming ``path`` and the method (picklable: it holds the
+    law and the method's name, not a closure)."""
+
+    __slots__ = ("law", "name", "path")
+
+    def __init__(self, path: str, law: Any, name: str) -> None:
+        self.path, self.law, self.name = path, law, name
+
+    def __call__(self, *args: Any, **kwargs: Any) -> Any:
+        try:
+            out = getattr(type(self.law), self.name)(self.law, *args, **kwargs)
+        except ControllerError:
+            raise
+        except Exception as exc:  # noqa: BLE001  the law's own bug: named as the law's
+            at = (f" at t={args[0]:.6g} s" if self.name == "compute" and args
+                  and isinstance(args[0], int | float) else "")
+            raise PluginLawError(f"{self.path}: {self.name}() raised {type(exc).__name__}: "
+                                 f"{exc}{at}") from exc
+        if self.name == "compute" and not isinstance(out, ControlOutput):
+            raise PluginLawError(f"{self.path}: compute() returned {type(out).__name__}, "
+                                 "not a controllers.base.ControlOutput")
+        return out
+
+
+def _guard(path: str, law: Any) -> Any:
+    """``law`` with its methods :class:`_Guarded` (left as they are where the instance takes
+    no attributes: ``__slots__``, a frozen dataclass)."""
+    for name in _METHODS:
+        try:
+            setattr(law, name, _Guarded(path, law, name))
+        except (AttributeError, TypeError):
+            return law
+    return law
+
+
 def check_instance(path: str, controller: Any) -> Controller:
     """``controller`` if it has every member of the protocol, else PluginError."""
     if not isinstance(controller, Controller):
@@ -193,7 +240,7 @@ def _build_checked(path: str, cls: Any, gains: type[Gains]) -> Any:
         if gains.declared and not isinstance(getattr(law, "gains", None), gains):
             raise PluginError(f"{path}: declares gains_class {gains.__name__}, but its "
                               f"instance holds no {gains.__name__} as .gains")
-        return law
+        return _guard(path, law)
 
     build.__qualname__ = build.__name__ = cls.__name__
     build.__wrapped_class__ = cls  # type: ignore[attr-defined]
