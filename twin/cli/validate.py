@@ -134,22 +134,26 @@ def _set_up(args: argparse.Namespace) -> dict[str, Any]:
     from twin.validation.logs import read_closed_loop_log
     from twin.validation.validate import SampledReference, ValidationError, validation_plant
 
+    option = "--params"   # the option a refusal names: --nominal's file is --nominal's
     try:
         fitted = load_params(args.params)
+        option = "--nominal"
         nominal_file = fitted if args.nominal is None else load_params(args.nominal)
     except ParameterError as exc:
-        raise CommandError(f"--params: {exc}") from None
+        raise CommandError(f"{option}: {exc}") from None
     gain_set, gains, overrides = _gains(args, nominal_file.name)
     try:
         log = read_closed_loop_log(args.log, fitted, columns=args.columns)
     except LogError as exc:
         raise CommandError(str(exc)) from None
+    option = "--params"
     try:
         plant = validation_plant(fitted, log.period)
+        option = "--nominal"
         nominal = (plant if args.nominal is None
                    else validation_plant(nominal_file, log.period))
     except (ValidationError, ParameterError) as exc:
-        raise CommandError(f"--params: {exc}") from None
+        raise CommandError(f"{option}: {exc}") from None
     entry = controller_entry(args.controller)
     try:
         controller = entry.build(nominal.model(), plant.control_period,
