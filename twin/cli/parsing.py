@@ -317,6 +317,10 @@ def write_output(path: Path, text: str, what: str) -> Path:
             os.unlink(tmp)
         raise CommandError(f"{what} {path}: cannot write it: {exc.strerror or exc} (an "
                            "earlier file there is left as it was)") from None
+    except BaseException:   # Ctrl-C, an encoding error: no temporary file left behind
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
     return path
 
 
