@@ -3,6 +3,7 @@ A B A design of section (a) (fast: synthetic costs, no timing)."""
 
 from __future__ import annotations
 
+import argparse
 import math
 
 import numpy as np
@@ -328,10 +329,9 @@ def test_the_step_only_bound_steps_the_sweeps_own_physics_again():
     np.testing.assert_array_equal(bt._batch.state, end)
 
 
-def test_the_physical_calibrate_row_is_judged_on_its_wall_time_the_other_on_cpu():
-    """The physical fit's rollouts run on two threads (14590eb): its process CPU counts both,
-    the user waits the wall time, so that row's goal reads the wall time; the 30 s row keeps
-    process CPU. Each row prints the other figure and the load beside it."""
+def test_a_calibrate_row_by_wall_or_by_cpu_prints_the_other_figure_and_the_load():
+    """A row judged on the wall time prints the process CPU and the load beside it, and one
+    judged on process CPU the wall time: each decides on its own figure."""
     probe = bench.InterleavedProbe(steps=10)
     probe.costs, probe.spans, probe.set_steps = [1e-6, 1e-6], [150.0], 10_000_000
     by_wall = bench._calibrate_row("physical", 120.0, 100.0, probe, by_wall=True)
@@ -340,3 +340,25 @@ def test_the_physical_calibrate_row_is_judged_on_its_wall_time_the_other_on_cpu(
     assert by_wall.rstrip(" |").endswith(bench._ok(True))
     assert "≤ 120 s (process CPU;" in by_cpu and "150.0 s (100.0 s wall; load" in by_cpu
     assert by_cpu.rstrip(" |").endswith(bench._ok(False))
+
+
+def test_both_calibrate_rows_are_judged_on_their_wall_time(monkeypatch):
+    """Both fits' rollouts run on the process's cores (their threads do the work): section
+    (d) judges the 30 s row and the physical row on the wall time, and a wall time over the
+    goal is not met even where the process CPU is under it."""
+    def fit(wall: float, cpu: float, fit_percent: object):
+        def run(seconds: float, tmp: object, probe: object) -> tuple:
+            probe.costs, probe.spans, probe.set_steps = [1e-6, 1e-6], [cpu], 1_000_000
+            return wall, cpu, fit_percent
+        return run
+
+    monkeypatch.setattr(bench, "calibrate_fit", fit(59.0, 70.0, 99.0))
+    monkeypatch.setattr(bench, "calibrate_physical_fit",
+                        fit(121.0, 110.0, {"pitch": 98.0, "yaw": 99.0}))
+    goals = bench.Goals()
+    bench._calibrate_section(argparse.Namespace(quick=False), [], goals)
+    ideal, physical = goals.rows
+    assert "≤ 60 s (wall;" in ideal and "59.0 s (70.0 s process CPU" in ideal
+    assert ideal.rstrip(" |").endswith(bench._ok(True))
+    assert "≤ 120 s (wall;" in physical and "121.0 s (110.0 s process CPU" in physical
+    assert physical.rstrip(" |").endswith(bench._ok(False))

@@ -132,10 +132,12 @@ moment, and it has no interval.
     clamp and metrics) and :func:`twin.plant.batch.run_batch_closed_loop`, each against
     ``Batch.rollout`` of the controls that loop applied on the same batch (the same physics
     work, one open-loop call), run right after it: each round one pair;
-(d) ``heli2dof calibrate`` of a 30 s log at 1 kHz: wall and process CPU time (one sample;
-    the goal on process CPU); and of a 35 s, 500 Hz 2-DOF log on the physical
-    ``quanser-aero`` (one sample; the goal on wall time, its rollouts on two threads); each
-    with its CPU per simulated physics step in bare ``mj_step``s timed through it.
+(d) ``heli2dof calibrate`` of a 30 s log at 1 kHz and of a 35 s, 500 Hz 2-DOF log on the
+    physical ``quanser-aero``: wall and process CPU time (one sample each; both goals on the
+    wall time, the process CPU and the load beside it: each fit's rollouts run on the
+    process's cores, so its process CPU counts two threads' real work while the user waits
+    the wall time, :func:`_calibrate_row`); each with its CPU per simulated physics step in
+    bare ``mj_step``s timed through it.
 (e) start-up: ``heli2dof --version`` and ``--help`` in fresh interpreters (CPU of the child,
     the minimum of several).
 
@@ -1111,9 +1113,10 @@ NOTES = [
     "process CPU unchanged), so the process-CPU ratio printed beside it is the one that "
     "counts every thread of both. The `run_batch_closed_loop` row builds its law on one "
     "thread.",
-    "- Calibration (d). The goal is in seconds of process CPU, which follow the machine's "
-    "speed (two idle runs of the previous bench: 54.0 and 44.6 s, 19 % apart, for the same "
-    "work in bare `mj_step`s, 12.6 and 12.7 M). Beside it, the CPU per simulated physics step"
+    "- Calibration (d). Both goals are in seconds of wall time, the process CPU beside it "
+    "(below); the process CPU follows the machine's speed (two idle runs of the previous "
+    "bench: 54.0 and 44.6 s, 19 % apart, for the same work in bare `mj_step`s, 12.6 and "
+    "12.7 M). Beside it, the CPU per simulated physics step"
     " in bare `mj_step`s timed through the calibration (the docstring's `InterleavedProbe`) "
     "cancels such a change of speed; where the speed holds, it adds the probes' own noise. At"
     " load 11-13 under `nice -n 10` (2026-12-21 06:20-07:28): three consecutive 30 s paper "
@@ -1135,7 +1138,12 @@ NOTES = [
     "4 145 000 steps each. The physical row's goal is its **wall** time: since 14590eb its "
     "log's rollouts run on the cores the process may use (`HELI2DOF_FIT_THREADS`), so its "
     "process CPU counts two threads' work while the user waits the wall time; a wall time is "
-    "a figure only on an otherwise idle machine, so the row prints the load beside it. A "
+    "a figure only on an otherwise idle machine, so the row prints the load beside it. The "
+    "30 s row's goal is its wall time too (since 2026-12-21 15:40 UTC; process CPU before): "
+    "its fit's `mujoco.rollout` calls run on `os.cpu_count()` threads, and those threads do "
+    "the work rather than wait for it (the same fit at load 9-10: 49.7 s process CPU on two "
+    "threads, 59.3 s on one; the docstring of `_calibrate_row`), so its process CPU over "
+    "the wall time (66.1 s against 40.2 s idle, 1.6x) is the second core's work. A "
     "step count that moves between benches is a change of the code: at 54f9707 "
     "the same fit took 4 222 500 steps (d4bcd01 since simulates no set twice).",
     "- Pairs of (b) and (c). 30 logging pairs and 16 sweep rounds (10 and 8 until "
@@ -1593,9 +1601,19 @@ def _calibrate_row(what: str, goal: float, wall: float, probe: InterleavedProbe,
     """A calibrate goal row: one sample, its CPU seconds (the goal's figure, which follows
     the machine's speed) and beside it its CPU per simulated physics step in bare
     ``mj_step`` calls timed through it (:class:`InterleavedProbe`: the ratio that repeats).
-    ``by_wall``: the goal is the wall time instead (a fit that spreads its work over the
-    process's cores: its process CPU counts every thread, the user waits the wall time,
-    which only an otherwise idle machine measures)."""
+    ``by_wall``: the goal is the wall time instead, the process CPU beside it (a fit that
+    spreads its work over the process's cores: its process CPU counts every thread, the user
+    waits the wall time, which only an otherwise idle machine measures). Both rows of (d)
+    are: the physical fit's ``Batch.rollout`` calls since 14590eb, the 30 s fit's
+    ``mujoco.rollout`` calls on ``os.cpu_count()`` threads (``LogSimulator(nthread=)``).
+    Their threads do the work, not wait for it: the 30 s fit at load 9-10 (2026-12-21
+    15:25-15:35, main 2af4ddf), its rollouts on 2 threads: 49.7 s process CPU (the two
+    rollout threads 15.1 s each, the main thread 17.0 s, 2.4 s in two others), 212.7 s wall;
+    the same fit (106 simulation calls, 99.24 %) on 1 thread: 59.3 s CPU, 339.5 s wall; a
+    persistent rollout pool idle for 2 s after a call: 0 s CPU, and its calling thread
+    0.01 s through five calls (it sleeps while the pool works). Its process CPU over the wall
+    time (1.6x idle) is work done in parallel, not a spin; judged on CPU, the row would count
+    the second core's work as the user's wait."""
     c = np.asarray(probe.costs) * 1e6
     figure, other = (wall, probe.cpu) if by_wall else (probe.cpu, wall)
     kind, other_kind = ("wall", "process CPU") if by_wall else ("process CPU", "wall")
@@ -1620,7 +1638,7 @@ def _calibrate_section(args: argparse.Namespace, lines: list[str], goals: Goals)
               f"{cpu:.1f} s process CPU, {wall:.1f} s wall; fit {fit:.1f} %; "
               f"{probe.per_step():.2f}× bare `mj_step` per simulated step.", ""]
     goals.append(_calibrate_row(f"`calibrate` of a {cal_s:g} s log", GOAL_CALIBRATE_S, wall,
-                                probe))
+                                probe, by_wall=True))
     goals.figure(f"calibrate{SECONDS}", cpu)
     goals.figure("calibrate, × bare `mj_step` per step", probe.per_step())
     phys_s = 5.0 if args.quick else 35.0
