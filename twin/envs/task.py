@@ -32,6 +32,13 @@ __all__ = ["EnvConfig", "Task", "TaskView", "SIM_URI"]
 
 #: The HAL URI of the in-process twin (``sim:``, optionally followed by a preset or TOML path).
 SIM_URI = "sim:"
+#: Most control steps an episode may hold (its env steps times ``frame_skip``): 10 000 s at
+#: 1 kHz. The observation bounds sample the reference at every control period of an
+#: episode (about 0.8 s per million samples): ``episode_s=1e9`` asked for 7 TiB at reset,
+#: ``frame_skip=10**9`` never returned from ``make``, ``episode_s=1e308`` overflowed.
+MAX_EPISODE_CONTROL_STEPS = 10**7
+#: Reference samples per chunk of the observation bounds' scan (bounded memory).
+_PEAK_CHUNK = 10**6
 
 
 @dataclass(frozen=True)
@@ -189,6 +196,7 @@ class Task:
                              f"got {episode_s!r}")
         period = plant.control_period
         dt = period * int(frame_skip)
+        max_episode_steps = _episode_steps(episode_s, int(frame_skip), period)
         reference = c.reference
         return cls(
             params=plant,
@@ -197,7 +205,7 @@ class Task:
             reference=make_reference(reference) if isinstance(reference, str) else reference,
             k_a=k, frame_skip=int(frame_skip), period=period, dt=dt,
             episode_s=float(episode_s),
-            max_episode_steps=max(1, int(round(episode_s / dt))),
+            max_episode_steps=max_episode_steps,
             action_range=terms.action_range_for(plant, c.action_range),
             param_noise=_below_one("param_noise", c.param_noise),
             reset_noise_scale=_non_negative("reset_noise_scale", c.reset_noise_scale),
@@ -218,8 +226,11 @@ class Task:
         the transition's range (pitch within the hinge, yaw within the yaw bound, its rate
         and acceleration limits)."""
         steps = self.max_episode_steps * self.frame_skip
-        peaks = terms.reference_peaks(*self.reference.evaluate(
-            np.arange(steps + 1) * self.period))
+        peaks = np.zeros((3, 2))
+        for start in range(0, steps + 1, _PEAK_CHUNK):   # the same samples, in chunks
+            k = np.arange(start, min(steps + 1, start + _PEAK_CHUNK))
+            peaks = np.maximum(peaks, terms.reference_peaks(
+                *self.reference.evaluate(k * self.period)))
         if self.config.takes_off:   # from the rig's pose: pitch within the hinge, yaw any
             peaks[0] = np.maximum(peaks[0], (math.pi / 2, peaks[0, 1] + self.k_a[1]
                                              + terms.YAW_MARGIN_RAD))
@@ -231,6 +242,20 @@ class Task:
         """The observation space of one rig (:mod:`twin.envs.terms`): finite bounds."""
         low, high = self.observation_bounds
         return spaces.Box(low, high, dtype=np.float64)
+
+
+def _episode_steps(episode_s: float, frame_skip: int, period: float) -> int:
+    """The env steps of an episode of ``episode_s`` s (at least 1); ValueError naming
+    ``episode_s`` and ``frame_skip`` beyond :data:`MAX_EPISODE_CONTROL_STEPS` control steps."""
+    dt = period * frame_skip
+    steps = max(1.0, round(episode_s / dt)) if episode_s / dt <= 2.0**62 else math.inf
+    if not steps * frame_skip <= MAX_EPISODE_CONTROL_STEPS:
+        raise ValueError(
+            f"episode_s={episode_s!r} at frame_skip={frame_skip} is "
+            f"{steps * frame_skip:.3g} control steps, more than an episode may hold "
+            f"({MAX_EPISODE_CONTROL_STEPS:.3g}: {MAX_EPISODE_CONTROL_STEPS * period:g} s at "
+            f"{1 / period:g} Hz)")
+    return int(steps)
 
 
 class TaskView:
