@@ -95,3 +95,23 @@ def test_the_same_log_declared_in_ms_or_s_is_read(tmp_path):
     slow = read_log(log, PRESETS["quanser-aero"],      # declared: taken as said
                     columns=parse_columns(f"time=time:s,{OPEN_LOOP_COLS}"))
     assert slow.period == pytest.approx(2.0)
+
+
+@pytest.mark.parametrize("holdout", ["nan", "1", "-0.5", "inf"])
+def test_calibrate_refuses_a_holdout_outside_a_fraction(capsys, holdout):
+    """(``--score-only`` took ``--holdout nan`` and ignored it.)"""
+    line = cli_error(["calibrate", LOG, "--params", "quanser-aero", "--holdout", holdout,
+                      "--score-only"], capsys)
+    assert f"argument --holdout: must be a fraction in [0, 1), got {holdout!r}" in line
+
+
+def test_calibrate_refuses_a_start_that_leaves_too_little(tmp_path, capsys):
+    """``--start 29.99`` on a 30 s log left 5 samples and scored them 'nan %', exit 0."""
+    lines = ["time,pitch_voltage,pitch_angle"] + [
+        f"{k / 500!r},{5.0 if k > 500 else 0.0},{-0.7 + 1e-4 * k}" for k in range(1500)]
+    log = tmp_path / "step.csv"
+    log.write_text("\n".join(lines) + "\n")
+    line = cli_error(["calibrate", str(log), "--params", "quanser-aero", "--columns",
+                      "time=time,Vp=pitch_voltage,theta=pitch_angle", "--score-only",
+                      "--start", "2.5"], capsys)
+    assert f"{log}: --start 2.5 s leaves 0.498 s of the log; a fit needs at least 2 s" in line

@@ -29,6 +29,7 @@ from __future__ import annotations
 import argparse
 import functools
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -97,8 +98,9 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                    help="fit each log from S seconds on (cut a hand-held start); the initial "
                         "rates are estimated from the angles there; a comma list gives one "
                         "per log")
-    p.add_argument("--holdout", type=float, default=0.0, metavar="FRACTION",
-                   help="tail of each log kept out of the fit and scored separately")
+    p.add_argument("--holdout", type=_fraction, default=0.0, metavar="FRACTION",
+                   help="tail of each log kept out of the fit and scored separately, in "
+                        "[0, 1)")
     p.add_argument("--out", type=Path, default=None, metavar="FITTED.toml",
                    help="fitted parameter file (loads in Twin, simulate and rig)")
     p.add_argument("--report", type=Path, default=None, metavar="DIR",
@@ -140,6 +142,18 @@ def _seed(text: str) -> int:
                                          f"{text!r}") from None
     if not 0 <= value <= SEED_MAX:
         raise argparse.ArgumentTypeError(f"must be an integer in 0..2**63 - 1, got {text!r}")
+    return value
+
+
+def _fraction(text: str) -> float:
+    """An argparse type: a fraction in [0, 1) (``nan`` was taken, and ignored by
+    ``--score-only``)."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not 0.0 <= value < 1.0:
+        raise argparse.ArgumentTypeError(f"must be a fraction in [0, 1), got {text!r}")
     return value
 
 
@@ -209,7 +223,7 @@ def _inputs(args: argparse.Namespace) -> tuple:
     """The base (with the references), the logs (each from its start), the names to fit
     and the references of ``args``; raises ``LogError``, ``ParameterError`` or
     ``ValueError`` on a bad one. Sets ``args.starts``'s default (1 on a physical base)."""
-    from twin.calibration.logs import parse_columns, read_log
+    from twin.calibration.logs import MIN_DURATION_S, parse_columns, read_log
     from twin.calibration.references import parse_references
     from twin.plant.params import ParameterError, load_params
 
@@ -249,6 +263,11 @@ def _inputs(args: argparse.Namespace) -> tuple:
     logs = [read_log(path, base, columns=cols, lock=lock)
             for path, cols, lock in zip(args.logs, columns, locks, strict=True)]
     logs = [lg.after(s) if s > 0.0 else lg for lg, s in zip(logs, starts, strict=True)]
+    for lg, s in zip(logs, starts, strict=True):   # read_log held the whole log to it
+        span = float(lg.t[-1] - lg.t[0])
+        if s > 0.0 and span < MIN_DURATION_S:
+            raise ValueError(f"{lg.path}: --start {s:g} s leaves {span:.3g} s of the log; a "
+                             f"fit needs at least {MIN_DURATION_S:g} s")
     return base, logs, fit, references
 
 
