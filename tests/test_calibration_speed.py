@@ -238,6 +238,62 @@ def test_a_rolled_out_log_on_two_threads_is_the_one_thread_log(monkeypatch) -> N
     assert threads[-1] == 1 and np.array_equal(one[0], runs[1][0][0])
 
 
+def test_a_rollout_plan_keeps_both_threads_busy_and_runs_each_sample_once() -> None:
+    """On two threads each call runs an even number of sets while more than one is left
+    (those furthest behind), so that neither thread waits for the odd set out; every set
+    runs every sample once, in order; one thread takes all the sets."""
+    from twin.calibration import simulate
+    from twin.calibration.simulate import _rollout_plan
+
+    n, chunk = 3 * simulate.ROLLOUT_SAMPLES + 91, simulate.ROLLOUT_SAMPLES
+    for k_sets, threads in ((5, 2), (3, 2), (2, 2), (1, 1), (5, 1), (7, 3)):
+        done, failed = np.zeros(k_sets, dtype=np.int64), np.zeros(k_sets, dtype=bool)
+        calls = []
+        while True:
+            rows, count = _rollout_plan(done, failed, n, threads)
+            if not len(rows):
+                break
+            assert 0 < count <= chunk and (done[rows] + count <= n).all()
+            calls.append(len(rows))
+            done[rows] += count
+        assert (done == n).all()
+        if threads == 1:
+            assert set(calls) == {k_sets}
+        else:
+            assert all(c % threads == 0 for c in calls[:-1]) or k_sets <= threads, calls
+    failed = np.array([False, True, False])
+    rows, _ = _rollout_plan(np.zeros(3, dtype=np.int64), failed, n, 2)
+    assert rows.tolist() == [0, 2]                       # a failed set stops
+
+
+def test_sets_of_other_gear_slacks_share_set_0_s_model_and_are_their_own_twins() -> None:
+    """B1 and B2 are written into the gear servos' and slack joints' ranges of set 0's
+    compiled model, as the compiler writes them: no model compiled per slack (a fit's
+    Jacobian column of B2), and each set re-simulates its own twin's log bit for bit."""
+    from twin.calibration.simulate import LogSimulator
+
+    u = np.zeros((300, 2))
+    u[20:150, 0] = 12.0
+    u[100:250, 1] = -8.0
+    sets = [AERO, AERO.replace(B2=1.7 * AERO.B2), AERO.replace(B1=0.6 * AERO.B1, B2=0.5 * AERO.B2)]
+    logs = []
+    for p in sets:
+        tw = Twin(p)
+        tw.reset(0.0, 0.0)
+        y = np.empty((len(u), 2))
+        for k, uk in enumerate(u):
+            y[k] = tw.state[:2]
+            tw.step(uk)
+        logs.append(ExperimentLog(Path("slack.log"), np.arange(len(u)) * p.control_period,
+                                  u, y, None))
+    assert not np.array_equal(logs[0].y, logs[1].y)
+    sim = LogSimulator(logs[0])
+    out = sim.run(sets)
+    assert len(sim._templates) == 1
+    for i, lg in enumerate(logs):
+        assert np.array_equal(out[i], lg.y), i
+
+
 def test_the_rollout_threads_are_the_cores_the_process_may_use(monkeypatch) -> None:
     """By default as many threads as CPUs the process may run on (its affinity, not the
     machine's count); the environment variable or the argument set them."""

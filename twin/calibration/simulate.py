@@ -27,8 +27,10 @@ first pass.
 from __future__ import annotations
 
 import dataclasses
+import functools
+import operator
 import os
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import mujoco
@@ -68,7 +70,7 @@ WRITTEN: tuple[str, ...] = (
     "rotor_arm_pitch", "rotor_arm_yaw", "rotor_inertia_pitch", "rotor_inertia_yaw",
     "motor_gain_pitch", "motor_gain_yaw", "motor_emf_pitch", "motor_emf_yaw",
     "thrust_pitch", "thrust_yaw", "thrust_reverse_pitch", "thrust_reverse_yaw",
-    "drag_pitch", "drag_yaw")
+    "drag_pitch", "drag_yaw", "B1", "B2")
 #: Below this size (m, rad) a centre-of-mass offset or a tilt may count as none to MuJoCo's
 #: compiler (its ``body_sameframe``); such a set gets a template of its own.
 _FRAME_BAND = 1e-5
@@ -121,6 +123,8 @@ class LogSimulator:
         # physical structure: compiled templates by _template_key, and their addresses
         self._templates: dict[tuple, mujoco.MjModel] = {}
         self._addresses: _PhysicalAddresses | None = None
+        # a physical log's controls for Batch.rollout (:meth:`_controls`): (key, array)
+        self._control: tuple[tuple, np.ndarray] | None = None
         #: the physical glue's compiled loop (None: where numba is installed; False: the
         #: numpy path, the same floats)
         self.compiled_glue: bool | None = None
@@ -267,21 +271,21 @@ class LogSimulator:
         installed."""
         if not (GLUE_COMPILED and self.rollout) or self.compiled_glue is False:
             return False
-        vmax = ps[0].voltage_limits
-        return (all(np.array_equal(p.voltage_limits, vmax) for p in ps)
+        vmax = (ps[0].v_max_pitch, ps[0].v_max_yaw)        # the voltage limits' fields
+        return (all((p.v_max_pitch, p.v_max_yaw) == vmax for p in ps)
                 and mujoco.get_mjcb_control() is None)
 
     def _run_rollout(self, params: Sequence[HeliParams],
                      ps: Sequence[HeliParams]) -> np.ndarray:
         """:meth:`_run_physical` without a Python step: the glue is MuJoCo's control
         callback (:class:`~twin.plant.glue.StepCallback`, the same floats as the glue
-        before each step), and every set runs :data:`ROLLOUT_SAMPLES` log samples per
-        ``Batch.rollout`` call, the commands as its controls. A rollout stops a set whose
-        warning counters rise, where a step goes on (after MuJoCo's own reset, say): such a
-        set runs again through the stepped path, so that every set gets the stepped
-        path's floats. The batch runs on :attr:`rollout_threads` threads (at most one per
-        set): ``mujoco.batch`` is bit-identical at any thread count, and the callback
-        writes only the ``ctrl`` of the ``MjData`` each thread steps."""
+        before each step), and every set runs up to :data:`ROLLOUT_SAMPLES` log samples per
+        ``Batch.rollout`` call, the commands as its controls (:meth:`_roll`). A rollout
+        stops a set whose warning counters rise, where a step goes on (after MuJoCo's own
+        reset, say): such a set runs again through the stepped path, so that every set gets
+        the stepped path's floats. The batch runs on :attr:`rollout_threads` threads (at
+        most one per set): ``mujoco.batch`` is bit-identical at any thread count, and the
+        callback writes only the ``ctrl`` of the ``MjData`` each thread steps."""
         b = self._physical_batch(params, ps, min(self.rollout_threads, len(ps)))
         idx = self._layout[0]
         log, k_sets, nsub = self.log, len(ps), ps[0].physics_substeps
@@ -309,37 +313,70 @@ class LogSimulator:
               out: np.ndarray, speeds: np.ndarray) -> np.ndarray:
         """Roll every set of ``b`` through the log (:meth:`_run_rollout`), writing the
         angles and rotor speeds after each sample into ``out`` and ``speeds``; returns the
-        sets MuJoCo raised an error in (they stop there)."""
-        u, n = self.log.u, self.log.n - 1
-        angles, spin, motor = _index(idx.qpos), _index(idx.spin), _index(idx.motor)
-        servo = None if idx.servo is None else _index(idx.servo)
-        vmax = ps[0].voltage_limits
+        sets MuJoCo raised an error in (they stop there).
+
+        Each ``Batch.rollout`` call advances the sets it runs by up to
+        :data:`ROLLOUT_SAMPLES` samples, each set from where it stands, its own commands
+        as its controls (:func:`_rollout_plan`): on a batch of two or more threads a call
+        runs an even number of sets where more than one is left, the ones furthest
+        behind, so that no thread idles while the other steps the odd set out (a
+        ``mujoco.batch`` call returns when its last set is through). A set's floats do not
+        depend on the calls it runs in: its state row is saved and loaded bit for bit
+        between calls, as between the chunks of one set."""
+        n = self.log.n - 1
+        angles, spin = _index(idx.qpos), _index(idx.spin)
+        control = self._controls(idx, ps[0].voltage_limits, nsub, b.model.nu)
         failed = np.zeros(len(ps), dtype=bool)
-        ids = None
+        done = np.zeros(len(ps), dtype=np.int64)          # samples each set has run
         spec = mujoco.mjtState.mjSTATE_CTRL
-        with StepCallback(idx, vmax, mujoco.MjData(b.model)):
-            for s0 in range(0, n, ROLLOUT_SAMPLES):
-                s1 = min(n, s0 + ROLLOUT_SAMPLES)
-                rows = np.arange(len(ps)) if ids is None else ids
-                cmd = np.repeat(u[s0:s1], nsub, axis=0)
-                control = np.zeros((len(rows), len(cmd), b.model.nu))
-                if servo is not None:
-                    control[:, :, servo] = cmd
-                else:                           # no gear: the command itself, clamped
-                    control[:, :, motor] = np.minimum(np.maximum(cmd, -vmax), vmax)
-                rec = {k: np.empty((len(rows), len(cmd), w)) for k, w in
-                       (("qpos", b.model.nq), ("qvel", b.model.nv))}
+        buffers: dict[tuple[int, int], dict[str, np.ndarray]] = {}
+        with StepCallback(idx, ps[0].voltage_limits, mujoco.MjData(b.model)):
+            while True:
+                rows, count = _rollout_plan(done, failed, n, b.nthread)
+                if not len(rows):
+                    break
+                starts = done[rows]
+                nstep = count * nsub
+                if (starts == starts[0]).all():           # every set at the same sample
+                    s0 = int(starts[0]) * nsub
+                    given = control[None, s0:s0 + nstep]
+                else:
+                    given = np.stack([control[s * nsub:s * nsub + nstep] for s in starts])
+                rec = buffers.get((len(rows), nstep))
+                if rec is None:
+                    rec = buffers[len(rows), nstep] = {
+                        k: np.empty((len(rows), nstep, w)) for k, w in
+                        (("qpos", b.model.nq), ("qvel", b.model.nv))}
                 try:
-                    b.rollout(len(cmd), control=control, control_spec=spec,
-                              record=("qpos", "qvel"), ids=ids, out=rec)
+                    b.rollout(nstep, control=given, control_spec=spec,
+                              record=("qpos", "qvel"), ids=rows, out=rec)
                 except mjbatch.SimulationError as exc:
                     failed[np.asarray(exc.ids, dtype=int)] = True
-                    ids = np.flatnonzero(~failed).astype(np.int32)
-                out[rows, s0 + 1:s1 + 1] = rec["qpos"][:, nsub - 1::nsub][:, :, angles]
-                speeds[rows, s0 + 1:s1 + 1] = rec["qvel"][:, nsub - 1::nsub][:, :, spin]
-                if ids is not None and not len(ids):
-                    break
+                q = rec["qpos"][:, nsub - 1::nsub]
+                v = rec["qvel"][:, nsub - 1::nsub]
+                for j, (i, s) in enumerate(zip(rows.tolist(), starts.tolist(), strict=True)):
+                    out[i, s + 1:s + count + 1] = q[j][:, angles]
+                    speeds[i, s + 1:s + count + 1] = v[j][:, spin]
+                done[rows] += count
         return failed
+
+    def _controls(self, idx: ModelIndex, vmax: np.ndarray, nsub: int, nu: int) -> np.ndarray:
+        """The whole log's controls, ``(N - 1) * nsub`` physics steps by ``nu``: each command
+        held over its sample's physics steps, in the gear servos (with backlash) or,
+        clamped to ``vmax``, in the motors; 0 elsewhere (the glue writes the rest). Kept
+        for the simulator's next call of the same step and limits."""
+        key = (nsub, None if idx.servo is not None else tuple(vmax.tolist()))
+        kept = self._control
+        if kept is not None and kept[0] == key:
+            return kept[1]
+        cmd = np.repeat(self.log.u[:self.log.n - 1], nsub, axis=0)
+        control = np.zeros((len(cmd), nu))
+        if idx.servo is not None:
+            control[:, _index(idx.servo)] = cmd
+        else:                                   # no gear: the command itself, clamped
+            control[:, _index(idx.motor)] = np.minimum(np.maximum(cmd, -vmax), vmax)
+        self._control = (key, control)
+        return control
 
     def _run_physical_one(self, params: HeliParams, p: HeliParams) -> np.ndarray:
         """:meth:`_run_physical` of one set (a fit's residual evaluations), stepped on its
@@ -490,6 +527,22 @@ def _index(addresses: Sequence[int]) -> slice | list[int]:
     return slice(a[0], None if stop < 0 else stop, step)
 
 
+def _rollout_plan(done: np.ndarray, failed: np.ndarray, n: int, threads: int
+                  ) -> tuple[np.ndarray, int]:
+    """The sets of a physical log's next ``Batch.rollout`` call and its samples
+    (:meth:`LogSimulator._roll`): ``done`` the samples each set has run of ``n``,
+    ``failed`` the sets that stopped. Of the sets left, on ``threads`` threads, a multiple
+    of ``threads`` (those furthest behind, the lower index first among equals) where
+    there are more sets than that, else all; they run for :data:`ROLLOUT_SAMPLES`
+    samples or up to the end of the first of them to finish. No sets left: none, 0."""
+    live = np.flatnonzero(~failed & (done < n))
+    keep = len(live) - len(live) % max(1, threads) if len(live) > threads else len(live)
+    if keep < len(live):
+        live = np.sort(live[np.argsort(done[live], kind="stable")[:keep]])
+    count = min(ROLLOUT_SAMPLES, int((n - done[live]).min())) if len(live) else 0
+    return live.astype(np.int32), count
+
+
 def _frame_class(x: float) -> float | str:
     """0 and values clear of :data:`_FRAME_BAND` by class, others by value."""
     return 0.0 if x == 0.0 else ("clear" if abs(x) >= _FRAME_BAND else x)
@@ -499,10 +552,16 @@ def _template_key(params: HeliParams) -> tuple:
     """What a physical template must share with ``params``: every field but
     :data:`WRITTEN`, and whether the beam's centre of mass and principal axes are the
     body's frame (the compiler's ``body_sameframe``, which a field write does not redo)."""
-    rest = tuple((f.name, getattr(params, f.name)) for f in dataclasses.fields(params)
-                 if f.name not in WRITTEN)
-    return rest + (_frame_class(max(abs(params.L), abs(params.h))),
-                   _frame_class(params.beam_tilt))
+    names, values = _kept_fields(type(params))
+    return (names, values(params), _frame_class(max(abs(params.L), abs(params.h))),
+            _frame_class(params.beam_tilt))
+
+
+@functools.cache
+def _kept_fields(cls: type) -> tuple[tuple[str, ...], Callable[[object], tuple]]:
+    """The fields of ``cls`` a template keeps (all but :data:`WRITTEN`) and their getter."""
+    names = tuple(f.name for f in dataclasses.fields(cls) if f.name not in WRITTEN)
+    return names, operator.attrgetter(*names)
 
 
 @dataclass(frozen=True)
@@ -517,14 +576,20 @@ class _PhysicalAddresses:
     drag: list[int]          #: main, tail drag actuators
     reverse: list[int]       #: main, tail reverse-thrust corrections
     air: list[int]           #: pitch_air, yaw_air
+    servo: list[int] | None  #: pitch, yaw gear servos (None: no backlash)
+    slack: list[int] | None  #: pitch, yaw gear slack joints (None: no backlash)
 
     @classmethod
     def of(cls, model: mujoco.MjModel) -> _PhysicalAddresses:
         idx = ModelIndex.of(model)
+        gear = idx.servo is not None
         return cls(dof=list(idx.dof), beam=model.body("pitch_body").id,
                    rotors=[model.body(r).id for r in ROTORS], motor=list(idx.motor),
                    thrust=[idx.aero[0], idx.aero[2]], drag=[idx.aero[1], idx.aero[3]],
-                   reverse=list(idx.reverse), air=list(idx.air))
+                   reverse=list(idx.reverse), air=list(idx.air),
+                   servo=list(idx.servo) if gear else None,
+                   slack=[model.joint(f"{ch}_gear_slack").id for ch in ("pitch", "yaw")]
+                   if gear else None)
 
 
 def write_physical_fields(target: mjbatch.Batch | mujoco.MjModel,
@@ -534,7 +599,8 @@ def write_physical_fields(target: mjbatch.Batch | mujoco.MjModel,
     :func:`~twin.plant.model_builder.build_spec` compiles them (armature, damping and dry
     friction of the hinges, the beam's mass, centre of mass, inertia and principal axes, the
     rotors' hubs and inertias, the motors' gain and back-EMF bias, the thrust, drag, reverse
-    and beam-air gains). The constants MuJoCo derives from them need ``set_const()``
+    and beam-air gains; with backlash, the gear servos' input range and the slack joints'
+    range of ``B1``, ``B2``). The constants MuJoCo derives from them need ``set_const()``
     (``mj_setConst`` on a model).
     ``tests/test_calibration_physical.py`` holds the result equal to the compiled model in
     every field for each of these values."""
@@ -542,8 +608,11 @@ def write_physical_fields(target: mjbatch.Batch | mujoco.MjModel,
     f = {n: target.expand(n) if batch else getattr(target, n)[None]
          for n in ("dof_armature", "dof_damping", "dof_frictionloss", "body_mass", "body_ipos",
                    "body_inertia", "body_iquat", "body_pos", "actuator_gainprm",
-                   "actuator_biasprm")}
+                   "actuator_biasprm") + (("actuator_ctrlrange", "jnt_range")
+                                          if a.servo is not None else ())}
     for i, p in enumerate(params):
+        if a.servo is not None:
+            _write_gear_ranges(f["actuator_ctrlrange"][i], f["jnt_range"][i], p, a)
         f["dof_armature"][i, a.dof] = (p.Jp, p.Jy)
         f["dof_damping"][i, a.dof] = (p.Dp, p.Dy)
         f["dof_frictionloss"][i, a.dof] = (p.coulomb_pitch, p.coulomb_yaw)
@@ -566,6 +635,18 @@ def write_physical_fields(target: mjbatch.Batch | mujoco.MjModel,
             f["actuator_gainprm"][i, a.reverse[j], 0] = (
                 k_t * (getattr(p, f"thrust_reverse_{ch}") - 1.0))
             f["actuator_gainprm"][i, a.air[j], 0] = -getattr(p, f"beam_drag_{ch}")
+
+
+def _write_gear_ranges(ctrlrange: np.ndarray, jnt_range: np.ndarray, p: HeliParams,
+                       a: _PhysicalAddresses) -> None:
+    """The ranges of ``B1``, ``B2`` in one set's ``actuator_ctrlrange`` and ``jnt_range``
+    rows, as :func:`~twin.plant.model_builder.build_model` writes them (the same float
+    operations): each gear servo's input range where its voltage is limited (an unlimited
+    channel's rail does not depend on them), each slack joint's range."""
+    for servo, vmax in zip(a.servo, p.voltage_limits, strict=True):
+        if np.isfinite(vmax):
+            ctrlrange[servo] = (-vmax / p.kappa + p.B2, vmax / p.kappa + p.B1)
+    jnt_range[a.slack] = (-p.kappa * p.B1, -p.kappa * p.B2)
 
 
 def rollout_threads_default() -> int:
