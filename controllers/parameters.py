@@ -16,7 +16,7 @@ import functools
 import math
 import operator
 import typing
-from collections.abc import Callable
+from collections.abc import Callable, Collection
 from dataclasses import dataclass
 from typing import Any
 
@@ -121,8 +121,15 @@ def specs(cls: type) -> tuple[ParamSpec, ...]:
     return tuple(out)
 
 
-def check_fields(obj: Any) -> None:
+def check_fields(obj: Any, names: Collection[str] | None = None) -> None:
     """Check type, finiteness and rule of every parameter field of ``obj``.
+
+    Parameters
+    ----------
+    obj
+        The parameter set.
+    names
+        Check only these fields (in declaration order); None: every field.
 
     Raises
     ------
@@ -131,6 +138,8 @@ def check_fields(obj: Any) -> None:
         ``field 'kappa' must be > 0 (eq. 1), got 0.0``.
     """
     for s in specs(type(obj)):
+        if names is not None and s.name not in names:
+            continue
         v = getattr(obj, s.name)
         if v is None:
             if s.optional:

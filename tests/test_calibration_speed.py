@@ -294,6 +294,36 @@ def test_sets_of_other_gear_slacks_share_set_0_s_model_and_are_their_own_twins()
         assert np.array_equal(out[i], lg.y), i
 
 
+def test_a_copy_checks_what_changed_and_every_relation_as_construction_does() -> None:
+    """``HeliParams.replace`` validates the changed fields and the relations only (a fit
+    makes thousands of copies): the same set as ``dataclasses.replace``, which validates
+    every field, and the same first error, for each kind of rule."""
+    import dataclasses
+
+    from twin.plant.params import ParameterError
+
+    base = AERO.replace(control_rate_hz=500.0)
+    good = [{"Dp": 1.3 * base.Dp, "B2": 0.9 * base.B2, "beam_tilt": 0.1, "L": -0.002},
+            {"name": "moved", "physics_substeps": 3}, {"Kpp": 2.0 * base.Kpp}, {}]
+    bad = [{"Jp": -1.0}, {"Dp": float("nan")}, {"m": "heavy"}, {"physics_substeps": 2.5},
+           {"pitch_max": base.pitch_min - 0.1}, {"beam_ixx": 10.0 * base.beam_iyy},
+           {"pitch_spring": 1e9}, {"physics_substeps": 10**6}, {"thrust_pitch": 0.0},
+           {"structure": "other"}, {"Dp": -1.0, "pitch_max": base.pitch_min - 0.1},
+           {"Kpp": 0.0, "Kpy": 0.0}, {"h": 2.0}]
+    for change in good:
+        got, want = base.replace(**change), dataclasses.replace(base, **change)
+        assert got == want and type(got) is type(want) and list(vars(got)) == list(vars(want))
+        assert got.replace(Dp=base.Dp) == dataclasses.replace(want, Dp=base.Dp)
+    for change in bad:
+        with pytest.raises(ParameterError) as want:
+            dataclasses.replace(base, **change)
+        with pytest.raises(ParameterError) as got:
+            base.replace(**change)
+        assert str(got.value) == str(want.value), change
+    with pytest.raises(TypeError):
+        base.replace(no_such_field=1.0)
+
+
 def test_the_rollout_threads_are_the_cores_the_process_may_use(monkeypatch) -> None:
     """By default as many threads as CPUs the process may run on (its affinity, not the
     machine's count); the environment variable or the argument set them."""

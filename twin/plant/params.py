@@ -31,6 +31,7 @@ required fields.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import tomllib
 import warnings
@@ -44,6 +45,7 @@ from controllers.model import HeliModel
 from controllers.parameters import (
     ParameterError,
     Rule,
+    check_fields,
     field_table,
     param,
     sections,
@@ -232,6 +234,10 @@ class HeliParams(HeliModel):
 
     def __post_init__(self) -> None:
         super().__post_init__()
+        self._check_relations()
+
+    def _check_relations(self) -> None:
+        """The rules that relate fields (every field's own rule is checked before)."""
         if self.control_rate_hz * self.physics_substeps > MAX_PHYSICS_RATE_HZ:  # first: the
             name = "physics_substeps" if self.physics_substeps > 1 else "control_rate_hz"
             raise ParameterError(                         # rules below use the timestep
@@ -384,8 +390,24 @@ class HeliParams(HeliModel):
         return self.replace(Kpp=kpp, Kpy=kpy, Kyp=kyp, Kyy=kyy)
 
     def replace(self, **changes: Any) -> HeliParams:
-        """A copy with ``changes`` applied and validated."""
-        return dataclasses.replace(self, **changes)
+        """A copy with ``changes`` applied and validated.
+
+        The same rules as construction, the same first error: this set's fields passed
+        their own rules when it was made, so the copy checks the changed fields' own rules
+        (type, finiteness, bound) and every rule that relates fields (a fit makes
+        thousands of copies that differ in a few values). A change of the thrust gains
+        ``K`` (whose matrix must not be singular) or of a field that is not a parameter
+        goes through ``dataclasses.replace``, which validates every field."""
+        order, names = _field_names()
+        if type(self) is not HeliParams or not changes.keys() <= names or not \
+                changes.keys().isdisjoint(_GAINS):
+            return dataclasses.replace(self, **changes)
+        new = object.__new__(HeliParams)
+        values = self.__dict__                  # (and no cached property of this set)
+        new.__dict__.update({n: changes[n] if n in changes else values[n] for n in order})
+        check_fields(new, changes.keys())
+        new._check_relations()
+        return new
 
     def perturbed(self, rng: np.random.Generator, fraction: float = 0.2) -> HeliParams:
         """A copy whose plant constants are scaled by independent factors in [1-f, 1+f].
@@ -489,6 +511,18 @@ PRESETS: dict[str, HeliParams] = {
                "equal to Zhao et al. 2023",
     ),
 }
+
+
+#: The thrust gains, whose matrix HeliModel checks as a whole (not field by field).
+_GAINS = frozenset(("Kpp", "Kpy", "Kyp", "Kyy"))
+
+
+@functools.cache
+def _field_names() -> tuple[tuple[str, ...], frozenset[str]]:
+    """The fields of :class:`HeliParams` (all set by its constructor), in order and as a
+    set."""
+    order = tuple(f.name for f in dataclasses.fields(HeliParams) if f.init)
+    return order, frozenset(order)
 
 
 def _physical_preset(**fields: Any) -> HeliParams:
