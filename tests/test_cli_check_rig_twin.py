@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 
 import pytest
+from _support import cli_error
 
 from twin.cli.main import main
 from twin.plant.params import PRESET_NAMES
@@ -36,3 +37,22 @@ def test_a_pulse_below_the_hold_voltage_says_so(capsys):
     assert "pitch motor moves its axis" in line
     assert "+18.0 V is below the 64.9 V that holds the beam" in line and "--volts" in line
     assert "not wired" not in line
+
+
+def test_params_with_a_bare_sim_uri_is_the_twin_brought_up(capsys):
+    """``check-rig sim: --params quanser-heli`` brought up paper (the twin was reopened at
+    its rest pose without --params)."""
+    assert main(["check-rig", "sim:", "--params", "quanser-heli", "--yes"]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("check-rig sim:: preset quanser-heli, 1000 Hz")
+    assert "pitch direction matches quanser-heli" in out
+
+
+@pytest.mark.parametrize("uri, says", [
+    ("sim:paper", "sim:paper and --params quanser-heli name two parameter sets for the twin"),
+    ("quanser:heli@0", "--params quanser-heli: a quanser: rig takes its parameters from its "
+                       "URI (?preset=) or its map (?map=), not --params")])
+def test_params_beside_a_uri_that_names_its_set_is_refused(capsys, uri, says):
+    """(It was ignored without a word: sim:paper was brought up as paper.)"""
+    line = cli_error(["check-rig", uri, "--params", "quanser-heli", "--yes"], capsys)
+    assert says in line, line

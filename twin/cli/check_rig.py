@@ -445,6 +445,20 @@ def _corrected_map(qmap: Any, changes: dict[str, Any]) -> Any:
     return qmap.replace(**fields) if fields else qmap
 
 
+def _check_params_option(uri: str, params: str | None) -> None:
+    """Refuse ``--params`` beside a URI that names its own set (``sim:PRESET``, any
+    ``quanser:``): it was ignored without a word (``sim:`` alone takes it)."""
+    if params is None:
+        return
+    named = uri[len("sim:"):].partition("?")[0] if uri.startswith("sim:") else ""
+    if named:
+        raise CommandError(f"{uri} and --params {params} name two parameter sets for the "
+                           f"twin: give one ({uri}, or sim: --params {params})")
+    if uri.startswith("quanser:"):
+        raise CommandError(f"--params {params}: a quanser: rig takes its parameters from its "
+                           "URI (?preset=) or its map (?map=), not --params")
+
+
 def run_check_rig(args: argparse.Namespace) -> int:
     """Execute ``heli2dof check-rig``; returns the exit status."""
     from twin.hal import open_rig
@@ -456,6 +470,7 @@ def run_check_rig(args: argparse.Namespace) -> int:
     if args.report is not None:
         check_writable(args.report, "--report")
     is_quanser = args.uri.startswith("quanser:")
+    _check_params_option(args.uri, args.params)
     if is_quanser:
         check_writable(args.map_out, "--map-out")
     from twin.plant.params import ParameterError
@@ -465,7 +480,8 @@ def run_check_rig(args: argparse.Namespace) -> int:
     except ParameterError as exc:   # named with the option (or the URI) that gave the set
         raise CommandError(f"{'--params' if args.params else args.uri}: {exc}") from None
     if args.uri.startswith("sim:"):   # a correct rig starts at its rest pose
-        rig = open_rig(args.uri, initial_state=np.array([rig.params.rest_pitch, 0, 0, 0]))
+        rig = open_rig(args.uri, params=args.params,
+                       initial_state=np.array([rig.params.rest_pitch, 0, 0, 0]))
 
     def ask(question: str) -> bool:
         print(f"\n{question}")
