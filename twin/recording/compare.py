@@ -205,11 +205,14 @@ def write_comparison(paths: Sequence[Path], out: Path, *,
     Raises
     ------
     RecordingError
-        If fewer than two files are given, or one cannot be read.
+        If fewer than two files are given, or one cannot be read or holds no steps.
     """
     if len(paths) < 2:
         raise RecordingError(f"a comparison needs two or more recordings, got {len(paths)}")
     recs = [load_recording(p) for p in paths]
+    for path, r in zip(paths, recs, strict=True):   # an unfinished file cut before its first
+        if r.n < 1:                                  # chunk: nothing to draw, nothing to rank
+            raise RecordingError(f"{path}: the recording holds no steps: nothing to compare")
     labels = [run_label(r) for r in recs]
     seen: dict[str, int] = {}
     for i, lab in enumerate(labels):  # two runs of the same law: tell them apart

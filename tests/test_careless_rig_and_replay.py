@@ -1,0 +1,50 @@
+"""Careless recordings and rig URIs (session 8's house pass over replay and the rig link):
+each is one error line naming the file or the option and its value, the exit status the
+README's table states, no traceback."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from twin.cli.main import main
+from twin.recording.replay import RecordingError, load_recording
+
+
+@pytest.fixture(scope="module")
+def recording(tmp_path_factory) -> Path:
+    rrd = tmp_path_factory.mktemp("rec") / "run.rrd"
+    assert main(["simulate", "--duration", "0.3", "--params", "quanser-aero",
+                 "--controller", "lqr", "--rrd", str(rrd), "--quiet"]) == 0
+    return rrd
+
+
+def _cut_before_its_first_step(rrd: Path, out: Path) -> Path:
+    """``rrd`` cut (its writer killed) where its metadata is read and no step is."""
+    data = rrd.read_bytes()
+    for cut in range(512, len(data), 512):
+        out.write_bytes(data[:cut])
+        try:
+            if load_recording(out).n == 0:
+                return out
+        except RecordingError:   # cut inside the metadata: not yet a recording of heli2dof
+            continue
+    raise AssertionError(f"no cut of {rrd} reads as a recording of 0 steps")
+
+
+def test_compare_with_a_recording_cut_before_its_first_step_names_it(recording, tmp_path,
+                                                                      capsys) -> None:
+    """``replay A.rrd CUT.rrd --compare`` was an internal error (exit 70: ValueError from
+    the legend's placement) when CUT was an unfinished file holding no step yet."""
+    cut = _cut_before_its_first_step(recording, tmp_path / "cut.rrd")
+    capsys.readouterr()
+    code = main(["replay", str(recording), str(cut), "--compare",
+                 "--compare-out", str(tmp_path / "c.rrd")])
+    out, err = capsys.readouterr()
+    assert code == 2, (code, out, err)
+    assert "Traceback" not in err and "internal error" not in err, err
+    last = err.strip().splitlines()[-1]
+    assert last == (f"heli2dof replay: error: {cut}: the recording holds no steps: "
+                    "nothing to compare")
+    assert not (tmp_path / "c.rrd").exists()
