@@ -7,6 +7,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+from _support import cli_error
 
 from twin.cli.main import main
 from twin.recording.replay import RecordingError, load_recording
@@ -48,3 +49,17 @@ def test_compare_with_a_recording_cut_before_its_first_step_names_it(recording, 
     assert last == (f"heli2dof replay: error: {cut}: the recording holds no steps: "
                     "nothing to compare")
     assert not (tmp_path / "c.rrd").exists()
+
+
+@pytest.mark.parametrize("args", [
+    ["rig", "--listen", "udpin:nosuchhost.invalid:14560", "--duration", "0.1"],
+    ["rig", "--listen", "tcpin:nosuchhost.invalid:14560", "--duration", "0.1"],
+    ["simulate", "--rig", "udpin:nosuchhost.invalid:14560", "--no-rrd", "--quiet"]],
+    ids=["rig-udpin", "rig-tcpin", "simulate-udpin"])
+def test_a_listening_host_that_does_not_resolve_is_named_as_such(args, capsys) -> None:
+    """A mistyped listening host read 'refusing to bind the non-loopback address ...
+    without --allow-remote': a person told to open the rig to the network for a typo, who
+    then learned with --allow-remote that the name does not resolve."""
+    line = cli_error(args, capsys)
+    assert "cannot resolve 'nosuchhost.invalid'" in line, line
+    assert "--allow-remote" not in line, line

@@ -33,13 +33,14 @@ from __future__ import annotations
 import logging
 import os
 import select
+import socket
 import time
 from dataclasses import dataclass, field
 from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-from twin.hal.base import RigError
+from twin.hal.base import LinkLost, RigError
 from twin.hal.mavlink import profile
 from twin.hal.mavlink.bounded import BoundedTable
 from twin.hal.mavlink.codec import (
@@ -216,7 +217,7 @@ class MavConnection:
     RigError
         A non-loopback listening address without ``allow_remote``.
     LinkLost
-        The transport cannot be opened.
+        The transport cannot be opened, or a listening address's name does not resolve.
     """
 
     def __init__(self, uri: str, *, system_id: int, component_id: int,
@@ -237,6 +238,10 @@ class MavConnection:
         self.uri = uri
         self.spec = parse_uri(uri)
         if self.spec.listens and not allow_remote and not is_loopback(self.spec.host):
+            try:   # a name that resolves to nothing is a typo, not a remote address
+                socket.getaddrinfo(self.spec.host, None)
+            except OSError as exc:
+                raise LinkLost(f"{uri}: cannot resolve {self.spec.host!r}: {exc}") from None
             raise RigError(f"{uri}: refusing to bind the non-loopback address "
                            f"{self.spec.host!r} without --allow-remote")
         self.transport = open_transport(uri, self.spec)
