@@ -63,3 +63,15 @@ def test_a_listening_host_that_does_not_resolve_is_named_as_such(args, capsys) -
     line = cli_error(args, capsys)
     assert "cannot resolve 'nosuchhost.invalid'" in line, line
     assert "--allow-remote" not in line, line
+
+
+def test_rig_checks_its_stats_file_before_the_session(tmp_path, capsys) -> None:
+    """``rig --stats FOLDER`` served its whole session and only then failed to write the
+    counters (lost, exit 2 after the session); ``--stats notes.toml`` replaced the file."""
+    line = cli_error(["rig", "--stats", str(tmp_path), "--duration", "0.1"], capsys)
+    assert line == f"heli2dof rig: error: --stats {tmp_path}: is a folder, expected a file path"
+    notes = tmp_path / "notes.toml"
+    notes.write_text("k_a = 0.3\n")
+    line = cli_error(["rig", "--stats", str(notes), "--duration", "0.1"], capsys)
+    assert line.startswith(f"heli2dof rig: error: --stats {notes}: ") and "JSON" in line
+    assert notes.read_text() == "k_a = 0.3\n"

@@ -43,7 +43,13 @@ import threading
 from pathlib import Path
 from typing import Any
 
-from twin.cli.parsing import non_negative_int, plain, positive_number, write_output
+from twin.cli.parsing import (
+    check_writable,
+    non_negative_int,
+    plain,
+    positive_number,
+    write_output,
+)
 from twin.cli.stop_signals import STOP_SIGNALS
 from twin.plant.params import PRESET_NAMES
 
@@ -111,6 +117,8 @@ def run_rig(args: argparse.Namespace) -> int:
     except ValueError as exc:
         sys.stderr.write(f"heli2dof rig: error: --inject: {exc}\n")
         return 2
+    if args.stats is not None:   # before the session: its counters are written at its end
+        check_writable(args.stats, "--stats", kind="json")
     try:
         plant, what = _open_plant(args)
         server, signing = _make_server(args, plant, faults)
