@@ -75,3 +75,25 @@ def test_rig_checks_its_stats_file_before_the_session(tmp_path, capsys) -> None:
     line = cli_error(["rig", "--stats", str(notes), "--duration", "0.1"], capsys)
     assert line.startswith(f"heli2dof rig: error: --stats {notes}: ") and "JSON" in line
     assert notes.read_text() == "k_a = 0.3\n"
+
+
+@pytest.mark.parametrize("option", ["--rrd", "--summary"])
+def test_simulate_checks_its_outputs_before_it_opens_the_rig(option, tmp_path, monkeypatch,
+                                                             capsys) -> None:
+    """``simulate --rig udpout:... --rrd FOLDER`` opened the rig (a MAVLink rig's session
+    began: handshake, parameters, the owner claimed) and only then refused the output."""
+    import twin.cli.simulate as simulate
+    from twin.hal.base import RigError
+
+    opened = []
+
+    def open_rig(uri, **kw):
+        opened.append(uri)
+        raise RigError(f"{uri}: opened")
+
+    monkeypatch.setattr(simulate, "open_rig", open_rig)
+    args = ["simulate", "--rig", "udpout:127.0.0.1:14599", "--duration", "0.1", "--quiet",
+            option, str(tmp_path)]
+    line = cli_error(args + (["--no-rrd"] if option == "--summary" else []), capsys)
+    assert line.startswith(f"heli2dof simulate: error: {option} {tmp_path}: is a folder"), line
+    assert opened == []

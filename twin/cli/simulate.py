@@ -393,13 +393,6 @@ def run_simulate(args: argparse.Namespace) -> int:
     nominal = plant if args.nominal is None else _load("--nominal", args.nominal)
     controller, gain_set, overrides = _build_controller(args, plant, nominal)
     reference = make_reference(args.reference)
-    rig = open_rig(args.rig, params=plant, backlash=not args.no_backlash,
-                   signing_key_file=args.signing_key_file, allow_remote=args.allow_remote,
-                   link_timeout=args.link_timeout,
-                   max_latency=None if args.max_latency_ms is None
-                   else 1e-3 * args.max_latency_ms, lock=args.lock)
-    if args.realtime:
-        rig = WallClockPacer(rig)
     rrd_path = None
     if not args.no_rrd:
         rrd_path = check_writable(args.rrd or default_rrd_path(args.controller, args.params),
@@ -410,6 +403,14 @@ def run_simulate(args: argparse.Namespace) -> int:
     # the excitation figures (spectra of the whole run)
     keep_log = not controller_entry(args.controller).tracks
     _check_room(args.duration, plant.control_period, rrd_path, keep_log)
+    # every output checked: only now is the rig opened (a MAVLink rig's session begins)
+    rig = open_rig(args.rig, params=plant, backlash=not args.no_backlash,
+                   signing_key_file=args.signing_key_file, allow_remote=args.allow_remote,
+                   link_timeout=args.link_timeout,
+                   max_latency=None if args.max_latency_ms is None
+                   else 1e-3 * args.max_latency_ms, lock=args.lock)
+    if args.realtime:
+        rig = WallClockPacer(rig)
     meta = run_metadata(controller=controller, plant=plant, nominal=nominal,
                         reference=reference, duration=args.duration, rig_uri=args.rig,
                         backlash=not args.no_backlash, seed=args.seed, gain_set=gain_set,
