@@ -97,3 +97,16 @@ def test_simulate_checks_its_outputs_before_it_opens_the_rig(option, tmp_path, m
     line = cli_error(args + (["--no-rrd"] if option == "--summary" else []), capsys)
     assert line.startswith(f"heli2dof simulate: error: {option} {tmp_path}: is a folder"), line
     assert opened == []
+
+
+@pytest.mark.parametrize("out, action", [("--resim-out", "--resim"),
+                                         ("--compare-out", "--compare")])
+def test_replay_refuses_an_output_of_an_action_not_asked_for(recording, out, action,
+                                                             tmp_path, capsys) -> None:
+    """``replay RUN.rrd --export e.csv --resim-out r.rrd`` (--resim forgotten) exported,
+    exit 0, and ignored --resim-out: no r.rrd, no word why."""
+    r = tmp_path / "r.rrd"
+    line = cli_error(["replay", str(recording), "--export", str(tmp_path / "e.csv"),
+                      out, str(r)], capsys)
+    assert line == f"heli2dof replay: error: {out} {r}: is the output of {action}: add {action}"
+    assert not r.exists() and not (tmp_path / "e.csv").exists()

@@ -154,6 +154,10 @@ def run_replay(args: argparse.Namespace) -> int:
     if len(args.rrd) > 1:
         raise CommandError(f"{len(args.rrd)} recordings given: add --compare to compare them")
     args.rrd = args.rrd[0]
+    for out, action in (("resim_out", "resim"), ("compare_out", "compare")):
+        if getattr(args, out) is not None and not getattr(args, action):   # else ignored
+            raise CommandError(f"--{out.replace('_', '-')} {getattr(args, out)}: is the "
+                               f"output of --{action}: add --{action}")
     if args.export is not None and args.export.suffix.lower() not in (".csv", ".parquet"):
         raise CommandError(f"--export {args.export}: the format must be .csv or .parquet")
     kinds = {"export": None if args.export is None else args.export.suffix.lower()[1:],
