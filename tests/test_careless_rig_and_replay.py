@@ -110,3 +110,18 @@ def test_replay_refuses_an_output_of_an_action_not_asked_for(recording, out, act
                       out, str(r)], capsys)
     assert line == f"heli2dof replay: error: {out} {r}: is the output of {action}: add {action}"
     assert not r.exists() and not (tmp_path / "e.csv").exists()
+
+
+@pytest.mark.parametrize("uri, says", [
+    ("udpout:127.0.0.1", "bad MAVLink URI 'udpout:127.0.0.1': expected udpout:HOST:PORT"),
+    ("udpout:", "bad MAVLink URI 'udpout:': expected udpout:HOST:PORT"),
+    ("tcp:127.0.0.1:70000", "port 70000 is out of range"),
+    ("nosuch:1", "unsupported rig URI 'nosuch:1'"),
+    ("udpout:127.0.0.1:14599?nosuch=1", "unknown rig URI option 'nosuch'"),
+    ("quanser:aeroo@0", "unknown quanser rig 'aeroo'"),
+    ("sim:nosuch", "sim:nosuch: unknown parameter set 'nosuch'")])
+def test_simulate_names_rig_for_a_uri_of_the_wrong_form(uri, says, capsys) -> None:
+    """``simulate --rig udpout:127.0.0.1`` read 'error: bad MAVLink URI ...': the value,
+    never the option it was given to."""
+    line = cli_error(["simulate", "--rig", uri, "--no-rrd", "--quiet"], capsys)
+    assert line.startswith("heli2dof simulate: error: --rig") and says in line, line

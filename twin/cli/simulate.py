@@ -55,6 +55,7 @@ from twin.cli.parsing import (
 )
 from twin.cli.stop_signals import exit_status, signal_name
 from twin.hal import open_rig
+from twin.hal.base import RigError
 from twin.plant.model_builder import LOCKS
 from twin.plant.params import PRESET_NAMES, HeliParams, ParameterError, load_params
 from twin.recording.display import summary_rows
@@ -77,6 +78,10 @@ __all__ = ["add_parser", "run_simulate", "build_summary", "print_summary"]
 RBF_INPUTS = ("raw", "normalised")
 #: URI prefix of the in-process twin (twin.hal.uri registers it): no signing, no own clock.
 SIM_SCHEME = "sim:"
+#: how twin.hal's errors about a rig URI's form begin (parse_uri, open_rig's options)
+URI_FORM_ERRORS = ("bad MAVLink URI", "unsupported MAVLink URI", "unsupported rig URI",
+                   "unknown rig URI option", "rig URI option", "unknown quanser rig",
+                   "malformed quanser URI")
 
 
 def k_a_bound(text: str) -> float:
@@ -404,11 +409,18 @@ def run_simulate(args: argparse.Namespace) -> int:
     keep_log = not controller_entry(args.controller).tracks
     _check_room(args.duration, plant.control_period, rrd_path, keep_log)
     # every output checked: only now is the rig opened (a MAVLink rig's session begins)
-    rig = open_rig(args.rig, params=plant, backlash=not args.no_backlash,
-                   signing_key_file=args.signing_key_file, allow_remote=args.allow_remote,
-                   link_timeout=args.link_timeout,
-                   max_latency=None if args.max_latency_ms is None
-                   else 1e-3 * args.max_latency_ms, lock=args.lock)
+    try:
+        rig = open_rig(args.rig, params=plant, backlash=not args.no_backlash,
+                       signing_key_file=args.signing_key_file,
+                       allow_remote=args.allow_remote, link_timeout=args.link_timeout,
+                       max_latency=None if args.max_latency_ms is None
+                       else 1e-3 * args.max_latency_ms, lock=args.lock)
+    except RigError as exc:   # a URI's form (it names the value): name the option too
+        if str(exc).startswith(URI_FORM_ERRORS):
+            raise CommandError(f"--rig: {exc}") from None
+        raise
+    except ParameterError as exc:   # sim:NAME's own set (--params was read above)
+        raise CommandError(f"--rig {args.rig}: {exc}") from None
     if args.realtime:
         rig = WallClockPacer(rig)
     meta = run_metadata(controller=controller, plant=plant, nominal=nominal,
