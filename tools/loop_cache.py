@@ -20,6 +20,7 @@ Figures are wall time (``perf_counter``): run it on an idle machine.
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
 import os
 import platform
@@ -28,7 +29,8 @@ import sys
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+if importlib.util.find_spec("twin") is None:  # a clone without `pip install .`: its root
+    sys.path.insert(0, os.fspath(Path(__file__).resolve().parents[1]))
 
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402

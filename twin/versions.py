@@ -54,11 +54,11 @@ def _installed_from() -> Path | None:
     import json
     from urllib.parse import unquote, urlparse
 
-    try:
-        text = metadata.distribution("heli2dof").read_text("direct_url.json")
-    except metadata.PackageNotFoundError:
-        return None
-    if not text:
-        return None
-    url = urlparse(json.loads(text).get("url", ""))
-    return Path(unquote(url.path)) if url.scheme == "file" else None
+    # every distribution of the name on sys.path: a clone's root put on it (a tool run from
+    # the clone) shows its build's heli2dof.egg-info first, which has no direct_url.json
+    for dist in metadata.distributions(name="heli2dof"):
+        text = dist.read_text("direct_url.json")
+        if text:
+            url = urlparse(json.loads(text).get("url", ""))
+            return Path(unquote(url.path)) if url.scheme == "file" else None
+    return None
