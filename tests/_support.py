@@ -32,6 +32,19 @@ def load_tool(name: str) -> ModuleType:
     return mod
 
 
+def gear_positions(tw, u):
+    """``tw``'s gear-slack follower positions (tau before saturation, V) over the (T, 2)
+    voltage sequence ``u``, from a reset."""
+    import numpy as np
+
+    tw.reset()
+    out = np.empty_like(u)
+    for k, uk in enumerate(u):
+        tw.step(uk)
+        out[k] = tw.gear_position
+    return out
+
+
 def step_batch_and_twins(batch, twins, u) -> None:
     """Step ``batch`` and the single ``twins`` (one per rig) through the commands ``u``
     (steps, rigs, 2), then hold that every rig's state, encoder report and rotor speeds

@@ -4,19 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from _support import gear_positions
 
 from twin import Twin
 from twin.plant.backlash import PlayOperator, play
-
-
-def drive(tw: Twin, u: np.ndarray) -> np.ndarray:
-    """Follower positions (tau before saturation) for a (T, 2) input sequence."""
-    tw.reset()
-    out = np.empty_like(u)
-    for k, uk in enumerate(u):
-        tw.step(uk)
-        out[k] = tw.gear_position
-    return out
 
 
 def slow_triangle(t: np.ndarray, amplitude: float, period: float) -> np.ndarray:
@@ -50,7 +41,7 @@ def test_slow_triangle_matches_reference(params):
     amp = min(10.0, 0.9 * float(np.min(p.voltage_limits)) if np.isfinite(
         p.voltage_limits).all() else 10.0)
     u = np.stack([slow_triangle(t, amp, 8.0), slow_triangle(t, 0.7 * amp, 4.0)], axis=1)
-    got = drive(tw, u)
+    got = gear_positions(tw, u)
     ref = play(u, p.kappa, p.B1, p.B2)
     span = np.ptp(ref, axis=0)
     err = np.abs(got - ref).max(axis=0) / span
@@ -72,7 +63,7 @@ def test_random_sweep_matches_reference(rng):
     t = np.arange(0, 20.0, tw.control_period)
     u = np.stack([band_limited_sweep(t, rng, 60.0, 0.5), band_limited_sweep(t, rng, 120.0, 0.3)],
                  axis=1)
-    got = drive(tw, u)
+    got = gear_positions(tw, u)
     ref = play(u, p.kappa, p.B1, p.B2)
     err = np.abs(got - ref).max(axis=0) / np.ptp(ref, axis=0)
     assert np.all(err <= 0.01), f"max |tau_mjcf - tau_ref| / span = {err}"
@@ -85,7 +76,7 @@ def test_large_jumps_settle_without_warnings():
     u = np.zeros((400, 2))
     u[50:200] = [300.0, -250.0]
     u[200:] = [-120.0, 80.0]
-    got = drive(tw, u)
+    got = gear_positions(tw, u)
     ref = play(u, p.kappa, p.B1, p.B2)
     for k in (190, 399):  # settled before each jump ends
         np.testing.assert_allclose(got[k], ref[k], atol=0.01 * 300)
@@ -112,7 +103,7 @@ def test_each_line_has_its_own_offset(params):
     assert abs(p.B1 + p.B2) > 0.01                       # the presets are asymmetric
     t = np.arange(0, 8.0, tw.control_period)
     u = slow_triangle(t, 5.0, 8.0)                       # 0 -> 5 -> -5 -> 0 V
-    got = drive(tw, np.stack([u, -u], axis=1))
+    got = gear_positions(tw, np.stack([u, -u], axis=1))
     du = np.gradient(u)
     # settled on a line: well past the turn-arounds at t = 2 s and 6 s
     rising = (du > 0) & (t > 6.5)

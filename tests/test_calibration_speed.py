@@ -23,14 +23,19 @@ def _log() -> ExperimentLog:
     u = np.zeros((1500, 2))
     u[50:, 0] = 10.0
     u[750:, 1] = 8.0
-    tw = Twin(AERO)
+    return _twin_log(AERO, u, "free.log")
+
+
+def _twin_log(params, u: np.ndarray, name: str) -> ExperimentLog:
+    """The log of ``params``' twin from level rest under the (T, 2) voltages ``u``: the
+    angles before each step."""
+    tw = Twin(params)
     tw.reset(0.0, 0.0)
     y = np.empty((len(u), 2))
     for k, uk in enumerate(u):
         y[k] = tw.state[:2]
         tw.step(uk)
-    return ExperimentLog(Path("free.log"), np.arange(len(u)) * AERO.control_period, u, y,
-                         None)
+    return ExperimentLog(Path(name), np.arange(len(u)) * params.control_period, u, y, None)
 
 
 NAMES = ["Dp", "thrust_pitch", "drag_pitch", "thrust_yaw", "Jy"]
@@ -276,16 +281,7 @@ def test_sets_of_other_gear_slacks_share_set_0_s_model_and_are_their_own_twins()
     u[20:150, 0] = 12.0
     u[100:250, 1] = -8.0
     sets = [AERO, AERO.replace(B2=1.7 * AERO.B2), AERO.replace(B1=0.6 * AERO.B1, B2=0.5 * AERO.B2)]
-    logs = []
-    for p in sets:
-        tw = Twin(p)
-        tw.reset(0.0, 0.0)
-        y = np.empty((len(u), 2))
-        for k, uk in enumerate(u):
-            y[k] = tw.state[:2]
-            tw.step(uk)
-        logs.append(ExperimentLog(Path("slack.log"), np.arange(len(u)) * p.control_period,
-                                  u, y, None))
+    logs = [_twin_log(p, u, "slack.log") for p in sets]
     assert not np.array_equal(logs[0].y, logs[1].y)
     sim = LogSimulator(logs[0])
     out = sim.run(sets)

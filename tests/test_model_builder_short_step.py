@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from _support import gear_positions
 
 from twin import Twin
 from twin.cli.main import main
@@ -18,15 +19,6 @@ from twin.plant.params import PRESETS
 
 SHORT_STEPS = [pytest.param({"physics_substeps": 10}, id="substeps-10"),
                pytest.param({"control_rate_hz": 1e4}, id="rate-1e4")]
-
-
-def _drive(tw: Twin, u: np.ndarray) -> np.ndarray:
-    tw.reset()
-    out = np.empty_like(u)
-    for k, uk in enumerate(u):
-        tw.step(uk)
-        out[k] = tw.gear_position
-    return out
 
 
 @pytest.mark.parametrize("preset", ["paper", "quanser-heli"])
@@ -40,7 +32,7 @@ def test_jumps_at_a_short_step_settle_onto_eq1(preset, short):
     u = np.zeros((n, 2))
     u[n // 10:n // 2] = [big, -0.8 * big]
     u[n // 2:] = [-0.4 * big, 0.3 * big]
-    got = _drive(tw, u)                              # main: SimulationUnstable at the jump
+    got = gear_positions(tw, u)                              # main: SimulationUnstable at the jump
     ref = play(u, p.kappa, p.B1, p.B2)
     for k in (n // 2 - 1, n - 1):                    # settled before each jump ends
         np.testing.assert_allclose(got[k], ref[k], atol=1e-6 * big)
@@ -54,7 +46,7 @@ def test_smooth_input_at_a_short_step_matches_eq1():
     tri = (2 / np.pi) * np.arcsin(np.sin(2 * np.pi * t / 4.0))
     u = np.stack([10.0 * tri, -7.0 * tri], axis=1)
     ref = play(u, p.kappa, p.B1, p.B2)
-    err = np.abs(_drive(tw, u) - ref).max(axis=0) / np.ptp(ref, axis=0)
+    err = np.abs(gear_positions(tw, u) - ref).max(axis=0) / np.ptp(ref, axis=0)
     assert np.all(err <= 0.01), f"max |tau_mjcf - tau_ref| / span = {err}"
 
 
