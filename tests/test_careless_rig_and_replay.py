@@ -125,3 +125,12 @@ def test_simulate_names_rig_for_a_uri_of_the_wrong_form(uri, says, capsys) -> No
     never the option it was given to."""
     line = cli_error(["simulate", "--rig", uri, "--no-rrd", "--quiet"], capsys)
     assert line.startswith("heli2dof simulate: error: --rig") and says in line, line
+
+
+@pytest.mark.parametrize("value", ["0", "-5", "100", "1000", "high"])
+def test_rig_refuses_a_realtime_priority_out_of_its_range_at_parse(value, capsys) -> None:
+    """``rig --rt-priority 1000`` (the help says 1-99) served, the OS refused it with a
+    warning ('Invalid argument') and the thread ran at normal priority."""
+    line = cli_error(["rig", "--rt-priority", value, "--duration", "0.1"], capsys)
+    assert line.startswith("heli2dof rig: error: argument --rt-priority: must be an integer "
+                           f"in [1, 99], got '{value}'"), line

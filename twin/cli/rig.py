@@ -94,7 +94,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                    help="seed of the injected datagram loss")
     p.add_argument("--duration", type=positive_number, default=None, metavar="S",
                    help="stop after S seconds of wall time (default: until Ctrl-C)")
-    p.add_argument("--rt-priority", type=int, default=None, metavar="N",
+    p.add_argument("--rt-priority", type=_rt_priority, default=None, metavar="N",
                    help="free-running: run the rig watchdog's thread at SCHED_FIFO priority N "
                         "(1-99) where the OS allows it (it says so where it does not; "
                         "default: the normal scheduler)")
@@ -102,6 +102,17 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                    help="write counters and free-running jitter figures here on exit")
     p.set_defaults(func=run_rig)
     return p
+
+
+def _rt_priority(text: str) -> int:
+    """An argparse type: a SCHED_FIFO priority, an integer in [1, 99] (Linux's range)."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if not 1 <= value <= 99:
+        raise argparse.ArgumentTypeError(f"must be an integer in [1, 99], got {text!r}")
+    return value
 
 
 class _Refused(Exception):
