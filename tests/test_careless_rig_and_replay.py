@@ -134,3 +134,17 @@ def test_rig_refuses_a_realtime_priority_out_of_its_range_at_parse(value, capsys
     line = cli_error(["rig", "--rt-priority", value, "--duration", "0.1"], capsys)
     assert line.startswith("heli2dof rig: error: argument --rt-priority: must be an integer "
                            f"in [1, 99], got '{value}'"), line
+
+
+@pytest.mark.parametrize("extra", [[], ["--export", "e.csv"]], ids=["alone", "export"])
+def test_replay_refuses_a_summary_with_no_figures_to_hold(recording, extra, tmp_path,
+                                                          capsys, monkeypatch) -> None:
+    """``replay RUN.rrd --summary s.json`` (with or without --export) wrote a summary of
+    ``{"recording": "RUN.rrd"}`` and exit 0 (or the viewer's error): the --resim /
+    --controller figures it is for were never asked for."""
+    monkeypatch.chdir(tmp_path)
+    s = tmp_path / "s.json"
+    line = cli_error(["replay", str(recording), *extra, "--summary", str(s)], capsys)
+    assert line.startswith(f"heli2dof replay: error: --summary {s}: holds the figures of "
+                           "--resim or --controller"), line
+    assert not s.exists() and not (tmp_path / "e.csv").exists()

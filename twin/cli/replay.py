@@ -158,6 +158,9 @@ def run_replay(args: argparse.Namespace) -> int:
         if getattr(args, out) is not None and not getattr(args, action):   # else ignored
             raise CommandError(f"--{out.replace('_', '-')} {getattr(args, out)}: is the "
                                f"output of --{action}: add --{action}")
+    if args.summary is not None and not (args.resim or args.controller is not None):
+        raise CommandError(f"--summary {args.summary}: holds the figures of --resim or "
+                           "--controller: add one (alone it would hold the file's name only)")
     if args.export is not None and args.export.suffix.lower() not in (".csv", ".parquet"):
         raise CommandError(f"--export {args.export}: the format must be .csv or .parquet")
     kinds = {"export": None if args.export is None else args.export.suffix.lower()[1:],
