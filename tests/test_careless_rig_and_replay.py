@@ -148,3 +148,12 @@ def test_replay_refuses_a_summary_with_no_figures_to_hold(recording, extra, tmp_
     assert line.startswith(f"heli2dof replay: error: --summary {s}: holds the figures of "
                            "--resim or --controller"), line
     assert not s.exists() and not (tmp_path / "e.csv").exists()
+
+
+def test_rig_refuses_a_realtime_priority_it_would_ignore_in_lockstep(capsys) -> None:
+    """``rig --lockstep --rt-priority 50`` served, exit 0, with no word that a lockstep rig
+    has no watchdog thread to raise (RigServer builds none)."""
+    line = cli_error(["rig", "--lockstep", "--rt-priority", "50", "--duration", "0.1"],
+                     capsys)
+    assert line == ("heli2dof rig: error: --rt-priority 50: sets the free-running watchdog's "
+                    "thread; a --lockstep rig has none")

@@ -44,6 +44,7 @@ from pathlib import Path
 from typing import Any
 
 from twin.cli.parsing import (
+    CommandError,
     check_writable,
     non_negative_int,
     plain,
@@ -128,6 +129,9 @@ def run_rig(args: argparse.Namespace) -> int:
     except ValueError as exc:
         sys.stderr.write(f"heli2dof rig: error: --inject: {exc}\n")
         return 2
+    if args.lockstep and args.rt_priority is not None:   # else ignored: no such thread
+        raise CommandError(f"--rt-priority {args.rt_priority}: sets the free-running "
+                           "watchdog's thread; a --lockstep rig has none")
     if args.stats is not None:   # before the session: its counters are written at its end
         check_writable(args.stats, "--stats", kind="json")
     try:
