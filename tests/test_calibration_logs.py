@@ -197,3 +197,30 @@ def test_a_row_of_units_under_the_header_is_named(tmp_path) -> None:
     path.write_text("t,Vp,pitch\ns,V,deg\n" + rows + "\n")
     with pytest.raises(LogError, match="row 2 looks like a row of units: delete it"):
         read_log(path, PRESETS["paper"], columns=parse_columns("time=t,Vp=Vp,theta=pitch:deg"))
+
+
+def test_a_log_of_one_axis_with_no_lock_asks_whether_the_other_was_locked(tmp_path) -> None:
+    # unit D's pitch step scored without --lock yaw: the twin's yaw turned and the score
+    # fell far below the locked one, with no word why
+    from twin.calibration.logs import lock_hint
+
+    path = _aero(tmp_path / "step.csv")
+    base = PRESETS["paper"]
+    cols = parse_columns("time=time,Vp=pitch_voltage,theta=pitch_angle")
+    free = read_log(path, base, columns=cols)
+    hint = lock_hint(free)
+    assert hint is not None and "step.csv" in hint and "--lock yaw" in hint
+    assert lock_hint(read_log(path, base, columns=cols, lock="yaw")) is None
+
+
+def test_calibrate_says_so_in_a_score_too(tmp_path, capsys) -> None:
+    from twin.cli.main import main
+
+    path = _aero(tmp_path / "step.csv")
+    rc = main(["calibrate", str(path), "--params", "paper", "--score-only",
+               "--columns", "time=time,Vp=pitch_voltage,theta=pitch_angle"])
+    err = capsys.readouterr().err
+    assert rc == 0 and "no axis is locked" in err and "--lock yaw" in err
+    main(["calibrate", str(path), "--params", "paper", "--score-only", "--lock", "yaw",
+          "--columns", "time=time,Vp=pitch_voltage,theta=pitch_angle"])
+    assert "no axis is locked" not in capsys.readouterr().err

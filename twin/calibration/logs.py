@@ -31,7 +31,7 @@ from twin.plant.model_builder import LOCKS
 from twin.plant.params import HeliParams
 
 __all__ = ["Column", "ExperimentLog", "LogError", "ROLES", "UNITS", "parse_columns",
-           "read_log", "sign_hint",
+           "lock_hint", "read_log", "sign_hint",
            "MIN_DURATION_S", "DEGREES_PITCH_RAD", "DEGREES_YAW_RAD"]
 
 #: Signal roles of a log, in SI units: time s, voltages V, angles rad, rotor speeds rad/s.
@@ -545,6 +545,21 @@ def sign_hint(log: ExperimentLog, base: HeliParams) -> str | None:
         return None
     return (f"{log.path}: the pitch angle falls where Vp rises (correlation {c:.2f}); if the "
             "rig counts pitch the other way, flip it with --columns theta=-COLUMN")
+
+
+def lock_hint(log: ExperimentLog) -> str | None:
+    """A note when a log measures one axis and locks none, else None.
+
+    The twin then lets the other axis turn in the fit and the score, driven by the rotors'
+    torques and the couplings: right for a rig whose other axis was free (unit F's yaw
+    pulse), but a rig whose other axis was locked (an AERO 2 pitch step) is then scored
+    against a motion it never had. Only the user knows which; the note asks.
+    """
+    if log.lock is not None or len(log.measured_axes) != 1:
+        return None
+    axis, other = ("pitch", "yaw") if log.measured_axes == (0,) else ("yaw", "pitch")
+    return (f"{log.path}: only the {axis} is measured and no axis is locked: the twin lets "
+            f"its {other} turn freely; if the rig's {other} was locked, say --lock {other}")
 
 
 def read_log(path: str | Path, base: HeliParams, *, columns: dict[str, str] | None = None,

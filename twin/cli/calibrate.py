@@ -187,7 +187,7 @@ def _error(message: str) -> int:
 def run_calibrate(args: argparse.Namespace) -> int:
     """Execute ``heli2dof calibrate``; returns the exit status."""
     from twin.calibration.calibrate import calibrate
-    from twin.calibration.logs import LogError, sign_hint
+    from twin.calibration.logs import LogError, lock_hint, sign_hint
     from twin.plant.params import ParameterError
 
     try:
@@ -197,12 +197,12 @@ def run_calibrate(args: argparse.Namespace) -> int:
         return _error(str(exc))
     progress = functools.partial(_progress, args.quiet)
     base = _stops_for(base, logs, progress)
+    for lg in logs:   # a scored log too: the score is read as the fit's
+        for hint in (sign_hint(lg, base), lock_hint(lg)):
+            if hint is not None:
+                sys.stderr.write(f"{PROG}: warning: {hint}\n")
     if args.score_only:
         return _score_only(base, logs, args)
-    for lg in logs:
-        hint = sign_hint(lg, base)
-        if hint is not None:
-            sys.stderr.write(f"{PROG}: warning: {hint}\n")
     try:
         cal = calibrate(logs, base, backlash=not args.no_backlash, fit=fit,
                         holdout=args.holdout, starts=args.starts, seed=args.seed,
