@@ -61,12 +61,11 @@ def _starts(text: str) -> int:
         number = float(text)
     except ValueError:
         number = 0.0
-    value = MAX_STARTS + 1 if number > MAX_STARTS else positive_int(text)
-    if value > MAX_STARTS:
+    if number > MAX_STARTS:
         raise argparse.ArgumentTypeError(
             f"must be at most {MAX_STARTS} (each start is a coarse fit of its own, seconds "
             f"to a minute: {MAX_STARTS} are hours of work), got {text!r}")
-    return value
+    return positive_int(text)
 
 
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
