@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import math
 
+from controllers._jit_cache import keyed, source_digest
 from controllers.annibocc_law import (
     breached,
     control_input,
@@ -59,9 +60,20 @@ AVAILABLE = numba is not None
 #: ``2**52 + 1023``: added to an integer-valued ``k``, its float's low bits are ``k + 1023``.
 _POW2_BIAS = 4503599627371519.0
 
+#: The files the compiled step is built from. numba's cache keys a function on its own file
+#: only, and the step's entries hold these files' functions compiled in: every cached
+#: function here is keyed on their digest too (:mod:`controllers._jit_cache`), so an edit of
+#: any of them (rbf's ``activation``, eq. (7), ...) recompiles the step.
+SOURCES = (__name__, "controllers.annibocc_law", "controllers.model", "controllers.rbf")
+
 if AVAILABLE:
+    _DIGEST = source_digest(*SOURCES)
+
+    def _jit(func, **options):  # noqa: ANN001, ANN202 - a function, its dispatcher
+        """``numba.njit(cache=True, nogil=True)`` keyed on :data:`SOURCES`' digest."""
+        return numba.njit(cache=True, nogil=True, **options)(keyed(func, _DIGEST))
+
     # The equations and rules themselves, compiled from their one source.
-    _jit = numba.njit(cache=True, nogil=True)
     (_eq7, _tracking_errors, _breached, _control_input, _updated_weights, _lyapunov,
      _diagnostics) = map(_jit, (eq7, tracking_errors, breached, control_input,
                                 updated_weights, lyapunov, diagnostics))
@@ -95,7 +107,7 @@ if AVAILABLE:
             return _bits_float(_float_bits(k + _POW2_BIAS) << 52)
         return impl
 
-    _activation = numba.njit(cache=True, nogil=True, error_model="numpy")(activation)
+    _activation = _jit(activation, error_model="numpy")
 else:  # pragma: no cover - exercised where numba is absent
     _jit = None
 
