@@ -173,6 +173,26 @@ class PluginLawError(ControllerError):
     its ``compute`` returned something that is not a ``ControlOutput``."""
 
 
+def _call(path: str, name: str, func: Callable[..., Any], law: Any, args: tuple,
+          kwargs: dict[str, Any]) -> Any:
+    """``func(law, *args, **kwargs)``, the law's method ``name``: its own exceptions become
+    :class:`PluginLawError` naming ``path`` and the method; a ``compute`` that returns no
+    ``ControlOutput`` too."""
+    try:
+        out = func(law, *args, **kwargs)
+    except ControllerError:
+        raise
+    except Exception as exc:  # noqa: BLE001  the law's own bug: named as the law's
+        at = (f" at t={args[0]:.6g} s" if name == "compute" and args
+              and isinstance(args[0], int | float) else "")
+        raise PluginLawError(f"{path}: {name}() raised {type(exc).__name__}: "
+                             f"{exc}{at}") from exc
+    if name == "compute" and not isinstance(out, ControlOutput):
+        raise PluginLawError(f"{path}: compute() returned {type(out).__name__}, "
+                             "not a controllers.base.ControlOutput")
+    return out
+
+
 class _Guarded:
     """A plugin law's method, as an attribute of the instance: the law's own exceptions
     become :class:`PluginLawError` naming ``path`` and the method (picklable: it holds the
@@ -184,29 +204,71 @@ class _Guarded:
         self.path, self.law, self.name = path, law, name
 
     def __call__(self, *args: Any, **kwargs: Any) -> Any:
-        try:
-            out = getattr(type(self.law), self.name)(self.law, *args, **kwargs)
-        except ControllerError:
-            raise
-        except Exception as exc:  # noqa: BLE001  the law's own bug: named as the law's
-            at = (f" at t={args[0]:.6g} s" if self.name == "compute" and args
-                  and isinstance(args[0], int | float) else "")
-            raise PluginLawError(f"{self.path}: {self.name}() raised {type(exc).__name__}: "
-                                 f"{exc}{at}") from exc
-        if self.name == "compute" and not isinstance(out, ControlOutput):
-            raise PluginLawError(f"{self.path}: compute() returned {type(out).__name__}, "
-                                 "not a controllers.base.ControlOutput")
-        return out
+        return _call(self.path, self.name, getattr(type(self.law), self.name), self.law,
+                     args, kwargs)
+
+
+_GUARDED_CLASSES: dict[tuple[str, type], type] = {}
+
+
+def _guarded_class(path: str, cls: type) -> type:
+    """A subclass of ``cls`` (same name, module and slots layout: ``__slots__ = ()``) whose
+    methods are :func:`_call` of ``cls``'s: the guard of a law whose instances take no
+    attributes (``__slots__`` without ``__dict__``). Pickled as ``cls`` re-guarded."""
+    key = (path, cls)
+    if key in _GUARDED_CLASSES:
+        return _GUARDED_CLASSES[key]
+
+    def method(name: str) -> Callable[..., Any]:
+        func = getattr(cls, name)
+
+        def guarded(self: Any, *args: Any, **kwargs: Any) -> Any:
+            return _call(path, name, func, self, args, kwargs)
+
+        guarded.__name__ = guarded.__qualname__ = name
+        guarded.__doc__ = func.__doc__
+        return guarded
+
+    def __reduce_ex__(self: Any, protocol: int) -> Any:  # noqa: N807 - pickle's protocol
+        rv = object.__reduce_ex__(self, max(int(protocol), 2))
+        if isinstance(rv, tuple) and rv and getattr(rv[0], "__name__", "") == "__newobj__":
+            return (_new_guarded, (path, cls), *rv[2:])
+        return rv
+
+    namespace = {name: method(name) for name in _METHODS}
+    namespace.update(__slots__=(), __reduce_ex__=__reduce_ex__, __module__=cls.__module__,
+                     __qualname__=cls.__qualname__, __doc__=cls.__doc__)
+    sub = type(cls.__name__, (cls,), namespace)
+    _GUARDED_CLASSES[key] = sub
+    return sub
+
+
+def _new_guarded(path: str, cls: type) -> Any:
+    """An empty instance of :func:`_guarded_class` (unpickling; its state follows)."""
+    sub = _guarded_class(path, cls)
+    return sub.__new__(sub)
 
 
 def _guard(path: str, law: Any) -> Any:
-    """``law`` with its methods :class:`_Guarded` (left as they are where the instance takes
-    no attributes: ``__slots__``, a frozen dataclass)."""
-    for name in _METHODS:
-        try:
-            setattr(law, name, _Guarded(path, law, name))
-        except (AttributeError, TypeError):
-            return law
+    """``law`` with its methods :class:`_Guarded`: set on the instance (``object.__setattr__``,
+    past a frozen dataclass' refusal), or, where the instance takes no attributes
+    (``__slots__`` without ``__dict__``), by its class swapped for :func:`_guarded_class`.
+
+    Raises
+    ------
+    PluginError
+        Neither is possible (a class whose layout refuses the swap).
+    """
+    if hasattr(law, "__dict__"):
+        for name in _METHODS:
+            object.__setattr__(law, name, _Guarded(path, law, name))
+        return law
+    try:
+        object.__setattr__(law, "__class__", _guarded_class(path, type(law)))
+    except TypeError as exc:
+        raise PluginError(f"{path}: its instances take no attributes (__slots__) and its "
+                          f"class cannot be wrapped ({exc}); add '__dict__' to __slots__ or "
+                          "drop __slots__") from None
     return law
 
 
