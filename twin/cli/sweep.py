@@ -12,6 +12,7 @@ worst runs as ``worst/run-NNNNN.rrd``; an interrupted sweep resumes from it.
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import time
 from pathlib import Path
@@ -245,6 +246,41 @@ def check_run_length(spec: Any) -> int:
     return steps
 
 
+def check_initial_spread(spec: Any) -> None:
+    """``ValueError`` naming ``--initial-spread`` if it draws initial pitches past the
+    nominal rig's pitch stops: such a rig starts outside the safety envelope and every one
+    of them stops at step 0 (``--initial-spread 10`` stopped 7 of 8 runs so, the summary
+    saying only "stopped early: 7")."""
+    nominal = spec.nominal()
+    reach = min(-nominal.pitch_min, nominal.pitch_max)
+    if spec.initial_spread > reach:
+        raise ValueError(
+            f"--initial-spread {spec.initial_spread:g} rad draws initial pitches up to "
+            f"±{spec.initial_spread:g} rad, past the pitch stops of {nominal.name} "
+            f"([{nominal.pitch_min:.4g}, {nominal.pitch_max:.4g}] rad): those rigs would "
+            f"start outside the safety envelope and stop at step 0; at most {reach:.4g} rad "
+            f"({math.degrees(reach):.1f} deg)")
+
+
+def stop_tally(table: Path) -> str | None:
+    """One line on the runs of ``table`` (runs.parquet) that stopped early, by reason (the
+    text before its first colon) with the first such run's reason and its step, or None."""
+    import pyarrow.parquet as pq
+
+    rows = pq.read_table(table, columns=["index", "steps", "stopped_early",
+                                         "stop_reason"]).to_pylist()
+    stopped = [r for r in rows if r["stopped_early"]]
+    if not stopped:
+        return None
+    kinds: dict[str, list[dict[str, Any]]] = {}
+    for r in stopped:
+        kinds.setdefault(str(r["stop_reason"] or "?").split(":", 1)[0], []).append(r)
+    parts = [f"{kind} {len(rs)} (run {rs[0]['index']} at step {rs[0]['steps']}: "
+             f"{rs[0]['stop_reason']})" for kind, rs in sorted(kinds.items())]
+    return (f"{len(stopped)} of {counted(len(rows), 'run')} stopped early: "
+            + "; ".join(parts))
+
+
 #: Memory a run takes as the sweep ends, bytes: its row of runs.parquet read whole (632 B
 #: in Arrow, 78 columns) and as a Python dict (4.05 kB; tracemalloc of Table.to_pylist on
 #: 10 000 rows of a pid sweep's table), rounded up. -n 1e12 went on to list 1e9 batches
@@ -276,6 +312,7 @@ def run_sweep_command(args: argparse.Namespace) -> int:
     try:
         spec = spec_from_args(args)
         check_run_length(spec)   # --duration 1e308, 1e9
+        check_initial_spread(spec)   # --initial-spread 10: every rig past the stops
         if args.num_cpus is not None and args.num_cpus < 1:
             raise ValueError(f"--num-cpus must be >= 1, got {args.num_cpus}")
         out = args.out or default_out(args)
@@ -319,6 +356,9 @@ def run_sweep_command(args: argparse.Namespace) -> int:
         print(f"this session: {counted(session['runs'], 'run')} in {session['wall_s']:.1f} s "
               f"({session['rig_runs_per_s']:.2f} rig-runs/s, backend {args.backend})")
     print(f"table: {outcome.table}\nsummary: {outcome.summary_json}, {outcome.summary_md}")
+    tally = stop_tally(outcome.table)
+    if tally:
+        print(f"heli2dof sweep: {tally}", file=sys.stderr)
     if outcome.plots:
         print(f"plots: {outcome.plots[0].parent}/ ({len(outcome.plots)} PNG)")
     for path in outcome.recordings:
@@ -389,6 +429,7 @@ def _tune_setup(args: argparse.Namespace) -> tuple[Any, Path, Any] | int:
     try:
         spec = spec_from_args(args)
         check_run_length(spec)   # --duration 1e308, 1e9
+        check_initial_spread(spec)   # --initial-spread 10: every rig past the stops
         if args.trials < 1:
             raise ValueError(f"--trials must be >= 1, got {args.trials}")
         if args.num_cpus is not None and args.num_cpus < 1:
