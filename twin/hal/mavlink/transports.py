@@ -23,6 +23,7 @@ import math
 import socket
 import struct
 import sys
+import time
 from dataclasses import dataclass
 from typing import Any
 
@@ -349,7 +350,13 @@ class TcpClient:
 
 class TcpServer:
     """Listening TCP socket with any number of clients; a client's address is its peer
-    name, so sessions bind to a connection as they bind to a UDP endpoint."""
+    name, so sessions bind to a connection as they bind to a UDP endpoint.
+
+    No client can hold the serving loop or lock the others out: at most
+    :data:`MAX_SOURCES` clients are kept, and a connection beyond them makes room by
+    closing the least recently heard client that is not the priority peer (the session
+    owner), so the listening socket never stays readable unread.
+    """
 
     datagram = False
 
@@ -365,8 +372,13 @@ class TcpServer:
         self.lsock.listen(8)
         self.lsock.setblocking(False)
         self.clients: dict[Address, socket.socket] = {}
+        #: when each client was last heard from (accepted, or data read), monotonic s
+        self.heard: dict[Address, float] = {}
         #: clients whose connection closed (or failed) since the last take_closed()
         self.closed: list[Address] = []
+        #: clients closed to make room for a new one
+        self.evicted = 0
+        self.owner: Address = None
 
     def fileno(self) -> int:
         return self.lsock.fileno()
@@ -376,6 +388,10 @@ class TcpServer:
 
     def local(self) -> tuple[str, int]:
         return self.lsock.getsockname()[:2]
+
+    def prioritise(self, addr: Address) -> None:
+        """``addr`` (None: nobody) is never closed to make room for a new client."""
+        self.owner = addr
 
     def send(self, data: bytes, addr: Address) -> None:
         for a in (list(self.clients) if addr is None else [addr]):
@@ -391,15 +407,21 @@ class TcpServer:
                 self._drop(a)
 
     def recv(self, first: bool = False) -> list[tuple[bytes, Address]]:
-        while len(self.clients) < MAX_SOURCES:
+        for _ in range(MAX_SOURCES):
             try:
                 s, addr = self.lsock.accept()
             except (BlockingIOError, InterruptedError):
                 break
+            except OSError:   # the connection failed before it was accepted (ECONNABORTED)
+                continue
             s.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
             s.setblocking(False)
+            if len(self.clients) >= MAX_SOURCES:
+                self._make_room()
             self.clients[addr] = s
+            self.heard[addr] = time.monotonic()
         out: list[tuple[bytes, Address]] = []
+        now = None
         for addr, s in list(self.clients.items()):
             try:
                 data = s.recv(_MAX_DATAGRAM)
@@ -411,10 +433,24 @@ class TcpServer:
             if not data:
                 self._drop(addr)
                 continue
+            if now is None:
+                now = time.monotonic()
+            self.heard[addr] = now
             out.append((data, addr))
         return out
 
+    def _make_room(self) -> None:
+        """Close the least recently heard client that is not the priority peer."""
+        others = [a for a in self.clients if a != self.owner]
+        if others:
+            a = min(others, key=lambda c: self.heard.get(c, 0.0))
+            log.warning("%s: %d clients: closing the least recently heard, %s",
+                        self.uri, len(self.clients), a)
+            self.evicted += 1
+            self._drop(a)
+
     def _drop(self, addr: Address) -> None:
+        self.heard.pop(addr, None)
         s = self.clients.pop(addr, None)
         if s is not None:
             s.close()
