@@ -31,7 +31,7 @@ from twin.hal.base import LinkLost, RigError
 
 __all__ = ["Address", "LinkUri", "parse_uri", "is_loopback", "open_transport", "UdpIn",
            "UdpOut", "TcpClient", "TcpServer", "SerialPort", "TRANSPORTS", "MAX_SOURCES",
-           "MAX_DATAGRAMS_PER_POLL"]
+           "MAX_DATAGRAMS_PER_POLL", "MAX_PENDING_BYTES"]
 
 log = logging.getLogger(__name__)
 
@@ -43,6 +43,9 @@ MAX_SOURCES = 256
 #: Datagrams read per poll and socket at most (the rest waits for the next poll: a flood
 #: cannot hold the caller's loop).
 MAX_DATAGRAMS_PER_POLL = 512
+#: Bytes a TCP client may leave unread before the rig closes it (a lockstep sample is
+#: about 250 bytes; a real-time stream at 1 kHz 250 kB/s, after the kernel's own buffers).
+MAX_PENDING_BYTES = 1 << 18
 
 
 @dataclass(frozen=True)
@@ -355,7 +358,9 @@ class TcpServer:
     No client can hold the serving loop or lock the others out: at most
     :data:`MAX_SOURCES` clients are kept, and a connection beyond them makes room by
     closing the least recently heard client that is not the priority peer (the session
-    owner), so the listening socket never stays readable unread.
+    owner), so the listening socket never stays readable unread; sends never block: what a
+    client's socket does not take at once waits in its own buffer, and a client that lets
+    more than :data:`MAX_PENDING_BYTES` pile up (it does not read) is closed.
     """
 
     datagram = False
@@ -374,9 +379,11 @@ class TcpServer:
         self.clients: dict[Address, socket.socket] = {}
         #: when each client was last heard from (accepted, or data read), monotonic s
         self.heard: dict[Address, float] = {}
+        #: bytes a client's socket did not take yet, by client
+        self.pending: dict[Address, bytearray] = {}
         #: clients whose connection closed (or failed) since the last take_closed()
         self.closed: list[Address] = []
-        #: clients closed to make room for a new one
+        #: clients closed to make room for a new one, or for not reading
         self.evicted = 0
         self.owner: Address = None
 
@@ -398,13 +405,40 @@ class TcpServer:
             s = self.clients.get(a)
             if s is None:
                 continue
+            buf = self.pending.get(a)
+            if buf is not None:   # behind what waits: in order
+                buf += data
+                self._flush(a, s)
+                continue
             try:
-                s.setblocking(True)
-                s.settimeout(0.5)
-                s.sendall(data)
-                s.setblocking(False)
+                n = s.send(data)
+            except (BlockingIOError, InterruptedError):
+                n = 0
             except OSError:
                 self._drop(a)
+                continue
+            if n < len(data):
+                self.pending[a] = bytearray(data[n:])
+                self._flush(a, s)
+
+    def _flush(self, addr: Address, s: socket.socket) -> None:
+        """Send what waits for ``addr`` as far as its socket takes it; close a client
+        that lets more than :data:`MAX_PENDING_BYTES` wait (it does not read)."""
+        buf = self.pending[addr]
+        try:
+            n = s.send(buf)
+        except (BlockingIOError, InterruptedError):
+            n = 0
+        except OSError:
+            self._drop(addr)
+            return
+        del buf[:n]
+        if not buf:
+            del self.pending[addr]
+        elif len(buf) > MAX_PENDING_BYTES:
+            log.warning("%s: closing client %s: %d bytes unread", self.uri, addr, len(buf))
+            self.evicted += 1
+            self._drop(addr)
 
     def recv(self, first: bool = False) -> list[tuple[bytes, Address]]:
         for _ in range(MAX_SOURCES):
@@ -420,6 +454,9 @@ class TcpServer:
                 self._make_room()
             self.clients[addr] = s
             self.heard[addr] = time.monotonic()
+        owner = self.owner
+        if owner in self.pending:   # the owner's sample waiting: sent as soon as it can be
+            self._flush(owner, self.clients[owner])   # (the others' with their next send)
         out: list[tuple[bytes, Address]] = []
         now = None
         for addr, s in list(self.clients.items()):
@@ -450,6 +487,7 @@ class TcpServer:
             self._drop(a)
 
     def _drop(self, addr: Address) -> None:
+        self.pending.pop(addr, None)
         self.heard.pop(addr, None)
         s = self.clients.pop(addr, None)
         if s is not None:
