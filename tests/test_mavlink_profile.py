@@ -63,6 +63,17 @@ def test_quaternion_round_trip(pitch: float, yaw: float) -> None:
     assert p == pytest.approx(pitch, abs=1e-12) and y == pytest.approx(yaw, abs=1e-12)
 
 
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+@pytest.mark.parametrize("i", range(4))
+def test_a_non_finite_quaternion_gives_nan_angles_not_a_pitch_of_90_deg(i, bad) -> None:
+    """A rig's non-finite attitude stays non-finite (the envelope then stops the run on
+    it): the sine's clamp max(-1, min(1, nan)) is 1, a made-up pitch of +90 deg."""
+    q = list(euler_to_quaternion(0.2, -0.4))
+    q[i] = bad
+    p, y = quaternion_to_pitch_yaw(np.array(q))
+    assert math.isnan(p) and math.isnan(y), (p, y)
+
+
 def test_uri_parsing() -> None:
     assert parse_uri("udpin:127.0.0.1:14560").kind == "udpin"
     u = parse_uri("udpout:localhost:14561")

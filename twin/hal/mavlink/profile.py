@@ -324,9 +324,13 @@ def euler_to_quaternion(pitch: float, yaw: float) -> tuple[float, float, float, 
 
 
 def quaternion_to_pitch_yaw(q: np.ndarray) -> tuple[float, float]:
-    """(pitch, yaw) in rad of a quaternion [w, x, y, z] (ZYX convention)."""
+    """(pitch, yaw) in rad of a quaternion [w, x, y, z] (ZYX convention); NaN for both if
+    a component is not finite (a rig's bad sample stays bad: the clamp of the sine,
+    ``max(-1, min(1, nan))``, would make it a pitch of +90 deg)."""
     w, x, y, z = (float(v) for v in q)
     n = math.sqrt(w * w + x * x + y * y + z * z) or 1.0
+    if not math.isfinite(n):
+        return math.nan, math.nan
     w, x, y, z = w / n, x / n, y / n, z / n
     pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
     yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))

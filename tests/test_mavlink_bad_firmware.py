@@ -1,0 +1,120 @@
+"""The host under a bad rig: a fake firmware (the profile's reference rig,
+docs/examples/minimal_rig.py, with one misbehaviour from step AT on) in its own process on
+a real socket, driven by ``heli2dof simulate --rig``. Each run must end with a named
+outcome, exit status 1 (README, "Stops, errors and crash safety"), and a recording that
+``rerun rrd verify`` accepts.
+
+Run as a script, this file is that firmware:
+``python tests/test_mavlink_bad_firmware.py FAULT AT --listen 127.0.0.1:0 --lockstep``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+import pytest
+
+#: the misbehaviours, from step AT on
+FAULTS = ("scale", "backwards", "repeat", "mute", "nan")
+
+
+def _bad_rig_class(base: type, fault: str, at: int) -> type:
+    """``base`` (the reference rig) with ``fault`` from step ``at`` of a session on."""
+
+    class BadRig(base):
+        def _faulty(self) -> bool:
+            return self.session is not None and self.plant.steps >= at
+
+        def sample(self) -> list:
+            aos, hsq = super().sample()
+            if not self._faulty():
+                return [aos, hsq]
+            k = self.plant.steps
+            if fault == "scale":      # states 256 V full scale, applies ten times that
+                aos.actuator = [10.0 * a for a in aos.actuator[:4]] + aos.actuator[4:]
+            elif fault == "backwards":   # the sample time runs backwards
+                aos.time_usec = hsq.time_usec = round(max(0, 2 * at - k) * self.period * 1e6)
+            elif fault == "repeat":      # every sample says it is step AT
+                aos.time_usec = hsq.time_usec = round(at * self.period * 1e6)
+            elif fault == "nan":         # a NaN attitude
+                hsq.attitude_quaternion = [math.nan] * 4
+            return [aos, hsq]
+
+        def send(self, msgs: list, addr) -> bytes:
+            if fault == "mute" and self._faulty():   # stops answering mid-run
+                return b""
+            return super().send(msgs, addr)
+
+    return BadRig
+
+
+def _firmware_main(argv: list[str]) -> int:
+    fault, at = argv[0], int(argv[1])
+    sys.argv[1:] = argv[2:]
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "docs" / "examples"))
+    import minimal_rig
+
+    minimal_rig.MinimalRig = _bad_rig_class(minimal_rig.MinimalRig, fault, at)
+    return minimal_rig.main()
+
+
+if __name__ == "__main__":
+    sys.exit(_firmware_main(sys.argv[1:]))
+
+
+pytestmark = pytest.mark.network
+
+
+@contextmanager
+def bad_rig(fault: str, at: int) -> Iterator[str]:
+    """The fake firmware in its own process (lockstep); yields the host's URI."""
+    proc = subprocess.Popen([sys.executable, __file__, fault, str(at), "--listen",
+                             "127.0.0.1:0", "--lockstep"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        line = proc.stdout.readline()
+        assert line.startswith("minimal rig on "), proc.stderr.read()
+        yield "udpout:" + line.split()[-1]
+    finally:
+        proc.terminate()
+        proc.communicate(timeout=60)
+
+
+#: what the host's stop names, per misbehaviour
+STOPS = {
+    "scale": r"ProfileMismatch: .* ratio 10 says its full scale is likely 2560 V, not the "
+             r"256 V it states \(H2D_FS_[PY]\)",
+    "backwards": r"LinkLost: .* no state sample for step 101 after resending",
+    "repeat": r"LinkLost: .* no state sample for step 101 after resending",
+    "mute": r"LinkLost: .* no state sample for step 100 after resending",
+    # the rig's NaN, not a pitch of 90 deg made of it (max(-1, min(1, nan)) is 1)
+    "nan": r"EnvelopeBreach: non-finite state \[nan, nan, ",
+}
+
+
+@pytest.mark.parametrize("fault", FAULTS)
+def test_a_bad_rig_ends_the_run_with_a_named_outcome_and_a_valid_recording(
+        tmp_path, fault) -> None:
+    import re
+
+    from twin.cli.main import main as heli2dof
+    from twin.recording.replay import rerun_executable
+
+    rrd, summary = tmp_path / "run.rrd", tmp_path / "s.json"
+    with bad_rig(fault, 100) as uri:
+        rc = heli2dof(["simulate", "--rig", uri, "--controller", "pid", "--duration", "0.5",
+                       "--link-timeout", "0.5", "--rrd", str(rrd), "--summary", str(summary),
+                       "--quiet"])
+    s = json.loads(summary.read_text())
+    assert rc == 1, (rc, s["outcome"])
+    assert s["outcome"].startswith("stopped: "), s["outcome"]
+    assert re.search(STOPS[fault], s["stop_reason"]), s["stop_reason"]
+    verify = subprocess.run([rerun_executable(), "rrd", "verify", str(rrd)],
+                            capture_output=True, text=True, timeout=120)
+    assert verify.returncode == 0, verify.stdout + verify.stderr
