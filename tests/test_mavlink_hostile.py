@@ -9,10 +9,12 @@ import socket
 import time
 
 import pytest
-from _mavlink_support import paper_run
+from _mavlink_support import arm, client, controls_frame, paper_run
 from _support import wait_until
 
 from twin.hal.loopback import serve_in_process
+from twin.hal.mavlink.link import mavlink2
+from twin.hal.mavlink.profile import ACTIVE_ARMED, ACTIVE_WATCHDOG
 from twin.hal.mavlink.transports import MAX_SOURCES, TcpServer, parse_uri
 
 pytestmark = pytest.mark.network
@@ -78,3 +80,40 @@ def test_a_tcp_client_that_never_reads_costs_the_rig_no_wait_and_is_closed() -> 
     finally:
         mute.close()
         server.close()
+
+
+def _samples(c, seconds: float, send=None) -> list:
+    """The ACTUATOR_OUTPUT_STATUS messages ``c`` receives over ``seconds`` s, calling
+    ``send()`` every 5 ms meanwhile (None: silence)."""
+    out, t_end = [], time.monotonic() + seconds
+    while time.monotonic() < t_end:
+        if send is not None:
+            send()
+        out += [m for m, _ in c.poll(0.005) if m.get_type() == "ACTUATOR_OUTPUT_STATUS"]
+    return out
+
+
+def test_a_resent_arm_does_not_clear_the_rig_watchdogs_latch() -> None:
+    """The rig watchdog latches the outputs at zero "until a re-arm"; an arm resent with
+    the session's own nonce is an answer to a lost ACK ("harmless", docs/mavlink.md), not a
+    re-arm: a late duplicate of the owner's arm used to clear the latch, and the owner's
+    next commands reached the motors again. Now only a new session clears it."""
+    with serve_in_process("--params", "quanser-aero") as rig:   # real time, 500 Hz
+        c = client(rig.port)
+        try:
+            c.send(c.mav.heartbeat_encode(6, 8, 0, 0, 4, 3))
+            assert arm(c)[0] == mavlink2.MAV_RESULT_ACCEPTED
+            live = _samples(c, 0.1, lambda: c.send_raw(controls_frame(c, [0.1, 0.1], flags=0)))
+            assert any(m.active & ACTIVE_ARMED and not m.active & ACTIVE_WATCHDOG
+                       for m in live)
+            quiet = _samples(c, 0.3)                      # the owner goes quiet: latched
+            assert quiet and quiet[-1].active & ACTIVE_WATCHDOG, [m.active for m in quiet]
+            assert arm(c)[0] == mavlink2.MAV_RESULT_ACCEPTED   # the same nonce again
+            after = _samples(c, 0.2, lambda: c.send_raw(controls_frame(c, [0.5, 0.5],
+                                                                          flags=0)))
+        finally:
+            c.close()
+    assert after, "no sample after the resent arm"
+    assert all(m.active & ACTIVE_WATCHDOG for m in after), [hex(m.active) for m in after]
+    assert all(m.actuator[2] == 0.0 and m.actuator[3] == 0.0 for m in after), \
+        max(abs(m.actuator[2]) for m in after)

@@ -70,8 +70,10 @@ class SessionKeeping:
                 self.stats.count("arm without a session nonce")
                 return
             if s is not None and s.nonce == nonce:  # a resent arm: same session
+                # an answer to a lost ACK, not a re-arm: a latched watchdog stays latched
+                # (only a new session clears it), or a late duplicate of the arm would
+                # give the motors back to a host that went quiet
                 self._owner_heartbeat = now
-                self.watchdog_latched = False
                 self._ack(cmd, mavlink2.MAV_RESULT_ACCEPTED, src, addr, nonce)
                 self._send_state()
                 return
