@@ -472,10 +472,17 @@ class _WindowClock:
 
     def start(self, meta: dict, runlog: object) -> None:
         self.ticks = [time.thread_time()]
+        self.due = WINDOW - 1
 
     def update(self, k: int) -> None:
-        if k % WINDOW == WINDOW - 1:
-            self.ticks.append(time.thread_time())
+        # the Python loop calls it every step; the compiled path once per chunk (about 100
+        # steps), with the chunk's last step: one tick for each window the call ends (the
+        # same time: a window within a chunk reads 0, the windows still sum to the run)
+        if k >= self.due:
+            now = time.thread_time()
+            while k >= self.due:
+                self.ticks.append(now)
+                self.due += WINDOW
 
     def finish(self, result: object) -> None:
         """Nothing to close."""
@@ -487,8 +494,9 @@ class Loop:
     does, so every round repeats the same trajectory)."""
 
     def __init__(self, controller: str, duration: float, *, preset: str = "paper",
-                 safe: bool = False, **gains: object) -> None:
+                 safe: bool = False, compiled: bool = True, **gains: object) -> None:
         plant = PRESETS[preset]
+        self.compiled = compiled   # run_closed_loop's compiled path where it applies
         self.ctl = make_controller(controller, plant.model(), plant.control_period, **gains)
         self.rig = open_rig("sim:", params=plant) if safe else SimRig(plant)
         self.ref = make_reference("paper")
@@ -497,7 +505,8 @@ class Loop:
 
     def __call__(self) -> np.ndarray:
         clock = _WindowClock()
-        res = run_closed_loop(self.ctl, self.rig, self.ref, self.duration, sink=clock)
+        res = run_closed_loop(self.ctl, self.rig, self.ref, self.duration, sink=clock,
+                              compiled=self.compiled)
         if res.stopped_early:
             raise RuntimeError(f"{self.name}: benchmark run stopped early: {res.stop_reason}")
         return np.diff(clock.ticks)
@@ -1190,8 +1199,13 @@ def _has_physical() -> bool:
 
 LABELS = {"bare": "bare `mj_step` (paper model, 6 dof, 4 actuators)",
           "twin": "`Twin.step` (paper, backlash on, 1 substep)",
-          "loop:annibocc": "closed loop `annibocc`, `SimRig`",
-          "safe:annibocc": "closed loop `annibocc`, `open_rig(\"sim:\")` (SimRig + SafeRig)",
+          "loop:annibocc": "closed loop `annibocc`, `SimRig` (compiled path: the default)",
+          "safe:annibocc": "closed loop `annibocc`, `open_rig(\"sim:\")` (SimRig + SafeRig; "
+                           "compiled path)",
+          "python:annibocc": "closed loop `annibocc`, `SimRig`, the Python loop "
+                             "(`compiled=False`)",
+          "pysafe:annibocc": "closed loop `annibocc`, `open_rig(\"sim:\")`, the Python loop "
+                             "(`compiled=False`)",
           "loop:smc": "closed loop `smc`, `SimRig`", "loop:lqr": "closed loop `lqr`, `SimRig`",
           "loop:pid": "closed loop `pid`, `SimRig`",
           "numpy:annibocc": "closed loop `annibocc`, numpy backend, `SimRig`",
@@ -1332,6 +1346,8 @@ def single_rig_cases(n_bare: int, dur: float, physical: bool
     cases: dict[str, Callable[[], np.ndarray]] = {
         "bare": BareStep("paper", n_bare), "twin": TwinStep("paper", n_bare),
         "loop:annibocc": Loop("annibocc", dur), "safe:annibocc": Loop("annibocc", dur, safe=True),
+        "python:annibocc": Loop("annibocc", dur, compiled=False),
+        "pysafe:annibocc": Loop("annibocc", dur, safe=True, compiled=False),
     }
     for name in ("smc", "lqr", "pid"):
         cases[f"loop:{name}"] = Loop(name, dur)

@@ -19,7 +19,11 @@ with the gear servos driven, as the twin drives them); ``twin`` (``Twin.step``);
 valgrind first, several minutes); ``loop`` and ``safe_loop`` (a step of
 :func:`~twin.run.loop.run_closed_loop` on ``SimRig`` and on ``open_rig("sim:")``, the paper
 reference, with a stand-in law that returns one ANNIBOCC output every step: the closed
-loop's step less the law's own work, ``law``; per step of runs of 400 steps).
+loop's step less the law's own work, ``law``; per step of runs of 400 steps);
+``annibocc_loop`` and ``annibocc_safe_loop`` (the same runs with the ANNIBOCC law itself,
+numba backend, on the Python loop: ``run_closed_loop(..., compiled=False)``) and
+``compiled_loop`` and ``compiled_safe_loop`` (the same on the compiled path,
+:mod:`twin.run.compiled`, the default). The parts of numba's law are left out by default.
 
 Usage::
 
@@ -40,10 +44,18 @@ import sys
 from collections.abc import Callable
 
 PARTS = ("noop", "bare", "bare_ctrl", "twin", "twin_physical", "sim", "safe", "reference",
-         "runlog", "law", "loop", "safe_loop")
+         "runlog", "law", "loop", "safe_loop", "annibocc_loop", "annibocc_safe_loop",
+         "compiled_loop", "compiled_safe_loop")
+#: The parts that count a closed loop's run per step.
+LOOP_PARTS = ("loop", "safe_loop", "annibocc_loop", "annibocc_safe_loop", "compiled_loop",
+              "compiled_safe_loop")
+#: The parts that run numba's compiled law (compiled, or loaded from its cache, under
+#: valgrind first: minutes where the cache does not fit the CPU valgrind reports).
+NUMBA_PARTS = ("law", "annibocc_loop", "annibocc_safe_loop", "compiled_loop",
+               "compiled_safe_loop")
 #: Steps of each run of the ``loop`` parts (a count is per step).
 LOOP_STEPS = 400
-DEFAULT = tuple(p for p in PARTS if p != "law")
+DEFAULT = tuple(p for p in PARTS if p not in NUMBA_PARTS)
 
 
 def _part(name: str) -> Callable[[], object]:
@@ -95,7 +107,7 @@ def _part(name: str) -> Callable[[], object]:
     r0 = ref(0.0)
     # the numpy backend's output is the kernel's (same diagnostics), without numba's
     # compilation under valgrind; the law part counts the kernel itself
-    backend = "auto" if name == "law" else "numpy"
+    backend = "auto" if name in NUMBA_PARTS else "numpy"
     ctl = make_controller("annibocc", plant.model(), plant.control_period, backend=backend)
     state = np.zeros(4)
     out = ctl.compute(0.0, state, r0)
@@ -103,6 +115,8 @@ def _part(name: str) -> Callable[[], object]:
         return lambda: ctl.compute(0.001, state, r0)
     if name in ("loop", "safe_loop"):
         return _loop(plant, ref, out, name == "safe_loop")
+    if name in NUMBA_PARTS:
+        return _law_loop(plant, ref, ctl, "safe" in name, name.startswith("compiled"))
     if name == "runlog":
         from twin.hal import open_rig
         from twin.run.runlog import RunLog
@@ -141,6 +155,20 @@ def _loop(plant: object, ref: object, out: object, safe: bool) -> Callable[[], o
     return lambda: run_closed_loop(law, rig, ref, duration)  # type: ignore[arg-type]
 
 
+def _law_loop(plant: object, ref: object, law: object, safe: bool,
+              compiled: bool) -> Callable[[], object]:
+    """A closed-loop run of LOOP_STEPS steps of ANNIBOCC (the ``annibocc``/``compiled``
+    loop parts)."""
+    from twin.hal import open_rig
+    from twin.hal.sim import SimRig
+    from twin.run.loop import run_closed_loop
+
+    rig = open_rig("sim:", params=plant) if safe else SimRig(plant)  # type: ignore[arg-type]
+    duration = LOOP_STEPS * plant.control_period  # type: ignore[attr-defined]
+    return lambda: run_closed_loop(law, rig, ref, duration,  # type: ignore[arg-type]
+                                   compiled=compiled)
+
+
 def _child(name: str, n: int) -> None:
     fn = _part(name)
     fn()   # first call outside the count (lazy imports, caches)
@@ -158,13 +186,13 @@ def count(name: str, n: int) -> float:
     found = re.search(r"Collected\s*:\s*(\d+)", out.stderr)
     if out.returncode != 0 or found is None:
         raise RuntimeError(f"{name}: callgrind failed ({out.returncode}):\n{out.stderr[-2000:]}")
-    return int(found.group(1)) / n / (LOOP_STEPS if name in ("loop", "safe_loop") else 1)
+    return int(found.group(1)) / n / (LOOP_STEPS if name in LOOP_PARTS else 1)
 
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("parts", nargs="*", default=list(DEFAULT), metavar="PART",
-                   help=f"parts to count (default all but law): {', '.join(PARTS)}")
+                   help=f"parts to count (default all but the numba ones): {', '.join(PARTS)}")
     p.add_argument("-n", type=int, default=2000, help="calls per part (default 2000)")
     p.add_argument("--child", nargs=2, metavar=("PART", "N"), help=argparse.SUPPRESS)
     args = p.parse_args(argv)

@@ -293,6 +293,47 @@ class Twin:
         if self._quantised:
             self._update_measurement()
 
+    # ------------------------------------------------------------------ compiled periods
+    def compiled_plan(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
+        """What a compiled loop (:mod:`twin.run.compiled`) needs to run :meth:`step`'s
+        periods as it does: ``(ints, floats, warnings, warnings_seen)`` in the layout of
+        :mod:`twin.run._compiled_kernel` (state addresses, servos, motors, follower, -1 where
+        absent; substeps, quantised; the clamp, timestep, encoders' resolution, rate gain and
+        period) and the live and seen warning counters (int32 views; the seen copy is the
+        one :meth:`step` compares). None where it cannot: the physical structure (its glue),
+        tachometers, or a failure latched since the last reset."""
+        if self._glue is not None or self._tachometers or self._unstable is not None:
+            return None
+        idx = self.idx
+        servo = (-1, -1) if idx.servo is None else idx.servo
+        follower = (-1, -1, -1, -1) if self._follower_at is None else self._follower_at
+        ints = np.array((*self._state_at, *servo, *idx.motor, *follower, self.n_substeps,
+                         int(self._quantised)), dtype=np.int64)
+        floats = np.array((*self._vlim, self.model.opt.timestep, *self._resolution,
+                           self._rate_gain, self.control_period), dtype=np.float64)
+        return ints, floats, self._warn_number, np.asarray(self._warn_seen)
+
+    def compiled_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(state, steps)`` of the twin for a compiled loop: float64 [time, tau (2),
+        u_d (2), the encoders' report (4)] and int64 [steps]; :meth:`commit_compiled` puts
+        them back."""
+        state = np.array((self._time, *self._tau, *self._u_d, *self._measured))
+        return state, np.array((self._steps,), dtype=np.int64)
+
+    def commit_compiled(self, state: np.ndarray, steps: np.ndarray) -> None:
+        """Take a compiled loop's periods as this twin's own (the inverse of
+        :meth:`compiled_state`: what :meth:`step` keeps in Python after its periods)."""
+        time, tau0, tau1, ud0, ud1, m0, m1, m2, m3 = state[:9].tolist()
+        self._time, self._tau, self._u_d = time, (tau0, tau1), (ud0, ud1)
+        self._measured = (m0, m1, m2, m3)
+        self._steps = int(steps[0])
+
+    def check_failure(self) -> None:
+        """The test :meth:`step` makes when MuJoCo's warning counters moved or a velocity is
+        not finite (a compiled loop found so after :meth:`commit_compiled`): raises
+        :class:`~twin.errors.SimulationUnstable` as :meth:`step` would."""
+        self._check()
+
     def _update_measurement(self) -> None:
         """The encoders' report after a step (twin.plant.sensor, one channel at a time)."""
         qpos, qvel = self._qpos_mv, self._qvel_mv

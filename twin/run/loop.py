@@ -1,5 +1,8 @@
 """Closed-loop runner: any controller, any rig, any reference, at a fixed period.
 
+Where the law and the rig allow it (ANNIBOCC's numba backend on an ideal ``sim:`` rig), the
+steps run in compiled chunks (:mod:`twin.run.compiled`), the same run bit for bit.
+
 A breach of the output constraint, a controller or rig error, or Ctrl-C stops the run
 safely: the rig is disarmed (motors zeroed) and closed, the reason is recorded, and
 everything logged up to the stop is kept.
@@ -36,7 +39,8 @@ class StepSink(Protocol):
         """Called once before the first step."""
 
     def update(self, n: int) -> None:
-        """Rows ``[0, n)`` of the log are final; must be cheap (called every step)."""
+        """Rows ``[0, n)`` of the log are final; must be cheap (called every step of the
+        Python loop; on the compiled path once per chunk of steps, with its last step)."""
 
     def finish(self, result: RunResult) -> None:
         """Called once after the rig is safe, on every stop path."""
@@ -63,6 +67,8 @@ class RunResult:
     #: samples the loop saw missed (it counts to the sample that broke the budget, which
     #: the log does not hold); None if it did not count
     samples_missed: int | None = None
+    #: steps the compiled path ran (:mod:`twin.run.compiled`; 0: the Python loop ran all)
+    compiled_steps: int = 0
 
 
 class RealTimeOverrun(RuntimeError):
@@ -83,6 +89,7 @@ def run_closed_loop(
     max_missed: int | None = None,
     stop_on_missed: bool = False,
     keep_log: bool = True,
+    compiled: bool = True,
 ) -> RunResult:
     """Run ``controller`` on ``rig`` tracking ``reference`` for ``duration`` seconds.
 
@@ -118,6 +125,14 @@ def run_closed_loop(
         streams in fixed chunks to the sink and the summary's running figures (against
         ``meta["k_a"]``): memory is bounded however long the run
         (:class:`~twin.run.runlog.StreamingRunLog`); the arrays are then not available.
+    compiled
+        Run the steps on the compiled path (:mod:`twin.run.compiled`: chunks of steps in
+        one call each) where it is the Python loop's run bit for bit (ANNIBOCC's numba
+        backend on an ideal ``sim:`` rig, bare or under its SafeRig layer); False: the
+        Python loop always. The log and the summary are the same either way but for the
+        timing columns: on the compiled path a compiled step's ``compute_s`` is NaN and its
+        ``period_s`` its chunk's wall time over its steps (``result.compiled_steps`` counts
+        them).
 
     Returns
     -------
@@ -126,6 +141,7 @@ def run_closed_loop(
         as ``stop_reason='interrupted'``.
     """
     run = _Run(controller, rig, reference, duration, sink, meta, keep_log, takeoff)
+    run.use_compiled = compiled
     rig.open()
     try:
         run.start(takeoff, max_missed, stop_on_missed)
@@ -163,6 +179,8 @@ class _Run:
         self.stop_reason, self.stopped_early, self.error = "completed", False, None
         self.k = 0
         self.first: StateSample | None = None
+        self.use_compiled = True
+        self.compiled: Any = None   # a twin.run.compiled.CompiledLoop where it runs
         self.wall0 = time.perf_counter()
 
     def start(self, takeoff: TakeOffPlanner | None, max_missed: int | None,
@@ -172,6 +190,12 @@ class _Run:
         if self.sink is not None:
             self.sink.start(self.meta, self.runlog)
         _warm_up(self.controller, self.reference)
+        if self.use_compiled:
+            from twin.run.compiled import compiled_loop  # numba's import only where used
+
+            self.compiled = compiled_loop(self.controller, self.rig)
+            if self.compiled is not None:
+                self.compiled.warm()
         self.rig.arm()
         first = self.first = self.rig.read()
         if stop_on_missed:
@@ -191,6 +215,9 @@ class _Run:
 
     def steps(self, progress: Callable[[int, int], None] | None) -> None:
         """The control steps: read, reference, law, write, log (``self.k``: steps done)."""
+        if self.compiled is not None:
+            self.compiled.steps(self, progress)
+            return
         # Hot-path locals: the loop body only does what it must per step (see
         # docs/benchmarks.md); the run log stores the step in one call.
         rig, first, n_steps, budget = self.rig, self.first, self.n_steps, self.budget
@@ -259,7 +286,9 @@ class _Run:
                            takeoff_steps=min(self.takeoff_steps, runlog.n),
                            takeoff=self.takeoff_doc,
                            missed_budget=budget if budget >= 0 else None,
-                           samples_missed=self.missed if budget >= 0 else None)
+                           samples_missed=self.missed if budget >= 0 else None,
+                           compiled_steps=(0 if self.compiled is None
+                                           else self.compiled.compiled_steps))
         if self.sink is not None:
             self.sink.finish(result)
         return result

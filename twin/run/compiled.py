@@ -1,0 +1,313 @@
+"""The compiled single-rig closed loop: ANNIBOCC on ``sim:``, chunks of steps in one call.
+
+:func:`~twin.run.loop.run_closed_loop` runs its steps here where this path is exactly
+equivalent to its Python loop (:func:`compiled_loop` says where): the law is
+:class:`~controllers.annibocc.ANNIBOCC` on its numba backend, the rig a
+:class:`~twin.hal.sim.SimRig` of the ideal structure (backlash on or off, encoders quantised
+or exact), bare or under its :class:`~twin.hal.safety.SafeRig` layer. Every other law, rig
+or structure runs the Python loop, and so does a rig, layer, twin or law with a method
+replaced on the object itself (a test's spy), or a twin module whose ``mj_step`` is wrapped.
+
+A chunk of up to :data:`CHUNK_STEPS` control steps is one call of
+:func:`twin.run._compiled_kernel.run_chunk`: per step the sample, the layer's envelope test,
+the law's compiled step, the layer's clamp, the twin's periods (``mj_step`` through its C
+symbol, with the backlash follower clamped into the motors before each), the twin's failure
+test and the run log's row, with no Python between two physics steps (the Python between
+them evicted MuJoCo's code and data from the caches: ``docs/benchmarks.md``). Between two
+chunks one step runs through the Python loop's body, with the rig's own ``read`` and
+``write``: the first step of the run and of each run-log block (they lay the block out),
+the step after each chunk (the layer's watchdog and flags see its real sample), and any step
+a chunk hands back. Ctrl-C, the recorder's ``update`` and ``progress`` come between chunks.
+
+What makes it the same run, bit for bit (``tests/test_compiled_loop.py`` holds it so):
+
+- the reference is tabulated in Python per chunk, at the ``t`` the Python loop would pass
+  (the twin's accumulated time less the first sample's, the same float additions), so any
+  reference and the take-off plan work unchanged; the kernel checks each step's ``t``
+  against its row; a reference that raises ends the tabulation there, and the Python step
+  at that ``t`` calls it again (a reference is a function of ``t``);
+- the safety layer's checks are its own figures, read from the :class:`SafeRig` object (its
+  ``envelope.bounds`` and ``voltage_limits``) each chunk; the kernel runs only the common
+  case, and hands the step back to Python where the envelope's fast test fails or the law
+  returns an error code (nothing of that step is committed): the Python step then makes the
+  layer's and the law's own decision and raises their own errors, at the same step;
+- a chunk is shorter than the layer's watchdog timeout less two periods, so the watchdog,
+  judged on the real samples of the Python steps, trips where and only where the Python loop
+  would (on a lockstep twin: never); a rig whose timeout is under two periods, or latched,
+  runs the Python loop;
+- MuJoCo's warnings or a non-finite velocity after a step's periods: the twin's state is
+  committed and the twin raises its own :class:`~twin.errors.SimulationUnstable`
+  (:meth:`~twin.plant.twin.Twin.check_failure`), at the same step.
+
+Timing columns: a compiled step's ``compute_s`` is NaN (the law is not timed apart from the
+physics) and its ``period_s`` the chunk's wall time over its steps; the Python steps time
+themselves as the Python loop does. A MuJoCo *error* (``mju_error``: an arena overflow, not
+a warning) inside a chunk cannot reach Python as ``mujoco.FatalError``.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import functools
+import math
+import struct
+import time
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
+
+import mujoco
+import numpy as np
+
+from controllers.annibocc import ANNIBOCC
+from controllers.annibocc_law import DIAGNOSTICS
+from controllers.base import reference_floats
+from twin.hal.safety import SafeRig
+from twin.hal.sim import SimRig
+from twin.run import _compiled_kernel as kern
+
+if TYPE_CHECKING:
+    from twin.run.loop import _Run
+
+__all__ = ["CHUNK_STEPS", "CompiledLoop", "compiled_loop"]
+
+#: The most control steps of one compiled call (fewer under a watchdog: see the docstring).
+CHUNK_STEPS = 250
+_SIM_FLAGS = ("armed",)
+_SAFE_FLAGS = ("armed", "saturated", "watchdog")
+_pack_ref = struct.Struct("7d").pack_into
+_BIG = 1.7976931348623157e308   # sys.float_info.max: SafeRig's clip of its bounds
+
+
+@functools.cache
+def mj_step_address() -> int:
+    """The address of ``mj_step`` in the libmujoco the ``mujoco`` package loaded (the same
+    file, opened again: the same library, the same globals)."""
+    path = None
+    try:
+        with open("/proc/self/maps") as maps:
+            for line in maps:
+                if "libmujoco.so" in line:
+                    path = line.split(None, 5)[5].strip()
+                    break
+    except OSError:
+        pass
+    if path is None:
+        raise OSError("the libmujoco the mujoco package loaded was not found")
+    lib = ctypes.CDLL(path)
+    step = lib.mj_step
+    step.argtypes, step.restype = [ctypes.c_void_p, ctypes.c_void_p], None
+    return int(ctypes.cast(step, ctypes.c_void_p).value)
+
+
+def compiled_loop(controller: Any, rig: Any) -> CompiledLoop | None:
+    """The compiled path for ``controller`` on ``rig``, or None where it would not be the
+    Python loop's run bit for bit (module docstring)."""
+    if not kern.AVAILABLE:
+        return None
+    if type(controller) is not ANNIBOCC or controller.backend != "numba":
+        return None
+    safe, sim = (rig, rig.rig) if type(rig) is SafeRig else (None, rig)
+    if type(sim) is not SimRig or sim.twin.compiled_plan() is None:
+        return None
+    if _patched(safe, sim, sim.twin, controller):
+        return None
+    period = float(rig.period)
+    chunk = CHUNK_STEPS
+    if safe is not None and safe.watchdog_s is not None:
+        wd = float(safe.watchdog_s)
+        if not wd > 2.0 * period:   # NaN too
+            return None
+        if math.isfinite(wd):
+            chunk = min(chunk, int(wd / period) - 2)
+    if chunk < 1:
+        return None
+    try:
+        address = mj_step_address()
+    except OSError:
+        return None
+    return CompiledLoop(controller, safe, sim, chunk, address)
+
+
+#: Methods whose replacement on an object (a test's spy, a probe) leaves it not the plain
+#: class the compiled path stands for.
+_METHODS = ("open", "arm", "read", "write", "disarm", "close", "step", "sample", "compute",
+            "reset")
+
+
+def _patched(*objects: object) -> bool:
+    """One of ``objects`` (a rig, the layer, the twin) has a method replaced on itself, or
+    the twin's module its ``mj_step`` (``tools/loop_cache.py`` times it so)."""
+    from twin.plant import twin as twin_module
+
+    if twin_module.mj_step is not mujoco.mj_step:
+        return True
+    for obj in objects:
+        if obj is not None and any(name in vars(obj) for name in _METHODS):
+            return True
+    return False
+
+
+class CompiledLoop:
+    """The steps of one run on the compiled path (:func:`compiled_loop` builds it)."""
+
+    def __init__(self, controller: ANNIBOCC, safe: SafeRig | None, sim: SimRig, chunk: int,
+                 address: int) -> None:
+        self.controller, self.safe, self.sim, self.chunk = controller, safe, sim, chunk
+        self.address = address
+        self.flag_keys = _SIM_FLAGS if safe is None else _SAFE_FLAGS
+        self.ref_rows = np.zeros((chunk, 7))
+        self.state = np.zeros(kern.STATE_SIZE)
+        #: steps the compiled chunks ran (the rest ran in Python)
+        self.compiled_steps = 0
+
+    def steps(self, run: _Run, progress: Callable[[int, int], None] | None) -> None:
+        """:meth:`twin.run.loop._Run.steps` on this path (``run.k``: steps done)."""
+        rig, first, n_steps, budget = run.rig, run.first, run.n_steps, run.budget
+        read, write, compute = rig.read, rig.write, run.controller.compute
+        reference, put_step = run.reference, run.runlog.put_step
+        clock = time.perf_counter
+        update = None if run.sink is None else run.sink.update
+        every = max(1, n_steps // 100)
+        t_start, expect, k = first.t, first.seq, 0
+        last = clock()
+        try:
+            while k < n_steps:
+                if k:
+                    k0 = k
+                    k, unstable = self._chunk(run, k, n_steps, t_start)
+                    if k > k0:
+                        expect += k - k0
+                        last = clock()
+                        if update is not None:
+                            update(k - 1)
+                        if progress is not None and (k - 1) // every * every >= k0:
+                            progress((k - 1) // every * every, n_steps)
+                    if unstable:
+                        self.sim.twin.check_failure()   # raises SimulationUnstable
+                        raise RuntimeError("compiled loop: the twin's failure test fired, "
+                                           "but the twin found no failure")
+                    if k >= n_steps:
+                        break
+                # one step of the Python loop (its body, as in _Run.steps)
+                sample = read() if k else first
+                if sample.seq != expect and budget >= 0:
+                    run._count_missed(sample, expect, k)
+                expect = sample.seq + 1
+                t = sample.t - t_start
+                ref = reference(t)
+                c0 = clock()
+                out = compute(t, sample.state, ref)
+                c1 = clock()
+                write(out.u_d)
+                put_step(k, t, sample, ref, out, rig.last_sent, c1 - c0, c0 - last)
+                last = c0
+                if tuple(sample.flags) != self.flag_keys:
+                    self.chunk = 0   # another layout of flags: the Python loop from here
+                if update is not None:
+                    update(k)
+                if progress is not None and k % every == 0:
+                    progress(k, n_steps)
+                k += 1
+        finally:
+            run.k = k
+
+    def _chunk(self, run: _Run, k: int, n_steps: int, t_start: float) -> tuple[int, bool]:
+        """Run steps from ``k`` compiled as far as they may go: ``(next k, unstable)``."""
+        runlog, safe, sim = run.runlog, self.safe, self.sim
+        first_row, block = runlog._at
+        i0 = k - first_row
+        room = min(self.chunk, n_steps - k, block.capacity - i0)
+        if (room <= 0 or block._flag_keys != self.flag_keys or block._packed is None
+                or block._packed_layout is not DIAGNOSTICS or not sim.armed
+                or (safe is not None and (not safe.armed or safe.watchdog_latched))):
+            return k, False
+        plan = sim.twin.compiled_plan()
+        if plan is None:
+            return k, False
+        ints, floats, warn, seen = plan
+        state = self.state
+        twin_state, steps = sim.twin.compiled_state()
+        state[:9] = twin_state
+        state[kern.S_SAT] = 1.0 if safe is not None and safe.saturated else 0.0
+        state[kern.S_SENT_P:kern.S_SENT_Y + 1] = sim.last_sent
+        count = self._tabulate(run.reference, float(twin_state[0]), t_start, room,
+                               float(floats[kern.F_DT]), int(ints[kern.I_SUBSTEPS]))
+        if count == 0:
+            return k, False
+        env, lim = self._layer()
+        m, d = sim.twin.model, sim.twin.data
+        w, feat_t, s, u_prev = self._law()
+        c0 = time.perf_counter()
+        code, done = kern.run_chunk(
+            self.address, m._address, d._address, d.qpos, d.qvel, d.ctrl, warn, seen, ints,
+            floats, state, steps, self.ref_rows, self.controller._kernel_args[0], w, feat_t,
+            s, u_prev, block.rows, block.seq, block._flag_bits, block._packed, i0, count,
+            t_start, safe is not None, env, lim)
+        wall = time.perf_counter() - c0
+        self._commit(state, steps)
+        if code == kern.UNSTABLE:
+            block._packed[i0 + done] = math.nan   # the law's row of the step not logged
+        if done:
+            block.rows[i0:i0 + done, 22] = wall / done
+            block.n = i0 + done
+            runlog.n = k + done
+            self.compiled_steps += done
+        return k + done, code == kern.UNSTABLE
+
+    def warm(self) -> None:
+        """Compile the chunk (or load it from numba's cache) before the rig is armed, with
+        arrays of the types the run passes, on a call that runs no step."""
+        ints, floats, warn, seen = self.sim.twin.compiled_plan()
+        m, d = self.sim.twin.model, self.sim.twin.data
+        w, feat_t, s, u_prev = self._law()
+        env, lim = self._layer()
+        kern.run_chunk(self.address, m._address, d._address, d.qpos, d.qvel, d.ctrl, warn,
+                       seen, ints, floats, np.zeros(kern.STATE_SIZE),
+                       np.zeros(1, dtype=np.int64), self.ref_rows,
+                       self.controller._kernel_args[0], w, feat_t, s, u_prev,
+                       np.zeros((2, 25)), np.zeros(1, dtype=np.int64),
+                       np.zeros((1, 8), dtype=bool), np.zeros((1, DIAGNOSTICS.size)), 0, 0,
+                       0.0, self.safe is not None, env, lim)
+
+    def _tabulate(self, reference: Callable[[float], Any], now: float, t_start: float,
+                  count: int, dt: float, substeps: int) -> int:
+        """The reference rows of the next ``count`` steps (``t`` as the Python loop computes
+        it: the twin's time, ``substeps`` additions of ``dt`` a step); fewer where the
+        reference raises (the Python step then calls it again)."""
+        rows, pack = self.ref_rows, _pack_ref
+        for j in range(count):
+            t = now - t_start
+            try:
+                values = reference_floats(reference(t))
+            except Exception:   # noqa: BLE001 - the Python step raises it, in its place
+                return j
+            pack(rows, 56 * j, t, *values)
+            for _ in range(substeps):
+                now += dt
+        return count
+
+    def _layer(self) -> tuple[np.ndarray, np.ndarray]:
+        """The safety layer's envelope bounds and clamp, from its public properties (as
+        ``SafeRig`` derives its own: bounds clipped to the finite floats)."""
+        safe = self.safe
+        if safe is None:
+            return np.zeros(8), np.zeros(4)
+        flat = np.asarray(safe.voltage_limits, dtype=float).reshape(-1)
+        vp, vy = min(float(flat[0]), _BIG), min(float(flat[-1]), _BIG)
+        return np.array(safe.envelope.bounds, dtype=float), np.array((-vp, vp, -vy, vy))
+
+    def _law(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The law's arrays its compiled step works on in place (W, features, S, u_prev)."""
+        _, w, feat_t, s, u_prev = self.controller._kernel_args
+        return w, feat_t, s, u_prev
+
+    def _commit(self, state: np.ndarray, steps: np.ndarray) -> None:
+        """The chunk's end state into the twin, the rig and the layer (what their Python
+        steps keep)."""
+        self.sim.twin.commit_compiled(state, steps)
+        sent = state[kern.S_SENT_P:kern.S_SENT_Y + 1].copy()
+        self.sim.last_sent = sent
+        if self.safe is not None:
+            self.safe.saturated = bool(state[kern.S_SAT])
+            self.safe.last_sent = sent
+
