@@ -404,3 +404,26 @@ def test_the_inline_envelope_test_of_read_defers_to_violation(state: np.ndarray)
     else:                                                     # not four numbers
         with pytest.raises(ValueError):
             rig.read()
+
+
+def test_a_new_arm_starts_the_host_watchdog_afresh() -> None:
+    """The rig clock runs on between sessions (a free-running rig): the deadline of the
+    last session's last command must not latch the first read of the next (planted bug:
+    ``arm`` kept ``_t_last_write``/``_deadline``; no test failed)."""
+    back = _ClockRig()
+    rig = SafeRig(back, watchdog_s=0.1)
+    rig.open()
+    rig.arm()
+    rig.read()
+    rig.write(np.array([1.0, 1.0]))
+    rig.disarm()                       # a normal stop, not a latch
+    back.t = 5.0                       # the rig's clock ran on meanwhile
+    rig.arm()
+    assert rig.read().flags["watchdog"] is False
+    rig.write(np.array([2.0, 2.0]))
+    np.testing.assert_array_equal(back.sent[-1], [2.0, 2.0])
+    back.t = 5.05
+    assert rig.read().flags["watchdog"] is False
+    back.t = 5.2                       # and it still trips on this session's stall
+    assert rig.read().flags["watchdog"] is True
+
