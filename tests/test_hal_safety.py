@@ -427,3 +427,16 @@ def test_a_new_arm_starts_the_host_watchdog_afresh() -> None:
     back.t = 5.2                       # and it still trips on this session's stall
     assert rig.read().flags["watchdog"] is True
 
+
+@pytest.mark.parametrize("preset", ["paper", "quanser-heli", "quanser-aero", "quanser-aero2"])
+def test_the_default_envelope_is_the_pitch_stops_plus_2_deg_as_documented(preset) -> None:
+    """README and docs/hal.md: "the pitch stops ± 2°". Written out here, not through
+    ENVELOPE_MARGIN_RAD (planted bug: a margin of 20 deg passed every safety test)."""
+    p = load_params(preset)
+    two = math.radians(2.0)
+    env = SafeRig(SimRig(p)).envelope
+    assert env.pitch == pytest.approx((p.pitch_min - two, p.pitch_max + two), abs=1e-12)
+    assert Envelope.for_params(p) == env
+    for sign, stop in ((1.0, p.pitch_max), (-1.0, p.pitch_min)):
+        assert env.contains(stop + sign * math.radians(1.9), 0.0, 0.0, 0.0)
+        assert not env.contains(stop + sign * math.radians(2.1), 0.0, 0.0, 0.0)
