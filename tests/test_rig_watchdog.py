@@ -102,3 +102,26 @@ def test_the_rig_watchdog_trips_at_its_period_while_the_serving_loop_is_stalled(
         latched = server.watchdog_latched
     assert latched
     assert seen_in_stall == [True], f"the watchdog did not latch while the loop stalled: {trips}"
+
+
+def test_a_tripped_watchdog_thread_sleeps_until_the_next_command() -> None:
+    """After its trip the thread has no command to watch and sleeps (planted bug: the trip
+    kept the command, and the thread looked at the clock in a busy loop, a core at 100 %
+    for as long as the rig stayed latched; every other test passed)."""
+    trips: list[float] = []
+    clock = _Clock()
+    wd = CommandWatchdog(0.05, 0.001, trips.append, clock=clock)
+    wd.start()
+    try:
+        clock.now = 10.0
+        wd.feed(10.0)
+        clock.now = 10.1
+        assert wait_until(lambda: bool(trips), 30.0)
+        n, t0 = clock.reads, time.monotonic()
+        time.sleep(0.2)
+        looks = (clock.reads - n) / (time.monotonic() - t0)
+        # asleep: no look at all (nothing to watch); awake, it would look every 2 ms
+        assert looks < 100.0, f"the latched watchdog looked at the clock {looks:.0f} times a s"
+        assert len(trips) == 1
+    finally:
+        wd.stop()
