@@ -78,9 +78,11 @@ def test_rig_names_the_option_of_a_bad_twin_and_refuses_two_sets(capsys) -> None
 
 
 def _step_csv(t: Path) -> Path:
-    """A 5 s pitch step log (CSV, SI units)."""
+    """A 5 s pitch step log (CSV, SI units): the beam rises off its stop after the step (a
+    log in which nothing moves is refused: tests/test_careless_calibrate_flat.py)."""
     lines = ["time,pitch_voltage,pitch_angle"] + [
-        f"{k / 1000},{5.0 if k > 500 else 0.0},-0.7" for k in range(5000)]
+        f"{k / 1000},{5.0 if k > 500 else 0.0},{-0.7 + 1e-4 * max(k - 500, 0):.4f}"
+        for k in range(5000)]
     (t / "step.csv").write_text("\n".join(lines) + "\n")
     return t / "step.csv"
 

@@ -32,6 +32,7 @@ import json
 import math
 import sys
 from pathlib import Path
+from typing import Any
 
 from twin.cli.parsing import (
     CommandError,
@@ -190,8 +191,10 @@ def run_calibrate(args: argparse.Namespace) -> int:
     from twin.plant.params import ParameterError
 
     try:
-        base, logs, fit, references = _inputs(args)
+        base, logs, fit, references, moves = _inputs(args)
         _check_outputs(args)  # every output is writable before the fit (minutes of work)
+        for full, lg, start in moves:
+            _check_moves(full, lg, start)
     except (LogError, ParameterError, ValueError, CommandError) as exc:
         return _error(str(exc))
     progress = functools.partial(_progress, args.quiet)
@@ -219,8 +222,9 @@ def run_calibrate(args: argparse.Namespace) -> int:
 
 
 def _inputs(args: argparse.Namespace) -> tuple:
-    """The base (with the references), the logs (each from its start), the names to fit
-    and the references of ``args``; raises ``LogError``, ``ParameterError`` or
+    """The base (with the references), the logs (each from its start), the names to fit,
+    the references of ``args`` and ``(whole log, log, start)`` for :func:`_check_moves`;
+    raises ``LogError``, ``ParameterError`` or
     ``ValueError`` on a bad one. Sets ``args.starts``'s default (1 on a physical base)."""
     from twin.calibration.logs import MIN_DURATION_S, parse_columns, read_log
     from twin.calibration.references import parse_references
@@ -261,13 +265,53 @@ def _inputs(args: argparse.Namespace) -> tuple:
     starts = _per_log(args.start, len(args.logs), "--start", _seconds)
     logs = [read_log(path, base, columns=cols, lock=lock)
             for path, cols, lock in zip(args.logs, columns, locks, strict=True)]
+    whole = logs
     logs = [lg.after(s) if s > 0.0 else lg for lg, s in zip(logs, starts, strict=True)]
     for lg, s in zip(logs, starts, strict=True):   # read_log held the whole log to it
         span = float(lg.t[-1] - lg.t[0])
         if s > 0.0 and span < MIN_DURATION_S:
             raise ValueError(f"{lg.path}: --start {s:g} s leaves {span:.3g} s of the log; a "
                              f"fit needs at least {MIN_DURATION_S:g} s")
-    return base, logs, fit, references
+    return base, logs, fit, references, list(zip(whole, logs, starts, strict=True))
+
+
+def _outputs(lg) -> list[tuple[str, Any, str]]:
+    """The measured outputs of a log: ``(name, values, unit)`` of each angle and speed."""
+    from twin.calibration.calibrate import AXES, SPEEDS
+
+    return ([(AXES[a], lg.y[:, a], "rad") for a in lg.measured_axes]
+            + [(SPEEDS[i], lg.w[:, i], "rad/s") for i in lg.measured_speeds])
+
+
+def _check_moves(full, lg, start: float) -> None:
+    """``ValueError`` if no measured output of ``lg`` (``full`` from ``start`` s) changes:
+    nothing to fit or score (the fit % of a constant output is undefined: ``calibrate
+    --start 27`` on the pitch pulse, whose beam rests from about 25 s, printed "nan %" and
+    fitted numbers the log cannot hold). A warning for each constant output of a log whose
+    other outputs move."""
+    import numpy as np
+
+    outs = _outputs(lg)
+    flat = [(name, y, unit) for name, y, unit in outs if float(np.ptp(y)) == 0.0]
+    if not flat:
+        return
+    where = f"from --start {start:g} s" if start > 0.0 else "in the whole log"
+    if len(flat) < len(outs):
+        for name, y, unit in flat:
+            sys.stderr.write(f"{PROG}: warning: {lg.path}: {name} does not move {where} "
+                             f"({lg.n} samples, all {y[0]:.6g} {unit}): its fit % is "
+                             "undefined (shown as —)\n")
+        return
+    last = []
+    for _name, y, _unit in _outputs(full):
+        moved = np.flatnonzero(np.diff(y) != 0.0)
+        if moved.size:
+            last.append(float(full.t[moved[-1] + 1]))
+    hint = (f"; the log's outputs last change at t = {max(last):.3g} s: start before that"
+            if last and start > 0.0 else "")
+    what = ", ".join(f"{name} (all {y[0]:.6g} {unit})" for name, y, unit in flat)
+    raise ValueError(f"{lg.path}: nothing moves {where}: {what} over {lg.n} samples, so "
+                     f"there is nothing to fit or score{hint}")
 
 
 def _check_outputs(args: argparse.Namespace) -> None:
@@ -367,6 +411,11 @@ def _stops_for(base, logs, say):
                         rest_pitch=min(max(base.rest_pitch, bottom), top))
 
 
+def _finite_or_none(value: float) -> float | None:
+    """``value``, or None for NaN (a constant output's undefined fit %: JSON's null)."""
+    return value if math.isfinite(value) else None
+
+
 def _score_only(base, logs, args: argparse.Namespace) -> int:
     """``--score-only``: each log's fit % per axis on ``base``, nothing fitted."""
     from twin.calibration.calibrate import AXES, SPEEDS
@@ -379,11 +428,12 @@ def _score_only(base, logs, args: argparse.Namespace) -> int:
         out = sim.run([base])[0]
         row = {"log": str(lg.path), "lock": lg.lock}
         for ax in lg.measured_axes:
-            row[AXES[ax]] = fit_percent(lg.y[:, ax], out[:, ax])
+            row[AXES[ax]] = _finite_or_none(fit_percent(lg.y[:, ax], out[:, ax]))
         for i in lg.measured_speeds:
-            row[SPEEDS[i]] = fit_percent(lg.w[:, i], sim.speeds[0][:, i])
+            row[SPEEDS[i]] = _finite_or_none(fit_percent(lg.w[:, i], sim.speeds[0][:, i]))
         rows.append(row)
-        fits = "  ".join(f"{k} {v:6.1f} %" for k, v in row.items() if k not in ("log", "lock"))
+        fits = "  ".join(f"{k} {v:6.1f} %" if v is not None else f"{k}    — "
+                         for k, v in row.items() if k not in ("log", "lock"))
         print(f"  {Path(lg.path).name:<40} {str(lg.lock):<6} {fits}")
     if args.summary is not None:
         args.summary.parent.mkdir(parents=True, exist_ok=True)
