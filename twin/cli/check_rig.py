@@ -50,6 +50,7 @@ from twin.cli.parsing import (
     CommandError,
     check_writable,
     finite_float,
+    ipv6_problem,
     plain,
     positive_number,
     write_output,
@@ -467,6 +468,9 @@ def run_check_rig(args: argparse.Namespace) -> int:
     if not args.yes and not sys.stdin.isatty():
         raise CommandError("check-rig asks before each step: run it at a terminal, or pass "
                            "--yes to answer yes to every step")
+    problem = ipv6_problem(args.uri)
+    if problem is not None:
+        raise CommandError(f"{args.uri}: {problem}")
     if args.report is not None:
         check_writable(args.report, "--report")
     is_quanser = args.uri.startswith("quanser:")

@@ -130,6 +130,26 @@ def plain(doc: str | None) -> str:
     return "\n".join(lines).strip() + "\n"
 
 
+#: The MAVLink URI kinds whose rest is HOST:PORT (``udp:`` is ``udpin:``).
+NETWORK_URI_KINDS = ("udpin", "udpout", "udp", "tcpin", "tcp")
+
+
+def ipv6_problem(uri: str, *, serving: bool = False) -> str | None:
+    """Why a MAVLink ``uri`` with an IPv6 literal (``udpout:[::1]:14550``) cannot be used,
+    or None: the transports open IPv4 sockets, and such a URI read "cannot resolve
+    '[::1]'". The message names an IPv4 spelling of the same port (``serving``: the rig's
+    ``--listen``, where ``tcp:`` listens too)."""
+    kind, sep, rest = uri.partition(":")
+    if not (sep and kind in NETWORK_URI_KINDS and (rest.startswith("[") or rest.count(":") > 1)):
+        return None
+    listens = kind in ("udpin", "udp", "tcpin") or (serving and kind == "tcp")
+    where = ("127.0.0.1 (this machine) or 0.0.0.0 with --allow-remote (every interface)"
+             if listens else "the other end's IPv4 address or name")
+    port = rest.rpartition(":")[2].split("?")[0] or "PORT"
+    return (f"an IPv6 address; the MAVLink transports are IPv4 only: use {where}, e.g. "
+            f"{'udpin' if kind == 'udp' else kind}:127.0.0.1:{port}")
+
+
 def finite_float(text: str) -> float:
     """An argparse type: a finite float."""
     try:

@@ -46,6 +46,7 @@ from typing import Any
 from twin.cli.parsing import (
     CommandError,
     check_writable,
+    ipv6_problem,
     non_negative_int,
     plain,
     positive_number,
@@ -64,8 +65,10 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p = sub.add_parser("rig", help="serve the twin as a MAVLink rig", description=plain(__doc__))
     p.add_argument("--listen", default="udpin:127.0.0.1:14560", metavar="URI",
                    help="udpin:HOST:PORT (default udpin:127.0.0.1:14560; port 0: any free "
-                        "port, printed at start), tcp:HOST:PORT (serve TCP), udpout:... or a "
-                        "serial device")
+                        "port, printed at start), tcp:HOST:PORT or tcpin:HOST:PORT (both "
+                        "listen for TCP hosts: a rig serves, so its tcp: is the host's "
+                        "tcp: turned round), udpout:HOST:PORT (send to one host) or a serial "
+                        "device; IPv4 addresses or names (no IPv6 yet)")
     p.add_argument("--plant", default="sim:", metavar="URI",
                    help="what is served: sim: (the twin of --params) or any rig URI, e.g. "
                         "quanser:aero@0 (real hardware; docs/quanser.md)")
@@ -116,6 +119,27 @@ def _rt_priority(text: str) -> int:
     return value
 
 
+def listen_problem(uri: str) -> str | None:
+    """What is wrong with ``--listen URI`` (without the URI: the caller names it), or None.
+
+    An IPv6 literal (``udpin:[::1]:0``) is named as such (:func:`ipv6_problem`). A rig
+    listens on ``tcp:`` as on ``tcpin:``: it serves."""
+    from twin.hal.base import RigError
+    from twin.hal.mavlink.transports import parse_uri
+
+    problem = ipv6_problem(uri, serving=True)
+    if problem is not None:
+        return problem
+    try:
+        parse_uri(uri)
+    except RigError as exc:
+        said = str(exc)
+        for prefix in (f"bad MAVLink URI {uri!r}: ", f"unsupported MAVLink URI {uri!r}: "):
+            said = said.removeprefix(prefix)
+        return f"not a MAVLink URI to serve on: {said}"
+    return None
+
+
 class _Refused(Exception):
     """A usage or start-up error, already explained on stderr: exit status 2."""
 
@@ -124,6 +148,10 @@ def run_rig(args: argparse.Namespace) -> int:
     """Execute ``heli2dof rig``; returns the exit status."""
     from twin.hal.mavlink.faults import parse_fault
 
+    problem = listen_problem(args.listen)
+    if problem is not None:   # before the twin is built: the one line names the option
+        sys.stderr.write(f"heli2dof rig: error: --listen {args.listen}: {problem}\n")
+        return 2
     try:
         faults = [parse_fault(f) for f in args.inject]
     except ValueError as exc:
@@ -205,7 +233,9 @@ def _make_server(args: argparse.Namespace, plant: Any, faults: list[Any]) -> tup
     except (RigError, OSError, ValueError) as exc:
         if plant is not None:
             plant.close()
-        sys.stderr.write(f"heli2dof rig: error: cannot serve on {args.listen}: {exc}\n")
+        said = str(exc).removeprefix(f"{args.listen}: ")   # the URI once, with its option
+        sys.stderr.write(f"heli2dof rig: error: --listen {args.listen}: cannot serve on it: "
+                         f"{said}\n")
         raise _Refused from None
     return server, signing
 

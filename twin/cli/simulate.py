@@ -46,6 +46,7 @@ from twin.cli.parsing import (
     controller_help,
     controller_spec,
     finite_float,
+    ipv6_problem,
     non_negative_int,
     plain,
     positive_number,
@@ -323,6 +324,9 @@ def _load(option: str, spec: str) -> HeliParams:
 def _check_arguments(args: argparse.Namespace) -> None:
     """The checks that need more than one option; raise CommandError before any run."""
     is_sim = args.rig.startswith(SIM_SCHEME)
+    problem = ipv6_problem(args.rig)
+    if problem is not None:
+        raise CommandError(f"--rig {args.rig}: {problem}")
     if is_sim and args.signing_key_file is not None:
         raise CommandError(f"--signing-key-file: the rig {args.rig!r} takes no signing key "
                            "(only MAVLink rigs sign their traffic)")
