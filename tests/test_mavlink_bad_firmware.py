@@ -21,7 +21,7 @@ from pathlib import Path
 import pytest
 
 #: the misbehaviours, from step AT on
-FAULTS = ("scale", "backwards", "repeat", "mute", "nan")
+FAULTS = ("scale", "backwards", "repeat", "mute", "nan", "nan-tau")
 
 
 def _bad_rig_class(base: type, fault: str, at: int) -> type:
@@ -44,6 +44,8 @@ def _bad_rig_class(base: type, fault: str, at: int) -> type:
                 aos.time_usec = hsq.time_usec = round(at * self.period * 1e6)
             elif fault == "nan":         # a NaN attitude
                 hsq.attitude_quaternion = [math.nan] * 4
+            elif fault == "nan-tau":     # NaN volts applied (the amplifier command right)
+                aos.actuator = [math.nan, math.nan] + aos.actuator[2:]
             return [aos, hsq]
 
         def send(self, msgs: list, addr) -> bytes:
@@ -95,6 +97,9 @@ STOPS = {
     "mute": r"LinkLost: .* no state sample for step 100 after resending",
     # the rig's NaN, not a pitch of 90 deg made of it (max(-1, min(1, nan)) is 1)
     "nan": r"EnvelopeBreach: non-finite state \[nan, nan, ",
+    # it used to run on (outcome 'breached' for PID here, 'completed' for a law that
+    # tracks) with NaN in the record
+    "nan-tau": r"ProfileMismatch: .* non-finite applied voltage \[nan, nan\] V at step 100",
 }
 
 
