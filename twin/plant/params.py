@@ -75,8 +75,13 @@ _PHYSICAL_POSITIVE = ("beam_iyy", "beam_izz", "rotor_arm_pitch", "rotor_arm_yaw"
 NOMINAL_L_FLOOR = 1e-7
 _PITCH_STOP = math.radians(40.5)   # Quanser 2-DOF Helicopter manual: stops at +-40.5 deg
 #: Fastest physics rate a parameter set may ask for (control_rate_hz * physics_substeps), Hz:
-#: a 1 us step. Beyond it the model's gear terms (~ 1 / dt^2) are no longer numbers (a
-#: rate of 1e308 divided by zero) and a run's steps never end (1e9 substeps).
+#: a 1 us step. It bounds a run's work: a million MuJoCo steps per second of rig time
+#: (physics_substeps = 1e9 kept a 0.01 s simulate stepping for more than 10 minutes). It is
+#: checked before the other rules because one of them still goes as 1 / dt^2: the pitch
+#: spring's stiffness bound, inertia / (4 dt^2), divides by zero at a rate of 1e308 (dt^2
+#: underflows to 0). The gear's constants no longer follow dt below
+#: twin.plant.model_builder.GEAR_STEP_FLOOR (1 ms: they keep the 1 ms step's), so its
+#: 1 / dt^2 terms are not what this limits.
 MAX_PHYSICS_RATE_HZ = 1e6
 #: Largest backlash slope kappa (1: tau per input volt; the presets' are 0.8 and 1): the
 #: gear servo's gain ~ kappa^2 / dt^2 overflows a float far beyond it.
