@@ -8,7 +8,13 @@ fit follows.
 
 The uncertainty is written with its unit: ``0.5%`` (of the value), ``1mm``, ``2g`` or a
 bare number in the parameter's SI unit. Left out, it is the default of the parameter's kind
-(:data:`DEFAULT_UNCERTAINTY`).
+(:data:`DEFAULT_UNCERTAINTY`). A relative one (a stated ``%``, or a kind's default) on a
+value of 0 is refused: it would be no uncertainty at all.
+
+Every parameter of :data:`KIND` is one a lab can measure without the logs. Of the physical
+structure's terms, the beam's tilt, its air drag, the rotors' reverse-thrust ratios and the
+soft pitch stop are among them (their instruments: :data:`DEFAULT_UNCERTAINTY`); the stops,
+the frame, ``g`` and the sensors are never fitted, so they need no reference.
 """
 
 from __future__ import annotations
@@ -36,12 +42,21 @@ KIND: dict[str, str] = {
     "drag_pitch": "rotor bench", "drag_yaw": "rotor bench",
     "Kpp": "rotor bench", "Kpy": "rotor bench", "Kyp": "rotor bench", "Kyy": "rotor bench",
     "Dp": "friction", "Dy": "friction", "coulomb_pitch": "friction", "coulomb_yaw": "friction",
+    "thrust_reverse_pitch": "rotor bench", "thrust_reverse_yaw": "rotor bench",
+    "beam_drag_pitch": "beam drag", "beam_drag_yaw": "beam drag",
+    "beam_tilt": "tilt",
+    "pitch_spring": "spring", "pitch_spring_from": "angle",
 }
 #: Default uncertainty of each kind: (value, unit), unit "%" (relative) or an SI unit.
 #: What a lab's usual instrument gives: a kitchen or lab scale; a ruler or calliper on a
 #: pivot-to-hub distance; CAD or a bifilar-pendulum test of an inertia; a gear datasheet;
 #: the amplifier deadband from a slow ramp; a motor datasheet (Kt/R, Ke); a thrust-stand run
-#: of a rotor; a separate decay test of a bearing.
+#: of a rotor (forward and reversed: the reverse-thrust ratio); a separate decay test of a
+#: bearing; a decay with the rotors still whose quadratic part is the beam's air drag (a yaw
+#: spin-down, or a wide free pitch swing with yaw clamped: about 30 % from one decay, less
+#: from several speeds); the beam's principal axes from CAD (the tilt); a force gauge or
+#: hung masses at a known arm above the soft stop, read on the encoder (the pitch spring's
+#: stiffness), and the encoder or an inclinometer where it begins to act.
 DEFAULT_UNCERTAINTY: dict[str, tuple[float, str]] = {
     "mass": (0.5, "%"),
     "length": (1e-3, "m"),
@@ -51,12 +66,18 @@ DEFAULT_UNCERTAINTY: dict[str, tuple[float, str]] = {
     "motor": (5.0, "%"),
     "rotor bench": (5.0, "%"),
     "friction": (10.0, "%"),
+    "beam drag": (30.0, "%"),
+    "tilt": (0.02, "rad"),
+    "spring": (10.0, "%"),
+    "angle": (0.01, "rad"),
 }
 #: Units an uncertainty may be written in, per kind, with the factor to SI.
 _UNITS: dict[str, dict[str, float]] = {
     "mass": {"kg": 1.0, "g": 1e-3},
     "length": {"m": 1.0, "cm": 1e-2, "mm": 1e-3},
     "voltage": {"V": 1.0, "mV": 1e-3},
+    "tilt": {"rad": 1.0, "mrad": 1e-3, "deg": math.pi / 180.0},
+    "angle": {"rad": 1.0, "mrad": 1e-3, "deg": math.pi / 180.0},
 }
 _NUMBER = r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?"
 
@@ -87,6 +108,8 @@ def _uncertainty(name: str, value: float, text: str) -> float:
     if x < 0:
         raise ValueError(f"--reference {name}: uncertainty must be >= 0, got {text!r}")
     if unit == "%":
+        if value == 0.0 and x > 0.0:
+            raise ValueError(_zero_relative(name, f"{x:g} %"))
         return abs(value) * x / 100.0
     if unit is None:
         return x
@@ -96,6 +119,14 @@ def _uncertainty(name: str, value: float, text: str) -> float:
         raise ValueError(f"--reference {name}: unit {unit!r} does not apply to a {kind} "
                          f"(use {allowed})")
     return x * units[unit]
+
+
+def _zero_relative(name: str, what: str) -> str:
+    """The refusal of a relative uncertainty on a reference of 0 (it would be none: the
+    value taken as exact, without a word)."""
+    return (f"--reference {name}=0: an uncertainty relative to the value ({what}) is none "
+            f"at 0; state it in the parameter's SI unit ({name}=0:U), or {name}=0:0 for "
+            "an exact 0")
 
 
 def parse_reference(text: str) -> Reference:
@@ -129,6 +160,8 @@ def parse_reference(text: str) -> Reference:
     if unc_text.strip():
         return Reference(name, value, _uncertainty(name, value, unc_text), unc_text.strip())
     amount, unit = DEFAULT_UNCERTAINTY[KIND[name]]
+    if unit == "%" and value == 0.0:
+        raise ValueError(_zero_relative(name, f"the default of a {KIND[name]}, {amount:g} %"))
     stated = f"{amount:g}{unit if unit == '%' else ' ' + unit} (default, {KIND[name]})"
     u = abs(value) * amount / 100.0 if unit == "%" else amount
     return Reference(name, value, u, stated)
