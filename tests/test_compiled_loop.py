@@ -176,6 +176,16 @@ def test_the_saturated_flag_of_an_earlier_run_carries_over() -> None:
     _assert_same(*runs)
 
 
+def test_the_chunks_cache_is_keyed_on_every_file_it_is_built_from() -> None:
+    """numba links the law's step and the encoders into the chunk's cache entry: its key
+    must name their files (controllers/_jit_cache.py), or an edit of one runs stale code."""
+    from controllers._jit_cache import _module_file, dependency_files
+    from twin.run import _compiled_kernel as kern
+
+    named = {_module_file(m).resolve() for m in kern.SOURCES}
+    assert dependency_files(kern.run_chunk) <= named
+
+
 def test_where_it_does_not_apply() -> None:
     """Another law, the numpy backend, a short watchdog: the Python loop runs."""
     plant = PRESETS["paper"]

@@ -23,10 +23,12 @@ from __future__ import annotations
 
 import math
 
+from controllers import _annibocc_kernel
 from controllers._annibocc_kernel import annibocc_step
+from controllers._jit_cache import keyed, source_digest
 from twin.plant.sensor import filtered_rate, quantise
 
-__all__ = ["AVAILABLE", "DONE", "TO_PYTHON", "UNSTABLE", "run_chunk", "call_step"]
+__all__ = ["AVAILABLE", "DONE", "TO_PYTHON", "UNSTABLE", "SOURCES", "run_chunk", "call_step"]
 
 try:  # optional dependency: the 'fast' extra
     import numba
@@ -36,6 +38,10 @@ except ImportError:  # pragma: no cover - exercised where numba is absent
     numba = None
 
 AVAILABLE = numba is not None and annibocc_step is not None
+#: The files the chunk is built from: this one, the encoders' and the law's step's own
+#: (numba links them into the chunk's cache entry; every function here is keyed on their
+#: digest, :mod:`controllers._jit_cache`, so an edit of any of them recompiles the chunk).
+SOURCES = (__name__, "twin.plant.sensor", *_annibocc_kernel.SOURCES)
 DONE, TO_PYTHON, UNSTABLE = 0, 1, 2
 
 #: ``ints`` of :func:`run_chunk` (:meth:`twin.plant.twin.Twin.compiled_plan`).
@@ -51,6 +57,12 @@ STATE_SIZE = 12
 
 
 if AVAILABLE:
+    _DIGEST = source_digest(*SOURCES)
+
+    def _jit(func):  # noqa: ANN001, ANN202 - a function, its dispatcher
+        """``numba.njit(cache=True, nogil=True)`` keyed on :data:`SOURCES`' digest."""
+        return numba.njit(cache=True, nogil=True)(keyed(func, _DIGEST))
+
     @intrinsic
     def call_step(typingctx, fn, m, d):  # noqa: ANN001, ANN202 - numba's intrinsic protocol
         """``fn(m, d)`` for the address ``fn`` of a C function ``void (void *, void *)``
@@ -64,8 +76,7 @@ if AVAILABLE:
             return context.get_dummy_value()
         return numba.types.void(numba.types.intp, numba.types.intp, numba.types.intp), codegen
 
-    _quantise = numba.njit(cache=True, nogil=True)(quantise)
-    _filtered_rate = numba.njit(cache=True, nogil=True)(filtered_rate)
+    _quantise, _filtered_rate = _jit(quantise), _jit(filtered_rate)
 else:  # pragma: no cover
     call_step = None
 
@@ -222,7 +233,6 @@ def _run_chunk(fn, m, d, qpos, qvel, ctrl, warn, warn_seen, ints, floats, state,
 
 
 if AVAILABLE:
-    _jit = numba.njit(cache=True, nogil=True)
     _report, _clamp, _failed, _period, _inside, _put_row = map(
         _jit, (_report, _clamp, _failed, _period, _inside, _put_row))
     run_chunk = _jit(_run_chunk)
