@@ -289,6 +289,15 @@ def test_repeat_check_runs_the_sections_twice_and_reports_how_far_apart(tmp_path
     assert "The largest difference: — among the ratios, " in sec
 
 
+def test_repeat_section_counts_wall_seconds_among_the_seconds():
+    a = {"loop": 4.0, "calibrate, wall s": 40.0, "calibrate, CPU s": 60.0}
+    b = {"loop": 4.0, "calibrate, wall s": 50.0, "calibrate, CPU s": 61.0}
+    sec = "\n".join(bench.repeat_section(a, b))
+    assert "| calibrate, wall s | 40 | 50 | 25.0 % | **no** |" in sec
+    assert "The largest difference: 0.0 % among the ratios, 25.0 % among the figures in " \
+           "seconds" in sec
+
+
 def test_logging_and_sweep_take_enough_pairs_for_their_interval():
     # their pair ratios scatter by 8-12 % and in stretches (the docstring's evidence): 10
     # logging pairs and 8 sweep rounds gave intervals of +-9.9 % and +-4.5 % idle
@@ -362,3 +371,17 @@ def test_both_calibrate_rows_are_judged_on_their_wall_time(monkeypatch):
     assert ideal.rstrip(" |").endswith(bench._ok(True))
     assert "≤ 120 s (wall;" in physical and "121.0 s (110.0 s process CPU" in physical
     assert physical.rstrip(" |").endswith(bench._ok(False))
+
+
+def test_window_clock_splits_a_chunks_time_over_the_windows_it_ends(monkeypatch):
+    """The compiled path reports once per chunk: the windows a report ends share the time
+    since the last tick by steps, and every window reads a positive time."""
+    clock = bench._WindowClock()
+    times = iter([0.0, 1.0, 3.0])
+    monkeypatch.setattr(bench.time, "thread_time", lambda: next(times))
+    clock.start({}, None)
+    clock.update(98)    # steps 0..98 in 1 s: window [0, 49] ends (the rest goes on)
+    clock.update(199)   # to 3 s: windows [50, 99], [100, 149], [150, 199], from the tick
+    w = np.diff(clock.ticks)
+    np.testing.assert_allclose(w, [50 / 99, *[(3.0 - 50 / 99) / 3] * 3])
+    assert clock.ticks[-1] == 3.0

@@ -45,7 +45,8 @@ seconds (the goal's figure) (d) gives a ratio in which such a change cancels: sh
 before each of its simulation calls, after it; every 0.1-1.5 s of its CPU), its CPU between
 two samples over their mean per-step cost, summed (:func:`bare_equivalents`: its work in
 bare ``mj_step``s), over the physics steps it simulated. ``--repeat-check`` runs the bench
-twice and prints how far apart the two runs' goal figures are (:func:`repeat_table`).
+twice and prints how far apart the two runs' goal figures are (:func:`repeat_table`; a
+calibration's wall seconds, which its goal reads, and its CPU seconds beside them).
 The steps it counts are the fit's own and repeat exactly: with the same seed the fit is the
 same floats at any load (the physical batch runs on one thread unless asked, since cf13231,
 and is bit-equal on two, as are the numba and numpy glues, in
@@ -472,16 +473,19 @@ class _WindowClock:
 
     def start(self, meta: dict, runlog: object) -> None:
         self.ticks = [time.thread_time()]
-        self.due = WINDOW - 1
+        self.due, self.at = WINDOW - 1, -1   # the next window's last step, the last tick's
 
     def update(self, k: int) -> None:
-        # the Python loop calls it every step; the compiled path once per chunk (about 100
-        # steps), with the chunk's last step: one tick for each window the call ends (the
-        # same time: a window within a chunk reads 0, the windows still sum to the run)
+        # The Python loop calls it every step: a tick at each window's last step. The
+        # compiled path calls it once per chunk (about 100 steps) with the chunk's last
+        # step: each window the call ends gets its tick by steps, on the line from the last
+        # tick to now (a chunk's steps cost alike); the windows still sum to the run.
         if k >= self.due:
             now = time.thread_time()
+            t0, k0 = self.ticks[-1], self.at
             while k >= self.due:
-                self.ticks.append(now)
+                self.ticks.append(t0 + (now - t0) * ((self.due - k0) / (k - k0)))
+                self.at = self.due
                 self.due += WINDOW
 
     def finish(self, result: object) -> None:
@@ -1240,9 +1244,11 @@ class Goals:
 
 #: Two runs agree on a figure when the larger is at most this fraction above the smaller.
 REPEAT_LIMIT = 0.10
-#: How the name of a goal figure in seconds ends (a calibration's CPU: it follows the
-#: machine's speed; the ratio beside it is the one expected to repeat).
+#: How the name of a goal figure in seconds ends: CPU seconds (they follow the machine's
+#: speed; the ratio beside them is the one expected to repeat) and wall seconds (the
+#: calibrations' goals read them: they follow the load too).
 SECONDS = ", CPU s"
+WALL_SECONDS = ", wall s"
 
 
 def apart(a: float, b: float) -> float:
@@ -1655,6 +1661,7 @@ def _calibrate_section(args: argparse.Namespace, lines: list[str], goals: Goals)
               f"{probe.per_step():.2f}× bare `mj_step` per simulated step.", ""]
     goals.append(_calibrate_row(f"`calibrate` of a {cal_s:g} s log", GOAL_CALIBRATE_S, wall,
                                 probe, by_wall=True))
+    goals.figure(f"calibrate{WALL_SECONDS}", wall)   # the goal's figure
     goals.figure(f"calibrate{SECONDS}", cpu)
     goals.figure("calibrate, × bare `mj_step` per step", probe.per_step())
     phys_s = 5.0 if args.quick else 35.0
@@ -1679,6 +1686,7 @@ def _calibrate_section(args: argparse.Namespace, lines: list[str], goals: Goals)
               ""]
     goals.append(_calibrate_row(f"physical `calibrate` of a {phys_s:g} s, 500 Hz log",
                                 GOAL_CALIBRATE_PHYSICAL_S, wall, probe, by_wall=True))
+    goals.figure(f"physical calibrate{WALL_SECONDS}", wall)   # the goal's figure
     goals.figure(f"physical calibrate{SECONDS}", cpu)
     goals.figure("physical calibrate, × bare `mj_step` per step", probe.per_step())
 
@@ -1687,7 +1695,8 @@ def repeat_section(a: dict[str, float], b: dict[str, float]) -> list[str]:
     """The report's section of ``--repeat-check``: run A's and run B's goal figures, and
     the largest difference among the ratios and among the figures in seconds."""
     def worst(seconds: bool) -> str:
-        d = [apart(a[k], b[k]) for k in a if k in b and k.endswith(SECONDS) == seconds]
+        d = [apart(a[k], b[k]) for k in a
+             if k in b and k.endswith((SECONDS, WALL_SECONDS)) == seconds]
         return f"{100 * max(d):.1f} %" if d else "—"
 
     return ["## Run to run (`--repeat-check`)", "",
@@ -1695,7 +1704,9 @@ def repeat_section(a: dict[str, float], b: dict[str, float]) -> list[str]:
             "larger figure over the smaller, less 1 (an overhead compared as its ratio: "
             "+36 % as 1.36).", "", *repeat_table(a, b), "",
             f"The largest difference: {worst(False)} among the ratios, {worst(True)} among "
-            "the figures in seconds (CPU: they follow the machine's speed).", ""]
+            "the figures in seconds (wall and CPU: they follow the machine's speed, the wall "
+            "its load too; a calibration's goal reads its wall seconds, the CPU beside "
+            "them).", ""]
 
 
 def parser() -> argparse.ArgumentParser:
