@@ -6,16 +6,22 @@ from __future__ import annotations
 
 import os
 import socket
+import tempfile
 import time
+from pathlib import Path
 
 import pytest
-from _mavlink_support import arm, client, controls_frame, paper_run
+from _mavlink_support import NONCE, arm, arm_frame, client, controls_frame, max_diff, paper_run
 from _support import wait_until
 
+from controllers import make_controller, make_reference
+from twin.hal import open_rig
 from twin.hal.loopback import serve_in_process
 from twin.hal.mavlink.link import mavlink2
 from twin.hal.mavlink.profile import ACTIVE_ARMED, ACTIVE_WATCHDOG
 from twin.hal.mavlink.transports import MAX_SOURCES, TcpServer, parse_uri
+from twin.plant.params import load_params
+from twin.run.loop import run_closed_loop
 
 pytestmark = pytest.mark.network
 
@@ -117,3 +123,113 @@ def test_a_resent_arm_does_not_clear_the_rig_watchdogs_latch() -> None:
     assert all(m.active & ACTIVE_WATCHDOG for m in after), [hex(m.active) for m in after]
     assert all(m.actuator[2] == 0.0 and m.actuator[3] == 0.0 for m in after), \
         max(abs(m.actuator[2]) for m in after)
+
+
+def _framed(msgid: int, payload: bytes, sysid: int = 42, crc_extra: int | None = None) -> bytes:
+    """A MAVLink 2 frame of ``payload`` with a valid CRC (of the dialect's CRC_EXTRA for
+    ``msgid``, or ``crc_extra``), whatever its length: what a careful forger sends."""
+    import struct
+
+    from twin.hal.mavlink.codec import x25_crc
+
+    extra = mavlink2.mavlink_map[msgid].crc_extra if crc_extra is None else crc_extra
+    head = struct.pack("<BBBBBBBHB", 0xFD, len(payload), 0, 0, 0, sysid, 190,
+                       msgid & 0xFFFF, msgid >> 16)
+    return head + payload + struct.pack("<H", x25_crc(head[1:] + payload, extra))
+
+
+def _battery(port: int, rng) -> list[tuple[int, bytes]]:
+    """(socket index, datagram) of one round of hostile traffic at a rig on ``port``."""
+    import struct
+
+    import numpy as np
+
+    stranger, twin_ids = client(port, sysid=42), client(port)   # another id; the owner's ids
+    nan, inf = float("nan"), float("inf")
+    out = [(0, bytes(rng.integers(0, 256, int(rng.integers(1, 400)), dtype=np.uint8)))
+           for _ in range(20)]                                   # random bytes
+    arm_bytes = arm_frame(stranger)
+    out += [(1, arm_bytes[:cut]) for cut in (1, 9, 12, len(arm_bytes) - 1)]   # truncated
+    hac = struct.pack("<QQ16fB", 0, 1, *([1.0] * 15 + [float(NONCE)]), 128)
+    out += [(2, _framed(93, hac + bytes(255 - len(hac)))),      # valid CRC, too long
+            (2, _framed(93, b"")),                              # valid CRC, no payload
+            (2, _framed(76, bytes(255))),
+            (3, _framed(4242, bytes(range(40)), crc_extra=7)),  # unknown message ids
+            (3, _framed(0xFFFFFF, b"\x01", crc_extra=0))]
+    for c, i in ((stranger, 4), (twin_ids, 5)):                  # a second host, armed or not
+        out += [(i, arm_frame(c)), (i, arm_frame(c, 0.0)), (i, arm_frame(c, nonce=0))]
+        out += [(i, controls_frame(c, [1.0, -1.0], step=k)) for k in range(3)]
+        out += [(i, controls_frame(c, [v, 0.0])) for v in (nan, inf, -inf, 1e30)]
+    out.append((6, arm_bytes * (65000 // len(arm_bytes))))      # one oversized datagram
+    stranger.close()
+    twin_ids.close()
+    return out
+
+
+def test_an_owners_lockstep_run_equals_sim_under_a_hostile_battery() -> None:
+    """While a host runs the paper scenario on a served twin (its own process), another
+    process's sockets send random bytes, truncated frames, frames with a valid CRC but a
+    wrong length or an unknown id, arms, disarms, nonce-less arms and NaN/Inf/huge commands
+    from a second system id and from the owner's own ids on other ports, an oversized
+    datagram, and a flood over the per-source budget from 16 ports. The rig never crashes,
+    never obeys any of it, counts what it dropped, and the owner's run is bit for bit
+    sim:'s."""
+    import json
+    import threading
+
+    import numpy as np
+
+    sim = paper_run("sim:", 0.5)
+    with tempfile.TemporaryDirectory() as tmp:
+        stats = Path(tmp) / "stats.json"
+        with serve_in_process("--lockstep", "--stats", str(stats)) as rig:
+            socks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(16)]
+            stop = threading.Event()
+            rounds = [0]
+
+            def attack() -> None:
+                rng = np.random.default_rng(7)
+                dest = ("127.0.0.1", rig.port)
+                flooder = client(rig.port, sysid=43)
+                flood = arm_frame(flooder) * 20   # 20 frames a datagram
+                flooder.close()
+                while not stop.is_set():
+                    for i, data in _battery(rig.port, rng):
+                        socks[i].sendto(data, dest)
+                    for s in socks:                                      # 16 ports x 2000 frames
+                        for _ in range(100):
+                            s.sendto(flood, dest)
+                    rounds[0] += 1
+                    time.sleep(0.02)
+
+            plant = load_params("paper")
+            ctl = make_controller("annibocc", plant.model(), plant.control_period,
+                                  rng=np.random.default_rng(0))
+            owner = open_rig(rig.uri, params=plant)
+            # from the owner's arm on (before it, a flood from many sockets may hold the
+            # arm off: docs/mavlink.md, Threat model)
+            t = threading.Thread(target=lambda: wait_until(lambda: owner.armed, 60.0)
+                                 and attack(), daemon=True)
+            t.start()
+            try:
+                run = run_closed_loop(ctl, owner, make_reference("paper"), 0.5)
+            finally:
+                stop.set()
+                t.join(10.0)
+                for s in socks:
+                    s.close()
+            rc, _, err = rig.finish()
+        report = json.loads(stats.read_text())
+    assert rc == 143 and "Traceback" not in err, err[-2000:]
+    assert not run.stopped_early, run.stop_reason
+    assert max_diff(sim, run)["true_state"] == 0.0
+    assert rounds[0] >= 2
+    assert report["bad_data"] > 0 and report["unknown_id"] > 0 and report["rate_limited"] > 0
+    refused = report["refused"]
+    assert refused.get("arm from another host", 0) > 0, report
+    assert refused.get("actuators from another host", 0) > 0, report
+    assert report["owner_commands"] >= run.log.n - 1, report
+    # the owner's session ended on its own disarm, at the end of its run (once it was idle,
+    # the flood's arms could open one of their own: anyone may arm an idle unsigned rig)
+    first = report["stops"][0]
+    assert first["cause"] == "disarm" and first["run_time_s"] == pytest.approx(0.5), first
