@@ -21,7 +21,9 @@ from pathlib import Path
 import pytest
 
 #: the misbehaviours, from step AT on
-FAULTS = ("scale", "backwards", "repeat", "mute", "nan", "nan-tau")
+FAULTS = ("scale", "backwards", "repeat", "mute", "nan", "nan-tau", "text")
+#: what the "text" rig says as it stops: a newline, colour escapes, a bell, a return
+HOSTILE_TEXT = b"ok\n\x1b[31mFAKE: all fine\x1b[0m\x07\r"
 
 
 def _bad_rig_class(base: type, fault: str, at: int) -> type:
@@ -51,6 +53,10 @@ def _bad_rig_class(base: type, fault: str, at: int) -> type:
         def send(self, msgs: list, addr) -> bytes:
             if fault == "mute" and self._faulty():   # stops answering mid-run
                 return b""
+            if fault == "text" and self._faulty():   # an e-stop, told with control codes
+                super().send([self.mav.statustext_encode(2, HOSTILE_TEXT)], addr)
+                self.end_session(2)
+                return super().send(self.sample(), addr)
             return super().send(msgs, addr)
 
     return BadRig
@@ -100,12 +106,15 @@ STOPS = {
     # it used to run on (outcome 'breached' for PID here, 'completed' for a law that
     # tracks) with NaN in the record
     "nan-tau": r"ProfileMismatch: .* non-finite applied voltage \[nan, nan\] V at step 100",
+    # the rig's text shown escaped: it used to reach the terminal, log and summary raw
+    "text": r"RigStopped: .* e-stop \(operator\) \(rig says: ok\\n\\x1b\[31mFAKE: all fine"
+            r"\\x1b\[0m\\x07\\r\)$",
 }
 
 
 @pytest.mark.parametrize("fault", FAULTS)
 def test_a_bad_rig_ends_the_run_with_a_named_outcome_and_a_valid_recording(
-        tmp_path, fault) -> None:
+        tmp_path, capsys, fault) -> None:
     import re
 
     from twin.cli.main import main as heli2dof
@@ -117,6 +126,8 @@ def test_a_bad_rig_ends_the_run_with_a_named_outcome_and_a_valid_recording(
                        "--link-timeout", "0.5", "--rrd", str(rrd), "--summary", str(summary),
                        "--quiet"])
     s = json.loads(summary.read_text())
+    out, err = capsys.readouterr()
+    assert not any(c in out + err for c in "\x1b\x07\r"), repr((out + err)[-500:])
     assert rc == 1, (rc, s["outcome"])
     assert s["outcome"].startswith("stopped: "), s["outcome"]
     assert re.search(STOPS[fault], s["stop_reason"]), s["stop_reason"]

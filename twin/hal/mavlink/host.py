@@ -127,6 +127,16 @@ _ARMED_MODE = mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
 _FLAG_CACHE_MAX = 32
 
 
+def printable(text: str) -> str:
+    """``text`` from the rig (its ``STATUSTEXT``) as it may be shown: every character that
+    is not printable (newlines, escape sequences, bells) written as its ``\\xNN`` (or
+    ``\\uNNNN``) escape, so that a rig cannot break the one-line error, forge lines of the
+    log or summary, or drive the user's terminal."""
+    if text.isprintable():
+        return text
+    return "".join(c if c.isprintable() else ascii(c)[1:-1] for c in text)
+
+
 class LinkQuality:
     """Round trips, resends and losses seen by the host (all since the last arm)."""
 
@@ -722,7 +732,7 @@ class MavlinkRig(SampleChecks, ProfileCheck, RigBase):
                 self.profile[pid] = float(msg.param_value)
         elif kind == "STATUSTEXT":
             text = msg.text if isinstance(msg.text, str) else msg.text.decode(errors="replace")
-            self.rig_text = text.rstrip("\x00")
+            self.rig_text = printable(text.rstrip("\x00"))
             log.warning("rig %s says: %s", self.uri, self.rig_text)
 
     def _try_complete(self, time_usec: int) -> None:
