@@ -233,3 +233,33 @@ def test_an_owners_lockstep_run_equals_sim_under_a_hostile_battery() -> None:
     # the flood's arms could open one of their own: anyone may arm an idle unsigned rig)
     first = report["stops"][0]
     assert first["cause"] == "disarm" and first["run_time_s"] == pytest.approx(0.5), first
+
+
+@pytest.mark.skipif(not os.path.exists("/proc/self/stat"), reason="needs Linux /proc")
+def test_garbage_datagrams_cost_the_rig_little_and_a_host_is_answered_at_once() -> None:
+    """Bytes that are no frame spend nothing of a frame budget, and resynchronising on
+    '\\xfd\\xff' pairs searched the rest of the datagram for each kind of start byte at
+    every byte: one 65 kB datagram cost the rig 141 ms of CPU (15 ms of '\\xfd' alone), so
+    a few a second from one socket held the serving loop, owner or not. Now the search
+    is one scan, and each resynchronisation spends the source's budget: the rest of the
+    datagram is dropped once it is empty."""
+    with serve_in_process("--lockstep") as rig:
+        dest = ("127.0.0.1", rig.port)
+        raw = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        host = client(rig.port)
+        try:
+            c0 = _cpu_s(rig.proc.pid)
+            for blob in (b"\xfd\xff" * 32500, b"\xfd" * 65000) * 10:   # 1.3 MB in all
+                raw.sendto(blob, dest)
+            t0 = time.monotonic()
+            host.send(host.mav.param_request_list_encode(1, 1))
+            answered = wait_until(lambda: any(m.get_type() == "PARAM_VALUE"
+                                              for m, _ in host.poll(0.01)), 30.0)
+            took = time.monotonic() - t0
+            cpu = _cpu_s(rig.proc.pid) - c0
+        finally:
+            raw.close()
+            host.close()
+        assert answered
+        # before: answered after 1.0-1.4 s, the rig used 0.6-0.8 s of CPU; now 3-13 ms, 0 s
+        assert took < 0.5 and cpu < 0.2, f"answered after {took:.2f} s; the rig used {cpu:.2f} s"

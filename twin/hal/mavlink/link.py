@@ -11,7 +11,9 @@ used.
 
 Receiving, in order, for every frame (:meth:`MavConnection.poll`):
 
-1. the source's frame budget (a token bucket per source address), so that one flooding
+1. the source's frame budget (a token bucket per source address; every resynchronisation
+   on bytes that are not a frame spends a token too, and the rest of a datagram or stream
+   read is dropped once the budget is empty), so that one flooding
    socket costs little and cannot starve the others: :data:`RATE_LIMIT_FPS` for the
    *priority* peer (the rig's session owner, the host's pinned rig), :data:`SOURCE_LIMIT_FPS`
    for any other; and, while a priority peer is set, one budget shared by all the others
@@ -32,6 +34,7 @@ from __future__ import annotations
 
 import logging
 import os
+import re
 import select
 import socket
 import time
@@ -107,6 +110,8 @@ _V2_OVERHEAD: tuple[int | None, ...] = tuple(
     for f in range(256))
 _V1_OVERHEAD = HEADER_LEN_V1 + CHECKSUM_LEN
 _HAS_POLL = hasattr(select, "poll")
+#: either start byte (MAVLink 2, MAVLink 1): where a resynchronising parser goes on
+_START = re.compile(b"[\xfd\xfe]")
 _LOADAVG = "/proc/loadavg"
 
 
@@ -500,19 +505,15 @@ class MavConnection:
                     break
                 extra = _V2_OVERHEAD[buf[i + 2]]
                 if extra is None:  # unknown incompatibility flag: not a frame
-                    stats.bad_data += 1
-                    i += 1
+                    i = self._skip(buf, i + 1, addr)
                     continue
                 length = buf[i + 1] + extra
             elif magic == MAGIC_V1:
                 if n - i < HEADER_LEN_V1:
                     break
                 length = buf[i + 1] + _V1_OVERHEAD
-            else:
-                j1, j2 = buf.find(b"\xfd", i), buf.find(b"\xfe", i)
-                j = min(x for x in (j1, j2, n) if x >= 0)
-                stats.bad_data += 1
-                i = j
+            else:   # not a start byte
+                i = self._skip(buf, i, addr)
                 continue
             if n - i < length:
                 break
@@ -565,6 +566,19 @@ class MavConnection:
                 stats.other_types += 1
             out.append((msg, addr))
         return i
+
+    def _skip(self, buf: bytearray, i: int, addr: Address) -> int:
+        """Count bytes of ``buf`` that are no frame and go on at the next start byte from
+        ``i`` (one scan for both kinds); the resynchronisation spends a frame of
+        ``addr``'s budget (:meth:`_admit`), and once that is empty the rest of ``buf`` is
+        dropped unread (returns its length): garbage costs a flooding source as much as
+        frames do."""
+        self.stats.bad_data += 1
+        if not self._admit(addr):
+            self.stats.rate_limited += 1
+            return len(buf)
+        m = _START.search(buf, i)
+        return len(buf) if m is None else m.start()
 
     def _admit(self, addr: Address) -> bool:
         """Spend one frame of ``addr``'s budget (and, unless ``addr`` is the priority peer
