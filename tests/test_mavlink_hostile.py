@@ -16,7 +16,7 @@ from _support import wait_until
 
 from controllers import make_controller, make_reference
 from twin.hal import open_rig
-from twin.hal.loopback import serve_in_process
+from twin.hal.loopback import UdpRelay, serve_in_process
 from twin.hal.mavlink.link import mavlink2
 from twin.hal.mavlink.profile import ACTIVE_ARMED, ACTIVE_WATCHDOG
 from twin.hal.mavlink.transports import MAX_SOURCES, TcpServer, parse_uri
@@ -263,3 +263,61 @@ def test_garbage_datagrams_cost_the_rig_little_and_a_host_is_answered_at_once() 
         assert answered
         # before: answered after 1.0-1.4 s, the rig used 0.6-0.8 s of CPU; now 3-13 ms, 0 s
         assert took < 0.5 and cpu < 0.2, f"answered after {took:.2f} s; the rig used {cpu:.2f} s"
+
+
+class _RecordingRelay(UdpRelay):
+    """A :class:`UdpRelay` that keeps every datagram the host sent the rig (what an
+    on-path listener captures), and can send them again from the host's own address."""
+
+    def __init__(self, target: tuple[str, int]) -> None:
+        self.captured: list[bytes] = []
+        super().__init__(target)
+
+    def _forward(self, out, data, dest, f, now) -> None:
+        if out is self.sock_rig:
+            self.captured.append(bytes(data))
+        super()._forward(out, data, dest, f, now)
+
+    def replay(self) -> None:
+        for data in self.captured:
+            self.sock_rig.sendto(data, self.target)
+
+
+def test_a_signed_rigs_captured_traffic_replayed_from_the_owners_address_moves_nothing(
+        tmp_path) -> None:
+    """A signed run through a relay that records it; then everything the host sent (its
+    arm, every command, its disarm) is sent again from the address the rig knew as its
+    owner, to the same rig and to the rig restarted on the same key: each frame is refused
+    as a replay, nothing arms, and a genuine host runs on the restarted rig."""
+    import json
+
+    key = tmp_path / "rig.key"
+    key.write_text(bytes(range(1, 33)).hex() + "\n")
+    key.chmod(0o600)
+    stats = tmp_path / "stats.json"
+    for restart in (False, True):
+        with serve_in_process("--lockstep", "--signing-key-file", str(key),
+                              "--stats", str(stats)) as rig:
+            with _RecordingRelay(("127.0.0.1", rig.port)) as relay:
+                if not restart:
+                    run = paper_run(f"{relay.uri}?signing_key_file={key}", 0.1)
+                    assert not run.stopped_early, run.stop_reason
+                    captured = list(relay.captured)
+                relay.captured = captured
+                relay.replay()
+                host = client(rig.port)   # waits for the rig to have read the replay
+                host.send(host.mav.param_request_list_encode(1, 1))
+                time.sleep(0.3)
+                host.close()
+            rc, _, err = rig.finish()
+        report = json.loads(stats.read_text())
+        assert rc == 143 and "Traceback" not in err, err[-2000:]
+        # each frame refused as a replay, or dropped unread over the source's budget
+        dropped = report["rejected_signature"] + report["rate_limited"]
+        assert report["rejected_signature"] > 0 and dropped >= len(captured), report
+        sessions = len(report["armed_wall_s"])
+        assert sessions == (0 if restart else 1), report["armed_wall_s"]
+        assert report["steps"] == (0 if restart else 100), report["steps"]
+    with serve_in_process("--lockstep", "--signing-key-file", str(key)) as rig:
+        run = paper_run(f"udpout:127.0.0.1:{rig.port}?signing_key_file={key}", 0.1)
+    assert not run.stopped_early, run.stop_reason
