@@ -27,6 +27,7 @@ docs/calibration.md.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import functools
 import json
 import math
@@ -190,12 +191,16 @@ def run_calibrate(args: argparse.Namespace) -> int:
     from twin.calibration.logs import LogError, lock_hint, sign_hint
     from twin.plant.params import ParameterError
 
+    made = None   # the --report folder, where this run makes it (removed if left empty)
     try:
         base, logs, fit, references, moves = _inputs(args)
+        if args.report is not None and not args.report.exists():
+            made = args.report
         _check_outputs(args)  # every output is writable before the fit (minutes of work)
         for full, lg, start in moves:
             _check_moves(full, lg, start)
     except (LogError, ParameterError, ValueError, CommandError) as exc:
+        _drop_if_empty(made)
         return _error(str(exc))
     progress = functools.partial(_progress, args.quiet)
     base = _stops_for(base, logs, progress)
@@ -210,7 +215,15 @@ def run_calibrate(args: argparse.Namespace) -> int:
                         holdout=args.holdout, starts=args.starts, seed=args.seed,
                         name=args.out.stem, references=references, progress=progress)
     except (ValueError, ParameterError) as exc:
+        _drop_if_empty(made)
         return _error(str(exc))
+    except KeyboardInterrupt:   # Ctrl-C, SIGTERM, SIGHUP: main() prints the stop, exits 128+N
+        _drop_if_empty(made)
+        sys.stderr.write(f"{PROG}: interrupted during the fit: nothing written (the "
+                         f"fitted file{', the summary' if args.summary else ''}"
+                         f"{' and the report' if args.report else ''} are written when it "
+                         "ends; an earlier one is left as it was)\n")
+        raise
     try:
         summary, written = _write_outputs(cal, args)
     except CommandError as exc:    # the option, the file and why; an earlier one kept
@@ -219,6 +232,13 @@ def run_calibrate(args: argparse.Namespace) -> int:
         return _error(f"cannot write output: {exc}")
     _print(summary, cal, args, written)
     return 0
+
+
+def _drop_if_empty(folder: Path | None) -> None:
+    """Remove ``folder`` (the ``--report`` folder this run made) if nothing is in it."""
+    if folder is not None:
+        with contextlib.suppress(OSError):
+            folder.rmdir()   # only an empty folder: anything in it stays
 
 
 def _inputs(args: argparse.Namespace) -> tuple:
