@@ -226,7 +226,7 @@ class Heli2DOFEnv(TaskView, gym.Env):
         if self._done or self.rig is None:
             raise RuntimeError("step() before reset() or after the episode ended; "
                                "call reset()")
-        a = np.clip(np.asarray(action, dtype=float).reshape(2), -1.0, 1.0)
+        a = np.clip(terms.action_array(action, (2,)), -1.0, 1.0)
         u = a * self.action_range
         rig = self.rig
         stop_reason = unstable = None

@@ -71,7 +71,25 @@ from twin.plant.params import HeliParams
 __all__ = ["OBSERVATION_FIELDS", "OBS_SIZE", "UNLIMITED_ACTION_RANGE_V", "RewardWeights",
            "RATE_BOUND_RAD_S", "YAW_MARGIN_RAD", "action_range_for", "observation_bounds",
            "reference_peaks", "observe", "clip_observation", "reward_terms",
-           "constraint_breached", "envelope_left"]
+           "constraint_breached", "envelope_left", "action_array"]
+
+
+def action_array(action: object, shape: tuple[int, ...]) -> np.ndarray:
+    """``action`` as a float array of ``shape`` (``(2,)``: one rig's [Vp, Vy] in [-1, 1] of
+    the action range; ``(N, 2)``: N rigs'), or ``ValueError`` naming the shape expected and
+    the one given (numpy's "cannot reshape array of size 1 into shape (2,)" did not say
+    what an action is)."""
+    what = "[Vp, Vy], each in [-1, 1] of action_range" if len(shape) == 1 else (
+        "one [Vp, Vy] row per rig, each in [-1, 1] of action_range")
+    try:
+        a = np.asarray(action, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"action must be numbers of shape {shape} ({what}), got "
+                         f"{action!r:.80}") from None
+    if a.size != math.prod(shape):
+        raise ValueError(f"action must have shape {shape} ({what}), got shape {a.shape}")
+    return a.reshape(shape)
+
 
 #: Names of the observation entries, in order.
 OBSERVATION_FIELDS: tuple[str, ...] = (

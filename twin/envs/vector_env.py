@@ -165,7 +165,7 @@ class Heli2DOFVectorEnv(TaskView, VectorEnv):
 
         A rig whose physics fails ends its episode truncated, with ``info["unstable"]`` (see
         the module's docstring); the other rigs step on."""
-        a = np.clip(np.asarray(actions, dtype=float).reshape(self.num_envs, 2), -1.0, 1.0)
+        a = np.clip(terms.action_array(actions, (self.num_envs, 2)), -1.0, 1.0)
         if not np.all(np.isfinite(a)):
             raise ValueError("non-finite action; nothing was stepped")
         resetting = self._prev_done.copy()
