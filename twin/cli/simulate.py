@@ -600,7 +600,7 @@ def print_summary(s: dict[str, Any], rrd_path: Path | None) -> None:
         ("gain set", _gain_set_text(s), ""),
         ("plant / nominal", f"{s['params']} / {s['nominal']}", ""),
         ("rig", f"{s.get('rig')}  backlash {'on' if s.get('backlash') else 'off'}  "
-                f"{1.0 / s['control_period_s']:.0f} Hz", ""),
+                f"{1.0 / s['control_period_s']:.6g} Hz", ""),
         ("duration", f"{s['duration_s']:.3f} s ({counted(s['steps'], 'step')})", ""),
         ("stop", "completed" if not s["stopped_early"] else s["stop_reason"]
          + (f" ({s['stop_signal']})" if s.get("stop_signal") else ""), ""),

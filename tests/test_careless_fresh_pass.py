@@ -1,0 +1,22 @@
+"""A fresh careless-user pass (session 9): what a person saw that was not so.
+
+- a parameter file with ``control_rate_hz = 999.5`` ran at 999.5 Hz while the summary's
+  rig line said "1000 Hz" (the rate printed with no decimals).
+"""
+
+from __future__ import annotations
+
+from twin.cli.main import main
+
+
+def test_the_summary_prints_the_rate_that_ran(tmp_path, capsys):
+    assert main(["presets", "--show", "paper"]) == 0
+    text = capsys.readouterr().out
+    assert "control_rate_hz = 1000.0" in text
+    rig = tmp_path / "rig.toml"
+    rig.write_text(text.replace("control_rate_hz = 1000.0", "control_rate_hz = 999.5"))
+    code = main(["simulate", "--params", str(rig), "--duration", "0.05", "--no-rrd"])
+    out = capsys.readouterr().out
+    assert code == 0
+    line = next(ln for ln in out.splitlines() if ln.strip().startswith("rig "))
+    assert line.rstrip().endswith("999.5 Hz"), line
