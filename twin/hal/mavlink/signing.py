@@ -21,7 +21,7 @@ from twin.hal.mavlink.bounded import BoundedTable
 from twin.hal.mavlink.codec import CHECKSUM_LEN, HEADER_LEN_V2, IFLAG_SIGNED, SIGNATURE_LEN
 
 __all__ = ["SigningState", "load_signing_key", "signing_timestamp_now", "SIGNING_WINDOW",
-           "SIGNING_SAVE_PERIOD_S", "MAX_STREAMS"]
+           "SIGNING_SAVE_PERIOD_S", "MAX_STREAMS", "MAX_KEY_FILE_BYTES"]
 
 log = logging.getLogger(__name__)
 
@@ -31,6 +31,8 @@ _SIGNING_EPOCH_S = 1420070400  # 2015-01-01T00:00:00Z, the MAVLink signing epoch
 SIGNING_WINDOW = 60 * 100_000
 #: Signing streams remembered at most (LRU eviction beyond).
 MAX_STREAMS = 64
+#: The longest signing key file read, bytes (a passphrase's line; a key is 32 or 64).
+MAX_KEY_FILE_BYTES = 4096
 #: The signing state file is rewritten at most this often, s (and on arm and close).
 SIGNING_SAVE_PERIOD_S = 1.0
 
@@ -49,14 +51,22 @@ def load_signing_key(path: str | os.PathLike[str]) -> bytes:
     Raises
     ------
     SigningError
-        The file is missing, unreadable or empty.
+        The file is missing, unreadable, empty, not a regular file (a FIFO would block the
+        read, a device stream without end) or longer than :data:`MAX_KEY_FILE_BYTES`.
     """
     p = Path(path)
     try:
-        raw = p.read_bytes()
         mode = p.stat().st_mode
+        if not stat.S_ISREG(mode):
+            raise SigningError(f"signing key file {str(p)!r} is not a regular file (a key "
+                               "file holds 64 hex digits, 32 bytes or a passphrase)")
+        with open(p, "rb") as f:
+            raw = f.read(MAX_KEY_FILE_BYTES + 1)
     except OSError as exc:
         raise SigningError(f"cannot read signing key file {str(p)!r}: {exc.strerror}") from None
+    if len(raw) > MAX_KEY_FILE_BYTES:
+        raise SigningError(f"signing key file {str(p)!r} is longer than {MAX_KEY_FILE_BYTES} "
+                           "bytes: not a key file (64 hex digits, 32 bytes or a passphrase)")
     if mode & (stat.S_IRWXG | stat.S_IRWXO):
         log.warning("signing key file %s is readable by group/others; chmod 600 it", p)
     if len(raw) == 32:
