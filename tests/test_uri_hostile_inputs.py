@@ -61,3 +61,9 @@ def test_a_passphrase_file_at_the_limit_is_still_a_key(tmp_path) -> None:
     key.write_bytes(b"p" * MAX_KEY_FILE_BYTES)
     assert len(load_signing_key(key)) == 32
 
+
+def test_a_uri_option_given_twice_is_refused(tmp_path) -> None:
+    """``?link_timeout=1&link_timeout=2`` used to take the last silently."""
+    r = _heli2dof(["simulate", "--rig", "udpout:127.0.0.1:9?link_timeout=1&link_timeout=2",
+                   "--duration", "0.1", "--no-rrd"], tmp_path)
+    assert "option 'link_timeout' given 2 times" in _one_error(r, "simulate")

@@ -218,6 +218,8 @@ def open_rig(
         if name not in backend.options:
             known = ", ".join(backend.options) or "none"
             raise RigError(f"unknown rig URI option {name!r} in {uri!r} (known: {known})")
+        if len(values) > 1:
+            raise RigError(f"rig URI option {name!r} given {len(values)} times in {uri!r}")
         parse = backend.options[name][0]
         try:
             uri_options[name] = parse(values[-1])
