@@ -1,7 +1,8 @@
 """A fresh careless-user pass (session 9): what a person saw that was not so.
 
 - a parameter file with ``control_rate_hz = 999.5`` ran at 999.5 Hz while the summary's
-  rig line said "1000 Hz" (the rate printed with no decimals).
+  rig line said "1000 Hz" (the rate printed with no decimals);
+- ``validate pid.rrd --controller smc`` said nothing of the law the recording names.
 """
 
 from __future__ import annotations
@@ -20,3 +21,20 @@ def test_the_summary_prints_the_rate_that_ran(tmp_path, capsys):
     assert code == 0
     line = next(ln for ln in out.splitlines() if ln.strip().startswith("rig "))
     assert line.rstrip().endswith("999.5 Hz"), line
+
+
+def test_validate_warns_when_the_law_is_not_the_logs(tmp_path, capsys):
+    """``validate pid.rrd --controller smc`` compared two laws on two twins without a word
+    about the law the recording names."""
+    rrd = tmp_path / "pid.rrd"
+    assert main(["simulate", "--controller", "pid", "--params", "quanser-heli", "--duration",
+                 "2.5", "--rrd", str(rrd), "--quiet"]) in (0, 1)
+    capsys.readouterr()
+    assert main(["validate", str(rrd), "--params", "quanser-heli", "--controller", "smc"]) \
+        in (0, 1)
+    err = capsys.readouterr().err
+    assert (f"heli2dof validate: warning: {rrd} was run by pid, and --controller is smc: the "
+            "twin runs another law than the log's") in err
+    assert main(["validate", str(rrd), "--params", "quanser-heli", "--controller", "pid"]) \
+        in (0, 1)
+    assert "warning" not in capsys.readouterr().err

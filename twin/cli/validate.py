@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import tempfile
 from pathlib import Path
 from typing import Any
@@ -160,6 +161,7 @@ def _set_up(args: argparse.Namespace) -> dict[str, Any]:
                                  rng=np.random.default_rng(args.seed), **gains)
     except (TypeError, ValueError) as exc:
         raise CommandError(f"--controller {args.controller}: {exc}") from None
+    _warn_other_law(log, args.controller, controller, entry)
     reference = SampledReference(log.period, log.y_d, log.yd_dot, log.yd_ddot, str(log.path))
     meta = run_metadata(controller=controller, plant=plant, nominal=nominal,
                         reference=reference, duration=log.n * log.period,
@@ -169,6 +171,19 @@ def _set_up(args: argparse.Namespace) -> dict[str, Any]:
     meta["lock"] = log.log.lock
     meta["validate"] = {"log": str(log.path)}
     return {"log": log, "plant": plant, "entry": entry, "controller": controller, "meta": meta}
+
+
+def _warn_other_law(log: Any, spec: str, controller: Any, entry: Any) -> None:
+    """A warning on stderr where LOG, a recording of this project, names the law that ran
+    it and ``--controller`` is another: validate then compares two laws, not the twin with
+    the rig (``validate pid.rrd --controller smc`` said nothing of it)."""
+    recorded = (log.recorded_by or {}).get("controller") or ""
+    if not recorded or recorded in {spec, str(getattr(controller, "name", "")), entry.name}:
+        return
+    sys.stderr.write(f"heli2dof validate: warning: {log.path} was run by {recorded}, and "
+                     f"--controller is {spec}: the twin runs another law than the log's, so "
+                     "the comparison measures the two laws' difference as much as the "
+                     "twin's\n")
 
 
 def _check_outputs(args: argparse.Namespace) -> None:
