@@ -2,7 +2,8 @@
 
 - a parameter file with ``control_rate_hz = 999.5`` ran at 999.5 Hz while the summary's
   rig line said "1000 Hz" (the rate printed with no decimals);
-- ``validate pid.rrd --controller smc`` said nothing of the law the recording names.
+- ``validate pid.rrd --controller smc`` said nothing of the law the recording names;
+- a sweep into another sweep's folder said it was resuming there, then refused it.
 """
 
 from __future__ import annotations
@@ -38,3 +39,17 @@ def test_validate_warns_when_the_law_is_not_the_logs(tmp_path, capsys):
     assert main(["validate", str(rrd), "--params", "quanser-heli", "--controller", "pid"]) \
         in (0, 1)
     assert "warning" not in capsys.readouterr().err
+
+
+def test_a_sweep_into_another_sweeps_folder_does_not_say_it_resumes(tmp_path, capsys):
+    """``sweep`` into the folder of a sweep with other settings printed "sweep: resuming in
+    DIR: 1 finished batches kept" and then "DIR holds another sweep"."""
+    out = tmp_path / "sw"
+    base = ["sweep", "--controller", "pid", "--duration", "0.2", "--out", str(out),
+            "--no-plots", "--record-worst", "0"]
+    assert main([*base, "-n", "2", "--quiet"]) == 0
+    capsys.readouterr()
+    assert main([*base, "-n", "3"]) == 2     # not --quiet: the resume line is said there
+    err = capsys.readouterr().err
+    assert "resuming" not in err, err
+    assert f"heli2dof sweep: error: {out} holds another sweep (differs in n)" in err

@@ -328,6 +328,12 @@ def run_sweep_command(args: argparse.Namespace) -> int:
                       f"{install_hint('figures')}, "
                       "or pass --no-plots")
     check_writable_dir(Path(out), "--out")   # last: it makes the folder
+    try:   # a folder of another sweep is refused before "resuming in" is said of it
+        from twin.sweep.store import SweepStore
+
+        SweepStore(out, spec)
+    except SweepFolderError as exc:
+        return _error("sweep", str(exc))
     progress = SweepProgress(not args.quiet and sys.stderr.isatty(), spec.n)
     parts = sorted((Path(out) / "parts").glob("batch-*.parquet"))
     if parts and not args.quiet:   # the same command into the same folder resumes
