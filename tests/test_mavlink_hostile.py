@@ -321,3 +321,25 @@ def test_a_signed_rigs_captured_traffic_replayed_from_the_owners_address_moves_n
     with serve_in_process("--lockstep", "--signing-key-file", str(key)) as rig:
         run = paper_run(f"udpout:127.0.0.1:{rig.port}?signing_key_file={key}", 0.1)
     assert not run.stopped_early, run.stop_reason
+
+
+def test_a_fresh_real_time_rig_answers_a_host_from_its_first_period() -> None:
+    """The twin's first step costs about 0.5 s (more under load); the rig took it in its
+    first free-running cycle, after it had announced itself, so a host that armed at once
+    waited that long for its ACK or its first sample (1.3 s and more beside a flood: a
+    host's state timeout is 0.5 s). Now the rig steps its twin once before it serves."""
+    with serve_in_process("--params", "quanser-aero") as rig:   # real time, 500 Hz
+        t0 = time.monotonic()   # the rig has just said it serves
+        c = client(rig.port)
+        try:
+            c.send(c.mav.heartbeat_encode(6, 8, 0, 0, 4, 3))
+            assert arm(c)[0] == mavlink2.MAV_RESULT_ACCEPTED
+            first = []
+            while not first and time.monotonic() - t0 < 5.0:
+                first = _samples(c, 0.01, lambda: c.send_raw(
+                    controls_frame(c, [0.1, 0.1], flags=0)))
+            took = time.monotonic() - t0
+        finally:
+            c.close()
+    # before: 0.5-1.4 s (the first step's cost); now a few ms
+    assert first and took < 0.35, f"the first sample came {took:.2f} s after the rig served"

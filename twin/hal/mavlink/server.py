@@ -294,6 +294,11 @@ class RigServer(SessionKeeping, Beacons, SensorFaultInjection, ProfileStatement)
             if owner_loss_s is None else owner_loss_s)
         self.initial_state = (np.zeros(4) if initial_state is None
                               else np.asarray(initial_state, dtype=float))
+        if plant is None:
+            # the twin's first step costs about 0.5 s here (1 s and more on a loaded
+            # machine: its compiled kernels load): taken now, before the rig announces
+            # itself, not in the first period a host's arm or command waits on
+            self.twin.step(np.zeros(2))
         self.twin.reset(*self.initial_state)
         self.limits = self.params.voltage_limits
         self.scale = full_scale(self.limits)
