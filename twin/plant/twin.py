@@ -304,14 +304,18 @@ class Twin:
         tachometers, or a failure latched since the last reset."""
         if self._glue is not None or self._tachometers or self._unstable is not None:
             return None
-        idx = self.idx
-        servo = (-1, -1) if idx.servo is None else idx.servo
-        follower = (-1, -1, -1, -1) if self._follower_at is None else self._follower_at
-        ints = np.array((*self._state_at, *servo, *idx.motor, *follower, self.n_substeps,
-                         int(self._quantised)), dtype=np.int64)
-        floats = np.array((*self._vlim, self.model.opt.timestep, *self._resolution,
-                           self._rate_gain, self.control_period), dtype=np.float64)
-        return ints, floats, self._warn_number, np.asarray(self._warn_seen)
+        consts = self.__dict__.get("_compiled_consts")
+        if consts is None:   # fixed at construction: built once, read-only
+            idx = self.idx
+            servo = (-1, -1) if idx.servo is None else idx.servo
+            follower = (-1, -1, -1, -1) if self._follower_at is None else self._follower_at
+            ints = np.array((*self._state_at, *servo, *idx.motor, *follower, self.n_substeps,
+                             int(self._quantised)), dtype=np.int64)
+            floats = np.array((*self._vlim, self.model.opt.timestep, *self._resolution,
+                               self._rate_gain, self.control_period), dtype=np.float64)
+            ints.flags.writeable = floats.flags.writeable = False
+            consts = self._compiled_consts = (ints, floats)
+        return (*consts, self._warn_number, np.asarray(self._warn_seen))
 
     def compiled_state(self) -> tuple[np.ndarray, np.ndarray]:
         """``(state, steps)`` of the twin for a compiled loop: float64 [time, tau (2),

@@ -27,7 +27,8 @@ What makes it the same run, bit for bit (``tests/test_compiled_loop.py`` holds i
   against its row; a reference that raises ends the tabulation there, and the Python step
   at that ``t`` calls it again (a reference is a function of ``t``);
 - the safety layer's checks are its own figures, read from the :class:`SafeRig` object (its
-  ``envelope.bounds`` and ``voltage_limits``) each chunk; the kernel runs only the common
+  ``envelope.bounds`` and ``voltage_limits``) before each chunk (a new envelope or limits
+  assigned during a run, by a sink, say, holds from the next chunk); the kernel runs only the common
   case, and hands the step back to Python where the envelope's fast test fails or the law
   returns an error code (nothing of that step is committed): the Python step then makes the
   layer's and the law's own decision and raises their own errors, at the same step;
@@ -159,6 +160,10 @@ class CompiledLoop:
         self.state = np.zeros(kern.STATE_SIZE)
         #: steps the compiled chunks ran (the rest ran in Python)
         self.compiled_steps = 0
+        self._no_layer = (np.zeros(8), np.zeros(4))
+        self._layer_of: tuple[int, int] | None = None
+        self._layer_arrays = self._no_layer
+        self._layer_keep: tuple[object, object] | None = None
 
     def steps(self, run: _Run, progress: Callable[[int, int], None] | None) -> None:
         """:meth:`twin.run.loop._Run.steps` on this path (``run.k``: steps done)."""
@@ -288,13 +293,21 @@ class CompiledLoop:
 
     def _layer(self) -> tuple[np.ndarray, np.ndarray]:
         """The safety layer's envelope bounds and clamp, from its public properties (as
-        ``SafeRig`` derives its own: bounds clipped to the finite floats)."""
+        ``SafeRig`` derives its own: bounds clipped to the finite floats); built again
+        whenever the layer holds another envelope or limits object (each is replaced whole,
+        never changed in place)."""
         safe = self.safe
         if safe is None:
-            return np.zeros(8), np.zeros(4)
-        flat = np.asarray(safe.voltage_limits, dtype=float).reshape(-1)
-        vp, vy = min(float(flat[0]), _BIG), min(float(flat[-1]), _BIG)
-        return np.array(safe.envelope.bounds, dtype=float), np.array((-vp, vp, -vy, vy))
+            return self._no_layer
+        envelope, limits = safe.envelope, safe.voltage_limits
+        if self._layer_of != (id(envelope), id(limits)):
+            flat = np.asarray(limits, dtype=float).reshape(-1)
+            vp, vy = min(float(flat[0]), _BIG), min(float(flat[-1]), _BIG)
+            self._layer_arrays = (np.array(envelope.bounds, dtype=float),
+                                  np.array((-vp, vp, -vy, vy)))
+            self._layer_of = (id(envelope), id(limits))
+            self._layer_keep = (envelope, limits)   # the ids stay theirs while held
+        return self._layer_arrays
 
     def _law(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """The law's arrays its compiled step works on in place (W, features, S, u_prev)."""
