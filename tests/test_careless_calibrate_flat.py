@@ -74,3 +74,31 @@ def test_one_flat_output_of_two_is_a_warning_and_no_nan(tmp_path, capsys):
             "(1500 samples, all 0 rad): its fit % is undefined (shown as —)") in err
     assert "nan" not in out and "pitch    — " in out
     assert json.loads(summary.read_text())["logs"][0]["pitch"] is None   # JSON, not NaN
+
+
+def _rest_then_swing(tmp_path, rest_s=4.0, seconds=8.0, rate_hz=500.0):
+    """A pitch log at rest until ``rest_s``, then a decaying swing (a pulse late in it)."""
+    q = 2 * math.pi / 2048
+    lines = ["time,pitch_voltage,pitch_angle"]
+    for k in range(int(seconds * rate_hz)):
+        t = k / rate_hz
+        s = t - rest_s
+        th = 0.3 * math.exp(-s) * math.sin(5 * s) if s > 0 else 0.0
+        lines.append(f"{t!r},0,{q * round(th / q)!r}")
+    path = tmp_path / "late.csv"
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+@pytest.mark.parametrize("holdout, said", [
+    ("0.99", "--holdout 0.99 leaves 0.078 s of the log to fit; a fit needs at least 2 s"),
+    ("0.6", "--holdout 0.6 leaves the first 3.2 s to fit, and nothing moves there: pitch "
+            "(all 0 rad); the log moves later (a smaller --holdout keeps some of it)")])
+def test_a_holdout_that_leaves_nothing_to_fit_is_refused(tmp_path, capsys, holdout, said):
+    """``--holdout 0.99`` on the 30 s pitch pulse fitted its first 0.3 s, the beam at rest
+    before the pulse: fit "—", L = -3e-24 "fitted", exit 0."""
+    log = _rest_then_swing(tmp_path)
+    line = cli_error(["calibrate", str(log), "--params", "quanser-aero", "--lock", "yaw",
+                      "--columns", COLS, "--holdout", holdout, "--out",
+                      str(tmp_path / "f.toml")], capsys)
+    assert line == f"heli2dof calibrate: error: {log}: {said}", line

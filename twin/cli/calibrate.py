@@ -199,6 +199,8 @@ def run_calibrate(args: argparse.Namespace) -> int:
         _check_outputs(args)  # every output is writable before the fit (minutes of work)
         for full, lg, start in moves:
             _check_moves(full, lg, start)
+            if args.holdout and not args.score_only:
+                _check_holdout(lg, args.holdout)
     except (LogError, ParameterError, ValueError, CommandError) as exc:
         _drop_if_empty(made)
         return _error(str(exc))
@@ -332,6 +334,29 @@ def _check_moves(full, lg, start: float) -> None:
     what = ", ".join(f"{name} (all {y[0]:.6g} {unit})" for name, y, unit in flat)
     raise ValueError(f"{lg.path}: nothing moves {where}: {what} over {lg.n} samples, so "
                      f"there is nothing to fit or score{hint}")
+
+
+def _check_holdout(lg, holdout: float) -> None:
+    """``ValueError`` if the part of ``lg`` that ``--holdout`` leaves to the fit (its head)
+    is shorter than a fit needs or does not move: ``--holdout 0.99`` on the 30 s pitch
+    pulse fitted its first 0.3 s, the beam at rest before the pulse (fit "—", L = -3e-24
+    "fitted", exit 0)."""
+    import numpy as np
+
+    from twin.calibration.logs import MIN_DURATION_S
+
+    n = lg.n - int(round(holdout * lg.n))
+    head = lg.head(max(n, 2))
+    span = float(head.t[-1] - head.t[0])
+    if span < MIN_DURATION_S:
+        raise ValueError(f"{lg.path}: --holdout {holdout:g} leaves {span:.3g} s of the log to "
+                         f"fit; a fit needs at least {MIN_DURATION_S:g} s")
+    outs = _outputs(head)
+    if outs and all(float(np.ptp(y)) == 0.0 for _name, y, _unit in outs):
+        what = ", ".join(f"{name} (all {y[0]:.6g} {unit})" for name, y, unit in outs)
+        raise ValueError(f"{lg.path}: --holdout {holdout:g} leaves the first {span:.3g} s to "
+                         f"fit, and nothing moves there: {what}; the log moves later (a "
+                         "smaller --holdout keeps some of it)")
 
 
 def _check_outputs(args: argparse.Namespace) -> None:
