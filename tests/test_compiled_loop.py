@@ -135,6 +135,30 @@ class _Jump:
         return Reference(y, v, a)
 
 
+def test_a_streamed_log_gives_the_same_summary() -> None:
+    """keep_log=False (the log in chunks, the figures as it goes): the same summary."""
+    runs = [run_closed_loop(_law("paper"), _rig("paper"), make_reference("paper"), 9.0,
+                            compiled=compiled, keep_log=False, meta={"k_a": [0.1, 0.1]})
+            for compiled in (False, True)]
+    assert runs[1].compiled_steps > 8000
+    sa, sb = (summarize(r, np.array([0.1, 0.1])) for r in runs)
+    for s in (sa, sb):
+        s.pop("wall_s", None)
+    assert sa == sb and sa["steps"] == 9000
+
+
+def test_a_mujoco_callback_leaves_the_python_loop() -> None:
+    import mujoco
+
+    law, rig = _law("paper"), _rig("paper")
+    mujoco.set_mjcb_control(lambda m, d: None)
+    try:
+        assert compiled_mod.compiled_loop(law, rig) is None
+    finally:
+        mujoco.set_mjcb_control(None)
+    assert compiled_mod.compiled_loop(law, rig) is not None
+
+
 def test_a_constraint_breach_stops_at_the_same_step() -> None:
     a, b = _both("paper", _Jump(0.4321, offset=0.15), 1.0)
     assert a.stop_reason.startswith("constraint breach") and 400 < a.steps < 500

@@ -118,7 +118,9 @@ moment, and it has no interval.
     ``mj_step`` of ``models/heli2dof.xml`` (paper preset, gear slack; a fresh ``MjData`` at
     rest, ctrl 0), ``Twin.step``, and the closed loop (:func:`twin.run.loop.run_closed_loop`,
     1 s runs at 1 kHz, the paper reference) on ``SimRig`` and through ``open_rig("sim:")``
-    (SimRig behind the SafeRig safety layer), every round running every case once in a
+    (SimRig behind the SafeRig safety layer), ANNIBOCC's on the compiled path
+    (:mod:`twin.run.compiled`, the default where it applies) and, beside it, on the Python
+    loop (``compiled=False``), every round running every case once in a
     shuffled order; with a physical preset (``structure = "physical"``), its twin and closed
     loop beside the ideal one;
 (b) logging: the 25 s ``heli2dof simulate`` scenario (ANNIBOCC, ``open_rig("sim:")``) without

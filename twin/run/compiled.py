@@ -6,7 +6,8 @@ equivalent to its Python loop (:func:`compiled_loop` says where): the law is
 :class:`~twin.hal.sim.SimRig` of the ideal structure (backlash on or off, encoders quantised
 or exact), bare or under its :class:`~twin.hal.safety.SafeRig` layer. Every other law, rig
 or structure runs the Python loop, and so does a rig, layer, twin or law with a method
-replaced on the object itself (a test's spy), or a twin module whose ``mj_step`` is wrapped.
+replaced on the object itself (a test's spy), a twin module whose ``mj_step`` is wrapped, or
+a MuJoCo global callback (``mjcb_*``) installed.
 
 A chunk of up to :data:`CHUNK_STEPS` control steps is one call of
 :func:`twin.run._compiled_kernel.run_chunk`: per step the sample, the layer's envelope test,
@@ -135,12 +136,21 @@ _METHODS = ("open", "arm", "read", "write", "disarm", "close", "step", "sample",
             "reset")
 
 
+#: MuJoCo's global callbacks: one installed (a Python function, say, whose exception the
+#: binding raises after ``mujoco.mj_step``) leaves ``mj_step`` from compiled code not the same.
+_CALLBACKS = ("act_bias", "act_dyn", "act_gain", "contactfilter", "control", "passive",
+              "sensor", "time")
+
+
 def _patched(*objects: object) -> bool:
-    """One of ``objects`` (a rig, the layer, the twin) has a method replaced on itself, or
-    the twin's module its ``mj_step`` (``tools/loop_cache.py`` times it so)."""
+    """One of ``objects`` (a rig, the layer, the twin) has a method replaced on itself, the
+    twin's module its ``mj_step`` (``tools/loop_cache.py`` times it so), or MuJoCo has a
+    global callback installed."""
     from twin.plant import twin as twin_module
 
     if twin_module.mj_step is not mujoco.mj_step:
+        return True
+    if any(getattr(mujoco, f"get_mjcb_{name}")() is not None for name in _CALLBACKS):
         return True
     for obj in objects:
         if obj is not None and any(name in vars(obj) for name in _METHODS):
