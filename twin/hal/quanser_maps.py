@@ -45,6 +45,11 @@ LED_STATES: dict[str, tuple[float, float, float]] = {
 }
 
 
+#: the map's fields of board channel numbers
+_CHANNEL_FIELDS = ("encoder_channels", "analog_channels", "enable_channels", "tach_channels",
+                   "led_channels")
+
+
 @dataclass(frozen=True)
 class QuanserMap:
     """The wiring of one rig to its HIL board.
@@ -115,6 +120,14 @@ class QuanserMap:
             if len(value) != 2:
                 raise RigError(f"quanser map {self.name!r}: {name} needs 2 values "
                                f"[pitch, yaw], got {list(value)}")
+        for name in _CHANNEL_FIELDS:   # a board's channel numbers are uint32
+            chans = getattr(self, name)
+            if any(type(c) is not int or not 0 <= c < 1 << 32 for c in chans):
+                raise RigError(f"quanser map {self.name!r}: {name} must be channel numbers "
+                               f"(integers >= 0), got {list(chans)}")
+            if len(set(chans)) != len(chans):   # (pitch and yaw on one output: each
+                raise RigError(f"quanser map {self.name!r}: {name} names a channel "
+                               f"twice, {list(chans)}")   # motor the other's voltage)
         for name in ("encoder_signs", "voltage_signs"):
             if any(s not in (1, -1) for s in getattr(self, name)):
                 raise RigError(f"quanser map {self.name!r}: {name} must be +1 or -1, got "
