@@ -3,7 +3,8 @@
 - a parameter file with ``control_rate_hz = 999.5`` ran at 999.5 Hz while the summary's
   rig line said "1000 Hz" (the rate printed with no decimals);
 - ``validate pid.rrd --controller smc`` said nothing of the law the recording names;
-- a sweep into another sweep's folder said it was resuming there, then refused it.
+- a sweep into another sweep's folder said it was resuming there, then refused it;
+- ``calibrate --params rig.toml --out rig.toml`` wrote the fit over its own base.
 """
 
 from __future__ import annotations
@@ -53,3 +54,29 @@ def test_a_sweep_into_another_sweeps_folder_does_not_say_it_resumes(tmp_path, ca
     err = capsys.readouterr().err
     assert "resuming" not in err, err
     assert f"heli2dof sweep: error: {out} holds another sweep (differs in n)" in err
+
+
+def test_calibrate_does_not_write_over_its_base(tmp_path, capsys):
+    """``calibrate LOG --params rig.toml --out rig.toml`` replaced the lab's base file with
+    the fitted one: the base values of every fitted parameter lost."""
+    import math
+
+    from _support import cli_error
+
+    assert main(["presets", "--show", "quanser-aero"]) == 0
+    base = tmp_path / "rig.toml"
+    base.write_text(capsys.readouterr().out)
+    was = base.read_text()
+    q = 2 * math.pi / 2048
+    lines = ["time,pitch_voltage,pitch_angle"] + [
+        f"{k / 500!r},0,{q * round(0.3 * math.exp(-k / 500) * math.cos(k / 100) / q)!r}"
+        for k in range(1500)]
+    log = tmp_path / "swing.csv"
+    log.write_text("\n".join(lines) + "\n")
+    line = cli_error(["calibrate", str(log), "--params", str(base), "--lock", "yaw",
+                      "--columns", "time=time,Vp=pitch_voltage,theta=pitch_angle",
+                      "--out", str(base)], capsys)
+    assert line == (f"heli2dof calibrate: error: --out {base} would overwrite the --params "
+                    f"file {base} (the base the fit starts from; its values would be lost): "
+                    "write it elsewhere")
+    assert base.read_text() == was
