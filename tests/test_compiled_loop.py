@@ -34,8 +34,9 @@ _TIMING = [i for i, name in enumerate(
 
 
 def _rig(preset: str, *, backlash: bool = True, safe: bool = True, initial=None,
-         envelope: Envelope | None = None, **safe_kw) -> SimRig | SafeRig:
-    sim = SimRig(PRESETS[preset], backlash=backlash, initial_state=initial)
+         envelope: Envelope | None = None, lock: str | None = None,
+         **safe_kw) -> SimRig | SafeRig:
+    sim = SimRig(PRESETS[preset], backlash=backlash, initial_state=initial, lock=lock)
     return SafeRig(sim, envelope=envelope, **safe_kw) if safe else sim
 
 
@@ -104,6 +105,14 @@ def test_scenario_is_the_same_run(preset, backlash, safe) -> None:
     assert a.stop_reason == "completed"
     if preset == "quanser-heli" and safe:   # the layer's clamp and flag were exercised
         assert a.log.flags["saturated"][:a.log.n].any()
+
+
+@pytest.mark.parametrize("lock", ["yaw", "pitch"])
+def test_a_locked_axis_is_the_same_run(lock) -> None:
+    """``--lock``: the twin's equality on one axis; the paper reference moves the locked
+    axis, so the run breaches, inside a chunk (step 291 on yaw, 611 on pitch)."""
+    a, _ = _both("quanser-heli", make_reference("paper"), 1.0, lock=lock)
+    assert a.stop_reason.startswith("constraint breach") and 200 < a.steps < 1000
 
 
 def test_past_a_run_log_block_and_a_takeoff_from_rest() -> None:
