@@ -370,9 +370,10 @@ def _check_outputs(args: argparse.Namespace) -> None:
         outputs += [(args.report / name, "--report") for name in names]
     for i, (path, flag) in enumerate(outputs):
         clash = next((f"the LOG {log}" for log in args.logs if _same_file(path, log)), None)
-        if clash is None and Path(str(args.params)).is_file() and _same_file(path,
-                                                                           args.params):
-            clash = (f"the --params file {args.params} (the base the fit starts from; its "
+        params = getattr(args, "params", None)
+        if clash is None and params is not None and Path(str(params)).is_file() \
+                and _same_file(path, params):
+            clash = (f"the --params file {params} (the base the fit starts from; its "
                      "values would be lost)")
         clash = clash or next((f"the {other} file" for p, other in outputs[:i]
                                if other != flag and _same_file(path, p)), None)
