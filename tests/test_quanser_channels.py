@@ -39,3 +39,18 @@ def test_a_map_file_with_such_channels_is_refused_naming_the_file(tmp_path, valu
     f.write_text(f"[quanser]\nencoder_channels = {value}\n")
     with pytest.raises(RigError, match=r"rig\.toml.*encoder_channels"):
         load_map(f, open_rig("quanser:aero@0").qmap)
+
+
+@pytest.mark.parametrize("line,says", [
+    ("rest_pose = [nan, 0.0]", "rest_pose must be"),          # was: 'non-finite state'
+    ("rest_pose = [1e308, 0.0]", "rest_pose must be"),        # was: a 300-digit pitch
+    ("rest_pose = [0.0]", "rest_pose must be"),
+    ("tach_counts_per_rev = 1e308", "must be integers"),      # was: accepted, ran
+    ("counts_per_rev = [2048.0, 4096]", "must be integers"),
+])
+def test_a_map_file_with_a_rest_pose_or_counts_that_cannot_be_is_refused(tmp_path, line,
+                                                                         says) -> None:
+    f = tmp_path / "rig.toml"
+    f.write_text(f"[quanser]\n{line}\n")
+    with pytest.raises(RigError, match=rf"rig\.toml.*{says}"):
+        load_map(f, open_rig("quanser:aero@0").qmap)

@@ -134,6 +134,16 @@ class QuanserMap:
                                f"{list(getattr(self, name))}")
         if any(n <= 0 for n in self.counts_per_rev) or self.tach_counts_per_rev <= 0:
             raise RigError(f"quanser map {self.name!r}: counts per revolution must be > 0")
+        if any(type(n) is not int for n in (*self.counts_per_rev, self.tach_counts_per_rev)):
+            raise RigError(f"quanser map {self.name!r}: counts per revolution must be "
+                           f"integers, got {list(self.counts_per_rev)}, "
+                           f"{self.tach_counts_per_rev!r}")
+        if self.rest_pose is not None and not (
+                len(self.rest_pose) == 2 and all(type(v) in (int, float) and math.isfinite(v)
+                                                 and abs(v) <= 2.0 * math.pi
+                                                 for v in self.rest_pose)):
+            raise RigError(f"quanser map {self.name!r}: rest_pose must be [pitch, yaw], "
+                           f"two finite angles within +-2 pi rad, got {list(self.rest_pose)}")
         if any(not (math.isfinite(g) and g > 0) for g in self.amplifier_gain):
             raise RigError(f"quanser map {self.name!r}: amplifier_gain must be finite and "
                            f"> 0, got {list(self.amplifier_gain)}")
