@@ -186,6 +186,19 @@ def test_a_reference_error_stops_at_the_same_step() -> None:
     assert a.stop_reason.startswith("ValueError") and a.steps == 777
 
 
+def test_a_reference_the_log_refuses_stops_at_the_same_step() -> None:
+    """From 0.5 s the reference's y_d is a list: the law takes it, the run log refuses it
+    (ValueError naming y_d), on both paths at the same step."""
+    base = make_reference("paper")
+
+    def listed(t: float) -> Reference:
+        r = base(t)
+        return r if t < 0.5 else Reference([*r.y_d.tolist()], r.yd_dot, r.yd_ddot)
+
+    a, b = _both("paper", listed, 1.0)
+    assert "'y_d'" in a.stop_reason and a.steps == 500
+
+
 def test_an_unstable_twin_stops_at_the_same_step() -> None:
     """A reference rate of 1e25 rad/s drives u_d (no limits on ``paper``) past what MuJoCo
     takes (no gear: the command is the motor's ctrl): its warning, the twin's

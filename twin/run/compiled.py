@@ -25,8 +25,9 @@ What makes it the same run, bit for bit (``tests/test_compiled_loop.py`` holds i
 - the reference is tabulated in Python per chunk, at the ``t`` the Python loop would pass
   (the twin's accumulated time less the first sample's, the same float additions), so any
   reference and the take-off plan work unchanged; the kernel checks each step's ``t``
-  against its row; a reference that raises ends the tabulation there, and the Python step
-  at that ``t`` calls it again (a reference is a function of ``t``);
+  against its row; a reference that raises, or whose sample the run log would refuse (not
+  arrays of shape (2,)), ends the tabulation there, and the Python step at that ``t`` calls
+  it again (a reference is a function of ``t``);
 - the safety layer's checks are its own figures, read from the :class:`SafeRig` object (its
   ``envelope.bounds`` and ``voltage_limits``) before each chunk (a new envelope or limits
   assigned during a run, by a sink, say, holds from the next chunk); the kernel runs only the common
@@ -62,7 +63,7 @@ import numpy as np
 
 from controllers.annibocc import ANNIBOCC
 from controllers.annibocc_law import DIAGNOSTICS
-from controllers.base import reference_floats
+from controllers.base import FloatReference, reference_floats
 from twin.hal.safety import SafeRig
 from twin.hal.sim import SimRig
 from twin.run import _compiled_kernel as kern
@@ -99,6 +100,13 @@ def mj_step_address() -> int:
     step = lib.mj_step
     step.argtypes, step.restype = [ctypes.c_void_p, ctypes.c_void_p], None
     return int(ctypes.cast(step, ctypes.c_void_p).value)
+
+
+def _pairs(ref: Any) -> bool:
+    """``ref``'s three signals are arrays of shape (2,), as the run log's row takes them
+    (anything else: the Python step's ``put_step`` judges it)."""
+    return all(type(a) is np.ndarray and a.shape == (2,)
+               for a in (ref.y_d, ref.yd_dot, ref.yd_ddot))
 
 
 def compiled_loop(controller: Any, rig: Any) -> CompiledLoop | None:
@@ -293,10 +301,16 @@ class CompiledLoop:
         for j in range(count):
             t = now - t_start
             try:
-                values = reference_floats(reference(t))
+                r = reference(t)
+                if type(r) is FloatReference:
+                    values = r.floats
+                elif _pairs(r):
+                    values = reference_floats(r)
+                else:   # not what the run log stores: the Python step refuses it
+                    return j
+                pack(rows, 56 * j, t, *values)
             except Exception:   # noqa: BLE001 - the Python step raises it, in its place
                 return j
-            pack(rows, 56 * j, t, *values)
             for _ in range(substeps):
                 now += dt
         return count
