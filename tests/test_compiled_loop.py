@@ -9,6 +9,7 @@ path ran, and where it stopped: inside a chunk, not at the first steps.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -33,15 +34,22 @@ _TIMING = [i for i, name in enumerate(
     if name in ("compute_s", "period_s")]
 
 
+def _plant(preset: str):
+    """A preset, or ``NAME/2``: that preset with two physics substeps a control step."""
+    name, _, sub = preset.partition("/")
+    plant = PRESETS[name]
+    return dataclasses.replace(plant, physics_substeps=int(sub)) if sub else plant
+
+
 def _rig(preset: str, *, backlash: bool = True, safe: bool = True, initial=None,
          envelope: Envelope | None = None, lock: str | None = None,
          **safe_kw) -> SimRig | SafeRig:
-    sim = SimRig(PRESETS[preset], backlash=backlash, initial_state=initial, lock=lock)
+    sim = SimRig(_plant(preset), backlash=backlash, initial_state=initial, lock=lock)
     return SafeRig(sim, envelope=envelope, **safe_kw) if safe else sim
 
 
 def _law(preset: str):
-    plant = PRESETS[preset]
+    plant = _plant(preset)
     return make_controller("annibocc", plant.model(), plant.control_period,
                            rng=np.random.default_rng(0))
 
@@ -105,6 +113,13 @@ def test_scenario_is_the_same_run(preset, backlash, safe) -> None:
     assert a.stop_reason == "completed"
     if preset == "quanser-heli" and safe:   # the layer's clamp and flag were exercised
         assert a.log.flags["saturated"][:a.log.n].any()
+
+
+@pytest.mark.parametrize("backlash", [True, False])
+def test_two_physics_substeps_a_control_step(backlash) -> None:
+    """The twin's substeps (the follower clamped before each, the time added per substep)."""
+    a, _ = _both("paper/2", make_reference("paper"), 1.0, backlash=backlash)
+    assert a.stop_reason == "completed"
 
 
 @pytest.mark.parametrize("lock", ["yaw", "pitch"])
