@@ -1097,11 +1097,14 @@ NOTES = [
     "CPython 3.11's specialised load deoptimised. In `tools/bench.py "
     "--sections a` (40 rounds), before and after interleaved at load 18-45 (2026-12-21 "
     "01:12-01:14): +11.6 %, +11.7 % on ae8cd43; +7.1 %, +7.9 % after (spreads 0.6-1.0 %).",
-    "- The closed-loop figures include the bench's own window clock (a sink called every step, "
-    "about 0.1 µs). A closed-loop step is `Twin.step` (`mj_step`, in contact with the gear "
-    "slack more often than the bare step at rest, plus the gear copy and the checks), the "
-    "law's call, the reference sample, the rig's sample and the run log's row: each a few "
-    "Python objects and small arrays.",
+    "- The closed-loop figures include the bench's own window clock (a sink called every step "
+    "of the Python loop, about 0.1 µs; once per chunk on the compiled path, whose windows "
+    "share a chunk's time by steps). A Python-loop step is `Twin.step` (`mj_step`, in contact "
+    "with the gear slack more often than the bare step at rest, plus the gear copy and the "
+    "checks), the law's call, the reference sample, the rig's sample and the run log's row: "
+    "each a few Python objects and small arrays. A compiled-path step (`twin/run/compiled.py`) "
+    "is the same work in one numba call per chunk, less the Python, plus the reference "
+    "tabulated in Python and one Python-loop step per chunk.",
     "- Logging (b): the recorder writes every stored SI series into one entity, `/run` (44 "
     "values a step, in the run log's column order: since 2e12cca), the viewer's degree "
     "copies in `/display` every 10th step (layout `/4`, `docs/recording.md`), the 3D rig "
