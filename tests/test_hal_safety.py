@@ -440,3 +440,13 @@ def test_the_default_envelope_is_the_pitch_stops_plus_2_deg_as_documented(preset
     for sign, stop in ((1.0, p.pitch_max), (-1.0, p.pitch_min)):
         assert env.contains(stop + sign * math.radians(1.9), 0.0, 0.0, 0.0)
         assert not env.contains(stop + sign * math.radians(2.1), 0.0, 0.0, 0.0)
+
+
+@pytest.mark.parametrize("i,name", [(0, "pitch"), (1, "yaw"), (2, "rates"), (3, "rates")])
+def test_a_huge_state_is_named_in_a_short_message(i, name) -> None:
+    """A rig's 1e308 rad used to be printed with its 309 digits in the stop line."""
+    env = Envelope(pitch=(-0.5, 0.6), yaw=(-1.0, 2.0), rate=(3.0, 4.0))
+    state = [0.0, 0.0, 0.0, 0.0]
+    state[i] = 1e308
+    why = env.violation(np.array(state))
+    assert why is not None and why.startswith(name) and "1e+308" in why and len(why) < 120, why

@@ -119,12 +119,21 @@ class Envelope:
             return f"non-finite state {s.tolist()}"
         theta, psi, dtheta, dpsi = s
         if not self.pitch[0] <= theta <= self.pitch[1]:
-            return f"pitch {theta:.4f} rad outside [{self.pitch[0]:.4f}, {self.pitch[1]:.4f}]"
+            return (f"pitch {_num(theta)} rad outside [{_num(self.pitch[0])}, "
+                    f"{_num(self.pitch[1])}]")
         if not self.yaw[0] <= psi <= self.yaw[1]:
-            return f"yaw {psi:.4f} rad outside [{self.yaw[0]:.4f}, {self.yaw[1]:.4f}]"
+            return f"yaw {_num(psi)} rad outside [{_num(self.yaw[0])}, {_num(self.yaw[1])}]"
         if abs(dtheta) > self.rate[0] or abs(dpsi) > self.rate[1]:
-            return f"rates [{dtheta:.3f}, {dpsi:.3f}] rad/s beyond {list(self.rate)}"
+            return (f"rates [{_num(dtheta, 3)}, {_num(dpsi, 3)}] rad/s beyond "
+                    f"{list(self.rate)}")
         return None
+
+
+def _num(x: float, digits: int = 4) -> str:
+    """``x`` with ``digits`` decimals, or in exponent form past 1e9 (a rig's garbage, such
+    as 1e308 rad, is then a short number in the message, not 309 digits)."""
+    x = float(x)
+    return f"{x:.{digits}f}" if abs(x) < 1e9 else f"{x:.{digits}g}"
 
 
 class SafeRig(RigBase):
