@@ -115,6 +115,8 @@ def run_validate(args: argparse.Namespace) -> int:
         summary["files"] = files
         if args.report is not None:
             _write_report_md(args.report / "report.md", summary)
+    if setup["other_law"]:
+        print(setup["other_law"], file=sys.stderr)
     _print(summary)
     if args.summary is not None:
         from controllers.base import json_ready
@@ -161,7 +163,6 @@ def _set_up(args: argparse.Namespace) -> dict[str, Any]:
                                  rng=np.random.default_rng(args.seed), **gains)
     except (TypeError, ValueError) as exc:
         raise CommandError(f"--controller {args.controller}: {exc}") from None
-    _warn_other_law(log, args.controller, controller, entry)
     reference = SampledReference(log.period, log.y_d, log.yd_dot, log.yd_ddot, str(log.path))
     meta = run_metadata(controller=controller, plant=plant, nominal=nominal,
                         reference=reference, duration=log.n * log.period,
@@ -170,20 +171,21 @@ def _set_up(args: argparse.Namespace) -> dict[str, Any]:
                         gain_overrides=overrides)
     meta["lock"] = log.log.lock
     meta["validate"] = {"log": str(log.path)}
-    return {"log": log, "plant": plant, "entry": entry, "controller": controller, "meta": meta}
+    return {"log": log, "plant": plant, "entry": entry, "controller": controller, "meta": meta,
+            "other_law": _other_law(log, args.controller, controller, entry)}
 
 
-def _warn_other_law(log: Any, spec: str, controller: Any, entry: Any) -> None:
-    """A warning on stderr where LOG, a recording of this project, names the law that ran
-    it and ``--controller`` is another: validate then compares two laws, not the twin with
-    the rig (``validate pid.rrd --controller smc`` said nothing of it)."""
+def _other_law(log: Any, spec: str, controller: Any, entry: Any) -> str | None:
+    """The warning, where LOG, a recording of this project, names the law that ran it and
+    ``--controller`` is another: validate then compares two laws, not the twin with the rig
+    (``validate pid.rrd --controller smc`` said nothing of it). Said with the results (an
+    error stays the one line)."""
     recorded = (log.recorded_by or {}).get("controller") or ""
     if not recorded or recorded in {spec, str(getattr(controller, "name", "")), entry.name}:
-        return
-    sys.stderr.write(f"heli2dof validate: warning: {log.path} was run by {recorded}, and "
-                     f"--controller is {spec}: the twin runs another law than the log's, so "
-                     "the comparison measures the two laws' difference as much as the "
-                     "twin's\n")
+        return None
+    return (f"heli2dof validate: warning: {log.path} was run by {recorded}, and --controller "
+            f"is {spec}: the twin runs another law than the log's, so the comparison "
+            "measures the two laws' difference as much as the twin's")
 
 
 def _check_outputs(args: argparse.Namespace) -> None:
