@@ -4,10 +4,13 @@
   rig line said "1000 Hz" (the rate printed with no decimals);
 - ``validate pid.rrd --controller smc`` said nothing of the law the recording names;
 - a sweep into another sweep's folder said it was resuming there, then refused it;
-- ``calibrate --params rig.toml --out rig.toml`` wrote the fit over its own base.
+- ``calibrate --params rig.toml --out rig.toml`` wrote the fit over its own base;
+- ``calibrate --lock yaw`` on a yaw-only log blamed a missing theta column.
 """
 
 from __future__ import annotations
+
+import pytest
 
 from twin.cli.main import main
 
@@ -80,3 +83,23 @@ def test_calibrate_does_not_write_over_its_base(tmp_path, capsys):
                     f"file {base} (the base the fit starts from; its values would be lost): "
                     "write it elsewhere")
     assert base.read_text() == was
+
+
+@pytest.mark.parametrize("lock, role, other", [("yaw", "psi", "pitch"),
+                                               ("pitch", "theta", "yaw")])
+def test_a_lock_of_the_only_mapped_axis_is_named(tmp_path, capsys, lock, role, other):
+    """``calibrate yaw_pulse.csv --lock yaw --columns ...,psi=yaw_angle`` read "no measured
+    angle: column for role 'theta' is missing"."""
+    from _support import cli_error
+
+    log = tmp_path / "one_axis.csv"
+    log.write_text("time,v,angle\n" + "".join(f"{k / 500!r},0,{0.001 * k!r}\n"
+                                              for k in range(1500)))
+    volt = "Vy" if role == "psi" else "Vp"
+    line = cli_error(["calibrate", str(log), "--params", "quanser-aero", "--lock", lock,
+                      "--columns", f"time=time,{volt}=v,{role}=angle", "--score-only"],
+                     capsys)
+    assert line == (f"heli2dof calibrate: error: {log}: --lock {lock} clamps {lock}, whose "
+                    f"angle is the only one --columns maps ({role}=angle): nothing measured "
+                    f"is left to fit; a {lock}-only log is fitted with --lock {other} (or no "
+                    "--lock, if the other axis was free)")

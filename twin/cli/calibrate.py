@@ -236,6 +236,27 @@ def run_calibrate(args: argparse.Namespace) -> int:
     return 0
 
 
+#: The angle role each lock clamps (its column is not read).
+_LOCKED_ANGLE = {"yaw": "psi", "pitch": "theta"}
+
+
+def _check_lock_keeps_an_angle(path: Path, cols: dict[str, str], lock: str | None) -> None:
+    """``ValueError`` where ``--columns`` maps only the angle ``--lock`` clamps: ``--lock
+    yaw`` on the yaw pulse (``psi=yaw_angle``) read "no measured angle: column for role
+    'theta' is missing", as if the map lacked a column rather than the lock being the
+    wrong axis."""
+    if lock is None or not cols:
+        return
+    locked = _LOCKED_ANGLE.get(lock)
+    free = next(r for r in ("theta", "psi") if r != locked)
+    if locked in cols and free not in cols:
+        other = next(k for k, v in _LOCKED_ANGLE.items() if v == free)
+        raise ValueError(f"{path}: --lock {lock} clamps {lock}, whose angle is the only one "
+                         f"--columns maps ({locked}={cols[locked]}): nothing measured is left "
+                         f"to fit; a {lock}-only log is fitted with --lock {other} (or no "
+                         "--lock, if the other axis was free)")
+
+
 def _drop_if_empty(folder: Path | None) -> None:
     """Remove ``folder`` (the ``--report`` folder this run made) if nothing is in it."""
     if folder is not None:
@@ -285,6 +306,8 @@ def _inputs(args: argparse.Namespace) -> tuple:
             raise ValueError(f"--reference {ref.name}={ref.value:g}: {exc}") from None
     locks = _per_log(args.lock, len(args.logs), "--lock", _lock)
     starts = _per_log(args.start, len(args.logs), "--start", _seconds)
+    for path, cols, lock in zip(args.logs, columns, locks, strict=True):
+        _check_lock_keeps_an_angle(path, cols, lock)
     logs = [read_log(path, base, columns=cols, lock=lock)
             for path, cols, lock in zip(args.logs, columns, locks, strict=True)]
     whole = logs
