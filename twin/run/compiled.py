@@ -18,7 +18,12 @@ them evicted MuJoCo's code and data from the caches: ``docs/benchmarks.md``). Be
 chunks one step runs through the Python loop's body, with the rig's own ``read`` and
 ``write``: the first step of the run and of each run-log block (they lay the block out),
 the step after each chunk (the layer's watchdog and flags see its real sample), and any step
-a chunk hands back. Ctrl-C, the recorder's ``update`` and ``progress`` come between chunks.
+a chunk hands back. Ctrl-C, the recorder's ``update`` and ``progress`` come between chunks;
+a chunk ends at each step ``progress`` is called for, so that ``progress`` is called at the
+Python loop's steps, with the run as far as there (a callback that changes the layer's
+settings, disarms or raises there does so at the same step on both paths); a sink's
+``update`` is called once per chunk, with its last step (one that acts on the run acts at
+a chunk's end).
 
 What makes it the same run, bit for bit (``tests/test_compiled_loop.py`` holds it so):
 
@@ -34,10 +39,12 @@ What makes it the same run, bit for bit (``tests/test_compiled_loop.py`` holds i
   case, and hands the step back to Python where the envelope's fast test fails or the law
   returns an error code (nothing of that step is committed): the Python step then makes the
   layer's and the law's own decision and raises their own errors, at the same step;
-- a chunk is shorter than the layer's watchdog timeout less two periods, so the watchdog,
-  judged on the real samples of the Python steps, trips where and only where the Python loop
-  would (on a lockstep twin: never); a rig whose timeout is under two periods, or latched,
-  runs the Python loop;
+- a chunk is shorter than the layer's watchdog timeout less two periods (the timeout read
+  before each chunk), and the chunk leaves the layer's watchdog state as the Python steps'
+  ``write`` would (the rig time of its last command), so the watchdog, judged on the real
+  samples of the Python steps, trips where and only where the Python loop would (on a
+  lockstep twin: only under a timeout shorter than a period); a timeout of two periods or
+  less, or a latched watchdog, runs the Python loop's steps;
 - MuJoCo's warnings or a non-finite velocity after a step's periods: the twin's state is
   committed and the twin raises its own :class:`~twin.errors.SimulationUnstable`
   (:meth:`~twin.plant.twin.Twin.check_failure`), at the same step.
@@ -122,13 +129,7 @@ def compiled_loop(controller: Any, rig: Any) -> CompiledLoop | None:
     if _patched(safe, sim, sim.twin, controller):
         return None
     period = float(rig.period)
-    chunk = CHUNK_STEPS
-    if safe is not None and safe.watchdog_s is not None:
-        wd = float(safe.watchdog_s)
-        if not wd > 2.0 * period:   # NaN too
-            return None
-        if math.isfinite(wd):
-            chunk = min(chunk, int(wd / period) - 2)
+    chunk = CHUNK_STEPS if safe is None else _watchdog_chunk(safe.watchdog_s, period)
     if chunk < 1:
         return None
     try:
@@ -136,6 +137,19 @@ def compiled_loop(controller: Any, rig: Any) -> CompiledLoop | None:
     except OSError:
         return None
     return CompiledLoop(controller, safe, sim, chunk, address)
+
+
+def _watchdog_chunk(watchdog_s: float | None, period: float) -> int:
+    """The most steps of a chunk under the layer's watchdog timeout ``watchdog_s`` (s; None:
+    :data:`CHUNK_STEPS`): its timeout less two periods, 0 where that is not one step (a
+    timeout of two periods or less, or NaN: the Python loop's steps judge it)."""
+    if watchdog_s is None:
+        return CHUNK_STEPS
+    wd = float(watchdog_s)
+    if not wd > 2.0 * period:   # NaN too
+        return 0
+    return CHUNK_STEPS if not math.isfinite(wd) else max(0, min(CHUNK_STEPS,
+                                                                 int(wd / period) - 2))
 
 
 #: Methods whose replacement on an object (a test's spy, a probe) leaves it not the plain
@@ -175,6 +189,7 @@ class CompiledLoop:
         self.address = address
         self.flag_keys = _SIM_FLAGS if safe is None else _SAFE_FLAGS
         self.ref_rows = np.zeros((chunk, 7))
+        self.ref_times = np.zeros(chunk)   # each step's sample time (the twin's), s
         self.state = np.zeros(kern.STATE_SIZE)
         #: steps the compiled chunks ran (the rest ran in Python)
         self.compiled_steps = 0
@@ -197,7 +212,10 @@ class CompiledLoop:
             while k < n_steps:
                 if k:
                     k0 = k
-                    k, unstable = self._chunk(run, k, n_steps, t_start)
+                    # the chunk ends at the next step progress is called for (the Python
+                    # loop's steps: a callback that acts there acts at the same step)
+                    end = n_steps if progress is None else min(n_steps, -(-k // every) * every + 1)
+                    k, unstable = self._chunk(run, k, end, t_start)
                     if k > k0:
                         expect += k - k0
                         last = clock()
@@ -239,7 +257,10 @@ class CompiledLoop:
         runlog, safe, sim = run.runlog, self.safe, self.sim
         first_row, block = runlog._at
         i0 = k - first_row
-        room = min(self.chunk, n_steps - k, block.capacity - i0)
+        limit = self.chunk   # the layer's watchdog now (a sink may have set another)
+        if safe is not None:
+            limit = min(limit, _watchdog_chunk(safe.watchdog_s, float(safe.period)))
+        room = min(limit, n_steps - k, block.capacity - i0)
         if (room <= 0 or block._flag_keys != self.flag_keys or block._packed is None
                 or block._packed_layout is not DIAGNOSTICS or not sim.armed
                 or (safe is not None and (not safe.armed or safe.watchdog_latched))):
@@ -267,7 +288,7 @@ class CompiledLoop:
             s, u_prev, block.rows, block.seq, block._flag_bits, block._packed, i0, count,
             t_start, safe is not None, env, lim)
         wall = time.perf_counter() - c0
-        self._commit(state, steps)
+        self._commit(state, steps, done)
         if code == kern.UNSTABLE:
             block._packed[i0 + done] = math.nan   # the law's row of the step not logged
         if done:
@@ -297,7 +318,7 @@ class CompiledLoop:
         """The reference rows of the next ``count`` steps (``t`` as the Python loop computes
         it: the twin's time, ``substeps`` additions of ``dt`` a step); fewer where the
         reference raises (the Python step then calls it again)."""
-        rows, pack = self.ref_rows, _pack_ref
+        rows, pack, times = self.ref_rows, _pack_ref, self.ref_times
         for j in range(count):
             t = now - t_start
             try:
@@ -309,6 +330,7 @@ class CompiledLoop:
                 else:   # not what the run log stores: the Python step refuses it
                     return j
                 pack(rows, 56 * j, t, *values)
+                times[j] = now
             except Exception:   # noqa: BLE001 - the Python step raises it, in its place
                 return j
             for _ in range(substeps):
@@ -338,13 +360,19 @@ class CompiledLoop:
         _, w, feat_t, s, u_prev = self.controller._kernel_args
         return w, feat_t, s, u_prev
 
-    def _commit(self, state: np.ndarray, steps: np.ndarray) -> None:
+    def _commit(self, state: np.ndarray, steps: np.ndarray, done: int) -> None:
         """The chunk's end state into the twin, the rig and the layer (what their Python
-        steps keep)."""
+        steps keep, the layer's watchdog too: the rig time of the last step's read is that
+        of its last command, as :meth:`SafeRig.write` keeps it, so that a timeout a sink
+        sets between two chunks is judged from there, as in the Python loop)."""
         self.sim.twin.commit_compiled(state, steps)
         sent = state[kern.S_SENT_P:kern.S_SENT_Y + 1].copy()
         self.sim.last_sent = sent
-        if self.safe is not None:
-            self.safe.saturated = bool(state[kern.S_SAT])
-            self.safe.last_sent = sent
+        safe = self.safe
+        if safe is not None:
+            safe.saturated = bool(state[kern.S_SAT])
+            safe.last_sent = sent
+            if done:
+                t = safe._t_last_read = safe._t_last_write = float(self.ref_times[done - 1])
+                safe._deadline = t + safe._wd
 

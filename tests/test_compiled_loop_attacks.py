@@ -1,0 +1,255 @@
+"""Attacks on the compiled single-rig loop's claim (twin.run.compiled): the safety layer's
+settings changed during a run, callbacks that stop it, odd references and rigs, runs again
+on the same objects, a thread beside. Each runs ``run_closed_loop(..., compiled=False)`` and
+``compiled=True`` on fresh rigs and laws and compares the runs byte for byte (all but the
+timing columns), as tests/test_compiled_loop.py does.
+
+A change a callback makes lands at the same step on both paths only from ``progress``
+(a chunk ends at each step it is called for); a sink's ``update`` is called once per chunk.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+
+import numpy as np
+import pytest
+
+from controllers import make_controller, make_reference
+from controllers.base import Reference
+from twin.hal.safety import Envelope, SafeRig
+from twin.hal.sim import SimRig
+from twin.plant.params import PRESETS
+from twin.run.loop import run_closed_loop, summarize
+from twin.run.runlog import ROW_LAYOUT
+
+pytest.importorskip("numba")
+
+_COLS = [n for name, width in ROW_LAYOUT for n in [name] * max(width, 1)]
+_TIMING = [i for i, n in enumerate(_COLS) if n in ("compute_s", "period_s")]
+_KA = {"k_a": [0.1, 0.1]}
+
+
+def _rig(preset: str = "paper", *, safe: bool = True, **kw):
+    initial = kw.pop("initial", None)
+    sim = SimRig(PRESETS[preset], backlash=kw.pop("backlash", True), initial_state=initial)
+    return SafeRig(sim, **kw) if safe else sim
+
+
+def _law(preset: str = "paper"):
+    plant = PRESETS[preset]
+    return make_controller("annibocc", plant.model(), plant.control_period,
+                           rng=np.random.default_rng(0))
+
+
+def _same(a, b) -> None:
+    """Two runs' results, logs and summaries, byte for byte but the timing columns."""
+    assert (a.steps, a.stopped_early, a.stop_reason) == (b.steps, b.stopped_early,
+                                                          b.stop_reason)
+    assert type(a.error) is type(b.error) and str(a.error) == str(b.error)
+    la, lb = a.log, b.log
+    ra, rb = la.rows[:la.n + 1].copy(), lb.rows[:lb.n + 1].copy()
+    ra[:, _TIMING] = rb[:, _TIMING] = 0.0
+    if ra.tobytes() != rb.tobytes():
+        bad = np.argwhere(ra.view(np.int64) != rb.view(np.int64))
+        k, c = bad[0]
+        raise AssertionError(f"{len(bad)} values differ, first row {k} {_COLS[c]}: "
+                             f"{ra[k, c]!r} {rb[k, c]!r}")
+    assert la.seq[:la.n].tobytes() == lb.seq[:lb.n].tobytes()
+    for name in la.flags:
+        assert la.flags[name][:la.n].tobytes() == lb.flags[name][:lb.n].tobytes(), name
+    for name in la.diagnostics:
+        assert (la.diagnostics[name][:la.n].tobytes()
+                == lb.diagnostics[name][:lb.n].tobytes()), name
+    sa, sb = (summarize(r, np.array([0.1, 0.1])) for r in (a, b))
+    sa.pop("wall_s"), sb.pop("wall_s")
+    assert sa == sb
+
+
+def _both(make_progress, duration: float = 1.0, reference=None, preset: str = "paper",
+          **kw):
+    """The run on each path; ``make_progress(rig)``: the run's progress callback."""
+    runs = []
+    for compiled in (False, True):
+        rig = _rig(preset, **dict(kw))
+        progress = None if make_progress is None else make_progress(rig)
+        runs.append(run_closed_loop(_law(preset), rig, reference or make_reference("paper"),
+                                    duration, compiled=compiled, progress=progress, meta=_KA))
+    a, b = runs
+    assert a.compiled_steps == 0 and b.compiled_steps > 0
+    _same(a, b)
+    return a, b
+
+
+def _at(step: int, action):
+    """A progress callback that does ``action(rig)`` once, at ``step``."""
+    def make(rig):
+        def progress(k: int, n: int) -> None:
+            if k == step:
+                action(rig)
+        return progress
+    return make
+
+
+def _set(name: str, value):
+    return lambda rig: setattr(rig, name, value)
+
+
+@pytest.mark.parametrize("watchdog_s", [0.05, 0.0015, 0.0005, None])
+def test_the_watchdog_timeout_changed_during_the_run(watchdog_s) -> None:
+    """0.05 s (under the 98 steps of a 0.1 s chunk) and 1.5 periods must not trip on a
+    lockstep twin (before the fix the compiled path's layer, its last command's time left at
+    the Python step before the chunk, tripped at once); half a period trips at the next
+    step on both; None lets chunks run long."""
+    a, b = _both(_at(300, _set("watchdog_s", watchdog_s)))
+    latched = a.log.flags["watchdog"][:a.log.n]
+    assert latched.any() == (watchdog_s == 0.0005)
+    if latched.any():
+        assert int(np.argmax(latched)) == 301
+
+
+def test_a_cleared_watchdog_runs_compiled_again() -> None:
+    def make(rig):
+        def progress(k: int, n: int) -> None:
+            if k == 300:
+                rig.watchdog_s = 0.0005
+            elif k == 400:
+                rig.watchdog_s = 0.1
+                rig.clear_watchdog()
+        return progress
+    a, b = _both(make)
+    latched = a.log.flags["watchdog"][:a.log.n]
+    assert latched[301:400].all() and not latched[402:].any()
+    assert b.compiled_steps > 500
+
+
+@pytest.mark.parametrize("what", ["envelope", "limits", "limits-inf"])
+def test_the_layers_bounds_changed_during_the_run(what) -> None:
+    """A narrower envelope (the rig is past it: a breach at the next step), a lower clamp
+    (saturation from the next step), no clamp."""
+    value = {"envelope": Envelope(pitch=(-1.0, 0.05)),
+             "limits": np.array([1.0, 1.0]),
+             "limits-inf": np.array([np.inf, np.inf])}[what]
+    name = "envelope" if what == "envelope" else "voltage_limits"
+    a, b = _both(_at(600, _set(name, value)), preset="quanser-heli")
+    if what == "envelope":
+        assert "EnvelopeBreach" in a.stop_reason and a.steps == 601
+    elif what == "limits":
+        assert a.log.flags["saturated"][602:a.log.n].all()
+
+
+def _raise(exc):
+    def action(rig):
+        raise exc
+    return action
+
+
+def test_a_progress_interrupt_stops_at_the_same_step() -> None:
+    a, b = _both(_at(420, _raise(KeyboardInterrupt())))
+    assert a.stop_reason == "interrupted" and a.steps == 421
+
+
+def test_a_disarm_from_progress_stops_at_the_same_step() -> None:
+    a, b = _both(_at(500, lambda rig: rig.disarm()))
+    assert "NotArmed" in a.stop_reason and a.steps == 501
+
+
+def test_a_progress_error_leaves_both_rigs_alike() -> None:
+    """An unexpected error propagates on both paths; the twins are left in the same state."""
+    twins = []
+    for compiled in (False, True):
+        rig = _rig()
+        progress = _at(430, _raise(RuntimeError("boom")))(rig)
+        with pytest.raises(RuntimeError, match="boom"):
+            run_closed_loop(_law(), rig, make_reference("paper"), 1.0, compiled=compiled,
+                            progress=progress, meta=_KA)
+        twins.append(rig.rig.twin)
+    a, b = twins
+    assert a.data.qpos.tobytes() == b.data.qpos.tobytes()
+    assert a.data.qvel.tobytes() == b.data.qvel.tobytes() and a.data.time == b.data.time
+
+
+def test_a_nan_reference_stops_at_the_same_step() -> None:
+    base = make_reference("paper")
+
+    def nan_after(t: float) -> Reference:
+        r = base(t)
+        if t < 0.6:
+            return r
+        y = r.y_d.copy()
+        y[1] = math.nan
+        return Reference(y, r.yd_dot, r.yd_ddot)
+
+    a, b = _both(None, reference=nan_after)
+    assert a.stopped_early and 590 < a.steps < 620
+
+
+def test_a_huge_command_saturates_alike() -> None:
+    """A reference rate of 1e6 rad/s on pitch: u_d far past the clamp, the flag each step."""
+    base = make_reference("paper")
+
+    def fast(t: float) -> Reference:
+        r = base(t)
+        v = r.yd_dot.copy()
+        v[0] += 1e6 if t >= 0.3 else 0.0
+        return Reference(r.y_d, v, r.yd_ddot)
+
+    a, b = _both(None, reference=fast, preset="quanser-heli")
+    assert a.log.flags["saturated"][301:a.log.n].all()
+
+
+@pytest.mark.parametrize("preset", ["paper", "quanser-heli"])
+def test_a_takeoff_from_the_envelopes_edge(preset) -> None:
+    """From rest with the pitch on the envelope's upper bound exactly (the test is <=: the
+    first sample is inside), taking off to the scenario's start (quantised encoders on
+    quanser-heli: the bound set to the first report)."""
+    from twin.run.takeoff import TakeOffPlanner
+
+    initial = np.array([0.3, 0.0, 0.0, 0.0])
+    edge = SimRig(PRESETS[preset], initial_state=initial)
+    edge.open()
+    top = float(edge.read().state[0])
+    edge.close()
+    runs = [run_closed_loop(_law(preset), _rig(preset, initial=initial,
+                                               envelope=Envelope(pitch=(-1.0, top))),
+                            make_reference("paper"), 0.8, compiled=c, meta=_KA,
+                            takeoff=TakeOffPlanner()) for c in (False, True)]
+    _same(*runs)
+    a, b = runs
+    assert a.log.state_measured[0, 0] == top and a.takeoff_steps > 100
+    assert b.compiled_steps > 0.9 * b.steps
+
+
+def test_the_same_rig_and_law_run_twice_and_two_rigs_in_turn() -> None:
+    """Runs on the same objects again (the law reset, the twin where the last run left it),
+    and two rigs in turn, give the same runs on both paths."""
+    runs = {}
+    for compiled in (False, True):
+        rigs, laws = [_rig(), _rig("quanser-heli")], [_law(), _law("quanser-heli")]
+        runs[compiled] = [run_closed_loop(laws[i], rigs[i], make_reference("paper"), 0.6,
+                                          compiled=compiled, meta=_KA)
+                          for i in (0, 1, 0, 1, 0)]
+    for a, b in zip(runs[False], runs[True], strict=True):
+        _same(a, b)
+    assert all(r.compiled_steps > 0 for r in runs[True])
+
+
+def test_a_compiled_run_beside_a_python_loop_in_a_thread() -> None:
+    """The compiled chunk releases the GIL (nogil) and calls mj_step on its own twin while
+    another thread steps another twin through the binding: each run is its solo run."""
+    solo = [run_closed_loop(_law(), _rig(), make_reference("paper"), 1.5, compiled=c,
+                            meta=_KA) for c in (True, False)]
+    out: dict[str, object] = {}
+
+    def other() -> None:
+        out["python"] = run_closed_loop(_law(), _rig(), make_reference("paper"), 1.5,
+                                        compiled=False, meta=_KA)
+
+    thread = threading.Thread(target=other)
+    thread.start()
+    out["compiled"] = run_closed_loop(_law(), _rig(), make_reference("paper"), 1.5,
+                                      compiled=True, meta=_KA)
+    thread.join()
+    _same(solo[0], out["compiled"])
+    _same(solo[1], out["python"])
