@@ -450,3 +450,11 @@ def test_a_huge_state_is_named_in_a_short_message(i, name) -> None:
     state[i] = 1e308
     why = env.violation(np.array(state))
     assert why is not None and why.startswith(name) and "1e+308" in why and len(why) < 120, why
+
+
+def test_a_rate_breach_names_both_rates_with_three_decimals() -> None:
+    env = Envelope(pitch=(-0.5, 0.6), yaw=(-1.0, 2.0), rate=(3.0, 4.0))
+    assert env.violation(np.array([0.0, 0.0, 3.25, -0.125])) == \
+        "rates [3.250, -0.125] rad/s beyond [3.0, 4.0]"
+    assert env.violation(np.array([0.0, 0.0, 0.5, -4.0625])) == \
+        "rates [0.500, -4.062] rad/s beyond [3.0, 4.0]"
