@@ -253,3 +253,53 @@ def test_a_compiled_run_beside_a_python_loop_in_a_thread() -> None:
     thread.join()
     _same(solo[0], out["compiled"])
     _same(solo[1], out["python"])
+
+
+def _cli_run(tmp_path, name: str, args: list[str], monkeypatch, compiled: bool):
+    """``heli2dof simulate ARGS`` in this process, on the compiled path or (its
+    ``compiled_loop`` made to decline) the Python loop: (summary, recording, ran compiled)."""
+    import json
+
+    from twin.cli.main import main
+    from twin.recording.replay import load_recording
+    from twin.run import compiled as compiled_mod
+
+    real, built = compiled_mod.compiled_loop, []
+
+    def spy(controller, rig):
+        loop = real(controller, rig) if compiled else None
+        built.append(loop)
+        return loop
+
+    monkeypatch.setattr(compiled_mod, "compiled_loop", spy)
+    rrd, summary = tmp_path / f"{name}.rrd", tmp_path / f"{name}.json"
+    code = main(["simulate", *args, "--rrd", str(rrd), "--summary", str(summary), "--quiet"])
+    monkeypatch.setattr(compiled_mod, "compiled_loop", real)
+    assert code == 0
+    return json.loads(summary.read_text()), load_recording(rrd), built[-1] is not None
+
+
+def _drop_wall(d: dict) -> dict:
+    return {k: (_drop_wall(v) if isinstance(v, dict) else v) for k, v in d.items()
+            if k != "wall_s"}
+
+
+@pytest.mark.parametrize("args", [
+    ["--params", "quanser-heli", "--duration", "1.2345"],
+    ["--no-backlash", "--duration", "0.7777", "--reference", "step"],
+])
+def test_simulate_writes_the_same_summary_and_recording(tmp_path, monkeypatch, args) -> None:
+    """``heli2dof simulate``: the --summary JSON (wall time aside) and the .rrd's every
+    signal but /timing, its metadata (but ``loop``: which path ran) and outcome (wall time
+    aside), on both paths."""
+    sa, ra, ca = _cli_run(tmp_path, "python", args, monkeypatch, compiled=False)
+    sb, rb, cb = _cli_run(tmp_path, "compiled", args, monkeypatch, compiled=True)
+    assert (ca, cb) == (False, True)
+    assert _drop_wall(sa) == _drop_wall(sb)
+    assert (ra.meta.pop("loop"), rb.meta.pop("loop")) == ("python", "compiled")
+    assert ra.meta == rb.meta and _drop_wall(ra.outcome) == _drop_wall(rb.outcome)
+    assert ra.steps.tobytes() == rb.steps.tobytes() and ra.time_s.tobytes() == rb.time_s.tobytes()
+    assert list(ra.signals) == list(rb.signals)
+    for name, values in ra.signals.items():
+        if not name.startswith("/timing"):
+            assert values.tobytes() == rb.signals[name].tobytes(), name

@@ -107,7 +107,8 @@ def run_closed_loop(
     sink
         Optional :class:`StepSink` (recorder) fed every step.
     meta
-        Static metadata passed to the sink and kept on the result.
+        Static metadata passed to the sink and kept on the result, with ``loop`` added:
+        ``"compiled"`` where the compiled path runs the steps, else ``"python"``.
     progress
         Optional callback ``(k, n_steps)`` called about every 1 % of the run.
     max_missed, stop_on_missed
@@ -187,15 +188,17 @@ class _Run:
               stop_on_missed: bool) -> None:
         """Start the sink, warm the law up, arm, read the first sample; plan the take-off
         and the missed-sample budget from it."""
-        if self.sink is not None:
-            self.sink.start(self.meta, self.runlog)
-        _warm_up(self.controller, self.reference)
         if self.use_compiled:
             from twin.run.compiled import compiled_loop  # numba's import only where used
 
             self.compiled = compiled_loop(self.controller, self.rig)
-            if self.compiled is not None:
-                self.compiled.warm()
+        # which path runs the steps, in the metadata the recording keeps (``/meta/run``)
+        self.meta["loop"] = "python" if self.compiled is None else "compiled"
+        if self.sink is not None:
+            self.sink.start(self.meta, self.runlog)
+        _warm_up(self.controller, self.reference)
+        if self.compiled is not None:
+            self.compiled.warm()
         self.rig.arm()
         first = self.first = self.rig.read()
         if stop_on_missed:
