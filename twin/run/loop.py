@@ -107,8 +107,7 @@ def run_closed_loop(
     sink
         Optional :class:`StepSink` (recorder) fed every step.
     meta
-        Static metadata passed to the sink and kept on the result, with ``loop`` added:
-        ``"compiled"`` where the compiled path runs the steps, else ``"python"``.
+        Static metadata for the sink and the result, plus ``loop``: ``"compiled"``/``"python"``.
     progress
         Optional callback ``(k, n_steps)`` called about every 1 % of the run.
     max_missed, stop_on_missed
