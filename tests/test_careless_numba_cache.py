@@ -76,3 +76,46 @@ def test_the_digest_names_every_file_the_step_is_built_from() -> None:
     hashed = {_module_file(name).resolve() for name in k.SOURCES}
     assert built_from <= hashed, sorted(str(p) for p in built_from - hashed)
     assert len(built_from) == len(hashed)
+
+
+def _kernel_modules() -> list[str]:
+    """The project's modules that compile with numba (their source names it)."""
+    root = Path(__file__).resolve().parents[1]
+    names = []
+    for package in ("controllers", "twin"):
+        for path in sorted((root / package).rglob("*.py")):
+            if "numba" in path.read_text():
+                names.append(".".join(path.relative_to(root).with_suffix("").parts))
+    return names
+
+
+def test_every_cached_kernel_built_from_other_files_is_keyed_on_them() -> None:
+    """A cached dispatcher whose code reaches jitted functions of other files must be keyed
+    on a digest of them all (the module's SOURCES): else an edit of the other file alone
+    leaves the cached caller stale (numba keys it on its own file only)."""
+    import importlib
+
+    numba = pytest.importorskip("numba")
+    from controllers._jit_cache import DIGEST_NAME, _module_file, dependency_files
+
+    checked = []
+    for name in _kernel_modules():
+        module = importlib.import_module(name)
+        for attr, value in vars(module).items():
+            if not isinstance(value, numba.core.registry.CPUDispatcher):
+                continue
+            if type(getattr(value, "_cache", None)).__name__ in ("NullCache", "NoneType"):
+                continue   # not cached: compiled afresh in each process
+            func = value.py_func
+            built_from = dependency_files(value)
+            if built_from == {Path(func.__code__.co_filename).resolve()}:
+                continue
+            checked.append(f"{name}.{attr}")
+            assert DIGEST_NAME in func.__code__.co_freevars, (
+                f"{name}.{attr} is built from {sorted(p.name for p in built_from)} but "
+                "keyed on its own file only")
+            hashed = {_module_file(m).resolve() for m in getattr(module, "SOURCES", ())}
+            assert built_from <= hashed, (
+                f"{name}.{attr}: {sorted(p.name for p in built_from - hashed)} not in "
+                f"{name}.SOURCES")
+    assert "twin.plant._batch_kernel.period_start" in checked

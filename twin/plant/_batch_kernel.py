@@ -68,8 +68,20 @@ def period_end(qpos, qvel, ctrl, motor, xq, xd, warn, warn0, tau, x) -> bool:  #
     return ok
 
 
+#: The files the compiled ends are built from (numba links the glue into period_start's
+#: cache entry; each function is keyed on their digest, :mod:`controllers._jit_cache`, so an
+#: edit of glue.py alone recompiles period_start too).
+SOURCES = (__name__, "twin.plant.glue")
+
 if AVAILABLE:   # compiled from the functions above (period_start finds _glue_rows by name)
-    _jit = numba.njit(cache=True, nogil=True)
+    from controllers._jit_cache import keyed, source_digest
+
+    _DIGEST = source_digest(*SOURCES)
+
+    def _jit(func):  # noqa: ANN001, ANN202 - a function, its dispatcher
+        """``numba.njit(cache=True, nogil=True)`` keyed on :data:`SOURCES`' digest."""
+        return numba.njit(cache=True, nogil=True)(keyed(func, _DIGEST))
+
     _glue_rows = _jit(rows_glue)
     period_start, period_end = _jit(period_start), _jit(period_end)
 
