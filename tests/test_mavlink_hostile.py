@@ -343,3 +343,26 @@ def test_a_fresh_real_time_rig_answers_a_host_from_its_first_period() -> None:
             c.close()
     # before: 0.5-1.4 s (the first step's cost); now a few ms
     assert first and took < 0.35, f"the first sample came {took:.2f} s after the rig served"
+
+
+def test_a_second_rig_or_listening_host_on_a_udp_port_in_use_is_refused(tmp_path) -> None:
+    """The rig binds its port with SO_REUSEPORT (so that its owner gets a socket of its own
+    beside it), which let a second ``heli2dof rig`` (or a ``simulate --rig udpin:``) of the
+    same user bind the port in use without a word: the kernel then shared the hosts'
+    datagrams between two twins at random. Now the port must be free first."""
+    import subprocess
+    import sys
+
+    from twin.hal.loopback import HELI2DOF
+
+    with serve_in_process("--lockstep") as rig:
+        for args in (["rig", "--listen", f"udpin:127.0.0.1:{rig.port}", "--lockstep",
+                      "--duration", "1"],
+                     ["simulate", "--rig", f"udpin:127.0.0.1:{rig.port}", "--duration", "0.1",
+                      "--no-rrd"]):
+            r = subprocess.run([sys.executable, "-c", HELI2DOF, *args], capture_output=True,
+                               text=True, timeout=60, cwd=tmp_path)
+            assert r.returncode == 2, (args[0], r.returncode, r.stderr[-500:])
+            assert "cannot bind: Address already in use" in r.stderr, r.stderr
+        run = paper_run(rig.uri, 0.1)   # the first rig is untouched
+    assert not run.stopped_early, run.stop_reason

@@ -119,6 +119,23 @@ def _resolve(uri: str, host: str, port: int) -> tuple[str, int]:
 _OWNER_SOCKET = sys.platform.startswith("linux") and hasattr(socket, "SO_REUSEPORT")
 
 
+def _free_address(addr: tuple[str, int]) -> tuple[str, int]:
+    """``addr`` if no socket holds it (port 0: the free port the kernel picks), from a bind
+    without SO_REUSEPORT, released at once.
+
+    Raises
+    ------
+    OSError
+        The port is in use (EADDRINUSE), whoever holds it.
+    """
+    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        probe.bind(addr)
+        return probe.getsockname()[:2]
+    finally:
+        probe.close()
+
+
 class UdpIn:
     datagram = True
 
@@ -130,10 +147,15 @@ class UdpIn:
         #: the priority peer's own connected socket (None: none, or not on this OS)
         self.owner_sock: socket.socket | None = None
         self.owner: Address = None
-        if _OWNER_SOCKET:
-            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEPORT, 1)
+        addr = _resolve(uri, u.host, u.port)
         try:
-            self.sock.bind(_resolve(uri, u.host, u.port))
+            if _OWNER_SOCKET:
+                # SO_REUSEPORT (for the owner's socket, beside this one) would also let a
+                # second rig or host of this user bind the port in use and share its
+                # datagrams at random: first a plain bind, which fails on a port in use
+                addr = _free_address(addr)
+                self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEPORT, 1)
+            self.sock.bind(addr)
         except OSError as exc:
             self.sock.close()
             raise LinkLost(f"{uri}: cannot bind: {exc.strerror}") from None
