@@ -48,7 +48,15 @@ def _same(a, b) -> None:
     assert (a.steps, a.stopped_early, a.stop_reason) == (b.steps, b.stopped_early,
                                                           b.stop_reason)
     assert type(a.error) is type(b.error) and str(a.error) == str(b.error)
-    la, lb = a.log, b.log
+    _same_log(a.log, b.log)
+    sa, sb = (summarize(r, np.array([0.1, 0.1])) for r in (a, b))
+    sa.pop("wall_s"), sb.pop("wall_s")
+    assert sa == sb
+
+
+def _same_log(la, lb) -> None:
+    """Two run logs, byte for byte but the timing columns (the final tau row too)."""
+    assert la.n == lb.n
     ra, rb = la.rows[:la.n + 1].copy(), lb.rows[:lb.n + 1].copy()
     ra[:, _TIMING] = rb[:, _TIMING] = 0.0
     if ra.tobytes() != rb.tobytes():
@@ -62,9 +70,6 @@ def _same(a, b) -> None:
     for name in la.diagnostics:
         assert (la.diagnostics[name][:la.n].tobytes()
                 == lb.diagnostics[name][:lb.n].tobytes()), name
-    sa, sb = (summarize(r, np.array([0.1, 0.1])) for r in (a, b))
-    sa.pop("wall_s"), sb.pop("wall_s")
-    assert sa == sb
 
 
 def _both(make_progress, duration: float = 1.0, reference=None, preset: str = "paper",
@@ -303,3 +308,81 @@ def test_simulate_writes_the_same_summary_and_recording(tmp_path, monkeypatch, a
     for name, values in ra.signals.items():
         if not name.startswith("/timing"):
             assert values.tobytes() == rb.signals[name].tobytes(), name
+
+
+def test_sigterm_mid_run_leaves_a_prefix_of_the_whole_run(tmp_path, monkeypatch) -> None:
+    """SIGTERM to ``heli2dof simulate`` on the compiled path (most likely inside a chunk, so
+    that the stop signal's exception comes as the chunk's call returns): exit 143, the
+    summary's ``interrupted`` (SIGTERM), and the .rrd it leaves, finished, is the first
+    steps of the Python loop's run of that many steps, every signal but /timing."""
+    import json
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from twin.recording.replay import load_recording
+
+    path, summary = tmp_path / "term.rrd", tmp_path / "term.json"
+    cmd = [sys.executable, "-m", "twin.cli.main", "simulate", "--duration", "100", "--rrd",
+           str(path), "--summary", str(summary), "--quiet"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env={**os.environ, "RERUN_ANALYTICS": "0"})
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and proc.poll() is None:
+        if path.exists() and path.stat().st_size > 2_000_000:   # well into the run
+            break
+        time.sleep(0.05)
+    assert proc.poll() is None, proc.communicate()
+    proc.send_signal(signal.SIGTERM)
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 143 and "Traceback" not in err, out + err
+    s = json.loads(summary.read_text())
+    assert (s["stop_reason"], s["stop_signal"]) == ("interrupted", "SIGTERM")
+    cut = load_recording(path)
+    assert not cut.unfinished and cut.meta["loop"] == "compiled"
+    assert cut.n == s["steps"] == cut.outcome["steps"] and 1000 < cut.n < 100_000
+    np.testing.assert_array_equal(cut.steps, np.arange(cut.n))
+    args = ["--duration", repr(cut.n / 1000)]
+    _, whole, _ = _cli_run(tmp_path, "whole", args, monkeypatch, compiled=False)
+    assert whole.n == cut.n
+    for name, values in whole.signals.items():
+        if not name.startswith("/timing"):
+            assert values.tobytes() == cut.signals[name].tobytes(), name
+
+
+def test_a_stop_signal_as_a_chunk_returns_leaves_the_run_consistent(monkeypatch) -> None:
+    """A stop signal that comes during a chunk is raised as the chunk's call returns (its
+    result lost: before the fix the twin's physics had the chunk's steps and its Python
+    state, the rig, the layer and the log had not). The run stops 'interrupted' with the
+    chunk's steps logged, its log, twin and rig those of the Python loop's run of as many
+    steps."""
+    from twin.run import _compiled_kernel as kern
+
+    real, calls = kern.run_chunk, []
+
+    def interrupted(*args):
+        out = real(*args)
+        if args[-5] > 0:   # count: not the warm-up call
+            calls.append(out)
+            if len(calls) == 5:
+                raise KeyboardInterrupt
+        return out
+
+    monkeypatch.setattr(kern, "run_chunk", interrupted)
+    cut_rig = _rig()
+    cut = run_closed_loop(_law(), cut_rig, make_reference("paper"), 2.0, meta=_KA)
+    monkeypatch.setattr(kern, "run_chunk", real)
+    assert cut.stop_reason == "interrupted" and cut.compiled_steps == sum(
+        done for _, done in calls)
+    rig = _rig()
+    whole = run_closed_loop(_law(), rig, make_reference("paper"), cut.steps / 1000,
+                            compiled=False, meta=_KA)
+    assert whole.steps == cut.steps
+    _same_log(whole.log, cut.log)
+    a, b = rig.rig.twin, cut_rig.rig.twin
+    assert a.get_state().physics.tobytes() == b.get_state().physics.tobytes()
+    assert repr(a.sample()) == repr(b.sample())
+    assert rig.last_sent.tobytes() == cut_rig.last_sent.tobytes()
+    assert (rig._t_last_write, rig.saturated) == (cut_rig._t_last_write, cut_rig.saturated)

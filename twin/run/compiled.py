@@ -281,22 +281,43 @@ class CompiledLoop:
         env, lim = self._layer()
         m, d = sim.twin.model, sim.twin.data
         w, feat_t, s, u_prev = self._law()
+        base, steps0, code, done = self.compiled_steps, int(steps[0]), -1, 0
         c0 = time.perf_counter()
-        code, done = kern.run_chunk(
-            self.address, m._address, d._address, d.qpos, d.qvel, d.ctrl, warn, seen, ints,
-            floats, state, steps, self.ref_rows, self.controller._kernel_args[0], w, feat_t,
-            s, u_prev, block.rows, block.seq, block._flag_bits, block._packed, i0, count,
-            t_start, safe is not None, env, lim)
-        wall = time.perf_counter() - c0
-        self._commit(state, steps, done)
+        try:
+            code, done = kern.run_chunk(
+                self.address, m._address, d._address, d.qpos, d.qvel, d.ctrl, warn, seen,
+                ints, floats, state, steps, self.ref_rows, self.controller._kernel_args[0], w,
+                feat_t, s, u_prev, block.rows, block.seq, block._flag_bits, block._packed, i0,
+                count, t_start, safe is not None, env, lim)
+            self._settle(runlog, block, steps, k, i0, code, done, time.perf_counter() - c0,
+                         base)
+        except KeyboardInterrupt:
+            # A stop signal that came during the chunk is raised as its call returns (the
+            # interpreter's first check), its result lost; the steps it committed are in
+            # ``steps`` and ``state``: they are settled (again: it is idempotent) first, so
+            # that the twin, the rig, the layer and the log agree when the run stops.
+            if code < 0:
+                done = int(steps[0]) - steps0
+                if done and kern._failed(warn, seen, d.qvel):
+                    code, done = kern.UNSTABLE, done - 1
+            self._settle(runlog, block, steps, k, i0, code, done, time.perf_counter() - c0,
+                         base)
+            raise
+        return k + done, code == kern.UNSTABLE
+
+    def _settle(self, runlog: Any, block: Any, steps: np.ndarray, k: int, i0: int, code: int,
+                done: int, wall: float, base: int) -> None:
+        """A chunk's ``done`` steps from ``k`` (row ``i0`` of ``block``) into the twin, the
+        rig, the layer and the run log; done again, the same (``base``: the compiled steps
+        before the chunk)."""
+        self._commit(self.state, steps, done)
         if code == kern.UNSTABLE:
             block._packed[i0 + done] = math.nan   # the law's row of the step not logged
         if done:
             block.rows[i0:i0 + done, 22] = wall / done
             block.n = i0 + done
             runlog.n = k + done
-            self.compiled_steps += done
-        return k + done, code == kern.UNSTABLE
+            self.compiled_steps = base + done
 
     def warm(self) -> None:
         """Compile the chunk (or load it from numba's cache) before the rig is armed, with
