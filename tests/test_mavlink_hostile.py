@@ -366,3 +366,30 @@ def test_a_second_rig_or_listening_host_on_a_udp_port_in_use_is_refused(tmp_path
             assert "cannot bind: Address already in use" in r.stderr, r.stderr
         run = paper_run(rig.uri, 0.1)   # the first rig is untouched
     assert not run.stopped_early, run.stop_reason
+
+
+def test_a_served_rig_that_goes_away_ends_no_rig_process_and_arms_are_refused() -> None:
+    """``rig --plant URI`` serving a rig (here a MAVLink one) whose link is lost: the rig
+    process used to end with 'error: no HEARTBEAT from a rig on ...' (exit 2) as it tried to
+    reopen it, at the next arm (lockstep) or at once (real time), leaving every host without
+    a rig. Now it keeps serving: an arm is refused (DENIED, 'plant down: ...') while the
+    served rig cannot be reopened."""
+    from twin.hal import RigError
+
+    with serve_in_process("--lockstep") as inner:
+        with serve_in_process("--lockstep", "--plant", inner.uri) as outer:
+            first = paper_run(outer.uri, 0.1)
+            assert not first.stopped_early, first.stop_reason
+            inner.finish()
+            try:
+                second = paper_run(outer.uri, 0.1)
+            except RigError as exc:
+                refused = str(exc)
+            else:
+                refused = second.stop_reason
+            time.sleep(0.5)
+            alive = outer.proc.poll() is None
+            rc, _, err = outer.finish()
+    assert alive, err[-1500:]
+    assert "refused to arm" in refused and "plant down" in refused, refused
+    assert rc == 143 and "Traceback" not in err, err[-1500:]

@@ -77,6 +77,15 @@ class SessionKeeping:
                 self._ack(cmd, mavlink2.MAV_RESULT_ACCEPTED, src, addr, nonce)
                 self._send_state()
                 return
+            # a lockstep session is an episode: it starts from the initial state at step 0,
+            # so consecutive runs against one server reproduce sim:; a served rig that
+            # failed is reopened (the arm refused while it cannot be)
+            if (self.lockstep or self.plant_down is not None) and not self.reset_plant(now):
+                self.stats.count("arm while the served rig is down")
+                self._status(mavlink2.MAV_SEVERITY_CRITICAL,
+                             f"plant down: {self.plant_down}", addr)
+                self._ack(cmd, mavlink2.MAV_RESULT_DENIED, src, addr)
+                return
             # param3 = 1: the host asks for the one-frame sample (H2D_S64), which a rig
             # that advertises it (CUSTOM_MODE_SLIM) sends for the session
             slim = self.slim_capable and msg.param3 == 1.0
@@ -113,10 +122,7 @@ class SessionKeeping:
         self.session = session
         self._watchers.clear()   # while armed, only the owner gets the state
         self.conn.priority = session.addr   # a flood from any number of others cannot starve it
-        if self.lockstep:
-            # a lockstep session is an episode: it starts from the initial state at step 0,
-            # so consecutive runs against one server reproduce sim:
-            self.twin.reset(*self.initial_state)
+        if self.lockstep:   # (reset by _on_command: an episode from the initial state)
             self._fresh = None   # the sample _step took is of the state before
             self._answer = None
         self.armed, self.watchdog_latched = True, False

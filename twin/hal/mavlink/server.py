@@ -122,6 +122,8 @@ _SLIM_ACTIVE = struct.Struct("<2f")
 _SLIM_ACTIVE_ROTORS = struct.Struct("<4f")
 _STOP_CODES = {name: code for code, name in STOP_CAUSES.items()}
 _HAC = WIRE_CLASS[HIL_ACTUATOR_CONTROLS]
+#: a served rig that could not be reopened is tried again (at an arm) at most this often, s
+PLANT_RETRY_S = 5.0
 #: an actuator message's sender is noted in the peer table at most this often, s
 _NOTE_PEER_S = 0.1
 
@@ -355,6 +357,9 @@ class RigServer(SessionKeeping, Beacons, SensorFaultInjection, ProfileStatement)
         self._next_heartbeat = 0.0
         self._next_attitude = 0.0
         self._next_expiry = 0.0
+        #: why the served rig is down (it failed and could not be reopened), or None
+        self.plant_down: str | None = None
+        self._plant_retry_at = 0.0
         self.ready = threading.Event()
 
     # ------------------------------------------------------------------ public
@@ -559,16 +564,39 @@ class RigServer(SessionKeeping, Beacons, SensorFaultInjection, ProfileStatement)
             return np.array((v0, v1))
         return np.array((min(l0, max(-l0, v0)), min(l1, max(-l1, v1))))
 
+    def reset_plant(self, now: float) -> bool:
+        """Reset the twin (or reopen a served rig) to the initial state; False if a served
+        rig cannot be reopened (its link or board is gone): the rig then keeps serving
+        with :attr:`plant_down` saying why, refuses arms, and tries again at an arm at most
+        every :data:`PLANT_RETRY_S` (a reopen may wait seconds for a rig that is gone)."""
+        if self.plant_down is not None and now < self._plant_retry_at:
+            return False
+        try:
+            self.twin.reset(*self.initial_state)
+        except (RigError, TwinError, OSError) as exc:
+            if self.plant_down is None:
+                log.error("the served rig cannot be reopened (%s): arms are refused until "
+                          "it can", exc)
+            self.plant_down = f"{type(exc).__name__}: {exc}"
+            self._plant_retry_at = now + PLANT_RETRY_S
+            return False
+        if self.plant_down is not None:
+            log.info("the served rig reopened")
+        self.plant_down = None
+        return True
+
     # ------------------------------------------------------------------ state out
     def _step(self, volts: np.ndarray) -> None:
         self._fresh = None
         self.applied = np.asarray(volts, dtype=float)
+        if self.plant_down is not None:   # a served rig that failed and did not reopen
+            return
         try:
             self.twin.step(self.applied)
         except TwinError as exc:
             log.error("twin failed (%s); resetting it disarmed", exc)
             self._end_session("twin-failure", time.perf_counter())
-            self.twin.reset(*self.initial_state)
+            self.reset_plant(time.perf_counter())
             return
         self.stats.steps += 1
         sample = self._twin_sample
