@@ -243,17 +243,17 @@ def test_the_same_rig_and_law_run_twice_and_two_rigs_in_turn() -> None:
 def test_a_compiled_run_beside_a_python_loop_in_a_thread() -> None:
     """The compiled chunk releases the GIL (nogil) and calls mj_step on its own twin while
     another thread steps another twin through the binding: each run is its solo run."""
-    solo = [run_closed_loop(_law(), _rig(), make_reference("paper"), 1.5, compiled=c,
+    solo = [run_closed_loop(_law(), _rig(), make_reference("paper"), 3.0, compiled=c,
                             meta=_KA) for c in (True, False)]
     out: dict[str, object] = {}
 
     def other() -> None:
-        out["python"] = run_closed_loop(_law(), _rig(), make_reference("paper"), 1.5,
+        out["python"] = run_closed_loop(_law(), _rig(), make_reference("paper"), 3.0,
                                         compiled=False, meta=_KA)
 
     thread = threading.Thread(target=other)
     thread.start()
-    out["compiled"] = run_closed_loop(_law(), _rig(), make_reference("paper"), 1.5,
+    out["compiled"] = run_closed_loop(_law(), _rig(), make_reference("paper"), 3.0,
                                       compiled=True, meta=_KA)
     thread.join()
     _same(solo[0], out["compiled"])
@@ -386,3 +386,64 @@ def test_a_stop_signal_as_a_chunk_returns_leaves_the_run_consistent(monkeypatch)
     assert repr(a.sample()) == repr(b.sample())
     assert rig.last_sent.tobytes() == cut_rig.last_sent.tobytes()
     assert (rig._t_last_write, rig.saturated) == (cut_rig._t_last_write, cut_rig.saturated)
+
+
+def test_a_disarm_of_the_backend_from_progress() -> None:
+    """The SimRig under the layer disarmed (the layer still armed): the next write fails on
+    both paths at the same step."""
+    a, b = _both(_at(500, lambda rig: rig.rig.disarm()))
+    assert a.stopped_early and a.steps == 501
+
+
+class _Noisy:
+    """A reference that is not a function of ``t`` alone: the paper's, plus a draw of its
+    own generator per call (the compiled path must call it once a step, in order)."""
+
+    def __init__(self) -> None:
+        self.base, self.rng = make_reference("paper"), np.random.default_rng(3)
+
+    def __call__(self, t: float) -> Reference:
+        r = self.base(t)
+        return Reference(r.y_d + 1e-3 * self.rng.standard_normal(2), r.yd_dot, r.yd_ddot)
+
+
+def test_a_reference_with_state_of_its_own_is_called_once_a_step() -> None:
+    runs = [run_closed_loop(_law(), _rig(), _Noisy(), 1.0, compiled=c, meta=_KA)
+            for c in (False, True)]
+    assert runs[1].compiled_steps > 900
+    _same(*runs)
+
+
+def test_a_twin_set_to_another_state_before_the_run() -> None:
+    """``set_state`` before the run (the rig's open resets the twin: both paths start from
+    its initial state, whatever the twin held)."""
+    donor = _rig()
+    run_closed_loop(_law(), donor, make_reference("paper"), 0.4, meta=_KA)
+    snapshot = donor.rig.twin.get_state()
+    runs = []
+    for compiled in (False, True):
+        rig = _rig()
+        rig.rig.twin.set_state(snapshot)
+        runs.append(run_closed_loop(_law(), rig, make_reference("paper"), 0.5,
+                                    compiled=compiled, meta=_KA))
+    _same(*runs)
+
+
+def test_two_compiled_runs_in_two_threads_at_once() -> None:
+    """nogil chunks on two twins at the same time (MuJoCo's mj_step on separate data)."""
+    solo = run_closed_loop(_law("quanser-heli"), _rig("quanser-heli"),
+                           make_reference("paper"), 1.5, compiled=False, meta=_KA)
+    out: list = [None, None]
+
+    def run(i: int) -> None:
+        out[i] = run_closed_loop(_law("quanser-heli"), _rig("quanser-heli"),
+                                 make_reference("paper"), 1.5, meta=_KA)
+
+    threads = [threading.Thread(target=run, args=(i,)) for i in (0, 1)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    for r in out:
+        assert r.compiled_steps > 1000
+        _same(solo, r)
