@@ -56,3 +56,23 @@ def test_params_beside_a_uri_that_names_its_set_is_refused(capsys, uri, says):
     """(It was ignored without a word: sim:paper was brought up as paper.)"""
     line = cli_error(["check-rig", uri, "--params", "quanser-heli", "--yes"], capsys)
     assert says in line, line
+
+
+class _ClosedTerminal:
+    """A terminal whose input has ended (Ctrl-D, or ``script ... < /dev/null``)."""
+
+    def isatty(self) -> bool:
+        return True
+
+    def readline(self, *args: object) -> str:
+        return ""
+
+
+def test_end_of_input_at_a_prompt_is_a_no(monkeypatch, capsys):
+    """EOF at ``continue? [y/N]`` declines the step (exit 1, as 'n' does), not an internal
+    error (EOFError, exit 70)."""
+    monkeypatch.setattr("sys.stdin", _ClosedTerminal())
+    code = main(["check-rig", "sim:paper"])
+    out = capsys.readouterr().out
+    assert code == 1, out
+    assert "[end of input] no" in out and "nothing checked" in out

@@ -492,7 +492,11 @@ def run_check_rig(args: argparse.Namespace) -> int:
         if args.yes:
             print("  [--yes] yes")
             return True
-        return input("  continue? [y/N] ").strip().lower() in ("y", "yes")
+        try:
+            return input("  continue? [y/N] ").strip().lower() in ("y", "yes")
+        except EOFError:   # the terminal closed its input (Ctrl-D): no answer is a no
+            print("\n  [end of input] no")
+            return False
 
     done = threading.Event()
     wait_done = None
