@@ -460,6 +460,19 @@ def _check_params_option(uri: str, params: str | None) -> None:
                            "URI (?preset=) or its map (?map=), not --params")
 
 
+def _ask(question: str, yes: bool) -> bool:
+    """Print ``question`` and read the operator's answer: True for y/yes (or ``--yes``)."""
+    print(f"\n{question}")
+    if yes:
+        print("  [--yes] yes")
+        return True
+    try:
+        return input("  continue? [y/N] ").strip().lower() in ("y", "yes")
+    except EOFError:   # the terminal closed its input (Ctrl-D): no answer is a no
+        print("\n  [end of input] no")
+        return False
+
+
 def run_check_rig(args: argparse.Namespace) -> int:
     """Execute ``heli2dof check-rig``; returns the exit status."""
     from twin.hal import open_rig
@@ -488,15 +501,7 @@ def run_check_rig(args: argparse.Namespace) -> int:
                        initial_state=np.array([rig.params.rest_pitch, 0, 0, 0]))
 
     def ask(question: str) -> bool:
-        print(f"\n{question}")
-        if args.yes:
-            print("  [--yes] yes")
-            return True
-        try:
-            return input("  continue? [y/N] ").strip().lower() in ("y", "yes")
-        except EOFError:   # the terminal closed its input (Ctrl-D): no answer is a no
-            print("\n  [end of input] no")
-            return False
+        return _ask(question, args.yes)
 
     done = threading.Event()
     wait_done = None
