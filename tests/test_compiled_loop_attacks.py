@@ -447,3 +447,49 @@ def test_two_compiled_runs_in_two_threads_at_once() -> None:
     for r in out:
         assert r.compiled_steps > 1000
         _same(solo, r)
+
+
+def test_a_mujoco_callback_installed_during_the_run(tmp_path) -> None:
+    """A progress callback installs mjcb_control at step 300, which raises at its 50th call.
+    Before the fix the chunks went on calling mj_step from compiled code, and the callback's
+    error ended the process in MuJoCo's error handler ("Python exception raised", exit 1: no
+    safe stop, no recording closed); now the Python loop takes over at the next chunk and
+    the error propagates after the safe stop, as on the Python loop, at the same step. In a
+    subprocess: a regression must not take pytest down."""
+    import subprocess
+    import sys
+
+    script = tmp_path / "cb.py"
+    script.write_text('''
+import sys
+import mujoco, numpy as np
+from controllers import make_controller, make_reference
+from twin.hal.safety import SafeRig
+from twin.hal.sim import SimRig
+from twin.plant.params import PRESETS
+from twin.run.loop import run_closed_loop
+p, calls, rigs = PRESETS["paper"], [0], []
+def cb(m, d):
+    calls[0] += 1
+    if calls[0] == 50:
+        raise RuntimeError("callback error")
+def progress(k, n):
+    if k == 300:
+        mujoco.set_mjcb_control(cb)
+for compiled in (False, True):
+    calls[0] = 0
+    mujoco.set_mjcb_control(None)
+    rig = SafeRig(SimRig(p))
+    law = make_controller("annibocc", p.model(), p.control_period, rng=np.random.default_rng(0))
+    try:
+        run_closed_loop(law, rig, make_reference("paper"), 1.0, progress=progress,
+                        compiled=compiled)
+    except RuntimeError as exc:
+        rigs.append((str(exc), rig.rig.twin.sample()[0], rig.armed, rig.rig.armed))
+mujoco.set_mjcb_control(None)
+print(rigs)
+assert len(rigs) == 2 and rigs[0] == rigs[1] and not rigs[0][2], rigs
+''')
+    done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                          timeout=120)
+    assert done.returncode == 0, done.stdout + done.stderr

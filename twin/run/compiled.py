@@ -7,7 +7,10 @@ equivalent to its Python loop (:func:`compiled_loop` says where): the law is
 or exact), bare or under its :class:`~twin.hal.safety.SafeRig` layer. Every other law, rig
 or structure runs the Python loop, and so does a rig, layer, twin or law with a method
 replaced on the object itself (a test's spy), a twin module whose ``mj_step`` is wrapped, or
-a MuJoCo global callback (``mjcb_*``) installed.
+a MuJoCo global callback (``mjcb_*``) installed; each is checked again before every chunk
+(one installed by a sink or ``progress`` during the run: the Python loop's steps from
+there; a callback's error from a chunk would end the process in MuJoCo's error handler).
+Another thread's doing so during a chunk is not seen.
 
 A chunk of up to :data:`CHUNK_STEPS` control steps is one call of
 :func:`twin.run._compiled_kernel.run_chunk`: per step the sample, the layer's envelope test,
@@ -255,6 +258,13 @@ class CompiledLoop:
     def _chunk(self, run: _Run, k: int, n_steps: int, t_start: float) -> tuple[int, bool]:
         """Run steps from ``k`` compiled as far as they may go: ``(next k, unstable)``."""
         runlog, safe, sim = run.runlog, self.safe, self.sim
+        if ((safe is not None and safe.rig is not sim)
+                or _patched(safe, sim, sim.twin, self.controller)):
+            # what compiled_loop refused, done since (by a sink or progress: a MuJoCo
+            # callback installed, a method or the twin's mj_step replaced, another backend
+            # under the layer): the Python loop's steps from here
+            self.chunk = 0
+            return k, False
         first_row, block = runlog._at
         i0 = k - first_row
         limit = self.chunk   # the layer's watchdog now (a sink may have set another)
