@@ -493,3 +493,28 @@ assert len(rigs) == 2 and rigs[0] == rigs[1] and not rigs[0][2], rigs
     done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
                           timeout=120)
     assert done.returncode == 0, done.stdout + done.stderr
+
+
+def test_the_law_reset_during_the_run() -> None:
+    """``reset()`` of the law from progress at step 500 (its weights and last command back
+    to their start): the chunks after it run from the law's arrays as they are then."""
+    runs = []
+    for compiled in (False, True):
+        law = _law()
+
+        def progress(k: int, n: int, law=law) -> None:
+            if k == 500:
+                law.reset()
+
+        runs.append(run_closed_loop(law, _rig(), make_reference("paper"), 1.0,
+                                    compiled=compiled, progress=progress, meta=_KA))
+    assert runs[1].compiled_steps == 900   # chunks of 9: a step of Python at each 1 %
+    _same(*runs)
+
+
+@pytest.mark.parametrize("duration", [0.001, 0.002, 0.0026, 0.2504])
+def test_runs_of_a_few_steps(duration) -> None:
+    runs = [run_closed_loop(_law(), _rig(), make_reference("paper"), duration,
+                            compiled=c, meta=_KA) for c in (False, True)]
+    assert runs[0].steps == max(1, round(duration / 1e-3))
+    _same(*runs)
