@@ -518,3 +518,48 @@ def test_runs_of_a_few_steps(duration) -> None:
                             compiled=c, meta=_KA) for c in (False, True)]
     assert runs[0].steps == max(1, round(duration / 1e-3))
     _same(*runs)
+
+
+class _FailingSink:
+    """A sink whose ``update`` raises once the run has ``at`` steps (the compiled path calls
+    it once a chunk: it stops at that chunk's end)."""
+
+    def __init__(self, at: int) -> None:
+        self.at, self.finished = at, None
+
+    def start(self, meta, runlog) -> None:
+        pass
+
+    def update(self, n: int) -> None:
+        if n >= self.at:
+            raise RuntimeError(f"sink failed at {n}")
+
+    def finish(self, result) -> None:
+        self.finished = result
+
+
+def test_a_failing_sink_leaves_a_consistent_run() -> None:
+    """The error propagates after the safe stop on both paths; the compiled run's log, twin
+    and layer are the Python loop's run of as many steps (it stops at the chunk's end)."""
+    sink, rig = _FailingSink(400), _rig()
+    with pytest.raises(RuntimeError, match="sink failed"):
+        run_closed_loop(_law(), rig, make_reference("paper"), 1.0, sink=sink, meta=_KA)
+    cut = sink.finished
+    assert cut is not None and not rig.armed and cut.steps >= 401
+    other = _rig()
+    whole = run_closed_loop(_law(), other, make_reference("paper"), cut.steps / 1000,
+                            compiled=False, meta=_KA)
+    _same_log(whole.log, cut.log)
+    a, b = other.rig.twin, rig.rig.twin
+    assert a.get_state().physics.tobytes() == b.get_state().physics.tobytes()
+    assert repr(a.sample()) == repr(b.sample())
+
+
+def test_a_paced_rig_runs_the_python_loop() -> None:
+    """--realtime's pacer around the rig (or the backend): not the compiled path's rig."""
+    from twin.run import compiled as compiled_mod
+    from twin.run.pacing import WallClockPacer
+
+    assert compiled_mod.compiled_loop(_law(), WallClockPacer(_rig())) is None
+    assert compiled_mod.compiled_loop(_law(), SafeRig(WallClockPacer(SimRig(
+        PRESETS["paper"])))) is None

@@ -301,7 +301,7 @@ class CompiledLoop:
                 count, t_start, safe is not None, env, lim)
             self._settle(runlog, block, steps, k, i0, code, done, time.perf_counter() - c0,
                          base)
-        except KeyboardInterrupt:
+        except BaseException:   # KeyboardInterrupt, SystemExit from a signal handler, ...
             # A stop signal that came during the chunk is raised as its call returns (the
             # interpreter's first check), its result lost; the steps it committed are in
             # ``steps`` and ``state``: they are settled (again: it is idempotent) first, so
