@@ -431,7 +431,10 @@ def _read_csv(path: Path, names: dict[str, str]) -> dict[str, np.ndarray]:
     except (OSError, UnicodeDecodeError, EOFError) as exc:
         raise LogError(f"{path}: cannot read: {exc}") from None
     if not header:
-        raise LogError(f"{path}: empty file (a CSV log needs a header row)")
+        raise LogError(f"{path}: empty file (a CSV log needs a header row and rows of data)")
+    if not rows:
+        raise LogError(f"{path}: no data after the header (the header has: "
+                       f"{', '.join(header)}): the log holds no samples")
     out: dict[str, np.ndarray] = {}
     for role, name in names.items():
         if name not in header:
@@ -602,6 +605,8 @@ def read_log(path: str | Path, base: HeliParams, *, columns: dict[str, str] | No
                        "or .mat)")
     names = dict(columns or {})
     if "time" not in names:
+        if suffix == ".csv":    # an empty or header-only log says so, not "map 'time'"
+            _read_csv(path, {})
         raise LogError(f"{path}: --columns must map 'time' (e.g. --columns time=t,"
                        "Vp=pitch_voltage,theta=pitch_angle)")
     specs = {role: Column.parse(role, text) for role, text in names.items()}
