@@ -582,7 +582,9 @@ def build_summary(result: RunResult, *, controller: str, params: str, nominal: s
              "backlash": result.meta.get("backlash"),
              "rig": result.meta.get("rig"),
              "controller_settings": result.meta.get("controller_settings"),
-             "git_commit": result.meta.get("git_commit")}
+             "git_commit": result.meta.get("git_commit"),
+             # which loop ran the steps: "compiled" (twin/run/compiled.py) or "python"
+             "loop": result.meta.get("loop")}
     return {**head, **body, **extra}
 
 
@@ -633,7 +635,8 @@ def print_summary(s: dict[str, Any], rrd_path: Path | None) -> None:
         for name, pitch, yaw in summary_rows(s):  # the results panel's table too
             print(f"  {name:<24} {pitch:>12} {yaw:>12}")
         print(f"  {'constraint breaches':<24} {s['constraint_breaches']}")
-    print(f"  {'wall time':<24} {s['wall_s']:.2f} s")
+    loop = f" ({s['loop']} loop)" if s.get("loop") else ""
+    print(f"  {'wall time':<24} {s['wall_s']:.2f} s{loop}")
     link = s.get("link")
     if link and link.get("rtt_samples"):
         print(f"  {'link round trip':<24} p50 {link['rtt_p50_ms']:.3f} ms  p99 "
