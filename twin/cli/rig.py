@@ -55,7 +55,7 @@ from twin.cli.parsing import (
 from twin.cli.stop_signals import STOP_SIGNALS
 from twin.plant.params import PRESET_NAMES
 
-__all__ = ["add_parser", "run_rig"]
+__all__ = ["add_parser", "run_rig", "MAX_WATCHDOG_MS", "watchdog_ms"]
 
 log = logging.getLogger(__name__)
 
@@ -82,8 +82,10 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--no-backlash", action="store_true", help="twin without gear slack")
     p.add_argument("--lock", choices=("yaw", "pitch"), default=None,
                    help="serve the twin with this axis clamped (identification experiments)")
-    p.add_argument("--watchdog-ms", type=positive_number, default=50.0, metavar="MS",
-                   help="zero and latch the motors this long after the last command (50)")
+    p.add_argument("--watchdog-ms", type=watchdog_ms, default=50.0, metavar="MS",
+                   help="free-running: zero and latch the motors this long after the owner's "
+                        f"last command (default 50; at most {MAX_WATCHDOG_MS:g}, the 3.5 s "
+                        "owner-loss stop, beyond which the watchdog never trips)")
     p.add_argument("--no-exact", action="store_true",
                    help="omit the float64 state supplement (behave like lab firmware)")
     p.add_argument("--no-slim", action="store_true",
@@ -106,6 +108,25 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                    help="write counters and free-running jitter figures here on exit")
     p.set_defaults(func=run_rig)
     return p
+
+
+#: Longest rig watchdog, ms: the free-running rig's owner-loss stop (3.5 s without a message
+#: from the session's owner, ``HEARTBEAT_LOSS_S`` in docs/mavlink.md, "Timing constants"). A
+#: longer watchdog never trips before the owner-loss stop ends the session, so it is the
+#: watchdog off (``--watchdog-ms 1e308`` was taken); up to it, a loaded lab PC whose host
+#: stalls for a second or two can still be given a watchdog that trips before the session
+#: ends (the tests serve with 2000 ms for that). The default is 50 ms (``RIG_WATCHDOG_S``).
+MAX_WATCHDOG_MS = 3500.0
+
+
+def watchdog_ms(text: str) -> float:
+    """An argparse type: the rig watchdog, a finite number of ms in (0, MAX_WATCHDOG_MS]."""
+    value = positive_number(text)
+    if value > MAX_WATCHDOG_MS:
+        raise argparse.ArgumentTypeError(
+            f"must be at most {MAX_WATCHDOG_MS:g} ms, the rig's owner-loss stop (a longer "
+            f"watchdog never trips: it is the watchdog off), got {text!r}")
+    return value
 
 
 def _rt_priority(text: str) -> int:

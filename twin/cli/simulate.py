@@ -101,6 +101,23 @@ def flush_seconds(text: str) -> float:
     return value
 
 
+#: Longest ``--link-timeout``, s: a lockstep rig's owner-loss stop (``LOCKSTEP_OWNER_LOSS_S``,
+#: docs/mavlink.md "Timing constants"). By then a living rig has ended the session and says
+#: so; resending longer only waits on a dead one (``--link-timeout 1e308`` hung for ever).
+MAX_LINK_TIMEOUT_S = 10.0
+
+
+def link_timeout(text: str) -> float:
+    """An argparse type: the lockstep link timeout, a finite number of s in
+    (0, MAX_LINK_TIMEOUT_S]."""
+    value = positive_number(text)
+    if value > MAX_LINK_TIMEOUT_S:
+        raise argparse.ArgumentTypeError(
+            f"must be at most {MAX_LINK_TIMEOUT_S:g} s, a lockstep rig's owner-loss stop (by "
+            f"then the rig has ended the session), got {text!r}")
+    return value
+
+
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     """Register the ``simulate`` command."""
     p = sub.add_parser("simulate", help="run a controller on the twin or a rig",
@@ -137,9 +154,10 @@ def _add_rig_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--signing-key-file", type=Path, default=None, metavar="FILE",
                    help="MAVLink 2 signing key file of a MAVLink --rig, never the key itself "
                         "(default: unsigned)")
-    p.add_argument("--link-timeout", type=positive_number, default=None, metavar="S",
+    p.add_argument("--link-timeout", type=link_timeout, default=None, metavar="S",
                    help="lockstep MAVLink rig: resend a command for this long before the "
-                        "link counts as lost (default 2)")
+                        f"link counts as lost (default 2, at most {MAX_LINK_TIMEOUT_S:g}: the "
+                        "rig's own owner-loss stop)")
     p.add_argument("--max-latency-ms", type=positive_number, default=None, metavar="MS",
                    help="real-time MAVLink rig: stop once a round trip exceeds this "
                         "(default: no bound)")
