@@ -25,7 +25,15 @@ from dataclasses import dataclass
 from typing import Any
 
 import twin
-from twin.cli.parsing import USAGE_ERROR, CommandError, HelpFormatter, Parser, plain
+from twin.cli.parsing import (
+    USAGE_ERROR,
+    CommandError,
+    GuardedStdout,
+    HelpFormatter,
+    Parser,
+    StdoutError,
+    plain,
+)
 from twin.cli.stop_signals import exit_status, stop_on_signals
 
 __all__ = ["main", "build_parser", "COMMANDS", "expected_errors", "INTERNAL_ERROR"]
@@ -141,8 +149,42 @@ def main(argv: Sequence[str] | None = None) -> int:
     Every command runs inside one error path: a typed, expected error prints
     ``heli2dof <command>: error: <message>`` and returns 2; SIGINT, SIGTERM and SIGHUP
     stop the command through its Ctrl-C path and return ``128 + signum``; anything else is
-    a bug, reported in one line (the traceback with ``--debug``) with status 70.
+    a bug, reported in one line (the traceback with ``--debug``) with status 70. Standard
+    output that cannot be written (``> /dev/full``) is "cannot write to stdout", status 2.
     """
+    real = sys.stdout
+    guarded = GuardedStdout(real) if real is not None else None
+    if guarded is not None:
+        sys.stdout = guarded
+    try:
+        return _main(argv)
+    except StdoutError as exc:      # --help or --version, before any command runs
+        command = _named_command(sys.argv[1:] if argv is None else list(argv))
+        prog = f"heli2dof {command}" if command in COMMANDS else "heli2dof"
+        print(f"{prog}: error: {exc}", file=sys.stderr)
+        return USAGE_ERROR
+    finally:
+        if guarded is not None:
+            if sys.stdout is guarded:
+                sys.stdout = real
+            if guarded.failed:
+                _drop_stdout(real)
+
+
+def _drop_stdout(stream: Any) -> None:
+    """Point a standard output that failed at the null device, so that the interpreter's
+    flush at exit does not fail again on what it still holds (and print a traceback)."""
+    import os
+
+    try:
+        fd = stream.fileno()
+    except (AttributeError, OSError, ValueError):   # not a real file (pytest's capture)
+        return
+    os.dup2(os.open(os.devnull, os.O_WRONLY), fd)
+
+
+def _main(argv: Sequence[str] | None) -> int:
+    """:func:`main` inside standard output's guard."""
     argv = sys.argv[1:] if argv is None else list(argv)
     command = _named_command(argv)
     if command in COMMANDS:
@@ -164,6 +206,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         args.stop_guard = guard
         try:
             status = int(args.func(args) or 0)
+            sys.stdout.flush()      # a full disk is this command's error, not the exit's
             # a command that stopped cleanly on a stop signal still says so in its status
             return guard.status(status) if status == 0 else status
         except KeyboardInterrupt as exc:  # a stop signal outside a run's own Ctrl-C path

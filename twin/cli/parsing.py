@@ -22,9 +22,10 @@ import sys
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
-from typing import NoReturn
+from typing import Any, NoReturn
 
-__all__ = ["USAGE_ERROR", "CommandError", "Parser", "HelpFormatter", "plain", "non_negative_int",
+__all__ = ["USAGE_ERROR", "CommandError", "StdoutError", "GuardedStdout",
+           "Parser", "HelpFormatter", "plain", "non_negative_int",
            "positive_int",
            "positive_number", "finite_float", "check_writable", "write_output",
            "controller_spec",
@@ -78,6 +79,46 @@ class CommandError(Exception):
 
     The message names what was wrong: the option, file, field, URI or value.
     """
+
+
+class StdoutError(CommandError):
+    """Standard output could not be written (a full disk: ``> /dev/full``; a file past its
+    size limit): said as such, for an ``OSError`` without a file name reads as the input's."""
+
+
+class GuardedStdout:
+    """``sys.stdout`` during a command: a write or flush that fails with an ``OSError``
+    raises :class:`StdoutError` ("cannot write to stdout: ..."); a reader that left
+    (``BrokenPipeError``) is passed on as it is. Everything else is the stream's own."""
+
+    def __init__(self, stream: Any) -> None:
+        self.stream = stream
+        self.failed = False     #: a write or flush failed (the exit's flush would fail too)
+
+    def _fail(self, exc: OSError) -> StdoutError:
+        self.failed = True
+        return StdoutError(f"cannot write to stdout: {exc.strerror or exc}")
+
+    def write(self, text: str) -> int:
+        """Write ``text`` to the stream."""
+        try:
+            return self.stream.write(text)
+        except BrokenPipeError:
+            raise
+        except OSError as exc:
+            raise self._fail(exc) from None
+
+    def flush(self) -> None:
+        """Flush the stream."""
+        try:
+            self.stream.flush()
+        except BrokenPipeError:
+            raise
+        except OSError as exc:
+            raise self._fail(exc) from None
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.stream, name)
 
 
 class HelpFormatter(argparse.RawDescriptionHelpFormatter):
