@@ -40,3 +40,22 @@ def test_a_log_with_rows_but_no_columns_still_asks_for_the_map(tmp_path, capsys)
     line = cli_error(["calibrate", str(log), "--out", str(tmp_path / "fit.toml"),
                       "--params", "quanser-heli"], capsys)
     assert "--columns must map 'time'" in line, line
+
+
+@pytest.mark.parametrize("name, said", [("run.mat", "not a readable MATLAB file"),
+                                        ("run.csv.gz", "empty file")])
+def test_an_empty_mat_or_gzip_log_says_so(tmp_path, capsys, name, said):
+    log = tmp_path / name
+    log.write_bytes(b"")
+    line = cli_error(["calibrate", str(log), "--out", str(tmp_path / "fit.toml"), "--params",
+                      "quanser-heli"], capsys)
+    assert said in line and str(log) in line and "--columns must map" not in line, line
+
+
+def test_an_empty_mat_log_with_columns_is_no_internal_error(tmp_path, capsys):
+    """scipy's MatReadError ("appears to be truncated") was exit 70, a bug report."""
+    log = tmp_path / "run.mat"
+    log.write_bytes(b"")
+    line = cli_error(["calibrate", str(log), "--out", str(tmp_path / "fit.toml"), "--params",
+                      "quanser-heli", "--columns", "time=0,theta=1"], capsys)
+    assert "not a readable MATLAB file" in line and str(log) in line, line

@@ -461,7 +461,8 @@ def _read_mat(path: Path, names: dict[str, str]) -> dict[str, np.ndarray]:
 
     try:
         data = scipy.io.loadmat(str(path))
-    except (OSError, ValueError, NotImplementedError) as exc:
+    except (OSError, ValueError, NotImplementedError,
+            scipy.io.matlab.MatReadError) as exc:    # (an empty or truncated file)
         raise LogError(f"{path}: not a readable MATLAB file: {exc}") from None
     arrays = {k: v for k, v in data.items() if not k.startswith("__")
               and isinstance(v, np.ndarray) and v.ndim == 2 and v.dtype.kind in "fiu"}
@@ -605,8 +606,8 @@ def read_log(path: str | Path, base: HeliParams, *, columns: dict[str, str] | No
                        "or .mat)")
     names = dict(columns or {})
     if "time" not in names:
-        if suffix == ".csv":    # an empty or header-only log says so, not "map 'time'"
-            _read_csv(path, {})
+        # an empty, header-only or unreadable log says so, not "map 'time'"
+        _read_csv(path, {}) if suffix == ".csv" else _read_mat(path, {})
         raise LogError(f"{path}: --columns must map 'time' (e.g. --columns time=t,"
                        "Vp=pitch_voltage,theta=pitch_angle)")
     specs = {role: Column.parse(role, text) for role, text in names.items()}
