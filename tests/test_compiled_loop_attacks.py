@@ -294,12 +294,13 @@ def _drop_wall(d: dict) -> dict:
     ["--no-backlash", "--duration", "0.7777", "--reference", "step"],
 ])
 def test_simulate_writes_the_same_summary_and_recording(tmp_path, monkeypatch, args) -> None:
-    """``heli2dof simulate``: the --summary JSON (wall time aside) and the .rrd's every
+    """``heli2dof simulate``: the --summary JSON (wall time and ``loop`` aside) and the .rrd's every
     signal but /timing, its metadata (but ``loop``: which path ran) and outcome (wall time
     aside), on both paths."""
     sa, ra, ca = _cli_run(tmp_path, "python", args, monkeypatch, compiled=False)
     sb, rb, cb = _cli_run(tmp_path, "compiled", args, monkeypatch, compiled=True)
     assert (ca, cb) == (False, True)
+    assert (sa.pop("loop"), sb.pop("loop")) == ("python", "compiled")   # the summary says it
     assert _drop_wall(sa) == _drop_wall(sb)
     assert (ra.meta.pop("loop"), rb.meta.pop("loop")) == ("python", "compiled")
     assert ra.meta == rb.meta and _drop_wall(ra.outcome) == _drop_wall(rb.outcome)
