@@ -203,9 +203,7 @@ class CompiledLoop:
 
     def steps(self, run: _Run, progress: Callable[[int, int], None] | None) -> None:
         """:meth:`twin.run.loop._Run.steps` on this path (``run.k``: steps done)."""
-        rig, first, n_steps, budget = run.rig, run.first, run.n_steps, run.budget
-        read, write, compute = rig.read, rig.write, run.controller.compute
-        reference, put_step = run.reference, run.runlog.put_step
+        first, n_steps = run.first, run.n_steps
         clock = time.perf_counter
         update = None if run.sink is None else run.sink.update
         every = max(1, n_steps // 100)
@@ -232,25 +230,10 @@ class CompiledLoop:
                                            "but the twin found no failure")
                     if k >= n_steps:
                         break
-                # one step of the Python loop (its body, as in _Run.steps)
-                sample = read() if k else first
-                if sample.seq != expect and budget >= 0:
-                    run._count_missed(sample, expect, k)
-                expect = sample.seq + 1
-                t = sample.t - t_start
-                ref = reference(t)
-                c0 = clock()
-                out = compute(t, sample.state, ref)
-                c1 = clock()
-                write(out.u_d)
-                put_step(k, t, sample, ref, out, rig.last_sent, c1 - c0, c0 - last)
-                last = c0
+                # one step of the Python loop (_Run.python_steps)
+                expect, last, sample = run.python_steps(k, k + 1, progress, expect, last)
                 if tuple(sample.flags) != self.flag_keys:
                     self.chunk = 0   # another layout of flags: the Python loop from here
-                if update is not None:
-                    update(k)
-                if progress is not None and k % every == 0:
-                    progress(k, n_steps)
                 k += 1
         finally:
             run.k = k

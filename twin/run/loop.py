@@ -220,6 +220,16 @@ class _Run:
         if self.compiled is not None:
             self.compiled.steps(self, progress)
             return
+        self.python_steps(0, self.n_steps, progress, self.first.seq, time.perf_counter())
+
+    def python_steps(self, k0: int, k1: int, progress: Callable[[int, int], None] | None,
+                     expect: int, last: float) -> tuple[int, float, StateSample]:
+        """Steps ``[k0, k1)`` of the Python loop (``self.k``: steps done, also on a raise).
+
+        The compiled path (:mod:`twin.run.compiled`) runs its Python steps here too, one at
+        a time between its chunks. ``expect``: the sequence number due; ``last``: the clock
+        at the previous step's law call. Returns both for the next step, and the last sample.
+        """
         # Hot-path locals: the loop body only does what it must per step (see
         # docs/benchmarks.md); the run log stores the step in one call.
         rig, first, n_steps, budget = self.rig, self.first, self.n_steps, self.budget
@@ -228,10 +238,9 @@ class _Run:
         clock = time.perf_counter
         update = None if self.sink is None else self.sink.update
         every = max(1, n_steps // 100)
-        t_start, expect, k = first.t, first.seq, 0
-        last = clock()
+        t_start, k, sample = first.t, k0, first
         try:
-            for k in range(n_steps):
+            for k in range(k0, k1):
                 sample = read() if k else first
                 if sample.seq != expect and budget >= 0:
                     self._count_missed(sample, expect, k)
@@ -248,9 +257,10 @@ class _Run:
                     update(k)
                 if progress is not None and k % every == 0:
                     progress(k, n_steps)
-            k = n_steps
+            k = k1
         finally:
             self.k = k
+        return expect, last, sample
 
     def _count_missed(self, sample: StateSample, expect: int, k: int) -> None:
         """Count the samples a gap in the sequence numbers skipped (``expect``: the one due);
