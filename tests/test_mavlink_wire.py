@@ -235,6 +235,8 @@ def test_the_hosts_join_of_the_exact_supplement_is_join3_bit_for_bit() -> None:
         d.frombytes(split3_bytes(v.tolist()) + bytes(4 * 19))   # as the decoder gives it
         rig._complete_exact(1000 * k, d, ACTIVE_ARMED, None)
         s = rig._latest
-        got = np.concatenate(([s.t], s.state, s.tau, rig._latest_amp, s.true_state))
+        amp = rig._latest_amp   # the amplifier command, then tau again (as floats)
+        assert np.array(amp[2:]).tobytes() == s.tau.tobytes()
+        got = np.concatenate(([s.t], s.state, s.tau, amp[:2], s.true_state))
         want = join3(np.frombuffer(d, np.float32, 3 * EXACT_DOUBLES).reshape(3, -1))
         assert got.tobytes() == want.tobytes()

@@ -292,7 +292,7 @@ class MavlinkRig(SampleChecks, ProfileCheck, RigBase):
         self._span = [math.inf, -math.inf, math.inf, -math.inf]
         # applied-voltage check: the amplifier command the latest sample reports, the
         # commands the rig may be applying (newest last), and the mismatches in a row
-        self._latest_amp = (0.0, 0.0)
+        self._latest_amp = (0.0, 0.0, 0.0, 0.0)
         self._commanded: deque[tuple[float, float]] = deque([(0.0, 0.0)],
                                                             maxlen=APPLIED_HISTORY)
         self._mismatch = 0
@@ -426,7 +426,7 @@ class MavlinkRig(SampleChecks, ProfileCheck, RigBase):
                                  LOCKSTEP_SPIN_S, True)
             else:
                 now = self._pump(0.005)
-        amp = self._latest_amp   # set with _latest: the amplifier command of sample s
+        amp = self._latest_amp   # set with _latest: sample s's amplifier command and tau
         self._latest = None if lockstep else s
         if gap > RESEND_FIRST_S:  # this step's command had to be resent: log it per step
             s.flags["resent"] = True
@@ -788,7 +788,8 @@ class MavlinkRig(SampleChecks, ProfileCheck, RigBase):
             self._psi_prev = psi
         self._latest = StateSample(usec_to_step(time_usec, self.period), t, state, tau,
                                    None, self._flags(active), rotors)
-        self._latest_amp = (float(aos.actuator[2]), float(aos.actuator[3]))
+        act = aos.actuator
+        self._latest_amp = (float(act[2]), float(act[3]), float(act[0]), float(act[1]))
 
     def _complete_exact(self, time_usec: int, d: Any, active: int,
                         rotors: np.ndarray | None) -> None:
@@ -811,7 +812,7 @@ class MavlinkRig(SampleChecks, ProfileCheck, RigBase):
         # the step: usec_to_step(time_usec, period) inlined (the same expression)
         self._latest = StateSample(int(round(time_usec / (self.period * 1e6))), j[0],
                                    v[1:5], v[5:7], v[9:13], self._flags(active), rotors)
-        self._latest_amp = (j[7], j[8])
+        self._latest_amp = (j[7], j[8], j[5], j[6])   # amplifier command, tau
 
     def _complete_slim(self, msg: Any) -> None:
         """The one-frame sample ``H2D_S64`` (docs/mavlink.md): the exact state, the

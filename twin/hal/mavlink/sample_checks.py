@@ -89,20 +89,21 @@ class SampleChecks:
         l0, l1 = self._applied_limits
         return (max(-l0, min(l0, u0)), max(-l1, min(l1, u1)))
 
-    def _check_applied(self, s: StateSample, amp: tuple[float, float]) -> None:
+    def _check_applied(self, s: StateSample, amp: tuple[float, float, float, float]) -> None:
         """Raise :class:`ProfileMismatch` once the amplifier command the rig reports has
         disagreed with every command it may be applying (lockstep: the last one; real time:
         any of the last :data:`APPLIED_HISTORY`) for :data:`APPLIED_MISMATCH_STEPS` samples
         in a row: a rig that applies another full scale than it states. A non-finite
         applied voltage (``actuator[0..1]``, the profile's volts after the gear) raises at
-        once: no rig applies NaN volts, and a run must not complete on a record of them."""
-        tp, ty = s.tau.tolist()
+        once: no rig applies NaN volts, and a run must not complete on a record of them.
+        ``amp``: the sample's amplifier command and applied voltages as Python floats
+        ``(amp_p, amp_y, tau_p, tau_y)``, V (taken as the sample was decoded: no call here)."""
+        a0, a1, tp, ty = amp
         if not (tp - tp == 0.0 and ty - ty == 0.0):   # NaN for a NaN or an Inf
             raise ProfileMismatch(
                 f"rig {self.uri}: it reports a non-finite applied voltage {[tp, ty]} V at "
                 f"step {s.seq} (ACTUATOR_OUTPUT_STATUS actuator[0..1] must be finite volts); "
                 "docs/mavlink.md, What the rig applied")
-        a0, a1 = amp
         tol_v, rel = APPLIED_TOLERANCE_V, APPLIED_TOLERANCE_REL
         c0, c1 = self._commanded[-1]   # the newest first: what a rig applies, near always
         # |a - c| <= tol_v + rel |c| on each channel, in comparisons (no abs calls)
