@@ -257,7 +257,9 @@ def test_where_it_does_not_apply() -> None:
     assert compiled_mod.compiled_loop(numpy_law, _rig("paper")) is None
     assert compiled_mod.compiled_loop(_law("paper"), _rig("paper", watchdog_s=0.002)) is None
     assert compiled_mod.compiled_loop(_law("paper"), _rig("quanser-aero")) is None
-    short = compiled_mod.compiled_loop(_law("paper"), _rig("paper", watchdog_s=0.02))
-    assert short is not None and short.chunk == 18
+    # a timeout over two periods does not shorten a chunk (the lockstep twin's samples come
+    # a period after each command; the layer's state is committed after each chunk)
+    short = compiled_mod.compiled_loop(_law("paper"), _rig("paper", watchdog_s=0.0021))
+    assert short is not None and short.chunk == compiled_mod.CHUNK_STEPS
     assert compiled_mod.compiled_loop(_law("paper"), _rig("paper", watchdog_s=None)).chunk \
         == compiled_mod.CHUNK_STEPS

@@ -42,12 +42,12 @@ What makes it the same run, bit for bit (``tests/test_compiled_loop.py`` holds i
   case, and hands the step back to Python where the envelope's fast test fails or the law
   returns an error code (nothing of that step is committed): the Python step then makes the
   layer's and the law's own decision and raises their own errors, at the same step;
-- a chunk is shorter than the layer's watchdog timeout less two periods (the timeout read
-  before each chunk), and the chunk leaves the layer's watchdog state as the Python steps'
-  ``write`` would (the rig time of its last command), so the watchdog, judged on the real
-  samples of the Python steps, trips where and only where the Python loop would (on a
-  lockstep twin: only under a timeout shorter than a period); a timeout of two periods or
-  less, or a latched watchdog, runs the Python loop's steps;
+- the layer's watchdog timeout is read before each chunk, and the chunk leaves the layer's
+  watchdog state as the Python steps' ``write`` would (the rig time of its last command), so
+  the watchdog, judged on the real samples of the Python steps, trips where and only where
+  the Python loop would (on a lockstep twin: only under a timeout shorter than a period,
+  which a chunk never runs under); a timeout of two periods or less, or a latched
+  watchdog, runs the Python loop's steps;
 - MuJoCo's warnings or a non-finite velocity after a step's periods: the twin's state is
   committed and the twin raises its own :class:`~twin.errors.SimulationUnstable`
   (:meth:`~twin.plant.twin.Twin.check_failure`), at the same step.
@@ -83,7 +83,7 @@ if TYPE_CHECKING:
 
 __all__ = ["CHUNK_STEPS", "CompiledLoop", "compiled_loop"]
 
-#: The most control steps of one compiled call (fewer under a watchdog: see the docstring).
+#: The most control steps of one compiled call (none under a watchdog of two periods or less).
 CHUNK_STEPS = 250
 _SIM_FLAGS = ("armed",)
 _SAFE_FLAGS = ("armed", "saturated", "watchdog")
@@ -144,15 +144,22 @@ def compiled_loop(controller: Any, rig: Any) -> CompiledLoop | None:
 
 def _watchdog_chunk(watchdog_s: float | None, period: float) -> int:
     """The most steps of a chunk under the layer's watchdog timeout ``watchdog_s`` (s; None:
-    :data:`CHUNK_STEPS`): its timeout less two periods, 0 where that is not one step (a
-    timeout of two periods or less, or NaN: the Python loop's steps judge it)."""
+    :data:`CHUNK_STEPS`): :data:`CHUNK_STEPS` for a timeout over two periods, 0 for one of
+    two periods or less, or NaN (the Python loop's steps judge it).
+
+    A chunk need not be shorter than the timeout: on the lockstep twin each step's sample
+    comes one period (the same float additions) after the previous step's command, so the
+    layer, judging every step, would trip only on a timeout shorter than a period; and
+    :meth:`CompiledLoop._commit` leaves its watchdog state as the chunk's last ``write``
+    would, so the next Python step judges it from there (before 2026-12-21 19:45 UTC the
+    chunk was cut to the timeout less two periods, 98 steps under the default 0.1 s: a
+    Python step every 99, most of the layer's cost on this path)."""
     if watchdog_s is None:
         return CHUNK_STEPS
     wd = float(watchdog_s)
     if not wd > 2.0 * period:   # NaN too
         return 0
-    return CHUNK_STEPS if not math.isfinite(wd) else max(0, min(CHUNK_STEPS,
-                                                                 int(wd / period) - 2))
+    return CHUNK_STEPS
 
 
 #: Methods whose replacement on an object (a test's spy, a probe) leaves it not the plain
