@@ -140,8 +140,8 @@ def run_closed_loop(
         The filled log and how the run ended. KeyboardInterrupt is caught and recorded
         as ``stop_reason='interrupted'``.
     """
-    run = _Run(controller, rig, reference, duration, sink, meta, keep_log, takeoff)
-    run.use_compiled = compiled
+    run = _Run(controller, rig, reference, duration, sink, meta, keep_log, takeoff,
+               compiled=compiled)
     rig.open()
     try:
         run.start(takeoff, max_missed, stop_on_missed)
@@ -165,7 +165,7 @@ class _Run:
     def __init__(self, controller: Controller, rig: Rig,
                  reference: Callable[[float], Reference], duration: float,
                  sink: StepSink | None, meta: dict[str, Any] | None, keep_log: bool,
-                 takeoff: TakeOffPlanner | None) -> None:
+                 takeoff: TakeOffPlanner | None, *, compiled: bool = True) -> None:
         self.controller, self.rig, self.reference, self.sink = controller, rig, reference, sink
         self.period = period = float(rig.period)
         self.n_steps = n_steps = max(1, int(round(duration / period)))
@@ -179,7 +179,7 @@ class _Run:
         self.stop_reason, self.stopped_early, self.error = "completed", False, None
         self.k = 0
         self.first: StateSample | None = None
-        self.use_compiled = True
+        self.use_compiled = compiled   # try the compiled path (start() decides)
         self.compiled: Any = None   # a twin.run.compiled.CompiledLoop where it runs
         self.wall0 = time.perf_counter()
 
