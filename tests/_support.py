@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import importlib.util
+import subprocess
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from types import ModuleType
 
@@ -90,3 +92,18 @@ def cli_error(args: list[str], capsys) -> str:
     assert "Traceback" not in err and out == "", (out, err)
     assert len(lines) == 1 and lines[0].startswith(f"heli2dof {args[0]}: error: "), err
     return lines[0]
+
+
+@contextmanager
+def minimal_rig_process(script: Path | str, *args: str) -> Iterator[str]:
+    """A minimal rig script (``docs/examples/minimal_rig.py`` or one built on it) in its own
+    process, listening on a free loopback port; yields the host's ``udpout:`` URI."""
+    proc = subprocess.Popen([sys.executable, str(script), *args, "--listen", "127.0.0.1:0"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        line = proc.stdout.readline()
+        assert line.startswith("minimal rig on "), proc.stderr.read()
+        yield "udpout:" + line.split()[-1]
+    finally:
+        proc.terminate()
+        proc.communicate(timeout=60)

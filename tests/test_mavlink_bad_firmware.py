@@ -14,11 +14,11 @@ import json
 import math
 import subprocess
 import sys
-from collections.abc import Iterator
-from contextlib import contextmanager
+from contextlib import AbstractContextManager
 from pathlib import Path
 
 import pytest
+from _support import minimal_rig_process
 
 #: the misbehaviours, from step AT on
 FAULTS = ("scale", "backwards", "repeat", "mute", "nan", "nan-tau", "text")
@@ -79,19 +79,9 @@ if __name__ == "__main__":
 pytestmark = pytest.mark.network
 
 
-@contextmanager
-def bad_rig(fault: str, at: int) -> Iterator[str]:
+def bad_rig(fault: str, at: int) -> AbstractContextManager[str]:
     """The fake firmware in its own process (lockstep); yields the host's URI."""
-    proc = subprocess.Popen([sys.executable, __file__, fault, str(at), "--listen",
-                             "127.0.0.1:0", "--lockstep"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        line = proc.stdout.readline()
-        assert line.startswith("minimal rig on "), proc.stderr.read()
-        yield "udpout:" + line.split()[-1]
-    finally:
-        proc.terminate()
-        proc.communicate(timeout=60)
+    return minimal_rig_process(__file__, fault, str(at), "--lockstep")
 
 
 #: what the host's stop names, per misbehaviour

@@ -5,13 +5,10 @@ drift apart from the host."""
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
-from collections.abc import Iterator
-from contextlib import contextmanager
+from contextlib import AbstractContextManager
 
 import pytest
-from _support import ROOT
+from _support import ROOT, minimal_rig_process
 
 from twin.cli.main import main as heli2dof
 
@@ -20,17 +17,8 @@ pytestmark = pytest.mark.network
 EXAMPLE = ROOT / "docs" / "examples" / "minimal_rig.py"
 
 
-@contextmanager
-def minimal_rig(*args: str) -> Iterator[str]:
-    proc = subprocess.Popen([sys.executable, str(EXAMPLE), "--listen", "127.0.0.1:0", *args],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        line = proc.stdout.readline()
-        assert line.startswith("minimal rig on "), proc.stderr.read()
-        yield "udpout:" + line.split()[-1]
-    finally:
-        proc.terminate()
-        proc.communicate(timeout=60)
+def minimal_rig(*args: str) -> AbstractContextManager[str]:
+    return minimal_rig_process(EXAMPLE, *args)
 
 
 def test_the_example_imports_nothing_of_heli2dof() -> None:
